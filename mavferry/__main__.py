@@ -1,0 +1,5 @@
+"""``python -m mavferry`` runs the CLI."""
+
+from mavferry.cli import main
+
+main()

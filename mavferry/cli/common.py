@@ -1,0 +1,89 @@
+"""Shared CLI plumbing: the Typer apps, clean errors, JSON and table output.
+
+Every command module registers itself on :data:`app` (or :data:`bench_app` for
+``mavferry bench ...``) and is imported by :mod:`mavferry.cli`. Commands raise
+:class:`~mavferry.errors.MavferryError` for bad input; :func:`mavferry.cli.main`
+prints it as one line on stderr and exits with its code (2 for bad input).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from mavferry.errors import MavferryError
+
+app = typer.Typer(
+    name="mavferry",
+    help="Mission planner for UAV message ferries: learn a route, compile a MAVLink "
+    "mission, prove its delay in SITL.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+bench_app = typer.Typer(
+    help="Benchmarks that print what they measure (figures in docs/ come from these).",
+    no_args_is_help=True,
+)
+app.add_typer(bench_app, name="bench")
+
+#: Human output goes to stderr when --json owns stdout.
+console = Console()
+err_console = Console(stderr=True)
+
+
+def out_console(as_json: bool) -> Console:
+    """The console for tables and progress: stderr under ``--json``, else stdout."""
+    return err_console if as_json else console
+
+
+def _clean(value: Any) -> Any:
+    """JSON-safe: numpy scalars to Python, non-finite floats to None."""
+    if hasattr(value, "item") and not isinstance(value, list | dict | str):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    return value
+
+
+def emit_json(obj: dict[str, Any]) -> None:
+    """Print one JSON object on stdout."""
+    sys.stdout.write(json.dumps(_clean(obj), indent=2) + "\n")
+    sys.stdout.flush()
+
+
+def table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> Table:
+    """A rich table with right-aligned numeric columns."""
+    t = Table(title=title, title_justify="left")
+    for k, col in enumerate(columns):
+        t.add_column(col, justify="left" if k == 0 else "right")
+    for row in rows:
+        t.add_row(*[fmt(v) for v in row])
+    return t
+
+
+def fmt(value: Any) -> str:
+    """Format a cell: floats to 2 decimals, None as '-'."""
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return "inf" if math.isinf(value) else f"{value:.2f}"
+    return str(value)
+
+
+def check_new_file(path: Path, force: bool) -> None:
+    """Refuse to overwrite what the user has unless ``--force``."""
+    if path.exists() and not force:
+        raise MavferryError(f"{path}: already exists (use --force to overwrite)")

@@ -1,0 +1,1 @@
+"""The delay-tolerant network model: traffic, the ferry environment, AD metrics."""

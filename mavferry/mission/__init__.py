@@ -1,0 +1,1 @@
+"""Missions: the item model, the compiler, ground-station file formats, the MAVLink link."""

@@ -1,0 +1,392 @@
+"""Scenario files: TOML in, validated frozen dataclasses out.
+
+A scenario names the ground nodes (WGS84), the UAV (speed, cruise altitude,
+hover time at a node), the launch point and the traffic matrix. Every problem
+with a file becomes a :class:`ScenarioError` whose message names the file and
+the field, e.g. ``missions/x.toml: nodes[2].lat = 123.0 is outside [-90, 90]``.
+
+Format (see README "Scenario format")::
+
+    name = "network1"
+    [uav]
+    speed_m_s = 20.0
+    altitude_m = 40.0
+    hover_s = 0.0            # optional
+    [home]                   # optional, default: the first node
+    lat = 41.3
+    lon = -7.75
+    [[nodes]]
+    id = "A"
+    lat = 41.3
+    lon = -7.75
+    [traffic]                # either a full matrix ...
+    rates = [[0, 0.05], [0.05, 0]]
+    # ... or a default plus flows (later flows override earlier ones; "*" = any node)
+    default_rate = 0.05
+    [[traffic.flows]]
+    from = "C"
+    to = "*"
+    rate = 0.15
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mavferry import geo
+from mavferry.errors import MavferryError
+
+
+class ScenarioError(MavferryError):
+    """A scenario file or dictionary that does not describe a valid scenario."""
+
+
+@dataclass(frozen=True)
+class Node:
+    """A static ground node (a village, a sensor, a relief post)."""
+
+    id: str
+    lat_deg: float
+    lon_deg: float
+
+
+@dataclass(frozen=True)
+class Uav:
+    """The ferry: constant ground speed, cruise altitude above home, hover per visit."""
+
+    speed_m_s: float
+    altitude_m: float
+    hover_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. ``rates[i][j]`` is the i→j message rate (msg/s)."""
+
+    name: str
+    uav: Uav
+    nodes: tuple[Node, ...]
+    rates: tuple[tuple[float, ...], ...]
+    home_lat_deg: float
+    home_lon_deg: float
+    source: str = field(default="<memory>", compare=False)
+
+    # ---- derived, cached (frozen dataclasses allow cached_property) ----
+    @property
+    def n(self) -> int:
+        """Number of nodes."""
+        return len(self.nodes)
+
+    @property
+    def ids(self) -> tuple[str, ...]:
+        """Node ids in scenario order."""
+        return tuple(node.id for node in self.nodes)
+
+    def index(self, node_id: str) -> int:
+        """Position of ``node_id`` in scenario order (ScenarioError if unknown)."""
+        try:
+            return self.ids.index(node_id)
+        except ValueError:
+            raise ScenarioError(
+                f"unknown node {node_id!r} (scenario {self.name!r} has {', '.join(self.ids)})"
+            ) from None
+
+    @cached_property
+    def rate_matrix(self) -> np.ndarray:
+        """Rates as an (N, N) float array, row = source, column = destination (read-only)."""
+        arr = np.array(self.rates, dtype=float)
+        arr.setflags(write=False)
+        return arr
+
+    @property
+    def total_rate(self) -> float:
+        """F = Σ λ_ij, messages per second over the whole network."""
+        return float(self.rate_matrix.sum())
+
+    @cached_property
+    def distance_m(self) -> np.ndarray:
+        """(N, N) geodesic distances between nodes in metres (read-only)."""
+        d = geo.distance_matrix_m([n.lat_deg for n in self.nodes], [n.lon_deg for n in self.nodes])
+        d.setflags(write=False)
+        return d
+
+    @cached_property
+    def leg_time_s(self) -> np.ndarray:
+        """(N, N) action durations t_a = d/v + hover_s; the diagonal is 0 (read-only)."""
+        t = self.distance_m / self.uav.speed_m_s + self.uav.hover_s
+        np.fill_diagonal(t, 0.0)
+        t.setflags(write=False)
+        return t
+
+    @cached_property
+    def home_distance_m(self) -> np.ndarray:
+        """(N,) geodesic distance from home to each node in metres (read-only)."""
+        d = np.array(
+            [
+                geo.distance_m(self.home_lat_deg, self.home_lon_deg, n.lat_deg, n.lon_deg)
+                for n in self.nodes
+            ]
+        )
+        d.setflags(write=False)
+        return d
+
+
+# --------------------------------------------------------------------------- loading
+
+_TOP_KEYS = {"name", "description", "uav", "home", "nodes", "traffic"}
+_UAV_KEYS = {"speed_m_s", "altitude_m", "hover_s"}
+_HOME_KEYS = {"lat", "lon"}
+_NODE_KEYS = {"id", "lat", "lon"}
+_TRAFFIC_KEYS = {"rates", "default_rate", "flows"}
+_FLOW_KEYS = {"from", "to", "rate"}
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML file (ScenarioError naming file and field)."""
+    p = Path(path)
+    where = str(path)
+    try:
+        text = p.read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError(f"{where}: no such scenario file") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{where}: is a directory, not a scenario file") from None
+    except OSError as exc:
+        raise ScenarioError(f"{where}: cannot read: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{where}: not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{where}: invalid TOML: {exc}") from None
+    return scenario_from_dict(data, source=where)
+
+
+def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Scenario:
+    """Validate a parsed scenario (the TOML's dictionary) into a :class:`Scenario`."""
+    v = _Validator(source)
+    v.keys(data, _TOP_KEYS, "")
+    name = v.string(data, "name", "name")
+    if "description" in data:
+        v.string(data, "description", "description")
+
+    uav_tbl = v.table(data, "uav", "uav")
+    v.keys(uav_tbl, _UAV_KEYS, "uav")
+    speed = v.number(uav_tbl, "speed_m_s", "uav.speed_m_s", positive=True)
+    alt = v.number(uav_tbl, "altitude_m", "uav.altitude_m", positive=True)
+    hover = v.number(uav_tbl, "hover_s", "uav.hover_s", default=0.0, nonneg=True)
+
+    nodes_raw = data.get("nodes")
+    if not isinstance(nodes_raw, list) or not all(isinstance(x, dict) for x in nodes_raw):
+        v.fail("nodes", "is missing or not an array of tables ([[nodes]])")
+    assert isinstance(nodes_raw, list)
+    if len(nodes_raw) < 2:
+        v.fail("nodes", f"has {len(nodes_raw)} node(s); a ferry needs at least 2")
+    nodes: list[Node] = []
+    seen: dict[str, int] = {}
+    for k, raw in enumerate(nodes_raw):
+        v.keys(raw, _NODE_KEYS, f"nodes[{k}]")
+        node_id = v.string(raw, "id", f"nodes[{k}].id")
+        if node_id == "*" or "," in node_id or node_id.strip() != node_id:
+            v.fail(f"nodes[{k}].id", f"= {node_id!r} may not be '*', contain ',' or pad spaces")
+        if node_id in seen:
+            v.fail(f"nodes[{k}].id", f"= {node_id!r} duplicates nodes[{seen[node_id]}].id")
+        seen[node_id] = k
+        lat = v.number(raw, "lat", f"nodes[{k}].lat", lo=-90.0, hi=90.0)
+        lon = v.number(raw, "lon", f"nodes[{k}].lon", lo=-180.0, hi=180.0)
+        nodes.append(Node(node_id, lat, lon))
+
+    if "home" in data:
+        home_tbl = v.table(data, "home", "home")
+        v.keys(home_tbl, _HOME_KEYS, "home")
+        home_lat = v.number(home_tbl, "lat", "home.lat", lo=-90.0, hi=90.0)
+        home_lon = v.number(home_tbl, "lon", "home.lon", lo=-180.0, hi=180.0)
+    else:
+        home_lat, home_lon = nodes[0].lat_deg, nodes[0].lon_deg
+
+    rates = _traffic(v, data, [n.id for n in nodes])
+    return Scenario(
+        name=name,
+        uav=Uav(speed_m_s=speed, altitude_m=alt, hover_s=hover),
+        nodes=tuple(nodes),
+        rates=tuple(tuple(row) for row in rates),
+        home_lat_deg=home_lat,
+        home_lon_deg=home_lon,
+        source=source,
+    )
+
+
+def _traffic(v: _Validator, data: dict[str, Any], ids: list[str]) -> list[list[float]]:
+    n = len(ids)
+    tbl = v.table(data, "traffic", "traffic")
+    v.keys(tbl, _TRAFFIC_KEYS, "traffic")
+    if "rates" in tbl:
+        if "default_rate" in tbl or "flows" in tbl:
+            v.fail("traffic", "give either 'rates' or 'default_rate'/'flows', not both")
+        matrix = tbl["rates"]
+        if not isinstance(matrix, list) or len(matrix) != n:
+            got = len(matrix) if isinstance(matrix, list) else type(matrix).__name__
+            v.fail("traffic.rates", f"must be a {n}x{n} matrix (one row per node), got {got} rows")
+        out: list[list[float]] = []
+        for i, row in enumerate(matrix):
+            if not isinstance(row, list) or len(row) != n:
+                got = len(row) if isinstance(row, list) else type(row).__name__
+                v.fail(f"traffic.rates[{i}]", f"must have {n} entries, got {got}")
+            vals = [v.rate(x, f"traffic.rates[{i}][{j}]") for j, x in enumerate(row)]
+            if vals[i] != 0.0:
+                v.fail(
+                    f"traffic.rates[{i}][{i}]",
+                    f"= {vals[i]} must be 0 (a node does not send to itself)",
+                )
+            out.append(vals)
+        return out
+    default = v.rate(tbl.get("default_rate", 0.0), "traffic.default_rate")
+    out = [[0.0 if i == j else default for j in range(n)] for i in range(n)]
+    flows = tbl.get("flows", [])
+    if not isinstance(flows, list) or not all(isinstance(f, dict) for f in flows):
+        v.fail("traffic.flows", "must be an array of tables ([[traffic.flows]])")
+    for k, flow in enumerate(flows):
+        where = f"traffic.flows[{k}]"
+        v.keys(flow, _FLOW_KEYS, where)
+        src = v.string(flow, "from", f"{where}.from")
+        dst = v.string(flow, "to", f"{where}.to")
+        rate = v.rate(flow.get("rate"), f"{where}.rate")
+        srcs = range(n) if src == "*" else [_node_ref(v, ids, src, f"{where}.from")]
+        dsts = range(n) if dst == "*" else [_node_ref(v, ids, dst, f"{where}.to")]
+        if src != "*" and src == dst:
+            v.fail(where, f"from = to = {src!r}: a node does not send to itself")
+        for i in srcs:
+            for j in dsts:
+                if i != j:
+                    out[i][j] = rate
+    if not any(x > 0 for row in out for x in row):
+        v.fail("traffic", "every rate is zero: there is nothing to ferry")
+    return out
+
+
+def _node_ref(v: _Validator, ids: list[str], node_id: str, where: str) -> int:
+    if node_id not in ids:
+        v.fail(where, f"= {node_id!r} is not a node id ({', '.join(ids)}) nor '*'")
+    return ids.index(node_id)
+
+
+class _Validator:
+    """Small helpers that raise ScenarioError with ``source: field ...``."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, where: str, msg: str) -> None:
+        prefix = f"{self.source}: {where} " if where else f"{self.source}: "
+        raise ScenarioError(prefix + msg)
+
+    def keys(self, tbl: dict[str, Any], allowed: set[str], where: str) -> None:
+        for key in tbl:
+            if key not in allowed:
+                name = f"{where}.{key}" if where else key
+                self.fail(
+                    name, f"is not a known key (expected one of: {', '.join(sorted(allowed))})"
+                )
+
+    def table(self, data: dict[str, Any], key: str, where: str) -> dict[str, Any]:
+        tbl = data.get(key)
+        if not isinstance(tbl, dict):
+            self.fail(where, "is missing or not a table" if tbl is None else "must be a table")
+        assert isinstance(tbl, dict)
+        return tbl
+
+    def string(self, tbl: dict[str, Any], key: str, where: str) -> str:
+        val = tbl.get(key)
+        if not isinstance(val, str) or not val:
+            self.fail(
+                where, "is missing" if val is None else f"= {val!r} must be a non-empty string"
+            )
+        assert isinstance(val, str)
+        return val
+
+    def number(
+        self,
+        tbl: dict[str, Any],
+        key: str,
+        where: str,
+        *,
+        default: float | None = None,
+        positive: bool = False,
+        nonneg: bool = False,
+        lo: float | None = None,
+        hi: float | None = None,
+    ) -> float:
+        if key not in tbl:
+            if default is None:
+                self.fail(where, "is missing")
+            assert default is not None
+            return default
+        val = tbl[key]
+        if isinstance(val, bool) or not isinstance(val, int | float):
+            self.fail(where, f"= {val!r} is not a number")
+        x = float(val)
+        if not math.isfinite(x):
+            self.fail(where, f"= {x} is not finite")
+        if positive and x <= 0:
+            self.fail(where, f"= {x} must be > 0")
+        if nonneg and x < 0:
+            self.fail(where, f"= {x} must be >= 0")
+        if lo is not None and hi is not None and not lo <= x <= hi:
+            self.fail(where, f"= {x} is outside [{lo:g}, {hi:g}]")
+        return x
+
+    def rate(self, val: Any, where: str) -> float:
+        if val is None:
+            self.fail(where, "is missing")
+        if isinstance(val, bool) or not isinstance(val, int | float):
+            self.fail(where, f"= {val!r} is not a number")
+        x = float(val)
+        if not math.isfinite(x):
+            self.fail(where, f"= {x} is not finite")
+        if x < 0:
+            self.fail(where, f"= {x} is negative")
+        return x
+
+
+def random_scenario(
+    n: int, *, seed: int = 0, span_m: float = 2000.0, speed_m_s: float = 20.0
+) -> Scenario:
+    """A random scenario of ``n`` nodes in a ``span_m`` square around 41.3 N, 7.75 W.
+
+    Rates are drawn from {0.01, 0.05, 0.15} per source node, like the seed networks.
+    Used by the benchmarks for scale tests.
+    """
+    rng = np.random.default_rng(seed)
+    frame = geo.LocalFrame(41.3, -7.75)
+    xy = rng.uniform(-span_m / 2, span_m / 2, size=(n, 2))
+    lats, lons = frame.to_lat_lon(xy[:, 0], xy[:, 1])
+    ids = [_letters(k) for k in range(n)]
+    per_src = rng.choice([0.01, 0.05, 0.15], size=n)
+    rates = [[0.0 if i == j else float(per_src[i]) for j in range(n)] for i in range(n)]
+    nodes = tuple(Node(ids[k], float(lats[k]), float(lons[k])) for k in range(n))
+    return Scenario(
+        name=f"random{n}-s{seed}",
+        uav=Uav(speed_m_s=speed_m_s, altitude_m=40.0),
+        nodes=nodes,
+        rates=tuple(tuple(r) for r in rates),
+        home_lat_deg=nodes[0].lat_deg,
+        home_lon_deg=nodes[0].lon_deg,
+        source=f"<random n={n} seed={seed}>",
+    )
+
+
+def _letters(k: int) -> str:
+    """0 → A, 25 → Z, 26 → AA, ..."""
+    s = ""
+    k += 1
+    while k:
+        k, r = divmod(k - 1, 26)
+        s = chr(65 + r) + s
+    return s
