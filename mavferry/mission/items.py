@@ -18,6 +18,10 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+#: Default climb and descent rate (m/s) of the stub autopilot and the compiler's
+#: timing, ArduCopter's WPNAV_SPEED_UP / PILOT_SPEED_UP default of 250 cm/s.
+DEFAULT_CLIMB_M_S = 2.5
+
 #: Frames whose x/y are a position (lat/lon); other frames carry no position.
 GLOBAL_FRAMES = frozenset(
     {
@@ -206,6 +210,7 @@ def same_item(
 
 
 __all__ = [
+    "DEFAULT_CLIMB_M_S",
     "GLOBAL_FRAMES",
     "Mission",
     "MissionItem",
