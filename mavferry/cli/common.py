@@ -36,8 +36,9 @@ bench_app = typer.Typer(
 app.add_typer(bench_app, name="bench")
 
 #: Human output goes to stderr when --json owns stdout.
-console = Console()
-err_console = Console(stderr=True)
+#: Tables are not wrapped at 80 columns when output goes to a file or a pipe.
+console = Console(width=None if sys.stdout.isatty() else 160)
+err_console = Console(stderr=True, width=None if sys.stderr.isatty() else 160)
 
 
 def out_console(as_json: bool) -> Console:

@@ -79,3 +79,18 @@ def evaluate(
     r = Route.parse(route)
     r.validate(sc)
     print_routes(sc, [route_row(sc, "route", r, seed=seed, laps=laps)], as_json=as_json)
+
+
+@app.command()
+def baselines(
+    scenario: ScenarioArg,
+    seed: SeedOpt = 0,
+    laps: Annotated[int, typer.Option(help="Laps of the event simulation.", min=10)] = 400,
+    as_json: JsonOpt = False,
+) -> None:
+    """Every non-learning planner's route with its analytic and simulated AD."""
+    from mavferry.agents.baselines import BASELINES
+
+    sc = load_scenario(scenario)
+    rows = [route_row(sc, name, plan(sc), seed=seed, laps=laps) for name, plan in BASELINES.items()]
+    print_routes(sc, rows, as_json=as_json)

@@ -1,0 +1,1 @@
+"""Route planners: the non-learning baselines and the learners (td0, dqn)."""

@@ -1,0 +1,283 @@
+"""Non-learning planners, each returning a :class:`Route`; the bar for the learners.
+
+- :func:`round_robin`: the nodes in scenario order.
+- :func:`tsp`: the shortest tour (exact Held-Karp up to 12 nodes, nearest neighbour
+  + 2-opt beyond), flown in the direction with the lower AD.
+- :func:`greedy`: always fly to the node with the most pending traffic (to pick up
+  and to deliver) per second of flight, on the expected-count model.
+- :func:`best_cycle`: search over cycles with repeated visits, minimising the
+  analytic AD: exhaustive over short cycles when that is cheap, then iterated
+  local search (insert / remove / replace a visit, reverse a segment).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from mavferry.dtn.metrics import analytic_ad_idx
+from mavferry.route import Route, best_window, find_period
+from mavferry.scenario import Scenario
+
+HELD_KARP_MAX_NODES = 12
+
+
+def _ad(scenario: Scenario) -> Callable[[list[int]], float]:
+    legs, rates = scenario.leg_time_s, scenario.rate_matrix
+    return lambda idx: analytic_ad_idx(legs, rates, idx)
+
+
+def round_robin(scenario: Scenario) -> Route:
+    """Visit the nodes in scenario order."""
+    return Route(scenario.ids)
+
+
+def _tour_len(legs: np.ndarray, tour: list[int]) -> float:
+    return float(sum(legs[tour[k], tour[(k + 1) % len(tour)]] for k in range(len(tour))))
+
+
+def _held_karp(legs: np.ndarray) -> list[int]:
+    """Exact shortest Hamiltonian cycle through all nodes (O(2^n n^2))."""
+    n = legs.shape[0]
+    full = 1 << (n - 1)  # subsets of nodes 1..n-1; node 0 is the start
+    dp = np.full((full, n), np.inf)
+    parent = np.full((full, n), -1, dtype=np.int64)
+    for j in range(1, n):
+        dp[1 << (j - 1), j] = legs[0, j]
+    for mask in range(1, full):
+        row = dp[mask]
+        if not np.isfinite(row).any():
+            continue
+        for k in range(1, n):
+            bit = 1 << (k - 1)
+            if mask & bit:
+                continue
+            cand = row + legs[:, k]
+            j = int(np.argmin(cand))
+            if cand[j] < dp[mask | bit, k]:
+                dp[mask | bit, k] = cand[j]
+                parent[mask | bit, k] = j
+    last = full - 1
+    j = int(np.argmin(dp[last] + legs[:, 0]))
+    tour = []
+    mask = last
+    while j > 0:
+        tour.append(j)
+        pj = int(parent[mask, j])
+        mask ^= 1 << (j - 1)
+        j = pj
+    tour.append(0)
+    return tour[::-1]
+
+
+def _two_opt(legs: np.ndarray, tour: list[int]) -> list[int]:
+    best = list(tour)
+    improved = True
+    n = len(best)
+    while improved:
+        improved = False
+        for i in range(1, n - 1):
+            for j in range(i + 1, n):
+                a, b = best[i - 1], best[i]
+                c, d = best[j], best[(j + 1) % n]
+                delta = legs[a, c] + legs[b, d] - legs[a, b] - legs[c, d]
+                if delta < -1e-9:
+                    best[i : j + 1] = reversed(best[i : j + 1])
+                    improved = True
+    return best
+
+
+def _heuristic_tour(legs: np.ndarray) -> list[int]:
+    n = legs.shape[0]
+    best: list[int] | None = None
+    for start in range(n):
+        tour = [start]
+        left = set(range(n)) - {start}
+        while left:
+            nxt = min(left, key=lambda k: legs[tour[-1], k])
+            tour.append(nxt)
+            left.remove(nxt)
+        tour = _two_opt(legs, tour)
+        if best is None or _tour_len(legs, tour) < _tour_len(legs, best):
+            best = tour
+    assert best is not None
+    return best
+
+
+def tsp(scenario: Scenario) -> Route:
+    """Shortest tour, in the direction with the lower analytic AD."""
+    legs = np.asarray(scenario.leg_time_s)
+    tour = _held_karp(legs) if scenario.n <= HELD_KARP_MAX_NODES else _heuristic_tour(legs)
+    if scenario.n == 2:
+        return Route.from_indices(scenario, tour)
+    ad = _ad(scenario)
+    rev = tour[::-1]
+    return Route.from_indices(scenario, tour if ad(tour) <= ad(rev) else rev)
+
+
+def greedy(scenario: Scenario, *, start: int = 0, steps: int | None = None) -> Route:
+    """Fly to the node with the most pending traffic per second of flight, forever.
+
+    Pending traffic at k on arrival = expected messages k holds then (for any
+    destination) + messages aboard for k. Rolled out on expected counts; the
+    repeating cycle at the end of the rollout is the route (or, if it never
+    settles, the best cycle cut from it).
+    """
+    n = scenario.n
+    legs, rates = scenario.leg_time_s, scenario.rate_matrix
+    out_rate = rates.sum(axis=1)
+    waiting = np.zeros(n)  # messages held per source node
+    aboard = np.zeros(n)  # messages aboard per destination
+    held_for = np.zeros((n, n))  # held[i, j]
+    pos = start
+    seq = [pos]
+    for _ in range(steps or 60 * n):
+        t = legs[pos].copy()
+        t[pos] = 1.0  # masked below
+        score = (waiting + out_rate * t + aboard) / t
+        score[pos] = -np.inf
+        k = int(np.argmax(score))
+        held_for += rates * t[k]
+        waiting += out_rate * t[k]
+        aboard[k] = 0.0
+        aboard += held_for[k]
+        aboard[k] = 0.0
+        held_for[k] = 0.0
+        waiting[k] = 0.0
+        pos = k
+        seq.append(pos)
+    cycle = find_period(seq)
+    if cycle is None or len(set(cycle)) < n:
+        cycle = best_window(seq[len(seq) // 2 :], n, _ad(scenario)) or list(range(n))
+    return Route.from_indices(scenario, cycle).canonical()
+
+
+def _valid(idx: list[int], n: int) -> bool:
+    m = len(idx)
+    return m >= 2 and all(idx[k] != idx[(k + 1) % m] for k in range(m)) and len(set(idx)) == n
+
+
+def _exhaustive(scenario: Scenario, max_len: int) -> tuple[float, list[int]]:
+    """Best cycle among all of length ≤ max_len (rotations fixed: start at node 0)."""
+    n = scenario.n
+    ad = _ad(scenario)
+    best: tuple[float, list[int]] = (math.inf, list(range(n)))
+    for m in range(n, max_len + 1):
+        # each next visit is one of the n-1 nodes other than the previous one
+        for steps in itertools.product(range(1, n), repeat=m - 1):
+            idx = [0]
+            for s in steps:
+                idx.append((idx[-1] + s) % n)
+            if idx[-1] == 0 or len(set(idx)) < n:
+                continue
+            val = ad(idx)
+            if val < best[0] - 1e-12:
+                best = (val, idx)
+    return best
+
+
+def _neighbours(idx: list[int], n: int, max_len: int) -> list[list[int]]:
+    m = len(idx)
+    out: list[list[int]] = []
+    for p in range(m):  # remove / replace the visit at p
+        if m > n:
+            out.append(idx[:p] + idx[p + 1 :])
+        for u in range(n):
+            if u != idx[p]:
+                out.append(idx[:p] + [u] + idx[p + 1 :])
+    if m < max_len:  # insert u before position p
+        for p in range(m):
+            for u in range(n):
+                out.append(idx[:p] + [u] + idx[p:])
+    for i in range(m - 1):  # reverse a segment
+        for j in range(i + 2, m + 1):
+            out.append(idx[:i] + idx[i:j][::-1] + idx[j:])
+    return [c for c in out if _valid(c, n)]
+
+
+def local_search(scenario: Scenario, idx: list[int], *, max_len: int) -> tuple[float, list[int]]:
+    """Steepest descent on the analytic AD from the cycle ``idx``."""
+    n = scenario.n
+    ad = _ad(scenario)
+    cur, cur_val = list(idx), ad(idx)
+    while True:
+        cands = _neighbours(cur, n, max_len)
+        if not cands:
+            return cur_val, cur
+        vals = [ad(c) for c in cands]
+        k = int(np.argmin(vals))
+        if vals[k] >= cur_val - 1e-9:
+            return cur_val, cur
+        cur, cur_val = cands[k], vals[k]
+
+
+def best_cycle(
+    scenario: Scenario,
+    *,
+    max_len: int | None = None,
+    exhaustive_limit: int = 60_000,
+    restarts: int = 8,
+    seed: int = 0,
+    time_budget_s: float = 20.0,
+) -> Route:
+    """The lowest-AD cycle found: exhaustive for short cycles, then iterated local search.
+
+    Cycles may revisit nodes (never twice in a row) and are at most ``max_len``
+    visits long (default 2N + 2). Every cycle of length ≤ L is enumerated where
+    the count (N-1)^(L-1) stays under ``exhaustive_limit``; the local search then
+    starts from that best, the TSP tour, round robin and greedy, plus
+    ``restarts`` random perturbations of the incumbent, within ``time_budget_s``.
+    Deterministic for a given ``seed``.
+    """
+    n = scenario.n
+    max_len = max_len or 2 * n + 2
+    ad = _ad(scenario)
+    t_end = time.monotonic() + time_budget_s
+    starts = [tsp(scenario), round_robin(scenario), greedy(scenario)]
+    best_val, best = min((ad(r.validate(scenario)), r.validate(scenario)) for r in starts)
+    ex_len = n
+    while ex_len + 1 <= max_len and (n - 1) ** ex_len <= exhaustive_limit:
+        ex_len += 1
+    if ex_len > n or (n - 1) ** (n - 1) <= exhaustive_limit:
+        val, idx = _exhaustive(scenario, ex_len)
+        if val < best_val:
+            best_val, best = val, idx
+    for r in starts:
+        val, idx = local_search(scenario, r.validate(scenario), max_len=max_len)
+        if val < best_val:
+            best_val, best = val, idx
+    best_val, best = local_search(scenario, best, max_len=max_len)
+    rng = np.random.default_rng(seed)
+    for _ in range(restarts):
+        if time.monotonic() > t_end:
+            break
+        cand = list(best)
+        for _ in range(max(2, len(cand) // 3)):  # kick: random inserts/removals/swaps
+            op = int(rng.integers(3))
+            p = int(rng.integers(len(cand)))
+            if op == 0 and len(cand) < max_len:
+                cand.insert(p, int(rng.integers(n)))
+            elif op == 1 and len(cand) > n:
+                cand.pop(p)
+            else:
+                q = int(rng.integers(len(cand)))
+                cand[p], cand[q] = cand[q], cand[p]
+        if not _valid(cand, n):
+            continue
+        val, idx = local_search(scenario, cand, max_len=max_len)
+        if val < best_val - 1e-9:
+            best_val, best = val, idx
+    return Route.from_indices(scenario, best).canonical()
+
+
+#: Baselines by name, as printed by ``mavferry baselines``.
+BASELINES: dict[str, Callable[[Scenario], Route]] = {
+    "round-robin": round_robin,
+    "tsp": tsp,
+    "greedy": greedy,
+    "best-cycle": best_cycle,
+}

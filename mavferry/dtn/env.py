@@ -1,0 +1,238 @@
+"""``mavferry/Ferry-v0``: the message-ferry environment (Gymnasium).
+
+Registered on ``import mavferry``; ``gymnasium.make("mavferry/Ferry-v0",
+scenario="missions/network1.toml")`` or with a loaded :class:`Scenario`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from mavferry.dtn.model import FerryModel
+from mavferry.scenario import Scenario, load_scenario
+
+#: Default episode length, the seed's Table I (RL column).
+DEFAULT_MAX_STEPS = 200
+
+
+class FerryEnv(gym.Env[np.ndarray, np.int64]):
+    """One UAV ferries messages between N static nodes of a partitioned network.
+
+    Every ordered pair (i, j) generates messages as a Poisson process of rate
+    λ_ij (the scenario's traffic); each message keeps its generation time, so
+    every delivery delay is exact. An action flies the UAV to a node: it takes
+    t_a = geodesic distance / speed + hover_s, and when the visit completes (end
+    of the hover) the UAV delivers every message aboard for that node and picks
+    up everything the node holds.
+
+    ## Action space
+    ``Discrete(N)``: the next node, in scenario order. The current node is
+    masked (``info["action_mask"]``, :meth:`action_masks`, the convention of
+    sb3-contrib's MaskablePPO). Taking it anyway is not an error: the UAV waits
+    at its node for ``wait_s`` seconds (default: the shortest leg of the
+    scenario) and exchanges messages there again.
+
+    ## Observation space
+    ``Box(0, inf, (N·N + 2N,), float32)``: messages waiting at each node per
+    destination (N×N, row = source), messages aboard per destination (N), and a
+    one-hot UAV position (N); counts are divided by
+    :attr:`FerryModel.pair_scale` / :attr:`FerryModel.aboard_scale` so that they
+    are O(1).
+
+    ## Rewards
+    The seed's eq. 6 in closed form, ``r = -∫₀^{t_a} (F t + N₀) e^{-βt} dt``,
+    with F the total rate and N₀ all undelivered messages (at nodes and aboard)
+    when the action starts. Undiscounted (β = 0), -Σr is the total delay accrued.
+    The discount to apply over the action is ``info["discount"] = e^{-β t_a}``
+    (a semi-MDP).
+
+    ## Starting state
+    Empty buffers at t = 0 and the UAV at a random node drawn from
+    ``self.np_random`` (the seed, IV), or at ``options={"start": "A"}`` (an id
+    or an index).
+
+    ## Episode end
+    Never terminated; truncated after ``max_steps`` actions.
+
+    ## Info
+    ``t_a`` (s), ``discount``, ``time_s`` (simulated clock), ``node`` (id of the
+    UAV's node), ``delivered`` (count), ``delays_s`` (array of the delays of the
+    messages delivered by this action), ``waited`` (a masked action was taken),
+    ``action_mask``.
+
+    ## Arguments
+    - ``scenario``: a :class:`Scenario` or the path of a scenario TOML file.
+    - ``beta``: reward decay β (1/s), default 0.01 (seed Table I).
+    - ``max_steps``: truncation horizon, default 200 (seed Table I).
+    - ``wait_s``: duration of the masked action; default the shortest leg.
+    - ``render_mode``: ``None`` or ``"ansi"``.
+    """
+
+    metadata = {"render_modes": ["ansi"], "render_fps": 4}  # noqa: RUF012 (gymnasium convention)
+
+    def __init__(
+        self,
+        scenario: Scenario | str | Path,
+        *,
+        beta: float = 0.01,
+        max_steps: int = DEFAULT_MAX_STEPS,
+        wait_s: float | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        super().__init__()
+        self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}"
+            )
+        if max_steps < 1:
+            raise ValueError(f"max_steps = {max_steps} must be >= 1")
+        self.model = FerryModel.of(self.scenario, beta=beta, wait_s=wait_s)
+        self.max_steps = max_steps
+        self.render_mode = render_mode
+        n = self.scenario.n
+        self.action_space = spaces.Discrete(n)
+        self.observation_space = spaces.Box(
+            0.0, np.inf, shape=(self.model.obs_size,), dtype=np.float32
+        )
+        self._rates = np.asarray(self.scenario.rate_matrix)
+        self._rates_flat = self._rates.reshape(-1)
+        self._pairs_src = np.repeat(np.arange(n), n)
+        self._pairs_dst = np.tile(np.arange(n), n)
+        self._reset_state(0)
+
+    # ---- state ------------------------------------------------------------------
+    def _reset_state(self, start: int) -> None:
+        n = self.scenario.n
+        self.time_s = 0.0
+        self.pos = start
+        self.steps = 0
+        self.waiting = np.zeros((n, n), dtype=np.int64)
+        self.aboard = np.zeros(n, dtype=np.int64)
+        # generation times: per source node, chunks of (times, destinations) not yet picked up
+        self._wait_t: list[list[np.ndarray]] = [[] for _ in range(n)]
+        self._wait_d: list[list[np.ndarray]] = [[] for _ in range(n)]
+        # per destination node, chunks of generation times aboard
+        self._aboard_t: list[list[np.ndarray]] = [[] for _ in range(n)]
+
+    def action_masks(self) -> np.ndarray:
+        """Boolean mask of the valid actions (every node but the current one)."""
+        mask = np.ones(self.scenario.n, dtype=bool)
+        mask[self.pos] = False
+        return mask
+
+    def _obs(self) -> np.ndarray:
+        return self.model.observe(self.waiting, self.aboard, self.pos)
+
+    # ---- gymnasium API ------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Empty buffers at t = 0; the UAV at ``options["start"]`` or a random node."""
+        super().reset(seed=seed)
+        start_opt = (options or {}).get("start")
+        if start_opt is None:
+            start = int(self.np_random.integers(self.scenario.n))
+        elif isinstance(start_opt, str):
+            start = self.scenario.index(start_opt)
+        else:
+            start = int(start_opt)
+            if not 0 <= start < self.scenario.n:
+                raise ValueError(f"options['start'] = {start} is not a node index")
+        self._reset_state(start)
+        return self._obs(), {
+            "time_s": 0.0,
+            "node": self.scenario.nodes[start].id,
+            "action_mask": self.action_masks(),
+        }
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Fly to node ``action`` (or wait, if it is the current node); see the class docstring."""
+        a = int(action)
+        if not 0 <= a < self.scenario.n:
+            raise ValueError(f"action {a} is outside Discrete({self.scenario.n})")
+        waited = a == self.pos
+        t_a = self.model.duration_s(self.pos, a)
+        n0 = int(self.waiting.sum() + self.aboard.sum())
+        reward = self.model.reward(n0, t_a)
+        self._generate(t_a)
+        self.time_s += t_a
+        self.pos = a
+        delays = self._exchange(a)
+        self.steps += 1
+        info = {
+            "t_a": t_a,
+            "discount": self.model.discount(t_a),
+            "time_s": self.time_s,
+            "node": self.scenario.nodes[a].id,
+            "delivered": len(delays),
+            "delays_s": delays,
+            "waited": waited,
+            "action_mask": self.action_masks(),
+        }
+        truncated = self.steps >= self.max_steps
+        return self._obs(), reward, False, truncated, info
+
+    def render(self) -> str | None:  # type: ignore[override]
+        """``ansi``: one line with the clock, the UAV's node and the backlogs."""
+        if self.render_mode != "ansi":
+            return None
+        ids = self.scenario.ids
+        held = ", ".join(f"{ids[i]}:{int(self.waiting[i].sum())}" for i in range(self.scenario.n))
+        return (
+            f"t={self.time_s:9.1f}s at {ids[self.pos]} | waiting {held} | "
+            f"aboard {int(self.aboard.sum())}"
+        )
+
+    # ---- message-level dynamics -----------------------------------------------------
+    def _generate(self, duration_s: float) -> None:
+        """Poisson arrivals for every pair over (time, time + duration]."""
+        rng = self.np_random
+        counts = rng.poisson(self._rates_flat * duration_s)
+        total = int(counts.sum())
+        if total == 0:
+            return
+        n = self.scenario.n
+        self.waiting += counts.reshape(n, n)
+        times = self.time_s + rng.uniform(0.0, duration_s, size=total)
+        dsts = np.repeat(self._pairs_dst, counts)
+        per_src = counts.reshape(n, n).sum(axis=1)
+        bounds = np.cumsum(per_src)
+        start = 0
+        for i in np.flatnonzero(per_src):
+            stop = int(bounds[i])
+            self._wait_t[i].append(times[start:stop])
+            self._wait_d[i].append(dsts[start:stop])
+            start = stop
+
+    def _exchange(self, k: int) -> np.ndarray:
+        """Deliver aboard messages for ``k``, pick up what ``k`` holds; return the delays."""
+        if self._aboard_t[k]:
+            gen = np.concatenate(self._aboard_t[k])
+            delays = self.time_s - gen
+            self._aboard_t[k] = []
+        else:
+            delays = np.empty(0)
+        self.aboard[k] = 0
+        if self._wait_t[k]:
+            t = np.concatenate(self._wait_t[k])
+            d = np.concatenate(self._wait_d[k])
+            order = np.argsort(d, kind="stable")
+            t, d = t[order], d[order]
+            cuts = np.cumsum(np.bincount(d, minlength=self.scenario.n))
+            lo = 0
+            for j in range(self.scenario.n):
+                hi = int(cuts[j])
+                if hi > lo:
+                    self._aboard_t[j].append(t[lo:hi])
+                lo = hi
+            self._wait_t[k] = []
+            self._wait_d[k] = []
+        self.aboard += self.waiting[k]
+        self.waiting[k] = 0
+        return delays

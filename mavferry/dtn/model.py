@@ -1,0 +1,141 @@
+"""The ferry's model of the network: the seed's reward (eq. 6) in closed form,
+the semi-MDP discount, observation scaling and the expected next state of an action.
+
+This is what a model-based learner (the seed's TD(0), Algorithm 3) uses to look
+one action ahead, and what :class:`mavferry.dtn.env.FerryEnv` uses to score and
+observe its message-level simulation, so both see the same numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mavferry.scenario import Scenario
+
+
+def reward_integral(n0: float, total_rate: float, duration_s: float, beta: float) -> float:
+    """∫₀^T (F t + N₀) e^{-βt} dt in closed form (seed eq. 6 without its sign).
+
+    ``= N₀ (1 - e^{-βT})/β + F (1 - e^{-βT}(1 + βT))/β²``; for β → 0 it tends to
+    ``N₀ T + F T²/2`` (series used when βT is tiny, to avoid cancellation).
+    """
+    t = duration_s
+    x = beta * t
+    if x < 1e-4:
+        # expansions in x = βT: (1-e^-x)/β = T(1 - x/2 + x²/6), (1-e^-x(1+x))/β² = T²(1/2 - x/3 + x²/8)
+        a = t * (1.0 - x / 2.0 + x * x / 6.0)
+        b = t * t * (0.5 - x / 3.0 + x * x / 8.0)
+    else:
+        em = math.exp(-x)
+        a = -math.expm1(-x) / beta
+        b = (1.0 - em * (1.0 + x)) / (beta * beta)
+    return n0 * a + total_rate * b
+
+
+@dataclass(frozen=True)
+class FerryModel:
+    """Deterministic quantities of a scenario that the environment and learners share.
+
+    Observation layout (all float32, O(1) on the seed networks)::
+
+        [ waiting[i, j] / pair_scale   for i, j in N×N (row-major, diagonal always 0)
+          aboard[j]     / aboard_scale for j in N
+          one-hot position             N ]
+
+    ``pair_scale`` is the expected backlog of one pair over a round-robin lap,
+    ``F · mean_leg / (N-1)``; ``aboard_scale = F · mean_leg`` the backlog aboard.
+    """
+
+    scenario: Scenario
+    beta: float = 0.01
+    wait_s: float = 0.0
+    """Duration of the masked action (staying at the current node)."""
+
+    @classmethod
+    def of(
+        cls, scenario: Scenario, *, beta: float = 0.01, wait_s: float | None = None
+    ) -> FerryModel:
+        """Model with ``wait_s`` defaulting to the shortest leg of the scenario."""
+        legs = scenario.leg_time_s[~np.eye(scenario.n, dtype=bool)]
+        if wait_s is None:
+            wait_s = float(legs.min())
+        if not (wait_s > 0 and math.isfinite(wait_s)):
+            raise ValueError(f"wait_s = {wait_s} must be a positive finite number of seconds")
+        return cls(scenario=scenario, beta=beta, wait_s=wait_s)
+
+    # ---- scales -----------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        """Number of nodes."""
+        return self.scenario.n
+
+    @property
+    def mean_leg_s(self) -> float:
+        """Mean duration of a leg between two distinct nodes."""
+        n = self.n
+        return float(self.scenario.leg_time_s.sum() / (n * (n - 1)))
+
+    @property
+    def pair_scale(self) -> float:
+        """Divisor of waiting counts in the observation."""
+        return max(self.scenario.total_rate * self.mean_leg_s / (self.n - 1), 1e-9)
+
+    @property
+    def aboard_scale(self) -> float:
+        """Divisor of aboard counts in the observation."""
+        return max(self.scenario.total_rate * self.mean_leg_s, 1e-9)
+
+    @property
+    def obs_size(self) -> int:
+        """Length of the observation vector."""
+        return self.n * self.n + 2 * self.n
+
+    # ---- dynamics ---------------------------------------------------------------
+    def duration_s(self, pos: int, action: int) -> float:
+        """t_a: the leg time, or ``wait_s`` for the masked action (staying put)."""
+        return self.wait_s if action == pos else float(self.scenario.leg_time_s[pos, action])
+
+    def reward(self, n0: float, duration_s: float) -> float:
+        """Seed eq. 6: r = -∫₀^{t_a} (F t + N₀) e^{-βt} dt."""
+        return -reward_integral(n0, self.scenario.total_rate, duration_s, self.beta)
+
+    def discount(self, duration_s: float) -> float:
+        """Semi-MDP discount over an action, e^{-β t_a}."""
+        return math.exp(-self.beta * duration_s)
+
+    def observe(self, waiting: np.ndarray, aboard: np.ndarray, pos: int) -> np.ndarray:
+        """The scaled observation vector (see the class docstring)."""
+        out = np.empty(self.obs_size, dtype=np.float32)
+        n = self.n
+        out[: n * n] = waiting.reshape(-1) / self.pair_scale
+        out[n * n : n * n + n] = aboard / self.aboard_scale
+        out[n * n + n :] = 0.0
+        out[n * n + n + pos] = 1.0
+        return out
+
+    def expected_next(
+        self, waiting: np.ndarray, aboard: np.ndarray, pos: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Expected state after each action k (the one-step look-ahead of seed eq. 7).
+
+        Returns ``(waiting', aboard', reward, duration)`` with shapes (N, N, N),
+        (N, N), (N,), (N,): during t_k the backlog grows by λ·t_k in expectation;
+        on arrival at k the UAV delivers aboard[k] and picks up waiting'[k, :].
+        Action ``pos`` (masked) waits ``wait_s`` and exchanges at ``pos`` again.
+        """
+        n = self.n
+        dur = self.scenario.leg_time_s[pos].copy()
+        dur[pos] = self.wait_s
+        rates = self.scenario.rate_matrix
+        w_next = waiting[None, :, :] + dur[:, None, None] * rates[None, :, :]
+        ks = np.arange(n)
+        picked = w_next[ks, ks, :]  # (N, N): row k = what node k holds on arrival
+        a_next = aboard[None, :] + picked
+        a_next[ks, ks] = 0.0
+        w_next[ks, ks, :] = 0.0
+        n0 = float(waiting.sum() + aboard.sum())
+        rew = np.array([self.reward(n0, float(d)) for d in dur])
+        return w_next, a_next, rew, dur
