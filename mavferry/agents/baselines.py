@@ -116,7 +116,7 @@ def tsp(scenario: Scenario) -> Route:
         return Route.from_indices(scenario, tour)
     ad = _ad(scenario)
     rev = tour[::-1]
-    return Route.from_indices(scenario, tour if ad(tour) <= ad(rev) else rev)
+    return Route.from_indices(scenario, tour if ad(tour) <= ad(rev) else rev).canonical()
 
 
 def greedy(scenario: Scenario, *, start: int = 0, steps: int | None = None) -> Route:
@@ -188,11 +188,11 @@ def _neighbours(idx: list[int], n: int, max_len: int) -> list[list[int]]:
             out.append(idx[:p] + idx[p + 1 :])
         for u in range(n):
             if u != idx[p]:
-                out.append(idx[:p] + [u] + idx[p + 1 :])
+                out.append([*idx[:p], u, *idx[p + 1 :]])
     if m < max_len:  # insert u before position p
         for p in range(m):
             for u in range(n):
-                out.append(idx[:p] + [u] + idx[p:])
+                out.append([*idx[:p], u, *idx[p:]])
     for i in range(m - 1):  # reverse a segment
         for j in range(i + 2, m + 1):
             out.append(idx[:i] + idx[i:j][::-1] + idx[j:])

@@ -178,7 +178,7 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         truncated = self.steps >= self.max_steps
         return self._obs(), reward, False, truncated, info
 
-    def render(self) -> str | None:  # type: ignore[override]
+    def render(self) -> str | None:
         """``ansi``: one line with the clock, the UAV's node and the backlogs."""
         if self.render_mode != "ansi":
             return None
