@@ -246,7 +246,15 @@ def _traffic(v: _Validator, data: dict[str, Any], ids: list[str]) -> list[list[f
                     f"= {vals[i]} must be 0 (a node does not send to itself)",
                 )
             out.append(vals)
-        return out
+    else:
+        out = _flows(v, tbl, ids)
+    if not any(x > 0 for row in out for x in row):
+        v.fail("traffic", "every rate is zero: there is nothing to ferry")
+    return out
+
+
+def _flows(v: _Validator, tbl: dict[str, Any], ids: list[str]) -> list[list[float]]:
+    n = len(ids)
     default = v.rate(tbl.get("default_rate", 0.0), "traffic.default_rate")
     out = [[0.0 if i == j else default for j in range(n)] for i in range(n)]
     flows = tbl.get("flows", [])
@@ -266,8 +274,6 @@ def _traffic(v: _Validator, data: dict[str, Any], ids: list[str]) -> list[list[f
             for j in dsts:
                 if i != j:
                     out[i][j] = rate
-    if not any(x > 0 for row in out for x in row):
-        v.fail("traffic", "every rate is zero: there is nothing to ferry")
     return out
 
 

@@ -222,7 +222,7 @@ def best_cycle(
     exhaustive_limit: int = 60_000,
     restarts: int = 8,
     seed: int = 0,
-    time_budget_s: float = 20.0,
+    time_budget_s: float | None = None,
 ) -> Route:
     """The lowest-AD cycle found: exhaustive for short cycles, then iterated local search.
 
@@ -230,15 +230,19 @@ def best_cycle(
     visits long (default 2N + 2). Every cycle of length ≤ L is enumerated where
     the count (N-1)^(L-1) stays under ``exhaustive_limit``; the local search then
     starts from that best, the TSP tour, round robin and greedy, plus
-    ``restarts`` random perturbations of the incumbent, within ``time_budget_s``.
+    ``restarts`` random perturbations of the incumbent (fewer if ``time_budget_s``
+    runs out: set it only where speed matters more than reproducibility).
     Deterministic for a given ``seed``.
     """
     n = scenario.n
     max_len = max_len or 2 * n + 2
     ad = _ad(scenario)
-    t_end = time.monotonic() + time_budget_s
-    starts = [tsp(scenario), round_robin(scenario), greedy(scenario)]
-    best_val, best = min((ad(r.validate(scenario)), r.validate(scenario)) for r in starts)
+    t_end = math.inf if time_budget_s is None else time.monotonic() + time_budget_s
+    starts = [
+        r.validate(scenario) for r in (tsp(scenario), round_robin(scenario), greedy(scenario))
+    ]
+    starts = [s for s in starts if len(s) <= max_len]
+    best_val, best = min((ad(s), s) for s in starts)
     ex_len = n
     while ex_len + 1 <= max_len and (n - 1) ** ex_len <= exhaustive_limit:
         ex_len += 1
@@ -246,8 +250,8 @@ def best_cycle(
         val, idx = _exhaustive(scenario, ex_len)
         if val < best_val:
             best_val, best = val, idx
-    for r in starts:
-        val, idx = local_search(scenario, r.validate(scenario), max_len=max_len)
+    for start in starts:
+        val, idx = local_search(scenario, start, max_len=max_len)
         if val < best_val:
             best_val, best = val, idx
     best_val, best = local_search(scenario, best, max_len=max_len)

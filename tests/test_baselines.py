@@ -1,0 +1,64 @@
+"""Baselines: exact TSP, greedy, and the best-cycle search (the bar for the learners)."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+
+from mavferry.agents.baselines import BASELINES, best_cycle, greedy, round_robin, tsp
+from mavferry.dtn.metrics import analytic_ad
+from mavferry.scenario import random_scenario
+
+
+def tour_len(sc, idx):
+    return sum(sc.leg_time_s[idx[k], idx[(k + 1) % len(idx)]] for k in range(len(idx)))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_tsp_is_exact_on_small_instances(seed):
+    sc = random_scenario(7, seed=seed)
+    best = min(tour_len(sc, [0, *p]) for p in itertools.permutations(range(1, 7)))
+    route = tsp(sc)
+    assert sorted(route.nodes) == sorted(sc.ids)
+    assert tour_len(sc, route.validate(sc)) == pytest.approx(best)
+    # the direction with the lower AD is returned
+    assert analytic_ad(sc, route) <= analytic_ad(sc, route.reversed()) + 1e-9
+
+
+def test_tsp_heuristic_beyond_held_karp():
+    sc = random_scenario(16, seed=4)
+    route = tsp(sc)
+    assert sorted(route.nodes) == sorted(sc.ids)
+    assert tour_len(sc, route.validate(sc)) < tour_len(sc, round_robin(sc).validate(sc))
+
+
+def test_best_cycle_network1_and_bar(seed_network):
+    sc = seed_network
+    best = best_cycle(sc)
+    best_ad = analytic_ad(sc, best)
+    for name, plan in BASELINES.items():
+        assert best_ad <= analytic_ad(sc, plan(sc)) + 1e-9, name
+    if sc.name == "network1":
+        assert best_ad == pytest.approx(96.2, abs=0.05)
+        assert analytic_ad(sc, tsp(sc)) == pytest.approx(121.2, abs=0.1)
+
+
+def test_best_cycle_exhaustive_is_optimal_for_short_cycles(network1):
+    # brute force over every cycle of length <= 7 starting at A
+    best = float("inf")
+    for m in range(4, 8):
+        for tail in itertools.product(range(4), repeat=m - 1):
+            idx = [0, *tail]
+            if any(idx[k] == idx[(k + 1) % m] for k in range(m)) or len(set(idx)) < 4:
+                continue
+            best = min(best, analytic_ad(network1, type(tsp(network1)).from_indices(network1, idx)))
+    assert analytic_ad(network1, best_cycle(network1, max_len=7)) == pytest.approx(best)
+
+
+def test_greedy_and_determinism(network1):
+    g = greedy(network1)
+    assert set(g.nodes) == set(network1.ids)
+    assert greedy(network1) == g
+    sc = random_scenario(9, seed=2)
+    assert best_cycle(sc, seed=1, time_budget_s=5) == best_cycle(sc, seed=1, time_budget_s=5)
