@@ -1,0 +1,110 @@
+"""Pictures a person would rather look at than read: the route on a map, the
+learning curve, and AD against the baselines. matplotlib with the Agg backend
+(no screen needed); every function writes one PNG and returns its path.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mavferry import geo  # noqa: E402
+from mavferry.route import Route  # noqa: E402
+from mavferry.scenario import Scenario  # noqa: E402
+
+
+def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None = None) -> Path:
+    """Nodes (labelled with their outgoing traffic), home, and the route with arrows in flight order."""
+    lats = [n.lat_deg for n in scenario.nodes] + [scenario.home_lat_deg]
+    lons = [n.lon_deg for n in scenario.nodes] + [scenario.home_lon_deg]
+    frame = geo.LocalFrame.around(lats, lons)
+    x, y = frame.to_xy(lats, lons)
+    idx = route.validate(scenario)
+    fig, ax = plt.subplots(figsize=(7, 6))
+    out_rate = scenario.rate_matrix.sum(axis=1)
+    m = len(idx)
+    for k in range(m):
+        a, b = idx[k], idx[(k + 1) % m]
+        # offset repeated legs sideways a little so back-and-forth legs stay readable
+        dx, dy = x[b] - x[a], y[b] - y[a]
+        norm = float(np.hypot(dx, dy)) or 1.0
+        off = 0.012 * max(float(np.ptp(x)), float(np.ptp(y)), 1.0)
+        ox, oy = -dy / norm * off, dx / norm * off
+        ax.annotate(
+            "",
+            xy=(x[b] + ox, y[b] + oy),
+            xytext=(x[a] + ox, y[a] + oy),
+            arrowprops={"arrowstyle": "->", "color": plt.cm.viridis(k / max(m - 1, 1)), "lw": 1.8,
+                        "shrinkA": 9, "shrinkB": 9},
+        )
+        ax.text((x[a] + x[b]) / 2 + 2 * ox, (y[a] + y[b]) / 2 + 2 * oy, str(k + 1), fontsize=7,
+                color="0.35", ha="center", va="center")
+    sizes = 80 + 900 * out_rate / max(float(out_rate.max()), 1e-12)
+    ax.scatter(x[:-1], y[:-1], s=sizes, c="tab:orange", edgecolors="k", zorder=3)
+    for i, node in enumerate(scenario.nodes):
+        ax.annotate(f"{node.id}\n{out_rate[i]:.2f} msg/s", (x[i], y[i]), xytext=(8, 8),
+                    textcoords="offset points", fontsize=9)
+    ax.scatter([x[-1]], [y[-1]], marker="^", s=140, c="tab:red", zorder=4, label="home")
+    span = max(float(np.ptp(x)), float(np.ptp(y)), 10.0)
+    cx, cy = (x.max() + x.min()) / 2, (y.max() + y.min()) / 2
+    ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
+    ax.set_ylim(cy - 0.45 * span, cy + 0.45 * span)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.legend(loc="best")
+    ax.set_title(title or f"{scenario.name}: route {route}")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def learning_curve(
+    values: Sequence[float], path: Path, *, ylabel: str = "episode return", title: str = "learning curve"
+) -> Path:
+    """Per-episode values with a moving average."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    v = np.asarray(values, dtype=float)
+    ax.plot(np.arange(1, len(v) + 1), v, lw=0.6, alpha=0.5, label="per episode")
+    w = max(1, len(v) // 50)
+    if len(v) >= w > 1:
+        ma = np.convolve(v, np.ones(w) / w, mode="valid")
+        ax.plot(np.arange(w, len(v) + 1), ma, lw=1.8, label=f"moving mean ({w})")
+    ax.set_xlabel("episode")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def ad_bars(rows: Sequence[dict[str, Any]], lower_bound_s: float, path: Path, *, title: str) -> Path:
+    """Horizontal bars of ``row["ad_s"]`` per ``row["name"]``, with the lower bound as a line."""
+    fig, ax = plt.subplots(figsize=(7, 0.6 * len(rows) + 1.6))
+    names = [r["name"] for r in rows]
+    ads = [r["ad_s"] for r in rows]
+    bars = ax.barh(names, ads, color=["tab:blue" if not r.get("learned") else "tab:green" for r in rows])
+    for bar, ad in zip(bars, ads, strict=True):
+        ax.text(bar.get_width(), bar.get_y() + bar.get_height() / 2, f" {ad:.1f} s", va="center", fontsize=9)
+    ax.axvline(lower_bound_s, color="tab:red", ls="--", label=f"lower bound {lower_bound_s:.1f} s")
+    ax.invert_yaxis()
+    ax.set_xlabel("average delay (s)")
+    ax.set_title(title)
+    ax.legend(loc="lower right")
+    ax.set_xlim(0, max(ads) * 1.18)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
