@@ -12,12 +12,12 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from mavferry import geo  # noqa: E402
-from mavferry.route import Route  # noqa: E402
-from mavferry.scenario import Scenario  # noqa: E402
+from mavferry import geo
+from mavferry.route import Route
+from mavferry.scenario import Scenario
 
 
 def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None = None) -> Path:
@@ -41,16 +41,33 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
             "",
             xy=(x[b] + ox, y[b] + oy),
             xytext=(x[a] + ox, y[a] + oy),
-            arrowprops={"arrowstyle": "->", "color": plt.cm.viridis(k / max(m - 1, 1)), "lw": 1.8,
-                        "shrinkA": 9, "shrinkB": 9},
+            arrowprops={
+                "arrowstyle": "->",
+                "color": plt.cm.viridis(k / max(m - 1, 1)),
+                "lw": 1.8,
+                "shrinkA": 9,
+                "shrinkB": 9,
+            },
         )
-        ax.text((x[a] + x[b]) / 2 + 2 * ox, (y[a] + y[b]) / 2 + 2 * oy, str(k + 1), fontsize=7,
-                color="0.35", ha="center", va="center")
+        ax.text(
+            (x[a] + x[b]) / 2 + 2 * ox,
+            (y[a] + y[b]) / 2 + 2 * oy,
+            str(k + 1),
+            fontsize=7,
+            color="0.35",
+            ha="center",
+            va="center",
+        )
     sizes = 80 + 900 * out_rate / max(float(out_rate.max()), 1e-12)
     ax.scatter(x[:-1], y[:-1], s=sizes, c="tab:orange", edgecolors="k", zorder=3)
     for i, node in enumerate(scenario.nodes):
-        ax.annotate(f"{node.id}\n{out_rate[i]:.2f} msg/s", (x[i], y[i]), xytext=(8, 8),
-                    textcoords="offset points", fontsize=9)
+        ax.annotate(
+            f"{node.id}\n{out_rate[i]:.2f} msg/s",
+            (x[i], y[i]),
+            xytext=(8, 8),
+            textcoords="offset points",
+            fontsize=9,
+        )
     ax.scatter([x[-1]], [y[-1]], marker="^", s=140, c="tab:red", zorder=4, label="home")
     span = max(float(np.ptp(x)), float(np.ptp(y)), 10.0)
     cx, cy = (x.max() + x.min()) / 2, (y.max() + y.min()) / 2
@@ -69,7 +86,11 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
 
 
 def learning_curve(
-    values: Sequence[float], path: Path, *, ylabel: str = "episode return", title: str = "learning curve"
+    values: Sequence[float],
+    path: Path,
+    *,
+    ylabel: str = "episode return",
+    title: str = "learning curve",
 ) -> Path:
     """Per-episode values with a moving average."""
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -90,14 +111,24 @@ def learning_curve(
     return path
 
 
-def ad_bars(rows: Sequence[dict[str, Any]], lower_bound_s: float, path: Path, *, title: str) -> Path:
+def ad_bars(
+    rows: Sequence[dict[str, Any]], lower_bound_s: float, path: Path, *, title: str
+) -> Path:
     """Horizontal bars of ``row["ad_s"]`` per ``row["name"]``, with the lower bound as a line."""
     fig, ax = plt.subplots(figsize=(7, 0.6 * len(rows) + 1.6))
     names = [r["name"] for r in rows]
     ads = [r["ad_s"] for r in rows]
-    bars = ax.barh(names, ads, color=["tab:blue" if not r.get("learned") else "tab:green" for r in rows])
+    bars = ax.barh(
+        names, ads, color=["tab:blue" if not r.get("learned") else "tab:green" for r in rows]
+    )
     for bar, ad in zip(bars, ads, strict=True):
-        ax.text(bar.get_width(), bar.get_y() + bar.get_height() / 2, f" {ad:.1f} s", va="center", fontsize=9)
+        ax.text(
+            bar.get_width(),
+            bar.get_y() + bar.get_height() / 2,
+            f" {ad:.1f} s",
+            va="center",
+            fontsize=9,
+        )
     ax.axvline(lower_bound_s, color="tab:red", ls="--", label=f"lower bound {lower_bound_s:.1f} s")
     ax.invert_yaxis()
     ax.set_xlabel("average delay (s)")

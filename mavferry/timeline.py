@@ -73,8 +73,12 @@ def compare_timelines(
     if not window > 0:
         raise ValueError("the planned timeline is too short to compare")
     rates = scenario.rate_matrix
-    plan = replay(p_nodes, p_times, rates, start_s=0.0, end_s=window, rng=np.random.default_rng(seed))
-    fly = replay(f_nodes, f_times, rates, start_s=0.0, end_s=window, rng=np.random.default_rng(seed))
+    plan = replay(
+        p_nodes, p_times, rates, start_s=0.0, end_s=window, rng=np.random.default_rng(seed)
+    )
+    fly = replay(
+        f_nodes, f_times, rates, start_s=0.0, end_s=window, rng=np.random.default_rng(seed)
+    )
     end = f_times[-1]
     whole = (
         replay(f_nodes, f_times, rates, start_s=0.0, end_s=end, rng=np.random.default_rng(seed + 1))
