@@ -1,0 +1,313 @@
+"""The mission compiler: a scenario and a route become an ArduPilot waypoint mission.
+
+Item layout (seq numbers for a route of m visits, K laps)::
+
+    0        home                       NAV_WAYPOINT, MAV_FRAME_GLOBAL, alt 0 (AMSL unknown)
+    1        NAV_TAKEOFF                cruise altitude, relative frame, at home
+    2        DO_CHANGE_SPEED            param1 = 1 (ground speed), param2 = scenario speed
+    3..m+2   NAV_WAYPOINT per visit     param1 = hold (hover_s), param2 = acceptance radius
+    m+3      DO_JUMP                    param1 = 3 (first cycle waypoint), param2 = K - 1
+    m+4      NAV_RETURN_TO_LAUNCH       or NAV_LAND at the last cycle waypoint
+
+DO_JUMP semantics (ArduPilot ``AP_Mission::get_next_cmd``): ``param2`` is the
+number of *jumps*, not of laps. The jump is taken while it has run fewer than
+``param2`` times, so the cycle is flown ``param2 + 1`` times in all; ``-1``
+repeats forever. The compiler writes ``param2 = laps - 1`` and leaves the DO_JUMP
+out when ``laps == 1`` (the MAVLink spec calls a repeat count below 1 invalid).
+The last lap ends at the last cycle waypoint: its closing leg back to the first
+waypoint is not flown, the vehicle goes home (RTL) or lands there (LAND).
+
+The cycle is rotated so that the approach from home to its first waypoint is the
+shortest (ties: the earliest rotation). Rotation does not change the steady-state
+AD of the route, only the first lap.
+
+ArduCopter notes: it stores a waypoint's hold as whole seconds (a fractional
+``hover_s`` is truncated on the vehicle) and ignores ``param2`` (it uses
+WPNAV_RADIUS); Plane and PX4 honour the acceptance radius.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from mavferry.dtn.metrics import analytic_ad
+from mavferry.errors import MavferryError
+from mavferry.mission.interpret import Timeline, timeline
+from mavferry.mission.items import DEFAULT_CLIMB_M_S, Mission, MissionItem, mavlink
+from mavferry.route import Route
+from mavferry.scenario import Scenario
+
+#: Default acceptance radius of the cycle waypoints (m).
+DEFAULT_ACCEPTANCE_RADIUS_M = 2.0
+#: Laps when neither ``laps`` nor ``duration_s`` is given.
+DEFAULT_LAPS = 10
+#: ArduPilot stores the repeat count as int16: at most this many jumps.
+MAX_JUMPS = 32767
+
+#: Seq of the first cycle waypoint in every compiled mission (home, takeoff, speed before it).
+FIRST_WAYPOINT_SEQ = 3
+
+End = Literal["rtl", "land"]
+
+
+class MissionCompileError(MavferryError):
+    """A compile request that cannot give a mission (bad laps, duration too short, ...)."""
+
+
+@dataclass(frozen=True)
+class PlannedVisit:
+    """One planned visit of a cycle waypoint (seconds from the start of the take-off)."""
+
+    lap: int
+    """1-based lap number."""
+    seq: int
+    node_id: str
+    reached_s: float
+    """Arrival at the waypoint."""
+    done_s: float
+    """End of the hold: the instant the messages are exchanged."""
+
+
+@dataclass(frozen=True)
+class CompiledMission:
+    """A compiled mission and what it was compiled from."""
+
+    mission: Mission
+    scenario: Scenario
+    route: Route
+    """The cycle actually flown (rotated so that the approach is shortest)."""
+    laps: int
+    end: End
+    acceptance_radius_m: float
+    first_wp_seq: int
+    last_wp_seq: int
+    jump_seq: int | None
+    """Seq of the DO_JUMP, None when ``laps == 1`` (no jump)."""
+
+    @property
+    def node_ids(self) -> tuple[str | None, ...]:
+        """Scenario node id of each item (None for items that are not cycle waypoints)."""
+        return tuple(item.node_id for item in self.mission.items)
+
+    @property
+    def lap_length_m(self) -> float:
+        """Length of one lap of the cycle (m)."""
+        return self.route.length_m(self.scenario)
+
+    @property
+    def lap_time_s(self) -> float:
+        """Duration of one lap: flight at cruise speed plus the holds (s)."""
+        return self.route.lap_time_s(self.scenario)
+
+    @property
+    def approach_m(self) -> float:
+        """Distance from home to the first cycle waypoint (m)."""
+        return float(self.scenario.home_distance_m[self.scenario.index(self.route.nodes[0])])
+
+    @property
+    def analytic_ad_s(self) -> float:
+        """Steady-state average delay of the route (s)."""
+        return analytic_ad(self.scenario, self.route)
+
+    def timeline(self) -> Timeline:
+        """Planned timeline of every executed item (see :mod:`mavferry.mission.interpret`)."""
+        return timeline(self.mission, speed_m_s=self.scenario.uav.speed_m_s)
+
+    @property
+    def total_time_s(self) -> float:
+        """Planned time from the start of the take-off to touchdown (s)."""
+        return self.timeline().end_s
+
+    def summary(self) -> dict[str, object]:
+        """The figures ``mavferry compile`` prints."""
+        return {
+            "scenario": self.scenario.name,
+            "route": list(self.route.nodes),
+            "laps": self.laps,
+            "end": self.end,
+            "items": len(self.mission),
+            "first_wp_seq": self.first_wp_seq,
+            "last_wp_seq": self.last_wp_seq,
+            "jump_seq": self.jump_seq,
+            "jump_repeat": self.laps - 1 if self.jump_seq is not None else None,
+            "approach_m": self.approach_m,
+            "lap_length_m": self.lap_length_m,
+            "lap_time_s": self.lap_time_s,
+            "total_time_s": self.total_time_s,
+            "analytic_ad_s": self.analytic_ad_s,
+        }
+
+
+def best_rotation(scenario: Scenario, route: Route) -> Route:
+    """The rotation of ``route`` whose first node is nearest to home (earliest on ties)."""
+    idx = route.validate(scenario)
+    dist = scenario.home_distance_m
+    best = min(range(len(idx)), key=lambda k: (round(float(dist[idx[k]]), 6), k))
+    return route.rotated(best)
+
+
+def planned_visits(compiled: CompiledMission) -> list[PlannedVisit]:
+    """Planned reach and hold-end time of each cycle waypoint of every lap, in order.
+
+    Derived from the mission items themselves by :func:`~mavferry.mission.interpret.timeline`
+    (so it follows the DO_JUMP exactly as the vehicle will); ``validate`` compares a
+    flight against it.
+    """
+    out: list[PlannedVisit] = []
+    lap = 0
+    for ev in compiled.timeline().events:
+        if not compiled.first_wp_seq <= ev.seq <= compiled.last_wp_seq:
+            continue
+        if ev.seq == compiled.first_wp_seq:
+            lap += 1
+        node = compiled.mission.items[ev.seq].node_id
+        assert node is not None
+        out.append(PlannedVisit(lap, ev.seq, node, ev.reached_s, ev.done_s))
+    return out
+
+
+def mission_time_s(scenario: Scenario, route: Route, laps: int, end: End = "rtl") -> float:
+    """Closed form of the planned mission time (s) for ``laps`` laps of ``route`` as given.
+
+    take-off + approach + laps × lap − closing leg + return (RTL: fly home) + descent.
+    """
+    sc = scenario
+    idx = route.validate(sc)
+    v, climb, alt = sc.uav.speed_m_s, DEFAULT_CLIMB_M_S, sc.uav.altitude_m
+    approach = float(sc.home_distance_m[idx[0]]) / v + sc.uav.hover_s
+    closing = float(sc.leg_time_s[idx[-1], idx[0]])
+    back = float(sc.home_distance_m[idx[-1]]) / v if end == "rtl" else 0.0
+    return alt / climb + approach + laps * route.lap_time_s(sc) - closing + back + alt / climb
+
+
+def laps_for_duration(scenario: Scenario, route: Route, duration_s: float, end: End) -> int:
+    """The most laps of ``route`` (as given) whose whole mission fits ``duration_s``."""
+    one = mission_time_s(scenario, route, 1, end)
+    if not math.isfinite(duration_s) or duration_s < one - 1e-9:
+        raise MissionCompileError(
+            f"--duration-s {duration_s:g} is too short for one lap of {route}: "
+            f"the mission takes {one:.1f} s"
+        )
+    lap = route.lap_time_s(scenario)
+    return 1 + math.floor((duration_s - one) / lap + 1e-9)
+
+
+def compile_mission(
+    scenario: Scenario,
+    route: Route,
+    *,
+    laps: int | None = None,
+    duration_s: float | None = None,
+    end: End = "rtl",
+    acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M,
+    rotate: bool = True,
+) -> CompiledMission:
+    """Compile ``route`` flown ``laps`` times (or as many as fit ``duration_s``) into a mission.
+
+    See the module docstring for the item layout and the DO_JUMP count. Raises
+    RouteError for a route that does not fit the scenario and MissionCompileError
+    for bad laps/duration/end/radius.
+    """
+    route.validate(scenario)
+    if laps is not None and duration_s is not None:
+        raise MissionCompileError("give either laps or duration_s, not both")
+    if end not in ("rtl", "land"):
+        raise MissionCompileError(f"end = {end!r} must be 'rtl' or 'land'")
+    if not (math.isfinite(acceptance_radius_m) and acceptance_radius_m > 0):
+        raise MissionCompileError(f"acceptance radius {acceptance_radius_m} m must be > 0")
+    cycle = best_rotation(scenario, route) if rotate else route
+    if duration_s is not None:
+        laps = laps_for_duration(scenario, cycle, duration_s, end)
+    elif laps is None:
+        laps = DEFAULT_LAPS
+    if laps < 1:
+        raise MissionCompileError(f"laps = {laps} must be >= 1")
+    if laps - 1 > MAX_JUMPS:
+        raise MissionCompileError(f"laps = {laps}: ArduPilot counts at most {MAX_JUMPS} jumps")
+
+    uav = scenario.uav
+    rel = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    no_pos = mavlink.MAV_FRAME_MISSION
+    home = MissionItem(
+        mavlink.MAV_CMD_NAV_WAYPOINT,
+        frame=mavlink.MAV_FRAME_GLOBAL,
+        lat_deg=scenario.home_lat_deg,
+        lon_deg=scenario.home_lon_deg,
+        alt_m=0.0,
+    )
+    items = [
+        home,
+        MissionItem(
+            mavlink.MAV_CMD_NAV_TAKEOFF,
+            frame=rel,
+            lat_deg=scenario.home_lat_deg,
+            lon_deg=scenario.home_lon_deg,
+            alt_m=uav.altitude_m,
+        ),
+        MissionItem(
+            mavlink.MAV_CMD_DO_CHANGE_SPEED,
+            frame=no_pos,
+            param1=1.0,  # ground speed
+            param2=uav.speed_m_s,
+            param3=-1.0,  # throttle: no change
+        ),
+    ]
+    for node_id in cycle.nodes:
+        node = scenario.nodes[scenario.index(node_id)]
+        items.append(
+            MissionItem(
+                mavlink.MAV_CMD_NAV_WAYPOINT,
+                frame=rel,
+                param1=uav.hover_s,
+                param2=acceptance_radius_m,
+                lat_deg=node.lat_deg,
+                lon_deg=node.lon_deg,
+                alt_m=uav.altitude_m,
+                node_id=node_id,
+            )
+        )
+    first, last = FIRST_WAYPOINT_SEQ, FIRST_WAYPOINT_SEQ + len(cycle) - 1
+    jump_seq: int | None = None
+    if laps > 1:
+        jump_seq = len(items)
+        items.append(
+            MissionItem(
+                mavlink.MAV_CMD_DO_JUMP, frame=no_pos, param1=float(first), param2=float(laps - 1)
+            )
+        )
+    if end == "rtl":
+        items.append(MissionItem(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=no_pos))
+    else:
+        lw = items[last]
+        items.append(
+            MissionItem(mavlink.MAV_CMD_NAV_LAND, frame=rel, lat_deg=lw.lat_deg, lon_deg=lw.lon_deg)
+        )
+    return CompiledMission(
+        mission=Mission(tuple(items)),
+        scenario=scenario,
+        route=cycle,
+        laps=laps,
+        end=end,
+        acceptance_radius_m=acceptance_radius_m,
+        first_wp_seq=first,
+        last_wp_seq=last,
+        jump_seq=jump_seq,
+    )
+
+
+__all__ = [
+    "DEFAULT_ACCEPTANCE_RADIUS_M",
+    "DEFAULT_LAPS",
+    "FIRST_WAYPOINT_SEQ",
+    "CompiledMission",
+    "End",
+    "MissionCompileError",
+    "PlannedVisit",
+    "best_rotation",
+    "compile_mission",
+    "laps_for_duration",
+    "mission_time_s",
+    "planned_visits",
+]
