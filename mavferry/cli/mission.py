@@ -1,0 +1,134 @@
+"""Mission commands: ``mavferry compile``."""
+
+from __future__ import annotations
+
+import json
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from mavferry.cli.common import app, check_new_file, emit_json, out_console, table
+from mavferry.errors import MavferryError
+from mavferry.mission.compiler import DEFAULT_ACCEPTANCE_RADIUS_M, compile_mission
+from mavferry.mission.formats import format_for, write_mission
+from mavferry.route import Route, RouteError
+from mavferry.scenario import load_scenario
+
+
+class Format(StrEnum):
+    """Mission file formats ``compile`` can write."""
+
+    waypoints = "waypoints"
+    plan = "plan"
+    geojson = "geojson"
+    kml = "kml"
+
+
+class EndChoice(StrEnum):
+    """What the vehicle does after the last lap."""
+
+    rtl = "rtl"
+    land = "land"
+
+
+def route_from_dir(train_dir: Path) -> Route:
+    """The route in ``TRAIN_DIR/route.json`` (an object with ``"route": ["A", "B", ...]``)."""
+    path = train_dir / "route.json"
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise MavferryError(
+            f"{path}: no such file (is {train_dir} a train --out folder?)"
+        ) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MavferryError(f"{path}: cannot read: {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise MavferryError(f"{path}:{exc.lineno}: invalid JSON: {exc.msg}") from None
+    nodes = data.get("route") if isinstance(data, dict) else None
+    if not isinstance(nodes, list) or not all(isinstance(x, str) and x for x in nodes):
+        raise MavferryError(f'{path}: route must be a list of node ids, e.g. "route": ["A", "B"]')
+    try:
+        return Route(tuple(nodes))
+    except RouteError as exc:
+        raise RouteError(f"{path}: {exc}") from None
+
+
+@app.command("compile")
+def compile_cmd(
+    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Mission file to write.")],
+    route: Annotated[
+        str | None, typer.Option("--route", help="Comma-separated node ids, e.g. A,B,C,D,C,B.")
+    ] = None,
+    from_dir: Annotated[
+        Path | None, typer.Option("--from", help="A train --out folder holding route.json.")
+    ] = None,
+    fmt: Annotated[
+        Format | None, typer.Option("--format", help="File format (default: by extension).")
+    ] = None,
+    laps: Annotated[
+        int | None, typer.Option("--laps", min=1, help="Times the cycle is flown (default 10).")
+    ] = None,
+    duration_s: Annotated[
+        float | None,
+        typer.Option("--duration-s", min=0.0, help="Fly as many laps as fit, return included."),
+    ] = None,
+    end: Annotated[EndChoice, typer.Option("--end", help="After the last lap.")] = EndChoice.rtl,
+    acceptance_radius_m: Annotated[
+        float, typer.Option("--acceptance-radius-m", min=0.01, help="Waypoint acceptance radius.")
+    ] = DEFAULT_ACCEPTANCE_RADIUS_M,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite OUT if it exists.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+) -> None:
+    """Compile a route into a MAVLink waypoint mission file (ArduPilot DO_JUMP laps)."""
+    if (route is None) == (from_dir is None):
+        raise MavferryError("give exactly one of --route A,B,... or --from TRAIN_DIR")
+    if laps is not None and duration_s is not None:
+        raise MavferryError("give either --laps or --duration-s, not both")
+    kind = format_for(out, fmt.value if fmt else None)
+    check_new_file(out, force)
+    sc = load_scenario(scenario)
+    if route is not None:
+        r = Route.parse(route)
+    else:
+        assert from_dir is not None
+        r = route_from_dir(from_dir)
+    compiled = compile_mission(
+        sc,
+        r,
+        laps=laps,
+        duration_s=duration_s,
+        end=end.value,
+        acceptance_radius_m=acceptance_radius_m,
+    )
+    write_mission(compiled, out, kind, force=True)
+    summary = {"out": str(out), "format": kind, **compiled.summary()}
+    if as_json:
+        emit_json(summary)
+        return
+    con = out_console(as_json)
+    con.print(
+        table(
+            f"{sc.name}: mission {out} ({kind})",
+            ["", "value"],
+            [
+                ["route flown", ",".join(compiled.route.nodes)],
+                ["laps", compiled.laps],
+                ["items", len(compiled.mission)],
+                [
+                    "DO_JUMP",
+                    "-"
+                    if compiled.jump_seq is None
+                    else f"seq {compiled.jump_seq} → seq {compiled.first_wp_seq}, "
+                    f"repeat {compiled.laps - 1}",
+                ],
+                ["approach m", compiled.approach_m],
+                ["lap length m", compiled.lap_length_m],
+                ["lap time s", compiled.lap_time_s],
+                ["total mission time s", compiled.total_time_s],
+                ["analytic AD s", compiled.analytic_ad_s],
+            ],
+        )
+    )

@@ -1,0 +1,131 @@
+"""Ground-station mission files: one entry point to read and write every format.
+
+=========  ==================  =======================================================
+format     extensions          what
+=========  ==================  =======================================================
+waypoints  .waypoints .txt     QGC WPL 110 (Mission Planner, MAVProxy, pymavlink mavwp)
+plan       .plan               QGroundControl plan JSON
+geojson    .geojson            route LineString, nodes with traffic, every item
+kml        .kml                the same for Google Earth and other KML viewers
+=========  ==================  =======================================================
+
+:func:`read_mission` and :func:`write_mission` pick the format by extension
+unless one is named. Every format round-trips a mission within 1e-7 degrees.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from mavferry.mission.compiler import CompiledMission
+from mavferry.mission.formats import mapfiles, plan, waypoints
+from mavferry.mission.formats.common import MissionFileError
+from mavferry.mission.items import Mission
+
+FORMATS = ("waypoints", "plan", "geojson", "kml")
+_BY_EXTENSION = {
+    ".waypoints": "waypoints",
+    ".txt": "waypoints",
+    ".plan": "plan",
+    ".geojson": "geojson",
+    ".kml": "kml",
+}
+
+
+def format_for(path: str | Path, fmt: str | None = None) -> str:
+    """The format named, or the one the extension implies (MissionFileError otherwise)."""
+    if fmt is not None:
+        if fmt not in FORMATS:
+            raise MissionFileError(f"format {fmt!r} is not one of {', '.join(FORMATS)}")
+        return fmt
+    ext = Path(path).suffix.lower()
+    if ext not in _BY_EXTENSION:
+        raise MissionFileError(
+            f"{path}: cannot tell the format from the extension {ext or '(none)'!r} "
+            f"(use {', '.join(sorted(_BY_EXTENSION))} or name one: {', '.join(FORMATS)})"
+        )
+    return _BY_EXTENSION[ext]
+
+
+def dumps(mission: Mission | CompiledMission, fmt: str) -> str:
+    """The text of ``mission`` in format ``fmt`` (a CompiledMission adds nodes and speeds)."""
+    compiled = mission if isinstance(mission, CompiledMission) else None
+    m = mission.mission if isinstance(mission, CompiledMission) else mission
+    scenario = compiled.scenario if compiled is not None else None
+    if fmt == "waypoints":
+        return waypoints.dumps(m)
+    if fmt == "plan":
+        return plan.dumps(m, cruise_speed_m_s=scenario.uav.speed_m_s if scenario else None)
+    if fmt == "geojson":
+        props = compiled.summary() if compiled is not None else None
+        return mapfiles.geojson_dumps(m, scenario=scenario, route_props=props)
+    if fmt == "kml":
+        name = f"mavferry {scenario.name} {compiled.route}" if compiled and scenario else None
+        return mapfiles.kml_dumps(m, scenario=scenario, name=name or "mavferry mission")
+    raise MissionFileError(f"format {fmt!r} is not one of {', '.join(FORMATS)}")
+
+
+def loads(text: str, fmt: str, path: str = "<text>") -> Mission:
+    """Parse mission text in format ``fmt`` (``path`` only names it in errors)."""
+    if fmt == "waypoints":
+        return waypoints.loads(text, path)
+    if fmt == "plan":
+        return plan.loads(text, path)
+    if fmt == "geojson":
+        return mapfiles.geojson_loads(text, path)
+    if fmt == "kml":
+        return mapfiles.kml_loads(text, path)
+    raise MissionFileError(f"format {fmt!r} is not one of {', '.join(FORMATS)}")
+
+
+def read_mission(path: str | Path, fmt: str | None = None) -> Mission:
+    """Read a mission file of any format (by extension unless ``fmt``); MissionFileError if bad."""
+    kind = format_for(path, fmt)
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise MissionFileError(f"{path}: no such mission file") from None
+    except IsADirectoryError:
+        raise MissionFileError(f"{path}: is a directory, not a mission file") from None
+    except OSError as exc:
+        raise MissionFileError(f"{path}: cannot read: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise MissionFileError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    return loads(text, kind, str(path))
+
+
+def write_mission(
+    mission: Mission | CompiledMission,
+    path: str | Path,
+    fmt: str | None = None,
+    *,
+    force: bool = False,
+) -> Path:
+    """Write ``mission`` to ``path`` (format by extension unless ``fmt``); return the path.
+
+    Refuses to overwrite an existing file unless ``force``.
+    """
+    kind = format_for(path, fmt)
+    p = Path(path)
+    if p.exists() and not force:
+        raise MissionFileError(f"{path}: already exists (use --force to overwrite)")
+    text = dumps(mission, kind)
+    try:
+        p.write_text(text, encoding="utf-8", newline="\n")
+    except OSError as exc:
+        raise MissionFileError(f"{path}: cannot write: {exc.strerror}") from None
+    return p
+
+
+__all__ = [
+    "FORMATS",
+    "MissionFileError",
+    "dumps",
+    "format_for",
+    "loads",
+    "read_mission",
+    "write_mission",
+]

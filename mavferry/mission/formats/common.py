@@ -1,0 +1,70 @@
+"""What every mission file reader shares: the error type and the checks on items.
+
+A reader builds items and hands each one to :func:`check_item` with a ``where``
+prefix (``path:line`` or ``path: mission.items[3]``), then the whole mission to
+:func:`check_jumps`. Every problem is a :class:`MissionFileError` whose one-line
+message names the file, the line (or JSON path) and the field.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from mavferry.errors import MavferryError
+from mavferry.mission.items import Mission, MissionItem, command_name, is_known_command, mavlink
+
+
+class MissionFileError(MavferryError):
+    """A mission file that cannot be read, or does not hold a valid mission."""
+
+
+def check_item(item: MissionItem, where: str) -> None:
+    """Reject an unknown command or a position outside WGS84 (``where`` names the item)."""
+    if not is_known_command(item.command):
+        raise MissionFileError(f"{where}: command = {item.command} is not a known MAV_CMD")
+    if item.has_position:
+        if not (math.isfinite(item.lat_deg) and -90.0 <= item.lat_deg <= 90.0):
+            raise MissionFileError(f"{where}: latitude = {item.lat_deg} is outside [-90, 90]")
+        if not (math.isfinite(item.lon_deg) and -180.0 <= item.lon_deg <= 180.0):
+            raise MissionFileError(f"{where}: longitude = {item.lon_deg} is outside [-180, 180]")
+    if not math.isfinite(item.alt_m):
+        raise MissionFileError(f"{where}: altitude = {item.alt_m} is not finite")
+
+
+def check_jumps(mission: Mission, wheres: Sequence[str]) -> None:
+    """Every DO_JUMP targets an existing item after home and has a repeat count >= -1."""
+    n = len(mission)
+    for seq, item in enumerate(mission.items):
+        if item.command != mavlink.MAV_CMD_DO_JUMP:
+            continue
+        target, repeat = item.param1, item.param2
+        if not (math.isfinite(target) and target == int(target) and 1 <= target < n):
+            raise MissionFileError(
+                f"{wheres[seq]}: {command_name(item.command)} target = {target:g} "
+                f"is not an item of this mission (seq 1..{n - 1})"
+            )
+        if not (math.isfinite(repeat) and repeat == int(repeat) and repeat >= -1):
+            raise MissionFileError(
+                f"{wheres[seq]}: {command_name(item.command)} repeat = {repeat:g} "
+                "must be a whole number >= -1"
+            )
+
+
+def check_mission(items: Sequence[MissionItem], wheres: Sequence[str], path: str) -> Mission:
+    """Check every item and the jumps; return the Mission."""
+    if not items:
+        raise MissionFileError(f"{path}: holds no mission items (not even home)")
+    for item, where in zip(items, wheres, strict=True):
+        check_item(item, where)
+    mission = Mission(tuple(items))
+    check_jumps(mission, wheres)
+    return mission
+
+
+def fmt_num(x: float, decimals: int) -> str:
+    """Fixed-point text with ``decimals`` decimals, ``nan`` for NaN, no ``-0``."""
+    if math.isnan(x):
+        return "nan"
+    text = f"{x:.{decimals}f}"
+    return "0." + "0" * decimals if text == "-0." + "0" * decimals else text
