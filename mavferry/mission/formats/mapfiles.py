@@ -11,7 +11,8 @@ GeoJSON (RFC 7946, coordinates ``[lon, lat, alt]``) is a FeatureCollection of:
   ``null`` geometry). The reader rebuilds the mission from these alone.
 
 KML holds the same in Placemarks: a ``route`` LineString, node Points (traffic
-in ExtendedData) and one Placemark per item with its fields in ExtendedData.
+in ExtendedData) and one Placemark per item with its fields in ExtendedData (a
+Point only for items with a position, so viewers show nothing at 0°, 0°).
 """
 
 from __future__ import annotations
@@ -26,7 +27,19 @@ from mavferry.mission.items import Mission, MissionItem, command_name
 from mavferry.scenario import Scenario
 
 _KML_NS = "http://www.opengis.net/kml/2.2"
-_ITEM_FIELDS = ("seq", "command", "frame", "param1", "param2", "param3", "param4", "autocontinue")
+_ITEM_FIELDS = (
+    "seq",
+    "command",
+    "frame",
+    "param1",
+    "param2",
+    "param3",
+    "param4",
+    "lat",
+    "lon",
+    "alt_m",
+    "autocontinue",
+)
 
 
 def _num(x: float) -> float | None:
@@ -41,9 +54,9 @@ def _node_traffic(scenario: Scenario, k: int) -> dict[str, Any]:
     ids = scenario.ids
     rates = scenario.rate_matrix
     return {
-        "out_msg_s": float(rates[k].sum()),
-        "in_msg_s": float(rates[:, k].sum()),
-        "to": {ids[j]: float(rates[k, j]) for j in range(scenario.n) if j != k},
+        "out_msg_s": round(float(rates[k].sum()), 12),
+        "in_msg_s": round(float(rates[:, k].sum()), 12),
+        "to": {ids[j]: round(float(rates[k, j]), 12) for j in range(scenario.n) if j != k},
     }
 
 
@@ -172,7 +185,7 @@ def kml_dumps(
                 "in_msg_s": traffic["in_msg_s"],
             }
             node_data.update({f"to_{dst}": rate for dst, rate in traffic["to"].items()})
-            _placemark(doc, f"node {node.id}", node.lon_deg, node.lat_deg, 0.0, node_data)
+            _placemark(doc, f"node {node.id}", (node.lon_deg, node.lat_deg, 0.0), node_data)
     for seq, it in enumerate(mission.items):
         data: dict[str, Any] = {
             "kind": "item",
@@ -184,28 +197,38 @@ def kml_dumps(
             "param2": it.param2,
             "param3": it.param3,
             "param4": it.param4,
+            "lat": it.lat_deg,
+            "lon": it.lon_deg,
+            "alt_m": it.alt_m,
             "autocontinue": int(it.autocontinue),
         }
         if it.node_id is not None:
             data["node_id"] = it.node_id
         label = f"{seq} {command_name(it.command).removeprefix('MAV_CMD_')}"
-        _placemark(doc, label, it.lon_deg, it.lat_deg, it.alt_m, data)
+        where = (it.lon_deg, it.lat_deg, it.alt_m) if it.has_position or seq == 0 else None
+        _placemark(doc, label, where, data)
     ET.indent(kml)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(kml, encoding="unicode") + "\n"
 
 
 def _placemark(
-    doc: ET.Element, name: str, lon: float, lat: float, alt: float, data: dict[str, Any]
+    doc: ET.Element,
+    name: str,
+    lon_lat_alt: tuple[float, float, float] | None,
+    data: dict[str, Any],
 ) -> None:
+    """A Placemark with ExtendedData and, when given a position, a Point."""
     pm = ET.SubElement(doc, "Placemark")
     ET.SubElement(pm, "name").text = name
     ext = ET.SubElement(pm, "ExtendedData")
     for key, value in data.items():
         d = ET.SubElement(ext, "Data", name=key)
         ET.SubElement(d, "value").text = repr(value) if isinstance(value, float) else str(value)
-    point = ET.SubElement(pm, "Point")
-    ET.SubElement(point, "altitudeMode").text = "relativeToGround"
-    ET.SubElement(point, "coordinates").text = f"{lon!r},{lat!r},{alt!r}"
+    if lon_lat_alt is not None:
+        lon, lat, alt = lon_lat_alt
+        point = ET.SubElement(pm, "Point")
+        ET.SubElement(point, "altitudeMode").text = "relativeToGround"
+        ET.SubElement(point, "coordinates").text = f"{lon!r},{lat!r},{alt!r}"
 
 
 def kml_loads(text: str, path: str = "<text>") -> Mission:
@@ -226,10 +249,6 @@ def kml_loads(text: str, path: str = "<text>") -> Mission:
         if data.get("kind") != "item":
             continue
         where = f"{path}: Placemark[{k}]"
-        coords = (pm.findtext("k:Point/k:coordinates", default="", namespaces=ns) or "").split(",")
-        if len(coords) != 3:
-            raise MissionFileError(f"{where}: Point/coordinates must be lon,lat,alt")
-        lon, lat, alt = (_text_num(c, f"{where}: coordinates") for c in coords)
         vals = {f: _text_num(data.get(f, ""), f"{where}: {f}") for f in _ITEM_FIELDS}
         item = MissionItem(
             command=_integer(vals["command"], f"{where}: command"),
@@ -238,9 +257,9 @@ def kml_loads(text: str, path: str = "<text>") -> Mission:
             param2=vals["param2"],
             param3=vals["param3"],
             param4=vals["param4"],
-            lat_deg=lat,
-            lon_deg=lon,
-            alt_m=alt,
+            lat_deg=vals["lat"],
+            lon_deg=vals["lon"],
+            alt_m=vals["alt_m"],
             autocontinue=bool(vals["autocontinue"]),
             node_id=data.get("node_id") or None,
         )
