@@ -1,0 +1,115 @@
+"""``mavferry compile``: exit codes, files written, one-line errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from mavferry.cli import main
+from mavferry.mission.formats import read_mission
+from mavferry.mission.interpret import nav_sequence
+
+
+def run(argv: list[str]) -> int:
+    try:
+        main(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    return 0
+
+
+@pytest.fixture
+def scenario(missions_dir):
+    return str(missions_dir / "network1.toml")
+
+
+@pytest.mark.parametrize("ext", ["waypoints", "plan", "geojson", "kml"])
+def test_compile_writes_each_format(scenario, tmp_path, capsys, ext):
+    out = tmp_path / f"m.{ext}"
+    assert run(["compile", scenario, "--route", "A,B,C,D,C,B", "--laps", "3", "-o", str(out)]) == 0
+    assert "lap time s" in capsys.readouterr().out
+    m = read_mission(out)
+    assert len(m) == 11 and nav_sequence(m).count(3) == 3
+
+
+def test_compile_json_summary(scenario, tmp_path, capsys):
+    out = tmp_path / "m.bin"
+    argv = ["compile", scenario, "--route", "C,D,C,B,A,B", "-o", str(out), "--format", "plan"]
+    assert run([*argv, "--duration-s", "900", "--end", "land", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["format"] == "plan" and s["end"] == "land" and s["laps"] == 7
+    assert s["route"] == ["A", "B", "C", "D", "C", "B"]  # rotated: home is at A
+    assert s["total_time_s"] <= 900 and abs(s["analytic_ad_s"] - 96.2) < 0.05
+    assert json.loads(out.read_text())["fileType"] == "Plan"
+
+
+def test_compile_from_train_dir(scenario, tmp_path, capsys):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "route.json").write_text(json.dumps({"route": ["A", "B", "C", "D"]}))
+    out = tmp_path / "m.waypoints"
+    argv = ["compile", scenario, "--from", str(tmp_path / "run"), "-o", str(out), "--laps", "2"]
+    assert run(argv) == 0
+    assert nav_sequence(read_mission(out)) == [1, 3, 4, 5, 6, 3, 4, 5, 6, 8]
+
+
+def test_refuses_overwrite_without_force(scenario, tmp_path, capsys):
+    out = tmp_path / "m.waypoints"
+    out.write_text("keep me")
+    argv = ["compile", scenario, "--route", "A,B,C,D", "-o", str(out)]
+    assert run(argv) == 2
+    err = capsys.readouterr().err
+    assert "already exists" in err and "Traceback" not in err
+    assert out.read_text() == "keep me"
+    assert run([*argv, "--force"]) == 0
+    assert out.read_text().startswith("QGC WPL 110")
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--route", "A,B,C"], "never visits D"),
+        (["--route", "A,B,X,C,D"], "unknown node 'X'"),
+        (["--route", "A,B,C,D", "--from", "."], "exactly one of"),
+        ([], "exactly one of"),
+        (["--route", "A,B,C,D", "--laps", "2", "--duration-s", "900"], "either --laps"),
+        (["--route", "A,B,C,D", "--duration-s", "30"], "too short for one lap"),
+        (["--from", "/nonexistent"], "route.json: no such file"),
+    ],
+)
+def test_bad_input_exits_2(scenario, tmp_path, capsys, extra, message):
+    out = tmp_path / "m.waypoints"
+    assert run(["compile", scenario, "-o", str(out), *extra]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_bad_extension_and_scenario(scenario, tmp_path, capsys):
+    assert run(["compile", scenario, "--route", "A,B,C,D", "-o", str(tmp_path / "m.doc")]) == 2
+    assert "cannot tell the format" in capsys.readouterr().err
+    missing = str(tmp_path / "none.toml")
+    assert run(["compile", missing, "--route", "A,B", "-o", str(tmp_path / "m.plan")]) == 2
+    assert "no such scenario file" in capsys.readouterr().err
+
+
+def test_bad_route_json(scenario, tmp_path, capsys):
+    (tmp_path / "route.json").write_text('{"route": "A,B"}')
+    argv = ["compile", scenario, "--from", str(tmp_path), "-o", str(tmp_path / "m.plan")]
+    assert run(argv) == 2
+    assert "route must be a list of node ids" in capsys.readouterr().err
+    assert (
+        run(
+            [
+                "compile",
+                scenario,
+                "--route",
+                "A,B,C,D",
+                "--laps",
+                "0",
+                "-o",
+                str(tmp_path / "x.plan"),
+            ]
+        )
+        == 2
+    )
