@@ -189,3 +189,20 @@ def test_timeline_uses_mission_speed(network1):
     c = compile_mission(network1, Route.parse("A,B,C,D"), laps=1)
     fast = timeline(c.mission, speed_m_s=1.0)  # DO_CHANGE_SPEED sets 20 m/s anyway
     assert math.isclose(fast.end_s, c.total_time_s)
+
+
+def test_planned_visits_of_a_mission_file(network1, missions_dir):
+    from pathlib import Path
+
+    from mavferry.mission.compiler import label_nodes, planned_visits_for
+    from mavferry.mission.formats import read_mission
+
+    c = compile_mission(network1, Route.parse("A,B,C,D,C,B"), laps=3)
+    golden = read_mission(Path(__file__).parent / "data" / "network1.waypoints")
+    assert all(it.node_id is None for it in golden.items)
+    assert [it.node_id for it in label_nodes(golden, network1).items] == list(c.node_ids)
+    from_file = planned_visits_for(golden, network1)
+    assert len(from_file) == 18
+    for a, b in zip(from_file, planned_visits(c), strict=True):
+        assert (a.lap, a.seq, a.node_id) == (b.lap, b.seq, b.node_id)
+        assert math.isclose(a.done_s, b.done_s, rel_tol=1e-9, abs_tol=1e-9)

@@ -36,6 +36,13 @@ from mavferry.dtn.metrics import analytic_ad
 from mavferry.errors import MavferryError
 from mavferry.mission.interpret import Timeline, timeline
 from mavferry.mission.items import DEFAULT_CLIMB_M_S, Mission, MissionItem, mavlink
+from mavferry.mission.visits import (
+    NODE_MATCH_M,
+    PlannedVisit,
+    label_nodes,
+    planned_visits,
+    planned_visits_for,
+)
 from mavferry.route import Route
 from mavferry.scenario import Scenario
 
@@ -54,20 +61,6 @@ End = Literal["rtl", "land"]
 
 class MissionCompileError(MavferryError):
     """A compile request that cannot give a mission (bad laps, duration too short, ...)."""
-
-
-@dataclass(frozen=True)
-class PlannedVisit:
-    """One planned visit of a cycle waypoint (seconds from the start of the take-off)."""
-
-    lap: int
-    """1-based lap number."""
-    seq: int
-    node_id: str
-    reached_s: float
-    """Arrival at the waypoint."""
-    done_s: float
-    """End of the hold: the instant the messages are exchanged."""
 
 
 @dataclass(frozen=True)
@@ -146,26 +139,6 @@ def best_rotation(scenario: Scenario, route: Route) -> Route:
     dist = scenario.home_distance_m
     best = min(range(len(idx)), key=lambda k: (round(float(dist[idx[k]]), 6), k))
     return route.rotated(best)
-
-
-def planned_visits(compiled: CompiledMission) -> list[PlannedVisit]:
-    """Planned reach and hold-end time of each cycle waypoint of every lap, in order.
-
-    Derived from the mission items themselves by :func:`~mavferry.mission.interpret.timeline`
-    (so it follows the DO_JUMP exactly as the vehicle will); ``validate`` compares a
-    flight against it.
-    """
-    out: list[PlannedVisit] = []
-    lap = 0
-    for ev in compiled.timeline().events:
-        if not compiled.first_wp_seq <= ev.seq <= compiled.last_wp_seq:
-            continue
-        if ev.seq == compiled.first_wp_seq:
-            lap += 1
-        node = compiled.mission.items[ev.seq].node_id
-        assert node is not None
-        out.append(PlannedVisit(lap, ev.seq, node, ev.reached_s, ev.done_s))
-    return out
 
 
 def mission_time_s(scenario: Scenario, route: Route, laps: int, end: End = "rtl") -> float:
@@ -301,13 +274,16 @@ __all__ = [
     "DEFAULT_ACCEPTANCE_RADIUS_M",
     "DEFAULT_LAPS",
     "FIRST_WAYPOINT_SEQ",
+    "NODE_MATCH_M",
     "CompiledMission",
     "End",
     "MissionCompileError",
     "PlannedVisit",
     "best_rotation",
     "compile_mission",
+    "label_nodes",
     "laps_for_duration",
     "mission_time_s",
     "planned_visits",
+    "planned_visits_for",
 ]

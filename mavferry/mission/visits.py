@@ -1,0 +1,106 @@
+"""Planned visits: when each node is reached and its hold ends, lap by lap.
+
+This is the timeline ``validate`` compares a flight against. It is derived from
+the mission items by :func:`mavferry.mission.interpret.timeline` (so it follows
+the DO_JUMP exactly as the vehicle will), in seconds from the start of the
+take-off; a visit *completes* at the end of its hold, when messages are exchanged
+(the convention of :mod:`mavferry.dtn.metrics`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+from mavferry import geo
+from mavferry.mission.interpret import timeline
+from mavferry.mission.items import Mission, mavlink
+from mavferry.scenario import Scenario
+
+if TYPE_CHECKING:
+    from mavferry.mission.compiler import CompiledMission
+
+#: A waypoint this close to a node (m) is a visit of it when reading a mission file.
+NODE_MATCH_M = 1.0
+
+
+@dataclass(frozen=True)
+class PlannedVisit:
+    """One planned visit of a cycle waypoint (seconds from the start of the take-off)."""
+
+    lap: int
+    """1-based lap number."""
+    seq: int
+    node_id: str
+    reached_s: float
+    """Arrival at the waypoint."""
+    done_s: float
+    """End of the hold: the instant the messages are exchanged."""
+
+
+def planned_visits(compiled: CompiledMission) -> list[PlannedVisit]:
+    """Planned reach and hold-end time of each cycle waypoint of every lap, in order.
+
+    Derived from the mission items themselves by :func:`~mavferry.mission.interpret.timeline`
+    (so it follows the DO_JUMP exactly as the vehicle will); ``validate`` compares a
+    flight against it.
+    """
+    out: list[PlannedVisit] = []
+    lap = 0
+    for ev in compiled.timeline().events:
+        if not compiled.first_wp_seq <= ev.seq <= compiled.last_wp_seq:
+            continue
+        if ev.seq == compiled.first_wp_seq:
+            lap += 1
+        node = compiled.mission.items[ev.seq].node_id
+        assert node is not None
+        out.append(PlannedVisit(lap, ev.seq, node, ev.reached_s, ev.done_s))
+    return out
+
+
+def label_nodes(mission: Mission, scenario: Scenario, *, tol_m: float = NODE_MATCH_M) -> Mission:
+    """The mission with ``node_id`` set on each NAV_WAYPOINT within ``tol_m`` of a node.
+
+    Files other than GeoJSON/KML do not carry node ids; this puts them back for a
+    mission read from a file. Items that already have one keep it.
+    """
+    out = []
+    for seq, it in enumerate(mission.items):
+        if seq > 0 and it.node_id is None and it.command == mavlink.MAV_CMD_NAV_WAYPOINT:
+            d = [
+                geo.distance_m(it.lat_deg, it.lon_deg, n.lat_deg, n.lon_deg) for n in scenario.nodes
+            ]
+            k = min(range(len(d)), key=d.__getitem__)
+            if d[k] <= tol_m:
+                it = replace(it, node_id=scenario.nodes[k].id)
+        out.append(it)
+    return Mission(tuple(out))
+
+
+def planned_visits_for(
+    mission: Mission, scenario: Scenario, *, tol_m: float = NODE_MATCH_M
+) -> list[PlannedVisit]:
+    """Planned visits of any mission (one read from a file, say) flown in ``scenario``.
+
+    Waypoints within ``tol_m`` of a node count as visits of it (:func:`label_nodes`);
+    a lap starts at each pass over the first such waypoint flown. Speed starts at
+    the scenario's and follows DO_CHANGE_SPEED. For a compiled mission this equals
+    :func:`planned_visits`.
+    """
+    labelled = label_nodes(mission, scenario, tol_m=tol_m)
+    out: list[PlannedVisit] = []
+    first: int | None = None
+    lap = 0
+    for ev in timeline(labelled, speed_m_s=scenario.uav.speed_m_s).events:
+        node = labelled.items[ev.seq].node_id
+        if node is None or ev.command != mavlink.MAV_CMD_NAV_WAYPOINT:
+            continue
+        if first is None:
+            first = ev.seq
+        if ev.seq == first:
+            lap += 1
+        out.append(PlannedVisit(lap, ev.seq, node, ev.reached_s, ev.done_s))
+    return out
+
+
+__all__ = ["NODE_MATCH_M", "PlannedVisit", "label_nodes", "planned_visits", "planned_visits_for"]
