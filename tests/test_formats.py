@@ -349,3 +349,34 @@ def test_paths_and_overwrite(compiled, tmp_path):
     (tmp_path / "bin.waypoints").write_bytes(b"\xff\xfe\x00")
     with pytest.raises(MissionFileError, match="not UTF-8"):
         read_mission(tmp_path / "bin.waypoints")
+
+
+def test_geojson_shows_route_and_traffic(compiled):
+    data = json.loads(dumps(compiled, "geojson"))
+    kinds = [f["properties"]["kind"] for f in data["features"]]
+    assert kinds.count("route") == 1 and kinds.count("node") == 4
+    assert kinds.count("item") == len(compiled.mission)
+    route = data["features"][0]
+    coords = route["geometry"]["coordinates"]
+    assert route["geometry"]["type"] == "LineString" and len(coords) == 7
+    assert coords[0] == coords[-1] == [-7.75, 41.3, 40.0]  # [lon, lat, alt], closed
+    assert route["properties"]["route"] == ["A", "B", "C", "D", "C", "B"]
+    c = next(f for f in data["features"] if f["properties"].get("id") == "C")
+    assert c["geometry"] == {"type": "Point", "coordinates": [-7.740448, 41.3]}
+    assert c["properties"]["to"] == {"A": 0.15, "B": 0.15, "D": 0.15}
+    assert c["properties"]["out_msg_s"] == 0.45
+    jump = next(f for f in data["features"] if f["properties"].get("name") == "MAV_CMD_DO_JUMP")
+    assert jump["geometry"] is None
+
+
+def test_kml_has_no_point_for_items_without_position(compiled):
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(dumps(compiled, "kml"))
+    ns = {"k": "http://www.opengis.net/kml/2.2"}
+    names = {
+        pm.findtext("k:name", namespaces=ns): pm.find("k:Point", ns) is not None
+        for pm in root.iter("{http://www.opengis.net/kml/2.2}Placemark")
+    }
+    assert names["9 DO_JUMP"] is False and names["10 NAV_RETURN_TO_LAUNCH"] is False
+    assert names["3 NAV_WAYPOINT"] is True and names["node D"] is True

@@ -14,8 +14,9 @@ does when it advances the navigation command:
 :func:`timeline` turns that sequence into planned times with the constant-velocity
 model the compiler and the stub autopilot share: vertical take-off and descent at
 :data:`~mavferry.mission.items.DEFAULT_CLIMB_M_S`, geodesic legs at the current
-ground speed (set by DO_CHANGE_SPEED), a hold of ``param1`` seconds at each
-NAV_WAYPOINT, RTL = fly home at the current altitude then descend, LAND = fly to
+ground speed (set by DO_CHANGE_SPEED; an altitude change on a leg runs at the
+climb rate at the same time, the slower of the two sets the leg's duration), a
+hold of ``param1`` seconds at each NAV_WAYPOINT (and NAV_LOITER_TIME), RTL = fly home at the current altitude then descend, LAND = fly to
 the item's position (if it has one) then descend.
 """
 

@@ -137,6 +137,8 @@ def geojson_loads(text: str, path: str = "<text>") -> Mission:
             raise MissionFileError(f"{where}.params must be a list of 4 numbers")
         p = [_number(v, f"{where}.params[{j}]", null_ok=True) for j, v in enumerate(params)]
         auto = props.get("autocontinue", True)
+        if not isinstance(auto, bool):
+            raise MissionFileError(f"{where}.autocontinue = {auto!r} is not true/false")
         node_id = props.get("node_id")
         item = MissionItem(
             command=_integer(props.get("command"), f"{where}.command"),
@@ -148,7 +150,7 @@ def geojson_loads(text: str, path: str = "<text>") -> Mission:
             lat_deg=_number(props.get("lat"), f"{where}.lat"),
             lon_deg=_number(props.get("lon"), f"{where}.lon"),
             alt_m=_number(props.get("alt_m"), f"{where}.alt_m"),
-            autocontinue=bool(auto),
+            autocontinue=auto,
             node_id=node_id if isinstance(node_id, str) else None,
         )
         rows.append((_integer(props.get("seq"), f"{where}.seq"), item, where))
