@@ -113,6 +113,7 @@ def test_planned_timeline_matches_closed_form(network1):
     r = Route.parse("A,B,C,D,C,B")
     c = compile_mission(sc, r, laps=4)
     visits = planned_visits(c)
+    assert visits == c.planned_visits()
     assert len(visits) == 4 * len(r)
     assert [v.lap for v in visits] == [k for k in range(1, 5) for _ in range(len(r))]
     assert [v.node_id for v in visits] == list(c.route.nodes) * 4

@@ -108,6 +108,10 @@ class CompiledMission:
         """Planned timeline of every executed item (see :mod:`mavferry.mission.interpret`)."""
         return timeline(self.mission, speed_m_s=self.scenario.uav.speed_m_s)
 
+    def planned_visits(self) -> list[PlannedVisit]:
+        """Planned reach and hold-end time of every cycle waypoint of every lap."""
+        return planned_visits(self)
+
     @property
     def total_time_s(self) -> float:
         """Planned time from the start of the take-off to touchdown (s)."""
