@@ -113,3 +113,25 @@ def test_bad_route_json(scenario, tmp_path, capsys):
         )
         == 2
     )
+
+
+def test_acceptance_radius_and_fractional_hover_note(missions_dir, tmp_path, capsys):
+    text = (missions_dir / "network1.toml").read_text().replace("hover_s = 0.0", "hover_s = 2.5")
+    sc = tmp_path / "hover.toml"
+    sc.write_text(text)
+    out = tmp_path / "m.waypoints"
+    argv = [
+        "compile",
+        str(sc),
+        "--route",
+        "A,B,C,D",
+        "-o",
+        str(out),
+        "--acceptance-radius-m",
+        "7.5",
+    ]
+    assert run(argv) == 0
+    assert "whole seconds" in capsys.readouterr().err
+    m = read_mission(out)
+    wps = m.items[3:7]
+    assert all(it.param1 == 2.5 and it.param2 == 7.5 for it in wps)

@@ -380,3 +380,50 @@ def test_kml_has_no_point_for_items_without_position(compiled):
     }
     assert names["9 DO_JUMP"] is False and names["10 NAV_RETURN_TO_LAUNCH"] is False
     assert names["3 NAV_WAYPOINT"] is True and names["node D"] is True
+
+
+QGC_PLAN = """{
+    "fileType": "Plan",
+    "geoFence": {"circles": [], "polygons": [], "version": 2},
+    "groundStation": "QGroundControl",
+    "mission": {
+        "cruiseSpeed": 15,
+        "firmwareType": 3,
+        "globalPlanAltitudeMode": 1,
+        "hoverSpeed": 5,
+        "items": [
+            {"AMSLAltAboveTerrain": null, "Altitude": 30, "AltitudeMode": 1, "autoContinue": true,
+             "command": 22, "doJumpId": 1, "frame": 3,
+             "params": [0, 0, 0, null, 47.3985, 8.5451, 30], "type": "SimpleItem"},
+            {"AMSLAltAboveTerrain": null, "Altitude": 30, "AltitudeMode": 1, "autoContinue": true,
+             "command": 16, "doJumpId": 2, "frame": 3,
+             "params": [0, 0, 0, null, 47.3990, 8.5460, 30], "type": "SimpleItem"},
+            {"AMSLAltAboveTerrain": null, "Altitude": 30, "AltitudeMode": 1, "autoContinue": true,
+             "command": 16, "doJumpId": 3, "frame": 3,
+             "params": [5, 0, 0, null, 47.3995, 8.5470, 30], "type": "SimpleItem"},
+            {"autoContinue": true, "command": 177, "doJumpId": 4, "frame": 2,
+             "params": [2, 1, 0, 0, 0, 0, 0], "type": "SimpleItem"},
+            {"autoContinue": true, "command": 20, "doJumpId": 5, "frame": 2,
+             "params": [0, 0, 0, 0, 0, 0, 0], "type": "SimpleItem"}
+        ],
+        "plannedHomePosition": [47.3977, 8.5456, 488.0],
+        "vehicleType": 2,
+        "version": 2
+    },
+    "rallyPoints": {"points": [], "version": 2},
+    "version": 1
+}
+"""
+
+
+def test_reads_qgc_written_plan(tmp_path):
+    path = tmp_path / "qgc.plan"
+    path.write_text(QGC_PLAN.replace("\n", "\r\n"), encoding="utf-8")
+    m = read_mission(path)
+    assert len(m) == 6
+    assert (m.home.lat_deg, m.home.lon_deg, m.home.alt_m) == (47.3977, 8.5456, 488.0)
+    assert m.items[1].command == M.MAV_CMD_NAV_TAKEOFF and m.items[1].alt_m == 30
+    assert m.items[2].param4 != m.items[2].param4  # null → NaN (yaw unchanged)
+    assert m.items[4].param1 == 2.0  # doJumpId 2 is seq 2
+    assert nav_sequence(m) == [1, 2, 3, 2, 3, 5]
+    assert_same(loads(dumps(m, "plan"), "plan"), m)

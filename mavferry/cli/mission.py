@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from mavferry.cli.common import app, check_new_file, emit_json, out_console, table
+from mavferry.cli.common import app, check_new_file, emit_json, err_console, out_console, table
 from mavferry.errors import MavferryError
 from mavferry.mission.compiler import DEFAULT_ACCEPTANCE_RADIUS_M, compile_mission
 from mavferry.mission.formats import format_for, write_mission
@@ -104,6 +104,14 @@ def compile_cmd(
         acceptance_radius_m=acceptance_radius_m,
     )
     write_mission(compiled, out, kind, force=True)
+    hover = sc.uav.hover_s
+    if hover != int(hover):
+        err_console.print(
+            f"note: ArduCopter keeps a waypoint hold in whole seconds: hover_s = {hover:g} "
+            f"is flown as {int(hover)} s there (the plan and the stub use {hover:g} s)",
+            markup=False,
+            highlight=False,
+        )
     summary = {"out": str(out), "format": kind, **compiled.summary()}
     if as_json:
         emit_json(summary)
