@@ -207,3 +207,20 @@ def test_planned_visits_of_a_mission_file(network1, missions_dir):
     for a, b in zip(from_file, planned_visits(c), strict=True):
         assert (a.lap, a.seq, a.node_id) == (b.lap, b.seq, b.node_id)
         assert math.isclose(a.done_s, b.done_s, rel_tol=1e-9, abs_tol=1e-9)
+
+
+def test_planned_timeline_replays_like_the_route(network1):
+    """The compiled mission's plan delivers the route's delay: same messages, same AD."""
+    from mavferry.dtn.metrics import route_timeline
+    from mavferry.mission.visits import as_timeline
+    from mavferry.timeline import Visit, compare_timelines
+
+    r = Route.parse("A,B,C,D,C,B")
+    c = compile_mission(network1, r, laps=40)
+    plan = as_timeline(planned_visits(c), network1)
+    nodes, times = route_timeline(network1, c.route.validate(network1), 40)
+    ideal = [Visit(n, t) for n, t in zip(nodes, times, strict=True)]
+    assert [v.node for v in plan] == [v.node for v in ideal]
+    cmp = compare_timelines(network1, ideal, plan, lap_visits=len(r), seed=7)
+    assert cmp.relative_gap == pytest.approx(0.0, abs=1e-9)
+    assert cmp.flown.ad_s == pytest.approx(analytic_ad(network1, r), rel=0.05)

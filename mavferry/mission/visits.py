@@ -16,6 +16,7 @@ from mavferry import geo
 from mavferry.mission.interpret import timeline
 from mavferry.mission.items import Mission, mavlink
 from mavferry.scenario import Scenario
+from mavferry.timeline import Visit
 
 if TYPE_CHECKING:
     from mavferry.mission.compiler import CompiledMission
@@ -103,4 +104,16 @@ def planned_visits_for(
     return out
 
 
-__all__ = ["NODE_MATCH_M", "PlannedVisit", "label_nodes", "planned_visits", "planned_visits_for"]
+def as_timeline(visits: list[PlannedVisit], scenario: Scenario) -> list[Visit]:
+    """The visits as :class:`mavferry.timeline.Visit` (node index, hold-end time) for replay."""
+    return [Visit(scenario.index(v.node_id), v.done_s) for v in visits]
+
+
+__all__ = [
+    "NODE_MATCH_M",
+    "PlannedVisit",
+    "as_timeline",
+    "label_nodes",
+    "planned_visits",
+    "planned_visits_for",
+]
