@@ -1,14 +1,137 @@
-"""``sitl-stub`` / ``python -m sitl_stub``."""
+"""``sitl-stub`` / ``python -m sitl_stub``: start the stub autopilot on a MAVLink link."""
 
 from __future__ import annotations
 
+import argparse
+import os
 import sys
+import time
+
+from mavferry.mission.items import DEFAULT_CLIMB_M_S
+
+DEFAULT_HOME = (-35.363261, 149.165230, 584.0)  # ArduPilot SITL's CMAC home
+
+
+def _home(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    try:
+        lat, lon = float(parts[0]), float(parts[1])
+        alt = float(parts[2]) if len(parts) > 2 else 0.0
+    except (ValueError, IndexError):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected LAT,LON[,ALT]") from None
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180 and alt == alt):
+        raise argparse.ArgumentTypeError(f"{text!r}: not a position")
+    return lat, lon, alt
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text}: must be > 0")
+    return value
+
+
+def parser() -> argparse.ArgumentParser:
+    """The command line of ``sitl-stub``."""
+    p = argparse.ArgumentParser(
+        prog="sitl-stub",
+        description="A MAVLink stub autopilot (ArduCopter-like) flying missions at "
+        "constant velocity on a simulated clock.",
+    )
+    p.add_argument(
+        "--connect",
+        default="udpin:127.0.0.1:14550",
+        help="pymavlink connection string (udpin:HOST:PORT listens, udpout:HOST:PORT "
+        "sends first, tcpin:HOST:PORT serves TCP). Default %(default)s",
+    )
+    p.add_argument(
+        "--home",
+        type=_home,
+        default=DEFAULT_HOME,
+        help="LAT,LON,ALT of the vehicle at boot (alt AMSL, m). Default ArduPilot's CMAC.",
+    )
+    p.add_argument(
+        "--speedup",
+        type=float,
+        default=1.0,
+        help="simulated seconds per wall second; 0 = as fast as possible. Default 1",
+    )
+    p.add_argument("--speed-m-s", type=_positive, default=10.0, help="cruise speed (WPNAV_SPEED)")
+    p.add_argument(
+        "--climb-m-s", type=_positive, default=DEFAULT_CLIMB_M_S, help="climb/descent rate"
+    )
+    p.add_argument(
+        "--radius-m", type=_positive, default=2.0, help="waypoint acceptance radius (WPNAV_RADIUS)"
+    )
+    p.add_argument(
+        "--prearm-s",
+        type=float,
+        default=0.0,
+        help="refuse to arm for this many simulated seconds after boot "
+        "(a real ArduCopter SITL needs ~40 s). Default 0",
+    )
+    p.add_argument("--sysid", type=int, default=1, help="MAVLink system id. Default 1")
+    p.add_argument(
+        "--exit-idle-s",
+        type=float,
+        default=0.0,
+        help="exit after this many wall seconds without a message from a ground station "
+        "(0 = never)",
+    )
+    p.add_argument(
+        "--parent-pid",
+        type=int,
+        default=0,
+        help="exit when this process is gone (for stubs started by tests and validate)",
+    )
+    return p
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point (the autopilot itself is filled in by the stub-autopilot issue)."""
-    print("sitl-stub: not implemented yet", file=sys.stderr)
-    sys.exit(1)
+    """Parse the flags, open the link and serve until a watchdog fires or Ctrl-C."""
+    args = parser().parse_args(argv)
+    if args.speedup < 0 or args.speedup != args.speedup:
+        parser().error("--speedup must be >= 0")
+    os.environ["MAVLINK20"] = "1"  # pymavlink picks the MAVLink 2 dialect from this
+    from pymavlink import mavutil
+
+    from sitl_stub.autopilot import Autopilot, serve
+    from sitl_stub.clock import SimClock
+    from sitl_stub.vehicle import Vehicle
+
+    try:
+        conn = mavutil.mavlink_connection(
+            args.connect,
+            dialect="ardupilotmega",
+            source_system=args.sysid,
+            source_component=1,
+            autoreconnect=True,
+        )
+    except Exception as exc:
+        print(f"sitl-stub: error: cannot open {args.connect}: {exc}", file=sys.stderr)
+        sys.exit(1)
+    conn.mav.robust_parsing = True
+    wall = time.monotonic()
+    lat, lon, alt = args.home
+    vehicle = Vehicle(
+        lat, lon, alt,
+        speed_m_s=args.speed_m_s, climb_m_s=args.climb_m_s,
+        radius_m=args.radius_m, prearm_s=args.prearm_s,
+    )  # fmt: skip
+    clock = SimClock(args.speedup, wall)
+    ap = Autopilot(vehicle, clock, conn.mav.send, sysid=args.sysid, wall_s=wall)
+    print(
+        f"sitl-stub: sysid {args.sysid} on {args.connect}, home {lat},{lon},{alt}, "
+        f"speedup {args.speedup:g}",
+        file=sys.stderr,
+        flush=True,
+    )
+    try:
+        why = serve(conn, ap, idle_exit_s=args.exit_idle_s, parent_pid=args.parent_pid)
+    except KeyboardInterrupt:
+        why = "interrupted"
+    print(f"sitl-stub: exiting: {why}", file=sys.stderr, flush=True)
+    conn.close()
 
 
 if __name__ == "__main__":
