@@ -27,6 +27,7 @@ from collections.abc import Callable
 from typing import Any, TypeAlias
 
 from mavferry.mission.items import WireItem, mavlink
+from mavferry.mission.protocol import wire_from_msg
 
 #: A pymavlink message (its fields are dynamic attributes, so typed as Any).
 Msg: TypeAlias = Any
@@ -45,26 +46,6 @@ SUPPORTED_FRAMES = frozenset(
 )
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 _OTHER_TYPES = {mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY}
-
-
-def _deg_to_e7(deg: float) -> int:
-    """Legacy float lat/lon → degE7, clamped into int32 (NaN → 0)."""
-    if not math.isfinite(deg):
-        return 0
-    return max(-(2**31), min(2**31 - 1, round(deg * 1e7)))
-
-
-def wire_from_msg(m: Msg) -> WireItem:
-    """A received MISSION_ITEM_INT (or legacy MISSION_ITEM) as a :class:`WireItem`."""
-    if m.get_type() == "MISSION_ITEM":
-        x, y = _deg_to_e7(m.x), _deg_to_e7(m.y)
-    else:
-        x, y = m.x, m.y
-    return WireItem(
-        m.seq, m.frame, m.command, m.current, m.autocontinue,
-        m.param1, m.param2, m.param3, m.param4, x, y, m.z,
-        getattr(m, "mission_type", MISSION),
-    )  # fmt: skip
 
 
 def item_msg(w: WireItem, sysid: int, compid: int, *, legacy: bool = False) -> Msg:
@@ -109,6 +90,7 @@ class MissionServer:
         self._buf: list[WireItem] = []
         self._last_rx = 0.0
         self._last_req = 0.0
+        self._finished: tuple[tuple[int, int], int] | None = None  # last upload: partner, count
 
     @property
     def busy(self) -> bool:
@@ -182,13 +164,22 @@ class MissionServer:
             self.items = []
             self.on_commit([])
             return [ack(*src, mavlink.MAV_MISSION_ACCEPTED)]
-        self._partner, self._count, self._buf = src, m.count, []
+        self._partner, self._count, self._buf, self._finished = src, m.count, [], None
         self._last_rx = now
         return [self._request(now)]
 
     def _on_item(self, m: Msg, src: tuple[int, int], mtype: int, now: float) -> list[Msg]:
-        if self._partner != src or mtype != MISSION:
-            return []  # not part of an upload we run: ignore (a late duplicate, say)
+        if mtype != MISSION:
+            return []
+        if self._partner != src:
+            if (
+                self._finished is not None
+                and self._finished[0] == src
+                and m.seq < self._finished[1]
+            ):
+                # a repeat of the upload we just finished: our ACK was lost, send it again
+                return [ack(*src, mavlink.MAV_MISSION_ACCEPTED)]
+            return []  # not part of an upload we run: ignore
         self._last_rx = now
         if m.seq < len(self._buf):
             return []  # duplicate of an item we have
@@ -206,6 +197,7 @@ class MissionServer:
         if len(self._buf) < self._count:
             return [self._request(now)]
         self._partner = None
+        self._finished = (src, self._count)
         self.items = self._buf
         self.on_commit(list(self.items))
         return [ack(*src, mavlink.MAV_MISSION_ACCEPTED)]

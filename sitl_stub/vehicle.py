@@ -291,10 +291,8 @@ class Vehicle:
 
     # ---- internals ----------------------------------------------------------------------
     def _emit(self, kind: str, **kw: int | str) -> None:
-        if kind == "reached" and self._events:
-            last = self._events[-1]
-            if last.kind == "reached" and last.t_s == self.t:
-                self._events.pop()  # ArduPilot's deferred message keeps only the latest
+        if kind == "reached":  # ArduPilot's deferred message keeps only the latest
+            self._events = [e for e in self._events if e.kind != "reached" or e.t_s != self.t]
         self._events.append(VehicleEvent(self.t, kind, **kw))  # type: ignore[arg-type]
 
     def text(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
