@@ -1,0 +1,130 @@
+"""Start ``sitl-stub`` as a subprocess on a free loopback port (for validate, benches and tests).
+
+mavferry never imports :mod:`sitl_stub`; it runs ``python -m sitl_stub`` with the
+same interpreter::
+
+    with LocalStub(speedup=0, home=(lat, lon, alt)) as stub:
+        link = VehicleLink.connect(stub.url, timeout=10)
+
+The stub listens on ``udpin:127.0.0.1:PORT`` and :attr:`LocalStub.url` is the
+matching ``udpout:`` address for the ground side. It is started with
+``--parent-pid`` (it exits when this process dies) and ``--exit-idle-s``
+(it exits when nobody talks to it), and :meth:`LocalStub.stop` kills it, so
+it can never outlive its user — on errors and Ctrl-C as well.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from types import TracebackType
+
+from mavferry.errors import MavferryError
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class LocalStub:
+    """A ``sitl-stub`` subprocess; use as a context manager or call start()/stop()."""
+
+    def __init__(
+        self,
+        *,
+        speedup: float = 0.0,
+        home: tuple[float, float, float] | None = None,
+        speed_m_s: float | None = None,
+        extra_args: tuple[str, ...] = (),
+        idle_exit_s: float = 30.0,
+        port: int | None = None,
+    ) -> None:
+        self.port = port or free_udp_port()
+        self.args = ["--connect", f"udpin:127.0.0.1:{self.port}", "--speedup", f"{speedup:g}"]
+        if home is not None:
+            self.args += ["--home", ",".join(f"{v:.9f}" for v in home)]
+        if speed_m_s is not None:
+            self.args += ["--speed-m-s", f"{speed_m_s:g}"]
+        self.args += ["--exit-idle-s", f"{idle_exit_s:g}", "--parent-pid", str(os.getpid())]
+        self.args += list(extra_args)
+        self.proc: subprocess.Popen[bytes] | None = None
+        self._log = tempfile.NamedTemporaryFile(  # noqa: SIM115 (lives as long as the stub)
+            prefix="sitl-stub-", suffix=".log", delete=False
+        )
+
+    @property
+    def url(self) -> str:
+        """The ground side's connection string for this stub."""
+        return f"udpout:127.0.0.1:{self.port}"
+
+    @property
+    def log_path(self) -> Path:
+        """Where the stub's stderr goes."""
+        return Path(self._log.name)
+
+    def start(self, timeout: float = 15.0) -> LocalStub:
+        """Start the process and wait until it says it is listening."""
+        env = dict(os.environ)
+        root = str(Path(__file__).resolve().parents[2])
+        env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "sitl_stub", *self.args],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=self._log,
+            env=env,
+        )
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                self.stop()
+                raise MavferryError(f"sitl-stub exited at start: {self.log()}", exit_code=1)
+            if "sitl-stub: sysid" in self.log():
+                return self
+            time.sleep(0.02)
+        self.stop()
+        raise MavferryError(f"sitl-stub did not start within {timeout:g} s", exit_code=1)
+
+    def log(self) -> str:
+        """The stub's stderr so far."""
+        try:
+            return self.log_path.read_text(errors="replace")
+        except OSError:
+            return ""
+
+    def alive(self) -> bool:
+        """True while the process runs."""
+        return self.proc is not None and self.proc.poll() is None
+
+    def stop(self) -> None:
+        """Kill the process (if running) and reap it."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+        if self.proc is not None:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.proc.wait(timeout=5)
+        self._log.close()
+
+    def __enter__(self) -> LocalStub:
+        return self.start()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()
+        self.log_path.unlink(missing_ok=True)
+
+
+__all__ = ["LocalStub", "free_udp_port"]
