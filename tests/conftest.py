@@ -25,3 +25,26 @@ def network1() -> Scenario:
 @pytest.fixture(scope="session", params=[1, 2, 3, 4], ids=lambda k: f"network{k}")
 def seed_network(request: pytest.FixtureRequest) -> Scenario:
     return load_scenario(MISSIONS / f"network{request.param}.toml")
+
+
+@pytest.fixture
+def start_stub():
+    """Start ``python -m sitl_stub`` on a free loopback port; every stub is killed afterwards.
+
+    ``start_stub(speedup=0, home=(lat, lon, alt), extra_args=(...))`` returns a
+    :class:`mavferry.mission.stub.LocalStub` (``.url`` for the ground side).
+    """
+    from mavferry.mission.stub import LocalStub
+
+    stubs: list[LocalStub] = []
+
+    def start(**kw):
+        kw.setdefault("idle_exit_s", 20.0)
+        stub = LocalStub(**kw)
+        stubs.append(stub)
+        return stub.start()
+
+    yield start
+    for stub in stubs:
+        stub.__exit__(None, None, None)
+        assert not stub.alive()
