@@ -44,7 +44,7 @@ def mission(n: int) -> list[WireItem]:
                 lat_deg=47.39 + k * 1e-4,
                 lon_deg=8.54 - k * 3e-5,
                 alt_m=30.0 + k,
-            )  # fmt: skip
+            )
         )
     return to_wire(Mission(tuple(items)))
 
