@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 
@@ -92,9 +91,9 @@ def main(argv: list[str] | None = None) -> None:
     args = parser().parse_args(argv)
     if args.speedup < 0 or args.speedup != args.speedup:
         parser().error("--speedup must be >= 0")
-    os.environ["MAVLINK20"] = "1"  # pymavlink picks the MAVLink 2 dialect from this
     from pymavlink import mavutil
 
+    from mavferry.mission.items import mavlink
     from sitl_stub.autopilot import Autopilot, serve
     from sitl_stub.clock import SimClock
     from sitl_stub.vehicle import Vehicle
@@ -110,6 +109,8 @@ def main(argv: list[str] | None = None) -> None:
     except Exception as exc:
         print(f"sitl-stub: error: cannot open {args.connect}: {exc}", file=sys.stderr)
         sys.exit(1)
+    # MAVLink 2 through our own dialect instance (mavutil's global dialect is MAVLink 1)
+    conn.mav = mavlink.MAVLink(conn, srcSystem=args.sysid, srcComponent=1)
     conn.mav.robust_parsing = True
     wall = time.monotonic()
     lat, lon, alt = args.home

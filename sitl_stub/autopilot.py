@@ -94,6 +94,7 @@ class Autopilot:
         self._sent_wall: dict[int, float] = {}
         self._next_heartbeat = wall_s
         self.last_gcs_wall = wall_s
+        self._heard = False
         self._boot_unix = time.time()
 
     # ---- clocks ---------------------------------------------------------------------------
@@ -225,6 +226,9 @@ class Autopilot:
         t = m.get_type()
         if t == "BAD_DATA" or m.get_srcSystem() == self.sysid:
             return
+        if not self._heard or wall_s - self.last_gcs_wall > 2.0:
+            self._heard = True  # a (new) ground station: let it see us at once
+            self.send(self.heartbeat())
         self.last_gcs_wall = wall_s
         if not self._for_us(m):
             return

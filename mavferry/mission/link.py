@@ -29,7 +29,6 @@ operation runs are kept, so :meth:`VehicleLink.events` misses nothing.
 from __future__ import annotations
 
 import contextlib
-import os
 import random
 import time
 from collections import deque
@@ -131,6 +130,28 @@ def compare_missions(expected: Mission, got: Mission) -> list[str]:
     return out
 
 
+def open_connection(url: str, source_system: int, source_component: int, timeout: float) -> Any:
+    """A pymavlink connection used as the transport only: it parses and packs MAVLink 2 with
+    our own :mod:`pymavlink.dialects.v20.ardupilotmega` instance, whatever mavutil's
+    process-global dialect is (we never set ``MAVLINK20``, so other pymavlink users in this
+    process keep the defaults they expect)."""
+    from pymavlink import mavutil
+
+    try:
+        conn = mavutil.mavlink_connection(
+            url,
+            dialect="ardupilotmega",
+            source_system=source_system,
+            source_component=source_component,
+            retries=max(0, int(timeout) - 1),
+        )
+    except Exception as exc:
+        raise MavferryError(f"cannot open {url}: {exc}", exit_code=1) from None
+    conn.mav = mavlink.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)
+    conn.mav.robust_parsing = True
+    return conn
+
+
 class VehicleLink:
     """One ground-station link to one autopilot (see the module docstring)."""
 
@@ -171,20 +192,7 @@ class VehicleLink:
         seed: int = 0,
     ) -> VehicleLink:
         """Open ``url`` (pymavlink syntax) and wait for an autopilot heartbeat from compid 1."""
-        os.environ["MAVLINK20"] = "1"
-        from pymavlink import mavutil
-
-        try:
-            conn = mavutil.mavlink_connection(
-                url,
-                dialect="ardupilotmega",
-                source_system=source_system,
-                source_component=source_component,
-                retries=max(0, int(timeout) - 1),
-            )
-        except Exception as exc:
-            raise MavferryError(f"cannot open {url}: {exc}", exit_code=1) from None
-        conn.mav.robust_parsing = True
+        conn = open_connection(url, source_system, source_component, timeout)
         link = cls(conn, (0, 0), url=url, timing=timing, drop_rate=drop_rate, seed=seed)
         try:
             link._wait_heartbeat(timeout)
