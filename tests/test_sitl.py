@@ -7,6 +7,8 @@ import math
 import random
 import socket
 import struct
+import subprocess
+import sys
 import time
 
 import pytest
@@ -279,3 +281,22 @@ def test_garbage_and_fuzzed_messages_leave_the_stub_answering(start_stub):
         link.upload(mission)
         link.verify(mission)
     assert stub.alive()
+
+
+def test_watchdogs_end_an_orphaned_stub(tmp_path):
+    from mavferry.mission.stub import LocalStub
+
+    idle = LocalStub(speedup=1, idle_exit_s=0.5).start()
+    parent = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.5)"])
+    orphan = LocalStub(speedup=1, idle_exit_s=60, extra_args=("--parent-pid", str(parent.pid)))
+    orphan.start()
+    try:
+        parent.wait(timeout=5)
+        deadline = time.monotonic() + 5
+        while (idle.alive() or orphan.alive()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not idle.alive() and "no ground station" in idle.log()
+        assert not orphan.alive() and "parent process" in orphan.log()
+    finally:
+        idle.stop()
+        orphan.stop()
