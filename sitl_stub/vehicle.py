@@ -227,8 +227,9 @@ class Vehicle:
         self.running = False
         self._emit("mode")
         if mode == mavlink.COPTER_MODE_AUTO:
-            if self.armed and self.flying:
-                self.start_mission(self.current if self.current > 0 else 1)
+            if self.armed and self.flying and len(self.mission) > 1:  # resume, counters kept
+                self.running = True
+                self._start_item(max(1, self.current))
         elif mode == mavlink.COPTER_MODE_RTL:
             self._rtl("rtl")
         elif mode == mavlink.COPTER_MODE_LAND:

@@ -138,3 +138,21 @@ def test_clock_speedup_and_as_fast_as_possible():
     assert fast.tick(0.001, busy=True) == pytest.approx(2.0)
     assert fast.tick(1.001, busy=False) == pytest.approx(3.0)  # idle: real time
     assert fast.tick(0.5, busy=False) == pytest.approx(3.0)  # never backwards
+
+
+def test_auto_in_flight_resumes_keeping_jump_counters():
+    jump = MissionItem(M.MAV_CMD_DO_JUMP, M.MAV_FRAME_MISSION, param1=2, param2=1)
+    v = Vehicle(*HOME, speed_m_s=10.0, climb_m_s=2.0)
+    v.mission = build(wp(0, 100), wp(90, 100), jump, MissionItem(M.MAV_CMD_NAV_LAND))
+    v.set_mode(M.COPTER_MODE_GUIDED)
+    v.arm()
+    v.set_mode(M.COPTER_MODE_AUTO)
+    v.start_mission()
+    first = reached(v.advance_to(40.0))  # takeoff, one lap and into the second
+    assert v.jumps == {4: 1}
+    v.set_mode(M.COPTER_MODE_LOITER)
+    v.advance_to(60.0)
+    v.set_mode(M.COPTER_MODE_AUTO)
+    rest = reached(v.advance_to(1e5))
+    seqs = [s for s, _ in first + rest]
+    assert seqs.count(2) + seqs.count(3) <= 5 and seqs[-1] == 5 and not v.armed
