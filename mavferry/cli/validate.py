@@ -1,0 +1,167 @@
+"""``mavferry validate``: fly a mission (stub or real autopilot) and prove its delay."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from tqdm import tqdm
+
+from mavferry.cli.common import app, emit_json, out_console, table
+from mavferry.mission.formats import read_mission
+from mavferry.scenario import load_scenario
+from mavferry.validate import NODE_RADIUS_M, ValidationResult, validate_mission
+
+
+def print_validation(res: ValidationResult, *, as_json: bool) -> None:
+    """The validation table (or one JSON object)."""
+    if as_json:
+        emit_json(res.to_json())
+        return
+    con = out_console(as_json)
+    con.print(
+        table(
+            f"{res.scenario}: route {','.join(res.route)} flown on {res.autopilot}",
+            ["figure", "value"],
+            [
+                ["laps flown / planned", f"{res.laps_flown} / {res.laps_planned}"],
+                ["flown AD s (±95%)", f"{res.flown_ad_s:.2f} ± {res.flown_ci95_s:.2f}"],
+                ["planned AD s", res.planned_ad_s],
+                ["analytic AD s", res.analytic_ad_s],
+                [
+                    "flown vs planned",
+                    f"{100 * res.gap:+.2f} % (tolerance ±{100 * res.tolerance:g} %)",
+                ],
+                ["delivery ratio", f"{100 * res.delivery_ratio:.1f} %"],
+                ["flight (vehicle time) s", res.flight_s],
+                ["wall time s", res.wall_s],
+            ],
+        )
+    )
+    con.print(
+        table(
+            "legs (mean over laps)",
+            ["leg", "planned s", "flown s", "error"],
+            [
+                [f"{g.node_from}→{g.node_to}", g.planned_s, g.flown_s, f"{100 * g.error:+.2f} %"]
+                for g in res.legs
+            ],
+        )
+    )
+    for note in res.notes:
+        con.print(f"note: {note}")
+    con.print(f"verdict: {res.verdict}", style="bold green" if res.passed else "bold red")
+
+
+def run_validation(
+    scenario_path: Path,
+    mission_path: Path,
+    *,
+    connect: str | None,
+    speedup: float,
+    laps: int | None,
+    seed: int,
+    tolerance: float,
+    radius_m: float,
+    timeout_s: float,
+    progress: bool,
+) -> ValidationResult:
+    """Load both files, fly with a progress bar on stderr, return the result."""
+    sc = load_scenario(scenario_path)
+    mission = read_mission(mission_path)
+    bars: list[tqdm[None]] = []
+    lap = {"n": 0, "first": -1}
+
+    def on_visit(node: str, seq: int, t: float) -> None:
+        if not bars:  # created at the first visit, so that errors before it print alone
+            bars.append(
+                tqdm(
+                    desc="flight",
+                    unit="visit",
+                    file=sys.stderr,
+                    disable=not progress,
+                    leave=False,
+                    mininterval=0.5,
+                )
+            )
+        bar = bars[0]
+        if lap["first"] < 0:
+            lap["first"] = seq
+        if seq == lap["first"]:
+            lap["n"] += 1
+        bar.update(1)
+        bar.set_postfix_str(f"lap {lap['n']} node {node} t={t:.0f}s")
+
+    try:
+        return validate_mission(
+            sc,
+            mission,
+            where=str(mission_path),
+            connect=connect,
+            speedup=speedup,
+            laps=laps,
+            seed=seed,
+            tolerance=tolerance,
+            radius_m=radius_m,
+            connect_timeout_s=timeout_s,
+            on_visit=on_visit,
+        )
+    finally:
+        for bar in bars:
+            bar.close()
+
+
+@app.command()
+def validate(
+    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)],
+    mission: Annotated[
+        Path,
+        typer.Argument(
+            help="Mission file (.waypoints, .plan, .geojson, .kml).", show_default=False
+        ),
+    ],
+    connect: Annotated[
+        str | None,
+        typer.Option(
+            help="Autopilot connection string (pymavlink syntax, e.g. tcp:127.0.0.1:5760); default: start a sitl-stub."
+        ),
+    ] = None,
+    speedup: Annotated[
+        float,
+        typer.Option(
+            help="Stub speed-up (simulated s per wall s; 0 = as fast as possible).", min=0
+        ),
+    ] = 0.0,
+    laps: Annotated[int | None, typer.Option(help="Fly only the first K laps.", min=1)] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the replayed traffic.")] = 0,
+    tolerance: Annotated[
+        float, typer.Option(help="PASS when |flown/planned - 1| <= this.", min=0)
+    ] = 0.02,
+    node_radius_m: Annotated[
+        float, typer.Option(help="A waypoint this close to a node visits it.", min=0)
+    ] = NODE_RADIUS_M,
+    timeout: Annotated[
+        float, typer.Option(help="Seconds to wait for the autopilot's heartbeat.", min=0.1)
+    ] = 15.0,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object on stdout.")
+    ] = False,
+) -> None:
+    """Upload, fly and follow a mission; compare the flown AD with the planned one (exit 1 on FAIL)."""
+    res = run_validation(
+        scenario,
+        mission,
+        connect=connect,
+        speedup=speedup,
+        laps=laps,
+        seed=seed,
+        tolerance=tolerance,
+        radius_m=node_radius_m,
+        timeout_s=timeout,
+        progress=True,
+    )
+    print_validation(res, as_json=as_json)
+    if not res.passed:
+        raise typer.Exit(1)

@@ -1,0 +1,306 @@
+"""Validation: fly a mission on a MAVLink autopilot and prove the delay it delivers.
+
+``validate_mission`` uploads a mission (to a ``sitl-stub`` it starts itself on a
+free loopback port, or to any autopilot at ``connect``), verifies it by
+download, arms, starts AUTO and follows the flight through MAVLink only:
+MISSION_ITEM_REACHED stamped with the vehicle's own clock (``time_boot_ms``).
+Each cycle waypoint reached is mapped back to its node; the visit completes at
+the end of its hold (reached + param1, the referee's convention). The same
+seeded Poisson messages are then replayed on the planned timeline (from the
+mission items, :func:`mavferry.mission.visits.planned_visits_for`) and on the
+flown one (:func:`mavferry.timeline.compare_timelines`).
+
+Verdict: PASS when the flown AD is within ``tolerance`` (relative) of the planned
+AD and the flight delivered as many of the compared messages as the plan (to
+within one point of delivery ratio); FAIL otherwise.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from mavferry import geo
+from mavferry.dtn.metrics import analytic_ad
+from mavferry.errors import MavferryError
+from mavferry.mission.items import Mission, mavlink
+from mavferry.mission.link import ItemReached, VehicleLink, VehicleStatus
+from mavferry.mission.stub import LocalStub
+from mavferry.mission.visits import PlannedVisit, label_nodes, planned_visits_for
+from mavferry.route import Route
+from mavferry.scenario import Scenario
+from mavferry.timeline import Visit, compare_timelines
+
+#: How far (m) a cycle waypoint may lie from its node by default.
+NODE_RADIUS_M = 5.0
+
+
+@dataclass(frozen=True)
+class Leg:
+    """One leg of the cycle: planned vs flown time between visit completions (mean over laps)."""
+
+    node_from: str
+    node_to: str
+    planned_s: float
+    flown_s: float
+
+    @property
+    def error(self) -> float:
+        """(flown - planned) / planned."""
+        return (self.flown_s - self.planned_s) / self.planned_s if self.planned_s else math.nan
+
+
+@dataclass(frozen=True)
+class ValidationResult:
+    """Everything ``mavferry validate`` reports (``to_json`` for ``--json``)."""
+
+    scenario: str
+    route: tuple[str, ...]
+    autopilot: str
+    laps_planned: int
+    laps_flown: int
+    flown_ad_s: float
+    flown_ci95_s: float
+    planned_ad_s: float
+    analytic_ad_s: float
+    delivery_ratio: float
+    """Messages generated during the flight and delivered before it ended."""
+    compared_delivery_planned: float
+    compared_delivery_flown: float
+    tolerance: float
+    legs: tuple[Leg, ...]
+    flight_s: float
+    """Vehicle time from the first to the last cycle visit."""
+    wall_s: float
+    notes: tuple[str, ...] = field(default=())
+
+    @property
+    def gap(self) -> float:
+        """(flown AD - planned AD) / planned AD."""
+        return (self.flown_ad_s - self.planned_ad_s) / self.planned_ad_s
+
+    @property
+    def passed(self) -> bool:
+        """The verdict (see the module docstring)."""
+        return abs(self.gap) <= self.tolerance and (
+            self.compared_delivery_flown >= self.compared_delivery_planned - 0.01
+        )
+
+    @property
+    def verdict(self) -> str:
+        """ "PASS" or "FAIL"."""
+        return "PASS" if self.passed else "FAIL"
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready dictionary with the documented keys."""
+        out = asdict(self)
+        out["route"] = list(self.route)
+        out["legs"] = [
+            {
+                "from": leg.node_from,
+                "to": leg.node_to,
+                "planned_s": leg.planned_s,
+                "flown_s": leg.flown_s,
+            }
+            for leg in self.legs
+        ]
+        out["notes"] = list(self.notes)
+        out.update(gap=self.gap, verdict=self.verdict)
+        return out
+
+
+def check_mission(
+    mission: Mission, scenario: Scenario, *, where: str, radius_m: float = NODE_RADIUS_M
+) -> Mission:
+    """Label each NAV_WAYPOINT with its node; MavferryError (exit 2) when the mission does
+    not fit the scenario: a waypoint far from every node, or a node never visited."""
+    labelled = label_nodes(mission, scenario, tol_m=radius_m)
+    for seq, item in enumerate(labelled.items):
+        if seq == 0 or item.command != mavlink.MAV_CMD_NAV_WAYPOINT or item.node_id is not None:
+            continue
+        d, near = min(
+            (geo.distance_m(item.lat_deg, item.lon_deg, n.lat_deg, n.lon_deg), n.id)
+            for n in scenario.nodes
+        )
+        raise MavferryError(
+            f"{where}: item {seq} (NAV_WAYPOINT at {item.lat_deg:.7f}, {item.lon_deg:.7f}) is "
+            f"{d:.0f} m from the nearest node {near} of scenario {scenario.name!r} "
+            f"(more than {radius_m:g} m)"
+        )
+    visited = {it.node_id for it in labelled.items}
+    missing = [n.id for n in scenario.nodes if n.id not in visited]
+    if missing:
+        raise MavferryError(
+            f"{where}: the mission never visits {', '.join(missing)} of scenario {scenario.name!r}"
+        )
+    return labelled
+
+
+def _lap_route(visits: list[PlannedVisit]) -> Route:
+    return Route(tuple(v.node_id for v in visits if v.lap == 1))
+
+
+def _legs(
+    scenario: Scenario, planned: list[Visit], flown: list[Visit], lap_visits: int
+) -> tuple[Leg, ...]:
+    """Mean planned and flown time of each leg of the cycle (by position in the lap)."""
+    out = []
+    for k in range(lap_visits):
+        p = [
+            planned[i + 1].time_s - planned[i].time_s
+            for i in range(k, len(planned) - 1, lap_visits)
+        ]
+        f = [flown[i + 1].time_s - flown[i].time_s for i in range(k, len(flown) - 1, lap_visits)]
+        if not p or not f:
+            continue
+        a, b = scenario.nodes[planned[k].node].id, scenario.nodes[planned[k + 1].node].id
+        out.append(Leg(a, b, sum(p) / len(p), sum(f) / len(f)))
+    return tuple(out)
+
+
+def fly(
+    link: VehicleLink,
+    mission: Mission,
+    *,
+    cycle_seqs: set[int],
+    max_visits: int | None,
+    idle_timeout_s: float,
+    wall_timeout_s: float,
+    on_visit: Callable[[int, float], None] | None = None,
+) -> list[tuple[int, float]]:
+    """Upload, verify, arm, start AUTO and record (seq, vehicle time) of each cycle waypoint
+    reached, until the last item is reached, the vehicle disarms, or ``max_visits``."""
+    link.upload(mission)
+    link.verify(mission)
+    link.request_telemetry(4.0)
+    link.arm_and_start()
+    last_seq = len(mission) - 1
+    reached: list[tuple[int, float]] = []
+    started = time.monotonic()
+    armed_seen = False
+    for ev in link.events(idle_timeout_s=idle_timeout_s):
+        if isinstance(ev, ItemReached):
+            if ev.seq in cycle_seqs:
+                reached.append((ev.seq, ev.time_s))
+                if on_visit is not None:
+                    on_visit(ev.seq, ev.time_s)
+                if max_visits is not None and len(reached) >= max_visits:
+                    with contextlib.suppress(MavferryError):
+                        link.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+                    break
+            if ev.seq == last_seq:
+                break
+        elif isinstance(ev, VehicleStatus):
+            if ev.armed:
+                armed_seen = True
+            elif armed_seen:
+                break  # landed and disarmed
+        if time.monotonic() - started > wall_timeout_s:
+            raise MavferryError(
+                f"the flight did not finish within {wall_timeout_s:g} s of wall time "
+                f"({len(reached)} cycle waypoints reached)",
+                exit_code=1,
+            )
+    return reached
+
+
+def validate_mission(
+    scenario: Scenario,
+    mission: Mission,
+    *,
+    where: str = "<mission>",
+    connect: str | None = None,
+    speedup: float = 0.0,
+    laps: int | None = None,
+    seed: int = 0,
+    tolerance: float = 0.02,
+    radius_m: float = NODE_RADIUS_M,
+    connect_timeout_s: float = 15.0,
+    idle_timeout_s: float = 15.0,
+    wall_timeout_s: float = 900.0,
+    stub_args: tuple[str, ...] = (),
+    on_visit: Callable[[str, int, float], None] | None = None,
+) -> ValidationResult:
+    """Fly ``mission`` and compare the flown AD with the planned one (module docstring)."""
+    t_wall = time.monotonic()
+    labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
+    planned = planned_visits_for(labelled, scenario, tol_m=radius_m)
+    route = _lap_route(planned)
+    lap_visits = len(route)
+    laps_planned = max(v.lap for v in planned)
+    if laps is not None:
+        if laps < 1:
+            raise MavferryError(f"--laps {laps} must be >= 1")
+        if laps > laps_planned:
+            raise MavferryError(f"{where}: --laps {laps} but the mission flies {laps_planned} laps")
+        planned = [v for v in planned if v.lap <= laps]
+        laps_planned = laps
+    if laps_planned < 3:
+        raise MavferryError(
+            f"{where}: the mission flies {laps_planned} lap(s); validate needs >= 3"
+        )
+    hold_s = {seq: labelled.items[seq].param1 for seq in {v.seq for v in planned}}
+    node_of = {seq: scenario.index(labelled.items[seq].node_id or "") for seq in hold_s}
+
+    def visit_cb(seq: int, t: float) -> None:
+        if on_visit is not None:
+            on_visit(labelled.items[seq].node_id or "?", seq, t)
+
+    with contextlib.ExitStack() as stack:
+        if connect is None:
+            home = (scenario.home_lat_deg, scenario.home_lon_deg, 0.0)
+            stub = stack.enter_context(
+                LocalStub(
+                    speedup=speedup,
+                    home=home,
+                    speed_m_s=scenario.uav.speed_m_s,
+                    extra_args=stub_args,
+                )
+            )
+            url, autopilot = stub.url, "sitl-stub (started by validate)"
+        else:
+            url, autopilot = connect, connect
+        link = stack.enter_context(VehicleLink.connect(url, timeout=connect_timeout_s))
+        reached = fly(
+            link,
+            labelled,
+            cycle_seqs=set(hold_s),
+            max_visits=len(planned),
+            idle_timeout_s=idle_timeout_s,
+            wall_timeout_s=wall_timeout_s,
+            on_visit=visit_cb,
+        )
+    if len(reached) < 2 * lap_visits:
+        raise MavferryError(
+            f"the vehicle reached only {len(reached)} cycle waypoints (expected {len(planned)})",
+            exit_code=1,
+        )
+    flown = [Visit(node_of[seq], t + hold_s[seq]) for seq, t in reached]
+    plan_tl = [Visit(scenario.index(v.node_id), v.done_s) for v in planned]
+    cmp = compare_timelines(scenario, plan_tl, flown, lap_visits=lap_visits, seed=seed)
+    notes = []
+    if [v.node for v in flown] != [v.node for v in plan_tl[: len(flown)]]:
+        notes.append("the vehicle visited the nodes in another order than planned")
+    return ValidationResult(
+        scenario=scenario.name,
+        route=route.nodes,
+        autopilot=autopilot,
+        laps_planned=laps_planned,
+        laps_flown=len(reached) // lap_visits,
+        flown_ad_s=cmp.flown.ad_s,
+        flown_ci95_s=cmp.flown.ci95_s,
+        planned_ad_s=cmp.planned.ad_s,
+        analytic_ad_s=analytic_ad(scenario, route),
+        delivery_ratio=cmp.flown_flight.delivery_ratio,
+        compared_delivery_planned=cmp.planned.delivery_ratio,
+        compared_delivery_flown=cmp.flown.delivery_ratio,
+        tolerance=tolerance,
+        legs=_legs(scenario, plan_tl, flown, lap_visits),
+        flight_s=flown[-1].time_s - flown[0].time_s,
+        wall_s=time.monotonic() - t_wall,
+        notes=tuple(notes),
+    )

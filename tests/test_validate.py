@@ -1,0 +1,116 @@
+"""mavferry validate: fly in the stub, replay the traffic, verdict; clean failures."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import psutil
+import pytest
+
+from mavferry.cli import main
+from mavferry.mission.compiler import compile_mission
+from mavferry.mission.formats import write_mission
+from mavferry.mission.items import MissionItem, mavlink
+from mavferry.route import Route
+from mavferry.validate import validate_mission
+
+pytestmark = pytest.mark.sitl
+
+
+def run(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    out = capsys.readouterr()
+    return exc.value.code, out.out, out.err
+
+
+def stub_children() -> list[psutil.Process]:
+    me = psutil.Process()
+    return [p for p in me.children(recursive=True) if "sitl_stub" in " ".join(p.cmdline())]
+
+
+@pytest.fixture
+def n1_mission(tmp_path, network1):
+    cm = compile_mission(network1, Route.parse("A,B,C,D,C,B"), laps=8)
+    return write_mission(cm, tmp_path / "n1.waypoints")
+
+
+def test_validate_passes_and_reports(missions_dir, n1_mission, capsys):
+    code, out, _ = run(
+        ["validate", str(missions_dir / "network1.toml"), str(n1_mission), "--json"], capsys
+    )
+    data = json.loads(out)
+    assert code == 0 and data["verdict"] == "PASS"
+    for key in (
+        "flown_ad_s",
+        "planned_ad_s",
+        "analytic_ad_s",
+        "delivery_ratio",
+        "laps_flown",
+        "legs",
+    ):
+        assert key in data
+    assert data["laps_flown"] == 8 and data["route"] == ["A", "B", "C", "D", "C", "B"]
+    assert abs(data["flown_ad_s"] / data["planned_ad_s"] - 1) <= 0.02
+    assert data["analytic_ad_s"] == pytest.approx(96.2, abs=0.05)
+    assert len(data["legs"]) == 6
+    for leg in data["legs"]:
+        assert leg["flown_s"] == pytest.approx(leg["planned_s"], rel=0.02)
+    assert 0.8 < data["delivery_ratio"] < 1.0
+    assert not stub_children()
+
+
+def test_plan_follows_do_change_speed(network1):
+    cm = compile_mission(network1, Route.parse("A,B,C,D"), laps=5)
+    items = list(cm.mission.items)
+    k = next(i for i, it in enumerate(items) if it.command == mavlink.MAV_CMD_DO_CHANGE_SPEED)
+    it = items[k]
+    items[k] = MissionItem(it.command, it.frame, it.param1, it.param2 / 2, it.param3, it.param4)
+    half = validate_mission(network1, type(cm.mission)(tuple(items)))
+    assert half.passed  # planned and flown both follow the mission's own speed
+    assert half.planned_ad_s > 1.8 * validate_mission(network1, cm.mission).planned_ad_s
+
+
+def test_slower_vehicle_fails(network1):
+    """No DO_CHANGE_SPEED: the plan assumes the scenario's 20 m/s, the vehicle cruises at 15."""
+    cm = compile_mission(network1, Route.parse("A,B,C,D"), laps=5)
+    items = []
+    for it in cm.mission.items:
+        if it.command == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+            continue
+        if it.command == mavlink.MAV_CMD_DO_JUMP:
+            it = MissionItem(it.command, it.frame, it.param1 - 1, it.param2)
+        items.append(it)
+    res = validate_mission(
+        network1, type(cm.mission)(tuple(items)), stub_args=("--speed-m-s", "15")
+    )
+    assert not res.passed and res.verdict == "FAIL"
+    assert res.gap == pytest.approx(20 / 15 - 1, abs=0.1)  # a small traffic sample: noisy
+    assert all(leg.error == pytest.approx(20 / 15 - 1, abs=0.03) for leg in res.legs)
+
+
+def test_mission_of_another_scenario_fails_clearly(missions_dir, n1_mission, capsys):
+    code, _, err = run(["validate", str(missions_dir / "network2.toml"), str(n1_mission)], capsys)
+    assert code == 2 and "m from the nearest node" in err and "Traceback" not in err
+    assert not stub_children()
+
+
+def test_mission_missing_a_node(missions_dir, network1, tmp_path, capsys):
+    cm = compile_mission(network1, Route.parse("A,B,C,D"), laps=4)
+    items = [it for it in cm.mission.items if it.node_id != "D"]
+    # keep the DO_JUMP pointing at the first waypoint (its seq does not change: D is after it)
+    path = write_mission(type(cm.mission)(tuple(items)), tmp_path / "noD.waypoints")
+    code, _, err = run(["validate", str(missions_dir / "network1.toml"), str(path)], capsys)
+    assert code == 2 and "never visits D" in err
+
+
+def test_unreachable_autopilot_fails_within_timeout(missions_dir, n1_mission, capsys):
+    t0 = time.monotonic()
+    code, _, err = run(
+        ["validate", str(missions_dir / "network1.toml"), str(n1_mission),
+         "--connect", "udpout:127.0.0.1:9", "--timeout", "1.5"],
+        capsys,
+    )  # fmt: skip
+    assert code == 1 and "no heartbeat" in err
+    assert time.monotonic() - t0 < 10
