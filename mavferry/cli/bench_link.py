@@ -54,7 +54,7 @@ def bench_sitl(
     speed_m_s: Annotated[float, typer.Option("--speed-m-s", min=0.1)] = 12.0,
     as_json: JsonOpt = False,
 ) -> None:
-    """Fly a ring mission of about ``--hours`` at --speedup 0; wall time and leg timing errors."""
+    """Fly a ring mission of about --hours at --speedup 0: wall time and leg timing errors."""
     hold, n_wp, radius = 10.0, 6, 1500.0
     one = ring_mission(n_wp=n_wp, radius_m=radius, laps=1, hold_s=hold, speed_m_s=speed_m_s)
     pts = [(it.lat_deg, it.lon_deg) for it in one.items[3 : 3 + n_wp]]
@@ -128,7 +128,7 @@ def bench_link(
     drop: Annotated[float, typer.Option("--drop", help="Loss each way.", min=0.0, max=0.9)] = 0.2,
     as_json: JsonOpt = False,
 ) -> None:
-    """Upload + verify an ``--items`` mission over loopback, clean and with ``--drop`` loss."""
+    """Upload + verify an --items mission over loopback, clean and with --drop loss."""
     mission = ring_mission(n_wp=items - 5, radius_m=500.0, laps=2, hold_s=1.0, speed_m_s=10.0)
     rows, result = [], {}
     with LocalStub(speedup=1, home=HOME) as stub:
@@ -149,9 +149,7 @@ def bench_link(
                 "first_failure": fails[0] if fails else None,
             }
             result[label] = row
-            rows.append(
-                [label, trials, len(ok), row["median_s"], row["max_s"], row["mean_retries"]]
-            )
+            rows.append([label, n, len(ok), row["median_s"], row["max_s"], row["mean_retries"]])
     if as_json:
         emit_json({"items": len(mission), **result})
         return
