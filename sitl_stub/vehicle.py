@@ -9,9 +9,10 @@ Behaviour, ArduCopter-like where a ground station can see it:
 
 * Legs fly the geodesic from where the vehicle is at constant ground speed
   while the altitude moves at the climb rate; a waypoint is reached when the
-  horizontal distance left is within the acceptance radius (item param2, else
-  ``WPNAV_RADIUS``) and the altitude is reached. The vehicle keeps closing on
-  the exact point while it holds for param1 seconds.
+  horizontal distance left is within ``WPNAV_RADIUS`` (like ArduCopter, item
+  param2 is ignored) and the altitude is reached. The vehicle keeps closing on
+  the exact point while it holds for param1 seconds, truncated to whole seconds
+  as ArduCopter stores it.
 * MISSION_ITEM_REACHED is sent when an item *completes* (after its hold), as
   ArduCopter does; DO_JUMP sends none; when several items complete at the same
   instant only the last one is reported (ArduCopter's deferred message, which
@@ -384,11 +385,11 @@ class Vehicle:
                 lat, lon, _ = self.position()
                 if item.x != 0 or item.y != 0:
                     lat, lon = item.x / 1e7, item.y / 1e7
-                r = _finite(item.param2) if cmd == mavlink.MAV_CMD_NAV_WAYPOINT else 0.0
-                steps = [
-                    Step("goto", lat, lon, self._target_alt(item), r if r > 0 else self.radius_m)
-                ]
-                hold = _finite(item.param1)
+                # ArduCopter ignores param2 (it uses WPNAV_RADIUS) and keeps the hold in
+                # whole seconds (a uint16): a fractional hold is truncated.
+                r = self.radius_m if cmd == mavlink.MAV_CMD_NAV_WAYPOINT else 0.0
+                steps = [Step("goto", lat, lon, self._target_alt(item), r)]
+                hold = float(math.floor(min(65535.0, max(0.0, _finite(item.param1)))))
                 if hold > 0:
                     steps.append(Step("hold", hold_s=hold))
                 self._set_steps(steps, "item")

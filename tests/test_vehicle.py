@@ -156,3 +156,12 @@ def test_auto_in_flight_resumes_keeping_jump_counters():
     rest = reached(v.advance_to(1e5))
     seqs = [s for s, _ in first + rest]
     assert seqs.count(2) + seqs.count(3) <= 5 and seqs[-1] == 5 and not v.armed
+
+
+def test_fractional_hold_is_truncated_and_param2_ignored_like_arducopter():
+    item = MissionItem(M.MAV_CMD_NAV_WAYPOINT, param1=2.9, param2=50.0,
+                       lat_deg=destination(HOME[0], HOME[1], 0, 200)[0], lon_deg=HOME[1],
+                       alt_m=20.0)  # fmt: skip
+    _, events = fly(build(item, MissionItem(M.MAV_CMD_NAV_LAND)), r=1.0)
+    t = dict(reached(events))
+    assert t[2] - t[1] == pytest.approx((200 - 1.0) / 10 + 2.0, abs=5e-3)
