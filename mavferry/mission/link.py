@@ -373,7 +373,7 @@ class VehicleLink:
                     raise MavferryError(
                         f"vehicle would not arm within {timeout:g} s: {exc}", exit_code=1
                     ) from None
-            self.poll(1.0)
+            self.pump(1.0)
 
     def arm_and_start(self, timeout: float = 60.0) -> None:
         """GUIDED, arm (retried until ``timeout``), AUTO, MAV_CMD_MISSION_START."""
@@ -392,13 +392,17 @@ class VehicleLink:
             self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, 1e6 / rate_hz)
 
     # ---- telemetry --------------------------------------------------------------------------
-    def poll(self, timeout: float) -> list[TelemetryEvent]:
-        """Read for ``timeout`` seconds; return every event queued so far."""
+    def pump(self, timeout: float) -> None:
+        """Read (and queue events) for ``timeout`` seconds, keeping our heartbeat going."""
         deadline = time.monotonic() + timeout
         while (left := deadline - time.monotonic()) > 0:
             m = self._recv(min(0.05, left))
             if m is not None:
                 self._observe(m)
+
+    def poll(self, timeout: float) -> list[TelemetryEvent]:
+        """Read for ``timeout`` seconds; return (and take) every event queued so far."""
+        self.pump(timeout)
         out = list(self._queue)
         self._queue.clear()
         return out
