@@ -94,8 +94,9 @@ def main(argv: list[str] | None = None) -> None:
     from pymavlink import mavutil
 
     from mavferry.mission.items import mavlink
-    from sitl_stub.autopilot import Autopilot, serve
+    from sitl_stub.autopilot import Autopilot
     from sitl_stub.clock import SimClock
+    from sitl_stub.serve import serve
     from sitl_stub.vehicle import Vehicle
 
     try:
