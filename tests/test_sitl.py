@@ -300,3 +300,14 @@ def test_watchdogs_end_an_orphaned_stub(tmp_path):
     finally:
         idle.stop()
         orphan.stop()
+
+
+def test_nack_names_the_vehicles_reason_and_keeps_the_mission(start_stub):
+    stub = start_stub(speedup=0, home=HOME)
+    big = Mission(ring().items[:1] + tuple(ring().items[3:4]) * 800)
+    with VehicleLink.connect(stub.url, timeout=5) as link:
+        link.upload(ring())
+        with pytest.raises(MavferryError, match="MAV_MISSION_NO_SPACE") as err:
+            link.upload(big)
+        assert err.value.exit_code == 1
+        link.verify(ring())  # the stored mission is unchanged
