@@ -349,3 +349,81 @@ def test_paths_and_overwrite(compiled, tmp_path):
     (tmp_path / "bin.waypoints").write_bytes(b"\xff\xfe\x00")
     with pytest.raises(MissionFileError, match="not UTF-8"):
         read_mission(tmp_path / "bin.waypoints")
+
+
+def test_geojson_shows_route_and_traffic(compiled):
+    data = json.loads(dumps(compiled, "geojson"))
+    kinds = [f["properties"]["kind"] for f in data["features"]]
+    assert kinds.count("route") == 1 and kinds.count("node") == 4
+    assert kinds.count("item") == len(compiled.mission)
+    route = data["features"][0]
+    coords = route["geometry"]["coordinates"]
+    assert route["geometry"]["type"] == "LineString" and len(coords) == 7
+    assert coords[0] == coords[-1] == [-7.75, 41.3, 40.0]  # [lon, lat, alt], closed
+    assert route["properties"]["route"] == ["A", "B", "C", "D", "C", "B"]
+    c = next(f for f in data["features"] if f["properties"].get("id") == "C")
+    assert c["geometry"] == {"type": "Point", "coordinates": [-7.740448, 41.3]}
+    assert c["properties"]["to"] == {"A": 0.15, "B": 0.15, "D": 0.15}
+    assert c["properties"]["out_msg_s"] == 0.45
+    jump = next(f for f in data["features"] if f["properties"].get("name") == "MAV_CMD_DO_JUMP")
+    assert jump["geometry"] is None
+
+
+def test_kml_has_no_point_for_items_without_position(compiled):
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(dumps(compiled, "kml"))
+    ns = {"k": "http://www.opengis.net/kml/2.2"}
+    names = {
+        pm.findtext("k:name", namespaces=ns): pm.find("k:Point", ns) is not None
+        for pm in root.iter("{http://www.opengis.net/kml/2.2}Placemark")
+    }
+    assert names["9 DO_JUMP"] is False and names["10 NAV_RETURN_TO_LAUNCH"] is False
+    assert names["3 NAV_WAYPOINT"] is True and names["node D"] is True
+
+
+QGC_PLAN = """{
+    "fileType": "Plan",
+    "geoFence": {"circles": [], "polygons": [], "version": 2},
+    "groundStation": "QGroundControl",
+    "mission": {
+        "cruiseSpeed": 15,
+        "firmwareType": 3,
+        "globalPlanAltitudeMode": 1,
+        "hoverSpeed": 5,
+        "items": [
+            {"AMSLAltAboveTerrain": null, "Altitude": 30, "AltitudeMode": 1, "autoContinue": true,
+             "command": 22, "doJumpId": 1, "frame": 3,
+             "params": [0, 0, 0, null, 47.3985, 8.5451, 30], "type": "SimpleItem"},
+            {"AMSLAltAboveTerrain": null, "Altitude": 30, "AltitudeMode": 1, "autoContinue": true,
+             "command": 16, "doJumpId": 2, "frame": 3,
+             "params": [0, 0, 0, null, 47.3990, 8.5460, 30], "type": "SimpleItem"},
+            {"AMSLAltAboveTerrain": null, "Altitude": 30, "AltitudeMode": 1, "autoContinue": true,
+             "command": 16, "doJumpId": 3, "frame": 3,
+             "params": [5, 0, 0, null, 47.3995, 8.5470, 30], "type": "SimpleItem"},
+            {"autoContinue": true, "command": 177, "doJumpId": 4, "frame": 2,
+             "params": [2, 1, 0, 0, 0, 0, 0], "type": "SimpleItem"},
+            {"autoContinue": true, "command": 20, "doJumpId": 5, "frame": 2,
+             "params": [0, 0, 0, 0, 0, 0, 0], "type": "SimpleItem"}
+        ],
+        "plannedHomePosition": [47.3977, 8.5456, 488.0],
+        "vehicleType": 2,
+        "version": 2
+    },
+    "rallyPoints": {"points": [], "version": 2},
+    "version": 1
+}
+"""
+
+
+def test_reads_qgc_written_plan(tmp_path):
+    path = tmp_path / "qgc.plan"
+    path.write_text(QGC_PLAN.replace("\n", "\r\n"), encoding="utf-8")
+    m = read_mission(path)
+    assert len(m) == 6
+    assert (m.home.lat_deg, m.home.lon_deg, m.home.alt_m) == (47.3977, 8.5456, 488.0)
+    assert m.items[1].command == M.MAV_CMD_NAV_TAKEOFF and m.items[1].alt_m == 30
+    assert m.items[2].param4 != m.items[2].param4  # null → NaN (yaw unchanged)
+    assert m.items[4].param1 == 2.0  # doJumpId 2 is seq 2
+    assert nav_sequence(m) == [1, 2, 3, 2, 3, 5]
+    assert_same(loads(dumps(m, "plan"), "plan"), m)
