@@ -9,9 +9,10 @@ Behaviour, ArduCopter-like where a ground station can see it:
 
 * Legs fly the geodesic from where the vehicle is at constant ground speed
   while the altitude moves at the climb rate; a waypoint is reached when the
-  horizontal distance left is within the acceptance radius (item param2, else
-  ``WPNAV_RADIUS``) and the altitude is reached. The vehicle keeps closing on
-  the exact point while it holds for param1 seconds.
+  horizontal distance left is within ``WPNAV_RADIUS`` (like ArduCopter, item
+  param2 is ignored) and the altitude is reached. The vehicle keeps closing on
+  the exact point while it holds for param1 seconds, truncated to whole seconds
+  as ArduCopter stores it.
 * MISSION_ITEM_REACHED is sent when an item *completes* (after its hold), as
   ArduCopter does; DO_JUMP sends none; when several items complete at the same
   instant only the last one is reported (ArduCopter's deferred message, which
@@ -27,10 +28,10 @@ Behaviour, ArduCopter-like where a ground station can see it:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-from mavferry.geo import destination, inverse
+from mavferry.geo import inverse
 from mavferry.mission.items import WireItem, mavlink
+from sitl_stub.motion import Motion, Step, VehicleEvent
 
 #: ArduCopter custom mode numbers by name.
 MODES: dict[str, int] = {
@@ -53,69 +54,6 @@ _RELATIVE_FRAMES = {
     mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
 }
 _MAX_INSTANT_ITEMS = 256  # items started at one instant before we call it a DO_JUMP loop
-
-
-@dataclass(frozen=True)
-class VehicleEvent:
-    """Something a ground station is told about, at simulated time ``t_s``.
-
-    ``kind`` is ``reached`` (seq), ``current`` (seq), ``text`` (severity, text),
-    ``armed`` / ``disarmed`` or ``mode``.
-    """
-
-    t_s: float
-    kind: str
-    seq: int = -1
-    text: str = ""
-    severity: int = mavlink.MAV_SEVERITY_INFO
-
-
-@dataclass(frozen=True)
-class Motion:
-    """A straight geodesic leg plus a vertical move, both at constant rates from ``t0``."""
-
-    t0: float
-    lat0: float
-    lon0: float
-    alt0: float
-    az_deg: float
-    dist_m: float
-    alt1: float
-    speed: float
-    climb: float
-
-    def at(self, t: float) -> tuple[float, float, float]:
-        """(lat, lon, relative alt) at simulated time ``t``."""
-        tau = max(0.0, t - self.t0)
-        s = min(self.dist_m, self.speed * tau) if self.speed > 0 else 0.0
-        lat, lon = (
-            destination(self.lat0, self.lon0, self.az_deg, s) if s > 0 else (self.lat0, self.lon0)
-        )
-        dz = self.alt1 - self.alt0
-        alt = self.alt0 + math.copysign(min(abs(dz), self.climb * tau), dz)
-        return lat, lon, alt
-
-    def moving(self, t: float) -> bool:
-        """True while the horizontal part is still under way."""
-        return self.speed > 0 and self.speed * (t - self.t0) < self.dist_m
-
-    def duration(self, radius_m: float = 0.0) -> float:
-        """Seconds until within ``radius_m`` horizontally and at the target altitude."""
-        th = max(0.0, self.dist_m - radius_m) / self.speed if self.speed > 0 else 0.0
-        tv = abs(self.alt1 - self.alt0) / self.climb if self.climb > 0 else 0.0
-        return max(th, tv)
-
-
-@dataclass(frozen=True)
-class Step:
-    """One phase of a task: ``goto`` (lat, lon, alt, radius), ``hold`` (seconds), ``land``."""
-
-    kind: str
-    lat: float = 0.0
-    lon: float = 0.0
-    alt: float = 0.0
-    radius: float = 0.0
-    hold_s: float = 0.0
 
 
 def _finite(x: float, default: float = 0.0) -> float:
@@ -384,11 +322,11 @@ class Vehicle:
                 lat, lon, _ = self.position()
                 if item.x != 0 or item.y != 0:
                     lat, lon = item.x / 1e7, item.y / 1e7
-                r = _finite(item.param2) if cmd == mavlink.MAV_CMD_NAV_WAYPOINT else 0.0
-                steps = [
-                    Step("goto", lat, lon, self._target_alt(item), r if r > 0 else self.radius_m)
-                ]
-                hold = _finite(item.param1)
+                # ArduCopter ignores param2 (it uses WPNAV_RADIUS) and keeps the hold in
+                # whole seconds (a uint16): a fractional hold is truncated.
+                r = self.radius_m if cmd == mavlink.MAV_CMD_NAV_WAYPOINT else 0.0
+                steps = [Step("goto", lat, lon, self._target_alt(item), r)]
+                hold = float(math.floor(min(65535.0, max(0.0, _finite(item.param1)))))
                 if hold > 0:
                     steps.append(Step("hold", hold_s=hold))
                 self._set_steps(steps, "item")
@@ -439,3 +377,6 @@ class Vehicle:
                 self.jumps[seq] = done + 1
             return target
         return seq + 1
+
+
+__all__ = ["MODES", "MODE_NAMES", "Motion", "Step", "Vehicle", "VehicleEvent"]

@@ -33,7 +33,6 @@ import random
 import time
 from collections import deque
 from collections.abc import Iterator
-from dataclasses import dataclass
 from types import TracebackType
 from typing import Any
 
@@ -49,74 +48,16 @@ from mavferry.mission.protocol import (
     UploadClient,
     result_name,
 )
-
-#: ArduCopter's custom mode numbers (the modes the link switches to).
-COPTER_MODES = {
-    "STABILIZE": mavlink.COPTER_MODE_STABILIZE,
-    "GUIDED": mavlink.COPTER_MODE_GUIDED,
-    "AUTO": mavlink.COPTER_MODE_AUTO,
-    "LOITER": mavlink.COPTER_MODE_LOITER,
-    "RTL": mavlink.COPTER_MODE_RTL,
-    "LAND": mavlink.COPTER_MODE_LAND,
-}
-
-
-@dataclass(frozen=True)
-class VehicleStatus:
-    """From a HEARTBEAT: mode name (or number), armed flag, MAV_STATE."""
-
-    time_s: float
-    mode: str
-    armed: bool
-    system_status: int
-
-
-@dataclass(frozen=True)
-class ItemReached:
-    """MISSION_ITEM_REACHED: item ``seq`` completed at vehicle time ``time_s``."""
-
-    time_s: float
-    seq: int
-
-
-@dataclass(frozen=True)
-class MissionCurrent:
-    """MISSION_CURRENT: the item being executed, and the mission's item count."""
-
-    time_s: float
-    seq: int
-    total: int
-
-
-@dataclass(frozen=True)
-class Position:
-    """GLOBAL_POSITION_INT: degrees and metres above home."""
-
-    time_s: float
-    lat_deg: float
-    lon_deg: float
-    rel_alt_m: float
-
-
-@dataclass(frozen=True)
-class StatusText:
-    """STATUSTEXT from the vehicle."""
-
-    time_s: float
-    severity: int
-    text: str
-
-
-TelemetryEvent = VehicleStatus | ItemReached | MissionCurrent | Position | StatusText
-
-
-def mode_name(custom_mode: int) -> str:
-    """ArduCopter mode name for a custom mode number (the number if unknown)."""
-    for name, number in COPTER_MODES.items():
-        if number == custom_mode:
-            return name
-    entry = mavlink.enums["COPTER_MODE"].get(custom_mode)
-    return entry.name.removeprefix("COPTER_MODE_") if entry else str(custom_mode)
+from mavferry.mission.telemetry import (
+    COPTER_MODES,
+    ItemReached,
+    MissionCurrent,
+    Position,
+    StatusText,
+    TelemetryEvent,
+    VehicleStatus,
+    mode_name,
+)
 
 
 def compare_missions(expected: Mission, got: Mission) -> list[str]:
@@ -373,7 +314,7 @@ class VehicleLink:
                     raise MavferryError(
                         f"vehicle would not arm within {timeout:g} s: {exc}", exit_code=1
                     ) from None
-            self.poll(1.0)
+            self.pump(1.0)
 
     def arm_and_start(self, timeout: float = 60.0) -> None:
         """GUIDED, arm (retried until ``timeout``), AUTO, MAV_CMD_MISSION_START."""
@@ -392,13 +333,17 @@ class VehicleLink:
             self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, 1e6 / rate_hz)
 
     # ---- telemetry --------------------------------------------------------------------------
-    def poll(self, timeout: float) -> list[TelemetryEvent]:
-        """Read for ``timeout`` seconds; return every event queued so far."""
+    def pump(self, timeout: float) -> None:
+        """Read (and queue events) for ``timeout`` seconds, keeping our heartbeat going."""
         deadline = time.monotonic() + timeout
         while (left := deadline - time.monotonic()) > 0:
             m = self._recv(min(0.05, left))
             if m is not None:
                 self._observe(m)
+
+    def poll(self, timeout: float) -> list[TelemetryEvent]:
+        """Read for ``timeout`` seconds; return (and take) every event queued so far."""
+        self.pump(timeout)
         out = list(self._queue)
         self._queue.clear()
         return out
