@@ -4,8 +4,9 @@
 free loopback port, or to any autopilot at ``connect``), verifies it by
 download, arms, starts AUTO and follows the flight through MAVLink only:
 MISSION_ITEM_REACHED stamped with the vehicle's own clock (``time_boot_ms``).
-Each cycle waypoint reached is mapped back to its node; the visit completes at
-the end of its hold (reached + param1, the referee's convention). The same
+Each cycle waypoint reached is mapped back to its node. ArduCopter (and the
+stub) sends MISSION_ITEM_REACHED when the item *completes*, i.e. at the end of
+its hold, which is exactly when the referee's visit completes. The same
 seeded Poisson messages are then replayed on the planned timeline (from the
 mission items, :func:`mavferry.mission.visits.planned_visits_for`) and on the
 flown one (:func:`mavferry.timeline.compare_timelines`).
@@ -243,8 +244,8 @@ def validate_mission(
         raise MavferryError(
             f"{where}: the mission flies {laps_planned} lap(s); validate needs >= 3"
         )
-    hold_s = {seq: labelled.items[seq].param1 for seq in {v.seq for v in planned}}
-    node_of = {seq: scenario.index(labelled.items[seq].node_id or "") for seq in hold_s}
+    cycle_seqs = {v.seq for v in planned}
+    node_of = {seq: scenario.index(labelled.items[seq].node_id or "") for seq in cycle_seqs}
 
     def visit_cb(seq: int, t: float) -> None:
         if on_visit is not None:
@@ -268,7 +269,7 @@ def validate_mission(
         reached = fly(
             link,
             labelled,
-            cycle_seqs=set(hold_s),
+            cycle_seqs=cycle_seqs,
             max_visits=len(planned),
             idle_timeout_s=idle_timeout_s,
             wall_timeout_s=wall_timeout_s,
@@ -279,7 +280,7 @@ def validate_mission(
             f"the vehicle reached only {len(reached)} cycle waypoints (expected {len(planned)})",
             exit_code=1,
         )
-    flown = [Visit(node_of[seq], t + hold_s[seq]) for seq, t in reached]
+    flown = [Visit(node_of[seq], t) for seq, t in reached]
     plan_tl = [Visit(scenario.index(v.node_id), v.done_s) for v in planned]
     cmp = compare_timelines(scenario, plan_tl, flown, lap_visits=lap_visits, seed=seed)
     notes = []

@@ -114,3 +114,20 @@ def test_unreachable_autopilot_fails_within_timeout(missions_dir, n1_mission, ca
     )  # fmt: skip
     assert code == 1 and "no heartbeat" in err
     assert time.monotonic() - t0 < 10
+
+
+def test_hover_is_timed_once(network1):
+    """With a 5 s hover, the flown visits (MISSION_ITEM_REACHED after the hold) match the plan."""
+    import dataclasses
+
+    from mavferry.scenario import Uav
+
+    sc = dataclasses.replace(network1, uav=Uav(speed_m_s=20.0, altitude_m=40.0, hover_s=5.0))
+    cm = compile_mission(sc, Route.parse("A,B,C,D"), laps=5)
+    res = validate_mission(sc, cm.mission)
+    assert res.passed
+    for leg in res.legs:
+        assert leg.flown_s == pytest.approx(leg.planned_s, rel=0.01)
+        assert leg.planned_s == pytest.approx(
+            sc.leg_time_s[sc.index(leg.node_from), sc.index(leg.node_to)], rel=0.01
+        )
