@@ -1,0 +1,82 @@
+"""What every learner returns: the trained agent, its learning curve and its route."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from mavferry.agents.extract import Extraction
+from mavferry.route import Route
+from mavferry.scenario import Scenario
+
+#: Called once per episode: (episode done, total episodes, ε, return of that episode).
+Progress = Callable[[int, int, float, float], None]
+
+
+class Agent(Protocol):
+    """A trained policy that can be rolled out on the expected-count model and saved."""
+
+    algo: str
+
+    def policy(self, waiting: np.ndarray, aboard: np.ndarray, pos: int) -> int:
+        """Greedy action (next node index, never ``pos``) in a count state."""
+        ...
+
+    def save(self, out_dir: Path) -> Path:
+        """Write the model into ``out_dir``; return the file written."""
+        ...
+
+
+@dataclass
+class LearningCurve:
+    """One entry per training episode."""
+
+    returns: list[float] = field(default_factory=list)
+    """Undiscounted sum of the eq. 6 rewards of the episode (≈ −total delay accrued)."""
+    ad_s: list[float] = field(default_factory=list)
+    """Mean delay of the messages delivered during the episode (nan if none)."""
+    epsilon: list[float] = field(default_factory=list)
+    """Exploration rate used in the episode."""
+
+    def add(self, ret: float, delays: list[np.ndarray], eps: float) -> None:
+        """Record an episode from its return, the delays it delivered and its ε."""
+        self.returns.append(ret)
+        d = np.concatenate(delays) if delays else np.empty(0)
+        self.ad_s.append(float(d.mean()) if d.size else float("nan"))
+        self.epsilon.append(eps)
+
+    def as_dict(self) -> dict[str, list[float]]:
+        """JSON-friendly form (for metrics.json)."""
+        return {"returns": self.returns, "ad_s": self.ad_s, "epsilon": self.epsilon}
+
+
+@dataclass
+class TrainResult:
+    """A finished training run (td0 or dqn)."""
+
+    algo: str
+    scenario: Scenario
+    agent: Any
+    """:class:`mavferry.agents.td0.TD0Agent` or :class:`mavferry.agents.dqn.DQNAgent`."""
+    config: dict[str, Any]
+    curve: LearningCurve
+    train_s: float
+    """Wall time of training (extraction excluded)."""
+    extraction: Extraction
+    steps: int
+    """Environment steps taken during training."""
+
+    @property
+    def route(self) -> Route:
+        """The route the trained greedy policy flies (Algorithm 4)."""
+        return self.extraction.route
+
+
+def recent_mean(values: list[float], k: int = 20) -> float:
+    """Mean of the last ``k`` values (for the progress bar)."""
+    tail = values[-k:]
+    return float(np.mean(tail)) if tail else float("nan")

@@ -1,0 +1,102 @@
+"""Route extraction from a trained policy (the seed's Algorithm 4, done properly).
+
+The seed rolls its greedy policy out for 20 actions and "searches for a
+repetitive pattern" by eye. Here the greedy policy is rolled out on the
+*expected-count* model (:meth:`FerryModel.expected_next`: backlogs grow by λ·t
+in expectation, deliveries and pick-ups on arrival), which is deterministic, so
+the same policy always gives the same route. The shortest period that repeats
+at the end of the rollout (:func:`mavferry.route.find_period`) is the route, in
+canonical rotation. If the policy never settles into a cycle that visits every
+node, the fallback is the best window of the rollout's second half scored by the
+analytic AD (:func:`mavferry.route.best_window`); :attr:`Extraction.settled`
+says which happened.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from mavferry.dtn.metrics import analytic_ad_idx
+from mavferry.dtn.model import FerryModel
+from mavferry.route import Route, best_window, find_period
+from mavferry.scenario import Scenario
+
+#: A greedy policy: (waiting N×N, aboard N, position) → next node index (≠ position).
+Policy = Callable[[np.ndarray, np.ndarray, int], int]
+
+
+@dataclass(frozen=True)
+class Extraction:
+    """The route a policy flies and how it was found."""
+
+    route: Route
+    """Canonical rotation of the cycle."""
+    settled: bool
+    """True: the rollout ends in a repeating cycle visiting every node (repeated ≥ 3 times).
+    False: it never did, and ``route`` is the best window cut from the rollout."""
+    rollout: tuple[int, ...]
+    """The node indices visited by the greedy rollout (start included)."""
+    ad_s: float
+    """Analytic AD of ``route``."""
+
+    @property
+    def how(self) -> str:
+        """``"cycle"`` or ``"best-window"`` (for tables and JSON)."""
+        return "cycle" if self.settled else "best-window"
+
+
+def rollout(
+    model: FerryModel, policy: Policy, *, start: int = 0, steps: int | None = None
+) -> list[int]:
+    """Greedy rollout on the expected-count model from empty buffers at ``start``."""
+    n = model.n
+    steps = steps or max(60, 30 * n)
+    waiting = np.zeros((n, n))
+    aboard = np.zeros(n)
+    pos = start
+    seq = [pos]
+    for _ in range(steps):
+        k = int(policy(waiting, aboard, pos))
+        if k == pos or not 0 <= k < n:
+            raise ValueError(f"policy chose {k} at node {pos}: not a valid next node")
+        w_next, a_next, _, _ = model.expected_next(waiting, aboard, pos)
+        waiting, aboard, pos = w_next[k], a_next[k], k
+        seq.append(pos)
+    return seq
+
+
+def extract_route(
+    scenario: Scenario,
+    model: FerryModel,
+    policy: Policy,
+    *,
+    start: int = 0,
+    steps: int | None = None,
+) -> Extraction:
+    """Algorithm 4: roll out ``policy`` greedily and return its repeating cycle as a Route."""
+    n = scenario.n
+    seq = rollout(model, policy, start=start, steps=steps)
+    legs, rates = scenario.leg_time_s, scenario.rate_matrix
+
+    def score(idx: list[int]) -> float:
+        return analytic_ad_idx(legs, rates, idx)
+
+    cycle = find_period(seq, min_repeats=3)
+    settled = cycle is not None and len(set(cycle)) == n
+    if not settled:
+        tail = seq[len(seq) // 2 :]
+        # the best window visiting every node; if the policy never visits them all,
+        # the best window over what it does visit (its analytic AD is then inf)
+        cycle = best_window(tail, n, score) or cycle or best_window(tail, len(set(tail)), score)
+    if cycle is None:
+        cycle = list(range(n))
+    route = Route.from_indices(scenario, cycle).canonical()
+    return Extraction(
+        route=route,
+        settled=settled,
+        rollout=tuple(seq),
+        ad_s=score(route.indices(scenario)),
+    )

@@ -1,0 +1,247 @@
+"""TD(0) with linear value approximation: the seed's RL (Algorithm 3, eq. 6-8, 12, 13).
+
+One readable module, CleanRL style. The value of a count state s = (waiting
+N×N, aboard N, position) is linear in features (seed eq. 12)::
+
+    V(s, w) = w · φ(s),   φ(s) = [ observation(s), 1 ]
+
+with the observation of :meth:`FerryModel.observe` (waiting counts per pair
+÷ pair_scale, aboard counts per destination ÷ aboard_scale, one-hot position)
+plus a bias. ``features="position"`` adds one copy of the count block per UAV
+position (φ ⊗ one-hot), so that a message waiting at D can be worth more when
+the UAV is at A than when it is at C; see docs/learners.md for when it helps.
+
+Acting (eq. 7) looks one action ahead on the model: for every next node k the
+expected next state s'_k (:meth:`FerryModel.expected_next`), the eq. 6 reward
+r_k and the duration t_k give ``Q(s, k) = r_k + e^{-β t_k} V(s'_k)``; the
+policy is the argmax over k ≠ position, ε-greedy while training. Learning
+(eq. 8/13) uses the transition the message-level environment really made::
+
+    δ = r + e^{-β t_a} V(s', w) − V(s, w),   w ← w + α δ φ(s) / ‖φ(s)‖²
+
+Changes from the seed, all for stability or speed (docs/learners.md):
+
+- rewards are divided by ``F · mean_leg²`` (O(1) per action) and the step is
+  normalised by ‖φ(s)‖² (NLMS), so α = 0.3 converges instead of diverging;
+- α and ε are halved at 20 %, 40 %, 60 % and 80 % of the episodes (Algorithm 3
+  as written also halves them at episode 0);
+- default 300 episodes × 200 steps instead of Table I's 10,000 × 200: the
+  bench shows no better route from more episodes on network1-4.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from mavferry.agents.common import LearningCurve, Progress, TrainResult
+from mavferry.agents.extract import extract_route
+from mavferry.dtn.env import FerryEnv
+from mavferry.dtn.model import FerryModel
+from mavferry.scenario import Scenario
+
+Features = Literal["seed", "position"]
+
+
+@dataclass(frozen=True)
+class TD0Config:
+    """Hyperparameters of :func:`train` (seed Table I unless noted)."""
+
+    episodes: int = 300
+    """Training episodes (Table I: 10,000; see the module docstring)."""
+    max_steps: int = 200
+    """Actions per episode (Table I: 200)."""
+    alpha: float = 0.3
+    """Initial step size α (Table I: 0.3), applied to the ‖φ‖²-normalised step."""
+    epsilon: float = 0.3
+    """Initial exploration rate ε (Table I: 0.3)."""
+    beta: float = 0.01
+    """Reward decay β (1/s) of eq. 6 and the semi-MDP discount e^{-β t_a} (Table I: 0.01)."""
+    decay: float = 0.5
+    """Factor applied to α and ε at each decay point (Algorithm 3: 0.5)."""
+    decay_every: float = 0.2
+    """Decay points as a fraction of the episodes (Algorithm 3: every 20 %)."""
+    features: Features = "seed"
+    """``"seed"``: observation + bias (eq. 12); ``"position"``: plus counts ⊗ one-hot position."""
+    reward_scale: float | None = None
+    """Rewards are multiplied by this; None: 1 / (F · mean_leg²)."""
+    seed: int = 0
+    """Seeds the environment's traffic, its random starts and the ε-greedy choices."""
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1 or self.max_steps < 1:
+            raise ValueError("episodes and max_steps must be >= 1")
+        if not 0 < self.alpha <= 1 or not 0 <= self.epsilon <= 1 or self.beta < 0:
+            raise ValueError("need 0 < alpha <= 1, 0 <= epsilon <= 1, beta >= 0")
+        if self.features not in ("seed", "position"):
+            raise ValueError(f"features {self.features!r} is not 'seed' or 'position'")
+
+
+class TD0Agent:
+    """The linear value function V(s, w) and its one-step look-ahead policy (eq. 7)."""
+
+    algo = "td0"
+
+    def __init__(
+        self,
+        model: FerryModel,
+        *,
+        features: Features = "seed",
+        reward_scale: float | None = None,
+        w_base: np.ndarray | None = None,
+        w_pos: np.ndarray | None = None,
+    ) -> None:
+        self.model = model
+        self.features = features
+        n = model.n
+        self.n_counts = n * n + n
+        sc = model.scenario
+        self.reward_scale = reward_scale or 1.0 / (sc.total_rate * model.mean_leg_s**2)
+        self.w_base = np.zeros(model.obs_size + 1) if w_base is None else np.asarray(w_base, float)
+        self.w_pos = np.zeros((n, self.n_counts)) if w_pos is None else np.asarray(w_pos, float)
+        self._scale = np.concatenate(
+            [np.full(n * n, 1.0 / model.pair_scale), np.full(n, 1.0 / model.aboard_scale)]
+        )
+
+    # ---- features and values -----------------------------------------------------
+    def counts(self, waiting: np.ndarray, aboard: np.ndarray) -> np.ndarray:
+        """The scaled count block of φ (the observation without the one-hot), shape (..., N²+N)."""
+        lead = waiting.shape[:-2]
+        flat = np.concatenate([waiting.reshape(*lead, -1), aboard], axis=-1)
+        return flat * self._scale
+
+    def value(self, c: np.ndarray, pos: int) -> float:
+        """V(s, w) = w·φ(s) for one state given its count block ``c``."""
+        v = float(self.w_base[: self.n_counts] @ c) + self.w_base[self.n_counts + pos]
+        v += self.w_base[-1]
+        if self.features == "position":
+            v += float(self.w_pos[pos] @ c)
+        return v
+
+    def q_values(self, waiting: np.ndarray, aboard: np.ndarray, pos: int) -> np.ndarray:
+        """Eq. 7's argument for every next node k: r_k + e^{-β t_k} V(s'_k); -inf at ``pos``."""
+        w_next, a_next, rew, dur = self.model.expected_next(waiting, aboard, pos)
+        c = self.counts(w_next, a_next)  # (N, N²+N): row k = next state of action k
+        nc = self.n_counts
+        v = c @ self.w_base[:nc] + self.w_base[nc : nc + self.model.n] + self.w_base[-1]
+        if self.features == "position":
+            v += np.einsum("km,km->k", c, self.w_pos)
+        q = rew * self.reward_scale + np.exp(-self.model.beta * dur) * v
+        q[pos] = -np.inf
+        return q
+
+    def policy(self, waiting: np.ndarray, aboard: np.ndarray, pos: int) -> int:
+        """Greedy action of eq. 7 (ties go to the lowest node index)."""
+        return int(np.argmax(self.q_values(waiting, aboard, pos)))
+
+    def update(self, c: np.ndarray, pos: int, target: float, alpha: float) -> float:
+        """Eq. 13 step towards ``target`` (normalised by ‖φ‖²); returns the TD error δ."""
+        delta = target - self.value(c, pos)
+        cc = float(c @ c)
+        norm = cc + 2.0 + (cc if self.features == "position" else 0.0)
+        step = alpha * delta / norm
+        nc = self.n_counts
+        self.w_base[:nc] += step * c
+        self.w_base[nc + pos] += step
+        self.w_base[-1] += step
+        if self.features == "position":
+            self.w_pos[pos] += step * c
+        return delta
+
+    # ---- persistence ---------------------------------------------------------------
+    def save(self, out_dir: Path, *, config: dict[str, object] | None = None) -> Path:
+        """Write ``td0.npz`` (weights + metadata) into ``out_dir``."""
+        path = Path(out_dir) / "td0.npz"
+        meta = {
+            "algo": "td0",
+            "scenario": self.model.scenario.name,
+            "n": self.model.n,
+            "beta": self.model.beta,
+            "features": self.features,
+            "reward_scale": self.reward_scale,
+            "config": config or {},
+        }
+        np.savez(path, w_base=self.w_base, w_pos=self.w_pos, meta=np.array(json.dumps(meta)))
+        return path
+
+    @classmethod
+    def load(cls, path: Path, scenario: Scenario) -> TD0Agent:
+        """Rebuild the agent saved by :meth:`save` for ``scenario`` (ValueError on a mismatch)."""
+        with np.load(Path(path), allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            w_base, w_pos = data["w_base"], data["w_pos"]
+        if meta.get("algo") != "td0" or int(meta["n"]) != scenario.n:
+            raise ValueError(
+                f"{path}: a {meta.get('algo')} model for {meta.get('n')} nodes, "
+                f"not td0 for {scenario.n}-node {scenario.name!r}"
+            )
+        model = FerryModel.of(scenario, beta=float(meta["beta"]))
+        return cls(
+            model,
+            features=meta["features"],
+            reward_scale=float(meta["reward_scale"]),
+            w_base=w_base,
+            w_pos=w_pos,
+        )
+
+
+def train(
+    cfg: TD0Config, env_or_scenario: FerryEnv | Scenario, *, progress: Progress | None = None
+) -> TrainResult:
+    """Algorithm 3: ε-greedy episodes on the message-level env, eq. 13 after every action."""
+    env = (
+        env_or_scenario
+        if isinstance(env_or_scenario, FerryEnv)
+        else FerryEnv(env_or_scenario, beta=cfg.beta, max_steps=cfg.max_steps)
+    )
+    env.max_steps = cfg.max_steps
+    model = env.model
+    agent = TD0Agent(model, features=cfg.features, reward_scale=cfg.reward_scale)
+    rng = np.random.default_rng(cfg.seed)
+    n = model.n
+    alpha, eps = cfg.alpha, cfg.epsilon
+    every = max(1, round(cfg.episodes * cfg.decay_every))
+    curve = LearningCurve()
+    t0 = time.perf_counter()
+    env.reset(seed=cfg.seed)
+    for ep in range(cfg.episodes):
+        if ep > 0 and ep % every == 0:
+            alpha, eps = alpha * cfg.decay, eps * cfg.decay
+        env.reset()
+        c = agent.counts(env.waiting, env.aboard)
+        ret, delays = 0.0, []
+        for _ in range(cfg.max_steps):
+            pos = env.pos
+            if rng.random() < eps:
+                a = (pos + int(rng.integers(1, n))) % n
+            else:
+                a = agent.policy(env.waiting, env.aboard, pos)
+            _, r, _, truncated, info = env.step(a)
+            c_next = agent.counts(env.waiting, env.aboard)
+            target = r * agent.reward_scale + info["discount"] * agent.value(c_next, env.pos)
+            agent.update(c, pos, target, alpha)
+            c = c_next
+            ret += r
+            delays.append(info["delays_s"])
+            if truncated:
+                break
+        curve.add(ret, delays, eps)
+        if progress is not None:
+            progress(ep + 1, cfg.episodes, eps, ret)
+    train_s = time.perf_counter() - t0
+    extraction = extract_route(model.scenario, model, agent.policy)
+    return TrainResult(
+        algo="td0",
+        scenario=model.scenario,
+        agent=agent,
+        config=asdict(cfg),
+        curve=curve,
+        train_s=train_s,
+        extraction=extraction,
+        steps=cfg.episodes * cfg.max_steps,
+    )
