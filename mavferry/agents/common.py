@@ -80,3 +80,24 @@ def recent_mean(values: list[float], k: int = 20) -> float:
     """Mean of the last ``k`` values (for the progress bar)."""
     tail = values[-k:]
     return float(np.mean(tail)) if tail else float("nan")
+
+
+MODEL_FILES = {"td0": "td0.npz", "dqn": "dqn.pt"}
+
+
+def load_agent(model_dir: Path, scenario: Scenario) -> Any:
+    """Load the agent saved in ``model_dir`` (``td0.npz`` or ``dqn.pt``) for ``scenario``.
+
+    Only loading a dqn model imports torch. Raises FileNotFoundError when the
+    folder holds neither file, ValueError when the model does not fit the scenario.
+    """
+    model_dir = Path(model_dir)
+    if (model_dir / MODEL_FILES["td0"]).is_file():
+        from mavferry.agents.td0 import TD0Agent
+
+        return TD0Agent.load(model_dir / MODEL_FILES["td0"], scenario)
+    if (model_dir / MODEL_FILES["dqn"]).is_file():
+        from mavferry.agents.dqn import DQNAgent
+
+        return DQNAgent.load(model_dir / MODEL_FILES["dqn"], scenario)
+    raise FileNotFoundError(f"{model_dir}: no td0.npz or dqn.pt in it")

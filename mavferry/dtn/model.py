@@ -35,6 +35,22 @@ def reward_integral(n0: float, total_rate: float, duration_s: float, beta: float
     return n0 * a + total_rate * b
 
 
+def reward_integrals(
+    n0: float, total_rate: float, durations_s: np.ndarray, beta: float
+) -> np.ndarray:
+    """:func:`reward_integral` for an array of durations (same formulas, vectorised)."""
+    t = np.asarray(durations_s, dtype=float)
+    x = beta * t
+    small = x < 1e-4
+    with np.errstate(divide="ignore", invalid="ignore"):
+        em = np.exp(-x)
+        a = np.where(small, t * (1.0 - x / 2.0 + x * x / 6.0), -np.expm1(-x) / beta)
+        b = np.where(
+            small, t * t * (0.5 - x / 3.0 + x * x / 8.0), (1.0 - em * (1.0 + x)) / (beta * beta)
+        )
+    return n0 * a + total_rate * b
+
+
 @dataclass(frozen=True)
 class FerryModel:
     """Deterministic quantities of a scenario that the environment and learners share.
@@ -137,5 +153,5 @@ class FerryModel:
         a_next[ks, ks] = 0.0
         w_next[ks, ks, :] = 0.0
         n0 = float(waiting.sum() + aboard.sum())
-        rew = np.array([self.reward(n0, float(d)) for d in dur])
+        rew = -reward_integrals(n0, self.scenario.total_rate, dur, self.beta)
         return w_next, a_next, rew, dur

@@ -1,0 +1,273 @@
+"""``mavferry train``: learn a route with td0 or dqn, compare it with the baselines, save it.
+
+torch is imported only for ``--algo dqn`` (or ``--load`` of a dqn model).
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from mavferry.agents.common import MODEL_FILES, TrainResult, load_agent, recent_mean
+from mavferry.agents.extract import Extraction, extract_route
+from mavferry.cli.common import app, check_new_file, emit_json, out_console, table
+from mavferry.cli.plan import route_row
+from mavferry.dtn.metrics import lower_bound_s
+from mavferry.errors import MavferryError
+from mavferry.paths import bundled_scenario
+from mavferry.route import Route
+from mavferry.scenario import Scenario, load_scenario
+
+ALGOS = ("td0", "dqn")
+OUT_FILES = ("route.json", "metrics.json", "learning_curve.png")
+
+
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process so far (MB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def resolve_scenario(arg: str) -> Scenario:
+    """A scenario file, or the name of a bundled one (``network1``)."""
+    path = Path(arg)
+    if not path.exists() and "/" not in arg and not arg.endswith(".toml"):
+        path = bundled_scenario(arg)
+    return load_scenario(path)
+
+
+def run_training(
+    scenario: Scenario, algo: str, *, episodes: int | None, seed: int, progress: bool
+) -> TrainResult:
+    """Train ``algo`` with its default config (``episodes`` overrides), with a tqdm bar."""
+    bar: Any = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=0, file=sys.stderr, unit="ep", desc=f"{algo} {scenario.name}")
+
+    returns: list[float] = []
+
+    def tick(done: int, total: int, eps: float, ret: float) -> None:
+        if bar is None:
+            return
+        bar.total = total
+        returns.append(ret)
+        bar.update(done - bar.n)
+        if done % 10 == 0 or done == total:
+            bar.set_postfix(eps=f"{eps:.3f}", ret=f"{recent_mean(returns):.4g}", refresh=False)
+
+    try:
+        if algo == "td0":
+            from mavferry.agents import td0
+
+            kw: dict[str, Any] = {"seed": seed}
+            if episodes is not None:
+                kw["episodes"] = episodes
+            return td0.train(td0.TD0Config(**kw), scenario, progress=tick)
+        from mavferry.agents import dqn
+
+        kw = {"seed": seed}
+        if episodes is not None:
+            kw["episodes"] = episodes
+        return dqn.train(dqn.DQNConfig(**kw), scenario, progress=tick)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def polish(scenario: Scenario, route: Route) -> Route:
+    """Local search on the analytic AD from ``route`` (the ``--polish`` option)."""
+    from mavferry.agents.baselines import local_search
+
+    max_len = max(2 * scenario.n + 2, len(route))
+    _, idx = local_search(scenario, route.validate(scenario), max_len=max_len)
+    return Route.from_indices(scenario, idx).canonical()
+
+
+def save_outputs(
+    out: Path, res: TrainResult, payload: dict[str, Any], *, scenario_arg: str
+) -> list[Path]:
+    """Model, route.json, metrics.json and learning_curve.png into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    written = [res.agent.save(out)]
+    route_doc = {
+        "route": list(res.route.nodes),
+        "scenario": res.scenario.name,
+        "scenario_file": str(Path(scenario_arg).resolve())
+        if Path(scenario_arg).exists()
+        else scenario_arg,
+        "algo": res.algo,
+        "seed": payload["seed"],
+        "ad_s": payload["ad_s"],
+        "extraction": res.extraction.how,
+    }
+    (out / "route.json").write_text(json.dumps(route_doc, indent=2) + "\n")
+    metrics = {**payload, "config": res.config, "curve": res.curve.as_dict()}
+    from mavferry.cli.common import _clean
+
+    (out / "metrics.json").write_text(json.dumps(_clean(metrics), indent=2) + "\n")
+    plot_curve(res, out / "learning_curve.png")
+    written += [out / name for name in OUT_FILES]
+    return written
+
+
+def plot_curve(res: TrainResult, path: Path) -> None:
+    """Per-episode return and delivered-message AD (matplotlib, Agg)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    ax1.plot(res.curve.returns, lw=0.8)
+    ax1.set_ylabel("episode return (eq. 6)")
+    ax2.plot(res.curve.ad_s, lw=0.8, color="tab:orange")
+    ax2.set_ylabel("AD of delivered msgs (s)")
+    ax2.set_xlabel("episode")
+    fig.suptitle(
+        f"{res.algo} on {res.scenario.name}: route {res.route} ({res.extraction.ad_s:.1f} s)"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+@app.command("train")
+def train_cmd(
+    scenario: Annotated[
+        str | None,
+        typer.Argument(
+            help="Scenario TOML file or bundled name (network1); optional with --load.",
+            show_default=False,
+        ),
+    ] = None,
+    algo: Annotated[str, typer.Option("--algo", help="Learner: td0 or dqn.")] = "td0",
+    episodes: Annotated[
+        int | None, typer.Option("--episodes", help="Training episodes (default: the algo's).")
+    ] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of training and evaluation.")] = 0,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Write model, route.json, metrics.json, PNG here.")
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite files in --out.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
+    load: Annotated[
+        Path | None, typer.Option("--load", help="Re-extract the route of a model saved by --out.")
+    ] = None,
+    polish_opt: Annotated[
+        bool,
+        typer.Option("--polish", help="Also report a local search from the learned route."),
+    ] = False,
+    laps: Annotated[int, typer.Option(help="Laps of the event simulation.", min=10)] = 400,
+) -> None:
+    """Train a learner, extract its route and compare it with the baselines."""
+    if algo not in ALGOS:
+        raise MavferryError(f"--algo {algo!r}: choose one of {', '.join(ALGOS)}")
+    if episodes is not None and episodes < 1:
+        raise MavferryError(f"--episodes {episodes}: must be >= 1")
+    if load is not None:
+        scenario, res_ex, algo, train_s = _load(load, scenario)
+        sc = resolve_scenario(scenario)
+        res: TrainResult | None = None
+        extraction: Extraction = res_ex(sc)
+        rss = peak_rss_mb()
+    else:
+        if scenario is None:
+            raise MavferryError("missing SCENARIO (a TOML file or a bundled name)")
+        sc = resolve_scenario(scenario)
+        if out is not None:
+            for name in (MODEL_FILES[algo], *OUT_FILES):
+                check_new_file(out / name, force)
+        res = run_training(sc, algo, episodes=episodes, seed=seed, progress=True)
+        rss = peak_rss_mb()
+        extraction, train_s = res.extraction, res.train_s
+    from mavferry.agents.baselines import best_cycle, round_robin, tsp
+
+    route = extraction.route
+    rows = [route_row(sc, algo, route, seed=seed, laps=laps)]
+    polished = None
+    if polish_opt:
+        polished = polish(sc, route)
+        rows.append(route_row(sc, f"{algo}+local-search", polished, seed=seed, laps=laps))
+    for name, plan in (("round-robin", round_robin), ("tsp", tsp), ("best-cycle", best_cycle)):
+        rows.append(route_row(sc, name, plan(sc), seed=seed, laps=laps))
+    lb = lower_bound_s(sc)
+    payload: dict[str, Any] = {
+        "scenario": sc.name,
+        "algo": algo,
+        "seed": seed,
+        "route": list(route.nodes),
+        "ad_s": rows[0]["ad_s"],
+        "sim_ad_s": rows[0]["sim_ad_s"],
+        "sim_ci95_s": rows[0]["sim_ci95_s"],
+        "extraction": extraction.how,
+        "train_s": train_s,
+        "peak_rss_mb": rss,
+        "lower_bound_s": lb,
+        "episodes": None if res is None else res.config["episodes"],
+        "steps": None if res is None else res.steps,
+        "polished": None if polished is None else rows[1],
+        "routes": rows,
+    }
+    if res is not None and out is not None:
+        save_outputs(out, res, payload, scenario_arg=scenario)
+    if as_json:
+        emit_json(payload)
+        return
+    con = out_console(as_json)
+    con.print(
+        table(
+            f"{sc.name}: {algo} (seed {seed}) vs baselines, lower bound {lb:.2f} s",
+            ["planner", "route", "AD s", "sim AD s (±95%)", "AD/LB", "lap s"],
+            [
+                [
+                    r["name"],
+                    ",".join(r["route"]),
+                    r["ad_s"],
+                    f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}",
+                    r["vs_lower_bound"],
+                    r["lap_s"],
+                ]
+                for r in rows
+            ],
+        )
+    )
+    how = "repeating cycle" if extraction.settled else "never settled: best window of the rollout"
+    train_txt = "-" if train_s is None else f"{train_s:.1f} s"
+    con.print(f"route from {how}; train wall time {train_txt}; peak RSS {rss:.0f} MB")
+    if out is not None and res is not None:
+        con.print(f"wrote {out}/ ({MODEL_FILES[algo]}, {', '.join(OUT_FILES)})")
+
+
+def _load(model_dir: Path, scenario: str | None) -> tuple[str, Any, str, float | None]:
+    """Read route.json / metrics.json of a saved run; a closure re-extracting its route."""
+    doc_path = model_dir / "route.json"
+    if not doc_path.is_file():
+        raise MavferryError(
+            f"{doc_path}: not found (is {model_dir} a `mavferry train --out` folder?)"
+        )
+    try:
+        doc = json.loads(doc_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise MavferryError(f"{doc_path}: not valid JSON ({exc})") from None
+    scenario = scenario or doc.get("scenario_file") or doc.get("scenario")
+    if not scenario:
+        raise MavferryError(f"{doc_path}: names no scenario; pass SCENARIO")
+    train_s = None
+    metrics = model_dir / "metrics.json"
+    if metrics.is_file():
+        train_s = json.loads(metrics.read_text()).get("train_s")
+
+    def extract(sc: Scenario) -> Extraction:
+        try:
+            agent = load_agent(model_dir, sc)
+        except (FileNotFoundError, ValueError) as exc:
+            raise MavferryError(str(exc)) from None
+        return extract_route(sc, agent.model, agent.policy)
+
+    return scenario, extract, str(doc.get("algo", "td0")), train_s
