@@ -81,3 +81,16 @@ def test_bad_scenario_file(tmp_path, capsys):
     bad.write_text("name = 3\n")
     code, _, err = run(["train", str(bad)], capsys)
     assert code == 2 and err.startswith("mavferry: error:")
+
+
+def test_train_dqn_cli_writes_state_dict(tmp_path, capsys):
+    pytest.importorskip("torch")
+    out_dir = tmp_path / "dqn"
+    argv = ["train", "network1", "--algo", "dqn", "--episodes", "2", "--out", str(out_dir)]
+    code, out, _ = run([*argv, "--json", "--laps", "20"], capsys)
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["algo"] == "dqn" and doc["peak_rss_mb"] > 0
+    assert (out_dir / "dqn.pt").is_file() and (out_dir / "route.json").is_file()
+    code, out, _ = run(["train", "--load", str(out_dir), "--json", "--laps", "20"], capsys)
+    assert code == 0 and json.loads(out)["route"] == doc["route"]

@@ -1,0 +1,304 @@
+"""Deep Q-Learning with experience replay (the seed's Algorithm 2, eq. 9-10, 14), CleanRL style.
+
+The only module of mavferry that imports torch (the CLI imports it for
+``--algo dqn`` alone). A Q-network maps the scaled observation of
+:meth:`FerryModel.observe` to one Q-value per next node; the target of a
+transition (s, a, r, t_a, s') is the semi-MDP Bellman target (eq. 14 with
+γ = e^{-β t_a})::
+
+    y = r · reward_scale + e^{-β t_a} · max_{a' ≠ pos(s')} Q'(s', a')
+
+with Q' a target network copied from Q every ``target_sync`` steps, the
+current node masked in the max and in the ε-greedy choice, a Huber loss, Adam
+and gradient-norm clipping. Episodes never terminate (``done`` is always false:
+truncation at ``max_steps`` is not an end of the world, so we bootstrap).
+
+Why the seed's DQN collapsed onto one action (seed IV-C) and why this one
+cannot: its action durations became infinite, so e^{-βt} → 0 and every
+Q-value → 0, and the argmax fell on action 0. Here t_a is the finite leg time
+from the scenario (the masked action is never chosen), observations are O(1)
+and rewards are divided by F · mean_leg² so the targets are O(1) too.
+``tests/test_dqn.py`` checks that the trained policy visits every node.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from mavferry.agents.common import LearningCurve, Progress, TrainResult
+from mavferry.agents.extract import extract_route
+from mavferry.dtn.env import FerryEnv
+from mavferry.dtn.model import FerryModel
+from mavferry.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """Hyperparameters of :func:`train` (seed Table I where it gives one)."""
+
+    episodes: int = 150
+    """Training episodes (Table I: 10,000 × 50,000 steps, far beyond the time target)."""
+    max_steps: int = 200
+    """Actions per episode."""
+    batch_size: int = 200
+    """Minibatch size (Table I: 200)."""
+    lr: float = 1e-3
+    """Adam step size (Table I: 0.01, which makes the Q-values oscillate here)."""
+    epsilon_start: float = 1.0
+    """Initial exploration rate (seed II-B: 1)."""
+    epsilon_end: float = 0.02
+    """Final exploration rate."""
+    exploration_fraction: float = 0.5
+    """Fraction of the training steps over which ε decays linearly."""
+    beta: float = 0.01
+    """Reward decay β (1/s): eq. 6 and the discount e^{-β t_a} (Table I: 0.01)."""
+    buffer_size: int = 50_000
+    """Replay memory capacity (transitions)."""
+    learning_starts: int = 1_000
+    """Steps of experience before the first update."""
+    train_every: int = 1
+    """Environment steps per gradient update."""
+    target_sync: int = 500
+    """C: steps between copies of Q into the target network Q'."""
+    hidden: int = 128
+    """Width of the two hidden layers."""
+    grad_clip: float = 10.0
+    """Max gradient norm."""
+    double: bool = False
+    """Double DQN: pick a' with Q, evaluate it with Q'."""
+    reward_scale: float | None = None
+    """Rewards are multiplied by this; None: 1 / (F · mean_leg²)."""
+    device: str = "auto"
+    """``auto`` (CUDA when present), ``cpu`` or ``cuda``."""
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1 or self.max_steps < 1 or self.batch_size < 1:
+            raise ValueError("episodes, max_steps and batch_size must be >= 1")
+        if not 0 <= self.epsilon_end <= self.epsilon_start <= 1:
+            raise ValueError("need 0 <= epsilon_end <= epsilon_start <= 1")
+
+
+def q_network(obs_size: int, n_actions: int, hidden: int) -> nn.Module:
+    """Two hidden ReLU layers and a linear head (seed III-B has one hidden layer)."""
+    return nn.Sequential(
+        nn.Linear(obs_size, hidden),
+        nn.ReLU(),
+        nn.Linear(hidden, hidden),
+        nn.ReLU(),
+        nn.Linear(hidden, n_actions),
+    )
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+class DQNAgent:
+    """A Q-network and its greedy masked policy on count states."""
+
+    algo = "dqn"
+
+    def __init__(
+        self, model: FerryModel, net: nn.Module, *, hidden: int, device: torch.device
+    ) -> None:
+        self.model = model
+        self.net = net
+        self.hidden = hidden
+        self.device = device
+
+    def q_values(self, waiting: np.ndarray, aboard: np.ndarray, pos: int) -> np.ndarray:
+        """Q(s, ·) with the current node at -inf."""
+        obs = torch.as_tensor(self.model.observe(waiting, aboard, pos), device=self.device)
+        with torch.no_grad():
+            q = self.net(obs[None])[0].double().cpu().numpy()
+        q[pos] = -np.inf
+        return q
+
+    def policy(self, waiting: np.ndarray, aboard: np.ndarray, pos: int) -> int:
+        """Greedy masked action."""
+        return int(np.argmax(self.q_values(waiting, aboard, pos)))
+
+    def save(self, out_dir: Path) -> Path:
+        """``dqn.pt`` (the state_dict) and ``dqn.json`` (what is needed to rebuild the net)."""
+        out_dir = Path(out_dir)
+        path = out_dir / "dqn.pt"
+        torch.save({k: v.cpu() for k, v in self.net.state_dict().items()}, path)
+        meta = {
+            "algo": "dqn",
+            "scenario": self.model.scenario.name,
+            "n": self.model.n,
+            "beta": self.model.beta,
+            "hidden": self.hidden,
+        }
+        (out_dir / "dqn.json").write_text(json.dumps(meta, indent=2) + "\n")
+        return path
+
+    @classmethod
+    def load(cls, path: Path, scenario: Scenario, *, device: str = "auto") -> DQNAgent:
+        """Rebuild from ``dqn.pt`` + ``dqn.json`` (ValueError when they do not fit ``scenario``)."""
+        path = Path(path)
+        meta = json.loads(path.with_suffix(".json").read_text())
+        if meta.get("algo") != "dqn" or int(meta["n"]) != scenario.n:
+            raise ValueError(
+                f"{path}: a {meta.get('algo')} model for {meta.get('n')} nodes, "
+                f"not dqn for {scenario.n}-node {scenario.name!r}"
+            )
+        model = FerryModel.of(scenario, beta=float(meta["beta"]))
+        dev = _device(device)
+        net = q_network(model.obs_size, model.n, int(meta["hidden"])).to(dev)
+        net.load_state_dict(torch.load(path, map_location=dev, weights_only=True))
+        net.eval()
+        return cls(model, net, hidden=int(meta["hidden"]), device=dev)
+
+
+def train(
+    cfg: DQNConfig, env_or_scenario: FerryEnv | Scenario, *, progress: Progress | None = None
+) -> TrainResult:
+    """Algorithm 2 on the message-level environment; returns the agent and its route."""
+    env = (
+        env_or_scenario
+        if isinstance(env_or_scenario, FerryEnv)
+        else FerryEnv(env_or_scenario, beta=cfg.beta, max_steps=cfg.max_steps)
+    )
+    env.max_steps = cfg.max_steps
+    model = env.model
+    n, obs_size = model.n, model.obs_size
+    dev = _device(cfg.device)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # small nets: one thread is fastest, and deterministic
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    q = q_network(obs_size, n, cfg.hidden).to(dev)
+    q_target = q_network(obs_size, n, cfg.hidden).to(dev)
+    q_target.load_state_dict(q.state_dict())
+    opt = torch.optim.Adam(q.parameters(), lr=cfg.lr)
+    scale = cfg.reward_scale or 1.0 / (model.scenario.total_rate * model.mean_leg_s**2)
+    agent = DQNAgent(model, q, hidden=cfg.hidden, device=dev)
+
+    cap = cfg.buffer_size
+    b_obs = np.zeros((cap, obs_size), np.float32)
+    b_next = np.zeros((cap, obs_size), np.float32)
+    b_act = np.zeros(cap, np.int64)
+    b_rew = np.zeros(cap, np.float32)
+    b_disc = np.zeros(cap, np.float32)
+    b_npos = np.zeros(cap, np.int64)
+    size = ptr = 0
+
+    total = cfg.episodes * cfg.max_steps
+    decay_steps = max(1, int(cfg.exploration_fraction * total))
+    curve = LearningCurve()
+    step = 0
+    t0 = time.perf_counter()
+    obs, _ = env.reset(seed=cfg.seed)
+    for ep in range(cfg.episodes):
+        obs, _ = env.reset()
+        ret, delays = 0.0, []
+        eps = cfg.epsilon_start
+        for _ in range(cfg.max_steps):
+            frac = min(1.0, step / decay_steps)
+            eps = cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
+            pos = env.pos
+            if rng.random() < eps:
+                a = (pos + int(rng.integers(1, n))) % n
+            else:
+                with torch.no_grad():
+                    qa = q(torch.as_tensor(obs, device=dev)[None])[0]
+                qa[pos] = -torch.inf
+                a = int(torch.argmax(qa))
+            nxt, r, _, truncated, info = env.step(a)
+            b_obs[ptr], b_next[ptr], b_act[ptr] = obs, nxt, a
+            b_rew[ptr], b_disc[ptr], b_npos[ptr] = r * scale, info["discount"], env.pos
+            ptr, size = (ptr + 1) % cap, min(size + 1, cap)
+            obs = nxt
+            step += 1
+            ret += r
+            delays.append(info["delays_s"])
+            if step >= cfg.learning_starts and step % cfg.train_every == 0:
+                _learn(
+                    cfg,
+                    q,
+                    q_target,
+                    opt,
+                    rng,
+                    size,
+                    dev,
+                    b_obs,
+                    b_next,
+                    b_act,
+                    b_rew,
+                    b_disc,
+                    b_npos,
+                )
+            if step % cfg.target_sync == 0:
+                q_target.load_state_dict(q.state_dict())
+            if truncated:
+                break
+        curve.add(ret, delays, eps)
+        if progress is not None:
+            progress(ep + 1, cfg.episodes, eps, ret)
+    train_s = time.perf_counter() - t0
+    q.eval()
+    extraction = extract_route(model.scenario, model, agent.policy)
+    torch.set_num_threads(threads)
+    return TrainResult(
+        algo="dqn",
+        scenario=model.scenario,
+        agent=agent,
+        config=asdict(cfg),
+        curve=curve,
+        train_s=train_s,
+        extraction=extraction,
+        steps=step,
+    )
+
+
+def _learn(
+    cfg: DQNConfig,
+    q: nn.Module,
+    q_target: nn.Module,
+    opt: torch.optim.Optimizer,
+    rng: np.random.Generator,
+    size: int,
+    dev: torch.device,
+    b_obs: np.ndarray,
+    b_next: np.ndarray,
+    b_act: np.ndarray,
+    b_rew: np.ndarray,
+    b_disc: np.ndarray,
+    b_npos: np.ndarray,
+) -> float:
+    """One minibatch step on the Huber loss to the masked semi-MDP target; returns the loss."""
+    idx = rng.integers(0, size, size=cfg.batch_size)
+
+    def t(x: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(x[idx]).to(dev)
+
+    obs, nxt, act, rew, disc, npos = t(b_obs), t(b_next), t(b_act), t(b_rew), t(b_disc), t(b_npos)
+    rows = torch.arange(len(idx), device=dev)
+    with torch.no_grad():
+        q_next = q_target(nxt)
+        q_next[rows, npos] = -torch.inf  # mask the current node in the max (eq. 9)
+        if cfg.double:
+            q_online = q(nxt)
+            q_online[rows, npos] = -torch.inf
+            best = q_next[rows, q_online.argmax(dim=1)]
+        else:
+            best = q_next.max(dim=1).values
+        y = rew + disc * best
+    pred = q(obs)[rows, act]
+    loss = nn.functional.smooth_l1_loss(pred, y)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    nn.utils.clip_grad_norm_(q.parameters(), cfg.grad_clip)
+    opt.step()
+    return float(loss.detach())

@@ -1,0 +1,65 @@
+"""Deep Q-Learning: it visits every node, is deterministic, saves and loads."""
+
+from __future__ import annotations
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from mavferry.agents.baselines import round_robin  # noqa: E402
+from mavferry.agents.common import load_agent  # noqa: E402
+from mavferry.agents.dqn import DQNAgent, DQNConfig, train  # noqa: E402
+from mavferry.agents.extract import extract_route  # noqa: E402
+from mavferry.dtn.metrics import analytic_ad  # noqa: E402
+
+SHORT = {"episodes": 12, "learning_starts": 400, "device": "cpu"}
+
+
+@pytest.fixture(scope="module")
+def trained(network1):
+    return train(DQNConfig(**SHORT, seed=0), network1)
+
+
+@pytest.mark.slow
+def test_trained_dqn_visits_every_node(trained, network1):
+    ex = trained.extraction
+    assert ex.settled, ex.rollout
+    assert set(ex.route.nodes) == set(network1.ids)
+    # the seed's DQN (IV-C) flew one action forever; this one also beats round robin
+    assert ex.ad_s < analytic_ad(network1, round_robin(network1))
+    visited = set(ex.rollout[len(ex.rollout) // 2 :])
+    assert visited == set(range(network1.n))
+
+
+@pytest.mark.slow
+def test_same_seed_same_route(trained, network1):
+    again = train(DQNConfig(**SHORT, seed=0), network1)
+    assert again.route == trained.route
+    assert again.curve.returns == trained.curve.returns
+
+
+def test_save_load_round_trip(trained, network1, tmp_path):
+    path = trained.agent.save(tmp_path)
+    assert path.name == "dqn.pt"
+    state = torch.load(path, weights_only=True)
+    assert isinstance(state, dict) and all(torch.is_tensor(v) for v in state.values())
+    agent = load_agent(tmp_path, network1)
+    assert isinstance(agent, DQNAgent)
+    assert extract_route(network1, agent.model, agent.policy).route == trained.route
+
+
+def test_masked_action_never_chosen(trained, network1):
+    import numpy as np
+
+    n = network1.n
+    for pos in range(n):
+        q = trained.agent.q_values(np.zeros((n, n)), np.zeros(n), pos)
+        assert q[pos] == -np.inf
+        assert trained.agent.policy(np.zeros((n, n)), np.zeros(n), pos) != pos
+
+
+def test_config_validation():
+    with pytest.raises(ValueError):
+        DQNConfig(episodes=0)
+    with pytest.raises(ValueError):
+        DQNConfig(epsilon_start=0.1, epsilon_end=0.5)
