@@ -43,7 +43,7 @@ from mavferry.scenario import Scenario
 class DQNConfig:
     """Hyperparameters of :func:`train` (seed Table I where it gives one)."""
 
-    episodes: int = 150
+    episodes: int = 100
     """Training episodes (Table I: 10,000 × 50,000 steps, far beyond the time target)."""
     max_steps: int = 200
     """Actions per episode."""

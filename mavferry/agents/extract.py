@@ -6,7 +6,8 @@ repetitive pattern" by eye. Here the greedy policy is rolled out on the
 in expectation, deliveries and pick-ups on arrival), which is deterministic, so
 the same policy always gives the same route. The shortest period that repeats
 at the end of the rollout (:func:`mavferry.route.find_period`) is the route, in
-canonical rotation. If the policy never settles into a cycle that visits every
+canonical rotation. By default every reset state (each start node) is rolled
+out and the best of the policy's own cycles is kept. If the policy never settles into a cycle that visits every
 node, the fallback is the best window of the rollout's second half scored by the
 analytic AD (:func:`mavferry.route.best_window`); :attr:`Extraction.settled`
 says which happened.
@@ -43,6 +44,11 @@ class Extraction:
     """Analytic AD of ``route``."""
 
     @property
+    def start(self) -> int:
+        """Index of the node the rollout started from."""
+        return self.rollout[0]
+
+    @property
     def how(self) -> str:
         """``"cycle"`` or ``"best-window"`` (for tables and JSON)."""
         return "cycle" if self.settled else "best-window"
@@ -73,10 +79,25 @@ def extract_route(
     model: FerryModel,
     policy: Policy,
     *,
-    start: int = 0,
+    start: int | None = None,
     steps: int | None = None,
 ) -> Extraction:
-    """Algorithm 4: roll out ``policy`` greedily and return its repeating cycle as a Route."""
+    """Algorithm 4: roll out ``policy`` greedily and return its repeating cycle as a Route.
+
+    ``start=None`` rolls out from every reset state (empty buffers, UAV at each
+    node in turn: the environment's random start) and keeps the cycle with the
+    lowest analytic AD, a settled one before any fallback window. Every
+    candidate is a cycle the policy itself flies; nothing is optimised here.
+    """
+    if start is not None:
+        return _extract_one(scenario, model, policy, start=start, steps=steps)
+    cands = [_extract_one(scenario, model, policy, start=k, steps=steps) for k in range(scenario.n)]
+    return min(cands, key=lambda e: (not e.settled, e.ad_s))
+
+
+def _extract_one(
+    scenario: Scenario, model: FerryModel, policy: Policy, *, start: int, steps: int | None
+) -> Extraction:
     n = scenario.n
     seq = rollout(model, policy, start=start, steps=steps)
     legs, rates = scenario.leg_time_s, scenario.rate_matrix

@@ -25,8 +25,10 @@ Changes from the seed, all for stability or speed (docs/learners.md):
   normalised by ‖φ(s)‖² (NLMS), so α = 0.3 converges instead of diverging;
 - α and ε are halved at 20 %, 40 %, 60 % and 80 % of the episodes (Algorithm 3
   as written also halves them at episode 0);
-- default 300 episodes × 200 steps instead of Table I's 10,000 × 200: the
-  bench shows no better route from more episodes on network1-4.
+- default 100 episodes × 200 steps instead of Table I's 10,000 × 200: on
+  network1-4 the route is settled long before (docs/learners.md);
+- default features ``"position"``: the seed's features leave network4 3-4 %
+  above the best cycle, position-dependent ones 1.3 %.
 """
 
 from __future__ import annotations
@@ -52,7 +54,7 @@ Features = Literal["seed", "position"]
 class TD0Config:
     """Hyperparameters of :func:`train` (seed Table I unless noted)."""
 
-    episodes: int = 300
+    episodes: int = 100
     """Training episodes (Table I: 10,000; see the module docstring)."""
     max_steps: int = 200
     """Actions per episode (Table I: 200)."""
@@ -66,8 +68,9 @@ class TD0Config:
     """Factor applied to α and ε at each decay point (Algorithm 3: 0.5)."""
     decay_every: float = 0.2
     """Decay points as a fraction of the episodes (Algorithm 3: every 20 %)."""
-    features: Features = "seed"
-    """``"seed"``: observation + bias (eq. 12); ``"position"``: plus counts ⊗ one-hot position."""
+    features: Features = "position"
+    """``"seed"``: observation + bias (eq. 12); ``"position"`` (default, see docs/learners.md):
+    plus the count block ⊗ one-hot position."""
     reward_scale: float | None = None
     """Rewards are multiplied by this; None: 1 / (F · mean_leg²)."""
     seed: int = 0
@@ -91,7 +94,7 @@ class TD0Agent:
         self,
         model: FerryModel,
         *,
-        features: Features = "seed",
+        features: Features = "position",
         reward_scale: float | None = None,
         w_base: np.ndarray | None = None,
         w_pos: np.ndarray | None = None,

@@ -271,3 +271,6 @@ def _load(model_dir: Path, scenario: str | None) -> tuple[str, Any, str, float |
         return extract_route(sc, agent.model, agent.policy)
 
     return scenario, extract, str(doc.get("algo", "td0")), train_s
+
+
+from mavferry.cli import bench_learners  # noqa: E402, F401  (registers `mavferry bench learners`)

@@ -1,0 +1,160 @@
+"""``mavferry bench learners``: td0 and dqn against TSP, best-cycle and the seed's tables.
+
+Each training run is a fresh subprocess (:mod:`mavferry.agents.benchrun`), so
+the peak RSS reported is that run's own. Targets (issue 3): AD ≤ TSP and within
+2 % of best-cycle on network1-4; td0 < 30 s, dqn < 120 s per network; RSS <
+150 MB td0 / 600 MB dqn; 20 nodes within 5 % of best-cycle in < 120 s.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from typing import Annotated, Any
+
+import typer
+
+from mavferry.cli.common import bench_app, emit_json, out_console, table
+from mavferry.errors import MavferryError
+
+#: The seed's Table II (its TD(0): time s, memory MB), Table IV (its ref. [2]: time s)
+#: and Table V (its DQN: memory MB, upper bounds), by network.
+SEED_RL_S = {"network1": 25200, "network2": 23400, "network3": 40520, "network4": 493900}
+SEED_RL_MB = {"network1": 277, "network2": 289, "network3": 328, "network4": 376}
+SEED_REF2_S = {"network1": 822, "network2": 1451, "network3": 1445, "network4": 2012}
+SEED_DQN_MB = {"network1": 456, "network2": 395, "network3": 541, "network4": 575}
+
+TIME_TARGET_S = {"td0": 30.0, "dqn": 120.0}
+RSS_TARGET_MB = {"td0": 150.0, "dqn": 600.0}
+
+
+def run_worker(algo: str, spec: str, seed: int, episodes: int | None, timeout_s: float) -> Any:
+    """One training run in a fresh interpreter; its JSON summary."""
+    cmd = [sys.executable, "-m", "mavferry.agents.benchrun", algo, spec, str(seed)]
+    cmd.append("-" if episodes is None else str(episodes))
+    env = dict(os.environ)
+    try:
+        proc = subprocess.run(
+            cmd, capture_output=True, text=True, timeout=timeout_s, env=env, check=False
+        )
+    except subprocess.TimeoutExpired:
+        return {"error": f"timed out after {timeout_s:.0f} s"}
+    if proc.returncode != 0:
+        tail = (proc.stderr.strip().splitlines() or ["?"])[-1]
+        return {"error": f"exit {proc.returncode}: {tail}"}
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def verdict(row: dict[str, Any]) -> str:
+    """``ok`` or the list of missed targets."""
+    miss = []
+    seed_net = row["scenario"] in SEED_RL_S
+    if seed_net:
+        if row["vs_tsp"] > 1.0 + 1e-9:
+            miss.append("AD>TSP")
+        if row["vs_best"] > 1.02:
+            miss.append(">2% best")
+        if row["train_s"] > TIME_TARGET_S[row["algo"]]:
+            miss.append("time")
+    if row["nodes"] >= 20 and (row["vs_best"] > 1.05 or row["train_s"] > 120.0):
+        miss.append(">5%/120s")
+    if row["peak_rss_mb"] > RSS_TARGET_MB[row["algo"]]:
+        miss.append("RSS")
+    return "ok" if not miss else "MISS " + ",".join(miss)
+
+
+@bench_app.command("learners")
+def bench_learners(
+    algos: Annotated[str, typer.Option("--algo", help="Comma-separated: td0,dqn.")] = "td0,dqn",
+    seed: Annotated[int, typer.Option(help="Training seed.")] = 0,
+    episodes: Annotated[
+        int | None, typer.Option(help="Override the algos' default episodes.")
+    ] = None,
+    random_sizes: Annotated[
+        str, typer.Option("--random", help="Sizes of the random scenarios (seed 0).")
+    ] = "10,20",
+    timeout_s: Annotated[float, typer.Option(help="Limit per training run (s).")] = 900.0,
+    as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
+) -> None:
+    """Route AD vs TSP and best-cycle, train time and peak RSS of each learner (fresh processes)."""
+    from mavferry.agents.baselines import best_cycle, tsp
+    from mavferry.agents.benchrun import scenario_of
+    from mavferry.dtn.metrics import analytic_ad
+
+    algo_list = [a.strip() for a in algos.split(",") if a.strip()]
+    if not algo_list or any(a not in TIME_TARGET_S for a in algo_list):
+        raise MavferryError(f"--algo {algos!r}: comma-separated td0 and/or dqn")
+    try:
+        sizes = [int(s) for s in random_sizes.split(",") if s.strip()]
+    except ValueError:
+        raise MavferryError(f"--random {random_sizes!r}: comma-separated node counts") from None
+    specs = [f"network{k}" for k in range(1, 5)] + [f"random:{n}:0" for n in sizes]
+    rows: list[dict[str, Any]] = []
+    con = out_console(True)
+    for spec in specs:
+        sc = scenario_of(spec)
+        ad_tsp = analytic_ad(sc, tsp(sc))
+        ad_best = analytic_ad(sc, best_cycle(sc))
+        for algo in algo_list:
+            con.print(f"bench learners: {algo} on {sc.name} ...", highlight=False)
+            res = run_worker(algo, spec, seed, episodes, timeout_s)
+            if "error" in res:
+                raise MavferryError(f"{algo} on {sc.name}: {res['error']}", exit_code=1)
+            row = {
+                **res,
+                "tsp_ad_s": ad_tsp,
+                "best_cycle_ad_s": ad_best,
+                "vs_tsp": res["ad_s"] / ad_tsp,
+                "vs_best": res["ad_s"] / ad_best,
+                "seed_time_ratio": (
+                    SEED_RL_S[sc.name] / res["train_s"] if sc.name in SEED_RL_S else None
+                ),
+                "ref2_time_ratio": (
+                    SEED_REF2_S[sc.name] / res["train_s"] if sc.name in SEED_REF2_S else None
+                ),
+                "seed_mb": (SEED_RL_MB if algo == "td0" else SEED_DQN_MB).get(sc.name),
+            }
+            row["verdict"] = verdict(row)
+            rows.append(row)
+    if as_json:
+        emit_json({"bench": "learners", "seed": seed, "results": rows})
+        return
+    out_console(False).print(
+        table(
+            f"Learners (seed {seed}): route AD vs TSP and best-cycle, training cost "
+            "(seed time ratio = seed's Table II time / ours; ref.[2] = Table IV / ours)",
+            [
+                "scenario",
+                "algo",
+                "AD s",
+                "/TSP",
+                "/best",
+                "route from",
+                "train s",
+                "RSS MB",
+                "seed MB",
+                "seed t/ours",
+                "ref2 t/ours",
+                "targets",
+            ],
+            [
+                [
+                    r["scenario"],
+                    r["algo"],
+                    r["ad_s"],
+                    f"{r['vs_tsp']:.3f}",
+                    f"{r['vs_best']:.3f}",
+                    r["extraction"],
+                    r["train_s"],
+                    f"{r['peak_rss_mb']:.0f}",
+                    r["seed_mb"],
+                    None if r["seed_time_ratio"] is None else f"{r['seed_time_ratio']:,.0f}x",
+                    None if r["ref2_time_ratio"] is None else f"{r['ref2_time_ratio']:,.0f}x",
+                    r["verdict"],
+                ]
+                for r in rows
+            ],
+        )
+    )
