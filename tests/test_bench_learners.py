@@ -1,0 +1,42 @@
+"""``mavferry bench learners``: the verdict logic and one short real run."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from mavferry.agents.benchrun import run, scenario_of
+from mavferry.cli import main
+from mavferry.cli.bench_learners import verdict
+
+
+def test_scenario_specs():
+    assert scenario_of("network1").name == "network1"
+    assert scenario_of("random:5:1").n == 5
+
+
+def test_verdict():
+    base = {"scenario": "network1", "nodes": 4, "algo": "td0", "peak_rss_mb": 60.0}
+    assert verdict({**base, "vs_tsp": 0.8, "vs_best": 1.01, "train_s": 3.0}) == "ok"
+    assert "2% best" in verdict({**base, "vs_tsp": 0.8, "vs_best": 1.03, "train_s": 3.0})
+    assert "time" in verdict({**base, "vs_tsp": 0.8, "vs_best": 1.0, "train_s": 31.0})
+    assert "RSS" in verdict(
+        {**base, "vs_tsp": 0.8, "vs_best": 1.0, "train_s": 1.0, "peak_rss_mb": 200}
+    )
+
+
+def test_worker_summary():
+    out = run("td0", "network1", 0, 3)
+    assert out["route"] and out["train_s"] > 0 and out["peak_rss_mb"] > 0
+    assert out["extraction"] in ("cycle", "best-window")
+
+
+@pytest.mark.slow
+def test_bench_learners_json(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "learners", "--algo", "td0", "--episodes", "3", "--random", "", "--json"])
+    assert exc.value.code in (0, None)
+    doc = json.loads(capsys.readouterr().out)
+    assert [r["scenario"] for r in doc["results"]] == [f"network{k}" for k in range(1, 5)]
+    assert all(r["seed_time_ratio"] > 1 for r in doc["results"])
