@@ -63,3 +63,15 @@ def test_config_validation():
         DQNConfig(episodes=0)
     with pytest.raises(ValueError):
         DQNConfig(epsilon_start=0.1, epsilon_end=0.5)
+
+
+def test_dueling_head_round_trip(network1, tmp_path):
+    res = train(DQNConfig(episodes=1, learning_starts=100, dueling=True, device="cpu"), network1)
+    res.agent.save(tmp_path)
+    agent = DQNAgent.load(tmp_path / "dqn.pt", network1)
+    assert agent.dueling
+    n = network1.n
+    import numpy as np
+
+    w, a = np.zeros((n, n)), np.zeros(n)
+    assert np.allclose(agent.q_values(w, a, 0)[1:], res.agent.q_values(w, a, 0)[1:])

@@ -73,6 +73,8 @@ class DQNConfig:
     """Max gradient norm."""
     double: bool = False
     """Double DQN: pick a' with Q, evaluate it with Q'."""
+    dueling: bool = False
+    """Dueling head: Q = V + A − mean A."""
     reward_scale: float | None = None
     """Rewards are multiplied by this; None: 1 / (F · mean_leg²)."""
     device: str = "auto"
@@ -86,14 +88,29 @@ class DQNConfig:
             raise ValueError("need 0 <= epsilon_end <= epsilon_start <= 1")
 
 
-def q_network(obs_size: int, n_actions: int, hidden: int) -> nn.Module:
-    """Two hidden ReLU layers and a linear head (seed III-B has one hidden layer)."""
+class DuelingHead(nn.Module):
+    """Q(s, a) = V(s) + A(s, a) − mean_a A(s, a) (Wang et al. 2016)."""
+
+    def __init__(self, hidden: int, n_actions: int) -> None:
+        super().__init__()
+        self.value = nn.Linear(hidden, 1)
+        self.advantage = nn.Linear(hidden, n_actions)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Combine the two streams."""
+        adv = self.advantage(x)
+        return self.value(x) + adv - adv.mean(dim=-1, keepdim=True)
+
+
+def q_network(obs_size: int, n_actions: int, hidden: int, *, dueling: bool = False) -> nn.Module:
+    """Two hidden ReLU layers and a linear (or dueling) head (seed III-B: one hidden layer)."""
+    head: nn.Module = DuelingHead(hidden, n_actions) if dueling else nn.Linear(hidden, n_actions)
     return nn.Sequential(
         nn.Linear(obs_size, hidden),
         nn.ReLU(),
         nn.Linear(hidden, hidden),
         nn.ReLU(),
-        nn.Linear(hidden, n_actions),
+        head,
     )
 
 
@@ -109,12 +126,19 @@ class DQNAgent:
     algo = "dqn"
 
     def __init__(
-        self, model: FerryModel, net: nn.Module, *, hidden: int, device: torch.device
+        self,
+        model: FerryModel,
+        net: nn.Module,
+        *,
+        hidden: int,
+        device: torch.device,
+        dueling: bool = False,
     ) -> None:
         self.model = model
         self.net = net
         self.hidden = hidden
         self.device = device
+        self.dueling = dueling
 
     def q_values(self, waiting: np.ndarray, aboard: np.ndarray, pos: int) -> np.ndarray:
         """Q(s, ·) with the current node at -inf."""
@@ -139,6 +163,7 @@ class DQNAgent:
             "n": self.model.n,
             "beta": self.model.beta,
             "hidden": self.hidden,
+            "dueling": self.dueling,
         }
         (out_dir / "dqn.json").write_text(json.dumps(meta, indent=2) + "\n")
         return path
@@ -155,10 +180,11 @@ class DQNAgent:
             )
         model = FerryModel.of(scenario, beta=float(meta["beta"]))
         dev = _device(device)
-        net = q_network(model.obs_size, model.n, int(meta["hidden"])).to(dev)
+        dueling = bool(meta.get("dueling", False))
+        net = q_network(model.obs_size, model.n, int(meta["hidden"]), dueling=dueling).to(dev)
         net.load_state_dict(torch.load(path, map_location=dev, weights_only=True))
         net.eval()
-        return cls(model, net, hidden=int(meta["hidden"]), device=dev)
+        return cls(model, net, hidden=int(meta["hidden"]), device=dev, dueling=dueling)
 
 
 def train(
@@ -178,12 +204,12 @@ def train(
     torch.set_num_threads(1)  # small nets: one thread is fastest, and deterministic
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    q = q_network(obs_size, n, cfg.hidden).to(dev)
-    q_target = q_network(obs_size, n, cfg.hidden).to(dev)
+    q = q_network(obs_size, n, cfg.hidden, dueling=cfg.dueling).to(dev)
+    q_target = q_network(obs_size, n, cfg.hidden, dueling=cfg.dueling).to(dev)
     q_target.load_state_dict(q.state_dict())
     opt = torch.optim.Adam(q.parameters(), lr=cfg.lr)
     scale = cfg.reward_scale or 1.0 / (model.scenario.total_rate * model.mean_leg_s**2)
-    agent = DQNAgent(model, q, hidden=cfg.hidden, device=dev)
+    agent = DQNAgent(model, q, hidden=cfg.hidden, device=dev, dueling=cfg.dueling)
 
     cap = cfg.buffer_size
     b_obs = np.zeros((cap, obs_size), np.float32)
