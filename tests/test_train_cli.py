@@ -94,3 +94,13 @@ def test_train_dqn_cli_writes_state_dict(tmp_path, capsys):
     assert (out_dir / "dqn.pt").is_file() and (out_dir / "route.json").is_file()
     code, out, _ = run(["train", "--load", str(out_dir), "--json", "--laps", "20"], capsys)
     assert code == 0 and json.loads(out)["route"] == doc["route"]
+
+
+def test_policy_missing_nodes_reported_not_crashing(capsys):
+    pytest.importorskip("torch")
+    # 1 episode is below dqn's learning_starts: an untrained net, which misses nodes
+    code, out, _ = run(
+        ["train", "network1", "--algo", "dqn", "--episodes", "1", "--laps", "20"], capsys
+    )
+    assert code == 0
+    assert "td0" not in out and "dqn" in out

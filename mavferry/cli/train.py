@@ -89,6 +89,26 @@ def polish(scenario: Scenario, route: Route) -> Route:
     return Route.from_indices(scenario, idx).canonical()
 
 
+def learned_row(
+    scenario: Scenario, label: str, route: Route, *, seed: int, laps: int
+) -> dict[str, Any]:
+    """:func:`route_row`, or for a route missing nodes an infinite AD and no simulation."""
+    if set(route.nodes) == set(scenario.ids):
+        return route_row(scenario, label, route, seed=seed, laps=laps)
+    return {
+        "name": label,
+        "route": list(route.nodes),
+        "ad_s": float("inf"),
+        "sim_ad_s": float("nan"),
+        "sim_ci95_s": float("nan"),
+        "delivery_ratio": float("nan"),
+        "vs_lower_bound": float("inf"),
+        "lap_m": route.length_m(scenario),
+        "lap_s": route.lap_time_s(scenario),
+        "missing": [k for k in scenario.ids if k not in route.nodes],
+    }
+
+
 def save_outputs(
     out: Path, res: TrainResult, payload: dict[str, Any], *, scenario_arg: str
 ) -> list[Path]:
@@ -189,7 +209,7 @@ def train_cmd(
     from mavferry.agents.baselines import best_cycle, round_robin, tsp
 
     route = extraction.route
-    rows = [route_row(sc, algo, route, seed=seed, laps=laps)]
+    rows = [learned_row(sc, algo, route, seed=seed, laps=laps)]
     polished = None
     if polish_opt:
         polished = polish(sc, route)
@@ -238,6 +258,8 @@ def train_cmd(
         )
     )
     how = "repeating cycle" if extraction.settled else "never settled: best window of the rollout"
+    if "missing" in rows[0]:
+        how = f"a rollout of the policy; it never visits {', '.join(rows[0]['missing'])} (AD infinite)"
     train_txt = "-" if train_s is None else f"{train_s:.1f} s"
     con.print(f"route from {how}; train wall time {train_txt}; peak RSS {rss:.0f} MB")
     if out is not None and res is not None:
