@@ -10,6 +10,7 @@ from mavferry.cli import (  # noqa: F401  (register commands)
     link,
     mission,
     plan,
+    run,
     train,
     validate,
 )

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated
 
@@ -55,6 +57,32 @@ def print_validation(res: ValidationResult, *, as_json: bool) -> None:
     con.print(f"verdict: {res.verdict}", style="bold green" if res.passed else "bold red")
 
 
+@contextlib.contextmanager
+def flight_progress(*, enabled: bool) -> Iterator[Callable[[str, int, float], None]]:
+    """A tqdm bar on stderr (lap, node, vehicle time), created at the first visit."""
+    bars: list[tqdm[None]] = []
+    lap = {"n": 0, "first": -1}
+
+    def on_visit(node: str, seq: int, t: float) -> None:
+        if not bars:  # created at the first visit, so that errors before it print alone
+            bars.append(
+                tqdm(desc="flight", unit="visit", file=sys.stderr, disable=not enabled,
+                     leave=False, mininterval=0.5)
+            )  # fmt: skip
+        if lap["first"] < 0:
+            lap["first"] = seq
+        if seq == lap["first"]:
+            lap["n"] += 1
+        bars[0].update(1)
+        bars[0].set_postfix_str(f"lap {lap['n']} node {node} t={t:.0f}s", refresh=False)
+
+    try:
+        yield on_visit
+    finally:
+        for bar in bars:
+            bar.close()
+
+
 def run_validation(
     scenario_path: Path,
     mission_path: Path,
@@ -71,46 +99,12 @@ def run_validation(
     """Load both files, fly with a progress bar on stderr, return the result."""
     sc = load_scenario(scenario_path)
     mission = read_mission(mission_path)
-    bars: list[tqdm[None]] = []
-    lap = {"n": 0, "first": -1}
-
-    def on_visit(node: str, seq: int, t: float) -> None:
-        if not bars:  # created at the first visit, so that errors before it print alone
-            bars.append(
-                tqdm(
-                    desc="flight",
-                    unit="visit",
-                    file=sys.stderr,
-                    disable=not progress,
-                    leave=False,
-                    mininterval=0.5,
-                )
-            )
-        bar = bars[0]
-        if lap["first"] < 0:
-            lap["first"] = seq
-        if seq == lap["first"]:
-            lap["n"] += 1
-        bar.update(1)
-        bar.set_postfix_str(f"lap {lap['n']} node {node} t={t:.0f}s")
-
-    try:
+    with flight_progress(enabled=progress) as on_visit:
         return validate_mission(
-            sc,
-            mission,
-            where=str(mission_path),
-            connect=connect,
-            speedup=speedup,
-            laps=laps,
-            seed=seed,
-            tolerance=tolerance,
-            radius_m=radius_m,
-            connect_timeout_s=timeout_s,
+            sc, mission, where=str(mission_path), connect=connect, speedup=speedup, laps=laps,
+            seed=seed, tolerance=tolerance, radius_m=radius_m, connect_timeout_s=timeout_s,
             on_visit=on_visit,
-        )
-    finally:
-        for bar in bars:
-            bar.close()
+        )  # fmt: skip
 
 
 @app.command()

@@ -1,0 +1,89 @@
+"""The report of ``mavferry run``: ``report.md`` for people, ``report.json`` for scripts."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from mavferry.cli.common import _clean
+
+
+def _f(x: Any, nd: int = 2) -> str:
+    return "-" if x is None else f"{x:.{nd}f}" if isinstance(x, float) else str(x)
+
+
+def render_markdown(doc: dict[str, Any]) -> str:
+    """Markdown of the run document (see :func:`write_report` for its keys)."""
+    sc, train, mission, val = doc["scenario"], doc["train"], doc["mission"], doc["validation"]
+    lines = [
+        f"# mavferry run: {sc['name']} with {train['algo']} (seed {train['seed']})",
+        "",
+        f"Scenario `{sc['file']}`: {sc['nodes']} nodes, {sc['speed_m_s']:g} m/s at {sc['altitude_m']:g} m, "
+        f"hover {sc['hover_s']:g} s, total traffic {sc['total_rate']:.3f} msg/s.",
+        "",
+        "## Learned route",
+        "",
+        f"**{','.join(train['route'])}** — analytic AD {train['ad_s']:.2f} s, simulated "
+        f"{train['sim_ad_s']:.2f} ± {train['sim_ci95_s']:.2f} s; route from {train['extraction']}; "
+        f"trained in {train['train_s']:.1f} s ({train['episodes']} episodes), peak RSS "
+        f"{train['peak_rss_mb']:.0f} MB.",
+        "",
+        "| planner | route | AD s | simulated AD s (±95 %) | AD / lower bound | lap s |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in doc["routes"]:
+        lines.append(
+            f"| {r['name']} | {','.join(r['route'])} | {r['ad_s']:.2f} | {r['sim_ad_s']:.2f} ± "
+            f"{r['sim_ci95_s']:.2f} | {r['vs_lower_bound']:.2f} | {r['lap_s']:.1f} |"
+        )
+    lines += [
+        f"| lower bound | | {doc['lower_bound_s']:.2f} | | 1.00 | |",
+        "",
+        "![AD against the baselines](ad_vs_baselines.png)",
+        "",
+        "![learning curve](learning_curve.png)",
+        "",
+        "## Mission",
+        "",
+        f"Route flown {','.join(mission['route_flown'])} (rotated so that the approach from home is "
+        f"shortest), {mission['laps']} laps, {mission['items']} items, lap {mission['lap_length_m']:.0f} m / "
+        f"{mission['lap_time_s']:.1f} s, total mission time {mission['total_time_s']:.0f} s. Files: "
+        + ", ".join(f"`{f}`" for f in mission["files"])
+        + ".",
+        "",
+        "![route on a map](route_map.png)",
+        "",
+        "## Validation in SITL",
+        "",
+        f"Flown on {val['autopilot']}: {val['laps_flown']} of {val['laps_planned']} laps in "
+        f"{val['flight_s']:.0f} s of vehicle time ({val['wall_s']:.1f} s of wall time).",
+        "",
+        "| figure | value |",
+        "|---|---|",
+        f"| flown AD | {val['flown_ad_s']:.2f} ± {val['flown_ci95_s']:.2f} s |",
+        f"| planned AD (same messages, planned timeline) | {val['planned_ad_s']:.2f} s |",
+        f"| analytic AD of the route | {val['analytic_ad_s']:.2f} s |",
+        f"| flown vs planned | {100 * val['gap']:+.2f} % (tolerance ±{100 * val['tolerance']:g} %) |",
+        f"| delivery ratio of the flight | {100 * val['delivery_ratio']:.1f} % |",
+        f"| **verdict** | **{val['verdict']}** |",
+        "",
+        "| leg | planned s | flown s |",
+        "|---|---|---|",
+    ]
+    for leg in val["legs"]:
+        lines.append(
+            f"| {leg['from']}→{leg['to']} | {leg['planned_s']:.2f} | {leg['flown_s']:.2f} |"
+        )
+    for note in val.get("notes", []):
+        lines += ["", f"Note: {note}"]
+    lines += ["", f"Whole run: {doc['wall_s']:.1f} s of wall time.", ""]
+    return "\n".join(lines)
+
+
+def write_report(out: Path, doc: dict[str, Any]) -> tuple[Path, Path]:
+    """Write ``report.json`` (the document) and ``report.md`` (its rendering) into ``out``."""
+    clean = _clean(doc)
+    (out / "report.json").write_text(json.dumps(clean, indent=2) + "\n")
+    (out / "report.md").write_text(render_markdown(doc))
+    return out / "report.md", out / "report.json"

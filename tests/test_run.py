@@ -1,0 +1,66 @@
+"""mavferry run: the whole pipeline end to end on network1 with a small training budget."""
+
+from __future__ import annotations
+
+import json
+
+import matplotlib.image
+import psutil
+import pytest
+from pymavlink import mavwp
+
+from mavferry.cli import main
+
+pytestmark = [pytest.mark.sitl, pytest.mark.slow]
+
+
+def run(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    out = capsys.readouterr()
+    return exc.value.code, out.out, out.err
+
+
+def test_run_end_to_end(tmp_path, capsys):
+    out = tmp_path / "run"
+    code, stdout, err = run(
+        ["run", "network1", "--episodes", "40", "--out", str(out), "--json"], capsys
+    )
+    assert code == 0, err
+    doc = json.loads(stdout)
+    assert doc["verdict"] == "PASS"
+    val = doc["validation"]
+    assert abs(val["flown_ad_s"] / val["planned_ad_s"] - 1) <= 0.02
+    assert doc["train"]["route"] == val["route"] or sorted(doc["train"]["route"]) == sorted(
+        val["route"]
+    )
+    for name in ("td0.npz", "route.json", "metrics.json", "learning_curve.png", "mission.waypoints",
+                 "mission.plan", "route.geojson", "route.kml", "route_map.png", "ad_vs_baselines.png",
+                 "report.md", "report.json"):  # fmt: skip
+        assert (out / name).is_file(), name
+    loader = mavwp.MAVWPLoader()
+    assert loader.load(str(out / "mission.waypoints")) == doc["mission"]["items"]
+    plan = json.loads((out / "mission.plan").read_text())
+    assert plan["fileType"] == "Plan" and plan["mission"]["firmwareType"] == 3
+    assert all(it["type"] == "SimpleItem" for it in plan["mission"]["items"])
+    for png in ("learning_curve.png", "route_map.png", "ad_vs_baselines.png"):
+        img = matplotlib.image.imread(out / png)
+        assert img.shape[0] > 100 and img.shape[1] > 100
+    geo = json.loads((out / "route.geojson").read_text())
+    assert geo["type"] == "FeatureCollection"
+    assert "## Validation in SITL" in (out / "report.md").read_text()
+    assert json.loads((out / "report.json").read_text())["verdict"] == "PASS"
+    assert not [
+        p for p in psutil.Process().children(recursive=True) if "sitl_stub" in " ".join(p.cmdline())
+    ]
+
+    # a second run into the same folder refuses to overwrite ...
+    code, _, err = run(["run", "network1", "--episodes", "5", "--out", str(out)], capsys)
+    assert code == 2 and "already exists" in err and "--force" in err
+
+
+def test_run_bad_inputs(tmp_path, capsys):
+    code, _, err = run(["run", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "no such scenario file" in err
+    code, _, err = run(["run", "network1", "--algo", "ppo", "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "--algo" in err
