@@ -1,5 +1,5 @@
-"""Pictures a person would rather look at than read: the route on a map, the
-learning curve, and AD against the baselines. matplotlib with the Agg backend
+"""Pictures a person would rather look at than read: the route on a map and AD
+against the baselines (the learning curve is drawn by :mod:`mavferry.cli.train`). matplotlib with the Agg backend
 (no screen needed); every function writes one PNG and returns its path.
 """
 
@@ -79,32 +79,6 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
     ax.legend(loc="best")
     ax.set_title(title or f"{scenario.name}: route {route}")
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-def learning_curve(
-    values: Sequence[float],
-    path: Path,
-    *,
-    ylabel: str = "episode return",
-    title: str = "learning curve",
-) -> Path:
-    """Per-episode values with a moving average."""
-    fig, ax = plt.subplots(figsize=(7, 4))
-    v = np.asarray(values, dtype=float)
-    ax.plot(np.arange(1, len(v) + 1), v, lw=0.6, alpha=0.5, label="per episode")
-    w = max(1, len(v) // 50)
-    if len(v) >= w > 1:
-        ma = np.convolve(v, np.ones(w) / w, mode="valid")
-        ax.plot(np.arange(w, len(v) + 1), ma, lw=1.8, label=f"moving mean ({w})")
-    ax.set_xlabel("episode")
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -67,7 +67,7 @@ def emit_json(obj: dict[str, Any]) -> None:
 
 def table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> Table:
     """A rich table with right-aligned numeric columns."""
-    t = Table(title=title, title_justify="left")
+    t = Table(title=title, title_justify="left", min_width=min(len(title), 160))
     for k, col in enumerate(columns):
         t.add_column(col, justify="left" if k == 0 else "right")
     for row in rows:
