@@ -236,6 +236,12 @@ class VehicleProfile:
         pre = calibration()["corner"]["pre_fraction"]
         return (1.0 - pre) * self.corner_s(theta_deg, speed_m_s)
 
+    def corner_speed_m_s(self, theta_deg: float, speed_m_s: float) -> float:
+        """Lowest speed in a corner: the measured share of v at 10 m/s, by turn angle."""
+        cs = calibration()["corner_speed"]
+        share = np.interp(min(abs(theta_deg), 180.0), cs["angles_deg"], cs["min_speed_m_s"])
+        return float(share / cs["speed_m_s"] * speed_m_s)
+
     def start_s(self, speed_m_s: float) -> float:
         """S0(v): seconds beyond d/v to start from hover (after the take-off)."""
         resid = _start_stop_residual_s(speed_m_s, "start_s")

@@ -12,6 +12,10 @@ Format (see README "Scenario format")::
     speed_m_s = 20.0
     altitude_m = 40.0
     hover_s = 0.0            # optional
+    [vehicle]                # optional: the multicopter timing profile (issue 7),
+    angle_max_deg = 30.0     # every key optional, defaults = ArduCopter's copter.parm
+    # speed_cap_m_s, accel_m_s2, jerk_m_s3, radius_m, climb_m_s, accel_z_m_s2,
+    # takeoff_delay_s, airframe_overhead (see mavferry.kinematics.VehicleProfile)
     [home]                   # optional, default: the first node
     lat = 41.3
     lon = -7.75
@@ -42,6 +46,7 @@ import numpy as np
 
 from mavferry import geo
 from mavferry.errors import MavferryError
+from mavferry.kinematics import VehicleProfile
 
 
 class ScenarioError(MavferryError):
@@ -77,6 +82,8 @@ class Scenario:
     home_lat_deg: float
     home_lon_deg: float
     source: str = field(default="<memory>", compare=False)
+    vehicle: VehicleProfile = field(default_factory=VehicleProfile)
+    """The multicopter timing profile (``[vehicle]``), used under ``--kinematics multicopter``."""
 
     # ---- derived, cached (frozen dataclasses allow cached_property) ----
     @property
@@ -140,7 +147,12 @@ class Scenario:
 
 # --------------------------------------------------------------------------- loading
 
-_TOP_KEYS = {"name", "description", "uav", "home", "nodes", "traffic"}
+_TOP_KEYS = {"name", "description", "uav", "home", "nodes", "traffic", "vehicle"}
+_VEHICLE_POSITIVE = (
+    "speed_cap_m_s", "accel_m_s2", "jerk_m_s3", "radius_m", "climb_m_s", "accel_z_m_s2"
+)  # fmt: skip
+_VEHICLE_NONNEG = ("takeoff_delay_s", "airframe_overhead")
+_VEHICLE_KEYS = {"angle_max_deg", *_VEHICLE_POSITIVE, *_VEHICLE_NONNEG}
 _UAV_KEYS = {"speed_m_s", "altitude_m", "hover_s"}
 _HOME_KEYS = {"lat", "lon"}
 _NODE_KEYS = {"id", "lat", "lon"}
@@ -212,6 +224,7 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         home_lat, home_lon = nodes[0].lat_deg, nodes[0].lon_deg
 
     rates = _traffic(v, data, [n.id for n in nodes])
+    vehicle = _vehicle(v, data) if "vehicle" in data else VehicleProfile()
     return Scenario(
         name=name,
         uav=Uav(speed_m_s=speed, altitude_m=alt, hover_s=hover),
@@ -220,7 +233,23 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         home_lat_deg=home_lat,
         home_lon_deg=home_lon,
         source=source,
+        vehicle=vehicle,
     )
+
+
+def _vehicle(v: _Validator, data: dict[str, Any]) -> VehicleProfile:
+    tbl = v.table(data, "vehicle", "vehicle")
+    v.keys(tbl, _VEHICLE_KEYS, "vehicle")
+    kw: dict[str, Any] = {}
+    if "angle_max_deg" in tbl:
+        kw["angle_max_deg"] = v.number(tbl, "angle_max_deg", "vehicle.angle_max_deg", lo=1, hi=89)
+    for key in _VEHICLE_POSITIVE:
+        if key in tbl:
+            kw[key] = v.number(tbl, key, f"vehicle.{key}", positive=True)
+    for key in _VEHICLE_NONNEG:
+        if key in tbl:
+            kw[key] = v.number(tbl, key, f"vehicle.{key}", nonneg=True)
+    return VehicleProfile(**kw)
 
 
 def _traffic(v: _Validator, data: dict[str, Any], ids: list[str]) -> list[list[float]]:

@@ -26,8 +26,9 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from mavferry import geo
-from mavferry.dtn.metrics import analytic_ad
 from mavferry.errors import MavferryError
+from mavferry.kinematics import Kinematics, VehicleProfile
+from mavferry.legs import analytic_ad_under
 from mavferry.mission.items import Mission, mavlink
 from mavferry.mission.link import ItemReached, VehicleLink, VehicleStatus
 from mavferry.mission.stub import LocalStub
@@ -74,6 +75,8 @@ class ValidationResult:
     compared_delivery_flown: float
     tolerance: float
     legs: tuple[Leg, ...]
+    kinematics: Kinematics
+    """The timing model of the plan."""
     flight_s: float
     """Vehicle time from the first to the last cycle visit."""
     wall_s: float
@@ -225,11 +228,21 @@ def validate_mission(
     wall_timeout_s: float = 900.0,
     stub_args: tuple[str, ...] = (),
     on_visit: Callable[[str, int, float], None] | None = None,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> ValidationResult:
-    """Fly ``mission`` and compare the flown AD with the planned one (module docstring)."""
+    """Fly ``mission`` and compare the flown AD with the planned one (module docstring).
+
+    ``kinematics`` is the timing model of the plan, with ``profile`` (default the
+    scenario's ``[vehicle]``); a stub started here flies the same model and
+    profile (``--kinematics``, WPNAV_* flags; ``stub_args`` come last and win).
+    """
     t_wall = time.monotonic()
+    vehicle = profile if profile is not None else scenario.vehicle
     labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
-    planned = planned_visits_for(labelled, scenario, tol_m=radius_m)
+    planned = planned_visits_for(
+        labelled, scenario, tol_m=radius_m, kinematics=kinematics, profile=vehicle
+    )
     route = _lap_route(planned)
     lap_visits = len(route)
     laps_planned = max(v.lap for v in planned)
@@ -260,6 +273,8 @@ def validate_mission(
                     home=home,
                     speed_m_s=scenario.uav.speed_m_s,
                     extra_args=stub_args,
+                    kinematics=kinematics,
+                    profile=vehicle,
                 )
             )
             url, autopilot = stub.url, "sitl-stub (started by validate)"
@@ -295,12 +310,13 @@ def validate_mission(
         flown_ad_s=cmp.flown.ad_s,
         flown_ci95_s=cmp.flown.ci95_s,
         planned_ad_s=cmp.planned.ad_s,
-        analytic_ad_s=analytic_ad(scenario, route),
+        analytic_ad_s=analytic_ad_under(scenario, route, kinematics, vehicle),
         delivery_ratio=cmp.flown_flight.delivery_ratio,
         compared_delivery_planned=cmp.planned.delivery_ratio,
         compared_delivery_flown=cmp.flown.delivery_ratio,
         tolerance=tolerance,
         legs=_legs(scenario, plan_tl, flown, lap_visits),
+        kinematics=kinematics,
         flight_s=flown[-1].time_s - flown[0].time_s,
         wall_s=time.monotonic() - t_wall,
         notes=tuple(notes),

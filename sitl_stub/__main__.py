@@ -30,6 +30,25 @@ def _positive(text: str) -> float:
     return value
 
 
+def _nonneg(text: str) -> float:
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"{text}: must be >= 0")
+    return value
+
+
+#: Multicopter profile flags: (flag, VehicleProfile field, help).
+_PROFILE_FLAGS = (
+    ("--angle-max-deg", "angle_max_deg", "ANGLE_MAX in degrees (sets the speed cap; default 30)"),
+    ("--speed-cap-m-s", "speed_cap_m_s", "explicit speed cap (overrides --angle-max-deg)"),
+    ("--accel-m-s2", "accel_m_s2", "WPNAV_ACCEL in m/s² (default 2.5)"),
+    ("--jerk-m-s3", "jerk_m_s3", "WPNAV_JERK in m/s³ (default 1)"),
+    ("--accel-z-m-s2", "accel_z_m_s2", "WPNAV_ACCEL_Z in m/s² (default 1)"),
+    ("--takeoff-delay-s", "takeoff_delay_s", "spool-up at the take-off (default 2.8)"),
+    ("--airframe-overhead", "airframe_overhead", "scale of the calibrated residuals (default 1)"),
+)
+
+
 def parser() -> argparse.ArgumentParser:
     """The command line of ``sitl-stub``."""
     p = argparse.ArgumentParser(
@@ -62,6 +81,16 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--radius-m", type=_positive, default=2.0, help="waypoint acceptance radius (WPNAV_RADIUS)"
     )
+    p.add_argument(
+        "--kinematics",
+        choices=("constant", "multicopter"),
+        default="constant",
+        help="flight timing: constant velocity, or the multicopter model of mavferry.kinematics "
+        "(acceleration, corners, holds, speed cap). Default %(default)s",
+    )
+    for flag, field, what in _PROFILE_FLAGS:
+        p.add_argument(flag, type=_positive if field != "airframe_overhead" else _nonneg,
+                       default=None, dest=field, help=f"multicopter: {what}")  # fmt: skip
     p.add_argument(
         "--prearm-s",
         type=float,
@@ -115,16 +144,21 @@ def main(argv: list[str] | None = None) -> None:
     conn.mav.robust_parsing = True
     wall = time.monotonic()
     lat, lon, alt = args.home
+    from mavferry.kinematics import VehicleProfile
+
+    given = {f: getattr(args, f) for _, f, _ in _PROFILE_FLAGS if getattr(args, f) is not None}
+    profile = VehicleProfile(radius_m=args.radius_m, climb_m_s=args.climb_m_s, **given)
     vehicle = Vehicle(
         lat, lon, alt,
         speed_m_s=args.speed_m_s, climb_m_s=args.climb_m_s,
         radius_m=args.radius_m, prearm_s=args.prearm_s,
+        kinematics=args.kinematics, profile=profile,
     )  # fmt: skip
     clock = SimClock(args.speedup, wall)
     ap = Autopilot(vehicle, clock, conn.mav.send, sysid=args.sysid, wall_s=wall)
     print(
         f"sitl-stub: sysid {args.sysid} on {args.connect}, home {lat},{lon},{alt}, "
-        f"speedup {args.speedup:g}",
+        f"speedup {args.speedup:g}, kinematics {args.kinematics}",
         file=sys.stderr,
         flush=True,
     )

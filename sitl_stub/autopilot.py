@@ -22,6 +22,7 @@ What it speaks (sysid/compid from the constructor, 1/1 by default):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -83,6 +84,9 @@ class Autopilot:
             "WPNAV_SPEED_UP": (vehicle.climb_m_s * 100.0, _R32),
             "WPNAV_SPEED_DN": (vehicle.climb_m_s * 100.0, _R32),
             "WPNAV_RADIUS": (vehicle.radius_m * 100.0, _R32),
+            "WPNAV_ACCEL": (vehicle.profile.accel_m_s2 * 100.0, _R32),
+            "WPNAV_JERK": (vehicle.profile.jerk_m_s3, _R32),
+            "ANGLE_MAX": (vehicle.profile.angle_max_deg * 100.0, _R32),
             "RTL_ALT": (1500.0, _R32),
             "SYSID_THISMAV": (float(sysid), mavlink.MAV_PARAM_TYPE_INT8),
             "SIM_SPEEDUP": (clock.speedup, _R32),
@@ -349,7 +353,14 @@ class Autopilot:
         elif name == "WPNAV_SPEED_UP":
             v.climb_m_s = value / 100.0
         elif name == "WPNAV_RADIUS":
-            v.radius_m = value / 100.0
+            v.set_radius(value / 100.0)
+        elif name == "WPNAV_ACCEL":
+            v.set_profile(accel_m_s2=value / 100.0)
+        elif name == "WPNAV_JERK":
+            v.set_profile(jerk_m_s3=value)
+        elif name == "ANGLE_MAX" and value < 9000.0:
+            v.set_profile(angle_max_deg=value / 100.0)
+            v.profile = dataclasses.replace(v.profile, speed_cap_m_s=None)
 
     def _ftp_nak(self, m: Msg, src: tuple[int, int]) -> None:
         """Refuse MAVFTP (so clients fall back to the plain protocols at once)."""

@@ -23,15 +23,28 @@ Behaviour, ArduCopter-like where a ground station can see it:
 * RTL flies home at the current altitude and descends; RTL and LAND complete
   (and report) at touchdown, then the vehicle disarms.
 * Home is overwritten with the vehicle's position at arming.
+
+``kinematics="multicopter"`` (``sitl-stub --kinematics multicopter``) flies each
+leg with :mod:`mavferry.kinematics` through :func:`mavferry.legs.waypoint_leg`,
+the rule the planner's timeline uses: the speed is capped by the profile
+(ANGLE_MAX), a waypoint without a hold followed by a NAV_WAYPOINT (looked up
+through DO items and DO_JUMPs, as ArduPilot's next-command look-ahead) is
+flown through and reported reached at the 45 %/55 % split of its corner cost;
+otherwise the vehicle stops there (F), holds, and restarts (S0 + yaw). The
+speed along the leg ramps so that the leg takes exactly the model's time. The
+take-off takes the profile's take-off time; descents stay at the climb rate.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from mavferry.geo import inverse
+from mavferry.kinematics import Kinematics, VehicleProfile
+from mavferry.legs import DEGENERATE_M, FlightState, waypoint_leg
 from mavferry.mission.items import WireItem, mavlink
-from sitl_stub.motion import Motion, Step, VehicleEvent
+from sitl_stub.motion import Motion, Step, VehicleEvent, shaped
 
 #: ArduCopter custom mode numbers by name.
 MODES: dict[str, int] = {
@@ -73,6 +86,8 @@ class Vehicle:
         climb_m_s: float,
         radius_m: float = 2.0,
         prearm_s: float = 0.0,
+        kinematics: Kinematics = "constant",
+        profile: VehicleProfile | None = None,
     ) -> None:
         self.t = 0.0
         self.home = (home_lat, home_lon, home_alt_amsl)
@@ -93,6 +108,10 @@ class Vehicle:
         self._step_end = math.inf
         self._task: str = ""  # "item", "rtl", "land", "takeoff" or "" (hold)
         self._events: list[VehicleEvent] = []
+        self.kinematics: Kinematics = kinematics
+        self.profile = profile or VehicleProfile(radius_m=radius_m, climb_m_s=climb_m_s)
+        self._flight = FlightState()
+        self._leg_end: FlightState | None = None
 
     # ---- state a ground station sees -------------------------------------------------
     def position(self) -> tuple[float, float, float]:
@@ -102,7 +121,7 @@ class Vehicle:
     def velocity(self) -> tuple[float, float, float]:
         """(north, east, down) in m/s now."""
         m = self._motion
-        v = m.speed if m.moving(self.t) else 0.0
+        v = m.speed_at(self.t)
         north, east = v * math.cos(math.radians(m.az_deg)), v * math.sin(math.radians(m.az_deg))
         dz = m.alt1 - m.alt0
         climbing = m.climb * (self.t - m.t0) < abs(dz)
@@ -192,7 +211,7 @@ class Vehicle:
         if not self.armed or self.mode != mavlink.COPTER_MODE_GUIDED:
             return "Takeoff needs GUIDED mode and an armed vehicle"
         lat, lon, _ = self.position()
-        self._set_steps([Step("goto", lat, lon, max(0.0, _finite(alt_m)))], "takeoff")
+        self._set_steps([Step("takeoff", lat, lon, max(0.0, _finite(alt_m)))], "takeoff")
         return None
 
     def set_current(self, seq: int) -> bool:
@@ -211,7 +230,18 @@ class Vehicle:
         if math.isfinite(speed_m_s) and speed_m_s > 0:
             self.speed_m_s = speed_m_s
             if self._steps and self._steps[0].kind == "goto":
+                if self._motion.moving(self.t):  # flying: no head cost left to pay
+                    self._flight = FlightState(False, self._motion.az_deg, None)
                 self._begin_step()  # re-plan the leg from here at the new speed
+
+    def set_radius(self, radius_m: float) -> None:
+        """WPNAV_RADIUS (m): the acceptance radius and the multicopter corner cut."""
+        self.radius_m = radius_m
+        self.profile = dataclasses.replace(self.profile, radius_m=radius_m)
+
+    def set_profile(self, **changes: float) -> None:
+        """Change multicopter profile fields (WPNAV_ACCEL, WPNAV_JERK, ANGLE_MAX)."""
+        self.profile = dataclasses.replace(self.profile, **changes)
 
     # ---- time ---------------------------------------------------------------------------
     def advance_to(self, t_end: float) -> list[VehicleEvent]:
@@ -242,6 +272,8 @@ class Vehicle:
         lat, lon, alt = self.position()
         self._motion = Motion(self.t, lat, lon, alt, self._motion.az_deg, 0.0, alt, 0.0, 1.0)
         self._steps, self._task = steps, task
+        if task != "item":  # a mode change or a command: the vehicle starts from a stop
+            self._flight = FlightState()
         if steps:
             self._begin_step()
         else:
@@ -250,7 +282,9 @@ class Vehicle:
     def _begin_step(self) -> None:
         step = self._steps[0]
         lat, lon, alt = self.position()
-        if step.kind == "goto":
+        if step.kind in ("goto", "takeoff") and self.kinematics == "multicopter":
+            self._begin_multicopter(step, (lat, lon, alt))
+        elif step.kind in ("goto", "takeoff"):
             az, _, dist = inverse(lat, lon, step.lat, step.lon)
             if dist < 1e-6:
                 az = self._motion.az_deg
@@ -266,7 +300,43 @@ class Vehicle:
             )
             self._step_end = self.t + self._motion.duration()
 
+    def _begin_multicopter(self, step: Step, here: tuple[float, float, float]) -> None:
+        """Shape the leg to the multicopter model's time (module docstring)."""
+        lat, lon, alt = here
+        p = self.profile
+        dz = step.alt - alt
+        if step.kind == "takeoff":
+            total = p.takeoff_s(dz) if dz > 0 else abs(dz) / self.climb_m_s
+            climb = abs(dz) / total if total > 0 else self.climb_m_s
+            self._motion = Motion(
+                self.t, lat, lon, alt, self._motion.az_deg, 0.0, step.alt, 0.0, climb
+            )
+            self._step_end = self.t + total
+            self._leg_end = FlightState()
+            return
+        leg = waypoint_leg(
+            "multicopter", p, self._flight, (lat, lon), (step.lat, step.lon), self.speed_m_s,
+            next_wp=step.next_wp, hold_s=step.hold_s,
+        )  # fmt: skip
+        az, _, dist = inverse(lat, lon, step.lat, step.lon)
+        if dist < 1e-6:
+            az = self._motion.az_deg
+        vertical = abs(dz) / self.climb_m_s
+        total = max(leg.duration_s, vertical)
+        if leg.dist_m <= DEGENERATE_M or total <= 0:
+            self._motion = Motion(self.t, lat, lon, alt, az, dist, step.alt, 0.0, self.climb_m_s)
+        else:
+            self._motion = shaped(
+                self.t, (lat, lon, alt), az, dist, step.alt, self.climb_m_s,
+                speed=leg.speed_m_s, total_s=total, head_s=leg.head_s + total - leg.duration_s,
+                v_head=leg.head_speed_m_s, tail_s=leg.tail_s, v_tail=leg.tail_speed_m_s,
+            )  # fmt: skip
+        self._step_end = self.t + total
+        self._leg_end = leg.end
+
     def _finish_step(self) -> None:
+        if self._leg_end is not None and self._steps[0].kind in ("goto", "takeoff"):
+            self._flight, self._leg_end = self._leg_end, None
         self._steps.pop(0)
         if self._steps:
             self._begin_step()
@@ -296,6 +366,7 @@ class Vehicle:
         self._start_item(seq + 1)
 
     def _rtl(self, task: str) -> None:
+        self._flight = FlightState(True, self._flight.arrival_az_deg)  # RTL starts from a stop
         lat, lon, _ = self.home
         alt = self.position()[2]
         self._set_steps([Step("goto", lat, lon, alt, radius=self.radius_m), Step("land")], task)
@@ -325,8 +396,11 @@ class Vehicle:
                 # ArduCopter ignores param2 (it uses WPNAV_RADIUS) and keeps the hold in
                 # whole seconds (a uint16): a fractional hold is truncated.
                 r = self.radius_m if cmd == mavlink.MAV_CMD_NAV_WAYPOINT else 0.0
-                steps = [Step("goto", lat, lon, self._target_alt(item), r)]
                 hold = float(math.floor(min(65535.0, max(0.0, _finite(item.param1)))))
+                nxt = self._next_nav(seq) if cmd == mavlink.MAV_CMD_NAV_WAYPOINT else None
+                through = hold == 0 and nxt is not None
+                nwp = (nxt.x / 1e7, nxt.y / 1e7) if through and nxt is not None else None
+                steps = [Step("goto", lat, lon, self._target_alt(item), r, hold, nwp)]
                 if hold > 0:
                     steps.append(Step("hold", hold_s=hold))
                 self._set_steps(steps, "item")
@@ -335,7 +409,7 @@ class Vehicle:
                 lat, lon, alt = self.position()
                 target = max(alt, self._target_alt(item))
                 if target - alt > 1e-9:
-                    self._set_steps([Step("goto", lat, lon, target)], "item")
+                    self._set_steps([Step("takeoff", lat, lon, target)], "item")
                     return
                 self._emit("reached", seq=seq)
                 seq += 1
@@ -344,6 +418,7 @@ class Vehicle:
                 return
             elif cmd == mavlink.MAV_CMD_NAV_LAND:
                 steps = [Step("land")]
+                self._flight = FlightState(True, self._flight.arrival_az_deg)
                 if item.x != 0 or item.y != 0:
                     alt = self.position()[2]
                     steps.insert(0, Step("goto", item.x / 1e7, item.y / 1e7, alt, self.radius_m))
@@ -364,12 +439,34 @@ class Vehicle:
         self._set_steps([], "")
         self.text("Mission stopped: DO_JUMP loop without a NAV command", mavlink.MAV_SEVERITY_ERROR)
 
-    def _jump(self, seq: int, item: WireItem) -> int:
+    def _next_nav(self, seq: int) -> WireItem | None:
+        """The NAV_WAYPOINT (with a position) flown after ``seq``, looking through DO items
+        and DO_JUMPs without counting the jumps; None when the next NAV is anything else."""
+        saved = dict(self.jumps)
+        try:
+            k = seq + 1
+            for _ in range(_MAX_INSTANT_ITEMS):
+                if k >= len(self.mission):
+                    return None
+                item = self.mission[k]
+                if item.command == mavlink.MAV_CMD_DO_JUMP:
+                    k = self._jump(k, item, quiet=True)
+                elif item.command < mavlink.MAV_CMD_NAV_LAST:
+                    ok = item.command == mavlink.MAV_CMD_NAV_WAYPOINT and (item.x or item.y)
+                    return item if ok else None
+                else:
+                    k += 1
+            return None
+        finally:
+            self.jumps = saved
+
+    def _jump(self, seq: int, item: WireItem, *, quiet: bool = False) -> int:
         """The next seq after DO_JUMP ``item`` at ``seq`` (ArduPilot repeat semantics)."""
         target = int(_finite(item.param1, -1.0)) if abs(_finite(item.param1)) < 1e9 else -1
         repeat = int(_finite(item.param2)) if abs(_finite(item.param2)) < 1e9 else 0
         if not 1 <= target < len(self.mission) or target == seq:
-            self.text(f"Bad DO_JUMP target {target} at #{seq}", mavlink.MAV_SEVERITY_WARNING)
+            if not quiet:
+                self.text(f"Bad DO_JUMP target {target} at #{seq}", mavlink.MAV_SEVERITY_WARNING)
             return seq + 1
         done = self.jumps.get(seq, 0)
         if repeat < 0 or done < repeat:

@@ -60,7 +60,16 @@ def analytic_ad(scenario: Scenario, route: Route) -> float:
 
 
 def analytic_ad_idx(leg_time_s: np.ndarray, rates: np.ndarray, idx: Sequence[int]) -> float:
-    """Analytic AD for a cycle given as node indices (no validation; the hot path of searches).
+    """Analytic AD for a cycle given as node indices (no validation; the hot path of searches),
+    with leg k's duration ``leg_time_s[idx[k], idx[k+1]]`` (see :func:`analytic_ad_cycle`)."""
+    arr = np.asarray(idx, dtype=np.intp)
+    return analytic_ad_cycle(leg_time_s[arr, np.roll(arr, -1)], rates, idx)
+
+
+def analytic_ad_cycle(leg_durations_s: np.ndarray, rates: np.ndarray, idx: Sequence[int]) -> float:
+    """Analytic AD of the cycle ``idx`` whose leg k (visit k → visit k+1) lasts
+    ``leg_durations_s[k]``: durations that may depend on the nodes around each leg
+    (the multicopter model, :mod:`mavferry.legs`).
 
     With visit k of node i completing at T_k and g_k the time since the previous
     visit of i, messages i→j picked up at visit k were generated uniformly over
@@ -74,7 +83,7 @@ def analytic_ad_idx(leg_time_s: np.ndarray, rates: np.ndarray, idx: Sequence[int
     m = len(idx)
     n = rates.shape[0]
     arr = np.asarray(idx, dtype=np.intp)
-    legs = leg_time_s[arr, np.roll(arr, -1)]
+    legs = np.asarray(leg_durations_s, dtype=float)
     lap = float(legs.sum())
     times = np.concatenate(([0.0], np.cumsum(legs)[:-1]))  # completion time of visit k
     present = np.zeros(n, dtype=bool)

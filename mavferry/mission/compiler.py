@@ -32,8 +32,9 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from mavferry.dtn.metrics import analytic_ad
 from mavferry.errors import MavferryError
+from mavferry.kinematics import Kinematics, VehicleProfile
+from mavferry.legs import analytic_ad_under, lap_time_under
 from mavferry.mission.interpret import Timeline, timeline
 from mavferry.mission.items import DEFAULT_CLIMB_M_S, Mission, MissionItem, mavlink
 from mavferry.mission.visits import (
@@ -78,6 +79,15 @@ class CompiledMission:
     last_wp_seq: int
     jump_seq: int | None
     """Seq of the DO_JUMP, None when ``laps == 1`` (no jump)."""
+    kinematics: Kinematics = "constant"
+    """The timing model of the plan (lap time, AD, timeline)."""
+    profile: VehicleProfile | None = None
+    """The multicopter profile of the plan; None: the scenario's ``[vehicle]``."""
+
+    @property
+    def vehicle(self) -> VehicleProfile:
+        """The multicopter profile in use."""
+        return self.profile if self.profile is not None else self.scenario.vehicle
 
     @property
     def node_ids(self) -> tuple[str | None, ...]:
@@ -91,8 +101,8 @@ class CompiledMission:
 
     @property
     def lap_time_s(self) -> float:
-        """Duration of one lap: flight at cruise speed plus the holds (s)."""
-        return self.route.lap_time_s(self.scenario)
+        """Duration of one steady-state lap under the plan's kinematics, holds included (s)."""
+        return lap_time_under(self.scenario, self.route, self.kinematics, self.profile)
 
     @property
     def approach_m(self) -> float:
@@ -101,12 +111,17 @@ class CompiledMission:
 
     @property
     def analytic_ad_s(self) -> float:
-        """Steady-state average delay of the route (s)."""
-        return analytic_ad(self.scenario, self.route)
+        """Steady-state average delay of the route under the plan's kinematics (s)."""
+        return analytic_ad_under(self.scenario, self.route, self.kinematics, self.profile)
 
     def timeline(self) -> Timeline:
         """Planned timeline of every executed item (see :mod:`mavferry.mission.interpret`)."""
-        return timeline(self.mission, speed_m_s=self.scenario.uav.speed_m_s)
+        return timeline(
+            self.mission,
+            speed_m_s=self.scenario.uav.speed_m_s,
+            kinematics=self.kinematics,
+            profile=self.vehicle,
+        )
 
     def planned_visits(self) -> list[PlannedVisit]:
         """Planned reach and hold-end time of every cycle waypoint of every lap."""
@@ -136,6 +151,12 @@ class CompiledMission:
             "analytic_ad_s": self.analytic_ad_s,
         }
 
+    @property
+    def cruise_m_s(self) -> float:
+        """The cruise speed the plan assumes: commanded, capped under multicopter (m/s)."""
+        v = self.scenario.uav.speed_m_s
+        return min(v, self.vehicle.cap_m_s) if self.kinematics == "multicopter" else v
+
 
 def best_rotation(scenario: Scenario, route: Route) -> Route:
     """The rotation of ``route`` whose first node is nearest to home (earliest on ties)."""
@@ -159,8 +180,17 @@ def mission_time_s(scenario: Scenario, route: Route, laps: int, end: End = "rtl"
     return alt / climb + approach + laps * route.lap_time_s(sc) - closing + back + alt / climb
 
 
-def laps_for_duration(scenario: Scenario, route: Route, duration_s: float, end: End) -> int:
+def laps_for_duration(
+    scenario: Scenario,
+    route: Route,
+    duration_s: float,
+    end: End,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+) -> int:
     """The most laps of ``route`` (as given) whose whole mission fits ``duration_s``."""
+    if kinematics == "multicopter":
+        return _laps_multicopter(scenario, route, duration_s, end, profile)
     one = mission_time_s(scenario, route, 1, end)
     if not math.isfinite(duration_s) or duration_s < one - 1e-9:
         raise MissionCompileError(
@@ -169,6 +199,33 @@ def laps_for_duration(scenario: Scenario, route: Route, duration_s: float, end: 
         )
     lap = route.lap_time_s(scenario)
     return 1 + math.floor((duration_s - one) / lap + 1e-9)
+
+
+def _laps_multicopter(
+    scenario: Scenario, route: Route, duration_s: float, end: End, profile: VehicleProfile | None
+) -> int:
+    """laps_for_duration under multicopter: from the timelines of 1- and 2-lap missions."""
+    times = [
+        compile_mission(
+            scenario,
+            route,
+            laps=k,
+            end=end,
+            rotate=False,
+            kinematics="multicopter",
+            profile=profile,
+        ).total_time_s
+        for k in (1, 2)
+    ]
+    if not math.isfinite(duration_s) or duration_s < times[0] - 1e-9:
+        raise MissionCompileError(
+            f"--duration-s {duration_s:g} is too short for one lap of {route}: "
+            f"the mission takes {times[0]:.1f} s"
+        )
+    if duration_s < times[1] - 1e-9:
+        return 1
+    lap = lap_time_under(scenario, route, "multicopter", profile)
+    return 2 + math.floor((duration_s - times[1]) / lap + 1e-9)
 
 
 def compile_mission(
@@ -180,12 +237,16 @@ def compile_mission(
     end: End = "rtl",
     acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M,
     rotate: bool = True,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> CompiledMission:
     """Compile ``route`` flown ``laps`` times (or as many as fit ``duration_s``) into a mission.
 
     See the module docstring for the item layout and the DO_JUMP count. Raises
     RouteError for a route that does not fit the scenario and MissionCompileError
-    for bad laps/duration/end/radius.
+    for bad laps/duration/end/radius. ``kinematics`` (and ``profile``, default the
+    scenario's ``[vehicle]``) is the timing model of the plan: the items do not
+    depend on it, the lap count for ``duration_s`` and the reported times do.
     """
     route.validate(scenario)
     if laps is not None and duration_s is not None:
@@ -196,7 +257,7 @@ def compile_mission(
         raise MissionCompileError(f"acceptance radius {acceptance_radius_m} m must be > 0")
     cycle = best_rotation(scenario, route) if rotate else route
     if duration_s is not None:
-        laps = laps_for_duration(scenario, cycle, duration_s, end)
+        laps = laps_for_duration(scenario, cycle, duration_s, end, kinematics, profile)
     elif laps is None:
         laps = DEFAULT_LAPS
     if laps < 1:
@@ -271,6 +332,8 @@ def compile_mission(
         first_wp_seq=first,
         last_wp_seq=last,
         jump_seq=jump_seq,
+        kinematics=kinematics,
+        profile=profile,
     )
 
 

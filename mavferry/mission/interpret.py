@@ -18,6 +18,13 @@ ground speed (set by DO_CHANGE_SPEED; an altitude change on a leg runs at the
 climb rate at the same time, the slower of the two sets the leg's duration), a
 hold of ``param1`` seconds at each NAV_WAYPOINT (and NAV_LOITER_TIME), RTL = fly home at the current altitude then descend, LAND = fly to
 the item's position (if it has one) then descend.
+
+With ``kinematics="multicopter"`` the legs follow :mod:`mavferry.kinematics`
+through :func:`mavferry.legs.waypoint_leg` (the stub autopilot's own rule): the
+take-off takes the profile's take-off time, a NAV_WAYPOINT without a hold is
+flown through when the next NAV item is a NAV_WAYPOINT (post/pre corner
+costs), otherwise the vehicle stops there (F, then the hold, then a restart);
+RTL and LAND fly their leg from a stop to a stop, then descend at the climb rate.
 """
 
 from __future__ import annotations
@@ -26,6 +33,8 @@ import math
 from dataclasses import dataclass
 
 from mavferry import geo
+from mavferry.kinematics import Kinematics, VehicleProfile
+from mavferry.legs import FlightState, waypoint_leg
 from mavferry.mission.items import DEFAULT_CLIMB_M_S, Mission, MissionItem, mavlink
 
 #: ArduPilot's AP_MISSION_JUMP_REPEAT_FOREVER: a DO_JUMP repeat count of -1 never ends.
@@ -108,14 +117,21 @@ def timeline(
     speed_m_s: float,
     climb_m_s: float = DEFAULT_CLIMB_M_S,
     max_items: int = 1_000_000,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> Timeline:
-    """Planned time of each executed item with the constant-velocity model (module doc).
+    """Planned time of each executed item under ``kinematics`` (module doc).
 
     ``speed_m_s`` is the ground speed until the first DO_CHANGE_SPEED. The vehicle
-    starts on the ground at home; t = 0 is the start of the take-off.
+    starts on the ground at home; t = 0 is the start of the take-off. ``profile``
+    (multicopter only, default ArduCopter's) gives the timing parameters.
     """
     if speed_m_s <= 0 or climb_m_s <= 0:
         raise ValueError("speed_m_s and climb_m_s must be > 0")
+    if kinematics == "multicopter":
+        return _timeline_multicopter(
+            mission, speed_m_s, profile or VehicleProfile(climb_m_s=climb_m_s), max_items
+        )
     home = mission.home
     lat, lon, alt = home.lat_deg, home.lon_deg, 0.0
     speed = speed_m_s
@@ -147,6 +163,83 @@ def timeline(
             reached = t
             t += alt / climb_m_s
             lat, lon, alt = to_lat, to_lon, 0.0
+            events.append(ItemEvent(seq, cmd, reached, t))
+        else:
+            if cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED and item.param2 > 0:
+                speed = item.param2
+            events.append(ItemEvent(seq, cmd, start, start))
+    return Timeline(tuple(events), t)
+
+
+def _hold_s(item: MissionItem) -> float:
+    return item.param1 if math.isfinite(item.param1) and item.param1 > 0 else 0.0
+
+
+def _has_position(item: MissionItem) -> bool:
+    return item.lat_deg != 0.0 or item.lon_deg != 0.0
+
+
+def _timeline_multicopter(
+    mission: Mission, speed_m_s: float, profile: VehicleProfile, max_items: int
+) -> Timeline:
+    """:func:`timeline` under the multicopter model (module docstring)."""
+    home = mission.home
+    lat, lon, alt = home.lat_deg, home.lon_deg, 0.0
+    speed = speed_m_s
+    t = 0.0
+    state = FlightState()
+    events: list[ItemEvent] = []
+    seqs = execute(mission, max_items=max_items)
+    items = mission.items
+    nav_after: list[int | None] = [None] * len(seqs)  # next NAV seq after position k
+    nxt: int | None = None
+    for k in range(len(seqs) - 1, -1, -1):
+        nav_after[k] = nxt
+        if is_nav(items[seqs[k]]):
+            nxt = seqs[k]
+    wp_cmds = (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME)
+    for k, seq in enumerate(seqs):
+        item = items[seq]
+        cmd = item.command
+        start = t
+        if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
+            t += profile.takeoff_s(item.alt_m - alt)
+            alt = item.alt_m
+            state = FlightState()
+            events.append(ItemEvent(seq, cmd, t, t))
+        elif cmd in wp_cmds:
+            to = (item.lat_deg, item.lon_deg) if _has_position(item) else (lat, lon)
+            hold = _hold_s(item)
+            nseq = nav_after[k]
+            nitem = items[nseq] if nseq is not None else None
+            through = (
+                cmd == mavlink.MAV_CMD_NAV_WAYPOINT
+                and hold == 0
+                and nitem is not None
+                and nitem.command == mavlink.MAV_CMD_NAV_WAYPOINT
+                and _has_position(nitem)
+            )
+            nwp = (nitem.lat_deg, nitem.lon_deg) if through and nitem is not None else None
+            leg = waypoint_leg(
+                "multicopter", profile, state, (lat, lon), to, speed, next_wp=nwp, hold_s=hold
+            )
+            t += max(leg.duration_s, abs(item.alt_m - alt) / profile.climb_m_s)
+            lat, lon, alt = to[0], to[1], item.alt_m
+            state = leg.end
+            events.append(ItemEvent(seq, cmd, t, t + hold))
+            t += hold
+        elif cmd in (mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, mavlink.MAV_CMD_NAV_LAND):
+            if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                to = (home.lat_deg, home.lon_deg)
+            else:
+                to = (item.lat_deg, item.lon_deg) if _has_position(item) else (lat, lon)
+            stop = FlightState(True, state.arrival_az_deg, None, False)
+            leg = waypoint_leg("multicopter", profile, stop, (lat, lon), to, speed, next_wp=None)
+            t += leg.duration_s
+            reached = t
+            t += alt / profile.climb_m_s
+            lat, lon, alt = to[0], to[1], 0.0
+            state = FlightState()
             events.append(ItemEvent(seq, cmd, reached, t))
         else:
             if cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED and item.param2 > 0:

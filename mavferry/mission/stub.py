@@ -26,6 +26,22 @@ from pathlib import Path
 from types import TracebackType
 
 from mavferry.errors import MavferryError
+from mavferry.kinematics import Kinematics, VehicleProfile
+
+
+def profile_args(profile: VehicleProfile) -> tuple[str, ...]:
+    """``sitl-stub`` flags that give the stub ``profile`` (radius and climb included)."""
+    out = [
+        "--radius-m", repr(profile.radius_m), "--climb-m-s", repr(profile.climb_m_s),
+        "--angle-max-deg", repr(profile.angle_max_deg),
+        "--accel-m-s2", repr(profile.accel_m_s2), "--jerk-m-s3", repr(profile.jerk_m_s3),
+        "--accel-z-m-s2", repr(profile.accel_z_m_s2),
+        "--takeoff-delay-s", repr(profile.takeoff_delay_s),
+        "--airframe-overhead", repr(profile.airframe_overhead),
+    ]  # fmt: skip
+    if profile.speed_cap_m_s is not None:
+        out += ["--speed-cap-m-s", repr(profile.speed_cap_m_s)]
+    return tuple(out)
 
 
 def free_udp_port() -> int:
@@ -47,6 +63,8 @@ class LocalStub:
         extra_args: tuple[str, ...] = (),
         idle_exit_s: float = 30.0,
         port: int | None = None,
+        kinematics: Kinematics = "constant",
+        profile: VehicleProfile | None = None,
     ) -> None:
         self.port = port or free_udp_port()
         self.args = ["--connect", f"udpin:127.0.0.1:{self.port}", "--speedup", f"{speedup:g}"]
@@ -54,6 +72,10 @@ class LocalStub:
             self.args += ["--home", ",".join(f"{v:.9f}" for v in home)]
         if speed_m_s is not None:
             self.args += ["--speed-m-s", f"{speed_m_s:g}"]
+        if kinematics != "constant":
+            self.args += ["--kinematics", kinematics]
+        if profile is not None:
+            self.args += list(profile_args(profile))
         self.args += ["--exit-idle-s", f"{idle_exit_s:g}", "--parent-pid", str(os.getpid())]
         self.args += list(extra_args)
         self.proc: subprocess.Popen[bytes] | None = None
@@ -127,4 +149,4 @@ class LocalStub:
         self.log_path.unlink(missing_ok=True)
 
 
-__all__ = ["LocalStub", "free_udp_port"]
+__all__ = ["LocalStub", "free_udp_port", "profile_args"]

@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 from mavferry import geo
+from mavferry.kinematics import Kinematics, VehicleProfile
 from mavferry.mission.interpret import timeline
 from mavferry.mission.items import Mission, mavlink
 from mavferry.scenario import Scenario
@@ -79,20 +80,32 @@ def label_nodes(mission: Mission, scenario: Scenario, *, tol_m: float = NODE_MAT
 
 
 def planned_visits_for(
-    mission: Mission, scenario: Scenario, *, tol_m: float = NODE_MATCH_M
+    mission: Mission,
+    scenario: Scenario,
+    *,
+    tol_m: float = NODE_MATCH_M,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> list[PlannedVisit]:
     """Planned visits of any mission (one read from a file, say) flown in ``scenario``.
 
     Waypoints within ``tol_m`` of a node count as visits of it (:func:`label_nodes`);
     a lap starts at each pass over the first such waypoint flown. Speed starts at
-    the scenario's and follows DO_CHANGE_SPEED. For a compiled mission this equals
-    :func:`planned_visits`.
+    the scenario's and follows DO_CHANGE_SPEED. Times follow ``kinematics`` (the
+    multicopter ``profile`` defaults to the scenario's ``[vehicle]``). For a compiled
+    mission of the same kinematics this equals :func:`planned_visits`.
     """
     labelled = label_nodes(mission, scenario, tol_m=tol_m)
     out: list[PlannedVisit] = []
     first: int | None = None
     lap = 0
-    for ev in timeline(labelled, speed_m_s=scenario.uav.speed_m_s).events:
+    tl = timeline(
+        labelled,
+        speed_m_s=scenario.uav.speed_m_s,
+        kinematics=kinematics,
+        profile=profile or scenario.vehicle,
+    )
+    for ev in tl.events:
         node = labelled.items[ev.seq].node_id
         if node is None or ev.command != mavlink.MAV_CMD_NAV_WAYPOINT:
             continue
