@@ -196,6 +196,20 @@ def cycle_times(
     return CycleTimes(scenario, kinematics, profile)
 
 
+def lower_bound_under(
+    scenario: Scenario, kinematics: Kinematics = "constant", profile: VehicleProfile | None = None
+) -> float:
+    """Σ λ_ij t_ij / F with t_ij a direct flight: d/v (constant) or d/v_eff (multicopter,
+    corners and starts left out, so it stays a bound), plus the hover."""
+    if kinematics == "constant":
+        t = scenario.leg_time_s
+    else:
+        p = profile if profile is not None else scenario.vehicle
+        t = scenario.distance_m / min(scenario.uav.speed_m_s, p.cap_m_s) + scenario.uav.hover_s
+    lam = scenario.rate_matrix
+    return float((lam * t).sum() / lam.sum())
+
+
 def cycle_leg_durations_s(
     scenario: Scenario,
     route: Route | Sequence[int],
@@ -236,5 +250,6 @@ __all__ = [
     "cycle_leg_durations_s",
     "cycle_times",
     "lap_time_under",
+    "lower_bound_under",
     "waypoint_leg",
 ]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from enum import StrEnum
 from pathlib import Path
@@ -10,11 +11,13 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import app, check_new_file, emit_json, err_console, out_console, table
+from mavferry.cli.plan import KinematicsChoice, KinematicsOpt
 from mavferry.errors import MavferryError
+from mavferry.kinematics import VehicleProfile, check_kinematics
 from mavferry.mission.compiler import DEFAULT_ACCEPTANCE_RADIUS_M, compile_mission
 from mavferry.mission.formats import format_for, write_mission
 from mavferry.route import Route, RouteError
-from mavferry.scenario import load_scenario
+from mavferry.scenario import Scenario, load_scenario
 
 
 class Format(StrEnum):
@@ -55,6 +58,46 @@ def route_from_dir(train_dir: Path) -> Route:
         raise RouteError(f"{path}: {exc}") from None
 
 
+WpnavRadiusOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--wpnav-radius-m",
+        min=0.01,
+        help="WPNAV_RADIUS the vehicle flies with (the corner cut of the multicopter plan; "
+        "default the scenario's [vehicle] radius_m). Set the same parameter on the vehicle.",
+    ),
+]
+
+
+def vehicle_profile(scenario: Scenario, wpnav_radius_m: float | None) -> VehicleProfile:
+    """The scenario's ``[vehicle]`` profile, with ``--wpnav-radius-m`` if given."""
+    p = scenario.vehicle
+    return p if wpnav_radius_m is None else dataclasses.replace(p, radius_m=wpnav_radius_m)
+
+
+def warn_cap(scenario: Scenario, profile: VehicleProfile, kinematics: str) -> None:
+    """Say so on stderr when the commanded speed is above what the vehicle can fly."""
+    v, cap = scenario.uav.speed_m_s, profile.cap_m_s
+    if v <= cap:
+        return
+    why = (
+        f"speed_cap_m_s = {cap:g}"
+        if profile.speed_cap_m_s is not None
+        else f"ANGLE_MAX {profile.angle_max_deg:g}°"
+    )
+    plan = (
+        f"the plan assumes {cap:.2f} m/s"
+        if kinematics == "multicopter"
+        else "the constant-velocity plan is optimistic: use --kinematics multicopter"
+    )
+    err_console.print(
+        f"warning: the commanded speed {v:g} m/s exceeds the vehicle's cap {cap:.2f} m/s "
+        f"({why}): a real ArduCopter cruises at {cap:.2f} m/s; {plan}",
+        markup=False,
+        highlight=False,
+    )
+
+
 @app.command("compile")
 def compile_cmd(
     scenario: Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)],
@@ -79,10 +122,14 @@ def compile_cmd(
     acceptance_radius_m: Annotated[
         float, typer.Option("--acceptance-radius-m", min=0.01, help="Waypoint acceptance radius.")
     ] = DEFAULT_ACCEPTANCE_RADIUS_M,
+    kinematics: KinematicsOpt = KinematicsChoice.constant,
+    wpnav_radius_m: WpnavRadiusOpt = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite OUT if it exists.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
-    """Compile a route into a MAVLink waypoint mission file (ArduPilot DO_JUMP laps)."""
+    """Compile a route into a MAVLink waypoint mission file (ArduPilot DO_JUMP laps).
+
+    The lap time, mission time, AD and ``--duration-s`` lap count follow ``--kinematics``."""
     if (route is None) == (from_dir is None):
         raise MavferryError("give exactly one of --route A,B,... or --from TRAIN_DIR")
     if laps is not None and duration_s is not None:
@@ -95,6 +142,8 @@ def compile_cmd(
     else:
         assert from_dir is not None
         r = route_from_dir(from_dir)
+    kin = check_kinematics(kinematics.value)
+    profile = vehicle_profile(sc, wpnav_radius_m)
     compiled = compile_mission(
         sc,
         r,
@@ -102,7 +151,10 @@ def compile_cmd(
         duration_s=duration_s,
         end=end.value,
         acceptance_radius_m=acceptance_radius_m,
+        kinematics=kin,
+        profile=profile,
     )
+    warn_cap(sc, profile, kin)
     write_mission(compiled, out, kind, force=True)
     hover = sc.uav.hover_s
     if hover != int(hover):
@@ -112,7 +164,15 @@ def compile_cmd(
             markup=False,
             highlight=False,
         )
-    summary = {"out": str(out), "format": kind, **compiled.summary()}
+    summary = {
+        "out": str(out),
+        "format": kind,
+        **compiled.summary(),
+        "kinematics": kin,
+        "cruise_m_s": compiled.cruise_m_s,
+        "speed_cap_m_s": profile.cap_m_s,
+        "wpnav_radius_m": profile.radius_m,
+    }
     if as_json:
         emit_json(summary)
         return
@@ -134,6 +194,8 @@ def compile_cmd(
                 ],
                 ["approach m", compiled.approach_m],
                 ["lap length m", compiled.lap_length_m],
+                ["kinematics", kin],
+                ["cruise m/s", compiled.cruise_m_s],
                 ["lap time s", compiled.lap_time_s],
                 ["total mission time s", compiled.total_time_s],
                 ["analytic AD s", compiled.analytic_ad_s],

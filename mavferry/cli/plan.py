@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
 from mavferry.cli.common import app, emit_json, out_console, table
-from mavferry.dtn.metrics import analytic_ad, lower_bound_s, simulate_ad
+from mavferry.dtn.metrics import simulate_ad
+from mavferry.kinematics import Kinematics, check_kinematics
+from mavferry.legs import cycle_times, lower_bound_under
 from mavferry.route import Route
 from mavferry.scenario import Scenario, load_scenario
 
@@ -17,13 +20,39 @@ JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on 
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the event simulation.")]
 
 
+class KinematicsChoice(StrEnum):
+    """Flight timing models (mavferry.kinematics)."""
+
+    constant = "constant"
+    multicopter = "multicopter"
+
+
+KinematicsOpt = Annotated[
+    KinematicsChoice,
+    typer.Option(
+        "--kinematics",
+        help="Timing model: constant velocity, or the multicopter of the scenario's [vehicle] "
+        "(acceleration, corners, speed cap).",
+    ),
+]
+
+
 def route_row(
-    scenario: Scenario, label: str, route: Route, *, seed: int, laps: int
+    scenario: Scenario,
+    label: str,
+    route: Route,
+    *,
+    seed: int,
+    laps: int,
+    kinematics: Kinematics = "constant",
 ) -> dict[str, Any]:
-    """Analytic AD, simulated AD with CI, and lap figures of one route."""
-    ad = analytic_ad(scenario, route)
-    sim = simulate_ad(scenario, route, laps=laps, seed=seed)
-    lb = lower_bound_s(scenario)
+    """Analytic AD, simulated AD with CI, and lap figures of one route under ``kinematics``."""
+    idx = route.validate(scenario)
+    times = cycle_times(scenario, kinematics)
+    legs = times.durations_s(idx)
+    ad = times.ad(idx)
+    sim = simulate_ad(scenario, route, laps=laps, seed=seed, leg_durations_s=list(legs))
+    lb = lower_bound_under(scenario, kinematics)
     return {
         "name": label,
         "route": list(route.nodes),
@@ -33,20 +62,35 @@ def route_row(
         "delivery_ratio": sim.delivery_ratio,
         "vs_lower_bound": ad / lb,
         "lap_m": route.length_m(scenario),
-        "lap_s": route.lap_time_s(scenario),
+        "lap_s": float(legs.sum()),
+        "kinematics": kinematics,
     }
 
 
-def print_routes(scenario: Scenario, rows: list[dict[str, Any]], *, as_json: bool) -> None:
+def print_routes(
+    scenario: Scenario,
+    rows: list[dict[str, Any]],
+    *,
+    as_json: bool,
+    kinematics: Kinematics = "constant",
+) -> None:
     """Print route rows as a table (stdout) or one JSON object."""
-    lb = lower_bound_s(scenario)
+    lb = lower_bound_under(scenario, kinematics)
     if as_json:
-        emit_json({"scenario": scenario.name, "lower_bound_s": lb, "routes": rows})
+        emit_json(
+            {
+                "scenario": scenario.name,
+                "kinematics": kinematics,
+                "lower_bound_s": lb,
+                "routes": rows,
+            }
+        )
         return
     con = out_console(as_json)
+    model = "" if kinematics == "constant" else f", {kinematics} kinematics"
     con.print(
         table(
-            f"{scenario.name}: average delay (lower bound {lb:.2f} s)",
+            f"{scenario.name}: average delay (lower bound {lb:.2f} s{model})",
             ["planner", "route", "AD s", "sim AD s (±95%)", "delivered", "AD/LB", "lap s"],
             [
                 [
@@ -72,13 +116,16 @@ def evaluate(
     ],
     seed: SeedOpt = 0,
     laps: Annotated[int, typer.Option(help="Laps of the event simulation.", min=10)] = 400,
+    kinematics: KinematicsOpt = KinematicsChoice.constant,
     as_json: JsonOpt = False,
 ) -> None:
     """Analytic and simulated average delay of one route."""
     sc = load_scenario(scenario)
     r = Route.parse(route)
     r.validate(sc)
-    print_routes(sc, [route_row(sc, "route", r, seed=seed, laps=laps)], as_json=as_json)
+    kin = check_kinematics(kinematics.value)
+    row = route_row(sc, "route", r, seed=seed, laps=laps, kinematics=kin)
+    print_routes(sc, [row], as_json=as_json, kinematics=kin)
 
 
 @app.command()
@@ -86,11 +133,25 @@ def baselines(
     scenario: ScenarioArg,
     seed: SeedOpt = 0,
     laps: Annotated[int, typer.Option(help="Laps of the event simulation.", min=10)] = 400,
+    kinematics: KinematicsOpt = KinematicsChoice.constant,
     as_json: JsonOpt = False,
 ) -> None:
-    """Every non-learning planner's route with its analytic and simulated AD."""
+    """Every non-learning planner's route with its analytic and simulated AD.
+
+    The planners search on the constant model; under ``--kinematics multicopter``
+    their routes are evaluated on it, and a ``best-cycle-mc`` row adds the
+    local-search optimum of the multicopter AD (mavferry.legsearch).
+    """
     from mavferry.agents.baselines import BASELINES
 
     sc = load_scenario(scenario)
-    rows = [route_row(sc, name, plan(sc), seed=seed, laps=laps) for name, plan in BASELINES.items()]
-    print_routes(sc, rows, as_json=as_json)
+    kin = check_kinematics(kinematics.value)
+    routes = {name: plan(sc) for name, plan in BASELINES.items()}
+    if kin == "multicopter":
+        from mavferry.legsearch import best_cycle_under
+
+        routes["best-cycle-mc"] = best_cycle_under(sc, kin, starts=list(routes.values()))
+    rows = [
+        route_row(sc, name, r, seed=seed, laps=laps, kinematics=kin) for name, r in routes.items()
+    ]
+    print_routes(sc, rows, as_json=as_json, kinematics=kin)

@@ -10,6 +10,9 @@ import typer
 from tqdm import tqdm
 
 from mavferry.cli.common import app, emit_json, out_console, table
+from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile
+from mavferry.cli.plan import KinematicsChoice, KinematicsOpt
+from mavferry.kinematics import Kinematics, check_kinematics
 from mavferry.mission.formats import read_mission
 from mavferry.scenario import load_scenario
 from mavferry.validate import NODE_RADIUS_M, ValidationResult, validate_mission
@@ -26,6 +29,7 @@ def print_validation(res: ValidationResult, *, as_json: bool) -> None:
             f"{res.scenario}: route {','.join(res.route)} flown on {res.autopilot}",
             ["figure", "value"],
             [
+                ["plan kinematics", res.kinematics],
                 ["laps flown / planned", f"{res.laps_flown} / {res.laps_planned}"],
                 ["flown AD s (±95%)", f"{res.flown_ad_s:.2f} ± {res.flown_ci95_s:.2f}"],
                 ["planned AD s", res.planned_ad_s],
@@ -67,9 +71,12 @@ def run_validation(
     radius_m: float,
     timeout_s: float,
     progress: bool,
+    kinematics: Kinematics = "constant",
+    wpnav_radius_m: float | None = None,
 ) -> ValidationResult:
     """Load both files, fly with a progress bar on stderr, return the result."""
     sc = load_scenario(scenario_path)
+    profile = vehicle_profile(sc, wpnav_radius_m)
     mission = read_mission(mission_path)
     bars: list[tqdm[None]] = []
     lap = {"n": 0, "first": -1}
@@ -107,6 +114,8 @@ def run_validation(
             radius_m=radius_m,
             connect_timeout_s=timeout_s,
             on_visit=on_visit,
+            kinematics=kinematics,
+            profile=profile,
         )
     finally:
         for bar in bars:
@@ -145,11 +154,15 @@ def validate(
     timeout: Annotated[
         float, typer.Option(help="Seconds to wait for the autopilot's heartbeat.", min=0.1)
     ] = 15.0,
+    kinematics: KinematicsOpt = KinematicsChoice.constant,
+    wpnav_radius_m: WpnavRadiusOpt = None,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print one JSON object on stdout.")
     ] = False,
 ) -> None:
-    """Upload, fly and follow a mission; compare the flown AD with the planned one (exit 1 on FAIL)."""
+    """Upload, fly and follow a mission; compare the flown AD with the planned one (exit 1 on FAIL).
+
+    The plan follows ``--kinematics``; a stub started here flies the same model."""
     res = run_validation(
         scenario,
         mission,
@@ -161,6 +174,8 @@ def validate(
         radius_m=node_radius_m,
         timeout_s=timeout,
         progress=True,
+        kinematics=check_kinematics(kinematics.value),
+        wpnav_radius_m=wpnav_radius_m,
     )
     print_validation(res, as_json=as_json)
     if not res.passed:

@@ -197,11 +197,21 @@ def replay(
 
 
 def route_timeline(
-    scenario: Scenario, idx: Sequence[int], laps: int
+    scenario: Scenario,
+    idx: Sequence[int],
+    laps: int,
+    leg_durations_s: Sequence[float] | None = None,
 ) -> tuple[list[int], list[float]]:
-    """Visit completions of ``laps`` laps of the cycle ``idx``, the first at t = 0."""
+    """Visit completions of ``laps`` laps of the cycle ``idx``, the first at t = 0.
+
+    Leg k lasts ``leg_durations_s[k]`` (default: the scenario's ``leg_time_s`` matrix)."""
     arr = list(idx)
-    legs = [float(scenario.leg_time_s[arr[k], arr[(k + 1) % len(arr)]]) for k in range(len(arr))]
+    if leg_durations_s is None:
+        legs = [
+            float(scenario.leg_time_s[arr[k], arr[(k + 1) % len(arr)]]) for k in range(len(arr))
+        ]
+    else:
+        legs = [float(x) for x in leg_durations_s]
     nodes: list[int] = []
     times: list[float] = []
     t = 0.0
@@ -225,7 +235,14 @@ class SimResult:
     laps: int
 
 
-def simulate_ad(scenario: Scenario, route: Route, *, laps: int = 400, seed: int = 0) -> SimResult:
+def simulate_ad(
+    scenario: Scenario,
+    route: Route,
+    *,
+    laps: int = 400,
+    seed: int = 0,
+    leg_durations_s: Sequence[float] | None = None,
+) -> SimResult:
     """Event-simulated AD of ``route`` with its 95 % CI (seeded, message level).
 
     The AD counts messages generated from the end of the first lap to the end of
@@ -233,10 +250,12 @@ def simulate_ad(scenario: Scenario, route: Route, *, laps: int = 400, seed: int 
     delivered within two laps), so it estimates the steady state of
     :func:`analytic_ad`. The delivery ratio is that of a flight of ``laps + 1``
     laps: messages generated during it and delivered before it ends.
+    ``leg_durations_s`` (leg k of the route; default the ``leg_time_s`` matrix)
+    gives the legs another timing model (:func:`mavferry.legs.cycle_leg_durations_s`).
     """
     idx = route.validate(scenario)
-    lap = route.lap_time_s(scenario)
-    nodes, times = route_timeline(scenario, idx, laps + 3)
+    lap = route.lap_time_s(scenario) if leg_durations_s is None else float(sum(leg_durations_s))
+    nodes, times = route_timeline(scenario, idx, laps + 3, leg_durations_s)
     rng = np.random.default_rng(seed)
     steady = replay(
         nodes, times, scenario.rate_matrix, start_s=lap, end_s=(laps + 1) * lap, rng=rng
