@@ -144,3 +144,19 @@ def test_stub_flies_the_planned_timeline():
     assert [s for s, _ in flown] == [s for s, _ in planned]
     assert [t for _, t in flown] == pytest.approx([t for _, t in planned], abs=0.01)
     assert 9.9 < top <= VehicleProfile().cap_m_s + 1e-9  # 20 m/s asked, the cap flown
+
+
+def test_stub_parameters_shape_the_profile():
+    from sitl_stub.autopilot import Autopilot
+    from sitl_stub.clock import SimClock
+
+    v = Vehicle(47.4, 8.5, 0.0, speed_m_s=10.0, climb_m_s=2.5, kinematics="multicopter")
+    ap = Autopilot(v, SimClock(0.0, 0.0), lambda m: None)
+    assert ap.params["WPNAV_ACCEL"][0] == 250.0 and ap.params["ANGLE_MAX"][0] == 3000.0
+    ap._apply_param("WPNAV_ACCEL", 500.0)
+    ap._apply_param("WPNAV_JERK", 5.0)
+    ap._apply_param("WPNAV_RADIUS", 1000.0)
+    ap._apply_param("ANGLE_MAX", 4500.0)
+    p = v.profile
+    assert (p.accel_m_s2, p.jerk_m_s3, p.radius_m, v.radius_m) == (5.0, 5.0, 10.0, 10.0)
+    assert p.cap_m_s == pytest.approx(14.82)
