@@ -181,6 +181,27 @@ def load_scenario(path: str | Path) -> Scenario:
     return scenario_from_dict(data, source=where)
 
 
+def load_vehicle(path: str | Path) -> VehicleProfile:
+    """Read a vehicle profile file (``--vehicle FILE``): TOML with a ``[vehicle]`` table,
+    the keys of a scenario's (optional ``name``/``description``; a scenario file works too
+    when it has one)."""
+    where = str(path)
+    try:
+        data = tomllib.loads(Path(path).read_bytes().decode("utf-8"))
+    except FileNotFoundError:
+        raise ScenarioError(f"{where}: no such vehicle file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{where}: cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{where}: invalid TOML: {exc}") from None
+    v = _Validator(where)
+    if not isinstance(data.get("vehicle"), dict):
+        v.fail("vehicle", "is missing or not a table (a vehicle file holds a [vehicle] table)")
+    if not {"uav", "nodes"} & set(data):
+        v.keys(data, {"name", "description", "vehicle"}, "")
+    return _vehicle(v, data)
+
+
 def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Scenario:
     """Validate a parsed scenario (the TOML's dictionary) into a :class:`Scenario`."""
     v = _Validator(source)

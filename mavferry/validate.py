@@ -11,6 +11,10 @@ seeded Poisson messages are then replayed on the planned timeline (from the
 mission items, :func:`mavferry.mission.visits.planned_visits_for`) and on the
 flown one (:func:`mavferry.timeline.compare_timelines`).
 
+The plan's timing model is ``kinematics`` (``constant`` by default, or
+``multicopter`` with the scenario's ``[vehicle]`` profile, :mod:`mavferry.kinematics`);
+a stub started here flies the same model.
+
 Verdict: PASS when the flown AD is within ``tolerance`` (relative) of the planned
 AD and the flight delivered as many of the compared messages as the plan (to
 within one point of delivery ratio); FAIL otherwise.

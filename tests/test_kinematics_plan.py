@@ -160,3 +160,29 @@ def test_stub_parameters_shape_the_profile():
     p = v.profile
     assert (p.accel_m_s2, p.jerk_m_s3, p.radius_m, v.radius_m) == (5.0, 5.0, 10.0, 10.0)
     assert p.cap_m_s == pytest.approx(14.82)
+
+
+def test_vehicle_file_replaces_the_profile(missions_dir, tmp_path, capsys):
+    veh = tmp_path / "fast.toml"
+    veh.write_text('name = "fast quad"\n[vehicle]\nangle_max_deg = 45.0\n')
+    n1 = str(missions_dir / "network1.toml")
+    argv = ["evaluate", n1, "--route", "A,B,C,D,C,B", "--laps", "20", "--json"]
+    argv += ["--kinematics", "multicopter"]
+    _, out_default, _ = run(argv, capsys)
+    code, out_fast, _ = run([*argv, "--vehicle", str(veh)], capsys)
+    assert code == 0
+    assert (
+        json.loads(out_fast)["routes"][0]["lap_s"] < json.loads(out_default)["routes"][0]["lap_s"]
+    )
+    veh.write_text("[vehicle]\njerk = 3\n")
+    code, _, err = run([*argv, "--vehicle", str(veh)], capsys)
+    assert code == 2 and "vehicle.jerk is not a known key" in err
+
+
+def test_duration_gives_the_most_laps_that_fit(network1):
+    one = compile_mission(network1, N1_BEST, laps=1, kinematics="multicopter").total_time_s
+    lap = lap_time_under(network1, N1_BEST, "multicopter")
+    for budget in (one + 0.5 * lap, one + 3.2 * lap, one + 7.9 * lap):
+        cm = compile_mission(network1, N1_BEST, duration_s=budget, kinematics="multicopter")
+        more = compile_mission(network1, N1_BEST, laps=cm.laps + 1, kinematics="multicopter")
+        assert cm.total_time_s <= budget < more.total_time_s

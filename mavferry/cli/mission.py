@@ -11,7 +11,7 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import app, check_new_file, emit_json, err_console, out_console, table
-from mavferry.cli.plan import KinematicsChoice, KinematicsOpt
+from mavferry.cli.plan import KinematicsChoice, KinematicsOpt, VehicleOpt, with_vehicle
 from mavferry.errors import MavferryError
 from mavferry.kinematics import VehicleProfile, check_kinematics
 from mavferry.mission.compiler import DEFAULT_ACCEPTANCE_RADIUS_M, compile_mission
@@ -124,6 +124,7 @@ def compile_cmd(
     ] = DEFAULT_ACCEPTANCE_RADIUS_M,
     kinematics: KinematicsOpt = KinematicsChoice.constant,
     wpnav_radius_m: WpnavRadiusOpt = None,
+    vehicle: VehicleOpt = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite OUT if it exists.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
@@ -136,7 +137,7 @@ def compile_cmd(
         raise MavferryError("give either --laps or --duration-s, not both")
     kind = format_for(out, fmt.value if fmt else None)
     check_new_file(out, force)
-    sc = load_scenario(scenario)
+    sc = with_vehicle(load_scenario(scenario), vehicle)
     if route is not None:
         r = Route.parse(route)
     else:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
@@ -13,7 +14,7 @@ from mavferry.dtn.metrics import simulate_ad
 from mavferry.kinematics import Kinematics, check_kinematics
 from mavferry.legs import cycle_times, lower_bound_under
 from mavferry.route import Route
-from mavferry.scenario import Scenario, load_scenario
+from mavferry.scenario import Scenario, load_scenario, load_vehicle
 
 ScenarioArg = Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
@@ -35,6 +36,22 @@ KinematicsOpt = Annotated[
         "(acceleration, corners, speed cap).",
     ),
 ]
+
+
+VehicleOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--vehicle",
+        help="TOML file with a [vehicle] table (multicopter profile) replacing the scenario's.",
+    ),
+]
+
+
+def with_vehicle(scenario: Scenario, vehicle_file: Path | None) -> Scenario:
+    """The scenario with the profile of ``--vehicle FILE`` if given."""
+    if vehicle_file is None:
+        return scenario
+    return dataclasses.replace(scenario, vehicle=load_vehicle(vehicle_file))
 
 
 def route_row(
@@ -117,10 +134,11 @@ def evaluate(
     seed: SeedOpt = 0,
     laps: Annotated[int, typer.Option(help="Laps of the event simulation.", min=10)] = 400,
     kinematics: KinematicsOpt = KinematicsChoice.constant,
+    vehicle: VehicleOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Analytic and simulated average delay of one route."""
-    sc = load_scenario(scenario)
+    sc = with_vehicle(load_scenario(scenario), vehicle)
     r = Route.parse(route)
     r.validate(sc)
     kin = check_kinematics(kinematics.value)
@@ -134,6 +152,7 @@ def baselines(
     seed: SeedOpt = 0,
     laps: Annotated[int, typer.Option(help="Laps of the event simulation.", min=10)] = 400,
     kinematics: KinematicsOpt = KinematicsChoice.constant,
+    vehicle: VehicleOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Every non-learning planner's route with its analytic and simulated AD.
@@ -144,7 +163,7 @@ def baselines(
     """
     from mavferry.agents.baselines import BASELINES
 
-    sc = load_scenario(scenario)
+    sc = with_vehicle(load_scenario(scenario), vehicle)
     kin = check_kinematics(kinematics.value)
     routes = {name: plan(sc) for name, plan in BASELINES.items()}
     if kin == "multicopter":

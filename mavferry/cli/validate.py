@@ -11,7 +11,7 @@ from tqdm import tqdm
 
 from mavferry.cli.common import app, emit_json, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile
-from mavferry.cli.plan import KinematicsChoice, KinematicsOpt
+from mavferry.cli.plan import KinematicsChoice, KinematicsOpt, VehicleOpt, with_vehicle
 from mavferry.kinematics import Kinematics, check_kinematics
 from mavferry.mission.formats import read_mission
 from mavferry.scenario import load_scenario
@@ -73,9 +73,10 @@ def run_validation(
     progress: bool,
     kinematics: Kinematics = "constant",
     wpnav_radius_m: float | None = None,
+    vehicle_path: Path | None = None,
 ) -> ValidationResult:
     """Load both files, fly with a progress bar on stderr, return the result."""
-    sc = load_scenario(scenario_path)
+    sc = with_vehicle(load_scenario(scenario_path), vehicle_path)
     profile = vehicle_profile(sc, wpnav_radius_m)
     mission = read_mission(mission_path)
     bars: list[tqdm[None]] = []
@@ -156,6 +157,7 @@ def validate(
     ] = 15.0,
     kinematics: KinematicsOpt = KinematicsChoice.constant,
     wpnav_radius_m: WpnavRadiusOpt = None,
+    vehicle: VehicleOpt = None,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print one JSON object on stdout.")
     ] = False,
@@ -176,6 +178,7 @@ def validate(
         progress=True,
         kinematics=check_kinematics(kinematics.value),
         wpnav_radius_m=wpnav_radius_m,
+        vehicle_path=vehicle,
     )
     print_validation(res, as_json=as_json)
     if not res.passed:
