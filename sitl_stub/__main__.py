@@ -54,7 +54,7 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="sitl-stub",
         description="A MAVLink stub autopilot (ArduCopter-like) flying missions at "
-        "constant velocity on a simulated clock.",
+        "constant velocity (or with --kinematics multicopter timing) on a simulated clock.",
     )
     p.add_argument(
         "--connect",

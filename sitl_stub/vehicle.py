@@ -42,9 +42,10 @@ import math
 
 from mavferry.geo import inverse
 from mavferry.kinematics import Kinematics, VehicleProfile
-from mavferry.legs import DEGENERATE_M, FlightState, waypoint_leg
+from mavferry.legs import FlightState
 from mavferry.mission.items import WireItem, mavlink
-from sitl_stub.motion import Motion, Step, VehicleEvent, shaped
+from sitl_stub.motion import Motion, Step, VehicleEvent
+from sitl_stub.multicopter import multicopter_leg
 
 #: ArduCopter custom mode numbers by name.
 MODES: dict[str, int] = {
@@ -283,7 +284,12 @@ class Vehicle:
         step = self._steps[0]
         lat, lon, alt = self.position()
         if step.kind in ("goto", "takeoff") and self.kinematics == "multicopter":
-            self._begin_multicopter(step, (lat, lon, alt))
+            self._motion, total, self._leg_end = multicopter_leg(
+                self.t, self.profile, self._flight, step, (lat, lon, alt),
+                prev_az_deg=self._motion.az_deg, speed_m_s=self.speed_m_s,
+                climb_m_s=self.climb_m_s,
+            )  # fmt: skip
+            self._step_end = self.t + total
         elif step.kind in ("goto", "takeoff"):
             az, _, dist = inverse(lat, lon, step.lat, step.lon)
             if dist < 1e-6:
@@ -299,40 +305,6 @@ class Vehicle:
                 self.t, lat, lon, alt, self._motion.az_deg, 0.0, 0.0, 0.0, self.climb_m_s
             )
             self._step_end = self.t + self._motion.duration()
-
-    def _begin_multicopter(self, step: Step, here: tuple[float, float, float]) -> None:
-        """Shape the leg to the multicopter model's time (module docstring)."""
-        lat, lon, alt = here
-        p = self.profile
-        dz = step.alt - alt
-        if step.kind == "takeoff":
-            total = p.takeoff_s(dz) if dz > 0 else abs(dz) / self.climb_m_s
-            climb = abs(dz) / total if total > 0 else self.climb_m_s
-            self._motion = Motion(
-                self.t, lat, lon, alt, self._motion.az_deg, 0.0, step.alt, 0.0, climb
-            )
-            self._step_end = self.t + total
-            self._leg_end = FlightState()
-            return
-        leg = waypoint_leg(
-            "multicopter", p, self._flight, (lat, lon), (step.lat, step.lon), self.speed_m_s,
-            next_wp=step.next_wp, hold_s=step.hold_s,
-        )  # fmt: skip
-        az, _, dist = inverse(lat, lon, step.lat, step.lon)
-        if dist < 1e-6:
-            az = self._motion.az_deg
-        vertical = abs(dz) / self.climb_m_s
-        total = max(leg.duration_s, vertical)
-        if leg.dist_m <= DEGENERATE_M or total <= 0:
-            self._motion = Motion(self.t, lat, lon, alt, az, dist, step.alt, 0.0, self.climb_m_s)
-        else:
-            self._motion = shaped(
-                self.t, (lat, lon, alt), az, dist, step.alt, self.climb_m_s,
-                speed=leg.speed_m_s, total_s=total, head_s=leg.head_s + total - leg.duration_s,
-                v_head=leg.head_speed_m_s, tail_s=leg.tail_s, v_tail=leg.tail_speed_m_s,
-            )  # fmt: skip
-        self._step_end = self.t + total
-        self._leg_end = leg.end
 
     def _finish_step(self) -> None:
         if self._leg_end is not None and self._steps[0].kind in ("goto", "takeoff"):

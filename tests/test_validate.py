@@ -161,3 +161,17 @@ def test_constant_plan_against_a_multicopter_flight_shows_the_gap(network1):
         assert leg.error == pytest.approx(a / b - 1, abs=0.03)  # ~ +110 % per leg
     expected = analytic_ad_under(network1, route, "multicopter") / analytic_ad(network1, route) - 1
     assert res.gap == pytest.approx(expected, abs=0.1)
+
+
+def test_cli_validate_multicopter(missions_dir, n1_mission, capsys):
+    code, out, _ = run(
+        ["validate", str(missions_dir / "network1.toml"), str(n1_mission), "--json",
+         "--kinematics", "multicopter", "--wpnav-radius-m", "10"],
+        capsys,
+    )  # fmt: skip
+    data = json.loads(out)
+    assert code == 0 and data["verdict"] == "PASS" and data["kinematics"] == "multicopter"
+    assert abs(data["gap"]) < 0.005
+    # a 10 m WPNAV_RADIUS cuts the corners: between the 2 m plan and no corners at all
+    assert 191.45 < data["analytic_ad_s"] < 199.49
+    assert not stub_children()
