@@ -169,6 +169,12 @@ class CycleTimes:
                         tail[i, j, k] = p.pre_s(theta, float(speed[i, j]))
         return straight, head, tail
 
+    def leg_tensors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Multicopter parts of a leg j→k for step-by-step users (the env):
+        ``straight[j, k]`` = d/v_eff (N×N), ``head[i, j, k]`` (node i before j) and
+        ``tail[j, k, l]`` (node l after k), N×N×N; leg = straight + head + tail."""
+        return self._tensors
+
     def durations_s(self, idx: Sequence[int]) -> np.ndarray:
         """(m,) duration of leg k of the cycle ``idx``: visit k completes → visit k+1 completes."""
         arr = np.asarray(idx, dtype=np.intp)

@@ -79,12 +79,12 @@ class ValidationResult:
     compared_delivery_flown: float
     tolerance: float
     legs: tuple[Leg, ...]
-    kinematics: Kinematics
-    """The timing model of the plan."""
     flight_s: float
     """Vehicle time from the first to the last cycle visit."""
     wall_s: float
     notes: tuple[str, ...] = field(default=())
+    kinematics: Kinematics = "constant"
+    """The timing model of the plan."""
 
     @property
     def gap(self) -> float:

@@ -167,7 +167,8 @@ def best_rotation(scenario: Scenario, route: Route) -> Route:
 
 
 def mission_time_s(scenario: Scenario, route: Route, laps: int, end: End = "rtl") -> float:
-    """Closed form of the planned mission time (s) for ``laps`` laps of ``route`` as given.
+    """Closed form of the planned mission time (s) for ``laps`` laps of ``route`` as given,
+    under the constant model (the multicopter time comes from the timeline).
 
     take-off + approach + laps × lap − closing leg + return (RTL: fly home) + descent.
     """
