@@ -6,6 +6,8 @@ import dataclasses
 import json
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mavferry.cli import main
 from mavferry.dtn.metrics import analytic_ad
@@ -186,3 +188,24 @@ def test_duration_gives_the_most_laps_that_fit(network1):
         cm = compile_mission(network1, N1_BEST, duration_s=budget, kinematics="multicopter")
         more = compile_mission(network1, N1_BEST, laps=cm.laps + 1, kinematics="multicopter")
         assert cm.total_time_s <= budget < more.total_time_s
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), m=st.integers(2, 9), speed=st.floats(2.0, 25.0))
+def test_random_cycles_bounds(seed, m, speed):
+    """Any cycle: each leg ≥ d / v_eff (corners only add), point mass = constant."""
+    import numpy as np
+
+    from mavferry.scenario import random_scenario
+
+    sc = random_scenario(5, seed=seed, speed_m_s=speed)
+    rng = np.random.default_rng(seed)
+    idx = [int(rng.integers(5))]
+    while len(idx) < m or idx[-1] == idx[0]:
+        idx.append(int((idx[-1] + rng.integers(1, 5)) % 5))
+    legs = cycle_leg_durations_s(sc, idx, "multicopter")
+    nxt = np.roll(idx, -1)
+    v = min(speed, VehicleProfile().cap_m_s)
+    assert all(legs >= sc.distance_m[idx, nxt] / v - 1e-9)
+    pm = cycle_leg_durations_s(sc, idx, "multicopter", VehicleProfile.point_mass())
+    assert pm == pytest.approx(cycle_leg_durations_s(sc, idx))
