@@ -40,9 +40,26 @@ def render_markdown(doc: dict[str, Any]) -> str:
     lines += [
         f"| lower bound | | {doc['lower_bound_s']:.2f} | | 1.00 | |",
         "",
+        f"(AD and lap times under the {doc.get('kinematics', 'constant')} timing model.)",
+        "",
         "![AD against the baselines](ad_vs_baselines.png)",
         "",
         "![learning curve](learning_curve.png)",
+        "",
+        "### Under both timing models",
+        "",
+        "Constant velocity (distance / speed) against the multicopter model of the scenario's "
+        "`[vehicle]` (speed cap, acceleration, corners; docs/kinematics.md):",
+        "",
+        "| planner | route | lap s constant | AD s constant | lap s multicopter | AD s multicopter |",
+        "|---|---|---|---|---|---|",
+        *[
+            f"| {b['name']} | {','.join(b['route'])} | {b['constant_lap_s']:.1f} | {b['constant_ad_s']:.2f} "
+            f"| {b['multicopter_lap_s']:.1f} | {b['multicopter_ad_s']:.2f} |"
+            for b in doc.get("both_models", [])
+        ],
+        "",
+        _best_change(doc.get("both_models", [])),
         "",
         "## Mission",
         "",
@@ -79,6 +96,20 @@ def render_markdown(doc: dict[str, Any]) -> str:
         lines += ["", f"Note: {note}"]
     lines += ["", f"Whole run: {doc['wall_s']:.1f} s of wall time.", ""]
     return "\n".join(lines)
+
+
+def _best_change(both: list[dict[str, Any]]) -> str:
+    """Whether the best of these routes differs between the two models."""
+    if not both:
+        return ""
+    c = min(both, key=lambda b: b["constant_ad_s"])
+    m = min(both, key=lambda b: b["multicopter_ad_s"])
+    if c["route"] == m["route"]:
+        return f"The best of these routes is the same under both models: {','.join(c['route'])}."
+    return (
+        f"The best route changes: {','.join(c['route'])} ({c['name']}) under constant velocity, "
+        f"{','.join(m['route'])} ({m['name']}) under the multicopter model."
+    )
 
 
 def write_report(out: Path, doc: dict[str, Any]) -> tuple[Path, Path]:

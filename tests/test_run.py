@@ -64,3 +64,20 @@ def test_run_bad_inputs(tmp_path, capsys):
     assert code == 2 and "no such scenario file" in err
     code, _, err = run(["run", "network1", "--algo", "ppo", "--out", str(tmp_path / "o")], capsys)
     assert code == 2 and "--algo" in err
+
+
+def test_run_multicopter_reports_both_models(tmp_path, capsys):
+    out = tmp_path / "mc"
+    code, stdout, err = run(
+        ["run", "network1", "--episodes", "40", "--out", str(out), "--json", "--kinematics", "multicopter"],
+        capsys,
+    )  # fmt: skip
+    assert code == 0, err
+    doc = json.loads(stdout)
+    assert doc["kinematics"] == "multicopter" and doc["verdict"] == "PASS"
+    assert "cap" in err  # 20 m/s is above a default quad's 10.05 m/s: warned
+    names = [b["name"] for b in doc["both_models"]]
+    assert "best-cycle-mc" in names
+    for b in doc["both_models"]:
+        assert b["multicopter_lap_s"] > 1.9 * b["constant_lap_s"]  # the speed cap halves the speed
+    assert "Under both timing models" in (out / "report.md").read_text()

@@ -10,7 +10,10 @@ from typing import Annotated, Any
 import typer
 
 from mavferry.cli.common import app, check_new_file, emit_json, out_console, table
+from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile, warn_cap
+from mavferry.cli.plan import KinematicsChoice, KinematicsOpt, VehicleOpt, with_vehicle
 from mavferry.errors import MavferryError
+from mavferry.kinematics import Kinematics
 
 RUN_FILES = (
     "mission.waypoints",
@@ -51,6 +54,9 @@ def run_cmd(
     tolerance: Annotated[
         float, typer.Option(help="Validation tolerance (relative).", min=0)
     ] = 0.02,
+    kinematics: KinematicsOpt = KinematicsChoice.constant,
+    wpnav_radius_m: WpnavRadiusOpt = None,
+    vehicle: VehicleOpt = None,
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite an earlier run's files.")
     ] = False,
@@ -69,8 +75,9 @@ def run_cmd(
         run_training,
         save_outputs,
     )
-    from mavferry.cli.validate import print_validation
-    from mavferry.dtn.metrics import lower_bound_s
+    from mavferry.cli.validate import flight_progress, print_validation
+    from mavferry.legs import analytic_ad_under, lap_time_under, lower_bound_under
+    from mavferry.legsearch import best_cycle_under
     from mavferry.mission.compiler import compile_mission
     from mavferry.mission.formats import write_mission
     from mavferry.report import write_report
@@ -81,27 +88,45 @@ def run_cmd(
         raise MavferryError(f"--algo {algo!r}: choose one of {', '.join(ALGOS)}")
     if end not in ("rtl", "land"):
         raise MavferryError(f"--end {end!r}: choose rtl or land")
-    sc = resolve_scenario(scenario)
+    sc = with_vehicle(resolve_scenario(scenario), vehicle)
+    kin: Kinematics = "multicopter" if kinematics == KinematicsChoice.multicopter else "constant"
+    profile = vehicle_profile(sc, wpnav_radius_m)
     out = out or Path("runs") / f"{sc.name}-{algo}-{seed}"
     for name in (MODEL_FILES[algo], *OUT_FILES, *RUN_FILES):
         check_new_file(out / name, force)
     con = out_console(as_json)
     log = (lambda msg: print(msg, file=sys.stderr)) if as_json else con.print
+    warn_cap(sc, profile, kin)
 
-    # 1. learn
+    # 1. learn (the learners see constant-velocity leg times), score under the chosen model
     log(f"[1/4] training {algo} on {sc.name} (seed {seed})")
     res = run_training(sc, algo, episodes=episodes, seed=seed, progress=True)
     rss = peak_rss_mb()
     route = res.route
-    rows = [route_row(sc, algo, route, seed=seed, laps=400) | {"learned": True}]
-    for name, plan in (
-        ("round-robin", round_robin),
-        ("tsp", tsp),
-        ("greedy", greedy),
-        ("best-cycle", best_cycle),
-    ):
-        rows.append(route_row(sc, name, plan(sc), seed=seed, laps=400))
-    lb = lower_bound_s(sc)
+    plans = {
+        "round-robin": round_robin(sc),
+        "tsp": tsp(sc),
+        "greedy": greedy(sc),
+        "best-cycle": best_cycle(sc),
+    }
+    if kin == "multicopter":
+        plans["best-cycle-mc"] = best_cycle_under(
+            sc, "multicopter", starts=[route], profile=profile
+        )
+    rows = [route_row(sc, algo, route, seed=seed, laps=400, kinematics=kin) | {"learned": True}]
+    rows += [route_row(sc, k, r, seed=seed, laps=400, kinematics=kin) for k, r in plans.items()]
+    lb = lower_bound_under(sc, kin, profile)
+    both = [
+        {
+            "name": name,
+            "route": list(r.nodes),
+            "constant_lap_s": lap_time_under(sc, r, "constant"),
+            "constant_ad_s": analytic_ad_under(sc, r, "constant"),
+            "multicopter_lap_s": lap_time_under(sc, r, "multicopter", profile),
+            "multicopter_ad_s": analytic_ad_under(sc, r, "multicopter", profile),
+        }
+        for name, r in [(algo, route), *plans.items()]
+    ]
     train_doc: dict[str, Any] = {
         "scenario": sc.name, "algo": algo, "seed": seed, "route": list(route.nodes),
         "ad_s": rows[0]["ad_s"], "sim_ad_s": rows[0]["sim_ad_s"], "sim_ci95_s": rows[0]["sim_ci95_s"],
@@ -112,7 +137,14 @@ def run_cmd(
 
     # 2. compile
     log(f"[2/4] compiling {route} into a {laps}-lap mission")
-    cm = compile_mission(sc, route, laps=laps, end="land" if end == "land" else "rtl")
+    cm = compile_mission(
+        sc,
+        route,
+        laps=laps,
+        end="land" if end == "land" else "rtl",
+        kinematics=kin,
+        profile=profile,
+    )
     files = []
     for name in ("mission.waypoints", "mission.plan", "route.geojson", "route.kml"):
         files.append(write_mission(cm, out / name, force=True).name)
@@ -121,12 +153,11 @@ def run_cmd(
     log(
         f"[3/4] flying it in {'sitl-stub' if connect is None else connect} and replaying the traffic"
     )
-    from mavferry.cli.validate import flight_progress
-
     with flight_progress(enabled=True) as on_visit:
         val = validate_mission(
             sc, cm.mission, where=str(out / "mission.waypoints"), connect=connect,
             speedup=speedup, seed=seed, tolerance=tolerance, on_visit=on_visit,
+            kinematics=kin, profile=profile,
         )  # fmt: skip
 
     # 4. report
@@ -143,8 +174,10 @@ def run_cmd(
             "altitude_m": sc.uav.altitude_m, "hover_s": sc.uav.hover_s, "total_rate": sc.total_rate,
         },
         "train": train_doc,
+        "kinematics": kin,
         "routes": rows,
         "lower_bound_s": lb,
+        "both_models": both,
         "mission": {
             "route_flown": list(cm.route.nodes), "laps": cm.laps, "items": len(cm.mission),
             "lap_length_m": cm.lap_length_m, "lap_time_s": cm.lap_time_s,
