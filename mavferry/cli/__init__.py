@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from mavferry.cli import bench, plan  # noqa: F401  (register commands)
+from mavferry.cli import bench, plan, sweep  # noqa: F401  (register commands)
 from mavferry.cli.common import app, err_console
 from mavferry.errors import MavferryError
 

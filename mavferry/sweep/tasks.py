@@ -1,0 +1,127 @@
+"""What a worker runs: train one algorithm on one scenario with one seed, score the route.
+
+This is the only algorithm-specific module of the sweep. :data:`ALGORITHMS` maps an
+algorithm name to *import references* (``"module:attribute"``) of its frozen config
+dataclass and its ``train(cfg, scenario) -> TrainResult`` function; the references
+travel inside each task and are imported in the worker, so a worker needs nothing
+from the driver but the task itself.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import socket
+import sys
+import time
+import traceback
+from dataclasses import asdict, dataclass, is_dataclass
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from mavferry.sweep.grid import TaskSpec
+
+
+@dataclass(frozen=True)
+class AlgoRef:
+    """Where an algorithm's config dataclass and train function live (``module:name``)."""
+
+    config: str
+    train: str
+
+
+#: Algorithms a sweep can train. Tests add pseudo-algorithms here (monkeypatch), never the code.
+ALGORITHMS: dict[str, AlgoRef] = {
+    "td0": AlgoRef("mavferry.agents.td0:TD0Config", "mavferry.agents.td0:train"),
+    "dqn": AlgoRef("mavferry.agents.dqn:DQNConfig", "mavferry.agents.dqn:train"),
+}
+
+
+def resolve(ref: str) -> Any:
+    """Import ``"package.module:attr"`` and return the attribute."""
+    module, _, attr = ref.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+# ---- peak memory of one task in a reused worker -------------------------------------
+def reset_peak_rss() -> bool:
+    """Reset this process's peak RSS (Linux ``clear_refs`` 5); False where unsupported."""
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process in MiB (since the last reset, on Linux)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _limit_threads() -> None:
+    """One intra-op thread per task: the engines run one task per CPU."""
+    torch = sys.modules.get("torch")
+    if torch is not None and torch.get_num_threads() != 1:
+        torch.set_num_threads(1)
+
+
+def run_training_task(spec: TaskSpec) -> dict[str, Any]:
+    """Train ``spec.algo`` on ``spec.scenario`` with ``spec.params`` and ``spec.seed``.
+
+    Returns the task's measurements (JSON-safe): the extracted route, its analytic AD
+    (the referee), the training wall time, the task's peak RSS, where it ran.
+    """
+    from mavferry.dtn.metrics import analytic_ad
+
+    reset_peak_rss()
+    t0 = time.perf_counter()
+    config_cls = resolve(spec.config_ref)
+    train = resolve(spec.train_ref)
+    _limit_threads()
+    cfg = config_cls(**dict(spec.params), seed=spec.seed)
+    result = train(cfg, spec.scenario)
+    route = result.route.canonical()
+    extraction = getattr(result, "extraction", None)
+    config = result.config if isinstance(getattr(result, "config", None), dict) else None
+    if config is None and is_dataclass(cfg) and not isinstance(cfg, type):
+        config = asdict(cfg)
+    return {
+        "route": list(route.nodes),
+        "ad_s": analytic_ad(spec.scenario, route),
+        "settled": getattr(extraction, "settled", None),
+        "train_s": float(result.train_s),
+        "steps": getattr(result, "steps", None),
+        "task_s": time.perf_counter() - t0,
+        "peak_rss_mb": peak_rss_mb(),
+        "config": config,
+        "host": socket.gethostname(),
+        "pid": os.getpid(),
+    }
+
+
+def guarded(spec: TaskSpec) -> dict[str, Any]:
+    """Run the task; an exception becomes ``{"ok": False, "error": ..., "traceback": ...}``.
+
+    This is the function the engines ship to workers, so that a failing task is
+    reported the same way whatever runs it. Only a dying worker reaches the engine.
+    """
+    try:
+        return {"ok": True, **run_training_task(spec)}
+    except Exception as exc:
+        return {
+            "ok": False,
+            "error": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(),
+            "host": socket.gethostname(),
+            "pid": os.getpid(),
+        }
