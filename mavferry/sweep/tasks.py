@@ -106,7 +106,15 @@ def run_training_task(spec: TaskSpec) -> dict[str, Any]:
         "config": config,
         "host": socket.gethostname(),
         "pid": os.getpid(),
+        "code": _code_root(),
     }
+
+
+def _code_root() -> str:
+    """The folder this worker imported mavferry from (checks that workers run our tree)."""
+    import mavferry
+
+    return os.path.dirname(os.path.dirname(os.path.abspath(mavferry.__file__)))
 
 
 def guarded(spec: TaskSpec) -> dict[str, Any]:

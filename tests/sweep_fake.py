@@ -1,0 +1,45 @@
+"""A test-only pseudo-algorithm for the sweep tests: a baseline planner behind the
+learners' API (frozen config dataclass + ``train(cfg, scenario)``), which can be told
+to raise or to kill its worker at a given seed. Never registered outside tests."""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+from mavferry.agents import baselines
+from mavferry.route import Route
+from mavferry.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class FakeConfig:
+    episodes: int = 10
+    planner: Literal["tsp", "round_robin", "greedy"] = "tsp"
+    scale: float | None = None
+    fail_seed: int = -1
+    die_seed: int = -1
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ValueError("episodes must be >= 1")
+
+
+@dataclass
+class FakeResult:
+    route: Route
+    train_s: float
+    config: dict
+
+
+def train(cfg: FakeConfig, scenario: Scenario) -> FakeResult:
+    t0 = time.perf_counter()
+    if cfg.seed == cfg.fail_seed:
+        raise RuntimeError(f"planted failure at seed {cfg.seed}")
+    if cfg.seed == cfg.die_seed:
+        os._exit(3)
+    route = getattr(baselines, cfg.planner)(scenario)
+    return FakeResult(route, time.perf_counter() - t0, asdict(cfg))
