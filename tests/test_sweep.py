@@ -185,15 +185,17 @@ def test_resume_skips_finished_tasks(fake_algo, missions_dir, tmp_path, capsys):
 @pytest.fixture
 def ray_local():
     ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
 
 
 @pytest.mark.slow
 def test_local_and_ray_engines_agree(missions_dir, tmp_path, capsys, ray_local):
-    args = ["sweep", str(missions_dir / "network1.toml"), str(missions_dir / "network3.toml")]
-    args += ["--algos", "td0", "--seeds", "0-1", "--set", "episodes=20", "--json", "--no-plot"]
+    args = ["sweep", str(missions_dir / "network1.toml")]
+    args += ["--algos", "td0,dqn", "--seeds", "0-1", "--json", "--no-plot"]
+    # Tiny budgets; learning_starts and batch_size are dqn's only (td0 has no such fields).
+    args += ["--set", "episodes=3", "--set", "learning_starts=200", "--set", "batch_size=32"]
     results = {}
     for engine in ("local", "ray"):
         out = tmp_path / engine
@@ -210,6 +212,6 @@ def test_local_and_ray_engines_agree(missions_dir, tmp_path, capsys, ray_local):
         ray_row = results["ray"][tid]
         assert (loc["engine"], ray_row["engine"]) == ("local", "ray")
         assert ray_row["route"] == loc["route"]
-        assert ray_row["ad_s"] == pytest.approx(loc["ad_s"], rel=1e-12)
-        assert ray_row["ad_vs_best"] == pytest.approx(loc["ad_vs_best"], rel=1e-12)
+        assert ray_row["ad_s"] == loc["ad_s"]  # inf where 3 dqn episodes skip a node
+        assert ray_row["ad_vs_best"] == loc["ad_vs_best"]
         assert loc["code"] == ray_row["code"] == root  # the workers ran this tree

@@ -271,22 +271,37 @@ class RayEngine(Engine):
         self._owned = False
         self._remote: Any = None
         self._cpus = 1
+        self._options: dict[str, Any] = {}
 
-    def runtime_env(self) -> dict[str, Any]:
-        """What each task's worker needs: our code on its path, one thread per task."""
+    def runtime_env(self, *, job: bool) -> dict[str, Any]:
+        """What the workers need: our code on their path, one thread per task.
+
+        ``job``: for ``ray.init`` (the whole sweep); then, on a cluster (an ``address``),
+        the mavferry package is also uploaded (``py_modules``), for machines without this
+        checkout. Ray only uploads local folders at the job level, so a Ray instance
+        started by someone else gets the environment variables per task instead.
+        """
         import mavferry
 
         env: dict[str, Any] = {"env_vars": {"PYTHONPATH": worker_pythonpath(), **_spawn_env()}}
-        if self.address is not None:
-            # A cluster's other machines may not have this checkout: ship the package.
+        if job and self.address is not None:
             env["py_modules"] = [str(Path(mavferry.__file__).resolve().parent)]
         return env
 
     def open(self) -> None:
         ray = self._ray = _import_ray()
-        if not ray.is_initialized():
-            kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+        options: dict[str, Any] = {"num_cpus": 1, "max_retries": 0}
+        if ray.is_initialized():
+            options["runtime_env"] = self.runtime_env(job=False)
+        else:
+            kwargs: dict[str, Any] = {
+                "include_dashboard": False,
+                "log_to_driver": False,
+                "runtime_env": self.runtime_env(job=True),
+            }
             if self.address is None:
+                # A new instance for this sweep, even if a cluster runs on this machine.
+                kwargs["address"] = "local"
                 kwargs["num_cpus"] = self.workers or os.cpu_count() or 1
             else:
                 kwargs["address"] = self.address
@@ -299,9 +314,8 @@ class RayEngine(Engine):
                 ) from None
             self._owned = True
         self._cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
-        self._remote = ray.remote(guarded).options(
-            num_cpus=1, max_retries=0, runtime_env=self.runtime_env()
-        )
+        self._options = options
+        self._remote = ray.remote(guarded).options(**options)
 
     def close(self, *, cancel: bool = False) -> None:
         if self._ray is None:
@@ -317,9 +331,7 @@ class RayEngine(Engine):
     def _submit(self, fn: TaskFn, spec: TaskSpec) -> Hashable:
         remote = self._remote
         if fn is not guarded:
-            remote = self._ray.remote(fn).options(
-                num_cpus=1, max_retries=0, runtime_env=self.runtime_env()
-            )
+            remote = self._ray.remote(fn).options(**self._options)
         return remote.remote(spec)
 
     def _wait(self, handles: Sequence[Hashable], timeout: float) -> list[Hashable]:

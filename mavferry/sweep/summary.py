@@ -18,6 +18,9 @@ def mean_std(values: Sequence[float]) -> tuple[float, float]:
     arr = np.asarray([v for v in values if v is not None], dtype=float)
     if arr.size == 0:
         return math.nan, math.nan
+    if not np.isfinite(arr).all():
+        # An incomplete route (a node never visited) has an infinite AD: so has the mean.
+        return float(arr.sum()), math.nan
     return float(arr.mean()), float(arr.std(ddof=1)) if arr.size > 1 else 0.0
 
 
@@ -86,6 +89,8 @@ def pm(mean: float, std: float, digits: int = 2) -> str:
     """``"96.20 ± 0.00"`` (``"-"`` for nan)."""
     if mean is None or (isinstance(mean, float) and math.isnan(mean)):
         return "-"
+    if math.isinf(mean):
+        return "inf"
     return f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 

@@ -10,6 +10,7 @@ from the driver but the task itself.
 from __future__ import annotations
 
 import importlib
+import math
 import os
 import socket
 import sys
@@ -82,6 +83,7 @@ def run_training_task(spec: TaskSpec) -> dict[str, Any]:
     (the referee), the training wall time, the task's peak RSS, where it ran.
     """
     from mavferry.dtn.metrics import analytic_ad
+    from mavferry.route import RouteError
 
     reset_peak_rss()
     t0 = time.perf_counter()
@@ -95,9 +97,15 @@ def run_training_task(spec: TaskSpec) -> dict[str, Any]:
     config = result.config if isinstance(getattr(result, "config", None), dict) else None
     if config is None and is_dataclass(cfg) and not isinstance(cfg, type):
         config = asdict(cfg)
+    try:
+        ad_s, complete = analytic_ad(spec.scenario, route), True
+    except RouteError:
+        # An undertrained policy may fly a cycle that skips nodes: their messages wait forever.
+        ad_s, complete = math.inf, False
     return {
         "route": list(route.nodes),
-        "ad_s": analytic_ad(spec.scenario, route),
+        "ad_s": ad_s,
+        "complete": complete,
         "settled": getattr(extraction, "settled", None),
         "train_s": float(result.train_s),
         "steps": getattr(result, "steps", None),
