@@ -64,6 +64,14 @@ def sweep(
     out: Annotated[
         Path, typer.Option("--out", help="Results folder; re-running with it resumes.")
     ] = Path("runs/sweep"),
+    reuse_workers: Annotated[
+        bool,
+        typer.Option(
+            "--reuse-workers",
+            help="Run several tasks per worker process: faster for tiny tasks, but a task's "
+            "peak memory then includes what earlier tasks of its worker loaded.",
+        ),
+    ] = False,
     plot: Annotated[bool, typer.Option(help="Write ad_by_setting.png.")] = True,
     as_json: Annotated[bool, typer.Option("--json", help="One JSON summary on stdout.")] = False,
 ) -> None:
@@ -86,7 +94,7 @@ def sweep(
     seed_list = parse_seeds(seeds)
     loaded = [resolve_scenario(s) for s in scenarios]
     specs = build_tasks(loaded, algo_list, seed_list, set_ or [])
-    eng = make_engine(engine, workers=workers, address=address)
+    eng = make_engine(engine, workers=workers, address=address, fresh=not reuse_workers)
     store = ResultStore(out)
     store.write_json(
         "sweep.json",
@@ -95,6 +103,7 @@ def sweep(
             "engine": engine,
             "address": address,
             "workers": workers,
+            "reuse_workers": reuse_workers,
             "tasks": [s.describe() for s in specs],
         },
     )

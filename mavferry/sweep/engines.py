@@ -63,10 +63,12 @@ class Engine(ABC):
 
     name: str = "engine"
 
-    def __init__(self, workers: int | None = None) -> None:
+    def __init__(self, workers: int | None = None, *, fresh: bool = True) -> None:
         if workers is not None and workers < 1:
             raise MavferryError(f"--workers {workers}: need at least 1")
         self.workers = workers
+        self.fresh = fresh
+        """A new worker process for every task (else workers are reused)."""
 
     # ---- lifecycle -----------------------------------------------------------------
     @abstractmethod
@@ -155,12 +157,14 @@ def _spawn_env() -> dict[str, str]:
 
 
 class LocalEngine(Engine):
-    """A process pool on this machine (spawn: a clean interpreter per worker)."""
+    """A process pool on this machine: a clean interpreter (spawn) for every task, so that
+    a task's peak memory is its own and no state (imports, RNGs, torch threads) leaks
+    from one task into the next; the price is about a second of start-up per task."""
 
     name = "local"
 
-    def __init__(self, workers: int | None = None) -> None:
-        super().__init__(workers)
+    def __init__(self, workers: int | None = None, *, fresh: bool = True) -> None:
+        super().__init__(workers, fresh=fresh)
         self._n = workers or os.cpu_count() or 1
         self._pool: cf.ProcessPoolExecutor | None = None
 
@@ -173,7 +177,9 @@ class LocalEngine(Engine):
             os.environ.setdefault(k, v)
         try:
             pool = cf.ProcessPoolExecutor(
-                max_workers=self._n, mp_context=multiprocessing.get_context("spawn")
+                max_workers=self._n,
+                mp_context=multiprocessing.get_context("spawn"),
+                max_tasks_per_child=1 if self.fresh else None,
             )
         finally:
             for k, old in saved.items():
@@ -263,9 +269,12 @@ class RayEngine(Engine):
     """
 
     name = "ray"
+    # Like the process pool, a fresh worker per task unless fresh=False (max_calls=1).
 
-    def __init__(self, workers: int | None = None, address: str | None = None) -> None:
-        super().__init__(workers)
+    def __init__(
+        self, workers: int | None = None, address: str | None = None, *, fresh: bool = True
+    ) -> None:
+        super().__init__(workers, fresh=fresh)
         self.address = address
         self._ray: Any = None
         self._owned = False
@@ -315,7 +324,11 @@ class RayEngine(Engine):
             self._owned = True
         self._cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
         self._options = options
-        self._remote = ray.remote(guarded).options(**options)
+        self._remote = ray.remote(max_calls=self._max_calls)(guarded).options(**options)
+
+    @property
+    def _max_calls(self) -> int:
+        return 1 if self.fresh else 0  # Ray: 0 = a worker runs any number of tasks
 
     def close(self, *, cancel: bool = False) -> None:
         if self._ray is None:
@@ -331,7 +344,7 @@ class RayEngine(Engine):
     def _submit(self, fn: TaskFn, spec: TaskSpec) -> Hashable:
         remote = self._remote
         if fn is not guarded:
-            remote = self._ray.remote(fn).options(**self._options)
+            remote = self._ray.remote(max_calls=self._max_calls)(fn).options(**self._options)
         return remote.remote(spec)
 
     def _wait(self, handles: Sequence[Hashable], timeout: float) -> list[Hashable]:
@@ -355,13 +368,15 @@ class RayEngine(Engine):
             return Outcome(spec, error=f"worker died ({type(exc).__name__}: {first})")
 
 
-def make_engine(name: str, *, workers: int | None, address: str | None) -> Engine:
+def make_engine(
+    name: str, *, workers: int | None, address: str | None, fresh: bool = True
+) -> Engine:
     """``"local"`` or ``"ray"`` (MavferryError for anything else, or for a misplaced address)."""
     if name == "local":
         if address is not None:
             raise MavferryError("--address is for --engine ray")
-        return LocalEngine(workers)
+        return LocalEngine(workers, fresh=fresh)
     if name == "ray":
         _import_ray()
-        return RayEngine(workers, address)
+        return RayEngine(workers, address, fresh=fresh)
     raise MavferryError(f"--engine {name!r}: choose local or ray")
