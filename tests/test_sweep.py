@@ -130,8 +130,9 @@ def test_ray_missing_says_how_to_install(monkeypatch, missions_dir, tmp_path, ca
 
 
 # ---- running -----------------------------------------------------------------------
+@pytest.mark.parametrize("reuse", [False, True], ids=["fresh-workers", "reused-workers"])
 def test_failing_and_dying_tasks_are_reported_and_the_rest_finish(
-    fake_algo, missions_dir, tmp_path, capsys
+    reuse, fake_algo, missions_dir, tmp_path, capsys
 ):
     out = tmp_path / "sw"
     code, stdout, err = run(
@@ -139,6 +140,7 @@ def test_failing_and_dying_tasks_are_reported_and_the_rest_finish(
             *("sweep", str(missions_dir / "network3.toml"), "--algos", "fake", "--seeds", "0-4"),
             *("--set", "fail_seed=1", "--set", "die_seed=3", "--workers", "2"),
             *("--out", str(out), "--json"),
+            *(["--reuse-workers"] if reuse else []),
         ],
         capsys,
     )
