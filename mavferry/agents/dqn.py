@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections import deque
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -75,6 +76,8 @@ class DQNConfig:
     """Double DQN: pick a' with Q, evaluate it with Q'."""
     dueling: bool = False
     """Dueling head: Q = V + A − mean A."""
+    n_step: int = 1
+    """n-step returns (1: the one-step target of Algorithm 2)."""
     reward_scale: float | None = None
     """Rewards are multiplied by this; None: 1 / (F · mean_leg²)."""
     device: str = "auto"
@@ -229,6 +232,7 @@ def train(
     for ep in range(cfg.episodes):
         obs, _ = env.reset()
         ret, delays = 0.0, []
+        pending: deque[tuple[np.ndarray, int, float, float]] = deque()
         eps = cfg.epsilon_start
         for _ in range(cfg.max_steps):
             frac = min(1.0, step / decay_steps)
@@ -242,9 +246,17 @@ def train(
                 qa[pos] = -torch.inf
                 a = int(torch.argmax(qa))
             nxt, r, _, truncated, info = env.step(a)
-            b_obs[ptr], b_next[ptr], b_act[ptr] = obs, nxt, a
-            b_rew[ptr], b_disc[ptr], b_npos[ptr] = r * scale, info["discount"], env.pos
-            ptr, size = (ptr + 1) % cap, min(size + 1, cap)
+            pending.append((obs, a, r * scale, info["discount"]))
+            # n-step semi-MDP return: G = r0 + g0 r1 + g0 g1 r2 ..., bootstrapped with Π g
+            while len(pending) >= cfg.n_step or (truncated and pending):
+                g_ret, g_disc = 0.0, 1.0
+                for _, _, rr, dd in pending:
+                    g_ret += g_disc * rr
+                    g_disc *= dd
+                o0, a0, _, _ = pending.popleft()
+                b_obs[ptr], b_next[ptr], b_act[ptr] = o0, nxt, a0
+                b_rew[ptr], b_disc[ptr], b_npos[ptr] = g_ret, g_disc, env.pos
+                ptr, size = (ptr + 1) % cap, min(size + 1, cap)
             obs = nxt
             step += 1
             ret += r
