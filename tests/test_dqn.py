@@ -75,3 +75,10 @@ def test_dueling_head_round_trip(network1, tmp_path):
 
     w, a = np.zeros((n, n)), np.zeros(n)
     assert np.allclose(agent.q_values(w, a, 0)[1:], res.agent.q_values(w, a, 0)[1:])
+
+
+def test_n_step_returns_train_and_are_deterministic(network1):
+    cfg = DQNConfig(episodes=3, learning_starts=200, n_step=4, device="cpu", seed=2)
+    a, b = train(cfg, network1), train(cfg, network1)
+    assert a.route == b.route
+    assert a.steps == 3 * cfg.max_steps
