@@ -62,6 +62,15 @@ def test_settings_are_typed_and_ids_stable(fake_algo, network1):
     assert specs[0].setting == "scale=0.5 episodes=3"
     again = build_tasks([network1], ["fake"], [0, 1], ["scale=0.5", "episodes=3"])
     assert [s.key() for s in again] == [s.key() for s in specs]
+    # The key holds the whole config, defaults included: changed defaults mean a new task.
+    assert specs[1].key()["config"] == {
+        "episodes": 3,
+        "planner": "tsp",
+        "scale": 0.5,
+        "fail_seed": -1,
+        "die_seed": -1,
+        "seed": 1,
+    }
 
 
 def test_td0_config_fields_are_the_keys(network1):

@@ -234,6 +234,9 @@ class TaskSpec:
     train_ref: str
     sha: str
     """:func:`scenario_sha` of ``scenario``."""
+    config_json: str = "{}"
+    """The whole config the task trains with (defaults included), as sorted JSON: a stored
+    result counts as this task's only if the code's defaults have not changed since."""
 
     @property
     def setting(self) -> str:
@@ -258,6 +261,7 @@ class TaskSpec:
             "algo": self.algo,
             "params": {k: v for k, v in self.params},
             "seed": self.seed,
+            "config": json.loads(self.config_json),
         }
 
     def describe(self) -> dict[str, Any]:
@@ -301,9 +305,14 @@ def build_tasks(
     for sc in scenarios:
         for a in algos:
             ref = ALGORITHMS[a]
+            cls = load_config_class(a)
             for params in per_algo[a]:
                 for seed in seeds:
+                    cfg = dataclasses.asdict(cls(**dict(params), seed=int(seed)))
+                    conf = json.dumps(cfg, sort_keys=True, default=str)
                     tasks.append(
-                        TaskSpec(sc, a, int(seed), params, ref.config, ref.train, shas[sc.name])
+                        TaskSpec(
+                            sc, a, int(seed), params, ref.config, ref.train, shas[sc.name], conf
+                        )
                     )
     return tasks
