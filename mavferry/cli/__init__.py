@@ -11,6 +11,7 @@ from mavferry.cli import (  # noqa: F401  (register commands)
     mission,
     plan,
     run,
+    sweep,
     train,
     validate,
 )
