@@ -8,7 +8,9 @@ transition (s, a, r, t_a, s') is the semi-MDP Bellman target (eq. 14 with
 
     y = r · reward_scale + e^{-β t_a} · max_{a' ≠ pos(s')} Q'(s', a')
 
-with Q' a target network copied from Q every ``target_sync`` steps, the
+summed over ``n_step`` actions by default (``G = r₀ + γ₀ r₁ + …`` bootstrapped
+with Π γ: without it the 20-node DQN collapses onto two nodes, see
+docs/learners.md), with Q' a target network copied from Q every ``target_sync`` steps, the
 current node masked in the max and in the ε-greedy choice, a Huber loss, Adam
 and gradient-norm clipping. Episodes never terminate (``done`` is always false:
 truncation at ``max_steps`` is not an end of the world, so we bootstrap).
@@ -76,8 +78,8 @@ class DQNConfig:
     """Double DQN: pick a' with Q, evaluate it with Q'."""
     dueling: bool = False
     """Dueling head: Q = V + A − mean A."""
-    n_step: int = 1
-    """n-step returns (1: the one-step target of Algorithm 2)."""
+    n_step: int = 5
+    """n-step returns (1: the one-step target of Algorithm 2; 5 by default, docs/learners.md)."""
     reward_scale: float | None = None
     """Rewards are multiplied by this; None: 1 / (F · mean_leg²)."""
     device: str = "auto"
