@@ -71,3 +71,12 @@ def test_td0_does_not_import_torch():
         "sys.exit(1 if 'torch' in sys.modules else 0)"
     )
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+@pytest.mark.parametrize("beta", [0.0, 1e-7, 0.01, 0.1])
+def test_vectorised_reward_matches_scalar(beta):
+    from mavferry.dtn.model import reward_integral, reward_integrals
+
+    d = np.array([0.0, 1e-3, 5.0, 34.0, 100.0])
+    expect = [reward_integral(3.0, 1.2, float(x), beta) for x in d]
+    assert np.allclose(reward_integrals(3.0, 1.2, d, beta), expect, rtol=1e-12, atol=0)
