@@ -161,10 +161,8 @@ def _valid(idx: list[int], n: int) -> bool:
     return m >= 2 and all(idx[k] != idx[(k + 1) % m] for k in range(m)) and len(set(idx)) == n
 
 
-def _exhaustive(scenario: Scenario, max_len: int) -> tuple[float, list[int]]:
+def _exhaustive(ad: Callable[[list[int]], float], n: int, max_len: int) -> tuple[float, list[int]]:
     """Best cycle among all of length ≤ max_len (rotations fixed: start at node 0)."""
-    n = scenario.n
-    ad = _ad(scenario)
     best: tuple[float, list[int]] = (math.inf, list(range(n)))
     for m in range(n, max_len + 1):
         # each next visit is one of the n-1 nodes other than the previous one
@@ -199,10 +197,11 @@ def _neighbours(idx: list[int], n: int, max_len: int) -> list[list[int]]:
     return [c for c in out if _valid(c, n)]
 
 
-def local_search(scenario: Scenario, idx: list[int], *, max_len: int) -> tuple[float, list[int]]:
-    """Steepest descent on the analytic AD from the cycle ``idx``."""
-    n = scenario.n
-    ad = _ad(scenario)
+def descend(
+    ad: Callable[[list[int]], float], idx: list[int], n: int, max_len: int
+) -> tuple[float, list[int]]:
+    """Steepest descent on ``ad`` from the cycle ``idx`` (insert / remove / replace a
+    visit, reverse a segment; at most ``max_len`` visits)."""
     cur, cur_val = list(idx), ad(idx)
     while True:
         cands = _neighbours(cur, n, max_len)
@@ -213,6 +212,68 @@ def local_search(scenario: Scenario, idx: list[int], *, max_len: int) -> tuple[f
         if vals[k] >= cur_val - 1e-9:
             return cur_val, cur
         cur, cur_val = cands[k], vals[k]
+
+
+def local_search(scenario: Scenario, idx: list[int], *, max_len: int) -> tuple[float, list[int]]:
+    """Steepest descent on the analytic AD from the cycle ``idx``."""
+    return descend(_ad(scenario), idx, scenario.n, max_len)
+
+
+def search_cycles(
+    ad: Callable[[list[int]], float],
+    n: int,
+    starts: list[list[int]],
+    *,
+    max_len: int,
+    exhaustive_limit: int,
+    restarts: int,
+    seed: int,
+    time_budget_s: float | None = None,
+) -> tuple[float, list[int]]:
+    """The search behind :func:`best_cycle`, for any cycle cost ``ad`` (lower is better).
+
+    Every cycle of length ≤ L is enumerated where (N-1)^L stays under
+    ``exhaustive_limit``; steepest descent then runs from that best and from each
+    start, and from ``restarts`` seeded random kicks (inserts, removals, swaps) of
+    the incumbent, fewer if ``time_budget_s`` runs out. Deterministic for a seed
+    when there is no time budget.
+    """
+    t_end = math.inf if time_budget_s is None else time.monotonic() + time_budget_s
+    starts = [s for s in starts if len(s) <= max_len] or [list(range(n))]
+    best_val, best = min((ad(s), s) for s in starts)
+    ex_len = n
+    while ex_len + 1 <= max_len and (n - 1) ** ex_len <= exhaustive_limit:
+        ex_len += 1
+    if ex_len > n or (n - 1) ** (n - 1) <= exhaustive_limit:
+        val, idx = _exhaustive(ad, n, ex_len)
+        if val < best_val:
+            best_val, best = val, idx
+    for start in starts:
+        val, idx = descend(ad, start, n, max_len)
+        if val < best_val:
+            best_val, best = val, idx
+    best_val, best = descend(ad, best, n, max_len)
+    rng = np.random.default_rng(seed)
+    for _ in range(restarts):
+        if time.monotonic() > t_end:
+            break
+        cand = list(best)
+        for _ in range(max(2, len(cand) // 3)):  # kick: random inserts/removals/swaps
+            op = int(rng.integers(3))
+            p = int(rng.integers(len(cand)))
+            if op == 0 and len(cand) < max_len:
+                cand.insert(p, int(rng.integers(n)))
+            elif op == 1 and len(cand) > n:
+                cand.pop(p)
+            else:
+                q = int(rng.integers(len(cand)))
+                cand[p], cand[q] = cand[q], cand[p]
+        if not _valid(cand, n):
+            continue
+        val, idx = descend(ad, cand, n, max_len)
+        if val < best_val - 1e-9:
+            best_val, best = val, idx
+    return best_val, best
 
 
 def best_cycle(
@@ -232,49 +293,16 @@ def best_cycle(
     starts from that best, the TSP tour, round robin and greedy, plus
     ``restarts`` random perturbations of the incumbent (fewer if ``time_budget_s``
     runs out: set it only where speed matters more than reproducibility).
-    Deterministic for a given ``seed``.
+    Deterministic for a given ``seed`` (see :func:`search_cycles`).
     """
-    n = scenario.n
-    max_len = max_len or 2 * n + 2
-    ad = _ad(scenario)
-    t_end = math.inf if time_budget_s is None else time.monotonic() + time_budget_s
     starts = [
         r.validate(scenario) for r in (tsp(scenario), round_robin(scenario), greedy(scenario))
     ]
-    starts = [s for s in starts if len(s) <= max_len]
-    best_val, best = min((ad(s), s) for s in starts)
-    ex_len = n
-    while ex_len + 1 <= max_len and (n - 1) ** ex_len <= exhaustive_limit:
-        ex_len += 1
-    if ex_len > n or (n - 1) ** (n - 1) <= exhaustive_limit:
-        val, idx = _exhaustive(scenario, ex_len)
-        if val < best_val:
-            best_val, best = val, idx
-    for start in starts:
-        val, idx = local_search(scenario, start, max_len=max_len)
-        if val < best_val:
-            best_val, best = val, idx
-    best_val, best = local_search(scenario, best, max_len=max_len)
-    rng = np.random.default_rng(seed)
-    for _ in range(restarts):
-        if time.monotonic() > t_end:
-            break
-        cand = list(best)
-        for _ in range(max(2, len(cand) // 3)):  # kick: random inserts/removals/swaps
-            op = int(rng.integers(3))
-            p = int(rng.integers(len(cand)))
-            if op == 0 and len(cand) < max_len:
-                cand.insert(p, int(rng.integers(n)))
-            elif op == 1 and len(cand) > n:
-                cand.pop(p)
-            else:
-                q = int(rng.integers(len(cand)))
-                cand[p], cand[q] = cand[q], cand[p]
-        if not _valid(cand, n):
-            continue
-        val, idx = local_search(scenario, cand, max_len=max_len)
-        if val < best_val - 1e-9:
-            best_val, best = val, idx
+    _, best = search_cycles(
+        _ad(scenario), scenario.n, starts, max_len=max_len or 2 * scenario.n + 2,
+        exhaustive_limit=exhaustive_limit, restarts=restarts, seed=seed,
+        time_budget_s=time_budget_s,
+    )  # fmt: skip
     return Route.from_indices(scenario, best).canonical()
 
 
