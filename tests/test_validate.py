@@ -87,6 +87,7 @@ def test_slower_vehicle_fails(network1):
         network1, type(cm.mission)(tuple(items)), stub_args=("--speed-m-s", "15")
     )
     assert not res.passed and res.verdict == "FAIL"
+    assert not stub_children()  # the stub is stopped after a failed validation too
     assert res.gap == pytest.approx(20 / 15 - 1, abs=0.1)  # a small traffic sample: noisy
     assert all(leg.error == pytest.approx(20 / 15 - 1, abs=0.03) for leg in res.legs)
 
@@ -104,6 +105,26 @@ def test_mission_missing_a_node(missions_dir, network1, tmp_path, capsys):
     path = write_mission(type(cm.mission)(tuple(items)), tmp_path / "noD.waypoints")
     code, _, err = run(["validate", str(missions_dir / "network1.toml"), str(path)], capsys)
     assert code == 2 and "never visits D" in err
+
+
+def test_stub_stopped_when_the_flight_errors(network1, monkeypatch):
+    """An error in the middle of the flight (the link fails while the stub runs) still
+    stops the stub subprocess."""
+    import mavferry.validate as v
+    from mavferry.errors import MavferryError
+
+    seen = []
+
+    def broken_fly(link, *a, **k):
+        seen.append(stub_children())  # the stub is up while we fly
+        raise MavferryError("link lost", exit_code=1)
+
+    monkeypatch.setattr(v, "fly", broken_fly)
+    cm = compile_mission(network1, Route.parse("A,B,C,D"), laps=4)
+    with pytest.raises(MavferryError, match="link lost"):
+        validate_mission(network1, cm.mission)
+    assert seen and seen[0]
+    assert not stub_children()
 
 
 def test_unreachable_autopilot_fails_within_timeout(missions_dir, n1_mission, capsys):
