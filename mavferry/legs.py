@@ -175,6 +175,26 @@ class CycleTimes:
         ``tail[j, k, l]`` (node l after k), N×N×N; leg = straight + head + tail."""
         return self._tensors
 
+    @cached_property
+    def _start(self) -> np.ndarray:
+        sc, p = self.scenario, self.vehicle
+        dist = sc.distance_m
+        n = sc.n
+        return np.array(
+            [
+                [
+                    p.start_s(p.cruise_m_s(sc.uav.speed_m_s, float(dist[k, m]))) if k != m else 0.0
+                    for m in range(n)
+                ]
+                for k in range(n)
+            ]
+        )
+
+    def start_tensor(self) -> np.ndarray:
+        """``start[k, l]`` (N×N): the head of leg k→l flown first, from hover (S0(v_eff));
+        the step-by-step env charges it when the ferry has no previous node."""
+        return self._start
+
     def durations_s(self, idx: Sequence[int]) -> np.ndarray:
         """(m,) duration of leg k of the cycle ``idx``: visit k completes → visit k+1 completes."""
         arr = np.asarray(idx, dtype=np.intp)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -10,6 +11,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from mavferry.agents.extract import Extraction
+from mavferry.dtn.model import FerryModel
+from mavferry.kinematics import VehicleProfile, check_kinematics
 from mavferry.route import Route
 from mavferry.scenario import Scenario
 
@@ -80,6 +83,19 @@ def recent_mean(values: list[float], k: int = 20) -> float:
     """Mean of the last ``k`` values (for the progress bar)."""
     tail = values[-k:]
     return float(np.mean(tail)) if tail else float("nan")
+
+
+def model_from_meta(meta: dict[str, object], scenario: Scenario) -> FerryModel:
+    """The :class:`FerryModel` a saved agent was trained on (``kinematics`` and ``profile``
+    recorded since issue 7; older files are constant-velocity)."""
+    kin = check_kinematics(str(meta.get("kinematics", "constant")))
+    prof = meta.get("profile")
+    profile = VehicleProfile(**prof) if isinstance(prof, dict) else None
+    wait = meta.get("wait_s")
+    wait_s = float(wait) if isinstance(wait, int | float) and math.isfinite(wait) else None
+    beta = meta["beta"]
+    assert isinstance(beta, int | float)
+    return FerryModel.of(scenario, beta=float(beta), wait_s=wait_s, kinematics=kin, profile=profile)
 
 
 MODEL_FILES = {"td0": "td0.npz", "dqn": "dqn.pt"}

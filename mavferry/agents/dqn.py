@@ -21,6 +21,11 @@ Q-value → 0, and the argmax fell on action 0. Here t_a is the finite leg time
 from the scenario (the masked action is never chosen), observations are O(1)
 and rewards are divided by F · mean_leg² so the targets are O(1) too.
 ``tests/test_dqn.py`` checks that the trained policy visits every node.
+
+Under the multicopter step durations (``FerryEnv(..., kinematics="multicopter")``,
+issue 7) the observation carries a one-hot of the previous node (the corner
+cost of the next step depends on it) and the saved model records the
+kinematics and profile, so ``load`` rebuilds the same model.
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from mavferry.agents.common import LearningCurve, Progress, TrainResult
+from mavferry.agents.common import LearningCurve, Progress, TrainResult, model_from_meta
 from mavferry.agents.extract import extract_route
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel
@@ -145,17 +150,21 @@ class DQNAgent:
         self.device = device
         self.dueling = dueling
 
-    def q_values(self, waiting: np.ndarray, aboard: np.ndarray, pos: int) -> np.ndarray:
-        """Q(s, ·) with the current node at -inf."""
-        obs = torch.as_tensor(self.model.observe(waiting, aboard, pos), device=self.device)
+    def q_values(
+        self, waiting: np.ndarray, aboard: np.ndarray, pos: int, prev: int | None = None
+    ) -> np.ndarray:
+        """Q(s, ·) with the current node at -inf (``prev``: multicopter only)."""
+        obs = torch.as_tensor(self.model.observe(waiting, aboard, pos, prev), device=self.device)
         with torch.no_grad():
             q = self.net(obs[None])[0].double().cpu().numpy()
         q[pos] = -np.inf
         return q
 
-    def policy(self, waiting: np.ndarray, aboard: np.ndarray, pos: int) -> int:
+    def policy(
+        self, waiting: np.ndarray, aboard: np.ndarray, pos: int, prev: int | None = None
+    ) -> int:
         """Greedy masked action."""
-        return int(np.argmax(self.q_values(waiting, aboard, pos)))
+        return int(np.argmax(self.q_values(waiting, aboard, pos, prev)))
 
     def save(self, out_dir: Path) -> Path:
         """``dqn.pt`` (the state_dict) and ``dqn.json`` (what is needed to rebuild the net)."""
@@ -169,6 +178,9 @@ class DQNAgent:
             "beta": self.model.beta,
             "hidden": self.hidden,
             "dueling": self.dueling,
+            "kinematics": self.model.kinematics,
+            "profile": None if self.model.profile is None else asdict(self.model.profile),
+            "wait_s": self.model.wait_s,
         }
         (out_dir / "dqn.json").write_text(json.dumps(meta, indent=2) + "\n")
         return path
@@ -183,7 +195,7 @@ class DQNAgent:
                 f"{path}: a {meta.get('algo')} model for {meta.get('n')} nodes, "
                 f"not dqn for {scenario.n}-node {scenario.name!r}"
             )
-        model = FerryModel.of(scenario, beta=float(meta["beta"]))
+        model = model_from_meta(meta, scenario)
         dev = _device(device)
         dueling = bool(meta.get("dueling", False))
         net = q_network(model.obs_size, model.n, int(meta["hidden"]), dueling=dueling).to(dev)

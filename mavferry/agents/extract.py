@@ -11,6 +11,11 @@ out and the best of the policy's own cycles is kept. If the policy never settles
 node, the fallback is the best window of the rollout's second half scored by the
 analytic AD (:func:`mavferry.route.best_window`); :attr:`Extraction.settled`
 says which happened.
+
+Under a multicopter model (``model.kinematics == "multicopter"``) the rollout
+tracks the previous node too (the policy is called as ``policy(waiting, aboard,
+pos, prev)``, the durations are the model's corner-aware steps) and routes are
+scored by :meth:`mavferry.legs.CycleTimes.ad` under the same model and profile.
 """
 
 from __future__ import annotations
@@ -22,11 +27,13 @@ import numpy as np
 
 from mavferry.dtn.metrics import analytic_ad_idx
 from mavferry.dtn.model import FerryModel
+from mavferry.legs import cycle_times
 from mavferry.route import Route, best_window, find_period
 from mavferry.scenario import Scenario
 
-#: A greedy policy: (waiting N×N, aboard N, position) → next node index (≠ position).
-Policy = Callable[[np.ndarray, np.ndarray, int], int]
+#: A greedy policy: (waiting N×N, aboard N, position) → next node index (≠ position);
+#: under a multicopter model it is called with the previous node (or None) as a 4th argument.
+Policy = Callable[..., int]
 
 
 @dataclass(frozen=True)
@@ -41,7 +48,7 @@ class Extraction:
     rollout: tuple[int, ...]
     """The node indices visited by the greedy rollout (start included)."""
     ad_s: float
-    """Analytic AD of ``route``."""
+    """Analytic AD of ``route`` (under the model's kinematics)."""
 
     @property
     def start(self) -> int:
@@ -57,19 +64,24 @@ class Extraction:
 def rollout(
     model: FerryModel, policy: Policy, *, start: int = 0, steps: int | None = None
 ) -> list[int]:
-    """Greedy rollout on the expected-count model from empty buffers at ``start``."""
+    """Greedy rollout on the expected-count model from empty buffers at ``start``
+    (multicopter: with no previous node, as after a reset)."""
     n = model.n
     steps = steps or max(60, 30 * n)
     waiting = np.zeros((n, n))
     aboard = np.zeros(n)
     pos = start
+    prev: int | None = None
     seq = [pos]
     for _ in range(steps):
-        k = int(policy(waiting, aboard, pos))
+        if model.multicopter:
+            k = int(policy(waiting, aboard, pos, prev))
+        else:
+            k = int(policy(waiting, aboard, pos))
         if k == pos or not 0 <= k < n:
             raise ValueError(f"policy chose {k} at node {pos}: not a valid next node")
-        w_next, a_next, _, _ = model.expected_next(waiting, aboard, pos)
-        waiting, aboard, pos = w_next[k], a_next[k], k
+        w_next, a_next, _, _ = model.expected_next(waiting, aboard, pos, prev)
+        waiting, aboard, prev, pos = w_next[k], a_next[k], pos, k
         seq.append(pos)
     return seq
 
@@ -101,8 +113,11 @@ def _extract_one(
     n = scenario.n
     seq = rollout(model, policy, start=start, steps=steps)
     legs, rates = scenario.leg_time_s, scenario.rate_matrix
+    times = cycle_times(scenario, model.kinematics, model.profile) if model.multicopter else None
 
     def score(idx: list[int]) -> float:
+        if times is not None:
+            return times.ad(idx)
         return analytic_ad_idx(legs, rates, idx)
 
     cycle = find_period(seq, min_repeats=3)

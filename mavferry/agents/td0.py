@@ -29,6 +29,12 @@ Changes from the seed, all for stability or speed (docs/learners.md):
   network1-4 the route is settled long before (docs/learners.md);
 - default features ``"position"``: the seed's features leave network4 3-4 %
   above the best cycle, position-dependent ones 1.3 %.
+
+Under the multicopter step durations (``FerryEnv(..., kinematics="multicopter")``,
+issue 7) the state also holds the previous node: φ gets its one-hot (the
+observation's last N entries), the look-ahead charges each action the step
+duration of :meth:`FerryModel.expected_next` given that node (the corner at the
+current node included), and the saved model records the kinematics and profile.
 """
 
 from __future__ import annotations
@@ -41,7 +47,7 @@ from typing import Literal
 
 import numpy as np
 
-from mavferry.agents.common import LearningCurve, Progress, TrainResult
+from mavferry.agents.common import LearningCurve, Progress, TrainResult, model_from_meta
 from mavferry.agents.extract import extract_route
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel
@@ -118,40 +124,55 @@ class TD0Agent:
         flat = np.concatenate([waiting.reshape(*lead, -1), aboard], axis=-1)
         return flat * self._scale
 
-    def value(self, c: np.ndarray, pos: int) -> float:
-        """V(s, w) = w·φ(s) for one state given its count block ``c``."""
+    def value(self, c: np.ndarray, pos: int, prev: int | None = None) -> float:
+        """V(s, w) = w·φ(s) for one state given its count block ``c`` (and, under
+        multicopter, the previous node ``prev``)."""
         v = float(self.w_base[: self.n_counts] @ c) + self.w_base[self.n_counts + pos]
         v += self.w_base[-1]
+        if self.model.multicopter and prev is not None:
+            v += self.w_base[self.n_counts + self.model.n + prev]
         if self.features == "position":
             v += float(self.w_pos[pos] @ c)
         return v
 
-    def q_values(self, waiting: np.ndarray, aboard: np.ndarray, pos: int) -> np.ndarray:
+    def q_values(
+        self, waiting: np.ndarray, aboard: np.ndarray, pos: int, prev: int | None = None
+    ) -> np.ndarray:
         """Eq. 7's argument for every next node k: r_k + e^{-β t_k} V(s'_k); -inf at ``pos``."""
-        w_next, a_next, rew, dur = self.model.expected_next(waiting, aboard, pos)
+        w_next, a_next, rew, dur = self.model.expected_next(waiting, aboard, pos, prev)
         c = self.counts(w_next, a_next)  # (N, N²+N): row k = next state of action k
         nc = self.n_counts
         v = c @ self.w_base[:nc] + self.w_base[nc : nc + self.model.n] + self.w_base[-1]
+        if self.model.multicopter:  # the previous node after action k is ``pos``
+            v += self.w_base[nc + self.model.n + pos]
         if self.features == "position":
             v += np.einsum("km,km->k", c, self.w_pos)
         q = rew * self.reward_scale + np.exp(-self.model.beta * dur) * v
         q[pos] = -np.inf
         return q
 
-    def policy(self, waiting: np.ndarray, aboard: np.ndarray, pos: int) -> int:
+    def policy(
+        self, waiting: np.ndarray, aboard: np.ndarray, pos: int, prev: int | None = None
+    ) -> int:
         """Greedy action of eq. 7 (ties go to the lowest node index)."""
-        return int(np.argmax(self.q_values(waiting, aboard, pos)))
+        return int(np.argmax(self.q_values(waiting, aboard, pos, prev)))
 
-    def update(self, c: np.ndarray, pos: int, target: float, alpha: float) -> float:
+    def update(
+        self, c: np.ndarray, pos: int, target: float, alpha: float, prev: int | None = None
+    ) -> float:
         """Eq. 13 step towards ``target`` (normalised by ‖φ‖²); returns the TD error δ."""
-        delta = target - self.value(c, pos)
+        delta = target - self.value(c, pos, prev)
         cc = float(c @ c)
-        norm = cc + 2.0 + (cc if self.features == "position" else 0.0)
+        with_prev = self.model.multicopter and prev is not None
+        norm = cc + 2.0 + (cc if self.features == "position" else 0.0) + (1.0 if with_prev else 0.0)
         step = alpha * delta / norm
         nc = self.n_counts
         self.w_base[:nc] += step * c
         self.w_base[nc + pos] += step
         self.w_base[-1] += step
+        if with_prev:
+            assert prev is not None
+            self.w_base[nc + self.model.n + prev] += step
         if self.features == "position":
             self.w_pos[pos] += step * c
         return delta
@@ -167,6 +188,9 @@ class TD0Agent:
             "beta": self.model.beta,
             "features": self.features,
             "reward_scale": self.reward_scale,
+            "kinematics": self.model.kinematics,
+            "profile": None if self.model.profile is None else asdict(self.model.profile),
+            "wait_s": self.model.wait_s,
             "config": config or {},
         }
         np.savez(path, w_base=self.w_base, w_pos=self.w_pos, meta=np.array(json.dumps(meta)))
@@ -183,7 +207,9 @@ class TD0Agent:
                 f"{path}: a {meta.get('algo')} model for {meta.get('n')} nodes, "
                 f"not td0 for {scenario.n}-node {scenario.name!r}"
             )
-        model = FerryModel.of(scenario, beta=float(meta["beta"]))
+        model = model_from_meta(meta, scenario)
+        if w_base.shape != (model.obs_size + 1,):
+            raise ValueError(f"{path}: weights of shape {w_base.shape} do not fit {model.obs_size}")
         return cls(
             model,
             features=meta["features"],
@@ -196,7 +222,10 @@ class TD0Agent:
 def train(
     cfg: TD0Config, env_or_scenario: FerryEnv | Scenario, *, progress: Progress | None = None
 ) -> TrainResult:
-    """Algorithm 3: ε-greedy episodes on the message-level env, eq. 13 after every action."""
+    """Algorithm 3: ε-greedy episodes on the message-level env, eq. 13 after every action.
+
+    Pass a :class:`FerryEnv` to choose its timing (``kinematics=``, ``profile=``);
+    a :class:`Scenario` gets the constant-velocity env."""
     env = (
         env_or_scenario
         if isinstance(env_or_scenario, FerryEnv)
@@ -219,15 +248,16 @@ def train(
         c = agent.counts(env.waiting, env.aboard)
         ret, delays = 0.0, []
         for _ in range(cfg.max_steps):
-            pos = env.pos
+            pos, prev = env.pos, env.prev
             if rng.random() < eps:
                 a = (pos + int(rng.integers(1, n))) % n
             else:
-                a = agent.policy(env.waiting, env.aboard, pos)
+                a = agent.policy(env.waiting, env.aboard, pos, prev)
             _, r, _, truncated, info = env.step(a)
             c_next = agent.counts(env.waiting, env.aboard)
-            target = r * agent.reward_scale + info["discount"] * agent.value(c_next, env.pos)
-            agent.update(c, pos, target, alpha)
+            v_next = agent.value(c_next, env.pos, env.prev)
+            target = r * agent.reward_scale + info["discount"] * v_next
+            agent.update(c, pos, target, alpha, prev)
             c = c_next
             ret += r
             delays.append(info["delays_s"])

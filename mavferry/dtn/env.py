@@ -14,6 +14,7 @@ import numpy as np
 from gymnasium import spaces
 
 from mavferry.dtn.model import FerryModel
+from mavferry.kinematics import Kinematics, VehicleProfile
 from mavferry.scenario import Scenario, load_scenario
 
 #: Default episode length, the seed's Table I (RL column).
@@ -30,6 +31,17 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
     of the hover) the UAV delivers every message aboard for that node and picks
     up everything the node holds.
 
+    With ``kinematics="multicopter"`` (issue 7) t_a comes from the multicopter
+    timing model of the scenario's ``[vehicle]`` (or ``profile``): the step "at
+    k, came from j, fly to l" takes ``tail[j,k,l] + d_kl/v_eff + head[j,k,l]``,
+    the whole corner at k (pre and post part) plus the straight flight
+    (:class:`mavferry.dtn.model.FerryModel`); the first step after a reset starts
+    from hover (S0 + d/v_eff). Over a cycle the steps sum to the lap time of
+    :meth:`mavferry.legs.CycleTimes.lap_s`; each visit completes earlier than the
+    vehicle reports it by the pre part (45 %) of its corner. The env then
+    tracks the previous node (:attr:`prev`, None after a reset; a masked action
+    leaves it as it was).
+
     ## Action space
     ``Discrete(N)``: the next node, in scenario order. The current node is
     masked (``info["action_mask"]``, :meth:`action_masks`, the convention of
@@ -42,7 +54,9 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
     destination (N×N, row = source), messages aboard per destination (N), and a
     one-hot UAV position (N); counts are divided by
     :attr:`FerryModel.pair_scale` / :attr:`FerryModel.aboard_scale` so that they
-    are O(1).
+    are O(1). Under ``kinematics="multicopter"`` a one-hot of the previous
+    node (N, all zeros before the first leg) is appended, so the state stays
+    Markov: ``Box(0, inf, (N·N + 3N,), float32)``.
 
     ## Rewards
     The seed's eq. 6 in closed form, ``r = -∫₀^{t_a} (F t + N₀) e^{-βt} dt``,
@@ -69,7 +83,12 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
     - ``scenario``: a :class:`Scenario` or the path of a scenario TOML file.
     - ``beta``: reward decay β (1/s), default 0.01 (seed Table I).
     - ``max_steps``: truncation horizon, default 200 (seed Table I).
-    - ``wait_s``: duration of the masked action; default the shortest leg.
+    - ``wait_s``: duration of the masked action; default the shortest leg
+      (multicopter: the shortest step).
+    - ``kinematics``: ``"constant"`` (default; t_a = d/v + hover_s) or
+      ``"multicopter"`` (see above).
+    - ``profile``: a :class:`mavferry.kinematics.VehicleProfile` for
+      ``"multicopter"``; default the scenario's ``[vehicle]``.
     - ``render_mode``: ``None`` or ``"ansi"``.
     """
 
@@ -82,6 +101,8 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         beta: float = 0.01,
         max_steps: int = DEFAULT_MAX_STEPS,
         wait_s: float | None = None,
+        kinematics: Kinematics = "constant",
+        profile: VehicleProfile | None = None,
         render_mode: str | None = None,
     ) -> None:
         super().__init__()
@@ -92,7 +113,9 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
             )
         if max_steps < 1:
             raise ValueError(f"max_steps = {max_steps} must be >= 1")
-        self.model = FerryModel.of(self.scenario, beta=beta, wait_s=wait_s)
+        self.model = FerryModel.of(
+            self.scenario, beta=beta, wait_s=wait_s, kinematics=kinematics, profile=profile
+        )
         self.max_steps = max_steps
         self.render_mode = render_mode
         n = self.scenario.n
@@ -111,6 +134,8 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         n = self.scenario.n
         self.time_s = 0.0
         self.pos = start
+        self.prev: int | None = None
+        """The node the UAV flew to ``pos`` from (None after a reset); multicopter timing."""
         self.steps = 0
         self.waiting = np.zeros((n, n), dtype=np.int64)
         self.aboard = np.zeros(n, dtype=np.int64)
@@ -127,7 +152,7 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         return mask
 
     def _obs(self) -> np.ndarray:
-        return self.model.observe(self.waiting, self.aboard, self.pos)
+        return self.model.observe(self.waiting, self.aboard, self.pos, self.prev)
 
     # ---- gymnasium API ------------------------------------------------------------
     def reset(
@@ -157,11 +182,13 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         if not 0 <= a < self.scenario.n:
             raise ValueError(f"action {a} is outside Discrete({self.scenario.n})")
         waited = a == self.pos
-        t_a = self.model.duration_s(self.pos, a)
+        t_a = self.model.duration_s(self.pos, a, self.prev)
         n0 = int(self.waiting.sum() + self.aboard.sum())
         reward = self.model.reward(n0, t_a)
         self._generate(t_a)
         self.time_s += t_a
+        if not waited:
+            self.prev = self.pos
         self.pos = a
         delays = self._exchange(a)
         self.steps += 1

@@ -4,15 +4,28 @@ the semi-MDP discount, observation scaling and the expected next state of an act
 This is what a model-based learner (the seed's TD(0), Algorithm 3) uses to look
 one action ahead, and what :class:`mavferry.dtn.env.FerryEnv` uses to score and
 observe its message-level simulation, so both see the same numbers.
+
+Under ``kinematics="multicopter"`` (issue 7) a step's duration depends on the
+node the ferry came from: the step "at k, came from j, fly to l" takes
+``tail[j, k, l] + straight[k, l] + head[j, k, l]``
+(:meth:`mavferry.legs.CycleTimes.leg_tensors`): the whole corner at k (its pre
+part, 45 %, and its post part, 55 %, both known once l is chosen) plus d/v_eff.
+Over a cycle the step durations sum to :meth:`CycleTimes.lap_s` exactly; each
+visit is seen earlier than the vehicle reports it by the pre part of its corner.
+The first step after a reset has no previous node: it starts from hover,
+``start[k, l] + straight[k, l]`` (S0, :meth:`CycleTimes.start_tensor`).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
+from mavferry.kinematics import Kinematics, VehicleProfile, check_kinematics
+from mavferry.legs import cycle_times
 from mavferry.scenario import Scenario
 
 
@@ -59,28 +72,82 @@ class FerryModel:
 
         [ waiting[i, j] / pair_scale   for i, j in N×N (row-major, diagonal always 0)
           aboard[j]     / aboard_scale for j in N
-          one-hot position             N ]
+          one-hot position             N
+          one-hot previous node        N   (multicopter only; all 0 before the first leg) ]
 
     ``pair_scale`` is the expected backlog of one pair over a round-robin lap,
     ``F · mean_leg / (N-1)``; ``aboard_scale = F · mean_leg`` the backlog aboard.
+
+    ``kinematics`` (``"constant"`` default, or ``"multicopter"``) and ``profile``
+    (None: the scenario's ``[vehicle]``) choose the step durations (module
+    docstring). Under multicopter the previous node ``prev`` is part of the state
+    (the corner cost of the next step depends on it): :meth:`duration_s`,
+    :meth:`observe` and :meth:`expected_next` take it; under constant they ignore it.
     """
 
     scenario: Scenario
     beta: float = 0.01
     wait_s: float = 0.0
     """Duration of the masked action (staying at the current node)."""
+    kinematics: Kinematics = "constant"
+    """Timing model of the steps (mavferry.kinematics)."""
+    profile: VehicleProfile | None = None
+    """Multicopter profile; None: the scenario's ``[vehicle]``."""
 
     @classmethod
     def of(
-        cls, scenario: Scenario, *, beta: float = 0.01, wait_s: float | None = None
+        cls,
+        scenario: Scenario,
+        *,
+        beta: float = 0.01,
+        wait_s: float | None = None,
+        kinematics: Kinematics = "constant",
+        profile: VehicleProfile | None = None,
     ) -> FerryModel:
-        """Model with ``wait_s`` defaulting to the shortest leg of the scenario."""
-        legs = scenario.leg_time_s[~np.eye(scenario.n, dtype=bool)]
+        """Model with ``wait_s`` defaulting to the shortest leg (shortest step) of the scenario."""
+        kin = check_kinematics(kinematics)
         if wait_s is None:
-            wait_s = float(legs.min())
+            if kin == "constant":
+                legs = scenario.leg_time_s[~np.eye(scenario.n, dtype=bool)]
+                wait_s = float(legs.min())
+            else:
+                model = cls(
+                    scenario=scenario, beta=beta, wait_s=1.0, kinematics=kin, profile=profile
+                )
+                wait_s = float(model._valid_steps.min())
         if not (wait_s > 0 and math.isfinite(wait_s)):
             raise ValueError(f"wait_s = {wait_s} must be a positive finite number of seconds")
-        return cls(scenario=scenario, beta=beta, wait_s=wait_s)
+        return cls(scenario=scenario, beta=beta, wait_s=wait_s, kinematics=kin, profile=profile)
+
+    # ---- multicopter step tensors ----------------------------------------------------
+    @cached_property
+    def _steps(self) -> tuple[np.ndarray, np.ndarray]:
+        """``step[j, k, l]``: duration of "at k, came from j, fly to l" (N×N×N), and
+        ``first[k, l]``: the first step from hover (N×N)."""
+        times = cycle_times(self.scenario, "multicopter", self.profile)
+        straight, head, tail = times.leg_tensors()
+        step = tail + straight[None, :, :] + head
+        first = straight + times.start_tensor()
+        return step, first
+
+    @cached_property
+    def _valid_steps(self) -> np.ndarray:
+        """Durations of every step j → k → l with j ≠ k ≠ l (flat)."""
+        step, _ = self._steps
+        n = self.n
+        j, k, m = np.meshgrid(np.arange(n), np.arange(n), np.arange(n), indexing="ij")
+        return step[(j != k) & (k != m)]
+
+    def step_durations_s(self, pos: int, prev: int | None = None) -> np.ndarray:
+        """(N,) t_a of every action from ``pos`` (``prev``: the node before; multicopter
+        only), ``wait_s`` at ``pos`` (the masked action)."""
+        if self.kinematics == "constant":
+            dur = np.array(self.scenario.leg_time_s[pos], dtype=float)
+        else:
+            step, first = self._steps
+            dur = (first[pos] if prev is None or prev == pos else step[prev, pos]).copy()
+        dur[pos] = self.wait_s
+        return dur
 
     # ---- scales -----------------------------------------------------------------
     @property
@@ -89,8 +156,15 @@ class FerryModel:
         return self.scenario.n
 
     @property
+    def multicopter(self) -> bool:
+        """True under the multicopter step durations (the previous node is in the state)."""
+        return self.kinematics == "multicopter"
+
+    @cached_property
     def mean_leg_s(self) -> float:
-        """Mean duration of a leg between two distinct nodes."""
+        """Mean duration of a leg between two distinct nodes (multicopter: of a step j→k→l)."""
+        if self.multicopter:
+            return float(self._valid_steps.mean())
         n = self.n
         return float(self.scenario.leg_time_s.sum() / (n * (n - 1)))
 
@@ -107,12 +181,19 @@ class FerryModel:
     @property
     def obs_size(self) -> int:
         """Length of the observation vector."""
-        return self.n * self.n + 2 * self.n
+        return self.n * self.n + (3 if self.multicopter else 2) * self.n
 
     # ---- dynamics ---------------------------------------------------------------
-    def duration_s(self, pos: int, action: int) -> float:
-        """t_a: the leg time, or ``wait_s`` for the masked action (staying put)."""
-        return self.wait_s if action == pos else float(self.scenario.leg_time_s[pos, action])
+    def duration_s(self, pos: int, action: int, prev: int | None = None) -> float:
+        """t_a: the step time (module docstring), or ``wait_s`` for the masked action."""
+        if action == pos:
+            return self.wait_s
+        if self.kinematics == "constant":
+            return float(self.scenario.leg_time_s[pos, action])
+        step, first = self._steps
+        if prev is None or prev == pos:
+            return float(first[pos, action])
+        return float(step[prev, pos, action])
 
     def reward(self, n0: float, duration_s: float) -> float:
         """Seed eq. 6: r = -∫₀^{t_a} (F t + N₀) e^{-βt} dt."""
@@ -122,7 +203,9 @@ class FerryModel:
         """Semi-MDP discount over an action, e^{-β t_a}."""
         return math.exp(-self.beta * duration_s)
 
-    def observe(self, waiting: np.ndarray, aboard: np.ndarray, pos: int) -> np.ndarray:
+    def observe(
+        self, waiting: np.ndarray, aboard: np.ndarray, pos: int, prev: int | None = None
+    ) -> np.ndarray:
         """The scaled observation vector (see the class docstring)."""
         out = np.empty(self.obs_size, dtype=np.float32)
         n = self.n
@@ -130,10 +213,12 @@ class FerryModel:
         out[n * n : n * n + n] = aboard / self.aboard_scale
         out[n * n + n :] = 0.0
         out[n * n + n + pos] = 1.0
+        if self.multicopter and prev is not None:
+            out[n * n + 2 * n + prev] = 1.0
         return out
 
     def expected_next(
-        self, waiting: np.ndarray, aboard: np.ndarray, pos: int
+        self, waiting: np.ndarray, aboard: np.ndarray, pos: int, prev: int | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Expected state after each action k (the one-step look-ahead of seed eq. 7).
 
@@ -141,10 +226,11 @@ class FerryModel:
         (N, N), (N,), (N,): during t_k the backlog grows by λ·t_k in expectation;
         on arrival at k the UAV delivers aboard[k] and picks up waiting'[k, :].
         Action ``pos`` (masked) waits ``wait_s`` and exchanges at ``pos`` again.
+        ``prev`` (multicopter: the node the UAV came from, None after a reset)
+        sets the durations; the previous node after action k ≠ pos is ``pos``.
         """
         n = self.n
-        dur = self.scenario.leg_time_s[pos].copy()
-        dur[pos] = self.wait_s
+        dur = self.step_durations_s(pos, prev)
         rates = self.scenario.rate_matrix
         w_next = waiting[None, :, :] + dur[:, None, None] * rates[None, :, :]
         ks = np.arange(n)
