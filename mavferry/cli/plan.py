@@ -11,7 +11,7 @@ import typer
 
 from mavferry.cli.common import app, emit_json, out_console, table
 from mavferry.dtn.metrics import simulate_ad
-from mavferry.kinematics import Kinematics, check_kinematics
+from mavferry.kinematics import Kinematics, VehicleProfile, check_kinematics
 from mavferry.legs import cycle_times, lower_bound_under
 from mavferry.route import Route
 from mavferry.scenario import Scenario, load_scenario, load_vehicle
@@ -62,14 +62,16 @@ def route_row(
     seed: int,
     laps: int,
     kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> dict[str, Any]:
-    """Analytic AD, simulated AD with CI, and lap figures of one route under ``kinematics``."""
+    """Analytic AD, simulated AD with CI, and lap figures of one route under ``kinematics``
+    (``profile``: the multicopter's, default the scenario's ``[vehicle]``)."""
     idx = route.validate(scenario)
-    times = cycle_times(scenario, kinematics)
+    times = cycle_times(scenario, kinematics, profile)
     legs = times.durations_s(idx)
     ad = times.ad(idx)
     sim = simulate_ad(scenario, route, laps=laps, seed=seed, leg_durations_s=list(legs))
-    lb = lower_bound_under(scenario, kinematics)
+    lb = lower_bound_under(scenario, kinematics, profile)
     return {
         "name": label,
         "route": list(route.nodes),
@@ -90,9 +92,10 @@ def print_routes(
     *,
     as_json: bool,
     kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> None:
     """Print route rows as a table (stdout) or one JSON object."""
-    lb = lower_bound_under(scenario, kinematics)
+    lb = lower_bound_under(scenario, kinematics, profile)
     if as_json:
         emit_json(
             {

@@ -98,9 +98,18 @@ def run_cmd(
     log = (lambda msg: print(msg, file=sys.stderr)) if as_json else con.print
     warn_cap(sc, profile, kin)
 
-    # 1. learn (the learners see constant-velocity leg times), score under the chosen model
-    log(f"[1/4] training {algo} on {sc.name} (seed {seed})")
-    res = run_training(sc, algo, episodes=episodes, seed=seed, progress=True)
+    # 1. learn on the chosen model's leg durations (multicopter: corner-aware steps), score under it
+    model_txt = "" if kin == "constant" else f", {kin} kinematics"
+    log(f"[1/4] training {algo} on {sc.name} (seed {seed}{model_txt})")
+    res = run_training(
+        sc,
+        algo,
+        episodes=episodes,
+        seed=seed,
+        progress=True,
+        kinematics=kin,
+        profile=None if kin == "constant" else profile,
+    )
     rss = peak_rss_mb()
     route = res.route
     plans = {
@@ -113,8 +122,9 @@ def run_cmd(
         plans["best-cycle-mc"] = best_cycle_under(
             sc, "multicopter", starts=[route], profile=profile
         )
-    rows = [route_row(sc, algo, route, seed=seed, laps=400, kinematics=kin) | {"learned": True}]
-    rows += [route_row(sc, k, r, seed=seed, laps=400, kinematics=kin) for k, r in plans.items()]
+    row_kw: dict[str, Any] = {"seed": seed, "laps": 400, "kinematics": kin, "profile": profile}
+    rows = [route_row(sc, algo, route, **row_kw) | {"learned": True}]
+    rows += [route_row(sc, k, r, **row_kw) for k, r in plans.items()]
     lb = lower_bound_under(sc, kin, profile)
     both = [
         {
@@ -132,6 +142,7 @@ def run_cmd(
         "ad_s": rows[0]["ad_s"], "sim_ad_s": rows[0]["sim_ad_s"], "sim_ci95_s": rows[0]["sim_ci95_s"],
         "extraction": res.extraction.how, "train_s": res.train_s, "peak_rss_mb": rss,
         "lower_bound_s": lb, "episodes": res.config["episodes"], "steps": res.steps, "routes": rows,
+        "kinematics": kin,
     }  # fmt: skip
     save_outputs(out, res, train_doc, scenario_arg=scenario)
 

@@ -1,6 +1,9 @@
 """``mavferry train``: learn a route with td0 or dqn, compare it with the baselines, save it.
 
 torch is imported only for ``--algo dqn`` (or ``--load`` of a dqn model).
+``--kinematics multicopter`` trains the learners on the multicopter step
+durations (:class:`mavferry.dtn.env.FerryEnv`) and scores every route under
+that model; the saved model records it and ``--load`` re-extracts under it.
 """
 
 from __future__ import annotations
@@ -16,9 +19,13 @@ import typer
 from mavferry.agents.common import MODEL_FILES, TrainResult, load_agent, recent_mean
 from mavferry.agents.extract import Extraction, extract_route
 from mavferry.cli.common import app, check_new_file, emit_json, out_console, table
-from mavferry.cli.plan import route_row
-from mavferry.dtn.metrics import lower_bound_s
+from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile, warn_cap
+from mavferry.cli.plan import KinematicsChoice, VehicleOpt, route_row, with_vehicle
+from mavferry.dtn.env import FerryEnv
+from mavferry.dtn.model import FerryModel
 from mavferry.errors import MavferryError
+from mavferry.kinematics import Kinematics, VehicleProfile, check_kinematics
+from mavferry.legs import cycle_times, lower_bound_under
 from mavferry.paths import bundled_scenario
 from mavferry.route import Route
 from mavferry.scenario import Scenario, load_scenario
@@ -41,9 +48,18 @@ def resolve_scenario(arg: str) -> Scenario:
 
 
 def run_training(
-    scenario: Scenario, algo: str, *, episodes: int | None, seed: int, progress: bool
+    scenario: Scenario,
+    algo: str,
+    *,
+    episodes: int | None,
+    seed: int,
+    progress: bool,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> TrainResult:
-    """Train ``algo`` with its default config (``episodes`` overrides), with a tqdm bar."""
+    """Train ``algo`` with its default config (``episodes`` overrides), with a tqdm bar,
+    on the step durations of ``kinematics`` (``profile``: the multicopter's, default
+    the scenario's ``[vehicle]``)."""
     bar: Any = None
     if progress:
         from tqdm import tqdm
@@ -68,21 +84,53 @@ def run_training(
             kw: dict[str, Any] = {"seed": seed}
             if episodes is not None:
                 kw["episodes"] = episodes
-            return td0.train(td0.TD0Config(**kw), scenario, progress=tick)
+            cfg = td0.TD0Config(**kw)
+            return td0.train(cfg, _env(scenario, cfg, kinematics, profile), progress=tick)
         from mavferry.agents import dqn
 
         kw = {"seed": seed}
         if episodes is not None:
             kw["episodes"] = episodes
-        return dqn.train(dqn.DQNConfig(**kw), scenario, progress=tick)
+        dcfg = dqn.DQNConfig(**kw)
+        return dqn.train(dcfg, _env(scenario, dcfg, kinematics, profile), progress=tick)
     finally:
         if bar is not None:
             bar.close()
 
 
-def polish(scenario: Scenario, route: Route) -> Route:
-    """Local search on the analytic AD from ``route`` (the ``--polish`` option)."""
+def _env(
+    scenario: Scenario, cfg: Any, kinematics: Kinematics, profile: VehicleProfile | None
+) -> FerryEnv:
+    return FerryEnv(
+        scenario,
+        beta=cfg.beta,
+        max_steps=cfg.max_steps,
+        kinematics=kinematics,
+        profile=profile,
+    )
+
+
+def polish(
+    scenario: Scenario,
+    route: Route,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+) -> Route:
+    """Local search on the analytic AD (under ``kinematics``) from ``route`` (``--polish``)."""
     from mavferry.agents.baselines import local_search
+
+    if kinematics != "constant":
+        from mavferry.legsearch import best_cycle_under
+
+        return best_cycle_under(
+            scenario,
+            kinematics,
+            starts=[route],
+            profile=profile,
+            max_len=max(2 * scenario.n + 2, len(route)),
+            exhaustive_limit=0,
+            restarts=0,
+        )
 
     max_len = max(2 * scenario.n + 2, len(route))
     _, idx = local_search(scenario, route.validate(scenario), max_len=max_len)
@@ -90,11 +138,20 @@ def polish(scenario: Scenario, route: Route) -> Route:
 
 
 def learned_row(
-    scenario: Scenario, label: str, route: Route, *, seed: int, laps: int
+    scenario: Scenario,
+    label: str,
+    route: Route,
+    *,
+    seed: int,
+    laps: int,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> dict[str, Any]:
     """:func:`route_row`, or for a route missing nodes an infinite AD and no simulation."""
     if set(route.nodes) == set(scenario.ids):
-        return route_row(scenario, label, route, seed=seed, laps=laps)
+        return route_row(
+            scenario, label, route, seed=seed, laps=laps, kinematics=kinematics, profile=profile
+        )
     return {
         "name": label,
         "route": list(route.nodes),
@@ -104,7 +161,8 @@ def learned_row(
         "delivery_ratio": float("nan"),
         "vs_lower_bound": float("inf"),
         "lap_m": route.length_m(scenario),
-        "lap_s": route.lap_time_s(scenario),
+        "lap_s": cycle_times(scenario, kinematics, profile).lap_s(route.indices(scenario)),
+        "kinematics": kinematics,
         "missing": [k for k in scenario.ids if k not in route.nodes],
     }
 
@@ -125,6 +183,7 @@ def save_outputs(
         "seed": payload["seed"],
         "ad_s": payload["ad_s"],
         "extraction": res.extraction.how,
+        "kinematics": res.agent.model.kinematics,
     }
     (out / "route.json").write_text(json.dumps(route_doc, indent=2) + "\n")
     metrics = {**payload, "config": res.config, "curve": res.curve.as_dict()}
@@ -157,6 +216,18 @@ def plot_curve(res: TrainResult, path: Path) -> None:
     plt.close(fig)
 
 
+TrainKinematicsOpt = Annotated[
+    KinematicsChoice | None,
+    typer.Option(
+        "--kinematics",
+        help="Timing model the learners train on and the routes are scored under: constant "
+        "velocity, or the multicopter of the scenario's [vehicle] (default constant; with "
+        "--load, the model's own).",
+        show_default=False,
+    ),
+]
+
+
 @app.command("train")
 def train_cmd(
     scenario: Annotated[
@@ -184,43 +255,66 @@ def train_cmd(
         typer.Option("--polish", help="Also report a local search from the learned route."),
     ] = False,
     laps: Annotated[int, typer.Option(help="Laps of the event simulation.", min=10)] = 400,
+    kinematics: TrainKinematicsOpt = None,
+    vehicle: VehicleOpt = None,
+    wpnav_radius_m: WpnavRadiusOpt = None,
 ) -> None:
     """Train a learner, extract its route and compare it with the baselines."""
     if algo not in ALGOS:
         raise MavferryError(f"--algo {algo!r}: choose one of {', '.join(ALGOS)}")
     if episodes is not None and episodes < 1:
         raise MavferryError(f"--episodes {episodes}: must be >= 1")
+    kin_opt = None if kinematics is None else check_kinematics(kinematics.value)
     if load is not None:
         scenario, res_ex, algo, train_s = _load(load, scenario)
-        sc = resolve_scenario(scenario)
+        sc = with_vehicle(resolve_scenario(scenario), vehicle)
         res: TrainResult | None = None
-        extraction: Extraction = res_ex(sc)
+        extraction, model = res_ex(sc)
+        kin: Kinematics = kin_opt or model.kinematics
+        # the table: the model's own profile unless the command line gives one
+        own = vehicle is None and wpnav_radius_m is None and kin == model.kinematics
+        profile = model.profile if own else vehicle_profile(sc, wpnav_radius_m)
         rss = peak_rss_mb()
     else:
         if scenario is None:
             raise MavferryError("missing SCENARIO (a TOML file or a bundled name)")
-        sc = resolve_scenario(scenario)
+        sc = with_vehicle(resolve_scenario(scenario), vehicle)
+        kin = kin_opt or "constant"
+        profile = vehicle_profile(sc, wpnav_radius_m)
         if out is not None:
             for name in (MODEL_FILES[algo], *OUT_FILES):
                 check_new_file(out / name, force)
-        res = run_training(sc, algo, episodes=episodes, seed=seed, progress=True)
+        if kin == "multicopter":
+            warn_cap(sc, profile, kin)
+        prof_arg = None if kin == "constant" else profile
+        res = run_training(
+            sc, algo, episodes=episodes, seed=seed, progress=True, kinematics=kin, profile=prof_arg
+        )
         rss = peak_rss_mb()
         extraction, train_s = res.extraction, res.train_s
     from mavferry.agents.baselines import best_cycle, round_robin, tsp
 
     route = extraction.route
-    rows = [learned_row(sc, algo, route, seed=seed, laps=laps)]
+    row_kw: dict[str, Any] = {"seed": seed, "laps": laps, "kinematics": kin, "profile": profile}
+    rows = [learned_row(sc, algo, route, **row_kw)]
     polished = None
     if polish_opt:
-        polished = polish(sc, route)
-        rows.append(route_row(sc, f"{algo}+local-search", polished, seed=seed, laps=laps))
-    for name, plan in (("round-robin", round_robin), ("tsp", tsp), ("best-cycle", best_cycle)):
-        rows.append(route_row(sc, name, plan(sc), seed=seed, laps=laps))
-    lb = lower_bound_s(sc)
+        polished = polish(sc, route, kin, profile)
+        rows.append(route_row(sc, f"{algo}+local-search", polished, **row_kw))
+    plans = {"round-robin": round_robin(sc), "tsp": tsp(sc), "best-cycle": best_cycle(sc)}
+    if kin == "multicopter":
+        from mavferry.legsearch import best_cycle_under
+
+        starts = [*plans.values()] + ([route] if "missing" not in rows[0] else [])
+        plans["best-cycle-mc"] = best_cycle_under(sc, kin, starts=starts, profile=profile)
+    for name, plan in plans.items():
+        rows.append(route_row(sc, name, plan, **row_kw))
+    lb = lower_bound_under(sc, kin, profile)
     payload: dict[str, Any] = {
         "scenario": sc.name,
         "algo": algo,
         "seed": seed,
+        "kinematics": kin,
         "route": list(route.nodes),
         "ad_s": rows[0]["ad_s"],
         "sim_ad_s": rows[0]["sim_ad_s"],
@@ -240,9 +334,10 @@ def train_cmd(
         emit_json(payload)
         return
     con = out_console(as_json)
+    model_txt = "" if kin == "constant" else f", {kin} kinematics"
     con.print(
         table(
-            f"{sc.name}: {algo} (seed {seed}) vs baselines, lower bound {lb:.2f} s",
+            f"{sc.name}: {algo} (seed {seed}) vs baselines, lower bound {lb:.2f} s{model_txt}",
             ["planner", "route", "AD s", "sim AD s (±95%)", "AD/LB", "lap s"],
             [
                 [
@@ -267,7 +362,8 @@ def train_cmd(
 
 
 def _load(model_dir: Path, scenario: str | None) -> tuple[str, Any, str, float | None]:
-    """Read route.json / metrics.json of a saved run; a closure re-extracting its route."""
+    """Read route.json / metrics.json of a saved run; a closure re-extracting its route
+    (under the model the agent recorded) and returning it with that model."""
     doc_path = model_dir / "route.json"
     if not doc_path.is_file():
         raise MavferryError(
@@ -285,12 +381,12 @@ def _load(model_dir: Path, scenario: str | None) -> tuple[str, Any, str, float |
     if metrics.is_file():
         train_s = json.loads(metrics.read_text()).get("train_s")
 
-    def extract(sc: Scenario) -> Extraction:
+    def extract(sc: Scenario) -> tuple[Extraction, FerryModel]:
         try:
             agent = load_agent(model_dir, sc)
         except (FileNotFoundError, ValueError) as exc:
             raise MavferryError(str(exc)) from None
-        return extract_route(sc, agent.model, agent.policy)
+        return extract_route(sc, agent.model, agent.policy), agent.model
 
     return scenario, extract, str(doc.get("algo", "td0")), train_s
 
