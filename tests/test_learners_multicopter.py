@@ -14,7 +14,7 @@ from mavferry.agents.extract import extract_route, rollout
 from mavferry.agents.td0 import TD0Agent, TD0Config, train
 from mavferry.cli import main
 from mavferry.dtn.env import FerryEnv
-from mavferry.dtn.model import FerryModel
+from mavferry.dtn.model import FerryModel, matched_beta
 from mavferry.legs import cycle_times
 from mavferry.legsearch import best_cycle_under
 from mavferry.route import Route
@@ -176,9 +176,20 @@ def test_train_cli_multicopter_and_load(missions_dir, network1, tmp_path, capsys
     times = cycle_times(network1, "multicopter", profile)
     assert doc["ad_s"] == pytest.approx(times.ad(Route(tuple(doc["route"])).validate(network1)))
     assert json.loads((out_dir / "route.json").read_text())["kinematics"] == "multicopter"
+    beta = json.loads((out_dir / "metrics.json").read_text())["config"]["beta"]
+    assert beta == pytest.approx(matched_beta(network1, 0.01, "multicopter", profile))
     # --load re-extracts under the recorded model (kinematics and profile)
     with pytest.raises(SystemExit):
         main(["train", "--load", str(out_dir), "--json", "--laps", "20"])
     again = json.loads(capsys.readouterr().out)
     assert again["kinematics"] == "multicopter"
     assert again["route"] == doc["route"] and again["ad_s"] == pytest.approx(doc["ad_s"])
+
+
+def test_matched_beta_keeps_the_discount_per_action(network1):
+    assert matched_beta(network1, 0.01) == 0.01
+    beta = matched_beta(network1, 0.01, "multicopter")
+    const = FerryModel.of(network1)
+    mc = FerryModel.of(network1, beta=beta, kinematics="multicopter")
+    assert beta * mc.mean_leg_s == pytest.approx(0.01 * const.mean_leg_s)
+    assert 0.004 < beta < 0.006  # the cap roughly doubles every step

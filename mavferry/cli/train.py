@@ -22,7 +22,7 @@ from mavferry.cli.common import app, check_new_file, emit_json, out_console, tab
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile, warn_cap
 from mavferry.cli.plan import KinematicsChoice, VehicleOpt, route_row, with_vehicle
 from mavferry.dtn.env import FerryEnv
-from mavferry.dtn.model import FerryModel
+from mavferry.dtn.model import FerryModel, matched_beta
 from mavferry.errors import MavferryError
 from mavferry.kinematics import Kinematics, VehicleProfile, check_kinematics
 from mavferry.legs import cycle_times, lower_bound_under
@@ -59,7 +59,8 @@ def run_training(
 ) -> TrainResult:
     """Train ``algo`` with its default config (``episodes`` overrides), with a tqdm bar,
     on the step durations of ``kinematics`` (``profile``: the multicopter's, default
-    the scenario's ``[vehicle]``)."""
+    the scenario's ``[vehicle]``). Under multicopter β is :func:`matched_beta` of the
+    config's (the same discount per average action as under constant velocity)."""
     bar: Any = None
     if progress:
         from tqdm import tqdm
@@ -84,6 +85,7 @@ def run_training(
             kw: dict[str, Any] = {"seed": seed}
             if episodes is not None:
                 kw["episodes"] = episodes
+            kw["beta"] = matched_beta(scenario, td0.TD0Config().beta, kinematics, profile)
             cfg = td0.TD0Config(**kw)
             return td0.train(cfg, _env(scenario, cfg, kinematics, profile), progress=tick)
         from mavferry.agents import dqn
@@ -91,6 +93,7 @@ def run_training(
         kw = {"seed": seed}
         if episodes is not None:
             kw["episodes"] = episodes
+        kw["beta"] = matched_beta(scenario, dqn.DQNConfig().beta, kinematics, profile)
         dcfg = dqn.DQNConfig(**kw)
         return dqn.train(dcfg, _env(scenario, dcfg, kinematics, profile), progress=tick)
     finally:

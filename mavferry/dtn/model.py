@@ -241,3 +241,23 @@ class FerryModel:
         n0 = float(waiting.sum() + aboard.sum())
         rew = -reward_integrals(n0, self.scenario.total_rate, dur, self.beta)
         return w_next, a_next, rew, dur
+
+
+def matched_beta(
+    scenario: Scenario,
+    beta: float,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+) -> float:
+    """β giving the same discount per average action under ``kinematics`` as ``beta`` under
+    the constant model: β · mean_leg(constant) / mean_leg(kinematics).
+
+    The multicopter's steps are about twice as long (the speed cap), so the seed's
+    β = 0.01 1/s would halve the learners' horizon in actions; ``mavferry train`` /
+    ``run --kinematics multicopter`` train with this β instead (docs/learners.md).
+    """
+    if kinematics == "constant":
+        return beta
+    const = FerryModel.of(scenario, beta=beta)
+    model = FerryModel.of(scenario, beta=beta, kinematics=kinematics, profile=profile)
+    return beta * const.mean_leg_s / model.mean_leg_s
