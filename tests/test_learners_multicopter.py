@@ -193,3 +193,14 @@ def test_matched_beta_keeps_the_discount_per_action(network1):
     mc = FerryModel.of(network1, beta=beta, kinematics="multicopter")
     assert beta * mc.mean_leg_s == pytest.approx(0.01 * const.mean_leg_s)
     assert 0.004 < beta < 0.006  # the cap roughly doubles every step
+
+
+def test_make_by_id_multicopter(network1):
+    import gymnasium
+
+    import mavferry  # noqa: F401  (registers mavferry/Ferry-v0)
+
+    env = gymnasium.make("mavferry/Ferry-v0", scenario=network1, kinematics="multicopter")
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (network1.n**2 + 3 * network1.n,)
+    assert env.unwrapped.model.kinematics == "multicopter"
