@@ -28,10 +28,12 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help texts are literal: "[vehicle]" is a TOML table, not markup
 )
 bench_app = typer.Typer(
     help="Benchmarks that print what they measure (figures in docs/ come from these).",
     no_args_is_help=True,
+    rich_markup_mode=None,
 )
 app.add_typer(bench_app, name="bench")
 
