@@ -33,6 +33,7 @@ def test_tsp_heuristic_beyond_held_karp():
     assert tour_len(sc, route.validate(sc)) < tour_len(sc, round_robin(sc).validate(sc))
 
 
+@pytest.mark.slow
 def test_best_cycle_network1_and_bar(seed_network):
     sc = seed_network
     best = best_cycle(sc)

@@ -30,6 +30,7 @@ def test_evaluate_json(missions_dir, capsys):
     assert data["lower_bound_s"] == pytest.approx(33.68, abs=0.01)
 
 
+@pytest.mark.slow
 def test_baselines_table_and_json(missions_dir, capsys):
     code, out, _ = run(["baselines", str(missions_dir / "network1.toml")], capsys)
     assert code == 0

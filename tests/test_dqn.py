@@ -38,6 +38,7 @@ def test_same_seed_same_route(trained, network1):
     assert again.curve.returns == trained.curve.returns
 
 
+@pytest.mark.slow
 def test_save_load_round_trip(trained, network1, tmp_path):
     path = trained.agent.save(tmp_path)
     assert path.name == "dqn.pt"

@@ -161,6 +161,7 @@ def test_td0_multicopter_same_seed_same_route_and_reload(mc_trained, network1, t
     assert ex.route == mc_trained.route and ex.ad_s == mc_trained.extraction.ad_s
 
 
+@pytest.mark.slow
 def test_train_cli_multicopter_and_load(missions_dir, network1, tmp_path, capsys):
     out_dir = tmp_path / "mc"
     argv = ["train", str(missions_dir / "network1.toml"), "--episodes", "5", "--laps", "20"]

@@ -174,6 +174,7 @@ def test_failing_and_dying_tasks_are_reported_and_the_rest_finish(
     assert data["groups"][0]["seeds"] == 3 and data["groups"][0]["failed"] == 2
 
 
+@pytest.mark.slow
 def test_resume_skips_finished_tasks(fake_algo, missions_dir, tmp_path, capsys):
     out = tmp_path / "sw"
     base = ["sweep", str(missions_dir / "network4.toml"), "--algos", "fake", "--workers", "1"]

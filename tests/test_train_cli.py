@@ -17,6 +17,7 @@ def run(argv: list[str], capsys) -> tuple[int, str, str]:
     return (0 if code is None else int(code)), out.out, out.err
 
 
+@pytest.mark.slow
 def test_train_json_and_out_and_load(missions_dir, tmp_path, capsys):
     sc = str(missions_dir / "network1.toml")
     out_dir = tmp_path / "run"
@@ -46,6 +47,7 @@ def test_train_json_and_out_and_load(missions_dir, tmp_path, capsys):
     assert json.loads(out)["route"] == doc["route"]
 
 
+@pytest.mark.slow
 def test_same_seed_same_route_cli(missions_dir, capsys):
     sc = str(missions_dir / "network2.toml")
     argv = ["train", sc, "--episodes", "3", "--seed", "7", "--json", "--laps", "20"]
@@ -83,6 +85,7 @@ def test_bad_scenario_file(tmp_path, capsys):
     assert code == 2 and err.startswith("mavferry: error:")
 
 
+@pytest.mark.slow
 def test_train_dqn_cli_writes_state_dict(tmp_path, capsys):
     pytest.importorskip("torch")
     out_dir = tmp_path / "dqn"
