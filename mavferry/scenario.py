@@ -48,6 +48,9 @@ from mavferry import geo
 from mavferry.errors import MavferryError
 from mavferry.kinematics import VehicleProfile
 
+#: Nodes closer than this are one place: a zero-length leg has no meaningful timing.
+MIN_NODE_SEPARATION_M = 1.0
+
 
 class ScenarioError(MavferryError):
     """A scenario file or dictionary that does not describe a valid scenario."""
@@ -235,6 +238,17 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         lat = v.number(raw, "lat", f"nodes[{k}].lat", lo=-90.0, hi=90.0)
         lon = v.number(raw, "lon", f"nodes[{k}].lon", lo=-180.0, hi=180.0)
         nodes.append(Node(node_id, lat, lon))
+
+    for k, node in enumerate(nodes):
+        for j in range(k):
+            other = nodes[j]
+            d = geo.distance_m(node.lat_deg, node.lon_deg, other.lat_deg, other.lon_deg)
+            if d < MIN_NODE_SEPARATION_M:
+                v.fail(
+                    f"nodes[{k}]",
+                    f"({node.id!r}) is {d:.2f} m from nodes[{j}] ({other.id!r}): nodes closer than "
+                    f"{MIN_NODE_SEPARATION_M:g} m are one place (merge them)",
+                )
 
     if "home" in data:
         home_tbl = v.table(data, "home", "home")

@@ -129,9 +129,8 @@ def main(argv: list[str] | None = None) -> None:
     from sitl_stub.vehicle import Vehicle
 
     try:
-        conn = mavutil.mavlink_connection(
+        conn = mavutil.mavlink_connection(  # no dialect=: that would set mavutil's global one
             args.connect,
-            dialect="ardupilotmega",
             source_system=args.sysid,
             source_component=1,
             autoreconnect=True,

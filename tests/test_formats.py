@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink import mavwp
 
+from mavferry.errors import MavferryError
 from mavferry.mission.compiler import compile_mission
 from mavferry.mission.formats import (
     FORMATS,
@@ -427,3 +429,27 @@ def test_reads_qgc_written_plan(tmp_path):
     assert m.items[4].param1 == 2.0  # doJumpId 2 is seq 2
     assert nav_sequence(m) == [1, 2, 3, 2, 3, 5]
     assert_same(loads(dumps(m, "plan"), "plan"), m)
+
+
+@pytest.mark.parametrize(
+    ("col", "value", "msg"),
+    [
+        (2, "99", "frame = 99 is not a known MAV_FRAME"),
+        (6, "1e39", "param3 = 1e+39 does not fit a MAVLink float32"),
+    ],
+)
+def test_waypoints_unknown_frame_and_float32_overflow(tmp_path, col, value, msg):
+    from mavferry.mission.formats import read_mission
+
+    lines = [
+        "QGC WPL 110",
+        "0\t1\t0\t16\t0\t0\t0\t0\t41.3\t-7.75\t0\t1",
+        "1\t0\t3\t16\t0\t0\t0\t0\t41.3\t-7.74\t40\t1",
+    ]
+    cells = lines[2].split("\t")
+    cells[col] = value
+    lines[2] = "\t".join(cells)
+    p = tmp_path / "bad.waypoints"
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(MavferryError, match=re.escape(msg)):
+        read_mission(p)

@@ -142,3 +142,12 @@ def test_random_scenario_is_valid_and_seeded():
     assert a == b and a.n == 12 and a.ids[-1] == "L"
     assert random_scenario(30, seed=0).ids[26] == "AA"
     assert all(math.isfinite(x) for x in a.leg_time_s.ravel())
+
+
+def test_colocated_nodes_are_rejected(tmp_path):
+    text = GOOD.replace('id = "C"\nlat = 10.0\nlon = 20.01', 'id = "C"\nlat = 10.0\nlon = 20.0')
+    p = write(tmp_path, text)
+    with pytest.raises(
+        ScenarioError, match=r"nodes\[2\] \('C'\) is 0.00 m from nodes\[0\] \('A'\)"
+    ):
+        load_scenario(p)

@@ -196,3 +196,16 @@ def test_cli_validate_multicopter(missions_dir, n1_mission, capsys):
     # a 10 m WPNAV_RADIUS cuts the corners: between the 2 m plan and no corners at all
     assert 191.45 < data["analytic_ad_s"] < 199.49
     assert not stub_children()
+
+
+def test_fractional_hover_is_planned_as_the_vehicle_flies_it(network1):
+    """ArduCopter keeps a hold in whole seconds: a 2.5 s hover is flown (and planned) as 2 s."""
+    import dataclasses
+
+    from mavferry.scenario import Uav
+
+    sc = dataclasses.replace(network1, uav=Uav(speed_m_s=20.0, altitude_m=40.0, hover_s=2.5))
+    res = validate_mission(sc, compile_mission(sc, Route.parse("A,B,C,D,C,B"), laps=5).mission)
+    assert res.passed, res.gap
+    d_ab = sc.distance_m[0, 1] / 20.0
+    assert res.legs[0].planned_s == pytest.approx(d_ab + 2.0, rel=1e-6)

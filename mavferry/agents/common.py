@@ -99,6 +99,8 @@ def model_from_meta(meta: dict[str, object], scenario: Scenario) -> FerryModel:
 
 
 MODEL_FILES = {"td0": "td0.npz", "dqn": "dqn.pt"}
+#: Every file a saved model consists of (``--force`` guards all of them).
+MODEL_ALL_FILES = {"td0": ("td0.npz",), "dqn": ("dqn.pt", "dqn.json")}
 
 
 def load_agent(model_dir: Path, scenario: Scenario) -> Any:

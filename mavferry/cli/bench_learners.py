@@ -68,7 +68,7 @@ def verdict(row: dict[str, Any]) -> str:
 @bench_app.command("learners")
 def bench_learners(
     algos: Annotated[str, typer.Option("--algo", help="Comma-separated: td0,dqn.")] = "td0,dqn",
-    seed: Annotated[int, typer.Option(help="Training seed.")] = 0,
+    seed: Annotated[int, typer.Option(help="Training seed.", min=0)] = 0,
     episodes: Annotated[
         int | None, typer.Option(help="Override the algos' default episodes.")
     ] = None,

@@ -18,7 +18,7 @@ from mavferry.scenario import Scenario, load_scenario, load_vehicle
 
 ScenarioArg = Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
-SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the event simulation.")]
+SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the event simulation.", min=0)]
 
 
 class KinematicsChoice(StrEnum):

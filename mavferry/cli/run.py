@@ -38,7 +38,7 @@ def run_cmd(
         Path | None,
         typer.Option("--out", help="Output folder (default runs/<scenario>-<algo>-<seed>/)."),
     ] = None,
-    seed: Annotated[int, typer.Option(help="Seed of training, simulation and replay.")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed of training, simulation and replay.", min=0)] = 0,
     episodes: Annotated[
         int | None, typer.Option(help="Training episodes (default: the learner's).", min=1)
     ] = None,
@@ -65,7 +65,7 @@ def run_cmd(
     """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures."""
     from mavferry import plots
     from mavferry.agents.baselines import best_cycle, greedy, round_robin, tsp
-    from mavferry.agents.common import MODEL_FILES
+    from mavferry.agents.common import MODEL_ALL_FILES
     from mavferry.cli.plan import route_row
     from mavferry.cli.train import (
         ALGOS,
@@ -92,7 +92,7 @@ def run_cmd(
     kin: Kinematics = "multicopter" if kinematics == KinematicsChoice.multicopter else "constant"
     profile = vehicle_profile(sc, wpnav_radius_m)
     out = out or Path("runs") / f"{sc.name}-{algo}-{seed}"
-    for name in (MODEL_FILES[algo], *OUT_FILES, *RUN_FILES):
+    for name in (*MODEL_ALL_FILES[algo], *OUT_FILES, *RUN_FILES):
         check_new_file(out / name, force)
     con = out_console(as_json)
     log = (lambda msg: print(msg, file=sys.stderr)) if as_json else con.print

@@ -16,7 +16,13 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.agents.common import MODEL_FILES, TrainResult, load_agent, recent_mean
+from mavferry.agents.common import (
+    MODEL_ALL_FILES,
+    MODEL_FILES,
+    TrainResult,
+    load_agent,
+    recent_mean,
+)
 from mavferry.agents.extract import Extraction, extract_route
 from mavferry.cli.common import app, check_new_file, emit_json, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile, warn_cap
@@ -244,7 +250,9 @@ def train_cmd(
     episodes: Annotated[
         int | None, typer.Option("--episodes", help="Training episodes (default: the algo's).")
     ] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of training and evaluation.")] = 0,
+    seed: Annotated[
+        int, typer.Option("--seed", help="Seed of training and evaluation.", min=0)
+    ] = 0,
     out: Annotated[
         Path | None, typer.Option("--out", help="Write model, route.json, metrics.json, PNG here.")
     ] = None,
@@ -285,7 +293,7 @@ def train_cmd(
         kin = kin_opt or "constant"
         profile = vehicle_profile(sc, wpnav_radius_m)
         if out is not None:
-            for name in (MODEL_FILES[algo], *OUT_FILES):
+            for name in (*MODEL_ALL_FILES[algo], *OUT_FILES):
                 check_new_file(out / name, force)
         if kin == "multicopter":
             warn_cap(sc, profile, kin)

@@ -138,7 +138,7 @@ def validate(
         ),
     ] = 0.0,
     laps: Annotated[int | None, typer.Option(help="Fly only the first K laps.", min=1)] = None,
-    seed: Annotated[int, typer.Option(help="Seed of the replayed traffic.")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed of the replayed traffic.", min=0)] = 0,
     tolerance: Annotated[
         float, typer.Option(help="PASS when |flown/planned - 1| <= this.", min=0)
     ] = 0.02,

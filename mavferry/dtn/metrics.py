@@ -40,12 +40,16 @@ _T975 = {
 
 
 def t975(df: int) -> float:
-    """97.5 % quantile of Student's t with ``df`` degrees of freedom (conservative lookup)."""
+    """97.5 % quantile of Student's t with ``df`` degrees of freedom.
+
+    Tabulated values are exact; between them the next *smaller* tabulated df is
+    used, whose quantile is larger: the interval is never too narrow.
+    """
     if df <= 0:
         return math.inf
     if df > 39:
         return 1.96 + 2.4 / df  # within 0.5 % of the exact value beyond 40
-    return _T975[min(k for k in _T975 if k >= df)]
+    return _T975[max(k for k in _T975 if k <= df)]
 
 
 def lower_bound_s(scenario: Scenario) -> float:

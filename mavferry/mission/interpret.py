@@ -146,10 +146,14 @@ def timeline(
             alt = item.alt_m
             events.append(ItemEvent(seq, cmd, t, t))
         elif cmd in (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME):
-            d = geo.distance_m(lat, lon, item.lat_deg, item.lon_deg)
+            if _has_position(item):  # ArduPilot: a waypoint at 0,0 means "here"
+                d = geo.distance_m(lat, lon, item.lat_deg, item.lon_deg)
+                lat, lon = item.lat_deg, item.lon_deg
+            else:
+                d = 0.0
             t += max(d / speed, abs(item.alt_m - alt) / climb_m_s)
-            lat, lon, alt = item.lat_deg, item.lon_deg, item.alt_m
-            hold = item.param1 if math.isfinite(item.param1) and item.param1 > 0 else 0.0
+            alt = item.alt_m
+            hold = _hold_s(item)
             events.append(ItemEvent(seq, cmd, t, t + hold))
             t += hold
         elif cmd in (mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, mavlink.MAV_CMD_NAV_LAND):
@@ -172,7 +176,8 @@ def timeline(
 
 
 def _hold_s(item: MissionItem) -> float:
-    return item.param1 if math.isfinite(item.param1) and item.param1 > 0 else 0.0
+    """The hold ArduCopter flies: param1 truncated to whole seconds (0 if not a positive number)."""
+    return float(math.floor(item.param1)) if math.isfinite(item.param1) and item.param1 > 0 else 0.0
 
 
 def _has_position(item: MissionItem) -> bool:

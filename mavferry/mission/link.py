@@ -79,13 +79,15 @@ def open_connection(url: str, source_system: int, source_component: int, timeout
     from pymavlink import mavutil
 
     try:
+        # no ``dialect=`` argument: it would call mavutil.set_dialect() for the whole process
         conn = mavutil.mavlink_connection(
             url,
-            dialect="ardupilotmega",
             source_system=source_system,
             source_component=source_component,
             retries=max(0, int(timeout) - 1),
         )
+    except ValueError as exc:  # a malformed address ("udpout:host:notaport") is bad input
+        raise MavferryError(f"--connect {url!r} is not a usable connection string: {exc}") from None
     except Exception as exc:
         raise MavferryError(f"cannot open {url}: {exc}", exit_code=1) from None
     conn.mav = mavlink.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)

@@ -19,10 +19,23 @@ class MissionFileError(MavferryError):
     """A mission file that cannot be read, or does not hold a valid mission."""
 
 
+#: Largest magnitude a MAVLink float32 field (param1-4, z) can carry.
+FLOAT32_MAX = 3.4028234663852886e38
+
+
 def check_item(item: MissionItem, where: str) -> None:
-    """Reject an unknown command or a position outside WGS84 (``where`` names the item)."""
+    """Reject an unknown command or frame, a position outside WGS84 or a value no float32
+    carries (``where`` names the item)."""
     if not is_known_command(item.command):
         raise MissionFileError(f"{where}: command = {item.command} is not a known MAV_CMD")
+    if item.frame not in mavlink.enums["MAV_FRAME"] or mavlink.enums["MAV_FRAME"][
+        item.frame
+    ].name.endswith("_ENUM_END"):
+        raise MissionFileError(f"{where}: frame = {item.frame} is not a known MAV_FRAME")
+    for name in ("param1", "param2", "param3", "param4", "alt_m"):
+        value = getattr(item, name)
+        if math.isfinite(value) and abs(value) > FLOAT32_MAX:
+            raise MissionFileError(f"{where}: {name} = {value:g} does not fit a MAVLink float32")
     if item.has_position:
         if not (math.isfinite(item.lat_deg) and -90.0 <= item.lat_deg <= 90.0):
             raise MissionFileError(f"{where}: latitude = {item.lat_deg} is outside [-90, 90]")
