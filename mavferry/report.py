@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from mavferry.cli.common import _clean
+from mavferry.jsonsafe import json_ready
 
 
 def _f(x: Any, nd: int = 2) -> str:
@@ -114,7 +114,7 @@ def _best_change(both: list[dict[str, Any]]) -> str:
 
 def write_report(out: Path, doc: dict[str, Any]) -> tuple[Path, Path]:
     """Write ``report.json`` (the document) and ``report.md`` (its rendering) into ``out``."""
-    clean = _clean(doc)
+    clean = json_ready(doc)
     (out / "report.json").write_text(json.dumps(clean, indent=2) + "\n")
     (out / "report.md").write_text(render_markdown(doc))
     return out / "report.md", out / "report.json"

@@ -69,7 +69,7 @@ def test_bad_scenario_exit_2(tmp_path, capsys):
 
 
 def test_console_script_subprocess(missions_dir):
-    """The installed entry point: a clean one-line error, no traceback, exit 2."""
+    """``python -m mavferry`` in a fresh process: a clean one-line error, no traceback, exit 2."""
     proc = subprocess.run(
         [
             sys.executable,

@@ -1,5 +1,6 @@
 """The rooms of the code keep to themselves: torch only in the DQN, pyproj only in geo,
-mavferry never imports sitl_stub."""
+pymavlink's transport (mavutil) only in the link and the stub, mavferry never imports
+sitl_stub, and the stub uses only the planner's geometry, timing and mission model."""
 
 from __future__ import annotations
 
@@ -31,6 +32,42 @@ def test_outside_worlds_have_one_owner():
         if "pyproj" in mods:
             assert rel == "mavferry/geo.py", rel
         assert "sitl_stub" not in mods, rel
+
+
+def mavutil_users(path: Path) -> bool:
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module == "pymavlink":
+            if any(alias.name == "mavutil" for alias in node.names):
+                return True
+        if isinstance(node, ast.Import) and any(a.name == "pymavlink.mavutil" for a in node.names):
+            return True
+    return False
+
+
+def test_mavutil_only_in_the_link_and_the_stub():
+    users = {
+        p.relative_to(ROOT).as_posix()
+        for pkg in ("mavferry", "sitl_stub")
+        for p in (ROOT / pkg).rglob("*.py")
+        if mavutil_users(p)
+    }
+    assert users <= {"mavferry/mission/link.py", "sitl_stub/__main__.py"}, users
+
+
+def test_stub_imports_only_geometry_timing_and_the_mission_model():
+    allowed = ("mavferry.geo", "mavferry.kinematics", "mavferry.legs", "mavferry.mission.items",
+               "mavferry.mission.protocol")  # fmt: skip
+    for path in (ROOT / "sitl_stub").rglob("*.py"):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if (
+                isinstance(node, ast.ImportFrom)
+                and node.module
+                and node.module.startswith("mavferry")
+            ):
+                assert node.module in allowed, (path.name, node.module)
+        assert "torch" not in imports_of(path) and "pyproj" not in imports_of(path), path.name
 
 
 def test_cli_and_pipeline_do_not_import_torch():

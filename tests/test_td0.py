@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 import pytest
 
@@ -61,16 +59,6 @@ def test_config_validation():
         TD0Config(episodes=0)
     with pytest.raises(ValueError):
         TD0Config(features="bogus")  # type: ignore[arg-type]
-
-
-def test_td0_does_not_import_torch():
-    import subprocess
-
-    code = (
-        "import sys, mavferry.agents.td0, mavferry.cli; "
-        "sys.exit(1 if 'torch' in sys.modules else 0)"
-    )
-    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 
 @pytest.mark.parametrize("beta", [0.0, 1e-7, 0.01, 0.1])

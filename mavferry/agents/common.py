@@ -25,8 +25,11 @@ class Agent(Protocol):
 
     algo: str
 
-    def policy(self, waiting: np.ndarray, aboard: np.ndarray, pos: int) -> int:
-        """Greedy action (next node index, never ``pos``) in a count state."""
+    def policy(
+        self, waiting: np.ndarray, aboard: np.ndarray, pos: int, prev: int | None = None
+    ) -> int:
+        """Greedy action (next node index, never ``pos``) in a count state; ``prev`` is the
+        node the ferry came from (used under the multicopter model)."""
         ...
 
     def save(self, out_dir: Path) -> Path:

@@ -20,6 +20,7 @@ from rich.console import Console
 from rich.table import Table
 
 from mavferry.errors import MavferryError
+from mavferry.jsonsafe import json_ready
 
 app = typer.Typer(
     name="mavferry",
@@ -48,22 +49,9 @@ def out_console(as_json: bool) -> Console:
     return err_console if as_json else console
 
 
-def _clean(value: Any) -> Any:
-    """JSON-safe: numpy scalars to Python, non-finite floats to None."""
-    if hasattr(value, "item") and not isinstance(value, list | dict | str):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
-    return value
-
-
 def emit_json(obj: dict[str, Any]) -> None:
     """Print one JSON object on stdout."""
-    sys.stdout.write(json.dumps(_clean(obj), indent=2) + "\n")
+    sys.stdout.write(json.dumps(json_ready(obj), indent=2) + "\n")
     sys.stdout.flush()
 
 

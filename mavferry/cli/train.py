@@ -30,6 +30,7 @@ from mavferry.cli.plan import KinematicsChoice, VehicleOpt, route_row, with_vehi
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel, matched_beta
 from mavferry.errors import MavferryError
+from mavferry.jsonsafe import json_ready
 from mavferry.kinematics import Kinematics, VehicleProfile, check_kinematics
 from mavferry.legs import cycle_times, lower_bound_under
 from mavferry.paths import bundled_scenario
@@ -196,9 +197,7 @@ def save_outputs(
     }
     (out / "route.json").write_text(json.dumps(route_doc, indent=2) + "\n")
     metrics = {**payload, "config": res.config, "curve": res.curve.as_dict()}
-    from mavferry.cli.common import _clean
-
-    (out / "metrics.json").write_text(json.dumps(_clean(metrics), indent=2) + "\n")
+    (out / "metrics.json").write_text(json.dumps(json_ready(metrics), indent=2) + "\n")
     plot_curve(res, out / "learning_curve.png")
     written += [out / name for name in OUT_FILES]
     return written
