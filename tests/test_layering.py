@@ -37,9 +37,12 @@ def test_outside_worlds_have_one_owner():
 def mavutil_users(path: Path) -> bool:
     tree = ast.parse(path.read_text())
     for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.module == "pymavlink":
-            if any(alias.name == "mavutil" for alias in node.names):
-                return True
+        if (
+            isinstance(node, ast.ImportFrom)
+            and node.module == "pymavlink"
+            and any(alias.name == "mavutil" for alias in node.names)
+        ):
+            return True
         if isinstance(node, ast.Import) and any(a.name == "pymavlink.mavutil" for a in node.names):
             return True
     return False
