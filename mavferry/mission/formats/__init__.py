@@ -80,8 +80,10 @@ def loads(text: str, fmt: str, path: str = "<text>") -> Mission:
 
 def read_mission(path: str | Path, fmt: str | None = None) -> Mission:
     """Read a mission file of any format (by extension unless ``fmt``); MissionFileError if bad."""
-    kind = format_for(path, fmt)
     p = Path(path)
+    if p.is_dir():
+        raise MissionFileError(f"{path}: is a directory, not a mission file")
+    kind = format_for(path, fmt)
     try:
         raw = p.read_bytes()
     except FileNotFoundError:
