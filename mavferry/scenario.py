@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from mavferry import geo
-from mavferry.errors import MavferryError
+from mavferry.errors import MavferryError, read_user_text
 from mavferry.kinematics import VehicleProfile
 
 #: Nodes closer than this are one place: a zero-length leg has no meaningful timing.
@@ -165,20 +165,10 @@ _FLOW_KEYS = {"from", "to", "rate"}
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file (ScenarioError naming file and field)."""
-    p = Path(path)
     where = str(path)
+    text = read_user_text(path, "scenario", ScenarioError)
     try:
-        text = p.read_bytes()
-    except FileNotFoundError:
-        raise ScenarioError(f"{where}: no such scenario file") from None
-    except IsADirectoryError:
-        raise ScenarioError(f"{where}: is a directory, not a scenario file") from None
-    except OSError as exc:
-        raise ScenarioError(f"{where}: cannot read: {exc.strerror}") from None
-    try:
-        data = tomllib.loads(text.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise ScenarioError(f"{where}: not UTF-8 text") from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{where}: invalid TOML: {exc}") from None
     return scenario_from_dict(data, source=where)
@@ -189,12 +179,9 @@ def load_vehicle(path: str | Path) -> VehicleProfile:
     the keys of a scenario's (optional ``name``/``description``; a scenario file works too
     when it has one)."""
     where = str(path)
+    text = read_user_text(path, "vehicle", ScenarioError)
     try:
-        data = tomllib.loads(Path(path).read_bytes().decode("utf-8"))
-    except FileNotFoundError:
-        raise ScenarioError(f"{where}: no such vehicle file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{where}: cannot read: {exc}") from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{where}: invalid TOML: {exc}") from None
     v = _Validator(where)

@@ -151,3 +151,18 @@ def test_colocated_nodes_are_rejected(tmp_path):
         ScenarioError, match=r"nodes\[2\] \('C'\) is 0.00 m from nodes\[0\] \('A'\)"
     ):
         load_scenario(p)
+
+
+def test_unreadable_files_are_named_once_for_every_kind(tmp_path):
+    from mavferry.mission.formats import MissionFileError, read_mission
+    from mavferry.scenario import load_vehicle
+
+    (tmp_path / "bin.toml").write_bytes(b"\xff\xfe")
+    with pytest.raises(ScenarioError, match=r"is a directory, not a scenario file$"):
+        load_scenario(tmp_path)
+    with pytest.raises(ScenarioError, match=r"no such vehicle file$"):
+        load_vehicle(tmp_path / "v.toml")
+    with pytest.raises(ScenarioError, match=r"not UTF-8 text \(byte 0\)$"):
+        load_scenario(tmp_path / "bin.toml")
+    with pytest.raises(MissionFileError, match=r"no such mission file$"):
+        read_mission(tmp_path / "m.waypoints")

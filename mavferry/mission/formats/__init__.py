@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from mavferry.errors import read_user_text
 from mavferry.mission.compiler import CompiledMission
 from mavferry.mission.formats import mapfiles, plan, waypoints
 from mavferry.mission.formats.common import MissionFileError
@@ -84,19 +85,7 @@ def read_mission(path: str | Path, fmt: str | None = None) -> Mission:
     if p.is_dir():
         raise MissionFileError(f"{path}: is a directory, not a mission file")
     kind = format_for(path, fmt)
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise MissionFileError(f"{path}: no such mission file") from None
-    except IsADirectoryError:
-        raise MissionFileError(f"{path}: is a directory, not a mission file") from None
-    except OSError as exc:
-        raise MissionFileError(f"{path}: cannot read: {exc.strerror}") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise MissionFileError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-    return loads(text, kind, str(path))
+    return loads(read_user_text(path, "mission", MissionFileError), kind, str(path))
 
 
 def write_mission(
