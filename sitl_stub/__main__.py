@@ -85,7 +85,7 @@ def parser() -> argparse.ArgumentParser:
         "--kinematics",
         choices=("constant", "multicopter"),
         default="constant",
-        help="flight timing: constant velocity, or the multicopter model of mavferry.kinematics "
+        help="flight timing: constant velocity, or the multicopter model of mavferry.core.vehicle "
         "(acceleration, corners, holds, speed cap). Default %(default)s",
     )
     for flag, field, what in _PROFILE_FLAGS:
@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> None:
     conn.mav.robust_parsing = True
     wall = time.monotonic()
     lat, lon, alt = args.home
-    from mavferry.kinematics import VehicleProfile
+    from mavferry.core.vehicle import VehicleProfile
 
     given = {f: getattr(args, f) for _, f, _ in _PROFILE_FLAGS if getattr(args, f) is not None}
     profile = VehicleProfile(radius_m=args.radius_m, climb_m_s=args.climb_m_s, **given)

@@ -26,8 +26,8 @@ import math
 from collections.abc import Callable
 from typing import Any, TypeAlias
 
+from mavferry.link.protocol import wire_from_msg
 from mavferry.mission.items import WireItem, mavlink
-from mavferry.mission.protocol import wire_from_msg
 
 #: A pymavlink message (its fields are dynamic attributes, so typed as Any).
 Msg: TypeAlias = Any

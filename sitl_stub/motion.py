@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from mavferry.geo import destination
+from mavferry.core.geo import destination
 from mavferry.mission.items import mavlink
 
 

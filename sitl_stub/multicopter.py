@@ -1,16 +1,16 @@
 """The stub's multicopter legs: motion shaped to the planner's timing (``--kinematics multicopter``).
 
-Each leg is timed by :func:`mavferry.legs.waypoint_leg` (the rule of the
+Each leg is timed by :func:`mavferry.timing.legs.waypoint_leg` (the rule of the
 planner's timeline, so a stub flight reproduces the plan) and flown as a
 :func:`sitl_stub.motion.shaped` motion that takes exactly that time; a take-off
-takes :meth:`mavferry.kinematics.VehicleProfile.takeoff_s`.
+takes :meth:`mavferry.core.vehicle.VehicleProfile.takeoff_s`.
 """
 
 from __future__ import annotations
 
-from mavferry.geo import inverse
-from mavferry.kinematics import VehicleProfile
-from mavferry.legs import DEGENERATE_M, FlightState, waypoint_leg
+from mavferry.core.geo import inverse
+from mavferry.core.vehicle import VehicleProfile
+from mavferry.timing.legs import DEGENERATE_M, FlightState, waypoint_leg
 from sitl_stub.motion import Motion, Step, shaped
 
 

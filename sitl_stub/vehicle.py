@@ -25,7 +25,7 @@ Behaviour, ArduCopter-like where a ground station can see it:
 * Home is overwritten with the vehicle's position at arming.
 
 ``kinematics="multicopter"`` (``sitl-stub --kinematics multicopter``) flies each
-leg with :mod:`mavferry.kinematics` through :func:`mavferry.legs.waypoint_leg`,
+leg with :mod:`mavferry.core.vehicle` through :func:`mavferry.timing.legs.waypoint_leg`,
 the rule the planner's timeline uses: the speed is capped by the profile
 (ANGLE_MAX), a waypoint without a hold followed by a NAV_WAYPOINT (looked up
 through DO items and DO_JUMPs, as ArduPilot's next-command look-ahead) is
@@ -40,10 +40,10 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from mavferry.geo import inverse
-from mavferry.kinematics import Kinematics, VehicleProfile
-from mavferry.legs import FlightState
+from mavferry.core.geo import inverse
+from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.mission.items import WireItem, mavlink
+from mavferry.timing.legs import FlightState
 from sitl_stub.motion import Motion, Step, VehicleEvent
 from sitl_stub.multicopter import multicopter_leg
 

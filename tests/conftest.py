@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from mavferry.scenario import Scenario, load_scenario
+from mavferry.core.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = ROOT / "missions"
@@ -32,9 +32,9 @@ def start_stub():
     """Start ``python -m sitl_stub`` on a free loopback port; every stub is killed afterwards.
 
     ``start_stub(speedup=0, home=(lat, lon, alt), extra_args=(...))`` returns a
-    :class:`mavferry.mission.stub.LocalStub` (``.url`` for the ground side).
+    :class:`mavferry.link.stub.LocalStub` (``.url`` for the ground side).
     """
-    from mavferry.mission.stub import LocalStub
+    from mavferry.link.stub import LocalStub
 
     stubs: list[LocalStub] = []
 

@@ -9,9 +9,9 @@ import time
 from dataclasses import asdict, dataclass
 from typing import Literal
 
-from mavferry.agents import baselines
-from mavferry.route import Route
-from mavferry.scenario import Scenario
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
+from mavferry.planners import baselines
 
 
 @dataclass(frozen=True)

@@ -6,9 +6,9 @@ import itertools
 
 import pytest
 
-from mavferry.agents.baselines import BASELINES, best_cycle, greedy, round_robin, tsp
+from mavferry.core.scenario import random_scenario
 from mavferry.dtn.metrics import analytic_ad
-from mavferry.scenario import random_scenario
+from mavferry.planners.baselines import BASELINES, best_cycle, greedy, round_robin, tsp
 
 
 def tour_len(sc, idx):

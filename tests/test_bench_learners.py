@@ -6,9 +6,9 @@ import json
 
 import pytest
 
-from mavferry.agents.benchrun import run, scenario_of
 from mavferry.cli import main
 from mavferry.cli.bench_learners import verdict
+from mavferry.learners.benchrun import run, scenario_of
 
 
 def test_scenario_specs():

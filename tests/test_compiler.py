@@ -7,8 +7,9 @@ import math
 
 import pytest
 
+from mavferry.core.errors import MavferryError
+from mavferry.core.route import Route, RouteError
 from mavferry.dtn.metrics import analytic_ad
-from mavferry.errors import MavferryError
 from mavferry.mission.compiler import (
     CompiledMission,
     MissionCompileError,
@@ -20,7 +21,6 @@ from mavferry.mission.compiler import (
 )
 from mavferry.mission.interpret import execute, nav_sequence, timeline
 from mavferry.mission.items import DEFAULT_CLIMB_M_S, Mission, MissionItem, mavlink
-from mavferry.route import Route, RouteError
 
 M = mavlink
 
@@ -212,8 +212,8 @@ def test_planned_visits_of_a_mission_file(network1, missions_dir):
 def test_planned_timeline_replays_like_the_route(network1):
     """The compiled mission's plan delivers the route's delay: same messages, same AD."""
     from mavferry.dtn.metrics import route_timeline
+    from mavferry.dtn.timelines import Visit, compare_timelines
     from mavferry.mission.visits import as_timeline
-    from mavferry.timeline import Visit, compare_timelines
 
     r = Route.parse("A,B,C,D,C,B")
     c = compile_mission(network1, r, laps=40)

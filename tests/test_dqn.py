@@ -6,11 +6,11 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from mavferry.agents.baselines import round_robin  # noqa: E402
-from mavferry.agents.common import load_agent  # noqa: E402
-from mavferry.agents.dqn import DQNAgent, DQNConfig, train  # noqa: E402
-from mavferry.agents.extract import extract_route  # noqa: E402
 from mavferry.dtn.metrics import analytic_ad  # noqa: E402
+from mavferry.learners.dqn import DQNAgent, DQNConfig, train  # noqa: E402
+from mavferry.learners.registry import load_agent  # noqa: E402
+from mavferry.planners.baselines import round_robin  # noqa: E402
+from mavferry.planners.extract import extract_route  # noqa: E402
 
 SHORT = {"episodes": 12, "learning_starts": 400, "device": "cpu"}
 

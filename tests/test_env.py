@@ -11,10 +11,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import mavferry  # noqa: F401  (registers mavferry/Ferry-v0)
+from mavferry.core.route import Route
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.metrics import analytic_ad, t975
 from mavferry.dtn.model import FerryModel, reward_integral
-from mavferry.route import Route
 
 
 def test_check_env(network1):

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from mavferry.agents.extract import extract_route, rollout
+from mavferry.core.route import Route
 from mavferry.dtn.model import FerryModel
-from mavferry.route import Route
+from mavferry.planners.extract import extract_route, rollout
 
 
 def cyclic_policy(order: list[int]):

@@ -11,7 +11,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink import mavwp
 
-from mavferry.errors import MavferryError
+from mavferry.core.errors import MavferryError
+from mavferry.core.route import Route
 from mavferry.mission.compiler import compile_mission
 from mavferry.mission.formats import (
     FORMATS,
@@ -24,7 +25,6 @@ from mavferry.mission.formats import (
 )
 from mavferry.mission.interpret import nav_sequence
 from mavferry.mission.items import Mission, MissionItem, mavlink, same_item
-from mavferry.route import Route
 
 M = mavlink
 DATA = Path(__file__).resolve().parent / "data"

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mavferry import geo
+from mavferry.core import geo
 
 EQUATOR_DEG_M = 2 * math.pi * 6378137.0 / 360  # one degree of longitude on the equator
 

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from mavferry.geo import destination
+from mavferry.core.geo import destination
+from mavferry.link.driver import VehicleLink
 from mavferry.mission.items import Mission, MissionItem, mavlink, same_item
-from mavferry.mission.link import VehicleLink
 
 pytestmark = [pytest.mark.interop, pytest.mark.sitl]
 M = mavlink

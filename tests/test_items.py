@@ -5,6 +5,7 @@ from __future__ import annotations
 from hypothesis import given
 from hypothesis import strategies as st
 
+from mavferry.core.route import Route
 from mavferry.mission.compiler import compile_mission
 from mavferry.mission.items import (
     from_wire,
@@ -14,7 +15,6 @@ from mavferry.mission.items import (
     same_item,
     to_wire,
 )
-from mavferry.route import Route
 
 M = mavlink
 

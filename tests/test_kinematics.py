@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from mavferry.kinematics import VehicleProfile, leg_s, ramp_s, turn_deg
+from mavferry.core.vehicle import VehicleProfile, leg_s, ramp_s, turn_deg
 
 P = VehicleProfile()
 

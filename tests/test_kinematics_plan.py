@@ -10,15 +10,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mavferry.cli import main
+from mavferry.core.geo import destination
+from mavferry.core.route import Route
+from mavferry.core.scenario import ScenarioError, Uav, scenario_from_dict
+from mavferry.core.vehicle import VehicleProfile
 from mavferry.dtn.metrics import analytic_ad
-from mavferry.geo import destination
-from mavferry.kinematics import VehicleProfile
-from mavferry.legs import analytic_ad_under, cycle_leg_durations_s, lap_time_under
 from mavferry.mission.compiler import compile_mission
 from mavferry.mission.interpret import timeline
 from mavferry.mission.items import Mission, MissionItem, mavlink, to_wire
-from mavferry.route import Route
-from mavferry.scenario import ScenarioError, Uav, scenario_from_dict
+from mavferry.timing.legs import analytic_ad_under, cycle_leg_durations_s, lap_time_under
 from sitl_stub.vehicle import Vehicle
 
 M = mavlink
@@ -196,7 +196,7 @@ def test_random_cycles_bounds(seed, m, speed):
     """Any cycle: each leg ≥ d / v_eff (corners only add), point mass = constant."""
     import numpy as np
 
-    from mavferry.scenario import random_scenario
+    from mavferry.core.scenario import random_scenario
 
     sc = random_scenario(5, seed=seed, speed_m_s=speed)
     rng = np.random.default_rng(seed)

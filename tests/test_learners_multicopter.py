@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from mavferry.agents.extract import extract_route, rollout
-from mavferry.agents.td0 import TD0Agent, TD0Config, train
 from mavferry.cli import main
+from mavferry.core.route import Route
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel, matched_beta
-from mavferry.legs import cycle_times
-from mavferry.legsearch import best_cycle_under
-from mavferry.route import Route
+from mavferry.learners.td0 import TD0Agent, TD0Config, train
+from mavferry.planners.extract import extract_route, rollout
+from mavferry.timing.legs import cycle_times
+from mavferry.timing.search import best_cycle_under
 
 
 def corner_aware(times, prev: int | None, pos: int, nxt: int) -> float:
@@ -54,7 +54,7 @@ def test_step_t_a_is_the_corner_aware_duration(network1):
     [("network1", "A,B,C,D,C,B"), ("network1", "A,C,D,B"), ("network4", "A,F,E,D,F,B,C,B")],
 )
 def test_steps_over_a_cycle_sum_to_the_lap(missions_dir, name, route):
-    from mavferry.scenario import load_scenario
+    from mavferry.core.scenario import load_scenario
 
     sc = load_scenario(missions_dir / f"{name}.toml")
     idx = Route.parse(route).validate(sc)

@@ -9,6 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from mavferry.core.route import Route, RouteError
+from mavferry.core.scenario import random_scenario
 from mavferry.dtn.metrics import (
     analytic_ad,
     analytic_ad_idx,
@@ -18,8 +20,6 @@ from mavferry.dtn.metrics import (
     simulate_ad,
     t975,
 )
-from mavferry.route import Route, RouteError
-from mavferry.scenario import random_scenario
 
 
 def test_reference_values(network1):

@@ -11,14 +11,14 @@ import struct
 
 import pytest
 
-from mavferry.mission.items import Mission, MissionItem, WireItem, mavlink, to_wire
-from mavferry.mission.protocol import (
+from mavferry.link.protocol import (
     ClearClient,
     CommandClient,
     DownloadClient,
     Timing,
     UploadClient,
 )
+from mavferry.mission.items import Mission, MissionItem, WireItem, mavlink, to_wire
 from sitl_stub.mission_server import MissionServer
 
 GCS = (255, 190)

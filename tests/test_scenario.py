@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from mavferry.scenario import ScenarioError, load_scenario, random_scenario
+from mavferry.core.scenario import ScenarioError, load_scenario, random_scenario
 
 GOOD = """
 name = "t"
@@ -154,8 +154,8 @@ def test_colocated_nodes_are_rejected(tmp_path):
 
 
 def test_unreadable_files_are_named_once_for_every_kind(tmp_path):
+    from mavferry.core.scenario import load_vehicle
     from mavferry.mission.formats import MissionFileError, read_mission
-    from mavferry.scenario import load_vehicle
 
     (tmp_path / "bin.toml").write_bytes(b"\xff\xfe")
     with pytest.raises(ScenarioError, match=r"is a directory, not a scenario file$"):

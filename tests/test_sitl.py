@@ -14,11 +14,11 @@ import time
 import pytest
 
 from mavferry.cli import main as cli_main
-from mavferry.errors import MavferryError
-from mavferry.geo import destination, distance_m
+from mavferry.core.errors import MavferryError
+from mavferry.core.geo import destination, distance_m
+from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
+from mavferry.link.stub import free_udp_port
 from mavferry.mission.items import Mission, MissionItem, mavlink, same_item
-from mavferry.mission.link import ItemReached, VehicleLink, VehicleStatus
-from mavferry.mission.stub import free_udp_port
 
 pytestmark = pytest.mark.sitl
 M = mavlink
@@ -102,7 +102,7 @@ def test_no_heartbeat_is_a_clean_error_within_the_timeout():
 
 
 def test_stub_sending_first_with_udpout():
-    from mavferry.mission.stub import LocalStub
+    from mavferry.link.stub import LocalStub
 
     port = free_udp_port()
     with (
@@ -284,7 +284,7 @@ def test_garbage_and_fuzzed_messages_leave_the_stub_answering(start_stub):
 
 
 def test_watchdogs_end_an_orphaned_stub(tmp_path):
-    from mavferry.mission.stub import LocalStub
+    from mavferry.link.stub import LocalStub
 
     idle = LocalStub(speedup=1, idle_exit_s=0.5).start()
     parent = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.5)"])

@@ -1,5 +1,5 @@
+from mavferry.core.route import Route
 from mavferry.dtn.metrics import analytic_ad
-from mavferry.route import Route
 
 
 def test_network1_reference_ads(network1):

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
+from mavferry.core.route import Route
+from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
 from mavferry.mission.compiler import compile_mission
 from mavferry.mission.interpret import timeline
-from mavferry.mission.link import ItemReached, VehicleLink, VehicleStatus
-from mavferry.route import Route
 
 pytestmark = pytest.mark.sitl
 

@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 
 from mavferry.cli import main
-from mavferry.sweep import tasks
+from mavferry.sweep import algos
+from mavferry.sweep.algos import AlgoRef
 from mavferry.sweep.grid import SweepError, build_tasks, parse_seeds, settings_for
 from mavferry.sweep.store import read_results
-from mavferry.sweep.tasks import AlgoRef
 
 
 def run(argv, capsys):
@@ -26,7 +26,7 @@ def run(argv, capsys):
 def fake_algo(monkeypatch):
     """Register the test-only pseudo-algorithm (tests/sweep_fake.py) as "fake"."""
     monkeypatch.setitem(
-        tasks.ALGORITHMS, "fake", AlgoRef("sweep_fake:FakeConfig", "sweep_fake:train")
+        algos.ALGORITHMS, "fake", AlgoRef("sweep_fake:FakeConfig", "sweep_fake:train")
     )
     # Spawned pool workers get the driver's sys.path; Ray workers get PYTHONPATH.
     tests_dir = str(Path(__file__).resolve().parent)

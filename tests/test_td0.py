@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mavferry.agents.baselines import round_robin
-from mavferry.agents.extract import extract_route
-from mavferry.agents.td0 import TD0Agent, TD0Config, train
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.dtn.model import FerryModel
+from mavferry.learners.td0 import TD0Agent, TD0Config, train
+from mavferry.planners.baselines import round_robin
+from mavferry.planners.extract import extract_route
 
 
 def test_learning_beats_round_robin_and_untrained(network1):

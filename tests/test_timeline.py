@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
+from mavferry.core.route import Route
 from mavferry.dtn.metrics import analytic_ad, route_timeline
-from mavferry.route import Route
-from mavferry.timeline import Visit, compare_timelines
+from mavferry.dtn.timelines import Visit, compare_timelines
 
 
 def planned(sc, route, laps, stretch=1.0, offset=0.0):

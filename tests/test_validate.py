@@ -9,12 +9,12 @@ import psutil
 import pytest
 
 from mavferry.cli import main
+from mavferry.core.route import Route
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.mission.compiler import compile_mission
 from mavferry.mission.formats import write_mission
 from mavferry.mission.items import MissionItem, mavlink
-from mavferry.route import Route
-from mavferry.validate import validate_mission
+from mavferry.pipeline.validate import validate_mission
 
 pytestmark = pytest.mark.sitl
 
@@ -110,8 +110,8 @@ def test_mission_missing_a_node(missions_dir, network1, tmp_path, capsys):
 def test_stub_stopped_when_the_flight_errors(network1, monkeypatch):
     """An error in the middle of the flight (the link fails while the stub runs) still
     stops the stub subprocess."""
-    import mavferry.validate as v
-    from mavferry.errors import MavferryError
+    import mavferry.pipeline.validate as v
+    from mavferry.core.errors import MavferryError
 
     seen = []
 
@@ -142,7 +142,7 @@ def test_hover_is_timed_once(network1):
     """With a 5 s hover, the flown visits (MISSION_ITEM_REACHED after the hold) match the plan."""
     import dataclasses
 
-    from mavferry.scenario import Uav
+    from mavferry.core.scenario import Uav
 
     sc = dataclasses.replace(network1, uav=Uav(speed_m_s=20.0, altitude_m=40.0, hover_s=5.0))
     cm = compile_mission(sc, Route.parse("A,B,C,D"), laps=5)
@@ -156,7 +156,7 @@ def test_hover_is_timed_once(network1):
 
 
 def test_multicopter_on_both_sides_passes(network1):
-    from mavferry.legs import cycle_leg_durations_s
+    from mavferry.timing.legs import cycle_leg_durations_s
 
     cm = compile_mission(network1, Route.parse("A,B,C,D,C,B"), laps=5)
     res = validate_mission(network1, cm.mission, kinematics="multicopter")
@@ -170,7 +170,7 @@ def test_multicopter_on_both_sides_passes(network1):
 
 def test_constant_plan_against_a_multicopter_flight_shows_the_gap(network1):
     """The planner assumes 20 m/s straight lines; the stub flies the capped, cornering quad."""
-    from mavferry.legs import analytic_ad_under, cycle_leg_durations_s
+    from mavferry.timing.legs import analytic_ad_under, cycle_leg_durations_s
 
     route = Route.parse("A,B,C,D,C,B")
     cm = compile_mission(network1, route, laps=5)
@@ -202,7 +202,7 @@ def test_fractional_hover_is_planned_as_the_vehicle_flies_it(network1):
     """ArduCopter keeps a hold in whole seconds: a 2.5 s hover is flown (and planned) as 2 s."""
     import dataclasses
 
-    from mavferry.scenario import Uav
+    from mavferry.core.scenario import Uav
 
     sc = dataclasses.replace(network1, uav=Uav(speed_m_s=20.0, altitude_m=40.0, hover_s=2.5))
     res = validate_mission(sc, compile_mission(sc, Route.parse("A,B,C,D,C,B"), laps=5).mission)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from mavferry.geo import destination, distance_m
+from mavferry.core.geo import destination, distance_m
 from mavferry.mission.items import Mission, MissionItem, mavlink, to_wire
 from sitl_stub.clock import SimClock
 from sitl_stub.vehicle import Vehicle

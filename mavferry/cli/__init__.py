@@ -6,6 +6,7 @@ import sys
 
 from mavferry.cli import (  # noqa: F401  (register commands)
     bench,
+    bench_learners,
     bench_link,
     link,
     mission,
@@ -16,7 +17,7 @@ from mavferry.cli import (  # noqa: F401  (register commands)
     validate,
 )
 from mavferry.cli.common import app, err_console
-from mavferry.errors import MavferryError
+from mavferry.core.errors import MavferryError
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -13,8 +13,8 @@ import numpy as np
 import typer
 
 from mavferry.cli.common import bench_app, emit_json, out_console, table
-from mavferry.paths import bundled_scenario
-from mavferry.scenario import Scenario, load_scenario, random_scenario
+from mavferry.core.io import bundled_scenario
+from mavferry.core.scenario import Scenario, load_scenario, random_scenario
 
 
 def bench_scenarios(random_sizes: tuple[int, ...]) -> list[Scenario]:

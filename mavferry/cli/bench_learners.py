@@ -1,6 +1,6 @@
 """``mavferry bench learners``: td0 and dqn against TSP, best-cycle and the seed's tables.
 
-Each training run is a fresh subprocess (:mod:`mavferry.agents.benchrun`), so
+Each training run is a fresh subprocess (:mod:`mavferry.learners.benchrun`), so
 the peak RSS reported is that run's own. Targets (issue 3): AD ≤ TSP and within
 2 % of best-cycle on network1-4; td0 < 30 s, dqn < 120 s per network; RSS <
 150 MB td0 / 600 MB dqn; 20 nodes within 5 % of best-cycle in < 120 s.
@@ -17,7 +17,7 @@ from typing import Annotated, Any
 import typer
 
 from mavferry.cli.common import bench_app, emit_json, out_console, table
-from mavferry.errors import MavferryError
+from mavferry.core.errors import MavferryError
 
 #: The seed's Table II (its TD(0): time s, memory MB), Table IV (its ref. [2]: time s)
 #: and Table V (its DQN: memory MB, upper bounds), by network.
@@ -32,7 +32,7 @@ RSS_TARGET_MB = {"td0": 150.0, "dqn": 600.0}
 
 def run_worker(algo: str, spec: str, seed: int, episodes: int | None, timeout_s: float) -> Any:
     """One training run in a fresh interpreter; its JSON summary."""
-    cmd = [sys.executable, "-m", "mavferry.agents.benchrun", algo, spec, str(seed)]
+    cmd = [sys.executable, "-m", "mavferry.learners.benchrun", algo, spec, str(seed)]
     cmd.append("-" if episodes is None else str(episodes))
     env = dict(os.environ)
     try:
@@ -79,9 +79,9 @@ def bench_learners(
     as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
 ) -> None:
     """Route AD vs TSP and best-cycle, train time and peak RSS of each learner (fresh processes)."""
-    from mavferry.agents.baselines import best_cycle, tsp
-    from mavferry.agents.benchrun import scenario_of
     from mavferry.dtn.metrics import analytic_ad
+    from mavferry.learners.benchrun import scenario_of
+    from mavferry.planners.baselines import best_cycle, tsp
 
     algo_list = [a.strip() for a in algos.split(",") if a.strip()]
     if not algo_list or any(a not in TIME_TARGET_S for a in algo_list):

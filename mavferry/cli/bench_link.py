@@ -10,11 +10,11 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import bench_app, emit_json, out_console, table
-from mavferry.errors import MavferryError
-from mavferry.geo import destination, distance_m
+from mavferry.core.errors import MavferryError
+from mavferry.core.geo import destination, distance_m
+from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
+from mavferry.link.stub import LocalStub
 from mavferry.mission.items import Mission, MissionItem, mavlink
-from mavferry.mission.link import ItemReached, VehicleLink, VehicleStatus
-from mavferry.mission.stub import LocalStub
 
 HOME = (47.397742, 8.545594, 488.0)
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]

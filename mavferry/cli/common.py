@@ -2,7 +2,7 @@
 
 Every command module registers itself on :data:`app` (or :data:`bench_app` for
 ``mavferry bench ...``) and is imported by :mod:`mavferry.cli`. Commands raise
-:class:`~mavferry.errors.MavferryError` for bad input; :func:`mavferry.cli.main`
+:class:`~mavferry.core.errors.MavferryError` for bad input; :func:`mavferry.cli.main`
 prints it as one line on stderr and exits with its code (2 for bad input).
 """
 
@@ -19,8 +19,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from mavferry.errors import MavferryError
-from mavferry.jsonsafe import json_ready
+from mavferry.core.errors import MavferryError
+from mavferry.core.io import json_ready
 
 app = typer.Typer(
     name="mavferry",

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import app, check_new_file, emit_json, out_console
-from mavferry.mission.link import VehicleLink
+from mavferry.link.driver import VehicleLink
 
 ConnectOpt = Annotated[
     str,

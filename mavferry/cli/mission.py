@@ -12,12 +12,12 @@ import typer
 
 from mavferry.cli.common import app, check_new_file, emit_json, err_console, out_console, table
 from mavferry.cli.plan import KinematicsChoice, KinematicsOpt, VehicleOpt, with_vehicle
-from mavferry.errors import MavferryError
-from mavferry.kinematics import VehicleProfile, check_kinematics
+from mavferry.core.errors import MavferryError
+from mavferry.core.route import Route, RouteError
+from mavferry.core.scenario import Scenario, load_scenario
+from mavferry.core.vehicle import VehicleProfile, check_kinematics
 from mavferry.mission.compiler import DEFAULT_ACCEPTANCE_RADIUS_M, compile_mission
 from mavferry.mission.formats import format_for, write_mission
-from mavferry.route import Route, RouteError
-from mavferry.scenario import Scenario, load_scenario
 
 
 class Format(StrEnum):

@@ -10,11 +10,11 @@ from typing import Annotated, Any
 import typer
 
 from mavferry.cli.common import app, emit_json, out_console, table
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario, load_scenario, load_vehicle
+from mavferry.core.vehicle import Kinematics, VehicleProfile, check_kinematics
 from mavferry.dtn.metrics import simulate_ad
-from mavferry.kinematics import Kinematics, VehicleProfile, check_kinematics
-from mavferry.legs import cycle_times, lower_bound_under
-from mavferry.route import Route
-from mavferry.scenario import Scenario, load_scenario, load_vehicle
+from mavferry.timing.legs import cycle_times, lower_bound_under
 
 ScenarioArg = Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
@@ -22,7 +22,7 @@ SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the event simulati
 
 
 class KinematicsChoice(StrEnum):
-    """Flight timing models (mavferry.kinematics)."""
+    """Flight timing models (mavferry.core.vehicle)."""
 
     constant = "constant"
     multicopter = "multicopter"
@@ -162,15 +162,15 @@ def baselines(
 
     The planners search on the constant model; under ``--kinematics multicopter``
     their routes are evaluated on it, and a ``best-cycle-mc`` row adds the
-    local-search optimum of the multicopter AD (mavferry.legsearch).
+    local-search optimum of the multicopter AD (mavferry.timing.search).
     """
-    from mavferry.agents.baselines import BASELINES
+    from mavferry.planners.baselines import BASELINES
 
     sc = with_vehicle(load_scenario(scenario), vehicle)
     kin = check_kinematics(kinematics.value)
     routes = {name: plan(sc) for name, plan in BASELINES.items()}
     if kin == "multicopter":
-        from mavferry.legsearch import best_cycle_under
+        from mavferry.timing.search import best_cycle_under
 
         routes["best-cycle-mc"] = best_cycle_under(sc, kin, starts=list(routes.values()))
     rows = [

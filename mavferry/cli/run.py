@@ -12,8 +12,8 @@ import typer
 from mavferry.cli.common import app, check_new_file, emit_json, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile, warn_cap
 from mavferry.cli.plan import KinematicsChoice, KinematicsOpt, VehicleOpt, with_vehicle
-from mavferry.errors import MavferryError
-from mavferry.kinematics import Kinematics
+from mavferry.core.errors import MavferryError
+from mavferry.core.vehicle import Kinematics
 
 RUN_FILES = (
     "mission.waypoints",
@@ -63,9 +63,6 @@ def run_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="Print report.json on stdout.")] = False,
 ) -> None:
     """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures."""
-    from mavferry import plots
-    from mavferry.agents.baselines import best_cycle, greedy, round_robin, tsp
-    from mavferry.agents.common import MODEL_ALL_FILES
     from mavferry.cli.plan import route_row
     from mavferry.cli.train import (
         ALGOS,
@@ -76,12 +73,15 @@ def run_cmd(
         save_outputs,
     )
     from mavferry.cli.validate import flight_progress, print_validation
-    from mavferry.legs import analytic_ad_under, lap_time_under, lower_bound_under
-    from mavferry.legsearch import best_cycle_under
+    from mavferry.learners import registry
     from mavferry.mission.compiler import compile_mission
     from mavferry.mission.formats import write_mission
-    from mavferry.report import write_report
-    from mavferry.validate import validate_mission
+    from mavferry.pipeline import plots
+    from mavferry.pipeline.report import write_report
+    from mavferry.pipeline.validate import validate_mission
+    from mavferry.planners.baselines import best_cycle, greedy, round_robin, tsp
+    from mavferry.timing.legs import analytic_ad_under, lap_time_under, lower_bound_under
+    from mavferry.timing.search import best_cycle_under
 
     t0 = time.monotonic()
     if algo not in ALGOS:
@@ -92,7 +92,7 @@ def run_cmd(
     kin: Kinematics = "multicopter" if kinematics == KinematicsChoice.multicopter else "constant"
     profile = vehicle_profile(sc, wpnav_radius_m)
     out = out or Path("runs") / f"{sc.name}-{algo}-{seed}"
-    for name in (*MODEL_ALL_FILES[algo], *OUT_FILES, *RUN_FILES):
+    for name in (*registry.get(algo).model_files, *OUT_FILES, *RUN_FILES):
         check_new_file(out / name, force)
     con = out_console(as_json)
     log = (lambda msg: print(msg, file=sys.stderr)) if as_json else con.print

@@ -9,9 +9,9 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import app, emit_json, err_console, out_console, table
-from mavferry.errors import MavferryError
-from mavferry.paths import bundled_scenario
-from mavferry.scenario import Scenario, load_scenario
+from mavferry.core.errors import MavferryError
+from mavferry.core.io import bundled_scenario
+from mavferry.core.scenario import Scenario, load_scenario
 
 
 def resolve_scenario(arg: str) -> Scenario:

@@ -16,28 +16,26 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.agents.common import (
-    MODEL_ALL_FILES,
-    MODEL_FILES,
-    TrainResult,
-    load_agent,
-    recent_mean,
-)
-from mavferry.agents.extract import Extraction, extract_route
 from mavferry.cli.common import app, check_new_file, emit_json, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile, warn_cap
 from mavferry.cli.plan import KinematicsChoice, VehicleOpt, route_row, with_vehicle
+from mavferry.core.errors import MavferryError
+from mavferry.core.io import bundled_scenario, json_ready
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario, load_scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile, check_kinematics
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel, matched_beta
-from mavferry.errors import MavferryError
-from mavferry.jsonsafe import json_ready
-from mavferry.kinematics import Kinematics, VehicleProfile, check_kinematics
-from mavferry.legs import cycle_times, lower_bound_under
-from mavferry.paths import bundled_scenario
-from mavferry.route import Route
-from mavferry.scenario import Scenario, load_scenario
+from mavferry.learners import registry
+from mavferry.learners.common import (
+    TrainResult,
+    recent_mean,
+)
+from mavferry.learners.registry import load_agent
+from mavferry.planners.extract import Extraction, extract_route
+from mavferry.timing.legs import cycle_times, lower_bound_under
 
-ALGOS = ("td0", "dqn")
+ALGOS = registry.names()
 OUT_FILES = ("route.json", "metrics.json", "learning_curve.png")
 
 
@@ -87,7 +85,7 @@ def run_training(
 
     try:
         if algo == "td0":
-            from mavferry.agents import td0
+            from mavferry.learners import td0
 
             kw: dict[str, Any] = {"seed": seed}
             if episodes is not None:
@@ -95,7 +93,7 @@ def run_training(
             kw["beta"] = matched_beta(scenario, td0.TD0Config().beta, kinematics, profile)
             cfg = td0.TD0Config(**kw)
             return td0.train(cfg, _env(scenario, cfg, kinematics, profile), progress=tick)
-        from mavferry.agents import dqn
+        from mavferry.learners import dqn
 
         kw = {"seed": seed}
         if episodes is not None:
@@ -127,10 +125,10 @@ def polish(
     profile: VehicleProfile | None = None,
 ) -> Route:
     """Local search on the analytic AD (under ``kinematics``) from ``route`` (``--polish``)."""
-    from mavferry.agents.baselines import local_search
+    from mavferry.planners.baselines import local_search
 
     if kinematics != "constant":
-        from mavferry.legsearch import best_cycle_under
+        from mavferry.timing.search import best_cycle_under
 
         return best_cycle_under(
             scenario,
@@ -292,7 +290,7 @@ def train_cmd(
         kin = kin_opt or "constant"
         profile = vehicle_profile(sc, wpnav_radius_m)
         if out is not None:
-            for name in (*MODEL_ALL_FILES[algo], *OUT_FILES):
+            for name in (*registry.get(algo).model_files, *OUT_FILES):
                 check_new_file(out / name, force)
         if kin == "multicopter":
             warn_cap(sc, profile, kin)
@@ -302,7 +300,7 @@ def train_cmd(
         )
         rss = peak_rss_mb()
         extraction, train_s = res.extraction, res.train_s
-    from mavferry.agents.baselines import best_cycle, round_robin, tsp
+    from mavferry.planners.baselines import best_cycle, round_robin, tsp
 
     route = extraction.route
     row_kw: dict[str, Any] = {"seed": seed, "laps": laps, "kinematics": kin, "profile": profile}
@@ -313,7 +311,7 @@ def train_cmd(
         rows.append(route_row(sc, f"{algo}+local-search", polished, **row_kw))
     plans = {"round-robin": round_robin(sc), "tsp": tsp(sc), "best-cycle": best_cycle(sc)}
     if kin == "multicopter":
-        from mavferry.legsearch import best_cycle_under
+        from mavferry.timing.search import best_cycle_under
 
         starts = [*plans.values()] + ([route] if "missing" not in rows[0] else [])
         plans["best-cycle-mc"] = best_cycle_under(sc, kin, starts=starts, profile=profile)
@@ -368,7 +366,7 @@ def train_cmd(
     train_txt = "-" if train_s is None else f"{train_s:.1f} s"
     con.print(f"route from {how}; train wall time {train_txt}; peak RSS {rss:.0f} MB")
     if out is not None and res is not None:
-        con.print(f"wrote {out}/ ({MODEL_FILES[algo]}, {', '.join(OUT_FILES)})")
+        con.print(f"wrote {out}/ ({registry.get(algo).model_files[0]}, {', '.join(OUT_FILES)})")
 
 
 def _load(model_dir: Path, scenario: str | None) -> tuple[str, Any, str, float | None]:
@@ -399,6 +397,3 @@ def _load(model_dir: Path, scenario: str | None) -> tuple[str, Any, str, float |
         return extract_route(sc, agent.model, agent.policy), agent.model
 
     return scenario, extract, str(doc.get("algo", "td0")), train_s
-
-
-from mavferry.cli import bench_learners  # noqa: E402, F401  (registers `mavferry bench learners`)

@@ -14,10 +14,10 @@ from tqdm import tqdm
 from mavferry.cli.common import app, emit_json, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile
 from mavferry.cli.plan import KinematicsChoice, KinematicsOpt, VehicleOpt, with_vehicle
-from mavferry.kinematics import Kinematics, check_kinematics
+from mavferry.core.scenario import load_scenario
+from mavferry.core.vehicle import Kinematics, check_kinematics
 from mavferry.mission.formats import read_mission
-from mavferry.scenario import load_scenario
-from mavferry.validate import NODE_RADIUS_M, ValidationResult, validate_mission
+from mavferry.pipeline.validate import NODE_RADIUS_M, ValidationResult, validate_mission
 
 
 def print_validation(res: ValidationResult, *, as_json: bool) -> None:

@@ -13,9 +13,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from mavferry.core.scenario import Scenario, load_scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.model import FerryModel
-from mavferry.kinematics import Kinematics, VehicleProfile
-from mavferry.scenario import Scenario, load_scenario
 
 #: Default episode length, the seed's Table I (RL column).
 DEFAULT_MAX_STEPS = 200
@@ -37,7 +37,7 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
     the whole corner at k (pre and post part) plus the straight flight
     (:class:`mavferry.dtn.model.FerryModel`); the first step after a reset starts
     from hover (S0 + d/v_eff). Over a cycle the steps sum to the lap time of
-    :meth:`mavferry.legs.CycleTimes.lap_s`; each visit completes earlier than the
+    :meth:`mavferry.timing.legs.CycleTimes.lap_s`; each visit completes earlier than the
     vehicle reports it by the pre part (45 %) of its corner. The env then
     tracks the previous node (:attr:`prev`, None after a reset; a masked action
     leaves it as it was).
@@ -87,7 +87,7 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
       (multicopter: the shortest step).
     - ``kinematics``: ``"constant"`` (default; t_a = d/v + hover_s) or
       ``"multicopter"`` (see above).
-    - ``profile``: a :class:`mavferry.kinematics.VehicleProfile` for
+    - ``profile``: a :class:`mavferry.core.vehicle.VehicleProfile` for
       ``"multicopter"``; default the scenario's ``[vehicle]``.
     - ``render_mode``: ``None`` or ``"ansi"``.
     """

@@ -16,8 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mavferry.route import Route
-from mavferry.scenario import Scenario
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
+from mavferry.timing.cycles import analytic_ad_idx
 
 #: Two-sided 97.5 % Student t quantiles by degrees of freedom (for batch-means CIs).
 _T975 = {
@@ -61,62 +62,6 @@ def lower_bound_s(scenario: Scenario) -> float:
 def analytic_ad(scenario: Scenario, route: Route) -> float:
     """Steady-state average delay (s) of flying ``route`` forever (design.md, "The model")."""
     return analytic_ad_idx(scenario.leg_time_s, scenario.rate_matrix, route.validate(scenario))
-
-
-def analytic_ad_idx(leg_time_s: np.ndarray, rates: np.ndarray, idx: Sequence[int]) -> float:
-    """Analytic AD for a cycle given as node indices (no validation; the hot path of searches),
-    with leg k's duration ``leg_time_s[idx[k], idx[k+1]]`` (see :func:`analytic_ad_cycle`)."""
-    arr = np.asarray(idx, dtype=np.intp)
-    return analytic_ad_cycle(leg_time_s[arr, np.roll(arr, -1)], rates, idx)
-
-
-def analytic_ad_cycle(leg_durations_s: np.ndarray, rates: np.ndarray, idx: Sequence[int]) -> float:
-    """Analytic AD of the cycle ``idx`` whose leg k (visit k → visit k+1) lasts
-    ``leg_durations_s[k]``: durations that may depend on the nodes around each leg
-    (the multicopter model, :mod:`mavferry.legs`).
-
-    With visit k of node i completing at T_k and g_k the time since the previous
-    visit of i, messages i→j picked up at visit k were generated uniformly over
-    that gap: they waited g_k/2 on average and then ride r_kj, the time to the next
-    visit of j. Weighting each gap by its share of the lap L::
-
-        D_ij = Σ_{k: v_k = i} (g_k / L) (g_k / 2 + r_kj),   AD = Σ λ_ij D_ij / Σ λ_ij
-
-    Returns inf when some node with outgoing or incoming traffic is never visited.
-    """
-    m = len(idx)
-    n = rates.shape[0]
-    arr = np.asarray(idx, dtype=np.intp)
-    legs = np.asarray(leg_durations_s, dtype=float)
-    lap = float(legs.sum())
-    times = np.concatenate(([0.0], np.cumsum(legs)[:-1]))  # completion time of visit k
-    present = np.zeros(n, dtype=bool)
-    present[arr] = True
-    if not present.all():
-        used = (rates.sum(axis=0) + rates.sum(axis=1)) > 0
-        if (used & ~present).any():
-            return math.inf
-    # Walk two laps backwards to get, for each visit k, the next completion of each node.
-    nxt = np.full(n, np.inf)
-    for p in range(2 * m - 1, m - 1, -1):  # second lap seeds the "next" times
-        nxt[arr[p - m]] = times[p - m] + lap
-    ride = np.empty((m, n))
-    for k in range(m - 1, -1, -1):
-        ride[k] = nxt - times[k]
-        nxt[arr[k]] = times[k]
-    # gap of visit k = time since the previous visit of the same node (cyclic)
-    gap = np.empty(m)
-    last: dict[int, float] = {}
-    for p in range(2 * m):
-        node = int(arr[p % m])
-        t = times[p % m] + (lap if p >= m else 0.0)
-        if p >= m:
-            gap[p - m] = t - last[node]
-        last[node] = t
-    lam = rates[arr]  # (m, n): rates out of the node visited at k
-    contrib = lam * (gap[:, None] / lap) * (gap[:, None] / 2.0 + ride)
-    total = rates.sum()
-    return float(contrib.sum() / total)
 
 
 @dataclass(frozen=True)
@@ -255,7 +200,7 @@ def simulate_ad(
     :func:`analytic_ad`. The delivery ratio is that of a flight of ``laps + 1``
     laps: messages generated during it and delivered before it ends.
     ``leg_durations_s`` (leg k of the route; default the ``leg_time_s`` matrix)
-    gives the legs another timing model (:func:`mavferry.legs.cycle_leg_durations_s`).
+    gives the legs another timing model (:func:`mavferry.timing.legs.cycle_leg_durations_s`).
     """
     idx = route.validate(scenario)
     lap = route.lap_time_s(scenario) if leg_durations_s is None else float(sum(leg_durations_s))

@@ -8,7 +8,7 @@ observe its message-level simulation, so both see the same numbers.
 Under ``kinematics="multicopter"`` (issue 7) a step's duration depends on the
 node the ferry came from: the step "at k, came from j, fly to l" takes
 ``tail[j, k, l] + straight[k, l] + head[j, k, l]``
-(:meth:`mavferry.legs.CycleTimes.leg_tensors`): the whole corner at k (its pre
+(:meth:`mavferry.timing.legs.CycleTimes.leg_tensors`): the whole corner at k (its pre
 part, 45 %, and its post part, 55 %, both known once l is chosen) plus d/v_eff.
 Over a cycle the step durations sum to :meth:`CycleTimes.lap_s` exactly; each
 visit is seen earlier than the vehicle reports it by the pre part of its corner.
@@ -24,9 +24,9 @@ from functools import cached_property
 
 import numpy as np
 
-from mavferry.kinematics import Kinematics, VehicleProfile, check_kinematics
-from mavferry.legs import cycle_times
-from mavferry.scenario import Scenario
+from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile, check_kinematics
+from mavferry.timing.legs import cycle_times
 
 
 def reward_integral(n0: float, total_rate: float, duration_s: float, beta: float) -> float:
@@ -90,7 +90,7 @@ class FerryModel:
     wait_s: float = 0.0
     """Duration of the masked action (staying at the current node)."""
     kinematics: Kinematics = "constant"
-    """Timing model of the steps (mavferry.kinematics)."""
+    """Timing model of the steps (mavferry.core.vehicle)."""
     profile: VehicleProfile | None = None
     """Multicopter profile; None: the scenario's ``[vehicle]``."""
 

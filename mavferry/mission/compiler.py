@@ -32,20 +32,19 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from mavferry.errors import MavferryError
-from mavferry.kinematics import Kinematics, VehicleProfile
-from mavferry.legs import analytic_ad_under, lap_time_under
+from mavferry.core.errors import MavferryError
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.mission.interpret import Timeline, timeline
 from mavferry.mission.items import DEFAULT_CLIMB_M_S, Mission, MissionItem, mavlink
 from mavferry.mission.visits import (
     NODE_MATCH_M,
     PlannedVisit,
     label_nodes,
-    planned_visits,
     planned_visits_for,
 )
-from mavferry.route import Route
-from mavferry.scenario import Scenario
+from mavferry.timing.legs import analytic_ad_under, lap_time_under
 
 #: Default acceptance radius of the cycle waypoints (m).
 DEFAULT_ACCEPTANCE_RADIUS_M = 2.0
@@ -62,6 +61,26 @@ End = Literal["rtl", "land"]
 
 class MissionCompileError(MavferryError):
     """A compile request that cannot give a mission (bad laps, duration too short, ...)."""
+
+
+def planned_visits(compiled: CompiledMission) -> list[PlannedVisit]:
+    """Planned reach and hold-end time of each cycle waypoint of every lap, in order.
+
+    Derived from the mission items themselves by :func:`~mavferry.mission.interpret.timeline`
+    (so it follows the DO_JUMP exactly as the vehicle will); ``validate`` compares a
+    flight against it.
+    """
+    out: list[PlannedVisit] = []
+    lap = 0
+    for ev in compiled.timeline().events:
+        if not compiled.first_wp_seq <= ev.seq <= compiled.last_wp_seq:
+            continue
+        if ev.seq == compiled.first_wp_seq:
+            lap += 1
+        node = compiled.mission.items[ev.seq].node_id
+        assert node is not None
+        out.append(PlannedVisit(lap, ev.seq, node, ev.reached_s, ev.done_s))
+    return out
 
 
 @dataclass(frozen=True)

@@ -19,8 +19,8 @@ climb rate at the same time, the slower of the two sets the leg's duration), a
 hold of ``param1`` seconds at each NAV_WAYPOINT (and NAV_LOITER_TIME), RTL = fly home at the current altitude then descend, LAND = fly to
 the item's position (if it has one) then descend.
 
-With ``kinematics="multicopter"`` the legs follow :mod:`mavferry.kinematics`
-through :func:`mavferry.legs.waypoint_leg` (the stub autopilot's own rule): the
+With ``kinematics="multicopter"`` the legs follow :mod:`mavferry.core.vehicle`
+through :func:`mavferry.timing.legs.waypoint_leg` (the stub autopilot's own rule): the
 take-off takes the profile's take-off time, a NAV_WAYPOINT without a hold is
 flown through when the next NAV item is a NAV_WAYPOINT (post/pre corner
 costs), otherwise the vehicle stops there (F, then the hold, then a restart);
@@ -32,10 +32,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from mavferry import geo
-from mavferry.kinematics import Kinematics, VehicleProfile
-from mavferry.legs import FlightState, waypoint_leg
+from mavferry.core import geo
+from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.mission.items import DEFAULT_CLIMB_M_S, Mission, MissionItem, mavlink
+from mavferry.timing.legs import FlightState, waypoint_leg
 
 #: ArduPilot's AP_MISSION_JUMP_REPEAT_FOREVER: a DO_JUMP repeat count of -1 never ends.
 JUMP_REPEAT_FOREVER = -1

@@ -10,17 +10,13 @@ take-off; a visit *completes* at the end of its hold, when messages are exchange
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
-from mavferry import geo
-from mavferry.kinematics import Kinematics, VehicleProfile
+from mavferry.core import geo
+from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.dtn.timelines import Visit
 from mavferry.mission.interpret import timeline
 from mavferry.mission.items import Mission, mavlink
-from mavferry.scenario import Scenario
-from mavferry.timeline import Visit
-
-if TYPE_CHECKING:
-    from mavferry.mission.compiler import CompiledMission
 
 #: A waypoint this close to a node (m) is a visit of it when reading a mission file.
 NODE_MATCH_M = 1.0
@@ -38,26 +34,6 @@ class PlannedVisit:
     """Arrival at the waypoint."""
     done_s: float
     """End of the hold: the instant the messages are exchanged."""
-
-
-def planned_visits(compiled: CompiledMission) -> list[PlannedVisit]:
-    """Planned reach and hold-end time of each cycle waypoint of every lap, in order.
-
-    Derived from the mission items themselves by :func:`~mavferry.mission.interpret.timeline`
-    (so it follows the DO_JUMP exactly as the vehicle will); ``validate`` compares a
-    flight against it.
-    """
-    out: list[PlannedVisit] = []
-    lap = 0
-    for ev in compiled.timeline().events:
-        if not compiled.first_wp_seq <= ev.seq <= compiled.last_wp_seq:
-            continue
-        if ev.seq == compiled.first_wp_seq:
-            lap += 1
-        node = compiled.mission.items[ev.seq].node_id
-        assert node is not None
-        out.append(PlannedVisit(lap, ev.seq, node, ev.reached_s, ev.done_s))
-    return out
 
 
 def label_nodes(mission: Mission, scenario: Scenario, *, tol_m: float = NODE_MATCH_M) -> Mission:
@@ -118,7 +94,7 @@ def planned_visits_for(
 
 
 def as_timeline(visits: list[PlannedVisit], scenario: Scenario) -> list[Visit]:
-    """The visits as :class:`mavferry.timeline.Visit` (node index, hold-end time) for replay."""
+    """The visits as :class:`mavferry.dtn.timelines.Visit` (node index, hold-end time) for replay."""
     return [Visit(scenario.index(v.node_id), v.done_s) for v in visits]
 
 
@@ -127,6 +103,5 @@ __all__ = [
     "PlannedVisit",
     "as_timeline",
     "label_nodes",
-    "planned_visits",
     "planned_visits_for",
 ]

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mavferry.errors import MavferryError
+from mavferry.core.errors import MavferryError
 from mavferry.sweep.grid import TaskSpec
 from mavferry.sweep.tasks import guarded
 

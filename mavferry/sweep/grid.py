@@ -15,9 +15,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from mavferry.errors import MavferryError
-from mavferry.scenario import Scenario
-from mavferry.sweep.tasks import ALGORITHMS, AlgoRef, resolve
+from mavferry.core.errors import MavferryError
+from mavferry.core.scenario import Scenario
+from mavferry.sweep.algos import ALGORITHMS, AlgoRef, resolve
 
 Value = int | float | str | bool | None
 Params = tuple[tuple[str, Value], ...]

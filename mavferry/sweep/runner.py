@@ -12,7 +12,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from mavferry.scenario import Scenario
+from mavferry.core.scenario import Scenario
 from mavferry.sweep.engines import Engine, Outcome
 from mavferry.sweep.grid import TaskSpec, scenario_sha
 from mavferry.sweep.store import ResultStore
@@ -20,8 +20,8 @@ from mavferry.sweep.store import ResultStore
 
 def compute_baselines(scenario: Scenario) -> dict[str, Any]:
     """TSP and best-cycle routes and ADs, and the lower bound, of one scenario."""
-    from mavferry.agents.baselines import best_cycle, tsp
     from mavferry.dtn.metrics import analytic_ad, lower_bound_s
+    from mavferry.planners.baselines import best_cycle, tsp
 
     t_route, b_route = tsp(scenario), best_cycle(scenario)
     return {

@@ -23,7 +23,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from mavferry.errors import MavferryError
+from mavferry.core.errors import MavferryError
 from mavferry.sweep.grid import TaskSpec
 
 

@@ -9,39 +9,19 @@ from the driver but the task itself.
 
 from __future__ import annotations
 
-import importlib
 import math
 import os
 import socket
 import sys
 import time
 import traceback
-from dataclasses import asdict, dataclass, is_dataclass
+from dataclasses import asdict, is_dataclass
 from typing import TYPE_CHECKING, Any
+
+from mavferry.sweep.algos import resolve
 
 if TYPE_CHECKING:
     from mavferry.sweep.grid import TaskSpec
-
-
-@dataclass(frozen=True)
-class AlgoRef:
-    """Where an algorithm's config dataclass and train function live (``module:name``)."""
-
-    config: str
-    train: str
-
-
-#: Algorithms a sweep can train. Tests add pseudo-algorithms here (monkeypatch), never the code.
-ALGORITHMS: dict[str, AlgoRef] = {
-    "td0": AlgoRef("mavferry.agents.td0:TD0Config", "mavferry.agents.td0:train"),
-    "dqn": AlgoRef("mavferry.agents.dqn:DQNConfig", "mavferry.agents.dqn:train"),
-}
-
-
-def resolve(ref: str) -> Any:
-    """Import ``"package.module:attr"`` and return the attribute."""
-    module, _, attr = ref.partition(":")
-    return getattr(importlib.import_module(module), attr)
 
 
 # ---- peak memory of one task in a reused worker -------------------------------------
@@ -82,8 +62,8 @@ def run_training_task(spec: TaskSpec) -> dict[str, Any]:
     Returns the task's measurements (JSON-safe): the extracted route, its analytic AD
     (the referee), the training wall time, the task's peak RSS, where it ran.
     """
+    from mavferry.core.route import RouteError
     from mavferry.dtn.metrics import analytic_ad
-    from mavferry.route import RouteError
 
     reset_peak_rss()
     t0 = time.perf_counter()

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mavferry.errors import read_user_text
+from mavferry.core.errors import read_user_text
 from mavferry.mission.compiler import CompiledMission
 from mavferry.mission.formats import mapfiles, plan, waypoints
 from mavferry.mission.formats.common import MissionFileError

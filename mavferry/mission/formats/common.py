@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from mavferry.errors import MavferryError
+from mavferry.core.errors import MavferryError
 from mavferry.mission.items import Mission, MissionItem, command_name, is_known_command, mavlink
 
 

@@ -22,9 +22,9 @@ import math
 import xml.etree.ElementTree as ET
 from typing import Any
 
+from mavferry.core.scenario import Scenario
 from mavferry.mission.formats.common import MissionFileError, check_mission
 from mavferry.mission.items import Mission, MissionItem, command_name
-from mavferry.scenario import Scenario
 
 _KML_NS = "http://www.opengis.net/kml/2.2"
 _ITEM_FIELDS = (

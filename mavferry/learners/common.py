@@ -10,11 +10,11 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from mavferry.agents.extract import Extraction
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import VehicleProfile, check_kinematics
 from mavferry.dtn.model import FerryModel
-from mavferry.kinematics import VehicleProfile, check_kinematics
-from mavferry.route import Route
-from mavferry.scenario import Scenario
+from mavferry.planners.extract import Extraction
 
 #: Called once per episode: (episode done, total episodes, ε, return of that episode).
 Progress = Callable[[int, int, float, float], None]
@@ -67,7 +67,7 @@ class TrainResult:
     algo: str
     scenario: Scenario
     agent: Any
-    """:class:`mavferry.agents.td0.TD0Agent` or :class:`mavferry.agents.dqn.DQNAgent`."""
+    """:class:`mavferry.learners.td0.TD0Agent` or :class:`mavferry.learners.dqn.DQNAgent`."""
     config: dict[str, Any]
     curve: LearningCurve
     train_s: float
@@ -99,26 +99,3 @@ def model_from_meta(meta: dict[str, object], scenario: Scenario) -> FerryModel:
     beta = meta["beta"]
     assert isinstance(beta, int | float)
     return FerryModel.of(scenario, beta=float(beta), wait_s=wait_s, kinematics=kin, profile=profile)
-
-
-MODEL_FILES = {"td0": "td0.npz", "dqn": "dqn.pt"}
-#: Every file a saved model consists of (``--force`` guards all of them).
-MODEL_ALL_FILES = {"td0": ("td0.npz",), "dqn": ("dqn.pt", "dqn.json")}
-
-
-def load_agent(model_dir: Path, scenario: Scenario) -> Any:
-    """Load the agent saved in ``model_dir`` (``td0.npz`` or ``dqn.pt``) for ``scenario``.
-
-    Only loading a dqn model imports torch. Raises FileNotFoundError when the
-    folder holds neither file, ValueError when the model does not fit the scenario.
-    """
-    model_dir = Path(model_dir)
-    if (model_dir / MODEL_FILES["td0"]).is_file():
-        from mavferry.agents.td0 import TD0Agent
-
-        return TD0Agent.load(model_dir / MODEL_FILES["td0"], scenario)
-    if (model_dir / MODEL_FILES["dqn"]).is_file():
-        from mavferry.agents.dqn import DQNAgent
-
-        return DQNAgent.load(model_dir / MODEL_FILES["dqn"], scenario)
-    raise FileNotFoundError(f"{model_dir}: no td0.npz or dqn.pt in it")

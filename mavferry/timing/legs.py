@@ -1,6 +1,6 @@
 """Leg durations under a kinematics model: of a mission flown item by item, and of a cycle.
 
-Two users, one rule (:mod:`mavferry.kinematics`):
+Two users, one rule (:mod:`mavferry.core.vehicle`):
 
 - :func:`waypoint_leg` times one NAV_WAYPOINT leg from the vehicle's
   :class:`FlightState` (stopped or flying through, the direction it arrived in);
@@ -23,11 +23,11 @@ from functools import cache, cached_property
 
 import numpy as np
 
-from mavferry import geo
-from mavferry.dtn.metrics import analytic_ad_cycle
-from mavferry.kinematics import Kinematics, VehicleProfile, leg_s, turn_deg
-from mavferry.route import Route
-from mavferry.scenario import Scenario
+from mavferry.core import geo
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile, leg_s, turn_deg
+from mavferry.timing.cycles import analytic_ad_cycle
 
 #: A leg shorter than this (m) is reached at once and leaves the vehicle's state as it was.
 DEGENERATE_M = 0.01

@@ -15,7 +15,7 @@ Format (see README "Scenario format")::
     [vehicle]                # optional: the multicopter timing profile (issue 7),
     angle_max_deg = 30.0     # every key optional, defaults = ArduCopter's copter.parm
     # speed_cap_m_s, accel_m_s2, jerk_m_s3, radius_m, climb_m_s, accel_z_m_s2,
-    # takeoff_delay_s, airframe_overhead (see mavferry.kinematics.VehicleProfile)
+    # takeoff_delay_s, airframe_overhead (see mavferry.core.vehicle.VehicleProfile)
     [home]                   # optional, default: the first node
     lat = 41.3
     lon = -7.75
@@ -44,9 +44,9 @@ from typing import Any
 
 import numpy as np
 
-from mavferry import geo
-from mavferry.errors import MavferryError, read_user_text
-from mavferry.kinematics import VehicleProfile
+from mavferry.core import geo
+from mavferry.core.errors import MavferryError, read_user_text
+from mavferry.core.vehicle import VehicleProfile
 
 #: Nodes closer than this are one place: a zero-length leg has no meaningful timing.
 MIN_NODE_SEPARATION_M = 1.0

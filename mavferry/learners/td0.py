@@ -47,11 +47,11 @@ from typing import Literal
 
 import numpy as np
 
-from mavferry.agents.common import LearningCurve, Progress, TrainResult, model_from_meta
-from mavferry.agents.extract import extract_route
+from mavferry.core.scenario import Scenario
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel
-from mavferry.scenario import Scenario
+from mavferry.learners.common import LearningCurve, Progress, TrainResult, model_from_meta
+from mavferry.planners.extract import extract_route
 
 Features = Literal["seed", "position"]
 

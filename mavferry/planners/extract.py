@@ -5,17 +5,17 @@ repetitive pattern" by eye. Here the greedy policy is rolled out on the
 *expected-count* model (:meth:`FerryModel.expected_next`: backlogs grow by λ·t
 in expectation, deliveries and pick-ups on arrival), which is deterministic, so
 the same policy always gives the same route. The shortest period that repeats
-at the end of the rollout (:func:`mavferry.route.find_period`) is the route, in
+at the end of the rollout (:func:`mavferry.core.route.find_period`) is the route, in
 canonical rotation. By default every reset state (each start node) is rolled
 out and the best of the policy's own cycles is kept. If the policy never settles into a cycle that visits every
 node, the fallback is the best window of the rollout's second half scored by the
-analytic AD (:func:`mavferry.route.best_window`); :attr:`Extraction.settled`
+analytic AD (:func:`mavferry.core.route.best_window`); :attr:`Extraction.settled`
 says which happened.
 
 Under a multicopter model (``model.kinematics == "multicopter"``) the rollout
 tracks the previous node too (the policy is called as ``policy(waiting, aboard,
 pos, prev)``, the durations are the model's corner-aware steps) and routes are
-scored by :meth:`mavferry.legs.CycleTimes.ad` under the same model and profile.
+scored by :meth:`mavferry.timing.legs.CycleTimes.ad` under the same model and profile.
 """
 
 from __future__ import annotations
@@ -25,11 +25,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mavferry.core.route import Route, best_window, find_period
+from mavferry.core.scenario import Scenario
 from mavferry.dtn.metrics import analytic_ad_idx
 from mavferry.dtn.model import FerryModel
-from mavferry.legs import cycle_times
-from mavferry.route import Route, best_window, find_period
-from mavferry.scenario import Scenario
+from mavferry.timing.legs import cycle_times
 
 #: A greedy policy: (waiting N×N, aboard N, position) → next node index (≠ position);
 #: under a multicopter model it is called with the previous node (or None) as a 4th argument.

@@ -40,11 +40,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from mavferry.agents.common import LearningCurve, Progress, TrainResult, model_from_meta
-from mavferry.agents.extract import extract_route
+from mavferry.core.scenario import Scenario
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel
-from mavferry.scenario import Scenario
+from mavferry.learners.common import LearningCurve, Progress, TrainResult, model_from_meta
+from mavferry.planners.extract import extract_route
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Telemetry events a :class:`~mavferry.mission.link.VehicleLink` yields, in vehicle time.
+"""Telemetry events a :class:`~mavferry.link.driver.VehicleLink` yields, in vehicle time.
 
 ``time_s`` is the vehicle's clock (``time_boot_ms`` of the latest stamped message).
 """

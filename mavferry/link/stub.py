@@ -25,8 +25,8 @@ import time
 from pathlib import Path
 from types import TracebackType
 
-from mavferry.errors import MavferryError
-from mavferry.kinematics import Kinematics, VehicleProfile
+from mavferry.core.errors import MavferryError
+from mavferry.core.vehicle import Kinematics, VehicleProfile
 
 
 def profile_args(profile: VehicleProfile) -> tuple[str, ...]:

@@ -1,4 +1,4 @@
-"""The ground-side MAVLink link: a thin pymavlink driver around :mod:`mavferry.mission.protocol`.
+"""The ground-side MAVLink link: a thin pymavlink driver around :mod:`mavferry.link.protocol`.
 
 :class:`VehicleLink` is what the CLI (and ``validate``) use to talk to an
 autopilot, the stub or a real ArduPilot::
@@ -21,7 +21,7 @@ before each MISSION_ITEM_REACHED, and a real autopilot is as exact as the
 SYSTEM_TIME rate asked for with :meth:`VehicleLink.request_telemetry`.
 
 Every wait is bounded: no heartbeat, no answer, or a refusal raises
-:class:`~mavferry.errors.MavferryError` with ``exit_code=1`` and one line that
+:class:`~mavferry.core.errors.MavferryError` with ``exit_code=1`` and one line that
 names the vehicle's reason. Messages from the vehicle that arrive while an
 operation runs are kept, so :meth:`VehicleLink.events` misses nothing.
 """
@@ -36,9 +36,8 @@ from collections.abc import Iterator
 from types import TracebackType
 from typing import Any
 
-from mavferry.errors import MavferryError
-from mavferry.mission.items import Mission, WireItem, from_wire, mavlink, same_item, to_wire
-from mavferry.mission.protocol import (
+from mavferry.core.errors import MavferryError
+from mavferry.link.protocol import (
     ClearClient,
     CommandClient,
     DownloadClient,
@@ -48,7 +47,7 @@ from mavferry.mission.protocol import (
     UploadClient,
     result_name,
 )
-from mavferry.mission.telemetry import (
+from mavferry.link.telemetry import (
     COPTER_MODES,
     ItemReached,
     MissionCurrent,
@@ -58,6 +57,7 @@ from mavferry.mission.telemetry import (
     VehicleStatus,
     mode_name,
 )
+from mavferry.mission.items import Mission, WireItem, from_wire, mavlink, same_item, to_wire
 
 
 def compare_missions(expected: Mission, got: Mission) -> list[str]:

@@ -15,9 +15,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from mavferry import geo
-from mavferry.route import Route
-from mavferry.scenario import Scenario
+from mavferry.core import geo
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
 
 
 def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None = None) -> Path:

@@ -9,10 +9,10 @@ stub) sends MISSION_ITEM_REACHED when the item *completes*, i.e. at the end of
 its hold, which is exactly when the referee's visit completes. The same
 seeded Poisson messages are then replayed on the planned timeline (from the
 mission items, :func:`mavferry.mission.visits.planned_visits_for`) and on the
-flown one (:func:`mavferry.timeline.compare_timelines`).
+flown one (:func:`mavferry.dtn.timelines.compare_timelines`).
 
 The plan's timing model is ``kinematics`` (``constant`` by default, or
-``multicopter`` with the scenario's ``[vehicle]`` profile, :mod:`mavferry.kinematics`);
+``multicopter`` with the scenario's ``[vehicle]`` profile, :mod:`mavferry.core.vehicle`);
 a stub started here flies the same model.
 
 Verdict: PASS when the flown AD is within ``tolerance`` (relative) of the planned
@@ -29,17 +29,17 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from mavferry import geo
-from mavferry.errors import MavferryError
-from mavferry.kinematics import Kinematics, VehicleProfile
-from mavferry.legs import analytic_ad_under
+from mavferry.core import geo
+from mavferry.core.errors import MavferryError
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.dtn.timelines import Visit, compare_timelines
+from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
+from mavferry.link.stub import LocalStub
 from mavferry.mission.items import Mission, mavlink
-from mavferry.mission.link import ItemReached, VehicleLink, VehicleStatus
-from mavferry.mission.stub import LocalStub
 from mavferry.mission.visits import PlannedVisit, label_nodes, planned_visits_for
-from mavferry.route import Route
-from mavferry.scenario import Scenario
-from mavferry.timeline import Visit, compare_timelines
+from mavferry.timing.legs import analytic_ad_under
 
 #: How far (m) a cycle waypoint may lie from its node by default.
 NODE_RADIUS_M = 5.0

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from mavferry.jsonsafe import json_ready
+from mavferry.core.io import json_ready
 
 
 def _f(x: Any, nd: int = 2) -> str:

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mavferry.core.scenario import Scenario
 from mavferry.dtn.metrics import ReplayResult, replay
-from mavferry.scenario import Scenario
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,8 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
-from mavferry.errors import MavferryError
-from mavferry.scenario import Scenario
+from mavferry.core.errors import MavferryError
+from mavferry.core.scenario import Scenario
 
 
 class RouteError(MavferryError):

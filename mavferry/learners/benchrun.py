@@ -1,6 +1,6 @@
 """One training run for ``mavferry bench learners``, meant to run in a fresh subprocess.
 
-``python -m mavferry.agents.benchrun ALGO SCENARIO SEED [EPISODES]`` prints one
+``python -m mavferry.learners.benchrun ALGO SCENARIO SEED [EPISODES]`` prints one
 JSON line: route, analytic AD, how it was extracted, train wall time, and the
 peak RSS of this process (so that each run's peak is its own). SCENARIO is a
 bundled name (``network1``) or ``random:N:SEED``.
@@ -12,7 +12,8 @@ import json
 import resource
 import sys
 
-from mavferry.scenario import Scenario, load_scenario, random_scenario
+from mavferry.core.scenario import Scenario, load_scenario, random_scenario
+from mavferry.learners import registry
 
 
 def scenario_of(spec: str) -> Scenario:
@@ -20,7 +21,7 @@ def scenario_of(spec: str) -> Scenario:
     if spec.startswith("random:"):
         _, n, seed = spec.split(":")
         return random_scenario(int(n), seed=int(seed))
-    from mavferry.paths import bundled_scenario
+    from mavferry.core.io import bundled_scenario
 
     return load_scenario(bundled_scenario(spec))
 
@@ -31,16 +32,8 @@ def run(algo: str, spec: str, seed: int, episodes: int | None) -> dict[str, obje
     kw: dict[str, object] = {"seed": seed}
     if episodes is not None:
         kw["episodes"] = episodes
-    if algo == "td0":
-        from mavferry.agents import td0
-
-        res = td0.train(td0.TD0Config(**kw), sc)  # type: ignore[arg-type]
-    elif algo == "dqn":
-        from mavferry.agents import dqn
-
-        res = dqn.train(dqn.DQNConfig(**kw), sc)  # type: ignore[arg-type]
-    else:
-        raise SystemExit(f"unknown algo {algo!r}")
+    learner = registry.get(algo)
+    res = learner.train(learner.config_cls(**kw), sc)
     return {
         "scenario": sc.name,
         "nodes": sc.n,

@@ -1,1 +1,0 @@
-"""Route planners: the non-learning baselines and the learners (td0, dqn)."""

@@ -1,0 +1,1 @@
+"""Layer 1: errors, files in and out, geodesy, the vehicle profile, the scenario and routes."""

@@ -1,0 +1,1 @@
+"""Layer 7: validate, run, report and plots: the jobs the CLI calls."""
