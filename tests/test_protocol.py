@@ -8,6 +8,7 @@ import itertools
 import math
 import random
 import struct
+from dataclasses import astuple
 
 import pytest
 
@@ -174,14 +175,19 @@ def test_no_vehicle_fails_after_five_retries_of_count():
     assert t == pytest.approx(1.5 * 6, abs=0.02)
 
 
-def test_download_item_timeout_is_250_ms():
-    down = DownloadClient(target=VEH)
+def test_download_item_timeout_is_250_ms_and_only_missing_items_are_asked_again():
+    down = DownloadClient(target=VEH, timing=Timing(window=3))
     down.start(0.0)
-    count = wire(mavlink.MAVLink_mission_count_message(*GCS, 4, 0), VEH)
-    down.on_message(count, 0.0)
+    count = wire(mavlink.MAVLink_mission_count_message(*GCS, 5, 0), VEH)
+    first = down.on_message(count, 0.0)
+    assert [m.seq for m in first] == [0, 1, 2]  # a window of 3 in flight
     assert down.deadline == pytest.approx(0.25)
+    items = mission(5)
+    item1 = wire(mavlink.MAVLink_mission_item_int_message(*GCS, *astuple(items[1])[:-1], 0), VEH)
+    assert [m.seq for m in down.on_message(item1, 0.1)] == [3]  # topped up
     out = down.on_tick(0.25)
-    assert [m.get_type() for m in out] == ["MISSION_REQUEST_INT"] and out[0].seq == 0
+    assert [m.get_type() for m in out] == ["MISSION_REQUEST_INT"] * 2
+    assert [m.seq for m in out] == [0, 2]  # 1 arrived, 3 is not late yet
 
 
 def test_no_space_nack_names_reason_and_keeps_mission():

@@ -11,7 +11,8 @@ import typer
 
 from mavferry.cli.common import app, check_new_file, emit_json, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile, warn_cap
-from mavferry.cli.plan import KinematicsChoice, KinematicsOpt, VehicleOpt, with_vehicle
+from mavferry.cli.plan import VehicleOpt, with_vehicle
+from mavferry.cli.validate import AutoKinematicsOpt, kinematics_of
 from mavferry.core.errors import MavferryError
 from mavferry.core.vehicle import Kinematics
 
@@ -54,7 +55,7 @@ def run_cmd(
     tolerance: Annotated[
         float, typer.Option(help="Validation tolerance (relative).", min=0)
     ] = 0.02,
-    kinematics: KinematicsOpt = KinematicsChoice.constant,
+    kinematics: AutoKinematicsOpt = None,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
     force: Annotated[
@@ -78,7 +79,7 @@ def run_cmd(
     from mavferry.mission.formats import write_mission
     from mavferry.pipeline import plots
     from mavferry.pipeline.report import write_report
-    from mavferry.pipeline.validate import validate_mission
+    from mavferry.pipeline.validate import choose_kinematics, probe_url, validate_mission
     from mavferry.planners.baselines import best_cycle, greedy, round_robin, tsp
     from mavferry.timing.legs import analytic_ad_under, lap_time_under, lower_bound_under
     from mavferry.timing.search import best_cycle_under
@@ -89,13 +90,18 @@ def run_cmd(
     if end not in ("rtl", "land"):
         raise MavferryError(f"--end {end!r}: choose rtl or land")
     sc = with_vehicle(resolve_scenario(scenario), vehicle)
-    kin: Kinematics = "multicopter" if kinematics == KinematicsChoice.multicopter else "constant"
     profile = vehicle_profile(sc, wpnav_radius_m)
     out = out or Path("runs") / f"{sc.name}-{algo}-{seed}"
     for name in (*registry.get(algo).model_files, *OUT_FILES, *RUN_FILES):
         check_new_file(out / name, force)
     con = out_console(as_json)
     log = (lambda msg: print(msg, file=sys.stderr)) if as_json else con.print
+    kin: Kinematics = kinematics_of(kinematics) or "constant"
+    if connect is not None:  # plan (and train) with the vehicle's own parameters
+        facts = probe_url(connect, profile, speed_m_s=sc.uav.speed_m_s)
+        profile, kin = facts.profile, choose_kinematics(kinematics_of(kinematics), facts)
+        for note in facts.notes:
+            log(f"note: {note}")
     warn_cap(sc, profile, kin)
 
     # 1. learn on the chosen model's leg durations (multicopter: corner-aware steps), score under it

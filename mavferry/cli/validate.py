@@ -13,11 +13,29 @@ from tqdm import tqdm
 
 from mavferry.cli.common import app, emit_json, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile
-from mavferry.cli.plan import KinematicsChoice, KinematicsOpt, VehicleOpt, with_vehicle
+from mavferry.cli.plan import KinematicsChoice, VehicleOpt, with_vehicle
 from mavferry.core.scenario import load_scenario
 from mavferry.core.vehicle import Kinematics, check_kinematics
 from mavferry.mission.formats import read_mission
 from mavferry.pipeline.validate import NODE_RADIUS_M, ValidationResult, validate_mission
+
+#: ``--kinematics`` of validate and run: unset means "from the vehicle" with --connect.
+AutoKinematicsOpt = Annotated[
+    KinematicsChoice | None,
+    typer.Option(
+        "--kinematics",
+        help="Timing model of the plan: constant velocity, or the multicopter of the "
+        "[vehicle] profile. Default: with --connect, multicopter with the vehicle's own "
+        "parameters when its HEARTBEAT says multirotor, else constant; without --connect "
+        "(the stub started here), constant.",
+        show_default=False,
+    ),
+]
+
+
+def kinematics_of(choice: KinematicsChoice | None) -> Kinematics | None:
+    """The option's value as the pipeline's ``kinematics`` (None: from the vehicle)."""
+    return None if choice is None else check_kinematics(choice.value)
 
 
 def print_validation(res: ValidationResult, *, as_json: bool) -> None:
@@ -99,7 +117,7 @@ def run_validation(
     radius_m: float,
     timeout_s: float,
     progress: bool,
-    kinematics: Kinematics = "constant",
+    kinematics: Kinematics | None = "constant",
     wpnav_radius_m: float | None = None,
     vehicle_path: Path | None = None,
 ) -> ValidationResult:
@@ -148,7 +166,7 @@ def validate(
     timeout: Annotated[
         float, typer.Option(help="Seconds to wait for the autopilot's heartbeat.", min=0.1)
     ] = 15.0,
-    kinematics: KinematicsOpt = KinematicsChoice.constant,
+    kinematics: AutoKinematicsOpt = None,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
     as_json: Annotated[
@@ -157,7 +175,9 @@ def validate(
 ) -> None:
     """Upload, fly and follow a mission; compare the flown AD with the planned one (exit 1 on FAIL).
 
-    The plan follows ``--kinematics``; a stub started here flies the same model."""
+    The plan follows ``--kinematics``; a stub started here flies the same model. With
+    --connect the vehicle's ANGLE_MAX and WPNAV_* parameters are read and planned with
+    (one note per difference from the [vehicle] profile)."""
     res = run_validation(
         scenario,
         mission,
@@ -169,7 +189,7 @@ def validate(
         radius_m=node_radius_m,
         timeout_s=timeout,
         progress=True,
-        kinematics=check_kinematics(kinematics.value),
+        kinematics=kinematics_of(kinematics),
         wpnav_radius_m=wpnav_radius_m,
         vehicle_path=vehicle,
     )

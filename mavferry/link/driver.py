@@ -32,20 +32,24 @@ import contextlib
 import random
 import time
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from types import TracebackType
 from typing import Any
 
 from mavferry.core.errors import MavferryError
+from mavferry.link.normalise import autopilot_kind, compare_missions, version_text
 from mavferry.link.protocol import (
+    Backoff,
     ClearClient,
     CommandClient,
     DownloadClient,
     Msg,
+    ParamReadClient,
     Timing,
     Transaction,
     UploadClient,
     result_name,
+    transient_reason,
 )
 from mavferry.link.telemetry import (
     COPTER_MODES,
@@ -57,18 +61,7 @@ from mavferry.link.telemetry import (
     VehicleStatus,
     mode_name,
 )
-from mavferry.mission.items import Mission, WireItem, from_wire, mavlink, same_item, to_wire
-
-
-def compare_missions(expected: Mission, got: Mission) -> list[str]:
-    """Differences between a mission and what the vehicle holds (seq 0 = vehicle home: skipped)."""
-    if len(expected) != len(got):
-        return [f"vehicle holds {len(got)} items, expected {len(expected)}"]
-    out = []
-    for seq, (a, b) in enumerate(zip(expected.items, got.items, strict=True)):
-        if seq > 0 and not same_item(a, b):
-            out.append(f"item {seq}: sent {a.name} {a}, vehicle holds {b.name} {b}")
-    return out
+from mavferry.mission.items import Mission, WireItem, from_wire, mavlink, to_wire
 
 
 def open_connection(url: str, source_system: int, source_component: int, timeout: float) -> Any:
@@ -120,6 +113,12 @@ class VehicleLink:
         self.last_text = ""
         self.status: VehicleStatus | None = None
         self.retries_used = 0
+        self.backoff = Backoff()
+        self.link_up_at = time.monotonic()
+        self.autopilot = mavlink.MAV_AUTOPILOT_INVALID  # HEARTBEAT autopilot of the target
+        self.vehicle_type = mavlink.MAV_TYPE_GENERIC  # HEARTBEAT type of the target
+        self.version: str | None = None  # AUTOPILOT_VERSION, once identify() got it
+        self.attempts: list[str] = []  # why each retried operation was retried (latest op)
 
     # ---- connecting -------------------------------------------------------------------------
     @classmethod
@@ -156,6 +155,8 @@ class VehicleLink:
                 and m.type != mavlink.MAV_TYPE_GCS
             ):
                 self.target = (m.get_srcSystem(), m.get_srcComponent())
+                self.autopilot, self.vehicle_type = m.autopilot, m.type
+                self.link_up_at = time.monotonic()
                 self._observe(m)
                 return
         raise MavferryError(
@@ -229,6 +230,8 @@ class VehicleLink:
             ev = MissionCurrent(self.time_s, m.seq, getattr(m, "total", 0))
         elif t == "GLOBAL_POSITION_INT":
             ev = Position(self.time_s, m.lat / 1e7, m.lon / 1e7, m.relative_alt / 1000.0)
+        elif t == "AUTOPILOT_VERSION":
+            self.version = version_text(m.flight_sw_version)
         elif t == "STATUSTEXT":
             self.last_text = m.text if isinstance(m.text, str) else str(m.text)
             ev = StatusText(self.time_s, m.severity, self.last_text)
@@ -256,14 +259,69 @@ class VehicleLink:
             raise MavferryError(machine.error, exit_code=1)
         return machine
 
+    # ---- identity ---------------------------------------------------------------------------
+    @property
+    def kind(self) -> str:
+        """The storage rules verification allows for (:func:`~mavferry.link.normalise.autopilot_kind`)."""
+        return autopilot_kind(self.autopilot, self.vehicle_type)
+
+    def describe(self) -> str:
+        """``ArduPilot 4.7.0-dev quadrotor (sysid 1)``-style one-liner of the target."""
+        ap = mavlink.enums["MAV_AUTOPILOT"].get(self.autopilot)
+        ty = mavlink.enums["MAV_TYPE"].get(self.vehicle_type)
+        ap_name = (ap.name.removeprefix("MAV_AUTOPILOT_") if ap else str(self.autopilot)).lower()
+        ap_name = {"ardupilotmega": "ArduPilot"}.get(ap_name, ap_name)
+        ty_name = (ty.name.removeprefix("MAV_TYPE_") if ty else str(self.vehicle_type)).lower()
+        version = f" {self.version}" if self.version else ""
+        return f"{ap_name}{version} {ty_name} (sysid {self.target[0]})"
+
+    def identify(self, timeout: float = 2.0) -> str | None:
+        """Ask for AUTOPILOT_VERSION (REQUEST_MESSAGE); its flight software version, or None
+        if the vehicle does not answer within ``timeout``."""
+        msgid = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+        with contextlib.suppress(MavferryError):
+            self.command(mavlink.MAV_CMD_REQUEST_MESSAGE, msgid)
+        deadline = time.monotonic() + timeout
+        while self.version is None and time.monotonic() < deadline:
+            m = self._recv(0.05)
+            if m is not None and self._from_target(m):
+                self._observe(m)
+        return self.version
+
     # ---- missions ---------------------------------------------------------------------------
+    def _retrying(self, make: Callable[[], Transaction]) -> Transaction:
+        """Run the machine ``make()`` builds; after a transient failure (timeout, DENIED,
+        NO_SPACE at boot) wait the next back-off delay and start a fresh one. The final
+        error names the reason and the attempts."""
+        self.attempts = []
+        delays = list(self.backoff.delays_s)
+        t0 = time.monotonic()
+        while True:
+            machine = make()
+            try:
+                return self.run(machine)
+            except MavferryError as exc:
+                why = transient_reason(machine, time.monotonic() - self.link_up_at, self.backoff)
+                if why is None or not delays:
+                    if self.attempts:
+                        n = len(self.attempts) + 1
+                        raise MavferryError(
+                            f"{exc} ({n} attempts over {time.monotonic() - t0:.1f} s; "
+                            f"retried for: {', '.join(dict.fromkeys(self.attempts))})",
+                            exit_code=1,
+                        ) from None
+                    raise
+                self.attempts.append(why)
+                self.pump(delays.pop(0))
+
     def upload(self, mission: Mission) -> None:
-        """Upload ``mission`` (seq 0 = home)."""
-        self.run(UploadClient(items=to_wire(mission)))
+        """Upload ``mission`` (seq 0 = home), retried with back-off on a transient refusal."""
+        items = to_wire(mission)
+        self._retrying(lambda: UploadClient(items=items))
 
     def download_wire(self) -> list[WireItem]:
         """The vehicle's mission, exactly as MISSION_ITEM_INT carried it."""
-        machine = self.run(DownloadClient())
+        machine = self._retrying(DownloadClient)
         assert isinstance(machine, DownloadClient)
         return machine.received
 
@@ -275,16 +333,28 @@ class VehicleLink:
         return from_wire(items)
 
     def verify(self, mission: Mission) -> Mission:
-        """Download and compare with ``mission``; MavferryError naming the first differences."""
+        """Download and compare with ``mission`` after the storage rules of this autopilot
+        (:attr:`kind`); MavferryError naming the first differences, item and field."""
         got = self.download()
-        diffs = compare_missions(mission, got)
+        diffs = compare_missions(mission, got, self.kind)
         if diffs:
-            raise MavferryError("verify failed: " + "; ".join(diffs[:3]), exit_code=1)
+            more = f" (and {len(diffs) - 3} more)" if len(diffs) > 3 else ""
+            raise MavferryError(
+                f"verify failed ({self.kind} comparison): " + "; ".join(diffs[:3]) + more,
+                exit_code=1,
+            )
         return got
 
     def clear(self) -> None:
-        """MISSION_CLEAR_ALL."""
-        self.run(ClearClient())
+        """MISSION_CLEAR_ALL (retried like an upload)."""
+        self._retrying(ClearClient)
+
+    def read_params(self, names: tuple[str, ...]) -> dict[str, float]:
+        """PARAM_REQUEST_READ each of ``names``; their values (MavferryError naming the
+        parameters that never came)."""
+        machine = self.run(ParamReadClient(names=tuple(names)))
+        assert isinstance(machine, ParamReadClient)
+        return dict(machine.values)
 
     # ---- commands ---------------------------------------------------------------------------
     def command(self, command: int, *params: float) -> None:
@@ -318,21 +388,41 @@ class VehicleLink:
                     ) from None
             self.pump(1.0)
 
-    def arm_and_start(self, timeout: float = 60.0) -> None:
-        """GUIDED, arm (retried until ``timeout``), AUTO, MAV_CMD_MISSION_START."""
-        self.set_mode("GUIDED")
-        self.arm(timeout)
-        self.set_mode("AUTO")
-        self.command(mavlink.MAV_CMD_MISSION_START, 0, 0)
+    def arm_and_start(self, timeout: float = 60.0, *, attempts: int = 3) -> None:
+        """GUIDED, arm (retried until ``timeout``), AUTO, MAV_CMD_MISSION_START, back to back.
 
-    def request_telemetry(self, rate_hz: float = 4.0) -> None:
-        """Ask for GLOBAL_POSITION_INT, SYSTEM_TIME and MISSION_CURRENT at ``rate_hz``."""
-        for msgid in (
-            mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-            mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
-            mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
+        ArduCopter arms only in GUIDED (not AUTO) and disarms itself 10 s of *its* time
+        after arming on the ground (0.25 s of wall time at SITL's ``--speedup 40``), so
+        AUTO and MISSION_START follow the arming at once; if either is refused (the
+        vehicle disarmed in between) the whole sequence starts again, ``attempts`` times
+        in all, and the last refusal is the error.
+        """
+        deadline = time.monotonic() + timeout
+        for attempt in range(1, attempts + 1):
+            self.set_mode("GUIDED")
+            self.arm(max(1.0, deadline - time.monotonic()))
+            try:
+                self.set_mode("AUTO")
+                self.command(mavlink.MAV_CMD_MISSION_START, 0, 0)
+                return
+            except MavferryError as exc:
+                if attempt == attempts:
+                    raise MavferryError(
+                        f"could not start the mission after arming, {attempts} attempts: {exc}",
+                        exit_code=1,
+                    ) from None
+            self.pump(0.2)
+
+    def request_telemetry(self, rate_hz: float = 4.0, *, time_rate_hz: float | None = None) -> None:
+        """Ask for GLOBAL_POSITION_INT and MISSION_CURRENT at ``rate_hz`` and SYSTEM_TIME at
+        ``time_rate_hz`` (default the same): SYSTEM_TIME's rate is the resolution of
+        :class:`ItemReached` times on an autopilot that does not stamp its events."""
+        for msgid, hz in (
+            (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, rate_hz),
+            (mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, time_rate_hz or rate_hz),
+            (mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, rate_hz),
         ):
-            self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, 1e6 / rate_hz)
+            self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, 1e6 / hz)
 
     # ---- telemetry --------------------------------------------------------------------------
     def pump(self, timeout: float) -> None:
@@ -377,7 +467,6 @@ __all__ = [
     "TelemetryEvent",
     "VehicleLink",
     "VehicleStatus",
-    "compare_missions",
     "mode_name",
     "result_name",
 ]

@@ -9,9 +9,19 @@ either ``error`` None (success) or one line saying why it failed. Time is
 whatever clock the caller feeds in (seconds), so tests script loss,
 duplication and reordering without sockets or sleeping.
 
-Timeouts and retries follow the MAVLink mission protocol: 1.5 s for a
-protocol reply, 250 ms per item during a download, 5 retries of the same
-message before giving up (:class:`Timing`).
+Timeouts follow the MAVLink mission protocol: 1.5 s for a protocol reply,
+250 ms per item during a download (:class:`Timing`). The retry budget is the
+spec's 5 retries of the same message while nothing has been answered (no
+vehicle: fail in 9 s), and grows with the loss the machine has observed once
+the vehicle answers: enough retries that one message is lost that many times
+in a row with probability below ``Timing.give_up_probability``, at most
+``Timing.max_retries``, and never longer than ``Timing.stall_s`` without
+progress. A download keeps ``Timing.window`` item requests in flight and
+re-requests only the items that are missing.
+
+A failed machine says why in ``error`` and, for the retry policy of the
+driver, whether it was a refusal (``refusal``: the MAV_MISSION_RESULT of the
+NACK) or a timeout (``timed_out``).
 """
 
 from __future__ import annotations
@@ -34,6 +44,30 @@ class Timing:
     protocol_timeout_s: float = 1.5
     item_timeout_s: float = 0.25
     retries: int = 5
+    """Retries of one message while the vehicle has answered nothing (the spec's 5)."""
+    max_retries: int = 40
+    """The most retries of one message however lossy the observed link."""
+    give_up_probability: float = 1e-6
+    """Budget: retry until a message lost this often in a row is this unlikely."""
+    stall_s: float = 60.0
+    """Fail after this long without progress, whatever the retry budget."""
+    window: int = 8
+    """Download item requests kept in flight."""
+
+
+def retry_budget(timing: Timing, sent: int, timeouts: int) -> int:
+    """Retries allowed for one message, after ``timeouts`` of ``sent`` messages went unanswered.
+
+    Nothing answered yet (``timeouts >= sent``): the spec's ``timing.retries``. Otherwise
+    the observed loss ``q`` (with one pseudo-loss and one pseudo-answer, so a clean link
+    still allows the spec's count) sets the retries ``n`` such that ``q ** (n + 1)`` is
+    below ``timing.give_up_probability``, bounded by ``timing.retries`` and ``timing.max_retries``.
+    """
+    if sent <= 0 or timeouts >= sent:
+        return timing.retries
+    q = (timeouts + 1) / (sent + 2)
+    n = math.ceil(math.log(timing.give_up_probability) / math.log(q)) - 1
+    return max(timing.retries, min(timing.max_retries, n))
 
 
 def result_name(enum: str, value: int) -> str:
@@ -75,7 +109,12 @@ class Transaction:
     error: str | None = None
     deadline: float = math.inf
     retries_used: int = 0  # total retransmissions (a figure for the benches)
+    refusal: int | None = None  # MAV_MISSION_RESULT of a NACK that ended the machine
+    timed_out: bool = False
+    sent: int = 0  # messages sent that expect an answer
+    timeouts: int = 0  # of those, how many timed out
     _tries: int = 0
+    _progress_at: float = 0.0
 
     def start(self, now: float) -> list[Msg]:
         """The first message(s) to send."""
@@ -89,12 +128,19 @@ class Transaction:
         """Retransmit on timeout, or fail when the retries are spent."""
         if self.done or now < self.deadline:
             return []
-        if self._tries >= self.timing.retries:
+        self.timeouts += 1
+        budget = self.budget()
+        if self._tries >= budget or now - self._progress_at > self.timing.stall_s:
+            self.timed_out = True
             return self._fail(f"no answer from the vehicle {self._waiting_for()} after "
-                              f"{self.timing.retries} retries")  # fmt: skip
+                              f"{self._tries} retries")  # fmt: skip
         self._tries += 1
         self.retries_used += 1
         return self._retransmit(now)
+
+    def budget(self) -> int:
+        """Retries allowed for the message waited for now (:func:`retry_budget`)."""
+        return retry_budget(self.timing, self.sent, self.timeouts)
 
     def _retransmit(self, now: float) -> list[Msg]:
         raise NotImplementedError
@@ -106,10 +152,15 @@ class Transaction:
         self.deadline = now + timeout
         if progress:
             self._tries = 0
+            self._progress_at = now
 
     def _fail(self, why: str) -> list[Msg]:
         self.done, self.error, self.deadline = True, why, math.inf
         return []
+
+    def _refused(self, why: str, result: int) -> list[Msg]:
+        self.refusal = result
+        return self._fail(why + result_text("MAV_MISSION_RESULT", result))
 
     def _succeed(self) -> None:
         self.done, self.deadline = True, math.inf
@@ -126,6 +177,7 @@ class UploadClient(Transaction):
 
     def start(self, now: float) -> list[Msg]:
         self._wait(now, self.timing.protocol_timeout_s)
+        self.sent += 1
         return [self._count()]
 
     def _count(self) -> Msg:
@@ -150,14 +202,15 @@ class UploadClient(Transaction):
                 return self._fail(
                     f"vehicle requested item {m.seq} of a {len(self.items)}-item mission"
                 )
+            if m.seq <= self._highest:
+                self.timeouts += 1  # a re-request: our item or the vehicle's request was lost
             self._wait(now, self.timing.protocol_timeout_s, progress=m.seq > self._highest)
             self._highest = max(self._highest, m.seq)
+            self.sent += 1
             return [self._item(m.seq)]
         if t == "MISSION_ACK":
             if m.type != mavlink.MAV_MISSION_ACCEPTED:
-                return self._fail(
-                    "vehicle refused the mission: " + result_text("MAV_MISSION_RESULT", m.type)
-                )
+                return self._refused("vehicle refused the mission: ", m.type)
             if self._highest == len(self.items) - 1:
                 self._succeed()
             elif self._highest >= 0:
@@ -170,6 +223,7 @@ class UploadClient(Transaction):
 
     def _retransmit(self, now: float) -> list[Msg]:
         self._wait(now, self.timing.protocol_timeout_s, progress=False)
+        self.sent += 1
         return [self._count() if self._last_sent < 0 else self._item(self._last_sent)]
 
     def _waiting_for(self) -> str:
@@ -178,28 +232,45 @@ class UploadClient(Transaction):
 
 @dataclass
 class DownloadClient(Transaction):
-    """MISSION_REQUEST_LIST → MISSION_COUNT → request each item in turn → MISSION_ACK."""
+    """MISSION_REQUEST_LIST → MISSION_COUNT → item requests, ``timing.window`` in flight →
+    MISSION_ACK. A lost item is re-requested alone after ``timing.item_timeout_s``."""
 
     mission_type: int = MISSION
     count: int = -1
     received: list[WireItem] = field(default_factory=list)
+    _got: dict[int, WireItem] = field(default_factory=dict)
+    _asked: dict[int, float] = field(default_factory=dict)  # seq → when last requested
+    _next: int = 0  # lowest seq never requested
 
     def start(self, now: float) -> list[Msg]:
         self._wait(now, self.timing.protocol_timeout_s)
+        self.sent += 1
         return [self._request_list()]
 
     def _request_list(self) -> Msg:
         return mavlink.MAVLink_mission_request_list_message(*self.target, self.mission_type)
 
-    def _request(self) -> Msg:
-        return mavlink.MAVLink_mission_request_int_message(
-            *self.target, len(self.received), self.mission_type
-        )
+    def _request(self, seq: int, now: float) -> Msg:
+        self._asked[seq] = now
+        self.sent += 1
+        return mavlink.MAVLink_mission_request_int_message(*self.target, seq, self.mission_type)
 
     def _ack(self) -> Msg:
         return mavlink.MAVLink_mission_ack_message(
             *self.target, mavlink.MAV_MISSION_ACCEPTED, self.mission_type
         )
+
+    def _top_up(self, now: float) -> list[Msg]:
+        out = []
+        while self._next < self.count and len(self._asked) < max(1, self.timing.window):
+            out.append(self._request(self._next, now))
+            self._next += 1
+        self._rearm()
+        return out
+
+    def _rearm(self) -> None:
+        if self._asked:
+            self.deadline = min(self._asked.values()) + self.timing.item_timeout_s
 
     def on_message(self, m: Msg, now: float) -> list[Msg]:
         if self.done or getattr(m, "mission_type", MISSION) != self.mission_type:
@@ -211,29 +282,36 @@ class DownloadClient(Transaction):
                 self._succeed()
                 return [self._ack()]
             self._wait(now, self.timing.item_timeout_s)
-            return [self._request()]
-        if t in ("MISSION_ITEM_INT", "MISSION_ITEM") and m.seq == len(self.received) < self.count:
-            self.received.append(wire_from_msg(m))
-            if len(self.received) == self.count:
+            return self._top_up(now)
+        if t in ("MISSION_ITEM_INT", "MISSION_ITEM") and m.seq in self._asked:
+            del self._asked[m.seq]
+            self._got[m.seq] = wire_from_msg(m)
+            self._tries, self._progress_at = 0, now
+            if len(self._got) == self.count:
+                self.received = [self._got[k] for k in range(self.count)]
                 self._succeed()
                 return [self._ack()]
-            self._wait(now, self.timing.item_timeout_s)
-            return [self._request()]
+            return self._top_up(now)
         if t == "MISSION_ACK" and m.type != mavlink.MAV_MISSION_ACCEPTED and self.count >= 0:
-            return self._fail(
-                "vehicle aborted the download: " + result_text("MAV_MISSION_RESULT", m.type)
-            )
+            return self._refused("vehicle aborted the download: ", m.type)
         return []  # duplicates and stale messages
 
     def _retransmit(self, now: float) -> list[Msg]:
         if self.count < 0:
             self._wait(now, self.timing.protocol_timeout_s, progress=False)
+            self.sent += 1
             return [self._request_list()]
-        self._wait(now, self.timing.item_timeout_s, progress=False)
-        return [self._request()]
+        late = [k for k, at in self._asked.items() if at + self.timing.item_timeout_s <= now]
+        out = [self._request(k, now) for k in sorted(late)]
+        self.timeouts += max(0, len(late) - 1)  # on_tick counted one
+        self._rearm()
+        return out
 
     def _waiting_for(self) -> str:
-        return "to MISSION_REQUEST_LIST" if self.count < 0 else f"for item {len(self.received)}"
+        if self.count < 0:
+            return "to MISSION_REQUEST_LIST"
+        missing = sorted(self._asked)
+        return f"for item {missing[0]}" if missing else ""
 
 
 @dataclass
@@ -244,6 +322,7 @@ class ClearClient(Transaction):
 
     def start(self, now: float) -> list[Msg]:
         self._wait(now, self.timing.protocol_timeout_s)
+        self.sent += 1
         return [self._clear()]
 
     def _clear(self) -> Msg:
@@ -255,14 +334,13 @@ class ClearClient(Transaction):
         if getattr(m, "mission_type", MISSION) != self.mission_type:
             return []
         if m.type != mavlink.MAV_MISSION_ACCEPTED:
-            return self._fail(
-                "vehicle refused to clear: " + result_text("MAV_MISSION_RESULT", m.type)
-            )
+            return self._refused("vehicle refused to clear: ", m.type)
         self._succeed()
         return []
 
     def _retransmit(self, now: float) -> list[Msg]:
         self._wait(now, self.timing.protocol_timeout_s, progress=False)
+        self.sent += 1
         return [self._clear()]
 
     def _waiting_for(self) -> str:
@@ -282,6 +360,7 @@ class CommandClient(Transaction):
 
     def start(self, now: float) -> list[Msg]:
         self._wait(now, self.timing.protocol_timeout_s)
+        self.sent += 1
         return [self._msg()]
 
     def _msg(self) -> Msg:
@@ -305,20 +384,93 @@ class CommandClient(Transaction):
 
     def _retransmit(self, now: float) -> list[Msg]:
         self._wait(now, self.timing.protocol_timeout_s, progress=False)
+        self.sent += 1
         return [self._msg()]
 
     def _waiting_for(self) -> str:
         return f"to {result_name('MAV_CMD', self.command)}"
 
 
+@dataclass
+class ParamReadClient(Transaction):
+    """PARAM_REQUEST_READ by name for each of ``names`` → PARAM_VALUE; ``values`` by name.
+
+    Every name is asked at once; on a timeout only the names still missing are asked
+    again. Fails naming the parameters that never came."""
+
+    names: tuple[str, ...] = ()
+    values: dict[str, float] = field(default_factory=dict)
+
+    def start(self, now: float) -> list[Msg]:
+        self._wait(now, self.timing.protocol_timeout_s)
+        return self._ask()
+
+    def _ask(self) -> list[Msg]:
+        out = [
+            mavlink.MAVLink_param_request_read_message(*self.target, n.encode(), -1)
+            for n in self.names
+            if n not in self.values
+        ]
+        self.sent += len(out)
+        return out
+
+    def on_message(self, m: Msg, now: float) -> list[Msg]:
+        if self.done or m.get_type() != "PARAM_VALUE":
+            return []
+        pid = m.param_id if isinstance(m.param_id, str) else bytes(m.param_id).decode("latin-1")
+        name = pid.rstrip("\x00")
+        if name in self.names and name not in self.values:
+            self.values[name] = float(m.param_value)
+            self._wait(now, self.timing.protocol_timeout_s)
+            if len(self.values) == len(self.names):
+                self._succeed()
+        return []
+
+    def _retransmit(self, now: float) -> list[Msg]:
+        self._wait(now, self.timing.protocol_timeout_s, progress=False)
+        self.timeouts += max(0, len(self.names) - len(self.values) - 1)
+        return self._ask()
+
+    def _waiting_for(self) -> str:
+        return "for " + ", ".join(n for n in self.names if n not in self.values)
+
+
+@dataclass(frozen=True)
+class Backoff:
+    """Bounded back-off for a whole operation refused for a transient reason.
+
+    ``delays_s`` are the waits before each new attempt (so ``len(delays_s) + 1`` attempts
+    in all); a NO_SPACE refusal counts as transient only within ``boot_window_s`` of the
+    link coming up (ArduPilot's storage still initialising), later it is a real limit.
+    """
+
+    delays_s: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
+    boot_window_s: float = 20.0
+
+
+def transient_reason(machine: Transaction, since_link_up_s: float, backoff: Backoff) -> str | None:
+    """Why a failed ``machine`` is worth another attempt (None: it is not)."""
+    if machine.timed_out:
+        return "timeout"
+    if machine.refusal == mavlink.MAV_MISSION_DENIED:
+        return "busy (MAV_MISSION_DENIED)"
+    if machine.refusal == mavlink.MAV_MISSION_NO_SPACE and since_link_up_s < backoff.boot_window_s:
+        return "storage not ready (MAV_MISSION_NO_SPACE at boot)"
+    return None
+
+
 __all__ = [
+    "Backoff",
     "ClearClient",
     "CommandClient",
     "DownloadClient",
+    "ParamReadClient",
     "Timing",
     "Transaction",
     "UploadClient",
     "result_name",
     "result_text",
+    "retry_budget",
+    "transient_reason",
     "wire_from_msg",
 ]

@@ -15,6 +15,13 @@ The plan's timing model is ``kinematics`` (``constant`` by default, or
 ``multicopter`` with the scenario's ``[vehicle]`` profile, :mod:`mavferry.core.vehicle`);
 a stub started here flies the same model.
 
+Pointed at a vehicle (``connect``), validate first identifies it (HEARTBEAT,
+AUTOPILOT_VERSION), reads its timing parameters (:data:`VEHICLE_PARAMS`, an
+ArduPilot multirotor only) and plans with them: ``kinematics=None`` (the CLI's
+default) then means ``multicopter`` on a multirotor, ``constant`` otherwise and
+on the stub started here. Each parameter that differs from the scenario's
+``[vehicle]`` is one note of the result.
+
 Verdict: PASS when the flown AD is within ``tolerance`` (relative) of the planned
 AD and the flight delivered as many of the compared messages as the plan (to
 within one point of delivery ratio); FAIL otherwise.
@@ -23,6 +30,7 @@ within one point of delivery ratio); FAIL otherwise.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -36,6 +44,7 @@ from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.timelines import Visit, compare_timelines
 from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
+from mavferry.link.normalise import is_multirotor
 from mavferry.link.stub import LocalStub
 from mavferry.mission.items import Mission, mavlink
 from mavferry.mission.visits import PlannedVisit, label_nodes, planned_visits_for
@@ -43,6 +52,102 @@ from mavferry.timing.legs import analytic_ad_under
 
 #: How far (m) a cycle waypoint may lie from its node by default.
 NODE_RADIUS_M = 5.0
+
+#: SYSTEM_TIME rate asked for (vehicle Hz): the resolution of MISSION_ITEM_REACHED times on
+#: an autopilot that does not stamp its events (ArduPilot); the stub stamps each exactly.
+TIME_RATE_HZ = 10.0
+
+#: ArduCopter parameters read with ``connect``: name → (profile field, scale to SI units).
+VEHICLE_PARAMS: dict[str, tuple[str, float]] = {
+    "ANGLE_MAX": ("angle_max_deg", 0.01),  # cdeg
+    "WPNAV_ACCEL": ("accel_m_s2", 0.01),  # cm/s²
+    "WPNAV_JERK": ("jerk_m_s3", 1.0),  # m/s³
+    "WPNAV_RADIUS": ("radius_m", 0.01),  # cm
+    "WPNAV_SPEED_UP": ("climb_m_s", 0.01),  # cm/s
+    "WPNAV_ACCEL_Z": ("accel_z_m_s2", 0.01),  # cm/s²
+    "WPNAV_SPEED": ("", 0.01),  # cm/s: the speed before the mission's DO_CHANGE_SPEED
+}
+
+
+def profile_from_params(
+    base: VehicleProfile, params: dict[str, float], *, speed_m_s: float
+) -> tuple[VehicleProfile, list[str]]:
+    """``base`` with the vehicle's parameters, and one line per parameter that differs from
+    it (``speed_m_s``: the scenario's speed, which WPNAV_SPEED is compared with)."""
+    changes: dict[str, float] = {}
+    notes = []
+    for name, (fld, scale) in VEHICLE_PARAMS.items():
+        if name not in params or not math.isfinite(params[name]):
+            continue
+        value = params[name] * scale
+        if not fld:
+            if not math.isclose(value, speed_m_s, rel_tol=1e-6):
+                notes.append(
+                    f"vehicle {name} {params[name]:g} = {value:g} m/s, scenario speed_m_s "
+                    f"{speed_m_s:g} (the mission's DO_CHANGE_SPEED sets the speed flown)"
+                )
+            continue
+        if value <= 0:
+            notes.append(
+                f"vehicle {name} {params[name]:g} is not usable: kept {getattr(base, fld):g}"
+            )
+            continue
+        if not math.isclose(value, getattr(base, fld), rel_tol=1e-6):
+            notes.append(
+                f"vehicle {name} {params[name]:g} → {fld} {value:g}, the scenario's [vehicle] "
+                f"has {getattr(base, fld):g}: planned with the vehicle's"
+            )
+            changes[fld] = value
+    if base.speed_cap_m_s is not None and "ANGLE_MAX" in params:
+        notes.append(
+            f"the scenario's [vehicle] speed_cap_m_s {base.speed_cap_m_s:g} overrides the cap "
+            "from the vehicle's ANGLE_MAX"
+        )
+    return dataclasses.replace(base, **changes), notes
+
+
+@dataclass(frozen=True)
+class VehicleFacts:
+    """What validate learnt about a vehicle before planning (see :func:`probe`)."""
+
+    description: str
+    multirotor: bool
+    params: dict[str, float]
+    profile: VehicleProfile
+    notes: tuple[str, ...]
+
+
+def probe(
+    link: VehicleLink, base: VehicleProfile, *, speed_m_s: float, read_params: bool = True
+) -> VehicleFacts:
+    """Identify the vehicle and, for an ArduPilot multirotor, read :data:`VEHICLE_PARAMS`."""
+    link.identify()
+    params: dict[str, float] = {}
+    notes: list[str] = []
+    profile = base
+    if read_params and link.kind == "ardupilot-copter":
+        params = link.read_params(tuple(VEHICLE_PARAMS))
+        profile, notes = profile_from_params(base, params, speed_m_s=speed_m_s)
+    elif read_params:
+        notes.append(f"{link.describe()}: no known timing parameters, planned with [vehicle]")
+    return VehicleFacts(
+        link.describe(), is_multirotor(link.vehicle_type), params, profile, tuple(notes)
+    )
+
+
+def probe_url(
+    url: str, base: VehicleProfile, *, speed_m_s: float, timeout_s: float = 15.0
+) -> VehicleFacts:
+    """:func:`probe` on a fresh connection to ``url`` (``run`` plans with it before flying)."""
+    with VehicleLink.connect(url, timeout=timeout_s) as link:
+        return probe(link, base, speed_m_s=speed_m_s)
+
+
+def choose_kinematics(kinematics: Kinematics | None, facts: VehicleFacts | None) -> Kinematics:
+    """The plan's model: as given, else ``multicopter`` for a multirotor vehicle, else constant."""
+    if kinematics is not None:
+        return kinematics
+    return "multicopter" if facts is not None and facts.multirotor else "constant"
 
 
 @dataclass(frozen=True)
@@ -184,7 +289,7 @@ def fly(
     reached, until the last item is reached, the vehicle disarms, or ``max_visits``."""
     link.upload(mission)
     link.verify(mission)
-    link.request_telemetry(4.0)
+    link.request_telemetry(4.0, time_rate_hz=TIME_RATE_HZ)
     link.arm_and_start()
     last_seq = len(mission) - 1
     reached: list[tuple[int, float]] = []
@@ -216,6 +321,37 @@ def fly(
     return reached
 
 
+def _plan(
+    labelled: Mission,
+    scenario: Scenario,
+    *,
+    where: str,
+    radius_m: float,
+    kinematics: Kinematics,
+    profile: VehicleProfile,
+    laps: int | None,
+) -> tuple[list[PlannedVisit], Route, int]:
+    """The planned visits (the first ``laps`` laps), the lap's route and the laps planned;
+    MavferryError (exit 2) for a lap count validate cannot use."""
+    planned = planned_visits_for(
+        labelled, scenario, tol_m=radius_m, kinematics=kinematics, profile=profile
+    )
+    route = _lap_route(planned)
+    laps_planned = max(v.lap for v in planned)
+    if laps is not None:
+        if laps < 1:
+            raise MavferryError(f"--laps {laps} must be >= 1")
+        if laps > laps_planned:
+            raise MavferryError(f"{where}: --laps {laps} but the mission flies {laps_planned} laps")
+        planned = [v for v in planned if v.lap <= laps]
+        laps_planned = laps
+    if laps_planned < 3:
+        raise MavferryError(
+            f"{where}: the mission flies {laps_planned} lap(s); validate needs >= 3"
+        )
+    return planned, route, laps_planned
+
+
 def validate_mission(
     scenario: Scenario,
     mission: Mission,
@@ -232,44 +368,34 @@ def validate_mission(
     wall_timeout_s: float = 900.0,
     stub_args: tuple[str, ...] = (),
     on_visit: Callable[[str, int, float], None] | None = None,
-    kinematics: Kinematics = "constant",
+    kinematics: Kinematics | None = "constant",
     profile: VehicleProfile | None = None,
+    vehicle_params: bool = True,
 ) -> ValidationResult:
     """Fly ``mission`` and compare the flown AD with the planned one (module docstring).
 
-    ``kinematics`` is the timing model of the plan, with ``profile`` (default the
-    scenario's ``[vehicle]``); a stub started here flies the same model and
-    profile (``--kinematics``, WPNAV_* flags; ``stub_args`` come last and win).
+    ``kinematics`` is the timing model of the plan (None: chosen from the vehicle,
+    :func:`choose_kinematics`), with ``profile`` (default the scenario's ``[vehicle]``;
+    with ``connect`` and ``vehicle_params`` the vehicle's own parameters replace its
+    fields, :func:`probe`). A stub started here flies the same model and profile
+    (``--kinematics``, WPNAV_* flags; ``stub_args`` come last and win).
     """
     t_wall = time.monotonic()
-    vehicle = profile if profile is not None else scenario.vehicle
+    base = profile if profile is not None else scenario.vehicle
     labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
-    planned = planned_visits_for(
-        labelled, scenario, tol_m=radius_m, kinematics=kinematics, profile=vehicle
-    )
-    route = _lap_route(planned)
-    lap_visits = len(route)
-    laps_planned = max(v.lap for v in planned)
-    if laps is not None:
-        if laps < 1:
-            raise MavferryError(f"--laps {laps} must be >= 1")
-        if laps > laps_planned:
-            raise MavferryError(f"{where}: --laps {laps} but the mission flies {laps_planned} laps")
-        planned = [v for v in planned if v.lap <= laps]
-        laps_planned = laps
-    if laps_planned < 3:
-        raise MavferryError(
-            f"{where}: the mission flies {laps_planned} lap(s); validate needs >= 3"
-        )
-    cycle_seqs = {v.seq for v in planned}
-    node_of = {seq: scenario.index(labelled.items[seq].node_id or "") for seq in cycle_seqs}
+    # the lap count and route are checked before anything is sent to a vehicle
+    _plan(labelled, scenario, where=where, radius_m=radius_m,
+          kinematics=kinematics or "constant", profile=base, laps=laps)  # fmt: skip
 
     def visit_cb(seq: int, t: float) -> None:
         if on_visit is not None:
             on_visit(labelled.items[seq].node_id or "?", seq, t)
 
+    notes: list[str] = []
     with contextlib.ExitStack() as stack:
         if connect is None:
+            kin: Kinematics = kinematics or "constant"
+            vehicle = base
             home = (scenario.home_lat_deg, scenario.home_lon_deg, 0.0)
             stub = stack.enter_context(
                 LocalStub(
@@ -277,14 +403,26 @@ def validate_mission(
                     home=home,
                     speed_m_s=scenario.uav.speed_m_s,
                     extra_args=stub_args,
-                    kinematics=kinematics,
+                    kinematics=kin,
                     profile=vehicle,
                 )
             )
             url, autopilot = stub.url, "sitl-stub (started by validate)"
         else:
-            url, autopilot = connect, connect
+            url = connect
         link = stack.enter_context(VehicleLink.connect(url, timeout=connect_timeout_s))
+        if connect is not None:
+            facts = probe(link, base, speed_m_s=scenario.uav.speed_m_s, read_params=vehicle_params)
+            kin, vehicle = choose_kinematics(kinematics, facts), facts.profile
+            autopilot = f"{facts.description} at {connect}"
+            notes += facts.notes
+        planned, route, laps_planned = _plan(
+            labelled, scenario, where=where, radius_m=radius_m,
+            kinematics=kin, profile=vehicle, laps=laps,
+        )  # fmt: skip
+        lap_visits = len(route)
+        cycle_seqs = {v.seq for v in planned}
+        node_of = {seq: scenario.index(labelled.items[seq].node_id or "") for seq in cycle_seqs}
         reached = fly(
             link,
             labelled,
@@ -302,7 +440,6 @@ def validate_mission(
     flown = [Visit(node_of[seq], t) for seq, t in reached]
     plan_tl = [Visit(scenario.index(v.node_id), v.done_s) for v in planned]
     cmp = compare_timelines(scenario, plan_tl, flown, lap_visits=lap_visits, seed=seed)
-    notes = []
     if [v.node for v in flown] != [v.node for v in plan_tl[: len(flown)]]:
         notes.append("the vehicle visited the nodes in another order than planned")
     return ValidationResult(
@@ -314,13 +451,13 @@ def validate_mission(
         flown_ad_s=cmp.flown.ad_s,
         flown_ci95_s=cmp.flown.ci95_s,
         planned_ad_s=cmp.planned.ad_s,
-        analytic_ad_s=analytic_ad_under(scenario, route, kinematics, vehicle),
+        analytic_ad_s=analytic_ad_under(scenario, route, kin, vehicle),
         delivery_ratio=cmp.flown_flight.delivery_ratio,
         compared_delivery_planned=cmp.planned.delivery_ratio,
         compared_delivery_flown=cmp.flown.delivery_ratio,
         tolerance=tolerance,
         legs=_legs(scenario, plan_tl, flown, lap_visits),
-        kinematics=kinematics,
+        kinematics=kin,
         flight_s=flown[-1].time_s - flown[0].time_s,
         wall_s=time.monotonic() - t_wall,
         notes=tuple(notes),
