@@ -107,6 +107,14 @@ def parser() -> argparse.ArgumentParser:
         "(0 = never)",
     )
     p.add_argument(
+        "--loss-pct",
+        type=float,
+        default=0.0,
+        help="drop this %% of the messages received and of those sent, seeded (--loss-seed); "
+        "a lossy radio without a proxy. Default 0",
+    )
+    p.add_argument("--loss-seed", type=int, default=0, help="seed of --loss-pct. Default 0")
+    p.add_argument(
         "--parent-pid",
         type=int,
         default=0,
@@ -120,6 +128,8 @@ def main(argv: list[str] | None = None) -> None:
     args = parser().parse_args(argv)
     if args.speedup < 0 or args.speedup != args.speedup:
         parser().error("--speedup must be >= 0")
+    if not 0.0 <= args.loss_pct <= 100.0:
+        parser().error("--loss-pct must be within 0..100")
     from pymavlink import mavutil
 
     from mavferry.mission.items import mavlink
@@ -141,6 +151,10 @@ def main(argv: list[str] | None = None) -> None:
     # MAVLink 2 through our own dialect instance (mavutil's global dialect is MAVLink 1)
     conn.mav = mavlink.MAVLink(conn, srcSystem=args.sysid, srcComponent=1)
     conn.mav.robust_parsing = True
+    if args.loss_pct:
+        from sitl_stub.loss import lossy
+
+        lossy(conn, args.loss_pct, args.loss_seed)
     wall = time.monotonic()
     lat, lon, alt = args.home
     from mavferry.core.vehicle import VehicleProfile

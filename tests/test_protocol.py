@@ -179,15 +179,28 @@ def test_download_item_timeout_is_250_ms_and_only_missing_items_are_asked_again(
     down = DownloadClient(target=VEH, timing=Timing(window=3))
     down.start(0.0)
     count = wire(mavlink.MAVLink_mission_count_message(*GCS, 5, 0), VEH)
-    first = down.on_message(count, 0.0)
+    first = down.on_message(count, 0.1)  # a 100 ms round trip: 4 of them exceed the spec's 250
     assert [m.seq for m in first] == [0, 1, 2]  # a window of 3 in flight
-    assert down.deadline == pytest.approx(0.25)
+    assert down.deadline == pytest.approx(0.35)
     items = mission(5)
     item1 = wire(mavlink.MAVLink_mission_item_int_message(*GCS, *astuple(items[1])[:-1], 0), VEH)
-    assert [m.seq for m in down.on_message(item1, 0.1)] == [3]  # topped up
-    out = down.on_tick(0.25)
+    assert [m.seq for m in down.on_message(item1, 0.2)] == [3]  # topped up
+    out = down.on_tick(0.35)
     assert [m.get_type() for m in out] == ["MISSION_REQUEST_INT"] * 2
     assert [m.seq for m in out] == [0, 2]  # 1 arrived, 3 is not late yet
+
+
+def test_timeouts_shrink_to_four_observed_round_trips_but_never_give_up_sooner():
+    down = DownloadClient(target=VEH, rtt_s=0.01)  # measured by an earlier exchange
+    down.start(0.0)
+    assert down.deadline == pytest.approx(0.05)  # max(min_timeout 50 ms, 4 x 10 ms)
+    sent, t = [], 0.0
+    while not down.done:
+        t = round(t + 0.01, 6)
+        sent += down.on_tick(t)
+    # six times as many repeats as the spec's 1.5 s timeout would send, same 9 s to give up
+    assert down.error is not None and t == pytest.approx(9.0, abs=0.06)
+    assert len(sent) > 30
 
 
 def test_no_space_nack_names_reason_and_keeps_mission():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import itertools
 import statistics
 import time
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -104,12 +104,15 @@ def bench_sitl(
     con.print(table("bench sitl", ["figure", "value"], [[k, v] for k, v in result.items()]))
 
 
-def _time_upload(
-    url: str, mission: Mission, drop: float, seed: int
-) -> tuple[bool, float, int, str]:
+def _time_upload(mission: Mission, loss_pct: float, seed: int) -> tuple[bool, float, int, str]:
+    """Upload + verify ``mission`` to a fresh stub dropping ``loss_pct`` % each way (seeded)."""
+    loss = ("--loss-pct", f"{loss_pct:g}", "--loss-seed", str(seed)) if loss_pct else ()
     t0 = time.monotonic()
     try:
-        with VehicleLink.connect(url, timeout=10, drop_rate=drop, seed=seed) as link:
+        with (
+            LocalStub(speedup=1, home=HOME, extra_args=loss) as stub,
+            VehicleLink.connect(stub.url, timeout=20) as link,
+        ):
             t0 = time.monotonic()
             link.upload(mission)
             link.verify(mission)
@@ -120,47 +123,61 @@ def _time_upload(
 
 @bench_app.command("link")
 def bench_link(
-    items: Annotated[int, typer.Option("--items", min=4)] = 100,
-    trials: Annotated[int, typer.Option("--trials", help="Runs on the clean link.", min=1)] = 10,
+    items: Annotated[int, typer.Option("--items", min=8)] = 110,
+    trials: Annotated[int, typer.Option("--trials", help="Runs on the clean link.", min=1)] = 5,
     lossy_trials: Annotated[
-        int, typer.Option("--lossy-trials", help="Runs on the lossy link (~30 s each).", min=0)
-    ] = 5,
-    drop: Annotated[float, typer.Option("--drop", help="Loss each way.", min=0.0, max=0.9)] = 0.2,
+        str,
+        typer.Option(
+            "--lossy",
+            help="LOSS%:RUNS,... lossy links to measure (the stub's --loss-pct, each way, "
+            "seeded by the run number).",
+        ),
+    ] = "20:20,40:10",
     as_json: JsonOpt = False,
 ) -> None:
-    """Upload + verify an --items mission over loopback, clean and with --drop loss."""
+    """Upload + verify an --items mission to a stub over loopback, clean and lossy."""
+    try:
+        lossy = [
+            (float(a), int(b)) for a, b in (part.split(":") for part in lossy_trials.split(","))
+        ]
+    except ValueError:
+        raise MavferryError(
+            f"--lossy {lossy_trials!r}: expected LOSS%:RUNS[,LOSS%:RUNS...]"
+        ) from None
+    if any(not 0 < p < 100 or n < 1 for p, n in lossy):
+        raise MavferryError(f"--lossy {lossy_trials!r}: loss within 0..100 %, runs >= 1")
     mission = ring_mission(n_wp=items - 5, radius_m=500.0, laps=2, hold_s=1.0, speed_m_s=10.0)
-    rows, result = [], {}
-    with LocalStub(speedup=1, home=HOME) as stub:
-        for label, p, n in (
-            ("clean", 0.0, trials),
-            (f"drop {100 * drop:g}% each way", drop, lossy_trials),
-        ):
-            runs = [_time_upload(stub.url, mission, p, seed) for seed in range(n)]
-            ok = [r for r in runs if r[0]]
-            times = [r[1] for r in ok]
-            fails = [r[3] for r in runs if not r[0]]
-            row = {
-                "runs": n,
-                "ok": len(ok),
-                "median_s": statistics.median(times) if times else None,
-                "max_s": max(times) if times else None,
-                "mean_retries": statistics.fmean(r[2] for r in ok) if ok else None,
-                "first_failure": fails[0] if fails else None,
-            }
-            result[label] = row
-            rows.append([label, n, len(ok), row["median_s"], row["max_s"], row["mean_retries"]])
+    rows: list[list[object]] = []
+    result: dict[str, dict[str, Any]] = {}
+    for label, p, n in [("clean", 0.0, trials)] + [
+        (f"{p:g} % loss each way", p, n) for p, n in lossy
+    ]:
+        runs = [_time_upload(mission, p, seed) for seed in range(n)]
+        ok = [r for r in runs if r[0]]
+        times = [r[1] for r in ok]
+        fails = [r[3] for r in runs if not r[0]]
+        row = {
+            "loss_pct": p,
+            "runs": n,
+            "ok": len(ok),
+            "median_s": statistics.median(times) if times else None,
+            "max_s": max(times) if times else None,
+            "mean_retries": statistics.fmean(r[2] for r in ok) if ok else None,
+            "failures": fails,
+        }
+        result[label] = row
+        rows.append([label, n, len(ok), row["median_s"], row["max_s"], row["mean_retries"]])
     if as_json:
         emit_json({"items": len(mission), **result})
         return
     con = out_console(False)
     con.print(
         table(
-            f"bench link: upload + verify of {len(mission)} items",
-            ["link", "runs", "ok", "median s", "max s", "client retries"],
+            f"bench link: upload + verify of {len(mission)} items (sitl-stub --speedup 1)",
+            ["link", "runs", "completed", "median s", "max s", "client retransmissions"],
             rows,
         )
     )
     for label, row in result.items():
-        if row["first_failure"]:
-            con.print(f"{label}: first failure: {row['first_failure']}", markup=False)
+        for why in row["failures"]:
+            con.print(f"{label}: failed: {why}", markup=False)

@@ -113,6 +113,7 @@ class VehicleLink:
         self.last_text = ""
         self.status: VehicleStatus | None = None
         self.retries_used = 0
+        self.rtt_s: float | None = None  # observed round trip of mission exchanges (s)
         self.backoff = Backoff()
         self.link_up_at = time.monotonic()
         self.autopilot = mavlink.MAV_AUTOPILOT_INVALID  # HEARTBEAT autopilot of the target
@@ -242,6 +243,8 @@ class VehicleLink:
         """Drive a protocol machine to its end; MavferryError (exit 1) if it fails."""
         machine.target = self.target
         machine.timing = self.timing
+        if machine.rtt_s is None:
+            machine.rtt_s = self.rtt_s  # what earlier exchanges on this link measured
         for out in machine.start(time.monotonic()):
             self._send(out)
         while not machine.done:
@@ -255,6 +258,7 @@ class VehicleLink:
             for out in machine.on_tick(now):
                 self._send(out)
         self.retries_used += machine.retries_used
+        self.rtt_s = machine.rtt_s
         if machine.error is not None:
             raise MavferryError(machine.error, exit_code=1)
         return machine

@@ -53,6 +53,10 @@ class Timing:
     """Fail after this long without progress, whatever the retry budget."""
     window: int = 8
     """Download item requests kept in flight."""
+    rtt_factor: float = 4.0
+    """Uploads and downloads wait this many observed round trips (never longer than the
+    spec's timeouts, never shorter than ``min_timeout_s``) before repeating a message."""
+    min_timeout_s: float = 0.05
 
 
 def retry_budget(timing: Timing, sent: int, timeouts: int) -> int:
@@ -113,8 +117,10 @@ class Transaction:
     timed_out: bool = False
     sent: int = 0  # messages sent that expect an answer
     timeouts: int = 0  # of those, how many timed out
+    rtt_s: float | None = None  # observed round trip (EWMA of unrepeated exchanges)
     _tries: int = 0
     _progress_at: float = 0.0
+    _spec_s: float = 1.5  # the spec's timeout for what is waited for now
 
     def start(self, now: float) -> list[Msg]:
         """The first message(s) to send."""
@@ -130,7 +136,8 @@ class Transaction:
             return []
         self.timeouts += 1
         budget = self.budget()
-        if self._tries >= budget or now - self._progress_at > self.timing.stall_s:
+        spent = self._tries >= budget and now - self._progress_at >= self._spec_s * (budget + 1)
+        if spent or now - self._progress_at > self.timing.stall_s:
             self.timed_out = True
             return self._fail(f"no answer from the vehicle {self._waiting_for()} after "
                               f"{self._tries} retries")  # fmt: skip
@@ -148,8 +155,24 @@ class Transaction:
     def _waiting_for(self) -> str:
         return ""
 
-    def _wait(self, now: float, timeout: float, *, progress: bool = True) -> None:
-        self.deadline = now + timeout
+    def _adaptive(self, spec_s: float) -> float:
+        """``spec_s``, shortened to ``rtt_factor`` observed round trips."""
+        if self.rtt_s is None:
+            return spec_s
+        return min(spec_s, max(self.timing.min_timeout_s, self.timing.rtt_factor * self.rtt_s))
+
+    def _sample_rtt(self, dt: float) -> None:
+        self.rtt_s = dt if self.rtt_s is None else 0.875 * self.rtt_s + 0.125 * dt
+
+    def _wait(
+        self, now: float, timeout: float, *, progress: bool = True, adaptive: bool = False
+    ) -> None:
+        """Wait ``timeout`` (the spec's; ``adaptive``: shortened by the observed round trip).
+
+        The retry budget is spent only when both the retries and the spec's time for them
+        are used up, so a short adaptive timeout repeats sooner but never gives up sooner."""
+        self._spec_s = timeout
+        self.deadline = now + (self._adaptive(timeout) if adaptive else timeout)
         if progress:
             self._tries = 0
             self._progress_at = now
@@ -168,16 +191,24 @@ class Transaction:
 
 @dataclass
 class UploadClient(Transaction):
-    """MISSION_COUNT → answer each MISSION_REQUEST(_INT) with its MISSION_ITEM_INT → MISSION_ACK."""
+    """MISSION_COUNT → answer each MISSION_REQUEST(_INT) with its MISSION_ITEM_INT → MISSION_ACK.
+
+    A MISSION_ACK ``MAV_MISSION_INVALID_SEQUENCE`` during the upload is not an end: it is
+    how ArduPilot answers a repeated item, and it goes on requesting (recorded on the
+    ArduCopter SITL of ``../shared/ardupilot``); a transfer that really died times out.
+    """
 
     items: list[WireItem] = field(default_factory=list)
     mission_type: int = MISSION
     _highest: int = -1
     _last_sent: int = -1
+    _nudge_at: float = math.inf
+    _sent_at: float = -1.0  # when the last item (or the count) went out, -1 after a repeat
 
     def start(self, now: float) -> list[Msg]:
-        self._wait(now, self.timing.protocol_timeout_s)
+        self._wait(now, self.timing.protocol_timeout_s, adaptive=True)
         self.sent += 1
+        self._sent_at = now
         return [self._count()]
 
     def _count(self) -> Msg:
@@ -204,11 +235,19 @@ class UploadClient(Transaction):
                 )
             if m.seq <= self._highest:
                 self.timeouts += 1  # a re-request: our item or the vehicle's request was lost
-            self._wait(now, self.timing.protocol_timeout_s, progress=m.seq > self._highest)
+            elif self._sent_at >= 0 and m.seq == self._highest + 1:
+                self._sample_rtt(now - self._sent_at)
+            new = m.seq > self._highest
+            self._wait(now, self.timing.protocol_timeout_s, progress=new, adaptive=True)
             self._highest = max(self._highest, m.seq)
             self.sent += 1
+            self._sent_at = now if new else -1.0
+            self._nudge_at = now + self._adaptive(self.timing.item_timeout_s)
             return [self._item(m.seq)]
         if t == "MISSION_ACK":
+            if m.type == mavlink.MAV_MISSION_INVALID_SEQUENCE and self._highest >= 0:
+                # ArduPilot's answer to a repeated item mid-upload; it keeps requesting
+                return []
             if m.type != mavlink.MAV_MISSION_ACCEPTED:
                 return self._refused("vehicle refused the mission: ", m.type)
             if self._highest == len(self.items) - 1:
@@ -221,9 +260,28 @@ class UploadClient(Transaction):
             # an ACCEPTED before any request is stale (an earlier operation): ignore it
         return []
 
-    def _retransmit(self, now: float) -> list[Msg]:
-        self._wait(now, self.timing.protocol_timeout_s, progress=False)
+    def on_tick(self, now: float) -> list[Msg]:
+        """The protocol timeout as for every machine; besides, an item before the last one
+        with no request for the next after ``item_timeout_s`` is sent again (lost on its
+        way, most likely), without spending the retry budget: a vehicle that is only slow
+        answers the repeat with nothing (the stub) or a harmless INVALID_SEQUENCE (ArduPilot)."""
+        out = super().on_tick(now)
+        if out or self.done or now < self._nudge_at:
+            return out
+        self._nudge_at = now + self._adaptive(self.timing.item_timeout_s)
+        self._sent_at = -1.0
+        if not 0 <= self._last_sent < len(self.items) - 1:
+            return []
+        self.retries_used += 1
         self.sent += 1
+        self.timeouts += 1
+        return [self._item(self._last_sent)]
+
+    def _retransmit(self, now: float) -> list[Msg]:
+        self._wait(now, self.timing.protocol_timeout_s, progress=False, adaptive=True)
+        self.sent += 1
+        self._sent_at = -1.0
+        self._nudge_at = now + self._adaptive(self.timing.item_timeout_s)
         return [self._count() if self._last_sent < 0 else self._item(self._last_sent)]
 
     def _waiting_for(self) -> str:
@@ -241,16 +299,21 @@ class DownloadClient(Transaction):
     _got: dict[int, WireItem] = field(default_factory=dict)
     _asked: dict[int, float] = field(default_factory=dict)  # seq → when last requested
     _next: int = 0  # lowest seq never requested
+    _repeated: set[int] = field(default_factory=set)  # seqs asked more than once
+    _listed_at: float = -1.0
 
     def start(self, now: float) -> list[Msg]:
-        self._wait(now, self.timing.protocol_timeout_s)
+        self._wait(now, self.timing.protocol_timeout_s, adaptive=True)
         self.sent += 1
+        self._listed_at = now
         return [self._request_list()]
 
     def _request_list(self) -> Msg:
         return mavlink.MAVLink_mission_request_list_message(*self.target, self.mission_type)
 
     def _request(self, seq: int, now: float) -> Msg:
+        if seq in self._asked:
+            self._repeated.add(seq)
         self._asked[seq] = now
         self.sent += 1
         return mavlink.MAVLink_mission_request_int_message(*self.target, seq, self.mission_type)
@@ -270,20 +333,24 @@ class DownloadClient(Transaction):
 
     def _rearm(self) -> None:
         if self._asked:
-            self.deadline = min(self._asked.values()) + self.timing.item_timeout_s
+            self.deadline = min(self._asked.values()) + self._adaptive(self.timing.item_timeout_s)
 
     def on_message(self, m: Msg, now: float) -> list[Msg]:
         if self.done or getattr(m, "mission_type", MISSION) != self.mission_type:
             return []
         t = m.get_type()
         if t == "MISSION_COUNT" and self.count < 0:
+            if self._listed_at >= 0:
+                self._sample_rtt(now - self._listed_at)
             self.count = m.count
             if m.count == 0:
                 self._succeed()
                 return [self._ack()]
-            self._wait(now, self.timing.item_timeout_s)
+            self._wait(now, self.timing.item_timeout_s, adaptive=True)
             return self._top_up(now)
         if t in ("MISSION_ITEM_INT", "MISSION_ITEM") and m.seq in self._asked:
+            if m.seq not in self._repeated:
+                self._sample_rtt(now - self._asked[m.seq])
             del self._asked[m.seq]
             self._got[m.seq] = wire_from_msg(m)
             self._tries, self._progress_at = 0, now
@@ -298,10 +365,12 @@ class DownloadClient(Transaction):
 
     def _retransmit(self, now: float) -> list[Msg]:
         if self.count < 0:
-            self._wait(now, self.timing.protocol_timeout_s, progress=False)
+            self._wait(now, self.timing.protocol_timeout_s, progress=False, adaptive=True)
             self.sent += 1
+            self._listed_at = -1.0
             return [self._request_list()]
-        late = [k for k, at in self._asked.items() if at + self.timing.item_timeout_s <= now]
+        wait = self._adaptive(self.timing.item_timeout_s)
+        late = [k for k, at in self._asked.items() if at + wait <= now]
         out = [self._request(k, now) for k in sorted(late)]
         self.timeouts += max(0, len(late) - 1)  # on_tick counted one
         self._rearm()
