@@ -156,7 +156,7 @@ def bench_link(
         ok = [r for r in runs if r[0]]
         times = [r[1] for r in ok]
         fails = [r[3] for r in runs if not r[0]]
-        row = {
+        row: dict[str, Any] = {
             "loss_pct": p,
             "runs": n,
             "ok": len(ok),
