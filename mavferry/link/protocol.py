@@ -500,6 +500,11 @@ class ParamReadClient(Transaction):
         self.timeouts += max(0, len(self.names) - len(self.values) - 1)
         return self._ask()
 
+    def budget(self) -> int:
+        """The spec's retries: ArduPilot never answers an unknown name, so a name still
+        missing is more likely absent than lost and must not look like a lossy link."""
+        return self.timing.retries
+
     def _waiting_for(self) -> str:
         return "for " + ", ".join(n for n in self.names if n not in self.values)
 
