@@ -333,7 +333,11 @@ class VehicleLink:
         """The vehicle's mission (seq 0 is the vehicle's home)."""
         items = self.download_wire()
         if not items:
-            raise MavferryError("vehicle reports an empty mission (not even home)", exit_code=1)
+            raise MavferryError(
+                "the vehicle holds no mission (MISSION_COUNT 0, not even home: ArduPilot "
+                "after MISSION_CLEAR_ALL)",
+                exit_code=1,
+            )
         return from_wire(items)
 
     def verify(self, mission: Mission) -> Mission:
