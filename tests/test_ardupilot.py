@@ -78,7 +78,7 @@ class ArduCopter:
     def start(self) -> ArduCopter:
         rng = random.Random(os.getpid() ^ time.monotonic_ns())
         for _ in range(20):
-            instance = rng.randrange(10, 400)
+            instance = rng.randrange(10, 250)  # -I is a uint8 in SITL: 376 would be 120
             if not _free(instance):
                 continue
             port = _ports(instance)[0][0]
@@ -91,9 +91,13 @@ class ArduCopter:
                 )  # fmt: skip
             deadline = time.monotonic() + 20
             while time.monotonic() < deadline and self.proc.poll() is None:
-                if f"SERIAL0 on TCP port {port}" in self.log.read_text(errors="replace"):
-                    self.url = f"tcp:127.0.0.1:{port}"
-                    return self
+                # its stdout is block-buffered while it waits for a connection, so probe the
+                # port itself (SITL starts on the first connection and listens again after)
+                with socket.socket() as probe:
+                    probe.settimeout(0.5)
+                    if probe.connect_ex(("127.0.0.1", port)) == 0:
+                        self.url = f"tcp:127.0.0.1:{port}"
+                        return self
                 time.sleep(0.05)
             self.stop()  # lost a race for the ports, or a slow start: try another instance
         raise RuntimeError(f"ArduCopter SITL did not start: {self.log.read_text()[-2000:]}")
