@@ -49,13 +49,14 @@ def upload_cmd(
         link.verify(mission)
         if start:
             link.arm_and_start(arm_timeout)
-        target = link.target
+        target, kind = link.target, link.kind
     result = {
         "file": str(mission_file),
         "items": len(mission),
         "sysid": target[0],
         "compid": target[1],
         "verified": True,
+        "comparison": kind,
         "started": start,
     }
     if as_json:
@@ -64,7 +65,7 @@ def upload_cmd(
         started = "; armed, AUTO, mission started" if start else ""
         out_console(False).print(
             f"uploaded {len(mission)} items to {target[0]}/{target[1]} at {connect}, "
-            f"verified by download{started}",
+            f"verified by download ({kind} comparison){started}",
             markup=False,
             highlight=False,
         )
