@@ -13,8 +13,8 @@ from mavferry.cli.common import app, emit_json, out_console, table
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario, load_scenario, load_vehicle
 from mavferry.core.vehicle import Kinematics, VehicleProfile, check_kinematics
-from mavferry.dtn.metrics import simulate_ad
-from mavferry.timing.legs import cycle_times, lower_bound_under
+from mavferry.planners.compare import route_row
+from mavferry.timing.legs import lower_bound_under
 
 ScenarioArg = Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
@@ -52,38 +52,6 @@ def with_vehicle(scenario: Scenario, vehicle_file: Path | None) -> Scenario:
     if vehicle_file is None:
         return scenario
     return dataclasses.replace(scenario, vehicle=load_vehicle(vehicle_file))
-
-
-def route_row(
-    scenario: Scenario,
-    label: str,
-    route: Route,
-    *,
-    seed: int,
-    laps: int,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
-) -> dict[str, Any]:
-    """Analytic AD, simulated AD with CI, and lap figures of one route under ``kinematics``
-    (``profile``: the multicopter's, default the scenario's ``[vehicle]``)."""
-    idx = route.validate(scenario)
-    times = cycle_times(scenario, kinematics, profile)
-    legs = times.durations_s(idx)
-    ad = times.ad(idx)
-    sim = simulate_ad(scenario, route, laps=laps, seed=seed, leg_durations_s=list(legs))
-    lb = lower_bound_under(scenario, kinematics, profile)
-    return {
-        "name": label,
-        "route": list(route.nodes),
-        "ad_s": ad,
-        "sim_ad_s": sim.ad_s,
-        "sim_ci95_s": sim.ci95_s,
-        "delivery_ratio": sim.delivery_ratio,
-        "vs_lower_bound": ad / lb,
-        "lap_m": route.length_m(scenario),
-        "lap_s": float(legs.sum()),
-        "kinematics": kinematics,
-    }
 
 
 def print_routes(

@@ -9,20 +9,7 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import app, emit_json, err_console, out_console, table
-from mavferry.core.errors import MavferryError
-from mavferry.core.io import bundled_scenario
-from mavferry.core.scenario import Scenario, load_scenario
-
-
-def resolve_scenario(arg: str) -> Scenario:
-    """A scenario file, or the name of a bundled one (``network1``)."""
-    path = Path(arg)
-    if path.exists() or path.suffix or "/" in arg:
-        return load_scenario(path)
-    try:
-        return load_scenario(bundled_scenario(arg))
-    except MavferryError:
-        raise MavferryError(f"{arg}: no such scenario file (nor a bundled scenario)") from None
+from mavferry.core.scenario import resolve_scenario
 
 
 @app.command()

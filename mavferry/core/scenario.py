@@ -46,6 +46,7 @@ import numpy as np
 
 from mavferry.core import geo
 from mavferry.core.errors import MavferryError, read_user_text
+from mavferry.core.io import bundled_scenario
 from mavferry.core.vehicle import VehicleProfile
 
 #: Nodes closer than this are one place: a zero-length leg has no meaningful timing.
@@ -447,3 +448,16 @@ def _letters(k: int) -> str:
         k, r = divmod(k - 1, 26)
         s = chr(65 + r) + s
     return s
+
+
+def resolve_scenario(arg: str | Path) -> Scenario:
+    """A scenario file, or the name of a bundled one (``network1``): what every command that
+    takes a scenario accepts."""
+    path = Path(arg)
+    text = str(arg)
+    if path.exists() or path.suffix or "/" in text:
+        return load_scenario(path)
+    try:
+        return load_scenario(bundled_scenario(text))
+    except MavferryError:
+        raise MavferryError(f"{text}: no such scenario file (nor a bundled scenario)") from None

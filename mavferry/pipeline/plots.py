@@ -18,6 +18,7 @@ import numpy as np
 from mavferry.core import geo
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
+from mavferry.learners.common import TrainResult
 
 
 def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None = None) -> Path:
@@ -111,5 +112,22 @@ def ad_bars(
     ax.set_xlim(0, max(ads) * 1.18)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def learning_curve(res: TrainResult, path: Path) -> Path:
+    """Per-episode return (eq. 6) and delivered-message AD of a training run."""
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    ax1.plot(res.curve.returns, lw=0.8)
+    ax1.set_ylabel("episode return (eq. 6)")
+    ax2.plot(res.curve.ad_s, lw=0.8, color="tab:orange")
+    ax2.set_ylabel("AD of delivered msgs (s)")
+    ax2.set_xlabel("episode")
+    fig.suptitle(
+        f"{res.algo} on {res.scenario.name}: route {res.route} ({res.extraction.ad_s:.1f} s)"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return path

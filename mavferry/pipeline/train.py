@@ -1,0 +1,385 @@
+"""The ``train`` job: learn a route with a registered learner, compare it with the baselines,
+save it; or re-extract the route of a saved model.
+
+:func:`train_and_compare` returns a :class:`TrainReport` that the CLI prints (a table,
+or ``--json``) and :mod:`mavferry.pipeline.run` builds on. torch is imported only
+when the learner is dqn (or a saved dqn model is loaded).
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mavferry.core.errors import MavferryError
+from mavferry.core.io import json_ready
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario, resolve_scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.dtn.env import FerryEnv
+from mavferry.dtn.model import FerryModel, matched_beta
+from mavferry.learners import registry
+from mavferry.learners.common import TrainResult, recent_mean
+from mavferry.pipeline import plots
+from mavferry.planners.compare import route_row
+from mavferry.planners.extract import Extraction, extract_route
+from mavferry.timing.legs import lower_bound_under
+
+#: Files ``train --out`` writes next to the learner's model files.
+OUT_FILES = ("route.json", "metrics.json", "learning_curve.png")
+
+
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process so far (MB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def output_files(algo: str) -> tuple[str, ...]:
+    """Every file ``train --out`` writes for ``algo`` (``--force`` guards all of them)."""
+    return (*registry.get(algo).model_files, *OUT_FILES)
+
+
+def run_training(
+    scenario: Scenario,
+    algo: str,
+    *,
+    episodes: int | None,
+    seed: int,
+    progress: bool,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+) -> TrainResult:
+    """Train ``algo`` with its default config (``episodes`` overrides), with a tqdm bar on
+    stderr when ``progress``, on the step durations of ``kinematics`` (``profile``: the
+    multicopter's, default the scenario's ``[vehicle]``). Under multicopter β is
+    :func:`matched_beta` of the config's (the same discount per average action as under
+    constant velocity)."""
+    learner = registry.get(algo)
+    bar: Any = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=0, file=sys.stderr, unit="ep", desc=f"{algo} {scenario.name}")
+    returns: list[float] = []
+
+    def tick(done: int, total: int, eps: float, ret: float) -> None:
+        if bar is None:
+            return
+        bar.total = total
+        returns.append(ret)
+        bar.update(done - bar.n)
+        if done % 10 == 0 or done == total:
+            bar.set_postfix(eps=f"{eps:.3f}", ret=f"{recent_mean(returns):.4g}", refresh=False)
+
+    cfg_cls = learner.config_cls
+    kw: dict[str, Any] = {"seed": seed}
+    if episodes is not None:
+        kw["episodes"] = episodes
+    kw["beta"] = matched_beta(scenario, cfg_cls().beta, kinematics, profile)
+    cfg = cfg_cls(**kw)
+    env = FerryEnv(
+        scenario, beta=cfg.beta, max_steps=cfg.max_steps, kinematics=kinematics, profile=profile
+    )
+    try:
+        result: TrainResult = learner.train(cfg, env, progress=tick)
+        return result
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def polish(
+    scenario: Scenario,
+    route: Route,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+) -> Route:
+    """Local search on the analytic AD (under ``kinematics``) from ``route`` (``--polish``)."""
+    from mavferry.planners.baselines import local_search
+    from mavferry.timing.search import best_cycle_under
+
+    max_len = max(2 * scenario.n + 2, len(route))
+    if kinematics != "constant":
+        return best_cycle_under(
+            scenario, kinematics, starts=[route], profile=profile, max_len=max_len,
+            exhaustive_limit=0, restarts=0,
+        )  # fmt: skip
+    _, idx = local_search(scenario, route.validate(scenario), max_len=max_len)
+    return Route.from_indices(scenario, idx).canonical()
+
+
+def baseline_plans(
+    scenario: Scenario,
+    kinematics: Kinematics,
+    profile: VehicleProfile | None,
+    *,
+    learned: Route | None = None,
+    with_greedy: bool = False,
+) -> dict[str, Route]:
+    """The non-learning planners' routes (and, under multicopter, the best cycle under that
+    model, started from them and from ``learned`` when it visits every node)."""
+    from mavferry.planners.baselines import best_cycle, greedy, round_robin, tsp
+
+    plans = {"round-robin": round_robin(scenario), "tsp": tsp(scenario)}
+    if with_greedy:
+        plans["greedy"] = greedy(scenario)
+    plans["best-cycle"] = best_cycle(scenario)
+    if kinematics == "multicopter":
+        from mavferry.timing.search import best_cycle_under
+
+        starts = list(plans.values())
+        if learned is not None and set(learned.nodes) == set(scenario.ids):
+            starts.append(learned)
+        plans["best-cycle-mc"] = best_cycle_under(
+            scenario, kinematics, starts=starts, profile=profile
+        )
+    return plans
+
+
+@dataclass(frozen=True)
+class TrainReport:
+    """What ``mavferry train`` found: the learned route scored against the baselines."""
+
+    scenario: Scenario
+    algo: str
+    seed: int
+    kinematics: Kinematics
+    extraction: Extraction
+    rows: list[dict[str, Any]]
+    """One :func:`~mavferry.planners.compare.route_row` per planner; the learned route first."""
+    lower_bound_s: float
+    train_s: float | None
+    """Wall time of the training (None for a re-extracted saved model)."""
+    peak_rss_mb: float
+    result: TrainResult | None = None
+    """The training run (None for ``--load``)."""
+    polished: dict[str, Any] | None = None
+    written: list[Path] = field(default_factory=list)
+    """Files written by ``--out``."""
+
+    @property
+    def route(self) -> Route:
+        """The learned route."""
+        return self.extraction.route
+
+    @property
+    def learned(self) -> dict[str, Any]:
+        """The learned route's row."""
+        return self.rows[0]
+
+    @property
+    def missing(self) -> list[str]:
+        """Nodes the learned route never visits (empty when it covers the network)."""
+        return list(self.rows[0].get("missing", []))
+
+    def how(self) -> str:
+        """Where the route came from, in words."""
+        if self.missing:
+            return (
+                f"a rollout of the policy; it never visits {', '.join(self.missing)} (AD infinite)"
+            )
+        if self.extraction.settled:
+            return "repeating cycle"
+        return "never settled: best window of the rollout"
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``--json`` document (and ``metrics.json`` without config and curve)."""
+        res = self.result
+        return {
+            "scenario": self.scenario.name,
+            "algo": self.algo,
+            "seed": self.seed,
+            "kinematics": self.kinematics,
+            "route": list(self.route.nodes),
+            "ad_s": self.learned["ad_s"],
+            "sim_ad_s": self.learned["sim_ad_s"],
+            "sim_ci95_s": self.learned["sim_ci95_s"],
+            "extraction": self.extraction.how,
+            "missing": self.missing,
+            "train_s": self.train_s,
+            "peak_rss_mb": self.peak_rss_mb,
+            "lower_bound_s": self.lower_bound_s,
+            "episodes": None if res is None else res.config["episodes"],
+            "steps": None if res is None else res.steps,
+            "polished": self.polished,
+            "routes": self.rows,
+        }
+
+
+def compare(
+    scenario: Scenario,
+    algo: str,
+    extraction: Extraction,
+    *,
+    seed: int,
+    laps: int,
+    kinematics: Kinematics,
+    profile: VehicleProfile | None,
+    polish_route: bool = False,
+    with_greedy: bool = False,
+) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
+    """Rows of the learned route (first), its polished version and the baselines."""
+    row_kw: dict[str, Any] = {"seed": seed, "laps": laps, "kinematics": kinematics,
+                              "profile": profile}  # fmt: skip
+    route = extraction.route
+    rows = [route_row(scenario, algo, route, **row_kw) | {"learned": True}]
+    polished = None
+    if polish_route and not rows[0].get("missing"):
+        polished = route_row(
+            scenario, f"{algo}+local-search", polish(scenario, route, kinematics, profile),
+            **row_kw,
+        )  # fmt: skip
+        rows.append(polished)
+    plans = baseline_plans(scenario, kinematics, profile, learned=route, with_greedy=with_greedy)
+    rows += [route_row(scenario, name, plan, **row_kw) for name, plan in plans.items()]
+    return rows, polished
+
+
+def train_and_compare(
+    scenario: Scenario,
+    algo: str,
+    *,
+    episodes: int | None = None,
+    seed: int = 0,
+    laps: int = 400,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+    polish_route: bool = False,
+    progress: bool = False,
+) -> TrainReport:
+    """Train ``algo`` on ``scenario`` and score its route against the baselines."""
+    prof = None if kinematics == "constant" else profile
+    res = run_training(
+        scenario, algo, episodes=episodes, seed=seed, progress=progress,
+        kinematics=kinematics, profile=prof,
+    )  # fmt: skip
+    rss = peak_rss_mb()
+    rows, polished = compare(
+        scenario, algo, res.extraction, seed=seed, laps=laps, kinematics=kinematics,
+        profile=profile, polish_route=polish_route,
+    )  # fmt: skip
+    return TrainReport(
+        scenario, algo, seed, kinematics, res.extraction, rows,
+        lower_bound_under(scenario, kinematics, profile), res.train_s, rss, res, polished,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class SavedRun:
+    """A ``train --out`` folder: which scenario and learner, and the re-extracted route."""
+
+    scenario_arg: str
+    algo: str
+    train_s: float | None
+    extract: Callable[[Scenario], tuple[Extraction, FerryModel]]
+
+
+def load_saved(model_dir: Path, scenario: str | None) -> SavedRun:
+    """Read route.json / metrics.json of a saved run; :attr:`SavedRun.extract` re-extracts
+    its route (under the model the agent recorded) and returns it with that model."""
+    doc_path = model_dir / "route.json"
+    if not doc_path.is_file():
+        raise MavferryError(
+            f"{doc_path}: not found (is {model_dir} a `mavferry train --out` folder?)"
+        )
+    try:
+        doc = json.loads(doc_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise MavferryError(f"{doc_path}: not valid JSON ({exc})") from None
+    scenario = scenario or doc.get("scenario_file") or doc.get("scenario")
+    if not scenario:
+        raise MavferryError(f"{doc_path}: names no scenario; pass SCENARIO")
+    train_s = None
+    metrics = model_dir / "metrics.json"
+    if metrics.is_file():
+        try:
+            train_s = json.loads(metrics.read_text()).get("train_s")
+        except json.JSONDecodeError as exc:
+            raise MavferryError(f"{metrics}: not valid JSON ({exc})") from None
+
+    def extract(sc: Scenario) -> tuple[Extraction, FerryModel]:
+        try:
+            agent = registry.load_agent(model_dir, sc)
+        except (FileNotFoundError, ValueError) as exc:
+            raise MavferryError(str(exc)) from None
+        return extract_route(sc, agent.model, agent.policy), agent.model
+
+    return SavedRun(str(scenario), str(doc.get("algo", "td0")), train_s, extract)
+
+
+def reextract_and_compare(
+    saved: SavedRun,
+    scenario: Scenario,
+    *,
+    seed: int = 0,
+    laps: int = 400,
+    kinematics: Kinematics | None = None,
+    profile: VehicleProfile | None = None,
+    polish_route: bool = False,
+) -> TrainReport:
+    """``train --load``: the saved model's route for ``scenario``, scored like a new one.
+    ``kinematics`` None: the model's own; ``profile`` None: the model's own profile."""
+    t0 = time.monotonic()
+    extraction, model = saved.extract(scenario)
+    kin: Kinematics = kinematics or model.kinematics
+    prof = profile if profile is not None else (model.profile if kin == model.kinematics else None)
+    rows, polished = compare(
+        scenario, saved.algo, extraction, seed=seed, laps=laps, kinematics=kin, profile=prof,
+        polish_route=polish_route,
+    )  # fmt: skip
+    del t0
+    return TrainReport(
+        scenario, saved.algo, seed, kin, extraction, rows,
+        lower_bound_under(scenario, kin, prof), saved.train_s, peak_rss_mb(), None, polished,
+    )  # fmt: skip
+
+
+def save_outputs(out: Path, report: TrainReport, *, scenario_arg: str) -> list[Path]:
+    """Model, route.json, metrics.json and learning_curve.png into ``out``."""
+    res = report.result
+    if res is None:
+        raise MavferryError("--out needs a training run (not --load)")
+    out.mkdir(parents=True, exist_ok=True)
+    written = [res.agent.save(out)]
+    route_doc = {
+        "route": list(res.route.nodes),
+        "scenario": res.scenario.name,
+        "scenario_file": str(Path(scenario_arg).resolve())
+        if Path(scenario_arg).exists()
+        else scenario_arg,
+        "algo": res.algo,
+        "seed": report.seed,
+        "ad_s": report.learned["ad_s"],
+        "extraction": res.extraction.how,
+        "kinematics": res.agent.model.kinematics,
+    }
+    (out / "route.json").write_text(json.dumps(json_ready(route_doc), indent=2) + "\n")
+    metrics = {**report.to_json(), "config": res.config, "curve": res.curve.as_dict()}
+    (out / "metrics.json").write_text(json.dumps(json_ready(metrics), indent=2) + "\n")
+    plots.learning_curve(res, out / "learning_curve.png")
+    written += [out / name for name in OUT_FILES]
+    return written
+
+
+__all__ = [
+    "OUT_FILES",
+    "SavedRun",
+    "TrainReport",
+    "baseline_plans",
+    "compare",
+    "load_saved",
+    "output_files",
+    "peak_rss_mb",
+    "polish",
+    "reextract_and_compare",
+    "resolve_scenario",
+    "run_training",
+    "save_outputs",
+    "train_and_compare",
+]

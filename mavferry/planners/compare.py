@@ -1,0 +1,68 @@
+"""Score routes side by side: analytic AD, simulated AD with its CI, lap figures.
+
+One row per route, as the ``evaluate``/``baselines``/``train``/``run`` tables and
+their JSON show it. A route that misses nodes gets an infinite AD, no simulation
+and the list of the nodes it never visits (never a silent score).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.dtn.metrics import simulate_ad
+from mavferry.timing.legs import cycle_times, lower_bound_under
+
+
+def route_row(
+    scenario: Scenario,
+    label: str,
+    route: Route,
+    *,
+    seed: int,
+    laps: int,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+) -> dict[str, Any]:
+    """Analytic AD, simulated AD with CI, and lap figures of one route under ``kinematics``
+    (``profile``: the multicopter's, default the scenario's ``[vehicle]``). A route that
+    misses nodes: infinite AD, no simulation, ``missing`` lists the nodes it never visits."""
+    times = cycle_times(scenario, kinematics, profile)
+    missing = [k for k in scenario.ids if k not in route.nodes]
+    if missing:
+        return {
+            "name": label,
+            "route": list(route.nodes),
+            "ad_s": math.inf,
+            "sim_ad_s": math.nan,
+            "sim_ci95_s": math.nan,
+            "delivery_ratio": math.nan,
+            "vs_lower_bound": math.inf,
+            "lap_m": route.length_m(scenario),
+            "lap_s": times.lap_s(route.indices(scenario)),
+            "kinematics": kinematics,
+            "missing": missing,
+        }
+    idx = route.validate(scenario)
+    legs = times.durations_s(idx)
+    ad = times.ad(idx)
+    sim = simulate_ad(scenario, route, laps=laps, seed=seed, leg_durations_s=list(legs))
+    lb = lower_bound_under(scenario, kinematics, profile)
+    return {
+        "name": label,
+        "route": list(route.nodes),
+        "ad_s": ad,
+        "sim_ad_s": sim.ad_s,
+        "sim_ci95_s": sim.ci95_s,
+        "delivery_ratio": sim.delivery_ratio,
+        "vs_lower_bound": ad / lb,
+        "lap_m": route.length_m(scenario),
+        "lap_s": float(legs.sum()),
+        "kinematics": kinematics,
+    }
+
+
+__all__ = ["route_row"]
