@@ -83,3 +83,24 @@ def test_n_step_returns_train_and_are_deterministic(network1):
     a, b = train(cfg, network1), train(cfg, network1)
     assert a.route == b.route
     assert a.steps == 3 * cfg.max_steps
+
+
+def test_load_rejects_other_scenario_of_same_size(network1, tmp_path):
+    from mavferry.core.io import bundled_scenario
+    from mavferry.core.scenario import load_scenario
+
+    res = train(DQNConfig(episodes=1, learning_starts=100, device="cpu"), network1)
+    path = res.agent.save(tmp_path)
+    network2 = load_scenario(bundled_scenario("network2"))
+    assert network2.n == network1.n
+    with pytest.raises(ValueError, match="trained on scenario 'network1'"):
+        DQNAgent.load(path, network2)
+
+
+def test_curve_records_the_loss(network1):
+    """_learn's loss reaches the learning curve (and metrics.json) instead of being dropped."""
+    import math
+
+    res = train(DQNConfig(episodes=2, learning_starts=100, device="cpu"), network1)
+    assert len(res.curve.loss) == 2 and all(math.isfinite(x) and x >= 0 for x in res.curve.loss)
+    assert res.curve.as_dict()["loss"] == res.curve.loss

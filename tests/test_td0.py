@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
+from mavferry.core.scenario import scenario_sha
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.dtn.model import FerryModel
 from mavferry.learners.td0 import TD0Agent, TD0Config, train
@@ -42,10 +45,41 @@ def test_save_load_round_trip(network1, tmp_path, features):
 
 
 def test_load_rejects_other_scenario(network1, seed_network, tmp_path):
+    """Every other seed network is refused, including network2 (also 4 nodes), and so
+    is network1 with one rate changed; network1 itself loads."""
     path = train(TD0Config(episodes=1), network1).agent.save(tmp_path)
-    if seed_network.n != network1.n:
-        with pytest.raises(ValueError, match="not td0"):
-            TD0Agent.load(path, seed_network)
+    if seed_network == network1:
+        assert TD0Agent.load(path, seed_network).model.scenario == network1
+        rates = [list(r) for r in network1.rates]
+        rates[0][1] += 0.01
+        other = replace(network1, rates=tuple(tuple(r) for r in rates))
+    else:
+        other = seed_network
+    with pytest.raises(ValueError, match="trained on scenario 'network1'") as exc:
+        TD0Agent.load(path, other)
+    assert "fingerprint" in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_load_refuses_model_without_fingerprint(network1, tmp_path):
+    import json
+
+    path = train(TD0Config(episodes=1), network1).agent.save(tmp_path)
+    with np.load(path) as data:
+        arrays = dict(data)
+    meta = json.loads(str(arrays["meta"]))
+    del meta["scenario_sha"]
+    arrays["meta"] = np.array(json.dumps(meta))
+    np.savez(path, **arrays)
+    with pytest.raises(ValueError, match="without a scenario fingerprint"):
+        TD0Agent.load(path, network1)
+
+
+def test_scenario_sha_is_nodes_and_rates(network1):
+    assert scenario_sha(network1) == scenario_sha(replace(network1, name="renamed"))
+    moved = replace(
+        network1, nodes=(replace(network1.nodes[0], lat_deg=41.31), *network1.nodes[1:])
+    )
+    assert scenario_sha(moved) != scenario_sha(network1)
 
 
 def test_weights_stay_bounded_with_seed_step_size(network1):

@@ -107,3 +107,13 @@ def test_policy_missing_nodes_reported_not_crashing(capsys):
     )
     assert code == 0
     assert "td0" not in out and "dqn" in out
+
+
+def test_load_refuses_a_model_of_another_scenario(tmp_path, capsys):
+    """network2 has network1's node count: the fingerprint, not the count, refuses it."""
+    out_dir = tmp_path / "m"
+    argv = ["train", "network1", "--episodes", "1", "--laps", "20", "--out", str(out_dir)]
+    assert run(argv, capsys)[0] == 0
+    code, _, err = run(["train", "network2", "--load", str(out_dir), "--laps", "20"], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "trained on scenario 'network1'" in err and "'network2'" in err

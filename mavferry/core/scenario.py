@@ -35,6 +35,8 @@ Format (see README "Scenario format")::
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -147,6 +149,18 @@ class Scenario:
         )
         d.setflags(write=False)
         return d
+
+
+def scenario_sha(scenario: Scenario) -> str:
+    """The scenario's identity for saved models: a SHA-256 (16 hex digits) of its node ids,
+    positions and traffic rates, in scenario order. The name, the UAV and the vehicle
+    profile are not part of it (a saved model records its own timing model)."""
+    doc = {
+        "nodes": [[n.id, n.lat_deg, n.lon_deg] for n in scenario.nodes],
+        "rates": [list(row) for row in scenario.rates],
+    }
+    text = json.dumps(doc, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 # --------------------------------------------------------------------------- loading

@@ -6,35 +6,18 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from mavferry.core.route import Route
-from mavferry.core.scenario import Scenario
+from mavferry.core.scenario import Scenario, scenario_sha
 from mavferry.core.vehicle import VehicleProfile, check_kinematics
 from mavferry.dtn.model import FerryModel
 from mavferry.planners.extract import Extraction
 
 #: Called once per episode: (episode done, total episodes, ε, return of that episode).
 Progress = Callable[[int, int, float, float], None]
-
-
-class Agent(Protocol):
-    """A trained policy that can be rolled out on the expected-count model and saved."""
-
-    algo: str
-
-    def policy(
-        self, waiting: np.ndarray, aboard: np.ndarray, pos: int, prev: int | None = None
-    ) -> int:
-        """Greedy action (next node index, never ``pos``) in a count state; ``prev`` is the
-        node the ferry came from (used under the multicopter model)."""
-        ...
-
-    def save(self, out_dir: Path) -> Path:
-        """Write the model into ``out_dir``; return the file written."""
-        ...
 
 
 @dataclass
@@ -47,17 +30,26 @@ class LearningCurve:
     """Mean delay of the messages delivered during the episode (nan if none)."""
     epsilon: list[float] = field(default_factory=list)
     """Exploration rate used in the episode."""
+    loss: list[float] = field(default_factory=list)
+    """Mean training loss of the episode's gradient steps (nan when it took none, or the
+    learner has no loss: TD(0))."""
 
-    def add(self, ret: float, delays: list[np.ndarray], eps: float) -> None:
-        """Record an episode from its return, the delays it delivered and its ε."""
+    def add(
+        self, ret: float, delays: list[np.ndarray], eps: float, *, loss: float = math.nan
+    ) -> None:
+        """Record an episode from its return, the delays it delivered, its ε and its loss."""
         self.returns.append(ret)
         d = np.concatenate(delays) if delays else np.empty(0)
         self.ad_s.append(float(d.mean()) if d.size else float("nan"))
         self.epsilon.append(eps)
+        self.loss.append(loss)
 
     def as_dict(self) -> dict[str, list[float]]:
-        """JSON-friendly form (for metrics.json)."""
-        return {"returns": self.returns, "ad_s": self.ad_s, "epsilon": self.epsilon}
+        """JSON-friendly form (for metrics.json; ``loss`` only from a learner that has one)."""
+        doc = {"returns": self.returns, "ad_s": self.ad_s, "epsilon": self.epsilon}
+        if any(math.isfinite(x) for x in self.loss):
+            doc["loss"] = self.loss
+        return doc
 
 
 @dataclass
@@ -99,3 +91,29 @@ def model_from_meta(meta: dict[str, object], scenario: Scenario) -> FerryModel:
     beta = meta["beta"]
     assert isinstance(beta, int | float)
     return FerryModel.of(scenario, beta=float(beta), wait_s=wait_s, kinematics=kin, profile=profile)
+
+
+def scenario_meta(scenario: Scenario) -> dict[str, object]:
+    """What a saved model records of the scenario it was trained on (checked by
+    :func:`check_scenario_meta` when it is loaded)."""
+    return {"scenario": scenario.name, "n": scenario.n, "scenario_sha": scenario_sha(scenario)}
+
+
+def check_scenario_meta(meta: dict[str, Any], path: Path, algo: str, scenario: Scenario) -> None:
+    """ValueError (one line naming ``path``) unless ``meta`` is an ``algo`` model saved for
+    ``scenario`` (same nodes, positions and rates: :func:`scenario_sha`)."""
+    if meta.get("algo") != algo:
+        raise ValueError(f"{path}: a {meta.get('algo')} model, not {algo}")
+    want = scenario_sha(scenario)
+    got = meta.get("scenario_sha")
+    if got is None:
+        raise ValueError(
+            f"{path}: saved without a scenario fingerprint (an older mavferry); "
+            f"retrain it on {scenario.name!r}"
+        )
+    if got != want:
+        raise ValueError(
+            f"{path}: a {algo} model trained on scenario {meta.get('scenario')!r} "
+            f"({meta.get('n')} nodes, fingerprint {got}), not on {scenario.name!r} "
+            f"({scenario.n} nodes, fingerprint {want}): nodes, positions or rates differ"
+        )

@@ -31,6 +31,7 @@ kinematics and profile, so ``load`` rebuilds the same model.
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections import deque
 from dataclasses import asdict, dataclass
@@ -43,7 +44,14 @@ from torch import nn
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel
-from mavferry.learners.common import LearningCurve, Progress, TrainResult, model_from_meta
+from mavferry.learners.common import (
+    LearningCurve,
+    Progress,
+    TrainResult,
+    check_scenario_meta,
+    model_from_meta,
+    scenario_meta,
+)
 from mavferry.planners.extract import extract_route
 
 
@@ -173,8 +181,7 @@ class DQNAgent:
         torch.save({k: v.cpu() for k, v in self.net.state_dict().items()}, path)
         meta = {
             "algo": "dqn",
-            "scenario": self.model.scenario.name,
-            "n": self.model.n,
+            **scenario_meta(self.model.scenario),
             "beta": self.model.beta,
             "hidden": self.hidden,
             "dueling": self.dueling,
@@ -190,11 +197,7 @@ class DQNAgent:
         """Rebuild from ``dqn.pt`` + ``dqn.json`` (ValueError when they do not fit ``scenario``)."""
         path = Path(path)
         meta = json.loads(path.with_suffix(".json").read_text())
-        if meta.get("algo") != "dqn" or int(meta["n"]) != scenario.n:
-            raise ValueError(
-                f"{path}: a {meta.get('algo')} model for {meta.get('n')} nodes, "
-                f"not dqn for {scenario.n}-node {scenario.name!r}"
-            )
+        check_scenario_meta(meta, path, "dqn", scenario)
         model = model_from_meta(meta, scenario)
         dev = _device(device)
         dueling = bool(meta.get("dueling", False))
@@ -247,6 +250,7 @@ def train(
         obs, _ = env.reset()
         ret, delays = 0.0, []
         pending: deque[tuple[np.ndarray, int, float, float]] = deque()
+        losses: list[float] = []
         eps = cfg.epsilon_start
         for _ in range(cfg.max_steps):
             frac = min(1.0, step / decay_steps)
@@ -276,7 +280,7 @@ def train(
             ret += r
             delays.append(info["delays_s"])
             if step >= cfg.learning_starts and step % cfg.train_every == 0:
-                _learn(
+                loss = _learn(
                     cfg,
                     q,
                     q_target,
@@ -291,11 +295,12 @@ def train(
                     b_disc,
                     b_npos,
                 )
+                losses.append(loss)
             if step % cfg.target_sync == 0:
                 q_target.load_state_dict(q.state_dict())
             if truncated:
                 break
-        curve.add(ret, delays, eps)
+        curve.add(ret, delays, eps, loss=float(np.mean(losses)) if losses else math.nan)
         if progress is not None:
             progress(ep + 1, cfg.episodes, eps, ret)
     train_s = time.perf_counter() - t0

@@ -50,7 +50,14 @@ import numpy as np
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel
-from mavferry.learners.common import LearningCurve, Progress, TrainResult, model_from_meta
+from mavferry.learners.common import (
+    LearningCurve,
+    Progress,
+    TrainResult,
+    check_scenario_meta,
+    model_from_meta,
+    scenario_meta,
+)
 from mavferry.planners.extract import extract_route
 
 Features = Literal["seed", "position"]
@@ -183,8 +190,7 @@ class TD0Agent:
         path = Path(out_dir) / "td0.npz"
         meta = {
             "algo": "td0",
-            "scenario": self.model.scenario.name,
-            "n": self.model.n,
+            **scenario_meta(self.model.scenario),
             "beta": self.model.beta,
             "features": self.features,
             "reward_scale": self.reward_scale,
@@ -202,11 +208,7 @@ class TD0Agent:
         with np.load(Path(path), allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
             w_base, w_pos = data["w_base"], data["w_pos"]
-        if meta.get("algo") != "td0" or int(meta["n"]) != scenario.n:
-            raise ValueError(
-                f"{path}: a {meta.get('algo')} model for {meta.get('n')} nodes, "
-                f"not td0 for {scenario.n}-node {scenario.name!r}"
-            )
+        check_scenario_meta(meta, path, "td0", scenario)
         model = model_from_meta(meta, scenario)
         if w_base.shape != (model.obs_size + 1,):
             raise ValueError(f"{path}: weights of shape {w_base.shape} do not fit {model.obs_size}")
