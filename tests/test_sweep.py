@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -227,3 +228,13 @@ def test_local_and_ray_engines_agree(missions_dir, tmp_path, capsys, ray_local):
         assert ray_row["ad_s"] == loc["ad_s"]  # inf where 3 dqn episodes skip a node
         assert ray_row["ad_vs_best"] == loc["ad_vs_best"]
         assert loc["code"] == ray_row["code"] == root  # the workers ran this tree
+
+
+def test_duplicate_scenarios_named_for_what_they_are(network1):
+    """The same scenario twice and two different scenarios under one name are different
+    mistakes, with different messages (they were swapped)."""
+    with pytest.raises(SweepError, match="'network1' is given twice"):
+        build_tasks([network1, network1], ["td0"], [0], [])
+    other = dataclasses.replace(network1, uav=dataclasses.replace(network1.uav, speed_m_s=10.0))
+    with pytest.raises(SweepError, match="name 'network1' is used by two different scenarios"):
+        build_tasks([network1, other], ["td0"], [0], [])

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from mavferry.core.scenario import scenario_sha
+from mavferry.core.scenario import network_fingerprint
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.dtn.model import FerryModel
 from mavferry.learners.td0 import TD0Agent, TD0Config, train
@@ -67,19 +67,19 @@ def test_load_refuses_model_without_fingerprint(network1, tmp_path):
     with np.load(path) as data:
         arrays = dict(data)
     meta = json.loads(str(arrays["meta"]))
-    del meta["scenario_sha"]
+    del meta["network_fingerprint"]
     arrays["meta"] = np.array(json.dumps(meta))
     np.savez(path, **arrays)
     with pytest.raises(ValueError, match="without a scenario fingerprint"):
         TD0Agent.load(path, network1)
 
 
-def test_scenario_sha_is_nodes_and_rates(network1):
-    assert scenario_sha(network1) == scenario_sha(replace(network1, name="renamed"))
+def test_network_fingerprint_is_nodes_and_rates(network1):
+    assert network_fingerprint(network1) == network_fingerprint(replace(network1, name="renamed"))
     moved = replace(
         network1, nodes=(replace(network1.nodes[0], lat_deg=41.31), *network1.nodes[1:])
     )
-    assert scenario_sha(moved) != scenario_sha(network1)
+    assert network_fingerprint(moved) != network_fingerprint(network1)
 
 
 def test_weights_stay_bounded_with_seed_step_size(network1):

@@ -151,8 +151,8 @@ class Scenario:
         return d
 
 
-def scenario_sha(scenario: Scenario) -> str:
-    """The scenario's identity for saved models: a SHA-256 (16 hex digits) of its node ids,
+def network_fingerprint(scenario: Scenario) -> str:
+    """The network's identity for saved models: a SHA-256 (16 hex digits) of its node ids,
     positions and traffic rates, in scenario order. The name, the UAV and the vehicle
     profile are not part of it (a saved model records its own timing model)."""
     doc = {

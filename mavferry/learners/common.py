@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from mavferry.core.route import Route
-from mavferry.core.scenario import Scenario, scenario_sha
+from mavferry.core.scenario import Scenario, network_fingerprint
 from mavferry.core.vehicle import VehicleProfile, check_kinematics
 from mavferry.dtn.model import FerryModel
 from mavferry.planners.extract import Extraction
@@ -96,16 +96,20 @@ def model_from_meta(meta: dict[str, object], scenario: Scenario) -> FerryModel:
 def scenario_meta(scenario: Scenario) -> dict[str, object]:
     """What a saved model records of the scenario it was trained on (checked by
     :func:`check_scenario_meta` when it is loaded)."""
-    return {"scenario": scenario.name, "n": scenario.n, "scenario_sha": scenario_sha(scenario)}
+    return {
+        "scenario": scenario.name,
+        "n": scenario.n,
+        "network_fingerprint": network_fingerprint(scenario),
+    }
 
 
 def check_scenario_meta(meta: dict[str, Any], path: Path, algo: str, scenario: Scenario) -> None:
     """ValueError (one line naming ``path``) unless ``meta`` is an ``algo`` model saved for
-    ``scenario`` (same nodes, positions and rates: :func:`scenario_sha`)."""
+    ``scenario`` (same nodes, positions and rates: :func:`network_fingerprint`)."""
     if meta.get("algo") != algo:
         raise ValueError(f"{path}: a {meta.get('algo')} model, not {algo}")
-    want = scenario_sha(scenario)
-    got = meta.get("scenario_sha")
+    want = network_fingerprint(scenario)
+    got = meta.get("network_fingerprint")
     if got is None:
         raise ValueError(
             f"{path}: saved without a scenario fingerprint (an older mavferry); "

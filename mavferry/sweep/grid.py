@@ -289,13 +289,13 @@ def build_tasks(
         raise SweepError(f"--algos {','.join(algos)}: an algorithm is repeated")
     if not seeds:
         raise SweepError("--seeds: no seed given")
-    names = [s.name for s in scenarios]
-    dup = sorted({n for n in names if names.count(n) > 1})
     shas = {s.name: scenario_sha(s) for s in scenarios}
-    if dup and len({scenario_sha(s) for s in scenarios}) != len(scenarios):
-        raise SweepError(f"scenario name {dup[0]!r} is used by two different scenarios")
-    if dup:
-        raise SweepError(f"scenario {dup[0]!r} is given twice")
+    for name in sorted(shas):
+        group = [scenario_sha(s) for s in scenarios if s.name == name]
+        if len(set(group)) < len(group):
+            raise SweepError(f"scenario {name!r} is given twice")
+        if len(group) > 1:
+            raise SweepError(f"scenario name {name!r} is used by two different scenarios")
     for a in algos:
         algo_ref(a)
     options = parse_set_options(set_options)
