@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import traceback
 
 from mavferry.mission.items import DEFAULT_CLIMB_M_S
 
@@ -165,6 +166,10 @@ def main(argv: list[str] | None = None) -> None:
         why = serve(conn, ap, idle_exit_s=args.exit_idle_s, parent_pid=args.parent_pid)
     except KeyboardInterrupt:
         why = "interrupted"
+    except Exception:  # a bug of the stub: the traceback for LocalStub and the user, exit 1
+        print(f"sitl-stub: crashed:\n{traceback.format_exc()}", file=sys.stderr, flush=True)
+        conn.close()
+        sys.exit(1)
     print(f"sitl-stub: exiting: {why}", file=sys.stderr, flush=True)
     conn.close()
 

@@ -24,7 +24,9 @@ def serve(
 
     ``idle_exit_s`` > 0: exit after that many wall seconds without any message
     from a ground station. ``parent_pid`` > 0: exit when that process is gone.
-    Nothing a peer sends can end the loop: every error is logged and survived.
+    Nothing a peer sends can end the loop: every error parsing or handling a message is
+    logged (the first 20) and survived. An exception of the flight model
+    (``autopilot.step``) is a bug of the stub and propagates: the flight is void.
     """
     fd = getattr(conn, "fd", None)
     errors = 0
@@ -47,12 +49,9 @@ def serve(
                 errors += 1
                 if errors <= 20:
                     log(f"sitl-stub: ignored {m.get_type()}: {exc!r}")
-        try:
-            autopilot.step(time.monotonic())
-        except Exception as exc:
-            errors += 1
-            if errors <= 20:
-                log(f"sitl-stub: step failed: {exc!r}")
+        # not guarded: an exception of the flight model is a stub bug, and it ends the flight
+        # (``__main__`` prints its traceback, exits 1 and LocalStub shows it to the user)
+        autopilot.step(time.monotonic())
         wall = time.monotonic()
         if idle_exit_s > 0 and wall - autopilot.last_gcs_wall > idle_exit_s:
             return f"no ground station for {idle_exit_s:g} s"

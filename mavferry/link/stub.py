@@ -139,14 +139,26 @@ class LocalStub:
     def __enter__(self) -> LocalStub:
         return self.start()
 
+    def crash_report(self) -> str | None:
+        """The stub's traceback when it ended by itself with a failure (an exception of its
+        flight model), else None. Call it before :meth:`stop`: a stub we kill is no crash."""
+        if self.proc is None or self.proc.poll() is None or self.proc.returncode == 0:
+            return None
+        log = self.log()
+        at = log.find("sitl-stub: crashed")
+        return (log[at:] if at >= 0 else log).rstrip() or f"exit status {self.proc.returncode}"
+
     def __exit__(
         self,
         exc_type: type[BaseException] | None,
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
+        crash = self.crash_report()
         self.stop()
         self.log_path.unlink(missing_ok=True)
+        if crash is not None:  # the real cause, not the silence the ground side saw after it
+            raise MavferryError(f"the flight is void: {crash}", exit_code=1) from exc
 
 
 __all__ = ["LocalStub", "free_udp_port", "profile_args"]
