@@ -17,7 +17,8 @@ from mavferry.planners import baselines
 @dataclass(frozen=True)
 class FakeConfig:
     episodes: int = 10
-    planner: Literal["tsp", "round_robin", "greedy"] = "tsp"
+    planner: Literal["tsp", "round_robin", "greedy", "partial"] = "tsp"
+    """``partial``: a route that misses the last node (infinite AD)."""
     scale: float | None = None
     fail_seed: int = -1
     die_seed: int = -1
@@ -41,5 +42,8 @@ def train(cfg: FakeConfig, scenario: Scenario) -> FakeResult:
         raise RuntimeError(f"planted failure at seed {cfg.seed}")
     if cfg.seed == cfg.die_seed:
         os._exit(3)
-    route = getattr(baselines, cfg.planner)(scenario)
+    if cfg.planner == "partial":
+        route = Route(scenario.ids[:-1])
+    else:
+        route = getattr(baselines, cfg.planner)(scenario)
     return FakeResult(route, time.perf_counter() - t0, asdict(cfg))

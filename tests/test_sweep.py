@@ -238,3 +238,31 @@ def test_duplicate_scenarios_named_for_what_they_are(network1):
     other = dataclasses.replace(network1, uav=dataclasses.replace(network1.uav, speed_m_s=10.0))
     with pytest.raises(SweepError, match="name 'network1' is used by two different scenarios"):
         build_tasks([network1, other], ["td0"], [0], [])
+
+
+def _strict_loads(text):
+    def no_constant(name):
+        raise ValueError(f"non-standard JSON constant {name}")
+
+    return json.loads(text, parse_constant=no_constant)
+
+
+def test_results_are_standard_json_and_incomplete_routes_stay_infinite(
+    fake_algo, missions_dir, tmp_path, capsys
+):
+    """results.jsonl used to hold ``Infinity``; now null with ``"complete": false``, and the
+    summary (fresh or resumed from disk) still counts that route's AD as infinite."""
+    out = tmp_path / "sw"
+    base = ["sweep", str(missions_dir / "network1.toml"), "--algos", "fake", "--workers", "1"]
+    base += ["--set", "planner=partial", "--out", str(out), "--json", "--no-plot"]
+    for seeds, ran, n in (("0", 1, 1), ("0-1", 1, 2)):  # the second run resumes seed 0
+        code, stdout, _ = run([*base, "--seeds", seeds], capsys)
+        assert code == 0 and json.loads(stdout)["ran"] == ran
+        for line in (out / "results.jsonl").read_text().splitlines():
+            row = _strict_loads(line)
+            assert row["ad_s"] is None and row["complete"] is False
+        for p in [*(out / "tasks").iterdir(), out / "summary.json", out / "baselines.json"]:
+            _strict_loads(p.read_text())
+        group = _strict_loads((out / "summary.json").read_text())["groups"][0]
+        assert group["ad_s_mean"] is None and group["incomplete"] == group["seeds"] == n
+        assert "| inf |" in (out / "summary.md").read_text()

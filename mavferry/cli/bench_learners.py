@@ -9,6 +9,7 @@ the peak RSS reported is that run's own. Targets (issue 3): AD ≤ TSP and withi
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -44,7 +45,10 @@ def run_worker(algo: str, spec: str, seed: int, episodes: int | None, timeout_s:
     if proc.returncode != 0:
         tail = (proc.stderr.strip().splitlines() or ["?"])[-1]
         return {"error": f"exit {proc.returncode}: {tail}"}
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    row = json.loads(proc.stdout.strip().splitlines()[-1])
+    if row.get("ad_s", 0.0) is None:  # a route that misses a node: infinite AD (JSON null)
+        row["ad_s"] = math.inf
+    return row
 
 
 def verdict(row: dict[str, Any]) -> str:

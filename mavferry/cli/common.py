@@ -8,7 +8,6 @@ prints it as one line on stderr and exits with its code (2 for bad input).
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from collections.abc import Sequence
@@ -20,7 +19,7 @@ from rich.console import Console
 from rich.table import Table
 
 from mavferry.core.errors import MavferryError
-from mavferry.core.io import json_ready
+from mavferry.core.io import dumps_json
 
 app = typer.Typer(
     name="mavferry",
@@ -51,7 +50,7 @@ def out_console(as_json: bool) -> Console:
 
 def emit_json(obj: dict[str, Any]) -> None:
     """Print one JSON object on stdout."""
-    sys.stdout.write(json.dumps(json_ready(obj), indent=2) + "\n")
+    sys.stdout.write(dumps_json(obj, indent=2) + "\n")
     sys.stdout.flush()
 
 

@@ -36,7 +36,6 @@ Format (see README "Scenario format")::
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -48,7 +47,7 @@ import numpy as np
 
 from mavferry.core import geo
 from mavferry.core.errors import MavferryError, read_user_text
-from mavferry.core.io import bundled_scenario
+from mavferry.core.io import bundled_scenario, dumps_json
 from mavferry.core.vehicle import VehicleProfile
 
 #: Nodes closer than this are one place: a zero-length leg has no meaningful timing.
@@ -159,7 +158,7 @@ def network_fingerprint(scenario: Scenario) -> str:
         "nodes": [[n.id, n.lat_deg, n.lon_deg] for n in scenario.nodes],
         "rates": [list(row) for row in scenario.rates],
     }
-    text = json.dumps(doc, separators=(",", ":"), allow_nan=False)
+    text = dumps_json(doc)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

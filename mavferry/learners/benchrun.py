@@ -8,10 +8,10 @@ bundled name (``network1``) or ``random:N:SEED``.
 
 from __future__ import annotations
 
-import json
 import resource
 import sys
 
+from mavferry.core.io import dumps_json
 from mavferry.core.scenario import Scenario, load_scenario, random_scenario
 from mavferry.learners import registry
 
@@ -54,7 +54,7 @@ def main(argv: list[str]) -> None:
     algo, spec, seed = argv[0], argv[1], int(argv[2])
     episodes = int(argv[3]) if len(argv) > 3 and argv[3] != "-" else None
     out = run(algo, spec, seed, episodes)
-    sys.stdout.write(json.dumps(out) + "\n")
+    sys.stdout.write(dumps_json(out) + "\n")
 
 
 if __name__ == "__main__":

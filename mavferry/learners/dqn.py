@@ -41,6 +41,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from mavferry.core.io import dumps_json
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel
@@ -189,7 +190,7 @@ class DQNAgent:
             "profile": None if self.model.profile is None else asdict(self.model.profile),
             "wait_s": self.model.wait_s,
         }
-        (out_dir / "dqn.json").write_text(json.dumps(meta, indent=2) + "\n")
+        (out_dir / "dqn.json").write_text(dumps_json(meta, indent=2) + "\n")
         return path
 
     @classmethod

@@ -47,6 +47,7 @@ from typing import Literal
 
 import numpy as np
 
+from mavferry.core.io import dumps_json
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel
@@ -199,7 +200,7 @@ class TD0Agent:
             "wait_s": self.model.wait_s,
             "config": config or {},
         }
-        np.savez(path, w_base=self.w_base, w_pos=self.w_pos, meta=np.array(json.dumps(meta)))
+        np.savez(path, w_base=self.w_base, w_pos=self.w_pos, meta=np.array(dumps_json(meta)))
         return path
 
     @classmethod

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
-from mavferry.core.io import json_ready
+from mavferry.core.io import dumps_json
 
 
 def _f(x: Any, nd: int = 2) -> str:
@@ -114,7 +113,6 @@ def _best_change(both: list[dict[str, Any]]) -> str:
 
 def write_report(out: Path, doc: dict[str, Any]) -> tuple[Path, Path]:
     """Write ``report.json`` (the document) and ``report.md`` (its rendering) into ``out``."""
-    clean = json_ready(doc)
-    (out / "report.json").write_text(json.dumps(clean, indent=2) + "\n")
+    (out / "report.json").write_text(dumps_json(doc, indent=2) + "\n")
     (out / "report.md").write_text(render_markdown(doc))
     return out / "report.md", out / "report.json"

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from mavferry.core.errors import MavferryError
-from mavferry.core.io import json_ready
+from mavferry.core.io import dumps_json
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario, resolve_scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
@@ -359,9 +359,9 @@ def save_outputs(out: Path, report: TrainReport, *, scenario_arg: str) -> list[P
         "extraction": res.extraction.how,
         "kinematics": res.agent.model.kinematics,
     }
-    (out / "route.json").write_text(json.dumps(json_ready(route_doc), indent=2) + "\n")
+    (out / "route.json").write_text(dumps_json(route_doc, indent=2) + "\n")
     metrics = {**report.to_json(), "config": res.config, "curve": res.curve.as_dict()}
-    (out / "metrics.json").write_text(json.dumps(json_ready(metrics), indent=2) + "\n")
+    (out / "metrics.json").write_text(dumps_json(metrics, indent=2) + "\n")
     plots.learning_curve(res, out / "learning_curve.png")
     written += [out / name for name in OUT_FILES]
     return written

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from mavferry.core.errors import MavferryError
+from mavferry.core.io import dumps_json
 from mavferry.core.scenario import Scenario
 from mavferry.sweep.algos import ALGORITHMS, AlgoRef, resolve
 
@@ -211,7 +212,7 @@ def scenario_sha(scenario: Scenario) -> str:
         "rates": scenario.rates,
         "home": [scenario.home_lat_deg, scenario.home_lon_deg],
     }
-    return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
+    return hashlib.sha1(dumps_json(data, sort_keys=True).encode()).hexdigest()[:12]
 
 
 def setting_label(params: Params) -> str:
@@ -309,7 +310,7 @@ def build_tasks(
             for params in per_algo[a]:
                 for seed in seeds:
                     cfg = dataclasses.asdict(cls(**dict(params), seed=int(seed)))
-                    conf = json.dumps(cfg, sort_keys=True, default=str)
+                    conf = dumps_json(cfg, sort_keys=True, default=str)
                     tasks.append(
                         TaskSpec(
                             sc, a, int(seed), params, ref.config, ref.train, shas[sc.name], conf

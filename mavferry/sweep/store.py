@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from mavferry.core.errors import MavferryError
+from mavferry.core.io import dumps_json
 from mavferry.sweep.grid import TaskSpec
 
 
@@ -51,8 +52,9 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 def dumps(obj: Any, *, indent: int | None = None) -> str:
-    """JSON with numpy scalars made plain and NaN/inf allowed (Python's json reads them)."""
-    return json.dumps(obj, default=_json_default, indent=indent)
+    """Standard JSON (:func:`mavferry.core.io.dumps_json`: inf/NaN are null; a row whose
+    route misses a node says ``"complete": false``)."""
+    return dumps_json(obj, default=_json_default, indent=indent)
 
 
 def atomic_write_json(path: Path, obj: Any) -> None:

@@ -32,6 +32,19 @@ METRICS = {
 }
 
 
+#: Metrics that are infinite for a route that misses a node (``null`` in JSON).
+AD_KEYS = ("ad_s", "ad_vs_best", "ad_vs_tsp")
+
+
+def metric(row: dict[str, Any], key: str) -> Any:
+    """``row[key]``, with the infinite AD of an incomplete route (``"complete": false``, its
+    AD written as JSON ``null``) read back as ``inf``, not dropped from the mean."""
+    value = row.get(key)
+    if value is None and key in AD_KEYS and row.get("complete") is False:
+        return math.inf
+    return value
+
+
 def summarize(rows: Sequence[dict[str, Any]], baselines: dict[str, Any]) -> dict[str, Any]:
     """Groups (scenario, algo, setting) in first-seen order, and the best group per scenario."""
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
@@ -46,9 +59,10 @@ def summarize(rows: Sequence[dict[str, Any]], baselines: dict[str, Any]) -> dict
             "setting": setting,
             "seeds": len(ok),
             "failed": len(members) - len(ok),
+            "incomplete": sum(r.get("complete") is False for r in ok),
         }
         for key in METRICS:
-            m, s = mean_std([r[key] for r in ok])
+            m, s = mean_std([metric(r, key) for r in ok])
             g[f"{key}_mean"], g[f"{key}_std"] = m, s
         routes = Counter(",".join(r["route"]) for r in ok)
         ad_of = {",".join(r["route"]): r["ad_s"] for r in ok}

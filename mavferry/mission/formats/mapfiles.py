@@ -22,6 +22,7 @@ import math
 import xml.etree.ElementTree as ET
 from typing import Any
 
+from mavferry.core.io import dumps_json
 from mavferry.core.scenario import Scenario
 from mavferry.mission.formats.common import MissionFileError, check_mission
 from mavferry.mission.items import Mission, MissionItem, command_name
@@ -112,7 +113,7 @@ def geojson_dumps(
                 },
             }
         )
-    return json.dumps({"type": "FeatureCollection", "features": feats}, indent=2) + "\n"
+    return dumps_json({"type": "FeatureCollection", "features": feats}, indent=2) + "\n"
 
 
 def geojson_loads(text: str, path: str = "<text>") -> Mission:

@@ -24,6 +24,7 @@ import math
 from dataclasses import replace
 from typing import Any, NoReturn
 
+from mavferry.core.io import dumps_json
 from mavferry.mission.formats.common import MissionFileError, check_mission
 from mavferry.mission.items import Mission, MissionItem, mavlink
 
@@ -97,7 +98,7 @@ def dumps(mission: Mission, *, cruise_speed_m_s: float | None = None) -> str:
         "rallyPoints": {"points": [], "version": 2},
         "version": 1,
     }
-    return json.dumps(plan, indent=4) + "\n"
+    return dumps_json(plan, indent=4) + "\n"
 
 
 def loads(text: str, path: str = "<text>") -> Mission:
