@@ -6,9 +6,11 @@ import itertools
 
 import pytest
 
-from mavferry.core.scenario import random_scenario
+from mavferry.core.io import bundled_scenario
+from mavferry.core.route import Route
+from mavferry.core.scenario import load_scenario, random_scenario
 from mavferry.dtn.metrics import analytic_ad
-from mavferry.planners.baselines import BASELINES, best_cycle, greedy, round_robin, tsp
+from mavferry.planners.baselines import best_cycle, greedy, round_robin, tsp
 
 
 def tour_len(sc, idx):
@@ -33,15 +35,37 @@ def test_tsp_heuristic_beyond_held_karp():
     assert tour_len(sc, route.validate(sc)) < tour_len(sc, round_robin(sc).validate(sc))
 
 
+def brute_force_best_ad(sc, max_len):
+    """The lowest analytic AD over every cycle of at most ``max_len`` visits that starts at
+    the first node, visits every node and never repeats one twice in a row."""
+    best = float("inf")
+    for m in range(sc.n, max_len + 1):
+        for tail in itertools.product(range(sc.n), repeat=m - 1):
+            idx = [0, *tail]
+            if len(set(idx)) < sc.n or any(idx[k] == idx[(k + 1) % m] for k in range(m)):
+                continue
+            best = min(best, analytic_ad(sc, Route.from_indices(sc, idx)))
+    return best
+
+
 @pytest.mark.slow
-def test_best_cycle_network1_and_bar(seed_network):
-    sc = seed_network
-    best = best_cycle(sc)
-    best_ad = analytic_ad(sc, best)
-    for name, plan in BASELINES.items():
-        assert best_ad <= analytic_ad(sc, plan(sc)) + 1e-9, name
-    if sc.name == "network1":
-        assert best_ad == pytest.approx(96.2, abs=0.05)
+@pytest.mark.parametrize(
+    ("name", "max_len"),
+    [("network1", None), ("network3", 8)],  # 4 nodes: the default 2N+2 = 10; 6 nodes: 8
+)
+def test_best_cycle_is_the_brute_force_optimum(name, max_len):
+    """The bar for the learners is the true optimum, checked against an enumeration that
+    does not share the search's code (it used to be compared with the baselines it starts
+    from, which it cannot lose to). With ``exhaustive_limit=0`` the local search alone must
+    find it too; on network3 the search enumerates only up to 7 visits, so length 8 is
+    the local search's work either way."""
+    sc = load_scenario(bundled_scenario(name))
+    want = brute_force_best_ad(sc, max_len or 2 * sc.n + 2)
+    assert analytic_ad(sc, best_cycle(sc, max_len=max_len)) == pytest.approx(want, rel=1e-12)
+    local_only = best_cycle(sc, max_len=max_len, exhaustive_limit=0)
+    assert analytic_ad(sc, local_only) == pytest.approx(want, rel=1e-12)
+    if name == "network1":
+        assert want == pytest.approx(96.2, abs=0.05)
         assert analytic_ad(sc, tsp(sc)) == pytest.approx(121.2, abs=0.1)
 
 

@@ -7,8 +7,11 @@ import json
 import pytest
 
 from mavferry.cli import main
-from mavferry.cli.bench_learners import verdict
+from mavferry.cli.bench_learners import SEED_RL_S, verdict
+from mavferry.core.route import Route
+from mavferry.dtn.metrics import analytic_ad
 from mavferry.learners.benchrun import run, scenario_of
+from mavferry.planners.baselines import tsp
 
 
 def test_scenario_specs():
@@ -39,4 +42,13 @@ def test_bench_learners_json(capsys):
     assert exc.value.code in (0, None)
     doc = json.loads(capsys.readouterr().out)
     assert [r["scenario"] for r in doc["results"]] == [f"network{k}" for k in range(1, 5)]
-    assert all(r["seed_time_ratio"] > 1 for r in doc["results"])
+    # The derived figures are what they say: the seed's Table II time over this run's
+    # train time (a 3-episode run proves nothing about speed, so no claim like "> 1"
+    # is made here: the full-budget figure is in docs/learners.md), and the AD ratios
+    # are the route's analytic AD over TSP's and best-cycle's, recomputed here.
+    for r in doc["results"]:
+        sc = scenario_of(r["scenario"])
+        ad = analytic_ad(sc, Route(tuple(r["route"])))
+        assert r["ad_s"] == pytest.approx(ad)
+        assert r["vs_tsp"] == pytest.approx(ad / analytic_ad(sc, tsp(sc)))
+        assert r["seed_time_ratio"] == pytest.approx(SEED_RL_S[r["scenario"]] / r["train_s"])

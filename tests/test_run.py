@@ -10,6 +10,7 @@ import pytest
 from pymavlink import mavwp
 
 from mavferry.cli import main
+from mavferry.core.route import Route
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 
@@ -31,9 +32,11 @@ def test_run_end_to_end(tmp_path, capsys):
     assert doc["verdict"] == "PASS"
     val = doc["validation"]
     assert abs(val["flown_ad_s"] / val["planned_ad_s"] - 1) <= 0.02
-    assert doc["train"]["route"] == val["route"] or sorted(doc["train"]["route"]) == sorted(
-        val["route"]
-    )
+    # the mission flies the learned cycle, perhaps from another start: a rotation of it
+    # (same direction), not just any order of the same nodes
+    learned, flown = Route(tuple(doc["train"]["route"])), Route(tuple(val["route"]))
+    assert flown.canonical() == learned.canonical(), (learned, flown)
+    assert tuple(doc["mission"]["route_flown"]) == flown.nodes
     for name in ("td0.npz", "route.json", "metrics.json", "learning_curve.png", "mission.waypoints",
                  "mission.plan", "route.geojson", "route.kml", "route_map.png", "ad_vs_baselines.png",
                  "report.md", "report.json"):  # fmt: skip

@@ -125,7 +125,6 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         )
         self._rates = np.asarray(self.scenario.rate_matrix)
         self._rates_flat = self._rates.reshape(-1)
-        self._pairs_src = np.repeat(np.arange(n), n)
         self._pairs_dst = np.tile(np.arange(n), n)
         self._reset_state(0)
 

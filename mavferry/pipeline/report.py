@@ -8,10 +8,6 @@ from typing import Any
 from mavferry.core.io import dumps_json
 
 
-def _f(x: Any, nd: int = 2) -> str:
-    return "-" if x is None else f"{x:.{nd}f}" if isinstance(x, float) else str(x)
-
-
 def render_markdown(doc: dict[str, Any]) -> str:
     """Markdown of the run document (see :func:`write_report` for its keys)."""
     sc, train, mission, val = doc["scenario"], doc["train"], doc["mission"], doc["validation"]

@@ -38,7 +38,7 @@ from mavferry.dtn.timelines import Visit, compare_timelines
 from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
 from mavferry.link.stub import LocalStub
 from mavferry.mission.items import Mission, mavlink
-from mavferry.mission.visits import PlannedVisit, label_nodes, planned_visits_for
+from mavferry.mission.visits import PlannedVisit, as_timeline, label_nodes, planned_visits_for
 from mavferry.timing.legs import analytic_ad_under
 
 #: How far (m) a cycle waypoint may lie from its node by default.
@@ -300,7 +300,7 @@ def validate_mission(
             exit_code=1,
         )
     flown = [Visit(node_of[seq], t) for seq, t in reached]
-    plan_tl = [Visit(scenario.index(v.node_id), v.done_s) for v in planned]
+    plan_tl = as_timeline(planned, scenario)
     cmp = compare_timelines(scenario, plan_tl, flown, lap_visits=lap_visits, seed=seed)
     notes = []
     if [v.node for v in flown] != [v.node for v in plan_tl[: len(flown)]]:
