@@ -38,7 +38,7 @@ def test_worker_summary():
 @pytest.mark.slow
 def test_bench_learners_json(capsys):
     with pytest.raises(SystemExit) as exc:
-        main(["bench", "learners", "--algo", "td0", "--episodes", "3", "--random", "", "--json"])
+        main(["bench", "learners", "--algos", "td0", "--episodes", "3", "--random", "", "--json"])
     assert exc.value.code in (0, None)
     doc = json.loads(capsys.readouterr().out)
     assert [r["scenario"] for r in doc["results"]] == [f"network{k}" for k in range(1, 5)]

@@ -90,7 +90,7 @@ def run(argv, capsys):
 
 def test_cli_evaluate_and_compile_under_multicopter(missions_dir, tmp_path, capsys):
     n1 = str(missions_dir / "network1.toml")
-    argv = ["evaluate", n1, "--route", "A,B,C,D,C,B", "--laps", "20", "--json"]
+    argv = ["evaluate", n1, "--route", "A,B,C,D,C,B", "--sim-laps", "20", "--json"]
     code, out, _ = run([*argv, "--kinematics", "multicopter"], capsys)
     mc = json.loads(out)
     code0, out0, _ = run(argv, capsys)
@@ -168,7 +168,7 @@ def test_vehicle_file_replaces_the_profile(missions_dir, tmp_path, capsys):
     veh = tmp_path / "fast.toml"
     veh.write_text('name = "fast quad"\n[vehicle]\nangle_max_deg = 45.0\n')
     n1 = str(missions_dir / "network1.toml")
-    argv = ["evaluate", n1, "--route", "A,B,C,D,C,B", "--laps", "20", "--json"]
+    argv = ["evaluate", n1, "--route", "A,B,C,D,C,B", "--sim-laps", "20", "--json"]
     argv += ["--kinematics", "multicopter"]
     _, out_default, _ = run(argv, capsys)
     code, out_fast, _ = run([*argv, "--vehicle", str(veh)], capsys)

@@ -164,7 +164,7 @@ def test_td0_multicopter_same_seed_same_route_and_reload(mc_trained, network1, t
 @pytest.mark.slow
 def test_train_cli_multicopter_and_load(missions_dir, network1, tmp_path, capsys):
     out_dir = tmp_path / "mc"
-    argv = ["train", str(missions_dir / "network1.toml"), "--episodes", "5", "--laps", "20"]
+    argv = ["train", str(missions_dir / "network1.toml"), "--episodes", "5", "--sim-laps", "20"]
     argv += ["--kinematics", "multicopter", "--wpnav-radius-m", "5", "--json"]
     with pytest.raises(SystemExit) as exc:
         main([*argv, "--out", str(out_dir)])
@@ -181,7 +181,7 @@ def test_train_cli_multicopter_and_load(missions_dir, network1, tmp_path, capsys
     assert beta == pytest.approx(matched_beta(network1, 0.01, "multicopter", profile))
     # --load re-extracts under the recorded model (kinematics and profile)
     with pytest.raises(SystemExit):
-        main(["train", "--load", str(out_dir), "--json", "--laps", "20"])
+        main(["train", "--load", str(out_dir), "--json", "--sim-laps", "20"])
     again = json.loads(capsys.readouterr().out)
     assert again["kinematics"] == "multicopter"
     assert again["route"] == doc["route"] and again["ad_s"] == pytest.approx(doc["ad_s"])

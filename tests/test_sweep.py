@@ -99,7 +99,7 @@ def test_td0_config_fields_are_the_keys(network1):
         (["--set", "alpha=0.1", "--set", "alpha=0.2"], "given twice"),
         (["--seeds", "4-2"], "runs backwards"),
         (["--algos", "td0,sarsa"], "unknown algorithm 'sarsa'"),
-        (["--engine", "spark"], "choose local or ray"),
+        (["--engine", "spark"], "is not one of 'local', 'ray'"),
     ],
 )
 def test_bad_options_exit_2(args, message, missions_dir, tmp_path, capsys):

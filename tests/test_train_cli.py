@@ -22,7 +22,7 @@ def test_train_json_and_out_and_load(missions_dir, tmp_path, capsys):
     sc = str(missions_dir / "network1.toml")
     out_dir = tmp_path / "run"
     argv = ["train", sc, "--algo", "td0", "--episodes", "5", "--seed", "1", "--out", str(out_dir)]
-    code, out, _ = run([*argv, "--json", "--laps", "50"], capsys)
+    code, out, _ = run([*argv, "--json", "--sim-laps", "50"], capsys)
     assert code == 0
     doc = json.loads(out)
     for key in ("scenario", "algo", "seed", "route", "ad_s", "sim_ad_s", "train_s", "peak_rss_mb"):
@@ -37,12 +37,12 @@ def test_train_json_and_out_and_load(missions_dir, tmp_path, capsys):
     metrics = json.loads((out_dir / "metrics.json").read_text())
     assert len(metrics["curve"]["returns"]) == 5
     # refuses to overwrite, then --force
-    code, _, err = run([*argv, "--laps", "50"], capsys)
+    code, _, err = run([*argv, "--sim-laps", "50"], capsys)
     assert code == 2 and "already exists" in err and len(err.strip().splitlines()) == 1
-    code, _, _ = run([*argv, "--laps", "50", "--force", "--json"], capsys)
+    code, _, _ = run([*argv, "--sim-laps", "50", "--force", "--json"], capsys)
     assert code == 0
     # --load re-extracts the same route without SCENARIO
-    code, out, _ = run(["train", "--load", str(out_dir), "--json", "--laps", "50"], capsys)
+    code, out, _ = run(["train", "--load", str(out_dir), "--json", "--sim-laps", "50"], capsys)
     assert code == 0
     assert json.loads(out)["route"] == doc["route"]
 
@@ -50,14 +50,16 @@ def test_train_json_and_out_and_load(missions_dir, tmp_path, capsys):
 @pytest.mark.slow
 def test_same_seed_same_route_cli(missions_dir, capsys):
     sc = str(missions_dir / "network2.toml")
-    argv = ["train", sc, "--episodes", "3", "--seed", "7", "--json", "--laps", "20"]
+    argv = ["train", sc, "--episodes", "3", "--seed", "7", "--json", "--sim-laps", "20"]
     a = json.loads(run(argv, capsys)[1])
     b = json.loads(run(argv, capsys)[1])
     assert a["route"] == b["route"]
 
 
 def test_table_output(capsys):
-    code, out, _ = run(["train", "network1", "--episodes", "2", "--laps", "20", "--polish"], capsys)
+    code, out, _ = run(
+        ["train", "network1", "--episodes", "2", "--sim-laps", "20", "--polish"], capsys
+    )
     assert code == 0
     assert "best-cycle" in out and "td0+local-search" in out and "peak RSS" in out
 
@@ -90,12 +92,12 @@ def test_train_dqn_cli_writes_state_dict(tmp_path, capsys):
     pytest.importorskip("torch")
     out_dir = tmp_path / "dqn"
     argv = ["train", "network1", "--algo", "dqn", "--episodes", "2", "--out", str(out_dir)]
-    code, out, _ = run([*argv, "--json", "--laps", "20"], capsys)
+    code, out, _ = run([*argv, "--json", "--sim-laps", "20"], capsys)
     assert code == 0
     doc = json.loads(out)
     assert doc["algo"] == "dqn" and doc["peak_rss_mb"] > 0
     assert (out_dir / "dqn.pt").is_file() and (out_dir / "route.json").is_file()
-    code, out, _ = run(["train", "--load", str(out_dir), "--json", "--laps", "20"], capsys)
+    code, out, _ = run(["train", "--load", str(out_dir), "--json", "--sim-laps", "20"], capsys)
     assert code == 0 and json.loads(out)["route"] == doc["route"]
 
 
@@ -103,7 +105,7 @@ def test_policy_missing_nodes_reported_not_crashing(capsys):
     pytest.importorskip("torch")
     # 1 episode is below dqn's learning_starts: an untrained net, which misses nodes
     code, out, _ = run(
-        ["train", "network1", "--algo", "dqn", "--episodes", "1", "--laps", "20"], capsys
+        ["train", "network1", "--algo", "dqn", "--episodes", "1", "--sim-laps", "20"], capsys
     )
     assert code == 0
     assert "td0" not in out and "dqn" in out
@@ -112,8 +114,8 @@ def test_policy_missing_nodes_reported_not_crashing(capsys):
 def test_load_refuses_a_model_of_another_scenario(tmp_path, capsys):
     """network2 has network1's node count: the fingerprint, not the count, refuses it."""
     out_dir = tmp_path / "m"
-    argv = ["train", "network1", "--episodes", "1", "--laps", "20", "--out", str(out_dir)]
+    argv = ["train", "network1", "--episodes", "1", "--sim-laps", "20", "--out", str(out_dir)]
     assert run(argv, capsys)[0] == 0
-    code, _, err = run(["train", "network2", "--load", str(out_dir), "--laps", "20"], capsys)
+    code, _, err = run(["train", "network2", "--load", str(out_dir), "--sim-laps", "20"], capsys)
     assert code == 2 and len(err.strip().splitlines()) == 1
     assert "trained on scenario 'network1'" in err and "'network2'" in err

@@ -4,6 +4,13 @@ from __future__ import annotations
 
 import sys
 
+try:  # recent Typer carries its own click
+    from typer._click.exceptions import ClickException
+except ImportError:  # pragma: no cover (Typer on the click package)
+    from click.exceptions import ClickException  # type: ignore[assignment]
+
+from typer import Abort
+
 from mavferry.cli import (  # noqa: F401  (register commands)
     bench,
     bench_learners,
@@ -21,15 +28,32 @@ from mavferry.core.errors import MavferryError
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Console-script entry point: run the app, turn MavferryError into one line + exit code.
+    """Console-script entry point: run the app; every error is one line on stderr.
 
-    Usage errors are Typer's own (a message and exit status 2).
+    A :class:`MavferryError` exits with its code (2 bad input, 1 failed operation); a usage
+    error Typer finds (an unknown flag, a value out of range or not among the choices, a
+    missing argument) is printed in the same style, naming the command, and exits 2.
     """
     try:
-        app(args=argv, prog_name="mavferry")
+        code = app(args=argv, prog_name="mavferry", standalone_mode=False)
     except MavferryError as exc:
-        err_console.print(f"mavferry: error: {exc}", markup=False, highlight=False, soft_wrap=True)
+        _error(str(exc))
         sys.exit(exc.exit_code)
-    except KeyboardInterrupt:
+    except ClickException as exc:
+        ctx = getattr(exc, "ctx", None)
+        if type(exc).__name__ == "NoArgsIsHelpError":  # a bare group: its help, as Typer does
+            err_console.print(exc.format_message(), markup=False, highlight=False)
+            sys.exit(2)
+        path = ctx.command_path if ctx is not None else "mavferry"
+        sub = path.removeprefix("mavferry").strip()
+        where = f"{sub}: " if sub else ""
+        _error(f"{where}{exc.format_message().rstrip('.')} (see `{path} --help`)")
+        sys.exit(exc.exit_code)
+    except (KeyboardInterrupt, Abort):
         err_console.print("mavferry: interrupted", markup=False)
         sys.exit(130)
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+def _error(message: str) -> None:
+    err_console.print(f"mavferry: error: {message}", markup=False, highlight=False, soft_wrap=True)

@@ -27,7 +27,9 @@ def bench_scenarios(random_sizes: tuple[int, ...]) -> list[Scenario]:
 @bench_app.command("env")
 def bench_env(
     steps: Annotated[int, typer.Option(help="Random-policy steps per scenario.", min=100)] = 10_000,
-    as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object on stdout.")
+    ] = False,
 ) -> None:
     """Steps per second of FerryEnv under a random valid policy (network1-4, 20 and 50 nodes)."""
     from mavferry.dtn.env import FerryEnv

@@ -71,7 +71,9 @@ def verdict(row: dict[str, Any]) -> str:
 
 @bench_app.command("learners")
 def bench_learners(
-    algos: Annotated[str, typer.Option("--algo", help="Comma-separated: td0,dqn.")] = "td0,dqn",
+    algos: Annotated[
+        str, typer.Option("--algos", help="Comma-separated learners: td0,dqn.")
+    ] = "td0,dqn",
     seed: Annotated[int, typer.Option(help="Training seed.", min=0)] = 0,
     episodes: Annotated[
         int | None, typer.Option(help="Override the algos' default episodes.")
@@ -80,7 +82,9 @@ def bench_learners(
         str, typer.Option("--random", help="Sizes of the random scenarios (seed 0).")
     ] = "10,20",
     timeout_s: Annotated[float, typer.Option(help="Limit per training run (s).")] = 900.0,
-    as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object on stdout.")
+    ] = False,
 ) -> None:
     """Route AD vs TSP and best-cycle, train time and peak RSS of each learner (fresh processes)."""
     from mavferry.dtn.metrics import analytic_ad
@@ -89,7 +93,7 @@ def bench_learners(
 
     algo_list = [a.strip() for a in algos.split(",") if a.strip()]
     if not algo_list or any(a not in TIME_TARGET_S for a in algo_list):
-        raise MavferryError(f"--algo {algos!r}: comma-separated td0 and/or dqn")
+        raise MavferryError(f"--algos {algos!r}: comma-separated td0 and/or dqn")
     try:
         sizes = [int(s) for s in random_sizes.split(",") if s.strip()]
     except ValueError:

@@ -51,7 +51,9 @@ def ring_mission(
 @bench_app.command("sitl")
 def bench_sitl(
     hours: Annotated[float, typer.Option("--hours", help="Mission length.", min=0.01)] = 1.0,
-    speed_m_s: Annotated[float, typer.Option("--speed-m-s", min=0.1)] = 12.0,
+    speed_m_s: Annotated[
+        float, typer.Option("--speed-m-s", help="Ground speed of the ring mission.", min=0.1)
+    ] = 12.0,
     as_json: JsonOpt = False,
 ) -> None:
     """Fly a ring mission of about --hours at --speedup 0: wall time and leg timing errors."""
@@ -120,7 +122,9 @@ def _time_upload(
 
 @bench_app.command("link")
 def bench_link(
-    items: Annotated[int, typer.Option("--items", min=4)] = 100,
+    items: Annotated[
+        int, typer.Option("--items", help="Items of the mission uploaded each run.", min=6)
+    ] = 100,
     trials: Annotated[int, typer.Option("--trials", help="Runs on the clean link.", min=1)] = 10,
     lossy_trials: Annotated[
         int, typer.Option("--lossy-trials", help="Runs on the lossy link (~30 s each).", min=0)

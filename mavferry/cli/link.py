@@ -81,23 +81,39 @@ def download_cmd(
     connect: ConnectOpt = "udpout:127.0.0.1:14550",
     timeout: TimeoutOpt = 10.0,
     force: Annotated[bool, typer.Option("--force", help="Overwrite OUTPUT.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Download the vehicle's mission into a file (seq 0 is the vehicle's home)."""
     from mavferry.mission.formats import format_for, write_mission
 
-    format_for(output)  # bad extension: fail before touching the vehicle
+    kind = format_for(output)  # bad extension: fail before touching the vehicle
     check_new_file(output, force)
     with VehicleLink.connect(connect, timeout) as link:
         mission = link.download()
+        target = link.target
     write_mission(mission, output, force=True)
+    if as_json:
+        emit_json(
+            {"output": str(output), "format": kind, "items": len(mission),
+             "sysid": target[0], "compid": target[1]}
+        )  # fmt: skip
+        return
     out_console(False).print(
         f"downloaded {len(mission)} items to {output}", markup=False, highlight=False
     )
 
 
 @app.command("clear")
-def clear_cmd(connect: ConnectOpt = "udpout:127.0.0.1:14550", timeout: TimeoutOpt = 10.0) -> None:
+def clear_cmd(
+    connect: ConnectOpt = "udpout:127.0.0.1:14550",
+    timeout: TimeoutOpt = 10.0,
+    as_json: JsonOpt = False,
+) -> None:
     """Clear the vehicle's mission (MISSION_CLEAR_ALL)."""
     with VehicleLink.connect(connect, timeout) as link:
         link.clear()
+        target = link.target
+    if as_json:
+        emit_json({"cleared": True, "connect": connect, "sysid": target[0], "compid": target[1]})
+        return
     out_console(False).print(f"cleared the mission at {connect}", markup=False, highlight=False)

@@ -4,36 +4,30 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from mavferry.cli.common import app, check_new_file, emit_json, err_console, out_console, table
-from mavferry.cli.plan import KinematicsChoice, KinematicsOpt, VehicleOpt, with_vehicle
+from mavferry.cli.options import (
+    DEFAULT_KINEMATICS,
+    EndChoice,
+    EndOpt,
+    FormatChoice,
+    JsonOpt,
+    KinematicsOpt,
+    ScenarioArg,
+    VehicleOpt,
+    kinematics_of,
+    scenario_of,
+)
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route, RouteError
-from mavferry.core.scenario import Scenario, load_scenario
-from mavferry.core.vehicle import VehicleProfile, check_kinematics
+from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import VehicleProfile
 from mavferry.mission.compiler import DEFAULT_ACCEPTANCE_RADIUS_M, compile_mission
 from mavferry.mission.formats import format_for, write_mission
-
-
-class Format(StrEnum):
-    """Mission file formats ``compile`` can write."""
-
-    waypoints = "waypoints"
-    plan = "plan"
-    geojson = "geojson"
-    kml = "kml"
-
-
-class EndChoice(StrEnum):
-    """What the vehicle does after the last lap."""
-
-    rtl = "rtl"
-    land = "land"
 
 
 def route_from_dir(train_dir: Path) -> Route:
@@ -100,8 +94,16 @@ def warn_cap(scenario: Scenario, profile: VehicleProfile, kinematics: str) -> No
 
 @app.command("compile")
 def compile_cmd(
-    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)],
-    out: Annotated[Path, typer.Option("-o", "--out", help="Mission file to write.")],
+    scenario: ScenarioArg,
+    output: Annotated[
+        Path,
+        typer.Option(
+            "-o",
+            "--output",
+            help="Mission file to write (.waypoints, .plan, .geojson or .kml).",
+            show_default=False,
+        ),
+    ],
     route: Annotated[
         str | None, typer.Option("--route", help="Comma-separated node ids, e.g. A,B,C,D,C,B.")
     ] = None,
@@ -109,24 +111,28 @@ def compile_cmd(
         Path | None, typer.Option("--from", help="A train --out folder holding route.json.")
     ] = None,
     fmt: Annotated[
-        Format | None, typer.Option("--format", help="File format (default: by extension).")
+        FormatChoice | None,
+        typer.Option("--format", help="File format (default: by extension)."),
     ] = None,
     laps: Annotated[
-        int | None, typer.Option("--laps", min=1, help="Times the cycle is flown (default 10).")
+        int | None,
+        typer.Option(
+            "--laps", min=1, help="Laps of the mission: times the cycle is flown (default 10)."
+        ),
     ] = None,
     duration_s: Annotated[
         float | None,
         typer.Option("--duration-s", min=0.0, help="Fly as many laps as fit, return included."),
     ] = None,
-    end: Annotated[EndChoice, typer.Option("--end", help="After the last lap.")] = EndChoice.rtl,
+    end: EndOpt = EndChoice.rtl,
     acceptance_radius_m: Annotated[
         float, typer.Option("--acceptance-radius-m", min=0.01, help="Waypoint acceptance radius.")
     ] = DEFAULT_ACCEPTANCE_RADIUS_M,
-    kinematics: KinematicsOpt = KinematicsChoice.constant,
+    kinematics: KinematicsOpt = DEFAULT_KINEMATICS,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite OUT if it exists.")] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite OUTPUT if it exists.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Compile a route into a MAVLink waypoint mission file (ArduPilot DO_JUMP laps).
 
@@ -135,15 +141,15 @@ def compile_cmd(
         raise MavferryError("give exactly one of --route A,B,... or --from TRAIN_DIR")
     if laps is not None and duration_s is not None:
         raise MavferryError("give either --laps or --duration-s, not both")
-    kind = format_for(out, fmt.value if fmt else None)
-    check_new_file(out, force)
-    sc = with_vehicle(load_scenario(scenario), vehicle)
+    kind = format_for(output, fmt.value if fmt else None)
+    check_new_file(output, force)
+    sc = scenario_of(scenario, vehicle)
     if route is not None:
         r = Route.parse(route)
     else:
         assert from_dir is not None
         r = route_from_dir(from_dir)
-    kin = check_kinematics(kinematics.value)
+    kin = kinematics_of(kinematics)
     profile = vehicle_profile(sc, wpnav_radius_m)
     compiled = compile_mission(
         sc,
@@ -156,7 +162,7 @@ def compile_cmd(
         profile=profile,
     )
     warn_cap(sc, profile, kin)
-    write_mission(compiled, out, kind, force=True)
+    write_mission(compiled, output, kind, force=True)
     hover = sc.uav.hover_s
     if hover != int(hover):
         err_console.print(
@@ -166,7 +172,7 @@ def compile_cmd(
             highlight=False,
         )
     summary = {
-        "out": str(out),
+        "output": str(output),
         "format": kind,
         **compiled.summary(),
         "kinematics": kin,
@@ -180,7 +186,7 @@ def compile_cmd(
     con = out_console(as_json)
     con.print(
         table(
-            f"{sc.name}: mission {out} ({kind})",
+            f"{sc.name}: mission {output} ({kind})",
             ["", "value"],
             [
                 ["route flown", ",".join(compiled.route.nodes)],

@@ -2,56 +2,30 @@
 
 from __future__ import annotations
 
-import dataclasses
-from enum import StrEnum
-from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
 from mavferry.cli.common import app, emit_json, out_console, table
+from mavferry.cli.options import (  # noqa: F401  (KinematicsChoice/Opt, with_vehicle: re-exported)
+    DEFAULT_KINEMATICS,
+    JsonOpt,
+    KinematicsChoice,
+    KinematicsOpt,
+    ScenarioArg,
+    SimLapsOpt,
+    VehicleOpt,
+    kinematics_of,
+    scenario_of,
+    with_vehicle,
+)
 from mavferry.core.route import Route
-from mavferry.core.scenario import Scenario, load_scenario, load_vehicle
-from mavferry.core.vehicle import Kinematics, VehicleProfile, check_kinematics
+from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.planners.compare import route_row
 from mavferry.timing.legs import lower_bound_under
 
-ScenarioArg = Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)]
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the event simulation.", min=0)]
-
-
-class KinematicsChoice(StrEnum):
-    """Flight timing models (mavferry.core.vehicle)."""
-
-    constant = "constant"
-    multicopter = "multicopter"
-
-
-KinematicsOpt = Annotated[
-    KinematicsChoice,
-    typer.Option(
-        "--kinematics",
-        help="Timing model: constant velocity, or the multicopter of the scenario's [vehicle] "
-        "(acceleration, corners, speed cap).",
-    ),
-]
-
-
-VehicleOpt = Annotated[
-    Path | None,
-    typer.Option(
-        "--vehicle",
-        help="TOML file with a [vehicle] table (multicopter profile) replacing the scenario's.",
-    ),
-]
-
-
-def with_vehicle(scenario: Scenario, vehicle_file: Path | None) -> Scenario:
-    """The scenario with the profile of ``--vehicle FILE`` if given."""
-    if vehicle_file is None:
-        return scenario
-    return dataclasses.replace(scenario, vehicle=load_vehicle(vehicle_file))
 
 
 def print_routes(
@@ -103,17 +77,17 @@ def evaluate(
         str, typer.Option("--route", help="Comma-separated node ids, e.g. A,B,C,D,C,B.")
     ],
     seed: SeedOpt = 0,
-    laps: Annotated[int, typer.Option(help="Laps of the event simulation.", min=10)] = 400,
-    kinematics: KinematicsOpt = KinematicsChoice.constant,
+    sim_laps: SimLapsOpt = 400,
+    kinematics: KinematicsOpt = DEFAULT_KINEMATICS,
     vehicle: VehicleOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Analytic and simulated average delay of one route."""
-    sc = with_vehicle(load_scenario(scenario), vehicle)
+    sc = scenario_of(scenario, vehicle)
     r = Route.parse(route)
     r.validate(sc)
-    kin = check_kinematics(kinematics.value)
-    row = route_row(sc, "route", r, seed=seed, laps=laps, kinematics=kin)
+    kin = kinematics_of(kinematics)
+    row = route_row(sc, "route", r, seed=seed, laps=sim_laps, kinematics=kin)
     print_routes(sc, [row], as_json=as_json, kinematics=kin)
 
 
@@ -121,8 +95,8 @@ def evaluate(
 def baselines(
     scenario: ScenarioArg,
     seed: SeedOpt = 0,
-    laps: Annotated[int, typer.Option(help="Laps of the event simulation.", min=10)] = 400,
-    kinematics: KinematicsOpt = KinematicsChoice.constant,
+    sim_laps: SimLapsOpt = 400,
+    kinematics: KinematicsOpt = DEFAULT_KINEMATICS,
     vehicle: VehicleOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -134,14 +108,15 @@ def baselines(
     """
     from mavferry.planners.baselines import BASELINES
 
-    sc = with_vehicle(load_scenario(scenario), vehicle)
-    kin = check_kinematics(kinematics.value)
+    sc = scenario_of(scenario, vehicle)
+    kin = kinematics_of(kinematics)
     routes = {name: plan(sc) for name, plan in BASELINES.items()}
     if kin == "multicopter":
         from mavferry.timing.search import best_cycle_under
 
         routes["best-cycle-mc"] = best_cycle_under(sc, kin, starts=list(routes.values()))
     rows = [
-        route_row(sc, name, r, seed=seed, laps=laps, kinematics=kin) for name, r in routes.items()
+        route_row(sc, name, r, seed=seed, laps=sim_laps, kinematics=kin)
+        for name, r in routes.items()
     ]
     print_routes(sc, rows, as_json=as_json, kinematics=kin)

@@ -11,29 +11,45 @@ import typer
 
 from mavferry.cli.common import app, check_new_file, emit_json, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile, warn_cap
-from mavferry.cli.plan import KinematicsChoice, KinematicsOpt, VehicleOpt, with_vehicle
-from mavferry.core.errors import MavferryError
-from mavferry.core.scenario import resolve_scenario
-from mavferry.core.vehicle import Kinematics
+from mavferry.cli.options import (
+    DEFAULT_ALGO,
+    DEFAULT_KINEMATICS,
+    AlgoOpt,
+    EndChoice,
+    EndOpt,
+    JsonOpt,
+    KinematicsOpt,
+    VehicleOpt,
+    kinematics_of,
+    scenario_of,
+)
 
 
 @app.command("run")
 def run_cmd(
     scenario: Annotated[
         str,
-        typer.Argument(help="Scenario TOML file or bundled name.", show_default=True),
+        typer.Argument(
+            help="Scenario TOML file, or the name of a bundled one (network1 ... network4).",
+            show_default=True,
+        ),
     ] = "network1",
-    algo: Annotated[str, typer.Option("--algo", help="Learner: td0 or dqn.")] = "td0",
+    algo_opt: AlgoOpt = DEFAULT_ALGO,
     out: Annotated[
         Path | None,
         typer.Option("--out", help="Output folder (default runs/<scenario>-<algo>-<seed>/)."),
     ] = None,
-    seed: Annotated[int, typer.Option(help="Seed of training, simulation and replay.", min=0)] = 0,
+    seed: Annotated[
+        int, typer.Option("--seed", help="Seed of training, simulation and replay.", min=0)
+    ] = 0,
     episodes: Annotated[
-        int | None, typer.Option(help="Training episodes (default: the learner's).", min=1)
+        int | None,
+        typer.Option("--episodes", help="Training episodes (default: the learner's).", min=1),
     ] = None,
-    laps: Annotated[int, typer.Option(help="Laps of the compiled mission.", min=3)] = 20,
-    end: Annotated[str, typer.Option(help="After the last lap: rtl or land.")] = "rtl",
+    laps: Annotated[
+        int, typer.Option("--laps", help="Laps of the mission: times the cycle is flown.", min=3)
+    ] = 20,
+    end: EndOpt = EndChoice.rtl,
     connect: Annotated[
         str | None,
         typer.Option(help="Validate on this autopilot instead of a sitl-stub started here."),
@@ -44,25 +60,22 @@ def run_cmd(
     tolerance: Annotated[
         float, typer.Option(help="Validation tolerance (relative).", min=0)
     ] = 0.02,
-    kinematics: KinematicsOpt = KinematicsChoice.constant,
+    kinematics: KinematicsOpt = DEFAULT_KINEMATICS,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite an earlier run's files.")
     ] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="Print report.json on stdout.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures."""
     from mavferry.cli.validate import flight_progress, print_validation
-    from mavferry.learners import registry
     from mavferry.pipeline.run import run, run_files
 
     t0 = time.monotonic()
-    registry.get(algo)
-    if end not in ("rtl", "land"):
-        raise MavferryError(f"--end {end!r}: choose rtl or land")
-    sc = with_vehicle(resolve_scenario(scenario), vehicle)
-    kin: Kinematics = "multicopter" if kinematics == KinematicsChoice.multicopter else "constant"
+    algo = algo_opt.value
+    sc = scenario_of(scenario, vehicle)
+    kin = kinematics_of(kinematics)
     profile = vehicle_profile(sc, wpnav_radius_m)
     out = out or Path("runs") / f"{sc.name}-{algo}-{seed}"
     for name in run_files(algo):
@@ -72,7 +85,7 @@ def run_cmd(
     with flight_progress(enabled=True) as on_visit:
         rep = run(
             sc, out, algo=algo, seed=seed, episodes=episodes, laps=laps,
-            end="land" if end == "land" else "rtl", connect=connect, speedup=speedup,
+            end="land" if end is EndChoice.land else "rtl", connect=connect, speedup=speedup,
             tolerance=tolerance, kinematics=kin, profile=profile, scenario_arg=scenario,
             log=(lambda msg: print(msg, file=sys.stderr)) if as_json else con.print,
             on_visit=on_visit, progress=True,

@@ -9,7 +9,9 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import app, emit_json, err_console, out_console, table
+from mavferry.cli.options import EngineChoice, JsonOpt
 from mavferry.core.scenario import resolve_scenario
+from mavferry.learners import registry
 
 
 @app.command()
@@ -20,7 +22,12 @@ def sweep(
             help="Scenario TOML files (or bundled names such as network1).", show_default=False
         ),
     ],
-    algos: Annotated[str, typer.Option("--algos", help="Comma-separated algorithms.")] = "td0,dqn",
+    algos: Annotated[
+        str,
+        typer.Option(
+            "--algos", help=f"Comma-separated learners (of {', '.join(registry.names())})."
+        ),
+    ] = ",".join(registry.names()),
     seeds: Annotated[str, typer.Option("--seeds", help="Seeds: 0-9, or 0,2,5-7.")] = "0-4",
     set_: Annotated[
         list[str] | None,
@@ -30,7 +37,10 @@ def sweep(
             show_default=False,
         ),
     ] = None,
-    engine: Annotated[str, typer.Option("--engine", help="local (process pool) or ray.")] = "local",
+    engine: Annotated[
+        EngineChoice,
+        typer.Option("--engine", help="local (a process pool on this machine) or ray."),
+    ] = EngineChoice.local,
     address: Annotated[
         str | None,
         typer.Option(
@@ -60,7 +70,7 @@ def sweep(
         ),
     ] = False,
     plot: Annotated[bool, typer.Option(help="Write ad_by_setting.png.")] = True,
-    as_json: Annotated[bool, typer.Option("--json", help="One JSON summary on stdout.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Train every scenario × algorithm × --set combination × seed, score each route with the
     AD referee against TSP and the best-cycle search, and summarise over seeds."""
@@ -81,13 +91,13 @@ def sweep(
     seed_list = parse_seeds(seeds)
     loaded = [resolve_scenario(s) for s in scenarios]
     specs = build_tasks(loaded, algo_list, seed_list, set_ or [])
-    eng = make_engine(engine, workers=workers, address=address, fresh=not reuse_workers)
+    eng = make_engine(engine.value, workers=workers, address=address, fresh=not reuse_workers)
     store = ResultStore(out)
     store.write_json(
         "sweep.json",
         {
             "argv": sys.argv[1:],
-            "engine": engine,
+            "engine": engine.value,
             "address": address,
             "workers": workers,
             "reuse_workers": reuse_workers,
@@ -118,7 +128,7 @@ def sweep(
         emit_json(
             {
                 "out": str(out),
-                "engine": engine,
+                "engine": engine.value,
                 "tasks": report.total,
                 "ran": report.ran,
                 "skipped": report.skipped,

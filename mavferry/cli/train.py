@@ -15,11 +15,18 @@ import typer
 
 from mavferry.cli.common import app, check_new_file, emit_json, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile, warn_cap
-from mavferry.cli.plan import KinematicsChoice, VehicleOpt, with_vehicle
+from mavferry.cli.options import (
+    DEFAULT_ALGO,
+    AlgoOpt,
+    JsonOpt,
+    KinematicsChoice,
+    SimLapsOpt,
+    VehicleOpt,
+    kinematics_of,
+    scenario_of,
+)
 from mavferry.core.errors import MavferryError
-from mavferry.core.scenario import resolve_scenario
-from mavferry.core.vehicle import Kinematics, check_kinematics
-from mavferry.learners import registry
+from mavferry.core.vehicle import Kinematics
 from mavferry.pipeline.train import (
     load_saved,
     output_files,
@@ -27,9 +34,6 @@ from mavferry.pipeline.train import (
     save_outputs,
     train_and_compare,
 )
-
-ALGOS = registry.names()
-
 
 TrainKinematicsOpt = Annotated[
     KinematicsChoice | None,
@@ -52,49 +56,50 @@ def train_cmd(
             show_default=False,
         ),
     ] = None,
-    algo: Annotated[str, typer.Option("--algo", help="Learner: td0 or dqn.")] = "td0",
+    algo_opt: AlgoOpt = DEFAULT_ALGO,
     episodes: Annotated[
-        int | None, typer.Option("--episodes", help="Training episodes (default: the algo's).")
+        int | None,
+        typer.Option("--episodes", help="Training episodes (default: the learner's).", min=1),
     ] = None,
     seed: Annotated[
         int, typer.Option("--seed", help="Seed of training and evaluation.", min=0)
     ] = 0,
     out: Annotated[
-        Path | None, typer.Option("--out", help="Write model, route.json, metrics.json, PNG here.")
+        Path | None,
+        typer.Option("--out", help="Folder to write the model, route.json, metrics.json, PNG."),
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite files in --out.")] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
+    as_json: JsonOpt = False,
     load: Annotated[
-        Path | None, typer.Option("--load", help="Re-extract the route of a model saved by --out.")
+        Path | None,
+        typer.Option("--load", help="A train --out folder: re-extract the route of its model."),
     ] = None,
     polish_opt: Annotated[
         bool,
         typer.Option("--polish", help="Also report a local search from the learned route."),
     ] = False,
-    laps: Annotated[int, typer.Option(help="Laps of the event simulation.", min=10)] = 400,
+    sim_laps: SimLapsOpt = 400,
     kinematics: TrainKinematicsOpt = None,
     vehicle: VehicleOpt = None,
     wpnav_radius_m: WpnavRadiusOpt = None,
 ) -> None:
     """Train a learner, extract its route and compare it with the baselines."""
-    registry.get(algo)
-    if episodes is not None and episodes < 1:
-        raise MavferryError(f"--episodes {episodes}: must be >= 1")
-    kin_opt = None if kinematics is None else check_kinematics(kinematics.value)
+    algo = algo_opt.value
+    kin_opt = None if kinematics is None else kinematics_of(kinematics)
     if load is not None:
         saved = load_saved(load, scenario)
-        sc = with_vehicle(resolve_scenario(saved.scenario_arg), vehicle)
+        sc = scenario_of(saved.scenario_arg, vehicle)
         # the model's own profile unless the command line gives one
         own = vehicle is None and wpnav_radius_m is None
         rep = reextract_and_compare(
-            saved, sc, seed=seed, laps=laps, kinematics=kin_opt,
+            saved, sc, seed=seed, laps=sim_laps, kinematics=kin_opt,
             profile=None if own else vehicle_profile(sc, wpnav_radius_m), polish_route=polish_opt,
         )  # fmt: skip
         algo = saved.algo
     else:
         if scenario is None:
             raise MavferryError("missing SCENARIO (a TOML file or a bundled name)")
-        sc = with_vehicle(resolve_scenario(scenario), vehicle)
+        sc = scenario_of(scenario, vehicle)
         kin: Kinematics = kin_opt or "constant"
         profile = vehicle_profile(sc, wpnav_radius_m)
         if out is not None:
@@ -103,7 +108,7 @@ def train_cmd(
         if kin == "multicopter":
             warn_cap(sc, profile, kin)
         rep = train_and_compare(
-            sc, algo, episodes=episodes, seed=seed, laps=laps, kinematics=kin, profile=profile,
+            sc, algo, episodes=episodes, seed=seed, laps=sim_laps, kinematics=kin, profile=profile,
             polish_route=polish_opt, progress=True,
         )  # fmt: skip
         if out is not None:

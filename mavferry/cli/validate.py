@@ -13,9 +13,16 @@ from tqdm import tqdm
 
 from mavferry.cli.common import app, emit_json, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile
-from mavferry.cli.plan import KinematicsChoice, KinematicsOpt, VehicleOpt, with_vehicle
-from mavferry.core.scenario import load_scenario
-from mavferry.core.vehicle import Kinematics, check_kinematics
+from mavferry.cli.options import (
+    DEFAULT_KINEMATICS,
+    JsonOpt,
+    KinematicsOpt,
+    ScenarioArg,
+    VehicleOpt,
+    kinematics_of,
+    scenario_of,
+)
+from mavferry.core.vehicle import Kinematics
 from mavferry.mission.formats import read_mission
 from mavferry.pipeline.validate import NODE_RADIUS_M, ValidationResult, validate_mission
 
@@ -88,7 +95,7 @@ def flight_progress(*, enabled: bool) -> Iterator[Callable[[str, int, float], No
 
 
 def run_validation(
-    scenario_path: Path,
+    scenario_arg: str,
     mission_path: Path,
     *,
     connect: str | None,
@@ -104,7 +111,7 @@ def run_validation(
     vehicle_path: Path | None = None,
 ) -> ValidationResult:
     """Load both files, fly with a progress bar on stderr, return the result."""
-    sc = with_vehicle(load_scenario(scenario_path), vehicle_path)
+    sc = scenario_of(scenario_arg, vehicle_path)
     profile = vehicle_profile(sc, wpnav_radius_m)
     mission = read_mission(mission_path)
     with flight_progress(enabled=progress) as on_visit:
@@ -118,7 +125,7 @@ def run_validation(
 
 @app.command()
 def validate(
-    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)],
+    scenario: ScenarioArg,
     mission: Annotated[
         Path,
         typer.Argument(
@@ -137,7 +144,15 @@ def validate(
             help="Stub speed-up (simulated s per wall s; 0 = as fast as possible).", min=0
         ),
     ] = 0.0,
-    laps: Annotated[int | None, typer.Option(help="Fly only the first K laps.", min=1)] = None,
+    fly_laps: Annotated[
+        int | None,
+        typer.Option(
+            "--fly-laps",
+            help="Fly and compare only the first K laps of the mission (default all).",
+            min=1,
+            show_default=False,
+        ),
+    ] = None,
     seed: Annotated[int, typer.Option(help="Seed of the replayed traffic.", min=0)] = 0,
     tolerance: Annotated[
         float, typer.Option(help="PASS when |flown/planned - 1| <= this.", min=0)
@@ -148,12 +163,10 @@ def validate(
     timeout: Annotated[
         float, typer.Option(help="Seconds to wait for the autopilot's heartbeat.", min=0.1)
     ] = 15.0,
-    kinematics: KinematicsOpt = KinematicsChoice.constant,
+    kinematics: KinematicsOpt = DEFAULT_KINEMATICS,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object on stdout.")
-    ] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Upload, fly and follow a mission; compare the flown AD with the planned one (exit 1 on FAIL).
 
@@ -163,13 +176,13 @@ def validate(
         mission,
         connect=connect,
         speedup=speedup,
-        laps=laps,
+        laps=fly_laps,
         seed=seed,
         tolerance=tolerance,
         radius_m=node_radius_m,
         timeout_s=timeout,
         progress=True,
-        kinematics=check_kinematics(kinematics.value),
+        kinematics=kinematics_of(kinematics),
         wpnav_radius_m=wpnav_radius_m,
         vehicle_path=vehicle,
     )

@@ -252,9 +252,11 @@ def validate_mission(
     laps_planned = max(v.lap for v in planned)
     if laps is not None:
         if laps < 1:
-            raise MavferryError(f"--laps {laps} must be >= 1")
+            raise MavferryError(f"--fly-laps {laps} must be >= 1")
         if laps > laps_planned:
-            raise MavferryError(f"{where}: --laps {laps} but the mission flies {laps_planned} laps")
+            raise MavferryError(
+                f"{where}: --fly-laps {laps} but the mission flies {laps_planned} laps"
+            )
         planned = [v for v in planned if v.lap <= laps]
         laps_planned = laps
     if laps_planned < 3:

@@ -1,0 +1,131 @@
+"""Options that several commands share, defined once so that a flag means one thing everywhere.
+
+- ``SCENARIO`` is a TOML file or a bundled name (``network1``) in every command.
+- ``--laps`` is the laps of a compiled mission (``run``, ``compile``); the laps of the
+  event simulation are ``--sim-laps`` (``train``, ``evaluate``, ``baselines``) and
+  ``validate``'s "fly only the first K laps" is ``--fly-laps``.
+- ``--out`` is a folder (``train``, ``run``, ``sweep``); ``-o/--output`` is a file
+  (``compile``, ``download``).
+- Choices are enums, so ``--help`` lists them and a bad one is a usage error:
+  ``--algo`` (from the learner registry), ``--kinematics``, ``--end``, ``--format``,
+  ``--engine``.
+- ``--json`` (one JSON object on stdout) on every command.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from mavferry.core.scenario import Scenario, load_vehicle, resolve_scenario
+from mavferry.core.vehicle import KINEMATICS, Kinematics, check_kinematics
+from mavferry.learners import registry
+from mavferry.mission.formats import FORMATS
+
+#: The ``--algo`` choices: every learner in :data:`mavferry.learners.registry.LEARNERS`.
+AlgoChoice = StrEnum("AlgoChoice", {name: name for name in registry.names()})  # type: ignore[misc]
+#: ``--kinematics``: the timing models of :mod:`mavferry.core.vehicle`.
+KinematicsChoice = StrEnum("KinematicsChoice", {k: k for k in KINEMATICS})  # type: ignore[misc]
+#: ``--format``: the mission file formats of :mod:`mavferry.mission.formats`.
+FormatChoice = StrEnum("FormatChoice", {f: f for f in FORMATS})  # type: ignore[misc]
+
+
+class EndChoice(StrEnum):
+    """``--end``: what the vehicle does after the last lap."""
+
+    rtl = "rtl"
+    land = "land"
+
+
+class EngineChoice(StrEnum):
+    """``--engine`` of ``sweep``."""
+
+    local = "local"
+    ray = "ray"
+
+
+def kinematics_of(choice: StrEnum) -> Kinematics:
+    """The :data:`Kinematics` literal of a ``--kinematics`` value."""
+    return check_kinematics(choice.value)
+
+
+ScenarioArg = Annotated[
+    str,
+    typer.Argument(
+        help="Scenario TOML file, or the name of a bundled one (network1 ... network4).",
+        show_default=False,
+    ),
+]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
+AlgoOpt = Annotated[
+    AlgoChoice,
+    typer.Option(
+        "--algo",
+        help="Learner: "
+        + "; ".join(f"{lr.name} = {lr.summary}" for lr in registry.LEARNERS.values())
+        + ".",
+    ),
+]
+DEFAULT_ALGO = AlgoChoice(registry.names()[0])
+SimLapsOpt = Annotated[
+    int,
+    typer.Option(
+        "--sim-laps",
+        help="Laps of the event simulation behind the simulated AD and its 95 % CI.",
+        min=10,
+    ),
+]
+KinematicsOpt = Annotated[
+    KinematicsChoice,
+    typer.Option(
+        "--kinematics",
+        help="Timing model: constant velocity, or the multicopter of the scenario's [vehicle] "
+        "(acceleration, corners, speed cap).",
+    ),
+]
+DEFAULT_KINEMATICS = KinematicsChoice("constant")
+VehicleOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--vehicle",
+        help="TOML file with a [vehicle] table (multicopter profile) replacing the scenario's.",
+    ),
+]
+EndOpt = Annotated[EndChoice, typer.Option("--end", help="After the last lap: rtl or land.")]
+
+
+def with_vehicle(scenario: Scenario, vehicle_file: Path | None) -> Scenario:
+    """The scenario with the profile of ``--vehicle FILE`` if given."""
+    if vehicle_file is None:
+        return scenario
+    return dataclasses.replace(scenario, vehicle=load_vehicle(vehicle_file))
+
+
+def scenario_of(arg: str, vehicle_file: Path | None = None) -> Scenario:
+    """``SCENARIO`` (file or bundled name), with ``--vehicle FILE`` if given."""
+    return with_vehicle(resolve_scenario(arg), vehicle_file)
+
+
+__all__ = [
+    "DEFAULT_ALGO",
+    "DEFAULT_KINEMATICS",
+    "AlgoChoice",
+    "AlgoOpt",
+    "EndChoice",
+    "EndOpt",
+    "EngineChoice",
+    "FormatChoice",
+    "JsonOpt",
+    "KinematicsChoice",
+    "KinematicsOpt",
+    "ScenarioArg",
+    "SimLapsOpt",
+    "VehicleOpt",
+    "kinematics_of",
+    "scenario_of",
+    "with_vehicle",
+]
