@@ -35,6 +35,7 @@ Format (see README "Scenario format")::
 
 from __future__ import annotations
 
+import hashlib
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -46,7 +47,7 @@ import numpy as np
 
 from mavferry.core import geo
 from mavferry.core.errors import MavferryError, read_user_text
-from mavferry.core.io import bundled_scenario
+from mavferry.core.io import bundled_scenario, dumps_json
 from mavferry.core.vehicle import VehicleProfile
 
 #: Nodes closer than this are one place: a zero-length leg has no meaningful timing.
@@ -147,6 +148,18 @@ class Scenario:
         )
         d.setflags(write=False)
         return d
+
+
+def network_fingerprint(scenario: Scenario) -> str:
+    """The network's identity for saved models: a SHA-256 (16 hex digits) of its node ids,
+    positions and traffic rates, in scenario order. The name, the UAV and the vehicle
+    profile are not part of it (a saved model records its own timing model)."""
+    doc = {
+        "nodes": [[n.id, n.lat_deg, n.lon_deg] for n in scenario.nodes],
+        "rates": [list(row) for row in scenario.rates],
+    }
+    text = dumps_json(doc)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 # --------------------------------------------------------------------------- loading

@@ -38,7 +38,7 @@ from mavferry.dtn.timelines import Visit, compare_timelines
 from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
 from mavferry.link.stub import LocalStub
 from mavferry.mission.items import Mission, mavlink
-from mavferry.mission.visits import PlannedVisit, label_nodes, planned_visits_for
+from mavferry.mission.visits import PlannedVisit, as_timeline, label_nodes, planned_visits_for
 from mavferry.timing.legs import analytic_ad_under
 
 #: How far (m) a cycle waypoint may lie from its node by default.
@@ -252,9 +252,11 @@ def validate_mission(
     laps_planned = max(v.lap for v in planned)
     if laps is not None:
         if laps < 1:
-            raise MavferryError(f"--laps {laps} must be >= 1")
+            raise MavferryError(f"--fly-laps {laps} must be >= 1")
         if laps > laps_planned:
-            raise MavferryError(f"{where}: --laps {laps} but the mission flies {laps_planned} laps")
+            raise MavferryError(
+                f"{where}: --fly-laps {laps} but the mission flies {laps_planned} laps"
+            )
         planned = [v for v in planned if v.lap <= laps]
         laps_planned = laps
     if laps_planned < 3:
@@ -300,7 +302,7 @@ def validate_mission(
             exit_code=1,
         )
     flown = [Visit(node_of[seq], t) for seq, t in reached]
-    plan_tl = [Visit(scenario.index(v.node_id), v.done_s) for v in planned]
+    plan_tl = as_timeline(planned, scenario)
     cmp = compare_timelines(scenario, plan_tl, flown, lap_visits=lap_visits, seed=seed)
     notes = []
     if [v.node for v in flown] != [v.node for v in plan_tl[: len(flown)]]:

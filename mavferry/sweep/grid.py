@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from mavferry.core.errors import MavferryError
+from mavferry.core.io import dumps_json
 from mavferry.core.scenario import Scenario
 from mavferry.sweep.algos import ALGORITHMS, AlgoRef, resolve
 
@@ -211,7 +212,7 @@ def scenario_sha(scenario: Scenario) -> str:
         "rates": scenario.rates,
         "home": [scenario.home_lat_deg, scenario.home_lon_deg],
     }
-    return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
+    return hashlib.sha1(dumps_json(data, sort_keys=True).encode()).hexdigest()[:12]
 
 
 def setting_label(params: Params) -> str:
@@ -289,13 +290,13 @@ def build_tasks(
         raise SweepError(f"--algos {','.join(algos)}: an algorithm is repeated")
     if not seeds:
         raise SweepError("--seeds: no seed given")
-    names = [s.name for s in scenarios]
-    dup = sorted({n for n in names if names.count(n) > 1})
     shas = {s.name: scenario_sha(s) for s in scenarios}
-    if dup and len({scenario_sha(s) for s in scenarios}) != len(scenarios):
-        raise SweepError(f"scenario name {dup[0]!r} is used by two different scenarios")
-    if dup:
-        raise SweepError(f"scenario {dup[0]!r} is given twice")
+    for name in sorted(shas):
+        group = [scenario_sha(s) for s in scenarios if s.name == name]
+        if len(set(group)) < len(group):
+            raise SweepError(f"scenario {name!r} is given twice")
+        if len(group) > 1:
+            raise SweepError(f"scenario name {name!r} is used by two different scenarios")
     for a in algos:
         algo_ref(a)
     options = parse_set_options(set_options)
@@ -309,7 +310,7 @@ def build_tasks(
             for params in per_algo[a]:
                 for seed in seeds:
                     cfg = dataclasses.asdict(cls(**dict(params), seed=int(seed)))
-                    conf = json.dumps(cfg, sort_keys=True, default=str)
+                    conf = dumps_json(cfg, sort_keys=True, default=str)
                     tasks.append(
                         TaskSpec(
                             sc, a, int(seed), params, ref.config, ref.train, shas[sc.name], conf
