@@ -6,7 +6,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, emit_json, out_console, table
+from mavferry.cli.common import app, emit_json, err_console, out_console, table
 from mavferry.cli.options import (  # noqa: F401  (KinematicsChoice/Opt, with_vehicle: re-exported)
     DEFAULT_KINEMATICS,
     JsonOpt,
@@ -110,7 +110,10 @@ def baselines(
 
     sc = scenario_of(scenario, vehicle)
     kin = kinematics_of(kinematics)
-    routes = {name: plan(sc) for name, plan in BASELINES.items()}
+    routes = {}
+    for k, (name, plan) in enumerate(BASELINES.items(), start=1):
+        with err_console.status(f"baselines: {name} ({k}/{len(BASELINES)}) on {sc.n} nodes"):
+            routes[name] = plan(sc)
     if kin == "multicopter":
         from mavferry.timing.search import best_cycle_under
 

@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from mavferry.core import geo
+from mavferry.core import geo, limits
 from mavferry.core.errors import MavferryError, read_user_text
 from mavferry.core.io import bundled_scenario, dumps_json
 from mavferry.core.vehicle import VehicleProfile
@@ -177,15 +177,24 @@ _TRAFFIC_KEYS = {"rates", "default_rate", "flows"}
 _FLOW_KEYS = {"from", "to", "rate"}
 
 
+def parse_toml(text: str, where: str) -> dict[str, Any]:
+    """``tomllib.loads`` with every parser failure as one ScenarioError line: invalid TOML,
+    an integer of more than 4,300 digits (ValueError), nesting too deep (RecursionError)."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{where}: invalid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{where}: invalid TOML: arrays or tables nested too deep") from None
+    except (ValueError, MemoryError) as exc:  # e.g. int digits limit
+        raise ScenarioError(f"{where}: invalid TOML: {str(exc).split(':')[0][:120]}") from None
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file (ScenarioError naming file and field)."""
     where = str(path)
-    text = read_user_text(path, "scenario", ScenarioError)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{where}: invalid TOML: {exc}") from None
-    return scenario_from_dict(data, source=where)
+    text = read_user_text(path, "scenario", ScenarioError, max_bytes=limits.MAX_SCENARIO_BYTES)
+    return scenario_from_dict(parse_toml(text, where), source=where)
 
 
 def load_vehicle(path: str | Path) -> VehicleProfile:
@@ -193,11 +202,8 @@ def load_vehicle(path: str | Path) -> VehicleProfile:
     the keys of a scenario's (optional ``name``/``description``; a scenario file works too
     when it has one)."""
     where = str(path)
-    text = read_user_text(path, "vehicle", ScenarioError)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{where}: invalid TOML: {exc}") from None
+    text = read_user_text(path, "vehicle", ScenarioError, max_bytes=limits.MAX_SCENARIO_BYTES)
+    data = parse_toml(text, where)
     v = _Validator(where)
     if not isinstance(data.get("vehicle"), dict):
         v.fail("vehicle", "is missing or not a table (a vehicle file holds a [vehicle] table)")
@@ -210,15 +216,20 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
     """Validate a parsed scenario (the TOML's dictionary) into a :class:`Scenario`."""
     v = _Validator(source)
     v.keys(data, _TOP_KEYS, "")
-    name = v.string(data, "name", "name")
+    name = v.string(data, "name", "name", max_chars=limits.MAX_NAME_CHARS)
     if "description" in data:
-        v.string(data, "description", "description")
+        v.string(data, "description", "description", max_chars=limits.MAX_TEXT_CHARS, text=True)
 
     uav_tbl = v.table(data, "uav", "uav")
     v.keys(uav_tbl, _UAV_KEYS, "uav")
-    speed = v.number(uav_tbl, "speed_m_s", "uav.speed_m_s", positive=True)
-    alt = v.number(uav_tbl, "altitude_m", "uav.altitude_m", positive=True)
-    hover = v.number(uav_tbl, "hover_s", "uav.hover_s", default=0.0, nonneg=True)
+    speed = v.number(
+        uav_tbl, "speed_m_s", "uav.speed_m_s", positive=True, lo=limits.MIN_SPEED_M_S,
+        hi=limits.MAX_SPEED_M_S,
+    )  # fmt: skip
+    alt = v.number(uav_tbl, "altitude_m", "uav.altitude_m", positive=True, hi=limits.MAX_ALTITUDE_M)
+    hover = v.number(
+        uav_tbl, "hover_s", "uav.hover_s", default=0.0, nonneg=True, hi=limits.MAX_HOLD_S
+    )
 
     nodes_raw = data.get("nodes")
     if not isinstance(nodes_raw, list) or not all(isinstance(x, dict) for x in nodes_raw):
@@ -226,11 +237,17 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
     assert isinstance(nodes_raw, list)
     if len(nodes_raw) < 2:
         v.fail("nodes", f"has {len(nodes_raw)} node(s); a ferry needs at least 2")
+    if len(nodes_raw) > limits.MAX_NODES:
+        v.fail(
+            "nodes",
+            f"has {len(nodes_raw):,} nodes; mavferry plans for at most {limits.MAX_NODES} "
+            "(see docs/scenarios.md, supported range)",
+        )
     nodes: list[Node] = []
     seen: dict[str, int] = {}
     for k, raw in enumerate(nodes_raw):
         v.keys(raw, _NODE_KEYS, f"nodes[{k}]")
-        node_id = v.string(raw, "id", f"nodes[{k}].id")
+        node_id = v.string(raw, "id", f"nodes[{k}].id", max_chars=limits.MAX_ID_CHARS)
         if node_id == "*" or "," in node_id or node_id.strip() != node_id:
             v.fail(f"nodes[{k}].id", f"= {node_id!r} may not be '*', contain ',' or pad spaces")
         if node_id in seen:
@@ -240,15 +257,22 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         lon = v.number(raw, "lon", f"nodes[{k}].lon", lo=-180.0, hi=180.0)
         nodes.append(Node(node_id, lat, lon))
 
+    # at most MAX_NODES nodes (checked above), so every pair at once is cheap
+    dist = geo.distance_matrix_m([n.lat_deg for n in nodes], [n.lon_deg for n in nodes])
     for k, node in enumerate(nodes):
         for j in range(k):
-            other = nodes[j]
-            d = geo.distance_m(node.lat_deg, node.lon_deg, other.lat_deg, other.lon_deg)
+            other, d = nodes[j], float(dist[k, j])
             if d < MIN_NODE_SEPARATION_M:
                 v.fail(
                     f"nodes[{k}]",
                     f"({node.id!r}) is {d:.2f} m from nodes[{j}] ({other.id!r}): nodes closer than "
                     f"{MIN_NODE_SEPARATION_M:g} m are one place (merge them)",
+                )
+            if d > limits.MAX_DISTANCE_M:
+                v.fail(
+                    f"nodes[{k}]",
+                    f"({node.id!r}) is {d / 1000:,.1f} km from nodes[{j}] ({other.id!r}): "
+                    f"nodes may be at most {limits.MAX_DISTANCE_M / 1000:g} km apart",
                 )
 
     if "home" in data:
@@ -256,12 +280,20 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         v.keys(home_tbl, _HOME_KEYS, "home")
         home_lat = v.number(home_tbl, "lat", "home.lat", lo=-90.0, hi=90.0)
         home_lon = v.number(home_tbl, "lon", "home.lon", lo=-180.0, hi=180.0)
+        for k, node in enumerate(nodes):
+            d = geo.distance_m(home_lat, home_lon, node.lat_deg, node.lon_deg)
+            if d > limits.MAX_DISTANCE_M:
+                v.fail(
+                    "home",
+                    f"is {d / 1000:,.1f} km from nodes[{k}] ({node.id!r}): every node must be "
+                    f"within {limits.MAX_DISTANCE_M / 1000:g} km of home",
+                )
     else:
         home_lat, home_lon = nodes[0].lat_deg, nodes[0].lon_deg
 
     rates = _traffic(v, data, [n.id for n in nodes])
     vehicle = _vehicle(v, data) if "vehicle" in data else VehicleProfile()
-    return Scenario(
+    sc = Scenario(
         name=name,
         uav=Uav(speed_m_s=speed, altitude_m=alt, hover_s=hover),
         nodes=tuple(nodes),
@@ -271,6 +303,32 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         source=source,
         vehicle=vehicle,
     )
+    lap_s = sum(float(sc.leg_time_s[k, (k + 1) % sc.n]) for k in range(sc.n))
+    per_lap = sc.total_rate * lap_s
+    if per_lap > limits.MAX_MESSAGES_PER_LAP:
+        v.fail(
+            "traffic",
+            f"generates ~{per_lap:,.0f} messages per round-robin lap ({sc.total_rate:g} msg/s over "
+            f"{lap_s:,.0f} s); mavferry supports at most {limits.MAX_MESSAGES_PER_LAP:,} "
+            "(lower the rates or the distances)",
+        )
+    return sc
+
+
+#: [vehicle] keys: (low, high) bounds; low is exclusive for the positive keys.
+_VEHICLE_MAX = {
+    "speed_cap_m_s": limits.MAX_SPEED_M_S,
+    "accel_m_s2": 100.0,
+    "jerk_m_s3": 1000.0,
+    "radius_m": 1000.0,
+    "climb_m_s": 50.0,
+    "accel_z_m_s2": 100.0,
+    "takeoff_delay_s": 600.0,
+    "airframe_overhead": 10.0,
+}
+_VEHICLE_MIN = {"speed_cap_m_s": limits.MIN_SPEED_M_S}
+#: The smallest positive [vehicle] value: below it, durations overflow (1e-300 m/s²).
+_VEHICLE_TINY = 0.01
 
 
 def _vehicle(v: _Validator, data: dict[str, Any]) -> VehicleProfile:
@@ -281,10 +339,13 @@ def _vehicle(v: _Validator, data: dict[str, Any]) -> VehicleProfile:
         kw["angle_max_deg"] = v.number(tbl, "angle_max_deg", "vehicle.angle_max_deg", lo=1, hi=89)
     for key in _VEHICLE_POSITIVE:
         if key in tbl:
-            kw[key] = v.number(tbl, key, f"vehicle.{key}", positive=True)
+            lo = _VEHICLE_MIN.get(key, _VEHICLE_TINY)
+            kw[key] = v.number(
+                tbl, key, f"vehicle.{key}", positive=True, lo=lo, hi=_VEHICLE_MAX[key]
+            )
     for key in _VEHICLE_NONNEG:
         if key in tbl:
-            kw[key] = v.number(tbl, key, f"vehicle.{key}", nonneg=True)
+            kw[key] = v.number(tbl, key, f"vehicle.{key}", nonneg=True, hi=_VEHICLE_MAX[key])
     return VehicleProfile(**kw)
 
 
@@ -373,13 +434,33 @@ class _Validator:
         assert isinstance(tbl, dict)
         return tbl
 
-    def string(self, tbl: dict[str, Any], key: str, where: str) -> str:
+    def string(
+        self,
+        tbl: dict[str, Any],
+        key: str,
+        where: str,
+        *,
+        max_chars: int = limits.MAX_ID_CHARS,
+        text: bool = False,
+    ) -> str:
+        """A non-empty string of printable characters (no control, format, bidi or
+        zero-width characters, which would break one-line messages and tables); ``text``
+        also allows line breaks and tabs (free text)."""
         val = tbl.get(key)
         if not isinstance(val, str) or not val:
             self.fail(
                 where, "is missing" if val is None else f"= {val!r} must be a non-empty string"
             )
         assert isinstance(val, str)
+        if len(val) > max_chars:
+            self.fail(where, f"= {val[:20]!r}... has {len(val):,} characters (at most {max_chars})")
+        bad = next((c for c in val if not c.isprintable() and not (text and c in "\n\t")), None)
+        if bad is not None:
+            self.fail(
+                where,
+                f"= {val!r} holds the non-printable character U+{ord(bad):04X} "
+                "(no control, format, bidi or zero-width characters)",
+            )
         return val
 
     def number(
@@ -411,6 +492,8 @@ class _Validator:
             self.fail(where, f"= {x} must be >= 0")
         if lo is not None and hi is not None and not lo <= x <= hi:
             self.fail(where, f"= {x} is outside [{lo:g}, {hi:g}]")
+        if hi is not None and x > hi:
+            self.fail(where, f"= {x:g} is more than {hi:g}, the most mavferry supports")
         return x
 
     def rate(self, val: Any, where: str) -> float:
@@ -423,6 +506,11 @@ class _Validator:
             self.fail(where, f"= {x} is not finite")
         if x < 0:
             self.fail(where, f"= {x} is negative")
+        if x > limits.MAX_RATE_MSG_S:
+            self.fail(
+                where,
+                f"= {x:g} msg/s is more than {limits.MAX_RATE_MSG_S:g}, the most a flow may have",
+            )
         return x
 
 

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mavferry.core import limits
+from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.timing.cycles import analytic_ad_idx
@@ -78,6 +80,18 @@ class ReplayResult:
     delivered: int
 
 
+def check_message_count(total_rate: float, span_s: float) -> None:
+    """MavferryError (one line) when replaying ``total_rate`` msg/s over ``span_s`` would
+    generate more than :data:`~mavferry.core.limits.MAX_REPLAY_MESSAGES` messages."""
+    expected = total_rate * span_s
+    if not expected <= limits.MAX_REPLAY_MESSAGES:  # NaN too
+        raise MavferryError(
+            f"replaying the traffic over {span_s:,.0f} s would generate ~{expected:,.0f} "
+            f"messages, more than the {limits.MAX_REPLAY_MESSAGES:,} supported (fewer laps, "
+            "lower rates or shorter legs)"
+        )
+
+
 def replay(
     visit_nodes: Sequence[int],
     visit_times_s: Sequence[float],
@@ -103,6 +117,7 @@ def replay(
     n = rates.shape[0]
     per_node = [times[nodes == i] for i in range(n)]
     span = end_s - start_s
+    check_message_count(float(np.sum(rates)), span)
     gen_all: list[np.ndarray] = []
     delay_all: list[np.ndarray] = []
     generated = 0
@@ -204,6 +219,12 @@ def simulate_ad(
     """
     idx = route.validate(scenario)
     lap = route.lap_time_s(scenario) if leg_durations_s is None else float(sum(leg_durations_s))
+    if (laps + 3) * len(idx) > limits.MAX_REPLAY_MESSAGES:
+        raise MavferryError(
+            f"simulating {laps:,} laps of {len(idx)} visits is more than the "
+            f"{limits.MAX_REPLAY_MESSAGES:,} visits supported (fewer laps)"
+        )
+    check_message_count(scenario.total_rate, (laps + 1) * lap)
     nodes, times = route_timeline(scenario, idx, laps + 3, leg_durations_s)
     rng = np.random.default_rng(seed)
     steady = replay(

@@ -77,7 +77,7 @@ def descend(
             return cur_val, cur
         vals = [ad(c) for c in cands]
         k = int(np.argmin(vals))
-        if vals[k] >= cur_val - 1e-9:
+        if not vals[k] < cur_val - 1e-9:  # also ends on NaN costs (never an improvement)
             return cur_val, cur
         cur, cur_val = cands[k], vals[k]
 

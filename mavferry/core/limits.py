@@ -1,0 +1,67 @@
+"""The supported input range: what a scenario or a mission may ask of mavferry.
+
+Every bound here is enforced where the input is read (scenario loading, mission
+files, ``validate``) with one line naming the file and the field, so that a value
+a ferry cannot mean never reaches the arithmetic (a speed of 1e-300 m/s, a
+hover of 1e308 s, a rate of 1e300 msg/s would overflow later, far from the
+file). ``docs/scenarios.md`` and ``docs/missions.md`` state the same table.
+"""
+
+from __future__ import annotations
+
+# ---- scenarios -------------------------------------------------------------------
+
+#: Nodes in a scenario. The planners' cycle search grows fast with N (best-cycle
+#: takes ~12 s on 20 nodes and ~2 min on 40 on this 2-core machine), so beyond this a
+#: scenario is refused rather than run for hours.
+MAX_NODES = 50
+
+#: Ground speed of the ferry (``uav.speed_m_s``, ``vehicle.speed_cap_m_s``), m/s.
+MIN_SPEED_M_S = 0.1
+MAX_SPEED_M_S = 100.0
+
+#: Cruise altitude above home (``uav.altitude_m``), m.
+MAX_ALTITUDE_M = 10_000.0
+
+#: Hover at a node (``uav.hover_s``) and a waypoint hold in a mission, s.
+MAX_HOLD_S = 3600.0
+
+#: One flow's message rate (``traffic``), msg/s.
+MAX_RATE_MSG_S = 100.0
+
+#: Distance between any two nodes, and from home to any node, m.
+MAX_DISTANCE_M = 100_000.0
+
+#: Expected messages generated during one round-robin lap (total rate × lap time).
+#: The referee simulates 400 laps, so this bounds its message count (~4 M).
+MAX_MESSAGES_PER_LAP = 10_000
+
+#: Messages one traffic replay may generate (the referee's and validate's).
+MAX_REPLAY_MESSAGES = 10_000_000
+
+#: Length of a node id and of a scenario name, characters.
+MAX_ID_CHARS = 32
+MAX_NAME_CHARS = 64
+MAX_TEXT_CHARS = 4096
+
+# ---- files -----------------------------------------------------------------------
+
+#: Largest scenario or vehicle file read, bytes (a 50-node full matrix is ~30 KB).
+MAX_SCENARIO_BYTES = 1 << 20
+
+#: Largest mission file read, bytes (65,535 items of a pretty-printed .plan fit).
+MAX_MISSION_BYTES = 64 << 20
+
+# ---- missions --------------------------------------------------------------------
+
+#: Items in a mission, home included: MISSION_COUNT carries a uint16.
+MAX_MISSION_ITEMS = 65_535
+
+#: DO_JUMP repeat count: ArduPilot stores it as an int16 (-1 = forever).
+MAX_JUMP_REPEAT = 32_767
+
+#: Cycle-waypoint visits ``validate`` flies (more needs ``--laps``).
+MAX_VALIDATE_VISITS = 20_000
+
+#: Planned flight time ``validate`` flies, s of vehicle time (30 days).
+MAX_VALIDATE_FLIGHT_S = 30 * 86_400.0
