@@ -22,6 +22,7 @@ from mavferry.cli.options import (
     kinematics_of,
     scenario_of,
 )
+from mavferry.core.route import Route
 from mavferry.core.vehicle import Kinematics
 from mavferry.mission.formats import read_mission
 from mavferry.pipeline.validate import NODE_RADIUS_M, ValidationResult, validate_mission
@@ -109,17 +110,19 @@ def run_validation(
     kinematics: Kinematics = "constant",
     wpnav_radius_m: float | None = None,
     vehicle_path: Path | None = None,
+    expect_route: str | None = None,
 ) -> ValidationResult:
     """Load both files, fly with a progress bar on stderr, return the result."""
     sc = scenario_of(scenario_arg, vehicle_path)
     profile = vehicle_profile(sc, wpnav_radius_m)
     mission = read_mission(mission_path)
+    expect = Route.parse(expect_route) if expect_route is not None else None
     with flight_progress(enabled=progress) as on_visit:
         return validate_mission(
             sc, mission, where=str(mission_path), connect=connect, speedup=speedup, laps=laps,
             seed=seed, tolerance=tolerance, radius_m=radius_m, connect_timeout_s=timeout_s,
             on_visit=on_visit,
-            kinematics=kinematics, profile=profile,
+            kinematics=kinematics, profile=profile, expect_route=expect,
         )  # fmt: skip
 
 
@@ -166,6 +169,14 @@ def validate(
     kinematics: KinematicsOpt = DEFAULT_KINEMATICS,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
+    expect_route: Annotated[
+        str | None,
+        typer.Option(
+            "--expect-route",
+            help="Refuse (before flying) a mission whose lap is not this cycle, e.g. A,B,C,D,C,B "
+            "(up to rotation).",
+        ),
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Upload, fly and follow a mission; compare the flown AD with the planned one (exit 1 on FAIL).
@@ -185,6 +196,7 @@ def validate(
         kinematics=kinematics_of(kinematics),
         wpnav_radius_m=wpnav_radius_m,
         vehicle_path=vehicle,
+        expect_route=expect_route,
     )
     print_validation(res, as_json=as_json)
     if not res.passed:

@@ -13,6 +13,7 @@ item's frame.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
@@ -182,13 +183,35 @@ def from_wire(items: Iterable[WireItem]) -> Mission:
     return Mission(tuple(out))
 
 
+def as_float32(x: float) -> float | None:
+    """``x`` rounded to the nearest float32, as a MAVLink float field carries it (None when
+    no float32 holds it)."""
+    try:
+        return float(struct.unpack("<f", struct.pack("<f", x))[0])
+    except OverflowError:
+        return None
+
+
+def same_value(x: float, y: float, tol: float) -> bool:
+    """``x`` and ``y`` are the same value on the wire: within ``tol``, or equal once both are
+    rounded to float32 (a 1e30 m altitude comes back float32-rounded, ~1e23 m away from what
+    was sent, and is still the same value); NaN equals NaN."""
+    if math.isnan(x) or math.isnan(y):
+        return math.isnan(x) and math.isnan(y)
+    if abs(x - y) <= tol:
+        return True
+    fx = as_float32(x)
+    return fx is not None and fx == as_float32(y)
+
+
 def same_item(
     a: MissionItem, b: MissionItem, *, tol_deg: float = 1e-7, tol_m: float = 1e-3
 ) -> bool:
-    """Equal up to degE7 quantisation of lat/lon and ``tol_m`` of altitude (NaN == NaN)."""
+    """Equal up to degE7 quantisation of lat/lon, ``tol_m`` of altitude and float32 rounding
+    of the params and the altitude (:func:`same_value`; NaN == NaN)."""
 
     def close(x: float, y: float, tol: float) -> bool:
-        return (math.isnan(x) and math.isnan(y)) or abs(x - y) <= tol
+        return same_value(x, y, tol)
 
     return (
         a.command == b.command
@@ -215,6 +238,7 @@ __all__ = [
     "Mission",
     "MissionItem",
     "WireItem",
+    "as_float32",
     "command_name",
     "from_wire",
     "int_to_lat_lon",
@@ -222,5 +246,6 @@ __all__ = [
     "lat_lon_to_int",
     "mavlink",
     "same_item",
+    "same_value",
     "to_wire",
 ]

@@ -62,6 +62,7 @@ def planned_visits_for(
     tol_m: float = NODE_MATCH_M,
     kinematics: Kinematics = "constant",
     profile: VehicleProfile | None = None,
+    max_items: int = 1_000_000,
 ) -> list[PlannedVisit]:
     """Planned visits of any mission (one read from a file, say) flown in ``scenario``.
 
@@ -69,7 +70,8 @@ def planned_visits_for(
     a lap starts at each pass over the first such waypoint flown. Speed starts at
     the scenario's and follows DO_CHANGE_SPEED. Times follow ``kinematics`` (the
     multicopter ``profile`` defaults to the scenario's ``[vehicle]``). For a compiled
-    mission of the same kinematics this equals :func:`planned_visits`.
+    mission of the same kinematics this equals :func:`planned_visits`. At most
+    ``max_items`` executed items are planned (a repeat-forever DO_JUMP is cut there).
     """
     labelled = label_nodes(mission, scenario, tol_m=tol_m)
     out: list[PlannedVisit] = []
@@ -80,6 +82,7 @@ def planned_visits_for(
         speed_m_s=scenario.uav.speed_m_s,
         kinematics=kinematics,
         profile=profile or scenario.vehicle,
+        max_items=max_items,
     )
     for ev in tl.events:
         node = labelled.items[ev.seq].node_id

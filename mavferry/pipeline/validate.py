@@ -37,8 +37,9 @@ from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.timelines import Visit, compare_timelines
 from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
 from mavferry.link.stub import LocalStub
+from mavferry.mission.checks import MAX_PLANNED_ITEMS, check_flight_size, check_flyable, check_lap
 from mavferry.mission.items import Mission, mavlink
-from mavferry.mission.visits import PlannedVisit, as_timeline, label_nodes, planned_visits_for
+from mavferry.mission.visits import as_timeline, label_nodes, planned_visits_for
 from mavferry.timing.legs import analytic_ad_under
 
 #: How far (m) a cycle waypoint may lie from its node by default.
@@ -148,10 +149,6 @@ def check_mission(
     return labelled
 
 
-def _lap_route(visits: list[PlannedVisit]) -> Route:
-    return Route(tuple(v.node_id for v in visits if v.lap == 1))
-
-
 def _legs(
     scenario: Scenario, planned: list[Visit], flown: list[Visit], lap_visits: int
 ) -> tuple[Leg, ...]:
@@ -234,8 +231,13 @@ def validate_mission(
     on_visit: Callable[[str, int, float], None] | None = None,
     kinematics: Kinematics = "constant",
     profile: VehicleProfile | None = None,
+    expect_route: Route | None = None,
 ) -> ValidationResult:
     """Fly ``mission`` and compare the flown AD with the planned one (module docstring).
+
+    Before anything flies, the mission's lap must visit every node (and be ``expect_route``
+    up to rotation, when given) and the flight must be one validate finishes
+    (:mod:`mavferry.mission.checks`).
 
     ``kinematics`` is the timing model of the plan, with ``profile`` (default the
     scenario's ``[vehicle]``); a stub started here flies the same model and
@@ -244,10 +246,12 @@ def validate_mission(
     t_wall = time.monotonic()
     vehicle = profile if profile is not None else scenario.vehicle
     labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
+    check_flyable(labelled, where=where)
     planned = planned_visits_for(
-        labelled, scenario, tol_m=radius_m, kinematics=kinematics, profile=vehicle
-    )
-    route = _lap_route(planned)
+        labelled, scenario, tol_m=radius_m, kinematics=kinematics, profile=vehicle,
+        max_items=MAX_PLANNED_ITEMS,
+    )  # fmt: skip
+    route = check_lap(planned, scenario, where=where, expect=expect_route)
     lap_visits = len(route)
     laps_planned = max(v.lap for v in planned)
     if laps is not None:
@@ -259,6 +263,7 @@ def validate_mission(
             )
         planned = [v for v in planned if v.lap <= laps]
         laps_planned = laps
+    check_flight_size(labelled, planned, where=where, laps=laps)
     if laps_planned < 3:
         raise MavferryError(
             f"{where}: the mission flies {laps_planned} lap(s); validate needs >= 3"

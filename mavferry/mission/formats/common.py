@@ -8,9 +8,12 @@ message names the file, the line (or JSON path) and the field.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
+from typing import Any
 
+from mavferry.core import limits
 from mavferry.core.errors import MavferryError
 from mavferry.mission.items import Mission, MissionItem, command_name, is_known_command, mavlink
 
@@ -34,13 +37,15 @@ def check_item(item: MissionItem, where: str) -> None:
         raise MissionFileError(f"{where}: frame = {item.frame} is not a known MAV_FRAME")
     for name in ("param1", "param2", "param3", "param4", "alt_m"):
         value = getattr(item, name)
-        if math.isfinite(value) and abs(value) > FLOAT32_MAX:
+        if math.isinf(value) or (math.isfinite(value) and abs(value) > FLOAT32_MAX):
             raise MissionFileError(f"{where}: {name} = {value:g} does not fit a MAVLink float32")
-    if item.has_position:
-        if not (math.isfinite(item.lat_deg) and -90.0 <= item.lat_deg <= 90.0):
-            raise MissionFileError(f"{where}: latitude = {item.lat_deg} is outside [-90, 90]")
-        if not (math.isfinite(item.lon_deg) and -180.0 <= item.lon_deg <= 180.0):
-            raise MissionFileError(f"{where}: longitude = {item.lon_deg} is outside [-180, 180]")
+    # Every item, with a position or not, goes on the wire as degE7 int32 x/y: a NaN or
+    # out-of-range value on a DO_JUMP or RTL item could not be sent at all.
+    what = "" if item.has_position else f" (on {command_name(item.command)}, write 0)"
+    if not (math.isfinite(item.lat_deg) and -90.0 <= item.lat_deg <= 90.0):
+        raise MissionFileError(f"{where}: latitude = {item.lat_deg} is outside [-90, 90]{what}")
+    if not (math.isfinite(item.lon_deg) and -180.0 <= item.lon_deg <= 180.0):
+        raise MissionFileError(f"{where}: longitude = {item.lon_deg} is outside [-180, 180]{what}")
     if not math.isfinite(item.alt_m):
         raise MissionFileError(f"{where}: altitude = {item.alt_m} is not finite")
 
@@ -57,10 +62,15 @@ def check_jumps(mission: Mission, wheres: Sequence[str]) -> None:
                 f"{wheres[seq]}: {command_name(item.command)} target = {target:g} "
                 f"is not an item of this mission (seq 1..{n - 1})"
             )
-        if not (math.isfinite(repeat) and repeat == int(repeat) and repeat >= -1):
+        if not (
+            math.isfinite(repeat)
+            and repeat == int(repeat)
+            and -1 <= repeat <= limits.MAX_JUMP_REPEAT
+        ):
             raise MissionFileError(
                 f"{wheres[seq]}: {command_name(item.command)} repeat = {repeat:g} "
-                "must be a whole number >= -1"
+                f"must be a whole number in [-1, {limits.MAX_JUMP_REPEAT}] (an int16 on the "
+                "vehicle; -1 = forever)"
             )
 
 
@@ -68,11 +78,51 @@ def check_mission(items: Sequence[MissionItem], wheres: Sequence[str], path: str
     """Check every item and the jumps; return the Mission."""
     if not items:
         raise MissionFileError(f"{path}: holds no mission items (not even home)")
+    if len(items) > limits.MAX_MISSION_ITEMS:
+        raise MissionFileError(
+            f"{path}: holds {len(items):,} items; a MAVLink mission has at most "
+            f"{limits.MAX_MISSION_ITEMS:,} (home included: MISSION_COUNT is a uint16)"
+        )
     for item, where in zip(items, wheres, strict=True):
         check_item(item, where)
     mission = Mission(tuple(items))
     check_jumps(mission, wheres)
     return mission
+
+
+def load_json(text: str, path: str) -> Any:
+    """``json.loads`` with every parser failure as one MissionFileError line: invalid JSON,
+    an integer of more than 4,300 digits, nesting too deep (RecursionError)."""
+    try:
+        return json.loads(text.lstrip("\ufeff"))
+    except json.JSONDecodeError as exc:
+        raise MissionFileError(f"{path}:{exc.lineno}: invalid JSON: {exc.msg}") from None
+    except RecursionError:
+        raise MissionFileError(f"{path}: invalid JSON: arrays or objects nested too deep") from None
+    except (ValueError, MemoryError) as exc:  # e.g. the int digits limit
+        raise MissionFileError(f"{path}: invalid JSON: {str(exc).split(':')[0][:120]}") from None
+
+
+def json_number(val: Any, where: str, *, null_ok: bool = False) -> float:
+    """A JSON number as a float (``null`` → NaN when ``null_ok``); MissionFileError naming
+    ``where`` for anything else, an integer too large for a float included."""
+    if val is None and null_ok:
+        return math.nan
+    if isinstance(val, bool) or not isinstance(val, int | float):
+        raise MissionFileError(f"{where} = {str(val)[:40]!r} is not a number")
+    try:
+        return float(val)
+    except OverflowError:
+        raise MissionFileError(f"{where} = {str(val)[:20]}... is too large a number") from None
+
+
+def json_integer(val: Any, where: str) -> int:
+    """A JSON integer (or a whole float) as an int; MissionFileError naming ``where`` else."""
+    if isinstance(val, int) and not isinstance(val, bool):
+        return val
+    if isinstance(val, float) and math.isfinite(val) and val == int(val):
+        return int(val)
+    raise MissionFileError(f"{where} = {str(val)[:40]!r} is not an integer")
 
 
 def fmt_num(x: float, decimals: int) -> str:

@@ -17,14 +17,19 @@ Point only for items with a position, so viewers show nothing at 0°, 0°).
 
 from __future__ import annotations
 
-import json
 import math
 import xml.etree.ElementTree as ET
 from typing import Any
 
 from mavferry.core.io import dumps_json
 from mavferry.core.scenario import Scenario
-from mavferry.mission.formats.common import MissionFileError, check_mission
+from mavferry.mission.formats.common import (
+    MissionFileError,
+    check_mission,
+    json_integer,
+    json_number,
+    load_json,
+)
 from mavferry.mission.items import Mission, MissionItem, command_name
 
 _KML_NS = "http://www.opengis.net/kml/2.2"
@@ -118,10 +123,7 @@ def geojson_dumps(
 
 def geojson_loads(text: str, path: str = "<text>") -> Mission:
     """The mission stored in a mavferry GeoJSON file (its ``kind: "item"`` features)."""
-    try:
-        data = json.loads(text.lstrip("\ufeff"))
-    except json.JSONDecodeError as exc:
-        raise MissionFileError(f"{path}:{exc.lineno}: invalid JSON: {exc.msg}") from None
+    data = load_json(text, path)
     if not isinstance(data, dict) or data.get("type") != "FeatureCollection":
         raise MissionFileError(f"{path}: type is not 'FeatureCollection'")
     feats = data.get("features")
@@ -242,6 +244,8 @@ def kml_loads(text: str, path: str = "<text>") -> Mission:
         root = ET.fromstring(text.lstrip("\ufeff").encode("utf-8"))
     except ET.ParseError as exc:
         raise MissionFileError(f"{path}:{exc.position[0]}: invalid XML: {exc}") from None
+    except (RecursionError, ValueError, MemoryError) as exc:
+        raise MissionFileError(f"{path}: invalid XML: {type(exc).__name__}") from None
     ns = {"k": _KML_NS}
     rows: list[tuple[int, MissionItem, str]] = []
     for k, pm in enumerate(root.iter(f"{{{_KML_NS}}}Placemark")):
@@ -290,20 +294,7 @@ def _text_num(text: str, where: str) -> float:
         raise MissionFileError(f"{where} = {text.strip()[:30]!r} is not a number") from None
 
 
-def _number(val: Any, where: str, *, null_ok: bool = False) -> float:
-    if val is None and null_ok:
-        return math.nan
-    if isinstance(val, bool) or not isinstance(val, int | float):
-        raise MissionFileError(f"{where} = {val!r} is not a number")
-    return float(val)
+_number = json_number
 
 
-def _integer(val: Any, where: str) -> int:
-    if (
-        isinstance(val, bool)
-        or not isinstance(val, int | float)
-        or not math.isfinite(val)
-        or val != int(val)
-    ):
-        raise MissionFileError(f"{where} = {val!r} is not an integer")
-    return int(val)
+_integer = json_integer

@@ -19,14 +19,23 @@ so files whose ids are not their seqs (edited in QGC) load right too.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import replace
 from typing import Any, NoReturn
 
 from mavferry.core.io import dumps_json
-from mavferry.mission.formats.common import MissionFileError, check_mission
+from mavferry.mission.formats.common import (
+    MissionFileError,
+    check_mission,
+    json_integer,
+    json_number,
+    load_json,
+)
 from mavferry.mission.items import Mission, MissionItem, mavlink
+
+#: The ``.plan`` file version and its ``mission`` version that QGC writes and reads.
+PLAN_VERSION = 1
+MISSION_VERSION = 2
 
 FIRMWARE_ARDUPILOT = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA  # 3
 VEHICLE_QUADROTOR = mavlink.MAV_TYPE_QUADROTOR  # 2
@@ -93,25 +102,24 @@ def dumps(mission: Mission, *, cruise_speed_m_s: float | None = None) -> str:
             "items": items,
             "plannedHomePosition": [home.lat_deg, home.lon_deg, home.alt_m],
             "vehicleType": VEHICLE_QUADROTOR,
-            "version": 2,
+            "version": MISSION_VERSION,
         },
         "rallyPoints": {"points": [], "version": 2},
-        "version": 1,
+        "version": PLAN_VERSION,
     }
     return dumps_json(plan, indent=4) + "\n"
 
 
 def loads(text: str, path: str = "<text>") -> Mission:
     """Parse ``.plan`` JSON; MissionFileError names ``path`` and the JSON field."""
-    try:
-        data = json.loads(text.lstrip("\ufeff"))
-    except json.JSONDecodeError as exc:
-        raise MissionFileError(f"{path}:{exc.lineno}: invalid JSON: {exc.msg}") from None
+    data = load_json(text, path)
     r = _Reader(path)
     if not isinstance(data, dict) or data.get("fileType") != "Plan":
         got = data.get("fileType") if isinstance(data, dict) else type(data).__name__
-        raise MissionFileError(f"{path}: fileType = {got!r}, expected 'Plan'")
+        raise MissionFileError(f"{path}: fileType = {str(got)[:40]!r}, expected 'Plan'")
+    r.version(data.get("version"), "version", PLAN_VERSION)
     mission = r.obj(data, "mission", "mission")
+    r.version(mission.get("version"), "mission.version", MISSION_VERSION)
     home = mission.get("plannedHomePosition")
     if not isinstance(home, list) or len(home) != 3:
         r.fail("mission.plannedHomePosition", "must be [lat, lon, alt]")
@@ -191,21 +199,15 @@ class _Reader:
         return val
 
     def number(self, val: Any, where: str, *, null_ok: bool = False) -> float:
-        if val is None and null_ok:
-            return math.nan
-        if isinstance(val, bool) or not isinstance(val, int | float):
-            self.fail(where, f"= {val!r} is not a number")
-        return float(val)
+        return json_number(val, f"{self.path}: {where}", null_ok=null_ok)
 
     def integer(self, val: Any, where: str) -> int:
-        if (
-            isinstance(val, bool)
-            or not isinstance(val, int | float)
-            or not math.isfinite(val)
-            or val != int(val)
-        ):
-            self.fail(where, f"= {val!r} is not an integer")
-        return int(val)
+        return json_integer(val, f"{self.path}: {where}")
+
+    def version(self, val: Any, where: str, expected: int) -> None:
+        """QGC refuses a plan of another version; so do we (``99`` or ``"one"`` included)."""
+        if isinstance(val, bool) or not isinstance(val, int) or val != expected:
+            self.fail(where, f"= {repr(val)[:20]}: this reader knows version {expected} only")
 
 
 __all__ = ["FIRMWARE_ARDUPILOT", "VEHICLE_QUADROTOR", "dumps", "loads"]

@@ -1,0 +1,121 @@
+"""What ``validate`` checks in a mission before anything flies (issue 15).
+
+A mission file that is a valid MAVLink mission may still be one that validate
+cannot fly to an end in bounded time, or one whose lap is not the cycle the user
+meant. These checks run on the items and on the planned visits (the DO_JUMP-
+interpreted timeline) *before* the upload, so that with ``--connect`` to a real
+vehicle a mission is rejected before it is flown, never after:
+
+- :func:`check_flyable`: speeds (DO_CHANGE_SPEED) and holds within the supported
+  range (:mod:`mavferry.core.limits`);
+- :func:`check_lap`: the first lap visits every node of the scenario, and is the
+  ``--expect-route`` cycle when one is given (up to rotation);
+- :func:`check_flight_size`: a repeat-forever DO_JUMP needs ``--laps``; the visits and
+  the planned flight time stay within what validate flies.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from mavferry.core import limits
+from mavferry.core.errors import MavferryError
+from mavferry.core.route import Route, RouteError
+from mavferry.core.scenario import Scenario
+from mavferry.mission.interpret import JUMP_REPEAT_FOREVER
+from mavferry.mission.items import Mission, command_name, mavlink
+from mavferry.mission.visits import PlannedVisit
+
+#: Executed items validate plans at most (a repeat-forever DO_JUMP is cut here; a lap
+#: of a compiled mission is ~2 items per visit).
+MAX_PLANNED_ITEMS = 4 * limits.MAX_VALIDATE_VISITS
+
+_HOLD_COMMANDS = (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME)
+
+
+def check_flyable(mission: Mission, *, where: str) -> None:
+    """MavferryError (exit 2) for a DO_CHANGE_SPEED outside the supported speeds or a hold
+    longer than :data:`~mavferry.core.limits.MAX_HOLD_S`, naming the item."""
+    for seq, item in enumerate(mission.items):
+        if seq == 0:
+            continue
+        name = command_name(item.command)
+        if item.command == mavlink.MAV_CMD_DO_CHANGE_SPEED and item.param2 > 0:
+            speed = item.param2
+            if not limits.MIN_SPEED_M_S <= speed <= limits.MAX_SPEED_M_S:
+                raise MavferryError(
+                    f"{where}: item {seq} ({name}) speed = {speed:g} m/s is outside "
+                    f"[{limits.MIN_SPEED_M_S:g}, {limits.MAX_SPEED_M_S:g}], the speeds validate flies"
+                )
+        hold = item.param1 if item.command in _HOLD_COMMANDS else 0.0
+        if math.isfinite(hold) and hold > limits.MAX_HOLD_S:
+            raise MavferryError(
+                f"{where}: item {seq} ({name}) hold = {hold:g} s is more than "
+                f"{limits.MAX_HOLD_S:g} s, the longest hold validate flies"
+            )
+
+
+def check_lap(
+    planned: Sequence[PlannedVisit],
+    scenario: Scenario,
+    *,
+    where: str,
+    expect: Route | None = None,
+) -> Route:
+    """The cycle of the first lap (visits of lap 1), checked to visit every node and, with
+    ``expect``, to be that cycle up to rotation; MavferryError (exit 2) otherwise."""
+    route = Route(tuple(v.node_id for v in planned if v.lap == 1))
+    try:
+        route.validate(scenario)
+    except RouteError as exc:
+        raise MavferryError(
+            f"{where}: the lap the mission flies is not a ferry cycle: {exc}"
+        ) from None
+    if expect is not None:
+        try:
+            expect.validate(scenario)
+        except RouteError as exc:
+            raise MavferryError(f"--expect-route: {exc}") from None
+        if route.canonical() != expect.canonical():
+            raise MavferryError(
+                f"{where}: the mission's lap is {route}, not the expected route {expect} "
+                "(compared up to rotation; the direction counts)"
+            )
+    return route
+
+
+def check_flight_size(
+    mission: Mission, planned: Sequence[PlannedVisit], *, where: str, laps: int | None
+) -> None:
+    """Refuse (exit 2) a flight validate would not finish: a repeat-forever DO_JUMP or a
+    cut plan without ``--laps``, more than :data:`~mavferry.core.limits.MAX_VALIDATE_VISITS`
+    visits, or more than :data:`~mavferry.core.limits.MAX_VALIDATE_FLIGHT_S` of flight."""
+    if laps is None:
+        forever = next(
+            (
+                seq
+                for seq, it in enumerate(mission.items)
+                if it.command == mavlink.MAV_CMD_DO_JUMP and it.param2 == JUMP_REPEAT_FOREVER
+            ),
+            None,
+        )
+        if forever is not None:
+            raise MavferryError(
+                f"{where}: item {forever} (MAV_CMD_DO_JUMP) repeats forever (repeat -1): give "
+                "--laps K to fly K laps"
+            )
+    if len(planned) > limits.MAX_VALIDATE_VISITS:
+        raise MavferryError(
+            f"{where}: the mission flies {len(planned):,} node visits; validate flies at most "
+            f"{limits.MAX_VALIDATE_VISITS:,} (give --laps K)"
+        )
+    if planned and not planned[-1].done_s <= limits.MAX_VALIDATE_FLIGHT_S:
+        raise MavferryError(
+            f"{where}: the planned flight lasts {planned[-1].done_s:,.0f} s; validate flies at "
+            f"most {limits.MAX_VALIDATE_FLIGHT_S:,.0f} s (30 days; give --laps K, or check the "
+            "speeds and holds)"
+        )
+
+
+__all__ = ["MAX_PLANNED_ITEMS", "check_flight_size", "check_flyable", "check_lap"]
