@@ -6,6 +6,7 @@ import argparse
 import sys
 import time
 import traceback
+from collections.abc import Callable
 
 from mavferry.mission.items import DEFAULT_CLIMB_M_S
 
@@ -19,23 +20,38 @@ def _home(text: str) -> tuple[float, float, float]:
         alt = float(parts[2]) if len(parts) > 2 else 0.0
     except (ValueError, IndexError):
         raise argparse.ArgumentTypeError(f"{text!r}: expected LAT,LON[,ALT]") from None
-    if not (-90 <= lat <= 90 and -180 <= lon <= 180 and alt == alt):
-        raise argparse.ArgumentTypeError(f"{text!r}: not a position")
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180 and -1000 <= alt <= 100_000):
+        raise argparse.ArgumentTypeError(f"{text!r}: not a position (alt in -1000..100000 m)")
     return lat, lon, alt
+
+
+#: The largest value a time, speed or rate flag takes (a finite bound: inf would hang).
+_FLAG_MAX = 1e6
 
 
 def _positive(text: str) -> float:
     value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{text}: must be > 0")
+    if not 1e-3 <= value <= _FLAG_MAX:
+        raise argparse.ArgumentTypeError(f"{text}: must be in [0.001, {_FLAG_MAX:g}]")
     return value
 
 
 def _nonneg(text: str) -> float:
     value = float(text)
-    if not value >= 0:
-        raise argparse.ArgumentTypeError(f"{text}: must be >= 0")
+    if not 0 <= value <= _FLAG_MAX:
+        raise argparse.ArgumentTypeError(f"{text}: must be in [0, {_FLAG_MAX:g}]")
     return value
+
+
+def _int_in(lo: int, hi: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        value = int(text)
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{text}: must be an integer in {lo}..{hi}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
 
 
 #: Multicopter profile flags: (flag, VehicleProfile field, help).
@@ -71,7 +87,7 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--speedup",
-        type=float,
+        type=_nonneg,
         default=1.0,
         help="simulated seconds per wall second; 0 = as fast as possible. Default 1",
     )
@@ -94,22 +110,24 @@ def parser() -> argparse.ArgumentParser:
                        default=None, dest=field, help=f"multicopter: {what}")  # fmt: skip
     p.add_argument(
         "--prearm-s",
-        type=float,
+        type=_nonneg,
         default=0.0,
         help="refuse to arm for this many simulated seconds after boot "
         "(a real ArduCopter SITL needs ~40 s). Default 0",
     )
-    p.add_argument("--sysid", type=int, default=1, help="MAVLink system id. Default 1")
+    p.add_argument(
+        "--sysid", type=_int_in(1, 255), default=1, help="MAVLink system id (1..255). Default 1"
+    )
     p.add_argument(
         "--exit-idle-s",
-        type=float,
+        type=_nonneg,
         default=0.0,
         help="exit after this many wall seconds without a message from a ground station "
         "(0 = never)",
     )
     p.add_argument(
         "--parent-pid",
-        type=int,
+        type=_int_in(0, 2**31 - 1),
         default=0,
         help="exit when this process is gone (for stubs started by tests and validate)",
     )

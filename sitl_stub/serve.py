@@ -10,6 +10,7 @@ from collections.abc import Callable
 from typing import Any
 
 from sitl_stub.autopilot import Autopilot
+from sitl_stub.datagrams import reader_for
 
 
 def serve(
@@ -29,13 +30,14 @@ def serve(
     (``autopilot.step``) is a bug of the stub and propagates: the flight is void.
     """
     fd = getattr(conn, "fd", None)
+    link = reader_for(conn)  # UDP: each datagram parsed on its own (sitl_stub.datagrams)
     errors = 0
     next_parent_check = 0.0
     while True:
         wall = time.monotonic()
         for _ in range(500):  # drain what is queued, but keep flying
             try:
-                m = conn.recv_msg()
+                m = link.recv_msg()
             except Exception as exc:  # garbage the parser did not like
                 errors += 1
                 if errors <= 20:

@@ -57,6 +57,7 @@ from mavferry.link.telemetry import (
     VehicleStatus,
     mode_name,
 )
+from mavferry.link.urls import check_connect_url
 from mavferry.mission.items import Mission, WireItem, from_wire, mavlink, same_item, to_wire
 
 
@@ -78,6 +79,7 @@ def open_connection(url: str, source_system: int, source_component: int, timeout
     process keep the defaults they expect)."""
     from pymavlink import mavutil
 
+    check_connect_url(url)
     try:
         # no ``dialect=`` argument: it would call mavutil.set_dialect() for the whole process
         conn = mavutil.mavlink_connection(
