@@ -18,7 +18,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from mavferry.core.errors import MavferryError
+from mavferry.core import io
 from mavferry.core.io import dumps_json
 
 app = typer.Typer(
@@ -74,6 +74,6 @@ def fmt(value: Any) -> str:
 
 
 def check_new_file(path: Path, force: bool) -> None:
-    """Refuse to overwrite what the user has unless ``--force``."""
-    if path.exists() and not force:
-        raise MavferryError(f"{path}: already exists (use --force to overwrite)")
+    """Refuse to overwrite what the user has, or to write through a symbolic link, unless
+    ``--force`` (:func:`mavferry.core.io.check_new_file`)."""
+    io.check_new_file(path, force)

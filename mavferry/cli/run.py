@@ -70,14 +70,14 @@ def run_cmd(
 ) -> None:
     """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures."""
     from mavferry.cli.validate import flight_progress, print_validation
-    from mavferry.pipeline.run import run, run_files
+    from mavferry.pipeline.run import default_out_dir, run, run_files
 
     t0 = time.monotonic()
     algo = algo_opt.value
     sc = scenario_of(scenario, vehicle)
     kin = kinematics_of(kinematics)
     profile = vehicle_profile(sc, wpnav_radius_m)
-    out = out or Path("runs") / f"{sc.name}-{algo}-{seed}"
+    out = out or default_out_dir(sc, algo, seed)
     for name in run_files(algo):
         check_new_file(out / name, force)
     con = out_console(as_json)

@@ -1,5 +1,6 @@
 """Files in and out: JSON that scripts can read (numpy scalars become Python numbers,
-inf/NaN become null) and where the bundled scenarios live.
+inf/NaN become null), where the bundled scenarios live, and safe output paths (folder
+names from user text, nothing written outside the output folder or through a symlink).
 
 The one rule for JSON: everything mavferry writes as JSON (files, ``--json``, the
 sweep's results, saved models' metadata, worker pipes) goes through :func:`dumps_json`,
@@ -10,6 +11,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -60,3 +63,50 @@ def bundled_scenario(name: str) -> Path:
             f"{path}: bundled scenario {name!r} not found (is mavferry installed from its source tree?)"
         )
     return path
+
+
+# --------------------------------------------------------------------------- safe paths
+
+_UNSAFE_NAME = re.compile(r"[^A-Za-z0-9._-]+")
+
+#: Longest folder name derived from a scenario name.
+MAX_FOLDER_NAME = 64
+
+
+def safe_folder_name(name: str) -> str:
+    """One path component derived from ``name`` (a scenario's, say): every run of characters
+    other than ASCII letters, digits, ``.``, ``_`` and ``-`` becomes ``_``, leading dots go
+    (no hidden folders, no ``..``), at most :data:`MAX_FOLDER_NAME` characters; never empty.
+
+    ``"../../escaped"`` → ``"_.._escaped"``, ``"/etc/x"`` → ``"_etc_x"``.
+    """
+    slug = _UNSAFE_NAME.sub("_", name).lstrip(".")[:MAX_FOLDER_NAME]
+    return slug if slug.strip("._-") else "scenario"
+
+
+def path_inside(root: Path, *parts: str) -> Path:
+    """``root / parts``, refusing (MavferryError) a path that leaves ``root`` once ``..``
+    and symbolic links are resolved."""
+    path = root.joinpath(*parts)
+    base = root.resolve()
+    try:
+        path.resolve().relative_to(base)
+    except ValueError:
+        raise MavferryError(
+            f"{path}: resolves outside the output folder {root} (a '..' or a symbolic link)"
+        ) from None
+    return path
+
+
+def check_new_file(path: Path, force: bool) -> None:
+    """Refuse to write over what the user has unless ``force``: an existing file, or a
+    symbolic link (even a dangling one: writing would create or change its target)."""
+    if force:
+        return
+    if path.is_symlink():
+        raise MavferryError(
+            f"{path}: is a symbolic link (to {os.readlink(path)}); refusing to write through it "
+            "(use --force)"
+        )
+    if path.exists():
+        raise MavferryError(f"{path}: already exists (use --force to overwrite)")

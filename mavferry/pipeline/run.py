@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+from mavferry.core.io import path_inside, safe_folder_name
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.mission.compiler import CompiledMission, compile_mission
@@ -50,6 +51,18 @@ def run_files(algo: str) -> tuple[str, ...]:
     from mavferry.pipeline.train import output_files
 
     return (*output_files(algo), *RUN_FILES)
+
+
+#: The folder every default run folder is made in.
+RUNS_DIR = Path("runs")
+
+
+def default_out_dir(scenario: Scenario, algo: str, seed: int) -> Path:
+    """``runs/<scenario name>-<algo>-<seed>/``, the name made a safe single folder name
+    (``name = "../../x"`` or an absolute name cannot lead out of ``runs/``)."""
+    return path_inside(
+        RUNS_DIR, f"{safe_folder_name(scenario.name)}-{safe_folder_name(algo)}-{seed}"
+    )
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mavferry.core.errors import read_user_text
+from mavferry.core import limits
+from mavferry.core.errors import MavferryError, read_user_text
+from mavferry.core.io import check_new_file
 from mavferry.mission.compiler import CompiledMission
 from mavferry.mission.formats import mapfiles, plan, waypoints
 from mavferry.mission.formats.common import MissionFileError
@@ -85,7 +87,8 @@ def read_mission(path: str | Path, fmt: str | None = None) -> Mission:
     if p.is_dir():
         raise MissionFileError(f"{path}: is a directory, not a mission file")
     kind = format_for(path, fmt)
-    return loads(read_user_text(path, "mission", MissionFileError), kind, str(path))
+    text = read_user_text(path, "mission", MissionFileError, max_bytes=limits.MAX_MISSION_BYTES)
+    return loads(text, kind, str(path))
 
 
 def write_mission(
@@ -97,15 +100,22 @@ def write_mission(
 ) -> Path:
     """Write ``mission`` to ``path`` (format by extension unless ``fmt``); return the path.
 
-    Refuses to overwrite an existing file unless ``force``.
+    Refuses to overwrite an existing file, or to write through a symbolic link (a dangling
+    one would create its target), unless ``force``.
     """
     kind = format_for(path, fmt)
     p = Path(path)
-    if p.exists() and not force:
-        raise MissionFileError(f"{path}: already exists (use --force to overwrite)")
+    try:
+        check_new_file(p, force)
+    except MavferryError as exc:
+        raise MissionFileError(str(exc)) from None
     text = dumps(mission, kind)
     try:
-        p.write_text(text, encoding="utf-8", newline="\n")
+        # "x" (O_EXCL) also refuses a link or a file that appeared since the check
+        with open(p, "w" if force else "x", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+    except FileExistsError:
+        raise MissionFileError(f"{path}: already exists (use --force to overwrite)") from None
     except OSError as exc:
         raise MissionFileError(f"{path}: cannot write: {exc.strerror}") from None
     return p
