@@ -242,3 +242,15 @@ def test_fuzz_scenarios_never_escape_as_another_exception(tmp_path):
         simulate_ad(sc, rr, laps=20)
     assert refused >= 30  # most mutations are hostile
     assert time.monotonic() - t0 < 30
+
+
+def test_train_folder_route_json_is_read_safely(tmp_path):
+    from mavferry.cli.mission import route_from_dir
+
+    os.mkfifo(tmp_path / "route.json")
+    with pytest.raises(MavferryError, match="is not a regular file"):
+        route_from_dir(tmp_path)
+    (tmp_path / "route.json").unlink()
+    (tmp_path / "route.json").write_text('{"route": ' + "[" * 100_000 + "]" * 100_000 + "}")
+    with pytest.raises(MavferryError, match=r"route\.json: invalid JSON: arrays or objects nested"):
+        route_from_dir(tmp_path)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 from typing import Annotated
 
@@ -23,6 +22,7 @@ from mavferry.cli.options import (
     scenario_of,
 )
 from mavferry.core.errors import MavferryError
+from mavferry.core.io import read_user_json
 from mavferry.core.route import Route, RouteError
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import VehicleProfile
@@ -33,16 +33,9 @@ from mavferry.mission.formats import format_for, write_mission
 def route_from_dir(train_dir: Path) -> Route:
     """The route in ``TRAIN_DIR/route.json`` (an object with ``"route": ["A", "B", ...]``)."""
     path = train_dir / "route.json"
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise MavferryError(
-            f"{path}: no such file (is {train_dir} a train --out folder?)"
-        ) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MavferryError(f"{path}: cannot read: {exc}") from None
-    except json.JSONDecodeError as exc:
-        raise MavferryError(f"{path}:{exc.lineno}: invalid JSON: {exc.msg}") from None
+    if not path.exists():
+        raise MavferryError(f"{path}: no such file (is {train_dir} a train --out folder?)")
+    data = read_user_json(path, "route")  # a regular file, size-capped, one-line errors
     nodes = data.get("route") if isinstance(data, dict) else None
     if not isinstance(nodes, list) or not all(isinstance(x, str) and x for x in nodes):
         raise MavferryError(f'{path}: route must be a list of node ids, e.g. "route": ["A", "B"]')

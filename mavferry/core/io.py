@@ -17,7 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from mavferry.core.errors import MavferryError
+from mavferry.core.errors import MavferryError, read_user_text
 
 
 def json_ready(value: Any) -> Any:
@@ -110,3 +110,25 @@ def check_new_file(path: Path, force: bool) -> None:
         )
     if path.exists():
         raise MavferryError(f"{path}: already exists (use --force to overwrite)")
+
+
+# --------------------------------------------------------------------------- user JSON
+
+
+def parse_json(text: str, where: str, error: type[MavferryError] = MavferryError) -> Any:
+    """``json.loads`` with every parser failure as one ``error`` line naming ``where``:
+    invalid JSON (with its line), an integer of more than 4,300 digits, nesting too deep."""
+    try:
+        return json.loads(text.lstrip("\ufeff"))
+    except json.JSONDecodeError as exc:
+        raise error(f"{where}:{exc.lineno}: invalid JSON: {exc.msg}") from None
+    except RecursionError:
+        raise error(f"{where}: invalid JSON: arrays or objects nested too deep") from None
+    except (ValueError, MemoryError) as exc:  # e.g. the int digits limit
+        raise error(f"{where}: invalid JSON: {str(exc).split(':')[0][:120]}") from None
+
+
+def read_user_json(path: Path, what: str, *, max_bytes: int = 16 << 20) -> Any:
+    """A small JSON file the user points at (a train folder's ``route.json``): a regular
+    file of at most ``max_bytes``, parsed with :func:`parse_json`."""
+    return parse_json(read_user_text(path, what, max_bytes=max_bytes), str(path))

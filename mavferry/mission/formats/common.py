@@ -8,13 +8,13 @@ message names the file, the line (or JSON path) and the field.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Sequence
 from typing import Any
 
 from mavferry.core import limits
 from mavferry.core.errors import MavferryError
+from mavferry.core.io import parse_json
 from mavferry.mission.items import Mission, MissionItem, command_name, is_known_command, mavlink
 
 
@@ -93,14 +93,7 @@ def check_mission(items: Sequence[MissionItem], wheres: Sequence[str], path: str
 def load_json(text: str, path: str) -> Any:
     """``json.loads`` with every parser failure as one MissionFileError line: invalid JSON,
     an integer of more than 4,300 digits, nesting too deep (RecursionError)."""
-    try:
-        return json.loads(text.lstrip("\ufeff"))
-    except json.JSONDecodeError as exc:
-        raise MissionFileError(f"{path}:{exc.lineno}: invalid JSON: {exc.msg}") from None
-    except RecursionError:
-        raise MissionFileError(f"{path}: invalid JSON: arrays or objects nested too deep") from None
-    except (ValueError, MemoryError) as exc:  # e.g. the int digits limit
-        raise MissionFileError(f"{path}: invalid JSON: {str(exc).split(':')[0][:120]}") from None
+    return parse_json(text, path, MissionFileError)
 
 
 def json_number(val: Any, where: str, *, null_ok: bool = False) -> float:
