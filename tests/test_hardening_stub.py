@@ -191,3 +191,13 @@ def test_serial_connect_needs_no_extra_install():
         VehicleLink.connect("/dev/ttyUSB_mavferry_test", timeout=1)
     assert "serial" not in str(exc.value).lower() or "No module" not in str(exc.value)
     assert "No module named" not in str(exc.value)
+
+
+def test_a_stub_refusing_its_flags_is_one_line():
+    from mavferry.link.stub import LocalStub
+
+    with pytest.raises(MavferryError) as exc:
+        LocalStub(extra_args=("--sysid", "300")).start()
+    assert "\n" not in str(exc.value) and "--sysid: 300: must be an integer in 1..255" in str(
+        exc.value
+    )

@@ -55,7 +55,7 @@ def run_cmd(
         typer.Option(help="Validate on this autopilot instead of a sitl-stub started here."),
     ] = None,
     speedup: Annotated[
-        float, typer.Option(help="Stub speed-up (0 = as fast as possible).", min=0)
+        float, typer.Option(help="Stub speed-up (0 = as fast as possible).", min=0, max=1e6)
     ] = 0.0,
     tolerance: Annotated[
         float, typer.Option(help="Validation tolerance (relative).", min=0)

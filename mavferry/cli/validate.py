@@ -144,7 +144,7 @@ def validate(
     speedup: Annotated[
         float,
         typer.Option(
-            help="Stub speed-up (simulated s per wall s; 0 = as fast as possible).", min=0
+            help="Stub speed-up (simulated s per wall s; 0 = as fast as possible).", min=0, max=1e6
         ),
     ] = 0.0,
     fly_laps: Annotated[

@@ -109,7 +109,8 @@ class LocalStub:
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
                 self.stop()
-                raise MavferryError(f"sitl-stub exited at start: {self.log()}", exit_code=1)
+                last = (self.log().strip().splitlines() or ["no output"])[-1]
+                raise MavferryError(f"sitl-stub exited at start: {last}", exit_code=1)
             if "sitl-stub: sysid" in self.log():
                 return self
             time.sleep(0.02)
