@@ -250,10 +250,24 @@ def test_repeat_forever_needs_laps(network1, n1_compiled):
 
 def test_too_many_laps_needs_laps(network1, n1_compiled):
     items = list(n1_compiled.mission.items)
-    items[9] = replace(items[9], param2=float(limits.MAX_JUMP_REPEAT))
+    items[9] = replace(items[9], param2=3500.0)  # 21,006 visits in ~24,500 items
     many = Mission(tuple(items))
-    _refused_before_connecting(network1, many, r"node visits; validate flies at most 20,000")
+    _refused_before_connecting(network1, many, r"21,006 node visits; validate flies at most 20,000")
     _passes_checks(network1, many, laps=4)
+    items[9] = replace(items[9], param2=float(limits.MAX_JUMP_REPEAT))
+    most = Mission(tuple(items))
+    _refused_before_connecting(network1, most, r"executes more than 80,000 items")
+    _passes_checks(network1, most, laps=4)
+
+
+def test_a_plan_cut_at_the_item_cap_needs_laps(network1, n1_compiled):
+    """Many DO items per visit: the 80,000 planned items run out before 20,000 visits."""
+    items = list(n1_compiled.mission.items)
+    speed = items[2]
+    body = [x for wp in items[3:9] for x in (wp, *[speed] * 20)]
+    jump = replace(items[9], param1=3.0, param2=2000.0)
+    cut = Mission((*items[:3], *body, jump, items[10]))
+    _refused_before_connecting(network1, cut, "executes more than 80,000 items")
 
 
 @pytest.mark.parametrize(

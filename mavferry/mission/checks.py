@@ -10,8 +10,9 @@ vehicle a mission is rejected before it is flown, never after:
   range (:mod:`mavferry.core.limits`);
 - :func:`check_lap`: the first lap visits every node of the scenario, and is the
   ``--expect-route`` cycle when one is given (up to rotation);
-- :func:`check_flight_size`: a repeat-forever DO_JUMP needs ``--laps``; the visits and
-  the planned flight time stay within what validate flies.
+- :func:`check_flight_size`: a repeat-forever DO_JUMP (or a plan cut at
+  :data:`MAX_PLANNED_ITEMS` executed items) needs ``--laps``; the visits and the planned
+  flight time stay within what validate flies.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from mavferry.core import limits
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route, RouteError
 from mavferry.core.scenario import Scenario
-from mavferry.mission.interpret import JUMP_REPEAT_FOREVER
+from mavferry.mission.interpret import JUMP_REPEAT_FOREVER, execute
 from mavferry.mission.items import Mission, command_name, mavlink
 from mavferry.mission.visits import PlannedVisit
 
@@ -105,6 +106,11 @@ def check_flight_size(
                 f"{where}: item {forever} (MAV_CMD_DO_JUMP) repeats forever (repeat -1): give "
                 "--laps K to fly K laps"
             )
+    if laps is None and len(execute(mission, max_items=MAX_PLANNED_ITEMS)) >= MAX_PLANNED_ITEMS:
+        raise MavferryError(
+            f"{where}: the mission executes more than {MAX_PLANNED_ITEMS:,} items; validate "
+            "plans at most that many (give --laps K)"
+        )
     if len(planned) > limits.MAX_VALIDATE_VISITS:
         raise MavferryError(
             f"{where}: the mission flies {len(planned):,} node visits; validate flies at most "
