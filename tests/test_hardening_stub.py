@@ -201,3 +201,19 @@ def test_a_stub_refusing_its_flags_is_one_line():
     assert "\n" not in str(exc.value) and "--sysid: 300: must be an integer in 1..255" in str(
         exc.value
     )
+
+
+@pytest.mark.sitl
+def test_upload_verifies_an_altitude_only_float32_holds(start_stub):
+    """1e30 m goes to the vehicle as a float32 and comes back ~1e23 m away: the same value."""
+    from dataclasses import replace
+
+    stub = start_stub(speedup=0, home=HOME)
+    m = mission(3)
+    items = list(m.items)
+    items[3] = replace(items[3], alt_m=1e30)
+    odd = Mission(tuple(items))
+    with VehicleLink.connect(stub.url, timeout=5) as link:
+        link.upload(odd)
+        got = link.verify(odd)
+    assert got.items[3].alt_m != 1e30
