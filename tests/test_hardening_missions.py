@@ -244,7 +244,9 @@ def test_repeat_forever_needs_laps(network1, n1_compiled):
     items = list(n1_compiled.mission.items)
     items[9] = replace(items[9], param2=-1.0)
     forever = Mission(tuple(items))
-    _refused_before_connecting(network1, forever, r"repeats forever \(repeat -1\): give --laps K")
+    _refused_before_connecting(
+        network1, forever, r"repeats forever \(repeat -1\): give --fly-laps K"
+    )
     _passes_checks(network1, forever, laps=3)
 
 

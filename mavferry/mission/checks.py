@@ -11,7 +11,7 @@ vehicle a mission is rejected before it is flown, never after:
 - :func:`check_lap`: the first lap visits every node of the scenario, and is the
   ``--expect-route`` cycle when one is given (up to rotation);
 - :func:`check_flight_size`: a repeat-forever DO_JUMP (or a plan cut at
-  :data:`MAX_PLANNED_ITEMS` executed items) needs ``--laps``; the visits and the planned
+  :data:`MAX_PLANNED_ITEMS` executed items) needs ``--fly-laps``; the visits and the planned
   flight time stay within what validate flies.
 """
 
@@ -90,7 +90,7 @@ def check_flight_size(
     mission: Mission, planned: Sequence[PlannedVisit], *, where: str, laps: int | None
 ) -> None:
     """Refuse (exit 2) a flight validate would not finish: a repeat-forever DO_JUMP or a
-    cut plan without ``--laps``, more than :data:`~mavferry.core.limits.MAX_VALIDATE_VISITS`
+    cut plan without ``--fly-laps``, more than :data:`~mavferry.core.limits.MAX_VALIDATE_VISITS`
     visits, or more than :data:`~mavferry.core.limits.MAX_VALIDATE_FLIGHT_S` of flight."""
     if laps is None:
         forever = next(
@@ -104,22 +104,22 @@ def check_flight_size(
         if forever is not None:
             raise MavferryError(
                 f"{where}: item {forever} (MAV_CMD_DO_JUMP) repeats forever (repeat -1): give "
-                "--laps K to fly K laps"
+                "--fly-laps K to fly K laps"
             )
     if laps is None and len(execute(mission, max_items=MAX_PLANNED_ITEMS)) >= MAX_PLANNED_ITEMS:
         raise MavferryError(
             f"{where}: the mission executes more than {MAX_PLANNED_ITEMS:,} items; validate "
-            "plans at most that many (give --laps K)"
+            "plans at most that many (give --fly-laps K)"
         )
     if len(planned) > limits.MAX_VALIDATE_VISITS:
         raise MavferryError(
             f"{where}: the mission flies {len(planned):,} node visits; validate flies at most "
-            f"{limits.MAX_VALIDATE_VISITS:,} (give --laps K)"
+            f"{limits.MAX_VALIDATE_VISITS:,} (give --fly-laps K)"
         )
     if planned and not planned[-1].done_s <= limits.MAX_VALIDATE_FLIGHT_S:
         raise MavferryError(
             f"{where}: the planned flight lasts {planned[-1].done_s:,.0f} s; validate flies at "
-            f"most {limits.MAX_VALIDATE_FLIGHT_S:,.0f} s (30 days; give --laps K, or check the "
+            f"most {limits.MAX_VALIDATE_FLIGHT_S:,.0f} s (30 days; give --fly-laps K, or check the "
             "speeds and holds)"
         )
 
