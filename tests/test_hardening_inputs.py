@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import os
 import random
+import re
 import time
 from pathlib import Path
 
@@ -254,3 +255,19 @@ def test_train_folder_route_json_is_read_safely(tmp_path):
     (tmp_path / "route.json").write_text('{"route": ' + "[" * 100_000 + "]" * 100_000 + "}")
     with pytest.raises(MavferryError, match=r"route\.json: invalid JSON: arrays or objects nested"):
         route_from_dir(tmp_path)
+
+
+@pytest.mark.parametrize(
+    ("line", "field"),
+    [
+        ("accel_m_s2 = 1e-300", "vehicle.accel_m_s2 = 1e-300 is outside [0.01, 100]"),
+        ("speed_cap_m_s = 1e9", "vehicle.speed_cap_m_s = 1000000000.0 is outside [0.1, 100]"),
+        ("takeoff_delay_s = 1e308", "vehicle.takeoff_delay_s = 1e+308 is more than 600"),
+        ("airframe_overhead = -1", "vehicle.airframe_overhead = -1.0 must be >= 0"),
+    ],
+)
+def test_vehicle_profile_is_bounded(tmp_path, line, field):
+    path = tmp_path / "v.toml"
+    path.write_text(BASE + f"\n[vehicle]\n{line}\n")
+    with pytest.raises(ScenarioError, match=rf"^{path}: {re.escape(field)}"):
+        load_scenario(path)

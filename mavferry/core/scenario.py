@@ -315,7 +315,8 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
     return sc
 
 
-#: [vehicle] keys: (low, high) bounds; low is exclusive for the positive keys.
+#: The largest value of each [vehicle] key (the positive keys are also at least
+#: ``_VEHICLE_MIN`` or ``_VEHICLE_TINY``, the others at least 0).
 _VEHICLE_MAX = {
     "speed_cap_m_s": limits.MAX_SPEED_M_S,
     "accel_m_s2": 100.0,
