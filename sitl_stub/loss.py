@@ -1,7 +1,7 @@
 """``--loss-pct``: a seeded lossy link inside the stub, each way, so that tests, benches and
 users reproduce a lossy radio without a proxy.
 
-Every message the stub receives and every message it sends is dropped with probability
+Every datagram the stub receives and every message it sends is dropped with probability
 ``pct / 100``, from two independent :class:`random.Random` streams seeded with ``seed``
 (receive) and ``seed + 1`` (send), so a run is repeatable for a given message order.
 """
@@ -34,24 +34,27 @@ class Loss:
 
 
 def lossy(conn: Any, pct: float, seed: int) -> tuple[Loss, Loss]:
-    """Make ``conn`` (a pymavlink connection with our ``conn.mav``) drop ``pct`` % each way:
-    its ``recv_msg`` returns None for a dropped message, its ``mav.send`` sends nothing."""
+    """Make ``conn`` (a pymavlink connection with our ``conn.mav``) drop ``pct`` % each way.
+
+    Receive: its ``recv()`` loses what it read (on UDP one datagram, i.e. one message, which
+    is what both pymavlink's parser and the stub's per-datagram reader, ``sitl_stub.datagrams``,
+    read through); send: its ``mav.send`` sends nothing."""
     rx, tx = Loss(pct, seed), Loss(pct, seed + 1)
-    recv: Callable[[], Any] = conn.recv_msg
+    recv: Callable[..., Any] = conn.recv
     send: Callable[..., Any] = conn.mav.send
 
-    def recv_msg() -> Any:
-        while True:
-            m = recv()
-            if m is None or rx.keep():
-                return m
+    def recv_lossy(*args: Any, **kwargs: Any) -> Any:
+        data = recv(*args, **kwargs)
+        if data and not rx.keep():
+            return b""
+        return data
 
-    def send_msg(m: Any, *args: Any, **kwargs: Any) -> None:
+    def send_lossy(m: Any, *args: Any, **kwargs: Any) -> None:
         if tx.keep():
             send(m, *args, **kwargs)
 
-    conn.recv_msg = recv_msg
-    conn.mav.send = send_msg
+    conn.recv = recv_lossy
+    conn.mav.send = send_lossy
     return rx, tx
 
 

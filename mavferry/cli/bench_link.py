@@ -51,7 +51,9 @@ def ring_mission(
 @bench_app.command("sitl")
 def bench_sitl(
     hours: Annotated[float, typer.Option("--hours", help="Mission length.", min=0.01)] = 1.0,
-    speed_m_s: Annotated[float, typer.Option("--speed-m-s", min=0.1)] = 12.0,
+    speed_m_s: Annotated[
+        float, typer.Option("--speed-m-s", help="Ground speed of the ring mission.", min=0.1)
+    ] = 12.0,
     as_json: JsonOpt = False,
 ) -> None:
     """Fly a ring mission of about --hours at --speedup 0: wall time and leg timing errors."""
@@ -123,7 +125,9 @@ def _time_upload(mission: Mission, loss_pct: float, seed: int) -> tuple[bool, fl
 
 @bench_app.command("link")
 def bench_link(
-    items: Annotated[int, typer.Option("--items", min=8)] = 110,
+    items: Annotated[
+        int, typer.Option("--items", help="Items of the mission uploaded each run.", min=8)
+    ] = 110,
     trials: Annotated[int, typer.Option("--trials", help="Runs on the clean link.", min=1)] = 5,
     lossy_trials: Annotated[
         str,

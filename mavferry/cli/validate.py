@@ -13,9 +13,16 @@ from tqdm import tqdm
 
 from mavferry.cli.common import app, emit_json, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile
-from mavferry.cli.plan import KinematicsChoice, VehicleOpt, with_vehicle
-from mavferry.core.scenario import load_scenario
-from mavferry.core.vehicle import Kinematics, check_kinematics
+from mavferry.cli.options import (
+    JsonOpt,
+    KinematicsChoice,
+    ScenarioArg,
+    VehicleOpt,
+    kinematics_of,
+    scenario_of,
+)
+from mavferry.core.route import Route
+from mavferry.core.vehicle import Kinematics
 from mavferry.mission.formats import read_mission
 from mavferry.pipeline.validate import NODE_RADIUS_M, ValidationResult, validate_mission
 
@@ -33,9 +40,9 @@ AutoKinematicsOpt = Annotated[
 ]
 
 
-def kinematics_of(choice: KinematicsChoice | None) -> Kinematics | None:
+def auto_kinematics(choice: KinematicsChoice | None) -> Kinematics | None:
     """The option's value as the pipeline's ``kinematics`` (None: from the vehicle)."""
-    return None if choice is None else check_kinematics(choice.value)
+    return None if choice is None else kinematics_of(choice)
 
 
 def print_validation(res: ValidationResult, *, as_json: bool) -> None:
@@ -106,7 +113,7 @@ def flight_progress(*, enabled: bool) -> Iterator[Callable[[str, int, float], No
 
 
 def run_validation(
-    scenario_path: Path,
+    scenario_arg: str,
     mission_path: Path,
     *,
     connect: str | None,
@@ -120,23 +127,25 @@ def run_validation(
     kinematics: Kinematics | None = "constant",
     wpnav_radius_m: float | None = None,
     vehicle_path: Path | None = None,
+    expect_route: str | None = None,
 ) -> ValidationResult:
     """Load both files, fly with a progress bar on stderr, return the result."""
-    sc = with_vehicle(load_scenario(scenario_path), vehicle_path)
+    sc = scenario_of(scenario_arg, vehicle_path)
     profile = vehicle_profile(sc, wpnav_radius_m)
     mission = read_mission(mission_path)
+    expect = Route.parse(expect_route) if expect_route is not None else None
     with flight_progress(enabled=progress) as on_visit:
         return validate_mission(
             sc, mission, where=str(mission_path), connect=connect, speedup=speedup, laps=laps,
             seed=seed, tolerance=tolerance, radius_m=radius_m, connect_timeout_s=timeout_s,
             on_visit=on_visit,
-            kinematics=kinematics, profile=profile,
+            kinematics=kinematics, profile=profile, expect_route=expect,
         )  # fmt: skip
 
 
 @app.command()
 def validate(
-    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)],
+    scenario: ScenarioArg,
     mission: Annotated[
         Path,
         typer.Argument(
@@ -152,10 +161,18 @@ def validate(
     speedup: Annotated[
         float,
         typer.Option(
-            help="Stub speed-up (simulated s per wall s; 0 = as fast as possible).", min=0
+            help="Stub speed-up (simulated s per wall s; 0 = as fast as possible).", min=0, max=1e6
         ),
     ] = 0.0,
-    laps: Annotated[int | None, typer.Option(help="Fly only the first K laps.", min=1)] = None,
+    fly_laps: Annotated[
+        int | None,
+        typer.Option(
+            "--fly-laps",
+            help="Fly and compare only the first K laps of the mission (default all).",
+            min=1,
+            show_default=False,
+        ),
+    ] = None,
     seed: Annotated[int, typer.Option(help="Seed of the replayed traffic.", min=0)] = 0,
     tolerance: Annotated[
         float, typer.Option(help="PASS when |flown/planned - 1| <= this.", min=0)
@@ -169,9 +186,15 @@ def validate(
     kinematics: AutoKinematicsOpt = None,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object on stdout.")
-    ] = False,
+    expect_route: Annotated[
+        str | None,
+        typer.Option(
+            "--expect-route",
+            help="Refuse (before flying) a mission whose lap is not this cycle, e.g. A,B,C,D,C,B "
+            "(up to rotation).",
+        ),
+    ] = None,
+    as_json: JsonOpt = False,
 ) -> None:
     """Upload, fly and follow a mission; compare the flown AD with the planned one (exit 1 on FAIL).
 
@@ -183,15 +206,16 @@ def validate(
         mission,
         connect=connect,
         speedup=speedup,
-        laps=laps,
+        laps=fly_laps,
         seed=seed,
         tolerance=tolerance,
         radius_m=node_radius_m,
         timeout_s=timeout,
         progress=True,
-        kinematics=kinematics_of(kinematics),
+        kinematics=auto_kinematics(kinematics),
         wpnav_radius_m=wpnav_radius_m,
         vehicle_path=vehicle,
+        expect_route=expect_route,
     )
     print_validation(res, as_json=as_json)
     if not res.passed:

@@ -22,10 +22,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import struct
 from dataclasses import dataclass
 
-from mavferry.mission.items import Mission, MissionItem, mavlink
+from mavferry.mission.items import (
+    Mission,
+    MissionItem,
+    as_float32,
+    mavlink,
+    plain_frame,
+    same_value,
+)
 
 #: HEARTBEAT ``type`` values of multirotors (ArduCopter's frames; the stub is a quadrotor).
 MULTIROTOR_TYPES = frozenset(
@@ -95,10 +101,9 @@ _COPTER_WHOLE_SECONDS = frozenset({mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD
 
 
 def _f32(x: float) -> float:
-    """``x`` as the float32 MAVLink carries (non-finite and out-of-range values kept)."""
-    if not math.isfinite(x) or abs(x) > 3.4e38:
-        return x
-    return float(struct.unpack("<f", struct.pack("<f", x))[0])
+    """``x`` as the float32 MAVLink carries (kept as it is where no float32 holds it)."""
+    f = as_float32(x) if math.isfinite(x) else None
+    return x if f is None else f
 
 
 def normalise_item(item: MissionItem, kind: str) -> MissionItem:
@@ -146,9 +151,9 @@ def item_differences(
     out = []
 
     def close(x: float, y: float, t: float) -> bool:
-        return (math.isnan(x) and math.isnan(y)) or x == y or abs(x - y) <= t
+        return x == y or same_value(x, y, t)
 
-    fa, fb = _PLAIN.get(a.frame, a.frame), _PLAIN.get(b.frame, b.frame)
+    fa, fb = plain_frame(a.frame), plain_frame(b.frame)
     if fa != fb:
         out.append(f"{head}: frame sent {_frame(fa)}, vehicle holds {_frame(fb)}")
     if a.autocontinue != b.autocontinue:
@@ -160,21 +165,14 @@ def item_differences(
         if not close(x, y, tol.rel * max(1.0, abs(x))):
             out.append(f"{head}: param{k + 1} ({names[k]}) sent {x:g}, vehicle holds {y:g}")
     for label, x, y, t in (
-        ("latitude", a.lat_deg, b.lat_deg, tol.deg),
+        ("latitude", a.lat_deg, b.lat_deg, tol.deg),  # int32 degE7 on the wire: no float32
         ("longitude", a.lon_deg, b.lon_deg, tol.deg),
-        ("altitude m", a.alt_m, b.alt_m, tol.alt_m),
     ):
-        if not close(x, y, t + 1e-12):
+        if not (x == y or abs(x - y) <= t + 1e-12):
             out.append(f"{head}: {label} sent {x:.7f}, vehicle holds {y:.7f}")
+    if not close(a.alt_m, b.alt_m, tol.alt_m + 1e-12):
+        out.append(f"{head}: altitude m sent {a.alt_m:.7f}, vehicle holds {b.alt_m:.7f}")
     return out
-
-
-#: MISSION_ITEM_INT's ``_INT`` frames are the same frames as the plain ones.
-_PLAIN = {
-    mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
-    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-}
 
 
 def _frame(frame: int) -> str:

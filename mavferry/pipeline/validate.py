@@ -46,8 +46,9 @@ from mavferry.dtn.timelines import Visit, compare_timelines
 from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
 from mavferry.link.normalise import is_multirotor
 from mavferry.link.stub import LocalStub
+from mavferry.mission.checks import MAX_PLANNED_ITEMS, check_flight_size, check_flyable, check_lap
 from mavferry.mission.items import Mission, mavlink
-from mavferry.mission.visits import PlannedVisit, label_nodes, planned_visits_for
+from mavferry.mission.visits import PlannedVisit, as_timeline, label_nodes, planned_visits_for
 from mavferry.timing.legs import analytic_ad_under
 
 #: How far (m) a cycle waypoint may lie from its node by default.
@@ -253,10 +254,6 @@ def check_mission(
     return labelled
 
 
-def _lap_route(visits: list[PlannedVisit]) -> Route:
-    return Route(tuple(v.node_id for v in visits if v.lap == 1))
-
-
 def _legs(
     scenario: Scenario, planned: list[Visit], flown: list[Visit], lap_visits: int
 ) -> tuple[Leg, ...]:
@@ -330,21 +327,26 @@ def _plan(
     kinematics: Kinematics,
     profile: VehicleProfile,
     laps: int | None,
+    expect_route: Route | None,
 ) -> tuple[list[PlannedVisit], Route, int]:
     """The planned visits (the first ``laps`` laps), the lap's route and the laps planned;
-    MavferryError (exit 2) for a lap count validate cannot use."""
+    MavferryError (exit 2) for a lap or a flight validate cannot use."""
     planned = planned_visits_for(
-        labelled, scenario, tol_m=radius_m, kinematics=kinematics, profile=profile
-    )
-    route = _lap_route(planned)
+        labelled, scenario, tol_m=radius_m, kinematics=kinematics, profile=profile,
+        max_items=MAX_PLANNED_ITEMS,
+    )  # fmt: skip
+    route = check_lap(planned, scenario, where=where, expect=expect_route)
     laps_planned = max(v.lap for v in planned)
     if laps is not None:
         if laps < 1:
-            raise MavferryError(f"--laps {laps} must be >= 1")
+            raise MavferryError(f"--fly-laps {laps} must be >= 1")
         if laps > laps_planned:
-            raise MavferryError(f"{where}: --laps {laps} but the mission flies {laps_planned} laps")
+            raise MavferryError(
+                f"{where}: --fly-laps {laps} but the mission flies {laps_planned} laps"
+            )
         planned = [v for v in planned if v.lap <= laps]
         laps_planned = laps
+    check_flight_size(labelled, planned, where=where, laps=laps)
     if laps_planned < 3:
         raise MavferryError(
             f"{where}: the mission flies {laps_planned} lap(s); validate needs >= 3"
@@ -371,8 +373,13 @@ def validate_mission(
     kinematics: Kinematics | None = "constant",
     profile: VehicleProfile | None = None,
     vehicle_params: bool = True,
+    expect_route: Route | None = None,
 ) -> ValidationResult:
     """Fly ``mission`` and compare the flown AD with the planned one (module docstring).
+
+    Before anything flies, the mission's lap must visit every node (and be ``expect_route``
+    up to rotation, when given) and the flight must be one validate finishes
+    (:mod:`mavferry.mission.checks`).
 
     ``kinematics`` is the timing model of the plan (None: chosen from the vehicle,
     :func:`choose_kinematics`), with ``profile`` (default the scenario's ``[vehicle]``;
@@ -383,9 +390,10 @@ def validate_mission(
     t_wall = time.monotonic()
     base = profile if profile is not None else scenario.vehicle
     labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
-    # the lap count and route are checked before anything is sent to a vehicle
-    _plan(labelled, scenario, where=where, radius_m=radius_m,
-          kinematics=kinematics or "constant", profile=base, laps=laps)  # fmt: skip
+    check_flyable(labelled, where=where)
+    # the lap, its route and the flight's size are checked before anything is sent to a vehicle
+    _plan(labelled, scenario, where=where, radius_m=radius_m, kinematics=kinematics or "constant",
+          profile=base, laps=laps, expect_route=expect_route)  # fmt: skip
 
     def visit_cb(seq: int, t: float) -> None:
         if on_visit is not None:
@@ -418,7 +426,7 @@ def validate_mission(
             notes += facts.notes
         planned, route, laps_planned = _plan(
             labelled, scenario, where=where, radius_m=radius_m,
-            kinematics=kin, profile=vehicle, laps=laps,
+            kinematics=kin, profile=vehicle, laps=laps, expect_route=expect_route,
         )  # fmt: skip
         lap_visits = len(route)
         cycle_seqs = {v.seq for v in planned}
@@ -438,7 +446,7 @@ def validate_mission(
             exit_code=1,
         )
     flown = [Visit(node_of[seq], t) for seq, t in reached]
-    plan_tl = [Visit(scenario.index(v.node_id), v.done_s) for v in planned]
+    plan_tl = as_timeline(planned, scenario)
     cmp = compare_timelines(scenario, plan_tl, flown, lap_visits=lap_visits, seed=seed)
     if [v.node for v in flown] != [v.node for v in plan_tl[: len(flown)]]:
         notes.append("the vehicle visited the nodes in another order than planned")
