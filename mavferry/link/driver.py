@@ -282,13 +282,19 @@ class VehicleLink:
         return f"{ap_name}{version} {ty_name} (sysid {self.target[0]})"
 
     def identify(self, timeout: float = 2.0) -> str | None:
-        """Ask for AUTOPILOT_VERSION (REQUEST_MESSAGE); its flight software version, or None
-        if the vehicle does not answer within ``timeout``."""
-        msgid = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
-        with contextlib.suppress(MavferryError):
-            self.command(mavlink.MAV_CMD_REQUEST_MESSAGE, msgid)
+        """Ask for AUTOPILOT_VERSION (REQUEST_MESSAGE, twice at most, the ACK not waited for);
+        its flight software version, or None if none came within ``timeout``."""
+        msg = mavlink.MAVLink_command_long_message(
+            *self.target, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+            mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0,
+        )  # fmt: skip
         deadline = time.monotonic() + timeout
+        resend = time.monotonic() + timeout / 2
+        self._send(msg)
         while self.version is None and time.monotonic() < deadline:
+            if time.monotonic() >= resend:
+                resend = deadline
+                self._send(msg)
             m = self._recv(0.05)
             if m is not None and self._from_target(m):
                 self._observe(m)

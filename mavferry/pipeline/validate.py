@@ -65,7 +65,6 @@ VEHICLE_PARAMS: dict[str, tuple[str, float]] = {
     "WPNAV_JERK": ("jerk_m_s3", 1.0),  # m/s³
     "WPNAV_RADIUS": ("radius_m", 0.01),  # cm
     "WPNAV_SPEED_UP": ("climb_m_s", 0.01),  # cm/s
-    "WPNAV_ACCEL_Z": ("accel_z_m_s2", 0.01),  # cm/s²
     "WPNAV_SPEED": ("", 0.01),  # cm/s: the speed before the mission's DO_CHANGE_SPEED
 }
 
