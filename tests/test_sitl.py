@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 import math
 import random
 import socket
@@ -134,8 +135,17 @@ def test_cli_upload_start_download_clear(start_stub, tmp_path, capsys):
         cli_main(["download", "--connect", stub.url, "-o", str(out)])
     assert code.value.code == 2 and "already exists" in capsys.readouterr().err
     with pytest.raises(SystemExit) as code:
-        cli_main(["clear", "--connect", stub.url])
+        cli_main(["download", "--connect", stub.url, "-o", str(out), "--force", "--json"])
     assert code.value.code in (0, None)
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["output"] == str(out) and doc["format"] == "plan" and doc["items"] == len(back)
+    with pytest.raises(SystemExit) as code:
+        cli_main(["clear", "--connect", stub.url, "--json"])
+    assert code.value.code in (0, None)
+    assert json.loads(capsys.readouterr().out)["cleared"] is True
+    with pytest.raises(SystemExit) as code:
+        cli_main(["download", "--connect", stub.url, "-o", str(out), "--force", "--json"])
+    assert json.loads(capsys.readouterr().out)["items"] == 1  # only the home item is left
 
 
 def test_cli_unreachable_exits_1_with_one_line(capsys):

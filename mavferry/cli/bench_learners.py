@@ -19,6 +19,7 @@ import typer
 
 from mavferry.cli.common import bench_app, emit_json, out_console, table
 from mavferry.core.errors import MavferryError
+from mavferry.learners import registry
 
 #: The seed's Table II (its TD(0): time s, memory MB), Table IV (its ref. [2]: time s)
 #: and Table V (its DQN: memory MB, upper bounds), by network.
@@ -27,8 +28,11 @@ SEED_RL_MB = {"network1": 277, "network2": 289, "network3": 328, "network4": 376
 SEED_REF2_S = {"network1": 822, "network2": 1451, "network3": 1445, "network4": 2012}
 SEED_DQN_MB = {"network1": 456, "network2": 395, "network3": 541, "network4": 575}
 
-TIME_TARGET_S = {"td0": 30.0, "dqn": 120.0}
-RSS_TARGET_MB = {"td0": 150.0, "dqn": 600.0}
+#: The seed's figure for the same kind of learner (its TD(0), its DQN), where it has one.
+SEED_MB_OF = {"td0": SEED_RL_MB, "dqn": SEED_DQN_MB}
+#: Targets by learner (issue 3), from the learner registry.
+TIME_TARGET_S = {name: lr.time_target_s for name, lr in registry.LEARNERS.items()}
+RSS_TARGET_MB = {name: lr.rss_target_mb for name, lr in registry.LEARNERS.items()}
 
 
 def run_worker(algo: str, spec: str, seed: int, episodes: int | None, timeout_s: float) -> Any:
@@ -72,8 +76,11 @@ def verdict(row: dict[str, Any]) -> str:
 @bench_app.command("learners")
 def bench_learners(
     algos: Annotated[
-        str, typer.Option("--algos", help="Comma-separated learners: td0,dqn.")
-    ] = "td0,dqn",
+        str,
+        typer.Option(
+            "--algos", help=f"Comma-separated learners (of {', '.join(registry.names())})."
+        ),
+    ] = ",".join(registry.names()),
     seed: Annotated[int, typer.Option(help="Training seed.", min=0)] = 0,
     episodes: Annotated[
         int | None, typer.Option(help="Override the algos' default episodes.")
@@ -93,7 +100,9 @@ def bench_learners(
 
     algo_list = [a.strip() for a in algos.split(",") if a.strip()]
     if not algo_list or any(a not in TIME_TARGET_S for a in algo_list):
-        raise MavferryError(f"--algos {algos!r}: comma-separated td0 and/or dqn")
+        raise MavferryError(
+            f"--algos {algos!r}: comma-separated learners of {', '.join(registry.names())}"
+        )
     try:
         sizes = [int(s) for s in random_sizes.split(",") if s.strip()]
     except ValueError:
@@ -122,7 +131,7 @@ def bench_learners(
                 "ref2_time_ratio": (
                     SEED_REF2_S[sc.name] / res["train_s"] if sc.name in SEED_REF2_S else None
                 ),
-                "seed_mb": (SEED_RL_MB if algo == "td0" else SEED_DQN_MB).get(sc.name),
+                "seed_mb": SEED_MB_OF.get(algo, {}).get(sc.name),
             }
             row["verdict"] = verdict(row)
             rows.append(row)

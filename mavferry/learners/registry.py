@@ -36,6 +36,10 @@ class Learner:
     """Files a saved model consists of; the first one marks a saved model (``--force`` guards all)."""
     summary: str
     """One line for ``--help`` and the docs."""
+    time_target_s: float = 120.0
+    """``mavferry bench learners``: the most training wall time per seed network (issue 3)."""
+    rss_target_mb: float = 600.0
+    """``mavferry bench learners``: the most peak RSS of one training run (issue 3)."""
 
     def _attr(self, name: str) -> Any:
         return getattr(importlib.import_module(self.module), name)
@@ -69,9 +73,9 @@ class Learner:
 #: Every learner by ``--algo`` name; the first is the default.
 LEARNERS: dict[str, Learner] = {
     "td0": Learner("td0", "mavferry.learners.td0", "TD0Config", "TD0Agent", ("td0.npz",),
-                   "TD(0) with linear value approximation (seed eq. 7, 12, 13)"),
+                   "TD(0) with linear value approximation (seed eq. 7, 12, 13)", 30.0, 150.0),
     "dqn": Learner("dqn", "mavferry.learners.dqn", "DQNConfig", "DQNAgent", ("dqn.pt", "dqn.json"),
-                   "Deep Q-Learning with experience replay (seed Algorithm 2; torch)"),
+                   "Deep Q-Learning with experience replay (seed Algorithm 2; torch)", 120.0, 600.0),
 }  # fmt: skip
 
 
