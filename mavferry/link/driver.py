@@ -5,7 +5,7 @@ autopilot, the stub or a real ArduPilot::
 
     with VehicleLink.connect("udpout:127.0.0.1:14550", timeout=10) as link:
         link.upload(mission)            # MISSION_COUNT … MISSION_ACK
-        link.verify(mission)            # download and compare, MavferryError if different
+        link.verify(mission)            # download, compare after its storage rules (link.normalise)
         link.request_telemetry(10.0)    # GLOBAL_POSITION_INT, SYSTEM_TIME, MISSION_CURRENT
         link.arm_and_start()            # GUIDED, arm (retried), AUTO, MISSION_START
         for event in link.events(idle_timeout_s=5):
