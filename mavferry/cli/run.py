@@ -9,20 +9,19 @@ from typing import Annotated
 
 import typer
 
-from mavferry.cli.common import app, check_new_file, emit_json, out_console, table
+from mavferry.cli.common import app, check_new_file, emit_json, err_console, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile, warn_cap
 from mavferry.cli.options import (
     DEFAULT_ALGO,
-    DEFAULT_KINEMATICS,
     AlgoOpt,
     EndChoice,
     EndOpt,
     JsonOpt,
-    KinematicsOpt,
     VehicleOpt,
-    kinematics_of,
     scenario_of,
 )
+from mavferry.cli.validate import AutoKinematicsOpt, auto_kinematics
+from mavferry.core.vehicle import Kinematics
 
 
 @app.command("run")
@@ -60,7 +59,7 @@ def run_cmd(
     tolerance: Annotated[
         float, typer.Option(help="Validation tolerance (relative).", min=0)
     ] = 0.02,
-    kinematics: KinematicsOpt = DEFAULT_KINEMATICS,
+    kinematics: AutoKinematicsOpt = None,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
     force: Annotated[
@@ -71,16 +70,22 @@ def run_cmd(
     """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures."""
     from mavferry.cli.validate import flight_progress, print_validation
     from mavferry.pipeline.run import default_out_dir, run, run_files
+    from mavferry.pipeline.validate import choose_kinematics, probe_url
 
     t0 = time.monotonic()
     algo = algo_opt.value
     sc = scenario_of(scenario, vehicle)
-    kin = kinematics_of(kinematics)
+    kin: Kinematics = auto_kinematics(kinematics) or "constant"
     profile = vehicle_profile(sc, wpnav_radius_m)
     out = out or default_out_dir(sc, algo, seed)
     for name in run_files(algo):
         check_new_file(out / name, force)
     con = out_console(as_json)
+    if connect is not None:  # plan (and train) with the vehicle's own parameters (issue 13)
+        facts = probe_url(connect, profile, speed_m_s=sc.uav.speed_m_s)
+        profile, kin = facts.profile, choose_kinematics(auto_kinematics(kinematics), facts)
+        for note in facts.notes:
+            (err_console if as_json else con).print(f"note: {note}", markup=False)
     warn_cap(sc, profile, kin)
     with flight_progress(enabled=True) as on_visit:
         rep = run(

@@ -14,9 +14,8 @@ from tqdm import tqdm
 from mavferry.cli.common import app, emit_json, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile
 from mavferry.cli.options import (
-    DEFAULT_KINEMATICS,
     JsonOpt,
-    KinematicsOpt,
+    KinematicsChoice,
     ScenarioArg,
     VehicleOpt,
     kinematics_of,
@@ -26,6 +25,24 @@ from mavferry.core.route import Route
 from mavferry.core.vehicle import Kinematics
 from mavferry.mission.formats import read_mission
 from mavferry.pipeline.validate import NODE_RADIUS_M, ValidationResult, validate_mission
+
+#: ``--kinematics`` of validate and run: unset means "from the vehicle" with --connect.
+AutoKinematicsOpt = Annotated[
+    KinematicsChoice | None,
+    typer.Option(
+        "--kinematics",
+        help="Timing model of the plan: constant velocity, or the multicopter of the "
+        "[vehicle] profile. Default: with --connect, multicopter with the vehicle's own "
+        "parameters when its HEARTBEAT says multirotor, else constant; without --connect "
+        "(the stub started here), constant.",
+        show_default=False,
+    ),
+]
+
+
+def auto_kinematics(choice: KinematicsChoice | None) -> Kinematics | None:
+    """The option's value as the pipeline's ``kinematics`` (None: from the vehicle)."""
+    return None if choice is None else kinematics_of(choice)
 
 
 def print_validation(res: ValidationResult, *, as_json: bool) -> None:
@@ -107,7 +124,7 @@ def run_validation(
     radius_m: float,
     timeout_s: float,
     progress: bool,
-    kinematics: Kinematics = "constant",
+    kinematics: Kinematics | None = "constant",
     wpnav_radius_m: float | None = None,
     vehicle_path: Path | None = None,
     expect_route: str | None = None,
@@ -166,7 +183,7 @@ def validate(
     timeout: Annotated[
         float, typer.Option(help="Seconds to wait for the autopilot's heartbeat.", min=0.1)
     ] = 15.0,
-    kinematics: KinematicsOpt = DEFAULT_KINEMATICS,
+    kinematics: AutoKinematicsOpt = None,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
     expect_route: Annotated[
@@ -181,7 +198,9 @@ def validate(
 ) -> None:
     """Upload, fly and follow a mission; compare the flown AD with the planned one (exit 1 on FAIL).
 
-    The plan follows ``--kinematics``; a stub started here flies the same model."""
+    The plan follows ``--kinematics``; a stub started here flies the same model. With
+    --connect the vehicle's ANGLE_MAX and WPNAV_* parameters are read and planned with
+    (one note per difference from the [vehicle] profile)."""
     res = run_validation(
         scenario,
         mission,
@@ -193,7 +212,7 @@ def validate(
         radius_m=node_radius_m,
         timeout_s=timeout,
         progress=True,
-        kinematics=kinematics_of(kinematics),
+        kinematics=auto_kinematics(kinematics),
         wpnav_radius_m=wpnav_radius_m,
         vehicle_path=vehicle,
         expect_route=expect_route,

@@ -43,6 +43,11 @@ _PLAIN_FRAME = {
 }
 
 
+def plain_frame(frame: int) -> int:
+    """The plain frame of a ``_INT`` frame (MISSION_ITEM_INT's spelling of the same frame)."""
+    return _PLAIN_FRAME.get(frame, frame)
+
+
 def command_name(command: int) -> str:
     """``MAV_CMD_NAV_WAYPOINT`` for 16, or ``MAV_CMD(1234)`` for an unknown number."""
     entry = mavlink.enums["MAV_CMD"].get(command)
@@ -245,6 +250,7 @@ __all__ = [
     "is_known_command",
     "lat_lon_to_int",
     "mavlink",
+    "plain_frame",
     "same_item",
     "same_value",
     "to_wire",
