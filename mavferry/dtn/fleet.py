@@ -1,0 +1,424 @@
+"""The AD referee for a fleet: K ferries, each flying its own cycle from its own phase.
+
+Model (an extension of :mod:`mavferry.dtn.metrics` to K ferries). Ferry f flies the
+cycle ``routes[f]`` forever, its first visit completing at ``offsets_s[f]`` (and, in
+steady state, it has been flying since t = -∞: visit k of lap m completes at
+``φ_f + c_k + m L_f``, with c_k the completion time of visit k within a lap). The
+nodes are stores: at a visit, messages may move between the node and the ferry in
+both directions, and a ferry delivers what it carries for the node.
+
+**Routing: earliest arrival.** The schedule is the plan, known to every ferry,
+so each message follows the earliest-arrival journey through the time-expanded
+graph of visits: it waits at its source for a ferry, rides, and may be left at
+any node that another ferry visits later (a hand-over) when that reaches its
+destination sooner; a further hand-over is allowed. With one ferry, or with K
+ferries that never share a node, no journey beats staying aboard, and the rule
+is exactly the single-ferry referee's.
+
+**The closed form for any schedule.** Every message generated at node i in the
+gap (T', T] between two consecutive visits of i (by any ferries) has the same
+earliest journey: it leaves i at T, and arrives at j at EA_j(i, T). With
+generation uniform in time, over a window [W0, W1] of generation time::
+
+    AD = Σ_ij λ_ij Σ_{visits T of i} |(a, b]| · (EA_j(i, T) − (a + b)/2) / (F (W1 − W0)),
+    (a, b] = (T', T] ∩ [W0, W1]
+
+For a periodic schedule (every ferry's lap equal, e.g. K ferries on one route)
+a window of one period makes this the *exact* steady state, and with a single
+ferry it is term by term the one-ferry formula
+``D_ij = Σ_k (g_k / L)(g_k / 2 + r_kj)`` of :func:`mavferry.timing.cycles.analytic_ad_cycle`.
+When the laps differ the schedule is not periodic; the same sum over a long
+window (``horizon_laps`` of the longest lap) is the exact average delay of the
+messages generated in that window, which converges to the steady state as the
+window grows (the estimate of the truncation error is ``spread_s``).
+
+EA is computed by one backward sweep over the visits (a profile search): at a
+visit of node v at T by ferries F, every state there (the node's store and the
+ferries aboard) takes the best of their continuations, and arrival at v is T.
+:func:`simulate_fleet_ad` checks it independently: seeded Poisson messages, each
+routed by a *forward* label scan from its pick-up.
+
+**Lower bound for K ferries** (:func:`fleet_lower_bound_s`): a message's delay is
+its wait at the source plus a ride of at least the direct flight t_ij. A node i
+visited n_i times per period P has mean wait Σ g²/(2P) ≥ P/(2 n_i) (Cauchy-Schwarz),
+and every visit of i follows a leg of at least m_i = min_u t_ui, so the fleet's
+visits obey Σ_i n_i m_i ≤ K P. Minimising Σ_i w_i P/(2 n_i) (w_i = Σ_j λ_ij / F)
+under that constraint (Lagrange) gives::
+
+    LB_K = Σ λ_ij t_ij / F + (Σ_i √(w_i m_i))² / (2K)
+
+The first term is the single-ferry :func:`mavferry.dtn.metrics.lower_bound_s`;
+the waiting term falls as 1/K.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mavferry.core.errors import MavferryError
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
+from mavferry.dtn.metrics import t975
+
+#: Visits of one node closer in time than this are simultaneous (one exchange).
+SIMULTANEOUS_S = 1e-9
+#: Laps that agree to this relative tolerance make a periodic schedule.
+PERIODIC_RTOL = 1e-12
+
+
+class FleetError(MavferryError):
+    """A fleet plan that does not fit its scenario (unknown nodes, nodes nobody visits, ...)."""
+
+
+@dataclass(frozen=True)
+class FleetPlan:
+    """K routes and the completion time of each ferry's first visit.
+
+    ``offsets_s[f]`` is ferry f's phase: its visit of ``routes[f].nodes[0]``
+    completes at that time (mod its lap). ``strategy`` names the planner.
+    """
+
+    routes: tuple[Route, ...]
+    offsets_s: tuple[float, ...]
+    strategy: str = "given"
+
+    def __post_init__(self) -> None:
+        if not self.routes:
+            raise FleetError("a fleet plan needs at least one route")
+        if len(self.offsets_s) != len(self.routes):
+            raise FleetError(
+                f"fleet plan: {len(self.routes)} routes but {len(self.offsets_s)} offsets"
+            )
+        for f, off in enumerate(self.offsets_s):
+            if not math.isfinite(off):
+                raise FleetError(f"fleet plan: offsets_s[{f}] = {off} is not finite")
+
+    @property
+    def k(self) -> int:
+        """Number of ferries."""
+        return len(self.routes)
+
+    def indices(self, scenario: Scenario) -> list[list[int]]:
+        """Each route's node indices; FleetError when the routes together miss a node."""
+        idx = [r.indices(scenario) for r in self.routes]
+        seen = {i for route in idx for i in route}
+        missing = [node.id for k, node in enumerate(scenario.nodes) if k not in seen]
+        if missing:
+            raise FleetError(f"fleet plan: no ferry visits {', '.join(missing)}")
+        return idx
+
+    def to_json(self) -> dict[str, object]:
+        """``routes`` (lists of node ids), ``offsets_s``, ``strategy``."""
+        return {
+            "strategy": self.strategy,
+            "routes": [list(r.nodes) for r in self.routes],
+            "offsets_s": list(self.offsets_s),
+        }
+
+
+@dataclass(frozen=True)
+class FleetAD:
+    """The referee's figures for a fleet plan."""
+
+    ad_s: float
+    """Steady-state AD (s); inf when some traffic has no journey (disconnected routes)."""
+    periodic: bool
+    """True when every lap is equal: ``ad_s`` is the exact steady state over one period."""
+    window_s: float
+    """Generation time averaged over (one period, or ``horizon_laps`` longest laps)."""
+    spread_s: float
+    """Non-periodic: |AD of the window's first half − second half| (truncation estimate); 0
+    when periodic."""
+    per_pair_s: np.ndarray
+    """(N, N) mean delay of i→j messages (nan where λ_ij = 0)."""
+
+
+def lap_times_s(
+    scenario: Scenario,
+    idx: Sequence[Sequence[int]],
+    leg_durations_s: Sequence[Sequence[float]] | None = None,
+) -> list[np.ndarray]:
+    """Leg durations of each route (default: the scenario's ``leg_time_s``)."""
+    out = []
+    for f, route in enumerate(idx):
+        if leg_durations_s is not None:
+            out.append(np.asarray(leg_durations_s[f], dtype=float))
+        else:
+            arr = np.asarray(route, dtype=np.intp)
+            out.append(np.asarray(scenario.leg_time_s[arr, np.roll(arr, -1)], dtype=float))
+    return out
+
+
+def fleet_timeline(
+    idx: Sequence[Sequence[int]],
+    legs: Sequence[np.ndarray],
+    offsets_s: Sequence[float],
+    start_s: float,
+    end_s: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every visit completion in [start_s, end_s] of ferries flying since -∞:
+    (ferry, node, time) arrays sorted by time, then node."""
+    ferries, nodes, times = [], [], []
+    for f, (route, leg) in enumerate(zip(idx, legs, strict=True)):
+        lap = float(leg.sum())
+        within = offsets_s[f] + np.concatenate(([0.0], np.cumsum(leg)[:-1]))
+        m_lo = math.floor((start_s - offsets_s[f]) / lap) - 1
+        m_hi = math.ceil((end_s - offsets_s[f]) / lap) + 1
+        laps = np.arange(m_lo, m_hi + 1, dtype=float)[:, None] * lap
+        t = (within[None, :] + laps).ravel()
+        v = np.tile(np.asarray(route, dtype=np.intp), len(laps))
+        keep = (t >= start_s) & (t <= end_s)
+        times.append(t[keep])
+        nodes.append(v[keep])
+        ferries.append(np.full(int(keep.sum()), f, dtype=np.intp))
+    t_all, v_all, f_all = np.concatenate(times), np.concatenate(nodes), np.concatenate(ferries)
+    order = np.lexsort((v_all, t_all))
+    return f_all[order], v_all[order], t_all[order]
+
+
+def _groups(nodes: np.ndarray, times: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) runs of the sorted visits that are one exchange (same node, same time).
+
+    Visits of one node within SIMULTANEOUS_S are merged; sorted by (time, node), a run
+    of such visits may be interleaved with other nodes' visits at the same instant, so
+    runs are collected per node."""
+    out: list[tuple[int, int]] = []
+    k = 0
+    m = len(times)
+    while k < m:
+        stop = k + 1
+        while stop < m and times[stop] - times[k] <= SIMULTANEOUS_S:
+            stop += 1
+        if stop == k + 1:
+            out.append((k, stop))
+        else:  # several visits at one instant: group them by node (sorted by node already)
+            s = k
+            for p in range(k + 1, stop + 1):
+                if p == stop or nodes[p] != nodes[s]:
+                    out.append((s, p))
+                    s = p
+        k = stop
+    return out
+
+
+def _connected(scenario: Scenario, idx: Sequence[Sequence[int]]) -> bool:
+    """Every pair with traffic is joined by a chain of routes sharing nodes."""
+    n = scenario.n
+    parent = list(range(n))
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for route in idx:
+        for v in route[1:]:
+            parent[find(v)] = find(route[0])
+    lam = scenario.rate_matrix
+    return all(find(i) == find(j) for i in range(n) for j in range(n) if i != j and lam[i, j] > 0)
+
+
+def earliest_arrivals(
+    n_nodes: int, k: int, ferries: np.ndarray, nodes: np.ndarray, times: np.ndarray
+) -> np.ndarray:
+    """EA[p, j]: the earliest completion of a visit of j reachable by a message at node
+    ``nodes[p]`` at ``times[p]`` (it may board any ferry there at that instant); inf when
+    none on the timeline. One backward sweep; rows of one exchange share their value."""
+    node_ea = np.full((n_nodes, n_nodes), np.inf)
+    ferry_ea = np.full((k, n_nodes), np.inf)
+    out = np.empty((len(times), n_nodes))
+    for start, stop in reversed(_groups(nodes, times)):
+        v = int(nodes[start])
+        fs = ferries[start:stop]
+        comb = np.minimum(node_ea[v], ferry_ea[fs].min(axis=0))
+        comb[v] = times[start]
+        node_ea[v] = comb
+        ferry_ea[fs] = comb
+        out[start:stop] = comb
+    return out
+
+
+def fleet_ad(
+    scenario: Scenario,
+    plan: FleetPlan,
+    *,
+    leg_durations_s: Sequence[Sequence[float]] | None = None,
+    horizon_laps: int = 400,
+) -> FleetAD:
+    """Steady-state AD of the fleet plan under earliest-arrival routing (module docstring).
+
+    ``leg_durations_s[f][k]``: leg k of route f under another timing model (default the
+    scenario's ``leg_time_s``). Periodic schedules are exact over one period; otherwise
+    the window is ``horizon_laps`` of the longest lap.
+    """
+    idx = plan.indices(scenario)
+    legs = lap_times_s(scenario, idx, leg_durations_s)
+    n, k = scenario.n, plan.k
+    lam = scenario.rate_matrix
+    laps = [float(leg.sum()) for leg in legs]
+    if not _connected(scenario, idx):
+        nan = np.full((n, n), np.nan)
+        return FleetAD(math.inf, False, 0.0, math.inf, nan)
+    l_max = max(laps)
+    periodic = all(abs(lap - laps[0]) <= PERIODIC_RTOL * laps[0] for lap in laps)
+    window = laps[0] if periodic else horizon_laps * l_max
+    w0, w1 = 0.0, window
+    # journeys need at most one lap of each ferry on a chain of K ferries after leaving
+    tail = (k + 1) * l_max + l_max
+    ferries, nodes, times = fleet_timeline(idx, legs, plan.offsets_s, -2 * l_max, w1 + tail)
+    ea = earliest_arrivals(n, k, ferries, nodes, times)
+    # one pick-up per exchange: the first row of each (node, instant) group
+    firsts = np.array([s for s, _ in _groups(nodes, times)], dtype=np.intp)
+    total = float(lam.sum())
+
+    def window_sums(lo: float, hi: float) -> np.ndarray:
+        """Σ over visits T of i of ∫_{(T', T] ∩ [lo, hi]} (EA_j(i, T) − t) dt, per (i, j)."""
+        acc = np.zeros((n, n))
+        for v in range(n):
+            rows = firsts[nodes[firsts] == v]
+            t = times[rows]
+            a = np.maximum(np.concatenate(([-np.inf], t[:-1])), lo)
+            b = np.minimum(t, hi)
+            use = b > a
+            # ∫_a^b (EA_j − t) dt = (b − a)(EA_j − (a + b)/2)
+            mids = ((a + b) / 2)[use, None]
+            acc[v] = ((b - a)[use, None] * (ea[rows[use]] - mids)).sum(axis=0)
+        return np.where(lam > 0, acc, 0.0)
+
+    sums = window_sums(w0, w1)
+    per_pair = np.where(lam > 0, sums / window, np.nan)
+    ad = float((lam * sums).sum() / (total * window))
+    spread = 0.0
+    if not periodic:
+        mid = (w0 + w1) / 2
+        h = [
+            float((lam * window_sums(lo, hi)).sum()) / (total * window / 2)
+            for lo, hi in ((w0, mid), (mid, w1))
+        ]
+        spread = abs(h[0] - h[1])
+    return FleetAD(ad, periodic, window, spread, per_pair)
+
+
+def fleet_lower_bound_s(scenario: Scenario, k: int) -> float:
+    """LB_K = Σ λ_ij t_ij / F + (Σ_i √(w_i m_i))² / (2K) (module docstring): no fleet of
+    K ferries delivers a lower steady-state AD."""
+    if k < 1:
+        raise FleetError(f"a fleet needs at least 1 ferry, got {k}")
+    lam = scenario.rate_matrix
+    legs = np.asarray(scenario.leg_time_s, dtype=float)
+    total = float(lam.sum())
+    ride = float((lam * legs).sum() / total)
+    w = lam.sum(axis=1) / total
+    off = legs + np.diag(np.full(scenario.n, np.inf))
+    m = off.min(axis=0)  # shortest leg into each node
+    wait = float(np.sqrt(w * m).sum()) ** 2 / (2 * k)
+    return ride + wait
+
+
+@dataclass(frozen=True)
+class FleetSimResult:
+    """Event-simulated AD of a fleet plan."""
+
+    ad_s: float
+    ci95_s: float
+    messages: int
+    delivered: int
+
+
+def simulate_fleet_ad(
+    scenario: Scenario,
+    plan: FleetPlan,
+    *,
+    laps: int = 200,
+    seed: int = 0,
+    leg_durations_s: Sequence[Sequence[float]] | None = None,
+    batches: int = 30,
+) -> FleetSimResult:
+    """Seeded Poisson messages over ``laps`` longest laps, each routed by a forward scan.
+
+    Independent of :func:`fleet_ad`'s backward sweep: for each visit that picks up
+    messages, the journeys are found forward in time (label setting: a node store or
+    ferry is *reached* once a reached state meets it at a visit), and each message's
+    delay is the first reached visit of its destination minus its generation time.
+    """
+    idx = plan.indices(scenario)
+    legs = lap_times_s(scenario, idx, leg_durations_s)
+    n, k = scenario.n, plan.k
+    l_max = max(float(leg.sum()) for leg in legs)
+    w0, w1 = 0.0, laps * l_max
+    tail = (k + 2) * l_max
+    ferries, nodes, times = fleet_timeline(idx, legs, plan.offsets_s, -2 * l_max, w1 + tail)
+    groups = _groups(nodes, times)
+    g_node = np.array([nodes[s] for s, _ in groups])
+    g_time = np.array([times[s] for s, _ in groups])
+    g_ferries = [set(int(f) for f in ferries[s:e]) for s, e in groups]
+    rng = np.random.default_rng(seed)
+    lam = scenario.rate_matrix
+    gen_all, delay_all = [], []
+    generated = 0
+    for i in range(n):
+        own = np.flatnonzero(g_node == i)
+        cache: dict[int, np.ndarray] = {}
+        for j in range(n):
+            if i == j or lam[i, j] <= 0:
+                continue
+            count = int(rng.poisson(lam[i, j] * (w1 - w0)))
+            generated += count
+            gen = rng.uniform(w0, w1, size=count)
+            pick = own[np.searchsorted(g_time[own], gen - SIMULTANEOUS_S / 2, side="left")]
+            for g in np.unique(pick):
+                if int(g) not in cache:
+                    cache[int(g)] = _forward(int(g), n, g_node, g_time, g_ferries)
+            arr = np.array([cache[int(g)][j] for g in pick])
+            ok = np.isfinite(arr)
+            gen_all.append(gen[ok])
+            delay_all.append(arr[ok] - gen[ok])
+    gen_t, delays = np.concatenate(gen_all), np.concatenate(delay_all)
+    slot = np.minimum(((gen_t - w0) / (w1 - w0) * batches).astype(int), batches - 1)
+    means = np.bincount(slot, weights=delays, minlength=batches) / np.maximum(
+        np.bincount(slot, minlength=batches), 1
+    )
+    ci = t975(batches - 1) * float(means.std(ddof=1)) / math.sqrt(batches)
+    return FleetSimResult(float(delays.mean()), ci, generated, len(delays))
+
+
+def _forward(
+    g0: int, n: int, g_node: np.ndarray, g_time: np.ndarray, g_ferries: list[set[int]]
+) -> np.ndarray:
+    """Earliest arrival at every node of a message at node ``g_node[g0]`` from exchange g0."""
+    arrive = np.full(n, np.inf)
+    at_nodes = {int(g_node[g0])}
+    aboard: set[int] = set()
+    left = n - 1
+    for g in range(g0, len(g_node)):
+        v = int(g_node[g])
+        fs = g_ferries[g]
+        if v in at_nodes or aboard & fs:
+            if v not in at_nodes:
+                at_nodes.add(v)
+                if math.isinf(arrive[v]):
+                    arrive[v] = g_time[g]
+                    left -= 1
+            aboard |= fs
+            if left == 0:
+                break
+    arrive[int(g_node[g0])] = g_time[g0]
+    return arrive
+
+
+__all__ = [
+    "FleetAD",
+    "FleetError",
+    "FleetPlan",
+    "FleetSimResult",
+    "earliest_arrivals",
+    "fleet_ad",
+    "fleet_lower_bound_s",
+    "fleet_timeline",
+    "simulate_fleet_ad",
+]
