@@ -1,0 +1,112 @@
+"""``mavferry bench fleet``: every fleet strategy for K = 1, 2, 3 ferries, side by side."""
+
+from __future__ import annotations
+
+import time
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+
+from mavferry.cli.common import bench_app, emit_json, out_console, table
+from mavferry.core import geo
+from mavferry.core.io import bundled_scenario
+from mavferry.core.scenario import Node, Scenario, Uav, load_scenario, random_scenario
+
+
+def villages_scenario(
+    groups: int = 3, per_group: int = 4, *, seed: int = 0, local: float = 0.05, far: float = 0.0005
+) -> Scenario:
+    """Local traffic: ``groups`` clusters of ``per_group`` nodes (300 m across) on a 3 km
+    circle; rate ``local`` msg/s inside a cluster, ``far`` between clusters."""
+    rng = np.random.default_rng(seed)
+    frame = geo.LocalFrame(41.3, -7.75)
+    xy, owner = [], []
+    for g in range(groups):
+        ang = 2 * np.pi * g / groups
+        centre = 1500.0 * np.array([np.cos(ang), np.sin(ang)])
+        for _ in range(per_group):
+            xy.append(centre + rng.uniform(-150.0, 150.0, size=2))
+            owner.append(g)
+    pts = np.array(xy)
+    lats, lons = frame.to_lat_lon(pts[:, 0], pts[:, 1])
+    n = len(pts)
+    ids = [f"{chr(65 + owner[k])}{k % per_group + 1}" for k in range(n)]
+    rates = tuple(
+        tuple(0.0 if i == j else (local if owner[i] == owner[j] else far) for j in range(n))
+        for i in range(n)
+    )
+    nodes = tuple(Node(ids[k], float(lats[k]), float(lons[k])) for k in range(n))
+    return Scenario(
+        name=f"villages{groups}x{per_group}-s{seed}",
+        uav=Uav(speed_m_s=20.0, altitude_m=40.0),
+        nodes=nodes,
+        rates=rates,
+        home_lat_deg=nodes[0].lat_deg,
+        home_lon_deg=nodes[0].lon_deg,
+        source=f"<villages {groups}x{per_group} seed={seed}>",
+    )
+
+
+@bench_app.command("fleet")
+def bench_fleet(
+    uavs: Annotated[str, typer.Option("--uavs", help="Fleet sizes, comma-separated.")] = "1,2,3",
+    laps: Annotated[int, typer.Option(help="Laps of the event simulation.", min=10)] = 100,
+    quick: Annotated[
+        bool, typer.Option("--quick", help="network3 only (a smoke run of the benchmark).")
+    ] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
+) -> None:
+    """Every fleet strategy on network3, network4, a random 20-node scenario and a
+    local-traffic scenario (3 villages of 4 nodes): AD, simulated AD, ratio to the
+    K-ferry lower bound and to the single-ferry best, planning time."""
+    from mavferry.planners.fleet import compare_fleet
+
+    try:
+        ks = [int(x) for x in uavs.split(",")]
+    except ValueError:
+        raise typer.BadParameter(f"{uavs!r} is not a comma-separated list of integers") from None
+    scenarios = [load_scenario(bundled_scenario("network3"))]
+    if not quick:
+        scenarios += [
+            load_scenario(bundled_scenario("network4")),
+            random_scenario(20, seed=0),
+            villages_scenario(),
+        ]
+    rows: list[dict[str, Any]] = []
+    for sc in scenarios:
+        for k in ks:
+            t0 = time.perf_counter()
+            for row in compare_fleet(sc, k, laps=laps):
+                rows.append({"scenario": sc.name, "nodes": sc.n, **row})
+            rows.append(
+                {"scenario": sc.name, "nodes": sc.n, "uavs": k, "strategy": "(all)",
+                 "plan_s": time.perf_counter() - t0}
+            )  # fmt: skip
+    if as_json:
+        emit_json({"bench": "fleet", "results": rows})
+        return
+    columns = ["scenario", "K", "strategy", "AD s", "sim AD s (±95%)", "AD/LB_K", "AD/best_1",
+               "plan s", "routes"]  # fmt: skip
+    out_console(as_json).print(
+        table(
+            "Fleet strategies (AD s; ratios to the K-ferry lower bound and the 1-ferry best)",
+            columns,
+            [_table_row(r) for r in rows],
+        )
+    )
+
+
+def _table_row(r: dict[str, Any]) -> list[Any]:
+    head = [r["scenario"], r["uavs"], r["strategy"]]
+    if r["strategy"] == "(all)":
+        return [*head, "", "", "", "", f"{r['plan_s']:.1f}", "total"]
+    return [
+        *head,
+        f"{r['ad_s']:.2f}",
+        f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}",
+        f"{r['vs_lower_bound']:.2f}",
+        f"{r['vs_single_best']:.3f}",
+        f"{r['plan_s']:.1f}",
+        " | ".join(",".join(x) for x in r["routes"]),
+    ]

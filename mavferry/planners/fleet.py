@@ -1,0 +1,354 @@
+"""Planners for a fleet of K ferries (issue 17), scored by :mod:`mavferry.dtn.fleet`.
+
+- :func:`shared_route`: one route flown by all K, evenly spaced in time (ferry f
+  starts ``f L / K`` after ferry 0): the single-ferry best cycle (``shared``) or
+  the shortest tour (``shared-tsp``). The wait at a node falls as 1/K; the ride
+  does not, which is why a short tour can overtake the one-ferry best at larger K.
+- :func:`partition`: the nodes split into K geographic groups (k-medoids on leg
+  time), joined by exchange nodes: a node of one group that the ferries of other
+  groups visit too. Topologies tried: a *hub* (one central node every ferry
+  visits) and a *tree* (the minimum spanning tree of the groups, each edge an
+  exchange at the closest pair of nodes, owned by either side). Each ferry flies
+  the best cycle of its group's nodes and exchange nodes for the traffic it
+  carries there (its group's own traffic plus the traffic that enters or leaves
+  through each exchange); the topology with the lowest fleet AD wins.
+
+Every strategy is a :class:`mavferry.dtn.fleet.FleetPlan`; :func:`compare_fleet`
+scores them side by side against the K-ferry lower bound.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
+from mavferry.dtn.fleet import (
+    FleetError,
+    FleetPlan,
+    fleet_ad,
+    fleet_lower_bound_s,
+    simulate_fleet_ad,
+)
+from mavferry.dtn.metrics import analytic_ad
+from mavferry.planners.baselines import best_cycle, tsp
+
+
+def check_fleet_size(scenario: Scenario, k: int) -> None:
+    """FleetError unless 1 ≤ K ≤ N."""
+    if k < 1:
+        raise FleetError(f"--uavs {k}: a fleet needs at least 1 ferry")
+    if k > scenario.n:
+        raise FleetError(
+            f"--uavs {k}: more ferries than the {scenario.n} nodes of scenario {scenario.name!r}"
+        )
+
+
+def even_offsets(route: Route, scenario: Scenario, k: int) -> tuple[float, ...]:
+    """Ferry f starts f·L/K after ferry 0 on a route of lap L."""
+    lap = route.lap_time_s(scenario)
+    return tuple(f * lap / k for f in range(k))
+
+
+def shared_route(
+    scenario: Scenario, k: int, route: Route | None = None, *, strategy: str = "shared"
+) -> FleetPlan:
+    """K ferries on one route (default: the single-ferry best cycle), even offsets."""
+    check_fleet_size(scenario, k)
+    r = best_cycle(scenario) if route is None else route
+    r.validate(scenario)
+    return FleetPlan((r,) * k, even_offsets(r, scenario, k), strategy)
+
+
+# --------------------------------------------------------------------------- partition
+
+
+def k_medoids(legs: np.ndarray, k: int) -> list[list[int]]:
+    """K groups of node indices: k-medoids (Voronoi iteration) from every node as the
+    first seed with farthest-point seeding for the rest; the lowest total distance to
+    the medoids wins. Deterministic; groups sorted by their smallest node."""
+    n = legs.shape[0]
+    d = (legs + legs.T) / 2
+    best: tuple[float, list[int]] | None = None
+    for first in range(n):
+        med = [first]
+        while len(med) < k:
+            far = d[:, med].min(axis=1)
+            far[med] = -1.0
+            med.append(int(np.argmax(far)))
+        for _ in range(50):
+            assign = np.argmin(d[:, med], axis=1)
+            new = []
+            for c in range(k):
+                members = np.flatnonzero(assign == c)
+                new.append(int(members[np.argmin(d[np.ix_(members, members)].sum(axis=0))]))
+            if new == med:
+                break
+            med = new
+        cost = float(d[:, med].min(axis=1).sum())
+        if best is None or cost < best[0] - 1e-9:
+            best = (cost, med)
+    assert best is not None
+    assign = np.argmin(d[:, best[1]], axis=1)
+    groups = [sorted(int(v) for v in np.flatnonzero(assign == c)) for c in range(k)]
+    return sorted(groups)
+
+
+@dataclass(frozen=True)
+class Topology:
+    """How the groups meet: ``exchanges[x]`` = the groups whose ferries visit node x
+    besides its own group."""
+
+    name: str
+    exchanges: tuple[tuple[int, frozenset[int]], ...]
+
+
+def _topologies(legs: np.ndarray, groups: list[list[int]]) -> list[Topology]:
+    k = len(groups)
+    if k == 1:
+        return [Topology("single", ())]
+    owner = {v: c for c, g in enumerate(groups) for v in g}
+    out: list[Topology] = []
+    # hub: the two nodes with the least total leg time to the other groups' nodes
+    central = sorted(
+        owner,
+        key=lambda v: sum(
+            min(legs[v, u] for u in g) for c, g in enumerate(groups) if c != owner[v]
+        ),
+    )
+    for h in central[:2]:
+        others = frozenset(c for c in range(k) if c != owner[h])
+        out.append(Topology(f"hub {h}", ((h, others),)))
+
+    # tree: Prim's MST of the groups on the closest pair between them
+    def closest(a: int, b: int) -> tuple[float, int, int]:
+        return min((float(legs[u, w]), u, w) for u in groups[a] for w in groups[b])
+
+    in_tree, edges = {0}, []
+    while len(in_tree) < k:
+        _, a, b = min(
+            (closest(a, b)[0], a, b) for a in in_tree for b in range(k) if b not in in_tree
+        )
+        edges.append((a, b))
+        in_tree.add(b)
+    for sides in itertools.product((0, 1), repeat=len(edges)):
+        exch: dict[int, set[int]] = {}
+        for (a, b), side in zip(edges, sides, strict=True):
+            _, u, w = closest(a, b)
+            node, visitor = (u, b) if side == 0 else (w, a)
+            exch.setdefault(node, set()).add(visitor)
+        out.append(
+            Topology(f"tree {sides}", tuple(sorted((x, frozenset(g)) for x, g in exch.items())))
+        )
+    return out
+
+
+def _group_rates(
+    scenario: Scenario, groups: list[list[int]], topo: Topology
+) -> tuple[list[list[int]], list[np.ndarray]]:
+    """Each ferry's node set and the traffic it carries between them (module docstring)."""
+    k = len(groups)
+    owner = {v: c for c, g in enumerate(groups) for v in g}
+    sets = [set(g) for g in groups]
+    for x, visitors in topo.exchanges:
+        for c in visitors:
+            sets[c].add(x)
+    # groups meet where they share a node; next hops by BFS on that graph
+    meet: dict[tuple[int, int], int] = {}
+    for a in range(k):
+        for b in range(k):
+            common = sorted(sets[a] & sets[b])
+            if a != b and common:
+                meet[a, b] = common[0]
+    hop: dict[tuple[int, int], int] = {}
+    for src in range(k):
+        prev = {src: src}
+        queue = deque([src])
+        while queue:
+            a = queue.popleft()
+            for b in range(k):
+                if (a, b) in meet and b not in prev:
+                    prev[b] = a
+                    queue.append(b)
+        for dst in range(k):
+            if dst == src:
+                continue
+            if dst not in prev:
+                raise FleetError(f"topology {topo.name}: group {dst} unreachable from {src}")
+            step = dst
+            while prev[step] != src:
+                step = prev[step]
+            hop[src, dst] = step
+    order = [sorted(s) for s in sets]
+    pos = [{v: p for p, v in enumerate(o)} for o in order]
+    rates = [np.zeros((len(o), len(o))) for o in order]
+    lam = scenario.rate_matrix
+    n = scenario.n
+    for i in range(n):
+        for j in range(n):
+            if i == j or lam[i, j] <= 0:
+                continue
+            a, b = owner[i], owner[j]
+            at, c = i, a  # the message is at node `at`, in group c's hands
+            while True:
+                if j in pos[c]:
+                    nxt_node, nxt_group = j, c
+                else:
+                    g = hop[c, b] if c != b else b
+                    nxt_node, nxt_group = meet[c, g], g
+                if at != nxt_node:
+                    rates[c][pos[c][at], pos[c][nxt_node]] += lam[i, j]
+                if nxt_node == j:
+                    break
+                at, c = nxt_node, nxt_group
+    return order, rates
+
+
+def _sub_scenario(scenario: Scenario, nodes: list[int], rates: np.ndarray, f: int) -> Scenario:
+    if rates.sum() <= 0:  # a ferry that carries nothing still has to visit its nodes
+        rates = 1.0 - np.eye(len(nodes))
+    return replace(
+        scenario,
+        name=f"{scenario.name}-ferry{f + 1}",
+        nodes=tuple(scenario.nodes[v] for v in nodes),
+        rates=tuple(tuple(float(x) for x in row) for row in rates),
+    )
+
+
+def partition(scenario: Scenario, k: int, *, seed: int = 0) -> FleetPlan:
+    """K groups by k-medoids, each ferry on its group's best cycle; exchange nodes chosen
+    among the hub and tree topologies by fleet AD (module docstring)."""
+    check_fleet_size(scenario, k)
+    groups = k_medoids(np.asarray(scenario.leg_time_s), k)
+    best: tuple[float, FleetPlan] | None = None
+    for topo in _topologies(np.asarray(scenario.leg_time_s), groups):
+        order, rates = _group_rates(scenario, groups, topo)
+        if any(len(nodes) < 2 for nodes in order):
+            continue  # a ferry with a single node to visit has no route
+        routes = []
+        for f, (nodes, r) in enumerate(zip(order, rates, strict=True)):
+            sub = _sub_scenario(scenario, nodes, r, f)
+            if len(nodes) == 2:
+                routes.append(Route(sub.ids))
+            else:
+                routes.append(Route(best_cycle(sub, seed=seed, exhaustive_limit=2_000, restarts=3).nodes))
+        exch = ",".join(scenario.ids[x] for x, _ in topo.exchanges)
+        plan = FleetPlan(tuple(routes), (0.0,) * k, f"partition ({topo.name.split()[0]} {exch})")
+        ad = fleet_ad(scenario, plan).ad_s
+        if best is None or ad < best[0] - 1e-9:
+            best = (ad, plan)
+    if best is None:
+        raise FleetError(f"partition: no topology gives each of the {k} ferries two nodes")
+    return best[1]
+
+
+def _shared_best(
+    scenario: Scenario, k: int, *, seed: int = 0, best: Route | None = None
+) -> FleetPlan:
+    route = best_cycle(scenario, seed=seed) if best is None else best
+    return shared_route(scenario, k, route, strategy="shared")
+
+
+def _shared_tsp(
+    scenario: Scenario, k: int, *, seed: int = 0, best: Route | None = None
+) -> FleetPlan:
+    return shared_route(scenario, k, tsp(scenario), strategy="shared-tsp")
+
+
+def _partition(
+    scenario: Scenario, k: int, *, seed: int = 0, best: Route | None = None
+) -> FleetPlan:
+    if k == 1:  # one group: the single-ferry best cycle
+        return _shared_best(scenario, 1, seed=seed, best=best)
+    return partition(scenario, k, seed=seed)
+
+
+#: Fleet strategies by name: (scenario, K, seed=, best=the single-ferry best cycle if known)
+#: → FleetPlan.
+FLEET_STRATEGIES: dict[str, Callable[..., FleetPlan]] = {
+    "shared": _shared_best,
+    "shared-tsp": _shared_tsp,
+    "partition": _partition,
+}
+
+
+def fleet_row(
+    scenario: Scenario,
+    plan: FleetPlan,
+    *,
+    single_best_s: float,
+    seed: int,
+    laps: int,
+    plan_s: float = math.nan,
+) -> dict[str, Any]:
+    """One scored row: ``routes``, ``offsets_s``, ``ad_s``, simulated AD ± CI, ratios to the
+    K-ferry lower bound and to the single-ferry best, planning time."""
+    ref = fleet_ad(scenario, plan)
+    sim = simulate_fleet_ad(scenario, plan, laps=laps, seed=seed)
+    lb = fleet_lower_bound_s(scenario, plan.k)
+    return {
+        **plan.to_json(),
+        "uavs": plan.k,
+        "ad_s": ref.ad_s,
+        "periodic": ref.periodic,
+        "spread_s": ref.spread_s,
+        "sim_ad_s": sim.ad_s,
+        "sim_ci95_s": sim.ci95_s,
+        "lower_bound_s": lb,
+        "vs_lower_bound": ref.ad_s / lb,
+        "vs_single_best": ref.ad_s / single_best_s,
+        "plan_s": plan_s,
+    }
+
+
+def compare_fleet(
+    scenario: Scenario,
+    k: int,
+    *,
+    strategies: Sequence[str] = tuple(FLEET_STRATEGIES),
+    seed: int = 0,
+    laps: int = 200,
+) -> list[dict[str, Any]]:
+    """Every strategy's plan for K ferries, scored (:func:`fleet_row`), in ``strategies``
+    order. The single-ferry best is the best cycle's analytic AD; ``plan_s`` of the
+    strategies that start from it includes its search."""
+    check_fleet_size(scenario, k)
+    t0 = time.perf_counter()
+    best = best_cycle(scenario, seed=seed)
+    best_s = time.perf_counter() - t0
+    single = analytic_ad(scenario, best)
+    rows = []
+    for name in strategies:
+        t0 = time.perf_counter()
+        plan = FLEET_STRATEGIES[name](scenario, k, seed=seed, best=best)
+        # the shared strategies reuse the best cycle: count its search in their time
+        dt = (
+            time.perf_counter()
+            - t0
+            + (best_s if name == "shared" or (name == "partition" and k == 1) else 0.0)
+        )
+        rows.append(
+            fleet_row(scenario, plan, single_best_s=single, seed=seed, laps=laps, plan_s=dt)
+        )
+    return rows
+
+
+__all__ = [
+    "FLEET_STRATEGIES",
+    "Topology",
+    "check_fleet_size",
+    "compare_fleet",
+    "even_offsets",
+    "fleet_row",
+    "k_medoids",
+    "partition",
+    "shared_route",
+]
