@@ -13,6 +13,7 @@ from typer import Abort
 
 from mavferry.cli import (  # noqa: F401  (register commands)
     bench,
+    bench_fleet,
     bench_learners,
     bench_link,
     link,

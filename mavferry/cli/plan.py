@@ -19,6 +19,7 @@ from mavferry.cli.options import (  # noqa: F401  (KinematicsChoice/Opt, with_ve
     scenario_of,
     with_vehicle,
 )
+from mavferry.cli.fleet import fleet_baselines, fleet_evaluate, fleet_size
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
@@ -26,6 +27,10 @@ from mavferry.planners.compare import route_row
 from mavferry.timing.legs import lower_bound_under
 
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the event simulation.", min=0)]
+UavsOpt = Annotated[
+    int | None,
+    typer.Option("--uavs", help="Ferries in the fleet (default: the scenario's [fleet] uavs, 1)."),
+]
 
 
 def print_routes(
@@ -80,10 +85,16 @@ def evaluate(
     sim_laps: SimLapsOpt = 400,
     kinematics: KinematicsOpt = DEFAULT_KINEMATICS,
     vehicle: VehicleOpt = None,
+    uavs: UavsOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """Analytic and simulated average delay of one route."""
+    """Analytic and simulated average delay of one route (with --uavs K: K ferries on it at
+    even offsets, or K routes separated by ';')."""
     sc = scenario_of(scenario, vehicle)
+    if uavs is None and ";" in route:
+        uavs = route.count(";") + 1
+    if (k := fleet_size(sc, uavs, kinematics_of(kinematics))) is not None:
+        return fleet_evaluate(sc, k, route, seed=seed, laps=sim_laps, as_json=as_json)
     r = Route.parse(route)
     r.validate(sc)
     kin = kinematics_of(kinematics)
@@ -98,9 +109,11 @@ def baselines(
     sim_laps: SimLapsOpt = 400,
     kinematics: KinematicsOpt = DEFAULT_KINEMATICS,
     vehicle: VehicleOpt = None,
+    uavs: UavsOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """Every non-learning planner's route with its analytic and simulated AD.
+    """Every non-learning planner's route with its analytic and simulated AD
+    (with --uavs K: every fleet strategy for K ferries, mavferry.planners.fleet).
 
     The planners search on the constant model; under ``--kinematics multicopter``
     their routes are evaluated on it, and a ``best-cycle-mc`` row adds the
@@ -109,6 +122,8 @@ def baselines(
     from mavferry.planners.baselines import BASELINES
 
     sc = scenario_of(scenario, vehicle)
+    if (fleet_k := fleet_size(sc, uavs, kinematics_of(kinematics))) is not None:
+        return fleet_baselines(sc, fleet_k, seed=seed, laps=sim_laps, as_json=as_json)
     kin = kinematics_of(kinematics)
     routes = {}
     for k, (name, plan) in enumerate(BASELINES.items(), start=1):

@@ -89,6 +89,8 @@ class Scenario:
     source: str = field(default="<memory>", compare=False)
     vehicle: VehicleProfile = field(default_factory=VehicleProfile)
     """The multicopter timing profile (``[vehicle]``), used under ``--kinematics multicopter``."""
+    uavs: int = 1
+    """Ferries in the fleet (``[fleet] uavs``, 1 ≤ K ≤ N; see mavferry.dtn.fleet)."""
 
     # ---- derived, cached (frozen dataclasses allow cached_property) ----
     @property
@@ -164,7 +166,7 @@ def network_fingerprint(scenario: Scenario) -> str:
 
 # --------------------------------------------------------------------------- loading
 
-_TOP_KEYS = {"name", "description", "uav", "home", "nodes", "traffic", "vehicle"}
+_TOP_KEYS = {"name", "description", "uav", "home", "nodes", "traffic", "vehicle", "fleet"}
 _VEHICLE_POSITIVE = (
     "speed_cap_m_s", "accel_m_s2", "jerk_m_s3", "radius_m", "climb_m_s", "accel_z_m_s2"
 )  # fmt: skip
@@ -293,6 +295,16 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
 
     rates = _traffic(v, data, [n.id for n in nodes])
     vehicle = _vehicle(v, data) if "vehicle" in data else VehicleProfile()
+    uavs = 1
+    if "fleet" in data:  # [fleet] uavs = K (issue 17)
+        fleet = v.table(data, "fleet", "fleet")
+        v.keys(fleet, {"uavs"}, "fleet")
+        raw = fleet.get("uavs", 1)
+        if isinstance(raw, bool) or not isinstance(raw, int):
+            v.fail("fleet.uavs", f"= {raw!r} is not an integer")
+        if not 1 <= raw <= len(nodes):
+            v.fail("fleet.uavs", f"= {raw} must be between 1 and the {len(nodes)} nodes")
+        uavs = raw
     sc = Scenario(
         name=name,
         uav=Uav(speed_m_s=speed, altitude_m=alt, hover_s=hover),
@@ -302,6 +314,7 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         home_lon_deg=home_lon,
         source=source,
         vehicle=vehicle,
+        uavs=uavs,
     )
     lap_s = sum(float(sc.leg_time_s[k, (k + 1) % sc.n]) for k in range(sc.n))
     per_lap = sc.total_rate * lap_s

@@ -239,7 +239,9 @@ def partition(scenario: Scenario, k: int, *, seed: int = 0) -> FleetPlan:
             if len(nodes) == 2:
                 routes.append(Route(sub.ids))
             else:
-                routes.append(Route(best_cycle(sub, seed=seed, exhaustive_limit=2_000, restarts=3).nodes))
+                routes.append(
+                    Route(best_cycle(sub, seed=seed, exhaustive_limit=2_000, restarts=3).nodes)
+                )
         exch = ",".join(scenario.ids[x] for x, _ in topo.exchanges)
         plan = FleetPlan(tuple(routes), (0.0,) * k, f"partition ({topo.name.split()[0]} {exch})")
         ad = fleet_ad(scenario, plan).ad_s
