@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from mavferry.cli.bench_fleet import villages_scenario
-from mavferry.core.scenario import random_scenario
+from mavferry.core.route import Route
+from mavferry.core.scenario import load_scenario, random_scenario
 from mavferry.dtn.fleet import FleetError, fleet_ad, fleet_lower_bound_s
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.planners.baselines import best_cycle
@@ -32,7 +33,7 @@ def test_k1_strategies_are_single_ferry(network1):
 
 
 def test_shared_even_offsets(network1):
-    plan = shared_route(network1, 3)
+    plan = shared_route(network1, 3, Route.parse("A,B,C,D,C,B"))
     lap = plan.routes[0].lap_time_s(network1)
     assert len(set(plan.routes)) == 1
     assert plan.offsets_s == pytest.approx((0.0, lap / 3, 2 * lap / 3))
@@ -60,7 +61,12 @@ def test_partition_wins_on_local_traffic():
 def test_compare_rows_respect_lower_bound_and_agree_with_simulation():
     sc = random_scenario(6, seed=2)
     rows = compare_fleet(sc, 2, laps=100)
-    assert [r["strategy"].split()[0] for r in rows] == ["shared", "shared-tsp", "partition"]
+    assert [r["strategy"].split()[0] for r in rows] == [
+        "shared",
+        "shared-tsp",
+        "shared-K",
+        "partition",
+    ]
     for r in rows:
         assert r["ad_s"] >= r["lower_bound_s"]
         assert abs(r["sim_ad_s"] - r["ad_s"]) < 2.5 * r["sim_ci95_s"] + r["spread_s"], r
@@ -71,3 +77,14 @@ def test_compare_rows_respect_lower_bound_and_agree_with_simulation():
 def test_fleet_size_errors(network1, k):
     with pytest.raises(FleetError, match="--uavs"):
         check_fleet_size(network1, k)
+
+
+def test_shared_search_improves_on_the_one_ferry_cycle(missions_dir):
+    # Descent from the one-ferry best: on network4 with 3 ferries the fleet optimum is
+    # another cycle (the wait shrinks, hand-overs make revisits pay).
+    sc = load_scenario(missions_dir / "network4.toml")
+    best = Route.parse("A,F,E,D,F,B,C,B")  # best_cycle(network4), docs/referee.md
+    base = fleet_ad(sc, shared_route(sc, 3, best)).ad_s
+    found = FLEET_STRATEGIES["shared-K"](sc, 3, best=best)
+    assert fleet_ad(sc, found).ad_s < 0.95 * base
+    assert found.routes[0] != best

@@ -40,6 +40,7 @@ from mavferry.dtn.fleet import (
 )
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.planners.baselines import best_cycle, tsp
+from mavferry.timing.search import descend
 
 
 def check_fleet_size(scenario: Scenario, k: int) -> None:
@@ -66,6 +67,38 @@ def shared_route(
     r = best_cycle(scenario) if route is None else route
     r.validate(scenario)
     return FleetPlan((r,) * k, even_offsets(r, scenario, k), strategy)
+
+
+def shared_search(
+    scenario: Scenario,
+    k: int,
+    *,
+    seed: int = 0,
+    best: Route | None = None,
+    max_evals: int = 3_000,
+) -> Route:
+    """The cycle that K ferries at even offsets fly best: steepest descent on the fleet
+    referee's AD (:func:`mavferry.timing.search.descend`: insert / remove / replace a
+    visit, reverse a segment) from the one-ferry best cycle and the TSP tour. With K
+    ferries the wait shrinks and hand-overs shorten rides, so the optimum moves.
+    At most ``max_evals`` referee calls (past them every new candidate scores inf and
+    the descent stops where it is): deterministic, and bounded on 20 nodes."""
+    n = scenario.n
+    evals = 0
+
+    def cost(idx: list[int]) -> float:
+        nonlocal evals
+        evals += 1
+        if evals > max_evals:
+            return math.inf
+        r = Route.from_indices(scenario, idx)
+        return fleet_ad(scenario, FleetPlan((r,) * k, even_offsets(r, scenario, k))).ad_s
+
+    starts = [
+        r.validate(scenario) for r in (best or best_cycle(scenario, seed=seed), tsp(scenario))
+    ]
+    results = [descend(cost, s, n, 2 * n + 2) for s in starts]
+    return Route.from_indices(scenario, min(results)[1]).canonical()
 
 
 # --------------------------------------------------------------------------- partition
@@ -273,11 +306,19 @@ def _partition(
     return partition(scenario, k, seed=seed)
 
 
+def _shared_k(scenario: Scenario, k: int, *, seed: int = 0, best: Route | None = None) -> FleetPlan:
+    if k == 1:
+        return _shared_best(scenario, 1, seed=seed, best=best)
+    route = shared_search(scenario, k, seed=seed, best=best)
+    return shared_route(scenario, k, route, strategy="shared-K")
+
+
 #: Fleet strategies by name: (scenario, K, seed=, best=the single-ferry best cycle if known)
 #: → FleetPlan.
 FLEET_STRATEGIES: dict[str, Callable[..., FleetPlan]] = {
     "shared": _shared_best,
     "shared-tsp": _shared_tsp,
+    "shared-K": _shared_k,
     "partition": _partition,
 }
 
