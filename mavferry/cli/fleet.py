@@ -6,13 +6,16 @@ without it a scenario's ``[fleet] uavs`` sets K (default 1: the single-ferry out
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Any
 
-from mavferry.cli.common import emit_json, out_console, table
+from mavferry.cli.common import check_new_file, emit_json, out_console, table
 from mavferry.core.errors import MavferryError
+from mavferry.core.io import json_ready
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
-from mavferry.dtn.fleet import FleetPlan, fleet_lower_bound_s
+from mavferry.dtn.fleet import FleetPlan, fleet_ad, fleet_lower_bound_s
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.planners.baselines import best_cycle
 from mavferry.planners.fleet import (
@@ -90,3 +93,183 @@ def print_fleet(scenario: Scenario, k: int, rows: list[dict[str, Any]], *, as_js
             ],
         )
     )
+
+
+def fleet_plan_for(
+    scenario: Scenario, k: int, route_text: str | None, *, seed: int = 0
+) -> FleetPlan:
+    """The plan ``compile --uavs K`` compiles: ``--route`` (one route shared at even offsets,
+    or K routes separated by ';' at offset 0), else the fleet strategy with the lowest AD."""
+    if route_text is not None:
+        routes = [Route.parse(p) for p in route_text.split(";")]
+        if len(routes) == 1:
+            routes[0].validate(scenario)
+            return FleetPlan((routes[0],) * k, even_offsets(routes[0], scenario, k), "shared")
+        if len(routes) != k:
+            raise MavferryError(f"--route gives {len(routes)} routes for --uavs {k} (one, or {k})")
+        plan = FleetPlan(tuple(routes), (0.0,) * k, "given")
+        plan.indices(scenario)
+        return plan
+    best = best_cycle(scenario, seed=seed)
+    plans = [FLEET_STRATEGIES[name](scenario, k, seed=seed, best=best) for name in FLEET_STRATEGIES]
+    return min(plans, key=lambda p: fleet_ad(scenario, p).ad_s)
+
+
+def compile_fleet_cmd(
+    scenario: Scenario,
+    k: int,
+    out: Path,
+    route_text: str | None,
+    *,
+    fmt: str | None,
+    laps: int | None,
+    duration_s: float | None,
+    end: str,
+    separation_m: float,
+    force: bool,
+    as_json: bool,
+) -> None:
+    """``compile --uavs K -o DIR``: mission-1.<ext> … mission-K.<ext> and fleet.json."""
+    from mavferry.mission.fleet import compile_fleet
+    from mavferry.mission.formats import write_mission
+    from mavferry.pipeline.fleet import MANIFEST
+
+    if end not in ("rtl", "land"):
+        raise MavferryError(f"--end {end!r} must be rtl or land")
+    if out.exists() and not out.is_dir():
+        raise MavferryError(f"{out}: --uavs {k} writes a folder of missions; {out} is a file")
+    kind = fmt or "waypoints"
+    names = [f"mission-{f + 1}.{kind}" for f in range(k)]
+    for name in [*names, MANIFEST]:
+        check_new_file(out / name, force)
+    plan = fleet_plan_for(scenario, k, route_text)
+    vehicles = compile_fleet(
+        scenario, plan, laps=laps, duration_s=duration_s, separation_m=separation_m,
+        end="rtl" if end == "rtl" else "land",
+    )  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+    for v, name in zip(vehicles, names, strict=True):
+        write_mission(v.compiled, out / name, kind, force=True)
+    ref = fleet_ad(scenario, plan)
+    vehicles_doc: list[dict[str, Any]] = [
+        {
+            "vehicle": v.vehicle,
+            "sysid": v.sysid,
+            "mission": name,
+            "altitude_m": v.altitude_m,
+            "start_s": v.start_s,
+            "route": list(v.compiled.route.nodes),
+            "laps": v.compiled.laps,
+            "lap_time_s": v.compiled.lap_time_s,
+            "total_time_s": v.compiled.total_time_s,
+        }
+        for v, name in zip(vehicles, names, strict=True)
+    ]
+    manifest = {
+        "scenario": scenario.name,
+        **plan.to_json(),
+        "ad_s": ref.ad_s,
+        "separation_m": separation_m,
+        "vehicles": vehicles_doc,
+    }
+    (out / MANIFEST).write_text(json.dumps(json_ready(manifest), indent=2) + "\n")
+    if as_json:
+        emit_json({"out": str(out), **manifest})
+        return
+    out_console(as_json).print(
+        table(
+            f"{scenario.name}: {k} missions in {out} ({plan.strategy}, fleet AD {ref.ad_s:.2f} s)",
+            [
+                "vehicle",
+                "sysid",
+                "mission",
+                "route flown",
+                "altitude m",
+                "start s",
+                "laps",
+                "lap s",
+            ],
+            [
+                [
+                    v["vehicle"],
+                    v["sysid"],
+                    v["mission"],
+                    ",".join(v["route"]),
+                    v["altitude_m"],
+                    f"{v['start_s']:.1f}",
+                    v["laps"],
+                    f"{v['lap_time_s']:.1f}",
+                ]
+                for v in vehicles_doc
+            ],
+        )
+    )
+
+
+def validate_fleet_cmd(
+    scenario: Scenario,
+    k: int,
+    folder: Path,
+    *,
+    connect: str | None,
+    speedup: float,
+    seed: int,
+    tolerance: float,
+    radius_m: float,
+    timeout_s: float,
+    as_json: bool,
+) -> bool:
+    """``validate --uavs K DIR``: fly every vehicle on its own stub; True on PASS."""
+    from mavferry.pipeline.fleet import load_fleet_dir, validate_fleet
+
+    if connect is not None:
+        raise MavferryError(
+            f"--uavs {k}: --connect takes one autopilot; fleets fly on stubs started here "
+            "(real autopilots for a fleet are not supported yet)"
+        )
+    specs = load_fleet_dir(folder, scenario, k, radius_m=radius_m)
+    res = validate_fleet(
+        scenario, specs, speedup=speedup, seed=seed, tolerance=tolerance, radius_m=radius_m,
+        connect_timeout_s=timeout_s,
+    )  # fmt: skip
+    doc = res.to_json()
+    if as_json:
+        emit_json(doc)
+        return res.passed
+    con = out_console(as_json)
+    con.print(
+        table(
+            f"{scenario.name}: {k} vehicles flown",
+            [
+                "vehicle",
+                "sysid",
+                "route",
+                "start s",
+                "visits flown",
+                "lap s planned",
+                "lap s flown",
+                "error",
+            ],
+            [
+                [
+                    v["vehicle"],
+                    v["sysid"],
+                    ",".join(v["route"]),
+                    f"{v['start_s']:.1f}",
+                    f"{v['flown_visits']}/{v['planned_visits']}",
+                    f"{v['planned_lap_s']:.2f}",
+                    f"{v['flown_lap_s']:.2f}",
+                    v["error"] or "-",
+                ]
+                for v in doc["vehicles"]
+            ],
+        )
+    )
+    con.print(
+        f"fleet AD: flown {res.flown.ad_s:.2f} ± {res.flown.ci95_s:.2f} s, planned "
+        f"{res.planned.ad_s:.2f} s, gap {100 * res.gap:+.2f} % (tolerance "
+        f"±{100 * tolerance:g} %)\nverdict: {res.verdict}",
+        markup=False,
+        highlight=False,
+    )
+    return res.passed

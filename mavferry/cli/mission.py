@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import app, check_new_file, emit_json, err_console, out_console, table
+from mavferry.cli.fleet import compile_fleet_cmd, fleet_size
 from mavferry.cli.options import (
     DEFAULT_KINEMATICS,
     EndChoice,
@@ -21,12 +22,14 @@ from mavferry.cli.options import (
     kinematics_of,
     scenario_of,
 )
+from mavferry.cli.plan import UavsOpt
 from mavferry.core.errors import MavferryError
 from mavferry.core.io import read_user_json
 from mavferry.core.route import Route, RouteError
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import VehicleProfile
 from mavferry.mission.compiler import DEFAULT_ACCEPTANCE_RADIUS_M, compile_mission
+from mavferry.mission.fleet import DEFAULT_SEPARATION_M
 from mavferry.mission.formats import format_for, write_mission
 
 
@@ -126,10 +129,27 @@ def compile_cmd(
     vehicle: VehicleOpt = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite OUTPUT if it exists.")] = False,
     as_json: JsonOpt = False,
+    uavs: UavsOpt = None,
+    separation_m: Annotated[
+        float, typer.Option("--separation-m", help="Fleet: altitude step between vehicles (m).")
+    ] = DEFAULT_SEPARATION_M,
 ) -> None:
     """Compile a route into a MAVLink waypoint mission file (ArduPilot DO_JUMP laps).
 
-    The lap time, mission time, AD and ``--duration-s`` lap count follow ``--kinematics``."""
+    The lap time, mission time, AD and ``--duration-s`` lap count follow ``--kinematics``.
+    With --uavs K, OUTPUT is a folder: mission-1.<ext> … mission-K.<ext> and fleet.json
+    (--route: one route shared at even offsets, or K routes separated by ';'; without
+    it the fleet strategy with the lowest AD); see docs/fleet.md."""
+    if from_dir is None:
+        sc0 = scenario_of(scenario, vehicle)
+        if (k := fleet_size(sc0, uavs, kinematics_of(kinematics))) is not None:
+            return compile_fleet_cmd(
+                sc0, k, output, route, fmt=fmt.value if fmt else None, laps=laps,
+                duration_s=duration_s, end=end.value, separation_m=separation_m, force=force,
+                as_json=as_json,
+            )  # fmt: skip
+    elif uavs is not None:
+        raise MavferryError("--uavs takes --route (or none), not --from TRAIN_DIR")
     if (route is None) == (from_dir is None):
         raise MavferryError("give exactly one of --route A,B,... or --from TRAIN_DIR")
     if laps is not None and duration_s is not None:

@@ -7,6 +7,7 @@ from typing import Annotated, Any
 import typer
 
 from mavferry.cli.common import app, emit_json, err_console, out_console, table
+from mavferry.cli.fleet import fleet_baselines, fleet_evaluate, fleet_size
 from mavferry.cli.options import (  # noqa: F401  (KinematicsChoice/Opt, with_vehicle: re-exported)
     DEFAULT_KINEMATICS,
     JsonOpt,
@@ -19,7 +20,6 @@ from mavferry.cli.options import (  # noqa: F401  (KinematicsChoice/Opt, with_ve
     scenario_of,
     with_vehicle,
 )
-from mavferry.cli.fleet import fleet_baselines, fleet_evaluate, fleet_size
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile

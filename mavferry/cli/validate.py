@@ -12,6 +12,7 @@ import typer
 from tqdm import tqdm
 
 from mavferry.cli.common import app, emit_json, out_console, table
+from mavferry.cli.fleet import fleet_size, validate_fleet_cmd
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile
 from mavferry.cli.options import (
     JsonOpt,
@@ -21,6 +22,7 @@ from mavferry.cli.options import (
     kinematics_of,
     scenario_of,
 )
+from mavferry.cli.plan import UavsOpt
 from mavferry.core.route import Route
 from mavferry.core.vehicle import Kinematics
 from mavferry.mission.formats import read_mission
@@ -195,12 +197,23 @@ def validate(
         ),
     ] = None,
     as_json: JsonOpt = False,
+    uavs: UavsOpt = None,
 ) -> None:
     """Upload, fly and follow a mission; compare the flown AD with the planned one (exit 1 on FAIL).
 
     The plan follows ``--kinematics``; a stub started here flies the same model. With
     --connect the vehicle's ANGLE_MAX and WPNAV_* parameters are read and planned with
-    (one note per difference from the [vehicle] profile)."""
+    (one note per difference from the [vehicle] profile). With --uavs K, MISSION is the
+    folder compile --uavs K wrote (docs/fleet.md)."""
+    sc0 = scenario_of(scenario, vehicle)
+    if (k := fleet_size(sc0, uavs, auto_kinematics(kinematics) or "constant")) is not None:
+        ok = validate_fleet_cmd(
+            sc0, k, mission, connect=connect, speedup=speedup, seed=seed, tolerance=tolerance,
+            radius_m=node_radius_m, timeout_s=timeout, as_json=as_json,
+        )  # fmt: skip
+        if not ok:
+            raise typer.Exit(1)
+        return
     res = run_validation(
         scenario,
         mission,

@@ -329,6 +329,11 @@ class FleetSimResult:
     messages: int
     delivered: int
 
+    @property
+    def delivery_ratio(self) -> float:
+        """Delivered / generated."""
+        return self.delivered / self.messages if self.messages else math.nan
+
 
 def simulate_fleet_ad(
     scenario: Scenario,
@@ -348,42 +353,74 @@ def simulate_fleet_ad(
     """
     idx = plan.indices(scenario)
     legs = lap_times_s(scenario, idx, leg_durations_s)
-    n, k = scenario.n, plan.k
     l_max = max(float(leg.sum()) for leg in legs)
-    w0, w1 = 0.0, laps * l_max
-    tail = (k + 2) * l_max
+    w1 = laps * l_max
+    tail = (plan.k + 2) * l_max
     ferries, nodes, times = fleet_timeline(idx, legs, plan.offsets_s, -2 * l_max, w1 + tail)
+    rng = np.random.default_rng(seed)
+    return replay_fleet(
+        ferries, nodes, times, scenario.rate_matrix, start_s=0.0, end_s=w1, rng=rng,
+        batches=batches,
+    )  # fmt: skip
+
+
+def replay_fleet(
+    ferries: np.ndarray,
+    nodes: np.ndarray,
+    times: np.ndarray,
+    rates: np.ndarray,
+    *,
+    start_s: float,
+    end_s: float,
+    rng: np.random.Generator,
+    batches: int = 30,
+) -> FleetSimResult:
+    """Replay seeded Poisson traffic generated over [start_s, end_s] on a fleet's visit
+    timeline (ferry, node, time: any order), each message on its earliest-arrival
+    journey (a forward label scan from the visit that picks it up). Messages with no
+    journey on the timeline count as undelivered. The same ``rng`` state gives the
+    same messages on any timeline (draws do not depend on it): planned vs flown."""
+    order = np.lexsort((nodes, times))
+    ferries, nodes, times = ferries[order], nodes[order], times[order]
+    n = rates.shape[0]
     groups = _groups(nodes, times)
-    g_node = np.array([nodes[s] for s, _ in groups])
+    g_node = np.array([nodes[s] for s, _ in groups], dtype=np.intp)
     g_time = np.array([times[s] for s, _ in groups])
     g_ferries = [set(int(f) for f in ferries[s:e]) for s, e in groups]
-    rng = np.random.default_rng(seed)
-    lam = scenario.rate_matrix
     gen_all, delay_all = [], []
     generated = 0
+    span = end_s - start_s
     for i in range(n):
         own = np.flatnonzero(g_node == i)
         cache: dict[int, np.ndarray] = {}
         for j in range(n):
-            if i == j or lam[i, j] <= 0:
+            if i == j or rates[i, j] <= 0:
                 continue
-            count = int(rng.poisson(lam[i, j] * (w1 - w0)))
+            count = int(rng.poisson(rates[i, j] * span))
             generated += count
-            gen = rng.uniform(w0, w1, size=count)
-            pick = own[np.searchsorted(g_time[own], gen - SIMULTANEOUS_S / 2, side="left")]
-            for g in np.unique(pick):
-                if int(g) not in cache:
-                    cache[int(g)] = _forward(int(g), n, g_node, g_time, g_ferries)
-            arr = np.array([cache[int(g)][j] for g in pick])
+            gen = rng.uniform(start_s, end_s, size=count)
+            pos = np.searchsorted(g_time[own], gen - SIMULTANEOUS_S / 2, side="left")
+            arr = np.full(count, np.inf)
+            for q in np.flatnonzero(pos < len(own)):
+                g = int(own[pos[q]])
+                if g not in cache:
+                    cache[g] = _forward(g, n, g_node, g_time, g_ferries)
+                arr[q] = cache[g][j]
             ok = np.isfinite(arr)
             gen_all.append(gen[ok])
             delay_all.append(arr[ok] - gen[ok])
-    gen_t, delays = np.concatenate(gen_all), np.concatenate(delay_all)
-    slot = np.minimum(((gen_t - w0) / (w1 - w0) * batches).astype(int), batches - 1)
-    means = np.bincount(slot, weights=delays, minlength=batches) / np.maximum(
-        np.bincount(slot, minlength=batches), 1
+    gen_t = np.concatenate(gen_all) if gen_all else np.zeros(0)
+    delays = np.concatenate(delay_all) if delay_all else np.zeros(0)
+    if len(delays) == 0:
+        return FleetSimResult(math.nan, math.nan, generated, 0)
+    slot = np.minimum(((gen_t - start_s) / span * batches).astype(int), batches - 1)
+    counts = np.bincount(slot, minlength=batches)
+    means = np.bincount(slot, weights=delays, minlength=batches)[counts > 0] / counts[counts > 0]
+    ci = (
+        t975(len(means) - 1) * float(means.std(ddof=1)) / math.sqrt(len(means))
+        if len(means) > 1
+        else math.inf
     )
-    ci = t975(batches - 1) * float(means.std(ddof=1)) / math.sqrt(batches)
     return FleetSimResult(float(delays.mean()), ci, generated, len(delays))
 
 
@@ -420,5 +457,6 @@ __all__ = [
     "fleet_ad",
     "fleet_lower_bound_s",
     "fleet_timeline",
+    "replay_fleet",
     "simulate_fleet_ad",
 ]

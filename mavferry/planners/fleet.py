@@ -3,7 +3,8 @@
 - :func:`shared_route`: one route flown by all K, evenly spaced in time (ferry f
   starts ``f L / K`` after ferry 0): the single-ferry best cycle (``shared``) or
   the shortest tour (``shared-tsp``). The wait at a node falls as 1/K; the ride
-  does not, which is why a short tour can overtake the one-ferry best at larger K.
+  does not. :func:`shared_search` (``shared-K``) descends on the fleet referee
+  itself from the one-ferry best and the tour: the cycle K ferries fly best.
 - :func:`partition`: the nodes split into K geographic groups (k-medoids on leg
   time), joined by exchange nodes: a node of one group that the ferries of other
   groups visit too. Topologies tried: a *hub* (one central node every ferry
@@ -302,13 +303,14 @@ def _partition(
     scenario: Scenario, k: int, *, seed: int = 0, best: Route | None = None
 ) -> FleetPlan:
     if k == 1:  # one group: the single-ferry best cycle
-        return _shared_best(scenario, 1, seed=seed, best=best)
+        plan = _shared_best(scenario, 1, seed=seed, best=best)
+        return replace(plan, strategy="partition (one group)")
     return partition(scenario, k, seed=seed)
 
 
 def _shared_k(scenario: Scenario, k: int, *, seed: int = 0, best: Route | None = None) -> FleetPlan:
-    if k == 1:
-        return _shared_best(scenario, 1, seed=seed, best=best)
+    if k == 1:  # one ferry: the single-ferry best cycle is the search's answer
+        return replace(_shared_best(scenario, 1, seed=seed, best=best), strategy="shared-K")
     route = shared_search(scenario, k, seed=seed, best=best)
     return shared_route(scenario, k, route, strategy="shared-K")
 

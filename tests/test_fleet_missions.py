@@ -1,0 +1,125 @@
+"""Fleet missions: altitudes, system ids and start times that realise the plan's phases;
+flying them on stubs (validate --uavs K) with PASS, a failed vehicle, and bad mission sets."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mavferry.cli import main
+from mavferry.core.route import Route
+from mavferry.dtn.fleet import fleet_ad, replay_fleet
+from mavferry.mission.fleet import compile_fleet, planned_fleet_timeline
+from mavferry.pipeline.fleet import load_fleet_dir, validate_fleet
+from mavferry.planners.fleet import shared_route
+
+
+def run(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    out = capsys.readouterr()
+    return exc.value.code, out.out, out.err
+
+
+@pytest.mark.parametrize(("route", "k"), [("A,B,C,D,C,B", 2), ("A,B,C,D", 3)])
+def test_start_times_realise_the_phases(network1, route, k):
+    plan = shared_route(network1, k, Route.parse(route))
+    vehicles = compile_fleet(network1, plan, laps=40)
+    assert [v.altitude_m for v in vehicles] == [40.0 + 10.0 * f for f in range(k)]
+    assert [v.sysid for v in vehicles] == list(range(1, k + 1))
+    assert min(v.start_s for v in vehicles) == 0.0
+    ferries, nodes, times = planned_fleet_timeline(network1, vehicles)
+    lap = plan.routes[0].lap_time_s(network1)
+    # ferry f visits routes[f].nodes[0] (node A) at offsets_s[f] + a common constant (mod L)
+    a = network1.index(plan.routes[0].nodes[0])
+    shifts = []
+    for f in range(k):
+        # the first pass over A in the steady cycle (the take-off is at home = A, not a visit)
+        t = times[(ferries == f) & (nodes == a)][1]
+        shifts.append((t - plan.offsets_s[f]) % lap)
+    assert np.ptp(np.unwrap(np.array(shifts) / lap * 2 * np.pi)) < 1e-6
+    # independent check: the seeded replay of the planned missions is the fleet referee's AD
+    start = max(times[ferries == f].min() for f in range(k))
+    end = min(times[ferries == f].max() for f in range(k)) - 2 * lap
+    rep = replay_fleet(ferries, nodes, times, network1.rate_matrix, start_s=start, end_s=end,
+                       rng=np.random.default_rng(4))  # fmt: skip
+    assert abs(rep.ad_s - fleet_ad(network1, plan).ad_s) < 2.5 * rep.ci95_s
+
+
+def test_separation_and_bad_requests(network1):
+    plan = shared_route(network1, 2, Route.parse("A,B,C,D"))
+    assert [v.altitude_m for v in compile_fleet(network1, plan, separation_m=25.0)] == [40, 65]
+    with pytest.raises(Exception, match="distinct altitudes"):
+        compile_fleet(network1, plan, separation_m=0.0)
+
+
+@pytest.mark.sitl
+def test_compile_and_validate_fleet_on_stubs(missions_dir, tmp_path, capsys):
+    net = str(missions_dir / "network1.toml")
+    out = tmp_path / "fleet"
+    code, _, err = run(
+        ["compile", net, "--uavs", "2", "--route", "A,B,C,D,C,B", "--laps", "20", "-o", str(out)],
+        capsys,
+    )
+    assert code in (0, None), err
+    manifest = json.loads((out / "fleet.json").read_text())
+    assert [v["mission"] for v in manifest["vehicles"]] == ["mission-1.waypoints",
+                                                            "mission-2.waypoints"]  # fmt: skip
+    assert manifest["routes"] == [list("ABCDCB")] * 2 and len(manifest["offsets_s"]) == 2
+    code, out_json, err = run(["validate", net, str(out), "--uavs", "2", "--json"], capsys)
+    assert code in (0, None), err
+    doc = json.loads(out_json)
+    assert doc["verdict"] == "PASS" and abs(doc["gap"]) < 0.02
+    assert [v["flown_visits"] for v in doc["vehicles"]] == [120, 120]
+    assert doc["planned_ad_s"] == pytest.approx(65.28, rel=0.03)
+
+
+@pytest.mark.sitl
+def test_a_failed_vehicle_is_named_and_the_other_reported(network1, tmp_path, capsys):
+    net = tmp_path / "fleet"
+    code, _, err = run(
+        ["compile", network1.source, "--uavs", "2", "--route", "A,B,C,D,C,B", "--laps", "10",
+         "-o", str(net)],
+        capsys,
+    )  # fmt: skip
+    assert code in (0, None), err
+    specs = load_fleet_dir(net, network1, 2)
+    # vehicle 2's autopilot answers with another system id: its flight is refused
+    res = validate_fleet(network1, specs, stub_args={2: ("--sysid", "9")})
+    assert res.failed == [2] and not res.passed
+    assert res.verdict == "FAIL (vehicle 2 failed)"
+    assert "system 9, not 2" in res.vehicles[1].error
+    assert res.vehicles[0].flown_visits == res.vehicles[0].planned_visits == 60
+
+
+def bad_set(missions_dir, tmp_path, capsys, edit, uavs="2"):
+    net = str(missions_dir / "network1.toml")
+    out = tmp_path / "set"
+    code, _, err = run(
+        ["compile", net, "--uavs", "2", "--route", "A,B;B,C,D,C", "--laps", "5", "-o", str(out)],
+        capsys,
+    )
+    assert code in (0, None), err
+    data = json.loads((out / "fleet.json").read_text())
+    edit(data)
+    (out / "fleet.json").write_text(json.dumps(data))
+    return run(["validate", net, str(out), "--uavs", uavs], capsys)
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda d: d["vehicles"][1].update(sysid=1), "vehicles[1].sysid = 1 is also vehicles[0]"),
+        (lambda d: d["vehicles"][1].update(mission="mission-1.waypoints"), "never visit C, D"),
+        (lambda d: d["vehicles"][0].update(start_s=-3), "start_s = -3 must be a number >= 0"),
+        (lambda d: d["vehicles"][0].update(mission="../x.waypoints"), "must be a file name"),
+        (lambda d: d.update(vehicles=d["vehicles"][:1]), "lists 1 vehicles, --uavs is 2"),
+        (lambda d: d.update(vehicles=None), "vehicles is missing or not a list"),
+    ],
+)
+def test_bad_mission_sets(missions_dir, tmp_path, capsys, edit, message):
+    code, out, err = bad_set(missions_dir, tmp_path, capsys, edit)
+    assert code == 2, err
+    assert message in err and len(err.strip().splitlines()) == 1 and not out
