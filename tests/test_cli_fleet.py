@@ -98,3 +98,16 @@ def test_cli_errors(missions_dir, capsys, argv, message):
     code, out, err = run(argv, capsys)
     assert code == 2
     assert message in err and len(err.strip().splitlines()) == 1 and not out
+
+
+def test_bench_fleet_json(capsys):
+    code, out, _ = run(
+        ["bench", "fleet", "--only", "network3", "--uavs", "2", "--laps", "20", "--json"], capsys
+    )
+    assert code in (0, None)
+    rows = [r for r in json.loads(out)["results"] if r["strategy"] != "(all)"]
+    assert [r["strategy"].split()[0] for r in rows] == [
+        "shared", "shared-tsp", "shared-K", "partition"
+    ]  # fmt: skip
+    for r in rows:
+        assert r["uavs"] == 2 and r["ad_s"] >= r["lower_bound_s"] and r["plan_s"] >= 0

@@ -10,7 +10,7 @@ import pytest
 
 from mavferry.cli import main
 from mavferry.core.route import Route
-from mavferry.dtn.fleet import fleet_ad, replay_fleet
+from mavferry.dtn.fleet import FleetPlan, fleet_ad, replay_fleet
 from mavferry.mission.fleet import compile_fleet, planned_fleet_timeline
 from mavferry.pipeline.fleet import load_fleet_dir, validate_fleet
 from mavferry.planners.fleet import shared_route
@@ -123,3 +123,21 @@ def test_bad_mission_sets(missions_dir, tmp_path, capsys, edit, message):
     code, out, err = bad_set(missions_dir, tmp_path, capsys, edit)
     assert code == 2, err
     assert message in err and len(err.strip().splitlines()) == 1 and not out
+
+
+@pytest.mark.parametrize("offset", [20.0, 30.0])
+def test_start_times_realise_hand_over_phases(network1, offset):
+    # Two routes whose laps are commensurate (41.2 s and 82.5 s on network1): the AD
+    # depends on when ferry 2 reaches the exchange node B (77.4 s at 20 s, 82.6 s at
+    # 30 s); the compiled missions' planned replay must show the plan's figure.
+    plan = FleetPlan((Route.parse("A,B"), Route.parse("B,C,D,C")), (0.0, offset))
+    vehicles = compile_fleet(network1, plan, duration_s=20_000)
+    ferries, nodes, times = planned_fleet_timeline(network1, vehicles)
+    lap = max(v.compiled.lap_time_s for v in vehicles)
+    start = max(times[ferries == f].min() for f in range(2)) + lap
+    end = min(times[ferries == f].max() for f in range(2)) - 2 * lap
+    rep = replay_fleet(ferries, nodes, times, network1.rate_matrix, start_s=start, end_s=end,
+                       rng=np.random.default_rng(1))  # fmt: skip
+    want = fleet_ad(network1, plan).ad_s
+    assert abs(rep.ad_s - want) < 2.5 * rep.ci95_s, (rep, want)
+    assert rep.ci95_s < 0.02 * want

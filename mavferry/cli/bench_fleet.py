@@ -52,9 +52,10 @@ def villages_scenario(
 def bench_fleet(
     uavs: Annotated[str, typer.Option("--uavs", help="Fleet sizes, comma-separated.")] = "1,2,3",
     laps: Annotated[int, typer.Option(help="Laps of the event simulation.", min=10)] = 100,
-    quick: Annotated[
-        bool, typer.Option("--quick", help="network3 only (a smoke run of the benchmark).")
-    ] = False,
+    only: Annotated[
+        str | None,
+        typer.Option("--only", help="Comma-separated scenario names to run (default: all four)."),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
 ) -> None:
     """Every fleet strategy on network3, network4, a random 20-node scenario and a
@@ -66,13 +67,19 @@ def bench_fleet(
         ks = [int(x) for x in uavs.split(",")]
     except ValueError:
         raise typer.BadParameter(f"{uavs!r} is not a comma-separated list of integers") from None
-    scenarios = [load_scenario(bundled_scenario("network3"))]
-    if not quick:
-        scenarios += [
-            load_scenario(bundled_scenario("network4")),
-            random_scenario(20, seed=0),
-            villages_scenario(),
-        ]
+    makers = {
+        "network3": lambda: load_scenario(bundled_scenario("network3")),
+        "network4": lambda: load_scenario(bundled_scenario("network4")),
+        "random20": lambda: random_scenario(20, seed=0),
+        "villages": villages_scenario,
+    }
+    names = list(makers) if only is None else [x.strip() for x in only.split(",")]
+    unknown = [x for x in names if x not in makers]
+    if unknown:
+        raise typer.BadParameter(
+            f"--only: unknown {', '.join(unknown)} (one of {', '.join(makers)})"
+        )
+    scenarios = [makers[x]() for x in names]
     rows: list[dict[str, Any]] = []
     for sc in scenarios:
         for k in ks:

@@ -20,10 +20,11 @@ Start times realise the plan's phases: the plan has ferry f's visit of
 visit p within the lap). The mission flies the rotation starting at position r,
 whose first cycle visit completes ``A_f`` after the start of the take-off (climb
 and approach included, :func:`~mavferry.mission.compiler.planned_visits`). So
-``start_s ≡ φ_f + c_r − A_f (mod L_f)``. When every lap is equal (a shared route)
-the phases are kept exactly: each start is taken in [0, L) and all are shifted
-so that the earliest is 0. When laps differ the relative phases drift anyway
-(the fleet referee's AD does not depend on them) and every vehicle starts at 0.
+``start_s ≡ φ_f + c_r − A_f (mod L_f)``: each start is taken in [0, L_f), and all
+are shifted by the same constant so that the earliest is 0 (a shift of the whole
+fleet's schedule in time, which changes no delay). The missions then fly the
+plan's schedule exactly, whatever the laps; what makes a flight drift from it is
+only the difference between planned and flown lap times.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ import numpy as np
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
-from mavferry.dtn.fleet import PERIODIC_RTOL, FleetPlan
+from mavferry.dtn.fleet import FleetPlan
 from mavferry.mission.compiler import CompiledMission, End, compile_mission
 
 #: Default vertical separation between consecutive vehicles' cruise altitudes (m).
@@ -104,7 +105,6 @@ def compile_fleet(
     legs = [np.asarray(scenario.leg_time_s)[np.asarray(idx), np.roll(idx, -1)]
             for idx in plan.indices(scenario)]  # fmt: skip
     lap = [float(x.sum()) for x in legs]
-    periodic = all(abs(x - lap[0]) <= PERIODIC_RTOL * lap[0] for x in lap)
     compiled, starts = [], []
     for f, route in enumerate(plan.routes):
         alt = scenario.uav.altitude_m + f * separation_m
@@ -114,7 +114,7 @@ def compile_fleet(
         r = _rotation(route, cm.route)
         c_r = float(legs[f][:r].sum())
         first_done = cm.planned_visits()[0].done_s
-        starts.append((plan.offsets_s[f] + c_r - first_done) % lap[f] if periodic else 0.0)
+        starts.append((plan.offsets_s[f] + c_r - first_done) % lap[f])
     base = min(starts)
     return tuple(
         FleetVehicle(

@@ -378,7 +378,11 @@ def compare_fleet(
         dt = (
             time.perf_counter()
             - t0
-            + (best_s if name == "shared" or (name == "partition" and k == 1) else 0.0)
+            + (
+                best_s
+                if name in ("shared", "shared-K") or (name == "partition" and k == 1)
+                else 0.0
+            )
         )
         rows.append(
             fleet_row(scenario, plan, single_best_s=single, seed=seed, laps=laps, plan_s=dt)
