@@ -29,7 +29,7 @@ def with_fleet(missions_dir, tmp_path, value: str):
 def test_evaluate_uavs_json(missions_dir, capsys):
     net = str(missions_dir / "network1.toml")
     code, out, _ = run(
-        ["evaluate", net, "--route", "A,B,C,D", "--uavs", "2", "--laps", "50", "--json"], capsys
+        ["evaluate", net, "--route", "A,B,C,D", "--uavs", "2", "--sim-laps", "50", "--json"], capsys
     )
     assert code == 0
     data = json.loads(out)
@@ -47,7 +47,7 @@ def test_evaluate_uavs_json(missions_dir, capsys):
 def test_evaluate_two_routes(missions_dir, capsys):
     code, out, _ = run(
         ["evaluate", str(missions_dir / "network1.toml"), "--route", "A,B;B,C,D,C",
-         "--laps", "50", "--json"],
+         "--sim-laps", "50", "--json"],
         capsys,
     )  # fmt: skip
     assert code == 0
@@ -58,7 +58,8 @@ def test_evaluate_two_routes(missions_dir, capsys):
 
 def test_baselines_uavs_table(missions_dir, capsys):
     code, out, _ = run(
-        ["baselines", str(missions_dir / "network1.toml"), "--uavs", "2", "--laps", "50"], capsys
+        ["baselines", str(missions_dir / "network1.toml"), "--uavs", "2", "--sim-laps", "50"],
+        capsys,
     )
     assert code == 0
     for word in ("2 ferries", "shared", "shared-tsp", "partition"):
@@ -69,7 +70,7 @@ def test_scenario_fleet_table(missions_dir, tmp_path, capsys):
     path = with_fleet(missions_dir, tmp_path, "2")
     assert load_scenario(path).uavs == 2
     assert load_scenario(missions_dir / "network1.toml").uavs == 1
-    code, out, _ = run(["evaluate", str(path), "--route", "A,B,C,D", "--laps", "50"], capsys)
+    code, out, _ = run(["evaluate", str(path), "--route", "A,B,C,D", "--sim-laps", "50"], capsys)
     assert code == 0 and "2 ferries" in out
 
 
@@ -102,7 +103,8 @@ def test_cli_errors(missions_dir, capsys, argv, message):
 
 def test_bench_fleet_json(capsys):
     code, out, _ = run(
-        ["bench", "fleet", "--only", "network3", "--uavs", "2", "--laps", "20", "--json"], capsys
+        ["bench", "fleet", "--only", "network3", "--uavs", "2", "--sim-laps", "20", "--json"],
+        capsys,
     )
     assert code in (0, None)
     rows = [r for r in json.loads(out)["results"] if r["strategy"] != "(all)"]

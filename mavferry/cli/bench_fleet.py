@@ -9,6 +9,7 @@ import numpy as np
 import typer
 
 from mavferry.cli.common import bench_app, emit_json, out_console, table
+from mavferry.cli.options import SimLapsOpt
 from mavferry.core import geo
 from mavferry.core.io import bundled_scenario
 from mavferry.core.scenario import Node, Scenario, Uav, load_scenario, random_scenario
@@ -51,7 +52,7 @@ def villages_scenario(
 @bench_app.command("fleet")
 def bench_fleet(
     uavs: Annotated[str, typer.Option("--uavs", help="Fleet sizes, comma-separated.")] = "1,2,3",
-    laps: Annotated[int, typer.Option(help="Laps of the event simulation.", min=10)] = 100,
+    sim_laps: SimLapsOpt = 100,
     only: Annotated[
         str | None,
         typer.Option("--only", help="Comma-separated scenario names to run (default: all four)."),
@@ -84,7 +85,7 @@ def bench_fleet(
     for sc in scenarios:
         for k in ks:
             t0 = time.perf_counter()
-            for row in compare_fleet(sc, k, laps=laps):
+            for row in compare_fleet(sc, k, laps=sim_laps):
                 rows.append({"scenario": sc.name, "nodes": sc.n, **row})
             rows.append(
                 {"scenario": sc.name, "nodes": sc.n, "uavs": k, "strategy": "(all)",

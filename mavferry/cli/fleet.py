@@ -128,6 +128,7 @@ def compile_fleet_cmd(
     separation_m: float,
     force: bool,
     as_json: bool,
+    acceptance_radius_m: float,
 ) -> None:
     """``compile --uavs K -o DIR``: mission-1.<ext> … mission-K.<ext> and fleet.json."""
     from mavferry.mission.fleet import compile_fleet
@@ -145,7 +146,7 @@ def compile_fleet_cmd(
     plan = fleet_plan_for(scenario, k, route_text)
     vehicles = compile_fleet(
         scenario, plan, laps=laps, duration_s=duration_s, separation_m=separation_m,
-        end="rtl" if end == "rtl" else "land",
+        end="rtl" if end == "rtl" else "land", acceptance_radius_m=acceptance_radius_m,
     )  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     for v, name in zip(vehicles, names, strict=True):

@@ -23,6 +23,7 @@ from mavferry.cli.options import (
     scenario_of,
 )
 from mavferry.cli.plan import UavsOpt
+from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.vehicle import Kinematics
 from mavferry.mission.formats import read_mission
@@ -207,6 +208,8 @@ def validate(
     folder compile --uavs K wrote (docs/fleet.md)."""
     sc0 = scenario_of(scenario, vehicle)
     if (k := fleet_size(sc0, uavs, auto_kinematics(kinematics) or "constant")) is not None:
+        if fly_laps is not None or expect_route is not None:
+            raise MavferryError(f"--uavs {k}: --fly-laps and --expect-route are for one vehicle")
         ok = validate_fleet_cmd(
             sc0, k, mission, connect=connect, speedup=speedup, seed=seed, tolerance=tolerance,
             radius_m=node_radius_m, timeout_s=timeout, as_json=as_json,

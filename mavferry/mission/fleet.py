@@ -39,7 +39,12 @@ from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.fleet import FleetPlan
-from mavferry.mission.compiler import CompiledMission, End, compile_mission
+from mavferry.mission.compiler import (
+    DEFAULT_ACCEPTANCE_RADIUS_M,
+    CompiledMission,
+    End,
+    compile_mission,
+)
 
 #: Default vertical separation between consecutive vehicles' cruise altitudes (m).
 DEFAULT_SEPARATION_M = 10.0
@@ -95,6 +100,7 @@ def compile_fleet(
     duration_s: float | None = None,
     separation_m: float = DEFAULT_SEPARATION_M,
     end: End = "rtl",
+    acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M,
 ) -> tuple[FleetVehicle, ...]:
     """One mission per ferry with its altitude, system id and start time (module docstring)."""
     if not (math.isfinite(separation_m) and separation_m >= 0):
@@ -109,7 +115,10 @@ def compile_fleet(
     for f, route in enumerate(plan.routes):
         alt = scenario.uav.altitude_m + f * separation_m
         sub = vehicle_scenario(scenario, route.nodes, alt, f + 1)
-        cm = compile_mission(sub, route, laps=laps, duration_s=duration_s, end=end)
+        cm = compile_mission(
+            sub, route, laps=laps, duration_s=duration_s, end=end,
+            acceptance_radius_m=acceptance_radius_m,
+        )  # fmt: skip
         compiled.append(cm)
         r = _rotation(route, cm.route)
         c_r = float(legs[f][:r].sum())
