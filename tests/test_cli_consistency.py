@@ -58,7 +58,7 @@ def test_json_on_every_command():
 def test_one_meaning_per_flag_name():
     with_flag = lambda f: {n for n, c in COMMANDS.items() if f in flags(c)}  # noqa: E731
     assert with_flag("--laps") == {"run", "compile"}  # laps of the mission
-    assert with_flag("--sim-laps") == {"train", "evaluate", "baselines"}
+    assert with_flag("--sim-laps") == {"train", "evaluate", "baselines", "bench fleet"}
     assert with_flag("--fly-laps") == {"validate"}
     assert with_flag("--out") == {"train", "run", "sweep"}  # a folder
     assert with_flag("--output") == with_flag("-o") == {"compile", "download"}  # a file
@@ -112,6 +112,7 @@ BAD_VALUE = {
     "bench learners": ["bench", "learners", "--seed", "-1"],
     "bench sitl": ["bench", "sitl", "--hours", "0"],
     "bench link": ["bench", "link", "--items", "1"],
+    "bench fleet": ["bench", "fleet", "--sim-laps", "1"],
 }
 
 

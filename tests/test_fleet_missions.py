@@ -12,7 +12,7 @@ from mavferry.cli import main
 from mavferry.core.route import Route
 from mavferry.dtn.fleet import FleetPlan, fleet_ad, replay_fleet
 from mavferry.mission.fleet import compile_fleet, planned_fleet_timeline
-from mavferry.pipeline.fleet import load_fleet_dir, validate_fleet
+from mavferry.pipeline.fleet import load_fleet, validate_fleet
 from mavferry.planners.fleet import shared_route
 
 
@@ -58,17 +58,19 @@ def test_separation_and_bad_requests(network1):
 @pytest.mark.sitl
 def test_compile_and_validate_fleet_on_stubs(missions_dir, tmp_path, capsys):
     net = str(missions_dir / "network1.toml")
-    out = tmp_path / "fleet"
+    out = tmp_path / "fleet.waypoints"
     code, _, err = run(
         ["compile", net, "--uavs", "2", "--route", "A,B,C,D,C,B", "--laps", "20", "-o", str(out)],
         capsys,
     )
     assert code in (0, None), err
-    manifest = json.loads((out / "fleet.json").read_text())
-    assert [v["mission"] for v in manifest["vehicles"]] == ["mission-1.waypoints",
-                                                            "mission-2.waypoints"]  # fmt: skip
+    manifest = json.loads((tmp_path / "fleet.fleet.json").read_text())
+    assert [v["mission"] for v in manifest["vehicles"]] == ["fleet-1.waypoints",
+                                                            "fleet-2.waypoints"]  # fmt: skip
     assert manifest["routes"] == [list("ABCDCB")] * 2 and len(manifest["offsets_s"]) == 2
-    code, out_json, err = run(["validate", net, str(out), "--uavs", "2", "--json"], capsys)
+    code, out_json, err = run(
+        ["validate", net, str(tmp_path / "fleet.fleet.json"), "--uavs", "2", "--json"], capsys
+    )
     assert code in (0, None), err
     doc = json.loads(out_json)
     assert doc["verdict"] == "PASS" and abs(doc["gap"]) < 0.02
@@ -78,14 +80,14 @@ def test_compile_and_validate_fleet_on_stubs(missions_dir, tmp_path, capsys):
 
 @pytest.mark.sitl
 def test_a_failed_vehicle_is_named_and_the_other_reported(network1, tmp_path, capsys):
-    net = tmp_path / "fleet"
     code, _, err = run(
         ["compile", network1.source, "--uavs", "2", "--route", "A,B,C,D,C,B", "--laps", "10",
-         "-o", str(net)],
+         "-o", str(tmp_path / "m.plan")],
         capsys,
     )  # fmt: skip
     assert code in (0, None), err
-    specs = load_fleet_dir(net, network1, 2)
+    assert (tmp_path / "m-2.plan").is_file()
+    specs = load_fleet(tmp_path / "m.fleet.json", network1, 2)
     # vehicle 2's autopilot answers with another system id: its flight is refused
     res = validate_fleet(network1, specs, stub_args={2: ("--sysid", "9")})
     assert res.failed == [2] and not res.passed
@@ -96,23 +98,24 @@ def test_a_failed_vehicle_is_named_and_the_other_reported(network1, tmp_path, ca
 
 def bad_set(missions_dir, tmp_path, capsys, edit, uavs="2"):
     net = str(missions_dir / "network1.toml")
-    out = tmp_path / "set"
+    out = tmp_path / "set.waypoints"
     code, _, err = run(
         ["compile", net, "--uavs", "2", "--route", "A,B;B,C,D,C", "--laps", "5", "-o", str(out)],
         capsys,
     )
     assert code in (0, None), err
-    data = json.loads((out / "fleet.json").read_text())
+    manifest = tmp_path / "set.fleet.json"
+    data = json.loads(manifest.read_text())
     edit(data)
-    (out / "fleet.json").write_text(json.dumps(data))
-    return run(["validate", net, str(out), "--uavs", uavs], capsys)
+    manifest.write_text(json.dumps(data))
+    return run(["validate", net, str(manifest), "--uavs", uavs], capsys)
 
 
 @pytest.mark.parametrize(
     ("edit", "message"),
     [
         (lambda d: d["vehicles"][1].update(sysid=1), "vehicles[1].sysid = 1 is also vehicles[0]"),
-        (lambda d: d["vehicles"][1].update(mission="mission-1.waypoints"), "never visit C, D"),
+        (lambda d: d["vehicles"][1].update(mission="set-1.waypoints"), "never visit C, D"),
         (lambda d: d["vehicles"][0].update(start_s=-3), "start_s = -3 must be a number >= 0"),
         (lambda d: d["vehicles"][0].update(mission="../x.waypoints"), "must be a file name"),
         (lambda d: d.update(vehicles=d["vehicles"][:1]), "lists 1 vehicles, --uavs is 2"),
@@ -141,3 +144,24 @@ def test_start_times_realise_hand_over_phases(network1, offset):
     want = fleet_ad(network1, plan).ad_s
     assert abs(rep.ad_s - want) < 2.5 * rep.ci95_s, (rep, want)
     assert rep.ci95_s < 0.02 * want
+
+
+def test_fleet_output_names(missions_dir, tmp_path, capsys):
+    net = str(missions_dir / "network1.toml")
+    code, out, err = run(
+        ["compile", net, "--uavs", "2", "--route", "A,B,C,D", "--laps", "5", "-o",
+         str(tmp_path / "f.waypoints"), "--json"],
+        capsys,
+    )  # fmt: skip
+    assert code in (0, None), err
+    assert json.loads(out)["output"] == str(tmp_path / "f.fleet.json")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "f-1.waypoints", "f-2.waypoints", "f.fleet.json"
+    ]  # fmt: skip
+    code, _, err = run(
+        ["compile", net, "--uavs", "2", "--route", "A,B,C,D", "-o", str(tmp_path / "f.waypoints")],
+        capsys,
+    )
+    assert code == 2 and "already exists" in err
+    code, _, err = run(["validate", net, str(tmp_path / "f-1.waypoints"), "--uavs", "2"], capsys)
+    assert code == 2 and "takes the .fleet.json manifest" in err

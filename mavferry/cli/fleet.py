@@ -15,8 +15,9 @@ from mavferry.core.errors import MavferryError
 from mavferry.core.io import json_ready
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
-from mavferry.dtn.fleet import FleetPlan, fleet_ad, fleet_lower_bound_s
+from mavferry.dtn.fleet import FleetPlan, check_connected, fleet_ad, fleet_lower_bound_s
 from mavferry.dtn.metrics import analytic_ad
+from mavferry.mission.formats import format_for
 from mavferry.planners.baselines import best_cycle
 from mavferry.planners.fleet import (
     FLEET_STRATEGIES,
@@ -60,7 +61,7 @@ def fleet_evaluate(
         plan = FleetPlan((routes[0],) * k, even_offsets(routes[0], scenario, k), "shared")
     elif len(routes) == k:
         plan = FleetPlan(tuple(routes), (0.0,) * k, "given")
-        plan.indices(scenario)
+        check_connected(scenario, plan)
     else:
         raise MavferryError(f"--route gives {len(routes)} routes for --uavs {k} (one, or {k})")
     single = analytic_ad(scenario, best_cycle(scenario, seed=seed))
@@ -108,7 +109,7 @@ def fleet_plan_for(
         if len(routes) != k:
             raise MavferryError(f"--route gives {len(routes)} routes for --uavs {k} (one, or {k})")
         plan = FleetPlan(tuple(routes), (0.0,) * k, "given")
-        plan.indices(scenario)
+        check_connected(scenario, plan)
         return plan
     best = best_cycle(scenario, seed=seed)
     plans = [FLEET_STRATEGIES[name](scenario, k, seed=seed, best=best) for name in FLEET_STRATEGIES]
@@ -130,27 +131,28 @@ def compile_fleet_cmd(
     as_json: bool,
     acceptance_radius_m: float,
 ) -> None:
-    """``compile --uavs K -o DIR``: mission-1.<ext> … mission-K.<ext> and fleet.json."""
+    """``compile --uavs K -o NAME.<ext>``: NAME-1.<ext> … NAME-K.<ext> and NAME.fleet.json
+    beside them."""
     from mavferry.mission.fleet import compile_fleet
     from mavferry.mission.formats import write_mission
-    from mavferry.pipeline.fleet import MANIFEST
+    from mavferry.pipeline.fleet import manifest_path
 
     if end not in ("rtl", "land"):
         raise MavferryError(f"--end {end!r} must be rtl or land")
-    if out.exists() and not out.is_dir():
-        raise MavferryError(f"{out}: --uavs {k} writes a folder of missions; {out} is a file")
-    kind = fmt or "waypoints"
-    names = [f"mission-{f + 1}.{kind}" for f in range(k)]
-    for name in [*names, MANIFEST]:
-        check_new_file(out / name, force)
+    kind = format_for(out, fmt)
+    stem = out.name[: -len(out.suffix)] if out.suffix else out.name
+    names = [f"{stem}-{f + 1}{out.suffix or '.' + kind}" for f in range(k)]
+    manifest_file = manifest_path(out)
+    for name in names:
+        check_new_file(out.parent / name, force)
+    check_new_file(manifest_file, force)
     plan = fleet_plan_for(scenario, k, route_text)
     vehicles = compile_fleet(
         scenario, plan, laps=laps, duration_s=duration_s, separation_m=separation_m,
         end="rtl" if end == "rtl" else "land", acceptance_radius_m=acceptance_radius_m,
     )  # fmt: skip
-    out.mkdir(parents=True, exist_ok=True)
     for v, name in zip(vehicles, names, strict=True):
-        write_mission(v.compiled, out / name, kind, force=True)
+        write_mission(v.compiled, out.parent / name, kind, force=True)
     ref = fleet_ad(scenario, plan)
     vehicles_doc: list[dict[str, Any]] = [
         {
@@ -173,13 +175,14 @@ def compile_fleet_cmd(
         "separation_m": separation_m,
         "vehicles": vehicles_doc,
     }
-    (out / MANIFEST).write_text(json.dumps(json_ready(manifest), indent=2) + "\n")
+    manifest_file.write_text(json.dumps(json_ready(manifest), indent=2) + "\n")
     if as_json:
-        emit_json({"out": str(out), **manifest})
+        emit_json({"output": str(manifest_file), **manifest})
         return
     out_console(as_json).print(
         table(
-            f"{scenario.name}: {k} missions in {out} ({plan.strategy}, fleet AD {ref.ad_s:.2f} s)",
+            f"{scenario.name}: {k} missions, {manifest_file} ({plan.strategy}, fleet AD "
+            f"{ref.ad_s:.2f} s)",
             [
                 "vehicle",
                 "sysid",
@@ -210,7 +213,7 @@ def compile_fleet_cmd(
 def validate_fleet_cmd(
     scenario: Scenario,
     k: int,
-    folder: Path,
+    manifest: Path,
     *,
     connect: str | None,
     speedup: float,
@@ -220,15 +223,15 @@ def validate_fleet_cmd(
     timeout_s: float,
     as_json: bool,
 ) -> bool:
-    """``validate --uavs K DIR``: fly every vehicle on its own stub; True on PASS."""
-    from mavferry.pipeline.fleet import load_fleet_dir, validate_fleet
+    """``validate --uavs K NAME.fleet.json``: fly every vehicle on its own stub; True on PASS."""
+    from mavferry.pipeline.fleet import load_fleet, validate_fleet
 
     if connect is not None:
         raise MavferryError(
             f"--uavs {k}: --connect takes one autopilot; fleets fly on stubs started here "
             "(real autopilots for a fleet are not supported yet)"
         )
-    specs = load_fleet_dir(folder, scenario, k, radius_m=radius_m)
+    specs = load_fleet(manifest, scenario, k, radius_m=radius_m)
     res = validate_fleet(
         scenario, specs, speedup=speedup, seed=seed, tolerance=tolerance, radius_m=radius_m,
         connect_timeout_s=timeout_s,

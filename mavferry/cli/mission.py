@@ -137,7 +137,7 @@ def compile_cmd(
     """Compile a route into a MAVLink waypoint mission file (ArduPilot DO_JUMP laps).
 
     The lap time, mission time, AD and ``--duration-s`` lap count follow ``--kinematics``.
-    With --uavs K, OUTPUT is a folder: mission-1.<ext> … mission-K.<ext> and fleet.json
+    With --uavs K, OUTPUT NAME.<ext> gives NAME-1.<ext> … NAME-K.<ext> and NAME.fleet.json
     (--route: one route shared at even offsets, or K routes separated by ';'; without
     it the fleet strategy with the lowest AD); see docs/fleet.md."""
     if from_dir is None:

@@ -205,7 +205,7 @@ def validate(
     The plan follows ``--kinematics``; a stub started here flies the same model. With
     --connect the vehicle's ANGLE_MAX and WPNAV_* parameters are read and planned with
     (one note per difference from the [vehicle] profile). With --uavs K, MISSION is the
-    folder compile --uavs K wrote (docs/fleet.md)."""
+    NAME.fleet.json that compile --uavs K wrote (docs/fleet.md)."""
     sc0 = scenario_of(scenario, vehicle)
     if (k := fleet_size(sc0, uavs, auto_kinematics(kinematics) or "constant")) is not None:
         if fly_laps is not None or expect_route is not None:

@@ -205,8 +205,8 @@ def _groups(nodes: np.ndarray, times: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
-def _connected(scenario: Scenario, idx: Sequence[Sequence[int]]) -> bool:
-    """Every pair with traffic is joined by a chain of routes sharing nodes."""
+def unreachable_pairs(scenario: Scenario, idx: Sequence[Sequence[int]]) -> list[tuple[int, int]]:
+    """Pairs (i, j) with traffic that no chain of routes sharing nodes joins."""
     n = scenario.n
     parent = list(range(n))
 
@@ -220,7 +220,25 @@ def _connected(scenario: Scenario, idx: Sequence[Sequence[int]]) -> bool:
         for v in route[1:]:
             parent[find(v)] = find(route[0])
     lam = scenario.rate_matrix
-    return all(find(i) == find(j) for i in range(n) for j in range(n) if i != j and lam[i, j] > 0)
+    return [
+        (i, j)
+        for i in range(n)
+        for j in range(n)
+        if i != j and lam[i, j] > 0 and find(i) != find(j)
+    ]
+
+
+def check_connected(scenario: Scenario, plan: FleetPlan) -> None:
+    """FleetError naming a pair of nodes whose traffic has no journey (the routes of the
+    plan fall apart into groups that share no node)."""
+    bad = unreachable_pairs(scenario, plan.indices(scenario))
+    if bad:
+        i, j = bad[0]
+        ids = scenario.ids
+        raise FleetError(
+            f"fleet plan: no chain of routes sharing a node joins {ids[i]} and {ids[j]} "
+            f"({len(bad)} pairs with traffic have no journey)"
+        )
 
 
 def earliest_arrivals(
@@ -261,7 +279,7 @@ def fleet_ad(
     n, k = scenario.n, plan.k
     lam = scenario.rate_matrix
     laps = [float(leg.sum()) for leg in legs]
-    if not _connected(scenario, idx):
+    if unreachable_pairs(scenario, idx):
         nan = np.full((n, n), np.nan)
         return FleetAD(math.inf, False, 0.0, math.inf, nan)
     l_max = max(laps)
@@ -453,6 +471,7 @@ __all__ = [
     "FleetError",
     "FleetPlan",
     "FleetSimResult",
+    "check_connected",
     "earliest_arrivals",
     "fleet_ad",
     "fleet_lower_bound_s",

@@ -55,7 +55,7 @@ class FleetVehicle:
     """One vehicle of a fleet mission set."""
 
     vehicle: int
-    """1-based vehicle number (mission-<vehicle>.<ext>)."""
+    """1-based vehicle number (``NAME-<vehicle>.<ext>``)."""
     sysid: int
     altitude_m: float
     start_s: float

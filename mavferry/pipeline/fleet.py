@@ -1,8 +1,9 @@
 """Fly a fleet's missions and prove the delay the fleet delivers (``validate --uavs K``).
 
-A fleet mission set is a folder written by ``compile --uavs K``: ``mission-1.<ext>``
-… ``mission-K.<ext>`` and ``fleet.json`` (per vehicle: mission file, system id,
-cruise altitude, start time on the fleet clock; :mod:`mavferry.mission.fleet`).
+A fleet mission set is what ``compile --uavs K -o NAME.<ext>`` writes: ``NAME-1.<ext>``
+… ``NAME-K.<ext>`` and the manifest ``NAME.fleet.json`` beside them (per vehicle:
+mission file, system id, cruise altitude, start time on the fleet clock;
+:mod:`mavferry.mission.fleet`).
 
 Each vehicle flies its mission on its own autopilot: here a ``sitl-stub`` started
 with the vehicle's system id. Vehicles do not interact (messages are exchanged
@@ -44,12 +45,19 @@ from mavferry.mission.items import Mission
 from mavferry.mission.visits import label_nodes, planned_visits_for
 from mavferry.pipeline.validate import NODE_RADIUS_M, check_mission, fly
 
-MANIFEST = "fleet.json"
+#: The manifest's suffix: ``NAME.fleet.json`` for missions ``NAME-<vehicle>.<ext>``.
+MANIFEST_SUFFIX = ".fleet.json"
+
+
+def manifest_path(output: Path) -> Path:
+    """``dir/NAME.fleet.json`` for the ``-o dir/NAME.<ext>`` of ``compile --uavs``."""
+    stem = output.name[: -len(output.suffix)] if output.suffix else output.name
+    return output.with_name(stem + MANIFEST_SUFFIX)
 
 
 @dataclass(frozen=True)
 class FleetMissionSpec:
-    """One vehicle of a mission set, as read from ``fleet.json``."""
+    """One vehicle of a mission set, as read from its ``NAME.fleet.json`` manifest."""
 
     vehicle: int
     sysid: int
@@ -64,15 +72,18 @@ def _sub_ids(mission: Mission, scenario: Scenario, radius_m: float) -> list[str]
     return [n.id for n in scenario.nodes if n.id in seen]
 
 
-def load_fleet_dir(
-    folder: Path, scenario: Scenario, k: int, *, radius_m: float = NODE_RADIUS_M
+def load_fleet(
+    path: Path, scenario: Scenario, k: int, *, radius_m: float = NODE_RADIUS_M
 ) -> tuple[FleetMissionSpec, ...]:
-    """Read ``folder/fleet.json`` and its missions; MavferryError (exit 2) naming file and
-    field for a missing or malformed manifest, K ≠ the vehicles listed, shared system ids,
-    or missions that do not visit every node between them."""
-    path = folder / MANIFEST
-    if not folder.is_dir():
-        raise MavferryError(f"{folder}: --uavs {k} needs the folder that compile --uavs wrote")
+    """Read a ``NAME.fleet.json`` manifest and its missions (file names beside it);
+    MavferryError (exit 2) naming file and field for a missing or malformed manifest,
+    K ≠ the vehicles listed, shared system ids, or missions that do not visit every node
+    between them."""
+    if not path.name.endswith(MANIFEST_SUFFIX):
+        raise MavferryError(
+            f"{path}: --uavs {k} takes the {MANIFEST_SUFFIX} manifest that compile --uavs wrote"
+        )
+    folder = path.parent
     text = read_user_text(path, "fleet manifest", MavferryError)
     try:
         data = json.loads(text)
@@ -105,7 +116,9 @@ def load_fleet_dir(
         ):
             raise MavferryError(f"{where}.start_s = {start!r} must be a number >= 0")
         if not isinstance(name, str) or not name or Path(name).name != name:
-            raise MavferryError(f"{where}.mission = {name!r} must be a file name in {folder}")
+            raise MavferryError(
+                f"{where}.mission = {name!r} must be a file name beside the manifest"
+            )
         mission = read_mission(folder / name)
         covered.update(_sub_ids(mission, scenario, radius_m))
         out.append(FleetMissionSpec(p + 1, sysid, float(start), mission, str(folder / name)))
@@ -329,10 +342,11 @@ def validate_fleet(
 
 
 __all__ = [
-    "MANIFEST",
+    "MANIFEST_SUFFIX",
     "FleetMissionSpec",
     "FleetValidation",
     "VehicleResult",
-    "load_fleet_dir",
+    "load_fleet",
+    "manifest_path",
     "validate_fleet",
 ]
