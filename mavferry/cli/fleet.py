@@ -6,13 +6,12 @@ without it a scenario's ``[fleet] uavs`` sets K (default 1: the single-ferry out
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 from mavferry.cli.common import check_new_file, emit_json, out_console, table
 from mavferry.core.errors import MavferryError
-from mavferry.core.io import json_ready
+from mavferry.core.io import dumps_json
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.fleet import FleetPlan, check_connected, fleet_ad, fleet_lower_bound_s
@@ -175,7 +174,7 @@ def compile_fleet_cmd(
         "separation_m": separation_m,
         "vehicles": vehicles_doc,
     }
-    manifest_file.write_text(json.dumps(json_ready(manifest), indent=2) + "\n")
+    manifest_file.write_text(dumps_json(manifest, indent=2) + "\n")
     if as_json:
         emit_json({"output": str(manifest_file), **manifest})
         return
