@@ -1,0 +1,278 @@
+"""``--uavs K`` on ``baselines`` and ``evaluate``: fleet plans scored by the fleet referee.
+
+The commands in :mod:`mavferry.cli.plan` call these when K > 1 or ``--uavs`` is given;
+without it a scenario's ``[fleet] uavs`` sets K (default 1: the single-ferry output).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from mavferry.cli.common import check_new_file, emit_json, out_console, table
+from mavferry.core.errors import MavferryError
+from mavferry.core.io import dumps_json
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
+from mavferry.dtn.fleet import FleetPlan, check_connected, fleet_ad, fleet_lower_bound_s
+from mavferry.dtn.metrics import analytic_ad
+from mavferry.mission.formats import format_for
+from mavferry.planners.baselines import best_cycle
+from mavferry.planners.fleet import (
+    FLEET_STRATEGIES,
+    check_fleet_size,
+    compare_fleet,
+    even_offsets,
+    fleet_row,
+)
+
+
+def fleet_size(scenario: Scenario, uavs: int | None, kinematics: str) -> int | None:
+    """K for a fleet command, or None for the single-ferry path (K = 1 and no ``--uavs``)."""
+    k = scenario.uavs if uavs is None else uavs
+    if uavs is None and k == 1:
+        return None
+    check_fleet_size(scenario, k)
+    if kinematics != "constant":
+        raise MavferryError(
+            f"--uavs {k}: fleet plans are scored on the constant model only "
+            "(--kinematics multicopter is not supported for fleets yet)"
+        )
+    return k
+
+
+def fleet_baselines(scenario: Scenario, k: int, *, seed: int, laps: int, as_json: bool) -> None:
+    """Every fleet strategy for K ferries, side by side."""
+    rows = compare_fleet(scenario, k, strategies=tuple(FLEET_STRATEGIES), seed=seed, laps=laps)
+    print_fleet(scenario, k, rows, as_json=as_json)
+
+
+def fleet_evaluate(
+    scenario: Scenario, k: int, route_text: str, *, seed: int, laps: int, as_json: bool
+) -> None:
+    """One route shared by K ferries at even offsets, or K routes separated by ';'
+    (offsets 0, hand-overs at shared nodes)."""
+    routes = [Route.parse(p) for p in route_text.split(";")]
+    for r in routes:
+        r.indices(scenario)
+    if len(routes) == 1:
+        routes[0].validate(scenario)
+        plan = FleetPlan((routes[0],) * k, even_offsets(routes[0], scenario, k), "shared")
+    elif len(routes) == k:
+        plan = FleetPlan(tuple(routes), (0.0,) * k, "given")
+        check_connected(scenario, plan)
+    else:
+        raise MavferryError(f"--route gives {len(routes)} routes for --uavs {k} (one, or {k})")
+    single = analytic_ad(scenario, best_cycle(scenario, seed=seed))
+    row = fleet_row(scenario, plan, single_best_s=single, seed=seed, laps=laps)
+    print_fleet(scenario, k, [row], as_json=as_json)
+
+
+def print_fleet(scenario: Scenario, k: int, rows: list[dict[str, Any]], *, as_json: bool) -> None:
+    """A table, or one JSON object with ``plans`` (each: ``strategy``, ``routes``,
+    ``offsets_s``, ``ad_s``, ...)."""
+    lb = fleet_lower_bound_s(scenario, k)
+    if as_json:
+        emit_json({"scenario": scenario.name, "uavs": k, "lower_bound_s": lb, "plans": rows})
+        return
+    out_console(as_json).print(
+        table(
+            f"{scenario.name}: {k} ferries, average delay (K-ferry lower bound {lb:.2f} s)",
+            ["strategy", "routes", "offsets s", "AD s", "sim AD s (±95%)", "AD/LB_K", "AD/best_1"],
+            [
+                [
+                    r["strategy"],
+                    " | ".join(",".join(x) for x in r["routes"]),
+                    ",".join(f"{x:.1f}" for x in r["offsets_s"]),
+                    f"{r['ad_s']:.2f}",
+                    f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}",
+                    f"{r['vs_lower_bound']:.2f}",
+                    f"{r['vs_single_best']:.3f}",
+                ]
+                for r in rows
+            ],
+        )
+    )
+
+
+def fleet_plan_for(
+    scenario: Scenario, k: int, route_text: str | None, *, seed: int = 0
+) -> FleetPlan:
+    """The plan ``compile --uavs K`` compiles: ``--route`` (one route shared at even offsets,
+    or K routes separated by ';' at offset 0), else the fleet strategy with the lowest AD."""
+    if route_text is not None:
+        routes = [Route.parse(p) for p in route_text.split(";")]
+        if len(routes) == 1:
+            routes[0].validate(scenario)
+            return FleetPlan((routes[0],) * k, even_offsets(routes[0], scenario, k), "shared")
+        if len(routes) != k:
+            raise MavferryError(f"--route gives {len(routes)} routes for --uavs {k} (one, or {k})")
+        plan = FleetPlan(tuple(routes), (0.0,) * k, "given")
+        check_connected(scenario, plan)
+        return plan
+    best = best_cycle(scenario, seed=seed)
+    plans = [FLEET_STRATEGIES[name](scenario, k, seed=seed, best=best) for name in FLEET_STRATEGIES]
+    return min(plans, key=lambda p: fleet_ad(scenario, p).ad_s)
+
+
+def compile_fleet_cmd(
+    scenario: Scenario,
+    k: int,
+    out: Path,
+    route_text: str | None,
+    *,
+    fmt: str | None,
+    laps: int | None,
+    duration_s: float | None,
+    end: str,
+    separation_m: float,
+    force: bool,
+    as_json: bool,
+    acceptance_radius_m: float,
+) -> None:
+    """``compile --uavs K -o NAME.<ext>``: NAME-1.<ext> … NAME-K.<ext> and NAME.fleet.json
+    beside them."""
+    from mavferry.mission.fleet import compile_fleet
+    from mavferry.mission.formats import write_mission
+    from mavferry.pipeline.fleet import manifest_path
+
+    if end not in ("rtl", "land"):
+        raise MavferryError(f"--end {end!r} must be rtl or land")
+    kind = format_for(out, fmt)
+    stem = out.name[: -len(out.suffix)] if out.suffix else out.name
+    names = [f"{stem}-{f + 1}{out.suffix or '.' + kind}" for f in range(k)]
+    manifest_file = manifest_path(out)
+    for name in names:
+        check_new_file(out.parent / name, force)
+    check_new_file(manifest_file, force)
+    plan = fleet_plan_for(scenario, k, route_text)
+    vehicles = compile_fleet(
+        scenario, plan, laps=laps, duration_s=duration_s, separation_m=separation_m,
+        end="rtl" if end == "rtl" else "land", acceptance_radius_m=acceptance_radius_m,
+    )  # fmt: skip
+    for v, name in zip(vehicles, names, strict=True):
+        write_mission(v.compiled, out.parent / name, kind, force=True)
+    ref = fleet_ad(scenario, plan)
+    vehicles_doc: list[dict[str, Any]] = [
+        {
+            "vehicle": v.vehicle,
+            "sysid": v.sysid,
+            "mission": name,
+            "altitude_m": v.altitude_m,
+            "start_s": v.start_s,
+            "route": list(v.compiled.route.nodes),
+            "laps": v.compiled.laps,
+            "lap_time_s": v.compiled.lap_time_s,
+            "total_time_s": v.compiled.total_time_s,
+        }
+        for v, name in zip(vehicles, names, strict=True)
+    ]
+    manifest = {
+        "scenario": scenario.name,
+        **plan.to_json(),
+        "ad_s": ref.ad_s,
+        "separation_m": separation_m,
+        "vehicles": vehicles_doc,
+    }
+    manifest_file.write_text(dumps_json(manifest, indent=2) + "\n")
+    if as_json:
+        emit_json({"output": str(manifest_file), **manifest})
+        return
+    out_console(as_json).print(
+        table(
+            f"{scenario.name}: {k} missions, {manifest_file} ({plan.strategy}, fleet AD "
+            f"{ref.ad_s:.2f} s)",
+            [
+                "vehicle",
+                "sysid",
+                "mission",
+                "route flown",
+                "altitude m",
+                "start s",
+                "laps",
+                "lap s",
+            ],
+            [
+                [
+                    v["vehicle"],
+                    v["sysid"],
+                    v["mission"],
+                    ",".join(v["route"]),
+                    v["altitude_m"],
+                    f"{v['start_s']:.1f}",
+                    v["laps"],
+                    f"{v['lap_time_s']:.1f}",
+                ]
+                for v in vehicles_doc
+            ],
+        )
+    )
+
+
+def validate_fleet_cmd(
+    scenario: Scenario,
+    k: int,
+    manifest: Path,
+    *,
+    connect: str | None,
+    speedup: float,
+    seed: int,
+    tolerance: float,
+    radius_m: float,
+    timeout_s: float,
+    as_json: bool,
+) -> bool:
+    """``validate --uavs K NAME.fleet.json``: fly every vehicle on its own stub; True on PASS."""
+    from mavferry.pipeline.fleet import load_fleet, validate_fleet
+
+    if connect is not None:
+        raise MavferryError(
+            f"--uavs {k}: --connect takes one autopilot; fleets fly on stubs started here "
+            "(real autopilots for a fleet are not supported yet)"
+        )
+    specs = load_fleet(manifest, scenario, k, radius_m=radius_m)
+    res = validate_fleet(
+        scenario, specs, speedup=speedup, seed=seed, tolerance=tolerance, radius_m=radius_m,
+        connect_timeout_s=timeout_s,
+    )  # fmt: skip
+    doc = res.to_json()
+    if as_json:
+        emit_json(doc)
+        return res.passed
+    con = out_console(as_json)
+    con.print(
+        table(
+            f"{scenario.name}: {k} vehicles flown",
+            [
+                "vehicle",
+                "sysid",
+                "route",
+                "start s",
+                "visits flown",
+                "lap s planned",
+                "lap s flown",
+                "error",
+            ],
+            [
+                [
+                    v["vehicle"],
+                    v["sysid"],
+                    ",".join(v["route"]),
+                    f"{v['start_s']:.1f}",
+                    f"{v['flown_visits']}/{v['planned_visits']}",
+                    f"{v['planned_lap_s']:.2f}",
+                    f"{v['flown_lap_s']:.2f}",
+                    v["error"] or "-",
+                ]
+                for v in doc["vehicles"]
+            ],
+        )
+    )
+    con.print(
+        f"fleet AD: flown {res.flown.ad_s:.2f} ± {res.flown.ci95_s:.2f} s, planned "
+        f"{res.planned.ad_s:.2f} s, gap {100 * res.gap:+.2f} % (tolerance "
+        f"±{100 * tolerance:g} %)\nverdict: {res.verdict}",
+        markup=False,
+        highlight=False,
+    )
+    return res.passed
