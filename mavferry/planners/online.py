@@ -1,0 +1,117 @@
+"""Non-learning online controllers: the oracle fixed cycle and the cycle re-searched every lap.
+
+- :func:`fixed_controller`: the best cycle (:func:`mavferry.planners.baselines.best_cycle`)
+  planned on the true long-run mean rates (:func:`mavferry.dtn.traffic.mean_rates`), flown
+  for ever whatever happens: the *oracle fixed cycle*.
+- :class:`ReplanController`: at the end of every lap of its current cycle (and at once
+  when the next planned node is believed down, or a node is believed back up) it
+  re-searches the cycle on the current belief: the believed rates λ̂ and the nodes believed
+  up. The search is :func:`mavferry.timing.search.search_cycles` on the analytic AD of the
+  live nodes (exhaustive over short cycles where (m-1)^L ≤ ``exhaustive_limit``, then
+  steepest descent from the incumbent, the oracle cycle and round robin; no random
+  restarts), so one re-plan costs milliseconds, not the 1.4 s of the full search.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
+from mavferry.dtn.online import Belief, CycleController, OnlineSim
+from mavferry.dtn.traffic import mean_scenario
+from mavferry.planners.baselines import best_cycle
+from mavferry.timing.cycles import analytic_ad_idx
+from mavferry.timing.search import search_cycles
+
+
+def oracle_cycle(scenario: Scenario) -> Route:
+    """The best cycle on the true long-run mean rates (outages left out)."""
+    return best_cycle(mean_scenario(scenario))
+
+
+def fixed_controller(scenario: Scenario, route: Route | None = None) -> CycleController:
+    """Fly ``route`` (default: :func:`oracle_cycle`) for ever."""
+    r = route or oracle_cycle(scenario)
+    return CycleController(r.validate(scenario), name="fixed")
+
+
+def _restrict(cycle: list[int], live: list[int]) -> list[int]:
+    """The cycle with the dead nodes left out and repeated consecutive visits merged,
+    as indices into ``live``."""
+    where = {node: k for k, node in enumerate(live)}
+    out: list[int] = []
+    for node in cycle:
+        if node in where and (not out or out[-1] != where[node]):
+            out.append(where[node])
+    while len(out) > 1 and out[0] == out[-1]:
+        out.pop()
+    return out
+
+
+class ReplanController:
+    """The cycle re-searched every lap on the current belief (module docstring)."""
+
+    name = "replan"
+
+    def __init__(self, initial: list[int], *, exhaustive_limit: int = 100) -> None:
+        self.initial = list(initial)
+        self.exhaustive_limit = exhaustive_limit
+        self.plan: list[int] = list(initial)
+        self._k = 0
+        self._live: tuple[int, ...] = ()
+        self.replans = 0
+
+    def reset(self, sim: OnlineSim) -> None:
+        """Start on the initial cycle."""
+        self.legs = sim.legs
+        self.plan = list(self.initial)
+        self._k = self.plan.index(sim.pos) if sim.pos in self.plan else -1
+        self._live = tuple(range(sim.n))
+        self.replans = 0
+
+    def _search(self, b: Belief) -> None:
+        live = [i for i in range(len(b.down)) if not b.down[i]]
+        self._live = tuple(live)
+        self.replans += 1
+        m = len(live)
+        if m < 2:
+            self.plan = live or [b.pos]
+            self._k = 0
+            return
+        legs = self.legs[np.ix_(live, live)]
+        rates = b.rates[np.ix_(live, live)]
+        starts = [
+            s
+            for s in (_restrict(self.plan, live), _restrict(self.initial, live))
+            if len(set(s)) == m
+        ]
+        starts.append(list(range(m)))
+        if rates.sum() > 0:
+            _, best = search_cycles(
+                lambda idx: analytic_ad_idx(legs, rates, idx), m, starts,
+                max_len=2 * m + 2, exhaustive_limit=self.exhaustive_limit, restarts=0, seed=0,
+            )  # fmt: skip
+        else:
+            best = starts[0]
+        plan = [live[k] for k in best]
+        if b.pos in plan:  # continue from where the ferry is
+            p = plan.index(b.pos)
+            plan = plan[p:] + plan[:p]
+            self._k = 0
+        else:
+            self._k = -1
+        self.plan = plan
+
+    def decide(self, belief: Belief) -> int:
+        """The next visit of the plan, re-searched at a lap's end or when the live set changes."""
+        live = tuple(i for i in range(len(belief.down)) if not belief.down[i])
+        nxt = (self._k + 1) % len(self.plan)
+        if nxt == 0 or live != self._live or belief.down[self.plan[nxt]]:
+            self._search(belief)
+            nxt = (self._k + 1) % len(self.plan)
+        self._k = nxt
+        return self.plan[nxt]
+
+
+__all__ = ["ReplanController", "fixed_controller", "oracle_cycle"]
