@@ -171,8 +171,13 @@ def _controllers(sc, agent):
     }
 
 
-@pytest.mark.parametrize("mode", ["full", "observed", "beacons"])
-@pytest.mark.parametrize("name", ["fixed", "replan", "td0"])
+@pytest.mark.parametrize(
+    ("name", "mode"),
+    [
+        ("fixed", "full"),
+        *((c, m) for c in ("replan", "td0") for m in ("full", "observed", "beacons")),
+    ],
+)
 def test_outage_loses_nothing_and_adaptive_ferries_skip_the_dead_node(
     outage1, td0_agent, mode, name
 ):

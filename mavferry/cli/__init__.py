@@ -13,6 +13,7 @@ from typer import Abort
 
 from mavferry.cli import (  # noqa: F401  (register commands)
     bench,
+    bench_adaptive,
     bench_fleet,
     bench_learners,
     bench_link,
@@ -20,6 +21,7 @@ from mavferry.cli import (  # noqa: F401  (register commands)
     mission,
     plan,
     run,
+    simulate,
     sweep,
     train,
     validate,

@@ -8,11 +8,14 @@
   re-searches the cycle on the current belief: the believed rates λ̂ and the nodes believed
   up. The search is :func:`mavferry.timing.search.search_cycles` on the analytic AD of the
   live nodes (exhaustive over short cycles where (m-1)^L ≤ ``exhaustive_limit``, then
-  steepest descent from the incumbent, the oracle cycle and round robin; no random
-  restarts), so one re-plan costs milliseconds, not the 1.4 s of the full search.
+  steepest descent from the incumbent and the oracle cycle, restricted to the live
+  nodes (round robin if neither visits them all); no random restarts), so one re-plan
+  costs milliseconds, not the 1.4 s of the full search.
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 
@@ -25,8 +28,10 @@ from mavferry.timing.cycles import analytic_ad_idx
 from mavferry.timing.search import search_cycles
 
 
+@functools.lru_cache(maxsize=32)
 def oracle_cycle(scenario: Scenario) -> Route:
-    """The best cycle on the true long-run mean rates (outages left out)."""
+    """The best cycle on the true long-run mean rates (outages left out); cached per scenario
+    (the search is deterministic and takes about a second)."""
     return best_cycle(mean_scenario(scenario))
 
 
@@ -47,6 +52,11 @@ def _restrict(cycle: list[int], live: list[int]) -> list[int]:
     while len(out) > 1 and out[0] == out[-1]:
         out.pop()
     return out
+
+
+def _same_cycle(a: list[int], b: list[int]) -> bool:
+    """``a`` is a rotation of ``b``."""
+    return len(a) == len(b) and any(a == b[k:] + b[:k] for k in range(len(b)))
 
 
 class ReplanController:
@@ -81,12 +91,11 @@ class ReplanController:
             return
         legs = self.legs[np.ix_(live, live)]
         rates = b.rates[np.ix_(live, live)]
-        starts = [
-            s
-            for s in (_restrict(self.plan, live), _restrict(self.initial, live))
-            if len(set(s)) == m
-        ]
-        starts.append(list(range(m)))
+        starts: list[list[int]] = []
+        for cand in (_restrict(self.plan, live), _restrict(self.initial, live)):
+            if len(set(cand)) == m and not any(_same_cycle(cand, s) for s in starts):
+                starts.append(cand)
+        starts = starts or [list(range(m))]
         if rates.sum() > 0:
             _, best = search_cycles(
                 lambda idx: analytic_ad_idx(legs, rates, idx), m, starts,
@@ -95,8 +104,12 @@ class ReplanController:
         else:
             best = starts[0]
         plan = [live[k] for k in best]
-        if b.pos in plan:  # continue from where the ferry is
-            p = plan.index(b.pos)
+        if _same_cycle(plan, self.plan) and 0 <= self._k < len(self.plan):
+            return  # the same cycle: keep flying it from where the ferry is in it
+        # continue from the ferry's node, at the visit that follows the node it came from
+        hits = [p for p in range(len(plan)) if plan[p] == b.pos]
+        if hits:
+            p = next((q for q in hits if plan[q - 1] == b.prev), hits[0])
             plan = plan[p:] + plan[:p]
             self._k = 0
         else:

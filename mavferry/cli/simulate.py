@@ -1,0 +1,136 @@
+"""``mavferry simulate``: fly a controller online on traffic nobody knows in advance (issue 18)."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from mavferry.cli.common import app, emit_json, out_console, table
+from mavferry.core.scenario import resolve_scenario
+from mavferry.dtn.online import Knowledge
+from mavferry.pipeline.simulate import CONTROLLERS, ONLINE_EPISODES, simulate
+
+ControllerChoice = StrEnum("ControllerChoice", {c: c for c in CONTROLLERS})  # type: ignore[misc]
+
+
+class KnowledgeChoice(StrEnum):
+    """What the ferry knows in flight (mavferry.dtn.online)."""
+
+    full = "full"
+    observed = "observed"
+    beacons = "beacons"
+
+
+@app.command("simulate")
+def simulate_cmd(
+    scenario: Annotated[
+        str, typer.Argument(help="Scenario TOML file or bundled name.", show_default=False)
+    ],
+    controller: Annotated[
+        ControllerChoice,
+        typer.Option(
+            "--controller",
+            help="fixed (oracle cycle), replan (re-searched every lap), or a learner's policy.",
+        ),
+    ] = "fixed",  # type: ignore[assignment]
+    knowledge: Annotated[
+        KnowledgeChoice,
+        typer.Option(
+            "--knowledge",
+            help="full (true buffers and rates), observed (pick-ups only), beacons (buffer reports).",
+        ),
+    ] = KnowledgeChoice.full,
+    hours: Annotated[float, typer.Option("--hours", help="Simulated flight (h).", min=0.01)] = 10.0,
+    seed: Annotated[
+        int, typer.Option("--seed", help="Seed of traffic, beacons and training.", min=0)
+    ] = 0,
+    model: Annotated[
+        Path | None,
+        typer.Option(
+            "--model", help="A model saved by `mavferry train --out DIR` (else: trained first)."
+        ),
+    ] = None,
+    beacon_period_s: Annotated[
+        float, typer.Option("--beacon-period-s", help="beacons: report period (s).", min=0.001)
+    ] = 60.0,
+    beacon_delay_s: Annotated[
+        float, typer.Option("--beacon-delay-s", help="beacons: report delay (s).", min=0.0)
+    ] = 2.0,
+    memory_s: Annotated[
+        float,
+        typer.Option(
+            "--memory-s",
+            help="Forgetting time constant of the rate estimates (s; inf: none).",
+            min=0.001,
+        ),
+    ] = 1800.0,
+    warmup_s: Annotated[
+        float | None,
+        typer.Option(
+            "--warmup-s",
+            help="Messages generated before this are not counted (default 10 % of the flight).",
+        ),
+    ] = None,
+    episodes: Annotated[
+        int | None,
+        typer.Option("--episodes", help="Learner: training episodes (default: its own)."),
+    ] = None,
+    online_episodes: Annotated[
+        int,
+        typer.Option(
+            "--online-episodes",
+            help="td0: online TD(0) flights on the traffic model after training.",
+            min=0,
+        ),
+    ] = ONLINE_EPISODES,
+    as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
+) -> None:
+    """AD (95 % CI), delivery ratio and loss of a controller flown online for --hours."""
+    sc = resolve_scenario(scenario)
+    know = Knowledge(
+        mode=knowledge.value,
+        beacon_period_s=beacon_period_s,
+        beacon_delay_s=beacon_delay_s,
+        memory_s=memory_s,
+    )
+    rep = simulate(
+        sc, str(controller.value), know, hours=hours, seed=seed, model_dir=model,
+        warmup_s=warmup_s, online_episodes=online_episodes, episodes=episodes,
+    )  # fmt: skip
+    if as_json:
+        emit_json(rep.to_json())
+        return
+    r = rep.result
+    con = out_console(as_json)
+    con.print(
+        table(
+            f"{sc.name}: {rep.controller} with {know.mode} knowledge, {hours:g} h, seed {seed} "
+            f"({sc.traffic.model} traffic)",
+            [
+                "AD s (±95%)",
+                "delivered",
+                "lost",
+                "messages",
+                "decisions",
+                "decide ms (mean/max)",
+                "train s",
+            ],
+            [
+                [
+                    f"{r.ad_s:.2f} ± {r.ad_ci95_s:.2f}",
+                    f"{100 * r.delivery_ratio:.2f}%",
+                    r.lost,
+                    r.generated,
+                    r.decisions,
+                    f"{r.decide_ms_mean:.3f} / {r.decide_ms_max:.1f}",
+                    "-" if rep.train_s is None else f"{rep.train_s:.1f}",
+                ]
+            ],
+        )
+    )
+    con.print(
+        f"oracle fixed cycle {','.join(rep.oracle_route)}; AD counts messages generated after {r.warmup_s:g} s"
+    )

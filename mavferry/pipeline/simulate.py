@@ -1,0 +1,267 @@
+"""The job behind ``mavferry simulate``: one online flight of a controller (issue 18).
+
+:func:`simulate` builds the controller, flies it on :class:`mavferry.dtn.online.OnlineSim`
+for ``hours`` and returns a frozen :class:`SimulateReport` (``to_json()`` is the
+``--json`` document). Controllers:
+
+- ``fixed``: the oracle fixed cycle (:func:`mavferry.planners.online.oracle_cycle`,
+  the best cycle on the true long-run mean rates);
+- ``replan``: that cycle re-searched every lap on the ferry's belief
+  (:class:`mavferry.planners.online.ReplanController`);
+- ``td0`` / ``dqn``: a learner's policy deciding at every node on the believed state
+  (:class:`mavferry.learners.online.PolicyController`). Without ``model_dir`` it is
+  trained first, seeded: the learner's own training on the scenario's mean rates
+  (:func:`mavferry.dtn.traffic.mean_scenario`), then, for td0, ``online_episodes``
+  flights of online TD(0) on the scenario's traffic model with the chosen knowledge
+  (:func:`mavferry.learners.online.train_online`). ``train_s`` is the wall time of both.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from mavferry.core.errors import MavferryError
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
+from mavferry.dtn.env import FerryEnv
+from mavferry.dtn.online import (
+    KNOWLEDGE_MODES,
+    Controller,
+    Knowledge,
+    OnlineResult,
+    OnlineSim,
+    run,
+)
+from mavferry.dtn.traffic import mean_scenario
+from mavferry.learners import registry
+from mavferry.learners.online import OnlineTD0Config, PolicyController, train_online
+from mavferry.planners.online import ReplanController, fixed_controller, oracle_cycle
+
+CONTROLLERS: tuple[str, ...] = ("fixed", "replan", *registry.names())
+#: Default online TD(0) flights after the mean-rate training (docs/adaptive.md).
+ONLINE_EPISODES = 0
+
+
+@dataclass(frozen=True)
+class SimulateReport:
+    """One online flight and how its controller came to be."""
+
+    scenario: str
+    controller: str
+    knowledge: Knowledge
+    seed: int
+    hours: float
+    oracle_route: tuple[str, ...]
+    """The oracle fixed cycle (fixed flies it; replan starts from it)."""
+    train_s: float | None
+    """Training wall time of a learning controller trained here (None otherwise)."""
+    result: OnlineResult
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``--json`` document."""
+        return {
+            "scenario": self.scenario,
+            "controller": self.controller,
+            "knowledge": self.knowledge.mode,
+            "knowledge_params": asdict(self.knowledge),
+            "seed": self.seed,
+            "hours": self.hours,
+            "oracle_route": list(self.oracle_route),
+            "train_s": self.train_s,
+            **{
+                k: v
+                for k, v in self.result.to_json().items()
+                if k not in ("controller", "knowledge")
+            },
+        }
+
+
+def learned_agent(
+    scenario: Scenario,
+    algo: str,
+    knowledge: Knowledge,
+    *,
+    seed: int,
+    online_episodes: int = ONLINE_EPISODES,
+    episodes: int | None = None,
+) -> tuple[Any, float]:
+    """Train ``algo`` for the online ferry (module docstring); returns (agent, train_s).
+    ``episodes``: the learner's training episodes (None: its default)."""
+    learner = registry.get(algo)
+    kw = {} if episodes is None else {"episodes": episodes}
+    t0 = time.perf_counter()
+    res = learner.train(learner.config_cls(seed=seed, **kw), FerryEnv(mean_scenario(scenario)))
+    agent = res.agent
+    if algo == "td0" and online_episodes > 0:
+        agent = train_online(
+            agent, scenario, knowledge, OnlineTD0Config(episodes=online_episodes, seed=seed)
+        )
+    return agent, time.perf_counter() - t0
+
+
+def make_controller(
+    scenario: Scenario,
+    name: str,
+    knowledge: Knowledge,
+    *,
+    seed: int = 0,
+    oracle: Route | None = None,
+    model_dir: Path | None = None,
+    online_episodes: int = ONLINE_EPISODES,
+    episodes: int | None = None,
+) -> tuple[Controller, float | None]:
+    """The controller called ``name`` and its training time (None when nothing was trained)."""
+    if name not in CONTROLLERS:
+        raise MavferryError(f"--controller {name!r}: choose one of {', '.join(CONTROLLERS)}")
+    if model_dir is not None and name in ("fixed", "replan"):
+        raise MavferryError(
+            f"--model: only for a learning controller ({', '.join(registry.names())})"
+        )
+    oracle = oracle or oracle_cycle(scenario)
+    if name == "fixed":
+        return fixed_controller(scenario, oracle), None
+    if name == "replan":
+        return ReplanController(oracle.validate(scenario)), None
+    if model_dir is not None:
+        try:
+            agent = registry.load_agent(model_dir, scenario)
+        except (FileNotFoundError, ValueError) as exc:
+            raise MavferryError(f"--model {exc}") from None
+        if agent.algo != name:
+            raise MavferryError(f"--model {model_dir}: a {agent.algo} model, not {name}")
+        return PolicyController(agent, name), None
+    agent, train_s = learned_agent(
+        scenario, name, knowledge, seed=seed, online_episodes=online_episodes
+    )
+    return PolicyController(agent, name), train_s
+
+
+def simulate(
+    scenario: Scenario,
+    controller: str,
+    knowledge: Knowledge,
+    *,
+    hours: float,
+    seed: int = 0,
+    model_dir: Path | None = None,
+    warmup_s: float | None = None,
+    drain_s: float = 3600.0,
+    online_episodes: int = ONLINE_EPISODES,
+    episodes: int | None = None,
+) -> SimulateReport:
+    """Build ``controller`` and fly it online for ``hours`` on seeded traffic."""
+    if not hours > 0:
+        raise MavferryError(f"--hours {hours}: must be > 0")
+    horizon = 3600.0 * hours
+    if warmup_s is not None and not 0 <= warmup_s < horizon:
+        raise MavferryError(f"--warmup-s {warmup_s}: must be in [0, {horizon:g}) (the horizon)")
+    if episodes is not None and episodes < 1:
+        raise MavferryError(f"--episodes {episodes}: must be >= 1")
+    if controller not in CONTROLLERS:
+        raise MavferryError(f"--controller {controller!r}: choose one of {', '.join(CONTROLLERS)}")
+    if model_dir is not None and controller in ("fixed", "replan"):
+        raise MavferryError(
+            f"--model: only for a learning controller ({', '.join(registry.names())})"
+        )
+    oracle = oracle_cycle(scenario)
+    ctl, train_s = make_controller(
+        scenario, controller, knowledge, seed=seed, oracle=oracle, model_dir=model_dir,
+        online_episodes=online_episodes, episodes=episodes,
+    )  # fmt: skip
+    sim = OnlineSim(scenario, horizon_s=horizon, knowledge=knowledge, seed=seed,
+                    warmup_s=warmup_s, drain_s=drain_s)  # fmt: skip
+    result = run(sim, ctl)
+    return SimulateReport(
+        scenario=scenario.name,
+        controller=controller,
+        knowledge=knowledge,
+        seed=seed,
+        hours=hours,
+        oracle_route=oracle.nodes,
+        train_s=train_s,
+        result=result,
+    )
+
+
+#: ``mavferry bench adaptive``'s scenarios: the issue's on/off networks, a schedule, an
+#: outage, and stationary Poisson (the ``observed`` target).
+BENCH_SCENARIOS: tuple[str, ...] = (
+    "network1-onoff", "network2-onoff", "network3-onoff", "network4-onoff",
+    "network1-schedule", "network1-outage", "network1",
+)  # fmt: skip
+
+
+def bench_adaptive(
+    scenarios: list[Scenario],
+    *,
+    hours: float,
+    seed: int = 0,
+    modes: tuple[str, ...] = KNOWLEDGE_MODES,
+    controllers: tuple[str, ...] = ("fixed", "replan", "td0"),
+    online_episodes: int = ONLINE_EPISODES,
+    progress: Callable[[str], None] | None = None,
+) -> list[dict[str, Any]]:
+    """One row per scenario × knowledge × controller, on the same seeded traffic.
+
+    A ``schedule`` scenario flies at least one of its days. ``fixed`` does not depend on
+    the knowledge: it is flown once per scenario and repeated in every mode's rows.
+    ``vs_fixed`` is (AD − AD_fixed) / AD_fixed.
+    """
+    rows: list[dict[str, Any]] = []
+    for sc in scenarios:
+        h = max(hours, sc.traffic.day_s / 3600.0) if sc.traffic.model == "schedule" else hours
+        oracle = oracle_cycle(sc)
+        fixed_res: OnlineResult | None = None
+        agent0: tuple[Any, float] | None = None
+        for mode in modes:
+            know = Knowledge(mode=mode)  # type: ignore[arg-type]
+            fixed_ad = math.nan
+            for name in controllers:
+                if progress is not None:
+                    progress(f"{sc.name} {mode} {name}")
+                train_s: float | None = None
+                if name == "fixed" and fixed_res is not None:
+                    res = fixed_res
+                else:
+                    if name in registry.names():
+                        if online_episodes == 0 and agent0 is not None:
+                            agent, train_s = agent0
+                        else:
+                            agent, train_s = learned_agent(
+                                sc, name, know, seed=seed, online_episodes=online_episodes
+                            )
+                            agent0 = (agent, train_s)
+                        ctl: Controller = PolicyController(agent, name)
+                    else:
+                        ctl, _ = make_controller(sc, name, know, seed=seed, oracle=oracle)
+                    sim = OnlineSim(sc, horizon_s=3600.0 * h, knowledge=know, seed=seed)
+                    res = run(sim, ctl)
+                    if name == "fixed":
+                        fixed_res = res
+                if name == "fixed":
+                    fixed_ad = res.ad_s
+                rows.append({
+                    "scenario": sc.name, "traffic": sc.traffic.model, "knowledge": mode,
+                    "controller": name, "hours": h, "ad_s": res.ad_s, "ad_ci95_s": res.ad_ci95_s,
+                    "vs_fixed": res.ad_s / fixed_ad - 1.0 if math.isfinite(fixed_ad) else math.nan,
+                    "delivery_ratio": res.delivery_ratio, "lost": res.lost,
+                    "decide_ms_mean": res.decide_ms_mean, "decide_ms_max": res.decide_ms_max,
+                    "train_s": train_s, "oracle_route": list(oracle.nodes),
+                })  # fmt: skip
+    return rows
+
+
+__all__ = [
+    "BENCH_SCENARIOS",
+    "CONTROLLERS",
+    "SimulateReport",
+    "bench_adaptive",
+    "learned_agent",
+    "make_controller",
+    "simulate",
+]

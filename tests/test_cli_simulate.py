@@ -1,0 +1,110 @@
+"""``mavferry simulate`` and ``bench adaptive``: JSON, a saved model, clean errors (issue 18)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mavferry.cli import main
+from mavferry.core.scenario import load_scenario
+from mavferry.dtn.metrics import analytic_ad
+from mavferry.planners.online import oracle_cycle
+
+
+def run(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    out = capsys.readouterr()
+    return exc.value.code, out.out, out.err
+
+
+def test_simulate_fixed_json_matches_the_analytic_ad(missions_dir, capsys):
+    code, out, _ = run(["simulate", "network1", "--hours", "8", "--seed", "2", "--json"], capsys)
+    assert code == 0
+    data = json.loads(out)
+    for key in ("ad_s", "ad_ci95_s", "delivery_ratio", "lost", "train_s", "decide_ms_max"):
+        assert key in data
+    assert data["controller"] == "fixed" and data["knowledge"] == "full" and data["train_s"] is None
+    sc = load_scenario(missions_dir / "network1.toml")
+    oracle = oracle_cycle(sc)
+    assert data["oracle_route"] == list(oracle.nodes)
+    assert abs(data["ad_s"] - analytic_ad(sc, oracle)) <= data["ad_ci95_s"]
+    assert data["lost"] == 0
+
+
+def test_simulate_td0_trains_or_loads_a_model(tmp_path, capsys):
+    from mavferry.learners import td0
+
+    sc = load_scenario("missions/network1-onoff.toml")
+    res = td0.train(td0.TD0Config(episodes=10, seed=0), sc)
+    res.agent.save(tmp_path)
+    argv = ["simulate", "missions/network1-onoff.toml", "--controller", "td0", "--knowledge",
+            "beacons", "--hours", "1", "--model", str(tmp_path), "--json"]  # fmt: skip
+    code, out, _ = run(argv, capsys)
+    assert code == 0
+    a = json.loads(out)
+    assert a["controller"] == "td0" and a["knowledge"] == "beacons" and a["train_s"] is None
+    code, out, _ = run(argv, capsys)
+    b = json.loads(out)
+    for d in (a, b):
+        del d["decide_ms_mean"], d["decide_ms_max"]
+    assert a == b  # same seed, same flight (timings aside)
+    code, out, _ = run([*argv[:-3], "--episodes", "10", "--json"], capsys)  # trained first
+    b = json.loads(out)
+    assert code == 0 and b["train_s"] > 0 and np.isfinite(b["ad_s"])
+
+
+def test_simulate_table(capsys):
+    code, out, _ = run(
+        ["simulate", "network1-outage", "--controller", "replan", "--hours", "2.5"], capsys
+    )
+    assert code == 0 and "network1-outage: replan with full knowledge" in out and "lost" in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["simulate", "nosuch"], "nosuch: no such scenario file"),
+        (
+            ["simulate", "network1", "--controller", "td0", "--model", "/nonexistent"],
+            "no saved model",
+        ),
+        (["simulate", "network1", "--model", "/tmp"], "--model: only for a learning controller"),
+        (
+            ["simulate", "network1", "--hours", "1", "--warmup-s", "3600"],
+            "--warmup-s 3600.0: must be in",
+        ),
+    ],
+)
+def test_simulate_bad_input(argv, message, capsys):
+    code, _, err = run(argv, capsys)
+    assert code == 2
+    assert err.startswith("mavferry: error: ") and message in err and err.count("\n") == 1
+
+
+def test_simulate_model_of_another_scenario(tmp_path, missions_dir, capsys):
+    from mavferry.learners import td0
+
+    res = td0.train(
+        td0.TD0Config(episodes=2, max_steps=10), load_scenario(missions_dir / "network3.toml")
+    )
+    res.agent.save(tmp_path)
+    code, _, err = run(
+        ["simulate", "network1", "--controller", "td0", "--model", str(tmp_path)], capsys
+    )
+    assert code == 2 and "td0 for 4-node" in err
+
+
+def test_bench_adaptive_rows():
+    from mavferry.pipeline.simulate import bench_adaptive
+
+    sc = load_scenario("missions/network1-outage.toml")
+    rows = bench_adaptive(
+        [sc], hours=2.5, modes=("full", "beacons"), controllers=("fixed", "replan")
+    )
+    assert [(r["knowledge"], r["controller"]) for r in rows] == [
+        ("full", "fixed"), ("full", "replan"), ("beacons", "fixed"), ("beacons", "replan")]  # fmt: skip
+    assert rows[0]["vs_fixed"] == 0.0 and rows[0]["ad_s"] == rows[2]["ad_s"]
+    assert all(r["lost"] == 0 for r in rows)
