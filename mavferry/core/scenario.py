@@ -31,6 +31,9 @@ Format (see README "Scenario format")::
     from = "C"
     to = "*"
     rate = 0.15
+    # optional (issue 18): model = "poisson" (default) | "onoff" (mean_on_s, mean_off_s,
+    # off_factor) | "schedule" (day_s, [[traffic.periods]] start_s, factor, sources), and
+    # top-level [[outages]] node, start_s, end_s -- see :class:`Traffic`, docs/scenarios.md
 """
 
 from __future__ import annotations

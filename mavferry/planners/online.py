@@ -7,15 +7,18 @@
   when the next planned node is believed down, or a node is believed back up) it
   re-searches the cycle on the current belief: the believed rates λ̂ and the nodes believed
   up. The search is :func:`mavferry.timing.search.search_cycles` on the analytic AD of the
-  live nodes (exhaustive over short cycles where (m-1)^L ≤ ``exhaustive_limit``, then
-  steepest descent from the incumbent and the oracle cycle, restricted to the live
-  nodes (round robin if neither visits them all); no random restarts), so one re-plan
-  costs milliseconds, not the 1.4 s of the full search.
+  live nodes: exhaustive over short cycles where (m-1)^L ≤ ``exhaustive_limit``, then
+  steepest descent from the incumbent and the oracle cycle (restricted to the live nodes;
+  round robin when neither visits them all), no random restarts: a few milliseconds a lap, not the 1.4 s of the
+  full search (a full-strength search per rate pattern was tried and did worse on
+  network4-onoff, docs/adaptive.md).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import itertools
 
 import numpy as np
 
@@ -33,6 +36,42 @@ def oracle_cycle(scenario: Scenario) -> Route:
     """The best cycle on the true long-run mean rates (outages left out); cached per scenario
     (the search is deterministic and takes about a second)."""
     return best_cycle(mean_scenario(scenario))
+
+
+def regime_cycle_ad(scenario: Scenario) -> tuple[float, float]:
+    """What knowing the on/off state can buy a cyclic ferry, in the fluid limit (``onoff`` only).
+
+    Sources switch independently, so the regime S (the set of sources on) has the stationary
+    probability P(S) = Π_{i∈S} p_on Π_{i∉S} (1 − p_on) and the rates λ_ij (1 if i ∈ S else
+    off_factor). A clairvoyant ferry flying, in every regime, that regime's best cycle with
+    no switching cost delivers the volume-weighted
+
+        AD_regime = Σ_S P(S) F_S AD*(S) / Σ_S P(S) F_S,
+
+    AD*(S) the analytic AD of the best cycle for S (the search of
+    :func:`mavferry.planners.baselines.best_cycle`, no random restarts). Returns
+    (AD_regime, the oracle cycle's AD under the same weighting) in seconds.
+    """
+    tr = scenario.traffic
+    if tr.model != "onoff":
+        raise ValueError(f"{scenario.name}: regimes exist only under onoff traffic")
+    base = np.asarray(scenario.rate_matrix)
+    oracle = oracle_cycle(scenario).validate(scenario)
+    legs = np.asarray(scenario.leg_time_s)
+    num = num_fixed = den = 0.0
+    for on in itertools.product((False, True), repeat=scenario.n):
+        mask = np.array(on)
+        p = float(np.prod(np.where(mask, tr.p_on, 1.0 - tr.p_on)))
+        rates = base * np.where(mask, 1.0, tr.off_factor)[:, None]
+        volume = float(rates.sum())
+        if p == 0.0 or volume == 0.0:
+            continue
+        sc = dataclasses.replace(scenario, rates=tuple(tuple(float(x) for x in r) for r in rates))
+        best = best_cycle(sc, restarts=0, exhaustive_limit=5000).validate(sc)
+        num += p * volume * analytic_ad_idx(legs, rates, best)
+        num_fixed += p * volume * analytic_ad_idx(legs, rates, oracle)
+        den += p * volume
+    return num / den, num_fixed / den
 
 
 def fixed_controller(scenario: Scenario, route: Route | None = None) -> CycleController:
@@ -127,4 +166,4 @@ class ReplanController:
         return self.plan[nxt]
 
 
-__all__ = ["ReplanController", "fixed_controller", "oracle_cycle"]
+__all__ = ["ReplanController", "fixed_controller", "oracle_cycle", "regime_cycle_ad"]
