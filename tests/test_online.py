@@ -207,3 +207,22 @@ def test_outage_loses_nothing_and_adaptive_ferries_skip_the_dead_node(
             know.beacon_period_s + know.beacon_delay_s if mode == "beacons" else 0.0
         )
         assert np.min(at_d[at_d >= BACK]) <= back_known + lap
+
+
+def test_starvation_guard_bounds_the_gaps(missions_dir, td0_agent):
+    """With the guard a node with traffic is never left for much longer than ``max_gap_s``
+    (plus the flights to the other due nodes first)."""
+    sc = load_scenario(missions_dir / "network4-onoff.toml")
+    from mavferry.dtn.env import FerryEnv
+    from mavferry.dtn.traffic import mean_scenario
+    from mavferry.learners import td0
+
+    agent = td0.train(td0.TD0Config(episodes=30, seed=0), FerryEnv(mean_scenario(sc))).agent
+    guard = 1200.0
+    res = run(OnlineSim(sc, horizon_s=20_000.0, seed=0), PolicyController(agent, max_gap_s=guard))
+    nodes, times = np.array(res.visit_nodes), np.array(res.visit_times_s)
+    slack = sc.n * float(np.max(sc.leg_time_s))
+    for i in range(sc.n):
+        gaps = np.diff(times[nodes == i])
+        assert gaps.max() <= guard + slack, (i, gaps.max())
+    assert res.lost == 0

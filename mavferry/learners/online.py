@@ -21,22 +21,47 @@ from mavferry.learners.td0 import TD0Agent
 
 
 class PolicyController:
-    """A trained agent deciding at every node on the believed state (module docstring)."""
+    """A trained agent deciding at every node on the believed state (module docstring).
 
-    def __init__(self, agent: Any, name: str | None = None) -> None:
+    ``max_gap_s`` is a starvation guard: a live node with cargo aboard for it (or messages
+    believed waiting there) that the ferry has not visited for ``max_gap_s`` is visited
+    next, the longest-unvisited first. A linear value trained on mean rates can, far out of
+    its training states (a burst at one node, silence elsewhere), shuttle between two nodes
+    for an hour; the guard bounds that (docs/adaptive.md). None: no guard.
+    """
+
+    def __init__(
+        self, agent: Any, name: str | None = None, *, max_gap_s: float | None = None
+    ) -> None:
         self.agent = agent
         self.name = name or str(getattr(agent, "algo", "policy"))
+        self.max_gap_s = max_gap_s
+        self._last = np.zeros(0)
 
     def reset(self, sim: OnlineSim) -> None:
-        """Nothing to reset: the policy is stationary."""
+        """Forget the visit times (the flight starts at t = 0)."""
+        self._last = np.zeros(sim.n)
 
     def decide(self, belief: Belief) -> int:
-        """argmax of the agent's action values over the nodes believed up (wait if none)."""
+        """argmax of the agent's action values over the nodes believed up (wait if none),
+        unless the starvation guard picks a node."""
         pos, down = belief.pos, belief.down
+        if self._last.size != len(down):
+            self._last = np.zeros(len(down))
+        self._last[pos] = belief.time_s
         live = ~down
         live[pos] = False
         if not live.any():
             return pos
+        if self.max_gap_s is not None:
+            age = belief.time_s - self._last
+            due = (
+                live
+                & (age > self.max_gap_s)
+                & ((belief.aboard > 0) | (belief.waiting.sum(axis=1) >= 1.0))
+            )
+            if due.any():
+                return int(np.argmax(np.where(due, age, -np.inf)))
         q_values = getattr(self.agent, "q_values", None)
         if q_values is not None:
             q = np.array(q_values(belief.waiting, belief.aboard, pos, belief.prev), dtype=float)
@@ -59,6 +84,8 @@ class OnlineTD0Config:
     """Step size of eq. 13 (‖φ‖²-normalised), halved at 50 % and 75 % of the episodes."""
     epsilon: float = 0.1
     """ε-greedy exploration over the nodes believed up."""
+    max_gap_s: float | None = None
+    """The starvation guard of the policy flown while training (:class:`PolicyController`)."""
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -81,7 +108,7 @@ def train_online(
     updated in place and returned."""
     rng = np.random.default_rng([cfg.seed, 1818])
     model = agent.model
-    ctl = PolicyController(agent)
+    ctl = PolicyController(agent, max_gap_s=cfg.max_gap_s)
     for ep in range(cfg.episodes):
         alpha = cfg.alpha * (0.5 if ep >= cfg.episodes // 2 else 1.0)
         alpha *= 0.5 if ep >= (3 * cfg.episodes) // 4 else 1.0
@@ -96,6 +123,8 @@ def train_online(
             pos, prev = b.pos, b.prev
             info = sim.step(a)
             b = sim.belief()
+            if ctl.max_gap_s is not None:  # the guard's clock sees exploratory moves too
+                ctl._last[b.pos] = b.time_s
             v_next = agent.value(agent.counts(b.waiting, b.aboard), b.pos, b.prev)
             target = -info.accrued * agent.reward_scale + model.discount(info.duration_s) * v_next
             agent.update(c, pos, target, alpha, prev)

@@ -9,7 +9,8 @@ for ``hours`` and returns a frozen :class:`SimulateReport` (``to_json()`` is the
 - ``replan``: that cycle re-searched every lap on the ferry's belief
   (:class:`mavferry.planners.online.ReplanController`);
 - ``td0`` / ``dqn``: a learner's policy deciding at every node on the believed state
-  (:class:`mavferry.learners.online.PolicyController`). Without ``model_dir`` it is
+  (:class:`mavferry.learners.online.PolicyController`, with a starvation guard of
+  ``GUARD_LAPS`` laps of the oracle cycle). Without ``model_dir`` it is
   trained first, seeded: the learner's own training on the scenario's mean rates
   (:func:`mavferry.dtn.traffic.mean_scenario`), then, for td0, ``online_episodes``
   flights of online TD(0) on the scenario's traffic model with the chosen knowledge
@@ -45,6 +46,8 @@ from mavferry.planners.online import ReplanController, fixed_controller, oracle_
 CONTROLLERS: tuple[str, ...] = ("fixed", "replan", *registry.names())
 #: Default online TD(0) flights after the mean-rate training (docs/adaptive.md).
 ONLINE_EPISODES = 0
+#: A learning controller's starvation guard, in laps of the oracle cycle (PolicyController).
+GUARD_LAPS = 2.0
 
 
 @dataclass(frozen=True)
@@ -89,6 +92,7 @@ def learned_agent(
     seed: int,
     online_episodes: int = ONLINE_EPISODES,
     episodes: int | None = None,
+    max_gap_s: float | None = None,
 ) -> tuple[Any, float]:
     """Train ``algo`` for the online ferry (module docstring); returns (agent, train_s).
     ``episodes``: the learner's training episodes (None: its default)."""
@@ -99,7 +103,10 @@ def learned_agent(
     agent = res.agent
     if algo == "td0" and online_episodes > 0:
         agent = train_online(
-            agent, scenario, knowledge, OnlineTD0Config(episodes=online_episodes, seed=seed)
+            agent,
+            scenario,
+            knowledge,
+            OnlineTD0Config(episodes=online_episodes, seed=seed, max_gap_s=max_gap_s),
         )
     return agent, time.perf_counter() - t0
 
@@ -123,6 +130,7 @@ def make_controller(
             f"--model: only for a learning controller ({', '.join(registry.names())})"
         )
     oracle = oracle or oracle_cycle(scenario)
+    guard = GUARD_LAPS * oracle.lap_time_s(scenario)
     if name == "fixed":
         return fixed_controller(scenario, oracle), None
     if name == "replan":
@@ -134,11 +142,12 @@ def make_controller(
             raise MavferryError(f"--model {exc}") from None
         if agent.algo != name:
             raise MavferryError(f"--model {model_dir}: a {agent.algo} model, not {name}")
-        return PolicyController(agent, name), None
+        return PolicyController(agent, name, max_gap_s=guard), None
     agent, train_s = learned_agent(
-        scenario, name, knowledge, seed=seed, online_episodes=online_episodes
-    )
-    return PolicyController(agent, name), train_s
+        scenario, name, knowledge, seed=seed, online_episodes=online_episodes, episodes=episodes,
+        max_gap_s=guard,
+    )  # fmt: skip
+    return PolicyController(agent, name, max_gap_s=guard), train_s
 
 
 def simulate(
@@ -229,14 +238,16 @@ def bench_adaptive(
                     res = fixed_res
                 else:
                     if name in registry.names():
+                        guard = GUARD_LAPS * oracle.lap_time_s(sc)
                         if online_episodes == 0 and agent0 is not None:
                             agent, train_s = agent0
                         else:
                             agent, train_s = learned_agent(
-                                sc, name, know, seed=seed, online_episodes=online_episodes
-                            )
+                                sc, name, know, seed=seed, online_episodes=online_episodes,
+                                max_gap_s=guard,
+                            )  # fmt: skip
                             agent0 = (agent, train_s)
-                        ctl: Controller = PolicyController(agent, name)
+                        ctl: Controller = PolicyController(agent, name, max_gap_s=guard)
                     else:
                         ctl, _ = make_controller(sc, name, know, seed=seed, oracle=oracle)
                     sim = OnlineSim(sc, horizon_s=3600.0 * h, knowledge=know, seed=seed)
