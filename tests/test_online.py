@@ -14,7 +14,7 @@ from mavferry.core.scenario import Outage, Traffic, load_scenario
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.dtn.online import CycleController, Knowledge, OnlineSim, run
 from mavferry.learners.online import PolicyController
-from mavferry.planners.online import ReplanController, fixed_controller
+from mavferry.planners.online import ReplanController, fixed_controller, oracle_cycle
 
 BEST1 = "A,B,C,D,C,B"
 
@@ -226,3 +226,22 @@ def test_starvation_guard_bounds_the_gaps(missions_dir, td0_agent):
         gaps = np.diff(times[nodes == i])
         assert gaps.max() <= guard + slack, (i, gaps.max())
     assert res.lost == 0
+
+
+def test_regime_cycle_ad_bounds_what_the_on_off_state_can_buy():
+    """Per-regime best cycles never lose to the oracle cycle; with off = on they are it."""
+    from mavferry.core.scenario import random_scenario
+    from mavferry.planners.online import regime_cycle_ad
+
+    base = random_scenario(3, seed=3)
+    bursty = dataclasses.replace(
+        base, traffic=Traffic(model="onoff", mean_on_s=300.0, mean_off_s=900.0)
+    )
+    regime, fixed = regime_cycle_ad(bursty)
+    assert regime <= fixed + 1e-9
+    assert math.isclose(fixed, analytic_ad(base, oracle_cycle(bursty)), rel_tol=1e-9)
+    flat = dataclasses.replace(bursty, traffic=dataclasses.replace(bursty.traffic, off_factor=1.0))
+    regime, fixed = regime_cycle_ad(flat)
+    assert math.isclose(regime, fixed, rel_tol=1e-9)
+    with pytest.raises(ValueError, match="only under onoff"):
+        regime_cycle_ad(base)

@@ -9,7 +9,7 @@ import typer
 
 from mavferry.cli.common import bench_app, emit_json, err_console, out_console, table
 from mavferry.core.scenario import resolve_scenario
-from mavferry.pipeline.simulate import BENCH_SCENARIOS, ONLINE_EPISODES, bench_adaptive
+from mavferry.pipeline.simulate import BENCH_SCENARIOS, ONLINE_EPISODES, bench_adaptive, regime_rows
 
 
 @bench_app.command("adaptive")
@@ -34,8 +34,11 @@ def bench_adaptive_cmd(
         scs, hours=hours, seed=seed, online_episodes=online_episodes,
         progress=lambda what: err_console.print(f"  {what}", style="dim"),
     )  # fmt: skip
+    regimes = regime_rows(scs)
     if as_json:
-        emit_json({"bench": "adaptive", "hours": hours, "seed": seed, "results": rows})
+        emit_json(
+            {"bench": "adaptive", "hours": hours, "seed": seed, "results": rows, "regimes": regimes}
+        )
         return
     cells = [[r["scenario"], r["knowledge"], r["controller"], f"{r['ad_s']:.2f} ± {r['ad_ci95_s']:.2f}",
               f"{100 * r['vs_fixed']:+.1f}%", f"{100 * r['delivery_ratio']:.1f}%", r["lost"],
@@ -46,3 +49,14 @@ def bench_adaptive_cmd(
     out_console(as_json).print(
         table(f"Online controllers ({hours:g} h per run, seed {seed})", columns, cells)
     )
+    if regimes:
+        out_console(as_json).print(
+            table(
+                "What knowing the on/off state can buy a cyclic ferry (fluid limit, no switching cost)",
+                ["scenario", "oracle cycle AD s", "per-regime best cycles AD s", "gain"],
+                [
+                    [r["scenario"], r["fixed_ad_s"], r["regime_ad_s"], f"{100 * r['gain']:.1f}%"]
+                    for r in regimes
+                ],
+            )
+        )

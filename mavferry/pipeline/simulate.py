@@ -41,7 +41,12 @@ from mavferry.dtn.online import (
 from mavferry.dtn.traffic import mean_scenario
 from mavferry.learners import registry
 from mavferry.learners.online import OnlineTD0Config, PolicyController, train_online
-from mavferry.planners.online import ReplanController, fixed_controller, oracle_cycle
+from mavferry.planners.online import (
+    ReplanController,
+    fixed_controller,
+    oracle_cycle,
+    regime_cycle_ad,
+)
 
 CONTROLLERS: tuple[str, ...] = ("fixed", "replan", *registry.names())
 #: Default online TD(0) flights after the mean-rate training (docs/adaptive.md).
@@ -267,6 +272,19 @@ def bench_adaptive(
     return rows
 
 
+def regime_rows(scenarios: list[Scenario]) -> list[dict[str, Any]]:
+    """For each on/off scenario, :func:`mavferry.planners.online.regime_cycle_ad`: the oracle
+    cycle's AD and that of a clairvoyant per-regime best cycle with no switching cost."""
+    rows = []
+    for sc in scenarios:
+        if sc.traffic.model != "onoff":
+            continue
+        regime, fixed = regime_cycle_ad(sc)
+        rows.append({"scenario": sc.name, "fixed_ad_s": fixed, "regime_ad_s": regime,
+                     "gain": 1.0 - regime / fixed})  # fmt: skip
+    return rows
+
+
 __all__ = [
     "BENCH_SCENARIOS",
     "CONTROLLERS",
@@ -274,5 +292,6 @@ __all__ = [
     "bench_adaptive",
     "learned_agent",
     "make_controller",
+    "regime_rows",
     "simulate",
 ]
