@@ -72,6 +72,8 @@ CHOICES = {
     "--end": ("rtl", "land"),
     "--engine": ("local", "ray"),
     "--format": ("waypoints", "plan", "geojson", "kml"),
+    "--controller": ("fixed", "replan", *registry.names()),
+    "--knowledge": ("full", "observed", "beacons"),
 }
 #: The least each command needs to get as far as parsing its options.
 REQUIRED = {
@@ -82,6 +84,7 @@ REQUIRED = {
     "train": ["network1"],
     "validate": ["network1", "m.waypoints"],
     "sweep": ["network1"],
+    "simulate": ["network1"],
 }
 
 
@@ -113,6 +116,8 @@ BAD_VALUE = {
     "bench sitl": ["bench", "sitl", "--hours", "0"],
     "bench link": ["bench", "link", "--items", "1"],
     "bench fleet": ["bench", "fleet", "--sim-laps", "1"],
+    "simulate": ["simulate", "network1", "--hours", "0"],
+    "bench adaptive": ["bench", "adaptive", "--hours", "0"],
 }
 
 
@@ -150,7 +155,8 @@ def test_bundled_scenario_name_in_every_command_that_takes_one(tmp_path, capsys)
     """evaluate, baselines, compile and validate used to take only a file (train, run and
     sweep took names: their own tests use ``network1``)."""
     takes = {n for n, c in COMMANDS.items() if c.params and c.params[0].name.startswith("scenario")}
-    assert takes == {"evaluate", "baselines", "compile", "validate", "train", "run", "sweep"}
+    assert takes == {"evaluate", "baselines", "compile", "validate", "train", "run", "sweep",
+                     "simulate", "bench adaptive"}  # fmt: skip
     code, out, _ = run(["evaluate", *REQUIRED["evaluate"], "--sim-laps", "10", "--json"], capsys)
     assert code == 0 and json.loads(out)["scenario"] == "network1"
     mission = tmp_path / "m.waypoints"

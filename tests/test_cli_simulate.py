@@ -76,6 +76,11 @@ def test_simulate_table(capsys):
             ["simulate", "network1", "--hours", "1", "--warmup-s", "3600"],
             "--warmup-s 3600.0: must be in",
         ),
+        (
+            ["simulate", "network1", "--controller", "td0", "--episodes", "0"],
+            "simulate: Invalid value for '--episodes'",
+        ),
+        (["simulate", "network1", "--hours", "5000"], "would generate ~21,604,320 messages"),
     ],
 )
 def test_simulate_bad_input(argv, message, capsys):
@@ -94,7 +99,7 @@ def test_simulate_model_of_another_scenario(tmp_path, missions_dir, capsys):
     code, _, err = run(
         ["simulate", "network1", "--controller", "td0", "--model", str(tmp_path)], capsys
     )
-    assert code == 2 and "td0 for 4-node" in err
+    assert code == 2 and "not on 'network1'" in err
 
 
 def test_bench_adaptive_rows():

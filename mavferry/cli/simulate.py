@@ -76,7 +76,7 @@ def simulate_cmd(
     ] = None,
     episodes: Annotated[
         int | None,
-        typer.Option("--episodes", help="Learner: training episodes (default: its own)."),
+        typer.Option("--episodes", help="Training episodes (default: the learner's).", min=1),
     ] = None,
     online_episodes: Annotated[
         int,

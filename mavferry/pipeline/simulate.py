@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from mavferry.core import limits
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
@@ -38,7 +39,7 @@ from mavferry.dtn.online import (
     OnlineSim,
     run,
 )
-from mavferry.dtn.traffic import mean_scenario
+from mavferry.dtn.traffic import mean_rates, mean_scenario
 from mavferry.learners import registry
 from mavferry.learners.online import OnlineTD0Config, PolicyController, train_online
 from mavferry.planners.online import (
@@ -87,6 +88,16 @@ class SimulateReport:
                 if k not in ("controller", "knowledge")
             },
         }
+
+
+def check_volume(scenario: Scenario, horizon_s: float, drain_s: float) -> None:
+    """Refuse a flight whose expected messages exceed ``limits.MAX_REPLAY_MESSAGES``."""
+    expected = float(mean_rates(scenario).sum()) * (horizon_s + drain_s)
+    if expected > limits.MAX_REPLAY_MESSAGES:
+        raise MavferryError(
+            f"--hours {horizon_s / 3600:g}: {scenario.name} would generate ~{expected:,.0f} messages; "
+            f"mavferry simulates at most {limits.MAX_REPLAY_MESSAGES:,} (fewer hours)"
+        )
 
 
 def learned_agent(
@@ -176,6 +187,7 @@ def simulate(
         raise MavferryError(f"--warmup-s {warmup_s}: must be in [0, {horizon:g}) (the horizon)")
     if episodes is not None and episodes < 1:
         raise MavferryError(f"--episodes {episodes}: must be >= 1")
+    check_volume(scenario, horizon, drain_s)
     if controller not in CONTROLLERS:
         raise MavferryError(f"--controller {controller!r}: choose one of {', '.join(CONTROLLERS)}")
     if model_dir is not None and controller in ("fixed", "replan"):
@@ -229,6 +241,7 @@ def bench_adaptive(
     rows: list[dict[str, Any]] = []
     for sc in scenarios:
         h = max(hours, sc.traffic.day_s / 3600.0) if sc.traffic.model == "schedule" else hours
+        check_volume(sc, 3600.0 * h, 3600.0)
         oracle = oracle_cycle(sc)
         fixed_res: OnlineResult | None = None
         agent0: tuple[Any, float] | None = None
@@ -290,6 +303,7 @@ __all__ = [
     "CONTROLLERS",
     "SimulateReport",
     "bench_adaptive",
+    "check_volume",
     "learned_agent",
     "make_controller",
     "regime_rows",
