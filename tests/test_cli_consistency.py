@@ -85,6 +85,7 @@ REQUIRED = {
     "validate": ["network1", "m.waypoints"],
     "sweep": ["network1"],
     "simulate": ["network1"],
+    "fly": ["network1"],
 }
 
 
@@ -118,6 +119,7 @@ BAD_VALUE = {
     "bench fleet": ["bench", "fleet", "--sim-laps", "1"],
     "simulate": ["simulate", "network1", "--hours", "0"],
     "bench adaptive": ["bench", "adaptive", "--hours", "0"],
+    "fly": ["fly", "network1", "--duration-s", "0"],
 }
 
 
@@ -156,7 +158,7 @@ def test_bundled_scenario_name_in_every_command_that_takes_one(tmp_path, capsys)
     sweep took names: their own tests use ``network1``)."""
     takes = {n for n, c in COMMANDS.items() if c.params and c.params[0].name.startswith("scenario")}
     assert takes == {"evaluate", "baselines", "compile", "validate", "train", "run", "sweep",
-                     "simulate", "bench adaptive"}  # fmt: skip
+                     "simulate", "bench adaptive", "fly"}  # fmt: skip
     code, out, _ = run(["evaluate", *REQUIRED["evaluate"], "--sim-laps", "10", "--json"], capsys)
     assert code == 0 and json.loads(out)["scenario"] == "network1"
     mission = tmp_path / "m.waypoints"

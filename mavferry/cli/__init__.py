@@ -17,6 +17,7 @@ from mavferry.cli import (  # noqa: F401  (register commands)
     bench_fleet,
     bench_learners,
     bench_link,
+    fly,
     link,
     mission,
     plan,

@@ -362,12 +362,20 @@ class OnlineSim:
         a = -math.expm1(-beta * span) / beta
         return n0 * a + float((np.exp(-beta * arrivals) - tail).sum()) / beta
 
-    def step(self, action: int) -> StepInfo:
-        """Fly to ``action`` (or wait, if it is the current node) and make the visit."""
+    def step(self, action: int, duration_s: float | None = None) -> StepInfo:
+        """Fly to ``action`` (or wait, if it is the current node) and make the visit.
+
+        ``duration_s``: how long the action took, when a vehicle flew it (``mavferry fly``:
+        the vehicle's clock); default the leg time (``wait_s`` for a wait)."""
         k = int(action)
         if not 0 <= k < self.n:
             raise ValueError(f"action {k} is not a node index (0..{self.n - 1})")
-        dur = self.wait_s if k == self.pos else float(self.legs[self.pos, k])
+        if duration_s is not None and not (duration_s >= 0 and math.isfinite(duration_s)):
+            raise ValueError(f"duration_s = {duration_s} must be a finite number >= 0")
+        if duration_s is not None:
+            dur = float(duration_s)
+        else:
+            dur = self.wait_s if k == self.pos else float(self.legs[self.pos, k])
         t0, t1 = self.t, self.t + dur
         accrued = self._accrued(t0, t1, self.undelivered()) if self.beta is not None else 0.0
         self.t = t1

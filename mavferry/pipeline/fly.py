@@ -1,0 +1,248 @@
+"""``mavferry fly``: drive a vehicle online, choosing the next node at every node (issue 18).
+
+The vehicle flies one leg at a time as a **one-item mission rewrite**: at each node the
+controller picks the next node on the believed state, the ground uploads the mission
+``[home, DO_CHANGE_SPEED, NAV_WAYPOINT(next node)]`` and sends MAV_CMD_MISSION_START; the
+MISSION_ITEM_REACHED of the waypoint, in the vehicle's clock, is the visit. Why not GUIDED
+``SET_POSITION_TARGET_GLOBAL_INT``: ArduCopter reports no arrival in GUIDED (the ground
+would have to judge it from positions, at the telemetry rate), whereas AUTO reports the
+waypoint's completion exactly as the compiled missions and ``validate`` use it, with the
+same WPNAV behaviour; the mission protocol (``VehicleLink.upload``) is already proven
+against the stub and MAVProxy. The cost is one upload per leg (three round trips), which a
+vehicle hovers through; under ``sitl-stub --speedup 0`` it costs no vehicle time.
+
+Start: the mission ``[home, NAV_TAKEOFF, DO_CHANGE_SPEED, NAV_WAYPOINT(first node)]``; the
+traffic clock starts (t = 0) when the first node is reached. The traffic is simulated
+alongside (:class:`mavferry.dtn.online.OnlineSim`, the same seed as ``simulate``): each
+arrival is a visit at the vehicle's time. After ``duration_s`` the vehicle is sent home
+(RTL). A lost link (no telemetry for ``idle_timeout_s``) or a refused command ends the
+flight: RTL is tried and the error names what failed.
+
+The report holds the flown figures and the simulator's prediction for the same seed
+and controller, flown on the leg times of the plan; ``error`` is flown AD / predicted − 1.
+The flight has no drain: ``undelivered`` counts the messages still waiting or aboard when
+it ends (the AD counts the delivered ones generated after the warm-up, as ``simulate``).
+``overhead_s`` is the mean flown leg minus the planned one: the hover of each upload.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mavferry.core.errors import MavferryError
+from mavferry.core.scenario import Scenario
+from mavferry.dtn.online import Knowledge, OnlineResult, OnlineSim, run
+from mavferry.link.driver import VehicleLink
+from mavferry.link.stub import LocalStub
+from mavferry.link.telemetry import ItemReached, VehicleStatus
+from mavferry.mission.items import Mission, MissionItem, mavlink
+from mavferry.pipeline.simulate import make_controller
+from mavferry.planners.online import oracle_cycle
+
+
+@dataclass(frozen=True)
+class FlyReport:
+    """An online flight and what the simulator predicted for it."""
+
+    scenario: str
+    controller: str
+    knowledge: str
+    seed: int
+    duration_s: float
+    autopilot: str
+    legs: int
+    flown: OnlineResult
+    predicted: OnlineResult
+    wall_s: float
+    leg_s: tuple[tuple[float, ...], ...]
+    """The plan's leg times (the scenario's ``leg_time_s``)."""
+
+    @property
+    def overhead_s(self) -> float:
+        """Mean flown leg minus planned leg (s): the hover while the ground decides and uploads
+        (0 when no leg was flown)."""
+        t = self.flown.visit_times_s
+        nodes = self.flown.visit_nodes
+        extra = [t[k + 1] - t[k] - self.leg_s[nodes[k]][nodes[k + 1]]
+                 for k in range(len(t) - 1) if nodes[k] != nodes[k + 1]]  # fmt: skip
+        return sum(extra) / len(extra) if extra else 0.0
+
+    @property
+    def error(self) -> float:
+        """Flown AD / predicted AD − 1."""
+        return self.flown.ad_s / self.predicted.ad_s - 1.0
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``--json`` document."""
+        f, p = self.flown, self.predicted
+        return {
+            "scenario": self.scenario, "controller": self.controller, "knowledge": self.knowledge,
+            "seed": self.seed, "duration_s": self.duration_s, "autopilot": self.autopilot,
+            "legs": self.legs, "ad_s": f.ad_s, "ad_ci95_s": f.ad_ci95_s,
+            "delivery_ratio": f.delivery_ratio, "undelivered": f.lost, "predicted_ad_s": p.ad_s,
+            "predicted_ad_ci95_s": p.ad_ci95_s, "error": self.error, "overhead_s_per_leg": self.overhead_s, "wall_s": self.wall_s,
+            "decide_ms_mean": f.decide_ms_mean, "decide_ms_max": f.decide_ms_max,
+        }  # fmt: skip
+
+
+def _waypoint(scenario: Scenario, node: int) -> MissionItem:
+    n = scenario.nodes[node]
+    return MissionItem(
+        mavlink.MAV_CMD_NAV_WAYPOINT, param1=scenario.uav.hover_s, lat_deg=n.lat_deg,
+        lon_deg=n.lon_deg, alt_m=scenario.uav.altitude_m, node_id=n.id,
+    )  # fmt: skip
+
+
+def _leg_mission(scenario: Scenario, node: int, *, takeoff: bool) -> Mission:
+    """[home, (NAV_TAKEOFF,) DO_CHANGE_SPEED, NAV_WAYPOINT(node)]."""
+    home = MissionItem(
+        mavlink.MAV_CMD_NAV_WAYPOINT, frame=mavlink.MAV_FRAME_GLOBAL,
+        lat_deg=scenario.home_lat_deg, lon_deg=scenario.home_lon_deg,
+    )  # fmt: skip
+    items = [home]
+    if takeoff:
+        items.append(
+            MissionItem(
+                mavlink.MAV_CMD_NAV_TAKEOFF,
+                lat_deg=scenario.home_lat_deg,
+                lon_deg=scenario.home_lon_deg,
+                alt_m=scenario.uav.altitude_m,
+            )
+        )
+    items.append(
+        MissionItem(
+            mavlink.MAV_CMD_DO_CHANGE_SPEED,
+            frame=mavlink.MAV_FRAME_MISSION,
+            param1=1.0,
+            param2=scenario.uav.speed_m_s,
+            param3=-1.0,
+        )
+    )
+    items.append(_waypoint(scenario, node))
+    return Mission(tuple(items))
+
+
+class _Watch:
+    """Arrivals from the telemetry; a disarm after the vehicle was seen armed ends the flight."""
+
+    def __init__(self, link: VehicleLink, idle_timeout_s: float, deadline: float) -> None:
+        self.link, self.idle_timeout_s, self.deadline = link, idle_timeout_s, deadline
+        self.armed_seen = False
+
+    def arrival(self, seq: int) -> float:
+        """Vehicle time of MISSION_ITEM_REACHED ``seq``."""
+        return _arrival(self, seq)
+
+
+def _arrival(w: _Watch, seq: int) -> float:
+    """Vehicle time of MISSION_ITEM_REACHED ``seq`` (MavferryError if it disarms or is silent)."""
+    link, idle_timeout_s, deadline = w.link, w.idle_timeout_s, w.deadline
+    for ev in link.events(idle_timeout_s=idle_timeout_s):
+        if isinstance(ev, ItemReached) and ev.seq == seq:
+            return ev.time_s
+        if isinstance(ev, VehicleStatus):
+            if ev.armed:
+                w.armed_seen = True
+            elif w.armed_seen:
+                raise MavferryError("the vehicle disarmed in flight", exit_code=1)
+        if time.monotonic() > deadline:
+            raise MavferryError("the flight ran past its wall-clock limit", exit_code=1)
+    raise MavferryError("telemetry ended", exit_code=1)  # pragma: no cover (events() raises)
+
+
+def fly_online(
+    scenario: Scenario,
+    controller: str,
+    knowledge: Knowledge,
+    *,
+    duration_s: float,
+    seed: int = 0,
+    model_dir: Path | None = None,
+    connect: str | None = None,
+    speedup: float = 0.0,
+    connect_timeout_s: float = 15.0,
+    idle_timeout_s: float = 15.0,
+    wall_timeout_s: float = 900.0,
+    on_visit: Callable[[str, float], None] | None = None,
+) -> FlyReport:
+    """Fly ``controller`` online on a vehicle (module docstring); a stub when ``connect`` is None."""
+    if not (duration_s > 0 and math.isfinite(duration_s)):
+        raise MavferryError(f"--duration-s {duration_s}: must be > 0")
+    t_wall = time.monotonic()
+    oracle = oracle_cycle(scenario)
+    ctl, _ = make_controller(
+        scenario, controller, knowledge, seed=seed, oracle=oracle, model_dir=model_dir
+    )
+    twin, _ = make_controller(
+        scenario, controller, knowledge, seed=seed, oracle=oracle, model_dir=model_dir
+    )
+    predicted = run(
+        OnlineSim(scenario, horizon_s=duration_s, knowledge=knowledge, seed=seed, drain_s=0.0), twin
+    )
+    sim = OnlineSim(scenario, horizon_s=duration_s, knowledge=knowledge, seed=seed, drain_s=0.0)
+    deadline = t_wall + wall_timeout_s
+    decide_s: list[float] = []
+    with contextlib.ExitStack() as stack:
+        if connect is None:
+            home = (scenario.home_lat_deg, scenario.home_lon_deg, 0.0)
+            stub = stack.enter_context(
+                LocalStub(speedup=speedup, home=home, speed_m_s=scenario.uav.speed_m_s)
+            )
+            url, autopilot = stub.url, "sitl-stub (started by fly)"
+        else:
+            url, autopilot = connect, connect
+        link = stack.enter_context(VehicleLink.connect(url, timeout=connect_timeout_s))
+        try:
+            first = _leg_mission(scenario, sim.pos, takeoff=True)
+            link.upload(first)
+            link.request_telemetry(4.0)
+            link.arm_and_start()
+            watch = _Watch(link, idle_timeout_s, deadline)
+            t_prev = watch.arrival(len(first) - 1)
+            if on_visit is not None:
+                on_visit(scenario.ids[sim.pos], 0.0)
+            ctl.reset(sim)
+            legs = 0
+            while not sim.done:
+                b = sim.belief()
+                t0 = time.perf_counter()
+                k = ctl.decide(b)
+                decide_s.append(time.perf_counter() - t0)
+                if k == sim.pos:  # wait there: the vehicle hovers, the traffic clock runs on
+                    sim.step(k)
+                    t_prev += sim.wait_s
+                    continue
+                mission = _leg_mission(scenario, k, takeoff=False)
+                link.upload(mission)
+                link.command(mavlink.MAV_CMD_MISSION_START, 0, 0)
+                t_arr = watch.arrival(len(mission) - 1)
+                sim.step(k, duration_s=max(0.0, t_arr - t_prev))
+                t_prev = max(t_arr, t_prev)
+                legs += 1
+                if on_visit is not None:
+                    on_visit(scenario.ids[k], sim.t)
+            link.set_mode("RTL")
+        except (MavferryError, OSError) as exc:
+            with contextlib.suppress(MavferryError, OSError):
+                link.set_mode("RTL")
+            raise MavferryError(
+                f"online flight ended at traffic time {sim.t:.0f} s after {sim.decisions} "
+                f"legs: {exc} (RTL sent)",
+                exit_code=1,
+            ) from None
+    flown = sim.result(ctl.name, decide_s)
+    return FlyReport(
+        scenario=scenario.name, controller=controller, knowledge=knowledge.mode, seed=seed,
+        duration_s=duration_s, autopilot=autopilot, legs=legs, flown=flown, predicted=predicted,
+        wall_s=time.monotonic() - t_wall,
+        leg_s=tuple(tuple(float(x) for x in row) for row in scenario.leg_time_s),
+    )  # fmt: skip
+
+
+__all__ = ["FlyReport", "fly_online"]

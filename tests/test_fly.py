@@ -1,0 +1,56 @@
+"""``mavferry fly``: the online ferry flown on the stub, one leg per mission rewrite (issue 18)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mavferry.cli import main
+from mavferry.core.scenario import load_scenario
+from mavferry.dtn.online import Knowledge
+from mavferry.pipeline.fly import fly_online
+
+pytestmark = pytest.mark.sitl
+
+
+def test_fixed_flight_delivers_what_the_simulator_predicts(missions_dir):
+    """Same seed, same controller: the flown AD is within 2 % of the simulator's. network4's
+    legs (60-130 s) dwarf the hover of each upload (~0.25 s here); see docs/adaptive.md for
+    network1's 20 s legs."""
+    sc = load_scenario(missions_dir / "network4.toml")
+    rep = fly_online(sc, "fixed", Knowledge("full"), duration_s=3600.0, seed=0)
+    assert abs(rep.error) <= 0.02, (rep.flown.ad_s, rep.predicted.ad_s)
+    assert rep.legs == rep.flown.decisions and 0 <= rep.overhead_s < 1.0
+    assert (
+        rep.flown.visit_nodes[: len(rep.predicted.visit_nodes) - 2]
+        == rep.predicted.visit_nodes[:-2]
+    )
+    assert rep.flown.delivery_ratio > 0.8
+
+
+def test_td0_flies_on_beliefs_and_the_cli_reports(tmp_path, missions_dir, capsys):
+    from mavferry.learners import td0
+
+    sc = load_scenario(missions_dir / "network1-onoff.toml")
+    td0.train(td0.TD0Config(episodes=10, seed=0), sc).agent.save(tmp_path)
+    argv = ["fly", "network1-onoff", "--controller", "td0", "--knowledge", "beacons",
+            "--model", str(tmp_path), "--duration-s", "900", "--json"]  # fmt: skip
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    out = capsys.readouterr().out
+    assert exc.value.code in (0, None)
+    data = json.loads(out)
+    assert data["controller"] == "td0" and data["knowledge"] == "beacons" and data["legs"] > 20
+    # a state-feedback policy's decisions follow the flown times, so its flight may part from
+    # the simulated one: the two ADs agree within their confidence intervals
+    gap = abs(data["ad_s"] - data["predicted_ad_s"])
+    assert np.isfinite(data["ad_s"]) and gap <= data["ad_ci95_s"] + data["predicted_ad_ci95_s"]
+
+
+def test_no_autopilot_is_one_line_exit_1(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["fly", "network1", "--connect", "udpout:127.0.0.1:9", "--timeout", "1"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 1 and err.count("\n") == 1 and "no heartbeat" in err
