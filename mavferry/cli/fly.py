@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from mavferry.cli.common import app, emit_json, err_console, out_console, table
-from mavferry.cli.simulate import ControllerChoice, KnowledgeChoice
+from mavferry.cli.simulate import (
+    BeaconDelayOpt,
+    BeaconPeriodOpt,
+    ControllerOpt,
+    KnowledgeChoice,
+    KnowledgeOpt,
+    ModelOpt,
+    OnlineSeedOpt,
+    ScenarioNameArg,
+)
 from mavferry.core.scenario import resolve_scenario
 from mavferry.dtn.online import Knowledge
 from mavferry.pipeline.fly import fly_online
@@ -16,29 +24,10 @@ from mavferry.pipeline.fly import fly_online
 
 @app.command("fly")
 def fly_cmd(
-    scenario: Annotated[
-        str, typer.Argument(help="Scenario TOML file or bundled name.", show_default=False)
-    ],
-    controller: Annotated[
-        ControllerChoice,
-        typer.Option(
-            "--controller",
-            help="fixed (oracle cycle), replan (re-searched every lap), or a learner's policy.",
-        ),
-    ] = "fixed",  # type: ignore[assignment]
-    knowledge: Annotated[
-        KnowledgeChoice,
-        typer.Option(
-            "--knowledge",
-            help="full (true buffers and rates), observed (pick-ups only), beacons (buffer reports).",
-        ),
-    ] = KnowledgeChoice.full,
-    model: Annotated[
-        Path | None,
-        typer.Option(
-            "--model", help="A model saved by `mavferry train --out DIR` (else: trained first)."
-        ),
-    ] = None,
+    scenario: ScenarioNameArg,
+    controller: ControllerOpt = "fixed",  # type: ignore[assignment]
+    knowledge: KnowledgeOpt = KnowledgeChoice.full,
+    model: ModelOpt = None,
     connect: Annotated[
         str | None,
         typer.Option(
@@ -57,15 +46,9 @@ def fly_cmd(
             "--duration-s", help="Traffic time flown before RTL (s).", min=1.0, max=7 * 86_400.0
         ),
     ] = 3600.0,
-    seed: Annotated[
-        int, typer.Option("--seed", help="Seed of traffic, beacons and training.", min=0)
-    ] = 0,
-    beacon_period_s: Annotated[
-        float, typer.Option("--beacon-period-s", help="beacons: report period (s).", min=0.001)
-    ] = 60.0,
-    beacon_delay_s: Annotated[
-        float, typer.Option("--beacon-delay-s", help="beacons: report delay (s).", min=0.0)
-    ] = 2.0,
+    seed: OnlineSeedOpt = 0,
+    beacon_period_s: BeaconPeriodOpt = 60.0,
+    beacon_delay_s: BeaconDelayOpt = 2.0,
     timeout: Annotated[
         float, typer.Option(help="Seconds to wait for the autopilot's heartbeat.", min=0.1)
     ] = 15.0,

@@ -24,41 +24,50 @@ class KnowledgeChoice(StrEnum):
     beacons = "beacons"
 
 
+ScenarioNameArg = Annotated[
+    str, typer.Argument(help="Scenario TOML file or bundled name.", show_default=False)
+]
+ControllerOpt = Annotated[
+    ControllerChoice,
+    typer.Option(
+        "--controller",
+        help="fixed (oracle cycle), replan (re-searched every lap), or a learner's policy.",
+    ),
+]
+KnowledgeOpt = Annotated[
+    KnowledgeChoice,
+    typer.Option(
+        "--knowledge",
+        help="full (true buffers and rates), observed (pick-ups only), beacons (buffer reports).",
+    ),
+]
+OnlineSeedOpt = Annotated[
+    int, typer.Option("--seed", help="Seed of traffic, beacons and training.", min=0)
+]
+ModelOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--model", help="A model saved by `mavferry train --out DIR` (else: trained first)."
+    ),
+]
+BeaconPeriodOpt = Annotated[
+    float, typer.Option("--beacon-period-s", help="beacons: report period (s).", min=0.001)
+]
+BeaconDelayOpt = Annotated[
+    float, typer.Option("--beacon-delay-s", help="beacons: report delay (s).", min=0.0)
+]
+
+
 @app.command("simulate")
 def simulate_cmd(
-    scenario: Annotated[
-        str, typer.Argument(help="Scenario TOML file or bundled name.", show_default=False)
-    ],
-    controller: Annotated[
-        ControllerChoice,
-        typer.Option(
-            "--controller",
-            help="fixed (oracle cycle), replan (re-searched every lap), or a learner's policy.",
-        ),
-    ] = "fixed",  # type: ignore[assignment]
-    knowledge: Annotated[
-        KnowledgeChoice,
-        typer.Option(
-            "--knowledge",
-            help="full (true buffers and rates), observed (pick-ups only), beacons (buffer reports).",
-        ),
-    ] = KnowledgeChoice.full,
+    scenario: ScenarioNameArg,
+    controller: ControllerOpt = "fixed",  # type: ignore[assignment]
+    knowledge: KnowledgeOpt = KnowledgeChoice.full,
     hours: Annotated[float, typer.Option("--hours", help="Simulated flight (h).", min=0.01)] = 10.0,
-    seed: Annotated[
-        int, typer.Option("--seed", help="Seed of traffic, beacons and training.", min=0)
-    ] = 0,
-    model: Annotated[
-        Path | None,
-        typer.Option(
-            "--model", help="A model saved by `mavferry train --out DIR` (else: trained first)."
-        ),
-    ] = None,
-    beacon_period_s: Annotated[
-        float, typer.Option("--beacon-period-s", help="beacons: report period (s).", min=0.001)
-    ] = 60.0,
-    beacon_delay_s: Annotated[
-        float, typer.Option("--beacon-delay-s", help="beacons: report delay (s).", min=0.0)
-    ] = 2.0,
+    seed: OnlineSeedOpt = 0,
+    model: ModelOpt = None,
+    beacon_period_s: BeaconPeriodOpt = 60.0,
+    beacon_delay_s: BeaconDelayOpt = 2.0,
     memory_s: Annotated[
         float,
         typer.Option(
