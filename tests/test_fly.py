@@ -54,3 +54,37 @@ def test_no_autopilot_is_one_line_exit_1(capsys):
         main(["fly", "network1", "--connect", "udpout:127.0.0.1:9", "--timeout", "1"])
     err = capsys.readouterr().err
     assert exc.value.code == 1 and err.count("\n") == 1 and "no heartbeat" in err
+
+
+@pytest.mark.slow  # ~20 s: the RTL it tries on a silent link waits out the command retries
+def test_a_lost_link_ends_the_flight_with_one_clear_error(start_stub, missions_dir):
+    """The autopilot goes silent after three legs (frozen with SIGSTOP): no telemetry for
+    ``idle_timeout_s`` ends the flight with an error naming where it stopped (RTL is tried;
+    nothing hangs)."""
+    import os
+    import signal
+
+    from mavferry.core.errors import MavferryError
+
+    sc = load_scenario(missions_dir / "network1.toml")
+    stub = start_stub(home=(sc.home_lat_deg, sc.home_lon_deg, 0.0), speed_m_s=sc.uav.speed_m_s)
+    visits: list[str] = []
+
+    def on_visit(node: str, t: float) -> None:
+        visits.append(node)
+        if len(visits) == 4:
+            os.kill(stub.proc.pid, signal.SIGSTOP)
+
+    try:
+        with pytest.raises(MavferryError) as exc:
+            fly_online(sc, "fixed", Knowledge("full"), duration_s=3600.0, connect=stub.url,
+                       idle_timeout_s=2.0, on_visit=on_visit)  # fmt: skip
+    finally:
+        os.kill(stub.proc.pid, signal.SIGCONT)
+    text = str(exc.value)
+    assert exc.value.exit_code == 1 and "\n" not in text
+    assert (
+        "online flight ended at traffic time" in text
+        and "after 3 legs" in text
+        and "RTL sent" in text
+    )
