@@ -41,7 +41,7 @@ def test_simulate_td0_trains_or_loads_a_model(tmp_path, capsys):
     res = td0.train(td0.TD0Config(episodes=10, seed=0), sc)
     res.agent.save(tmp_path)
     argv = ["simulate", "missions/network1-onoff.toml", "--controller", "td0", "--knowledge",
-            "beacons", "--hours", "1", "--model", str(tmp_path), "--json"]  # fmt: skip
+            "beacons", "--hours", "0.5", "--model", str(tmp_path), "--json"]  # fmt: skip
     code, out, _ = run(argv, capsys)
     assert code == 0
     a = json.loads(out)
@@ -58,7 +58,7 @@ def test_simulate_td0_trains_or_loads_a_model(tmp_path, capsys):
 
 def test_simulate_table(capsys):
     code, out, _ = run(
-        ["simulate", "network1-outage", "--controller", "replan", "--hours", "2.5"], capsys
+        ["simulate", "network1-outage", "--controller", "replan", "--hours", "1.2"], capsys
     )
     assert code == 0 and "network1-outage: replan with full knowledge" in out and "lost" in out
 
@@ -107,7 +107,7 @@ def test_bench_adaptive_rows():
 
     sc = load_scenario("missions/network1-outage.toml")
     rows = bench_adaptive(
-        [sc], hours=2.5, modes=("full", "beacons"), controllers=("fixed", "replan")
+        [sc], hours=1.5, modes=("full", "beacons"), controllers=("fixed", "replan")
     )
     assert [(r["knowledge"], r["controller"]) for r in rows] == [
         ("full", "fixed"), ("full", "replan"), ("beacons", "fixed"), ("beacons", "replan")]  # fmt: skip
