@@ -246,6 +246,19 @@ def test_run_connect_end_to_end(copter, tmp_path):
     assert report["validation"]["autopilot"].startswith("ArduPilot")
 
 
+@pytest.mark.slow
+def test_fly_online_delivers_what_the_simulator_predicts(copter):
+    """Issue 18: ``mavferry fly`` on a real ArduCopter, one mission rewrite per leg; the
+    prediction flies every leg stop to stop under the multicopter law (the default with
+    --connect) and the flown AD is within 2 % of it."""
+    p = mavferry("fly", "network1", "--connect", copter.url, "--duration-s", "1200",
+                 "--timeout", "20", "--json")  # fmt: skip
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    res = json.loads(p.stdout)
+    assert res["kinematics"] == "multicopter" and res["legs"] >= 20
+    assert abs(res["error"]) <= 0.02 and res["overhead_s_per_leg"] < 3.0, res
+
+
 def test_unreachable_vehicle_is_one_line(tmp_path):
     with contextlib.closing(socket.socket()) as s:
         s.bind(("127.0.0.1", 0))

@@ -7,6 +7,7 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import app, emit_json, err_console, out_console, table
+from mavferry.cli.plan import KinematicsChoice
 from mavferry.cli.simulate import (
     BeaconDelayOpt,
     BeaconPeriodOpt,
@@ -18,6 +19,7 @@ from mavferry.cli.simulate import (
     ScenarioNameArg,
 )
 from mavferry.core.scenario import resolve_scenario
+from mavferry.core.vehicle import check_kinematics
 from mavferry.dtn.online import Knowledge
 from mavferry.pipeline.fly import fly_online
 
@@ -49,6 +51,15 @@ def fly_cmd(
     seed: OnlineSeedOpt = 0,
     beacon_period_s: BeaconPeriodOpt = 60.0,
     beacon_delay_s: BeaconDelayOpt = 2.0,
+    kinematics: Annotated[
+        KinematicsChoice | None,
+        typer.Option(
+            "--kinematics",
+            help="Timing model of the prediction (and of a stub started here), every leg from a "
+            "stop to a stop: constant (default on the stub) or multicopter (default with --connect).",
+            show_default=False,
+        ),
+    ] = None,
     timeout: Annotated[
         float, typer.Option(help="Seconds to wait for the autopilot's heartbeat.", min=0.1)
     ] = 15.0,
@@ -57,12 +68,14 @@ def fly_cmd(
     """Arm, take off, choose and fly each next node online, RTL after --duration-s; report the
     flown AD next to the simulator's prediction for the same seed (exit 1 if the flight fails)."""
     sc = resolve_scenario(scenario)
+    default = "constant" if connect is None else "multicopter"
+    kin = check_kinematics(kinematics.value if kinematics is not None else default)
     know = Knowledge(
         mode=knowledge.value, beacon_period_s=beacon_period_s, beacon_delay_s=beacon_delay_s
     )
     rep = fly_online(
         sc, str(controller.value), know, duration_s=duration_s, seed=seed, model_dir=model,
-        connect=connect, speedup=speedup, connect_timeout_s=timeout,
+        connect=connect, speedup=speedup, connect_timeout_s=timeout, kinematics=kin,
     )  # fmt: skip
     if as_json:
         emit_json(rep.to_json())

@@ -52,8 +52,10 @@ from typing import Literal, Protocol
 import numpy as np
 
 from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.metrics import t975
 from mavferry.dtn.traffic import Realisation, generate
+from mavferry.timing.legs import FlightState, waypoint_leg
 
 KnowledgeMode = Literal["full", "observed", "beacons"]
 KNOWLEDGE_MODES: tuple[str, ...] = ("full", "observed", "beacons")
@@ -188,7 +190,8 @@ class OnlineSim:
     """The event-driven online ferry (module docstring). Deterministic for a seed.
 
     ``step(k)`` flies to k and makes the visit; :meth:`belief` is the state a
-    controller sees; :func:`run` flies a controller until :attr:`done`.
+    controller sees; :func:`run` flies a controller until :attr:`done`. ``leg_time_s``
+    (N×N, default the scenario's) replaces the leg times, e.g. :func:`stop_to_stop_legs`.
     """
 
     def __init__(
@@ -203,6 +206,7 @@ class OnlineSim:
         start: int = 0,
         batches: int = 20,
         beta: float | None = None,
+        leg_time_s: np.ndarray | None = None,
     ) -> None:
         if not horizon_s > 0 or not drain_s >= 0:
             raise ValueError("horizon_s must be > 0 and drain_s >= 0")
@@ -219,7 +223,9 @@ class OnlineSim:
         n = scenario.n
         self.n = n
         self.real: Realisation = generate(scenario, self.horizon_s + self.drain_s, seed=seed)
-        self.legs = np.asarray(scenario.leg_time_s)
+        self.legs = np.asarray(scenario.leg_time_s if leg_time_s is None else leg_time_s)
+        if self.legs.shape != (n, n):
+            raise ValueError(f"leg_time_s has shape {self.legs.shape}, not ({n}, {n})")
         self.wait_s = float(self.legs[~np.eye(n, dtype=bool)].min())
         rng = np.random.default_rng([seed, 18])
         self.beacon_phase_s = rng.uniform(0.0, self.knowledge.beacon_period_s, size=n)
@@ -467,6 +473,27 @@ class OnlineSim:
         )
 
 
+def stop_to_stop_legs(
+    scenario: Scenario, kinematics: Kinematics = "constant", profile: VehicleProfile | None = None
+) -> np.ndarray:
+    """(N, N) leg times from a standstill at node i to a standstill at node j (+ hover_s):
+    what a vehicle flying one waypoint per mission (``mavferry fly``) takes, under the leg
+    law of :func:`mavferry.timing.legs.waypoint_leg` (constant: d/v + hover_s, the
+    scenario's ``leg_time_s``)."""
+    if kinematics == "constant":
+        return np.asarray(scenario.leg_time_s)
+    prof = profile if profile is not None else scenario.vehicle
+    n = scenario.n
+    out = np.zeros((n, n))
+    for i, a in enumerate(scenario.nodes):
+        for j, b in enumerate(scenario.nodes):
+            if i != j:
+                leg = waypoint_leg(kinematics, prof, FlightState(), (a.lat_deg, a.lon_deg),
+                                   (b.lat_deg, b.lon_deg), scenario.uav.speed_m_s, next_wp=None)  # fmt: skip
+                out[i, j] = leg.duration_s + scenario.uav.hover_s
+    return out
+
+
 def run(sim: OnlineSim, controller: Controller) -> OnlineResult:
     """Fly ``controller`` on ``sim`` until :attr:`OnlineSim.done`; time every decision."""
     controller.reset(sim)
@@ -511,4 +538,5 @@ __all__ = [
     "OnlineSim",
     "StepInfo",
     "run",
+    "stop_to_stop_legs",
 ]

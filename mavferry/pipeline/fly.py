@@ -19,7 +19,9 @@ arrival is a visit at the vehicle's time. After ``duration_s`` the vehicle is se
 flight: RTL is tried and the error names what failed.
 
 The report holds the flown figures and the simulator's prediction for the same seed
-and controller, flown on the leg times of the plan; ``error`` is flown AD / predicted − 1.
+and controller, flown on the plan's leg times from a stop to a stop (each leg is its own
+mission) under ``kinematics`` (constant d/v, or the multicopter leg law: what a real
+ArduCopter needs, docs/adaptive.md); ``error`` is flown AD / predicted − 1.
 The flight has no drain: ``undelivered`` counts the messages still waiting or aboard when
 it ends (the AD counts the delivered ones generated after the warm-up, as ``simulate``).
 ``overhead_s`` is the mean flown leg minus the planned one: the hover of each upload.
@@ -28,6 +30,7 @@ it ends (the AD counts the delivered ones generated after the warm-up, as ``simu
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
 import time
 from collections.abc import Callable
@@ -37,7 +40,8 @@ from typing import Any
 
 from mavferry.core.errors import MavferryError
 from mavferry.core.scenario import Scenario
-from mavferry.dtn.online import Knowledge, OnlineResult, OnlineSim, run
+from mavferry.core.vehicle import Kinematics
+from mavferry.dtn.online import Knowledge, OnlineResult, OnlineSim, run, stop_to_stop_legs
 from mavferry.link.driver import VehicleLink
 from mavferry.link.stub import LocalStub
 from mavferry.link.telemetry import ItemReached, VehicleStatus
@@ -53,6 +57,7 @@ class FlyReport:
     scenario: str
     controller: str
     knowledge: str
+    kinematics: str
     seed: int
     duration_s: float
     autopilot: str
@@ -61,7 +66,7 @@ class FlyReport:
     predicted: OnlineResult
     wall_s: float
     leg_s: tuple[tuple[float, ...], ...]
-    """The plan's leg times (the scenario's ``leg_time_s``)."""
+    """The plan's leg times (stop to stop, under the flight's kinematics)."""
 
     @property
     def overhead_s(self) -> float:
@@ -83,10 +88,12 @@ class FlyReport:
         f, p = self.flown, self.predicted
         return {
             "scenario": self.scenario, "controller": self.controller, "knowledge": self.knowledge,
-            "seed": self.seed, "duration_s": self.duration_s, "autopilot": self.autopilot,
+            "kinematics": self.kinematics, "seed": self.seed, "duration_s": self.duration_s,
+            "autopilot": self.autopilot,
             "legs": self.legs, "ad_s": f.ad_s, "ad_ci95_s": f.ad_ci95_s,
             "delivery_ratio": f.delivery_ratio, "undelivered": f.lost, "predicted_ad_s": p.ad_s,
-            "predicted_ad_ci95_s": p.ad_ci95_s, "error": self.error, "overhead_s_per_leg": self.overhead_s, "wall_s": self.wall_s,
+            "predicted_ad_ci95_s": p.ad_ci95_s, "error": self.error,
+            "overhead_s_per_leg": self.overhead_s, "wall_s": self.wall_s,
             "decide_ms_mean": f.decide_ms_mean, "decide_ms_max": f.decide_ms_max,
         }  # fmt: skip
 
@@ -170,8 +177,12 @@ def fly_online(
     idle_timeout_s: float = 15.0,
     wall_timeout_s: float = 900.0,
     on_visit: Callable[[str, float], None] | None = None,
+    kinematics: Kinematics = "constant",
 ) -> FlyReport:
-    """Fly ``controller`` online on a vehicle (module docstring); a stub when ``connect`` is None."""
+    """Fly ``controller`` online on a vehicle (module docstring); a stub when ``connect`` is None.
+
+    ``kinematics``: the timing model of the prediction (and of a stub started here): every
+    leg flown from a stop to a stop (:func:`mavferry.dtn.online.stop_to_stop_legs`)."""
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise MavferryError(f"--duration-s {duration_s}: must be > 0")
     t_wall = time.monotonic()
@@ -179,21 +190,24 @@ def fly_online(
     ctl, _ = make_controller(
         scenario, controller, knowledge, seed=seed, oracle=oracle, model_dir=model_dir
     )
-    twin, _ = make_controller(
-        scenario, controller, knowledge, seed=seed, oracle=oracle, model_dir=model_dir
-    )
+    twin = copy.deepcopy(ctl)  # the same (trained) controller for the prediction
+    legs_s = stop_to_stop_legs(scenario, kinematics)
     predicted = run(
-        OnlineSim(scenario, horizon_s=duration_s, knowledge=knowledge, seed=seed, drain_s=0.0), twin
-    )
-    sim = OnlineSim(scenario, horizon_s=duration_s, knowledge=knowledge, seed=seed, drain_s=0.0)
+        OnlineSim(scenario, horizon_s=duration_s, knowledge=knowledge, seed=seed, drain_s=0.0,
+                  leg_time_s=legs_s),
+        twin,
+    )  # fmt: skip
+    sim = OnlineSim(scenario, horizon_s=duration_s, knowledge=knowledge, seed=seed, drain_s=0.0,
+                    leg_time_s=legs_s)  # fmt: skip
     deadline = t_wall + wall_timeout_s
     decide_s: list[float] = []
     with contextlib.ExitStack() as stack:
         if connect is None:
             home = (scenario.home_lat_deg, scenario.home_lon_deg, 0.0)
             stub = stack.enter_context(
-                LocalStub(speedup=speedup, home=home, speed_m_s=scenario.uav.speed_m_s)
-            )
+                LocalStub(speedup=speedup, home=home, speed_m_s=scenario.uav.speed_m_s,
+                          kinematics=kinematics, profile=scenario.vehicle)
+            )  # fmt: skip
             url, autopilot = stub.url, "sitl-stub (started by fly)"
         else:
             url, autopilot = connect, connect
@@ -238,10 +252,11 @@ def fly_online(
             ) from None
     flown = sim.result(ctl.name, decide_s)
     return FlyReport(
-        scenario=scenario.name, controller=controller, knowledge=knowledge.mode, seed=seed,
+        scenario=scenario.name, controller=controller, knowledge=knowledge.mode,
+        kinematics=kinematics, seed=seed,
         duration_s=duration_s, autopilot=autopilot, legs=legs, flown=flown, predicted=predicted,
         wall_s=time.monotonic() - t_wall,
-        leg_s=tuple(tuple(float(x) for x in row) for row in scenario.leg_time_s),
+        leg_s=tuple(tuple(float(x) for x in row) for row in legs_s),
     )  # fmt: skip
 
 
