@@ -113,3 +113,11 @@ def test_bench_adaptive_rows():
         ("full", "fixed"), ("full", "replan"), ("beacons", "fixed"), ("beacons", "replan")]  # fmt: skip
     assert rows[0]["vs_fixed"] == 0.0 and rows[0]["ad_s"] == rows[2]["ad_s"]
     assert all(r["lost"] == 0 for r in rows)
+
+
+def test_a_fleet_is_refused(tmp_path, missions_dir, capsys):
+    text = (missions_dir / "network1.toml").read_text() + "\n[fleet]\nuavs = 2\n"
+    path = tmp_path / "fleet.toml"
+    path.write_text(text)
+    code, _, err = run(["simulate", str(path)], capsys)
+    assert code == 2 and "fleet.uavs = 2: the online ferry" in err and err.count("\n") == 1

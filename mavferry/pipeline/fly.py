@@ -46,7 +46,7 @@ from mavferry.link.driver import VehicleLink
 from mavferry.link.stub import LocalStub
 from mavferry.link.telemetry import ItemReached, VehicleStatus
 from mavferry.mission.items import Mission, MissionItem, mavlink
-from mavferry.pipeline.simulate import make_controller
+from mavferry.pipeline.simulate import check_volume, make_controller
 from mavferry.planners.online import oracle_cycle
 
 
@@ -185,6 +185,7 @@ def fly_online(
     leg flown from a stop to a stop (:func:`mavferry.dtn.online.stop_to_stop_legs`)."""
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise MavferryError(f"--duration-s {duration_s}: must be > 0")
+    check_volume(scenario, duration_s, 0.0)
     t_wall = time.monotonic()
     oracle = oracle_cycle(scenario)
     ctl, _ = make_controller(

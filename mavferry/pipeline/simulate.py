@@ -91,7 +91,13 @@ class SimulateReport:
 
 
 def check_volume(scenario: Scenario, horizon_s: float, drain_s: float) -> None:
-    """Refuse a flight whose expected messages exceed ``limits.MAX_REPLAY_MESSAGES``."""
+    """Refuse a flight whose expected messages exceed ``limits.MAX_REPLAY_MESSAGES``, and a
+    fleet (the online ferry is one UAV)."""
+    if scenario.uavs > 1:
+        raise MavferryError(
+            f"{scenario.source}: fleet.uavs = {scenario.uavs}: the online ferry (simulate, fly, "
+            "bench adaptive) flies one UAV"
+        )
     expected = float(mean_rates(scenario).sum()) * (horizon_s + drain_s)
     if expected > limits.MAX_REPLAY_MESSAGES:
         raise MavferryError(
