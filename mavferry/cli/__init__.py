@@ -13,13 +13,16 @@ from typer import Abort
 
 from mavferry.cli import (  # noqa: F401  (register commands)
     bench,
+    bench_adaptive,
     bench_fleet,
     bench_learners,
     bench_link,
+    fly,
     link,
     mission,
     plan,
     run,
+    simulate,
     sweep,
     train,
     validate,
