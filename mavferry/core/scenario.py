@@ -15,7 +15,10 @@ Format (see README "Scenario format")::
     [vehicle]                # optional: the multicopter timing profile (issue 7),
     angle_max_deg = 30.0     # every key optional, defaults = ArduCopter's copter.parm
     # speed_cap_m_s, accel_m_s2, jerk_m_s3, radius_m, climb_m_s, accel_z_m_s2,
-    # takeoff_delay_s, airframe_overhead (see mavferry.core.vehicle.VehicleProfile)
+    # takeoff_delay_s, airframe_overhead (see mavferry.core.vehicle.VehicleProfile);
+    # battery (issue 16): battery_mah, battery_v, reserve_pct, swap_s and the power
+    # model hover_power_w, cruise_k2_s2_m2, cruise_k4_s4_m4, climb_power_factor,
+    # descent_m_s, land_speed_m_s, land_alt_low_m, land_settle_s, land_power_factor
     [home]                   # optional, default: the first node
     lat = 41.3
     lon = -7.75
@@ -325,7 +328,18 @@ _VEHICLE_POSITIVE = (
     "speed_cap_m_s", "accel_m_s2", "jerk_m_s3", "radius_m", "climb_m_s", "accel_z_m_s2"
 )  # fmt: skip
 _VEHICLE_NONNEG = ("takeoff_delay_s", "airframe_overhead")
-_VEHICLE_KEYS = {"angle_max_deg", *_VEHICLE_POSITIVE, *_VEHICLE_NONNEG}
+#: Battery and power model (issue 16), see mavferry.core.vehicle.VehicleProfile.
+_BATTERY_POSITIVE = (
+    "battery_mah", "battery_v", "hover_power_w", "climb_power_factor", "descent_m_s",
+    "land_speed_m_s", "land_power_factor",
+)  # fmt: skip
+_BATTERY_NONNEG = (
+    "swap_s", "cruise_k2_s2_m2", "cruise_k4_s4_m4", "land_alt_low_m", "land_settle_s"
+)  # fmt: skip
+_VEHICLE_KEYS = {
+    "angle_max_deg", "reserve_pct", *_VEHICLE_POSITIVE, *_VEHICLE_NONNEG,
+    *_BATTERY_POSITIVE, *_BATTERY_NONNEG,
+}  # fmt: skip
 _UAV_KEYS = {"speed_m_s", "altitude_m", "hover_s"}
 _HOME_KEYS = {"lat", "lon"}
 _NODE_KEYS = {"id", "lat", "lon"}
@@ -516,7 +530,21 @@ def _vehicle(v: _Validator, data: dict[str, Any]) -> VehicleProfile:
     for key in _VEHICLE_NONNEG:
         if key in tbl:
             kw[key] = v.number(tbl, key, f"vehicle.{key}", nonneg=True, hi=_VEHICLE_MAX[key])
+    _battery(v, tbl, kw)
     return VehicleProfile(**kw)
+
+
+def _battery(v: _Validator, tbl: dict[str, Any], kw: dict[str, Any]) -> None:
+    """The battery and power-model keys of ``[vehicle]`` into ``kw`` (issue 16)."""
+    for key in (*_BATTERY_POSITIVE, *_BATTERY_NONNEG):
+        if key in tbl:
+            positive = key in _BATTERY_POSITIVE
+            kw[key] = v.number(tbl, key, f"vehicle.{key}", positive=positive, nonneg=True)
+    if "reserve_pct" in tbl:
+        reserve = v.number(tbl, "reserve_pct", "vehicle.reserve_pct", lo=0, hi=100)
+        if reserve >= 100:
+            v.fail("vehicle.reserve_pct", f"= {reserve:g} must be < 100 (nothing left to fly on)")
+        kw["reserve_pct"] = reserve
 
 
 def _traffic(v: _Validator, data: dict[str, Any], ids: list[str]) -> list[list[float]]:

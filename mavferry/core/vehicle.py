@@ -164,6 +164,17 @@ def cap_from_angle_m_s(angle_max_deg: float) -> float:
     return float(min(v_max, v0 * (math.tan(math.radians(angle_max_deg)) / t0) ** p))
 
 
+#: The ArduCopter SITL quad's figures (issue 16, measured at 12.6 V on the `+` model).
+SITL_BATTERY_V = 12.6
+SITL_HOVER_A = 28.11
+#: Take-off to 40 m: 162 mAh over takeoff_s(40) − spool-up = 18.5 s at the defaults.
+SITL_TAKEOFF_MAH_40M = 162.0
+#: Landing from 40 m (RTL descent 1.5 m/s, 0.5 m/s below 10 m): 313 mAh in 44 s.
+SITL_LAND_MAH_40M = 313.0
+SITL_CLIMB_POWER_FACTOR = SITL_TAKEOFF_MAH_40M / (SITL_HOVER_A * 18.5 / 3.6)
+SITL_LAND_POWER_FACTOR = SITL_LAND_MAH_40M / (SITL_HOVER_A * 44.0 / 3.6)
+
+
 @dataclass(frozen=True)
 class VehicleProfile:
     """A multicopter's timing parameters; the defaults are ArduCopter's (copter.parm)."""
@@ -186,6 +197,34 @@ class VehicleProfile:
     """Spool-up and settling at the take-off (fits 21.3 s to 40 m)."""
     airframe_overhead: float = 1.0
     """Scale of the calibrated residuals (attitude/yaw): 1 = the measured quad, 0 = none."""
+    # ---- battery and power model (issue 16; defaults = the ArduCopter SITL `+` quad) ----
+    battery_mah: float | None = None
+    """Pack capacity (mAh); None: no pack declared (energy is reported, nothing is limited)."""
+    battery_v: float = SITL_BATTERY_V
+    """Nominal pack voltage (V): capacity_wh = battery_mah · battery_v / 1000."""
+    reserve_pct: float = 20.0
+    """Share of the pack kept in reserve at touchdown (%)."""
+    swap_s: float = 120.0
+    """Time on the ground between two sorties: battery swap or charge (s)."""
+    hover_power_w: float = SITL_HOVER_A * SITL_BATTERY_V
+    """Electrical power in hover (W): SITL's quad draws 28.11 A at 12.6 V (354.2 W)."""
+    cruise_k2_s2_m2: float = 3.14e-5
+    """P(v) = hover_power_w · (1 + k2·v² + k4·v⁴): the v² coefficient ((s/m)²)."""
+    cruise_k4_s4_m4: float = 8.46e-6
+    """... and the v⁴ coefficient ((s/m)⁴); the fit is within 0.2 % from 5 to 15 m/s."""
+    climb_power_factor: float = SITL_CLIMB_POWER_FACTOR
+    """Take-off power / hover power, charged over the take-off minus its spool-up
+    (fits 162 mAh to 40 m at 12.6 V)."""
+    descent_m_s: float = 1.5
+    """Landing descent rate above ``land_alt_low_m`` (LAND_SPEED_HIGH = WPNAV_SPEED_DN)."""
+    land_speed_m_s: float = 0.5
+    """Final descent rate below ``land_alt_low_m`` (LAND_SPEED)."""
+    land_alt_low_m: float = 10.0
+    """LAND_ALT_LOW: where the descent slows to ``land_speed_m_s``."""
+    land_settle_s: float = 4.0
+    """Touchdown detection and spool-down after the descent (fits 44 s from 40 m)."""
+    land_power_factor: float = SITL_LAND_POWER_FACTOR
+    """Landing power / hover power (fits 313 mAh from 40 m at 12.6 V)."""
 
     @classmethod
     def point_mass(cls) -> VehicleProfile:
@@ -269,6 +308,47 @@ class VehicleProfile:
         else:
             move = 2.0 * math.sqrt(h / a)
         return move + self.takeoff_delay_s
+
+    # ---- battery and power (issue 16) ----
+    @property
+    def capacity_wh(self) -> float | None:
+        """Pack energy (Wh) at the nominal voltage; None without ``battery_mah``."""
+        if self.battery_mah is None:
+            return None
+        return self.battery_mah * self.battery_v / 1000.0
+
+    @property
+    def usable_wh(self) -> float | None:
+        """Energy a sortie may use: the pack less the reserve (Wh); None without a pack."""
+        cap = self.capacity_wh
+        return None if cap is None else cap * (1.0 - self.reserve_pct / 100.0)
+
+    def cruise_power_w(self, speed_m_s: float) -> float:
+        """P(v) = hover_power_w · (1 + k2·v² + k4·v⁴): steady level flight at ``speed_m_s`` (W)."""
+        v2 = speed_m_s * speed_m_s
+        return self.hover_power_w * (
+            1.0 + self.cruise_k2_s2_m2 * v2 + self.cruise_k4_s4_m4 * v2 * v2
+        )
+
+    def takeoff_energy_j(self, alt_m: float) -> float:
+        """Energy of the take-off to ``alt_m`` (J): climb power over the take-off less spool-up."""
+        if alt_m == 0:
+            return 0.0
+        moving = max(0.0, self.takeoff_s(alt_m) - self.takeoff_delay_s)
+        return self.climb_power_factor * self.hover_power_w * moving
+
+    def land_s(self, alt_m: float) -> float:
+        """ArduCopter's landing from ``alt_m`` (s): ``descent_m_s`` down to ``land_alt_low_m``,
+        then ``land_speed_m_s``, then ``land_settle_s`` (44 s from 40 m at the defaults)."""
+        h = abs(alt_m)
+        if h == 0:
+            return 0.0
+        low = min(h, self.land_alt_low_m)
+        return (h - low) / self.descent_m_s + low / self.land_speed_m_s + self.land_settle_s
+
+    def land_energy_j(self, alt_m: float) -> float:
+        """Energy of the landing from ``alt_m`` (J)."""
+        return self.land_power_factor * self.hover_power_w * self.land_s(alt_m)
 
     def head_s(self, speed_m_s: float, theta_deg: float | None, *, stopped: bool) -> float:
         """Head of a leg: S0 from hover (θ None), R(θ) after a hold, else post(θ)."""

@@ -71,15 +71,12 @@ def planned_visits(compiled: CompiledMission) -> list[PlannedVisit]:
     flight against it.
     """
     out: list[PlannedVisit] = []
-    lap = 0
+    m = len(compiled.route)
     for ev in compiled.timeline().events:
-        if not compiled.first_wp_seq <= ev.seq <= compiled.last_wp_seq:
-            continue
-        if ev.seq == compiled.first_wp_seq:
-            lap += 1
         node = compiled.mission.items[ev.seq].node_id
-        assert node is not None
-        out.append(PlannedVisit(lap, ev.seq, node, ev.reached_s, ev.done_s))
+        if node is None or ev.seq == 0:  # not a cycle waypoint
+            continue
+        out.append(PlannedVisit(1 + len(out) // m, ev.seq, node, ev.reached_s, ev.done_s))
     return out
 
 
@@ -102,6 +99,14 @@ class CompiledMission:
     """The timing model of the plan (lap time, AD, timeline)."""
     profile: VehicleProfile | None = None
     """The multicopter profile of the plan; None: the scenario's ``[vehicle]``."""
+    tail_nodes: tuple[str, ...] = ()
+    """Waypoints flown once after the last lap, before RTL (a sortie that ends mid-lap,
+    :func:`compile_sortie`); ``laps`` is then the number of whole laps (0 allowed)."""
+
+    @property
+    def visits(self) -> int:
+        """Waypoint visits flown: whole laps times the cycle, plus the tail."""
+        return self.laps * len(self.route) + len(self.tail_nodes)
 
     @property
     def vehicle(self) -> VehicleProfile:
@@ -285,6 +290,64 @@ def compile_mission(
     if laps - 1 > MAX_JUMPS:
         raise MissionCompileError(f"laps = {laps}: ArduPilot counts at most {MAX_JUMPS} jumps")
 
+    return _assemble(
+        scenario,
+        cycle,
+        laps,
+        (),
+        end=end,
+        acceptance_radius_m=acceptance_radius_m,
+        kinematics=kinematics,
+        profile=profile,
+    )
+
+
+def compile_sortie(
+    scenario: Scenario,
+    cycle: Route,
+    visits: int,
+    *,
+    acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+) -> CompiledMission:
+    """One sortie: take off, fly the first ``visits`` visits of ``cycle`` (as given, not
+    rotated) repeated, return home (RTL).
+
+    Item layout: the whole cycle as a DO_JUMP block flown ``visits // m`` times
+    (m = len(cycle); no DO_JUMP for one lap, no block below one lap), then the
+    ``visits % m`` remaining waypoints (``tail_nodes``), then NAV_RETURN_TO_LAUNCH.
+    """
+    idx = cycle.validate(scenario)
+    if visits < 1:
+        raise MissionCompileError(f"a sortie needs at least one visit, got {visits}")
+    laps, rest = divmod(visits, len(idx))
+    if laps - 1 > MAX_JUMPS:
+        raise MissionCompileError(f"{visits} visits: ArduPilot counts at most {MAX_JUMPS} jumps")
+    return _assemble(
+        scenario,
+        cycle,
+        laps,
+        cycle.nodes[:rest],
+        end="rtl",
+        acceptance_radius_m=acceptance_radius_m,
+        kinematics=kinematics,
+        profile=profile,
+    )
+
+
+def _assemble(
+    scenario: Scenario,
+    cycle: Route,
+    laps: int,
+    tail: tuple[str, ...],
+    *,
+    end: End,
+    acceptance_radius_m: float,
+    kinematics: Kinematics,
+    profile: VehicleProfile | None,
+) -> CompiledMission:
+    """Items: home, take-off, speed, ``laps`` × the cycle (DO_JUMP), ``tail``, RTL or LAND."""
     uav = scenario.uav
     rel = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
     no_pos = mavlink.MAV_FRAME_MISSION
@@ -312,21 +375,23 @@ def compile_mission(
             param3=-1.0,  # throttle: no change
         ),
     ]
-    for node_id in cycle.nodes:
+
+    def waypoint(node_id: str) -> MissionItem:
         node = scenario.nodes[scenario.index(node_id)]
-        items.append(
-            MissionItem(
-                mavlink.MAV_CMD_NAV_WAYPOINT,
-                frame=rel,
-                param1=uav.hover_s,
-                param2=acceptance_radius_m,
-                lat_deg=node.lat_deg,
-                lon_deg=node.lon_deg,
-                alt_m=uav.altitude_m,
-                node_id=node_id,
-            )
+        return MissionItem(
+            mavlink.MAV_CMD_NAV_WAYPOINT,
+            frame=rel,
+            param1=uav.hover_s,
+            param2=acceptance_radius_m,
+            lat_deg=node.lat_deg,
+            lon_deg=node.lon_deg,
+            alt_m=uav.altitude_m,
+            node_id=node_id,
         )
-    first, last = FIRST_WAYPOINT_SEQ, FIRST_WAYPOINT_SEQ + len(cycle) - 1
+
+    block = cycle.nodes if laps >= 1 else ()
+    items.extend(waypoint(node_id) for node_id in block)
+    first, last = FIRST_WAYPOINT_SEQ, FIRST_WAYPOINT_SEQ + len(block) - 1
     jump_seq: int | None = None
     if laps > 1:
         jump_seq = len(items)
@@ -335,6 +400,7 @@ def compile_mission(
                 mavlink.MAV_CMD_DO_JUMP, frame=no_pos, param1=float(first), param2=float(laps - 1)
             )
         )
+    items.extend(waypoint(node_id) for node_id in tail)
     if end == "rtl":
         items.append(MissionItem(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=no_pos))
     else:
@@ -354,6 +420,7 @@ def compile_mission(
         jump_seq=jump_seq,
         kinematics=kinematics,
         profile=profile,
+        tail_nodes=tail,
     )
 
 
@@ -368,6 +435,7 @@ __all__ = [
     "PlannedVisit",
     "best_rotation",
     "compile_mission",
+    "compile_sortie",
     "label_nodes",
     "laps_for_duration",
     "mission_time_s",

@@ -25,6 +25,10 @@ take-off takes the profile's take-off time, a NAV_WAYPOINT without a hold is
 flown through when the next NAV item is a NAV_WAYPOINT (post/pre corner
 costs), otherwise the vehicle stops there (F, then the hold, then a restart);
 RTL and LAND fly their leg from a stop to a stop, then descend at the climb rate.
+Each event of a multicopter timeline carries its battery energy (``energy_wh``,
+:mod:`mavferry.timing.energy`); the landing's energy follows ArduCopter's measured
+descent (:meth:`~mavferry.core.vehicle.VehicleProfile.land_s`, 44 s from 40 m), not
+the climb-rate descent of the timeline (16 s), which validation flights keep.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from dataclasses import dataclass
 from mavferry.core import geo
 from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.mission.items import DEFAULT_CLIMB_M_S, Mission, MissionItem, mavlink
+from mavferry.timing.energy import J_PER_WH, hover_energy_j, leg_energy_j
 from mavferry.timing.legs import FlightState, waypoint_leg
 
 #: ArduPilot's AP_MISSION_JUMP_REPEAT_FOREVER: a DO_JUMP repeat count of -1 never ends.
@@ -101,6 +106,9 @@ class ItemEvent:
     """When the item was reached (NAV) or executed (DO)."""
     done_s: float
     """When it completed: after the hold for a waypoint, on touchdown for RTL/LAND."""
+    energy_wh: float = 0.0
+    """Battery energy of the item (:mod:`mavferry.timing.energy`): its leg and hold, the
+    take-off, or the return and landing; multicopter timelines only (0 under constant)."""
 
 
 @dataclass(frozen=True)
@@ -109,6 +117,11 @@ class Timeline:
 
     events: tuple[ItemEvent, ...]
     end_s: float
+
+    @property
+    def energy_wh(self) -> float:
+        """Battery energy of the whole mission (Wh; multicopter timelines only)."""
+        return float(sum(ev.energy_wh for ev in self.events))
 
 
 def timeline(
@@ -209,9 +222,10 @@ def _timeline_multicopter(
         start = t
         if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
             t += profile.takeoff_s(item.alt_m - alt)
+            e_wh = profile.takeoff_energy_j(item.alt_m - alt) / J_PER_WH
             alt = item.alt_m
             state = FlightState()
-            events.append(ItemEvent(seq, cmd, t, t))
+            events.append(ItemEvent(seq, cmd, t, t, e_wh))
         elif cmd in wp_cmds:
             to = (item.lat_deg, item.lon_deg) if _has_position(item) else (lat, lon)
             hold = _hold_s(item)
@@ -228,10 +242,13 @@ def _timeline_multicopter(
             leg = waypoint_leg(
                 "multicopter", profile, state, (lat, lon), to, speed, next_wp=nwp, hold_s=hold
             )
-            t += max(leg.duration_s, abs(item.alt_m - alt) / profile.climb_m_s)
+            flown_s = max(leg.duration_s, abs(item.alt_m - alt) / profile.climb_m_s)
+            t += flown_s
+            e_j = leg_energy_j(profile, leg) + hover_energy_j(profile, flown_s - leg.duration_s)
+            e_wh = (e_j + hover_energy_j(profile, hold)) / J_PER_WH
             lat, lon, alt = to[0], to[1], item.alt_m
             state = leg.end
-            events.append(ItemEvent(seq, cmd, t, t + hold))
+            events.append(ItemEvent(seq, cmd, t, t + hold, e_wh))
             t += hold
         elif cmd in (mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, mavlink.MAV_CMD_NAV_LAND):
             if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -243,9 +260,10 @@ def _timeline_multicopter(
             t += leg.duration_s
             reached = t
             t += alt / profile.climb_m_s
+            e_wh = (leg_energy_j(profile, leg) + profile.land_energy_j(alt)) / J_PER_WH
             lat, lon, alt = to[0], to[1], 0.0
             state = FlightState()
-            events.append(ItemEvent(seq, cmd, reached, t))
+            events.append(ItemEvent(seq, cmd, reached, t, e_wh))
         else:
             if cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED and item.param2 > 0:
                 speed = item.param2

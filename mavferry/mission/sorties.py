@@ -1,0 +1,461 @@
+"""Sorties: a mission that one battery cannot fly, flown as several (issue 16).
+
+A sortie takes off, flies the next visits of the cycle (whole laps, then the
+visits of a part lap), returns home (RTL) and lands; the battery is swapped in
+``swap_s`` and the next sortie starts at the visit after the last one flown.
+Each sortie is its own mission (ArduPilot rewinds a mission to item 1 at a
+disarm), compiled by :func:`~mavferry.mission.compiler.compile_sortie`.
+
+Energy follows :mod:`mavferry.timing.energy` on the multicopter timeline of each
+sortie's own items; a sortie may use the pack less its reserve
+(:attr:`~mavferry.core.vehicle.VehicleProfile.usable_wh`).
+
+**The AD with downtime.** Operated for ever, a sortie policy (from the visit at
+cycle offset o fly n(o) visits) becomes periodic: a loop of sorties that ends
+where it began. Its visits, with the legs between them timed by the sorties'
+own timelines and the leg across a swap = (last visit → touchdown) + ``swap_s`` +
+(take-off → first visit), form one long cycle, and
+:func:`~mavferry.timing.cycles.analytic_ad_cycle` on it is the exact long-run AD
+(messages keep arriving while the ferry is on the ground; they wait for the next
+visit of their source). :func:`plan_sorties` chooses n(o) to minimise it, and
+reports the alternatives it compared ("greedy": every sortie as long as the
+pack allows, "whole laps": the most whole laps per sortie).
+
+Touchdown: the plan's timeline (under ``constant``), or under ``multicopter``
+the moment RTL reaches home plus ArduCopter's measured landing
+(:meth:`~mavferry.core.vehicle.VehicleProfile.land_s`, 44 s from 40 m; the
+timeline and the stub descend at the climb rate, 16 s).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from mavferry.core.errors import MavferryError
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.mission.compiler import (
+    DEFAULT_ACCEPTANCE_RADIUS_M,
+    MAX_JUMPS,
+    CompiledMission,
+    best_rotation,
+    compile_sortie,
+)
+from mavferry.mission.interpret import timeline
+from mavferry.mission.items import mavlink
+from mavferry.timing.cycles import analytic_ad_cycle
+from mavferry.timing.energy import cycle_energy
+from mavferry.timing.legs import cycle_times
+
+#: Policy evaluations the local search of :func:`plan_sorties` may spend.
+MAX_EVALUATIONS = 2000
+
+
+class EnergyError(MavferryError):
+    """A plan that the vehicle's battery cannot fly."""
+
+
+def mission_energy_wh(compiled: CompiledMission) -> float:
+    """Battery energy of a compiled mission (Wh), on its multicopter timeline."""
+    tl = timeline(
+        compiled.mission,
+        speed_m_s=compiled.scenario.uav.speed_m_s,
+        kinematics="multicopter",
+        profile=compiled.vehicle,
+    )
+    return tl.energy_wh
+
+
+@dataclass(frozen=True)
+class Sortie:
+    """One sortie of a plan."""
+
+    number: int
+    """1-based."""
+    start: int
+    """Cycle offset of its first visit."""
+    compiled: CompiledMission
+    energy_wh: float
+    capacity_wh: float
+    visit_done_s: tuple[float, ...]
+    """Completion of each visit, from the start of the take-off (the plan's kinematics)."""
+    touchdown_s: float
+    """Touchdown after the RTL, from the start of the take-off (module docstring)."""
+
+    @property
+    def visits(self) -> int:
+        """Waypoint visits flown."""
+        return self.compiled.visits
+
+    @property
+    def laps(self) -> float:
+        """Laps of the cycle flown (visits / cycle length)."""
+        return self.visits / len(self.compiled.route)
+
+    @property
+    def reserve_pct_left(self) -> float:
+        """Share of the pack left at touchdown (%)."""
+        return 100.0 * (1.0 - self.energy_wh / self.capacity_wh)
+
+
+@dataclass(frozen=True)
+class SplitChoice:
+    """One sortie policy that was compared: its recurring sorties and long-run AD."""
+
+    label: str
+    pattern: tuple[tuple[int, int], ...]
+    """(start offset, visits) of each sortie of the recurring pattern."""
+    ad_s: float
+
+    @property
+    def visits(self) -> tuple[int, ...]:
+        """Visits of each recurring sortie."""
+        return tuple(n for _, n in self.pattern)
+
+
+@dataclass(frozen=True)
+class SortiePlan:
+    """A mission split into sorties, with the long-run AD including the swaps."""
+
+    scenario: Scenario
+    cycle: Route
+    """The cycle as flown (rotated so that offset 0 is nearest home)."""
+    sorties: tuple[Sortie, ...]
+    """The sorties of the requested plan, in order."""
+    pattern: tuple[tuple[int, int], ...]
+    """(start offset, visits) of the sorties that recur when the plan is flown for ever."""
+    ad_s: float
+    """Long-run AD (s) of the recurring pattern, swaps included."""
+    ad_without_swaps_s: float
+    """The cycle's AD flown without landing (s)."""
+    choices: tuple[SplitChoice, ...]
+    """The policies compared; the chosen one first."""
+    swap_s: float
+    usable_wh: float
+
+    def describe(self, choice: SplitChoice) -> str:
+        """A recurring pattern in words: ``A…B 6 visits, C…D 5 visits``."""
+        m = len(self.cycle)
+        parts = [
+            f"{self.cycle.nodes[o]}…{self.cycle.nodes[(o + n - 1) % m]} {n} visits"
+            for o, n in choice.pattern
+        ]
+        return ", ".join(parts)
+
+    @property
+    def energy_wh(self) -> float:
+        """Energy of the whole plan (Wh)."""
+        return float(sum(s.energy_wh for s in self.sorties))
+
+    pattern_legs_s: tuple[float, ...] = ()
+    """Legs of the long cycle of the recurring pattern (s), the swaps included."""
+    pattern_nodes: tuple[int, ...] = ()
+    """Node index of each visit of that long cycle."""
+
+    @property
+    def cycle_s(self) -> float:
+        """Duration of one recurring pattern, swaps included (s)."""
+        return float(sum(self.pattern_legs_s))
+
+
+class _Table:
+    """Sorties from every cycle offset: energies, visit times, feasibility (cached)."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        cycle: Route,
+        kinematics: Kinematics,
+        profile: VehicleProfile,
+        acceptance_radius_m: float,
+        max_visits: int,
+    ) -> None:
+        self.sc = scenario
+        self.cycle = cycle
+        self.idx = cycle.validate(scenario)
+        self.m = len(self.idx)
+        self.kin = kinematics
+        self.profile = profile
+        self.acc = acceptance_radius_m
+        usable = profile.usable_wh
+        if usable is None:
+            raise EnergyError("the vehicle declares no battery: set [vehicle] battery_mah")
+        self.usable_wh = usable
+        self.lap_wh = cycle_energy(scenario, self.idx, profile).lap_wh
+        self._direct: dict[tuple[int, int], tuple[float, tuple[float, ...], float]] = {}
+        self.max_visits = max_visits
+        self.chainable: dict[int, list[int]] = {}
+        """Per offset, feasible sorties that end where another can start (set by _search)."""
+
+    def rotated(self, start: int) -> Route:
+        return self.cycle.rotated(start % self.m)
+
+    def compile(self, start: int, visits: int) -> CompiledMission:
+        return compile_sortie(
+            self.sc,
+            self.rotated(start),
+            visits,
+            acceptance_radius_m=self.acc,
+            kinematics=self.kin,
+            profile=self.profile,
+        )
+
+    def _figures(self, start: int, visits: int) -> tuple[float, tuple[float, ...], float]:
+        """(energy Wh, visit completion times, touchdown) of one sortie, from its own items."""
+        key = (start, visits)
+        if key not in self._direct:
+            cm = self.compile(start, visits)
+            e_wh = mission_energy_wh(cm)
+            tl = cm.timeline()
+            done = tuple(
+                ev.done_s for ev in tl.events if ev.seq > 0 and cm.mission.items[ev.seq].node_id
+            )
+            rtl = next(ev for ev in tl.events if ev.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+            if self.kin == "multicopter":
+                touchdown = rtl.reached_s + self.profile.land_s(self.sc.uav.altitude_m)
+            else:
+                touchdown = tl.end_s
+            self._direct[key] = (e_wh, done, touchdown)
+        return self._direct[key]
+
+    def figures(self, start: int, visits: int) -> tuple[float, tuple[float, ...], float]:
+        """As :meth:`_figures`; beyond two laps, whole laps are spliced in after the second
+        visit (exact: from there on every leg is the cycle's steady one, tested; the first
+        visit's legs are not, they depend on the take-off)."""
+        start %= self.m
+        if visits <= 2 * self.m:
+            return self._figures(start, visits)
+        extra = (visits - self.m - 1) // self.m  # laps to splice in, leaves base in (m, 2m]
+        base = visits - extra * self.m
+        e_wh, done, touchdown = self._figures(start, base)
+        steady = cycle_times(self.sc, self.kin, self.profile).durations_s(
+            self.rotated(start).validate(self.sc)
+        )
+        lap_s = float(steady.sum())
+        inserted = done[1] + np.cumsum(np.tile(np.roll(steady, -1), extra))
+        times = (*done[:2], *inserted.tolist(), *(t + extra * lap_s for t in done[2:]))
+        return e_wh + extra * self.lap_wh, times, touchdown + extra * lap_s
+
+    def energy_wh(self, start: int, visits: int) -> float:
+        """Energy of a sortie (Wh); O(1) beyond two laps (E(o, n + m) = E(o, n) + lap)."""
+        start %= self.m
+        if visits <= 2 * self.m:
+            return self._figures(start, visits)[0]
+        extra = (visits - self.m - 1) // self.m
+        return self._figures(start, visits - extra * self.m)[0] + extra * self.lap_wh
+
+    def fits(self, start: int, visits: int) -> bool:
+        """True when the sortie keeps its reserve."""
+        return self.energy_wh(start, visits) <= self.usable_wh
+
+    @cached_property
+    def feasible(self) -> list[list[int]]:
+        """Per offset, the feasible visit counts worth considering, descending: every one up
+        to two laps, and above that the longest of each residue mod m (capped at
+        ``max_visits``); E grows by a lap's energy per lap, so those are the candidates."""
+        out: list[list[int]] = []
+        m, cap = self.m, self.max_visits
+        for o in range(m):
+            ok = {n for n in range(1, min(2 * m, cap) + 1) if self.fits(o, n)}
+            for base in range(m + 1, min(2 * m, cap) + 1):
+                if base not in ok or self.lap_wh <= 0:
+                    continue
+                extra = int((self.usable_wh - self.energy_wh(o, base)) // self.lap_wh)
+                n = min(base + extra * m, base + ((cap - base) // m) * m)
+                while n > base and not self.fits(o, n):  # float rounding at the edge
+                    n -= m
+                ok.add(n)
+            out.append(sorted(ok, reverse=True))
+        return out
+
+    def pattern(self, policy: dict[int, int], start: int = 0) -> list[tuple[int, int]]:
+        """The recurring loop of sorties of ``policy`` (offset → visits) entered from ``start``."""
+        seen: dict[int, int] = {}
+        path: list[tuple[int, int]] = []
+        o = start % self.m
+        while o not in seen:
+            seen[o] = len(path)
+            path.append((o, policy[o]))
+            o = (o + policy[o]) % self.m
+        return path[seen[o] :]
+
+    def legs(self, pattern: list[tuple[int, int]]) -> tuple[np.ndarray, list[int]]:
+        """Leg durations and node indices of the long cycle of ``pattern`` (module doc)."""
+        durations: list[float] = []
+        nodes: list[int] = []
+        figs = [self.figures(o, n) for o, n in pattern]
+        for k, (o, n) in enumerate(pattern):
+            _, done, touchdown = figs[k]
+            nodes.extend(self.idx[(o + j) % self.m] for j in range(n))
+            durations.extend(float(b - a) for a, b in itertools.pairwise(done))
+            nxt_done = figs[(k + 1) % len(pattern)][1]
+            durations.append(touchdown - done[-1] + self.profile.swap_s + nxt_done[0])
+        return np.array(durations), nodes
+
+    def ad(self, pattern: list[tuple[int, int]]) -> float:
+        legs, nodes = self.legs(pattern)
+        return analytic_ad_cycle(legs, self.sc.rate_matrix, nodes)
+
+
+def _search(table: _Table) -> tuple[dict[int, int], list[SplitChoice]]:
+    """The policy of least long-run AD: local search from the greedy and whole-lap
+    policies over each offset's m longest feasible sorties."""
+    m = table.m
+    feas = {o: list(table.feasible[o]) for o in range(m)}
+    changed = True
+    while changed:  # drop sorties that end where no sortie can start
+        changed = False
+        for o in range(m):
+            keep = [n for n in feas[o] if feas[(o + n) % m]]
+            changed |= keep != feas[o]
+            feas[o] = keep
+    if not feas[0]:
+        bad = next((o for o in range(m) if not table.feasible[o]), 0)
+        node = table.cycle.nodes[bad]
+        raise EnergyError(
+            f"no sortie plan flies {table.cycle}: a sortie from {node} (take-off, one visit, "
+            f"return) needs {table.energy_wh(bad, 1):.2f} Wh, the pack has "
+            f"{table.usable_wh:.2f} Wh usable"
+        )
+    table.chainable = feas
+    options = {o: feas[o][:m] for o in range(m) if feas[o]}
+    cache: dict[tuple[tuple[int, int], ...], float] = {}
+
+    def score(policy: dict[int, int]) -> float:
+        pat = tuple(table.pattern(policy))
+        if pat not in cache:
+            cache[pat] = table.ad(list(pat))
+        return cache[pat]
+
+    greedy = {o: opts[0] for o, opts in options.items()}
+    choices = [SplitChoice("greedy", _visits(table, greedy), score(greedy))]
+    starts = [greedy]
+    whole = {o: max((n for n in feas[o] if n % m == 0), default=0) for o in options}
+    if all(whole.values()):
+        starts.append(whole)
+        choices.append(SplitChoice("whole laps", _visits(table, whole), score(whole)))
+    best, best_ad = greedy, score(greedy)
+    evaluations = 0
+    for init in starts:
+        cur, cur_ad = dict(init), score(init)
+        improved = True
+        while improved and evaluations < MAX_EVALUATIONS:
+            improved = False
+            for o, opts in options.items():
+                for n in opts:
+                    if n == cur[o]:
+                        continue
+                    cand = {**cur, o: n}
+                    evaluations += 1
+                    ad = score(cand)
+                    if ad < cur_ad - 1e-9:
+                        cur, cur_ad, improved = cand, ad, True
+        if cur_ad < best_ad - 1e-9:
+            best, best_ad = cur, cur_ad
+    chosen = SplitChoice("least AD", _visits(table, best), best_ad)
+    return best, [chosen, *choices]
+
+
+def _visits(table: _Table, policy: dict[int, int]) -> tuple[tuple[int, int], ...]:
+    return tuple(table.pattern(policy))
+
+
+def laps_per_battery(
+    scenario: Scenario, route: Route, profile: VehicleProfile | None = None
+) -> int | None:
+    """Whole laps of ``route`` (best rotation) one sortie can fly: take-off, the laps, RTL,
+    landing within the usable energy; None when the profile declares no battery."""
+    p = profile if profile is not None else scenario.vehicle
+    if p.usable_wh is None:
+        return None
+    cycle = best_rotation(scenario, route)
+    table = _Table(scenario, cycle, "multicopter", p, 2.0, (MAX_JUMPS + 1) * len(cycle))
+    whole = [n for n in table.feasible[0] if n % table.m == 0]
+    return max(whole, default=0) // table.m
+
+
+def plan_sorties(
+    scenario: Scenario,
+    route: Route,
+    *,
+    laps: int,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+    acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M,
+    rotate: bool = True,
+) -> SortiePlan:
+    """Split ``laps`` laps of ``route`` into sorties that each fit the pack, choosing the
+    split that minimises the long-run AD with swaps (module docstring).
+
+    EnergyError when the profile declares no battery or some sortie cannot fly one visit.
+    """
+    p = profile if profile is not None else scenario.vehicle
+    if laps < 1:
+        raise MavferryError(f"laps = {laps} must be >= 1")
+    cycle = best_rotation(scenario, route) if rotate else route
+    table = _Table(scenario, cycle, kinematics, p, acceptance_radius_m, laps * len(cycle))
+    policy, choices = _search(table)
+    # Start the plan where its recurring loop starts: no transient sorties.
+    o0 = table.pattern(policy)[0][0]
+    m = table.m
+    if o0:
+        cycle = cycle.rotated(o0)
+        chainable = {(o - o0) % m: ns for o, ns in table.chainable.items()}
+        table = _Table(scenario, cycle, kinematics, p, acceptance_radius_m, laps * m)
+        table.chainable = chainable
+        policy = {(o - o0) % m: n for o, n in policy.items()}
+        choices = [
+            SplitChoice(c.label, tuple(((o - o0) % m, n) for o, n in c.pattern), c.ad_s)
+            for c in choices
+        ]
+    total = laps * m
+    sorties: list[Sortie] = []
+    o, flown = 0, 0
+    capacity = p.capacity_wh
+    assert capacity is not None
+    while flown < total:
+        rest = total - flown
+        if policy[o] <= rest:
+            n = policy[o]
+        else:  # the last sorties: the rest, or the longest that leaves a startable offset
+            n = rest if table.fits(o, rest) else max(x for x in table.chainable[o] if x < rest)
+        cm = table.compile(o, n)
+        energy = mission_energy_wh(cm)
+        if energy > table.usable_wh + 1e-9:  # the splice and the direct timeline disagree
+            raise AssertionError(f"sortie {o},{n} needs {energy} Wh > {table.usable_wh}")
+        _, done, touchdown = table.figures(o, n)
+        sorties.append(Sortie(len(sorties) + 1, o, cm, energy, capacity, done, touchdown))
+        flown += n
+        o = (o + n) % table.m
+    pattern = table.pattern(policy)
+    legs, nodes = table.legs(pattern)
+    return SortiePlan(
+        scenario=scenario,
+        cycle=cycle,
+        sorties=tuple(sorties),
+        pattern=tuple(pattern),
+        ad_s=choices[0].ad_s,
+        ad_without_swaps_s=cycle_times(scenario, kinematics, p).ad(table.idx),
+        choices=tuple(choices),
+        swap_s=p.swap_s,
+        usable_wh=table.usable_wh,
+        pattern_legs_s=tuple(float(x) for x in legs),
+        pattern_nodes=tuple(nodes),
+    )
+
+
+__all__ = [
+    "MAX_EVALUATIONS",
+    "EnergyError",
+    "Sortie",
+    "SortiePlan",
+    "SplitChoice",
+    "laps_per_battery",
+    "mission_energy_wh",
+    "plan_sorties",
+]
