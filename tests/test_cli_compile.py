@@ -135,3 +135,87 @@ def test_acceptance_radius_and_fractional_hover_note(missions_dir, tmp_path, cap
     m = read_mission(out)
     wps = m.items[3:7]
     assert all(it.param1 == 2.5 and it.param2 == 7.5 for it in wps)
+
+
+# ---- batteries (issue 16) ----
+
+
+@pytest.fixture
+def quad5(tmp_path):
+    f = tmp_path / "quad5.toml"
+    f.write_text("[vehicle]\nbattery_mah = 5000\n")
+    return str(f)
+
+
+def test_compile_refuses_what_the_pack_cannot_fly(scenario, quad5, tmp_path, capsys):
+    out = tmp_path / "m.waypoints"
+    argv = ["compile", scenario, "--route", "A,B,C,D,C,B", "--laps", "5", "-o", str(out)]
+    assert run([*argv, "--vehicle", quad5]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and not out.exists()
+    assert "needs 144.1 Wh" in err[0] and "50.4 Wh usable" in err[0] and "--sorties" in err[0]
+    # one lap fits: written, with its energy
+    assert run([*argv[:-4], "--laps", "1", "-o", str(out), "--vehicle", quad5, "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["energy_wh"] == pytest.approx(34.42, abs=0.01)
+    assert s["usable_wh"] == pytest.approx(50.4)
+    assert s["reserve_pct_left"] == pytest.approx(45.37, abs=0.01)
+
+
+def test_compile_without_a_pack_reports_energy_and_limits_nothing(scenario, tmp_path, capsys):
+    out = tmp_path / "m.waypoints"
+    argv = ["compile", scenario, "--route", "A,B,C,D,C,B", "--laps", "20", "-o", str(out)]
+    assert run([*argv, "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["usable_wh"] is None and s["energy_wh"] > 500
+
+
+def test_compile_sorties_writes_chained_missions(scenario, quad5, tmp_path, capsys):
+    out = tmp_path / "m.waypoints"
+    argv = ["compile", scenario, "--route", "A,B,C,D,C,B", "--laps", "3", "-o", str(out)]
+    argv += ["--vehicle", quad5, "--sorties", "--kinematics", "multicopter", "--json"]
+    assert run(argv) == 0
+    s = json.loads(capsys.readouterr().out)
+    files = [r["file"] for r in s["sorties"]]
+    assert files == [str(tmp_path / f"m-s0{k}.waypoints") for k in range(1, len(files) + 1)]
+    assert not out.exists() and sum(r["visits"] for r in s["sorties"]) == 18
+    assert s["energy_wh"] == pytest.approx(sum(r["energy_wh"] for r in s["sorties"]))
+    assert all(r["energy_wh"] <= 50.4 and r["reserve_pct_left"] >= 20 for r in s["sorties"])
+    assert s["ad_with_swaps_s"] > s["ad_without_swaps_s"]
+    assert s["split"][0]["ad_s"] == min(c["ad_s"] for c in s["split"])
+    flown: list[str] = []
+    for f in files:
+        m = read_mission(f)
+        seqs = nav_sequence(m)
+        assert m.items[seqs[0]].command == 22 and m.items[seqs[-1]].command == 20  # take-off, RTL
+        wps = [m.items[q] for q in seqs[1:-1]]
+        flown += [min("ABCD", key=lambda n, w=w: _dist(scenario, n, w)) for w in wps]
+    assert flown == list("ABCDCB") * 3  # each sortie starts where the last one stopped
+    # the files exist now: a second run refuses without --force
+    assert run(argv) == 2
+    assert "already exists" in capsys.readouterr().err
+    assert run([*argv, "--force"]) == 0
+
+
+def _dist(scenario_path, node_id, item):
+    from mavferry.core import geo
+    from mavferry.core.scenario import load_scenario
+
+    sc = load_scenario(scenario_path)
+    n = sc.nodes[sc.index(node_id)]
+    return geo.distance_m(n.lat_deg, n.lon_deg, item.lat_deg, item.lon_deg)
+
+
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        ([], "declares no battery_mah"),
+        (["--duration-s", "900"], "--sorties: give --laps"),
+    ],
+)
+def test_compile_sorties_bad_requests(scenario, tmp_path, capsys, extra, needle):
+    out = tmp_path / "m.waypoints"
+    argv = ["compile", scenario, "--route", "A,B,C,D", "-o", str(out), "--sorties", *extra]
+    assert run(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0]

@@ -93,3 +93,22 @@ def test_bench_env_json(capsys):
     assert code == 0 and len(data["results"]) == 6
     assert all(r["steps_per_s"] > 0 for r in data["results"])
     assert [r["nodes"] for r in data["results"]] == [4, 4, 6, 6, 20, 50]
+
+
+def test_evaluate_reports_energy_and_the_pack(missions_dir, tmp_path, capsys):
+    """Issue 16: energy per lap, laps per battery, endurance, AD with the swaps."""
+    quad = tmp_path / "quad.toml"
+    quad.write_text("[vehicle]\nbattery_mah = 10000\nswap_s = 120\n")
+    argv = ["evaluate", str(missions_dir / "network1.toml"), "--route", "A,B,C,D,C,B"]
+    code, out, _ = run([*argv, "--json"], capsys)
+    e = json.loads(out)["routes"][0]["energy"]
+    assert e["lap_wh"] == pytest.approx(27.42, abs=0.01) and e["laps_per_battery"] is None
+    code, out, _ = run(
+        [*argv, "--vehicle", str(quad), "--kinematics", "multicopter", "--json"], capsys
+    )
+    e = json.loads(out)["routes"][0]["energy"]
+    assert e["usable_wh"] == pytest.approx(100.8) and e["laps_per_battery"] == 3
+    assert e["endurance_s"] == pytest.approx(100.8 * 3600 / e["mean_power_w"])
+    assert e["ad_with_swaps_s"] > json.loads(out)["routes"][0]["ad_s"]
+    code, out, _ = run([*argv, "--vehicle", str(quad)], capsys)
+    assert code == 0 and "laps/pack" in out and "AD+swaps s" in out and "lap Wh" in out

@@ -27,10 +27,11 @@ from mavferry.core.errors import MavferryError
 from mavferry.core.io import read_user_json
 from mavferry.core.route import Route, RouteError
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import VehicleProfile
-from mavferry.mission.compiler import DEFAULT_ACCEPTANCE_RADIUS_M, compile_mission
+from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.mission.compiler import DEFAULT_ACCEPTANCE_RADIUS_M, DEFAULT_LAPS, compile_mission
 from mavferry.mission.fleet import DEFAULT_SEPARATION_M
 from mavferry.mission.formats import format_for, write_mission
+from mavferry.mission.sorties import EnergyError, mission_energy_wh, plan_sorties
 
 
 def route_from_dir(train_dir: Path) -> Route:
@@ -127,6 +128,14 @@ def compile_cmd(
     kinematics: KinematicsOpt = DEFAULT_KINEMATICS,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
+    sorties: Annotated[
+        bool,
+        typer.Option(
+            "--sorties",
+            help="Split the mission into sorties the [vehicle] battery can fly: OUTPUT-s01.EXT, "
+            "OUTPUT-s02.EXT, ... (each takes off, flies on from where the last stopped, RTL).",
+        ),
+    ] = False,
     force: Annotated[bool, typer.Option("--force", help="Overwrite OUTPUT if it exists.")] = False,
     as_json: JsonOpt = False,
     uavs: UavsOpt = None,
@@ -139,7 +148,11 @@ def compile_cmd(
     The lap time, mission time, AD and ``--duration-s`` lap count follow ``--kinematics``.
     With --uavs K, OUTPUT NAME.<ext> gives NAME-1.<ext> … NAME-K.<ext> and NAME.fleet.json
     (--route: one route shared at even offsets, or K routes separated by ';'; without
-    it the fleet strategy with the lowest AD); see docs/fleet.md."""
+    it the fleet strategy with the lowest AD); see docs/fleet.md. With a [vehicle]
+    battery_mah, a mission the pack cannot fly with its reserve is refused unless
+    ``--sorties`` splits it (energy: mavferry.timing.energy)."""
+    if sorties and uavs is not None:
+        raise MavferryError("give either --sorties or --uavs, not both")
     if from_dir is None:
         sc0 = scenario_of(scenario, vehicle)
         if (k := fleet_size(sc0, uavs, kinematics_of(kinematics))) is not None:
@@ -155,7 +168,8 @@ def compile_cmd(
     if laps is not None and duration_s is not None:
         raise MavferryError("give either --laps or --duration-s, not both")
     kind = format_for(output, fmt.value if fmt else None)
-    check_new_file(output, force)
+    if not sorties:
+        check_new_file(output, force)
     sc = scenario_of(scenario, vehicle)
     if route is not None:
         r = Route.parse(route)
@@ -164,6 +178,14 @@ def compile_cmd(
         r = route_from_dir(from_dir)
     kin = kinematics_of(kinematics)
     profile = vehicle_profile(sc, wpnav_radius_m)
+    if sorties:
+        if duration_s is not None or end != EndChoice.rtl:
+            raise MavferryError("--sorties: give --laps (every sortie returns home: --end rtl)")
+        _compile_sorties(
+            sc, r, output, kind, laps or DEFAULT_LAPS, acceptance_radius_m, kin, profile, force,
+            as_json=as_json,
+        )  # fmt: skip
+        return
     compiled = compile_mission(
         sc,
         r,
@@ -174,6 +196,13 @@ def compile_cmd(
         kinematics=kin,
         profile=profile,
     )
+    energy_wh = mission_energy_wh(compiled)
+    usable = profile.usable_wh
+    if usable is not None and energy_wh > usable:
+        raise EnergyError(
+            f"{output}: the mission needs {energy_wh:.1f} Wh, the pack has {usable:.1f} Wh usable "
+            f"({pack_words(profile)}): split it with --sorties"
+        )
     warn_cap(sc, profile, kin)
     write_mission(compiled, output, kind, force=True)
     hover = sc.uav.hover_s
@@ -192,6 +221,9 @@ def compile_cmd(
         "cruise_m_s": compiled.cruise_m_s,
         "speed_cap_m_s": profile.cap_m_s,
         "wpnav_radius_m": profile.radius_m,
+        "energy_wh": energy_wh,
+        "usable_wh": usable,
+        "reserve_pct_left": _reserve_left(profile, energy_wh),
     }
     if as_json:
         emit_json(summary)
@@ -219,6 +251,126 @@ def compile_cmd(
                 ["lap time s", compiled.lap_time_s],
                 ["total mission time s", compiled.total_time_s],
                 ["analytic AD s", compiled.analytic_ad_s],
+                ["energy Wh", energy_wh],
+                ["usable Wh", usable],
+                ["reserve left %", summary["reserve_pct_left"]],
+            ],
+        )
+    )
+
+
+def pack_words(profile: VehicleProfile) -> str:
+    """``5000 mAh at 12.6 V less 20 % reserve``."""
+    return (
+        f"{profile.battery_mah:g} mAh at {profile.battery_v:g} V less "
+        f"{profile.reserve_pct:g} % reserve"
+    )
+
+
+def _reserve_left(profile: VehicleProfile, energy_wh: float) -> float | None:
+    cap = profile.capacity_wh
+    return None if cap is None else 100.0 * (1.0 - energy_wh / cap)
+
+
+def sortie_path(out: Path, number: int, count: int) -> Path:
+    """``OUT-s01.EXT`` for sortie 1 of ``count`` (two digits at least)."""
+    width = max(2, len(str(count)))
+    return out.with_name(f"{out.stem}-s{number:0{width}d}{out.suffix}")
+
+
+def _compile_sorties(
+    sc: Scenario,
+    route: Route,
+    out: Path,
+    kind: str,
+    laps: int,
+    acceptance_radius_m: float,
+    kin: Kinematics,
+    profile: VehicleProfile,
+    force: bool,
+    *,
+    as_json: bool,
+) -> None:
+    """``compile --sorties``: plan, refuse what exists, write one file per sortie, report."""
+    if profile.usable_wh is None:
+        raise EnergyError(f"--sorties: {sc.source}: [vehicle] declares no battery_mah")
+    plan = plan_sorties(
+        sc,
+        route,
+        laps=laps,
+        kinematics=kin,
+        profile=profile,
+        acceptance_radius_m=acceptance_radius_m,
+    )
+    count = len(plan.sorties)
+    paths = [sortie_path(out, s.number, count) for s in plan.sorties]
+    for path in paths:
+        check_new_file(path, force)
+    warn_cap(sc, profile, kin)
+    for s, path in zip(plan.sorties, paths, strict=True):
+        write_mission(s.compiled, path, kind, force=True)
+    rows = [
+        {
+            "file": str(path),
+            "laps": s.laps,
+            "visits": s.visits,
+            "first": s.compiled.mission.items[3].node_id,
+            "last": s.compiled.mission.items[-2].node_id,
+            "energy_wh": s.energy_wh,
+            "reserve_pct_left": s.reserve_pct_left,
+            "flight_s": s.touchdown_s,
+        }
+        for s, path in zip(plan.sorties, paths, strict=True)
+    ]
+    summary = {
+        "scenario": sc.name,
+        "format": kind,
+        "route": list(plan.cycle.nodes),
+        "laps": laps,
+        "kinematics": kin,
+        "energy_wh": plan.energy_wh,
+        "capacity_wh": profile.capacity_wh,
+        "usable_wh": plan.usable_wh,
+        "swap_s": plan.swap_s,
+        "sorties": rows,
+        "ad_with_swaps_s": plan.ad_s,
+        "ad_without_swaps_s": plan.ad_without_swaps_s,
+        "split": [
+            {"label": c.label, "pattern": plan.describe(c), "ad_s": c.ad_s} for c in plan.choices
+        ],
+    }
+    if as_json:
+        emit_json(summary)
+        return
+    con = out_console(as_json)
+    con.print(
+        table(
+            f"{sc.name}: {laps} laps of {plan.cycle} in {count} sorties "
+            f"({plan.usable_wh:.1f} Wh usable each, {pack_words(profile)})",
+            ["file", "laps", "visits", "from", "to", "energy Wh", "reserve left %", "flight s"],
+            [
+                [
+                    r["file"],
+                    r["laps"],
+                    r["visits"],
+                    r["first"],
+                    r["last"],
+                    r["energy_wh"],
+                    r["reserve_pct_left"],
+                    r["flight_s"],
+                ]
+                for r in rows
+            ],
+        )
+    )
+    con.print(
+        table(
+            f"sortie split (long-run AD with {plan.swap_s:g} s swaps; without landing "
+            f"{plan.ad_without_swaps_s:.2f} s)",
+            ["split", "recurring sorties", "AD s"],
+            [
+                [("chosen: " if k == 0 else "") + c.label, plan.describe(c), c.ad_s]
+                for k, c in enumerate(plan.choices)
             ],
         )
     )

@@ -33,6 +33,41 @@ UavsOpt = Annotated[
 ]
 
 
+def energy_fields(
+    scenario: Scenario,
+    route: Route,
+    kinematics: Kinematics,
+    profile: VehicleProfile | None = None,
+) -> dict[str, Any]:
+    """The battery figures of a route (mavferry.timing.energy, multicopter timing): energy
+    per lap, and with a declared pack laps per battery, endurance and the long-run AD with
+    the sorties and swaps (mavferry.mission.sorties)."""
+    from mavferry.mission.sorties import EnergyError, laps_per_battery, long_run_plan
+    from mavferry.timing.energy import cycle_energy
+
+    p = profile if profile is not None else scenario.vehicle
+    ce = cycle_energy(scenario, route.validate(scenario), p)
+    energy: dict[str, Any] = {
+        "lap_wh": ce.lap_wh,
+        "mean_power_w": ce.mean_power_w,
+        "capacity_wh": ce.capacity_wh,
+        "usable_wh": ce.usable_wh,
+        "laps_per_battery": laps_per_battery(scenario, route, p),
+        "endurance_s": ce.endurance_s,
+        "ad_with_swaps_s": None,
+        "sortie_split": None,
+    }
+    if ce.usable_wh is not None:
+        try:
+            plan = long_run_plan(scenario, route, kinematics=kinematics, profile=p)
+        except EnergyError:
+            plan = None  # the pack cannot fly this route at all: AD with swaps stays None
+        if plan is not None:
+            energy["ad_with_swaps_s"] = plan.ad_s
+            energy["sortie_split"] = plan.describe(plan.choices[0])
+    return {"energy": energy}
+
+
 def print_routes(
     scenario: Scenario,
     rows: list[dict[str, Any]],
@@ -55,10 +90,15 @@ def print_routes(
         return
     con = out_console(as_json)
     model = "" if kinematics == "constant" else f", {kinematics} kinematics"
+    pack = any(r["energy"]["usable_wh"] is not None for r in rows)
+    battery = ["laps/pack", "endurance min", "AD+swaps s"] if pack else []
     con.print(
         table(
             f"{scenario.name}: average delay (lower bound {lb:.2f} s{model})",
-            ["planner", "route", "AD s", "sim AD s (±95%)", "delivered", "AD/LB", "lap s"],
+            [
+                *["planner", "route", "AD s", "sim AD s (±95%)", "delivered", "AD/LB", "lap s"],
+                *["lap Wh", *battery],
+            ],
             [
                 [
                     r["name"],
@@ -68,11 +108,33 @@ def print_routes(
                     f"{100 * r['delivery_ratio']:.1f}%",
                     r["vs_lower_bound"],
                     r["lap_s"],
+                    *_energy_cells(r["energy"], pack),
                 ]
                 for r in rows
             ],
         )
     )
+    if pack:
+        e = rows[0]["energy"]
+        con.print(
+            f"energy: multicopter timing of the [vehicle] power model; pack "
+            f"{e['capacity_wh']:.1f} Wh, {e['usable_wh']:.1f} Wh usable; AD+swaps = long-run "
+            f"AD flown in sorties with swap_s on the ground",
+            markup=False,
+            highlight=False,
+        )
+
+
+def _energy_cells(energy: dict[str, Any], pack: bool) -> list[Any]:
+    cells: list[Any] = [energy["lap_wh"]]
+    if pack:
+        endurance = energy["endurance_s"]
+        cells += [
+            energy["laps_per_battery"],
+            None if endurance is None else endurance / 60.0,
+            energy["ad_with_swaps_s"],
+        ]
+    return cells
 
 
 @app.command()
@@ -99,6 +161,7 @@ def evaluate(
     r.validate(sc)
     kin = kinematics_of(kinematics)
     row = route_row(sc, "route", r, seed=seed, laps=sim_laps, kinematics=kin)
+    row |= energy_fields(sc, r, kin)
     print_routes(sc, [row], as_json=as_json, kinematics=kin)
 
 
@@ -134,7 +197,7 @@ def baselines(
 
         routes["best-cycle-mc"] = best_cycle_under(sc, kin, starts=list(routes.values()))
     rows = [
-        route_row(sc, name, r, seed=seed, laps=sim_laps, kinematics=kin)
+        route_row(sc, name, r, seed=seed, laps=sim_laps, kinematics=kin) | energy_fields(sc, r, kin)
         for name, r in routes.items()
     ]
     print_routes(sc, rows, as_json=as_json, kinematics=kin)

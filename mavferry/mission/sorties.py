@@ -379,6 +379,22 @@ def laps_per_battery(
     return max(whole, default=0) // table.m
 
 
+def long_run_plan(
+    scenario: Scenario,
+    route: Route,
+    *,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+) -> SortiePlan | None:
+    """The sortie plan of ``route`` operated for ever (sorties as long as the pack allows,
+    split for the least long-run AD); None without a declared battery."""
+    p = profile if profile is not None else scenario.vehicle
+    per_pack = laps_per_battery(scenario, route, p)
+    if per_pack is None:
+        return None
+    return plan_sorties(scenario, route, laps=per_pack + 2, kinematics=kinematics, profile=p)
+
+
 def plan_sorties(
     scenario: Scenario,
     route: Route,
@@ -456,6 +472,7 @@ __all__ = [
     "SortiePlan",
     "SplitChoice",
     "laps_per_battery",
+    "long_run_plan",
     "mission_energy_wh",
     "plan_sorties",
 ]
