@@ -93,7 +93,7 @@ def run_cmd(
             end="land" if end is EndChoice.land else "rtl", connect=connect, speedup=speedup,
             tolerance=tolerance, kinematics=kin, profile=profile, scenario_arg=scenario,
             log=(lambda msg: print(msg, file=sys.stderr)) if as_json else con.print,
-            on_visit=on_visit, progress=True,
+            on_visit=on_visit, progress=True, force=force,
         )  # fmt: skip
     if as_json:
         emit_json(rep.to_json())

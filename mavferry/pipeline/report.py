@@ -89,8 +89,45 @@ def render_markdown(doc: dict[str, Any]) -> str:
         )
     for note in val.get("notes", []):
         lines += ["", f"Note: {note}"]
+    if doc.get("sorties"):
+        lines += _sorties_section(doc["sorties"])
     lines += ["", f"Whole run: {doc['wall_s']:.1f} s of wall time.", ""]
     return "\n".join(lines)
+
+
+def _sorties_section(so: dict[str, Any]) -> list[str]:
+    """The energy section: the sorties, planned energy against the usable pack, the split."""
+    lines = [
+        "",
+        "## Energy and sorties",
+        "",
+        f"The pack holds {_f(so['capacity_wh'], 1)} Wh, {_f(so['usable_wh'], 1)} Wh usable "
+        f"({so['reserve_pct']:g} % reserve): the mission is flown as {so['count']} sorties with "
+        f"{so['swap_s']:g} s on the ground between them ({so['energy_wh']:.1f} Wh in all). "
+        f"Long-run AD {so['ad_with_swaps_s']:.2f} s with the swaps, "
+        f"{so['ad_without_swaps_s']:.2f} s if the ferry never landed.",
+        "",
+        "| sortie | file | visits | energy planned Wh | used of usable | reserve left % |",
+        "|---|---|---|---|---|---|",
+    ]
+    usable = so["usable_wh"]
+    for f in so["flights"]:
+        share = f["energy_planned_wh"] / usable
+        bar = "█" * round(20 * share) + "░" * (20 - round(20 * share))
+        lines.append(
+            f"| {f['number']} | `{Path(f['file']).name}` | {f['visits_flown']}/{f['visits_planned']} "
+            f"| {f['energy_planned_wh']:.2f} | {bar} {100 * share:.0f} % "
+            f"| {f['reserve_pct_left_planned']:.1f} |"
+        )
+    lines += ["", "Sortie split (long-run AD of the recurring sorties):", "",
+              "| split | recurring sorties | AD s |", "|---|---|---|"]  # fmt: skip
+    for k, c in enumerate(so["split"]):
+        lines.append(
+            f"| {'chosen: ' if k == 0 else ''}{c['label']} | {c['pattern']} | {c['ad_s']:.2f} |"
+        )
+    lines += ["", "(Energy planned from the power model, mavferry.timing.energy; the stub does "
+              "not report battery use.)"]  # fmt: skip
+    return lines
 
 
 def _best_change(both: list[dict[str, Any]]) -> str:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+from mavferry.core.errors import MavferryError
 from mavferry.core.io import path_inside, safe_folder_name
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
@@ -79,6 +80,8 @@ class RunReport:
     out_dir: Path
     report_md: Path
     wall_s: float
+    sorties: dict[str, Any] | None = None
+    """The sortie plan and its flights when the vehicle declares a battery (issue 16)."""
 
     @property
     def passed(self) -> bool:
@@ -94,7 +97,7 @@ class RunReport:
         """The run document (``report.json``; keys in :func:`mavferry.pipeline.report.write_report`)."""
         return run_document(
             self.scenario, self.train, self.compiled, self.files, self.validation,
-            self.both_models, self.out_dir, self.wall_s,
+            self.both_models, self.out_dir, self.wall_s, self.sorties,
         )  # fmt: skip
 
 
@@ -107,9 +110,11 @@ def run_document(
     both: list[dict[str, Any]],
     out: Path,
     wall_s: float,
+    sorties: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The JSON document of a run."""
     return {
+        "sorties": sorties,
         "scenario": {
             "name": sc.name, "file": sc.source, "nodes": sc.n, "speed_m_s": sc.uav.speed_m_s,
             "altitude_m": sc.uav.altitude_m, "hover_s": sc.uav.hover_s, "total_rate": sc.total_rate,
@@ -149,12 +154,16 @@ def run(
     log: Callable[[str], None] = lambda msg: None,
     on_visit: Callable[[str, int, float], None] | None = None,
     progress: bool = False,
+    force: bool = False,
 ) -> RunReport:
     """Learn, compile, fly, replay, report: the whole pipeline into ``out``.
 
     The caller has checked that ``out``'s files may be written (:func:`run_files`).
     ``profile`` is the multicopter's (default the scenario's ``[vehicle]``); training
-    and every score use ``kinematics``.
+    and every score use ``kinematics``. When the profile declares a battery
+    (``battery_mah``) the mission is planned, written and flown as sorties
+    (``mission-s01.waypoints``, ...; ``force`` lets them replace earlier files) and the
+    validated AD includes the swaps (:mod:`mavferry.pipeline.sorties`).
     """
     t0 = time.monotonic()
     prof = profile if profile is not None else scenario.vehicle
@@ -191,6 +200,12 @@ def run(
     # 2. compile
     log(f"[2/4] compiling {route} into a {laps}-lap mission")
     cm = compile_mission(sc, route, laps=laps, end=end, kinematics=kinematics, profile=prof)
+    if prof.usable_wh is not None:
+        return _run_sorties(
+            sc, out, cm, train, both, rows, lb, t0, laps=laps, connect=connect,
+            speedup=speedup, seed=seed, tolerance=tolerance, kinematics=kinematics, profile=prof,
+            algo=algo, log=log, on_visit=on_visit, force=force,
+        )  # fmt: skip
     files = [write_mission(cm, out / name, force=True).name for name in MISSION_FILES]
 
     # 3. fly and validate
@@ -212,6 +227,88 @@ def run(
     md, _ = write_report(out, doc)
     wall = time.monotonic() - t0
     return RunReport(sc, train, cm, files, val, both, out, md, wall)
+
+
+def _run_sorties(
+    sc: Scenario,
+    out: Path,
+    cm: CompiledMission,
+    train: TrainReport,
+    both: list[dict[str, Any]],
+    rows: list[dict[str, Any]],
+    lb: float,
+    t0: float,
+    *,
+    laps: int,
+    connect: str | None,
+    speedup: float,
+    seed: int,
+    tolerance: float,
+    kinematics: Kinematics,
+    profile: VehicleProfile,
+    algo: str,
+    log: Callable[[str], None],
+    on_visit: Callable[[str, int, float], None] | None,
+    force: bool,
+) -> RunReport:
+    """Steps 2–4 of :func:`run` for a vehicle with a battery: sorties, swaps in the AD."""
+    from mavferry.mission.sorties import plan_sorties
+    from mavferry.pipeline.sorties import validate_sorties
+
+    plan = plan_sorties(sc, cm.route, laps=laps, kinematics=kinematics, profile=profile)
+    count = len(plan.sorties)
+    width = max(2, len(str(count)))
+    names = [
+        f"mission-s{s.number:0{width}d}.{ext}"
+        for s in plan.sorties
+        for ext in ("waypoints", "plan")
+    ]
+    for name in names:
+        if (out / name).exists() and not force:
+            raise MavferryError(f"{out / name}: already exists (use --force to overwrite)")
+    for s in plan.sorties:
+        for ext in ("waypoints", "plan"):
+            write_mission(s.compiled, out / f"mission-s{s.number:0{width}d}.{ext}", force=True)
+    maps = [
+        write_mission(plan.sorties[0].compiled, out / n, force=True).name for n in MISSION_FILES[2:]
+    ]
+    files = [*names, *maps]
+    log(
+        f"        {count} sorties of {plan.cycle} ({plan.usable_wh:.1f} Wh usable each, "
+        f"{plan.swap_s:g} s swaps): long-run AD {plan.ad_s:.2f} s with the swaps, "
+        f"{plan.ad_without_swaps_s:.2f} s without"
+    )
+    log(
+        f"[3/4] flying the sorties in {'sitl-stub' if connect is None else connect} and "
+        "replaying the traffic across the swaps"
+    )
+    val, flights = validate_sorties(
+        plan, files=[str(out / n) for n in names[::2]], connect=connect, speedup=speedup,
+        seed=seed, tolerance=tolerance, kinematics=kinematics, profile=profile,
+        on_visit=on_visit,
+    )  # fmt: skip
+    sorties = {
+        "count": count,
+        "capacity_wh": profile.capacity_wh,
+        "usable_wh": plan.usable_wh,
+        "reserve_pct": profile.reserve_pct,
+        "swap_s": plan.swap_s,
+        "energy_wh": plan.energy_wh,
+        "ad_with_swaps_s": plan.ad_s,
+        "ad_without_swaps_s": plan.ad_without_swaps_s,
+        "split": [
+            {"label": c.label, "pattern": plan.describe(c), "ad_s": c.ad_s} for c in plan.choices
+        ],
+        "flights": [f.to_json() for f in flights],
+    }
+    log("[4/4] writing the report")
+    plots.route_map(sc, cm.route, out / "route_map.png",
+                    title=f"{sc.name}: {algo} route {cm.route} (AD {rows[0]['ad_s']:.1f} s)")  # fmt: skip
+    plots.ad_bars(rows, lb, out / "ad_vs_baselines.png",
+                  title=f"{sc.name}: average delay by planner")  # fmt: skip
+    doc = run_document(sc, train, cm, files, val, both, out, time.monotonic() - t0, sorties)
+    md, _ = write_report(out, doc)
+    return RunReport(sc, train, cm, files, val, both, out, md, time.monotonic() - t0, sorties)
 
 
 __all__ = ["MISSION_FILES", "OUT_FILES", "RUN_FILES", "RunReport", "run", "run_files"]

@@ -1,0 +1,201 @@
+"""Fly a sortie plan and prove the delay it delivers, swaps included (issue 16).
+
+Every sortie of a :class:`~mavferry.mission.sorties.SortiePlan` is uploaded,
+flown and landed in turn on one autopilot (a ``sitl-stub`` started here, or
+``connect``), with :func:`mavferry.pipeline.validate.fly`. The planned timeline is
+the plan's: sortie k takes off ``touchdown + swap_s`` after sortie k−1 took
+off. The flown timeline keeps each sortie's flown visits (vehicle clock,
+MISSION_ITEM_REACHED) aligned on its planned first visit, so the swaps and
+the take-off to the first visit are the plan's (the stub has no battery to
+swap; the legs in the air are measured). The same seeded messages are replayed
+on both (:func:`mavferry.dtn.timelines.compare_timelines`): the AD with the
+downtime, planned and flown, and the verdict of :mod:`mavferry.pipeline.validate`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from mavferry.core.errors import MavferryError
+from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.dtn.timelines import Visit, compare_timelines
+from mavferry.link.driver import VehicleLink
+from mavferry.link.stub import LocalStub
+from mavferry.mission.sorties import SortiePlan
+from mavferry.pipeline.validate import Leg, ValidationResult, check_mission, fly
+
+
+@dataclass(frozen=True)
+class SortieFlight:
+    """One flown sortie."""
+
+    number: int
+    file: str
+    visits_planned: int
+    visits_flown: int
+    energy_planned_wh: float
+    reserve_pct_left_planned: float
+    first_s: float
+    """Planned completion of its first visit on the plan's clock (s)."""
+    touchdown_s: float
+    """Planned touchdown on the plan's clock (s)."""
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready."""
+        return {
+            "number": self.number,
+            "file": self.file,
+            "visits_planned": self.visits_planned,
+            "visits_flown": self.visits_flown,
+            "energy_planned_wh": self.energy_planned_wh,
+            "reserve_pct_left_planned": self.reserve_pct_left_planned,
+            "first_visit_s": self.first_s,
+            "touchdown_s": self.touchdown_s,
+        }
+
+
+def planned_timeline(plan: SortiePlan) -> tuple[list[Visit], list[float]]:
+    """Visit completions of the whole plan on one clock (t = 0 at the first take-off), and
+    the take-off time of each sortie."""
+    sc = plan.scenario
+    visits: list[Visit] = []
+    starts: list[float] = []
+    t = 0.0
+    for s in plan.sorties:
+        starts.append(t)
+        m = len(s.compiled.route)
+        for k, done in enumerate(s.visit_done_s):
+            visits.append(Visit(sc.index(s.compiled.route.nodes[k % m]), t + done))
+        t += s.touchdown_s + plan.swap_s
+    return visits, starts
+
+
+def validate_sorties(
+    plan: SortiePlan,
+    *,
+    files: list[str],
+    connect: str | None = None,
+    speedup: float = 0.0,
+    seed: int = 0,
+    tolerance: float = 0.02,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+    connect_timeout_s: float = 15.0,
+    idle_timeout_s: float = 15.0,
+    wall_timeout_s: float = 900.0,
+    on_visit: Callable[[str, int, float], None] | None = None,
+) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
+    """Fly every sortie of ``plan`` in order (module docstring); ``files`` name them."""
+    t_wall = time.monotonic()
+    sc: Scenario = plan.scenario
+    vehicle = profile if profile is not None else sc.vehicle
+    plan_tl, starts = planned_timeline(plan)
+    flown: list[Visit] = []
+    flights: list[SortieFlight] = []
+    with contextlib.ExitStack() as stack:
+        if connect is None:
+            stub = stack.enter_context(
+                LocalStub(
+                    speedup=speedup,
+                    home=(sc.home_lat_deg, sc.home_lon_deg, 0.0),
+                    speed_m_s=sc.uav.speed_m_s,
+                    kinematics=kinematics,
+                    profile=vehicle,
+                )
+            )
+            url, autopilot = stub.url, "sitl-stub (started by run)"
+        else:
+            url, autopilot = connect, connect
+        link = stack.enter_context(VehicleLink.connect(url, timeout=connect_timeout_s))
+        for s, start, where in zip(plan.sorties, starts, files, strict=True):
+            mission = check_mission(s.compiled.mission, sc, where=where)
+            seqs = {q for q, it in enumerate(mission.items) if q > 0 and it.node_id}
+
+            def visit_cb(seq: int, t: float, mission_: Any = mission) -> None:
+                if on_visit is not None:
+                    on_visit(mission_.items[seq].node_id or "?", seq, t)
+
+            reached = fly(
+                link,
+                mission,
+                cycle_seqs=seqs,
+                max_visits=None,
+                idle_timeout_s=idle_timeout_s,
+                wall_timeout_s=wall_timeout_s,
+                on_visit=visit_cb,
+            )
+            if len(reached) != s.visits:
+                raise MavferryError(
+                    f"{where}: sortie {s.number} reached {len(reached)} of its {s.visits} "
+                    "waypoints",
+                    exit_code=1,
+                )
+            t0 = reached[0][1]
+            first = start + s.visit_done_s[0]
+            for seq, t in reached:
+                node = mission.items[seq].node_id or ""
+                flown.append(Visit(sc.index(node), first + (t - t0)))
+            flights.append(
+                SortieFlight(
+                    s.number,
+                    where,
+                    s.visits,
+                    len(reached),
+                    s.energy_wh,
+                    s.reserve_pct_left,
+                    first,
+                    start + s.touchdown_s,
+                )
+            )
+    m = len(plan.cycle)
+    cmp = compare_timelines(sc, plan_tl, flown, lap_visits=m, seed=seed)
+    notes = [
+        f"{len(plan.sorties)} sorties with {plan.swap_s:g} s swaps: the AD includes the time "
+        "on the ground; the stub flies the legs, the swaps are the plan's"
+    ]
+    if [v.node for v in flown] != [v.node for v in plan_tl]:
+        notes.append("the vehicle visited the nodes in another order than planned")
+    result = ValidationResult(
+        scenario=sc.name,
+        route=plan.cycle.nodes,
+        autopilot=autopilot,
+        laps_planned=len(plan_tl) // m,
+        laps_flown=len(flown) // m,
+        flown_ad_s=cmp.flown.ad_s,
+        flown_ci95_s=cmp.flown.ci95_s,
+        planned_ad_s=cmp.planned.ad_s,
+        analytic_ad_s=plan.ad_s,
+        delivery_ratio=cmp.flown_flight.delivery_ratio,
+        compared_delivery_planned=cmp.planned.delivery_ratio,
+        compared_delivery_flown=cmp.flown.delivery_ratio,
+        tolerance=tolerance,
+        legs=_legs(sc, plan_tl, flown),
+        kinematics=kinematics,
+        flight_s=flown[-1].time_s - flown[0].time_s,
+        wall_s=time.monotonic() - t_wall,
+        notes=tuple(notes),
+    )
+    return result, tuple(flights)
+
+
+def _legs(sc: Scenario, planned: list[Visit], flown: list[Visit]) -> tuple[Leg, ...]:
+    """Mean planned and flown time of each node-to-node leg flown in the air (swaps apart:
+    a leg across a swap is both planned and flown as the plan's)."""
+    sums: dict[tuple[int, int], list[float]] = {}
+    for k in range(min(len(planned), len(flown)) - 1):
+        key = (planned[k].node, planned[k + 1].node)
+        acc = sums.setdefault(key, [0.0, 0.0, 0.0])
+        acc[0] += planned[k + 1].time_s - planned[k].time_s
+        acc[1] += flown[k + 1].time_s - flown[k].time_s
+        acc[2] += 1
+    return tuple(
+        Leg(sc.nodes[a].id, sc.nodes[b].id, p / n, f / n) for (a, b), (p, f, n) in sums.items()
+    )
+
+
+__all__ = ["SortieFlight", "planned_timeline", "validate_sorties"]

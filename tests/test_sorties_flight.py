@@ -1,0 +1,65 @@
+"""Sorties flown on the stub (issue 16): every sortie in order, the AD across the swaps."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+
+import psutil
+import pytest
+
+from mavferry.cli import main
+from mavferry.core.route import Route
+from mavferry.core.vehicle import VehicleProfile
+from mavferry.mission.sorties import plan_sorties
+from mavferry.pipeline.sorties import planned_timeline, validate_sorties
+
+pytestmark = pytest.mark.sitl
+
+
+def _no_stub_left() -> bool:
+    kids = psutil.Process().children(recursive=True)
+    return not [p for p in kids if "sitl_stub" in " ".join(p.cmdline())]
+
+
+@pytest.mark.parametrize("kinematics", ["constant", "multicopter"])
+def test_sorties_fly_in_order_and_the_ad_includes_the_swaps(network1, kinematics):
+    sc = dataclasses.replace(network1, vehicle=VehicleProfile(battery_mah=5000))
+    plan = plan_sorties(sc, Route.parse("A,B,C,D,C,B"), laps=6, kinematics=kinematics)
+    files = [f"s{s.number:02d}.waypoints" for s in plan.sorties]
+    val, flights = validate_sorties(plan, files=files, kinematics=kinematics)
+    assert val.passed and abs(val.gap) < 0.01
+    assert [f.visits_flown for f in flights] == [s.visits for s in plan.sorties]
+    # the replay on the planned timeline estimates the analytic long-run AD with the swaps
+    assert val.planned_ad_s == pytest.approx(plan.ad_s, rel=0.05)
+    assert val.planned_ad_s > 1.5 * plan.ad_without_swaps_s  # 120 s swaps are no detail here
+    visits, starts = planned_timeline(plan)
+    gaps = [b - a for a, b in itertools.pairwise(starts)]
+    expected = [s.touchdown_s + 120.0 for s in plan.sorties[:-1]]
+    assert gaps == pytest.approx(expected)
+    assert len(visits) == 6 * len(plan.cycle)
+    assert _no_stub_left()
+
+
+@pytest.mark.slow
+def test_run_plans_and_flies_sorties_for_a_vehicle_with_a_pack(tmp_path, capsys):
+    quad = tmp_path / "quad.toml"
+    quad.write_text("[vehicle]\nbattery_mah = 5000\n")
+    out = tmp_path / "run"
+    argv = ["run", "network1", "--episodes", "40", "--laps", "4", "--out", str(out)]
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, "--vehicle", str(quad), "--json"])
+    cap = capsys.readouterr()
+    assert exc.value.code == 0, cap.err
+    doc = json.loads(cap.out)
+    so = doc["sorties"]
+    assert so["count"] == len(so["flights"]) >= 2 and doc["verdict"] == "PASS"
+    assert so["ad_with_swaps_s"] > so["ad_without_swaps_s"]
+    assert doc["validation"]["analytic_ad_s"] == pytest.approx(so["ad_with_swaps_s"])
+    assert all(f["energy_planned_wh"] <= so["usable_wh"] for f in so["flights"])
+    assert not (out / "mission.waypoints").exists()  # no unsplit mission the pack cannot fly
+    for k in range(1, so["count"] + 1):
+        assert (out / f"mission-s{k:02d}.waypoints").is_file()
+    assert "## Energy and sorties" in (out / "report.md").read_text()
+    assert _no_stub_left()
