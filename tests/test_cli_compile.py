@@ -153,13 +153,13 @@ def test_compile_refuses_what_the_pack_cannot_fly(scenario, quad5, tmp_path, cap
     assert run([*argv, "--vehicle", quad5]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and not out.exists()
-    assert "needs 144.1 Wh" in err[0] and "50.4 Wh usable" in err[0] and "--sorties" in err[0]
+    assert "needs 145.0 Wh" in err[0] and "50.4 Wh usable" in err[0] and "--sorties" in err[0]
     # one lap fits: written, with its energy
     assert run([*argv[:-4], "--laps", "1", "-o", str(out), "--vehicle", quad5, "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
-    assert s["energy_wh"] == pytest.approx(34.42, abs=0.01)
+    assert s["energy_wh"] == pytest.approx(35.26, abs=0.01)
     assert s["usable_wh"] == pytest.approx(50.4)
-    assert s["reserve_pct_left"] == pytest.approx(45.37, abs=0.01)
+    assert s["reserve_pct_left"] == pytest.approx(44.04, abs=0.01)
 
 
 def test_compile_without_a_pack_reports_energy_and_limits_nothing(scenario, tmp_path, capsys):

@@ -114,9 +114,9 @@ def test_pattern_legs_come_from_the_sorties(quad):
         swap_leg = plan.pattern_legs_s[visits - 1]
         expected = s.touchdown_s - s.visit_done_s[-1] + 120.0 + s.visit_done_s[0]
         assert swap_leg == pytest.approx(expected)
-        # touchdown = RTL at home + ArduCopter's landing (44 s from 40 m)
+        # touchdown = RTL at home + ArduCopter's loiter and landing (52.5 s from 40 m, SITL)
         rtl = next(ev for ev in s.compiled.timeline().events if ev.command == 20)
-        assert s.touchdown_s == pytest.approx(rtl.reached_s + 44.0)
+        assert s.touchdown_s == pytest.approx(rtl.reached_s + 52.5)
 
 
 def test_no_pack_or_too_small_a_pack_is_refused(network1):

@@ -123,6 +123,17 @@ def print_routes(
             markup=False,
             highlight=False,
         )
+        flyable = [r for r in rows if r["energy"]["ad_with_swaps_s"] is not None]
+        if len(rows) > 1 and flyable:
+            best = min(flyable, key=lambda r: r["energy"]["ad_with_swaps_s"])
+            plain = min(rows, key=lambda r: r["ad_s"])
+            con.print(
+                f"least AD with the swaps: {best['name']} {','.join(best['route'])} "
+                f"({best['energy']['ad_with_swaps_s']:.2f} s, split {best['energy']['sortie_split']})"
+                f"; without landing the least is {plain['name']} ({plain['ad_s']:.2f} s)",
+                markup=False,
+                highlight=False,
+            )
 
 
 def _energy_cells(energy: dict[str, Any], pack: bool) -> list[Any]:

@@ -18,7 +18,8 @@ Format (see README "Scenario format")::
     # takeoff_delay_s, airframe_overhead (see mavferry.core.vehicle.VehicleProfile);
     # battery (issue 16): battery_mah, battery_v, reserve_pct, swap_s and the power
     # model hover_power_w, cruise_k2_s2_m2, cruise_k4_s4_m4, climb_power_factor,
-    # descent_m_s, land_speed_m_s, land_alt_low_m, land_settle_s, land_power_factor
+    # descent_m_s, land_speed_m_s, land_alt_low_m, land_settle_s, land_power_factor,
+    # rtl_loiter_s
     [home]                   # optional, default: the first node
     lat = 41.3
     lon = -7.75
@@ -334,7 +335,8 @@ _BATTERY_POSITIVE = (
     "land_speed_m_s", "land_power_factor",
 )  # fmt: skip
 _BATTERY_NONNEG = (
-    "swap_s", "cruise_k2_s2_m2", "cruise_k4_s4_m4", "land_alt_low_m", "land_settle_s"
+    "swap_s", "cruise_k2_s2_m2", "cruise_k4_s4_m4", "land_alt_low_m", "land_settle_s",
+    "rtl_loiter_s",
 )  # fmt: skip
 _VEHICLE_KEYS = {
     "angle_max_deg", "reserve_pct", *_VEHICLE_POSITIVE, *_VEHICLE_NONNEG,

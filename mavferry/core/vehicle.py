@@ -225,6 +225,9 @@ class VehicleProfile:
     """Touchdown detection and spool-down after the descent (fits 44 s from 40 m)."""
     land_power_factor: float = SITL_LAND_POWER_FACTOR
     """Landing power / hover power (fits 313 mAh from 40 m at 12.6 V)."""
+    rtl_loiter_s: float = 8.5
+    """RTL's hover over home before the descent, at hover power: RTL_LOIT_TIME (5 s) and the
+    mode's transitions; measured 8.5 s on SITL (RTL reached home → touchdown 52.5 s from 40 m)."""
 
     @classmethod
     def point_mass(cls) -> VehicleProfile:
@@ -349,6 +352,16 @@ class VehicleProfile:
     def land_energy_j(self, alt_m: float) -> float:
         """Energy of the landing from ``alt_m`` (J)."""
         return self.land_power_factor * self.hover_power_w * self.land_s(alt_m)
+
+    def rtl_end_s(self, alt_m: float) -> float:
+        """RTL from arrival over home to touchdown (s): the loiter, then the landing."""
+        return self.rtl_loiter_s + self.land_s(alt_m) if alt_m else 0.0
+
+    def rtl_end_energy_j(self, alt_m: float) -> float:
+        """Energy of RTL from arrival over home to touchdown (J)."""
+        if not alt_m:
+            return 0.0
+        return self.hover_power_w * self.rtl_loiter_s + self.land_energy_j(alt_m)
 
     def head_s(self, speed_m_s: float, theta_deg: float | None, *, stopped: bool) -> float:
         """Head of a leg: S0 from hover (θ None), R(θ) after a hold, else post(θ)."""

@@ -28,7 +28,8 @@ RTL and LAND fly their leg from a stop to a stop, then descend at the climb rate
 Each event of a multicopter timeline carries its battery energy (``energy_wh``,
 :mod:`mavferry.timing.energy`); the landing's energy follows ArduCopter's measured
 descent (:meth:`~mavferry.core.vehicle.VehicleProfile.land_s`, 44 s from 40 m), not
-the climb-rate descent of the timeline (16 s), which validation flights keep.
+the climb-rate descent of the timeline (16 s), which validation flights keep; RTL adds
+its loiter over home (:attr:`~mavferry.core.vehicle.VehicleProfile.rtl_loiter_s`).
 """
 
 from __future__ import annotations
@@ -260,7 +261,12 @@ def _timeline_multicopter(
             t += leg.duration_s
             reached = t
             t += alt / profile.climb_m_s
-            e_wh = (leg_energy_j(profile, leg) + profile.land_energy_j(alt)) / J_PER_WH
+            landing_j = (
+                profile.rtl_end_energy_j(alt)
+                if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
+                else profile.land_energy_j(alt)
+            )
+            e_wh = (leg_energy_j(profile, leg) + landing_j) / J_PER_WH
             lat, lon, alt = to[0], to[1], 0.0
             state = FlightState()
             events.append(ItemEvent(seq, cmd, reached, t, e_wh))

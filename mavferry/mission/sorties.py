@@ -22,8 +22,8 @@ reports the alternatives it compared ("greedy": every sortie as long as the
 pack allows, "whole laps": the most whole laps per sortie).
 
 Touchdown: the plan's timeline (under ``constant``), or under ``multicopter``
-the moment RTL reaches home plus ArduCopter's measured landing
-(:meth:`~mavferry.core.vehicle.VehicleProfile.land_s`, 44 s from 40 m; the
+the moment RTL reaches home plus ArduCopter's measured loiter and landing
+(:meth:`~mavferry.core.vehicle.VehicleProfile.rtl_end_s`, 52.5 s from 40 m; the
 timeline and the stub descend at the climb rate, 16 s).
 """
 
@@ -217,7 +217,7 @@ class _Table:
             )
             rtl = next(ev for ev in tl.events if ev.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
             if self.kin == "multicopter":
-                touchdown = rtl.reached_s + self.profile.land_s(self.sc.uav.altitude_m)
+                touchdown = rtl.reached_s + self.profile.rtl_end_s(self.sc.uav.altitude_m)
             else:
                 touchdown = tl.end_s
             self._direct[key] = (e_wh, done, touchdown)
