@@ -100,6 +100,9 @@ def test_scenario_battery_keys():
         ({"swap_s": -5}, "vehicle.swap_s"),
         ({"hover_power_w": 0}, "vehicle.hover_power_w"),
         ({"battery_wh": 60}, "vehicle.battery_wh"),
+        ({"battery_mah": 1e300}, "vehicle.battery_mah"),
+        ({"descent_m_s": 1e-300}, "vehicle.descent_m_s"),
+        ({"swap_s": 1e9}, "vehicle.swap_s"),
     ],
 )
 def test_scenario_battery_errors_name_the_field(vehicle, field):

@@ -41,8 +41,10 @@ def test_sorties_fit_the_pack_and_chain(quad, kinematics):
     assert plan.energy_wh == pytest.approx(sum(s.energy_wh for s in plan.sorties))
 
 
-def test_long_sorties_are_spliced_exactly(network1):
-    big = dataclasses.replace(network1, vehicle=VehicleProfile(battery_mah=40000))
+@pytest.mark.parametrize("hover_s", [0.0, 5.0])
+def test_long_sorties_are_spliced_exactly(network1, hover_s):
+    uav = dataclasses.replace(network1.uav, hover_s=hover_s)
+    big = dataclasses.replace(network1, uav=uav, vehicle=VehicleProfile(battery_mah=40000))
     table = _Table(big, ROUTE, "multicopter", big.vehicle, 2.0, 1000)
     for start in (0, 3):
         for visits in (13, 20, 31):

@@ -338,6 +338,15 @@ _BATTERY_NONNEG = (
     "swap_s", "cruise_k2_s2_m2", "cruise_k4_s4_m4", "land_alt_low_m", "land_settle_s",
     "rtl_loiter_s",
 )  # fmt: skip
+#: Upper bounds of the battery keys (a 1000 Ah pack, a day on the ground, ...).
+_BATTERY_MAX = {
+    "battery_mah": 1e6, "battery_v": 1000.0, "hover_power_w": 1e6, "climb_power_factor": 10.0,
+    "descent_m_s": 50.0, "land_speed_m_s": 50.0, "land_power_factor": 10.0, "swap_s": 86400.0,
+    "cruise_k2_s2_m2": 1.0, "cruise_k4_s4_m4": 1.0, "land_alt_low_m": 1000.0,
+    "land_settle_s": 600.0, "rtl_loiter_s": 600.0,
+}  # fmt: skip
+#: The smallest positive battery value (below it times and energies overflow).
+_BATTERY_TINY = 0.01
 _VEHICLE_KEYS = {
     "angle_max_deg", "reserve_pct", *_VEHICLE_POSITIVE, *_VEHICLE_NONNEG,
     *_BATTERY_POSITIVE, *_BATTERY_NONNEG,
@@ -541,7 +550,11 @@ def _battery(v: _Validator, tbl: dict[str, Any], kw: dict[str, Any]) -> None:
     for key in (*_BATTERY_POSITIVE, *_BATTERY_NONNEG):
         if key in tbl:
             positive = key in _BATTERY_POSITIVE
-            kw[key] = v.number(tbl, key, f"vehicle.{key}", positive=positive, nonneg=True)
+            lo = _BATTERY_TINY if positive else 0.0
+            kw[key] = v.number(
+                tbl, key, f"vehicle.{key}", positive=positive, nonneg=True, lo=lo,
+                hi=_BATTERY_MAX[key],
+            )  # fmt: skip
     if "reserve_pct" in tbl:
         reserve = v.number(tbl, "reserve_pct", "vehicle.reserve_pct", lo=0, hi=100)
         if reserve >= 100:
