@@ -116,6 +116,13 @@ def parser() -> argparse.ArgumentParser:
         "(a real ArduCopter SITL needs ~40 s). Default 0",
     )
     p.add_argument(
+        "--battery-mah",
+        type=_positive,
+        default=None,
+        help="the physical pack (mAh at the nominal 12.6 V): the flight crashes when it is "
+        "empty, like SITL's battCapacityAh. Default unlimited; BATT_CAPACITY is the monitor's",
+    )
+    p.add_argument(
         "--sysid", type=_int_in(1, 255), default=1, help="MAVLink system id (1..255). Default 1"
     )
     p.add_argument(
@@ -186,6 +193,8 @@ def main(argv: list[str] | None = None) -> None:
         radius_m=args.radius_m, prearm_s=args.prearm_s,
         kinematics=args.kinematics, profile=profile,
     )  # fmt: skip
+    if args.battery_mah is not None:
+        vehicle.battery.pack_mah = vehicle.battery.capacity_mah = args.battery_mah
     clock = SimClock(args.speedup, wall)
     ap = Autopilot(vehicle, clock, conn.mav.send, sysid=args.sysid, wall_s=wall)
     print(

@@ -14,6 +14,8 @@ What it speaks (sysid/compid from the constructor, 1/1 by default):
   Every MISSION_ITEM_REACHED is sent right after a SYSTEM_TIME stamped with the
   exact simulated time of the event, so ground stations can time the flight
   from MAVLink alone.
+* SYS_STATUS and BATTERY_STATUS from the battery model (:mod:`sitl_stub.battery`:
+  BATT_CAPACITY, BATT_LOW_MAH, BATT_FS_LOW_ACT, MAV_CMD_BATTERY_RESET).
 * COMMAND_LONG / COMMAND_INT with COMMAND_ACK addressed to the requester, SET_MODE,
   PARAM_* for a few parameters, AUTOPILOT_VERSION, HOME_POSITION, the mission
   protocol (:mod:`sitl_stub.mission_server`); MAVFTP is refused with a NAK,
@@ -43,6 +45,7 @@ _DEFAULT_INTERVALS_S = {
     M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
     M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
 }
 CAPABILITIES = (
     M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
@@ -90,6 +93,10 @@ class Autopilot:
             "RTL_ALT": (1500.0, _R32),
             "SYSID_THISMAV": (float(sysid), mavlink.MAV_PARAM_TYPE_INT8),
             "SIM_SPEEDUP": (clock.speedup, _R32),
+            "BATT_MONITOR": (4.0, mavlink.MAV_PARAM_TYPE_INT8),
+            "BATT_CAPACITY": (vehicle.battery.capacity_mah, mavlink.MAV_PARAM_TYPE_INT32),
+            "BATT_LOW_MAH": (vehicle.battery.low_mah, mavlink.MAV_PARAM_TYPE_INT32),
+            "BATT_FS_LOW_ACT": (float(vehicle.battery.fs_low_act), mavlink.MAV_PARAM_TYPE_INT8),
         }
         self.intervals: dict[int, float] = dict(_DEFAULT_INTERVALS_S)
         self._sent_sim: dict[int, float] = {}
@@ -175,6 +182,16 @@ class Autopilot:
             0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(self.vehicle.t * 1e6),
         )  # fmt: skip
 
+    def _battery_status(self) -> Msg:
+        """BATTERY_STATUS as ArduPilot fills it: consumed mAh, energy in hJ, remaining %."""
+        b = self.vehicle.battery
+        cells = [min(65534, round(b.voltage_v * 1000))] + [65535] * 9
+        return M.MAVLink_battery_status_message(
+            0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, cells,
+            round(b.current_a * 100), round(b.consumed_mah), round(b.consumed_j / 100.0),
+            b.remaining_pct,
+        )  # fmt: skip
+
     def _autopilot_version(self) -> Msg:
         return M.MAVLink_autopilot_version_message(
             CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0
@@ -189,12 +206,15 @@ class Autopilot:
         elif msgid == M.MAVLINK_MSG_ID_MISSION_CURRENT:
             self.send(self._mission_current())
         elif msgid == M.MAVLINK_MSG_ID_SYS_STATUS:
-            sensors = 0
+            sensors, b = 0, self.vehicle.battery
+            mv, ca = round(b.voltage_v * 1000), round(b.current_a * 100)
             self.send(
                 M.MAVLink_sys_status_message(
-                    sensors, sensors, sensors, 0, 12600, -1, -1, 0, 0, 0, 0, 0, 0
+                    sensors, sensors, sensors, 0, mv, ca, b.remaining_pct, 0, 0, 0, 0, 0, 0
                 )
             )
+        elif msgid == M.MAVLINK_MSG_ID_BATTERY_STATUS:
+            self.send(self._battery_status())
         elif msgid == M.MAVLINK_MSG_ID_HEARTBEAT:
             self.send(self.heartbeat())
         elif msgid == M.MAVLINK_MSG_ID_HOME_POSITION:
@@ -284,6 +304,10 @@ class Autopilot:
             err = v.set_mode(M.COPTER_MODE_LAND)
         elif cmd == M.MAV_CMD_DO_CHANGE_SPEED:
             v.change_speed(p[1])
+        elif cmd == M.MAV_CMD_BATTERY_RESET:  # SITL's stand-in for a battery swap
+            err = "Battery reset refused while armed" if v.armed else None
+            if err is None:
+                v.battery.reset(p[1] if math.isfinite(p[1]) and p[1] > 0 else 100.0)
         elif cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
             err = None if v.set_current(as_int(p[0])) else "Invalid mission item"
         elif cmd in (M.MAV_CMD_GET_HOME_POSITION, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
@@ -345,6 +369,15 @@ class Autopilot:
 
     def _apply_param(self, name: str, value: float) -> None:
         v = self.vehicle
+        if name.startswith("BATT_") and math.isfinite(value) and value >= 0:
+            b = v.battery
+            if name == "BATT_CAPACITY":
+                b.capacity_mah = value
+            elif name == "BATT_LOW_MAH":
+                b.low_mah = value
+            elif name == "BATT_FS_LOW_ACT":
+                b.fs_low_act = int(value)
+            return
         if not (math.isfinite(value) and value > 0):
             return
         if name == "WPNAV_SPEED":

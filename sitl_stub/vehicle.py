@@ -44,6 +44,7 @@ from mavferry.core.geo import inverse
 from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.mission.items import WireItem, mavlink
 from mavferry.timing.legs import FlightState
+from sitl_stub.battery import MAX_PIECE_S, Battery, gauss_points
 from sitl_stub.motion import Motion, Step, VehicleEvent
 from sitl_stub.multicopter import multicopter_leg
 
@@ -113,6 +114,9 @@ class Vehicle:
         self.profile = profile or VehicleProfile(radius_m=radius_m, climb_m_s=climb_m_s)
         self._flight = FlightState()
         self._leg_end: FlightState | None = None
+        self.battery = Battery(self.profile)
+        self._drained_to = 0.0
+        self._step_power_w: float | None = None  # None: level flight, P(v(t))
 
     # ---- state a ground station sees -------------------------------------------------
     def position(self) -> tuple[float, float, float]:
@@ -159,6 +163,8 @@ class Vehicle:
             return "PreArm: EKF attitude is bad (waiting for pre-arm checks)"
         if self.mode in _NOT_ARMABLE:
             return "Arm: Mode not armable"
+        if self.battery.failsafe or self.battery.crashed:
+            return "PreArm: Battery 1 low: swap it (MAV_CMD_BATTERY_RESET)"
         lat, lon, alt = self.position()
         self.home = (lat, lon, self.home_amsl + alt)
         self.armed = True
@@ -247,9 +253,16 @@ class Vehicle:
     # ---- time ---------------------------------------------------------------------------
     def advance_to(self, t_end: float) -> list[VehicleEvent]:
         """Run the model to ``t_end`` and return the events that happened, in order."""
-        while self._steps and self._step_end <= t_end:
-            self.t = max(self.t, self._step_end)
-            self._finish_step()
+        while True:
+            fired = self._drain_to(min(self._step_end, t_end))
+            if fired is not None:  # the battery failsafe or an empty pack, mid-step
+                self.t = max(self.t, fired[0])
+                self._battery_event(fired[1])
+            elif self._steps and self._step_end <= t_end:
+                self.t = max(self.t, self._step_end)
+                self._finish_step()
+            else:
+                break
         self.t = max(self.t, t_end)
         events, self._events = self._events, []
         return events
@@ -258,6 +271,80 @@ class Vehicle:
         """Events raised by commands since the last call."""
         events, self._events = self._events, []
         return events
+
+    # ---- battery (sitl_stub.battery) -------------------------------------------------
+    def _drain_to(self, t1: float) -> tuple[float, str] | None:
+        """Draw the battery from where it was drained to ``t1``, piece by piece; the time and
+        kind of a battery event when one fires on the way."""
+        b = self.battery
+        while self._drained_to < t1 - 1e-9:
+            a = self._drained_to
+            z = min(t1, a + MAX_PIECE_S)
+            self._draw(a, z)
+            self._drained_to = z
+            event = b.check() if self.armed else None
+            if event is not None:
+                return z, event
+        return None
+
+    def _draw(self, a: float, z: float) -> None:
+        b, dt = self.battery, z - a
+        if not self.armed:
+            b.draw(0.0, dt)
+        elif self._steps and self._step_power_w is not None:
+            b.draw(self._step_power_w, dt)
+        elif self._steps:  # level flight: the instantaneous speed of the leg's profile
+            m = self._motion
+            t0, t1, t2 = gauss_points(a, z)
+            b.draw_speeds((m.speed_at(t0), m.speed_at(t1), m.speed_at(t2)), dt)
+        else:  # holding position: hover in the air, idle on the ground
+            airborne = self._motion.at(a)[2] > 0.01
+            b.draw(b.profile.hover_power_w if airborne else 0.0, dt)
+
+    def _step_power(self, step: Step, alt_m: float) -> float | None:
+        """Power of a step that is not level flight, spread over its duration (W)."""
+        p = self.battery.profile
+        duration = self._step_end - self.t
+        if step.kind == "hold":
+            return p.hover_power_w if alt_m > 0.01 else 0.0
+        if step.kind == "takeoff" or (step.kind == "land" and alt_m > 0):
+            if duration <= 0 or not math.isfinite(duration):
+                return 0.0
+            if step.kind == "takeoff":
+                energy = p.takeoff_energy_j(max(0.0, step.alt - alt_m))
+            elif self._task == "rtl" or self._rtl_item():
+                energy = p.rtl_end_energy_j(alt_m)
+            else:
+                energy = p.land_energy_j(alt_m)
+            return energy / duration
+        return None if step.kind == "goto" else 0.0
+
+    def _rtl_item(self) -> bool:
+        item = self.mission[self.current] if self.current < len(self.mission) else None
+        return (
+            self._task == "item"
+            and item is not None
+            and item.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
+        )
+
+    def _battery_event(self, kind: str) -> None:
+        if kind == "crash":
+            self.text("Crash: Disarming (battery empty)", mavlink.MAV_SEVERITY_CRITICAL)
+            lat, lon, _ = self.position()
+            self.running = False
+            self.disarm(force=True)
+            self._motion = Motion(self.t, lat, lon, 0.0, self._motion.az_deg, 0.0, 0.0, 0.0, 1.0)
+            return
+        b = self.battery
+        self.text(
+            f"Battery 1 is low {b.voltage_v:.2f}V used {b.consumed_mah:.0f} mAh",
+            mavlink.MAV_SEVERITY_CRITICAL,
+        )
+        self.text("Battery Failsafe", mavlink.MAV_SEVERITY_CRITICAL)
+        if self.flying and b.fs_low_act in (1, 2):
+            self.set_mode(
+                mavlink.COPTER_MODE_RTL if b.fs_low_act == 2 else mavlink.COPTER_MODE_LAND
+            )
 
     # ---- internals ----------------------------------------------------------------------
     def _emit(self, kind: str, **kw: int | str) -> None:
@@ -305,6 +392,7 @@ class Vehicle:
                 self.t, lat, lon, alt, self._motion.az_deg, 0.0, 0.0, 0.0, self.climb_m_s
             )
             self._step_end = self.t + self._motion.duration()
+        self._step_power_w = self._step_power(step, alt)
 
     def _finish_step(self) -> None:
         if self._leg_end is not None and self._steps[0].kind in ("goto", "takeoff"):
