@@ -31,6 +31,9 @@ def test_sorties_fly_in_order_and_the_ad_includes_the_swaps(network1, kinematics
     val, flights = validate_sorties(plan, files=files, kinematics=kinematics)
     assert val.passed and abs(val.gap) < 0.01
     assert [f.visits_flown for f in flights] == [s.visits for s in plan.sorties]
+    if kinematics == "multicopter":  # the stub's own battery against the plan, per sortie
+        for f in flights:
+            assert f.energy_used_wh == pytest.approx(f.energy_planned_wh, rel=0.02)
     # the replay on the planned timeline estimates the analytic long-run AD with the swaps
     assert val.planned_ad_s == pytest.approx(plan.ad_s, rel=0.05)
     assert val.planned_ad_s > 1.5 * plan.ad_without_swaps_s  # 120 s swaps are no detail here
@@ -39,6 +42,21 @@ def test_sorties_fly_in_order_and_the_ad_includes_the_swaps(network1, kinematics
     expected = [s.touchdown_s + 120.0 for s in plan.sorties[:-1]]
     assert gaps == pytest.approx(expected)
     assert len(visits) == 6 * len(plan.cycle)
+    assert _no_stub_left()
+
+
+def test_a_pack_smaller_than_planned_fails_naming_the_sortie_and_leg(network1):
+    from mavferry.core.errors import MavferryError
+
+    planned_for = dataclasses.replace(network1, vehicle=VehicleProfile(battery_mah=10000))
+    plan = plan_sorties(planned_for, Route.parse("A,B,C,D,C,B"), laps=3, kinematics="multicopter")
+    with pytest.raises(
+        MavferryError, match=r"s01: FAIL: sortie 1 ended on leg \w→\w after .*Crash"
+    ):
+        validate_sorties(
+            plan, files=["s01", "s02"][: len(plan.sorties)], kinematics="multicopter",
+            profile=VehicleProfile(battery_mah=5000),  # the stub's pack: half the plan's
+        )  # fmt: skip
     assert _no_stub_left()
 
 

@@ -29,6 +29,7 @@ operation runs are kept, so :meth:`VehicleLink.events` misses nothing.
 from __future__ import annotations
 
 import contextlib
+import math
 import random
 import time
 from collections import deque
@@ -114,6 +115,9 @@ class VehicleLink:
         self.time_s = 0.0  # vehicle time of the latest stamped message
         self.last_text = ""
         self.status: VehicleStatus | None = None
+        self.battery: tuple[float, float, int] | None = None
+        """Latest BATTERY_STATUS: (energy_consumed Wh, current_consumed mAh, remaining %);
+        energy is NaN where the vehicle does not report it (-1)."""
         self.retries_used = 0
         self.rtt_s: float | None = None  # observed round trip of mission exchanges (s)
         self.backoff = Backoff()
@@ -235,6 +239,9 @@ class VehicleLink:
             ev = Position(self.time_s, m.lat / 1e7, m.lon / 1e7, m.relative_alt / 1000.0)
         elif t == "AUTOPILOT_VERSION":
             self.version = version_text(m.flight_sw_version)
+        elif t == "BATTERY_STATUS":
+            wh = m.energy_consumed / 36.0 if m.energy_consumed >= 0 else math.nan
+            self.battery = (wh, float(m.current_consumed), int(m.battery_remaining))
         elif t == "STATUSTEXT":
             self.last_text = m.text if isinstance(m.text, str) else str(m.text)
             ev = StatusText(self.time_s, m.severity, self.last_text)

@@ -107,8 +107,9 @@ def _sorties_section(so: dict[str, Any]) -> list[str]:
         f"Long-run AD {so['ad_with_swaps_s']:.2f} s with the swaps, "
         f"{so['ad_without_swaps_s']:.2f} s if the ferry never landed.",
         "",
-        "| sortie | file | visits | energy planned Wh | used of usable | reserve left % |",
-        "|---|---|---|---|---|---|",
+        "| sortie | file | visits | energy planned Wh | energy used Wh | used of usable "
+        "| reserve left % |",
+        "|---|---|---|---|---|---|---|",
     ]
     usable = so["usable_wh"]
     for f in so["flights"]:
@@ -116,7 +117,8 @@ def _sorties_section(so: dict[str, Any]) -> list[str]:
         bar = "█" * round(20 * share) + "░" * (20 - round(20 * share))
         lines.append(
             f"| {f['number']} | `{Path(f['file']).name}` | {f['visits_flown']}/{f['visits_planned']} "
-            f"| {f['energy_planned_wh']:.2f} | {bar} {100 * share:.0f} % "
+            f"| {f['energy_planned_wh']:.2f} | {_f(f.get('energy_used_wh'))} "
+            f"| {bar} {100 * share:.0f} % "
             f"| {f['reserve_pct_left_planned']:.1f} |"
         )
     lines += ["", "Sortie split (long-run AD of the recurring sorties):", "",
@@ -125,8 +127,8 @@ def _sorties_section(so: dict[str, Any]) -> list[str]:
         lines.append(
             f"| {'chosen: ' if k == 0 else ''}{c['label']} | {c['pattern']} | {c['ad_s']:.2f} |"
         )
-    lines += ["", "(Energy planned from the power model, mavferry.timing.energy; the stub does "
-              "not report battery use.)"]  # fmt: skip
+    lines += ["", "(Energy planned from the power model, mavferry.timing.energy; used: "
+              "BATTERY_STATUS after each landing, the battery swapped before each sortie.)"]  # fmt: skip
     return lines
 
 

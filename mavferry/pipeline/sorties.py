@@ -10,11 +10,15 @@ the take-off to the first visit are the plan's (the stub has no battery to
 swap; the legs in the air are measured). The same seeded messages are replayed
 on both (:func:`mavferry.dtn.timelines.compare_timelines`): the AD with the
 downtime, planned and flown, and the verdict of :mod:`mavferry.pipeline.validate`.
+Before each sortie the battery is swapped (MAV_CMD_BATTERY_RESET), after it the
+energy used is read from BATTERY_STATUS; a sortie cut short (a battery failsafe's
+RTL) fails naming the sortie and the leg.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -26,6 +30,7 @@ from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.timelines import Visit, compare_timelines
 from mavferry.link.driver import VehicleLink
 from mavferry.link.stub import LocalStub
+from mavferry.mission.items import mavlink
 from mavferry.mission.sorties import SortiePlan
 from mavferry.pipeline.validate import Leg, ValidationResult, check_mission, fly
 
@@ -39,6 +44,9 @@ class SortieFlight:
     visits_planned: int
     visits_flown: int
     energy_planned_wh: float
+    energy_used_wh: float | None
+    """From BATTERY_STATUS after touchdown (energy_consumed, or current_consumed × the
+    nominal voltage where the vehicle reports no energy); None without a reading."""
     reserve_pct_left_planned: float
     first_s: float
     """Planned completion of its first visit on the plan's clock (s)."""
@@ -53,6 +61,7 @@ class SortieFlight:
             "visits_planned": self.visits_planned,
             "visits_flown": self.visits_flown,
             "energy_planned_wh": self.energy_planned_wh,
+            "energy_used_wh": self.energy_used_wh,
             "reserve_pct_left_planned": self.reserve_pct_left_planned,
             "first_visit_s": self.first_s,
             "touchdown_s": self.touchdown_s,
@@ -106,6 +115,9 @@ def validate_sorties(
                     speed_m_s=sc.uav.speed_m_s,
                     kinematics=kinematics,
                     profile=vehicle,
+                    extra_args=("--battery-mah", f"{vehicle.battery_mah:g}")
+                    if vehicle.battery_mah is not None
+                    else (),
                 )
             )
             url, autopilot = stub.url, "sitl-stub (started by run)"
@@ -120,6 +132,7 @@ def validate_sorties(
                 if on_visit is not None:
                     on_visit(mission_.items[seq].node_id or "?", seq, t)
 
+            _swap(link)
             reached = fly(
                 link,
                 mission,
@@ -129,10 +142,16 @@ def validate_sorties(
                 wall_timeout_s=wall_timeout_s,
                 on_visit=visit_cb,
             )
+            said = link.last_text  # commands clear it
+            used_wh = _energy_used(link, vehicle)
             if len(reached) != s.visits:
+                m = len(s.compiled.route)
+                done = [s.compiled.route.nodes[k % m] for k in range(len(reached) + 1)]
+                leg = f"{done[-2]}→{done[-1]}" if len(done) > 1 else f"home→{done[-1]}"
+                left = "" if link.battery is None else f", battery {link.battery[2]} % left"
                 raise MavferryError(
-                    f"{where}: sortie {s.number} reached {len(reached)} of its {s.visits} "
-                    "waypoints",
+                    f"{where}: FAIL: sortie {s.number} ended on leg {leg} after {len(reached)} "
+                    f"of its {s.visits} visits (last vehicle text {said!r}{left})",
                     exit_code=1,
                 )
             t0 = reached[0][1]
@@ -147,6 +166,7 @@ def validate_sorties(
                     s.visits,
                     len(reached),
                     s.energy_wh,
+                    used_wh,
                     s.reserve_pct_left,
                     first,
                     start + s.touchdown_s,
@@ -181,6 +201,27 @@ def validate_sorties(
         notes=tuple(notes),
     )
     return result, tuple(flights)
+
+
+def _swap(link: VehicleLink) -> None:
+    """A fresh pack before a sortie: MAV_CMD_BATTERY_RESET to 100 % (SITL's swap); a vehicle
+    that does not know the command keeps its battery (the energy read back then shows it)."""
+    with contextlib.suppress(MavferryError):
+        link.command(mavlink.MAV_CMD_BATTERY_RESET, 255, 100)
+
+
+def _energy_used(link: VehicleLink, profile: VehicleProfile) -> float | None:
+    """Energy of the sortie just flown, from a fresh BATTERY_STATUS (Wh)."""
+    link.battery = None
+    with contextlib.suppress(MavferryError):
+        link.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_BATTERY_STATUS)
+    deadline = time.monotonic() + 2.0
+    while link.battery is None and time.monotonic() < deadline:
+        link.pump(0.05)
+    if link.battery is None:
+        return None
+    wh, mah, _ = link.battery
+    return wh if math.isfinite(wh) else mah * profile.battery_v / 1000.0
 
 
 def _legs(sc: Scenario, planned: list[Visit], flown: list[Visit]) -> tuple[Leg, ...]:
