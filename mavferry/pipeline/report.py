@@ -95,13 +95,17 @@ def render_markdown(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _wh(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
 def _sorties_section(so: dict[str, Any]) -> list[str]:
     """The energy section: the sorties, planned energy against the usable pack, the split."""
     lines = [
         "",
         "## Energy and sorties",
         "",
-        f"The pack holds {_f(so['capacity_wh'], 1)} Wh, {_f(so['usable_wh'], 1)} Wh usable "
+        f"The pack holds {so['capacity_wh']:.1f} Wh, {so['usable_wh']:.1f} Wh usable "
         f"({so['reserve_pct']:g} % reserve): the mission is flown as {so['count']} sorties with "
         f"{so['swap_s']:g} s on the ground between them ({so['energy_wh']:.1f} Wh in all). "
         f"Long-run AD {so['ad_with_swaps_s']:.2f} s with the swaps, "
@@ -117,7 +121,7 @@ def _sorties_section(so: dict[str, Any]) -> list[str]:
         bar = "█" * round(20 * share) + "░" * (20 - round(20 * share))
         lines.append(
             f"| {f['number']} | `{Path(f['file']).name}` | {f['visits_flown']}/{f['visits_planned']} "
-            f"| {f['energy_planned_wh']:.2f} | {_f(f.get('energy_used_wh'))} "
+            f"| {f['energy_planned_wh']:.2f} | {_wh(f.get('energy_used_wh'))} "
             f"| {bar} {100 * share:.0f} % "
             f"| {f['reserve_pct_left_planned']:.1f} |"
         )
