@@ -57,7 +57,7 @@ def test_json_on_every_command():
 
 def test_one_meaning_per_flag_name():
     with_flag = lambda f: {n for n, c in COMMANDS.items() if f in flags(c)}  # noqa: E731
-    assert with_flag("--laps") == {"run", "compile"}  # laps of the mission
+    assert with_flag("--laps") == {"run", "compile", "bench sorties"}  # laps of the mission
     assert with_flag("--sim-laps") == {"train", "evaluate", "baselines", "bench fleet"}
     assert with_flag("--fly-laps") == {"validate"}
     assert with_flag("--out") == {"train", "run", "sweep"}  # a folder
@@ -120,6 +120,7 @@ BAD_VALUE = {
     "simulate": ["simulate", "network1", "--hours", "0"],
     "bench adaptive": ["bench", "adaptive", "--hours", "0"],
     "fly": ["fly", "network1", "--duration-s", "0"],
+    "bench sorties": ["bench", "sorties", "--laps", "0"],
 }
 
 
