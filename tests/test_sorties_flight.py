@@ -13,7 +13,7 @@ from mavferry.cli import main
 from mavferry.core.route import Route
 from mavferry.core.vehicle import VehicleProfile
 from mavferry.mission.sorties import plan_sorties
-from mavferry.pipeline.sorties import planned_timeline, validate_sorties
+from mavferry.pipeline.sorties import planned_timeline, specs_of_plan, validate_sorties
 
 pytestmark = pytest.mark.sitl
 
@@ -37,7 +37,7 @@ def test_sorties_fly_in_order_and_the_ad_includes_the_swaps(network1, kinematics
     # the replay on the planned timeline estimates the analytic long-run AD with the swaps
     assert val.planned_ad_s == pytest.approx(plan.ad_s, rel=0.05)
     assert val.planned_ad_s > 1.5 * plan.ad_without_swaps_s  # 120 s swaps are no detail here
-    visits, starts = planned_timeline(plan)
+    visits, starts = planned_timeline(sc, specs_of_plan(plan, files), plan.swap_s)
     gaps = [b - a for a, b in itertools.pairwise(starts)]
     expected = [s.touchdown_s + 120.0 for s in plan.sorties[:-1]]
     assert gaps == pytest.approx(expected)
@@ -80,4 +80,33 @@ def test_run_plans_and_flies_sorties_for_a_vehicle_with_a_pack(tmp_path, capsys)
     for k in range(1, so["count"] + 1):
         assert (out / f"mission-s{k:02d}.waypoints").is_file()
     assert "## Energy and sorties" in (out / "report.md").read_text()
+    assert _no_stub_left()
+
+
+def test_validate_flies_sortie_files_in_order(tmp_path, capsys):
+    """``mavferry validate SCEN FILE...``: the sortie files of compile --sorties, each flown
+    after a swap; energy planned vs used per sortie, the AD across the swaps."""
+    quad = tmp_path / "quad.toml"
+    quad.write_text("[vehicle]\nbattery_mah = 5000\n")
+    out = tmp_path / "m.waypoints"
+    common = ["--vehicle", str(quad), "--kinematics", "multicopter"]
+    argv = ["compile", "network1", "--route", "A,B,C,D,C,B", "--laps", "3", "-o", str(out)]
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, *common, "--sorties", "--json"])
+    files = [r["file"] for r in json.loads(capsys.readouterr().out)["sorties"]]
+    assert exc.value.code in (0, None) and len(files) >= 2
+    with pytest.raises(SystemExit) as exc:
+        main(["validate", "network1", *files, *common, "--json"])
+    cap = capsys.readouterr()
+    assert exc.value.code in (0, None), cap.err
+    doc = json.loads(cap.out)
+    assert doc["verdict"] == "PASS" and doc["ad_s"] == doc["flown_ad_s"]
+    assert [s["file"] for s in doc["sorties"]] == files
+    for s in doc["sorties"]:
+        assert s["energy_used_wh"] == pytest.approx(s["energy_planned_wh"], rel=0.02)
+    assert doc["analytic_ad_s"] > 1.5 * 199.49  # the swaps: network1's best cycle, no landing
+    with pytest.raises(SystemExit) as exc:
+        main(["validate", "network1", *files, "--fly-laps", "3"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and len(err) == 1 and "--fly-laps" in err[0]
     assert _no_stub_left()

@@ -27,6 +27,7 @@ from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.vehicle import Kinematics
 from mavferry.mission.formats import read_mission
+from mavferry.pipeline.sorties import SortieFlight, fly_sorties, specs_of_files
 from mavferry.pipeline.validate import NODE_RADIUS_M, ValidationResult, validate_mission
 
 #: ``--kinematics`` of validate and run: unset means "from the vehicle" with --connect.
@@ -146,13 +147,71 @@ def run_validation(
         )  # fmt: skip
 
 
+def validate_sortie_files(
+    scenario_arg: str,
+    paths: list[Path],
+    *,
+    connect: str | None,
+    speedup: float,
+    seed: int,
+    tolerance: float,
+    radius_m: float,
+    timeout_s: float,
+    kinematics: Kinematics,
+    wpnav_radius_m: float | None,
+    vehicle_path: Path | None,
+) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
+    """``validate SCEN FILE FILE...``: the sortie files flown in order (mavferry.pipeline.sorties)."""
+    sc = scenario_of(scenario_arg, vehicle_path)
+    profile = vehicle_profile(sc, wpnav_radius_m)
+    missions = [(read_mission(p), str(p)) for p in paths]
+    specs = specs_of_files(sc, missions, kinematics=kinematics, profile=profile, radius_m=radius_m)
+    with flight_progress(enabled=True) as on_visit:
+        return fly_sorties(
+            sc, specs, swap_s=profile.swap_s, connect=connect, speedup=speedup, seed=seed,
+            tolerance=tolerance, kinematics=kinematics, profile=profile,
+            connect_timeout_s=timeout_s, on_visit=on_visit,
+        )  # fmt: skip
+
+
+def print_sorties(
+    res: ValidationResult, flights: tuple[SortieFlight, ...], *, as_json: bool
+) -> None:
+    """The validation of sortie files: the usual figures, then energy per sortie."""
+    if as_json:
+        emit_json(
+            res.to_json() | {"ad_s": res.flown_ad_s, "sorties": [f.to_json() for f in flights]}
+        )
+        return
+    print_validation(res, as_json=False)
+    out_console(as_json).print(
+        table(
+            "sorties (energy planned vs BATTERY_STATUS)",
+            ["sortie", "file", "visits", "planned Wh", "used Wh", "reserve left % (plan)"],
+            [
+                [
+                    f.number,
+                    f.file,
+                    f"{f.visits_flown}/{f.visits_planned}",
+                    f.energy_planned_wh,
+                    f.energy_used_wh,
+                    f.reserve_pct_left_planned,
+                ]
+                for f in flights
+            ],
+        )
+    )
+
+
 @app.command()
 def validate(
     scenario: ScenarioArg,
-    mission: Annotated[
-        Path,
+    missions: Annotated[
+        list[Path],
         typer.Argument(
-            help="Mission file (.waypoints, .plan, .geojson, .kml).", show_default=False
+            help="Mission file (.waypoints, .plan, .geojson, .kml); several: sortie files "
+            "(compile --sorties), flown in order with a battery swap between them.",
+            show_default=False,
         ),
     ],
     connect: Annotated[
@@ -208,18 +267,33 @@ def validate(
     NAME.fleet.json that compile --uavs K wrote (docs/fleet.md)."""
     sc0 = scenario_of(scenario, vehicle)
     if (k := fleet_size(sc0, uavs, auto_kinematics(kinematics) or "constant")) is not None:
-        if fly_laps is not None or expect_route is not None:
-            raise MavferryError(f"--uavs {k}: --fly-laps and --expect-route are for one vehicle")
+        if fly_laps is not None or expect_route is not None or len(missions) > 1:
+            raise MavferryError(
+                f"--uavs {k}: one fleet manifest; --fly-laps and --expect-route are for one vehicle"
+            )
         ok = validate_fleet_cmd(
-            sc0, k, mission, connect=connect, speedup=speedup, seed=seed, tolerance=tolerance,
+            sc0, k, missions[0], connect=connect, speedup=speedup, seed=seed, tolerance=tolerance,
             radius_m=node_radius_m, timeout_s=timeout, as_json=as_json,
         )  # fmt: skip
         if not ok:
             raise typer.Exit(1)
         return
+    if len(missions) > 1:
+        if fly_laps is not None:
+            raise MavferryError("--fly-laps: sortie files are flown whole")
+        res, flights = validate_sortie_files(
+            scenario, missions, connect=connect, speedup=speedup, seed=seed,
+            tolerance=tolerance, radius_m=node_radius_m, timeout_s=timeout,
+            kinematics=auto_kinematics(kinematics) or "constant", wpnav_radius_m=wpnav_radius_m,
+            vehicle_path=vehicle,
+        )  # fmt: skip
+        print_sorties(res, flights, as_json=as_json)
+        if not res.passed:
+            raise typer.Exit(1)
+        return
     res = run_validation(
         scenario,
-        mission,
+        missions[0],
         connect=connect,
         speedup=speedup,
         laps=fly_laps,

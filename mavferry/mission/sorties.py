@@ -46,8 +46,8 @@ from mavferry.mission.compiler import (
     best_rotation,
     compile_sortie,
 )
-from mavferry.mission.interpret import timeline
-from mavferry.mission.items import mavlink
+from mavferry.mission.interpret import Timeline, timeline
+from mavferry.mission.items import Mission, mavlink
 from mavferry.timing.cycles import analytic_ad_cycle
 from mavferry.timing.energy import cycle_energy
 from mavferry.timing.legs import cycle_times
@@ -62,13 +62,27 @@ class EnergyError(MavferryError):
 
 def mission_energy_wh(compiled: CompiledMission) -> float:
     """Battery energy of a compiled mission (Wh), on its multicopter timeline."""
-    tl = timeline(
-        compiled.mission,
-        speed_m_s=compiled.scenario.uav.speed_m_s,
-        kinematics="multicopter",
-        profile=compiled.vehicle,
-    )
+    return items_energy_wh(compiled.mission, compiled.scenario, compiled.vehicle)
+
+
+def items_energy_wh(mission: Mission, scenario: Scenario, profile: VehicleProfile) -> float:
+    """Battery energy of any mission flown in ``scenario`` (Wh), on its multicopter timeline."""
+    tl = timeline(mission, speed_m_s=scenario.uav.speed_m_s, kinematics="multicopter",
+                  profile=profile)  # fmt: skip
     return tl.energy_wh
+
+
+def touchdown_s(
+    tl: Timeline, kinematics: Kinematics, profile: VehicleProfile, alt_m: float
+) -> float:
+    """Touchdown of a mission's timeline ``tl`` (module docstring): its end under
+    ``constant``; under ``multicopter`` RTL's arrival over home plus ArduCopter's measured
+    loiter and landing when the mission ends with RTL."""
+    last = tl.events[-1] if tl.events else None
+    rtl = last is not None and last.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
+    if kinematics == "multicopter" and last is not None and rtl:
+        return last.reached_s + profile.rtl_end_s(alt_m)
+    return tl.end_s
 
 
 @dataclass(frozen=True)
@@ -215,11 +229,7 @@ class _Table:
             done = tuple(
                 ev.done_s for ev in tl.events if ev.seq > 0 and cm.mission.items[ev.seq].node_id
             )
-            rtl = next(ev for ev in tl.events if ev.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
-            if self.kin == "multicopter":
-                touchdown = rtl.reached_s + self.profile.rtl_end_s(self.sc.uav.altitude_m)
-            else:
-                touchdown = tl.end_s
+            touchdown = touchdown_s(tl, self.kin, self.profile, self.sc.uav.altitude_m)
             self._direct[key] = (e_wh, done, touchdown)
         return self._direct[key]
 
@@ -471,8 +481,10 @@ __all__ = [
     "Sortie",
     "SortiePlan",
     "SplitChoice",
+    "items_energy_wh",
     "laps_per_battery",
     "long_run_plan",
     "mission_energy_wh",
     "plan_sorties",
+    "touchdown_s",
 ]

@@ -24,15 +24,21 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from mavferry.core.errors import MavferryError
+from mavferry.core.route import find_period
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.timelines import Visit, compare_timelines
 from mavferry.link.driver import VehicleLink
 from mavferry.link.stub import LocalStub
-from mavferry.mission.items import mavlink
-from mavferry.mission.sorties import SortiePlan
-from mavferry.pipeline.validate import Leg, ValidationResult, check_mission, fly
+from mavferry.mission.interpret import timeline
+from mavferry.mission.items import Mission, mavlink
+from mavferry.mission.sorties import SortiePlan, items_energy_wh, touchdown_s
+from mavferry.mission.visits import planned_visits_for
+from mavferry.pipeline.validate import NODE_RADIUS_M, Leg, ValidationResult, check_mission, fly
+from mavferry.timing.cycles import analytic_ad_cycle
 
 
 @dataclass(frozen=True)
@@ -47,7 +53,7 @@ class SortieFlight:
     energy_used_wh: float | None
     """From BATTERY_STATUS after touchdown (energy_consumed, or current_consumed × the
     nominal voltage where the vehicle reports no energy); None without a reading."""
-    reserve_pct_left_planned: float
+    reserve_pct_left_planned: float | None
     first_s: float
     """Planned completion of its first visit on the plan's clock (s)."""
     touchdown_s: float
@@ -68,19 +74,93 @@ class SortieFlight:
         }
 
 
-def planned_timeline(plan: SortiePlan) -> tuple[list[Visit], list[float]]:
-    """Visit completions of the whole plan on one clock (t = 0 at the first take-off), and
+@dataclass(frozen=True)
+class SortieSpec:
+    """One sortie to fly: its mission (nodes labelled) and what the plan says of it."""
+
+    number: int
+    where: str
+    mission: Mission
+    nodes: tuple[str, ...]
+    """Node of each planned visit, in order."""
+    visit_done_s: tuple[float, ...]
+    """Planned completion of each visit, from the start of the take-off."""
+    touchdown_s: float
+    energy_wh: float
+    reserve_pct_left: float | None
+
+
+def specs_of_plan(plan: SortiePlan, files: list[str]) -> list[SortieSpec]:
+    """The sorties of a plan, named by ``files``."""
+    out = []
+    for s, where in zip(plan.sorties, files, strict=True):
+        m = len(s.compiled.route)
+        nodes = tuple(s.compiled.route.nodes[k % m] for k in range(s.visits))
+        out.append(
+            SortieSpec(
+                s.number,
+                where,
+                check_mission(s.compiled.mission, plan.scenario, where=where),
+                nodes,
+                s.visit_done_s,
+                s.touchdown_s,
+                s.energy_wh,
+                s.reserve_pct_left,
+            )
+        )
+    return out
+
+
+def specs_of_files(
+    scenario: Scenario,
+    missions: list[tuple[Mission, str]],
+    *,
+    kinematics: Kinematics,
+    profile: VehicleProfile,
+    radius_m: float = NODE_RADIUS_M,
+) -> list[SortieSpec]:
+    """Sortie files read back (``mavferry validate SCEN FILE...``): planned visits from
+    their items, touchdown and energy as the planner has them."""
+    out = []
+    cap = profile.capacity_wh
+    for k, (mission, where) in enumerate(missions, start=1):
+        labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
+        planned = planned_visits_for(
+            labelled, scenario, tol_m=radius_m, kinematics=kinematics, profile=profile
+        )
+        if not planned:
+            raise MavferryError(f"{where}: the mission visits no node of {scenario.name}")
+        tl = timeline(labelled, speed_m_s=scenario.uav.speed_m_s, kinematics=kinematics,
+                      profile=profile)  # fmt: skip
+        energy = items_energy_wh(labelled, scenario, profile)
+        out.append(
+            SortieSpec(
+                k,
+                where,
+                labelled,
+                tuple(v.node_id for v in planned),
+                tuple(v.done_s for v in planned),
+                touchdown_s(tl, kinematics, profile, scenario.uav.altitude_m),
+                energy,
+                None if cap is None else 100.0 * (1.0 - energy / cap),
+            )
+        )
+    return out
+
+
+def planned_timeline(
+    scenario: Scenario, specs: list[SortieSpec], swap_s: float
+) -> tuple[list[Visit], list[float]]:
+    """Visit completions of all the sorties on one clock (t = 0 at the first take-off), and
     the take-off time of each sortie."""
-    sc = plan.scenario
     visits: list[Visit] = []
     starts: list[float] = []
     t = 0.0
-    for s in plan.sorties:
+    for s in specs:
         starts.append(t)
-        m = len(s.compiled.route)
-        for k, done in enumerate(s.visit_done_s):
-            visits.append(Visit(sc.index(s.compiled.route.nodes[k % m]), t + done))
-        t += s.touchdown_s + plan.swap_s
+        visits += [Visit(scenario.index(n), t + d) for n, d in zip(s.nodes, s.visit_done_s,
+                                                                     strict=True)]  # fmt: skip
+        t += s.touchdown_s + swap_s
     return visits, starts
 
 
@@ -100,10 +180,36 @@ def validate_sorties(
     on_visit: Callable[[str, int, float], None] | None = None,
 ) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
     """Fly every sortie of ``plan`` in order (module docstring); ``files`` name them."""
+    return fly_sorties(
+        plan.scenario, specs_of_plan(plan, files), swap_s=plan.swap_s, analytic_ad_s=plan.ad_s,
+        connect=connect, speedup=speedup, seed=seed, tolerance=tolerance,
+        kinematics=kinematics, profile=profile, connect_timeout_s=connect_timeout_s,
+        idle_timeout_s=idle_timeout_s, wall_timeout_s=wall_timeout_s, on_visit=on_visit,
+    )  # fmt: skip
+
+
+def fly_sorties(
+    sc: Scenario,
+    specs: list[SortieSpec],
+    *,
+    swap_s: float,
+    analytic_ad_s: float | None = None,
+    connect: str | None = None,
+    speedup: float = 0.0,
+    seed: int = 0,
+    tolerance: float = 0.02,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+    connect_timeout_s: float = 15.0,
+    idle_timeout_s: float = 15.0,
+    wall_timeout_s: float = 900.0,
+    on_visit: Callable[[str, int, float], None] | None = None,
+) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
+    """Fly ``specs`` in order on one autopilot (module docstring). ``analytic_ad_s`` (the
+    plan's long-run AD with swaps) defaults to the analytic AD of these sorties repeated."""
     t_wall = time.monotonic()
-    sc: Scenario = plan.scenario
     vehicle = profile if profile is not None else sc.vehicle
-    plan_tl, starts = planned_timeline(plan)
+    plan_tl, starts = planned_timeline(sc, specs, swap_s)
     flown: list[Visit] = []
     flights: list[SortieFlight] = []
     with contextlib.ExitStack() as stack:
@@ -120,12 +226,12 @@ def validate_sorties(
                     else (),
                 )
             )
-            url, autopilot = stub.url, "sitl-stub (started by run)"
+            url, autopilot = stub.url, "sitl-stub (started here)"
         else:
             url, autopilot = connect, connect
         link = stack.enter_context(VehicleLink.connect(url, timeout=connect_timeout_s))
-        for s, start, where in zip(plan.sorties, starts, files, strict=True):
-            mission = check_mission(s.compiled.mission, sc, where=where)
+        for s, start in zip(specs, starts, strict=True):
+            mission = s.mission
             seqs = {q for q, it in enumerate(mission.items) if q > 0 and it.node_id}
 
             def visit_cb(seq: int, t: float, mission_: Any = mission) -> None:
@@ -144,14 +250,14 @@ def validate_sorties(
             )
             said = link.last_text  # commands clear it
             used_wh = _energy_used(link, vehicle)
-            if len(reached) != s.visits:
-                m = len(s.compiled.route)
-                done = [s.compiled.route.nodes[k % m] for k in range(len(reached) + 1)]
+            if len(reached) != len(s.nodes):
+                done = s.nodes[: len(reached) + 1]
                 leg = f"{done[-2]}→{done[-1]}" if len(done) > 1 else f"home→{done[-1]}"
                 left = "" if link.battery is None else f", battery {link.battery[2]} % left"
                 raise MavferryError(
-                    f"{where}: FAIL: sortie {s.number} ended on leg {leg} after {len(reached)} "
-                    f"of its {s.visits} visits (last vehicle text {said!r}{left})",
+                    f"{s.where}: FAIL: sortie {s.number} ended on leg {leg} after "
+                    f"{len(reached)} of its {len(s.nodes)} visits (last vehicle text "
+                    f"{said!r}{left})",
                     exit_code=1,
                 )
             t0 = reached[0][1]
@@ -162,8 +268,8 @@ def validate_sorties(
             flights.append(
                 SortieFlight(
                     s.number,
-                    where,
-                    s.visits,
+                    s.where,
+                    len(s.nodes),
                     len(reached),
                     s.energy_wh,
                     used_wh,
@@ -172,24 +278,31 @@ def validate_sorties(
                     start + s.touchdown_s,
                 )
             )
-    m = len(plan.cycle)
+    nodes = [v.node for v in plan_tl]
+    cycle = find_period(nodes, min_repeats=2) or nodes
+    m = len(cycle)
+    if analytic_ad_s is None:  # these sorties flown again and again
+        times = [v.time_s for v in plan_tl]
+        close = starts[-1] + specs[-1].touchdown_s + swap_s + specs[0].visit_done_s[0]
+        legs = np.diff([*times, close])
+        analytic_ad_s = analytic_ad_cycle(legs, sc.rate_matrix, nodes)
     cmp = compare_timelines(sc, plan_tl, flown, lap_visits=m, seed=seed)
     notes = [
-        f"{len(plan.sorties)} sorties with {plan.swap_s:g} s swaps: the AD includes the time "
-        "on the ground; the stub flies the legs, the swaps are the plan's"
+        f"{len(specs)} sorties with {swap_s:g} s swaps: the AD includes the time "
+        "on the ground; the vehicle flies the legs, the swaps are the plan's"
     ]
-    if [v.node for v in flown] != [v.node for v in plan_tl]:
+    if [v.node for v in flown] != nodes:
         notes.append("the vehicle visited the nodes in another order than planned")
     result = ValidationResult(
         scenario=sc.name,
-        route=plan.cycle.nodes,
+        route=tuple(sc.nodes[k].id for k in cycle),
         autopilot=autopilot,
         laps_planned=len(plan_tl) // m,
         laps_flown=len(flown) // m,
         flown_ad_s=cmp.flown.ad_s,
         flown_ci95_s=cmp.flown.ci95_s,
         planned_ad_s=cmp.planned.ad_s,
-        analytic_ad_s=plan.ad_s,
+        analytic_ad_s=analytic_ad_s,
         delivery_ratio=cmp.flown_flight.delivery_ratio,
         compared_delivery_planned=cmp.planned.delivery_ratio,
         compared_delivery_flown=cmp.flown.delivery_ratio,
@@ -239,4 +352,12 @@ def _legs(sc: Scenario, planned: list[Visit], flown: list[Visit]) -> tuple[Leg, 
     )
 
 
-__all__ = ["SortieFlight", "planned_timeline", "validate_sorties"]
+__all__ = [
+    "SortieFlight",
+    "SortieSpec",
+    "fly_sorties",
+    "planned_timeline",
+    "specs_of_files",
+    "specs_of_plan",
+    "validate_sorties",
+]
