@@ -33,6 +33,7 @@ from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.timelines import Visit, compare_timelines
 from mavferry.link.driver import VehicleLink
 from mavferry.link.stub import LocalStub
+from mavferry.mission.checks import MAX_PLANNED_ITEMS, check_flight_size, check_flyable
 from mavferry.mission.interpret import timeline
 from mavferry.mission.items import Mission, mavlink
 from mavferry.mission.sorties import SortiePlan, items_energy_wh, touchdown_s
@@ -125,9 +126,12 @@ def specs_of_files(
     cap = profile.capacity_wh
     for k, (mission, where) in enumerate(missions, start=1):
         labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
+        check_flyable(labelled, where=where)
         planned = planned_visits_for(
-            labelled, scenario, tol_m=radius_m, kinematics=kinematics, profile=profile
-        )
+            labelled, scenario, tol_m=radius_m, kinematics=kinematics, profile=profile,
+            max_items=MAX_PLANNED_ITEMS,
+        )  # fmt: skip
+        check_flight_size(labelled, planned, where=where, laps=None)
         if not planned:
             raise MavferryError(f"{where}: the mission visits no node of {scenario.name}")
         tl = timeline(labelled, speed_m_s=scenario.uav.speed_m_s, kinematics=kinematics,
