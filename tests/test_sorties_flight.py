@@ -110,3 +110,20 @@ def test_validate_flies_sortie_files_in_order(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert exc.value.code == 2 and len(err) == 1 and "--fly-laps" in err[0]
     assert _no_stub_left()
+
+
+def test_validate_refuses_a_mission_the_pack_cannot_fly_before_take_off(tmp_path, capsys):
+    quad = tmp_path / "quad.toml"
+    quad.write_text("[vehicle]\nbattery_mah = 5000\n")
+    whole = tmp_path / "whole.waypoints"
+    argv = ["compile", "network1", "--route", "A,B,C,D,C,B", "--laps", "3", "-o", str(whole)]
+    with pytest.raises(SystemExit) as exc:
+        main(argv)  # no pack declared: compiled
+    assert exc.value.code in (0, None)
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        main(["validate", "network1", str(whole), "--vehicle", str(quad)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and len(err) == 1, err
+    assert "needs 90.1 Wh" in err[0] and "50.4 Wh usable" in err[0] and "before take-off" in err[0]
+    assert _no_stub_left()

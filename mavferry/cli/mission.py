@@ -31,7 +31,13 @@ from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.mission.compiler import DEFAULT_ACCEPTANCE_RADIUS_M, DEFAULT_LAPS, compile_mission
 from mavferry.mission.fleet import DEFAULT_SEPARATION_M
 from mavferry.mission.formats import format_for, write_mission
-from mavferry.mission.sorties import EnergyError, mission_energy_wh, plan_sorties
+from mavferry.mission.sorties import (
+    EnergyError,
+    check_energy,
+    mission_energy_wh,
+    pack_words,
+    plan_sorties,
+)
 
 
 def route_from_dir(train_dir: Path) -> Route:
@@ -198,11 +204,7 @@ def compile_cmd(
     )
     energy_wh = mission_energy_wh(compiled)
     usable = profile.usable_wh
-    if usable is not None and energy_wh > usable:
-        raise EnergyError(
-            f"{output}: the mission needs {energy_wh:.1f} Wh, the pack has {usable:.1f} Wh usable "
-            f"({pack_words(profile)}): split it with --sorties"
-        )
+    check_energy(energy_wh, profile, where=str(output))
     warn_cap(sc, profile, kin)
     write_mission(compiled, output, kind, force=True)
     hover = sc.uav.hover_s
@@ -256,14 +258,6 @@ def compile_cmd(
                 ["reserve left %", summary["reserve_pct_left"]],
             ],
         )
-    )
-
-
-def pack_words(profile: VehicleProfile) -> str:
-    """``5000 mAh at 12.6 V less 20 % reserve``."""
-    return (
-        f"{profile.battery_mah:g} mAh at {profile.battery_v:g} V less "
-        f"{profile.reserve_pct:g} % reserve"
     )
 
 

@@ -27,6 +27,7 @@ from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.vehicle import Kinematics
 from mavferry.mission.formats import read_mission
+from mavferry.mission.sorties import check_energy, items_energy_wh
 from mavferry.pipeline.sorties import SortieFlight, fly_sorties, specs_of_files
 from mavferry.pipeline.validate import NODE_RADIUS_M, ValidationResult, validate_mission
 
@@ -138,6 +139,10 @@ def run_validation(
     profile = vehicle_profile(sc, wpnav_radius_m)
     mission = read_mission(mission_path)
     expect = Route.parse(expect_route) if expect_route is not None else None
+    if laps is None:  # a pack that cannot fly the whole mission: refused, nothing uploaded
+        hint = "refused before take-off (compile --sorties splits it)"
+        check_energy(items_energy_wh(mission, sc, profile), profile, where=str(mission_path),
+                     hint=hint)  # fmt: skip
     with flight_progress(enabled=progress) as on_visit:
         return validate_mission(
             sc, mission, where=str(mission_path), connect=connect, speedup=speedup, laps=laps,

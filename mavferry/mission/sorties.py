@@ -60,6 +60,26 @@ class EnergyError(MavferryError):
     """A plan that the vehicle's battery cannot fly."""
 
 
+def pack_words(profile: VehicleProfile) -> str:
+    """``5000 mAh at 12.6 V less 20 % reserve``."""
+    return (
+        f"{profile.battery_mah:g} mAh at {profile.battery_v:g} V less "
+        f"{profile.reserve_pct:g} % reserve"
+    )
+
+
+def check_energy(
+    energy_wh: float, profile: VehicleProfile, *, where: str, hint: str = "split it with --sorties"
+) -> None:
+    """EnergyError (exit 2, one line) when ``energy_wh`` exceeds the usable pack."""
+    usable = profile.usable_wh
+    if usable is not None and energy_wh > usable:
+        raise EnergyError(
+            f"{where}: the mission needs {energy_wh:.1f} Wh, the pack has {usable:.1f} Wh "
+            f"usable ({pack_words(profile)}): {hint}"
+        )
+
+
 def mission_energy_wh(compiled: CompiledMission) -> float:
     """Battery energy of a compiled mission (Wh), on its multicopter timeline."""
     return items_energy_wh(compiled.mission, compiled.scenario, compiled.vehicle)
@@ -481,10 +501,12 @@ __all__ = [
     "Sortie",
     "SortiePlan",
     "SplitChoice",
+    "check_energy",
     "items_energy_wh",
     "laps_per_battery",
     "long_run_plan",
     "mission_energy_wh",
+    "pack_words",
     "plan_sorties",
     "touchdown_s",
 ]

@@ -36,7 +36,7 @@ from mavferry.link.stub import LocalStub
 from mavferry.mission.checks import MAX_PLANNED_ITEMS, check_flight_size, check_flyable
 from mavferry.mission.interpret import timeline
 from mavferry.mission.items import Mission, mavlink
-from mavferry.mission.sorties import SortiePlan, items_energy_wh, touchdown_s
+from mavferry.mission.sorties import SortiePlan, check_energy, items_energy_wh, touchdown_s
 from mavferry.mission.visits import planned_visits_for
 from mavferry.pipeline.validate import NODE_RADIUS_M, Leg, ValidationResult, check_mission, fly
 from mavferry.timing.cycles import analytic_ad_cycle
@@ -137,6 +137,7 @@ def specs_of_files(
         tl = timeline(labelled, speed_m_s=scenario.uav.speed_m_s, kinematics=kinematics,
                       profile=profile)  # fmt: skip
         energy = items_energy_wh(labelled, scenario, profile)
+        check_energy(energy, profile, where=where, hint="refused before take-off")
         out.append(
             SortieSpec(
                 k,
