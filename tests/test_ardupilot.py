@@ -269,3 +269,54 @@ def test_unreachable_vehicle_is_one_line(tmp_path):
     )
     assert p.returncode != 0 and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
+# ---- batteries (issue 16): sorties against ArduCopter's own BATTERY_STATUS ----
+
+
+def _quad(tmp: Path, mah: int = 5000) -> Path:
+    path = tmp / f"quad{mah}.toml"
+    path.write_text(f"[vehicle]\nbattery_mah = {mah}\n")
+    return path
+
+
+def test_a_mission_the_pack_cannot_fly_is_refused_before_take_off(copter, tmp_path):
+    sc, wp = compiled(tmp_path, 1)  # 3 laps at 10 m/s: ~90 Wh, a 5 Ah pack has 50.4 usable
+    quad = _quad(tmp_path)
+    p = mavferry("validate", str(sc), str(wp), "--vehicle", str(quad), "--connect", copter.url)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert "50.4 Wh usable" in lines[0] and "refused before take-off" in lines[0]
+    with VehicleLink.connect(copter.url, timeout=20) as link:
+        assert link.download_wire() == []  # nothing was uploaded (SITL started with -w)
+    out = tmp_path / "whole.waypoints"
+    c = mavferry("compile", str(sc), "--route", ROUTES[1], "--laps", "3", "-o", str(out),
+                 "--vehicle", str(quad), "--kinematics", "multicopter")  # fmt: skip
+    assert c.returncode == 2 and "--sorties" in c.stderr and not out.exists()
+
+
+@pytest.mark.slow
+def test_sorties_fly_on_arducopter_with_the_reserve_intact(copter, tmp_path):
+    """compile --sorties, then validate the sortie files with --connect: each sortie
+    flown after a MAV_CMD_BATTERY_RESET; energy from BATTERY_STATUS within 3 % of the plan
+    (issue target; measured -0.25 / +0.14 %) and above the 20 % reserve at each landing.
+    SITL's unlimited pack: a finite one (+:batt5.json) is not refilled by BATTERY_RESET."""
+    sc = scenario_10ms(tmp_path, 1)
+    quad = _quad(tmp_path)
+    out = tmp_path / "m.waypoints"
+    c = mavferry("compile", str(sc), "--route", ROUTES[1], "--laps", "2", "-o", str(out),
+                 "--vehicle", str(quad), "--kinematics", "multicopter", "--sorties", "--json")  # fmt: skip
+    assert c.returncode == 0, c.stderr
+    files = [s["file"] for s in json.loads(c.stdout)["sorties"]]
+    assert len(files) == 2
+    p = mavferry("validate", str(sc), *files, "--vehicle", str(quad), "--kinematics",
+                 "multicopter", "--connect", copter.url, "--timeout", "20", "--json",
+                 timeout=600)  # fmt: skip
+    assert p.returncode == 0, p.stderr[-3000:]
+    res = json.loads(p.stdout)
+    assert res["verdict"] == "PASS" and abs(res["gap"]) < 0.01, res
+    assert res["autopilot"].startswith("ArduPilot")
+    for s in res["sorties"]:
+        assert s["visits_flown"] == s["visits_planned"]
+        assert s["energy_used_wh"] == pytest.approx(s["energy_planned_wh"], rel=0.03), s
+        assert 100 * (1 - s["energy_used_wh"] / 63.0) >= 20.0  # the reserve, from the vehicle

@@ -38,7 +38,14 @@ from mavferry.mission.interpret import timeline
 from mavferry.mission.items import Mission, mavlink
 from mavferry.mission.sorties import SortiePlan, check_energy, items_energy_wh, touchdown_s
 from mavferry.mission.visits import planned_visits_for
-from mavferry.pipeline.validate import NODE_RADIUS_M, Leg, ValidationResult, check_mission, fly
+from mavferry.pipeline.validate import (
+    NODE_RADIUS_M,
+    Leg,
+    ValidationResult,
+    check_mission,
+    fly,
+    probe,
+)
 from mavferry.timing.cycles import analytic_ad_cycle
 
 
@@ -235,6 +242,9 @@ def fly_sorties(
         else:
             url, autopilot = connect, connect
         link = stack.enter_context(VehicleLink.connect(url, timeout=connect_timeout_s))
+        if connect is not None:  # who flies it (the plan is the files', not re-planned)
+            facts = probe(link, vehicle, speed_m_s=sc.uav.speed_m_s, read_params=False)
+            autopilot = f"{facts.description} at {connect}"
         for s, start in zip(specs, starts, strict=True):
             mission = s.mission
             seqs = {q for q, it in enumerate(mission.items) if q > 0 and it.node_id}
