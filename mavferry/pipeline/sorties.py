@@ -1,0 +1,378 @@
+"""Fly a sortie plan and prove the delay it delivers, swaps included (issue 16).
+
+Every sortie of a :class:`~mavferry.mission.sorties.SortiePlan` is uploaded,
+flown and landed in turn on one autopilot (a ``sitl-stub`` started here, or
+``connect``), with :func:`mavferry.pipeline.validate.fly`. The planned timeline is
+the plan's: sortie k takes off ``touchdown + swap_s`` after sortie k−1 took
+off. The flown timeline keeps each sortie's flown visits (vehicle clock,
+MISSION_ITEM_REACHED) aligned on its planned first visit, so the swaps and
+the take-off to the first visit are the plan's (the stub has no battery to
+swap; the legs in the air are measured). The same seeded messages are replayed
+on both (:func:`mavferry.dtn.timelines.compare_timelines`): the AD with the
+downtime, planned and flown, and the verdict of :mod:`mavferry.pipeline.validate`.
+Before each sortie the battery is swapped (MAV_CMD_BATTERY_RESET), after it the
+energy used is read from BATTERY_STATUS; a sortie cut short (a battery failsafe's
+RTL) fails naming the sortie and the leg.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from mavferry.core.errors import MavferryError
+from mavferry.core.route import find_period
+from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.dtn.timelines import Visit, compare_timelines
+from mavferry.link.driver import VehicleLink
+from mavferry.link.stub import LocalStub
+from mavferry.mission.checks import MAX_PLANNED_ITEMS, check_flight_size, check_flyable
+from mavferry.mission.interpret import timeline
+from mavferry.mission.items import Mission, mavlink
+from mavferry.mission.sorties import SortiePlan, check_energy, items_energy_wh, touchdown_s
+from mavferry.mission.visits import planned_visits_for
+from mavferry.pipeline.validate import (
+    NODE_RADIUS_M,
+    Leg,
+    ValidationResult,
+    check_mission,
+    fly,
+    probe,
+)
+from mavferry.timing.cycles import analytic_ad_cycle
+
+
+@dataclass(frozen=True)
+class SortieFlight:
+    """One flown sortie."""
+
+    number: int
+    file: str
+    visits_planned: int
+    visits_flown: int
+    energy_planned_wh: float
+    energy_used_wh: float | None
+    """From BATTERY_STATUS after touchdown (energy_consumed, or current_consumed × the
+    nominal voltage where the vehicle reports no energy); None without a reading."""
+    reserve_pct_left_planned: float | None
+    first_s: float
+    """Planned completion of its first visit on the plan's clock (s)."""
+    touchdown_s: float
+    """Planned touchdown on the plan's clock (s)."""
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready."""
+        return {
+            "number": self.number,
+            "file": self.file,
+            "visits_planned": self.visits_planned,
+            "visits_flown": self.visits_flown,
+            "energy_planned_wh": self.energy_planned_wh,
+            "energy_used_wh": self.energy_used_wh,
+            "reserve_pct_left_planned": self.reserve_pct_left_planned,
+            "first_visit_s": self.first_s,
+            "touchdown_s": self.touchdown_s,
+        }
+
+
+@dataclass(frozen=True)
+class SortieSpec:
+    """One sortie to fly: its mission (nodes labelled) and what the plan says of it."""
+
+    number: int
+    where: str
+    mission: Mission
+    nodes: tuple[str, ...]
+    """Node of each planned visit, in order."""
+    visit_done_s: tuple[float, ...]
+    """Planned completion of each visit, from the start of the take-off."""
+    touchdown_s: float
+    energy_wh: float
+    reserve_pct_left: float | None
+
+
+def specs_of_plan(plan: SortiePlan, files: list[str]) -> list[SortieSpec]:
+    """The sorties of a plan, named by ``files``."""
+    out = []
+    for s, where in zip(plan.sorties, files, strict=True):
+        m = len(s.compiled.route)
+        nodes = tuple(s.compiled.route.nodes[k % m] for k in range(s.visits))
+        out.append(
+            SortieSpec(
+                s.number,
+                where,
+                check_mission(s.compiled.mission, plan.scenario, where=where),
+                nodes,
+                s.visit_done_s,
+                s.touchdown_s,
+                s.energy_wh,
+                s.reserve_pct_left,
+            )
+        )
+    return out
+
+
+def specs_of_files(
+    scenario: Scenario,
+    missions: list[tuple[Mission, str]],
+    *,
+    kinematics: Kinematics,
+    profile: VehicleProfile,
+    radius_m: float = NODE_RADIUS_M,
+) -> list[SortieSpec]:
+    """Sortie files read back (``mavferry validate SCEN FILE...``): planned visits from
+    their items, touchdown and energy as the planner has them."""
+    out = []
+    cap = profile.capacity_wh
+    for k, (mission, where) in enumerate(missions, start=1):
+        labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
+        check_flyable(labelled, where=where)
+        planned = planned_visits_for(
+            labelled, scenario, tol_m=radius_m, kinematics=kinematics, profile=profile,
+            max_items=MAX_PLANNED_ITEMS,
+        )  # fmt: skip
+        check_flight_size(labelled, planned, where=where, laps=None)
+        if not planned:
+            raise MavferryError(f"{where}: the mission visits no node of {scenario.name}")
+        tl = timeline(labelled, speed_m_s=scenario.uav.speed_m_s, kinematics=kinematics,
+                      profile=profile)  # fmt: skip
+        energy = items_energy_wh(labelled, scenario, profile)
+        check_energy(energy, profile, where=where, hint="refused before take-off")
+        out.append(
+            SortieSpec(
+                k,
+                where,
+                labelled,
+                tuple(v.node_id for v in planned),
+                tuple(v.done_s for v in planned),
+                touchdown_s(tl, kinematics, profile, scenario.uav.altitude_m),
+                energy,
+                None if cap is None else 100.0 * (1.0 - energy / cap),
+            )
+        )
+    return out
+
+
+def planned_timeline(
+    scenario: Scenario, specs: list[SortieSpec], swap_s: float
+) -> tuple[list[Visit], list[float]]:
+    """Visit completions of all the sorties on one clock (t = 0 at the first take-off), and
+    the take-off time of each sortie."""
+    visits: list[Visit] = []
+    starts: list[float] = []
+    t = 0.0
+    for s in specs:
+        starts.append(t)
+        visits += [Visit(scenario.index(n), t + d) for n, d in zip(s.nodes, s.visit_done_s,
+                                                                     strict=True)]  # fmt: skip
+        t += s.touchdown_s + swap_s
+    return visits, starts
+
+
+def validate_sorties(
+    plan: SortiePlan,
+    *,
+    files: list[str],
+    connect: str | None = None,
+    speedup: float = 0.0,
+    seed: int = 0,
+    tolerance: float = 0.02,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+    connect_timeout_s: float = 15.0,
+    idle_timeout_s: float = 15.0,
+    wall_timeout_s: float = 900.0,
+    on_visit: Callable[[str, int, float], None] | None = None,
+) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
+    """Fly every sortie of ``plan`` in order (module docstring); ``files`` name them."""
+    return fly_sorties(
+        plan.scenario, specs_of_plan(plan, files), swap_s=plan.swap_s, analytic_ad_s=plan.ad_s,
+        connect=connect, speedup=speedup, seed=seed, tolerance=tolerance,
+        kinematics=kinematics, profile=profile, connect_timeout_s=connect_timeout_s,
+        idle_timeout_s=idle_timeout_s, wall_timeout_s=wall_timeout_s, on_visit=on_visit,
+    )  # fmt: skip
+
+
+def fly_sorties(
+    sc: Scenario,
+    specs: list[SortieSpec],
+    *,
+    swap_s: float,
+    analytic_ad_s: float | None = None,
+    connect: str | None = None,
+    speedup: float = 0.0,
+    seed: int = 0,
+    tolerance: float = 0.02,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+    connect_timeout_s: float = 15.0,
+    idle_timeout_s: float = 15.0,
+    wall_timeout_s: float = 900.0,
+    on_visit: Callable[[str, int, float], None] | None = None,
+) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
+    """Fly ``specs`` in order on one autopilot (module docstring). ``analytic_ad_s`` (the
+    plan's long-run AD with swaps) defaults to the analytic AD of these sorties repeated."""
+    t_wall = time.monotonic()
+    vehicle = profile if profile is not None else sc.vehicle
+    plan_tl, starts = planned_timeline(sc, specs, swap_s)
+    flown: list[Visit] = []
+    flights: list[SortieFlight] = []
+    with contextlib.ExitStack() as stack:
+        if connect is None:
+            stub = stack.enter_context(
+                LocalStub(
+                    speedup=speedup,
+                    home=(sc.home_lat_deg, sc.home_lon_deg, 0.0),
+                    speed_m_s=sc.uav.speed_m_s,
+                    kinematics=kinematics,
+                    profile=vehicle,
+                    extra_args=("--battery-mah", f"{vehicle.battery_mah:g}")
+                    if vehicle.battery_mah is not None
+                    else (),
+                )
+            )
+            url, autopilot = stub.url, "sitl-stub (started here)"
+        else:
+            url, autopilot = connect, connect
+        link = stack.enter_context(VehicleLink.connect(url, timeout=connect_timeout_s))
+        if connect is not None:  # who flies it (the plan is the files', not re-planned)
+            facts = probe(link, vehicle, speed_m_s=sc.uav.speed_m_s, read_params=False)
+            autopilot = f"{facts.description} at {connect}"
+        for s, start in zip(specs, starts, strict=True):
+            mission = s.mission
+            seqs = {q for q, it in enumerate(mission.items) if q > 0 and it.node_id}
+
+            def visit_cb(seq: int, t: float, mission_: Any = mission) -> None:
+                if on_visit is not None:
+                    on_visit(mission_.items[seq].node_id or "?", seq, t)
+
+            _swap(link)
+            reached = fly(
+                link,
+                mission,
+                cycle_seqs=seqs,
+                max_visits=None,
+                idle_timeout_s=idle_timeout_s,
+                wall_timeout_s=wall_timeout_s,
+                on_visit=visit_cb,
+            )
+            said = link.last_text  # commands clear it
+            used_wh = _energy_used(link, vehicle)
+            if len(reached) != len(s.nodes):
+                done = s.nodes[: len(reached) + 1]
+                leg = f"{done[-2]}→{done[-1]}" if len(done) > 1 else f"home→{done[-1]}"
+                left = "" if link.battery is None else f", battery {link.battery[2]} % left"
+                raise MavferryError(
+                    f"{s.where}: FAIL: sortie {s.number} ended on leg {leg} after "
+                    f"{len(reached)} of its {len(s.nodes)} visits (last vehicle text "
+                    f"{said!r}{left})",
+                    exit_code=1,
+                )
+            t0 = reached[0][1]
+            first = start + s.visit_done_s[0]
+            for seq, t in reached:
+                node = mission.items[seq].node_id or ""
+                flown.append(Visit(sc.index(node), first + (t - t0)))
+            flights.append(
+                SortieFlight(
+                    s.number,
+                    s.where,
+                    len(s.nodes),
+                    len(reached),
+                    s.energy_wh,
+                    used_wh,
+                    s.reserve_pct_left,
+                    first,
+                    start + s.touchdown_s,
+                )
+            )
+    nodes = [v.node for v in plan_tl]
+    cycle = find_period(nodes, min_repeats=2) or nodes
+    m = len(cycle)
+    if analytic_ad_s is None:  # these sorties flown again and again
+        times = [v.time_s for v in plan_tl]
+        close = starts[-1] + specs[-1].touchdown_s + swap_s + specs[0].visit_done_s[0]
+        legs = np.diff([*times, close])
+        analytic_ad_s = analytic_ad_cycle(legs, sc.rate_matrix, nodes)
+    cmp = compare_timelines(sc, plan_tl, flown, lap_visits=m, seed=seed)
+    notes = [
+        f"{len(specs)} sorties with {swap_s:g} s swaps: the AD includes the time "
+        "on the ground; the vehicle flies the legs, the swaps are the plan's"
+    ]
+    if [v.node for v in flown] != nodes:
+        notes.append("the vehicle visited the nodes in another order than planned")
+    result = ValidationResult(
+        scenario=sc.name,
+        route=tuple(sc.nodes[k].id for k in cycle),
+        autopilot=autopilot,
+        laps_planned=len(plan_tl) // m,
+        laps_flown=len(flown) // m,
+        flown_ad_s=cmp.flown.ad_s,
+        flown_ci95_s=cmp.flown.ci95_s,
+        planned_ad_s=cmp.planned.ad_s,
+        analytic_ad_s=analytic_ad_s,
+        delivery_ratio=cmp.flown_flight.delivery_ratio,
+        compared_delivery_planned=cmp.planned.delivery_ratio,
+        compared_delivery_flown=cmp.flown.delivery_ratio,
+        tolerance=tolerance,
+        legs=_legs(sc, plan_tl, flown),
+        kinematics=kinematics,
+        flight_s=flown[-1].time_s - flown[0].time_s,
+        wall_s=time.monotonic() - t_wall,
+        notes=tuple(notes),
+    )
+    return result, tuple(flights)
+
+
+def _swap(link: VehicleLink) -> None:
+    """A fresh pack before a sortie: MAV_CMD_BATTERY_RESET to 100 % (SITL's swap); a vehicle
+    that does not know the command keeps its battery (the energy read back then shows it)."""
+    with contextlib.suppress(MavferryError):
+        link.command(mavlink.MAV_CMD_BATTERY_RESET, 255, 100)
+
+
+def _energy_used(link: VehicleLink, profile: VehicleProfile) -> float | None:
+    """Energy of the sortie just flown, from a fresh BATTERY_STATUS (Wh)."""
+    link.battery = None
+    with contextlib.suppress(MavferryError):
+        link.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_BATTERY_STATUS)
+    deadline = time.monotonic() + 2.0
+    while link.battery is None and time.monotonic() < deadline:
+        link.pump(0.05)
+    if link.battery is None:
+        return None
+    wh, mah, _ = link.battery
+    return wh if math.isfinite(wh) else mah * profile.battery_v / 1000.0
+
+
+def _legs(sc: Scenario, planned: list[Visit], flown: list[Visit]) -> tuple[Leg, ...]:
+    """Mean planned and flown time of each node-to-node leg flown in the air (swaps apart:
+    a leg across a swap is both planned and flown as the plan's)."""
+    sums: dict[tuple[int, int], list[float]] = {}
+    for k in range(min(len(planned), len(flown)) - 1):
+        key = (planned[k].node, planned[k + 1].node)
+        acc = sums.setdefault(key, [0.0, 0.0, 0.0])
+        acc[0] += planned[k + 1].time_s - planned[k].time_s
+        acc[1] += flown[k + 1].time_s - flown[k].time_s
+        acc[2] += 1
+    return tuple(
+        Leg(sc.nodes[a].id, sc.nodes[b].id, p / n, f / n) for (a, b), (p, f, n) in sums.items()
+    )
+
+
+__all__ = [
+    "SortieFlight",
+    "SortieSpec",
+    "fly_sorties",
+    "planned_timeline",
+    "specs_of_files",
+    "specs_of_plan",
+    "validate_sorties",
+]

@@ -1,0 +1,129 @@
+"""Sorties flown on the stub (issue 16): every sortie in order, the AD across the swaps."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+
+import psutil
+import pytest
+
+from mavferry.cli import main
+from mavferry.core.route import Route
+from mavferry.core.vehicle import VehicleProfile
+from mavferry.mission.sorties import plan_sorties
+from mavferry.pipeline.sorties import planned_timeline, specs_of_plan, validate_sorties
+
+pytestmark = pytest.mark.sitl
+
+
+def _no_stub_left() -> bool:
+    kids = psutil.Process().children(recursive=True)
+    return not [p for p in kids if "sitl_stub" in " ".join(p.cmdline())]
+
+
+@pytest.mark.parametrize("kinematics", ["constant", "multicopter"])
+def test_sorties_fly_in_order_and_the_ad_includes_the_swaps(network1, kinematics):
+    sc = dataclasses.replace(network1, vehicle=VehicleProfile(battery_mah=5000))
+    plan = plan_sorties(sc, Route.parse("A,B,C,D,C,B"), laps=6, kinematics=kinematics)
+    files = [f"s{s.number:02d}.waypoints" for s in plan.sorties]
+    val, flights = validate_sorties(plan, files=files, kinematics=kinematics)
+    assert val.passed and abs(val.gap) < 0.01
+    assert [f.visits_flown for f in flights] == [s.visits for s in plan.sorties]
+    if kinematics == "multicopter":  # the stub's own battery against the plan, per sortie
+        for f in flights:
+            assert f.energy_used_wh == pytest.approx(f.energy_planned_wh, rel=0.02)
+    # the replay on the planned timeline estimates the analytic long-run AD with the swaps
+    assert val.planned_ad_s == pytest.approx(plan.ad_s, rel=0.05)
+    assert val.planned_ad_s > 1.5 * plan.ad_without_swaps_s  # 120 s swaps are no detail here
+    visits, starts = planned_timeline(sc, specs_of_plan(plan, files), plan.swap_s)
+    gaps = [b - a for a, b in itertools.pairwise(starts)]
+    expected = [s.touchdown_s + 120.0 for s in plan.sorties[:-1]]
+    assert gaps == pytest.approx(expected)
+    assert len(visits) == 6 * len(plan.cycle)
+    assert _no_stub_left()
+
+
+def test_a_pack_smaller_than_planned_fails_naming_the_sortie_and_leg(network1):
+    from mavferry.core.errors import MavferryError
+
+    planned_for = dataclasses.replace(network1, vehicle=VehicleProfile(battery_mah=10000))
+    plan = plan_sorties(planned_for, Route.parse("A,B,C,D,C,B"), laps=3, kinematics="multicopter")
+    with pytest.raises(
+        MavferryError, match=r"s01: FAIL: sortie 1 ended on leg \w→\w after .*Crash"
+    ):
+        validate_sorties(
+            plan, files=["s01", "s02"][: len(plan.sorties)], kinematics="multicopter",
+            profile=VehicleProfile(battery_mah=5000),  # the stub's pack: half the plan's
+        )  # fmt: skip
+    assert _no_stub_left()
+
+
+@pytest.mark.slow
+def test_run_plans_and_flies_sorties_for_a_vehicle_with_a_pack(tmp_path, capsys):
+    quad = tmp_path / "quad.toml"
+    quad.write_text("[vehicle]\nbattery_mah = 5000\n")
+    out = tmp_path / "run"
+    argv = ["run", "network1", "--episodes", "40", "--laps", "4", "--out", str(out)]
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, "--vehicle", str(quad), "--json"])
+    cap = capsys.readouterr()
+    assert exc.value.code == 0, cap.err
+    doc = json.loads(cap.out)
+    so = doc["sorties"]
+    assert so["count"] == len(so["flights"]) >= 2 and doc["verdict"] == "PASS"
+    assert so["ad_with_swaps_s"] > so["ad_without_swaps_s"]
+    assert doc["validation"]["analytic_ad_s"] == pytest.approx(so["ad_with_swaps_s"])
+    assert all(f["energy_planned_wh"] <= so["usable_wh"] for f in so["flights"])
+    assert not (out / "mission.waypoints").exists()  # no unsplit mission the pack cannot fly
+    for k in range(1, so["count"] + 1):
+        assert (out / f"mission-s{k:02d}.waypoints").is_file()
+    assert "## Energy and sorties" in (out / "report.md").read_text()
+    assert _no_stub_left()
+
+
+def test_validate_flies_sortie_files_in_order(tmp_path, capsys):
+    """``mavferry validate SCEN FILE...``: the sortie files of compile --sorties, each flown
+    after a swap; energy planned vs used per sortie, the AD across the swaps."""
+    quad = tmp_path / "quad.toml"
+    quad.write_text("[vehicle]\nbattery_mah = 5000\n")
+    out = tmp_path / "m.waypoints"
+    common = ["--vehicle", str(quad), "--kinematics", "multicopter"]
+    argv = ["compile", "network1", "--route", "A,B,C,D,C,B", "--laps", "3", "-o", str(out)]
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, *common, "--sorties", "--json"])
+    files = [r["file"] for r in json.loads(capsys.readouterr().out)["sorties"]]
+    assert exc.value.code in (0, None) and len(files) >= 2
+    with pytest.raises(SystemExit) as exc:
+        main(["validate", "network1", *files, *common, "--json"])
+    cap = capsys.readouterr()
+    assert exc.value.code in (0, None), cap.err
+    doc = json.loads(cap.out)
+    assert doc["verdict"] == "PASS" and doc["ad_s"] == doc["flown_ad_s"]
+    assert [s["file"] for s in doc["sorties"]] == files
+    for s in doc["sorties"]:
+        assert s["energy_used_wh"] == pytest.approx(s["energy_planned_wh"], rel=0.02)
+    assert doc["analytic_ad_s"] > 1.5 * 199.49  # the swaps: network1's best cycle, no landing
+    with pytest.raises(SystemExit) as exc:
+        main(["validate", "network1", *files, "--fly-laps", "3"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and len(err) == 1 and "--fly-laps" in err[0]
+    assert _no_stub_left()
+
+
+def test_validate_refuses_a_mission_the_pack_cannot_fly_before_take_off(tmp_path, capsys):
+    quad = tmp_path / "quad.toml"
+    quad.write_text("[vehicle]\nbattery_mah = 5000\n")
+    whole = tmp_path / "whole.waypoints"
+    argv = ["compile", "network1", "--route", "A,B,C,D,C,B", "--laps", "3", "-o", str(whole)]
+    with pytest.raises(SystemExit) as exc:
+        main(argv)  # no pack declared: compiled
+    assert exc.value.code in (0, None)
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        main(["validate", "network1", str(whole), "--vehicle", str(quad)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and len(err) == 1, err
+    assert "needs 90.1 Wh" in err[0] and "50.4 Wh usable" in err[0] and "before take-off" in err[0]
+    assert _no_stub_left()
