@@ -6,8 +6,10 @@
 - :func:`greedy`: always fly to the node with the most pending traffic (to pick up
   and to deliver) per second of flight, on the expected-count model.
 - :func:`best_cycle`: search over cycles with repeated visits, minimising the
-  analytic AD: exhaustive over short cycles when that is cheap, then iterated
-  local search (insert / remove / replace a visit, reverse a segment).
+  analytic AD. Up to 12 nodes: exhaustive over short cycles when that is cheap,
+  then iterated local search (insert / remove / replace a visit, reverse a
+  segment), then the fast descent of :mod:`mavferry.timing.adsearch` on top.
+  Beyond: that fast search alone from the TSP tour (issue 12: 50-200 nodes).
 """
 
 from __future__ import annotations
@@ -19,9 +21,12 @@ import numpy as np
 from mavferry.core.route import Route, best_window, find_period
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.metrics import analytic_ad_idx
+from mavferry.timing import adsearch
 from mavferry.timing.search import descend, search_cycles
 
 HELD_KARP_MAX_NODES = 12
+#: Up to this size :func:`tsp` also tries nearest neighbour from every node + 2-opt (slow beyond).
+HEURISTIC_TOUR_MAX_NODES = 60
 
 
 def _ad(scenario: Scenario) -> Callable[[list[int]], float]:
@@ -107,9 +112,19 @@ def _heuristic_tour(legs: np.ndarray) -> list[int]:
 
 
 def tsp(scenario: Scenario) -> Route:
-    """Shortest tour, in the direction with the lower analytic AD."""
+    """Shortest tour (exact up to 12 nodes, else the shorter of
+    :func:`mavferry.timing.adsearch.short_tour` (nearest neighbour + 2-opt + Or-opt) and,
+    up to 60 nodes, nearest neighbour from every node + 2-opt), in the direction with the
+    lower analytic AD."""
     legs = np.asarray(scenario.leg_time_s)
-    tour = _held_karp(legs) if scenario.n <= HELD_KARP_MAX_NODES else _heuristic_tour(legs)
+    if scenario.n <= HELD_KARP_MAX_NODES:
+        tour = _held_karp(legs)
+    else:
+        tour = [int(x) for x in adsearch.short_tour(legs)]
+        if scenario.n <= HEURISTIC_TOUR_MAX_NODES:  # today's tour too: never a longer one
+            old = _heuristic_tour(legs)
+            if _tour_len(legs, old) < _tour_len(legs, tour) - 1e-9:
+                tour = old
     if scenario.n == 2:
         return Route.from_indices(scenario, tour)
     ad = _ad(scenario)
@@ -167,25 +182,42 @@ def best_cycle(
     restarts: int = 8,
     seed: int = 0,
     time_budget_s: float | None = None,
+    kicks: int | None = None,
 ) -> Route:
-    """The lowest-AD cycle found: exhaustive for short cycles, then iterated local search.
+    """The lowest-AD cycle found.
 
     Cycles may revisit nodes (never twice in a row) and are at most ``max_len``
-    visits long (default 2N + 2). Every cycle of length ≤ L is enumerated where
-    the count (N-1)^(L-1) stays under ``exhaustive_limit``; the local search then
-    starts from that best, the TSP tour, round robin and greedy, plus
-    ``restarts`` random perturbations of the incumbent (fewer if ``time_budget_s``
-    runs out: set it only where speed matters more than reproducibility).
-    Deterministic for a given ``seed`` (see :func:`search_cycles`).
+    visits long (default 2N + 2). Up to 12 nodes (network1-4): every cycle of
+    length ≤ L is enumerated where the count (N-1)^(L-1) stays under
+    ``exhaustive_limit``; the local search then starts from that best, the TSP
+    tour, round robin and greedy, plus ``restarts`` random perturbations of the
+    incumbent (fewer if ``time_budget_s`` runs out: set it only where speed
+    matters more than reproducibility; see :func:`search_cycles`); then the fast
+    descent of :mod:`mavferry.timing.adsearch` from that result (it can only
+    improve it). Beyond 12 nodes: :func:`mavferry.timing.adsearch.search` from the
+    TSP tour both ways with ``kicks`` perturbations (default 32 up to 50 nodes,
+    16 up to 100, 8 beyond). Deterministic for a given ``seed``.
     """
-    starts = [
-        r.validate(scenario) for r in (tsp(scenario), round_robin(scenario), greedy(scenario))
-    ]
-    _, best = search_cycles(
-        _ad(scenario), scenario.n, starts, max_len=max_len or 2 * scenario.n + 2,
-        exhaustive_limit=exhaustive_limit, restarts=restarts, seed=seed,
-        time_budget_s=time_budget_s,
-    )  # fmt: skip
+    legs, rates = np.asarray(scenario.leg_time_s), scenario.rate_matrix
+    n = scenario.n
+    max_len = max_len or 2 * n + 2
+    t = tsp(scenario).validate(scenario)
+    if n <= HELD_KARP_MAX_NODES:
+        starts = [t] + [r.validate(scenario) for r in (round_robin(scenario), greedy(scenario))]
+        _, best = search_cycles(
+            _ad(scenario), n, starts, max_len=max_len, exhaustive_limit=exhaustive_limit,
+            restarts=restarts, seed=seed, time_budget_s=time_budget_s,
+        )  # fmt: skip
+        _, polished = adsearch.descend(legs, rates, best, max_len=max_len)
+        if adsearch.cycle_ad(legs, rates, polished) < _ad(scenario)(best) - 1e-9:
+            best = [int(x) for x in polished]
+    else:
+        if kicks is None:
+            kicks = 32 if n <= 50 else 16 if n <= 100 else 8
+        _, found, _ = adsearch.search(
+            legs, rates, [t, t[::-1]], max_len=max_len, kicks=kicks, seed=seed
+        )
+        best = [int(x) for x in found]
     return Route.from_indices(scenario, best).canonical()
 
 
