@@ -68,3 +68,18 @@ def test_rollout_rejects_invalid_action(network1):
     model = FerryModel.of(network1)
     with pytest.raises(ValueError, match="not a valid next node"):
         rollout(model, lambda w, a, p: p, steps=3)
+
+
+def test_a_policy_that_never_visits_every_node_is_labelled_not_silently_returned():
+    from mavferry.core.io import bundled_scenario
+    from mavferry.core.scenario import load_scenario
+
+    sc = load_scenario(bundled_scenario("network1"))
+    model = FerryModel.of(sc)
+
+    def ping_pong(waiting, aboard, pos, prev=None):
+        return 1 if pos == 0 else 0
+
+    ex = extract_route(sc, model, ping_pong, starts=[0, 1])
+    assert not ex.covers and ex.how == "misses-nodes" and ex.ad_s == float("inf")
+    assert set(ex.route.nodes) == {"A", "B"}

@@ -3,7 +3,10 @@
 Each training run is a fresh subprocess (:mod:`mavferry.learners.benchrun`), so
 the peak RSS reported is that run's own. Targets (issue 3): AD ≤ TSP and within
 2 % of best-cycle on network1-4; td0 < 30 s, dqn < 120 s per network; RSS <
-150 MB td0 / 600 MB dqn; 20 nodes within 5 % of best-cycle in < 120 s.
+150 MB td0 / 600 MB dqn. Issue 12, at 20 nodes and more (``--random``: the
+scenarios of :func:`mavferry.learners.benchrun.issue_scenario`): the learned route
+visits every node, AD ≤ 1.03 × the best known (the better of best-cycle and TSP),
+train < 60 s up to 50 nodes and < 180 s at 80; RSS < 1 GB.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from typing import Annotated, Any
 
 import typer
@@ -58,9 +62,16 @@ def verdict(row: dict[str, Any]) -> str:
             miss.append(">2% best")
         if row["train_s"] > TIME_TARGET_S[row["algo"]]:
             miss.append("time")
-    if row["nodes"] >= 20 and (row["vs_best"] > 1.05 or row["train_s"] > 120.0):
-        miss.append(">5%/120s")
-    if row["peak_rss_mb"] > RSS_TARGET_MB[row["algo"]]:
+    if row["nodes"] >= 20:
+        if not row.get("covers", True):
+            miss.append("misses nodes")
+        if row["vs_best"] > 1.03:
+            miss.append(">3% best")
+        if row["train_s"] > (60.0 if row["nodes"] <= 50 else 180.0):
+            miss.append("time")
+        if row["peak_rss_mb"] > 1000.0:
+            miss.append("RSS")
+    elif row["peak_rss_mb"] > RSS_TARGET_MB[row["algo"]]:
         miss.append("RSS")
     return "ok" if not miss else "MISS " + ",".join(miss)
 
@@ -73,14 +84,23 @@ def bench_learners(
         int | None, typer.Option(help="Override the algos' default episodes.")
     ] = None,
     random_sizes: Annotated[
-        str, typer.Option("--random", help="Sizes of the random scenarios (seed 0).")
-    ] = "10,20",
+        str, typer.Option("--random", help="Node counts of the issue-12 scale scenarios.")
+    ] = "20",
+    kinds: Annotated[
+        str, typer.Option("--kinds", help="Scale scenario kinds: hot,uniform,cluster.")
+    ] = "hot",
+    scenario_seeds: Annotated[
+        str, typer.Option("--scenario-seeds", help="Seeds of the scale scenarios, e.g. 0,1,2.")
+    ] = "0",
+    networks: Annotated[
+        bool, typer.Option("--networks/--no-networks", help="Include network1-4.")
+    ] = True,
     timeout_s: Annotated[float, typer.Option(help="Limit per training run (s).")] = 900.0,
     as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
 ) -> None:
     """Route AD vs TSP and best-cycle, train time and peak RSS of each learner (fresh processes)."""
     from mavferry.dtn.metrics import analytic_ad
-    from mavferry.learners.benchrun import scenario_of
+    from mavferry.learners.benchrun import KINDS, scenario_of
     from mavferry.planners.baselines import best_cycle, tsp
 
     algo_list = [a.strip() for a in algos.split(",") if a.strip()]
@@ -88,15 +108,25 @@ def bench_learners(
         raise MavferryError(f"--algo {algos!r}: comma-separated td0 and/or dqn")
     try:
         sizes = [int(s) for s in random_sizes.split(",") if s.strip()]
+        sc_seeds = [int(s) for s in scenario_seeds.split(",") if s.strip()]
     except ValueError:
-        raise MavferryError(f"--random {random_sizes!r}: comma-separated node counts") from None
-    specs = [f"network{k}" for k in range(1, 5)] + [f"random:{n}:0" for n in sizes]
+        raise MavferryError(
+            f"--random {random_sizes!r} / --scenario-seeds {scenario_seeds!r}: comma-separated "
+            "integers"
+        ) from None
+    kind_list = [k.strip() for k in kinds.split(",") if k.strip()]
+    if any(k not in KINDS for k in kind_list):
+        raise MavferryError(f"--kinds {kinds!r}: comma-separated {', '.join(KINDS)}")
+    specs = [f"network{k}" for k in range(1, 5)] if networks else []
+    specs += [f"{k}:{n}:{s}" for n in sizes for k in kind_list for s in sc_seeds]
     rows: list[dict[str, Any]] = []
     con = out_console(True)
     for spec in specs:
         sc = scenario_of(spec)
         ad_tsp = analytic_ad(sc, tsp(sc))
-        ad_best = analytic_ad(sc, best_cycle(sc))
+        t_search = time.perf_counter()
+        ad_best = min(analytic_ad(sc, best_cycle(sc)), ad_tsp)  # best known
+        search_s = time.perf_counter() - t_search
         for algo in algo_list:
             con.print(f"bench learners: {algo} on {sc.name} ...", highlight=False)
             res = run_worker(algo, spec, seed, episodes, timeout_s)
@@ -106,6 +136,7 @@ def bench_learners(
                 **res,
                 "tsp_ad_s": ad_tsp,
                 "best_cycle_ad_s": ad_best,
+                "search_s": search_s,
                 "vs_tsp": res["ad_s"] / ad_tsp,
                 "vs_best": res["ad_s"] / ad_best,
                 "seed_time_ratio": (
@@ -124,7 +155,8 @@ def bench_learners(
     out_console(False).print(
         table(
             f"Learners (seed {seed}): route AD vs TSP and best-cycle, training cost "
-            "(seed time ratio = seed's Table II time / ours; ref.[2] = Table IV / ours)",
+            "(seed time ratio = seed's Table II time / ours; ref.[2] = Table IV / ours; "
+            "/best = ÷ the best known, min of best-cycle and TSP)",
             [
                 "scenario",
                 "algo",
@@ -132,6 +164,7 @@ def bench_learners(
                 "/TSP",
                 "/best",
                 "route from",
+                "visits",
                 "train s",
                 "RSS MB",
                 "seed MB",
@@ -147,6 +180,7 @@ def bench_learners(
                     f"{r['vs_tsp']:.3f}",
                     f"{r['vs_best']:.3f}",
                     r["extraction"],
+                    f"{len(r['route'])}",
                     r["train_s"],
                     f"{r['peak_rss_mb']:.0f}",
                     r["seed_mb"],

@@ -3,7 +3,9 @@
 ``python -m mavferry.learners.benchrun ALGO SCENARIO SEED [EPISODES]`` prints one
 JSON line: route, analytic AD, how it was extracted, train wall time, and the
 peak RSS of this process (so that each run's peak is its own). SCENARIO is a
-bundled name (``network1``) or ``random:N:SEED``.
+bundled name (``network1``), ``random:N:SEED`` (:func:`random_scenario`) or
+``KIND:N:SEED`` with KIND ``hot``, ``uniform`` or ``cluster`` (:func:`issue_scenario`,
+the scale scenarios of issue 12).
 """
 
 from __future__ import annotations
@@ -12,15 +14,64 @@ import json
 import resource
 import sys
 
-from mavferry.core.scenario import Scenario, load_scenario, random_scenario
+import numpy as np
+
+from mavferry.core import geo
+from mavferry.core.scenario import Node, Scenario, Uav, load_scenario, random_scenario
 from mavferry.learners import registry
+
+#: Scenario kinds of :func:`issue_scenario`.
+KINDS = ("hot", "uniform", "cluster")
+
+
+def issue_scenario(n: int, *, seed: int = 0, kind: str = "hot") -> Scenario:
+    """Issue 12's scale scenarios: ``n`` nodes in a 6 km × 6 km square at 20 m/s, every
+    ordered pair 0.01 msg/s; ``hot``: three random source nodes at 0.05 msg/s to every
+    node; ``uniform``: no hot sources; ``cluster``: as ``hot`` with the nodes in two
+    Gaussian clusters (σ = 500 m) 5.7 km apart. Seeded by (seed, n, kind)."""
+    if kind not in KINDS:
+        raise ValueError(f"kind {kind!r} is not one of {', '.join(KINDS)}")
+    span = 6000.0
+    rng = np.random.default_rng([seed, n, KINDS.index(kind)])
+    if kind == "cluster":
+        half = n // 2
+        centre = np.array([span / 3, span / 3])
+        xy = np.vstack(
+            [
+                rng.normal(0.0, span / 12, size=(half, 2)) - centre,
+                rng.normal(0.0, span / 12, size=(n - half, 2)) + centre,
+            ]
+        )
+    else:
+        xy = rng.uniform(-span / 2, span / 2, size=(n, 2))
+    lats, lons = geo.LocalFrame(41.3, -7.75).to_lat_lon(xy[:, 0], xy[:, 1])
+    rates = np.full((n, n), 0.01)
+    if kind != "uniform":
+        rates[rng.choice(n, size=min(3, n), replace=False), :] = 0.05
+    np.fill_diagonal(rates, 0.0)
+    ids = [f"N{k:02d}" if n <= 100 else f"N{k:03d}" for k in range(n)]
+    nodes = tuple(Node(ids[k], float(lats[k]), float(lons[k])) for k in range(n))
+    return Scenario(
+        name=f"{kind}{n}-s{seed}",
+        uav=Uav(speed_m_s=20.0, altitude_m=40.0),
+        nodes=nodes,
+        rates=tuple(tuple(float(x) for x in row) for row in rates),
+        home_lat_deg=nodes[0].lat_deg,
+        home_lon_deg=nodes[0].lon_deg,
+        source=f"<issue12 {kind} n={n} seed={seed}>",
+    )
 
 
 def scenario_of(spec: str) -> Scenario:
-    """``network1`` → bundled scenario; ``random:20:0`` → ``random_scenario(20, seed=0)``."""
-    if spec.startswith("random:"):
+    """``network1`` → bundled scenario; ``random:20:0`` → ``random_scenario(20, seed=0)``;
+    ``hot:50:1`` → ``issue_scenario(50, seed=1, kind="hot")``."""
+    kind = spec.split(":")[0]
+    if kind == "random":
         _, n, seed = spec.split(":")
         return random_scenario(int(n), seed=int(seed))
+    if kind in KINDS:
+        _, n, seed = spec.split(":")
+        return issue_scenario(int(n), seed=int(seed), kind=kind)
     from mavferry.core.io import bundled_scenario
 
     return load_scenario(bundled_scenario(spec))
@@ -44,6 +95,8 @@ def run(algo: str, spec: str, seed: int, episodes: int | None) -> dict[str, obje
         "route": list(res.route.nodes),
         "ad_s": res.extraction.ad_s,
         "extraction": res.extraction.how,
+        "covers": len(set(res.route.nodes)) == sc.n,
+        "features": res.config.get("features"),
         "train_s": res.train_s,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }

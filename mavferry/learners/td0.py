@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -53,15 +53,17 @@ from mavferry.dtn.model import FerryModel
 from mavferry.learners.common import LearningCurve, Progress, TrainResult, model_from_meta
 from mavferry.planners.extract import extract_route
 
-Features = Literal["seed", "position"]
+Features = Literal["seed", "position", "anchored", "auto"]
+#: ``features="auto"``: position features up to this many nodes, anchored ones beyond.
+AUTO_POSITION_MAX_NODES = 12
 
 
 @dataclass(frozen=True)
 class TD0Config:
     """Hyperparameters of :func:`train` (seed Table I unless noted)."""
 
-    episodes: int = 100
-    """Training episodes (Table I: 10,000; see the module docstring)."""
+    episodes: int | None = None
+    """Training episodes (Table I: 10,000); None: 100 (seed/position features), 20 (anchored)."""
     max_steps: int = 200
     """Actions per episode (Table I: 200)."""
     alpha: float = 0.3
@@ -74,21 +76,44 @@ class TD0Config:
     """Factor applied to α and ε at each decay point (Algorithm 3: 0.5)."""
     decay_every: float = 0.2
     """Decay points as a fraction of the episodes (Algorithm 3: every 20 %)."""
-    features: Features = "position"
-    """``"seed"``: observation + bias (eq. 12); ``"position"`` (default, see docs/learners.md):
-    plus the count block ⊗ one-hot position."""
+    features: Features = "auto"
+    """``"seed"``: observation + bias (eq. 12); ``"position"``: plus the count block ⊗ one-hot
+    position; ``"anchored"``: four features relative to a reference cycle, one weight vector
+    for any N (:mod:`mavferry.learners.anchored`, issue 12); ``"auto"`` (default): position up
+    to 12 nodes, anchored beyond (constant-velocity timing; position under multicopter)."""
+    anchor: Literal["best-cycle", "tsp"] = "best-cycle"
+    """Anchored features: the reference cycle (warm start): the best-cycle search's route or
+    the TSP tour. Its search time counts in ``train_s``."""
+    anchor_beta: float = 0.001
+    """Anchored features: β (1/s) of eq. 6 and of the discount (docs/learners.md, issue 12)."""
+    candidates: int = 10
+    """Anchored features: actions are the reference's successors plus this many nearest nodes."""
+    warm: bool = True
+    """Anchored features: start from w = (−1, −1, 1, 0), the reference cycle's exact value on
+    the expected-count model; False: from zero."""
     reward_scale: float | None = None
     """Rewards are multiplied by this; None: 1 / (F · mean_leg²)."""
     seed: int = 0
     """Seeds the environment's traffic, its random starts and the ε-greedy choices."""
 
     def __post_init__(self) -> None:
-        if self.episodes < 1 or self.max_steps < 1:
+        if (self.episodes is not None and self.episodes < 1) or self.max_steps < 1:
             raise ValueError("episodes and max_steps must be >= 1")
         if not 0 < self.alpha <= 1 or not 0 <= self.epsilon <= 1 or self.beta < 0:
             raise ValueError("need 0 < alpha <= 1, 0 <= epsilon <= 1, beta >= 0")
-        if self.features not in ("seed", "position"):
-            raise ValueError(f"features {self.features!r} is not 'seed' or 'position'")
+        if self.features not in ("seed", "position", "anchored", "auto"):
+            raise ValueError(f"features {self.features!r}: seed, position, anchored or auto")
+        if self.anchor not in ("best-cycle", "tsp") or self.anchor_beta < 0 or self.candidates < 1:
+            raise ValueError("need anchor best-cycle|tsp, anchor_beta >= 0, candidates >= 1")
+
+    def resolved(self, n: int, *, multicopter: bool = False) -> TD0Config:
+        """This config with ``features`` and ``episodes`` made explicit for an N-node network."""
+        feats = self.features
+        if feats == "auto":
+            big = n > AUTO_POSITION_MAX_NODES and not multicopter
+            feats = "anchored" if big else "position"
+        eps = self.episodes or (20 if feats == "anchored" else 100)
+        return replace(self, features=feats, episodes=eps)
 
 
 class TD0Agent:
@@ -201,12 +226,17 @@ class TD0Agent:
         """Rebuild the agent saved by :meth:`save` for ``scenario`` (ValueError on a mismatch)."""
         with np.load(Path(path), allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
-            w_base, w_pos = data["w_base"], data["w_pos"]
+            arrays = {k: data[k] for k in data.files if k != "meta"}
         if meta.get("algo") != "td0" or int(meta["n"]) != scenario.n:
             raise ValueError(
                 f"{path}: a {meta.get('algo')} model for {meta.get('n')} nodes, "
                 f"not td0 for {scenario.n}-node {scenario.name!r}"
             )
+        if meta.get("features") == "anchored":
+            from mavferry.learners.anchored import AnchoredAgent
+
+            return AnchoredAgent.from_meta(meta, arrays["w"], scenario)  # type: ignore[return-value]
+        w_base, w_pos = arrays["w_base"], arrays["w_pos"]
         model = model_from_meta(meta, scenario)
         if w_base.shape != (model.obs_size + 1,):
             raise ValueError(f"{path}: weights of shape {w_base.shape} do not fit {model.obs_size}")
@@ -225,14 +255,29 @@ def train(
     """Algorithm 3: ε-greedy episodes on the message-level env, eq. 13 after every action.
 
     Pass a :class:`FerryEnv` to choose its timing (``kinematics=``, ``profile=``);
-    a :class:`Scenario` gets the constant-velocity env."""
+    a :class:`Scenario` gets the constant-velocity env. ``features="anchored"`` (the
+    default beyond 12 nodes) runs :func:`mavferry.learners.anchored.train_anchored`
+    from the reference cycle ``cfg.anchor``."""
     env = (
         env_or_scenario
         if isinstance(env_or_scenario, FerryEnv)
         else FerryEnv(env_or_scenario, beta=cfg.beta, max_steps=cfg.max_steps)
     )
+    cfg = cfg.resolved(env.model.n, multicopter=env.model.multicopter)
+    assert cfg.episodes is not None
+    if cfg.features == "anchored":
+        from mavferry.learners.anchored import train_anchored
+        from mavferry.planners.baselines import best_cycle, tsp
+
+        t_ref = time.perf_counter()
+        sc = env.scenario
+        ref = (best_cycle(sc, seed=cfg.seed) if cfg.anchor == "best-cycle" else tsp(sc)).indices(sc)
+        return train_anchored(
+            cfg, env, ref, progress=progress, anchor_s=time.perf_counter() - t_ref
+        )
     env.max_steps = cfg.max_steps
     model = env.model
+    assert cfg.features in ("seed", "position")
     agent = TD0Agent(model, features=cfg.features, reward_scale=cfg.reward_scale)
     rng = np.random.default_rng(cfg.seed)
     n = model.n

@@ -196,7 +196,7 @@ def best_cycle(
     descent of :mod:`mavferry.timing.adsearch` from that result (it can only
     improve it). Beyond 12 nodes: :func:`mavferry.timing.adsearch.search` from the
     TSP tour both ways with ``kicks`` perturbations (default 32 up to 50 nodes,
-    16 up to 100, 8 beyond). Deterministic for a given ``seed``.
+    8 up to 100, 4 beyond). Deterministic for a given ``seed``.
     """
     legs, rates = np.asarray(scenario.leg_time_s), scenario.rate_matrix
     n = scenario.n
@@ -213,7 +213,7 @@ def best_cycle(
             best = [int(x) for x in polished]
     else:
         if kicks is None:
-            kicks = 32 if n <= 50 else 16 if n <= 100 else 8
+            kicks = 32 if n <= 50 else 8 if n <= 100 else 4
         _, found, _ = adsearch.search(
             legs, rates, [t, t[::-1]], max_len=max_len, kicks=kicks, seed=seed
         )

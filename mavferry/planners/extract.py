@@ -20,7 +20,7 @@ scored by :meth:`mavferry.timing.legs.CycleTimes.ad` under the same model and pr
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,6 +49,8 @@ class Extraction:
     """The node indices visited by the greedy rollout (start included)."""
     ad_s: float
     """Analytic AD of ``route`` (under the model's kinematics)."""
+    covers: bool = True
+    """False: the policy never visits some node, ``route`` misses it and ``ad_s`` is inf."""
 
     @property
     def start(self) -> int:
@@ -57,7 +59,10 @@ class Extraction:
 
     @property
     def how(self) -> str:
-        """``"cycle"`` or ``"best-window"`` (for tables and JSON)."""
+        """``"cycle"``, ``"best-window"`` or ``"misses-nodes"`` (a route that does not visit
+        every node: never to be compiled or flown; for tables and JSON)."""
+        if not self.covers:
+            return "misses-nodes"
         return "cycle" if self.settled else "best-window"
 
 
@@ -93,17 +98,20 @@ def extract_route(
     *,
     start: int | None = None,
     steps: int | None = None,
+    starts: Sequence[int] | None = None,
 ) -> Extraction:
     """Algorithm 4: roll out ``policy`` greedily and return its repeating cycle as a Route.
 
     ``start=None`` rolls out from every reset state (empty buffers, UAV at each
     node in turn: the environment's random start) and keeps the cycle with the
-    lowest analytic AD, a settled one before any fallback window. Every
-    candidate is a cycle the policy itself flies; nothing is optimised here.
+    lowest analytic AD, a settled one before any fallback window (``starts``: only
+    from those nodes). Every candidate is a cycle the policy itself flies; nothing
+    is optimised here.
     """
     if start is not None:
         return _extract_one(scenario, model, policy, start=start, steps=steps)
-    cands = [_extract_one(scenario, model, policy, start=k, steps=steps) for k in range(scenario.n)]
+    from_ = range(scenario.n) if starts is None else starts
+    cands = [_extract_one(scenario, model, policy, start=k, steps=steps) for k in from_]
     return min(cands, key=lambda e: (not e.settled, e.ad_s))
 
 
@@ -135,4 +143,5 @@ def _extract_one(
         settled=settled,
         rollout=tuple(seq),
         ad_s=score(route.indices(scenario)),
+        covers=len(set(cycle)) == n,
     )
