@@ -156,11 +156,11 @@ class AnchoredAgent:
         """V(s, w) = w·ψ(s)."""
         return float(self.w @ self.features(waiting, aboard, self.phase(waiting, pos)))
 
-    def q_values(
-        self, waiting: np.ndarray, aboard: np.ndarray, pos: int, prev: int | None = None
-    ) -> np.ndarray:
-        """Eq. 7's r_k + e^{−β t_k} V(s'_k) for the candidates k of ``pos`` (s'_k: the expected
-        next state, at phase ``next visit of k in ρ``); −inf for every other node."""
+    def candidate_features(
+        self, waiting: np.ndarray, aboard: np.ndarray, pos: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """For the candidates k of ``pos``: (k, scaled eq. 6 reward r_k, discount e^{−β t_k},
+        ψ(s'_k)) with s'_k the expected next state at phase "next visit of k in ρ"."""
         c = self.cand[pos]
         t = self.legs[pos, c]
         qs = self.tab.nxt[self.phase(waiting, pos), c]
@@ -183,8 +183,16 @@ class AnchoredAgent:
             ],
             axis=1,
         )
+        return c, rew, np.exp(-self.beta * t), psi
+
+    def q_values(
+        self, waiting: np.ndarray, aboard: np.ndarray, pos: int, prev: int | None = None
+    ) -> np.ndarray:
+        """Eq. 7's r_k + e^{−β t_k} V(s'_k) for the candidates k of ``pos``
+        (:meth:`candidate_features`); −inf for every other node."""
+        c, rew, disc, psi = self.candidate_features(waiting, aboard, pos)
         out = np.full(self.model.n, -np.inf)
-        out[c] = rew + np.exp(-self.beta * t) * (psi @ self.w)
+        out[c] = rew + disc * (psi @ self.w)
         return out
 
     def policy(

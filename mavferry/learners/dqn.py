@@ -33,8 +33,9 @@ from __future__ import annotations
 import json
 import time
 from collections import deque
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -46,13 +47,17 @@ from mavferry.dtn.model import FerryModel
 from mavferry.learners.common import LearningCurve, Progress, TrainResult, model_from_meta
 from mavferry.planners.extract import extract_route
 
+#: ``features="auto"``: observation features up to this many nodes, anchored ones beyond.
+AUTO_OBSERVATION_MAX_NODES = 12
+
 
 @dataclass(frozen=True)
 class DQNConfig:
     """Hyperparameters of :func:`train` (seed Table I where it gives one)."""
 
-    episodes: int = 100
-    """Training episodes (Table I: 10,000 × 50,000 steps, far beyond the time target)."""
+    episodes: int | None = None
+    """Training episodes (Table I: 10,000 × 50,000 steps, far beyond the time target); None:
+    100 (observation features), 20 (anchored)."""
     max_steps: int = 200
     """Actions per episode."""
     batch_size: int = 200
@@ -89,13 +94,43 @@ class DQNConfig:
     """Rewards are multiplied by this; None: 1 / (F · mean_leg²)."""
     device: str = "auto"
     """``auto`` (CUDA when present), ``cpu`` or ``cuda``."""
+    features: Literal["auto", "observation", "anchored"] = "auto"
+    """``observation``: the network reads the N²+2N observation and outputs N Q-values;
+    ``anchored`` (issue 12): one shared network scores each candidate next node from six
+    features (the anchored ψ of its expected next state, its eq. 6 reward and discount,
+    :mod:`mavferry.learners.anchored`); ``auto`` (default): observation up to 12 nodes,
+    anchored beyond (constant-velocity timing)."""
+    anchor: Literal["best-cycle", "tsp"] = "best-cycle"
+    """Anchored: the reference cycle (its search time counts in ``train_s``)."""
+    anchor_beta: float = 0.001
+    """Anchored: β (1/s) of eq. 6 and of the discount (docs/learners.md)."""
+    candidates: int = 10
+    """Anchored: actions are the reference's successors plus this many nearest nodes."""
+    warm: bool = True
+    """Anchored: Q(s, k) = r_k + γ_k (w₀·ψ(s'_k) + f(φ)) with w₀ = (−1, −1, 1, 0), the exact
+    value of the reference, and the network f's last layer zero at the start."""
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.episodes < 1 or self.max_steps < 1 or self.batch_size < 1:
-            raise ValueError("episodes, max_steps and batch_size must be >= 1")
+        if (self.episodes is not None and self.episodes < 1) or self.max_steps < 1:
+            raise ValueError("episodes and max_steps must be >= 1")
+        if self.batch_size < 1:
+            raise ValueError("batch_size must be >= 1")
         if not 0 <= self.epsilon_end <= self.epsilon_start <= 1:
             raise ValueError("need 0 <= epsilon_end <= epsilon_start <= 1")
+        if self.features not in ("auto", "observation", "anchored"):
+            raise ValueError(f"features {self.features!r}: auto, observation or anchored")
+
+    def resolved(self, n: int, *, multicopter: bool = False) -> DQNConfig:
+        """This config with ``features`` and ``episodes`` made explicit for an N-node network."""
+        feats = self.features
+        if feats == "auto":
+            feats = (
+                "anchored" if n > AUTO_OBSERVATION_MAX_NODES and not multicopter else "observation"
+            )
+        return replace(
+            self, features=feats, episodes=self.episodes or (20 if feats == "anchored" else 100)
+        )
 
 
 class DuelingHead(nn.Module):
@@ -195,6 +230,8 @@ class DQNAgent:
                 f"{path}: a {meta.get('algo')} model for {meta.get('n')} nodes, "
                 f"not dqn for {scenario.n}-node {scenario.name!r}"
             )
+        if meta.get("features") == "anchored":
+            return AnchoredDQNAgent.load_meta(path, meta, scenario)  # type: ignore[return-value]
         model = model_from_meta(meta, scenario)
         dev = _device(device)
         dueling = bool(meta.get("dueling", False))
@@ -213,6 +250,10 @@ def train(
         if isinstance(env_or_scenario, FerryEnv)
         else FerryEnv(env_or_scenario, beta=cfg.beta, max_steps=cfg.max_steps)
     )
+    cfg = cfg.resolved(env.model.n, multicopter=env.model.multicopter)
+    assert cfg.episodes is not None
+    if cfg.features == "anchored":
+        return _train_anchored(cfg, env, progress)
     env.max_steps = cfg.max_steps
     model = env.model
     n, obs_size = model.n, model.obs_size
@@ -354,3 +395,206 @@ def _learn(
     nn.utils.clip_grad_norm_(q.parameters(), cfg.grad_clip)
     opt.step()
     return float(loss.detach())
+
+
+# ---- anchored features: one network scores every candidate (issue 12) -----------------------
+class CandidateQ(nn.Module):
+    """Q(s, k) = r_k + γ_k (w₀·ψ(s'_k) + f(φ(s, k))) with φ = (ψ(s'_k), r_k, γ_k): eq. 7's
+    look-ahead with a learned residual f (two hidden ReLU layers) over the anchored value."""
+
+    def __init__(self, hidden: int, w0: np.ndarray) -> None:
+        super().__init__()
+        self.f = nn.Sequential(
+            nn.Linear(6, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, 1),
+        )
+        last = self.f[-1]
+        assert isinstance(last, nn.Linear)
+        nn.init.zeros_(last.weight)
+        nn.init.zeros_(last.bias)
+        self.register_buffer("w0", torch.as_tensor(np.asarray(w0, np.float32)))
+
+    def forward(self, phi: torch.Tensor) -> torch.Tensor:
+        """``phi`` (..., 6) → Q (...)."""
+        psi, rew, disc = phi[..., :4], phi[..., 4], phi[..., 5]
+        return rew + disc * (psi @ self.get_buffer("w0") + self.f(phi)[..., 0])
+
+
+class AnchoredDQNAgent:
+    """A :class:`CandidateQ` over the candidates of :class:`~mavferry.learners.anchored.AnchoredAgent`."""
+
+    algo = "dqn"
+
+    def __init__(self, helper: Any, net: CandidateQ, *, hidden: int, device: torch.device) -> None:
+        self.helper = helper
+        self.model = helper.model
+        self.net = net
+        self.hidden = hidden
+        self.device = device
+
+    def features(
+        self, waiting: np.ndarray, aboard: np.ndarray, pos: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(candidates, φ (K, 6))."""
+        c, rew, disc, psi = self.helper.candidate_features(waiting, aboard, pos)
+        return c, np.concatenate([psi, rew[:, None], disc[:, None]], axis=1).astype(np.float32)
+
+    def q_values(
+        self, waiting: np.ndarray, aboard: np.ndarray, pos: int, prev: int | None = None
+    ) -> np.ndarray:
+        """Q(s, k) for the candidates, −inf for every other node."""
+        c, phi = self.features(waiting, aboard, pos)
+        with torch.no_grad():
+            q = self.net(torch.as_tensor(phi, device=self.device)).double().cpu().numpy()
+        out = np.full(self.model.n, -np.inf)
+        out[c] = q
+        return out
+
+    def policy(
+        self, waiting: np.ndarray, aboard: np.ndarray, pos: int, prev: int | None = None
+    ) -> int:
+        """Greedy action among the candidates."""
+        return int(np.argmax(self.q_values(waiting, aboard, pos)))
+
+    def save(self, out_dir: Path) -> Path:
+        """``dqn.pt`` (state_dict) and ``dqn.json`` (reference cycle, β, candidates, width)."""
+        out_dir = Path(out_dir)
+        path = out_dir / "dqn.pt"
+        torch.save({k: v.cpu() for k, v in self.net.state_dict().items()}, path)
+        meta = {
+            "algo": "dqn",
+            "features": "anchored",
+            "scenario": self.model.scenario.name,
+            "n": self.model.n,
+            "beta": self.model.beta,
+            "hidden": self.hidden,
+            "ref": self.helper.ref,
+            "candidates": self.helper.candidates,
+            "kinematics": "constant",
+            "wait_s": self.model.wait_s,
+        }
+        (out_dir / "dqn.json").write_text(json.dumps(meta, indent=2) + "\n")
+        return path
+
+    @classmethod
+    def load_meta(cls, path: Path, meta: dict[str, Any], scenario: Scenario) -> AnchoredDQNAgent:
+        """Rebuild from ``dqn.pt`` and its already-read ``dqn.json``."""
+        from mavferry.learners.anchored import AnchoredAgent
+
+        helper = AnchoredAgent.from_meta(meta, np.zeros(4), scenario)
+        dev = _device("auto")
+        net = CandidateQ(int(meta["hidden"]), np.zeros(4)).to(dev)
+        net.load_state_dict(torch.load(path, map_location=dev, weights_only=True))
+        net.eval()
+        return cls(helper, net, hidden=int(meta["hidden"]), device=dev)
+
+
+def _train_anchored(cfg: DQNConfig, env: FerryEnv, progress: Progress | None) -> TrainResult:
+    """DQN with experience replay on anchored candidate features: ε-greedy over the
+    candidates, one-step semi-MDP target ``y = r c + γ max_k' Q'(s', k')`` (eq. 14) with the
+    rewards and discounts at ``cfg.anchor_beta`` from the env's N₀ and t_a."""
+    from mavferry.learners.anchored import AnchoredAgent, extraction_starts
+    from mavferry.planners.baselines import best_cycle, tsp
+
+    t_ref = time.perf_counter()
+    sc = env.scenario
+    ref = (best_cycle(sc, seed=cfg.seed) if cfg.anchor == "best-cycle" else tsp(sc)).indices(sc)
+    anchor_s = time.perf_counter() - t_ref
+    model = FerryModel.of(sc, beta=cfg.anchor_beta, wait_s=env.model.wait_s)
+    helper = AnchoredAgent(model, ref, candidates=cfg.candidates)
+    dev = _device(cfg.device)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    w0 = np.array([-1.0, -1.0, 1.0, 0.0]) if cfg.warm else np.zeros(4)
+    q = CandidateQ(cfg.hidden, w0).to(dev)
+    q_target = CandidateQ(cfg.hidden, w0).to(dev)
+    q_target.load_state_dict(q.state_dict())
+    opt = torch.optim.Adam(q.parameters(), lr=cfg.lr)
+    agent = AnchoredDQNAgent(helper, q, hidden=cfg.hidden, device=dev)
+    kmax = max(len(c) for c in helper.cand)
+    cap = cfg.buffer_size
+    b_phi = np.zeros((cap, 6), np.float32)
+    b_rew = np.zeros(cap, np.float32)
+    b_disc = np.zeros(cap, np.float32)
+    b_next = np.zeros((cap, kmax, 6), np.float32)
+    b_mask = np.zeros((cap, kmax), bool)
+    size = ptr = step = 0
+    assert cfg.episodes is not None
+    total = cfg.episodes * cfg.max_steps
+    decay_steps = max(1, int(cfg.exploration_fraction * total))
+    start_eps = min(cfg.epsilon_start, 0.3) if cfg.warm else cfg.epsilon_start
+    curve = LearningCurve()
+    env.max_steps = cfg.max_steps
+    t0 = time.perf_counter()
+    env.reset(seed=cfg.seed)
+    for ep in range(cfg.episodes):
+        env.reset()
+        ret, delays = 0.0, []
+        cand, phi = agent.features(env.waiting, env.aboard, env.pos)
+        eps = start_eps
+        for _ in range(cfg.max_steps):
+            eps = start_eps + min(1.0, step / decay_steps) * (cfg.epsilon_end - start_eps)
+            if rng.random() < eps:
+                i = int(rng.integers(len(cand)))
+            else:
+                with torch.no_grad():
+                    i = int(torch.argmax(q(torch.as_tensor(phi, device=dev))))
+            n0 = float(env.waiting.sum() + env.aboard.sum())
+            _, r_env, _, truncated, info = env.step(int(cand[i]))
+            cand2, phi2 = agent.features(env.waiting, env.aboard, env.pos)
+            b_phi[ptr] = phi[i]
+            b_rew[ptr] = model.reward(n0, info["t_a"]) * helper.reward_scale
+            b_disc[ptr] = model.discount(info["t_a"])
+            b_next[ptr] = 0.0
+            b_next[ptr, : len(cand2)] = phi2
+            b_mask[ptr] = False
+            b_mask[ptr, : len(cand2)] = True
+            ptr, size = (ptr + 1) % cap, min(size + 1, cap)
+            cand, phi = cand2, phi2
+            step += 1
+            ret += r_env
+            delays.append(info["delays_s"])
+            if step >= cfg.learning_starts and step % cfg.train_every == 0:
+                idx = rng.integers(0, size, size=cfg.batch_size)
+                with torch.no_grad():
+                    qn = q_target(torch.from_numpy(b_next[idx]).to(dev))
+                    qn[~torch.from_numpy(b_mask[idx]).to(dev)] = -torch.inf
+                    y = (
+                        torch.from_numpy(b_rew[idx]).to(dev)
+                        + torch.from_numpy(b_disc[idx]).to(dev) * qn.max(dim=1).values
+                    )
+                pred = q(torch.from_numpy(b_phi[idx]).to(dev))
+                loss = nn.functional.smooth_l1_loss(pred, y)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                nn.utils.clip_grad_norm_(q.parameters(), cfg.grad_clip)
+                opt.step()
+            if step % cfg.target_sync == 0:
+                q_target.load_state_dict(q.state_dict())
+            if truncated:
+                break
+        curve.add(ret, delays, eps)
+        if progress is not None:
+            progress(ep + 1, cfg.episodes, eps, ret)
+    train_s = time.perf_counter() - t0 + anchor_s
+    q.eval()
+    n = sc.n
+    extraction = extract_route(
+        sc, model, agent.policy, starts=extraction_starts(n), steps=max(60, 4 * (2 * n + 2) + 2 * n)
+    )
+    torch.set_num_threads(threads)
+    return TrainResult(
+        algo="dqn",
+        scenario=sc,
+        agent=agent,
+        config=asdict(cfg),
+        curve=curve,
+        train_s=train_s,
+        extraction=extraction,
+        steps=step,
+    )
