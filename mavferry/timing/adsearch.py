@@ -129,9 +129,9 @@ def insertion_ads(
     for a in range(0, m, chunk):
         b = min(m, a + chunk)
         delay = R[a:b, :, None] + R[t.nxt[a:b]]  # (c, i, j): R[c, i] + R[next i, j]
-        X[a:b] = (rates[None] * (delay > fwd[a:b, None, None])).sum(axis=2)
+        X[a:b] = np.einsum("cij,ij->ci", delay > fwd[a:b, None, None], rates)
         span = A[a:b, :, None] + A[t.last[a:b]]  # (c, u, i): A[c, u] + A[last u, i]
-        Y[a:b] = (rates.T[None] * (span > back[a:b, None, None])).sum(axis=2)
+        Y[a:b] = np.einsum("cui,iu->cu", span > back[a:b, None, None], rates)
     K2 = X.sum(axis=1)
     vn = np.roll(v, -1)
     t1 = legs[v]  # (m, N): t(v_c, u)
