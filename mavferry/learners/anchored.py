@@ -73,6 +73,8 @@ class AnchoredAgent:
     ) -> None:
         if model.multicopter:
             raise ValueError("anchored features are for the constant-velocity model only")
+        if not model.beta > 0:
+            raise ValueError("anchored features need β > 0 (Φ is a discounted sum)")
         self.model = model
         sc = model.scenario
         n = sc.n
@@ -106,7 +108,7 @@ class AnchoredAgent:
             self.w = np.array([-1.0, -1.0, 1.0, 0.0]) if warm else np.zeros(4)
 
     def _g(self, x: np.ndarray) -> np.ndarray:
-        return x if self.beta == 0 else -np.expm1(-self.beta * x) / self.beta
+        return -np.expm1(-self.beta * x) / self.beta
 
     def _arrivals(self, q: int) -> float:
         """Φ_q: scaled, discounted eq. 6 cost of future traffic flying ρ from phase q with
@@ -114,7 +116,7 @@ class AnchoredAgent:
         n, m = self.model.n, len(self.ref)
         waiting, aboard = np.zeros((n, n)), np.zeros(n)
         disc, total, p = 1.0, 0.0, q
-        for _ in range(100_000 if self.beta > 0 else m):
+        for _ in range(100_000):
             if disc < 1e-6:
                 break
             a, b = self.ref[p], self.ref[(p + 1) % m]

@@ -120,6 +120,8 @@ class DQNConfig:
             raise ValueError("need 0 <= epsilon_end <= epsilon_start <= 1")
         if self.features not in ("auto", "observation", "anchored"):
             raise ValueError(f"features {self.features!r}: auto, observation or anchored")
+        if self.anchor not in ("best-cycle", "tsp") or self.anchor_beta <= 0 or self.candidates < 1:
+            raise ValueError("need anchor best-cycle|tsp, anchor_beta > 0, candidates >= 1")
 
     def resolved(self, n: int, *, multicopter: bool = False) -> DQNConfig:
         """This config with ``features`` and ``episodes`` made explicit for an N-node network."""

@@ -103,8 +103,10 @@ class TD0Config:
             raise ValueError("need 0 < alpha <= 1, 0 <= epsilon <= 1, beta >= 0")
         if self.features not in ("seed", "position", "anchored", "auto"):
             raise ValueError(f"features {self.features!r}: seed, position, anchored or auto")
-        if self.anchor not in ("best-cycle", "tsp") or self.anchor_beta < 0 or self.candidates < 1:
-            raise ValueError("need anchor best-cycle|tsp, anchor_beta >= 0, candidates >= 1")
+        if self.anchor not in ("best-cycle", "tsp") or self.anchor_beta <= 0 or self.candidates < 1:
+            raise ValueError(
+                "need anchor best-cycle|tsp, anchor_beta > 0 (Φ needs a discount), candidates >= 1"
+            )
 
     def resolved(self, n: int, *, multicopter: bool = False) -> TD0Config:
         """This config with ``features`` and ``episodes`` made explicit for an N-node network."""
