@@ -26,10 +26,27 @@ def test_verdict():
     )
 
 
+def test_verdict_at_scale():
+    base = {"scenario": "hot50-s0", "nodes": 50, "algo": "td0", "peak_rss_mb": 90.0}
+    ok = {**base, "vs_tsp": 1.0, "vs_best": 1.02, "train_s": 40.0, "covers": True}
+    assert verdict(ok) == "ok"
+    assert "misses nodes" in verdict({**ok, "covers": False})
+    assert ">3% best" in verdict({**ok, "vs_best": 1.031})
+    assert "time" in verdict({**ok, "train_s": 61.0})
+    assert verdict({**ok, "nodes": 80, "train_s": 170.0}) == "ok"
+    assert "RSS" in verdict({**ok, "peak_rss_mb": 1200.0})
+
+
+def test_scale_scenario_specs():
+    assert scenario_of("hot:20:1").name == "hot20-s1"
+    assert scenario_of("cluster:14:0").n == 14
+
+
 def test_worker_summary():
     out = run("td0", "network1", 0, 3)
     assert out["route"] and out["train_s"] > 0 and out["peak_rss_mb"] > 0
     assert out["extraction"] in ("cycle", "best-window")
+    assert out["covers"] and out["features"] == "position"
 
 
 @pytest.mark.slow
