@@ -10,6 +10,7 @@ from collections.abc import Callable
 from typing import Any
 
 from sitl_stub.autopilot import Autopilot
+from sitl_stub.datagrams import reader_for
 
 
 def serve(
@@ -24,16 +25,19 @@ def serve(
 
     ``idle_exit_s`` > 0: exit after that many wall seconds without any message
     from a ground station. ``parent_pid`` > 0: exit when that process is gone.
-    Nothing a peer sends can end the loop: every error is logged and survived.
+    Nothing a peer sends can end the loop: every error parsing or handling a message is
+    logged (the first 20) and survived. An exception of the flight model
+    (``autopilot.step``) is a bug of the stub and propagates: the flight is void.
     """
     fd = getattr(conn, "fd", None)
+    link = reader_for(conn)  # UDP: each datagram parsed on its own (sitl_stub.datagrams)
     errors = 0
     next_parent_check = 0.0
     while True:
         wall = time.monotonic()
         for _ in range(500):  # drain what is queued, but keep flying
             try:
-                m = conn.recv_msg()
+                m = link.recv_msg()
             except Exception as exc:  # garbage the parser did not like
                 errors += 1
                 if errors <= 20:
@@ -47,12 +51,9 @@ def serve(
                 errors += 1
                 if errors <= 20:
                     log(f"sitl-stub: ignored {m.get_type()}: {exc!r}")
-        try:
-            autopilot.step(time.monotonic())
-        except Exception as exc:
-            errors += 1
-            if errors <= 20:
-                log(f"sitl-stub: step failed: {exc!r}")
+        # not guarded: an exception of the flight model is a stub bug, and it ends the flight
+        # (``__main__`` prints its traceback, exits 1 and LocalStub shows it to the user)
+        autopilot.step(time.monotonic())
         wall = time.monotonic()
         if idle_exit_s > 0 and wall - autopilot.last_gcs_wall > idle_exit_s:
             return f"no ground station for {idle_exit_s:g} s"

@@ -40,7 +40,6 @@ computed from the environment's own N₀ and t_a.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import asdict
@@ -49,10 +48,11 @@ from typing import Any
 
 import numpy as np
 
+from mavferry.core.io import dumps_json
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel, reward_integral, reward_integrals
-from mavferry.learners.common import LearningCurve, Progress, TrainResult
+from mavferry.learners.common import LearningCurve, Progress, TrainResult, scenario_meta
 from mavferry.planners.extract import extract_route
 from mavferry.timing import adsearch
 
@@ -216,8 +216,7 @@ class AnchoredAgent:
         meta = {
             "algo": "td0",
             "features": "anchored",
-            "scenario": self.model.scenario.name,
-            "n": self.model.n,
+            **scenario_meta(self.model.scenario),
             "beta": self.beta,
             "ref": self.ref,
             "candidates": self.candidates,
@@ -225,7 +224,7 @@ class AnchoredAgent:
             "wait_s": self.model.wait_s,
             "config": config or {},
         }
-        np.savez(path, w=self.w, meta=np.array(json.dumps(meta)))
+        np.savez(path, w=self.w, meta=np.array(dumps_json(meta)))
         return path
 
     @classmethod

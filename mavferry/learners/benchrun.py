@@ -10,13 +10,13 @@ the scale scenarios of issue 12).
 
 from __future__ import annotations
 
-import json
 import resource
 import sys
 
 import numpy as np
 
 from mavferry.core import geo
+from mavferry.core.io import dumps_json
 from mavferry.core.scenario import Node, Scenario, Uav, load_scenario, random_scenario
 from mavferry.learners import registry
 
@@ -107,7 +107,7 @@ def main(argv: list[str]) -> None:
     algo, spec, seed = argv[0], argv[1], int(argv[2])
     episodes = int(argv[3]) if len(argv) > 3 and argv[3] != "-" else None
     out = run(algo, spec, seed, episodes)
-    sys.stdout.write(json.dumps(out) + "\n")
+    sys.stdout.write(dumps_json(out) + "\n")
 
 
 if __name__ == "__main__":

@@ -47,10 +47,18 @@ from typing import Literal
 
 import numpy as np
 
+from mavferry.core.io import dumps_json
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel
-from mavferry.learners.common import LearningCurve, Progress, TrainResult, model_from_meta
+from mavferry.learners.common import (
+    LearningCurve,
+    Progress,
+    TrainResult,
+    check_scenario_meta,
+    model_from_meta,
+    scenario_meta,
+)
 from mavferry.planners.extract import extract_route
 
 Features = Literal["seed", "position", "anchored", "auto"]
@@ -210,8 +218,7 @@ class TD0Agent:
         path = Path(out_dir) / "td0.npz"
         meta = {
             "algo": "td0",
-            "scenario": self.model.scenario.name,
-            "n": self.model.n,
+            **scenario_meta(self.model.scenario),
             "beta": self.model.beta,
             "features": self.features,
             "reward_scale": self.reward_scale,
@@ -220,7 +227,7 @@ class TD0Agent:
             "wait_s": self.model.wait_s,
             "config": config or {},
         }
-        np.savez(path, w_base=self.w_base, w_pos=self.w_pos, meta=np.array(json.dumps(meta)))
+        np.savez(path, w_base=self.w_base, w_pos=self.w_pos, meta=np.array(dumps_json(meta)))
         return path
 
     @classmethod
@@ -229,11 +236,7 @@ class TD0Agent:
         with np.load(Path(path), allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
             arrays = {k: data[k] for k in data.files if k != "meta"}
-        if meta.get("algo") != "td0" or int(meta["n"]) != scenario.n:
-            raise ValueError(
-                f"{path}: a {meta.get('algo')} model for {meta.get('n')} nodes, "
-                f"not td0 for {scenario.n}-node {scenario.name!r}"
-            )
+        check_scenario_meta(meta, path, "td0", scenario)
         if meta.get("features") == "anchored":
             from mavferry.learners.anchored import AnchoredAgent
 
