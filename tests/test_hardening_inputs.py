@@ -158,7 +158,9 @@ def test_largest_supported_scenario_loads_fast(tmp_path):
 
 
 def test_message_count_is_bounded(tmp_path):
+    # 90 msg/s per flow at the slowest supported speed: ~18 M messages per lap
     path = variant(tmp_path, "default_rate = 0.05  # base", "default_rate = 90.0")
+    path.write_text(path.read_text().replace("speed_m_s = 20.0", "speed_m_s = 0.1", 1))
     with pytest.raises(ScenarioError, match=r"traffic generates ~.* messages per round-robin lap"):
         load_scenario(path)
 

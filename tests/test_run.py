@@ -84,3 +84,54 @@ def test_run_multicopter_reports_both_models(tmp_path, capsys):
     for b in doc["both_models"]:
         assert b["multicopter_lap_s"] > 1.9 * b["constant_lap_s"]  # the speed cap halves the speed
     assert "Under both timing models" in (out / "report.md").read_text()
+
+
+def _ping_pong(monkeypatch):
+    """Make the learner's extraction a two-node ping-pong (issue 12's failure mode)."""
+    import dataclasses
+    import math
+
+    from mavferry.pipeline import run as run_mod
+    from mavferry.planners.extract import Extraction
+
+    real = run_mod.run_training
+
+    def broken(*args, **kwargs):
+        res = real(*args, **kwargs)
+        ex = Extraction(Route(("A", "B")), settled=True, rollout=(0, 1, 0, 1), ad_s=math.inf,
+                        covers=False)  # fmt: skip
+        return dataclasses.replace(res, extraction=ex)
+
+    monkeypatch.setattr(run_mod, "run_training", broken)
+
+
+def test_run_refuses_a_route_that_misses_nodes(tmp_path, capsys, monkeypatch):
+    _ping_pong(monkeypatch)
+    out = tmp_path / "run"
+    code, stdout, err = run(["run", "network1", "--episodes", "3", "--out", str(out)], capsys)
+    assert code == 1, (stdout, err)
+    assert "never visits C, D" in err and "--fallback best-cycle" in err
+    assert (out / "route.json").is_file()  # the training outputs are kept
+    assert not (out / "mission.waypoints").exists()  # nothing compiled, nothing flown
+
+
+def test_run_fallback_flies_the_search_route_labelled(tmp_path, capsys, monkeypatch):
+    _ping_pong(monkeypatch)
+    out = tmp_path / "run"
+    code, stdout, err = run(
+        ["run", "network1", "--episodes", "3", "--out", str(out), "--fallback", "best-cycle",
+         "--laps", "3", "--json"], capsys,
+    )  # fmt: skip
+    assert code == 0, err
+    doc = json.loads(stdout)
+    assert doc["train"]["fallback"].startswith("best-cycle (fallback: td0's policy never visits C")
+    assert doc["train"]["warning"].startswith("warning: td0's policy never visits C, D")
+    flown = [r for r in doc["routes"] if r.get("flown")]
+    assert [r["name"] for r in flown] == ["best-cycle"]
+    assert (
+        Route(tuple(doc["mission"]["route_flown"])).canonical()
+        == Route(tuple(flown[0]["route"])).canonical()
+    )
+    assert doc["verdict"] == "PASS"
+    md = (out / "report.md").read_text()
+    assert "The learned route was not flown" in md and "best-cycle (flown)" in md

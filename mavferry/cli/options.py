@@ -41,6 +41,24 @@ class EndChoice(StrEnum):
     land = "land"
 
 
+class FallbackChoice(StrEnum):
+    """``--fallback`` of ``run``: what to fly when the learned route is not a settled
+    cycle over every node."""
+
+    best_cycle = "best-cycle"
+
+
+FallbackOpt = Annotated[
+    FallbackChoice | None,
+    typer.Option(
+        "--fallback",
+        help="When the learned route misses nodes or never settled into a cycle, fly this "
+        "planner's route instead, labelled as such (default: stop with exit 1).",
+        show_default=False,
+    ),
+]
+
+
 class EngineChoice(StrEnum):
     """``--engine`` of ``sweep``."""
 

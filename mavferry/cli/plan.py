@@ -23,7 +23,7 @@ from mavferry.cli.options import (  # noqa: F401  (KinematicsChoice/Opt, with_ve
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
-from mavferry.planners.compare import route_row
+from mavferry.planners.compare import route_row, sim_laps_note
 from mavferry.timing.legs import lower_bound_under
 
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the event simulation.", min=0)]
@@ -75,8 +75,13 @@ def print_routes(
     as_json: bool,
     kinematics: Kinematics = "constant",
     profile: VehicleProfile | None = None,
+    sim_laps: int | None = None,
 ) -> None:
-    """Print route rows as a table (stdout) or one JSON object."""
+    """Print route rows as a table (stdout) or one JSON object; a note when a row was
+    simulated over fewer than ``sim_laps`` laps (the message budget)."""
+    note = None if sim_laps is None else sim_laps_note(rows, sim_laps)
+    if note is not None:
+        err_console.print(note, markup=False, highlight=False, soft_wrap=True)
     lb = lower_bound_under(scenario, kinematics, profile)
     if as_json:
         emit_json(
@@ -173,7 +178,7 @@ def evaluate(
     kin = kinematics_of(kinematics)
     row = route_row(sc, "route", r, seed=seed, laps=sim_laps, kinematics=kin)
     row |= energy_fields(sc, r, kin)
-    print_routes(sc, [row], as_json=as_json, kinematics=kin)
+    print_routes(sc, [row], as_json=as_json, kinematics=kin, sim_laps=sim_laps)
 
 
 @app.command()
@@ -211,4 +216,4 @@ def baselines(
         route_row(sc, name, r, seed=seed, laps=sim_laps, kinematics=kin) | energy_fields(sc, r, kin)
         for name, r in routes.items()
     ]
-    print_routes(sc, rows, as_json=as_json, kinematics=kin)
+    print_routes(sc, rows, as_json=as_json, kinematics=kin, sim_laps=sim_laps)

@@ -16,6 +16,7 @@ from mavferry.cli.options import (
     AlgoOpt,
     EndChoice,
     EndOpt,
+    FallbackOpt,
     JsonOpt,
     VehicleOpt,
     scenario_of,
@@ -62,6 +63,7 @@ def run_cmd(
     kinematics: AutoKinematicsOpt = None,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
+    fallback: FallbackOpt = None,
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite an earlier run's files.")
     ] = False,
@@ -94,17 +96,25 @@ def run_cmd(
             tolerance=tolerance, kinematics=kin, profile=profile, scenario_arg=scenario,
             log=(lambda msg: print(msg, file=sys.stderr)) if as_json else con.print,
             on_visit=on_visit, progress=True, force=force,
+            fallback=None if fallback is None else "best-cycle",
         )  # fmt: skip
     if as_json:
         emit_json(rep.to_json())
     else:
         tr = rep.train
+        if tr.fallback is not None:
+            con.print(f"not flown: {algo}'s route; flown instead: {tr.fallback}")
         con.print(
             table(
                 f"{sc.name}: {algo} route vs baselines (lower bound {tr.lower_bound_s:.2f} s)",
                 ["planner", "route", "AD s", "AD/LB"],
                 [
-                    [r["name"], ",".join(r["route"]), r["ad_s"], r["vs_lower_bound"]]
+                    [
+                        r["name"] + (" (flown)" if r.get("flown") else ""),
+                        ",".join(r["route"]),
+                        r["ad_s"],
+                        r["vs_lower_bound"],
+                    ]
                     for r in tr.rows
                 ],
             )

@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from mavferry.cli.common import app, check_new_file, emit_json, out_console, table
+from mavferry.cli.common import app, check_new_file, emit_json, err_console, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile, warn_cap
 from mavferry.cli.options import (
     DEFAULT_ALGO,
@@ -34,6 +34,7 @@ from mavferry.pipeline.train import (
     save_outputs,
     train_and_compare,
 )
+from mavferry.planners.compare import sim_laps_note
 
 TrainKinematicsOpt = Annotated[
     KinematicsChoice | None,
@@ -113,10 +114,17 @@ def train_cmd(
         )  # fmt: skip
         if out is not None:
             save_outputs(out, rep, scenario_arg=scenario)
+    warning = rep.warning()
+    note = sim_laps_note(rep.rows, sim_laps)
     if as_json:
+        for line in (warning, note):
+            if line is not None:
+                err_console.print(line, markup=False, highlight=False, soft_wrap=True)
         emit_json(rep.to_json())
         return
     con = out_console(as_json)
+    if warning is not None:
+        con.print(warning, markup=False, highlight=False, soft_wrap=True)
     model_txt = "" if rep.kinematics == "constant" else f", {rep.kinematics} kinematics"
     lb = rep.lower_bound_s
     con.print(
@@ -136,6 +144,8 @@ def train_cmd(
             ],
         )
     )
+    if note is not None:
+        con.print(note, markup=False, highlight=False, soft_wrap=True)
     train_txt = "-" if rep.train_s is None else f"{rep.train_s:.1f} s"
     con.print(
         f"route from {rep.how()}; train wall time {train_txt}; peak RSS {rep.peak_rss_mb:.0f} MB"

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 # ---- scenarios -------------------------------------------------------------------
 
-#: Nodes in a scenario. The planners' cycle search grows fast with N (best-cycle
-#: takes ~12 s on 20 nodes and ~2 min on 40 on this 2-core machine), so beyond this a
-#: scenario is refused rather than run for hours.
-MAX_NODES = 50
+#: Nodes in a scenario. The cycle search that scales (:mod:`mavferry.timing.adsearch`)
+#: takes ~25 s at 50 nodes and ~90 s at 200 on this 2-core machine (docs/learners.md);
+#: beyond this a scenario is refused rather than run for hours.
+MAX_NODES = 250
 
 #: Ground speed of the ferry (``uav.speed_m_s``, ``vehicle.speed_cap_m_s``), m/s.
 MIN_SPEED_M_S = 0.1
@@ -33,8 +33,15 @@ MAX_RATE_MSG_S = 100.0
 MAX_DISTANCE_M = 100_000.0
 
 #: Expected messages generated during one round-robin lap (total rate × lap time).
-#: The referee simulates 400 laps, so this bounds its message count (~4 M).
-MAX_MESSAGES_PER_LAP = 10_000
+#: The learners' environment keeps every message, so this bounds an episode's memory;
+#: issue 12's 80-node scenarios (every pair 0.01 msg/s, 6 km square) make ~0.9 M.
+MAX_MESSAGES_PER_LAP = 2_000_000
+
+#: Messages one simulated AD of a route in a comparison table may generate: the
+#: table simulates fewer laps than asked (at least :data:`MIN_SIM_LAPS`) when the
+#: asked laps would exceed it, and says so (``sim_laps`` in every row).
+SIM_MESSAGE_BUDGET = 2_000_000
+MIN_SIM_LAPS = 10
 
 #: Messages one traffic replay may generate (the referee's and validate's).
 MAX_REPLAY_MESSAGES = 10_000_000

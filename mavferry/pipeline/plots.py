@@ -5,6 +5,7 @@ against the baselines (the learning curve is drawn by :mod:`mavferry.cli.train`)
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -89,18 +90,21 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
 def ad_bars(
     rows: Sequence[dict[str, Any]], lower_bound_s: float, path: Path, *, title: str
 ) -> Path:
-    """Horizontal bars of ``row["ad_s"]`` per ``row["name"]``, with the lower bound as a line."""
+    """Horizontal bars of ``row["ad_s"]`` per ``row["name"]``, with the lower bound as a line.
+    A route with an infinite AD (it misses nodes) gets no bar and the label "misses nodes"."""
     fig, ax = plt.subplots(figsize=(7, 0.6 * len(rows) + 1.6))
     names = [r["name"] for r in rows]
-    ads = [r["ad_s"] for r in rows]
+    ads = [float(r["ad_s"]) for r in rows]
+    finite = [a for a in ads if math.isfinite(a)] or [lower_bound_s]
     bars = ax.barh(
-        names, ads, color=["tab:blue" if not r.get("learned") else "tab:green" for r in rows]
-    )
+        names, [a if math.isfinite(a) else 0.0 for a in ads],
+        color=["tab:blue" if not r.get("learned") else "tab:green" for r in rows],
+    )  # fmt: skip
     for bar, ad in zip(bars, ads, strict=True):
         ax.text(
             bar.get_width(),
             bar.get_y() + bar.get_height() / 2,
-            f" {ad:.1f} s",
+            f" {ad:.1f} s" if math.isfinite(ad) else " misses nodes (AD infinite)",
             va="center",
             fontsize=9,
         )
@@ -109,7 +113,7 @@ def ad_bars(
     ax.set_xlabel("average delay (s)")
     ax.set_title(title)
     ax.legend(loc="lower right")
-    ax.set_xlim(0, max(ads) * 1.18)
+    ax.set_xlim(0, max(*finite, lower_bound_s) * 1.18)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

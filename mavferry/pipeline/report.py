@@ -24,12 +24,17 @@ def render_markdown(doc: dict[str, Any]) -> str:
         f"trained in {train['train_s']:.1f} s ({train['episodes']} episodes), peak RSS "
         f"{train['peak_rss_mb']:.0f} MB.",
         "",
+        *(
+            [f"**The learned route was not flown.** Flown instead: {train['fallback']}.", ""]
+            if train.get("fallback")
+            else []
+        ),
         "| planner | route | AD s | simulated AD s (±95 %) | AD / lower bound | lap s |",
         "|---|---|---|---|---|---|",
     ]
     for r in doc["routes"]:
         lines.append(
-            f"| {r['name']} | {','.join(r['route'])} | {r['ad_s']:.2f} | {r['sim_ad_s']:.2f} ± "
+            f"| {r['name']}{' (flown)' if r.get('flown') else ''} | {','.join(r['route'])} | {r['ad_s']:.2f} | {r['sim_ad_s']:.2f} ± "
             f"{r['sim_ci95_s']:.2f} | {r['vs_lower_bound']:.2f} | {r['lap_s']:.1f} |"
         )
     lines += [

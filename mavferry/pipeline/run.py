@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -45,6 +46,18 @@ RUN_FILES = (
     "report.json",
 )
 MISSION_FILES = RUN_FILES[:4]
+
+
+class RouteRefused(MavferryError):
+    """The learned route is not a settled cycle over every node, and no fallback was asked."""
+
+    exit_code = 1
+
+
+def flown_ad(train: TrainReport) -> float:
+    """Analytic AD of the route the run flies (the learned one, or the fallback's)."""
+    flown = [r for r in train.rows if r.get("flown")]
+    return float((flown[0] if flown else train.rows[0])["ad_s"])
 
 
 def run_files(algo: str) -> tuple[str, ...]:
@@ -155,6 +168,7 @@ def run(
     on_visit: Callable[[str, int, float], None] | None = None,
     progress: bool = False,
     force: bool = False,
+    fallback: Literal["best-cycle"] | None = None,
 ) -> RunReport:
     """Learn, compile, fly, replay, report: the whole pipeline into ``out``.
 
@@ -164,6 +178,12 @@ def run(
     (``battery_mah``) the mission is planned, written and flown as sorties
     (``mission-s01.waypoints``, ...; ``force`` lets them replace earlier files) and the
     validated AD includes the swaps (:mod:`mavferry.pipeline.sorties`).
+
+    A learned route that misses nodes or never settled into a cycle is not flown:
+    without ``fallback`` the run stops with a :class:`RouteRefused` (exit 1) after
+    saving the training outputs; with ``fallback="best-cycle"`` it compiles and flies
+    the search's best cycle (under multicopter, ``best-cycle-mc``) instead, named as
+    such in the report (``train.fallback``) and every table.
     """
     t0 = time.monotonic()
     prof = profile if profile is not None else scenario.vehicle
@@ -194,8 +214,26 @@ def run(
             "multicopter_ad_s": analytic_ad_under(sc, r, "multicopter", prof),
         }
         for name, r in [(algo, route), *plans.items()]
+        if set(r.nodes) == set(sc.ids)  # a route that misses nodes has no lap to time
     ]
     save_outputs(out, train, scenario_arg=scenario_arg or sc.source)
+    warning = train.warning()
+    label = algo
+    if warning is not None:
+        log(warning)
+        if fallback is None:
+            raise RouteRefused(
+                f"{warning}; not compiled or flown (training outputs in {out}/). Retrain "
+                "(more --episodes, another --seed) or pass --fallback best-cycle to fly the "
+                "search's route instead"
+            )
+        name = "best-cycle-mc" if "best-cycle-mc" in plans else "best-cycle"
+        route = plans[name]
+        fell = f"{name} (fallback: {warning.removeprefix('warning: ')})"
+        rows = [r | {"flown": r["name"] == name} for r in rows]
+        train = dataclasses.replace(train, rows=rows, fallback=fell)
+        log(f"        flying the {name} route {route} instead (--fallback best-cycle)")
+        label = f"{name} (fallback)"
 
     # 2. compile
     log(f"[2/4] compiling {route} into a {laps}-lap mission")
@@ -204,7 +242,7 @@ def run(
         return _run_sorties(
             sc, out, cm, train, both, rows, lb, t0, laps=laps, connect=connect,
             speedup=speedup, seed=seed, tolerance=tolerance, kinematics=kinematics, profile=prof,
-            algo=algo, log=log, on_visit=on_visit, force=force,
+            algo=label, log=log, on_visit=on_visit, force=force,
         )  # fmt: skip
     files = [write_mission(cm, out / name, force=True).name for name in MISSION_FILES]
 
@@ -220,7 +258,7 @@ def run(
     # 4. report
     log("[4/4] writing the report")
     plots.route_map(sc, cm.route, out / "route_map.png",
-                    title=f"{sc.name}: {algo} route {cm.route} (AD {rows[0]['ad_s']:.1f} s)")  # fmt: skip
+                    title=f"{sc.name}: {label} route {cm.route} (AD {flown_ad(train):.1f} s)")  # fmt: skip
     plots.ad_bars(rows, lb, out / "ad_vs_baselines.png",
                   title=f"{sc.name}: average delay by planner")  # fmt: skip
     doc = run_document(sc, train, cm, files, val, both, out, time.monotonic() - t0)
@@ -303,7 +341,7 @@ def _run_sorties(
     }
     log("[4/4] writing the report")
     plots.route_map(sc, cm.route, out / "route_map.png",
-                    title=f"{sc.name}: {algo} route {cm.route} (AD {rows[0]['ad_s']:.1f} s)")  # fmt: skip
+                    title=f"{sc.name}: {algo} route {cm.route} (AD {flown_ad(train):.1f} s)")  # fmt: skip
     plots.ad_bars(rows, lb, out / "ad_vs_baselines.png",
                   title=f"{sc.name}: average delay by planner")  # fmt: skip
     doc = run_document(sc, train, cm, files, val, both, out, time.monotonic() - t0, sorties)

@@ -162,6 +162,8 @@ class TrainReport:
     polished: dict[str, Any] | None = None
     written: list[Path] = field(default_factory=list)
     """Files written by ``--out``."""
+    fallback: str | None = None
+    """``run --fallback``: the route flown instead of the learned one, and why."""
 
     @property
     def route(self) -> Route:
@@ -177,6 +179,21 @@ class TrainReport:
     def missing(self) -> list[str]:
         """Nodes the learned route never visits (empty when it covers the network)."""
         return list(self.rows[0].get("missing", []))
+
+    def warning(self) -> str | None:
+        """The first line ``train`` and ``run`` print when the learned route is not a
+        settled cycle over every node (issue 12: never compiled or flown silently)."""
+        if self.missing:
+            return (
+                f"warning: {self.algo}'s policy never visits {', '.join(self.missing)}: its "
+                "route misses nodes (AD infinite) and must not be flown"
+            )
+        if not self.extraction.settled:
+            return (
+                f"warning: {self.algo}'s policy never settled into a cycle: the route is the "
+                "best window cut from its rollout, not a cycle the policy flies"
+            )
+        return None
 
     def how(self) -> str:
         """Where the route came from, in words."""
@@ -202,6 +219,8 @@ class TrainReport:
             "sim_ci95_s": self.learned["sim_ci95_s"],
             "extraction": self.extraction.how,
             "missing": self.missing,
+            "warning": self.warning(),
+            "fallback": self.fallback,
             "train_s": self.train_s,
             "peak_rss_mb": self.peak_rss_mb,
             "lower_bound_s": self.lower_bound_s,

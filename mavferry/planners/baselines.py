@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import numpy as np
@@ -196,8 +197,39 @@ def best_cycle(
     descent of :mod:`mavferry.timing.adsearch` from that result (it can only
     improve it). Beyond 12 nodes: :func:`mavferry.timing.adsearch.search` from the
     TSP tour both ways with ``kicks`` perturbations (default 32 up to 50 nodes,
-    8 up to 100, 4 beyond). Deterministic for a given ``seed``.
+    8 up to 100, 4 beyond). Deterministic for a given ``seed``; without a time budget
+    the result is cached per (scenario, arguments), so a learner's reference search
+    and the comparison table that follows it pay for it once.
     """
+    if time_budget_s is None:
+        return _best_cycle_cached(scenario, max_len, exhaustive_limit, restarts, seed, kicks)
+    return _best_cycle(scenario, max_len=max_len, exhaustive_limit=exhaustive_limit,
+                       restarts=restarts, seed=seed, time_budget_s=time_budget_s, kicks=kicks)  # fmt: skip
+
+
+@functools.lru_cache(maxsize=8)
+def _best_cycle_cached(
+    scenario: Scenario,
+    max_len: int | None,
+    exhaustive_limit: int,
+    restarts: int,
+    seed: int,
+    kicks: int | None,
+) -> Route:
+    return _best_cycle(scenario, max_len=max_len, exhaustive_limit=exhaustive_limit,
+                       restarts=restarts, seed=seed, time_budget_s=None, kicks=kicks)  # fmt: skip
+
+
+def _best_cycle(
+    scenario: Scenario,
+    *,
+    max_len: int | None,
+    exhaustive_limit: int,
+    restarts: int,
+    seed: int,
+    time_budget_s: float | None,
+    kicks: int | None,
+) -> Route:
     legs, rates = np.asarray(scenario.leg_time_s), scenario.rate_matrix
     n = scenario.n
     max_len = max_len or 2 * n + 2

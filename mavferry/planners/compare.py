@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from mavferry.core import limits
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
@@ -49,7 +50,8 @@ def route_row(
     idx = route.validate(scenario)
     legs = times.durations_s(idx)
     ad = times.ad(idx)
-    sim = simulate_ad(scenario, route, laps=laps, seed=seed, leg_durations_s=list(legs))
+    used = sim_laps_within_budget(scenario.total_rate * float(legs.sum()), laps)
+    sim = simulate_ad(scenario, route, laps=used, seed=seed, leg_durations_s=list(legs))
     lb = lower_bound_under(scenario, kinematics, profile)
     return {
         "name": label,
@@ -62,7 +64,29 @@ def route_row(
         "lap_m": route.length_m(scenario),
         "lap_s": float(legs.sum()),
         "kinematics": kinematics,
+        "sim_laps": used,
     }
 
 
-__all__ = ["route_row"]
+def sim_laps_within_budget(messages_per_lap: float, laps: int) -> int:
+    """The simulation laps a table row gets: ``laps``, or fewer (never below
+    :data:`~mavferry.core.limits.MIN_SIM_LAPS`) so that the simulated messages stay
+    within :data:`~mavferry.core.limits.SIM_MESSAGE_BUDGET`."""
+    if messages_per_lap <= 0 or (laps + 1) * messages_per_lap <= limits.SIM_MESSAGE_BUDGET:
+        return laps
+    fit = int(limits.SIM_MESSAGE_BUDGET // messages_per_lap) - 1
+    return max(min(laps, limits.MIN_SIM_LAPS), min(laps, fit))
+
+
+def sim_laps_note(rows: list[dict[str, Any]], laps: int) -> str | None:
+    """One line naming the rows simulated over fewer laps than asked, or None."""
+    short = [f"{r['name']} {r['sim_laps']}" for r in rows if r.get("sim_laps", laps) < laps]
+    if not short:
+        return None
+    return (
+        f"note: simulated fewer than the asked {laps} laps to stay within "
+        f"{limits.SIM_MESSAGE_BUDGET:,} messages per route ({', '.join(short)}): wider CIs"
+    )
+
+
+__all__ = ["route_row", "sim_laps_note", "sim_laps_within_budget"]
