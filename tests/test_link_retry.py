@@ -6,6 +6,7 @@ from __future__ import annotations
 import time
 
 import pytest
+from test_protocol import GCS, VEH, mission, new_server, simulate, wire
 
 from mavferry.core.errors import MavferryError
 from mavferry.link.driver import VehicleLink
@@ -21,7 +22,6 @@ from mavferry.link.protocol import (
 from mavferry.link.stub import LocalStub
 from mavferry.mission.items import mavlink
 from sitl_stub.loss import Loss
-from tests.test_protocol import GCS, VEH, mission, new_server, simulate, wire
 
 
 def test_retry_budget_is_the_spec_until_the_vehicle_answers_then_follows_the_loss():
