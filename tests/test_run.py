@@ -135,3 +135,6 @@ def test_run_fallback_flies_the_search_route_labelled(tmp_path, capsys, monkeypa
     assert doc["verdict"] == "PASS"
     md = (out / "report.md").read_text()
     assert "The learned route was not flown" in md and "best-cycle (flown)" in md
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["fallback"] == doc["train"]["fallback"]
+    assert [r["name"] for r in metrics["routes"] if r.get("flown")] == ["best-cycle"]

@@ -60,3 +60,36 @@ def test_a_heavy_row_simulates_fewer_laps_and_says_so():
     note = sim_laps_note([row], 400)
     assert note is not None and f"tsp {row['sim_laps']}" in note
     assert sim_laps_note([row | {"sim_laps": 400}], 400) is None
+
+
+def _cli(argv, capsys):
+    from mavferry.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    return exc.value.code, capsys.readouterr().err
+
+
+def test_sortie_laps_are_bounded(tmp_path, capsys):
+    code, err = _cli(["compile", "network1-quad", "--route", "A,B,C,D", "--laps", "1001",
+                      "--sorties", "-o", str(tmp_path / "m.waypoints")], capsys)  # fmt: skip
+    assert code == 2 and "at most 1,000 laps" in err and err.count("\n") == 1
+    assert not list(tmp_path.iterdir())
+
+
+def test_fleet_separation_is_bounded(tmp_path, capsys):
+    code, err = _cli(["compile", "network1", "--route", "A,B,C,D", "--uavs", "2",
+                      "--separation-m", "1e9", "-o", str(tmp_path / "f.waypoints")], capsys)  # fmt: skip
+    assert code == 2 and "above the supported" in err and err.count("\n") == 1
+
+
+def test_fleet_rows_simulate_within_the_budget(network1):
+    from mavferry.core.route import Route
+    from mavferry.dtn.fleet import FleetPlan
+    from mavferry.planners.fleet import even_offsets, fleet_row
+
+    r = Route(("A", "B", "C", "D", "C", "B"))
+    plan = FleetPlan((r, r), even_offsets(r, network1, 2), "shared")
+    row = fleet_row(network1, plan, single_best_s=96.2, seed=0, laps=10**9)
+    assert limits.MIN_SIM_LAPS <= row["sim_laps"] < 10**9
+    assert row["sim_ad_s"] == pytest.approx(row["ad_s"], rel=0.05)

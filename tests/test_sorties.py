@@ -129,7 +129,7 @@ def test_no_pack_or_too_small_a_pack_is_refused(network1):
         plan_sorties(tiny, ROUTE, laps=2)
 
 
-def test_planning_is_fast_enough_on_the_seed_networks(seed_network):
+def test_sortie_plans_of_the_seed_networks_fit_the_pack(seed_network):
     """Issue target: under 10 s on network1–4; here a loose functional bound, no timing."""
     sc = dataclasses.replace(seed_network, vehicle=VehicleProfile(battery_mah=10000))
     from mavferry.planners.baselines import best_cycle

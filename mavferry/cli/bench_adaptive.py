@@ -47,7 +47,12 @@ def bench_adaptive_cmd(
     columns = ["scenario", "knowledge", "controller", "AD s (±95%)", "vs fixed", "delivered",
                "lost", "decide ms mean/max", "train s"]  # fmt: skip
     out_console(as_json).print(
-        table(f"Online controllers ({hours:g} h per run, seed {seed})", columns, cells)
+        table(
+            f"Online controllers ({hours:g} h per run, a schedule scenario at least one of its "
+            f"days; seed {seed})",
+            columns,
+            cells,
+        )
     )
     if regimes:
         out_console(as_json).print(

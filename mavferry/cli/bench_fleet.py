@@ -8,11 +8,12 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
-from mavferry.cli.common import bench_app, emit_json, out_console, table
+from mavferry.cli.common import bench_app, emit_json, err_console, out_console, table
 from mavferry.cli.options import SimLapsOpt
 from mavferry.core import geo
 from mavferry.core.io import bundled_scenario
 from mavferry.core.scenario import Node, Scenario, Uav, load_scenario, random_scenario
+from mavferry.planners.compare import sim_laps_note
 
 
 def villages_scenario(
@@ -91,6 +92,10 @@ def bench_fleet(
                 {"scenario": sc.name, "nodes": sc.n, "uavs": k, "strategy": "(all)",
                  "plan_s": time.perf_counter() - t0}
             )  # fmt: skip
+    note = sim_laps_note([r | {"name": f"{r['scenario']} K={r['uavs']} {r['strategy']}"}
+                          for r in rows if "sim_laps" in r], sim_laps)  # fmt: skip
+    if note is not None:
+        err_console.print(note, markup=False, highlight=False, soft_wrap=True)
     if as_json:
         emit_json({"bench": "fleet", "results": rows})
         return

@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from mavferry.cli.common import check_new_file, emit_json, out_console, table
+from mavferry.cli.common import check_new_file, emit_json, err_console, out_console, table
 from mavferry.core.errors import MavferryError
 from mavferry.core.io import dumps_json
 from mavferry.core.route import Route
@@ -18,6 +18,7 @@ from mavferry.dtn.fleet import FleetPlan, check_connected, fleet_ad, fleet_lower
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.mission.formats import format_for
 from mavferry.planners.baselines import best_cycle
+from mavferry.planners.compare import sim_laps_note
 from mavferry.planners.fleet import (
     FLEET_STRATEGIES,
     check_fleet_size,
@@ -44,7 +45,7 @@ def fleet_size(scenario: Scenario, uavs: int | None, kinematics: str) -> int | N
 def fleet_baselines(scenario: Scenario, k: int, *, seed: int, laps: int, as_json: bool) -> None:
     """Every fleet strategy for K ferries, side by side."""
     rows = compare_fleet(scenario, k, strategies=tuple(FLEET_STRATEGIES), seed=seed, laps=laps)
-    print_fleet(scenario, k, rows, as_json=as_json)
+    print_fleet(scenario, k, rows, as_json=as_json, sim_laps=laps)
 
 
 def fleet_evaluate(
@@ -65,13 +66,28 @@ def fleet_evaluate(
         raise MavferryError(f"--route gives {len(routes)} routes for --uavs {k} (one, or {k})")
     single = analytic_ad(scenario, best_cycle(scenario, seed=seed))
     row = fleet_row(scenario, plan, single_best_s=single, seed=seed, laps=laps)
-    print_fleet(scenario, k, [row], as_json=as_json)
+    print_fleet(scenario, k, [row], as_json=as_json, sim_laps=laps)
 
 
-def print_fleet(scenario: Scenario, k: int, rows: list[dict[str, Any]], *, as_json: bool) -> None:
+def print_fleet(
+    scenario: Scenario,
+    k: int,
+    rows: list[dict[str, Any]],
+    *,
+    as_json: bool,
+    sim_laps: int | None = None,
+) -> None:
     """A table, or one JSON object with ``plans`` (each: ``strategy``, ``routes``,
-    ``offsets_s``, ``ad_s``, ...)."""
+    ``offsets_s``, ``ad_s``, ``sim_laps``, ...); a note on stderr when a row was simulated
+    over fewer than ``sim_laps`` laps (the message budget)."""
     lb = fleet_lower_bound_s(scenario, k)
+    note = (
+        None
+        if sim_laps is None
+        else sim_laps_note([r | {"name": r["strategy"]} for r in rows], sim_laps)
+    )
+    if note is not None:
+        err_console.print(note, markup=False, highlight=False, soft_wrap=True)
     if as_json:
         emit_json({"scenario": scenario.name, "uavs": k, "lower_bound_s": lb, "plans": rows})
         return

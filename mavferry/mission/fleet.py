@@ -35,6 +35,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from mavferry.core import limits
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
@@ -107,6 +108,12 @@ def compile_fleet(
         raise MavferryError(f"--separation-m {separation_m} must be >= 0")
     if plan.k > 1 and separation_m == 0:
         raise MavferryError("--separation-m 0: vehicles of a fleet need distinct altitudes")
+    top_m = scenario.uav.altitude_m + (plan.k - 1) * separation_m
+    if top_m > limits.MAX_ALTITUDE_M:
+        raise MavferryError(
+            f"--separation-m {separation_m:g}: vehicle {plan.k} would cruise at {top_m:,.0f} m, "
+            f"above the supported {limits.MAX_ALTITUDE_M:,.0f} m"
+        )
     plan.indices(scenario)
     legs = [np.asarray(scenario.leg_time_s)[np.asarray(idx), np.roll(idx, -1)]
             for idx in plan.indices(scenario)]  # fmt: skip

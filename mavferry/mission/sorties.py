@@ -425,6 +425,11 @@ def long_run_plan(
     return plan_sorties(scenario, route, laps=per_pack + 2, kinematics=kinematics, profile=p)
 
 
+#: Laps a sortie plan may cover: each sortie is a mission file, and a plain mission
+#: flies at most ``MAX_JUMPS + 1`` laps (ArduPilot's DO_JUMP counter).
+MAX_SORTIE_LAPS = 1000
+
+
 def plan_sorties(
     scenario: Scenario,
     route: Route,
@@ -443,6 +448,11 @@ def plan_sorties(
     p = profile if profile is not None else scenario.vehicle
     if laps < 1:
         raise MavferryError(f"laps = {laps} must be >= 1")
+    if laps > MAX_SORTIE_LAPS:
+        raise MavferryError(
+            f"laps = {laps}: a sortie plan covers at most {MAX_SORTIE_LAPS:,} laps "
+            "(one mission file per sortie)"
+        )
     cycle = best_rotation(scenario, route) if rotate else route
     table = _Table(scenario, cycle, kinematics, p, acceptance_radius_m, laps * len(cycle))
     policy, choices = _search(table)

@@ -232,6 +232,7 @@ def run(
         fell = f"{name} (fallback: {warning.removeprefix('warning: ')})"
         rows = [r | {"flown": r["name"] == name} for r in rows]
         train = dataclasses.replace(train, rows=rows, fallback=fell)
+        save_outputs(out, train, scenario_arg=scenario_arg or sc.source)  # metrics.json says so
         log(f"        flying the {name} route {route} instead (--fallback best-cycle)")
         label = f"{name} (fallback)"
 

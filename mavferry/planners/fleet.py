@@ -37,10 +37,12 @@ from mavferry.dtn.fleet import (
     FleetPlan,
     fleet_ad,
     fleet_lower_bound_s,
+    lap_times_s,
     simulate_fleet_ad,
 )
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.planners.baselines import best_cycle, tsp
+from mavferry.planners.compare import sim_laps_within_budget
 from mavferry.timing.search import descend
 
 
@@ -337,7 +339,9 @@ def fleet_row(
     """One scored row: ``routes``, ``offsets_s``, ``ad_s``, simulated AD ± CI, ratios to the
     K-ferry lower bound and to the single-ferry best, planning time."""
     ref = fleet_ad(scenario, plan)
-    sim = simulate_fleet_ad(scenario, plan, laps=laps, seed=seed)
+    l_max = max(float(leg.sum()) for leg in lap_times_s(scenario, plan.indices(scenario), None))
+    used = sim_laps_within_budget(scenario.total_rate * l_max, laps)
+    sim = simulate_fleet_ad(scenario, plan, laps=used, seed=seed)
     lb = fleet_lower_bound_s(scenario, plan.k)
     return {
         **plan.to_json(),
@@ -351,6 +355,7 @@ def fleet_row(
         "vs_lower_bound": ref.ad_s / lb,
         "vs_single_best": ref.ad_s / single_best_s,
         "plan_s": plan_s,
+        "sim_laps": used,
     }
 
 
