@@ -7,6 +7,7 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import app, emit_json, err_console, out_console, table
+from mavferry.cli.options import FlightConnectOpt, StubSpeedupOpt
 from mavferry.cli.plan import KinematicsChoice
 from mavferry.cli.simulate import (
     BeaconDelayOpt,
@@ -30,18 +31,8 @@ def fly_cmd(
     controller: ControllerOpt = "fixed",  # type: ignore[assignment]
     knowledge: KnowledgeOpt = KnowledgeChoice.full,
     model: ModelOpt = None,
-    connect: Annotated[
-        str | None,
-        typer.Option(
-            help="Autopilot connection string (pymavlink syntax, e.g. tcp:127.0.0.1:5760); default: start a sitl-stub."
-        ),
-    ] = None,
-    speedup: Annotated[
-        float,
-        typer.Option(
-            help="Stub speed-up (simulated s per wall s; 0 = as fast as possible).", min=0, max=1e6
-        ),
-    ] = 0.0,
+    connect: FlightConnectOpt = None,
+    speedup: StubSpeedupOpt = 0.0,
     duration_s: Annotated[
         float,
         typer.Option(

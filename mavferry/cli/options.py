@@ -41,6 +41,28 @@ class EndChoice(StrEnum):
     land = "land"
 
 
+#: ``--connect`` of the commands that fly (validate, fly).
+FlightConnectOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--connect",
+        help="Autopilot connection string (pymavlink syntax, e.g. tcp:127.0.0.1:5760); "
+        "default: start a sitl-stub.",
+    ),
+]
+
+#: ``--speedup`` of a sitl-stub started here.
+StubSpeedupOpt = Annotated[
+    float,
+    typer.Option(
+        "--speedup",
+        help="Stub speed-up (simulated s per wall s; 0 = as fast as possible).",
+        min=0,
+        max=1e6,
+    ),
+]
+
+
 class FallbackChoice(StrEnum):
     """``--fallback`` of ``run``: what to fly when the learned route is not a settled
     cycle over every node."""

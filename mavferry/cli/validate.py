@@ -15,9 +15,11 @@ from mavferry.cli.common import app, emit_json, out_console, table
 from mavferry.cli.fleet import fleet_size, validate_fleet_cmd
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile
 from mavferry.cli.options import (
+    FlightConnectOpt,
     JsonOpt,
     KinematicsChoice,
     ScenarioArg,
+    StubSpeedupOpt,
     VehicleOpt,
     kinematics_of,
     scenario_of,
@@ -219,18 +221,8 @@ def validate(
             show_default=False,
         ),
     ],
-    connect: Annotated[
-        str | None,
-        typer.Option(
-            help="Autopilot connection string (pymavlink syntax, e.g. tcp:127.0.0.1:5760); default: start a sitl-stub."
-        ),
-    ] = None,
-    speedup: Annotated[
-        float,
-        typer.Option(
-            help="Stub speed-up (simulated s per wall s; 0 = as fast as possible).", min=0, max=1e6
-        ),
-    ] = 0.0,
+    connect: FlightConnectOpt = None,
+    speedup: StubSpeedupOpt = 0.0,
     fly_laps: Annotated[
         int | None,
         typer.Option(

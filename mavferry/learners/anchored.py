@@ -53,7 +53,7 @@ from mavferry.core.scenario import Scenario
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel, reward_integral, reward_integrals
 from mavferry.learners.common import LearningCurve, Progress, TrainResult, scenario_meta
-from mavferry.planners.extract import extract_route
+from mavferry.planners.extract import Extraction, Policy, extract_route
 from mavferry.timing import adsearch
 
 
@@ -242,6 +242,15 @@ def extraction_starts(n: int, k: int = 4) -> list[int]:
     return sorted({i * n // min(k, n) for i in range(min(k, n))})
 
 
+def extract_anchored(sc: Scenario, model: FerryModel, policy: Policy) -> Extraction:
+    """The route of an anchored policy: rollouts from :func:`extraction_starts`, long
+    enough for four laps of the longest cycle searched (2N + 2 visits) after a warm-up."""
+    n = sc.n
+    return extract_route(
+        sc, model, policy, starts=extraction_starts(n), steps=max(60, 4 * (2 * n + 2) + 2 * n)
+    )
+
+
 def train_anchored(
     cfg: Any,
     env: FerryEnv,
@@ -292,10 +301,7 @@ def train_anchored(
         if progress is not None:
             progress(ep + 1, cfg.episodes, eps, ret)
     train_s = time.perf_counter() - t0 + anchor_s
-    n = sc.n
-    extraction = extract_route(
-        sc, model, agent.policy, starts=extraction_starts(n), steps=max(60, 4 * (2 * n + 2) + 2 * n)
-    )
+    extraction = extract_anchored(sc, model, agent.policy)
     return TrainResult(
         algo="td0",
         scenario=sc,

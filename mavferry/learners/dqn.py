@@ -503,7 +503,7 @@ def _train_anchored(cfg: DQNConfig, env: FerryEnv, progress: Progress | None) ->
     """DQN with experience replay on anchored candidate features: ε-greedy over the
     candidates, one-step semi-MDP target ``y = r c + γ max_k' Q'(s', k')`` (eq. 14) with the
     rewards and discounts at ``cfg.anchor_beta`` from the env's N₀ and t_a."""
-    from mavferry.learners.anchored import AnchoredAgent, extraction_starts
+    from mavferry.learners.anchored import AnchoredAgent, extract_anchored
     from mavferry.planners.baselines import best_cycle, tsp
 
     t_ref = time.perf_counter()
@@ -590,10 +590,7 @@ def _train_anchored(cfg: DQNConfig, env: FerryEnv, progress: Progress | None) ->
             progress(ep + 1, cfg.episodes, eps, ret)
     train_s = time.perf_counter() - t0 + anchor_s
     q.eval()
-    n = sc.n
-    extraction = extract_route(
-        sc, model, agent.policy, starts=extraction_starts(n), steps=max(60, 4 * (2 * n + 2) + 2 * n)
-    )
+    extraction = extract_anchored(sc, model, agent.policy)
     torch.set_num_threads(threads)
     return TrainResult(
         algo="dqn",

@@ -26,6 +26,7 @@ from mavferry.pipeline.train import (
     OUT_FILES,
     TrainReport,
     baseline_plans,
+    output_files,
     peak_rss_mb,
     run_training,
     save_outputs,
@@ -62,8 +63,6 @@ def flown_ad(train: TrainReport) -> float:
 
 def run_files(algo: str) -> tuple[str, ...]:
     """Every file ``run`` writes into its folder for ``algo`` (``--force`` guards them)."""
-    from mavferry.pipeline.train import output_files
-
     return (*output_files(algo), *RUN_FILES)
 
 
@@ -216,12 +215,12 @@ def run(
         for name, r in [(algo, route), *plans.items()]
         if set(r.nodes) == set(sc.ids)  # a route that misses nodes has no lap to time
     ]
-    save_outputs(out, train, scenario_arg=scenario_arg or sc.source)
     warning = train.warning()
     label = algo
     if warning is not None:
         log(warning)
         if fallback is None:
+            save_outputs(out, train, scenario_arg=scenario_arg or sc.source)
             raise RouteRefused(
                 f"{warning}; not compiled or flown (training outputs in {out}/). Retrain "
                 "(more --episodes, another --seed) or pass --fallback best-cycle to fly the "
@@ -232,9 +231,9 @@ def run(
         fell = f"{name} (fallback: {warning.removeprefix('warning: ')})"
         rows = [r | {"flown": r["name"] == name} for r in rows]
         train = dataclasses.replace(train, rows=rows, fallback=fell)
-        save_outputs(out, train, scenario_arg=scenario_arg or sc.source)  # metrics.json says so
         log(f"        flying the {name} route {route} instead (--fallback best-cycle)")
         label = f"{name} (fallback)"
+    save_outputs(out, train, scenario_arg=scenario_arg or sc.source)  # with the fallback, if any
 
     # 2. compile
     log(f"[2/4] compiling {route} into a {laps}-lap mission")

@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import resource
 import sys
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -344,7 +343,6 @@ def reextract_and_compare(
 ) -> TrainReport:
     """``train --load``: the saved model's route for ``scenario``, scored like a new one.
     ``kinematics`` None: the model's own; ``profile`` None: the model's own profile."""
-    t0 = time.monotonic()
     extraction, model = saved.extract(scenario)
     kin: Kinematics = kinematics or model.kinematics
     prof = profile if profile is not None else (model.profile if kin == model.kinematics else None)
@@ -352,7 +350,6 @@ def reextract_and_compare(
         scenario, saved.algo, extraction, seed=seed, laps=laps, kinematics=kin, profile=prof,
         polish_route=polish_route,
     )  # fmt: skip
-    del t0
     return TrainReport(
         scenario, saved.algo, seed, kin, extraction, rows,
         lower_bound_under(scenario, kin, prof), saved.train_s, peak_rss_mb(), None, polished,
