@@ -88,3 +88,45 @@ def test_a_lost_link_ends_the_flight_with_one_clear_error(start_stub, missions_d
         and "after 3 legs" in text
         and "RTL sent" in text
     )
+
+
+def test_a_wait_is_held_by_the_vehicle(missions_dir, monkeypatch):
+    """A controller that waits once: the vehicle holds over the node (whole seconds), and
+    the traffic clock advances by the time it really spent there, not by a wait it never
+    flew (the next leg keeps its full flown duration)."""
+    from mavferry.pipeline import fly as fly_mod
+
+    real = fly_mod.make_controller
+
+    class WaitsOnce:
+        def __init__(self, inner):
+            self.inner, self.waited = inner, False
+            self.name = inner.name
+
+        def reset(self, sim):
+            self.inner.reset(sim)
+
+        def decide(self, b):
+            if not self.waited:
+                self.waited = True
+                return b.pos
+            return self.inner.decide(b)
+
+    def controller(*args, **kwargs):
+        ctl, info = real(*args, **kwargs)
+        return WaitsOnce(ctl), info
+
+    monkeypatch.setattr(fly_mod, "make_controller", controller)
+    sc = load_scenario(missions_dir / "network4.toml")
+    rep = fly_online(sc, "fixed", Knowledge("full"), duration_s=1200.0, seed=0)
+    assert rep.flown.decisions == rep.legs + 1  # the wait is a decision, not a leg
+    # the flown run spent at least the wait (rounded up) at the first node before its first
+    # leg, so its clock is not behind the prediction's, which waited exactly wait_s
+    assert abs(rep.error) <= 0.05, (rep.flown.ad_s, rep.predicted.ad_s)
+    f, p = rep.flown, rep.predicted
+    assert f.visit_nodes[:3] == p.visit_nodes[:3] and f.visit_nodes[0] == f.visit_nodes[1]
+    # the held wait and the first leg after it, each as long as predicted (within 1 %)
+    for k in (1, 2):
+        flown = f.visit_times_s[k] - f.visit_times_s[k - 1]
+        planned = p.visit_times_s[k] - p.visit_times_s[k - 1]
+        assert flown == pytest.approx(planned, rel=0.01), (k, flown, planned)

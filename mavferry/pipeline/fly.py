@@ -98,16 +98,20 @@ class FlyReport:
         }  # fmt: skip
 
 
-def _waypoint(scenario: Scenario, node: int) -> MissionItem:
+def _waypoint(scenario: Scenario, node: int, hold_s: float | None = None) -> MissionItem:
     n = scenario.nodes[node]
+    hold = scenario.uav.hover_s if hold_s is None else hold_s
     return MissionItem(
-        mavlink.MAV_CMD_NAV_WAYPOINT, param1=scenario.uav.hover_s, lat_deg=n.lat_deg,
+        mavlink.MAV_CMD_NAV_WAYPOINT, param1=hold, lat_deg=n.lat_deg,
         lon_deg=n.lon_deg, alt_m=scenario.uav.altitude_m, node_id=n.id,
     )  # fmt: skip
 
 
-def _leg_mission(scenario: Scenario, node: int, *, takeoff: bool) -> Mission:
-    """[home, (NAV_TAKEOFF,) DO_CHANGE_SPEED, NAV_WAYPOINT(node)]."""
+def _leg_mission(
+    scenario: Scenario, node: int, *, takeoff: bool, hold_s: float | None = None
+) -> Mission:
+    """[home, (NAV_TAKEOFF,) DO_CHANGE_SPEED, NAV_WAYPOINT(node)]; ``hold_s`` replaces the
+    scenario's hover (a wait: a waypoint at the node the vehicle is over, held)."""
     home = MissionItem(
         mavlink.MAV_CMD_NAV_WAYPOINT, frame=mavlink.MAV_FRAME_GLOBAL,
         lat_deg=scenario.home_lat_deg, lon_deg=scenario.home_lon_deg,
@@ -131,7 +135,7 @@ def _leg_mission(scenario: Scenario, node: int, *, takeoff: bool) -> Mission:
             param3=-1.0,
         )
     )
-    items.append(_waypoint(scenario, node))
+    items.append(_waypoint(scenario, node, hold_s))
     return Mission(tuple(items))
 
 
@@ -229,16 +233,20 @@ def fly_online(
                 t0 = time.perf_counter()
                 k = ctl.decide(b)
                 decide_s.append(time.perf_counter() - t0)
-                if k == sim.pos:  # wait there: the vehicle hovers, the traffic clock runs on
-                    sim.step(k)
-                    t_prev += sim.wait_s
-                    continue
-                mission = _leg_mission(scenario, k, takeoff=False)
+                wait = k == sim.pos
+                # a wait is flown too: a waypoint at the node the vehicle is over, held for
+                # the wait in whole seconds (ArduCopter's hold), so the traffic is replayed on
+                # the time the vehicle really spent there
+                mission = _leg_mission(
+                    scenario, k, takeoff=False, hold_s=math.ceil(sim.wait_s) if wait else None
+                )
                 link.upload(mission)
                 link.command(mavlink.MAV_CMD_MISSION_START, 0, 0)
                 t_arr = watch.arrival(len(mission) - 1)
                 sim.step(k, duration_s=max(0.0, t_arr - t_prev))
                 t_prev = max(t_arr, t_prev)
+                if wait:
+                    continue
                 legs += 1
                 if on_visit is not None:
                     on_visit(scenario.ids[k], sim.t)
