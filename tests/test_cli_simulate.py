@@ -121,3 +121,20 @@ def test_a_fleet_is_refused(tmp_path, missions_dir, capsys):
     path.write_text(text)
     code, _, err = run(["simulate", str(path)], capsys)
     assert code == 2 and "fleet.uavs = 2: the online ferry" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    ("extra", "says"),
+    [
+        (["--episodes", "5"], "--episodes: only when a learning controller"),
+        (["--online-episodes", "5"], "--online-episodes: only when td0"),
+        (["--controller", "dqn", "--online-episodes", "5"], "--online-episodes: only when td0"),
+        (["--beacon-period-s", "5"], "only with --knowledge beacons"),
+        (["--knowledge", "observed", "--beacon-delay-s", "9"], "only with --knowledge beacons"),
+    ],
+)
+def test_options_without_effect_are_refused(extra, says, capsys):
+    """An option the chosen controller or knowledge would ignore is one line, exit 2, not a
+    run that silently differs from what was asked."""
+    code, _, err = run(["simulate", "network1", "--hours", "1", *extra], capsys)
+    assert code == 2 and says in err and err.count("\n") == 1, err

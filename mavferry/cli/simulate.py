@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import app, emit_json, out_console, table
+from mavferry.core.errors import MavferryError
 from mavferry.core.scenario import resolve_scenario
 from mavferry.dtn.online import Knowledge
 from mavferry.pipeline.simulate import CONTROLLERS, ONLINE_EPISODES, simulate
@@ -99,6 +100,10 @@ def simulate_cmd(
 ) -> None:
     """AD (95 % CI), delivery ratio and loss of a controller flown online for --hours."""
     sc = resolve_scenario(scenario)
+    default = Knowledge()
+    given = (beacon_period_s, beacon_delay_s) != (default.beacon_period_s, default.beacon_delay_s)
+    if knowledge != KnowledgeChoice.beacons and given:
+        raise MavferryError("--beacon-period-s / --beacon-delay-s: only with --knowledge beacons")
     know = Knowledge(
         mode=knowledge.value,
         beacon_period_s=beacon_period_s,

@@ -200,6 +200,17 @@ def simulate(
         raise MavferryError(
             f"--model: only for a learning controller ({', '.join(registry.names())})"
         )
+    learns = controller not in ("fixed", "replan") and model_dir is None
+    if episodes is not None and not learns:
+        raise MavferryError(
+            "--episodes: only when a learning controller is trained here (not with "
+            "fixed/replan or --model)"
+        )
+    if online_episodes != ONLINE_EPISODES and not (learns and controller == "td0"):
+        raise MavferryError(
+            "--online-episodes: only when td0 is trained here (not with another controller "
+            "or --model)"
+        )
     oracle = oracle_cycle(scenario)
     ctl, train_s = make_controller(
         scenario, controller, knowledge, seed=seed, oracle=oracle, model_dir=model_dir,
