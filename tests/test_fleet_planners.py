@@ -6,9 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mavferry.cli.bench_fleet import villages_scenario
 from mavferry.core.route import Route
-from mavferry.core.scenario import load_scenario, random_scenario
+from mavferry.core.scenario import load_scenario, random_scenario, villages_scenario
 from mavferry.dtn.fleet import FleetError, fleet_ad, fleet_lower_bound_s
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.planners.baselines import best_cycle

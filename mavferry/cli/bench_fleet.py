@@ -5,49 +5,13 @@ from __future__ import annotations
 import time
 from typing import Annotated, Any
 
-import numpy as np
 import typer
 
 from mavferry.cli.common import bench_app, emit_json, err_console, out_console, table
 from mavferry.cli.options import SimLapsOpt
-from mavferry.core import geo
 from mavferry.core.io import bundled_scenario
-from mavferry.core.scenario import Node, Scenario, Uav, load_scenario, random_scenario
+from mavferry.core.scenario import load_scenario, random_scenario, villages_scenario
 from mavferry.planners.compare import sim_laps_note
-
-
-def villages_scenario(
-    groups: int = 3, per_group: int = 4, *, seed: int = 0, local: float = 0.05, far: float = 0.0005
-) -> Scenario:
-    """Local traffic: ``groups`` clusters of ``per_group`` nodes (300 m across) on a 3 km
-    circle; rate ``local`` msg/s inside a cluster, ``far`` between clusters."""
-    rng = np.random.default_rng(seed)
-    frame = geo.LocalFrame(41.3, -7.75)
-    xy, owner = [], []
-    for g in range(groups):
-        ang = 2 * np.pi * g / groups
-        centre = 1500.0 * np.array([np.cos(ang), np.sin(ang)])
-        for _ in range(per_group):
-            xy.append(centre + rng.uniform(-150.0, 150.0, size=2))
-            owner.append(g)
-    pts = np.array(xy)
-    lats, lons = frame.to_lat_lon(pts[:, 0], pts[:, 1])
-    n = len(pts)
-    ids = [f"{chr(65 + owner[k])}{k % per_group + 1}" for k in range(n)]
-    rates = tuple(
-        tuple(0.0 if i == j else (local if owner[i] == owner[j] else far) for j in range(n))
-        for i in range(n)
-    )
-    nodes = tuple(Node(ids[k], float(lats[k]), float(lons[k])) for k in range(n))
-    return Scenario(
-        name=f"villages{groups}x{per_group}-s{seed}",
-        uav=Uav(speed_m_s=20.0, altitude_m=40.0),
-        nodes=nodes,
-        rates=rates,
-        home_lat_deg=nodes[0].lat_deg,
-        home_lon_deg=nodes[0].lon_deg,
-        source=f"<villages {groups}x{per_group} seed={seed}>",
-    )
 
 
 @bench_app.command("fleet")

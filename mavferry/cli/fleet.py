@@ -12,19 +12,19 @@ from typing import Any
 from mavferry.cli.common import check_new_file, emit_json, err_console, out_console, table
 from mavferry.core.errors import MavferryError
 from mavferry.core.io import dumps_json
-from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
-from mavferry.dtn.fleet import FleetPlan, check_connected, fleet_ad, fleet_lower_bound_s
+from mavferry.dtn.fleet import fleet_ad, fleet_lower_bound_s
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.mission.formats import format_for
 from mavferry.planners.baselines import best_cycle
 from mavferry.planners.compare import sim_laps_note
 from mavferry.planners.fleet import (
     FLEET_STRATEGIES,
+    best_or_given_plan,
     check_fleet_size,
     compare_fleet,
-    even_offsets,
     fleet_row,
+    plan_from_text,
 )
 
 
@@ -53,17 +53,7 @@ def fleet_evaluate(
 ) -> None:
     """One route shared by K ferries at even offsets, or K routes separated by ';'
     (offsets 0, hand-overs at shared nodes)."""
-    routes = [Route.parse(p) for p in route_text.split(";")]
-    for r in routes:
-        r.indices(scenario)
-    if len(routes) == 1:
-        routes[0].validate(scenario)
-        plan = FleetPlan((routes[0],) * k, even_offsets(routes[0], scenario, k), "shared")
-    elif len(routes) == k:
-        plan = FleetPlan(tuple(routes), (0.0,) * k, "given")
-        check_connected(scenario, plan)
-    else:
-        raise MavferryError(f"--route gives {len(routes)} routes for --uavs {k} (one, or {k})")
+    plan = plan_from_text(scenario, k, route_text)
     single = analytic_ad(scenario, best_cycle(scenario, seed=seed))
     row = fleet_row(scenario, plan, single_best_s=single, seed=seed, laps=laps)
     print_fleet(scenario, k, [row], as_json=as_json, sim_laps=laps)
@@ -111,26 +101,6 @@ def print_fleet(
     )
 
 
-def fleet_plan_for(
-    scenario: Scenario, k: int, route_text: str | None, *, seed: int = 0
-) -> FleetPlan:
-    """The plan ``compile --uavs K`` compiles: ``--route`` (one route shared at even offsets,
-    or K routes separated by ';' at offset 0), else the fleet strategy with the lowest AD."""
-    if route_text is not None:
-        routes = [Route.parse(p) for p in route_text.split(";")]
-        if len(routes) == 1:
-            routes[0].validate(scenario)
-            return FleetPlan((routes[0],) * k, even_offsets(routes[0], scenario, k), "shared")
-        if len(routes) != k:
-            raise MavferryError(f"--route gives {len(routes)} routes for --uavs {k} (one, or {k})")
-        plan = FleetPlan(tuple(routes), (0.0,) * k, "given")
-        check_connected(scenario, plan)
-        return plan
-    best = best_cycle(scenario, seed=seed)
-    plans = [FLEET_STRATEGIES[name](scenario, k, seed=seed, best=best) for name in FLEET_STRATEGIES]
-    return min(plans, key=lambda p: fleet_ad(scenario, p).ad_s)
-
-
 def compile_fleet_cmd(
     scenario: Scenario,
     k: int,
@@ -161,7 +131,7 @@ def compile_fleet_cmd(
     for name in names:
         check_new_file(out.parent / name, force)
     check_new_file(manifest_file, force)
-    plan = fleet_plan_for(scenario, k, route_text)
+    plan = best_or_given_plan(scenario, k, route_text)
     vehicles = compile_fleet(
         scenario, plan, laps=laps, duration_s=duration_s, separation_m=separation_m,
         end="rtl" if end == "rtl" else "land", acceptance_radius_m=acceptance_radius_m,

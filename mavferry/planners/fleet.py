@@ -30,11 +30,13 @@ from typing import Any
 
 import numpy as np
 
+from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.fleet import (
     FleetError,
     FleetPlan,
+    check_connected,
     fleet_ad,
     fleet_lower_bound_s,
     lap_times_s,
@@ -406,3 +408,31 @@ __all__ = [
     "partition",
     "shared_route",
 ]
+
+
+def plan_from_text(scenario: Scenario, k: int, route_text: str) -> FleetPlan:
+    """``--route`` for K ferries: one route shared at even offsets, or K routes separated
+    by ';' at offset 0 (hand-overs at shared nodes; they must connect every node)."""
+    routes = [Route.parse(p) for p in route_text.split(";")]
+    for r in routes:
+        r.indices(scenario)
+    if len(routes) == 1:
+        routes[0].validate(scenario)
+        return FleetPlan((routes[0],) * k, even_offsets(routes[0], scenario, k), "shared")
+    if len(routes) != k:
+        raise MavferryError(f"--route gives {len(routes)} routes for --uavs {k} (one, or {k})")
+    plan = FleetPlan(tuple(routes), (0.0,) * k, "given")
+    check_connected(scenario, plan)
+    return plan
+
+
+def best_or_given_plan(
+    scenario: Scenario, k: int, route_text: str | None, *, seed: int = 0
+) -> FleetPlan:
+    """The plan ``compile --uavs K`` compiles: :func:`plan_from_text` of ``--route``, else
+    the fleet strategy with the lowest AD."""
+    if route_text is not None:
+        return plan_from_text(scenario, k, route_text)
+    best = best_cycle(scenario, seed=seed)
+    plans = [FLEET_STRATEGIES[name](scenario, k, seed=seed, best=best) for name in FLEET_STRATEGIES]
+    return min(plans, key=lambda p: fleet_ad(scenario, p).ad_s)
