@@ -21,6 +21,8 @@ from mavferry.cli.options import (
     VehicleOpt,
     scenario_of,
 )
+from mavferry.cli.plan import UavsOpt
+from mavferry.cli.run_fleet import run_fleet_cmd
 from mavferry.cli.validate import AutoKinematicsOpt, auto_kinematics
 from mavferry.core.vehicle import Kinematics
 
@@ -64,6 +66,7 @@ def run_cmd(
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
     fallback: FallbackOpt = None,
+    uavs: UavsOpt = None,
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite an earlier run's files.")
     ] = False,
@@ -72,6 +75,7 @@ def run_cmd(
     """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures."""
     from mavferry.cli.validate import flight_progress, print_validation
     from mavferry.pipeline.run import default_out_dir, run, run_files
+    from mavferry.pipeline.run_fleet import fleet_run_size
     from mavferry.pipeline.validate import choose_kinematics, probe_url
 
     t0 = time.monotonic()
@@ -79,6 +83,14 @@ def run_cmd(
     sc = scenario_of(scenario, vehicle)
     kin: Kinematics = auto_kinematics(kinematics) or "constant"
     profile = vehicle_profile(sc, wpnav_radius_m)
+    if (k := fleet_run_size(sc, uavs)) is not None:  # K ferries (issue 17, docs/fleet.md)
+        return run_fleet_cmd(
+            sc, k, algo=algo, out=out, seed=seed, episodes=episodes, laps=laps,
+            end="land" if end is EndChoice.land else "rtl", connect=connect, speedup=speedup,
+            tolerance=tolerance, kinematics=kin, profile=profile,
+            fallback=None if fallback is None else fallback.value, scenario_arg=scenario,
+            force=force, as_json=as_json,
+        )  # fmt: skip
     out = out or default_out_dir(sc, algo, seed)
     for name in run_files(algo):
         check_new_file(out / name, force)

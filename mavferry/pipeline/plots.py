@@ -135,3 +135,84 @@ def learning_curve(res: TrainResult, path: Path) -> Path:
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def fleet_map(
+    scenario: Scenario,
+    routes: Sequence[Route],
+    offsets_s: Sequence[float],
+    strategy: str,
+    path: Path,
+    *,
+    exchange: Sequence[str] = (),
+    title: str | None = None,
+) -> Path:
+    """Nodes, home, and every vehicle's route in its own colour (vehicles on one route drawn
+    side by side), a legend of vehicle, strategy and offset; ``exchange`` nodes ringed."""
+    lats = [n.lat_deg for n in scenario.nodes] + [scenario.home_lat_deg]
+    lons = [n.lon_deg for n in scenario.nodes] + [scenario.home_lon_deg]
+    frame = geo.LocalFrame.around(lats, lons)
+    x, y = frame.to_xy(lats, lons)
+    span = max(float(np.ptp(x)), float(np.ptp(y)), 10.0)
+    k = len(routes)
+    colours = plt.cm.tab10(np.arange(k) % 10)
+    fig, ax = plt.subplots(figsize=(7.5, 7.0 + 0.25 * k))
+    for f, (route, off) in enumerate(zip(routes, offsets_s, strict=True)):
+        idx = route.indices(scenario)
+        m = len(idx)
+        shift = 0.014 * span * (f - (k - 1) / 2)  # vehicle f's lines beside the others'
+        for p in range(m):
+            a, b = idx[p], idx[(p + 1) % m]
+            dx, dy = x[b] - x[a], y[b] - y[a]
+            norm = float(np.hypot(dx, dy)) or 1.0
+            # a leg and its reverse sit on opposite sides; vehicles side by side
+            ox, oy = -dy / norm * (0.008 * span + shift), dx / norm * (0.008 * span + shift)
+            ax.annotate(
+                "",
+                xy=(x[b] + ox, y[b] + oy),
+                xytext=(x[a] + ox, y[a] + oy),
+                arrowprops={
+                    "arrowstyle": "->",
+                    "color": colours[f],
+                    "lw": 1.8,
+                    "shrinkA": 9,
+                    "shrinkB": 9,
+                },
+            )
+        ax.plot(
+            [],
+            [],
+            color=colours[f],
+            lw=2,
+            label=f"vehicle {f + 1}: {strategy}, offset {off:.1f} s ({','.join(route.nodes)})",
+        )
+    out_rate = scenario.rate_matrix.sum(axis=1)
+    ax.scatter(x[:-1], y[:-1], s=120, c="0.85", edgecolors="k", zorder=3)
+    ex = [scenario.index(v) for v in exchange]
+    if ex:
+        ax.scatter(
+            x[ex], y[ex], s=420, facecolors="none", edgecolors="tab:purple", linewidths=2.2,
+            zorder=4, label="exchange node (hand-over)",
+        )  # fmt: skip
+    for i, node in enumerate(scenario.nodes):
+        ax.annotate(
+            f"{node.id}\n{out_rate[i]:.2f} msg/s",
+            (x[i], y[i]),
+            xytext=(8, 8),
+            textcoords="offset points",
+            fontsize=9,
+        )
+    ax.scatter([x[-1]], [y[-1]], marker="^", s=140, c="tab:red", zorder=4, label="home")
+    cx, cy = (x.max() + x.min()) / 2, (y.max() + y.min()) / 2
+    ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
+    ax.set_ylim(cy - 0.45 * span, cy + 0.45 * span)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=8, markerscale=0.5)
+    ax.set_title(title or f"{scenario.name}: {k} ferries, {strategy}", fontsize=10)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

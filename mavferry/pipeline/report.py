@@ -158,5 +158,130 @@ def _best_change(both: list[dict[str, Any]]) -> str:
 def write_report(out: Path, doc: dict[str, Any]) -> tuple[Path, Path]:
     """Write ``report.json`` (the document) and ``report.md`` (its rendering) into ``out``."""
     (out / "report.json").write_text(dumps_json(doc, indent=2) + "\n")
-    (out / "report.md").write_text(render_markdown(doc))
+    (out / "report.md").write_text(
+        render_fleet_markdown(doc) if doc.get("fleet") else render_markdown(doc)
+    )
     return out / "report.md", out / "report.json"
+
+
+def render_fleet_markdown(doc: dict[str, Any]) -> str:
+    """Markdown of a ``run --uavs K`` document: the single-ferry training, then
+    :func:`fleet_section`."""
+    sc, train, fl = doc["scenario"], doc["train"], doc["fleet"]
+    lines = [
+        f"# mavferry run: {sc['name']}, {fl['uavs']} ferries, {train['algo']} (seed {train['seed']})",
+        "",
+        f"Scenario `{sc['file']}`: {sc['nodes']} nodes, {sc['speed_m_s']:g} m/s at {sc['altitude_m']:g} m, "
+        f"hover {sc['hover_s']:g} s, total traffic {sc['total_rate']:.3f} msg/s.",
+        "",
+        "## Learned route (one ferry)",
+        "",
+        f"**{','.join(train['route'])}** — analytic AD {train['ad_s']:.2f} s; route from "
+        f"{train['extraction']}; trained in {train['train_s']:.1f} s ({train['episodes']} episodes).",
+        "",
+        "| planner | route | AD s | simulated AD s (±95 %) | AD / lower bound | lap s |",
+        "|---|---|---|---|---|---|",
+        *[
+            f"| {r['name']} | {','.join(r['route'])} | {r['ad_s']:.2f} | {r['sim_ad_s']:.2f} ± "
+            f"{r['sim_ci95_s']:.2f} | {r['vs_lower_bound']:.2f} | {r['lap_s']:.1f} |"
+            for r in doc["routes"]
+        ],
+        f"| lower bound | | {doc['lower_bound_s']:.2f} | | 1.00 | |",
+        "",
+        "![AD against the baselines](ad_vs_baselines.png)",
+        "",
+        "![learning curve](learning_curve.png)",
+        *fleet_section(fl),
+        "",
+        f"Whole run: {doc['wall_s']:.1f} s of wall time.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _routes_txt(routes: list[list[str]]) -> str:
+    return " / ".join(",".join(r) for r in routes)
+
+
+def fleet_section(fl: dict[str, Any]) -> list[str]:
+    """The fleet section of ``run --uavs K``: strategies, AD against K, flights, verdict."""
+    k = fl["uavs"]
+    single = fl["single_best"]
+    lines = [
+        "",
+        f"## A fleet of {k} ferries",
+        "",
+        f"Every fleet strategy planned for {k} ferries and scored by the fleet referee "
+        f"(docs/fleet.md); LB_K is the {k}-ferry lower bound ({fl['lower_bound_s']:.2f} s), "
+        f"best₁ the best single-ferry AD of this run ({single['planner']}, "
+        f"{single['ad_s']:.2f} s).",
+        "",
+        "| strategy | routes | offsets s | AD s | sim AD s (±95 %) | AD / LB_K | AD / best₁ | chosen |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in fl["strategies"]:
+        lines.append(
+            f"| {r['strategy']} | {_routes_txt(r['routes'])} | "
+            f"{', '.join(f'{x:.1f}' for x in r['offsets_s'])} | {r['ad_s']:.2f} | "
+            f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f} | {r['vs_lower_bound']:.2f} | "
+            f"{r['vs_single_best']:.3f} | {'**chosen**' if r['chosen'] else ''} |"
+        )
+    lines += ["", f"Chosen: **{fl['strategy']}**, {fl['chosen_because']}."]
+    for note in fl.get("notes", []):
+        lines += ["", f"Note: {note}."]
+    lines += [
+        "",
+        "![every vehicle's route](" + fl["map"] + ")",
+        "",
+        "### Average delay against the fleet size (planning only, not flown)",
+        "",
+        "| K | best strategy | routes | AD s | LB_K s | AD / LB_K | AD / best₁ |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in fl["per_k"]:
+        lines.append(
+            f"| {r['uavs']}{' (flown)' if r['flown'] else ''} | {r['strategy']} | "
+            f"{_routes_txt(r['routes'])} | {r['ad_s']:.2f} | {r['lower_bound_s']:.2f} | "
+            f"{r['vs_lower_bound']:.2f} | {r['vs_single_best']:.3f} |"
+        )
+    mis, fli = fl["missions"], fl["flights"]
+    span = (
+        f"{mis['laps']} laps each"
+        if mis.get("laps") is not None
+        else f"{mis['duration_s']:.0f} s each (the vehicles' laps differ)"
+    )
+    lines += [
+        "",
+        "### Missions and flights",
+        "",
+        f"Missions {', '.join(f'`{m}`' for m in mis['files'])} and the manifest `{mis['manifest']}`, "
+        f"{span}, cruise altitudes {mis['separation_m']:g} m apart; each vehicle flown on its "
+        "own sitl-stub, put on the fleet clock at its first cycle waypoint, the same seeded "
+        "messages replayed with hand-overs on the planned and the flown timelines.",
+        "",
+        "| vehicle | sysid | route flown | altitude m | start s | visits flown | lap s planned "
+        "| lap s flown | lap gap | error |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    alt = {v["vehicle"]: v["altitude_m"] for v in mis["vehicles"]}
+    for v in fli["vehicles"]:
+        lines.append(
+            f"| {v['vehicle']} | {v['sysid']} | {','.join(v['route'])} | {alt[v['vehicle']]:g} | "
+            f"{v['start_s']:.1f} | {v['flown_visits']}/{v['planned_visits']} | "
+            f"{v['planned_lap_s']:.2f} | {v['flown_lap_s']:.2f} | {100 * v['lap_gap']:+.2f} % | "
+            f"{v['error'] or '-'} |"
+        )
+    lines += [
+        "",
+        "| figure | value |",
+        "|---|---|",
+        f"| fleet AD flown | {fli['flown_ad_s']:.2f} ± {fli['flown_ci95_s']:.2f} s |",
+        f"| fleet AD planned (same messages, planned timelines) | {fli['planned_ad_s']:.2f} s |",
+        f"| fleet AD of the plan (referee) | {fl['ad_s']:.2f} s |",
+        f"| flown vs planned | {100 * fli['gap']:+.2f} % (tolerance ±{100 * fli['tolerance']:g} %) |",
+        f"| delivery ratio flown | {100 * fli['flown_delivery_ratio']:.1f} % |",
+        f"| **verdict** | **{fli['verdict']}** |",
+    ]
+    for note in fli.get("notes", []):
+        lines += ["", f"Note: {note}."]
+    return lines

@@ -1,0 +1,122 @@
+"""``mavferry run --uavs K``: flags checked, :func:`mavferry.pipeline.run_fleet.run_fleet`
+called, its tables printed (docs/fleet.md)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Literal
+
+import typer
+
+from mavferry.cli.common import emit_json, out_console, table
+from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import VehicleProfile
+
+
+def run_fleet_cmd(
+    sc: Scenario,
+    k: int,
+    *,
+    algo: str,
+    out: Path | None,
+    seed: int,
+    episodes: int | None,
+    laps: int,
+    end: Literal["rtl", "land"],
+    connect: str | None,
+    speedup: float,
+    tolerance: float,
+    kinematics: str,
+    profile: VehicleProfile,
+    fallback: str | None,
+    scenario_arg: str,
+    force: bool,
+    as_json: bool,
+) -> None:
+    """The fleet run; exit 1 on FAIL."""
+    from mavferry.pipeline.run_fleet import (
+        check_fleet_run,
+        fleet_out_dir,
+        run_fleet,
+    )
+
+    t0 = time.monotonic()
+    check_fleet_run(
+        sc, k, kinematics=kinematics, connect=connect, profile=profile, fallback=fallback
+    )
+    out = out or fleet_out_dir(sc, algo, seed, k)
+    con = out_console(as_json)
+    rep = run_fleet(
+        sc, out, k, algo=algo, seed=seed, episodes=episodes, laps=laps, end=end,
+        speedup=speedup, tolerance=tolerance, profile=profile, scenario_arg=scenario_arg,
+        log=(lambda msg: print(msg, file=sys.stderr)) if as_json else con.print,
+        progress=True, force=force,
+    )  # fmt: skip
+    if as_json:
+        emit_json(rep.to_json())
+    else:
+        fl = rep.fleet
+        con.print(
+            table(
+                f"{sc.name}: {k} ferries, every strategy (LB_K {fl['lower_bound_s']:.2f} s, "
+                f"best₁ {fl['single_best']['ad_s']:.2f} s: {fl['single_best']['planner']})",
+                ["strategy", "routes", "offsets s", "AD s", "sim AD s (±95%)", "AD/LB_K",
+                 "AD/best₁", "chosen"],
+                [
+                    [
+                        r["strategy"], " | ".join(",".join(x) for x in r["routes"]),
+                        ",".join(f"{x:.1f}" for x in r["offsets_s"]), f"{r['ad_s']:.2f}",
+                        f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}",
+                        f"{r['vs_lower_bound']:.2f}", f"{r['vs_single_best']:.3f}",
+                        "chosen" if r["chosen"] else "",
+                    ]
+                    for r in fl["strategies"]
+                ],
+            )
+        )  # fmt: skip
+        con.print(f"chosen: {fl['strategy']}, {fl['chosen_because']}", markup=False)
+        for note in fl["notes"]:
+            con.print(f"note: {note}", markup=False)
+        con.print(
+            table(
+                f"{sc.name}: best strategy by fleet size (planning only)",
+                ["K", "strategy", "routes", "AD s", "LB_K s", "AD/LB_K", "AD/best₁"],
+                [
+                    [
+                        f"{r['uavs']}{' (flown)' if r['flown'] else ''}", r["strategy"],
+                        " | ".join(",".join(x) for x in r["routes"]), f"{r['ad_s']:.2f}",
+                        f"{r['lower_bound_s']:.2f}", f"{r['vs_lower_bound']:.2f}",
+                        f"{r['vs_single_best']:.3f}",
+                    ]
+                    for r in fl["per_k"]
+                ],
+            )
+        )  # fmt: skip
+        fli = fl["flights"]
+        con.print(
+            table(
+                f"{sc.name}: {k} vehicles flown on sitl-stub",
+                ["vehicle", "sysid", "route", "start s", "visits flown", "lap s planned",
+                 "lap s flown", "error"],
+                [
+                    [
+                        v["vehicle"], v["sysid"], ",".join(v["route"]), f"{v['start_s']:.1f}",
+                        f"{v['flown_visits']}/{v['planned_visits']}", f"{v['planned_lap_s']:.2f}",
+                        f"{v['flown_lap_s']:.2f}", v["error"] or "-",
+                    ]
+                    for v in fli["vehicles"]
+                ],
+            )
+        )  # fmt: skip
+        con.print(
+            f"fleet AD: flown {fli['flown_ad_s']:.2f} ± {fli['flown_ci95_s']:.2f} s, planned "
+            f"{fli['planned_ad_s']:.2f} s, gap {100 * fli['gap']:+.2f} % (tolerance "
+            f"±{100 * tolerance:g} %)\nverdict: {rep.verdict}",
+            markup=False,
+            highlight=False,
+        )
+        con.print(f"report: {rep.report_md}  ({time.monotonic() - t0:.1f} s)")
+    if not rep.passed:
+        raise typer.Exit(1)
