@@ -164,3 +164,32 @@ def test_exchange_nodes_and_fleet_map(missions_dir, tmp_path):
                            exchange=exch)  # fmt: skip
     img = matplotlib.image.imread(path)
     assert img.shape[0] > 300 and img.shape[1] > 300
+
+
+@pytest.mark.sitl
+@pytest.mark.slow
+def test_run_uavs_a_failed_vehicle_is_named(missions_dir, tmp_path, capsys, monkeypatch):
+    from mavferry.pipeline import run_fleet as mod
+
+    real = mod.validate_fleet
+
+    def vehicle_2_answers_as_9(*args, **kwargs):  # vehicle 2's autopilot has another id
+        return real(*args, **kwargs, stub_args={2: ("--sysid", "9")})
+
+    monkeypatch.setattr(mod, "validate_fleet", vehicle_2_answers_as_9)
+    out = tmp_path / "f"
+    code, stdout, err = run(
+        ["run", str(missions_dir / "network1.toml"), "--uavs", "2", "--episodes", "5",
+         "--laps", "6", "--out", str(out)],
+        capsys,
+    )  # fmt: skip
+    assert code == 1, err
+    assert "verdict: FAIL (vehicle 2 failed)" in stdout
+    doc = json.loads((out / "report.json").read_text())
+    fli = doc["fleet"]["flights"]
+    assert doc["verdict"] == "FAIL (vehicle 2 failed)" and fli["failed"] == [2]
+    one, two = fli["vehicles"]
+    assert one["flown_visits"] == one["planned_visits"] > 0 and not one["error"]
+    assert two["flown_visits"] == 0 and "system 9" in two["error"]
+    assert "**FAIL (vehicle 2 failed)**" in (out / "report.md").read_text()
+    assert no_stub_left()

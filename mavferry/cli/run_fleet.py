@@ -82,13 +82,13 @@ def run_fleet_cmd(
         con.print(
             table(
                 f"{sc.name}: best strategy by fleet size (planning only)",
-                ["K", "strategy", "routes", "AD s", "LB_K s", "AD/LB_K", "AD/best₁"],
+                ["K", "strategy", "routes", "AD s", "LB_K s", "AD/LB_K", "AD/best₁", "plan s"],
                 [
                     [
                         f"{r['uavs']}{' (flown)' if r['flown'] else ''}", r["strategy"],
                         " | ".join(",".join(x) for x in r["routes"]), f"{r['ad_s']:.2f}",
                         f"{r['lower_bound_s']:.2f}", f"{r['vs_lower_bound']:.2f}",
-                        f"{r['vs_single_best']:.3f}",
+                        f"{r['vs_single_best']:.3f}", f"{r['plan_s']:.1f}",
                     ]
                     for r in fl["per_k"]
                 ],

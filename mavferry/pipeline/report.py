@@ -235,14 +235,14 @@ def fleet_section(fl: dict[str, Any]) -> list[str]:
         "",
         "### Average delay against the fleet size (planning only, not flown)",
         "",
-        "| K | best strategy | routes | AD s | LB_K s | AD / LB_K | AD / best₁ |",
-        "|---|---|---|---|---|---|---|",
+        "| K | best strategy | routes | AD s | LB_K s | AD / LB_K | AD / best₁ | plan s |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in fl["per_k"]:
         lines.append(
             f"| {r['uavs']}{' (flown)' if r['flown'] else ''} | {r['strategy']} | "
             f"{_routes_txt(r['routes'])} | {r['ad_s']:.2f} | {r['lower_bound_s']:.2f} | "
-            f"{r['vs_lower_bound']:.2f} | {r['vs_single_best']:.3f} |"
+            f"{r['vs_lower_bound']:.2f} | {r['vs_single_best']:.3f} | {r['plan_s']:.1f} |"
         )
     mis, fli = fl["missions"], fl["flights"]
     span = (

@@ -190,24 +190,24 @@ def per_k_rows(
     algo: str,
     seed: int,
     single_best_s: float,
-    flown: tuple[int, dict[str, Any]],
+    flown: tuple[int, dict[str, Any], float],
 ) -> list[dict[str, Any]]:
     """The best strategy's AD for each K of :data:`PER_K` (≤ N): planning and the referee only.
-    ``flown`` = (K, the chosen row) of the run itself, reused for its K."""
+    ``flown`` = (K, the chosen row, the s it took to plan every strategy) of the run itself,
+    reused for its K. ``plan_s``: planning every candidate (the best-cycle search they start
+    from is the baselines', not counted; nor is the scoring)."""
     rows = []
     for k in PER_K:
         if k > scenario.n:
             continue
-        t0 = time.perf_counter()
         if k == flown[0]:
             row = flown[1]
             plan_doc = {key: row[key] for key in ("strategy", "routes", "offsets_s")}
-            ad = row["ad_s"]
+            ad, plan_s = row["ad_s"], flown[2]
         else:
-            scored = [
-                (fleet_ad(scenario, p).ad_s, q, p)
-                for q, (p, _) in enumerate(_candidates(scenario, k, best, learned, algo, seed))
-            ]
+            cands = _candidates(scenario, k, best, learned, algo, seed)
+            plan_s = sum(t for _, t in cands)
+            scored = [(fleet_ad(scenario, p).ad_s, q, p) for q, (p, _) in enumerate(cands)]
             ad, _, plan = min(scored, key=lambda x: (x[0], x[1]))
             plan_doc = plan.to_json()
         lb = fleet_lower_bound_s(scenario, k)
@@ -220,7 +220,7 @@ def per_k_rows(
                 "vs_lower_bound": ad / lb,
                 "vs_single_best": ad / single_best_s,
                 "flown": k == flown[0],
-                "plan_s": time.perf_counter() - t0,
+                "plan_s": plan_s,
             }
         )
     return rows
@@ -347,8 +347,9 @@ def run_fleet(
     chosen = strategy_rows[pick]
     log(f"        chosen: {plan.strategy}, {why}")
     per_k = per_k_rows(
-        sc, best, learned, algo=algo, seed=seed, single_best_s=single["ad_s"], flown=(k, chosen)
-    )
+        sc, best, learned, algo=algo, seed=seed, single_best_s=single["ad_s"],
+        flown=(k, chosen, sum(t for _, t in cands)),
+    )  # fmt: skip
 
     # 3. compile K missions and the manifest
     log(f"[3/5] compiling {k} missions ({plan.strategy})")
