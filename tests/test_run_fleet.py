@@ -77,6 +77,11 @@ def test_run_uavs_2_end_to_end(missions_dir, tmp_path, capsys):
         assert abs(v["lap_gap"]) < 0.02 and v["sysid"] == m["sysid"]
         loader = mavwp.MAVWPLoader()
         assert loader.load(str(out / m["mission"])) > 0
+    for f, m in enumerate(fl["missions"]["vehicles"]):  # each flies its plan route, rotated
+        assert Route(tuple(m["route"])).canonical() == Route(tuple(fl["routes"][f])).canonical()
+    assert [r["learned"] for r in rows] == [
+        r["strategy"].startswith("shared (learned") for r in rows
+    ]
     assert fl["missions"]["vehicles"][1]["altitude_m"] - fl["missions"]["vehicles"][0][
         "altitude_m"
     ] == pytest.approx(10.0)
