@@ -205,7 +205,7 @@ def fleet_map(
     ax.scatter([x[-1]], [y[-1]], marker="^", s=140, c="tab:red", zorder=4, label="home")
     cx, cy = (x.max() + x.min()) / 2, (y.max() + y.min()) / 2
     ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
-    ax.set_ylim(cy - 0.45 * span, cy + 0.45 * span)
+    ax.set_ylim(cy - 0.45 * span, cy + 0.55 * span)  # room for the top node's label
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
