@@ -23,6 +23,7 @@ def run(argv, capsys):
 
 
 def test_run_end_to_end(tmp_path, capsys):
+    """The default run plans sorties on the default pack (network1 declares none, issue 16)."""
     out = tmp_path / "run"
     code, stdout, err = run(
         ["run", "network1", "--episodes", "40", "--out", str(out), "--json"], capsys
@@ -30,20 +31,30 @@ def test_run_end_to_end(tmp_path, capsys):
     assert code == 0, err
     doc = json.loads(stdout)
     assert doc["verdict"] == "PASS"
+    assert "planning with the default 5000 mAh 12.6 V pack (SITL quad)" in err
+    assert "--battery none" in err and "power model EXTRAPOLATED" in err  # flown at 20 m/s
+    assert doc["battery_source"] == "default" and doc["power_model_extrapolated"] is True
+    energy, so = doc["energy"], doc["sorties"]
+    assert energy["battery_mah"] == 5000 and energy["usable_wh"] == pytest.approx(50.4)
+    assert energy["power_model"]["flown_speed_m_s"] == 20.0
+    assert so["battery_source"] == "default" and so["count"] == len(so["flights"]) == 20
     val = doc["validation"]
+    assert val["analytic_ad_s"] == pytest.approx(so["ad_with_swaps_s"])  # the AD has the swaps
+    assert so["ad_with_swaps_s"] > 2 * so["ad_without_swaps_s"]
     assert abs(val["flown_ad_s"] / val["planned_ad_s"] - 1) <= 0.02
     # the mission flies the learned cycle, perhaps from another start: a rotation of it
     # (same direction), not just any order of the same nodes
     learned, flown = Route(tuple(doc["train"]["route"])), Route(tuple(val["route"]))
     assert flown.canonical() == learned.canonical(), (learned, flown)
     assert tuple(doc["mission"]["route_flown"]) == flown.nodes
-    for name in ("td0.npz", "route.json", "metrics.json", "learning_curve.png", "mission.waypoints",
-                 "mission.plan", "route.geojson", "route.kml", "route_map.png", "ad_vs_baselines.png",
-                 "report.md", "report.json"):  # fmt: skip
+    for name in ("td0.npz", "route.json", "metrics.json", "learning_curve.png",
+                 "mission-s01.waypoints", "mission-s20.plan", "route.geojson", "route.kml",
+                 "route_map.png", "ad_vs_baselines.png", "report.md", "report.json"):  # fmt: skip
         assert (out / name).is_file(), name
+    assert not (out / "mission.waypoints").exists()  # no single mission the pack cannot fly
     loader = mavwp.MAVWPLoader()
-    assert loader.load(str(out / "mission.waypoints")) == doc["mission"]["items"]
-    plan = json.loads((out / "mission.plan").read_text())
+    assert loader.load(str(out / "mission-s01.waypoints")) >= 9  # home, take-off, speed, 6, RTL
+    plan = json.loads((out / "mission-s01.plan").read_text())
     assert plan["fileType"] == "Plan" and plan["mission"]["firmwareType"] == 3
     assert all(it["type"] == "SimpleItem" for it in plan["mission"]["items"])
     for png in ("learning_curve.png", "route_map.png", "ad_vs_baselines.png"):
@@ -51,7 +62,9 @@ def test_run_end_to_end(tmp_path, capsys):
         assert img.shape[0] > 100 and img.shape[1] > 100
     geo = json.loads((out / "route.geojson").read_text())
     assert geo["type"] == "FeatureCollection"
-    assert "## Validation in SITL" in (out / "report.md").read_text()
+    md = (out / "report.md").read_text()
+    assert "## Validation in SITL" in md and "## Energy and sorties" in md
+    assert "`battery_source: default`" in md and "`power_model_extrapolated: true`" in md
     assert json.loads((out / "report.json").read_text())["verdict"] == "PASS"
     assert not [
         p for p in psutil.Process().children(recursive=True) if "sitl_stub" in " ".join(p.cmdline())
@@ -60,6 +73,24 @@ def test_run_end_to_end(tmp_path, capsys):
     # a second run into the same folder refuses to overwrite ...
     code, _, err = run(["run", "network1", "--episodes", "5", "--out", str(out)], capsys)
     assert code == 2 and "already exists" in err and "--force" in err
+
+
+def test_run_battery_none_flies_one_mission_energy_ignored(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["run", "network1", "--episodes", "40", "--out", str(out), "--battery", "none"]
+    code, stdout, err = run([*argv, "--json"], capsys)
+    assert code == 0, err
+    doc = json.loads(stdout)
+    assert doc["verdict"] == "PASS" and doc["sorties"] is None
+    assert doc["battery_source"] == "none" and doc["energy"]["energy"] == "ignored"
+    assert "energy ignored" in err
+    assert doc["validation"]["analytic_ad_s"] == pytest.approx(96.20, abs=0.01)  # no swaps
+    loader = mavwp.MAVWPLoader()
+    assert loader.load(str(out / "mission.waypoints")) == doc["mission"]["items"]
+    assert not (out / "mission-s01.waypoints").exists()
+    assert "**Energy ignored**" in (out / "report.md").read_text()
+    code, stdout, _ = run([*argv, "--force"], capsys)  # the table says so too
+    assert code == 0 and "energy ignored" in stdout and "battery_source" in stdout
 
 
 def test_run_bad_inputs(tmp_path, capsys):

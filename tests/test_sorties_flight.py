@@ -10,6 +10,7 @@ import psutil
 import pytest
 
 from mavferry.cli import main
+from mavferry.core.io import MISSIONS_DIR
 from mavferry.core.route import Route
 from mavferry.core.vehicle import VehicleProfile
 from mavferry.mission.sorties import plan_sorties
@@ -37,7 +38,7 @@ def test_sorties_fly_in_order_and_the_ad_includes_the_swaps(network1, kinematics
     # the replay on the planned timeline estimates the analytic long-run AD with the swaps
     assert val.planned_ad_s == pytest.approx(plan.ad_s, rel=0.05)
     assert val.planned_ad_s > 1.5 * plan.ad_without_swaps_s  # 120 s swaps are no detail here
-    visits, starts = planned_timeline(sc, specs_of_plan(plan, files), plan.swap_s)
+    visits, starts = planned_timeline(sc, specs_of_plan(plan, files))
     gaps = [b - a for a, b in itertools.pairwise(starts)]
     expected = [s.touchdown_s + 120.0 for s in plan.sorties[:-1]]
     assert gaps == pytest.approx(expected)
@@ -126,4 +127,31 @@ def test_validate_refuses_a_mission_the_pack_cannot_fly_before_take_off(tmp_path
     err = capsys.readouterr().err.strip().splitlines()
     assert exc.value.code == 2 and len(err) == 1, err
     assert "needs 90.1 Wh" in err[0] and "50.4 Wh usable" in err[0] and "before take-off" in err[0]
+    assert _no_stub_left()
+
+
+def test_validate_flies_charging_sorties_from_the_base(tmp_path, capsys):
+    """``[sorties] base`` and ``charge_w``: compile --sorties, then validate flies the files
+    on a stub started at the base; the energy it reads back is the plan's (taking off from
+    and landing at home A instead would cost the ~1 km legs to and from C: ~10 %)."""
+    scen = tmp_path / "based.toml"
+    text = (MISSIONS_DIR / "network1.toml").read_text()
+    scen.write_text(
+        text + '\n[sorties]\nbase = "C"\n\n[vehicle]\nbattery_mah = 5000\ncharge_w = 400\n'
+    )
+    out = tmp_path / "m.waypoints"
+    argv = ["compile", str(scen), "--route", "A,B,C,D,C,B", "--laps", "2", "-o", str(out)]
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, "--kinematics", "multicopter", "--sorties", "--json"])
+    files = [r["file"] for r in json.loads(capsys.readouterr().out)["sorties"]]
+    assert exc.value.code in (0, None) and len(files) == 2
+    with pytest.raises(SystemExit) as exc:
+        main(["validate", str(scen), *files, "--kinematics", "multicopter", "--json"])
+    cap = capsys.readouterr()
+    assert exc.value.code in (0, None), cap.err
+    doc = json.loads(cap.out)
+    assert doc["verdict"] == "PASS" and "charging at 400 W" in " ".join(doc["notes"])
+    assert "at C" in " ".join(doc["notes"])
+    for s in doc["sorties"]:
+        assert s["energy_used_wh"] == pytest.approx(s["energy_planned_wh"], rel=0.02)
     assert _no_stub_left()

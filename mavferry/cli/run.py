@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import sys
 import time
+from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -23,6 +24,24 @@ from mavferry.cli.options import (
 )
 from mavferry.cli.validate import AutoKinematicsOpt, auto_kinematics
 from mavferry.core.vehicle import Kinematics
+
+
+class BatteryChoice(StrEnum):
+    """``--battery``: plan with a pack (the scenario's, else the default one) or not at all."""
+
+    auto = "auto"
+    none = "none"
+
+
+#: ``run --battery`` (issue 16).
+BatteryOpt = Annotated[
+    BatteryChoice,
+    typer.Option(
+        "--battery",
+        help="auto: sorties on the scenario's [vehicle] pack, or on the SITL quad's default "
+        "5000 mAh 12.6 V pack when it declares none (said so); none: one mission, energy ignored.",
+    ),
+]
 
 
 @app.command("run")
@@ -67,6 +86,7 @@ def run_cmd(
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite an earlier run's files.")
     ] = False,
+    battery: BatteryOpt = BatteryChoice.auto,
     as_json: JsonOpt = False,
 ) -> None:
     """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures."""
@@ -94,9 +114,10 @@ def run_cmd(
             sc, out, algo=algo, seed=seed, episodes=episodes, laps=laps,
             end="land" if end is EndChoice.land else "rtl", connect=connect, speedup=speedup,
             tolerance=tolerance, kinematics=kin, profile=profile, scenario_arg=scenario,
-            log=(lambda msg: print(msg, file=sys.stderr)) if as_json else con.print,
+            log=(lambda msg: print(msg, file=sys.stderr)) if as_json else _plain(con),
             on_visit=on_visit, progress=True, force=force,
             fallback=None if fallback is None else "best-cycle",
+            battery="none" if battery is BatteryChoice.none else "auto",
         )  # fmt: skip
     if as_json:
         emit_json(rep.to_json())
@@ -119,7 +140,39 @@ def run_cmd(
                 ],
             )
         )
+        if rep.energy is not None:  # the battery planned with (issue 16)
+            con.print(table("energy", ["figure", "value"], _energy_rows(rep.energy, rep.sorties)))
         print_validation(rep.validation, as_json=False)
         con.print(f"report: {rep.report_md}  ({time.monotonic() - t0:.1f} s)")
     if not rep.passed:
         raise typer.Exit(1)
+
+
+def _energy_rows(energy: dict[str, Any], sorties: dict[str, Any] | None) -> list[list[Any]]:
+    """The rows of run's energy table: the pack and its source, the sorties, the AD with and
+    without the time on the ground, the power model's speeds."""
+    if energy["energy"] == "ignored" or sorties is None:
+        return [["battery_source", energy["battery_source"]], ["energy", "energy ignored"]]
+    pm = energy["power_model"]
+    down = f"{sorties['swap_s']:g} s swap" if sorties.get("charge_w") is None else (
+        f"charge at {sorties['charge_w']:g} W"
+    )  # fmt: skip
+    return [
+        ["battery_source", energy["battery_source"]],
+        ["pack", f"{energy['battery_mah']:g} mAh at {energy['battery_v']:g} V, "
+                 f"{energy['reserve_pct']:g} % reserve ({energy['usable_wh']:.1f} Wh usable)"],
+        ["sorties", f"{sorties['count']} ({down} each"
+                    + (f", based at {sorties['base']})" if sorties.get("base") else ")")],
+        ["energy planned Wh", f"{sorties['energy_wh']:.1f}"],
+        ["AD s with the time on the ground", f"{sorties['ad_with_swaps_s']:.2f}"],
+        ["AD s if it never landed", f"{sorties['ad_without_swaps_s']:.2f}"],
+        ["power model m/s planned / flown",
+         f"{pm['planned_speed_m_s']:.2f} / {pm['flown_speed_m_s']:.2f} (fit "
+         f"{pm['fit_m_s'][0]:g}-{pm['fit_m_s'][1]:g})"],
+        ["power_model_extrapolated", str(energy["power_model_extrapolated"]).lower()],
+    ]  # fmt: skip
+
+
+def _plain(con: Any) -> Any:
+    """``con.print`` without rich markup: log lines name ``[vehicle]`` keys literally."""
+    return lambda msg: con.print(msg, markup=False)

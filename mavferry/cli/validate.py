@@ -175,7 +175,7 @@ def validate_sortie_files(
     specs = specs_of_files(sc, missions, kinematics=kinematics, profile=profile, radius_m=radius_m)
     with flight_progress(enabled=True) as on_visit:
         return fly_sorties(
-            sc, specs, swap_s=profile.swap_s, connect=connect, speedup=speedup, seed=seed,
+            sc, specs, connect=connect, speedup=speedup, seed=seed,
             tolerance=tolerance, kinematics=kinematics, profile=profile,
             connect_timeout_s=timeout_s, on_visit=on_visit,
         )  # fmt: skip

@@ -100,6 +100,9 @@ class Scenario:
     """Ferries in the fleet (``[fleet] uavs``, 1 ≤ K ≤ N; see mavferry.dtn.fleet)."""
     traffic: Traffic = field(default_factory=lambda: Traffic())
     """How the rates vary in time (``[traffic] model``, periods, ``[[outages]]``); default Poisson."""
+    base: str | None = None
+    """``[sorties] base``: the node every sortie takes off from and lands on, where the pack is
+    swapped or charged (issue 16); None: the scenario's home (see mavferry.mission.sorties)."""
 
     # ---- derived, cached (frozen dataclasses allow cached_property) ----
     @property
@@ -324,6 +327,7 @@ _TOP_KEYS = {
     "vehicle",
     "fleet",
     "outages",
+    "sorties",
 }
 _VEHICLE_POSITIVE = (
     "speed_cap_m_s", "accel_m_s2", "jerk_m_s3", "radius_m", "climb_m_s", "accel_z_m_s2"
@@ -331,7 +335,7 @@ _VEHICLE_POSITIVE = (
 _VEHICLE_NONNEG = ("takeoff_delay_s", "airframe_overhead")
 #: Battery and power model (issue 16), see mavferry.core.vehicle.VehicleProfile.
 _BATTERY_POSITIVE = (
-    "battery_mah", "battery_v", "hover_power_w", "climb_power_factor", "descent_m_s",
+    "battery_mah", "battery_v", "hover_power_w", "charge_w", "climb_power_factor", "descent_m_s",
     "land_speed_m_s", "land_power_factor",
 )  # fmt: skip
 _BATTERY_NONNEG = (
@@ -340,7 +344,7 @@ _BATTERY_NONNEG = (
 )  # fmt: skip
 #: Upper bounds of the battery keys (a 1000 Ah pack, a day on the ground, ...).
 _BATTERY_MAX = {
-    "battery_mah": 1e6, "battery_v": 1000.0, "hover_power_w": 1e6, "climb_power_factor": 10.0,
+    "battery_mah": 1e6, "battery_v": 1000.0, "hover_power_w": 1e6, "charge_w": 1e6, "climb_power_factor": 10.0,
     "descent_m_s": 50.0, "land_speed_m_s": 50.0, "land_power_factor": 10.0, "swap_s": 86400.0,
     "cruise_k2_s2_m2": 1.0, "cruise_k4_s4_m4": 1.0, "land_alt_low_m": 1000.0,
     "land_settle_s": 600.0, "rtl_loiter_s": 600.0,
@@ -485,6 +489,7 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
             v.fail("fleet.uavs", f"= {raw} must be between 1 and the {len(nodes)} nodes")
         uavs = raw
     traffic = _traffic_model(v, data, [n.id for n in nodes])
+    base = _sorties_base(v, data, [n.id for n in nodes])
     sc = Scenario(
         name=name,
         uav=Uav(speed_m_s=speed, altitude_m=alt, hover_s=hover),
@@ -496,6 +501,7 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         vehicle=vehicle,
         uavs=uavs,
         traffic=traffic,
+        base=base,
     )
     lap_s = sum(float(sc.leg_time_s[k, (k + 1) % sc.n]) for k in range(sc.n))
     per_lap = sc.total_rate * lap_s
@@ -555,11 +561,31 @@ def _battery(v: _Validator, tbl: dict[str, Any], kw: dict[str, Any]) -> None:
                 tbl, key, f"vehicle.{key}", positive=positive, nonneg=True, lo=lo,
                 hi=_BATTERY_MAX[key],
             )  # fmt: skip
+    if "swap_s" in tbl and "charge_w" in tbl:
+        v.fail(
+            "vehicle.charge_w",
+            "and vehicle.swap_s are both given: the pack is either swapped (swap_s) or charged "
+            "(charge_w) between sorties, give one",
+        )
     if "reserve_pct" in tbl:
         reserve = v.number(tbl, "reserve_pct", "vehicle.reserve_pct", lo=0, hi=100)
         if reserve >= 100:
             v.fail("vehicle.reserve_pct", f"= {reserve:g} must be < 100 (nothing left to fly on)")
         kw["reserve_pct"] = reserve
+
+
+def _sorties_base(v: _Validator, data: dict[str, Any], ids: list[str]) -> str | None:
+    """``[sorties] base = "NODE"``: where every sortie lands and takes off (issue 16)."""
+    if "sorties" not in data:
+        return None
+    tbl = v.table(data, "sorties", "sorties")
+    v.keys(tbl, {"base"}, "sorties")
+    if "base" not in tbl:
+        return None
+    base = v.string(tbl, "base", "sorties.base", max_chars=limits.MAX_ID_CHARS)
+    if base not in ids:
+        v.fail("sorties.base", f"= {base!r} is not a node id ({', '.join(ids)})")
+    return base
 
 
 def _traffic(v: _Validator, data: dict[str, Any], ids: list[str]) -> list[list[float]]:

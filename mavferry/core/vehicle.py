@@ -205,7 +205,10 @@ class VehicleProfile:
     reserve_pct: float = 20.0
     """Share of the pack kept in reserve at touchdown (%)."""
     swap_s: float = 120.0
-    """Time on the ground between two sorties: battery swap or charge (s)."""
+    """Time on the ground between two sorties for a battery swap (s); unused with ``charge_w``."""
+    charge_w: float | None = None
+    """Charger power into the pack (W): the pack is recharged on the ground instead of swapped,
+    the downtime after a sortie = the energy it used / ``charge_w`` (:meth:`downtime_s`)."""
     hover_power_w: float = SITL_HOVER_A * SITL_BATTERY_V
     """Electrical power in hover (W): SITL's quad draws 28.11 A at 12.6 V (354.2 W)."""
     cruise_k2_s2_m2: float = 3.14e-5
@@ -325,6 +328,20 @@ class VehicleProfile:
         """Energy a sortie may use: the pack less the reserve (Wh); None without a pack."""
         cap = self.capacity_wh
         return None if cap is None else cap * (1.0 - self.reserve_pct / 100.0)
+
+    def downtime_s(self, energy_wh: float) -> float:
+        """Time on the ground after a sortie that used ``energy_wh``: ``swap_s``, or with
+        ``charge_w`` the time to put that energy back (s; charging losses not modelled)."""
+        if self.charge_w is None:
+            return self.swap_s
+        return max(0.0, energy_wh) * 3600.0 / self.charge_w
+
+    @property
+    def downtime_words(self) -> str:
+        """``120 s swaps`` or ``charging at 500 W``."""
+        if self.charge_w is None:
+            return f"{self.swap_s:g} s swaps"
+        return f"charging at {self.charge_w:g} W"
 
     def cruise_power_w(self, speed_m_s: float) -> float:
         """P(v) = hover_power_w · (1 + k2·v² + k4·v⁴): steady level flight at ``speed_m_s`` (W)."""

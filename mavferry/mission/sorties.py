@@ -29,6 +29,7 @@ timeline and the stub descend at the climb rate, 16 s).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from dataclasses import dataclass
 from functools import cached_property
@@ -58,6 +59,17 @@ MAX_EVALUATIONS = 2000
 
 class EnergyError(MavferryError):
     """A plan that the vehicle's battery cannot fly."""
+
+
+def sortie_scenario(scenario: Scenario) -> Scenario:
+    """The scenario as its sorties fly it: with ``[sorties] base`` the home (take-off,
+    RTL, landing, the downtime) moved onto the base node; unchanged without one."""
+    if scenario.base is None:
+        return scenario
+    node = scenario.nodes[scenario.index(scenario.base)]
+    if (node.lat_deg, node.lon_deg) == (scenario.home_lat_deg, scenario.home_lon_deg):
+        return scenario
+    return dataclasses.replace(scenario, home_lat_deg=node.lat_deg, home_lon_deg=node.lon_deg)
 
 
 def pack_words(profile: VehicleProfile) -> str:
@@ -120,6 +132,9 @@ class Sortie:
     """Completion of each visit, from the start of the take-off (the plan's kinematics)."""
     touchdown_s: float
     """Touchdown after the RTL, from the start of the take-off (module docstring)."""
+    downtime_s: float
+    """Time on the ground after it: ``swap_s``, or its energy / ``charge_w``
+    (:meth:`~mavferry.core.vehicle.VehicleProfile.downtime_s`)."""
 
     @property
     def visits(self) -> int:
@@ -190,6 +205,17 @@ class SortiePlan:
     """Legs of the long cycle of the recurring pattern (s), the swaps included."""
     pattern_nodes: tuple[int, ...] = ()
     """Node index of each visit of that long cycle."""
+    charge_w: float | None = None
+    """The charger's power (W) when the pack is charged, not swapped (None: ``swap_s``)."""
+    base: str | None = None
+    """The node the sorties take off from and land on (``[sorties] base``); None: home."""
+
+    @property
+    def downtime_words(self) -> str:
+        """``120 s swaps`` or ``charging at 500 W``."""
+        if self.charge_w is None:
+            return f"{self.swap_s:g} s swaps"
+        return f"charging at {self.charge_w:g} W"
 
     @property
     def cycle_s(self) -> float:
@@ -324,7 +350,8 @@ class _Table:
             nodes.extend(self.idx[(o + j) % self.m] for j in range(n))
             durations.extend(float(b - a) for a, b in itertools.pairwise(done))
             nxt_done = figs[(k + 1) % len(pattern)][1]
-            durations.append(touchdown - done[-1] + self.profile.swap_s + nxt_done[0])
+            down = self.profile.downtime_s(figs[k][0])
+            durations.append(touchdown - done[-1] + down + nxt_done[0])
         return np.array(durations), nodes
 
     def ad(self, pattern: list[tuple[int, int]]) -> float:
@@ -403,6 +430,7 @@ def laps_per_battery(
     p = profile if profile is not None else scenario.vehicle
     if p.usable_wh is None:
         return None
+    scenario = sortie_scenario(scenario)
     cycle = best_rotation(scenario, route)
     table = _Table(scenario, cycle, "multicopter", p, 2.0, (MAX_JUMPS + 1) * len(cycle))
     whole = [n for n in table.feasible[0] if n % table.m == 0]
@@ -446,6 +474,7 @@ def plan_sorties(
     EnergyError when the profile declares no battery or some sortie cannot fly one visit.
     """
     p = profile if profile is not None else scenario.vehicle
+    scenario = sortie_scenario(scenario)
     if laps < 1:
         raise MavferryError(f"laps = {laps} must be >= 1")
     if laps > MAX_SORTIE_LAPS:
@@ -485,7 +514,10 @@ def plan_sorties(
         if energy > table.usable_wh + 1e-9:  # the splice and the direct timeline disagree
             raise AssertionError(f"sortie {o},{n} needs {energy} Wh > {table.usable_wh}")
         _, done, touchdown = table.figures(o, n)
-        sorties.append(Sortie(len(sorties) + 1, o, cm, energy, capacity, done, touchdown))
+        sorties.append(
+            Sortie(len(sorties) + 1, o, cm, energy, capacity, done, touchdown,
+                   p.downtime_s(energy))
+        )  # fmt: skip
         flown += n
         o = (o + n) % table.m
     pattern = table.pattern(policy)
@@ -502,6 +534,8 @@ def plan_sorties(
         usable_wh=table.usable_wh,
         pattern_legs_s=tuple(float(x) for x in legs),
         pattern_nodes=tuple(nodes),
+        charge_w=p.charge_w,
+        base=scenario.base,
     )
 
 
@@ -518,5 +552,6 @@ __all__ = [
     "mission_energy_wh",
     "pack_words",
     "plan_sorties",
+    "sortie_scenario",
     "touchdown_s",
 ]

@@ -96,6 +96,7 @@ def render_markdown(doc: dict[str, Any]) -> str:
         lines += ["", f"Note: {note}"]
     if doc.get("sorties"):
         lines += _sorties_section(doc["sorties"])
+    lines += _energy_source(doc.get("energy"))
     lines += ["", f"Whole run: {doc['wall_s']:.1f} s of wall time.", ""]
     return "\n".join(lines)
 
@@ -112,8 +113,14 @@ def _sorties_section(so: dict[str, Any]) -> list[str]:
         "",
         f"The pack holds {so['capacity_wh']:.1f} Wh, {so['usable_wh']:.1f} Wh usable "
         f"({so['reserve_pct']:g} % reserve): the mission is flown as {so['count']} sorties with "
-        f"{so['swap_s']:g} s on the ground between them ({so['energy_wh']:.1f} Wh in all). "
-        f"Long-run AD {so['ad_with_swaps_s']:.2f} s with the swaps, "
+        + (
+            f"{so['swap_s']:g} s swaps"
+            if so.get("charge_w") is None
+            else f"the pack charged at {so['charge_w']:g} W"
+        )
+        + (f" at the base {so['base']}" if so.get("base") else "")
+        + f" between them ({so['energy_wh']:.1f} Wh in all). "
+        f"Long-run AD {so['ad_with_swaps_s']:.2f} s with the time on the ground, "
         f"{so['ad_without_swaps_s']:.2f} s if the ferry never landed.",
         "",
         "| sortie | file | visits | energy planned Wh | energy used Wh | used of usable "
@@ -139,6 +146,18 @@ def _sorties_section(so: dict[str, Any]) -> list[str]:
     lines += ["", "(Energy planned from the power model, mavferry.timing.energy; used: "
               "BATTERY_STATUS after each landing, the battery swapped before each sortie.)"]  # fmt: skip
     return lines
+
+
+def _energy_source(energy: dict[str, Any] | None) -> list[str]:
+    """Where the pack came from (battery_source) and whether the power model extrapolates."""
+    if energy is None:
+        return []
+    src = energy["battery_source"]
+    lines = ["", f"{energy['line']} (`battery_source: {src}`)."]
+    if energy["energy"] == "ignored":
+        return [*lines, "", "**Energy ignored**: one mission, no sorties, no reserve check."]
+    extrapolated = str(energy["power_model_extrapolated"]).lower()
+    return [*lines, "", f"{energy['power_line']} (`power_model_extrapolated: {extrapolated}`)."]
 
 
 def _best_change(both: list[dict[str, Any]]) -> str:

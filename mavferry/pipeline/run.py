@@ -22,6 +22,7 @@ from mavferry.mission.compiler import CompiledMission, compile_mission
 from mavferry.mission.formats import write_mission
 from mavferry.pipeline import plots
 from mavferry.pipeline.report import write_report
+from mavferry.pipeline.sorties import BatteryChoice, energy_summary, power_model_use, run_battery
 from mavferry.pipeline.train import (
     OUT_FILES,
     TrainReport,
@@ -93,7 +94,9 @@ class RunReport:
     report_md: Path
     wall_s: float
     sorties: dict[str, Any] | None = None
-    """The sortie plan and its flights when the vehicle declares a battery (issue 16)."""
+    """The sortie plan and its flights (issue 16); None with ``--battery none``."""
+    energy: dict[str, Any] | None = None
+    """The pack planned with and its source (:func:`mavferry.pipeline.sorties.energy_summary`)."""
 
     @property
     def passed(self) -> bool:
@@ -109,7 +112,7 @@ class RunReport:
         """The run document (``report.json``; keys in :func:`mavferry.pipeline.report.write_report`)."""
         return run_document(
             self.scenario, self.train, self.compiled, self.files, self.validation,
-            self.both_models, self.out_dir, self.wall_s, self.sorties,
+            self.both_models, self.out_dir, self.wall_s, self.sorties, self.energy,
         )  # fmt: skip
 
 
@@ -123,9 +126,13 @@ def run_document(
     out: Path,
     wall_s: float,
     sorties: dict[str, Any] | None = None,
+    energy: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The JSON document of a run."""
     return {
+        "battery_source": None if energy is None else energy["battery_source"],
+        "power_model_extrapolated": None if energy is None else energy["power_model_extrapolated"],
+        "energy": energy,
         "sorties": sorties,
         "scenario": {
             "name": sc.name, "file": sc.source, "nodes": sc.n, "speed_m_s": sc.uav.speed_m_s,
@@ -168,15 +175,18 @@ def run(
     progress: bool = False,
     force: bool = False,
     fallback: Literal["best-cycle"] | None = None,
+    battery: BatteryChoice = "auto",
 ) -> RunReport:
     """Learn, compile, fly, replay, report: the whole pipeline into ``out``.
 
     The caller has checked that ``out``'s files may be written (:func:`run_files`).
     ``profile`` is the multicopter's (default the scenario's ``[vehicle]``); training
-    and every score use ``kinematics``. When the profile declares a battery
-    (``battery_mah``) the mission is planned, written and flown as sorties
-    (``mission-s01.waypoints``, ...; ``force`` lets them replace earlier files) and the
-    validated AD includes the swaps (:mod:`mavferry.pipeline.sorties`).
+    and every score use ``kinematics``. The mission is planned, written and flown as
+    sorties (``mission-s01.waypoints``, ...; ``force`` lets them replace earlier files) on
+    the profile's pack, or the SITL quad's default pack when it declares none (said so in
+    the log and the report: :func:`mavferry.pipeline.sorties.run_battery`), and the
+    validated AD includes the swaps (:mod:`mavferry.pipeline.sorties`);
+    ``battery="none"`` flies one mission and ignores energy.
 
     A learned route that misses nodes or never settled into a cycle is not flown:
     without ``fallback`` the run stops with a :class:`RouteRefused` (exit 1) after
@@ -235,14 +245,21 @@ def run(
         label = f"{name} (fallback)"
     save_outputs(out, train, scenario_arg=scenario_arg or sc.source)  # with the fallback, if any
 
-    # 2. compile
+    # 2. compile: sorties on the pack (the scenario's or the default one), or --battery none
+    bat = run_battery(prof, battery)
+    power = power_model_use(sc, bat.profile, kinematics)
+    energy = energy_summary(bat, power, sc)
+    log(bat.line)
+    if bat.source != "none" and power.extrapolated:
+        log(power.line)
     log(f"[2/4] compiling {route} into a {laps}-lap mission")
-    cm = compile_mission(sc, route, laps=laps, end=end, kinematics=kinematics, profile=prof)
-    if prof.usable_wh is not None:
+    cm = compile_mission(sc, route, laps=laps, end=end, kinematics=kinematics, profile=bat.profile)
+    if bat.source != "none":
         return _run_sorties(
             sc, out, cm, train, both, rows, lb, t0, laps=laps, connect=connect,
-            speedup=speedup, seed=seed, tolerance=tolerance, kinematics=kinematics, profile=prof,
-            algo=label, log=log, on_visit=on_visit, force=force,
+            speedup=speedup, seed=seed, tolerance=tolerance, kinematics=kinematics,
+            profile=bat.profile, algo=label, log=log, on_visit=on_visit, force=force,
+            energy=energy,
         )  # fmt: skip
     files = [write_mission(cm, out / name, force=True).name for name in MISSION_FILES]
 
@@ -261,10 +278,10 @@ def run(
                     title=f"{sc.name}: {label} route {cm.route} (AD {flown_ad(train):.1f} s)")  # fmt: skip
     plots.ad_bars(rows, lb, out / "ad_vs_baselines.png",
                   title=f"{sc.name}: average delay by planner")  # fmt: skip
-    doc = run_document(sc, train, cm, files, val, both, out, time.monotonic() - t0)
+    doc = run_document(sc, train, cm, files, val, both, out, time.monotonic() - t0, None, energy)
     md, _ = write_report(out, doc)
     wall = time.monotonic() - t0
-    return RunReport(sc, train, cm, files, val, both, out, md, wall)
+    return RunReport(sc, train, cm, files, val, both, out, md, wall, None, energy)
 
 
 def _run_sorties(
@@ -288,6 +305,7 @@ def _run_sorties(
     log: Callable[[str], None],
     on_visit: Callable[[str, int, float], None] | None,
     force: bool,
+    energy: dict[str, Any],
 ) -> RunReport:
     """Steps 2–4 of :func:`run` for a vehicle with a battery: sorties, swaps in the AD."""
     from mavferry.mission.sorties import plan_sorties
@@ -311,10 +329,11 @@ def _run_sorties(
         write_mission(plan.sorties[0].compiled, out / n, force=True).name for n in MISSION_FILES[2:]
     ]
     files = [*names, *maps]
+    base = "" if plan.base is None else f", based at {plan.base}"
     log(
         f"        {count} sorties of {plan.cycle} ({plan.usable_wh:.1f} Wh usable each, "
-        f"{plan.swap_s:g} s swaps): long-run AD {plan.ad_s:.2f} s with the swaps, "
-        f"{plan.ad_without_swaps_s:.2f} s without"
+        f"{plan.downtime_words}{base}): long-run AD {plan.ad_s:.2f} s with the time on the "
+        f"ground, {plan.ad_without_swaps_s:.2f} s without"
     )
     log(
         f"[3/4] flying the sorties in {'sitl-stub' if connect is None else connect} and "
@@ -330,7 +349,10 @@ def _run_sorties(
         "capacity_wh": profile.capacity_wh,
         "usable_wh": plan.usable_wh,
         "reserve_pct": profile.reserve_pct,
-        "swap_s": plan.swap_s,
+        "swap_s": None if plan.charge_w is not None else plan.swap_s,
+        "charge_w": plan.charge_w,
+        "base": plan.base,
+        "battery_source": energy["battery_source"],
         "energy_wh": plan.energy_wh,
         "ad_with_swaps_s": plan.ad_s,
         "ad_without_swaps_s": plan.ad_without_swaps_s,
@@ -344,9 +366,10 @@ def _run_sorties(
                     title=f"{sc.name}: {algo} route {cm.route} (AD {flown_ad(train):.1f} s)")  # fmt: skip
     plots.ad_bars(rows, lb, out / "ad_vs_baselines.png",
                   title=f"{sc.name}: average delay by planner")  # fmt: skip
-    doc = run_document(sc, train, cm, files, val, both, out, time.monotonic() - t0, sorties)
+    doc = run_document(sc, train, cm, files, val, both, out, time.monotonic() - t0, sorties, energy)
     md, _ = write_report(out, doc)
-    return RunReport(sc, train, cm, files, val, both, out, md, time.monotonic() - t0, sorties)
+    wall = time.monotonic() - t0
+    return RunReport(sc, train, cm, files, val, both, out, md, wall, sorties, energy)
 
 
 __all__ = ["MISSION_FILES", "OUT_FILES", "RUN_FILES", "RunReport", "run", "run_files"]

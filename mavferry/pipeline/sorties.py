@@ -18,25 +18,33 @@ RTL) fails naming the sortie and the leg.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import find_period
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.core.vehicle import SITL_BATTERY_V, Kinematics, VehicleProfile
 from mavferry.dtn.timelines import Visit, compare_timelines
 from mavferry.link.driver import VehicleLink
 from mavferry.link.stub import LocalStub
 from mavferry.mission.checks import MAX_PLANNED_ITEMS, check_flight_size, check_flyable
 from mavferry.mission.interpret import timeline
 from mavferry.mission.items import Mission, mavlink
-from mavferry.mission.sorties import SortiePlan, check_energy, items_energy_wh, touchdown_s
+from mavferry.mission.sorties import (
+    SortiePlan,
+    check_energy,
+    items_energy_wh,
+    pack_words,
+    sortie_scenario,
+    touchdown_s,
+)
 from mavferry.mission.visits import planned_visits_for
 from mavferry.pipeline.validate import (
     NODE_RADIUS_M,
@@ -47,6 +55,130 @@ from mavferry.pipeline.validate import (
     probe,
 )
 from mavferry.timing.cycles import analytic_ad_cycle
+
+#: The pack ``run`` plans with when the scenario's vehicle declares none: the ArduCopter
+#: SITL quad's (issue 16), at :data:`~mavferry.core.vehicle.SITL_BATTERY_V`.
+DEFAULT_PACK_MAH = 5000.0
+#: Cruise speeds the power model's fit covers (issue 16: the SITL quad from 5 to 15 m/s).
+POWER_FIT_M_S = (5.0, 15.0)
+
+BatteryChoice = Literal["auto", "none"]
+BatterySource = Literal["scenario", "default", "none"]
+
+
+@dataclass(frozen=True)
+class RunBattery:
+    """The battery ``run`` plans with, where it comes from, and what it said about it."""
+
+    source: BatterySource
+    """``scenario``: its ``[vehicle]`` (or ``--vehicle FILE``) declares ``battery_mah``;
+    ``default``: it declares none and :data:`DEFAULT_PACK_MAH` is used; ``none``:
+    ``--battery none``, one mission, energy ignored."""
+    profile: VehicleProfile
+    """The profile to plan with: a pack, except for ``none`` (``battery_mah`` None)."""
+    line: str
+    """What ``run`` prints about it."""
+
+
+def run_battery(profile: VehicleProfile, choice: BatteryChoice = "auto") -> RunBattery:
+    """The pack ``run`` plans sorties with: the profile's, else the SITL quad's default pack
+    (said so); ``choice="none"`` opts out (one mission, energy ignored)."""
+    if choice == "none":
+        return RunBattery(
+            "none",
+            dataclasses.replace(profile, battery_mah=None),
+            "battery: --battery none: one mission, energy ignored (no sorties, no reserve check)",
+        )
+    if profile.battery_mah is not None:
+        return RunBattery(
+            "scenario",
+            profile,
+            f"battery: the scenario's {pack_words(profile)}, {profile.downtime_words}",
+        )
+    p = dataclasses.replace(profile, battery_mah=DEFAULT_PACK_MAH, battery_v=SITL_BATTERY_V)
+    return RunBattery(
+        "default",
+        p,
+        f"battery: not declared by the scenario; planning with the default "
+        f"{DEFAULT_PACK_MAH:g} mAh {SITL_BATTERY_V:g} V pack (SITL quad), {p.reserve_pct:g} % "
+        f"reserve, {p.downtime_words} - declare [vehicle] battery_mah or pass --battery none",
+    )
+
+
+@dataclass(frozen=True)
+class PowerModelUse:
+    """At which cruise speeds the power model is used, against the speeds it was fitted on."""
+
+    planned_speed_m_s: float
+    """The plan's energy: the multicopter cruise speed, min(commanded, the vehicle's cap)."""
+    flown_speed_m_s: float
+    """The speed the plan's timing flies (and the stub draws its power at): the commanded
+    speed under ``constant``, the capped one under ``multicopter``."""
+    fit_m_s: tuple[float, float] = POWER_FIT_M_S
+
+    @property
+    def extrapolated(self) -> bool:
+        """True when either speed lies outside the fit."""
+        lo, hi = self.fit_m_s
+        return not all(lo <= v <= hi for v in (self.planned_speed_m_s, self.flown_speed_m_s))
+
+    @property
+    def line(self) -> str:
+        """One line on it, for ``run``'s output."""
+        lo, hi = self.fit_m_s
+        fit = f"the fit covers {lo:g}-{hi:g} m/s"
+        planned = f"planned energy at {self.planned_speed_m_s:.2f} m/s (multicopter cruise)"
+        if not self.extrapolated:
+            return f"power model: {planned}; {fit}"
+        flown = (
+            ""
+            if self.flown_speed_m_s == self.planned_speed_m_s
+            else f", flown at {self.flown_speed_m_s:g} m/s (the stub draws its power there)"
+        )
+        return f"power model EXTRAPOLATED: {planned}{flown}; {fit}"
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready."""
+        return {
+            "planned_speed_m_s": self.planned_speed_m_s,
+            "flown_speed_m_s": self.flown_speed_m_s,
+            "fit_m_s": list(self.fit_m_s),
+            "power_model_extrapolated": self.extrapolated,
+        }
+
+
+def power_model_use(
+    scenario: Scenario, profile: VehicleProfile, kinematics: Kinematics
+) -> PowerModelUse:
+    """The cruise speeds a plan of ``scenario`` uses the power model at (:class:`PowerModelUse`)."""
+    planned = profile.cruise_m_s(scenario.uav.speed_m_s)
+    flown = planned if kinematics == "multicopter" else scenario.uav.speed_m_s
+    return PowerModelUse(planned, flown)
+
+
+def energy_summary(battery: RunBattery, power: PowerModelUse, scenario: Scenario) -> dict[str, Any]:
+    """``report.json``'s ``energy``: the pack planned with, where it came from, the power
+    model's speeds against its fit; with ``--battery none`` just that energy was ignored."""
+    p = battery.profile
+    if battery.source == "none":
+        return {"battery_source": "none", "energy": "ignored", "power_model_extrapolated": None,
+                "line": battery.line}  # fmt: skip
+    return {
+        "battery_source": battery.source,
+        "energy": "planned",
+        "battery_mah": p.battery_mah,
+        "battery_v": p.battery_v,
+        "capacity_wh": p.capacity_wh,
+        "usable_wh": p.usable_wh,
+        "reserve_pct": p.reserve_pct,
+        "swap_s": None if p.charge_w is not None else p.swap_s,
+        "charge_w": p.charge_w,
+        "base": scenario.base,
+        "power_model": power.to_json(),
+        "power_model_extrapolated": power.extrapolated,
+        "line": battery.line,
+        "power_line": power.line,
+    }
 
 
 @dataclass(frozen=True)
@@ -96,6 +228,8 @@ class SortieSpec:
     touchdown_s: float
     energy_wh: float
     reserve_pct_left: float | None
+    downtime_s: float
+    """Time on the ground after it (swap, or the charge of ``energy_wh``)."""
 
 
 def specs_of_plan(plan: SortiePlan, files: list[str]) -> list[SortieSpec]:
@@ -114,6 +248,7 @@ def specs_of_plan(plan: SortiePlan, files: list[str]) -> list[SortieSpec]:
                 s.touchdown_s,
                 s.energy_wh,
                 s.reserve_pct_left,
+                s.downtime_s,
             )
         )
     return out
@@ -155,16 +290,17 @@ def specs_of_files(
                 touchdown_s(tl, kinematics, profile, scenario.uav.altitude_m),
                 energy,
                 None if cap is None else 100.0 * (1.0 - energy / cap),
+                profile.downtime_s(energy),
             )
         )
     return out
 
 
 def planned_timeline(
-    scenario: Scenario, specs: list[SortieSpec], swap_s: float
+    scenario: Scenario, specs: list[SortieSpec]
 ) -> tuple[list[Visit], list[float]]:
     """Visit completions of all the sorties on one clock (t = 0 at the first take-off), and
-    the take-off time of each sortie."""
+    the take-off time of each sortie (after the previous one's touchdown and downtime)."""
     visits: list[Visit] = []
     starts: list[float] = []
     t = 0.0
@@ -172,7 +308,7 @@ def planned_timeline(
         starts.append(t)
         visits += [Visit(scenario.index(n), t + d) for n, d in zip(s.nodes, s.visit_done_s,
                                                                      strict=True)]  # fmt: skip
-        t += s.touchdown_s + swap_s
+        t += s.touchdown_s + s.downtime_s
     return visits, starts
 
 
@@ -193,7 +329,7 @@ def validate_sorties(
 ) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
     """Fly every sortie of ``plan`` in order (module docstring); ``files`` name them."""
     return fly_sorties(
-        plan.scenario, specs_of_plan(plan, files), swap_s=plan.swap_s, analytic_ad_s=plan.ad_s,
+        plan.scenario, specs_of_plan(plan, files), analytic_ad_s=plan.ad_s,
         connect=connect, speedup=speedup, seed=seed, tolerance=tolerance,
         kinematics=kinematics, profile=profile, connect_timeout_s=connect_timeout_s,
         idle_timeout_s=idle_timeout_s, wall_timeout_s=wall_timeout_s, on_visit=on_visit,
@@ -204,7 +340,6 @@ def fly_sorties(
     sc: Scenario,
     specs: list[SortieSpec],
     *,
-    swap_s: float,
     analytic_ad_s: float | None = None,
     connect: str | None = None,
     speedup: float = 0.0,
@@ -217,11 +352,13 @@ def fly_sorties(
     wall_timeout_s: float = 900.0,
     on_visit: Callable[[str, int, float], None] | None = None,
 ) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
-    """Fly ``specs`` in order on one autopilot (module docstring). ``analytic_ad_s`` (the
-    plan's long-run AD with swaps) defaults to the analytic AD of these sorties repeated."""
+    """Fly ``specs`` in order on one autopilot (module docstring), from ``[sorties] base`` when
+    the scenario names one. ``analytic_ad_s`` (the plan's long-run AD with the downtime)
+    defaults to the analytic AD of these sorties repeated."""
     t_wall = time.monotonic()
+    sc = sortie_scenario(sc)
     vehicle = profile if profile is not None else sc.vehicle
-    plan_tl, starts = planned_timeline(sc, specs, swap_s)
+    plan_tl, starts = planned_timeline(sc, specs)
     flown: list[Visit] = []
     flights: list[SortieFlight] = []
     with contextlib.ExitStack() as stack:
@@ -298,13 +435,23 @@ def fly_sorties(
     m = len(cycle)
     if analytic_ad_s is None:  # these sorties flown again and again
         times = [v.time_s for v in plan_tl]
-        close = starts[-1] + specs[-1].touchdown_s + swap_s + specs[0].visit_done_s[0]
+        close = starts[-1] + specs[-1].touchdown_s + specs[-1].downtime_s + specs[0].visit_done_s[0]
         legs = np.diff([*times, close])
         analytic_ad_s = analytic_ad_cycle(legs, sc.rate_matrix, nodes)
     cmp = compare_timelines(sc, plan_tl, flown, lap_visits=m, seed=seed)
+    charging = vehicle.charge_w is not None
+    down = (
+        vehicle.downtime_words
+        if not charging
+        else (
+            f"{vehicle.downtime_words} ({min(s.downtime_s for s in specs):.0f}–"
+            f"{max(s.downtime_s for s in specs):.0f} s on the ground)"
+        )
+    )
+    where = f" at {sc.base}" if sc.base is not None else ""
     notes = [
-        f"{len(specs)} sorties with {swap_s:g} s swaps: the AD includes the time "
-        "on the ground; the vehicle flies the legs, the swaps are the plan's"
+        f"{len(specs)} sorties with {down}{where}: the AD includes the time on the ground; "
+        f"the vehicle flies the legs, the {'charges' if charging else 'swaps'} are the plan's"
     ]
     if [v.node for v in flown] != nodes:
         notes.append("the vehicle visited the nodes in another order than planned")
@@ -368,10 +515,19 @@ def _legs(sc: Scenario, planned: list[Visit], flown: list[Visit]) -> tuple[Leg, 
 
 
 __all__ = [
+    "DEFAULT_PACK_MAH",
+    "POWER_FIT_M_S",
+    "BatteryChoice",
+    "BatterySource",
+    "PowerModelUse",
+    "RunBattery",
     "SortieFlight",
     "SortieSpec",
+    "energy_summary",
     "fly_sorties",
     "planned_timeline",
+    "power_model_use",
+    "run_battery",
     "specs_of_files",
     "specs_of_plan",
     "validate_sorties",
