@@ -155,3 +155,18 @@ def test_validate_flies_charging_sorties_from_the_base(tmp_path, capsys):
     for s in doc["sorties"]:
         assert s["energy_used_wh"] == pytest.approx(s["energy_planned_wh"], rel=0.02)
     assert _no_stub_left()
+
+
+def test_part_lap_sorties_fly_each_visiting_some_nodes():
+    """A pack too small for a lap: network3 on the default 5 Ah pack flies 2-3 visits per
+    sortie; a sortie need not visit every node, the sorties together do."""
+    from mavferry.core.scenario import load_scenario
+
+    sc = load_scenario(MISSIONS_DIR / "network3.toml")
+    sc = dataclasses.replace(sc, vehicle=VehicleProfile(battery_mah=5000))
+    plan = plan_sorties(sc, Route.parse("D,C,B,A,F,C,E"), laps=1, kinematics="multicopter")
+    assert len(plan.sorties) >= 2 and all(s.visits < 7 for s in plan.sorties)
+    files = [f"s{s.number:02d}.waypoints" for s in plan.sorties]
+    val, flights = validate_sorties(plan, files=files, kinematics="multicopter")
+    assert val.passed and [f.visits_flown for f in flights] == [s.visits for s in plan.sorties]
+    assert _no_stub_left()

@@ -325,7 +325,9 @@ def _compile_sorties(
         "energy_wh": plan.energy_wh,
         "capacity_wh": profile.capacity_wh,
         "usable_wh": plan.usable_wh,
-        "swap_s": plan.swap_s,
+        "swap_s": None if plan.charge_w is not None else plan.swap_s,
+        "charge_w": plan.charge_w,
+        "base": plan.base,
         "sorties": rows,
         "ad_with_swaps_s": plan.ad_s,
         "ad_without_swaps_s": plan.ad_without_swaps_s,
@@ -359,7 +361,7 @@ def _compile_sorties(
     )
     con.print(
         table(
-            f"sortie split (long-run AD with {plan.swap_s:g} s swaps; without landing "
+            f"sortie split (long-run AD with {plan.downtime_words}; without landing "
             f"{plan.ad_without_swaps_s:.2f} s)",
             ["split", "recurring sorties", "AD s"],
             [

@@ -16,10 +16,12 @@ Format (see README "Scenario format")::
     angle_max_deg = 30.0     # every key optional, defaults = ArduCopter's copter.parm
     # speed_cap_m_s, accel_m_s2, jerk_m_s3, radius_m, climb_m_s, accel_z_m_s2,
     # takeoff_delay_s, airframe_overhead (see mavferry.core.vehicle.VehicleProfile);
-    # battery (issue 16): battery_mah, battery_v, reserve_pct, swap_s and the power
-    # model hover_power_w, cruise_k2_s2_m2, cruise_k4_s4_m4, climb_power_factor,
+    # battery (issue 16): battery_mah, battery_v, reserve_pct, swap_s or charge_w and
+    # the power model hover_power_w, cruise_k2_s2_m2, cruise_k4_s4_m4, climb_power_factor,
     # descent_m_s, land_speed_m_s, land_alt_low_m, land_settle_s, land_power_factor,
     # rtl_loiter_s
+    [sorties]                # optional (issue 16): the node sorties take off from and land on
+    base = "C"
     [home]                   # optional, default: the first node
     lat = 41.3
     lon = -7.75

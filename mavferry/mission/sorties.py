@@ -2,7 +2,11 @@
 
 A sortie takes off, flies the next visits of the cycle (whole laps, then the
 visits of a part lap), returns home (RTL) and lands; the battery is swapped in
-``swap_s`` and the next sortie starts at the visit after the last one flown.
+``swap_s``, or charged in (energy used) / ``charge_w``
+(:meth:`~mavferry.core.vehicle.VehicleProfile.downtime_s`), and the next sortie
+starts at the visit after the last one flown. With ``[sorties] base`` the sorties
+take off from and land on that node instead of home (:func:`sortie_scenario`: the
+plan's scenario has its home there).
 Each sortie is its own mission (ArduPilot rewinds a mission to item 1 at a
 disarm), compiled by :func:`~mavferry.mission.compiler.compile_sortie`.
 
@@ -13,8 +17,8 @@ sortie's own items; a sortie may use the pack less its reserve
 **The AD with downtime.** Operated for ever, a sortie policy (from the visit at
 cycle offset o fly n(o) visits) becomes periodic: a loop of sorties that ends
 where it began. Its visits, with the legs between them timed by the sorties'
-own timelines and the leg across a swap = (last visit → touchdown) + ``swap_s`` +
-(take-off → first visit), form one long cycle, and
+own timelines and the leg across a swap = (last visit → touchdown) + the downtime
+of that sortie + (take-off → first visit), form one long cycle, and
 :func:`~mavferry.timing.cycles.analytic_ad_cycle` on it is the exact long-run AD
 (messages keep arriving while the ferry is on the ground; they wait for the next
 visit of their source). :func:`plan_sorties` chooses n(o) to minimise it, and
@@ -422,6 +426,31 @@ def _visits(table: _Table, policy: dict[int, int]) -> tuple[tuple[int, int], ...
     return tuple(table.pattern(policy))
 
 
+def check_reach(scenario: Scenario, profile: VehicleProfile, *, hint: str) -> None:
+    """EnergyError (one line, ending in ``hint``) when some node is beyond the pack: take-off
+    from home (or the base), fly to it, RTL and land needs more than the usable energy, so no
+    route over every node can be flown in sorties. Nothing to check without a pack."""
+    usable = profile.usable_wh
+    if usable is None:
+        return
+    sc = sortie_scenario(scenario)
+    ring = Route(sc.ids)
+    need = [
+        (mission_energy_wh(compile_sortie(sc, ring.rotated(k), 1, kinematics="multicopter",
+                                          profile=profile)), sc.ids[k])
+        for k in range(sc.n)
+    ]  # fmt: skip
+    wh, node = max(need)
+    if wh > usable:
+        far = ", ".join(n for e, n in need if e > usable)
+        where = "home" if sc.base is None else f"the base {sc.base}"
+        raise EnergyError(
+            f"{scenario.name}: {far} out of reach of the pack: a sortie from {where} to {node} "
+            f"and back needs {wh:.1f} Wh, the pack has {usable:.1f} Wh usable "
+            f"({pack_words(profile)}): {hint}"
+        )
+
+
 def laps_per_battery(
     scenario: Scenario, route: Route, profile: VehicleProfile | None = None
 ) -> int | None:
@@ -546,6 +575,7 @@ __all__ = [
     "SortiePlan",
     "SplitChoice",
     "check_energy",
+    "check_reach",
     "items_energy_wh",
     "laps_per_battery",
     "long_run_plan",

@@ -22,7 +22,7 @@ from mavferry.mission.compiler import CompiledMission, compile_mission
 from mavferry.mission.formats import write_mission
 from mavferry.pipeline import plots
 from mavferry.pipeline.report import write_report
-from mavferry.pipeline.sorties import BatteryChoice, energy_summary, power_model_use, run_battery
+from mavferry.pipeline.sorties import BatteryChoice, prepare_battery
 from mavferry.pipeline.train import (
     OUT_FILES,
     TrainReport,
@@ -197,6 +197,9 @@ def run(
     t0 = time.monotonic()
     prof = profile if profile is not None else scenario.vehicle
     sc = scenario
+    # the battery (issue 16): sorties on the scenario's pack or the default one, said so;
+    # --battery none: one mission, energy ignored. A node out of the pack's reach: exit 2 now
+    bat, _, energy = prepare_battery(sc, prof, battery, kinematics, log)
 
     # 1. learn on the chosen model's leg durations (multicopter: corner-aware steps), score under it
     model_txt = "" if kinematics == "constant" else f", {kinematics} kinematics"
@@ -245,13 +248,7 @@ def run(
         label = f"{name} (fallback)"
     save_outputs(out, train, scenario_arg=scenario_arg or sc.source)  # with the fallback, if any
 
-    # 2. compile: sorties on the pack (the scenario's or the default one), or --battery none
-    bat = run_battery(prof, battery)
-    power = power_model_use(sc, bat.profile, kinematics)
-    energy = energy_summary(bat, power, sc)
-    log(bat.line)
-    if bat.source != "none" and power.extrapolated:
-        log(power.line)
+    # 2. compile
     log(f"[2/4] compiling {route} into a {laps}-lap mission")
     cm = compile_mission(sc, route, laps=laps, end=end, kinematics=kinematics, profile=bat.profile)
     if bat.source != "none":

@@ -1,13 +1,16 @@
-"""Fly a sortie plan and prove the delay it delivers, swaps included (issue 16).
+"""Fly a sortie plan and prove the delay it delivers, swaps included (issue 16); and the
+battery ``run`` plans with (:func:`run_battery`: the scenario's pack, else the default one,
+said so; :func:`power_model_use`: the power model's speeds against its fit).
 
 Every sortie of a :class:`~mavferry.mission.sorties.SortiePlan` is uploaded,
-flown and landed in turn on one autopilot (a ``sitl-stub`` started here, or
-``connect``), with :func:`mavferry.pipeline.validate.fly`. The planned timeline is
-the plan's: sortie k takes off ``touchdown + swap_s`` after sortie k−1 took
-off. The flown timeline keeps each sortie's flown visits (vehicle clock,
+flown and landed in turn on one autopilot (a ``sitl-stub`` started here, at the
+``[sorties] base`` when the scenario names one, or ``connect``), with
+:func:`mavferry.pipeline.validate.fly`. The planned timeline is the plan's: sortie k
+takes off ``touchdown + downtime`` after sortie k−1 took off (the downtime: ``swap_s``,
+or the energy it used / ``charge_w``). The flown timeline keeps each sortie's flown visits (vehicle clock,
 MISSION_ITEM_REACHED) aligned on its planned first visit, so the swaps and
-the take-off to the first visit are the plan's (the stub has no battery to
-swap; the legs in the air are measured). The same seeded messages are replayed
+the take-off to the first visit are the plan's (the time on the ground is the
+plan's swap or charge; the legs in the air are measured). The same seeded messages are replayed
 on both (:func:`mavferry.dtn.timelines.compare_timelines`): the AD with the
 downtime, planned and flown, and the verdict of :mod:`mavferry.pipeline.validate`.
 Before each sortie the battery is swapped (MAV_CMD_BATTERY_RESET), after it the
@@ -40,12 +43,13 @@ from mavferry.mission.items import Mission, mavlink
 from mavferry.mission.sorties import (
     SortiePlan,
     check_energy,
+    check_reach,
     items_energy_wh,
     pack_words,
     sortie_scenario,
     touchdown_s,
 )
-from mavferry.mission.visits import planned_visits_for
+from mavferry.mission.visits import label_nodes, planned_visits_for
 from mavferry.pipeline.validate import (
     NODE_RADIUS_M,
     Leg,
@@ -181,6 +185,31 @@ def energy_summary(battery: RunBattery, power: PowerModelUse, scenario: Scenario
     }
 
 
+def prepare_battery(
+    scenario: Scenario,
+    profile: VehicleProfile,
+    choice: BatteryChoice,
+    kinematics: Kinematics,
+    log: Callable[[str], None],
+) -> tuple[RunBattery, PowerModelUse, dict[str, Any]]:
+    """``run``'s battery before it trains: the pack (:func:`run_battery`, logged), the power
+    model's speeds (logged when extrapolated), the report's ``energy``; EnergyError (exit 2)
+    when a node is out of the pack's reach, with what to change."""
+    bat = run_battery(profile, choice)
+    power = power_model_use(scenario, bat.profile, kinematics)
+    log(bat.line)
+    if bat.source != "none":
+        if power.extrapolated:
+            log(power.line)
+        which = "the default pack" if bat.source == "default" else "the pack"
+        check_reach(
+            scenario, bat.profile,
+            hint=f"{which} cannot serve this network: declare [vehicle] battery_mah (a larger "
+            "pack), or a [sorties] base nearer, or pass --battery none",
+        )  # fmt: skip
+    return bat, power, energy_summary(bat, power, scenario)
+
+
 @dataclass(frozen=True)
 class SortieFlight:
     """One flown sortie."""
@@ -232,6 +261,30 @@ class SortieSpec:
     """Time on the ground after it (swap, or the charge of ``energy_wh``)."""
 
 
+def _sortie_mission(
+    mission: Mission, scenario: Scenario, *, where: str, radius_m: float = NODE_RADIUS_M
+) -> Mission:
+    """Each NAV_WAYPOINT labelled with its node (:func:`check_mission`), a sortie being allowed
+    to visit only some nodes (a part lap on a small pack): :func:`_check_covers` checks the
+    sorties together."""
+    labelled = label_nodes(mission, scenario, tol_m=radius_m)
+    if any(it.node_id is None for q, it in enumerate(labelled.items)
+           if q > 0 and it.command == mavlink.MAV_CMD_NAV_WAYPOINT):  # fmt: skip
+        check_mission(mission, scenario, where=where, radius_m=radius_m)  # names the item
+    return labelled
+
+
+def _check_covers(specs: list[SortieSpec], scenario: Scenario) -> None:
+    """MavferryError (exit 2) when the sorties together never visit some node."""
+    visited = {n for s in specs for n in s.nodes}
+    missing = [n.id for n in scenario.nodes if n.id not in visited]
+    if missing:
+        names = ", ".join(s.where for s in specs)
+        raise MavferryError(
+            f"{names}: the sorties never visit {', '.join(missing)} of scenario {scenario.name!r}"
+        )
+
+
 def specs_of_plan(plan: SortiePlan, files: list[str]) -> list[SortieSpec]:
     """The sorties of a plan, named by ``files``."""
     out = []
@@ -242,7 +295,7 @@ def specs_of_plan(plan: SortiePlan, files: list[str]) -> list[SortieSpec]:
             SortieSpec(
                 s.number,
                 where,
-                check_mission(s.compiled.mission, plan.scenario, where=where),
+                _sortie_mission(s.compiled.mission, plan.scenario, where=where),
                 nodes,
                 s.visit_done_s,
                 s.touchdown_s,
@@ -251,6 +304,7 @@ def specs_of_plan(plan: SortiePlan, files: list[str]) -> list[SortieSpec]:
                 s.downtime_s,
             )
         )
+    _check_covers(out, plan.scenario)
     return out
 
 
@@ -267,7 +321,7 @@ def specs_of_files(
     out = []
     cap = profile.capacity_wh
     for k, (mission, where) in enumerate(missions, start=1):
-        labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
+        labelled = _sortie_mission(mission, scenario, where=where, radius_m=radius_m)
         check_flyable(labelled, where=where)
         planned = planned_visits_for(
             labelled, scenario, tol_m=radius_m, kinematics=kinematics, profile=profile,
@@ -293,6 +347,7 @@ def specs_of_files(
                 profile.downtime_s(energy),
             )
         )
+    _check_covers(out, scenario)
     return out
 
 
@@ -469,7 +524,7 @@ def fly_sorties(
         compared_delivery_planned=cmp.planned.delivery_ratio,
         compared_delivery_flown=cmp.flown.delivery_ratio,
         tolerance=tolerance,
-        legs=_legs(sc, plan_tl, flown),
+        legs=_legs(sc, plan_tl, flown, _ground_legs(specs)),
         kinematics=kinematics,
         flight_s=flown[-1].time_s - flown[0].time_s,
         wall_s=time.monotonic() - t_wall,
@@ -499,18 +554,28 @@ def _energy_used(link: VehicleLink, profile: VehicleProfile) -> float | None:
     return wh if math.isfinite(wh) else mah * profile.battery_v / 1000.0
 
 
-def _legs(sc: Scenario, planned: list[Visit], flown: list[Visit]) -> tuple[Leg, ...]:
-    """Mean planned and flown time of each node-to-node leg flown in the air (swaps apart:
-    a leg across a swap is both planned and flown as the plan's)."""
-    sums: dict[tuple[int, int], list[float]] = {}
+def _ground_legs(specs: list[SortieSpec]) -> set[int]:
+    """Visit indices k (over all the sorties) whose leg k → k+1 crosses a landing."""
+    ends = np.cumsum([len(s.nodes) for s in specs]) - 1
+    return {int(k) for k in ends}
+
+
+def _legs(
+    sc: Scenario, planned: list[Visit], flown: list[Visit], ground: set[int]
+) -> tuple[Leg, ...]:
+    """Mean planned and flown time of each node-to-node leg, the legs across a landing
+    (``ground``: last visit → touchdown, the swap or charge, take-off → first visit) apart,
+    their destination marked "(across the landing)"."""
+    sums: dict[tuple[int, int, bool], list[float]] = {}
     for k in range(min(len(planned), len(flown)) - 1):
-        key = (planned[k].node, planned[k + 1].node)
+        key = (planned[k].node, planned[k + 1].node, k in ground)
         acc = sums.setdefault(key, [0.0, 0.0, 0.0])
         acc[0] += planned[k + 1].time_s - planned[k].time_s
         acc[1] += flown[k + 1].time_s - flown[k].time_s
         acc[2] += 1
     return tuple(
-        Leg(sc.nodes[a].id, sc.nodes[b].id, p / n, f / n) for (a, b), (p, f, n) in sums.items()
+        Leg(sc.nodes[a].id, sc.nodes[b].id + (" (across the landing)" if g else ""), p / n, f / n)
+        for (a, b, g), (p, f, n) in sums.items()
     )
 
 
@@ -527,6 +592,7 @@ __all__ = [
     "fly_sorties",
     "planned_timeline",
     "power_model_use",
+    "prepare_battery",
     "run_battery",
     "specs_of_files",
     "specs_of_plan",
