@@ -169,3 +169,14 @@ def test_run_fallback_flies_the_search_route_labelled(tmp_path, capsys, monkeypa
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["fallback"] == doc["train"]["fallback"]
     assert [r["name"] for r in metrics["routes"] if r.get("flown")] == ["best-cycle"]
+
+
+def test_run_refuses_a_network_the_default_pack_cannot_reach_before_training(tmp_path, capsys):
+    out = tmp_path / "run"
+    code, stdout, err = run(["run", "network4", "--out", str(out)], capsys)
+    lines = [x for x in err.strip().splitlines() if x.startswith("mavferry: error:")]
+    assert code == 2 and len(lines) == 1, err  # one error line (after the cap warning)
+    assert "C, D, E out of reach of the pack" in lines[0] and "72.3 Wh" in lines[0]
+    assert "the default pack cannot serve this network" in lines[0] and "--battery none" in lines[0]
+    assert "planning with the default 5000 mAh" in stdout
+    assert not out.exists()  # nothing trained, nothing written

@@ -74,6 +74,8 @@ def test_run_plans_and_flies_sorties_for_a_vehicle_with_a_pack(tmp_path, capsys)
     doc = json.loads(cap.out)
     so = doc["sorties"]
     assert so["count"] == len(so["flights"]) >= 2 and doc["verdict"] == "PASS"
+    assert doc["battery_source"] == so["battery_source"] == "scenario"
+    assert "battery: the scenario's 5000 mAh at 12.6 V less 20 % reserve" in cap.err
     assert so["ad_with_swaps_s"] > so["ad_without_swaps_s"]
     assert doc["validation"]["analytic_ad_s"] == pytest.approx(so["ad_with_swaps_s"])
     assert all(f["energy_planned_wh"] <= so["usable_wh"] for f in so["flights"])
