@@ -249,7 +249,8 @@ def run(
     save_outputs(out, train, scenario_arg=scenario_arg or sc.source)  # with the fallback, if any
 
     # 2. compile
-    log(f"[2/4] compiling {route} into a {laps}-lap mission")
+    what = f"a {laps}-lap mission" if bat.source == "none" else f"sorties ({laps} laps)"
+    log(f"[2/4] compiling {route} into {what}")
     cm = compile_mission(sc, route, laps=laps, end=end, kinematics=kinematics, profile=bat.profile)
     if bat.source != "none":
         return _run_sorties(
