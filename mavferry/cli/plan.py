@@ -124,7 +124,7 @@ def print_routes(
         con.print(
             f"energy: multicopter timing of the [vehicle] power model; pack "
             f"{e['capacity_wh']:.1f} Wh, {e['usable_wh']:.1f} Wh usable; AD+swaps = long-run "
-            f"AD flown in sorties with swap_s on the ground",
+            f"AD flown in sorties, swap_s (or the charge at charge_w) on the ground",
             markup=False,
             highlight=False,
         )
