@@ -335,7 +335,7 @@ def _run_sorties(
     )
     log(
         f"[3/4] flying the sorties in {'sitl-stub' if connect is None else connect} and "
-        "replaying the traffic across the swaps"
+        "replaying the traffic across the time on the ground"
     )
     val, flights = validate_sorties(
         plan, files=[str(out / n) for n in names[::2]], connect=connect, speedup=speedup,
