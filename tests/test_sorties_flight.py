@@ -10,6 +10,7 @@ import psutil
 import pytest
 
 from mavferry.cli import main
+from mavferry.core.io import MISSIONS_DIR
 from mavferry.core.route import Route
 from mavferry.core.vehicle import VehicleProfile
 from mavferry.mission.sorties import plan_sorties
@@ -37,7 +38,7 @@ def test_sorties_fly_in_order_and_the_ad_includes_the_swaps(network1, kinematics
     # the replay on the planned timeline estimates the analytic long-run AD with the swaps
     assert val.planned_ad_s == pytest.approx(plan.ad_s, rel=0.05)
     assert val.planned_ad_s > 1.5 * plan.ad_without_swaps_s  # 120 s swaps are no detail here
-    visits, starts = planned_timeline(sc, specs_of_plan(plan, files), plan.swap_s)
+    visits, starts = planned_timeline(sc, specs_of_plan(plan, files))
     gaps = [b - a for a, b in itertools.pairwise(starts)]
     expected = [s.touchdown_s + 120.0 for s in plan.sorties[:-1]]
     assert gaps == pytest.approx(expected)
@@ -73,6 +74,8 @@ def test_run_plans_and_flies_sorties_for_a_vehicle_with_a_pack(tmp_path, capsys)
     doc = json.loads(cap.out)
     so = doc["sorties"]
     assert so["count"] == len(so["flights"]) >= 2 and doc["verdict"] == "PASS"
+    assert doc["battery_source"] == so["battery_source"] == "scenario"
+    assert "battery: the scenario's 5000 mAh at 12.6 V less 20 % reserve" in cap.err
     assert so["ad_with_swaps_s"] > so["ad_without_swaps_s"]
     assert doc["validation"]["analytic_ad_s"] == pytest.approx(so["ad_with_swaps_s"])
     assert all(f["energy_planned_wh"] <= so["usable_wh"] for f in so["flights"])
@@ -126,4 +129,46 @@ def test_validate_refuses_a_mission_the_pack_cannot_fly_before_take_off(tmp_path
     err = capsys.readouterr().err.strip().splitlines()
     assert exc.value.code == 2 and len(err) == 1, err
     assert "needs 90.1 Wh" in err[0] and "50.4 Wh usable" in err[0] and "before take-off" in err[0]
+    assert _no_stub_left()
+
+
+def test_validate_flies_charging_sorties_from_the_base(tmp_path, capsys):
+    """``[sorties] base`` and ``charge_w``: compile --sorties, then validate flies the files
+    on a stub started at the base; the energy it reads back is the plan's (taking off from
+    and landing at home A instead would cost the ~1 km legs to and from C: ~10 %)."""
+    scen = tmp_path / "based.toml"
+    text = (MISSIONS_DIR / "network1.toml").read_text()
+    scen.write_text(
+        text + '\n[sorties]\nbase = "C"\n\n[vehicle]\nbattery_mah = 5000\ncharge_w = 400\n'
+    )
+    out = tmp_path / "m.waypoints"
+    argv = ["compile", str(scen), "--route", "A,B,C,D,C,B", "--laps", "2", "-o", str(out)]
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, "--kinematics", "multicopter", "--sorties", "--json"])
+    files = [r["file"] for r in json.loads(capsys.readouterr().out)["sorties"]]
+    assert exc.value.code in (0, None) and len(files) == 2
+    with pytest.raises(SystemExit) as exc:
+        main(["validate", str(scen), *files, "--kinematics", "multicopter", "--json"])
+    cap = capsys.readouterr()
+    assert exc.value.code in (0, None), cap.err
+    doc = json.loads(cap.out)
+    assert doc["verdict"] == "PASS" and "charging at 400 W" in " ".join(doc["notes"])
+    assert "at C" in " ".join(doc["notes"])
+    for s in doc["sorties"]:
+        assert s["energy_used_wh"] == pytest.approx(s["energy_planned_wh"], rel=0.02)
+    assert _no_stub_left()
+
+
+def test_part_lap_sorties_fly_each_visiting_some_nodes():
+    """A pack too small for a lap: network3 on the default 5 Ah pack flies 2-3 visits per
+    sortie; a sortie need not visit every node, the sorties together do."""
+    from mavferry.core.scenario import load_scenario
+
+    sc = load_scenario(MISSIONS_DIR / "network3.toml")
+    sc = dataclasses.replace(sc, vehicle=VehicleProfile(battery_mah=5000))
+    plan = plan_sorties(sc, Route.parse("D,C,B,A,F,C,E"), laps=1, kinematics="multicopter")
+    assert len(plan.sorties) >= 2 and all(s.visits < 7 for s in plan.sorties)
+    files = [f"s{s.number:02d}.waypoints" for s in plan.sorties]
+    val, flights = validate_sorties(plan, files=files, kinematics="multicopter")
+    assert val.passed and [f.visits_flown for f in flights] == [s.visits for s in plan.sorties]
     assert _no_stub_left()

@@ -2,7 +2,11 @@
 
 A sortie takes off, flies the next visits of the cycle (whole laps, then the
 visits of a part lap), returns home (RTL) and lands; the battery is swapped in
-``swap_s`` and the next sortie starts at the visit after the last one flown.
+``swap_s``, or charged in (energy used) / ``charge_w``
+(:meth:`~mavferry.core.vehicle.VehicleProfile.downtime_s`), and the next sortie
+starts at the visit after the last one flown. With ``[sorties] base`` the sorties
+take off from and land on that node instead of home (:func:`sortie_scenario`: the
+plan's scenario has its home there).
 Each sortie is its own mission (ArduPilot rewinds a mission to item 1 at a
 disarm), compiled by :func:`~mavferry.mission.compiler.compile_sortie`.
 
@@ -13,8 +17,8 @@ sortie's own items; a sortie may use the pack less its reserve
 **The AD with downtime.** Operated for ever, a sortie policy (from the visit at
 cycle offset o fly n(o) visits) becomes periodic: a loop of sorties that ends
 where it began. Its visits, with the legs between them timed by the sorties'
-own timelines and the leg across a swap = (last visit → touchdown) + ``swap_s`` +
-(take-off → first visit), form one long cycle, and
+own timelines and the leg across a swap = (last visit → touchdown) + the downtime
+of that sortie + (take-off → first visit), form one long cycle, and
 :func:`~mavferry.timing.cycles.analytic_ad_cycle` on it is the exact long-run AD
 (messages keep arriving while the ferry is on the ground; they wait for the next
 visit of their source). :func:`plan_sorties` chooses n(o) to minimise it, and
@@ -29,6 +33,7 @@ timeline and the stub descend at the climb rate, 16 s).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from dataclasses import dataclass
 from functools import cached_property
@@ -58,6 +63,17 @@ MAX_EVALUATIONS = 2000
 
 class EnergyError(MavferryError):
     """A plan that the vehicle's battery cannot fly."""
+
+
+def sortie_scenario(scenario: Scenario) -> Scenario:
+    """The scenario as its sorties fly it: with ``[sorties] base`` the home (take-off,
+    RTL, landing, the downtime) moved onto the base node; unchanged without one."""
+    if scenario.base is None:
+        return scenario
+    node = scenario.nodes[scenario.index(scenario.base)]
+    if (node.lat_deg, node.lon_deg) == (scenario.home_lat_deg, scenario.home_lon_deg):
+        return scenario
+    return dataclasses.replace(scenario, home_lat_deg=node.lat_deg, home_lon_deg=node.lon_deg)
 
 
 def pack_words(profile: VehicleProfile) -> str:
@@ -120,6 +136,9 @@ class Sortie:
     """Completion of each visit, from the start of the take-off (the plan's kinematics)."""
     touchdown_s: float
     """Touchdown after the RTL, from the start of the take-off (module docstring)."""
+    downtime_s: float
+    """Time on the ground after it: ``swap_s``, or its energy / ``charge_w``
+    (:meth:`~mavferry.core.vehicle.VehicleProfile.downtime_s`)."""
 
     @property
     def visits(self) -> int:
@@ -190,6 +209,17 @@ class SortiePlan:
     """Legs of the long cycle of the recurring pattern (s), the swaps included."""
     pattern_nodes: tuple[int, ...] = ()
     """Node index of each visit of that long cycle."""
+    charge_w: float | None = None
+    """The charger's power (W) when the pack is charged, not swapped (None: ``swap_s``)."""
+    base: str | None = None
+    """The node the sorties take off from and land on (``[sorties] base``); None: home."""
+
+    @property
+    def downtime_words(self) -> str:
+        """``120 s swaps`` or ``charging at 500 W``."""
+        if self.charge_w is None:
+            return f"{self.swap_s:g} s swaps"
+        return f"charging at {self.charge_w:g} W"
 
     @property
     def cycle_s(self) -> float:
@@ -324,7 +354,8 @@ class _Table:
             nodes.extend(self.idx[(o + j) % self.m] for j in range(n))
             durations.extend(float(b - a) for a, b in itertools.pairwise(done))
             nxt_done = figs[(k + 1) % len(pattern)][1]
-            durations.append(touchdown - done[-1] + self.profile.swap_s + nxt_done[0])
+            down = self.profile.downtime_s(figs[k][0])
+            durations.append(touchdown - done[-1] + down + nxt_done[0])
         return np.array(durations), nodes
 
     def ad(self, pattern: list[tuple[int, int]]) -> float:
@@ -395,6 +426,31 @@ def _visits(table: _Table, policy: dict[int, int]) -> tuple[tuple[int, int], ...
     return tuple(table.pattern(policy))
 
 
+def check_reach(scenario: Scenario, profile: VehicleProfile, *, hint: str) -> None:
+    """EnergyError (one line, ending in ``hint``) when some node is beyond the pack: take-off
+    from home (or the base), fly to it, RTL and land needs more than the usable energy, so no
+    route over every node can be flown in sorties. Nothing to check without a pack."""
+    usable = profile.usable_wh
+    if usable is None:
+        return
+    sc = sortie_scenario(scenario)
+    ring = Route(sc.ids)
+    need = [
+        (mission_energy_wh(compile_sortie(sc, ring.rotated(k), 1, kinematics="multicopter",
+                                          profile=profile)), sc.ids[k])
+        for k in range(sc.n)
+    ]  # fmt: skip
+    wh, node = max(need)
+    if wh > usable:
+        far = ", ".join(n for e, n in need if e > usable)
+        where = "home" if sc.base is None else f"the base {sc.base}"
+        raise EnergyError(
+            f"{scenario.name}: {far} out of reach of the pack: a sortie from {where} to {node} "
+            f"and back needs {wh:.1f} Wh, the pack has {usable:.1f} Wh usable "
+            f"({pack_words(profile)}): {hint}"
+        )
+
+
 def laps_per_battery(
     scenario: Scenario, route: Route, profile: VehicleProfile | None = None
 ) -> int | None:
@@ -403,6 +459,7 @@ def laps_per_battery(
     p = profile if profile is not None else scenario.vehicle
     if p.usable_wh is None:
         return None
+    scenario = sortie_scenario(scenario)
     cycle = best_rotation(scenario, route)
     table = _Table(scenario, cycle, "multicopter", p, 2.0, (MAX_JUMPS + 1) * len(cycle))
     whole = [n for n in table.feasible[0] if n % table.m == 0]
@@ -446,6 +503,7 @@ def plan_sorties(
     EnergyError when the profile declares no battery or some sortie cannot fly one visit.
     """
     p = profile if profile is not None else scenario.vehicle
+    scenario = sortie_scenario(scenario)
     if laps < 1:
         raise MavferryError(f"laps = {laps} must be >= 1")
     if laps > MAX_SORTIE_LAPS:
@@ -485,7 +543,10 @@ def plan_sorties(
         if energy > table.usable_wh + 1e-9:  # the splice and the direct timeline disagree
             raise AssertionError(f"sortie {o},{n} needs {energy} Wh > {table.usable_wh}")
         _, done, touchdown = table.figures(o, n)
-        sorties.append(Sortie(len(sorties) + 1, o, cm, energy, capacity, done, touchdown))
+        sorties.append(
+            Sortie(len(sorties) + 1, o, cm, energy, capacity, done, touchdown,
+                   p.downtime_s(energy))
+        )  # fmt: skip
         flown += n
         o = (o + n) % table.m
     pattern = table.pattern(policy)
@@ -502,6 +563,8 @@ def plan_sorties(
         usable_wh=table.usable_wh,
         pattern_legs_s=tuple(float(x) for x in legs),
         pattern_nodes=tuple(nodes),
+        charge_w=p.charge_w,
+        base=scenario.base,
     )
 
 
@@ -512,11 +575,13 @@ __all__ = [
     "SortiePlan",
     "SplitChoice",
     "check_energy",
+    "check_reach",
     "items_energy_wh",
     "laps_per_battery",
     "long_run_plan",
     "mission_energy_wh",
     "pack_words",
     "plan_sorties",
+    "sortie_scenario",
     "touchdown_s",
 ]
