@@ -44,6 +44,9 @@ def test_run_uavs_2_end_to_end(missions_dir, tmp_path, capsys):
     doc = json.loads(stdout)
     assert sorted(p.name for p in out.iterdir()) == sorted(fleet_run_files("td0", 2))
     fl = doc["fleet"]
+    # a fleet plans no sorties yet: energy is ignored, and said so (not the default pack)
+    assert doc["battery_source"] == "none" and doc["energy"]["energy"] == "ignored"
+    assert "energy ignored" in err and fl["notes"][0].startswith("energy ignored")
     assert fl["uavs"] == 2 and doc["verdict"] == fl["flights"]["verdict"] == "PASS"
     # the plan: K routes, K offsets, its AD and strategy, and it is the lowest AD of the rows
     assert len(fl["routes"]) == len(fl["offsets_s"]) == 2
@@ -107,10 +110,15 @@ def test_run_uavs_1_is_the_single_ferry_run(missions_dir, tmp_path, capsys):
     )  # fmt: skip
     assert code == 0, err
     doc = json.loads(stdout)
-    assert "fleet" not in doc and doc["mission"]["files"][0] == "mission.waypoints"
-    assert sorted(p.name for p in out.iterdir()) == sorted(run_files("td0"))
+    # today's single-ferry run: sorties on the default pack (issue 16), no fleet key
+    assert "fleet" not in doc and doc["battery_source"] == "default"
+    assert doc["mission"]["files"][0] == "mission-s01.waypoints"
+    names = {p.name for p in out.iterdir()}
+    sorties = {n for n in names if n.startswith("mission-s")}
+    assert len(sorties) >= doc["sorties"]["count"] and names - sorties <= set(run_files("td0"))
     assert set(doc) == {"sorties", "scenario", "train", "kinematics", "routes", "lower_bound_s",
-                        "both_models", "mission", "validation", "verdict", "out_dir", "wall_s"}  # fmt: skip
+                        "both_models", "mission", "validation", "verdict", "out_dir", "wall_s",
+                        "battery_source", "power_model_extrapolated", "energy"}  # fmt: skip
 
 
 def with_fleet(missions_dir, tmp_path, value: str):

@@ -127,6 +127,13 @@ def check_fleet_run(
         )
 
 
+#: Said on every fleet run: ``run`` plans sorties for one ferry only (issue 16 x 17).
+FLEET_ENERGY_NOTE = (
+    "energy ignored: a fleet is planned and flown without a battery (sorties for a fleet "
+    "are not supported yet), as --battery none"
+)
+
+
 def learned_label(algo: str) -> str:
     """The strategy name of K ferries on the learned route."""
     return f"shared (learned {algo} route)"
@@ -323,7 +330,8 @@ def run_fleet(
     save_outputs(out, train, scenario_arg=scenario_arg or sc.source)
     single = min((r for r in rows if math.isfinite(r["ad_s"])), key=lambda r: r["ad_s"])
     best = Route(tuple(next(r for r in rows if r["name"] == "best-cycle")["route"]))
-    notes: list[str] = []
+    notes: list[str] = [FLEET_ENERGY_NOTE]
+    log(f"note: {FLEET_ENERGY_NOTE}")
     warning = train.warning()
     learned: Route | None = train.route
     if warning is not None:
@@ -423,6 +431,8 @@ def run_fleet(
         },
         "train": train.to_json(),
         "kinematics": "constant",
+        "battery_source": "none",
+        "energy": {"energy": "ignored", "why": FLEET_ENERGY_NOTE},
         "routes": rows,
         "lower_bound_s": lb1,
         "fleet": fleet_doc,
