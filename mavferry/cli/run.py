@@ -21,6 +21,7 @@ from mavferry.cli.options import (
     VehicleOpt,
     scenario_of,
 )
+from mavferry.cli.simulate import ControllerChoice, KnowledgeChoice
 from mavferry.cli.validate import AutoKinematicsOpt, auto_kinematics
 from mavferry.core.vehicle import Kinematics
 
@@ -68,15 +69,69 @@ def run_cmd(
         bool, typer.Option("--force", help="Overwrite an earlier run's files.")
     ] = False,
     as_json: JsonOpt = False,
+    # ---- issue 18: the comparison of online controllers (mavferry.pipeline.adaptive_report)
+    controller: Annotated[
+        ControllerChoice | None,
+        typer.Option(
+            "--controller",
+            help="Compare the online controllers and highlight this one: fixed (oracle cycle), "
+            "replan, or a learner's state-feedback policy.",
+            show_default=False,
+        ),
+    ] = None,
+    knowledge: Annotated[
+        KnowledgeChoice | None,
+        typer.Option(
+            "--knowledge",
+            help="Compare the online controllers; this knowledge is highlighted and plotted "
+            "over time (default beacons).",
+            show_default=False,
+        ),
+    ] = None,
+    adaptive: Annotated[
+        bool | None,
+        typer.Option(
+            "--adaptive/--no-adaptive",
+            help="Compare the online controllers under every knowledge (default: when the "
+            "traffic is not stationary Poisson).",
+            show_default=False,
+        ),
+    ] = None,
+    adaptive_hours: Annotated[
+        float | None,
+        typer.Option(
+            "--adaptive-hours",
+            help="Simulated hours of each flight of the comparison (default 10).",
+            min=0.01,
+            show_default=False,
+        ),
+    ] = None,
+    adaptive_episodes: Annotated[
+        int | None,
+        typer.Option(
+            "--adaptive-episodes",
+            help="Training episodes of every learner of the comparison "
+            "(default td0 its own, dqn 40).",
+            min=1,
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
-    """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures."""
+    """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures;
+    on traffic that changes (or when asked), compare the online controllers too."""
     from mavferry.cli.validate import flight_progress, print_validation
+    from mavferry.pipeline import adaptive_report
     from mavferry.pipeline.run import default_out_dir, run, run_files
     from mavferry.pipeline.validate import choose_kinematics, probe_url
 
     t0 = time.monotonic()
     algo = algo_opt.value
     sc = scenario_of(scenario, vehicle)
+    compare = adaptive_report.plan(
+        sc, controller=None if controller is None else str(controller.value),
+        knowledge=None if knowledge is None else knowledge.value, adaptive=adaptive,
+        hours=adaptive_hours, episodes=adaptive_episodes, seed=seed,
+    )  # fmt: skip
     kin: Kinematics = auto_kinematics(kinematics) or "constant"
     profile = vehicle_profile(sc, wpnav_radius_m)
     out = out or default_out_dir(sc, algo, seed)
@@ -96,7 +151,7 @@ def run_cmd(
             tolerance=tolerance, kinematics=kin, profile=profile, scenario_arg=scenario,
             log=(lambda msg: print(msg, file=sys.stderr)) if as_json else con.print,
             on_visit=on_visit, progress=True, force=force,
-            fallback=None if fallback is None else "best-cycle",
+            fallback=None if fallback is None else "best-cycle", adaptive=compare,
         )  # fmt: skip
     if as_json:
         emit_json(rep.to_json())
@@ -120,6 +175,11 @@ def run_cmd(
             )
         )
         print_validation(rep.validation, as_json=False)
+        if rep.adaptive is not None:
+            ad = rep.adaptive
+            con.print(table(f"{sc.name}: online controllers, {ad['hours']:g} h each, seed {seed} "
+                            f"({ad['traffic']['model']} traffic; compared {ad['why']})",
+                            *adaptive_report.table_rows(ad)))  # fmt: skip
         con.print(f"report: {rep.report_md}  ({time.monotonic() - t0:.1f} s)")
     if not rep.passed:
         raise typer.Exit(1)

@@ -173,6 +173,26 @@ class OnlineResult:
 
 
 @dataclass(frozen=True)
+class DelaySeries:
+    """AD over time (:meth:`OnlineSim.window_ad`): the mean delay of the messages generated in
+    each window of generation time, over the counted span [``warmup_s``, ``horizon_s``)."""
+
+    window_s: float
+    start_s: tuple[float, ...]
+    """Start of each window; the last one ends at the horizon (it may be shorter)."""
+    ad_s: tuple[float, ...]
+    """Mean delay of the window's delivered messages (``math.nan`` for none)."""
+    delivered: tuple[int, ...]
+    """Messages of the window in the AD (delivered by the end of the flight): the weights,
+    so that sum(delivered · ad_s) / sum(delivered) is the flight's ``ad_s``."""
+
+    def to_json(self) -> dict[str, object]:
+        """Lists of the fields."""
+        return {"window_s": self.window_s, "start_s": list(self.start_s),
+                "ad_s": list(self.ad_s), "delivered": list(self.delivered)}  # fmt: skip
+
+
+@dataclass(frozen=True)
 class StepInfo:
     """What one action did."""
 
@@ -426,6 +446,25 @@ class OnlineSim:
         return delays
 
     # ---- figures -----------------------------------------------------------------------
+    def window_ad(self, window_s: float) -> DelaySeries:
+        """The messages counted in the AD (generated in [warmup_s, horizon_s), delivered so
+        far), binned by generation time into windows of ``window_s`` from ``warmup_s``."""
+        if not (window_s > 0 and math.isfinite(window_s)):
+            raise ValueError(f"window_s = {window_s} must be a finite number > 0")
+        gen = np.concatenate(self._del_gen) if self._del_gen else np.empty(0)
+        delay = np.concatenate(self._del_delay) if self._del_delay else np.empty(0)
+        keep = (gen >= self.warmup_s) & (gen < self.horizon_s)
+        k = math.ceil((self.horizon_s - self.warmup_s) / window_s)
+        slot = np.minimum(((gen[keep] - self.warmup_s) // window_s).astype(int), k - 1)
+        sums = np.bincount(slot, weights=delay[keep], minlength=k)
+        counts = np.bincount(slot, minlength=k)
+        return DelaySeries(
+            window_s=float(window_s),
+            start_s=tuple(float(self.warmup_s + i * window_s) for i in range(k)),
+            ad_s=tuple(float(s / c) if c else math.nan for s, c in zip(sums, counts, strict=True)),
+            delivered=tuple(int(c) for c in counts),
+        )
+
     def result(self, controller: str, decide_s: list[float] | None = None) -> OnlineResult:
         """The figures of the flight so far (module docstring)."""
         gen = np.concatenate(self._del_gen) if self._del_gen else np.empty(0)
@@ -533,6 +572,7 @@ __all__ = [
     "Belief",
     "Controller",
     "CycleController",
+    "DelaySeries",
     "Knowledge",
     "OnlineResult",
     "OnlineSim",

@@ -135,3 +135,69 @@ def learning_curve(res: TrainResult, path: Path) -> Path:
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def ad_over_time(section: dict[str, Any], path: Path, *, title: str) -> Path:
+    """AD over time of every controller (``run``'s ``adaptive`` section,
+    :mod:`mavferry.pipeline.adaptive_report`): above, the mean delay of the messages generated
+    in each window, one line per controller, with outages shaded and schedule period starts
+    dotted; below, each source's rate factor f_i(t) over the same time (on/off bursts, the
+    schedule, outages at 0), so that the adaptation after a change in the rates can be seen."""
+    ser, traffic = section["series"], section["traffic"]
+    sources = traffic["sources"]
+    fig, (ax, axr) = plt.subplots(
+        2, 1, figsize=(9, 5.6), sharex=True, gridspec_kw={"height_ratios": [3, 1.2]}
+    )
+    colours = {"fixed": "black", "replan": "tab:blue", "td0": "tab:green", "dqn": "tab:orange"}
+    asked = section["asked"]["controller"]
+    for k, s in enumerate(ser["controllers"]):
+        name = s["controller"]
+        hours = [(t + ser["window_s"] / 2) / 3600.0 for t in s["start_s"]]
+        ads = [math.nan if a is None else a for a in s["ad_s"]]
+        ax.plot(
+            hours, ads, drawstyle="steps-mid",
+            color=colours.get(name, plt.cm.tab10(k % 10)),
+            ls="--" if name == "fixed" else "-", lw=2.2 if name == asked else 1.1,
+            zorder=3 if name == "fixed" else 2,
+            label=f"{name}{' (asked)' if name == asked else ''}: AD {s['ad_s_overall']:.1f} s",
+        )  # fmt: skip
+    for o in traffic["outages"]:
+        for a in (ax, axr):
+            a.axvspan(o["start_s"] / 3600.0, o["end_s"] / 3600.0, color="tab:red", alpha=0.12)
+        ax.text(o["start_s"] / 3600.0, 1.0, f" {o['node']} down", transform=ax.get_xaxis_transform(),
+                va="top", fontsize=8, color="tab:red")  # fmt: skip
+    for t in traffic["period_starts_s"]:
+        for a in (ax, axr):
+            a.axvline(t / 3600.0, color="0.4", ls=":", lw=0.8)
+    ax.axvspan(0.0, section["warmup_s"] / 3600.0, color="0.85", alpha=0.5, lw=0)
+    ax.text(section["warmup_s"] / 7200.0, 0.02, "warm-up\n(not counted)", ha="center",
+            transform=ax.get_xaxis_transform(), fontsize=7, color="0.35")  # fmt: skip
+    ax.set_ylabel(f"mean delay of the messages\ngenerated in each {ser['window_s']:g} s (s)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8, ncol=2)
+    times = np.linspace(0.0, section["hours"] * 3600.0, 2001)[:-1]
+    strip = np.ones((len(sources), len(times)))
+    for row, s in enumerate(sources):
+        if s["factors"]:
+            piece = np.searchsorted(np.asarray(s["breaks_s"]), times, side="right") - 1
+            strip[row] = np.asarray(s["factors"])[np.clip(piece, 0, len(s["factors"]) - 1)]
+    for o in traffic["outages"]:
+        row = [s["node"] for s in sources].index(o["node"])
+        strip[row, (times >= o["start_s"]) & (times < o["end_s"])] = 0.0
+    vmax = max(float(strip.max()), 1.0)
+    axr.imshow(
+        strip, aspect="auto", cmap="Greys", interpolation="nearest", vmin=0.0, vmax=vmax,
+        extent=(0.0, section["hours"], len(sources) - 0.5, -0.5),
+    )  # fmt: skip
+    axr.set_yticks(range(len(sources)), [s["node"] for s in sources], fontsize=8)
+    axr.set_ylabel("source")
+    axr.set_xlabel("time (h)")
+    axr.set_title(
+        f"rate factor per source (white 0: off or down, black {vmax:g}: "
+        f"{'on' if traffic['model'] == 'onoff' else 'highest'})", fontsize=8,
+    )  # fmt: skip
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -96,6 +96,8 @@ def render_markdown(doc: dict[str, Any]) -> str:
         lines += ["", f"Note: {note}"]
     if doc.get("sorties"):
         lines += _sorties_section(doc["sorties"])
+    if doc.get("adaptive"):
+        lines += _adaptive_section(doc["adaptive"])
     lines += ["", f"Whole run: {doc['wall_s']:.1f} s of wall time.", ""]
     return "\n".join(lines)
 
@@ -138,6 +140,67 @@ def _sorties_section(so: dict[str, Any]) -> list[str]:
         )
     lines += ["", "(Energy planned from the power model, mavferry.timing.energy; used: "
               "BATTERY_STATUS after each landing, the battery swapped before each sortie.)"]  # fmt: skip
+    return lines
+
+
+def _num(x: float | None, spec: str = ".2f") -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def _adaptive_section(ad: dict[str, Any]) -> list[str]:
+    """Traffic nobody knows in advance: the online controllers under each knowledge mode
+    (:mod:`mavferry.pipeline.adaptive_report`), the asked row in bold, and AD over time."""
+    asked = ad["asked"]
+    what = (
+        f"highlighted: {asked['controller']} under `{asked['knowledge']}` knowledge"
+        if asked["controller"]
+        else f"no controller asked (--controller highlights one); the plot is under "
+        f"`{asked['knowledge']}` knowledge"
+    )
+    eps = ", ".join(f"{a} {'its default' if e is None else e}" for a, e in ad["episodes"].items())
+    lines = [
+        "",
+        "## Traffic nobody knows in advance",
+        "",
+        f"Online controllers flown on the scenario's own traffic ({ad['traffic']['summary']}), "
+        f"{ad['hours']:g} h each, seed {ad['seed']}, all on the same messages; AD of the messages "
+        f"generated after the {ad['warmup_s']:g} s warm-up, 95 % CI from 20 batch means. "
+        f"Compared {ad['why']}; {what}. `fixed` is the oracle fixed cycle "
+        f"{','.join(ad['oracle_route'])} (the best cycle on the true long-run mean rates): it "
+        "flies the same cycle whatever it knows, so it has one row (knowledge *any*). The "
+        f"learners ({eps} training episodes on the mean rates) are trained once and flown under "
+        "each knowledge. One UAV, the constant timing model (d/v + hover), no battery swaps "
+        "(docs/adaptive.md).",
+        "",
+        "| controller | knowledge | AD s (±95 %) | AD / fixed | delivered | lost | train s | episodes |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in ad["rows"]:
+        cells = [
+            r["controller"] + (" ◀ asked" if r["asked"] else ""),
+            r["knowledge"],
+            f"{_num(r['ad_s'])} ± {_num(r['ad_ci95_s'])}",
+            _num(r["ratio_to_fixed"], ".3f"),
+            f"{_num(None if r['delivery_ratio'] is None else 100 * r['delivery_ratio'], '.1f')} %",
+            str(r["lost"]),
+            _num(r["train_s"], ".1f"),
+            "-" if r["episodes"] is None else str(r["episodes"]),
+        ]
+        if r["asked"]:
+            cells = [f"**{c}**" for c in cells]
+        lines.append("| " + " | ".join(cells) + " |")
+    ser = ad["series"]
+    lines += [
+        "",
+        f"![AD over time]({ad['plot']})",
+        "",
+        f"AD over time under `{ser['knowledge']}` knowledge: the mean delay of the messages "
+        f"generated in each {ser['window_s']:g} s window (delivered by the end of the "
+        "flight; a gap is a window in which no message was generated), with each source's "
+        "rate factor below (on/off bursts, the schedule, outages).",
+        "",
+        f"(Comparison: {ad['wall_s']:.1f} s of wall time.)",
+    ]
     return lines
 
 

@@ -20,7 +20,7 @@ from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.mission.compiler import CompiledMission, compile_mission
 from mavferry.mission.formats import write_mission
-from mavferry.pipeline import plots
+from mavferry.pipeline import adaptive_report, plots
 from mavferry.pipeline.report import write_report
 from mavferry.pipeline.train import (
     OUT_FILES,
@@ -45,6 +45,7 @@ RUN_FILES = (
     "ad_vs_baselines.png",
     "report.md",
     "report.json",
+    adaptive_report.PLOT_FILE,
 )
 MISSION_FILES = RUN_FILES[:4]
 
@@ -94,6 +95,8 @@ class RunReport:
     wall_s: float
     sorties: dict[str, Any] | None = None
     """The sortie plan and its flights when the vehicle declares a battery (issue 16)."""
+    adaptive: dict[str, Any] | None = None
+    """The comparison of online controllers (issue 18, :mod:`mavferry.pipeline.adaptive_report`)."""
 
     @property
     def passed(self) -> bool:
@@ -107,10 +110,11 @@ class RunReport:
 
     def to_json(self) -> dict[str, Any]:
         """The run document (``report.json``; keys in :func:`mavferry.pipeline.report.write_report`)."""
-        return run_document(
+        doc = run_document(
             self.scenario, self.train, self.compiled, self.files, self.validation,
             self.both_models, self.out_dir, self.wall_s, self.sorties,
         )  # fmt: skip
+        return doc if self.adaptive is None else doc | {"adaptive": self.adaptive}
 
 
 def run_document(
@@ -168,6 +172,7 @@ def run(
     progress: bool = False,
     force: bool = False,
     fallback: Literal["best-cycle"] | None = None,
+    adaptive: adaptive_report.AdaptiveRequest | None = None,
 ) -> RunReport:
     """Learn, compile, fly, replay, report: the whole pipeline into ``out``.
 
@@ -183,6 +188,10 @@ def run(
     saving the training outputs; with ``fallback="best-cycle"`` it compiles and flies
     the search's best cycle (under multicopter, ``best-cycle-mc``) instead, named as
     such in the report (``train.fallback``) and every table.
+
+    ``adaptive`` (:func:`mavferry.pipeline.adaptive_report.plan`): after the report, fly
+    the comparison of online controllers and add it to the report (``adaptive``,
+    ``ad_over_time.png``).
     """
     t0 = time.monotonic()
     prof = profile if profile is not None else scenario.vehicle
@@ -239,11 +248,11 @@ def run(
     log(f"[2/4] compiling {route} into a {laps}-lap mission")
     cm = compile_mission(sc, route, laps=laps, end=end, kinematics=kinematics, profile=prof)
     if prof.usable_wh is not None:
-        return _run_sorties(
+        return _with_adaptive(_run_sorties(
             sc, out, cm, train, both, rows, lb, t0, laps=laps, connect=connect,
             speedup=speedup, seed=seed, tolerance=tolerance, kinematics=kinematics, profile=prof,
             algo=label, log=log, on_visit=on_visit, force=force,
-        )  # fmt: skip
+        ), adaptive, log)  # fmt: skip
     files = [write_mission(cm, out / name, force=True).name for name in MISSION_FILES]
 
     # 3. fly and validate
@@ -264,7 +273,19 @@ def run(
     doc = run_document(sc, train, cm, files, val, both, out, time.monotonic() - t0)
     md, _ = write_report(out, doc)
     wall = time.monotonic() - t0
-    return RunReport(sc, train, cm, files, val, both, out, md, wall)
+    return _with_adaptive(RunReport(sc, train, cm, files, val, both, out, md, wall), adaptive, log)
+
+
+def _with_adaptive(
+    rep: RunReport, req: adaptive_report.AdaptiveRequest | None, log: Callable[[str], None]
+) -> RunReport:
+    """``rep`` with the comparison of online controllers added (its report rewritten)."""
+    if req is None:
+        return rep
+    section = adaptive_report.compare(rep.scenario, req, out=rep.out_dir, log=log)
+    rep = dataclasses.replace(rep, adaptive=section, wall_s=rep.wall_s + section["wall_s"])
+    write_report(rep.out_dir, rep.to_json())
+    return rep
 
 
 def _run_sorties(

@@ -19,9 +19,10 @@ for ``hours`` and returns a frozen :class:`SimulateReport` (``to_json()`` is the
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -34,6 +35,7 @@ from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.online import (
     KNOWLEDGE_MODES,
     Controller,
+    DelaySeries,
     Knowledge,
     OnlineResult,
     OnlineSim,
@@ -106,7 +108,18 @@ def check_volume(scenario: Scenario, horizon_s: float, drain_s: float) -> None:
         )
 
 
-def learned_agent(
+@dataclass(frozen=True)
+class OnlineTraining:
+    """A learner trained for the online ferry (:func:`train_for_online`)."""
+
+    agent: Any
+    train_s: float
+    """Wall time of the whole training (mean-rate training plus online episodes)."""
+    episodes: int
+    """Episodes of the learner's own training (its default resolved, or those asked)."""
+
+
+def train_for_online(
     scenario: Scenario,
     algo: str,
     knowledge: Knowledge,
@@ -115,9 +128,9 @@ def learned_agent(
     online_episodes: int = ONLINE_EPISODES,
     episodes: int | None = None,
     max_gap_s: float | None = None,
-) -> tuple[Any, float]:
-    """Train ``algo`` for the online ferry (module docstring); returns (agent, train_s).
-    ``episodes``: the learner's training episodes (None: its default)."""
+) -> OnlineTraining:
+    """Train ``algo`` for the online ferry (module docstring). ``episodes``: the learner's
+    training episodes (None: its default)."""
     learner = registry.get(algo)
     kw = {} if episodes is None else {"episodes": episodes}
     t0 = time.perf_counter()
@@ -130,7 +143,25 @@ def learned_agent(
             knowledge,
             OnlineTD0Config(episodes=online_episodes, seed=seed, max_gap_s=max_gap_s),
         )
-    return agent, time.perf_counter() - t0
+    return OnlineTraining(agent, time.perf_counter() - t0, int(res.config["episodes"]))
+
+
+def learned_agent(
+    scenario: Scenario,
+    algo: str,
+    knowledge: Knowledge,
+    *,
+    seed: int,
+    online_episodes: int = ONLINE_EPISODES,
+    episodes: int | None = None,
+    max_gap_s: float | None = None,
+) -> tuple[Any, float]:
+    """:func:`train_for_online` as (agent, train_s)."""
+    tr = train_for_online(
+        scenario, algo, knowledge, seed=seed, online_episodes=online_episodes,
+        episodes=episodes, max_gap_s=max_gap_s,
+    )  # fmt: skip
+    return tr.agent, tr.train_s
 
 
 def make_controller(
@@ -239,6 +270,91 @@ BENCH_SCENARIOS: tuple[str, ...] = (
 )  # fmt: skip
 
 
+@dataclass(frozen=True)
+class GridCell:
+    """One flight of :func:`fly_grid`."""
+
+    controller: str
+    knowledge: str
+    result: OnlineResult
+    train_s: float | None
+    """Training wall time of a learner (the same training in every mode's cell when it does
+    not depend on the knowledge); None for fixed and replan."""
+    episodes: int | None
+    """A learner's training episodes; None for fixed and replan."""
+    series: DelaySeries | None
+    """AD over time (:meth:`mavferry.dtn.online.OnlineSim.window_ad`) when ``window_s`` is given."""
+
+
+def grid_hours(scenario: Scenario, hours: float) -> float:
+    """The flight of a grid: ``hours``, and at least one day of a ``schedule`` scenario."""
+    if scenario.traffic.model == "schedule":
+        return max(hours, scenario.traffic.day_s / 3600.0)
+    return hours
+
+
+def fly_grid(
+    scenario: Scenario,
+    *,
+    hours: float,
+    seed: int = 0,
+    modes: tuple[str, ...] = KNOWLEDGE_MODES,
+    controllers: tuple[str, ...] = ("fixed", "replan", "td0"),
+    online_episodes: int = ONLINE_EPISODES,
+    episodes: Mapping[str, int | None] | None = None,
+    window_s: float | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[GridCell]:
+    """Every controller under every knowledge mode, mode by mode, on the same seeded traffic
+    (:func:`grid_hours` of flight; the caller has checked the volume).
+
+    ``fixed`` does not depend on the knowledge: it is flown once and its cell repeated in
+    every mode. A learner is trained once (``episodes[name]``, default its own) and shared
+    by the modes, since its training does not see the knowledge — except td0 with
+    ``online_episodes`` > 0, trained again in each mode.
+    """
+    h = grid_hours(scenario, hours)
+    oracle = oracle_cycle(scenario)
+    guard = GUARD_LAPS * oracle.lap_time_s(scenario)
+    fixed_cell: GridCell | None = None
+    trained: dict[str, OnlineTraining] = {}
+    cells: list[GridCell] = []
+    for mode in modes:
+        know = Knowledge(mode=mode)  # type: ignore[arg-type]
+        for name in controllers:
+            if name == "fixed" and fixed_cell is not None:
+                cells.append(dataclasses.replace(fixed_cell, knowledge=mode))
+                continue
+            if progress is not None:
+                progress(f"{scenario.name} {mode} {name}")
+            tr: OnlineTraining | None = None
+            if name in registry.names():
+                tr = trained.get(name)
+                if tr is None or (name == "td0" and online_episodes > 0):
+                    tr = train_for_online(
+                        scenario, name, know, seed=seed, online_episodes=online_episodes,
+                        episodes=(episodes or {}).get(name), max_gap_s=guard,
+                    )  # fmt: skip
+                    trained[name] = tr
+                ctl: Controller = PolicyController(tr.agent, name, max_gap_s=guard)
+            else:
+                ctl, _ = make_controller(scenario, name, know, seed=seed, oracle=oracle)
+            sim = OnlineSim(scenario, horizon_s=3600.0 * h, knowledge=know, seed=seed)
+            res = run(sim, ctl)
+            cell = GridCell(
+                controller=name,
+                knowledge=mode,
+                result=res,
+                train_s=None if tr is None else tr.train_s,
+                episodes=None if tr is None else tr.episodes,
+                series=None if window_s is None else sim.window_ad(window_s),
+            )
+            if name == "fixed":
+                fixed_cell = cell
+            cells.append(cell)
+    return cells
+
+
 def bench_adaptive(
     scenarios: list[Scenario],
     *,
@@ -249,7 +365,8 @@ def bench_adaptive(
     online_episodes: int = ONLINE_EPISODES,
     progress: Callable[[str], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """One row per scenario × knowledge × controller, on the same seeded traffic.
+    """One row per scenario × knowledge × controller, on the same seeded traffic
+    (:func:`fly_grid`).
 
     A ``schedule`` scenario flies at least one of its days. ``fixed`` does not depend on
     the knowledge: it is flown once per scenario and repeated in every mode's rows.
@@ -257,48 +374,25 @@ def bench_adaptive(
     """
     rows: list[dict[str, Any]] = []
     for sc in scenarios:
-        h = max(hours, sc.traffic.day_s / 3600.0) if sc.traffic.model == "schedule" else hours
+        h = grid_hours(sc, hours)
         check_volume(sc, 3600.0 * h, 3600.0)
         oracle = oracle_cycle(sc)
-        fixed_res: OnlineResult | None = None
-        agent0: tuple[Any, float] | None = None
-        for mode in modes:
-            know = Knowledge(mode=mode)  # type: ignore[arg-type]
-            fixed_ad = math.nan
-            for name in controllers:
-                if progress is not None:
-                    progress(f"{sc.name} {mode} {name}")
-                train_s: float | None = None
-                if name == "fixed" and fixed_res is not None:
-                    res = fixed_res
-                else:
-                    if name in registry.names():
-                        guard = GUARD_LAPS * oracle.lap_time_s(sc)
-                        if online_episodes == 0 and agent0 is not None:
-                            agent, train_s = agent0
-                        else:
-                            agent, train_s = learned_agent(
-                                sc, name, know, seed=seed, online_episodes=online_episodes,
-                                max_gap_s=guard,
-                            )  # fmt: skip
-                            agent0 = (agent, train_s)
-                        ctl: Controller = PolicyController(agent, name, max_gap_s=guard)
-                    else:
-                        ctl, _ = make_controller(sc, name, know, seed=seed, oracle=oracle)
-                    sim = OnlineSim(sc, horizon_s=3600.0 * h, knowledge=know, seed=seed)
-                    res = run(sim, ctl)
-                    if name == "fixed":
-                        fixed_res = res
-                if name == "fixed":
-                    fixed_ad = res.ad_s
-                rows.append({
-                    "scenario": sc.name, "traffic": sc.traffic.model, "knowledge": mode,
-                    "controller": name, "hours": h, "ad_s": res.ad_s, "ad_ci95_s": res.ad_ci95_s,
-                    "vs_fixed": res.ad_s / fixed_ad - 1.0 if math.isfinite(fixed_ad) else math.nan,
-                    "delivery_ratio": res.delivery_ratio, "lost": res.lost,
-                    "decide_ms_mean": res.decide_ms_mean, "decide_ms_max": res.decide_ms_max,
-                    "train_s": train_s, "oracle_route": list(oracle.nodes),
-                })  # fmt: skip
+        cells = fly_grid(
+            sc, hours=hours, seed=seed, modes=modes, controllers=controllers,
+            online_episodes=online_episodes, progress=progress,
+        )  # fmt: skip
+        fixed_ad = {c.knowledge: c.result.ad_s for c in cells if c.controller == "fixed"}
+        for c in cells:
+            res, f_ad = c.result, fixed_ad.get(c.knowledge, math.nan)
+            rows.append({
+                "scenario": sc.name, "traffic": sc.traffic.model, "knowledge": c.knowledge,
+                "controller": c.controller, "hours": h, "ad_s": res.ad_s,
+                "ad_ci95_s": res.ad_ci95_s,
+                "vs_fixed": res.ad_s / f_ad - 1.0 if math.isfinite(f_ad) else math.nan,
+                "delivery_ratio": res.delivery_ratio, "lost": res.lost,
+                "decide_ms_mean": res.decide_ms_mean, "decide_ms_max": res.decide_ms_max,
+                "train_s": c.train_s, "oracle_route": list(oracle.nodes),
+            })  # fmt: skip
     return rows
 
 
@@ -318,11 +412,16 @@ def regime_rows(scenarios: list[Scenario]) -> list[dict[str, Any]]:
 __all__ = [
     "BENCH_SCENARIOS",
     "CONTROLLERS",
+    "GridCell",
+    "OnlineTraining",
     "SimulateReport",
     "bench_adaptive",
     "check_volume",
+    "fly_grid",
+    "grid_hours",
     "learned_agent",
     "make_controller",
     "regime_rows",
     "simulate",
+    "train_for_online",
 ]

@@ -1,0 +1,307 @@
+"""``run``'s comparison of online controllers on traffic nobody knows in advance (issue 18).
+
+For a scenario, :func:`compare` flies the grid of :func:`mavferry.pipeline.simulate.fly_grid`
+— the oracle fixed cycle, ``replan`` and every learner's state-feedback policy, under each
+knowledge mode (``full``, ``observed``, ``beacons``) — on the same seeded traffic, and
+returns the ``adaptive`` section of ``report.json``:
+
+- ``rows``: one per controller × knowledge, ``fixed`` once (``knowledge = "any"``: it flies
+  its cycle whatever it knows), each with AD, its 95 % CI, delivery ratio, lost, the
+  learner's training time and episodes, and ``ratio_to_fixed`` = AD / AD of the fixed cycle;
+- ``series``: AD over time of every controller under the chosen knowledge: the mean delay of
+  the messages generated in each window (:meth:`mavferry.dtn.online.OnlineSim.window_ad`);
+  the delivered-weighted mean of a controller's windows is its AD;
+- ``traffic``: when the rates change in that flight (per-source on/off or schedule factors,
+  period starts, outages), for the plot (:func:`mavferry.pipeline.plots.ad_over_time`).
+
+:func:`plan` turns ``run``'s options into an :class:`AdaptiveRequest` (or none) and refuses
+combinations that would have no effect. The budget (:data:`DEFAULT_HOURS` of flight, the
+learners' :data:`DEFAULT_EPISODES`) keeps the grid on network1-onoff near two minutes on a
+2-core machine; the section says which hours and episodes were used.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mavferry.core.errors import MavferryError
+from mavferry.core.scenario import Scenario
+from mavferry.dtn.online import KNOWLEDGE_MODES, OnlineSim
+from mavferry.learners import registry
+from mavferry.pipeline import plots
+from mavferry.pipeline.simulate import CONTROLLERS, check_volume, fly_grid, grid_hours
+from mavferry.planners.online import oracle_cycle
+
+#: Simulated hours of each flight of the grid (a schedule scenario flies at least a day).
+DEFAULT_HOURS = 10.0
+#: Training episodes of each learner for the grid (None: the learner's own default).
+DEFAULT_EPISODES: dict[str, int | None] = {"td0": None, "dqn": 40}
+#: The knowledge of the AD-over-time plot when ``--knowledge`` is not given.
+DEFAULT_KNOWLEDGE = "beacons"
+#: The drain after the horizon (OnlineSim's default: ``lost`` counts what is still aboard then).
+DRAIN_S = 3600.0
+PLOT_FILE = "ad_over_time.png"
+#: Window lengths the AD-over-time series picks from (s).
+NICE_WINDOWS_S = (30.0, 60.0, 120.0, 300.0, 600.0, 900.0, 1800.0, 3600.0, 7200.0)
+
+
+@dataclass(frozen=True)
+class AdaptiveRequest:
+    """What ``run`` was asked to compare, and the budget."""
+
+    controller: str | None
+    """The controller asked (its row is highlighted), or None."""
+    knowledge: str
+    """The knowledge of the asked row and of the AD-over-time series."""
+    hours: float
+    episodes: int | None
+    """Training episodes of every learner (None: :data:`DEFAULT_EPISODES`)."""
+    seed: int
+    why: str
+    """Why the comparison runs (asked, or the scenario's traffic)."""
+
+    def episodes_of(self, algo: str) -> int | None:
+        """The training episodes asked of ``algo`` (None: the learner's default)."""
+        return self.episodes if self.episodes is not None else DEFAULT_EPISODES.get(algo)
+
+
+def plan(
+    scenario: Scenario,
+    *,
+    controller: str | None = None,
+    knowledge: str | None = None,
+    adaptive: bool | None = None,
+    hours: float | None = None,
+    episodes: int | None = None,
+    seed: int = 0,
+) -> AdaptiveRequest | None:
+    """The comparison ``run`` makes, from its options (None: none).
+
+    It runs when asked (``adaptive=True``, a ``controller`` or a ``knowledge``), or by
+    default when the scenario's traffic is not stationary Poisson (on/off, schedule, or
+    outages), unless ``adaptive=False``. An option that would have no effect is refused in
+    one line (MavferryError, exit 2), and so is a fleet or a flight too large for the
+    online simulator.
+    """
+    if controller is not None and controller not in CONTROLLERS:
+        raise MavferryError(f"--controller {controller!r}: choose one of {', '.join(CONTROLLERS)}")
+    if knowledge is not None and knowledge not in KNOWLEDGE_MODES:
+        raise MavferryError(
+            f"--knowledge {knowledge!r}: choose one of {', '.join(KNOWLEDGE_MODES)}"
+        )
+    if hours is not None and not (hours > 0 and math.isfinite(hours)):
+        raise MavferryError(f"--adaptive-hours {hours}: must be a finite number > 0")
+    if episodes is not None and episodes < 1:
+        raise MavferryError(f"--adaptive-episodes {episodes}: must be >= 1")
+    given = [
+        flag
+        for flag, value in (("--controller", controller), ("--knowledge", knowledge),
+                            ("--adaptive-hours", hours), ("--adaptive-episodes", episodes))
+        if value is not None
+    ]  # fmt: skip
+    tr = scenario.traffic
+    changing = tr.model != "poisson" or bool(tr.outages)
+    if adaptive is False:
+        if given:
+            raise MavferryError(f"{given[0]}: only with the comparison (drop --no-adaptive)")
+        return None
+    asked = adaptive is True or controller is not None or knowledge is not None
+    if not asked and not changing:
+        if given:
+            raise MavferryError(
+                f"{given[0]}: only when the comparison runs ({scenario.name} has stationary "
+                "Poisson traffic: add --adaptive, --controller or --knowledge)"
+            )
+        return None
+    if asked:
+        flags = [f for f in ("--adaptive" if adaptive else "",
+                             f"--controller {controller}" if controller else "",
+                             f"--knowledge {knowledge}" if knowledge else "") if f]  # fmt: skip
+        why = f"as asked ({' '.join(flags)})"
+    else:
+        kinds = [f"{tr.model} traffic"] if tr.model != "poisson" else []
+        kinds += [f"{len(tr.outages)} outage(s)"] if tr.outages else []
+        why = f"by default, since the scenario has {' and '.join(kinds)} (--no-adaptive skips it)"
+    h = DEFAULT_HOURS if hours is None else float(hours)
+    if scenario.uavs > 1:
+        raise MavferryError(
+            f"{scenario.source}: fleet.uavs = {scenario.uavs}: the comparison of online "
+            "controllers flies one UAV (pass --no-adaptive)"
+        )
+    try:
+        check_volume(scenario, 3600.0 * grid_hours(scenario, h), DRAIN_S)
+    except MavferryError as exc:
+        raise MavferryError(
+            f"{str(exc).replace('--hours', '--adaptive-hours')} or --no-adaptive"
+        ) from None
+    return AdaptiveRequest(
+        controller=controller,
+        knowledge=knowledge or DEFAULT_KNOWLEDGE,
+        hours=h,
+        episodes=episodes,
+        seed=seed,
+        why=why,
+    )
+
+
+def window_for(span_s: float) -> float:
+    """The AD-over-time window: the largest of :data:`NICE_WINDOWS_S` giving at least 40
+    windows over ``span_s`` (the shortest one for a short flight)."""
+    fits = [w for w in NICE_WINDOWS_S if span_s / w >= 40]
+    return fits[-1] if fits else NICE_WINDOWS_S[0]
+
+
+def traffic_changes(scenario: Scenario, horizon_s: float, seed: int) -> dict[str, Any]:
+    """When the rates change in the grid's flight (the same seeded draw as its flights):
+    each source's factor f_i(t) as breaks and factors up to ``horizon_s``, the schedule's
+    period starts, the outages, and a one-line summary."""
+    real = OnlineSim(scenario, horizon_s=horizon_s, seed=seed, drain_s=DRAIN_S).real
+    tr = scenario.traffic
+    sources = []
+    for node, seg in zip(scenario.nodes, real.segments, strict=True):
+        keep = seg.breaks_s[:-1] < horizon_s
+        breaks = [float(b) for b in seg.breaks_s[:-1][keep]] + [horizon_s]
+        sources.append(
+            {"node": node.id, "breaks_s": breaks, "factors": [float(f) for f in seg.factors[keep]]}
+        )
+    periods: list[float] = []
+    if tr.model == "schedule":
+        day = 0
+        while day * tr.day_s < horizon_s:
+            periods += [day * tr.day_s + p.start_s for p in tr.periods
+                        if day * tr.day_s + p.start_s < horizon_s]  # fmt: skip
+            day += 1
+    outages = [{"node": scenario.nodes[o.node].id, "start_s": o.start_s, "end_s": o.end_s}
+               for o in tr.outages if o.start_s < horizon_s]  # fmt: skip
+    if tr.model == "onoff":
+        bursts = [sum(1 for f in s["factors"] if f == 1.0) for s in sources]
+        summary = (
+            f"on/off bursts per source (mean on {tr.mean_on_s:g} s, off {tr.mean_off_s:g} s, "
+            f"off factor {tr.off_factor:g}): "
+            + ", ".join(f"{s['node']} {b}" for s, b in zip(sources, bursts, strict=True))
+            + f" on periods in {horizon_s / 3600:g} h"
+        )
+    elif tr.model == "schedule":
+        summary = (
+            f"a schedule of {len(tr.periods)} periods per {tr.day_s / 3600:g} h day: "
+            f"{len(periods)} period starts in {horizon_s / 3600:g} h"
+        )
+    else:
+        summary = "stationary Poisson rates"
+    if outages:
+        summary += "; outages: " + ", ".join(
+            f"{o['node']} down {o['start_s']:g}-{o['end_s']:g} s" for o in outages
+        )
+    return {"model": tr.model, "sources": sources, "period_starts_s": periods,
+            "outages": outages, "summary": summary}  # fmt: skip
+
+
+def compare(
+    scenario: Scenario,
+    req: AdaptiveRequest,
+    *,
+    out: Path,
+    log: Callable[[str], None] = lambda msg: None,
+) -> dict[str, Any]:
+    """Fly the grid, draw ``out/ad_over_time.png``, return the ``adaptive`` section."""
+    t0 = time.monotonic()
+    learners = registry.names()
+    controllers = ("fixed", "replan", *learners)
+    h = grid_hours(scenario, req.hours)
+    horizon = 3600.0 * h
+    warmup = 0.1 * horizon  # OnlineSim's default, as in every flight of the grid
+    window = window_for(horizon - warmup)
+    episodes = {a: req.episodes_of(a) for a in learners}
+    log(
+        f"[+] comparing {', '.join(controllers)} under {', '.join(KNOWLEDGE_MODES)} knowledge "
+        f"online ({h:g} h each, seed {req.seed}; {req.why})"
+    )
+    cells = fly_grid(
+        scenario, hours=req.hours, seed=req.seed, modes=KNOWLEDGE_MODES, controllers=controllers,
+        episodes=episodes, window_s=window,
+        progress=lambda what: log(f"        {what} ({time.monotonic() - t0:.0f} s)"),
+    )  # fmt: skip
+    fixed = next(c for c in cells if c.controller == "fixed")
+    fixed_ad = fixed.result.ad_s
+    rows: list[dict[str, Any]] = []
+    for c in cells:
+        if c.controller == "fixed" and c is not fixed:
+            continue
+        r = c.result
+        know = "any" if c.controller == "fixed" else c.knowledge
+        rows.append({
+            "controller": c.controller, "knowledge": know, "ad_s": r.ad_s,
+            "ad_ci95_s": r.ad_ci95_s, "delivery_ratio": r.delivery_ratio, "lost": r.lost,
+            "train_s": c.train_s, "episodes": c.episodes,
+            "ratio_to_fixed": r.ad_s / fixed_ad if fixed_ad > 0 else math.nan,
+            "counted": r.counted, "generated": r.generated, "decide_ms_mean": r.decide_ms_mean,
+            "asked": req.controller == c.controller
+            and (c.controller == "fixed" or c.knowledge == req.knowledge),
+        })  # fmt: skip
+    series = []
+    for c in cells:
+        if c.knowledge == req.knowledge and c.series is not None:
+            series.append({"controller": c.controller, "ad_s_overall": c.result.ad_s,
+                           **c.series.to_json()})  # fmt: skip
+    section: dict[str, Any] = {
+        "why": req.why,
+        "asked": {"controller": req.controller, "knowledge": req.knowledge},
+        "seed": req.seed,
+        "hours": h,
+        "hours_asked": req.hours,
+        "warmup_s": warmup,
+        "drain_s": DRAIN_S,
+        "episodes": episodes,
+        "oracle_route": list(oracle_cycle(scenario).nodes),
+        "fixed_ad_s": fixed_ad,
+        "rows": rows,
+        "series": {"knowledge": req.knowledge, "window_s": window, "controllers": series},
+        "traffic": traffic_changes(scenario, horizon, req.seed),
+        "plot": PLOT_FILE,
+    }
+    log(f"        drawing {PLOT_FILE}")
+    plots.ad_over_time(
+        section, out / PLOT_FILE,
+        title=f"{scenario.name}: AD over time, {req.knowledge} knowledge (seed {req.seed})",
+    )  # fmt: skip
+    section["wall_s"] = time.monotonic() - t0
+    return section
+
+
+def table_rows(section: dict[str, Any]) -> tuple[list[str], list[list[Any]]]:
+    """Columns and cells of the comparison table (the asked row marked ``◀ asked``)."""
+    columns = ["controller", "knowledge", "AD s (±95%)", "AD / fixed", "delivered", "lost",
+               "train s", "episodes"]  # fmt: skip
+    cells = [
+        [
+            r["controller"] + (" ◀ asked" if r["asked"] else ""),
+            r["knowledge"],
+            f"{r['ad_s']:.2f} ± {r['ad_ci95_s']:.2f}",
+            f"{r['ratio_to_fixed']:.3f}",
+            f"{100 * r['delivery_ratio']:.1f}%",
+            r["lost"],
+            "-" if r["train_s"] is None else f"{r['train_s']:.1f}",
+            "-" if r["episodes"] is None else r["episodes"],
+        ]
+        for r in section["rows"]
+    ]
+    return columns, cells
+
+
+__all__ = [
+    "DEFAULT_EPISODES",
+    "DEFAULT_HOURS",
+    "DEFAULT_KNOWLEDGE",
+    "PLOT_FILE",
+    "AdaptiveRequest",
+    "compare",
+    "plan",
+    "table_rows",
+    "traffic_changes",
+    "window_for",
+]
