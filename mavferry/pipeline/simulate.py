@@ -331,6 +331,10 @@ def fly_grid(
             if name in registry.names():
                 tr = trained.get(name)
                 if tr is None or (name == "td0" and online_episodes > 0):
+                    if progress is not None:
+                        n_ep = (episodes or {}).get(name)
+                        progress(f"{scenario.name}: training {name} "
+                                 f"({'its default' if n_ep is None else n_ep} episodes)")  # fmt: skip
                     tr = train_for_online(
                         scenario, name, know, seed=seed, online_episodes=online_episodes,
                         episodes=(episodes or {}).get(name), max_gap_s=guard,
