@@ -39,7 +39,8 @@ Figures (:class:`OnlineResult`): the AD of the messages generated in
 ``batches`` batch means over generation time; the delivery ratio of the messages
 generated before ``horizon_s`` and delivered by then; ``lost``: messages generated
 before ``horizon_s`` still undelivered ``drain_s`` after it (the ferry keeps flying,
-and traffic keeps coming, during the drain).
+and traffic keeps coming, during the drain). :meth:`OnlineSim.window_ad` bins the same
+messages into windows of generation time (AD over time, :class:`DelaySeries`).
 """
 
 from __future__ import annotations

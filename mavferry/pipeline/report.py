@@ -157,7 +157,7 @@ def _adaptive_section(ad: dict[str, Any]) -> list[str]:
         else f"no controller asked (--controller highlights one); the plot is under "
         f"`{asked['knowledge']}` knowledge"
     )
-    eps = ", ".join(f"{a} {e}" for a, e in ad["episodes"].items())
+    eps = ", ".join(f"{a} {'its default' if e is None else e}" for a, e in ad["episodes"].items())
     lines = [
         "",
         "## Traffic nobody knows in advance",

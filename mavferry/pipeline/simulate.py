@@ -115,8 +115,9 @@ class OnlineTraining:
     agent: Any
     train_s: float
     """Wall time of the whole training (mean-rate training plus online episodes)."""
-    episodes: int
-    """Episodes of the learner's own training (its default resolved, or those asked)."""
+    episodes: int | None
+    """Episodes of the learner's own training (its default resolved, or those asked; None
+    where its config does not say)."""
 
 
 def train_for_online(
@@ -143,7 +144,8 @@ def train_for_online(
             knowledge,
             OnlineTD0Config(episodes=online_episodes, seed=seed, max_gap_s=max_gap_s),
         )
-    return OnlineTraining(agent, time.perf_counter() - t0, int(res.config["episodes"]))
+    ep = res.config.get("episodes")
+    return OnlineTraining(agent, time.perf_counter() - t0, None if ep is None else int(ep))
 
 
 def learned_agent(
