@@ -77,6 +77,8 @@ def test_traffic_changes_follow_the_flight(missions_dir):
     o = out.traffic.outages[0]
     assert ch["outages"] == [{"node": out.nodes[o.node].id, "start_s": o.start_s, "end_s": o.end_s}]
     assert f"{out.nodes[o.node].id} down" in ch["summary"]
+    short = adaptive_report.traffic_changes(out, 0.5 * o.start_s, seed=0)
+    assert short["outages"] == [] and "none of its 1 outage(s) starts" in short["summary"]
 
 
 # ---- when run compares, and what it refuses -------------------------------------------

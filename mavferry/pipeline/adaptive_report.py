@@ -197,6 +197,8 @@ def traffic_changes(scenario: Scenario, horizon_s: float, seed: int) -> dict[str
         summary += "; outages: " + ", ".join(
             f"{o['node']} down {o['start_s']:g}-{o['end_s']:g} s" for o in outages
         )
+    elif tr.outages:
+        summary += f"; none of its {len(tr.outages)} outage(s) starts within the flight"
     return {"model": tr.model, "sources": sources, "period_starts_s": periods,
             "outages": outages, "summary": summary}  # fmt: skip
 
