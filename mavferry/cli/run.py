@@ -24,6 +24,7 @@ from mavferry.cli.options import (
 )
 from mavferry.cli.plan import UavsOpt
 from mavferry.cli.run_fleet import run_fleet_cmd
+from mavferry.cli.simulate import ControllerChoice, KnowledgeChoice
 from mavferry.cli.validate import AutoKinematicsOpt, auto_kinematics
 from mavferry.core.vehicle import Kinematics
 
@@ -91,9 +92,58 @@ def run_cmd(
     ] = False,
     battery: BatteryOpt = BatteryChoice.auto,
     as_json: JsonOpt = False,
+    # ---- issue 18: the comparison of online controllers (mavferry.pipeline.adaptive_report)
+    controller: Annotated[
+        ControllerChoice | None,
+        typer.Option(
+            "--controller",
+            help="Compare the online controllers and highlight this one: fixed (oracle cycle), "
+            "replan, or a learner's state-feedback policy.",
+            show_default=False,
+        ),
+    ] = None,
+    knowledge: Annotated[
+        KnowledgeChoice | None,
+        typer.Option(
+            "--knowledge",
+            help="Compare the online controllers; this knowledge is highlighted and plotted "
+            "over time (default beacons).",
+            show_default=False,
+        ),
+    ] = None,
+    adaptive: Annotated[
+        bool | None,
+        typer.Option(
+            "--adaptive/--no-adaptive",
+            help="Compare the online controllers under every knowledge (default: when the "
+            "traffic is not stationary Poisson).",
+            show_default=False,
+        ),
+    ] = None,
+    adaptive_hours: Annotated[
+        float | None,
+        typer.Option(
+            "--adaptive-hours",
+            help="Simulated hours of each flight of the comparison (default 10).",
+            min=0.01,
+            show_default=False,
+        ),
+    ] = None,
+    adaptive_episodes: Annotated[
+        int | None,
+        typer.Option(
+            "--adaptive-episodes",
+            help="Training episodes of every learner of the comparison "
+            "(default td0 its own, dqn 40).",
+            min=1,
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
-    """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures."""
+    """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures;
+    on traffic that changes (or when asked), compare the online controllers too."""
     from mavferry.cli.validate import flight_progress, print_validation
+    from mavferry.pipeline import adaptive_report
     from mavferry.pipeline.run import default_out_dir, run, run_files
     from mavferry.pipeline.run_fleet import fleet_run_size
     from mavferry.pipeline.validate import choose_kinematics, probe_url
@@ -101,9 +151,16 @@ def run_cmd(
     t0 = time.monotonic()
     algo = algo_opt.value
     sc = scenario_of(scenario, vehicle)
+    k = fleet_run_size(sc, uavs)
+    compare = adaptive_report.plan(
+        sc, controller=None if controller is None else str(controller.value),
+        knowledge=None if knowledge is None else knowledge.value, adaptive=adaptive,
+        hours=adaptive_hours, episodes=adaptive_episodes, seed=seed,
+        uavs=None if uavs is None else (k or 1),
+    )  # fmt: skip
     kin: Kinematics = auto_kinematics(kinematics) or "constant"
     profile = vehicle_profile(sc, wpnav_radius_m)
-    if (k := fleet_run_size(sc, uavs)) is not None:  # K ferries (issue 17, docs/fleet.md)
+    if k is not None:  # K ferries (issue 17, docs/fleet.md)
         return run_fleet_cmd(
             sc, k, algo=algo, out=out, seed=seed, episodes=episodes, laps=laps,
             end="land" if end is EndChoice.land else "rtl", connect=connect, speedup=speedup,
@@ -129,7 +186,7 @@ def run_cmd(
             log=(lambda msg: print(msg, file=sys.stderr)) if as_json else _plain(con),
             on_visit=on_visit, progress=True, force=force,
             fallback=None if fallback is None else "best-cycle",
-            battery="none" if battery is BatteryChoice.none else "auto",
+            battery="none" if battery is BatteryChoice.none else "auto", adaptive=compare,
         )  # fmt: skip
     if as_json:
         emit_json(rep.to_json())
@@ -155,6 +212,11 @@ def run_cmd(
         if rep.energy is not None:  # the battery planned with (issue 16)
             con.print(table("energy", ["figure", "value"], _energy_rows(rep.energy, rep.sorties)))
         print_validation(rep.validation, as_json=False)
+        if rep.adaptive is not None:
+            ad = rep.adaptive
+            con.print(table(f"{sc.name}: online controllers, {ad['hours']:g} h each, seed {seed} "
+                            f"({ad['traffic']['model']} traffic; compared {ad['why']})",
+                            *adaptive_report.table_rows(ad)))  # fmt: skip
         con.print(f"report: {rep.report_md}  ({time.monotonic() - t0:.1f} s)")
     if not rep.passed:
         raise typer.Exit(1)
