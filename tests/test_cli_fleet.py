@@ -92,8 +92,7 @@ def test_scenario_fleet_errors(missions_dir, tmp_path, value, message):
      (["baselines", "--uavs", "5"], "--uavs 5: more ferries than the 4 nodes"),
      (["evaluate", "--route", "A,B;C,D", "--uavs", "3"], "2 routes for --uavs 3"),
      (["evaluate", "--route", "A,B;B,C"], "no ferry visits D"),
-     (["evaluate", "--route", "A,B;C,D"], "no chain of routes sharing a node joins A and C"),
-     (["baselines", "--uavs", "2", "--kinematics", "multicopter"], "constant model only")],
+     (["evaluate", "--route", "A,B;C,D"], "no chain of routes sharing a node joins A and C")],
 )  # fmt: skip
 def test_cli_errors(missions_dir, capsys, argv, message):
     argv = [argv[0], str(missions_dir / "network1.toml"), *argv[1:]]

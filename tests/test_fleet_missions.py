@@ -4,6 +4,7 @@ flying them on stubs (validate --uavs K) with PASS, a failed vehicle, and bad mi
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -165,3 +166,78 @@ def test_fleet_output_names(missions_dir, tmp_path, capsys):
     assert code == 2 and "already exists" in err
     code, _, err = run(["validate", net, str(tmp_path / "f-1.waypoints"), "--uavs", "2"], capsys)
     assert code == 2 and "takes the .fleet.json manifest" in err
+
+
+@pytest.mark.sitl
+def test_multicopter_fleet_compiles_and_flies_on_its_own_timing(missions_dir, tmp_path, capsys):
+    """compile --uavs 2 --kinematics multicopter: starts and laps under the multicopter
+    law; validate (kinematics from the manifest) flies both stubs on it and PASSes, with a
+    figure per vehicle."""
+    net = str(missions_dir / "network1.toml")
+    out = tmp_path / "mc.waypoints"
+    code, _, err = run(
+        ["compile", net, "--uavs", "2", "--route", "A,B,C,D,C,B", "--laps", "8",
+         "--kinematics", "multicopter", "-o", str(out), "--json"],
+        capsys,
+    )  # fmt: skip
+    assert code in (0, None), err
+    manifest = json.loads((tmp_path / "mc.fleet.json").read_text())
+    assert manifest["kinematics"] == "multicopter"
+    laps = [v["lap_time_s"] for v in manifest["vehicles"]]
+    assert laps[0] == pytest.approx(laps[1]) and laps[0] > 250  # constant: 123.7 s
+    # half a lap apart on the cycle; vehicle 2 climbs 10 m higher first (4 s at 2.5 m/s)
+    starts = [v["start_s"] for v in manifest["vehicles"]]
+    assert starts[0] - starts[1] == pytest.approx(laps[0] / 2 + 10 / 2.5, abs=0.05)
+    code, out_json, err = run(
+        ["validate", net, str(tmp_path / "mc.fleet.json"), "--uavs", "2", "--json"], capsys
+    )
+    assert code in (0, None), err
+    doc = json.loads(out_json)
+    assert doc["kinematics"] == "multicopter" and doc["verdict"] == "PASS"
+    assert abs(doc["gap"]) < 0.005
+    for v in doc["vehicles"]:
+        assert v["kinematics"] == "multicopter" and v["planned_delivered"] > 0
+        assert abs(v["gap"]) < 0.01 and abs(v["lap_gap"]) < 0.005
+
+
+@pytest.mark.sitl
+def test_a_vehicle_that_fails_mid_flight_is_named(network1, tmp_path, capsys):
+    """Vehicle 2's pack runs out mid-mission (the stub crashes it): vehicle 1's flight is
+    still reported whole, the verdict names vehicle 2."""
+    code, _, err = run(
+        ["compile", network1.source, "--uavs", "2", "--route", "A,B,C,D,C,B", "--laps", "10",
+         "-o", str(tmp_path / "m.waypoints")],
+        capsys,
+    )  # fmt: skip
+    assert code in (0, None), err
+    specs = load_fleet(tmp_path / "m.fleet.json", network1, 2)
+    res = validate_fleet(network1, specs, stub_args={2: ("--battery-mah", "1500")})
+    assert res.failed == [2] and res.verdict == "FAIL (vehicle 2 failed)"
+    v1, v2 = res.vehicles
+    assert v1.flown_visits == v1.planned_visits == 60 and not v1.error
+    assert 0 < v2.flown_visits < v2.planned_visits and "of 60 cycle waypoints" in v2.error
+    assert math.isfinite(res.flown.ad_s) and math.isfinite(v1.flown_ad_s)
+    assert any("only what the vehicles that flew" in n for n in res.notes)
+
+
+@pytest.mark.sitl
+def test_two_autopilots_with_one_system_id_are_refused(network1, tmp_path, capsys, start_stub):
+    code, _, err = run(
+        ["compile", network1.source, "--uavs", "2", "--route", "A,B,C,D,C,B", "--laps", "5",
+         "-o", str(tmp_path / "m.waypoints")],
+        capsys,
+    )  # fmt: skip
+    assert code in (0, None), err
+    a, b = start_stub(), start_stub()  # both answer as system 1
+    manifest = str(tmp_path / "m.fleet.json")
+    code, out, err = run(
+        ["validate", network1.source, manifest, "--uavs", "2", "--connect", f"{a.url};{b.url}"],
+        capsys,
+    )
+    assert code == 2 and not out, err
+    assert len(err.strip().splitlines()) == 1
+    assert "answer as the same system 1" in err and "SYSID_THISMAV" in err
+    code, _, err = run(
+        ["validate", network1.source, manifest, "--uavs", "2", "--connect", a.url], capsys
+    )
+    assert code == 2 and "needs 2 autopilots separated by ';'" in err

@@ -13,6 +13,7 @@ from mavferry.cli.common import check_new_file, emit_json, err_console, out_cons
 from mavferry.core.errors import MavferryError
 from mavferry.core.io import dumps_json
 from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.fleet import fleet_ad, fleet_lower_bound_s
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.mission.formats import format_for
@@ -28,34 +29,60 @@ from mavferry.planners.fleet import (
 )
 
 
-def fleet_size(scenario: Scenario, uavs: int | None, kinematics: str) -> int | None:
-    """K for a fleet command, or None for the single-ferry path (K = 1 and no ``--uavs``)."""
+def fleet_size(scenario: Scenario, uavs: int | None, kinematics: str = "constant") -> int | None:
+    """K for a fleet command, or None for the single-ferry path (K = 1 and no ``--uavs``).
+
+    Fleets are planned, compiled and flown under either model; ``kinematics`` is kept
+    for the callers' sake (every fleet command passes its model on)."""
+    del kinematics
     k = scenario.uavs if uavs is None else uavs
     if uavs is None and k == 1:
         return None
     check_fleet_size(scenario, k)
-    if kinematics != "constant":
-        raise MavferryError(
-            f"--uavs {k}: fleet plans are scored on the constant model only "
-            "(--kinematics multicopter is not supported for fleets yet)"
-        )
     return k
 
 
-def fleet_baselines(scenario: Scenario, k: int, *, seed: int, laps: int, as_json: bool) -> None:
-    """Every fleet strategy for K ferries, side by side."""
-    rows = compare_fleet(scenario, k, strategies=tuple(FLEET_STRATEGIES), seed=seed, laps=laps)
+def fleet_baselines(
+    scenario: Scenario,
+    k: int,
+    *,
+    seed: int,
+    laps: int,
+    as_json: bool,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+) -> None:
+    """Every fleet strategy for K ferries, side by side (scored under ``kinematics``)."""
+    rows = compare_fleet(scenario, k, strategies=tuple(FLEET_STRATEGIES), seed=seed, laps=laps,
+                         kinematics=kinematics, profile=profile)  # fmt: skip
     print_fleet(scenario, k, rows, as_json=as_json, sim_laps=laps)
 
 
 def fleet_evaluate(
-    scenario: Scenario, k: int, route_text: str, *, seed: int, laps: int, as_json: bool
+    scenario: Scenario,
+    k: int,
+    route_text: str,
+    *,
+    seed: int,
+    laps: int,
+    as_json: bool,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> None:
     """One route shared by K ferries at even offsets, or K routes separated by ';'
-    (offsets 0, hand-overs at shared nodes)."""
-    plan = plan_from_text(scenario, k, route_text)
-    single = analytic_ad(scenario, best_cycle(scenario, seed=seed))
-    row = fleet_row(scenario, plan, single_best_s=single, seed=seed, laps=laps)
+    (offsets 0, hand-overs at shared nodes), under ``kinematics``."""
+    plan = plan_from_text(scenario, k, route_text, kinematics=kinematics, profile=profile)
+    best = best_cycle(scenario, seed=seed)
+    if kinematics == "constant":
+        single = analytic_ad(scenario, best)
+    else:
+        from mavferry.timing.legs import analytic_ad_under
+        from mavferry.timing.search import best_cycle_under
+
+        best = best_cycle_under(scenario, kinematics, starts=[best], profile=profile, seed=seed)
+        single = analytic_ad_under(scenario, best, kinematics, profile)
+    row = fleet_row(scenario, plan, single_best_s=single, seed=seed, laps=laps,
+                    kinematics=kinematics, profile=profile)  # fmt: skip
     print_fleet(scenario, k, [row], as_json=as_json, sim_laps=laps)
 
 
@@ -78,12 +105,15 @@ def print_fleet(
     )
     if note is not None:
         err_console.print(note, markup=False, highlight=False, soft_wrap=True)
+    kin = rows[0].get("kinematics", "constant") if rows else "constant"
     if as_json:
-        emit_json({"scenario": scenario.name, "uavs": k, "lower_bound_s": lb, "plans": rows})
+        emit_json({"scenario": scenario.name, "uavs": k, "kinematics": kin, "lower_bound_s": lb,
+                   "plans": rows})  # fmt: skip
         return
     out_console(as_json).print(
         table(
-            f"{scenario.name}: {k} ferries, average delay (K-ferry lower bound {lb:.2f} s)",
+            f"{scenario.name}: {k} ferries, average delay under {kin} timing (K-ferry lower "
+            f"bound {lb:.2f} s)",
             ["strategy", "routes", "offsets s", "AD s", "sim AD s (±95%)", "AD/LB_K", "AD/best_1"],
             [
                 [
@@ -115,6 +145,8 @@ def compile_fleet_cmd(
     force: bool,
     as_json: bool,
     acceptance_radius_m: float,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> None:
     """``compile --uavs K -o NAME.<ext>``: NAME-1.<ext> … NAME-K.<ext> and NAME.fleet.json
     beside them."""
@@ -131,14 +163,15 @@ def compile_fleet_cmd(
     for name in names:
         check_new_file(out.parent / name, force)
     check_new_file(manifest_file, force)
-    plan = best_or_given_plan(scenario, k, route_text)
+    plan = best_or_given_plan(scenario, k, route_text, kinematics=kinematics, profile=profile)
     vehicles = compile_fleet(
         scenario, plan, laps=laps, duration_s=duration_s, separation_m=separation_m,
         end="rtl" if end == "rtl" else "land", acceptance_radius_m=acceptance_radius_m,
+        kinematics=kinematics, profile=profile,
     )  # fmt: skip
     for v, name in zip(vehicles, names, strict=True):
         write_mission(v.compiled, out.parent / name, kind, force=True)
-    ref = fleet_ad(scenario, plan)
+    ref = fleet_ad(scenario, plan, kinematics=kinematics, profile=profile)
     vehicles_doc: list[dict[str, Any]] = [
         {
             "vehicle": v.vehicle,
@@ -157,6 +190,7 @@ def compile_fleet_cmd(
         "scenario": scenario.name,
         **plan.to_json(),
         "ad_s": ref.ad_s,
+        "kinematics": kinematics,
         "separation_m": separation_m,
         "vehicles": vehicles_doc,
     }
@@ -167,7 +201,7 @@ def compile_fleet_cmd(
     out_console(as_json).print(
         table(
             f"{scenario.name}: {k} missions, {manifest_file} ({plan.strategy}, fleet AD "
-            f"{ref.ad_s:.2f} s)",
+            f"{ref.ad_s:.2f} s under {kinematics} timing)",
             [
                 "vehicle",
                 "sysid",
@@ -207,19 +241,18 @@ def validate_fleet_cmd(
     radius_m: float,
     timeout_s: float,
     as_json: bool,
+    kinematics: Kinematics | None = None,
+    profile: VehicleProfile | None = None,
 ) -> bool:
-    """``validate --uavs K NAME.fleet.json``: fly every vehicle on its own stub; True on PASS."""
-    from mavferry.pipeline.fleet import load_fleet, validate_fleet
+    """``validate --uavs K NAME.fleet.json [--connect URL1;…;URLK]``: fly every vehicle
+    together (a stub each, or the K autopilots given); True on PASS."""
+    from mavferry.pipeline.fleet import load_fleet, split_connect, validate_fleet
 
-    if connect is not None:
-        raise MavferryError(
-            f"--uavs {k}: --connect takes one autopilot; fleets fly on stubs started here "
-            "(real autopilots for a fleet are not supported yet)"
-        )
+    urls = None if connect is None else split_connect(connect, k)
     specs = load_fleet(manifest, scenario, k, radius_m=radius_m)
     res = validate_fleet(
-        scenario, specs, speedup=speedup, seed=seed, tolerance=tolerance, radius_m=radius_m,
-        connect_timeout_s=timeout_s,
+        scenario, specs, connect=urls, speedup=speedup, seed=seed, tolerance=tolerance,
+        radius_m=radius_m, connect_timeout_s=timeout_s, kinematics=kinematics, profile=profile,
     )  # fmt: skip
     doc = res.to_json()
     if as_json:
@@ -228,15 +261,16 @@ def validate_fleet_cmd(
     con = out_console(as_json)
     con.print(
         table(
-            f"{scenario.name}: {k} vehicles flown",
+            f"{scenario.name}: {k} vehicles flown together ({res.kinematics} timing)",
             [
                 "vehicle",
                 "sysid",
                 "route",
                 "start s",
                 "visits flown",
-                "lap s planned",
-                "lap s flown",
+                "lap s planned / flown",
+                "AD s planned / flown (delivered by it)",
+                "gap",
                 "error",
             ],
             [
@@ -246,14 +280,20 @@ def validate_fleet_cmd(
                     ",".join(v["route"]),
                     f"{v['start_s']:.1f}",
                     f"{v['flown_visits']}/{v['planned_visits']}",
-                    f"{v['planned_lap_s']:.2f}",
-                    f"{v['flown_lap_s']:.2f}",
+                    f"{v['planned_lap_s']:.2f} / {v['flown_lap_s']:.2f}",
+                    f"{v['planned_ad_s']:.2f} / {v['flown_ad_s']:.2f}",
+                    f"{100 * v['gap']:+.2f} %",
                     v["error"] or "-",
                 ]
                 for v in doc["vehicles"]
             ],
         )
     )
+    for v in doc["vehicles"]:
+        if v["autopilot"]:
+            con.print(f"vehicle {v['vehicle']}: {v['autopilot']}", markup=False, highlight=False)
+    for note in res.notes:
+        con.print(f"note: {note}", markup=False, highlight=False)
     con.print(
         f"fleet AD: flown {res.flown.ad_s:.2f} ± {res.flown.ci95_s:.2f} s, planned "
         f"{res.planned.ad_s:.2f} s, gap {100 * res.gap:+.2f} % (tolerance "

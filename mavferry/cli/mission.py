@@ -166,6 +166,7 @@ def compile_cmd(
                 sc0, k, output, route, fmt=fmt.value if fmt else None, laps=laps,
                 duration_s=duration_s, end=end.value, separation_m=separation_m, force=force,
                 as_json=as_json, acceptance_radius_m=acceptance_radius_m,
+                kinematics=kinematics_of(kinematics), profile=vehicle_profile(sc0, wpnav_radius_m),
             )  # fmt: skip
     elif uavs is not None:
         raise MavferryError("--uavs takes --route (or none), not --from TRAIN_DIR")

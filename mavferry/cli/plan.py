@@ -172,7 +172,8 @@ def evaluate(
     if uavs is None and ";" in route:
         uavs = route.count(";") + 1
     if (k := fleet_size(sc, uavs, kinematics_of(kinematics))) is not None:
-        return fleet_evaluate(sc, k, route, seed=seed, laps=sim_laps, as_json=as_json)
+        return fleet_evaluate(sc, k, route, seed=seed, laps=sim_laps, as_json=as_json,
+                              kinematics=kinematics_of(kinematics))  # fmt: skip
     r = Route.parse(route)
     r.validate(sc)
     kin = kinematics_of(kinematics)
@@ -202,7 +203,8 @@ def baselines(
 
     sc = scenario_of(scenario, vehicle)
     if (fleet_k := fleet_size(sc, uavs, kinematics_of(kinematics))) is not None:
-        return fleet_baselines(sc, fleet_k, seed=seed, laps=sim_laps, as_json=as_json)
+        return fleet_baselines(sc, fleet_k, seed=seed, laps=sim_laps, as_json=as_json,
+                               kinematics=kinematics_of(kinematics))  # fmt: skip
     kin = kinematics_of(kinematics)
     routes = {}
     for k, (name, plan) in enumerate(BASELINES.items(), start=1):

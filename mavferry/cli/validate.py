@@ -261,7 +261,8 @@ def validate(
     The plan follows ``--kinematics``; a stub started here flies the same model. With
     --connect the vehicle's ANGLE_MAX and WPNAV_* parameters are read and planned with
     (one note per difference from the [vehicle] profile). With --uavs K, MISSION is the
-    NAME.fleet.json that compile --uavs K wrote (docs/fleet.md)."""
+    NAME.fleet.json that compile --uavs K wrote, flown on K stubs or on the K autopilots of
+    --connect URL1;URL2;… (one per vehicle, in order; docs/fleet.md)."""
     sc0 = scenario_of(scenario, vehicle)
     if (k := fleet_size(sc0, uavs, auto_kinematics(kinematics) or "constant")) is not None:
         if fly_laps is not None or expect_route is not None or len(missions) > 1:
@@ -271,6 +272,7 @@ def validate(
         ok = validate_fleet_cmd(
             sc0, k, missions[0], connect=connect, speedup=speedup, seed=seed, tolerance=tolerance,
             radius_m=node_radius_m, timeout_s=timeout, as_json=as_json,
+            kinematics=auto_kinematics(kinematics), profile=vehicle_profile(sc0, wpnav_radius_m),
         )  # fmt: skip
         if not ok:
             raise typer.Exit(1)

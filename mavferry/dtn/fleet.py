@@ -62,7 +62,9 @@ import numpy as np
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.metrics import t975
+from mavferry.timing.legs import cycle_times
 
 #: Visits of one node closer in time than this are simultaneous (one exchange).
 SIMULTANEOUS_S = 1e-9
@@ -141,16 +143,16 @@ def lap_times_s(
     scenario: Scenario,
     idx: Sequence[Sequence[int]],
     leg_durations_s: Sequence[Sequence[float]] | None = None,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> list[np.ndarray]:
-    """Leg durations of each route (default: the scenario's ``leg_time_s``)."""
-    out = []
-    for f, route in enumerate(idx):
-        if leg_durations_s is not None:
-            out.append(np.asarray(leg_durations_s[f], dtype=float))
-        else:
-            arr = np.asarray(route, dtype=np.intp)
-            out.append(np.asarray(scenario.leg_time_s[arr, np.roll(arr, -1)], dtype=float))
-    return out
+    """Leg durations of each route: ``leg_durations_s`` when given, else each cycle's legs
+    under ``kinematics`` (:class:`mavferry.timing.legs.CycleTimes`: the scenario's
+    ``leg_time_s`` under ``constant``; corners, cap and holds under ``multicopter``)."""
+    if leg_durations_s is not None:
+        return [np.asarray(leg_durations_s[f], dtype=float) for f in range(len(idx))]
+    times = cycle_times(scenario, kinematics, profile)
+    return [np.asarray(times.durations_s(route), dtype=float) for route in idx]
 
 
 def fleet_timeline(
@@ -267,15 +269,17 @@ def fleet_ad(
     *,
     leg_durations_s: Sequence[Sequence[float]] | None = None,
     horizon_laps: int = 400,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> FleetAD:
     """Steady-state AD of the fleet plan under earliest-arrival routing (module docstring).
 
-    ``leg_durations_s[f][k]``: leg k of route f under another timing model (default the
-    scenario's ``leg_time_s``). Periodic schedules are exact over one period; otherwise
-    the window is ``horizon_laps`` of the longest lap.
+    ``leg_durations_s[f][k]``: leg k of route f, given (default: route f's legs under
+    ``kinematics`` and ``profile``, :func:`lap_times_s`). Periodic schedules are exact
+    over one period; otherwise the window is ``horizon_laps`` of the longest lap.
     """
     idx = plan.indices(scenario)
-    legs = lap_times_s(scenario, idx, leg_durations_s)
+    legs = lap_times_s(scenario, idx, leg_durations_s, kinematics, profile)
     n, k = scenario.n, plan.k
     lam = scenario.rate_matrix
     laps = [float(leg.sum()) for leg in legs]
@@ -346,6 +350,11 @@ class FleetSimResult:
     ci95_s: float
     messages: int
     delivered: int
+    ferry_ad_s: tuple[float, ...] = ()
+    """Per ferry: the mean delay of the messages it delivered (nan: it delivered none)."""
+    ferry_delivered: tuple[int, ...] = ()
+    """Per ferry: how many messages it delivered (the ferry aboard at the first reached visit
+    of the destination; the lowest-numbered one when several are)."""
 
     @property
     def delivery_ratio(self) -> float:
@@ -361,8 +370,11 @@ def simulate_fleet_ad(
     seed: int = 0,
     leg_durations_s: Sequence[Sequence[float]] | None = None,
     batches: int = 30,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> FleetSimResult:
-    """Seeded Poisson messages over ``laps`` longest laps, each routed by a forward scan.
+    """Seeded Poisson messages over ``laps`` longest laps, each routed by a forward scan
+    (legs as in :func:`fleet_ad`).
 
     Independent of :func:`fleet_ad`'s backward sweep: for each visit that picks up
     messages, the journeys are found forward in time (label setting: a node store or
@@ -370,7 +382,7 @@ def simulate_fleet_ad(
     delay is the first reached visit of its destination minus its generation time.
     """
     idx = plan.indices(scenario)
-    legs = lap_times_s(scenario, idx, leg_durations_s)
+    legs = lap_times_s(scenario, idx, leg_durations_s, kinematics, profile)
     l_max = max(float(leg.sum()) for leg in legs)
     w1 = laps * l_max
     tail = (plan.k + 2) * l_max
@@ -392,12 +404,14 @@ def replay_fleet(
     end_s: float,
     rng: np.random.Generator,
     batches: int = 30,
+    k: int | None = None,
 ) -> FleetSimResult:
     """Replay seeded Poisson traffic generated over [start_s, end_s] on a fleet's visit
     timeline (ferry, node, time: any order), each message on its earliest-arrival
     journey (a forward label scan from the visit that picks it up). Messages with no
     journey on the timeline count as undelivered. The same ``rng`` state gives the
-    same messages on any timeline (draws do not depend on it): planned vs flown."""
+    same messages on any timeline (draws do not depend on it): planned vs flown.
+    ``k`` ferries are reported per ferry (default: the highest ferry number + 1)."""
     order = np.lexsort((nodes, times))
     ferries, nodes, times = ferries[order], nodes[order], times[order]
     n = rates.shape[0]
@@ -405,12 +419,13 @@ def replay_fleet(
     g_node = np.array([nodes[s] for s, _ in groups], dtype=np.intp)
     g_time = np.array([times[s] for s, _ in groups])
     g_ferries = [set(int(f) for f in ferries[s:e]) for s, e in groups]
-    gen_all, delay_all = [], []
+    n_ferries = k if k is not None else (int(ferries.max()) + 1 if len(ferries) else 0)
+    gen_all, delay_all, by_all = [], [], []
     generated = 0
     span = end_s - start_s
     for i in range(n):
         own = np.flatnonzero(g_node == i)
-        cache: dict[int, np.ndarray] = {}
+        cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         for j in range(n):
             if i == j or rates[i, j] <= 0:
                 continue
@@ -419,18 +434,26 @@ def replay_fleet(
             gen = rng.uniform(start_s, end_s, size=count)
             pos = np.searchsorted(g_time[own], gen - SIMULTANEOUS_S / 2, side="left")
             arr = np.full(count, np.inf)
+            by = np.full(count, -1, dtype=np.intp)
             for q in np.flatnonzero(pos < len(own)):
                 g = int(own[pos[q]])
                 if g not in cache:
                     cache[g] = _forward(g, n, g_node, g_time, g_ferries)
-                arr[q] = cache[g][j]
+                arr[q] = cache[g][0][j]
+                by[q] = cache[g][1][j]
             ok = np.isfinite(arr)
             gen_all.append(gen[ok])
             delay_all.append(arr[ok] - gen[ok])
+            by_all.append(by[ok])
     gen_t = np.concatenate(gen_all) if gen_all else np.zeros(0)
     delays = np.concatenate(delay_all) if delay_all else np.zeros(0)
+    by_t = np.concatenate(by_all) if by_all else np.zeros(0, dtype=np.intp)
+    per_n = tuple(int((by_t == f).sum()) for f in range(n_ferries))
+    per_ad = tuple(
+        float(delays[by_t == f].mean()) if per_n[f] else math.nan for f in range(n_ferries)
+    )
     if len(delays) == 0:
-        return FleetSimResult(math.nan, math.nan, generated, 0)
+        return FleetSimResult(math.nan, math.nan, generated, 0, per_ad, per_n)
     slot = np.minimum(((gen_t - start_s) / span * batches).astype(int), batches - 1)
     counts = np.bincount(slot, minlength=batches)
     means = np.bincount(slot, weights=delays, minlength=batches)[counts > 0] / counts[counts > 0]
@@ -439,31 +462,36 @@ def replay_fleet(
         if len(means) > 1
         else math.inf
     )
-    return FleetSimResult(float(delays.mean()), ci, generated, len(delays))
+    return FleetSimResult(float(delays.mean()), ci, generated, len(delays), per_ad, per_n)
 
 
 def _forward(
     g0: int, n: int, g_node: np.ndarray, g_time: np.ndarray, g_ferries: list[set[int]]
-) -> np.ndarray:
-    """Earliest arrival at every node of a message at node ``g_node[g0]`` from exchange g0."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """Earliest arrival at every node of a message at node ``g_node[g0]`` from exchange g0,
+    and the ferry that delivers there (-1 at the source)."""
     arrive = np.full(n, np.inf)
+    by = np.full(n, -1, dtype=np.intp)
     at_nodes = {int(g_node[g0])}
     aboard: set[int] = set()
     left = n - 1
     for g in range(g0, len(g_node)):
         v = int(g_node[g])
         fs = g_ferries[g]
-        if v in at_nodes or aboard & fs:
+        carriers = aboard & fs
+        if v in at_nodes or carriers:
             if v not in at_nodes:
                 at_nodes.add(v)
                 if math.isinf(arrive[v]):
                     arrive[v] = g_time[g]
+                    by[v] = min(carriers)
                     left -= 1
             aboard |= fs
             if left == 0:
                 break
     arrive[int(g_node[g0])] = g_time[g0]
-    return arrive
+    by[int(g_node[g0])] = -1
+    return arrive, by
 
 
 __all__ = [

@@ -39,7 +39,8 @@ from mavferry.core import limits
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
-from mavferry.dtn.fleet import FleetPlan
+from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.dtn.fleet import FleetPlan, lap_times_s
 from mavferry.mission.compiler import (
     DEFAULT_ACCEPTANCE_RADIUS_M,
     CompiledMission,
@@ -102,8 +103,15 @@ def compile_fleet(
     separation_m: float = DEFAULT_SEPARATION_M,
     end: End = "rtl",
     acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> tuple[FleetVehicle, ...]:
-    """One mission per ferry with its altitude, system id and start time (module docstring)."""
+    """One mission per ferry with its altitude, system id and start time (module docstring).
+
+    ``kinematics`` and ``profile`` time the plan's laps, the missions' visits (take-off and
+    approach included) and so the starts; a leg's duration under ``multicopter`` depends
+    on the nodes before and after it, which the restricted scenario keeps (same nodes,
+    same order of the cycle)."""
     if not (math.isfinite(separation_m) and separation_m >= 0):
         raise MavferryError(f"--separation-m {separation_m} must be >= 0")
     if plan.k > 1 and separation_m == 0:
@@ -114,9 +122,7 @@ def compile_fleet(
             f"--separation-m {separation_m:g}: vehicle {plan.k} would cruise at {top_m:,.0f} m, "
             f"above the supported {limits.MAX_ALTITUDE_M:,.0f} m"
         )
-    plan.indices(scenario)
-    legs = [np.asarray(scenario.leg_time_s)[np.asarray(idx), np.roll(idx, -1)]
-            for idx in plan.indices(scenario)]  # fmt: skip
+    legs = lap_times_s(scenario, plan.indices(scenario), None, kinematics, profile)
     lap = [float(x.sum()) for x in legs]
     compiled, starts = [], []
     for f, route in enumerate(plan.routes):
@@ -124,12 +130,17 @@ def compile_fleet(
         sub = vehicle_scenario(scenario, route.nodes, alt, f + 1)
         cm = compile_mission(
             sub, route, laps=laps, duration_s=duration_s, end=end,
-            acceptance_radius_m=acceptance_radius_m,
+            acceptance_radius_m=acceptance_radius_m, kinematics=kinematics, profile=profile,
         )  # fmt: skip
         compiled.append(cm)
         r = _rotation(route, cm.route)
         c_r = float(legs[f][:r].sum())
-        first_done = cm.planned_visits()[0].done_s
+        visits = cm.planned_visits()
+        m = len(cm.route)
+        # A_f from the first visit of lap 2 when there is one: under multicopter the first
+        # lap's first corner follows the approach, not the cycle, so only later laps keep
+        # the cycle's steady durations
+        first_done = visits[m].done_s - lap[f] if len(visits) > m else visits[0].done_s
         starts.append((plan.offsets_s[f] + c_r - first_done) % lap[f])
     base = min(starts)
     return tuple(

@@ -1,20 +1,42 @@
-"""Fly a fleet's missions and prove the delay the fleet delivers (``validate --uavs K``).
+"""Fly a fleet's missions together and prove the delay the fleet delivers (``validate --uavs K``).
 
 A fleet mission set is what ``compile --uavs K -o NAME.<ext>`` writes: ``NAME-1.<ext>``
 … ``NAME-K.<ext>`` and the manifest ``NAME.fleet.json`` beside them (per vehicle:
 mission file, system id, cruise altitude, start time on the fleet clock;
 :mod:`mavferry.mission.fleet`).
 
-Each vehicle flies its mission on its own autopilot: here a ``sitl-stub`` started
-with the vehicle's system id. Vehicles do not interact (messages are exchanged
-through the nodes' stores), so they are flown one after the other, each on its own
-clock, and put on the fleet clock by aligning each vehicle's first reached cycle
-waypoint with its planned time (start time + planned completion of its first
-visit; the single-ferry validate aligns on the first visit the same way). The same
-seeded messages are replayed, with hand-overs (earliest arrival,
+Each vehicle flies its mission on its own autopilot: a ``sitl-stub`` started here with
+the vehicle's system id, or the K autopilots given by ``connect`` (vehicle f on
+``connect[f-1]``; e.g. K ArduCopter SITL instances, each with its own ``-I`` and
+SYSID_THISMAV). All K are connected first (two that answer with one system id are bad
+input), then every mission is uploaded and verified, then every vehicle is armed and
+started, and their MISSION_ITEM_REACHED are followed together, link by link, until
+every vehicle has finished (or failed: its error is kept, the others fly on).
+
+**One clock.** Every reached time is the vehicle's own clock (``time_boot_ms`` of the
+SYSTEM_TIME before it, :class:`mavferry.link.driver.VehicleLink`). K autopilots have K
+independent clocks: two SITL processes at the same ``--speedup`` do not advance at the
+same rate on a loaded machine (each runs as fast as its CPU share allows, 25–40× of
+40× measured), so wall time × speedup would put their events seconds apart. Each
+vehicle's clock is therefore put on the fleet clock by one shift: its first reached
+cycle waypoint is placed at its planned time (start time + planned completion of its
+first visit; the single-ferry validate aligns on the first visit the same way). After
+that, every flown visit keeps the vehicle's own timing, so a lap that is longer or
+shorter than planned drifts against the other vehicles exactly as it would in the
+air. The start times are applied on the fleet clock by that shift, not by waiting
+(vehicles do not interact in the air; messages change hands through the nodes'
+stores).
+
+The same seeded messages are replayed, with hand-overs (earliest arrival,
 :func:`mavferry.dtn.fleet.replay_fleet`), on the planned fleet timeline and on the
-flown one, over the window where every vehicle is on its cycle and the plan
-still delivers every message.
+flown one, over the window where every vehicle is on its cycle and the plan still
+delivers every message. Per vehicle, the figures are those of the messages it
+delivered.
+
+Timing model: ``kinematics`` (``constant`` or ``multicopter``; None: with ``connect``,
+multicopter for a multirotor, else constant; without, the manifest's). With ``connect``
+each vehicle's own ANGLE_MAX and WPNAV_* parameters are read and planned with, as in
+the single-ferry validate.
 
 Verdict: PASS when every vehicle flew its mission and the fleet's flown AD is within
 ``tolerance`` of the planned AD; a vehicle that fails is reported by number, and
@@ -27,23 +49,31 @@ import contextlib
 import json
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from mavferry.core.errors import MavferryError, read_user_text
 from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.fleet import FleetSimResult, replay_fleet
-from mavferry.link.driver import VehicleLink
+from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
 from mavferry.link.stub import LocalStub
 from mavferry.mission.fleet import vehicle_scenario
 from mavferry.mission.formats import read_mission
-from mavferry.mission.items import Mission
-from mavferry.mission.visits import label_nodes, planned_visits_for
-from mavferry.pipeline.validate import NODE_RADIUS_M, check_mission, fly
+from mavferry.mission.items import Mission, mavlink
+from mavferry.mission.visits import PlannedVisit, label_nodes, planned_visits_for
+from mavferry.pipeline.validate import (
+    NODE_RADIUS_M,
+    TIME_RATE_HZ,
+    VehicleFacts,
+    check_mission,
+    choose_kinematics,
+    probe,
+)
 
 #: The manifest's suffix: ``NAME.fleet.json`` for missions ``NAME-<vehicle>.<ext>``.
 MANIFEST_SUFFIX = ".fleet.json"
@@ -64,6 +94,8 @@ class FleetMissionSpec:
     start_s: float
     mission: Mission
     where: str
+    kinematics: Kinematics = "constant"
+    """The manifest's timing model (what ``compile --uavs --kinematics`` planned with)."""
 
 
 def _sub_ids(mission: Mission, scenario: Scenario, radius_m: float) -> list[str]:
@@ -94,6 +126,9 @@ def load_fleet(
         raise MavferryError(f"{path}: vehicles is missing or not a list of objects")
     if len(vehicles) != k:
         raise MavferryError(f"{path}: vehicles lists {len(vehicles)} vehicles, --uavs is {k}")
+    kin = data.get("kinematics", "constant")
+    if kin not in ("constant", "multicopter"):
+        raise MavferryError(f"{path}: kinematics = {kin!r} must be 'constant' or 'multicopter'")
     out: list[FleetMissionSpec] = []
     sysids: dict[int, int] = {}
     covered: set[str] = set()
@@ -121,7 +156,11 @@ def load_fleet(
             )
         mission = read_mission(folder / name)
         covered.update(_sub_ids(mission, scenario, radius_m))
-        out.append(FleetMissionSpec(p + 1, sysid, float(start), mission, str(folder / name)))
+        out.append(
+            FleetMissionSpec(
+                p + 1, sysid, float(start), mission, str(folder / name), cast(Kinematics, kin)
+            )
+        )
     missing = [n.id for n in scenario.nodes if n.id not in covered]
     if missing:
         raise MavferryError(
@@ -144,11 +183,24 @@ class VehicleResult:
     flown_lap_s: float
     error: str = ""
     """Why the flight failed ('' when it did not)."""
+    autopilot: str = ""
+    kinematics: Kinematics = "constant"
+    planned_ad_s: float = math.nan
+    """Mean delay of the replayed messages this vehicle delivers on the planned timeline."""
+    flown_ad_s: float = math.nan
+    """… and on the flown one."""
+    planned_delivered: int = 0
+    flown_delivered: int = 0
 
     @property
     def lap_gap(self) -> float:
         """(flown lap - planned lap) / planned lap."""
         return (self.flown_lap_s - self.planned_lap_s) / self.planned_lap_s
+
+    @property
+    def gap(self) -> float:
+        """(flown AD - planned AD) / planned AD of the messages this vehicle delivers."""
+        return (self.flown_ad_s - self.planned_ad_s) / self.planned_ad_s
 
 
 @dataclass(frozen=True)
@@ -164,6 +216,8 @@ class FleetValidation:
     vehicles: tuple[VehicleResult, ...]
     wall_s: float
     notes: tuple[str, ...] = field(default=())
+    kinematics: str = "constant"
+    """The plan's timing model (two names joined by ',' if the vehicles' differ)."""
 
     @property
     def gap(self) -> float:
@@ -192,6 +246,7 @@ class FleetValidation:
         return {
             "scenario": self.scenario,
             "uavs": self.uavs,
+            "kinematics": self.kinematics,
             "planned_ad_s": self.planned.ad_s,
             "planned_ci95_s": self.planned.ci95_s,
             "flown_ad_s": self.flown.ad_s,
@@ -204,6 +259,8 @@ class FleetValidation:
                 {
                     "vehicle": v.vehicle,
                     "sysid": v.sysid,
+                    "autopilot": v.autopilot,
+                    "kinematics": v.kinematics,
                     "route": list(v.route),
                     "start_s": v.start_s,
                     "planned_visits": v.planned_visits,
@@ -211,6 +268,11 @@ class FleetValidation:
                     "planned_lap_s": v.planned_lap_s,
                     "flown_lap_s": v.flown_lap_s,
                     "lap_gap": v.lap_gap,
+                    "planned_ad_s": v.planned_ad_s,
+                    "flown_ad_s": v.flown_ad_s,
+                    "planned_delivered": v.planned_delivered,
+                    "flown_delivered": v.flown_delivered,
+                    "gap": v.gap,
                     "error": v.error,
                 }
                 for v in self.vehicles
@@ -229,10 +291,117 @@ def _lap_s(times: list[float], lap_visits: int) -> float:
     return (times[laps * lap_visits] - times[0]) / laps
 
 
+def split_connect(text: str, k: int) -> tuple[str, ...]:
+    """``--connect URL1;URL2;…`` for K vehicles (';' as in ``--route``: a serial URL
+    holds ',' already); MavferryError (exit 2) unless there are exactly K."""
+    urls = tuple(u.strip() for u in text.split(";"))
+    if len(urls) != k or not all(urls):
+        raise MavferryError(
+            f"--connect {text!r}: --uavs {k} needs {k} autopilots separated by ';' "
+            f"(got {len([u for u in urls if u])})"
+        )
+    return urls
+
+
+@dataclass
+class _Flight:
+    """One vehicle's state while the fleet flies (mutable bookkeeping, not a result)."""
+
+    spec: FleetMissionSpec
+    labelled: Mission
+    sub: Scenario
+    url: str = ""
+    link: VehicleLink | None = None
+    stub: LocalStub | None = None
+    autopilot: str = ""
+    kinematics: Kinematics = "constant"
+    profile: VehicleProfile | None = None
+    planned: list[PlannedVisit] = field(default_factory=list)
+    reached: list[tuple[int, float]] = field(default_factory=list)
+    error: str = ""
+    done: bool = False
+    armed_seen: bool = False
+    last_heard: float = 0.0
+
+    def fail(self, why: str) -> None:
+        if not self.error:
+            self.error = why
+        self.done = True
+
+
+def _follow(
+    flights: list[_Flight],
+    *,
+    idle_timeout_s: float,
+    wall_timeout_s: float,
+    on_visit: Callable[[int, str, int, float], None] | None,
+) -> None:
+    """Read every flying vehicle's link in turn until each has finished or failed."""
+    started = time.monotonic()
+    for fl in flights:
+        fl.last_heard = started
+    while True:
+        active = [fl for fl in flights if not fl.done]
+        if not active:
+            return
+        if time.monotonic() - started > wall_timeout_s:
+            for fl in active:
+                fl.fail(
+                    f"the flight did not finish within {wall_timeout_s:g} s of wall time "
+                    f"({len(fl.reached)} cycle waypoints reached)"
+                )
+            return
+        for fl in active:
+            assert fl.link is not None
+            try:
+                events = fl.link.poll(0.01)
+            except MavferryError as exc:
+                fl.fail(str(exc))
+                continue
+            now = time.monotonic()
+            if events:
+                fl.last_heard = now
+            elif now - fl.last_heard > idle_timeout_s:
+                fl.fail(f"the vehicle at {fl.url} went silent for {idle_timeout_s:g} s")
+                continue
+            _take(fl, events, on_visit)
+
+
+def _take(
+    fl: _Flight, events: list[Any], on_visit: Callable[[int, str, int, float], None] | None
+) -> None:
+    """Record one vehicle's events (the single-ferry ``fly`` loop's rules)."""
+    assert fl.link is not None
+    cycle = {v.seq for v in fl.planned}
+    last_seq = len(fl.labelled) - 1
+    for ev in events:
+        if fl.done:
+            return
+        if isinstance(ev, ItemReached):
+            if ev.seq in cycle:
+                fl.reached.append((ev.seq, ev.time_s))
+                if on_visit is not None:
+                    node = fl.labelled.items[ev.seq].node_id or "?"
+                    on_visit(fl.spec.vehicle, node, ev.seq, ev.time_s)
+                if len(fl.reached) >= len(fl.planned):
+                    with contextlib.suppress(MavferryError):
+                        fl.link.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+                    fl.done = True
+                    return
+            if ev.seq == last_seq:
+                fl.done = True
+        elif isinstance(ev, VehicleStatus):
+            if ev.armed:
+                fl.armed_seen = True
+            elif fl.armed_seen:
+                fl.done = True  # landed and disarmed (or crashed)
+
+
 def validate_fleet(
     scenario: Scenario,
     specs: tuple[FleetMissionSpec, ...],
     *,
+    connect: Sequence[str] | None = None,
     speedup: float = 0.0,
     seed: int = 0,
     tolerance: float = 0.02,
@@ -241,79 +410,178 @@ def validate_fleet(
     idle_timeout_s: float = 15.0,
     wall_timeout_s: float = 900.0,
     stub_args: Mapping[int, tuple[str, ...]] | None = None,
+    kinematics: Kinematics | None = None,
+    profile: VehicleProfile | None = None,
+    vehicle_params: bool = True,
+    on_visit: Callable[[int, str, int, float], None] | None = None,
 ) -> FleetValidation:
-    """Fly every vehicle's mission on its own stub and compare the fleet AD (module docstring).
+    """Fly every vehicle's mission together and compare the fleet AD (module docstring).
 
-    ``stub_args[vehicle]`` are added to that vehicle's stub flags, last (they win)."""
+    ``connect``: one autopilot per vehicle, in manifest order (default: a stub each,
+    started here with its system id and ``stub_args[vehicle]`` added last). Two
+    autopilots answering with one system id: MavferryError (exit 2) before anything is
+    uploaded. ``on_visit(vehicle, node, seq, vehicle time)`` for a progress display."""
     t_wall = time.monotonic()
+    k = len(specs)
+    if connect is not None and len(connect) != k:
+        raise MavferryError(f"--connect names {len(connect)} autopilots for --uavs {k}")
+    base = profile if profile is not None else scenario.vehicle
+    flights: list[_Flight] = []
+    for spec in specs:  # bad input before anything starts
+        sub = vehicle_scenario(scenario, _sub_ids(spec.mission, scenario, radius_m))
+        labelled = check_mission(spec.mission, sub, where=spec.where, radius_m=radius_m)
+        kin = kinematics or spec.kinematics
+        flights.append(_Flight(spec, labelled, sub, kinematics=kin, profile=base))
+    notes: list[str] = []
+    with contextlib.ExitStack() as stack:
+        # 1. every autopilot up and connected
+        for f, fl in enumerate(flights):
+            try:
+                if connect is None:
+                    fl.kinematics = kinematics or fl.spec.kinematics
+                    fl.profile = base
+                    stub = LocalStub(
+                        speedup=speedup,
+                        home=(scenario.home_lat_deg, scenario.home_lon_deg, 0.0),
+                        speed_m_s=scenario.uav.speed_m_s,
+                        kinematics=fl.kinematics,
+                        profile=base,
+                        extra_args=(
+                            "--sysid", str(fl.spec.sysid),
+                            *(stub_args or {}).get(fl.spec.vehicle, ()),
+                        ),
+                    )  # fmt: skip
+                    stack.callback(stub.log_path.unlink, missing_ok=True)
+                    stack.callback(stub.stop)
+                    fl.stub = stub.start()
+                    fl.url, fl.autopilot = stub.url, "sitl-stub (started by validate)"
+                else:
+                    fl.url = connect[f]
+                fl.link = stack.enter_context(
+                    VehicleLink.connect(fl.url, timeout=connect_timeout_s)
+                )
+            except MavferryError as exc:
+                if exc.exit_code == 2:
+                    raise
+                fl.fail(str(exc))
+        # 2. one system id per vehicle
+        seen: dict[int, _Flight] = {}
+        for fl in flights:
+            if fl.link is None:
+                continue
+            sysid = fl.link.target[0]
+            if sysid in seen:
+                other = seen[sysid]
+                raise MavferryError(
+                    f"vehicles {other.spec.vehicle} ({other.url}) and {fl.spec.vehicle} "
+                    f"({fl.url}) answer as the same system {sysid}: each vehicle needs its own "
+                    "system id (SYSID_THISMAV)"
+                )
+            seen[sysid] = fl
+        # 3. identity, timing model, plan; upload and verify
+        for fl in flights:
+            if fl.done:
+                continue
+            assert fl.link is not None
+            try:
+                if fl.link.target[0] != fl.spec.sysid:
+                    raise MavferryError(
+                        f"the autopilot answers as system {fl.link.target[0]}, not {fl.spec.sysid}"
+                    )
+                if connect is not None:
+                    facts: VehicleFacts = probe(fl.link, base, speed_m_s=scenario.uav.speed_m_s,
+                                                read_params=vehicle_params)  # fmt: skip
+                    fl.kinematics = choose_kinematics(kinematics, facts)
+                    fl.profile = facts.profile
+                    fl.autopilot = f"{facts.description} at {fl.url}"
+                    notes += [f"vehicle {fl.spec.vehicle}: {n}" for n in facts.notes]
+                fl.planned = planned_visits_for(
+                    fl.labelled, fl.sub, tol_m=radius_m, kinematics=fl.kinematics,
+                    profile=fl.profile,
+                )  # fmt: skip
+                fl.link.upload(fl.labelled)
+                fl.link.verify(fl.labelled)
+                fl.link.request_telemetry(4.0, time_rate_hz=TIME_RATE_HZ)
+            except MavferryError as exc:
+                fl.fail(str(exc))
+        # 4. arm and start every vehicle, back to back, then follow them together
+        for fl in flights:
+            if fl.done:
+                continue
+            assert fl.link is not None
+            try:
+                fl.link.arm_and_start()
+            except MavferryError as exc:
+                fl.fail(str(exc))
+        _follow(flights, idle_timeout_s=idle_timeout_s, wall_timeout_s=wall_timeout_s,
+                on_visit=on_visit)  # fmt: skip
+        for fl in flights:
+            crash = fl.stub.crash_report() if fl.stub is not None else None
+            if crash is not None:
+                fl.error = f"the flight is void: {crash}"
+    return _compare(scenario, flights, seed=seed, tolerance=tolerance, radius_m=radius_m,
+                    notes=notes, wall_s=time.monotonic() - t_wall)  # fmt: skip
+
+
+def _compare(
+    scenario: Scenario,
+    flights: list[_Flight],
+    *,
+    seed: int,
+    tolerance: float,
+    radius_m: float,
+    notes: list[str],
+    wall_s: float,
+) -> FleetValidation:
+    """Both fleet timelines, the replay and the per-vehicle figures."""
+    k = len(flights)
     plan_f: list[int] = []
     plan_n: list[int] = []
     plan_t: list[float] = []
     fly_f: list[int] = []
     fly_n: list[int] = []
     fly_t: list[float] = []
-    results: list[VehicleResult] = []
     laps_s: list[float] = []
     bounds: list[tuple[float, float]] = []
-    for f, spec in enumerate(specs):
-        sub = vehicle_scenario(scenario, _sub_ids(spec.mission, scenario, radius_m))
-        labelled = check_mission(spec.mission, sub, where=spec.where, radius_m=radius_m)
-        planned = planned_visits_for(labelled, sub, tol_m=radius_m)
+    rows: list[dict[str, Any]] = []
+    for f, fl in enumerate(flights):
+        spec = fl.spec
+        planned = fl.planned or planned_visits_for(  # a vehicle that failed before planning
+            fl.labelled, fl.sub, tol_m=radius_m, kinematics=fl.kinematics, profile=fl.profile
+        )
         route = tuple(v.node_id for v in planned if v.lap == 1)
         p_times = [spec.start_s + v.done_s for v in planned]
-        p_lap = _lap_s(p_times, len(route))
-        laps_s.append(p_lap)
+        laps_s.append(_lap_s(p_times, len(route)))
         bounds.append((p_times[0], p_times[-1]))
         for v, t in zip(planned, p_times, strict=True):
             plan_f.append(f)
             plan_n.append(scenario.index(v.node_id))
             plan_t.append(t)
-        cycle_seqs = {v.seq for v in planned}
         node_of = {v.seq: scenario.index(v.node_id) for v in planned}
-        error = ""
-        reached: list[tuple[int, float]] = []
-        try:
-            with contextlib.ExitStack() as stack:
-                stub = stack.enter_context(
-                    LocalStub(
-                        speedup=speedup,
-                        home=(scenario.home_lat_deg, scenario.home_lon_deg, 0.0),
-                        speed_m_s=scenario.uav.speed_m_s,
-                        extra_args=(
-                            "--sysid",
-                            str(spec.sysid),
-                            *(stub_args or {}).get(spec.vehicle, ()),
-                        ),
-                    )
-                )
-                link = stack.enter_context(VehicleLink.connect(stub.url, timeout=connect_timeout_s))
-                if link.target[0] != spec.sysid:
-                    raise MavferryError(
-                        f"the autopilot answers as system {link.target[0]}, not {spec.sysid}"
-                    )
-                reached = fly(
-                    link, labelled, cycle_seqs=cycle_seqs, max_visits=len(planned),
-                    idle_timeout_s=idle_timeout_s, wall_timeout_s=wall_timeout_s,
-                )  # fmt: skip
-            if len(reached) < len(planned):
-                error = f"reached {len(reached)} of {len(planned)} cycle waypoints"
-        except MavferryError as exc:
-            error = str(exc)
+        if not fl.error and len(fl.reached) < len(planned):
+            fl.error = f"reached {len(fl.reached)} of {len(planned)} cycle waypoints"
         f_times: list[float] = []
-        if reached:
-            shift = p_times[0] - reached[0][1]
-            for seq, t in reached:
+        if fl.reached:
+            shift = p_times[0] - fl.reached[0][1]
+            for seq, t in fl.reached:
                 fly_f.append(f)
                 fly_n.append(node_of[seq])
                 fly_t.append(t + shift)
                 f_times.append(t + shift)
-        results.append(
-            VehicleResult(
-                vehicle=spec.vehicle, sysid=spec.sysid, route=route, start_s=spec.start_s,
-                planned_visits=len(planned), flown_visits=len(reached), planned_lap_s=p_lap,
-                flown_lap_s=_lap_s(f_times, len(route)), error=error,
-            )
+        rows.append(
+            {
+                "vehicle": spec.vehicle, "sysid": spec.sysid, "route": route,
+                "start_s": spec.start_s, "planned_visits": len(planned),
+                "flown_visits": len(fl.reached), "planned_lap_s": laps_s[-1],
+                "flown_lap_s": _lap_s(f_times, len(route)), "error": fl.error,
+                "autopilot": fl.autopilot, "kinematics": fl.kinematics,
+            }
         )  # fmt: skip
+        if fl.kinematics != spec.kinematics:
+            notes.append(
+                f"vehicle {spec.vehicle}: flown and planned under {fl.kinematics} timing, the "
+                f"manifest's start times were compiled under {spec.kinematics}"
+            )
     start = max(b[0] for b in bounds)
     end = min(b[1] for b in bounds) - 2 * max(laps_s)
     if not end > start:
@@ -326,18 +594,32 @@ def validate_fleet(
     def rep(f: list[int], n: list[int], t: list[float]) -> FleetSimResult:
         return replay_fleet(
             np.array(f, dtype=np.intp), np.array(n, dtype=np.intp), np.array(t),
-            scenario.rate_matrix, start_s=start, end_s=end, rng=np.random.default_rng(seed),
+            scenario.rate_matrix, start_s=start, end_s=end, rng=np.random.default_rng(seed), k=k,
         )  # fmt: skip
 
     planned_res = rep(plan_f, plan_n, plan_t)
-    flown_res = rep(fly_f, fly_n, fly_t) if fly_t else FleetSimResult(math.nan, math.nan, 0, 0)
-    notes = []
-    if any(v.error for v in results):
+    flown_res = (
+        rep(fly_f, fly_n, fly_t)
+        if fly_t
+        else FleetSimResult(math.nan, math.nan, 0, 0, (math.nan,) * k, (0,) * k)
+    )
+    vehicles = tuple(
+        VehicleResult(
+            **row,
+            planned_ad_s=planned_res.ferry_ad_s[f],
+            flown_ad_s=flown_res.ferry_ad_s[f],
+            planned_delivered=planned_res.ferry_delivered[f],
+            flown_delivered=flown_res.ferry_delivered[f],
+        )
+        for f, row in enumerate(rows)
+    )
+    if any(v.error for v in vehicles):
         notes.append("the flown AD counts only what the vehicles that flew delivered")
+    kins = ",".join(sorted({fl.kinematics for fl in flights}))
     return FleetValidation(
-        scenario=scenario.name, uavs=len(specs), planned=planned_res, flown=flown_res,
-        window_s=(start, end), tolerance=tolerance, vehicles=tuple(results),
-        wall_s=time.monotonic() - t_wall, notes=tuple(notes),
+        scenario=scenario.name, uavs=k, planned=planned_res, flown=flown_res,
+        window_s=(start, end), tolerance=tolerance, vehicles=vehicles, wall_s=wall_s,
+        notes=tuple(notes), kinematics=kins,
     )  # fmt: skip
 
 
@@ -348,5 +630,6 @@ __all__ = [
     "VehicleResult",
     "load_fleet",
     "manifest_path",
+    "split_connect",
     "validate_fleet",
 ]

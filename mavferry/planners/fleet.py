@@ -33,6 +33,7 @@ import numpy as np
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.fleet import (
     FleetError,
     FleetPlan,
@@ -45,7 +46,8 @@ from mavferry.dtn.fleet import (
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.planners.baselines import best_cycle, tsp
 from mavferry.planners.compare import sim_laps_within_budget
-from mavferry.timing.search import descend
+from mavferry.timing.legs import analytic_ad_under, lap_time_under
+from mavferry.timing.search import best_cycle_under, descend
 
 
 def check_fleet_size(scenario: Scenario, k: int) -> None:
@@ -58,20 +60,33 @@ def check_fleet_size(scenario: Scenario, k: int) -> None:
         )
 
 
-def even_offsets(route: Route, scenario: Scenario, k: int) -> tuple[float, ...]:
-    """Ferry f starts f·L/K after ferry 0 on a route of lap L."""
-    lap = route.lap_time_s(scenario)
+def even_offsets(
+    route: Route,
+    scenario: Scenario,
+    k: int,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+) -> tuple[float, ...]:
+    """Ferry f starts f·L/K after ferry 0 on a route of lap L (under ``kinematics``)."""
+    lap = lap_time_under(scenario, route, kinematics, profile)
     return tuple(f * lap / k for f in range(k))
 
 
 def shared_route(
-    scenario: Scenario, k: int, route: Route | None = None, *, strategy: str = "shared"
+    scenario: Scenario,
+    k: int,
+    route: Route | None = None,
+    *,
+    strategy: str = "shared",
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> FleetPlan:
-    """K ferries on one route (default: the single-ferry best cycle), even offsets."""
+    """K ferries on one route (default: the single-ferry best cycle), even offsets of the
+    lap under ``kinematics``."""
     check_fleet_size(scenario, k)
     r = best_cycle(scenario) if route is None else route
     r.validate(scenario)
-    return FleetPlan((r,) * k, even_offsets(r, scenario, k), strategy)
+    return FleetPlan((r,) * k, even_offsets(r, scenario, k, kinematics, profile), strategy)
 
 
 def shared_search(
@@ -81,6 +96,8 @@ def shared_search(
     seed: int = 0,
     best: Route | None = None,
     max_evals: int = 3_000,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> Route:
     """The cycle that K ferries at even offsets fly best: steepest descent on the fleet
     referee's AD (:func:`mavferry.timing.search.descend`: insert / remove / replace a
@@ -97,7 +114,8 @@ def shared_search(
         if evals > max_evals:
             return math.inf
         r = Route.from_indices(scenario, idx)
-        return fleet_ad(scenario, FleetPlan((r,) * k, even_offsets(r, scenario, k))).ad_s
+        plan = FleetPlan((r,) * k, even_offsets(r, scenario, k, kinematics, profile))
+        return fleet_ad(scenario, plan, kinematics=kinematics, profile=profile).ad_s
 
     starts = [
         r.validate(scenario) for r in (best or best_cycle(scenario, seed=seed), tsp(scenario))
@@ -261,9 +279,18 @@ def _sub_scenario(scenario: Scenario, nodes: list[int], rates: np.ndarray, f: in
     )
 
 
-def partition(scenario: Scenario, k: int, *, seed: int = 0) -> FleetPlan:
+def partition(
+    scenario: Scenario,
+    k: int,
+    *,
+    seed: int = 0,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+) -> FleetPlan:
     """K groups by k-medoids, each ferry on its group's best cycle; exchange nodes chosen
-    among the hub and tree topologies by fleet AD (module docstring)."""
+    among the hub and tree topologies by fleet AD (module docstring). Under ``multicopter``
+    the groups and their cycles are searched on the constant model, the topology is
+    chosen by the multicopter fleet AD."""
     check_fleet_size(scenario, k)
     groups = k_medoids(np.asarray(scenario.leg_time_s), k)
     best: tuple[float, FleetPlan] | None = None
@@ -282,7 +309,7 @@ def partition(scenario: Scenario, k: int, *, seed: int = 0) -> FleetPlan:
                 )
         exch = ",".join(scenario.ids[x] for x, _ in topo.exchanges)
         plan = FleetPlan(tuple(routes), (0.0,) * k, f"partition ({topo.name.split()[0]} {exch})")
-        ad = fleet_ad(scenario, plan).ad_s
+        ad = fleet_ad(scenario, plan, kinematics=kinematics, profile=profile).ad_s
         if best is None or ad < best[0] - 1e-9:
             best = (ad, plan)
     if best is None:
@@ -291,36 +318,76 @@ def partition(scenario: Scenario, k: int, *, seed: int = 0) -> FleetPlan:
 
 
 def _shared_best(
-    scenario: Scenario, k: int, *, seed: int = 0, best: Route | None = None
+    scenario: Scenario,
+    k: int,
+    *,
+    seed: int = 0,
+    best: Route | None = None,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> FleetPlan:
     route = best_cycle(scenario, seed=seed) if best is None else best
-    return shared_route(scenario, k, route, strategy="shared")
+    if kinematics != "constant":  # the one-ferry best under the model, from the constant best
+        route = best_cycle_under(scenario, kinematics, starts=[route], profile=profile, seed=seed)
+    return shared_route(
+        scenario, k, route, strategy="shared", kinematics=kinematics, profile=profile
+    )
 
 
 def _shared_tsp(
-    scenario: Scenario, k: int, *, seed: int = 0, best: Route | None = None
+    scenario: Scenario,
+    k: int,
+    *,
+    seed: int = 0,
+    best: Route | None = None,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> FleetPlan:
-    return shared_route(scenario, k, tsp(scenario), strategy="shared-tsp")
+    return shared_route(
+        scenario, k, tsp(scenario), strategy="shared-tsp", kinematics=kinematics, profile=profile
+    )
 
 
 def _partition(
-    scenario: Scenario, k: int, *, seed: int = 0, best: Route | None = None
+    scenario: Scenario,
+    k: int,
+    *,
+    seed: int = 0,
+    best: Route | None = None,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> FleetPlan:
     if k == 1:  # one group: the single-ferry best cycle
-        plan = _shared_best(scenario, 1, seed=seed, best=best)
+        plan = _shared_best(
+            scenario, 1, seed=seed, best=best, kinematics=kinematics, profile=profile
+        )
         return replace(plan, strategy="partition (one group)")
-    return partition(scenario, k, seed=seed)
+    return partition(scenario, k, seed=seed, kinematics=kinematics, profile=profile)
 
 
-def _shared_k(scenario: Scenario, k: int, *, seed: int = 0, best: Route | None = None) -> FleetPlan:
+def _shared_k(
+    scenario: Scenario,
+    k: int,
+    *,
+    seed: int = 0,
+    best: Route | None = None,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+) -> FleetPlan:
+    kw: dict[str, Any] = {"kinematics": kinematics, "profile": profile}
     if k == 1:  # one ferry: the single-ferry best cycle is the search's answer
-        return replace(_shared_best(scenario, 1, seed=seed, best=best), strategy="shared-K")
-    route = shared_search(scenario, k, seed=seed, best=best)
-    return shared_route(scenario, k, route, strategy="shared-K")
+        return replace(_shared_best(scenario, 1, seed=seed, best=best, **kw), strategy="shared-K")
+    route = shared_search(scenario, k, seed=seed, best=best, **kw)
+    return shared_route(scenario, k, route, strategy="shared-K", **kw)
 
 
-#: Fleet strategies by name: (scenario, K, seed=, best=the single-ferry best cycle if known)
-#: → FleetPlan.
+def _kin_kwargs(kinematics: Kinematics, profile: VehicleProfile | None) -> dict[str, Any]:
+    """The strategies' timing keywords: none under ``constant`` (every strategy's default)."""
+    return {} if kinematics == "constant" else {"kinematics": kinematics, "profile": profile}
+
+
+#: Fleet strategies by name: (scenario, K, seed=, best=the single-ferry best cycle if known
+#: [, kinematics=, profile=: the timing model, given only when not constant]) → FleetPlan.
 FLEET_STRATEGIES: dict[str, Callable[..., FleetPlan]] = {
     "shared": _shared_best,
     "shared-tsp": _shared_tsp,
@@ -337,16 +404,23 @@ def fleet_row(
     seed: int,
     laps: int,
     plan_s: float = math.nan,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> dict[str, Any]:
     """One scored row: ``routes``, ``offsets_s``, ``ad_s``, simulated AD ± CI, ratios to the
-    K-ferry lower bound and to the single-ferry best, planning time."""
-    ref = fleet_ad(scenario, plan)
-    l_max = max(float(leg.sum()) for leg in lap_times_s(scenario, plan.indices(scenario), None))
+    K-ferry lower bound and to the single-ferry best, planning time; every figure under
+    ``kinematics`` (the lower bound is the constant model's, which no multicopter leg
+    beats: v_eff ≤ v and corners only add time)."""
+    kw: dict[str, Any] = {"kinematics": kinematics, "profile": profile}
+    ref = fleet_ad(scenario, plan, **kw)
+    legs = lap_times_s(scenario, plan.indices(scenario), None, kinematics, profile)
+    l_max = max(float(leg.sum()) for leg in legs)
     used = sim_laps_within_budget(scenario.total_rate * l_max, laps)
-    sim = simulate_fleet_ad(scenario, plan, laps=used, seed=seed)
+    sim = simulate_fleet_ad(scenario, plan, laps=used, seed=seed, **kw)
     lb = fleet_lower_bound_s(scenario, plan.k)
     return {
         **plan.to_json(),
+        "kinematics": kinematics,
         "uavs": plan.k,
         "ad_s": ref.ad_s,
         "periodic": ref.periodic,
@@ -368,19 +442,27 @@ def compare_fleet(
     strategies: Sequence[str] = tuple(FLEET_STRATEGIES),
     seed: int = 0,
     laps: int = 200,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> list[dict[str, Any]]:
     """Every strategy's plan for K ferries, scored (:func:`fleet_row`), in ``strategies``
-    order. The single-ferry best is the best cycle's analytic AD; ``plan_s`` of the
-    strategies that start from it includes its search."""
+    order. The single-ferry best is the best cycle's analytic AD (under ``multicopter``:
+    the best cycle of that model, :func:`mavferry.timing.search.best_cycle_under`);
+    ``plan_s`` of the strategies that start from it includes its search."""
     check_fleet_size(scenario, k)
     t0 = time.perf_counter()
     best = best_cycle(scenario, seed=seed)
     best_s = time.perf_counter() - t0
-    single = analytic_ad(scenario, best)
+    if kinematics == "constant":
+        single = analytic_ad(scenario, best)
+    else:
+        best_kin = best_cycle_under(scenario, kinematics, starts=[best], profile=profile, seed=seed)
+        single = analytic_ad_under(scenario, best_kin, kinematics, profile)
+    kin_kw = _kin_kwargs(kinematics, profile)
     rows = []
     for name in strategies:
         t0 = time.perf_counter()
-        plan = FLEET_STRATEGIES[name](scenario, k, seed=seed, best=best)
+        plan = FLEET_STRATEGIES[name](scenario, k, seed=seed, best=best, **kin_kw)
         # the shared strategies reuse the best cycle: count its search in their time
         dt = (
             time.perf_counter()
@@ -392,8 +474,9 @@ def compare_fleet(
             )
         )
         rows.append(
-            fleet_row(scenario, plan, single_best_s=single, seed=seed, laps=laps, plan_s=dt)
-        )
+            fleet_row(scenario, plan, single_best_s=single, seed=seed, laps=laps, plan_s=dt,
+                      kinematics=kinematics, profile=profile)
+        )  # fmt: skip
     return rows
 
 
@@ -410,15 +493,24 @@ __all__ = [
 ]
 
 
-def plan_from_text(scenario: Scenario, k: int, route_text: str) -> FleetPlan:
-    """``--route`` for K ferries: one route shared at even offsets, or K routes separated
-    by ';' at offset 0 (hand-overs at shared nodes; they must connect every node)."""
+def plan_from_text(
+    scenario: Scenario,
+    k: int,
+    route_text: str,
+    *,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+) -> FleetPlan:
+    """``--route`` for K ferries: one route shared at even offsets (of its lap under
+    ``kinematics``), or K routes separated by ';' at offset 0 (hand-overs at shared nodes;
+    they must connect every node)."""
     routes = [Route.parse(p) for p in route_text.split(";")]
     for r in routes:
         r.indices(scenario)
     if len(routes) == 1:
         routes[0].validate(scenario)
-        return FleetPlan((routes[0],) * k, even_offsets(routes[0], scenario, k), "shared")
+        offsets = even_offsets(routes[0], scenario, k, kinematics, profile)
+        return FleetPlan((routes[0],) * k, offsets, "shared")
     if len(routes) != k:
         raise MavferryError(f"--route gives {len(routes)} routes for --uavs {k} (one, or {k})")
     plan = FleetPlan(tuple(routes), (0.0,) * k, "given")
@@ -427,12 +519,22 @@ def plan_from_text(scenario: Scenario, k: int, route_text: str) -> FleetPlan:
 
 
 def best_or_given_plan(
-    scenario: Scenario, k: int, route_text: str | None, *, seed: int = 0
+    scenario: Scenario,
+    k: int,
+    route_text: str | None,
+    *,
+    seed: int = 0,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> FleetPlan:
     """The plan ``compile --uavs K`` compiles: :func:`plan_from_text` of ``--route``, else
-    the fleet strategy with the lowest AD."""
+    the fleet strategy with the lowest AD (both under ``kinematics``)."""
     if route_text is not None:
-        return plan_from_text(scenario, k, route_text)
+        return plan_from_text(scenario, k, route_text, kinematics=kinematics, profile=profile)
     best = best_cycle(scenario, seed=seed)
-    plans = [FLEET_STRATEGIES[name](scenario, k, seed=seed, best=best) for name in FLEET_STRATEGIES]
-    return min(plans, key=lambda p: fleet_ad(scenario, p).ad_s)
+    kw = _kin_kwargs(kinematics, profile)
+    plans = [FLEET_STRATEGIES[name](scenario, k, seed=seed, best=best, **kw)
+             for name in FLEET_STRATEGIES]  # fmt: skip
+    return min(
+        plans, key=lambda p: fleet_ad(scenario, p, kinematics=kinematics, profile=profile).ad_s
+    )
