@@ -1,0 +1,127 @@
+"""A fleet against ArduPilot itself: two ArduCopter SITL instances flown together.
+
+``validate --uavs 2 --connect URL1;URL2`` on a compiled two-vehicle plan of network1
+(10 m/s, the shared route A,B,C,D,C,B at half a lap apart, ``--kinematics multicopter``):
+each instance on its own free ``-I N`` in its own folder, its system id set at boot by a
+second defaults file (``SYSID_THISMAV 1`` / ``2``), both at ``--speedup 40``, stopped by
+PID at teardown, also on failure. Skipped, with the reason, where the binary is absent.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import socket
+import subprocess
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from test_ardupilot import BINARY, DEFAULTS, HOME, _free, _ports, mavferry, scenario_10ms
+
+pytestmark = [
+    pytest.mark.ardupilot,
+    pytest.mark.skipif(
+        not BINARY.is_file(),
+        reason=f"ArduCopter SITL not found at {BINARY} (../shared/ardupilot/arducopter)",
+    ),
+]
+
+
+class Copter:
+    """One SITL process with system id ``sysid``, on a free instance in ``workdir``."""
+
+    def __init__(self, workdir: Path, sysid: int, taken: set[int]) -> None:
+        self.workdir, self.sysid, self.taken = workdir, sysid, taken
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.url = ""
+        self.log = workdir / "arducopter.log"
+
+    def start(self) -> Copter:
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        parm = self.workdir / "sysid.parm"
+        # this build (master of July 2025, 4.7.0-dev) calls SYSID_THISMAV MAV_SYSID: a defaults
+        # line with the old name is ignored without a word (both instances answered as 1)
+        parm.write_text(f"MAV_SYSID {self.sysid}\n")
+        rng = random.Random(os.getpid() ^ time.monotonic_ns() ^ self.sysid)
+        for _ in range(20):
+            instance = rng.randrange(10, 250)  # -I is a uint8 in SITL
+            if instance in self.taken or not _free(instance):
+                continue
+            port = _ports(instance)[0][0]
+            with self.log.open("wb") as log:
+                self.proc = subprocess.Popen(
+                    [str(BINARY), "-w", "--model", "+", "--speedup", "40", f"-I{instance}",
+                     "--defaults", f"{DEFAULTS},{parm}", "--home", HOME,
+                     "--sim-address=127.0.0.1"],
+                    cwd=self.workdir, stdin=subprocess.DEVNULL, stdout=log,
+                    stderr=subprocess.STDOUT,
+                )  # fmt: skip
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline and self.proc.poll() is None:
+                with socket.socket() as probe:
+                    probe.settimeout(0.5)
+                    if probe.connect_ex(("127.0.0.1", port)) == 0:
+                        self.url = f"tcp:127.0.0.1:{port}"
+                        self.taken.add(instance)
+                        return self
+                time.sleep(0.05)
+            self.stop()
+        raise RuntimeError(f"ArduCopter SITL did not start: {self.log.read_text()[-2000:]}")
+
+    def stop(self) -> None:
+        if self.proc is None:
+            return
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+        self.proc = None
+
+
+@pytest.fixture
+def two_copters(tmp_path: Path) -> Iterator[tuple[Copter, Copter]]:
+    taken: set[int] = set()
+    copters = [Copter(tmp_path / f"sitl{s}", s, taken) for s in (1, 2)]
+    try:
+        for c in copters:
+            c.start()
+        yield copters[0], copters[1]
+    finally:
+        for c in copters:
+            c.stop()
+        assert all(c.proc is None for c in copters)
+
+
+@pytest.mark.slow
+def test_validate_two_arducopters_passes_within_2_percent(two_copters, tmp_path):
+    a, b = two_copters
+    sc = scenario_10ms(tmp_path, 1)
+    out = tmp_path / "fleet.waypoints"
+    c = mavferry("compile", str(sc), "--uavs", "2", "--route", "A,B,C,D,C,B", "--laps", "4",
+                 "--kinematics", "multicopter", "-o", str(out))  # fmt: skip
+    assert c.returncode == 0, c.stderr
+    t0 = time.monotonic()
+    p = mavferry("validate", str(sc), str(tmp_path / "fleet.fleet.json"), "--uavs", "2",
+                 "--connect", f"{a.url};{b.url}", "--timeout", "20", "--json",
+                 timeout=300)  # fmt: skip
+    wall = time.monotonic() - t0
+    assert p.returncode in (0, 1), p.stderr[-3000:]
+    res = json.loads(p.stdout)
+    print(json.dumps({k: res[k] for k in ("planned_ad_s", "flown_ad_s", "gap", "verdict",
+                                          "wall_s")}), f"wall {wall:.1f} s")  # fmt: skip
+    for v in res["vehicles"]:
+        print(json.dumps(v))
+    assert res["kinematics"] == "multicopter"  # the default with --connect to multirotors
+    assert [v["sysid"] for v in res["vehicles"]] == [1, 2]
+    assert all(v["autopilot"].startswith("ArduPilot") for v in res["vehicles"]), res
+    assert res["verdict"] == "PASS" and abs(res["gap"]) < 0.02, res
+    for v in res["vehicles"]:
+        assert v["flown_visits"] == v["planned_visits"] == 24 and not v["error"], v
+        assert abs(v["lap_gap"]) < 0.02 and abs(v["gap"]) < 0.02, v
