@@ -3,6 +3,7 @@ flying them on stubs (validate --uavs K) with PASS, a failed vehicle, and bad mi
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -11,10 +12,17 @@ import pytest
 
 from mavferry.cli import main
 from mavferry.core.route import Route
-from mavferry.dtn.fleet import FleetPlan, fleet_ad, replay_fleet
+from mavferry.dtn.fleet import (
+    FleetError,
+    FleetPlan,
+    fleet_ad,
+    plan_legs_s,
+    replay_fleet,
+    simulate_fleet_ad,
+)
 from mavferry.mission.fleet import compile_fleet, planned_fleet_timeline
 from mavferry.pipeline.fleet import load_fleet, validate_fleet
-from mavferry.planners.fleet import shared_route
+from mavferry.planners.fleet import lock_periods, locked, plan_from_text, shared_route
 
 
 def run(argv, capsys):
@@ -241,3 +249,83 @@ def test_two_autopilots_with_one_system_id_are_refused(network1, tmp_path, capsy
         ["validate", network1.source, manifest, "--uavs", "2", "--connect", a.url], capsys
     )
     assert code == 2 and "needs 2 autopilots separated by ';'" in err
+
+
+# ---- hand-over plans: laps locked to one period, phases chosen (issue 17, item 4) ----
+
+
+def _n1_10ms(network1):
+    return dataclasses.replace(network1, uav=dataclasses.replace(network1.uav, speed_m_s=10.0))
+
+
+def test_locked_hand_over_plan_is_periodic_and_its_missions_fly_its_phase(network1):
+    """Under multicopter the shuttle A,B laps 90.2 s and B,C,D,C 173.9 s: not 2:1, so the
+    hand-over at B drifts through every phase. Locked, B,C,D,C is slowed to lap exactly
+    twice the shuttle; the schedule is periodic (the referee exact over one period, and
+    the event simulation agrees), the phase is chosen, and the compiled missions' planned
+    replay is the referee's figure."""
+    sc = _n1_10ms(network1)
+    kin = "multicopter"
+    given = plan_from_text(sc, 2, "A,B;B,C,D,C", kinematics=kin)
+    free = fleet_ad(sc, given, kinematics=kin)
+    assert not free.periodic
+    plan = locked(sc, given, kinematics=kin)
+    assert plan.strategy == "given locked" and plan.speeds_m_s[0] == 10.0
+    assert 0.9 < plan.speeds_m_s[1] / 10.0 < 0.97
+    laps = [float(x.sum()) for x in plan_legs_s(sc, plan, kin)]
+    assert laps[1] == pytest.approx(2 * laps[0], rel=1e-9)
+    ref = fleet_ad(sc, plan, kinematics=kin)
+    assert ref.periodic and ref.ad_s < free.ad_s  # the chosen phase beats the drift's average
+    sim = simulate_fleet_ad(sc, plan, laps=300, seed=3, kinematics=kin)
+    assert abs(sim.ad_s - ref.ad_s) < 2.5 * sim.ci95_s
+    vehicles = compile_fleet(sc, plan, duration_s=30_000, kinematics=kin)
+    assert [v.speed_m_s for v in vehicles] == list(plan.speeds_m_s)
+    ferries, nodes, times = planned_fleet_timeline(sc, vehicles)
+    start = max(times[ferries == f].min() for f in range(2)) + laps[1]
+    end = min(times[ferries == f].max() for f in range(2)) - 2 * laps[1]
+    rep = replay_fleet(ferries, nodes, times, sc.rate_matrix, start_s=start, end_s=end,
+                       rng=np.random.default_rng(2))  # fmt: skip
+    assert abs(rep.ad_s - ref.ad_s) < 2.5 * rep.ci95_s, (rep, ref.ad_s)
+
+
+def test_laps_that_cannot_lock_within_the_slowdown_are_refused(network1):
+    sc = _n1_10ms(network1)
+    plan = plan_from_text(sc, 2, "A,B;B,C,D,C", kinematics="multicopter")
+    with pytest.raises(FleetError, match="cannot be slowed"):
+        lock_periods(sc, plan, kinematics="multicopter", max_slowdown=0.01)
+
+
+@pytest.mark.sitl
+def test_hand_over_plan_on_stubs_multicopter_passes_constant_drifts(missions_dir, tmp_path,
+                                                                    capsys):  # fmt: skip
+    """The two-route plan that FAILs under constant timing (its ideal node-to-node laps
+    are 0.4 s per reversal longer than any vehicle flies: the phase at B drifts) PASSes
+    locked under multicopter, whose law includes the waypoint radius."""
+    sc = _10ms_file(missions_dir, tmp_path)
+    for kin, passes in (("multicopter", True), ("constant", False)):
+        out = tmp_path / f"{kin}.waypoints"
+        code, _, err = run(
+            ["compile", sc, "--uavs", "2", "--route", "A,B;B,C,D,C", "--duration-s", "4000",
+             "--kinematics", kin, "-o", str(out)],
+            capsys,
+        )  # fmt: skip
+        assert code in (0, None), err
+        code, out_json, err = run(
+            ["validate", sc, str(tmp_path / f"{kin}.fleet.json"), "--uavs", "2", "--json"],
+            capsys,
+        )
+        doc = json.loads(out_json)
+        assert doc["kinematics"] == kin
+        if passes:
+            assert code in (0, None) and doc["verdict"] == "PASS" and abs(doc["gap"]) < 0.005
+        else:
+            assert code == 1 and doc["verdict"] == "FAIL" and abs(doc["gap"]) > 0.02, doc
+            assert any("drifts" in n for n in doc["notes"]), doc["notes"]
+
+
+def _10ms_file(missions_dir, tmp_path):
+    text = (missions_dir / "network1.toml").read_text()
+    lines = ["speed_m_s = 10.0" if ln.startswith("speed_m_s") else ln for ln in text.splitlines()]
+    path = tmp_path / "network1-10ms.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)

@@ -55,7 +55,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -70,6 +70,17 @@ from mavferry.timing.legs import cycle_times
 SIMULTANEOUS_S = 1e-9
 #: Laps that agree to this relative tolerance make a periodic schedule.
 PERIODIC_RTOL = 1e-12
+#: Laps whose ratio to the longest is an integer to this relative tolerance make a schedule
+#: periodic with the longest lap (a drift of 1e-9 of a period per period: nil over one).
+COMMENSURATE_RTOL = 1e-9
+
+
+def commensurate(laps_s: Sequence[float]) -> bool:
+    """True when the longest lap is a whole multiple of every lap (to COMMENSURATE_RTOL)."""
+    top = max(laps_s)
+    return all(
+        abs(top / lap - round(top / lap)) <= COMMENSURATE_RTOL * (top / lap) for lap in laps_s
+    )
 
 
 class FleetError(MavferryError):
@@ -82,11 +93,15 @@ class FleetPlan:
 
     ``offsets_s[f]`` is ferry f's phase: its visit of ``routes[f].nodes[0]``
     completes at that time (mod its lap). ``strategy`` names the planner.
+    ``speeds_m_s[f]``, when given, is ferry f's commanded cruise speed (default: the
+    scenario's ``speed_m_s`` for every ferry): a route slowed so that the laps of K
+    routes are commensurate (``planners.fleet.lock_periods``).
     """
 
     routes: tuple[Route, ...]
     offsets_s: tuple[float, ...]
     strategy: str = "given"
+    speeds_m_s: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.routes:
@@ -98,6 +113,13 @@ class FleetPlan:
         for f, off in enumerate(self.offsets_s):
             if not math.isfinite(off):
                 raise FleetError(f"fleet plan: offsets_s[{f}] = {off} is not finite")
+        if self.speeds_m_s and len(self.speeds_m_s) != len(self.routes):
+            raise FleetError(
+                f"fleet plan: {len(self.routes)} routes but {len(self.speeds_m_s)} speeds"
+            )
+        for f, v in enumerate(self.speeds_m_s):
+            if not (math.isfinite(v) and v > 0):
+                raise FleetError(f"fleet plan: speeds_m_s[{f}] = {v} must be > 0")
 
     @property
     def k(self) -> int:
@@ -113,13 +135,47 @@ class FleetPlan:
             raise FleetError(f"fleet plan: no ferry visits {', '.join(missing)}")
         return idx
 
+    def speed_of(self, scenario: Scenario, f: int) -> float:
+        """Ferry f's cruise speed (m/s)."""
+        return self.speeds_m_s[f] if self.speeds_m_s else scenario.uav.speed_m_s
+
     def to_json(self) -> dict[str, object]:
-        """``routes`` (lists of node ids), ``offsets_s``, ``strategy``."""
-        return {
+        """``routes`` (lists of node ids), ``offsets_s``, ``strategy`` (and ``speeds_m_s``
+        when the plan sets them)."""
+        out: dict[str, object] = {
             "strategy": self.strategy,
             "routes": [list(r.nodes) for r in self.routes],
             "offsets_s": list(self.offsets_s),
         }
+        if self.speeds_m_s:
+            out["speeds_m_s"] = list(self.speeds_m_s)
+        return out
+
+
+def at_speed(scenario: Scenario, speed_m_s: float) -> Scenario:
+    """``scenario`` with its ferry's cruise speed set to ``speed_m_s`` (itself when equal)."""
+    if speed_m_s == scenario.uav.speed_m_s:
+        return scenario
+    return replace(scenario, uav=replace(scenario.uav, speed_m_s=speed_m_s))
+
+
+def plan_legs_s(
+    scenario: Scenario,
+    plan: FleetPlan,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+) -> list[np.ndarray]:
+    """Each route's leg durations under ``kinematics``, at that ferry's speed."""
+    idx = plan.indices(scenario)
+    if not plan.speeds_m_s:
+        return lap_times_s(scenario, idx, None, kinematics, profile)
+    return [
+        np.asarray(
+            cycle_times(at_speed(scenario, plan.speed_of(scenario, f)), kinematics, profile)
+            .durations_s(route), dtype=float,
+        )
+        for f, route in enumerate(idx)
+    ]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -275,11 +331,16 @@ def fleet_ad(
     """Steady-state AD of the fleet plan under earliest-arrival routing (module docstring).
 
     ``leg_durations_s[f][k]``: leg k of route f, given (default: route f's legs under
-    ``kinematics`` and ``profile``, :func:`lap_times_s`). Periodic schedules are exact
+    ``kinematics`` and ``profile`` at ferry f's speed, :func:`plan_legs_s`). Periodic
+    schedules (equal laps, or laps that divide the longest: :func:`commensurate`) are exact
     over one period; otherwise the window is ``horizon_laps`` of the longest lap.
     """
     idx = plan.indices(scenario)
-    legs = lap_times_s(scenario, idx, leg_durations_s, kinematics, profile)
+    legs = (
+        lap_times_s(scenario, idx, leg_durations_s)
+        if leg_durations_s is not None
+        else plan_legs_s(scenario, plan, kinematics, profile)
+    )
     n, k = scenario.n, plan.k
     lam = scenario.rate_matrix
     laps = [float(leg.sum()) for leg in legs]
@@ -289,6 +350,8 @@ def fleet_ad(
     l_max = max(laps)
     periodic = all(abs(lap - laps[0]) <= PERIODIC_RTOL * laps[0] for lap in laps)
     window = laps[0] if periodic else horizon_laps * l_max
+    if not periodic and commensurate(laps):  # every lap divides the longest: period l_max
+        periodic, window = True, l_max
     w0, w1 = 0.0, window
     # journeys need at most one lap of each ferry on a chain of K ferries after leaving
     tail = (k + 1) * l_max + l_max
@@ -382,7 +445,11 @@ def simulate_fleet_ad(
     delay is the first reached visit of its destination minus its generation time.
     """
     idx = plan.indices(scenario)
-    legs = lap_times_s(scenario, idx, leg_durations_s, kinematics, profile)
+    legs = (
+        lap_times_s(scenario, idx, leg_durations_s)
+        if leg_durations_s is not None
+        else plan_legs_s(scenario, plan, kinematics, profile)
+    )
     l_max = max(float(leg.sum()) for leg in legs)
     w1 = laps * l_max
     tail = (plan.k + 2) * l_max
@@ -499,11 +566,14 @@ __all__ = [
     "FleetError",
     "FleetPlan",
     "FleetSimResult",
+    "at_speed",
     "check_connected",
+    "commensurate",
     "earliest_arrivals",
     "fleet_ad",
     "fleet_lower_bound_s",
     "fleet_timeline",
+    "plan_legs_s",
     "replay_fleet",
     "simulate_fleet_ad",
 ]

@@ -40,7 +40,7 @@ from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
-from mavferry.dtn.fleet import FleetPlan, lap_times_s
+from mavferry.dtn.fleet import FleetPlan, plan_legs_s
 from mavferry.mission.compiler import (
     DEFAULT_ACCEPTANCE_RADIUS_M,
     CompiledMission,
@@ -60,6 +60,8 @@ class FleetVehicle:
     """1-based vehicle number (``NAME-<vehicle>.<ext>``)."""
     sysid: int
     altitude_m: float
+    speed_m_s: float
+    """Its cruise speed (the mission's DO_CHANGE_SPEED): the plan's ``speeds_m_s``."""
     start_s: float
     """When its AUTO mission starts on the fleet clock (s after the first vehicle's)."""
     plan_route: Route
@@ -69,14 +71,21 @@ class FleetVehicle:
 
 
 def vehicle_scenario(
-    scenario: Scenario, ids: Iterable[str], altitude_m: float | None = None, f: int = 0
+    scenario: Scenario,
+    ids: Iterable[str],
+    altitude_m: float | None = None,
+    f: int = 0,
+    speed_m_s: float | None = None,
 ) -> Scenario:
     """The scenario restricted to the nodes ``ids`` (in scenario order), at ``altitude_m``
-    (default the scenario's); its traffic is uniform (a mission does not depend on it)."""
+    and ``speed_m_s`` (default the scenario's); its traffic is uniform (a mission does not
+    depend on it)."""
     wanted = set(ids)
     keep = [node for node in scenario.nodes if node.id in wanted]
     m = len(keep)
     uav = scenario.uav if altitude_m is None else replace(scenario.uav, altitude_m=altitude_m)
+    if speed_m_s is not None:
+        uav = replace(uav, speed_m_s=speed_m_s)
     return replace(
         scenario,
         name=f"{scenario.name}-vehicle{f}" if f else scenario.name,
@@ -122,12 +131,12 @@ def compile_fleet(
             f"--separation-m {separation_m:g}: vehicle {plan.k} would cruise at {top_m:,.0f} m, "
             f"above the supported {limits.MAX_ALTITUDE_M:,.0f} m"
         )
-    legs = lap_times_s(scenario, plan.indices(scenario), None, kinematics, profile)
+    legs = plan_legs_s(scenario, plan, kinematics, profile)
     lap = [float(x.sum()) for x in legs]
     compiled, starts = [], []
     for f, route in enumerate(plan.routes):
         alt = scenario.uav.altitude_m + f * separation_m
-        sub = vehicle_scenario(scenario, route.nodes, alt, f + 1)
+        sub = vehicle_scenario(scenario, route.nodes, alt, f + 1, plan.speed_of(scenario, f))
         cm = compile_mission(
             sub, route, laps=laps, duration_s=duration_s, end=end,
             acceptance_radius_m=acceptance_radius_m, kinematics=kinematics, profile=profile,
@@ -148,6 +157,7 @@ def compile_fleet(
             vehicle=f + 1,
             sysid=f + 1,
             altitude_m=scenario.uav.altitude_m + f * separation_m,
+            speed_m_s=plan.speed_of(scenario, f),
             start_s=starts[f] - base,
             plan_route=plan.routes[f],
             compiled=compiled[f],

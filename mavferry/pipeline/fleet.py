@@ -615,6 +615,14 @@ def _compare(
     )
     if any(v.error for v in vehicles):
         notes.append("the flown AD counts only what the vehicles that flew delivered")
+    routes = {tuple(v.route) for v in vehicles}
+    if len(routes) > 1 and any(fl.kinematics == "constant" for fl in flights):
+        notes.append(
+            "hand-over plan under constant timing: its node-to-node laps ignore the waypoint "
+            "radius every vehicle completes at, so each route's flown lap is off by its own "
+            "amount and the phase at the exchange nodes drifts; plan with --kinematics "
+            "multicopter"
+        )
     kins = ",".join(sorted({fl.kinematics for fl in flights}))
     return FleetValidation(
         scenario=scenario.name, uavs=k, planned=planned_res, flown=flown_res,

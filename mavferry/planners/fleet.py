@@ -37,10 +37,13 @@ from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.fleet import (
     FleetError,
     FleetPlan,
+    at_speed,
     check_connected,
+    commensurate,
     fleet_ad,
     fleet_lower_bound_s,
     lap_times_s,
+    plan_legs_s,
     simulate_fleet_ad,
 )
 from mavferry.dtn.metrics import analytic_ad
@@ -122,6 +125,138 @@ def shared_search(
     ]
     results = [descend(cost, s, n, 2 * n + 2) for s in starts]
     return Route.from_indices(scenario, min(results)[1]).canonical()
+
+
+# --------------------------------------------------------------------------- period lock
+
+#: The most a route is slowed to lock its lap to the fleet's period (fraction of its speed).
+MAX_SLOWDOWN = 0.15
+#: A phase of a hand-over plan is scored by its worst AD within this many seconds.
+PHASE_MARGIN_S = 2.0
+
+
+def lock_periods(
+    scenario: Scenario,
+    plan: FleetPlan,
+    *,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+    max_slowdown: float = MAX_SLOWDOWN,
+) -> FleetPlan:
+    """``plan`` with each route's cruise speed lowered so that every lap divides one common
+    period P: the hand-overs of K routes then recur at the same phase every period,
+    instead of drifting through every phase (and the referee is exact over one period).
+
+    P = max_f m_f L_f, with L_f route f's lap at the scenario's speed and
+    m_f = max(1, round(L_max / L_f)) the laps it flies per period; route f is slowed to
+    lap exactly P / m_f (bisection on its lap under ``kinematics``: a multicopter lap is
+    not d/v). Why a speed and not a hold at the exchange node: ArduCopter truncates holds
+    to whole seconds, and under ``multicopter`` a hold turns the corner into a stop and a
+    restart (seconds more); a DO_CHANGE_SPEED value is a float. Laps already commensurate
+    (one shared route, or 41.2 / 82.5 s) are left as they are. FleetError when a route would
+    have to slow by more than ``max_slowdown``."""
+    v0 = scenario.uav.speed_m_s
+    idx = plan.indices(scenario)
+
+    def lap_at(f: int, v: float) -> float:
+        from mavferry.timing.legs import cycle_times
+
+        return cycle_times(at_speed(scenario, v), kinematics, profile).lap_s(idx[f])
+
+    laps = [lap_at(f, v0) for f in range(plan.k)]
+    if commensurate(laps):
+        return plan
+    top = max(laps)
+    mult = [max(1, round(top / lap)) for lap in laps]
+    period = max(m * lap for m, lap in zip(mult, laps, strict=True))
+    speeds = []
+    for f, (m, lap) in enumerate(zip(mult, laps, strict=True)):
+        target = period / m
+        if target <= lap * (1 + 1e-12):
+            speeds.append(v0)
+            continue
+        lo, hi = v0 * (1 - max_slowdown), v0  # lap(lo) must reach the target
+        if lap_at(f, lo) < target:
+            raise FleetError(
+                f"fleet plan: route {f + 1} ({','.join(plan.routes[f].nodes)}, lap {lap:.1f} s) "
+                f"cannot be slowed to a lap of {target:.1f} s (the period {period:.1f} s / {m}) "
+                f"within {100 * max_slowdown:g} % of its speed"
+            )
+        for _ in range(200):
+            mid = (lo + hi) / 2
+            if lap_at(f, mid) > target:
+                lo = mid
+            else:
+                hi = mid
+            if hi - lo <= 1e-13 * v0:
+                break
+        speeds.append(hi)
+    return replace(plan, speeds_m_s=tuple(speeds))
+
+
+def best_offsets(
+    scenario: Scenario,
+    plan: FleetPlan,
+    *,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+    steps: int = 48,
+    passes: int = 2,
+    margin_s: float = PHASE_MARGIN_S,
+) -> FleetPlan:
+    """The phases of a periodic plan of K routes: ferry 1 stays at its offset, each other
+    ferry's offset is chosen on a grid of ``steps`` points of its lap, one ferry at a
+    time, ``passes`` times (the phase of a hand-over plan decides how long a message
+    waits at the exchange node). A phase is scored by the worst fleet AD within
+    ±``margin_s`` of it: the referee's visits are instants, so the best phase on its own
+    is often two ferries at the exchange node at the same instant, where the AD jumps
+    (a hand-over both ways there, one way a millisecond off); a flight is never that
+    exact. Plans that are not periodic, or one shared route (even offsets are its
+    design), are returned as they are."""
+    if plan.k == 1 or len(set(plan.routes)) == 1:
+        return plan
+    kw: dict[str, Any] = {"kinematics": kinematics, "profile": profile}
+    if not fleet_ad(scenario, plan, **kw).periodic:
+        return plan
+    laps = [float(x.sum()) for x in plan_legs_s(scenario, plan, kinematics, profile)]
+
+    def robust(offsets: list[float], f: int) -> float:
+        worst = -math.inf
+        for d in (-margin_s, 0.0, margin_s):
+            trial = offsets.copy()
+            trial[f] += d
+            ad = fleet_ad(scenario, replace(plan, offsets_s=tuple(trial)), **kw).ad_s
+            worst = max(worst, ad)
+        return worst
+
+    offsets = list(plan.offsets_s)
+    best = max(robust(offsets, f) for f in range(1, plan.k))
+    for _ in range(passes):
+        for f in range(1, plan.k):
+            for q in range(steps):
+                trial = offsets.copy()
+                trial[f] = q * laps[f] / steps
+                ad = robust(trial, f)
+                if ad < best - 1e-9:
+                    best, offsets = ad, trial
+    return replace(plan, offsets_s=tuple(offsets))
+
+
+def locked(
+    scenario: Scenario,
+    plan: FleetPlan,
+    *,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+) -> FleetPlan:
+    """A plan of K different routes with its laps locked to one period
+    (:func:`lock_periods`) and its phases chosen (:func:`best_offsets`); ' locked' is
+    added to the strategy when either changed. One shared route is returned as is."""
+    if plan.k == 1 or len(set(plan.routes)) == 1:
+        return plan
+    out = lock_periods(scenario, plan, kinematics=kinematics, profile=profile)
+    out = best_offsets(scenario, out, kinematics=kinematics, profile=profile)
+    return replace(out, strategy=out.strategy + " locked") if out != plan else out
 
 
 # --------------------------------------------------------------------------- partition
@@ -483,11 +618,14 @@ def compare_fleet(
 __all__ = [
     "FLEET_STRATEGIES",
     "Topology",
+    "best_offsets",
     "check_fleet_size",
     "compare_fleet",
     "even_offsets",
     "fleet_row",
     "k_medoids",
+    "lock_periods",
+    "locked",
     "partition",
     "shared_route",
 ]
@@ -528,13 +666,16 @@ def best_or_given_plan(
     profile: VehicleProfile | None = None,
 ) -> FleetPlan:
     """The plan ``compile --uavs K`` compiles: :func:`plan_from_text` of ``--route``, else
-    the fleet strategy with the lowest AD (both under ``kinematics``)."""
+    the fleet strategy with the lowest AD (both under ``kinematics``). A plan of K
+    different routes is flown :func:`locked` (laps locked to one period, phases chosen):
+    the missions then keep the hand-over phase the plan scored."""
+    lock: dict[str, Any] = {"kinematics": kinematics, "profile": profile}
     if route_text is not None:
-        return plan_from_text(scenario, k, route_text, kinematics=kinematics, profile=profile)
+        plan = plan_from_text(scenario, k, route_text, kinematics=kinematics, profile=profile)
+        return locked(scenario, plan, **lock)
     best = best_cycle(scenario, seed=seed)
     kw = _kin_kwargs(kinematics, profile)
-    plans = [FLEET_STRATEGIES[name](scenario, k, seed=seed, best=best, **kw)
+    plans = [locked(scenario, FLEET_STRATEGIES[name](scenario, k, seed=seed, best=best, **kw),
+                    **lock)
              for name in FLEET_STRATEGIES]  # fmt: skip
-    return min(
-        plans, key=lambda p: fleet_ad(scenario, p, kinematics=kinematics, profile=profile).ad_s
-    )
+    return min(plans, key=lambda p: fleet_ad(scenario, p, **lock).ad_s)
