@@ -125,3 +125,30 @@ def test_validate_two_arducopters_passes_within_2_percent(two_copters, tmp_path)
     for v in res["vehicles"]:
         assert v["flown_visits"] == v["planned_visits"] == 24 and not v["error"], v
         assert abs(v["lap_gap"]) < 0.02 and abs(v["gap"]) < 0.02, v
+
+
+@pytest.mark.slow
+def test_locked_hand_over_plan_on_two_arducopters_passes(two_copters, tmp_path):
+    """Two routes, a hand-over at B: compile locks the laps (B,C,D,C slowed to 9.59 m/s so
+    that it laps exactly twice the shuttle A,B) and picks the phase; flown on two real
+    ArduCopters the phase holds and the fleet AD is within 2 % of the plan."""
+    a, b = two_copters
+    sc = scenario_10ms(tmp_path, 1)
+    out = tmp_path / "ho.waypoints"
+    c = mavferry("compile", str(sc), "--uavs", "2", "--route", "A,B;B,C,D,C", "--duration-s",
+                 "1200", "--kinematics", "multicopter", "-o", str(out))  # fmt: skip
+    assert c.returncode == 0, c.stderr
+    manifest = json.loads((tmp_path / "ho.fleet.json").read_text())
+    assert manifest["strategy"] == "given locked" and manifest["speeds_m_s"][1] < 10.0
+    p = mavferry("validate", str(sc), str(tmp_path / "ho.fleet.json"), "--uavs", "2",
+                 "--connect", f"{a.url};{b.url}", "--timeout", "20", "--json",
+                 timeout=300)  # fmt: skip
+    assert p.returncode in (0, 1), p.stderr[-3000:]
+    res = json.loads(p.stdout)
+    print(json.dumps({k: res[k] for k in ("planned_ad_s", "flown_ad_s", "gap", "wall_s")}))
+    for v in res["vehicles"]:
+        print(json.dumps(v))
+    assert res["verdict"] == "PASS" and abs(res["gap"]) < 0.02, res
+    assert [v["route"] for v in res["vehicles"]] == [["A", "B"], ["B", "C", "D", "C"]]
+    for v in res["vehicles"]:
+        assert v["flown_visits"] == v["planned_visits"] and abs(v["lap_gap"]) < 0.01, v
