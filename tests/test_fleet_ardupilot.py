@@ -15,12 +15,13 @@ import random
 import signal
 import socket
 import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from test_ardupilot import BINARY, DEFAULTS, HOME, _free, _ports, mavferry, scenario_10ms
+from test_ardupilot import BINARY, DEFAULTS, HOME, ROOT, _free, _ports, mavferry, scenario_10ms
 
 pytestmark = [
     pytest.mark.ardupilot,
@@ -152,3 +153,38 @@ def test_locked_hand_over_plan_on_two_arducopters_passes(two_copters, tmp_path):
     assert [v["route"] for v in res["vehicles"]] == [["A", "B"], ["B", "C", "D", "C"]]
     for v in res["vehicles"]:
         assert v["flown_visits"] == v["planned_visits"] and abs(v["lap_gap"]) < 0.01, v
+
+
+@pytest.mark.slow
+def test_a_copter_that_dies_mid_flight_is_named_and_the_other_reported(two_copters, tmp_path):
+    """SITL 2 is killed (by its PID) while both fly: vehicle 2 fails (its link goes silent),
+    vehicle 1 is followed to the end and reported, and the verdict names vehicle 2."""
+    a, b = two_copters
+    sc = scenario_10ms(tmp_path, 1)
+    out = tmp_path / "fleet.waypoints"
+    c = mavferry("compile", str(sc), "--uavs", "2", "--route", "A,B,C,D,C,B", "--laps", "3",
+                 "--kinematics", "multicopter", "-o", str(out))  # fmt: skip
+    assert c.returncode == 0, c.stderr
+    cmd = [sys.executable, "-m", "mavferry", "validate", str(sc),
+           str(tmp_path / "fleet.fleet.json"), "--uavs", "2", "--connect", f"{a.url};{b.url}",
+           "--timeout", "20", "--json"]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "COLUMNS": "200"}
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                          cwd=ROOT, env=env) as proc:  # fmt: skip
+        try:
+            # boots, uploads and arming take ~5-10 s of wall time, the 3 laps ~25-35 s: at
+            # 18 s vehicle 2 is in the air (its flown visits are printed, to see)
+            time.sleep(18.0)
+            b.stop()
+            stdout, stderr = proc.communicate(timeout=240)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    assert proc.returncode == 1 and stdout, (proc.returncode, stdout[-2000:], stderr[-3000:])
+    res = json.loads(stdout)
+    v1, v2 = res["vehicles"]
+    print(json.dumps({k: res[k] for k in ("verdict", "failed", "flown_ad_s", "notes")}))
+    print(json.dumps(v2))
+    assert res["failed"] == [2] and res["verdict"] == "FAIL (vehicle 2 failed)", res
+    assert v1["flown_visits"] == v1["planned_visits"] == 18 and not v1["error"], v1
+    assert v2["flown_visits"] < v2["planned_visits"] and v2["error"], v2

@@ -329,3 +329,33 @@ def _10ms_file(missions_dir, tmp_path):
     path = tmp_path / "network1-10ms.toml"
     path.write_text("\n".join(lines) + "\n")
     return str(path)
+
+
+def test_an_autopilot_that_closes_its_tcp_connection_is_one_line(capfd):
+    """A TCP autopilot that goes away (a SITL killed mid-flight): pymavlink alone prints
+    'EOF on TCP socket' to stdout on every read and carries on; the link fails at once
+    with one line instead (the fleet names that vehicle)."""
+    import socket
+    import threading
+
+    from mavferry.core.errors import MavferryError
+    from mavferry.link.driver import VehicleLink
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+
+    def accept_and_close() -> None:
+        conn, _ = server.accept()
+        conn.close()
+
+    t = threading.Thread(target=accept_and_close, daemon=True)
+    t.start()
+    try:
+        with pytest.raises(MavferryError, match="closed the connection") as exc:
+            VehicleLink.connect(f"tcp:127.0.0.1:{server.getsockname()[1]}", timeout=5)
+        assert exc.value.exit_code == 1
+    finally:
+        t.join(timeout=5)
+        server.close()
+    assert "EOF on TCP socket" not in capfd.readouterr().out

@@ -88,6 +88,15 @@ def open_connection(url: str, source_system: int, source_component: int, timeout
         raise MavferryError(f"cannot open {url}: {exc}", exit_code=1) from None
     conn.mav = mavlink.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)
     conn.mav.robust_parsing = True
+    if hasattr(conn, "handle_eof"):
+        # pymavlink's TCP client prints "EOF on TCP socket" to stdout on every read after the
+        # peer closed (a SITL that died) and carries on: a dead link would spam stdout (and a
+        # --json document) until the idle timeout. A closed connection is a failed link.
+        def closed() -> None:
+            raise MavferryError(f"the autopilot at {url} closed the connection", exit_code=1)
+
+        conn.handle_eof = closed
+        conn.handle_disconnect = closed
     return conn
 
 
