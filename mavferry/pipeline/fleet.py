@@ -16,8 +16,9 @@ every vehicle has finished (or failed: its error is kept, the others fly on).
 **One clock.** Every reached time is the vehicle's own clock (``time_boot_ms`` of the
 SYSTEM_TIME before it, :class:`mavferry.link.driver.VehicleLink`). K autopilots have K
 independent clocks: two SITL processes at the same ``--speedup`` do not advance at the
-same rate on a loaded machine (each runs as fast as its CPU share allows, 25–40× of
-40× measured), so wall time × speedup would put their events seconds apart. Each
+same rate on a loaded machine (each runs as fast as its CPU share allows: about 32× of
+a nominal 40× measured; nothing keeps two processes in step), so wall time × speedup
+would put their events seconds apart. Each
 vehicle's clock is therefore put on the fleet clock by one shift: its first reached
 cycle waypoint is placed at its planned time (start time + planned completion of its
 first visit; the single-ferry validate aligns on the first visit the same way). After
@@ -475,7 +476,7 @@ def validate_fleet(
                 raise MavferryError(
                     f"vehicles {other.spec.vehicle} ({other.url}) and {fl.spec.vehicle} "
                     f"({fl.url}) answer as the same system {sysid}: each vehicle needs its own "
-                    "system id (SYSID_THISMAV)"
+                    "system id (SYSID_THISMAV, MAV_SYSID since ArduPilot 4.7)"
                 )
             seen[sysid] = fl
         # 3. identity, timing model, plan; upload and verify
