@@ -196,6 +196,14 @@ def compile_fleet_cmd(
         "vehicles": vehicles_doc,
     }
     manifest_file.write_text(dumps_json(manifest, indent=2) + "\n")
+    if kinematics == "constant" and len(set(plan.routes)) > 1:
+        err_console.print(
+            "note: a hand-over plan under constant timing: its node-to-node laps ignore the "
+            "waypoint radius, so in flight each route's lap is off by its own amount and the "
+            "phase at the exchange nodes drifts (docs/fleet.md); --kinematics multicopter "
+            "plans on the law the vehicle flies",
+            markup=False, highlight=False, soft_wrap=True,
+        )  # fmt: skip
     if as_json:
         emit_json({"output": str(manifest_file), **manifest})
         return
