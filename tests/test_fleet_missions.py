@@ -359,3 +359,16 @@ def test_an_autopilot_that_closes_its_tcp_connection_is_one_line(capfd):
         t.join(timeout=5)
         server.close()
     assert "EOF on TCP socket" not in capfd.readouterr().out
+
+
+def test_lock_slows_from_the_speed_flown_not_the_one_commanded(network1):
+    """network1 commands 20 m/s; a default quad flies 10.05 (ANGLE_MAX 30°). Slowing the
+    command from 20 to 17 would change nothing under multicopter: the lock measures from
+    the cap, and the route it does not slow keeps the scenario's command."""
+    kin = "multicopter"
+    plan = locked(network1, plan_from_text(network1, 2, "A,B;B,C,D,C", kinematics=kin),
+                  kinematics=kin)  # fmt: skip
+    cap = network1.vehicle.cap_m_s
+    assert plan.speeds_m_s[0] == 20.0 and 0.85 * cap < plan.speeds_m_s[1] < cap
+    laps = [float(x.sum()) for x in plan_legs_s(network1, plan, kin)]
+    assert laps[1] == pytest.approx(2 * laps[0], rel=1e-9)

@@ -156,6 +156,10 @@ def lock_periods(
     (one shared route, or 41.2 / 82.5 s) are left as they are. FleetError when a route would
     have to slow by more than ``max_slowdown``."""
     v0 = scenario.uav.speed_m_s
+    # the speed flown: under multicopter a command above the cap flies at the cap, so the
+    # slowdown is measured from there
+    p = profile if profile is not None else scenario.vehicle
+    v_top = v0 if kinematics == "constant" else min(v0, p.cap_m_s)
     idx = plan.indices(scenario)
 
     def lap_at(f: int, v: float) -> float:
@@ -175,7 +179,7 @@ def lock_periods(
         if target <= lap * (1 + 1e-12):
             speeds.append(v0)
             continue
-        lo, hi = v0 * (1 - max_slowdown), v0  # lap(lo) must reach the target
+        lo, hi = v_top * (1 - max_slowdown), v_top  # lap(lo) must reach the target
         if lap_at(f, lo) < target:
             raise FleetError(
                 f"fleet plan: route {f + 1} ({','.join(plan.routes[f].nodes)}, lap {lap:.1f} s) "
@@ -188,7 +192,7 @@ def lock_periods(
                 lo = mid
             else:
                 hi = mid
-            if hi - lo <= 1e-13 * v0:
+            if hi - lo <= 1e-13 * v_top:
                 break
         speeds.append(hi)
     return replace(plan, speeds_m_s=tuple(speeds))
@@ -668,14 +672,23 @@ def best_or_given_plan(
     """The plan ``compile --uavs K`` compiles: :func:`plan_from_text` of ``--route``, else
     the fleet strategy with the lowest AD (both under ``kinematics``). A plan of K
     different routes is flown :func:`locked` (laps locked to one period, phases chosen):
-    the missions then keep the hand-over phase the plan scored."""
+    the missions then keep the hand-over phase the plan scored. Without ``--route``, a
+    strategy whose laps cannot be locked is no candidate; a given one is refused."""
     lock: dict[str, Any] = {"kinematics": kinematics, "profile": profile}
     if route_text is not None:
         plan = plan_from_text(scenario, k, route_text, kinematics=kinematics, profile=profile)
         return locked(scenario, plan, **lock)
     best = best_cycle(scenario, seed=seed)
     kw = _kin_kwargs(kinematics, profile)
-    plans = [locked(scenario, FLEET_STRATEGIES[name](scenario, k, seed=seed, best=best, **kw),
-                    **lock)
-             for name in FLEET_STRATEGIES]  # fmt: skip
+    plans, refused = [], []
+    for name in FLEET_STRATEGIES:
+        try:
+            plans.append(
+                locked(scenario, FLEET_STRATEGIES[name](scenario, k, seed=seed, best=best, **kw),
+                       **lock)
+            )  # fmt: skip
+        except FleetError as exc:  # laps too far apart to lock: not a candidate
+            refused.append(str(exc))
+    if not plans:
+        raise FleetError("; ".join(refused))
     return min(plans, key=lambda p: fleet_ad(scenario, p, **lock).ad_s)
