@@ -3,17 +3,26 @@ flying them on stubs (validate --uavs K) with PASS, a failed vehicle, and bad mi
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 
 import numpy as np
 import pytest
 
 from mavferry.cli import main
 from mavferry.core.route import Route
-from mavferry.dtn.fleet import FleetPlan, fleet_ad, replay_fleet
+from mavferry.dtn.fleet import (
+    FleetError,
+    FleetPlan,
+    fleet_ad,
+    plan_legs_s,
+    replay_fleet,
+    simulate_fleet_ad,
+)
 from mavferry.mission.fleet import compile_fleet, planned_fleet_timeline
 from mavferry.pipeline.fleet import load_fleet, validate_fleet
-from mavferry.planners.fleet import shared_route
+from mavferry.planners.fleet import lock_periods, locked, plan_from_text, shared_route
 
 
 def run(argv, capsys):
@@ -165,3 +174,201 @@ def test_fleet_output_names(missions_dir, tmp_path, capsys):
     assert code == 2 and "already exists" in err
     code, _, err = run(["validate", net, str(tmp_path / "f-1.waypoints"), "--uavs", "2"], capsys)
     assert code == 2 and "takes the .fleet.json manifest" in err
+
+
+@pytest.mark.sitl
+def test_multicopter_fleet_compiles_and_flies_on_its_own_timing(missions_dir, tmp_path, capsys):
+    """compile --uavs 2 --kinematics multicopter: starts and laps under the multicopter
+    law; validate (kinematics from the manifest) flies both stubs on it and PASSes, with a
+    figure per vehicle."""
+    net = str(missions_dir / "network1.toml")
+    out = tmp_path / "mc.waypoints"
+    code, _, err = run(
+        ["compile", net, "--uavs", "2", "--route", "A,B,C,D,C,B", "--laps", "8",
+         "--kinematics", "multicopter", "-o", str(out), "--json"],
+        capsys,
+    )  # fmt: skip
+    assert code in (0, None), err
+    manifest = json.loads((tmp_path / "mc.fleet.json").read_text())
+    assert manifest["kinematics"] == "multicopter"
+    laps = [v["lap_time_s"] for v in manifest["vehicles"]]
+    assert laps[0] == pytest.approx(laps[1]) and laps[0] > 250  # constant: 123.7 s
+    # half a lap apart on the cycle; vehicle 2 climbs 10 m higher first (4 s at 2.5 m/s)
+    starts = [v["start_s"] for v in manifest["vehicles"]]
+    assert starts[0] - starts[1] == pytest.approx(laps[0] / 2 + 10 / 2.5, abs=0.05)
+    code, out_json, err = run(
+        ["validate", net, str(tmp_path / "mc.fleet.json"), "--uavs", "2", "--json"], capsys
+    )
+    assert code in (0, None), err
+    doc = json.loads(out_json)
+    assert doc["kinematics"] == "multicopter" and doc["verdict"] == "PASS"
+    assert abs(doc["gap"]) < 0.005
+    for v in doc["vehicles"]:
+        assert v["kinematics"] == "multicopter" and v["planned_delivered"] > 0
+        assert abs(v["gap"]) < 0.01 and abs(v["lap_gap"]) < 0.005
+
+
+@pytest.mark.sitl
+def test_a_vehicle_that_fails_mid_flight_is_named(network1, tmp_path, capsys):
+    """Vehicle 2's pack runs out mid-mission (the stub crashes it): vehicle 1's flight is
+    still reported whole, the verdict names vehicle 2."""
+    code, _, err = run(
+        ["compile", network1.source, "--uavs", "2", "--route", "A,B,C,D,C,B", "--laps", "10",
+         "-o", str(tmp_path / "m.waypoints")],
+        capsys,
+    )  # fmt: skip
+    assert code in (0, None), err
+    specs = load_fleet(tmp_path / "m.fleet.json", network1, 2)
+    res = validate_fleet(network1, specs, stub_args={2: ("--battery-mah", "1500")})
+    assert res.failed == [2] and res.verdict == "FAIL (vehicle 2 failed)"
+    v1, v2 = res.vehicles
+    assert v1.flown_visits == v1.planned_visits == 60 and not v1.error
+    assert 0 < v2.flown_visits < v2.planned_visits and "of 60 cycle waypoints" in v2.error
+    assert math.isfinite(res.flown.ad_s) and math.isfinite(v1.flown_ad_s)
+    assert any("only what the vehicles that flew" in n for n in res.notes)
+
+
+@pytest.mark.sitl
+def test_two_autopilots_with_one_system_id_are_refused(network1, tmp_path, capsys, start_stub):
+    code, _, err = run(
+        ["compile", network1.source, "--uavs", "2", "--route", "A,B,C,D,C,B", "--laps", "5",
+         "-o", str(tmp_path / "m.waypoints")],
+        capsys,
+    )  # fmt: skip
+    assert code in (0, None), err
+    a, b = start_stub(), start_stub()  # both answer as system 1
+    manifest = str(tmp_path / "m.fleet.json")
+    code, out, err = run(
+        ["validate", network1.source, manifest, "--uavs", "2", "--connect", f"{a.url};{b.url}"],
+        capsys,
+    )
+    assert code == 2 and not out, err
+    assert len(err.strip().splitlines()) == 1
+    assert "answer as the same system 1" in err and "SYSID_THISMAV" in err
+    code, _, err = run(
+        ["validate", network1.source, manifest, "--uavs", "2", "--connect", a.url], capsys
+    )
+    assert code == 2 and "needs 2 autopilots separated by ';'" in err
+
+
+# ---- hand-over plans: laps locked to one period, phases chosen (issue 17, item 4) ----
+
+
+def _n1_10ms(network1):
+    return dataclasses.replace(network1, uav=dataclasses.replace(network1.uav, speed_m_s=10.0))
+
+
+def test_locked_hand_over_plan_is_periodic_and_its_missions_fly_its_phase(network1):
+    """Under multicopter the shuttle A,B laps 90.2 s and B,C,D,C 173.9 s: not 2:1, so the
+    hand-over at B drifts through every phase. Locked, B,C,D,C is slowed to lap exactly
+    twice the shuttle; the schedule is periodic (the referee exact over one period, and
+    the event simulation agrees), the phase is chosen, and the compiled missions' planned
+    replay is the referee's figure."""
+    sc = _n1_10ms(network1)
+    kin = "multicopter"
+    given = plan_from_text(sc, 2, "A,B;B,C,D,C", kinematics=kin)
+    free = fleet_ad(sc, given, kinematics=kin)
+    assert not free.periodic
+    plan = locked(sc, given, kinematics=kin)
+    assert plan.strategy == "given locked" and plan.speeds_m_s[0] == 10.0
+    assert 0.9 < plan.speeds_m_s[1] / 10.0 < 0.97
+    laps = [float(x.sum()) for x in plan_legs_s(sc, plan, kin)]
+    assert laps[1] == pytest.approx(2 * laps[0], rel=1e-9)
+    ref = fleet_ad(sc, plan, kinematics=kin)
+    assert ref.periodic and ref.ad_s < free.ad_s  # the chosen phase beats the drift's average
+    sim = simulate_fleet_ad(sc, plan, laps=300, seed=3, kinematics=kin)
+    assert abs(sim.ad_s - ref.ad_s) < 2.5 * sim.ci95_s
+    vehicles = compile_fleet(sc, plan, duration_s=30_000, kinematics=kin)
+    assert [v.speed_m_s for v in vehicles] == list(plan.speeds_m_s)
+    ferries, nodes, times = planned_fleet_timeline(sc, vehicles)
+    start = max(times[ferries == f].min() for f in range(2)) + laps[1]
+    end = min(times[ferries == f].max() for f in range(2)) - 2 * laps[1]
+    rep = replay_fleet(ferries, nodes, times, sc.rate_matrix, start_s=start, end_s=end,
+                       rng=np.random.default_rng(2))  # fmt: skip
+    assert abs(rep.ad_s - ref.ad_s) < 2.5 * rep.ci95_s, (rep, ref.ad_s)
+
+
+def test_laps_that_cannot_lock_within_the_slowdown_are_refused(network1):
+    sc = _n1_10ms(network1)
+    plan = plan_from_text(sc, 2, "A,B;B,C,D,C", kinematics="multicopter")
+    with pytest.raises(FleetError, match="cannot be slowed"):
+        lock_periods(sc, plan, kinematics="multicopter", max_slowdown=0.01)
+
+
+@pytest.mark.sitl
+def test_hand_over_plan_on_stubs_multicopter_passes_constant_drifts(missions_dir, tmp_path,
+                                                                    capsys):  # fmt: skip
+    """The two-route plan that FAILs under constant timing (its ideal node-to-node laps
+    are 0.4 s per reversal longer than any vehicle flies: the phase at B drifts) PASSes
+    locked under multicopter, whose law includes the waypoint radius."""
+    sc = _10ms_file(missions_dir, tmp_path)
+    for kin, passes in (("multicopter", True), ("constant", False)):
+        out = tmp_path / f"{kin}.waypoints"
+        code, _, err = run(
+            ["compile", sc, "--uavs", "2", "--route", "A,B;B,C,D,C", "--duration-s", "4000",
+             "--kinematics", kin, "-o", str(out)],
+            capsys,
+        )  # fmt: skip
+        assert code in (0, None), err
+        code, out_json, err = run(
+            ["validate", sc, str(tmp_path / f"{kin}.fleet.json"), "--uavs", "2", "--json"],
+            capsys,
+        )
+        doc = json.loads(out_json)
+        assert doc["kinematics"] == kin
+        if passes:
+            assert code in (0, None) and doc["verdict"] == "PASS" and abs(doc["gap"]) < 0.005
+        else:
+            assert code == 1 and doc["verdict"] == "FAIL" and abs(doc["gap"]) > 0.02, doc
+            assert any("drifts" in n for n in doc["notes"]), doc["notes"]
+
+
+def _10ms_file(missions_dir, tmp_path):
+    text = (missions_dir / "network1.toml").read_text()
+    lines = ["speed_m_s = 10.0" if ln.startswith("speed_m_s") else ln for ln in text.splitlines()]
+    path = tmp_path / "network1-10ms.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+def test_an_autopilot_that_closes_its_tcp_connection_is_one_line(capfd):
+    """A TCP autopilot that goes away (a SITL killed mid-flight): pymavlink alone prints
+    'EOF on TCP socket' to stdout on every read and carries on; the link fails at once
+    with one line instead (the fleet names that vehicle)."""
+    import socket
+    import threading
+
+    from mavferry.core.errors import MavferryError
+    from mavferry.link.driver import VehicleLink
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+
+    def accept_and_close() -> None:
+        conn, _ = server.accept()
+        conn.close()
+
+    t = threading.Thread(target=accept_and_close, daemon=True)
+    t.start()
+    try:
+        with pytest.raises(MavferryError, match="closed the connection") as exc:
+            VehicleLink.connect(f"tcp:127.0.0.1:{server.getsockname()[1]}", timeout=5)
+        assert exc.value.exit_code == 1
+    finally:
+        t.join(timeout=5)
+        server.close()
+    assert "EOF on TCP socket" not in capfd.readouterr().out
+
+
+def test_lock_slows_from_the_speed_flown_not_the_one_commanded(network1):
+    """network1 commands 20 m/s; a default quad flies 10.05 (ANGLE_MAX 30°). Slowing the
+    command from 20 to 17 would change nothing under multicopter: the lock measures from
+    the cap, and the route it does not slow keeps the scenario's command."""
+    kin = "multicopter"
+    plan = locked(network1, plan_from_text(network1, 2, "A,B;B,C,D,C", kinematics=kin),
+                  kinematics=kin)  # fmt: skip
+    cap = network1.vehicle.cap_m_s
+    assert plan.speeds_m_s[0] == 20.0 and 0.85 * cap < plan.speeds_m_s[1] < cap
+    laps = [float(x.sum()) for x in plan_legs_s(network1, plan, kin)]
+    assert laps[1] == pytest.approx(2 * laps[0], rel=1e-9)

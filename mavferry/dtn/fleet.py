@@ -55,19 +55,32 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.metrics import t975
+from mavferry.timing.legs import cycle_times
 
 #: Visits of one node closer in time than this are simultaneous (one exchange).
 SIMULTANEOUS_S = 1e-9
 #: Laps that agree to this relative tolerance make a periodic schedule.
 PERIODIC_RTOL = 1e-12
+#: Laps whose ratio to the longest is an integer to this relative tolerance make a schedule
+#: periodic with the longest lap (a drift of 1e-9 of a period per period: nil over one).
+COMMENSURATE_RTOL = 1e-9
+
+
+def commensurate(laps_s: Sequence[float]) -> bool:
+    """True when the longest lap is a whole multiple of every lap (to COMMENSURATE_RTOL)."""
+    top = max(laps_s)
+    return all(
+        abs(top / lap - round(top / lap)) <= COMMENSURATE_RTOL * (top / lap) for lap in laps_s
+    )
 
 
 class FleetError(MavferryError):
@@ -80,11 +93,15 @@ class FleetPlan:
 
     ``offsets_s[f]`` is ferry f's phase: its visit of ``routes[f].nodes[0]``
     completes at that time (mod its lap). ``strategy`` names the planner.
+    ``speeds_m_s[f]``, when given, is ferry f's commanded cruise speed (default: the
+    scenario's ``speed_m_s`` for every ferry): a route slowed so that the laps of K
+    routes are commensurate (``planners.fleet.lock_periods``).
     """
 
     routes: tuple[Route, ...]
     offsets_s: tuple[float, ...]
     strategy: str = "given"
+    speeds_m_s: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.routes:
@@ -96,6 +113,13 @@ class FleetPlan:
         for f, off in enumerate(self.offsets_s):
             if not math.isfinite(off):
                 raise FleetError(f"fleet plan: offsets_s[{f}] = {off} is not finite")
+        if self.speeds_m_s and len(self.speeds_m_s) != len(self.routes):
+            raise FleetError(
+                f"fleet plan: {len(self.routes)} routes but {len(self.speeds_m_s)} speeds"
+            )
+        for f, v in enumerate(self.speeds_m_s):
+            if not (math.isfinite(v) and v > 0):
+                raise FleetError(f"fleet plan: speeds_m_s[{f}] = {v} must be > 0")
 
     @property
     def k(self) -> int:
@@ -111,13 +135,47 @@ class FleetPlan:
             raise FleetError(f"fleet plan: no ferry visits {', '.join(missing)}")
         return idx
 
+    def speed_of(self, scenario: Scenario, f: int) -> float:
+        """Ferry f's cruise speed (m/s)."""
+        return self.speeds_m_s[f] if self.speeds_m_s else scenario.uav.speed_m_s
+
     def to_json(self) -> dict[str, object]:
-        """``routes`` (lists of node ids), ``offsets_s``, ``strategy``."""
-        return {
+        """``routes`` (lists of node ids), ``offsets_s``, ``strategy`` (and ``speeds_m_s``
+        when the plan sets them)."""
+        out: dict[str, object] = {
             "strategy": self.strategy,
             "routes": [list(r.nodes) for r in self.routes],
             "offsets_s": list(self.offsets_s),
         }
+        if self.speeds_m_s:
+            out["speeds_m_s"] = list(self.speeds_m_s)
+        return out
+
+
+def at_speed(scenario: Scenario, speed_m_s: float) -> Scenario:
+    """``scenario`` with its ferry's cruise speed set to ``speed_m_s`` (itself when equal)."""
+    if speed_m_s == scenario.uav.speed_m_s:
+        return scenario
+    return replace(scenario, uav=replace(scenario.uav, speed_m_s=speed_m_s))
+
+
+def plan_legs_s(
+    scenario: Scenario,
+    plan: FleetPlan,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
+) -> list[np.ndarray]:
+    """Each route's leg durations under ``kinematics``, at that ferry's speed."""
+    idx = plan.indices(scenario)
+    if not plan.speeds_m_s:
+        return lap_times_s(scenario, idx, None, kinematics, profile)
+    return [
+        np.asarray(
+            cycle_times(at_speed(scenario, plan.speed_of(scenario, f)), kinematics, profile)
+            .durations_s(route), dtype=float,
+        )
+        for f, route in enumerate(idx)
+    ]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -141,16 +199,16 @@ def lap_times_s(
     scenario: Scenario,
     idx: Sequence[Sequence[int]],
     leg_durations_s: Sequence[Sequence[float]] | None = None,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> list[np.ndarray]:
-    """Leg durations of each route (default: the scenario's ``leg_time_s``)."""
-    out = []
-    for f, route in enumerate(idx):
-        if leg_durations_s is not None:
-            out.append(np.asarray(leg_durations_s[f], dtype=float))
-        else:
-            arr = np.asarray(route, dtype=np.intp)
-            out.append(np.asarray(scenario.leg_time_s[arr, np.roll(arr, -1)], dtype=float))
-    return out
+    """Leg durations of each route: ``leg_durations_s`` when given, else each cycle's legs
+    under ``kinematics`` (:class:`mavferry.timing.legs.CycleTimes`: the scenario's
+    ``leg_time_s`` under ``constant``; corners, cap and holds under ``multicopter``)."""
+    if leg_durations_s is not None:
+        return [np.asarray(leg_durations_s[f], dtype=float) for f in range(len(idx))]
+    times = cycle_times(scenario, kinematics, profile)
+    return [np.asarray(times.durations_s(route), dtype=float) for route in idx]
 
 
 def fleet_timeline(
@@ -267,15 +325,22 @@ def fleet_ad(
     *,
     leg_durations_s: Sequence[Sequence[float]] | None = None,
     horizon_laps: int = 400,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> FleetAD:
     """Steady-state AD of the fleet plan under earliest-arrival routing (module docstring).
 
-    ``leg_durations_s[f][k]``: leg k of route f under another timing model (default the
-    scenario's ``leg_time_s``). Periodic schedules are exact over one period; otherwise
-    the window is ``horizon_laps`` of the longest lap.
+    ``leg_durations_s[f][k]``: leg k of route f, given (default: route f's legs under
+    ``kinematics`` and ``profile`` at ferry f's speed, :func:`plan_legs_s`). Periodic
+    schedules (equal laps, or laps that divide the longest: :func:`commensurate`) are exact
+    over one period; otherwise the window is ``horizon_laps`` of the longest lap.
     """
     idx = plan.indices(scenario)
-    legs = lap_times_s(scenario, idx, leg_durations_s)
+    legs = (
+        lap_times_s(scenario, idx, leg_durations_s)
+        if leg_durations_s is not None
+        else plan_legs_s(scenario, plan, kinematics, profile)
+    )
     n, k = scenario.n, plan.k
     lam = scenario.rate_matrix
     laps = [float(leg.sum()) for leg in legs]
@@ -285,6 +350,8 @@ def fleet_ad(
     l_max = max(laps)
     periodic = all(abs(lap - laps[0]) <= PERIODIC_RTOL * laps[0] for lap in laps)
     window = laps[0] if periodic else horizon_laps * l_max
+    if not periodic and commensurate(laps):  # every lap divides the longest: period l_max
+        periodic, window = True, l_max
     w0, w1 = 0.0, window
     # journeys need at most one lap of each ferry on a chain of K ferries after leaving
     tail = (k + 1) * l_max + l_max
@@ -346,6 +413,11 @@ class FleetSimResult:
     ci95_s: float
     messages: int
     delivered: int
+    ferry_ad_s: tuple[float, ...] = ()
+    """Per ferry: the mean delay of the messages it delivered (nan: it delivered none)."""
+    ferry_delivered: tuple[int, ...] = ()
+    """Per ferry: how many messages it delivered (the ferry aboard at the first reached visit
+    of the destination; the lowest-numbered one when several are)."""
 
     @property
     def delivery_ratio(self) -> float:
@@ -361,8 +433,11 @@ def simulate_fleet_ad(
     seed: int = 0,
     leg_durations_s: Sequence[Sequence[float]] | None = None,
     batches: int = 30,
+    kinematics: Kinematics = "constant",
+    profile: VehicleProfile | None = None,
 ) -> FleetSimResult:
-    """Seeded Poisson messages over ``laps`` longest laps, each routed by a forward scan.
+    """Seeded Poisson messages over ``laps`` longest laps, each routed by a forward scan
+    (legs as in :func:`fleet_ad`).
 
     Independent of :func:`fleet_ad`'s backward sweep: for each visit that picks up
     messages, the journeys are found forward in time (label setting: a node store or
@@ -370,7 +445,11 @@ def simulate_fleet_ad(
     delay is the first reached visit of its destination minus its generation time.
     """
     idx = plan.indices(scenario)
-    legs = lap_times_s(scenario, idx, leg_durations_s)
+    legs = (
+        lap_times_s(scenario, idx, leg_durations_s)
+        if leg_durations_s is not None
+        else plan_legs_s(scenario, plan, kinematics, profile)
+    )
     l_max = max(float(leg.sum()) for leg in legs)
     w1 = laps * l_max
     tail = (plan.k + 2) * l_max
@@ -392,12 +471,14 @@ def replay_fleet(
     end_s: float,
     rng: np.random.Generator,
     batches: int = 30,
+    k: int | None = None,
 ) -> FleetSimResult:
     """Replay seeded Poisson traffic generated over [start_s, end_s] on a fleet's visit
     timeline (ferry, node, time: any order), each message on its earliest-arrival
     journey (a forward label scan from the visit that picks it up). Messages with no
     journey on the timeline count as undelivered. The same ``rng`` state gives the
-    same messages on any timeline (draws do not depend on it): planned vs flown."""
+    same messages on any timeline (draws do not depend on it): planned vs flown.
+    ``k`` ferries are reported per ferry (default: the highest ferry number + 1)."""
     order = np.lexsort((nodes, times))
     ferries, nodes, times = ferries[order], nodes[order], times[order]
     n = rates.shape[0]
@@ -405,12 +486,13 @@ def replay_fleet(
     g_node = np.array([nodes[s] for s, _ in groups], dtype=np.intp)
     g_time = np.array([times[s] for s, _ in groups])
     g_ferries = [set(int(f) for f in ferries[s:e]) for s, e in groups]
-    gen_all, delay_all = [], []
+    n_ferries = k if k is not None else (int(ferries.max()) + 1 if len(ferries) else 0)
+    gen_all, delay_all, by_all = [], [], []
     generated = 0
     span = end_s - start_s
     for i in range(n):
         own = np.flatnonzero(g_node == i)
-        cache: dict[int, np.ndarray] = {}
+        cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         for j in range(n):
             if i == j or rates[i, j] <= 0:
                 continue
@@ -419,18 +501,26 @@ def replay_fleet(
             gen = rng.uniform(start_s, end_s, size=count)
             pos = np.searchsorted(g_time[own], gen - SIMULTANEOUS_S / 2, side="left")
             arr = np.full(count, np.inf)
+            by = np.full(count, -1, dtype=np.intp)
             for q in np.flatnonzero(pos < len(own)):
                 g = int(own[pos[q]])
                 if g not in cache:
                     cache[g] = _forward(g, n, g_node, g_time, g_ferries)
-                arr[q] = cache[g][j]
+                arr[q] = cache[g][0][j]
+                by[q] = cache[g][1][j]
             ok = np.isfinite(arr)
             gen_all.append(gen[ok])
             delay_all.append(arr[ok] - gen[ok])
+            by_all.append(by[ok])
     gen_t = np.concatenate(gen_all) if gen_all else np.zeros(0)
     delays = np.concatenate(delay_all) if delay_all else np.zeros(0)
+    by_t = np.concatenate(by_all) if by_all else np.zeros(0, dtype=np.intp)
+    per_n = tuple(int((by_t == f).sum()) for f in range(n_ferries))
+    per_ad = tuple(
+        float(delays[by_t == f].mean()) if per_n[f] else math.nan for f in range(n_ferries)
+    )
     if len(delays) == 0:
-        return FleetSimResult(math.nan, math.nan, generated, 0)
+        return FleetSimResult(math.nan, math.nan, generated, 0, per_ad, per_n)
     slot = np.minimum(((gen_t - start_s) / span * batches).astype(int), batches - 1)
     counts = np.bincount(slot, minlength=batches)
     means = np.bincount(slot, weights=delays, minlength=batches)[counts > 0] / counts[counts > 0]
@@ -439,31 +529,36 @@ def replay_fleet(
         if len(means) > 1
         else math.inf
     )
-    return FleetSimResult(float(delays.mean()), ci, generated, len(delays))
+    return FleetSimResult(float(delays.mean()), ci, generated, len(delays), per_ad, per_n)
 
 
 def _forward(
     g0: int, n: int, g_node: np.ndarray, g_time: np.ndarray, g_ferries: list[set[int]]
-) -> np.ndarray:
-    """Earliest arrival at every node of a message at node ``g_node[g0]`` from exchange g0."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """Earliest arrival at every node of a message at node ``g_node[g0]`` from exchange g0,
+    and the ferry that delivers there (-1 at the source)."""
     arrive = np.full(n, np.inf)
+    by = np.full(n, -1, dtype=np.intp)
     at_nodes = {int(g_node[g0])}
     aboard: set[int] = set()
     left = n - 1
     for g in range(g0, len(g_node)):
         v = int(g_node[g])
         fs = g_ferries[g]
-        if v in at_nodes or aboard & fs:
+        carriers = aboard & fs
+        if v in at_nodes or carriers:
             if v not in at_nodes:
                 at_nodes.add(v)
                 if math.isinf(arrive[v]):
                     arrive[v] = g_time[g]
+                    by[v] = min(carriers)
                     left -= 1
             aboard |= fs
             if left == 0:
                 break
     arrive[int(g_node[g0])] = g_time[g0]
-    return arrive
+    by[int(g_node[g0])] = -1
+    return arrive, by
 
 
 __all__ = [
@@ -471,11 +566,14 @@ __all__ = [
     "FleetError",
     "FleetPlan",
     "FleetSimResult",
+    "at_speed",
     "check_connected",
+    "commensurate",
     "earliest_arrivals",
     "fleet_ad",
     "fleet_lower_bound_s",
     "fleet_timeline",
+    "plan_legs_s",
     "replay_fleet",
     "simulate_fleet_ad",
 ]
