@@ -9,7 +9,7 @@ that model; the saved model records it and ``--load`` re-extracts under it.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -25,6 +25,7 @@ from mavferry.cli.options import (
     kinematics_of,
     scenario_of,
 )
+from mavferry.cli.plan import UavsOpt
 from mavferry.core.errors import MavferryError
 from mavferry.core.vehicle import Kinematics
 from mavferry.pipeline.train import (
@@ -33,8 +34,12 @@ from mavferry.pipeline.train import (
     reextract_and_compare,
     save_outputs,
     train_and_compare,
+    train_fleet,
 )
 from mavferry.planners.compare import sim_laps_note
+
+if TYPE_CHECKING:
+    from mavferry.learners.fleet_td0 import FleetComparison
 
 TrainKinematicsOpt = Annotated[
     KinematicsChoice | None,
@@ -83,10 +88,23 @@ def train_cmd(
     kinematics: TrainKinematicsOpt = None,
     vehicle: VehicleOpt = None,
     wpnav_radius_m: WpnavRadiusOpt = None,
+    uavs: UavsOpt = None,
 ) -> None:
-    """Train a learner, extract its route and compare it with the baselines."""
+    """Train a learner, extract its route and compare it with the baselines (with --uavs K:
+    td0 for K ferries against every fleet strategy)."""
     algo = algo_opt.value
     kin_opt = None if kinematics is None else kinematics_of(kinematics)
+    if (k := _fleet_k(scenario, uavs, load, vehicle)) is not None:
+        refuse_fleet_options(
+            k, algo=algo, out=out, polish=polish_opt, kinematics=kin_opt, load=load
+        )
+        assert scenario is not None
+        _print_fleet(
+            train_fleet(scenario_of(scenario, vehicle), k, episodes=episodes, seed=seed,
+                        laps=sim_laps, progress=True),
+            as_json,
+        )  # fmt: skip
+        return
     if load is not None:
         saved = load_saved(load, scenario)
         sc = scenario_of(saved.scenario_arg, vehicle)
@@ -152,3 +170,82 @@ def train_cmd(
     )
     if out is not None and load is None:
         con.print(f"wrote {out}/ ({', '.join(output_files(algo))})")
+
+
+def _fleet_k(
+    scenario: str | None, uavs: int | None, load: Path | None, vehicle: Path | None
+) -> int | None:
+    """K for ``train --uavs K`` (or the scenario's ``[fleet] uavs``), None for today's
+    single-ferry train (K = 1)."""
+    if load is not None or scenario is None:
+        if uavs is not None and uavs != 1:
+            raise MavferryError(f"--uavs {uavs}: not with --load (train --uavs saves no model)")
+        return None
+    sc = scenario_of(scenario, vehicle)
+    k = sc.uavs if uavs is None else uavs
+    if k == 1:
+        return None
+    from mavferry.planners.fleet import check_fleet_size
+
+    check_fleet_size(sc, k)
+    return k
+
+
+def refuse_fleet_options(
+    k: int,
+    *,
+    algo: str,
+    out: Path | None,
+    polish: bool,
+    kinematics: Kinematics | None,
+    load: Path | None,
+) -> None:
+    """One line (exit 2) for what ``train --uavs K`` does not do."""
+    if algo != "td0":
+        raise MavferryError(f"--uavs {k}: only --algo td0 learns for a fleet ({algo} does not)")
+    for flag, given in (("--out", out is not None), ("--polish", polish), ("--load", load)):
+        if given:
+            raise MavferryError(f"--uavs {k}: {flag} is not supported for a fleet yet")
+    if kinematics not in (None, "constant"):
+        raise MavferryError(
+            f"--uavs {k}: fleet plans are scored on the constant model only "
+            "(--kinematics multicopter is not supported for fleets yet)"
+        )
+
+
+def _print_fleet(rep: FleetComparison, as_json: bool) -> None:
+    learned = rep.learned
+    warning = learned["warning"]
+    if as_json:
+        if warning is not None:
+            err_console.print(warning, markup=False, highlight=False, soft_wrap=True)
+        emit_json(rep.to_json())
+        return
+    con = out_console(as_json)
+    if warning is not None:
+        con.print(warning, markup=False, highlight=False, soft_wrap=True)
+    best = min(r["ad_s"] for r in rep.planners)
+
+    def sim(r: dict[str, Any]) -> str:
+        return "-" if r["sim_ad_s"] is None else f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}"
+
+    con.print(
+        table(
+            f"{rep.scenario.name}: td0 for {rep.uavs} ferries (seed {rep.seed}) vs the fleet "
+            f"strategies, K-ferry lower bound {rep.lower_bound_s:.2f} s",
+            ["strategy", "routes", "offsets s", "AD s", "sim AD s (±95%)", "AD/LB_K",
+             "AD/best planner", "plan s"],
+            [
+                [r["strategy"], " | ".join(",".join(x) for x in r["routes"]),
+                 ",".join(f"{x:.1f}" for x in r["offsets_s"]), f"{r['ad_s']:.2f}", sim(r),
+                 f"{r['vs_lower_bound']:.2f}", f"{r['ad_s'] / best:.3f}", f"{r['plan_s']:.1f}"]
+                for r in [learned, *rep.planners]
+            ],
+        )
+    )  # fmt: skip
+    con.print(
+        f"learned plan: {learned['extraction']}; warm start {learned['reference']['strategy']} "
+        f"{learned['reference_ad_s']:.2f} s (learned/warm start {learned['vs_reference']:.3f}); "
+        f"train wall time {learned['train_s']:.1f} s (warm-start planning included)",
+        markup=False, highlight=False, soft_wrap=True,
+    )  # fmt: skip

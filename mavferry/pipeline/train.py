@@ -14,7 +14,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mavferry.core.errors import MavferryError
 from mavferry.core.io import dumps_json
@@ -29,6 +29,9 @@ from mavferry.pipeline import plots
 from mavferry.planners.compare import route_row
 from mavferry.planners.extract import Extraction, extract_route
 from mavferry.timing.legs import lower_bound_under
+
+if TYPE_CHECKING:
+    from mavferry.learners.fleet_td0 import FleetComparison
 
 #: Files ``train --out`` writes next to the learner's model files.
 OUT_FILES = ("route.json", "metrics.json", "learning_curve.png")
@@ -383,6 +386,41 @@ def save_outputs(out: Path, report: TrainReport, *, scenario_arg: str) -> list[P
     return written
 
 
+def train_fleet(
+    scenario: Scenario,
+    k: int,
+    *,
+    episodes: int | None = None,
+    seed: int = 0,
+    laps: int = 400,
+    progress: bool = False,
+) -> FleetComparison:
+    """``train --uavs K``: the decentralised td0 for K ferries next to every fleet planner
+    (:func:`mavferry.learners.fleet_td0.compare_learned`); a tqdm bar when ``progress``."""
+    from mavferry.learners.fleet_td0 import FleetTD0Config, compare_learned
+
+    cfg = (
+        FleetTD0Config(seed=seed)
+        if episodes is None
+        else FleetTD0Config(episodes=episodes, seed=seed)
+    )
+    bar: Any = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.episodes, file=sys.stderr, unit="ep", desc=f"td0 x{k} {scenario.name}")
+
+    def tick(done: int, total: int, eps: float, ret: float) -> None:
+        if bar is not None:
+            bar.update(done - bar.n)
+
+    try:
+        return compare_learned(scenario, k, cfg, laps=laps, progress=tick)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
 __all__ = [
     "OUT_FILES",
     "SavedRun",
@@ -398,4 +436,5 @@ __all__ = [
     "run_training",
     "save_outputs",
     "train_and_compare",
+    "train_fleet",
 ]

@@ -1,0 +1,816 @@
+"""Decentralised TD(0) for K ferries (issue 17 item 3c): the seed's learner, one per ferry,
+on shared buffers.
+
+K ferries fly over one network and share its buffers. The environment is
+event-driven (:class:`FleetSim`): the next event is the next arrival of *any*
+ferry; that ferry exchanges at its node (delivers what it carries for it, picks up
+everything the node holds) and **decides its next node alone, on the shared state**
+(waiting counts per pair, what every ferry carries, where every other ferry is
+flying and when it gets there). Every ferry uses the same policy and weights.
+
+**Warm start (the reference plan).** Each ferry f has a reference cycle ρ_f and a
+phase on it: the planners' best *shared* fleet plan (``shared``, ``shared-K`` or
+``shared-tsp``, whichever has the lowest fleet AD: K ferries on one cycle at even
+offsets; :func:`reference_plan`). Its planning time counts in ``train_s``.
+
+**Value** (seed eq. 12): V(x) = w·ψ(x), four features of a *post-decision* state x
+(the shared state with the deciding ferry committed to its next node), computed on
+the **joint continuation**: every ferry flies to the node it is bound for and then
+follows its ρ from that node's next phase. On that timeline of visits (of all K
+ferries, up to the horizon H where e^{−βH} = 1e−3)
+
+    ψ₁ = c Σ_ij waiting_ij g(d_ij)      d_ij: the first visit of i by any ferry, then that
+                                        ferry's next visit of j (its ride)
+    ψ₂ = c Σ_f Σ_j aboard_fj g(d_fj)    d_fj: ferry f's next visit of j
+    ψ₃ = −c · (discounted eq. 6 cost of the traffic not yet generated: a message born at i
+         in the gap before a visit is picked up by it and rides that ferry to j)
+    ψ₄ = 1
+    with g(x) = (1 − e^{−βx}) / β and c = 1 / (F · mean_leg²) (as in
+    :mod:`mavferry.learners.anchored`).
+
+Under eq. 6 a message not delivered for τ seconds costs g(τ), so w = (−1, −1, 1, 0)
+is the exact value (up to the horizon) of the fleet flying the reference from x on
+the expected-count model — the learner starts there (``warm=True``). The features do
+not grow with N, and they see the *other* ferries: a node another ferry reaches soon
+is cheap to leave, a node it has just emptied is worth little, and bunching up behind
+another ferry makes ψ₃ worse — which is how ferries learn to spread out.
+
+**Policy** (eq. 7 as a post-decision look-ahead): the ferry that arrives chooses
+``argmax_k w·ψ(x_k)`` over its candidates k (ρ_f's successors of its node plus the
+``candidates`` nearest nodes that ρ_f visits), where x_k is the state with it bound
+for k, arriving after t_k, then following ρ_f from k's next phase; ε-greedy while
+training. With a reference this is a policy-improvement step over the reference plan,
+taken by each ferry when it reaches a node.
+
+**Learning** (eq. 8/13 on the semi-MDP of the events): between the decision at event
+n and the next event (any ferry's arrival) Δt later, the reward is eq. 6 over Δt for
+all messages in the system, r = −∫₀^{Δt} (N₀ + F t) e^{−βt} dt, the discount e^{−βΔt}:
+
+    δ = c r + e^{−βΔt} w·ψ(x_{n+1}) − w·ψ(x_n),   w ← w + α δ ψ(x_n) / ‖ψ(x_n)‖²
+
+on Poisson counts (the environment is stochastic while training).
+
+**Extraction** (:func:`extract_fleet`): the greedy policy rolled out on the
+expected-count environment (deterministic) from the reference plan's positions at a
+few start times, each ferry's visit sequence cut into its repeating cycle
+(:func:`mavferry.core.route.find_period`, 3 repeats), its offset read off the
+rollout clock. One cycle for all ferries is labelled ``td0 (learned, shared)``,
+different cycles ``td0 (learned, routes)`` (hand-overs at shared nodes); a ferry that
+never settles, or routes that together miss a node, are labelled (``unsettled``,
+``misses-nodes``), never passed off as a cycle. The plan is scored by the fleet
+referee (:func:`mavferry.dtn.fleet.fleet_ad`).
+
+Not modelled in the learner's environment: hand-overs (a message rides the ferry
+that picked it up; the referee, scoring the extracted plan, routes by earliest
+arrival with hand-overs). Partition plans are not used as warm starts (their
+cross-group traffic needs hand-overs); see docs/fleet.md.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mavferry.core.route import Route, find_period
+from mavferry.core.scenario import Scenario
+from mavferry.dtn.fleet import FleetError, FleetPlan, fleet_ad, fleet_lower_bound_s
+from mavferry.dtn.model import reward_integral
+from mavferry.learners.common import LearningCurve, Progress
+from mavferry.planners.baselines import best_cycle
+from mavferry.planners.fleet import FLEET_STRATEGIES, check_fleet_size, compare_fleet, fleet_row
+
+#: Fleet strategies whose plans can warm-start the learner (one cycle shared by K ferries).
+SHARED_STRATEGIES = ("shared", "shared-K", "shared-tsp")
+#: The features' horizon H: e^{−βH} = HORIZON_DISCOUNT.
+HORIZON_DISCOUNT = 1e-3
+
+
+@dataclass(frozen=True)
+class FleetTD0Config:
+    """Hyperparameters of :func:`train` (the anchored td0's, docs/learners.md, unless noted)."""
+
+    episodes: int = 20
+    """Training episodes; 0: no training (the greedy policy at the warm-start weights: the
+    pure policy-improvement step over the reference plan)."""
+    max_steps: int = 200
+    """Decisions per episode, all ferries together (one per arrival)."""
+    alpha: float = 0.3
+    """Initial step size α of the ‖ψ‖²-normalised TD(0) step (Table I: 0.3)."""
+    epsilon: float = 0.3
+    """Initial exploration rate ε (Table I: 0.3): a uniformly random candidate."""
+    beta: float = 0.001
+    """β (1/s) of eq. 6 and of the discount e^{−βt} (the anchored learner's ``anchor_beta``;
+    Table I's 0.01 makes the look-ahead myopic, docs/learners.md)."""
+    decay: float = 0.5
+    """Factor applied to α and ε at each decay point (Algorithm 3: 0.5)."""
+    decay_every: float = 0.2
+    """Decay points as a fraction of the episodes (Algorithm 3: every 20 %)."""
+    candidates: int = 10
+    """Actions of a ferry at node v: its reference's successors of v plus this many nearest
+    nodes (that its reference visits)."""
+    warm: bool = True
+    """Start from w = (−1, −1, 1, 0), the reference plan's exact value; False: from zero."""
+    starts: int = 4
+    """Extraction: rollouts from the reference positions at this many evenly spread times."""
+    seed: int = 0
+    """Seeds the environment's Poisson traffic, its random start times and ε-greedy."""
+
+    def __post_init__(self) -> None:
+        if self.episodes < 0 or self.max_steps < 1 or self.starts < 1 or self.candidates < 1:
+            raise ValueError("need episodes >= 0, max_steps >= 1, starts >= 1, candidates >= 1")
+        if not 0 < self.alpha <= 1 or not 0 <= self.epsilon <= 1 or not self.beta > 0:
+            raise ValueError("need 0 < alpha <= 1, 0 <= epsilon <= 1, beta > 0")
+
+
+# --------------------------------------------------------------------------- reference
+
+
+@dataclass(frozen=True)
+class RefCycle:
+    """Tables of one ferry's reference cycle ρ (node indices, m visits, lap L)."""
+
+    nodes: np.ndarray
+    """ρ as node indices (m,)."""
+    lap_s: float
+    within_s: np.ndarray
+    """Completion time of visit p within a lap, from visit 0 (m,)."""
+    ride_s: np.ndarray
+    """ride_s[p, j]: time from visit p to the next visit of j after it (inf: ρ never visits j)."""
+    next_phase: np.ndarray
+    """next_phase[p, k]: the phase of the next visit of k after visit p (−1: never)."""
+    unrolled_nodes: np.ndarray
+    """ρ repeated to cover the horizon from any phase."""
+    unrolled_s: np.ndarray
+    """Completion times of ``unrolled_nodes`` from visit 0."""
+
+    @classmethod
+    def of(cls, scenario: Scenario, route: Sequence[int], horizon_s: float) -> RefCycle:
+        """The tables of ``route`` (node indices) for features up to ``horizon_s``."""
+        legs = np.asarray(scenario.leg_time_s, dtype=float)
+        rho = np.asarray(route, dtype=np.intp)
+        m, n = len(rho), scenario.n
+        leg = legs[rho, np.roll(rho, -1)]
+        lap = float(leg.sum())
+        within = np.concatenate(([0.0], np.cumsum(leg)[:-1]))
+        # two laps of completion times: the next visit of j after p is in (p, p + m]
+        t2 = np.concatenate((within, within + lap))
+        n2 = np.concatenate((rho, rho))
+        ride = np.full((m, n), np.inf)
+        nxt = np.full((m, n), -1, dtype=np.intp)
+        for p in range(m):
+            for q in range(p + m, p, -1):  # backwards: the earliest visit after p wins
+                j = int(n2[q])
+                ride[p, j] = t2[q] - within[p]
+                nxt[p, j] = q % m
+        laps = math.ceil(horizon_s / lap) + 2
+        unrolled = np.tile(rho, laps)
+        times = (within[None, :] + lap * np.arange(laps)[:, None]).ravel()
+        return cls(rho, lap, within, ride, nxt, unrolled, times)
+
+    @property
+    def m(self) -> int:
+        """Visits per lap."""
+        return len(self.nodes)
+
+
+def reference_plan(scenario: Scenario, k: int, *, seed: int = 0) -> FleetPlan:
+    """The warm start: the shared fleet strategy (:data:`SHARED_STRATEGIES`) with the lowest
+    fleet AD for K ferries."""
+    check_fleet_size(scenario, k)
+    best = best_cycle(scenario, seed=seed)
+    plans = [FLEET_STRATEGIES[s](scenario, k, seed=seed, best=best) for s in SHARED_STRATEGIES]
+    return min(plans, key=lambda p: fleet_ad(scenario, p).ad_s)
+
+
+# --------------------------------------------------------------------------- environment
+
+
+@dataclass
+class FleetState:
+    """The shared state at a decision: buffers, and each ferry's next node, time to get
+    there and phase on its reference (mutable: the environment advances it)."""
+
+    waiting: np.ndarray
+    """(N, N) messages waiting at node i for j."""
+    aboard: np.ndarray
+    """(K, N) messages ferry f carries for j."""
+    target: np.ndarray
+    """(K,) the node each ferry is bound for (or, for the deciding ferry, has just reached)."""
+    eta_s: np.ndarray
+    """(K,) time until each ferry reaches ``target`` (0 for the deciding one)."""
+    phase: np.ndarray
+    """(K,) each ferry's phase on its reference cycle at ``target``."""
+    clock_s: float = 0.0
+
+
+class FleetSim:
+    """K ferries on shared buffers, event-driven (module docstring).
+
+    ``rng`` given: Poisson message counts (training); None: expected counts (extraction,
+    deterministic). :meth:`advance` moves the clock to the next arrival, exchanges there
+    and returns the ferry that must decide."""
+
+    def __init__(
+        self, scenario: Scenario, refs: Sequence[RefCycle], rng: np.random.Generator | None
+    ) -> None:
+        self.scenario = scenario
+        self.refs = list(refs)
+        self.rates = scenario.rate_matrix
+        self.total_rate = float(self.rates.sum())
+        self.legs = np.asarray(scenario.leg_time_s, dtype=float)
+        self.rng = rng
+
+    def reset(self, plan_offsets_s: Sequence[float], t0_s: float) -> FleetState:
+        """Empty buffers; each ferry where the reference plan has it at time ``t0_s`` (bound
+        for its next visit)."""
+        k, n = len(self.refs), self.scenario.n
+        target = np.empty(k, dtype=np.intp)
+        eta = np.empty(k)
+        phase = np.empty(k, dtype=np.intp)
+        for f, ref in enumerate(self.refs):
+            # visit p completes at offset + within[p] + m L; the first completion after t0
+            rel = (t0_s - plan_offsets_s[f] - ref.within_s) % ref.lap_s
+            left = np.where(rel > 0, ref.lap_s - rel, 0.0)
+            p = int(np.argmin(left))
+            target[f], eta[f], phase[f] = ref.nodes[p], left[p], p
+        return FleetState(np.zeros((n, n)), np.zeros((k, n)), target, eta, phase)
+
+    def advance(self, s: FleetState) -> tuple[int, float, float]:
+        """Fly every ferry until the next arrival; that ferry exchanges at its node.
+        Returns (ferry, Δt, N₀ at the start of Δt)."""
+        f = int(np.argmin(s.eta_s))
+        dt = float(s.eta_s[f])
+        n0 = float(s.waiting.sum() + s.aboard.sum())
+        if dt > 0:
+            lam = self.rates * dt
+            s.waiting += lam if self.rng is None else self.rng.poisson(lam)
+            s.eta_s -= dt
+            s.clock_s += dt
+        s.eta_s[f] = 0.0
+        v = int(s.target[f])
+        s.aboard[f, v] = 0.0
+        s.aboard[f] += s.waiting[v]
+        s.waiting[v] = 0.0
+        return f, dt, n0
+
+    def commit(self, s: FleetState, f: int, k: int) -> None:
+        """Ferry ``f`` (at its target) flies to ``k``."""
+        v = int(s.target[f])
+        s.phase[f] = self.refs[f].next_phase[int(s.phase[f]), k]
+        s.target[f] = k
+        s.eta_s[f] = self.legs[v, k]
+
+
+# --------------------------------------------------------------------------- the agent
+
+
+@dataclass(frozen=True)
+class _Timeline:
+    """One ferry's continuation: visit completion times, nodes, Σ_j λ_ij e^{−β R_j} of the
+    ride after each visit, the ferry and its phase per visit."""
+
+    t: np.ndarray
+    nodes: np.ndarray
+    e_ride: np.ndarray
+    ferry: np.ndarray
+    phases: np.ndarray
+
+
+class FleetTD0Agent:
+    """V(x, w) = w·ψ(x) on the joint-continuation features (module docstring), one weight
+    vector for every ferry."""
+
+    algo = "td0"
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        plan: FleetPlan,
+        *,
+        beta: float = 0.001,
+        candidates: int = 10,
+        warm: bool = True,
+    ) -> None:
+        self.scenario = scenario
+        self.plan = plan
+        self.beta = beta
+        n = scenario.n
+        self.rates = scenario.rate_matrix
+        self.legs = np.asarray(scenario.leg_time_s, dtype=float)
+        mean_leg = float(self.legs.sum() / (n * (n - 1)))
+        self.reward_scale = 1.0 / (scenario.total_rate * mean_leg**2)
+        self.horizon_s = math.log(1.0 / HORIZON_DISCOUNT) / beta
+        idx = plan.indices(scenario)
+        self.refs = [RefCycle.of(scenario, r, self.horizon_s) for r in idx]
+        self.w = np.array([-1.0, -1.0, 1.0, 0.0]) if warm else np.zeros(4)
+        self.out_rate = self.rates.sum(axis=1)
+        # visits covering the horizon from any phase; Σ_j λ_ij e^{−β R_pj} per unrolled visit
+        self.spans = [len(r.unrolled_nodes) - r.m for r in self.refs]
+        self.e_ride = []
+        for r in self.refs:
+            e = (self.rates[r.nodes] * np.exp(-beta * r.ride_s)).sum(axis=1)
+            self.e_ride.append(np.tile(e, len(r.unrolled_nodes) // r.m))
+        order = np.argsort(np.where(np.eye(n, dtype=bool), np.inf, self.legs), axis=1)
+        self.cand: list[list[np.ndarray]] = []
+        for ref in self.refs:
+            on = set(ref.nodes.tolist())
+            per_node = [
+                set([int(u) for u in order[v] if int(u) in on and int(u) != v][:candidates])
+                for v in range(n)
+            ]
+            for p in range(ref.m):
+                per_node[int(ref.nodes[p])].add(int(ref.nodes[(p + 1) % ref.m]))
+            self.cand.append([np.array(sorted(c), dtype=np.intp) for c in per_node])
+
+    def _g(self, x: np.ndarray) -> np.ndarray:
+        return -np.expm1(-self.beta * x) / self.beta
+
+    # ---- features -----------------------------------------------------------------------
+    def _timeline(self, g: int, eta: float, phase: int) -> _Timeline:
+        """Ferry g's continuation: its visits from completing visit ``phase`` after ``eta``,
+        then its reference cycle, far enough to cover the horizon."""
+        ref = self.refs[g]
+        span = self.spans[g]
+        t = eta + ref.unrolled_s[phase : phase + span] - ref.unrolled_s[phase]
+        nodes = ref.unrolled_nodes[phase : phase + span]
+        e_ride = self.e_ride[g][phase : phase + span]
+        phases = (phase + np.arange(span)) % ref.m
+        return _Timeline(t, nodes, e_ride, np.full(span, g, dtype=np.intp), phases)
+
+    def _state_timelines(self, s: FleetState) -> list[_Timeline]:
+        return [
+            self._timeline(g, float(s.eta_s[g]), int(s.phase[g])) for g in range(len(self.refs))
+        ]
+
+    def _psi(self, s: FleetState, lines: Sequence[_Timeline]) -> np.ndarray:
+        """ψ on the joint continuation ``lines`` (one timeline per ferry)."""
+        n, b = self.scenario.n, self.beta
+        ids = np.arange(n)
+        aboard_cost = 0.0
+        for g, tl in enumerate(lines):
+            # aboard: delivered at ferry g's first visit of j on its continuation
+            first = tl.t[0] + np.where(ids == tl.nodes[0], 0.0, self.refs[g].ride_s[tl.phases[0]])
+            aboard_cost += float(s.aboard[g] @ self._g(first))
+        times = np.concatenate([tl.t for tl in lines])
+        nodes = np.concatenate([tl.nodes for tl in lines])
+        order = np.lexsort((times, nodes))
+        times, nodes = times[order], nodes[order]
+        e_ride = np.concatenate([tl.e_ride for tl in lines])[order]
+        new_node = np.concatenate(([True], nodes[1:] != nodes[:-1]))
+        prev = np.where(new_node, 0.0, np.concatenate(([0.0], times[:-1])))
+        # waiting now: picked up at the first visit of its node, rides that ferry to j
+        firsts = order[np.flatnonzero(new_node)]
+        ferries = np.concatenate([tl.ferry for tl in lines])[firsts]
+        phases = np.concatenate([tl.phases for tl in lines])[firsts]
+        t_first = np.concatenate([tl.t for tl in lines])[firsts]
+        at = np.concatenate([tl.nodes for tl in lines])[firsts]
+        rides = np.stack(
+            [self.refs[int(g)].ride_s[int(p)] for g, p in zip(ferries, phases, strict=True)]
+        )
+        wait_cost = float((s.waiting[at] * self._g(t_first[:, None] + rides)).sum())
+        # traffic born at node i in (prev, t]: Σ_j λ_ij ∫ (e^{−βs} − e^{−β(t + R_j)})/β ds
+        born = (np.exp(-b * prev) - np.exp(-b * times)) / b**2
+        ride = (times - prev) * np.exp(-b * times) * e_ride / b
+        future = float((self.out_rate[nodes] * born - ride).sum())
+        c = self.reward_scale
+        return np.array([wait_cost * c, aboard_cost * c, -future * c, 1.0])
+
+    def features(self, s: FleetState, f: int | None = None, k: int | None = None) -> np.ndarray:
+        """ψ of the post-decision state: ``s`` with ferry ``f`` (at its target) bound for
+        ``k`` (None: ``s`` as it is, every ferry bound for its target)."""
+        lines = self._state_timelines(s)
+        if f is not None and k is not None:
+            lines[f] = self._bound_for(s, f, k)
+        return self._psi(s, lines)
+
+    def _bound_for(self, s: FleetState, f: int, k: int) -> _Timeline:
+        v = int(s.target[f])
+        ph = int(self.refs[f].next_phase[int(s.phase[f]), k])
+        return self._timeline(f, float(self.legs[v, k]), ph)
+
+    def q_values(self, s: FleetState, f: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(candidates k of ferry f at its node, w·ψ(x_k) for each, the ψ(x_k) rows)."""
+        cand = self.cand[f][int(s.target[f])]
+        lines = self._state_timelines(s)
+        psis = []
+        for k in cand:
+            lines[f] = self._bound_for(s, f, int(k))
+            psis.append(self._psi(s, lines))
+        psi = np.array(psis)
+        return cand, psi @ self.w, psi
+
+    def reference_policy(self, s: FleetState, f: int) -> int:
+        """Ferry f's next node on its reference cycle (the warm-up before the policy acts)."""
+        ref = self.refs[f]
+        return int(ref.nodes[(int(s.phase[f]) + 1) % ref.m])
+
+    def policy(self, s: FleetState, f: int) -> int:
+        """Greedy choice of ferry f (ties: the lowest node index)."""
+        cand, q, _ = self.q_values(s, f)
+        return int(cand[int(np.argmax(q))])
+
+    def update(self, psi: np.ndarray, target: float, alpha: float) -> float:
+        """Eq. 13, normalised: w ← w + α δ ψ / ‖ψ‖²; returns δ."""
+        delta = target - float(self.w @ psi)
+        self.w += alpha * delta * psi / float(psi @ psi)
+        return delta
+
+
+# --------------------------------------------------------------------------- extraction
+
+#: A fleet policy: (state, deciding ferry) → its next node.
+FleetPolicy = Callable[[FleetState, int], int]
+
+
+@dataclass(frozen=True)
+class FleetExtraction:
+    """The K cycles a fleet policy flies, and how they were found."""
+
+    plan: FleetPlan
+    """The routes (canonical rotation) and offsets read off the rollout clock."""
+    how: str
+    """``"cycles"`` (every ferry settled into a repeating cycle, the routes together visit
+    every node), ``"unsettled"`` (some ferry never settled: its route is the last window
+    of its rollout visiting what its tail visits, not a cycle it flies) or
+    ``"misses-nodes"`` (the routes together miss a node: AD infinite, never to be flown)."""
+    settled: tuple[bool, ...]
+    """Per ferry: its visit sequence ends in a cycle repeated ≥ 3 times."""
+    ad_s: float
+    """Fleet referee's AD of ``plan`` (inf for ``misses-nodes``)."""
+    missing: tuple[str, ...] = ()
+    """Node ids no route visits."""
+    start_s: float = 0.0
+    """The rollout's start time on the reference plan's clock."""
+
+    @property
+    def shared(self) -> bool:
+        """True when every ferry flies the same cycle."""
+        return len({r.nodes for r in self.plan.routes}) == 1
+
+
+def warm_up(sim: FleetSim, s: FleetState, policy: FleetPolicy, until_s: float) -> None:
+    """Fly ``policy`` (the reference's) from ``s`` until the clock passes ``until_s``, so the
+    buffers hold what the reference plan leaves at its nodes (not the empty start)."""
+    while s.clock_s + float(s.eta_s.min()) < until_s:
+        f, _, _ = sim.advance(s)
+        sim.commit(s, f, int(policy(s, f)))
+
+
+def fleet_rollout(
+    sim: FleetSim,
+    policy: FleetPolicy,
+    offsets_s: Sequence[float],
+    t0_s: float,
+    steps: int,
+    *,
+    warmup: FleetPolicy | None = None,
+    warmup_s: float = 0.0,
+) -> list[list[tuple[int, float]]]:
+    """Each ferry's visits (node, completion time) under ``policy`` until every ferry has
+    decided ``steps`` times, after ``warmup_s`` of the ``warmup`` policy (not recorded)."""
+    s = sim.reset(offsets_s, t0_s)
+    if warmup is not None:
+        warm_up(sim, s, warmup, warmup_s)
+    k = len(sim.refs)
+    visits: list[list[tuple[int, float]]] = [[] for _ in range(k)]
+    decided = [0] * k
+    while min(decided) < steps:
+        f, _, _ = sim.advance(s)
+        visits[f].append((int(s.target[f]), s.clock_s))
+        nxt = int(policy(s, f))
+        if nxt == int(s.target[f]):
+            raise ValueError(f"policy chose node {nxt} for ferry {f + 1}: it is there already")
+        sim.commit(s, f, nxt)
+        decided[f] += 1
+    return visits
+
+
+def _cycle_of(visits: list[tuple[int, float]], ids: Sequence[str]) -> tuple[list[int], float, bool]:
+    """(cycle as node indices, completion time of its first visit, settled) of one ferry."""
+    seq = [v for v, _ in visits]
+    cycle = find_period(seq, min_repeats=3)
+    if cycle is not None:
+        m = len(cycle)
+        # the canonical rotation (by node id) and its latest full lap in the rollout
+        rot = min((cycle[a:] + cycle[:a] for a in range(m)), key=lambda c: [ids[x] for x in c])
+        for a in range(len(seq) - m, -1, -1):
+            if seq[a : a + m] == rot:
+                return rot, visits[a][1], True
+    tail = seq[len(seq) // 2 :]
+    want = set(tail)
+    # the last window of the tail that visits everything the tail visits, as a cycle
+    for a in range(len(tail) - len(want), -1, -1):
+        for b in range(a + len(want), len(tail) + 1):
+            win = tail[a:b]
+            if set(win) == want and win[0] != win[-1]:
+                off = len(seq) - len(tail) + a
+                return win, visits[off][1], False
+    return tail[-2:], visits[-2][1], False
+
+
+def plan_from_rollout(
+    scenario: Scenario, visits: list[list[tuple[int, float]]], start_s: float = 0.0
+) -> FleetExtraction:
+    """The fleet plan of a rollout: each ferry's cycle and offset, labelled and scored."""
+    routes, offsets, settled = [], [], []
+    for per_ferry in visits:
+        cycle, t_first, ok = _cycle_of(per_ferry, scenario.ids)
+        routes.append(Route.from_indices(scenario, cycle))
+        offsets.append(t_first)
+        settled.append(ok)
+    # offsets relative to the earliest ferry's (a common shift changes no delay), mod each lap
+    base = min(offsets)
+    offsets = [(o - base) % r.lap_time_s(scenario) for o, r in zip(offsets, routes, strict=True)]
+    covered = {v for r in routes for v in r.nodes}
+    missing = tuple(i for i in scenario.ids if i not in covered)
+    shared = len({r.nodes for r in routes}) == 1
+    kind = "shared" if shared else "routes"
+    plan = FleetPlan(tuple(routes), tuple(offsets), f"td0 (learned, {kind})")
+    if missing:
+        return FleetExtraction(plan, "misses-nodes", tuple(settled), math.inf, missing, start_s)
+    try:
+        ad = fleet_ad(scenario, plan).ad_s
+    except FleetError:
+        ad = math.inf
+    how = "cycles" if all(settled) else "unsettled"
+    return FleetExtraction(plan, how, tuple(settled), ad, (), start_s)
+
+
+def extract_fleet(
+    scenario: Scenario,
+    agent: FleetTD0Agent,
+    *,
+    starts: int = 4,
+    policy: FleetPolicy | None = None,
+) -> FleetExtraction:
+    """Roll the greedy policy out on the expected-count environment from the reference
+    plan's positions at ``starts`` evenly spread times (empty buffers, then one longest lap
+    of the reference plan to fill them: :func:`warm_up`), each long enough
+    for four laps of the longest cycle searched (2N + 2 visits) per ferry after a warm-up;
+    keep the best plan: settled and covering first, then the lowest fleet AD."""
+    n = scenario.n
+    steps = max(60, 4 * (2 * n + 2) + 2 * n)
+    sim = FleetSim(scenario, agent.refs, None)
+    lap = max(r.lap_s for r in agent.refs)
+    pol = policy or agent.policy
+    cands = []
+    for i in range(starts):
+        t0 = i * lap / starts
+        visits = fleet_rollout(
+            sim, pol, agent.plan.offsets_s, t0, steps, warmup=agent.reference_policy,
+            warmup_s=lap,
+        )  # fmt: skip
+        cands.append(plan_from_rollout(scenario, visits, t0))
+    rank = {"cycles": 0, "unsettled": 1, "misses-nodes": 2}
+    return min(cands, key=lambda e: (rank[e.how], e.ad_s))
+
+
+# --------------------------------------------------------------------------- training
+
+
+@dataclass(frozen=True)
+class FleetTrainResult:
+    """A finished K-ferry training run."""
+
+    scenario: Scenario
+    uavs: int
+    config: dict[str, Any]
+    reference: FleetPlan
+    """The warm start (the planners' best shared plan)."""
+    reference_ad_s: float
+    extraction: FleetExtraction
+    weights: tuple[float, ...]
+    train_s: float
+    """Wall time: the reference's planning, the training and the extraction."""
+    curve: LearningCurve = field(default_factory=LearningCurve)
+    steps: int = 0
+
+    @property
+    def plan(self) -> FleetPlan:
+        """The learned fleet plan."""
+        return self.extraction.plan
+
+    @property
+    def ad_s(self) -> float:
+        """Fleet referee's AD of the learned plan."""
+        return self.extraction.ad_s
+
+    def warning(self) -> str | None:
+        """A line for the table when the learned plan must not be flown as it is."""
+        ex = self.extraction
+        if ex.how == "misses-nodes":
+            return (
+                f"warning: the learned fleet plan never visits {', '.join(ex.missing)}: "
+                "AD infinite, it must not be flown"
+            )
+        if ex.how == "unsettled":
+            who = ", ".join(str(f + 1) for f, ok in enumerate(ex.settled) if not ok)
+            return (
+                f"warning: ferry {who} never settled into a cycle: its route is the last "
+                "window of its rollout, not a cycle the policy flies"
+            )
+        return None
+
+
+def train(
+    cfg: FleetTD0Config,
+    scenario: Scenario,
+    *,
+    uavs: int,
+    reference: FleetPlan | None = None,
+    reference_s: float = 0.0,
+    progress: Progress | None = None,
+) -> FleetTrainResult:
+    """Decentralised TD(0) for ``uavs`` ferries (module docstring). ``reference``: the warm
+    start (default :func:`reference_plan`, its time counted in ``train_s``; a given one
+    counts ``reference_s``)."""
+    check_fleet_size(scenario, uavs)
+    t_all = time.perf_counter()
+    if reference is None:
+        reference = reference_plan(scenario, uavs, seed=cfg.seed)
+    if reference.k != uavs:
+        raise FleetError(f"reference plan has {reference.k} routes for {uavs} ferries")
+    agent = FleetTD0Agent(
+        scenario, reference, beta=cfg.beta, candidates=cfg.candidates, warm=cfg.warm
+    )
+    rng = np.random.default_rng(cfg.seed)
+    sim = FleetSim(scenario, agent.refs, rng)
+    lap = max(r.lap_s for r in agent.refs)
+    c, beta, total = agent.reward_scale, cfg.beta, scenario.total_rate
+    alpha, eps = cfg.alpha, cfg.epsilon
+    every = max(1, round(cfg.episodes * cfg.decay_every))
+    curve = LearningCurve()
+    for ep in range(cfg.episodes):
+        if ep > 0 and ep % every == 0:
+            alpha, eps = alpha * cfg.decay, eps * cfg.decay
+        s = sim.reset(reference.offsets_s, float(rng.uniform(0.0, lap)))
+        warm_up(sim, s, agent.reference_policy, lap)
+        psi_prev: np.ndarray | None = None
+        ret = 0.0
+        for _ in range(cfg.max_steps):
+            f, dt, n0 = sim.advance(s)
+            cand, q, psis = agent.q_values(s, f)
+            explore = rng.random() < eps
+            pick = int(rng.integers(len(cand))) if explore else int(np.argmax(q))
+            k, psi = int(cand[pick]), psis[pick]
+            if psi_prev is not None:  # TD(0) on the previous decision: eq. 6 over Δt
+                r = -reward_integral(n0, total, dt, beta)
+                target = r * c + math.exp(-beta * dt) * float(agent.w @ psi)
+                agent.update(psi_prev, target, alpha)
+                ret += r
+            sim.commit(s, f, k)
+            psi_prev = psi
+        curve.add(ret, [], eps)
+        if progress is not None:
+            progress(ep + 1, cfg.episodes, eps, ret)
+    extraction = extract_fleet(scenario, agent, starts=cfg.starts)
+    ref_ad = fleet_ad(scenario, reference).ad_s
+    return FleetTrainResult(
+        scenario=scenario,
+        uavs=uavs,
+        config=asdict(cfg),
+        reference=reference,
+        reference_ad_s=ref_ad,
+        extraction=extraction,
+        weights=tuple(float(x) for x in agent.w),
+        train_s=time.perf_counter() - t_all + reference_s,
+        curve=curve,
+        steps=cfg.episodes * cfg.max_steps,
+    )
+
+
+def learned_row(
+    res: FleetTrainResult, *, best_planner: dict[str, Any], single_best_s: float, seed: int,
+    laps: int,
+) -> dict[str, Any]:  # fmt: skip
+    """The learned plan as a row with the keys of ``baselines --uavs K --json``'s plans
+    (:func:`mavferry.planners.fleet.fleet_row`: ``strategy``, ``routes``, ``offsets_s``,
+    ``ad_s``, the simulated AD, ``lower_bound_s``, ``vs_lower_bound``, ``vs_single_best``,
+    ``plan_s``) plus ``vs_best_planner``, ``extraction``, ``warning``, ``train_s`` and the
+    warm start (``reference``, ``reference_ad_s``, ``vs_reference``). A plan that misses
+    nodes is not simulated (AD inf, ``sim_ad_s`` None)."""
+    ex = res.extraction
+    lb = fleet_lower_bound_s(res.scenario, res.uavs)
+    if ex.how == "misses-nodes":
+        row: dict[str, Any] = {
+            **res.plan.to_json(), "uavs": res.uavs, "ad_s": math.inf, "sim_ad_s": None,
+            "sim_ci95_s": None, "lower_bound_s": lb, "vs_lower_bound": math.inf,
+            "vs_single_best": math.inf, "plan_s": res.train_s,
+        }  # fmt: skip
+    else:
+        row = fleet_row(
+            res.scenario, res.plan, single_best_s=single_best_s, seed=seed, laps=laps,
+            plan_s=res.train_s,
+        )  # fmt: skip
+    return {
+        **row,
+        "vs_best_planner": row["ad_s"] / best_planner["ad_s"],
+        "best_planner": best_planner["strategy"],
+        "extraction": ex.how,
+        "settled": list(ex.settled),
+        "missing": list(ex.missing),
+        "warning": res.warning(),
+        "reference": res.reference.to_json(),
+        "reference_ad_s": res.reference_ad_s,
+        "vs_reference": row["ad_s"] / res.reference_ad_s,
+        "weights": list(res.weights),
+        "train_s": res.train_s,
+    }
+
+
+def reference_from_rows(rows: Sequence[dict[str, Any]]) -> tuple[FleetPlan, float]:
+    """The warm start out of scored planner rows (:func:`mavferry.planners.fleet.compare_fleet`):
+    the shared strategy with the lowest AD, and its planning time."""
+    shared = [r for r in rows if r["strategy"] in SHARED_STRATEGIES]
+    if not shared:
+        raise FleetError("no shared strategy among the planner rows to warm-start from")
+    row = min(shared, key=lambda r: r["ad_s"])
+    plan = FleetPlan(
+        tuple(Route(tuple(x)) for x in row["routes"]),
+        tuple(float(x) for x in row["offsets_s"]),
+        str(row["strategy"]),
+    )
+    return plan, float(row["plan_s"])
+
+
+@dataclass(frozen=True)
+class FleetComparison:
+    """The learned fleet plan next to every planner strategy for the same K."""
+
+    scenario: Scenario
+    uavs: int
+    seed: int
+    result: FleetTrainResult
+    learned: dict[str, Any]
+    """:func:`learned_row`."""
+    planners: list[dict[str, Any]]
+    """:func:`mavferry.planners.fleet.compare_fleet`'s rows."""
+
+    @property
+    def lower_bound_s(self) -> float:
+        """The K-ferry lower bound."""
+        return float(self.learned["lower_bound_s"])
+
+    def to_json(self) -> dict[str, Any]:
+        """``train --uavs K --json``: the learned plan's keys at the top (``strategy``,
+        ``routes``, ``offsets_s``, ``ad_s``, ...) and ``plans`` (learned first, then every
+        planner strategy) as ``baselines --uavs K --json`` gives them."""
+        res = self.result
+        return {
+            "scenario": self.scenario.name,
+            "algo": "td0",
+            "seed": self.seed,
+            "uavs": self.uavs,
+            **self.learned,
+            "episodes": res.config["episodes"],
+            "steps": res.steps,
+            "curve": res.curve.as_dict(),
+            "plans": [self.learned, *self.planners],
+        }
+
+
+def compare_learned(
+    scenario: Scenario,
+    k: int,
+    cfg: FleetTD0Config,
+    *,
+    laps: int = 200,
+    progress: Progress | None = None,
+) -> FleetComparison:
+    """Every planner strategy for K ferries (:func:`~mavferry.planners.fleet.compare_fleet`),
+    then the learner warm-started from the best shared one (its planning time counted in
+    ``train_s``), scored side by side."""
+    check_fleet_size(scenario, k)
+    rows = compare_fleet(scenario, k, seed=cfg.seed, laps=laps)
+    ref, ref_s = reference_from_rows(rows)
+    res = train(cfg, scenario, uavs=k, reference=ref, reference_s=ref_s, progress=progress)
+    best = min(rows, key=lambda r: r["ad_s"])
+    single = rows[0]["ad_s"] / rows[0]["vs_single_best"]
+    row = learned_row(res, best_planner=best, single_best_s=single, seed=cfg.seed, laps=laps)
+    return FleetComparison(scenario, k, cfg.seed, res, row, rows)
+
+
+__all__ = [
+    "SHARED_STRATEGIES",
+    "FleetComparison",
+    "FleetExtraction",
+    "FleetSim",
+    "FleetState",
+    "FleetTD0Agent",
+    "FleetTD0Config",
+    "FleetTrainResult",
+    "RefCycle",
+    "compare_learned",
+    "extract_fleet",
+    "fleet_rollout",
+    "learned_row",
+    "plan_from_rollout",
+    "reference_from_rows",
+    "reference_plan",
+    "train",
+]
