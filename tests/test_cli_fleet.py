@@ -104,7 +104,18 @@ def test_cli_errors(missions_dir, capsys, argv, message):
 
 def test_bench_fleet_json(capsys):
     code, out, _ = run(
-        ["bench", "fleet", "--only", "network3", "--uavs", "2", "--sim-laps", "20", "--json"],
+        [
+            "bench",
+            "fleet",
+            "--only",
+            "network3",
+            "--uavs",
+            "2",
+            "--sim-laps",
+            "20",
+            "--json",
+            "--no-learner",
+        ],
         capsys,
     )
     assert code in (0, None)

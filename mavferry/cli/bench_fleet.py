@@ -23,10 +23,18 @@ def bench_fleet(
         typer.Option("--only", help="Comma-separated scenario names to run (default: all four)."),
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
+    learner: Annotated[
+        bool,
+        typer.Option(
+            "--learner/--no-learner",
+            help="Also train td0 for K ferries (a 'td0 (learned, ...)' row with its train time).",
+        ),
+    ] = True,
 ) -> None:
     """Every fleet strategy on network3, network4, a random 20-node scenario and a
     local-traffic scenario (3 villages of 4 nodes): AD, simulated AD, ratio to the
-    K-ferry lower bound and to the single-ferry best, planning time."""
+    K-ferry lower bound and to the single-ferry best, planning time; and td0 for K ferries
+    warm-started from the best shared plan (plan s = its train time, warm start included)."""
     from mavferry.planners.fleet import compare_fleet
 
     try:
@@ -50,11 +58,18 @@ def bench_fleet(
     for sc in scenarios:
         for k in ks:
             t0 = time.perf_counter()
-            for row in compare_fleet(sc, k, laps=sim_laps):
+            planned = compare_fleet(sc, k, laps=sim_laps)
+            for row in planned:
+                rows.append({"scenario": sc.name, "nodes": sc.n, **row})
+            total_s = time.perf_counter() - t0
+            if learner:  # not in the (all) time: that is the planners' comparison
+                from mavferry.learners.fleet_td0 import FleetTD0Config, learn_beside
+
+                _, row = learn_beside(sc, k, planned, FleetTD0Config(), laps=sim_laps)
                 rows.append({"scenario": sc.name, "nodes": sc.n, **row})
             rows.append(
                 {"scenario": sc.name, "nodes": sc.n, "uavs": k, "strategy": "(all)",
-                 "plan_s": time.perf_counter() - t0}
+                 "plan_s": total_s}
             )  # fmt: skip
     note = sim_laps_note([r | {"name": f"{r['scenario']} K={r['uavs']} {r['strategy']}"}
                           for r in rows if "sim_laps" in r], sim_laps)  # fmt: skip
@@ -64,26 +79,35 @@ def bench_fleet(
         emit_json({"bench": "fleet", "results": rows})
         return
     columns = ["scenario", "K", "strategy", "AD s", "sim AD s (±95%)", "AD/LB_K", "AD/best_1",
-               "plan s", "routes"]  # fmt: skip
+               "AD/best_K", "plan s", "routes"]  # fmt: skip
+    # best_K: the best planner strategy for the scenario and K (the learner's row excluded)
+    best_k: dict[tuple[str, int], float] = {}
+    for r in rows:
+        if r["strategy"] != "(all)" and "extraction" not in r:
+            key = (r["scenario"], r["uavs"])
+            best_k[key] = min(best_k.get(key, float("inf")), r["ad_s"])
     out_console(as_json).print(
         table(
-            "Fleet strategies (AD s; ratios to the K-ferry lower bound and the 1-ferry best)",
+            "Fleet strategies (AD s; ratios to the K-ferry lower bound, the 1-ferry best and "
+            "the best planner for K)",
             columns,
-            [_table_row(r) for r in rows],
+            [_table_row(r, best_k) for r in rows],
         )
     )
 
 
-def _table_row(r: dict[str, Any]) -> list[Any]:
+def _table_row(r: dict[str, Any], best_k: dict[tuple[str, int], float]) -> list[Any]:
     head = [r["scenario"], r["uavs"], r["strategy"]]
     if r["strategy"] == "(all)":
-        return [*head, "", "", "", "", f"{r['plan_s']:.1f}", "total"]
+        return [*head, "", "", "", "", "", f"{r['plan_s']:.1f}", "total"]
+    sim = "-" if r["sim_ad_s"] is None else f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}"
     return [
         *head,
         f"{r['ad_s']:.2f}",
-        f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}",
+        sim,
         f"{r['vs_lower_bound']:.2f}",
         f"{r['vs_single_best']:.3f}",
+        f"{r['ad_s'] / best_k[r['scenario'], r['uavs']]:.3f}",
         f"{r['plan_s']:.1f}",
         " | ".join(",".join(x) for x in r["routes"]),
     ]

@@ -787,12 +787,27 @@ def compare_learned(
     ``train_s``), scored side by side."""
     check_fleet_size(scenario, k)
     rows = compare_fleet(scenario, k, seed=cfg.seed, laps=laps)
+    res, row = learn_beside(scenario, k, rows, cfg, laps=laps, progress=progress)
+    return FleetComparison(scenario, k, cfg.seed, res, row, rows)
+
+
+def learn_beside(
+    scenario: Scenario,
+    k: int,
+    rows: Sequence[dict[str, Any]],
+    cfg: FleetTD0Config,
+    *,
+    laps: int = 200,
+    progress: Progress | None = None,
+) -> tuple[FleetTrainResult, dict[str, Any]]:
+    """The learner next to the planner rows of :func:`~mavferry.planners.fleet.compare_fleet`
+    for K ferries (``mavferry bench fleet``, ``train --uavs K``): warm-started from the best
+    shared row (its planning time counted), scored as :func:`learned_row`."""
     ref, ref_s = reference_from_rows(rows)
     res = train(cfg, scenario, uavs=k, reference=ref, reference_s=ref_s, progress=progress)
     best = min(rows, key=lambda r: r["ad_s"])
     single = rows[0]["ad_s"] / rows[0]["vs_single_best"]
-    row = learned_row(res, best_planner=best, single_best_s=single, seed=cfg.seed, laps=laps)
-    return FleetComparison(scenario, k, cfg.seed, res, row, rows)
+    return res, learned_row(res, best_planner=best, single_best_s=single, seed=cfg.seed, laps=laps)
 
 
 __all__ = [
@@ -808,6 +823,7 @@ __all__ = [
     "compare_learned",
     "extract_fleet",
     "fleet_rollout",
+    "learn_beside",
     "learned_row",
     "plan_from_rollout",
     "reference_from_rows",
