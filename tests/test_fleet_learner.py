@@ -70,25 +70,29 @@ def test_same_seed_same_plan(net1):
     assert c.weights != a.weights  # the seed drives the traffic and the exploration
 
 
-def test_warm_weights_are_the_reference_plans_value(net1):
+@pytest.mark.parametrize(("handover", "rel"), [(False, 5e-3), (True, 2e-2)])
+def test_warm_weights_are_the_reference_plans_value(net1, handover, rel):
     """w = (−1, −1, 1, 0) on ψ is the discounted eq. 6 cost of the fleet flying its reference
-    from the state, on the expected-count environment (up to the 1e-3 horizon)."""
-    plan = shared_route(net1, 2, best_cycle(net1))
-    agent = FleetTD0Agent(net1, plan, beta=0.002)
-    sim = FleetSim(net1, agent.refs, None)
+    from the state, on the expected-count environment: exact up to the 1e-3 horizon when a
+    message rides the ferry that picked it up; with hand-overs ψ counts one hand-over per
+    message where the environment may make more, so only close."""
+    plan = shared_route(net1, 3, best_cycle(net1))
+    agent = FleetTD0Agent(net1, plan, beta=0.002, handover=handover)
+    sim = FleetSim(net1, agent.refs, None, handover=handover)
     s = sim.reset(plan.offsets_s, 17.0)
-    warm_up(sim, s, agent.reference_policy, 300.0)
+    warm_up(sim, s, agent.reference_policy, 300.0, agent.route)
     f, _, _ = sim.advance(s)
     k = agent.reference_policy(s, f)
     value = float(agent.w @ agent.features(s, f, k))
-    sim.commit(s, f, k)
+    sim.commit(s, f, k, agent.route(s, f, k))
     total, disc, beta = 0.0, 1.0, agent.beta
     while disc > 1e-7:
         g, dt, n0 = sim.advance(s)
         total -= disc * reward_integral(n0, net1.total_rate, dt, beta) * agent.reward_scale
         disc *= math.exp(-beta * dt)
-        sim.commit(s, g, agent.reference_policy(s, g))
-    assert value == pytest.approx(total, rel=5e-3)
+        k = agent.reference_policy(s, g)
+        sim.commit(s, g, k, agent.route(s, g, k))
+    assert value == pytest.approx(total, rel=rel)
 
 
 def visits_of(seq, leg=10.0):

@@ -88,6 +88,8 @@ from mavferry.planners.fleet import FLEET_STRATEGIES, check_fleet_size, compare_
 SHARED_STRATEGIES = ("shared", "shared-K", "shared-tsp")
 #: The features' horizon H: e^{−βH} = HORIZON_DISCOUNT.
 HORIZON_DISCOUNT = 1e-3
+#: A delivery time standing for "not within the continuation" (hand-over features).
+NEVER_S = 1e7
 
 
 @dataclass(frozen=True)
@@ -115,6 +117,11 @@ class FleetTD0Config:
     nodes (that its reference visits)."""
     warm: bool = True
     """Start from w = (−1, −1, 1, 0), the reference plan's exact value; False: from zero."""
+    handover: bool = True
+    """Messages change ferries at nodes: a message at a node boards the ferry (now or later)
+    whose continuation delivers it first, and one aboard may be left once at a node of its
+    ferry's path for a later visitor (as the fleet referee's earliest-arrival routing, up to
+    that one hand-over); False: a message rides the ferry that picked it up."""
     starts: int = 4
     """Extraction: rollouts from the reference positions at this many evenly spread times."""
     seed: int = 0
@@ -216,8 +223,14 @@ class FleetSim:
     and returns the ferry that must decide."""
 
     def __init__(
-        self, scenario: Scenario, refs: Sequence[RefCycle], rng: np.random.Generator | None
+        self,
+        scenario: Scenario,
+        refs: Sequence[RefCycle],
+        rng: np.random.Generator | None,
+        *,
+        handover: bool = False,
     ) -> None:
+        self.handover = handover
         self.scenario = scenario
         self.refs = list(refs)
         self.rates = scenario.rate_matrix
@@ -241,7 +254,9 @@ class FleetSim:
         return FleetState(np.zeros((n, n)), np.zeros((k, n)), target, eta, phase)
 
     def advance(self, s: FleetState) -> tuple[int, float, float]:
-        """Fly every ferry until the next arrival; that ferry exchanges at its node.
+        """Fly every ferry until the next arrival; that ferry delivers what it carries for its
+        node and (without hand-overs) picks up everything the node holds; with hand-overs the
+        node's store and the ferry's load are split by :meth:`commit`.
         Returns (ferry, Δt, N₀ at the start of Δt)."""
         f = int(np.argmin(s.eta_s))
         dt = float(s.eta_s[f])
@@ -254,13 +269,22 @@ class FleetSim:
         s.eta_s[f] = 0.0
         v = int(s.target[f])
         s.aboard[f, v] = 0.0
-        s.aboard[f] += s.waiting[v]
-        s.waiting[v] = 0.0
+        if not self.handover:
+            s.aboard[f] += s.waiting[v]
+            s.waiting[v] = 0.0
         return f, dt, n0
 
-    def commit(self, s: FleetState, f: int, k: int) -> None:
-        """Ferry ``f`` (at its target) flies to ``k``."""
+    def commit(self, s: FleetState, f: int, k: int, board: np.ndarray | None = None) -> None:
+        """Ferry ``f`` (at its target) flies to ``k``; with hand-overs it takes the messages
+        (of its node's store and its own load) whose destinations ``board`` marks and leaves
+        the others at the node."""
         v = int(s.target[f])
+        if self.handover:
+            if board is None:
+                raise ValueError("hand-overs need the messages to board (board=...)")
+            pool = s.waiting[v] + s.aboard[f]
+            s.aboard[f] = np.where(board, pool, 0.0)
+            s.waiting[v] = np.where(board, 0.0, pool)
         s.phase[f] = self.refs[f].next_phase[int(s.phase[f]), k]
         s.target[f] = k
         s.eta_s[f] = self.legs[v, k]
@@ -279,6 +303,13 @@ class _Timeline:
     e_ride: np.ndarray
     ferry: np.ndarray
     phases: np.ndarray
+    deliver: np.ndarray | None = None
+    """(visits, N): completion of the ferry's next visit of j after each visit (hand-overs)."""
+
+    def first_delivery(self, ride_s: np.ndarray) -> np.ndarray:
+        """(N,) when the ferry first reaches each node on this continuation."""
+        n = ride_s.shape[1]
+        return self.t[0] + np.where(np.arange(n) == self.nodes[0], 0.0, ride_s[self.phases[0]])
 
 
 class FleetTD0Agent:
@@ -295,9 +326,11 @@ class FleetTD0Agent:
         beta: float = 0.001,
         candidates: int = 10,
         warm: bool = True,
+        handover: bool = True,
     ) -> None:
         self.scenario = scenario
         self.plan = plan
+        self.handover = handover
         self.beta = beta
         n = scenario.n
         self.rates = scenario.rate_matrix
@@ -340,7 +373,8 @@ class FleetTD0Agent:
         nodes = ref.unrolled_nodes[phase : phase + span]
         e_ride = self.e_ride[g][phase : phase + span]
         phases = (phase + np.arange(span)) % ref.m
-        return _Timeline(t, nodes, e_ride, np.full(span, g, dtype=np.intp), phases)
+        deliver = t[:, None] + ref.ride_s[phases] if self.handover else None
+        return _Timeline(t, nodes, e_ride, np.full(span, g, dtype=np.intp), phases, deliver)
 
     def _state_timelines(self, s: FleetState) -> list[_Timeline]:
         return [
@@ -380,29 +414,110 @@ class FleetTD0Agent:
         c = self.reward_scale
         return np.array([wait_cost * c, aboard_cost * c, -future * c, 1.0])
 
+    def _psi_handover(
+        self, s: FleetState, lines: Sequence[_Timeline], f: int | None
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """ψ with hand-overs on the joint continuation, and which destinations the deciding
+        ferry ``f`` should take along (module docstring). A message at a node boards the
+        visitor (now or later) that delivers it first; a message aboard may also be left
+        once at a node of its ferry's path for a later visitor there."""
+        b, kf = self.beta, len(lines)
+        firsts_by = [
+            tl.first_delivery(self.refs[g].ride_s) for g, tl in enumerate(lines)
+        ]  # own deliveries
+        parts_t = [tl.t for tl in lines]
+        parts_i = [tl.nodes for tl in lines]
+        parts_g = [tl.ferry for tl in lines]
+        parts_d = [tl.deliver for tl in lines]
+        if f is not None:  # the deciding ferry's exchange now, at its node
+            parts_t.append(np.zeros(1))
+            parts_i.append(np.array([int(s.target[f])], dtype=np.intp))
+            parts_g.append(np.array([f], dtype=np.intp))
+            parts_d.append(firsts_by[f][None, :])
+        times = np.concatenate(parts_t)
+        nodes = np.concatenate(parts_i)
+        ferries = np.concatenate(parts_g)
+        deliver = np.minimum(np.concatenate([d for d in parts_d if d is not None]), NEVER_S)
+        order = np.lexsort((times, nodes))
+        times, nodes, ferries, deliver = times[order], nodes[order], ferries[order], deliver[order]
+        new_node = np.concatenate(([True], nodes[1:] != nodes[:-1]))
+        last = np.concatenate((new_node[1:], [True]))
+        seg = np.cumsum(new_node) - 1
+        # best[p, j]: the earliest delivery by a visitor of the node at visit p or later
+        off = seg[:, None] * (10 * NEVER_S)  # a later node's segment never leaks back
+        best = np.minimum.accumulate((deliver + off)[::-1], axis=0)[::-1] - off
+        after = np.where(last[:, None], NEVER_S, np.roll(best, -1, axis=0))
+        at = np.flatnonzero(new_node)
+        p0 = -1
+        if f is not None:  # the exchange now is the first visit of the ferry's node (time 0)
+            p0 = int(at[int(np.flatnonzero(nodes[at] == int(s.target[f]))[0])])
+        later = np.ones(len(times), dtype=bool)
+        if p0 >= 0:
+            later[p0] = False
+        # aboard ferry g: its own delivery, or left at a later node of its path for a
+        # later visitor there (for the deciding ferry: not at its node now — that is `after`)
+        carried = [
+            np.minimum(firsts_by[g], after[(ferries == g) & later].min(axis=0, initial=NEVER_S))
+            for g in range(kf)
+        ]
+        aboard_cost = sum(float(s.aboard[g] @ self._g(carried[g])) for g in range(kf) if g != f)
+        held = s.waiting[nodes[at]].copy()
+        value = best[at]
+        board = None
+        if f is not None:
+            row = int(np.flatnonzero(at == p0)[0])
+            value[row] = np.minimum(best[p0], carried[f])
+            held[row] = held[row] + s.aboard[f]
+            board = carried[f] <= after[p0]
+        wait_cost = float((held * self._g(value)).sum())
+        prev = np.where(new_node, 0.0, np.concatenate(([0.0], times[:-1])))
+        born = (np.exp(-b * prev) - np.exp(-b * times)) / b**2
+        lam = self.rates[nodes]
+        ride = (times - prev)[:, None] * np.exp(-b * best) / b
+        future = float((lam * (born[:, None] - ride)).sum())
+        c = self.reward_scale
+        return np.array([wait_cost * c, aboard_cost * c, -future * c, 1.0]), board
+
     def features(self, s: FleetState, f: int | None = None, k: int | None = None) -> np.ndarray:
         """ψ of the post-decision state: ``s`` with ferry ``f`` (at its target) bound for
         ``k`` (None: ``s`` as it is, every ferry bound for its target)."""
+        return self.evaluate(s, f, k)[0]
+
+    def evaluate(
+        self, s: FleetState, f: int | None = None, k: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(ψ of the post-decision state, the destinations ferry ``f`` takes along: None
+        without hand-overs)."""
         lines = self._state_timelines(s)
         if f is not None and k is not None:
             lines[f] = self._bound_for(s, f, k)
-        return self._psi(s, lines)
+        if self.handover:
+            return self._psi_handover(s, lines, f)
+        return self._psi(s, lines), None
 
     def _bound_for(self, s: FleetState, f: int, k: int) -> _Timeline:
         v = int(s.target[f])
         ph = int(self.refs[f].next_phase[int(s.phase[f]), k])
         return self._timeline(f, float(self.legs[v, k]), ph)
 
-    def q_values(self, s: FleetState, f: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(candidates k of ferry f at its node, w·ψ(x_k) for each, the ψ(x_k) rows)."""
+    def q_values(
+        self, s: FleetState, f: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray | None]]:
+        """(candidates k of ferry f at its node, w·ψ(x_k) for each, the ψ(x_k) rows, the
+        messages it takes along for each)."""
         cand = self.cand[f][int(s.target[f])]
         lines = self._state_timelines(s)
-        psis = []
+        psis, boards = [], []
         for k in cand:
             lines[f] = self._bound_for(s, f, int(k))
-            psis.append(self._psi(s, lines))
-        psi = np.array(psis)
-        return cand, psi @ self.w, psi
+            if self.handover:
+                psi, board = self._psi_handover(s, lines, f)
+            else:
+                psi, board = self._psi(s, lines), None
+            psis.append(psi)
+            boards.append(board)
+        psi_all = np.array(psis)
+        return cand, psi_all @ self.w, psi_all, boards
 
     def reference_policy(self, s: FleetState, f: int) -> int:
         """Ferry f's next node on its reference cycle (the warm-up before the policy acts)."""
@@ -411,8 +526,12 @@ class FleetTD0Agent:
 
     def policy(self, s: FleetState, f: int) -> int:
         """Greedy choice of ferry f (ties: the lowest node index)."""
-        cand, q, _ = self.q_values(s, f)
+        cand, q, _, _ = self.q_values(s, f)
         return int(cand[int(np.argmax(q))])
+
+    def route(self, s: FleetState, f: int, k: int) -> np.ndarray | None:
+        """The destinations ferry f takes along when it flies to k (None: no hand-overs)."""
+        return self.evaluate(s, f, k)[1] if self.handover else None
 
     def update(self, psi: np.ndarray, target: float, alpha: float) -> float:
         """Eq. 13, normalised: w ← w + α δ ψ / ‖ψ‖²; returns δ."""
@@ -453,12 +572,20 @@ class FleetExtraction:
         return len({r.nodes for r in self.plan.routes}) == 1
 
 
-def warm_up(sim: FleetSim, s: FleetState, policy: FleetPolicy, until_s: float) -> None:
+#: Which destinations a ferry takes along when it flies on: (state, ferry, next node) →
+#: a boolean (N,) or None (no hand-overs: it carries everything).
+Router = Callable[[FleetState, int, int], "np.ndarray | None"]
+
+
+def warm_up(
+    sim: FleetSim, s: FleetState, policy: FleetPolicy, until_s: float, router: Router
+) -> None:
     """Fly ``policy`` (the reference's) from ``s`` until the clock passes ``until_s``, so the
     buffers hold what the reference plan leaves at its nodes (not the empty start)."""
     while s.clock_s + float(s.eta_s.min()) < until_s:
         f, _, _ = sim.advance(s)
-        sim.commit(s, f, int(policy(s, f)))
+        k = int(policy(s, f))
+        sim.commit(s, f, k, router(s, f, k))
 
 
 def fleet_rollout(
@@ -468,6 +595,7 @@ def fleet_rollout(
     t0_s: float,
     steps: int,
     *,
+    router: Router,
     warmup: FleetPolicy | None = None,
     warmup_s: float = 0.0,
 ) -> list[list[tuple[int, float]]]:
@@ -475,7 +603,7 @@ def fleet_rollout(
     decided ``steps`` times, after ``warmup_s`` of the ``warmup`` policy (not recorded)."""
     s = sim.reset(offsets_s, t0_s)
     if warmup is not None:
-        warm_up(sim, s, warmup, warmup_s)
+        warm_up(sim, s, warmup, warmup_s, router)
     k = len(sim.refs)
     visits: list[list[tuple[int, float]]] = [[] for _ in range(k)]
     decided = [0] * k
@@ -485,7 +613,7 @@ def fleet_rollout(
         nxt = int(policy(s, f))
         if nxt == int(s.target[f]):
             raise ValueError(f"policy chose node {nxt} for ferry {f + 1}: it is there already")
-        sim.commit(s, f, nxt)
+        sim.commit(s, f, nxt, router(s, f, nxt))
         decided[f] += 1
     return visits
 
@@ -555,15 +683,15 @@ def extract_fleet(
     keep the best plan: settled and covering first, then the lowest fleet AD."""
     n = scenario.n
     steps = max(60, 4 * (2 * n + 2) + 2 * n)
-    sim = FleetSim(scenario, agent.refs, None)
+    sim = FleetSim(scenario, agent.refs, None, handover=agent.handover)
     lap = max(r.lap_s for r in agent.refs)
     pol = policy or agent.policy
     cands = []
     for i in range(starts):
         t0 = i * lap / starts
         visits = fleet_rollout(
-            sim, pol, agent.plan.offsets_s, t0, steps, warmup=agent.reference_policy,
-            warmup_s=lap,
+            sim, pol, agent.plan.offsets_s, t0, steps, router=agent.route,
+            warmup=agent.reference_policy, warmup_s=lap,
         )  # fmt: skip
         cands.append(plan_from_rollout(scenario, visits, t0))
     rank = {"cycles": 0, "unsettled": 1, "misses-nodes": 2}
@@ -636,10 +764,11 @@ def train(
     if reference.k != uavs:
         raise FleetError(f"reference plan has {reference.k} routes for {uavs} ferries")
     agent = FleetTD0Agent(
-        scenario, reference, beta=cfg.beta, candidates=cfg.candidates, warm=cfg.warm
-    )
+        scenario, reference, beta=cfg.beta, candidates=cfg.candidates, warm=cfg.warm,
+        handover=cfg.handover,
+    )  # fmt: skip
     rng = np.random.default_rng(cfg.seed)
-    sim = FleetSim(scenario, agent.refs, rng)
+    sim = FleetSim(scenario, agent.refs, rng, handover=cfg.handover)
     lap = max(r.lap_s for r in agent.refs)
     c, beta, total = agent.reward_scale, cfg.beta, scenario.total_rate
     alpha, eps = cfg.alpha, cfg.epsilon
@@ -649,12 +778,12 @@ def train(
         if ep > 0 and ep % every == 0:
             alpha, eps = alpha * cfg.decay, eps * cfg.decay
         s = sim.reset(reference.offsets_s, float(rng.uniform(0.0, lap)))
-        warm_up(sim, s, agent.reference_policy, lap)
+        warm_up(sim, s, agent.reference_policy, lap, agent.route)
         psi_prev: np.ndarray | None = None
         ret = 0.0
         for _ in range(cfg.max_steps):
             f, dt, n0 = sim.advance(s)
-            cand, q, psis = agent.q_values(s, f)
+            cand, q, psis, boards = agent.q_values(s, f)
             explore = rng.random() < eps
             pick = int(rng.integers(len(cand))) if explore else int(np.argmax(q))
             k, psi = int(cand[pick]), psis[pick]
@@ -663,7 +792,7 @@ def train(
                 target = r * c + math.exp(-beta * dt) * float(agent.w @ psi)
                 agent.update(psi_prev, target, alpha)
                 ret += r
-            sim.commit(s, f, k)
+            sim.commit(s, f, k, boards[pick])
             psi_prev = psi
         curve.add(ret, [], eps)
         if progress is not None:
