@@ -176,3 +176,14 @@ def test_bench_fleet_has_the_learner_row(capsys):
     assert learned["vs_best_planner"] == pytest.approx(learned["ad_s"] / best)
     code, out, _ = run(argv, capsys)
     assert code == 0 and "td0 (learned" in out and "AD/best_K" in out
+
+
+def test_train_uavs_1_is_todays_train(missions_dir, capsys):
+    argv = ["train", str(missions_dir / "network1.toml"), "--episodes", "2", "--sim-laps", "20"]
+    docs = []
+    for extra in ([], ["--uavs", "1"]):
+        code, out, _ = run([*argv, *extra, "--json"], capsys)
+        assert code == 0
+        doc = json.loads(out)
+        docs.append({k: v for k, v in doc.items() if k not in ("train_s", "peak_rss_mb")})
+    assert docs[0] == docs[1] and "route" in docs[0] and "plans" not in docs[0]

@@ -3,10 +3,11 @@ on shared buffers.
 
 K ferries fly over one network and share its buffers. The environment is
 event-driven (:class:`FleetSim`): the next event is the next arrival of *any*
-ferry; that ferry exchanges at its node (delivers what it carries for it, picks up
-everything the node holds) and **decides its next node alone, on the shared state**
+ferry; that ferry delivers what it carries for its node and **decides its next node
+alone, on the shared state**
 (waiting counts per pair, what every ferry carries, where every other ferry is
-flying and when it gets there). Every ferry uses the same policy and weights.
+flying and when it gets there), and which messages it takes along. Every ferry uses the
+same policy and weights.
 
 **Warm start (the reference plan).** Each ferry f has a reference cycle ρ_f and a
 phase on it: the planners' best *shared* fleet plan (``shared``, ``shared-K`` or
@@ -19,18 +20,19 @@ the **joint continuation**: every ferry flies to the node it is bound for and th
 follows its ρ from that node's next phase. On that timeline of visits (of all K
 ferries, up to the horizon H where e^{−βH} = 1e−3)
 
-    ψ₁ = c Σ_ij waiting_ij g(d_ij)      d_ij: the first visit of i by any ferry, then that
-                                        ferry's next visit of j (its ride)
-    ψ₂ = c Σ_f Σ_j aboard_fj g(d_fj)    d_fj: ferry f's next visit of j
-    ψ₃ = −c · (discounted eq. 6 cost of the traffic not yet generated: a message born at i
-         in the gap before a visit is picked up by it and rides that ferry to j)
+    ψ₁ = c Σ_ij waiting_ij g(d_ij)      d_ij: when the message at i reaches j (without
+                                        hand-overs: the first visitor of i takes it)
+    ψ₂ = c Σ_f Σ_j aboard_fj g(d_fj)    d_fj: when the message aboard f reaches j
+    ψ₃ = −c · (discounted eq. 6 cost of the traffic not yet generated at each node, in
+         the gaps between its visits)
     ψ₄ = 1
     with g(x) = (1 − e^{−βx}) / β and c = 1 / (F · mean_leg²) (as in
     :mod:`mavferry.learners.anchored`).
 
 Under eq. 6 a message not delivered for τ seconds costs g(τ), so w = (−1, −1, 1, 0)
-is the exact value (up to the horizon) of the fleet flying the reference from x on
-the expected-count model — the learner starts there (``warm=True``). The features do
+is the value of the fleet flying the reference from x on the expected-count model
+(exact up to the horizon without hand-overs, close with them: below) — the learner
+starts there (``warm=True``). The features do
 not grow with N, and they see the *other* ferries: a node another ferry reaches soon
 is cheap to leave, a node it has just emptied is worth little, and bunching up behind
 another ferry makes ψ₃ worse — which is how ferries learn to spread out.
@@ -60,10 +62,17 @@ never settles, or routes that together miss a node, are labelled (``unsettled``,
 ``misses-nodes``), never passed off as a cycle. The plan is scored by the fleet
 referee (:func:`mavferry.dtn.fleet.fleet_ad`).
 
-Not modelled in the learner's environment: hand-overs (a message rides the ferry
-that picked it up; the referee, scoring the extracted plan, routes by earliest
-arrival with hand-overs). Partition plans are not used as warm starts (their
-cross-group traffic needs hand-overs); see docs/fleet.md.
+**Hand-overs** (``handover=True``, the default): nodes are stores, as in the fleet
+referee. When a ferry leaves a node, each message there or aboard it goes with the
+ferry or stays, whichever the joint continuation delivers sooner: a message at a node
+takes the visitor (now or later) whose ride reaches its destination first, and one
+aboard may be left once more at a node of its ferry's path for a later visitor there.
+ψ is computed on that rule (suffix minima of the delivery times over each node's
+visits), so w = (−1, −1, 1, 0) stays close to the reference's value (the environment
+may hand a message over more than once; ``tests/test_fleet_learner.py`` bounds the
+gap at 2 % on network1). ``handover=False``: a message rides the ferry that picked it
+up, and ψ is exact up to the horizon — but a plan that relies on hand-overs is then
+misjudged (docs/fleet.md). Partition plans are not used as warm starts.
 """
 
 from __future__ import annotations
