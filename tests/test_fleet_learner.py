@@ -187,3 +187,11 @@ def test_train_uavs_1_is_todays_train(missions_dir, capsys):
         doc = json.loads(out)
         docs.append({k: v for k, v in doc.items() if k not in ("train_s", "peak_rss_mb")})
     assert docs[0] == docs[1] and "route" in docs[0] and "plans" not in docs[0]
+
+
+def test_train_uavs_table(missions_dir, capsys):
+    argv = ["train", str(missions_dir / "network1.toml"), "--uavs", "2", "--episodes", "1"]
+    code, out, _ = run([*argv, "--sim-laps", "10"], capsys)
+    assert code == 0
+    assert "td0 (learned, " in out and "AD/best planner" in out and "partition" in out
+    assert "learned plan: cycles; warm start shared" in out

@@ -95,14 +95,12 @@ def train_cmd(
     algo = algo_opt.value
     kin_opt = None if kinematics is None else kinematics_of(kinematics)
     if (k := _fleet_k(scenario, uavs, load, vehicle)) is not None:
-        refuse_fleet_options(
-            k, algo=algo, out=out, polish=polish_opt, kinematics=kin_opt, load=load
-        )
+        refuse_fleet_options(k, algo=algo, out=out, polish=polish_opt, kinematics=kin_opt)
         assert scenario is not None
         _print_fleet(
             train_fleet(scenario_of(scenario, vehicle), k, episodes=episodes, seed=seed,
                         laps=sim_laps, progress=True),
-            as_json,
+            as_json, sim_laps,
         )  # fmt: skip
         return
     if load is not None:
@@ -198,12 +196,11 @@ def refuse_fleet_options(
     out: Path | None,
     polish: bool,
     kinematics: Kinematics | None,
-    load: Path | None,
 ) -> None:
     """One line (exit 2) for what ``train --uavs K`` does not do."""
     if algo != "td0":
         raise MavferryError(f"--uavs {k}: only --algo td0 learns for a fleet ({algo} does not)")
-    for flag, given in (("--out", out is not None), ("--polish", polish), ("--load", load)):
+    for flag, given in (("--out", out is not None), ("--polish", polish)):
         if given:
             raise MavferryError(f"--uavs {k}: {flag} is not supported for a fleet yet")
     if kinematics not in (None, "constant"):
@@ -213,17 +210,22 @@ def refuse_fleet_options(
         )
 
 
-def _print_fleet(rep: FleetComparison, as_json: bool) -> None:
+def _print_fleet(rep: FleetComparison, as_json: bool, sim_laps: int) -> None:
     learned = rep.learned
     warning = learned["warning"]
+    rows = [learned, *rep.planners]
+    note = sim_laps_note([r | {"name": r["strategy"]} for r in rows if "sim_laps" in r], sim_laps)
     if as_json:
-        if warning is not None:
-            err_console.print(warning, markup=False, highlight=False, soft_wrap=True)
+        for line in (warning, note):
+            if line is not None:
+                err_console.print(line, markup=False, highlight=False, soft_wrap=True)
         emit_json(rep.to_json())
         return
     con = out_console(as_json)
     if warning is not None:
         con.print(warning, markup=False, highlight=False, soft_wrap=True)
+    if note is not None:
+        con.print(note, markup=False, highlight=False, soft_wrap=True)
     best = min(r["ad_s"] for r in rep.planners)
 
     def sim(r: dict[str, Any]) -> str:
@@ -239,7 +241,7 @@ def _print_fleet(rep: FleetComparison, as_json: bool) -> None:
                 [r["strategy"], " | ".join(",".join(x) for x in r["routes"]),
                  ",".join(f"{x:.1f}" for x in r["offsets_s"]), f"{r['ad_s']:.2f}", sim(r),
                  f"{r['vs_lower_bound']:.2f}", f"{r['ad_s'] / best:.3f}", f"{r['plan_s']:.1f}"]
-                for r in [learned, *rep.planners]
+                for r in rows
             ],
         )
     )  # fmt: skip
