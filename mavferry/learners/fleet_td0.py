@@ -353,6 +353,11 @@ class FleetTD0Agent:
         self.out_rate = self.rates.sum(axis=1)
         # visits covering the horizon from any phase; Σ_j λ_ij e^{−β R_pj} per unrolled visit
         self.spans = [len(r.unrolled_nodes) - r.m for r in self.refs]
+        laps = [r.lap_s for r in self.refs]
+        periodic = handover and all(abs(x - laps[0]) <= 1e-9 * laps[0] for x in laps)
+        self.period_s: float | None = laps[0] if periodic else None
+        """Equal laps (a shared reference): ψ with hand-overs sums one lap of the periodic
+        schedule as a geometric series instead of the visits up to the horizon."""
         self.e_ride = []
         for r in self.refs:
             e = (self.rates[r.nodes] * np.exp(-beta * r.ride_s)).sum(axis=1)
@@ -373,11 +378,14 @@ class FleetTD0Agent:
         return -np.expm1(-self.beta * x) / self.beta
 
     # ---- features -----------------------------------------------------------------------
-    def _timeline(self, g: int, eta: float, phase: int) -> _Timeline:
+    def _timeline(self, g: int, eta: float, phase: int, until_s: float | None = None) -> _Timeline:
         """Ferry g's continuation: its visits from completing visit ``phase`` after ``eta``,
-        then its reference cycle, far enough to cover the horizon."""
+        then its reference cycle, far enough to cover the horizon (or up to ``until_s``)."""
         ref = self.refs[g]
         span = self.spans[g]
+        if until_s is not None:
+            rel = ref.unrolled_s[phase : phase + span] - ref.unrolled_s[phase]
+            span = max(1, int(np.searchsorted(rel, until_s - eta, side="right")))
         t = eta + ref.unrolled_s[phase : phase + span] - ref.unrolled_s[phase]
         nodes = ref.unrolled_nodes[phase : phase + span]
         e_ride = self.e_ride[g][phase : phase + span]
@@ -385,9 +393,20 @@ class FleetTD0Agent:
         deliver = t[:, None] + ref.ride_s[phases] if self.handover else None
         return _Timeline(t, nodes, e_ride, np.full(span, g, dtype=np.intp), phases, deliver)
 
-    def _state_timelines(self, s: FleetState) -> list[_Timeline]:
+    def _until(self, s: FleetState, f: int | None) -> float | None:
+        """With a periodic reference and hand-overs: the end of the window ψ needs (every
+        ferry's first arrival, then four laps; module docstring), else None (the horizon)."""
+        if self.period_s is None:
+            return None
+        first = float(s.eta_s.max())
+        if f is not None:
+            first = max(first, float(self.legs[int(s.target[f])].max()))
+        return first + 4 * self.period_s
+
+    def _state_timelines(self, s: FleetState, until_s: float | None = None) -> list[_Timeline]:
         return [
-            self._timeline(g, float(s.eta_s[g]), int(s.phase[g])) for g in range(len(self.refs))
+            self._timeline(g, float(s.eta_s[g]), int(s.phase[g]), until_s)
+            for g in range(len(self.refs))
         ]
 
     def _psi(self, s: FleetState, lines: Sequence[_Timeline]) -> np.ndarray:
@@ -483,7 +502,17 @@ class FleetTD0Agent:
         born = (np.exp(-b * prev) - np.exp(-b * times)) / b**2
         lam = self.rates[nodes]
         ride = (times - prev)[:, None] * np.exp(-b * best) / b
-        future = float((lam * (born[:, None] - ride)).sum())
+        term = (lam * (born[:, None] - ride)).sum(axis=1)
+        if self.period_s is None:
+            future = float(term.sum())
+        else:  # periodic from every ferry's first arrival on: one lap stands for all later ones
+            lap = self.period_s
+            # the block [T* + L, T* + 2L) holds one lap of visits; a visit on its edges (the
+            # ferry that arrives last, at T* + L and T* + 2L) must fall in exactly once
+            t_star = max(float(tl.t[0]) for tl in lines) - 1e-6 * lap
+            block = (times >= t_star + lap) & (times < t_star + 2 * lap)
+            q = math.exp(-b * lap)
+            future = float(term[times < t_star + 2 * lap].sum() + term[block].sum() * q / (1 - q))
         c = self.reward_scale
         return np.array([wait_cost * c, aboard_cost * c, -future * c, 1.0]), board
 
@@ -497,17 +526,18 @@ class FleetTD0Agent:
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """(ψ of the post-decision state, the destinations ferry ``f`` takes along: None
         without hand-overs)."""
-        lines = self._state_timelines(s)
+        until = self._until(s, f)
+        lines = self._state_timelines(s, until)
         if f is not None and k is not None:
-            lines[f] = self._bound_for(s, f, k)
+            lines[f] = self._bound_for(s, f, k, until)
         if self.handover:
             return self._psi_handover(s, lines, f)
         return self._psi(s, lines), None
 
-    def _bound_for(self, s: FleetState, f: int, k: int) -> _Timeline:
+    def _bound_for(self, s: FleetState, f: int, k: int, until_s: float | None = None) -> _Timeline:
         v = int(s.target[f])
         ph = int(self.refs[f].next_phase[int(s.phase[f]), k])
-        return self._timeline(f, float(self.legs[v, k]), ph)
+        return self._timeline(f, float(self.legs[v, k]), ph, until_s)
 
     def q_values(
         self, s: FleetState, f: int
@@ -515,10 +545,11 @@ class FleetTD0Agent:
         """(candidates k of ferry f at its node, w·ψ(x_k) for each, the ψ(x_k) rows, the
         messages it takes along for each)."""
         cand = self.cand[f][int(s.target[f])]
-        lines = self._state_timelines(s)
+        until = self._until(s, f)
+        lines = self._state_timelines(s, until)
         psis, boards = [], []
         for k in cand:
-            lines[f] = self._bound_for(s, f, int(k))
+            lines[f] = self._bound_for(s, f, int(k), until)
             if self.handover:
                 psi, board = self._psi_handover(s, lines, f)
             else:
