@@ -73,6 +73,11 @@ may hand a message over more than once; ``tests/test_fleet_learner.py`` bounds t
 gap at 2 % on network1). ``handover=False``: a message rides the ferry that picked it
 up, and ψ is exact up to the horizon — but a plan that relies on hand-overs is then
 misjudged (docs/fleet.md). Partition plans are not used as warm starts.
+
+With hand-overs and a shared reference (every lap equal) the continuation is periodic
+once every ferry has reached the node it is bound for (at T*), so ψ₃ is summed over
+the visits before T* + 2L plus the lap [T* + L, T* + 2L) times e^{−βL}/(1 − e^{−βL})
+(exact, on a window of four laps); otherwise up to the horizon H.
 """
 
 from __future__ import annotations
