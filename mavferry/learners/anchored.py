@@ -52,7 +52,14 @@ from mavferry.core.io import dumps_json
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel, reward_integral, reward_integrals
-from mavferry.learners.common import LearningCurve, Progress, TrainResult, scenario_meta
+from mavferry.learners.common import (
+    LearningCurve,
+    Progress,
+    Reference,
+    TrainResult,
+    learned_extraction,
+    scenario_meta,
+)
 from mavferry.planners.extract import Extraction, Policy, extract_route
 from mavferry.timing import adsearch
 
@@ -70,6 +77,7 @@ class AnchoredAgent:
         candidates: int = 10,
         w: np.ndarray | None = None,
         warm: bool = True,
+        reference: str | None = None,
     ) -> None:
         if model.multicopter:
             raise ValueError("anchored features are for the constant-velocity model only")
@@ -85,6 +93,9 @@ class AnchoredAgent:
         self.beta = model.beta
         self.reward_scale = 1.0 / (self.total_rate * model.mean_leg_s**2)
         self.ref = [int(x) for x in ref]
+        self.reference = None if reference is None else Reference(reference, tuple(self.ref))
+        """ρ as the route the policy's is held against (:func:`~mavferry.learners.common.accept`;
+        ``reference`` names its planner); None: no acceptance test."""
         self.candidates = candidates
         tab = adsearch.tables(self.legs, self.rates, self.ref)
         self.tab = tab
@@ -203,6 +214,10 @@ class AnchoredAgent:
         """Greedy action of eq. 7 among the candidates (ties: lowest index)."""
         return int(np.argmax(self.q_values(waiting, aboard, pos)))
 
+    def extract_policy(self, scenario: Scenario) -> Extraction:
+        """The greedy policy's own route (:func:`extract_anchored`)."""
+        return extract_anchored(scenario, self.model, self.policy)
+
     def update(self, f: np.ndarray, target: float, alpha: float) -> float:
         """Eq. 13, normalised: w ← w + α δ ψ / ‖ψ‖²; returns δ."""
         delta = target - float(self.w @ f)
@@ -219,6 +234,7 @@ class AnchoredAgent:
             **scenario_meta(self.model.scenario),
             "beta": self.beta,
             "ref": self.ref,
+            "reference": None if self.reference is None else self.reference.name,
             "candidates": self.candidates,
             "kinematics": "constant",
             "wait_s": self.model.wait_s,
@@ -234,7 +250,11 @@ class AnchoredAgent:
         ref = [int(x) for x in meta["ref"]]
         if sorted(set(ref)) != list(range(scenario.n)):
             raise ValueError("the saved reference cycle does not visit every node")
-        return cls(model, ref, candidates=int(meta["candidates"]), w=w)
+        name = meta.get("reference")
+        return cls(
+            model, ref, candidates=int(meta["candidates"]), w=w,
+            reference=None if name is None else str(name),
+        )  # fmt: skip
 
 
 def extraction_starts(n: int, k: int = 4) -> list[int]:
@@ -254,7 +274,7 @@ def extract_anchored(sc: Scenario, model: FerryModel, policy: Policy) -> Extract
 def train_anchored(
     cfg: Any,
     env: FerryEnv,
-    ref: list[int],
+    ref: Reference,
     *,
     progress: Progress | None = None,
     anchor_s: float = 0.0,
@@ -262,10 +282,16 @@ def train_anchored(
     """Algorithm 3 with anchored features: ε-greedy episodes on the message-level env, the
     eq. 13 step after every action; rewards and discounts are eq. 6 / e^{−β t_a} at
     ``cfg.anchor_beta`` from the env's N₀ and t_a. ``anchor_s`` (the warm start's search
-    time) is counted in ``train_s``."""
+    time) is counted in ``train_s``. The greedy policy is a policy-improvement step over
+    ρ = ``ref``; as in policy iteration it is accepted only if it is better: its route is
+    the result where its exact analytic AD is no worse than ρ's, and ρ (labelled
+    ``how == "reference"``, both ADs recorded) where it is worse
+    (:func:`~mavferry.learners.common.accept`)."""
     sc = env.scenario
     model = FerryModel.of(sc, beta=cfg.anchor_beta, wait_s=env.model.wait_s)
-    agent = AnchoredAgent(model, ref, candidates=cfg.candidates, warm=cfg.warm)
+    agent = AnchoredAgent(
+        model, list(ref.indices), candidates=cfg.candidates, warm=cfg.warm, reference=ref.name
+    )
     rng = np.random.default_rng(cfg.seed)
     alpha, eps = cfg.alpha, cfg.epsilon
     every = max(1, round(cfg.episodes * cfg.decay_every))
@@ -301,7 +327,7 @@ def train_anchored(
         if progress is not None:
             progress(ep + 1, cfg.episodes, eps, ret)
     train_s = time.perf_counter() - t0 + anchor_s
-    extraction = extract_anchored(sc, model, agent.policy)
+    extraction = learned_extraction(sc, agent)
     return TrainResult(
         algo="td0",
         scenario=sc,

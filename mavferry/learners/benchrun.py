@@ -1,7 +1,9 @@
 """One training run for ``mavferry bench learners``, meant to run in a fresh subprocess.
 
 ``python -m mavferry.learners.benchrun ALGO SCENARIO SEED [EPISODES]`` prints one
-JSON line: route, analytic AD, how it was extracted, train wall time, and the
+JSON line: route, analytic AD, how it was extracted (``"reference"`` where the policy's
+own route was worse than its reference and the result is the reference route; the
+policy's AD and the reference's are in the line too), train wall time, and the
 peak RSS of this process (so that each run's peak is its own). SCENARIO is a
 bundled name (``network1``), ``random:N:SEED`` (:func:`random_scenario`) or
 ``KIND:N:SEED`` with KIND ``hot``, ``uniform`` or ``cluster`` (:func:`issue_scenario`,
@@ -19,6 +21,7 @@ from mavferry.core import geo
 from mavferry.core.io import dumps_json
 from mavferry.core.scenario import Node, Scenario, Uav, load_scenario, random_scenario
 from mavferry.learners import registry
+from mavferry.learners.common import CheckedExtraction
 
 #: Scenario kinds of :func:`issue_scenario`.
 KINDS = ("hot", "uniform", "cluster")
@@ -85,6 +88,8 @@ def run(algo: str, spec: str, seed: int, episodes: int | None) -> dict[str, obje
         kw["episodes"] = episodes
     learner = registry.get(algo)
     res = learner.train(learner.config_cls(**kw), sc)
+    ex = res.extraction
+    checked = ex if isinstance(ex, CheckedExtraction) else None
     return {
         "scenario": sc.name,
         "nodes": sc.n,
@@ -94,8 +99,15 @@ def run(algo: str, spec: str, seed: int, episodes: int | None) -> dict[str, obje
         "steps": res.steps,
         "route": list(res.route.nodes),
         "ad_s": res.extraction.ad_s,
-        "extraction": res.extraction.how,
+        "extraction": ex.how,
         "covers": len(set(res.route.nodes)) == sc.n,
+        # the acceptance test (learners.common.accept): the policy's own route and the reference
+        "policy_ad_s": None if checked is None else checked.policy_ad_s,
+        "policy_extraction": None
+        if checked is None or checked.policy is None
+        else checked.policy.how,
+        "reference": None if checked is None else checked.reference,
+        "reference_ad_s": None if checked is None else checked.reference_ad_s,
         "features": res.config.get("features"),
         "train_s": res.train_s,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -13,8 +13,10 @@ import numpy as np
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario, network_fingerprint
 from mavferry.core.vehicle import VehicleProfile, check_kinematics
+from mavferry.dtn.metrics import analytic_ad_idx
 from mavferry.dtn.model import FerryModel
-from mavferry.planners.extract import Extraction
+from mavferry.planners.extract import Extraction, extract_route
+from mavferry.timing.legs import cycle_times
 
 #: Called once per episode: (episode done, total episodes, ε, return of that episode).
 Progress = Callable[[int, int, float, float], None]
@@ -70,8 +72,138 @@ class TrainResult:
 
     @property
     def route(self) -> Route:
-        """The route the trained greedy policy flies (Algorithm 4)."""
+        """The learner's route: the one its trained greedy policy flies (Algorithm 4), or its
+        reference route where that is worse (``extraction.how == "reference"``,
+        :func:`accept`)."""
         return self.extraction.route
+
+
+#: :func:`accept`: the policy's route is kept when its AD ≤ the reference's × (1 + this)
+#: (the same cycle scored from another rotation differs by rounding only).
+ACCEPT_RTOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The route a learner's result is held against (issue 12: the learned route is never
+    worse than it): the anchored learners' warm-start cycle ρ, or the TSP tour."""
+
+    name: str
+    """Which planner gave it: ``"best-cycle"`` or ``"tsp"``."""
+    indices: tuple[int, ...]
+    """The cycle, as node indices."""
+
+    def as_dict(self) -> dict[str, object]:
+        """For a saved model's metadata."""
+        return {"name": self.name, "route": list(self.indices)}
+
+    @classmethod
+    def from_meta(cls, doc: object, n: int) -> Reference | None:
+        """The reference a saved model recorded (None for a model saved without one)."""
+        if not isinstance(doc, dict):
+            return None
+        idx = tuple(int(x) for x in doc["route"])
+        if sorted(set(idx)) != list(range(n)):
+            raise ValueError("the saved reference route does not visit every node")
+        return cls(str(doc["name"]), idx)
+
+
+@dataclass(frozen=True)
+class CheckedExtraction(Extraction):
+    """A learner's route after the acceptance test of :func:`accept`: the policy's own route
+    (``from_reference`` False: the fields are the policy's extraction) or, where that was
+    worse, the reference route (``how == "reference"``, ``settled`` and ``covers`` True, the
+    rollout still the policy's)."""
+
+    reference: str = ""
+    """Name of the reference route (:attr:`Reference.name`)."""
+    reference_ad_s: float = math.nan
+    """Analytic AD of the reference route (under the model's kinematics)."""
+    policy: Extraction | None = None
+    """The policy's own extraction (its route, how it was found, its AD)."""
+    from_reference: bool = False
+    """True: the policy's route was worse than the reference's, and ``route`` is the reference."""
+
+    @property
+    def how(self) -> str:
+        """``"reference"`` where the route is the reference, else the policy's ``how``."""
+        return "reference" if self.from_reference else super().how
+
+    @property
+    def policy_ad_s(self) -> float:
+        """Analytic AD of the policy's own route (inf when it misses nodes)."""
+        return self.ad_s if self.policy is None else self.policy.ad_s
+
+    def acceptance(self) -> dict[str, object]:
+        """The test's figures, for tables and JSON."""
+        pol = self.policy
+        return {
+            "reference": self.reference,
+            "reference_ad_s": self.reference_ad_s,
+            "policy_ad_s": self.policy_ad_s,
+            "policy_route": None if pol is None else list(pol.route.nodes),
+            "policy_extraction": None if pol is None else pol.how,
+            "accepted": not self.from_reference,
+        }
+
+
+def route_ad(scenario: Scenario, model: FerryModel, idx: Sequence[int]) -> float:
+    """Analytic AD of the cycle ``idx`` under ``model``'s kinematics (the referee
+    :func:`~mavferry.planners.extract.extract_route` scores routes with)."""
+    if model.multicopter:
+        return cycle_times(scenario, model.kinematics, model.profile).ad(list(idx))
+    return analytic_ad_idx(scenario.leg_time_s, scenario.rate_matrix, list(idx))
+
+
+def accept(
+    scenario: Scenario, model: FerryModel, policy_ex: Extraction, ref: Reference
+) -> CheckedExtraction:
+    """The acceptance test of policy iteration, on the exact AD: the policy's route is the
+    learner's result only if its analytic AD is no worse than the reference's (relative
+    tolerance :data:`ACCEPT_RTOL`); otherwise the result is the reference route, labelled so
+    (``how == "reference"``) and carrying both ADs. A route that misses nodes (AD inf) always
+    loses. Deterministic: the same policy and reference always give the same answer."""
+    ref_ad = route_ad(scenario, model, ref.indices)
+    kw: dict[str, Any] = {"reference": ref.name, "reference_ad_s": ref_ad, "policy": policy_ex}
+    if policy_ex.ad_s <= ref_ad * (1.0 + ACCEPT_RTOL):
+        return CheckedExtraction(
+            route=policy_ex.route, settled=policy_ex.settled, rollout=policy_ex.rollout,
+            ad_s=policy_ex.ad_s, covers=policy_ex.covers, **kw,
+        )  # fmt: skip
+    route = Route.from_indices(scenario, list(ref.indices)).canonical()
+    return CheckedExtraction(
+        route=route, settled=True, rollout=policy_ex.rollout,
+        ad_s=route_ad(scenario, model, route.indices(scenario)), covers=True,
+        from_reference=True, **kw,
+    )  # fmt: skip
+
+
+def reference_of(
+    scenario: Scenario, model: FerryModel, *, search: bool, seed: int = 0
+) -> Reference:
+    """The reference a learner is held against: the TSP tour, or (``search``) the better of
+    :func:`~mavferry.planners.baselines.best_cycle` (``seed``) and the TSP tour by
+    :func:`route_ad` under ``model`` (a tie goes to the search's route)."""
+    from mavferry.planners.baselines import best_cycle, tsp
+
+    t = tuple(tsp(scenario).indices(scenario))
+    if not search:
+        return Reference("tsp", t)
+    b = tuple(best_cycle(scenario, seed=seed).indices(scenario))
+    if route_ad(scenario, model, b) <= route_ad(scenario, model, t):
+        return Reference("best-cycle", b)
+    return Reference("tsp", t)
+
+
+def learned_extraction(scenario: Scenario, agent: Any) -> Extraction:
+    """The route of a (trained or loaded) agent, as its learner reports it: the policy's
+    extraction (``agent.extract_policy(scenario)`` where the agent has one, e.g. the anchored
+    agents' few starts; else :func:`extract_route` from every start), then :func:`accept`
+    against ``agent.reference`` where the agent has one."""
+    own = getattr(agent, "extract_policy", None)
+    ex = own(scenario) if own is not None else extract_route(scenario, agent.model, agent.policy)
+    ref = getattr(agent, "reference", None)
+    return ex if ref is None else accept(scenario, agent.model, ex, ref)
 
 
 def recent_mean(values: list[float], k: int = 20) -> float:

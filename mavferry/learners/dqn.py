@@ -49,12 +49,15 @@ from mavferry.dtn.model import FerryModel
 from mavferry.learners.common import (
     LearningCurve,
     Progress,
+    Reference,
     TrainResult,
     check_scenario_meta,
+    learned_extraction,
     model_from_meta,
+    reference_of,
     scenario_meta,
 )
-from mavferry.planners.extract import extract_route
+from mavferry.planners.extract import Extraction
 
 #: ``features="auto"``: observation features up to this many nodes, anchored ones beyond.
 AUTO_OBSERVATION_MAX_NODES = 12
@@ -189,12 +192,16 @@ class DQNAgent:
         hidden: int,
         device: torch.device,
         dueling: bool = False,
+        reference: Reference | None = None,
     ) -> None:
         self.model = model
         self.net = net
         self.hidden = hidden
         self.device = device
         self.dueling = dueling
+        self.reference = reference
+        """The route the policy's is held against (the TSP tour after :func:`train`,
+        :func:`~mavferry.learners.common.accept`); None: no acceptance test."""
 
     def q_values(
         self, waiting: np.ndarray, aboard: np.ndarray, pos: int, prev: int | None = None
@@ -226,6 +233,7 @@ class DQNAgent:
             "kinematics": self.model.kinematics,
             "profile": None if self.model.profile is None else asdict(self.model.profile),
             "wait_s": self.model.wait_s,
+            "reference": None if self.reference is None else self.reference.as_dict(),
         }
         (out_dir / "dqn.json").write_text(dumps_json(meta, indent=2) + "\n")
         return path
@@ -244,13 +252,19 @@ class DQNAgent:
         net = q_network(model.obs_size, model.n, int(meta["hidden"]), dueling=dueling).to(dev)
         net.load_state_dict(torch.load(path, map_location=dev, weights_only=True))
         net.eval()
-        return cls(model, net, hidden=int(meta["hidden"]), device=dev, dueling=dueling)
+        ref = Reference.from_meta(meta.get("reference"), model.n)
+        return cls(
+            model, net, hidden=int(meta["hidden"]), device=dev, dueling=dueling, reference=ref
+        )
 
 
 def train(
     cfg: DQNConfig, env_or_scenario: FerryEnv | Scenario, *, progress: Progress | None = None
 ) -> TrainResult:
-    """Algorithm 2 on the message-level environment; returns the agent and its route."""
+    """Algorithm 2 on the message-level environment; returns the agent and its route: the
+    policy's where its analytic AD is no worse than the reference's (the TSP tour; anchored
+    features: ρ, the better of the search's route and the TSP tour), else the reference,
+    labelled ``how == "reference"`` (:func:`mavferry.learners.common.accept`)."""
     env = (
         env_or_scenario
         if isinstance(env_or_scenario, FerryEnv)
@@ -273,7 +287,10 @@ def train(
     q_target.load_state_dict(q.state_dict())
     opt = torch.optim.Adam(q.parameters(), lr=cfg.lr)
     scale = cfg.reward_scale or 1.0 / (model.scenario.total_rate * model.mean_leg_s**2)
-    agent = DQNAgent(model, q, hidden=cfg.hidden, device=dev, dueling=cfg.dueling)
+    t_ref = time.perf_counter()
+    ref = reference_of(model.scenario, model, search=False)
+    ref_s = time.perf_counter() - t_ref
+    agent = DQNAgent(model, q, hidden=cfg.hidden, device=dev, dueling=cfg.dueling, reference=ref)
 
     cap = cfg.buffer_size
     b_obs = np.zeros((cap, obs_size), np.float32)
@@ -347,9 +364,9 @@ def train(
         curve.add(ret, delays, eps, loss=float(np.mean(losses)) if losses else math.nan)
         if progress is not None:
             progress(ep + 1, cfg.episodes, eps, ret)
-    train_s = time.perf_counter() - t0
+    train_s = time.perf_counter() - t0 + ref_s
     q.eval()
-    extraction = extract_route(model.scenario, model, agent.policy)
+    extraction = learned_extraction(model.scenario, agent)
     torch.set_num_threads(threads)
     return TrainResult(
         algo="dqn",
@@ -436,12 +453,23 @@ class AnchoredDQNAgent:
 
     algo = "dqn"
 
-    def __init__(self, helper: Any, net: CandidateQ, *, hidden: int, device: torch.device) -> None:
+    def __init__(
+        self,
+        helper: Any,
+        net: CandidateQ,
+        *,
+        hidden: int,
+        device: torch.device,
+        reference: str | None = None,
+    ) -> None:
         self.helper = helper
         self.model = helper.model
         self.net = net
         self.hidden = hidden
         self.device = device
+        self.reference = None if reference is None else Reference(reference, tuple(helper.ref))
+        """ρ as the route the policy's is held against (``reference`` names its planner;
+        :func:`~mavferry.learners.common.accept`); None: no acceptance test."""
 
     def features(
         self, waiting: np.ndarray, aboard: np.ndarray, pos: int
@@ -467,6 +495,12 @@ class AnchoredDQNAgent:
         """Greedy action among the candidates."""
         return int(np.argmax(self.q_values(waiting, aboard, pos)))
 
+    def extract_policy(self, scenario: Scenario) -> Extraction:
+        """The greedy policy's own route (:func:`~mavferry.learners.anchored.extract_anchored`)."""
+        from mavferry.learners.anchored import extract_anchored
+
+        return extract_anchored(scenario, self.model, self.policy)
+
     def save(self, out_dir: Path) -> Path:
         """``dqn.pt`` (state_dict) and ``dqn.json`` (reference cycle, β, candidates, width)."""
         out_dir = Path(out_dir)
@@ -479,6 +513,7 @@ class AnchoredDQNAgent:
             "beta": self.model.beta,
             "hidden": self.hidden,
             "ref": self.helper.ref,
+            "reference": None if self.reference is None else self.reference.name,
             "candidates": self.helper.candidates,
             "kinematics": "constant",
             "wait_s": self.model.wait_s,
@@ -496,22 +531,26 @@ class AnchoredDQNAgent:
         net = CandidateQ(int(meta["hidden"]), np.zeros(4)).to(dev)
         net.load_state_dict(torch.load(path, map_location=dev, weights_only=True))
         net.eval()
-        return cls(helper, net, hidden=int(meta["hidden"]), device=dev)
+        name = meta.get("reference")
+        return cls(
+            helper, net, hidden=int(meta["hidden"]), device=dev,
+            reference=None if name is None else str(name),
+        )  # fmt: skip
 
 
 def _train_anchored(cfg: DQNConfig, env: FerryEnv, progress: Progress | None) -> TrainResult:
     """DQN with experience replay on anchored candidate features: ε-greedy over the
     candidates, one-step semi-MDP target ``y = r c + γ max_k' Q'(s', k')`` (eq. 14) with the
-    rewards and discounts at ``cfg.anchor_beta`` from the env's N₀ and t_a."""
-    from mavferry.learners.anchored import AnchoredAgent, extract_anchored
-    from mavferry.planners.baselines import best_cycle, tsp
+    rewards and discounts at ``cfg.anchor_beta`` from the env's N₀ and t_a. The policy's
+    route is accepted only where it is no worse than ρ's (as in anchored td0)."""
+    from mavferry.learners.anchored import AnchoredAgent
 
     t_ref = time.perf_counter()
     sc = env.scenario
-    ref = (best_cycle(sc, seed=cfg.seed) if cfg.anchor == "best-cycle" else tsp(sc)).indices(sc)
+    ref = reference_of(sc, env.model, search=cfg.anchor == "best-cycle", seed=cfg.seed)
     anchor_s = time.perf_counter() - t_ref
     model = FerryModel.of(sc, beta=cfg.anchor_beta, wait_s=env.model.wait_s)
-    helper = AnchoredAgent(model, ref, candidates=cfg.candidates)
+    helper = AnchoredAgent(model, list(ref.indices), candidates=cfg.candidates)
     dev = _device(cfg.device)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -522,7 +561,7 @@ def _train_anchored(cfg: DQNConfig, env: FerryEnv, progress: Progress | None) ->
     q_target = CandidateQ(cfg.hidden, w0).to(dev)
     q_target.load_state_dict(q.state_dict())
     opt = torch.optim.Adam(q.parameters(), lr=cfg.lr)
-    agent = AnchoredDQNAgent(helper, q, hidden=cfg.hidden, device=dev)
+    agent = AnchoredDQNAgent(helper, q, hidden=cfg.hidden, device=dev, reference=ref.name)
     kmax = max(len(c) for c in helper.cand)
     cap = cfg.buffer_size
     b_phi = np.zeros((cap, 6), np.float32)
@@ -590,7 +629,7 @@ def _train_anchored(cfg: DQNConfig, env: FerryEnv, progress: Progress | None) ->
             progress(ep + 1, cfg.episodes, eps, ret)
     train_s = time.perf_counter() - t0 + anchor_s
     q.eval()
-    extraction = extract_anchored(sc, model, agent.policy)
+    extraction = learned_extraction(sc, agent)
     torch.set_num_threads(threads)
     return TrainResult(
         algo="dqn",

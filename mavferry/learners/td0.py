@@ -54,12 +54,14 @@ from mavferry.dtn.model import FerryModel
 from mavferry.learners.common import (
     LearningCurve,
     Progress,
+    Reference,
     TrainResult,
     check_scenario_meta,
+    learned_extraction,
     model_from_meta,
+    reference_of,
     scenario_meta,
 )
-from mavferry.planners.extract import extract_route
 
 Features = Literal["seed", "position", "anchored", "auto"]
 #: ``features="auto"``: position features up to this many nodes, anchored ones beyond.
@@ -139,9 +141,13 @@ class TD0Agent:
         reward_scale: float | None = None,
         w_base: np.ndarray | None = None,
         w_pos: np.ndarray | None = None,
+        reference: Reference | None = None,
     ) -> None:
         self.model = model
         self.features = features
+        self.reference = reference
+        """The route the policy's is held against (the TSP tour after :func:`train`,
+        :func:`~mavferry.learners.common.accept`); None: no acceptance test."""
         n = model.n
         self.n_counts = n * n + n
         sc = model.scenario
@@ -225,6 +231,7 @@ class TD0Agent:
             "kinematics": self.model.kinematics,
             "profile": None if self.model.profile is None else asdict(self.model.profile),
             "wait_s": self.model.wait_s,
+            "reference": None if self.reference is None else self.reference.as_dict(),
             "config": config or {},
         }
         np.savez(path, w_base=self.w_base, w_pos=self.w_pos, meta=np.array(dumps_json(meta)))
@@ -251,6 +258,7 @@ class TD0Agent:
             reward_scale=float(meta["reward_scale"]),
             w_base=w_base,
             w_pos=w_pos,
+            reference=Reference.from_meta(meta.get("reference"), model.n),
         )
 
 
@@ -262,7 +270,11 @@ def train(
     Pass a :class:`FerryEnv` to choose its timing (``kinematics=``, ``profile=``);
     a :class:`Scenario` gets the constant-velocity env. ``features="anchored"`` (the
     default beyond 12 nodes) runs :func:`mavferry.learners.anchored.train_anchored`
-    from the reference cycle ``cfg.anchor``."""
+    from the reference cycle ``cfg.anchor`` (``"best-cycle"``: the better of the search's
+    route and the TSP tour). The result's route is the policy's where its analytic AD is
+    no worse than the reference's — the TSP tour for the seed's features, ρ for anchored
+    ones — and the reference, labelled ``how == "reference"``, where it is worse
+    (:func:`mavferry.learners.common.accept`); the reference's time counts in ``train_s``."""
     env = (
         env_or_scenario
         if isinstance(env_or_scenario, FerryEnv)
@@ -272,24 +284,24 @@ def train(
     assert cfg.episodes is not None
     if cfg.features == "anchored":
         from mavferry.learners.anchored import train_anchored
-        from mavferry.planners.baselines import best_cycle, tsp
 
         t_ref = time.perf_counter()
-        sc = env.scenario
-        ref = (best_cycle(sc, seed=cfg.seed) if cfg.anchor == "best-cycle" else tsp(sc)).indices(sc)
+        search = cfg.anchor == "best-cycle"
+        ref = reference_of(env.scenario, env.model, search=search, seed=cfg.seed)
         return train_anchored(
             cfg, env, ref, progress=progress, anchor_s=time.perf_counter() - t_ref
         )
     env.max_steps = cfg.max_steps
     model = env.model
     assert cfg.features in ("seed", "position")
-    agent = TD0Agent(model, features=cfg.features, reward_scale=cfg.reward_scale)
+    t0 = time.perf_counter()
+    ref = reference_of(model.scenario, model, search=False)
+    agent = TD0Agent(model, features=cfg.features, reward_scale=cfg.reward_scale, reference=ref)
     rng = np.random.default_rng(cfg.seed)
     n = model.n
     alpha, eps = cfg.alpha, cfg.epsilon
     every = max(1, round(cfg.episodes * cfg.decay_every))
     curve = LearningCurve()
-    t0 = time.perf_counter()
     env.reset(seed=cfg.seed)
     for ep in range(cfg.episodes):
         if ep > 0 and ep % every == 0:
@@ -317,7 +329,7 @@ def train(
         if progress is not None:
             progress(ep + 1, cfg.episodes, eps, ret)
     train_s = time.perf_counter() - t0
-    extraction = extract_route(model.scenario, model, agent.policy)
+    extraction = learned_extraction(model.scenario, agent)
     return TrainResult(
         algo="td0",
         scenario=model.scenario,

@@ -24,10 +24,10 @@ from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel, matched_beta
 from mavferry.learners import registry
-from mavferry.learners.common import TrainResult, recent_mean
+from mavferry.learners.common import CheckedExtraction, TrainResult, learned_extraction, recent_mean
 from mavferry.pipeline import plots
 from mavferry.planners.compare import route_row
-from mavferry.planners.extract import Extraction, extract_route
+from mavferry.planners.extract import Extraction
 from mavferry.timing.legs import lower_bound_under
 
 #: Files ``train --out`` writes next to the learner's model files.
@@ -200,6 +200,12 @@ class TrainReport:
             return (
                 f"a rollout of the policy; it never visits {', '.join(self.missing)} (AD infinite)"
             )
+        ex = self.extraction
+        if isinstance(ex, CheckedExtraction) and ex.from_reference:
+            return (
+                f"the reference route ({ex.reference}, AD {ex.reference_ad_s:.2f} s), not the "
+                f"policy's: the policy's own route ({ex.policy_ad_s:.2f} s) is worse"
+            )
         if self.extraction.settled:
             return "repeating cycle"
         return "never settled: best window of the rollout"
@@ -226,6 +232,11 @@ class TrainReport:
             "episodes": None if res is None else res.config["episodes"],
             "steps": None if res is None else res.steps,
             "polished": self.polished,
+            "acceptance": (
+                self.extraction.acceptance()
+                if isinstance(self.extraction, CheckedExtraction)
+                else None
+            ),
             "routes": self.rows,
         }
 
@@ -326,7 +337,7 @@ def load_saved(model_dir: Path, scenario: str | None) -> SavedRun:
             agent = registry.load_agent(model_dir, sc)
         except (FileNotFoundError, ValueError) as exc:
             raise MavferryError(str(exc)) from None
-        return extract_route(sc, agent.model, agent.policy), agent.model
+        return learned_extraction(sc, agent), agent.model
 
     return SavedRun(str(scenario), str(doc.get("algo", "td0")), train_s, extract)
 
