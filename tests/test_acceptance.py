@@ -102,3 +102,20 @@ def test_anchored_td0_is_never_worse_than_its_anchor() -> None:
     assert isinstance(ex, CheckedExtraction) and ex.reference == "tsp"
     assert ex.ad_s <= analytic_ad(sc, tsp(sc)) * (1 + 1e-9)
     assert ex.how == ("reference" if ex.from_reference else ex.policy.how)  # type: ignore[union-attr]
+
+
+def test_anchored_td0_keeps_the_best_policy_of_its_betas() -> None:
+    """One learner per β (anchor_beta, more_betas), each the same as trained alone; the
+    policy kept is the one whose route is best by the exact AD (settled first)."""
+    sc = issue_scenario(14, seed=0, kind="hot")
+    kw = {"episodes": 2, "max_steps": 30, "anchor": "tsp", "seed": 1}
+    both = td0.train(td0.TD0Config(**kw, more_betas=(0.0003,)), sc)  # type: ignore[arg-type]
+    alone = [
+        td0.train(td0.TD0Config(**kw, anchor_beta=b, more_betas=()), sc)  # type: ignore[arg-type]
+        for b in (0.001, 0.0003)
+    ]
+    assert all(r.steps == 60 for r in alone) and both.steps == 120
+    pols = [r.extraction.policy for r in alone]  # type: ignore[attr-defined]
+    best = min(range(2), key=lambda i: (not pols[i].settled, pols[i].ad_s))
+    assert both.extraction.policy_ad_s == pols[best].ad_s  # type: ignore[attr-defined]
+    assert both.agent.model.beta == (0.001, 0.0003)[best]

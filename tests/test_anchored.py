@@ -44,7 +44,8 @@ def test_auto_features_train_anchored_beyond_twelve_nodes_and_the_route_covers()
     res = td0.train(cfg, sc)
     assert res.config["features"] == "anchored" and res.config["episodes"] == 2
     assert res.extraction.covers and set(res.route.nodes) == set(sc.ids)
-    assert math.isfinite(res.extraction.ad_s) and res.steps == 60
+    # one learner per β (anchor_beta and more_betas): 2 × 2 episodes of 30 steps
+    assert math.isfinite(res.extraction.ad_s) and res.steps == 120
     assert len(res.curve.returns) == 2
 
 

@@ -57,7 +57,7 @@ from mavferry.learners.common import (
     Progress,
     Reference,
     TrainResult,
-    learned_extraction,
+    accept,
     scenario_meta,
 )
 from mavferry.planners.extract import Extraction, Policy, extract_route
@@ -282,13 +282,54 @@ def train_anchored(
     """Algorithm 3 with anchored features: ε-greedy episodes on the message-level env, the
     eq. 13 step after every action; rewards and discounts are eq. 6 / e^{−β t_a} at
     ``cfg.anchor_beta`` from the env's N₀ and t_a. ``anchor_s`` (the warm start's search
-    time) is counted in ``train_s``. The greedy policy is a policy-improvement step over
-    ρ = ``ref``; as in policy iteration it is accepted only if it is better: its route is
-    the result where its exact analytic AD is no worse than ρ's, and ρ (labelled
-    ``how == "reference"``, both ADs recorded) where it is worse
-    (:func:`~mavferry.learners.common.accept`)."""
+    time) is counted in ``train_s``.
+
+    The greedy policy is a policy-improvement step over ρ = ``ref``, on a discounted
+    criterion that only approximates the AD (the smaller β, the closer). So one learner is
+    trained per β in (``cfg.anchor_beta``, ``*cfg.more_betas``), each policy's route is
+    evaluated exactly (analytic AD) and the best is kept (a settled cycle before a best
+    window, as in :func:`extract_route`); then, as in policy iteration, it is accepted only
+    if it is no worse than ρ: otherwise the result is ρ, labelled ``how == "reference"``
+    with both ADs (:func:`~mavferry.learners.common.accept`). Every training counts in
+    ``train_s`` and ``steps``."""
     sc = env.scenario
-    model = FerryModel.of(sc, beta=cfg.anchor_beta, wait_s=env.model.wait_s)
+    betas = (cfg.anchor_beta, *cfg.more_betas)
+    total = cfg.episodes * len(betas)
+    t0 = time.perf_counter()
+    best: tuple[AnchoredAgent, LearningCurve, Extraction] | None = None
+    for k, beta in enumerate(betas):
+        agent, curve = _episodes(cfg, env, ref, beta, progress, done=k * cfg.episodes, total=total)
+        own = agent.extract_policy(sc)
+        if best is None or (not own.settled, own.ad_s) < (not best[2].settled, best[2].ad_s):
+            best = (agent, curve, own)
+    assert best is not None
+    agent, curve, own = best
+    extraction = accept(sc, agent.model, own, ref)
+    return TrainResult(
+        algo="td0",
+        scenario=sc,
+        agent=agent,
+        config=asdict(cfg),
+        curve=curve,
+        train_s=time.perf_counter() - t0 + anchor_s,
+        extraction=extraction,
+        steps=total * cfg.max_steps,
+    )
+
+
+def _episodes(
+    cfg: Any,
+    env: FerryEnv,
+    ref: Reference,
+    beta: float,
+    progress: Progress | None,
+    *,
+    done: int,
+    total: int,
+) -> tuple[AnchoredAgent, LearningCurve]:
+    """One anchored TD(0) learner at discount β: ``cfg.episodes`` episodes (Algorithm 3,
+    the schedule of α and ε restarted, the env reseeded with ``cfg.seed``)."""
+    model = FerryModel.of(env.scenario, beta=beta, wait_s=env.model.wait_s)
     agent = AnchoredAgent(
         model, list(ref.indices), candidates=cfg.candidates, warm=cfg.warm, reference=ref.name
     )
@@ -296,7 +337,6 @@ def train_anchored(
     alpha, eps = cfg.alpha, cfg.epsilon
     every = max(1, round(cfg.episodes * cfg.decay_every))
     curve = LearningCurve()
-    t0 = time.perf_counter()
     env.max_steps = cfg.max_steps
     env.reset(seed=cfg.seed)
     for ep in range(cfg.episodes):
@@ -325,16 +365,5 @@ def train_anchored(
                 break
         curve.add(ret, delays, eps)
         if progress is not None:
-            progress(ep + 1, cfg.episodes, eps, ret)
-    train_s = time.perf_counter() - t0 + anchor_s
-    extraction = learned_extraction(sc, agent)
-    return TrainResult(
-        algo="td0",
-        scenario=sc,
-        agent=agent,
-        config=asdict(cfg),
-        curve=curve,
-        train_s=train_s,
-        extraction=extraction,
-        steps=cfg.episodes * cfg.max_steps,
-    )
+            progress(done + ep + 1, total, eps, ret)
+    return agent, curve

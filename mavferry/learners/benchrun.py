@@ -109,6 +109,7 @@ def run(algo: str, spec: str, seed: int, episodes: int | None) -> dict[str, obje
         "reference": None if checked is None else checked.reference,
         "reference_ad_s": None if checked is None else checked.reference_ad_s,
         "features": res.config.get("features"),
+        "beta": res.agent.model.beta,
         "train_s": res.train_s,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }

@@ -96,6 +96,10 @@ class TD0Config:
     the TSP tour. Its search time counts in ``train_s``."""
     anchor_beta: float = 0.001
     """Anchored features: β (1/s) of eq. 6 and of the discount (docs/learners.md, issue 12)."""
+    more_betas: tuple[float, ...] = (0.0003,)
+    """Anchored features: one more learner is trained at each of these β (1/s) too; the
+    policy whose route has the lowest exact AD is kept (docs/learners.md); (): only
+    ``anchor_beta``."""
     candidates: int = 10
     """Anchored features: actions are the reference's successors plus this many nearest nodes."""
     warm: bool = True
@@ -113,9 +117,11 @@ class TD0Config:
             raise ValueError("need 0 < alpha <= 1, 0 <= epsilon <= 1, beta >= 0")
         if self.features not in ("seed", "position", "anchored", "auto"):
             raise ValueError(f"features {self.features!r}: seed, position, anchored or auto")
-        if self.anchor not in ("best-cycle", "tsp") or self.anchor_beta <= 0 or self.candidates < 1:
+        betas_ok = self.anchor_beta > 0 and all(b > 0 for b in self.more_betas)
+        if self.anchor not in ("best-cycle", "tsp") or not betas_ok or self.candidates < 1:
             raise ValueError(
-                "need anchor best-cycle|tsp, anchor_beta > 0 (Φ needs a discount), candidates >= 1"
+                "need anchor best-cycle|tsp, anchor_beta and more_betas > 0 (Φ needs a discount), "
+                "candidates >= 1"
             )
 
     def resolved(self, n: int, *, multicopter: bool = False) -> TD0Config:
