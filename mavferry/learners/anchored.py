@@ -35,7 +35,12 @@ visit of the current node in ρ whose times since the last visit of every node
 look-ahead's choice is myopic (measured: two-node loops at 20 nodes), so the
 anchored learner uses ``anchor_beta`` (default 0.001 1/s, docs/learners.md).
 Rewards and discounts of the transitions are eq. 6 and e^{−β t_a} with that β,
-computed from the environment's own N₀ and t_a.
+computed from the environment's own N₀ and t_a. td0 trains one more learner at each
+β of ``more_betas`` and keeps the policy whose route has the lowest exact AD.
+
+Acceptance (policy iteration's, on the exact AD): the policy's route is the result only
+if its analytic AD is no worse than ρ's; otherwise the result is ρ, labelled
+``how == "reference"`` (:func:`mavferry.learners.common.accept`).
 """
 
 from __future__ import annotations

@@ -113,7 +113,8 @@ class DQNConfig:
     :mod:`mavferry.learners.anchored`); ``auto`` (default): observation up to 12 nodes,
     anchored beyond (constant-velocity timing)."""
     anchor: Literal["best-cycle", "tsp"] = "best-cycle"
-    """Anchored: the reference cycle (its search time counts in ``train_s``)."""
+    """Anchored: the reference cycle ρ, as in :class:`~mavferry.learners.td0.TD0Config`
+    (its search time counts in ``train_s``)."""
     anchor_beta: float = 0.001
     """Anchored: β (1/s) of eq. 6 and of the discount (docs/learners.md)."""
     candidates: int = 10

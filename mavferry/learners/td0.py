@@ -92,7 +92,8 @@ class TD0Config:
     for any N (:mod:`mavferry.learners.anchored`, issue 12); ``"auto"`` (default): position up
     to 12 nodes, anchored beyond (constant-velocity timing; position under multicopter)."""
     anchor: Literal["best-cycle", "tsp"] = "best-cycle"
-    """Anchored features: the reference cycle (warm start): the best-cycle search's route or
+    """Anchored features: the reference cycle ρ (warm start, and what the policy's route is
+    held against): ``"best-cycle"``, the better of the search's route and the TSP tour; or
     the TSP tour. Its search time counts in ``train_s``."""
     anchor_beta: float = 0.001
     """Anchored features: β (1/s) of eq. 6 and of the discount (docs/learners.md, issue 12)."""
