@@ -35,7 +35,12 @@ visit of the current node in ρ whose times since the last visit of every node
 look-ahead's choice is myopic (measured: two-node loops at 20 nodes), so the
 anchored learner uses ``anchor_beta`` (default 0.001 1/s, docs/learners.md).
 Rewards and discounts of the transitions are eq. 6 and e^{−β t_a} with that β,
-computed from the environment's own N₀ and t_a.
+computed from the environment's own N₀ and t_a. td0 trains one more learner at each
+β of ``more_betas`` and keeps the policy whose route has the lowest exact AD.
+
+Acceptance (policy iteration's, on the exact AD): the policy's route is the result only
+if its analytic AD is no worse than ρ's; otherwise the result is ρ, labelled
+``how == "reference"`` (:func:`mavferry.learners.common.accept`).
 """
 
 from __future__ import annotations
@@ -52,7 +57,14 @@ from mavferry.core.io import dumps_json
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel, reward_integral, reward_integrals
-from mavferry.learners.common import LearningCurve, Progress, TrainResult, scenario_meta
+from mavferry.learners.common import (
+    LearningCurve,
+    Progress,
+    Reference,
+    TrainResult,
+    accept,
+    scenario_meta,
+)
 from mavferry.planners.extract import Extraction, Policy, extract_route
 from mavferry.timing import adsearch
 
@@ -70,6 +82,7 @@ class AnchoredAgent:
         candidates: int = 10,
         w: np.ndarray | None = None,
         warm: bool = True,
+        reference: str | None = None,
     ) -> None:
         if model.multicopter:
             raise ValueError("anchored features are for the constant-velocity model only")
@@ -85,6 +98,9 @@ class AnchoredAgent:
         self.beta = model.beta
         self.reward_scale = 1.0 / (self.total_rate * model.mean_leg_s**2)
         self.ref = [int(x) for x in ref]
+        self.reference = None if reference is None else Reference(reference, tuple(self.ref))
+        """ρ as the route the policy's is held against (:func:`~mavferry.learners.common.accept`;
+        ``reference`` names its planner); None: no acceptance test."""
         self.candidates = candidates
         tab = adsearch.tables(self.legs, self.rates, self.ref)
         self.tab = tab
@@ -203,6 +219,10 @@ class AnchoredAgent:
         """Greedy action of eq. 7 among the candidates (ties: lowest index)."""
         return int(np.argmax(self.q_values(waiting, aboard, pos)))
 
+    def extract_policy(self, scenario: Scenario) -> Extraction:
+        """The greedy policy's own route (:func:`extract_anchored`)."""
+        return extract_anchored(scenario, self.model, self.policy)
+
     def update(self, f: np.ndarray, target: float, alpha: float) -> float:
         """Eq. 13, normalised: w ← w + α δ ψ / ‖ψ‖²; returns δ."""
         delta = target - float(self.w @ f)
@@ -219,6 +239,7 @@ class AnchoredAgent:
             **scenario_meta(self.model.scenario),
             "beta": self.beta,
             "ref": self.ref,
+            "reference": None if self.reference is None else self.reference.name,
             "candidates": self.candidates,
             "kinematics": "constant",
             "wait_s": self.model.wait_s,
@@ -234,7 +255,11 @@ class AnchoredAgent:
         ref = [int(x) for x in meta["ref"]]
         if sorted(set(ref)) != list(range(scenario.n)):
             raise ValueError("the saved reference cycle does not visit every node")
-        return cls(model, ref, candidates=int(meta["candidates"]), w=w)
+        name = meta.get("reference")
+        return cls(
+            model, ref, candidates=int(meta["candidates"]), w=w,
+            reference=None if name is None else str(name),
+        )  # fmt: skip
 
 
 def extraction_starts(n: int, k: int = 4) -> list[int]:
@@ -254,7 +279,7 @@ def extract_anchored(sc: Scenario, model: FerryModel, policy: Policy) -> Extract
 def train_anchored(
     cfg: Any,
     env: FerryEnv,
-    ref: list[int],
+    ref: Reference,
     *,
     progress: Progress | None = None,
     anchor_s: float = 0.0,
@@ -262,15 +287,61 @@ def train_anchored(
     """Algorithm 3 with anchored features: ε-greedy episodes on the message-level env, the
     eq. 13 step after every action; rewards and discounts are eq. 6 / e^{−β t_a} at
     ``cfg.anchor_beta`` from the env's N₀ and t_a. ``anchor_s`` (the warm start's search
-    time) is counted in ``train_s``."""
+    time) is counted in ``train_s``.
+
+    The greedy policy is a policy-improvement step over ρ = ``ref``, on a discounted
+    criterion that only approximates the AD (the smaller β, the closer). So one learner is
+    trained per β in (``cfg.anchor_beta``, ``*cfg.more_betas``), each policy's route is
+    evaluated exactly (analytic AD) and the best is kept (a settled cycle before a best
+    window, as in :func:`extract_route`); then, as in policy iteration, it is accepted only
+    if it is no worse than ρ: otherwise the result is ρ, labelled ``how == "reference"``
+    with both ADs (:func:`~mavferry.learners.common.accept`). Every training counts in
+    ``train_s`` and ``steps``."""
     sc = env.scenario
-    model = FerryModel.of(sc, beta=cfg.anchor_beta, wait_s=env.model.wait_s)
-    agent = AnchoredAgent(model, ref, candidates=cfg.candidates, warm=cfg.warm)
+    betas = (cfg.anchor_beta, *cfg.more_betas)
+    total = cfg.episodes * len(betas)
+    t0 = time.perf_counter()
+    best: tuple[AnchoredAgent, LearningCurve, Extraction] | None = None
+    for k, beta in enumerate(betas):
+        agent, curve = _episodes(cfg, env, ref, beta, progress, done=k * cfg.episodes, total=total)
+        own = agent.extract_policy(sc)
+        if best is None or (not own.settled, own.ad_s) < (not best[2].settled, best[2].ad_s):
+            best = (agent, curve, own)
+    assert best is not None
+    agent, curve, own = best
+    extraction = accept(sc, agent.model, own, ref)
+    return TrainResult(
+        algo="td0",
+        scenario=sc,
+        agent=agent,
+        config=asdict(cfg),
+        curve=curve,
+        train_s=time.perf_counter() - t0 + anchor_s,
+        extraction=extraction,
+        steps=total * cfg.max_steps,
+    )
+
+
+def _episodes(
+    cfg: Any,
+    env: FerryEnv,
+    ref: Reference,
+    beta: float,
+    progress: Progress | None,
+    *,
+    done: int,
+    total: int,
+) -> tuple[AnchoredAgent, LearningCurve]:
+    """One anchored TD(0) learner at discount β: ``cfg.episodes`` episodes (Algorithm 3,
+    the schedule of α and ε restarted, the env reseeded with ``cfg.seed``)."""
+    model = FerryModel.of(env.scenario, beta=beta, wait_s=env.model.wait_s)
+    agent = AnchoredAgent(
+        model, list(ref.indices), candidates=cfg.candidates, warm=cfg.warm, reference=ref.name
+    )
     rng = np.random.default_rng(cfg.seed)
     alpha, eps = cfg.alpha, cfg.epsilon
     every = max(1, round(cfg.episodes * cfg.decay_every))
     curve = LearningCurve()
-    t0 = time.perf_counter()
     env.max_steps = cfg.max_steps
     env.reset(seed=cfg.seed)
     for ep in range(cfg.episodes):
@@ -299,16 +370,5 @@ def train_anchored(
                 break
         curve.add(ret, delays, eps)
         if progress is not None:
-            progress(ep + 1, cfg.episodes, eps, ret)
-    train_s = time.perf_counter() - t0 + anchor_s
-    extraction = extract_anchored(sc, model, agent.policy)
-    return TrainResult(
-        algo="td0",
-        scenario=sc,
-        agent=agent,
-        config=asdict(cfg),
-        curve=curve,
-        train_s=train_s,
-        extraction=extraction,
-        steps=cfg.episodes * cfg.max_steps,
-    )
+            progress(done + ep + 1, total, eps, ret)
+    return agent, curve
