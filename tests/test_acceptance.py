@@ -17,6 +17,7 @@ from mavferry.learners.common import CheckedExtraction, Reference, accept, learn
 from mavferry.learners.registry import load_agent
 from mavferry.pipeline.train import train_and_compare
 from mavferry.planners.baselines import round_robin, tsp
+from mavferry.planners.compare import planner_label
 from mavferry.planners.extract import extract_route
 
 
@@ -77,7 +78,10 @@ def test_td0_on_the_five_node_uniform_network_is_never_worse_than_tsp(tmp_path) 
         assert doc["extraction"] == "reference" and doc["acceptance"]["accepted"] is False
         assert ex.route == tsp(sc).canonical() and ex.policy_ad_s > ad_tsp
         assert "reference route (tsp" in rep.how() and rep.warning() is None
+        # the tables name whose route the learner's row flies
+        assert planner_label(rep.rows[0]) == "td0 (reference: tsp route)"
     else:  # the policy's own route: not worse than TSP by the assertion above
+        assert planner_label(rep.rows[0]) == "td0"
         assert doc["extraction"] == "cycle" and doc["acceptance"]["accepted"] is True
     rep.result.agent.save(tmp_path)
     back = learned_extraction(sc, td0.TD0Agent.load(tmp_path / "td0.npz", sc))

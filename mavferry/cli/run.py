@@ -27,6 +27,7 @@ from mavferry.cli.run_fleet import run_fleet_cmd
 from mavferry.cli.simulate import ControllerChoice, KnowledgeChoice
 from mavferry.cli.validate import AutoKinematicsOpt, auto_kinematics
 from mavferry.core.vehicle import Kinematics
+from mavferry.planners.compare import planner_label
 
 
 class BatteryChoice(StrEnum):
@@ -200,7 +201,7 @@ def run_cmd(
                 ["planner", "route", "AD s", "AD/LB"],
                 [
                     [
-                        r["name"] + (" (flown)" if r.get("flown") else ""),
+                        planner_label(r) + (" (flown)" if r.get("flown") else ""),
                         ",".join(r["route"]),
                         r["ad_s"],
                         r["vs_lower_bound"],

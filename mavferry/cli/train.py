@@ -36,7 +36,7 @@ from mavferry.pipeline.train import (
     train_and_compare,
     train_fleet,
 )
-from mavferry.planners.compare import sim_laps_note
+from mavferry.planners.compare import planner_label, sim_laps_note
 
 if TYPE_CHECKING:
     from mavferry.learners.fleet_td0 import FleetComparison
@@ -149,7 +149,7 @@ def train_cmd(
             ["planner", "route", "AD s", "sim AD s (±95%)", "AD/LB", "lap s"],
             [
                 [
-                    r["name"],
+                    planner_label(r),
                     ",".join(r["route"]),
                     r["ad_s"],
                     f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}",

@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from mavferry.core.io import dumps_json
+from mavferry.planners.compare import planner_label
 
 
 def render_markdown(doc: dict[str, Any]) -> str:
@@ -34,7 +35,7 @@ def render_markdown(doc: dict[str, Any]) -> str:
     ]
     for r in doc["routes"]:
         lines.append(
-            f"| {r['name']}{' (flown)' if r.get('flown') else ''} | {','.join(r['route'])} | {r['ad_s']:.2f} | {r['sim_ad_s']:.2f} ± "
+            f"| {planner_label(r)}{' (flown)' if r.get('flown') else ''} | {','.join(r['route'])} | {r['ad_s']:.2f} | {r['sim_ad_s']:.2f} ± "
             f"{r['sim_ci95_s']:.2f} | {r['vs_lower_bound']:.2f} | {r['lap_s']:.1f} |"
         )
     lines += [

@@ -261,6 +261,9 @@ def compare(
                               "profile": profile}  # fmt: skip
     route = extraction.route
     rows = [route_row(scenario, algo, route, **row_kw) | {"learned": True}]
+    if isinstance(extraction, CheckedExtraction) and extraction.from_reference:
+        # the policy's own route lost the acceptance test: the row says whose route it is
+        rows[0]["route_from"] = f"reference: {extraction.reference}"
     polished = None
     if polish_route and not rows[0].get("missing"):
         polished = route_row(

@@ -89,4 +89,12 @@ def sim_laps_note(rows: list[dict[str, Any]], laps: int) -> str | None:
     )
 
 
-__all__ = ["route_row", "sim_laps_note", "sim_laps_within_budget"]
+def planner_label(row: dict[str, Any]) -> str:
+    """A row's planner column: its name, and whose route it flies where that is not the
+    named planner's own (a learner whose policy lost the acceptance test flies the
+    reference route: ``td0 (reference: tsp route)``)."""
+    src = row.get("route_from")
+    return row["name"] if src is None else f"{row['name']} ({src} route)"
+
+
+__all__ = ["planner_label", "route_row", "sim_laps_note", "sim_laps_within_budget"]
