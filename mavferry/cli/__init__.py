@@ -18,6 +18,7 @@ from mavferry.cli import (  # noqa: F401  (register commands)
     bench_fleet,
     bench_learners,
     bench_link,
+    bench_sb3,
     fly,
     link,
     mission,

@@ -7,7 +7,7 @@ scenario="missions/network1.toml")`` or with a loaded :class:`Scenario`.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -49,21 +49,35 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
     at its node for ``wait_s`` seconds (default: the shortest leg of the
     scenario) and exchanges messages there again.
 
+    With ``wait_action=False`` (for learners without action masks, such as
+    SB3's DQN) the wait is not an action at all: ``Discrete(N − 1)`` relative
+    actions, action a flies to node ``(pos + 1 + a) mod N`` (the (a+1)-th node
+    after the current one in scenario order; :meth:`node_of`), and
+    :meth:`action_masks` is all True. (The wrapper
+    :class:`mavferry.dtn.wrappers.NoWait` does the same on an env built
+    without the option.)
+
     ## Observation space
     ``Box(0, inf, (N·N + 2N,), float32)``: messages waiting at each node per
     destination (N×N, row = source), messages aboard per destination (N), and a
     one-hot UAV position (N); counts are divided by
     :attr:`FerryModel.pair_scale` / :attr:`FerryModel.aboard_scale` so that they
-    are O(1). Under ``kinematics="multicopter"`` a one-hot of the previous
+    are O(1) under a policy that visits every node (a node left unvisited makes
+    them grow without bound). Under ``kinematics="multicopter"`` a one-hot of the previous
     node (N, all zeros before the first leg) is appended, so the state stays
-    Markov: ``Box(0, inf, (N·N + 3N,), float32)``.
+    Markov: ``Box(0, inf, (N·N + 3N,), float32)``. With ``obs_clip=c`` the
+    scaled counts are clipped to ``[0, c]`` and the space is ``Box(0, c, ...)``.
 
     ## Rewards
     The seed's eq. 6 in closed form, ``r = -∫₀^{t_a} (F t + N₀) e^{-βt} dt``,
     with F the total rate and N₀ all undelivered messages (at nodes and aboard)
     when the action starts. Undiscounted (β = 0), -Σr is the total delay accrued.
     The discount to apply over the action is ``info["discount"] = e^{-β t_a}``
-    (a semi-MDP).
+    (a semi-MDP). The reward returned is eq. 6 × ``reward_scale`` (default 1,
+    the raw eq. 6; ``"auto"``: c = 1 / (F · mean_leg²), the scale mavferry's own
+    learners apply, which makes a step's reward O(1): about −2,000 raw on
+    network1 and −10⁷ at 20 nodes, −0.2 to −2 scaled); ``info["raw_reward"]``
+    is always eq. 6's value.
 
     ## Starting state
     Empty buffers at t = 0 and the UAV at a random node drawn from
@@ -89,7 +103,24 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
       ``"multicopter"`` (see above).
     - ``profile``: a :class:`mavferry.core.vehicle.VehicleProfile` for
       ``"multicopter"``; default the scenario's ``[vehicle]``.
+    - ``reward_scale``: multiplier of eq. 6 (float > 0), or ``"auto"`` for
+      c = 1 / (F · mean_leg²); default 1.0 (raw eq. 6, what mavferry's td0 and
+      dqn expect: they scale it themselves).
+    - ``obs_clip``: clip the scaled counts of the observation to ``[0, obs_clip]``
+      (float > 0); default None (unbounded).
+    - ``wait_action``: True (default): ``Discrete(N)``, the current node masked;
+      False: ``Discrete(N − 1)`` relative actions without the wait (above).
     - ``render_mode``: ``None`` or ``"ansi"``.
+
+    ## Off-the-shelf RL (issue 12)
+    What an SB3 user writes (measured in docs/learners.md, "Off-the-shelf RL: SB3")::
+
+        env = gym.make("mavferry/Ferry-v0", scenario="missions/network1.toml",
+                       reward_scale="auto")
+        MaskablePPO("MlpPolicy", env).learn(200_000)         # sb3-contrib
+        env = gym.make("mavferry/Ferry-v0", scenario="missions/network1.toml",
+                       reward_scale="auto", wait_action=False)
+        DQN("MlpPolicy", env).learn(200_000)                 # stable-baselines3
     """
 
     metadata = {"render_modes": ["ansi"], "render_fps": 4}  # noqa: RUF012 (gymnasium convention)
@@ -103,6 +134,9 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         wait_s: float | None = None,
         kinematics: Kinematics = "constant",
         profile: VehicleProfile | None = None,
+        reward_scale: float | Literal["auto"] = 1.0,
+        obs_clip: float | None = None,
+        wait_action: bool = True,
         render_mode: str | None = None,
     ) -> None:
         super().__init__()
@@ -119,9 +153,31 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         self.max_steps = max_steps
         self.render_mode = render_mode
         n = self.scenario.n
-        self.action_space = spaces.Discrete(n)
+        if reward_scale == "auto":
+            self.reward_scale = 1.0 / (self.scenario.total_rate * self.model.mean_leg_s**2)
+            """Multiplier of eq. 6's reward (1.0: raw)."""
+        elif (
+            isinstance(reward_scale, int | float) and reward_scale > 0 and np.isfinite(reward_scale)
+        ):
+            self.reward_scale = float(reward_scale)
+        else:
+            raise ValueError(f"reward_scale = {reward_scale!r} must be a number > 0 or 'auto'")
+        if obs_clip is not None and not (obs_clip > 0 and np.isfinite(obs_clip)):
+            raise ValueError(f"obs_clip = {obs_clip!r} must be a number > 0 or None")
+        if not wait_action and n < 2:
+            raise ValueError("wait_action=False needs at least 2 nodes")
+        self.obs_clip = None if obs_clip is None else float(obs_clip)
+        """Upper bound of the scaled counts in the observation (None: unbounded)."""
+        self.wait_action = bool(wait_action)
+        """False: ``Discrete(N − 1)`` relative actions, no wait (see the class docstring)."""
+        self.n_actions = n if self.wait_action else n - 1
+        """Size of the action space: N, or N − 1 without the wait."""
+        self.action_space = spaces.Discrete(self.n_actions)
         self.observation_space = spaces.Box(
-            0.0, np.inf, shape=(self.model.obs_size,), dtype=np.float32
+            0.0,
+            np.inf if self.obs_clip is None else self.obs_clip,
+            shape=(self.model.obs_size,),
+            dtype=np.float32,
         )
         self._rates = np.asarray(self.scenario.rate_matrix)
         self._rates_flat = self._rates.reshape(-1)
@@ -145,13 +201,35 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         self._aboard_t: list[list[np.ndarray]] = [[] for _ in range(n)]
 
     def action_masks(self) -> np.ndarray:
-        """Boolean mask of the valid actions (every node but the current one)."""
+        """Boolean mask of the valid actions: every node but the current one
+        (``wait_action=False``: all True, no action stays)."""
+        if not self.wait_action:
+            return np.ones(self.scenario.n - 1, dtype=bool)
         mask = np.ones(self.scenario.n, dtype=bool)
         mask[self.pos] = False
         return mask
 
+    def node_of(self, action: int, pos: int | None = None) -> int:
+        """The node index ``action`` flies to from ``pos`` (default: the UAV's node)."""
+        a, n = int(action), self.scenario.n
+        here = self.pos if pos is None else pos
+        if not 0 <= a < self.n_actions:
+            raise ValueError(f"action {a} is outside Discrete({self.n_actions})")
+        return a if self.wait_action else (here + 1 + a) % n
+
+    def observe(
+        self, waiting: np.ndarray, aboard: np.ndarray, pos: int, prev: int | None = None
+    ) -> np.ndarray:
+        """The observation of a state (counts may be expected, non-integer counts): the
+        model's scaled vector, clipped to ``obs_clip``; what a policy trained on this env
+        reads (route extraction calls it)."""
+        obs = self.model.observe(waiting, aboard, pos, prev)
+        if self.obs_clip is not None:
+            np.minimum(obs, np.float32(self.obs_clip), out=obs)
+        return obs
+
     def _obs(self) -> np.ndarray:
-        return self.model.observe(self.waiting, self.aboard, self.pos, self.prev)
+        return self.observe(self.waiting, self.aboard, self.pos, self.prev)
 
     # ---- gymnasium API ------------------------------------------------------------
     def reset(
@@ -177,13 +255,11 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Fly to node ``action`` (or wait, if it is the current node); see the class docstring."""
-        a = int(action)
-        if not 0 <= a < self.scenario.n:
-            raise ValueError(f"action {a} is outside Discrete({self.scenario.n})")
+        a = self.node_of(int(action))
         waited = a == self.pos
         t_a = self.model.duration_s(self.pos, a, self.prev)
         n0 = int(self.waiting.sum() + self.aboard.sum())
-        reward = self.model.reward(n0, t_a)
+        raw_reward = self.model.reward(n0, t_a)
         self._generate(t_a)
         self.time_s += t_a
         if not waited:
@@ -200,9 +276,10 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
             "delays_s": delays,
             "waited": waited,
             "action_mask": self.action_masks(),
+            "raw_reward": raw_reward,
         }
         truncated = self.steps >= self.max_steps
-        return self._obs(), reward, False, truncated, info
+        return self._obs(), raw_reward * self.reward_scale, False, truncated, info
 
     def render(self) -> str | None:
         """``ansi``: one line with the clock, the UAV's node and the backlogs."""

@@ -13,9 +13,11 @@ the same to any Gymnasium learner:
   action at all; ``action_masks()`` is all True (for MaskablePPO).
 
 The observation is already scaled by :class:`mavferry.dtn.model.FerryModel`.
-Not measured here: whether MaskablePPO or SB3's DQN with default settings learn
-a covering route with them (neither library is installed in this repository's
-environment); see docs/learners.md.
+The same is offered as options of the env itself (``FerryEnv(...,
+reward_scale="auto", wait_action=False, obs_clip=...)``, so that
+``gym.make("mavferry/Ferry-v0", ...)`` alone is enough); what MaskablePPO and
+SB3's DQN learn with them is measured in docs/learners.md ("Off-the-shelf RL:
+SB3", ``mavferry bench sb3``).
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ class ScaledReward(gym.RewardWrapper[np.ndarray, np.int64]):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Step, scale the reward, keep the raw one in ``info["raw_reward"]``."""
         obs, reward, terminated, truncated, info = self.env.step(action)
-        info["raw_reward"] = reward
+        info.setdefault("raw_reward", reward)
         return obs, self.reward(float(reward)), terminated, truncated, info
 
     def reward(self, reward: SupportsFloat) -> float:
@@ -60,8 +62,10 @@ class NoWait(gym.ActionWrapper[np.ndarray, np.int64, np.int64]):
 
     def __init__(self, env: gym.Env[np.ndarray, np.int64]) -> None:
         super().__init__(env)
-        n = _ferry(env).scenario.n
-        self.action_space = spaces.Discrete(n - 1)
+        ferry = _ferry(env)
+        if not ferry.wait_action:
+            raise ValueError("the env was built with wait_action=False: it has no wait to remove")
+        self.action_space = spaces.Discrete(ferry.scenario.n - 1)
 
     def action(self, action: Any) -> np.int64:
         """The node index the relative ``action`` names."""

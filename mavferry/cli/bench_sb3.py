@@ -1,0 +1,111 @@
+"""``mavferry bench sb3``: Stable-Baselines3 at default settings on ``mavferry/Ferry-v0``.
+
+Issue 12, item 4: does off-the-shelf RL (sb3-contrib's MaskablePPO, SB3's DQN, default
+hyperparameters, the env options of :data:`mavferry.learners.sb3bench.ENV_OPTIONS`)
+learn a route that visits every node? Each run is a fresh process
+(:func:`mavferry.learners.sb3bench.run_isolated`); the logic lives there.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any
+
+import typer
+
+from mavferry.cli.common import bench_app, emit_json, out_console, table
+from mavferry.core.errors import MavferryError
+
+
+@bench_app.command("sb3")
+def bench_sb3(
+    algos: Annotated[
+        str, typer.Option("--algos", help="Comma-separated: maskable-ppo, dqn.")
+    ] = "maskable-ppo,dqn",
+    steps: Annotated[int, typer.Option(help="Env steps of training per run.", min=1)] = 200_000,
+    networks: Annotated[
+        str,
+        typer.Option(
+            "--networks", help="Comma-separated scenarios (network1, random:20:0, hot:20:0, ...)."
+        ),
+    ] = "network1,network2,network3,network4",
+    seed: Annotated[int, typer.Option(help="Training seed.", min=0)] = 0,
+    timeout_s: Annotated[float, typer.Option(help="Limit per training run (s).")] = 1800.0,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object on stdout.")
+    ] = False,
+) -> None:
+    """Train, roll out the deterministic policy, extract its cycle, score it (exact AD)."""
+    from mavferry.learners.benchrun import scenario_of
+    from mavferry.learners.sb3bench import ENV_OPTIONS, SB3_ALGOS, check_sb3, run_isolated
+
+    algo_list = [a.strip() for a in algos.split(",") if a.strip()]
+    if not algo_list or any(a not in SB3_ALGOS for a in algo_list):
+        raise MavferryError(f"--algos {algos!r}: comma-separated of {', '.join(SB3_ALGOS)}")
+    for algo in algo_list:
+        check_sb3(algo)
+    specs = [s.strip() for s in networks.split(",") if s.strip()]
+    if not specs:
+        raise MavferryError(f"--networks {networks!r}: no scenario named")
+    for spec in specs:
+        try:
+            scenario_of(spec)
+        except (ValueError, OSError) as exc:
+            raise MavferryError(f"--networks: {spec!r} is not a scenario ({exc})") from None
+    con = out_console(True)
+    rows: list[dict[str, Any]] = []
+    for spec in specs:
+        for algo in algo_list:
+            con.print(f"bench sb3: {algo} on {spec}, {steps} steps ...", highlight=False)
+            res = run_isolated(algo, spec, steps=steps, seed=seed, timeout_s=timeout_s)
+            if "error" in res:
+                res = {"scenario": spec, "algo": algo, "steps": steps, "seed": seed, **res}
+            rows.append(res)
+    failed = [r for r in rows if "error" in r]
+    if as_json:
+        emit_json({"bench": "sb3", "seed": seed, "env_options": ENV_OPTIONS, "results": rows})
+    else:
+        out_console(False).print(
+            table(
+                f"SB3 at default hyperparameters on mavferry/Ferry-v0 (seed {seed}; /best = ÷ "
+                "best_cycle's AD, /TSP = ÷ the TSP tour's; AD of the extracted cycle, exact)",
+                [
+                    "network",
+                    "algo",
+                    "steps",
+                    "wall s",
+                    "route",
+                    "visits all",
+                    "AD s",
+                    "/best",
+                    "/TSP",
+                    "route from",
+                ],
+                [_cells(r) for r in rows],
+            )
+        )
+    if failed:
+        raise MavferryError(
+            f"{len(failed)} run(s) failed: "
+            + "; ".join(f"{r['algo']} on {r['scenario']}: {r['error']}" for r in failed),
+            exit_code=1,
+        )
+
+
+def _cells(r: dict[str, Any]) -> list[Any]:
+    if "error" in r:
+        return [r["scenario"], r["algo"], r["steps"], None, f"ERROR {r['error']}", "-", None,
+                None, None, "-"]  # fmt: skip
+    ad = math.inf if r["ad_s"] is None else r["ad_s"]
+    return [
+        r["scenario"],
+        r["algo"],
+        r["steps"],
+        r["train_s"],
+        r["route"],
+        "yes" if r["covers"] else "NO",
+        ad,
+        "inf" if r["vs_best"] is None else f"{r['vs_best']:.3f}",
+        "inf" if r["vs_tsp"] is None else f"{r['vs_tsp']:.3f}",
+        r["how"],
+    ]
