@@ -75,9 +75,18 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
     The discount to apply over the action is ``info["discount"] = e^{-β t_a}``
     (a semi-MDP). The reward returned is eq. 6 × ``reward_scale`` (default 1,
     the raw eq. 6; ``"auto"``: c = 1 / (F · mean_leg²), the scale mavferry's own
-    learners apply, which makes a step's reward O(1): about −2,000 raw on
-    network1 and −10⁷ at 20 nodes, −0.2 to −2 scaled); ``info["raw_reward"]``
-    is always eq. 6's value.
+    learners apply, which makes a step's reward O(1): under round robin −2,000
+    to −8,000 raw on network1, −6·10⁵ to −2·10⁶ on issue 12's 20-node ``hot``
+    scenario; −1.5 to −6 and −4 to −13 scaled); ``info["raw_reward"]`` is
+    always eq. 6's value. With ``reward_rate=True`` it is further multiplied by
+    ``mean_leg / t_a``: the mean cost *rate* over the action, times the mean
+    leg. That is for learners that discount per step (SB3's γ = 0.99 per
+    action) rather than per second (e^{-β t_a}, our td0 and dqn): on eq. 6 the
+    immediate reward of an action is ∝ t_a whatever the backlog, so a short hop
+    always looks cheaper to a policy whose value estimate is still poor, and
+    early MaskablePPO settles on a loop over the shortest leg (network1's B–C);
+    as a rate it is set by the backlog N₀, the thing to reduce.
+    docs/learners.md, "Off-the-shelf RL: SB3", has the measurements.
 
     ## Starting state
     Empty buffers at t = 0 and the UAV at a random node drawn from
@@ -106,6 +115,8 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
     - ``reward_scale``: multiplier of eq. 6 (float > 0), or ``"auto"`` for
       c = 1 / (F · mean_leg²); default 1.0 (raw eq. 6, what mavferry's td0 and
       dqn expect: they scale it themselves).
+    - ``reward_rate``: divide the (scaled) reward by t_a / mean_leg (above);
+      default False.
     - ``obs_clip``: clip the scaled counts of the observation to ``[0, obs_clip]``
       (float > 0); default None (unbounded).
     - ``wait_action``: True (default): ``Discrete(N)``, the current node masked;
@@ -116,11 +127,14 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
     What an SB3 user writes (measured in docs/learners.md, "Off-the-shelf RL: SB3")::
 
         env = gym.make("mavferry/Ferry-v0", scenario="missions/network1.toml",
-                       reward_scale="auto")
+                       reward_scale="auto", reward_rate=True)
         MaskablePPO("MlpPolicy", env).learn(200_000)         # sb3-contrib
         env = gym.make("mavferry/Ferry-v0", scenario="missions/network1.toml",
                        reward_scale="auto", wait_action=False)
         DQN("MlpPolicy", env).learn(200_000)                 # stable-baselines3
+
+    The defaults stay the raw eq. 6 that mavferry's own learners read (they scale
+    it themselves and discount by e^{-β t_a}).
     """
 
     metadata = {"render_modes": ["ansi"], "render_fps": 4}  # noqa: RUF012 (gymnasium convention)
@@ -137,6 +151,7 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         reward_scale: float | Literal["auto"] = 1.0,
         obs_clip: float | None = None,
         wait_action: bool = True,
+        reward_rate: bool = False,
         render_mode: str | None = None,
     ) -> None:
         super().__init__()
@@ -168,6 +183,8 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
             raise ValueError("wait_action=False needs at least 2 nodes")
         self.obs_clip = None if obs_clip is None else float(obs_clip)
         """Upper bound of the scaled counts in the observation (None: unbounded)."""
+        self.reward_rate = bool(reward_rate)
+        """True: the reward is eq. 6 × reward_scale × mean_leg / t_a (a cost rate per step)."""
         self.wait_action = bool(wait_action)
         """False: ``Discrete(N − 1)`` relative actions, no wait (see the class docstring)."""
         self.n_actions = n if self.wait_action else n - 1
@@ -279,7 +296,10 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
             "raw_reward": raw_reward,
         }
         truncated = self.steps >= self.max_steps
-        return self._obs(), raw_reward * self.reward_scale, False, truncated, info
+        reward = raw_reward * self.reward_scale
+        if self.reward_rate:
+            reward *= self.model.mean_leg_s / t_a
+        return self._obs(), reward, False, truncated, info
 
     def render(self) -> str | None:
         """``ansi``: one line with the clock, the UAV's node and the backlogs."""

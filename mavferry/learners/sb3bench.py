@@ -49,11 +49,14 @@ SB3_ALGOS = ("maskable-ppo", "dqn")
 #: The one-line fix printed when the optional dependency is missing.
 INSTALL_HINT = "pip install -e '.[rl]'"
 
-#: The ``gym.make`` options each algorithm is trained with (docs/learners.md, "Off-the-shelf
-#: RL: SB3", for how they were chosen): eq. 6 scaled by 1 / (F · mean_leg²) for both;
-#: DQN has no action masks, so the wait is removed from its action set.
+#: The ``gym.make`` options each algorithm is trained with, chosen by measurement
+#: (docs/learners.md, "Off-the-shelf RL: SB3"): eq. 6 scaled by 1 / (F · mean_leg²) for both;
+#: for MaskablePPO also made a cost rate per step (× mean_leg / t_a: SB3 discounts per step,
+#: not per second, and on eq. 6 an early policy is drawn to the shortest leg); DQN has no
+#: action masks, so the wait is removed from its action set (as a rate, DQN did worse:
+#: 2 of 3 seeds missed nodes at 4,096 steps on network1, against 0 of 5 on eq. 6 scaled).
 ENV_OPTIONS: dict[str, dict[str, Any]] = {
-    "maskable-ppo": {"reward_scale": "auto"},
+    "maskable-ppo": {"reward_scale": "auto", "reward_rate": True},
     "dqn": {"reward_scale": "auto", "wait_action": False},
 }
 
@@ -90,16 +93,24 @@ def make_env(scenario: Scenario, algo: str, **overrides: Any) -> gym.Env[Any, An
 
 
 def train(
-    scenario: Scenario, algo: str, *, steps: int, seed: int = 0, **env_overrides: Any
+    scenario: Scenario,
+    algo: str,
+    *,
+    steps: int,
+    seed: int = 0,
+    hyperparams: dict[str, Any] | None = None,
+    env_options: dict[str, Any] | None = None,
 ) -> tuple[Any, FerryEnv, float]:
-    """Train ``algo`` with SB3's default hyperparameters for ``steps`` env steps (CPU).
+    """Train ``algo`` for ``steps`` env steps (CPU) with SB3's default hyperparameters, or
+    those of ``hyperparams`` (SB3 keywords, e.g. ``{"n_steps": 512}``) on the env options
+    of :data:`ENV_OPTIONS` updated by ``env_options``.
 
     Returns the SB3 model, the env it was trained on (unwrapped) and the wall time (s)
     of the construction and ``learn``."""
     cls = require_sb3(algo)
-    env = make_env(scenario, algo, **env_overrides)
+    env = make_env(scenario, algo, **(env_options or {}))
     t0 = time.perf_counter()
-    model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
+    model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **(hyperparams or {}))
     model.learn(total_timesteps=steps)
     wall_s = time.perf_counter() - t0
     ferry = env.unwrapped
@@ -138,6 +149,8 @@ class SB3Run:
     seed: int
     env_options: str
     """The ``gym.make`` options, as written (``reward_scale='auto', wait_action=False``)."""
+    hyperparams: str
+    """SB3 keywords that differ from SB3's defaults (empty: the defaults)."""
     train_s: float
     """Wall time of the model's construction and ``learn`` (s)."""
     route: str
@@ -185,9 +198,19 @@ def extract(model: Any, ferry: FerryEnv, algo: str) -> Extraction:
     return extract_route(ferry.scenario, ferry.model, pol)
 
 
-def run(scenario: Scenario, algo: str, *, steps: int, seed: int = 0) -> SB3Run:
-    """Train, extract, score: one :class:`SB3Run`."""
-    model, ferry, wall_s = train(scenario, algo, steps=steps, seed=seed)
+def run(
+    scenario: Scenario,
+    algo: str,
+    *,
+    steps: int,
+    seed: int = 0,
+    hyperparams: dict[str, Any] | None = None,
+    env_options: dict[str, Any] | None = None,
+) -> SB3Run:
+    """Train, extract, score: one :class:`SB3Run` (arguments as :func:`train`)."""
+    model, ferry, wall_s = train(
+        scenario, algo, steps=steps, seed=seed, hyperparams=hyperparams, env_options=env_options
+    )
     ex = extract(model, ferry, algo)
     return SB3Run(
         scenario=scenario.name,
@@ -195,7 +218,8 @@ def run(scenario: Scenario, algo: str, *, steps: int, seed: int = 0) -> SB3Run:
         algo=algo,
         steps=steps,
         seed=seed,
-        env_options=options_text(ENV_OPTIONS[algo]),
+        env_options=options_text({**ENV_OPTIONS[algo], **(env_options or {})}),
+        hyperparams=options_text(hyperparams or {}),
         train_s=wall_s,
         route=",".join(ex.route.nodes),
         how=ex.how,
