@@ -4,6 +4,7 @@ MaskablePPO / DQN at default hyperparameters learning a route that visits every 
 from __future__ import annotations
 
 import importlib.util
+import json
 import sys
 
 import gymnasium
@@ -184,11 +185,30 @@ def test_dqn_learns_a_covering_route_on_network1(network1):
 
 @needs_sb3
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # 215 s measured at load 8 on 2 cores; ~15 s when the machine is free
 def test_maskable_ppo_learns_a_covering_route_on_network1(network1):
     """sb3-contrib's MaskablePPO on :data:`sb3bench.ENV_OPTIONS` (eq. 6 scaled, as a rate), SB3's
     default hyperparameters but for n_steps = 512 (16 updates in the small budget instead of 4).
-    Measured (docs/learners.md): seeds 0-3 all settle on a cycle visiting every node; on eq. 6
-    scaled but not a rate, the same runs loop on B,C (4 of 4 seeds at 4,096 steps)."""
+    Measured (docs/learners.md): seeds 0-3 all settle on a cycle visiting every node (0.79-1.02
+    x TSP); on eq. 6 scaled but not a rate, seed 1 loops on B,C and the others end 1.14-1.32 x
+    TSP; on the raw eq. 6, 20k default steps loop on B,C."""
     res = sb3bench.run(network1, "maskable-ppo", steps=8192, seed=0, hyperparams={"n_steps": 512})
     assert res.covers and res.how == "cycle", res
     assert np.isfinite(res.ad_s) and "reward_rate=True" in res.env_options
+
+
+@needs_sb3
+@pytest.mark.slow
+def test_bench_sb3_json_row(capsys):
+    """The CLI path: one fresh worker process, its row in the JSON (a tiny budget: the row is
+    reported whatever the route, with covers saying whether it visits every node)."""
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "sb3", "--algos", "dqn", "--steps", "300", "--networks", "network1",
+              "--json"])  # fmt: skip
+    assert exc.value.code in (0, None)
+    doc = json.loads(capsys.readouterr().out)
+    (row,) = doc["results"]
+    assert row["scenario"] == "network1" and row["algo"] == "dqn" and row["steps"] == 300
+    assert row["env_options"] == "reward_scale='auto', wait_action=False"
+    assert row["best_ad_s"] == pytest.approx(96.203, abs=1e-3)
+    assert row["covers"] == (row["ad_s"] is not None) and row["train_s"] > 0
