@@ -63,7 +63,7 @@ def test_one_meaning_per_flag_name():
     assert with_flag("--out") == {"train", "run", "sweep"}  # a folder
     assert with_flag("--output") == with_flag("-o") == {"compile", "download"}  # a file
     assert "--algo" not in flags(COMMANDS["bench learners"])  # a list there: --algos
-    assert with_flag("--algos") == {"sweep", "bench learners"}
+    assert with_flag("--algos") == {"sweep", "bench learners", "bench sb3"}
 
 
 CHOICES = {
@@ -121,6 +121,7 @@ BAD_VALUE = {
     "bench adaptive": ["bench", "adaptive", "--hours", "0"],
     "fly": ["fly", "network1", "--duration-s", "0"],
     "bench sorties": ["bench", "sorties", "--laps", "0"],
+    "bench sb3": ["bench", "sb3", "--steps", "0"],
 }
 
 
