@@ -185,7 +185,7 @@ def test_dqn_learns_a_covering_route_on_network1(network1):
 
 @needs_sb3
 @pytest.mark.slow
-@pytest.mark.timeout(900)  # 215 s measured at load 8 on 2 cores; ~15 s when the machine is free
+@pytest.mark.timeout(900)  # measured: 215 s at load 8 on 2 cores, 7.5 s at load 1
 def test_maskable_ppo_learns_a_covering_route_on_network1(network1):
     """sb3-contrib's MaskablePPO on :data:`sb3bench.ENV_OPTIONS` (eq. 6 scaled, as a rate), SB3's
     default hyperparameters but for n_steps = 512 (16 updates in the small budget instead of 4).
