@@ -74,6 +74,8 @@ def test_td0_on_the_five_node_uniform_network_is_never_worse_than_tsp(tmp_path) 
     doc = rep.to_json()
     assert doc["acceptance"]["reference_ad_s"] == pytest.approx(ad_tsp)
     assert math.isfinite(doc["acceptance"]["policy_ad_s"])
+    # with this seed the policy's own route is worse (618.75 s): the reference is the result
+    assert ex.from_reference
     if ex.from_reference:
         assert doc["extraction"] == "reference" and doc["acceptance"]["accepted"] is False
         assert ex.route == tsp(sc).canonical() and ex.policy_ad_s > ad_tsp
@@ -123,3 +125,22 @@ def test_anchored_td0_keeps_the_best_policy_of_its_betas() -> None:
     best = min(range(2), key=lambda i: (not pols[i].settled, pols[i].ad_s))
     assert both.extraction.policy_ad_s == pols[best].ad_s  # type: ignore[attr-defined]
     assert both.agent.model.beta == (0.001, 0.0003)[best]
+
+
+@pytest.mark.sitl
+@pytest.mark.slow
+def test_run_says_when_it_flies_the_reference_route(tmp_path) -> None:
+    """The whole run on the 5-node network above: the row, the log, report.md and
+    report.json name the reference route it flies, not the learner's."""
+    from mavferry.pipeline.run import run
+
+    sc = issue_scenario(5, seed=4, kind="uniform")
+    lines: list[str] = []
+    rep = run(sc, tmp_path / "run", laps=5, battery="none", log=lines.append)
+    row = rep.train.rows[0]
+    assert row["learned"] and row["route_from"] == "reference: tsp"
+    assert row["route"] == list(tsp(sc).canonical().nodes)
+    assert any(line.startswith("note: route from the reference route (tsp") for line in lines)
+    md = rep.report_md.read_text()
+    assert "| td0 (reference: tsp route) (flown) |" in md or "| td0 (reference: tsp route) |" in md
+    assert rep.to_json()["routes"][0]["route_from"] == "reference: tsp"

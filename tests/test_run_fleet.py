@@ -132,7 +132,7 @@ def with_fleet(missions_dir, tmp_path, value: str):
     [(["--uavs", "0"], "--uavs 0: a fleet needs at least 1 ferry"),
      (["--uavs", "-3"], "--uavs -3: a fleet needs at least 1 ferry"),
      (["--uavs", "5"], "--uavs 5: more ferries than the 4 nodes of scenario 'network1'"),
-     (["--uavs", "2", "--kinematics", "multicopter"], "multicopter fleets are not supported"),
+     (["--uavs", "2", "--kinematics", "multicopter"], "constant-velocity model only"),
      (["--uavs", "2", "--connect", "udpin:127.0.0.1:1"], "--connect takes one autopilot"),
      (["--uavs", "2", "--fallback", "best-cycle"], "--uavs 2 --fallback"),
      (["--uavs", "two"], "--uavs")],
@@ -206,3 +206,21 @@ def test_run_uavs_a_failed_vehicle_is_named(missions_dir, tmp_path, capsys, monk
     assert two["flown_visits"] == 0 and "system 9" in two["error"]
     assert "**FAIL (vehicle 2 failed)**" in (out / "report.md").read_text()
     assert no_stub_left()
+
+
+def test_run_uavs_with_a_declared_pack_needs_battery_none(tmp_path, capsys):
+    """A fleet plans no sorties: a declared pack is refused with the way out, and
+    --battery none drops it (energy ignored), as the single-ferry run does."""
+    from mavferry.core.scenario import resolve_scenario
+    from mavferry.pipeline.run_fleet import check_fleet_run, fleet_profile
+
+    code, stdout, err = run(["run", "network1-quad", "--uavs", "2", "--out",
+                             str(tmp_path / "o")], capsys)  # fmt: skip
+    assert code == 2 and "declares a battery" in err and "--battery none" in err
+    assert len(err.strip().splitlines()) == 1 and not stdout
+    sc = resolve_scenario("network1-quad")
+    assert sc.vehicle.usable_wh is not None
+    assert fleet_profile(sc.vehicle, "auto") == sc.vehicle
+    kept = fleet_profile(sc.vehicle, "none")
+    assert kept.usable_wh is None and kept.speed_cap_m_s == sc.vehicle.speed_cap_m_s
+    check_fleet_run(sc, 2, kinematics="constant", connect=None, profile=kept, fallback=None)

@@ -45,3 +45,11 @@ def test_wrappers_refuse_other_envs() -> None:
     with pytest.raises(TypeError):
         ScaledReward(gym.make("CartPole-v1"))
     assert np.isfinite(ScaledReward(FerryEnv(scenario_of("network1"))).scale)
+
+
+def test_scaled_reward_refuses_an_env_that_already_scales() -> None:
+    sc = scenario_of("network1")
+    with pytest.raises(ValueError, match="scale it twice"):
+        ScaledReward(FerryEnv(sc, reward_scale="auto"))
+    with pytest.raises(ValueError, match="scale it twice"):
+        ScaledReward(FerryEnv(sc, reward_rate=True))

@@ -167,7 +167,7 @@ def run_cmd(
             end="land" if end is EndChoice.land else "rtl", connect=connect, speedup=speedup,
             tolerance=tolerance, kinematics=kin, profile=profile,
             fallback=None if fallback is None else fallback.value, scenario_arg=scenario,
-            force=force, as_json=as_json,
+            force=force, as_json=as_json, battery=battery.value,
         )  # fmt: skip
     out = out or default_out_dir(sc, algo, seed)
     for name in run_files(algo):
@@ -216,7 +216,7 @@ def run_cmd(
         if rep.adaptive is not None:
             ad = rep.adaptive
             con.print(table(f"{sc.name}: online controllers, {ad['hours']:g} h each, seed {seed} "
-                            f"({ad['traffic']['model']} traffic; compared {ad['why']})",
+                            f"({ad['traffic']['model']} traffic; {ad['flights_note']}; compared {ad['why']})",
                             *adaptive_report.table_rows(ad)))  # fmt: skip
         con.print(f"report: {rep.report_md}  ({time.monotonic() - t0:.1f} s)")
     if not rep.passed:

@@ -34,15 +34,18 @@ def run_fleet_cmd(
     scenario_arg: str,
     force: bool,
     as_json: bool,
+    battery: str = "auto",
 ) -> None:
     """The fleet run; exit 1 on FAIL."""
     from mavferry.pipeline.run_fleet import (
         check_fleet_run,
         fleet_out_dir,
+        fleet_profile,
         run_fleet,
     )
 
     t0 = time.monotonic()
+    profile = fleet_profile(profile, battery)
     check_fleet_run(
         sc, k, kinematics=kinematics, connect=connect, profile=profile, fallback=fallback
     )
@@ -51,7 +54,7 @@ def run_fleet_cmd(
     rep = run_fleet(
         sc, out, k, algo=algo, seed=seed, episodes=episodes, laps=laps, end=end,
         speedup=speedup, tolerance=tolerance, profile=profile, scenario_arg=scenario_arg,
-        log=(lambda msg: print(msg, file=sys.stderr)) if as_json else con.print,
+        log=(lambda msg: print(msg, file=sys.stderr)) if as_json else (lambda msg: con.print(msg, markup=False)),
         progress=True, force=force,
     )  # fmt: skip
     if as_json:

@@ -198,14 +198,15 @@ def refuse_fleet_options(
     kinematics: Kinematics | None,
 ) -> None:
     """One line (exit 2) for what ``train --uavs K`` does not do."""
+    who = f"{k} ferries (--uavs or the scenario's [fleet] uavs; --uavs 1 trains one)"
     if algo != "td0":
-        raise MavferryError(f"--uavs {k}: only --algo td0 learns for a fleet ({algo} does not)")
+        raise MavferryError(f"{who}: only --algo td0 learns for a fleet ({algo} does not)")
     for flag, given in (("--out", out is not None), ("--polish", polish)):
         if given:
-            raise MavferryError(f"--uavs {k}: {flag} is not supported for a fleet yet")
+            raise MavferryError(f"{who}: {flag} is not supported for a fleet yet")
     if kinematics not in (None, "constant"):
         raise MavferryError(
-            f"--uavs {k}: fleet plans are scored on the constant model only "
+            f"{who}: fleet plans are scored on the constant model only "
             "(--kinematics multicopter is not supported for fleets yet)"
         )
 

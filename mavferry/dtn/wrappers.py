@@ -43,7 +43,13 @@ class ScaledReward(gym.RewardWrapper[np.ndarray, np.int64]):
 
     def __init__(self, env: gym.Env[np.ndarray, np.int64], scale: float | None = None) -> None:
         super().__init__(env)
-        model = _ferry(env).model
+        ferry = _ferry(env)
+        if ferry.reward_scale != 1.0 or ferry.reward_rate:
+            raise ValueError(
+                "the env already scales its reward (reward_scale / reward_rate): "
+                "ScaledReward would scale it twice"
+            )
+        model = ferry.model
         self.scale = scale or 1.0 / (model.scenario.total_rate * model.mean_leg_s**2)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:

@@ -70,6 +70,10 @@ class AdaptiveRequest:
         return self.episodes if self.episodes is not None else DEFAULT_EPISODES.get(algo)
 
 
+#: What every flight of the comparison is (the section, the table title and the report say so).
+FLIGHTS_NOTE = "one UAV, constant timing model (d/v + hover), no battery swaps"
+
+
 def plan(
     scenario: Scenario,
     *,
@@ -268,6 +272,11 @@ def compare(
         "series": {"knowledge": req.knowledge, "window_s": window, "controllers": series},
         "traffic": traffic_changes(scenario, horizon, req.seed),
         "plot": PLOT_FILE,
+        # what the comparison's flights are, whatever the run's own mission was
+        "kinematics": "constant",
+        "uavs": 1,
+        "energy": "ignored",
+        "flights_note": FLIGHTS_NOTE,
     }
     log(f"        drawing {PLOT_FILE}")
     plots.ad_over_time(

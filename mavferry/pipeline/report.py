@@ -64,9 +64,17 @@ def render_markdown(doc: dict[str, Any]) -> str:
         "",
         "## Mission",
         "",
-        f"Route flown {','.join(mission['route_flown'])} (rotated so that the approach from home is "
-        f"shortest), {mission['laps']} laps, {mission['items']} items, lap {mission['lap_length_m']:.0f} m / "
-        f"{mission['lap_time_s']:.1f} s, total mission time {mission['total_time_s']:.0f} s. Files: "
+        (
+            f"Route flown {','.join(mission['route_flown'])} (rotated so that the approach from home is "
+            f"shortest), {mission['laps']} laps, {mission['items']} items, lap {mission['lap_length_m']:.0f} m / "
+            f"{mission['lap_time_s']:.1f} s, total mission time {mission['total_time_s']:.0f} s. Files: "
+            if not doc.get("sorties")
+            else f"Route {','.join(mission['route_flown'])}, {mission['laps']} laps, lap "
+            f"{mission['lap_length_m']:.0f} m / {mission['lap_time_s']:.1f} s, flown as the "
+            f"{doc['sorties'].get('count', '?')} sorties below (one mission file each, its own "
+            "take-off and landing; the laps as one mission would take "
+            f"{mission['total_time_s']:.0f} s in the air and were not flown so). Files: "
+        )
         + ", ".join(f"`{f}`" for f in mission["files"])
         + ".",
         "",
@@ -265,7 +273,7 @@ def render_fleet_markdown(doc: dict[str, Any]) -> str:
         "| planner | route | AD s | simulated AD s (±95 %) | AD / lower bound | lap s |",
         "|---|---|---|---|---|---|",
         *[
-            f"| {r['name']} | {','.join(r['route'])} | {r['ad_s']:.2f} | {r['sim_ad_s']:.2f} ± "
+            f"| {planner_label(r)} | {','.join(r['route'])} | {r['ad_s']:.2f} | {r['sim_ad_s']:.2f} ± "
             f"{r['sim_ci95_s']:.2f} | {r['vs_lower_bound']:.2f} | {r['lap_s']:.1f} |"
             for r in doc["routes"]
         ],

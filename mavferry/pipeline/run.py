@@ -27,13 +27,14 @@ from mavferry.pipeline.train import (
     OUT_FILES,
     TrainReport,
     baseline_plans,
+    learned_mark,
     output_files,
     peak_rss_mb,
     run_training,
     save_outputs,
 )
 from mavferry.pipeline.validate import ValidationResult, validate_mission
-from mavferry.planners.compare import route_row
+from mavferry.planners.compare import planner_label, route_row
 from mavferry.timing.legs import analytic_ad_under, lap_time_under, lower_bound_under
 
 #: Files a run writes besides the learner's model and :data:`~mavferry.pipeline.train.OUT_FILES`.
@@ -221,7 +222,7 @@ def run(
     route = res.route
     plans = baseline_plans(sc, kinematics, prof, learned=route, with_greedy=True)
     row_kw: dict[str, Any] = {"seed": seed, "laps": 400, "kinematics": kinematics, "profile": prof}
-    rows = [route_row(sc, algo, route, **row_kw) | {"learned": True}]
+    rows = [route_row(sc, algo, route, **row_kw) | learned_mark(res.extraction)]
     rows += [route_row(sc, k, r, **row_kw) for k, r in plans.items()]
     lb = lower_bound_under(sc, kinematics, prof)
     train = TrainReport(sc, algo, seed, kinematics, res.extraction, rows, lb, res.train_s, rss, res)
@@ -238,7 +239,9 @@ def run(
         if set(r.nodes) == set(sc.ids)  # a route that misses nodes has no lap to time
     ]
     warning = train.warning()
-    label = algo
+    label = planner_label(rows[0])
+    if "route_from" in rows[0]:  # the acceptance test kept the reference route (issue 12)
+        log(f"note: route from {train.how()}")
     if warning is not None:
         log(warning)
         if fallback is None:

@@ -23,6 +23,7 @@ single-ferry pipeline, unchanged.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -94,6 +95,13 @@ def fleet_run_size(scenario: Scenario, uavs: int | None) -> int | None:
     return None if k == 1 else k
 
 
+def fleet_profile(profile: VehicleProfile, battery: str) -> VehicleProfile:
+    """The profile a fleet flies: ``battery="none"`` drops a declared pack (energy ignored,
+    as the single-ferry ``run --battery none``); ``"auto"`` keeps it, and
+    :func:`check_fleet_run` refuses a pack (fleet sorties are not supported yet)."""
+    return dataclasses.replace(profile, battery_mah=None) if battery == "none" else profile
+
+
 def check_fleet_run(
     scenario: Scenario,
     k: int,
@@ -108,17 +116,18 @@ def check_fleet_run(
     if kinematics != "constant":
         raise MavferryError(
             f"--uavs {k} --kinematics {kinematics}: fleets are planned and flown under the "
-            "constant-velocity model only (multicopter fleets are not supported yet)"
+            "constant-velocity model only (compile/validate --uavs K --kinematics multicopter "
+            "plan and fly multicopter fleets)"
         )
     if connect is not None:
         raise MavferryError(
-            f"--uavs {k}: --connect takes one autopilot; a fleet flies on stubs started here "
-            "(real autopilots for a fleet are not supported yet)"
+            f"--uavs {k}: run --connect takes one autopilot; run flies a fleet on stubs started "
+            "here (validate --uavs K --connect 'URL1;URL2' flies K autopilots)"
         )
     if profile.usable_wh is not None:
         raise MavferryError(
             f"{scenario.source}: [vehicle] declares a battery: sorties for a fleet (--uavs {k}) "
-            "are not supported yet"
+            "are not supported yet (pass --battery none to fly the fleet with energy ignored)"
         )
     if fallback is not None:
         raise MavferryError(

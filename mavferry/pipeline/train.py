@@ -244,6 +244,16 @@ class TrainReport:
         }
 
 
+def learned_mark(extraction: Extraction) -> dict[str, Any]:
+    """The keys that mark a learner's row: ``learned``, and ``route_from`` where the policy's
+    own route lost the acceptance test and the row flies the reference route (the tables
+    print it through :func:`mavferry.planners.compare.planner_label`)."""
+    mark: dict[str, Any] = {"learned": True}
+    if isinstance(extraction, CheckedExtraction) and extraction.from_reference:
+        mark["route_from"] = f"reference: {extraction.reference}"
+    return mark
+
+
 def compare(
     scenario: Scenario,
     algo: str,
@@ -260,10 +270,7 @@ def compare(
     row_kw: dict[str, Any] = {"seed": seed, "laps": laps, "kinematics": kinematics,
                               "profile": profile}  # fmt: skip
     route = extraction.route
-    rows = [route_row(scenario, algo, route, **row_kw) | {"learned": True}]
-    if isinstance(extraction, CheckedExtraction) and extraction.from_reference:
-        # the policy's own route lost the acceptance test: the row says whose route it is
-        rows[0]["route_from"] = f"reference: {extraction.reference}"
+    rows = [route_row(scenario, algo, route, **row_kw) | learned_mark(extraction)]
     polished = None
     if polish_route and not rows[0].get("missing"):
         polished = route_row(
