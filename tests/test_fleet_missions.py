@@ -77,10 +77,14 @@ def test_compile_and_validate_fleet_on_stubs(missions_dir, tmp_path, capsys):
     assert [v["mission"] for v in manifest["vehicles"]] == ["fleet-1.waypoints",
                                                             "fleet-2.waypoints"]  # fmt: skip
     assert manifest["routes"] == [list("ABCDCB")] * 2 and len(manifest["offsets_s"]) == 2
+    # paced (1000x) rather than as fast as possible: two free-running stubs on a loaded
+    # 2-core machine are read in turn, and this test is about the plan, not the pace
     code, out_json, err = run(
-        ["validate", net, str(tmp_path / "fleet.fleet.json"), "--uavs", "2", "--json"], capsys
-    )
-    assert code in (0, None), err
+        ["validate", net, str(tmp_path / "fleet.fleet.json"), "--uavs", "2", "--speedup",
+         "1000", "--json"],
+        capsys,
+    )  # fmt: skip
+    assert code in (0, None), err + out_json
     doc = json.loads(out_json)
     assert doc["verdict"] == "PASS" and abs(doc["gap"]) < 0.02
     assert [v["flown_visits"] for v in doc["vehicles"]] == [120, 120]
