@@ -67,25 +67,39 @@ def _free(instance: int) -> bool:
 
 
 class ArduCopter:
-    """One SITL process in its own folder on a free instance; ``url`` is its MAVLink port."""
+    """One SITL process in its own folder on a free instance; ``url`` is its MAVLink port.
 
-    def __init__(self, workdir: Path) -> None:
-        self.workdir = workdir
+    For a fleet: ``sysid`` sets the system id at boot (a second defaults file), and
+    ``taken`` (shared by the fleet's instances) keeps two of them off one ``-I``."""
+
+    def __init__(
+        self, workdir: Path, sysid: int | None = None, taken: set[int] | None = None
+    ) -> None:
+        self.workdir, self.sysid = workdir, sysid
+        self.taken = set() if taken is None else taken
         self.proc: subprocess.Popen[bytes] | None = None
         self.url = ""
         self.log = workdir / "arducopter.log"
 
     def start(self) -> ArduCopter:
-        rng = random.Random(os.getpid() ^ time.monotonic_ns())
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        defaults = str(DEFAULTS)
+        if self.sysid is not None:
+            parm = self.workdir / "sysid.parm"
+            # this build (master of July 2025, 4.7.0-dev) calls SYSID_THISMAV MAV_SYSID: a
+            # defaults line with the old name is ignored without a word (both answered as 1)
+            parm.write_text(f"MAV_SYSID {self.sysid}\n")
+            defaults += f",{parm}"
+        rng = random.Random(os.getpid() ^ time.monotonic_ns() ^ (self.sysid or 0))
         for _ in range(20):
             instance = rng.randrange(10, 250)  # -I is a uint8 in SITL: 376 would be 120
-            if not _free(instance):
+            if instance in self.taken or not _free(instance):
                 continue
             port = _ports(instance)[0][0]
             with self.log.open("wb") as log:
                 self.proc = subprocess.Popen(
                     [str(BINARY), "-w", "--model", "+", "--speedup", "40", f"-I{instance}",
-                     "--defaults", str(DEFAULTS), "--home", HOME, "--sim-address=127.0.0.1"],
+                     "--defaults", defaults, "--home", HOME, "--sim-address=127.0.0.1"],
                     cwd=self.workdir, stdin=subprocess.DEVNULL, stdout=log,
                     stderr=subprocess.STDOUT,
                 )  # fmt: skip
@@ -97,6 +111,7 @@ class ArduCopter:
                     probe.settimeout(0.5)
                     if probe.connect_ex(("127.0.0.1", port)) == 0:
                         self.url = f"tcp:127.0.0.1:{port}"
+                        self.taken.add(instance)
                         return self
                 time.sleep(0.05)
             self.stop()  # lost a race for the ports, or a slow start: try another instance

@@ -3,17 +3,14 @@
 ``validate --uavs 2 --connect URL1;URL2`` on a compiled two-vehicle plan of network1
 (10 m/s, the shared route A,B,C,D,C,B at half a lap apart, ``--kinematics multicopter``):
 each instance on its own free ``-I N`` in its own folder, its system id set at boot by a
-second defaults file (``SYSID_THISMAV 1`` / ``2``), both at ``--speedup 40``, stopped by
-PID at teardown, also on failure. Skipped, with the reason, where the binary is absent.
+second defaults file (``MAV_SYSID 1`` / ``2``: this build's name for SYSID_THISMAV), both
+at ``--speedup 40``, stopped by PID at teardown, also on failure. Skipped, with the reason, where the binary is absent.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import random
-import signal
-import socket
 import subprocess
 import sys
 import time
@@ -21,7 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from test_ardupilot import BINARY, DEFAULTS, HOME, ROOT, _free, _ports, mavferry, scenario_10ms
+from test_ardupilot import BINARY, ROOT, ArduCopter, mavferry, scenario_10ms
 
 pytestmark = [
     pytest.mark.ardupilot,
@@ -32,64 +29,10 @@ pytestmark = [
 ]
 
 
-class Copter:
-    """One SITL process with system id ``sysid``, on a free instance in ``workdir``."""
-
-    def __init__(self, workdir: Path, sysid: int, taken: set[int]) -> None:
-        self.workdir, self.sysid, self.taken = workdir, sysid, taken
-        self.proc: subprocess.Popen[bytes] | None = None
-        self.url = ""
-        self.log = workdir / "arducopter.log"
-
-    def start(self) -> Copter:
-        self.workdir.mkdir(parents=True, exist_ok=True)
-        parm = self.workdir / "sysid.parm"
-        # this build (master of July 2025, 4.7.0-dev) calls SYSID_THISMAV MAV_SYSID: a defaults
-        # line with the old name is ignored without a word (both instances answered as 1)
-        parm.write_text(f"MAV_SYSID {self.sysid}\n")
-        rng = random.Random(os.getpid() ^ time.monotonic_ns() ^ self.sysid)
-        for _ in range(20):
-            instance = rng.randrange(10, 250)  # -I is a uint8 in SITL
-            if instance in self.taken or not _free(instance):
-                continue
-            port = _ports(instance)[0][0]
-            with self.log.open("wb") as log:
-                self.proc = subprocess.Popen(
-                    [str(BINARY), "-w", "--model", "+", "--speedup", "40", f"-I{instance}",
-                     "--defaults", f"{DEFAULTS},{parm}", "--home", HOME,
-                     "--sim-address=127.0.0.1"],
-                    cwd=self.workdir, stdin=subprocess.DEVNULL, stdout=log,
-                    stderr=subprocess.STDOUT,
-                )  # fmt: skip
-            deadline = time.monotonic() + 20
-            while time.monotonic() < deadline and self.proc.poll() is None:
-                with socket.socket() as probe:
-                    probe.settimeout(0.5)
-                    if probe.connect_ex(("127.0.0.1", port)) == 0:
-                        self.url = f"tcp:127.0.0.1:{port}"
-                        self.taken.add(instance)
-                        return self
-                time.sleep(0.05)
-            self.stop()
-        raise RuntimeError(f"ArduCopter SITL did not start: {self.log.read_text()[-2000:]}")
-
-    def stop(self) -> None:
-        if self.proc is None:
-            return
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=5)
-        self.proc = None
-
-
 @pytest.fixture
-def two_copters(tmp_path: Path) -> Iterator[tuple[Copter, Copter]]:
+def two_copters(tmp_path: Path) -> Iterator[tuple[ArduCopter, ArduCopter]]:
     taken: set[int] = set()
-    copters = [Copter(tmp_path / f"sitl{s}", s, taken) for s in (1, 2)]
+    copters = [ArduCopter(tmp_path / f"sitl{s}", s, taken) for s in (1, 2)]
     try:
         for c in copters:
             c.start()

@@ -22,24 +22,18 @@ from mavferry.planners.compare import sim_laps_note
 from mavferry.planners.fleet import (
     FLEET_STRATEGIES,
     best_or_given_plan,
-    check_fleet_size,
     compare_fleet,
+    fleet_count,
     fleet_row,
     plan_from_text,
 )
 
 
-def fleet_size(scenario: Scenario, uavs: int | None, kinematics: str = "constant") -> int | None:
-    """K for a fleet command, or None for the single-ferry path (K = 1 and no ``--uavs``).
-
-    Fleets are planned, compiled and flown under either model; ``kinematics`` is kept
-    for the callers' sake (every fleet command passes its model on)."""
-    del kinematics
-    k = scenario.uavs if uavs is None else uavs
-    if uavs is None and k == 1:
-        return None
-    check_fleet_size(scenario, k)
-    return k
+def fleet_size(scenario: Scenario, uavs: int | None) -> int | None:
+    """K for a fleet command, or None for the single-ferry path (K = 1 and no ``--uavs``:
+    an explicit ``--uavs 1`` is a fleet of one here)."""
+    k = fleet_count(scenario, uavs)
+    return None if uavs is None and k == 1 else k
 
 
 def fleet_baselines(

@@ -161,7 +161,7 @@ def compile_cmd(
         raise MavferryError("give either --sorties or --uavs, not both")
     if from_dir is None:
         sc0 = scenario_of(scenario, vehicle)
-        if (k := fleet_size(sc0, uavs, kinematics_of(kinematics))) is not None:
+        if (k := fleet_size(sc0, uavs)) is not None:
             return compile_fleet_cmd(
                 sc0, k, output, route, fmt=fmt.value if fmt else None, laps=laps,
                 duration_s=duration_s, end=end.value, separation_m=separation_m, force=force,

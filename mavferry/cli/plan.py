@@ -171,7 +171,7 @@ def evaluate(
     sc = scenario_of(scenario, vehicle)
     if uavs is None and ";" in route:
         uavs = route.count(";") + 1
-    if (k := fleet_size(sc, uavs, kinematics_of(kinematics))) is not None:
+    if (k := fleet_size(sc, uavs)) is not None:
         return fleet_evaluate(sc, k, route, seed=seed, laps=sim_laps, as_json=as_json,
                               kinematics=kinematics_of(kinematics))  # fmt: skip
     r = Route.parse(route)
@@ -202,7 +202,7 @@ def baselines(
     from mavferry.planners.baselines import BASELINES
 
     sc = scenario_of(scenario, vehicle)
-    if (fleet_k := fleet_size(sc, uavs, kinematics_of(kinematics))) is not None:
+    if (fleet_k := fleet_size(sc, uavs)) is not None:
         return fleet_baselines(sc, fleet_k, seed=seed, laps=sim_laps, as_json=as_json,
                                kinematics=kinematics_of(kinematics))  # fmt: skip
     kin = kinematics_of(kinematics)

@@ -133,14 +133,11 @@ def train_cmd(
     warning = rep.warning()
     note = sim_laps_note(rep.rows, sim_laps)
     if as_json:
-        for line in (warning, note):
-            if line is not None:
-                err_console.print(line, markup=False, highlight=False, soft_wrap=True)
+        _say(err_console, warning, note)
         emit_json(rep.to_json())
         return
     con = out_console(as_json)
-    if warning is not None:
-        con.print(warning, markup=False, highlight=False, soft_wrap=True)
+    _say(con, warning)
     model_txt = "" if rep.kinematics == "constant" else f", {rep.kinematics} kinematics"
     lb = rep.lower_bound_s
     con.print(
@@ -160,8 +157,7 @@ def train_cmd(
             ],
         )
     )
-    if note is not None:
-        con.print(note, markup=False, highlight=False, soft_wrap=True)
+    _say(con, note)
     train_txt = "-" if rep.train_s is None else f"{rep.train_s:.1f} s"
     con.print(
         f"route from {rep.how()}; train wall time {train_txt}; peak RSS {rep.peak_rss_mb:.0f} MB"
@@ -179,14 +175,9 @@ def _fleet_k(
         if uavs is not None and uavs != 1:
             raise MavferryError(f"--uavs {uavs}: not with --load (train --uavs saves no model)")
         return None
-    sc = scenario_of(scenario, vehicle)
-    k = sc.uavs if uavs is None else uavs
-    if k == 1:
-        return None
-    from mavferry.planners.fleet import check_fleet_size
+    from mavferry.pipeline.run_fleet import fleet_run_size
 
-    check_fleet_size(sc, k)
-    return k
+    return fleet_run_size(scenario_of(scenario, vehicle), uavs)
 
 
 def refuse_fleet_options(
@@ -211,22 +202,24 @@ def refuse_fleet_options(
         )
 
 
+def _say(con: Any, *lines: str | None) -> None:
+    """Print each given line as it is (no rich markup: lines name ``[vehicle]`` keys)."""
+    for line in lines:
+        if line is not None:
+            con.print(line, markup=False, highlight=False, soft_wrap=True)
+
+
 def _print_fleet(rep: FleetComparison, as_json: bool, sim_laps: int) -> None:
     learned = rep.learned
     warning = learned["warning"]
     rows = [learned, *rep.planners]
     note = sim_laps_note([r | {"name": r["strategy"]} for r in rows if "sim_laps" in r], sim_laps)
     if as_json:
-        for line in (warning, note):
-            if line is not None:
-                err_console.print(line, markup=False, highlight=False, soft_wrap=True)
+        _say(err_console, warning, note)
         emit_json(rep.to_json())
         return
     con = out_console(as_json)
-    if warning is not None:
-        con.print(warning, markup=False, highlight=False, soft_wrap=True)
-    if note is not None:
-        con.print(note, markup=False, highlight=False, soft_wrap=True)
+    _say(con, warning, note)
     best = min(r["ad_s"] for r in rep.planners)
 
     def sim(r: dict[str, Any]) -> str:

@@ -264,7 +264,7 @@ def validate(
     NAME.fleet.json that compile --uavs K wrote, flown on K stubs or on the K autopilots of
     --connect URL1;URL2;… (one per vehicle, in order; docs/fleet.md)."""
     sc0 = scenario_of(scenario, vehicle)
-    if (k := fleet_size(sc0, uavs, auto_kinematics(kinematics) or "constant")) is not None:
+    if (k := fleet_size(sc0, uavs)) is not None:
         if fly_laps is not None or expect_route is not None or len(missions) > 1:
             raise MavferryError(
                 f"--uavs {k}: one fleet manifest; --fly-laps and --expect-route are for one vehicle"

@@ -22,6 +22,19 @@ from mavferry.core.scenario import Scenario
 from mavferry.learners.common import TrainResult
 
 
+def _label_nodes(ax: Any, scenario: Scenario, x: Any, y: Any, out_rate: Any) -> None:
+    """Each node's name and outgoing rate beside it, and home (the last point) as a red ▲."""
+    for i, node in enumerate(scenario.nodes):
+        ax.annotate(
+            f"{node.id}\n{out_rate[i]:.2f} msg/s",
+            (x[i], y[i]),
+            xytext=(8, 8),
+            textcoords="offset points",
+            fontsize=9,
+        )
+    ax.scatter([x[-1]], [y[-1]], marker="^", s=140, c="tab:red", zorder=4, label="home")
+
+
 def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None = None) -> Path:
     """Nodes (labelled with their outgoing traffic), home, and the route with arrows in flight order."""
     lats = [n.lat_deg for n in scenario.nodes] + [scenario.home_lat_deg]
@@ -62,15 +75,7 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
         )
     sizes = 80 + 900 * out_rate / max(float(out_rate.max()), 1e-12)
     ax.scatter(x[:-1], y[:-1], s=sizes, c="tab:orange", edgecolors="k", zorder=3)
-    for i, node in enumerate(scenario.nodes):
-        ax.annotate(
-            f"{node.id}\n{out_rate[i]:.2f} msg/s",
-            (x[i], y[i]),
-            xytext=(8, 8),
-            textcoords="offset points",
-            fontsize=9,
-        )
-    ax.scatter([x[-1]], [y[-1]], marker="^", s=140, c="tab:red", zorder=4, label="home")
+    _label_nodes(ax, scenario, x, y, out_rate)
     span = max(float(np.ptp(x)), float(np.ptp(y)), 10.0)
     cx, cy = (x.max() + x.min()) / 2, (y.max() + y.min()) / 2
     ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
@@ -194,15 +199,7 @@ def fleet_map(
             x[ex], y[ex], s=420, facecolors="none", edgecolors="tab:purple", linewidths=2.2,
             zorder=4, label="exchange node (hand-over)",
         )  # fmt: skip
-    for i, node in enumerate(scenario.nodes):
-        ax.annotate(
-            f"{node.id}\n{out_rate[i]:.2f} msg/s",
-            (x[i], y[i]),
-            xytext=(8, 8),
-            textcoords="offset points",
-            fontsize=9,
-        )
-    ax.scatter([x[-1]], [y[-1]], marker="^", s=140, c="tab:red", zorder=4, label="home")
+    _label_nodes(ax, scenario, x, y, out_rate)
     cx, cy = (x.max() + x.min()) / 2, (y.max() + y.min()) / 2
     ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
     ax.set_ylim(cy - 0.45 * span, cy + 0.55 * span)  # room for the top node's label

@@ -50,7 +50,13 @@ from mavferry.pipeline.train import (
     run_training,
     save_outputs,
 )
-from mavferry.planners.fleet import FLEET_STRATEGIES, check_fleet_size, even_offsets, fleet_row
+from mavferry.planners.fleet import (
+    FLEET_STRATEGIES,
+    check_fleet_size,
+    even_offsets,
+    fleet_count,
+    fleet_row,
+)
 from mavferry.timing.legs import lower_bound_under
 
 #: The fleet sizes of the report's AD-against-K table (those ≤ N).
@@ -90,8 +96,7 @@ def fleet_out_dir(scenario: Scenario, algo: str, seed: int, k: int) -> Path:
 def fleet_run_size(scenario: Scenario, uavs: int | None) -> int | None:
     """K of ``run``: ``--uavs``, else the scenario's ``[fleet] uavs``; None for one ferry
     (the single-ferry run, unchanged). FleetError (exit 2) unless 1 ≤ K ≤ N."""
-    k = scenario.uavs if uavs is None else uavs
-    check_fleet_size(scenario, k)
+    k = fleet_count(scenario, uavs)
     return None if k == 1 else k
 
 

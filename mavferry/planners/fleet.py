@@ -63,6 +63,14 @@ def check_fleet_size(scenario: Scenario, k: int) -> None:
         )
 
 
+def fleet_count(scenario: Scenario, uavs: int | None) -> int:
+    """K of a command: ``--uavs`` (``uavs``), else the scenario's ``[fleet] uavs``; FleetError
+    unless 1 ≤ K ≤ N. Whether K = 1 takes the single-ferry path is the command's call."""
+    k = scenario.uavs if uavs is None else uavs
+    check_fleet_size(scenario, k)
+    return k
+
+
 def even_offsets(
     route: Route,
     scenario: Scenario,
