@@ -73,6 +73,13 @@ def parser() -> argparse.ArgumentParser:
         description="A MAVLink stub autopilot (ArduCopter-like) flying missions at "
         "constant velocity (or with --kinematics multicopter timing) on a simulated clock.",
     )
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        ours = version("mavferry")
+    except PackageNotFoundError:  # pragma: no cover (run from a tree that is not installed)
+        ours = "not installed"
+    p.add_argument("--version", action="version", version=f"sitl-stub (mavferry) {ours}")
     p.add_argument(
         "--connect",
         default="udpin:127.0.0.1:14550",

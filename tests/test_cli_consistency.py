@@ -125,8 +125,12 @@ BAD_VALUE = {
 }
 
 
+#: Commands without an option that takes a value (only --json).
+NO_VALUE = {"scenarios"}
+
+
 def test_bad_value_table_covers_every_command():
-    assert set(BAD_VALUE) == set(COMMANDS)
+    assert set(BAD_VALUE) == set(COMMANDS) - NO_VALUE
 
 
 @pytest.mark.parametrize("name", sorted(BAD_VALUE))
@@ -172,3 +176,49 @@ def test_bundled_scenario_name_in_every_command_that_takes_one(tmp_path, capsys)
     assert code == 2 and "--fly-laps 9 but the mission flies 3 laps" in err
     code, out, _ = run(["baselines", "network1", "--sim-laps", "10", "--json"], capsys)
     assert code == 0 and json.loads(out)["scenario"] == "network1"
+
+
+def test_scenarios_lists_every_bundled_one(capsys):
+    """``mavferry scenarios``: every missions/*.toml, one line each, and each name works as
+    a SCENARIO argument (issue 27 item 4: seven of eleven were listed nowhere)."""
+    from mavferry.core.io import MISSIONS_DIR
+    from mavferry.core.scenario import resolve_scenario
+
+    on_disk = sorted(p.stem for p in MISSIONS_DIR.glob("*.toml"))
+    code, out, _ = run(["scenarios", "--json"], capsys)
+    rows = json.loads(out)["scenarios"]
+    assert code == 0 and [r["name"] for r in rows] == on_disk and len(on_disk) >= 11
+    for r in rows:
+        sc = resolve_scenario(r["name"])
+        assert (sc.n, sc.uav.speed_m_s, sc.traffic.model) == (
+            r["nodes"], r["speed_m_s"], r["traffic_model"])  # fmt: skip
+    quad = next(r for r in rows if r["name"] == "network1-quad")
+    assert quad["battery_mah"] == 5000 and quad["description"]
+    code, out, _ = run(["scenarios"], capsys)
+    lines = [ln for ln in out.splitlines() if any(f"│ {n} " in ln for n in on_disk)]
+    assert code == 0 and len(lines) == len(on_disk)  # one line each
+
+
+def test_misspelt_scenario_lists_what_exists(capsys):
+    code, out, err = run(["baselines", "netwrk1"], capsys)
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1, err
+    assert "netwrk1: no such scenario file" in err and "did you mean network1" in err
+    assert "network2-onoff" in err and "`mavferry scenarios`" in err
+    code, _, err = run(["run", "zzz"], capsys)
+    assert code == 2 and "did you mean" not in err and "bundled: network1," in err
+
+
+def test_version(capsys):
+    import tomllib
+    from pathlib import Path
+
+    import mavferry
+    from sitl_stub.__main__ import main as stub_main
+
+    project = tomllib.loads((Path(__file__).parent.parent / "pyproject.toml").read_text())
+    assert mavferry.__version__ == project["project"]["version"]
+    code, out, _ = run(["--version"], capsys)
+    assert code == 0 and out.strip() == f"mavferry {mavferry.__version__}"
+    with pytest.raises(SystemExit) as exc:
+        stub_main(["--version"])
+    assert exc.value.code == 0 and mavferry.__version__ in capsys.readouterr().out

@@ -24,6 +24,7 @@ from mavferry.cli import (  # noqa: F401  (register commands)
     mission,
     plan,
     run,
+    scenarios,
     simulate,
     sweep,
     train,

@@ -38,6 +38,7 @@ from mavferry.mission.sorties import (
     pack_words,
     plan_sorties,
 )
+from mavferry.pipeline.report import cap_warning
 
 
 def route_from_dir(train_dir: Path) -> Route:
@@ -73,26 +74,11 @@ def vehicle_profile(scenario: Scenario, wpnav_radius_m: float | None) -> Vehicle
 
 
 def warn_cap(scenario: Scenario, profile: VehicleProfile, kinematics: str) -> None:
-    """Say so on stderr when the commanded speed is above what the vehicle can fly."""
-    v, cap = scenario.uav.speed_m_s, profile.cap_m_s
-    if v <= cap:
-        return
-    why = (
-        f"speed_cap_m_s = {cap:g}"
-        if profile.speed_cap_m_s is not None
-        else f"ANGLE_MAX {profile.angle_max_deg:g}°"
-    )
-    plan = (
-        f"the plan assumes {cap:.2f} m/s"
-        if kinematics == "multicopter"
-        else "the constant-velocity plan is optimistic: use --kinematics multicopter"
-    )
-    err_console.print(
-        f"warning: the commanded speed {v:g} m/s exceeds the vehicle's cap {cap:.2f} m/s "
-        f"({why}): a real ArduCopter cruises at {cap:.2f} m/s; {plan}",
-        markup=False,
-        highlight=False,
-    )
+    """Say so on stderr when the commanded speed is above what the vehicle can fly
+    (:func:`mavferry.pipeline.report.cap_warning`; ``run`` carries it into its report)."""
+    line = cap_warning(scenario, profile, kinematics)
+    if line is not None:
+        err_console.print(line, markup=False, highlight=False)
 
 
 @app.command("compile")

@@ -96,7 +96,8 @@ def kinematics_of(choice: StrEnum) -> Kinematics:
 ScenarioArg = Annotated[
     str,
     typer.Argument(
-        help="Scenario TOML file, or the name of a bundled one (network1 ... network4).",
+        help="Scenario TOML file, or the name of a bundled one (network1, network1-quad, ...: "
+        "`mavferry scenarios` lists them).",
         show_default=False,
     ),
 ]

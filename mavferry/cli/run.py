@@ -53,7 +53,8 @@ def run_cmd(
     scenario: Annotated[
         str,
         typer.Argument(
-            help="Scenario TOML file, or the name of a bundled one (network1 ... network4).",
+            help="Scenario TOML file, or the name of a bundled one (network1, network1-quad, ...: "
+            "`mavferry scenarios` lists them).",
             show_default=True,
         ),
     ] = "network1",

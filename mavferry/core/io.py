@@ -55,6 +55,22 @@ def dumps_json(
 MISSIONS_DIR = Path(__file__).resolve().parent.parent.parent / "missions"
 
 
+def bundled_names() -> list[str]:
+    """The names of the bundled scenarios (``missions/*.toml``), sorted."""
+    return sorted(p.stem for p in MISSIONS_DIR.glob("*.toml")) if MISSIONS_DIR.is_dir() else []
+
+
+def unknown_scenario_hint(name: str) -> str:
+    """What to say after a scenario name that is neither a file nor bundled: the closest
+    bundled names (difflib), and where the list is."""
+    import difflib
+
+    names = bundled_names()
+    close = difflib.get_close_matches(name, names, n=3, cutoff=0.6)
+    said = f"did you mean {' or '.join(close)}? " if close else ""
+    return f"{said}bundled: {', '.join(names)} (`mavferry scenarios` describes them)"
+
+
 def bundled_scenario(name: str) -> Path:
     """``missions/<name>.toml`` of the source tree, e.g. ``bundled_scenario("network1")``."""
     path = MISSIONS_DIR / f"{name}.toml"

@@ -56,7 +56,7 @@ import numpy as np
 
 from mavferry.core import geo, limits
 from mavferry.core.errors import MavferryError, read_user_text
-from mavferry.core.io import bundled_scenario, dumps_json
+from mavferry.core.io import bundled_scenario, dumps_json, unknown_scenario_hint
 from mavferry.core.vehicle import VehicleProfile
 
 #: Nodes closer than this are one place: a zero-length leg has no meaningful timing.
@@ -836,4 +836,6 @@ def resolve_scenario(arg: str | Path) -> Scenario:
     try:
         return load_scenario(bundled_scenario(text))
     except MavferryError:
-        raise MavferryError(f"{text}: no such scenario file (nor a bundled scenario)") from None
+        raise MavferryError(
+            f"{text}: no such scenario file (nor a bundled scenario); {unknown_scenario_hint(text)}"
+        ) from None

@@ -1,24 +1,257 @@
-"""The report of ``mavferry run``: ``report.md`` for people, ``report.json`` for scripts."""
+"""The report of ``mavferry run``: ``report.md`` for people, ``report.json`` for scripts.
+
+``report.md`` opens with a section for the operator (:func:`operator_plan`): what to load,
+in which order, what happens between sorties, the cruise speed, the energy per sortie, the
+AD actually flown (with the time on the ground), every warning of the run, and a short
+glossary; the sections for the engineer (baselines, timing models, validation) follow.
+"""
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Any
 
 from mavferry.core.io import dumps_json
+from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import VehicleProfile
 from mavferry.planners.compare import planner_label
 
 
+def cap_warning(scenario: Scenario, profile: VehicleProfile, kinematics: str) -> str | None:
+    """The warning line when the commanded speed is above what the vehicle can fly (None
+    when it is not): printed by ``compile``/``run`` and carried into ``run``'s report."""
+    v, cap = scenario.uav.speed_m_s, profile.cap_m_s
+    if v <= cap:
+        return None
+    why = (
+        f"speed_cap_m_s = {cap:g}"
+        if profile.speed_cap_m_s is not None
+        else f"ANGLE_MAX {profile.angle_max_deg:g}°"
+    )
+    plan = (
+        f"the plan assumes {cap:.2f} m/s"
+        if kinematics == "multicopter"
+        else "the constant-velocity plan is optimistic: use --kinematics multicopter"
+    )
+    return (
+        f"warning: the commanded speed {v:g} m/s exceeds the vehicle's cap {cap:.2f} m/s "
+        f"({why}): a real ArduCopter cruises at {cap:.2f} m/s; {plan}"
+    )
+
+
+def report_warnings(doc: dict[str, Any]) -> list[str]:
+    """Every warning of a run, as the log said it: ``warnings`` (the speed cap), the pack
+    assumed when the scenario declares none, an extrapolated power model, a learned route
+    that was not flown."""
+    out = list(doc.get("warnings") or [])
+    energy = doc.get("energy") or {}
+    if energy.get("battery_source") == "default":
+        out.append(energy["line"])
+    if energy.get("power_model_extrapolated"):
+        out.append(energy["power_line"])
+    train = doc.get("train") or {}
+    if train.get("warning") and train.get("fallback"):
+        out.append(f"{train['warning']} (flown instead: {train['fallback']})")
+    return out
+
+
+def _digest(path: Path) -> str | None:
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+
+
+def sortie_groups(out: Path, flights: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Consecutive sorties whose mission files are byte for byte the same, as one group
+    (``first``, ``last``, ``count``, ``file``): twenty identical files are "fly s01 twenty
+    times", not twenty names. A file that is not there (a document rendered elsewhere) is a
+    group of its own."""
+    groups: list[dict[str, Any]] = []
+    prev: str | None = None
+    for f in flights:
+        name = Path(f["file"]).name
+        digest = _digest(out / name)
+        if groups and digest is not None and digest == prev:
+            groups[-1]["last"] = f["number"]
+            groups[-1]["count"] += 1
+            groups[-1]["last_file"] = name
+        else:
+            groups.append({"first": f["number"], "last": f["number"], "count": 1,
+                           "file": name, "last_file": name})  # fmt: skip
+        prev = digest
+    return groups
+
+
+def operator_plan(out: Path, doc: dict[str, Any]) -> dict[str, Any]:
+    """``report.json``'s ``operator``: the figures and the loading order the operator
+    section of ``report.md`` says in words."""
+    val, mission, so = doc["validation"], doc["mission"], doc.get("sorties")
+    plan: dict[str, Any] = {
+        "ad_planned_s": val["analytic_ad_s"],
+        "ad_flown_s": val["flown_ad_s"],
+        "ad_flown_ci95_s": val["flown_ci95_s"],
+        "flown_on": val["autopilot"],
+        "verdict": val["verdict"],
+        "route": mission["route_flown"],
+        "cruise_m_s": mission.get("cruise_m_s", doc["scenario"]["speed_m_s"]),
+        "commanded_m_s": doc["scenario"]["speed_m_s"],
+        "altitude_m": doc["scenario"]["altitude_m"],
+        "warnings": report_warnings(doc),
+    }
+    if not so:
+        waypoints = [f for f in mission["files"] if f.endswith(".waypoints")]
+        return plan | {
+            "sorties": None,
+            "load": [{"file": waypoints[0] if waypoints else None, "times": 1}],
+            "laps": mission["laps"],
+            "air_s": mission["total_time_s"],
+        }
+    groups = sortie_groups(out, so["flights"])
+    return plan | {
+        "sorties": so["count"],
+        "load": [
+            {"file": g["file"], "times": g["count"], "sorties": [g["first"], g["last"]]}
+            for g in groups
+        ],
+        "groups": groups,
+        "ad_without_swaps_s": so["ad_without_swaps_s"],
+        "wh_per_sortie_max": max(f["energy_planned_wh"] for f in so["flights"]),
+        "usable_wh": so["usable_wh"],
+        "capacity_wh": so["capacity_wh"],
+        "reserve_pct": so["reserve_pct"],
+        "between": (
+            f"swap the pack ({so['swap_s']:g} s on the ground planned)"
+            if so.get("charge_w") is None
+            else f"charge the pack at {so['charge_w']:g} W"
+        )
+        + (f" at the base {so['base']}" if so.get("base") else ""),
+    }
+
+
+def with_operator(out: Path, doc: dict[str, Any]) -> dict[str, Any]:
+    """The run document with its ``operator`` part (a fleet's document has none yet)."""
+    if doc.get("fleet") or doc.get("operator"):
+        return doc
+    return doc | {"operator": operator_plan(out, doc)}
+
+
+def _span(g: dict[str, Any], width_of: str) -> str:
+    """``s01…s20`` of a group (``s03`` for one sortie)."""
+    w = len(width_of)
+    a, b = f"s{g['first']:0{w}d}", f"s{g['last']:0{w}d}"
+    return a if g["count"] == 1 else f"{a}…{b}"
+
+
+def _plan_file(name: str) -> str:
+    return name.removesuffix(".waypoints") + ".plan"
+
+
+def operator_section(op: dict[str, Any]) -> list[str]:
+    """The top of ``report.md``: what the operator loads and flies, and what to expect."""
+    route = ",".join(op["route"])
+    flown = (
+        f"{op['ad_flown_s']:.1f} ± {op['ad_flown_ci95_s']:.1f} s as flown on {op['flown_on']}: "
+        f"{op['verdict']}"
+    )
+    lines = ["## For the operator", ""]
+    if op["sorties"]:
+        lines += [
+            f"**Average delay (AD): {op['ad_planned_s']:.1f} s** with the time on the ground "
+            f"between sorties; {flown}. A ferry that never landed would deliver "
+            f"{op['ad_without_swaps_s']:.1f} s: that figure is not what this plan flies.",
+            "",
+        ]
+    else:
+        lines += [f"**Average delay (AD): {op['ad_planned_s']:.1f} s**; {flown}.", ""]
+    cruise = f"{op['commanded_m_s']:g} m/s commanded (DO_CHANGE_SPEED in every file)"
+    if op["cruise_m_s"] < op["commanded_m_s"]:
+        cruise += f"; planned at the vehicle's cap {op['cruise_m_s']:.2f} m/s"
+    rows = [
+        ("route", f"{route}, repeated"),
+        ("cruise", f"{cruise}, {op['altitude_m']:g} m above home"),
+    ]
+    if op["sorties"]:
+        width = str(op["sorties"])
+        width = "0" * max(2, len(width))
+        rows += [
+            ("sorties", f"{op['sorties']}, each from take-off to landing on one pack"),
+            ("energy per sortie", f"at most {op['wh_per_sortie_max']:.1f} Wh planned of the "
+             f"{op['usable_wh']:.1f} Wh usable (a {op['capacity_wh']:.1f} Wh pack less the "
+             f"{op['reserve_pct']:g} % reserve, which the plan never touches)"),
+            ("between sorties", f"land, {op['between']}, take off with the next file"),
+        ]  # fmt: skip
+    else:
+        rows += [
+            ("mission", f"one flight: take-off, {op['laps']} laps, then the end action; "
+             f"{op['air_s']:.0f} s in the air"),
+            ("energy", "not planned: check that your pack flies this long"),
+        ]  # fmt: skip
+    lines += ["| | |", "|---|---|", *[f"| {k} | {v} |" for k, v in rows], ""]
+    lines += ["What to load, in this order:", ""]
+    if op["sorties"]:
+        for k, g in enumerate(op["groups"], start=1):
+            span = _span(g, width)
+            what = (
+                f"fly it once (sortie {g['first']})"
+                if g["count"] == 1
+                else f"sorties {span} are identical files: fly `{g['file']}` {g['count']} "
+                f"times, {op['between']} after each landing"
+            )
+            lines.append(
+                f"{k}. `{g['file']}` (Mission Planner, MAVProxy) or `{_plan_file(g['file'])}` "
+                f"(QGroundControl): {what}."
+            )
+        if len(op["groups"]) > 1:
+            lines += ["", f"Between the files too: land, {op['between']}, take off."]
+    else:
+        name = op["load"][0]["file"] or "mission.waypoints"
+        lines.append(
+            f"1. `{name}` (Mission Planner, MAVProxy) or `{_plan_file(name)}` "
+            "(QGroundControl): fly it once."
+        )
+    if op["warnings"]:
+        lines += ["", "**Warnings** (as the run printed them):", ""]
+        lines += [f"- {w}" for w in op["warnings"]]
+    return [*lines, ""]
+
+
+GLOSSARY = [
+    "**AD** (average delay): the mean time from a message's creation at its source node to "
+    "its delivery at its destination, over every message; what the planners minimise.",
+    "**analytic** AD: computed in closed form from the route's leg times and the traffic "
+    "rates (docs/referee.md), no simulation; **simulated**: seeded messages replayed on the "
+    "planned timeline; **flown**: the same messages replayed on the timeline the autopilot "
+    "flew. ± is a 95 % confidence interval.",
+    "**lower bound**: the AD if every message flew straight from its source to its "
+    "destination the moment it was made (Σ λ·t_direct / Σ λ); no route does better, so "
+    "*AD / lower bound* says how far a route is from that ideal.",
+    "**route from cycle**: the learned policy, followed greedily, settled into this "
+    "repeating cycle (*best-window*: it never settled, and the best window of its rollout "
+    "was taken).",
+    "**peak RSS**: the most memory the process held (resident set size) while it trained.",
+    "**sortie**: one flight from take-off to landing on one pack; **reserve**: the share of "
+    "the pack the plan never uses; **pack left at landing**: what the plan expects in the "
+    "pack at touchdown, the reserve included.",
+]
+
+
+def glossary_section() -> list[str]:
+    """The words of the report, spelt out."""
+    return ["", "## Words used in this report", "", *[f"- {g}" for g in GLOSSARY]]
+
+
 def render_markdown(doc: dict[str, Any]) -> str:
-    """Markdown of the run document (see :func:`write_report` for its keys)."""
+    """Markdown of the run document (see :func:`write_report` for its keys); the operator
+    section from ``doc["operator"]`` (:func:`operator_plan`) when it is there."""
     sc, train, mission, val = doc["scenario"], doc["train"], doc["mission"], doc["validation"]
     lines = [
         f"# mavferry run: {sc['name']} with {train['algo']} (seed {train['seed']})",
         "",
+        *(operator_section(doc["operator"]) if doc.get("operator") else []),
         f"Scenario `{sc['file']}`: {sc['nodes']} nodes, {sc['speed_m_s']:g} m/s at {sc['altitude_m']:g} m, "
         f"hover {sc['hover_s']:g} s, total traffic {sc['total_rate']:.3f} msg/s.",
         "",
-        "## Learned route",
+        "## Learned route"
+        + (" (scored as a ferry that never lands)" if doc.get("sorties") else ""),
         "",
         f"**{','.join(train['route'])}** — analytic AD {train['ad_s']:.2f} s, simulated "
         f"{train['sim_ad_s']:.2f} ± {train['sim_ci95_s']:.2f} s; route from {train['extraction']}; "
@@ -75,7 +308,7 @@ def render_markdown(doc: dict[str, Any]) -> str:
             "take-off and landing; the laps as one mission would take "
             f"{mission['total_time_s']:.0f} s in the air and were not flown so). Files: "
         )
-        + ", ".join(f"`{f}`" for f in mission["files"])
+        + _files_words(doc)
         + ".",
         "",
         "![route on a map](route_map.png)",
@@ -108,8 +341,28 @@ def render_markdown(doc: dict[str, Any]) -> str:
     lines += _energy_source(doc.get("energy"))
     if doc.get("adaptive"):
         lines += _adaptive_section(doc["adaptive"])
-    lines += ["", f"Whole run: {doc['wall_s']:.1f} s of wall time.", ""]
-    return "\n".join(lines)
+    lines += ["", f"Whole run: {doc['wall_s']:.1f} s of wall time."]
+    return "\n".join([*lines, *glossary_section(), ""])
+
+
+def _files_words(doc: dict[str, Any]) -> str:
+    """The run's mission files in words: a run of identical sortie files is one entry
+    ("`mission-s01.waypoints` … `mission-s20.waypoints` (20 identical files)")."""
+    files = doc["mission"]["files"]
+    groups = (doc.get("operator") or {}).get("groups")
+    if not groups:
+        return ", ".join(f"`{f}`" for f in files)
+    sortie_files = {f for f in files if f.endswith((".waypoints", ".plan")) and "-s" in f}
+    words = [
+        f"`{g['file']}` (one file"
+        if g["count"] == 1
+        else f"`{g['file']}` … `{g['last_file']}` ({g['count']} identical files"
+        for g in groups
+    ]
+    rest = [f"`{f}`" for f in files if f not in sortie_files]
+    return ", ".join(f"{w}, each with its `.plan`)" for w in words) + "".join(
+        f", {r}" for r in rest
+    )
 
 
 def _wh(x: float | None) -> str:
@@ -135,7 +388,7 @@ def _sorties_section(so: dict[str, Any]) -> list[str]:
         f"{so['ad_without_swaps_s']:.2f} s if the ferry never landed.",
         "",
         "| sortie | file | visits | energy planned Wh | energy used Wh | used of usable "
-        "| reserve left % |",
+        "| pack left at landing % |",
         "|---|---|---|---|---|---|---|",
     ]
     usable = so["usable_wh"]
@@ -247,7 +500,9 @@ def _best_change(both: list[dict[str, Any]]) -> str:
 
 
 def write_report(out: Path, doc: dict[str, Any]) -> tuple[Path, Path]:
-    """Write ``report.json`` (the document) and ``report.md`` (its rendering) into ``out``."""
+    """Write ``report.json`` (the document, with ``operator``: :func:`operator_plan`) and
+    ``report.md`` (its rendering) into ``out``."""
+    doc = with_operator(out, doc)
     (out / "report.json").write_text(dumps_json(doc, indent=2) + "\n")
     (out / "report.md").write_text(
         render_fleet_markdown(doc) if doc.get("fleet") else render_markdown(doc)

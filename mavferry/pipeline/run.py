@@ -21,7 +21,7 @@ from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.mission.compiler import CompiledMission, compile_mission
 from mavferry.mission.formats import write_mission
 from mavferry.pipeline import adaptive_report, plots
-from mavferry.pipeline.report import write_report
+from mavferry.pipeline.report import cap_warning, with_operator, write_report
 from mavferry.pipeline.sorties import BatteryChoice, prepare_battery
 from mavferry.pipeline.train import (
     OUT_FILES,
@@ -101,6 +101,8 @@ class RunReport:
     """The pack planned with and its source (:func:`mavferry.pipeline.sorties.energy_summary`)."""
     adaptive: dict[str, Any] | None = None
     """The comparison of online controllers (issue 18, :mod:`mavferry.pipeline.adaptive_report`)."""
+    warnings: tuple[str, ...] = ()
+    """Warnings of the run (the speed cap) that the report carries."""
 
     @property
     def passed(self) -> bool:
@@ -117,7 +119,9 @@ class RunReport:
         doc = run_document(
             self.scenario, self.train, self.compiled, self.files, self.validation,
             self.both_models, self.out_dir, self.wall_s, self.sorties, self.energy,
+            self.warnings,
         )  # fmt: skip
+        doc = with_operator(self.out_dir, doc)
         return doc if self.adaptive is None else doc | {"adaptive": self.adaptive}
 
 
@@ -132,9 +136,11 @@ def run_document(
     wall_s: float,
     sorties: dict[str, Any] | None = None,
     energy: dict[str, Any] | None = None,
+    warnings: tuple[str, ...] = (),
 ) -> dict[str, Any]:
     """The JSON document of a run."""
     return {
+        "warnings": list(warnings),
         "battery_source": None if energy is None else energy["battery_source"],
         "power_model_extrapolated": None if energy is None else energy["power_model_extrapolated"],
         "energy": energy,
@@ -152,6 +158,7 @@ def run_document(
             "route_flown": list(cm.route.nodes), "laps": cm.laps, "items": len(cm.mission),
             "lap_length_m": cm.lap_length_m, "lap_time_s": cm.lap_time_s,
             "total_time_s": cm.total_time_s, "files": files, "summary": cm.summary(),
+            "cruise_m_s": cm.cruise_m_s,
         },
         "validation": val.to_json(),
         "verdict": val.verdict,
@@ -210,6 +217,7 @@ def run(
     # the battery (issue 16): sorties on the scenario's pack or the default one, said so;
     # --battery none: one mission, energy ignored. A node out of the pack's reach: exit 2 now
     bat, _, energy = prepare_battery(sc, prof, battery, kinematics, log)
+    warns = tuple(w for w in [cap_warning(sc, prof, kinematics)] if w)  # printed by the CLI
 
     # 1. learn on the chosen model's leg durations (multicopter: corner-aware steps), score under it
     model_txt = "" if kinematics == "constant" else f", {kinematics} kinematics"
@@ -269,7 +277,7 @@ def run(
             sc, out, cm, train, both, rows, lb, t0, laps=laps, connect=connect,
             speedup=speedup, seed=seed, tolerance=tolerance, kinematics=kinematics,
             profile=bat.profile, algo=label, log=log, on_visit=on_visit, force=force,
-            energy=energy,
+            energy=energy, warnings=warns,
         ), adaptive, log)  # fmt: skip
     files = [write_mission(cm, out / name, force=True).name for name in MISSION_FILES]
 
@@ -285,14 +293,19 @@ def run(
     # 4. report
     log("[4/4] writing the report")
     plots.route_map(sc, cm.route, out / "route_map.png",
-                    title=f"{sc.name}: {label} route {cm.route} (AD {flown_ad(train):.1f} s)")  # fmt: skip
+                    title=f"{sc.name}: {label} route {cm.route} (average delay "
+                          f"{flown_ad(train):.1f} s)")  # fmt: skip
     plots.ad_bars(rows, lb, out / "ad_vs_baselines.png",
                   title=f"{sc.name}: average delay by planner")  # fmt: skip
-    doc = run_document(sc, train, cm, files, val, both, out, time.monotonic() - t0, None, energy)
+    doc = run_document(
+        sc, train, cm, files, val, both, out, time.monotonic() - t0, None, energy, warns
+    )
     md, _ = write_report(out, doc)
     wall = time.monotonic() - t0
     return _with_adaptive(
-        RunReport(sc, train, cm, files, val, both, out, md, wall, None, energy), adaptive, log
+        RunReport(sc, train, cm, files, val, both, out, md, wall, None, energy, warnings=warns),
+        adaptive,
+        log,
     )
 
 
@@ -330,6 +343,7 @@ def _run_sorties(
     on_visit: Callable[[str, int, float], None] | None,
     force: bool,
     energy: dict[str, Any],
+    warnings: tuple[str, ...] = (),
 ) -> RunReport:
     """Steps 2–4 of :func:`run` for a vehicle with a battery: sorties, swaps in the AD."""
     from mavferry.mission.sorties import plan_sorties
@@ -387,13 +401,18 @@ def _run_sorties(
     }
     log("[4/4] writing the report")
     plots.route_map(sc, cm.route, out / "route_map.png",
-                    title=f"{sc.name}: {algo} route {cm.route} (AD {flown_ad(train):.1f} s)")  # fmt: skip
+                    title=f"{sc.name}: {algo} route {cm.route}, {count} sorties "
+                          f"(average delay {plan.ad_s:.1f} s with the swaps)")  # fmt: skip
     plots.ad_bars(rows, lb, out / "ad_vs_baselines.png",
                   title=f"{sc.name}: average delay by planner")  # fmt: skip
-    doc = run_document(sc, train, cm, files, val, both, out, time.monotonic() - t0, sorties, energy)
+    doc = run_document(
+        sc, train, cm, files, val, both, out, time.monotonic() - t0, sorties, energy, warnings
+    )
     md, _ = write_report(out, doc)
     wall = time.monotonic() - t0
-    return RunReport(sc, train, cm, files, val, both, out, md, wall, sorties, energy)
+    return RunReport(
+        sc, train, cm, files, val, both, out, md, wall, sorties, energy, warnings=warnings
+    )
 
 
 __all__ = ["MISSION_FILES", "OUT_FILES", "RUN_FILES", "RunReport", "run", "run_files"]
