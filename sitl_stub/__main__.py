@@ -96,7 +96,9 @@ def parser() -> argparse.ArgumentParser:
         "--speedup",
         type=_nonneg,
         default=1.0,
-        help="simulated seconds per wall second; 0 = as fast as possible. Default 1",
+        help="simulated seconds per wall second; 0 = as fast as possible. Default 1 (real "
+        "time, for a ground station); the stubs mavferry starts itself run at its --speedup, "
+        "default 0",
     )
     p.add_argument("--speed-m-s", type=_positive, default=10.0, help="cruise speed (WPNAV_SPEED)")
     p.add_argument(
@@ -147,6 +149,12 @@ def parser() -> argparse.ArgumentParser:
         "a lossy radio without a proxy. Default 0",
     )
     p.add_argument("--loss-seed", type=int, default=0, help="seed of --loss-pct. Default 0")
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print one JSON object on stdout once serving (sysid, connect, home, speedup, "
+        "kinematics); the log stays on stderr",
+    )
     p.add_argument(
         "--parent-pid",
         type=_int_in(0, 2**31 - 1),
@@ -210,6 +218,12 @@ def main(argv: list[str] | None = None) -> None:
         file=sys.stderr,
         flush=True,
     )
+    if args.json:
+        from mavferry.core.io import dumps_json
+
+        ready = {"sysid": args.sysid, "connect": args.connect, "home": [lat, lon, alt],
+                 "speedup": args.speedup, "kinematics": args.kinematics}  # fmt: skip
+        print(dumps_json(ready), flush=True)
     try:
         why = serve(conn, ap, idle_exit_s=args.exit_idle_s, parent_pid=args.parent_pid)
     except KeyboardInterrupt:

@@ -62,7 +62,7 @@ def test_td0_on_the_five_node_uniform_network_is_never_worse_than_tsp(tmp_path) 
     """Uniform traffic on 5 nodes, where the TSP tour is optimal (best-cycle finds nothing
     better): the seed's td0 (position features, default config) learns a route 2.7 % worse
     than TSP (618.75 s against 602.71 s); the result must not be, and must say where it
-    comes from; ``train --load`` gives the same."""
+    comes from; ``train --from`` gives the same."""
     sc = issue_scenario(5, seed=4, kind="uniform")
     ad_tsp = analytic_ad(sc, tsp(sc))
     rep = train_and_compare(sc, "td0", laps=5)

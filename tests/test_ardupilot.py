@@ -188,7 +188,7 @@ def test_identity_and_parameters_are_the_recorded_ones(copter):
 def test_upload_download_verify_network1_to_4(copter, tmp_path):
     for n in (1, 2, 3, 4):
         _, wp = compiled(tmp_path, n)
-        up = mavferry("upload", str(wp), "--connect", copter.url, "--timeout", "20", "--json")
+        up = mavferry("upload", str(wp), "--connect", copter.url, "--timeout-s", "20", "--json")
         assert up.returncode == 0, up.stderr
         assert json.loads(up.stdout)["verified"] is True
         sent = read_mission(wp)
@@ -215,7 +215,7 @@ def _validate(
     copter: ArduCopter, sc: Path, wp: Path, *extra: str
 ) -> subprocess.CompletedProcess[str]:
     return mavferry(
-        "validate", str(sc), str(wp), "--connect", copter.url, "--timeout", "20", *extra
+        "validate", str(sc), str(wp), "--connect", copter.url, "--timeout-s", "20", *extra
     )
 
 
@@ -267,7 +267,7 @@ def test_fly_online_delivers_what_the_simulator_predicts(copter):
     prediction flies every leg stop to stop under the multicopter law (the default with
     --connect) and the flown AD is within 2 % of it."""
     p = mavferry("fly", "network1", "--connect", copter.url, "--duration-s", "1200",
-                 "--timeout", "20", "--json")  # fmt: skip
+                 "--timeout-s", "20", "--json")  # fmt: skip
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     res = json.loads(p.stdout)
     assert res["kinematics"] == "multicopter" and res["legs"] >= 20
@@ -280,7 +280,7 @@ def test_unreachable_vehicle_is_one_line(tmp_path):
         port = s.getsockname()[1]
     sc, wp = compiled(tmp_path, 1)
     p = mavferry(
-        "validate", str(sc), str(wp), "--connect", f"tcp:127.0.0.1:{port}", "--timeout", "2"
+        "validate", str(sc), str(wp), "--connect", f"tcp:127.0.0.1:{port}", "--timeout-s", "2"
     )
     assert p.returncode != 0 and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1, p.stderr
@@ -325,7 +325,7 @@ def test_sorties_fly_on_arducopter_with_the_reserve_intact(copter, tmp_path):
     files = [s["file"] for s in json.loads(c.stdout)["sorties"]]
     assert len(files) == 2
     p = mavferry("validate", str(sc), *files, "--vehicle", str(quad), "--kinematics",
-                 "multicopter", "--connect", copter.url, "--timeout", "20", "--json",
+                 "multicopter", "--connect", copter.url, "--timeout-s", "20", "--json",
                  timeout=600)  # fmt: skip
     assert p.returncode == 0, p.stderr[-3000:]
     res = json.loads(p.stdout)

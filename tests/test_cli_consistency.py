@@ -31,8 +31,20 @@ def commands():
 COMMANDS = dict(commands())
 
 
-def flags(cmd):
-    return {opt for p in cmd.params for opt in (*p.opts, *p.secondary_opts) if opt.startswith("-")}
+def flags(cmd, hidden=False):
+    """The option names of ``cmd`` (``--help`` shows them); ``hidden``: the deprecated
+    spellings only."""
+    return {
+        opt
+        for p in cmd.params
+        if bool(getattr(p, "hidden", False)) == hidden
+        for opt in (*p.opts, *p.secondary_opts)
+        if opt.startswith("-")
+    }
+
+
+def param(cmd, flag):
+    return next(p for p in cmd.params if flag in p.opts)
 
 
 def run(argv, capsys):
@@ -64,6 +76,63 @@ def test_one_meaning_per_flag_name():
     assert with_flag("--output") == with_flag("-o") == {"compile", "download"}  # a file
     assert "--algo" not in flags(COMMANDS["bench learners"])  # a list there: --algos
     assert with_flag("--algos") == {"sweep", "bench learners", "bench sb3"}
+
+
+LINK = {"validate", "fly", "upload", "download", "clear"}
+
+
+def test_one_name_one_unit_one_default(capsys):
+    """Issue 27 item 5: a flag name means one thing, with its unit in the name, and the
+    same default wherever the same thing is meant."""
+    with_flag = lambda f: {n for n, c in COMMANDS.items() if f in flags(c)}  # noqa: E731
+    # give up after S seconds: the heartbeat (15 s wherever an autopilot is reached) or a run
+    assert with_flag("--timeout-s") == LINK | {"bench learners", "bench sb3"}
+    for name in LINK:
+        assert "(default 15)" in param(COMMANDS[name], "--timeout-s").help, name
+    # durations carry their unit
+    assert with_flag("--duration-s") == {"compile", "fly"}
+    assert with_flag("--duration-h") == {"simulate", "bench adaptive", "bench sitl"}
+    # --uavs is a number of ferries everywhere; bench fleet's list has its own name
+    uavs_types = {
+        param(COMMANDS[n], "--uavs").type_descriptor.validation_annotation
+        for n in with_flag("--uavs")
+    }
+    assert uavs_types == {int}
+    assert with_flag("--fleet-sizes") == {"bench fleet"}
+    # one name for a train --out folder
+    assert with_flag("--from") == {"compile", "train", "simulate", "fly"}
+    # bench commands select scenarios one way: positional SCENARIOS
+    benches = {"bench adaptive", "bench fleet", "bench sb3", "bench learners"}
+    for name in benches:
+        assert COMMANDS[name].params[0].name == "scenarios", name
+        assert COMMANDS[name].params[0].param_type_name == "argument", name
+    # the old spellings are hidden, not gone
+    old = {"--timeout", "--hours", "--load", "--model", "--only", "--networks", "--arm-timeout"}
+    assert not old & set().union(*(flags(c) for c in COMMANDS.values()))
+    assert old <= set().union(*(flags(c, hidden=True) for c in COMMANDS.values()))
+    # --laps: the same default in run and compile
+    from mavferry.mission.compiler import DEFAULT_LAPS
+
+    assert param(COMMANDS["run"], "--laps").default == DEFAULT_LAPS == 20
+    assert "default 20" in param(COMMANDS["compile"], "--laps").help
+    # sitl-stub: --speedup means the same (its default, real time, explained), and --json
+    from sitl_stub.__main__ import parser
+
+    stub = {a.dest: a for a in parser()._actions}
+    assert "json" in stub and "version" in stub
+    assert "as fast as possible" in stub["speedup"].help
+    assert "as fast as possible" in param(COMMANDS["validate"], "--speedup").help
+
+
+def test_deprecated_spellings_still_work_with_a_note(capsys):
+    code, out, err = run(["simulate", "network1", "--hours", "0.2", "--json"], capsys)
+    assert code == 0, err
+    assert json.loads(out)["hours"] == pytest.approx(0.2)
+    assert "note: --hours is now --duration-h (the old spelling still works)" in err
+    code, _, err = run(["simulate", "network1", "--hours", "1", "--duration-h", "1"], capsys)
+    assert code == 2 and "--hours is the old spelling of --duration-h" in err
+    code, _, err = run(["clear", "--connect", "udpout:127.0.0.1:9", "--timeout", "0.3"], capsys)
+    assert code != 0 and "note: --timeout is now --timeout-s" in err
 
 
 CHOICES = {
@@ -102,9 +171,9 @@ def test_choices_are_enums(name, flag, capsys):
 
 #: One bad value per command, found while parsing (so nothing is flown or trained).
 BAD_VALUE = {
-    "upload": ["upload", "m.waypoints", "--timeout", "0"],
-    "download": ["download", "-o", "m.waypoints", "--timeout", "0"],
-    "clear": ["clear", "--timeout", "0"],
+    "upload": ["upload", "m.waypoints", "--timeout-s", "0"],
+    "download": ["download", "-o", "m.waypoints", "--timeout-s", "0"],
+    "clear": ["clear", "--timeout-s", "0"],
     "evaluate": ["evaluate", *REQUIRED["evaluate"], "--sim-laps", "1"],
     "baselines": ["baselines", "network1", "--seed", "-1"],
     "compile": ["compile", *REQUIRED["compile"], "--laps", "0"],
@@ -114,11 +183,11 @@ BAD_VALUE = {
     "sweep": ["sweep", "network1", "--workers", "0"],
     "bench env": ["bench", "env", "--steps", "1"],
     "bench learners": ["bench", "learners", "--seed", "-1"],
-    "bench sitl": ["bench", "sitl", "--hours", "0"],
+    "bench sitl": ["bench", "sitl", "--duration-h", "0"],
     "bench link": ["bench", "link", "--items", "1"],
     "bench fleet": ["bench", "fleet", "--sim-laps", "1"],
-    "simulate": ["simulate", "network1", "--hours", "0"],
-    "bench adaptive": ["bench", "adaptive", "--hours", "0"],
+    "simulate": ["simulate", "network1", "--duration-h", "0"],
+    "bench adaptive": ["bench", "adaptive", "--duration-h", "0"],
     "fly": ["fly", "network1", "--duration-s", "0"],
     "bench sorties": ["bench", "sorties", "--laps", "0"],
     "bench sb3": ["bench", "sb3", "--steps", "0"],
@@ -164,7 +233,8 @@ def test_bundled_scenario_name_in_every_command_that_takes_one(tmp_path, capsys)
     sweep took names: their own tests use ``network1``)."""
     takes = {n for n, c in COMMANDS.items() if c.params and c.params[0].name.startswith("scenario")}
     assert takes == {"evaluate", "baselines", "compile", "validate", "train", "run", "sweep",
-                     "simulate", "bench adaptive", "fly"}  # fmt: skip
+                     "simulate", "bench adaptive", "fly", "bench sb3", "bench learners",
+                     "bench fleet"}  # fmt: skip
     code, out, _ = run(["evaluate", *REQUIRED["evaluate"], "--sim-laps", "10", "--json"], capsys)
     assert code == 0 and json.loads(out)["scenario"] == "network1"
     mission = tmp_path / "m.waypoints"

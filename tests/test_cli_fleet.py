@@ -102,7 +102,7 @@ def test_cli_errors(missions_dir, capsys, argv, message):
 
 
 def test_bench_fleet_json(capsys):
-    argv = ["bench", "fleet", "--only", "network3", "--uavs", "2", "--sim-laps", "20", "--json"]
+    argv = ["bench", "fleet", "network3", "--fleet-sizes", "2", "--sim-laps", "20", "--json"]
     code, out, _ = run([*argv, "--no-learner"], capsys)  # the learner's row: test_fleet_learner
     assert code in (0, None)
     rows = [r for r in json.loads(out)["results"] if r["strategy"] != "(all)"]

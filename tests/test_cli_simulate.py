@@ -21,7 +21,9 @@ def run(argv, capsys):
 
 
 def test_simulate_fixed_json_matches_the_analytic_ad(missions_dir, capsys):
-    code, out, _ = run(["simulate", "network1", "--hours", "8", "--seed", "2", "--json"], capsys)
+    code, out, _ = run(
+        ["simulate", "network1", "--duration-h", "8", "--seed", "2", "--json"], capsys
+    )
     assert code == 0
     data = json.loads(out)
     for key in ("ad_s", "ad_ci95_s", "delivery_ratio", "lost", "train_s", "decide_ms_max"):
@@ -41,7 +43,7 @@ def test_simulate_td0_trains_or_loads_a_model(tmp_path, capsys):
     res = td0.train(td0.TD0Config(episodes=10, seed=0), sc)
     res.agent.save(tmp_path)
     argv = ["simulate", "missions/network1-onoff.toml", "--controller", "td0", "--knowledge",
-            "beacons", "--hours", "0.5", "--model", str(tmp_path), "--json"]  # fmt: skip
+            "beacons", "--duration-h", "0.5", "--from", str(tmp_path), "--json"]  # fmt: skip
     code, out, _ = run(argv, capsys)
     assert code == 0
     a = json.loads(out)
@@ -58,7 +60,7 @@ def test_simulate_td0_trains_or_loads_a_model(tmp_path, capsys):
 
 def test_simulate_table(capsys):
     code, out, _ = run(
-        ["simulate", "network1-outage", "--controller", "replan", "--hours", "1.2"], capsys
+        ["simulate", "network1-outage", "--controller", "replan", "--duration-h", "1.2"], capsys
     )
     assert code == 0 and "network1-outage: replan with full knowledge" in out and "lost" in out
 
@@ -68,19 +70,19 @@ def test_simulate_table(capsys):
     [
         (["simulate", "nosuch"], "nosuch: no such scenario file"),
         (
-            ["simulate", "network1", "--controller", "td0", "--model", "/nonexistent"],
+            ["simulate", "network1", "--controller", "td0", "--from", "/nonexistent"],
             "no saved model",
         ),
-        (["simulate", "network1", "--model", "/tmp"], "--model: only for a learning controller"),
+        (["simulate", "network1", "--from", "/tmp"], "--from: only for a learning controller"),
         (
-            ["simulate", "network1", "--hours", "1", "--warmup-s", "3600"],
+            ["simulate", "network1", "--duration-h", "1", "--warmup-s", "3600"],
             "--warmup-s 3600.0: must be in",
         ),
         (
             ["simulate", "network1", "--controller", "td0", "--episodes", "0"],
             "simulate: Invalid value for '--episodes'",
         ),
-        (["simulate", "network1", "--hours", "5000"], "would generate ~21,604,320 messages"),
+        (["simulate", "network1", "--duration-h", "5000"], "would generate ~21,604,320 messages"),
     ],
 )
 def test_simulate_bad_input(argv, message, capsys):
@@ -97,7 +99,7 @@ def test_simulate_model_of_another_scenario(tmp_path, missions_dir, capsys):
     )
     res.agent.save(tmp_path)
     code, _, err = run(
-        ["simulate", "network1", "--controller", "td0", "--model", str(tmp_path)], capsys
+        ["simulate", "network1", "--controller", "td0", "--from", str(tmp_path)], capsys
     )
     assert code == 2 and "not on 'network1'" in err
 
@@ -136,5 +138,5 @@ def test_a_fleet_is_refused(tmp_path, missions_dir, capsys):
 def test_options_without_effect_are_refused(extra, says, capsys):
     """An option the chosen controller or knowledge would ignore is one line, exit 2, not a
     run that silently differs from what was asked."""
-    code, _, err = run(["simulate", "network1", "--hours", "1", *extra], capsys)
+    code, _, err = run(["simulate", "network1", "--duration-h", "1", *extra], capsys)
     assert code == 2 and says in err and err.count("\n") == 1, err

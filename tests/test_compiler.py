@@ -11,6 +11,7 @@ from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route, RouteError
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.mission.compiler import (
+    DEFAULT_LAPS,
     CompiledMission,
     MissionCompileError,
     best_rotation,
@@ -161,7 +162,7 @@ def test_summary(network1):
     assert s["items"] == 11 and s["laps"] == 3 and s["jump_repeat"] == 2
     assert abs(s["analytic_ad_s"] - 96.2) < 0.05  # type: ignore[operator]
     assert math.isclose(s["lap_time_s"], s["lap_length_m"] / 20.0)  # type: ignore[operator]
-    assert compile_mission(network1, Route.parse("A,B,C,D,C,B")).laps == 10
+    assert compile_mission(network1, Route.parse("A,B,C,D,C,B")).laps == DEFAULT_LAPS == 20
 
 
 @pytest.mark.parametrize(

@@ -53,7 +53,7 @@ def test_validate_two_arducopters_passes_within_2_percent(two_copters, tmp_path)
     assert c.returncode == 0, c.stderr
     t0 = time.monotonic()
     p = mavferry("validate", str(sc), str(tmp_path / "fleet.fleet.json"), "--uavs", "2",
-                 "--connect", f"{a.url};{b.url}", "--timeout", "20", "--json",
+                 "--connect", f"{a.url};{b.url}", "--timeout-s", "20", "--json",
                  timeout=300)  # fmt: skip
     wall = time.monotonic() - t0
     assert p.returncode in (0, 1), p.stderr[-3000:]
@@ -85,7 +85,7 @@ def test_locked_hand_over_plan_on_two_arducopters_passes(two_copters, tmp_path):
     manifest = json.loads((tmp_path / "ho.fleet.json").read_text())
     assert manifest["strategy"] == "given locked" and manifest["speeds_m_s"][1] < 10.0
     p = mavferry("validate", str(sc), str(tmp_path / "ho.fleet.json"), "--uavs", "2",
-                 "--connect", f"{a.url};{b.url}", "--timeout", "20", "--json",
+                 "--connect", f"{a.url};{b.url}", "--timeout-s", "20", "--json",
                  timeout=300)  # fmt: skip
     assert p.returncode in (0, 1), p.stderr[-3000:]
     res = json.loads(p.stdout)
@@ -110,7 +110,7 @@ def test_a_copter_that_dies_mid_flight_is_named_and_the_other_reported(two_copte
     assert c.returncode == 0, c.stderr
     cmd = [sys.executable, "-m", "mavferry", "validate", str(sc),
            str(tmp_path / "fleet.fleet.json"), "--uavs", "2", "--connect", f"{a.url};{b.url}",
-           "--timeout", "20", "--json"]  # fmt: skip
+           "--timeout-s", "20", "--json"]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(ROOT), "COLUMNS": "200"}
     with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                           cwd=ROOT, env=env) as proc:  # fmt: skip

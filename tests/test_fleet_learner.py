@@ -165,7 +165,7 @@ def test_train_uavs_bad_input(missions_dir, capsys, extra, needle):
 
 @pytest.mark.slow
 def test_bench_fleet_has_the_learner_row(capsys):
-    argv = ["bench", "fleet", "--only", "network3", "--uavs", "2", "--sim-laps", "10"]
+    argv = ["bench", "fleet", "network3", "--fleet-sizes", "2", "--sim-laps", "10"]
     code, out, _ = run([*argv, "--json"], capsys)
     assert code == 0
     rows = json.loads(out)["results"]

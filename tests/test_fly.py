@@ -36,7 +36,7 @@ def test_td0_flies_on_beliefs_and_the_cli_reports(tmp_path, missions_dir, capsys
     sc = load_scenario(missions_dir / "network1-onoff.toml")
     td0.train(td0.TD0Config(episodes=10, seed=0), sc).agent.save(tmp_path)
     argv = ["fly", "network1-onoff", "--controller", "td0", "--knowledge", "beacons",
-            "--model", str(tmp_path), "--duration-s", "900", "--json"]  # fmt: skip
+            "--from", str(tmp_path), "--duration-s", "900", "--json"]  # fmt: skip
     with pytest.raises(SystemExit) as exc:
         main(argv)
     out = capsys.readouterr().out
@@ -51,7 +51,7 @@ def test_td0_flies_on_beliefs_and_the_cli_reports(tmp_path, missions_dir, capsys
 
 def test_no_autopilot_is_one_line_exit_1(capsys):
     with pytest.raises(SystemExit) as exc:
-        main(["fly", "network1", "--connect", "udpout:127.0.0.1:9", "--timeout", "1"])
+        main(["fly", "network1", "--connect", "udpout:127.0.0.1:9", "--timeout-s", "1"])
     err = capsys.readouterr().err
     assert exc.value.code == 1 and err.count("\n") == 1 and "no heartbeat" in err
 

@@ -179,9 +179,9 @@ def test_train_cli_multicopter_and_load(missions_dir, network1, tmp_path, capsys
     assert json.loads((out_dir / "route.json").read_text())["kinematics"] == "multicopter"
     beta = json.loads((out_dir / "metrics.json").read_text())["config"]["beta"]
     assert beta == pytest.approx(matched_beta(network1, 0.01, "multicopter", profile))
-    # --load re-extracts under the recorded model (kinematics and profile)
+    # --from re-extracts under the recorded model (kinematics and profile)
     with pytest.raises(SystemExit):
-        main(["train", "--load", str(out_dir), "--json", "--sim-laps", "20"])
+        main(["train", "--from", str(out_dir), "--json", "--sim-laps", "20"])
     again = json.loads(capsys.readouterr().out)
     assert again["kinematics"] == "multicopter"
     assert again["route"] == doc["route"] and again["ad_s"] == pytest.approx(doc["ad_s"])

@@ -1,5 +1,5 @@
 """Adding a learner is one module plus one registry line: a toy learner (tests/toy_learner.py)
-and the line below, added at interpreter start, are all that train, train --load, sweep,
+and the line below, added at interpreter start, are all that train, train --from, sweep,
 bench learners and run need."""
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ def test_a_new_learner_is_one_module_plus_one_line(mavferry_with_toy, tmp_path):
     doc = run("train", "network1", "--algo", "toy", "--out", str(out), "--sim-laps", "10", "--json")
     assert doc["algo"] == "toy" and doc["route"] == ["A", "B", "C", "D"]
     assert (out / "toy.json").is_file() and (out / "route.json").is_file()
-    assert run("train", "--load", str(out), "--sim-laps", "10", "--json")["route"] == doc["route"]
+    assert run("train", "--from", str(out), "--sim-laps", "10", "--json")["route"] == doc["route"]
     sweep = tmp_path / "sweep"
     run("sweep", "network1", "--algos", "toy", "--seeds", "0-1", "--workers", "1",
         "--out", str(sweep), "--no-plot", "--json")  # fmt: skip

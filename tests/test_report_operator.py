@@ -54,7 +54,7 @@ def test_operator_section_says_what_to_fly(sortie_run):
     assert "`mission-s02.waypoints`" not in md.split("## Energy and sorties")[0]
     assert "(3 identical files, each with its `.plan`)" in md and "reserve left" not in md
     words = md.split("## Words used in this report")[1]
-    for term in ("**AD** (average delay)", "**analytic**", "**lower bound**",
+    for term in ("**AD** (average delay)", "**analytic**", "**lower bound (direct flight)**",
                  "**route from cycle**", "**peak RSS**", "**pack left at landing**"):  # fmt: skip
         assert term in words
 

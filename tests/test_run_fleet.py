@@ -118,7 +118,8 @@ def test_run_uavs_1_is_the_single_ferry_run(missions_dir, tmp_path, capsys):
     assert len(sorties) >= doc["sorties"]["count"] and names - sorties <= set(run_files("td0"))
     assert set(doc) == {"sorties", "scenario", "train", "kinematics", "routes", "lower_bound_s",
                         "both_models", "mission", "validation", "verdict", "out_dir", "wall_s",
-                        "battery_source", "power_model_extrapolated", "energy"}  # fmt: skip
+                        "battery_source", "power_model_extrapolated", "energy", "warnings",
+                        "operator"}  # fmt: skip
 
 
 def with_fleet(missions_dir, tmp_path, value: str):

@@ -161,7 +161,7 @@ def test_missing_sb3_names_the_extra(monkeypatch, capsys):
 
 
 def test_bench_refuses_unknown_algos_and_networks(capsys):
-    for argv in (["--algos", "ppo"], ["--networks", "network9"], ["--networks", "random:x:0"]):
+    for argv in (["--algos", "ppo"], ["network9"], ["random:x:0"]):
         with pytest.raises(SystemExit) as exc:
             main(["bench", "sb3", "--steps", "10", *argv])
         assert exc.value.code == 2
@@ -203,7 +203,7 @@ def test_bench_sb3_json_row(capsys):
     """The CLI path: one fresh worker process, its row in the JSON (a tiny budget: the row is
     reported whatever the route, with covers saying whether it visits every node)."""
     with pytest.raises(SystemExit) as exc:
-        main(["bench", "sb3", "--algos", "dqn", "--steps", "300", "--networks", "network1",
+        main(["bench", "sb3", "--algos", "dqn", "--steps", "300", "network1",
               "--json"])  # fmt: skip
     assert exc.value.code in (0, None)
     doc = json.loads(capsys.readouterr().out)

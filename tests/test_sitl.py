@@ -122,7 +122,7 @@ def test_cli_upload_start_download_clear(start_stub, tmp_path, capsys):
     mission = ring()
     write_mission(mission, src)
     with pytest.raises(SystemExit) as code:
-        cli_main(["upload", str(src), "--connect", stub.url, "--start", "--timeout", "5"])
+        cli_main(["upload", str(src), "--connect", stub.url, "--start", "--timeout-s", "5"])
     assert code.value.code in (0, None)
     assert "verified" in capsys.readouterr().out
     out = tmp_path / "back.plan"
@@ -151,7 +151,9 @@ def test_cli_upload_start_download_clear(start_stub, tmp_path, capsys):
 def test_cli_unreachable_exits_1_with_one_line(capsys):
     t0 = time.monotonic()
     with pytest.raises(SystemExit) as code:
-        cli_main(["clear", "--connect", f"udpout:127.0.0.1:{free_udp_port()}", "--timeout", "0.5"])
+        cli_main(
+            ["clear", "--connect", f"udpout:127.0.0.1:{free_udp_port()}", "--timeout-s", "0.5"]
+        )
     err = capsys.readouterr().err
     assert code.value.code == 1 and "no heartbeat" in err and err.count("\n") == 1
     assert time.monotonic() - t0 < 3.0

@@ -1,4 +1,4 @@
-"""``mavferry train``: JSON output, --out files, --force, --load, exit codes."""
+"""``mavferry train``: JSON output, --out files, --force, --from, exit codes."""
 
 from __future__ import annotations
 
@@ -41,8 +41,8 @@ def test_train_json_and_out_and_load(missions_dir, tmp_path, capsys):
     assert code == 2 and "already exists" in err and len(err.strip().splitlines()) == 1
     code, _, _ = run([*argv, "--sim-laps", "50", "--force", "--json"], capsys)
     assert code == 0
-    # --load re-extracts the same route without SCENARIO
-    code, out, _ = run(["train", "--load", str(out_dir), "--json", "--sim-laps", "50"], capsys)
+    # --from re-extracts the same route without SCENARIO
+    code, out, _ = run(["train", "--from", str(out_dir), "--json", "--sim-laps", "50"], capsys)
     assert code == 0
     assert json.loads(out)["route"] == doc["route"]
 
@@ -71,7 +71,7 @@ def test_table_output(capsys):
         (["train", "network1", "--algo", "ppo"], "--algo"),
         (["train", "network1", "--episodes", "0"], "--episodes"),
         (["train"], "SCENARIO"),
-        (["train", "--load", "/nonexistent-dir"], "route.json"),
+        (["train", "--from", "/nonexistent-dir"], "route.json"),
     ],
 )
 def test_bad_input_exits_2(argv, needle, capsys):
@@ -97,7 +97,7 @@ def test_train_dqn_cli_writes_state_dict(tmp_path, capsys):
     doc = json.loads(out)
     assert doc["algo"] == "dqn" and doc["peak_rss_mb"] > 0
     assert (out_dir / "dqn.pt").is_file() and (out_dir / "route.json").is_file()
-    code, out, _ = run(["train", "--load", str(out_dir), "--json", "--sim-laps", "20"], capsys)
+    code, out, _ = run(["train", "--from", str(out_dir), "--json", "--sim-laps", "20"], capsys)
     assert code == 0 and json.loads(out)["route"] == doc["route"]
 
 
@@ -116,6 +116,6 @@ def test_load_refuses_a_model_of_another_scenario(tmp_path, capsys):
     out_dir = tmp_path / "m"
     argv = ["train", "network1", "--episodes", "1", "--sim-laps", "20", "--out", str(out_dir)]
     assert run(argv, capsys)[0] == 0
-    code, _, err = run(["train", "network2", "--load", str(out_dir), "--sim-laps", "20"], capsys)
+    code, _, err = run(["train", "network2", "--from", str(out_dir), "--sim-laps", "20"], capsys)
     assert code == 2 and len(err.strip().splitlines()) == 1
     assert "trained on scenario 'network1'" in err and "'network2'" in err

@@ -131,7 +131,7 @@ def test_unreachable_autopilot_fails_within_timeout(missions_dir, n1_mission, ca
     t0 = time.monotonic()
     code, _, err = run(
         ["validate", str(missions_dir / "network1.toml"), str(n1_mission),
-         "--connect", "udpout:127.0.0.1:9", "--timeout", "1.5"],
+         "--connect", "udpout:127.0.0.1:9", "--timeout-s", "1.5"],
         capsys,
     )  # fmt: skip
     assert code == 1 and "no heartbeat" in err

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import bench_app, emit_json, err_console, out_console, table
+from mavferry.cli.options import deprecated, either
 from mavferry.core.scenario import resolve_scenario
 from mavferry.pipeline.simulate import BENCH_SCENARIOS, ONLINE_EPISODES, bench_adaptive, regime_rows
 
@@ -18,9 +19,11 @@ def bench_adaptive_cmd(
         list[str] | None,
         typer.Argument(help="Scenario files or bundled names (default: the issue-18 set)."),
     ] = None,
-    hours: Annotated[
-        float, typer.Option("--hours", help="Simulated flight per run (h).", min=0.01)
-    ] = 10.0,
+    duration_h: Annotated[
+        float | None,
+        typer.Option("--duration-h", help="Simulated flight per run (h; default 10).", min=0.01),
+    ] = None,
+    old_hours: Annotated[float | None, deprecated("--hours", "--duration-h", min=0.01)] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of traffic and training.", min=0)] = 0,
     online_episodes: Annotated[
         int,
@@ -29,6 +32,7 @@ def bench_adaptive_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
 ) -> None:
     """AD of fixed / replan / td0 under full, observed and beacons knowledge."""
+    hours = either(duration_h, old_hours, "--duration-h", "--hours", 10.0)
     scs = [resolve_scenario(s) for s in (scenarios or list(BENCH_SCENARIOS))]
     rows = bench_adaptive(
         scs, hours=hours, seed=seed, online_episodes=online_episodes,

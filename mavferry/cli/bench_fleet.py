@@ -8,7 +8,8 @@ from typing import Annotated, Any
 import typer
 
 from mavferry.cli.common import bench_app, emit_json, err_console, out_console, table
-from mavferry.cli.options import SimLapsOpt
+from mavferry.cli.options import SimLapsOpt, deprecated, either, scenarios_arg
+from mavferry.core.errors import MavferryError
 from mavferry.core.io import bundled_scenario
 from mavferry.core.scenario import load_scenario, random_scenario, villages_scenario
 from mavferry.planners.compare import sim_laps_note
@@ -16,12 +17,19 @@ from mavferry.planners.compare import sim_laps_note
 
 @bench_app.command("fleet")
 def bench_fleet(
-    uavs: Annotated[str, typer.Option("--uavs", help="Fleet sizes, comma-separated.")] = "1,2,3",
-    sim_laps: SimLapsOpt = 100,
-    only: Annotated[
-        str | None,
-        typer.Option("--only", help="Comma-separated scenario names to run (default: all four)."),
+    scenarios: Annotated[
+        list[str] | None,
+        scenarios_arg(
+            "Scenarios to run: network3, network4, random20, villages (default: all four)."
+        ),
     ] = None,
+    fleet_sizes: Annotated[
+        str | None,
+        typer.Option("--fleet-sizes", help="Fleet sizes K, comma-separated (default 1,2,3)."),
+    ] = None,
+    old_uavs: Annotated[str | None, deprecated("--uavs", "--fleet-sizes")] = None,
+    sim_laps: SimLapsOpt = 100,
+    only: Annotated[str | None, deprecated("--only", "SCENARIOS (positional)")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
     learner: Annotated[
         bool,
@@ -37,25 +45,30 @@ def bench_fleet(
     warm-started from the best shared plan (plan s = its train time, warm start included)."""
     from mavferry.planners.fleet import compare_fleet
 
+    uavs = either(fleet_sizes, old_uavs, "--fleet-sizes", "--uavs", "1,2,3")
     try:
         ks = [int(x) for x in uavs.split(",")]
     except ValueError:
-        raise typer.BadParameter(f"{uavs!r} is not a comma-separated list of integers") from None
+        raise MavferryError(
+            f"--fleet-sizes {uavs!r}: not a comma-separated list of integers"
+        ) from None
+    listed = either(scenarios or None, None if only is None else only.split(","),
+                    "SCENARIOS", "--only", None)  # fmt: skip
     makers = {
         "network3": lambda: load_scenario(bundled_scenario("network3")),
         "network4": lambda: load_scenario(bundled_scenario("network4")),
         "random20": lambda: random_scenario(20, seed=0),
         "villages": villages_scenario,
     }
-    names = list(makers) if only is None else [x.strip() for x in only.split(",")]
+    names = list(makers) if listed is None else [x.strip() for x in listed]
     unknown = [x for x in names if x not in makers]
     if unknown:
-        raise typer.BadParameter(
-            f"--only: unknown {', '.join(unknown)} (one of {', '.join(makers)})"
+        raise MavferryError(
+            f"bench fleet: unknown scenario {', '.join(unknown)} (one of {', '.join(makers)})"
         )
-    scenarios = [makers[x]() for x in names]
+    built = [makers[x]() for x in names]
     rows: list[dict[str, Any]] = []
-    for sc in scenarios:
+    for sc in built:
         for k in ks:
             t0 = time.perf_counter()
             planned = compare_fleet(sc, k, laps=sim_laps)

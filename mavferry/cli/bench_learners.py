@@ -22,6 +22,7 @@ from typing import Annotated, Any
 import typer
 
 from mavferry.cli.common import bench_app, emit_json, out_console, table
+from mavferry.cli.options import scenarios_arg
 from mavferry.core.errors import MavferryError
 from mavferry.learners import registry
 
@@ -86,6 +87,13 @@ def verdict(row: dict[str, Any]) -> str:
 
 @bench_app.command("learners")
 def bench_learners(
+    scenarios: Annotated[
+        list[str] | None,
+        scenarios_arg(
+            "Scenarios besides the --random families: bundled names "
+            "(default network1 ... network4; --no-networks: none)."
+        ),
+    ] = None,
     algos: Annotated[
         str,
         typer.Option(
@@ -106,8 +114,11 @@ def bench_learners(
         str, typer.Option("--scenario-seeds", help="Seeds of the scale scenarios, e.g. 0,1,2.")
     ] = "0",
     networks: Annotated[
-        bool, typer.Option("--networks/--no-networks", help="Include network1-4.")
-    ] = True,
+        bool,
+        typer.Option(
+            "--no-networks", help="Only the --random families (no SCENARIOS, no network1-4)."
+        ),
+    ] = False,
     timeout_s: Annotated[float, typer.Option(help="Limit per training run (s).")] = 900.0,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print one JSON object on stdout.")
@@ -134,7 +145,9 @@ def bench_learners(
     kind_list = [k.strip() for k in kinds.split(",") if k.strip()]
     if any(k not in KINDS for k in kind_list):
         raise MavferryError(f"--kinds {kinds!r}: comma-separated {', '.join(KINDS)}")
-    specs = [f"network{k}" for k in range(1, 5)] if networks else []
+    if networks and scenarios:
+        raise MavferryError("bench learners: SCENARIOS or --no-networks, not both")
+    specs = [] if networks else list(scenarios or [f"network{k}" for k in range(1, 5)])
     specs += [f"{k}:{n}:{s}" for n in sizes for k in kind_list for s in sc_seeds]
     rows: list[dict[str, Any]] = []
     con = out_console(True)

@@ -10,6 +10,7 @@ from typing import Annotated, Any
 import typer
 
 from mavferry.cli.common import bench_app, emit_json, out_console, table
+from mavferry.cli.options import deprecated, either
 from mavferry.core.errors import MavferryError
 from mavferry.core.geo import destination, distance_m
 from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
@@ -50,13 +51,18 @@ def ring_mission(
 
 @bench_app.command("sitl")
 def bench_sitl(
-    hours: Annotated[float, typer.Option("--hours", help="Mission length.", min=0.01)] = 1.0,
+    duration_h: Annotated[
+        float | None,
+        typer.Option("--duration-h", help="Mission length (h; default 1).", min=0.01),
+    ] = None,
+    old_hours: Annotated[float | None, deprecated("--hours", "--duration-h", min=0.01)] = None,
     speed_m_s: Annotated[
         float, typer.Option("--speed-m-s", help="Ground speed of the ring mission.", min=0.1)
     ] = 12.0,
     as_json: JsonOpt = False,
 ) -> None:
-    """Fly a ring mission of about --hours at --speedup 0: wall time and leg timing errors."""
+    """Fly a ring mission of about --duration-h at --speedup 0: wall time and leg timing errors."""
+    hours = either(duration_h, old_hours, "--duration-h", "--hours", 1.0)
     hold, n_wp, radius = 10.0, 6, 1500.0
     one = ring_mission(n_wp=n_wp, radius_m=radius, laps=1, hold_s=hold, speed_m_s=speed_m_s)
     pts = [(it.lat_deg, it.lon_deg) for it in one.items[3 : 3 + n_wp]]

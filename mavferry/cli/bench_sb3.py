@@ -14,21 +14,24 @@ from typing import Annotated, Any
 import typer
 
 from mavferry.cli.common import bench_app, emit_json, out_console, table
+from mavferry.cli.options import deprecated, either, scenarios_arg
 from mavferry.core.errors import MavferryError
 
 
 @bench_app.command("sb3")
 def bench_sb3(
+    scenarios: Annotated[
+        list[str] | None,
+        scenarios_arg(
+            "Scenarios: bundled names or families such as random:20:0, hot:20:0 "
+            "(default network1 ... network4)."
+        ),
+    ] = None,
     algos: Annotated[
         str, typer.Option("--algos", help="Comma-separated: maskable-ppo, dqn.")
     ] = "maskable-ppo,dqn",
     steps: Annotated[int, typer.Option(help="Env steps of training per run.", min=1)] = 200_000,
-    networks: Annotated[
-        str,
-        typer.Option(
-            "--networks", help="Comma-separated scenarios (network1, random:20:0, hot:20:0, ...)."
-        ),
-    ] = "network1,network2,network3,network4",
+    networks: Annotated[str | None, deprecated("--networks", "SCENARIOS (positional)")] = None,
     seed: Annotated[int, typer.Option(help="Training seed.", min=0)] = 0,
     timeout_s: Annotated[float, typer.Option(help="Limit per training run (s).")] = 1800.0,
     as_json: Annotated[
@@ -44,14 +47,16 @@ def bench_sb3(
         raise MavferryError(f"--algos {algos!r}: comma-separated of {', '.join(SB3_ALGOS)}")
     for algo in algo_list:
         check_sb3(algo)
-    specs = [s.strip() for s in networks.split(",") if s.strip()]
+    listed = either(scenarios or None, None if networks is None else networks.split(","),
+                    "SCENARIOS", "--networks", [f"network{k}" for k in range(1, 5)])  # fmt: skip
+    specs = [s.strip() for s in listed if s.strip()]
     if not specs:
-        raise MavferryError(f"--networks {networks!r}: no scenario named")
+        raise MavferryError(f"bench sb3: {networks!r}: no scenario named")
     for spec in specs:
         try:
             scenario_of(spec)
         except (ValueError, OSError) as exc:
-            raise MavferryError(f"--networks: {spec!r} is not a scenario ({exc})") from None
+            raise MavferryError(f"bench sb3: {spec!r} is not a scenario ({exc})") from None
     con = out_console(True)
     rows: list[dict[str, Any]] = []
     for spec in specs:

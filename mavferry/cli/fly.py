@@ -7,7 +7,14 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import app, emit_json, err_console, out_console, table
-from mavferry.cli.options import FlightConnectOpt, StubSpeedupOpt
+from mavferry.cli.options import (
+    FlightConnectOpt,
+    HeartbeatTimeoutOpt,
+    OldTimeoutOpt,
+    StubSpeedupOpt,
+    either,
+    heartbeat_timeout_s,
+)
 from mavferry.cli.plan import KinematicsChoice
 from mavferry.cli.simulate import (
     BeaconDelayOpt,
@@ -16,6 +23,7 @@ from mavferry.cli.simulate import (
     KnowledgeChoice,
     KnowledgeOpt,
     ModelOpt,
+    OldModelOpt,
     OnlineSeedOpt,
     ScenarioNameArg,
 )
@@ -31,6 +39,7 @@ def fly_cmd(
     controller: ControllerOpt = "fixed",  # type: ignore[assignment]
     knowledge: KnowledgeOpt = KnowledgeChoice.full,
     model: ModelOpt = None,
+    old_model: OldModelOpt = None,
     connect: FlightConnectOpt = None,
     speedup: StubSpeedupOpt = 0.0,
     duration_s: Annotated[
@@ -51,13 +60,14 @@ def fly_cmd(
             show_default=False,
         ),
     ] = None,
-    timeout: Annotated[
-        float, typer.Option(help="Seconds to wait for the autopilot's heartbeat.", min=0.1)
-    ] = 15.0,
+    timeout_s: HeartbeatTimeoutOpt = None,
+    old_timeout: OldTimeoutOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
 ) -> None:
     """Arm, take off, choose and fly each next node online, RTL after --duration-s; report the
     flown AD next to the simulator's prediction for the same seed (exit 1 if the flight fails)."""
+    timeout = heartbeat_timeout_s(timeout_s, old_timeout)
+    model = either(model, old_model, "--from", "--model", None)
     sc = resolve_scenario(scenario)
     default = "constant" if connect is None else "multicopter"
     kin = check_kinematics(kinematics.value if kinematics is not None else default)

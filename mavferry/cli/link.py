@@ -8,6 +8,13 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import app, check_new_file, emit_json, out_console
+from mavferry.cli.options import (
+    HeartbeatTimeoutOpt,
+    OldTimeoutOpt,
+    deprecated,
+    either,
+    heartbeat_timeout_s,
+)
 from mavferry.link.driver import VehicleLink
 
 ConnectOpt = Annotated[
@@ -18,9 +25,6 @@ ConnectOpt = Annotated[
         "(a sitl-stub), tcp:127.0.0.1:5760 (ArduPilot SITL), udpin:0.0.0.0:14550 "
         "(a vehicle or MAVProxy sending to us).",
     ),
-]
-TimeoutOpt = Annotated[
-    float, typer.Option("--timeout", help="Seconds to wait for the vehicle's heartbeat.", min=0.1)
 ]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 
@@ -34,21 +38,30 @@ def upload_cmd(
     start: Annotated[
         bool, typer.Option("--start", help="Then arm (in GUIDED), switch to AUTO and start.")
     ] = False,
-    timeout: TimeoutOpt = 10.0,
-    arm_timeout: Annotated[
-        float, typer.Option("--arm-timeout", help="Seconds to keep retrying to arm.", min=0.0)
-    ] = 60.0,
+    timeout_s: HeartbeatTimeoutOpt = None,
+    old_timeout: OldTimeoutOpt = None,
+    arm_timeout_s: Annotated[
+        float | None,
+        typer.Option(
+            "--arm-timeout-s", help="Seconds to keep retrying to arm (default 60).", min=0.0
+        ),
+    ] = None,
+    old_arm_timeout: Annotated[
+        float | None, deprecated("--arm-timeout", "--arm-timeout-s", min=0.0)
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Upload a mission, download it again to verify, optionally start it."""
     from mavferry.mission.formats import read_mission
 
     mission = read_mission(mission_file)
-    with VehicleLink.connect(connect, timeout) as link:
+    with VehicleLink.connect(connect, heartbeat_timeout_s(timeout_s, old_timeout)) as link:
         link.upload(mission)
         link.verify(mission)
         if start:
-            link.arm_and_start(arm_timeout)
+            link.arm_and_start(
+                either(arm_timeout_s, old_arm_timeout, "--arm-timeout-s", "--arm-timeout", 60.0)
+            )
         target, kind = link.target, link.kind
     result = {
         "file": str(mission_file),
@@ -80,7 +93,8 @@ def download_cmd(
         ),
     ],
     connect: ConnectOpt = "udpout:127.0.0.1:14550",
-    timeout: TimeoutOpt = 10.0,
+    timeout_s: HeartbeatTimeoutOpt = None,
+    old_timeout: OldTimeoutOpt = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite OUTPUT.")] = False,
     as_json: JsonOpt = False,
 ) -> None:
@@ -89,7 +103,7 @@ def download_cmd(
 
     kind = format_for(output)  # bad extension: fail before touching the vehicle
     check_new_file(output, force)
-    with VehicleLink.connect(connect, timeout) as link:
+    with VehicleLink.connect(connect, heartbeat_timeout_s(timeout_s, old_timeout)) as link:
         mission = link.download()
         target = link.target
     write_mission(mission, output, force=True)
@@ -107,11 +121,12 @@ def download_cmd(
 @app.command("clear")
 def clear_cmd(
     connect: ConnectOpt = "udpout:127.0.0.1:14550",
-    timeout: TimeoutOpt = 10.0,
+    timeout_s: HeartbeatTimeoutOpt = None,
+    old_timeout: OldTimeoutOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Clear the vehicle's mission (MISSION_CLEAR_ALL)."""
-    with VehicleLink.connect(connect, timeout) as link:
+    with VehicleLink.connect(connect, heartbeat_timeout_s(timeout_s, old_timeout)) as link:
         link.clear()
         target = link.target
     if as_json:

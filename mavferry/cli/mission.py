@@ -78,7 +78,7 @@ def warn_cap(scenario: Scenario, profile: VehicleProfile, kinematics: str) -> No
     (:func:`mavferry.pipeline.report.cap_warning`; ``run`` carries it into its report)."""
     line = cap_warning(scenario, profile, kinematics)
     if line is not None:
-        err_console.print(line, markup=False, highlight=False)
+        err_console.print(line, markup=False, highlight=False, soft_wrap=True)
 
 
 @app.command("compile")
@@ -106,7 +106,9 @@ def compile_cmd(
     laps: Annotated[
         int | None,
         typer.Option(
-            "--laps", min=1, help="Laps of the mission: times the cycle is flown (default 10)."
+            "--laps",
+            min=1,
+            help="Laps of the mission: times the cycle is flown (default 20, as run).",
         ),
     ] = None,
     duration_s: Annotated[

@@ -10,6 +10,17 @@
   ``--algo`` (from the learner registry), ``--kinematics``, ``--end``, ``--format``,
   ``--engine``.
 - ``--json`` (one JSON object on stdout) on every command.
+- ``--timeout-s`` is how long to wait before giving up, in seconds: the autopilot's heartbeat
+  (15 s in ``validate``, ``fly``, ``upload``, ``download``, ``clear``) or a training run
+  (``bench learners``/``sb3``).
+- Durations carry their unit: ``--duration-s`` (``compile``, ``fly``), ``--duration-h``
+  (``simulate``, ``bench adaptive``, ``bench sitl``).
+- ``--uavs K`` is a number of ferries; ``bench fleet --fleet-sizes 1,2,3`` is a list.
+- ``--from DIR`` is a ``train --out`` folder (``compile``, ``train``, ``simulate``, ``fly``).
+- ``bench`` commands take their scenarios as positional arguments (``SCENARIOS...``).
+- Old spellings (``--timeout``, ``--hours``, ``--load``, ``--model``, ``--only``,
+  ``--networks``, ``bench fleet --uavs``) still work, hidden from ``--help``, with a note
+  (:func:`deprecated`, :func:`either`).
 """
 
 from __future__ import annotations
@@ -17,10 +28,12 @@ from __future__ import annotations
 import dataclasses
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any, TypeVar
 
 import typer
 
+from mavferry.cli.common import err_console
+from mavferry.core.errors import MavferryError
 from mavferry.core.scenario import Scenario, load_vehicle, resolve_scenario
 from mavferry.core.vehicle import KINEMATICS, Kinematics, check_kinematics
 from mavferry.learners import registry
@@ -88,6 +101,64 @@ class EngineChoice(StrEnum):
     ray = "ray"
 
 
+T = TypeVar("T")
+
+
+def deprecated(old: str, new: str, **checks: Any) -> Any:
+    """A hidden option ``old``: a spelling a user's scripts may still pass, read into the
+    option ``new`` by :func:`either`; ``checks`` (``min=``...) are the new option's."""
+    return typer.Option(
+        old, hidden=True, help=f"Deprecated spelling of {new}.", show_default=False, **checks
+    )
+
+
+def either(value: T | None, old_value: T | None, new: str, old: str, default: T) -> T:
+    """The value of option ``new``, given under its name or its deprecated one ``old`` (a
+    one-line note on stderr), else ``default``; both at once is a usage error."""
+    if old_value is None:
+        return default if value is None else value
+    if value is not None:
+        raise MavferryError(f"{old} is the old spelling of {new}: give one of them")
+    err_console.print(f"note: {old} is now {new} (the old spelling still works)", markup=False)
+    return old_value
+
+
+def scenarios_arg(what: str) -> Any:
+    """The positional ``SCENARIOS...`` of a ``bench`` command (every bench selects its
+    scenarios this one way)."""
+    return typer.Argument(metavar="SCENARIOS", help=what, show_default=False)
+
+
+#: The autopilot's heartbeat wait of every command that talks to one.
+DEFAULT_HEARTBEAT_TIMEOUT_S = 15.0
+HeartbeatTimeoutOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--timeout-s",
+        help=f"Seconds to wait for the autopilot's heartbeat (default {DEFAULT_HEARTBEAT_TIMEOUT_S:g}).",
+        min=0.1,
+        show_default=False,
+    ),
+]
+OldTimeoutOpt = Annotated[float | None, deprecated("--timeout", "--timeout-s", min=0.1)]
+
+
+def heartbeat_timeout_s(value: float | None, old: float | None) -> float:
+    """``--timeout-s`` (or the old ``--timeout``), default 15 s."""
+    return either(value, old, "--timeout-s", "--timeout", DEFAULT_HEARTBEAT_TIMEOUT_S)
+
+
+#: ``--from DIR``: a ``train --out`` folder, in every command that reads one.
+TrainDirOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--from",
+        help="A `mavferry train --out` folder (its model and route.json).",
+        show_default=False,
+    ),
+]
+
+
 def kinematics_of(choice: StrEnum) -> Kinematics:
     """The :data:`Kinematics` literal of a ``--kinematics`` value."""
     return check_kinematics(choice.value)
@@ -153,6 +224,7 @@ def scenario_of(arg: str, vehicle_file: Path | None = None) -> Scenario:
 
 __all__ = [
     "DEFAULT_ALGO",
+    "DEFAULT_HEARTBEAT_TIMEOUT_S",
     "DEFAULT_KINEMATICS",
     "AlgoChoice",
     "AlgoOpt",
@@ -160,12 +232,18 @@ __all__ = [
     "EndOpt",
     "EngineChoice",
     "FormatChoice",
+    "HeartbeatTimeoutOpt",
     "JsonOpt",
     "KinematicsChoice",
     "KinematicsOpt",
+    "OldTimeoutOpt",
     "ScenarioArg",
     "SimLapsOpt",
+    "TrainDirOpt",
     "VehicleOpt",
+    "deprecated",
+    "either",
+    "heartbeat_timeout_s",
     "kinematics_of",
     "scenario_of",
     "with_vehicle",

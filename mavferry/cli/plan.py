@@ -99,7 +99,7 @@ def print_routes(
     battery = ["laps/pack", "endurance min", "AD+swaps s"] if pack else []
     con.print(
         table(
-            f"{scenario.name}: average delay (lower bound {lb:.2f} s{model})",
+            f"{scenario.name}: average delay (direct-flight lower bound LB {lb:.2f} s{model})",
             [
                 *["planner", "route", "AD s", "sim AD s (±95%)", "delivered", "AD/LB", "lap s"],
                 *["lap Wh", *battery],

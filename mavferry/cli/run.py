@@ -71,7 +71,13 @@ def run_cmd(
         typer.Option("--episodes", help="Training episodes (default: the learner's).", min=1),
     ] = None,
     laps: Annotated[
-        int, typer.Option("--laps", help="Laps of the mission: times the cycle is flown.", min=3)
+        int,
+        typer.Option(
+            "--laps",
+            help="Laps of the mission: times the cycle is flown (default 20, as compile; at "
+            "least 3 here).",
+            min=3,
+        ),
     ] = 20,
     end: EndOpt = EndChoice.rtl,
     connect: Annotated[
@@ -198,7 +204,8 @@ def run_cmd(
             con.print(f"not flown: {algo}'s route; flown instead: {tr.fallback}")
         con.print(
             table(
-                f"{sc.name}: {algo} route vs baselines (lower bound {tr.lower_bound_s:.2f} s)",
+                f"{sc.name}: {algo} route vs baselines (direct-flight lower bound LB "
+                f"{tr.lower_bound_s:.2f} s)",
                 ["planner", "route", "AD s", "AD/LB"],
                 [
                     [
@@ -251,4 +258,4 @@ def _energy_rows(energy: dict[str, Any], sorties: dict[str, Any] | None) -> list
 
 def _plain(con: Any) -> Any:
     """``con.print`` without rich markup: log lines name ``[vehicle]`` keys literally."""
-    return lambda msg: con.print(msg, markup=False)
+    return lambda msg: con.print(msg, markup=False, soft_wrap=True)  # a log line is not cut

@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import app, emit_json, out_console, table
+from mavferry.cli.options import deprecated, either
 from mavferry.core.errors import MavferryError
 from mavferry.core.scenario import resolve_scenario
 from mavferry.dtn.online import Knowledge
@@ -48,9 +49,10 @@ OnlineSeedOpt = Annotated[
 ModelOpt = Annotated[
     Path | None,
     typer.Option(
-        "--model", help="A model saved by `mavferry train --out DIR` (else: trained first)."
+        "--from", help="A `mavferry train --out` folder: fly its model (else: trained first)."
     ),
 ]
+OldModelOpt = Annotated[Path | None, deprecated("--model", "--from")]
 BeaconPeriodOpt = Annotated[
     float, typer.Option("--beacon-period-s", help="beacons: report period (s).", min=0.001)
 ]
@@ -64,9 +66,14 @@ def simulate_cmd(
     scenario: ScenarioNameArg,
     controller: ControllerOpt = "fixed",  # type: ignore[assignment]
     knowledge: KnowledgeOpt = KnowledgeChoice.full,
-    hours: Annotated[float, typer.Option("--hours", help="Simulated flight (h).", min=0.01)] = 10.0,
+    duration_h: Annotated[
+        float | None,
+        typer.Option("--duration-h", help="Simulated flight (h; default 10).", min=0.01),
+    ] = None,
+    old_hours: Annotated[float | None, deprecated("--hours", "--duration-h", min=0.01)] = None,
     seed: OnlineSeedOpt = 0,
     model: ModelOpt = None,
+    old_model: OldModelOpt = None,
     beacon_period_s: BeaconPeriodOpt = 60.0,
     beacon_delay_s: BeaconDelayOpt = 2.0,
     memory_s: Annotated[
@@ -98,7 +105,9 @@ def simulate_cmd(
     ] = ONLINE_EPISODES,
     as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
 ) -> None:
-    """AD (95 % CI), delivery ratio and loss of a controller flown online for --hours."""
+    """AD (95 % CI), delivery ratio and loss of a controller flown online for --duration-h."""
+    model = either(model, old_model, "--from", "--model", None)
+    hours = either(duration_h, old_hours, "--duration-h", "--hours", 10.0)
     sc = resolve_scenario(scenario)
     default = Knowledge()
     given = (beacon_period_s, beacon_delay_s) != (default.beacon_period_s, default.beacon_delay_s)

@@ -1,9 +1,9 @@
 """``mavferry train``: learn a route with td0 or dqn, compare it with the baselines, save it.
 
-torch is imported only for ``--algo dqn`` (or ``--load`` of a dqn model).
+torch is imported only for ``--algo dqn`` (or ``--from`` of a dqn model).
 ``--kinematics multicopter`` trains the learners on the multicopter step
 durations (:class:`mavferry.dtn.env.FerryEnv`) and scores every route under
-that model; the saved model records it and ``--load`` re-extracts under it.
+that model; the saved model records it and ``--from`` re-extracts under it.
 """
 
 from __future__ import annotations
@@ -22,6 +22,8 @@ from mavferry.cli.options import (
     KinematicsChoice,
     SimLapsOpt,
     VehicleOpt,
+    deprecated,
+    either,
     kinematics_of,
     scenario_of,
 )
@@ -47,7 +49,7 @@ TrainKinematicsOpt = Annotated[
         "--kinematics",
         help="Timing model the learners train on and the routes are scored under: constant "
         "velocity, or the multicopter of the scenario's [vehicle] (default constant; with "
-        "--load, the model's own).",
+        "--from, the model's own).",
         show_default=False,
     ),
 ]
@@ -58,7 +60,7 @@ def train_cmd(
     scenario: Annotated[
         str | None,
         typer.Argument(
-            help="Scenario TOML file or bundled name (network1); optional with --load.",
+            help="Scenario TOML file or bundled name (network1); optional with --from.",
             show_default=False,
         ),
     ] = None,
@@ -78,8 +80,13 @@ def train_cmd(
     as_json: JsonOpt = False,
     load: Annotated[
         Path | None,
-        typer.Option("--load", help="A train --out folder: re-extract the route of its model."),
+        typer.Option(
+            "--from",
+            help="A train --out folder: re-extract the route of its model.",
+            show_default=False,
+        ),
     ] = None,
+    old_load: Annotated[Path | None, deprecated("--load", "--from")] = None,
     polish_opt: Annotated[
         bool,
         typer.Option("--polish", help="Also report a local search from the learned route."),
@@ -93,6 +100,7 @@ def train_cmd(
     """Train a learner, extract its route and compare it with the baselines (with --uavs K:
     td0 for K ferries against every fleet strategy)."""
     algo = algo_opt.value
+    load = either(load, old_load, "--from", "--load", None)
     kin_opt = None if kinematics is None else kinematics_of(kinematics)
     if (k := _fleet_k(scenario, uavs, load, vehicle)) is not None:
         refuse_fleet_options(k, algo=algo, out=out, polish=polish_opt, kinematics=kin_opt)
@@ -142,7 +150,7 @@ def train_cmd(
     lb = rep.lower_bound_s
     con.print(
         table(
-            f"{sc.name}: {algo} (seed {seed}) vs baselines, lower bound {lb:.2f} s{model_txt}",
+            f"{sc.name}: {algo} (seed {seed}) vs baselines, direct-flight lower bound LB {lb:.2f} s{model_txt}",
             ["planner", "route", "AD s", "sim AD s (±95%)", "AD/LB", "lap s"],
             [
                 [
@@ -173,7 +181,7 @@ def _fleet_k(
     single-ferry train (K = 1)."""
     if load is not None or scenario is None:
         if uavs is not None and uavs != 1:
-            raise MavferryError(f"--uavs {uavs}: not with --load (train --uavs saves no model)")
+            raise MavferryError(f"--uavs {uavs}: not with --from (train --uavs saves no model)")
         return None
     from mavferry.pipeline.run_fleet import fleet_run_size
 
@@ -228,7 +236,7 @@ def _print_fleet(rep: FleetComparison, as_json: bool, sim_laps: int) -> None:
     con.print(
         table(
             f"{rep.scenario.name}: td0 for {rep.uavs} ferries (seed {rep.seed}) vs the fleet "
-            f"strategies, K-ferry lower bound {rep.lower_bound_s:.2f} s",
+            f"strategies, K-ferry lower bound LB_K {rep.lower_bound_s:.2f} s (direct flight + the least wait)",
             ["strategy", "routes", "offsets s", "AD s", "sim AD s (±95%)", "AD/LB_K",
              "AD/best planner", "plan s"],
             [

@@ -3,33 +3,36 @@
 from __future__ import annotations
 
 import contextlib
-import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
-from tqdm import tqdm
 
 from mavferry.cli.common import app, emit_json, out_console, table
 from mavferry.cli.fleet import fleet_size, validate_fleet_cmd
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile
 from mavferry.cli.options import (
     FlightConnectOpt,
+    HeartbeatTimeoutOpt,
     JsonOpt,
     KinematicsChoice,
+    OldTimeoutOpt,
     ScenarioArg,
     StubSpeedupOpt,
     VehicleOpt,
+    heartbeat_timeout_s,
     kinematics_of,
     scenario_of,
 )
 from mavferry.cli.plan import UavsOpt
 from mavferry.core.errors import MavferryError
+from mavferry.core.progress import progress_bar
 from mavferry.core.route import Route
 from mavferry.core.vehicle import Kinematics
 from mavferry.mission.formats import read_mission
 from mavferry.mission.sorties import check_energy, items_energy_wh
+from mavferry.pipeline.fleet import manifest_uavs
 from mavferry.pipeline.sorties import SortieFlight, fly_sorties, specs_of_files
 from mavferry.pipeline.validate import NODE_RADIUS_M, ValidationResult, validate_mission
 
@@ -95,15 +98,16 @@ def print_validation(res: ValidationResult, *, as_json: bool) -> None:
 
 @contextlib.contextmanager
 def flight_progress(*, enabled: bool) -> Iterator[Callable[[str, int, float], None]]:
-    """A tqdm bar on stderr (lap, node, vehicle time), created at the first visit."""
-    bars: list[tqdm[None]] = []
+    """A progress bar on stderr (lap, node, vehicle time), created at the first visit (off
+    a terminal one line when the flight ends: :mod:`mavferry.core.progress`)."""
+    bars: list[Any] = []
     lap = {"n": 0, "first": -1}
 
     def on_visit(node: str, seq: int, t: float) -> None:
         if not bars:  # created at the first visit, so that errors before it print alone
             bars.append(
-                tqdm(desc="flight", unit="visit", file=sys.stderr, disable=not enabled,
-                     leave=False, mininterval=0.5)
+                progress_bar(desc="flight", unit="visit", enabled=enabled, leave=False,
+                             mininterval=0.5)
             )  # fmt: skip
         if lap["first"] < 0:
             lap["first"] = seq
@@ -239,9 +243,8 @@ def validate(
     node_radius_m: Annotated[
         float, typer.Option(help="A waypoint this close to a node visits it.", min=0)
     ] = NODE_RADIUS_M,
-    timeout: Annotated[
-        float, typer.Option(help="Seconds to wait for the autopilot's heartbeat.", min=0.1)
-    ] = 15.0,
+    timeout_s: HeartbeatTimeoutOpt = None,
+    old_timeout: OldTimeoutOpt = None,
     kinematics: AutoKinematicsOpt = None,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
@@ -263,7 +266,10 @@ def validate(
     (one note per difference from the [vehicle] profile). With --uavs K, MISSION is the
     NAME.fleet.json that compile --uavs K wrote, flown on K stubs or on the K autopilots of
     --connect URL1;URL2;… (one per vehicle, in order; docs/fleet.md)."""
+    timeout = heartbeat_timeout_s(timeout_s, old_timeout)
     sc0 = scenario_of(scenario, vehicle)
+    if uavs is None and len(missions) == 1:  # NAME.fleet.json: its vehicles are K
+        uavs = manifest_uavs(missions[0])
     if (k := fleet_size(sc0, uavs)) is not None:
         if fly_laps is not None or expect_route is not None or len(missions) > 1:
             raise MavferryError(

@@ -48,8 +48,8 @@ from mavferry.timing.legs import analytic_ad_under, lap_time_under
 
 #: Default acceptance radius of the cycle waypoints (m).
 DEFAULT_ACCEPTANCE_RADIUS_M = 2.0
-#: Laps when neither ``laps`` nor ``duration_s`` is given.
-DEFAULT_LAPS = 10
+#: Laps when neither ``laps`` nor ``duration_s`` is given (the same as ``run --laps``).
+DEFAULT_LAPS = 20
 #: ArduPilot stores the repeat count as int16: at most this many jumps.
 MAX_JUMPS = 32767
 

@@ -143,7 +143,7 @@ def plan(
         check_volume(scenario, 3600.0 * grid_hours(scenario, h), DRAIN_S)
     except MavferryError as exc:
         raise MavferryError(
-            f"{str(exc).replace('--hours', '--adaptive-hours')} or --no-adaptive"
+            f"{str(exc).replace('--duration-h', '--adaptive-hours')} or --no-adaptive"
         ) from None
     return AdaptiveRequest(
         controller=controller,

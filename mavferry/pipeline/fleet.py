@@ -105,6 +105,19 @@ def _sub_ids(mission: Mission, scenario: Scenario, radius_m: float) -> list[str]
     return [n.id for n in scenario.nodes if n.id in seen]
 
 
+def manifest_uavs(path: Path) -> int | None:
+    """The vehicles a ``NAME.fleet.json`` manifest lists (``validate SCEN NAME.fleet.json``
+    needs no ``--uavs``); None for a file of another name. A malformed manifest is left to
+    :func:`load_fleet`, which names the field."""
+    if not path.name.endswith(MANIFEST_SUFFIX):
+        return None
+    try:
+        vehicles = json.loads(read_user_text(path, "fleet manifest", MavferryError))["vehicles"]
+    except (json.JSONDecodeError, KeyError, TypeError):
+        return None
+    return len(vehicles) if isinstance(vehicles, list) and vehicles else None
+
+
 def load_fleet(
     path: Path, scenario: Scenario, k: int, *, radius_m: float = NODE_RADIUS_M
 ) -> tuple[FleetMissionSpec, ...]:

@@ -142,6 +142,14 @@ def learning_curve(res: TrainResult, path: Path) -> Path:
     return path
 
 
+def vehicle_times(offsets_s: Sequence[float], starts_s: Sequence[float] | None) -> list[str]:
+    """What the fleet map's legend says of each vehicle's time: its start (as ``compile
+    --uavs`` and the flight table say it) when known, else the plan's phase, named so."""
+    if starts_s is not None:
+        return [f"start +{s:.1f} s" for s in starts_s]
+    return [f"phase {off:.1f} s" for off in offsets_s]
+
+
 def fleet_map(
     scenario: Scenario,
     routes: Sequence[Route],
@@ -151,9 +159,15 @@ def fleet_map(
     *,
     exchange: Sequence[str] = (),
     title: str | None = None,
+    starts_s: Sequence[float] | None = None,
 ) -> Path:
     """Nodes, home, and every vehicle's route in its own colour (vehicles on one route drawn
-    side by side), a legend of vehicle, strategy and offset; ``exchange`` nodes ringed."""
+    side by side), a legend of vehicle, strategy and start; ``exchange`` nodes ringed.
+
+    ``starts_s`` (the compiled missions' ``start_s``, the first vehicle at 0): the legend says
+    when each vehicle starts, as ``compile --uavs`` and the report's flight table do; without
+    them it gives the plan's phases (``offsets_s``: when each ferry's first visit of its
+    route's first node completes, modulo its lap), named so."""
     lats = [n.lat_deg for n in scenario.nodes] + [scenario.home_lat_deg]
     lons = [n.lon_deg for n in scenario.nodes] + [scenario.home_lon_deg]
     frame = geo.LocalFrame.around(lats, lons)
@@ -162,7 +176,8 @@ def fleet_map(
     k = len(routes)
     colours = plt.cm.tab10(np.arange(k) % 10)
     fig, ax = plt.subplots(figsize=(7.5, 7.0 + 0.25 * k))
-    for f, (route, off) in enumerate(zip(routes, offsets_s, strict=True)):
+    when = vehicle_times(offsets_s, starts_s)
+    for f, (route, _) in enumerate(zip(routes, offsets_s, strict=True)):
         idx = route.indices(scenario)
         m = len(idx)
         shift = 0.014 * span * (f - (k - 1) / 2)  # vehicle f's lines beside the others'
@@ -189,7 +204,7 @@ def fleet_map(
             [],
             color=colours[f],
             lw=2,
-            label=f"vehicle {f + 1}: {strategy}, offset {off:.1f} s ({','.join(route.nodes)})",
+            label=f"vehicle {f + 1}: {strategy}, {when[f]} ({','.join(route.nodes)})",
         )
     out_rate = scenario.rate_matrix.sum(axis=1)
     ax.scatter(x[:-1], y[:-1], s=120, c="0.85", edgecolors="k", zorder=3)

@@ -221,9 +221,10 @@ GLOSSARY = [
     "rates (docs/referee.md), no simulation; **simulated**: seeded messages replayed on the "
     "planned timeline; **flown**: the same messages replayed on the timeline the autopilot "
     "flew. ± is a 95 % confidence interval.",
-    "**lower bound**: the AD if every message flew straight from its source to its "
-    "destination the moment it was made (Σ λ·t_direct / Σ λ); no route does better, so "
-    "*AD / lower bound* says how far a route is from that ideal.",
+    "**lower bound (direct flight)**: the AD if every message flew straight from its source "
+    "to its destination the moment it was made (Σ λ·t_direct / Σ λ); no route does better, "
+    "so *AD / lower bound* says how far a route is from that ideal. (A fleet report's "
+    "**LB_K** adds the least wait for a ferry's visit: a tighter bound, docs/fleet.md.)",
     "**route from cycle**: the learned policy, followed greedily, settled into this "
     "repeating cycle (*best-window*: it never settled, and the best window of its rollout "
     "was taken).",
@@ -263,7 +264,7 @@ def render_markdown(doc: dict[str, Any]) -> str:
             if train.get("fallback")
             else []
         ),
-        "| planner | route | AD s | simulated AD s (±95 %) | AD / lower bound | lap s |",
+        "| planner | route | AD s | simulated AD s (±95 %) | AD / lower bound (direct flight) | lap s |",
         "|---|---|---|---|---|---|",
     ]
     for r in doc["routes"]:
@@ -272,7 +273,7 @@ def render_markdown(doc: dict[str, Any]) -> str:
             f"{r['sim_ci95_s']:.2f} | {r['vs_lower_bound']:.2f} | {r['lap_s']:.1f} |"
         )
     lines += [
-        f"| lower bound | | {doc['lower_bound_s']:.2f} | | 1.00 | |",
+        f"| lower bound (direct flight) | | {doc['lower_bound_s']:.2f} | | 1.00 | |",
         "",
         f"(AD and lap times under the {doc.get('kinematics', 'constant')} timing model.)",
         "",
@@ -525,14 +526,14 @@ def render_fleet_markdown(doc: dict[str, Any]) -> str:
         f"**{','.join(train['route'])}** — analytic AD {train['ad_s']:.2f} s; route from "
         f"{train['extraction']}; trained in {train['train_s']:.1f} s ({train['episodes']} episodes).",
         "",
-        "| planner | route | AD s | simulated AD s (±95 %) | AD / lower bound | lap s |",
+        "| planner | route | AD s | simulated AD s (±95 %) | AD / lower bound (direct flight) | lap s |",
         "|---|---|---|---|---|---|",
         *[
             f"| {planner_label(r)} | {','.join(r['route'])} | {r['ad_s']:.2f} | {r['sim_ad_s']:.2f} ± "
             f"{r['sim_ci95_s']:.2f} | {r['vs_lower_bound']:.2f} | {r['lap_s']:.1f} |"
             for r in doc["routes"]
         ],
-        f"| lower bound | | {doc['lower_bound_s']:.2f} | | 1.00 | |",
+        f"| lower bound (direct flight) | | {doc['lower_bound_s']:.2f} | | 1.00 | |",
         "",
         "![AD against the baselines](ad_vs_baselines.png)",
         "",
@@ -558,7 +559,9 @@ def fleet_section(fl: dict[str, Any]) -> list[str]:
         f"## A fleet of {k} ferries",
         "",
         f"Every fleet strategy planned for {k} ferries and scored by the fleet referee "
-        f"(docs/fleet.md); LB_K is the {k}-ferry lower bound ({fl['lower_bound_s']:.2f} s), "
+        f"(docs/fleet.md); LB_K is the {k}-ferry lower bound ({fl['lower_bound_s']:.2f} s: the "
+        "direct flight plus the least wait for a visit, so above the direct-flight bound of the "
+        "one-ferry table), "
         f"best₁ the best single-ferry AD of this run ({single['planner']}, "
         f"{single['ad_s']:.2f} s).",
         "",

@@ -103,7 +103,7 @@ def check_volume(scenario: Scenario, horizon_s: float, drain_s: float) -> None:
     expected = float(mean_rates(scenario).sum()) * (horizon_s + drain_s)
     if expected > limits.MAX_REPLAY_MESSAGES:
         raise MavferryError(
-            f"--hours {horizon_s / 3600:g}: {scenario.name} would generate ~{expected:,.0f} messages; "
+            f"--duration-h {horizon_s / 3600:g}: {scenario.name} would generate ~{expected:,.0f} messages; "
             f"mavferry simulates at most {limits.MAX_REPLAY_MESSAGES:,} (fewer hours)"
         )
 
@@ -182,7 +182,7 @@ def make_controller(
         raise MavferryError(f"--controller {name!r}: choose one of {', '.join(CONTROLLERS)}")
     if model_dir is not None and name in ("fixed", "replan"):
         raise MavferryError(
-            f"--model: only for a learning controller ({', '.join(registry.names())})"
+            f"--from: only for a learning controller ({', '.join(registry.names())})"
         )
     oracle = oracle or oracle_cycle(scenario)
     guard = GUARD_LAPS * oracle.lap_time_s(scenario)
@@ -194,9 +194,9 @@ def make_controller(
         try:
             agent = registry.load_agent(model_dir, scenario)
         except (FileNotFoundError, ValueError) as exc:
-            raise MavferryError(f"--model {exc}") from None
+            raise MavferryError(f"--from {exc}") from None
         if agent.algo != name:
-            raise MavferryError(f"--model {model_dir}: a {agent.algo} model, not {name}")
+            raise MavferryError(f"--from {model_dir}: a {agent.algo} model, not {name}")
         return PolicyController(agent, name, max_gap_s=guard), None
     agent, train_s = learned_agent(
         scenario, name, knowledge, seed=seed, online_episodes=online_episodes, episodes=episodes,
@@ -220,7 +220,7 @@ def simulate(
 ) -> SimulateReport:
     """Build ``controller`` and fly it online for ``hours`` on seeded traffic."""
     if not hours > 0:
-        raise MavferryError(f"--hours {hours}: must be > 0")
+        raise MavferryError(f"--duration-h {hours}: must be > 0")
     horizon = 3600.0 * hours
     if warmup_s is not None and not 0 <= warmup_s < horizon:
         raise MavferryError(f"--warmup-s {warmup_s}: must be in [0, {horizon:g}) (the horizon)")
@@ -231,18 +231,18 @@ def simulate(
         raise MavferryError(f"--controller {controller!r}: choose one of {', '.join(CONTROLLERS)}")
     if model_dir is not None and controller in ("fixed", "replan"):
         raise MavferryError(
-            f"--model: only for a learning controller ({', '.join(registry.names())})"
+            f"--from: only for a learning controller ({', '.join(registry.names())})"
         )
     learns = controller not in ("fixed", "replan") and model_dir is None
     if episodes is not None and not learns:
         raise MavferryError(
             "--episodes: only when a learning controller is trained here (not with "
-            "fixed/replan or --model)"
+            "fixed/replan or --from)"
         )
     if online_episodes != ONLINE_EPISODES and not (learns and controller == "td0"):
         raise MavferryError(
             "--online-episodes: only when td0 is trained here (not with another controller "
-            "or --model)"
+            "or --from)"
         )
     oracle = oracle_cycle(scenario)
     ctl, train_s = make_controller(

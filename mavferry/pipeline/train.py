@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import resource
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 from mavferry.core.errors import MavferryError
 from mavferry.core.io import dumps_json
+from mavferry.core.progress import progress_bar
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario, resolve_scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
@@ -57,17 +57,15 @@ def run_training(
     kinematics: Kinematics = "constant",
     profile: VehicleProfile | None = None,
 ) -> TrainResult:
-    """Train ``algo`` with its default config (``episodes`` overrides), with a tqdm bar on
-    stderr when ``progress``, on the step durations of ``kinematics`` (``profile``: the
+    """Train ``algo`` with its default config (``episodes`` overrides), with a progress bar on
+    stderr when ``progress`` (:mod:`mavferry.core.progress`), on the step durations of ``kinematics`` (``profile``: the
     multicopter's, default the scenario's ``[vehicle]``). Under multicopter β is
     :func:`matched_beta` of the config's (the same discount per average action as under
     constant velocity)."""
     learner = registry.get(algo)
     bar: Any = None
     if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=0, file=sys.stderr, unit="ep", desc=f"{algo} {scenario.name}")
+        bar = progress_bar(total=0, unit="ep", desc=f"{algo} {scenario.name}")
     returns: list[float] = []
 
     def tick(done: int, total: int, eps: float, ret: float) -> None:
@@ -160,7 +158,7 @@ class TrainReport:
     """Wall time of the training (None for a re-extracted saved model)."""
     peak_rss_mb: float
     result: TrainResult | None = None
-    """The training run (None for ``--load``)."""
+    """The training run (None for ``--from``)."""
     polished: dict[str, Any] | None = None
     written: list[Path] = field(default_factory=list)
     """Files written by ``--out``."""
@@ -365,7 +363,7 @@ def reextract_and_compare(
     profile: VehicleProfile | None = None,
     polish_route: bool = False,
 ) -> TrainReport:
-    """``train --load``: the saved model's route for ``scenario``, scored like a new one.
+    """``train --from``: the saved model's route for ``scenario``, scored like a new one.
     ``kinematics`` None: the model's own; ``profile`` None: the model's own profile."""
     extraction, model = saved.extract(scenario)
     kin: Kinematics = kinematics or model.kinematics
@@ -384,7 +382,7 @@ def save_outputs(out: Path, report: TrainReport, *, scenario_arg: str) -> list[P
     """Model, route.json, metrics.json and learning_curve.png into ``out``."""
     res = report.result
     if res is None:
-        raise MavferryError("--out needs a training run (not --load)")
+        raise MavferryError("--out needs a training run (not --from)")
     out.mkdir(parents=True, exist_ok=True)
     written = [res.agent.save(out)]
     route_doc = {
@@ -417,7 +415,7 @@ def train_fleet(
     progress: bool = False,
 ) -> FleetComparison:
     """``train --uavs K``: the decentralised td0 for K ferries next to every fleet planner
-    (:func:`mavferry.learners.fleet_td0.compare_learned`); a tqdm bar when ``progress``."""
+    (:func:`mavferry.learners.fleet_td0.compare_learned`); a progress bar when ``progress``."""
     from mavferry.learners.fleet_td0 import FleetTD0Config, compare_learned
 
     cfg = (
@@ -427,9 +425,7 @@ def train_fleet(
     )
     bar: Any = None
     if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=cfg.episodes, file=sys.stderr, unit="ep", desc=f"td0 x{k} {scenario.name}")
+        bar = progress_bar(total=cfg.episodes, unit="ep", desc=f"td0 x{k} {scenario.name}")
 
     def tick(done: int, total: int, eps: float, ret: float) -> None:
         if bar is not None:

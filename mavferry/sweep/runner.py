@@ -4,14 +4,12 @@ score and store each task as it finishes, show progress, report failures.
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from tqdm import tqdm
-
+from mavferry.core.progress import progress_bar, progress_write
 from mavferry.core.scenario import Scenario
 from mavferry.sweep.engines import Engine, Outcome
 from mavferry.sweep.grid import TaskSpec, scenario_sha
@@ -116,16 +114,15 @@ def run_sweep(
     todo = [s for s in specs if s.task_id not in done]
     report = SweepReport(rows=[], total=len(specs), skipped=len(specs) - len(todo))
     report.baselines = baselines
-    say = note or (lambda msg: tqdm.write(msg, file=sys.stderr))
+    say = note or progress_write
     if report.skipped:
         say(f"resuming: {report.skipped} of {len(specs)} tasks already done in {store.out}")
-    bar = tqdm(
+    bar = progress_bar(
         total=len(specs),
         initial=report.skipped,
         desc="sweep",
         unit="task",
-        file=sys.stderr,
-        disable=not progress or not todo,
+        enabled=bool(progress and todo),
         dynamic_ncols=True,
     )
     failed = 0

@@ -1,0 +1,45 @@
+"""Issue 27 item 6: one figure per thing on a screen, the same start times in every view,
+and ``validate SCEN NAME.fleet.json`` without ``--uavs``."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from mavferry.cli import main
+from mavferry.pipeline.plots import vehicle_times
+
+
+def run(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    out = capsys.readouterr()
+    return (0 if exc.value.code is None else int(exc.value.code)), out.out, out.err
+
+
+@pytest.mark.sitl
+def test_fleet_manifest_is_recognised_and_starts_agree(tmp_path, capsys):
+    out = tmp_path / "n1.waypoints"
+    code, stdout, err = run(["compile", "network1", "--uavs", "2", "--laps", "3", "-o", str(out),
+                             "--json"], capsys)  # fmt: skip
+    assert code == 0, err
+    manifest = json.loads((tmp_path / "n1.fleet.json").read_text())
+    starts = [v["start_s"] for v in manifest["vehicles"]]
+    # the map's legend says the start the compile table and the manifest say, per vehicle
+    labels = vehicle_times(manifest["offsets_s"], starts)
+    assert labels == [f"start +{s:.1f} s" for s in starts] and min(starts) == 0.0
+    assert vehicle_times([0.0, 61.8], None) == ["phase 0.0 s", "phase 61.8 s"]
+    code, stdout, err = run(["validate", "network1", str(tmp_path / "n1.fleet.json"), "--json"],
+                            capsys)  # fmt: skip
+    assert code == 0, err
+    assert "cannot tell the format" not in err
+    doc = json.loads(stdout)
+    assert len(doc["vehicles"]) == 2 and doc["verdict"] == "PASS"
+
+
+def test_two_lower_bounds_are_labelled_apart(capsys):
+    code, out, _ = run(["baselines", "network1", "--sim-laps", "10"], capsys)
+    assert code == 0 and "direct-flight lower bound LB 33.68 s" in out
+    code, out, _ = run(["baselines", "network1", "--uavs", "2", "--sim-laps", "10"], capsys)
+    assert code == 0 and "LB_K" in out and "lower bound 33.68" not in out
