@@ -43,3 +43,21 @@ def test_two_lower_bounds_are_labelled_apart(capsys):
     assert code == 0 and "direct-flight lower bound LB 33.68 s" in out
     code, out, _ = run(["baselines", "network1", "--uavs", "2", "--sim-laps", "10"], capsys)
     assert code == 0 and "LB_K" in out and "lower bound 33.68" not in out
+
+
+@pytest.mark.sitl
+@pytest.mark.slow
+def test_fleet_report_opens_with_what_each_vehicle_flies(tmp_path, capsys):
+    out = tmp_path / "f"
+    code, stdout, err = run(["run", "network1", "--uavs", "2", "--episodes", "10", "--laps", "3",
+                             "--out", str(out), "--json"], capsys)  # fmt: skip
+    assert code == 0, err
+    fl = json.loads(stdout)["fleet"]
+    md = (out / "report.md").read_text()
+    top = md.split("## Learned route")[0]
+    assert f"**Fleet average delay (AD): {fl['ad_s']:.1f} s**" in top
+    starts = sorted((v["start_s"], v["vehicle"]) for v in fl["flights"]["vehicles"])
+    rows = [ln for ln in top.splitlines() if ln.startswith("| +")]
+    assert [r.split("|")[1].strip() for r in rows] == [f"+{s:.1f} s" for s, _ in starts]
+    assert all(f"`mission-{v}.waypoints`" in rows[k] for k, (_, v) in enumerate(starts))
+    assert "energy not planned" in top and "**LB_K**" in md

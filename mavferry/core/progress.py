@@ -30,11 +30,12 @@ class StageLine:
                  file: TextIO) -> None:  # fmt: skip
         self.desc, self.unit, self.total, self.n, self.file = desc, unit, total, initial, file
         self.postfix = ""
-        self.t0 = time.monotonic()
+        self.t0 = self.t_last = time.monotonic()
         self.closed = False
 
     def update(self, k: float = 1) -> None:
         self.n += int(k)
+        self.t_last = time.monotonic()  # the stage ends at its last step, not at close
 
     def set_postfix(self, refresh: bool = False, **kw: Any) -> None:
         self.postfix = ", ".join(f"{k}={v}" for k, v in kw.items())
@@ -54,7 +55,7 @@ class StageLine:
         of = f"/{self.total:g}" if self.total else ""
         extra = f" ({self.postfix})" if self.postfix else ""
         self.file.write(
-            f"{self.desc}: {self.n}{of} {self.unit} in {time.monotonic() - self.t0:.1f} s{extra}\n"
+            f"{self.desc}: {self.n}{of} {self.unit} in {self.t_last - self.t0:.1f} s{extra}\n"
         )
         self.file.flush()
 

@@ -6,6 +6,7 @@ against the baselines (the learning curve is drawn by :mod:`mavferry.cli.train`)
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -22,17 +23,55 @@ from mavferry.core.scenario import Scenario
 from mavferry.learners.common import TrainResult
 
 
-def _label_nodes(ax: Any, scenario: Scenario, x: Any, y: Any, out_rate: Any) -> None:
-    """Each node's name and outgoing rate beside it, and home (the last point) as a red ▲."""
+def _label_nodes(
+    ax: Any,
+    scenario: Scenario,
+    x: Any,
+    y: Any,
+    out_rate: Any,
+    *,
+    legs: Sequence[tuple[int, int]] = (),
+    sizes: Any = None,
+) -> None:
+    """Each node's name and outgoing rate beside it, and home (the last point) as a red ▲.
+
+    A label sits on the side of its node away from the node's legs (the mean direction of
+    its neighbours, reversed; straight up when they cancel), just outside its marker
+    (``sizes``: scatter areas in pt²), on a pale box: arrows do not run through the text."""
+    n = len(scenario.nodes)
     for i, node in enumerate(scenario.nodes):
+        vx = vy = 0.0
+        for a, b in legs:
+            j = b if a == i else a if b == i else None
+            if j is None or j == i:
+                continue
+            d = float(np.hypot(x[j] - x[i], y[j] - y[i])) or 1.0
+            vx, vy = vx + (x[j] - x[i]) / d, vy + (y[j] - y[i]) / d
+        norm = float(np.hypot(vx, vy))
+        ux, uy = (0.0, 1.0) if norm < 0.3 else (-vx / norm, -vy / norm)
+        radius = 0.5 * math.sqrt(float(sizes[i]) if sizes is not None else 120.0)
+        gap = radius + 6.0
         ax.annotate(
             f"{node.id}\n{out_rate[i]:.2f} msg/s",
             (x[i], y[i]),
-            xytext=(8, 8),
+            xytext=(ux * gap, uy * gap),
             textcoords="offset points",
             fontsize=9,
+            ha="left" if ux > 0.35 else "right" if ux < -0.35 else "center",
+            va="bottom" if uy > 0.35 else "top" if uy < -0.35 else "center",
+            bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8},
+            zorder=5,
         )
+    assert len(x) == n + 1
     ax.scatter([x[-1]], [y[-1]], marker="^", s=140, c="tab:red", zorder=4, label="home")
+
+
+def _size_legend(ax: Any, out_rate: Any, size_of: Any) -> None:
+    """Legend entries saying what a node's size means: its outgoing traffic."""
+    rates = sorted({round(float(r), 6) for r in out_rate})
+    for r in rates if len(rates) <= 3 else [rates[0], rates[len(rates) // 2], rates[-1]]:
+        ax.scatter([], [], s=size_of(r), c="tab:orange", edgecolors="k",
+                   label=f"node sending {r:.2f} msg/s (area ∝ traffic)")  # fmt: skip
 
 
 def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None = None) -> Path:
@@ -42,9 +81,16 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
     frame = geo.LocalFrame.around(lats, lons)
     x, y = frame.to_xy(lats, lons)
     idx = route.validate(scenario)
-    fig, ax = plt.subplots(figsize=(7, 6))
+    fig, ax = plt.subplots(figsize=(7, 7))
     out_rate = scenario.rate_matrix.sum(axis=1)
     m = len(idx)
+    top = max(float(out_rate.max()), 1e-12)
+
+    def size_of(rate: float) -> float:
+        return 80 + 900 * rate / top
+
+    sizes = np.array([size_of(float(r)) for r in out_rate])
+    radius_pt = 0.5 * np.sqrt(sizes)  # an arrow stops at its node's edge
     for k in range(m):
         a, b = idx[k], idx[(k + 1) % m]
         # offset repeated legs sideways a little so back-and-forth legs stay readable
@@ -60,8 +106,8 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
                 "arrowstyle": "->",
                 "color": plt.cm.viridis(k / max(m - 1, 1)),
                 "lw": 1.8,
-                "shrinkA": 9,
-                "shrinkB": 9,
+                "shrinkA": float(radius_pt[a]) + 2,
+                "shrinkB": float(radius_pt[b]) + 2,
             },
         )
         ax.text(
@@ -73,18 +119,21 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
             ha="center",
             va="center",
         )
-    sizes = 80 + 900 * out_rate / max(float(out_rate.max()), 1e-12)
     ax.scatter(x[:-1], y[:-1], s=sizes, c="tab:orange", edgecolors="k", zorder=3)
-    _label_nodes(ax, scenario, x, y, out_rate)
+    legs = [(idx[k], idx[(k + 1) % m]) for k in range(m)]
+    _label_nodes(ax, scenario, x, y, out_rate, legs=legs, sizes=sizes)
+    _size_legend(ax, out_rate, size_of)
     span = max(float(np.ptp(x)), float(np.ptp(y)), 10.0)
     cx, cy = (x.max() + x.min()) / 2, (y.max() + y.min()) / 2
-    ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
-    ax.set_ylim(cy - 0.45 * span, cy + 0.45 * span)
+    ax.set_xlim(cx - 0.8 * span, cx + 0.8 * span)  # room for the labels beside the nodes
+    ax.set_ylim(cy - 0.68 * span, cy + 0.68 * span)
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
-    ax.legend(loc="best")
-    ax.set_title(title or f"{scenario.name}: route {route}")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), fontsize=8, ncol=2,
+              labelspacing=1.6, borderpad=1.0, handletextpad=1.6, columnspacing=2.5)  # fmt: skip
+    ax.set_title("\n".join(textwrap.wrap(title or f"{scenario.name}: route {route}", 70)),
+                 fontsize=10)  # fmt: skip
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -214,7 +263,12 @@ def fleet_map(
             x[ex], y[ex], s=420, facecolors="none", edgecolors="tab:purple", linewidths=2.2,
             zorder=4, label="exchange node (hand-over)",
         )  # fmt: skip
-    _label_nodes(ax, scenario, x, y, out_rate)
+    fleet_legs = [
+        (r.indices(scenario)[p], r.indices(scenario)[(p + 1) % len(r)])
+        for r in routes
+        for p in range(len(r))
+    ]
+    _label_nodes(ax, scenario, x, y, out_rate, legs=fleet_legs)
     cx, cy = (x.max() + x.min()) / 2, (y.max() + y.min()) / 2
     ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
     ax.set_ylim(cy - 0.45 * span, cy + 0.55 * span)  # room for the top node's label
@@ -230,6 +284,17 @@ def fleet_map(
     return path
 
 
+#: Line styles of the online controllers: each its colour, dash and marker, so that one
+#: that flies the same as another (replan and fixed on steady traffic) still shows (the
+#: fixed cycle a broad pale band under the others).
+_SERIES_STYLE: dict[str, dict[str, Any]] = {
+    "fixed": {"color": "0.3", "ls": "-", "lw": 4.0, "alpha": 0.35, "zorder": 1},
+    "replan": {"color": "tab:blue", "ls": "--", "marker": "o", "zorder": 3},
+    "td0": {"color": "tab:green", "ls": "-", "marker": "s", "zorder": 2},
+    "dqn": {"color": "tab:orange", "ls": "-.", "marker": "^", "zorder": 2},
+}
+
+
 def ad_over_time(section: dict[str, Any], path: Path, *, title: str) -> Path:
     """AD over time of every controller (``run``'s ``adaptive`` section,
     :mod:`mavferry.pipeline.adaptive_report`): above, the mean delay of the messages generated
@@ -239,21 +304,31 @@ def ad_over_time(section: dict[str, Any], path: Path, *, title: str) -> Path:
     ser, traffic = section["series"], section["traffic"]
     sources = traffic["sources"]
     fig, (ax, axr) = plt.subplots(
-        2, 1, figsize=(9, 5.6), sharex=True, gridspec_kw={"height_ratios": [3, 1.2]}
+        2, 1, figsize=(9, 6.2), sharex=True, gridspec_kw={"height_ratios": [3, 1.2]}
     )
-    colours = {"fixed": "black", "replan": "tab:blue", "td0": "tab:green", "dqn": "tab:orange"}
     asked = section["asked"]["controller"]
+    seen: dict[tuple[float, ...], str] = {}
+    top, bottom = 0.0, math.inf
     for k, s in enumerate(ser["controllers"]):
         name = s["controller"]
         hours = [(t + ser["window_s"] / 2) / 3600.0 for t in s["start_s"]]
-        ads = [math.nan if a is None else a for a in s["ad_s"]]
+        ads = [math.nan if a is None else float(a) for a in s["ad_s"]]
+        finite = [a for a in ads if math.isfinite(a)]
+        if finite:
+            top, bottom = max(top, *finite), min(bottom, *finite)
+        key = tuple(round(a, 6) if math.isfinite(a) else -1.0 for a in ads)
+        same = f" (the same as {seen[key]})" if key in seen else ""
+        seen.setdefault(key, name)
+        style = _SERIES_STYLE.get(name, {"color": plt.cm.tab10(k % 10), "ls": "-", "marker": "x"})
         ax.plot(
-            hours, ads, drawstyle="steps-mid",
-            color=colours.get(name, plt.cm.tab10(k % 10)),
-            ls="--" if name == "fixed" else "-", lw=2.2 if name == asked else 1.1,
-            zorder=3 if name == "fixed" else 2,
-            label=f"{name}{' (asked)' if name == asked else ''}: AD {s['ad_s_overall']:.1f} s",
+            hours, ads, drawstyle="steps-mid", markevery=1, markersize=3.5,
+            lw=(2.4 if name == asked else style.get("lw", 1.2)),
+            **{key_: v for key_, v in style.items() if key_ != "lw"},
+            label=f"{name}{' (asked)' if name == asked else ''}: AD {s['ad_s_overall']:.1f} s{same}",
         )  # fmt: skip
+    if top > 0:  # every peak inside the axes; the legend sits above them
+        pad = 0.06 * (top - bottom if top > bottom else top)
+        ax.set_ylim(max(0.0, bottom - pad), top + pad)
     for o in traffic["outages"]:
         for a in (ax, axr):
             a.axvspan(o["start_s"] / 3600.0, o["end_s"] / 3600.0, color="tab:red", alpha=0.12)
@@ -266,9 +341,9 @@ def ad_over_time(section: dict[str, Any], path: Path, *, title: str) -> Path:
     ax.text(section["warmup_s"] / 7200.0, 0.02, "warm-up\n(not counted)", ha="center",
             transform=ax.get_xaxis_transform(), fontsize=7, color="0.35")  # fmt: skip
     ax.set_ylabel(f"mean delay of the messages\ngenerated in each {ser['window_s']:g} s (s)")
-    ax.set_title(title)
+    ax.set_title(title, pad=30)
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8, ncol=2)
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), fontsize=8, ncol=2, frameon=False)
     times = np.linspace(0.0, section["hours"] * 3600.0, 2001)[:-1]
     strip = np.ones((len(sources), len(times)))
     for row, s in enumerate(sources):

@@ -518,6 +518,7 @@ def render_fleet_markdown(doc: dict[str, Any]) -> str:
     lines = [
         f"# mavferry run: {sc['name']}, {fl['uavs']} ferries, {train['algo']} (seed {train['seed']})",
         "",
+        *fleet_operator_section(doc),
         f"Scenario `{sc['file']}`: {sc['nodes']} nodes, {sc['speed_m_s']:g} m/s at {sc['altitude_m']:g} m, "
         f"hover {sc['hover_s']:g} s, total traffic {sc['total_rate']:.3f} msg/s.",
         "",
@@ -541,9 +542,54 @@ def render_fleet_markdown(doc: dict[str, Any]) -> str:
         *fleet_section(fl),
         "",
         f"Whole run: {doc['wall_s']:.1f} s of wall time.",
+        *glossary_section(),
         "",
     ]
     return "\n".join(lines)
+
+
+def fleet_operator_section(doc: dict[str, Any]) -> list[str]:
+    """The top of a fleet's ``report.md``: which file goes on which vehicle, when each one
+    starts (the manifest's ``start_s``, the first at 0, as ``compile --uavs`` says), the
+    fleet AD flown."""
+    fl = doc["fleet"]
+    mis, fli = fl["missions"], fl["flights"]
+    plan = {v["vehicle"]: v for v in mis["vehicles"]}
+    order = sorted(fli["vehicles"], key=lambda v: (v["start_s"], v["vehicle"]))
+    span = (
+        f"{mis['laps']} laps each"
+        if mis.get("laps") is not None
+        else f"{mis['duration_s']:.0f} s each"
+    )
+    lines = [
+        "## For the operator",
+        "",
+        f"**Fleet average delay (AD): {fl['ad_s']:.1f} s** planned (fleet referee, long run); "
+        f"{fli['flown_ad_s']:.1f} ± {fli['flown_ci95_s']:.1f} s as flown on sitl-stubs: "
+        f"{fli['verdict']}.",
+        "",
+        f"Load one file per vehicle ({span}; cruise {doc['scenario']['speed_m_s']:g} m/s "
+        "commanded, each vehicle at its own altitude) and start them in this order, each at "
+        "its time after the first: the hand-overs between ferries need these phases.",
+        "",
+        "| start | vehicle (sysid) | load | altitude m | route |",
+        "|---|---|---|---|---|",
+    ]
+    for v in order:
+        p = plan.get(v["vehicle"], {})
+        name = p.get("mission", "?")
+        lines.append(
+            f"| +{v['start_s']:.1f} s | {v['vehicle']} ({v['sysid']}) | `{name}` | "
+            f"{p.get('altitude_m', float('nan')):g} | "
+            f"{','.join(v['route'])} |"
+        )
+    warns = report_warnings(doc)
+    why = (doc.get("energy") or {}).get("why")
+    if why:
+        warns.append(f"energy not planned: {why}")
+    if warns:
+        lines += ["", "**Warnings** (as the run printed them):", "", *[f"- {w}" for w in warns]]
+    return [*lines, ""]
 
 
 def _routes_txt(routes: list[list[str]]) -> str:
