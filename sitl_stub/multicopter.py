@@ -1,6 +1,6 @@
 """The stub's multicopter legs: motion shaped to the planner's timing (``--kinematics multicopter``).
 
-Each leg is timed by :func:`mavferry.timing.legs.waypoint_leg` (the rule of the
+Each leg is timed by :meth:`mavferry.timing.flight.FlightModel.leg` (the rule of the
 planner's timeline, so a stub flight reproduces the plan) and flown as a
 :func:`sitl_stub.motion.shaped` motion that takes exactly that time; a take-off
 takes :meth:`mavferry.core.vehicle.VehicleProfile.takeoff_s`.
@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from mavferry.core.geo import inverse
 from mavferry.core.vehicle import VehicleProfile
-from mavferry.timing.legs import DEGENERATE_M, FlightState, waypoint_leg
+from mavferry.timing.flight import MulticopterFlight
+from mavferry.timing.legs import DEGENERATE_M, FlightState
 from sitl_stub.motion import Motion, Step, shaped
 
 
@@ -36,9 +37,9 @@ def multicopter_leg(
             total,
             FlightState(),
         )
-    leg = waypoint_leg(
-        "multicopter", profile, flight, (lat, lon), (step.lat, step.lon), speed_m_s,
-        next_wp=step.next_wp, hold_s=step.hold_s,
+    leg = MulticopterFlight(profile).leg(
+        flight, (lat, lon), (step.lat, step.lon), speed_m_s, next_wp=step.next_wp,
+        hold_s=step.hold_s,
     )  # fmt: skip
     az, _, dist = inverse(lat, lon, step.lat, step.lon)
     if dist < 1e-6:

@@ -25,7 +25,7 @@ Behaviour, ArduCopter-like where a ground station can see it:
 * Home is overwritten with the vehicle's position at arming.
 
 ``kinematics="multicopter"`` (``sitl-stub --kinematics multicopter``) flies each
-leg with :mod:`mavferry.core.vehicle` through :func:`mavferry.timing.legs.waypoint_leg`,
+leg with :mod:`mavferry.core.vehicle` through :meth:`mavferry.timing.flight.FlightModel.leg`,
 the rule the planner's timeline uses: the speed is capped by the profile
 (ANGLE_MAX), a waypoint without a hold followed by a NAV_WAYPOINT (looked up
 through DO items and DO_JUMPs, as ArduPilot's next-command look-ahead) is

@@ -30,6 +30,7 @@ from mavferry.link.normalise import compare_missions, version_text
 from mavferry.mission.compiler import compile_mission
 from mavferry.mission.formats import read_mission, write_mission
 from mavferry.pipeline.validate import VEHICLE_PARAMS
+from mavferry.timing.flight import scenario_flight
 
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / "shared" / "ardupilot"
@@ -170,7 +171,10 @@ def compiled(tmp: Path, n: int, *, hover_s: float | None = None) -> tuple[Path, 
     wp = sc.with_suffix(".waypoints")
     scenario = load_scenario(sc)
     route = Route(tuple(ROUTES[n].split(",")))
-    write_mission(compile_mission(scenario, route, laps=3, kinematics="multicopter"), wp)
+    write_mission(
+        compile_mission(scenario, route, laps=3, flight=scenario_flight(scenario, "multicopter")),
+        wp,
+    )
     return sc, wp
 
 

@@ -11,8 +11,9 @@ from mavferry.core.scenario import ScenarioError, load_vehicle, scenario_from_di
 from mavferry.core.vehicle import VehicleProfile
 from mavferry.mission.compiler import compile_mission
 from mavferry.mission.sorties import mission_energy_wh
-from mavferry.timing.energy import J_PER_WH, cycle_energy, leg_energy_j
-from mavferry.timing.legs import FlightState, waypoint_leg
+from mavferry.timing.energy import J_PER_WH, leg_energy_j
+from mavferry.timing.flight import MulticopterFlight
+from mavferry.timing.legs import FlightState
 
 #: Steady cruise current of ArduCopter SITL's `+` quad at 12.6 V (issue 16, measured).
 SITL_CRUISE_A = {5.0: 28.34, 8.0: 29.12, 10.0: 30.55, 12.0: 33.23, 15.0: 40.31}
@@ -43,7 +44,7 @@ def test_pack_and_reserve():
 def test_leg_energy_is_cruise_plus_lost_time_at_hover():
     p = VehicleProfile()
     a, b, c = (41.3, -7.75), (41.3, -7.74), (41.309, -7.74)
-    leg = waypoint_leg("multicopter", p, FlightState(), a, b, 20.0, next_wp=c)
+    leg = MulticopterFlight(p).leg(FlightState(), a, b, 20.0, next_wp=c)
     cruise_s = leg.dist_m / leg.speed_m_s
     assert leg.speed_m_s == pytest.approx(p.cap_m_s) and leg.duration_s > cruise_s
     expected = p.cruise_power_w(leg.speed_m_s) * cruise_s + p.hover_power_w * (
@@ -58,7 +59,7 @@ def test_lap_energy_equals_the_mission_increment(network1):
     sc = dataclasses.replace(network1, vehicle=VehicleProfile(battery_mah=5000))
     route = Route.parse("A,B,C,D,C,B")
     e = [mission_energy_wh(compile_mission(sc, route, laps=k)) for k in (1, 2, 3)]
-    ce = cycle_energy(sc, route.validate(sc))
+    ce = MulticopterFlight(sc.vehicle).cycle_energy(sc, route)
     assert e[1] - e[0] == pytest.approx(ce.lap_wh, rel=1e-9)
     assert e[2] - e[1] == pytest.approx(ce.lap_wh, rel=1e-9)
     assert 26.0 < ce.lap_wh < 29.0  # 256.7 s at ~385 W

@@ -23,6 +23,7 @@ from mavferry.dtn.fleet import (
 from mavferry.mission.fleet import compile_fleet, planned_fleet_timeline
 from mavferry.pipeline.fleet import load_fleet, validate_fleet
 from mavferry.planners.fleet import lock_periods, locked, plan_from_text, shared_route
+from mavferry.timing.flight import scenario_flight
 
 
 def run(argv, capsys):
@@ -270,19 +271,19 @@ def test_locked_hand_over_plan_is_periodic_and_its_missions_fly_its_phase(networ
     replay is the referee's figure."""
     sc = _n1_10ms(network1)
     kin = "multicopter"
-    given = plan_from_text(sc, 2, "A,B;B,C,D,C", kinematics=kin)
-    free = fleet_ad(sc, given, kinematics=kin)
+    given = plan_from_text(sc, 2, "A,B;B,C,D,C", flight=scenario_flight(sc, kin))
+    free = fleet_ad(sc, given, flight=scenario_flight(sc, kin))
     assert not free.periodic
-    plan = locked(sc, given, kinematics=kin)
+    plan = locked(sc, given, flight=scenario_flight(sc, kin))
     assert plan.strategy == "given locked" and plan.speeds_m_s[0] == 10.0
     assert 0.9 < plan.speeds_m_s[1] / 10.0 < 0.97
-    laps = [float(x.sum()) for x in plan_legs_s(sc, plan, kin)]
+    laps = [float(x.sum()) for x in plan_legs_s(sc, plan, scenario_flight(sc, kin))]
     assert laps[1] == pytest.approx(2 * laps[0], rel=1e-9)
-    ref = fleet_ad(sc, plan, kinematics=kin)
+    ref = fleet_ad(sc, plan, flight=scenario_flight(sc, kin))
     assert ref.periodic and ref.ad_s < free.ad_s  # the chosen phase beats the drift's average
-    sim = simulate_fleet_ad(sc, plan, laps=300, seed=3, kinematics=kin)
+    sim = simulate_fleet_ad(sc, plan, laps=300, seed=3, flight=scenario_flight(sc, kin))
     assert abs(sim.ad_s - ref.ad_s) < 2.5 * sim.ci95_s
-    vehicles = compile_fleet(sc, plan, duration_s=30_000, kinematics=kin)
+    vehicles = compile_fleet(sc, plan, duration_s=30_000, flight=scenario_flight(sc, kin))
     assert [v.speed_m_s for v in vehicles] == list(plan.speeds_m_s)
     ferries, nodes, times = planned_fleet_timeline(sc, vehicles)
     start = max(times[ferries == f].min() for f in range(2)) + laps[1]
@@ -294,9 +295,9 @@ def test_locked_hand_over_plan_is_periodic_and_its_missions_fly_its_phase(networ
 
 def test_laps_that_cannot_lock_within_the_slowdown_are_refused(network1):
     sc = _n1_10ms(network1)
-    plan = plan_from_text(sc, 2, "A,B;B,C,D,C", kinematics="multicopter")
+    plan = plan_from_text(sc, 2, "A,B;B,C,D,C", flight=scenario_flight(sc, "multicopter"))
     with pytest.raises(FleetError, match="cannot be slowed"):
-        lock_periods(sc, plan, kinematics="multicopter", max_slowdown=0.01)
+        lock_periods(sc, plan, flight=scenario_flight(sc, "multicopter"), max_slowdown=0.01)
 
 
 @pytest.mark.sitl
@@ -370,9 +371,9 @@ def test_lock_slows_from_the_speed_flown_not_the_one_commanded(network1):
     command from 20 to 17 would change nothing under multicopter: the lock measures from
     the cap, and the route it does not slow keeps the scenario's command."""
     kin = "multicopter"
-    plan = locked(network1, plan_from_text(network1, 2, "A,B;B,C,D,C", kinematics=kin),
-                  kinematics=kin)  # fmt: skip
+    mc = scenario_flight(network1, kin)
+    plan = locked(network1, plan_from_text(network1, 2, "A,B;B,C,D,C", flight=mc), flight=mc)
     cap = network1.vehicle.cap_m_s
     assert plan.speeds_m_s[0] == 20.0 and 0.85 * cap < plan.speeds_m_s[1] < cap
-    laps = [float(x.sum()) for x in plan_legs_s(network1, plan, kin)]
+    laps = [float(x.sum()) for x in plan_legs_s(network1, plan, scenario_flight(network1, kin))]
     assert laps[1] == pytest.approx(2 * laps[0], rel=1e-9)

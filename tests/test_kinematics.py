@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from mavferry.core.vehicle import VehicleProfile, leg_s, ramp_s, turn_deg
+from mavferry.core.vehicle import VehicleProfile, ramp_s, turn_deg
 
 P = VehicleProfile()
 
@@ -43,7 +43,7 @@ def test_corner_split_45_55():
         assert P.pre_s(theta, 10.0) == pytest.approx(0.45 * c)
         assert P.post_s(theta, 10.0) == pytest.approx(0.55 * c)
     # a leg between two different corners: post(θ_start) + pre(θ_end)
-    t = leg_s("multicopter", P, 500.0, 10.0, head_theta_deg=90, stopped=False, tail_theta_deg=30)
+    t = P.leg_s(500.0, 10.0, head_theta_deg=90, stopped=False, tail_theta_deg=30)
     assert t == pytest.approx(50.0 + 0.55 * 2.65 + 0.45 * 0.80, abs=0.02)
 
 
@@ -62,8 +62,8 @@ def test_start_stop_hold_takeoff():
     assert close(P.takeoff_s(40.0), 21.3)
     # a 5 s hold, net against flying through: 5 + F + S0(θ) − C(θ)
     d = 500.0
-    through = leg_s("multicopter", P, d, 10.0, head_theta_deg=90, stopped=False, tail_theta_deg=90)
-    held = leg_s("multicopter", P, d, 10.0, head_theta_deg=90, stopped=True, tail_theta_deg=None)
+    through = P.leg_s(d, 10.0, head_theta_deg=90, stopped=False, tail_theta_deg=90)
+    held = P.leg_s(d, 10.0, head_theta_deg=90, stopped=True, tail_theta_deg=None)
     assert held + 5.0 - through == pytest.approx(5 + 3.30 + 4.12 - 2.65, abs=0.1)
 
 
@@ -74,7 +74,7 @@ def test_speed_cap():
     assert VehicleProfile(angle_max_deg=60).cap_m_s == pytest.approx(17.89)
     assert VehicleProfile(speed_cap_m_s=7.0).cap_m_s == 7.0
     # the seed's 20 m/s flies at ~10 m/s: constant velocity is ~50 % short
-    t_mc = leg_s("multicopter", P, 1000.0, 20.0, head_theta_deg=0, stopped=False, tail_theta_deg=0)
+    t_mc = P.leg_s(1000.0, 20.0, head_theta_deg=0, stopped=False, tail_theta_deg=0)
     assert t_mc == pytest.approx(1000 / 10.05, rel=0.01)
 
 
@@ -100,9 +100,7 @@ def test_unbounded_profile_is_the_constant_model():
             for tail in (None, 0.0, 120.0):
                 args = dict(head_theta_deg=th, stopped=stopped, tail_theta_deg=tail)
                 for v in (5.0, 20.0, 45.0):
-                    assert leg_s("multicopter", pm, 734.0, v, **args) == pytest.approx(
-                        leg_s("constant", pm, 734.0, v, **args), rel=1e-12
-                    )
+                    assert pm.leg_s(734.0, v, **args) == pytest.approx(734.0 / v, rel=1e-12)
     assert pm.takeoff_s(40.0) == pytest.approx(40.0 / 2.5)
     # converging: huge but finite accel and jerk
     big = VehicleProfile(speed_cap_m_s=math.inf, accel_m_s2=1e6, jerk_m_s3=1e9, airframe_overhead=0)

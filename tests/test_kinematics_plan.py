@@ -18,7 +18,7 @@ from mavferry.dtn.metrics import analytic_ad
 from mavferry.mission.compiler import compile_mission
 from mavferry.mission.interpret import timeline
 from mavferry.mission.items import Mission, MissionItem, mavlink, to_wire
-from mavferry.timing.legs import analytic_ad_under, cycle_leg_durations_s, lap_time_under
+from mavferry.timing.flight import MulticopterFlight, scenario_flight
 from sitl_stub.vehicle import Vehicle
 
 M = mavlink
@@ -27,18 +27,20 @@ N1_BEST = Route.parse("A,B,C,D,C,B")
 
 def test_constant_cycle_times_are_the_matrix(seed_network):
     r = Route(seed_network.ids)
-    assert analytic_ad_under(seed_network, r) == analytic_ad(seed_network, r)
-    assert lap_time_under(seed_network, r) == pytest.approx(r.lap_time_s(seed_network))
+    assert scenario_flight(seed_network).ad(seed_network, r) == analytic_ad(seed_network, r)
+    assert scenario_flight(seed_network).lap_s(seed_network, r) == pytest.approx(
+        r.lap_time_s(seed_network)
+    )
 
 
 @pytest.mark.parametrize("hover", [0.0, 5.0])
 def test_compiled_timeline_repeats_the_cycle_durations(network1, hover):
     sc = dataclasses.replace(network1, uav=Uav(20.0, 40.0, hover))
-    cm = compile_mission(sc, N1_BEST, laps=4, kinematics="multicopter")
+    cm = compile_mission(sc, N1_BEST, laps=4, flight=scenario_flight(sc, "multicopter"))
     visits = cm.planned_visits()
     m = len(N1_BEST)
     lap2 = [b.done_s - a.done_s for a, b in zip(visits[m : 2 * m], visits[m + 1 :], strict=False)]
-    assert lap2 == pytest.approx(list(cycle_leg_durations_s(sc, cm.route, "multicopter")))
+    assert lap2 == pytest.approx(list(scenario_flight(sc, "multicopter").durations_s(sc, cm.route)))
     assert cm.lap_time_s == pytest.approx(sum(lap2))
 
 
@@ -46,20 +48,22 @@ def test_point_mass_multicopter_is_the_constant_plan(network1):
     pm = VehicleProfile.point_mass()
     cm = compile_mission(network1, N1_BEST, laps=3)
     const = timeline(cm.mission, speed_m_s=20.0)
-    multi = timeline(cm.mission, speed_m_s=20.0, kinematics="multicopter", profile=pm)
+    multi = timeline(cm.mission, speed_m_s=20.0, flight=MulticopterFlight(pm))
     assert [e.done_s for e in multi.events] == pytest.approx([e.done_s for e in const.events])
     assert multi.end_s == pytest.approx(const.end_s)
-    assert analytic_ad_under(network1, N1_BEST, "multicopter", pm) == pytest.approx(
+    assert MulticopterFlight(pm).ad(network1, N1_BEST) == pytest.approx(
         analytic_ad(network1, N1_BEST)
     )
 
 
 def test_multicopter_is_slower_and_capped(network1):
-    legs = cycle_leg_durations_s(network1, N1_BEST, "multicopter")
-    const = cycle_leg_durations_s(network1, N1_BEST)
+    legs = scenario_flight(network1, "multicopter").durations_s(network1, N1_BEST)
+    const = scenario_flight(network1).durations_s(network1, N1_BEST)
     assert all(legs > 2 * const * 0.99)  # 20 m/s commanded, 10.05 flown, + corners
     slow = dataclasses.replace(network1, uav=Uav(8.0, 40.0))
-    d = cycle_leg_durations_s(slow, N1_BEST, "multicopter") - cycle_leg_durations_s(slow, N1_BEST)
+    d = scenario_flight(slow, "multicopter").durations_s(slow, N1_BEST) - scenario_flight(
+        slow
+    ).durations_s(slow, N1_BEST)
     assert all(d > 0) and all(d < 5)  # below the cap only the corners remain
 
 
@@ -128,7 +132,7 @@ def test_stub_flies_the_planned_timeline():
         MissionItem(M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_FRAME_MISSION),
     ]
     mission = Mission(tuple(items))
-    plan = timeline(mission, speed_m_s=10.0, kinematics="multicopter")
+    plan = timeline(mission, speed_m_s=10.0, flight=MulticopterFlight(VehicleProfile()))
     v = Vehicle(47.4, 8.5, 0.0, speed_m_s=10.0, climb_m_s=2.5, kinematics="multicopter")
     v.mission = to_wire(mission)
     assert v.set_mode(M.COPTER_MODE_GUIDED) is None and v.arm() is None
@@ -182,11 +186,17 @@ def test_vehicle_file_replaces_the_profile(missions_dir, tmp_path, capsys):
 
 
 def test_duration_gives_the_most_laps_that_fit(network1):
-    one = compile_mission(network1, N1_BEST, laps=1, kinematics="multicopter").total_time_s
-    lap = lap_time_under(network1, N1_BEST, "multicopter")
+    one = compile_mission(
+        network1, N1_BEST, laps=1, flight=scenario_flight(network1, "multicopter")
+    ).total_time_s
+    lap = scenario_flight(network1, "multicopter").lap_s(network1, N1_BEST)
     for budget in (one + 0.5 * lap, one + 3.2 * lap, one + 7.9 * lap):
-        cm = compile_mission(network1, N1_BEST, duration_s=budget, kinematics="multicopter")
-        more = compile_mission(network1, N1_BEST, laps=cm.laps + 1, kinematics="multicopter")
+        cm = compile_mission(
+            network1, N1_BEST, duration_s=budget, flight=scenario_flight(network1, "multicopter")
+        )
+        more = compile_mission(
+            network1, N1_BEST, laps=cm.laps + 1, flight=scenario_flight(network1, "multicopter")
+        )
         assert cm.total_time_s <= budget < more.total_time_s
 
 
@@ -203,9 +213,9 @@ def test_random_cycles_bounds(seed, m, speed):
     idx = [int(rng.integers(5))]
     while len(idx) < m or idx[-1] == idx[0]:
         idx.append(int((idx[-1] + rng.integers(1, 5)) % 5))
-    legs = cycle_leg_durations_s(sc, idx, "multicopter")
+    legs = scenario_flight(sc, "multicopter").durations_s(sc, idx)
     nxt = np.roll(idx, -1)
     v = min(speed, VehicleProfile().cap_m_s)
     assert all(legs >= sc.distance_m[idx, nxt] / v - 1e-9)
-    pm = cycle_leg_durations_s(sc, idx, "multicopter", VehicleProfile.point_mass())
-    assert pm == pytest.approx(cycle_leg_durations_s(sc, idx))
+    pm = MulticopterFlight(VehicleProfile.point_mass()).durations_s(sc, idx)
+    assert pm == pytest.approx(scenario_flight(sc).durations_s(sc, idx))

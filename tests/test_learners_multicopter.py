@@ -16,7 +16,7 @@ from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel, matched_beta
 from mavferry.learners.td0 import TD0Agent, TD0Config, train
 from mavferry.planners.extract import extract_route, rollout
-from mavferry.timing.legs import cycle_times
+from mavferry.timing.flight import MulticopterFlight
 from mavferry.timing.search import best_cycle_under
 
 
@@ -30,7 +30,7 @@ def corner_aware(times, prev: int | None, pos: int, nxt: int) -> float:
 
 def test_step_t_a_is_the_corner_aware_duration(network1):
     env = FerryEnv(network1, kinematics="multicopter", max_steps=100)
-    times = cycle_times(network1, "multicopter")
+    times = MulticopterFlight(network1.vehicle).cycles(network1)
     env.reset(seed=0, options={"start": 0})
     assert env.prev is None
     rng = np.random.default_rng(1)
@@ -58,7 +58,7 @@ def test_steps_over_a_cycle_sum_to_the_lap(missions_dir, name, route):
 
     sc = load_scenario(missions_dir / f"{name}.toml")
     idx = Route.parse(route).validate(sc)
-    times = cycle_times(sc, "multicopter")
+    times = MulticopterFlight(sc.vehicle).cycles(sc)
     env = FerryEnv(sc, kinematics="multicopter", max_steps=1000)
     env.reset(seed=0, options={"start": idx[0]})
     seq = idx[1:] + idx * 3
@@ -77,7 +77,7 @@ def test_steps_sum_to_the_lap_with_a_hover(network1):
         nxt = idx[(k + 1) % len(idx)]
         total += model.duration_s(pos, nxt, prev)
         prev, pos = pos, nxt
-    assert total == pytest.approx(cycle_times(sc, "multicopter").lap_s(idx), rel=1e-12)
+    assert total == pytest.approx(MulticopterFlight(sc.vehicle).cycles(sc).lap_s(idx), rel=1e-12)
 
 
 def test_check_env_and_observation(network1):
@@ -112,7 +112,7 @@ def test_constant_is_unchanged(network1):
 
 def test_expected_next_takes_the_previous_node(network1):
     model = FerryModel.of(network1, kinematics="multicopter")
-    times = cycle_times(network1, "multicopter")
+    times = MulticopterFlight(network1.vehicle).cycles(network1)
     w, a = np.zeros((4, 4)), np.zeros(4)
     _, _, _, dur = model.expected_next(w, a, 1, 0)
     for k in (0, 2, 3):
@@ -141,8 +141,10 @@ def mc_trained(network1):
 
 
 def test_td0_under_multicopter_near_best_cycle(mc_trained, network1):
-    times = cycle_times(network1, "multicopter")
-    best = times.ad(best_cycle_under(network1, "multicopter").validate(network1))
+    times = MulticopterFlight(network1.vehicle).cycles(network1)
+    best = times.ad(
+        best_cycle_under(network1, MulticopterFlight(network1.vehicle)).validate(network1)
+    )
     ad = times.ad(mc_trained.route.validate(network1))
     assert mc_trained.extraction.ad_s == pytest.approx(ad)
     assert ad <= 1.02 * best
@@ -174,7 +176,7 @@ def test_train_cli_multicopter_and_load(missions_dir, network1, tmp_path, capsys
     names = [r["name"] for r in doc["routes"]]
     assert names[0] == "td0" and "best-cycle-mc" in names
     profile = dataclasses.replace(network1.vehicle, radius_m=5.0)
-    times = cycle_times(network1, "multicopter", profile)
+    times = MulticopterFlight(profile).cycles(network1)
     assert doc["ad_s"] == pytest.approx(times.ad(Route(tuple(doc["route"])).validate(network1)))
     assert json.loads((out_dir / "route.json").read_text())["kinematics"] == "multicopter"
     beta = json.loads((out_dir / "metrics.json").read_text())["config"]["beta"]

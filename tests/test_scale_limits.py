@@ -11,6 +11,7 @@ from mavferry.core.scenario import load_scenario
 from mavferry.learners.benchrun import issue_scenario
 from mavferry.planners.baselines import tsp
 from mavferry.planners.compare import route_row, sim_laps_note, sim_laps_within_budget
+from mavferry.timing.flight import scenario_flight
 
 
 def scenario_toml(sc) -> str:
@@ -54,7 +55,7 @@ def test_sim_laps_budget():
 
 def test_a_heavy_row_simulates_fewer_laps_and_says_so():
     sc = issue_scenario(50, kind="hot")
-    row = route_row(sc, "tsp", tsp(sc), seed=0, laps=400)
+    row = route_row(sc, "tsp", tsp(sc), seed=0, laps=400, flight=scenario_flight(sc))
     assert row["sim_laps"] < 400
     assert row["sim_ad_s"] == pytest.approx(row["ad_s"], rel=0.05)  # still the referee's AD
     note = sim_laps_note([row], 400)

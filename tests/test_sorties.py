@@ -11,6 +11,7 @@ from mavferry.core.route import Route
 from mavferry.core.vehicle import VehicleProfile
 from mavferry.mission.interpret import nav_sequence
 from mavferry.mission.sorties import EnergyError, _Table, mission_energy_wh, plan_sorties
+from mavferry.timing.flight import MulticopterFlight, scenario_flight
 
 ROUTE = Route.parse("A,B,C,D,C,B")
 
@@ -23,7 +24,7 @@ def quad(network1):
 
 @pytest.mark.parametrize("kinematics", ["constant", "multicopter"])
 def test_sorties_fit_the_pack_and_chain(quad, kinematics):
-    plan = plan_sorties(quad, ROUTE, laps=5, kinematics=kinematics)
+    plan = plan_sorties(quad, ROUTE, laps=5, flight=scenario_flight(quad, kinematics))
     m = len(plan.cycle)
     assert sum(s.visits for s in plan.sorties) == 5 * m
     assert len(plan.sorties) >= 2  # 5 laps ≈ 140 Wh: far beyond one 50.4 Wh sortie
@@ -45,7 +46,7 @@ def test_sorties_fit_the_pack_and_chain(quad, kinematics):
 def test_long_sorties_are_spliced_exactly(network1, hover_s):
     uav = dataclasses.replace(network1.uav, hover_s=hover_s)
     big = dataclasses.replace(network1, uav=uav, vehicle=VehicleProfile(battery_mah=40000))
-    table = _Table(big, ROUTE, "multicopter", big.vehicle, 2.0, 1000)
+    table = _Table(big, ROUTE, MulticopterFlight(big.vehicle), 2.0, 1000)
     for start in (0, 3):
         for visits in (13, 20, 31):
             spliced = table.figures(start, visits)
@@ -56,14 +57,17 @@ def test_long_sorties_are_spliced_exactly(network1, hover_s):
 
 
 def test_swaps_cost_delay_and_the_choice_is_the_least(quad):
-    plan = plan_sorties(quad, ROUTE, laps=4, kinematics="multicopter")
+    plan = plan_sorties(quad, ROUTE, laps=4, flight=scenario_flight(quad, "multicopter"))
     assert plan.ad_s > plan.ad_without_swaps_s
     assert plan.choices[0].ad_s == plan.ad_s
     assert all(plan.ad_s <= c.ad_s + 1e-9 for c in plan.choices)
     labels = [c.label for c in plan.choices]
     assert labels[0] == "least AD" and "greedy" in labels
     slower = dataclasses.replace(quad, vehicle=dataclasses.replace(quad.vehicle, swap_s=600))
-    assert plan_sorties(slower, ROUTE, laps=4, kinematics="multicopter").ad_s > plan.ad_s
+    assert (
+        plan_sorties(slower, ROUTE, laps=4, flight=scenario_flight(slower, "multicopter")).ad_s
+        > plan.ad_s
+    )
 
 
 def _event_sim_ad(visit_times, nodes, rates, period, periods, rng):
@@ -95,7 +99,7 @@ def _event_sim_ad(visit_times, nodes, rates, period, periods, rng):
 @pytest.mark.parametrize("swap_s", [0.0, 120.0, 900.0])
 def test_ad_with_swaps_matches_an_event_simulation(quad, swap_s):
     sc = dataclasses.replace(quad, vehicle=dataclasses.replace(quad.vehicle, swap_s=swap_s))
-    plan = plan_sorties(sc, ROUTE, laps=3, kinematics="multicopter")
+    plan = plan_sorties(sc, ROUTE, laps=3, flight=scenario_flight(sc, "multicopter"))
     legs = np.asarray(plan.pattern_legs_s)
     # the schedule from the sorties' own timelines: visit k completes at cumsum of legs
     visit_times = np.concatenate(([0.0], np.cumsum(legs)[:-1]))
@@ -108,7 +112,7 @@ def test_ad_with_swaps_matches_an_event_simulation(quad, swap_s):
 
 def test_pattern_legs_come_from_the_sorties(quad):
     """The long cycle's swap leg = touchdown − last visit + swap_s + first visit of the next."""
-    plan = plan_sorties(quad, ROUTE, laps=1, kinematics="multicopter")
+    plan = plan_sorties(quad, ROUTE, laps=1, flight=scenario_flight(quad, "multicopter"))
     (start, visits), *_ = plan.pattern
     s = plan.sorties[0]
     assert (s.start, s.visits) == (start, visits) or len(plan.pattern) > 1
@@ -123,10 +127,10 @@ def test_pattern_legs_come_from_the_sorties(quad):
 
 def test_no_pack_or_too_small_a_pack_is_refused(network1):
     with pytest.raises(EnergyError, match="battery_mah"):
-        plan_sorties(network1, ROUTE, laps=2)
+        plan_sorties(network1, ROUTE, laps=2, flight=scenario_flight(network1))
     tiny = dataclasses.replace(network1, vehicle=VehicleProfile(battery_mah=800))
     with pytest.raises(EnergyError, match="no sortie plan flies A,B,C,D,C,B: a sortie from B"):
-        plan_sorties(tiny, ROUTE, laps=2)
+        plan_sorties(tiny, ROUTE, laps=2, flight=scenario_flight(tiny))
 
 
 def test_sortie_plans_of_the_seed_networks_fit_the_pack(seed_network):
@@ -134,5 +138,5 @@ def test_sortie_plans_of_the_seed_networks_fit_the_pack(seed_network):
     sc = dataclasses.replace(seed_network, vehicle=VehicleProfile(battery_mah=10000))
     from mavferry.planners.baselines import best_cycle
 
-    plan = plan_sorties(sc, best_cycle(sc), laps=3, kinematics="multicopter")
+    plan = plan_sorties(sc, best_cycle(sc), laps=3, flight=scenario_flight(sc, "multicopter"))
     assert all(s.energy_wh <= plan.usable_wh + 1e-9 for s in plan.sorties)

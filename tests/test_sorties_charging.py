@@ -16,6 +16,7 @@ from mavferry.core.scenario import ScenarioError, load_scenario
 from mavferry.core.vehicle import VehicleProfile
 from mavferry.mission.items import mavlink
 from mavferry.mission.sorties import plan_sorties
+from mavferry.timing.flight import scenario_flight
 
 ROUTE = Route.parse("A,B,C,D,C,B")
 
@@ -24,15 +25,19 @@ def _with(network1, **vehicle):
     return dataclasses.replace(network1, vehicle=VehicleProfile(battery_mah=5000, **vehicle))
 
 
+def _plan(sc):
+    return plan_sorties(sc, ROUTE, laps=3, flight=scenario_flight(sc, "multicopter"))
+
+
 def test_charging_downtime_is_the_energy_put_back(network1):
-    plan = plan_sorties(_with(network1, charge_w=500.0), ROUTE, laps=3, kinematics="multicopter")
+    plan = _plan(_with(network1, charge_w=500.0))
     assert plan.charge_w == 500.0 and plan.downtime_words == "charging at 500 W"
     for s in plan.sorties:
         assert s.downtime_s == pytest.approx(s.energy_wh * 3600.0 / 500.0)  # ~254 s for 35 Wh
-    swapped = plan_sorties(_with(network1), ROUTE, laps=3, kinematics="multicopter")
+    swapped = _plan(_with(network1))
     assert all(s.downtime_s == 120.0 for s in swapped.sorties)
     assert plan.ad_s > swapped.ad_s  # ~254 s on the charger against a 120 s swap
-    faster = plan_sorties(_with(network1, charge_w=5000.0), ROUTE, laps=3, kinematics="multicopter")
+    faster = _plan(_with(network1, charge_w=5000.0))
     assert faster.ad_s < swapped.ad_s  # 25 s charges
 
 
@@ -41,7 +46,7 @@ def test_ad_with_charging_matches_an_event_simulation(network1, charge_w):
     """The schedule built here from each sortie's own visit times, touchdown and energy
     (downtime = energy / charge_w), not from the referee's long cycle."""
     sc = _with(network1, charge_w=charge_w)
-    plan = plan_sorties(sc, ROUTE, laps=4, kinematics="multicopter")
+    plan = plan_sorties(sc, ROUTE, laps=4, flight=scenario_flight(sc, "multicopter"))
     k = len(plan.pattern)
     recurring = plan.sorties[:k]
     assert [(s.start, s.visits) for s in recurring] == list(plan.pattern)
@@ -71,7 +76,7 @@ def test_a_base_is_where_every_sortie_takes_off_and_lands(tmp_path):
     sc = load_scenario(path)
     assert sc.base == "C"
     c = sc.nodes[sc.index("C")]
-    plan = plan_sorties(sc, ROUTE, laps=3, kinematics="multicopter")
+    plan = plan_sorties(sc, ROUTE, laps=3, flight=scenario_flight(sc, "multicopter"))
     assert plan.base == "C"
     for s in plan.sorties:
         items = s.compiled.mission.items
@@ -84,7 +89,7 @@ def test_a_base_is_where_every_sortie_takes_off_and_lands(tmp_path):
         assert rtl.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
     # the base changes the plan: from A (home, a corner of the line) against C
     at_home = plan_sorties(dataclasses.replace(sc, base=None), ROUTE, laps=3,
-                           kinematics="multicopter")  # fmt: skip
+                           flight=scenario_flight(sc, "multicopter"))  # fmt: skip
     a = sc.nodes[0]
     assert (at_home.sorties[0].compiled.mission.items[0].lat_deg, at_home.base) == (a.lat_deg, None)
     assert plan.ad_s != pytest.approx(at_home.ad_s, rel=1e-3)

@@ -15,6 +15,7 @@ from mavferry.core.route import Route
 from mavferry.core.vehicle import VehicleProfile
 from mavferry.mission.sorties import plan_sorties
 from mavferry.pipeline.sorties import planned_timeline, specs_of_plan, validate_sorties
+from mavferry.timing.flight import MulticopterFlight, scenario_flight
 
 pytestmark = pytest.mark.sitl
 
@@ -27,9 +28,13 @@ def _no_stub_left() -> bool:
 @pytest.mark.parametrize("kinematics", ["constant", "multicopter"])
 def test_sorties_fly_in_order_and_the_ad_includes_the_swaps(network1, kinematics):
     sc = dataclasses.replace(network1, vehicle=VehicleProfile(battery_mah=5000))
-    plan = plan_sorties(sc, Route.parse("A,B,C,D,C,B"), laps=6, kinematics=kinematics)
+    plan = plan_sorties(
+        sc, Route.parse("A,B,C,D,C,B"), laps=6, flight=scenario_flight(sc, kinematics)
+    )
     files = [f"s{s.number:02d}.waypoints" for s in plan.sorties]
-    val, flights = validate_sorties(plan, files=files, kinematics=kinematics)
+    val, flights = validate_sorties(
+        plan, files=files, flight=scenario_flight(plan.scenario, kinematics)
+    )
     assert val.passed and abs(val.gap) < 0.01
     assert [f.visits_flown for f in flights] == [s.visits for s in plan.sorties]
     if kinematics == "multicopter":  # the stub's own battery against the plan, per sortie
@@ -50,13 +55,18 @@ def test_a_pack_smaller_than_planned_fails_naming_the_sortie_and_leg(network1):
     from mavferry.core.errors import MavferryError
 
     planned_for = dataclasses.replace(network1, vehicle=VehicleProfile(battery_mah=10000))
-    plan = plan_sorties(planned_for, Route.parse("A,B,C,D,C,B"), laps=3, kinematics="multicopter")
+    plan = plan_sorties(
+        planned_for,
+        Route.parse("A,B,C,D,C,B"),
+        laps=3,
+        flight=scenario_flight(planned_for, "multicopter"),
+    )
     with pytest.raises(
         MavferryError, match=r"s01: FAIL: sortie 1 ended on leg \w→\w after .*Crash"
     ):
         validate_sorties(
-            plan, files=["s01", "s02"][: len(plan.sorties)], kinematics="multicopter",
-            profile=VehicleProfile(battery_mah=5000),  # the stub's pack: half the plan's
+            plan, files=["s01", "s02"][: len(plan.sorties)],
+            flight=MulticopterFlight(VehicleProfile(battery_mah=5000)),  # half the plan's pack
         )  # fmt: skip
     assert _no_stub_left()
 
@@ -166,9 +176,13 @@ def test_part_lap_sorties_fly_each_visiting_some_nodes():
 
     sc = load_scenario(MISSIONS_DIR / "network3.toml")
     sc = dataclasses.replace(sc, vehicle=VehicleProfile(battery_mah=5000))
-    plan = plan_sorties(sc, Route.parse("D,C,B,A,F,C,E"), laps=1, kinematics="multicopter")
+    plan = plan_sorties(
+        sc, Route.parse("D,C,B,A,F,C,E"), laps=1, flight=scenario_flight(sc, "multicopter")
+    )
     assert len(plan.sorties) >= 2 and all(s.visits < 7 for s in plan.sorties)
     files = [f"s{s.number:02d}.waypoints" for s in plan.sorties]
-    val, flights = validate_sorties(plan, files=files, kinematics="multicopter")
+    val, flights = validate_sorties(
+        plan, files=files, flight=scenario_flight(plan.scenario, "multicopter")
+    )
     assert val.passed and [f.visits_flown for f in flights] == [s.visits for s in plan.sorties]
     assert _no_stub_left()

@@ -14,6 +14,7 @@ from mavferry.mission.compiler import compile_sortie
 from mavferry.mission.interpret import timeline
 from mavferry.mission.items import mavlink as M
 from mavferry.mission.items import to_wire
+from mavferry.timing.flight import MulticopterFlight, scenario_flight
 from sitl_stub.autopilot import Autopilot
 from sitl_stub.clock import SimClock
 from sitl_stub.vehicle import Vehicle
@@ -50,9 +51,10 @@ def test_stub_energy_per_leg_within_2_percent_of_the_plan(network1):
     """Issue target: energy per leg from the plan within 2 % of what the stub reports (the
     stub integrates the instantaneous speed, ramps included: measured +0.3 to +0.6 %)."""
     sc = dataclasses.replace(network1, vehicle=VehicleProfile(battery_mah=10000))
-    cm = compile_sortie(sc, Route.parse("A,B,C,D,C,B"), 9, kinematics="multicopter")
-    plan = timeline(cm.mission, speed_m_s=sc.uav.speed_m_s, kinematics="multicopter",
-                    profile=sc.vehicle)  # fmt: skip
+    cm = compile_sortie(
+        sc, Route.parse("A,B,C,D,C,B"), 9, flight=scenario_flight(sc, "multicopter")
+    )
+    plan = timeline(cm.mission, speed_m_s=sc.uav.speed_m_s, flight=MulticopterFlight(sc.vehicle))
     cum, points = 0.0, []
     for ev in plan.events:
         cum += ev.energy_wh
@@ -70,7 +72,9 @@ def test_stub_energy_per_leg_within_2_percent_of_the_plan(network1):
 
 def test_low_battery_failsafe_rtl_then_no_arm_until_reset(network1):
     sc = dataclasses.replace(network1, vehicle=VehicleProfile(battery_mah=5000))
-    cm = compile_sortie(sc, Route.parse("A,B,C,D,C,B"), 30, kinematics="multicopter")
+    cm = compile_sortie(
+        sc, Route.parse("A,B,C,D,C,B"), 30, flight=scenario_flight(sc, "multicopter")
+    )
     # BATT_LOW_MAH is a *remaining* threshold: 3000 of 5000 fires at 2000 mAh used
     params = [("BATT_LOW_MAH", 3000.0), ("BATT_FS_LOW_ACT", 2.0)]
     v, ap, events, _, sent = _fly(sc, cm.mission, "multicopter", battery_mah=5000,
@@ -97,7 +101,9 @@ def test_low_battery_failsafe_rtl_then_no_arm_until_reset(network1):
 
 def test_an_empty_pack_ends_the_flight_as_a_crash(network1):
     sc = dataclasses.replace(network1, vehicle=VehicleProfile(battery_mah=5000))
-    cm = compile_sortie(sc, Route.parse("A,B,C,D,C,B"), 30, kinematics="multicopter")
+    cm = compile_sortie(
+        sc, Route.parse("A,B,C,D,C,B"), 30, flight=scenario_flight(sc, "multicopter")
+    )
     v, _, events, _, _ = _fly(sc, cm.mission, "multicopter", battery_mah=1000)
     texts = [e.text for e in events if e.kind == "text"]
     assert any(t.startswith("Crash") for t in texts) and not v.armed

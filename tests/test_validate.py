@@ -15,6 +15,7 @@ from mavferry.mission.compiler import compile_mission
 from mavferry.mission.formats import write_mission
 from mavferry.mission.items import MissionItem, mavlink
 from mavferry.pipeline.validate import validate_mission
+from mavferry.timing.flight import scenario_flight
 
 pytestmark = pytest.mark.sitl
 
@@ -156,12 +157,11 @@ def test_hover_is_timed_once(network1):
 
 
 def test_multicopter_on_both_sides_passes(network1):
-    from mavferry.timing.legs import cycle_leg_durations_s
 
     cm = compile_mission(network1, Route.parse("A,B,C,D,C,B"), laps=5)
-    res = validate_mission(network1, cm.mission, kinematics="multicopter")
+    res = validate_mission(network1, cm.mission, flight=scenario_flight(network1, "multicopter"))
     assert res.passed and abs(res.gap) < 0.005 and res.kinematics == "multicopter"
-    legs = cycle_leg_durations_s(network1, cm.route, "multicopter")
+    legs = scenario_flight(network1, "multicopter").durations_s(network1, cm.route)
     for leg, want in zip(res.legs, legs, strict=True):
         assert leg.flown_s == pytest.approx(leg.planned_s, rel=0.002)
         assert leg.planned_s == pytest.approx(want, rel=0.015)  # the first lap starts at rest
@@ -170,17 +170,19 @@ def test_multicopter_on_both_sides_passes(network1):
 
 def test_constant_plan_against_a_multicopter_flight_shows_the_gap(network1):
     """The planner assumes 20 m/s straight lines; the stub flies the capped, cornering quad."""
-    from mavferry.timing.legs import analytic_ad_under, cycle_leg_durations_s
 
     route = Route.parse("A,B,C,D,C,B")
     cm = compile_mission(network1, route, laps=5)
     res = validate_mission(network1, cm.mission, stub_args=("--kinematics", "multicopter"))
     assert not res.passed and res.kinematics == "constant"
-    mc = cycle_leg_durations_s(network1, cm.route, "multicopter")
-    const = cycle_leg_durations_s(network1, cm.route)
+    mc = scenario_flight(network1, "multicopter").durations_s(network1, cm.route)
+    const = scenario_flight(network1).durations_s(network1, cm.route)
     for leg, a, b in zip(res.legs, mc, const, strict=True):
         assert leg.error == pytest.approx(a / b - 1, abs=0.03)  # ~ +110 % per leg
-    expected = analytic_ad_under(network1, route, "multicopter") / analytic_ad(network1, route) - 1
+    expected = (
+        scenario_flight(network1, "multicopter").ad(network1, route) / analytic_ad(network1, route)
+        - 1
+    )
     assert res.gap == pytest.approx(expected, abs=0.1)
 
 

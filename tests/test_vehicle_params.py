@@ -15,6 +15,7 @@ from mavferry.pipeline.validate import (
     profile_from_params,
     validate_mission,
 )
+from mavferry.timing.flight import scenario_flight
 
 ARDUCOPTER = {  # as read from ArduCopter SITL (tests/data/ardupilot/identity.json)
     "ANGLE_MAX": 3000.0,
@@ -67,12 +68,14 @@ def test_validate_connect_plans_with_the_stubs_parameters(start_stub, network1):
     """The stub flies ANGLE_MAX 35° and WPNAV_RADIUS 3 m; the scenario's [vehicle] says 30°
     and 2 m. Planned with the vehicle's parameters (read over MAVLink) the flight PASSes."""
     route = Route(("A", "B", "C", "D", "C", "B"))
-    mission = compile_mission(network1, route, laps=3, kinematics="multicopter").mission
+    mission = compile_mission(
+        network1, route, laps=3, flight=scenario_flight(network1, "multicopter")
+    ).mission
     home = (network1.home_lat_deg, network1.home_lon_deg, 0.0)
     extra = ("--kinematics", "multicopter", "--angle-max-deg", "35", "--radius-m", "3",
              "--speed-m-s", "20")  # fmt: skip
     stub = start_stub(speedup=0, home=home, extra_args=extra)
-    res = validate_mission(network1, mission, connect=stub.url, kinematics=None)
+    res = validate_mission(network1, mission, connect=stub.url, auto_kinematics=True)
     assert res.kinematics == "multicopter"
     assert res.autopilot.startswith("ArduPilot 4.5.0 quadrotor")
     assert any(n.startswith("vehicle ANGLE_MAX 3500 → angle_max_deg 35") for n in res.notes)
@@ -80,6 +83,10 @@ def test_validate_connect_plans_with_the_stubs_parameters(start_stub, network1):
     assert res.passed and abs(res.gap) < 0.01, (res.gap, res.notes)
     # the same flight planned with the scenario's profile is further off
     res0 = validate_mission(
-        network1, mission, connect=stub.url, kinematics="multicopter", vehicle_params=False
+        network1,
+        mission,
+        connect=stub.url,
+        flight=scenario_flight(network1, "multicopter"),
+        vehicle_params=False,
     )
     assert abs(res0.gap) > abs(res.gap)

@@ -26,6 +26,7 @@ def bench_sorties(
     from mavferry.core.vehicle import VehicleProfile
     from mavferry.mission.sorties import EnergyError, plan_sorties
     from mavferry.planners.baselines import best_cycle
+    from mavferry.timing.flight import MulticopterFlight
 
     rows: list[dict[str, Any]] = []
     for sc in bench_scenarios(()):
@@ -33,7 +34,7 @@ def bench_sorties(
         route = best_cycle(sc)
         t0 = time.perf_counter()
         try:
-            plan = plan_sorties(sc, route, laps=laps, kinematics="multicopter")
+            plan = plan_sorties(sc, route, laps=laps, flight=MulticopterFlight(sc.vehicle))
         except EnergyError as exc:
             rows.append({"scenario": sc.name, "route": str(route), "error": str(exc)})
             continue

@@ -13,7 +13,6 @@ from mavferry.cli.common import check_new_file, emit_json, err_console, out_cons
 from mavferry.core.errors import MavferryError
 from mavferry.core.io import dumps_json
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.fleet import fleet_ad, fleet_lower_bound_s
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.mission.formats import format_for
@@ -27,6 +26,7 @@ from mavferry.planners.fleet import (
     fleet_row,
     plan_from_text,
 )
+from mavferry.timing.flight import FlightModel, flight_or_constant
 
 
 def fleet_size(scenario: Scenario, uavs: int | None) -> int | None:
@@ -43,12 +43,11 @@ def fleet_baselines(
     seed: int,
     laps: int,
     as_json: bool,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> None:
-    """Every fleet strategy for K ferries, side by side (scored under ``kinematics``)."""
+    """Every fleet strategy for K ferries, side by side (scored under ``flight``)."""
     rows = compare_fleet(scenario, k, strategies=tuple(FLEET_STRATEGIES), seed=seed, laps=laps,
-                         kinematics=kinematics, profile=profile)  # fmt: skip
+                         flight=flight)  # fmt: skip
     print_fleet(scenario, k, rows, as_json=as_json, sim_laps=laps)
 
 
@@ -60,23 +59,21 @@ def fleet_evaluate(
     seed: int,
     laps: int,
     as_json: bool,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> None:
     """One route shared by K ferries at even offsets, or K routes separated by ';'
-    (offsets 0, hand-overs at shared nodes), under ``kinematics``."""
-    plan = plan_from_text(scenario, k, route_text, kinematics=kinematics, profile=profile)
+    (offsets 0, hand-overs at shared nodes), under ``flight``."""
+    plan = plan_from_text(scenario, k, route_text, flight=flight)
     best = best_cycle(scenario, seed=seed)
-    if kinematics == "constant":
+    if flight is None or flight.kinematics == "constant":
         single = analytic_ad(scenario, best)
     else:
-        from mavferry.timing.legs import analytic_ad_under
         from mavferry.timing.search import best_cycle_under
 
-        best = best_cycle_under(scenario, kinematics, starts=[best], profile=profile, seed=seed)
-        single = analytic_ad_under(scenario, best, kinematics, profile)
+        best = best_cycle_under(scenario, flight, starts=[best], seed=seed)
+        single = flight.ad(scenario, best)
     row = fleet_row(scenario, plan, single_best_s=single, seed=seed, laps=laps,
-                    kinematics=kinematics, profile=profile)  # fmt: skip
+                    flight=flight)  # fmt: skip
     print_fleet(scenario, k, [row], as_json=as_json, sim_laps=laps)
 
 
@@ -139,8 +136,7 @@ def compile_fleet_cmd(
     force: bool,
     as_json: bool,
     acceptance_radius_m: float,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> None:
     """``compile --uavs K -o NAME.<ext>``: NAME-1.<ext> … NAME-K.<ext> and NAME.fleet.json
     beside them."""
@@ -157,15 +153,16 @@ def compile_fleet_cmd(
     for name in names:
         check_new_file(out.parent / name, force)
     check_new_file(manifest_file, force)
-    plan = best_or_given_plan(scenario, k, route_text, kinematics=kinematics, profile=profile)
+    kinematics = flight_or_constant(scenario, flight).kinematics
+    plan = best_or_given_plan(scenario, k, route_text, flight=flight)
     vehicles = compile_fleet(
         scenario, plan, laps=laps, duration_s=duration_s, separation_m=separation_m,
         end="rtl" if end == "rtl" else "land", acceptance_radius_m=acceptance_radius_m,
-        kinematics=kinematics, profile=profile,
+        flight=flight,
     )  # fmt: skip
     for v, name in zip(vehicles, names, strict=True):
         write_mission(v.compiled, out.parent / name, kind, force=True)
-    ref = fleet_ad(scenario, plan, kinematics=kinematics, profile=profile)
+    ref = fleet_ad(scenario, plan, flight=flight)
     vehicles_doc: list[dict[str, Any]] = [
         {
             "vehicle": v.vehicle,
@@ -246,8 +243,7 @@ def validate_fleet_cmd(
     radius_m: float,
     timeout_s: float,
     as_json: bool,
-    kinematics: Kinematics | None = None,
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> bool:
     """``validate --uavs K NAME.fleet.json [--connect URL1;…;URLK]``: fly every vehicle
     together (a stub each, or the K autopilots given); True on PASS."""
@@ -257,7 +253,7 @@ def validate_fleet_cmd(
     specs = load_fleet(manifest, scenario, k, radius_m=radius_m)
     res = validate_fleet(
         scenario, specs, connect=urls, speedup=speedup, seed=seed, tolerance=tolerance,
-        radius_m=radius_m, connect_timeout_s=timeout_s, kinematics=kinematics, profile=profile,
+        radius_m=radius_m, connect_timeout_s=timeout_s, flight=flight,
     )  # fmt: skip
     doc = res.to_json()
     if as_json:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Annotated
 
@@ -19,6 +18,7 @@ from mavferry.cli.options import (
     KinematicsOpt,
     ScenarioArg,
     VehicleOpt,
+    flight_of,
     kinematics_of,
     scenario_of,
 )
@@ -27,7 +27,7 @@ from mavferry.core.errors import MavferryError
 from mavferry.core.io import read_user_json
 from mavferry.core.route import Route, RouteError
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.core.vehicle import VehicleProfile
 from mavferry.mission.compiler import DEFAULT_ACCEPTANCE_RADIUS_M, DEFAULT_LAPS, compile_mission
 from mavferry.mission.fleet import DEFAULT_SEPARATION_M
 from mavferry.mission.formats import format_for, write_mission
@@ -38,6 +38,7 @@ from mavferry.mission.sorties import (
     pack_words,
     plan_sorties,
 )
+from mavferry.timing.flight import FlightModel
 
 
 def route_from_dir(train_dir: Path) -> Route:
@@ -64,12 +65,6 @@ WpnavRadiusOpt = Annotated[
         "default the scenario's [vehicle] radius_m). Set the same parameter on the vehicle.",
     ),
 ]
-
-
-def vehicle_profile(scenario: Scenario, wpnav_radius_m: float | None) -> VehicleProfile:
-    """The scenario's ``[vehicle]`` profile, with ``--wpnav-radius-m`` if given."""
-    p = scenario.vehicle
-    return p if wpnav_radius_m is None else dataclasses.replace(p, radius_m=wpnav_radius_m)
 
 
 def warn_cap(scenario: Scenario, profile: VehicleProfile, kinematics: str) -> None:
@@ -166,7 +161,7 @@ def compile_cmd(
                 sc0, k, output, route, fmt=fmt.value if fmt else None, laps=laps,
                 duration_s=duration_s, end=end.value, separation_m=separation_m, force=force,
                 as_json=as_json, acceptance_radius_m=acceptance_radius_m,
-                kinematics=kinematics_of(kinematics), profile=vehicle_profile(sc0, wpnav_radius_m),
+                flight=flight_of(sc0, kinematics_of(kinematics), wpnav_radius_m),
             )  # fmt: skip
     elif uavs is not None:
         raise MavferryError("--uavs takes --route (or none), not --from TRAIN_DIR")
@@ -184,12 +179,13 @@ def compile_cmd(
         assert from_dir is not None
         r = route_from_dir(from_dir)
     kin = kinematics_of(kinematics)
-    profile = vehicle_profile(sc, wpnav_radius_m)
+    flight = flight_of(sc, kin, wpnav_radius_m)
+    profile = flight.profile
     if sorties:
         if duration_s is not None or end != EndChoice.rtl:
             raise MavferryError("--sorties: give --laps (every sortie returns home: --end rtl)")
         _compile_sorties(
-            sc, r, output, kind, laps or DEFAULT_LAPS, acceptance_radius_m, kin, profile, force,
+            sc, r, output, kind, laps or DEFAULT_LAPS, acceptance_radius_m, flight, force,
             as_json=as_json,
         )  # fmt: skip
         return
@@ -200,13 +196,12 @@ def compile_cmd(
         duration_s=duration_s,
         end=end.value,
         acceptance_radius_m=acceptance_radius_m,
-        kinematics=kin,
-        profile=profile,
+        flight=flight,
     )
     energy_wh = mission_energy_wh(compiled)
     usable = profile.usable_wh
     check_energy(energy_wh, profile, where=str(output))
-    warn_cap(sc, profile, kin)
+    warn_cap(sc, profile, flight.kinematics)
     write_mission(compiled, output, kind, force=True)
     hover = sc.uav.hover_s
     if hover != int(hover):
@@ -220,7 +215,7 @@ def compile_cmd(
         "output": str(output),
         "format": kind,
         **compiled.summary(),
-        "kinematics": kin,
+        "kinematics": flight.kinematics,
         "cruise_m_s": compiled.cruise_m_s,
         "speed_cap_m_s": profile.cap_m_s,
         "wpnav_radius_m": profile.radius_m,
@@ -249,7 +244,7 @@ def compile_cmd(
                 ],
                 ["approach m", compiled.approach_m],
                 ["lap length m", compiled.lap_length_m],
-                ["kinematics", kin],
+                ["kinematics", flight.kinematics],
                 ["cruise m/s", compiled.cruise_m_s],
                 ["lap time s", compiled.lap_time_s],
                 ["total mission time s", compiled.total_time_s],
@@ -280,28 +275,27 @@ def _compile_sorties(
     kind: str,
     laps: int,
     acceptance_radius_m: float,
-    kin: Kinematics,
-    profile: VehicleProfile,
+    flight: FlightModel,
     force: bool,
     *,
     as_json: bool,
 ) -> None:
     """``compile --sorties``: plan, refuse what exists, write one file per sortie, report."""
+    profile = flight.profile
     if profile.usable_wh is None:
         raise EnergyError(f"--sorties: {sc.source}: [vehicle] declares no battery_mah")
     plan = plan_sorties(
         sc,
         route,
         laps=laps,
-        kinematics=kin,
-        profile=profile,
+        flight=flight,
         acceptance_radius_m=acceptance_radius_m,
     )
     count = len(plan.sorties)
     paths = [sortie_path(out, s.number, count) for s in plan.sorties]
     for path in paths:
         check_new_file(path, force)
-    warn_cap(sc, profile, kin)
+    warn_cap(sc, profile, flight.kinematics)
     for s, path in zip(plan.sorties, paths, strict=True):
         write_mission(s.compiled, path, kind, force=True)
     rows = [
@@ -322,7 +316,7 @@ def _compile_sorties(
         "format": kind,
         "route": list(plan.cycle.nodes),
         "laps": laps,
-        "kinematics": kin,
+        "kinematics": flight.kinematics,
         "energy_wh": plan.energy_wh,
         "capacity_wh": profile.capacity_wh,
         "usable_wh": plan.usable_wh,

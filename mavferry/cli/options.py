@@ -25,6 +25,7 @@ from mavferry.core.scenario import Scenario, load_vehicle, resolve_scenario
 from mavferry.core.vehicle import KINEMATICS, Kinematics, check_kinematics
 from mavferry.learners import registry
 from mavferry.mission.formats import FORMATS
+from mavferry.timing.flight import FlightModel, scenario_flight
 
 #: The ``--algo`` choices: every learner in :data:`mavferry.learners.registry.LEARNERS`.
 AlgoChoice = StrEnum("AlgoChoice", {name: name for name in registry.names()})  # type: ignore[misc]
@@ -145,6 +146,23 @@ def with_vehicle(scenario: Scenario, vehicle_file: Path | None) -> Scenario:
     return dataclasses.replace(scenario, vehicle=load_vehicle(vehicle_file))
 
 
+def with_wpnav(scenario: Scenario, wpnav_radius_m: float | None) -> Scenario:
+    """The scenario with ``--wpnav-radius-m`` in its vehicle, if given."""
+    if wpnav_radius_m is None:
+        return scenario
+    vehicle = dataclasses.replace(scenario.vehicle, radius_m=wpnav_radius_m)
+    return dataclasses.replace(scenario, vehicle=vehicle)
+
+
+def flight_of(
+    scenario: Scenario, kinematics: Kinematics | str, wpnav_radius_m: float | None = None
+) -> FlightModel:
+    """The run's one :class:`~mavferry.timing.flight.FlightModel`: ``--kinematics`` for the
+    scenario's vehicle (``--vehicle FILE`` is already in it, :func:`scenario_of`), with
+    ``--wpnav-radius-m`` if given (:func:`with_wpnav`). Every command builds its model here."""
+    return scenario_flight(scenario, kinematics, with_wpnav(scenario, wpnav_radius_m).vehicle)
+
+
 def scenario_of(arg: str, vehicle_file: Path | None = None) -> Scenario:
     """``SCENARIO`` (file or bundled name), with ``--vehicle FILE`` if given."""
     return with_vehicle(resolve_scenario(arg), vehicle_file)
@@ -165,7 +183,9 @@ __all__ = [
     "ScenarioArg",
     "SimLapsOpt",
     "VehicleOpt",
+    "flight_of",
     "kinematics_of",
     "scenario_of",
     "with_vehicle",
+    "with_wpnav",
 ]

@@ -16,15 +16,15 @@ from mavferry.cli.options import (  # noqa: F401  (KinematicsChoice/Opt, with_ve
     ScenarioArg,
     SimLapsOpt,
     VehicleOpt,
+    flight_of,
     kinematics_of,
     scenario_of,
     with_vehicle,
 )
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.planners.compare import route_row, sim_laps_note
-from mavferry.timing.legs import lower_bound_under
+from mavferry.timing.flight import FlightModel
 
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the event simulation.", min=0)]
 UavsOpt = Annotated[
@@ -33,20 +33,14 @@ UavsOpt = Annotated[
 ]
 
 
-def energy_fields(
-    scenario: Scenario,
-    route: Route,
-    kinematics: Kinematics,
-    profile: VehicleProfile | None = None,
-) -> dict[str, Any]:
+def energy_fields(scenario: Scenario, route: Route, flight: FlightModel) -> dict[str, Any]:
     """The battery figures of a route (mavferry.timing.energy, multicopter timing): energy
     per lap, and with a declared pack laps per battery, endurance and the long-run AD with
     the sorties and swaps (mavferry.mission.sorties)."""
     from mavferry.mission.sorties import EnergyError, laps_per_battery, long_run_plan
-    from mavferry.timing.energy import cycle_energy
 
-    p = profile if profile is not None else scenario.vehicle
-    ce = cycle_energy(scenario, route.validate(scenario), p)
+    p = flight.profile
+    ce = flight.cycle_energy(scenario, route)
     energy: dict[str, Any] = {
         "lap_wh": ce.lap_wh,
         "mean_power_w": ce.mean_power_w,
@@ -59,7 +53,7 @@ def energy_fields(
     }
     if ce.usable_wh is not None:
         try:
-            plan = long_run_plan(scenario, route, kinematics=kinematics, profile=p)
+            plan = long_run_plan(scenario, route, flight=flight)
         except EnergyError:
             plan = None  # the pack cannot fly this route at all: AD with swaps stays None
         if plan is not None:
@@ -73,8 +67,7 @@ def print_routes(
     rows: list[dict[str, Any]],
     *,
     as_json: bool,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel,
     sim_laps: int | None = None,
 ) -> None:
     """Print route rows as a table (stdout) or one JSON object; a note when a row was
@@ -82,7 +75,8 @@ def print_routes(
     note = None if sim_laps is None else sim_laps_note(rows, sim_laps)
     if note is not None:
         err_console.print(note, markup=False, highlight=False, soft_wrap=True)
-    lb = lower_bound_under(scenario, kinematics, profile)
+    lb = flight.lower_bound_s(scenario)
+    kinematics = flight.kinematics
     if as_json:
         emit_json(
             {
@@ -173,13 +167,14 @@ def evaluate(
         uavs = route.count(";") + 1
     if (k := fleet_size(sc, uavs)) is not None:
         return fleet_evaluate(sc, k, route, seed=seed, laps=sim_laps, as_json=as_json,
-                              kinematics=kinematics_of(kinematics))  # fmt: skip
+                              flight=flight_of(sc, kinematics_of(kinematics)))  # fmt: skip
     r = Route.parse(route)
     r.validate(sc)
     kin = kinematics_of(kinematics)
-    row = route_row(sc, "route", r, seed=seed, laps=sim_laps, kinematics=kin)
-    row |= energy_fields(sc, r, kin)
-    print_routes(sc, [row], as_json=as_json, kinematics=kin, sim_laps=sim_laps)
+    model = flight_of(sc, kin)
+    row = route_row(sc, "route", r, seed=seed, laps=sim_laps, flight=model)
+    row |= energy_fields(sc, r, model)
+    print_routes(sc, [row], as_json=as_json, flight=model, sim_laps=sim_laps)
 
 
 @app.command()
@@ -204,8 +199,9 @@ def baselines(
     sc = scenario_of(scenario, vehicle)
     if (fleet_k := fleet_size(sc, uavs)) is not None:
         return fleet_baselines(sc, fleet_k, seed=seed, laps=sim_laps, as_json=as_json,
-                               kinematics=kinematics_of(kinematics))  # fmt: skip
+                               flight=flight_of(sc, kinematics_of(kinematics)))  # fmt: skip
     kin = kinematics_of(kinematics)
+    model = flight_of(sc, kin)
     routes = {}
     for k, (name, plan) in enumerate(BASELINES.items(), start=1):
         with err_console.status(f"baselines: {name} ({k}/{len(BASELINES)}) on {sc.n} nodes"):
@@ -213,9 +209,9 @@ def baselines(
     if kin == "multicopter":
         from mavferry.timing.search import best_cycle_under
 
-        routes["best-cycle-mc"] = best_cycle_under(sc, kin, starts=list(routes.values()))
+        routes["best-cycle-mc"] = best_cycle_under(sc, model, starts=list(routes.values()))
     rows = [
-        route_row(sc, name, r, seed=seed, laps=sim_laps, kinematics=kin) | energy_fields(sc, r, kin)
+        route_row(sc, name, r, seed=seed, laps=sim_laps, flight=model) | energy_fields(sc, r, model)
         for name, r in routes.items()
     ]
-    print_routes(sc, rows, as_json=as_json, kinematics=kin, sim_laps=sim_laps)
+    print_routes(sc, rows, as_json=as_json, flight=model, sim_laps=sim_laps)

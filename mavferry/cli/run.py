@@ -11,7 +11,7 @@ from typing import Annotated, Any
 import typer
 
 from mavferry.cli.common import app, check_new_file, emit_json, err_console, out_console, table
-from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile, warn_cap
+from mavferry.cli.mission import WpnavRadiusOpt, warn_cap
 from mavferry.cli.options import (
     DEFAULT_ALGO,
     AlgoOpt,
@@ -20,6 +20,7 @@ from mavferry.cli.options import (
     FallbackOpt,
     JsonOpt,
     VehicleOpt,
+    flight_of,
     scenario_of,
 )
 from mavferry.cli.plan import UavsOpt
@@ -28,6 +29,7 @@ from mavferry.cli.simulate import ControllerChoice, KnowledgeChoice
 from mavferry.cli.validate import AutoKinematicsOpt, auto_kinematics
 from mavferry.core.vehicle import Kinematics
 from mavferry.planners.compare import planner_label
+from mavferry.timing.flight import flight_model
 
 
 class BatteryChoice(StrEnum):
@@ -160,12 +162,12 @@ def run_cmd(
         uavs=None if uavs is None else (k or 1),
     )  # fmt: skip
     kin: Kinematics = auto_kinematics(kinematics) or "constant"
-    profile = vehicle_profile(sc, wpnav_radius_m)
+    flight = flight_of(sc, kin, wpnav_radius_m)
     if k is not None:  # K ferries (issue 17, docs/fleet.md)
         return run_fleet_cmd(
             sc, k, algo=algo, out=out, seed=seed, episodes=episodes, laps=laps,
             end="land" if end is EndChoice.land else "rtl", connect=connect, speedup=speedup,
-            tolerance=tolerance, kinematics=kin, profile=profile,
+            tolerance=tolerance, flight=flight,
             fallback=None if fallback is None else fallback.value, scenario_arg=scenario,
             force=force, as_json=as_json, battery=battery.value,
         )  # fmt: skip
@@ -174,16 +176,16 @@ def run_cmd(
         check_new_file(out / name, force)
     con = out_console(as_json)
     if connect is not None:  # plan (and train) with the vehicle's own parameters (issue 13)
-        facts = probe_url(connect, profile, speed_m_s=sc.uav.speed_m_s)
-        profile, kin = facts.profile, choose_kinematics(auto_kinematics(kinematics), facts)
+        facts = probe_url(connect, flight.profile, speed_m_s=sc.uav.speed_m_s)
+        flight = flight_model(choose_kinematics(auto_kinematics(kinematics), facts), facts.profile)
         for note in facts.notes:
             (err_console if as_json else con).print(f"note: {note}", markup=False)
-    warn_cap(sc, profile, kin)
+    warn_cap(sc, flight.profile, flight.kinematics)
     with flight_progress(enabled=True) as on_visit:
         rep = run(
             sc, out, algo=algo, seed=seed, episodes=episodes, laps=laps,
             end="land" if end is EndChoice.land else "rtl", connect=connect, speedup=speedup,
-            tolerance=tolerance, kinematics=kin, profile=profile, scenario_arg=scenario,
+            tolerance=tolerance, flight=flight, scenario_arg=scenario,
             log=(lambda msg: print(msg, file=sys.stderr)) if as_json else _plain(con),
             on_visit=on_visit, progress=True, force=force,
             fallback=None if fallback is None else "best-cycle",

@@ -12,7 +12,7 @@ import typer
 
 from mavferry.cli.common import emit_json, out_console, table
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import VehicleProfile
+from mavferry.timing.flight import FlightModel
 
 
 def run_fleet_cmd(
@@ -28,8 +28,7 @@ def run_fleet_cmd(
     connect: str | None,
     speedup: float,
     tolerance: float,
-    kinematics: str,
-    profile: VehicleProfile,
+    flight: FlightModel,
     fallback: str | None,
     scenario_arg: str,
     force: bool,
@@ -45,15 +44,20 @@ def run_fleet_cmd(
     )
 
     t0 = time.monotonic()
-    profile = fleet_profile(profile, battery)
+    flight = flight.with_profile(fleet_profile(flight.profile, battery))
     check_fleet_run(
-        sc, k, kinematics=kinematics, connect=connect, profile=profile, fallback=fallback
+        sc,
+        k,
+        kinematics=flight.kinematics,
+        connect=connect,
+        profile=flight.profile,
+        fallback=fallback,
     )
     out = out or fleet_out_dir(sc, algo, seed, k)
     con = out_console(as_json)
     rep = run_fleet(
         sc, out, k, algo=algo, seed=seed, episodes=episodes, laps=laps, end=end,
-        speedup=speedup, tolerance=tolerance, profile=profile, scenario_arg=scenario_arg,
+        speedup=speedup, tolerance=tolerance, flight=flight, scenario_arg=scenario_arg,
         log=(lambda msg: print(msg, file=sys.stderr)) if as_json else (lambda msg: con.print(msg, markup=False)),
         progress=True, force=force,
     )  # fmt: skip

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from mavferry.cli.common import app, check_new_file, emit_json, err_console, out_console, table
-from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile, warn_cap
+from mavferry.cli.mission import WpnavRadiusOpt, warn_cap
 from mavferry.cli.options import (
     DEFAULT_ALGO,
     AlgoOpt,
@@ -22,6 +22,7 @@ from mavferry.cli.options import (
     KinematicsChoice,
     SimLapsOpt,
     VehicleOpt,
+    flight_of,
     kinematics_of,
     scenario_of,
 )
@@ -108,9 +109,10 @@ def train_cmd(
         sc = scenario_of(saved.scenario_arg, vehicle)
         # the model's own profile unless the command line gives one
         own = vehicle is None and wpnav_radius_m is None
+        flight = None if own else flight_of(sc, kin_opt or "constant", wpnav_radius_m)
         rep = reextract_and_compare(
-            saved, sc, seed=seed, laps=sim_laps, kinematics=kin_opt,
-            profile=None if own else vehicle_profile(sc, wpnav_radius_m), polish_route=polish_opt,
+            saved, sc, seed=seed, laps=sim_laps, kinematics=kin_opt, flight=flight,
+            polish_route=polish_opt,
         )  # fmt: skip
         algo = saved.algo
     else:
@@ -118,14 +120,14 @@ def train_cmd(
             raise MavferryError("missing SCENARIO (a TOML file or a bundled name)")
         sc = scenario_of(scenario, vehicle)
         kin: Kinematics = kin_opt or "constant"
-        profile = vehicle_profile(sc, wpnav_radius_m)
+        model = flight_of(sc, kin, wpnav_radius_m)
         if out is not None:
             for name in output_files(algo):
                 check_new_file(out / name, force)
         if kin == "multicopter":
-            warn_cap(sc, profile, kin)
+            warn_cap(sc, model.profile, kin)
         rep = train_and_compare(
-            sc, algo, episodes=episodes, seed=seed, laps=sim_laps, kinematics=kin, profile=profile,
+            sc, algo, episodes=episodes, seed=seed, laps=sim_laps, flight=model,
             polish_route=polish_opt, progress=True,
         )  # fmt: skip
         if out is not None:

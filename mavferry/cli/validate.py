@@ -13,7 +13,7 @@ from tqdm import tqdm
 
 from mavferry.cli.common import app, emit_json, out_console, table
 from mavferry.cli.fleet import fleet_size, validate_fleet_cmd
-from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile
+from mavferry.cli.mission import WpnavRadiusOpt
 from mavferry.cli.options import (
     FlightConnectOpt,
     JsonOpt,
@@ -21,8 +21,10 @@ from mavferry.cli.options import (
     ScenarioArg,
     StubSpeedupOpt,
     VehicleOpt,
+    flight_of,
     kinematics_of,
     scenario_of,
+    with_wpnav,
 )
 from mavferry.cli.plan import UavsOpt
 from mavferry.core.errors import MavferryError
@@ -138,7 +140,8 @@ def run_validation(
 ) -> ValidationResult:
     """Load both files, fly with a progress bar on stderr, return the result."""
     sc = scenario_of(scenario_arg, vehicle_path)
-    profile = vehicle_profile(sc, wpnav_radius_m)
+    flight = flight_of(sc, kinematics or "constant", wpnav_radius_m)
+    profile = flight.profile
     mission = read_mission(mission_path)
     expect = Route.parse(expect_route) if expect_route is not None else None
     if laps is None:  # a pack that cannot fly the whole mission: refused, nothing uploaded
@@ -150,7 +153,7 @@ def run_validation(
             sc, mission, where=str(mission_path), connect=connect, speedup=speedup, laps=laps,
             seed=seed, tolerance=tolerance, radius_m=radius_m, connect_timeout_s=timeout_s,
             on_visit=on_visit,
-            kinematics=kinematics, profile=profile, expect_route=expect,
+            flight=flight, auto_kinematics=kinematics is None, expect_route=expect,
         )  # fmt: skip
 
 
@@ -170,14 +173,13 @@ def validate_sortie_files(
 ) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
     """``validate SCEN FILE FILE...``: the sortie files flown in order (mavferry.pipeline.sorties)."""
     sc = scenario_of(scenario_arg, vehicle_path)
-    profile = vehicle_profile(sc, wpnav_radius_m)
+    flight = flight_of(sc, kinematics, wpnav_radius_m)
     missions = [(read_mission(p), str(p)) for p in paths]
-    specs = specs_of_files(sc, missions, kinematics=kinematics, profile=profile, radius_m=radius_m)
+    specs = specs_of_files(sc, missions, flight=flight, radius_m=radius_m)
     with flight_progress(enabled=True) as on_visit:
         return fly_sorties(
             sc, specs, connect=connect, speedup=speedup, seed=seed,
-            tolerance=tolerance, kinematics=kinematics, profile=profile,
-            connect_timeout_s=timeout_s, on_visit=on_visit,
+            tolerance=tolerance, flight=flight, connect_timeout_s=timeout_s, on_visit=on_visit,
         )  # fmt: skip
 
 
@@ -269,10 +271,12 @@ def validate(
             raise MavferryError(
                 f"--uavs {k}: one fleet manifest; --fly-laps and --expect-route are for one vehicle"
             )
+        sc0 = with_wpnav(sc0, wpnav_radius_m)
+        kin = auto_kinematics(kinematics)
         ok = validate_fleet_cmd(
             sc0, k, missions[0], connect=connect, speedup=speedup, seed=seed, tolerance=tolerance,
             radius_m=node_radius_m, timeout_s=timeout, as_json=as_json,
-            kinematics=auto_kinematics(kinematics), profile=vehicle_profile(sc0, wpnav_radius_m),
+            flight=None if kin is None else flight_of(sc0, kin),
         )  # fmt: skip
         if not ok:
             raise typer.Exit(1)

@@ -394,31 +394,24 @@ class VehicleProfile:
         """Tail of a leg: F when it ends in a stop (θ None), else pre(θ_end)."""
         return self.stop_s(speed_m_s) if theta_deg is None else self.pre_s(theta_deg, speed_m_s)
 
-
-def leg_s(
-    kinematics: Kinematics,
-    profile: VehicleProfile,
-    dist_m: float,
-    speed_m_s: float,
-    *,
-    head_theta_deg: float | None,
-    stopped: bool,
-    tail_theta_deg: float | None,
-) -> float:
-    """Duration of one leg (s), reach to reach, holds excluded.
-
-    ``constant``: d/v. ``multicopter``: d/v_eff + head + tail (module docstring);
-    ``stopped`` says the vehicle starts it from hover (after the take-off when
-    ``head_theta_deg`` is None, after a hold otherwise); ``tail_theta_deg`` None
-    means it stops at the end (a hold, the last waypoint).
-    """
-    if kinematics == "constant":
-        return dist_m / speed_m_s
-    v = profile.cruise_m_s(speed_m_s, dist_m)
-    if v <= 0:
-        return 0.0
-    head = profile.head_s(v, head_theta_deg, stopped=stopped)
-    return dist_m / v + head + profile.tail_s(v, tail_theta_deg)
+    def leg_s(
+        self,
+        dist_m: float,
+        speed_m_s: float,
+        *,
+        head_theta_deg: float | None,
+        stopped: bool,
+        tail_theta_deg: float | None,
+    ) -> float:
+        """Duration of one multicopter leg (s), reach to reach, holds excluded: d/v_eff + head +
+        tail (module docstring). ``stopped`` says the vehicle starts it from hover (after the
+        take-off when ``head_theta_deg`` is None, after a hold otherwise); ``tail_theta_deg``
+        None means it stops at the end (a hold, the last waypoint)."""
+        v = self.cruise_m_s(speed_m_s, dist_m)
+        if v <= 0:
+            return 0.0
+        head = self.head_s(v, head_theta_deg, stopped=stopped)
+        return dist_m / v + head + self.tail_s(v, tail_theta_deg)
 
 
 def turn_deg(az_in_deg: float, az_out_deg: float) -> float:
@@ -434,7 +427,6 @@ __all__ = [
     "cap_from_angle_m_s",
     "check_kinematics",
     "corner_law_s",
-    "leg_s",
     "ramp_s",
     "turn_deg",
 ]

@@ -62,9 +62,8 @@ import numpy as np
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.metrics import t975
-from mavferry.timing.legs import cycle_times
+from mavferry.timing.flight import FlightModel, flight_or_constant
 
 #: Visits of one node closer in time than this are simultaneous (one exchange).
 SIMULTANEOUS_S = 1e-9
@@ -159,23 +158,13 @@ def at_speed(scenario: Scenario, speed_m_s: float) -> Scenario:
     return replace(scenario, uav=replace(scenario.uav, speed_m_s=speed_m_s))
 
 
-def plan_legs_s(
-    scenario: Scenario,
-    plan: FleetPlan,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
-) -> list[np.ndarray]:
-    """Each route's leg durations under ``kinematics``, at that ferry's speed."""
+def plan_legs_s(scenario: Scenario, plan: FleetPlan, flight: FlightModel) -> list[np.ndarray]:
+    """Each route's leg durations under ``flight``, at that ferry's speed."""
     idx = plan.indices(scenario)
-    if not plan.speeds_m_s:
-        return lap_times_s(scenario, idx, None, kinematics, profile)
     return [
-        np.asarray(
-            cycle_times(at_speed(scenario, plan.speed_of(scenario, f)), kinematics, profile)
-            .durations_s(route), dtype=float,
-        )
+        np.asarray(flight.durations_s(at_speed(scenario, plan.speed_of(scenario, f)), route))
         for f, route in enumerate(idx)
-    ]  # fmt: skip
+    ]
 
 
 @dataclass(frozen=True)
@@ -193,22 +182,6 @@ class FleetAD:
     when periodic."""
     per_pair_s: np.ndarray
     """(N, N) mean delay of i→j messages (nan where λ_ij = 0)."""
-
-
-def lap_times_s(
-    scenario: Scenario,
-    idx: Sequence[Sequence[int]],
-    leg_durations_s: Sequence[Sequence[float]] | None = None,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
-) -> list[np.ndarray]:
-    """Leg durations of each route: ``leg_durations_s`` when given, else each cycle's legs
-    under ``kinematics`` (:class:`mavferry.timing.legs.CycleTimes`: the scenario's
-    ``leg_time_s`` under ``constant``; corners, cap and holds under ``multicopter``)."""
-    if leg_durations_s is not None:
-        return [np.asarray(leg_durations_s[f], dtype=float) for f in range(len(idx))]
-    times = cycle_times(scenario, kinematics, profile)
-    return [np.asarray(times.durations_s(route), dtype=float) for route in idx]
 
 
 def fleet_timeline(
@@ -325,21 +298,20 @@ def fleet_ad(
     *,
     leg_durations_s: Sequence[Sequence[float]] | None = None,
     horizon_laps: int = 400,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> FleetAD:
     """Steady-state AD of the fleet plan under earliest-arrival routing (module docstring).
 
     ``leg_durations_s[f][k]``: leg k of route f, given (default: route f's legs under
-    ``kinematics`` and ``profile`` at ferry f's speed, :func:`plan_legs_s`). Periodic
+    ``flight`` (default constant) at ferry f's speed, :func:`plan_legs_s`). Periodic
     schedules (equal laps, or laps that divide the longest: :func:`commensurate`) are exact
     over one period; otherwise the window is ``horizon_laps`` of the longest lap.
     """
     idx = plan.indices(scenario)
     legs = (
-        lap_times_s(scenario, idx, leg_durations_s)
+        [np.asarray(leg_durations_s[f], dtype=float) for f in range(len(idx))]
         if leg_durations_s is not None
-        else plan_legs_s(scenario, plan, kinematics, profile)
+        else plan_legs_s(scenario, plan, flight_or_constant(scenario, flight))
     )
     n, k = scenario.n, plan.k
     lam = scenario.rate_matrix
@@ -433,8 +405,7 @@ def simulate_fleet_ad(
     seed: int = 0,
     leg_durations_s: Sequence[Sequence[float]] | None = None,
     batches: int = 30,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> FleetSimResult:
     """Seeded Poisson messages over ``laps`` longest laps, each routed by a forward scan
     (legs as in :func:`fleet_ad`).
@@ -446,9 +417,9 @@ def simulate_fleet_ad(
     """
     idx = plan.indices(scenario)
     legs = (
-        lap_times_s(scenario, idx, leg_durations_s)
+        [np.asarray(leg_durations_s[f], dtype=float) for f in range(len(idx))]
         if leg_durations_s is not None
-        else plan_legs_s(scenario, plan, kinematics, profile)
+        else plan_legs_s(scenario, plan, flight_or_constant(scenario, flight))
     )
     l_max = max(float(leg.sum()) for leg in legs)
     w1 = laps * l_max

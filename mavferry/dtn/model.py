@@ -26,7 +26,7 @@ import numpy as np
 
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile, check_kinematics
-from mavferry.timing.legs import cycle_times
+from mavferry.timing.flight import FlightModel, scenario_flight
 
 
 def reward_integral(n0: float, total_rate: float, duration_s: float, beta: float) -> float:
@@ -124,7 +124,7 @@ class FerryModel:
     def _steps(self) -> tuple[np.ndarray, np.ndarray]:
         """``step[j, k, l]``: duration of "at k, came from j, fly to l" (N×N×N), and
         ``first[k, l]``: the first step from hover (N×N)."""
-        times = cycle_times(self.scenario, "multicopter", self.profile)
+        times = self.flight.energy.cycles(self.scenario)
         straight, head, tail = times.leg_tensors()
         step = tail + straight[None, :, :] + head
         first = straight + times.start_tensor()
@@ -159,6 +159,11 @@ class FerryModel:
     def multicopter(self) -> bool:
         """True under the multicopter step durations (the previous node is in the state)."""
         return self.kinematics == "multicopter"
+
+    @property
+    def flight(self) -> FlightModel:
+        """The flight model of the steps (``kinematics`` for ``profile``, default the scenario's)."""
+        return scenario_flight(self.scenario, self.kinematics, self.profile)
 
     @cached_property
     def mean_leg_s(self) -> float:

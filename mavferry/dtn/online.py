@@ -53,10 +53,10 @@ from typing import Literal, Protocol
 import numpy as np
 
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.metrics import t975
 from mavferry.dtn.traffic import Realisation, generate
-from mavferry.timing.legs import FlightState, waypoint_leg
+from mavferry.timing.flight import FlightModel
+from mavferry.timing.legs import FlightState
 
 KnowledgeMode = Literal["full", "observed", "beacons"]
 KNOWLEDGE_MODES: tuple[str, ...] = ("full", "observed", "beacons")
@@ -513,23 +513,20 @@ class OnlineSim:
         )
 
 
-def stop_to_stop_legs(
-    scenario: Scenario, kinematics: Kinematics = "constant", profile: VehicleProfile | None = None
-) -> np.ndarray:
+def stop_to_stop_legs(scenario: Scenario, flight: FlightModel) -> np.ndarray:
     """(N, N) leg times from a standstill at node i to a standstill at node j (+ hover_s):
     what a vehicle flying one waypoint per mission (``mavferry fly``) takes, under the leg
-    law of :func:`mavferry.timing.legs.waypoint_leg` (constant: d/v + hover_s, the
+    law of :meth:`mavferry.timing.flight.FlightModel.leg` (constant: d/v + hover_s, the
     scenario's ``leg_time_s``)."""
-    if kinematics == "constant":
+    if flight.kinematics == "constant":
         return np.asarray(scenario.leg_time_s)
-    prof = profile if profile is not None else scenario.vehicle
     n = scenario.n
     out = np.zeros((n, n))
     for i, a in enumerate(scenario.nodes):
         for j, b in enumerate(scenario.nodes):
             if i != j:
-                leg = waypoint_leg(kinematics, prof, FlightState(), (a.lat_deg, a.lon_deg),
-                                   (b.lat_deg, b.lon_deg), scenario.uav.speed_m_s, next_wp=None)  # fmt: skip
+                leg = flight.leg(FlightState(), (a.lat_deg, a.lon_deg), (b.lat_deg, b.lon_deg),
+                                 scenario.uav.speed_m_s, next_wp=None)  # fmt: skip
                 out[i, j] = leg.duration_s + scenario.uav.hover_s
     return out
 

@@ -16,7 +16,6 @@ from mavferry.core.vehicle import VehicleProfile, check_kinematics
 from mavferry.dtn.metrics import analytic_ad_idx
 from mavferry.dtn.model import FerryModel
 from mavferry.planners.extract import Extraction, extract_route
-from mavferry.timing.legs import cycle_times
 
 #: Called once per episode: (episode done, total episodes, ε, return of that episode).
 Progress = Callable[[int, int, float, float], None]
@@ -151,7 +150,7 @@ def route_ad(scenario: Scenario, model: FerryModel, idx: Sequence[int]) -> float
     """Analytic AD of the cycle ``idx`` under ``model``'s kinematics (the referee
     :func:`~mavferry.planners.extract.extract_route` scores routes with)."""
     if model.multicopter:
-        return cycle_times(scenario, model.kinematics, model.profile).ad(list(idx))
+        return model.flight.ad(scenario, list(idx))
     return analytic_ad_idx(scenario.leg_time_s, scenario.rate_matrix, list(idx))
 
 

@@ -26,7 +26,8 @@ from pathlib import Path
 from types import TracebackType
 
 from mavferry.core.errors import MavferryError
-from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.core.vehicle import VehicleProfile
+from mavferry.timing.flight import FlightModel
 
 
 def profile_args(profile: VehicleProfile) -> tuple[str, ...]:
@@ -63,19 +64,20 @@ class LocalStub:
         extra_args: tuple[str, ...] = (),
         idle_exit_s: float = 30.0,
         port: int | None = None,
-        kinematics: Kinematics = "constant",
-        profile: VehicleProfile | None = None,
+        flight: FlightModel | None = None,
     ) -> None:
+        """``flight``: the stub flies this model's timing law and vehicle profile (None: the
+        stub's defaults, constant velocity)."""
         self.port = port or free_udp_port()
         self.args = ["--connect", f"udpin:127.0.0.1:{self.port}", "--speedup", f"{speedup:g}"]
         if home is not None:
             self.args += ["--home", ",".join(f"{v:.9f}" for v in home)]
         if speed_m_s is not None:
             self.args += ["--speed-m-s", f"{speed_m_s:g}"]
-        if kinematics != "constant":
-            self.args += ["--kinematics", kinematics]
-        if profile is not None:
-            self.args += list(profile_args(profile))
+        if flight is not None:
+            if flight.kinematics != "constant":
+                self.args += ["--kinematics", flight.kinematics]
+            self.args += list(profile_args(flight.profile))
         self.args += ["--exit-idle-s", f"{idle_exit_s:g}", "--parent-pid", str(os.getpid())]
         self.args += list(extra_args)
         self.proc: subprocess.Popen[bytes] | None = None

@@ -44,7 +44,7 @@ from mavferry.mission.visits import (
     label_nodes,
     planned_visits_for,
 )
-from mavferry.timing.legs import analytic_ad_under, lap_time_under
+from mavferry.timing.flight import FlightModel, flight_or_constant
 
 #: Default acceptance radius of the cycle waypoints (m).
 DEFAULT_ACCEPTANCE_RADIUS_M = 2.0
@@ -95,10 +95,9 @@ class CompiledMission:
     last_wp_seq: int
     jump_seq: int | None
     """Seq of the DO_JUMP, None when ``laps == 1`` (no jump)."""
-    kinematics: Kinematics = "constant"
-    """The timing model of the plan (lap time, AD, timeline)."""
-    profile: VehicleProfile | None = None
-    """The multicopter profile of the plan; None: the scenario's ``[vehicle]``."""
+    flight: FlightModel | None = None
+    """The flight model of the plan (lap time, AD, timeline); None: constant, the scenario's
+    ``[vehicle]``."""
     tail_nodes: tuple[str, ...] = ()
     """Waypoints flown once after the last lap, before RTL (a sortie that ends mid-lap,
     :func:`compile_sortie`); ``laps`` is then the number of whole laps (0 allowed)."""
@@ -109,9 +108,19 @@ class CompiledMission:
         return self.laps * len(self.route) + len(self.tail_nodes)
 
     @property
+    def model(self) -> FlightModel:
+        """The flight model in use."""
+        return flight_or_constant(self.scenario, self.flight)
+
+    @property
+    def kinematics(self) -> Kinematics:
+        """The flight model's name."""
+        return self.model.kinematics
+
+    @property
     def vehicle(self) -> VehicleProfile:
-        """The multicopter profile in use."""
-        return self.profile if self.profile is not None else self.scenario.vehicle
+        """The vehicle profile in use."""
+        return self.model.profile
 
     @property
     def node_ids(self) -> tuple[str | None, ...]:
@@ -126,7 +135,7 @@ class CompiledMission:
     @property
     def lap_time_s(self) -> float:
         """Duration of one steady-state lap under the plan's kinematics, holds included (s)."""
-        return lap_time_under(self.scenario, self.route, self.kinematics, self.profile)
+        return self.model.lap_s(self.scenario, self.route)
 
     @property
     def approach_m(self) -> float:
@@ -136,15 +145,14 @@ class CompiledMission:
     @property
     def analytic_ad_s(self) -> float:
         """Steady-state average delay of the route under the plan's kinematics (s)."""
-        return analytic_ad_under(self.scenario, self.route, self.kinematics, self.profile)
+        return self.model.ad(self.scenario, self.route)
 
     def timeline(self) -> Timeline:
         """Planned timeline of every executed item (see :mod:`mavferry.mission.interpret`)."""
         return timeline(
             self.mission,
             speed_m_s=self.scenario.uav.speed_m_s,
-            kinematics=self.kinematics,
-            profile=self.vehicle,
+            flight=self.model,
         )
 
     def planned_visits(self) -> list[PlannedVisit]:
@@ -210,12 +218,11 @@ def laps_for_duration(
     route: Route,
     duration_s: float,
     end: End,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> int:
     """The most laps of ``route`` (as given) whose whole mission fits ``duration_s``."""
-    if kinematics == "multicopter":
-        return _laps_multicopter(scenario, route, duration_s, end, profile)
+    if flight is not None and flight.kinematics == "multicopter":
+        return _laps_multicopter(scenario, route, duration_s, end, flight)
     one = mission_time_s(scenario, route, 1, end)
     if not math.isfinite(duration_s) or duration_s < one - 1e-9:
         raise MissionCompileError(
@@ -227,7 +234,7 @@ def laps_for_duration(
 
 
 def _laps_multicopter(
-    scenario: Scenario, route: Route, duration_s: float, end: End, profile: VehicleProfile | None
+    scenario: Scenario, route: Route, duration_s: float, end: End, flight: FlightModel
 ) -> int:
     """laps_for_duration under multicopter: from the timelines of 1- and 2-lap missions."""
     times = [
@@ -237,8 +244,7 @@ def _laps_multicopter(
             laps=k,
             end=end,
             rotate=False,
-            kinematics="multicopter",
-            profile=profile,
+            flight=flight,
         ).total_time_s
         for k in (1, 2)
     ]
@@ -249,7 +255,7 @@ def _laps_multicopter(
         )
     if duration_s < times[1] - 1e-9:
         return 1
-    lap = lap_time_under(scenario, route, "multicopter", profile)
+    lap = flight.lap_s(scenario, route)
     return 2 + math.floor((duration_s - times[1]) / lap + 1e-9)
 
 
@@ -262,16 +268,15 @@ def compile_mission(
     end: End = "rtl",
     acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M,
     rotate: bool = True,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> CompiledMission:
     """Compile ``route`` flown ``laps`` times (or as many as fit ``duration_s``) into a mission.
 
     See the module docstring for the item layout and the DO_JUMP count. Raises
     RouteError for a route that does not fit the scenario and MissionCompileError
-    for bad laps/duration/end/radius. ``kinematics`` (and ``profile``, default the
-    scenario's ``[vehicle]``) is the timing model of the plan: the items do not
-    depend on it, the lap count for ``duration_s`` and the reported times do.
+    for bad laps/duration/end/radius. ``flight`` (default: constant, the scenario's
+    ``[vehicle]``) is the timing model of the plan: the items do not depend on it, the
+    lap count for ``duration_s`` and the reported times do.
     """
     route.validate(scenario)
     if laps is not None and duration_s is not None:
@@ -282,7 +287,7 @@ def compile_mission(
         raise MissionCompileError(f"acceptance radius {acceptance_radius_m} m must be > 0")
     cycle = best_rotation(scenario, route) if rotate else route
     if duration_s is not None:
-        laps = laps_for_duration(scenario, cycle, duration_s, end, kinematics, profile)
+        laps = laps_for_duration(scenario, cycle, duration_s, end, flight)
     elif laps is None:
         laps = DEFAULT_LAPS
     if laps < 1:
@@ -297,8 +302,7 @@ def compile_mission(
         (),
         end=end,
         acceptance_radius_m=acceptance_radius_m,
-        kinematics=kinematics,
-        profile=profile,
+        flight=flight,
     )
 
 
@@ -308,8 +312,7 @@ def compile_sortie(
     visits: int,
     *,
     acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> CompiledMission:
     """One sortie: take off, fly the first ``visits`` visits of ``cycle`` (as given, not
     rotated) repeated, return home (RTL).
@@ -331,8 +334,7 @@ def compile_sortie(
         cycle.nodes[:rest],
         end="rtl",
         acceptance_radius_m=acceptance_radius_m,
-        kinematics=kinematics,
-        profile=profile,
+        flight=flight,
     )
 
 
@@ -344,8 +346,7 @@ def _assemble(
     *,
     end: End,
     acceptance_radius_m: float,
-    kinematics: Kinematics,
-    profile: VehicleProfile | None,
+    flight: FlightModel | None,
 ) -> CompiledMission:
     """Items: home, take-off, speed, ``laps`` × the cycle (DO_JUMP), ``tail``, RTL or LAND."""
     uav = scenario.uav
@@ -418,8 +419,7 @@ def _assemble(
         first_wp_seq=first,
         last_wp_seq=last,
         jump_seq=jump_seq,
-        kinematics=kinematics,
-        profile=profile,
+        flight=flight,
         tail_nodes=tail,
     )
 

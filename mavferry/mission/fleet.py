@@ -39,7 +39,6 @@ from mavferry.core import limits
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.fleet import FleetPlan, plan_legs_s
 from mavferry.mission.compiler import (
     DEFAULT_ACCEPTANCE_RADIUS_M,
@@ -47,6 +46,7 @@ from mavferry.mission.compiler import (
     End,
     compile_mission,
 )
+from mavferry.timing.flight import FlightModel, flight_or_constant
 
 #: Default vertical separation between consecutive vehicles' cruise altitudes (m).
 DEFAULT_SEPARATION_M = 10.0
@@ -112,12 +112,11 @@ def compile_fleet(
     separation_m: float = DEFAULT_SEPARATION_M,
     end: End = "rtl",
     acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> tuple[FleetVehicle, ...]:
     """One mission per ferry with its altitude, system id and start time (module docstring).
 
-    ``kinematics`` and ``profile`` time the plan's laps, the missions' visits (take-off and
+    ``flight`` (default: constant) times the plan's laps, the missions' visits (take-off and
     approach included) and so the starts; a leg's duration under ``multicopter`` depends
     on the nodes before and after it, which the restricted scenario keeps (same nodes,
     same order of the cycle)."""
@@ -131,7 +130,8 @@ def compile_fleet(
             f"--separation-m {separation_m:g}: vehicle {plan.k} would cruise at {top_m:,.0f} m, "
             f"above the supported {limits.MAX_ALTITUDE_M:,.0f} m"
         )
-    legs = plan_legs_s(scenario, plan, kinematics, profile)
+    flight = flight_or_constant(scenario, flight)
+    legs = plan_legs_s(scenario, plan, flight)
     lap = [float(x.sum()) for x in legs]
     compiled, starts = [], []
     for f, route in enumerate(plan.routes):
@@ -139,7 +139,7 @@ def compile_fleet(
         sub = vehicle_scenario(scenario, route.nodes, alt, f + 1, plan.speed_of(scenario, f))
         cm = compile_mission(
             sub, route, laps=laps, duration_s=duration_s, end=end,
-            acceptance_radius_m=acceptance_radius_m, kinematics=kinematics, profile=profile,
+            acceptance_radius_m=acceptance_radius_m, flight=flight,
         )  # fmt: skip
         compiled.append(cm)
         r = _rotation(route, cm.route)

@@ -19,8 +19,8 @@ climb rate at the same time, the slower of the two sets the leg's duration), a
 hold of ``param1`` seconds at each NAV_WAYPOINT (and NAV_LOITER_TIME), RTL = fly home at the current altitude then descend, LAND = fly to
 the item's position (if it has one) then descend.
 
-With ``kinematics="multicopter"`` the legs follow :mod:`mavferry.core.vehicle`
-through :func:`mavferry.timing.legs.waypoint_leg` (the stub autopilot's own rule): the
+Under a multicopter flight model the legs follow :mod:`mavferry.core.vehicle`
+through :meth:`mavferry.timing.flight.FlightModel.leg` (the stub autopilot's own rule): the
 take-off takes the profile's take-off time, a NAV_WAYPOINT without a hold is
 flown through when the next NAV item is a NAV_WAYPOINT (post/pre corner
 costs), otherwise the vehicle stops there (F, then the hold, then a restart);
@@ -38,10 +38,10 @@ import math
 from dataclasses import dataclass
 
 from mavferry.core import geo
-from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.mission.items import DEFAULT_CLIMB_M_S, Mission, MissionItem, mavlink
-from mavferry.timing.energy import J_PER_WH, hover_energy_j, leg_energy_j
-from mavferry.timing.legs import FlightState, waypoint_leg
+from mavferry.timing.energy import J_PER_WH
+from mavferry.timing.flight import FlightModel
+from mavferry.timing.legs import FlightState
 
 #: ArduPilot's AP_MISSION_JUMP_REPEAT_FOREVER: a DO_JUMP repeat count of -1 never ends.
 JUMP_REPEAT_FOREVER = -1
@@ -131,21 +131,18 @@ def timeline(
     speed_m_s: float,
     climb_m_s: float = DEFAULT_CLIMB_M_S,
     max_items: int = 1_000_000,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> Timeline:
-    """Planned time of each executed item under ``kinematics`` (module doc).
+    """Planned time of each executed item under ``flight`` (module doc; None: the constant
+    model, climbing at ``climb_m_s``).
 
     ``speed_m_s`` is the ground speed until the first DO_CHANGE_SPEED. The vehicle
-    starts on the ground at home; t = 0 is the start of the take-off. ``profile``
-    (multicopter only, default ArduCopter's) gives the timing parameters.
+    starts on the ground at home; t = 0 is the start of the take-off.
     """
     if speed_m_s <= 0 or climb_m_s <= 0:
         raise ValueError("speed_m_s and climb_m_s must be > 0")
-    if kinematics == "multicopter":
-        return _timeline_multicopter(
-            mission, speed_m_s, profile or VehicleProfile(climb_m_s=climb_m_s), max_items
-        )
+    if flight is not None and flight.kinematics == "multicopter":
+        return _timeline_multicopter(mission, speed_m_s, flight, max_items)
     home = mission.home
     lat, lon, alt = home.lat_deg, home.lon_deg, 0.0
     speed = speed_m_s
@@ -199,9 +196,10 @@ def _has_position(item: MissionItem) -> bool:
 
 
 def _timeline_multicopter(
-    mission: Mission, speed_m_s: float, profile: VehicleProfile, max_items: int
+    mission: Mission, speed_m_s: float, flight: FlightModel, max_items: int
 ) -> Timeline:
     """:func:`timeline` under the multicopter model (module docstring)."""
+    profile = flight.profile
     home = mission.home
     lat, lon, alt = home.lat_deg, home.lon_deg, 0.0
     speed = speed_m_s
@@ -240,13 +238,11 @@ def _timeline_multicopter(
                 and _has_position(nitem)
             )
             nwp = (nitem.lat_deg, nitem.lon_deg) if through and nitem is not None else None
-            leg = waypoint_leg(
-                "multicopter", profile, state, (lat, lon), to, speed, next_wp=nwp, hold_s=hold
-            )
+            leg = flight.leg(state, (lat, lon), to, speed, next_wp=nwp, hold_s=hold)
             flown_s = max(leg.duration_s, abs(item.alt_m - alt) / profile.climb_m_s)
             t += flown_s
-            e_j = leg_energy_j(profile, leg) + hover_energy_j(profile, flown_s - leg.duration_s)
-            e_wh = (e_j + hover_energy_j(profile, hold)) / J_PER_WH
+            e_j = flight.leg_energy_j(leg) + flight.hover_energy_j(flown_s - leg.duration_s)
+            e_wh = (e_j + flight.hover_energy_j(hold)) / J_PER_WH
             lat, lon, alt = to[0], to[1], item.alt_m
             state = leg.end
             events.append(ItemEvent(seq, cmd, t, t + hold, e_wh))
@@ -257,7 +253,7 @@ def _timeline_multicopter(
             else:
                 to = (item.lat_deg, item.lon_deg) if _has_position(item) else (lat, lon)
             stop = FlightState(True, state.arrival_az_deg, None, False)
-            leg = waypoint_leg("multicopter", profile, stop, (lat, lon), to, speed, next_wp=None)
+            leg = flight.leg(stop, (lat, lon), to, speed, next_wp=None)
             t += leg.duration_s
             reached = t
             t += alt / profile.climb_m_s
@@ -266,7 +262,7 @@ def _timeline_multicopter(
                 if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
                 else profile.land_energy_j(alt)
             )
-            e_wh = (leg_energy_j(profile, leg) + landing_j) / J_PER_WH
+            e_wh = (flight.leg_energy_j(leg) + landing_j) / J_PER_WH
             lat, lon, alt = to[0], to[1], 0.0
             state = FlightState()
             events.append(ItemEvent(seq, cmd, reached, t, e_wh))

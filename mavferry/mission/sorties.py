@@ -43,7 +43,7 @@ import numpy as np
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.core.vehicle import VehicleProfile
 from mavferry.mission.compiler import (
     DEFAULT_ACCEPTANCE_RADIUS_M,
     MAX_JUMPS,
@@ -54,8 +54,7 @@ from mavferry.mission.compiler import (
 from mavferry.mission.interpret import Timeline, timeline
 from mavferry.mission.items import Mission, mavlink
 from mavferry.timing.cycles import analytic_ad_cycle
-from mavferry.timing.energy import cycle_energy
-from mavferry.timing.legs import cycle_times
+from mavferry.timing.flight import FlightModel, MulticopterFlight
 
 #: Policy evaluations the local search of :func:`plan_sorties` may spend.
 MAX_EVALUATIONS = 2000
@@ -103,21 +102,18 @@ def mission_energy_wh(compiled: CompiledMission) -> float:
 
 def items_energy_wh(mission: Mission, scenario: Scenario, profile: VehicleProfile) -> float:
     """Battery energy of any mission flown in ``scenario`` (Wh), on its multicopter timeline."""
-    tl = timeline(mission, speed_m_s=scenario.uav.speed_m_s, kinematics="multicopter",
-                  profile=profile)  # fmt: skip
+    tl = timeline(mission, speed_m_s=scenario.uav.speed_m_s, flight=MulticopterFlight(profile))
     return tl.energy_wh
 
 
-def touchdown_s(
-    tl: Timeline, kinematics: Kinematics, profile: VehicleProfile, alt_m: float
-) -> float:
+def touchdown_s(tl: Timeline, flight: FlightModel, alt_m: float) -> float:
     """Touchdown of a mission's timeline ``tl`` (module docstring): its end under
     ``constant``; under ``multicopter`` RTL's arrival over home plus ArduCopter's measured
     loiter and landing when the mission ends with RTL."""
     last = tl.events[-1] if tl.events else None
     rtl = last is not None and last.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
-    if kinematics == "multicopter" and last is not None and rtl:
-        return last.reached_s + profile.rtl_end_s(alt_m)
+    if flight.kinematics == "multicopter" and last is not None and rtl:
+        return last.reached_s + flight.profile.rtl_end_s(alt_m)
     return tl.end_s
 
 
@@ -234,8 +230,7 @@ class _Table:
         self,
         scenario: Scenario,
         cycle: Route,
-        kinematics: Kinematics,
-        profile: VehicleProfile,
+        flight: FlightModel,
         acceptance_radius_m: float,
         max_visits: int,
     ) -> None:
@@ -243,14 +238,14 @@ class _Table:
         self.cycle = cycle
         self.idx = cycle.validate(scenario)
         self.m = len(self.idx)
-        self.kin = kinematics
-        self.profile = profile
+        self.flight = flight
+        self.profile = profile = flight.profile
         self.acc = acceptance_radius_m
         usable = profile.usable_wh
         if usable is None:
             raise EnergyError("the vehicle declares no battery: set [vehicle] battery_mah")
         self.usable_wh = usable
-        self.lap_wh = cycle_energy(scenario, self.idx, profile).lap_wh
+        self.lap_wh = flight.cycle_energy(scenario, self.idx).lap_wh
         self._direct: dict[tuple[int, int], tuple[float, tuple[float, ...], float]] = {}
         self.max_visits = max_visits
         self.chainable: dict[int, list[int]] = {}
@@ -265,8 +260,7 @@ class _Table:
             self.rotated(start),
             visits,
             acceptance_radius_m=self.acc,
-            kinematics=self.kin,
-            profile=self.profile,
+            flight=self.flight,
         )
 
     def _figures(self, start: int, visits: int) -> tuple[float, tuple[float, ...], float]:
@@ -279,7 +273,7 @@ class _Table:
             done = tuple(
                 ev.done_s for ev in tl.events if ev.seq > 0 and cm.mission.items[ev.seq].node_id
             )
-            touchdown = touchdown_s(tl, self.kin, self.profile, self.sc.uav.altitude_m)
+            touchdown = touchdown_s(tl, self.flight, self.sc.uav.altitude_m)
             self._direct[key] = (e_wh, done, touchdown)
         return self._direct[key]
 
@@ -293,9 +287,7 @@ class _Table:
         extra = (visits - self.m - 1) // self.m  # laps to splice in, leaves base in (m, 2m]
         base = visits - extra * self.m
         e_wh, done, touchdown = self._figures(start, base)
-        steady = cycle_times(self.sc, self.kin, self.profile).durations_s(
-            self.rotated(start).validate(self.sc)
-        )
+        steady = self.flight.durations_s(self.sc, self.rotated(start))
         lap_s = float(steady.sum())
         inserted = done[1] + np.cumsum(np.tile(np.roll(steady, -1), extra))
         times = (*done[:2], *inserted.tolist(), *(t + extra * lap_s for t in done[2:]))
@@ -436,8 +428,8 @@ def check_reach(scenario: Scenario, profile: VehicleProfile, *, hint: str) -> No
     sc = sortie_scenario(scenario)
     ring = Route(sc.ids)
     need = [
-        (mission_energy_wh(compile_sortie(sc, ring.rotated(k), 1, kinematics="multicopter",
-                                          profile=profile)), sc.ids[k])
+        (mission_energy_wh(compile_sortie(sc, ring.rotated(k), 1,
+                                          flight=MulticopterFlight(profile))), sc.ids[k])
         for k in range(sc.n)
     ]  # fmt: skip
     wh, node = max(need)
@@ -451,17 +443,15 @@ def check_reach(scenario: Scenario, profile: VehicleProfile, *, hint: str) -> No
         )
 
 
-def laps_per_battery(
-    scenario: Scenario, route: Route, profile: VehicleProfile | None = None
-) -> int | None:
+def laps_per_battery(scenario: Scenario, route: Route, profile: VehicleProfile) -> int | None:
     """Whole laps of ``route`` (best rotation) one sortie can fly: take-off, the laps, RTL,
     landing within the usable energy; None when the profile declares no battery."""
-    p = profile if profile is not None else scenario.vehicle
-    if p.usable_wh is None:
+    if profile.usable_wh is None:
         return None
     scenario = sortie_scenario(scenario)
     cycle = best_rotation(scenario, route)
-    table = _Table(scenario, cycle, "multicopter", p, 2.0, (MAX_JUMPS + 1) * len(cycle))
+    flight = MulticopterFlight(profile)
+    table = _Table(scenario, cycle, flight, 2.0, (MAX_JUMPS + 1) * len(cycle))
     whole = [n for n in table.feasible[0] if n % table.m == 0]
     return max(whole, default=0) // table.m
 
@@ -469,17 +459,14 @@ def laps_per_battery(
 def long_run_plan(
     scenario: Scenario,
     route: Route,
-    *,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel,
 ) -> SortiePlan | None:
     """The sortie plan of ``route`` operated for ever (sorties as long as the pack allows,
     split for the least long-run AD); None without a declared battery."""
-    p = profile if profile is not None else scenario.vehicle
-    per_pack = laps_per_battery(scenario, route, p)
+    per_pack = laps_per_battery(scenario, route, flight.profile)
     if per_pack is None:
         return None
-    return plan_sorties(scenario, route, laps=per_pack + 2, kinematics=kinematics, profile=p)
+    return plan_sorties(scenario, route, laps=per_pack + 2, flight=flight)
 
 
 #: Laps a sortie plan may cover: each sortie is a mission file, and a plain mission
@@ -492,8 +479,7 @@ def plan_sorties(
     route: Route,
     *,
     laps: int,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel,
     acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M,
     rotate: bool = True,
 ) -> SortiePlan:
@@ -502,7 +488,7 @@ def plan_sorties(
 
     EnergyError when the profile declares no battery or some sortie cannot fly one visit.
     """
-    p = profile if profile is not None else scenario.vehicle
+    p = flight.profile
     scenario = sortie_scenario(scenario)
     if laps < 1:
         raise MavferryError(f"laps = {laps} must be >= 1")
@@ -512,7 +498,7 @@ def plan_sorties(
             "(one mission file per sortie)"
         )
     cycle = best_rotation(scenario, route) if rotate else route
-    table = _Table(scenario, cycle, kinematics, p, acceptance_radius_m, laps * len(cycle))
+    table = _Table(scenario, cycle, flight, acceptance_radius_m, laps * len(cycle))
     policy, choices = _search(table)
     # Start the plan where its recurring loop starts: no transient sorties.
     o0 = table.pattern(policy)[0][0]
@@ -520,7 +506,7 @@ def plan_sorties(
     if o0:
         cycle = cycle.rotated(o0)
         chainable = {(o - o0) % m: ns for o, ns in table.chainable.items()}
-        table = _Table(scenario, cycle, kinematics, p, acceptance_radius_m, laps * m)
+        table = _Table(scenario, cycle, flight, acceptance_radius_m, laps * m)
         table.chainable = chainable
         policy = {(o - o0) % m: n for o, n in policy.items()}
         choices = [
@@ -557,7 +543,7 @@ def plan_sorties(
         sorties=tuple(sorties),
         pattern=tuple(pattern),
         ad_s=choices[0].ad_s,
-        ad_without_swaps_s=cycle_times(scenario, kinematics, p).ad(table.idx),
+        ad_without_swaps_s=flight.ad(scenario, table.idx),
         choices=tuple(choices),
         swap_s=p.swap_s,
         usable_wh=table.usable_wh,

@@ -13,10 +13,10 @@ from dataclasses import dataclass, replace
 
 from mavferry.core import geo
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.timelines import Visit
 from mavferry.mission.interpret import timeline
 from mavferry.mission.items import Mission, mavlink
+from mavferry.timing.flight import FlightModel
 
 #: A waypoint this close to a node (m) is a visit of it when reading a mission file.
 NODE_MATCH_M = 1.0
@@ -60,17 +60,15 @@ def planned_visits_for(
     scenario: Scenario,
     *,
     tol_m: float = NODE_MATCH_M,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
     max_items: int = 1_000_000,
 ) -> list[PlannedVisit]:
     """Planned visits of any mission (one read from a file, say) flown in ``scenario``.
 
     Waypoints within ``tol_m`` of a node count as visits of it (:func:`label_nodes`);
     a lap starts at each pass over the first such waypoint flown. Speed starts at
-    the scenario's and follows DO_CHANGE_SPEED. Times follow ``kinematics`` (the
-    multicopter ``profile`` defaults to the scenario's ``[vehicle]``). For a compiled
-    mission of the same kinematics this equals :func:`planned_visits`. At most
+    the scenario's and follows DO_CHANGE_SPEED. Times follow ``flight`` (default:
+    constant). For a compiled mission of the same flight model this equals :func:`planned_visits`. At most
     ``max_items`` executed items are planned (a repeat-forever DO_JUMP is cut there).
     """
     labelled = label_nodes(mission, scenario, tol_m=tol_m)
@@ -80,8 +78,7 @@ def planned_visits_for(
     tl = timeline(
         labelled,
         speed_m_s=scenario.uav.speed_m_s,
-        kinematics=kinematics,
-        profile=profile or scenario.vehicle,
+        flight=flight,
         max_items=max_items,
     )
     for ev in tl.events:

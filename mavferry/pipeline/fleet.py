@@ -59,7 +59,7 @@ import numpy as np
 
 from mavferry.core.errors import MavferryError, read_user_text
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.core.vehicle import Kinematics
 from mavferry.dtn.fleet import FleetSimResult, replay_fleet
 from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
 from mavferry.link.stub import LocalStub
@@ -75,6 +75,7 @@ from mavferry.pipeline.validate import (
     choose_kinematics,
     probe,
 )
+from mavferry.timing.flight import CONSTANT, FlightModel, flight_model
 
 #: The manifest's suffix: ``NAME.fleet.json`` for missions ``NAME-<vehicle>.<ext>``.
 MANIFEST_SUFFIX = ".fleet.json"
@@ -315,8 +316,7 @@ class _Flight:
     link: VehicleLink | None = None
     stub: LocalStub | None = None
     autopilot: str = ""
-    kinematics: Kinematics = "constant"
-    profile: VehicleProfile | None = None
+    flight: FlightModel = CONSTANT
     planned: list[PlannedVisit] = field(default_factory=list)
     reached: list[tuple[int, float]] = field(default_factory=list)
     error: str = ""
@@ -411,12 +411,15 @@ def validate_fleet(
     idle_timeout_s: float = 15.0,
     wall_timeout_s: float = 900.0,
     stub_args: Mapping[int, tuple[str, ...]] | None = None,
-    kinematics: Kinematics | None = None,
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
     vehicle_params: bool = True,
     on_visit: Callable[[int, str, int, float], None] | None = None,
 ) -> FleetValidation:
     """Fly every vehicle's mission together and compare the fleet AD (module docstring).
+
+    ``flight``: the flight model of every vehicle; None: the scenario's ``[vehicle]`` under
+    each manifest entry's kinematics (on stubs), or the timing law chosen from each vehicle
+    (with ``connect``, :func:`choose_kinematics`).
 
     ``connect``: one autopilot per vehicle, in manifest order (default: a stub each,
     started here with its system id and ``stub_args[vehicle]`` added last). Two
@@ -426,27 +429,25 @@ def validate_fleet(
     k = len(specs)
     if connect is not None and len(connect) != k:
         raise MavferryError(f"--connect names {len(connect)} autopilots for --uavs {k}")
-    base = profile if profile is not None else scenario.vehicle
+    base = flight.profile if flight is not None else scenario.vehicle
+    kinematics = None if flight is None else flight.kinematics
     flights: list[_Flight] = []
     for spec in specs:  # bad input before anything starts
         sub = vehicle_scenario(scenario, _sub_ids(spec.mission, scenario, radius_m))
         labelled = check_mission(spec.mission, sub, where=spec.where, radius_m=radius_m)
-        kin = kinematics or spec.kinematics
-        flights.append(_Flight(spec, labelled, sub, kinematics=kin, profile=base))
+        model = flight_model(kinematics or spec.kinematics, base)
+        flights.append(_Flight(spec, labelled, sub, flight=model))
     notes: list[str] = []
     with contextlib.ExitStack() as stack:
         # 1. every autopilot up and connected
         for f, fl in enumerate(flights):
             try:
                 if connect is None:
-                    fl.kinematics = kinematics or fl.spec.kinematics
-                    fl.profile = base
                     stub = LocalStub(
                         speedup=speedup,
                         home=(scenario.home_lat_deg, scenario.home_lon_deg, 0.0),
                         speed_m_s=scenario.uav.speed_m_s,
-                        kinematics=fl.kinematics,
-                        profile=base,
+                        flight=fl.flight,
                         extra_args=(
                             "--sysid", str(fl.spec.sysid),
                             *(stub_args or {}).get(fl.spec.vehicle, ()),
@@ -492,14 +493,12 @@ def validate_fleet(
                 if connect is not None:
                     facts: VehicleFacts = probe(fl.link, base, speed_m_s=scenario.uav.speed_m_s,
                                                 read_params=vehicle_params)  # fmt: skip
-                    fl.kinematics = choose_kinematics(kinematics, facts)
-                    fl.profile = facts.profile
+                    fl.flight = flight_model(choose_kinematics(kinematics, facts), facts.profile)
                     fl.autopilot = f"{facts.description} at {fl.url}"
                     notes += [f"vehicle {fl.spec.vehicle}: {n}" for n in facts.notes]
                 fl.planned = planned_visits_for(
-                    fl.labelled, fl.sub, tol_m=radius_m, kinematics=fl.kinematics,
-                    profile=fl.profile,
-                )  # fmt: skip
+                    fl.labelled, fl.sub, tol_m=radius_m, flight=fl.flight
+                )
                 fl.link.upload(fl.labelled)
                 fl.link.verify(fl.labelled)
                 fl.link.request_telemetry(4.0, time_rate_hz=TIME_RATE_HZ)
@@ -548,7 +547,7 @@ def _compare(
     for f, fl in enumerate(flights):
         spec = fl.spec
         planned = fl.planned or planned_visits_for(  # a vehicle that failed before planning
-            fl.labelled, fl.sub, tol_m=radius_m, kinematics=fl.kinematics, profile=fl.profile
+            fl.labelled, fl.sub, tol_m=radius_m, flight=fl.flight
         )
         route = tuple(v.node_id for v in planned if v.lap == 1)
         p_times = [spec.start_s + v.done_s for v in planned]
@@ -575,12 +574,12 @@ def _compare(
                 "start_s": spec.start_s, "planned_visits": len(planned),
                 "flown_visits": len(fl.reached), "planned_lap_s": laps_s[-1],
                 "flown_lap_s": _lap_s(f_times, len(route)), "error": fl.error,
-                "autopilot": fl.autopilot, "kinematics": fl.kinematics,
+                "autopilot": fl.autopilot, "kinematics": fl.flight.kinematics,
             }
         )  # fmt: skip
-        if fl.kinematics != spec.kinematics:
+        if fl.flight.kinematics != spec.kinematics:
             notes.append(
-                f"vehicle {spec.vehicle}: flown and planned under {fl.kinematics} timing, the "
+                f"vehicle {spec.vehicle}: flown and planned under {fl.flight.kinematics} timing, the "
                 f"manifest's start times were compiled under {spec.kinematics}"
             )
     start = max(b[0] for b in bounds)
@@ -617,14 +616,14 @@ def _compare(
     if any(v.error for v in vehicles):
         notes.append("the flown AD counts only what the vehicles that flew delivered")
     routes = {tuple(v.route) for v in vehicles}
-    if len(routes) > 1 and any(fl.kinematics == "constant" for fl in flights):
+    if len(routes) > 1 and any(fl.flight.kinematics == "constant" for fl in flights):
         notes.append(
             "hand-over plan under constant timing: its node-to-node laps ignore the waypoint "
             "radius every vehicle completes at, so each route's flown lap is off by its own "
             "amount and the phase at the exchange nodes drifts; plan with --kinematics "
             "multicopter"
         )
-    kins = ",".join(sorted({fl.kinematics for fl in flights}))
+    kins = ",".join(sorted({fl.flight.kinematics for fl in flights}))
     return FleetValidation(
         scenario=scenario.name, uavs=k, planned=planned_res, flown=flown_res,
         window_s=(start, end), tolerance=tolerance, vehicles=vehicles, wall_s=wall_s,

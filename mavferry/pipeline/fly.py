@@ -48,6 +48,7 @@ from mavferry.link.telemetry import ItemReached, VehicleStatus
 from mavferry.mission.items import Mission, MissionItem, mavlink
 from mavferry.pipeline.simulate import check_volume, make_controller
 from mavferry.planners.online import oracle_cycle
+from mavferry.timing.flight import scenario_flight
 
 
 @dataclass(frozen=True)
@@ -196,7 +197,8 @@ def fly_online(
         scenario, controller, knowledge, seed=seed, oracle=oracle, model_dir=model_dir
     )
     twin = copy.deepcopy(ctl)  # the same (trained) controller for the prediction
-    legs_s = stop_to_stop_legs(scenario, kinematics)
+    flight = scenario_flight(scenario, kinematics)
+    legs_s = stop_to_stop_legs(scenario, flight)
     predicted = run(
         OnlineSim(scenario, horizon_s=duration_s, knowledge=knowledge, seed=seed, drain_s=0.0,
                   leg_time_s=legs_s),
@@ -211,7 +213,7 @@ def fly_online(
             home = (scenario.home_lat_deg, scenario.home_lon_deg, 0.0)
             stub = stack.enter_context(
                 LocalStub(speedup=speedup, home=home, speed_m_s=scenario.uav.speed_m_s,
-                          kinematics=kinematics, profile=scenario.vehicle)
+                          flight=flight)
             )  # fmt: skip
             url, autopilot = stub.url, "sitl-stub (started by fly)"
         else:

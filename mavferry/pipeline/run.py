@@ -17,7 +17,6 @@ from typing import Any, Literal
 from mavferry.core.errors import MavferryError
 from mavferry.core.io import path_inside, safe_folder_name
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.mission.compiler import CompiledMission, compile_mission
 from mavferry.mission.formats import write_mission
 from mavferry.pipeline import adaptive_report, plots
@@ -35,7 +34,12 @@ from mavferry.pipeline.train import (
 )
 from mavferry.pipeline.validate import ValidationResult, validate_mission
 from mavferry.planners.compare import planner_label, route_row
-from mavferry.timing.legs import analytic_ad_under, lap_time_under, lower_bound_under
+from mavferry.timing.flight import (
+    ConstantFlight,
+    FlightModel,
+    MulticopterFlight,
+    flight_or_constant,
+)
 
 #: Files a run writes besides the learner's model and :data:`~mavferry.pipeline.train.OUT_FILES`.
 RUN_FILES = (
@@ -172,8 +176,7 @@ def run(
     connect: str | None = None,
     speedup: float = 0.0,
     tolerance: float = 0.02,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
     scenario_arg: str = "",
     log: Callable[[str], None] = lambda msg: None,
     on_visit: Callable[[str, int, float], None] | None = None,
@@ -186,8 +189,8 @@ def run(
     """Learn, compile, fly, replay, report: the whole pipeline into ``out``.
 
     The caller has checked that ``out``'s files may be written (:func:`run_files`).
-    ``profile`` is the multicopter's (default the scenario's ``[vehicle]``); training
-    and every score use ``kinematics``. The mission is planned, written and flown as
+    ``flight`` is the run's flight model (default: constant, the scenario's ``[vehicle]``);
+    training and every score use it. The mission is planned, written and flown as
     sorties (``mission-s01.waypoints``, ...; ``force`` lets them replace earlier files) on
     the profile's pack, or the SITL quad's default pack when it declares none (said so in
     the log and the report: :func:`mavferry.pipeline.sorties.run_battery`), and the
@@ -205,35 +208,35 @@ def run(
     ``ad_over_time.png``).
     """
     t0 = time.monotonic()
-    prof = profile if profile is not None else scenario.vehicle
+    flight = flight_or_constant(scenario, flight)
+    kinematics = flight.kinematics
+    prof = flight.profile
     sc = scenario
     # the battery (issue 16): sorties on the scenario's pack or the default one, said so;
     # --battery none: one mission, energy ignored. A node out of the pack's reach: exit 2 now
-    bat, _, energy = prepare_battery(sc, prof, battery, kinematics, log)
+    bat, _, energy = prepare_battery(sc, flight, battery, log)
 
     # 1. learn on the chosen model's leg durations (multicopter: corner-aware steps), score under it
     model_txt = "" if kinematics == "constant" else f", {kinematics} kinematics"
     log(f"[1/4] training {algo} on {sc.name} (seed {seed}{model_txt})")
-    res = run_training(
-        sc, algo, episodes=episodes, seed=seed, progress=progress, kinematics=kinematics,
-        profile=None if kinematics == "constant" else prof,
-    )  # fmt: skip
+    res = run_training(sc, algo, episodes=episodes, seed=seed, progress=progress, flight=flight)
     rss = peak_rss_mb()
     route = res.route
-    plans = baseline_plans(sc, kinematics, prof, learned=route, with_greedy=True)
-    row_kw: dict[str, Any] = {"seed": seed, "laps": 400, "kinematics": kinematics, "profile": prof}
+    plans = baseline_plans(sc, flight, learned=route, with_greedy=True)
+    row_kw: dict[str, Any] = {"seed": seed, "laps": 400, "flight": flight}
     rows = [route_row(sc, algo, route, **row_kw) | learned_mark(res.extraction)]
     rows += [route_row(sc, k, r, **row_kw) for k, r in plans.items()]
-    lb = lower_bound_under(sc, kinematics, prof)
+    lb = flight.lower_bound_s(sc)
     train = TrainReport(sc, algo, seed, kinematics, res.extraction, rows, lb, res.train_s, rss, res)
+    constant, multicopter = ConstantFlight(prof), MulticopterFlight(prof)
     both = [
         {
             "name": name,
             "route": list(r.nodes),
-            "constant_lap_s": lap_time_under(sc, r, "constant"),
-            "constant_ad_s": analytic_ad_under(sc, r, "constant"),
-            "multicopter_lap_s": lap_time_under(sc, r, "multicopter", prof),
-            "multicopter_ad_s": analytic_ad_under(sc, r, "multicopter", prof),
+            "constant_lap_s": constant.lap_s(sc, r),
+            "constant_ad_s": constant.ad(sc, r),
+            "multicopter_lap_s": multicopter.lap_s(sc, r),
+            "multicopter_ad_s": multicopter.ad(sc, r),
         }
         for name, r in [(algo, route), *plans.items()]
         if set(r.nodes) == set(sc.ids)  # a route that misses nodes has no lap to time
@@ -263,12 +266,12 @@ def run(
     # 2. compile
     what = f"a {laps}-lap mission" if bat.source == "none" else f"sorties ({laps} laps)"
     log(f"[2/4] compiling {route} into {what}")
-    cm = compile_mission(sc, route, laps=laps, end=end, kinematics=kinematics, profile=bat.profile)
+    bat_flight = flight.with_profile(bat.profile)
+    cm = compile_mission(sc, route, laps=laps, end=end, flight=bat_flight)
     if bat.source != "none":
         return _with_adaptive(_run_sorties(
             sc, out, cm, train, both, rows, lb, t0, laps=laps, connect=connect,
-            speedup=speedup, seed=seed, tolerance=tolerance, kinematics=kinematics,
-            profile=bat.profile, algo=label, log=log, on_visit=on_visit, force=force,
+            speedup=speedup, seed=seed, tolerance=tolerance, flight=bat_flight, algo=label, log=log, on_visit=on_visit, force=force,
             energy=energy,
         ), adaptive, log)  # fmt: skip
     files = [write_mission(cm, out / name, force=True).name for name in MISSION_FILES]
@@ -279,7 +282,7 @@ def run(
     )
     val = validate_mission(
         sc, cm.mission, where=str(out / "mission.waypoints"), connect=connect, speedup=speedup,
-        seed=seed, tolerance=tolerance, on_visit=on_visit, kinematics=kinematics, profile=prof,
+        seed=seed, tolerance=tolerance, on_visit=on_visit, flight=flight,
     )  # fmt: skip
 
     # 4. report
@@ -323,8 +326,7 @@ def _run_sorties(
     speedup: float,
     seed: int,
     tolerance: float,
-    kinematics: Kinematics,
-    profile: VehicleProfile,
+    flight: FlightModel,
     algo: str,
     log: Callable[[str], None],
     on_visit: Callable[[str, int, float], None] | None,
@@ -335,7 +337,8 @@ def _run_sorties(
     from mavferry.mission.sorties import plan_sorties
     from mavferry.pipeline.sorties import validate_sorties
 
-    plan = plan_sorties(sc, cm.route, laps=laps, kinematics=kinematics, profile=profile)
+    plan = plan_sorties(sc, cm.route, laps=laps, flight=flight)
+    profile = flight.profile
     count = len(plan.sorties)
     width = max(2, len(str(count)))
     names = [
@@ -365,8 +368,7 @@ def _run_sorties(
     )
     val, flights = validate_sorties(
         plan, files=[str(out / n) for n in names[::2]], connect=connect, speedup=speedup,
-        seed=seed, tolerance=tolerance, kinematics=kinematics, profile=profile,
-        on_visit=on_visit,
+        seed=seed, tolerance=tolerance, flight=flight, on_visit=on_visit,
     )  # fmt: skip
     sorties = {
         "count": count,

@@ -57,7 +57,7 @@ from mavferry.planners.fleet import (
     fleet_count,
     fleet_row,
 )
-from mavferry.timing.legs import lower_bound_under
+from mavferry.timing.flight import FlightModel, flight_or_constant
 
 #: The fleet sizes of the report's AD-against-K table (those ≤ N).
 PER_K = (1, 2, 3)
@@ -314,7 +314,7 @@ def run_fleet(
     end: Literal["rtl", "land"] = "rtl",
     speedup: float = 0.0,
     tolerance: float = 0.02,
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
     scenario_arg: str = "",
     log: Callable[[str], None] = lambda msg: None,
     progress: bool = False,
@@ -324,20 +324,18 @@ def run_fleet(
     docstring). The caller has checked the input (:func:`check_fleet_run`)."""
     t0 = time.monotonic()
     sc = scenario
-    prof = profile if profile is not None else sc.vehicle
-    check_fleet_run(sc, k, kinematics="constant", connect=None, profile=prof, fallback=None)
+    model = flight_or_constant(sc, flight)
+    prof = model.profile
+    check_fleet_run(sc, k, kinematics=model.kinematics, connect=None, profile=prof, fallback=None)
     for name in fleet_run_files(algo, k):
         check_new_file(out / name, force)
 
     # 1. learn and score exactly as the single-ferry run does (constant model)
     log(f"[1/5] training {algo} on {sc.name} (seed {seed})")
-    res = run_training(sc, algo, episodes=episodes, seed=seed, progress=progress)
+    res = run_training(sc, algo, episodes=episodes, seed=seed, progress=progress, flight=model)
     rss = peak_rss_mb()
-    rows, _ = compare(
-        sc, algo, res.extraction, seed=seed, laps=400, kinematics="constant", profile=prof,
-        with_greedy=True,
-    )  # fmt: skip
-    lb1 = lower_bound_under(sc, "constant", prof)
+    rows, _ = compare(sc, algo, res.extraction, seed=seed, laps=400, flight=model, with_greedy=True)
+    lb1 = model.lower_bound_s(sc)
     train = TrainReport(
         sc, algo, seed, "constant", res.extraction, rows, lb1, res.train_s, rss, res
     )

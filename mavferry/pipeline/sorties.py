@@ -33,7 +33,7 @@ import numpy as np
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import find_period
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import SITL_BATTERY_V, Kinematics, VehicleProfile
+from mavferry.core.vehicle import SITL_BATTERY_V, VehicleProfile
 from mavferry.dtn.timelines import Visit, compare_timelines
 from mavferry.link.driver import VehicleLink
 from mavferry.link.stub import LocalStub
@@ -59,6 +59,7 @@ from mavferry.pipeline.validate import (
     probe,
 )
 from mavferry.timing.cycles import analytic_ad_cycle
+from mavferry.timing.flight import FlightModel, flight_or_constant
 
 #: The pack ``run`` plans with when the scenario's vehicle declares none: the ArduCopter
 #: SITL quad's (issue 16), at :data:`~mavferry.core.vehicle.SITL_BATTERY_V`.
@@ -151,12 +152,10 @@ class PowerModelUse:
         }
 
 
-def power_model_use(
-    scenario: Scenario, profile: VehicleProfile, kinematics: Kinematics
-) -> PowerModelUse:
+def power_model_use(scenario: Scenario, flight: FlightModel) -> PowerModelUse:
     """The cruise speeds a plan of ``scenario`` uses the power model at (:class:`PowerModelUse`)."""
-    planned = profile.cruise_m_s(scenario.uav.speed_m_s)
-    flown = planned if kinematics == "multicopter" else scenario.uav.speed_m_s
+    planned = flight.profile.cruise_m_s(scenario.uav.speed_m_s)
+    flown = planned if flight.kinematics == "multicopter" else scenario.uav.speed_m_s
     return PowerModelUse(planned, flown)
 
 
@@ -187,16 +186,15 @@ def energy_summary(battery: RunBattery, power: PowerModelUse, scenario: Scenario
 
 def prepare_battery(
     scenario: Scenario,
-    profile: VehicleProfile,
+    flight: FlightModel,
     choice: BatteryChoice,
-    kinematics: Kinematics,
     log: Callable[[str], None],
 ) -> tuple[RunBattery, PowerModelUse, dict[str, Any]]:
     """``run``'s battery before it trains: the pack (:func:`run_battery`, logged), the power
     model's speeds (logged when extrapolated), the report's ``energy``; EnergyError (exit 2)
     when a node is out of the pack's reach, with what to change."""
-    bat = run_battery(profile, choice)
-    power = power_model_use(scenario, bat.profile, kinematics)
+    bat = run_battery(flight.profile, choice)
+    power = power_model_use(scenario, flight.with_profile(bat.profile))
     log(bat.line)
     if bat.source != "none":
         if power.extrapolated:
@@ -312,26 +310,24 @@ def specs_of_files(
     scenario: Scenario,
     missions: list[tuple[Mission, str]],
     *,
-    kinematics: Kinematics,
-    profile: VehicleProfile,
+    flight: FlightModel,
     radius_m: float = NODE_RADIUS_M,
 ) -> list[SortieSpec]:
     """Sortie files read back (``mavferry validate SCEN FILE...``): planned visits from
     their items, touchdown and energy as the planner has them."""
     out = []
+    profile = flight.profile
     cap = profile.capacity_wh
     for k, (mission, where) in enumerate(missions, start=1):
         labelled = _sortie_mission(mission, scenario, where=where, radius_m=radius_m)
         check_flyable(labelled, where=where)
         planned = planned_visits_for(
-            labelled, scenario, tol_m=radius_m, kinematics=kinematics, profile=profile,
-            max_items=MAX_PLANNED_ITEMS,
-        )  # fmt: skip
+            labelled, scenario, tol_m=radius_m, flight=flight, max_items=MAX_PLANNED_ITEMS
+        )
         check_flight_size(labelled, planned, where=where, laps=None)
         if not planned:
             raise MavferryError(f"{where}: the mission visits no node of {scenario.name}")
-        tl = timeline(labelled, speed_m_s=scenario.uav.speed_m_s, kinematics=kinematics,
-                      profile=profile)  # fmt: skip
+        tl = timeline(labelled, speed_m_s=scenario.uav.speed_m_s, flight=flight)
         energy = items_energy_wh(labelled, scenario, profile)
         check_energy(energy, profile, where=where, hint="refused before take-off")
         out.append(
@@ -341,7 +337,7 @@ def specs_of_files(
                 labelled,
                 tuple(v.node_id for v in planned),
                 tuple(v.done_s for v in planned),
-                touchdown_s(tl, kinematics, profile, scenario.uav.altitude_m),
+                touchdown_s(tl, flight, scenario.uav.altitude_m),
                 energy,
                 None if cap is None else 100.0 * (1.0 - energy / cap),
                 profile.downtime_s(energy),
@@ -375,8 +371,7 @@ def validate_sorties(
     speedup: float = 0.0,
     seed: int = 0,
     tolerance: float = 0.02,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
     connect_timeout_s: float = 15.0,
     idle_timeout_s: float = 15.0,
     wall_timeout_s: float = 900.0,
@@ -386,7 +381,7 @@ def validate_sorties(
     return fly_sorties(
         plan.scenario, specs_of_plan(plan, files), analytic_ad_s=plan.ad_s,
         connect=connect, speedup=speedup, seed=seed, tolerance=tolerance,
-        kinematics=kinematics, profile=profile, connect_timeout_s=connect_timeout_s,
+        flight=flight, connect_timeout_s=connect_timeout_s,
         idle_timeout_s=idle_timeout_s, wall_timeout_s=wall_timeout_s, on_visit=on_visit,
     )  # fmt: skip
 
@@ -400,8 +395,7 @@ def fly_sorties(
     speedup: float = 0.0,
     seed: int = 0,
     tolerance: float = 0.02,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
     connect_timeout_s: float = 15.0,
     idle_timeout_s: float = 15.0,
     wall_timeout_s: float = 900.0,
@@ -412,7 +406,8 @@ def fly_sorties(
     defaults to the analytic AD of these sorties repeated."""
     t_wall = time.monotonic()
     sc = sortie_scenario(sc)
-    vehicle = profile if profile is not None else sc.vehicle
+    model = flight_or_constant(sc, flight)
+    vehicle = model.profile
     plan_tl, starts = planned_timeline(sc, specs)
     flown: list[Visit] = []
     flights: list[SortieFlight] = []
@@ -423,8 +418,7 @@ def fly_sorties(
                     speedup=speedup,
                     home=(sc.home_lat_deg, sc.home_lon_deg, 0.0),
                     speed_m_s=sc.uav.speed_m_s,
-                    kinematics=kinematics,
-                    profile=vehicle,
+                    flight=model,
                     extra_args=("--battery-mah", f"{vehicle.battery_mah:g}")
                     if vehicle.battery_mah is not None
                     else (),
@@ -525,7 +519,7 @@ def fly_sorties(
         compared_delivery_flown=cmp.flown.delivery_ratio,
         tolerance=tolerance,
         legs=_legs(sc, plan_tl, flown, _ground_legs(specs)),
-        kinematics=kinematics,
+        kinematics=model.kinematics,
         flight_s=flown[-1].time_s - flown[0].time_s,
         wall_s=time.monotonic() - t_wall,
         notes=tuple(notes),

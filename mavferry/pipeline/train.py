@@ -20,7 +20,7 @@ from mavferry.core.errors import MavferryError
 from mavferry.core.io import dumps_json
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario, resolve_scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.core.vehicle import Kinematics
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel, matched_beta
 from mavferry.learners import registry
@@ -28,7 +28,7 @@ from mavferry.learners.common import CheckedExtraction, TrainResult, learned_ext
 from mavferry.pipeline import plots
 from mavferry.planners.compare import route_row
 from mavferry.planners.extract import Extraction
-from mavferry.timing.legs import lower_bound_under
+from mavferry.timing.flight import FlightModel, flight_model, flight_or_constant
 
 if TYPE_CHECKING:
     from mavferry.learners.fleet_td0 import FleetComparison
@@ -54,15 +54,16 @@ def run_training(
     episodes: int | None,
     seed: int,
     progress: bool,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel,
 ) -> TrainResult:
     """Train ``algo`` with its default config (``episodes`` overrides), with a tqdm bar on
-    stderr when ``progress``, on the step durations of ``kinematics`` (``profile``: the
-    multicopter's, default the scenario's ``[vehicle]``). Under multicopter β is
+    stderr when ``progress``, on the step durations of ``flight`` (the learners' environment
+    takes its kinematics and, under multicopter, its profile). Under multicopter β is
     :func:`matched_beta` of the config's (the same discount per average action as under
     constant velocity)."""
     learner = registry.get(algo)
+    kinematics = flight.kinematics
+    profile = None if kinematics == "constant" else flight.profile
     bar: Any = None
     if progress:
         from tqdm import tqdm
@@ -96,30 +97,23 @@ def run_training(
             bar.close()
 
 
-def polish(
-    scenario: Scenario,
-    route: Route,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
-) -> Route:
-    """Local search on the analytic AD (under ``kinematics``) from ``route`` (``--polish``)."""
+def polish(scenario: Scenario, route: Route, flight: FlightModel) -> Route:
+    """Local search on the analytic AD (under ``flight``) from ``route`` (``--polish``)."""
     from mavferry.planners.baselines import local_search
     from mavferry.timing.search import best_cycle_under
 
     max_len = max(2 * scenario.n + 2, len(route))
-    if kinematics != "constant":
+    if flight.kinematics != "constant":
         return best_cycle_under(
-            scenario, kinematics, starts=[route], profile=profile, max_len=max_len,
-            exhaustive_limit=0, restarts=0,
-        )  # fmt: skip
+            scenario, flight, starts=[route], max_len=max_len, exhaustive_limit=0, restarts=0
+        )
     _, idx = local_search(scenario, route.validate(scenario), max_len=max_len)
     return Route.from_indices(scenario, idx).canonical()
 
 
 def baseline_plans(
     scenario: Scenario,
-    kinematics: Kinematics,
-    profile: VehicleProfile | None,
+    flight: FlightModel,
     *,
     learned: Route | None = None,
     with_greedy: bool = False,
@@ -132,15 +126,13 @@ def baseline_plans(
     if with_greedy:
         plans["greedy"] = greedy(scenario)
     plans["best-cycle"] = best_cycle(scenario)
-    if kinematics == "multicopter":
+    if flight.kinematics == "multicopter":
         from mavferry.timing.search import best_cycle_under
 
         starts = list(plans.values())
         if learned is not None and set(learned.nodes) == set(scenario.ids):
             starts.append(learned)
-        plans["best-cycle-mc"] = best_cycle_under(
-            scenario, kinematics, starts=starts, profile=profile
-        )
+        plans["best-cycle-mc"] = best_cycle_under(scenario, flight, starts=starts)
     return plans
 
 
@@ -261,24 +253,22 @@ def compare(
     *,
     seed: int,
     laps: int,
-    kinematics: Kinematics,
-    profile: VehicleProfile | None,
+    flight: FlightModel,
     polish_route: bool = False,
     with_greedy: bool = False,
 ) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
     """Rows of the learned route (first), its polished version and the baselines."""
-    row_kw: dict[str, Any] = {"seed": seed, "laps": laps, "kinematics": kinematics,
-                              "profile": profile}  # fmt: skip
+    row_kw: dict[str, Any] = {"seed": seed, "laps": laps, "flight": flight}
     route = extraction.route
     rows = [route_row(scenario, algo, route, **row_kw) | learned_mark(extraction)]
     polished = None
     if polish_route and not rows[0].get("missing"):
         polished = route_row(
-            scenario, f"{algo}+local-search", polish(scenario, route, kinematics, profile),
+            scenario, f"{algo}+local-search", polish(scenario, route, flight),
             **row_kw,
         )  # fmt: skip
         rows.append(polished)
-    plans = baseline_plans(scenario, kinematics, profile, learned=route, with_greedy=with_greedy)
+    plans = baseline_plans(scenario, flight, learned=route, with_greedy=with_greedy)
     rows += [route_row(scenario, name, plan, **row_kw) for name, plan in plans.items()]
     return rows, polished
 
@@ -290,25 +280,24 @@ def train_and_compare(
     episodes: int | None = None,
     seed: int = 0,
     laps: int = 400,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
     polish_route: bool = False,
     progress: bool = False,
 ) -> TrainReport:
-    """Train ``algo`` on ``scenario`` and score its route against the baselines."""
-    prof = None if kinematics == "constant" else profile
+    """Train ``algo`` on ``scenario`` and score its route against the baselines, under
+    ``flight`` (default: constant, the scenario's ``[vehicle]``)."""
+    flight = flight_or_constant(scenario, flight)
     res = run_training(
-        scenario, algo, episodes=episodes, seed=seed, progress=progress,
-        kinematics=kinematics, profile=prof,
-    )  # fmt: skip
+        scenario, algo, episodes=episodes, seed=seed, progress=progress, flight=flight
+    )
     rss = peak_rss_mb()
     rows, polished = compare(
-        scenario, algo, res.extraction, seed=seed, laps=laps, kinematics=kinematics,
-        profile=profile, polish_route=polish_route,
+        scenario, algo, res.extraction, seed=seed, laps=laps, flight=flight,
+        polish_route=polish_route,
     )  # fmt: skip
     return TrainReport(
-        scenario, algo, seed, kinematics, res.extraction, rows,
-        lower_bound_under(scenario, kinematics, profile), res.train_s, rss, res, polished,
+        scenario, algo, seed, flight.kinematics, res.extraction, rows,
+        flight.lower_bound_s(scenario), res.train_s, rss, res, polished,
     )  # fmt: skip
 
 
@@ -362,21 +351,21 @@ def reextract_and_compare(
     seed: int = 0,
     laps: int = 400,
     kinematics: Kinematics | None = None,
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
     polish_route: bool = False,
 ) -> TrainReport:
-    """``train --load``: the saved model's route for ``scenario``, scored like a new one.
-    ``kinematics`` None: the model's own; ``profile`` None: the model's own profile."""
+    """``train --load``: the saved model's route for ``scenario``, scored like a new one,
+    under ``flight``; None: ``kinematics`` (None: the model's own) for the model's profile."""
     extraction, model = saved.extract(scenario)
-    kin: Kinematics = kinematics or model.kinematics
-    prof = profile if profile is not None else (model.profile if kin == model.kinematics else None)
+    if flight is None:
+        flight = flight_model(kinematics or model.kinematics, model.flight.profile)
     rows, polished = compare(
-        scenario, saved.algo, extraction, seed=seed, laps=laps, kinematics=kin, profile=prof,
+        scenario, saved.algo, extraction, seed=seed, laps=laps, flight=flight,
         polish_route=polish_route,
     )  # fmt: skip
     return TrainReport(
-        scenario, saved.algo, seed, kin, extraction, rows,
-        lower_bound_under(scenario, kin, prof), saved.train_s, peak_rss_mb(), None, polished,
+        scenario, saved.algo, seed, flight.kinematics, extraction, rows,
+        flight.lower_bound_s(scenario), saved.train_s, peak_rss_mb(), None, polished,
     )  # fmt: skip
 
 

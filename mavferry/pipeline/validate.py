@@ -49,7 +49,7 @@ from mavferry.link.stub import LocalStub
 from mavferry.mission.checks import MAX_PLANNED_ITEMS, check_flight_size, check_flyable, check_lap
 from mavferry.mission.items import Mission, mavlink
 from mavferry.mission.visits import PlannedVisit, as_timeline, label_nodes, planned_visits_for
-from mavferry.timing.legs import analytic_ad_under
+from mavferry.timing.flight import FlightModel, flight_model, flight_or_constant
 
 #: How far (m) a cycle waypoint may lie from its node by default.
 NODE_RADIUS_M = 5.0
@@ -323,17 +323,15 @@ def _plan(
     *,
     where: str,
     radius_m: float,
-    kinematics: Kinematics,
-    profile: VehicleProfile,
+    flight: FlightModel,
     laps: int | None,
     expect_route: Route | None,
 ) -> tuple[list[PlannedVisit], Route, int]:
     """The planned visits (the first ``laps`` laps), the lap's route and the laps planned;
     MavferryError (exit 2) for a lap or a flight validate cannot use."""
     planned = planned_visits_for(
-        labelled, scenario, tol_m=radius_m, kinematics=kinematics, profile=profile,
-        max_items=MAX_PLANNED_ITEMS,
-    )  # fmt: skip
+        labelled, scenario, tol_m=radius_m, flight=flight, max_items=MAX_PLANNED_ITEMS
+    )
     route = check_lap(planned, scenario, where=where, expect=expect_route)
     laps_planned = max(v.lap for v in planned)
     if laps is not None:
@@ -369,8 +367,8 @@ def validate_mission(
     wall_timeout_s: float = 900.0,
     stub_args: tuple[str, ...] = (),
     on_visit: Callable[[str, int, float], None] | None = None,
-    kinematics: Kinematics | None = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
+    auto_kinematics: bool = False,
     vehicle_params: bool = True,
     expect_route: Route | None = None,
 ) -> ValidationResult:
@@ -380,19 +378,20 @@ def validate_mission(
     up to rotation, when given) and the flight must be one validate finishes
     (:mod:`mavferry.mission.checks`).
 
-    ``kinematics`` is the timing model of the plan (None: chosen from the vehicle,
-    :func:`choose_kinematics`), with ``profile`` (default the scenario's ``[vehicle]``;
-    with ``connect`` and ``vehicle_params`` the vehicle's own parameters replace its
-    fields, :func:`probe`). A stub started here flies the same model and profile
-    (``--kinematics``, WPNAV_* flags; ``stub_args`` come last and win).
+    ``flight`` is the flight model of the plan (default: constant, the scenario's
+    ``[vehicle]``); with ``connect`` and ``vehicle_params`` the vehicle's own parameters
+    replace its profile's fields (:func:`probe`), and with ``auto_kinematics`` its timing law
+    is chosen from the vehicle (:func:`choose_kinematics`). A stub started here flies the
+    same model (``--kinematics``, WPNAV_* flags; ``stub_args`` come last and win).
     """
     t_wall = time.monotonic()
-    base = profile if profile is not None else scenario.vehicle
+    model = flight_or_constant(scenario, flight)
+    base = model.profile
     labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
     check_flyable(labelled, where=where)
     # the lap, its route and the flight's size are checked before anything is sent to a vehicle
-    _plan(labelled, scenario, where=where, radius_m=radius_m, kinematics=kinematics or "constant",
-          profile=base, laps=laps, expect_route=expect_route)  # fmt: skip
+    _plan(labelled, scenario, where=where, radius_m=radius_m, flight=model, laps=laps,
+          expect_route=expect_route)  # fmt: skip
 
     def visit_cb(seq: int, t: float) -> None:
         if on_visit is not None:
@@ -401,8 +400,6 @@ def validate_mission(
     notes: list[str] = []
     with contextlib.ExitStack() as stack:
         if connect is None:
-            kin: Kinematics = kinematics or "constant"
-            vehicle = base
             home = (scenario.home_lat_deg, scenario.home_lon_deg, 0.0)
             stub = stack.enter_context(
                 LocalStub(
@@ -410,8 +407,7 @@ def validate_mission(
                     home=home,
                     speed_m_s=scenario.uav.speed_m_s,
                     extra_args=stub_args,
-                    kinematics=kin,
-                    profile=vehicle,
+                    flight=model,
                 )
             )
             url, autopilot = stub.url, "sitl-stub (started by validate)"
@@ -420,12 +416,13 @@ def validate_mission(
         link = stack.enter_context(VehicleLink.connect(url, timeout=connect_timeout_s))
         if connect is not None:
             facts = probe(link, base, speed_m_s=scenario.uav.speed_m_s, read_params=vehicle_params)
-            kin, vehicle = choose_kinematics(kinematics, facts), facts.profile
+            kin = choose_kinematics(None if auto_kinematics else model.kinematics, facts)
+            model = flight_model(kin, facts.profile)
             autopilot = f"{facts.description} at {connect}"
             notes += facts.notes
         planned, route, laps_planned = _plan(
             labelled, scenario, where=where, radius_m=radius_m,
-            kinematics=kin, profile=vehicle, laps=laps, expect_route=expect_route,
+            flight=model, laps=laps, expect_route=expect_route,
         )  # fmt: skip
         lap_visits = len(route)
         cycle_seqs = {v.seq for v in planned}
@@ -458,13 +455,13 @@ def validate_mission(
         flown_ad_s=cmp.flown.ad_s,
         flown_ci95_s=cmp.flown.ci95_s,
         planned_ad_s=cmp.planned.ad_s,
-        analytic_ad_s=analytic_ad_under(scenario, route, kin, vehicle),
+        analytic_ad_s=model.ad(scenario, route),
         delivery_ratio=cmp.flown_flight.delivery_ratio,
         compared_delivery_planned=cmp.planned.delivery_ratio,
         compared_delivery_flown=cmp.flown.delivery_ratio,
         tolerance=tolerance,
         legs=_legs(scenario, plan_tl, flown, lap_visits),
-        kinematics=kin,
+        kinematics=model.kinematics,
         flight_s=flown[-1].time_s - flown[0].time_s,
         wall_s=time.monotonic() - t_wall,
         notes=tuple(notes),

@@ -13,9 +13,8 @@ from typing import Any
 from mavferry.core import limits
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.metrics import simulate_ad
-from mavferry.timing.legs import cycle_times, lower_bound_under
+from mavferry.timing.flight import FlightModel
 
 
 def route_row(
@@ -25,13 +24,13 @@ def route_row(
     *,
     seed: int,
     laps: int,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel,
 ) -> dict[str, Any]:
-    """Analytic AD, simulated AD with CI, and lap figures of one route under ``kinematics``
-    (``profile``: the multicopter's, default the scenario's ``[vehicle]``). A route that
-    misses nodes: infinite AD, no simulation, ``missing`` lists the nodes it never visits."""
-    times = cycle_times(scenario, kinematics, profile)
+    """Analytic AD, simulated AD with CI, and lap figures of one route under ``flight``.
+    A route that misses nodes: infinite AD, no simulation, ``missing`` lists the nodes it
+    never visits."""
+    times = flight.cycles(scenario)
+    kinematics = flight.kinematics
     missing = [k for k in scenario.ids if k not in route.nodes]
     if missing:
         return {
@@ -52,7 +51,7 @@ def route_row(
     ad = times.ad(idx)
     used = sim_laps_within_budget(scenario.total_rate * float(legs.sum()), laps)
     sim = simulate_ad(scenario, route, laps=used, seed=seed, leg_durations_s=list(legs))
-    lb = lower_bound_under(scenario, kinematics, profile)
+    lb = flight.lower_bound_s(scenario)
     return {
         "name": label,
         "route": list(route.nodes),

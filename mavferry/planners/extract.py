@@ -29,7 +29,6 @@ from mavferry.core.route import Route, best_window, find_period
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.metrics import analytic_ad_idx
 from mavferry.dtn.model import FerryModel
-from mavferry.timing.legs import cycle_times
 
 #: A greedy policy: (waiting N×N, aboard N, position) → next node index (≠ position);
 #: under a multicopter model it is called with the previous node (or None) as a 4th argument.
@@ -121,7 +120,7 @@ def _extract_one(
     n = scenario.n
     seq = rollout(model, policy, start=start, steps=steps)
     legs, rates = scenario.leg_time_s, scenario.rate_matrix
-    times = cycle_times(scenario, model.kinematics, model.profile) if model.multicopter else None
+    times = model.flight.cycles(scenario) if model.multicopter else None
 
     def score(idx: list[int]) -> float:
         if times is not None:

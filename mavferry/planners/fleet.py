@@ -33,7 +33,6 @@ import numpy as np
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.fleet import (
     FleetError,
     FleetPlan,
@@ -42,14 +41,13 @@ from mavferry.dtn.fleet import (
     commensurate,
     fleet_ad,
     fleet_lower_bound_s,
-    lap_times_s,
     plan_legs_s,
     simulate_fleet_ad,
 )
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.planners.baselines import best_cycle, tsp
 from mavferry.planners.compare import sim_laps_within_budget
-from mavferry.timing.legs import analytic_ad_under, lap_time_under
+from mavferry.timing.flight import FlightModel, flight_or_constant
 from mavferry.timing.search import best_cycle_under, descend
 
 
@@ -75,11 +73,10 @@ def even_offsets(
     route: Route,
     scenario: Scenario,
     k: int,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> tuple[float, ...]:
-    """Ferry f starts f·L/K after ferry 0 on a route of lap L (under ``kinematics``)."""
-    lap = lap_time_under(scenario, route, kinematics, profile)
+    """Ferry f starts f·L/K after ferry 0 on a route of lap L (under ``flight``)."""
+    lap = flight_or_constant(scenario, flight).lap_s(scenario, route)
     return tuple(f * lap / k for f in range(k))
 
 
@@ -89,15 +86,14 @@ def shared_route(
     route: Route | None = None,
     *,
     strategy: str = "shared",
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> FleetPlan:
     """K ferries on one route (default: the single-ferry best cycle), even offsets of the
-    lap under ``kinematics``."""
+    lap under ``flight``."""
     check_fleet_size(scenario, k)
     r = best_cycle(scenario) if route is None else route
     r.validate(scenario)
-    return FleetPlan((r,) * k, even_offsets(r, scenario, k, kinematics, profile), strategy)
+    return FleetPlan((r,) * k, even_offsets(r, scenario, k, flight), strategy)
 
 
 def shared_search(
@@ -107,8 +103,7 @@ def shared_search(
     seed: int = 0,
     best: Route | None = None,
     max_evals: int = 3_000,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> Route:
     """The cycle that K ferries at even offsets fly best: steepest descent on the fleet
     referee's AD (:func:`mavferry.timing.search.descend`: insert / remove / replace a
@@ -125,8 +120,8 @@ def shared_search(
         if evals > max_evals:
             return math.inf
         r = Route.from_indices(scenario, idx)
-        plan = FleetPlan((r,) * k, even_offsets(r, scenario, k, kinematics, profile))
-        return fleet_ad(scenario, plan, kinematics=kinematics, profile=profile).ad_s
+        plan = FleetPlan((r,) * k, even_offsets(r, scenario, k, flight))
+        return fleet_ad(scenario, plan, flight=flight).ad_s
 
     starts = [
         r.validate(scenario) for r in (best or best_cycle(scenario, seed=seed), tsp(scenario))
@@ -147,8 +142,7 @@ def lock_periods(
     scenario: Scenario,
     plan: FleetPlan,
     *,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
     max_slowdown: float = MAX_SLOWDOWN,
 ) -> FleetPlan:
     """``plan`` with each route's cruise speed lowered so that every lap divides one common
@@ -157,7 +151,7 @@ def lock_periods(
 
     P = max_f m_f L_f, with L_f route f's lap at the scenario's speed and
     m_f = max(1, round(L_max / L_f)) the laps it flies per period; route f is slowed to
-    lap exactly P / m_f (bisection on its lap under ``kinematics``: a multicopter lap is
+    lap exactly P / m_f (bisection on its lap under ``flight``: a multicopter lap is
     not d/v). Why a speed and not a hold at the exchange node: ArduCopter truncates holds
     to whole seconds, and under ``multicopter`` a hold turns the corner into a stop and a
     restart (seconds more); a DO_CHANGE_SPEED value is a float. Laps already commensurate
@@ -166,14 +160,12 @@ def lock_periods(
     v0 = scenario.uav.speed_m_s
     # the speed flown: under multicopter a command above the cap flies at the cap, so the
     # slowdown is measured from there
-    p = profile if profile is not None else scenario.vehicle
-    v_top = v0 if kinematics == "constant" else min(v0, p.cap_m_s)
+    model = flight_or_constant(scenario, flight)
+    v_top = v0 if model.kinematics == "constant" else min(v0, model.profile.cap_m_s)
     idx = plan.indices(scenario)
 
     def lap_at(f: int, v: float) -> float:
-        from mavferry.timing.legs import cycle_times
-
-        return cycle_times(at_speed(scenario, v), kinematics, profile).lap_s(idx[f])
+        return model.lap_s(at_speed(scenario, v), idx[f])
 
     laps = [lap_at(f, v0) for f in range(plan.k)]
     if commensurate(laps):
@@ -210,8 +202,7 @@ def best_offsets(
     scenario: Scenario,
     plan: FleetPlan,
     *,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
     steps: int = 48,
     passes: int = 2,
     margin_s: float = PHASE_MARGIN_S,
@@ -227,10 +218,12 @@ def best_offsets(
     design), are returned as they are."""
     if plan.k == 1 or len(set(plan.routes)) == 1:
         return plan
-    kw: dict[str, Any] = {"kinematics": kinematics, "profile": profile}
+    kw: dict[str, Any] = {"flight": flight}
     if not fleet_ad(scenario, plan, **kw).periodic:
         return plan
-    laps = [float(x.sum()) for x in plan_legs_s(scenario, plan, kinematics, profile)]
+    laps = [
+        float(x.sum()) for x in plan_legs_s(scenario, plan, flight_or_constant(scenario, flight))
+    ]
 
     def robust(offsets: list[float], f: int) -> float:
         worst = -math.inf
@@ -258,16 +251,15 @@ def locked(
     scenario: Scenario,
     plan: FleetPlan,
     *,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> FleetPlan:
     """A plan of K different routes with its laps locked to one period
     (:func:`lock_periods`) and its phases chosen (:func:`best_offsets`); ' locked' is
     added to the strategy when either changed. One shared route is returned as is."""
     if plan.k == 1 or len(set(plan.routes)) == 1:
         return plan
-    out = lock_periods(scenario, plan, kinematics=kinematics, profile=profile)
-    out = best_offsets(scenario, out, kinematics=kinematics, profile=profile)
+    out = lock_periods(scenario, plan, flight=flight)
+    out = best_offsets(scenario, out, flight=flight)
     return replace(out, strategy=out.strategy + " locked") if out != plan else out
 
 
@@ -431,8 +423,7 @@ def partition(
     k: int,
     *,
     seed: int = 0,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> FleetPlan:
     """K groups by k-medoids, each ferry on its group's best cycle; exchange nodes chosen
     among the hub and tree topologies by fleet AD (module docstring). Under ``multicopter``
@@ -456,7 +447,7 @@ def partition(
                 )
         exch = ",".join(scenario.ids[x] for x, _ in topo.exchanges)
         plan = FleetPlan(tuple(routes), (0.0,) * k, f"partition ({topo.name.split()[0]} {exch})")
-        ad = fleet_ad(scenario, plan, kinematics=kinematics, profile=profile).ad_s
+        ad = fleet_ad(scenario, plan, flight=flight).ad_s
         if best is None or ad < best[0] - 1e-9:
             best = (ad, plan)
     if best is None:
@@ -470,15 +461,14 @@ def _shared_best(
     *,
     seed: int = 0,
     best: Route | None = None,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> FleetPlan:
     route = best_cycle(scenario, seed=seed) if best is None else best
-    if kinematics != "constant":  # the one-ferry best under the model, from the constant best
-        route = best_cycle_under(scenario, kinematics, starts=[route], profile=profile, seed=seed)
-    return shared_route(
-        scenario, k, route, strategy="shared", kinematics=kinematics, profile=profile
-    )
+    if (
+        flight is not None and flight.kinematics != "constant"
+    ):  # the model's best, from the constant one
+        route = best_cycle_under(scenario, flight, starts=[route], seed=seed)
+    return shared_route(scenario, k, route, strategy="shared", flight=flight)
 
 
 def _shared_tsp(
@@ -487,12 +477,9 @@ def _shared_tsp(
     *,
     seed: int = 0,
     best: Route | None = None,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> FleetPlan:
-    return shared_route(
-        scenario, k, tsp(scenario), strategy="shared-tsp", kinematics=kinematics, profile=profile
-    )
+    return shared_route(scenario, k, tsp(scenario), strategy="shared-tsp", flight=flight)
 
 
 def _partition(
@@ -501,15 +488,12 @@ def _partition(
     *,
     seed: int = 0,
     best: Route | None = None,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> FleetPlan:
     if k == 1:  # one group: the single-ferry best cycle
-        plan = _shared_best(
-            scenario, 1, seed=seed, best=best, kinematics=kinematics, profile=profile
-        )
+        plan = _shared_best(scenario, 1, seed=seed, best=best, flight=flight)
         return replace(plan, strategy="partition (one group)")
-    return partition(scenario, k, seed=seed, kinematics=kinematics, profile=profile)
+    return partition(scenario, k, seed=seed, flight=flight)
 
 
 def _shared_k(
@@ -518,23 +502,17 @@ def _shared_k(
     *,
     seed: int = 0,
     best: Route | None = None,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> FleetPlan:
-    kw: dict[str, Any] = {"kinematics": kinematics, "profile": profile}
+    kw: dict[str, Any] = {"flight": flight}
     if k == 1:  # one ferry: the single-ferry best cycle is the search's answer
         return replace(_shared_best(scenario, 1, seed=seed, best=best, **kw), strategy="shared-K")
     route = shared_search(scenario, k, seed=seed, best=best, **kw)
     return shared_route(scenario, k, route, strategy="shared-K", **kw)
 
 
-def _kin_kwargs(kinematics: Kinematics, profile: VehicleProfile | None) -> dict[str, Any]:
-    """The strategies' timing keywords: none under ``constant`` (every strategy's default)."""
-    return {} if kinematics == "constant" else {"kinematics": kinematics, "profile": profile}
-
-
-#: Fleet strategies by name: (scenario, K, seed=, best=the single-ferry best cycle if known
-#: [, kinematics=, profile=: the timing model, given only when not constant]) → FleetPlan.
+#: Fleet strategies by name: (scenario, K, seed=, best=the single-ferry best cycle if known,
+#: flight=the flight model, None: constant) → FleetPlan.
 FLEET_STRATEGIES: dict[str, Callable[..., FleetPlan]] = {
     "shared": _shared_best,
     "shared-tsp": _shared_tsp,
@@ -551,23 +529,22 @@ def fleet_row(
     seed: int,
     laps: int,
     plan_s: float = math.nan,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> dict[str, Any]:
     """One scored row: ``routes``, ``offsets_s``, ``ad_s``, simulated AD ± CI, ratios to the
     K-ferry lower bound and to the single-ferry best, planning time; every figure under
     ``kinematics`` (the lower bound is the constant model's, which no multicopter leg
     beats: v_eff ≤ v and corners only add time)."""
-    kw: dict[str, Any] = {"kinematics": kinematics, "profile": profile}
+    kw: dict[str, Any] = {"flight": flight}
     ref = fleet_ad(scenario, plan, **kw)
-    legs = lap_times_s(scenario, plan.indices(scenario), None, kinematics, profile)
+    legs = plan_legs_s(scenario, plan, flight_or_constant(scenario, flight))
     l_max = max(float(leg.sum()) for leg in legs)
     used = sim_laps_within_budget(scenario.total_rate * l_max, laps)
     sim = simulate_fleet_ad(scenario, plan, laps=used, seed=seed, **kw)
     lb = fleet_lower_bound_s(scenario, plan.k)
     return {
         **plan.to_json(),
-        "kinematics": kinematics,
+        "kinematics": flight_or_constant(scenario, flight).kinematics,
         "uavs": plan.k,
         "ad_s": ref.ad_s,
         "periodic": ref.periodic,
@@ -589,8 +566,7 @@ def compare_fleet(
     strategies: Sequence[str] = tuple(FLEET_STRATEGIES),
     seed: int = 0,
     laps: int = 200,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> list[dict[str, Any]]:
     """Every strategy's plan for K ferries, scored (:func:`fleet_row`), in ``strategies``
     order. The single-ferry best is the best cycle's analytic AD (under ``multicopter``:
@@ -600,12 +576,12 @@ def compare_fleet(
     t0 = time.perf_counter()
     best = best_cycle(scenario, seed=seed)
     best_s = time.perf_counter() - t0
-    if kinematics == "constant":
+    if flight is None or flight.kinematics == "constant":
         single = analytic_ad(scenario, best)
     else:
-        best_kin = best_cycle_under(scenario, kinematics, starts=[best], profile=profile, seed=seed)
-        single = analytic_ad_under(scenario, best_kin, kinematics, profile)
-    kin_kw = _kin_kwargs(kinematics, profile)
+        best_kin = best_cycle_under(scenario, flight, starts=[best], seed=seed)
+        single = flight.ad(scenario, best_kin)
+    kin_kw: dict[str, Any] = {"flight": flight}
     rows = []
     for name in strategies:
         t0 = time.perf_counter()
@@ -622,7 +598,7 @@ def compare_fleet(
         )
         rows.append(
             fleet_row(scenario, plan, single_best_s=single, seed=seed, laps=laps, plan_s=dt,
-                      kinematics=kinematics, profile=profile)
+                      flight=flight)
         )  # fmt: skip
     return rows
 
@@ -648,8 +624,7 @@ def plan_from_text(
     k: int,
     route_text: str,
     *,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> FleetPlan:
     """``--route`` for K ferries: one route shared at even offsets (of its lap under
     ``kinematics``), or K routes separated by ';' at offset 0 (hand-overs at shared nodes;
@@ -659,7 +634,7 @@ def plan_from_text(
         r.indices(scenario)
     if len(routes) == 1:
         routes[0].validate(scenario)
-        offsets = even_offsets(routes[0], scenario, k, kinematics, profile)
+        offsets = even_offsets(routes[0], scenario, k, flight)
         return FleetPlan((routes[0],) * k, offsets, "shared")
     if len(routes) != k:
         raise MavferryError(f"--route gives {len(routes)} routes for --uavs {k} (one, or {k})")
@@ -674,20 +649,19 @@ def best_or_given_plan(
     route_text: str | None,
     *,
     seed: int = 0,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
+    flight: FlightModel | None = None,
 ) -> FleetPlan:
     """The plan ``compile --uavs K`` compiles: :func:`plan_from_text` of ``--route``, else
-    the fleet strategy with the lowest AD (both under ``kinematics``). A plan of K
+    the fleet strategy with the lowest AD (both under ``flight``). A plan of K
     different routes is flown :func:`locked` (laps locked to one period, phases chosen):
     the missions then keep the hand-over phase the plan scored. Without ``--route``, a
     strategy whose laps cannot be locked is no candidate; a given one is refused."""
-    lock: dict[str, Any] = {"kinematics": kinematics, "profile": profile}
+    lock: dict[str, Any] = {"flight": flight}
     if route_text is not None:
-        plan = plan_from_text(scenario, k, route_text, kinematics=kinematics, profile=profile)
+        plan = plan_from_text(scenario, k, route_text, flight=flight)
         return locked(scenario, plan, **lock)
     best = best_cycle(scenario, seed=seed)
-    kw = _kin_kwargs(kinematics, profile)
+    kw: dict[str, Any] = {"flight": flight}
     plans, refused = [], []
     for name in FLEET_STRATEGIES:
         try:

@@ -13,20 +13,17 @@ total within 0.1 %; charging only d/v gave −6.7 %). The take-off and the landi
 have their own figures (:meth:`VehicleProfile.takeoff_energy_j`,
 :meth:`VehicleProfile.land_energy_j`). Energy always follows the multicopter
 timing, whatever the plan's ``--kinematics``: the battery belongs to the real
-vehicle, and the constant model's point mass is not what drains it.
+vehicle, and the constant model's point mass is not what drains it. The energy of a
+cycle is :meth:`mavferry.timing.flight.FlightModel.cycle_energy`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
-from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import VehicleProfile
-from mavferry.timing.legs import LegTiming, cycle_times
+from mavferry.timing.legs import LegTiming
 
 #: Joules per watt-hour.
 J_PER_WH = 3600.0
@@ -44,27 +41,6 @@ def leg_energy_j(profile: VehicleProfile, leg: LegTiming) -> float:
 def hover_energy_j(profile: VehicleProfile, seconds: float) -> float:
     """Energy of a hold of ``seconds`` (J)."""
     return profile.hover_power_w * max(0.0, seconds)
-
-
-def cycle_leg_energy_wh(
-    scenario: Scenario, idx: Sequence[int], profile: VehicleProfile | None = None
-) -> np.ndarray:
-    """(m,) energy of leg k of the cycle ``idx`` flown forever (visit k → visit k+1), in Wh,
-    on the multicopter durations of :class:`~mavferry.timing.legs.CycleTimes` (holds included)."""
-    p = profile if profile is not None else scenario.vehicle
-    times = cycle_times(scenario, "multicopter", profile)
-    arr = np.asarray(idx, dtype=np.intp)
-    nxt = np.roll(arr, -1)
-    durations = times.durations_s(idx)
-    dist = scenario.distance_m[arr, nxt]
-    out = np.empty(len(arr))
-    for k in range(len(arr)):
-        d = float(dist[k])
-        v = p.cruise_m_s(scenario.uav.speed_m_s, d)
-        cruise_s = d / v if v > 0 else 0.0
-        lost_s = max(0.0, float(durations[k]) - cruise_s)
-        out[k] = (p.cruise_power_w(v) * cruise_s + p.hover_power_w * lost_s) / J_PER_WH
-    return out
 
 
 @dataclass(frozen=True)
@@ -92,21 +68,9 @@ class CycleEnergy:
         return self.usable_wh * J_PER_WH / self.mean_power_w
 
 
-def cycle_energy(
-    scenario: Scenario, idx: Sequence[int], profile: VehicleProfile | None = None
-) -> CycleEnergy:
-    """Energy per lap of the cycle ``idx`` and the pack it is drawn from."""
-    p = profile if profile is not None else scenario.vehicle
-    legs = cycle_leg_energy_wh(scenario, idx, profile)
-    lap_s = cycle_times(scenario, "multicopter", profile).lap_s(idx)
-    return CycleEnergy(float(legs.sum()), lap_s, p.capacity_wh, p.usable_wh)
-
-
 __all__ = [
     "J_PER_WH",
     "CycleEnergy",
-    "cycle_energy",
-    "cycle_leg_energy_wh",
     "hover_energy_j",
     "leg_energy_j",
 ]

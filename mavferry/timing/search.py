@@ -20,8 +20,7 @@ import numpy as np
 
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile
-from mavferry.timing.legs import cycle_times
+from mavferry.timing.flight import FlightModel
 
 
 def _valid(idx: list[int], n: int) -> bool:
@@ -141,18 +140,17 @@ def search_cycles(
 
 def best_cycle_under(
     scenario: Scenario,
-    kinematics: Kinematics = "multicopter",
+    flight: FlightModel,
     *,
     starts: Sequence[Route] = (),
-    profile: VehicleProfile | None = None,
     max_len: int | None = None,
     exhaustive_limit: int = 20_000,
     restarts: int = 8,
     seed: int = 0,
 ) -> Route:
-    """The lowest-AD cycle found under ``kinematics`` (module docstring); deterministic."""
+    """The lowest-AD cycle found under ``flight`` (module docstring); deterministic."""
     n = scenario.n
-    ad = cycle_times(scenario, kinematics, profile).ad
+    ad = flight.cycles(scenario).ad
     cands = [r.validate(scenario) for r in starts] or [list(range(n))]
     cands += [c[::-1] for c in cands]
     best_val, best = search_cycles(
