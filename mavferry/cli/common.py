@@ -16,7 +16,9 @@ from typing import Any
 
 import typer
 from rich.console import Console
+from rich.status import Status
 from rich.table import Table
+from rich.text import Text
 
 from mavferry.core import io
 from mavferry.core.io import dumps_json
@@ -39,13 +41,26 @@ app.add_typer(bench_app, name="bench")
 
 #: Human output goes to stderr when --json owns stdout.
 #: Tables are not wrapped at 80 columns when output goes to a file or a pipe.
-console = Console(width=None if sys.stdout.isatty() else 160)
-err_console = Console(stderr=True, width=None if sys.stderr.isatty() else 160)
+#: Every string printed is literal (``markup=False, emoji=False``): mavferry prints user text
+#: (node ids, scenario and file names, log lines naming ``[vehicle]`` keys), and rich markup
+#: in it would crash (``[/]`` → MarkupError) or hide things (``[white on white]B[/]``). This
+#: is the one place that says so: tables' titles and cells, ``print`` and :func:`status`
+#: all render through these two consoles; styling is passed as ``style=``, never as markup.
+console = Console(width=None if sys.stdout.isatty() else 160, markup=False, emoji=False)
+err_console = Console(
+    stderr=True, width=None if sys.stderr.isatty() else 160, markup=False, emoji=False
+)
 
 
 def out_console(as_json: bool) -> Console:
     """The console for tables and progress: stderr under ``--json``, else stdout."""
     return err_console if as_json else console
+
+
+def status(text: str, con: Console | None = None) -> Status:
+    """A spinner on ``con`` (stderr by default) showing ``text`` literally (rich's spinner
+    would parse a string as markup whatever the console says)."""
+    return (con or err_console).status(Text(text))
 
 
 def emit_json(obj: dict[str, Any]) -> None:

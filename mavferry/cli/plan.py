@@ -6,7 +6,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, emit_json, err_console, out_console, table
+from mavferry.cli.common import app, emit_json, err_console, out_console, status, table
 from mavferry.cli.fleet import fleet_baselines, fleet_evaluate, fleet_size
 from mavferry.cli.options import (  # noqa: F401  (KinematicsChoice/Opt, with_vehicle: re-exported)
     DEFAULT_KINEMATICS,
@@ -208,7 +208,7 @@ def baselines(
     kin = kinematics_of(kinematics)
     routes = {}
     for k, (name, plan) in enumerate(BASELINES.items(), start=1):
-        with err_console.status(f"baselines: {name} ({k}/{len(BASELINES)}) on {sc.n} nodes"):
+        with status(f"baselines: {name} ({k}/{len(BASELINES)}) on {sc.n} nodes"):
             routes[name] = plan(sc)
     if kin == "multicopter":
         from mavferry.timing.search import best_cycle_under
