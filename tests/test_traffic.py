@@ -98,12 +98,12 @@ def test_parse_onoff_schedule_outages(tmp_path):
         (
             'model = "onoff"\nmean_on_s = 0\nmean_off_s = 1',
             "",
-            "traffic.mean_on_s = 0.0 must be > 0",
+            "traffic.mean_on_s = 0.0 is outside [1, 2.592e+06]",
         ),
         (
             'model = "onoff"\nmean_on_s = 1\nmean_off_s = -1',
             "",
-            "traffic.mean_off_s = -1.0 must be >= 0",
+            "traffic.mean_off_s = -1.0 is outside [0, 2.592e+06]",
         ),
         (ONOFF + "off_factor = 2", "", "traffic.off_factor = 2.0 is outside [0, 1]"),
         (ONOFF + "day_s = 5", "", "traffic.day_s applies only to model = 'schedule'"),
@@ -127,7 +127,7 @@ def test_parse_onoff_schedule_outages(tmp_path):
         (
             SCHEDULE.replace("factor = 0.5", "factor = -1"),
             "",
-            "traffic.periods[0].factor = -1.0 must be >= 0",
+            "traffic.periods[0].factor = -1.0 is outside [0, 100]",
         ),
         (
             SCHEDULE.replace("factor = 0.5", "facter = 1"),

@@ -35,7 +35,7 @@ def read_user_text(
     ``x.toml: no such scenario file``, ``x: is a directory, not a scenario file``,
     ``x: cannot read: Permission denied``, ``x: not UTF-8 text (byte 12)``. Only a
     regular file is read (a FIFO or ``/dev/zero`` is refused before any read, so it
-    can neither block nor fill memory), and at most ``max_bytes`` of it.
+    can neither block nor fill memory), and at most ``max_bytes`` of it; a leading byte-order mark is dropped.
     """
     try:
         # O_NONBLOCK: opening a FIFO with no writer must not wait for one
@@ -66,7 +66,7 @@ def read_user_text(
         os.close(fd)
     if len(raw) > max_bytes:  # grew while we read it
         raise error(f"{path}: is more than {max_bytes:,} bytes, the most a {what} file may have")
-    try:
-        return raw.decode("utf-8")
+    try:  # a leading byte-order mark (Windows editors write one) is not part of the text
+        return raw.decode("utf-8").removeprefix("\ufeff")
     except UnicodeDecodeError as exc:
         raise error(f"{path}: not UTF-8 text (byte {exc.start})") from None

@@ -29,6 +29,16 @@ MAX_HOLD_S = 3600.0
 #: One flow's message rate (``traffic``), msg/s.
 MAX_RATE_MSG_S = 100.0
 
+#: Traffic that changes (``[traffic] model``): the on/off sojourn means ``mean_on_s``
+#: (at least :data:`MIN_SOJOURN_S`) and ``mean_off_s`` (0 = Poisson), a schedule's
+#: ``day_s`` (at least :data:`MIN_DAY_S`), all at most :data:`MAX_TRAFFIC_S` (30 days),
+#: and a period's ``factor`` (and a source's within it) at most :data:`MAX_TRAFFIC_FACTOR`.
+#: Beyond them the long-run traffic underflows to 0 or the generator runs for ever.
+MIN_SOJOURN_S = 1.0
+MIN_DAY_S = 60.0
+MAX_TRAFFIC_S = 30 * 86_400.0
+MAX_TRAFFIC_FACTOR = 100.0
+
 #: Distance between any two nodes, and from home to any node, m.
 MAX_DISTANCE_M = 100_000.0
 

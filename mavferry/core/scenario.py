@@ -265,13 +265,20 @@ def _traffic_model(v: _Validator, data: dict[str, Any], ids: list[str]) -> Traff
             v.fail(f"traffic.{key}", f"applies only to model = {owner!r} (model is {model!r})")
     kw: dict[str, Any] = {"model": model}
     if model == "onoff":
-        kw["mean_on_s"] = v.number(tbl, "mean_on_s", "traffic.mean_on_s", positive=True)
-        kw["mean_off_s"] = v.number(tbl, "mean_off_s", "traffic.mean_off_s", nonneg=True)
+        kw["mean_on_s"] = v.number(
+            tbl, "mean_on_s", "traffic.mean_on_s", lo=limits.MIN_SOJOURN_S, hi=limits.MAX_TRAFFIC_S
+        )
+        kw["mean_off_s"] = v.number(
+            tbl, "mean_off_s", "traffic.mean_off_s", lo=0.0, hi=limits.MAX_TRAFFIC_S
+        )
         kw["off_factor"] = v.number(
             tbl, "off_factor", "traffic.off_factor", default=0.0, lo=0.0, hi=1.0
         )
     elif model == "schedule":
-        day = v.number(tbl, "day_s", "traffic.day_s", default=DAY_S, positive=True)
+        day = v.number(
+            tbl, "day_s", "traffic.day_s", default=DAY_S, lo=limits.MIN_DAY_S,
+            hi=limits.MAX_TRAFFIC_S,
+        )  # fmt: skip
         raw = tbl.get("periods")
         if not isinstance(raw, list) or not raw or not all(isinstance(p, dict) for p in raw):
             v.fail("traffic.periods", "is missing or not an array of tables ([[traffic.periods]])")
@@ -287,7 +294,9 @@ def _traffic_model(v: _Validator, data: dict[str, Any], ids: list[str]) -> Traff
                 v.fail(f"{where}.start_s", f"= {start} must be after the previous period's start")
             if start >= day:
                 v.fail(f"{where}.start_s", f"= {start} must be before day_s = {day}")
-            factor = v.number(p, "factor", f"{where}.factor", default=1.0, nonneg=True)
+            factor = v.number(
+                p, "factor", f"{where}.factor", default=1.0, lo=0.0, hi=limits.MAX_TRAFFIC_FACTOR
+            )
             factors = [factor] * len(ids)
             per = p.get("sources", {})
             if not isinstance(per, dict):
@@ -295,8 +304,9 @@ def _traffic_model(v: _Validator, data: dict[str, Any], ids: list[str]) -> Traff
             for node_id in per:
                 i = _node_ref(v, ids, node_id, f"{where}.sources.{node_id}")
                 factors[i] = factor * v.number(
-                    per, node_id, f"{where}.sources.{node_id}", nonneg=True
-                )
+                    per, node_id, f"{where}.sources.{node_id}", lo=0.0,
+                    hi=limits.MAX_TRAFFIC_FACTOR,
+                )  # fmt: skip
             periods.append(Period(start_s=start, factors=tuple(factors)))
         kw["day_s"] = day
         kw["periods"] = tuple(periods)
@@ -435,8 +445,10 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
     for k, raw in enumerate(nodes_raw):
         v.keys(raw, _NODE_KEYS, f"nodes[{k}]")
         node_id = v.string(raw, "id", f"nodes[{k}].id", max_chars=limits.MAX_ID_CHARS)
-        if node_id == "*" or "," in node_id or node_id.strip() != node_id:
-            v.fail(f"nodes[{k}].id", f"= {node_id!r} may not be '*', contain ',' or pad spaces")
+        if node_id == "*" or set(node_id) & set(",;") or node_id.strip() != node_id:
+            v.fail(  # ',' separates a route's ids, ';' a fleet's routes, '*' is every node
+                f"nodes[{k}].id", f"= {node_id!r} may not be '*', contain ',' or ';' or pad spaces"
+            )
         if node_id in seen:
             v.fail(f"nodes[{k}].id", f"= {node_id!r} duplicates nodes[{seen[node_id]}].id")
         seen[node_id] = k
@@ -505,6 +517,13 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         traffic=traffic,
         base=base,
     )
+    long_run = traffic.mean_factors(sc.n) @ np.asarray(sc.rate_matrix).sum(axis=1)
+    if not long_run > 0.0:  # every AD is a ratio over the long-run traffic
+        v.fail(
+            "traffic",
+            f"under model = {traffic.model!r} carries no messages in the long run (every "
+            "source's long-run factor times its rates is 0): there is nothing to ferry",
+        )
     lap_s = sum(float(sc.leg_time_s[k, (k + 1) % sc.n]) for k in range(sc.n))
     per_lap = sc.total_rate * lap_s
     if per_lap > limits.MAX_MESSAGES_PER_LAP:
