@@ -28,6 +28,7 @@ from mavferry.cli.plan import UavsOpt
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.vehicle import Kinematics
+from mavferry.mission.checks import check_flyable
 from mavferry.mission.formats import read_mission
 from mavferry.mission.sorties import check_energy, items_energy_wh
 from mavferry.pipeline.sorties import SortieFlight, fly_sorties, specs_of_files
@@ -141,6 +142,7 @@ def run_validation(
     profile = vehicle_profile(sc, wpnav_radius_m)
     mission = read_mission(mission_path)
     expect = Route.parse(expect_route) if expect_route is not None else None
+    check_flyable(mission, where=str(mission_path), laps=laps)  # before anything interprets it
     if laps is None:  # a pack that cannot fly the whole mission: refused, nothing uploaded
         hint = "refused before take-off (compile --sorties splits it)"
         check_energy(items_energy_wh(mission, sc, profile), profile, where=str(mission_path),

@@ -6,13 +6,17 @@ meant. These checks run on the items and on the planned visits (the DO_JUMP-
 interpreted timeline) *before* the upload, so that with ``--connect`` to a real
 vehicle a mission is rejected before it is flown, never after:
 
-- :func:`check_flyable`: speeds (DO_CHANGE_SPEED) and holds within the supported
-  range (:mod:`mavferry.core.limits`);
+- :func:`check_flyable`: first the structure, on the items alone and before anything
+  interprets them (the pre-flight energy estimate included: a repeat-forever DO_JUMP
+  would make it run for minutes): a repeat-forever DO_JUMP or more than
+  :data:`MAX_PLANNED_ITEMS` executed items need ``--fly-laps``; positions flown to are
+  in a frame relative to home and at an altitude in (0, ``MAX_ALTITUDE_M``] (the
+  timing model reads every altitude as above home); then speeds (DO_CHANGE_SPEED) and
+  holds within the supported range (:mod:`mavferry.core.limits`);
 - :func:`check_lap`: the first lap visits every node of the scenario, and is the
   ``--expect-route`` cycle when one is given (up to rotation);
-- :func:`check_flight_size`: a repeat-forever DO_JUMP (or a plan cut at
-  :data:`MAX_PLANNED_ITEMS` executed items) needs ``--fly-laps``; the visits and the planned
-  flight time stay within what validate flies.
+- :func:`check_flight_size`: the visits and the planned flight time stay within what
+  validate flies.
 """
 
 from __future__ import annotations
@@ -34,10 +38,70 @@ MAX_PLANNED_ITEMS = 4 * limits.MAX_VALIDATE_VISITS
 
 _HOLD_COMMANDS = (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME)
 
+#: Items the vehicle flies to at their altitude (LAND and RTL are not: they descend).
+_FLOWN_TO = frozenset(
+    {
+        mavlink.MAV_CMD_NAV_WAYPOINT,
+        mavlink.MAV_CMD_NAV_TAKEOFF,
+        mavlink.MAV_CMD_NAV_LOITER_TIME,
+        mavlink.MAV_CMD_NAV_LOITER_TURNS,
+        mavlink.MAV_CMD_NAV_LOITER_UNLIM,
+        mavlink.MAV_CMD_NAV_SPLINE_WAYPOINT,
+    }
+)
+#: The frames the timing model plans for: altitude above home.
+_RELATIVE_FRAMES = frozenset(
+    {mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
+)
 
-def check_flyable(mission: Mission, *, where: str) -> None:
-    """MavferryError (exit 2) for a DO_CHANGE_SPEED outside the supported speeds or a hold
-    longer than :data:`~mavferry.core.limits.MAX_HOLD_S`, naming the item."""
+
+def check_structure(mission: Mission, *, where: str, laps: int | None = None) -> None:
+    """MavferryError (exit 2) for a mission validate cannot plan, found on the items alone
+    (bounded work, nothing interpreted beyond :data:`MAX_PLANNED_ITEMS` items): without
+    ``laps``, a repeat-forever DO_JUMP or more executed items than that; a position flown
+    to in an absolute or terrain frame, or at an altitude outside (0, ``MAX_ALTITUDE_M``]."""
+    if laps is None:
+        forever = next(
+            (
+                seq
+                for seq, it in enumerate(mission.items)
+                if it.command == mavlink.MAV_CMD_DO_JUMP and it.param2 == JUMP_REPEAT_FOREVER
+            ),
+            None,
+        )
+        if forever is not None:
+            raise MavferryError(
+                f"{where}: item {forever} (MAV_CMD_DO_JUMP) repeats forever (repeat -1): give "
+                "--fly-laps K to fly K laps"
+            )
+        if len(execute(mission, max_items=MAX_PLANNED_ITEMS)) >= MAX_PLANNED_ITEMS:
+            raise MavferryError(
+                f"{where}: the mission executes more than {MAX_PLANNED_ITEMS:,} items; validate "
+                "plans at most that many (give --fly-laps K)"
+            )
+    for seq, item in enumerate(mission.items):
+        if seq == 0 or item.command not in _FLOWN_TO:
+            continue
+        name = command_name(item.command)
+        if item.frame not in _RELATIVE_FRAMES:
+            frame = mavlink.enums["MAV_FRAME"][item.frame].name
+            raise MavferryError(
+                f"{where}: item {seq} ({name}) frame = {frame}: validate plans altitudes above "
+                "home only (MAV_FRAME_GLOBAL_RELATIVE_ALT); an absolute or terrain altitude "
+                "would be flown as another height than planned"
+            )
+        if not 0.0 < item.alt_m <= limits.MAX_ALTITUDE_M:
+            raise MavferryError(
+                f"{where}: item {seq} ({name}) altitude = {item.alt_m:g} m is outside "
+                f"(0, {limits.MAX_ALTITUDE_M:g}] m above home, the altitudes validate flies"
+            )
+
+
+def check_flyable(mission: Mission, *, where: str, laps: int | None = None) -> None:
+    """MavferryError (exit 2), naming the item, for a mission whose structure validate cannot
+    plan (:func:`check_structure`, first), a DO_CHANGE_SPEED outside the supported speeds or
+    a hold longer than :data:`~mavferry.core.limits.MAX_HOLD_S`."""
+    check_structure(mission, where=where, laps=laps)
     for seq, item in enumerate(mission.items):
         if seq == 0:
             continue
@@ -89,28 +153,10 @@ def check_lap(
 def check_flight_size(
     mission: Mission, planned: Sequence[PlannedVisit], *, where: str, laps: int | None
 ) -> None:
-    """Refuse (exit 2) a flight validate would not finish: a repeat-forever DO_JUMP or a
-    cut plan without ``--fly-laps``, more than :data:`~mavferry.core.limits.MAX_VALIDATE_VISITS`
+    """Refuse (exit 2) a flight validate would not finish (the structure first:
+    :func:`check_structure`), more than :data:`~mavferry.core.limits.MAX_VALIDATE_VISITS`
     visits, or more than :data:`~mavferry.core.limits.MAX_VALIDATE_FLIGHT_S` of flight."""
-    if laps is None:
-        forever = next(
-            (
-                seq
-                for seq, it in enumerate(mission.items)
-                if it.command == mavlink.MAV_CMD_DO_JUMP and it.param2 == JUMP_REPEAT_FOREVER
-            ),
-            None,
-        )
-        if forever is not None:
-            raise MavferryError(
-                f"{where}: item {forever} (MAV_CMD_DO_JUMP) repeats forever (repeat -1): give "
-                "--fly-laps K to fly K laps"
-            )
-    if laps is None and len(execute(mission, max_items=MAX_PLANNED_ITEMS)) >= MAX_PLANNED_ITEMS:
-        raise MavferryError(
-            f"{where}: the mission executes more than {MAX_PLANNED_ITEMS:,} items; validate "
-            "plans at most that many (give --fly-laps K)"
-        )
+    check_structure(mission, where=where, laps=laps)
     if len(planned) > limits.MAX_VALIDATE_VISITS:
         raise MavferryError(
             f"{where}: the mission flies {len(planned):,} node visits; validate flies at most "
@@ -124,4 +170,10 @@ def check_flight_size(
         )
 
 
-__all__ = ["MAX_PLANNED_ITEMS", "check_flight_size", "check_flyable", "check_lap"]
+__all__ = [
+    "MAX_PLANNED_ITEMS",
+    "check_flight_size",
+    "check_flyable",
+    "check_lap",
+    "check_structure",
+]

@@ -389,7 +389,7 @@ def validate_mission(
     t_wall = time.monotonic()
     base = profile if profile is not None else scenario.vehicle
     labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
-    check_flyable(labelled, where=where)
+    check_flyable(labelled, where=where, laps=laps)
     # the lap, its route and the flight's size are checked before anything is sent to a vehicle
     _plan(labelled, scenario, where=where, radius_m=radius_m, kinematics=kinematics or "constant",
           profile=base, laps=laps, expect_route=expect_route)  # fmt: skip

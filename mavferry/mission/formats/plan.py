@@ -14,7 +14,9 @@ DO_JUMP targets: in a ``.plan`` a DO_JUMP's ``param1`` is the target's
 ``doJumpId``, in ``.waypoints`` and on the wire it is a seq number. QGC writes
 ``doJumpId`` = the item's seq at save time (1 for the first item after home),
 and so does this writer; the reader maps ids back to seqs by looking the id up,
-so files whose ids are not their seqs (edited in QGC) load right too.
+so files whose ids are not their seqs (edited in QGC) load right too. Two items with
+one ``doJumpId`` are refused, as is a DO_JUMP to an id no item has (either would upload
+a mission that jumps somewhere the file does not say).
 """
 
 from __future__ import annotations
@@ -168,7 +170,14 @@ def loads(text: str, path: str = "<text>") -> Mission:
         )
         wheres.append(f"{path}: {where}")
         if "doJumpId" in raw:
-            ids[r.integer(raw["doJumpId"], f"{where}.doJumpId")] = k + 1
+            item_id = r.integer(raw["doJumpId"], f"{where}.doJumpId")
+            if item_id in ids:  # a DO_JUMP to it would have two targets
+                r.fail(
+                    f"{where}.doJumpId",
+                    f"= {item_id} duplicates mission.items[{ids[item_id] - 1}].doJumpId (each id names "
+                    "one item: a DO_JUMP to it would go to either)",
+                )
+            ids[item_id] = k + 1
     # DO_JUMP param1: doJumpId → seq.
     for seq, it in enumerate(items):
         if it.command == mavlink.MAV_CMD_DO_JUMP and seq > 0:

@@ -90,6 +90,9 @@ def loads(text: str, path: str = "<text>") -> Mission:
         seq, command = int(vals[0]), int(vals[3])
         if seq != len(items):
             raise MissionFileError(f"{where}: seq = {seq}, expected {len(items)} (in order from 0)")
+        for c in (1, 11):  # current, autocontinue: flags
+            if vals[c] not in (0, 1):
+                raise MissionFileError(f"{where}: {COLUMNS[c]} = {int(vals[c])} must be 0 or 1")
         if seq == 0 and command == 0:  # Mission Planner's home row
             command = mavlink.MAV_CMD_NAV_WAYPOINT
         if any(math.isinf(v) for v in vals[4:11]):
