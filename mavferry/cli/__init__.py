@@ -56,9 +56,15 @@ def main(argv: list[str] | None = None) -> None:
         _error(f"{where}{exc.format_message().rstrip('.')} (see `{path} --help`)")
         sys.exit(exc.exit_code)
     except (KeyboardInterrupt, Abort):
-        err_console.print("mavferry: interrupted", markup=False)
-        sys.exit(130)
+        _interrupted()
+    if code == 130:  # Typer turns a KeyboardInterrupt into Exit(130), silently
+        _interrupted()
     sys.exit(code if isinstance(code, int) else 0)
+
+
+def _interrupted() -> None:
+    err_console.print("mavferry: interrupted", markup=False)
+    sys.exit(130)
 
 
 def _error(message: str) -> None:

@@ -10,7 +10,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, check_new_file, emit_json, err_console, out_console, table
+from mavferry.cli.common import app, emit_json, err_console, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, vehicle_profile, warn_cap
 from mavferry.cli.options import (
     DEFAULT_ALGO,
@@ -26,6 +26,7 @@ from mavferry.cli.plan import UavsOpt
 from mavferry.cli.run_fleet import run_fleet_cmd
 from mavferry.cli.simulate import ControllerChoice, KnowledgeChoice
 from mavferry.cli.validate import AutoKinematicsOpt, auto_kinematics
+from mavferry.core.runfolder import claim_run_folder
 from mavferry.core.vehicle import Kinematics
 from mavferry.planners.compare import planner_label
 
@@ -170,8 +171,6 @@ def run_cmd(
             force=force, as_json=as_json, battery=battery.value,
         )  # fmt: skip
     out = out or default_out_dir(sc, algo, seed)
-    for name in run_files(algo):
-        check_new_file(out / name, force)
     con = out_console(as_json)
     if connect is not None:  # plan (and train) with the vehicle's own parameters (issue 13)
         facts = probe_url(connect, profile, speed_m_s=sc.uav.speed_m_s)
@@ -179,13 +178,17 @@ def run_cmd(
         for note in facts.notes:
             (err_console if as_json else con).print(f"note: {note}", markup=False)
     warn_cap(sc, profile, kin)
-    with flight_progress(enabled=True) as on_visit:
+    # the folder is taken first (one run at a time; an interrupted run's files are replaced)
+    with (
+        claim_run_folder(out, run_files(algo), force=force) as claim,
+        flight_progress(enabled=True) as on_visit,
+    ):
         rep = run(
             sc, out, algo=algo, seed=seed, episodes=episodes, laps=laps,
             end="land" if end is EndChoice.land else "rtl", connect=connect, speedup=speedup,
             tolerance=tolerance, kinematics=kin, profile=profile, scenario_arg=scenario,
             log=(lambda msg: print(msg, file=sys.stderr)) if as_json else _plain(con),
-            on_visit=on_visit, progress=True, force=force,
+            on_visit=on_visit, progress=True, force=force or claim.incomplete,
             fallback=None if fallback is None else "best-cycle",
             battery="none" if battery is BatteryChoice.none else "auto", adaptive=compare,
         )  # fmt: skip

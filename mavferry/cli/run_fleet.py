@@ -11,6 +11,7 @@ from typing import Literal
 import typer
 
 from mavferry.cli.common import emit_json, out_console, table
+from mavferry.core.runfolder import claim_run_folder
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import VehicleProfile
 
@@ -41,6 +42,7 @@ def run_fleet_cmd(
         check_fleet_run,
         fleet_out_dir,
         fleet_profile,
+        fleet_run_files,
         run_fleet,
     )
 
@@ -51,12 +53,13 @@ def run_fleet_cmd(
     )
     out = out or fleet_out_dir(sc, algo, seed, k)
     con = out_console(as_json)
-    rep = run_fleet(
-        sc, out, k, algo=algo, seed=seed, episodes=episodes, laps=laps, end=end,
-        speedup=speedup, tolerance=tolerance, profile=profile, scenario_arg=scenario_arg,
-        log=(lambda msg: print(msg, file=sys.stderr)) if as_json else (lambda msg: con.print(msg, markup=False)),
-        progress=True, force=force,
-    )  # fmt: skip
+    with claim_run_folder(out, fleet_run_files(algo, k), force=force) as claim:
+        rep = run_fleet(
+            sc, out, k, algo=algo, seed=seed, episodes=episodes, laps=laps, end=end,
+            speedup=speedup, tolerance=tolerance, profile=profile, scenario_arg=scenario_arg,
+            log=(lambda msg: print(msg, file=sys.stderr)) if as_json else (lambda msg: con.print(msg, markup=False)),
+            progress=True, force=force or claim.incomplete,
+        )  # fmt: skip
     if as_json:
         emit_json(rep.to_json())
     else:

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from mavferry.core.errors import MavferryError
-from mavferry.core.io import path_inside, safe_folder_name
+from mavferry.core.io import check_new_file, path_inside, safe_folder_name
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.mission.compiler import CompiledMission, compile_mission
@@ -344,8 +344,7 @@ def _run_sorties(
         for ext in ("waypoints", "plan")
     ]
     for name in names:
-        if (out / name).exists() and not force:
-            raise MavferryError(f"{out / name}: already exists (use --force to overwrite)")
+        check_new_file(out / name, force)
     for s in plan.sorties:
         for ext in ("waypoints", "plan"):
             write_mission(s.compiled, out / f"mission-s{s.number:0{width}d}.{ext}", force=True)
