@@ -158,12 +158,19 @@ def main(argv: list[str] | None = None) -> None:
         parser().error("--loss-pct must be within 0..100")
     from pymavlink import mavutil
 
+    from mavferry.core.errors import MavferryError
+    from mavferry.link.urls import check_listen_port_free
     from mavferry.mission.items import mavlink
     from sitl_stub.autopilot import Autopilot
     from sitl_stub.clock import SimClock
     from sitl_stub.serve import serve
     from sitl_stub.vehicle import Vehicle
 
+    try:  # pymavlink would share a UDP port another stub holds, silently
+        check_listen_port_free(args.connect)
+    except MavferryError as exc:
+        print(f"sitl-stub: error: {exc}", file=sys.stderr)
+        sys.exit(1)
     try:
         conn = mavutil.mavlink_connection(  # no dialect=: that would set mavutil's global one
             args.connect,

@@ -62,7 +62,7 @@ from mavferry.link.telemetry import (
     VehicleStatus,
     mode_name,
 )
-from mavferry.link.urls import check_connect_url
+from mavferry.link.urls import check_connect_url, check_listen_port_free
 from mavferry.mission.items import Mission, WireItem, from_wire, mavlink, to_wire
 
 
@@ -74,6 +74,7 @@ def open_connection(url: str, source_system: int, source_component: int, timeout
     from pymavlink import mavutil
 
     check_connect_url(url)
+    check_listen_port_free(url)
     try:
         # no ``dialect=`` argument: it would call mavutil.set_dialect() for the whole process
         conn = mavutil.mavlink_connection(
@@ -98,6 +99,10 @@ def open_connection(url: str, source_system: int, source_component: int, timeout
         conn.handle_eof = closed
         conn.handle_disconnect = closed
     return conn
+
+
+class LinkSilent(MavferryError):
+    """Nothing came from the vehicle for the link's ``silence_s`` (exit 1)."""
 
 
 class VehicleLink:
@@ -135,6 +140,10 @@ class VehicleLink:
         self.vehicle_type = mavlink.MAV_TYPE_GENERIC  # HEARTBEAT type of the target
         self.version: str | None = None  # AUTOPILOT_VERSION, once identify() got it
         self.attempts: list[str] = []  # why each retried operation was retried (latest op)
+        self.silence_s = math.inf
+        """An exchange gives up once nothing at all (heartbeats included) came from the
+        vehicle for this long: :meth:`connect` sets it to its ``timeout``."""
+        self.last_heard = time.monotonic()
 
     # ---- connecting -------------------------------------------------------------------------
     @classmethod
@@ -152,6 +161,7 @@ class VehicleLink:
         """Open ``url`` (pymavlink syntax) and wait for an autopilot heartbeat from compid 1."""
         conn = open_connection(url, source_system, source_component, timeout)
         link = cls(conn, (0, 0), url=url, timing=timing, drop_rate=drop_rate, seed=seed)
+        link.silence_s = timeout
         try:
             link._wait_heartbeat(timeout)
         except BaseException:
@@ -222,7 +232,20 @@ class VehicleLink:
             return None
         if self.drop_rate and self._rng.random() < self.drop_rate:
             return None
+        if self._from_target(m):
+            self.last_heard = time.monotonic()
         return m
+
+    def _check_heard(self, doing: str) -> None:
+        """:class:`LinkSilent` once nothing came from the vehicle for :attr:`silence_s`: a
+        vehicle that stopped (killed, rebooting, out of range) is not retried for minutes."""
+        quiet = time.monotonic() - self.last_heard
+        if quiet > self.silence_s:
+            raise LinkSilent(
+                f"the vehicle at {self.url} went silent during {doing}: nothing heard "
+                f"(heartbeats included) for {quiet:.1f} s (--timeout {self.silence_s:g})",
+                exit_code=1,
+            )
 
     def _from_target(self, m: Msg) -> bool:
         return (m.get_srcSystem(), m.get_srcComponent()) == self.target
@@ -265,7 +288,9 @@ class VehicleLink:
             machine.rtt_s = self.rtt_s  # what earlier exchanges on this link measured
         for out in machine.start(time.monotonic()):
             self._send(out)
+        doing = f"the {type(machine).__name__.removesuffix('Client').lower()} exchange"
         while not machine.done:
+            self._check_heard(doing)
             wait = min(0.05, max(0.0, machine.deadline - time.monotonic()))
             m = self._recv(wait)
             now = time.monotonic()
@@ -328,6 +353,8 @@ class VehicleLink:
             machine = make()
             try:
                 return self.run(machine)
+            except LinkSilent:
+                raise
             except MavferryError as exc:
                 why = transient_reason(machine, time.monotonic() - self.link_up_at, self.backoff)
                 if why is None or not delays:
@@ -341,6 +368,7 @@ class VehicleLink:
                     raise
                 self.attempts.append(why)
                 self.pump(delays.pop(0))
+                self._check_heard("a retry's back-off")
 
     def upload(self, mission: Mission) -> None:
         """Upload ``mission`` (seq 0 = home), retried with back-off on a transient refusal."""
@@ -493,6 +521,7 @@ class VehicleLink:
 __all__ = [
     "COPTER_MODES",
     "ItemReached",
+    "LinkSilent",
     "MissionCurrent",
     "Position",
     "StatusText",

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -145,9 +146,13 @@ class LocalStub:
         flight model), else None. Call it before :meth:`stop`: a stub we kill is no crash."""
         if self.proc is None or self.proc.poll() is None or self.proc.returncode == 0:
             return None
+        rc = self.proc.returncode
+        how = f"killed by {signal.Signals(-rc).name}" if rc < 0 else f"exit status {rc}"
         log = self.log()
         at = log.find("sitl-stub: crashed")
-        return (log[at:] if at >= 0 else log).rstrip() or f"exit status {self.proc.returncode}"
+        if at >= 0:
+            return f"{log[at:].rstrip()} ({how})"
+        return f"the stub exited ({how})"  # not its start-up banner, which says nothing here
 
     def __exit__(
         self,

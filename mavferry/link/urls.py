@@ -14,7 +14,9 @@ forms accepted here, each a one-line MavferryError (exit 2) when malformed:
 
 from __future__ import annotations
 
+import errno
 import re
+import socket
 import stat
 from pathlib import Path
 
@@ -60,4 +62,28 @@ def check_connect_url(url: str) -> str:
     return url
 
 
-__all__ = ["NETWORK_SCHEMES", "check_connect_url"]
+def check_listen_port_free(url: str) -> None:
+    """MavferryError (exit 1) when ``url`` listens on UDP (``udp:``/``udpin:``) at a port
+    another socket holds. pymavlink binds with SO_REUSEADDR, and on Linux two UDP sockets
+    that both set it share a port: a second stub or ground station would bind without an
+    error and steal the datagrams. A probe bind *without* SO_REUSEADDR fails on a port in use."""
+    scheme, _, rest = url.partition(":")
+    if scheme.lower() not in ("udp", "udpin"):
+        return
+    host, _, port_text = rest.rpartition(":")
+    host = host.strip("[]")
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    try:
+        with socket.socket(family, socket.SOCK_DGRAM) as probe:
+            probe.bind((host, int(port_text)))
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise MavferryError(
+                f"--connect {url}: UDP port {port_text} on {host} is already in use (another "
+                "sitl-stub, MAVProxy or ground station listens there): pick another port",
+                exit_code=1,
+            ) from None
+        # another failure (an address not of this machine) is the connection's to report
+
+
+__all__ = ["NETWORK_SCHEMES", "check_connect_url", "check_listen_port_free"]

@@ -43,7 +43,7 @@ from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.timelines import Visit, compare_timelines
-from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
+from mavferry.link.driver import ItemReached, StatusText, VehicleLink, VehicleStatus
 from mavferry.link.normalise import is_multirotor
 from mavferry.link.stub import LocalStub
 from mavferry.mission.checks import MAX_PLANNED_ITEMS, check_flight_size, check_flyable, check_lap
@@ -292,6 +292,7 @@ def fly(
     started = time.monotonic()
     armed_seen = False
     for ev in link.events(idle_timeout_s=idle_timeout_s):
+        _check_ground(ev, armed_seen, time.monotonic() - started, idle_timeout_s, reached)
         if isinstance(ev, ItemReached):
             if ev.seq in cycle_seqs:
                 reached.append((ev.seq, ev.time_s))
@@ -315,6 +316,27 @@ def fly(
                 exit_code=1,
             )
     return reached
+
+
+def _check_ground(
+    ev: object, armed_seen: bool, since_start_s: float, grace_s: float, reached: list[Any]
+) -> None:
+    """MavferryError (exit 1) for a flight that ended on the ground without saying so: the
+    vehicle reported an emergency (ArduCopter's ``Crash: Disarming`` is
+    MAV_SEVERITY_EMERGENCY), or no heartbeat showed it armed within ``grace_s`` of the
+    start (it disarmed at once: ArduCopter disarms a quad that does not take off)."""
+    if isinstance(ev, StatusText) and ev.severity <= mavlink.MAV_SEVERITY_ALERT:
+        raise MavferryError(
+            f"the vehicle reported {ev.text!r} (severity {ev.severity}) after "
+            f"{len(reached)} cycle waypoints: the flight is void",
+            exit_code=1,
+        )
+    if not armed_seen and since_start_s > grace_s:
+        raise MavferryError(
+            f"the vehicle did not show armed within {grace_s:g} s of the mission start "
+            "(disarmed on the ground: a crash, a failsafe or a refused take-off)",
+            exit_code=1,
+        )
 
 
 def _plan(

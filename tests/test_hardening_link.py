@@ -1,0 +1,136 @@
+"""Links that end: timeouts that hold, a dead stub named as such, ports in use (issue 25
+items 7 and 8).
+
+- ``upload --timeout 5`` against a stub killed mid-transfer gave up after 45.8 s (the
+  retries and back-offs of every exchange); now an exchange gives up once nothing at all
+  came from the vehicle for ``--timeout`` seconds;
+- validate whose own stub was killed reported the stub's start-up banner as the reason;
+- a ground side that sees a heartbeat but no armed vehicle after the start, or an
+  emergency STATUSTEXT (ArduCopter's ``Crash: Disarming``), waited for the wall timeout;
+- a second stub bound a UDP port another stub held and stole its datagrams.
+"""
+
+from __future__ import annotations
+
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from mavferry.cli import main
+from mavferry.core.errors import MavferryError
+from mavferry.core.geo import destination
+from mavferry.link.driver import LinkSilent, StatusText, VehicleLink, VehicleStatus
+from mavferry.link.stub import LocalStub, free_udp_port
+from mavferry.mission.items import Mission, MissionItem, mavlink
+from mavferry.pipeline.validate import _check_ground
+
+pytestmark = pytest.mark.sitl
+
+HOME = (41.3, -7.75, 0.0)
+
+
+def long_mission(n: int = 3000) -> Mission:
+    items = [MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_FRAME_GLOBAL,
+                         lat_deg=HOME[0], lon_deg=HOME[1])]  # fmt: skip
+    for k in range(n):
+        lat, lon = destination(HOME[0], HOME[1], k % 360, 100.0 + k % 50)
+        items.append(MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, lat_deg=lat, lon_deg=lon, alt_m=30))
+    return Mission(tuple(items))
+
+
+@pytest.fixture
+def doomed_stub():
+    """A stub the test kills (not the shared fixture's: its teardown reports a dead stub)."""
+    stub = LocalStub(speedup=0, home=HOME, idle_exit_s=20.0).start()
+    yield stub
+    stub.stop()
+    stub.log_path.unlink(missing_ok=True)
+
+
+def test_an_upload_to_a_stub_killed_mid_transfer_gives_up_near_the_timeout(doomed_stub):
+    stub = doomed_stub
+    timeout = 2.0
+    with VehicleLink.connect(stub.url, timeout=timeout) as link:
+        killed: list[float] = []
+
+        def kill() -> None:
+            assert stub.proc is not None
+            stub.proc.kill()
+            killed.append(time.monotonic())
+
+        timer = threading.Timer(0.3, kill)  # 3,000 items take the stub seconds to take
+        timer.start()
+        try:
+            with pytest.raises(LinkSilent, match=r"went silent during the upload exchange"):
+                link.upload(long_mission())
+        finally:
+            timer.join()
+        waited = time.monotonic() - killed[0]
+    assert killed, "the upload ended before the stub was killed"
+    assert waited < timeout + 2.0, f"gave up {waited:.1f} s after the stub died"
+
+
+def test_the_cli_upload_gives_up_near_its_timeout(doomed_stub, tmp_path, capsys):
+    from mavferry.mission.formats import write_mission
+
+    stub = doomed_stub
+    path = write_mission(long_mission(), tmp_path / "long.waypoints")
+    threading.Timer(1.0, lambda: stub.proc.kill() if stub.proc else None).start()
+    t0 = time.monotonic()
+    with pytest.raises(SystemExit) as exc:
+        main(["upload", str(path), "--connect", stub.url, "--timeout", "2"])
+    wall = time.monotonic() - t0
+    err = capsys.readouterr().err
+    assert exc.value.code == 1 and "went silent" in err and err.count("\n") == 1, err
+    assert wall < 1.0 + 2.0 + 3.0, f"{wall:.1f} s"
+
+
+def test_a_killed_stub_is_named_as_exited_not_by_its_banner():
+    stub = LocalStub(speedup=0, home=HOME).start()
+    assert stub.proc is not None
+    stub.proc.send_signal(signal.SIGKILL)
+    stub.proc.wait(timeout=5)
+    with pytest.raises(MavferryError) as exc:
+        stub.__exit__(None, None, None)
+    msg = str(exc.value)
+    assert "the stub exited (killed by SIGKILL)" in msg and "sitl-stub: sysid" not in msg
+
+
+def test_an_emergency_or_a_vehicle_never_armed_ends_the_flight():
+    with pytest.raises(MavferryError, match="reported 'Crash: Disarming'"):
+        _check_ground(StatusText(1.0, mavlink.MAV_SEVERITY_EMERGENCY, "Crash: Disarming"),
+                      True, 1.0, 15.0, [])  # fmt: skip
+    with pytest.raises(MavferryError, match="did not show armed within 15 s"):
+        _check_ground(VehicleStatus(1.0, "AUTO", False, 3), False, 15.5, 15.0, [])
+    # what a normal flight sees: PreArm texts are CRITICAL, not emergencies
+    _check_ground(StatusText(1.0, mavlink.MAV_SEVERITY_CRITICAL, "PreArm: EKF"), False, 1, 15, [])
+    _check_ground(VehicleStatus(1.0, "AUTO", True, 4), True, 100.0, 15.0, [])
+
+
+def test_a_second_stub_on_a_held_port_fails_with_a_clear_line(start_stub):
+    stub = start_stub(speedup=0, home=HOME)
+    proc = subprocess.run(
+        [sys.executable, "-m", "sitl_stub", "--connect", f"udpin:127.0.0.1:{stub.port}",
+         "--exit-idle-s", "2"],
+        capture_output=True, text=True, timeout=30,
+    )  # fmt: skip
+    assert proc.returncode == 1
+    assert f"UDP port {stub.port} on 127.0.0.1 is already in use" in proc.stderr
+    with VehicleLink.connect(stub.url, timeout=5) as link:  # the first one still answers
+        assert link.target == (1, 1)
+
+
+def test_connect_udpin_on_a_port_in_use_says_so(capsys):
+    port = free_udp_port()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as held:
+        held.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as pymavlink binds
+        held.bind(("127.0.0.1", port))
+        with pytest.raises(SystemExit) as exc:
+            main(["clear", "--connect", f"udpin:127.0.0.1:{port}", "--timeout", "1"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 1 and f"UDP port {port} on 127.0.0.1 is already in use" in err
