@@ -134,3 +134,49 @@ def test_connect_udpin_on_a_port_in_use_says_so(capsys):
             main(["clear", "--connect", f"udpin:127.0.0.1:{port}", "--timeout", "1"])
     err = capsys.readouterr().err
     assert exc.value.code == 1 and f"UDP port {port} on 127.0.0.1 is already in use" in err
+
+
+# ---- two ground stations (issue 25 item 9) -------------------------------------------------
+
+
+def _ring(k: int) -> Mission:
+    """A small mission whose waypoints depend on ``k`` (two different missions)."""
+    items = [
+        MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_FRAME_GLOBAL, lat_deg=HOME[0],
+                    lon_deg=HOME[1]),
+        MissionItem(mavlink.MAV_CMD_NAV_TAKEOFF, alt_m=20.0),
+    ]  # fmt: skip
+    for j in range(4):
+        lat, lon = destination(HOME[0], HOME[1], 90.0 * j + 10.0 * k, 300.0)
+        items.append(MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, lat_deg=lat, lon_deg=lon, alt_m=20))
+    items.append(
+        MissionItem(mavlink.MAV_CMD_DO_JUMP, mavlink.MAV_FRAME_MISSION, param1=2, param2=1)
+    )
+    items.append(MissionItem(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH))
+    return Mission(tuple(items))
+
+
+def test_a_mission_replaced_by_another_ground_station_voids_the_flight(start_stub):
+    from mavferry.pipeline.validate import fly, still_holds
+
+    stub = start_stub(speedup=100, home=HOME)
+    ours, theirs = _ring(0), _ring(1)
+    with (
+        VehicleLink.connect(stub.url, timeout=5) as link,
+        VehicleLink.connect(stub.url, timeout=5, source_system=200) as other,
+    ):
+        link.upload(ours)
+        link.verify(ours)
+        still_holds(link, ours, "after the start")  # nothing changed yet: passes
+        other.upload(theirs)  # the second station, between our verification and the start
+        with pytest.raises(MavferryError, match=r"after the start, the vehicle no longer holds"):
+            still_holds(link, ours, "after the start")
+        # and during the flight: the other station uploads while we fly
+        timer = threading.Timer(0.5, lambda: other.upload(theirs))
+        timer.start()
+        try:
+            with pytest.raises(MavferryError, match="the vehicle no longer holds the mission"):
+                fly(link, ours, cycle_seqs={2, 3, 4, 5}, max_visits=None, idle_timeout_s=10,
+                    wall_timeout_s=60)  # fmt: skip
+        finally:
+            timer.join()

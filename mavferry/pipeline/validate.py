@@ -287,6 +287,7 @@ def fly(
     link.verify(mission)
     link.request_telemetry(4.0, time_rate_hz=TIME_RATE_HZ)
     link.arm_and_start()
+    still_holds(link, mission, "after the start")
     last_seq = len(mission) - 1
     reached: list[tuple[int, float]] = []
     started = time.monotonic()
@@ -315,7 +316,28 @@ def fly(
                 f"({len(reached)} cycle waypoints reached)",
                 exit_code=1,
             )
+    still_holds(link, mission, "at the end of the flight")
     return reached
+
+
+def still_holds(link: VehicleLink, mission: Mission, when: str) -> None:
+    """MavferryError (exit 1) when the vehicle no longer holds ``mission``, the one verified
+    before the start: another ground station uploaded one in between, and the flight is not
+    the one planned. Checked by downloading it (:meth:`VehicleLink.verify`): MAVLink's plan
+    ids (MISSION_ACK ``opaque_id``, MISSION_CURRENT ``mission_id``) would say it in one
+    message, but neither pymavlink 2.4's ardupilotmega dialect nor ArduCopter 4.7's
+    MISSION_CURRENT carries them (docs/autopilot.md)."""
+    try:
+        link.verify(mission)
+    except MavferryError as exc:
+        if not str(exc).startswith("verify failed"):
+            raise
+        raise MavferryError(
+            f"{when}, the vehicle no longer holds the mission that was verified (another "
+            f"ground station uploaded one?): {str(exc).removeprefix('verify failed ')}; the "
+            "flight is void",
+            exit_code=1,
+        ) from None
 
 
 def _check_ground(
