@@ -43,7 +43,7 @@ from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.timelines import Visit, compare_timelines
-from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
+from mavferry.link.driver import ItemReached, StatusText, VehicleLink, VehicleStatus
 from mavferry.link.normalise import is_multirotor
 from mavferry.link.stub import LocalStub
 from mavferry.mission.checks import MAX_PLANNED_ITEMS, check_flight_size, check_flyable, check_lap
@@ -287,11 +287,13 @@ def fly(
     link.verify(mission)
     link.request_telemetry(4.0, time_rate_hz=TIME_RATE_HZ)
     link.arm_and_start()
+    still_holds(link, mission, "after the start")
     last_seq = len(mission) - 1
     reached: list[tuple[int, float]] = []
     started = time.monotonic()
     armed_seen = False
     for ev in link.events(idle_timeout_s=idle_timeout_s):
+        _check_ground(ev, armed_seen, time.monotonic() - started, idle_timeout_s, reached)
         if isinstance(ev, ItemReached):
             if ev.seq in cycle_seqs:
                 reached.append((ev.seq, ev.time_s))
@@ -314,7 +316,49 @@ def fly(
                 f"({len(reached)} cycle waypoints reached)",
                 exit_code=1,
             )
+    still_holds(link, mission, "at the end of the flight")
     return reached
+
+
+def still_holds(link: VehicleLink, mission: Mission, when: str) -> None:
+    """MavferryError (exit 1) when the vehicle no longer holds ``mission``, the one verified
+    before the start: another ground station uploaded one in between, and the flight is not
+    the one planned. Checked by downloading it (:meth:`VehicleLink.verify`): MAVLink's plan
+    ids (MISSION_ACK ``opaque_id``, MISSION_CURRENT ``mission_id``) would say it in one
+    message, but neither pymavlink 2.4's ardupilotmega dialect nor ArduCopter 4.7's
+    MISSION_CURRENT carries them (docs/autopilot.md)."""
+    try:
+        link.verify(mission)
+    except MavferryError as exc:
+        if not str(exc).startswith("verify failed"):
+            raise
+        raise MavferryError(
+            f"{when}, the vehicle no longer holds the mission that was verified (another "
+            f"ground station uploaded one?): {str(exc).removeprefix('verify failed ')}; the "
+            "flight is void",
+            exit_code=1,
+        ) from None
+
+
+def _check_ground(
+    ev: object, armed_seen: bool, since_start_s: float, grace_s: float, reached: list[Any]
+) -> None:
+    """MavferryError (exit 1) for a flight that ended on the ground without saying so: the
+    vehicle reported an emergency (ArduCopter's ``Crash: Disarming`` is
+    MAV_SEVERITY_EMERGENCY), or no heartbeat showed it armed within ``grace_s`` of the
+    start (it disarmed at once: ArduCopter disarms a quad that does not take off)."""
+    if isinstance(ev, StatusText) and ev.severity <= mavlink.MAV_SEVERITY_ALERT:
+        raise MavferryError(
+            f"the vehicle reported {ev.text!r} (severity {ev.severity}) after "
+            f"{len(reached)} cycle waypoints: the flight is void",
+            exit_code=1,
+        )
+    if not armed_seen and since_start_s > grace_s:
+        raise MavferryError(
+            f"the vehicle did not show armed within {grace_s:g} s of the mission start "
+            "(disarmed on the ground: a crash, a failsafe or a refused take-off)",
+            exit_code=1,
+        )
 
 
 def _plan(
@@ -388,7 +432,7 @@ def validate_mission(
     model = flight_or_constant(scenario, flight)
     base = model.profile
     labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
-    check_flyable(labelled, where=where)
+    check_flyable(labelled, where=where, laps=laps)
     # the lap, its route and the flight's size are checked before anything is sent to a vehicle
     _plan(labelled, scenario, where=where, radius_m=radius_m, flight=model, laps=laps,
           expect_route=expect_route)  # fmt: skip
