@@ -174,8 +174,11 @@ def test_stub_imports_only_geometry_timing_and_the_mission_model():
         "mavferry.core.geo",
         "mavferry.core.vehicle",
         "mavferry.timing.legs",
+        "mavferry.timing.flight",
         "mavferry.mission.items",
         "mavferry.link.protocol",
+        "mavferry.link.urls",  # the listen port checked free
+        "mavferry.core.errors",
         "mavferry.core.io",
     )  # fmt: skip  (io: --json's dumps_json)
     for path in (ROOT / "sitl_stub").rglob("*.py"):
