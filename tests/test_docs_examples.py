@@ -6,7 +6,8 @@ info string starts with ``console``; ``$ `` starts a command (a line ending in `
 on), the lines after it until the next ``$ `` are lines its output (stdout and stderr, as a
 terminal shows them) must contain, in that order, others allowed between them. In an
 expected line ``…`` stands for any text and runs of blanks match any blanks; a line ``...``
-only says that lines were left out. ``$ echo $?`` checks the exit status of the command
+only says that lines were left out (never a ``warning:`` line: an example shows every
+warning its command prints). ``$ echo $?`` checks the exit status of the command
 before it (otherwise every command must exit 0). The commands of one block run in turn in
 one fresh folder holding ``missions/`` (the bundled scenarios), through bash.
 
@@ -131,6 +132,17 @@ def missing_lines(expected: list[str], output: str) -> list[str]:
     return missing
 
 
+def hidden_warnings(expected: list[str], output: str) -> list[str]:
+    """The ``warning:`` lines of ``output`` that the example does not show: an example may
+    leave lines out, never a warning (the README's once hid two)."""
+    shown = [_pattern(e) for e in expected]
+    return [
+        line
+        for line in (" ".join(x.split()) for x in output.splitlines())
+        if line.startswith("warning:") and not any(p.fullmatch(line) for p in shown)
+    ]
+
+
 def run_block(block: Block, tmp_path: Path) -> None:
     (tmp_path / "missions").symlink_to(ROOT / "missions")
     env = os.environ | {
@@ -189,6 +201,9 @@ def test_matching_rules():
     assert missing_lines(["report: x.md (…)", "│ td0 │ A,B │ 96.20 │"], out) != []  # order
     assert missing_lines(["│ td0 │ A,B │ 96.21 │"], out) == ["│ td0 │ A,B │ 96.21 │"]
     assert missing_lines(["td0"], out) == ["td0"]  # a whole line, not a piece of one
+    warned = "warning: the speed is capped\nverdict: PASS\n"
+    assert hidden_warnings(["verdict: PASS"], warned) == ["warning: the speed is capped"]
+    assert hidden_warnings(["warning: the speed …", "verdict: PASS"], warned) == []
 
 
 def _commands_in_docs() -> list[tuple[str, list[str]]]:

@@ -105,7 +105,7 @@ def print_fleet(
         table(
             f"{scenario.name}: {k} ferries, average delay under {kin} timing (K-ferry lower "
             f"bound {lb:.2f} s)",
-            ["strategy", "routes", "offsets s", "AD s", "sim AD s (±95%)", "AD/LB_K", "AD/best_1"],
+            ["strategy", "routes", "phase s", "AD s", "sim AD s (±95%)", "AD/LB_K", "AD/best_1"],
             [
                 [
                     r["strategy"],

@@ -72,7 +72,7 @@ def run_fleet_cmd(
             table(
                 f"{sc.name}: {k} ferries, every strategy (LB_K {fl['lower_bound_s']:.2f} s, "
                 f"best₁ {fl['single_best']['ad_s']:.2f} s: {fl['single_best']['planner']})",
-                ["strategy", "routes", "offsets s", "AD s", "sim AD s (±95%)", "AD/LB_K",
+                ["strategy", "routes", "phase s", "AD s", "sim AD s (±95%)", "AD/LB_K",
                  "AD/best₁", "chosen"],
                 [
                     [

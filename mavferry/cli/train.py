@@ -239,7 +239,7 @@ def _print_fleet(rep: FleetComparison, as_json: bool, sim_laps: int) -> None:
         table(
             f"{rep.scenario.name}: td0 for {rep.uavs} ferries (seed {rep.seed}) vs the fleet "
             f"strategies, K-ferry lower bound LB_K {rep.lower_bound_s:.2f} s (direct flight + the least wait)",
-            ["strategy", "routes", "offsets s", "AD s", "sim AD s (±95%)", "AD/LB_K",
+            ["strategy", "routes", "phase s", "AD s", "sim AD s (±95%)", "AD/LB_K",
              "AD/best planner", "plan s"],
             [
                 [r["strategy"], " | ".join(",".join(x) for x in r["routes"]),

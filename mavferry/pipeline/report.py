@@ -609,9 +609,11 @@ def fleet_section(fl: dict[str, Any]) -> list[str]:
         "direct flight plus the least wait for a visit, so above the direct-flight bound of the "
         "one-ferry table), "
         f"best₁ the best single-ferry AD of this run ({single['planner']}, "
-        f"{single['ad_s']:.2f} s).",
+        f"{single['ad_s']:.2f} s). A ferry's *phase* is when, on the fleet clock, it completes "
+        "its first visit of its route's first node (modulo its lap); when to *start* each "
+        "vehicle is in the operator section and the flights table.",
         "",
-        "| strategy | routes | offsets s | AD s | sim AD s (±95 %) | AD / LB_K | AD / best₁ | chosen |",
+        "| strategy | routes | phase s | AD s | sim AD s (±95 %) | AD / LB_K | AD / best₁ | chosen |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in fl["strategies"]:
