@@ -8,7 +8,16 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import bench_app, emit_json, err_console, out_console, table
+from mavferry.core.errors import MavferryError
 from mavferry.core.scenario import resolve_scenario
+from mavferry.pipeline.adaptive_family import (
+    FAMILY_CHOICES,
+    FAMILY_CONTROLLERS,
+    FAMILY_HOURS,
+    FAMILY_TRAIN,
+    FAMILY_TRAIN_HOURS,
+    bench_family,
+)
 from mavferry.pipeline.simulate import BENCH_SCENARIOS, ONLINE_EPISODES, bench_adaptive, regime_rows
 
 
@@ -19,16 +28,75 @@ def bench_adaptive_cmd(
         typer.Argument(help="Scenario files or bundled names (default: the issue-18 set)."),
     ] = None,
     hours: Annotated[
-        float, typer.Option("--hours", help="Simulated flight per run (h).", min=0.01)
-    ] = 10.0,
+        float | None,
+        typer.Option(
+            "--hours", help="Simulated flight per run (h; default 10, with --family 3).", min=0.01
+        ),
+    ] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of traffic and training.", min=0)] = 0,
     online_episodes: Annotated[
         int,
         typer.Option("--online-episodes", help="td0: online TD(0) flights after training.", min=0),
     ] = ONLINE_EPISODES,
+    family_count: Annotated[
+        int,
+        typer.Option(
+            "--family",
+            help="Instead of scenarios: N generated on/off networks of family --seed (issue 26).",
+            min=0,
+        ),
+    ] = 0,
+    train: Annotated[
+        int, typer.Option("--train", help="--family: training members of rollout-ls.", min=1)
+    ] = FAMILY_TRAIN,
+    train_hours: Annotated[
+        float, typer.Option("--train-hours", help="--family: hours per training flight.", min=0.01)
+    ] = FAMILY_TRAIN_HOURS,
+    controllers: Annotated[
+        str,
+        typer.Option(
+            "--controllers",
+            help=f"--family: comma-separated, from {','.join(FAMILY_CHOICES)}.",
+        ),
+    ] = ",".join(FAMILY_CONTROLLERS),
     as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
 ) -> None:
-    """AD of fixed / replan / td0 under full, observed and beacons knowledge."""
+    """AD of fixed / replan / td0 under full, observed and beacons knowledge; with --family,
+    every controller's ratio to the oracle fixed cycle on N generated networks."""
+    if family_count:
+        if scenarios:
+            raise MavferryError("--family: generated networks, not scenario files (drop one)")
+        if online_episodes != ONLINE_EPISODES:
+            raise MavferryError("--online-episodes: not with --family")
+        res = bench_family(
+            seed=seed, count=family_count, hours=FAMILY_HOURS if hours is None else hours,
+            train=train, train_hours=train_hours,
+            controllers=tuple(c.strip() for c in controllers.split(",") if c.strip()),
+            progress=lambda what: err_console.print(f"  {what}", style="dim"),
+        )  # fmt: skip
+        if as_json:
+            emit_json(res)
+            return
+        con = out_console(as_json)
+        con.print(table(
+            f"Online controllers on {family_count} generated on/off networks (family {seed}, "
+            f"{res['hours']:g} h each; AD / oracle fixed cycle, 95 % CI of the paired batches)",
+            ["controller", "knowledge", "median", "worst (±95%)", "worst on", "above 1 beyond CI",
+             "delivery drop max", "decide ms mean/max"],
+            [[r["controller"], r["knowledge"], f"{r['median']:.3f}",
+              f"{r['worst']:.3f} ± {r['worst_ci95']:.3f}", r["worst_scenario"],
+              f"{r['above_1_beyond_ci']}/{r['members']}",
+              f"{100 * r['delivery_drop_max']:+.1f}%",
+              f"{r['decide_ms_mean']:.2f} / {r['decide_ms_max']:.1f}"] for r in res["summary"]],
+        ))  # fmt: skip
+        con.print(f"{res['wall_s']:.0f} s in all; rollout-ls trained on members "
+                  f"{res['train_members'][0]}-{res['train_members'][1]} ({res['train_s']:.0f} s)")  # fmt: skip
+        return
+    if train != FAMILY_TRAIN or train_hours != FAMILY_TRAIN_HOURS:
+        raise MavferryError("--train / --train-hours: only with --family")
+    if controllers != ",".join(FAMILY_CONTROLLERS):
+        raise MavferryError("--controllers: only with --family")
+    hours = 10.0 if hours is None else hours
     scs = [resolve_scenario(s) for s in (scenarios or list(BENCH_SCENARIOS))]
     rows = bench_adaptive(
         scs, hours=hours, seed=seed, online_episodes=online_episodes,

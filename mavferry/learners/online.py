@@ -18,6 +18,7 @@ import numpy as np
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.online import Belief, Knowledge, OnlineSim
 from mavferry.learners.td0 import TD0Agent
+from mavferry.planners.online import RolloutController
 
 
 class PolicyController:
@@ -131,4 +132,199 @@ def train_online(
     return agent
 
 
-__all__ = ["OnlineTD0Config", "PolicyController", "train_online"]
+#: Names of the features of :func:`rollout_features` (in order).
+ROLLOUT_FEATURES: tuple[str, ...] = (
+    "bias", "is_base", "leg_over_lap", "waiting_share", "aboard_share", "rate_share",
+    "age_over_lap", "first_visit_over_lap",
+)  # fmt: skip
+
+
+def rollout_features(
+    belief: Belief,
+    candidates: np.ndarray,
+    times: np.ndarray,
+    base: int,
+    lap_s: float,
+    last_visit_s: np.ndarray,
+) -> np.ndarray:
+    """(K, F) dimensionless features of each candidate next node k (:data:`ROLLOUT_FEATURES`):
+    whether k is the base cycle's next visit, the leg to k and the time since k was last
+    visited (in laps), k's share of the believed waiting messages, of the cargo and of the
+    believed generation rate, and the plan's first completion time in laps. Chosen to
+    describe where the rollout's model (constant believed rates, believed counts) is likely
+    wrong: stale beliefs (age), bursts (rate and waiting shares)."""
+    w = belief.waiting.sum(axis=1)
+    r = belief.rates.sum(axis=1)
+    tot_w, tot_a, tot_r = (
+        max(float(w.sum()), 1e-9),
+        max(float(belief.aboard.sum()), 1e-9),
+        max(float(r.sum()), 1e-9),
+    )
+    k = candidates
+    return np.stack([
+        np.ones(len(k)), (k == base).astype(float), times[:, 0] / lap_s, w[k] / tot_w,
+        belief.aboard[k] / tot_a, r[k] / tot_r, (belief.time_s - last_visit_s[k]) / lap_s,
+        times[:, 0] / lap_s,
+    ], axis=1)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class RolloutCorrection:
+    """A learned, multiplicative correction of the rollout's scores (issue 26).
+
+    The rollout (:class:`mavferry.planners.online.RolloutController`) predicts the cost
+    Ĵ(x, k) = E ∫₀^T N dt of each candidate k under its model; the flown cost differs
+    (the rates change within the horizon, the believed counts are wrong). This fits
+    y = J_flown / Ĵ − 1 ≈ φ(x, k) · w by ridge regression (:func:`fit_correction`) on
+    flights of training scenarios, per knowledge mode, and scores Ĵ (1 + φ · w): the
+    rollout's value corrected, never replaced; the controller still keeps the base cycle
+    unless a candidate wins by its margin."""
+
+    weights: tuple[float, ...]
+    samples: int
+    r2: float
+    """Share of the variance of y explained on the training data."""
+    trust: float = 0.005
+    """The correction of a score is at most this share of the smallest rollout cost: it can
+    tip a close decision, never override a clear one (a first, unclipped version drove the
+    ferry between two nodes and left most messages undelivered)."""
+
+    def __call__(self, features: np.ndarray, costs: np.ndarray) -> np.ndarray:
+        """The additive corrections Ĵ · φ · w (the bias, equal for every candidate, left
+        out), clipped to ± ``trust`` · min Ĵ."""
+        w = np.asarray(self.weights).copy()
+        w[0] = 0.0
+        cap = self.trust * float(np.min(np.abs(costs)))
+        return np.clip(costs * (features @ w), -cap, cap)
+
+    def to_json(self) -> dict[str, object]:
+        """Weights by feature name."""
+        return {"weights": dict(zip(ROLLOUT_FEATURES, self.weights, strict=True)),
+                "samples": self.samples, "r2": self.r2, "trust": self.trust}  # fmt: skip
+
+
+def fit_correction(
+    features: np.ndarray, targets: np.ndarray, ridge: float = 1e-2
+) -> RolloutCorrection:
+    """Ridge least squares w = (ΦᵀΦ + ρ n I)⁻¹ Φᵀ y (the bias column not penalised)."""
+    phi = np.asarray(features, dtype=float)
+    y = np.asarray(targets, dtype=float)
+    n, f = phi.shape
+    pen = ridge * n * np.eye(f)
+    pen[0, 0] = 0.0
+    w = np.linalg.solve(phi.T @ phi + pen, phi.T @ y)
+    resid = y - phi @ w
+    var = float(y.var())
+    r2 = 1.0 - float(resid.var()) / var if var > 0 else 0.0
+    return RolloutCorrection(tuple(float(x) for x in w), int(n), r2)
+
+
+class CorrectedRollout(RolloutController):
+    """The rollout controller with a learned correction of its scores (:class:`RolloutCorrection`):
+    score = Ĵ (1 + φ · w) (module docstring of :mod:`mavferry.planners.online` for Ĵ)."""
+
+    def __init__(self, rollout: RolloutController, correction: RolloutCorrection | None,
+                 name: str = "rollout-ls") -> None:  # fmt: skip
+        super().__init__(rollout.cycle, rollout.legs, horizon_laps=rollout.horizon_laps,
+                         margin=rollout.margin, name=name, mean_rates=rollout.mean_rates,
+                         relax_s=rollout.relax_s)  # fmt: skip
+        self.correction = correction
+        self._visit = np.zeros(0)
+        self.last_features = np.zeros((0, len(ROLLOUT_FEATURES)))
+
+    def reset(self, sim: OnlineSim) -> None:
+        """As the rollout, and forget the visit times."""
+        super().reset(sim)
+        self._visit = np.zeros(sim.n)
+
+    def features(
+        self, belief: Belief, candidates: np.ndarray, times: np.ndarray, base: int
+    ) -> np.ndarray:
+        """:func:`rollout_features` of the candidates."""
+        if self._visit.size != len(belief.down):
+            self._visit = np.zeros(len(belief.down))
+        self._visit[belief.pos] = belief.time_s
+        return rollout_features(belief, candidates, times, base, self.lap_s, self._visit)
+
+    def adjust(self, belief: Belief, candidates: np.ndarray, costs: np.ndarray, times: np.ndarray,
+               base: int) -> np.ndarray:  # fmt: skip
+        """Ĵ (1 + φ · w); Ĵ alone without a correction."""
+        phi = self.features(belief, candidates, times, base)
+        self.last_features = phi
+        if self.correction is None:
+            return costs
+        return costs + self.correction(phi, costs)
+
+
+@dataclass(frozen=True)
+class CorrectionConfig:
+    """Training of a :class:`RolloutCorrection` (:func:`train_correction`)."""
+
+    hours: float = 3.0
+    """Flight per training scenario (h)."""
+    epsilon: float = 0.15
+    """Share of decisions flown to a random candidate (so that the data sees deviations)."""
+    ridge: float = 1e-2
+    seed: int = 0
+
+
+def train_correction(
+    scenarios: list[Scenario],
+    knowledge: Knowledge,
+    cfg: CorrectionConfig,
+    make: Any,
+) -> RolloutCorrection:
+    """Fly the rollout (``make(scenario)`` → :class:`RolloutController`) on each training
+    scenario with ``cfg.epsilon`` random deviations, record for every decision the chosen
+    candidate's features φ and predicted cost Ĵ, and the flown ∫ N dt over the same horizon
+    T from that decision (exact per leg, :attr:`mavferry.dtn.online.StepInfo.accrued` with
+    β = 0; the horizon's last leg pro rata), then fit y = flown / Ĵ − 1 on φ
+    (:func:`fit_correction`). Decisions whose horizon runs past the flight are dropped."""
+    rng = np.random.default_rng([cfg.seed, 2626])
+    feats: list[np.ndarray] = []
+    ys: list[float] = []
+    for k, sc in enumerate(scenarios):
+        ctl = CorrectedRollout(make(sc), None)
+        sim = OnlineSim(sc, horizon_s=3600.0 * cfg.hours, knowledge=knowledge, drain_s=0.0,
+                        seed=cfg.seed + 5000 + k, warmup_s=0.0, beta=0.0)  # fmt: skip
+        ctl.reset(sim)
+        t_at = [0.0]
+        cum = [0.0]
+        rec: list[tuple[float, np.ndarray, float]] = []
+        while not sim.done:
+            b = sim.belief()
+            explore = None
+            if rng.random() < cfg.epsilon:
+                explore = int(rng.integers(0, max(1, int((~b.down).sum()))))
+            a = ctl.decide(b, explore=explore)
+            assert ctl.last is not None
+            _, costs, _, _, best = ctl.last
+            rec.append((b.time_s, ctl.last_features[best], float(costs[best])))
+            info = sim.step(a)
+            t_at.append(sim.t)
+            cum.append(cum[-1] + info.accrued)
+        t_arr, c_arr = np.asarray(t_at), np.asarray(cum)
+        for t0, phi, pred in rec:
+            t1 = t0 + ctl.horizon_s
+            if t1 > t_arr[-1] or pred <= 0:
+                continue
+            flown = float(np.interp(t1, t_arr, c_arr) - np.interp(t0, t_arr, c_arr))
+            feats.append(phi)
+            ys.append(flown / pred - 1.0)
+    if not ys:
+        raise ValueError("no decision with a full horizon in the training flights (more hours)")
+    return fit_correction(np.stack(feats), np.asarray(ys), cfg.ridge)
+
+
+__all__ = [
+    "ROLLOUT_FEATURES",
+    "CorrectedRollout",
+    "CorrectionConfig",
+    "OnlineTD0Config",
+    "PolicyController",
+    "RolloutCorrection",
+    "fit_correction",
+    "rollout_features",
+    "train_correction",
+    "train_online",
+]

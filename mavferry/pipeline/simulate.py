@@ -49,9 +49,10 @@ from mavferry.planners.online import (
     fixed_controller,
     oracle_cycle,
     regime_cycle_ad,
+    rollout_controller,
 )
 
-CONTROLLERS: tuple[str, ...] = ("fixed", "replan", *registry.names())
+CONTROLLERS: tuple[str, ...] = ("fixed", "replan", "rollout", *registry.names())
 #: Default online TD(0) flights after the mean-rate training (docs/adaptive.md).
 ONLINE_EPISODES = 0
 #: A learning controller's starvation guard, in laps of the oracle cycle (PolicyController).
@@ -180,7 +181,7 @@ def make_controller(
     """The controller called ``name`` and its training time (None when nothing was trained)."""
     if name not in CONTROLLERS:
         raise MavferryError(f"--controller {name!r}: choose one of {', '.join(CONTROLLERS)}")
-    if model_dir is not None and name in ("fixed", "replan"):
+    if model_dir is not None and name in ("fixed", "replan", "rollout"):
         raise MavferryError(
             f"--model: only for a learning controller ({', '.join(registry.names())})"
         )
@@ -190,6 +191,8 @@ def make_controller(
         return fixed_controller(scenario, oracle), None
     if name == "replan":
         return ReplanController(oracle.validate(scenario)), None
+    if name == "rollout":  # issue 26: the oracle cycle improved by rollout
+        return rollout_controller(scenario, oracle), None
     if model_dir is not None:
         try:
             agent = registry.load_agent(model_dir, scenario)
@@ -229,11 +232,11 @@ def simulate(
     check_volume(scenario, horizon, drain_s)
     if controller not in CONTROLLERS:
         raise MavferryError(f"--controller {controller!r}: choose one of {', '.join(CONTROLLERS)}")
-    if model_dir is not None and controller in ("fixed", "replan"):
+    if model_dir is not None and controller in ("fixed", "replan", "rollout"):
         raise MavferryError(
             f"--model: only for a learning controller ({', '.join(registry.names())})"
         )
-    learns = controller not in ("fixed", "replan") and model_dir is None
+    learns = controller not in ("fixed", "replan", "rollout") and model_dir is None
     if episodes is not None and not learns:
         raise MavferryError(
             "--episodes: only when a learning controller is trained here (not with "

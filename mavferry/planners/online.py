@@ -19,13 +19,15 @@ from __future__ import annotations
 import dataclasses
 import functools
 import itertools
+import math
+from typing import Any
 
 import numpy as np
 
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.online import Belief, CycleController, OnlineSim
-from mavferry.dtn.traffic import mean_scenario
+from mavferry.dtn.traffic import mean_rates, mean_scenario
 from mavferry.planners.baselines import best_cycle
 from mavferry.timing.cycles import analytic_ad_idx
 from mavferry.timing.search import search_cycles
@@ -166,4 +168,263 @@ class ReplanController:
         return self.plan[nxt]
 
 
-__all__ = ["ReplanController", "fixed_controller", "oracle_cycle", "regime_cycle_ad"]
+def rollout_costs(
+    legs: np.ndarray,
+    seqs: np.ndarray,
+    times: np.ndarray,
+    waiting: np.ndarray,
+    aboard: np.ndarray,
+    rates: np.ndarray,
+    horizon_s: float,
+    down: np.ndarray | None = None,
+    mean_rates: np.ndarray | None = None,
+    relax_s: float | None = None,
+) -> np.ndarray:
+    """Expected cost ∫₀^T N(t) dt of each of K visit plans under the fluid-Poisson model.
+
+    Row r of ``seqs`` (K, S) is a plan: the nodes visited after *now* (t = 0, the ferry has
+    just made its visit at its node and holds ``aboard``), completed at ``times`` (K, S),
+    increasing. N(t) is the number of undelivered messages; T = ``horizon_s``. The model:
+    ``waiting`` (N, N) messages wait at i for j now, new ones are generated at the constant
+    rates ``rates`` (N, N) over [0, T] (a Poisson process: expected counts are exact), a
+    visit to i picks up everything i holds and delivers everything aboard for i; visits to
+    nodes in ``down`` do nothing. A message generated at s ≥ 0 (or waiting, s = 0) and
+    delivered at D adds min(D, T) − s to the cost. With visits of i at v₀ = 0 < v₁ < …, the
+    messages i → j of the gap (v_{m-1}, v_m] are picked up at v_m and delivered at d_mj, the
+    first visit of j after it, so (all times clipped at T)::
+
+        cost = Σ_j aboard_j d₀_j + Σ_ij waiting_ij d_{first(i), j}
+               + Σ_m Σ_j λ_ij [(v_m − v_{m-1}) d_mj − (v_m² − v_{m-1}²)/2] + Σ_i Σ_j λ_ij (T − v_last)²/2
+
+    (the last term: messages generated after i's last visit before T). Vectorised over the
+    K plans and the N destinations (no Python loop over visits).
+
+    With ``mean_rates`` λ̄ and ``relax_s`` τ, the rates relax from ``rates`` to λ̄ over the
+    horizon, λ(s) = λ̄ + (λ₀ − λ̄) e^{-s/τ} — the expected rate of an on/off source given its
+    rate now, τ = 1 / (1/mean_on + 1/mean_off) — and each gap's term is the exact integral
+    ∫_a^v λ(s)(d − s) ds; the exponential part, with E(s) = e^{-s/τ}, is
+    (λ₀ − λ̄)[d τ (E_a − E_v) + τ (v E_v − a E_a) + τ² (E_v − E_a)]. ``legs`` is unused."""
+    del legs
+    k_plans, s_len = seqs.shape
+    n = rates.shape[0]
+    t_cap = float(horizon_s)
+    inside = times < t_cap
+    onehot = seqs[:, :, None] == np.arange(n)[None, None, :]  # (K, S, N)
+    if down is not None and down.any():
+        onehot &= ~down[None, None, :]
+    visit = onehot & inside[:, :, None]
+    vis_t = np.where(visit, times[:, :, None], np.inf)
+    # next visit of j at index >= m (m = S: none): reverse running minimum
+    nxt = np.minimum.accumulate(vis_t[:, ::-1, :], axis=1)[:, ::-1, :]
+    nxt = np.concatenate([nxt, np.full((k_plans, 1, n), np.inf)], axis=1)
+    nxt = np.minimum(nxt, t_cap)  # (K, S+1, N)
+    # previous visit of each node strictly before index m (0: now / never)
+    prev_t = np.maximum.accumulate(np.where(visit, times[:, :, None], 0.0), axis=1)
+    prev_t = np.concatenate([np.zeros((k_plans, 1, n)), prev_t[:, :-1, :]], axis=1)  # (K, S, N)
+    rows = np.arange(k_plans)[:, None]
+    idx = np.arange(s_len)[None, :]
+    node = seqs
+    own = visit[rows, idx, node]  # (K, S): visit m makes an exchange at a live node
+    a = prev_t[rows, idx, node]  # (K, S) previous visit time of that node
+    v = np.where(own, times, 0.0)
+    a = np.where(own, a, 0.0)
+    d_next = nxt[:, 1:, :]  # (K, S, N): first visit of j after index m
+    lam = rates[node]  # (K, S, N)
+    gap = (v - a)[:, :, None]
+    sq = ((v * v - a * a) / 2.0)[:, :, None]
+    relax = mean_rates is not None and relax_s is not None
+    base_rates = np.asarray(mean_rates) if relax else rates
+    lam = base_rates[node] if relax else lam
+    seg = np.where(own[:, :, None], lam * (gap * d_next - sq), 0.0).sum(axis=(1, 2))
+    if relax:
+        tau = float(relax_s)  # type: ignore[arg-type]
+        dlt = (rates - base_rates)[node]
+        ea, ev = np.exp(-a / tau)[:, :, None], np.exp(-v / tau)[:, :, None]
+        a3, v3 = a[:, :, None], v[:, :, None]
+        expo = d_next * tau * (ea - ev) + tau * (v3 * ev - a3 * ea) + tau * tau * (ev - ea)
+        seg += np.where(own[:, :, None], dlt * expo, 0.0).sum(axis=(1, 2))
+    # waiting messages: picked up at the first visit of their source
+    seen_before = np.cumsum(visit, axis=1) - visit  # visits of j before index m
+    first = own & (seen_before[rows, idx, node] == 0)
+    wait_cost = np.where(first[:, :, None], waiting[node] * d_next, 0.0).sum(axis=(1, 2))
+    never = ~visit.any(axis=1)  # (K, N): a source not visited before T
+    wait_cost += (never[:, :, None] * waiting[None, :, :]).sum(axis=(1, 2)) * t_cap
+    aboard_cost = (aboard[None, :] * nxt[:, 0, :]).sum(axis=1)
+    last = np.where(visit, times[:, :, None], 0.0).max(axis=1)  # (K, N)
+    tail = (base_rates.sum(axis=1)[None, :] * (t_cap - last) ** 2 / 2.0).sum(axis=1)
+    if relax:
+        tau = float(relax_s)  # type: ignore[arg-type]
+        ea, et = np.exp(-last / tau), math.exp(-t_cap / tau)
+        expo = t_cap * tau * (ea - et) + tau * (t_cap * et - last * ea) + tau * tau * (et - ea)
+        tail += ((rates - base_rates).sum(axis=1)[None, :] * expo).sum(axis=1)
+    return np.asarray(aboard_cost + wait_cost + seg + tail, dtype=float)
+
+
+class RolloutController:
+    """One-step rollout of a base cycle (policy improvement, Bertsekas' rollout algorithm).
+
+    The base policy is the fixed cycle ``cycle`` (the oracle cycle), flown from a phase:
+    at each decision the controller knows which visit of the cycle it is at. For every
+    candidate next node k (the live nodes other than the ferry's), it scores the plan
+    "fly to k, then follow the cycle from k's next occurrence (from the current phase) on"
+    by its expected cost ∫₀^T N dt over a horizon T of ``horizon_laps`` laps of the cycle
+    (at least one), under the current belief: the believed waiting counts (exact under
+    ``full``, beacon reports or λ̂ · elapsed otherwise), the exact cargo, and the believed
+    rates held constant over the horizon (:func:`rollout_costs`). The cycle's own next
+    visit is one of the candidates (its plan is the base policy's own continuation); the
+    controller deviates only when a candidate is cheaper by more than ``margin`` times the
+    base plan's cost, and then resumes the cycle at k.
+
+    Why it cannot lose to its base in expectation (under the model): the base plan's score
+    is the base policy's cost-to-go J_base(x) and every alternative scored is Q_base(x, u);
+    choosing min_u Q_base(x, u) ≤ Q_base(x, μ(x)) = J_base(x) at every step gives
+    J_rollout ≤ J_base by induction — the cost-improvement property of rollout
+    (D. P. Bertsekas, *Rollout, Policy Iteration and Distributed Reinforcement Learning*,
+    2020, §2.1; Bertsekas, Tsitsiklis & Wu, "Rollout algorithms for combinatorial
+    optimization", J. Heuristics 3, 1997). The property is exact for the model's
+    expectation with an infinite horizon; here it is approximate twice over: the horizon
+    is truncated (T ≥ one lap, so every node's next visit is in the plan) and the model's
+    rates and counts are the belief, not the truth. ``margin`` > 0 keeps the base action
+    when the predicted gain is within the model's error (docs/adaptive.md measures it).
+
+    :meth:`adjust` is where a learned correction of the scores goes
+    (:class:`mavferry.learners.online.CorrectedRollout`): it never replaces the rollout's
+    value, and the base action stays the default.
+    """
+
+    name = "rollout"
+
+    def __init__(
+        self,
+        cycle: list[int],
+        legs: np.ndarray,
+        *,
+        horizon_laps: float = 2.0,
+        margin: float = 0.002,
+        name: str = "rollout",
+        mean_rates: np.ndarray | None = None,
+        relax_s: float | None = None,
+    ) -> None:
+        if len(cycle) < 2:
+            raise ValueError("a cycle needs at least 2 visits")
+        if not horizon_laps >= 1.0:
+            raise ValueError(f"horizon_laps = {horizon_laps} must be >= 1 (one lap at least)")
+        if not margin >= 0.0:
+            raise ValueError(f"margin = {margin} must be >= 0")
+        self.cycle = list(cycle)
+        self.name = name
+        self.margin = margin
+        self.horizon_laps = horizon_laps
+        self.mean_rates = None if mean_rates is None else np.asarray(mean_rates, dtype=float)
+        self.relax_s = relax_s
+        self._set_legs(np.asarray(legs, dtype=float))
+        self._p = 0
+        self.deviations = 0
+        self.last: tuple[np.ndarray, np.ndarray, np.ndarray, int, int] | None = None
+        """The last decision: (candidates, rollout costs, plan times, base node, chosen index)."""
+
+    def _set_legs(self, legs: np.ndarray) -> None:
+        self.legs = legs
+        c = np.asarray(self.cycle)
+        self._c = c
+        step = legs[c, np.roll(c, -1)]  # leg from visit q to visit q+1
+        self.lap_s = float(step.sum())
+        self.horizon_s = self.horizon_laps * self.lap_s
+        lc = len(c)
+        min_step = max(float(step.min()), 1e-9)
+        m = min(int(np.ceil(self.horizon_s / min_step)) + 1,
+                (int(np.ceil(self.horizon_s / self.lap_s)) + 1) * lc)  # fmt: skip
+        # for a start at occurrence q: the nodes of visits q+1, ..., q+m and their offsets
+        q = np.arange(lc)[:, None]
+        ahead = (q + 1 + np.arange(m)[None, :]) % lc
+        self._tail_nodes = c[ahead]  # (Lc, m)
+        self._tail_offs = np.cumsum(step[(ahead - 1) % lc], axis=1)  # time after visit q
+        # from node k at phase p: the first occurrence of k at or after p + 1
+        self._occ = np.full((lc, legs.shape[0]), -1, dtype=np.intp)
+        for p in range(lc):
+            for s in range(lc, 0, -1):
+                qq = (p + s) % lc
+                self._occ[p, c[qq]] = qq
+
+    def reset(self, sim: OnlineSim) -> None:
+        """Start at the first visit of the ferry's node in the cycle; the sim's leg times."""
+        if sim.legs.shape != self.legs.shape or not np.array_equal(sim.legs, self.legs):
+            self._set_legs(np.asarray(sim.legs, dtype=float))
+        self._p = self.cycle.index(sim.pos) if sim.pos in self.cycle else len(self.cycle) - 1
+        self.deviations = 0
+
+    def plans(self, pos: int, candidates: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(occurrences, nodes (K, S), completion times (K, S)) of the plans "k, then the
+        cycle" for each candidate k from the current phase."""
+        occ = self._occ[self._p, candidates]
+        first_t = self.legs[pos, candidates]
+        seqs = np.concatenate([candidates[:, None], self._tail_nodes[occ]], axis=1)
+        times = np.concatenate([first_t[:, None], first_t[:, None] + self._tail_offs[occ]], axis=1)
+        return occ, seqs, times
+
+    def adjust(
+        self,
+        belief: Belief,
+        candidates: np.ndarray,
+        costs: np.ndarray,
+        times: np.ndarray,
+        base: int,
+    ) -> np.ndarray:
+        """The scores the decision compares: the rollout's costs (a learned correction,
+        :class:`mavferry.learners.online.CorrectedRollout`, adds to them)."""
+        del belief, candidates, times, base
+        return costs
+
+    def decide(self, belief: Belief, *, explore: int | None = None) -> int:
+        """The cycle's next visit unless a candidate's score is lower by the margin.
+        ``explore``: fly candidate number ``explore`` instead (training's exploration)."""
+        pos = belief.pos
+        base_q = (self._p + 1) % len(self.cycle)
+        base = int(self.cycle[base_q])
+        live = ~belief.down
+        live[pos] = False
+        live[base] = True
+        cand = np.flatnonzero(live)
+        occ, seqs, times = self.plans(pos, cand)
+        costs = rollout_costs(self.legs, seqs, times, belief.waiting, belief.aboard,
+                              belief.rates, self.horizon_s, belief.down,
+                              self.mean_rates, self.relax_s)  # fmt: skip
+        scores = self.adjust(belief, cand, costs, times, base)
+        bi = int(np.flatnonzero(cand == base)[0])
+        best = int(np.argmin(scores))
+        if explore is not None:
+            best = int(explore) % len(cand)
+        elif scores[best] >= scores[bi] - self.margin * abs(scores[bi]):
+            best = bi
+        self.last = (cand, costs, times, base, best)
+        if best == bi:
+            self._p = base_q
+            return base
+        self.deviations += 1
+        self._p = int(occ[best])
+        return int(cand[best])
+
+
+def rollout_controller(
+    scenario: Scenario, route: Route | None = None, *, relax: bool = True, **kw: Any
+) -> RolloutController:
+    """:class:`RolloutController` on ``route`` (default: :func:`oracle_cycle`). With ``relax``
+    on on/off traffic, the believed rates relax to the long-run means (the oracle's own
+    knowledge, :func:`mavferry.dtn.traffic.mean_rates`) with the on/off correlation time."""
+    r = route or oracle_cycle(scenario)
+    tr = scenario.traffic
+    if relax and tr.model == "onoff" and tr.mean_off_s > 0:
+        kw.setdefault("mean_rates", mean_rates(scenario))
+        kw.setdefault("relax_s", 1.0 / (1.0 / tr.mean_on_s + 1.0 / tr.mean_off_s))
+    return RolloutController(r.validate(scenario), np.asarray(scenario.leg_time_s), **kw)
+
+
+__all__ = [
+    "ReplanController",
+    "RolloutController",
+    "fixed_controller",
+    "oracle_cycle",
+    "regime_cycle_ad",
+    "rollout_controller",
+    "rollout_costs",
+]
