@@ -280,21 +280,30 @@ class OnlineSim:
             n, -math.inf
         )  # send time of the last report received from an up node
         self.beacon_count = np.zeros((n, n))
+        self._keys: list[np.ndarray] | None = None
+        self._offs: list[np.ndarray] = []
+        self._span = 0.0
 
     # ---- true quantities ------------------------------------------------------------
-    def _count(self, i: int, j: int, t: float) -> int:
-        """Messages i → j generated at or before t."""
-        return int(np.searchsorted(self.real.pair(i, j), t, side="right"))
+    def _counts(self, i: int, t: float) -> np.ndarray:
+        """(N,) messages i → j generated at or before t, for every j, in one searchsorted on
+        source i's messages keyed j · span + time (span > every generation time)."""
+        if self._keys is None:
+            span = self.real.horizon_s + 1.0
+            n = self.n
+            keys, offs = [], []
+            for src in range(n):
+                parts = [self.real.pair(src, j) + j * span for j in range(n)]
+                keys.append(np.concatenate(parts))
+                offs.append(np.concatenate([[0], np.cumsum([len(x) for x in parts])[:-1]]))
+            self._keys, self._offs, self._span = keys, offs, span
+        q = np.arange(self.n) * self._span + min(t, self._span - 0.5)
+        return np.searchsorted(self._keys[i], q, side="right") - self._offs[i]
 
     def true_waiting(self) -> np.ndarray:
         """(N, N) messages waiting at each node now."""
-        n = self.n
-        w = np.zeros((n, n))
-        for i in range(n):
-            for j in range(n):
-                if i != j:
-                    w[i, j] = self._count(i, j, self.t) - self.ptr[i, j]
-        return w
+        w = np.stack([self._counts(i, self.t) for i in range(self.n)]) - self.ptr
+        return w.astype(float)
 
     def undelivered(self) -> int:
         """Messages generated so far and not yet delivered."""
@@ -314,8 +323,7 @@ class OnlineSim:
         lo = self.obs_until[i]
         if until <= lo:
             return
-        c = np.array([self._count(i, j, until) - self._count(i, j, lo) if j != i else 0
-                      for j in range(self.n)], dtype=float)  # fmt: skip
+        c = (self._counts(i, until) - self._counts(i, lo)).astype(float)
         decay = math.exp(-(until - self.est_t[i]) / self.knowledge.memory_s)
         self.est_a[i] = self.est_a[i] * decay + c
         self.est_b[i] = self.est_b[i] * decay + (until - lo)
@@ -344,9 +352,7 @@ class OnlineSim:
                 if b > self.last_pick[i]:  # a report newer than the ferry's own last pick-up
                     self._observe(i, b)
                     self.beacon_t[i] = b
-                    for j in range(self.n):
-                        if j != i:
-                            self.beacon_count[i, j] = self._count(i, j, b) - self.ptr[i, j]
+                    self.beacon_count[i] = self._counts(i, b) - self.ptr[i]
             if last >= 0:
                 self.beacon_seen[i] = max(self.beacon_seen[i], last)
                 b_last = self.beacon_phase_s[i] + last * k.beacon_period_s

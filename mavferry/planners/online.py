@@ -205,10 +205,12 @@ def rollout_costs(
     ∫_a^v λ(s)(d − s) ds; the exponential part, with E(s) = e^{-s/τ}, is
     (λ₀ − λ̄)[d τ (E_a − E_v) + τ (v E_v − a E_a) + τ² (E_v − E_a)]. ``legs`` is unused."""
     del legs
-    k_plans, s_len = seqs.shape
-    n = rates.shape[0]
     t_cap = float(horizon_s)
     inside = times < t_cap
+    s_need = max(int(inside.sum(axis=1).max()), 1)  # visits past T change nothing
+    seqs, times, inside = seqs[:, :s_need], times[:, :s_need], inside[:, :s_need]
+    k_plans, s_len = seqs.shape
+    n = rates.shape[0]
     onehot = seqs[:, :, None] == np.arange(n)[None, None, :]  # (K, S, N)
     if down is not None and down.any():
         onehot &= ~down[None, None, :]
@@ -219,44 +221,42 @@ def rollout_costs(
     nxt = np.concatenate([nxt, np.full((k_plans, 1, n), np.inf)], axis=1)
     nxt = np.minimum(nxt, t_cap)  # (K, S+1, N)
     # previous visit of each node strictly before index m (0: now / never)
-    prev_t = np.maximum.accumulate(np.where(visit, times[:, :, None], 0.0), axis=1)
-    prev_t = np.concatenate([np.zeros((k_plans, 1, n)), prev_t[:, :-1, :]], axis=1)  # (K, S, N)
+    last_t = np.maximum.accumulate(np.where(visit, times[:, :, None], 0.0), axis=1)
     rows = np.arange(k_plans)[:, None]
     idx = np.arange(s_len)[None, :]
     node = seqs
     own = visit[rows, idx, node]  # (K, S): visit m makes an exchange at a live node
-    a = prev_t[rows, idx, node]  # (K, S) previous visit time of that node
+    prev_node = np.concatenate([np.zeros((k_plans, 1, n)), last_t[:, :-1, :]], axis=1)
     v = np.where(own, times, 0.0)
-    a = np.where(own, a, 0.0)
+    a = np.where(own, prev_node[rows, idx, node], 0.0)  # (K, S) previous visit of that node
     d_next = nxt[:, 1:, :]  # (K, S, N): first visit of j after index m
-    lam = rates[node]  # (K, S, N)
-    gap = (v - a)[:, :, None]
-    sq = ((v * v - a * a) / 2.0)[:, :, None]
     relax = mean_rates is not None and relax_s is not None
-    base_rates = np.asarray(mean_rates) if relax else rates
-    lam = base_rates[node] if relax else lam
-    seg = np.where(own[:, :, None], lam * (gap * d_next - sq), 0.0).sum(axis=(1, 2))
+    base_rates = np.asarray(mean_rates, dtype=float) if relax else rates
+    # where a visit makes no exchange v = a = 0 and its terms vanish
+    lam_d = np.einsum("ksn,ksn->ks", base_rates[node], d_next)
+    seg = ((v - a) * lam_d - (v * v - a * a) / 2.0 * base_rates.sum(axis=1)[node]).sum(axis=1)
     if relax:
         tau = float(relax_s)  # type: ignore[arg-type]
-        dlt = (rates - base_rates)[node]
-        ea, ev = np.exp(-a / tau)[:, :, None], np.exp(-v / tau)[:, :, None]
-        a3, v3 = a[:, :, None], v[:, :, None]
-        expo = d_next * tau * (ea - ev) + tau * (v3 * ev - a3 * ea) + tau * tau * (ev - ea)
-        seg += np.where(own[:, :, None], dlt * expo, 0.0).sum(axis=(1, 2))
+        dlt = rates - base_rates
+        dlt_d = np.einsum("ksn,ksn->ks", dlt[node], d_next)
+        ea, ev = np.exp(-a / tau), np.exp(-v / tau)
+        seg += (tau * (ea - ev) * dlt_d
+                + (tau * (v * ev - a * ea) + tau * tau * (ev - ea)) * dlt.sum(axis=1)[node]
+                ).sum(axis=1)  # fmt: skip
     # waiting messages: picked up at the first visit of their source
-    seen_before = np.cumsum(visit, axis=1) - visit  # visits of j before index m
-    first = own & (seen_before[rows, idx, node] == 0)
-    wait_cost = np.where(first[:, :, None], waiting[node] * d_next, 0.0).sum(axis=(1, 2))
+    first_idx = visit.argmax(axis=1)  # (K, N) first visit index (0 if none: masked by own)
+    first = own & (idx == first_idx[rows, node])
+    wait_cost = np.einsum("ks,ksn,ksn->k", first.astype(float), waiting[node], d_next)
     never = ~visit.any(axis=1)  # (K, N): a source not visited before T
-    wait_cost += (never[:, :, None] * waiting[None, :, :]).sum(axis=(1, 2)) * t_cap
-    aboard_cost = (aboard[None, :] * nxt[:, 0, :]).sum(axis=1)
-    last = np.where(visit, times[:, :, None], 0.0).max(axis=1)  # (K, N)
-    tail = (base_rates.sum(axis=1)[None, :] * (t_cap - last) ** 2 / 2.0).sum(axis=1)
+    wait_cost += (never * waiting.sum(axis=1)[None, :]).sum(axis=1) * t_cap
+    aboard_cost = nxt[:, 0, :] @ aboard
+    last = last_t[:, -1, :]  # (K, N) last visit before T (0: none)
+    tail = ((t_cap - last) ** 2 / 2.0) @ base_rates.sum(axis=1)
     if relax:
         tau = float(relax_s)  # type: ignore[arg-type]
         ea, et = np.exp(-last / tau), math.exp(-t_cap / tau)
         expo = t_cap * tau * (ea - et) + tau * (t_cap * et - last * ea) + tau * tau * (et - ea)
-        tail += ((rates - base_rates).sum(axis=1)[None, :] * expo).sum(axis=1)
+        tail += expo @ (rates - base_rates).sum(axis=1)
     return np.asarray(aboard_cost + wait_cost + seg + tail, dtype=float)
 
 
