@@ -89,8 +89,13 @@ def bench_adaptive_cmd(
               f"{100 * r['delivery_drop_max']:+.1f}%",
               f"{r['decide_ms_mean']:.2f} / {r['decide_ms_max']:.1f}"] for r in res["summary"]],
         ))  # fmt: skip
-        con.print(f"{res['wall_s']:.0f} s in all; rollout-ls trained on members "
-                  f"{res['train_members'][0]}-{res['train_members'][1]} ({res['train_s']:.0f} s)")  # fmt: skip
+        trained = (
+            f"; rollout-ls trained on members {res['train_members'][0]}-"
+            f"{res['train_members'][1]} ({res['train_s']:.0f} s)"
+            if res["corrections"]
+            else ""
+        )
+        con.print(f"{res['wall_s']:.0f} s in all{trained}")
         return
     if train != FAMILY_TRAIN or train_hours != FAMILY_TRAIN_HOURS:
         raise MavferryError("--train / --train-hours: only with --family")
