@@ -184,3 +184,23 @@ def test_rollout_knows_its_knowledge_modes():
         res = run(OnlineSim(sc, horizon_s=1800.0, knowledge=Knowledge(mode=mode), seed=0),
                   rollout_controller(sc))  # fmt: skip
         assert res.lost == 0 and res.counted > 0
+
+
+def test_run_picks_the_row_by_measured_ad():
+    """``run``'s comparison recommends the lowest measured AD under the asked knowledge, never
+    a row that bought its AD by delivering less, and says how the asked row compares."""
+    from mavferry.pipeline.adaptive_report import pick_row
+
+    def row(c, k, ad, delivered=0.99, lost=0, asked=False):
+        return {"controller": c, "knowledge": k, "ad_s": ad, "ratio_to_fixed": ad / 100.0,
+                "delivery_ratio": delivered, "lost": lost, "asked": asked}  # fmt: skip
+
+    rows = [row("fixed", "any", 100.0), row("td0", "beacons", 159.0, asked=True),
+            row("rollout", "beacons", 93.0), row("rollout", "full", 80.0),
+            row("replan", "beacons", 60.0, delivered=0.9)]  # fmt: skip
+    pick = pick_row(rows, "beacons", "td0")
+    assert pick["row"] is rows[2] and pick["controller"] == "rollout"
+    assert "0.930 x" in pick["note"] and "td0 is 1.590 x" in pick["note"]
+    assert "worse than the fixed cycle" in pick["note"]
+    rows[2]["ad_s"] = 101.0
+    assert pick_row(rows, "beacons", None)["row"] is rows[0]  # the fixed cycle wins ties/losses

@@ -171,7 +171,7 @@ def test_run_compares_the_online_controllers(tmp_path, capsys):
     assert ad["hours"] == 0.5 and ad["episodes"] == dict.fromkeys(registry.names(), 2)
     rows = ad["rows"]
     cells = [(r["controller"], r["knowledge"]) for r in rows]
-    learners = ("replan", *registry.names())
+    learners = ("replan", "rollout", *registry.names())
     assert cells == [("fixed", "any")] + [(c, m) for m in KNOWLEDGE_MODES for c in learners]
     fixed = rows[0]["ad_s"]
     assert fixed == ad["fixed_ad_s"] and rows[0]["ratio_to_fixed"] == 1.0
@@ -181,6 +181,13 @@ def test_run_compares_the_online_controllers(tmp_path, capsys):
         learned = r["controller"] in registry.names()
         assert (r["train_s"] is not None) == learned and (r["episodes"] == 2) == learned
     assert [(r["controller"], r["knowledge"]) for r in rows if r["asked"]] == [("td0", "beacons")]
+    # issue 26: the row picked by measured AD, and the comparison says so
+    picked = [r for r in rows if r["picked"]]
+    assert len(picked) == 1 and picked[0]["controller"] == ad["pick"]["controller"]
+    eligible = [r for r in rows if r["knowledge"] in ("any", "beacons") and r["lost"] == 0
+                and r["delivery_ratio"] >= rows[0]["delivery_ratio"] - 0.01]  # fmt: skip
+    assert picked[0]["ad_s"] == min(r["ad_s"] for r in eligible)
+    assert "picked by measured AD" in ad["pick"]["note"]
     ser = ad["series"]
     assert ser["knowledge"] == "beacons"
     assert [s["controller"] for s in ser["controllers"]] == ["fixed", *learners]
@@ -199,3 +206,4 @@ def test_run_compares_the_online_controllers(tmp_path, capsys):
     md = (out / "report.md").read_text()
     assert "## Traffic nobody knows in advance" in md and "![AD over time](ad_over_time.png)" in md
     assert "| **td0 ◀ asked** | **beacons** |" in md and "## Validation in SITL" in md
+    assert "**Recommended:** picked by measured AD" in md and "◀ picked (lowest AD)" in md

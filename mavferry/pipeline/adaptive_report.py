@@ -219,7 +219,7 @@ def compare(
     """Fly the grid, draw ``out/ad_over_time.png``, return the ``adaptive`` section."""
     t0 = time.monotonic()
     learners = registry.names()
-    controllers = ("fixed", "replan", *learners)
+    controllers = ("fixed", "replan", "rollout", *learners)
     h = grid_hours(scenario, req.hours)
     horizon = 3600.0 * h
     warmup = 0.1 * horizon  # OnlineSim's default, as in every flight of the grid
@@ -251,6 +251,10 @@ def compare(
             "asked": req.controller == c.controller
             and (c.controller == "fixed" or c.knowledge == req.knowledge),
         })  # fmt: skip
+    pick = pick_row(rows, req.knowledge, req.controller)
+    for row in rows:
+        row["picked"] = row is pick["row"]
+    del pick["row"]
     series = []
     for c in cells:
         if c.knowledge == req.knowledge and c.series is not None:
@@ -269,6 +273,7 @@ def compare(
         "oracle_route": list(oracle_cycle(scenario).nodes),
         "fixed_ad_s": fixed_ad,
         "rows": rows,
+        "pick": pick,
         "series": {"knowledge": req.knowledge, "window_s": window, "controllers": series},
         "traffic": traffic_changes(scenario, horizon, req.seed),
         "plot": PLOT_FILE,
@@ -287,13 +292,51 @@ def compare(
     return section
 
 
+#: The picked row may deliver at most this much less than the fixed cycle (share of messages).
+PICK_DELIVERY_SLACK = 0.01
+
+
+def pick_row(rows: list[dict[str, Any]], knowledge: str, asked: str | None) -> dict[str, Any]:
+    """The row ``run`` recommends: the lowest measured AD among the fixed cycle and the rows
+    under ``knowledge`` that lost nothing and deliver no less than the fixed cycle minus
+    :data:`PICK_DELIVERY_SLACK` (a low AD bought by leaving messages aboard is not a win).
+    Returns the row (key ``row``), its controller, knowledge, AD, ratio and a ``note`` that
+    says how it was picked and, when a controller was asked, how the asked one compares."""
+    fixed = next(r for r in rows if r["controller"] == "fixed")
+    ok = [
+        r for r in rows
+        if (r is fixed or r["knowledge"] == knowledge) and r["lost"] == 0
+        and r["delivery_ratio"] >= fixed["delivery_ratio"] - PICK_DELIVERY_SLACK
+    ]  # fmt: skip
+    best = min(ok, key=lambda r: (r["ad_s"], r is not fixed))
+    note = (
+        f"picked by measured AD: {best['controller']} ({best['knowledge']}) has the lowest AD "
+        f"under {knowledge} knowledge, {best['ad_s']:.2f} s = {best['ratio_to_fixed']:.3f} x "
+        "the oracle fixed cycle (among rows that lost nothing and deliver within "
+        f"{100 * PICK_DELIVERY_SLACK:g} % of the fixed cycle)"
+    )
+    if asked is not None:
+        mine = next((r for r in rows if r["asked"]), None)
+        if mine is not None and mine is not best:
+            worse = "worse than the fixed cycle" if mine["ratio_to_fixed"] > 1.0 else "not the best"
+            note += (
+                f"; the asked {mine['controller']} is {mine['ratio_to_fixed']:.3f} x the fixed "
+                f"cycle ({worse})"
+            )
+    return {"row": best, "controller": best["controller"], "knowledge": best["knowledge"],
+            "ad_s": best["ad_s"], "ratio_to_fixed": best["ratio_to_fixed"], "note": note}  # fmt: skip
+
+
 def table_rows(section: dict[str, Any]) -> tuple[list[str], list[list[Any]]]:
-    """Columns and cells of the comparison table (the asked row marked ``◀ asked``)."""
+    """Columns and cells of the comparison table (the asked row marked ``◀ asked``, the
+    picked one ``◀ picked (lowest AD)``: :func:`pick_row`)."""
     columns = ["controller", "knowledge", "AD s (±95%)", "AD / fixed", "delivered", "lost",
                "train s", "episodes"]  # fmt: skip
     cells = [
         [
-            r["controller"] + (" ◀ asked" if r["asked"] else ""),
+            r["controller"]
+            + (" ◀ asked" if r["asked"] else "")
+            + (" ◀ picked (lowest AD)" if r.get("picked") else ""),
             r["knowledge"],
             f"{r['ad_s']:.2f} ± {r['ad_ci95_s']:.2f}",
             f"{r['ratio_to_fixed']:.3f}",
@@ -314,6 +357,7 @@ __all__ = [
     "PLOT_FILE",
     "AdaptiveRequest",
     "compare",
+    "pick_row",
     "plan",
     "table_rows",
     "traffic_changes",

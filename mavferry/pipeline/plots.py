@@ -226,7 +226,8 @@ def ad_over_time(section: dict[str, Any], path: Path, *, title: str) -> Path:
     fig, (ax, axr) = plt.subplots(
         2, 1, figsize=(9, 5.6), sharex=True, gridspec_kw={"height_ratios": [3, 1.2]}
     )
-    colours = {"fixed": "black", "replan": "tab:blue", "td0": "tab:green", "dqn": "tab:orange"}
+    colours = {"fixed": "black", "replan": "tab:blue", "td0": "tab:green", "dqn": "tab:orange",
+               "rollout": "tab:red"}  # fmt: skip
     asked = section["asked"]["controller"]
     for k, s in enumerate(ser["controllers"]):
         name = s["controller"]

@@ -205,7 +205,9 @@ def _adaptive_section(ad: dict[str, Any]) -> list[str]:
     ]
     for r in ad["rows"]:
         cells = [
-            r["controller"] + (" ◀ asked" if r["asked"] else ""),
+            r["controller"]
+            + (" ◀ asked" if r["asked"] else "")
+            + (" ◀ picked (lowest AD)" if r.get("picked") else ""),
             r["knowledge"],
             f"{_num(r['ad_s'])} ± {_num(r['ad_ci95_s'])}",
             _num(r["ratio_to_fixed"], ".3f"),
@@ -217,6 +219,8 @@ def _adaptive_section(ad: dict[str, Any]) -> list[str]:
         if r["asked"]:
             cells = [f"**{c}**" for c in cells]
         lines.append("| " + " | ".join(cells) + " |")
+    if ad.get("pick"):  # issue 26: the recommended row, by measured AD
+        lines += ["", f"**Recommended:** {ad['pick']['note']}."]
     ser = ad["series"]
     lines += [
         "",
