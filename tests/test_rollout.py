@@ -204,3 +204,17 @@ def test_run_picks_the_row_by_measured_ad():
     assert "worse than the fixed cycle" in pick["note"]
     rows[2]["ad_s"] = 101.0
     assert pick_row(rows, "beacons", None)["row"] is rows[0]  # the fixed cycle wins ties/losses
+
+
+def test_simulate_flies_the_rollout(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", "network1-onoff", "--controller", "rollout", "--knowledge", "beacons",
+              "--hours", "0.2", "--json"])  # fmt: skip
+    assert exc.value.code in (0, None)
+    data = json.loads(capsys.readouterr().out)
+    assert data["controller"] == "rollout" and data["train_s"] is None and data["lost"] == 0
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", "network1-onoff", "--controller", "rollout", "--model", "x"])
+    assert (
+        exc.value.code == 2 and "--model: only for a learning controller" in capsys.readouterr().err
+    )

@@ -226,8 +226,8 @@ class CorrectedRollout(RolloutController):
     def __init__(self, rollout: RolloutController, correction: RolloutCorrection | None,
                  name: str = "rollout-ls") -> None:  # fmt: skip
         super().__init__(rollout.cycle, rollout.legs, horizon_laps=rollout.horizon_laps,
-                         margin=rollout.margin, name=name, mean_rates=rollout.mean_rates,
-                         relax_s=rollout.relax_s)  # fmt: skip
+                         margin=rollout.margin_asked, guard_laps=rollout.guard_laps, name=name,
+                         mean_rates=rollout.mean_rates, relax_s=rollout.relax_s)  # fmt: skip
         self.correction = correction
         self._visit = np.zeros(0)
         self.last_features = np.zeros((0, len(ROLLOUT_FEATURES)))

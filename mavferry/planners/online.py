@@ -260,6 +260,15 @@ def rollout_costs(
     return np.asarray(aboard_cost + wait_cost + seg + tail, dtype=float)
 
 
+#: The rollout's margin by knowledge mode (a share of the base plan's cost): deviate only
+#: when the predicted gain exceeds it. Larger where the belief is worse (``observed``:
+#: counts are λ̂ · elapsed); chosen on training members 1000-1005 of family 0 (3 h, seed 1),
+#: never on the evaluation members: mean ratio to the fixed cycle for margins 0.002 / 0.01 /
+#: 0.03: full 0.988 / 0.991 / 0.996, observed 1.004 / 0.996 / 0.999, beacons 0.984 / 0.999 /
+#: 0.994 (docs/adaptive.md).
+ROLLOUT_MARGINS: dict[str, float] = {"full": 0.002, "beacons": 0.002, "observed": 0.01}
+
+
 class RolloutController:
     """One-step rollout of a base cycle (policy improvement, Bertsekas' rollout algorithm).
 
@@ -285,7 +294,12 @@ class RolloutController:
     expectation with an infinite horizon; here it is approximate twice over: the horizon
     is truncated (T ≥ one lap, so every node's next visit is in the plan) and the model's
     rates and counts are the belief, not the truth. ``margin`` > 0 keeps the base action
-    when the predicted gain is within the model's error (docs/adaptive.md measures it).
+    when the predicted gain is within the model's error (default: :data:`ROLLOUT_MARGINS`
+    by knowledge mode; docs/adaptive.md measures it). A guard: when a live node owed a
+    visit (cargo for it, or a message believed waiting) has not been visited for
+    ``guard_laps`` laps, the controller flies the base cycle (which reaches it within a
+    lap) until it is — repeated deviations could otherwise skip a node for long (one batch
+    of network4-onoff under beacons did, before the guard).
 
     :meth:`adjust` is where a learned correction of the scores goes
     (:class:`mavferry.learners.online.CorrectedRollout`): it never replaces the rollout's
@@ -300,7 +314,8 @@ class RolloutController:
         legs: np.ndarray,
         *,
         horizon_laps: float = 2.0,
-        margin: float = 0.002,
+        margin: float | None = None,
+        guard_laps: float | None = 1.5,
         name: str = "rollout",
         mean_rates: np.ndarray | None = None,
         relax_s: float | None = None,
@@ -309,17 +324,23 @@ class RolloutController:
             raise ValueError("a cycle needs at least 2 visits")
         if not horizon_laps >= 1.0:
             raise ValueError(f"horizon_laps = {horizon_laps} must be >= 1 (one lap at least)")
-        if not margin >= 0.0:
+        if margin is not None and not margin >= 0.0:
             raise ValueError(f"margin = {margin} must be >= 0")
+        if guard_laps is not None and not guard_laps >= 1.0:
+            raise ValueError(f"guard_laps = {guard_laps} must be >= 1")
         self.cycle = list(cycle)
         self.name = name
-        self.margin = margin
+        self.margin_asked = margin
+        self.margin = ROLLOUT_MARGINS["full"] if margin is None else margin
+        self.guard_laps = guard_laps
+        self._visit = np.zeros(len(legs))
         self.horizon_laps = horizon_laps
         self.mean_rates = None if mean_rates is None else np.asarray(mean_rates, dtype=float)
         self.relax_s = relax_s
         self._set_legs(np.asarray(legs, dtype=float))
         self._p = 0
         self.deviations = 0
+        self.guarded = 0
         self.last: tuple[np.ndarray, np.ndarray, np.ndarray, int, int] | None = None
         """The last decision: (candidates, rollout costs, plan times, base node, chosen index)."""
 
@@ -352,6 +373,10 @@ class RolloutController:
             self._set_legs(np.asarray(sim.legs, dtype=float))
         self._p = self.cycle.index(sim.pos) if sim.pos in self.cycle else len(self.cycle) - 1
         self.deviations = 0
+        self.guarded = 0
+        mode = sim.knowledge.mode
+        self.margin = ROLLOUT_MARGINS[mode] if self.margin_asked is None else self.margin_asked
+        self._visit = np.zeros(sim.n)
 
     def plans(self, pos: int, candidates: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(occurrences, nodes (K, S), completion times (K, S)) of the plans "k, then the
@@ -381,6 +406,16 @@ class RolloutController:
         pos = belief.pos
         base_q = (self._p + 1) % len(self.cycle)
         base = int(self.cycle[base_q])
+        if self._visit.size != len(belief.down):
+            self._visit = np.zeros(len(belief.down))
+        self._visit[pos] = belief.time_s
+        if self.guard_laps is not None and explore is None:
+            age = belief.time_s - self._visit
+            owed = ~belief.down & ((belief.aboard > 0) | (belief.waiting.sum(axis=1) >= 1.0))
+            if (owed & (age > self.guard_laps * self.lap_s)).any():
+                self.guarded += 1  # someone is owed a visit: the cycle reaches it within a lap
+                self._p = base_q
+                return base
         live = ~belief.down
         live[pos] = False
         live[base] = True
@@ -420,6 +455,7 @@ def rollout_controller(
 
 
 __all__ = [
+    "ROLLOUT_MARGINS",
     "ReplanController",
     "RolloutController",
     "fixed_controller",
