@@ -22,7 +22,7 @@ from mavferry.planners.online import (
 )
 
 
-def _expected_cost_by_steps(seq, times, waiting, aboard, rates, horizon, dt=0.05):
+def _expected_cost_by_steps(seq, times, waiting, aboard, rates, horizon, dt=0.05, rate_at=None):
     """Independent reference for rollout_costs: step the *expected* buffers of every node
     and the cargo through time (explicit Euler on the fluid model), integrating the number
     of undelivered messages; a visit moves a node's buffer aboard and delivers its cargo."""
@@ -35,9 +35,10 @@ def _expected_cost_by_steps(seq, times, waiting, aboard, rates, horizon, dt=0.05
         nxt = min(times[k] if k < len(times) else horizon, horizon)
         while t < nxt - 1e-12:
             h = min(dt, nxt - t)
+            lam = rates if rate_at is None else rate_at(t + h / 2)
             n_now = buf.sum() + ride.sum() + cargo.sum()
-            total += h * (n_now + rates.sum() * h / 2)
-            buf += rates * h
+            total += h * (n_now + lam.sum() * h / 2)
+            buf += lam * h
             t += h
         if k < len(times) and times[k] < horizon:
             i = seq[k]
@@ -69,6 +70,15 @@ def test_rollout_costs_match_an_independent_fluid_integration():
     same = rollout_costs(np.zeros((n, n)), seqs, times, waiting, aboard, rates, horizon,
                          mean_rates=rates, relax_s=100.0)  # fmt: skip
     assert same == pytest.approx(got, rel=1e-12)
+    # rates relaxing from a burst to their means: against the stepper on λ(t)
+    mean = rates / 3.0
+    relaxed = rollout_costs(np.zeros((n, n)), seqs, times, waiting, aboard, rates, horizon,
+                            mean_rates=mean, relax_s=80.0)  # fmt: skip
+    for r in range(2):
+        ref = _expected_cost_by_steps(seqs[r], times[r], waiting, aboard, rates, horizon,
+                                      rate_at=lambda t: mean + (rates - mean) * np.exp(-t / 80.0))  # fmt: skip
+        assert relaxed[r] == pytest.approx(ref, rel=1e-5)
+    assert (relaxed < got).all()
 
 
 def _independent_cycle_ad(real, cycle, legs, start_t, warmup, horizon):
