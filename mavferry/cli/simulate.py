@@ -32,7 +32,8 @@ ControllerOpt = Annotated[
     ControllerChoice,
     typer.Option(
         "--controller",
-        help="fixed (oracle cycle), replan (re-searched every lap), or a learner's policy.",
+        help="fixed (oracle cycle), replan (re-searched every lap), rollout (the cycle improved "
+        "by rollout, issue 26), or a learner's policy.",
     ),
 ]
 KnowledgeOpt = Annotated[
