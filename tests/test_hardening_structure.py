@@ -179,3 +179,14 @@ def test_the_compiled_missions_still_pass(tmp_path, compiled):
         path = Path(tmp_path / f"ok.{ext}")
         path.write_text(text)
         check_flyable(read_mission(path), where=str(path))
+
+
+def test_a_fleet_mission_that_repeats_forever_is_refused_before_planning(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["compile", "network1", "--uavs", "2", "-o", str(tmp_path / "n.waypoints")])
+    one = tmp_path / "n-1.waypoints"
+    one.write_text(waypoints_with(one.read_text(), forever_waypoints))
+    capsys.readouterr()
+    code, err = run(["validate", "network1", str(tmp_path / "n.fleet.json"), "--uavs", "2"], capsys)
+    assert code == 2, err
+    assert f"{one}: item" in err and "repeats forever (repeat -1)" in err

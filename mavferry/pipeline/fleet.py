@@ -63,6 +63,7 @@ from mavferry.core.vehicle import Kinematics
 from mavferry.dtn.fleet import FleetSimResult, replay_fleet
 from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
 from mavferry.link.stub import LocalStub
+from mavferry.mission.checks import check_flyable
 from mavferry.mission.fleet import vehicle_scenario
 from mavferry.mission.formats import read_mission
 from mavferry.mission.items import Mission, mavlink
@@ -157,6 +158,7 @@ def load_fleet(
                 f"{where}.mission = {name!r} must be a file name beside the manifest"
             )
         mission = read_mission(folder / name)
+        check_flyable(mission, where=str(folder / name))  # before anything interprets it
         covered.update(_sub_ids(mission, scenario, radius_m))
         out.append(
             FleetMissionSpec(
