@@ -42,6 +42,7 @@ def upload_cmd(
 ) -> None:
     """Upload a mission, download it again to verify, optionally start it."""
     from mavferry.mission.formats import read_mission
+    from mavferry.pipeline.validate import still_holds
 
     mission = read_mission(mission_file)
     with VehicleLink.connect(connect, timeout) as link:
@@ -49,6 +50,7 @@ def upload_cmd(
         link.verify(mission)
         if start:
             link.arm_and_start(arm_timeout)
+            still_holds(link, mission, "after the start")  # no second station in between
         target, kind = link.target, link.kind
     result = {
         "file": str(mission_file),
