@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import errno
-import socket
 import sys
 import time
 import traceback
@@ -151,32 +149,6 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def _udp_port_held(url: str) -> str | None:
-    """Why ``url`` (``udp:``/``udpin:`` HOST:PORT) cannot be listened on alone, or None.
-
-    pymavlink binds with SO_REUSEADDR, and on Linux two UDP sockets that both set it share
-    a port: a second stub would start without an error and take the first one's datagrams.
-    A probe bind without SO_REUSEADDR fails on a port in use (the ground side's
-    ``mavferry.link.urls.check_listen_port_free`` does the same; the stub imports no
-    mavferry module but the mission model and the timing)."""
-    scheme, _, rest = url.partition(":")
-    host, _, port = rest.rpartition(":")
-    if scheme.lower() not in ("udp", "udpin") or not port.isdigit():
-        return None
-    host = host.strip("[]")
-    family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    try:
-        with socket.socket(family, socket.SOCK_DGRAM) as probe:
-            probe.bind((host, int(port)))
-    except OSError as exc:
-        if exc.errno == errno.EADDRINUSE:
-            return (
-                f"UDP port {port} on {host} is already in use (another sitl-stub, MAVProxy "
-                "or ground station listens there): pick another port"
-            )
-    return None
-
-
 def main(argv: list[str] | None = None) -> None:
     """Parse the flags, open the link and serve until a watchdog fires or Ctrl-C."""
     args = parser().parse_args(argv)
@@ -186,15 +158,18 @@ def main(argv: list[str] | None = None) -> None:
         parser().error("--loss-pct must be within 0..100")
     from pymavlink import mavutil
 
+    from mavferry.core.errors import MavferryError
+    from mavferry.link.urls import check_listen_port_free
     from mavferry.mission.items import mavlink
     from sitl_stub.autopilot import Autopilot
     from sitl_stub.clock import SimClock
     from sitl_stub.serve import serve
     from sitl_stub.vehicle import Vehicle
 
-    held = _udp_port_held(args.connect)  # pymavlink would share it with the holder, silently
-    if held is not None:
-        print(f"sitl-stub: error: --connect {args.connect}: {held}", file=sys.stderr)
+    try:  # pymavlink would share a UDP port another stub holds, silently
+        check_listen_port_free(args.connect)
+    except MavferryError as exc:
+        print(f"sitl-stub: error: {exc}", file=sys.stderr)
         sys.exit(1)
     try:
         conn = mavutil.mavlink_connection(  # no dialect=: that would set mavutil's global one
