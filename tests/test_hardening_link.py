@@ -34,7 +34,7 @@ pytestmark = pytest.mark.sitl
 HOME = (41.3, -7.75, 0.0)
 
 
-def long_mission(n: int = 3000) -> Mission:
+def long_mission(n: int = 700) -> Mission:
     items = [MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_FRAME_GLOBAL,
                          lat_deg=HOME[0], lon_deg=HOME[1])]  # fmt: skip
     for k in range(n):
@@ -52,42 +52,50 @@ def doomed_stub():
     stub.log_path.unlink(missing_ok=True)
 
 
-def test_an_upload_to_a_stub_killed_mid_transfer_gives_up_near_the_timeout(doomed_stub):
+def kill_mid_transfer(monkeypatch: pytest.MonkeyPatch, stub: LocalStub) -> list[float]:
+    """Kill ``stub`` when it asks for item 50 of an upload (mid-transfer, deterministically);
+    the returned list gets the time of the kill."""
+    from mavferry.link.protocol import UploadClient
+
+    killed: list[float] = []
+    on_message = UploadClient.on_message
+
+    def wrapped(self: UploadClient, m: object, now: float) -> list[object]:
+        if not killed and getattr(m, "seq", -1) >= 50 and stub.proc is not None:
+            stub.proc.kill()
+            killed.append(time.monotonic())
+        return on_message(self, m, now)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(UploadClient, "on_message", wrapped)
+    return killed
+
+
+def test_an_upload_to_a_stub_killed_mid_transfer_gives_up_near_the_timeout(
+    doomed_stub, monkeypatch
+):
     stub = doomed_stub
     timeout = 2.0
     with VehicleLink.connect(stub.url, timeout=timeout) as link:
-        killed: list[float] = []
-
-        def kill() -> None:
-            assert stub.proc is not None
-            stub.proc.kill()
-            killed.append(time.monotonic())
-
-        timer = threading.Timer(0.3, kill)  # 3,000 items take the stub seconds to take
-        timer.start()
-        try:
-            with pytest.raises(LinkSilent, match=r"went silent during the upload exchange"):
-                link.upload(long_mission())
-        finally:
-            timer.join()
+        killed = kill_mid_transfer(monkeypatch, stub)
+        with pytest.raises(LinkSilent, match=r"went silent during the upload exchange"):
+            link.upload(long_mission())
         waited = time.monotonic() - killed[0]
-    assert killed, "the upload ended before the stub was killed"
     assert waited < timeout + 2.0, f"gave up {waited:.1f} s after the stub died"
 
 
-def test_the_cli_upload_gives_up_near_its_timeout(doomed_stub, tmp_path, capsys):
+def test_the_cli_upload_gives_up_near_its_timeout(doomed_stub, tmp_path, capsys, monkeypatch):
     from mavferry.mission.formats import write_mission
 
     stub = doomed_stub
     path = write_mission(long_mission(), tmp_path / "long.waypoints")
-    threading.Timer(1.0, lambda: stub.proc.kill() if stub.proc else None).start()
-    t0 = time.monotonic()
+    killed = kill_mid_transfer(monkeypatch, stub)
     with pytest.raises(SystemExit) as exc:
         main(["upload", str(path), "--connect", stub.url, "--timeout", "2"])
-    wall = time.monotonic() - t0
     err = capsys.readouterr().err
+    assert killed, err
+    waited = time.monotonic() - killed[0]
     assert exc.value.code == 1 and "went silent" in err and err.count("\n") == 1, err
-    assert wall < 1.0 + 2.0 + 3.0, f"{wall:.1f} s"
+    assert waited < 2.0 + 2.0, f"gave up {waited:.1f} s after the stub died"
 
 
 def test_a_killed_stub_is_named_as_exited_not_by_its_banner():
