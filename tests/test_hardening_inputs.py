@@ -24,6 +24,7 @@ from mavferry.core.route import Route
 from mavferry.core.scenario import ScenarioError, load_scenario
 from mavferry.dtn.metrics import analytic_ad, simulate_ad
 from mavferry.planners.baselines import local_search, round_robin
+from mavferry.planners.compare import route_row
 from mavferry.timing.search import descend
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -157,19 +158,22 @@ def test_largest_supported_scenario_loads_fast(tmp_path):
     assert time.monotonic() - t0 < 5
 
 
-def test_message_count_is_bounded(tmp_path):
-    # 90 msg/s per flow at the slowest supported speed: ~18 M messages per lap
+def test_heavy_traffic_is_sampled_not_refused(tmp_path):
+    """Issue 28: 90 msg/s per flow at the slowest supported speed (~18 M messages per lap)
+    loads; the row's AD is exact and its simulation a stated sample within the budget."""
     path = variant(tmp_path, "default_rate = 0.05  # base", "default_rate = 90.0")
     path.write_text(path.read_text().replace("speed_m_s = 20.0", "speed_m_s = 0.1", 1))
-    with pytest.raises(ScenarioError, match=r"traffic generates ~.* messages per round-robin lap"):
-        load_scenario(path)
+    sc = load_scenario(path)
+    route = Route(sc.ids)
+    row = route_row(sc, "round robin", route, seed=0, laps=10)
+    assert row["ad_s"] == pytest.approx(analytic_ad(sc, route))
+    assert row["sim_share"] < 0.02 and row["sim_messages"] <= 1.01 * limits.SIM_MESSAGE_BUDGET
+    assert row["sim_ad_s"] == pytest.approx(row["ad_s"], rel=0.05)
 
 
 def test_simulation_laps_are_bounded(network1):
     with pytest.raises(MavferryError, match="visits supported"):
         simulate_ad(network1, Route(("A", "B", "C", "D")), laps=10**8)
-    with pytest.raises(MavferryError, match="messages, more than"):
-        simulate_ad(network1, Route(("A", "B", "C", "D")), laps=2_000_000)
 
 
 def test_files_that_are_not_regular_are_refused(tmp_path):

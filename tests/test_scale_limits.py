@@ -1,7 +1,9 @@
 """Issue 12's sizes pass the supported input range (issue 15), and the comparison tables
-stay within a message budget at those sizes, saying so when they simulate fewer laps."""
+stay within a message budget at those sizes, saying how much they simulate (issue 28)."""
 
 from __future__ import annotations
+
+import math
 
 import pytest
 
@@ -52,14 +54,35 @@ def test_sim_laps_budget():
     assert sim_laps_within_budget(limits.SIM_MESSAGE_BUDGET * 10, 5) == 5
 
 
-def test_a_heavy_row_simulates_fewer_laps_and_says_so():
+def test_a_heavy_row_simulates_a_stated_sample_of_the_messages():
+    """Issue 28: a heavy row simulates every asked lap on a thinned sample of the traffic
+    within the budget, says how much in the row and the note, and the sample still
+    estimates the exact AD."""
     sc = issue_scenario(50, kind="hot")
     row = route_row(sc, "tsp", tsp(sc), seed=0, laps=400)
-    assert row["sim_laps"] < 400
+    assert row["sim_laps"] == 400
+    assert 0 < row["sim_share"] < 1
+    assert row["sim_messages"] <= limits.SIM_MESSAGE_BUDGET * 1.01  # Poisson around the budget
     assert row["sim_ad_s"] == pytest.approx(row["ad_s"], rel=0.05)  # still the referee's AD
     note = sim_laps_note([row], 400)
-    assert note is not None and f"tsp {row['sim_laps']}" in note
-    assert sim_laps_note([row | {"sim_laps": 400}], 400) is None
+    assert note is not None and "tsp" in note and "sample" in note and "\n" not in note
+    assert sim_laps_note([row | {"sim_share": 1.0}], 400) is None
+
+
+def test_the_issues_200_node_square_loads_and_evaluates_without_a_ceiling(tmp_path):
+    """The 200-node square of issue 28 (422 msg/s, ~44 M messages per round-robin lap) was
+    refused at loading; now it loads, and its row is exact and sampled."""
+    from mavferry.learners.scale_layouts import scale_scenario, scenario_toml
+
+    sc = scale_scenario(200, "square")
+    path = tmp_path / "square200.toml"
+    path.write_text(scenario_toml(sc))
+    loaded = load_scenario(path)
+    assert loaded.n == 200 and loaded.total_rate > 400
+    route = tsp(loaded)
+    row = route_row(loaded, "tsp", route, seed=0, laps=20)
+    assert math.isfinite(row["ad_s"]) and row["sim_share"] < 1
+    assert row["sim_ad_s"] == pytest.approx(row["ad_s"], rel=0.05)
 
 
 def _cli(argv, capsys):

@@ -52,6 +52,12 @@ def auto_kinematics(choice: KinematicsChoice | None) -> Kinematics | None:
     return None if choice is None else kinematics_of(choice)
 
 
+def _sample_words(messages: int, share: float) -> str:
+    """``1,234 simulated messages`` and the share when the replay was thinned."""
+    thin = "" if share >= 1.0 else f" ({100 * share:.3g} % sample of the traffic)"
+    return f"{messages:,} simulated messages{thin}; the ADs are exact"
+
+
 def print_validation(res: ValidationResult, *, as_json: bool) -> None:
     """The validation table (or one JSON object)."""
     if as_json:
@@ -66,6 +72,7 @@ def print_validation(res: ValidationResult, *, as_json: bool) -> None:
                 ["plan kinematics", res.kinematics],
                 ["laps flown / planned", f"{res.laps_flown} / {res.laps_planned}"],
                 ["flown AD s (±95%)", f"{res.flown_ad_s:.2f} ± {res.flown_ci95_s:.2f}"],
+                ["CI from", _sample_words(res.sim_messages, res.sim_share)],
                 ["planned AD s", res.planned_ad_s],
                 ["analytic AD s", res.analytic_ad_s],
                 [

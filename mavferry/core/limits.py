@@ -32,19 +32,24 @@ MAX_RATE_MSG_S = 100.0
 #: Distance between any two nodes, and from home to any node, m.
 MAX_DISTANCE_M = 100_000.0
 
-#: Expected messages generated during one round-robin lap (total rate × lap time).
-#: The learners' environment keeps every message, so this bounds an episode's memory;
-#: issue 12's 80-node scenarios (every pair 0.01 msg/s, 6 km square) make ~0.9 M.
-MAX_MESSAGES_PER_LAP = 2_000_000
-
-#: Messages one simulated AD of a route in a comparison table may generate: the
-#: table simulates fewer laps than asked (at least :data:`MIN_SIM_LAPS`) when the
-#: asked laps would exceed it, and says so (``sim_laps`` in every row).
+#: Messages one sampled simulation may generate (a comparison row's simulated AD, each of
+#: its two replays; validate's replays). Every exact figure (the analytic AD of a route,
+#: the planned and flown AD of a timeline) comes from a closed form that needs no messages
+#: (:func:`mavferry.dtn.metrics.timeline_ad`); the simulation is a cross-check, and beyond
+#: this budget it simulates a thinned sample of the traffic and says so (``sim_share``,
+#: ``sim_messages``) — never a refusal.
 SIM_MESSAGE_BUDGET = 2_000_000
+#: The fewest laps a fleet row simulates when its asked laps would exceed the budget.
 MIN_SIM_LAPS = 10
 
-#: Messages one traffic replay may generate (the referee's and validate's).
-MAX_REPLAY_MESSAGES = 10_000_000
+#: Visits one route simulation may lay out ((laps + 3) × visits per lap), checked before
+#: any work (``--sim-laps`` 10⁹ is refused in one line, not run out of memory); the
+#: default 400 laps of a 250-node round robin are 100,750.
+MAX_SIM_VISITS = 2_000_000
+
+#: Messages the online ferry (``simulate``, ``fly``, ``bench adaptive``) may generate: its
+#: controllers decide on every message's state, so it is refused before the flight beyond.
+MAX_ONLINE_MESSAGES = 10_000_000
 
 #: Length of a node id and of a scenario name, characters.
 MAX_ID_CHARS = 32

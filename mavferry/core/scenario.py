@@ -505,15 +505,6 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         traffic=traffic,
         base=base,
     )
-    lap_s = sum(float(sc.leg_time_s[k, (k + 1) % sc.n]) for k in range(sc.n))
-    per_lap = sc.total_rate * lap_s
-    if per_lap > limits.MAX_MESSAGES_PER_LAP:
-        v.fail(
-            "traffic",
-            f"generates ~{per_lap:,.0f} messages per round-robin lap ({sc.total_rate:g} msg/s over "
-            f"{lap_s:,.0f} s); mavferry supports at most {limits.MAX_MESSAGES_PER_LAP:,} "
-            "(lower the rates or the distances)",
-        )
     return sc
 
 

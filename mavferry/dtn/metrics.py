@@ -68,7 +68,7 @@ def analytic_ad(scenario: Scenario, route: Route) -> float:
 
 @dataclass(frozen=True)
 class ReplayResult:
-    """Delays of messages replayed on a visit timeline."""
+    """Delays of messages replayed on a visit timeline (a sample of the traffic, maybe thinned)."""
 
     ad_s: float
     """Mean delay of the counted, delivered messages (s); nan when none was delivered."""
@@ -78,29 +78,41 @@ class ReplayResult:
     """Delivered / generated among the counted messages."""
     generated: int
     delivered: int
+    share: float = 1.0
+    """Share of the traffic simulated: 1, or less when the expected messages exceeded the
+    replay's ``max_messages`` budget (every flow thinned alike: an unbiased sample)."""
 
 
-def check_message_count(total_rate: float, span_s: float) -> None:
-    """MavferryError (one line) when replaying ``total_rate`` msg/s over ``span_s`` would
-    generate more than :data:`~mavferry.core.limits.MAX_REPLAY_MESSAGES` messages."""
+def sample_share(total_rate: float, span_s: float, max_messages: int | None) -> float:
+    """The share of the traffic a replay of ``span_s`` at ``total_rate`` msg/s simulates
+    within ``max_messages`` (None: no budget): 1, or budget / expected messages."""
     expected = total_rate * span_s
-    if not expected <= limits.MAX_REPLAY_MESSAGES:  # NaN too
-        raise MavferryError(
-            f"replaying the traffic over {span_s:,.0f} s would generate ~{expected:,.0f} "
-            f"messages, more than the {limits.MAX_REPLAY_MESSAGES:,} supported (fewer laps, "
-            "lower rates or shorter legs)"
-        )
+    if max_messages is None or not expected > max_messages:  # NaN: nothing to thin
+        return 1.0
+    return max_messages / expected
+
+
+def visits_per_node(
+    visit_nodes: Sequence[int] | np.ndarray, visit_times_s: Sequence[float] | np.ndarray, n: int
+) -> list[np.ndarray]:
+    """The sorted completion times of each node's visits."""
+    nodes = np.asarray(visit_nodes, dtype=np.intp)
+    times = np.asarray(visit_times_s, dtype=float)
+    order = np.argsort(times, kind="stable")
+    nodes, times = nodes[order], times[order]
+    return [times[nodes == i] for i in range(n)]
 
 
 def replay(
-    visit_nodes: Sequence[int],
-    visit_times_s: Sequence[float],
+    visit_nodes: Sequence[int] | np.ndarray,
+    visit_times_s: Sequence[float] | np.ndarray,
     rates: np.ndarray,
     *,
     start_s: float,
     end_s: float,
     rng: np.random.Generator,
     batches: int = 30,
+    max_messages: int | None = None,
 ) -> ReplayResult:
     """Replay seeded Poisson traffic on a timeline of visit completions.
 
@@ -109,44 +121,56 @@ def replay(
     generation and delivered at the first visit of j after the pick-up. Messages
     never delivered on the timeline count against the delivery ratio and are left
     out of the AD. The CI comes from ``batches`` equal slices of generation time.
+
+    ``max_messages`` bounds the work: when more messages are expected, every flow is
+    thinned to the same share (:func:`sample_share`, in ``share``): a Poisson process
+    thinned independently is Poisson, so the sample's AD estimates the same mean with a
+    wider CI. The same ``rng`` state and share give the same messages on any timeline.
+    The exact figures need no messages at all: :func:`timeline_ad`.
     """
-    nodes = np.asarray(visit_nodes, dtype=np.intp)
-    times = np.asarray(visit_times_s, dtype=float)
-    order = np.argsort(times, kind="stable")
-    nodes, times = nodes[order], times[order]
     n = rates.shape[0]
-    per_node = [times[nodes == i] for i in range(n)]
+    per_node = visits_per_node(visit_nodes, visit_times_s, n)
     span = end_s - start_s
-    check_message_count(float(np.sum(rates)), span)
+    share = sample_share(float(np.sum(rates)), span, max_messages)
     gen_all: list[np.ndarray] = []
     delay_all: list[np.ndarray] = []
     generated = 0
+    # one pair at a time, in this order: the draws (and so every seeded figure) do not
+    # depend on N's vectorisation; the loop body is kept to array methods (hot at N = 200)
+    poisson, uniform = rng.poisson, rng.uniform
+    expect = (np.asarray(rates, dtype=float) * (share * span)).tolist()
     for i in range(n):
         vi = per_node[i]
+        mi = len(vi)
+        row = expect[i]
         for j in range(n):
-            lam = rates[i, j]
-            if i == j or lam <= 0:
+            mean = row[j]
+            if i == j or mean <= 0:
                 continue
-            count = int(rng.poisson(lam * span))
+            count = int(poisson(mean))
             if count == 0:
                 continue
             generated += count
-            gen = rng.uniform(start_s, end_s, size=count)
+            gen = uniform(start_s, end_s, size=count)
+            if mi == 0:
+                continue
             vj = per_node[j]
-            pick_pos = np.searchsorted(vi, gen, side="left")
-            ok = pick_pos < len(vi)
-            pick = vi[np.minimum(pick_pos, len(vi) - 1)] if len(vi) else np.full(count, np.inf)
-            drop_pos = np.searchsorted(vj, pick, side="right")
+            pick_pos = vi.searchsorted(gen, side="left")
+            ok = pick_pos < mi
+            pick = vi[np.minimum(pick_pos, mi - 1)]
+            drop_pos = vj.searchsorted(pick, side="right")
             ok &= drop_pos < len(vj)
-            if not ok.any():
+            if len(vj) == 0:
                 continue
             drop = vj[np.minimum(drop_pos, len(vj) - 1)]
-            gen_all.append(gen[ok])
-            delay_all.append(drop[ok] - gen[ok])
-    if not delay_all:
-        return ReplayResult(math.nan, math.nan, 0.0, generated, 0)
-    gen_t = np.concatenate(gen_all)
-    delays = np.concatenate(delay_all)
+            if not ok.all():
+                gen, drop = gen[ok], drop[ok]
+            gen_all.append(gen)
+            delay_all.append(drop - gen)
+    gen_t = np.concatenate(gen_all) if gen_all else np.zeros(0)
+    delays = np.concatenate(delay_all) if delay_all else np.zeros(0)
+    if len(delays) == 0:
+        return ReplayResult(math.nan, math.nan, 0.0, generated, 0, share)
     ad = float(delays.mean())
     slot = np.minimum(((gen_t - start_s) / span * batches).astype(int), batches - 1)
     sums = np.bincount(slot, weights=delays, minlength=batches)
@@ -157,7 +181,84 @@ def replay(
         if len(means) > 1
         else math.inf
     )
-    return ReplayResult(ad, ci, len(delays) / generated, generated, len(delays))
+    return ReplayResult(ad, ci, len(delays) / generated, generated, len(delays), share)
+
+
+@dataclass(frozen=True)
+class TimelineAD:
+    """The exact expected figures of Poisson traffic on a visit timeline (:func:`timeline_ad`)."""
+
+    ad_s: float
+    """Expected delay of the messages delivered on the timeline (s); nan when none can be."""
+    delivery_ratio: float
+    """Expected share of the messages generated in the window that the timeline delivers."""
+
+
+def timeline_ad(
+    visit_nodes: Sequence[int] | np.ndarray,
+    visit_times_s: Sequence[float] | np.ndarray,
+    rates: np.ndarray,
+    *,
+    start_s: float,
+    end_s: float,
+) -> TimelineAD:
+    """The referee's closed form over any timeline of visit completions, planned or flown:
+    what :func:`replay` estimates, computed exactly and without messages.
+
+    With the conventions of :func:`replay`, an i→j message generated in the gap
+    (T', T] between two visits of i is picked up at T and delivered at D_j(T), the first
+    visit of j after T (none: never delivered). Over the window [a, b] = (T', T] ∩
+    [start_s, end_s] a Poisson flow of rate λ_ij generates λ_ij (b − a) messages, whose
+    delays sum to λ_ij ∫_a^b (D_j(T) − t) dt = λ_ij (b − a)(D_j(T) − (a + b)/2). So::
+
+        AD = Σ_ij λ_ij Σ_T (b − a)(D_j(T) − (a + b)/2) / Σ_ij λ_ij Σ_T (b − a),
+
+    both sums over the gaps whose D_j(T) exists, and the delivery ratio is the denominator
+    over Σ_ij λ_ij (end_s − start_s). On a periodic timeline of whole laps this is
+    :func:`mavferry.timing.cycles.analytic_ad_cycle` (tests/test_timeline_ad.py). Cost:
+    O(N · visits · log visits), no messages.
+    """
+    n = rates.shape[0]
+    per_node = visits_per_node(visit_nodes, visit_times_s, n)
+    lo, hi = float(start_s), float(end_s)
+    num = 0.0  # Σ λ (b − a)(D − mid) over delivered gaps
+    den = 0.0  # Σ λ (b − a) over delivered gaps
+    lost = 0.0  # Σ λ × the generation time whose messages the timeline never delivers
+    for i in range(n):
+        lam = rates[i]
+        if not lam.any():
+            continue
+        vi = per_node[i]
+        out = float(lam.sum()) - float(lam[i])
+        if not len(vi) or vi[-1] < lo:
+            lost += out * (hi - lo)
+            continue
+        lost += out * max(0.0, hi - float(vi[-1]))  # after the last visit of i: never picked up
+        a = np.maximum(np.concatenate(([-np.inf], vi[:-1])), lo)
+        b = np.minimum(vi, hi)
+        use = b > a
+        a, b, t = a[use], b[use], vi[use]
+        width = b - a
+        mid = (a + b) / 2.0
+        for j in np.flatnonzero(lam):
+            if j == i:
+                continue
+            vj = per_node[j]
+            pos = np.searchsorted(vj, t, side="right")
+            ok = pos < len(vj)
+            if not ok.all():
+                lost += float(lam[j]) * float(width[~ok].sum())
+            if not ok.any():
+                continue
+            drop = vj[pos[ok]]
+            w = width[ok]
+            num += float(lam[j]) * float((w * (drop - mid[ok])).sum())
+            den += float(lam[j]) * float(w.sum())
+    generated = (float(np.sum(rates)) - float(np.trace(rates))) * (hi - lo)
+    ratio = 1.0 - lost / generated if generated > 0 else math.nan
+    if den <= 0:
+        return TimelineAD(math.nan, 0.0 if generated > 0 else math.nan)
+    return TimelineAD(num / den, ratio)
 
 
 def route_timeline(
@@ -169,34 +270,41 @@ def route_timeline(
     """Visit completions of ``laps`` laps of the cycle ``idx``, the first at t = 0.
 
     Leg k lasts ``leg_durations_s[k]`` (default: the scenario's ``leg_time_s`` matrix)."""
-    arr = list(idx)
+    nodes, times = _timeline_arrays(scenario, idx, laps, leg_durations_s)
+    return nodes.tolist(), times.tolist()
+
+
+def _timeline_arrays(
+    scenario: Scenario,
+    idx: Sequence[int],
+    laps: int,
+    leg_durations_s: Sequence[float] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`route_timeline` as arrays (the clock summed leg by leg, as a flight does)."""
+    arr = np.asarray(idx, dtype=np.intp)
     if leg_durations_s is None:
-        legs = [
-            float(scenario.leg_time_s[arr[k], arr[(k + 1) % len(arr)]]) for k in range(len(arr))
-        ]
+        legs = np.asarray(scenario.leg_time_s[arr, np.roll(arr, -1)], dtype=float)
     else:
-        legs = [float(x) for x in leg_durations_s]
-    nodes: list[int] = []
-    times: list[float] = []
-    t = 0.0
-    for _ in range(laps):
-        for k, node in enumerate(arr):
-            nodes.append(node)
-            times.append(t)
-            t += legs[k]
-    return nodes, times
+        legs = np.asarray(leg_durations_s, dtype=float)
+    steps = np.tile(legs, laps)
+    times = np.concatenate(([0.0], np.cumsum(steps)[:-1])) if len(steps) else np.zeros(0)
+    return np.tile(arr, laps), times
 
 
 @dataclass(frozen=True)
 class SimResult:
-    """Event-simulated AD of a route flown for many laps."""
+    """Event-simulated AD of a route flown for many laps (a sampled cross-check of the
+    analytic AD, within a message budget)."""
 
     ad_s: float
     ci95_s: float
     delivery_ratio: float
     """Share of the messages generated during the flight that were delivered by its end."""
     messages: int
+    """Messages simulated for the steady-state AD."""
     laps: int
+    share: float = 1.0
+    """Share of the traffic simulated (< 1: thinned to ``max_messages``, :func:`replay`)."""
 
 
 def simulate_ad(
@@ -206,6 +314,7 @@ def simulate_ad(
     laps: int = 400,
     seed: int = 0,
     leg_durations_s: Sequence[float] | None = None,
+    max_messages: int | None = limits.SIM_MESSAGE_BUDGET,
 ) -> SimResult:
     """Event-simulated AD of ``route`` with its 95 % CI (seeded, message level).
 
@@ -216,28 +325,35 @@ def simulate_ad(
     laps: messages generated during it and delivered before it ends.
     ``leg_durations_s`` (leg k of the route; default the ``leg_time_s`` matrix)
     gives the legs another timing model (:func:`mavferry.timing.legs.cycle_leg_durations_s`).
+    Each of the two replays simulates at most ``max_messages`` messages (a thinned
+    sample beyond, :func:`replay`; ``share`` says how much); the visits are checked
+    against :data:`~mavferry.core.limits.MAX_SIM_VISITS` before any work.
     """
     idx = route.validate(scenario)
     lap = route.lap_time_s(scenario) if leg_durations_s is None else float(sum(leg_durations_s))
-    if (laps + 3) * len(idx) > limits.MAX_REPLAY_MESSAGES:
-        raise MavferryError(
-            f"simulating {laps:,} laps of {len(idx)} visits is more than the "
-            f"{limits.MAX_REPLAY_MESSAGES:,} visits supported (fewer laps)"
-        )
-    check_message_count(scenario.total_rate, (laps + 1) * lap)
-    nodes, times = route_timeline(scenario, idx, laps + 3, leg_durations_s)
+    check_sim_visits(laps, len(idx))
+    nodes, times = _timeline_arrays(scenario, idx, laps + 3, leg_durations_s)
     rng = np.random.default_rng(seed)
     steady = replay(
-        nodes, times, scenario.rate_matrix, start_s=lap, end_s=(laps + 1) * lap, rng=rng
-    )
+        nodes, times, scenario.rate_matrix, start_s=lap, end_s=(laps + 1) * lap, rng=rng,
+        max_messages=max_messages,
+    )  # fmt: skip
     flight_end = (laps + 1) * lap
-    cut = [k for k, t in enumerate(times) if t <= flight_end]
+    cut = int(np.searchsorted(times, flight_end, side="right"))
     flight = replay(
-        [nodes[k] for k in cut],
-        [times[k] for k in cut],
-        scenario.rate_matrix,
-        start_s=0.0,
-        end_s=flight_end,
-        rng=rng,
+        nodes[:cut], times[:cut], scenario.rate_matrix, start_s=0.0, end_s=flight_end, rng=rng,
+        max_messages=max_messages,
+    )  # fmt: skip
+    return SimResult(
+        steady.ad_s, steady.ci95_s, flight.delivery_ratio, steady.generated, laps, steady.share
     )
-    return SimResult(steady.ad_s, steady.ci95_s, flight.delivery_ratio, steady.generated, laps)
+
+
+def check_sim_visits(laps: int, lap_visits: int) -> None:
+    """MavferryError (one line) when ``laps`` laps of ``lap_visits`` visits are more visits
+    than :data:`~mavferry.core.limits.MAX_SIM_VISITS` (checked before any simulation)."""
+    if (laps + 3) * lap_visits > limits.MAX_SIM_VISITS:
+        raise MavferryError(
+            f"--sim-laps {laps:,}: simulating {laps:,} laps of {lap_visits} visits is more than "
+            f"the {limits.MAX_SIM_VISITS:,} visits supported (fewer laps)"
+        )

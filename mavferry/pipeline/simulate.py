@@ -93,7 +93,7 @@ class SimulateReport:
 
 
 def check_volume(scenario: Scenario, horizon_s: float, drain_s: float) -> None:
-    """Refuse a flight whose expected messages exceed ``limits.MAX_REPLAY_MESSAGES``, and a
+    """Refuse a flight whose expected messages exceed ``limits.MAX_ONLINE_MESSAGES``, and a
     fleet (the online ferry is one UAV)."""
     if scenario.uavs > 1:
         raise MavferryError(
@@ -101,10 +101,10 @@ def check_volume(scenario: Scenario, horizon_s: float, drain_s: float) -> None:
             "bench adaptive) flies one UAV"
         )
     expected = float(mean_rates(scenario).sum()) * (horizon_s + drain_s)
-    if expected > limits.MAX_REPLAY_MESSAGES:
+    if expected > limits.MAX_ONLINE_MESSAGES:
         raise MavferryError(
             f"--hours {horizon_s / 3600:g}: {scenario.name} would generate ~{expected:,.0f} messages; "
-            f"mavferry simulates at most {limits.MAX_REPLAY_MESSAGES:,} (fewer hours)"
+            f"mavferry simulates at most {limits.MAX_ONLINE_MESSAGES:,} (fewer hours)"
         )
 
 

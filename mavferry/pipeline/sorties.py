@@ -529,6 +529,8 @@ def fly_sorties(
         flight_s=flown[-1].time_s - flown[0].time_s,
         wall_s=time.monotonic() - t_wall,
         notes=tuple(notes),
+        sim_messages=cmp.sim_messages,
+        sim_share=cmp.sim_share,
     )
     return result, tuple(flights)
 

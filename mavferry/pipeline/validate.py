@@ -6,10 +6,12 @@ download, arms, starts AUTO and follows the flight through MAVLink only:
 MISSION_ITEM_REACHED stamped with the vehicle's own clock (``time_boot_ms``).
 Each cycle waypoint reached is mapped back to its node. ArduCopter (and the
 stub) sends MISSION_ITEM_REACHED when the item *completes*, i.e. at the end of
-its hold, which is exactly when the referee's visit completes. The same
-seeded Poisson messages are then replayed on the planned timeline (from the
-mission items, :func:`mavferry.mission.visits.planned_visits_for`) and on the
-flown one (:func:`mavferry.dtn.timelines.compare_timelines`).
+its hold, which is exactly when the referee's visit completes. The planned
+timeline (from the mission items, :func:`mavferry.mission.visits.planned_visits_for`)
+and the flown one are then scored exactly by the referee's closed form over their
+visits, and the same seeded Poisson messages (a sample within
+``limits.SIM_MESSAGE_BUDGET``, stated as ``sim_messages``/``sim_share``) are replayed on
+both for the CI (:func:`mavferry.dtn.timelines.compare_timelines`).
 
 The plan's timing model is ``kinematics`` (``constant`` by default, or
 ``multicopter`` with the scenario's ``[vehicle]`` profile, :mod:`mavferry.core.vehicle`);
@@ -190,6 +192,10 @@ class ValidationResult:
     notes: tuple[str, ...] = field(default=())
     kinematics: Kinematics = "constant"
     """The timing model of the plan."""
+    sim_messages: int = 0
+    """Messages of the sampled replay of the flown window (the CI's; the ADs are exact)."""
+    sim_share: float = 1.0
+    """Share of the traffic that replay simulated (< 1: thinned to the message budget)."""
 
     @property
     def gap(self) -> float:
@@ -468,4 +474,6 @@ def validate_mission(
         flight_s=flown[-1].time_s - flown[0].time_s,
         wall_s=time.monotonic() - t_wall,
         notes=tuple(notes),
+        sim_messages=cmp.sim_messages,
+        sim_share=cmp.sim_share,
     )

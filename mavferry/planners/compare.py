@@ -50,8 +50,7 @@ def route_row(
     idx = route.validate(scenario)
     legs = times.durations_s(idx)
     ad = times.ad(idx)
-    used = sim_laps_within_budget(scenario.total_rate * float(legs.sum()), laps)
-    sim = simulate_ad(scenario, route, laps=used, seed=seed, leg_durations_s=list(legs))
+    sim = simulate_ad(scenario, route, laps=laps, seed=seed, leg_durations_s=list(legs))
     lb = lower_bound_under(scenario, kinematics, profile)
     return {
         "name": label,
@@ -64,7 +63,9 @@ def route_row(
         "lap_m": route.length_m(scenario),
         "lap_s": float(legs.sum()),
         "kinematics": kinematics,
-        "sim_laps": used,
+        "sim_laps": laps,
+        "sim_messages": sim.messages,
+        "sim_share": sim.share,
     }
 
 
@@ -79,13 +80,26 @@ def sim_laps_within_budget(messages_per_lap: float, laps: int) -> int:
 
 
 def sim_laps_note(rows: list[dict[str, Any]], laps: int) -> str | None:
-    """One line naming the rows simulated over fewer laps than asked, or None."""
-    short = [f"{r['name']} {r['sim_laps']}" for r in rows if r.get("sim_laps", laps) < laps]
-    if not short:
+    """One line naming the rows whose simulation is a sample: fewer laps than asked (a
+    fleet row), or a thinned share of the traffic (``sim_share`` < 1); None when every row
+    simulated all of it. The analytic AD of every row is exact either way."""
+    short = [f"{r['name']} {r['sim_laps']} laps" for r in rows if r.get("sim_laps", laps) < laps]
+    thin = [
+        f"{r['name']} {100 * r['sim_share']:.3g} %"
+        for r in rows
+        if r.get("sim_share", 1.0) < 1.0 and r.get("sim_laps", laps) >= laps
+    ]
+    if not short and not thin:
         return None
+    parts = []
+    if thin:
+        parts.append(f"a sample of the messages over the {laps} laps ({', '.join(thin)})")
+    if short:
+        parts.append(f"fewer than the asked {laps} laps ({', '.join(short)})")
     return (
-        f"note: simulated fewer than the asked {laps} laps to stay within "
-        f"{limits.SIM_MESSAGE_BUDGET:,} messages per route ({', '.join(short)}): wider CIs"
+        f"note: the simulated AD is a sampled cross-check within "
+        f"{limits.SIM_MESSAGE_BUDGET:,} messages per route: {'; '.join(parts)}: wider CIs "
+        "(the analytic AD is exact)"
     )
 
 

@@ -27,6 +27,7 @@ from mavferry.core import geo
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile, leg_s, turn_deg
+from mavferry.timing import corners
 from mavferry.timing.cycles import analytic_ad_cycle
 
 #: A leg shorter than this (m) is reached at once and leaves the vehicle's state as it was.
@@ -129,15 +130,15 @@ class CycleTimes:
         return self.profile if self.profile is not None else self.scenario.vehicle
 
     @cached_property
-    def _tensors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(N, N) time of the straight part; (N, N, N) head and tail costs of leg j→k
-        given the node before (i) and after (l): head[i, j, k] and tail[j, k, l]."""
+    def _geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N, N) forward azimuth at i towards j, direction of travel on reaching j from i,
+        and the cruise speed v_eff of leg i→j (computed once per scenario, O(N²))."""
         sc, p = self.scenario, self.vehicle
         n = sc.n
         lat = [node.lat_deg for node in sc.nodes]
         lon = [node.lon_deg for node in sc.nodes]
-        az = np.zeros((n, n))  # az[i, j]: forward azimuth at i towards j
-        arrive = np.zeros((n, n))  # arrive[i, j]: direction of travel on reaching j from i
+        az = np.zeros((n, n))
+        arrive = np.zeros((n, n))
         for i in range(n):
             for j in range(n):
                 if i != j:
@@ -150,24 +151,48 @@ class CycleTimes:
                 for j in range(n)
             ]
         )
-        straight = np.divide(dist, speed, out=np.zeros((n, n)), where=dist > 0)
+        return az, arrive, speed
+
+    def _corner_costs(
+        self, before: np.ndarray, at: np.ndarray, after: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The costs of the corners before → at → after (index arrays of one shape):
+        the head of leg at→after and the tail of leg before→at charged there (hover: the
+        restart and the stop plus the hold; else the post and pre parts of C(θ, v)); 0
+        where a leg is degenerate (before == at or at == after). Vectorised
+        (:mod:`mavferry.timing.corners`): O(corners), no Python call per corner."""
+        sc, p = self.scenario, self.vehicle
+        az, arrive, speed = self._geometry
+        ok = (before != at) & (at != after)
+        theta = corners.turn_deg(arrive[before, at], az[at, after])
+        v_out, v_in = speed[at, after], speed[before, at]
+        if sc.uav.hover_s > 0:  # every visit is a hold: restart after it, stop before the next
+            head = corners.restart_s(p, theta, v_out)
+            tail = corners.per_speed(p, v_in, "stop_s") + sc.uav.hover_s
+        else:
+            head = corners.post_s(p, theta, v_out)
+            tail = corners.pre_s(p, theta, v_in)
+        return np.where(ok, head, 0.0), np.where(ok, tail, 0.0)
+
+    @cached_property
+    def _straight(self) -> np.ndarray:
+        """(N, N) time of the straight part of leg j→k, d/v_eff."""
+        dist = self.scenario.distance_m
+        _, _, speed = self._geometry
+        return np.divide(dist, speed, out=np.zeros(dist.shape), where=dist > 0)
+
+    @cached_property
+    def _tensors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N, N) time of the straight part; (N, N, N) head and tail costs of leg j→k
+        given the node before (i) and after (l): head[i, j, k] and tail[j, k, l]."""
+        n = self.scenario.n
         head = np.zeros((n, n, n))
         tail = np.zeros((n, n, n))
-        hover = sc.uav.hover_s > 0
-        for i in range(n):
-            for j in range(n):
-                for k in range(n):
-                    if i == j or j == k:
-                        continue
-                    theta = turn_deg(float(arrive[i, j]), float(az[j, k]))
-                    v_jk = float(speed[j, k])
-                    if hover:  # every visit is a hold: restart after it, stop before the next
-                        head[i, j, k] = p.restart_s(theta, v_jk)
-                        tail[i, j, k] = p.stop_s(float(speed[i, j])) + sc.uav.hover_s
-                    else:
-                        head[i, j, k] = p.post_s(theta, v_jk)
-                        tail[i, j, k] = p.pre_s(theta, float(speed[i, j]))
-        return straight, head, tail
+        j, k = (x.ravel() for x in np.meshgrid(np.arange(n), np.arange(n), indexing="ij"))
+        for i in range(n):  # one N×N slice at a time: the memory stays O(N²) beyond the result
+            h, t = self._corner_costs(np.full(n * n, i), j, k)
+            head[i], tail[i] = h.reshape(n, n), t.reshape(n, n)
+        return self._straight, head, tail
 
     def leg_tensors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Multicopter parts of a leg j→k for step-by-step users (the env):
@@ -201,9 +226,15 @@ class CycleTimes:
         nxt = np.roll(arr, -1)
         if self.kinematics == "constant":
             return np.asarray(self.scenario.leg_time_s[arr, nxt], dtype=float)
-        straight, head, tail = self._tensors
-        prev, nxt2 = np.roll(arr, 1), np.roll(arr, -2)
-        return np.asarray(straight[arr, nxt] + head[prev, arr, nxt] + tail[arr, nxt, nxt2])
+        prev = np.roll(arr, 1)
+        if "_tensors" in self.__dict__:  # built already (the env's): look the corners up
+            straight, head, tail = self._tensors
+            nxt2 = np.roll(arr, -2)
+            return np.asarray(straight[arr, nxt] + head[prev, arr, nxt] + tail[arr, nxt, nxt2])
+        # only the cycle's m corners: corner k (prev → arr[k] → nxt) gives leg k its head
+        # and leg k−1 its tail
+        head, tail = self._corner_costs(prev, arr, nxt)
+        return np.asarray(self._straight[arr, nxt] + head + np.roll(tail, -1))
 
     def lap_s(self, idx: Sequence[int]) -> float:
         """Duration of one lap of the cycle (s)."""
