@@ -68,3 +68,17 @@ def test_per_corner_durations_equal_the_tensor_lookup(hover_s):
             assert head[i, j, k] == pytest.approx(p.restart_s(theta, v), rel=1e-12)
         else:
             assert head[i, j, k] == pytest.approx(p.post_s(theta, v), rel=1e-12)
+
+
+def test_speed_and_start_matrices_equal_the_scalar_laws():
+    sc = random_scenario(8, seed=2, span_m=300.0)  # some legs too short for the cruise speed
+    times = CycleTimes(sc, "multicopter")
+    _, _, speed = times._geometry
+    p, d = sc.vehicle, sc.distance_m
+    want = [[p.cruise_m_s(sc.uav.speed_m_s, float(d[j, k])) for k in range(8)] for j in range(8)]
+    np.testing.assert_array_equal(speed, want)
+    assert len(np.unique(speed)) > 2  # the short legs were lowered
+    start = times.start_tensor()
+    for j in range(8):
+        for k in range(8):
+            assert start[j, k] == (p.start_s(want[j][k]) if j != k else 0.0)

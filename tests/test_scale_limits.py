@@ -9,6 +9,7 @@ import pytest
 
 from mavferry.core import limits
 from mavferry.core.errors import MavferryError
+from mavferry.core.route import Route
 from mavferry.core.scenario import load_scenario
 from mavferry.learners.benchrun import issue_scenario
 from mavferry.planners.baselines import tsp
@@ -79,8 +80,8 @@ def test_the_issues_200_node_square_loads_and_evaluates_without_a_ceiling(tmp_pa
     path.write_text(scenario_toml(sc))
     loaded = load_scenario(path)
     assert loaded.n == 200 and loaded.total_rate > 400
-    route = tsp(loaded)
-    row = route_row(loaded, "tsp", route, seed=0, laps=20)
+    route = Route(loaded.ids)  # tsp takes ~25 s at 200 nodes: the scenario order
+    row = route_row(loaded, "scenario order", route, seed=0, laps=20)
     assert math.isfinite(row["ad_s"]) and row["sim_share"] < 1
     assert row["sim_ad_s"] == pytest.approx(row["ad_s"], rel=0.05)
 

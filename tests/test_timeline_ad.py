@@ -112,3 +112,25 @@ def test_compare_timelines_scores_both_exactly(network1):
     assert cmp.relative_gap == pytest.approx(0.02, abs=0.004)
     assert cmp.sim_share == 1.0 and cmp.sim_messages > 0
     assert math.isfinite(cmp.flown.ci95_s)
+
+
+def test_a_large_network_replays_all_at_once_and_still_estimates_the_exact_ad():
+    """Above PAIR_LOOP_MAX_NODES the replay draws every message at once (another draw
+    order, the same process): within its CI of the closed form, and seeded."""
+    from mavferry.dtn.metrics import PAIR_LOOP_MAX_NODES
+    from mavferry.learners.scale_layouts import scale_scenario
+
+    sc = scale_scenario(PAIR_LOOP_MAX_NODES + 20, "clusters")
+    idx = list(range(sc.n))
+    nodes, times = route_timeline(sc, idx, 12)
+    lap = times[sc.n]
+    rng = np.random.default_rng(0)
+    flown = (np.asarray(times) * rng.uniform(1.0, 1.01, size=len(times))).tolist()
+    flown.sort()
+    exact = timeline_ad(nodes, flown, sc.rate_matrix, start_s=lap, end_s=9 * lap)
+    kw = {"start_s": lap, "end_s": 9 * lap, "max_messages": 300_000}
+    sim = replay(nodes, flown, sc.rate_matrix, rng=np.random.default_rng(2), **kw)
+    again = replay(nodes, flown, sc.rate_matrix, rng=np.random.default_rng(2), **kw)
+    assert sim == again and sim.share < 1 and sim.generated < 1.1 * 300_000
+    assert abs(sim.ad_s - exact.ad_s) <= 2 * sim.ci95_s
+    assert sim.delivery_ratio == pytest.approx(exact.delivery_ratio, abs=0.01)

@@ -83,6 +83,12 @@ class ReplayResult:
     replay's ``max_messages`` budget (every flow thinned alike: an unbiased sample)."""
 
 
+#: Up to this many nodes :func:`replay` draws pair by pair, in the order every seeded
+#: figure of the bundled networks was measured in; above it, all at once (2N searches
+#: instead of 2N²: a 200-node replay of 2 M messages in ~1 s rather than ~10 s).
+PAIR_LOOP_MAX_NODES = 60
+
+
 def sample_share(total_rate: float, span_s: float, max_messages: int | None) -> float:
     """The share of the traffic a replay of ``span_s`` at ``total_rate`` msg/s simulates
     within ``max_messages`` (None: no budget): 1, or budget / expected messages."""
@@ -132,6 +138,9 @@ def replay(
     per_node = visits_per_node(visit_nodes, visit_times_s, n)
     span = end_s - start_s
     share = sample_share(float(np.sum(rates)), span, max_messages)
+    if n > PAIR_LOOP_MAX_NODES:
+        gen_t, delays, generated = _draw_by_node(per_node, rates, share, start_s, end_s, rng)
+        return _replay_result(gen_t, delays, generated, share, start_s, span, batches)
     gen_all: list[np.ndarray] = []
     delay_all: list[np.ndarray] = []
     generated = 0
@@ -169,6 +178,60 @@ def replay(
             delay_all.append(drop - gen)
     gen_t = np.concatenate(gen_all) if gen_all else np.zeros(0)
     delays = np.concatenate(delay_all) if delay_all else np.zeros(0)
+    return _replay_result(gen_t, delays, generated, share, start_s, span, batches)
+
+
+def _draw_by_node(
+    per_node: list[np.ndarray],
+    rates: np.ndarray,
+    share: float,
+    start_s: float,
+    end_s: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`replay`'s messages drawn all at once (counts of every pair, then every
+    generation time) and routed with 2N searches instead of 2N² (above
+    :data:`PAIR_LOOP_MAX_NODES` nodes): the same process, another draw order.
+    (generation times, delays of the delivered messages, messages generated)."""
+    n = rates.shape[0]
+    expect = np.asarray(rates, dtype=float) * (share * (end_s - start_s))
+    np.fill_diagonal(expect, 0.0)
+    counts = rng.poisson(expect).ravel()
+    generated = int(counts.sum())
+    gen = rng.uniform(start_s, end_s, size=generated)
+    dst = np.repeat(np.tile(np.arange(n), n), counts)
+    pick = np.full(generated, np.inf)
+    bounds = np.concatenate(([0], np.cumsum(counts.reshape(n, n).sum(axis=1))))
+    for i in range(n):  # messages are grouped by source
+        lo, hi, vi = int(bounds[i]), int(bounds[i + 1]), per_node[i]
+        if hi > lo and len(vi):
+            pos = vi.searchsorted(gen[lo:hi], side="left")
+            ok = pos < len(vi)
+            pick[lo:hi][ok] = vi[pos[ok]]
+    drop = np.full(generated, np.inf)
+    by_dst = np.argsort(dst, kind="stable")
+    d_bounds = np.concatenate(([0], np.cumsum(np.bincount(dst, minlength=n))))
+    for j in range(n):
+        rows = by_dst[int(d_bounds[j]) : int(d_bounds[j + 1])]
+        vj = per_node[j]
+        if len(rows) and len(vj):
+            pos = vj.searchsorted(pick[rows], side="right")
+            ok = pos < len(vj)
+            drop[rows[ok]] = vj[pos[ok]]
+    done = np.isfinite(drop)
+    return gen[done], drop[done] - gen[done], generated
+
+
+def _replay_result(
+    gen_t: np.ndarray,
+    delays: np.ndarray,
+    generated: int,
+    share: float,
+    start_s: float,
+    span: float,
+    batches: int,
+) -> ReplayResult:
+    """AD, batch-means CI and delivery ratio of the delivered messages."""
     if len(delays) == 0:
         return ReplayResult(math.nan, math.nan, 0.0, generated, 0, share)
     ad = float(delays.mean())
@@ -299,7 +362,8 @@ class SimResult:
     ad_s: float
     ci95_s: float
     delivery_ratio: float
-    """Share of the messages generated during the flight that were delivered by its end."""
+    """Share of the messages generated during the flight that are delivered by its end:
+    exact, the closed form over the flight's visits (:func:`timeline_ad`)."""
     messages: int
     """Messages simulated for the steady-state AD."""
     laps: int
@@ -322,11 +386,12 @@ def simulate_ad(
     lap ``laps + 1``, all of which are delivered by lap ``laps + 3`` (a message is
     delivered within two laps), so it estimates the steady state of
     :func:`analytic_ad`. The delivery ratio is that of a flight of ``laps + 1``
-    laps: messages generated during it and delivered before it ends.
+    laps, messages generated during it and delivered before it ends, computed exactly
+    (:func:`timeline_ad`: no second replay).
     ``leg_durations_s`` (leg k of the route; default the ``leg_time_s`` matrix)
     gives the legs another timing model (:func:`mavferry.timing.legs.cycle_leg_durations_s`).
-    Each of the two replays simulates at most ``max_messages`` messages (a thinned
-    sample beyond, :func:`replay`; ``share`` says how much); the visits are checked
+    The replay simulates at most ``max_messages`` messages (a thinned sample beyond,
+    :func:`replay`; ``share`` says how much); the visits are checked
     against :data:`~mavferry.core.limits.MAX_SIM_VISITS` before any work.
     """
     idx = route.validate(scenario)
@@ -340,10 +405,9 @@ def simulate_ad(
     )  # fmt: skip
     flight_end = (laps + 1) * lap
     cut = int(np.searchsorted(times, flight_end, side="right"))
-    flight = replay(
-        nodes[:cut], times[:cut], scenario.rate_matrix, start_s=0.0, end_s=flight_end, rng=rng,
-        max_messages=max_messages,
-    )  # fmt: skip
+    flight = timeline_ad(
+        nodes[:cut], times[:cut], scenario.rate_matrix, start_s=0.0, end_s=flight_end
+    )
     return SimResult(
         steady.ad_s, steady.ci95_s, flight.delivery_ratio, steady.generated, laps, steady.share
     )

@@ -145,12 +145,11 @@ class CycleTimes:
                     a, b, _ = geo.inverse(lat[i], lon[i], lat[j], lon[j])
                     az[i, j], arrive[i, j] = a, (b + 180.0) % 360.0
         dist = sc.distance_m
-        speed = np.array(
-            [
-                [p.cruise_m_s(sc.uav.speed_m_s, float(dist[j, k])) for k in range(n)]
-                for j in range(n)
-            ]
-        )
+        v = min(sc.uav.speed_m_s, p.cap_m_s)
+        speed = np.full((n, n), v)
+        short = ~(v * p.ramp_s(v) <= dist)  # too short for a full start and stop: bisect
+        for j, k in zip(*np.nonzero(short), strict=True):
+            speed[j, k] = p.cruise_m_s(sc.uav.speed_m_s, float(dist[j, k]))
         return az, arrive, speed
 
     def _corner_costs(
@@ -202,18 +201,10 @@ class CycleTimes:
 
     @cached_property
     def _start(self) -> np.ndarray:
-        sc, p = self.scenario, self.vehicle
-        dist = sc.distance_m
-        n = sc.n
-        return np.array(
-            [
-                [
-                    p.start_s(p.cruise_m_s(sc.uav.speed_m_s, float(dist[k, m]))) if k != m else 0.0
-                    for m in range(n)
-                ]
-                for k in range(n)
-            ]
-        )
+        _, _, speed = self._geometry
+        start = corners.per_speed(self.vehicle, speed, "start_s")
+        np.fill_diagonal(start, 0.0)
+        return start
 
     def start_tensor(self) -> np.ndarray:
         """``start[k, l]`` (N×N): the head of leg k→l flown first, from hover (S0(v_eff));

@@ -1,0 +1,271 @@
+"""``mavferry bench scale`` (issue 28): every command, end to end, on networks that grow.
+
+For each generated layout (:mod:`mavferry.learners.scale_layouts`: random squares whose
+side grows with √N, a 30 km valley, three clusters) the scenario is written as a file
+and each command runs as a user runs it, ``python -m mavferry ...`` in a child process,
+timed (wall) with its peak memory (the child's ``ru_maxrss``), under a per-command
+timeout:
+
+- ``baselines --json`` (its tsp and best-cycle rows are the references);
+- ``train --algo td0 --json`` (the learned route's AD / the best of tsp and best-cycle);
+- ``evaluate`` of the tsp route under ``--kinematics multicopter`` (the corner costs);
+- ``compile --sorties`` of the tsp route with a pack that needs several sorties
+  (:data:`SORTIE_PACK_MAH` in a ``--vehicle`` file);
+- ``run`` (train, compile, fly on the stub, validate, report) with ``--laps`` laps and
+  ``--battery none`` (one mission; the sorties are ``compile --sorties``'s).
+
+:func:`growth_exponents` fits time ∝ N^k per command over one family's sizes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mavferry.core.errors import MavferryError
+from mavferry.learners.scale_layouts import FAMILIES, scale_scenario, scenario_toml
+
+COMMANDS: tuple[str, ...] = ("baselines", "train", "evaluate", "compile", "run")
+#: The pack of ``compile --sorties`` (mAh at 12.6 V, ~68 min of hover): a sortie reaches the
+#: farthest node of a 30 km layout and back; a lap of 100+ nodes needs several.
+SORTIE_PACK_MAH = 40000.0
+
+
+@dataclass(frozen=True)
+class CommandRun:
+    """One command on one layout."""
+
+    layout: str
+    nodes: int
+    command: str
+    exit_code: int | None
+    """None: killed at the timeout."""
+    wall_s: float
+    peak_rss_mb: float
+    detail: str
+    """A figure of the output (the learned route's ratio, the AD, ...) or the error line."""
+    argv: tuple[str, ...]
+
+
+def _wait(proc: subprocess.Popen[bytes], timeout_s: float) -> tuple[int | None, float]:
+    """(exit code or None at the timeout, peak RSS of the child in MB)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+        if pid:
+            proc.returncode = os.waitstatus_to_exitcode(status)
+            return proc.returncode, usage.ru_maxrss / 1024.0
+        if time.monotonic() > deadline:
+            os.killpg(proc.pid, signal.SIGKILL)
+            _, _, usage = os.wait4(proc.pid, 0)
+            proc.returncode = -9
+            return None, usage.ru_maxrss / 1024.0
+        time.sleep(0.2)
+
+
+def run_command(
+    argv: Sequence[str], *, cwd: Path, timeout_s: float, log: Path
+) -> tuple[int | None, float, float]:
+    """Run ``python -m mavferry argv`` in ``cwd``; (exit code, wall s, peak RSS MB).
+    stdout goes to ``log``, stderr to ``log`` + ``.err``."""
+    with log.open("wb") as out, log.with_suffix(log.suffix + ".err").open("wb") as err:
+        t0 = time.monotonic()
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "mavferry", *argv], cwd=cwd, stdout=out, stderr=err,
+            start_new_session=True,
+        )  # fmt: skip
+        code, rss = _wait(proc, timeout_s)
+        return code, time.monotonic() - t0, rss
+
+
+def _last_line(path: Path) -> str:
+    lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    return lines[-1][:200] if lines else ""
+
+
+def _json(path: Path) -> dict[str, Any] | None:
+    try:
+        out = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return out if isinstance(out, dict) else None
+
+
+def bench_layout(
+    family: str,
+    n: int,
+    out_dir: Path,
+    *,
+    seed: int = 0,
+    commands: Sequence[str] = COMMANDS,
+    timeout_s: float = 1800.0,
+    run_laps: int = 3,
+    sim_laps: int = 400,
+    progress: Callable[[str], None] | None = None,
+) -> list[CommandRun]:
+    """Every command of ``commands`` on the ``family`` layout of ``n`` nodes (module doc)."""
+    sc = scale_scenario(n, family, seed=seed)
+    work = out_dir / sc.name
+    work.mkdir(parents=True, exist_ok=True)
+    scen = work / f"{sc.name}.toml"
+    scen.write_text(scenario_toml(sc))
+    (work / "pack.toml").write_text(f"[vehicle]\nbattery_mah = {SORTIE_PACK_MAH}\n")
+    rows: list[CommandRun] = []
+    refs: dict[str, float] = {}
+    tsp_route: str | None = None
+
+    def go(cmd: str, argv: list[str], detail: Callable[[Path], str]) -> dict[str, Any] | None:
+        if progress is not None:
+            progress(f"{sc.name}: {cmd}")
+        log = work / f"{cmd}.out"
+        code, wall, rss = run_command(argv, cwd=work, timeout_s=timeout_s, log=log)
+        err = log.with_suffix(".out.err")
+        if code == 0:
+            text = detail(log)
+        elif code is None:
+            text = f"killed after the {timeout_s:g} s timeout"
+        else:
+            text = _last_line(err) or _last_line(log)
+        rows.append(CommandRun(sc.name, n, cmd, code, wall, rss, text, tuple(argv)))
+        return _json(log) if code == 0 else None
+
+    if "baselines" in commands:
+        doc = go("baselines", ["baselines", scen.name, "--json", "--sim-laps", str(sim_laps)],
+                 lambda p: "ok")  # fmt: skip
+        if doc is not None:
+            for r in doc["routes"]:
+                refs[r["name"]] = float(r["ad_s"])
+                if r["name"] == "tsp":
+                    tsp_route = ",".join(r["route"])
+            rows[-1] = _with_detail(rows[-1], _baseline_words(doc))
+    if "train" in commands:
+
+        def ratio(p: Path) -> str:
+            doc = _json(p) or {}
+            return _learned_words(doc, refs)
+
+        go("train", ["train", scen.name, "--algo", "td0", "--json", "--seed", str(seed),
+                     "--sim-laps", str(sim_laps), "--out", "train", "--force"], ratio)  # fmt: skip
+    route = tsp_route or ",".join(sc.ids)
+    route_file = work / "route.txt"
+    route_file.write_text(route)
+    if "evaluate" in commands:
+        go("evaluate", ["evaluate", scen.name, "--route", route, "--kinematics", "multicopter",
+                        "--json", "--sim-laps", str(sim_laps)],
+           lambda p: f"AD {(_json(p) or {}).get('routes', [{}])[0].get('ad_s', math.nan):,.1f} s "
+                     f"({'tsp' if tsp_route else 'scenario-order'} route, multicopter)")  # fmt: skip
+    if "compile" in commands:
+        go("compile", ["compile", scen.name, "--route", route, "--sorties", "--vehicle",
+                       "pack.toml", "--laps", "3", "-o", "mission.waypoints", "--force", "--json"],
+           lambda p: _sortie_words(_json(p)))  # fmt: skip
+    if "run" in commands:
+        go("run", ["run", scen.name, "--algo", "td0", "--seed", str(seed), "--laps",
+                   str(run_laps), "--battery", "none", "--out", "run", "--force"],
+           lambda p: _run_words(work / "run" / "report.json", refs))  # fmt: skip
+    return rows
+
+
+def _with_detail(row: CommandRun, text: str) -> CommandRun:
+    return CommandRun(**{**asdict(row), "detail": text})
+
+
+def _baseline_words(doc: dict[str, Any]) -> str:
+    parts = []
+    for r in doc["routes"]:
+        share = r.get("sim_share", 1.0)
+        parts.append(f"{r['name']} {r['ad_s']:,.0f} s")
+        if share < 1:
+            parts[-1] += f" (sim {100 * share:.2g} %)"
+    return "; ".join(parts)
+
+
+def _best_ref(refs: dict[str, float]) -> float:
+    known = [refs[k] for k in ("tsp", "best-cycle") if k in refs]
+    return min(known) if known else math.nan
+
+
+def _learned_words(doc: dict[str, Any], refs: dict[str, float]) -> str:
+    rows = doc.get("routes") or doc.get("rows") or []
+    learned = [r for r in rows if r.get("name") == "td0"]
+    if not learned:
+        return "no td0 row in the JSON"
+    ad = float(learned[0]["ad_s"])
+    best = (
+        _best_ref(refs)
+        if refs
+        else min(
+            (float(r["ad_s"]) for r in rows if r.get("name") in ("tsp", "best-cycle")),
+            default=math.nan,
+        )
+    )
+    src = learned[0].get("route_from")
+    tag = f" (flies the {src} route)" if src else ""
+    return f"td0 AD {ad:,.0f} s = {ad / best:.3f} x best of tsp/best-cycle{tag}"
+
+
+def _sortie_words(doc: dict[str, Any] | None) -> str:
+    if not doc:
+        return "ok"
+    sorties = doc.get("sorties")
+    count = len(sorties) if isinstance(sorties, list) else sorties
+    return f"{count} sorties" if count is not None else "ok"
+
+
+def _run_words(report: Path, refs: dict[str, float]) -> str:
+    doc = _json(report)
+    if doc is None:
+        return "no report.json"
+    val = doc.get("validation") or {}
+    verdict = val.get("verdict", "?")
+    flown = val.get("flown_ad_s")
+    return f"{verdict}: flown AD {flown:,.0f} s" if isinstance(flown, float) else str(verdict)
+
+
+def growth_exponents(rows: Sequence[CommandRun], family: str) -> dict[str, float]:
+    """Per command, k of wall ∝ N^k (least squares in log-log) over the ``family``'s sizes
+    where the command succeeded (at least two sizes)."""
+    out: dict[str, float] = {}
+    for cmd in COMMANDS:
+        pts = [(r.nodes, r.wall_s) for r in rows
+               if r.command == cmd and r.exit_code == 0 and r.layout.startswith(family)]  # fmt: skip
+        if len({n for n, _ in pts}) >= 2:
+            x = np.log([n for n, _ in pts])
+            y = np.log([w for _, w in pts])
+            out[cmd] = float(np.polyfit(x, y, 1)[0])
+    return out
+
+
+def parse_layouts(spec: str) -> list[tuple[str, int]]:
+    """``square:50,square:100,valley:100`` → [(family, n), ...]; MavferryError on a bad item."""
+    out = []
+    for item in spec.split(","):
+        fam, _, size = item.strip().partition(":")
+        if fam not in FAMILIES or not size.isdigit() or int(size) < 4:
+            raise MavferryError(
+                f"--layouts {item!r}: give FAMILY:N with FAMILY one of {', '.join(FAMILIES)} "
+                "and N >= 4"
+            )
+        out.append((fam, int(size)))
+    return out
+
+
+__all__ = [
+    "COMMANDS",
+    "SORTIE_PACK_MAH",
+    "CommandRun",
+    "bench_layout",
+    "growth_exponents",
+    "parse_layouts",
+    "run_command",
+]
