@@ -1,0 +1,60 @@
+"""``mavferry bench scale`` (issue 28): generated layouts, commands as child processes,
+growth exponents, and one-line refusals of bad flags."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from mavferry.core.errors import MavferryError
+from mavferry.core.scenario import load_scenario
+from mavferry.learners.scale_layouts import FAMILIES, scale_scenario, scenario_toml
+from mavferry.pipeline.scale_bench import CommandRun, growth_exponents, parse_layouts
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_layouts_round_trip_and_keep_legs_near_a_km(tmp_path, family):
+    sc = scale_scenario(60, family)
+    path = tmp_path / "s.toml"
+    path.write_text(scenario_toml(sc))
+    back = load_scenario(path)
+    assert back.rates == sc.rates and back.n == 60
+    d = back.distance_m + 1e12 * (back.distance_m == 0)
+    nearest = d.min(axis=1)
+    assert 100 < float(nearest.mean()) < 1500  # sparse but not empty: legs of a km or so
+    assert back.total_rate == pytest.approx(0.01 * 60 * 59 + 3 * 59 * 0.04)
+
+
+def test_growth_exponents_fit_a_power_law():
+    rows = [CommandRun(f"square{n}-s0", n, "evaluate", 0, 0.5 * n**1.5, 1.0, "", ())
+            for n in (50, 100, 200)]  # fmt: skip
+    rows.append(CommandRun("square400-s0", 400, "evaluate", None, 9e9, 1.0, "timeout", ()))
+    got = growth_exponents(rows, "square")
+    assert got["evaluate"] == pytest.approx(1.5)
+    assert "train" not in got
+
+
+def test_bad_layouts_are_one_line():
+    assert parse_layouts("square:50, valley:100") == [("square", 50), ("valley", 100)]
+    for bad in ("cube:50", "square:x", "square:2"):
+        with pytest.raises(MavferryError, match="--layouts") as exc:
+            parse_layouts(bad)
+        assert "\n" not in str(exc.value)
+
+
+def test_bench_scale_runs_commands_as_a_user_does(tmp_path, capsys):
+    from mavferry.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "scale", "--out", str(tmp_path), "--layouts", "square:6",
+              "--commands", "evaluate,compile", "--sim-laps", "20", "--json"])  # fmt: skip
+    assert exc.value.code in (0, None)
+    doc = json.loads(capsys.readouterr().out)
+    rows = {r["command"]: r for r in doc["results"]}
+    assert set(rows) == {"evaluate", "compile"}
+    assert all(r["exit_code"] == 0 and r["peak_rss_mb"] > 10 for r in rows.values())
+    assert "multicopter" in rows["evaluate"]["detail"] and "sorties" in rows["compile"]["detail"]
+    assert math.isfinite(doc["load_avg"][0])
+    assert (tmp_path / "square6-s0" / "mission-s01.waypoints").exists()
