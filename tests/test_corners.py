@@ -11,7 +11,7 @@ import pytest
 from mavferry.core.scenario import random_scenario
 from mavferry.core.vehicle import VehicleProfile, turn_deg
 from mavferry.timing import corners
-from mavferry.timing.legs import CycleTimes
+from mavferry.timing.flight import CycleTimes, MulticopterFlight
 
 PROFILES = [
     VehicleProfile(),
@@ -48,8 +48,8 @@ def test_per_corner_durations_equal_the_tensor_lookup(hover_s):
     sc = dataclasses.replace(sc, uav=dataclasses.replace(sc.uav, hover_s=hover_s))
     rng = np.random.default_rng(1)
     routes = [list(rng.permutation(9)) for _ in range(5)] + [[0, 1, 2, 1], [3, 4]]
-    lazy = CycleTimes(sc, "multicopter")
-    eager = CycleTimes(sc, "multicopter")
+    lazy = CycleTimes(sc, MulticopterFlight(sc.vehicle))
+    eager = CycleTimes(sc, MulticopterFlight(sc.vehicle))
     straight, head, tail = eager.leg_tensors()
     for idx in routes:
         arr = np.asarray(idx)
@@ -72,7 +72,7 @@ def test_per_corner_durations_equal_the_tensor_lookup(hover_s):
 
 def test_speed_and_start_matrices_equal_the_scalar_laws():
     sc = random_scenario(8, seed=2, span_m=300.0)  # some legs too short for the cruise speed
-    times = CycleTimes(sc, "multicopter")
+    times = CycleTimes(sc, MulticopterFlight(sc.vehicle))
     _, _, speed = times._geometry
     p, d = sc.vehicle, sc.distance_m
     want = [[p.cruise_m_s(sc.uav.speed_m_s, float(d[j, k])) for k in range(8)] for j in range(8)]

@@ -25,6 +25,7 @@ from mavferry.core.scenario import ScenarioError, load_scenario
 from mavferry.dtn.metrics import analytic_ad, simulate_ad
 from mavferry.planners.baselines import local_search, round_robin
 from mavferry.planners.compare import route_row
+from mavferry.timing.flight import scenario_flight
 from mavferry.timing.search import descend
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -165,7 +166,7 @@ def test_heavy_traffic_is_sampled_not_refused(tmp_path):
     path.write_text(path.read_text().replace("speed_m_s = 20.0", "speed_m_s = 0.1", 1))
     sc = load_scenario(path)
     route = Route(sc.ids)
-    row = route_row(sc, "round robin", route, seed=0, laps=10)
+    row = route_row(sc, "round robin", route, seed=0, laps=10, flight=scenario_flight(sc))
     assert row["ad_s"] == pytest.approx(analytic_ad(sc, route))
     assert row["sim_share"] < 0.02 and row["sim_messages"] <= 1.01 * limits.SIM_MESSAGE_BUDGET
     assert row["sim_ad_s"] == pytest.approx(row["ad_s"], rel=0.05)

@@ -14,6 +14,7 @@ from mavferry.core.scenario import load_scenario
 from mavferry.learners.benchrun import issue_scenario
 from mavferry.planners.baselines import tsp
 from mavferry.planners.compare import route_row, sim_laps_note, sim_laps_within_budget
+from mavferry.timing.flight import scenario_flight
 
 
 def scenario_toml(sc) -> str:
@@ -60,7 +61,7 @@ def test_a_heavy_row_simulates_a_stated_sample_of_the_messages():
     within the budget, says how much in the row and the note, and the sample still
     estimates the exact AD."""
     sc = issue_scenario(50, kind="hot")
-    row = route_row(sc, "tsp", tsp(sc), seed=0, laps=400)
+    row = route_row(sc, "tsp", tsp(sc), seed=0, laps=400, flight=scenario_flight(sc))
     assert row["sim_laps"] == 400
     assert 0 < row["sim_share"] < 1
     assert row["sim_messages"] <= limits.SIM_MESSAGE_BUDGET * 1.01  # Poisson around the budget
@@ -81,7 +82,9 @@ def test_the_issues_200_node_square_loads_and_evaluates_without_a_ceiling(tmp_pa
     loaded = load_scenario(path)
     assert loaded.n == 200 and loaded.total_rate > 400
     route = Route(loaded.ids)  # tsp takes ~25 s at 200 nodes: the scenario order
-    row = route_row(loaded, "scenario order", route, seed=0, laps=20)
+    row = route_row(
+        loaded, "scenario order", route, seed=0, laps=20, flight=scenario_flight(loaded)
+    )
     assert math.isfinite(row["ad_s"]) and row["sim_share"] < 1
     assert row["sim_ad_s"] == pytest.approx(row["ad_s"], rel=0.05)
 
