@@ -21,10 +21,23 @@ from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.learners.common import TrainResult
 
+#: Above this many nodes a picture labels only the :data:`DENSE_LABELS` busiest sources and
+#: leaves out the legs' step numbers (issue 28: 200 labels and 200 numbers are a blot).
+DENSE_NODES = 30
+DENSE_LABELS = 8
+
 
 def _label_nodes(ax: Any, scenario: Scenario, x: Any, y: Any, out_rate: Any) -> None:
-    """Each node's name and outgoing rate beside it, and home (the last point) as a red ▲."""
-    for i, node in enumerate(scenario.nodes):
+    """Each node's name and outgoing rate beside it (above :data:`DENSE_NODES` nodes: the
+    busiest :data:`DENSE_LABELS`, those above the median rate, only), and home (the last
+    point) as a red ▲."""
+    shown = range(scenario.n)
+    if scenario.n > DENSE_NODES:
+        rate = np.asarray(out_rate)
+        busiest = np.argsort(-rate, kind="stable")[:DENSE_LABELS]
+        shown = sorted(i for i in busiest.tolist() if rate[i] > np.median(rate))
+    for i in shown:
+        node = scenario.nodes[i]
         ax.annotate(
             f"{node.id}\n{out_rate[i]:.2f} msg/s",
             (x[i], y[i]),
@@ -59,11 +72,13 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
             arrowprops={
                 "arrowstyle": "->",
                 "color": plt.cm.viridis(k / max(m - 1, 1)),
-                "lw": 1.8,
-                "shrinkA": 9,
-                "shrinkB": 9,
+                "lw": 1.8 if m <= DENSE_NODES else 0.8,
+                "shrinkA": 9 if m <= DENSE_NODES else 2,
+                "shrinkB": 9 if m <= DENSE_NODES else 2,
             },
         )
+        if m > DENSE_NODES:
+            continue
         ax.text(
             (x[a] + x[b]) / 2 + 2 * ox,
             (y[a] + y[b]) / 2 + 2 * oy,
@@ -73,18 +88,23 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
             ha="center",
             va="center",
         )
-    sizes = 80 + 900 * out_rate / max(float(out_rate.max()), 1e-12)
+    big = 900 if scenario.n <= DENSE_NODES else 120
+    sizes = big / 11 + big * out_rate / max(float(out_rate.max()), 1e-12)
     ax.scatter(x[:-1], y[:-1], s=sizes, c="tab:orange", edgecolors="k", zorder=3)
     _label_nodes(ax, scenario, x, y, out_rate)
     span = max(float(np.ptp(x)), float(np.ptp(y)), 10.0)
     cx, cy = (x.max() + x.min()) / 2, (y.max() + y.min()) / 2
     ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
-    ax.set_ylim(cy - 0.45 * span, cy + 0.45 * span)
+    tall = 0.45 if scenario.n <= DENSE_NODES else 0.56  # a wide square keeps its edges
+    ax.set_ylim(cy - tall * span, cy + tall * span)
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.legend(loc="best")
-    ax.set_title(title or f"{scenario.name}: route {route}")
+    words = (
+        f"route {route}" if m <= DENSE_NODES else f"a route of {m} visits, labels: busiest sources"
+    )
+    ax.set_title(title or f"{scenario.name}: {words}")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -14,7 +14,8 @@ timeout:
 - ``run`` (train, compile, fly on the stub, validate, report) with ``--laps`` laps and
   ``--battery none`` (one mission; the sorties are ``compile --sorties``'s).
 
-:func:`growth_exponents` fits time ∝ N^k per command over one family's sizes.
+:func:`growth_exponents` fits time ∝ N^k per command over one family's sizes. Each
+row is also appended to ``OUT/results.jsonl`` as it is measured.
 """
 
 from __future__ import annotations
@@ -138,6 +139,7 @@ def bench_layout(
         else:
             text = _last_line(err) or _last_line(log)
         rows.append(CommandRun(sc.name, n, cmd, code, wall, rss, text, tuple(argv)))
+        _record(out_dir, rows[-1])
         return _json(log) if code == 0 else None
 
     if "baselines" in commands:
@@ -149,6 +151,7 @@ def bench_layout(
                 if r["name"] == "tsp":
                     tsp_route = ",".join(r["route"])
             rows[-1] = _with_detail(rows[-1], _baseline_words(doc))
+            _record(out_dir, rows[-1])
     if "train" in commands:
 
         def ratio(p: Path) -> str:
@@ -174,6 +177,13 @@ def bench_layout(
                    str(run_laps), "--battery", "none", "--out", "run", "--force"],
            lambda p: _run_words(work / "run" / "report.json", refs))  # fmt: skip
     return rows
+
+
+def _record(out_dir: Path, row: CommandRun) -> None:
+    """Append ``row`` to ``out_dir/results.jsonl`` as soon as it is measured (a bench cut
+    short keeps what it measured; the last line of a command wins)."""
+    with (out_dir / "results.jsonl").open("a") as fh:
+        fh.write(json.dumps(asdict(row)) + "\n")
 
 
 def _with_detail(row: CommandRun, text: str) -> CommandRun:
