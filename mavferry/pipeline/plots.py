@@ -31,7 +31,7 @@ def _label_nodes(ax: Any, scenario: Scenario, x: Any, y: Any, out_rate: Any) -> 
     """Each node's name and outgoing rate beside it (above :data:`DENSE_NODES` nodes: the
     busiest :data:`DENSE_LABELS`, those above the median rate, only), and home (the last
     point) as a red ▲."""
-    shown = range(scenario.n)
+    shown: list[int] = list(range(scenario.n))
     if scenario.n > DENSE_NODES:
         rate = np.asarray(out_rate)
         busiest = np.argsort(-rate, kind="stable")[:DENSE_LABELS]
