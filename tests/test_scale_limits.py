@@ -120,3 +120,16 @@ def test_fleet_rows_simulate_within_the_budget(network1):
     row = fleet_row(network1, plan, single_best_s=96.2, seed=0, laps=10**9)
     assert limits.MIN_SIM_LAPS <= row["sim_laps"] < 10**9
     assert row["sim_ad_s"] == pytest.approx(row["ad_s"], rel=0.05)
+
+
+def test_a_row_asked_for_too_many_laps_simulates_fewer_and_says_so(network1, monkeypatch):
+    """Issue 28: a table row is never a refusal after the work (a learned route's row comes
+    after the training): beyond MAX_SIM_VISITS it simulates fewer laps, stated."""
+    from mavferry.core.route import Route
+
+    monkeypatch.setattr(limits, "MAX_SIM_VISITS", 6_000)  # the real 2 M takes ~5 s
+    r = Route(("A", "B", "C", "D", "C", "B"))
+    row = route_row(network1, "r", r, seed=0, laps=10**9, flight=scenario_flight(network1))
+    assert (row["sim_laps"] + 3) * 6 <= limits.MAX_SIM_VISITS < (row["sim_laps"] + 4) * 6
+    note = sim_laps_note([row], 10**9)
+    assert note is not None and f"r {row['sim_laps']} laps" in note

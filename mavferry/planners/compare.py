@@ -49,7 +49,9 @@ def route_row(
     idx = route.validate(scenario)
     legs = times.durations_s(idx)
     ad = times.ad(idx)
-    sim = simulate_ad(scenario, route, laps=laps, seed=seed, leg_durations_s=list(legs))
+    # the visits' bound is the row's, not a refusal after the work that made the route
+    used = max(1, min(laps, limits.MAX_SIM_VISITS // len(idx) - 3))
+    sim = simulate_ad(scenario, route, laps=used, seed=seed, leg_durations_s=list(legs))
     lb = flight.lower_bound_s(scenario)
     return {
         "name": label,
@@ -62,7 +64,7 @@ def route_row(
         "lap_m": route.length_m(scenario),
         "lap_s": float(legs.sum()),
         "kinematics": kinematics,
-        "sim_laps": laps,
+        "sim_laps": used,
         "sim_messages": sim.messages,
         "sim_share": sim.share,
     }
