@@ -54,7 +54,9 @@ def test_bench_scale_runs_commands_as_a_user_does(tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     rows = {r["command"]: r for r in doc["results"]}
     assert set(rows) == {"evaluate", "compile"}
-    assert all(r["exit_code"] == 0 and r["peak_rss_mb"] > 10 for r in rows.values())
+    assert all(
+        r["exit_code"] == 0 and r["peak_rss_mb"] > 10 and r["cpu_s"] > 0.1 for r in rows.values()
+    )
     assert "multicopter" in rows["evaluate"]["detail"] and "sorties" in rows["compile"]["detail"]
     assert math.isfinite(doc["load_avg"][0])
     assert (tmp_path / "square6-s0" / "mission-s01.waypoints").exists()

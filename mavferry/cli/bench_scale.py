@@ -70,13 +70,14 @@ def bench_scale(
     con.print(
         table(
             f"bench scale (load average {load[0]:.1f} on {os.cpu_count()} CPUs at the end)",
-            ["layout", "command", "exit", "wall s", "peak MB", "result"],
+            ["layout", "command", "exit", "wall s", "CPU s", "peak MB", "result"],
             [
                 [
                     r.layout,
                     r.command,
                     "timeout" if r.exit_code is None else r.exit_code,
                     r.wall_s,
+                    r.cpu_s,
                     r.peak_rss_mb,
                     r.detail,
                 ]

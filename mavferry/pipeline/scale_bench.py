@@ -57,28 +57,30 @@ class CommandRun:
     detail: str
     """A figure of the output (the learned route's ratio, the AD, ...) or the error line."""
     argv: tuple[str, ...]
+    cpu_s: float = float("nan")
+    """User + system CPU seconds of the child: on a loaded machine, the figure that compares."""
 
 
-def _wait(proc: subprocess.Popen[bytes], timeout_s: float) -> tuple[int | None, float]:
-    """(exit code or None at the timeout, peak RSS of the child in MB)."""
+def _wait(proc: subprocess.Popen[bytes], timeout_s: float) -> tuple[int | None, float, float]:
+    """(exit code or None at the timeout, peak RSS of the child in MB, its CPU seconds)."""
     deadline = time.monotonic() + timeout_s
     while True:
         pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
         if pid:
             proc.returncode = os.waitstatus_to_exitcode(status)
-            return proc.returncode, usage.ru_maxrss / 1024.0
+            return proc.returncode, usage.ru_maxrss / 1024.0, usage.ru_utime + usage.ru_stime
         if time.monotonic() > deadline:
             os.killpg(proc.pid, signal.SIGKILL)
             _, _, usage = os.wait4(proc.pid, 0)
             proc.returncode = -9
-            return None, usage.ru_maxrss / 1024.0
+            return None, usage.ru_maxrss / 1024.0, usage.ru_utime + usage.ru_stime
         time.sleep(0.2)
 
 
 def run_command(
     argv: Sequence[str], *, cwd: Path, timeout_s: float, log: Path
-) -> tuple[int | None, float, float]:
-    """Run ``python -m mavferry argv`` in ``cwd``; (exit code, wall s, peak RSS MB).
+) -> tuple[int | None, float, float, float]:
+    """Run ``python -m mavferry argv`` in ``cwd``; (exit code, wall s, peak RSS MB, CPU s).
     stdout goes to ``log``, stderr to ``log`` + ``.err``."""
     with log.open("wb") as out, log.with_suffix(log.suffix + ".err").open("wb") as err:
         t0 = time.monotonic()
@@ -86,8 +88,8 @@ def run_command(
             [sys.executable, "-m", "mavferry", *argv], cwd=cwd, stdout=out, stderr=err,
             start_new_session=True,
         )  # fmt: skip
-        code, rss = _wait(proc, timeout_s)
-        return code, time.monotonic() - t0, rss
+        code, rss, cpu = _wait(proc, timeout_s)
+        return code, time.monotonic() - t0, rss, cpu
 
 
 def _last_line(path: Path) -> str:
@@ -130,7 +132,7 @@ def bench_layout(
         if progress is not None:
             progress(f"{sc.name}: {cmd}")
         log = work / f"{cmd}.out"
-        code, wall, rss = run_command(argv, cwd=work, timeout_s=timeout_s, log=log)
+        code, wall, rss, cpu = run_command(argv, cwd=work, timeout_s=timeout_s, log=log)
         err = log.with_suffix(".out.err")
         if code == 0:
             text = detail(log)
@@ -138,7 +140,7 @@ def bench_layout(
             text = f"killed after the {timeout_s:g} s timeout"
         else:
             text = _last_line(err) or _last_line(log)
-        rows.append(CommandRun(sc.name, n, cmd, code, wall, rss, text, tuple(argv)))
+        rows.append(CommandRun(sc.name, n, cmd, code, wall, rss, text, tuple(argv), cpu))
         _record(out_dir, rows[-1])
         return _json(log) if code == 0 else None
 
