@@ -8,6 +8,7 @@ import time
 import traceback
 from collections.abc import Callable
 
+from mavferry.core.wind import Wind, WindError, parse_wind_option
 from mavferry.mission.items import DEFAULT_CLIMB_M_S
 
 DEFAULT_HOME = (-35.363261, 149.165230, 584.0)  # ArduPilot SITL's CMAC home
@@ -34,6 +35,17 @@ def _positive(text: str) -> float:
     if not 1e-3 <= value <= _FLAG_MAX:
         raise argparse.ArgumentTypeError(f"{text}: must be in [0.001, {_FLAG_MAX:g}]")
     return value
+
+
+def _wind(text: str) -> Wind:
+    """``--wind SPEED@FROM`` (or calm): one steady wind, so neither ``any`` nor ``vehicle``."""
+    try:
+        wind = parse_wind_option(text)
+    except WindError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    if not isinstance(wind, Wind) or wind.any_direction:
+        raise argparse.ArgumentTypeError(f"{text}: the stub flies one wind: SPEED@FROM or calm")
+    return wind
 
 
 def _nonneg(text: str) -> float:
@@ -104,6 +116,14 @@ def parser() -> argparse.ArgumentParser:
         default="constant",
         help="flight timing: constant velocity, or the multicopter model of mavferry.core.vehicle "
         "(acceleration, corners, holds, speed cap). Default %(default)s",
+    )
+    p.add_argument(
+        "--wind",
+        type=_wind,
+        default=None,
+        help="multicopter: fly in a steady wind SPEED@FROM (m/s @ degrees true it blows from, "
+        "e.g. 8@270), with the planner's wind leg law and air-speed power (docs/wind.md); "
+        "answers WIND messages with it. Default calm",
     )
     for flag, field, what in _PROFILE_FLAGS:
         p.add_argument(flag, type=_positive if field != "airframe_overhead" else _nonneg,
@@ -193,6 +213,8 @@ def main(argv: list[str] | None = None) -> None:
         radius_m=args.radius_m, prearm_s=args.prearm_s,
         kinematics=args.kinematics, profile=profile,
     )  # fmt: skip
+    if args.wind is not None:
+        vehicle.wind = args.wind
     if args.battery_mah is not None:
         vehicle.battery.pack_mah = vehicle.battery.capacity_mah = args.battery_mah
     clock = SimClock(args.speedup, wall)

@@ -215,6 +215,10 @@ class Autopilot:
             )
         elif msgid == M.MAVLINK_MSG_ID_BATTERY_STATUS:
             self.send(self._battery_status())
+        elif msgid == M.MAVLINK_MSG_ID_WIND:  # ArduPilot's: from-direction in (-180, 180]
+            w = self.vehicle.wind
+            direction = (w.from_deg + 180.0) % 360.0 - 180.0 if not w.calm else -180.0
+            self.send(M.MAVLink_wind_message(direction, w.speed_m_s, 0.0))
         elif msgid == M.MAVLINK_MSG_ID_HEARTBEAT:
             self.send(self.heartbeat())
         elif msgid == M.MAVLINK_MSG_ID_HOME_POSITION:
@@ -324,6 +328,7 @@ class Autopilot:
                 M.MAVLINK_MSG_ID_HEARTBEAT,
                 M.MAVLINK_MSG_ID_HOME_POSITION,
                 M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                M.MAVLINK_MSG_ID_WIND,
             )
             self._ack(cmd, None, src, M.MAV_RESULT_ACCEPTED if known else M.MAV_RESULT_UNSUPPORTED)
             if known:

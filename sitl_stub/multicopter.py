@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from mavferry.core.geo import inverse
 from mavferry.core.vehicle import VehicleProfile
+from mavferry.core.wind import CALM, Wind
 from mavferry.timing.legs import DEGENERATE_M, FlightState, waypoint_leg
 from sitl_stub.motion import Motion, Step, shaped
 
@@ -24,8 +25,10 @@ def multicopter_leg(
     prev_az_deg: float,
     speed_m_s: float,
     climb_m_s: float,
+    wind: Wind = CALM,
 ) -> tuple[Motion, float, FlightState]:
-    """(motion, duration s, state at the end) of a ``goto`` or ``takeoff`` step from ``here``."""
+    """(motion, duration s, state at the end) of a ``goto`` or ``takeoff`` step from ``here``
+    (in ``wind``: the planner's wind leg law, :mod:`mavferry.timing.wind`)."""
     lat, lon, alt = here
     dz = step.alt - alt
     if step.kind == "takeoff":
@@ -38,7 +41,7 @@ def multicopter_leg(
         )
     leg = waypoint_leg(
         "multicopter", profile, flight, (lat, lon), (step.lat, step.lon), speed_m_s,
-        next_wp=step.next_wp, hold_s=step.hold_s,
+        next_wp=step.next_wp, hold_s=step.hold_s, wind=wind,
     )  # fmt: skip
     az, _, dist = inverse(lat, lon, step.lat, step.lon)
     if dist < 1e-6:

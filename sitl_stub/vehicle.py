@@ -42,8 +42,10 @@ import math
 
 from mavferry.core.geo import inverse
 from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.core.wind import CALM, Wind
 from mavferry.mission.items import WireItem, mavlink
 from mavferry.timing.legs import FlightState
+from mavferry.timing.wind import air_speed_m_s, hover_power_w, wind_factor
 from sitl_stub.battery import MAX_PIECE_S, Battery, gauss_points
 from sitl_stub.motion import Motion, Step, VehicleEvent
 from sitl_stub.multicopter import multicopter_leg
@@ -90,8 +92,12 @@ class Vehicle:
         prearm_s: float = 0.0,
         kinematics: Kinematics = "constant",
         profile: VehicleProfile | None = None,
+        wind: Wind = CALM,
     ) -> None:
         self.t = 0.0
+        self.wind = wind
+        """The steady wind it flies in (``--wind``, issue 23): legs by the planner's wind law,
+        the battery at air speed (mavferry.timing.wind)."""
         self.home = (home_lat, home_lon, home_alt_amsl)
         self.home_amsl = home_alt_amsl
         self.cruise_m_s = speed_m_s
@@ -296,17 +302,21 @@ class Vehicle:
         elif self._steps:  # level flight: the instantaneous speed of the leg's profile
             m = self._motion
             t0, t1, t2 = gauss_points(a, z)
-            b.draw_speeds((m.speed_at(t0), m.speed_at(t1), m.speed_at(t2)), dt)
+            speeds = (m.speed_at(t0), m.speed_at(t1), m.speed_at(t2))
+            if not self.wind.calm:
+                air = [air_speed_m_s(v, self.wind, m.az_deg) for v in speeds]
+                speeds = (air[0], air[1], air[2])
+            b.draw_speeds(speeds, dt)
         else:  # holding position: hover in the air, idle on the ground
             airborne = self._motion.at(a)[2] > 0.01
-            b.draw(b.profile.hover_power_w if airborne else 0.0, dt)
+            b.draw(hover_power_w(b.profile, self.wind) if airborne else 0.0, dt)
 
     def _step_power(self, step: Step, alt_m: float) -> float | None:
         """Power of a step that is not level flight, spread over its duration (W)."""
         p = self.battery.profile
         duration = self._step_end - self.t
         if step.kind == "hold":
-            return p.hover_power_w if alt_m > 0.01 else 0.0
+            return hover_power_w(p, self.wind) if alt_m > 0.01 else 0.0
         if step.kind == "takeoff" or (step.kind == "land" and alt_m > 0):
             if duration <= 0 or not math.isfinite(duration):
                 return 0.0
@@ -316,7 +326,7 @@ class Vehicle:
                 energy = p.rtl_end_energy_j(alt_m)
             else:
                 energy = p.land_energy_j(alt_m)
-            return energy / duration
+            return energy * wind_factor(p, self.wind) / duration
         return None if step.kind == "goto" else 0.0
 
     def _rtl_item(self) -> bool:
@@ -374,7 +384,7 @@ class Vehicle:
             self._motion, total, self._leg_end = multicopter_leg(
                 self.t, self.profile, self._flight, step, (lat, lon, alt),
                 prev_az_deg=self._motion.az_deg, speed_m_s=self.speed_m_s,
-                climb_m_s=self.climb_m_s,
+                climb_m_s=self.climb_m_s, wind=self.wind,
             )  # fmt: skip
             self._step_end = self.t + total
         elif step.kind in ("goto", "takeoff"):

@@ -73,9 +73,14 @@ class ArduCopter:
     ``taken`` (shared by the fleet's instances) keeps two of them off one ``-I``."""
 
     def __init__(
-        self, workdir: Path, sysid: int | None = None, taken: set[int] | None = None
+        self,
+        workdir: Path,
+        sysid: int | None = None,
+        taken: set[int] | None = None,
+        defaults_extra: str | None = None,
     ) -> None:
         self.workdir, self.sysid = workdir, sysid
+        self.defaults_extra = defaults_extra  # a further defaults file (SIM_WIND_*, issue 23)
         self.taken = set() if taken is None else taken
         self.proc: subprocess.Popen[bytes] | None = None
         self.url = ""
@@ -90,6 +95,8 @@ class ArduCopter:
             # defaults line with the old name is ignored without a word (both answered as 1)
             parm.write_text(f"MAV_SYSID {self.sysid}\n")
             defaults += f",{parm}"
+        if self.defaults_extra is not None:
+            defaults += f",{self.defaults_extra}"
         rng = random.Random(os.getpid() ^ time.monotonic_ns() ^ (self.sysid or 0))
         for _ in range(20):
             instance = rng.randrange(10, 250)  # -I is a uint8 in SITL: 376 would be 120

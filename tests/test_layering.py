@@ -171,7 +171,7 @@ def test_mavutil_only_in_the_link_and_the_stub():
 
 def test_stub_imports_only_geometry_timing_and_the_mission_model():
     allowed = ("mavferry.core.geo", "mavferry.core.vehicle", "mavferry.timing.legs", "mavferry.mission.items",
-               "mavferry.link.protocol")  # fmt: skip
+               "mavferry.link.protocol", "mavferry.core.wind", "mavferry.timing.wind")  # fmt: skip
     for path in (ROOT / "sitl_stub").rglob("*.py"):
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):

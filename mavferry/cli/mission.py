@@ -19,6 +19,7 @@ from mavferry.cli.options import (
     KinematicsOpt,
     ScenarioArg,
     VehicleOpt,
+    WindOpt,
     kinematics_of,
     scenario_of,
 )
@@ -38,6 +39,7 @@ from mavferry.mission.sorties import (
     pack_words,
     plan_sorties,
 )
+from mavferry.timing.wind import check_legs, wind_note
 
 
 def route_from_dir(train_dir: Path) -> Route:
@@ -148,6 +150,7 @@ def compile_cmd(
     separation_m: Annotated[
         float, typer.Option("--separation-m", help="Fleet: altitude step between vehicles (m).")
     ] = DEFAULT_SEPARATION_M,
+    wind: WindOpt = None,
 ) -> None:
     """Compile a route into a MAVLink waypoint mission file (ArduPilot DO_JUMP laps).
 
@@ -160,7 +163,7 @@ def compile_cmd(
     if sorties and uavs is not None:
         raise MavferryError("give either --sorties or --uavs, not both")
     if from_dir is None:
-        sc0 = scenario_of(scenario, vehicle)
+        sc0 = scenario_of(scenario, vehicle, wind)
         if (k := fleet_size(sc0, uavs)) is not None:
             return compile_fleet_cmd(
                 sc0, k, output, route, fmt=fmt.value if fmt else None, laps=laps,
@@ -177,7 +180,7 @@ def compile_cmd(
     kind = format_for(output, fmt.value if fmt else None)
     if not sorties:
         check_new_file(output, force)
-    sc = scenario_of(scenario, vehicle)
+    sc = scenario_of(scenario, vehicle, wind)
     if route is not None:
         r = Route.parse(route)
     else:
@@ -185,6 +188,9 @@ def compile_cmd(
         r = route_from_dir(from_dir)
     kin = kinematics_of(kinematics)
     profile = vehicle_profile(sc, wpnav_radius_m)
+    check_legs(sc, profile)
+    if (wnote := wind_note(sc.wind, kin)) is not None:
+        err_console.print(wnote, markup=False, highlight=False, soft_wrap=True)
     if sorties:
         if duration_s is not None or end != EndChoice.rtl:
             raise MavferryError("--sorties: give --laps (every sortie returns home: --end rtl)")
@@ -221,6 +227,7 @@ def compile_cmd(
         "format": kind,
         **compiled.summary(),
         "kinematics": kin,
+        "wind": sc.wind.to_json(),
         "cruise_m_s": compiled.cruise_m_s,
         "speed_cap_m_s": profile.cap_m_s,
         "wpnav_radius_m": profile.radius_m,
@@ -250,6 +257,7 @@ def compile_cmd(
                 ["approach m", compiled.approach_m],
                 ["lap length m", compiled.lap_length_m],
                 ["kinematics", kin],
+                ["wind", sc.wind.words],
                 ["cruise m/s", compiled.cruise_m_s],
                 ["lap time s", compiled.lap_time_s],
                 ["total mission time s", compiled.total_time_s],

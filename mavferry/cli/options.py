@@ -23,6 +23,7 @@ import typer
 
 from mavferry.core.scenario import Scenario, load_vehicle, resolve_scenario
 from mavferry.core.vehicle import KINEMATICS, Kinematics, check_kinematics
+from mavferry.core.wind import WindError, parse_wind_option
 from mavferry.learners import registry
 from mavferry.mission.formats import FORMATS
 
@@ -136,6 +137,17 @@ VehicleOpt = Annotated[
     ),
 ]
 EndOpt = Annotated[EndChoice, typer.Option("--end", help="After the last lap: rtl or land.")]
+WindOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--wind",
+        help="Plan for this wind, replacing the scenario's [wind]: SPEED@FROM (m/s at the "
+        "mission's altitude @ degrees true it blows from, e.g. 8@270), SPEED@any (each leg at "
+        "its worst direction), calm; with --connect also 'vehicle' (the autopilot's WIND "
+        "estimate). Multicopter timing and energy only (docs/wind.md).",
+        show_default=False,
+    ),
+]
 
 
 def with_vehicle(scenario: Scenario, vehicle_file: Path | None) -> Scenario:
@@ -145,9 +157,32 @@ def with_vehicle(scenario: Scenario, vehicle_file: Path | None) -> Scenario:
     return dataclasses.replace(scenario, vehicle=load_vehicle(vehicle_file))
 
 
-def scenario_of(arg: str, vehicle_file: Path | None = None) -> Scenario:
-    """``SCENARIO`` (file or bundled name), with ``--vehicle FILE`` if given."""
-    return with_vehicle(resolve_scenario(arg), vehicle_file)
+def with_wind(scenario: Scenario, wind: str | None, *, connect: str | None = None) -> Scenario:
+    """The scenario with ``--wind`` if given (``vehicle`` needs ``--connect``: the caller
+    reads the vehicle's estimate, :func:`mavferry.pipeline.wind.vehicle_wind`)."""
+    if wind is None:
+        return scenario
+    parsed = parse_wind_option(wind)
+    if parsed == "vehicle":
+        if connect is None:
+            raise WindError(
+                "--wind vehicle reads the autopilot's WIND estimate: it needs --connect"
+            )
+        from mavferry.pipeline.wind import vehicle_wind
+
+        parsed = vehicle_wind(connect)
+    return dataclasses.replace(scenario, wind=parsed)
+
+
+def scenario_of(
+    arg: str,
+    vehicle_file: Path | None = None,
+    wind: str | None = None,
+    *,
+    connect: str | None = None,
+) -> Scenario:
+    """``SCENARIO`` (file or bundled name), with ``--vehicle FILE`` and ``--wind`` if given."""
+    return with_wind(with_vehicle(resolve_scenario(arg), vehicle_file), wind, connect=connect)
 
 
 __all__ = [
@@ -165,7 +200,9 @@ __all__ = [
     "ScenarioArg",
     "SimLapsOpt",
     "VehicleOpt",
+    "WindOpt",
     "kinematics_of",
     "scenario_of",
     "with_vehicle",
+    "with_wind",
 ]

@@ -16,6 +16,7 @@ from mavferry.cli.options import (  # noqa: F401  (KinematicsChoice/Opt, with_ve
     ScenarioArg,
     SimLapsOpt,
     VehicleOpt,
+    WindOpt,
     kinematics_of,
     scenario_of,
     with_vehicle,
@@ -25,6 +26,7 @@ from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.planners.compare import route_row, sim_laps_note
 from mavferry.timing.legs import lower_bound_under
+from mavferry.timing.wind import wind_note
 
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the event simulation.", min=0)]
 UavsOpt = Annotated[
@@ -82,12 +84,15 @@ def print_routes(
     note = None if sim_laps is None else sim_laps_note(rows, sim_laps)
     if note is not None:
         err_console.print(note, markup=False, highlight=False, soft_wrap=True)
+    if (wnote := wind_note(scenario.wind, kinematics)) is not None:
+        err_console.print(wnote, markup=False, highlight=False, soft_wrap=True)
     lb = lower_bound_under(scenario, kinematics, profile)
     if as_json:
         emit_json(
             {
                 "scenario": scenario.name,
                 "kinematics": kinematics,
+                "wind": scenario.wind.to_json(),
                 "lower_bound_s": lb,
                 "routes": rows,
             }
@@ -95,6 +100,7 @@ def print_routes(
         return
     con = out_console(as_json)
     model = "" if kinematics == "constant" else f", {kinematics} kinematics"
+    model += "" if scenario.wind.calm else f", wind {scenario.wind.words}"
     pack = any(r["energy"]["usable_wh"] is not None for r in rows)
     battery = ["laps/pack", "endurance min", "AD+swaps s"] if pack else []
     con.print(
@@ -165,10 +171,11 @@ def evaluate(
     vehicle: VehicleOpt = None,
     uavs: UavsOpt = None,
     as_json: JsonOpt = False,
+    wind: WindOpt = None,
 ) -> None:
     """Analytic and simulated average delay of one route (with --uavs K: K ferries on it at
     even offsets, or K routes separated by ';')."""
-    sc = scenario_of(scenario, vehicle)
+    sc = scenario_of(scenario, vehicle, wind)
     if uavs is None and ";" in route:
         uavs = route.count(";") + 1
     if (k := fleet_size(sc, uavs)) is not None:
@@ -191,6 +198,7 @@ def baselines(
     vehicle: VehicleOpt = None,
     uavs: UavsOpt = None,
     as_json: JsonOpt = False,
+    wind: WindOpt = None,
 ) -> None:
     """Every non-learning planner's route with its analytic and simulated AD
     (with --uavs K: every fleet strategy for K ferries, mavferry.planners.fleet).
@@ -201,7 +209,7 @@ def baselines(
     """
     from mavferry.planners.baselines import BASELINES
 
-    sc = scenario_of(scenario, vehicle)
+    sc = scenario_of(scenario, vehicle, wind)
     if (fleet_k := fleet_size(sc, uavs)) is not None:
         return fleet_baselines(sc, fleet_k, seed=seed, laps=sim_laps, as_json=as_json,
                                kinematics=kinematics_of(kinematics))  # fmt: skip

@@ -21,6 +21,7 @@ from mavferry.cli.options import (
     ScenarioArg,
     StubSpeedupOpt,
     VehicleOpt,
+    WindOpt,
     kinematics_of,
     scenario_of,
 )
@@ -64,6 +65,7 @@ def print_validation(res: ValidationResult, *, as_json: bool) -> None:
             ["figure", "value"],
             [
                 ["plan kinematics", res.kinematics],
+                ["planned wind", res.wind.words],
                 ["laps flown / planned", f"{res.laps_flown} / {res.laps_planned}"],
                 ["flown AD s (±95%)", f"{res.flown_ad_s:.2f} ± {res.flown_ci95_s:.2f}"],
                 ["planned AD s", res.planned_ad_s],
@@ -135,9 +137,10 @@ def run_validation(
     wpnav_radius_m: float | None = None,
     vehicle_path: Path | None = None,
     expect_route: str | None = None,
+    wind: str | None = None,
 ) -> ValidationResult:
     """Load both files, fly with a progress bar on stderr, return the result."""
-    sc = scenario_of(scenario_arg, vehicle_path)
+    sc = scenario_of(scenario_arg, vehicle_path, wind, connect=connect)
     profile = vehicle_profile(sc, wpnav_radius_m)
     mission = read_mission(mission_path)
     expect = Route.parse(expect_route) if expect_route is not None else None
@@ -167,9 +170,10 @@ def validate_sortie_files(
     kinematics: Kinematics,
     wpnav_radius_m: float | None,
     vehicle_path: Path | None,
+    wind: str | None = None,
 ) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
     """``validate SCEN FILE FILE...``: the sortie files flown in order (mavferry.pipeline.sorties)."""
-    sc = scenario_of(scenario_arg, vehicle_path)
+    sc = scenario_of(scenario_arg, vehicle_path, wind, connect=connect)
     profile = vehicle_profile(sc, wpnav_radius_m)
     missions = [(read_mission(p), str(p)) for p in paths]
     specs = specs_of_files(sc, missions, kinematics=kinematics, profile=profile, radius_m=radius_m)
@@ -255,6 +259,7 @@ def validate(
     ] = None,
     as_json: JsonOpt = False,
     uavs: UavsOpt = None,
+    wind: WindOpt = None,
 ) -> None:
     """Upload, fly and follow a mission; compare the flown AD with the planned one (exit 1 on FAIL).
 
@@ -263,7 +268,7 @@ def validate(
     (one note per difference from the [vehicle] profile). With --uavs K, MISSION is the
     NAME.fleet.json that compile --uavs K wrote, flown on K stubs or on the K autopilots of
     --connect URL1;URL2;… (one per vehicle, in order; docs/fleet.md)."""
-    sc0 = scenario_of(scenario, vehicle)
+    sc0 = scenario_of(scenario, vehicle, None if wind == "vehicle" else wind)
     if (k := fleet_size(sc0, uavs)) is not None:
         if fly_laps is not None or expect_route is not None or len(missions) > 1:
             raise MavferryError(
@@ -284,7 +289,7 @@ def validate(
             scenario, missions, connect=connect, speedup=speedup, seed=seed,
             tolerance=tolerance, radius_m=node_radius_m, timeout_s=timeout,
             kinematics=auto_kinematics(kinematics) or "constant", wpnav_radius_m=wpnav_radius_m,
-            vehicle_path=vehicle,
+            vehicle_path=vehicle, wind=wind,
         )  # fmt: skip
         print_sorties(res, flights, as_json=as_json)
         if not res.passed:
@@ -305,6 +310,7 @@ def validate(
         wpnav_radius_m=wpnav_radius_m,
         vehicle_path=vehicle,
         expect_route=expect_route,
+        wind=wind,
     )
     print_validation(res, as_json=as_json)
     if not res.passed:

@@ -20,6 +20,9 @@ Format (see README "Scenario format")::
     # the power model hover_power_w, cruise_k2_s2_m2, cruise_k4_s4_m4, climb_power_factor,
     # descent_m_s, land_speed_m_s, land_alt_low_m, land_settle_s, land_power_factor,
     # rtl_loiter_s
+    [wind]                   # optional (issue 23): the wind at the mission's altitude
+    speed_m_s = 8.0          # m/s
+    from_deg = 270.0         # degrees true it blows FROM (as in a METAR); gust_m_s optional
     [sorties]                # optional (issue 16): the node sorties take off from and land on
     base = "C"
     [home]                   # optional, default: the first node
@@ -58,6 +61,7 @@ from mavferry.core import geo, limits
 from mavferry.core.errors import MavferryError, read_user_text
 from mavferry.core.io import bundled_scenario, dumps_json
 from mavferry.core.vehicle import VehicleProfile
+from mavferry.core.wind import CALM, MAX_WIND_M_S, Wind, WindError, make_wind
 
 #: Nodes closer than this are one place: a zero-length leg has no meaningful timing.
 MIN_NODE_SEPARATION_M = 1.0
@@ -105,6 +109,8 @@ class Scenario:
     base: str | None = None
     """``[sorties] base``: the node every sortie takes off from and lands on, where the pack is
     swapped or charged (issue 16); None: the scenario's home (see mavferry.mission.sorties)."""
+    wind: Wind = CALM
+    """The wind the plan is made for (``[wind]`` or ``--wind``, issue 23; mavferry.timing.wind)."""
 
     # ---- derived, cached (frozen dataclasses allow cached_property) ----
     @property
@@ -330,6 +336,7 @@ _TOP_KEYS = {
     "fleet",
     "outages",
     "sorties",
+    "wind",
 }
 _VEHICLE_POSITIVE = (
     "speed_cap_m_s", "accel_m_s2", "jerk_m_s3", "radius_m", "climb_m_s", "accel_z_m_s2"
@@ -492,6 +499,7 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         uavs = raw
     traffic = _traffic_model(v, data, [n.id for n in nodes])
     base = _sorties_base(v, data, [n.id for n in nodes])
+    wind = _wind(v, data) if "wind" in data else CALM
     sc = Scenario(
         name=name,
         uav=Uav(speed_m_s=speed, altitude_m=alt, hover_s=hover),
@@ -504,6 +512,7 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         uavs=uavs,
         traffic=traffic,
         base=base,
+        wind=wind,
     )
     lap_s = sum(float(sc.leg_time_s[k, (k + 1) % sc.n]) for k in range(sc.n))
     per_lap = sc.total_rate * lap_s
@@ -574,6 +583,23 @@ def _battery(v: _Validator, tbl: dict[str, Any], kw: dict[str, Any]) -> None:
         if reserve >= 100:
             v.fail("vehicle.reserve_pct", f"= {reserve:g} must be < 100 (nothing left to fly on)")
         kw["reserve_pct"] = reserve
+
+
+def _wind(v: _Validator, data: dict[str, Any]) -> Wind:
+    """``[wind]`` (issue 23): speed_m_s, from_deg (degrees true it blows from), gust_m_s."""
+    tbl = v.table(data, "wind", "wind")
+    v.keys(tbl, {"speed_m_s", "from_deg", "gust_m_s"}, "wind")
+    speed = v.number(tbl, "speed_m_s", "wind.speed_m_s", nonneg=True, lo=0, hi=MAX_WIND_M_S)
+    from_deg = v.number(tbl, "from_deg", "wind.from_deg", default=0.0 if speed == 0 else None,
+                        lo=0, hi=360)  # fmt: skip
+    gust = None
+    if "gust_m_s" in tbl:
+        gust = v.number(tbl, "gust_m_s", "wind.gust_m_s", lo=speed, hi=MAX_WIND_M_S)
+    try:
+        return make_wind(speed, from_deg, gust_m_s=gust, source="scenario", where="wind")
+    except WindError as exc:
+        v.fail("", str(exc))
+        raise
 
 
 def _sorties_base(v: _Validator, data: dict[str, Any], ids: list[str]) -> str | None:

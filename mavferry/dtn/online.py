@@ -529,7 +529,8 @@ def stop_to_stop_legs(
         for j, b in enumerate(scenario.nodes):
             if i != j:
                 leg = waypoint_leg(kinematics, prof, FlightState(), (a.lat_deg, a.lon_deg),
-                                   (b.lat_deg, b.lon_deg), scenario.uav.speed_m_s, next_wp=None)  # fmt: skip
+                                   (b.lat_deg, b.lon_deg), scenario.uav.speed_m_s, next_wp=None,
+                                   wind=scenario.wind)  # fmt: skip
                 out[i, j] = leg.duration_s + scenario.uav.hover_s
     return out
 

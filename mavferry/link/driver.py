@@ -127,6 +127,8 @@ class VehicleLink:
         self.battery: tuple[float, float, int] | None = None
         """Latest BATTERY_STATUS: (energy_consumed Wh, current_consumed mAh, remaining %);
         energy is NaN where the vehicle does not report it (-1)."""
+        self.wind: tuple[float, float] | None = None
+        """Latest WIND (ArduPilot): (direction it blows from, deg in (-180, 180]; speed m/s)."""
         self.retries_used = 0
         self.rtt_s: float | None = None  # observed round trip of mission exchanges (s)
         self.backoff = Backoff()
@@ -251,6 +253,8 @@ class VehicleLink:
         elif t == "BATTERY_STATUS":
             wh = m.energy_consumed / 36.0 if m.energy_consumed >= 0 else math.nan
             self.battery = (wh, float(m.current_consumed), int(m.battery_remaining))
+        elif t == "WIND":
+            self.wind = (float(m.direction), float(m.speed))
         elif t == "STATUSTEXT":
             self.last_text = m.text if isinstance(m.text, str) else str(m.text)
             ev = StatusText(self.time_s, m.severity, self.last_text)

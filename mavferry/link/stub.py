@@ -27,6 +27,7 @@ from types import TracebackType
 
 from mavferry.core.errors import MavferryError
 from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.core.wind import CALM, Wind
 
 
 def profile_args(profile: VehicleProfile) -> tuple[str, ...]:
@@ -65,6 +66,7 @@ class LocalStub:
         port: int | None = None,
         kinematics: Kinematics = "constant",
         profile: VehicleProfile | None = None,
+        wind: Wind = CALM,
     ) -> None:
         self.port = port or free_udp_port()
         self.args = ["--connect", f"udpin:127.0.0.1:{self.port}", "--speedup", f"{speedup:g}"]
@@ -76,6 +78,12 @@ class LocalStub:
             self.args += ["--kinematics", kinematics]
         if profile is not None:
             self.args += list(profile_args(profile))
+        if not wind.calm:  # the stub flies one direction: under "any" its worst is per leg
+            if wind.any_direction:
+                raise MavferryError(
+                    f"wind {wind.words}: a stub flies one wind; give it as SPEED@FROM"
+                )
+            self.args += ["--wind", f"{wind.speed_m_s!r}@{wind.from_deg!r}"]
         self.args += ["--exit-idle-s", f"{idle_exit_s:g}", "--parent-pid", str(os.getpid())]
         self.args += list(extra_args)
         self.proc: subprocess.Popen[bytes] | None = None

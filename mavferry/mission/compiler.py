@@ -145,6 +145,7 @@ class CompiledMission:
             speed_m_s=self.scenario.uav.speed_m_s,
             kinematics=self.kinematics,
             profile=self.vehicle,
+            wind=self.scenario.wind,
         )
 
     def planned_visits(self) -> list[PlannedVisit]:

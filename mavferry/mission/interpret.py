@@ -39,9 +39,11 @@ from dataclasses import dataclass
 
 from mavferry.core import geo
 from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.core.wind import CALM, Wind
 from mavferry.mission.items import DEFAULT_CLIMB_M_S, Mission, MissionItem, mavlink
 from mavferry.timing.energy import J_PER_WH, hover_energy_j, leg_energy_j
 from mavferry.timing.legs import FlightState, waypoint_leg
+from mavferry.timing.wind import wind_factor
 
 #: ArduPilot's AP_MISSION_JUMP_REPEAT_FOREVER: a DO_JUMP repeat count of -1 never ends.
 JUMP_REPEAT_FOREVER = -1
@@ -133,18 +135,20 @@ def timeline(
     max_items: int = 1_000_000,
     kinematics: Kinematics = "constant",
     profile: VehicleProfile | None = None,
+    wind: Wind = CALM,
 ) -> Timeline:
     """Planned time of each executed item under ``kinematics`` (module doc).
 
     ``speed_m_s`` is the ground speed until the first DO_CHANGE_SPEED. The vehicle
     starts on the ground at home; t = 0 is the start of the take-off. ``profile``
-    (multicopter only, default ArduCopter's) gives the timing parameters.
+    (multicopter only, default ArduCopter's) gives the timing parameters; ``wind`` the
+    wind it flies in (multicopter only, :mod:`mavferry.timing.wind`).
     """
     if speed_m_s <= 0 or climb_m_s <= 0:
         raise ValueError("speed_m_s and climb_m_s must be > 0")
     if kinematics == "multicopter":
         return _timeline_multicopter(
-            mission, speed_m_s, profile or VehicleProfile(climb_m_s=climb_m_s), max_items
+            mission, speed_m_s, profile or VehicleProfile(climb_m_s=climb_m_s), max_items, wind
         )
     home = mission.home
     lat, lon, alt = home.lat_deg, home.lon_deg, 0.0
@@ -199,7 +203,7 @@ def _has_position(item: MissionItem) -> bool:
 
 
 def _timeline_multicopter(
-    mission: Mission, speed_m_s: float, profile: VehicleProfile, max_items: int
+    mission: Mission, speed_m_s: float, profile: VehicleProfile, max_items: int, wind: Wind = CALM
 ) -> Timeline:
     """:func:`timeline` under the multicopter model (module docstring)."""
     home = mission.home
@@ -223,7 +227,9 @@ def _timeline_multicopter(
         start = t
         if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
             t += profile.takeoff_s(item.alt_m - alt)
-            e_wh = profile.takeoff_energy_j(item.alt_m - alt) / J_PER_WH
+            e_wh = (
+                profile.takeoff_energy_j(item.alt_m - alt) * wind_factor(profile, wind) / J_PER_WH
+            )
             alt = item.alt_m
             state = FlightState()
             events.append(ItemEvent(seq, cmd, t, t, e_wh))
@@ -241,12 +247,14 @@ def _timeline_multicopter(
             )
             nwp = (nitem.lat_deg, nitem.lon_deg) if through and nitem is not None else None
             leg = waypoint_leg(
-                "multicopter", profile, state, (lat, lon), to, speed, next_wp=nwp, hold_s=hold
-            )
+                "multicopter", profile, state, (lat, lon), to, speed, next_wp=nwp, hold_s=hold,
+                wind=wind,
+            )  # fmt: skip
             flown_s = max(leg.duration_s, abs(item.alt_m - alt) / profile.climb_m_s)
             t += flown_s
-            e_j = leg_energy_j(profile, leg) + hover_energy_j(profile, flown_s - leg.duration_s)
-            e_wh = (e_j + hover_energy_j(profile, hold)) / J_PER_WH
+            e_j = leg_energy_j(profile, leg, wind)
+            e_j += hover_energy_j(profile, flown_s - leg.duration_s, wind)
+            e_wh = (e_j + hover_energy_j(profile, hold, wind)) / J_PER_WH
             lat, lon, alt = to[0], to[1], item.alt_m
             state = leg.end
             events.append(ItemEvent(seq, cmd, t, t + hold, e_wh))
@@ -257,7 +265,9 @@ def _timeline_multicopter(
             else:
                 to = (item.lat_deg, item.lon_deg) if _has_position(item) else (lat, lon)
             stop = FlightState(True, state.arrival_az_deg, None, False)
-            leg = waypoint_leg("multicopter", profile, stop, (lat, lon), to, speed, next_wp=None)
+            leg = waypoint_leg(
+                "multicopter", profile, stop, (lat, lon), to, speed, next_wp=None, wind=wind
+            )
             t += leg.duration_s
             reached = t
             t += alt / profile.climb_m_s
@@ -266,7 +276,8 @@ def _timeline_multicopter(
                 if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
                 else profile.land_energy_j(alt)
             )
-            e_wh = (leg_energy_j(profile, leg) + landing_j) / J_PER_WH
+            e_wh = leg_energy_j(profile, leg, wind) + landing_j * wind_factor(profile, wind)
+            e_wh /= J_PER_WH
             lat, lon, alt = to[0], to[1], 0.0
             state = FlightState()
             events.append(ItemEvent(seq, cmd, reached, t, e_wh))

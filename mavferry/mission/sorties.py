@@ -104,7 +104,7 @@ def mission_energy_wh(compiled: CompiledMission) -> float:
 def items_energy_wh(mission: Mission, scenario: Scenario, profile: VehicleProfile) -> float:
     """Battery energy of any mission flown in ``scenario`` (Wh), on its multicopter timeline."""
     tl = timeline(mission, speed_m_s=scenario.uav.speed_m_s, kinematics="multicopter",
-                  profile=profile)  # fmt: skip
+                  profile=profile, wind=scenario.wind)  # fmt: skip
     return tl.energy_wh
 
 

@@ -83,6 +83,7 @@ def planned_visits_for(
         kinematics=kinematics,
         profile=profile or scenario.vehicle,
         max_items=max_items,
+        wind=scenario.wind,
     )
     for ev in tl.events:
         node = labelled.items[ev.seq].node_id

@@ -34,6 +34,7 @@ from mavferry.core.errors import MavferryError
 from mavferry.core.route import find_period
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import SITL_BATTERY_V, Kinematics, VehicleProfile
+from mavferry.core.wind import CALM
 from mavferry.dtn.timelines import Visit, compare_timelines
 from mavferry.link.driver import VehicleLink
 from mavferry.link.stub import LocalStub
@@ -59,6 +60,7 @@ from mavferry.pipeline.validate import (
     probe,
 )
 from mavferry.timing.cycles import analytic_ad_cycle
+from mavferry.timing.wind import check_legs
 
 #: The pack ``run`` plans with when the scenario's vehicle declares none: the ArduCopter
 #: SITL quad's (issue 16), at :data:`~mavferry.core.vehicle.SITL_BATTERY_V`.
@@ -331,7 +333,7 @@ def specs_of_files(
         if not planned:
             raise MavferryError(f"{where}: the mission visits no node of {scenario.name}")
         tl = timeline(labelled, speed_m_s=scenario.uav.speed_m_s, kinematics=kinematics,
-                      profile=profile)  # fmt: skip
+                      profile=profile, wind=scenario.wind)  # fmt: skip
         energy = items_energy_wh(labelled, scenario, profile)
         check_energy(energy, profile, where=where, hint="refused before take-off")
         out.append(
@@ -413,6 +415,7 @@ def fly_sorties(
     t_wall = time.monotonic()
     sc = sortie_scenario(sc)
     vehicle = profile if profile is not None else sc.vehicle
+    check_legs(sc, vehicle)  # a wind the vehicle cannot fly: refused before take-off
     plan_tl, starts = planned_timeline(sc, specs)
     flown: list[Visit] = []
     flights: list[SortieFlight] = []
@@ -425,6 +428,7 @@ def fly_sorties(
                     speed_m_s=sc.uav.speed_m_s,
                     kinematics=kinematics,
                     profile=vehicle,
+                    wind=sc.wind if kinematics == "multicopter" else CALM,
                     extra_args=("--battery-mah", f"{vehicle.battery_mah:g}")
                     if vehicle.battery_mah is not None
                     else (),
@@ -526,6 +530,7 @@ def fly_sorties(
         tolerance=tolerance,
         legs=_legs(sc, plan_tl, flown, _ground_legs(specs)),
         kinematics=kinematics,
+        wind=sc.wind,
         flight_s=flown[-1].time_s - flown[0].time_s,
         wall_s=time.monotonic() - t_wall,
         notes=tuple(notes),

@@ -42,6 +42,7 @@ from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.core.wind import CALM, Wind
 from mavferry.dtn.timelines import Visit, compare_timelines
 from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
 from mavferry.link.normalise import is_multirotor
@@ -50,6 +51,7 @@ from mavferry.mission.checks import MAX_PLANNED_ITEMS, check_flight_size, check_
 from mavferry.mission.items import Mission, mavlink
 from mavferry.mission.visits import PlannedVisit, as_timeline, label_nodes, planned_visits_for
 from mavferry.timing.legs import analytic_ad_under
+from mavferry.timing.wind import check_legs
 
 #: How far (m) a cycle waypoint may lie from its node by default.
 NODE_RADIUS_M = 5.0
@@ -190,6 +192,8 @@ class ValidationResult:
     notes: tuple[str, ...] = field(default=())
     kinematics: Kinematics = "constant"
     """The timing model of the plan."""
+    wind: Wind = CALM
+    """The wind the plan was made for (issue 23)."""
 
     @property
     def gap(self) -> float:
@@ -222,6 +226,7 @@ class ValidationResult:
             for leg in self.legs
         ]
         out["notes"] = list(self.notes)
+        out["wind"] = self.wind.to_json()
         out.update(gap=self.gap, verdict=self.verdict)
         return out
 
@@ -388,6 +393,7 @@ def validate_mission(
     """
     t_wall = time.monotonic()
     base = profile if profile is not None else scenario.vehicle
+    check_legs(scenario, base)  # a wind the vehicle cannot fly: refused before take-off
     labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
     check_flyable(labelled, where=where)
     # the lap, its route and the flight's size are checked before anything is sent to a vehicle
@@ -412,6 +418,7 @@ def validate_mission(
                     extra_args=stub_args,
                     kinematics=kin,
                     profile=vehicle,
+                    wind=scenario.wind if kin == "multicopter" else CALM,
                 )
             )
             url, autopilot = stub.url, "sitl-stub (started by validate)"
@@ -465,6 +472,7 @@ def validate_mission(
         tolerance=tolerance,
         legs=_legs(scenario, plan_tl, flown, lap_visits),
         kinematics=kin,
+        wind=scenario.wind,
         flight_s=flown[-1].time_s - flown[0].time_s,
         wall_s=time.monotonic() - t_wall,
         notes=tuple(notes),

@@ -14,6 +14,10 @@ have their own figures (:meth:`VehicleProfile.takeoff_energy_j`,
 :meth:`VehicleProfile.land_energy_j`). Energy always follows the multicopter
 timing, whatever the plan's ``--kinematics``: the battery belongs to the real
 vehicle, and the constant model's point mass is not what drains it.
+
+In wind (issue 23, :mod:`mavferry.timing.wind`) the fit is read at the air speed:
+cruise P(v_air) over d/g, the lost time, holds, take-off and landing at P(w)/P_hover
+times their still-air power (hovering in a wind w is flying at air speed w).
 """
 
 from __future__ import annotations
@@ -26,24 +30,29 @@ import numpy as np
 
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import VehicleProfile
+from mavferry.core.wind import CALM, Wind
+from mavferry.timing import wind as windlaw
 from mavferry.timing.legs import LegTiming, cycle_times
 
 #: Joules per watt-hour.
 J_PER_WH = 3600.0
 
 
-def leg_energy_j(profile: VehicleProfile, leg: LegTiming) -> float:
-    """Energy of one timed leg (J): cruise power over d/v_eff, hover power over the rest."""
+def leg_energy_j(profile: VehicleProfile, leg: LegTiming, wind: Wind = CALM) -> float:
+    """Energy of one timed leg (J): cruise power over d/v_eff, hover power over the rest
+    (in ``wind``: P(v_air) along the leg's track and P(w), module docstring)."""
+    hover_w = windlaw.hover_power_w(profile, wind)
     if leg.dist_m <= 0 or leg.speed_m_s <= 0:
-        return profile.hover_power_w * leg.duration_s
+        return hover_w * leg.duration_s
     cruise_s = leg.dist_m / leg.speed_m_s
     lost_s = max(0.0, leg.duration_s - cruise_s)
-    return profile.cruise_power_w(leg.speed_m_s) * cruise_s + profile.hover_power_w * lost_s
+    cruise_w = windlaw.cruise_power_w(profile, wind, leg.speed_m_s, leg.track_az_deg)
+    return cruise_w * cruise_s + hover_w * lost_s
 
 
-def hover_energy_j(profile: VehicleProfile, seconds: float) -> float:
-    """Energy of a hold of ``seconds`` (J)."""
-    return profile.hover_power_w * max(0.0, seconds)
+def hover_energy_j(profile: VehicleProfile, seconds: float, wind: Wind = CALM) -> float:
+    """Energy of a hold of ``seconds`` (J), at P(w) in ``wind``."""
+    return windlaw.hover_power_w(profile, wind) * max(0.0, seconds)
 
 
 def cycle_leg_energy_wh(
@@ -57,13 +66,17 @@ def cycle_leg_energy_wh(
     nxt = np.roll(arr, -1)
     durations = times.durations_s(idx)
     dist = scenario.distance_m[arr, nxt]
+    speed = times.cruise_matrix[arr, nxt]
+    wind = scenario.wind
+    az = windlaw.azimuths_deg(scenario)[arr, nxt] if not wind.calm else np.zeros(len(arr))
+    hover_w = windlaw.hover_power_w(p, wind)
     out = np.empty(len(arr))
     for k in range(len(arr)):
-        d = float(dist[k])
-        v = p.cruise_m_s(scenario.uav.speed_m_s, d)
+        d, v = float(dist[k]), float(speed[k])
         cruise_s = d / v if v > 0 else 0.0
         lost_s = max(0.0, float(durations[k]) - cruise_s)
-        out[k] = (p.cruise_power_w(v) * cruise_s + p.hover_power_w * lost_s) / J_PER_WH
+        cruise_w = windlaw.cruise_power_w(p, wind, v, float(az[k]))
+        out[k] = (cruise_w * cruise_s + hover_w * lost_s) / J_PER_WH
     return out
 
 

@@ -17,6 +17,7 @@ Two users, one rule (:mod:`mavferry.core.vehicle`):
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache, cached_property
@@ -27,6 +28,8 @@ from mavferry.core import geo
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile, leg_s, turn_deg
+from mavferry.core.wind import CALM, Wind
+from mavferry.timing import wind as windlaw
 from mavferry.timing.cycles import analytic_ad_cycle
 
 #: A leg shorter than this (m) is reached at once and leaves the vehicle's state as it was.
@@ -60,6 +63,8 @@ class LegTiming:
     """Speed at the start of the leg (0 from a stop, the corner speed flying through)."""
     tail_speed_m_s: float
     end: FlightState
+    track_az_deg: float = 0.0
+    """Azimuth of the ground track (degrees true): where the wind meets the leg (issue 23)."""
 
 
 def waypoint_leg(
@@ -72,11 +77,14 @@ def waypoint_leg(
     *,
     next_wp: tuple[float, float] | None,
     hold_s: float = 0.0,
+    wind: Wind = CALM,
 ) -> LegTiming:
     """Time the leg from ``start`` (lat, lon) to waypoint ``wp`` at commanded ``speed_m_s``.
 
     ``next_wp`` is the next waypoint when the vehicle flies through ``wp`` (None:
-    it stops there: a hold, the last waypoint, RTL or LAND next).
+    it stops there: a hold, the last waypoint, RTL or LAND next). ``wind``: the leg is
+    flown at :func:`mavferry.timing.wind.cruise_m_s` along its track (multicopter only:
+    the constant model's point mass holds any ground speed).
     """
     az_out, back, dist = geo.inverse(*start, *wp)
     arrival = (back + 180.0) % 360.0
@@ -96,22 +104,25 @@ def waypoint_leg(
     if state.stopped:
         known = state.after_hold and state.arrival_az_deg is not None
         head_theta = turn_deg(state.arrival_az_deg or 0.0, az_out) if known else None
-    v = profile.cruise_m_s(speed_m_s, dist)
+    v = windlaw.cruise_m_s(profile, wind, speed_m_s, dist, az_out)
     head = profile.head_s(v, head_theta, stopped=state.stopped)
     tail = profile.tail_s(v, tail_theta)
-    duration = leg_s(
-        kinematics,
-        profile,
-        dist,
-        speed_m_s,
-        head_theta_deg=head_theta,
-        stopped=state.stopped,
-        tail_theta_deg=tail_theta,
-    )
+    if wind.calm:
+        duration = leg_s(
+            kinematics,
+            profile,
+            dist,
+            speed_m_s,
+            head_theta_deg=head_theta,
+            stopped=state.stopped,
+            tail_theta_deg=tail_theta,
+        )
+    else:
+        duration = dist / v + head + tail if v > 0 else math.inf
     v_head = 0.0 if state.stopped else profile.corner_speed_m_s(state.turn_deg or 0.0, v)
     v_tail = 0.0 if tail_theta is None else profile.corner_speed_m_s(tail_theta, v)
     end = FlightState(tail_theta is None, arrival, tail_theta, hold_s > 0)
-    return LegTiming(duration, dist, v, head, tail, v_head, v_tail, end)
+    return LegTiming(duration, dist, v, head, tail, v_head, v_tail, end, az_out)
 
 
 @dataclass(frozen=True)
@@ -144,12 +155,7 @@ class CycleTimes:
                     a, b, _ = geo.inverse(lat[i], lon[i], lat[j], lon[j])
                     az[i, j], arrive[i, j] = a, (b + 180.0) % 360.0
         dist = sc.distance_m
-        speed = np.array(
-            [
-                [p.cruise_m_s(sc.uav.speed_m_s, float(dist[j, k])) for k in range(n)]
-                for j in range(n)
-            ]
-        )
+        speed = self.cruise_matrix
         straight = np.divide(dist, speed, out=np.zeros((n, n)), where=dist > 0)
         head = np.zeros((n, n, n))
         tail = np.zeros((n, n, n))
@@ -169,6 +175,24 @@ class CycleTimes:
                         tail[i, j, k] = p.pre_s(theta, float(speed[i, j]))
         return straight, head, tail
 
+    @cached_property
+    def cruise_matrix(self) -> np.ndarray:
+        """(N, N) v_eff of leg j→k in the scenario's wind (directed: upwind legs are slower,
+        :func:`mavferry.timing.wind.cruise_m_s`); refused when a leg cannot be flown."""
+        sc, p = self.scenario, self.vehicle
+        windlaw.check_legs(sc, p)
+        dist, az = sc.distance_m, windlaw.azimuths_deg(sc)
+        v0, w = sc.uav.speed_m_s, sc.wind
+        return np.array(
+            [
+                [
+                    windlaw.cruise_m_s(p, w, v0, float(dist[j, k]), float(az[j, k]))
+                    for k in range(sc.n)
+                ]
+                for j in range(sc.n)
+            ]
+        )
+
     def leg_tensors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Multicopter parts of a leg j→k for step-by-step users (the env):
         ``straight[j, k]`` = d/v_eff (N×N), ``head[i, j, k]`` (node i before j) and
@@ -177,17 +201,9 @@ class CycleTimes:
 
     @cached_property
     def _start(self) -> np.ndarray:
-        sc, p = self.scenario, self.vehicle
-        dist = sc.distance_m
-        n = sc.n
+        p, speed, n = self.vehicle, self.cruise_matrix, self.scenario.n
         return np.array(
-            [
-                [
-                    p.start_s(p.cruise_m_s(sc.uav.speed_m_s, float(dist[k, m]))) if k != m else 0.0
-                    for m in range(n)
-                ]
-                for k in range(n)
-            ]
+            [[p.start_s(float(speed[k, m])) if k != m else 0.0 for m in range(n)] for k in range(n)]
         )
 
     def start_tensor(self) -> np.ndarray:
@@ -226,12 +242,19 @@ def lower_bound_under(
     scenario: Scenario, kinematics: Kinematics = "constant", profile: VehicleProfile | None = None
 ) -> float:
     """Σ λ_ij t_ij / F with t_ij a direct flight: d/v (constant) or d/v_eff (multicopter,
-    corners and starts left out, so it stays a bound), plus the hover."""
+    corners and starts left out, so it stays a bound; in wind each direction at its own
+    ground speed, :func:`mavferry.timing.wind.ground_speed_m_s`), plus the hover."""
     if kinematics == "constant":
         t = scenario.leg_time_s
-    else:
+    elif scenario.wind.calm:
         p = profile if profile is not None else scenario.vehicle
         t = scenario.distance_m / min(scenario.uav.speed_m_s, p.cap_m_s) + scenario.uav.hover_s
+    else:
+        p = profile if profile is not None else scenario.vehicle
+        windlaw.check_legs(scenario, p)
+        az, v0 = windlaw.azimuths_deg(scenario), scenario.uav.speed_m_s
+        g = np.vectorize(lambda a: windlaw.ground_speed_m_s(v0, p.cap_m_s, scenario.wind, a))(az)
+        t = scenario.distance_m / g + scenario.uav.hover_s
     lam = scenario.rate_matrix
     return float((lam * t).sum() / lam.sum())
 
