@@ -20,6 +20,7 @@ from mavferry.cli.options import (
     FallbackOpt,
     JsonOpt,
     VehicleOpt,
+    WindOpt,
     scenario_of,
 )
 from mavferry.cli.plan import UavsOpt
@@ -28,6 +29,7 @@ from mavferry.cli.simulate import ControllerChoice, KnowledgeChoice
 from mavferry.cli.validate import AutoKinematicsOpt, auto_kinematics
 from mavferry.core.vehicle import Kinematics
 from mavferry.planners.compare import planner_label
+from mavferry.timing.wind import wind_note
 
 
 class BatteryChoice(StrEnum):
@@ -140,6 +142,7 @@ def run_cmd(
             show_default=False,
         ),
     ] = None,
+    wind: WindOpt = None,
 ) -> None:
     """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures;
     on traffic that changes (or when asked), compare the online controllers too."""
@@ -151,7 +154,7 @@ def run_cmd(
 
     t0 = time.monotonic()
     algo = algo_opt.value
-    sc = scenario_of(scenario, vehicle)
+    sc = scenario_of(scenario, vehicle, wind, connect=connect)
     k = fleet_run_size(sc, uavs)
     compare = adaptive_report.plan(
         sc, controller=None if controller is None else str(controller.value),
@@ -179,6 +182,8 @@ def run_cmd(
         for note in facts.notes:
             (err_console if as_json else con).print(f"note: {note}", markup=False)
     warn_cap(sc, profile, kin)
+    if (wnote := wind_note(sc.wind, kin)) is not None:
+        (err_console if as_json else con).print(wnote, markup=False, highlight=False)
     with flight_progress(enabled=True) as on_visit:
         rep = run(
             sc, out, algo=algo, seed=seed, episodes=episodes, laps=laps,

@@ -22,6 +22,7 @@ from mavferry.cli.options import (
     KinematicsChoice,
     SimLapsOpt,
     VehicleOpt,
+    WindOpt,
     kinematics_of,
     scenario_of,
 )
@@ -37,6 +38,7 @@ from mavferry.pipeline.train import (
     train_fleet,
 )
 from mavferry.planners.compare import planner_label, sim_laps_note
+from mavferry.timing.wind import wind_note
 
 if TYPE_CHECKING:
     from mavferry.learners.fleet_td0 import FleetComparison
@@ -89,6 +91,7 @@ def train_cmd(
     vehicle: VehicleOpt = None,
     wpnav_radius_m: WpnavRadiusOpt = None,
     uavs: UavsOpt = None,
+    wind: WindOpt = None,
 ) -> None:
     """Train a learner, extract its route and compare it with the baselines (with --uavs K:
     td0 for K ferries against every fleet strategy)."""
@@ -105,7 +108,7 @@ def train_cmd(
         return
     if load is not None:
         saved = load_saved(load, scenario)
-        sc = scenario_of(saved.scenario_arg, vehicle)
+        sc = scenario_of(saved.scenario_arg, vehicle, wind)
         # the model's own profile unless the command line gives one
         own = vehicle is None and wpnav_radius_m is None
         rep = reextract_and_compare(
@@ -116,8 +119,10 @@ def train_cmd(
     else:
         if scenario is None:
             raise MavferryError("missing SCENARIO (a TOML file or a bundled name)")
-        sc = scenario_of(scenario, vehicle)
+        sc = scenario_of(scenario, vehicle, wind)
         kin: Kinematics = kin_opt or "constant"
+        if (wnote := wind_note(sc.wind, kin)) is not None:
+            err_console.print(wnote, markup=False, highlight=False, soft_wrap=True)
         profile = vehicle_profile(sc, wpnav_radius_m)
         if out is not None:
             for name in output_files(algo):

@@ -8,11 +8,14 @@ track moves through the air at (the wind triangle)::
     v_air(g) = sqrt((g - w_t)² + w_c²)
 
 The vehicle holds its commanded ground speed ``v_c`` where it can; its air speed is
-limited to ``V`` (the lean-angle limit ANGLE_MAX against the frame's drag: the profile's
-still-air cap, :attr:`~mavferry.core.vehicle.VehicleProfile.cap_m_s`, where air speed is
-ground speed), so the fastest ground speed along the track is::
+limited by the lean-angle limit ANGLE_MAX against the frame's drag: nose-on that is the
+profile's still-air cap ``V0`` (:attr:`~mavferry.core.vehicle.VehicleProfile.cap_m_s`,
+where air speed is ground speed), and with the flow at β off the nose (the copter faces
+along its track) ``V(β) = V0 / h(β)^e``, h = cos⁴β + sin⁴β (:data:`DRAG_ANISOTROPY`,
+measured: a ``+`` quad is faster with the air on a diagonal). The fastest ground speed
+along the track has the air velocity cancel the crosswind, V(β)·sin β = |w_c|::
 
-    g_max = w_t + sqrt(V² - w_c²)          (needs |w_c| < V)
+    g_max = w_t + V(β)·cos β               (isotropic: w_t + sqrt(V0² − w_c²); needs |w_c| < V0)
 
 and the leg is flown at ``g = min(v_c, g_max)``; corners, starts and stops keep today's
 law at that speed (:mod:`mavferry.timing.legs`). A leg with ``g_max`` below
@@ -59,14 +62,43 @@ def components(wind: Wind, track_az_deg: float) -> tuple[float, float]:
     return wind.components(track_az_deg)
 
 
+#: Drag anisotropy of the ``+`` quad flying nose along its track (WP_YAW_BEHAV 2): its top
+#: air speed at angle β between the air flow and the nose is V(β) = V0·h(β)^(−e), with
+#: h = cos⁴β + sin⁴β (1 nose-on or side-on, ½ at 45°) and V0 the still-air cap. Measured on
+#: ArduCopter SITL (docs/wind.md): 1500 m legs into an 8 m/s headwind flew 2.08 m/s over
+#: the ground (V(0°) = 10.08 ≈ the 10.05 cap), across it 8.04 m/s (V(45°) = 11.34): e = 0.174.
+DRAG_ANISOTROPY = 0.174
+
+
+def drag_shape(beta_rad: float) -> float:
+    """h(β)^e: the drag of air meeting the frame at β over its drag nose-on (≤ 1)."""
+    c, s = math.cos(beta_rad), math.sin(beta_rad)
+    return float((c**4 + s**4) ** DRAG_ANISOTROPY)
+
+
+def top_air_speed_m_s(air_cap_m_s: float, beta_rad: float) -> float:
+    """V(β) = V0 / h(β)^e: the most air speed at ``beta_rad`` off the nose (module docstring)."""
+    return air_cap_m_s / drag_shape(beta_rad)
+
+
 def max_ground_speed_m_s(air_cap_m_s: float, wind: Wind, track_az_deg: float) -> float:
-    """g_max = w_t + sqrt(V² − w_c²): the fastest ground speed along the track at air
-    speed ``air_cap_m_s`` (−inf when the crosswind alone exceeds it)."""
+    """The fastest ground speed along the track at full lean (−inf where none).
+
+    With the air flow at β off the track, the air velocity is V(β)·(cos β, sin β) in track
+    axes and must cancel the crosswind: V(β)·sin β = |w_c| (solved for β by bisection),
+    then g_max = w_t + V(β)·cos β. With no anisotropy this is w_t + sqrt(V² − w_c²)."""
     w_t, w_c = components(wind, track_az_deg)
     if math.isinf(air_cap_m_s):
         return math.inf
-    room = air_cap_m_s * air_cap_m_s - w_c * w_c
-    return -math.inf if room < 0 else w_t + math.sqrt(room)
+    c = abs(w_c)
+    if c >= air_cap_m_s:  # V(90°) = V0: a crosswind of the cap leaves nothing for the track
+        return -math.inf
+    lo, hi = 0.0, math.pi / 2
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if top_air_speed_m_s(air_cap_m_s, mid) * math.sin(mid) < c else (lo, mid)
+    beta = (lo + hi) / 2
+    return w_t + top_air_speed_m_s(air_cap_m_s, beta) * math.cos(beta)
 
 
 def ground_speed_m_s(
@@ -95,7 +127,10 @@ def wind_factor(profile: VehicleProfile, wind: Wind) -> float:
 def cruise_power_w(
     profile: VehicleProfile, wind: Wind, ground_m_s: float, track_az_deg: float
 ) -> float:
-    """Steady flight at ground speed ``ground_m_s`` along the track: P(v_air) (W)."""
+    """Steady flight at ground speed ``ground_m_s`` along the track: P(v_air) (W). The fit
+    read at the air speed itself, whatever the flow's angle to the nose: on the SITL's
+    crosswind legs this was within 0.2 % of BATTERY_STATUS, reading it at the speed of the
+    same drag (v_air·h(β)^e) 4.6 % low (docs/wind.md)."""
     return profile.cruise_power_w(air_speed_m_s(ground_m_s, wind, track_az_deg))
 
 
@@ -196,6 +231,7 @@ def check_legs(scenario: Scenario, profile: VehicleProfile | None = None) -> Non
 
 
 __all__ = [
+    "DRAG_ANISOTROPY",
     "MIN_GROUND_SPEED_M_S",
     "WindRefusal",
     "air_speed_m_s",
@@ -204,10 +240,12 @@ __all__ = [
     "components",
     "cruise_m_s",
     "cruise_power_w",
+    "drag_shape",
     "ground_speed_m_s",
     "hover_power_w",
     "leg_refusal",
     "max_ground_speed_m_s",
+    "top_air_speed_m_s",
     "wind_factor",
     "wind_note",
 ]
