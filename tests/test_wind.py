@@ -19,7 +19,7 @@ from mavferry.mission.interpret import timeline
 from mavferry.pipeline.validate import validate_mission
 from mavferry.timing import wind as windlaw
 from mavferry.timing.energy import cycle_energy
-from mavferry.timing.legs import analytic_ad_under, cycle_times, lower_bound_under
+from mavferry.timing.legs import cycle_times, lower_bound_under
 from mavferry.timing.wind import WindRefusal
 
 
@@ -140,12 +140,16 @@ def test_legs_become_directed_and_the_reversed_cycle_costs_more(network1):
 
 
 def test_the_bound_stays_below_every_cycle_in_wind(network1):
-    from mavferry.timing.search import best_cycle_under
+    import itertools
 
-    for w in ("6@30",):
+    for w in ("4@0", "8@90", "8@any"):
         sc = dataclasses.replace(network1, wind=parse_wind_option(w))
-        best = best_cycle_under(sc, "multicopter")
-        assert lower_bound_under(sc, "multicopter") <= analytic_ad_under(sc, best, "multicopter")
+        times = cycle_times(sc, "multicopter")
+        bound = lower_bound_under(sc, "multicopter")
+        for perm in itertools.permutations(range(1, 4)):
+            for idx in ([0, *perm], [0, *perm, perm[1]]):
+                if all(idx[k] != idx[(k + 1) % len(idx)] for k in range(len(idx))):
+                    assert bound <= times.ad(idx), (w, idx)
 
 
 def test_a_wind_the_quad_cannot_fly_is_one_line(network1, capsys):
@@ -308,14 +312,24 @@ def _check_stub_energy(sc, cm) -> None:
 
 def test_wind_vehicle_reads_the_stubs_wind_message():
     from mavferry.link.stub import LocalStub
-    from mavferry.pipeline.wind import vehicle_wind
+    from mavferry.pipeline.wind import read_vehicle_wind, vehicle_wind
 
     with LocalStub(speedup=0, kinematics="multicopter", wind=_wind(5.0, 250.0)) as stub:
         got = vehicle_wind(stub.url)
     assert got.speed_m_s == pytest.approx(5.0) and got.from_deg == pytest.approx(250.0)
     assert got.source == "vehicle"
-    with LocalStub(speedup=0) as stub, pytest.raises(Exception) as exc:
-        vehicle_wind(stub.url)
+
+    class Calm:  # what ArduCopter SITL sends in any wind: WIND direction -180, speed 0
+        url, wind = "tcp:x", None
+
+        def command(self, *args: float) -> None:
+            self.wind = (-180.0, 0.0)
+
+        def pump(self, timeout: float) -> None:
+            pass
+
+    with pytest.raises(Exception) as exc:
+        read_vehicle_wind(Calm(), wait_s=0.1)  # type: ignore[arg-type]
     assert "0 m/s" in str(exc.value) and "--wind SPEED@FROM" in str(exc.value)
 
 
@@ -335,3 +349,31 @@ def test_cli_json_carries_the_planned_wind(capsys, tmp_path):
     assert code == 0, err
     data = json.loads(out)
     assert data["wind"]["any_direction"] is True and data["wind"]["from_deg"] is None
+
+
+def test_sorties_keep_their_reserve_in_the_planned_wind(network1):
+    """A 5 Ah pack on network1 at 10 m/s: the sorties planned in 8 m/s from the north cost
+    more and still leave the reserve (planned in that wind); from the east no sortie fits
+    (the upwind leg to C alone is dear), refused in one line."""
+    from mavferry.mission.sorties import EnergyError, items_energy_wh, plan_sorties
+
+    sc = dataclasses.replace(
+        network1,
+        uav=dataclasses.replace(network1.uav, speed_m_s=10.0),
+        vehicle=VehicleProfile(battery_mah=5000),
+    )
+    route = Route.parse("A,B,C,D,C,B")
+    calm = plan_sorties(sc, route, laps=2, kinematics="multicopter")
+    north = dataclasses.replace(sc, wind=_wind(8.0, 0.0))
+    windy = plan_sorties(north, route, laps=2, kinematics="multicopter")
+    usable = sc.vehicle.usable_wh
+    assert usable is not None
+    for s in windy.sorties:
+        # the sortie's energy, on its own mission in the planned wind, within the usable pack
+        again = items_energy_wh(s.compiled.mission, north, north.vehicle)
+        assert again == pytest.approx(s.energy_wh, rel=1e-6) and again <= usable
+    assert windy.energy_wh > 1.15 * calm.energy_wh
+    with pytest.raises(EnergyError) as exc:
+        plan_sorties(dataclasses.replace(sc, wind=_wind(8.0, 90.0)), route, laps=2,
+                     kinematics="multicopter")  # fmt: skip
+    assert "\n" not in str(exc.value) and "50.40 Wh usable" in str(exc.value)

@@ -7,6 +7,7 @@ writes one JSON per flight: the vehicle time of every MISSION_ITEM_REACHED, the 
 from BATTERY_STATUS at the end, and the WIND messages ArduPilot sent (its own estimate).
 
     python tests/wind_calibration.py OUTDIR NAME...     # names: see FLIGHTS
+    python tests/wind_calibration.py OUTDIR check 8@90 4@0:sorties ...   # compile + validate
 
 docs/wind.md keeps the figures these flights gave.
 """
@@ -156,24 +157,6 @@ def fly_one(out: Path, name: str) -> dict[str, Any]:
     return res
 
 
-if __name__ == "__main__":
-    outdir = Path(sys.argv[1])
-    for n in sys.argv[2:]:
-        try:
-            r = fly_one(outdir, n)
-            print(
-                n,
-                "energy",
-                r["energy_wh"],
-                "reached",
-                len(r["reached"]),
-                f"{r['wall_s']:.0f}s",
-                flush=True,
-            )
-        except Exception as exc:
-            print(n, "FAILED", repr(exc), flush=True)
-
-
 def analyse(path: Path, *, wind_scale: float = 1.0) -> dict[str, Any]:
     """Planned (mavferry, in the flight's wind) against flown: per leg, the mission time
     (first to last cycle waypoint) and the energy (take-off to touchdown)."""
@@ -206,3 +189,83 @@ def analyse(path: Path, *, wind_scale: float = 1.0) -> dict[str, Any]:
         "legs": legs,
         "wind_msg": r["winds"][-1] if r["winds"] else None,
     }
+
+
+def check(out: Path, wind: float, from_deg: float, *, sorties: bool = False) -> dict[str, Any]:
+    """The real check: ``mavferry compile`` in the wind, then ``validate --connect`` against a
+    SITL flying that wind (the 3-lap network1 mission, or with ``sorties`` a 5 Ah pack's
+    sorties of 2 laps), the CLI as a user runs it; its JSON is kept."""
+    import subprocess
+
+    name = f"check-{'sorties-' if sorties else ''}{wind:g}at{from_deg:g}"
+    work = out / name
+    work.mkdir(parents=True, exist_ok=True)
+    sc_path, route = scenario_file(work, "n1", 10.0)
+    parm = work / "wind.parm"
+    parm.write_text(
+        f"SIM_WIND_SPD {wind}\nSIM_WIND_DIR {from_deg}\nSIM_WIND_TURB 0\nSIM_WIND_T 0\n"
+        "SIM_WIND_T_ALT 40\nLOG_BACKEND_TYPE 0\n"
+    )
+    quad = work / "quad5000.toml"
+    quad.write_text("[vehicle]\nbattery_mah = 5000\n")
+    wp = work / "m.waypoints"
+    common = ["--kinematics", "multicopter", "--wind", f"{wind:g}@{from_deg:g}"]
+
+    def cli(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "mavferry", *args], capture_output=True,
+                              text=True, timeout=1500, cwd=ROOT)  # fmt: skip
+
+    if sorties:
+        c = cli("compile", str(sc_path), "--route", route, "--laps", "2", "-o", str(wp),
+                "--vehicle", str(quad), "--sorties", "--json", *common)  # fmt: skip
+        files = [s["file"] for s in json.loads(c.stdout)["sorties"]] if c.returncode == 0 else []
+        extra = ["--vehicle", str(quad)]
+    else:
+        c = cli("compile", str(sc_path), "--route", route, "--laps", "3", "-o", str(wp), *common)
+        files, extra = [str(wp)], []
+    res: dict[str, Any] = {"name": name, "compile_rc": c.returncode, "compile_err": c.stderr}
+    if c.returncode == 0:
+        sitl = ArduCopter(work, defaults_extra=str(parm))
+        try:
+            sitl.start()
+            v = cli("validate", str(sc_path), *files, "--connect", sitl.url, "--timeout", "30",
+                    "--json", *common, *extra)  # fmt: skip
+        finally:
+            sitl.stop()
+        res |= {"validate_rc": v.returncode, "validate_err": v.stderr[-2000:]}
+        if v.stdout.strip():
+            res["validation"] = json.loads(v.stdout)
+    (out / f"{name}.json").write_text(json.dumps(res, indent=1))
+    return res
+
+
+if __name__ == "__main__":
+    outdir = Path(sys.argv[1])
+    if sys.argv[2] == "check":  # check SPEED FROM [sorties] ...
+        for spec in sys.argv[3:]:
+            speed, _, rest = spec.partition("@")
+            from_s, _, kind = rest.partition(":")
+            r = check(outdir, float(speed), float(from_s), sorties=kind == "sorties")
+            print(
+                r["name"],
+                r.get("validate_rc"),
+                r.get("validation", {}).get("verdict"),
+                r.get("validation", {}).get("gap"),
+                r["compile_err"][-300:],
+                flush=True,
+            )
+        sys.exit(0)
+    for n in sys.argv[2:]:
+        try:
+            r = fly_one(outdir, n)
+            print(
+                n,
+                "energy",
+                r["energy_wh"],
+                "reached",
+                len(r["reached"]),
+                f"{r['wall_s']:.0f}s",
+                flush=True,
+            )
+        except Exception as exc:
+            print(n, "FAILED", repr(exc), flush=True)

@@ -331,6 +331,7 @@ def _compile_sorties(
         "route": list(plan.cycle.nodes),
         "laps": laps,
         "kinematics": kin,
+        "wind": sc.wind.to_json(),
         "energy_wh": plan.energy_wh,
         "capacity_wh": profile.capacity_wh,
         "usable_wh": plan.usable_wh,

@@ -2,7 +2,8 @@
 
 ArduPilot sends ``WIND`` (id 168): ``direction`` = degrees(atan2(−wind.y, −wind.x)) of its
 NED wind velocity, i.e. where the wind comes **from**, in (−180, 180], and ``speed`` in the
-ground plane (docs/wind.md). This asks for one (MAV_CMD_REQUEST_MESSAGE) and waits for it.
+ground plane (docs/wind.md). This asks for one (MAV_CMD_REQUEST_MESSAGE, and a 1 Hz stream: the SITL ArduCopter
+answers the stream, not the request) and waits for it.
 An autopilot that sends none is refused in one line; so is a zero estimate from a vehicle
 whose estimator does not estimate wind (ArduCopter without an airspeed sensor or drag
 fusion, ``EK3_DRAG_BCOEF_X/Y = 0``, reports 0 m/s whatever the wind): planning for calm
@@ -27,8 +28,10 @@ def read_vehicle_wind(link: VehicleLink, *, wait_s: float = WIND_WAIT_S) -> Wind
     """The wind of the vehicle's ``WIND`` message (MavferryError, exit 2: none came, or a
     zero estimate, module docstring)."""
     link.wind = None
-    with contextlib.suppress(MavferryError):
+    with contextlib.suppress(MavferryError):  # once, and streamed (ArduCopter streams it)
         link.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_WIND)
+    with contextlib.suppress(MavferryError):
+        link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_WIND, 1e6)
     deadline = time.monotonic() + wait_s
     while link.wind is None and time.monotonic() < deadline:
         link.pump(0.05)
