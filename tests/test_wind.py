@@ -18,9 +18,21 @@ from mavferry.mission.compiler import compile_mission
 from mavferry.mission.interpret import timeline
 from mavferry.pipeline.validate import validate_mission
 from mavferry.timing import wind as windlaw
-from mavferry.timing.energy import cycle_energy
-from mavferry.timing.legs import cycle_times, lower_bound_under
+from mavferry.timing.flight import scenario_flight
 from mavferry.timing.wind import WindRefusal
+
+
+def cycle_times(sc, kin):
+    """The scenario's model (its wind included) for ``kin``: its cycle durations."""
+    return scenario_flight(sc, kin).cycles(sc)
+
+
+def lower_bound_under(sc, kin):
+    return scenario_flight(sc, kin).lower_bound_s(sc)
+
+
+def cycle_energy(sc, idx):
+    return scenario_flight(sc, "multicopter").cycle_energy(sc, idx)
 
 
 def _wind(speed: float, from_deg: float | None) -> Wind:
@@ -270,8 +282,9 @@ def test_stub_flies_the_planned_wind(network1):
         uav=dataclasses.replace(network1.uav, speed_m_s=10.0),
         wind=_wind(6.0, 60.0),
     )
-    cm = compile_mission(sc, Route.parse("A,B,C,D,C,B"), laps=3, kinematics="multicopter")
-    res = validate_mission(sc, cm.mission, kinematics="multicopter")
+    model = scenario_flight(sc, "multicopter")
+    cm = compile_mission(sc, Route.parse("A,B,C,D,C,B"), laps=3, flight=model)
+    res = validate_mission(sc, cm.mission, flight=model)
     assert res.passed and abs(res.gap) < 0.005, res
     assert res.wind == sc.wind and res.to_json()["wind"]["from_deg"] == 60.0
     calm = cycle_times(dataclasses.replace(sc, wind=CALM), "multicopter")
@@ -292,10 +305,9 @@ def _check_stub_energy(sc, cm) -> None:
     from sitl_stub.clock import SimClock
     from sitl_stub.vehicle import Vehicle
 
-    plan = timeline(cm.mission, speed_m_s=sc.uav.speed_m_s, kinematics="multicopter",
-                    profile=sc.vehicle, wind=sc.wind)  # fmt: skip
-    calm = timeline(cm.mission, speed_m_s=sc.uav.speed_m_s, kinematics="multicopter",
-                    profile=sc.vehicle)  # fmt: skip
+    model = scenario_flight(sc, "multicopter")
+    plan = timeline(cm.mission, speed_m_s=sc.uav.speed_m_s, flight=model)
+    calm = timeline(cm.mission, speed_m_s=sc.uav.speed_m_s, flight=model.with_wind(CALM))
     v = Vehicle(sc.home_lat_deg, sc.home_lon_deg, 0.0, speed_m_s=sc.uav.speed_m_s,
                 climb_m_s=2.5, kinematics="multicopter", profile=sc.vehicle, wind=sc.wind)  # fmt: skip
     Autopilot(v, SimClock(0.0, 0.0), lambda m: None)
@@ -313,8 +325,9 @@ def _check_stub_energy(sc, cm) -> None:
 def test_wind_vehicle_reads_the_stubs_wind_message():
     from mavferry.link.stub import LocalStub
     from mavferry.pipeline.wind import read_vehicle_wind, vehicle_wind
+    from mavferry.timing.flight import flight_model
 
-    with LocalStub(speedup=0, kinematics="multicopter", wind=_wind(5.0, 250.0)) as stub:
+    with LocalStub(speedup=0, flight=flight_model("multicopter", wind=_wind(5.0, 250.0))) as stub:
         got = vehicle_wind(stub.url)
     assert got.speed_m_s == pytest.approx(5.0) and got.from_deg == pytest.approx(250.0)
     assert got.source == "vehicle"
@@ -363,9 +376,9 @@ def test_sorties_keep_their_reserve_in_the_planned_wind(network1):
         vehicle=VehicleProfile(battery_mah=5000),
     )
     route = Route.parse("A,B,C,D,C,B")
-    calm = plan_sorties(sc, route, laps=2, kinematics="multicopter")
+    calm = plan_sorties(sc, route, laps=2, flight=scenario_flight(sc, "multicopter"))
     north = dataclasses.replace(sc, wind=_wind(8.0, 0.0))
-    windy = plan_sorties(north, route, laps=2, kinematics="multicopter")
+    windy = plan_sorties(north, route, laps=2, flight=scenario_flight(north, "multicopter"))
     usable = sc.vehicle.usable_wh
     assert usable is not None
     for s in windy.sorties:
@@ -374,6 +387,6 @@ def test_sorties_keep_their_reserve_in_the_planned_wind(network1):
         assert again == pytest.approx(s.energy_wh, rel=1e-6) and again <= usable
     assert windy.energy_wh > 1.15 * calm.energy_wh
     with pytest.raises(EnergyError) as exc:
-        plan_sorties(dataclasses.replace(sc, wind=_wind(8.0, 90.0)), route, laps=2,
-                     kinematics="multicopter")  # fmt: skip
+        east = dataclasses.replace(sc, wind=_wind(8.0, 90.0))
+        plan_sorties(east, route, laps=2, flight=scenario_flight(east, "multicopter"))
     assert "\n" not in str(exc.value) and "50.40 Wh usable" in str(exc.value)

@@ -32,6 +32,7 @@ from mavferry.link.driver import ItemReached, Position, VehicleLink, VehicleStat
 from mavferry.mission.compiler import compile_mission  # noqa: E402
 from mavferry.mission.items import mavlink  # noqa: E402
 from mavferry.pipeline.sorties import _energy_used, _swap  # noqa: E402
+from mavferry.timing.flight import scenario_flight  # noqa: E402
 
 #: A cross of two 1500 m legs from A: east (A-B) and north (A-C), flown A,B,A,C.
 CROSS = """name = "cross"
@@ -88,7 +89,7 @@ def fly_one(out: Path, name: str) -> dict[str, Any]:
     sc_path, route = scenario_file(work, kind, speed)
     scenario = load_scenario(sc_path)
     mission = compile_mission(scenario, Route(tuple(route.split(","))), laps=3,
-                              kinematics="multicopter").mission  # fmt: skip
+                              flight=scenario_flight(scenario, "multicopter")).mission  # fmt: skip
     parm = work / "wind.parm"
     parm.write_text(
         f"SIM_WIND_SPD {wind}\nSIM_WIND_DIR {from_deg}\nSIM_WIND_TURB 0\nSIM_WIND_T 0\nSIM_WIND_T_ALT 40\nLOG_BACKEND_TYPE 0\n"
@@ -171,10 +172,10 @@ def analyse(path: Path, *, wind_scale: float = 1.0) -> dict[str, Any]:
     scenario = load_scenario(sc_path)
     wind = make_wind(r["wind_m_s"] * wind_scale, r["from_deg"], source="option", where="cal")
     scenario = dataclasses.replace(scenario, wind=wind)
+    model = scenario_flight(scenario, "multicopter")
     mission = compile_mission(scenario, Route(tuple(route.split(","))), laps=3,
-                              kinematics="multicopter").mission  # fmt: skip
-    tl = timeline(mission, speed_m_s=scenario.uav.speed_m_s, kinematics="multicopter",
-                  profile=scenario.vehicle, wind=wind)  # fmt: skip
+                              flight=model).mission  # fmt: skip
+    tl = timeline(mission, speed_m_s=scenario.uav.speed_m_s, flight=model)
     wp = mavlink.MAV_CMD_NAV_WAYPOINT
     planned = [ev.reached_s for ev in tl.events if ev.command == wp]
     flown = [t for seq, t in r["reached"] if mission.items[seq].command == wp]

@@ -26,6 +26,7 @@ from mavferry.core.vehicle import KINEMATICS, Kinematics, check_kinematics
 from mavferry.core.wind import WindError, parse_wind_option
 from mavferry.learners import registry
 from mavferry.mission.formats import FORMATS
+from mavferry.timing.flight import FlightModel, scenario_flight
 
 #: The ``--algo`` choices: every learner in :data:`mavferry.learners.registry.LEARNERS`.
 AlgoChoice = StrEnum("AlgoChoice", {name: name for name in registry.names()})  # type: ignore[misc]
@@ -144,7 +145,7 @@ WindOpt = Annotated[
         help="Plan for this wind, replacing the scenario's [wind]: SPEED@FROM (m/s at the "
         "mission's altitude @ degrees true it blows from, e.g. 8@270), SPEED@any (each leg at "
         "its worst direction), calm; with --connect also 'vehicle' (the autopilot's WIND "
-        "estimate). Multicopter timing and energy only (docs/wind.md).",
+        "estimate). Multicopter timing and energy (docs/wind.md).",
         show_default=False,
     ),
 ]
@@ -157,9 +158,27 @@ def with_vehicle(scenario: Scenario, vehicle_file: Path | None) -> Scenario:
     return dataclasses.replace(scenario, vehicle=load_vehicle(vehicle_file))
 
 
+def with_wpnav(scenario: Scenario, wpnav_radius_m: float | None) -> Scenario:
+    """The scenario with ``--wpnav-radius-m`` in its vehicle, if given."""
+    if wpnav_radius_m is None:
+        return scenario
+    vehicle = dataclasses.replace(scenario.vehicle, radius_m=wpnav_radius_m)
+    return dataclasses.replace(scenario, vehicle=vehicle)
+
+
+def flight_of(
+    scenario: Scenario, kinematics: Kinematics | str, wpnav_radius_m: float | None = None
+) -> FlightModel:
+    """The run's one :class:`~mavferry.timing.flight.FlightModel`: ``--kinematics`` for the
+    scenario's vehicle (``--vehicle FILE`` is already in it, :func:`scenario_of`), with
+    ``--wpnav-radius-m`` if given (:func:`with_wpnav`). Every command builds its model here."""
+    return scenario_flight(scenario, kinematics, with_wpnav(scenario, wpnav_radius_m).vehicle)
+
+
 def with_wind(scenario: Scenario, wind: str | None, *, connect: str | None = None) -> Scenario:
-    """The scenario with ``--wind`` if given (``vehicle`` needs ``--connect``: the caller
-    reads the vehicle's estimate, :func:`mavferry.pipeline.wind.vehicle_wind`)."""
+    """The scenario with ``--wind`` if given (``vehicle`` needs ``--connect``: the vehicle's
+    estimate, :func:`mavferry.pipeline.wind.vehicle_wind`); the run's model takes it from
+    there (:func:`flight_of`)."""
     if wind is None:
         return scenario
     parsed = parse_wind_option(wind)
@@ -201,8 +220,10 @@ __all__ = [
     "SimLapsOpt",
     "VehicleOpt",
     "WindOpt",
+    "flight_of",
     "kinematics_of",
     "scenario_of",
     "with_vehicle",
     "with_wind",
+    "with_wpnav",
 ]

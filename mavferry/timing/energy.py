@@ -13,26 +13,23 @@ total within 0.1 %; charging only d/v gave −6.7 %). The take-off and the landi
 have their own figures (:meth:`VehicleProfile.takeoff_energy_j`,
 :meth:`VehicleProfile.land_energy_j`). Energy always follows the multicopter
 timing, whatever the plan's ``--kinematics``: the battery belongs to the real
-vehicle, and the constant model's point mass is not what drains it.
+vehicle, and the constant model's point mass is not what drains it. The energy of a
+cycle is :meth:`mavferry.timing.flight.FlightModel.cycle_energy`.
 
 In wind (issue 23, :mod:`mavferry.timing.wind`) the fit is read at the air speed:
-cruise P(v_air) over d/g, the lost time, holds, take-off and landing at P(w)/P_hover
-times their still-air power (hovering in a wind w is flying at air speed w).
+cruise P(v_air) over d/g, the lost time and holds at P(w), the take-off and landing at
+P(w)/P_hover times their still-air power (hovering in a wind w is flying at air speed w).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
-from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import VehicleProfile
 from mavferry.core.wind import CALM, Wind
 from mavferry.timing import wind as windlaw
-from mavferry.timing.legs import LegTiming, cycle_times
+from mavferry.timing.legs import LegTiming
 
 #: Joules per watt-hour.
 J_PER_WH = 3600.0
@@ -53,31 +50,6 @@ def leg_energy_j(profile: VehicleProfile, leg: LegTiming, wind: Wind = CALM) -> 
 def hover_energy_j(profile: VehicleProfile, seconds: float, wind: Wind = CALM) -> float:
     """Energy of a hold of ``seconds`` (J), at P(w) in ``wind``."""
     return windlaw.hover_power_w(profile, wind) * max(0.0, seconds)
-
-
-def cycle_leg_energy_wh(
-    scenario: Scenario, idx: Sequence[int], profile: VehicleProfile | None = None
-) -> np.ndarray:
-    """(m,) energy of leg k of the cycle ``idx`` flown forever (visit k → visit k+1), in Wh,
-    on the multicopter durations of :class:`~mavferry.timing.legs.CycleTimes` (holds included)."""
-    p = profile if profile is not None else scenario.vehicle
-    times = cycle_times(scenario, "multicopter", profile)
-    arr = np.asarray(idx, dtype=np.intp)
-    nxt = np.roll(arr, -1)
-    durations = times.durations_s(idx)
-    dist = scenario.distance_m[arr, nxt]
-    speed = times.cruise_matrix[arr, nxt]
-    wind = scenario.wind
-    az = windlaw.azimuths_deg(scenario)[arr, nxt] if not wind.calm else np.zeros(len(arr))
-    hover_w = windlaw.hover_power_w(p, wind)
-    out = np.empty(len(arr))
-    for k in range(len(arr)):
-        d, v = float(dist[k]), float(speed[k])
-        cruise_s = d / v if v > 0 else 0.0
-        lost_s = max(0.0, float(durations[k]) - cruise_s)
-        cruise_w = windlaw.cruise_power_w(p, wind, v, float(az[k]))
-        out[k] = (cruise_w * cruise_s + hover_w * lost_s) / J_PER_WH
-    return out
 
 
 @dataclass(frozen=True)
@@ -105,21 +77,9 @@ class CycleEnergy:
         return self.usable_wh * J_PER_WH / self.mean_power_w
 
 
-def cycle_energy(
-    scenario: Scenario, idx: Sequence[int], profile: VehicleProfile | None = None
-) -> CycleEnergy:
-    """Energy per lap of the cycle ``idx`` and the pack it is drawn from."""
-    p = profile if profile is not None else scenario.vehicle
-    legs = cycle_leg_energy_wh(scenario, idx, profile)
-    lap_s = cycle_times(scenario, "multicopter", profile).lap_s(idx)
-    return CycleEnergy(float(legs.sum()), lap_s, p.capacity_wh, p.usable_wh)
-
-
 __all__ = [
     "J_PER_WH",
     "CycleEnergy",
-    "cycle_energy",
-    "cycle_leg_energy_wh",
     "hover_energy_j",
     "leg_energy_j",
 ]

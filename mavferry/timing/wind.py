@@ -206,10 +206,13 @@ class WindRefusal(MavferryError):
     """A plan the vehicle cannot fly in the planned wind (exit 2, before take-off)."""
 
 
-def check_legs(scenario: Scenario, profile: VehicleProfile | None = None) -> None:
+def check_legs(
+    scenario: Scenario, profile: VehicleProfile | None = None, wind: Wind | None = None
+) -> None:
     """WindRefusal naming the worst leg between the scenario's nodes that the vehicle cannot
-    fly in the scenario's wind (a plan must be able to fly every leg it may choose)."""
-    wind = scenario.wind
+    fly in ``wind`` (default the scenario's): a plan must be able to fly every leg it may
+    choose."""
+    wind = scenario.wind if wind is None else wind
     if wind.calm:
         return
     p = profile if profile is not None else scenario.vehicle
