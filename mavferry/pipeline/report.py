@@ -9,6 +9,12 @@ from mavferry.core.io import dumps_json
 from mavferry.planners.compare import planner_label
 
 
+def _wind_words(doc: dict[str, Any]) -> str:
+    """``, planned for wind 8 m/s from 090°`` (issue 23); nothing in calm air."""
+    wind = (doc.get("validation") or {}).get("wind") or {}
+    return f", planned for wind {wind['words']}" if wind.get("speed_m_s") else ""
+
+
 def render_markdown(doc: dict[str, Any]) -> str:
     """Markdown of the run document (see :func:`write_report` for its keys)."""
     sc, train, mission, val = doc["scenario"], doc["train"], doc["mission"], doc["validation"]
@@ -41,7 +47,8 @@ def render_markdown(doc: dict[str, Any]) -> str:
     lines += [
         f"| lower bound | | {doc['lower_bound_s']:.2f} | | 1.00 | |",
         "",
-        f"(AD and lap times under the {doc.get('kinematics', 'constant')} timing model.)",
+        f"(AD and lap times under the {doc.get('kinematics', 'constant')} timing model"
+        f"{_wind_words(doc)}.)",
         "",
         "![AD against the baselines](ad_vs_baselines.png)",
         "",
