@@ -390,3 +390,15 @@ def test_sorties_keep_their_reserve_in_the_planned_wind(network1):
         east = dataclasses.replace(sc, wind=_wind(8.0, 90.0))
         plan_sorties(east, route, laps=2, flight=scenario_flight(east, "multicopter"))
     assert "\n" not in str(exc.value) and "50.40 Wh usable" in str(exc.value)
+
+
+def test_validate_refuses_a_wind_it_cannot_fly_before_anything_starts(network1, tmp_path, capsys):
+    from mavferry.mission.formats import write_mission
+
+    model = scenario_flight(network1, "multicopter")
+    wp = tmp_path / "n1.waypoints"
+    write_mission(compile_mission(network1, Route.parse("A,B,C,D"), laps=3, flight=model), wp)
+    code, out, err = _cli(["validate", "network1", str(wp), "--kinematics", "multicopter",
+                           "--wind", "11@270"], capsys)  # fmt: skip
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "refused before take-off" in err and "from 270°" in err and out == ""
