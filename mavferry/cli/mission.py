@@ -18,6 +18,7 @@ from mavferry.cli.options import (
     KinematicsOpt,
     ScenarioArg,
     VehicleOpt,
+    WindOpt,
     flight_of,
     kinematics_of,
     scenario_of,
@@ -39,6 +40,7 @@ from mavferry.mission.sorties import (
     plan_sorties,
 )
 from mavferry.timing.flight import FlightModel
+from mavferry.timing.wind import check_legs, wind_note
 
 
 def route_from_dir(train_dir: Path) -> Route:
@@ -143,6 +145,7 @@ def compile_cmd(
     separation_m: Annotated[
         float, typer.Option("--separation-m", help="Fleet: altitude step between vehicles (m).")
     ] = DEFAULT_SEPARATION_M,
+    wind: WindOpt = None,
 ) -> None:
     """Compile a route into a MAVLink waypoint mission file (ArduPilot DO_JUMP laps).
 
@@ -155,7 +158,7 @@ def compile_cmd(
     if sorties and uavs is not None:
         raise MavferryError("give either --sorties or --uavs, not both")
     if from_dir is None:
-        sc0 = scenario_of(scenario, vehicle)
+        sc0 = scenario_of(scenario, vehicle, wind)
         if (k := fleet_size(sc0, uavs)) is not None:
             return compile_fleet_cmd(
                 sc0, k, output, route, fmt=fmt.value if fmt else None, laps=laps,
@@ -172,7 +175,7 @@ def compile_cmd(
     kind = format_for(output, fmt.value if fmt else None)
     if not sorties:
         check_new_file(output, force)
-    sc = scenario_of(scenario, vehicle)
+    sc = scenario_of(scenario, vehicle, wind)
     if route is not None:
         r = Route.parse(route)
     else:
@@ -181,6 +184,9 @@ def compile_cmd(
     kin = kinematics_of(kinematics)
     flight = flight_of(sc, kin, wpnav_radius_m)
     profile = flight.profile
+    check_legs(sc, profile, flight.wind)
+    if (wnote := wind_note(flight.wind, kin)) is not None:
+        err_console.print(wnote, markup=False, highlight=False, soft_wrap=True)
     if sorties:
         if duration_s is not None or end != EndChoice.rtl:
             raise MavferryError("--sorties: give --laps (every sortie returns home: --end rtl)")
@@ -216,6 +222,7 @@ def compile_cmd(
         "format": kind,
         **compiled.summary(),
         "kinematics": flight.kinematics,
+        "wind": flight.wind.to_json(),
         "cruise_m_s": compiled.cruise_m_s,
         "speed_cap_m_s": profile.cap_m_s,
         "wpnav_radius_m": profile.radius_m,
@@ -245,6 +252,7 @@ def compile_cmd(
                 ["approach m", compiled.approach_m],
                 ["lap length m", compiled.lap_length_m],
                 ["kinematics", flight.kinematics],
+                ["wind", flight.wind.words],
                 ["cruise m/s", compiled.cruise_m_s],
                 ["lap time s", compiled.lap_time_s],
                 ["total mission time s", compiled.total_time_s],
@@ -317,6 +325,7 @@ def _compile_sorties(
         "route": list(plan.cycle.nodes),
         "laps": laps,
         "kinematics": flight.kinematics,
+        "wind": flight.wind.to_json(),
         "energy_wh": plan.energy_wh,
         "capacity_wh": profile.capacity_wh,
         "usable_wh": plan.usable_wh,

@@ -437,7 +437,7 @@ def validate_fleet(
     for spec in specs:  # bad input before anything starts
         sub = vehicle_scenario(scenario, _sub_ids(spec.mission, scenario, radius_m))
         labelled = check_mission(spec.mission, sub, where=spec.where, radius_m=radius_m)
-        model = flight_model(kinematics or spec.kinematics, base)
+        model = flight_model(kinematics or spec.kinematics, base, scenario.wind)
         flights.append(_Flight(spec, labelled, sub, flight=model))
     notes: list[str] = []
     with contextlib.ExitStack() as stack:
@@ -495,7 +495,8 @@ def validate_fleet(
                 if connect is not None:
                     facts: VehicleFacts = probe(fl.link, base, speed_m_s=scenario.uav.speed_m_s,
                                                 read_params=vehicle_params)  # fmt: skip
-                    fl.flight = flight_model(choose_kinematics(kinematics, facts), facts.profile)
+                    fl.flight = flight_model(choose_kinematics(kinematics, facts), facts.profile,
+                                             scenario.wind)  # fmt: skip
                     fl.autopilot = f"{facts.description} at {fl.url}"
                     notes += [f"vehicle {fl.spec.vehicle}: {n}" for n in facts.notes]
                 fl.planned = planned_visits_for(

@@ -60,6 +60,7 @@ from mavferry.pipeline.validate import (
 )
 from mavferry.timing.cycles import analytic_ad_cycle
 from mavferry.timing.flight import FlightModel, flight_or_constant
+from mavferry.timing.wind import check_legs
 
 #: The pack ``run`` plans with when the scenario's vehicle declares none: the ArduCopter
 #: SITL quad's (issue 16), at :data:`~mavferry.core.vehicle.SITL_BATTERY_V`.
@@ -408,6 +409,7 @@ def fly_sorties(
     sc = sortie_scenario(sc)
     model = flight_or_constant(sc, flight)
     vehicle = model.profile
+    check_legs(sc, vehicle, model.wind)  # a wind the vehicle cannot fly: refused before take-off
     plan_tl, starts = planned_timeline(sc, specs)
     flown: list[Visit] = []
     flights: list[SortieFlight] = []
@@ -520,6 +522,7 @@ def fly_sorties(
         tolerance=tolerance,
         legs=_legs(sc, plan_tl, flown, _ground_legs(specs)),
         kinematics=model.kinematics,
+        wind=model.wind,
         flight_s=flown[-1].time_s - flown[0].time_s,
         wall_s=time.monotonic() - t_wall,
         notes=tuple(notes),

@@ -44,6 +44,7 @@ from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.core.wind import CALM, Wind
 from mavferry.dtn.timelines import Visit, compare_timelines
 from mavferry.link.driver import ItemReached, StatusText, VehicleLink, VehicleStatus
 from mavferry.link.normalise import is_multirotor
@@ -52,6 +53,7 @@ from mavferry.mission.checks import MAX_PLANNED_ITEMS, check_flight_size, check_
 from mavferry.mission.items import Mission, mavlink
 from mavferry.mission.visits import PlannedVisit, as_timeline, label_nodes, planned_visits_for
 from mavferry.timing.flight import FlightModel, flight_model, flight_or_constant
+from mavferry.timing.wind import check_legs
 
 #: How far (m) a cycle waypoint may lie from its node by default.
 NODE_RADIUS_M = 5.0
@@ -196,6 +198,8 @@ class ValidationResult:
     """Messages of the sampled replay of the flown window (the CI's; the ADs are exact)."""
     sim_share: float = 1.0
     """Share of the traffic that replay simulated (< 1: thinned to the message budget)."""
+    wind: Wind = CALM
+    """The wind the plan was made for (issue 23)."""
 
     @property
     def gap(self) -> float:
@@ -228,6 +232,7 @@ class ValidationResult:
             for leg in self.legs
         ]
         out["notes"] = list(self.notes)
+        out["wind"] = self.wind.to_json()
         out.update(gap=self.gap, verdict=self.verdict)
         return out
 
@@ -437,6 +442,7 @@ def validate_mission(
     t_wall = time.monotonic()
     model = flight_or_constant(scenario, flight)
     base = model.profile
+    check_legs(scenario, base, model.wind)  # a wind the vehicle cannot fly: refused first
     labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
     check_flyable(labelled, where=where, laps=laps)
     # the lap, its route and the flight's size are checked before anything is sent to a vehicle
@@ -467,7 +473,7 @@ def validate_mission(
         if connect is not None:
             facts = probe(link, base, speed_m_s=scenario.uav.speed_m_s, read_params=vehicle_params)
             kin = choose_kinematics(None if auto_kinematics else model.kinematics, facts)
-            model = flight_model(kin, facts.profile)
+            model = flight_model(kin, facts.profile, model.wind)
             autopilot = f"{facts.description} at {connect}"
             notes += facts.notes
         planned, route, laps_planned = _plan(
@@ -512,6 +518,7 @@ def validate_mission(
         tolerance=tolerance,
         legs=_legs(scenario, plan_tl, flown, lap_visits),
         kinematics=model.kinematics,
+        wind=model.wind,
         flight_s=flown[-1].time_s - flown[0].time_s,
         wall_s=time.monotonic() - t_wall,
         notes=tuple(notes),

@@ -15,6 +15,10 @@ have their own figures (:meth:`VehicleProfile.takeoff_energy_j`,
 timing, whatever the plan's ``--kinematics``: the battery belongs to the real
 vehicle, and the constant model's point mass is not what drains it. The energy of a
 cycle is :meth:`mavferry.timing.flight.FlightModel.cycle_energy`.
+
+In wind (issue 23, :mod:`mavferry.timing.wind`) the fit is read at the air speed:
+cruise P(v_air) over d/g, the lost time and holds at P(w), the take-off and landing at
+P(w)/P_hover times their still-air power (hovering in a wind w is flying at air speed w).
 """
 
 from __future__ import annotations
@@ -23,24 +27,29 @@ import math
 from dataclasses import dataclass
 
 from mavferry.core.vehicle import VehicleProfile
+from mavferry.core.wind import CALM, Wind
+from mavferry.timing import wind as windlaw
 from mavferry.timing.legs import LegTiming
 
 #: Joules per watt-hour.
 J_PER_WH = 3600.0
 
 
-def leg_energy_j(profile: VehicleProfile, leg: LegTiming) -> float:
-    """Energy of one timed leg (J): cruise power over d/v_eff, hover power over the rest."""
+def leg_energy_j(profile: VehicleProfile, leg: LegTiming, wind: Wind = CALM) -> float:
+    """Energy of one timed leg (J): cruise power over d/v_eff, hover power over the rest
+    (in ``wind``: P(v_air) along the leg's track and P(w), module docstring)."""
+    hover_w = windlaw.hover_power_w(profile, wind)
     if leg.dist_m <= 0 or leg.speed_m_s <= 0:
-        return profile.hover_power_w * leg.duration_s
+        return hover_w * leg.duration_s
     cruise_s = leg.dist_m / leg.speed_m_s
     lost_s = max(0.0, leg.duration_s - cruise_s)
-    return profile.cruise_power_w(leg.speed_m_s) * cruise_s + profile.hover_power_w * lost_s
+    cruise_w = windlaw.cruise_power_w(profile, wind, leg.speed_m_s, leg.track_az_deg)
+    return cruise_w * cruise_s + hover_w * lost_s
 
 
-def hover_energy_j(profile: VehicleProfile, seconds: float) -> float:
-    """Energy of a hold of ``seconds`` (J)."""
-    return profile.hover_power_w * max(0.0, seconds)
+def hover_energy_j(profile: VehicleProfile, seconds: float, wind: Wind = CALM) -> float:
+    """Energy of a hold of ``seconds`` (J), at P(w) in ``wind``."""
+    return windlaw.hover_power_w(profile, wind) * max(0.0, seconds)
 
 
 @dataclass(frozen=True)
