@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from functools import lru_cache
 from typing import TypeAlias
 
 import numpy as np
@@ -89,6 +90,14 @@ def centroid(lats_deg: Sequence[float], lons_deg: Sequence[float]) -> tuple[floa
     return math.degrees(math.atan2(z, hyp)), math.degrees(math.atan2(y, x))
 
 
+@lru_cache(maxsize=256)
+def _aeqd(lat0_deg: float, lon0_deg: float) -> tuple[Transformer, Transformer]:
+    """The forward and inverse transformers of the frame (building one costs ~30 ms)."""
+    crs = f"+proj=aeqd +lat_0={lat0_deg} +lon_0={lon0_deg} +ellps=WGS84 +units=m +no_defs"
+    fwd = Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+    return fwd, Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+
+
 class LocalFrame:
     """Metric east/north frame (m) centred on ``(lat0_deg, lon0_deg)``.
 
@@ -99,9 +108,7 @@ class LocalFrame:
     def __init__(self, lat0_deg: float, lon0_deg: float) -> None:
         self.lat0_deg = lat0_deg
         self.lon0_deg = lon0_deg
-        crs = f"+proj=aeqd +lat_0={lat0_deg} +lon_0={lon0_deg} +ellps=WGS84 +units=m +no_defs"
-        self._fwd = Transformer.from_crs("EPSG:4326", crs, always_xy=True)
-        self._inv = Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+        self._fwd, self._inv = _aeqd(lat0_deg, lon0_deg)
 
     @classmethod
     def around(cls, lats_deg: Sequence[float], lons_deg: Sequence[float]) -> LocalFrame:

@@ -40,6 +40,14 @@ Format (see README "Scenario format")::
     # optional (issue 18): model = "poisson" (default) | "onoff" (mean_on_s, mean_off_s,
     # off_factor) | "schedule" (day_s, [[traffic.periods]] start_s, factor, sources), and
     # top-level [[outages]] node, start_s, end_s -- see :class:`Traffic`, docs/scenarios.md
+    [[no_fly]]               # optional (issue 24): a polygon ...
+    name = "airfield"
+    points = [[41.30, -7.75], [41.31, -7.75], [41.31, -7.74]]
+    [[no_fly]]               # ... or a circle
+    center = [41.32, -7.76]
+    radius_m = 300.0
+    [airspace]               # optional: margin_m (default 0), area = [[lat, lon], ...] or
+    margin_m = 50.0          # area_radius_m (around home), ceiling_m; see docs/airspace.md
 """
 
 from __future__ import annotations
@@ -55,6 +63,15 @@ from typing import Any, Literal
 import numpy as np
 
 from mavferry.core import geo, limits
+from mavferry.core.airspace import (
+    MAX_ZONE_POINTS,
+    MAX_ZONES,
+    Airspace,
+    AirspaceError,
+    LegGeometry,
+    Zone,
+    polygon_problem,
+)
 from mavferry.core.errors import MavferryError, read_user_text
 from mavferry.core.io import bundled_scenario, dumps_json
 from mavferry.core.vehicle import VehicleProfile
@@ -105,6 +122,9 @@ class Scenario:
     base: str | None = None
     """``[sorties] base``: the node every sortie takes off from and lands on, where the pack is
     swapped or charged (issue 16); None: the scenario's home (see mavferry.mission.sorties)."""
+    airspace: Airspace = field(default_factory=Airspace)
+    """``[[no_fly]]`` zones and ``[airspace]`` (issue 24): legs bend around the zones
+    (:attr:`geometry`), so every distance and leg time below is the detour's."""
 
     # ---- derived, cached (frozen dataclasses allow cached_property) ----
     @property
@@ -139,11 +159,53 @@ class Scenario:
         return float(self.rate_matrix.sum())
 
     @cached_property
+    def geometry(self) -> LegGeometry | None:
+        """The legs around the no-fly zones (:mod:`mavferry.core.airspace`): places 0..N-1
+        are the nodes, place N is home; None when the scenario declares no zone nor area
+        (every leg a straight geodesic)."""
+        if self.airspace.empty:
+            return None
+        places = [(n.lat_deg, n.lon_deg) for n in self.nodes]
+        places.append((self.home_lat_deg, self.home_lon_deg))
+        names = [f"nodes[{k}] ({n.id!r})" for k, n in enumerate(self.nodes)] + ["home"]
+        return LegGeometry(self.airspace, places, names)
+
+    def leg_turns(self, i: int, j: int) -> tuple[tuple[float, float], ...]:
+        """Turn points (lat, lon) of the leg from node ``i`` to node ``j`` (index ``n`` is home);
+        empty for a straight leg."""
+        g = self.geometry
+        return () if g is None else g.turns(i, j)
+
+    @cached_property
     def distance_m(self) -> np.ndarray:
-        """(N, N) geodesic distances between nodes in metres (read-only)."""
+        """(N, N) leg lengths between nodes in metres (read-only): geodesics, or the sum of
+        the geodesics between the turn points of a leg bent around a no-fly zone."""
+        if self.geometry is not None:
+            return np.asarray(self.geometry.length_m[: self.n, : self.n])
         d = geo.distance_matrix_m([n.lat_deg for n in self.nodes], [n.lon_deg for n in self.nodes])
         d.setflags(write=False)
         return d
+
+    @cached_property
+    def leg_azimuths_deg(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, N) forward azimuth leaving node i on the leg to j, and (N, N) direction of
+        travel arriving at j: of the leg's first and last segment when it is bent (the
+        corners at the nodes); the diagonal is 0."""
+        n = self.n
+        depart, arrive = np.zeros((n, n)), np.zeros((n, n))
+        for i in range(n):
+            for j in range(n):
+                if i == j:
+                    continue
+                turns = self.leg_turns(i, j)
+                a = (self.nodes[i].lat_deg, self.nodes[i].lon_deg)
+                b = (self.nodes[j].lat_deg, self.nodes[j].lon_deg)
+                first, last = (turns[0], turns[-1]) if turns else (b, a)
+                depart[i, j] = geo.inverse(*a, *first)[0]
+                arrive[i, j] = (geo.inverse(*last, *b)[1] + 180.0) % 360.0
+        depart.setflags(write=False)
+        arrive.setflags(write=False)
+        return depart, arrive
 
     @cached_property
     def leg_time_s(self) -> np.ndarray:
@@ -155,7 +217,9 @@ class Scenario:
 
     @cached_property
     def home_distance_m(self) -> np.ndarray:
-        """(N,) geodesic distance from home to each node in metres (read-only)."""
+        """(N,) distance from home to each node in metres (read-only): around the zones."""
+        if self.geometry is not None:
+            return np.asarray(self.geometry.length_m[self.n, : self.n])
         d = np.array(
             [
                 geo.distance_m(self.home_lat_deg, self.home_lon_deg, n.lat_deg, n.lon_deg)
@@ -174,6 +238,8 @@ def network_fingerprint(scenario: Scenario) -> str:
         "nodes": [[n.id, n.lat_deg, n.lon_deg] for n in scenario.nodes],
         "rates": [list(row) for row in scenario.rates],
     }
+    if not scenario.airspace.empty:  # zones change every leg (absent: the old fingerprint)
+        doc["airspace"] = repr(scenario.airspace)
     text = dumps_json(doc)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -330,6 +396,8 @@ _TOP_KEYS = {
     "fleet",
     "outages",
     "sorties",
+    "no_fly",
+    "airspace",
 }
 _VEHICLE_POSITIVE = (
     "speed_cap_m_s", "accel_m_s2", "jerk_m_s3", "radius_m", "climb_m_s", "accel_z_m_s2"
@@ -504,7 +572,12 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         uavs=uavs,
         traffic=traffic,
         base=base,
+        airspace=_airspace(v, data, (home_lat, home_lon), alt),
     )
+    try:
+        sc.geometry  # noqa: B018 (builds the legs: a place in a zone, an unreachable pair)
+    except AirspaceError as exc:
+        v.fail("", str(exc))
     lap_s = sum(float(sc.leg_time_s[k, (k + 1) % sc.n]) for k in range(sc.n))
     per_lap = sc.total_rate * lap_s
     if per_lap > limits.MAX_MESSAGES_PER_LAP:
@@ -574,6 +647,92 @@ def _battery(v: _Validator, tbl: dict[str, Any], kw: dict[str, Any]) -> None:
         if reserve >= 100:
             v.fail("vehicle.reserve_pct", f"= {reserve:g} must be < 100 (nothing left to fly on)")
         kw["reserve_pct"] = reserve
+
+
+_ZONE_KEYS = {"name", "points", "center", "radius_m"}
+_AIRSPACE_KEYS = {"margin_m", "area", "area_radius_m", "ceiling_m"}
+
+
+def _latlon_list(v: _Validator, raw: Any, where: str) -> tuple[tuple[float, float], ...]:
+    """``[[lat, lon], ...]`` checked point by point."""
+    if not isinstance(raw, list) or not raw:
+        v.fail(where, "must be a non-empty array of [lat, lon] pairs")
+    if len(raw) > MAX_ZONE_POINTS:
+        v.fail(where, f"has {len(raw):,} points; at most {MAX_ZONE_POINTS}")
+    return tuple(_latlon(v, p, f"{where}[{k}]") for k, p in enumerate(raw))
+
+
+def _latlon(v: _Validator, raw: Any, where: str) -> tuple[float, float]:
+    if not isinstance(raw, list) or len(raw) != 2:
+        v.fail(where, f"= {raw!r} must be a [lat, lon] pair")
+    pair = {"lat": raw[0], "lon": raw[1]}
+    lat = v.number(pair, "lat", f"{where}[0] (lat)", lo=-90.0, hi=90.0)
+    lon = v.number(pair, "lon", f"{where}[1] (lon)", lo=-180.0, hi=180.0)
+    return lat, lon
+
+
+def _airspace(
+    v: _Validator, data: dict[str, Any], home: tuple[float, float], altitude_m: float
+) -> Airspace:
+    """``[[no_fly]]`` and ``[airspace]`` (issue 24); the geometric checks (a place inside a
+    zone, an unreachable pair) come with :attr:`Scenario.geometry`."""
+    raw = data.get("no_fly", [])
+    if not isinstance(raw, list) or not all(isinstance(z, dict) for z in raw):
+        v.fail("no_fly", "must be an array of tables ([[no_fly]])")
+    if len(raw) > MAX_ZONES:
+        v.fail("no_fly", f"has {len(raw):,} zones; mavferry plans around at most {MAX_ZONES}")
+    zones: list[Zone] = []
+    for k, z in enumerate(raw):
+        where = f"no_fly[{k}]"
+        v.keys(z, _ZONE_KEYS, where)
+        name = v.string(z, "name", f"{where}.name") if "name" in z else f"zone {k + 1}"
+        label = f"{where} ({name!r})"
+        if ("points" in z) == ("center" in z):
+            v.fail(label, "needs either points = [[lat, lon], ...] or center = [lat, lon]")
+        if "points" in z:
+            if "radius_m" in z:
+                v.fail(f"{label}.radius_m", "applies only to a circle (center = [lat, lon])")
+            pts = _latlon_list(v, z["points"], f"{label}.points")
+            why = polygon_problem(pts)
+            if why is not None:
+                v.fail(f"{label}.points", why)
+            zones.append(Zone(name, points=pts))
+        else:
+            center = _latlon(v, z["center"], f"{label}.center")
+            r = v.number(
+                z, "radius_m", f"{label}.radius_m", positive=True, hi=limits.MAX_DISTANCE_M
+            )
+            zones.append(Zone(name, center=center, radius_m=r))
+    tbl: dict[str, Any] = v.table(data, "airspace", "airspace") if "airspace" in data else {}
+    v.keys(tbl, _AIRSPACE_KEYS, "airspace")
+    margin = v.number(tbl, "margin_m", "airspace.margin_m", default=0.0, nonneg=True, hi=10_000.0)
+    area: tuple[tuple[float, float], ...] = ()
+    radius: float | None = None
+    if "area" in tbl and "area_radius_m" in tbl:
+        v.fail("airspace.area", "and airspace.area_radius_m are both given: give one")
+    if "area" in tbl:
+        area = _latlon_list(v, tbl["area"], "airspace.area")
+        why = polygon_problem(area)
+        if why is not None:
+            v.fail("airspace.area", why)
+    if "area_radius_m" in tbl:
+        radius = v.number(
+            tbl, "area_radius_m", "airspace.area_radius_m", positive=True,
+            hi=limits.MAX_DISTANCE_M,
+        )  # fmt: skip
+    ceiling: float | None = None
+    if "ceiling_m" in tbl:
+        ceiling = v.number(tbl, "ceiling_m", "airspace.ceiling_m", positive=True,
+                           hi=limits.MAX_ALTITUDE_M)  # fmt: skip
+        if altitude_m > ceiling:
+            v.fail(
+                "uav.altitude_m",
+                f"= {altitude_m:g} m is above airspace.ceiling_m = {ceiling:g} m",
+            )
+    return Airspace(
+        zones=tuple(zones), margin_m=margin, area=area, area_radius_m=radius,
+        area_center=home if radius is not None else None, ceiling_m=ceiling,
+    )  # fmt: skip
 
 
 def _sorties_base(v: _Validator, data: dict[str, Any], ids: list[str]) -> str | None:
