@@ -16,8 +16,11 @@ messages to send, already addressed to the requester's sysid/compid.
   in flight), so the server is never busy waiting for the final MISSION_ACK.
   Seq 0 is always the vehicle's home and is always there (as on ArduPilot).
 * Legacy MISSION_ITEM / MISSION_REQUEST (float lat/lon) are accepted too.
-* Fence and rally (mission_type 1, 2) are stored nowhere: downloads report 0
-  items, uploads are refused with MAV_MISSION_UNSUPPORTED, clears succeed.
+* Fence items (mission_type 1, issue 24) are stored beside the mission by the same
+  upload, download and clear (seq from 0, no home; the items are kept as sent, like
+  ArduPilot's fence store; the stub does not enforce them). Rally points (mission_type 2)
+  are stored nowhere: downloads report 0 items, uploads are refused with
+  MAV_MISSION_UNSUPPORTED, clears succeed.
 """
 
 from __future__ import annotations
@@ -45,7 +48,11 @@ SUPPORTED_FRAMES = frozenset(
     }
 )
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION
-_OTHER_TYPES = {mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY}
+FENCE = mavlink.MAV_MISSION_TYPE_FENCE
+_STORED = {MISSION, FENCE}
+_OTHER_TYPES = {mavlink.MAV_MISSION_TYPE_RALLY}
+#: Fence commands the store accepts (MAV_CMD_NAV_FENCE_*, 5000-5004).
+_FENCE_COMMANDS = frozenset(range(5000, 5005))
 
 
 def item_msg(w: WireItem, sysid: int, compid: int, *, legacy: bool = False) -> Msg:
@@ -84,7 +91,9 @@ class MissionServer:
         self.item_timeout_s = item_timeout_s
         self.upload_timeout_s = upload_timeout_s
         self.items: list[WireItem] = []
+        self.fence: list[WireItem] = []
         # upload in progress
+        self._mtype = MISSION
         self._partner: tuple[int, int] | None = None
         self._count = 0
         self._buf: list[WireItem] = []
@@ -97,14 +106,18 @@ class MissionServer:
         """True while an upload is in progress."""
         return self._partner is not None
 
-    def stored(self, seq: int) -> WireItem:
-        """Item ``seq`` as a download returns it (seq 0 is home)."""
+    def stored(self, seq: int, mtype: int = MISSION) -> WireItem:
+        """Item ``seq`` as a download returns it (seq 0 is home; a fence has no home)."""
+        if mtype == FENCE:
+            return self.fence[seq]
         if seq == 0:
             return self.home()
         return self.items[seq]
 
-    def count(self) -> int:
-        """Items a download reports: home always counts, as on ArduPilot."""
+    def count(self, mtype: int = MISSION) -> int:
+        """Items a download reports: home always counts in a mission, as on ArduPilot."""
+        if mtype == FENCE:
+            return len(self.fence)
         return max(1, len(self.items))
 
     def handle(self, m: Msg, now: float) -> list[Msg]:
@@ -117,18 +130,17 @@ class MissionServer:
         if t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             return self._on_item(m, src, mtype, now)
         if t == "MISSION_REQUEST_LIST":
-            n = self.count() if mtype == MISSION else 0
+            n = self.count(mtype) if mtype in _STORED else 0
             return [mavlink.MAVLink_mission_count_message(*src, n, mtype)]
         if t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            if mtype != MISSION or not 0 <= m.seq < self.count():
+            if mtype not in _STORED or not 0 <= m.seq < self.count(mtype):
                 return [ack(*src, mavlink.MAV_MISSION_INVALID_SEQUENCE, mtype)]
-            return [item_msg(self.stored(m.seq), *src, legacy=t == "MISSION_REQUEST")]
+            return [item_msg(self.stored(m.seq, mtype), *src, legacy=t == "MISSION_REQUEST")]
         if t == "MISSION_CLEAR_ALL":
-            if mtype == MISSION:
+            if mtype in _STORED:
                 if self.busy:
                     return [ack(*src, mavlink.MAV_MISSION_DENIED, mtype)]
-                self.items = []
-                self.on_commit([])
+                self._store(mtype, [])
             return [ack(*src, mavlink.MAV_MISSION_ACCEPTED, mtype)]
         return []  # MISSION_ACK of a download and anything else: nothing to do
 
@@ -138,38 +150,48 @@ class MissionServer:
             return []
         if now - self._last_rx > self.upload_timeout_s:
             partner, self._partner = self._partner, None
-            return [ack(*partner, mavlink.MAV_MISSION_OPERATION_CANCELLED)]
+            return [ack(*partner, mavlink.MAV_MISSION_OPERATION_CANCELLED, self._mtype)]
         if now - self._last_req >= self.item_timeout_s:
             return [self._request(now)]
         return []
 
     # ---- upload ----------------------------------------------------------------------------
+    def _store(self, mtype: int, items: list[WireItem]) -> None:
+        """Commit an upload (or a clear) of ``mtype``."""
+        if mtype == FENCE:
+            self.fence = items
+            return
+        self.items = items
+        self.on_commit(list(items))
+
     def _request(self, now: float) -> Msg:
         assert self._partner is not None
         self._last_req = now
-        return mavlink.MAVLink_mission_request_int_message(*self._partner, len(self._buf), MISSION)
+        return mavlink.MAVLink_mission_request_int_message(
+            *self._partner, len(self._buf), self._mtype
+        )
 
     def _on_count(self, m: Msg, src: tuple[int, int], mtype: int, now: float) -> list[Msg]:
         if mtype in _OTHER_TYPES:
             return [ack(*src, mavlink.MAV_MISSION_UNSUPPORTED, mtype)]
-        if mtype != MISSION:
+        if mtype not in _STORED:
             return [ack(*src, mavlink.MAV_MISSION_INVALID, mtype)]
         if self._partner is not None and self._partner != src:
-            return [ack(*src, mavlink.MAV_MISSION_DENIED)]
+            return [ack(*src, mavlink.MAV_MISSION_DENIED, mtype)]
         if m.count > self.max_items:
             self._partner = None
-            return [ack(*src, mavlink.MAV_MISSION_NO_SPACE)]
+            return [ack(*src, mavlink.MAV_MISSION_NO_SPACE, mtype)]
         if m.count == 0:
             self._partner = None
-            self.items = []
-            self.on_commit([])
-            return [ack(*src, mavlink.MAV_MISSION_ACCEPTED)]
+            self._store(mtype, [])
+            return [ack(*src, mavlink.MAV_MISSION_ACCEPTED, mtype)]
         self._partner, self._count, self._buf, self._finished = src, m.count, [], None
+        self._mtype = mtype
         self._last_rx = now
         return [self._request(now)]
 
     def _on_item(self, m: Msg, src: tuple[int, int], mtype: int, now: float) -> list[Msg]:
-        if mtype != MISSION:
+        if mtype not in _STORED or (self._partner is not None and mtype != self._mtype):
             return []
         if self._partner != src:
             if (
@@ -178,7 +200,7 @@ class MissionServer:
                 and m.seq < self._finished[1]
             ):
                 # a repeat of the upload we just finished: our ACK was lost, send it again
-                return [ack(*src, mavlink.MAV_MISSION_ACCEPTED)]
+                return [ack(*src, mavlink.MAV_MISSION_ACCEPTED, mtype)]
             return []  # not part of an upload we run: ignore
         self._last_rx = now
         if m.seq < len(self._buf):
@@ -186,21 +208,29 @@ class MissionServer:
         if m.seq != len(self._buf):
             if m.seq >= self._count:
                 self._partner = None
-                return [ack(*src, mavlink.MAV_MISSION_INVALID_SEQUENCE)]
+                return [ack(*src, mavlink.MAV_MISSION_INVALID_SEQUENCE, mtype)]
             return [self._request(now)]  # out of order: ask again for the one we need
         w = wire_from_msg(m)
-        error = self._check(w)
+        error = self._check(w) if mtype == MISSION else self._check_fence(w)
         if error is not None:
             self._partner = None
-            return [ack(*src, error)]
+            return [ack(*src, error, mtype)]
         self._buf.append(w)
         if len(self._buf) < self._count:
             return [self._request(now)]
         self._partner = None
         self._finished = (src, self._count)
-        self.items = self._buf
-        self.on_commit(list(self.items))
-        return [ack(*src, mavlink.MAV_MISSION_ACCEPTED)]
+        self._store(mtype, self._buf)
+        return [ack(*src, mavlink.MAV_MISSION_ACCEPTED, mtype)]
+
+    @staticmethod
+    def _check_fence(w: WireItem) -> int | None:
+        """The MAV_MISSION_RESULT that refuses a fence item, or None."""
+        if w.command not in _FENCE_COMMANDS:
+            return int(mavlink.MAV_MISSION_UNSUPPORTED)
+        if not (math.isfinite(w.param1) and w.param1 > 0):
+            return int(mavlink.MAV_MISSION_INVALID_PARAM1)
+        return None
 
     @staticmethod
     def _check(w: WireItem) -> int | None:

@@ -333,12 +333,28 @@ class LegGeometry:
         out.setflags(write=False)
         return out
 
-    def crossings(self, a: tuple[float, float], b: tuple[float, float]) -> list[int]:
-        """Zones (indices) the straight segment a→b (lat, lon) comes within the margin of."""
-        pa, pb = np.array([self.to_xy(*a)]), np.array([self.to_xy(*b)])
-        line = LineString([pa[0], pb[0]])
+    def crossings(self, a: tuple[float, float], b: tuple[float, float]) -> list[tuple[int, float]]:
+        """(zone index, least distance m) of every zone the straight segment a→b (lat, lon)
+        comes within the margin of (1 cm of tolerance for the degE7 rounding of the wire)."""
+        line = LineString([self.to_xy(*a), self.to_xy(*b)])
         margin = self.airspace.margin_m
-        return [k for k, zone in enumerate(self.zones_xy) if zone.distance(line) < margin - 0.01]
+        out = []
+        for k, zone in enumerate(self.zones_xy):
+            d = float(zone.distance(line))
+            if d < margin - 0.01 or (margin == 0 and zone.intersects(line)):
+                out.append((k, d))
+        return out
+
+    def breach(self, lat: float, lon: float) -> str | None:
+        """Where the point (lat, lon) breaches the airspace (inside a zone: its label; outside
+        the operating area), or None."""
+        p = Point(*self.to_xy(lat, lon))
+        for k, zone in enumerate(self.zones_xy):
+            if zone.contains(p):
+                return f"inside {zone_label(self.airspace.zones, k)}"
+        if self.area_xy is not None and not self.area_xy.covers(p):
+            return "outside the operating area"
+        return None
 
     def leaves_area(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
         """True when the straight segment a→b (lat, lon) leaves the operating area."""

@@ -63,7 +63,8 @@ from mavferry.link.telemetry import (
     mode_name,
 )
 from mavferry.link.urls import check_connect_url
-from mavferry.mission.items import Mission, WireItem, from_wire, mavlink, to_wire
+from mavferry.mission import fence
+from mavferry.mission.items import Mission, MissionItem, WireItem, from_wire, mavlink, to_wire
 
 
 def open_connection(url: str, source_system: int, source_component: int, timeout: float) -> Any:
@@ -127,6 +128,8 @@ class VehicleLink:
         self.battery: tuple[float, float, int] | None = None
         """Latest BATTERY_STATUS: (energy_consumed Wh, current_consumed mAh, remaining %);
         energy is NaN where the vehicle does not report it (-1)."""
+        self.fence_breach_count = 0
+        """FENCE_STATUS.breach_count, the highest seen (ArduPilot counts breaches since boot)."""
         self.retries_used = 0
         self.rtt_s: float | None = None  # observed round trip of mission exchanges (s)
         self.backoff = Backoff()
@@ -246,6 +249,8 @@ class VehicleLink:
             ev = MissionCurrent(self.time_s, m.seq, getattr(m, "total", 0))
         elif t == "GLOBAL_POSITION_INT":
             ev = Position(self.time_s, m.lat / 1e7, m.lon / 1e7, m.relative_alt / 1000.0)
+        elif t == "FENCE_STATUS":  # ArduPilot streams it while a fence is enabled
+            self.fence_breach_count = max(self.fence_breach_count, int(m.breach_count))
         elif t == "AUTOPILOT_VERSION":
             self.version = version_text(m.flight_sw_version)
         elif t == "BATTERY_STATUS":
@@ -375,6 +380,27 @@ class VehicleLink:
                 f"verify failed ({self.kind} comparison): " + "; ".join(diffs[:3]) + more,
                 exit_code=1,
             )
+        return got
+
+    # ---- the fence (issue 24): mission_type FENCE over the same protocol ---------------------
+    def upload_fence(self, items: tuple[MissionItem, ...]) -> None:
+        """Upload fence items (:mod:`mavferry.mission.fence`) with mission_type FENCE."""
+        wire = fence.to_wire(items)
+        self._retrying(lambda: UploadClient(items=wire, mission_type=fence.FENCE))
+
+    def download_fence(self) -> tuple[MissionItem, ...]:
+        """The vehicle's fence items (mission_type FENCE)."""
+        machine = self._retrying(lambda: DownloadClient(mission_type=fence.FENCE))
+        assert isinstance(machine, DownloadClient)
+        return fence.from_wire(machine.received)
+
+    def verify_fence(self, items: tuple[MissionItem, ...]) -> tuple[MissionItem, ...]:
+        """Download the fence and compare it with ``items``; MavferryError naming the first
+        differences."""
+        got = self.download_fence()
+        diffs = fence.fence_diffs(items, got)
+        if diffs:
+            raise MavferryError("fence verify failed: " + "; ".join(diffs[:3]), exit_code=1)
         return got
 
     def clear(self) -> None:

@@ -10,6 +10,9 @@ vehicle a mission is rejected before it is flown, never after:
   range (:mod:`mavferry.core.limits`);
 - :func:`check_lap`: the first lap visits every node of the scenario, and is the
   ``--expect-route`` cycle when one is given (up to rotation);
+- :func:`check_airspace` (issue 24): no leg the mission flies (DO_JUMPs followed, RTL as
+  the straight line home ArduPilot flies) comes within the scenario's ``margin_m`` of a
+  no-fly zone or leaves its operating area, one line per crossing;
 - :func:`check_flight_size`: a repeat-forever DO_JUMP (or a plan cut at
   :data:`MAX_PLANNED_ITEMS` executed items) needs ``--fly-laps``; the visits and the planned
   flight time stay within what validate flies.
@@ -21,10 +24,11 @@ import math
 from collections.abc import Sequence
 
 from mavferry.core import limits
+from mavferry.core.airspace import zone_label
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route, RouteError
 from mavferry.core.scenario import Scenario
-from mavferry.mission.interpret import JUMP_REPEAT_FOREVER, execute
+from mavferry.mission.interpret import JUMP_REPEAT_FOREVER, execute, is_nav
 from mavferry.mission.items import Mission, command_name, mavlink
 from mavferry.mission.visits import PlannedVisit
 
@@ -55,6 +59,78 @@ def check_flyable(mission: Mission, *, where: str) -> None:
                 f"{where}: item {seq} ({name}) hold = {hold:g} s is more than "
                 f"{limits.MAX_HOLD_S:g} s, the longest hold validate flies"
             )
+
+
+def airspace_problems(mission: Mission, scenario: Scenario, *, where: str) -> list[str]:
+    """One line per leg of ``mission`` that crosses a zone of ``scenario`` (within its
+    margin) or leaves its operating area; each leg (pair of items) once. Empty when the
+    scenario has no zones, or every leg is clear."""
+    geometry = scenario.geometry
+    if geometry is None:
+        return []
+    home = (scenario.home_lat_deg, scenario.home_lon_deg)
+    pos, prev, seen, out = home, 0, set(), []
+    margin = scenario.airspace.margin_m
+    for seq in execute(mission, max_items=MAX_PLANNED_ITEMS):
+        item = mission.items[seq]
+        if not is_nav(item) or item.command == mavlink.MAV_CMD_NAV_TAKEOFF:
+            continue
+        if item.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            to = home
+        elif item.lat_deg != 0.0 or item.lon_deg != 0.0:
+            to = (item.lat_deg, item.lon_deg)
+        else:
+            continue  # "here": no leg
+        if (prev, seq) not in seen:
+            seen.add((prev, seq))
+            leg = f"{where}: the leg item {prev} → item {seq} ({command_name(item.command)})"
+            for k, d in geometry.crossings(pos, to):
+                how = "crosses" if d == 0 else f"comes {d:.1f} m from"
+                out.append(
+                    f"{leg} {how} {zone_label(scenario.airspace.zones, k)} "
+                    f"(margin_m = {margin:g} m)"
+                )
+            if geometry.leaves_area(pos, to):
+                out.append(f"{leg} leaves the operating area")
+        pos, prev = to, seq
+    return out
+
+
+def check_airspace(mission: Mission, scenario: Scenario, *, where: str) -> None:
+    """MavferryError (exit 2), one line per crossing (:func:`airspace_problems`)."""
+    lines = airspace_problems(mission, scenario, where=where)
+    if lines:
+        raise MavferryError("\n".join(lines))
+
+
+def check_track(
+    scenario: Scenario,
+    track: Sequence[tuple[float, float, float]],
+    fence: Sequence[object],
+    breach_count: int,
+) -> str:
+    """After a flight: MavferryError (exit 1) when the vehicle reported a fence breach
+    (FENCE_STATUS.breach_count) or a position of its ``track`` (time, lat, lon) lies inside
+    a no-fly zone or outside the operating area; else the note validate prints."""
+    if breach_count > 0:
+        raise MavferryError(
+            f"the vehicle reported {breach_count} fence breach(es) (FENCE_STATUS)", exit_code=1
+        )
+    geometry = scenario.geometry
+    if geometry is not None:
+        for t, lat, lon in track:
+            where = geometry.breach(lat, lon)
+            if where is not None:
+                raise MavferryError(
+                    f"the flown track breached the airspace at t = {t:.1f} s "
+                    f"({lat:.7f}, {lon:.7f}: {where})",
+                    exit_code=1,
+                )
+    fenced = f"fence of {len(fence)} items uploaded and verified; " if fence else ""
+    return (
+        f"airspace: {fenced}no breach reported; the {len(track):,} positions flown are clear "
+        "of every zone"
+    )
 
 
 def check_lap(
@@ -124,4 +200,12 @@ def check_flight_size(
         )
 
 
-__all__ = ["MAX_PLANNED_ITEMS", "check_flight_size", "check_flyable", "check_lap"]
+__all__ = [
+    "MAX_PLANNED_ITEMS",
+    "airspace_problems",
+    "check_airspace",
+    "check_flight_size",
+    "check_flyable",
+    "check_lap",
+    "check_track",
+]

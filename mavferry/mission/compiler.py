@@ -9,6 +9,16 @@ Item layout (seq numbers for a route of m visits, K laps)::
     m+3      DO_JUMP                    param1 = 3 (first cycle waypoint), param2 = K - 1
     m+4      NAV_RETURN_TO_LAUNCH       or NAV_LAND at the last cycle waypoint
 
+Around no-fly zones (issue 24, :mod:`mavferry.core.airspace`) a bent leg's turn points
+are NAV_WAYPOINTs of their own (no hold, no node id: flown through) before the node the
+leg reaches: the approach's after DO_CHANGE_SPEED (so the first cycle waypoint moves past
+seq 3), each leg's inside the cycle block, the closing leg's (last node → first) at the
+end of the block, before the DO_JUMP, when a jump or a tail follows. The rotation prefers
+a straight closing leg; when it is bent the last lap flies it too and the mission ends
+from the first node's side (RTL around the zones from the last turn point; LAND at the
+first node). Turn points towards home come before NAV_RETURN_TO_LAUNCH (ArduPilot's RTL
+flies straight home).
+
 DO_JUMP semantics (ArduPilot ``AP_Mission::get_next_cmd``): ``param2`` is the
 number of *jumps*, not of laps. The jump is taken while it has run fewer than
 ``param2`` times, so the cycle is flown ``param2 + 1`` times in all; ``-1``
@@ -183,10 +193,17 @@ class CompiledMission:
 
 
 def best_rotation(scenario: Scenario, route: Route) -> Route:
-    """The rotation of ``route`` whose first node is nearest to home (earliest on ties)."""
+    """The rotation of ``route`` whose first node is nearest to home (earliest on ties);
+    around no-fly zones, one whose closing leg is straight comes first (a bent closing leg
+    is flown once more at the end, see :func:`_assemble`)."""
     idx = route.validate(scenario)
     dist = scenario.home_distance_m
-    best = min(range(len(idx)), key=lambda k: (round(float(dist[idx[k]]), 6), k))
+    m = len(idx)
+
+    def bent(k: int) -> bool:
+        return bool(scenario.leg_turns(idx[(k - 1) % m], idx[k])) if m > 1 else False
+
+    best = min(range(m), key=lambda k: (bent(k), round(float(dist[idx[k]]), 6), k))
     return route.rotated(best)
 
 
@@ -214,8 +231,8 @@ def laps_for_duration(
     profile: VehicleProfile | None = None,
 ) -> int:
     """The most laps of ``route`` (as given) whose whole mission fits ``duration_s``."""
-    if kinematics == "multicopter":
-        return _laps_multicopter(scenario, route, duration_s, end, profile)
+    if kinematics == "multicopter" or scenario.geometry is not None:
+        return _laps_by_timeline(scenario, route, duration_s, end, kinematics, profile)
     one = mission_time_s(scenario, route, 1, end)
     if not math.isfinite(duration_s) or duration_s < one - 1e-9:
         raise MissionCompileError(
@@ -226,10 +243,16 @@ def laps_for_duration(
     return 1 + math.floor((duration_s - one) / lap + 1e-9)
 
 
-def _laps_multicopter(
-    scenario: Scenario, route: Route, duration_s: float, end: End, profile: VehicleProfile | None
+def _laps_by_timeline(
+    scenario: Scenario,
+    route: Route,
+    duration_s: float,
+    end: End,
+    kinematics: Kinematics,
+    profile: VehicleProfile | None,
 ) -> int:
-    """laps_for_duration under multicopter: from the timelines of 1- and 2-lap missions."""
+    """laps_for_duration from the timelines of 1- and 2-lap missions (multicopter, or legs
+    bent around no-fly zones, where the closed form of :func:`mission_time_s` does not hold)."""
     times = [
         compile_mission(
             scenario,
@@ -237,7 +260,7 @@ def _laps_multicopter(
             laps=k,
             end=end,
             rotate=False,
-            kinematics="multicopter",
+            kinematics=kinematics,
             profile=profile,
         ).total_time_s
         for k in (1, 2)
@@ -249,7 +272,7 @@ def _laps_multicopter(
         )
     if duration_s < times[1] - 1e-9:
         return 1
-    lap = lap_time_under(scenario, route, "multicopter", profile)
+    lap = lap_time_under(scenario, route, kinematics, profile)
     return 2 + math.floor((duration_s - times[1]) / lap + 1e-9)
 
 
@@ -389,9 +412,43 @@ def _assemble(
             node_id=node_id,
         )
 
+    def turn_points(points: tuple[tuple[float, float], ...]) -> list[MissionItem]:
+        """Turn points of a leg bent around a no-fly zone: flown through, no hold."""
+        return [
+            MissionItem(
+                mavlink.MAV_CMD_NAV_WAYPOINT,
+                frame=rel,
+                param1=0.0,
+                param2=acceptance_radius_m,
+                lat_deg=lat,
+                lon_deg=lon,
+                alt_m=uav.altitude_m,
+            )
+            for lat, lon in points
+        ]
+
+    home_place = scenario.n  # place index of home in scenario.leg_turns
+
+    def leg(a: str | None, b: str) -> list[MissionItem]:
+        """Turn points from node ``a`` (None: home) to node ``b``."""
+        ia = home_place if a is None else scenario.index(a)
+        return turn_points(scenario.leg_turns(ia, scenario.index(b)))
+
     block = cycle.nodes if laps >= 1 else ()
-    items.extend(waypoint(node_id) for node_id in block)
-    first, last = FIRST_WAYPOINT_SEQ, FIRST_WAYPOINT_SEQ + len(block) - 1
+    flown = block or tail
+    items.extend(leg(None, flown[0]))  # the approach
+    first = len(items)
+    prev: str | None = None
+    for node_id in block:
+        if prev is not None:
+            items.extend(leg(prev, node_id))
+        items.append(waypoint(node_id))
+        prev = node_id
+    last = len(items) - 1
+    closing: list[MissionItem] = []
+    if block and (laps > 1 or tail) and len(block) > 1:
+        closing = leg(block[-1], block[0])  # flown before each jump back (and the tail)
+        items.extend(closing)
     jump_seq: int | None = None
     if laps > 1:
         jump_seq = len(items)
@@ -400,11 +457,21 @@ def _assemble(
                 mavlink.MAV_CMD_DO_JUMP, frame=no_pos, param1=float(first), param2=float(laps - 1)
             )
         )
-    items.extend(waypoint(node_id) for node_id in tail)
+    for k, node_id in enumerate(tail):
+        if k > 0 and prev is not None:  # the first is reached by the approach or the closing leg
+            items.extend(leg(prev, node_id))
+        items.append(waypoint(node_id))
+        prev = node_id
+    # where the vehicle is when the mission ends: the last node, or a closing turn point
+    end_node = tail[-1] if tail else (block[0] if closing else block[-1])
     if end == "rtl":
+        if closing and not tail:
+            items.extend(turn_points(_around(scenario, closing[-1], None)))
+        else:
+            items.extend(turn_points(scenario.leg_turns(scenario.index(end_node), home_place)))
         items.append(MissionItem(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=no_pos))
     else:
-        lw = items[last]
+        lw = waypoint(end_node)
         items.append(
             MissionItem(mavlink.MAV_CMD_NAV_LAND, frame=rel, lat_deg=lw.lat_deg, lon_deg=lw.lon_deg)
         )
@@ -422,6 +489,21 @@ def _assemble(
         profile=profile,
         tail_nodes=tail,
     )
+
+
+def _around(
+    scenario: Scenario, start: MissionItem, node_id: str | None
+) -> tuple[tuple[float, float], ...]:
+    """Turn points from a turn point ``start`` to node ``node_id`` (None: home)."""
+    geometry = scenario.geometry
+    if geometry is None:
+        return ()
+    if node_id is None:
+        to = (scenario.home_lat_deg, scenario.home_lon_deg)
+    else:
+        node = scenario.nodes[scenario.index(node_id)]
+        to = (node.lat_deg, node.lon_deg)
+    return geometry.route_around((start.lat_deg, start.lon_deg), to)
 
 
 __all__ = [

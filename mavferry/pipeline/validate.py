@@ -43,11 +43,19 @@ from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.timelines import Visit, compare_timelines
-from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
+from mavferry.link.driver import ItemReached, Position, VehicleLink, VehicleStatus
 from mavferry.link.normalise import is_multirotor
 from mavferry.link.stub import LocalStub
-from mavferry.mission.checks import MAX_PLANNED_ITEMS, check_flight_size, check_flyable, check_lap
-from mavferry.mission.items import Mission, mavlink
+from mavferry.mission.checks import (
+    MAX_PLANNED_ITEMS,
+    check_airspace,
+    check_flight_size,
+    check_flyable,
+    check_lap,
+    check_track,
+)
+from mavferry.mission.fence import scenario_fence
+from mavferry.mission.items import Mission, MissionItem, mavlink
 from mavferry.mission.visits import PlannedVisit, as_timeline, label_nodes, planned_visits_for
 from mavferry.timing.legs import analytic_ad_under
 
@@ -235,6 +243,8 @@ def check_mission(
     for seq, item in enumerate(labelled.items):
         if seq == 0 or item.command != mavlink.MAV_CMD_NAV_WAYPOINT or item.node_id is not None:
             continue
+        if scenario.geometry is not None:
+            continue  # a turn point around a no-fly zone: its legs are checked (check_airspace)
         d, near = min(
             (geo.distance_m(item.lat_deg, item.lon_deg, n.lat_deg, n.lon_deg), n.id)
             for n in scenario.nodes
@@ -280,9 +290,16 @@ def fly(
     idle_timeout_s: float,
     wall_timeout_s: float,
     on_visit: Callable[[int, float], None] | None = None,
+    fence: tuple[MissionItem, ...] = (),
+    track: list[tuple[float, float, float]] | None = None,
 ) -> list[tuple[int, float]]:
     """Upload, verify, arm, start AUTO and record (seq, vehicle time) of each cycle waypoint
-    reached, until the last item is reached, the vehicle disarms, or ``max_visits``."""
+    reached, until the last item is reached, the vehicle disarms, or ``max_visits``.
+    ``fence`` items are uploaded and verified first (mission_type FENCE, issue 24);
+    ``track`` collects (time, lat, lon) of every GLOBAL_POSITION_INT."""
+    if fence:
+        link.upload_fence(fence)
+        link.verify_fence(fence)
     link.upload(mission)
     link.verify(mission)
     link.request_telemetry(4.0, time_rate_hz=TIME_RATE_HZ)
@@ -303,6 +320,8 @@ def fly(
                     break
             if ev.seq == last_seq:
                 break
+        elif isinstance(ev, Position) and track is not None:
+            track.append((ev.time_s, ev.lat_deg, ev.lon_deg))
         elif isinstance(ev, VehicleStatus):
             if ev.armed:
                 armed_seen = True
@@ -390,6 +409,7 @@ def validate_mission(
     base = profile if profile is not None else scenario.vehicle
     labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
     check_flyable(labelled, where=where)
+    check_airspace(labelled, scenario, where=where)  # issue 24: one line per crossing
     # the lap, its route and the flight's size are checked before anything is sent to a vehicle
     _plan(labelled, scenario, where=where, radius_m=radius_m, kinematics=kinematics or "constant",
           profile=base, laps=laps, expect_route=expect_route)  # fmt: skip
@@ -430,6 +450,8 @@ def validate_mission(
         lap_visits = len(route)
         cycle_seqs = {v.seq for v in planned}
         node_of = {seq: scenario.index(labelled.items[seq].node_id or "") for seq in cycle_seqs}
+        fence = scenario_fence(scenario)
+        track: list[tuple[float, float, float]] = []
         reached = fly(
             link,
             labelled,
@@ -438,7 +460,11 @@ def validate_mission(
             idle_timeout_s=idle_timeout_s,
             wall_timeout_s=wall_timeout_s,
             on_visit=visit_cb,
+            fence=fence,
+            track=track,
         )
+        if fence or scenario.geometry is not None:
+            notes.append(check_track(scenario, track, fence, link.fence_breach_count))
     if len(reached) < 2 * lap_visits:
         raise MavferryError(
             f"the vehicle reached only {len(reached)} cycle waypoints (expected {len(planned)})",

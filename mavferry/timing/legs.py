@@ -28,6 +28,7 @@ from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile, leg_s, turn_deg
 from mavferry.timing.cycles import analytic_ad_cycle
+from mavferry.timing.detour import leg_parts
 
 #: A leg shorter than this (m) is reached at once and leaves the vehicle's state as it was.
 DEGENERATE_M = 0.01
@@ -134,23 +135,8 @@ class CycleTimes:
         given the node before (i) and after (l): head[i, j, k] and tail[j, k, l]."""
         sc, p = self.scenario, self.vehicle
         n = sc.n
-        lat = [node.lat_deg for node in sc.nodes]
-        lon = [node.lon_deg for node in sc.nodes]
-        az = np.zeros((n, n))  # az[i, j]: forward azimuth at i towards j
-        arrive = np.zeros((n, n))  # arrive[i, j]: direction of travel on reaching j from i
-        for i in range(n):
-            for j in range(n):
-                if i != j:
-                    a, b, _ = geo.inverse(lat[i], lon[i], lat[j], lon[j])
-                    az[i, j], arrive[i, j] = a, (b + 180.0) % 360.0
-        dist = sc.distance_m
-        speed = np.array(
-            [
-                [p.cruise_m_s(sc.uav.speed_m_s, float(dist[j, k])) for k in range(n)]
-                for j in range(n)
-            ]
-        )
-        straight = np.divide(dist, speed, out=np.zeros((n, n)), where=dist > 0)
+        az, arrive = sc.leg_azimuths_deg  # of the first and last segment of a bent leg
+        straight, v_dep, v_arr = leg_parts(sc, p)  # mavferry.timing.detour (issue 24)
         head = np.zeros((n, n, n))
         tail = np.zeros((n, n, n))
         hover = sc.uav.hover_s > 0
@@ -160,13 +146,13 @@ class CycleTimes:
                     if i == j or j == k:
                         continue
                     theta = turn_deg(float(arrive[i, j]), float(az[j, k]))
-                    v_jk = float(speed[j, k])
+                    v_jk = float(v_dep[j, k])
                     if hover:  # every visit is a hold: restart after it, stop before the next
                         head[i, j, k] = p.restart_s(theta, v_jk)
-                        tail[i, j, k] = p.stop_s(float(speed[i, j])) + sc.uav.hover_s
+                        tail[i, j, k] = p.stop_s(float(v_arr[i, j])) + sc.uav.hover_s
                     else:
                         head[i, j, k] = p.post_s(theta, v_jk)
-                        tail[i, j, k] = p.pre_s(theta, float(speed[i, j]))
+                        tail[i, j, k] = p.pre_s(theta, float(v_arr[i, j]))
         return straight, head, tail
 
     def leg_tensors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -178,16 +164,10 @@ class CycleTimes:
     @cached_property
     def _start(self) -> np.ndarray:
         sc, p = self.scenario, self.vehicle
-        dist = sc.distance_m
+        v_dep = leg_parts(sc, p)[1]
         n = sc.n
         return np.array(
-            [
-                [
-                    p.start_s(p.cruise_m_s(sc.uav.speed_m_s, float(dist[k, m]))) if k != m else 0.0
-                    for m in range(n)
-                ]
-                for k in range(n)
-            ]
+            [[p.start_s(float(v_dep[k, m])) if k != m else 0.0 for m in range(n)] for k in range(n)]
         )
 
     def start_tensor(self) -> np.ndarray:

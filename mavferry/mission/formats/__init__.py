@@ -21,6 +21,7 @@ from mavferry.core import limits
 from mavferry.core.errors import MavferryError, read_user_text
 from mavferry.core.io import check_new_file
 from mavferry.mission.compiler import CompiledMission
+from mavferry.mission.fence import plan_geofence, scenario_fence
 from mavferry.mission.formats import mapfiles, plan, waypoints
 from mavferry.mission.formats.common import MissionFileError
 from mavferry.mission.items import Mission
@@ -58,7 +59,12 @@ def dumps(mission: Mission | CompiledMission, fmt: str) -> str:
     if fmt == "waypoints":
         return waypoints.dumps(m)
     if fmt == "plan":
-        return plan.dumps(m, cruise_speed_m_s=scenario.uav.speed_m_s if scenario else None)
+        fence = scenario_fence(scenario) if scenario is not None else ()
+        return plan.dumps(
+            m,
+            cruise_speed_m_s=scenario.uav.speed_m_s if scenario else None,
+            geofence=plan_geofence(fence) if fence else None,
+        )
     if fmt == "geojson":
         props = compiled.summary() if compiled is not None else None
         return mapfiles.geojson_dumps(m, scenario=scenario, route_props=props)

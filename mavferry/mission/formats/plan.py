@@ -1,7 +1,8 @@
 """QGroundControl ``.plan`` files (JSON), as QGC's ``MissionController`` writes them.
 
 Top level: ``fileType`` "Plan", ``version`` 1, ``groundStation``, empty
-``geoFence`` and ``rallyPoints``, and ``mission`` with ``version`` 2,
+``geoFence`` (the scenario's fence, :mod:`mavferry.mission.fence`; empty without zones)
+and ``rallyPoints``, and ``mission`` with ``version`` 2,
 ``firmwareType`` 3 (MAV_AUTOPILOT_ARDUPILOTMEGA), ``vehicleType`` 2
 (MAV_TYPE_QUADROTOR), ``cruiseSpeed``, ``hoverSpeed``, ``globalPlanAltitudeMode``
 1 (relative), ``plannedHomePosition`` ``[lat, lon, alt]`` (home is not an item)
@@ -52,8 +53,15 @@ def _num(x: float) -> float | None:
     return None if math.isnan(x) else x
 
 
-def dumps(mission: Mission, *, cruise_speed_m_s: float | None = None) -> str:
-    """The ``.plan`` JSON of a mission (speeds default to the first DO_CHANGE_SPEED)."""
+def dumps(
+    mission: Mission,
+    *,
+    cruise_speed_m_s: float | None = None,
+    geofence: dict[str, Any] | None = None,
+) -> str:
+    """The ``.plan`` JSON of a mission (speeds default to the first DO_CHANGE_SPEED);
+    ``geofence``: the ``geoFence`` object (:func:`mavferry.mission.fence.plan_geofence`),
+    default an empty one."""
     if cruise_speed_m_s is None:
         cruise_speed_m_s = next(
             (
@@ -92,7 +100,7 @@ def dumps(mission: Mission, *, cruise_speed_m_s: float | None = None) -> str:
     home = mission.home
     plan = {
         "fileType": "Plan",
-        "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "geoFence": geofence or {"circles": [], "polygons": [], "version": 2},
         "groundStation": "mavferry",
         "mission": {
             "cruiseSpeed": cruise_speed_m_s,

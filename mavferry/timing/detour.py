@@ -1,0 +1,55 @@
+"""Legs bent around no-fly zones under the multicopter law (issue 24).
+
+A leg from node j to node k that :mod:`mavferry.core.airspace` bends through turn points
+P_1..P_m is flown as m + 1 segments, each a NAV_WAYPOINT flown through. The mission
+interpreter times it segment by segment with :func:`mavferry.timing.legs.waypoint_leg`;
+the cycle tables (:class:`mavferry.timing.legs.CycleTimes`) need the same figure in one
+number per leg, which this module gives:
+
+    straight[j, k] = Σ_r s_r / v_r + Σ_{inner corners r} (pre(θ_r, v_{r-1}) + post(θ_r, v_r))
+
+with s_r the geodesic length of segment r, v_r = v_eff(s_r) its cruise speed and θ_r the
+turn angle at P_r; the corners at the nodes themselves stay with the cycle (head and tail
+costs) and use the *first* segment's speed leaving j and the *last* one's arriving at k.
+For a straight leg this is d / v_eff and both speeds are v_eff, as before.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from mavferry.core import geo
+from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import VehicleProfile, turn_deg
+
+
+def leg_parts(sc: Scenario, p: VehicleProfile) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(N, N) ``straight`` time, ``v_depart`` and ``v_arrive`` of every leg (module doc)."""
+    n = sc.n
+    dist = sc.distance_m
+    v = sc.uav.speed_m_s
+    speed = np.array([[p.cruise_m_s(v, float(dist[j, k])) for k in range(n)] for j in range(n)])
+    straight = np.divide(dist, speed, out=np.zeros((n, n)), where=dist > 0)
+    v_dep, v_arr = speed.copy(), speed.copy()
+    if sc.geometry is None:
+        return straight, v_dep, v_arr
+    for j in range(n):
+        for k in range(n):
+            turns = sc.leg_turns(j, k) if j != k else ()
+            if not turns:
+                continue
+            pts = [(sc.nodes[j].lat_deg, sc.nodes[j].lon_deg), *turns]
+            pts.append((sc.nodes[k].lat_deg, sc.nodes[k].lon_deg))
+            segs = [geo.inverse(*a, *b) for a, b in itertools.pairwise(pts)]
+            vs = [p.cruise_m_s(v, s[2]) for s in segs]
+            t = sum(s[2] / vr for s, vr in zip(segs, vs, strict=True) if vr > 0)
+            for r in range(1, len(segs)):
+                theta = turn_deg((segs[r - 1][1] + 180.0) % 360.0, segs[r][0])
+                t += p.pre_s(theta, vs[r - 1]) + p.post_s(theta, vs[r])
+            straight[j, k], v_dep[j, k], v_arr[j, k] = t, vs[0], vs[-1]
+    return straight, v_dep, v_arr
+
+
+__all__ = ["leg_parts"]

@@ -1,0 +1,201 @@
+"""Airspace in the mission (issue 24): turn points, the fence, the checks, the stub flight.
+
+Every clearance here is measured from the *written file* (the .waypoints text parsed by
+hand, pymavlink's own fence loader, the .plan JSON), with shapely in the test's own frame
+(tests/test_airspace.py's ``clearance_m``), never through the planner.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tomllib
+
+import numpy as np
+import pytest
+
+from mavferry.core.route import Route
+from mavferry.core.scenario import load_scenario, scenario_from_dict
+from mavferry.dtn.metrics import analytic_ad
+from mavferry.link.protocol import DownloadClient, UploadClient
+from mavferry.mission.checks import airspace_problems
+from mavferry.mission.compiler import compile_mission
+from mavferry.mission.fence import (
+    FENCE,
+    fence_diffs,
+    fence_from_plan,
+    from_wire,
+    scenario_fence,
+    to_wire,
+    waypoints_text,
+)
+from mavferry.mission.formats import write_mission
+from mavferry.mission.items import Mission, mavlink
+from mavferry.pipeline.validate import validate_mission
+from mavferry.planners.baselines import best_cycle
+from mavferry.timing.legs import lap_time_under
+from tests.test_airspace import clearance_m
+from tests.test_protocol import mission as plain_mission
+from tests.test_protocol import new_server, simulate
+
+
+@pytest.fixture(scope="module")
+def airspace1(missions_dir):
+    return load_scenario(missions_dir / "airspace1.toml")
+
+
+@pytest.fixture(scope="module")
+def doc(missions_dir):
+    return tomllib.loads((missions_dir / "airspace1.toml").read_text())
+
+
+def no_zones(doc: dict):
+    """The same scenario without zones nor area: every leg straight."""
+    plain = {k: v for k, v in doc.items() if k not in ("no_fly", "airspace")}
+    return scenario_from_dict(plain)
+
+
+def flown_polyline(path) -> list[tuple[float, float]]:
+    """The positions a QGC WPL 110 file flies, read by hand: home, the NAV_WAYPOINTs in seq
+    order, back to the DO_JUMP target once, home again (RTL)."""
+    rows = [line.split("\t") for line in path.read_text().splitlines()[1:]]
+    home = (float(rows[0][8]), float(rows[0][9]))
+    pts, jump_to = [home], None
+    for r in rows[1:]:
+        cmd = int(r[3])
+        if cmd == mavlink.MAV_CMD_NAV_WAYPOINT:
+            pts.append((float(r[8]), float(r[9])))
+        elif cmd == mavlink.MAV_CMD_DO_JUMP:
+            jump_to = int(float(r[4]))
+            pts.append((float(rows[jump_to][8]), float(rows[jump_to][9])))
+    return [*pts, home]
+
+
+def test_compiled_legs_clear_every_zone_in_the_written_file(airspace1, doc, tmp_path):
+    route = best_cycle(airspace1)
+    cm = compile_mission(airspace1, route, laps=3)
+    path = write_mission(cm, tmp_path / "m.waypoints")
+    pts = flown_polyline(path)
+    margin = doc["airspace"]["margin_m"]
+    for z in doc["no_fly"]:
+        assert clearance_m(pts, z) >= margin - 0.05, z["name"]
+    # the straight legs of this very route cross both zones: the detours are needed
+    crossed = set()
+    idx = route.validate(airspace1)
+    for k in range(len(idx)):
+        a, b = airspace1.nodes[idx[k]], airspace1.nodes[idx[(k + 1) % len(idx)]]
+        for z in doc["no_fly"]:
+            if clearance_m([(a.lat_deg, a.lon_deg), (b.lat_deg, b.lon_deg)], z) < margin:
+                crossed.add(z["name"])
+    assert crossed == {"hospital", "airfield"}
+    # turn points are waypoints without a hold or a node; every node keeps its visits
+    turns = [it for it in cm.mission.items[3:] if it.command == 16 and it.node_id is None]
+    assert turns and all(it.param1 == 0 for it in turns)
+    visits = cm.planned_visits()
+    assert [v.node_id for v in visits] == list(cm.route.nodes) * 3
+    assert airspace_problems(cm.mission, airspace1, where="m") == []
+
+
+def test_ad_is_scored_with_the_detours(airspace1, doc):
+    route = best_cycle(airspace1)
+    straight = no_zones(doc)
+    assert analytic_ad(airspace1, route) > analytic_ad(straight, route)
+    cm = compile_mission(airspace1, route, laps=4)
+    # the planned timeline of the items (turn points flown) has the lap the tables use
+    done = [v.done_s for v in cm.planned_visits()]
+    m = len(route)
+    assert done[2 * m] - done[m] == pytest.approx(lap_time_under(airspace1, cm.route), rel=1e-9)
+
+
+def test_multicopter_tables_match_the_timeline_through_turn_points(airspace1):
+    """timing.detour's one-number leg equals the interpreter's segment-by-segment timing."""
+    route = best_cycle(airspace1)
+    cm = compile_mission(airspace1, route, laps=4, kinematics="multicopter")
+    done = [v.done_s for v in cm.planned_visits()]
+    m = len(route)
+    lap = lap_time_under(airspace1, cm.route, "multicopter")
+    assert done[3 * m] - done[2 * m] == pytest.approx(lap, rel=1e-6)
+
+
+def test_validate_refuses_legs_that_cross_zones_one_line_each(airspace1):
+    cm = compile_mission(airspace1, Route(tuple("ABCDEF")), laps=3)
+    items = [cm.mission.items[0]]
+    for it in cm.mission.items[1:]:  # drop the turn points; DO_JUMP target stays seq 3
+        if not (it.command == mavlink.MAV_CMD_NAV_WAYPOINT and it.node_id is None):
+            items.append(it)
+    bare = Mission(tuple(items))
+    lines = airspace_problems(bare, airspace1, where="m.waypoints")
+    assert len(lines) == 2
+    assert "crosses no_fly[0] ('hospital')" in lines[0]
+    assert "crosses no_fly[1] ('airfield')" in lines[1]
+    with pytest.raises(Exception) as err:
+        validate_mission(airspace1, bare, where="m.waypoints")
+    assert str(err.value).splitlines() == lines
+
+
+def test_fence_items_and_protocol_upload_on_the_stub_server(airspace1):
+    fence = scenario_fence(airspace1)
+    cmds = [it.command for it in fence]
+    assert cmds[0] == mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION  # the area, 1500 m
+    assert cmds[1] == mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION  # hospital, 150 m
+    assert cmds[2:] == [mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION] * 5
+    assert [it.param1 for it in fence] == [1500.0, 150.0] + [5.0] * 5
+    server = new_server()
+    server.items = plain_mission(4)
+    up = UploadClient(items=to_wire(fence), mission_type=FENCE)
+    simulate(up, server, drop=0.2, dup=0.1, reorder=0.2, seed=3)
+    assert up.error is None
+    down = DownloadClient(mission_type=FENCE)
+    simulate(down, server, drop=0.2, seed=4)
+    assert down.error is None and fence_diffs(fence, from_wire(down.received)) == []
+    assert len(server.items) == 4  # the mission is untouched
+    mission_down = DownloadClient()
+    simulate(mission_down, server)
+    assert len(mission_down.received) == 4
+
+
+def test_plan_geofence_and_mavproxy_fence_file(airspace1, tmp_path):
+    fence = scenario_fence(airspace1)
+    cm = compile_mission(airspace1, best_cycle(airspace1), laps=3)
+    plan = json.loads(write_mission(cm, tmp_path / "m.plan").read_text())
+    gf = plan["geoFence"]
+    assert gf["version"] == 2 and len(gf["circles"]) == 2 and len(gf["polygons"]) == 1
+    assert gf["circles"][0]["inclusion"] is True and gf["polygons"][0]["inclusion"] is False
+    # QGC uploads polygons first: the same items, in another order
+    back = fence_from_plan(gf)
+    key = sorted((it.command, it.param1, round(it.lat_deg, 7), round(it.lon_deg, 7)) for it in back)
+    want = sorted(
+        (it.command, it.param1, round(it.lat_deg, 7), round(it.lon_deg, 7)) for it in fence
+    )
+    assert key == want
+    # pymavlink's fence loader (what MAVProxy's `fence load` calls; MAVLink 2 only, a
+    # process-wide switch, hence a child process) reads our file
+    path = tmp_path / "fence.waypoints"
+    path.write_text(waypoints_text(fence))
+    code = (
+        "import json, sys; from pymavlink import mavwp; "
+        "w = mavwp.MissionItemProtocol_Fence(target_system=1, target_component=1); "
+        "n = w.load(sys.argv[1]); "
+        "print(json.dumps([n, [[i.command, i.param1, i.x, i.y] for i in "
+        "(w.item(k) for k in range(w.count()))]]))"
+    )
+    env = {**os.environ, "MAVLINK20": "1"}
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(path)], capture_output=True, text=True, env=env,
+        check=True, timeout=60,
+    )  # fmt: skip
+    n, got = json.loads(out.stdout)
+    assert n == len(fence)
+    assert [g[0] for g in got] == [it.command for it in fence]
+    assert [g[1] for g in got] == [it.param1 for it in fence]
+    assert np.allclose([g[2] for g in got], [it.lat_deg for it in fence], atol=1e-7)
+    assert np.allclose([g[3] for g in got], [it.lon_deg for it in fence], atol=1e-7)
+
+
+def test_validate_on_the_stub_uploads_the_fence_and_passes(airspace1):
+    cm = compile_mission(airspace1, best_cycle(airspace1), laps=3)
+    res = validate_mission(airspace1, cm.mission)
+    assert res.passed, res
+    assert any("fence of 7 items uploaded and verified" in n for n in res.notes), res.notes
