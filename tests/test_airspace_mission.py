@@ -12,15 +12,19 @@ import os
 import subprocess
 import sys
 import tomllib
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from mavferry.cli import main
+from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import load_scenario, scenario_from_dict
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.link.protocol import DownloadClient, UploadClient
-from mavferry.mission.checks import airspace_problems
+from mavferry.mission.checks import airspace_problems, check_track
 from mavferry.mission.compiler import compile_mission
 from mavferry.mission.fence import (
     FENCE,
@@ -31,7 +35,7 @@ from mavferry.mission.fence import (
     to_wire,
     waypoints_text,
 )
-from mavferry.mission.formats import write_mission
+from mavferry.mission.formats import read_mission, write_mission
 from mavferry.mission.items import Mission, mavlink
 from mavferry.pipeline.validate import validate_mission
 from mavferry.planners.baselines import best_cycle
@@ -40,10 +44,13 @@ from tests.test_airspace import clearance_m
 from tests.test_protocol import mission as plain_mission
 from tests.test_protocol import new_server, simulate
 
+MISSION_TOML = Path(__file__).resolve().parent.parent / "missions" / "airspace1.toml"
+AIRSPACE1 = load_scenario(MISSION_TOML)
+
 
 @pytest.fixture(scope="module")
-def airspace1(missions_dir):
-    return load_scenario(missions_dir / "airspace1.toml")
+def airspace1():
+    return AIRSPACE1
 
 
 @pytest.fixture(scope="module")
@@ -121,11 +128,7 @@ def test_multicopter_tables_match_the_timeline_through_turn_points(airspace1):
 
 def test_validate_refuses_legs_that_cross_zones_one_line_each(airspace1):
     cm = compile_mission(airspace1, Route(tuple("ABCDEF")), laps=3)
-    items = [cm.mission.items[0]]
-    for it in cm.mission.items[1:]:  # drop the turn points; DO_JUMP target stays seq 3
-        if not (it.command == mavlink.MAV_CMD_NAV_WAYPOINT and it.node_id is None):
-            items.append(it)
-    bare = Mission(tuple(items))
+    bare = no_turns(cm.mission)
     lines = airspace_problems(bare, airspace1, where="m.waypoints")
     assert len(lines) == 2
     assert "crosses no_fly[0] ('hospital')" in lines[0]
@@ -199,3 +202,76 @@ def test_validate_on_the_stub_uploads_the_fence_and_passes(airspace1):
     res = validate_mission(airspace1, cm.mission)
     assert res.passed, res
     assert any("fence of 7 items uploaded and verified" in n for n in res.notes), res.notes
+
+
+def run_cli(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    out = capsys.readouterr()
+    return (0 if exc.value.code is None else int(exc.value.code)), out.out, out.err
+
+
+def test_compile_fence_and_check_commands(missions_dir, tmp_path, capsys):
+    sc = str(missions_dir / "airspace1.toml")
+    wp, fence = tmp_path / "m.waypoints", tmp_path / "fence.txt"
+    code, _, err = run_cli(
+        ["compile", sc, "-o", str(wp), "--route", "A,F,E,D,C,B", "--laps", "3",
+         "--fence", str(fence), "--json"], capsys,
+    )  # fmt: skip
+    assert code == 0, err
+    assert (
+        fence.read_text().splitlines()[0] == "QGC WPL 110"
+        and len(fence.read_text().splitlines()) == 8
+    )
+    code, out, err = run_cli(["check", str(wp), sc, "--json"], capsys)
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["verdict"] == "OK" and res["zones"] == 2 and res["turn_points"] > 0
+    flown = Route(tuple(res["route"]))  # rotated: the closing leg straight, approach short
+    assert flown.canonical() == Route(tuple("AFEDCB")).canonical() and res["laps"] == 3
+    # the same lap with straight legs: one line per crossing, exit 2, nothing flown
+    bare = no_turns(read_mission(wp))
+    write_mission(bare, tmp_path / "bare.waypoints")
+    code, out, err = run_cli(["check", str(tmp_path / "bare.waypoints"), sc], capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and out == "" and len(lines) == 2, err
+    assert "no_fly[0] ('hospital')" in err and "no_fly[1] ('airfield')" in err
+    # --fence on a scenario without zones is refused before anything is written
+    code, _, err = run_cli(
+        ["compile", "network1", "-o", str(tmp_path / "n.waypoints"), "--route", "A,B,C,D",
+         "--fence", str(tmp_path / "f.txt")], capsys,
+    )  # fmt: skip
+    assert code == 2 and "declares no zone nor area" in err
+    assert not (tmp_path / "n.waypoints").exists() and not (tmp_path / "f.txt").exists()
+
+
+def no_turns(mission: Mission) -> Mission:
+    """The mission without its turn points (waypoints at no node), DO_JUMP targets renumbered."""
+    nodes = {(round(n.lat_deg, 6), round(n.lon_deg, 6)) for n in AIRSPACE1.nodes}
+    keep = [0] + [
+        s
+        for s, it in enumerate(mission.items)
+        if s > 0
+        and not (it.command == 16 and (round(it.lat_deg, 6), round(it.lon_deg, 6)) not in nodes)
+    ]
+    new_seq = {old: k for k, old in enumerate(keep)}
+    items = []
+    for s in keep:
+        it = mission.items[s]
+        if it.command == mavlink.MAV_CMD_DO_JUMP:
+            it = replace(it, param1=float(new_seq[int(it.param1)]))
+        items.append(it)
+    return Mission(tuple(items))
+
+
+def test_a_track_inside_a_zone_or_a_breach_report_fails_the_flight(airspace1):
+    hospital = tuple(tomllib.loads(MISSION_TOML.read_text())["no_fly"][0]["center"])
+    ok = [(0.0, 0.0, 0.0), (1.0, airspace1.home_lat_deg, airspace1.home_lon_deg)]
+    note = check_track(airspace1, ok, scenario_fence(airspace1), 0)
+    assert "no breach reported" in note and "2 positions" in note
+    with pytest.raises(MavferryError) as err:
+        check_track(airspace1, [*ok, (7.5, *hospital)], (), 0)
+    assert "t = 7.5 s" in str(err.value) and "inside no_fly[0] ('hospital')" in str(err.value)
+    assert err.value.exit_code == 1
+    with pytest.raises(MavferryError, match="reported 2 fence breach"):
+        check_track(airspace1, ok, (), 2)

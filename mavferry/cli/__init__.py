@@ -19,6 +19,7 @@ from mavferry.cli import (  # noqa: F401  (register commands)
     bench_learners,
     bench_link,
     bench_sb3,
+    check,
     fly,
     link,
     mission,

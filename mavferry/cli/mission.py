@@ -29,8 +29,9 @@ from mavferry.core.route import Route, RouteError
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.mission.compiler import DEFAULT_ACCEPTANCE_RADIUS_M, DEFAULT_LAPS, compile_mission
+from mavferry.mission.fence import scenario_fence
 from mavferry.mission.fleet import DEFAULT_SEPARATION_M
-from mavferry.mission.formats import format_for, write_mission
+from mavferry.mission.formats import format_for, write_fence, write_mission
 from mavferry.mission.sorties import (
     EnergyError,
     check_energy,
@@ -143,6 +144,15 @@ def compile_cmd(
         ),
     ] = False,
     force: Annotated[bool, typer.Option("--force", help="Overwrite OUTPUT if it exists.")] = False,
+    fence: Annotated[
+        Path | None,
+        typer.Option(
+            "--fence",
+            help="Also write the scenario's no-fly zones and operating area as a fence file "
+            "(QGC WPL 110 fence items: MAVProxy's `fence load`; docs/airspace.md).",
+            show_default=False,
+        ),
+    ] = None,
     as_json: JsonOpt = False,
     uavs: UavsOpt = None,
     separation_m: Annotated[
@@ -178,6 +188,10 @@ def compile_cmd(
     if not sorties:
         check_new_file(output, force)
     sc = scenario_of(scenario, vehicle)
+    if fence is not None:
+        if not scenario_fence(sc):
+            raise MavferryError(f"--fence: scenario {sc.name!r} declares no zone nor area")
+        check_new_file(fence, force)
     if route is not None:
         r = Route.parse(route)
     else:
@@ -208,6 +222,8 @@ def compile_cmd(
     check_energy(energy_wh, profile, where=str(output))
     warn_cap(sc, profile, kin)
     write_mission(compiled, output, kind, force=True)
+    if fence is not None:
+        write_fence(scenario_fence(sc), fence, force=True)
     hover = sc.uav.hover_s
     if hover != int(hover):
         err_console.print(

@@ -345,6 +345,19 @@ class LegGeometry:
                 out.append((k, d))
         return out
 
+    def outlines(self) -> list[tuple[str, list[tuple[float, float]]]]:
+        """(label, ring of (lat, lon)) of every zone, then ``("area", ...)`` of the operating
+        area: the shapes as declared (circles as 64-gons), for pictures."""
+        rings = [(z.name, g) for z, g in zip(self.airspace.zones, self.zones_xy, strict=True)]
+        if self.area_xy is not None:
+            rings.append(("area", self.area_xy))
+        out = []
+        for name, g in rings:
+            xy = np.asarray(g.exterior.coords)
+            lat, lon = self.frame.to_lat_lon(xy[:, 0], xy[:, 1])
+            out.append((name, [(float(a), float(b)) for a, b in zip(lat, lon, strict=True)]))
+        return out
+
     def breach(self, lat: float, lon: float) -> str | None:
         """Where the point (lat, lon) breaches the airspace (inside a zone: its label; outside
         the operating area), or None."""

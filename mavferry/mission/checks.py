@@ -111,7 +111,8 @@ def check_track(
 ) -> str:
     """After a flight: MavferryError (exit 1) when the vehicle reported a fence breach
     (FENCE_STATUS.breach_count) or a position of its ``track`` (time, lat, lon) lies inside
-    a no-fly zone or outside the operating area; else the note validate prints."""
+    a no-fly zone or outside the operating area (0, 0, sent before a GPS fix, is no
+    position); else the note validate prints."""
     if breach_count > 0:
         raise MavferryError(
             f"the vehicle reported {breach_count} fence breach(es) (FENCE_STATUS)", exit_code=1
@@ -119,6 +120,8 @@ def check_track(
     geometry = scenario.geometry
     if geometry is not None:
         for t, lat, lon in track:
+            if lat == 0.0 and lon == 0.0:
+                continue  # GLOBAL_POSITION_INT before the first GPS fix
             where = geometry.breach(lat, lon)
             if where is not None:
                 raise MavferryError(

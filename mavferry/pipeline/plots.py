@@ -35,6 +35,33 @@ def _label_nodes(ax: Any, scenario: Scenario, x: Any, y: Any, out_rate: Any) -> 
     ax.scatter([x[-1]], [y[-1]], marker="^", s=140, c="tab:red", zorder=4, label="home")
 
 
+def _draw_airspace(ax: Any, scenario: Scenario, frame: geo.LocalFrame) -> None:
+    """No-fly zones as red patches (named), the operating area as a dashed outline."""
+    g = scenario.geometry
+    if g is None:
+        return
+    for k, (name, ring) in enumerate(g.outlines()):
+        zx, zy = frame.to_xy([p[0] for p in ring], [p[1] for p in ring])
+        if k == len(scenario.airspace.zones):  # the operating area
+            ax.plot(zx, zy, ls="--", color="0.4", lw=1.0, label="operating area")
+            continue
+        ax.fill(zx, zy, color="tab:red", alpha=0.25, label="no-fly zone" if k == 0 else None)
+        ax.text(float(np.mean(zx[:-1])), float(np.mean(zy[:-1])), name, fontsize=8,
+                color="darkred", ha="center", va="center")  # fmt: skip
+
+
+def _extent(scenario: Scenario, frame: geo.LocalFrame, x: Any, y: Any) -> tuple[Any, Any]:
+    """x, y of the nodes and home, and of the no-fly zones (not the operating area)."""
+    g = scenario.geometry
+    if g is None:
+        return x, y
+    pts = [p for _, ring in g.outlines()[: len(scenario.airspace.zones)] for p in ring]
+    if not pts:
+        return x, y
+    zx, zy = frame.to_xy([p[0] for p in pts], [p[1] for p in pts])
+    return np.r_[x, zx], np.r_[y, zy]
+
+
 def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None = None) -> Path:
     """Nodes (labelled with their outgoing traffic), home, and the route with arrows in flight order."""
     lats = [n.lat_deg for n in scenario.nodes] + [scenario.home_lat_deg]
@@ -45,6 +72,7 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
     fig, ax = plt.subplots(figsize=(7, 6))
     out_rate = scenario.rate_matrix.sum(axis=1)
     m = len(idx)
+    _draw_airspace(ax, scenario, frame)
     for k in range(m):
         a, b = idx[k], idx[(k + 1) % m]
         # offset repeated legs sideways a little so back-and-forth legs stay readable
@@ -52,15 +80,22 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
         norm = float(np.hypot(dx, dy)) or 1.0
         off = 0.012 * max(float(np.ptp(x)), float(np.ptp(y)), 1.0)
         ox, oy = -dy / norm * off, dx / norm * off
+        colour = plt.cm.viridis(k / max(m - 1, 1))
+        start = (x[a], y[a])
+        turns = scenario.leg_turns(a, b)
+        if turns:  # a leg bent around a no-fly zone: through its turn points, arrow on the last
+            tx, ty = frame.to_xy([p[0] for p in turns], [p[1] for p in turns])
+            ax.plot(np.r_[x[a], tx] + ox, np.r_[y[a], ty] + oy, color=colour, lw=1.8, zorder=2)
+            start = (tx[-1], ty[-1])
         ax.annotate(
             "",
             xy=(x[b] + ox, y[b] + oy),
-            xytext=(x[a] + ox, y[a] + oy),
+            xytext=(start[0] + ox, start[1] + oy),
             arrowprops={
                 "arrowstyle": "->",
-                "color": plt.cm.viridis(k / max(m - 1, 1)),
+                "color": colour,
                 "lw": 1.8,
-                "shrinkA": 9,
+                "shrinkA": 0 if turns else 9,
                 "shrinkB": 9,
             },
         )
@@ -76,10 +111,12 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
     sizes = 80 + 900 * out_rate / max(float(out_rate.max()), 1e-12)
     ax.scatter(x[:-1], y[:-1], s=sizes, c="tab:orange", edgecolors="k", zorder=3)
     _label_nodes(ax, scenario, x, y, out_rate)
-    span = max(float(np.ptp(x)), float(np.ptp(y)), 10.0)
-    cx, cy = (x.max() + x.min()) / 2, (y.max() + y.min()) / 2
+    bx, by = _extent(scenario, frame, x, y)
+    span = max(float(np.ptp(bx)), float(np.ptp(by)), 10.0)
+    cx, cy = (bx.max() + bx.min()) / 2, (by.max() + by.min()) / 2
+    half_y = max(0.45 * span, 0.5 * float(np.ptp(by)) + 0.07 * span)  # no node cut off
     ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
-    ax.set_ylim(cy - 0.45 * span, cy + 0.45 * span)
+    ax.set_ylim(cy - half_y, cy + half_y)
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")

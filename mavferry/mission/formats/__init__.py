@@ -15,16 +15,17 @@ unless one is named. Every format round-trips a mission within 1e-7 degrees.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 from mavferry.core import limits
 from mavferry.core.errors import MavferryError, read_user_text
 from mavferry.core.io import check_new_file
 from mavferry.mission.compiler import CompiledMission
-from mavferry.mission.fence import plan_geofence, scenario_fence
+from mavferry.mission.fence import plan_geofence, scenario_fence, waypoints_text
 from mavferry.mission.formats import mapfiles, plan, waypoints
 from mavferry.mission.formats.common import MissionFileError
-from mavferry.mission.items import Mission
+from mavferry.mission.items import Mission, MissionItem
 
 FORMATS = ("waypoints", "plan", "geojson", "kml")
 _BY_EXTENSION = {
@@ -110,20 +111,29 @@ def write_mission(
     one would create its target), unless ``force``.
     """
     kind = format_for(path, fmt)
-    p = Path(path)
+    return _write_new(Path(path), lambda: dumps(mission, kind), force=force)
+
+
+def write_fence(items: tuple[MissionItem, ...], path: str | Path, *, force: bool = False) -> Path:
+    """Write fence items (:mod:`mavferry.mission.fence`) as the QGC WPL 110 fence file that
+    MAVProxy's ``fence load`` reads; the same refusals as :func:`write_mission`."""
+    return _write_new(Path(path), lambda: waypoints_text(items), force=force)
+
+
+def _write_new(p: Path, text_of: Callable[[], str], *, force: bool) -> Path:
     try:
         check_new_file(p, force)
     except MavferryError as exc:
         raise MissionFileError(str(exc)) from None
-    text = dumps(mission, kind)
+    text = text_of()
     try:
         # "x" (O_EXCL) also refuses a link or a file that appeared since the check
         with open(p, "w" if force else "x", encoding="utf-8", newline="\n") as fh:
             fh.write(text)
     except FileExistsError:
-        raise MissionFileError(f"{path}: already exists (use --force to overwrite)") from None
+        raise MissionFileError(f"{p}: already exists (use --force to overwrite)") from None
     except OSError as exc:
-        raise MissionFileError(f"{path}: cannot write: {exc.strerror}") from None
+        raise MissionFileError(f"{p}: cannot write: {exc.strerror}") from None
     return p
 
 
@@ -134,5 +144,6 @@ __all__ = [
     "format_for",
     "loads",
     "read_mission",
+    "write_fence",
     "write_mission",
 ]
