@@ -275,3 +275,15 @@ def test_a_track_inside_a_zone_or_a_breach_report_fails_the_flight(airspace1):
     assert err.value.exit_code == 1
     with pytest.raises(MavferryError, match="reported 2 fence breach"):
         check_track(airspace1, ok, (), 2)
+
+
+def test_bench_airspace_runs_small(capsys):
+    code, out, err = run_cli(
+        ["bench", "airspace", "--nodes", "8", "--zones", "3", "--seeds", "1", "--kicks", "0",
+         "--span-m", "2000", "--json"], capsys,
+    )  # fmt: skip
+    assert code == 0, err
+    (row,) = json.loads(out)["results"]
+    assert row["zones"] == 3 and row["nodes"] == 8
+    assert 0 < row["geometry_s"] <= row["plan_zones_s"]
+    assert row["ratio"] == pytest.approx(row["plan_zones_s"] / row["plan_plain_s"])

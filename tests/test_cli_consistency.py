@@ -122,6 +122,7 @@ BAD_VALUE = {
     "fly": ["fly", "network1", "--duration-s", "0"],
     "bench sorties": ["bench", "sorties", "--laps", "0"],
     "bench sb3": ["bench", "sb3", "--steps", "0"],
+    "bench airspace": ["bench", "airspace", "--zones", "0"],
     "check": ["check", "m.waypoints", "network1", "--node-radius-m", "-1"],
 }
 

@@ -14,6 +14,7 @@ from typer import Abort
 from mavferry.cli import (  # noqa: F401  (register commands)
     bench,
     bench_adaptive,
+    bench_airspace,
     bench_energy,
     bench_fleet,
     bench_learners,

@@ -223,14 +223,17 @@ class LegGeometry:
             ok &= shapely.covered_by(lines, self._inner_test)
         return ok
 
-    def _vertices(self) -> np.ndarray:
-        """Obstacle and shrunk-area vertices that lie in free space."""
+    def _vertices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Obstacle and shrunk-area vertices that lie in free space, with the previous and
+        the next vertex of their ring (for the tangency test of :meth:`_solve`)."""
         rings = [np.asarray(o.exterior.coords)[:-1] for o in self.obstacles]
         if self.inner is not None and not self.inner.is_empty:
             rings.append(np.asarray(self.inner.exterior.coords)[:-1])
         if not rings:
-            return np.zeros((0, 2))
+            return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2))
         v = np.vstack(rings)
+        prev = np.vstack([np.roll(r, 1, axis=0) for r in rings])
+        nxt = np.vstack([np.roll(r, -1, axis=0) for r in rings])
         pts = shapely.points(v)
         free = np.ones(len(v), dtype=bool)
         if self._tree is not None:
@@ -238,7 +241,7 @@ class LegGeometry:
             free[hit[0]] = False
         if self._inner_test is not None:
             free &= shapely.covered_by(pts, self._inner_test)
-        return v[free]
+        return v[free], prev[free], nxt[free]
 
     def _solve(self) -> None:
         n = len(self.places)
@@ -248,17 +251,26 @@ class LegGeometry:
         terminals = np.column_stack([x, y])
         self._check_places(terminals)
         straight_ok = self._all_straight(terminals)
-        verts = self._vertices() if not straight_ok else np.zeros((0, 2))
+        none = np.zeros((0, 2))
+        verts, prev, nxt = self._vertices() if not straight_ok else (none, none, none)
         if len(verts):  # a turn point within a few metres of a place would read as its visit
             near = np.hypot(*(verts[:, None, :] - terminals[None, :, :]).transpose(2, 0, 1))
-            verts = verts[near.min(axis=1) > _NEAR_PLACE_M]
+            keep = near.min(axis=1) > _NEAR_PLACE_M
+            verts, prev, nxt = verts[keep], prev[keep], nxt[keep]
         pts = np.vstack([terminals, verts])
+        # a place has no ring: NaN neighbours pass the tangency test
+        prev = np.vstack([np.full((n, 2), np.nan), prev])
+        nxt = np.vstack([np.full((n, 2), np.nan), nxt])
         g = len(pts)
         self.points_xy = pts
         vlat, vlon = self.frame.to_lat_lon(pts[:, 0], pts[:, 1])
         self.points_latlon = [(float(a), float(b)) for a, b in zip(vlat, vlon, strict=True)]
         self.points_latlon[:n] = list(self.places)  # exact for the places
         i, j = np.triu_indices(g, k=1)
+        # a shortest path only bends at a vertex it is tangent to (Lee & Preparata 1984): an
+        # edge that leaves a vertex between its two ring neighbours cuts into the obstacle
+        tangent = _tangent(pts, prev, nxt, i, j) & _tangent(pts, prev, nxt, j, i)
+        i, j = i[tangent], j[tangent]
         ok = self.clear(pts[i], pts[j]) if len(i) else np.zeros(0, dtype=bool)
         dist = np.full((g, g), np.inf)
         np.fill_diagonal(dist, 0.0)
@@ -407,6 +419,21 @@ class LegGeometry:
         while seq[-1] != v:
             seq.append(int(self._next[seq[-1], v]))
         return tuple(self.points_latlon[k] for k in seq)
+
+
+def _tangent(
+    pts: np.ndarray, prev: np.ndarray, nxt: np.ndarray, at: np.ndarray, to: np.ndarray
+) -> np.ndarray:
+    """(M,) bool: the line from ``pts[at]`` towards ``pts[to]`` has both ring neighbours of
+    ``pts[at]`` on one side (or touches one): it may be part of a shortest path there."""
+    d = pts[to] - pts[at]
+    a, b = prev[at] - pts[at], nxt[at] - pts[at]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # sines of the angles from the line to each neighbour (a little slack for collinear)
+        s1 = (d[:, 0] * a[:, 1] - d[:, 1] * a[:, 0]) / (np.hypot(*d.T) * np.hypot(*a.T))
+        s2 = (d[:, 0] * b[:, 1] - d[:, 1] * b[:, 0]) / (np.hypot(*d.T) * np.hypot(*b.T))
+        same = s1 * s2 >= -1e-9
+    return np.where(np.isnan(s1) | np.isnan(s2), True, same)
 
 
 def polygon_problem(points: Sequence[tuple[float, float]]) -> str | None:
