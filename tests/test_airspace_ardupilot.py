@@ -52,6 +52,8 @@ def test_airspace1_flies_with_the_fence_loaded(fenced_copter, tmp_path):
     )  # fmt: skip
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     res = json.loads(p.stdout)
+    print(json.dumps({k: res[k] for k in ("verdict", "gap", "flown_ad_s", "planned_ad_s",
+                                          "laps_flown", "wall_s", "notes")}))  # fmt: skip
     assert res["verdict"] == "PASS" and abs(res["gap"]) < 0.02, res
     assert res["laps_flown"] == 3  # no RTL cut the flight short
     assert any("fence of 7 items uploaded and verified" in n for n in res["notes"]), res

@@ -142,6 +142,8 @@ def test_outside_worlds_have_one_owner():
             assert rel == "mavferry/learners/dqn.py", rel
         if "pyproj" in mods:
             assert rel == "mavferry/core/geo.py", rel
+        if any(m == "shapely" or m.startswith("shapely.") for m in mods):
+            assert rel == "mavferry/core/airspace.py", rel
         assert "sitl_stub" not in mods, rel
 
 

@@ -189,6 +189,12 @@ def fly_online(
     leg flown from a stop to a stop (:func:`mavferry.dtn.online.stop_to_stop_legs`)."""
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise MavferryError(f"--duration-s {duration_s}: must be > 0")
+    if scenario.geometry is not None:
+        raise MavferryError(
+            f"fly: scenario {scenario.name!r} declares no-fly zones or an operating area; the "
+            "online ferry flies straight legs and does not route around them yet (compile and "
+            "validate do: docs/airspace.md)"
+        )
     check_volume(scenario, duration_s, 0.0)
     t_wall = time.monotonic()
     oracle = oracle_cycle(scenario)
