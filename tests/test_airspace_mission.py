@@ -25,7 +25,7 @@ from mavferry.core.scenario import load_scenario, scenario_from_dict
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.link.protocol import DownloadClient, UploadClient
 from mavferry.mission.checks import airspace_problems, check_track
-from mavferry.mission.compiler import compile_mission
+from mavferry.mission.compiler import compile_mission, compile_sortie
 from mavferry.mission.fence import (
     FENCE,
     fence_diffs,
@@ -40,7 +40,7 @@ from mavferry.mission.items import Mission, mavlink
 from mavferry.pipeline.validate import validate_mission
 from mavferry.planners.baselines import best_cycle
 from mavferry.timing.legs import lap_time_under
-from tests.test_airspace import clearance_m
+from tests.test_airspace import base, clearance_m, ll
 from tests.test_protocol import mission as plain_mission
 from tests.test_protocol import new_server, simulate
 
@@ -287,3 +287,43 @@ def test_bench_airspace_runs_small(capsys):
     assert row["zones"] == 3 and row["nodes"] == 8
     assert 0 < row["geometry_s"] <= row["plan_zones_s"]
     assert row["ratio"] == pytest.approx(row["plan_zones_s"] / row["plan_plain_s"])
+
+
+@pytest.mark.parametrize(
+    ("nodes", "laps", "end"),
+    [("AFEDCB", 1, "rtl"), ("AFEDCB", 2, "land"), ("ABDEFC", 3, "rtl"), ("ABDEFC", 2, "land")],
+)
+def test_every_layout_flies_clear_and_visits_in_order(airspace1, nodes, laps, end):
+    """One lap or several, RTL or LAND, a route whose every rotation has a bent or a
+    straight closing leg: no leg the items fly comes near a zone, and the visits are the
+    route's, lap after lap."""
+    cm = compile_mission(airspace1, Route(tuple(nodes)), laps=laps, end=end)
+    assert airspace_problems(cm.mission, airspace1, where="m") == []
+    assert [v.node_id for v in cm.planned_visits()] == list(cm.route.nodes) * laps
+
+
+def test_a_sortie_with_a_tail_flies_clear(airspace1):
+    sortie = compile_sortie(airspace1, Route(tuple("ABDEFC")), 9)
+    assert airspace_problems(sortie.mission, airspace1, where="m") == []
+    assert [v.node_id for v in sortie.planned_visits()] == list("ABDEFC") + list("ABD")
+
+
+@pytest.mark.parametrize("end", ["rtl", "land"])
+def test_every_closing_leg_bent_flies_it_once_more_and_stays_clear(end):
+    """Two nodes with a disc between them (home off to the side): both legs bend, so the
+    closing leg is flown before the DO_JUMP and, on the last lap, before the end."""
+    doc = base(
+        [(-600.0, 0.0), (600.0, 0.0)],
+        no_fly=[{"name": "disc", "center": ll(0.0, 0.0), "radius_m": 200.0}],
+        airspace={"margin_m": 25.0},
+        home={"lat": ll(0.0, -900.0)[0], "lon": ll(0.0, -900.0)[1]},
+    )
+    sc = scenario_from_dict(doc)
+    cm = compile_mission(sc, Route(("A", "B")), laps=3, end=end)
+    assert airspace_problems(cm.mission, sc, where="m") == []
+    assert [v.node_id for v in cm.planned_visits()] == list(cm.route.nodes) * 3
+    turns = [it for it in cm.mission.items if it.command == 16 and it.node_id is None]
+    assert len(turns) >= 3  # the approach is straight; A→B, B→A (closing) bent
+    sortie = compile_sortie(sc, Route(("A", "B")), 5)
+    assert airspace_problems(sortie.mission, sc, where="m") == []
+    assert [v.node_id for v in sortie.planned_visits()] == ["A", "B", "A", "B", "A"]
