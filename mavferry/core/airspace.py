@@ -31,7 +31,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 import shapely
@@ -436,6 +436,15 @@ def _tangent(
     return np.where(np.isnan(s1) | np.isnan(s2), True, same)
 
 
+@lru_cache(maxsize=32)
+def leg_geometry(
+    airspace: Airspace, places: tuple[tuple[float, float], ...], names: tuple[str, ...]
+) -> LegGeometry:
+    """A cached :class:`LegGeometry`: copies of a scenario (``dataclasses.replace`` with
+    another vehicle, say) share one visibility graph instead of building it again."""
+    return LegGeometry(airspace, places, names)
+
+
 def polygon_problem(points: Sequence[tuple[float, float]]) -> str | None:
     """Why ``points`` (lat, lon) are not a simple polygon, or None (checked in a local frame)."""
     ring = _ring(points)
@@ -461,6 +470,7 @@ __all__ = [
     "AirspaceError",
     "LegGeometry",
     "Zone",
+    "leg_geometry",
     "polygon_problem",
     "zone_label",
 ]

@@ -70,6 +70,7 @@ from mavferry.core.airspace import (
     AirspaceError,
     LegGeometry,
     Zone,
+    leg_geometry,
     polygon_problem,
 )
 from mavferry.core.errors import MavferryError, read_user_text
@@ -168,7 +169,7 @@ class Scenario:
         places = [(n.lat_deg, n.lon_deg) for n in self.nodes]
         places.append((self.home_lat_deg, self.home_lon_deg))
         names = [f"nodes[{k}] ({n.id!r})" for k, n in enumerate(self.nodes)] + ["home"]
-        return LegGeometry(self.airspace, places, names)
+        return leg_geometry(self.airspace, tuple(places), tuple(names))
 
     def leg_turns(self, i: int, j: int) -> tuple[tuple[float, float], ...]:
         """Turn points (lat, lon) of the leg from node ``i`` to node ``j`` (index ``n`` is home);

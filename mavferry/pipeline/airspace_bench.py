@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from mavferry.core import geo
-from mavferry.core.airspace import Airspace, AirspaceError, Zone
+from mavferry.core.airspace import Airspace, AirspaceError, Zone, leg_geometry
 from mavferry.core.scenario import Scenario, random_scenario
 from mavferry.dtn.metrics import analytic_ad
 from mavferry.planners.baselines import best_cycle, tsp
@@ -106,6 +106,7 @@ def bench_airspace(
             except AirspaceError:
                 draw += 1000
         zoned = dataclasses.replace(zoned)  # a fresh object: nothing cached from the check
+        leg_geometry.cache_clear()  # nor the graph core.airspace keeps for copies
         _, t_plain, ad_plain = _plan(plain, kicks)
         t_geo, t_zones, ad_zones = _plan(zoned, kicks)
         g = zoned.geometry
