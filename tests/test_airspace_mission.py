@@ -116,14 +116,17 @@ def test_ad_is_scored_with_the_detours(airspace1, doc):
     assert done[2 * m] - done[m] == pytest.approx(lap_time_under(airspace1, cm.route), rel=1e-9)
 
 
-def test_multicopter_tables_match_the_timeline_through_turn_points(airspace1):
-    """timing.detour's one-number leg equals the interpreter's segment-by-segment timing."""
+@pytest.mark.parametrize("hover_s", [0.0, 5.0])
+def test_multicopter_tables_match_the_timeline_through_turn_points(airspace1, hover_s):
+    """timing.detour's one-number leg equals the interpreter's segment-by-segment timing,
+    flying through every node or holding at each (the turn points are always flown through)."""
+    sc = replace(airspace1, uav=replace(airspace1.uav, hover_s=hover_s))
     route = best_cycle(airspace1)
-    cm = compile_mission(airspace1, route, laps=4, kinematics="multicopter")
+    cm = compile_mission(sc, route, laps=4, kinematics="multicopter")
     done = [v.done_s for v in cm.planned_visits()]
     m = len(route)
-    lap = lap_time_under(airspace1, cm.route, "multicopter")
-    assert done[3 * m] - done[2 * m] == pytest.approx(lap, rel=1e-6)
+    lap = lap_time_under(sc, cm.route, "multicopter")
+    assert done[3 * m] - done[2 * m] == pytest.approx(lap, rel=1e-9)
 
 
 def test_validate_refuses_legs_that_cross_zones_one_line_each(airspace1):
