@@ -221,3 +221,14 @@ def test_bad_airspace_is_one_line_naming_the_zone(extra, line, tmp_path):
     msg = str(err.value)
     assert "\n" not in msg and msg.startswith(f"{path}: ")
     assert line in msg, msg
+
+
+def test_too_many_corners_is_one_line():
+    """40 circles (32 corners each) beside a blocked leg: more than the solver takes."""
+    zones = [{"name": "wall", "center": ll(500.0, 0.0), "radius_m": 100.0}]
+    zones += [
+        {"name": f"c{k}", "center": ll(-3000.0 + 150.0 * k, 3000.0), "radius_m": 50.0}
+        for k in range(40)
+    ]
+    with pytest.raises(ScenarioError, match=r"have 1,312 corners .* at most 1,200"):
+        scenario_from_dict(base([(0.0, 0.0), (1000.0, 0.0)], no_fly=zones))

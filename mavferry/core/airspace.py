@@ -12,8 +12,9 @@ frame (:class:`mavferry.core.geo.LocalFrame`, metres) every zone is grown by the
 into an *obstacle* polygon; the shortest obstacle-avoiding path between two points is a
 polyline whose inner vertices are obstacle vertices, so it is the shortest path in the
 *visibility graph* over the terminals and the obstacle vertices (an edge wherever the
-straight segment enters no obstacle and stays inside the area). Distances are solved for
-all pairs at once (Floyd–Warshall, vectorised), paths read back from the next-hop matrix.
+straight segment enters no obstacle and stays inside the area). Distances are solved by
+one dense, vectorised Dijkstra per place (a place is an end, never a turn point), paths
+read back from the predecessors.
 
 Clearance is kept by construction: a polygon is grown with mitred corners (its edges are
 offset lines, every boundary point at least the offset from the zone); a circle of radius
@@ -53,6 +54,10 @@ _TOUCH_M = 0.01
 #: Zones and zone vertices a scenario may have (the visibility graph grows with their square).
 MAX_ZONES = 100
 MAX_ZONE_POINTS = 200
+#: Free obstacle vertices the shortest-path solve accepts: the graph has (places + vertices)²
+#: candidate edges and one Dijkstra per place runs over it (1.6 s at 1,187 vertices and
+#: 3 places, ~1 s at 394 and 51, on a loaded 2-core machine); a circle counts CIRCLE_VERTICES.
+MAX_GRAPH_VERTICES = 1200
 
 
 #: Obstacle vertices closer than this (m) to a place are not used as turn points.
@@ -257,6 +262,12 @@ class LegGeometry:
             near = np.hypot(*(verts[:, None, :] - terminals[None, :, :]).transpose(2, 0, 1))
             keep = near.min(axis=1) > _NEAR_PLACE_M
             verts, prev, nxt = verts[keep], prev[keep], nxt[keep]
+        if len(verts) > MAX_GRAPH_VERTICES:
+            raise AirspaceError(
+                f"the no-fly zones and the area have {len(verts):,} corners the legs may turn "
+                f"at (a circle counts {CIRCLE_VERTICES}); mavferry plans around at most "
+                f"{MAX_GRAPH_VERTICES:,} (simplify or merge the polygons)"
+            )
         pts = np.vstack([terminals, verts])
         # a place has no ring: NaN neighbours pass the tangency test
         prev = np.vstack([np.full((n, 2), np.nan), prev])
@@ -272,24 +283,19 @@ class LegGeometry:
         tangent = _tangent(pts, prev, nxt, i, j) & _tangent(pts, prev, nxt, j, i)
         i, j = i[tangent], j[tangent]
         ok = self.clear(pts[i], pts[j]) if len(i) else np.zeros(0, dtype=bool)
-        dist = np.full((g, g), np.inf)
-        np.fill_diagonal(dist, 0.0)
+        weight = np.full((g, g), np.inf)
         w = np.hypot(*(pts[i] - pts[j]).T)
-        dist[i[ok], j[ok]] = w[ok]
-        dist[j[ok], i[ok]] = w[ok]
-        nxt = np.where(np.isfinite(dist), np.arange(g)[None, :], -1)
-        for k in range(n, g):  # Floyd–Warshall over the vertices: a place is never a turn point
-            via = dist[:, k : k + 1] + dist[k : k + 1, :]
-            better = via < dist - 1e-9
-            if better.any():
-                dist = np.where(better, via, dist)
-                nxt = np.where(better, nxt[:, k : k + 1], nxt)
-        self._next = nxt
-        self._dist = dist
+        weight[i[ok], j[ok]] = w[ok]
+        weight[j[ok], i[ok]] = w[ok]
+        self._weight = weight
         self._n = n
+        # one Dijkstra per place (dense, vectorised): n·g² work, not Floyd–Warshall's g³
+        solved = [_dijkstra(weight, a, n) for a in range(n)]
+        self._dist = np.array([d for d, _ in solved])
+        self._prev = np.array([p for _, p in solved])
         for a in range(n):
             for b in range(a + 1, n):
-                if not np.isfinite(dist[a, b]):
+                if not np.isfinite(self._dist[a, b]):
                     raise AirspaceError(
                         f"no path from {self.names[a]} to {self.names[b]} keeps "
                         f"{self.airspace.margin_m:g} m from every no-fly zone"
@@ -323,10 +329,10 @@ class LegGeometry:
     # ---- answers ----------------------------------------------------------------------------
     def path(self, a: int, b: int) -> list[int]:
         """Point indices of the shortest clear path from place ``a`` to place ``b``."""
-        out = [a]
-        while out[-1] != b:
-            out.append(int(self._next[out[-1], b]))
-        return out
+        out = [b]
+        while out[-1] != a:
+            out.append(int(self._prev[a, out[-1]]))
+        return out[::-1]
 
     def turns(self, a: int, b: int) -> tuple[tuple[float, float], ...]:
         """The turn points (lat, lon) of the leg from place ``a`` to place ``b`` (none: straight)."""
@@ -396,29 +402,43 @@ class LegGeometry:
         pa, pb = np.array(self.to_xy(*a)), np.array(self.to_xy(*b))
         if self.clear(pa[None, :], pb[None, :])[0]:
             return ()
-        da = np.where(
-            self.clear(np.repeat(pa[None, :], g, 0), self.points_xy),
-            np.hypot(*(self.points_xy - pa).T),
-            np.inf,
-        )
-        da[: self._n] = np.inf  # turn points only, never a place
-        db = np.where(
-            self.clear(self.points_xy, np.repeat(pb[None, :], g, 0)),
-            np.hypot(*(self.points_xy - pb).T),
-            np.inf,
-        )
-        db[: self._n] = np.inf
-        total = da[:, None] + self._dist + db[None, :]
-        flat = int(np.argmin(total))
-        best = float(total.flat[flat])
-        pair = divmod(flat, g)
-        if not np.isfinite(best):
+        # the graph with a (index g) and b (g + 1) added, places left out (never turn points)
+        w = np.full((g + 2, g + 2), np.inf)
+        w[:g, :g] = self._weight
+        for k, p in ((g, pa), (g + 1, pb)):
+            ok = self.clear(np.repeat(p[None, :], g, 0), self.points_xy)
+            ok[: self._n] = False
+            w[k, :g] = w[:g, k] = np.where(ok, np.hypot(*(self.points_xy - p).T), np.inf)
+        w[: self._n, :] = w[:, : self._n] = np.inf
+        dist, prev = _dijkstra(w, g, 0)
+        if not np.isfinite(dist[g + 1]):
             raise AirspaceError("no clear path between the two points")
-        u, v = pair
-        seq = [u]
-        while seq[-1] != v:
-            seq.append(int(self._next[seq[-1], v]))
-        return tuple(self.points_latlon[k] for k in seq)
+        seq = [int(prev[g + 1])]
+        while seq[-1] != g:
+            seq.append(int(prev[seq[-1]]))
+        return tuple(self.points_latlon[k] for k in reversed(seq[:-1]))
+
+
+def _dijkstra(weight: np.ndarray, src: int, places: int) -> tuple[np.ndarray, np.ndarray]:
+    """Shortest distances and predecessors from ``src`` on a dense weight matrix (inf: no
+    edge); the first ``places`` points are reached but never passed through."""
+    g = len(weight)
+    dist = np.full(g, np.inf)
+    prev = np.full(g, -1)
+    done = np.zeros(g, dtype=bool)
+    dist[src] = 0.0
+    for _ in range(g):
+        u = int(np.argmin(np.where(done, np.inf, dist)))
+        if done[u] or not np.isfinite(dist[u]):
+            break
+        done[u] = True
+        if u < places and u != src:
+            continue  # a place is an end, never a turn point
+        via = dist[u] + weight[u]
+        better = (via < dist - 1e-9) & ~done
+        dist[better] = via[better]
+        prev[better] = u
+    return dist, prev
 
 
 def _tangent(
@@ -463,6 +483,7 @@ def polygon_problem(points: Sequence[tuple[float, float]]) -> str | None:
 
 __all__ = [
     "CIRCLE_VERTICES",
+    "MAX_GRAPH_VERTICES",
     "MAX_ZONES",
     "MAX_ZONE_POINTS",
     "SLACK_M",
