@@ -21,6 +21,7 @@ from mavferry.mission.compiler import compile_mission
 from mavferry.mission.fence import fence_diffs, scenario_fence
 from mavferry.mission.formats import write_mission
 from mavferry.planners.baselines import best_cycle
+from mavferry.timing.flight import scenario_flight
 
 pytestmark = ap.pytestmark
 
@@ -44,7 +45,8 @@ def test_airspace1_flies_with_the_fence_loaded(fenced_copter, tmp_path):
     sc_path = tmp_path / "airspace1-10ms.toml"  # a default quad caps at 10.05 m/s
     sc_path.write_text(src.read_text().replace("speed_m_s = 15.0", "speed_m_s = 10.0"))
     scenario = load_scenario(sc_path)
-    cm = compile_mission(scenario, best_cycle(scenario), laps=3, kinematics="multicopter")
+    flight = scenario_flight(scenario, "multicopter")
+    cm = compile_mission(scenario, best_cycle(scenario), laps=3, flight=flight)
     wp = write_mission(cm, tmp_path / "airspace1.waypoints")
     p = ap.mavferry(
         "validate", str(sc_path), str(wp), "--connect", fenced_copter.url, "--timeout", "20",

@@ -39,7 +39,7 @@ from mavferry.mission.formats import read_mission, write_mission
 from mavferry.mission.items import Mission, mavlink
 from mavferry.pipeline.validate import validate_mission
 from mavferry.planners.baselines import best_cycle
-from mavferry.timing.legs import lap_time_under
+from mavferry.timing.flight import scenario_flight
 from tests.test_airspace import base, clearance_m, ll
 from tests.test_protocol import mission as plain_mission
 from tests.test_protocol import new_server, simulate
@@ -113,7 +113,8 @@ def test_ad_is_scored_with_the_detours(airspace1, doc):
     # the planned timeline of the items (turn points flown) has the lap the tables use
     done = [v.done_s for v in cm.planned_visits()]
     m = len(route)
-    assert done[2 * m] - done[m] == pytest.approx(lap_time_under(airspace1, cm.route), rel=1e-9)
+    lap = scenario_flight(airspace1).lap_s(airspace1, cm.route)
+    assert done[2 * m] - done[m] == pytest.approx(lap, rel=1e-9)
 
 
 @pytest.mark.parametrize("hover_s", [0.0, 5.0])
@@ -122,10 +123,11 @@ def test_multicopter_tables_match_the_timeline_through_turn_points(airspace1, ho
     flying through every node or holding at each (the turn points are always flown through)."""
     sc = replace(airspace1, uav=replace(airspace1.uav, hover_s=hover_s))
     route = best_cycle(airspace1)
-    cm = compile_mission(sc, route, laps=4, kinematics="multicopter")
+    flight = scenario_flight(sc, "multicopter")
+    cm = compile_mission(sc, route, laps=4, flight=flight)
     done = [v.done_s for v in cm.planned_visits()]
     m = len(route)
-    lap = lap_time_under(sc, cm.route, "multicopter")
+    lap = flight.lap_s(sc, cm.route)
     assert done[3 * m] - done[2 * m] == pytest.approx(lap, rel=1e-9)
 
 

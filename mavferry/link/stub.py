@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -26,7 +27,8 @@ from pathlib import Path
 from types import TracebackType
 
 from mavferry.core.errors import MavferryError
-from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.core.vehicle import VehicleProfile
+from mavferry.timing.flight import FlightModel
 
 
 def profile_args(profile: VehicleProfile) -> tuple[str, ...]:
@@ -63,19 +65,20 @@ class LocalStub:
         extra_args: tuple[str, ...] = (),
         idle_exit_s: float = 30.0,
         port: int | None = None,
-        kinematics: Kinematics = "constant",
-        profile: VehicleProfile | None = None,
+        flight: FlightModel | None = None,
     ) -> None:
+        """``flight``: the stub flies this model's timing law and vehicle profile (None: the
+        stub's defaults, constant velocity)."""
         self.port = port or free_udp_port()
         self.args = ["--connect", f"udpin:127.0.0.1:{self.port}", "--speedup", f"{speedup:g}"]
         if home is not None:
             self.args += ["--home", ",".join(f"{v:.9f}" for v in home)]
         if speed_m_s is not None:
             self.args += ["--speed-m-s", f"{speed_m_s:g}"]
-        if kinematics != "constant":
-            self.args += ["--kinematics", kinematics]
-        if profile is not None:
-            self.args += list(profile_args(profile))
+        if flight is not None:
+            if flight.kinematics != "constant":
+                self.args += ["--kinematics", flight.kinematics]
+            self.args += list(profile_args(flight.profile))
         self.args += ["--exit-idle-s", f"{idle_exit_s:g}", "--parent-pid", str(os.getpid())]
         self.args += list(extra_args)
         self.proc: subprocess.Popen[bytes] | None = None
@@ -145,9 +148,13 @@ class LocalStub:
         flight model), else None. Call it before :meth:`stop`: a stub we kill is no crash."""
         if self.proc is None or self.proc.poll() is None or self.proc.returncode == 0:
             return None
+        rc = self.proc.returncode
+        how = f"killed by {signal.Signals(-rc).name}" if rc < 0 else f"exit status {rc}"
         log = self.log()
         at = log.find("sitl-stub: crashed")
-        return (log[at:] if at >= 0 else log).rstrip() or f"exit status {self.proc.returncode}"
+        if at >= 0:
+            return f"{log[at:].rstrip()} ({how})"
+        return f"the stub exited ({how})"  # not its start-up banner, which says nothing here
 
     def __exit__(
         self,
