@@ -332,3 +332,22 @@ def test_every_closing_leg_bent_flies_it_once_more_and_stays_clear(end):
     sortie = compile_sortie(sc, Route(("A", "B")), 5)
     assert airspace_problems(sortie.mission, sc, where="m") == []
     assert [v.node_id for v in sortie.planned_visits()] == ["A", "B", "A", "B", "A"]
+
+
+def test_route_map_draws_the_zones_and_the_bent_legs(airspace1, tmp_path, monkeypatch):
+    import matplotlib.axes
+
+    from mavferry.pipeline import plots
+
+    filled, lines = [], []
+    real_fill, real_plot = matplotlib.axes.Axes.fill, matplotlib.axes.Axes.plot
+    monkeypatch.setattr(
+        matplotlib.axes.Axes, "fill", lambda ax, *a, **k: filled.append(a) or real_fill(ax, *a, **k)
+    )
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot",
+                        lambda ax, *a, **k: lines.append(a) or real_plot(ax, *a, **k))  # fmt: skip
+    path = plots.route_map(airspace1, best_cycle(airspace1), tmp_path / "map.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(filled) == 2  # the hospital and the airfield
+    # the operating area (dashed) and the two bent legs (through 5 and 1 turn points)
+    assert sorted(len(a[0]) for a in lines) == [2, 6, 65]

@@ -51,11 +51,11 @@ def _draw_airspace(ax: Any, scenario: Scenario, frame: geo.LocalFrame) -> None:
 
 
 def _extent(scenario: Scenario, frame: geo.LocalFrame, x: Any, y: Any) -> tuple[Any, Any]:
-    """x, y of the nodes and home, and of the no-fly zones (not the operating area)."""
+    """x, y of the nodes and home, of the no-fly zones and of the operating area."""
     g = scenario.geometry
     if g is None:
         return x, y
-    pts = [p for _, ring in g.outlines()[: len(scenario.airspace.zones)] for p in ring]
+    pts = [p for _, ring in g.outlines() for p in ring]
     if not pts:
         return x, y
     zx, zy = frame.to_xy([p[0] for p in pts], [p[1] for p in pts])
