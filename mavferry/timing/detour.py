@@ -3,7 +3,7 @@
 A leg from node j to node k that :mod:`mavferry.core.airspace` bends through turn points
 P_1..P_m is flown as m + 1 segments, each a NAV_WAYPOINT flown through. The mission
 interpreter times it segment by segment with :func:`mavferry.timing.legs.waypoint_leg`;
-the cycle tables (:class:`mavferry.timing.legs.CycleTimes`) need the same figure in one
+the cycle tables (:class:`mavferry.timing.flight.CycleTimes`) need the same figure in one
 number per leg, which this module gives:
 
     straight[j, k] = Σ_r s_r / v_r + Σ_{inner corners r} (pre(θ_r, v_{r-1}) + post(θ_r, v_r))
