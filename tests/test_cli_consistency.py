@@ -58,9 +58,15 @@ def test_json_on_every_command():
 def test_one_meaning_per_flag_name():
     with_flag = lambda f: {n for n, c in COMMANDS.items() if f in flags(c)}  # noqa: E731
     assert with_flag("--laps") == {"run", "compile", "bench sorties"}  # laps of the mission
-    assert with_flag("--sim-laps") == {"train", "evaluate", "baselines", "bench fleet"}
+    assert with_flag("--sim-laps") == {
+        "train",
+        "evaluate",
+        "baselines",
+        "bench fleet",
+        "bench scale",
+    }
     assert with_flag("--fly-laps") == {"validate"}
-    assert with_flag("--out") == {"train", "run", "sweep"}  # a folder
+    assert with_flag("--out") == {"train", "run", "sweep", "bench scale"}  # a folder
     assert with_flag("--output") == with_flag("-o") == {"compile", "download"}  # a file
     assert "--algo" not in flags(COMMANDS["bench learners"])  # a list there: --algos
     assert with_flag("--algos") == {"sweep", "bench learners", "bench sb3"}
@@ -122,6 +128,9 @@ BAD_VALUE = {
     "fly": ["fly", "network1", "--duration-s", "0"],
     "bench sorties": ["bench", "sorties", "--laps", "0"],
     "bench sb3": ["bench", "sb3", "--steps", "0"],
+    "bench airspace": ["bench", "airspace", "--zones", "0"],
+    "bench scale": ["bench", "scale", "--sim-laps", "1"],
+    "check": ["check", "m.waypoints", "network1", "--node-radius-m", "-1"],
 }
 
 
