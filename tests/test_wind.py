@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -402,3 +403,19 @@ def test_validate_refuses_a_wind_it_cannot_fly_before_anything_starts(network1, 
                            "--wind", "11@270"], capsys)  # fmt: skip
     assert code == 2 and len(err.strip().splitlines()) == 1, err
     assert "refused before take-off" in err and "from 270°" in err and out == ""
+
+
+RECORDED = sorted((Path(__file__).parent / "data" / "wind").glob("*.json"))
+
+
+@pytest.mark.parametrize("path", RECORDED, ids=lambda p: p.stem)
+def test_the_plan_matches_the_recorded_arducopter_flights(path, tmp_path):
+    """The calibration flights of docs/wind.md, recorded on ArduCopter SITL (reached times,
+    BATTERY_STATUS): today's plan in each flight's wind keeps the mission time within 2 %
+    and the energy within 3 % (the figures of the table; e was fitted on cross15-8at90)."""
+    import wind_calibration
+
+    a = wind_calibration.analyse(path, workdir=tmp_path)
+    assert a["mission_flown_s"] == pytest.approx(a["mission_planned_s"], rel=0.02)
+    assert a["energy_flown_wh"] == pytest.approx(a["energy_planned_wh"], rel=0.03)
+    assert all(abs(f / p - 1) < 0.035 for f, p in a["legs"]), a["legs"]

@@ -158,7 +158,7 @@ def fly_one(out: Path, name: str) -> dict[str, Any]:
     return res
 
 
-def analyse(path: Path, *, wind_scale: float = 1.0) -> dict[str, Any]:
+def analyse(path: Path, *, workdir: Path | None = None) -> dict[str, Any]:
     """Planned (mavferry, in the flight's wind) against flown: per leg, the mission time
     (first to last cycle waypoint) and the energy (take-off to touchdown)."""
     import dataclasses
@@ -167,10 +167,11 @@ def analyse(path: Path, *, wind_scale: float = 1.0) -> dict[str, Any]:
     from mavferry.mission.interpret import timeline
 
     r = json.loads(path.read_text())
-    tmp = path.parent / r["name"]
+    tmp = workdir if workdir is not None else path.parent / r["name"]
+    tmp.mkdir(parents=True, exist_ok=True)
     sc_path, route = scenario_file(tmp, r["kind"], r["speed_m_s"])
     scenario = load_scenario(sc_path)
-    wind = make_wind(r["wind_m_s"] * wind_scale, r["from_deg"], source="option", where="cal")
+    wind = make_wind(r["wind_m_s"], r["from_deg"], source="option", where="cal")
     scenario = dataclasses.replace(scenario, wind=wind)
     model = scenario_flight(scenario, "multicopter")
     mission = compile_mission(scenario, Route(tuple(route.split(","))), laps=3,
