@@ -75,6 +75,7 @@ from mavferry.pipeline.validate import (
     check_mission,
     choose_kinematics,
     probe,
+    still_holds,
 )
 from mavferry.timing.flight import CONSTANT, FlightModel, flight_model
 
@@ -515,14 +516,28 @@ def validate_fleet(
                 fl.link.arm_and_start()
             except MavferryError as exc:
                 fl.fail(str(exc))
+        _still_hold(flights, "after the start")  # once all are off: the offsets stay as planned
         _follow(flights, idle_timeout_s=idle_timeout_s, wall_timeout_s=wall_timeout_s,
                 on_visit=on_visit)  # fmt: skip
+        _still_hold(flights, "at the end of the flight")
         for fl in flights:
             crash = fl.stub.crash_report() if fl.stub is not None else None
             if crash is not None:
                 fl.error = f"the flight is void: {crash}"
     return _compare(scenario, flights, seed=seed, tolerance=tolerance, radius_m=radius_m,
                     notes=notes, wall_s=time.monotonic() - t_wall)  # fmt: skip
+
+
+def _still_hold(flights: list[_Flight], when: str) -> None:
+    """Each vehicle still flying holds the mission verified before the start
+    (:func:`~mavferry.pipeline.validate.still_holds`); one that does not fails."""
+    for fl in flights:
+        if fl.error or fl.link is None:  # failed already (a finished flight is done, not failed)
+            continue
+        try:
+            still_holds(fl.link, fl.labelled, when)
+        except MavferryError as exc:
+            fl.fail(str(exc))
 
 
 def _compare(
