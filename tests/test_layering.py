@@ -173,7 +173,7 @@ def test_stub_imports_only_geometry_timing_and_the_mission_model():
     allowed = ("mavferry.core.geo", "mavferry.core.vehicle", "mavferry.timing.legs",
                "mavferry.timing.flight", "mavferry.mission.items",
                "mavferry.link.protocol", "mavferry.link.urls",  # the listen port checked free
-               "mavferry.core.errors")  # fmt: skip
+               "mavferry.core.errors", "mavferry.core.wind", "mavferry.timing.wind")  # fmt: skip
     for path in (ROOT / "sitl_stub").rglob("*.py"):
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):

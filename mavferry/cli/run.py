@@ -20,6 +20,7 @@ from mavferry.cli.options import (
     FallbackOpt,
     JsonOpt,
     VehicleOpt,
+    WindOpt,
     flight_of,
     scenario_of,
 )
@@ -31,6 +32,7 @@ from mavferry.core.runfolder import claim_run_folder
 from mavferry.core.vehicle import Kinematics
 from mavferry.planners.compare import planner_label
 from mavferry.timing.flight import flight_model
+from mavferry.timing.wind import wind_note
 
 
 class BatteryChoice(StrEnum):
@@ -143,6 +145,7 @@ def run_cmd(
             show_default=False,
         ),
     ] = None,
+    wind: WindOpt = None,
 ) -> None:
     """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures;
     on traffic that changes (or when asked), compare the online controllers too."""
@@ -154,7 +157,7 @@ def run_cmd(
 
     t0 = time.monotonic()
     algo = algo_opt.value
-    sc = scenario_of(scenario, vehicle)
+    sc = scenario_of(scenario, vehicle, wind, connect=connect)
     k = fleet_run_size(sc, uavs)
     compare = adaptive_report.plan(
         sc, controller=None if controller is None else str(controller.value),
@@ -176,10 +179,14 @@ def run_cmd(
     con = out_console(as_json)
     if connect is not None:  # plan (and train) with the vehicle's own parameters (issue 13)
         facts = probe_url(connect, flight.profile, speed_m_s=sc.uav.speed_m_s)
-        flight = flight_model(choose_kinematics(auto_kinematics(kinematics), facts), facts.profile)
+        flight = flight_model(
+            choose_kinematics(auto_kinematics(kinematics), facts), facts.profile, sc.wind
+        )
         for note in facts.notes:
             (err_console if as_json else con).print(f"note: {note}", markup=False)
     warn_cap(sc, flight.profile, flight.kinematics)
+    if (wnote := wind_note(flight.wind, flight.kinematics)) is not None:
+        (err_console if as_json else con).print(wnote, markup=False, highlight=False)
     # the folder is taken first (one run at a time; an interrupted run's files are replaced)
     with (
         claim_run_folder(out, run_files(algo), force=force) as claim,

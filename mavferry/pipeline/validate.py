@@ -6,10 +6,12 @@ download, arms, starts AUTO and follows the flight through MAVLink only:
 MISSION_ITEM_REACHED stamped with the vehicle's own clock (``time_boot_ms``).
 Each cycle waypoint reached is mapped back to its node. ArduCopter (and the
 stub) sends MISSION_ITEM_REACHED when the item *completes*, i.e. at the end of
-its hold, which is exactly when the referee's visit completes. The same
-seeded Poisson messages are then replayed on the planned timeline (from the
-mission items, :func:`mavferry.mission.visits.planned_visits_for`) and on the
-flown one (:func:`mavferry.dtn.timelines.compare_timelines`).
+its hold, which is exactly when the referee's visit completes. The planned
+timeline (from the mission items, :func:`mavferry.mission.visits.planned_visits_for`)
+and the flown one are then scored exactly by the referee's closed form over their
+visits, and the same seeded Poisson messages (a sample within
+``limits.SIM_MESSAGE_BUDGET``, stated as ``sim_messages``/``sim_share``) are replayed on
+both for the CI (:func:`mavferry.dtn.timelines.compare_timelines`).
 
 The plan's timing model is ``kinematics`` (``constant`` by default, or
 ``multicopter`` with the scenario's ``[vehicle]`` profile, :mod:`mavferry.core.vehicle`);
@@ -42,6 +44,7 @@ from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
+from mavferry.core.wind import CALM, Wind
 from mavferry.dtn.timelines import Visit, compare_timelines
 from mavferry.link.driver import ItemReached, StatusText, VehicleLink, VehicleStatus
 from mavferry.link.normalise import is_multirotor
@@ -50,6 +53,7 @@ from mavferry.mission.checks import MAX_PLANNED_ITEMS, check_flight_size, check_
 from mavferry.mission.items import Mission, mavlink
 from mavferry.mission.visits import PlannedVisit, as_timeline, label_nodes, planned_visits_for
 from mavferry.timing.flight import FlightModel, flight_model, flight_or_constant
+from mavferry.timing.wind import check_legs
 
 #: How far (m) a cycle waypoint may lie from its node by default.
 NODE_RADIUS_M = 5.0
@@ -190,6 +194,12 @@ class ValidationResult:
     notes: tuple[str, ...] = field(default=())
     kinematics: Kinematics = "constant"
     """The timing model of the plan."""
+    sim_messages: int = 0
+    """Messages of the sampled replay of the flown window (the CI's; the ADs are exact)."""
+    sim_share: float = 1.0
+    """Share of the traffic that replay simulated (< 1: thinned to the message budget)."""
+    wind: Wind = CALM
+    """The wind the plan was made for (issue 23)."""
 
     @property
     def gap(self) -> float:
@@ -222,6 +232,7 @@ class ValidationResult:
             for leg in self.legs
         ]
         out["notes"] = list(self.notes)
+        out["wind"] = self.wind.to_json()
         out.update(gap=self.gap, verdict=self.verdict)
         return out
 
@@ -431,6 +442,7 @@ def validate_mission(
     t_wall = time.monotonic()
     model = flight_or_constant(scenario, flight)
     base = model.profile
+    check_legs(scenario, base, model.wind)  # a wind the vehicle cannot fly: refused first
     labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
     check_flyable(labelled, where=where, laps=laps)
     # the lap, its route and the flight's size are checked before anything is sent to a vehicle
@@ -461,7 +473,7 @@ def validate_mission(
         if connect is not None:
             facts = probe(link, base, speed_m_s=scenario.uav.speed_m_s, read_params=vehicle_params)
             kin = choose_kinematics(None if auto_kinematics else model.kinematics, facts)
-            model = flight_model(kin, facts.profile)
+            model = flight_model(kin, facts.profile, model.wind)
             autopilot = f"{facts.description} at {connect}"
             notes += facts.notes
         planned, route, laps_planned = _plan(
@@ -506,7 +518,10 @@ def validate_mission(
         tolerance=tolerance,
         legs=_legs(scenario, plan_tl, flown, lap_visits),
         kinematics=model.kinematics,
+        wind=model.wind,
         flight_s=flown[-1].time_s - flown[0].time_s,
         wall_s=time.monotonic() - t_wall,
         notes=tuple(notes),
+        sim_messages=cmp.sim_messages,
+        sim_share=cmp.sim_share,
     )

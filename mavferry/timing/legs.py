@@ -45,6 +45,8 @@ class LegTiming:
     """Speed at the start of the leg (0 from a stop, the corner speed flying through)."""
     tail_speed_m_s: float
     end: FlightState
+    track_az_deg: float = 0.0
+    """Azimuth of the ground track (degrees true): where the wind meets the leg (issue 23)."""
 
 
 @dataclass(frozen=True)
