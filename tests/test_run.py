@@ -23,16 +23,17 @@ def run(argv, capsys):
 
 
 def test_run_end_to_end(tmp_path, capsys):
-    """The default run plans sorties on the default pack (network1 declares none, issue 16)."""
+    """--battery default plans sorties on the SITL quad's pack (network1 declares none)."""
     out = tmp_path / "run"
     code, stdout, err = run(
-        ["run", "network1", "--episodes", "40", "--out", str(out), "--json"], capsys
-    )
+        ["run", "network1", "--episodes", "40", "--battery", "default", "--out", str(out),
+         "--json"], capsys,
+    )  # fmt: skip
     assert code == 0, err
     doc = json.loads(stdout)
     assert doc["verdict"] == "PASS"
-    assert "planning with the default 5000 mAh 12.6 V pack (SITL quad)" in err
-    assert "--battery none" in err and "power model EXTRAPOLATED" in err  # flown at 20 m/s
+    assert "--battery default: the SITL quad's 5000 mAh at 12.6 V less 20 % reserve" in err
+    assert "power model EXTRAPOLATED" in err  # flown at 20 m/s
     assert doc["battery_source"] == "default" and doc["power_model_extrapolated"] is True
     energy, so = doc["energy"], doc["sorties"]
     assert energy["battery_mah"] == 5000 and energy["usable_wh"] == pytest.approx(50.4)
@@ -173,10 +174,10 @@ def test_run_fallback_flies_the_search_route_labelled(tmp_path, capsys, monkeypa
 
 def test_run_refuses_a_network_the_default_pack_cannot_reach_before_training(tmp_path, capsys):
     out = tmp_path / "run"
-    code, stdout, err = run(["run", "network4", "--out", str(out)], capsys)
+    code, stdout, err = run(["run", "network4", "--battery", "default", "--out", str(out)], capsys)
     lines = [x for x in err.strip().splitlines() if x.startswith("mavferry: error:")]
     assert code == 2 and len(lines) == 1, err  # one error line (after the cap warning)
     assert "C, D, E out of reach of the pack" in lines[0] and "72.3 Wh" in lines[0]
     assert "the default pack cannot serve this network" in lines[0] and "--battery none" in lines[0]
-    assert "planning with the default 5000 mAh" in stdout
+    assert "--battery default: the SITL quad's 5000 mAh" in stdout
     assert not out.exists()  # nothing trained, nothing written

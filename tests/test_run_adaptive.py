@@ -165,8 +165,8 @@ def test_run_compares_the_online_controllers(tmp_path, capsys):
     doc = json.loads(stdout)
     assert doc["verdict"] == "PASS"  # today's run steps ran unchanged
     ad = doc["adaptive"]
-    # the run flew sorties on the default pack; the comparison's flights say what they are
-    assert doc["battery_source"] == "default"
+    # network1-onoff declares no pack: the run flies without energy (issue 22), said so
+    assert doc["battery_source"] == "none"
     assert (ad["kinematics"], ad["uavs"], ad["energy"]) == ("constant", 1, "ignored")
     assert ad["hours"] == 0.5 and ad["episodes"] == dict.fromkeys(registry.names(), 2)
     rows = ad["rows"]

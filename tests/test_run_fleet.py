@@ -44,9 +44,12 @@ def test_run_uavs_2_end_to_end(missions_dir, tmp_path, capsys):
     doc = json.loads(stdout)
     assert sorted(p.name for p in out.iterdir()) == sorted(fleet_run_files("td0", 2))
     fl = doc["fleet"]
-    # a fleet plans no sorties yet: energy is ignored, and said so (not the default pack)
+    # network1 declares no pack: the run flies without energy, and says so in one line
     assert doc["battery_source"] == "none" and doc["energy"]["energy"] == "ignored"
-    assert "energy ignored" in err and fl["notes"][0].startswith("energy ignored")
+    assert "battery: none declared by the scenario: flying without energy" in err
+    # report.json carries the plan: every vehicle's visit timeline over one period
+    plan = doc["plan"]
+    assert plan["uavs"] == 2 and [len(v["timeline"]) > 0 for v in plan["vehicles"]] == [True] * 2
     assert fl["uavs"] == 2 and doc["verdict"] == fl["flights"]["verdict"] == "PASS"
     # the plan: K routes, K offsets, its AD and strategy, and it is the lowest AD of the rows
     assert len(fl["routes"]) == len(fl["offsets_s"]) == 2
@@ -110,12 +113,11 @@ def test_run_uavs_1_is_the_single_ferry_run(missions_dir, tmp_path, capsys):
     )  # fmt: skip
     assert code == 0, err
     doc = json.loads(stdout)
-    # today's single-ferry run: sorties on the default pack (issue 16), no fleet key
-    assert "fleet" not in doc and doc["battery_source"] == "default"
-    assert doc["mission"]["files"][0] == "mission-s01.waypoints"
+    # the single-ferry run, as shipped: network1 declares no pack, one mission, no fleet key
+    assert "fleet" not in doc and doc["battery_source"] == "none"
+    assert doc["mission"]["files"][0] == "mission.waypoints"
     names = {p.name for p in out.iterdir()}
-    sorties = {n for n in names if n.startswith("mission-s")}
-    assert len(sorties) >= doc["sorties"]["count"] and names - sorties <= set(run_files("td0"))
+    assert names <= set(run_files("td0"))
     assert set(doc) == {"sorties", "scenario", "train", "kinematics", "routes", "lower_bound_s",
                         "both_models", "mission", "validation", "verdict", "out_dir", "wall_s",
                         "battery_source", "power_model_extrapolated", "energy"}  # fmt: skip
@@ -132,8 +134,7 @@ def with_fleet(missions_dir, tmp_path, value: str):
     [(["--uavs", "0"], "--uavs 0: a fleet needs at least 1 ferry"),
      (["--uavs", "-3"], "--uavs -3: a fleet needs at least 1 ferry"),
      (["--uavs", "5"], "--uavs 5: more ferries than the 4 nodes of scenario 'network1'"),
-     (["--uavs", "2", "--kinematics", "multicopter"], "constant-velocity model only"),
-     (["--uavs", "2", "--connect", "udpin:127.0.0.1:1"], "--connect takes one autopilot"),
+     (["--uavs", "2", "--connect", "udpin:127.0.0.1:1"], "--uavs 2 needs 2 autopilots"),
      (["--uavs", "2", "--fallback", "best-cycle"], "--uavs 2 --fallback"),
      (["--uavs", "two"], "--uavs")],
 )  # fmt: skip
@@ -152,9 +153,9 @@ def test_run_reads_fleet_uavs_from_the_scenario(missions_dir, tmp_path, capsys):
     assert code == 2 and str(bad) in err and "fleet.uavs = 9" in err
     assert len(err.strip().splitlines()) == 1
     two = with_fleet(missions_dir, tmp_path, "2")  # the scenario's K reaches run
-    code, _, err = run(["run", str(two), "--kinematics", "multicopter", "--out",
+    code, _, err = run(["run", str(two), "--fallback", "best-cycle", "--out",
                         str(tmp_path / "o")], capsys)  # fmt: skip
-    assert code == 2 and "--uavs 2 --kinematics multicopter" in err
+    assert code == 2 and "--uavs 2 --fallback" in err
 
 
 def test_choose_lowest_first_of_equals():
@@ -208,19 +209,17 @@ def test_run_uavs_a_failed_vehicle_is_named(missions_dir, tmp_path, capsys, monk
     assert no_stub_left()
 
 
-def test_run_uavs_with_a_declared_pack_needs_battery_none(tmp_path, capsys):
-    """A fleet plans no sorties: a declared pack is refused with the way out, and
-    --battery none drops it (energy ignored), as the single-ferry run does."""
+def test_run_uavs_battery_none_drops_a_declared_pack():
+    """--battery none with a fleet: the declared pack is dropped (energy ignored), as the
+    single-ferry run does; --battery default takes the SITL quad's pack (one function)."""
     from mavferry.core.scenario import resolve_scenario
-    from mavferry.pipeline.run_fleet import check_fleet_run, fleet_profile
+    from mavferry.pipeline.sorties import DEFAULT_PACK_MAH, run_battery
 
-    code, stdout, err = run(["run", "network1-quad", "--uavs", "2", "--out",
-                             str(tmp_path / "o")], capsys)  # fmt: skip
-    assert code == 2 and "declares a battery" in err and "--battery none" in err
-    assert len(err.strip().splitlines()) == 1 and not stdout
     sc = resolve_scenario("network1-quad")
     assert sc.vehicle.usable_wh is not None
-    assert fleet_profile(sc.vehicle, "auto") == sc.vehicle
-    kept = fleet_profile(sc.vehicle, "none")
+    assert run_battery(sc.vehicle, "auto").profile == sc.vehicle
+    kept = run_battery(sc.vehicle, "none").profile
     assert kept.usable_wh is None and kept.speed_cap_m_s == sc.vehicle.speed_cap_m_s
-    check_fleet_run(sc, 2, kinematics="constant", connect=None, profile=kept, fallback=None)
+    bare = resolve_scenario("network1").vehicle
+    assert run_battery(bare, "auto").source == "none"
+    assert run_battery(bare, "default").profile.battery_mah == DEFAULT_PACK_MAH

@@ -6,7 +6,7 @@ import sys
 import time
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import typer
 
@@ -33,9 +33,10 @@ from mavferry.timing.flight import flight_model
 
 
 class BatteryChoice(StrEnum):
-    """``--battery``: plan with a pack (the scenario's, else the default one) or not at all."""
+    """``--battery``: the scenario's pack if it declares one, the SITL quad's, or none."""
 
     auto = "auto"
+    default = "default"
     none = "none"
 
 
@@ -44,10 +45,18 @@ BatteryOpt = Annotated[
     BatteryChoice,
     typer.Option(
         "--battery",
-        help="auto: sorties on the scenario's [vehicle] pack, or on the SITL quad's default "
-        "5000 mAh 12.6 V pack when it declares none (said so); none: one mission, energy ignored.",
+        help="auto: sorties on the scenario's [vehicle] pack when it declares one, else no "
+        "energy (said so); default: the SITL quad's 5000 mAh 12.6 V pack; none: one mission, "
+        "energy ignored.",
     ),
 ]
+
+
+def _battery(choice: BatteryChoice) -> Literal["auto", "default", "none"]:
+    """The pipeline's battery choice of ``--battery``."""
+    if choice is BatteryChoice.none:
+        return "none"
+    return "default" if choice is BatteryChoice.default else "auto"
 
 
 @app.command("run")
@@ -169,7 +178,7 @@ def run_cmd(
             end="land" if end is EndChoice.land else "rtl", connect=connect, speedup=speedup,
             tolerance=tolerance, flight=flight,
             fallback=None if fallback is None else fallback.value, scenario_arg=scenario,
-            force=force, as_json=as_json, battery=battery.value,
+            force=force, as_json=as_json, battery=_battery(battery),
         )  # fmt: skip
     out = out or default_out_dir(sc, algo, seed)
     for name in run_files(algo):
@@ -189,7 +198,7 @@ def run_cmd(
             log=(lambda msg: print(msg, file=sys.stderr)) if as_json else _plain(con),
             on_visit=on_visit, progress=True, force=force,
             fallback=None if fallback is None else "best-cycle",
-            battery="none" if battery is BatteryChoice.none else "auto", adaptive=compare,
+            battery=_battery(battery), adaptive=compare,
         )  # fmt: skip
     if as_json:
         emit_json(rep.to_json())

@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import typer
 
@@ -33,31 +33,21 @@ def run_fleet_cmd(
     scenario_arg: str,
     force: bool,
     as_json: bool,
-    battery: str = "auto",
+    battery: Literal["auto", "default", "none"] = "auto",
 ) -> None:
     """The fleet run; exit 1 on FAIL."""
-    from mavferry.pipeline.run_fleet import (
-        check_fleet_run,
-        fleet_out_dir,
-        fleet_profile,
-        run_fleet,
-    )
+    from mavferry.pipeline.fleet import split_connect
+    from mavferry.pipeline.run_fleet import check_fleet_run, fleet_out_dir, run_fleet
 
     t0 = time.monotonic()
-    flight = flight.with_profile(fleet_profile(flight.profile, battery))
-    check_fleet_run(
-        sc,
-        k,
-        kinematics=flight.kinematics,
-        connect=connect,
-        profile=flight.profile,
-        fallback=fallback,
-    )
+    check_fleet_run(sc, k, fallback=fallback)
+    urls = None if connect is None else split_connect(connect, k)
     out = out or fleet_out_dir(sc, algo, seed, k)
     con = out_console(as_json)
     rep = run_fleet(
         sc, out, k, algo=algo, seed=seed, episodes=episodes, laps=laps, end=end,
-        speedup=speedup, tolerance=tolerance, flight=flight, scenario_arg=scenario_arg,
+        speedup=speedup, tolerance=tolerance, flight=flight, connect=urls,
+        battery=battery, scenario_arg=scenario_arg,
         log=(lambda msg: print(msg, file=sys.stderr)) if as_json else (lambda msg: con.print(msg, markup=False)),
         progress=True, force=force,
     )  # fmt: skip
@@ -101,10 +91,29 @@ def run_fleet_cmd(
                 ],
             )
         )  # fmt: skip
+        _print_flights(con, sc, k, fl, rep.doc["plan"])
         fli = fl["flights"]
         con.print(
+            f"fleet AD: flown {fli['flown_ad_s']:.2f} ± {fli['flown_ci95_s']:.2f} s, planned "
+            f"{fli['planned_ad_s']:.2f} s, gap {100 * fli['gap']:+.2f} % (tolerance "
+            f"±{100 * tolerance:g} %)\nverdict: {rep.verdict}",
+            markup=False,
+            highlight=False,
+        )
+        con.print(f"report: {rep.report_md}  ({time.monotonic() - t0:.1f} s)")
+    if not rep.passed:
+        raise typer.Exit(1)
+
+
+def _print_flights(
+    con: Any, sc: Scenario, k: int, fl: dict[str, Any], plan: dict[str, Any]
+) -> None:
+    """Each vehicle's flights: its missions flown together, or its sorties and swaps."""
+    fli = fl["flights"]
+    if fli.get("kind") != "sorties":
+        con.print(
             table(
-                f"{sc.name}: {k} vehicles flown on sitl-stub",
+                f"{sc.name}: {k} vehicles flown",
                 ["vehicle", "sysid", "route", "start s", "visits flown", "lap s planned",
                  "lap s flown", "error"],
                 [
@@ -117,13 +126,27 @@ def run_fleet_cmd(
                 ],
             )
         )  # fmt: skip
-        con.print(
-            f"fleet AD: flown {fli['flown_ad_s']:.2f} ± {fli['flown_ci95_s']:.2f} s, planned "
-            f"{fli['planned_ad_s']:.2f} s, gap {100 * fli['gap']:+.2f} % (tolerance "
-            f"±{100 * tolerance:g} %)\nverdict: {rep.verdict}",
-            markup=False,
-            highlight=False,
+        return
+    flown = {v["vehicle"]: v for v in fli["vehicles"]}
+    con.print(
+        table(
+            f"{sc.name}: each vehicle's schedule (one {plan['period_s']:.1f} s period, "
+            f"{fli['periods_flown']} flown)",
+            ["vehicle", "altitude m", "sortie", "mission", "take-off s", "visits", "touchdown s",
+             "on the ground s", "energy Wh", "flown"],
+            [
+                [
+                    v["vehicle"], f"{v['altitude_m']:g}", s["sortie"], s["mission"],
+                    f"{v['offset_s'] + s['takeoff_s']:.1f}", ",".join(s["nodes"]),
+                    f"{v['offset_s'] + s['takeoff_s'] + s['touchdown_s']:.1f}",
+                    f"{s['downtime_s']:.1f}", f"{s['energy_wh']:.1f}",
+                    f"{flown[v['vehicle']]['visits_flown']}/{flown[v['vehicle']]['visits_planned']}"
+                    if s["sortie"] == 1 else "",
+                ]
+                for v in plan["vehicles"]
+                for s in v["sorties"]
+            ],
         )
-        con.print(f"report: {rep.report_md}  ({time.monotonic() - t0:.1f} s)")
-    if not rep.passed:
-        raise typer.Exit(1)
+    )  # fmt: skip
+    always = "yes" if plan["airborne_always"] else "no"
+    con.print(f"one vehicle always in the air: {always}", markup=False)

@@ -313,7 +313,22 @@ def fleet_ad(
         if leg_durations_s is not None
         else plan_legs_s(scenario, plan, flight_or_constant(scenario, flight))
     )
-    n, k = scenario.n, plan.k
+    return timelines_ad(scenario, idx, legs, plan.offsets_s, horizon_laps=horizon_laps)
+
+
+def timelines_ad(
+    scenario: Scenario,
+    idx: Sequence[Sequence[int]],
+    legs: Sequence[np.ndarray],
+    offsets_s: Sequence[float],
+    *,
+    horizon_laps: int = 400,
+) -> FleetAD:
+    """The referee of :func:`fleet_ad` on K periodic visit timelines: ferry f visits
+    ``idx[f][k]`` (node indices, repeats allowed: several laps, sorties with the time on
+    the ground in a leg), leg k lasting ``legs[f][k]``, its visit 0 completing at
+    ``offsets_s[f]`` (mod its period ``sum(legs[f])``)."""
+    n, k = scenario.n, len(idx)
     lam = scenario.rate_matrix
     laps = [float(leg.sum()) for leg in legs]
     if unreachable_pairs(scenario, idx):
@@ -327,7 +342,7 @@ def fleet_ad(
     w0, w1 = 0.0, window
     # journeys need at most one lap of each ferry on a chain of K ferries after leaving
     tail = (k + 1) * l_max + l_max
-    ferries, nodes, times = fleet_timeline(idx, legs, plan.offsets_s, -2 * l_max, w1 + tail)
+    ferries, nodes, times = fleet_timeline(idx, legs, offsets_s, -2 * l_max, w1 + tail)
     ea = earliest_arrivals(n, k, ferries, nodes, times)
     # one pick-up per exchange: the first row of each (node, instant) group
     firsts = np.array([s for s, _ in _groups(nodes, times)], dtype=np.intp)
@@ -547,4 +562,5 @@ __all__ = [
     "plan_legs_s",
     "replay_fleet",
     "simulate_fleet_ad",
+    "timelines_ad",
 ]

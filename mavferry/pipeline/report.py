@@ -282,7 +282,7 @@ def render_fleet_markdown(doc: dict[str, Any]) -> str:
         "![AD against the baselines](ad_vs_baselines.png)",
         "",
         "![learning curve](learning_curve.png)",
-        *fleet_section(fl),
+        *fleet_section(fl, doc.get("plan")),
         "",
         f"Whole run: {doc['wall_s']:.1f} s of wall time.",
         "",
@@ -290,12 +290,60 @@ def render_fleet_markdown(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def plan_section(plan: dict[str, Any], fli: dict[str, Any], ad_s: float) -> list[str]:
+    """A plan with sorties flown: every vehicle's schedule over one period, its flights, and
+    the fleet replay across the swaps."""
+    lines = [
+        "",
+        "### Each vehicle's schedule (sorties and swaps)",
+        "",
+        f"One period is {plan['period_s']:.1f} s ({plan['sorties_per_period']} sorties, "
+        f"`plan.json`); times on the fleet clock. One vehicle always in the air: "
+        f"{'yes' if plan['airborne_always'] else 'no'}. Each vehicle flew "
+        f"{fli['periods_flown']} periods on its own autopilot.",
+        "",
+        "| vehicle | altitude m | sortie | mission | take-off s | visits | touchdown s "
+        "| on the ground s | energy Wh |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for v in plan["vehicles"]:
+        for s in v["sorties"]:
+            t0 = v["offset_s"] + s["takeoff_s"]
+            lines.append(
+                f"| {v['vehicle']} | {v['altitude_m']:g} | {s['sortie']} | `{s['mission']}` | "
+                f"{t0:.1f} | {','.join(s['nodes'])} | {t0 + s['touchdown_s']:.1f} | "
+                f"{s['downtime_s']:.1f} | {s['energy_wh']:.1f} |"
+            )
+    lines += [
+        "",
+        "| vehicle | sorties flown | visits flown | AD s planned / flown (alone) |",
+        "|---|---|---|---|",
+        *[
+            f"| {v['vehicle']} | {v['sorties_flown']} | {v['visits_flown']}/{v['visits_planned']} "
+            f"| {v['planned_ad_s']:.2f} / {v['flown_ad_s']:.2f} |"
+            for v in fli["vehicles"]
+        ],
+        "",
+        "| figure | value |",
+        "|---|---|",
+        f"| fleet AD flown | {fli['flown_ad_s']:.2f} ± {fli['flown_ci95_s']:.2f} s |",
+        f"| fleet AD planned (same messages, planned timelines) | {fli['planned_ad_s']:.2f} s |",
+        f"| fleet AD of the plan (referee, time on the ground included) | {ad_s:.2f} s |",
+        f"| flown vs planned | {100 * fli['gap']:+.2f} % (tolerance ±{100 * fli['tolerance']:g} %) |",
+        f"| **verdict** | **{fli['verdict']}** |",
+    ]
+    for note in fli.get("notes", []):
+        lines += ["", f"Note: {note}."]
+    return lines
+
+
 def _routes_txt(routes: list[list[str]]) -> str:
     return " / ".join(",".join(r) for r in routes)
 
 
-def fleet_section(fl: dict[str, Any]) -> list[str]:
-    """The fleet section of ``run --uavs K``: strategies, AD against K, flights, verdict."""
+def fleet_section(fl: dict[str, Any], plan: dict[str, Any] | None = None) -> list[str]:
+    """The fleet section of ``run --uavs K``: strategies, AD against K, flights, verdict
+    (with sorties: each vehicle's schedule from ``plan``, :func:`plan_section`)."""
     k = fl["uavs"]
     single = fl["single_best"]
     lines = [
@@ -336,6 +384,8 @@ def fleet_section(fl: dict[str, Any]) -> list[str]:
             f"{r['vs_lower_bound']:.2f} | {r['vs_single_best']:.3f} | {r['plan_s']:.1f} |"
         )
     mis, fli = fl["missions"], fl["flights"]
+    if fli.get("kind") == "sorties" and plan is not None:
+        return lines + plan_section(plan, fli, fl["ad_s"])
     span = (
         f"{mis['laps']} laps each"
         if mis.get("laps") is not None

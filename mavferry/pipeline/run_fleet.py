@@ -26,7 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -36,12 +36,23 @@ from mavferry.core.io import check_new_file, dumps_json, path_inside, safe_folde
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import VehicleProfile
-from mavferry.dtn.fleet import FleetPlan, fleet_ad, fleet_lower_bound_s
+from mavferry.dtn.fleet import FleetPlan, fleet_ad, fleet_lower_bound_s, plan_legs_s
+from mavferry.dtn.plan import Plan, plan_of_fleet, simulate_plan
 from mavferry.mission.fleet import DEFAULT_SEPARATION_M, FleetVehicle, compile_fleet
 from mavferry.mission.formats import write_mission
+from mavferry.mission.plan import BatteryFleet, battery_fleet
 from mavferry.pipeline import plots
 from mavferry.pipeline.fleet import FleetValidation, load_fleet, manifest_path, validate_fleet
+from mavferry.pipeline.plan import (
+    PLAN_MANIFEST,
+    PlanFlight,
+    fly_plan,
+    periods_for,
+    plan_files,
+    write_plan,
+)
 from mavferry.pipeline.report import write_report
+from mavferry.pipeline.sorties import BatteryChoice, prepare_battery
 from mavferry.pipeline.train import (
     TrainReport,
     compare,
@@ -67,6 +78,8 @@ MANIFEST = "mission.fleet.json"
 FLEET_MAP = "fleet_map.png"
 #: Laps of the event simulation in each strategy's row.
 SIM_LAPS = 200
+#: Periods of the event simulation in each row of a plan with sorties.
+SIM_PERIODS = 100
 
 
 def mission_names(k: int) -> list[str]:
@@ -100,52 +113,14 @@ def fleet_run_size(scenario: Scenario, uavs: int | None) -> int | None:
     return None if k == 1 else k
 
 
-def fleet_profile(profile: VehicleProfile, battery: str) -> VehicleProfile:
-    """The profile a fleet flies: ``battery="none"`` drops a declared pack (energy ignored,
-    as the single-ferry ``run --battery none``); ``"auto"`` keeps it, and
-    :func:`check_fleet_run` refuses a pack (fleet sorties are not supported yet)."""
-    return dataclasses.replace(profile, battery_mah=None) if battery == "none" else profile
-
-
-def check_fleet_run(
-    scenario: Scenario,
-    k: int,
-    *,
-    kinematics: str,
-    connect: str | None,
-    profile: VehicleProfile,
-    fallback: str | None,
-) -> None:
+def check_fleet_run(scenario: Scenario, k: int, *, fallback: str | None) -> None:
     """One line (exit 2) for what ``run --uavs K`` does not support, before any training."""
     check_fleet_size(scenario, k)
-    if kinematics != "constant":
-        raise MavferryError(
-            f"--uavs {k} --kinematics {kinematics}: fleets are planned and flown under the "
-            "constant-velocity model only (compile/validate --uavs K --kinematics multicopter "
-            "plan and fly multicopter fleets)"
-        )
-    if connect is not None:
-        raise MavferryError(
-            f"--uavs {k}: run --connect takes one autopilot; run flies a fleet on stubs started "
-            "here (validate --uavs K --connect 'URL1;URL2' flies K autopilots)"
-        )
-    if profile.usable_wh is not None:
-        raise MavferryError(
-            f"{scenario.source}: [vehicle] declares a battery: sorties for a fleet (--uavs {k}) "
-            "are not supported yet (pass --battery none to fly the fleet with energy ignored)"
-        )
     if fallback is not None:
         raise MavferryError(
             f"--uavs {k} --fallback: a fleet flies the strategy with the lowest AD; the learned "
             "route is one candidate among them (left out, and said so, when it is not a cycle)"
         )
-
-
-#: Said on every fleet run: ``run`` plans sorties for one ferry only (issue 16 x 17).
-FLEET_ENERGY_NOTE = (
-    "energy ignored: a fleet is planned and flown without a battery (sorties for a fleet "
-    "are not supported yet), as --battery none"
-)
 
 
 def learned_label(algo: str) -> str:
@@ -154,20 +129,73 @@ def learned_label(algo: str) -> str:
 
 
 def _candidates(
-    scenario: Scenario, k: int, best: Route, learned: Route | None, algo: str, seed: int
+    scenario: Scenario,
+    k: int,
+    best: Route,
+    learned: Route | None,
+    algo: str,
+    seed: int,
+    flight: FlightModel,
 ) -> list[tuple[FleetPlan, float]]:
-    """(plan, planning s) of the learned shared route (when given) and every fleet strategy."""
+    """(plan, planning s) of the learned shared route (when given) and every fleet strategy,
+    under ``flight``."""
     out: list[tuple[FleetPlan, float]] = []
     if learned is not None:
-        out.append(
-            (FleetPlan((learned,) * k, even_offsets(learned, scenario, k), learned_label(algo)),
-             0.0)
-        )  # fmt: skip
+        offsets = even_offsets(learned, scenario, k, flight)
+        out.append((FleetPlan((learned,) * k, offsets, learned_label(algo)), 0.0))
     for name in FLEET_STRATEGIES:
         t0 = time.perf_counter()
-        plan = FLEET_STRATEGIES[name](scenario, k, seed=seed, best=best)
+        plan = FLEET_STRATEGIES[name](scenario, k, seed=seed, best=best, flight=flight)
         out.append((plan, time.perf_counter() - t0))
     return out
+
+
+def _battery_rows(
+    scenario: Scenario,
+    k: int,
+    cands: list[tuple[FleetPlan, float]],
+    flight: FlightModel,
+    *,
+    single_best_s: float,
+    seed: int,
+) -> tuple[list[dict[str, Any]], list[BatteryFleet], list[str]]:
+    """Each candidate on one shared route as K vehicles with sorties, staggered
+    (:func:`mavferry.mission.plan.battery_fleet`), scored by the referee on the plan's
+    timelines with the time on the ground; candidates of several routes are no candidates
+    with a pack (said so)."""
+    rows, fleets, notes = [], [], []
+    seen: dict[Route, BatteryFleet] = {}
+    for plan, plan_s in cands:
+        if len({r.canonical() for r in plan.routes}) > 1:
+            notes.append(
+                f"{plan.strategy} is not a candidate with a pack: sorties are planned for K "
+                "vehicles on one shared route (docs/fleet.md)"
+            )
+            continue
+        t0 = time.perf_counter()
+        key = plan.routes[0].canonical()
+        bf = seen.get(key) or battery_fleet(scenario, plan.routes[0], k, flight,
+                                            strategy=plan.strategy)  # fmt: skip
+        seen[key] = bf
+        bf = dataclasses.replace(bf, plan=dataclasses.replace(bf.plan, strategy=plan.strategy))
+        sim = simulate_plan(scenario, bf.plan, periods=SIM_PERIODS, seed=seed)
+        lb = fleet_lower_bound_s(scenario, k)
+        rows.append(
+            {
+                "strategy": plan.strategy,
+                "routes": [list(v.route.nodes) for v in bf.plan.vehicles],
+                "offsets_s": [v.offset_s for v in bf.plan.vehicles],
+                "kinematics": flight.kinematics, "uavs": k, "ad_s": bf.ad.ad_s,
+                "periodic": bf.ad.periodic, "spread_s": bf.ad.spread_s, "sim_ad_s": sim.ad_s,
+                "sim_ci95_s": sim.ci95_s, "lower_bound_s": lb, "vs_lower_bound": bf.ad.ad_s / lb,
+                "vs_single_best": bf.ad.ad_s / single_best_s,
+                "plan_s": plan_s + time.perf_counter() - t0, "sim_laps": SIM_PERIODS,
+                "period_s": bf.plan.period_s, "sorties_per_period": bf.plan.sorties,
+                "airborne_always": bf.plan.airborne_always(),
+            }
+        )  # fmt: skip
+        fleets.append(bf)
+    return rows, fleets, notes
 
 
 def choose(rows: list[dict[str, Any]]) -> tuple[int, str]:
@@ -212,11 +240,14 @@ def per_k_rows(
     seed: int,
     single_best_s: float,
     flown: tuple[int, dict[str, Any], float],
+    flight: FlightModel,
+    battery_route: Route | None = None,
 ) -> list[dict[str, Any]]:
     """The best strategy's AD for each K of :data:`PER_K` (≤ N): planning and the referee only.
     ``flown`` = (K, the chosen row, the s it took to plan every strategy) of the run itself,
     reused for its K. ``plan_s``: planning every candidate (the best-cycle search they start
-    from is the baselines', not counted; nor is the scoring)."""
+    from is the baselines', not counted; nor is the scoring). With a pack
+    (``battery_route``: the flown plan's route), K vehicles with sorties on that route."""
     rows = []
     for k in PER_K:
         if k > scenario.n:
@@ -225,10 +256,20 @@ def per_k_rows(
             row = flown[1]
             plan_doc = {key: row[key] for key in ("strategy", "routes", "offsets_s")}
             ad, plan_s = row["ad_s"], flown[2]
+        elif battery_route is not None:
+            t0 = time.perf_counter()
+            bf = battery_fleet(scenario, battery_route, k, flight, strategy="shared")
+            plan_s, ad = time.perf_counter() - t0, bf.ad.ad_s
+            plan_doc = {
+                "strategy": "shared", "routes": [list(battery_route.nodes)] * k,
+                "offsets_s": [v.offset_s for v in bf.plan.vehicles],
+            }  # fmt: skip
         else:
-            cands = _candidates(scenario, k, best, learned, algo, seed)
+            cands = _candidates(scenario, k, best, learned, algo, seed, flight)
             plan_s = sum(t for _, t in cands)
-            scored = [(fleet_ad(scenario, p).ad_s, q, p) for q, (p, _) in enumerate(cands)]
+            scored = [
+                (fleet_ad(scenario, p, flight=flight).ad_s, q, p) for q, (p, _) in enumerate(cands)
+            ]
             ad, _, plan = min(scored, key=lambda x: (x[0], x[1]))
             plan_doc = plan.to_json()
         lb = fleet_lower_bound_s(scenario, k)
@@ -255,11 +296,12 @@ class FleetRunReport:
     train: TrainReport
     uavs: int
     plan: FleetPlan
-    """The chosen plan (compiled and flown)."""
+    """The chosen strategy's routes and offsets."""
     doc: dict[str, Any]
     """The run document (``report.json``)."""
     vehicles: tuple[FleetVehicle, ...]
-    validation: FleetValidation
+    """The missions of a fleet without a pack (none with sorties: ``flown_plan`` has them)."""
+    validation: FleetValidation | PlanFlight
     out_dir: Path
     report_md: Path
     wall_s: float
@@ -286,18 +328,29 @@ class FleetRunReport:
 
 
 def _mission_laps(
-    scenario: Scenario, plan: FleetPlan, laps: int, end: Literal["rtl", "land"]
+    scenario: Scenario,
+    plan: FleetPlan,
+    laps: int,
+    end: Literal["rtl", "land"],
+    flight: FlightModel,
 ) -> tuple[tuple[FleetVehicle, ...], dict[str, Any]]:
     """The plan compiled with ``laps`` laps per vehicle; when the vehicles' laps differ,
     recompiled for the longest vehicle's mission time so that every vehicle flies as long
     (the hand-over comparison needs them in the air together)."""
-    vehicles = compile_fleet(scenario, plan, laps=laps, end=end, separation_m=DEFAULT_SEPARATION_M)
+    vehicles = compile_fleet(
+        scenario, plan, laps=laps, end=end, separation_m=DEFAULT_SEPARATION_M, flight=flight
+    )
     laps_s = {round(v.compiled.lap_time_s, 6) for v in vehicles}
     if len(laps_s) == 1:
         return vehicles, {"laps": laps, "duration_s": None}
     duration = max(v.compiled.total_time_s for v in vehicles)
     vehicles = compile_fleet(
-        scenario, plan, duration_s=duration, end=end, separation_m=DEFAULT_SEPARATION_M
+        scenario,
+        plan,
+        duration_s=duration,
+        end=end,
+        separation_m=DEFAULT_SEPARATION_M,
+        flight=flight,
     )
     return vehicles, {"laps": None, "duration_s": duration}
 
@@ -315,35 +368,41 @@ def run_fleet(
     speedup: float = 0.0,
     tolerance: float = 0.02,
     flight: FlightModel | None = None,
+    connect: Sequence[str] | None = None,
+    battery: BatteryChoice = "auto",
     scenario_arg: str = "",
     log: Callable[[str], None] = lambda msg: None,
     progress: bool = False,
     force: bool = False,
 ) -> FleetRunReport:
-    """Train, plan every fleet strategy, compile K missions, fly them, report (module
-    docstring). The caller has checked the input (:func:`check_fleet_run`)."""
+    """Train, plan every fleet strategy, compile, fly, report (module docstring), under
+    ``flight`` (default: constant, the scenario's ``[vehicle]``), on stubs or on the K
+    autopilots of ``connect``. With a pack (:func:`mavferry.pipeline.sorties.run_battery`)
+    every vehicle flies its sorties and swaps (:mod:`mavferry.pipeline.plan`)."""
     t0 = time.monotonic()
     sc = scenario
-    model = flight_or_constant(sc, flight)
-    prof = model.profile
-    check_fleet_run(sc, k, kinematics=model.kinematics, connect=None, profile=prof, fallback=None)
-    for name in fleet_run_files(algo, k):
+    check_fleet_run(sc, k, fallback=None)
+    if connect is not None and len(connect) != k:
+        raise MavferryError(f"--connect names {len(connect)} autopilots for --uavs {k}")
+    bat, _, energy = prepare_battery(sc, flight_or_constant(sc, flight), battery, log)
+    model = flight_or_constant(sc, flight).with_profile(bat.profile)
+    sorties = bat.source != "none"
+    for name in output_files(algo) if sorties else fleet_run_files(algo, k):
         check_new_file(out / name, force)
 
-    # 1. learn and score exactly as the single-ferry run does (constant model)
-    log(f"[1/5] training {algo} on {sc.name} (seed {seed})")
+    # 1. learn and score exactly as the single-ferry run does
+    log(f"[1/5] training {algo} on {sc.name} (seed {seed}, {model.kinematics} kinematics)")
     res = run_training(sc, algo, episodes=episodes, seed=seed, progress=progress, flight=model)
     rss = peak_rss_mb()
     rows, _ = compare(sc, algo, res.extraction, seed=seed, laps=400, flight=model, with_greedy=True)
     lb1 = model.lower_bound_s(sc)
     train = TrainReport(
-        sc, algo, seed, "constant", res.extraction, rows, lb1, res.train_s, rss, res
+        sc, algo, seed, model.kinematics, res.extraction, rows, lb1, res.train_s, rss, res
     )
     save_outputs(out, train, scenario_arg=scenario_arg or sc.source)
-    single = min((r for r in rows if math.isfinite(r["ad_s"])), key=lambda r: r["ad_s"])
+    single = _single_best(sc, rows, model, sorties)
     best = Route(tuple(next(r for r in rows if r["name"] == "best-cycle")["route"]))
-    notes: list[str] = [FLEET_ENERGY_NOTE]
-    log(f"note: {FLEET_ENERGY_NOTE}")
+    notes: list[str] = []
     warning = train.warning()
     learned: Route | None = train.route
     if warning is not None:
@@ -354,26 +413,115 @@ def run_fleet(
         learned = None
 
     # 2. plan every strategy for K, choose by the fleet referee
-    log(f"[2/5] planning {k} ferries: every fleet strategy, scored by the fleet referee")
-    cands = _candidates(sc, k, best, learned, algo, seed)
-    strategy_rows = []
-    for plan, plan_s in cands:
-        row = fleet_row(sc, plan, single_best_s=single["ad_s"], seed=seed, laps=SIM_LAPS,
-                        plan_s=plan_s)  # fmt: skip
-        strategy_rows.append(row | {"learned": plan.strategy == learned_label(algo)})
+    what = "with sorties and swaps" if sorties else "every fleet strategy"
+    log(f"[2/5] planning {k} ferries ({what}), scored by the fleet referee")
+    cands = _candidates(sc, k, best, learned, algo, seed, model)
+    fleets: list[BatteryFleet] = []
+    if sorties:
+        strategy_rows, fleets, skipped = _battery_rows(
+            sc, k, cands, model, single_best_s=single["ad_s"], seed=seed
+        )
+        notes += skipped
+        plans = [c for c, _ in cands if len({r.canonical() for r in c.routes}) == 1]
+    else:
+        strategy_rows = [
+            fleet_row(sc, c, single_best_s=single["ad_s"], seed=seed, laps=SIM_LAPS,
+                      plan_s=plan_s, flight=model)
+            for c, plan_s in cands
+        ]  # fmt: skip
+        plans = [c for c, _ in cands]
+    strategy_rows = [r | {"learned": r["strategy"] == learned_label(algo)} for r in strategy_rows]
     pick, why = choose(strategy_rows)
     strategy_rows = [r | {"chosen": p == pick} for p, r in enumerate(strategy_rows)]
-    plan = cands[pick][0]
-    chosen = strategy_rows[pick]
+    plan, chosen = plans[pick], strategy_rows[pick]
     log(f"        chosen: {plan.strategy}, {why}")
     per_k = per_k_rows(
         sc, best, learned, algo=algo, seed=seed, single_best_s=single["ad_s"],
-        flown=(k, chosen, sum(t for _, t in cands)),
+        flown=(k, chosen, sum(t for _, t in cands)), flight=model,
+        battery_route=plan.routes[0] if sorties else None,
     )  # fmt: skip
+    val: FleetValidation | PlanFlight
+    if sorties:
+        flown_doc, the_plan, val, vehicles = _fly_battery(
+            sc, out, fleets[pick], model, bat.profile, laps=laps, connect=connect,
+            speedup=speedup, seed=seed, tolerance=tolerance, force=force, log=log,
+        )  # fmt: skip
+    else:
+        flown_doc, the_plan, val, vehicles = _fly_missions(
+            sc, out, plan, chosen, model, laps=laps, end=end, connect=connect,
+            speedup=speedup, seed=seed, tolerance=tolerance, log=log,
+        )  # fmt: skip
 
-    # 3. compile K missions and the manifest
+    # 5. report
+    log("[5/5] writing the report")
+    exch = exchange_nodes(plan)
+    plots.fleet_map(
+        sc, plan.routes, plan.offsets_s, plan.strategy, out / FLEET_MAP, exchange=exch,
+        title=f"{sc.name}: {k} ferries, {plan.strategy} (fleet AD {chosen['ad_s']:.1f} s)",
+    )  # fmt: skip
+    plots.ad_bars(rows, lb1, out / "ad_vs_baselines.png",
+                  title=f"{sc.name}: average delay by planner (one ferry)")  # fmt: skip
+    fleet_doc = {
+        "uavs": k, **plan.to_json(), "offsets_s": chosen["offsets_s"], "ad_s": chosen["ad_s"],
+        "lower_bound_s": fleet_lower_bound_s(sc, k), "chosen_because": why,
+        "single_best": {"planner": single["name"], "ad_s": single["ad_s"],
+                        "route": single["route"], "with_swaps": sorties},
+        "exchange_nodes": exch, "strategies": strategy_rows, "per_k": per_k,
+        **flown_doc, "map": FLEET_MAP, "notes": notes + list(the_plan.notes),
+    }  # fmt: skip
+    doc = {
+        "scenario": {
+            "name": sc.name, "file": sc.source, "nodes": sc.n, "speed_m_s": sc.uav.speed_m_s,
+            "altitude_m": sc.uav.altitude_m, "hover_s": sc.uav.hover_s, "total_rate": sc.total_rate,
+        },
+        "train": train.to_json(),
+        "kinematics": model.kinematics,
+        "battery_source": bat.source,
+        "energy": energy,
+        "routes": rows,
+        "lower_bound_s": lb1,
+        "plan": the_plan.to_json(),
+        "fleet": fleet_doc,
+        "verdict": val.verdict,
+        "out_dir": str(out),
+        "wall_s": time.monotonic() - t0,
+    }  # fmt: skip
+    md, _ = write_report(out, doc)
+    return FleetRunReport(sc, train, k, plan, doc, vehicles, val, out, md, time.monotonic() - t0)
+
+
+def _single_best(
+    scenario: Scenario, rows: list[dict[str, Any]], flight: FlightModel, sorties: bool
+) -> dict[str, Any]:
+    """The best single-ferry row; with a pack its AD is the one with the swaps (the ferry
+    lands too), so that ``vs_single_best`` compares like with like."""
+    single = min((r for r in rows if math.isfinite(r["ad_s"])), key=lambda r: r["ad_s"])
+    if not sorties:
+        return single
+    route = Route(tuple(single["route"]))
+    one = battery_fleet(scenario, route, 1, flight, strategy=single["name"])
+    return single | {"ad_s": one.ad.ad_s, "ad_without_swaps_s": single["ad_s"]}
+
+
+def _fly_missions(
+    sc: Scenario,
+    out: Path,
+    plan: FleetPlan,
+    chosen: dict[str, Any],
+    model: FlightModel,
+    *,
+    laps: int,
+    end: Literal["rtl", "land"],
+    connect: Sequence[str] | None,
+    speedup: float,
+    seed: int,
+    tolerance: float,
+    log: Callable[[str], None],
+) -> tuple[dict[str, Any], Plan, FleetValidation, tuple[FleetVehicle, ...]]:
+    """Steps 3-4 without a pack: K missions and their manifest, flown together."""
+    k = plan.k
     log(f"[3/5] compiling {k} missions ({plan.strategy})")
-    vehicles, span = _mission_laps(sc, plan, laps, end)
+    vehicles, span = _mission_laps(sc, plan, laps, end, model)
     names = mission_names(k)
     for v, name in zip(vehicles, names, strict=True):
         write_mission(v.compiled, out / name, force=True)
@@ -381,6 +529,7 @@ def run_fleet(
         "scenario": sc.name,
         **plan.to_json(),
         "ad_s": chosen["ad_s"],
+        "kinematics": model.kinematics,
         "separation_m": DEFAULT_SEPARATION_M,
         "vehicles": [
             {
@@ -395,65 +544,59 @@ def run_fleet(
     man_file = manifest_path(out / "mission.waypoints")
     assert man_file.name == MANIFEST
     man_file.write_text(dumps_json(manifest, indent=2) + "\n")
-
-    # 4. fly the files as written, one stub per vehicle
-    log(f"[4/5] flying the {k} missions on sitl-stub (one per vehicle) and replaying the traffic")
+    where = "sitl-stub (one per vehicle)" if connect is None else "the K autopilots given"
+    log(f"[4/5] flying the {k} missions on {where} and replaying the traffic")
     specs = load_fleet(man_file, sc, k)
-    val = validate_fleet(sc, specs, speedup=speedup, seed=seed, tolerance=tolerance)
+    val = validate_fleet(sc, specs, connect=connect, speedup=speedup, seed=seed,
+                         tolerance=tolerance, flight=model)  # fmt: skip
     log(f"        {val.verdict}: flown {val.flown.ad_s:.2f} s vs planned {val.planned.ad_s:.2f} s")
-
-    # 5. report
-    log("[5/5] writing the report")
-    exch = exchange_nodes(plan)
-    plots.fleet_map(
-        sc, plan.routes, plan.offsets_s, plan.strategy, out / FLEET_MAP, exchange=exch,
-        title=f"{sc.name}: {k} ferries, {plan.strategy} (fleet AD {chosen['ad_s']:.1f} s)",
-    )  # fmt: skip
-    plots.ad_bars(rows, lb1, out / "ad_vs_baselines.png",
-                  title=f"{sc.name}: average delay by planner (one ferry)")  # fmt: skip
-    fleet_doc = {
-        "uavs": k,
-        **plan.to_json(),
-        "ad_s": chosen["ad_s"],
-        "lower_bound_s": fleet_lower_bound_s(sc, k),
-        "chosen_because": why,
-        "single_best": {
-            "planner": single["name"],
-            "ad_s": single["ad_s"],
-            "route": single["route"],
-        },
-        "exchange_nodes": exch,
-        "strategies": strategy_rows,
-        "per_k": per_k,
-        "missions": {
-            "manifest": MANIFEST,
-            "files": names,
-            "separation_m": DEFAULT_SEPARATION_M,
-            **span,
-            "vehicles": manifest["vehicles"],
-        },
-        "flights": val.to_json(),
-        "map": FLEET_MAP,
-        "notes": notes,
-    }
+    the_plan = plan_of_fleet(sc, plan, plan_legs_s(sc, plan, model), model.kinematics)
     doc = {
-        "scenario": {
-            "name": sc.name, "file": sc.source, "nodes": sc.n, "speed_m_s": sc.uav.speed_m_s,
-            "altitude_m": sc.uav.altitude_m, "hover_s": sc.uav.hover_s, "total_rate": sc.total_rate,
-        },
-        "train": train.to_json(),
-        "kinematics": "constant",
-        "battery_source": "none",
-        "energy": {"energy": "ignored", "why": FLEET_ENERGY_NOTE},
-        "routes": rows,
-        "lower_bound_s": lb1,
-        "fleet": fleet_doc,
-        "verdict": val.verdict,
-        "out_dir": str(out),
-        "wall_s": time.monotonic() - t0,
+        "missions": {"manifest": MANIFEST, "files": names, "separation_m": DEFAULT_SEPARATION_M,
+                     **span, "vehicles": manifest["vehicles"]},
+        "flights": val.to_json(),
     }  # fmt: skip
-    md, _ = write_report(out, doc)
-    return FleetRunReport(sc, train, k, plan, doc, vehicles, val, out, md, time.monotonic() - t0)
+    return doc, the_plan, val, vehicles
+
+
+def _fly_battery(
+    sc: Scenario,
+    out: Path,
+    fleet: BatteryFleet,
+    model: FlightModel,
+    profile: VehicleProfile,
+    *,
+    laps: int,
+    connect: Sequence[str] | None,
+    speedup: float,
+    seed: int,
+    tolerance: float,
+    force: bool,
+    log: Callable[[str], None],
+) -> tuple[dict[str, Any], Plan, PlanFlight, tuple[FleetVehicle, ...]]:
+    """Steps 3-4 with a pack: every vehicle's sorties of one period and ``plan.json``; each
+    vehicle's sorties flown ``periods`` periods (:func:`mavferry.pipeline.plan.fly_plan`)."""
+    plan = fleet.plan
+    log(
+        f"[3/5] writing {plan.sorties} sorties of one {plan.period_s:.1f} s period "
+        f"({', '.join(f'vehicle {v.vehicle} from {v.offset_s:.1f} s' for v in plan.vehicles)}) "
+        f"and {PLAN_MANIFEST}"
+    )
+    named = write_plan(out, fleet, profile, force=force)
+    periods = periods_for(named, laps)
+    log(f"[4/5] flying {periods} periods of every vehicle's sorties and replaying the traffic")
+    val = fly_plan(
+        sc, named, [tuple(s.compiled.mission for s in v) for v in fleet.sorties], model,
+        periods=periods, connect=connect, speedup=speedup, seed=seed, tolerance=tolerance,
+        log=log,
+    )  # fmt: skip
+    log(f"        {val.verdict}: flown {val.flown.ad_s:.2f} s vs planned {val.planned.ad_s:.2f} s")
+    doc = {
+        "missions": {"manifest": PLAN_MANIFEST, "files": plan_files(named)[:-1],
+                     "separation_m": DEFAULT_SEPARATION_M, "periods": periods},
+        "flights": val.to_json() | {"kind": "sorties"},
+    }  # fmt: skip
+    return doc, named, val, ()
 
 
 __all__ = [

@@ -61,13 +61,13 @@ from mavferry.pipeline.validate import (
 from mavferry.timing.cycles import analytic_ad_cycle
 from mavferry.timing.flight import FlightModel, flight_or_constant
 
-#: The pack ``run`` plans with when the scenario's vehicle declares none: the ArduCopter
-#: SITL quad's (issue 16), at :data:`~mavferry.core.vehicle.SITL_BATTERY_V`.
+#: The pack ``run --battery default`` plans with: the ArduCopter SITL quad's (issue 16), at
+#: :data:`~mavferry.core.vehicle.SITL_BATTERY_V`.
 DEFAULT_PACK_MAH = 5000.0
 #: Cruise speeds the power model's fit covers (issue 16: the SITL quad from 5 to 15 m/s).
 POWER_FIT_M_S = (5.0, 15.0)
 
-BatteryChoice = Literal["auto", "none"]
+BatteryChoice = Literal["auto", "default", "none"]
 BatterySource = Literal["scenario", "default", "none"]
 
 
@@ -77,8 +77,8 @@ class RunBattery:
 
     source: BatterySource
     """``scenario``: its ``[vehicle]`` (or ``--vehicle FILE``) declares ``battery_mah``;
-    ``default``: it declares none and :data:`DEFAULT_PACK_MAH` is used; ``none``:
-    ``--battery none``, one mission, energy ignored."""
+    ``default``: ``--battery default``, the SITL quad's :data:`DEFAULT_PACK_MAH`; ``none``: no
+    pack declared (or ``--battery none``): energy ignored, no sorties."""
     profile: VehicleProfile
     """The profile to plan with: a pack, except for ``none`` (``battery_mah`` None)."""
     line: str
@@ -86,28 +86,41 @@ class RunBattery:
 
 
 def run_battery(profile: VehicleProfile, choice: BatteryChoice = "auto") -> RunBattery:
-    """The pack ``run`` plans sorties with: the profile's, else the SITL quad's default pack
-    (said so); ``choice="none"`` opts out (one mission, energy ignored)."""
+    """The one place the pack of a run is resolved (single ferry and fleet alike).
+
+    ``auto``: the profile's pack when it declares one (``[vehicle] battery_mah``, or a
+    ``--vehicle FILE``), else none: a bundled scenario runs as shipped, without energy,
+    and says so. ``default``: the SITL quad's :data:`DEFAULT_PACK_MAH` pack (replacing a
+    declared one, said so). ``none``: energy ignored even when a pack is declared."""
+    bare = dataclasses.replace(profile, battery_mah=None)
     if choice == "none":
         return RunBattery(
-            "none",
-            dataclasses.replace(profile, battery_mah=None),
-            "battery: --battery none: one mission, energy ignored (no sorties, no reserve check)",
+            "none", bare,
+            "battery: --battery none: energy ignored (no sorties, no reserve check)",
+        )  # fmt: skip
+    if choice == "default":
+        p = dataclasses.replace(profile, battery_mah=DEFAULT_PACK_MAH, battery_v=SITL_BATTERY_V)
+        was = (
+            ""
+            if profile.battery_mah is None
+            else f" (replacing the scenario's {pack_words(profile)})"
         )
+        return RunBattery(
+            "default", p,
+            f"battery: --battery default: the SITL quad's {pack_words(p)}{was}, "
+            f"{p.downtime_words}",
+        )  # fmt: skip
     if profile.battery_mah is not None:
         return RunBattery(
             "scenario",
             profile,
             f"battery: the scenario's {pack_words(profile)}, {profile.downtime_words}",
         )
-    p = dataclasses.replace(profile, battery_mah=DEFAULT_PACK_MAH, battery_v=SITL_BATTERY_V)
     return RunBattery(
-        "default",
-        p,
-        f"battery: not declared by the scenario; planning with the default "
-        f"{DEFAULT_PACK_MAH:g} mAh {SITL_BATTERY_V:g} V pack (SITL quad), {p.reserve_pct:g} % "
-        f"reserve, {p.downtime_words} - declare [vehicle] battery_mah or pass --battery none",
-    )
+        "none", bare,
+        "battery: none declared by the scenario: flying without energy (no sorties); "
+        f"--battery default plans the SITL quad's {DEFAULT_PACK_MAH:g} mAh pack",
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -225,6 +238,9 @@ class SortieFlight:
     """Planned completion of its first visit on the plan's clock (s)."""
     touchdown_s: float
     """Planned touchdown on the plan's clock (s)."""
+    flown: tuple[Visit, ...] = ()
+    """Its flown visits on the plan's clock (its first visit at the planned time: the vehicle
+    flies the legs, the time on the ground is the plan's)."""
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready."""
@@ -463,9 +479,11 @@ def fly_sorties(
                 )
             t0 = reached[0][1]
             first = start + s.visit_done_s[0]
-            for seq, t in reached:
-                node = mission.items[seq].node_id or ""
-                flown.append(Visit(sc.index(node), first + (t - t0)))
+            mine = [
+                Visit(sc.index(mission.items[seq].node_id or ""), first + (t - t0))
+                for seq, t in reached
+            ]
+            flown += mine
             flights.append(
                 SortieFlight(
                     s.number,
@@ -477,6 +495,7 @@ def fly_sorties(
                     s.reserve_pct_left,
                     first,
                     start + s.touchdown_s,
+                    tuple(mine),
                 )
             )
     nodes = [v.node for v in plan_tl]

@@ -1,0 +1,412 @@
+"""Fly a :class:`~mavferry.dtn.plan.Plan` with sorties: K vehicles, each its sorties and swaps.
+
+- :func:`write_plan` compiles nothing new: it writes every vehicle's sorties of one
+  period (``v1-s01.waypoints`` … in flying order) and **one manifest**, ``plan.json``:
+  the plan (:meth:`~mavferry.dtn.plan.Plan.to_json`: offsets, period, every vehicle's
+  visit timeline and sorties, the referee's AD) and the pack it was planned with.
+- :func:`load_plan` reads a manifest back; each sortie's planned visits come from its
+  own file's items (the plan is the files'), its downtime from the manifest.
+- :func:`fly_plan` flies ``periods`` periods of every vehicle's sorties, each vehicle on
+  its own autopilot (a stub started here, or the URL given for it), one vehicle after
+  the other: a vehicle's flight does not depend on the others', so its timeline is the
+  same flown alone or together. Each sortie's flown visits are placed on the plan's
+  clock at its planned first visit (the vehicle flies the legs; the time on the ground,
+  swaps included, is the plan's, as for one ferry: :mod:`mavferry.pipeline.sorties`),
+  shifted by the vehicle's offset. The same seeded messages are then replayed on the
+  planned and on the flown fleet timeline with hand-overs
+  (:func:`mavferry.dtn.fleet.replay_fleet`), over the window where every vehicle is on
+  its schedule less one period for the last deliveries; PASS when the flown AD is within
+  ``tolerance`` of the planned one and every sortie of every vehicle flew all its visits.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mavferry.core.errors import MavferryError
+from mavferry.core.io import check_new_file, dumps_json, read_user_json
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
+from mavferry.core.vehicle import VehicleProfile
+from mavferry.dtn.fleet import FleetSimResult, replay_fleet
+from mavferry.dtn.plan import Plan, SortieSlot, VehiclePlan, plan_ad
+from mavferry.mission.formats import read_mission, write_mission
+from mavferry.mission.items import Mission
+from mavferry.mission.plan import BatteryFleet
+from mavferry.pipeline.sorties import (
+    SortieFlight,
+    SortieSpec,
+    fly_sorties,
+    planned_timeline,
+    specs_of_files,
+)
+from mavferry.pipeline.validate import ValidationResult
+from mavferry.timing.flight import FlightModel, flight_model
+
+#: The manifest of a plan (``validate --plan``).
+PLAN_MANIFEST = "plan.json"
+#: Pack fields a manifest records (the plan's own pack, replayed by ``validate --plan``).
+PACK_FIELDS = ("battery_mah", "battery_v", "reserve_pct", "swap_s", "charge_w")
+
+
+def sortie_file(vehicle: int, number: int) -> str:
+    """The file of vehicle ``vehicle``'s sortie ``number`` of a period (the one naming rule)."""
+    return f"v{vehicle}-s{number:02d}.waypoints"
+
+
+def plan_files(plan: Plan) -> list[str]:
+    """Every sortie file of ``plan`` and the manifest."""
+    return [
+        *(sortie_file(v.vehicle, s.number) for v in plan.vehicles for s in v.sorties),
+        PLAN_MANIFEST,
+    ]
+
+
+def write_plan(
+    out: Path, fleet: BatteryFleet, profile: VehicleProfile, *, force: bool = False
+) -> Plan:
+    """The sortie files and ``plan.json`` into ``out`` (module docstring); the plan returned
+    names its files. Nothing is overwritten without ``force``."""
+    plan = fleet.plan
+    for name in plan_files(plan):
+        check_new_file(out / name, force)
+    out.mkdir(parents=True, exist_ok=True)
+    vehicles = []
+    for v, sorties in zip(plan.vehicles, fleet.sorties, strict=True):
+        slots = []
+        for slot, s in zip(v.sorties, sorties, strict=True):
+            name = sortie_file(v.vehicle, slot.number)
+            write_mission(s.compiled, out / name, force=True)
+            slots.append(dataclasses.replace(slot, mission=name))
+        vehicles.append(dataclasses.replace(v, sorties=tuple(slots)))
+    named = dataclasses.replace(plan, vehicles=tuple(vehicles))
+    doc = {
+        **named.to_json(),
+        "ad_s": fleet.ad.ad_s,
+        "periodic": fleet.ad.periodic,
+        "pack": {f: getattr(profile, f) for f in PACK_FIELDS},
+    }
+    (out / PLAN_MANIFEST).write_text(dumps_json(doc, indent=2) + "\n")
+    return named
+
+
+def _field(doc: dict[str, Any], key: str, kind: type | tuple[type, ...], where: str) -> Any:
+    """``doc[key]`` when it is a ``kind`` (a bool is no number), else one line naming it."""
+    value = doc.get(key)
+    if not isinstance(value, kind) or isinstance(value, bool):
+        name = kind.__name__ if isinstance(kind, type) else "number"
+        raise MavferryError(f"{where}: {key} must be a {name}")
+    return value
+
+
+@dataclass(frozen=True)
+class LoadedPlan:
+    """A manifest read back: the plan (its visits from the files' items) and the missions."""
+
+    plan: Plan
+    missions: tuple[tuple[Mission, ...], ...]
+    """Per vehicle, its sorties' missions in flying order."""
+    manifest_ad_s: float
+    flight: FlightModel
+
+
+def load_plan(
+    path: Path, scenario: Scenario, *, kinematics: str | None = None, radius_m: float = 30.0
+) -> LoadedPlan:
+    """Read ``plan.json`` and its sortie files (module docstring); one clear line naming the
+    file and field for bad input. ``kinematics`` None: the manifest's."""
+    doc = read_user_json(path, "plan manifest")
+    where = str(path)
+    if not isinstance(doc, dict):
+        raise MavferryError(f"{where}: a plan manifest is a JSON object")
+    pack = _field(doc, "pack", dict, where)
+    unknown = set(pack) - set(PACK_FIELDS)
+    if unknown:
+        raise MavferryError(f"{where}: pack.{sorted(unknown)[0]} is not a pack field")
+    try:
+        profile = dataclasses.replace(scenario.vehicle, **pack)
+    except TypeError as exc:
+        raise MavferryError(f"{where}: pack: {exc}") from None
+    kin = kinematics or _field(doc, "kinematics", str, where)
+    try:
+        flight = flight_model(kin, profile)
+    except ValueError as exc:
+        raise MavferryError(f"{where}: {exc}") from None
+    vehicles, missions = [], []
+    for q, vd in enumerate(_field(doc, "vehicles", list, where)):
+        at = f"{where}: vehicles[{q}]"
+        if not isinstance(vd, dict):
+            raise MavferryError(f"{at} must be an object")
+        alt = float(_field(vd, "altitude_m", (int, float), at))
+        sc_v = dataclasses.replace(scenario, uav=dataclasses.replace(scenario.uav, altitude_m=alt))
+        entries = _field(vd, "sorties", list, at)
+        if not entries:
+            raise MavferryError(f"{at}.sorties: a vehicle of a plan flies at least one sortie")
+        files = []
+        for j, sd in enumerate(entries):
+            if not isinstance(sd, dict):
+                raise MavferryError(f"{at}.sorties[{j}] must be an object")
+            files.append(
+                (path.parent / _field(sd, "mission", str, f"{at}.sorties[{j}]"),
+                 float(_field(sd, "downtime_s", (int, float), f"{at}.sorties[{j}]")))
+            )  # fmt: skip
+        read = [(read_mission(p), str(p)) for p, _ in files]
+        specs = specs_of_files(sc_v, read, flight=flight, radius_m=radius_m)
+        specs = [
+            dataclasses.replace(s, downtime_s=d) for s, (_, d) in zip(specs, files, strict=True)
+        ]
+        vehicles.append(
+            vehicle_of_specs(
+                int(_field(vd, "vehicle", int, at)), specs,
+                Route(tuple(_field(vd, "route", list, at))),
+                offset_s=float(_field(vd, "offset_s", (int, float), at)),
+                sysid=int(_field(vd, "sysid", int, at)), altitude_m=alt,
+            )
+        )  # fmt: skip
+        missions.append(tuple(s.mission for s in specs))
+    periods = {round(v.period_s, 6) for v in vehicles}
+    notes = () if len(periods) == 1 else ("the vehicles' periods differ: not a locked plan",)
+    plan = Plan(scenario.name, tuple(vehicles), str(doc.get("strategy", "given")), kin, notes)
+    return LoadedPlan(
+        plan, tuple(missions), float(_field(doc, "ad_s", (int, float), where)), flight
+    )
+
+
+def vehicle_of_specs(
+    vehicle: int,
+    specs: Sequence[SortieSpec],
+    route: Route,
+    *,
+    offset_s: float,
+    sysid: int,
+    altitude_m: float | None,
+) -> VehiclePlan:
+    """A vehicle's period from its sorties to fly (each followed by its downtime)."""
+    visits, starts = planned_timeline_ids(specs)
+    slots = tuple(
+        SortieSlot(k + 1, starts[k], s.nodes, s.visit_done_s, s.touchdown_s, s.downtime_s,
+                   s.energy_wh, mission=Path(s.where).name)
+        for k, s in enumerate(specs)
+    )  # fmt: skip
+    period = starts[-1] + specs[-1].touchdown_s + specs[-1].downtime_s
+    return VehiclePlan(
+        vehicle, route, tuple(visits), period, offset_s, sysid=sysid, altitude_m=altitude_m,
+        sorties=slots,
+    )  # fmt: skip
+
+
+def planned_timeline_ids(
+    specs: Sequence[SortieSpec],
+) -> tuple[list[tuple[float, str]], list[float]]:
+    """(t_s, node id) of every planned visit of ``specs`` flown back to back, and their take-offs."""
+    out: list[tuple[float, str]] = []
+    starts: list[float] = []
+    t = 0.0
+    for s in specs:
+        starts.append(t)
+        out += [(t + d, n) for n, d in zip(s.nodes, s.visit_done_s, strict=True)]
+        t += s.touchdown_s + s.downtime_s
+    return out, starts
+
+
+@dataclass(frozen=True)
+class VehicleFlight:
+    """One vehicle's sorties flown."""
+
+    vehicle: int
+    validation: ValidationResult
+    """Its own flights against its own plan (one ferry's replay across its swaps)."""
+    flights: tuple[SortieFlight, ...]
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready."""
+        v = self.validation
+        return {
+            "vehicle": self.vehicle,
+            "autopilot": v.autopilot,
+            "sorties_flown": len(self.flights),
+            "visits_planned": sum(f.visits_planned for f in self.flights),
+            "visits_flown": sum(f.visits_flown for f in self.flights),
+            "planned_ad_s": v.planned_ad_s,
+            "flown_ad_s": v.flown_ad_s,
+            "gap": v.gap,
+            "flights": [f.to_json() for f in self.flights],
+        }
+
+
+@dataclass(frozen=True)
+class PlanFlight:
+    """A plan flown: the fleet replay on the planned and the flown timelines."""
+
+    plan: Plan
+    referee_ad_s: float
+    """The referee's exact AD of the plan (the time on the ground included)."""
+    planned: FleetSimResult
+    flown: FleetSimResult
+    window_s: tuple[float, float]
+    periods: int
+    tolerance: float
+    vehicles: tuple[VehicleFlight, ...]
+    wall_s: float
+    notes: tuple[str, ...] = ()
+
+    @property
+    def gap(self) -> float:
+        """Flown vs planned replayed AD, relative."""
+        return self.flown.ad_s / self.planned.ad_s - 1.0
+
+    @property
+    def passed(self) -> bool:
+        """Every sortie flew all its visits and the flown AD is within tolerance."""
+        complete = all(f.visits_flown == f.visits_planned for v in self.vehicles for f in v.flights)
+        return complete and abs(self.gap) <= self.tolerance
+
+    @property
+    def verdict(self) -> str:
+        """PASS or FAIL."""
+        return "PASS" if self.passed else "FAIL"
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready."""
+        return {
+            "verdict": self.verdict,
+            "referee_ad_s": self.referee_ad_s,
+            "planned_ad_s": self.planned.ad_s,
+            "flown_ad_s": self.flown.ad_s,
+            "flown_ci95_s": self.flown.ci95_s,
+            "gap": self.gap,
+            "tolerance": self.tolerance,
+            "window_s": list(self.window_s),
+            "periods_flown": self.periods,
+            "messages": self.planned.messages,
+            "delivered_planned": self.planned.delivered,
+            "delivered_flown": self.flown.delivered,
+            "vehicles": [v.to_json() for v in self.vehicles],
+            "wall_s": self.wall_s,
+            "notes": list(self.notes),
+        }
+
+
+def fly_plan(
+    scenario: Scenario,
+    plan: Plan,
+    missions: Sequence[Sequence[Mission]],
+    flight: FlightModel,
+    *,
+    periods: int = 3,
+    connect: Sequence[str] | None = None,
+    speedup: float = 0.0,
+    seed: int = 0,
+    tolerance: float = 0.02,
+    connect_timeout_s: float = 15.0,
+    on_visit: Callable[[str, int, float], None] | None = None,
+    log: Callable[[str], None] = lambda msg: None,
+) -> PlanFlight:
+    """Fly ``periods`` periods of every vehicle's sorties and compare (module docstring)."""
+    t_wall = time.monotonic()
+    if periods < 3:
+        raise MavferryError(f"periods = {periods}: a plan is compared over at least 3 periods")
+    if connect is not None and len(connect) != plan.k:
+        raise MavferryError(f"--connect names {len(connect)} autopilots for {plan.k} vehicles")
+    p = plan.period_s
+    plan_f: list[int] = []
+    plan_n: list[int] = []
+    plan_t: list[float] = []
+    fly_f: list[int] = []
+    fly_n: list[int] = []
+    fly_t: list[float] = []
+    bounds = []
+    results = []
+    for f, (v, ms) in enumerate(zip(plan.vehicles, missions, strict=True)):
+        alt = v.altitude_m if v.altitude_m is not None else scenario.uav.altitude_m
+        sc_v = dataclasses.replace(scenario, uav=dataclasses.replace(scenario.uav, altitude_m=alt))
+        specs = [
+            SortieSpec(
+                r * len(v.sorties) + s.number, s.mission or f"vehicle {v.vehicle} sortie {s.number}",
+                ms[s.number - 1], s.nodes, s.visit_done_s, s.touchdown_s, s.energy_wh,
+                _reserve(flight.profile, s.energy_wh), s.downtime_s,
+            )
+            for r in range(periods)
+            for s in v.sorties
+        ]  # fmt: skip
+        url = None if connect is None else connect[f]
+        log(
+            f"        vehicle {v.vehicle}: {len(specs)} sorties ({periods} periods) on "
+            f"{'sitl-stub' if url is None else url}"
+        )
+        val, flights = fly_sorties(
+            sc_v, specs, connect=url, speedup=speedup, seed=seed, tolerance=tolerance,
+            flight=flight, connect_timeout_s=connect_timeout_s, on_visit=on_visit,
+        )  # fmt: skip
+        results.append(VehicleFlight(v.vehicle, val, flights))
+        planned, _ = planned_timeline(sc_v, specs)
+        for vis in planned:
+            plan_f.append(f)
+            plan_n.append(vis.node)
+            plan_t.append(v.offset_s + vis.time_s)
+        for fl in flights:
+            for vis in fl.flown:
+                fly_f.append(f)
+                fly_n.append(vis.node)
+                fly_t.append(v.offset_s + vis.time_s)
+        bounds.append((v.offset_s + planned[0].time_s, v.offset_s + planned[-1].time_s))
+    start = max(b[0] for b in bounds)
+    end = min(b[1] for b in bounds) - p
+    if not end > start:
+        raise MavferryError(
+            f"the vehicles' schedules overlap too little to compare the plan ({periods} periods)"
+        )
+
+    def rep(fs: list[int], ns: list[int], ts: list[float]) -> FleetSimResult:
+        return replay_fleet(
+            np.array(fs, dtype=np.intp), np.array(ns, dtype=np.intp), np.array(ts),
+            scenario.rate_matrix, start_s=start, end_s=end, rng=np.random.default_rng(seed),
+            k=plan.k,
+        )  # fmt: skip
+
+    notes = [
+        f"{plan.k} vehicles, each flown on its own autopilot one after the other; their "
+        "timelines are joined on the plan's clock (offsets), the hand-overs replayed on the "
+        "joined timeline; the time on the ground is the plan's"
+    ]
+    return PlanFlight(
+        plan, plan_ad(scenario, plan).ad_s, rep(plan_f, plan_n, plan_t),
+        rep(fly_f, fly_n, fly_t), (start, end), periods, tolerance, tuple(results),
+        time.monotonic() - t_wall, tuple(notes),
+    )  # fmt: skip
+
+
+def _reserve(profile: VehicleProfile, energy_wh: float) -> float | None:
+    cap = profile.capacity_wh
+    return None if cap is None else 100.0 * (1.0 - energy_wh / cap)
+
+
+def periods_for(plan: Plan, laps: int) -> int:
+    """Periods that fly at least ``laps`` laps of every vehicle's route (at least 3)."""
+    per = min(
+        sum(len(s.nodes) for s in v.sorties) / len(v.route) for v in plan.vehicles if v.sorties
+    )
+    return max(3, math.ceil(laps / per))
+
+
+__all__ = [
+    "PLAN_MANIFEST",
+    "LoadedPlan",
+    "PlanFlight",
+    "VehicleFlight",
+    "fly_plan",
+    "load_plan",
+    "periods_for",
+    "plan_files",
+    "sortie_file",
+    "vehicle_of_specs",
+    "write_plan",
+]

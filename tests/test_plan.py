@@ -1,0 +1,146 @@
+"""Plans (issue 22): K vehicles with sorties and swaps, scored exactly, flown, re-read.
+
+The fleet-with-battery plan is re-scored here by an independent computation over the
+timelines that report.json carries (a forward earliest-arrival scan per message on a
+grid of generation times), not by the referee."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import pytest
+
+from mavferry.core.errors import MavferryError
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario, resolve_scenario
+from mavferry.dtn.plan import plan_ad, simulate_plan
+from mavferry.mission.plan import battery_fleet
+from mavferry.mission.sorties import plan_sorties
+from mavferry.pipeline.plan import PLAN_MANIFEST, fly_plan, load_plan, write_plan
+from mavferry.timing.flight import scenario_flight
+
+ROUTE = Route.parse("A,B,C,D,C,B")
+#: run network1-quad --kinematics multicopter: the single quadcopter's AD with swaps (flown).
+SINGLE_QUAD_AD_S = 364.7
+
+
+@pytest.fixture(scope="module")
+def quad() -> Scenario:
+    return resolve_scenario("network1-quad")
+
+
+@pytest.fixture(scope="module")
+def two(quad):
+    return battery_fleet(quad, ROUTE, 2, scenario_flight(quad, "multicopter"), strategy="shared")
+
+
+def independent_ad(scenario: Scenario, plan_doc: dict, grid: int = 300) -> float:
+    """The AD of the periodic timelines in ``plan_doc`` (report.json's ``plan``), computed
+    without the referee: for each pair i→j with traffic, messages generated at ``grid``
+    evenly spaced instants of one period each follow the earliest chain of visits (a store at
+    every node, hand-overs allowed) to j."""
+    period = plan_doc["period_s"]
+    visits = []  # (t, node, vehicle) over several periods
+    for v in plan_doc["vehicles"]:
+        assert v["period_s"] == pytest.approx(period, rel=1e-9)
+        for t, node in v["timeline"]:
+            for m in range(-1, 6):
+                visits.append((t + m * period, node, v["vehicle"]))
+    visits.sort()
+    ids = scenario.ids
+    lam = scenario.rate_matrix
+    total, acc = 0.0, 0.0
+    for i, src in enumerate(ids):
+        for j, dst in enumerate(ids):
+            if lam[i, j] <= 0:
+                continue
+            delays = []
+            for q in range(grid):
+                g = (q + 0.5) * period / grid
+                have = {("node", src)}
+                arrival = math.inf
+                k = 0
+                while k < len(visits) and math.isinf(arrival):
+                    t0 = visits[k][0]
+                    if t0 <= g:  # visits before (or at) the generation instant carry nothing
+                        k += 1
+                        continue
+                    same = [x for x in visits[k:] if x[0] == t0]
+                    for _ in range(2):  # simultaneous visits exchange both ways
+                        for _, node, veh in same:
+                            if ("node", node) in have or ("uav", veh) in have:
+                                have |= {("node", node), ("uav", veh)}
+                                if node == dst:
+                                    arrival = t0
+                    k += len(same)
+                delays.append(arrival - g)
+            acc += lam[i, j] * sum(delays) / grid
+            total += lam[i, j]
+    return acc / total
+
+
+def test_one_vehicle_is_the_single_ferry_sortie_plan(quad):
+    fl = scenario_flight(quad, "multicopter")
+    one = battery_fleet(quad, ROUTE, 1, fl, strategy="shared")
+    single = plan_sorties(quad, ROUTE, laps=4, flight=fl)
+    assert one.ad.periodic and one.ad.ad_s == pytest.approx(single.ad_s, rel=1e-12)
+    assert one.plan.period_s == pytest.approx(single.cycle_s, rel=1e-12)
+
+
+def test_two_quadcopters_with_swaps_beat_three_quarters_of_one(two):
+    """Issue 22's target: AD with the downtime ≤ 0.75 × the single quad's (364.7 s)."""
+    plan = two.plan
+    assert two.ad.periodic and two.ad.ad_s <= 0.75 * SINGLE_QUAD_AD_S
+    assert plan.airborne_always()  # staggered: one ferry is always flying
+    assert plan.sorties == 2 and [v.altitude_m for v in plan.vehicles] == [40.0, 50.0]
+    assert plan.vehicles[0].period_s == plan.vehicles[1].period_s == plan.period_s
+    for v in plan.vehicles:
+        for s in v.sorties:
+            assert s.energy_wh <= 50.4 + 1e-9 and s.downtime_s >= 120.0  # the pack, the swap
+
+
+def test_the_plan_is_rescored_by_an_independent_computation(quad, two):
+    doc = json.loads(json.dumps(two.plan.to_json()))  # what report.json carries
+    ref = plan_ad(quad, two.plan).ad_s
+    assert independent_ad(quad, doc) == pytest.approx(ref, rel=0.01)
+    sim = simulate_plan(quad, two.plan, periods=60, seed=1)
+    assert abs(sim.ad_s - ref) < 3 * sim.ci95_s
+
+
+def test_staggering_matters(quad, two):
+    """Both vehicles in phase: the downtime is not covered, the AD is worse."""
+    together = dataclasses.replace(
+        two.plan, vehicles=tuple(dataclasses.replace(v, offset_s=0.0) for v in two.plan.vehicles)
+    )
+    assert not together.airborne_always()
+    assert plan_ad(quad, together).ad_s > 1.2 * two.ad.ad_s
+
+
+@pytest.mark.sitl
+def test_a_written_plan_is_read_back_and_flown_on_stubs(quad, two, tmp_path):
+    fl = scenario_flight(quad, "multicopter")
+    named = write_plan(tmp_path, two, fl.profile)
+    doc = json.loads((tmp_path / PLAN_MANIFEST).read_text())
+    assert [s["mission"] for v in doc["vehicles"] for s in v["sorties"]] == [
+        "v1-s01.waypoints", "v2-s01.waypoints"
+    ]  # fmt: skip
+    back = load_plan(tmp_path / PLAN_MANIFEST, quad)
+    assert plan_ad(quad, back.plan).ad_s == pytest.approx(back.manifest_ad_s, rel=1e-9)
+    res = fly_plan(quad, named, back.missions, back.flight, periods=3, seed=2)
+    assert res.passed and abs(res.gap) < 0.01
+    assert [len(v.flights) for v in res.vehicles] == [3, 3]
+    assert all(f.visits_flown == f.visits_planned == 6 for v in res.vehicles for f in v.flights)
+    with pytest.raises(MavferryError, match="already exists"):
+        write_plan(tmp_path, two, fl.profile)
+
+
+def test_bad_manifests_are_refused_in_one_line(quad, tmp_path):
+    path = tmp_path / PLAN_MANIFEST
+    path.write_text(json.dumps({"pack": {"battery_mah": 5000, "volts": 3}, "vehicles": []}))
+    with pytest.raises(MavferryError, match=r"plan.json: pack.volts is not a pack field"):
+        load_plan(path, quad)
+    path.write_text(json.dumps({"pack": {}, "kinematics": "multicopter", "vehicles": [{}]}))
+    with pytest.raises(MavferryError, match=r"vehicles\[0\]: altitude_m must be a number"):
+        load_plan(path, quad)
