@@ -11,6 +11,7 @@ from typing import Any, Literal
 import typer
 
 from mavferry.cli.common import emit_json, out_console, table
+from mavferry.core.runfolder import claim_run_folder
 from mavferry.core.scenario import Scenario
 from mavferry.timing.flight import FlightModel
 
@@ -37,20 +38,26 @@ def run_fleet_cmd(
 ) -> None:
     """The fleet run; exit 1 on FAIL."""
     from mavferry.pipeline.fleet import split_connect
-    from mavferry.pipeline.run_fleet import check_fleet_run, fleet_out_dir, run_fleet
+    from mavferry.pipeline.run_fleet import (
+        check_fleet_run,
+        fleet_out_dir,
+        fleet_run_files,
+        run_fleet,
+    )
 
     t0 = time.monotonic()
     check_fleet_run(sc, k, fallback=fallback)
     urls = None if connect is None else split_connect(connect, k)
     out = out or fleet_out_dir(sc, algo, seed, k)
     con = out_console(as_json)
-    rep = run_fleet(
-        sc, out, k, algo=algo, seed=seed, episodes=episodes, laps=laps, end=end,
-        speedup=speedup, tolerance=tolerance, flight=flight, connect=urls,
-        battery=battery, scenario_arg=scenario_arg,
-        log=(lambda msg: print(msg, file=sys.stderr)) if as_json else (lambda msg: con.print(msg, markup=False)),
-        progress=True, force=force,
-    )  # fmt: skip
+    with claim_run_folder(out, fleet_run_files(algo, k), force=force) as claim:
+        rep = run_fleet(
+            sc, out, k, algo=algo, seed=seed, episodes=episodes, laps=laps, end=end,
+            speedup=speedup, tolerance=tolerance, flight=flight, connect=urls,
+            battery=battery, scenario_arg=scenario_arg,
+            log=(lambda msg: print(msg, file=sys.stderr)) if as_json else (lambda msg: con.print(msg, markup=False)),
+            progress=True, force=force or claim.incomplete,
+        )  # fmt: skip
     if as_json:
         emit_json(rep.to_json())
     else:
