@@ -144,3 +144,55 @@ def test_bad_manifests_are_refused_in_one_line(quad, tmp_path):
     path.write_text(json.dumps({"pack": {}, "kinematics": "multicopter", "vehicles": [{}]}))
     with pytest.raises(MavferryError, match=r"vehicles\[0\]: altitude_m must be a number"):
         load_plan(path, quad)
+
+
+def _cli(argv, capsys):
+    from mavferry.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    out = capsys.readouterr()
+    return exc.value.code, out.out, out.err
+
+
+@pytest.mark.sitl
+def test_validate_plan_flies_the_whole_operation(quad, two, tmp_path, capsys):
+    write_plan(tmp_path, two, scenario_flight(quad, "multicopter").profile)
+    code, stdout, err = _cli(
+        ["validate", "network1-quad", "--plan", str(tmp_path / PLAN_MANIFEST), "--json"], capsys
+    )
+    assert code == 0, err
+    doc = json.loads(stdout)
+    assert doc["verdict"] == "PASS" and doc["periods_flown"] == 3
+    assert doc["manifest_ad_s"] == pytest.approx(two.ad.ad_s) == doc["referee_ad_s"]
+    assert [v["sorties_flown"] for v in doc["vehicles"]] == [3, 3]
+    code, _, err = _cli(
+        ["validate", "network1-quad", "--plan", str(tmp_path / PLAN_MANIFEST), "--connect",
+         "udpin:127.0.0.1:14550"], capsys,
+    )  # fmt: skip
+    assert code == 2 and "--uavs 2 needs 2 autopilots" in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.slow
+@pytest.mark.sitl
+def test_run_two_quadcopters_with_their_packs(quad, tmp_path, capsys):
+    """Issue 22: run network1-quad --uavs 2 --kinematics multicopter plans two quads with
+    their 5 Ah sorties and swaps, flies every sortie of both, PASSes; report.json's plan
+    re-scores independently."""
+    out = tmp_path / "two"
+    code, stdout, err = _cli(
+        ["run", "network1-quad", "--uavs", "2", "--kinematics", "multicopter", "--episodes",
+         "20", "--laps", "6", "--out", str(out), "--json"], capsys,
+    )  # fmt: skip
+    assert code == 0, err
+    doc = json.loads(stdout)
+    assert doc["verdict"] == "PASS" and doc["battery_source"] == "scenario"
+    fl, plan = doc["fleet"], doc["plan"]
+    assert fl["ad_s"] <= 0.75 * SINGLE_QUAD_AD_S and plan["airborne_always"]
+    assert fl["flights"]["kind"] == "sorties" and abs(fl["flights"]["gap"]) <= 0.02
+    flown = fl["flights"]["vehicles"]
+    assert all(v["visits_flown"] == v["visits_planned"] > 0 for v in flown)
+    assert independent_ad(quad, plan) == pytest.approx(fl["ad_s"], rel=0.01)
+    assert (out / PLAN_MANIFEST).is_file() and "Each vehicle's schedule" in (
+        out / "report.md"
+    ).read_text()

@@ -29,6 +29,7 @@ from mavferry.cli.options import (
 from mavferry.cli.plan import UavsOpt
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics
 from mavferry.mission.checks import check_flyable
 from mavferry.mission.formats import read_mission
@@ -185,6 +186,58 @@ def validate_sortie_files(
         )  # fmt: skip
 
 
+def validate_plan_cmd(
+    scenario: Scenario,
+    path: Path,
+    *,
+    connect: str | None,
+    speedup: float,
+    seed: int,
+    tolerance: float,
+    radius_m: float,
+    timeout_s: float,
+    kinematics: Kinematics | None,
+    as_json: bool,
+) -> bool:
+    """``validate --plan plan.json``: fly the plan (mavferry.pipeline.plan); True on PASS."""
+    from mavferry.pipeline.fleet import split_connect
+    from mavferry.pipeline.plan import fly_plan, load_plan
+
+    loaded = load_plan(path, scenario, kinematics=kinematics, radius_m=radius_m)
+    urls = None if connect is None else split_connect(connect, loaded.plan.k)
+    with flight_progress(enabled=not as_json) as on_visit:
+        res = fly_plan(
+            scenario, loaded.plan, loaded.missions, loaded.flight, connect=urls,
+            speedup=speedup, seed=seed, tolerance=tolerance, connect_timeout_s=timeout_s,
+            on_visit=on_visit,
+        )  # fmt: skip
+    if as_json:
+        emit_json(
+            res.to_json() | {"plan": loaded.plan.to_json(), "manifest_ad_s": loaded.manifest_ad_s}
+        )
+        return res.passed
+    out_console(as_json).print(
+        table(
+            f"{scenario.name}: {path} flown ({loaded.plan.k} vehicles, {res.periods} periods each)",
+            ["vehicle", "autopilot", "sorties", "visits flown", "AD s planned / flown (alone)"],
+            [
+                [v.vehicle, v.validation.autopilot, len(v.flights),
+                 f"{sum(f.visits_flown for f in v.flights)}/{sum(f.visits_planned for f in v.flights)}",
+                 f"{v.validation.planned_ad_s:.2f} / {v.validation.flown_ad_s:.2f}"]
+                for v in res.vehicles
+            ],
+        )
+    )  # fmt: skip
+    out_console(as_json).print(
+        f"fleet AD: flown {res.flown.ad_s:.2f} ± {res.flown.ci95_s:.2f} s, planned "
+        f"{res.planned.ad_s:.2f} s (referee {res.referee_ad_s:.2f} s, manifest "
+        f"{loaded.manifest_ad_s:.2f} s), gap {100 * res.gap:+.2f} % (tolerance "
+        f"±{100 * tolerance:g} %)\nverdict: {res.verdict}",
+        markup=False, highlight=False,
+    )  # fmt: skip
+    return res.passed
+
+
 def print_sorties(
     res: ValidationResult, flights: tuple[SortieFlight, ...], *, as_json: bool
 ) -> None:
@@ -218,13 +271,13 @@ def print_sorties(
 def validate(
     scenario: ScenarioArg,
     missions: Annotated[
-        list[Path],
+        list[Path] | None,
         typer.Argument(
             help="Mission file (.waypoints, .plan, .geojson, .kml); several: sortie files "
             "(compile --sorties), flown in order with a battery swap between them.",
             show_default=False,
         ),
-    ],
+    ] = None,
     connect: FlightConnectOpt = None,
     speedup: StubSpeedupOpt = 0.0,
     fly_laps: Annotated[
@@ -259,6 +312,16 @@ def validate(
     ] = None,
     as_json: JsonOpt = False,
     uavs: UavsOpt = None,
+    plan: Annotated[
+        Path | None,
+        typer.Option(
+            "--plan",
+            help="A plan.json that run --uavs K wrote (every vehicle's sorties and swaps): fly "
+            "every sortie of every vehicle, on stubs or on the autopilots of --connect "
+            "URL1;URL2;… (one per vehicle, in order), 3 periods each.",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Upload, fly and follow a mission; compare the flown AD with the planned one (exit 1 on FAIL).
 
@@ -266,8 +329,20 @@ def validate(
     --connect the vehicle's ANGLE_MAX and WPNAV_* parameters are read and planned with
     (one note per difference from the [vehicle] profile). With --uavs K, MISSION is the
     NAME.fleet.json that compile --uavs K wrote, flown on K stubs or on the K autopilots of
-    --connect URL1;URL2;… (one per vehicle, in order; docs/fleet.md)."""
+    --connect URL1;URL2;… (one per vehicle, in order; docs/fleet.md). With --plan PLAN.json,
+    the whole operation: every vehicle's sorties and swaps (docs/fleet.md)."""
     sc0 = scenario_of(scenario, vehicle)
+    if plan is not None:
+        if missions or uavs is not None or fly_laps is not None or expect_route is not None:
+            raise MavferryError("--plan flies the plan's own files: give no MISSION, --uavs, "
+                                "--fly-laps or --expect-route")  # fmt: skip
+        if not validate_plan_cmd(sc0, plan, connect=connect, speedup=speedup, seed=seed,
+                                 tolerance=tolerance, radius_m=node_radius_m, timeout_s=timeout,
+                                 kinematics=auto_kinematics(kinematics), as_json=as_json):  # fmt: skip
+            raise typer.Exit(1)
+        return
+    if not missions:
+        raise MavferryError("missing MISSION (a mission file, sortie files, or --plan PLAN.json)")
     if (k := fleet_size(sc0, uavs)) is not None:
         if fly_laps is not None or expect_route is not None or len(missions) > 1:
             raise MavferryError(
