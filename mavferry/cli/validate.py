@@ -342,7 +342,9 @@ def validate(
             raise typer.Exit(1)
         return
     if not missions:
-        raise MavferryError("missing MISSION (a mission file, sortie files, or --plan PLAN.json)")
+        raise MavferryError(
+            "Missing argument MISSION (a mission file, sortie files, or --plan PLAN.json)"
+        )
     if (k := fleet_size(sc0, uavs)) is not None:
         if fly_laps is not None or expect_route is not None or len(missions) > 1:
             raise MavferryError(
