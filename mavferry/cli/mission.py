@@ -281,8 +281,10 @@ def _compile_sorties(
     as_json: bool,
 ) -> None:
     """``compile --sorties``: plan, refuse what exists, write one file per sortie, report."""
+    from mavferry.pipeline.sorties import run_battery
+
     profile = flight.profile
-    if profile.usable_wh is None:
+    if run_battery(profile, "auto").source == "none":  # the one rule for the pack
         raise EnergyError(f"--sorties: {sc.source}: [vehicle] declares no battery_mah")
     plan = plan_sorties(
         sc,
