@@ -131,3 +131,42 @@ def test_a_copter_that_dies_mid_flight_is_named_and_the_other_reported(two_copte
     assert res["failed"] == [2] and res["verdict"] == "FAIL (vehicle 2 failed)", res
     assert v1["flown_visits"] == v1["planned_visits"] == 18 and not v1["error"], v1
     assert v2["flown_visits"] < v2["planned_visits"] and v2["error"], v2
+
+
+@pytest.mark.slow
+def test_a_battery_plan_on_two_arducopters_passes_within_2_percent(two_copters, tmp_path):
+    """Issue 22: two quadcopters with 5 Ah packs (network1 at 10 m/s: one-lap sorties, 120 s
+    swaps, staggered half a period apart), ``validate --plan plan.json --connect 'A;B'``:
+    every sortie of both vehicles flown on its own ArduCopter SITL (3 periods each), the
+    fleet AD across the swaps within 2 % of the planned."""
+    import dataclasses
+
+    from mavferry.core.route import Route
+    from mavferry.core.scenario import load_scenario
+    from mavferry.core.vehicle import VehicleProfile
+    from mavferry.mission.plan import battery_fleet
+    from mavferry.pipeline.plan import PLAN_MANIFEST, write_plan
+    from mavferry.timing.flight import scenario_flight
+
+    a, b = two_copters
+    path = scenario_10ms(tmp_path, 1)
+    sc = dataclasses.replace(load_scenario(path), vehicle=VehicleProfile(battery_mah=5000))
+    fleet = battery_fleet(sc, Route.parse("A,B,C,D,C,B"), 2, scenario_flight(sc, "multicopter"),
+                          strategy="shared")  # fmt: skip
+    assert fleet.plan.airborne_always() and fleet.plan.sorties == 2
+    write_plan(tmp_path / "plan", fleet, sc.vehicle)
+    t0 = time.monotonic()
+    p = mavferry("validate", str(path), "--plan", str(tmp_path / "plan" / PLAN_MANIFEST),
+                 "--connect", f"{a.url};{b.url}", "--timeout", "20", "--json",
+                 timeout=900)  # fmt: skip
+    wall = time.monotonic() - t0
+    assert p.returncode in (0, 1), p.stderr[-3000:]
+    res = json.loads(p.stdout)
+    print(json.dumps({k: res[k] for k in ("referee_ad_s", "planned_ad_s", "flown_ad_s", "gap",
+                                          "wall_s")}), f"wall {wall:.1f} s")  # fmt: skip
+    for v in res["vehicles"]:
+        print(json.dumps({k: v[k] for k in v if k != "flights"}))
+    assert all(v["autopilot"].startswith("ArduPilot") for v in res["vehicles"]), res
+    for v in res["vehicles"]:
+        assert v["sorties_flown"] == 3 and v["visits_flown"] == v["visits_planned"] == 18, v
+    assert res["verdict"] == "PASS" and abs(res["gap"]) < 0.02, res
