@@ -134,11 +134,13 @@ def test_a_copter_that_dies_mid_flight_is_named_and_the_other_reported(two_copte
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # six take-offs and landings (measured 7 min at load 16 here)
 def test_a_battery_plan_on_two_arducopters_passes_within_2_percent(two_copters, tmp_path):
     """Issue 22: two quadcopters with 5 Ah packs (network1 at 10 m/s: one-lap sorties, 120 s
     swaps, staggered half a period apart), ``validate --plan plan.json --connect 'A;B'``:
-    every sortie of both vehicles flown on its own ArduCopter SITL (3 periods each), the
-    fleet AD across the swaps within 2 % of the planned."""
+    every sortie of both vehicles flown on its own ArduCopter SITL (3 periods: the fewest
+    whose common window is not empty for one-lap sorties), the fleet AD across the swaps
+    within 2 % of the planned."""
     import dataclasses
 
     from mavferry.core.route import Route
@@ -158,7 +160,7 @@ def test_a_battery_plan_on_two_arducopters_passes_within_2_percent(two_copters, 
     t0 = time.monotonic()
     p = mavferry("validate", str(path), "--plan", str(tmp_path / "plan" / PLAN_MANIFEST),
                  "--connect", f"{a.url};{b.url}", "--timeout", "20", "--json",
-                 timeout=900)  # fmt: skip
+                 timeout=880)  # fmt: skip
     wall = time.monotonic() - t0
     assert p.returncode in (0, 1), p.stderr[-3000:]
     res = json.loads(p.stdout)

@@ -18,7 +18,7 @@ from mavferry.core.scenario import Scenario, resolve_scenario
 from mavferry.dtn.plan import plan_ad, simulate_plan
 from mavferry.mission.plan import battery_fleet
 from mavferry.mission.sorties import plan_sorties
-from mavferry.pipeline.plan import PLAN_MANIFEST, fly_plan, load_plan, write_plan
+from mavferry.pipeline.plan import PLAN_MANIFEST, load_plan, write_plan
 from mavferry.timing.flight import scenario_flight
 
 ROUTE = Route.parse("A,B,C,D,C,B")
@@ -118,20 +118,17 @@ def test_staggering_matters(quad, two):
     assert plan_ad(quad, together).ad_s > 1.2 * two.ad.ad_s
 
 
-@pytest.mark.sitl
-def test_a_written_plan_is_read_back_and_flown_on_stubs(quad, two, tmp_path):
+def test_a_written_plan_is_read_back_from_its_files(quad, two, tmp_path):
     fl = scenario_flight(quad, "multicopter")
-    named = write_plan(tmp_path, two, fl.profile)
+    write_plan(tmp_path, two, fl.profile)
     doc = json.loads((tmp_path / PLAN_MANIFEST).read_text())
     assert [s["mission"] for v in doc["vehicles"] for s in v["sorties"]] == [
         "v1-s01.waypoints", "v2-s01.waypoints"
     ]  # fmt: skip
-    back = load_plan(tmp_path / PLAN_MANIFEST, quad)
+    back = load_plan(tmp_path / PLAN_MANIFEST, quad)  # the visits from the files' items
     assert plan_ad(quad, back.plan).ad_s == pytest.approx(back.manifest_ad_s, rel=1e-9)
-    res = fly_plan(quad, named, back.missions, back.flight, periods=3, seed=2)
-    assert res.passed and abs(res.gap) < 0.01
-    assert [len(v.flights) for v in res.vehicles] == [3, 3]
-    assert all(f.visits_flown == f.visits_planned == 6 for v in res.vehicles for f in v.flights)
+    assert [v.offset_s for v in back.plan.vehicles] == [v.offset_s for v in two.plan.vehicles]
+    assert back.flight.kinematics == "multicopter" and back.flight.profile.battery_mah == 5000
     with pytest.raises(MavferryError, match="already exists"):
         write_plan(tmp_path, two, fl.profile)
 
@@ -163,9 +160,10 @@ def test_validate_plan_flies_the_whole_operation(quad, two, tmp_path, capsys):
     )
     assert code == 0, err
     doc = json.loads(stdout)
-    assert doc["verdict"] == "PASS" and doc["periods_flown"] == 3
+    assert doc["verdict"] == "PASS" and doc["periods_flown"] == 3 and abs(doc["gap"]) < 0.01
     assert doc["manifest_ad_s"] == pytest.approx(two.ad.ad_s) == doc["referee_ad_s"]
     assert [v["sorties_flown"] for v in doc["vehicles"]] == [3, 3]
+    assert all(v["visits_flown"] == v["visits_planned"] == 18 for v in doc["vehicles"])
     code, _, err = _cli(
         ["validate", "network1-quad", "--plan", str(tmp_path / PLAN_MANIFEST), "--connect",
          "udpin:127.0.0.1:14550"], capsys,
@@ -196,3 +194,12 @@ def test_run_two_quadcopters_with_their_packs(quad, tmp_path, capsys):
     assert (out / PLAN_MANIFEST).is_file() and "Each vehicle's schedule" in (
         out / "report.md"
     ).read_text()
+
+
+def test_too_few_periods_are_refused_before_anything_flies(quad, two):
+    from mavferry.pipeline.plan import fly_plan
+
+    missions = [tuple(s.compiled.mission for s in v) for v in two.sorties]
+    with pytest.raises(MavferryError, match=r"overlap too little.*fly more periods"):
+        fly_plan(quad, two.plan, missions, scenario_flight(quad, "multicopter"), periods=2,
+                 connect=["udpout:127.0.0.1:9", "udpout:127.0.0.1:9"])  # fmt: skip

@@ -198,8 +198,10 @@ def validate_plan_cmd(
     timeout_s: float,
     kinematics: Kinematics | None,
     as_json: bool,
+    periods: int = 3,
 ) -> bool:
-    """``validate --plan plan.json``: fly the plan (mavferry.pipeline.plan); True on PASS."""
+    """``validate --plan plan.json``: fly ``periods`` periods of the plan
+    (mavferry.pipeline.plan); True on PASS."""
     from mavferry.pipeline.fleet import split_connect
     from mavferry.pipeline.plan import fly_plan, load_plan
 
@@ -207,7 +209,7 @@ def validate_plan_cmd(
     urls = None if connect is None else split_connect(connect, loaded.plan.k)
     with flight_progress(enabled=not as_json) as on_visit:
         res = fly_plan(
-            scenario, loaded.plan, loaded.missions, loaded.flight, connect=urls,
+            scenario, loaded.plan, loaded.missions, loaded.flight, periods=periods, connect=urls,
             speedup=speedup, seed=seed, tolerance=tolerance, connect_timeout_s=timeout_s,
             on_visit=on_visit,
         )  # fmt: skip
@@ -284,7 +286,8 @@ def validate(
         int | None,
         typer.Option(
             "--fly-laps",
-            help="Fly and compare only the first K laps of the mission (default all).",
+            help="Fly and compare only the first K laps of the mission (default all); with "
+            "--plan, the periods of every vehicle's sorties flown (default 3).",
             min=1,
             show_default=False,
         ),
@@ -318,7 +321,7 @@ def validate(
             "--plan",
             help="A plan.json that run --uavs K wrote (every vehicle's sorties and swaps): fly "
             "every sortie of every vehicle, on stubs or on the autopilots of --connect "
-            "URL1;URL2;… (one per vehicle, in order), 3 periods each.",
+            "URL1;URL2;… (one per vehicle, in order), 3 periods each (--fly-laps N: N).",
             show_default=False,
         ),
     ] = None,
@@ -333,12 +336,13 @@ def validate(
     the whole operation: every vehicle's sorties and swaps (docs/fleet.md)."""
     sc0 = scenario_of(scenario, vehicle)
     if plan is not None:
-        if missions or uavs is not None or fly_laps is not None or expect_route is not None:
-            raise MavferryError("--plan flies the plan's own files: give no MISSION, --uavs, "
-                                "--fly-laps or --expect-route")  # fmt: skip
+        if missions or uavs is not None or expect_route is not None:
+            raise MavferryError("--plan flies the plan's own files: give no MISSION, --uavs "
+                                "or --expect-route")  # fmt: skip
         if not validate_plan_cmd(sc0, plan, connect=connect, speedup=speedup, seed=seed,
                                  tolerance=tolerance, radius_m=node_radius_m, timeout_s=timeout,
-                                 kinematics=auto_kinematics(kinematics), as_json=as_json):  # fmt: skip
+                                 kinematics=auto_kinematics(kinematics), as_json=as_json,
+                                 periods=3 if fly_laps is None else fly_laps):  # fmt: skip
             raise typer.Exit(1)
         return
     if not missions:

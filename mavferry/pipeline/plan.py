@@ -310,10 +310,11 @@ def fly_plan(
     on_visit: Callable[[str, int, float], None] | None = None,
     log: Callable[[str], None] = lambda msg: None,
 ) -> PlanFlight:
-    """Fly ``periods`` periods of every vehicle's sorties and compare (module docstring)."""
+    """Fly ``periods`` periods of every vehicle's sorties and compare (module docstring). The
+    window where every vehicle is on its schedule, less a period for the last deliveries,
+    is checked before anything flies (MavferryError, exit 2, when it is empty: fly more
+    periods)."""
     t_wall = time.monotonic()
-    if periods < 3:
-        raise MavferryError(f"periods = {periods}: a plan is compared over at least 3 periods")
     if connect is not None and len(connect) != plan.k:
         raise MavferryError(f"--connect names {len(connect)} autopilots for {plan.k} vehicles")
     p = plan.period_s
@@ -324,7 +325,7 @@ def fly_plan(
     fly_n: list[int] = []
     fly_t: list[float] = []
     bounds = []
-    results = []
+    todo = []
     for f, (v, ms) in enumerate(zip(plan.vehicles, missions, strict=True)):
         alt = v.altitude_m if v.altitude_m is not None else scenario.uav.altitude_m
         sc_v = dataclasses.replace(scenario, uav=dataclasses.replace(scenario.uav, altitude_m=alt))
@@ -337,33 +338,40 @@ def fly_plan(
             for r in range(periods)
             for s in v.sorties
         ]  # fmt: skip
-        url = None if connect is None else connect[f]
-        log(
-            f"        vehicle {v.vehicle}: {len(specs)} sorties ({periods} periods) on "
-            f"{'sitl-stub' if url is None else url}"
-        )
-        val, flights = fly_sorties(
-            sc_v, specs, connect=url, speedup=speedup, seed=seed, tolerance=tolerance,
-            flight=flight, connect_timeout_s=connect_timeout_s, on_visit=on_visit,
-        )  # fmt: skip
-        results.append(VehicleFlight(v.vehicle, val, flights))
         planned, _ = planned_timeline(sc_v, specs)
         for vis in planned:
             plan_f.append(f)
             plan_n.append(vis.node)
             plan_t.append(v.offset_s + vis.time_s)
+        bounds.append((v.offset_s + planned[0].time_s, v.offset_s + planned[-1].time_s))
+        todo.append((v, sc_v, specs))
+    start = max(b[0] for b in bounds)
+    end = min(b[1] for b in bounds) - p
+    if not end > start:
+        raise MavferryError(
+            f"{periods} period(s) of every vehicle's sorties overlap too little to compare the "
+            "plan (the window where all are on their schedule, less one period, is empty): "
+            "fly more periods (--fly-laps)"
+        )
+    results = []
+    for f, (v, sc_v, specs) in enumerate(todo):
+        url = None if connect is None else connect[f]
+        log(
+            f"        vehicle {v.vehicle}: {len(specs)} sorties ({periods} periods) on "
+            f"{'sitl-stub' if url is None else url}"
+        )
+        t_v = time.monotonic()
+        val, flights = fly_sorties(
+            sc_v, specs, connect=url, speedup=speedup, seed=seed, tolerance=tolerance,
+            flight=flight, connect_timeout_s=connect_timeout_s, on_visit=on_visit,
+        )  # fmt: skip
+        results.append(VehicleFlight(v.vehicle, val, flights))
+        log(f"        vehicle {v.vehicle}: {val.verdict} alone, {time.monotonic() - t_v:.1f} s")
         for fl in flights:
             for vis in fl.flown:
                 fly_f.append(f)
                 fly_n.append(vis.node)
                 fly_t.append(v.offset_s + vis.time_s)
-        bounds.append((v.offset_s + planned[0].time_s, v.offset_s + planned[-1].time_s))
-    start = max(b[0] for b in bounds)
-    end = min(b[1] for b in bounds) - p
-    if not end > start:
-        raise MavferryError(
-            f"the vehicles' schedules overlap too little to compare the plan ({periods} periods)"
-        )
 
     def rep(fs: list[int], ns: list[int], ts: list[float]) -> FleetSimResult:
         return replay_fleet(
