@@ -79,6 +79,13 @@ class LocalStub:
             if flight.kinematics != "constant":
                 self.args += ["--kinematics", flight.kinematics]
             self.args += list(profile_args(flight.profile))
+            wind = flight.wind
+            if not wind.calm:  # one steady wind: under "any" the worst is per leg, no one wind
+                if wind.any_direction:
+                    raise MavferryError(
+                        f"wind {wind.words}: a stub flies one wind; give it as SPEED@FROM"
+                    )
+                self.args += ["--wind", f"{wind.speed_m_s!r}@{wind.from_deg!r}"]
         self.args += ["--exit-idle-s", f"{idle_exit_s:g}", "--parent-pid", str(os.getpid())]
         self.args += list(extra_args)
         self.proc: subprocess.Popen[bytes] | None = None

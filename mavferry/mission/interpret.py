@@ -221,7 +221,7 @@ def _timeline_multicopter(
         start = t
         if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
             t += profile.takeoff_s(item.alt_m - alt)
-            e_wh = profile.takeoff_energy_j(item.alt_m - alt) / J_PER_WH
+            e_wh = profile.takeoff_energy_j(item.alt_m - alt) * flight.wind_factor / J_PER_WH
             alt = item.alt_m
             state = FlightState()
             events.append(ItemEvent(seq, cmd, t, t, e_wh))
@@ -262,7 +262,7 @@ def _timeline_multicopter(
                 if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
                 else profile.land_energy_j(alt)
             )
-            e_wh = (flight.leg_energy_j(leg) + landing_j) / J_PER_WH
+            e_wh = (flight.leg_energy_j(leg) + landing_j * flight.wind_factor) / J_PER_WH
             lat, lon, alt = to[0], to[1], 0.0
             state = FlightState()
             events.append(ItemEvent(seq, cmd, reached, t, e_wh))

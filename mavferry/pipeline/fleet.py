@@ -63,6 +63,7 @@ from mavferry.core.vehicle import Kinematics
 from mavferry.dtn.fleet import FleetSimResult, replay_fleet
 from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
 from mavferry.link.stub import LocalStub
+from mavferry.mission.checks import check_flyable
 from mavferry.mission.fleet import vehicle_scenario
 from mavferry.mission.formats import read_mission
 from mavferry.mission.items import Mission, mavlink
@@ -157,6 +158,7 @@ def load_fleet(
                 f"{where}.mission = {name!r} must be a file name beside the manifest"
             )
         mission = read_mission(folder / name)
+        check_flyable(mission, where=str(folder / name))  # before anything interprets it
         covered.update(_sub_ids(mission, scenario, radius_m))
         out.append(
             FleetMissionSpec(
@@ -435,7 +437,7 @@ def validate_fleet(
     for spec in specs:  # bad input before anything starts
         sub = vehicle_scenario(scenario, _sub_ids(spec.mission, scenario, radius_m))
         labelled = check_mission(spec.mission, sub, where=spec.where, radius_m=radius_m)
-        model = flight_model(kinematics or spec.kinematics, base)
+        model = flight_model(kinematics or spec.kinematics, base, scenario.wind)
         flights.append(_Flight(spec, labelled, sub, flight=model))
     notes: list[str] = []
     with contextlib.ExitStack() as stack:
@@ -493,7 +495,8 @@ def validate_fleet(
                 if connect is not None:
                     facts: VehicleFacts = probe(fl.link, base, speed_m_s=scenario.uav.speed_m_s,
                                                 read_params=vehicle_params)  # fmt: skip
-                    fl.flight = flight_model(choose_kinematics(kinematics, facts), facts.profile)
+                    fl.flight = flight_model(choose_kinematics(kinematics, facts), facts.profile,
+                                             scenario.wind)  # fmt: skip
                     fl.autopilot = f"{facts.description} at {fl.url}"
                     notes += [f"vehicle {fl.spec.vehicle}: {n}" for n in facts.notes]
                 fl.planned = planned_visits_for(

@@ -137,7 +137,7 @@ def load_plan(
         raise MavferryError(f"{where}: pack: {exc}") from None
     kin = kinematics or _field(doc, "kinematics", str, where)
     try:
-        flight = flight_model(kin, profile)
+        flight = flight_model(kin, profile, scenario.wind)
     except ValueError as exc:
         raise MavferryError(f"{where}: {exc}") from None
     vehicles, missions = [], []

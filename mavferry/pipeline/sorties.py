@@ -60,6 +60,7 @@ from mavferry.pipeline.validate import (
 )
 from mavferry.timing.cycles import analytic_ad_cycle
 from mavferry.timing.flight import FlightModel, flight_or_constant
+from mavferry.timing.wind import check_legs
 
 #: The pack ``run --battery default`` plans with: the ArduCopter SITL quad's (issue 16), at
 #: :data:`~mavferry.core.vehicle.SITL_BATTERY_V`.
@@ -424,6 +425,7 @@ def fly_sorties(
     sc = sortie_scenario(sc)
     model = flight_or_constant(sc, flight)
     vehicle = model.profile
+    check_legs(sc, vehicle, model.wind)  # a wind the vehicle cannot fly: refused before take-off
     plan_tl, starts = planned_timeline(sc, specs)
     flown: list[Visit] = []
     flights: list[SortieFlight] = []
@@ -539,9 +541,12 @@ def fly_sorties(
         tolerance=tolerance,
         legs=_legs(sc, plan_tl, flown, _ground_legs(specs)),
         kinematics=model.kinematics,
+        wind=model.wind,
         flight_s=flown[-1].time_s - flown[0].time_s,
         wall_s=time.monotonic() - t_wall,
         notes=tuple(notes),
+        sim_messages=cmp.sim_messages,
+        sim_share=cmp.sim_share,
     )
     return result, tuple(flights)
 
