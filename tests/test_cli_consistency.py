@@ -70,9 +70,15 @@ def test_json_on_every_command():
 def test_one_meaning_per_flag_name():
     with_flag = lambda f: {n for n, c in COMMANDS.items() if f in flags(c)}  # noqa: E731
     assert with_flag("--laps") == {"run", "compile", "bench sorties"}  # laps of the mission
-    assert with_flag("--sim-laps") == {"train", "evaluate", "baselines", "bench fleet"}
+    assert with_flag("--sim-laps") == {
+        "train",
+        "evaluate",
+        "baselines",
+        "bench fleet",
+        "bench scale",
+    }
     assert with_flag("--fly-laps") == {"validate"}
-    assert with_flag("--out") == {"train", "run", "sweep"}  # a folder
+    assert with_flag("--out") == {"train", "run", "sweep", "bench scale"}  # a folder
     assert with_flag("--output") == with_flag("-o") == {"compile", "download"}  # a file
     assert "--algo" not in flags(COMMANDS["bench learners"])  # a list there: --algos
     assert with_flag("--algos") == {"sweep", "bench learners", "bench sb3"}
@@ -86,7 +92,7 @@ def test_one_name_one_unit_one_default(capsys):
     same default wherever the same thing is meant."""
     with_flag = lambda f: {n for n, c in COMMANDS.items() if f in flags(c)}  # noqa: E731
     # give up after S seconds: the heartbeat (15 s wherever an autopilot is reached) or a run
-    assert with_flag("--timeout-s") == LINK | {"bench learners", "bench sb3"}
+    assert with_flag("--timeout-s") == LINK | {"bench learners", "bench sb3", "bench scale"}
     for name in LINK:
         assert "(default 15)" in param(COMMANDS[name], "--timeout-s").help, name
     # durations carry their unit
@@ -191,6 +197,9 @@ BAD_VALUE = {
     "fly": ["fly", "network1", "--duration-s", "0"],
     "bench sorties": ["bench", "sorties", "--laps", "0"],
     "bench sb3": ["bench", "sb3", "--steps", "0"],
+    "bench airspace": ["bench", "airspace", "--zones", "0"],
+    "bench scale": ["bench", "scale", "--sim-laps", "1"],
+    "check": ["check", "m.waypoints", "network1", "--node-radius-m", "-1"],
 }
 
 
@@ -257,7 +266,7 @@ def test_scenarios_lists_every_bundled_one(capsys):
     on_disk = sorted(p.stem for p in MISSIONS_DIR.glob("*.toml"))
     code, out, _ = run(["scenarios", "--json"], capsys)
     rows = json.loads(out)["scenarios"]
-    assert code == 0 and [r["name"] for r in rows] == on_disk and len(on_disk) >= 11
+    assert code == 0 and [r["name"] for r in rows] == on_disk and len(on_disk) >= 12
     for r in rows:
         sc = resolve_scenario(r["name"])
         assert (sc.n, sc.uav.speed_m_s, sc.traffic.model) == (
@@ -275,7 +284,7 @@ def test_misspelt_scenario_lists_what_exists(capsys):
     assert "netwrk1: no such scenario file" in err and "did you mean network1" in err
     assert "network2-onoff" in err and "`mavferry scenarios`" in err
     code, _, err = run(["run", "zzz"], capsys)
-    assert code == 2 and "did you mean" not in err and "bundled: network1," in err
+    assert code == 2 and "did you mean" not in err and "bundled: " in err and " network1," in err
 
 
 def test_version(capsys):

@@ -142,6 +142,8 @@ def test_outside_worlds_have_one_owner():
             assert rel == "mavferry/learners/dqn.py", rel
         if "pyproj" in mods:
             assert rel == "mavferry/core/geo.py", rel
+        if any(m == "shapely" or m.startswith("shapely.") for m in mods):
+            assert rel == "mavferry/core/airspace.py", rel
         assert "sitl_stub" not in mods, rel
 
 
@@ -179,6 +181,8 @@ def test_stub_imports_only_geometry_timing_and_the_mission_model():
         "mavferry.link.protocol",
         "mavferry.link.urls",  # the listen port checked free
         "mavferry.core.errors",
+        "mavferry.core.wind",
+        "mavferry.timing.wind",
         "mavferry.core.io",
     )  # fmt: skip  (io: --json's dumps_json)
     for path in (ROOT / "sitl_stub").rglob("*.py"):

@@ -20,11 +20,11 @@ from mavferry.pipeline.report import (
 
 @pytest.fixture(scope="module")
 def sortie_run(tmp_path_factory):
-    """network1 on the default pack: 3 laps as 3 one-lap sorties."""
+    """network1 on the SITL quad's pack (--battery default): 3 laps as 3 one-lap sorties."""
     from mavferry.pipeline.run import run
 
     out = tmp_path_factory.mktemp("op") / "run"
-    rep = run(resolve_scenario("network1"), out, episodes=20, laps=3)
+    rep = run(resolve_scenario("network1"), out, episodes=20, laps=3, battery="default")
     return out, rep
 
 
@@ -48,7 +48,7 @@ def test_operator_section_says_what_to_fly(sortie_run):
     assert "20 m/s commanded" in top and "35.3 Wh planned of the 50.4 Wh usable" in top
     # every warning the run printed is in the report, above the engineer's sections
     assert "exceeds the vehicle's cap 10.05 m/s" in top
-    assert "planning with the default 5000 mAh" in top and "power model EXTRAPOLATED" in top
+    assert doc["energy"]["line"] in top and "power model EXTRAPOLATED" in top
     assert doc["warnings"] and doc["warnings"][0].startswith("warning: the commanded speed 20")
     # no list of three names for one file, and no "reserve left" beside the "reserve"
     assert "`mission-s02.waypoints`" not in md.split("## Energy and sorties")[0]

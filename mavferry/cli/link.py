@@ -53,6 +53,7 @@ def upload_cmd(
 ) -> None:
     """Upload a mission, download it again to verify, optionally start it."""
     from mavferry.mission.formats import read_mission
+    from mavferry.pipeline.validate import still_holds
 
     mission = read_mission(mission_file)
     with VehicleLink.connect(connect, heartbeat_timeout_s(timeout_s, old_timeout)) as link:
@@ -62,6 +63,7 @@ def upload_cmd(
             link.arm_and_start(
                 either(arm_timeout_s, old_arm_timeout, "--arm-timeout-s", "--arm-timeout", 60.0)
             )
+            still_holds(link, mission, "after the start")  # no second station in between
         target, kind = link.target, link.kind
     result = {
         "file": str(mission_file),

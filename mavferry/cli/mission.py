@@ -18,6 +18,7 @@ from mavferry.cli.options import (
     KinematicsOpt,
     ScenarioArg,
     VehicleOpt,
+    WindOpt,
     flight_of,
     kinematics_of,
     scenario_of,
@@ -29,8 +30,9 @@ from mavferry.core.route import Route, RouteError
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import VehicleProfile
 from mavferry.mission.compiler import DEFAULT_ACCEPTANCE_RADIUS_M, DEFAULT_LAPS, compile_mission
+from mavferry.mission.fence import scenario_fence
 from mavferry.mission.fleet import DEFAULT_SEPARATION_M
-from mavferry.mission.formats import format_for, write_mission
+from mavferry.mission.formats import format_for, write_fence, write_mission
 from mavferry.mission.sorties import (
     EnergyError,
     check_energy,
@@ -40,6 +42,7 @@ from mavferry.mission.sorties import (
 )
 from mavferry.pipeline.report import cap_warning
 from mavferry.timing.flight import FlightModel
+from mavferry.timing.wind import check_legs, wind_note
 
 
 def route_from_dir(train_dir: Path) -> Route:
@@ -126,11 +129,21 @@ def compile_cmd(
         ),
     ] = False,
     force: Annotated[bool, typer.Option("--force", help="Overwrite OUTPUT if it exists.")] = False,
+    fence: Annotated[
+        Path | None,
+        typer.Option(
+            "--fence",
+            help="Also write the scenario's no-fly zones and operating area as a fence file "
+            "(QGC WPL 110 fence items: MAVProxy's `fence load`; docs/airspace.md).",
+            show_default=False,
+        ),
+    ] = None,
     as_json: JsonOpt = False,
     uavs: UavsOpt = None,
     separation_m: Annotated[
         float, typer.Option("--separation-m", help="Fleet: altitude step between vehicles (m).")
     ] = DEFAULT_SEPARATION_M,
+    wind: WindOpt = None,
 ) -> None:
     """Compile a route into a MAVLink waypoint mission file (ArduPilot DO_JUMP laps).
 
@@ -143,7 +156,7 @@ def compile_cmd(
     if sorties and uavs is not None:
         raise MavferryError("give either --sorties or --uavs, not both")
     if from_dir is None:
-        sc0 = scenario_of(scenario, vehicle)
+        sc0 = scenario_of(scenario, vehicle, wind)
         if (k := fleet_size(sc0, uavs)) is not None:
             return compile_fleet_cmd(
                 sc0, k, output, route, fmt=fmt.value if fmt else None, laps=laps,
@@ -160,7 +173,11 @@ def compile_cmd(
     kind = format_for(output, fmt.value if fmt else None)
     if not sorties:
         check_new_file(output, force)
-    sc = scenario_of(scenario, vehicle)
+    sc = scenario_of(scenario, vehicle, wind)
+    if fence is not None:
+        if not scenario_fence(sc):
+            raise MavferryError(f"--fence: scenario {sc.name!r} declares no zone nor area")
+        check_new_file(fence, force)
     if route is not None:
         r = Route.parse(route)
     else:
@@ -169,6 +186,9 @@ def compile_cmd(
     kin = kinematics_of(kinematics)
     flight = flight_of(sc, kin, wpnav_radius_m)
     profile = flight.profile
+    check_legs(sc, profile, flight.wind)
+    if (wnote := wind_note(flight.wind, kin)) is not None:
+        err_console.print(wnote, markup=False, highlight=False, soft_wrap=True)
     if sorties:
         if duration_s is not None or end != EndChoice.rtl:
             raise MavferryError("--sorties: give --laps (every sortie returns home: --end rtl)")
@@ -191,6 +211,8 @@ def compile_cmd(
     check_energy(energy_wh, profile, where=str(output))
     warn_cap(sc, profile, flight.kinematics)
     write_mission(compiled, output, kind, force=True)
+    if fence is not None:
+        write_fence(scenario_fence(sc), fence, force=True)
     hover = sc.uav.hover_s
     if hover != int(hover):
         err_console.print(
@@ -204,6 +226,7 @@ def compile_cmd(
         "format": kind,
         **compiled.summary(),
         "kinematics": flight.kinematics,
+        "wind": flight.wind.to_json(),
         "cruise_m_s": compiled.cruise_m_s,
         "speed_cap_m_s": profile.cap_m_s,
         "wpnav_radius_m": profile.radius_m,
@@ -233,6 +256,7 @@ def compile_cmd(
                 ["approach m", compiled.approach_m],
                 ["lap length m", compiled.lap_length_m],
                 ["kinematics", flight.kinematics],
+                ["wind", flight.wind.words],
                 ["cruise m/s", compiled.cruise_m_s],
                 ["lap time s", compiled.lap_time_s],
                 ["total mission time s", compiled.total_time_s],
@@ -269,8 +293,10 @@ def _compile_sorties(
     as_json: bool,
 ) -> None:
     """``compile --sorties``: plan, refuse what exists, write one file per sortie, report."""
+    from mavferry.pipeline.sorties import run_battery
+
     profile = flight.profile
-    if profile.usable_wh is None:
+    if run_battery(profile, "auto").source == "none":  # the one rule for the pack
         raise EnergyError(f"--sorties: {sc.source}: [vehicle] declares no battery_mah")
     plan = plan_sorties(
         sc,
@@ -305,6 +331,7 @@ def _compile_sorties(
         "route": list(plan.cycle.nodes),
         "laps": laps,
         "kinematics": flight.kinematics,
+        "wind": flight.wind.to_json(),
         "energy_wh": plan.energy_wh,
         "capacity_wh": profile.capacity_wh,
         "usable_wh": plan.usable_wh,

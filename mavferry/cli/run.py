@@ -6,7 +6,7 @@ import sys
 import time
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import typer
 
@@ -20,6 +20,7 @@ from mavferry.cli.options import (
     FallbackOpt,
     JsonOpt,
     VehicleOpt,
+    WindOpt,
     flight_of,
     scenario_of,
 )
@@ -31,12 +32,14 @@ from mavferry.core.runfolder import claim_run_folder
 from mavferry.core.vehicle import Kinematics
 from mavferry.planners.compare import planner_label
 from mavferry.timing.flight import flight_model
+from mavferry.timing.wind import wind_note
 
 
 class BatteryChoice(StrEnum):
-    """``--battery``: plan with a pack (the scenario's, else the default one) or not at all."""
+    """``--battery``: the scenario's pack if it declares one, the SITL quad's, or none."""
 
     auto = "auto"
+    default = "default"
     none = "none"
 
 
@@ -45,10 +48,18 @@ BatteryOpt = Annotated[
     BatteryChoice,
     typer.Option(
         "--battery",
-        help="auto: sorties on the scenario's [vehicle] pack, or on the SITL quad's default "
-        "5000 mAh 12.6 V pack when it declares none (said so); none: one mission, energy ignored.",
+        help="auto: sorties on the scenario's [vehicle] pack when it declares one, else no "
+        "energy (said so); default: the SITL quad's 5000 mAh 12.6 V pack; none: one mission, "
+        "energy ignored.",
     ),
 ]
+
+
+def _battery(choice: BatteryChoice) -> Literal["auto", "default", "none"]:
+    """The pipeline's battery choice of ``--battery``."""
+    if choice is BatteryChoice.none:
+        return "none"
+    return "default" if choice is BatteryChoice.default else "auto"
 
 
 @app.command("run")
@@ -150,6 +161,7 @@ def run_cmd(
             show_default=False,
         ),
     ] = None,
+    wind: WindOpt = None,
 ) -> None:
     """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures;
     on traffic that changes (or when asked), compare the online controllers too."""
@@ -161,7 +173,7 @@ def run_cmd(
 
     t0 = time.monotonic()
     algo = algo_opt.value
-    sc = scenario_of(scenario, vehicle)
+    sc = scenario_of(scenario, vehicle, wind, connect=connect)
     k = fleet_run_size(sc, uavs)
     compare = adaptive_report.plan(
         sc, controller=None if controller is None else str(controller.value),
@@ -177,16 +189,20 @@ def run_cmd(
             end="land" if end is EndChoice.land else "rtl", connect=connect, speedup=speedup,
             tolerance=tolerance, flight=flight,
             fallback=None if fallback is None else fallback.value, scenario_arg=scenario,
-            force=force, as_json=as_json, battery=battery.value,
+            force=force, as_json=as_json, battery=_battery(battery),
         )  # fmt: skip
     out = out or default_out_dir(sc, algo, seed)
     con = out_console(as_json)
     if connect is not None:  # plan (and train) with the vehicle's own parameters (issue 13)
         facts = probe_url(connect, flight.profile, speed_m_s=sc.uav.speed_m_s)
-        flight = flight_model(choose_kinematics(auto_kinematics(kinematics), facts), facts.profile)
+        flight = flight_model(
+            choose_kinematics(auto_kinematics(kinematics), facts), facts.profile, sc.wind
+        )
         for note in facts.notes:
             (err_console if as_json else con).print(f"note: {note}", markup=False)
     warn_cap(sc, flight.profile, flight.kinematics)
+    if (wnote := wind_note(flight.wind, flight.kinematics)) is not None:
+        (err_console if as_json else con).print(wnote, markup=False, highlight=False)
     # the folder is taken first (one run at a time; an interrupted run's files are replaced)
     with (
         claim_run_folder(out, run_files(algo), force=force) as claim,
@@ -199,7 +215,7 @@ def run_cmd(
             log=(lambda msg: print(msg, file=sys.stderr)) if as_json else _plain(con),
             on_visit=on_visit, progress=True, force=force or claim.incomplete,
             fallback=None if fallback is None else "best-cycle",
-            battery="none" if battery is BatteryChoice.none else "auto", adaptive=compare,
+            battery=_battery(battery), adaptive=compare,
         )  # fmt: skip
     if as_json:
         emit_json(rep.to_json())

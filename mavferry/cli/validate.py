@@ -21,6 +21,7 @@ from mavferry.cli.options import (
     ScenarioArg,
     StubSpeedupOpt,
     VehicleOpt,
+    WindOpt,
     flight_of,
     heartbeat_timeout_s,
     kinematics_of,
@@ -31,6 +32,7 @@ from mavferry.cli.plan import UavsOpt
 from mavferry.core.errors import MavferryError
 from mavferry.core.progress import progress_bar
 from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics
 from mavferry.mission.checks import check_flyable
 from mavferry.mission.formats import read_mission
@@ -58,6 +60,12 @@ def auto_kinematics(choice: KinematicsChoice | None) -> Kinematics | None:
     return None if choice is None else kinematics_of(choice)
 
 
+def _sample_words(messages: int, share: float) -> str:
+    """``1,234 simulated messages`` and the share when the replay was thinned."""
+    thin = "" if share >= 1.0 else f" ({100 * share:.3g} % sample of the traffic)"
+    return f"{messages:,} simulated messages{thin}; the ADs are exact"
+
+
 def print_validation(res: ValidationResult, *, as_json: bool) -> None:
     """The validation table (or one JSON object)."""
     if as_json:
@@ -70,8 +78,10 @@ def print_validation(res: ValidationResult, *, as_json: bool) -> None:
             ["figure", "value"],
             [
                 ["plan kinematics", res.kinematics],
+                ["planned wind", res.wind.words],
                 ["laps flown / planned", f"{res.laps_flown} / {res.laps_planned}"],
                 ["flown AD s (±95%)", f"{res.flown_ad_s:.2f} ± {res.flown_ci95_s:.2f}"],
+                ["CI from", _sample_words(res.sim_messages, res.sim_share)],
                 ["planned AD s", res.planned_ad_s],
                 ["analytic AD s", res.analytic_ad_s],
                 [
@@ -142,9 +152,10 @@ def run_validation(
     wpnav_radius_m: float | None = None,
     vehicle_path: Path | None = None,
     expect_route: str | None = None,
+    wind: str | None = None,
 ) -> ValidationResult:
     """Load both files, fly with a progress bar on stderr, return the result."""
-    sc = scenario_of(scenario_arg, vehicle_path)
+    sc = scenario_of(scenario_arg, vehicle_path, wind, connect=connect)
     flight = flight_of(sc, kinematics or "constant", wpnav_radius_m)
     profile = flight.profile
     mission = read_mission(mission_path)
@@ -176,9 +187,10 @@ def validate_sortie_files(
     kinematics: Kinematics,
     wpnav_radius_m: float | None,
     vehicle_path: Path | None,
+    wind: str | None = None,
 ) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
     """``validate SCEN FILE FILE...``: the sortie files flown in order (mavferry.pipeline.sorties)."""
-    sc = scenario_of(scenario_arg, vehicle_path)
+    sc = scenario_of(scenario_arg, vehicle_path, wind, connect=connect)
     flight = flight_of(sc, kinematics, wpnav_radius_m)
     missions = [(read_mission(p), str(p)) for p in paths]
     specs = specs_of_files(sc, missions, flight=flight, radius_m=radius_m)
@@ -187,6 +199,60 @@ def validate_sortie_files(
             sc, specs, connect=connect, speedup=speedup, seed=seed,
             tolerance=tolerance, flight=flight, connect_timeout_s=timeout_s, on_visit=on_visit,
         )  # fmt: skip
+
+
+def validate_plan_cmd(
+    scenario: Scenario,
+    path: Path,
+    *,
+    connect: str | None,
+    speedup: float,
+    seed: int,
+    tolerance: float,
+    radius_m: float,
+    timeout_s: float,
+    kinematics: Kinematics | None,
+    as_json: bool,
+    periods: int = 3,
+) -> bool:
+    """``validate --plan plan.json``: fly ``periods`` periods of the plan
+    (mavferry.pipeline.plan); True on PASS."""
+    from mavferry.pipeline.fleet import split_connect
+    from mavferry.pipeline.plan import fly_plan, load_plan
+
+    loaded = load_plan(path, scenario, kinematics=kinematics, radius_m=radius_m)
+    urls = None if connect is None else split_connect(connect, loaded.plan.k)
+    with flight_progress(enabled=not as_json) as on_visit:
+        res = fly_plan(
+            scenario, loaded.plan, loaded.missions, loaded.flight, periods=periods, connect=urls,
+            speedup=speedup, seed=seed, tolerance=tolerance, connect_timeout_s=timeout_s,
+            on_visit=on_visit,
+        )  # fmt: skip
+    if as_json:
+        emit_json(
+            res.to_json() | {"plan": loaded.plan.to_json(), "manifest_ad_s": loaded.manifest_ad_s}
+        )
+        return res.passed
+    out_console(as_json).print(
+        table(
+            f"{scenario.name}: {path} flown ({loaded.plan.k} vehicles, {res.periods} periods each)",
+            ["vehicle", "autopilot", "sorties", "visits flown", "AD s planned / flown (alone)"],
+            [
+                [v.vehicle, v.validation.autopilot, len(v.flights),
+                 f"{sum(f.visits_flown for f in v.flights)}/{sum(f.visits_planned for f in v.flights)}",
+                 f"{v.validation.planned_ad_s:.2f} / {v.validation.flown_ad_s:.2f}"]
+                for v in res.vehicles
+            ],
+        )
+    )  # fmt: skip
+    out_console(as_json).print(
+        f"fleet AD: flown {res.flown.ad_s:.2f} ± {res.flown.ci95_s:.2f} s, planned "
+        f"{res.planned.ad_s:.2f} s (referee {res.referee_ad_s:.2f} s, manifest "
+        f"{loaded.manifest_ad_s:.2f} s), gap {100 * res.gap:+.2f} % (tolerance "
+        f"±{100 * tolerance:g} %)\nverdict: {res.verdict}",
+        markup=False, highlight=False,
+    )  # fmt: skip
+    return res.passed
 
 
 def print_sorties(
@@ -222,20 +288,21 @@ def print_sorties(
 def validate(
     scenario: ScenarioArg,
     missions: Annotated[
-        list[Path],
+        list[Path] | None,
         typer.Argument(
             help="Mission file (.waypoints, .plan, .geojson, .kml); several: sortie files "
             "(compile --sorties), flown in order with a battery swap between them.",
             show_default=False,
         ),
-    ],
+    ] = None,
     connect: FlightConnectOpt = None,
     speedup: StubSpeedupOpt = 0.0,
     fly_laps: Annotated[
         int | None,
         typer.Option(
             "--fly-laps",
-            help="Fly and compare only the first K laps of the mission (default all).",
+            help="Fly and compare only the first K laps of the mission (default all); with "
+            "--plan, the periods of every vehicle's sorties flown (default 3).",
             min=1,
             show_default=False,
         ),
@@ -262,6 +329,17 @@ def validate(
     ] = None,
     as_json: JsonOpt = False,
     uavs: UavsOpt = None,
+    wind: WindOpt = None,
+    plan: Annotated[
+        Path | None,
+        typer.Option(
+            "--plan",
+            help="A plan.json that run --uavs K wrote (every vehicle's sorties and swaps): fly "
+            "every sortie of every vehicle, on stubs or on the autopilots of --connect "
+            "URL1;URL2;… (one per vehicle, in order), 3 periods each (--fly-laps N: N).",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Upload, fly and follow a mission; compare the flown AD with the planned one (exit 1 on FAIL).
 
@@ -269,9 +347,24 @@ def validate(
     --connect the vehicle's ANGLE_MAX and WPNAV_* parameters are read and planned with
     (one note per difference from the [vehicle] profile). With --uavs K, MISSION is the
     NAME.fleet.json that compile --uavs K wrote, flown on K stubs or on the K autopilots of
-    --connect URL1;URL2;… (one per vehicle, in order; docs/fleet.md)."""
+    --connect URL1;URL2;… (one per vehicle, in order; docs/fleet.md). With --plan PLAN.json,
+    the whole operation: every vehicle's sorties and swaps (docs/fleet.md)."""
     timeout = heartbeat_timeout_s(timeout_s, old_timeout)
-    sc0 = scenario_of(scenario, vehicle)
+    sc0 = scenario_of(scenario, vehicle, None if wind == "vehicle" else wind)
+    if plan is not None:
+        if missions or uavs is not None or expect_route is not None:
+            raise MavferryError("--plan flies the plan's own files: give no MISSION, --uavs "
+                                "or --expect-route")  # fmt: skip
+        if not validate_plan_cmd(sc0, plan, connect=connect, speedup=speedup, seed=seed,
+                                 tolerance=tolerance, radius_m=node_radius_m, timeout_s=timeout,
+                                 kinematics=auto_kinematics(kinematics), as_json=as_json,
+                                 periods=3 if fly_laps is None else fly_laps):  # fmt: skip
+            raise typer.Exit(1)
+        return
+    if not missions:
+        raise MavferryError(
+            "Missing argument MISSION (a mission file, sortie files, or --plan PLAN.json)"
+        )
     if uavs is None and len(missions) == 1:  # NAME.fleet.json: its vehicles are K
         uavs = manifest_uavs(missions[0])
     if (k := fleet_size(sc0, uavs)) is not None:
@@ -296,7 +389,7 @@ def validate(
             scenario, missions, connect=connect, speedup=speedup, seed=seed,
             tolerance=tolerance, radius_m=node_radius_m, timeout_s=timeout,
             kinematics=auto_kinematics(kinematics) or "constant", wpnav_radius_m=wpnav_radius_m,
-            vehicle_path=vehicle,
+            vehicle_path=vehicle, wind=wind,
         )  # fmt: skip
         print_sorties(res, flights, as_json=as_json)
         if not res.passed:
@@ -317,6 +410,7 @@ def validate(
         wpnav_radius_m=wpnav_radius_m,
         vehicle_path=vehicle,
         expect_route=expect_route,
+        wind=wind,
     )
     print_validation(res, as_json=as_json)
     if not res.passed:

@@ -102,7 +102,8 @@ def mission_energy_wh(compiled: CompiledMission) -> float:
 
 def items_energy_wh(mission: Mission, scenario: Scenario, profile: VehicleProfile) -> float:
     """Battery energy of any mission flown in ``scenario`` (Wh), on its multicopter timeline."""
-    tl = timeline(mission, speed_m_s=scenario.uav.speed_m_s, flight=MulticopterFlight(profile))
+    tl = timeline(mission, speed_m_s=scenario.uav.speed_m_s,
+                  flight=MulticopterFlight(profile, scenario.wind))  # fmt: skip
     return tl.energy_wh
 
 
@@ -429,7 +430,7 @@ def check_reach(scenario: Scenario, profile: VehicleProfile, *, hint: str) -> No
     ring = Route(sc.ids)
     need = [
         (mission_energy_wh(compile_sortie(sc, ring.rotated(k), 1,
-                                          flight=MulticopterFlight(profile))), sc.ids[k])
+                                          flight=MulticopterFlight(profile, sc.wind))), sc.ids[k])
         for k in range(sc.n)
     ]  # fmt: skip
     wh, node = max(need)
@@ -450,7 +451,7 @@ def laps_per_battery(scenario: Scenario, route: Route, profile: VehicleProfile) 
         return None
     scenario = sortie_scenario(scenario)
     cycle = best_rotation(scenario, route)
-    flight = MulticopterFlight(profile)
+    flight = MulticopterFlight(profile, scenario.wind)
     table = _Table(scenario, cycle, flight, 2.0, (MAX_JUMPS + 1) * len(cycle))
     whole = [n for n in table.feasible[0] if n % table.m == 0]
     return max(whole, default=0) // table.m

@@ -63,6 +63,7 @@ from mavferry.core.vehicle import Kinematics
 from mavferry.dtn.fleet import FleetSimResult, replay_fleet
 from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
 from mavferry.link.stub import LocalStub
+from mavferry.mission.checks import check_flyable
 from mavferry.mission.fleet import vehicle_scenario
 from mavferry.mission.formats import read_mission
 from mavferry.mission.items import Mission, mavlink
@@ -74,6 +75,7 @@ from mavferry.pipeline.validate import (
     check_mission,
     choose_kinematics,
     probe,
+    still_holds,
 )
 from mavferry.timing.flight import CONSTANT, FlightModel, flight_model
 
@@ -170,6 +172,7 @@ def load_fleet(
                 f"{where}.mission = {name!r} must be a file name beside the manifest"
             )
         mission = read_mission(folder / name)
+        check_flyable(mission, where=str(folder / name))  # before anything interprets it
         covered.update(_sub_ids(mission, scenario, radius_m))
         out.append(
             FleetMissionSpec(
@@ -448,7 +451,7 @@ def validate_fleet(
     for spec in specs:  # bad input before anything starts
         sub = vehicle_scenario(scenario, _sub_ids(spec.mission, scenario, radius_m))
         labelled = check_mission(spec.mission, sub, where=spec.where, radius_m=radius_m)
-        model = flight_model(kinematics or spec.kinematics, base)
+        model = flight_model(kinematics or spec.kinematics, base, scenario.wind)
         flights.append(_Flight(spec, labelled, sub, flight=model))
     notes: list[str] = []
     with contextlib.ExitStack() as stack:
@@ -506,7 +509,8 @@ def validate_fleet(
                 if connect is not None:
                     facts: VehicleFacts = probe(fl.link, base, speed_m_s=scenario.uav.speed_m_s,
                                                 read_params=vehicle_params)  # fmt: skip
-                    fl.flight = flight_model(choose_kinematics(kinematics, facts), facts.profile)
+                    fl.flight = flight_model(choose_kinematics(kinematics, facts), facts.profile,
+                                             scenario.wind)  # fmt: skip
                     fl.autopilot = f"{facts.description} at {fl.url}"
                     notes += [f"vehicle {fl.spec.vehicle}: {n}" for n in facts.notes]
                 fl.planned = planned_visits_for(
@@ -526,14 +530,28 @@ def validate_fleet(
                 fl.link.arm_and_start()
             except MavferryError as exc:
                 fl.fail(str(exc))
+        _still_hold(flights, "after the start")  # once all are off: the offsets stay as planned
         _follow(flights, idle_timeout_s=idle_timeout_s, wall_timeout_s=wall_timeout_s,
                 on_visit=on_visit)  # fmt: skip
+        _still_hold(flights, "at the end of the flight")
         for fl in flights:
             crash = fl.stub.crash_report() if fl.stub is not None else None
             if crash is not None:
                 fl.error = f"the flight is void: {crash}"
     return _compare(scenario, flights, seed=seed, tolerance=tolerance, radius_m=radius_m,
                     notes=notes, wall_s=time.monotonic() - t_wall)  # fmt: skip
+
+
+def _still_hold(flights: list[_Flight], when: str) -> None:
+    """Each vehicle still flying holds the mission verified before the start
+    (:func:`~mavferry.pipeline.validate.still_holds`); one that does not fails."""
+    for fl in flights:
+        if fl.error or fl.link is None:  # failed already (a finished flight is done, not failed)
+            continue
+        try:
+            still_holds(fl.link, fl.labelled, when)
+        except MavferryError as exc:
+            fl.fail(str(exc))
 
 
 def _compare(

@@ -22,47 +22,30 @@ from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.learners.common import TrainResult
 
+#: Above this many nodes a picture labels only the :data:`DENSE_LABELS` busiest sources and
+#: leaves out the legs' step numbers (issue 28: 200 labels and 200 numbers are a blot).
+DENSE_NODES = 30
+DENSE_LABELS = 8
 
-def _label_nodes(
-    ax: Any,
-    scenario: Scenario,
-    x: Any,
-    y: Any,
-    out_rate: Any,
-    *,
-    legs: Sequence[tuple[int, int]] = (),
-    sizes: Any = None,
-) -> None:
-    """Each node's name and outgoing rate beside it, and home (the last point) as a red ▲.
 
-    A label sits on the side of its node away from the node's legs (the mean direction of
-    its neighbours, reversed; straight up when they cancel), just outside its marker
-    (``sizes``: scatter areas in pt²), on a pale box: arrows do not run through the text."""
-    n = len(scenario.nodes)
-    for i, node in enumerate(scenario.nodes):
-        vx = vy = 0.0
-        for a, b in legs:
-            j = b if a == i else a if b == i else None
-            if j is None or j == i:
-                continue
-            d = float(np.hypot(x[j] - x[i], y[j] - y[i])) or 1.0
-            vx, vy = vx + (x[j] - x[i]) / d, vy + (y[j] - y[i]) / d
-        norm = float(np.hypot(vx, vy))
-        ux, uy = (0.0, 1.0) if norm < 0.3 else (-vx / norm, -vy / norm)
-        radius = 0.5 * math.sqrt(float(sizes[i]) if sizes is not None else 120.0)
-        gap = radius + 6.0
+def _label_nodes(ax: Any, scenario: Scenario, x: Any, y: Any, out_rate: Any) -> None:
+    """Each node's name and outgoing rate beside it (above :data:`DENSE_NODES` nodes: the
+    busiest :data:`DENSE_LABELS`, those above the median rate, only), and home (the last
+    point) as a red ▲."""
+    shown: list[int] = list(range(scenario.n))
+    if scenario.n > DENSE_NODES:
+        rate = np.asarray(out_rate)
+        busiest = np.argsort(-rate, kind="stable")[:DENSE_LABELS]
+        shown = sorted(i for i in busiest.tolist() if rate[i] > np.median(rate))
+    for i in shown:
+        node = scenario.nodes[i]
         ax.annotate(
             f"{node.id}\n{out_rate[i]:.2f} msg/s",
             (x[i], y[i]),
-            xytext=(ux * gap, uy * gap),
+            xytext=(8, 8),
             textcoords="offset points",
             fontsize=9,
-            ha="left" if ux > 0.35 else "right" if ux < -0.35 else "center",
-            va="bottom" if uy > 0.35 else "top" if uy < -0.35 else "center",
-            bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8},
-            zorder=5,
         )
-    assert len(x) == n + 1
     ax.scatter([x[-1]], [y[-1]], marker="^", s=140, c="tab:red", zorder=4, label="home")
 
 
@@ -72,6 +55,33 @@ def _size_legend(ax: Any, out_rate: Any, size_of: Any) -> None:
     for r in rates if len(rates) <= 3 else [rates[0], rates[len(rates) // 2], rates[-1]]:
         ax.scatter([], [], s=size_of(r), c="tab:orange", edgecolors="k",
                    label=f"node sending {r:.2f} msg/s (area ∝ traffic)")  # fmt: skip
+
+
+def _draw_airspace(ax: Any, scenario: Scenario, frame: geo.LocalFrame) -> None:
+    """No-fly zones as red patches (named), the operating area as a dashed outline."""
+    g = scenario.geometry
+    if g is None:
+        return
+    for k, (name, ring) in enumerate(g.outlines()):
+        zx, zy = frame.to_xy([p[0] for p in ring], [p[1] for p in ring])
+        if k == len(scenario.airspace.zones):  # the operating area
+            ax.plot(zx, zy, ls="--", color="0.4", lw=1.0, label="operating area")
+            continue
+        ax.fill(zx, zy, color="tab:red", alpha=0.25, label="no-fly zone" if k == 0 else None)
+        ax.text(float(np.mean(zx[:-1])), float(np.mean(zy[:-1])), name, fontsize=8,
+                color="darkred", ha="center", va="center")  # fmt: skip
+
+
+def _extent(scenario: Scenario, frame: geo.LocalFrame, x: Any, y: Any) -> tuple[Any, Any]:
+    """x, y of the nodes and home, of the no-fly zones and of the operating area."""
+    g = scenario.geometry
+    if g is None:
+        return x, y
+    pts = [p for _, ring in g.outlines() for p in ring]
+    if not pts:
+        return x, y
+    zx, zy = frame.to_xy([p[0] for p in pts], [p[1] for p in pts])
+    return np.r_[x, zx], np.r_[y, zy]
 
 
 def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None = None) -> Path:
@@ -84,13 +94,7 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
     fig, ax = plt.subplots(figsize=(7, 7))
     out_rate = scenario.rate_matrix.sum(axis=1)
     m = len(idx)
-    top = max(float(out_rate.max()), 1e-12)
-
-    def size_of(rate: float) -> float:
-        return 80 + 900 * rate / top
-
-    sizes = np.array([size_of(float(r)) for r in out_rate])
-    radius_pt = 0.5 * np.sqrt(sizes)  # an arrow stops at its node's edge
+    _draw_airspace(ax, scenario, frame)
     for k in range(m):
         a, b = idx[k], idx[(k + 1) % m]
         # offset repeated legs sideways a little so back-and-forth legs stay readable
@@ -98,18 +102,27 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
         norm = float(np.hypot(dx, dy)) or 1.0
         off = 0.012 * max(float(np.ptp(x)), float(np.ptp(y)), 1.0)
         ox, oy = -dy / norm * off, dx / norm * off
+        colour = plt.cm.viridis(k / max(m - 1, 1))
+        start = (x[a], y[a])
+        turns = scenario.leg_turns(a, b)
+        if turns:  # a leg bent around a no-fly zone: through its turn points, arrow on the last
+            tx, ty = frame.to_xy([p[0] for p in turns], [p[1] for p in turns])
+            ax.plot(np.r_[x[a], tx] + ox, np.r_[y[a], ty] + oy, color=colour, lw=1.8, zorder=2)
+            start = (tx[-1], ty[-1])
         ax.annotate(
             "",
             xy=(x[b] + ox, y[b] + oy),
-            xytext=(x[a] + ox, y[a] + oy),
+            xytext=(start[0] + ox, start[1] + oy),
             arrowprops={
                 "arrowstyle": "->",
-                "color": plt.cm.viridis(k / max(m - 1, 1)),
-                "lw": 1.8,
-                "shrinkA": float(radius_pt[a]) + 2,
-                "shrinkB": float(radius_pt[b]) + 2,
+                "color": colour,
+                "lw": 1.8 if m <= DENSE_NODES else 0.8,
+                "shrinkA": 0 if turns else (9 if m <= DENSE_NODES else 2),
+                "shrinkB": 9 if m <= DENSE_NODES else 2,
             },
         )
+        if m > DENSE_NODES:
+            continue
         ax.text(
             (x[a] + x[b]) / 2 + 2 * ox,
             (y[a] + y[b]) / 2 + 2 * oy,
@@ -119,21 +132,32 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
             ha="center",
             va="center",
         )
+    big = 900 if scenario.n <= DENSE_NODES else 120
+    top = max(float(out_rate.max()), 1e-12)
+
+    def size_of(rate: float) -> float:
+        return big / 11 + big * rate / top
+
+    sizes = big / 11 + big * out_rate / top
     ax.scatter(x[:-1], y[:-1], s=sizes, c="tab:orange", edgecolors="k", zorder=3)
-    legs = [(idx[k], idx[(k + 1) % m]) for k in range(m)]
-    _label_nodes(ax, scenario, x, y, out_rate, legs=legs, sizes=sizes)
+    _label_nodes(ax, scenario, x, y, out_rate)
     _size_legend(ax, out_rate, size_of)
-    span = max(float(np.ptp(x)), float(np.ptp(y)), 10.0)
-    cx, cy = (x.max() + x.min()) / 2, (y.max() + y.min()) / 2
-    ax.set_xlim(cx - 0.8 * span, cx + 0.8 * span)  # room for the labels beside the nodes
-    ax.set_ylim(cy - 0.68 * span, cy + 0.68 * span)
+    bx, by = _extent(scenario, frame, x, y)
+    span = max(float(np.ptp(bx)), float(np.ptp(by)), 10.0)
+    cx, cy = (bx.max() + bx.min()) / 2, (by.max() + by.min()) / 2
+    tall = 0.45 if scenario.n <= DENSE_NODES else 0.56  # a wide square keeps its edges
+    half_y = max(tall * span, 0.5 * float(np.ptp(by)) + 0.07 * span)  # no node cut off
+    ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
+    ax.set_ylim(cy - half_y, cy + half_y)
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), fontsize=8, ncol=2,
               labelspacing=1.6, borderpad=1.0, handletextpad=1.6, columnspacing=2.5)  # fmt: skip
-    ax.set_title("\n".join(textwrap.wrap(title or f"{scenario.name}: route {route}", 70)),
-                 fontsize=10)  # fmt: skip
+    words = (
+        f"route {route}" if m <= DENSE_NODES else f"a route of {m} visits, labels: busiest sources"
+    )
+    ax.set_title("\n".join(textwrap.wrap(title or f"{scenario.name}: {words}", 70)), fontsize=10)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -263,12 +287,7 @@ def fleet_map(
             x[ex], y[ex], s=420, facecolors="none", edgecolors="tab:purple", linewidths=2.2,
             zorder=4, label="exchange node (hand-over)",
         )  # fmt: skip
-    fleet_legs = [
-        (r.indices(scenario)[p], r.indices(scenario)[(p + 1) % len(r)])
-        for r in routes
-        for p in range(len(r))
-    ]
-    _label_nodes(ax, scenario, x, y, out_rate, legs=fleet_legs)
+    _label_nodes(ax, scenario, x, y, out_rate)
     cx, cy = (x.max() + x.min()) / 2, (y.max() + y.min()) / 2
     ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
     ax.set_ylim(cy - 0.45 * span, cy + 0.55 * span)  # room for the top node's label
@@ -292,6 +311,7 @@ _SERIES_STYLE: dict[str, dict[str, Any]] = {
     "replan": {"color": "tab:blue", "ls": "--", "marker": "o", "zorder": 3},
     "td0": {"color": "tab:green", "ls": "-", "marker": "s", "zorder": 2},
     "dqn": {"color": "tab:orange", "ls": "-.", "marker": "^", "zorder": 2},
+    "rollout": {"color": "tab:red", "ls": ":", "marker": "D", "zorder": 2},
 }
 
 

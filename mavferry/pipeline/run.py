@@ -236,7 +236,7 @@ def run(
     rows += [route_row(sc, k, r, **row_kw) for k, r in plans.items()]
     lb = flight.lower_bound_s(sc)
     train = TrainReport(sc, algo, seed, kinematics, res.extraction, rows, lb, res.train_s, rss, res)
-    constant, multicopter = ConstantFlight(prof), MulticopterFlight(prof)
+    constant, multicopter = ConstantFlight(prof, sc.wind), MulticopterFlight(prof, sc.wind)
     both = [
         {
             "name": name,

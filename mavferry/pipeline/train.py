@@ -356,7 +356,7 @@ def reextract_and_compare(
     under ``flight``; None: ``kinematics`` (None: the model's own) for the model's profile."""
     extraction, model = saved.extract(scenario)
     if flight is None:
-        flight = flight_model(kinematics or model.kinematics, model.flight.profile)
+        flight = flight_model(kinematics or model.kinematics, model.flight.profile, scenario.wind)
     rows, polished = compare(
         scenario, saved.algo, extraction, seed=seed, laps=laps, flight=flight,
         polish_route=polish_route,

@@ -39,11 +39,14 @@ from typing import ClassVar
 
 import numpy as np
 
-from mavferry.core import geo
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile, turn_deg
+from mavferry.core.wind import CALM, Wind
+from mavferry.timing import corners
+from mavferry.timing import wind as windlaw
 from mavferry.timing.cycles import analytic_ad_cycle
+from mavferry.timing.detour import leg_parts
 from mavferry.timing.energy import J_PER_WH, CycleEnergy, hover_energy_j, leg_energy_j
 from mavferry.timing.legs import DEGENERATE_M, FlightState, LegGeometry, LegTiming, leg_geometry
 
@@ -58,6 +61,9 @@ class FlightModel(ABC):
 
     profile: VehicleProfile
     """The vehicle: speed cap, WPNAV figures, power model, pack."""
+    wind: Wind = CALM
+    """The wind it flies in (issue 23, :mod:`mavferry.timing.wind`): the multicopter legs are
+    flown at the wind's ground speed, and the energy (both models) at the air speed."""
     kinematics: ClassVar[Kinematics]
 
     # ---- the leg: the one place ----------------------------------------------------
@@ -78,9 +84,9 @@ class FlightModel(ABC):
         g = leg_geometry(start, wp, next_wp)
         if g.dist_m <= DEGENERATE_M:
             end = FlightState(True, state.arrival_az_deg, None, True) if hold_s > 0 else state
-            return LegTiming(0.0, g.dist_m, speed_m_s, 0.0, 0.0, 0.0, 0.0, end)
+            return LegTiming(0.0, g.dist_m, speed_m_s, 0.0, 0.0, 0.0, 0.0, end, g.az_out_deg)
         end = FlightState(g.tail_theta_deg is None, g.arrival_az_deg, g.tail_theta_deg, hold_s > 0)
-        return self._timed(state, g, speed_m_s, end)
+        return replace(self._timed(state, g, speed_m_s, end), track_az_deg=g.az_out_deg)
 
     @abstractmethod
     def _timed(
@@ -90,11 +96,20 @@ class FlightModel(ABC):
 
     def leg_energy_j(self, leg: LegTiming) -> float:
         """Energy of one timed leg (J), :func:`mavferry.timing.energy.leg_energy_j`."""
-        return leg_energy_j(self.profile, leg)
+        return leg_energy_j(self.profile, leg, self.wind)
 
     def hover_energy_j(self, seconds: float) -> float:
-        """Energy of a hold (J)."""
-        return hover_energy_j(self.profile, seconds)
+        """Energy of a hold (J), at P(w) in wind."""
+        return hover_energy_j(self.profile, seconds, self.wind)
+
+    @property
+    def wind_factor(self) -> float:
+        """P(w) / P_hover: what the wind adds to the take-off, the landing and RTL's loiter."""
+        return windlaw.wind_factor(self.profile, self.wind)
+
+    def with_wind(self, wind: Wind) -> FlightModel:
+        """The same model in another wind (``[wind]``, ``--wind``)."""
+        return replace(self, wind=wind)
 
     # ---- derived models ---------------------------------------------------------------
     def with_profile(self, profile: VehicleProfile) -> FlightModel:
@@ -104,7 +119,7 @@ class FlightModel(ABC):
     @property
     def energy(self) -> MulticopterFlight:
         """The model the battery follows: the multicopter timing of this vehicle."""
-        return MulticopterFlight(self.profile)
+        return MulticopterFlight(self.profile, self.wind)
 
     # ---- cycles ------------------------------------------------------------------------
     def cycles(self, scenario: Scenario) -> CycleTimes:
@@ -137,18 +152,23 @@ class FlightModel(ABC):
     def cycle_leg_energy_wh(self, scenario: Scenario, route: Route | Sequence[int]) -> np.ndarray:
         """(m,) energy of leg k of the cycle flown for ever (Wh), on the multicopter durations
         (holds included): cruise power over d/v_eff, hover power over the rest."""
-        p = self.profile
+        p, wind = self.profile, self.wind
         idx = _idx(scenario, route)
         arr = np.asarray(idx, dtype=np.intp)
-        durations = self.energy.durations_s(scenario, idx)
-        dist = scenario.distance_m[arr, np.roll(arr, -1)]
+        nxt = np.roll(arr, -1)
+        times = self.energy.cycles(scenario)
+        durations = times.durations_s(idx)
+        dist = scenario.distance_m[arr, nxt]
+        speed = times.cruise_matrix[arr, nxt]
+        az = windlaw.azimuths_deg(scenario)[arr, nxt] if not wind.calm else np.zeros(len(arr))
+        hover_w = windlaw.hover_power_w(p, wind)
         out = np.empty(len(arr))
         for k in range(len(arr)):
-            d = float(dist[k])
-            v = p.cruise_m_s(scenario.uav.speed_m_s, d)
+            d, v = float(dist[k]), float(speed[k])
             cruise_s = d / v if v > 0 else 0.0
             lost_s = max(0.0, float(durations[k]) - cruise_s)
-            out[k] = (p.cruise_power_w(v) * cruise_s + p.hover_power_w * lost_s) / J_PER_WH
+            cruise_w = windlaw.cruise_power_w(p, wind, v, float(az[k]))
+            out[k] = (cruise_w * cruise_s + hover_w * lost_s) / J_PER_WH
         return out
 
     def cycle_energy(self, scenario: Scenario, route: Route | Sequence[int]) -> CycleEnergy:
@@ -194,7 +214,7 @@ class MulticopterFlight(FlightModel):
         if state.stopped:
             known = state.after_hold and state.arrival_az_deg is not None
             head_theta = turn_deg(state.arrival_az_deg or 0.0, g.az_out_deg) if known else None
-        v = p.cruise_m_s(speed_m_s, g.dist_m)
+        v = windlaw.cruise_m_s(p, self.wind, speed_m_s, g.dist_m, g.az_out_deg)
         if v <= 0:
             return LegTiming(0.0, g.dist_m, v, 0.0, 0.0, 0.0, 0.0, end)
         head = p.head_s(v, head_theta, stopped=state.stopped)
@@ -204,21 +224,29 @@ class MulticopterFlight(FlightModel):
         return LegTiming(g.dist_m / v + head + tail, g.dist_m, v, head, tail, v_head, v_tail, end)
 
     def direct_s(self, scenario: Scenario) -> np.ndarray:
-        """d / min(v, cap) + hover_s."""
-        v = min(scenario.uav.speed_m_s, self.profile.cap_m_s)
-        return np.asarray(scenario.distance_m / v + scenario.uav.hover_s)
+        """d / min(v, cap) + hover_s; in wind each direction at its own ground speed
+        (:func:`mavferry.timing.wind.ground_speed_m_s`)."""
+        if self.wind.calm:
+            v = min(scenario.uav.speed_m_s, self.profile.cap_m_s)
+            return np.asarray(scenario.distance_m / v + scenario.uav.hover_s)
+        p, w, v0 = self.profile, self.wind, scenario.uav.speed_m_s
+        windlaw.check_legs(scenario, p, w)
+        az = windlaw.azimuths_deg(scenario)
+        g = np.vectorize(lambda a: windlaw.ground_speed_m_s(v0, p.cap_m_s, w, a))(az)
+        return np.asarray(scenario.distance_m / g + scenario.uav.hover_s)
 
 
 def flight_model(
-    kinematics: Kinematics | str, profile: VehicleProfile | None = None
+    kinematics: Kinematics | str, profile: VehicleProfile | None = None, wind: Wind = CALM
 ) -> FlightModel:
     """The model named ``kinematics`` for the vehicle ``profile`` (default: the ArduCopter
-    SITL quad's :class:`VehicleProfile`); ValueError naming the choices for another name."""
+    SITL quad's :class:`VehicleProfile`) in ``wind``; ValueError naming the choices for
+    another name."""
     p = profile if profile is not None else VehicleProfile()
     if kinematics == "constant":
-        return ConstantFlight(p)
+        return ConstantFlight(p, wind)
     if kinematics == "multicopter":
-        return MulticopterFlight(p)
+        return MulticopterFlight(p, wind)
     raise ValueError(f"kinematics {kinematics!r} must be one of: constant, multicopter")
 
 
@@ -228,14 +256,17 @@ def scenario_flight(
     vehicle: VehicleProfile | None = None,
 ) -> FlightModel:
     """The run's model: ``kinematics`` for ``vehicle`` (``--vehicle FILE``, or the profile read
-    from the autopilot), default the scenario's ``[vehicle]``. Built once, passed down."""
-    return flight_model(kinematics, vehicle if vehicle is not None else scenario.vehicle)
+    from the autopilot), default the scenario's ``[vehicle]``, in the scenario's wind
+    (``[wind]`` or ``--wind``). Built once, passed down."""
+    return flight_model(
+        kinematics, vehicle if vehicle is not None else scenario.vehicle, scenario.wind
+    )
 
 
 def flight_or_constant(scenario: Scenario, flight: FlightModel | None) -> FlightModel:
     """``flight``, or (None) the constant model of the scenario's ``[vehicle]``: the one default
     of every caller that may be given no model."""
-    return flight if flight is not None else ConstantFlight(scenario.vehicle)
+    return flight if flight is not None else ConstantFlight(scenario.vehicle, scenario.wind)
 
 
 @dataclass(frozen=True)
@@ -256,45 +287,86 @@ class CycleTimes:
         return self.model.kinematics
 
     @cached_property
+    def _geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(N, N) forward azimuth leaving i towards j and direction of travel on reaching j
+        from i (of the first and last segment of a leg bent around a zone, issue 24), and the
+        cruise speeds v_eff leaving i and arriving at j (a bent leg's first and last
+        segment's; the same for a straight leg), computed once per scenario."""
+        az, arrive = self.scenario.leg_azimuths_deg
+        _, v_dep, v_arr = self._parts
+        return az, arrive, v_dep, v_arr
+
+    @cached_property
+    def _parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N, N) straight-part time, v_depart and v_arrive of every leg: d / v_eff of the
+        cruise matrix for a straight leg, segment by segment for a bent one
+        (:func:`mavferry.timing.detour.leg_parts`, in the model's wind)."""
+        return leg_parts(self.scenario, self.vehicle, self.model.wind, self.cruise_matrix)
+
+    def _corner_costs(
+        self, before: np.ndarray, at: np.ndarray, after: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The costs of the corners before → at → after (index arrays of one shape):
+        the head of leg at→after and the tail of leg before→at charged there (hover: the
+        restart and the stop plus the hold; else the post and pre parts of C(θ, v)); 0
+        where a leg is degenerate (before == at or at == after). Vectorised
+        (:mod:`mavferry.timing.corners`, issue 28): O(corners), no Python call per corner."""
+        sc, p = self.scenario, self.vehicle
+        az, arrive, v_dep, v_arr = self._geometry
+        ok = (before != at) & (at != after)
+        theta = corners.turn_deg(arrive[before, at], az[at, after])
+        v_out, v_in = v_dep[at, after], v_arr[before, at]
+        if sc.uav.hover_s > 0:  # every visit is a hold: restart after it, stop before the next
+            head = corners.restart_s(p, theta, v_out)
+            tail = corners.per_speed(p, v_in, "stop_s") + sc.uav.hover_s
+        else:
+            head = corners.post_s(p, theta, v_out)
+            tail = corners.pre_s(p, theta, v_in)
+        return np.where(ok, head, 0.0), np.where(ok, tail, 0.0)
+
+    @cached_property
+    def _straight(self) -> np.ndarray:
+        """(N, N) time of the straight part of leg j→k (d/v_eff; a bent leg's segments and
+        inner corners)."""
+        return self._parts[0]
+
+    @cached_property
     def _tensors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(N, N) time of the straight part; (N, N, N) head and tail costs of leg j→k
         given the node before (i) and after (l): head[i, j, k] and tail[j, k, l]."""
-        sc, p = self.scenario, self.vehicle
-        n = sc.n
-        lat = [node.lat_deg for node in sc.nodes]
-        lon = [node.lon_deg for node in sc.nodes]
-        az = np.zeros((n, n))  # az[i, j]: forward azimuth at i towards j
-        arrive = np.zeros((n, n))  # arrive[i, j]: direction of travel on reaching j from i
-        for i in range(n):
-            for j in range(n):
-                if i != j:
-                    a, b, _ = geo.inverse(lat[i], lon[i], lat[j], lon[j])
-                    az[i, j], arrive[i, j] = a, (b + 180.0) % 360.0
-        dist = sc.distance_m
-        speed = np.array(
-            [
-                [p.cruise_m_s(sc.uav.speed_m_s, float(dist[j, k])) for k in range(n)]
-                for j in range(n)
-            ]
-        )
-        straight = np.divide(dist, speed, out=np.zeros((n, n)), where=dist > 0)
+        n = self.scenario.n
         head = np.zeros((n, n, n))
         tail = np.zeros((n, n, n))
-        hover = sc.uav.hover_s > 0
-        for i in range(n):
-            for j in range(n):
-                for k in range(n):
-                    if i == j or j == k:
-                        continue
-                    theta = turn_deg(float(arrive[i, j]), float(az[j, k]))
-                    v_jk = float(speed[j, k])
-                    if hover:  # every visit is a hold: restart after it, stop before the next
-                        head[i, j, k] = p.restart_s(theta, v_jk)
-                        tail[i, j, k] = p.stop_s(float(speed[i, j])) + sc.uav.hover_s
-                    else:
-                        head[i, j, k] = p.post_s(theta, v_jk)
-                        tail[i, j, k] = p.pre_s(theta, float(speed[i, j]))
-        return straight, head, tail
+        j, k = (x.ravel() for x in np.meshgrid(np.arange(n), np.arange(n), indexing="ij"))
+        for i in range(n):  # one N×N slice at a time: the memory stays O(N²) beyond the result
+            h, t = self._corner_costs(np.full(n * n, i), j, k)
+            head[i], tail[i] = h.reshape(n, n), t.reshape(n, n)
+        return self._straight, head, tail
+
+    @cached_property
+    def cruise_matrix(self) -> np.ndarray:
+        """(N, N) v_eff of leg j→k in the model's wind (directed: upwind legs are slower,
+        :func:`mavferry.timing.wind.cruise_m_s`); refused when a leg cannot be flown."""
+        sc, p, w = self.scenario, self.vehicle, self.model.wind
+        windlaw.check_legs(sc, p, w)
+        dist, v0, n = sc.distance_m, sc.uav.speed_m_s, sc.n
+        if w.calm:  # O(N²) array work (issue 28): the cap, bisected only on legs too short for it
+            v = min(v0, p.cap_m_s)
+            speed = np.full((n, n), v)
+            short = ~(v * p.ramp_s(v) <= dist)  # too short for a full start and stop: bisect
+            for j, k in zip(*np.nonzero(short), strict=True):
+                speed[j, k] = p.cruise_m_s(v0, float(dist[j, k]))
+            return speed
+        az = windlaw.azimuths_deg(sc)
+        return np.array(
+            [
+                [
+                    windlaw.cruise_m_s(p, w, v0, float(dist[j, k]), float(az[j, k]))
+                    for k in range(sc.n)
+                ]
+                for j in range(sc.n)
+            ]
+        )
 
     def leg_tensors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Multicopter parts of a leg j→k for step-by-step users (the env):
@@ -304,18 +376,10 @@ class CycleTimes:
 
     @cached_property
     def _start(self) -> np.ndarray:
-        sc, p = self.scenario, self.vehicle
-        dist = sc.distance_m
-        n = sc.n
-        return np.array(
-            [
-                [
-                    p.start_s(p.cruise_m_s(sc.uav.speed_m_s, float(dist[k, m]))) if k != m else 0.0
-                    for m in range(n)
-                ]
-                for k in range(n)
-            ]
-        )
+        v_dep = self._geometry[2]  # the first segment's speed of a bent leg
+        start = corners.per_speed(self.vehicle, v_dep, "start_s")
+        np.fill_diagonal(start, 0.0)
+        return start
 
     def start_tensor(self) -> np.ndarray:
         """``start[k, l]`` (N×N): the head of leg k→l flown first, from hover (S0(v_eff));
@@ -328,9 +392,15 @@ class CycleTimes:
         nxt = np.roll(arr, -1)
         if self.model.kinematics == "constant":
             return np.asarray(self.scenario.leg_time_s[arr, nxt], dtype=float)
-        straight, head, tail = self._tensors
-        prev, nxt2 = np.roll(arr, 1), np.roll(arr, -2)
-        return np.asarray(straight[arr, nxt] + head[prev, arr, nxt] + tail[arr, nxt, nxt2])
+        prev = np.roll(arr, 1)
+        if "_tensors" in self.__dict__:  # built already (the env's): look the corners up
+            straight, head, tail = self._tensors
+            nxt2 = np.roll(arr, -2)
+            return np.asarray(straight[arr, nxt] + head[prev, arr, nxt] + tail[arr, nxt, nxt2])
+        # only the cycle's m corners: corner k (prev → arr[k] → nxt) gives leg k its head
+        # and leg k−1 its tail
+        head, tail = self._corner_costs(prev, arr, nxt)
+        return np.asarray(self._straight[arr, nxt] + head + np.roll(tail, -1))
 
     def lap_s(self, idx: Sequence[int]) -> float:
         """Duration of one lap of the cycle (s)."""
