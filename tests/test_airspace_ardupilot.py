@@ -49,7 +49,7 @@ def test_airspace1_flies_with_the_fence_loaded(fenced_copter, tmp_path):
     cm = compile_mission(scenario, best_cycle(scenario), laps=3, flight=flight)
     wp = write_mission(cm, tmp_path / "airspace1.waypoints")
     p = ap.mavferry(
-        "validate", str(sc_path), str(wp), "--connect", fenced_copter.url, "--timeout", "20",
+        "validate", str(sc_path), str(wp), "--connect", fenced_copter.url, "--timeout-s", "20",
         "--json", timeout=600,
     )  # fmt: skip
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]

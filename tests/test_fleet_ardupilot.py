@@ -159,7 +159,7 @@ def test_a_battery_plan_on_two_arducopters_passes_within_2_percent(two_copters, 
     write_plan(tmp_path / "plan", fleet, sc.vehicle)
     t0 = time.monotonic()
     p = mavferry("validate", str(path), "--plan", str(tmp_path / "plan" / PLAN_MANIFEST),
-                 "--connect", f"{a.url};{b.url}", "--timeout", "20", "--json",
+                 "--connect", f"{a.url};{b.url}", "--timeout-s", "20", "--json",
                  timeout=880)  # fmt: skip
     wall = time.monotonic() - t0
     assert p.returncode in (0, 1), p.stderr[-3000:]

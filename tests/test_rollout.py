@@ -152,7 +152,7 @@ def test_family_members_are_seeded_and_in_range():
 
 def test_bench_family_table_and_json(capsys):
     with pytest.raises(SystemExit) as exc:
-        main(["bench", "adaptive", "--family", "3", "--hours", "0.3", "--train", "1",
+        main(["bench", "adaptive", "--family", "3", "--duration-h", "0.3", "--train", "1",
               "--train-hours", "0.25", "--json"])  # fmt: skip
     assert exc.value.code in (0, None)
     data = json.loads(capsys.readouterr().out)
@@ -170,7 +170,7 @@ def test_bench_family_table_and_json(capsys):
                if (r["controller"], r["knowledge"]) == (s["controller"], s["knowledge"])]  # fmt: skip
         assert s["median"] == pytest.approx(float(np.median(sel))) and s["worst"] == max(sel)
     with pytest.raises(SystemExit) as exc:
-        main(["bench", "adaptive", "--family", "1", "--hours", "0.3", "--controllers",
+        main(["bench", "adaptive", "--family", "1", "--duration-h", "0.3", "--controllers",
               "fixed,rollout"])  # fmt: skip
     out = capsys.readouterr().out
     assert "median" in out and "worst" in out and "two-villages-relay" in out
@@ -219,12 +219,12 @@ def test_run_picks_the_row_by_measured_ad():
 def test_simulate_flies_the_rollout(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["simulate", "network1-onoff", "--controller", "rollout", "--knowledge", "beacons",
-              "--hours", "0.2", "--json"])  # fmt: skip
+              "--duration-h", "0.2", "--json"])  # fmt: skip
     assert exc.value.code in (0, None)
     data = json.loads(capsys.readouterr().out)
     assert data["controller"] == "rollout" and data["train_s"] is None and data["lost"] == 0
     with pytest.raises(SystemExit) as exc:
-        main(["simulate", "network1-onoff", "--controller", "rollout", "--model", "x"])
+        main(["simulate", "network1-onoff", "--controller", "rollout", "--from", "x"])
     assert (
-        exc.value.code == 2 and "--model: only for a learning controller" in capsys.readouterr().err
+        exc.value.code == 2 and "--from: only for a learning controller" in capsys.readouterr().err
     )

@@ -70,11 +70,11 @@ def test_validate_in_wind_passes_and_the_still_air_plan_fails(windy_copter, tmp_
     # ArduCopter's WIND says 0 m/s here (no airspeed sensor, no drag fusion), or comes late
     # after the boot: refused in one line either way, nothing uploaded
     v = mavferry("validate", str(sc), str(wp), "--connect", windy_copter.url, "--wind",
-                 "vehicle", "--timeout", "20")  # fmt: skip
+                 "vehicle", "--timeout-s", "20")  # fmt: skip
     assert v.returncode == 2 and len(v.stderr.strip().splitlines()) == 1, v.stderr
     assert "wind estimate is 0 m/s" in v.stderr or "sent no WIND message" in v.stderr
     p = mavferry("validate", str(sc), str(wp), "--connect", windy_copter.url, "--wind", "6@90",
-                 "--kinematics", "multicopter", "--timeout", "20", "--json", timeout=400)  # fmt: skip
+                 "--kinematics", "multicopter", "--timeout-s", "20", "--json", timeout=400)  # fmt: skip
     assert p.returncode == 0, p.stderr[-2000:]
     res = json.loads(p.stdout)
     assert res["verdict"] == "PASS" and abs(res["gap"]) < 0.02, res

@@ -230,7 +230,7 @@ def check(out: Path, wind: float, from_deg: float, *, sorties: bool = False) -> 
         sitl = ArduCopter(work, defaults_extra=str(parm))
         try:
             sitl.start()
-            v = cli("validate", str(sc_path), *files, "--connect", sitl.url, "--timeout", "30",
+            v = cli("validate", str(sc_path), *files, "--connect", sitl.url, "--timeout-s", "30",
                     "--json", *common, *extra)  # fmt: skip
         finally:
             sitl.stop()

@@ -248,7 +248,7 @@ class VehicleLink:
         if quiet > self.silence_s:
             raise LinkSilent(
                 f"the vehicle at {self.url} went silent during {doing}: nothing heard "
-                f"(heartbeats included) for {quiet:.1f} s (--timeout {self.silence_s:g})",
+                f"(heartbeats included) for {quiet:.1f} s (--timeout-s {self.silence_s:g})",
                 exit_code=1,
             )
 
