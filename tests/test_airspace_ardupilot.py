@@ -40,6 +40,7 @@ def fenced_copter(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
         sitl.stop()
 
 
+@pytest.mark.timeout(900)  # ~30 min of flight: 4 min of wall time at speedup 40 on a loaded machine
 def test_airspace1_flies_with_the_fence_loaded(fenced_copter, tmp_path):
     src = ap.ROOT / "missions" / "airspace1.toml"
     sc_path = tmp_path / "airspace1-10ms.toml"  # a default quad caps at 10.05 m/s

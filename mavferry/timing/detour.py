@@ -2,7 +2,7 @@
 
 A leg from node j to node k that :mod:`mavferry.core.airspace` bends through turn points
 P_1..P_m is flown as m + 1 segments, each a NAV_WAYPOINT flown through. The mission
-interpreter times it segment by segment with :func:`mavferry.timing.legs.waypoint_leg`;
+interpreter times it segment by segment with :meth:`mavferry.timing.flight.FlightModel.leg`;
 the cycle tables (:class:`mavferry.timing.flight.CycleTimes`) need the same figure in one
 number per leg, which this module gives:
 
