@@ -20,6 +20,9 @@ Format (see README "Scenario format")::
     # the power model hover_power_w, cruise_k2_s2_m2, cruise_k4_s4_m4, climb_power_factor,
     # descent_m_s, land_speed_m_s, land_alt_low_m, land_settle_s, land_power_factor,
     # rtl_loiter_s
+    [wind]                   # optional (issue 23): the wind at the mission's altitude
+    speed_m_s = 8.0          # m/s
+    from_deg = 270.0         # degrees true it blows FROM (as in a METAR); gust_m_s optional
     [sorties]                # optional (issue 16): the node sorties take off from and land on
     base = "C"
     [home]                   # optional, default: the first node
@@ -76,6 +79,7 @@ from mavferry.core.airspace import (
 from mavferry.core.errors import MavferryError, read_user_text
 from mavferry.core.io import bundled_scenario, dumps_json
 from mavferry.core.vehicle import VehicleProfile
+from mavferry.core.wind import CALM, MAX_WIND_M_S, Wind, WindError, make_wind
 
 #: Nodes closer than this are one place: a zero-length leg has no meaningful timing.
 MIN_NODE_SEPARATION_M = 1.0
@@ -126,6 +130,8 @@ class Scenario:
     airspace: Airspace = field(default_factory=Airspace)
     """``[[no_fly]]`` zones and ``[airspace]`` (issue 24): legs bend around the zones
     (:attr:`geometry`), so every distance and leg time below is the detour's."""
+    wind: Wind = CALM
+    """The wind the plan is made for (``[wind]`` or ``--wind``, issue 23; mavferry.timing.wind)."""
 
     # ---- derived, cached (frozen dataclasses allow cached_property) ----
     @property
@@ -409,6 +415,7 @@ _TOP_KEYS = {
     "sorties",
     "no_fly",
     "airspace",
+    "wind",
 }
 _VEHICLE_POSITIVE = (
     "speed_cap_m_s", "accel_m_s2", "jerk_m_s3", "radius_m", "climb_m_s", "accel_z_m_s2"
@@ -573,6 +580,7 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         uavs = raw
     traffic = _traffic_model(v, data, [n.id for n in nodes])
     base = _sorties_base(v, data, [n.id for n in nodes])
+    wind = _wind(v, data) if "wind" in data else CALM
     sc = Scenario(
         name=name,
         uav=Uav(speed_m_s=speed, altitude_m=alt, hover_s=hover),
@@ -586,6 +594,7 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         traffic=traffic,
         base=base,
         airspace=_airspace(v, data, (home_lat, home_lon), alt),
+        wind=wind,
     )
     try:
         sc.geometry  # noqa: B018 (builds the legs: a place in a zone, an unreachable pair)
@@ -597,15 +606,6 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
             "traffic",
             f"under model = {traffic.model!r} carries no messages in the long run (every "
             "source's long-run factor times its rates is 0): there is nothing to ferry",
-        )
-    lap_s = sum(float(sc.leg_time_s[k, (k + 1) % sc.n]) for k in range(sc.n))
-    per_lap = sc.total_rate * lap_s
-    if per_lap > limits.MAX_MESSAGES_PER_LAP:
-        v.fail(
-            "traffic",
-            f"generates ~{per_lap:,.0f} messages per round-robin lap ({sc.total_rate:g} msg/s over "
-            f"{lap_s:,.0f} s); mavferry supports at most {limits.MAX_MESSAGES_PER_LAP:,} "
-            "(lower the rates or the distances)",
         )
     return sc
 
@@ -753,6 +753,23 @@ def _airspace(
         zones=tuple(zones), margin_m=margin, area=area, area_radius_m=radius,
         area_center=home if radius is not None else None, ceiling_m=ceiling,
     )  # fmt: skip
+
+
+def _wind(v: _Validator, data: dict[str, Any]) -> Wind:
+    """``[wind]`` (issue 23): speed_m_s, from_deg (degrees true it blows from), gust_m_s."""
+    tbl = v.table(data, "wind", "wind")
+    v.keys(tbl, {"speed_m_s", "from_deg", "gust_m_s"}, "wind")
+    speed = v.number(tbl, "speed_m_s", "wind.speed_m_s", nonneg=True, lo=0, hi=MAX_WIND_M_S)
+    from_deg = v.number(tbl, "from_deg", "wind.from_deg", default=0.0 if speed == 0 else None,
+                        lo=0, hi=360)  # fmt: skip
+    gust = None
+    if "gust_m_s" in tbl:
+        gust = v.number(tbl, "gust_m_s", "wind.gust_m_s", lo=speed, hi=MAX_WIND_M_S)
+    try:
+        return make_wind(speed, from_deg, gust_m_s=gust, source="scenario", where="wind")
+    except WindError as exc:
+        v.fail("", str(exc))
+        raise
 
 
 def _sorties_base(v: _Validator, data: dict[str, Any], ids: list[str]) -> str | None:

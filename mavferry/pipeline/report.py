@@ -9,6 +9,12 @@ from mavferry.core.io import dumps_json
 from mavferry.planners.compare import planner_label
 
 
+def _wind_words(doc: dict[str, Any]) -> str:
+    """``, planned for wind 8 m/s from 090°`` (issue 23); nothing in calm air."""
+    wind = (doc.get("validation") or {}).get("wind") or {}
+    return f", planned for wind {wind['words']}" if wind.get("speed_m_s") else ""
+
+
 def render_markdown(doc: dict[str, Any]) -> str:
     """Markdown of the run document (see :func:`write_report` for its keys)."""
     sc, train, mission, val = doc["scenario"], doc["train"], doc["mission"], doc["validation"]
@@ -41,7 +47,8 @@ def render_markdown(doc: dict[str, Any]) -> str:
     lines += [
         f"| lower bound | | {doc['lower_bound_s']:.2f} | | 1.00 | |",
         "",
-        f"(AD and lap times under the {doc.get('kinematics', 'constant')} timing model.)",
+        f"(AD and lap times under the {doc.get('kinematics', 'constant')} timing model"
+        f"{_wind_words(doc)}.)",
         "",
         "![AD against the baselines](ad_vs_baselines.png)",
         "",
@@ -205,7 +212,9 @@ def _adaptive_section(ad: dict[str, Any]) -> list[str]:
     ]
     for r in ad["rows"]:
         cells = [
-            r["controller"] + (" ◀ asked" if r["asked"] else ""),
+            r["controller"]
+            + (" ◀ asked" if r["asked"] else "")
+            + (" ◀ picked (lowest AD)" if r.get("picked") else ""),
             r["knowledge"],
             f"{_num(r['ad_s'])} ± {_num(r['ad_ci95_s'])}",
             _num(r["ratio_to_fixed"], ".3f"),
@@ -217,6 +226,8 @@ def _adaptive_section(ad: dict[str, Any]) -> list[str]:
         if r["asked"]:
             cells = [f"**{c}**" for c in cells]
         lines.append("| " + " | ".join(cells) + " |")
+    if ad.get("pick"):  # issue 26: the recommended row, by measured AD
+        lines += ["", f"**Recommended:** {ad['pick']['note']}."]
     ser = ad["series"]
     lines += [
         "",
