@@ -351,15 +351,3 @@ def test_route_map_draws_the_zones_and_the_bent_legs(airspace1, tmp_path, monkey
     assert len(filled) == 2  # the hospital and the airfield
     # the operating area (dashed) and the two bent legs (through 5 and 1 turn points)
     assert sorted(len(a[0]) for a in lines) == [2, 6, 65]
-
-
-def test_wind_around_zones_is_refused_in_one_line(airspace1):
-    from mavferry.core.wind import make_wind
-
-    flight = scenario_flight(airspace1, "multicopter").with_wind(
-        make_wind(5.0, 90.0, source="option", where="--wind")
-    )
-    with pytest.raises(MavferryError, match="wind on legs bent around no-fly zones"):
-        flight.ad(airspace1, best_cycle(airspace1))
-    with pytest.raises(MavferryError, match="wind on legs bent around no-fly zones"):
-        flight.lower_bound_s(airspace1)

@@ -127,11 +127,11 @@ class Scenario:
     base: str | None = None
     """``[sorties] base``: the node every sortie takes off from and lands on, where the pack is
     swapped or charged (issue 16); None: the scenario's home (see mavferry.mission.sorties)."""
+    wind: Wind = CALM
+    """The wind the plan is made for (``[wind]`` or ``--wind``, issue 23; mavferry.timing.wind)."""
     airspace: Airspace = field(default_factory=Airspace)
     """``[[no_fly]]`` zones and ``[airspace]`` (issue 24): legs bend around the zones
     (:attr:`geometry`), so every distance and leg time below is the detour's."""
-    wind: Wind = CALM
-    """The wind the plan is made for (``[wind]`` or ``--wind``, issue 23; mavferry.timing.wind)."""
 
     # ---- derived, cached (frozen dataclasses allow cached_property) ----
     @property
@@ -413,9 +413,9 @@ _TOP_KEYS = {
     "fleet",
     "outages",
     "sorties",
+    "wind",
     "no_fly",
     "airspace",
-    "wind",
 }
 _VEHICLE_POSITIVE = (
     "speed_cap_m_s", "accel_m_s2", "jerk_m_s3", "radius_m", "climb_m_s", "accel_z_m_s2"
@@ -593,8 +593,8 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         uavs=uavs,
         traffic=traffic,
         base=base,
-        airspace=_airspace(v, data, (home_lat, home_lon), alt),
         wind=wind,
+        airspace=_airspace(v, data, (home_lat, home_lon), alt),
     )
     try:
         sc.geometry  # noqa: B018 (builds the legs: a place in a zone, an unreachable pair)
@@ -667,6 +667,23 @@ def _battery(v: _Validator, tbl: dict[str, Any], kw: dict[str, Any]) -> None:
         if reserve >= 100:
             v.fail("vehicle.reserve_pct", f"= {reserve:g} must be < 100 (nothing left to fly on)")
         kw["reserve_pct"] = reserve
+
+
+def _wind(v: _Validator, data: dict[str, Any]) -> Wind:
+    """``[wind]`` (issue 23): speed_m_s, from_deg (degrees true it blows from), gust_m_s."""
+    tbl = v.table(data, "wind", "wind")
+    v.keys(tbl, {"speed_m_s", "from_deg", "gust_m_s"}, "wind")
+    speed = v.number(tbl, "speed_m_s", "wind.speed_m_s", nonneg=True, lo=0, hi=MAX_WIND_M_S)
+    from_deg = v.number(tbl, "from_deg", "wind.from_deg", default=0.0 if speed == 0 else None,
+                        lo=0, hi=360)  # fmt: skip
+    gust = None
+    if "gust_m_s" in tbl:
+        gust = v.number(tbl, "gust_m_s", "wind.gust_m_s", lo=speed, hi=MAX_WIND_M_S)
+    try:
+        return make_wind(speed, from_deg, gust_m_s=gust, source="scenario", where="wind")
+    except WindError as exc:
+        v.fail("", str(exc))
+        raise
 
 
 _ZONE_KEYS = {"name", "points", "center", "radius_m"}
@@ -753,23 +770,6 @@ def _airspace(
         zones=tuple(zones), margin_m=margin, area=area, area_radius_m=radius,
         area_center=home if radius is not None else None, ceiling_m=ceiling,
     )  # fmt: skip
-
-
-def _wind(v: _Validator, data: dict[str, Any]) -> Wind:
-    """``[wind]`` (issue 23): speed_m_s, from_deg (degrees true it blows from), gust_m_s."""
-    tbl = v.table(data, "wind", "wind")
-    v.keys(tbl, {"speed_m_s", "from_deg", "gust_m_s"}, "wind")
-    speed = v.number(tbl, "speed_m_s", "wind.speed_m_s", nonneg=True, lo=0, hi=MAX_WIND_M_S)
-    from_deg = v.number(tbl, "from_deg", "wind.from_deg", default=0.0 if speed == 0 else None,
-                        lo=0, hi=360)  # fmt: skip
-    gust = None
-    if "gust_m_s" in tbl:
-        gust = v.number(tbl, "gust_m_s", "wind.gust_m_s", lo=speed, hi=MAX_WIND_M_S)
-    try:
-        return make_wind(speed, from_deg, gust_m_s=gust, source="scenario", where="wind")
-    except WindError as exc:
-        v.fail("", str(exc))
-        raise
 
 
 def _sorties_base(v: _Validator, data: dict[str, Any], ids: list[str]) -> str | None:

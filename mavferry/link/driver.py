@@ -133,10 +133,10 @@ class VehicleLink:
         self.battery: tuple[float, float, int] | None = None
         """Latest BATTERY_STATUS: (energy_consumed Wh, current_consumed mAh, remaining %);
         energy is NaN where the vehicle does not report it (-1)."""
-        self.fence_breach_count = 0
-        """FENCE_STATUS.breach_count, the highest seen (ArduPilot counts breaches since boot)."""
         self.wind: tuple[float, float] | None = None
         """Latest WIND (ArduPilot): (direction it blows from, deg in (-180, 180]; speed m/s)."""
+        self.fence_breach_count = 0
+        """FENCE_STATUS.breach_count, the highest seen (ArduPilot counts breaches since boot)."""
         self.retries_used = 0
         self.rtt_s: float | None = None  # observed round trip of mission exchanges (s)
         self.backoff = Backoff()

@@ -98,8 +98,7 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
         turns = scenario.leg_turns(a, b)
         if turns:  # a leg bent around a no-fly zone: through its turn points, arrow on the last
             tx, ty = frame.to_xy([p[0] for p in turns], [p[1] for p in turns])
-            lw = 1.8 if m <= DENSE_NODES else 0.8
-            ax.plot(np.r_[x[a], tx] + ox, np.r_[y[a], ty] + oy, color=colour, lw=lw, zorder=2)
+            ax.plot(np.r_[x[a], tx] + ox, np.r_[y[a], ty] + oy, color=colour, lw=1.8, zorder=2)
             start = (tx[-1], ty[-1])
         ax.annotate(
             "",
@@ -131,9 +130,9 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
     bx, by = _extent(scenario, frame, x, y)
     span = max(float(np.ptp(bx)), float(np.ptp(by)), 10.0)
     cx, cy = (bx.max() + bx.min()) / 2, (by.max() + by.min()) / 2
-    ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
     tall = 0.45 if scenario.n <= DENSE_NODES else 0.56  # a wide square keeps its edges
     half_y = max(tall * span, 0.5 * float(np.ptp(by)) + 0.07 * span)  # no node cut off
+    ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
     ax.set_ylim(cy - half_y, cy + half_y)
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from mavferry.core.errors import MavferryError
+from mavferry.core.io import dumps_json
 from mavferry.learners.scale_layouts import FAMILIES, scale_scenario, scenario_toml
 
 COMMANDS: tuple[str, ...] = ("baselines", "train", "evaluate", "compile", "run")
@@ -185,7 +186,7 @@ def _record(out_dir: Path, row: CommandRun) -> None:
     """Append ``row`` to ``out_dir/results.jsonl`` as soon as it is measured (a bench cut
     short keeps what it measured; the last line of a command wins)."""
     with (out_dir / "results.jsonl").open("a") as fh:
-        fh.write(json.dumps(asdict(row)) + "\n")
+        fh.write(dumps_json(asdict(row)) + "\n")
 
 
 def _with_detail(row: CommandRun, text: str) -> CommandRun:

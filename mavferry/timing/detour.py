@@ -23,14 +23,19 @@ import numpy as np
 from mavferry.core import geo
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import VehicleProfile, turn_deg
+from mavferry.core.wind import Wind
+from mavferry.timing import wind as windlaw
 
 
-def leg_parts(sc: Scenario, p: VehicleProfile) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(N, N) ``straight`` time, ``v_depart`` and ``v_arrive`` of every leg (module doc)."""
+def leg_parts(
+    sc: Scenario, p: VehicleProfile, wind: Wind, speed: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(N, N) ``straight`` time, ``v_depart`` and ``v_arrive`` of every leg (module doc);
+    ``speed`` is v_eff of the straight legs (the cruise matrix in ``wind``); a bent leg's
+    segments are flown at their own v_eff in ``wind`` (:func:`mavferry.timing.wind.cruise_m_s`)."""
     n = sc.n
     dist = sc.distance_m
     v = sc.uav.speed_m_s
-    speed = np.array([[p.cruise_m_s(v, float(dist[j, k])) for k in range(n)] for j in range(n)])
     straight = np.divide(dist, speed, out=np.zeros((n, n)), where=dist > 0)
     v_dep, v_arr = speed.copy(), speed.copy()
     if sc.geometry is None:
@@ -43,7 +48,7 @@ def leg_parts(sc: Scenario, p: VehicleProfile) -> tuple[np.ndarray, np.ndarray, 
             pts = [(sc.nodes[j].lat_deg, sc.nodes[j].lon_deg), *turns]
             pts.append((sc.nodes[k].lat_deg, sc.nodes[k].lon_deg))
             segs = [geo.inverse(*a, *b) for a, b in itertools.pairwise(pts)]
-            vs = [p.cruise_m_s(v, s[2]) for s in segs]
+            vs = [windlaw.cruise_m_s(p, wind, v, s[2], s[0]) for s in segs]
             t = sum(s[2] / vr for s, vr in zip(segs, vs, strict=True) if vr > 0)
             for r in range(1, len(segs)):
                 theta = turn_deg((segs[r - 1][1] + 180.0) % 360.0, segs[r][0])

@@ -39,7 +39,6 @@ from typing import ClassVar
 
 import numpy as np
 
-from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile, turn_deg
@@ -231,21 +230,10 @@ class MulticopterFlight(FlightModel):
             v = min(scenario.uav.speed_m_s, self.profile.cap_m_s)
             return np.asarray(scenario.distance_m / v + scenario.uav.hover_s)
         p, w, v0 = self.profile, self.wind, scenario.uav.speed_m_s
-        _calm_around_zones(scenario, w)
         windlaw.check_legs(scenario, p, w)
         az = windlaw.azimuths_deg(scenario)
         g = np.vectorize(lambda a: windlaw.ground_speed_m_s(v0, p.cap_m_s, w, a))(az)
         return np.asarray(scenario.distance_m / g + scenario.uav.hover_s)
-
-
-def _calm_around_zones(scenario: Scenario, wind: Wind) -> None:
-    """MavferryError for a wind on a scenario whose legs bend around no-fly zones: the wind
-    law times a leg on one heading, a bent leg has one per segment (not modelled yet)."""
-    if scenario.geometry is not None and not wind.calm:
-        raise MavferryError(
-            f"scenario {scenario.name!r}: wind on legs bent around no-fly zones is not "
-            "modelled yet (each segment has its own heading); plan them in calm air"
-        )
 
 
 def flight_model(
@@ -300,17 +288,20 @@ class CycleTimes:
 
     @cached_property
     def _geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(N, N) forward azimuth at i towards j, direction of travel on reaching j from i,
-        and the cruise speed v_eff of leg i→j leaving i and arriving at j (the same but on
-        a bent leg; computed once per scenario, O(N²))."""
-        sc = self.scenario
-        # of the first and last segment of a leg bent around a no-fly zone (issue 24)
-        az, arrive = sc.leg_azimuths_deg
-        if sc.geometry is None:
-            return az, arrive, self.cruise_matrix, self.cruise_matrix
-        _calm_around_zones(sc, self.model.wind)
-        _, v_dep, v_arr = leg_parts(sc, self.vehicle)  # mavferry.timing.detour
+        """(N, N) forward azimuth leaving i towards j and direction of travel on reaching j
+        from i (of the first and last segment of a leg bent around a zone, issue 24), and the
+        cruise speeds v_eff leaving i and arriving at j (a bent leg's first and last
+        segment's; the same for a straight leg), computed once per scenario."""
+        az, arrive = self.scenario.leg_azimuths_deg
+        _, v_dep, v_arr = self._parts
         return az, arrive, v_dep, v_arr
+
+    @cached_property
+    def _parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N, N) straight-part time, v_depart and v_arrive of every leg: d / v_eff of the
+        cruise matrix for a straight leg, segment by segment for a bent one
+        (:func:`mavferry.timing.detour.leg_parts`, in the model's wind)."""
+        return leg_parts(self.scenario, self.vehicle, self.model.wind, self.cruise_matrix)
 
     def _corner_costs(
         self, before: np.ndarray, at: np.ndarray, after: np.ndarray
@@ -335,13 +326,9 @@ class CycleTimes:
 
     @cached_property
     def _straight(self) -> np.ndarray:
-        """(N, N) time of the straight part of leg j→k, d/v_eff (a bent leg: its segments and
-        inner corners, :func:`mavferry.timing.detour.leg_parts`)."""
-        dist = self.scenario.distance_m
-        _, _, speed, _ = self._geometry
-        if self.scenario.geometry is not None:
-            return leg_parts(self.scenario, self.vehicle)[0]
-        return np.divide(dist, speed, out=np.zeros(dist.shape), where=dist > 0)
+        """(N, N) time of the straight part of leg j→k (d/v_eff; a bent leg's segments and
+        inner corners)."""
+        return self._parts[0]
 
     @cached_property
     def _tensors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -389,8 +376,8 @@ class CycleTimes:
 
     @cached_property
     def _start(self) -> np.ndarray:
-        _, _, speed, _ = self._geometry  # leaving: a bent leg's first segment
-        start = corners.per_speed(self.vehicle, speed, "start_s")
+        v_dep = self._geometry[2]  # the first segment's speed of a bent leg
+        start = corners.per_speed(self.vehicle, v_dep, "start_s")
         np.fill_diagonal(start, 0.0)
         return start
 
