@@ -60,8 +60,7 @@ def test_per_corner_durations_equal_the_tensor_lookup(hover_s):
     # the tensor entries themselves, against the scalar laws
     p, v = sc.vehicle, None
     for i, j, k in [(0, 1, 2), (3, 2, 3), (8, 5, 1)]:
-        _, arrive, speed = eager._geometry
-        az, _, _ = eager._geometry
+        az, arrive, speed, _ = eager._geometry  # straight legs: v_depart = v_arrive
         theta = turn_deg(float(arrive[i, j]), float(az[j, k]))
         v = float(speed[j, k])
         if hover_s:
@@ -73,7 +72,8 @@ def test_per_corner_durations_equal_the_tensor_lookup(hover_s):
 def test_speed_and_start_matrices_equal_the_scalar_laws():
     sc = random_scenario(8, seed=2, span_m=300.0)  # some legs too short for the cruise speed
     times = CycleTimes(sc, MulticopterFlight(sc.vehicle))
-    _, _, speed = times._geometry
+    _, _, speed, arrive_speed = times._geometry
+    np.testing.assert_array_equal(speed, arrive_speed)  # no zone: every leg is straight
     p, d = sc.vehicle, sc.distance_m
     want = [[p.cruise_m_s(sc.uav.speed_m_s, float(d[j, k])) for k in range(8)] for j in range(8)]
     np.testing.assert_array_equal(speed, want)

@@ -347,7 +347,6 @@ class RolloutController:
     def _set_legs(self, legs: np.ndarray) -> None:
         self.legs = legs
         c = np.asarray(self.cycle)
-        self._c = c
         step = legs[c, np.roll(c, -1)]  # leg from visit q to visit q+1
         self.lap_s = float(step.sum())
         self.horizon_s = self.horizon_laps * self.lap_s

@@ -39,7 +39,6 @@ from typing import ClassVar
 
 import numpy as np
 
-from mavferry.core import geo
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile, turn_deg
@@ -47,6 +46,7 @@ from mavferry.core.wind import CALM, Wind
 from mavferry.timing import corners
 from mavferry.timing import wind as windlaw
 from mavferry.timing.cycles import analytic_ad_cycle
+from mavferry.timing.detour import leg_parts
 from mavferry.timing.energy import J_PER_WH, CycleEnergy, hover_energy_j, leg_energy_j
 from mavferry.timing.legs import DEGENERATE_M, FlightState, LegGeometry, LegTiming, leg_geometry
 
@@ -287,21 +287,21 @@ class CycleTimes:
         return self.model.kinematics
 
     @cached_property
-    def _geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(N, N) forward azimuth at i towards j, direction of travel on reaching j from i,
-        and the cruise speed v_eff of leg i→j (computed once per scenario, O(N²))."""
-        sc = self.scenario
-        n = sc.n
-        lat = [node.lat_deg for node in sc.nodes]
-        lon = [node.lon_deg for node in sc.nodes]
-        az = np.zeros((n, n))
-        arrive = np.zeros((n, n))
-        for i in range(n):
-            for j in range(n):
-                if i != j:
-                    a, b, _ = geo.inverse(lat[i], lon[i], lat[j], lon[j])
-                    az[i, j], arrive[i, j] = a, (b + 180.0) % 360.0
-        return az, arrive, self.cruise_matrix
+    def _geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(N, N) forward azimuth leaving i towards j and direction of travel on reaching j
+        from i (of the first and last segment of a leg bent around a zone, issue 24), and the
+        cruise speeds v_eff leaving i and arriving at j (a bent leg's first and last
+        segment's; the same for a straight leg), computed once per scenario."""
+        az, arrive = self.scenario.leg_azimuths_deg
+        _, v_dep, v_arr = self._parts
+        return az, arrive, v_dep, v_arr
+
+    @cached_property
+    def _parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N, N) straight-part time, v_depart and v_arrive of every leg: d / v_eff of the
+        cruise matrix for a straight leg, segment by segment for a bent one
+        (:func:`mavferry.timing.detour.leg_parts`, in the model's wind)."""
+        return leg_parts(self.scenario, self.vehicle, self.model.wind, self.cruise_matrix)
 
     def _corner_costs(
         self, before: np.ndarray, at: np.ndarray, after: np.ndarray
@@ -312,10 +312,10 @@ class CycleTimes:
         where a leg is degenerate (before == at or at == after). Vectorised
         (:mod:`mavferry.timing.corners`, issue 28): O(corners), no Python call per corner."""
         sc, p = self.scenario, self.vehicle
-        az, arrive, speed = self._geometry
+        az, arrive, v_dep, v_arr = self._geometry
         ok = (before != at) & (at != after)
         theta = corners.turn_deg(arrive[before, at], az[at, after])
-        v_out, v_in = speed[at, after], speed[before, at]
+        v_out, v_in = v_dep[at, after], v_arr[before, at]
         if sc.uav.hover_s > 0:  # every visit is a hold: restart after it, stop before the next
             head = corners.restart_s(p, theta, v_out)
             tail = corners.per_speed(p, v_in, "stop_s") + sc.uav.hover_s
@@ -326,10 +326,9 @@ class CycleTimes:
 
     @cached_property
     def _straight(self) -> np.ndarray:
-        """(N, N) time of the straight part of leg j→k, d/v_eff."""
-        dist = self.scenario.distance_m
-        _, _, speed = self._geometry
-        return np.divide(dist, speed, out=np.zeros(dist.shape), where=dist > 0)
+        """(N, N) time of the straight part of leg j→k (d/v_eff; a bent leg's segments and
+        inner corners)."""
+        return self._parts[0]
 
     @cached_property
     def _tensors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -377,8 +376,8 @@ class CycleTimes:
 
     @cached_property
     def _start(self) -> np.ndarray:
-        _, _, speed = self._geometry
-        start = corners.per_speed(self.vehicle, speed, "start_s")
+        v_dep = self._geometry[2]  # the first segment's speed of a bent leg
+        start = corners.per_speed(self.vehicle, v_dep, "start_s")
         np.fill_diagonal(start, 0.0)
         return start
 
