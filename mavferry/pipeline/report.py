@@ -595,7 +595,8 @@ def fleet_operator_section(doc: dict[str, Any]) -> list[str]:
             f"{','.join(v['route'])} |"
         )
     warns = report_warnings(doc)
-    why = (doc.get("energy") or {}).get("why")
+    energy = doc.get("energy") or {}
+    why = energy.get("why") or (energy.get("line") if energy.get("energy") == "ignored" else None)
     if why:
         warns.append(f"energy not planned: {why}")
     if warns:
