@@ -40,7 +40,7 @@ from mavferry.mission.sorties import (
     pack_words,
     plan_sorties,
 )
-from mavferry.pipeline.report import cap_warning
+from mavferry.pipeline.report import cap_note, cap_warning
 from mavferry.timing.flight import FlightModel
 from mavferry.timing.wind import check_legs, wind_note
 
@@ -74,7 +74,7 @@ WpnavRadiusOpt = Annotated[
 def warn_cap(scenario: Scenario, profile: VehicleProfile, kinematics: str) -> None:
     """Say so on stderr when the commanded speed is above what the vehicle can fly
     (:func:`mavferry.pipeline.report.cap_warning`; ``run`` carries it into its report)."""
-    line = cap_warning(scenario, profile, kinematics)
+    line = cap_warning(scenario, profile, kinematics) or cap_note(scenario, profile, kinematics)
     if line is not None:
         err_console.print(line, markup=False, highlight=False, soft_wrap=True)
 

@@ -169,6 +169,7 @@ def run_cmd(
     from mavferry.pipeline import adaptive_report
     from mavferry.pipeline.run import default_out_dir, run, run_files
     from mavferry.pipeline.run_fleet import fleet_run_size
+    from mavferry.pipeline.sorties import run_battery
     from mavferry.pipeline.validate import choose_kinematics, probe_url
 
     t0 = time.monotonic()
@@ -200,7 +201,8 @@ def run_cmd(
         )
         for note in facts.notes:
             (err_console if as_json else con).print(f"note: {note}", markup=False)
-    warn_cap(sc, flight.profile, flight.kinematics)
+    # the pack the run will fly (a chosen pack makes it a vehicle, no longer the ideal ferry)
+    warn_cap(sc, run_battery(flight.profile, _battery(battery)).profile, flight.kinematics)
     if (wnote := wind_note(flight.wind, flight.kinematics)) is not None:
         (err_console if as_json else con).print(wnote, markup=False, highlight=False)
     # the folder is taken first (one run at a time; an interrupted run's files are replaced)

@@ -22,7 +22,7 @@ def cap_warning(scenario: Scenario, profile: VehicleProfile, kinematics: str) ->
     """The warning line when the commanded speed is above what the vehicle can fly (None
     when it is not): printed by ``compile``/``run`` and carried into ``run``'s report."""
     v, cap = scenario.uav.speed_m_s, profile.cap_m_s
-    if v <= cap:
+    if v <= cap or _ideal_ferry(profile, kinematics):
         return None
     why = (
         f"speed_cap_m_s = {cap:g}"
@@ -37,6 +37,25 @@ def cap_warning(scenario: Scenario, profile: VehicleProfile, kinematics: str) ->
     return (
         f"warning: the commanded speed {v:g} m/s exceeds the vehicle's cap {cap:.2f} m/s "
         f"({why}): a real ArduCopter cruises at {cap:.2f} m/s; {plan}"
+    )
+
+
+def _ideal_ferry(profile: VehicleProfile, kinematics: str) -> bool:
+    """The seed's ideal constant-velocity ferry: no ``[vehicle]``, ``--vehicle``, pack or
+    vehicle parameters chosen, so no vehicle whose cap the plan could exceed."""
+    return kinematics == "constant" and profile == VehicleProfile()
+
+
+def cap_note(scenario: Scenario, profile: VehicleProfile, kinematics: str) -> str | None:
+    """The note (not a warning) for the ideal ferry flying faster than a default ArduCopter
+    could: the plan is what was asked for, and the note says how to plan for a real quad."""
+    v, cap = scenario.uav.speed_m_s, profile.cap_m_s
+    if v <= cap or not _ideal_ferry(profile, kinematics):
+        return None
+    return (
+        f"note: planned as the ideal constant-velocity ferry at {v:g} m/s (no vehicle "
+        f"declared); a default ArduCopter cruises at {cap:.2f} m/s: --kinematics multicopter "
+        "plans for it"
     )
 
 

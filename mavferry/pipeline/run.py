@@ -222,7 +222,7 @@ def run(
     # the battery (issue 16): sorties on the scenario's pack or the default one, said so;
     # --battery none: one mission, energy ignored. A node out of the pack's reach: exit 2 now
     bat, _, energy = prepare_battery(sc, flight, battery, log)
-    warns = tuple(w for w in [cap_warning(sc, prof, kinematics)] if w)  # printed by the CLI
+    warns = tuple(w for w in [cap_warning(sc, bat.profile, kinematics)] if w)  # printed by the CLI
 
     # 1. learn on the chosen model's leg durations (multicopter: corner-aware steps), score under it
     model_txt = "" if kinematics == "constant" else f", {kinematics} kinematics"
