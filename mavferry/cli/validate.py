@@ -346,7 +346,18 @@ def validate(
     NAME.fleet.json that compile --uavs K wrote, flown on K stubs or on the K autopilots of
     --connect URL1;URL2;… (one per vehicle, in order; docs/fleet.md). With --plan PLAN.json,
     the whole operation: every vehicle's sorties and swaps (docs/fleet.md)."""
-    sc0 = scenario_of(scenario, vehicle, None if wind == "vehicle" else wind)
+    wind_vehicle = wind is not None and wind.strip().lower() == "vehicle"
+    sc0 = scenario_of(scenario, vehicle, None if wind_vehicle else wind)
+    if wind_vehicle and (plan is not None or fleet_size(sc0, uavs) is not None):
+        raise MavferryError(
+            "--wind vehicle reads one autopilot's WIND estimate, and a fleet (--plan, --uavs) "
+            "is planned for one wind: give --wind SPEED@FROM (or calm)"
+        )
+    if plan is not None and wpnav_radius_m is not None:
+        raise MavferryError(
+            "--wpnav-radius-m: --plan flies the plan.json's own timing, planned with the "
+            "scenario's WPNAV radius; give the radius in the scenario's [vehicle] radius_m"
+        )
     if plan is not None:
         if missions or uavs is not None or expect_route is not None:
             raise MavferryError("--plan flies the plan's own files: give no MISSION, --uavs "

@@ -494,6 +494,8 @@ def validate_mission(
             facts = probe(link, base, speed_m_s=scenario.uav.speed_m_s, read_params=vehicle_params)
             kin = choose_kinematics(None if auto_kinematics else model.kinematics, facts)
             model = flight_model(kin, facts.profile, model.wind)
+            # the vehicle's own ANGLE_MAX may lower its cap: refused again before anything flies
+            check_legs(scenario, model.profile, model.wind)
             autopilot = f"{facts.description} at {connect}"
             notes += facts.notes
         planned, route, laps_planned = _plan(

@@ -49,7 +49,11 @@ def leg_parts(
             pts.append((sc.nodes[k].lat_deg, sc.nodes[k].lon_deg))
             segs = [geo.inverse(*a, *b) for a, b in itertools.pairwise(pts)]
             vs = [windlaw.cruise_m_s(p, wind, v, s[2], s[0]) for s in segs]
-            t = sum(s[2] / vr for s, vr in zip(segs, vs, strict=True) if vr > 0)
+            for r, (s, vr) in enumerate(zip(segs, vs, strict=True)):
+                if vr <= 0:  # a segment the wind stops: refused, never timed as 0 s
+                    leg = f"{sc.ids[j]}→{sc.ids[k]} (segment {r + 1} of {len(segs)})"
+                    raise windlaw.refuse_unflyable(p, wind, v, s[0], leg, where=str(sc.source))
+            t = sum(s[2] / vr for s, vr in zip(segs, vs, strict=True))
             for r in range(1, len(segs)):
                 theta = turn_deg((segs[r - 1][1] + 180.0) % 360.0, segs[r][0])
                 t += p.pre_s(theta, vs[r - 1]) + p.post_s(theta, vs[r])

@@ -215,8 +215,10 @@ class MulticopterFlight(FlightModel):
             known = state.after_hold and state.arrival_az_deg is not None
             head_theta = turn_deg(state.arrival_az_deg or 0.0, g.az_out_deg) if known else None
         v = windlaw.cruise_m_s(p, self.wind, speed_m_s, g.dist_m, g.az_out_deg)
-        if v <= 0:
-            return LegTiming(0.0, g.dist_m, v, 0.0, 0.0, 0.0, 0.0, end)
+        if v <= 0:  # the wind stops the vehicle on this track: refused, never timed as 0 s
+            leg = f"of {g.dist_m:.0f} m to the next waypoint"
+            raise windlaw.refuse_unflyable(p, self.wind, speed_m_s, g.az_out_deg, leg,
+                                           where="the flight model")  # fmt: skip
         head = p.head_s(v, head_theta, stopped=state.stopped)
         tail = p.tail_s(v, tail_theta)
         v_head = 0.0 if state.stopped else p.corner_speed_m_s(state.turn_deg or 0.0, v)

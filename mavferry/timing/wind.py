@@ -36,6 +36,7 @@ air speed w.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from functools import cache
 
@@ -206,31 +207,68 @@ class WindRefusal(MavferryError):
     """A plan the vehicle cannot fly in the planned wind (exit 2, before take-off)."""
 
 
+def _tracks(scenario: Scenario) -> list[tuple[float, str]]:
+    """(azimuth, name) of every track a plan may fly: each node-to-node leg (segment by
+    segment where :meth:`~mavferry.core.scenario.Scenario.leg_turns` bends it around a zone),
+    and the legs from home to each node (the approach) and back (RTL); index ``n`` is home."""
+    n = scenario.n
+    names = [*scenario.ids, "home"]
+    where = [(x.lat_deg, x.lon_deg) for x in scenario.nodes]
+    where.append((scenario.home_lat_deg, scenario.home_lon_deg))
+    out: list[tuple[float, str]] = []
+    for i in range(n + 1):
+        for j in range(n + 1):
+            if i == j or (i == n and j == n):
+                continue
+            pts = [where[i], *scenario.leg_turns(i, j), where[j]]
+            segs = [geo.inverse(*a, *b) for a, b in itertools.pairwise(pts)]
+            segs = [s for s in segs if s[2] > 0]
+            for r, s in enumerate(segs):
+                part = f" (segment {r + 1} of {len(segs)})" if len(segs) > 1 else ""
+                out.append((float(s[0]), f"{names[i]}→{names[j]}{part}"))
+    return out
+
+
+def refusal_error(where: str, why: str) -> WindRefusal:
+    """The one-line WindRefusal of a leg ``why`` (:func:`leg_refusal`) in ``where``."""
+    return WindRefusal(f"{where}: refused before take-off: {why}")
+
+
+def refuse_unflyable(
+    profile: VehicleProfile,
+    wind: Wind,
+    commanded_m_s: float,
+    track_az_deg: float,
+    leg: str,
+    *,
+    where: str,
+) -> WindRefusal:
+    """The WindRefusal of a leg timed at no ground speed (g ≤ 0): a place that times legs
+    raises it rather than timing the leg as 0 s or leaving it out."""
+    why = leg_refusal(profile, wind, commanded_m_s, track_az_deg, leg)
+    return refusal_error(where, why or f"leg {leg}: no ground speed in wind {wind.words}")
+
+
 def check_legs(
     scenario: Scenario, profile: VehicleProfile | None = None, wind: Wind | None = None
 ) -> None:
-    """WindRefusal naming the worst leg between the scenario's nodes that the vehicle cannot
-    fly in ``wind`` (default the scenario's): a plan must be able to fly every leg it may
-    choose."""
+    """WindRefusal naming the worst leg the vehicle cannot fly in ``wind`` (default the
+    scenario's): a plan must be able to fly every leg it may choose, the segments of a leg
+    bent around a zone and the legs to and from home (approach, RTL) included (:func:`_tracks`)."""
     wind = scenario.wind if wind is None else wind
     if wind.calm:
         return
     p = profile if profile is not None else scenario.vehicle
-    az = azimuths_deg(scenario)
-    worst: tuple[float, str] | None = None
-    for i in range(scenario.n):
-        for j in range(scenario.n):
-            if i == j:
-                continue
-            g = max_ground_speed_m_s(p.cap_m_s, wind, float(az[i, j]))
-            if worst is None or g < worst[0]:
-                worst = (g, f"{scenario.ids[i]}→{scenario.ids[j]}")
+    worst: tuple[float, float, str] | None = None
+    for az, leg in _tracks(scenario):
+        g = max_ground_speed_m_s(p.cap_m_s, wind, az)
+        if worst is None or g < worst[0]:
+            worst = (g, az, leg)
     if worst is None:
         return
-    i, j = (scenario.index(x) for x in worst[1].split("→"))
-    why = leg_refusal(p, wind, scenario.uav.speed_m_s, float(az[i, j]), worst[1])
+    why = leg_refusal(p, wind, scenario.uav.speed_m_s, worst[1], worst[2])
     if why is not None:
-        raise WindRefusal(f"{scenario.source}: refused before take-off: {why}")
+        raise refusal_error(str(scenario.source), why)
 
 
 __all__ = [
@@ -248,6 +286,8 @@ __all__ = [
     "hover_power_w",
     "leg_refusal",
     "max_ground_speed_m_s",
+    "refusal_error",
+    "refuse_unflyable",
     "top_air_speed_m_s",
     "wind_factor",
     "wind_note",
