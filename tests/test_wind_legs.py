@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavferry.cli import main
 from mavferry.core.route import Route
 from mavferry.core.scenario import load_scenario
 from mavferry.core.vehicle import VehicleProfile
@@ -21,20 +20,13 @@ from mavferry.timing.detour import leg_parts
 from mavferry.timing.flight import MulticopterFlight, scenario_flight
 from mavferry.timing.legs import FlightState
 from mavferry.timing.wind import WindRefusal
+from tests.test_wind import _cli
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 
 
 def _wind(speed: float, from_deg: float):
     return make_wind(speed, from_deg, source="option", where="test")
-
-
-def _cli(argv, capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(argv)
-    out = capsys.readouterr()
-    code = exc.value.code
-    return (0 if code is None else int(code)), out.out, out.err
 
 
 def _straight_worst_m_s(sc, cap: float) -> float:
