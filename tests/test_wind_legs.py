@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from pathlib import Path
 
@@ -145,3 +146,37 @@ def test_validate_refuses_options_it_would_not_honour(extra, says, capsys, tmp_p
                                       for x in extra]]  # fmt: skip
     code, out, err = _cli(argv, capsys)
     assert code == 2 and out == "" and len(err.strip().splitlines()) == 1 and says in err, err
+
+
+@pytest.mark.parametrize("wind", [None, (6.0, 135.0)], ids=["calm", "6@135"])
+def test_a_bent_legs_energy_is_its_segments(wind):
+    """cycle_leg_energy_wh charged a bent leg at the straight leg's speed and track; now
+    Σ P(v_air,r)·s_r/v_r over its segments (each v_r its own v_eff in the wind) and hover
+    power over the rest of the leg's duration, computed here from the turn points."""
+    from mavferry.core import geo
+
+    sc = load_scenario(MISSIONS / "airspace1.toml")
+    if wind is not None:
+        sc = dataclasses.replace(sc, wind=_wind(*wind))
+    model = scenario_flight(sc, "multicopter")
+    p, v0 = sc.vehicle, sc.uav.speed_m_s
+    idx = [0, 1, 2, 3, 4, 5]
+    got = model.cycle_leg_energy_wh(sc, idx)
+    durations = model.durations_s(sc, idx)
+    bent = 0
+    for k, (j, m) in enumerate(zip(idx, idx[1:] + idx[:1], strict=True)):
+        turns = sc.leg_turns(j, m)
+        if not turns:
+            continue
+        bent += 1
+        a, b = sc.nodes[j], sc.nodes[m]
+        pts = [(a.lat_deg, a.lon_deg), *turns, (b.lat_deg, b.lon_deg)]
+        cruise_s = cruise_j = 0.0
+        for q, r in itertools.pairwise(pts):
+            az, _, s = geo.inverse(*q, *r)
+            v = windlaw.cruise_m_s(p, sc.wind, v0, s, az)
+            cruise_s += s / v
+            cruise_j += windlaw.cruise_power_w(p, sc.wind, v, az) * s / v
+        want = (cruise_j + windlaw.hover_power_w(p, sc.wind) * (durations[k] - cruise_s)) / 3600
+        assert got[k] == pytest.approx(want, rel=1e-9), (j, m)
+    assert bent >= 1

@@ -46,7 +46,7 @@ from mavferry.core.wind import CALM, Wind
 from mavferry.timing import corners
 from mavferry.timing import wind as windlaw
 from mavferry.timing.cycles import analytic_ad_cycle
-from mavferry.timing.detour import leg_parts
+from mavferry.timing.detour import LegParts, leg_parts
 from mavferry.timing.energy import J_PER_WH, CycleEnergy, hover_energy_j, leg_energy_j
 from mavferry.timing.legs import DEGENERATE_M, FlightState, LegGeometry, LegTiming, leg_geometry
 
@@ -151,7 +151,9 @@ class FlightModel(ABC):
     # ---- energy of a cycle -----------------------------------------------------------
     def cycle_leg_energy_wh(self, scenario: Scenario, route: Route | Sequence[int]) -> np.ndarray:
         """(m,) energy of leg k of the cycle flown for ever (Wh), on the multicopter durations
-        (holds included): cruise power over d/v_eff, hover power over the rest."""
+        (holds included): cruise power over d/v_eff, hover power over the rest; a leg bent
+        around a zone segment by segment, each at its own speed and track
+        (:meth:`CycleTimes.bent_cruise`)."""
         p, wind = self.profile, self.wind
         idx = _idx(scenario, route)
         arr = np.asarray(idx, dtype=np.intp)
@@ -161,14 +163,18 @@ class FlightModel(ABC):
         dist = scenario.distance_m[arr, nxt]
         speed = times.cruise_matrix[arr, nxt]
         az = windlaw.azimuths_deg(scenario)[arr, nxt] if not wind.calm else np.zeros(len(arr))
+        bent_s, bent_j = (x[arr, nxt] for x in times.bent_cruise())
         hover_w = windlaw.hover_power_w(p, wind)
         out = np.empty(len(arr))
         for k in range(len(arr)):
             d, v = float(dist[k]), float(speed[k])
-            cruise_s = d / v if v > 0 else 0.0
+            if not np.isnan(bent_s[k]):  # a leg bent around a zone: its segments' own cruise
+                cruise_s, cruise_j = float(bent_s[k]), float(bent_j[k])
+            else:
+                cruise_s = d / v if v > 0 else 0.0
+                cruise_j = windlaw.cruise_power_w(p, wind, v, float(az[k])) * cruise_s
             lost_s = max(0.0, float(durations[k]) - cruise_s)
-            cruise_w = windlaw.cruise_power_w(p, wind, v, float(az[k]))
-            out[k] = (cruise_w * cruise_s + hover_w * lost_s) / J_PER_WH
+            out[k] = (cruise_j + hover_w * lost_s) / J_PER_WH
         return out
 
     def cycle_energy(self, scenario: Scenario, route: Route | Sequence[int]) -> CycleEnergy:
@@ -295,14 +301,15 @@ class CycleTimes:
         cruise speeds v_eff leaving i and arriving at j (a bent leg's first and last
         segment's; the same for a straight leg), computed once per scenario."""
         az, arrive = self.scenario.leg_azimuths_deg
-        _, v_dep, v_arr = self._parts
-        return az, arrive, v_dep, v_arr
+        parts = self._parts
+        return az, arrive, parts.v_depart_m_s, parts.v_arrive_m_s
 
     @cached_property
-    def _parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _parts(self) -> LegParts:
         """(N, N) straight-part time, v_depart and v_arrive of every leg: d / v_eff of the
-        cruise matrix for a straight leg, segment by segment for a bent one
-        (:func:`mavferry.timing.detour.leg_parts`, in the model's wind)."""
+        cruise matrix for a straight leg, segment by segment for a bent one, and a bent
+        leg's cruise time and energy (:func:`mavferry.timing.detour.leg_parts`, in the
+        model's wind)."""
         return leg_parts(self.scenario, self.vehicle, self.model.wind, self.cruise_matrix)
 
     def _corner_costs(
@@ -330,7 +337,12 @@ class CycleTimes:
     def _straight(self) -> np.ndarray:
         """(N, N) time of the straight part of leg j→k (d/v_eff; a bent leg's segments and
         inner corners)."""
-        return self._parts[0]
+        return self._parts.straight_s
+
+    def bent_cruise(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, N) cruise time (s) and cruise energy (J) of the legs bent around zones,
+        segment by segment in the wind; NaN for a straight leg (:class:`LegParts`)."""
+        return self._parts.cruise_s, self._parts.cruise_j
 
     @cached_property
     def _tensors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
