@@ -180,3 +180,23 @@ def test_a_bent_legs_energy_is_its_segments(wind):
         want = (cruise_j + windlaw.hover_power_w(p, sc.wind) * (durations[k] - cruise_s)) / 3600
         assert got[k] == pytest.approx(want, rel=1e-9), (j, m)
     assert bent >= 1
+
+
+@pytest.mark.parametrize("wind", [None, (6.0, 135.0)], ids=["calm", "6@135"])
+def test_the_cycle_energy_matches_the_mission_interpreter_on_bent_legs(wind):
+    """The mission interpreter times and charges a bent leg waypoint by waypoint: a lap's
+    energy (8 laps less 4, over 4) equals cycle_energy's lap (before: +0.14 % calm, +1.9 %
+    in 6 m/s from 135° on airspace1)."""
+    from mavferry.mission.sorties import items_energy_wh
+
+    sc = load_scenario(MISSIONS / "airspace1.toml")
+    if wind is not None:
+        sc = dataclasses.replace(sc, wind=_wind(*wind))
+    model = scenario_flight(sc, "multicopter")
+    route = Route.parse(",".join(sc.ids))
+    e4, e8 = (
+        items_energy_wh(compile_mission(sc, route, laps=n, flight=model).mission, sc, sc.vehicle)
+        for n in (4, 8)
+    )
+    lap_wh = model.cycle_energy(sc, route.validate(sc)).lap_wh
+    assert lap_wh == pytest.approx((e8 - e4) / 4, rel=1e-9)
