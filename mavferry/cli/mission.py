@@ -40,6 +40,7 @@ from mavferry.mission.sorties import (
     pack_words,
     plan_sorties,
 )
+from mavferry.pipeline.report import cap_warning
 from mavferry.timing.flight import FlightModel
 from mavferry.timing.wind import check_legs, wind_note
 
@@ -71,26 +72,11 @@ WpnavRadiusOpt = Annotated[
 
 
 def warn_cap(scenario: Scenario, profile: VehicleProfile, kinematics: str) -> None:
-    """Say so on stderr when the commanded speed is above what the vehicle can fly."""
-    v, cap = scenario.uav.speed_m_s, profile.cap_m_s
-    if v <= cap:
-        return
-    why = (
-        f"speed_cap_m_s = {cap:g}"
-        if profile.speed_cap_m_s is not None
-        else f"ANGLE_MAX {profile.angle_max_deg:g}°"
-    )
-    plan = (
-        f"the plan assumes {cap:.2f} m/s"
-        if kinematics == "multicopter"
-        else "the constant-velocity plan is optimistic: use --kinematics multicopter"
-    )
-    err_console.print(
-        f"warning: the commanded speed {v:g} m/s exceeds the vehicle's cap {cap:.2f} m/s "
-        f"({why}): a real ArduCopter cruises at {cap:.2f} m/s; {plan}",
-        markup=False,
-        highlight=False,
-    )
+    """Say so on stderr when the commanded speed is above what the vehicle can fly
+    (:func:`mavferry.pipeline.report.cap_warning`; ``run`` carries it into its report)."""
+    line = cap_warning(scenario, profile, kinematics)
+    if line is not None:
+        err_console.print(line, markup=False, highlight=False, soft_wrap=True)
 
 
 @app.command("compile")
@@ -118,7 +104,9 @@ def compile_cmd(
     laps: Annotated[
         int | None,
         typer.Option(
-            "--laps", min=1, help="Laps of the mission: times the cycle is flown (default 10)."
+            "--laps",
+            min=1,
+            help="Laps of the mission: times the cycle is flown (default 20, as run).",
         ),
     ] = None,
     duration_s: Annotated[
