@@ -18,6 +18,8 @@ vehicle a mission is rejected before it is flown, never after:
 - :func:`check_airspace` (issue 24): no leg the mission flies (DO_JUMPs followed, RTL as
   the straight line home ArduPilot flies) comes within the scenario's ``margin_m`` of a
   no-fly zone or leaves its operating area, one line per crossing;
+- :func:`check_waypoints_near_nodes`: a waypoint with no node is a turn point of the
+  legs around the zones (what a sortie, which visits only some nodes, is held to);
 - :func:`check_flight_size`: the visits and the planned flight time stay within what
   validate flies.
 """
@@ -27,7 +29,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from mavferry.core import limits
+from mavferry.core import geo, limits
 from mavferry.core.airspace import zone_label
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route, RouteError
@@ -123,6 +125,33 @@ def check_flyable(mission: Mission, *, where: str, laps: int | None = None) -> N
                 f"{where}: item {seq} ({name}) hold = {hold:g} s is more than "
                 f"{limits.MAX_HOLD_S:g} s, the longest hold validate flies"
             )
+
+
+def check_waypoints_near_nodes(mission: Mission, scenario: Scenario, *, where: str,
+                               radius_m: float) -> None:  # fmt: skip
+    """MavferryError (exit 2), naming the item, for a NAV_WAYPOINT of a labelled ``mission``
+    (:func:`~mavferry.mission.visits.label_nodes`) that has no node and lies more than
+    ``radius_m`` from every node and from every turn point of the scenario's legs around
+    its no-fly zones (a turn point's legs are :func:`check_airspace`'s). Visiting every
+    node is not asked: a sortie visits only some."""
+    geometry = scenario.geometry
+    turns = [] if geometry is None else geometry.points_latlon[len(geometry.places) :]
+    for seq, item in enumerate(mission.items):
+        if seq == 0 or item.command != mavlink.MAV_CMD_NAV_WAYPOINT or item.node_id is not None:
+            continue
+        if any(geo.distance_m(item.lat_deg, item.lon_deg, lat, lon) <= radius_m
+               for lat, lon in turns):  # fmt: skip
+            continue
+        d, near = min(
+            (geo.distance_m(item.lat_deg, item.lon_deg, n.lat_deg, n.lon_deg), n.id)
+            for n in scenario.nodes
+        )
+        turn = " nor near a turn point of its legs around the no-fly zones" if turns else ""
+        raise MavferryError(
+            f"{where}: item {seq} (NAV_WAYPOINT at {item.lat_deg:.7f}, {item.lon_deg:.7f}) is "
+            f"{d:.0f} m from the nearest node {near} of scenario {scenario.name!r} "
+            f"(more than {radius_m:g} m){turn}"
+        )
 
 
 def airspace_problems(mission: Mission, scenario: Scenario, *, where: str) -> list[str]:
@@ -258,4 +287,5 @@ __all__ = [
     "check_lap",
     "check_structure",
     "check_track",
+    "check_waypoints_near_nodes",
 ]

@@ -61,9 +61,10 @@ from mavferry.core.errors import MavferryError, read_user_text
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics
 from mavferry.dtn.fleet import FleetSimResult, replay_fleet
-from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
+from mavferry.link.driver import ItemReached, Position, VehicleLink, VehicleStatus
 from mavferry.link.stub import LocalStub
-from mavferry.mission.checks import check_flyable
+from mavferry.mission.checks import check_airspace, check_flyable, check_track
+from mavferry.mission.fence import scenario_fence
 from mavferry.mission.fleet import vehicle_scenario
 from mavferry.mission.formats import read_mission
 from mavferry.mission.items import Mission, mavlink
@@ -326,6 +327,8 @@ class _Flight:
     done: bool = False
     armed_seen: bool = False
     last_heard: float = 0.0
+    track: list[tuple[float, float, float]] = field(default_factory=list)
+    """(time, lat, lon) of every GLOBAL_POSITION_INT (:func:`check_track`)."""
 
     def fail(self, why: str) -> None:
         if not self.error:
@@ -394,6 +397,8 @@ def _take(
                     return
             if ev.seq == last_seq:
                 fl.done = True
+        elif isinstance(ev, Position):
+            fl.track.append((ev.time_s, ev.lat_deg, ev.lon_deg))
         elif isinstance(ev, VehicleStatus):
             if ev.armed:
                 fl.armed_seen = True
@@ -438,9 +443,11 @@ def validate_fleet(
     for spec in specs:  # bad input before anything starts
         sub = vehicle_scenario(scenario, _sub_ids(spec.mission, scenario, radius_m))
         labelled = check_mission(spec.mission, sub, where=spec.where, radius_m=radius_m)
+        check_airspace(labelled, scenario, where=spec.where)  # one line per crossing
         model = flight_model(kinematics or spec.kinematics, base, scenario.wind)
         flights.append(_Flight(spec, labelled, sub, flight=model))
     notes: list[str] = []
+    fence = scenario_fence(scenario)
     with contextlib.ExitStack() as stack:
         # 1. every autopilot up and connected
         for f, fl in enumerate(flights):
@@ -503,6 +510,9 @@ def validate_fleet(
                 fl.planned = planned_visits_for(
                     fl.labelled, fl.sub, tol_m=radius_m, flight=fl.flight
                 )
+                if fence:  # before the mission, as validate's fly (issue 24)
+                    fl.link.upload_fence(fence)
+                    fl.link.verify_fence(fence)
                 fl.link.upload(fl.labelled)
                 fl.link.verify(fl.labelled)
                 fl.link.request_telemetry(4.0, time_rate_hz=TIME_RATE_HZ)
@@ -521,6 +531,15 @@ def validate_fleet(
         _follow(flights, idle_timeout_s=idle_timeout_s, wall_timeout_s=wall_timeout_s,
                 on_visit=on_visit)  # fmt: skip
         _still_hold(flights, "at the end of the flight")
+        for fl in flights:
+            if fl.link is None or fl.error or not (fence or scenario.geometry is not None):
+                continue
+            try:
+                note = check_track(scenario, fl.track, fence, fl.link.fence_breach_count)
+            except MavferryError as exc:
+                fl.fail(str(exc))
+            else:
+                notes.append(f"vehicle {fl.spec.vehicle}: {note}")
         for fl in flights:
             crash = fl.stub.crash_report() if fl.stub is not None else None
             if crash is not None:

@@ -3,7 +3,10 @@
 - :func:`write_plan` compiles nothing new: it writes every vehicle's sorties of one
   period (``v1-s01.waypoints`` … in flying order) and **one manifest**, ``plan.json``:
   the plan (:meth:`~mavferry.dtn.plan.Plan.to_json`: offsets, period, every vehicle's
-  visit timeline and sorties, the referee's AD) and the pack it was planned with.
+  visit timeline and sorties, the referee's AD) and the pack it was planned with; with
+  no-fly zones or an operating area, also the fence every vehicle flies with
+  (:data:`FENCE_FILE`, QGC WPL 110 fence items as ``mavferry mission --fence`` writes,
+  named by the manifest's ``fence``; docs/airspace.md).
 - :func:`load_plan` reads a manifest back; each sortie's planned visits come from its
   own file's items (the plan is the files'), its downtime from the manifest.
 - :func:`fly_plan` flies ``periods`` periods of every vehicle's sorties, each vehicle on
@@ -38,7 +41,8 @@ from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import VehicleProfile
 from mavferry.dtn.fleet import FleetSimResult, replay_fleet
 from mavferry.dtn.plan import Plan, SortieSlot, VehiclePlan, plan_ad
-from mavferry.mission.formats import read_mission, write_mission
+from mavferry.mission.fence import scenario_fence
+from mavferry.mission.formats import read_mission, write_fence, write_mission
 from mavferry.mission.items import Mission
 from mavferry.mission.plan import BatteryFleet
 from mavferry.pipeline.sorties import (
@@ -53,6 +57,8 @@ from mavferry.timing.flight import FlightModel, flight_model
 
 #: The manifest of a plan (``validate --plan``).
 PLAN_MANIFEST = "plan.json"
+#: The fence of a plan's scenario, next to its manifest (written only when it has one).
+FENCE_FILE = "fence.waypoints"
 #: Pack fields a manifest records (the plan's own pack, replayed by ``validate --plan``).
 PACK_FIELDS = ("battery_mah", "battery_v", "reserve_pct", "swap_s", "charge_w")
 
@@ -76,9 +82,12 @@ def write_plan(
     """The sortie files and ``plan.json`` into ``out`` (module docstring); the plan returned
     names its files. Nothing is overwritten without ``force``."""
     plan = fleet.plan
-    for name in plan_files(plan):
+    fence = scenario_fence(fleet.sortie_plans[0].scenario) if fleet.sortie_plans else ()
+    for name in [*plan_files(plan), *([FENCE_FILE] if fence else [])]:
         check_new_file(out / name, force)
     out.mkdir(parents=True, exist_ok=True)
+    if fence:
+        write_fence(fence, out / FENCE_FILE, force=True)
     vehicles = []
     for v, sorties in zip(plan.vehicles, fleet.sorties, strict=True):
         slots = []
@@ -93,6 +102,7 @@ def write_plan(
         "ad_s": fleet.ad.ad_s,
         "periodic": fleet.ad.periodic,
         "pack": {f: getattr(profile, f) for f in PACK_FIELDS},
+        **({"fence": FENCE_FILE} if fence else {}),
     }
     (out / PLAN_MANIFEST).write_text(dumps_json(doc, indent=2) + "\n")
     return named
@@ -406,6 +416,7 @@ def periods_for(plan: Plan, laps: int) -> int:
 
 
 __all__ = [
+    "FENCE_FILE",
     "PLAN_MANIFEST",
     "LoadedPlan",
     "PlanFlight",

@@ -37,7 +37,15 @@ from mavferry.core.vehicle import SITL_BATTERY_V, VehicleProfile
 from mavferry.dtn.timelines import Visit, compare_timelines
 from mavferry.link.driver import VehicleLink
 from mavferry.link.stub import LocalStub
-from mavferry.mission.checks import MAX_PLANNED_ITEMS, check_flight_size, check_flyable
+from mavferry.mission.checks import (
+    MAX_PLANNED_ITEMS,
+    check_airspace,
+    check_flight_size,
+    check_flyable,
+    check_track,
+    check_waypoints_near_nodes,
+)
+from mavferry.mission.fence import scenario_fence
 from mavferry.mission.interpret import timeline
 from mavferry.mission.items import Mission, mavlink
 from mavferry.mission.sorties import (
@@ -54,7 +62,6 @@ from mavferry.pipeline.validate import (
     NODE_RADIUS_M,
     Leg,
     ValidationResult,
-    check_mission,
     fly,
     probe,
 )
@@ -279,13 +286,15 @@ class SortieSpec:
 def _sortie_mission(
     mission: Mission, scenario: Scenario, *, where: str, radius_m: float = NODE_RADIUS_M
 ) -> Mission:
-    """Each NAV_WAYPOINT labelled with its node (:func:`check_mission`), a sortie being allowed
-    to visit only some nodes (a part lap on a small pack): :func:`_check_covers` checks the
-    sorties together."""
+    """Each NAV_WAYPOINT labelled with its node, a sortie being allowed to visit only some
+    nodes (a part lap on a small pack): :func:`_check_covers` checks the sorties together.
+    MavferryError (exit 2) for a waypoint far from every node that is no turn point of the
+    legs around the zones (:func:`check_waypoints_near_nodes`), and for a leg that crosses
+    a zone or leaves the area (:func:`check_airspace`, one line per crossing): refused
+    before anything flies, as one mission is by ``validate``."""
     labelled = label_nodes(mission, scenario, tol_m=radius_m)
-    if any(it.node_id is None for q, it in enumerate(labelled.items)
-           if q > 0 and it.command == mavlink.MAV_CMD_NAV_WAYPOINT):  # fmt: skip
-        check_mission(mission, scenario, where=where, radius_m=radius_m)  # names the item
+    check_waypoints_near_nodes(labelled, scenario, where=where, radius_m=radius_m)
+    check_airspace(labelled, scenario, where=where)
     return labelled
 
 
@@ -429,6 +438,9 @@ def fly_sorties(
     plan_tl, starts = planned_timeline(sc, specs)
     flown: list[Visit] = []
     flights: list[SortieFlight] = []
+    fence = scenario_fence(sc)
+    track: list[tuple[float, float, float]] = []
+    notes: list[str] = []
     with contextlib.ExitStack() as stack:
         if connect is None:
             stub = stack.enter_context(
@@ -466,6 +478,8 @@ def fly_sorties(
                 idle_timeout_s=idle_timeout_s,
                 wall_timeout_s=wall_timeout_s,
                 on_visit=visit_cb,
+                fence=fence if s is specs[0] else (),  # uploaded and verified once
+                track=track,
             )
             said = link.last_text  # commands clear it
             used_wh = _energy_used(link, vehicle)
@@ -500,6 +514,8 @@ def fly_sorties(
                     tuple(mine),
                 )
             )
+        if fence or sc.geometry is not None:  # as validate does for one mission (issue 24)
+            notes.append(check_track(sc, track, fence, link.fence_breach_count))
     nodes = [v.node for v in plan_tl]
     cycle = find_period(nodes, min_repeats=2) or nodes
     m = len(cycle)
@@ -519,10 +535,11 @@ def fly_sorties(
         )
     )
     where = f" at {sc.base}" if sc.base is not None else ""
-    notes = [
+    notes.insert(
+        0,
         f"{len(specs)} sorties with {down}{where}: the AD includes the time on the ground; "
-        f"the vehicle flies the legs, the {'charges' if charging else 'swaps'} are the plan's"
-    ]
+        f"the vehicle flies the legs, the {'charges' if charging else 'swaps'} are the plan's",
+    )
     if [v.node for v in flown] != nodes:
         notes.append("the vehicle visited the nodes in another order than planned")
     result = ValidationResult(
