@@ -90,7 +90,7 @@ def test_the_cli_upload_gives_up_near_its_timeout(doomed_stub, tmp_path, capsys,
     path = write_mission(long_mission(), tmp_path / "long.waypoints")
     killed = kill_mid_transfer(monkeypatch, stub)
     with pytest.raises(SystemExit) as exc:
-        main(["upload", str(path), "--connect", stub.url, "--timeout", "2"])
+        main(["upload", str(path), "--connect", stub.url, "--timeout-s", "2"])
     err = capsys.readouterr().err
     assert killed, err
     waited = time.monotonic() - killed[0]
@@ -139,7 +139,7 @@ def test_connect_udpin_on_a_port_in_use_says_so(capsys):
         held.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as pymavlink binds
         held.bind(("127.0.0.1", port))
         with pytest.raises(SystemExit) as exc:
-            main(["clear", "--connect", f"udpin:127.0.0.1:{port}", "--timeout", "1"])
+            main(["clear", "--connect", f"udpin:127.0.0.1:{port}", "--timeout-s", "1"])
     err = capsys.readouterr().err
     assert exc.value.code == 1 and f"UDP port {port} on 127.0.0.1 is already in use" in err
 

@@ -121,7 +121,7 @@ def test_duplicate_dojumpids_are_refused(tmp_path, capsys, compiled):
     with pytest.raises(MissionFileError, match=r"mission.items\[3\].doJumpId = 3 duplicates"):
         read_mission(path)
     code, err = run(
-        ["upload", str(path), "--connect", "udpout:127.0.0.1:9", "--timeout", "1"], capsys
+        ["upload", str(path), "--connect", "udpout:127.0.0.1:9", "--timeout-s", "1"], capsys
     )
     assert code == 2 and "duplicates mission.items[2].doJumpId" in err and err.count("\n") == 1
 
