@@ -191,9 +191,14 @@ def test_run_two_quadcopters_with_their_packs(quad, tmp_path, capsys):
     flown = fl["flights"]["vehicles"]
     assert all(v["visits_flown"] == v["visits_planned"] > 0 for v in flown)
     assert independent_ad(quad, plan) == pytest.approx(fl["ad_s"], rel=0.01)
-    assert (out / PLAN_MANIFEST).is_file() and "Each vehicle's schedule" in (
-        out / "report.md"
-    ).read_text()
+    md = (out / "report.md").read_text()
+    assert (out / PLAN_MANIFEST).is_file() and "Each vehicle's schedule" in md
+    # the operator section says which sortie files each vehicle flies, in order
+    top = md.split("## Learned route")[0]
+    assert f"**Fleet average delay (AD): {fl['ad_s']:.1f} s**" in top and PLAN_MANIFEST in top
+    for v in plan["vehicles"]:
+        row = next(ln for ln in top.splitlines() if ln.startswith(f"| {v['vehicle']} | +"))
+        assert all(f"`{x['mission']}`" in row for x in v["sorties"])
 
 
 def test_too_few_periods_are_refused_before_anything_flies(quad, two):

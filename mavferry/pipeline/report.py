@@ -584,6 +584,53 @@ def fleet_operator_section(doc: dict[str, Any]) -> list[str]:
     fleet AD flown."""
     fl = doc["fleet"]
     mis, fli = fl["missions"], fl["flights"]
+    if "vehicles" not in mis:  # a plan with sorties (plan.json): each vehicle's sorties in order
+        lines = _plan_operator_lines(doc, fl, mis, fli)
+    else:
+        lines = _fleet_operator_lines(doc, fl, mis, fli)
+    warns = report_warnings(doc)
+    energy = doc.get("energy") or {}
+    why = energy.get("why") or (energy.get("line") if energy.get("energy") == "ignored" else None)
+    if why:
+        warns.append(f"energy not planned: {why}")
+    if warns:
+        lines += ["", "**Warnings** (as the run printed them):", "", *[f"- {w}" for w in warns]]
+    return [*lines, ""]
+
+
+def _plan_operator_lines(
+    doc: dict[str, Any], fl: dict[str, Any], mis: dict[str, Any], fli: dict[str, Any]
+) -> list[str]:
+    """The operator's lines of a fleet with packs: what to load on which vehicle, in which
+    order, and when each vehicle takes off on the fleet clock."""
+    plan = doc.get("plan") or {}
+    lines = [
+        "## For the operator",
+        "",
+        f"**Fleet average delay (AD): {fl['ad_s']:.1f} s** planned with the time on the "
+        f"ground (fleet referee); {fli['flown_ad_s']:.1f} ± {fli['flown_ci95_s']:.1f} s as "
+        f"flown on sitl-stubs: {fli['verdict']}.",
+        "",
+        f"`{mis['manifest']}` lists every vehicle's missions in flying order (cruise "
+        f"{doc['scenario']['speed_m_s']:g} m/s commanded, each vehicle at its own altitude). "
+        "Each vehicle flies its sorties in the order below and has its pack swapped (or "
+        "charged) on the ground between them; start each vehicle at its time on the fleet "
+        "clock, and repeat the period as long as the operation lasts.",
+        "",
+        "| vehicle | first take-off | sorties of one period, in flying order |",
+        "|---|---|---|",
+    ]
+    for v in plan.get("vehicles", []):
+        first = v["offset_s"] + (v["sorties"][0]["takeoff_s"] if v["sorties"] else 0.0)
+        files = ", ".join(f"`{x['mission']}`" for x in v["sorties"])
+        lines.append(f"| {v['vehicle']} | +{first:.1f} s | {files} |")
+    return lines
+
+
+def _fleet_operator_lines(
+    doc: dict[str, Any], fl: dict[str, Any], mis: dict[str, Any], fli: dict[str, Any]
+) -> list[str]:
+    """The operator's lines of a fleet without packs: one mission per vehicle."""
     plan = {v["vehicle"]: v for v in mis["vehicles"]}
     order = sorted(fli["vehicles"], key=lambda v: (v["start_s"], v["vehicle"]))
     span = (
@@ -613,14 +660,7 @@ def fleet_operator_section(doc: dict[str, Any]) -> list[str]:
             f"{p.get('altitude_m', float('nan')):g} | "
             f"{','.join(v['route'])} |"
         )
-    warns = report_warnings(doc)
-    energy = doc.get("energy") or {}
-    why = energy.get("why") or (energy.get("line") if energy.get("energy") == "ignored" else None)
-    if why:
-        warns.append(f"energy not planned: {why}")
-    if warns:
-        lines += ["", "**Warnings** (as the run printed them):", "", *[f"- {w}" for w in warns]]
-    return [*lines, ""]
+    return lines
 
 
 def plan_section(plan: dict[str, Any], fli: dict[str, Any], ad_s: float) -> list[str]:

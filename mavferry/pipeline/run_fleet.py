@@ -458,7 +458,7 @@ def run_fleet(
     plots.fleet_map(
         sc, plan.routes, plan.offsets_s, plan.strategy, out / FLEET_MAP, exchange=exch,
         title=f"{sc.name}: {k} ferries, {plan.strategy} (fleet AD {chosen['ad_s']:.1f} s)",
-        starts_s=[v.start_s for v in vehicles],
+        starts_s=[v.start_s for v in vehicles] or None,  # a battery plan: phases (plan.json)
     )  # fmt: skip
     plots.ad_bars(rows, lb1, out / "ad_vs_baselines.png",
                   title=f"{sc.name}: average delay by planner (one ferry)")  # fmt: skip
