@@ -40,6 +40,7 @@ from functools import cached_property
 
 import numpy as np
 
+from mavferry.core import geo
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
@@ -55,6 +56,7 @@ from mavferry.mission.interpret import Timeline, timeline
 from mavferry.mission.items import Mission, mavlink
 from mavferry.timing.cycles import analytic_ad_cycle
 from mavferry.timing.flight import FlightModel, MulticopterFlight
+from mavferry.timing.legs import DEGENERATE_M
 
 #: Policy evaluations the local search of :func:`plan_sorties` may spend.
 MAX_EVALUATIONS = 2000
@@ -278,16 +280,35 @@ class _Table:
             self._direct[key] = (e_wh, done, touchdown)
         return self._direct[key]
 
+    @cached_property
+    def _pieces(self) -> _Pieces | None:
+        """The parts every sortie of four visits or more is made of (:class:`_Pieces`), read
+        off the m direct sorties of four visits; None (every sortie timed directly) when a
+        leg of the cycle is degenerate or bent around a no-fly zone, where that decomposition does not hold."""
+        return _Pieces.read(self)
+
+    def _fast_energy(self, start: int, visits: int) -> float:
+        pc = self._pieces
+        if pc is None or visits < 4:
+            return self._figures(start, visits)[0]
+        return pc.energy_wh(start, visits)
+
+    def _fast_figures(self, start: int, visits: int) -> tuple[float, tuple[float, ...], float]:
+        pc = self._pieces
+        if pc is None or visits < 4:
+            return self._figures(start, visits)
+        return pc.figures(start, visits)
+
     def figures(self, start: int, visits: int) -> tuple[float, tuple[float, ...], float]:
         """As :meth:`_figures`; beyond two laps, whole laps are spliced in after the second
         visit (exact: from there on every leg is the cycle's steady one, tested; the first
         visit's legs are not, they depend on the take-off)."""
         start %= self.m
         if visits <= 2 * self.m:
-            return self._figures(start, visits)
+            return self._fast_figures(start, visits)
         extra = (visits - self.m - 1) // self.m  # laps to splice in, leaves base in (m, 2m]
         base = visits - extra * self.m
-        e_wh, done, touchdown = self._figures(start, base)
+        e_wh, done, touchdown = self._fast_figures(start, base)
         steady = self.flight.durations_s(self.sc, self.rotated(start))
         lap_s = float(steady.sum())
         inserted = done[1] + np.cumsum(np.tile(np.roll(steady, -1), extra))
@@ -298,9 +319,9 @@ class _Table:
         """Energy of a sortie (Wh); O(1) beyond two laps (E(o, n + m) = E(o, n) + lap)."""
         start %= self.m
         if visits <= 2 * self.m:
-            return self._figures(start, visits)[0]
+            return self._fast_energy(start, visits)
         extra = (visits - self.m - 1) // self.m
-        return self._figures(start, visits - extra * self.m)[0] + extra * self.lap_wh
+        return self._fast_energy(start, visits - extra * self.m) + extra * self.lap_wh
 
     def fits(self, start: int, visits: int) -> bool:
         """True when the sortie keeps its reserve."""
@@ -356,10 +377,110 @@ class _Table:
         return analytic_ad_cycle(legs, self.sc.rate_matrix, nodes)
 
 
+@dataclass(frozen=True)
+class _Pieces:
+    """A sortie (o, n) of n >= 4 visits, cut into parts that do not depend on n.
+
+    Its multicopter legs depend only on the leg's own geometry (from, to, the next
+    waypoint) and the state the previous leg ends in, which depends on that leg's
+    geometry alone (:meth:`~mavferry.timing.flight.FlightModel.leg`). So from visit 3 to
+    visit n-1 every leg is the cycle's steady one, and a sortie is: the *head* (take-off,
+    visits 1 and 2, from offset o), the steady legs to positions o+2 … o+n-2, and the
+    *tail* (the stopping leg to position j = o+n-1 and the RTL and landing from it). With
+    prefix sums of the steady legs, a sortie's energy is O(1) and its schedule O(n),
+    instead of compiling and timing its n items (O(m³) over the candidates).
+    The parts are read off the direct timelines of the m sorties (o, 4).
+    """
+
+    m: int
+    head_wh: np.ndarray
+    """Per offset o: take-off to the end of visit 2 (Wh)."""
+    steady_wh: np.ndarray
+    """Per position j: the leg into position j, flown through, hold included (Wh)."""
+    tail_wh: np.ndarray
+    """Per position j: the stopping leg into j, RTL and landing (Wh)."""
+    prefix_wh: np.ndarray
+    """Cumulative steady energy over three unrolled laps: prefix[k] = sum steady[< k]."""
+    done12_s: np.ndarray
+    """Per offset o: completion of visits 1 and 2 (s, shape (m, 2))."""
+    steady_s: np.ndarray
+    """Per position j: completion of the leg into j after the previous completion (s)."""
+    last_s: np.ndarray
+    """Per position j: the stopping leg into j, hold included (s)."""
+    return_s: np.ndarray
+    """Per position j: from the completion of the last visit at j to touchdown (s)."""
+
+    @staticmethod
+    def read(table: _Table) -> _Pieces | None:
+        m = table.m
+        if m < 3:
+            return None
+        sc = table.sc
+        xy = [(sc.nodes[i].lat_deg, sc.nodes[i].lon_deg) for i in table.idx]
+        for a, b in itertools.pairwise([*xy, xy[0]]):  # a degenerate leg keeps the state
+            if geo.distance_m(a[0], a[1], b[0], b[1]) <= DEGENERATE_M:
+                return None
+        head_wh, steady_wh, tail_wh = np.zeros(m), np.zeros(m), np.zeros(m)
+        done12, steady_s = np.zeros((m, 2)), np.zeros(m)
+        last_s, return_s = np.zeros(m), np.zeros(m)
+        for o in range(m):
+            cm = table.compile(o, 4)
+            items = cm.mission.items
+            wp = mavlink.MAV_CMD_NAV_WAYPOINT
+            if any(it.command == wp and not it.node_id for it in items[1:]):
+                return None  # turn points around a no-fly zone
+            etl = timeline(cm.mission, speed_m_s=sc.uav.speed_m_s,
+                           flight=MulticopterFlight(table.profile, sc.wind))  # fmt: skip
+            visit_ev = [
+                k for k, ev in enumerate(etl.events) if ev.seq > 0 and items[ev.seq].node_id
+            ]
+            if len(visit_ev) != 4:
+                return None
+            e = [ev.energy_wh for ev in etl.events]
+            w2, w3 = visit_ev[1], visit_ev[2]
+            j2, j3 = (o + 2) % m, (o + 3) % m
+            head_wh[o] = sum(e[: w2 + 1])
+            steady_wh[j2] = sum(e[w2 + 1 : w3 + 1])
+            tail_wh[j3] = sum(e[w3 + 1 :])
+            tl = cm.timeline()
+            done = [ev.done_s for ev in tl.events if ev.seq > 0 and items[ev.seq].node_id]
+            if len(done) != 4:
+                return None
+            touchdown = touchdown_s(tl, table.flight, sc.uav.altitude_m)
+            done12[o] = done[:2]
+            steady_s[j2] = done[2] - done[1]
+            last_s[j3] = done[3] - done[2]
+            return_s[j3] = touchdown - done[3]
+        prefix = np.concatenate([[0.0], np.cumsum(np.tile(steady_wh, 3))])
+        return _Pieces(m, head_wh, steady_wh, tail_wh, prefix, done12, steady_s, last_s,
+                       return_s)  # fmt: skip
+
+    def energy_wh(self, o: int, n: int) -> float:
+        """Energy of the sortie (o, n), 4 <= n <= 2m (Wh): head + steady legs + tail."""
+        steady = self.prefix_wh[o + n - 1] - self.prefix_wh[o + 2]
+        return float(self.head_wh[o] + steady + self.tail_wh[(o + n - 1) % self.m])
+
+    def figures(self, o: int, n: int) -> tuple[float, tuple[float, ...], float]:
+        """(energy, visit completions, touchdown) of the sortie (o, n), n >= 4."""
+        m = self.m
+        pos = (o + np.arange(2, n - 1)) % m
+        steps = np.concatenate([self.steady_s[pos], [self.last_s[(o + n - 1) % m]]])
+        d1, d2 = self.done12_s[o]
+        later = d2 + np.cumsum(steps)
+        done = (float(d1), float(d2), *later.tolist())
+        touchdown = float(later[-1] + self.return_s[(o + n - 1) % m])
+        return self.energy_wh(o, n), done, touchdown
+
+
 def _search(table: _Table) -> tuple[dict[int, int], list[SplitChoice]]:
     """The policy of least long-run AD: local search from the greedy and whole-lap
     policies over each offset's m longest feasible sorties."""
     m = table.m
+    # Reachability first, O(m): a node whose own out-and-back sortie (take-off, the one
+    # visit, RTL) overdraws the pack fails before the O(m²) candidates are formed.
+    far = next((o for o in range(m) if not table.fits(o, 1)), None)
+    if far is not None:
+        raise _no_plan(table, far)
     feas = {o: list(table.feasible[o]) for o in range(m)}
     changed = True
     while changed:  # drop sorties that end where no sortie can start
@@ -369,13 +490,7 @@ def _search(table: _Table) -> tuple[dict[int, int], list[SplitChoice]]:
             changed |= keep != feas[o]
             feas[o] = keep
     if not feas[0]:
-        bad = next((o for o in range(m) if not table.feasible[o]), 0)
-        node = table.cycle.nodes[bad]
-        raise EnergyError(
-            f"no sortie plan flies {table.cycle}: a sortie from {node} (take-off, one visit, "
-            f"return) needs {table.energy_wh(bad, 1):.2f} Wh, the pack has "
-            f"{table.usable_wh:.2f} Wh usable"
-        )
+        raise _no_plan(table, next((o for o in range(m) if not table.feasible[o]), 0))
     table.chainable = feas
     options = {o: feas[o][:m] for o in range(m) if feas[o]}
     cache: dict[tuple[tuple[int, int], ...], float] = {}
@@ -413,6 +528,15 @@ def _search(table: _Table) -> tuple[dict[int, int], list[SplitChoice]]:
             best, best_ad = cur, cur_ad
     chosen = SplitChoice("least AD", _visits(table, best), best_ad)
     return best, [chosen, *choices]
+
+
+def _no_plan(table: _Table, bad: int) -> EnergyError:
+    node = table.cycle.nodes[bad]
+    return EnergyError(
+        f"no sortie plan flies {table.cycle}: a sortie from {node} (take-off, one visit, "
+        f"return) needs {table.energy_wh(bad, 1):.2f} Wh, the pack has "
+        f"{table.usable_wh:.2f} Wh usable"
+    )
 
 
 def _visits(table: _Table, policy: dict[int, int]) -> tuple[tuple[int, int], ...]:
