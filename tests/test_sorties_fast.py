@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from mavferry.core.route import Route
@@ -84,3 +85,18 @@ def test_an_unreachable_node_is_refused_before_the_search():
     with pytest.raises(EnergyError, match=f"a sortie from {node} .* Wh usable"):
         _search(table)
     assert "feasible" not in table.__dict__  # refused before the candidates were formed
+
+
+def test_rotated_pieces_equal_the_pieces_read_off_the_rotated_cycle():
+    sc = dataclasses.replace(
+        scale_scenario(9, "square", seed=3), vehicle=VehicleProfile(battery_mah=30000)
+    )
+    flight = scenario_flight(sc, "multicopter")
+    cycle = Route(sc.ids)
+    pieces = _Table(sc, cycle, flight, 2.0, 45)._pieces
+    again = _Table(sc, cycle.rotated(4), flight, 2.0, 45)._pieces
+    assert pieces is not None and again is not None
+    for f in dataclasses.fields(pieces):
+        np.testing.assert_allclose(
+            getattr(pieces.rotated(4), f.name), getattr(again, f.name), rtol=1e-12
+        )

@@ -455,6 +455,21 @@ class _Pieces:
         return _Pieces(m, head_wh, steady_wh, tail_wh, prefix, done12, steady_s, last_s,
                        return_s)  # fmt: skip
 
+    def rotated(self, o0: int) -> _Pieces:
+        """The pieces of the cycle rotated to start at offset ``o0`` (position p is p + o0)."""
+        steady = np.roll(self.steady_wh, -o0)
+        return _Pieces(
+            self.m,
+            np.roll(self.head_wh, -o0),
+            steady,
+            np.roll(self.tail_wh, -o0),
+            np.concatenate([[0.0], np.cumsum(np.tile(steady, 3))]),
+            np.roll(self.done12_s, -o0, axis=0),
+            np.roll(self.steady_s, -o0),
+            np.roll(self.last_s, -o0),
+            np.roll(self.return_s, -o0),
+        )
+
     def energy_wh(self, o: int, n: int) -> float:
         """Energy of the sortie (o, n), 4 <= n <= 2m (Wh): head + steady legs + tail."""
         steady = self.prefix_wh[o + n - 1] - self.prefix_wh[o + 2]
@@ -631,7 +646,10 @@ def plan_sorties(
     if o0:
         cycle = cycle.rotated(o0)
         chainable = {(o - o0) % m: ns for o, ns in table.chainable.items()}
+        pieces = table._pieces
         table = _Table(scenario, cycle, flight, acceptance_radius_m, laps * m)
+        if pieces is not None:  # the same sorties, renumbered: not read again
+            table.__dict__["_pieces"] = pieces.rotated(o0)
         table.chainable = chainable
         policy = {(o - o0) % m: n for o, n in policy.items()}
         choices = [
