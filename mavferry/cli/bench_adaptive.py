@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import bench_app, emit_json, err_console, out_console, table
+from mavferry.cli.options import deprecated, either
 from mavferry.core.errors import MavferryError
 from mavferry.core.scenario import resolve_scenario
 from mavferry.pipeline.adaptive_family import (
@@ -30,9 +31,12 @@ def bench_adaptive_cmd(
     hours: Annotated[
         float | None,
         typer.Option(
-            "--hours", help="Simulated flight per run (h; default 10, with --family 3).", min=0.01
+            "--duration-h",
+            help="Simulated flight per run (h; default 10, with --family 3).",
+            min=0.01,
         ),
     ] = None,
+    old_hours: Annotated[float | None, deprecated("--hours", "--duration-h", min=0.01)] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of traffic and training.", min=0)] = 0,
     online_episodes: Annotated[
         int,
@@ -63,6 +67,7 @@ def bench_adaptive_cmd(
 ) -> None:
     """AD of fixed / replan / td0 under full, observed and beacons knowledge; with --family,
     every controller's ratio to the oracle fixed cycle on N generated networks."""
+    hours = either(hours, old_hours, "--duration-h", "--hours", None)
     if family_count:
         if scenarios:
             raise MavferryError("--family: generated networks, not scenario files (drop one)")

@@ -67,7 +67,8 @@ def run_cmd(
     scenario: Annotated[
         str,
         typer.Argument(
-            help="Scenario TOML file, or the name of a bundled one (network1 ... network4).",
+            help="Scenario TOML file, or the name of a bundled one (network1, network1-quad, ...: "
+            "`mavferry scenarios` lists them).",
             show_default=True,
         ),
     ] = "network1",
@@ -84,7 +85,13 @@ def run_cmd(
         typer.Option("--episodes", help="Training episodes (default: the learner's).", min=1),
     ] = None,
     laps: Annotated[
-        int, typer.Option("--laps", help="Laps of the mission: times the cycle is flown.", min=3)
+        int,
+        typer.Option(
+            "--laps",
+            help="Laps of the mission: times the cycle is flown (default 20, as compile; at "
+            "least 3 here).",
+            min=3,
+        ),
     ] = 20,
     end: EndOpt = EndChoice.rtl,
     connect: Annotated[
@@ -162,6 +169,7 @@ def run_cmd(
     from mavferry.pipeline import adaptive_report
     from mavferry.pipeline.run import default_out_dir, run, run_files
     from mavferry.pipeline.run_fleet import fleet_run_size
+    from mavferry.pipeline.sorties import run_battery
     from mavferry.pipeline.validate import choose_kinematics, probe_url
 
     t0 = time.monotonic()
@@ -193,7 +201,8 @@ def run_cmd(
         )
         for note in facts.notes:
             (err_console if as_json else con).print(f"note: {note}", markup=False)
-    warn_cap(sc, flight.profile, flight.kinematics)
+    # the pack the run will fly (a chosen pack makes it a vehicle, no longer the ideal ferry)
+    warn_cap(sc, run_battery(flight.profile, _battery(battery)).profile, flight.kinematics)
     if (wnote := wind_note(flight.wind, flight.kinematics)) is not None:
         (err_console if as_json else con).print(wnote, markup=False, highlight=False)
     # the folder is taken first (one run at a time; an interrupted run's files are replaced)
@@ -218,7 +227,8 @@ def run_cmd(
             con.print(f"not flown: {algo}'s route; flown instead: {tr.fallback}")
         con.print(
             table(
-                f"{sc.name}: {algo} route vs baselines (lower bound {tr.lower_bound_s:.2f} s)",
+                f"{sc.name}: {algo} route vs baselines (direct-flight lower bound LB "
+                f"{tr.lower_bound_s:.2f} s)",
                 ["planner", "route", "AD s", "AD/LB"],
                 [
                     [
@@ -271,4 +281,4 @@ def _energy_rows(energy: dict[str, Any], sorties: dict[str, Any] | None) -> list
 
 def _plain(con: Any) -> Any:
     """``con.print`` without rich markup: log lines name ``[vehicle]`` keys literally."""
-    return lambda msg: con.print(msg, markup=False)
+    return lambda msg: con.print(msg, markup=False, soft_wrap=True)  # a log line is not cut

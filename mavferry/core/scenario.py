@@ -77,7 +77,7 @@ from mavferry.core.airspace import (
     polygon_problem,
 )
 from mavferry.core.errors import MavferryError, read_user_text
-from mavferry.core.io import bundled_scenario, dumps_json
+from mavferry.core.io import bundled_scenario, dumps_json, unknown_scenario_hint
 from mavferry.core.vehicle import VehicleProfile
 from mavferry.core.wind import CALM, MAX_WIND_M_S, Wind, WindError, make_wind
 
@@ -1032,4 +1032,6 @@ def resolve_scenario(arg: str | Path) -> Scenario:
     try:
         return load_scenario(bundled_scenario(text))
     except MavferryError:
-        raise MavferryError(f"{text}: no such scenario file (nor a bundled scenario)") from None
+        raise MavferryError(
+            f"{text}: no such scenario file (nor a bundled scenario); {unknown_scenario_hint(text)}"
+        ) from None

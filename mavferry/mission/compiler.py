@@ -58,8 +58,8 @@ from mavferry.timing.flight import FlightModel, flight_or_constant
 
 #: Default acceptance radius of the cycle waypoints (m).
 DEFAULT_ACCEPTANCE_RADIUS_M = 2.0
-#: Laps when neither ``laps`` nor ``duration_s`` is given.
-DEFAULT_LAPS = 10
+#: Laps when neither ``laps`` nor ``duration_s`` is given (the same as ``run --laps``).
+DEFAULT_LAPS = 20
 #: ArduPilot stores the repeat count as int16: at most this many jumps.
 MAX_JUMPS = 32767
 

@@ -6,6 +6,7 @@ against the baselines (the learning curve is drawn by :mod:`mavferry.cli.train`)
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -48,6 +49,14 @@ def _label_nodes(ax: Any, scenario: Scenario, x: Any, y: Any, out_rate: Any) -> 
     ax.scatter([x[-1]], [y[-1]], marker="^", s=140, c="tab:red", zorder=4, label="home")
 
 
+def _size_legend(ax: Any, out_rate: Any, size_of: Any) -> None:
+    """Legend entries saying what a node's size means: its outgoing traffic."""
+    rates = sorted({round(float(r), 6) for r in out_rate})
+    for r in rates if len(rates) <= 3 else [rates[0], rates[len(rates) // 2], rates[-1]]:
+        ax.scatter([], [], s=size_of(r), c="tab:orange", edgecolors="k",
+                   label=f"node sending {r:.2f} msg/s (area ∝ traffic)")  # fmt: skip
+
+
 def _draw_airspace(ax: Any, scenario: Scenario, frame: geo.LocalFrame) -> None:
     """No-fly zones as red patches (named), the operating area as a dashed outline."""
     g = scenario.geometry
@@ -82,7 +91,7 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
     frame = geo.LocalFrame.around(lats, lons)
     x, y = frame.to_xy(lats, lons)
     idx = route.validate(scenario)
-    fig, ax = plt.subplots(figsize=(7, 6))
+    fig, ax = plt.subplots(figsize=(7, 7))
     out_rate = scenario.rate_matrix.sum(axis=1)
     m = len(idx)
     _draw_airspace(ax, scenario, frame)
@@ -124,9 +133,15 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
             va="center",
         )
     big = 900 if scenario.n <= DENSE_NODES else 120
-    sizes = big / 11 + big * out_rate / max(float(out_rate.max()), 1e-12)
+    top = max(float(out_rate.max()), 1e-12)
+
+    def size_of(rate: float) -> float:
+        return big / 11 + big * rate / top
+
+    sizes = big / 11 + big * out_rate / top
     ax.scatter(x[:-1], y[:-1], s=sizes, c="tab:orange", edgecolors="k", zorder=3)
     _label_nodes(ax, scenario, x, y, out_rate)
+    _size_legend(ax, out_rate, size_of)
     bx, by = _extent(scenario, frame, x, y)
     span = max(float(np.ptp(bx)), float(np.ptp(by)), 10.0)
     cx, cy = (bx.max() + bx.min()) / 2, (by.max() + by.min()) / 2
@@ -137,11 +152,12 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
-    ax.legend(loc="best")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), fontsize=8, ncol=2,
+              labelspacing=1.6, borderpad=1.0, handletextpad=1.6, columnspacing=2.5)  # fmt: skip
     words = (
         f"route {route}" if m <= DENSE_NODES else f"a route of {m} visits, labels: busiest sources"
     )
-    ax.set_title(title or f"{scenario.name}: {words}")
+    ax.set_title("\n".join(textwrap.wrap(title or f"{scenario.name}: {words}", 70)), fontsize=10)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -199,6 +215,14 @@ def learning_curve(res: TrainResult, path: Path) -> Path:
     return path
 
 
+def vehicle_times(offsets_s: Sequence[float], starts_s: Sequence[float] | None) -> list[str]:
+    """What the fleet map's legend says of each vehicle's time: its start (as ``compile
+    --uavs`` and the flight table say it) when known, else the plan's phase, named so."""
+    if starts_s is not None:
+        return [f"start +{s:.1f} s" for s in starts_s]
+    return [f"phase {off:.1f} s" for off in offsets_s]
+
+
 def fleet_map(
     scenario: Scenario,
     routes: Sequence[Route],
@@ -208,9 +232,15 @@ def fleet_map(
     *,
     exchange: Sequence[str] = (),
     title: str | None = None,
+    starts_s: Sequence[float] | None = None,
 ) -> Path:
     """Nodes, home, and every vehicle's route in its own colour (vehicles on one route drawn
-    side by side), a legend of vehicle, strategy and offset; ``exchange`` nodes ringed."""
+    side by side), a legend of vehicle, strategy and start; ``exchange`` nodes ringed.
+
+    ``starts_s`` (the compiled missions' ``start_s``, the first vehicle at 0): the legend says
+    when each vehicle starts, as ``compile --uavs`` and the report's flight table do; without
+    them it gives the plan's phases (``offsets_s``: when each ferry's first visit of its
+    route's first node completes, modulo its lap), named so."""
     lats = [n.lat_deg for n in scenario.nodes] + [scenario.home_lat_deg]
     lons = [n.lon_deg for n in scenario.nodes] + [scenario.home_lon_deg]
     frame = geo.LocalFrame.around(lats, lons)
@@ -219,7 +249,8 @@ def fleet_map(
     k = len(routes)
     colours = plt.cm.tab10(np.arange(k) % 10)
     fig, ax = plt.subplots(figsize=(7.5, 7.0 + 0.25 * k))
-    for f, (route, off) in enumerate(zip(routes, offsets_s, strict=True)):
+    when = vehicle_times(offsets_s, starts_s)
+    for f, (route, _) in enumerate(zip(routes, offsets_s, strict=True)):
         idx = route.indices(scenario)
         m = len(idx)
         shift = 0.014 * span * (f - (k - 1) / 2)  # vehicle f's lines beside the others'
@@ -246,7 +277,7 @@ def fleet_map(
             [],
             color=colours[f],
             lw=2,
-            label=f"vehicle {f + 1}: {strategy}, offset {off:.1f} s ({','.join(route.nodes)})",
+            label=f"vehicle {f + 1}: {strategy}, {when[f]} ({','.join(route.nodes)})",
         )
     out_rate = scenario.rate_matrix.sum(axis=1)
     ax.scatter(x[:-1], y[:-1], s=120, c="0.85", edgecolors="k", zorder=3)
@@ -272,6 +303,18 @@ def fleet_map(
     return path
 
 
+#: Line styles of the online controllers: each its colour, dash and marker, so that one
+#: that flies the same as another (replan and fixed on steady traffic) still shows (the
+#: fixed cycle a broad pale band under the others).
+_SERIES_STYLE: dict[str, dict[str, Any]] = {
+    "fixed": {"color": "0.3", "ls": "-", "lw": 4.0, "alpha": 0.35, "zorder": 1},
+    "replan": {"color": "tab:blue", "ls": "--", "marker": "o", "zorder": 3},
+    "td0": {"color": "tab:green", "ls": "-", "marker": "s", "zorder": 2},
+    "dqn": {"color": "tab:orange", "ls": "-.", "marker": "^", "zorder": 2},
+    "rollout": {"color": "tab:red", "ls": ":", "marker": "D", "zorder": 2},
+}
+
+
 def ad_over_time(section: dict[str, Any], path: Path, *, title: str) -> Path:
     """AD over time of every controller (``run``'s ``adaptive`` section,
     :mod:`mavferry.pipeline.adaptive_report`): above, the mean delay of the messages generated
@@ -281,22 +324,31 @@ def ad_over_time(section: dict[str, Any], path: Path, *, title: str) -> Path:
     ser, traffic = section["series"], section["traffic"]
     sources = traffic["sources"]
     fig, (ax, axr) = plt.subplots(
-        2, 1, figsize=(9, 5.6), sharex=True, gridspec_kw={"height_ratios": [3, 1.2]}
+        2, 1, figsize=(9, 6.2), sharex=True, gridspec_kw={"height_ratios": [3, 1.2]}
     )
-    colours = {"fixed": "black", "replan": "tab:blue", "td0": "tab:green", "dqn": "tab:orange",
-               "rollout": "tab:red"}  # fmt: skip
     asked = section["asked"]["controller"]
+    seen: dict[tuple[float, ...], str] = {}
+    top, bottom = 0.0, math.inf
     for k, s in enumerate(ser["controllers"]):
         name = s["controller"]
         hours = [(t + ser["window_s"] / 2) / 3600.0 for t in s["start_s"]]
-        ads = [math.nan if a is None else a for a in s["ad_s"]]
+        ads = [math.nan if a is None else float(a) for a in s["ad_s"]]
+        finite = [a for a in ads if math.isfinite(a)]
+        if finite:
+            top, bottom = max(top, *finite), min(bottom, *finite)
+        key = tuple(round(a, 6) if math.isfinite(a) else -1.0 for a in ads)
+        same = f" (the same as {seen[key]})" if key in seen else ""
+        seen.setdefault(key, name)
+        style = _SERIES_STYLE.get(name, {"color": plt.cm.tab10(k % 10), "ls": "-", "marker": "x"})
         ax.plot(
-            hours, ads, drawstyle="steps-mid",
-            color=colours.get(name, plt.cm.tab10(k % 10)),
-            ls="--" if name == "fixed" else "-", lw=2.2 if name == asked else 1.1,
-            zorder=3 if name == "fixed" else 2,
-            label=f"{name}{' (asked)' if name == asked else ''}: AD {s['ad_s_overall']:.1f} s",
+            hours, ads, drawstyle="steps-mid", markevery=1, markersize=3.5,
+            lw=(2.4 if name == asked else style.get("lw", 1.2)),
+            **{key_: v for key_, v in style.items() if key_ != "lw"},
+            label=f"{name}{' (asked)' if name == asked else ''}: AD {s['ad_s_overall']:.1f} s{same}",
         )  # fmt: skip
+    if top > 0:  # every peak inside the axes; the legend sits above them
+        pad = 0.06 * (top - bottom if top > bottom else top)
+        ax.set_ylim(max(0.0, bottom - pad), top + pad)
     for o in traffic["outages"]:
         for a in (ax, axr):
             a.axvspan(o["start_s"] / 3600.0, o["end_s"] / 3600.0, color="tab:red", alpha=0.12)
@@ -309,9 +361,9 @@ def ad_over_time(section: dict[str, Any], path: Path, *, title: str) -> Path:
     ax.text(section["warmup_s"] / 7200.0, 0.02, "warm-up\n(not counted)", ha="center",
             transform=ax.get_xaxis_transform(), fontsize=7, color="0.35")  # fmt: skip
     ax.set_ylabel(f"mean delay of the messages\ngenerated in each {ser['window_s']:g} s (s)")
-    ax.set_title(title)
+    ax.set_title(title, pad=30)
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8, ncol=2)
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), fontsize=8, ncol=2, frameon=False)
     times = np.linspace(0.0, section["hours"] * 3600.0, 2001)[:-1]
     strip = np.ones((len(sources), len(times)))
     for row, s in enumerate(sources):
