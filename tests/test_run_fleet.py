@@ -40,7 +40,7 @@ def test_run_uavs_2_end_to_end(missions_dir, tmp_path, capsys):
     net = str(missions_dir / "network1.toml")
     argv = ["run", net, "--uavs", "2", "--episodes", "30", "--laps", "10", "--out", str(out)]
     code, stdout, err = run([*argv, "--json"], capsys)
-    assert code == 0, err
+    assert code == 0, (err, stdout[-3000:])  # a failed vehicle's error is in the JSON
     doc = json.loads(stdout)
     assert sorted(p.name for p in out.iterdir()) == sorted(fleet_run_files("td0", 2))
     fl = doc["fleet"]
