@@ -13,8 +13,8 @@ import json
 from pathlib import Path
 
 import pytest
+import test_ardupilot as ap
 
-import tests.test_ardupilot as ap
 from mavferry.core.scenario import load_scenario
 from mavferry.link.driver import VehicleLink
 from mavferry.mission.compiler import compile_mission

@@ -4,12 +4,12 @@ writes and uploads it to sitl-stub with mission_type FENCE (issue 24)."""
 from __future__ import annotations
 
 import pytest
+from test_interop import Session, _mavproxy
 
 from mavferry.core.scenario import load_scenario
 from mavferry.link.driver import VehicleLink
 from mavferry.mission.fence import fence_diffs, scenario_fence
 from mavferry.mission.formats import write_fence
-from tests.test_interop import Session, _mavproxy
 
 pytestmark = [pytest.mark.interop, pytest.mark.sitl]
 

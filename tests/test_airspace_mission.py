@@ -17,6 +17,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_airspace import base, clearance_m, ll
+from test_protocol import mission as plain_mission
+from test_protocol import new_server, simulate
 
 from mavferry.cli import main
 from mavferry.core.errors import MavferryError
@@ -40,9 +43,6 @@ from mavferry.mission.items import Mission, mavlink
 from mavferry.pipeline.validate import validate_mission
 from mavferry.planners.baselines import best_cycle
 from mavferry.timing.flight import scenario_flight
-from tests.test_airspace import base, clearance_m, ll
-from tests.test_protocol import mission as plain_mission
-from tests.test_protocol import new_server, simulate
 
 MISSION_TOML = Path(__file__).resolve().parent.parent / "missions" / "airspace1.toml"
 AIRSPACE1 = load_scenario(MISSION_TOML)

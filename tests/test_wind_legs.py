@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_wind import _cli
 
 from mavferry.core.route import Route
 from mavferry.core.scenario import load_scenario
@@ -21,7 +22,6 @@ from mavferry.timing.detour import leg_parts
 from mavferry.timing.flight import MulticopterFlight, scenario_flight
 from mavferry.timing.legs import FlightState
 from mavferry.timing.wind import WindRefusal
-from tests.test_wind import _cli
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 
