@@ -540,7 +540,10 @@ def validate_fleet(
                 fl.link.arm_and_start()
             except MavferryError as exc:
                 fl.fail(str(exc))
-        _still_hold(flights, "after the start")  # once all are off: the offsets stay as planned
+        # The held mission is checked at the end only: a download from one vehicle while the
+        # others fly at full speed-up leaves their links unread, their UDP buffers overflow
+        # and MISSION_ITEM_REACHED messages are lost (a vehicle then fails for visits it
+        # flew). A mission replaced by another ground station is still there at the end.
         _follow(flights, idle_timeout_s=idle_timeout_s, wall_timeout_s=wall_timeout_s,
                 on_visit=on_visit)  # fmt: skip
         _still_hold(flights, "at the end of the flight")
