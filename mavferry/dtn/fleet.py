@@ -59,10 +59,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from mavferry.core import limits
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
-from mavferry.dtn.metrics import t975
+from mavferry.dtn.metrics import sample_share, t975
 from mavferry.timing.flight import FlightModel, flight_or_constant
 
 #: Visits of one node closer in time than this are simultaneous (one exchange).
@@ -405,10 +406,23 @@ class FleetSimResult:
     ferry_delivered: tuple[int, ...] = ()
     """Per ferry: how many messages it delivered (the ferry aboard at the first reached visit
     of the destination; the lowest-numbered one when several are)."""
+    share: float = 1.0
+    """Share of the traffic the replay simulated (< 1: every flow thinned alike to the
+    message budget, :func:`replay_fleet`)."""
+    exact: bool = False
+    """True (:func:`fleet_figures`): ``ad_s``, ``ferry_ad_s`` and :attr:`delivery_ratio` are
+    the closed form over the visits (:func:`fleet_timeline_ad`); ``sim_ad_s``, ``ci95_s``,
+    ``messages`` and the delivered counts are the sampled replay's."""
+    sim_ad_s: float = math.nan
+    """With ``exact``: the replay's sample mean (its CI is ``ci95_s``); else ``ad_s`` is it."""
+    exact_delivery_ratio: float = math.nan
+    """With ``exact``: the expected share of the window's messages the timeline delivers."""
 
     @property
     def delivery_ratio(self) -> float:
-        """Delivered / generated."""
+        """Delivered / generated (exact with ``exact``, else the replay's)."""
+        if self.exact:
+            return self.exact_delivery_ratio
         return self.delivered / self.messages if self.messages else math.nan
 
 
@@ -458,13 +472,20 @@ def replay_fleet(
     rng: np.random.Generator,
     batches: int = 30,
     k: int | None = None,
+    max_messages: int | None = limits.SIM_MESSAGE_BUDGET,
 ) -> FleetSimResult:
     """Replay seeded Poisson traffic generated over [start_s, end_s] on a fleet's visit
     timeline (ferry, node, time: any order), each message on its earliest-arrival
     journey (a forward label scan from the visit that picks it up). Messages with no
     journey on the timeline count as undelivered. The same ``rng`` state gives the
     same messages on any timeline (draws do not depend on it): planned vs flown.
-    ``k`` ferries are reported per ferry (default: the highest ferry number + 1)."""
+    ``k`` ferries are reported per ferry (default: the highest ferry number + 1).
+
+    Bounded: at most ``max_messages`` are expected (beyond, every flow is thinned to the same
+    ``share``, a thinned Poisson process being Poisson: the same mean, a wider CI). The
+    messages are drawn pair by pair (the draw order of every seeded figure) and looked up
+    in one forward scan per exchange that picks some up (no loop per message). The exact
+    figures need no messages: :func:`fleet_timeline_ad`."""
     order = np.lexsort((nodes, times))
     ferries, nodes, times = ferries[order], nodes[order], times[order]
     n = rates.shape[0]
@@ -473,31 +494,38 @@ def replay_fleet(
     g_time = np.array([times[s] for s, _ in groups])
     g_ferries = [set(int(f) for f in ferries[s:e]) for s, e in groups]
     n_ferries = k if k is not None else (int(ferries.max()) + 1 if len(ferries) else 0)
+    span = end_s - start_s
+    share = sample_share(float(np.sum(rates)) - float(np.trace(rates)), span, max_messages)
     gen_all, delay_all, by_all = [], [], []
     generated = 0
-    span = end_s - start_s
     for i in range(n):
         own = np.flatnonzero(g_node == i)
-        cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        src_t: list[np.ndarray] = []
+        src_j: list[np.ndarray] = []
         for j in range(n):
             if i == j or rates[i, j] <= 0:
                 continue
-            count = int(rng.poisson(rates[i, j] * span))
+            count = int(rng.poisson(rates[i, j] * share * span))
             generated += count
-            gen = rng.uniform(start_s, end_s, size=count)
-            pos = np.searchsorted(g_time[own], gen - SIMULTANEOUS_S / 2, side="left")
-            arr = np.full(count, np.inf)
-            by = np.full(count, -1, dtype=np.intp)
-            for q in np.flatnonzero(pos < len(own)):
-                g = int(own[pos[q]])
-                if g not in cache:
-                    cache[g] = _forward(g, n, g_node, g_time, g_ferries)
-                arr[q] = cache[g][0][j]
-                by[q] = cache[g][1][j]
-            ok = np.isfinite(arr)
-            gen_all.append(gen[ok])
-            delay_all.append(arr[ok] - gen[ok])
-            by_all.append(by[ok])
+            src_t.append(rng.uniform(start_s, end_s, size=count))
+            src_j.append(np.full(count, j, dtype=np.intp))
+        if not src_t:
+            continue
+        gen = np.concatenate(src_t)
+        dst = np.concatenate(src_j)
+        pos = np.searchsorted(g_time[own], gen - SIMULTANEOUS_S / 2, side="left")
+        picked = pos < len(own)
+        gen, dst, pos = gen[picked], dst[picked], pos[picked]
+        if not len(gen):
+            continue
+        need, back = np.unique(pos, return_inverse=True)
+        scans = [_forward(int(own[p]), n, g_node, g_time, g_ferries) for p in need]
+        arrive = np.stack([a for a, _ in scans])[back, dst]
+        by = np.stack([b for _, b in scans])[back, dst]
+        ok = np.isfinite(arrive)
+        gen_all.append(gen[ok])
+        delay_all.append(arrive[ok] - gen[ok])
+        by_all.append(by[ok])
     gen_t = np.concatenate(gen_all) if gen_all else np.zeros(0)
     delays = np.concatenate(delay_all) if delay_all else np.zeros(0)
     by_t = np.concatenate(by_all) if by_all else np.zeros(0, dtype=np.intp)
@@ -506,7 +534,7 @@ def replay_fleet(
         float(delays[by_t == f].mean()) if per_n[f] else math.nan for f in range(n_ferries)
     )
     if len(delays) == 0:
-        return FleetSimResult(math.nan, math.nan, generated, 0, per_ad, per_n)
+        return FleetSimResult(math.nan, math.nan, generated, 0, per_ad, per_n, share)
     slot = np.minimum(((gen_t - start_s) / span * batches).astype(int), batches - 1)
     counts = np.bincount(slot, minlength=batches)
     means = np.bincount(slot, weights=delays, minlength=batches)[counts > 0] / counts[counts > 0]
@@ -515,7 +543,147 @@ def replay_fleet(
         if len(means) > 1
         else math.inf
     )
-    return FleetSimResult(float(delays.mean()), ci, generated, len(delays), per_ad, per_n)
+    return FleetSimResult(float(delays.mean()), ci, generated, len(delays), per_ad, per_n, share)
+
+
+@dataclass(frozen=True)
+class FleetTimelineAD:
+    """The exact expected figures of Poisson traffic on a finite fleet timeline
+    (:func:`fleet_timeline_ad`)."""
+
+    ad_s: float
+    """Expected delay of the messages the timeline delivers (s); nan when none can be."""
+    delivery_ratio: float
+    """Expected share of the window's messages that the timeline delivers."""
+    ferry_ad_s: tuple[float, ...]
+    """Per ferry: expected delay of the messages it delivers (nan: none)."""
+    ferry_share: tuple[float, ...]
+    """Per ferry: expected share of the delivered messages it delivers."""
+
+
+def earliest_arrivals_by(
+    n_nodes: int, k: int, ferries: np.ndarray, nodes: np.ndarray, times: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`earliest_arrivals` per exchange, with the ferry that delivers: (first row of each
+    exchange, EA[g, j], BY[g, j]) for a message at exchange g's node at its instant. BY is the
+    lowest-numbered ferry that ends an earliest journey to j (-1 at the source or with no
+    journey), the ferry :func:`replay_fleet`'s forward scan names. One backward sweep over
+    the (sorted) visits; journeys compare by (arrival, deliverer)."""
+    groups = _groups(nodes, times)
+    node_ea = np.full((n_nodes, n_nodes), np.inf)
+    node_by = np.full((n_nodes, n_nodes), -1, dtype=np.intp)
+    ferry_ea = np.full((k, n_nodes), np.inf)
+    ferry_by = np.full((k, n_nodes), -1, dtype=np.intp)
+    ea = np.empty((len(groups), n_nodes))
+    by = np.empty((len(groups), n_nodes), dtype=np.intp)
+    big = np.iinfo(np.intp).max
+    for g in range(len(groups) - 1, -1, -1):
+        start, stop = groups[g]
+        v = int(nodes[start])
+        fs = np.unique(ferries[start:stop])
+        cand_ea = np.vstack([node_ea[v][None, :], ferry_ea[fs]])
+        cand_by = np.vstack([node_by[v][None, :], ferry_by[fs]])
+        comb = cand_ea.min(axis=0)
+        comb_by = np.where(cand_ea == comb, np.where(cand_by < 0, big, cand_by), big).min(axis=0)
+        comb_by = np.where(comb_by == big, -1, comb_by)
+        comb[v] = times[start]
+        comb_by[v] = -1
+        node_ea[v], node_by[v] = comb, comb_by
+        ferry_ea[fs] = comb
+        ferry_by[fs] = comb_by
+        ferry_by[fs, v] = fs  # each ferry here delivers what it carries for v itself
+        ea[g], by[g] = comb, comb_by
+    firsts = np.array([s for s, _ in groups], dtype=np.intp)
+    return firsts, ea, by
+
+
+def fleet_timeline_ad(
+    ferries: np.ndarray,
+    nodes: np.ndarray,
+    times: np.ndarray,
+    rates: np.ndarray,
+    *,
+    start_s: float,
+    end_s: float,
+    k: int | None = None,
+) -> FleetTimelineAD:
+    """The closed form of the module docstring over a *finite* fleet timeline (ferry, node,
+    time: any order), planned or flown: what :func:`replay_fleet` estimates, exactly and
+    without messages. An i→j message generated in the gap (T', T] between two exchanges at
+    i is picked up at T and arrives at EA_j(i, T) (none on the timeline: undelivered);
+    over [a, b] = (T', T] ∩ [start_s, end_s] its flow generates λ_ij (b − a) messages whose
+    delays sum to λ_ij (b − a)(EA − (a + b)/2)::
+
+        AD = Σ_ij λ_ij Σ_T (b − a)(EA_j(i, T) − (a + b)/2) / Σ_ij λ_ij Σ_T (b − a)
+
+    over the delivered gaps; per ferry, the same sums over the (T, j) it delivers
+    (:func:`earliest_arrivals_by`). Cost O(exchanges · N), no messages."""
+    order = np.lexsort((nodes, times))
+    ferries, nodes, times = ferries[order], nodes[order], times[order]
+    n = rates.shape[0]
+    n_ferries = k if k is not None else (int(ferries.max()) + 1 if len(ferries) else 0)
+    lam = np.array(rates, dtype=float)
+    np.fill_diagonal(lam, 0.0)
+    lo, hi = float(start_s), float(end_s)
+    generated = float(lam.sum()) * (hi - lo)
+    if len(times) == 0:
+        nan = (math.nan,) * n_ferries
+        return FleetTimelineAD(math.nan, 0.0 if generated > 0 else math.nan, nan, nan)
+    firsts, ea, by = earliest_arrivals_by(n, max(n_ferries, 1), ferries, nodes, times)
+    g_node = nodes[firsts]
+    g_time = times[firsts]
+    num = np.zeros(n_ferries + 1)  # per deliverer (index n_ferries: none, unused)
+    den = np.zeros(n_ferries + 1)
+    for i in np.flatnonzero(lam.sum(axis=1) > 0):
+        rows = np.flatnonzero(g_node == i)
+        t = g_time[rows]
+        a = np.maximum(np.concatenate(([-np.inf], t[:-1])), lo)
+        b = np.minimum(t, hi)
+        use = b > a
+        if not use.any():
+            continue
+        rows, a, b = rows[use], a[use], b[use]
+        w = (b - a)[:, None] * lam[i][None, :]  # messages generated per (gap, j)
+        arr = ea[rows]
+        ok = np.isfinite(arr) & (w > 0)
+        d = np.where(ok, arr - ((a + b) / 2)[:, None], 0.0)
+        who = np.where(ok & (by[rows] >= 0), by[rows], n_ferries)
+        num += np.bincount(who[ok], weights=(w * d)[ok], minlength=n_ferries + 1)
+        den += np.bincount(who[ok], weights=w[ok], minlength=n_ferries + 1)
+    total_den = float(den.sum())
+    ratio = total_den / generated if generated > 0 else math.nan
+    per_ad = tuple(float(num[f] / den[f]) if den[f] > 0 else math.nan for f in range(n_ferries))
+    per_share = tuple(float(den[f] / total_den) if total_den > 0 else math.nan
+                      for f in range(n_ferries))  # fmt: skip
+    ad = float(num.sum() / total_den) if total_den > 0 else math.nan
+    return FleetTimelineAD(ad, ratio, per_ad, per_share)
+
+
+def fleet_figures(
+    ferries: np.ndarray,
+    nodes: np.ndarray,
+    times: np.ndarray,
+    rates: np.ndarray,
+    *,
+    start_s: float,
+    end_s: float,
+    rng: np.random.Generator,
+    k: int | None = None,
+    batches: int = 30,
+    max_messages: int | None = limits.SIM_MESSAGE_BUDGET,
+) -> FleetSimResult:
+    """A fleet timeline's figures, planned or flown: the AD, per-ferry AD and delivery ratio
+    exact (:func:`fleet_timeline_ad`), the CI and the message counts from the bounded,
+    seeded replay (:func:`replay_fleet`, whose sample mean is kept in ``sim_ad_s``)."""
+    exact = fleet_timeline_ad(ferries, nodes, times, rates, start_s=start_s, end_s=end_s, k=k)
+    sim = replay_fleet(
+        ferries, nodes, times, rates, start_s=start_s, end_s=end_s, rng=rng, batches=batches,
+        k=k, max_messages=max_messages,
+    )  # fmt: skip
+    return replace(
+        sim, ad_s=exact.ad_s, ferry_ad_s=exact.ferry_ad_s, exact=True, sim_ad_s=sim.ad_s,
+        exact_delivery_ratio=exact.delivery_ratio,
+    )  # fmt: skip
 
 
 def _forward(
@@ -552,13 +720,17 @@ __all__ = [
     "FleetError",
     "FleetPlan",
     "FleetSimResult",
+    "FleetTimelineAD",
     "at_speed",
     "check_connected",
     "commensurate",
     "earliest_arrivals",
+    "earliest_arrivals_by",
     "fleet_ad",
+    "fleet_figures",
     "fleet_lower_bound_s",
     "fleet_timeline",
+    "fleet_timeline_ad",
     "plan_legs_s",
     "replay_fleet",
     "simulate_fleet_ad",

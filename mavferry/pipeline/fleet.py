@@ -28,11 +28,12 @@ air. The start times are applied on the fleet clock by that shift, not by waitin
 (vehicles do not interact in the air; messages change hands through the nodes'
 stores).
 
-The same seeded messages are replayed, with hand-overs (earliest arrival,
-:func:`mavferry.dtn.fleet.replay_fleet`), on the planned fleet timeline and on the
-flown one, over the window where every vehicle is on its cycle and the plan still
-delivers every message. Per vehicle, the figures are those of the messages it
-delivered.
+The planned and the flown AD (per vehicle: of the messages it delivers) are exact, the
+fleet referee's closed form over each timeline's visits with hand-overs (earliest arrival,
+:func:`mavferry.dtn.fleet.fleet_figures`), over the window where every vehicle is on its
+cycle and the plan still delivers every message; the CIs and message counts come from the
+same seeded messages replayed on both timelines, at most
+:data:`mavferry.core.limits.SIM_MESSAGE_BUDGET` of them (``sim_messages``, ``sim_share``).
 
 Timing model: ``kinematics`` (``constant`` or ``multicopter``; None: with ``connect``,
 multicopter for a multirotor, else constant; without, the manifest's). With ``connect``
@@ -60,7 +61,7 @@ import numpy as np
 from mavferry.core.errors import MavferryError, read_user_text
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics
-from mavferry.dtn.fleet import FleetSimResult, replay_fleet
+from mavferry.dtn.fleet import FleetSimResult, fleet_figures
 from mavferry.link.driver import ItemReached, Position, VehicleLink, VehicleStatus
 from mavferry.link.stub import LocalStub
 from mavferry.mission.checks import check_airspace, check_flyable, check_track
@@ -271,6 +272,8 @@ class FleetValidation:
             "flown_ad_s": self.flown.ad_s,
             "flown_ci95_s": self.flown.ci95_s,
             "flown_delivery_ratio": self.flown.delivery_ratio,
+            "sim_messages": self.flown.messages,
+            "sim_share": self.flown.share,
             "gap": self.gap,
             "tolerance": self.tolerance,
             "window_s": list(self.window_s),
@@ -645,7 +648,7 @@ def _compare(
         )
 
     def rep(f: list[int], n: list[int], t: list[float]) -> FleetSimResult:
-        return replay_fleet(
+        return fleet_figures(
             np.array(f, dtype=np.intp), np.array(n, dtype=np.intp), np.array(t),
             scenario.rate_matrix, start_s=start, end_s=end, rng=np.random.default_rng(seed), k=k,
         )  # fmt: skip

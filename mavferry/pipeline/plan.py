@@ -15,9 +15,9 @@
   same flown alone or together. Each sortie's flown visits are placed on the plan's
   clock at its planned first visit (the vehicle flies the legs; the time on the ground,
   swaps included, is the plan's, as for one ferry: :mod:`mavferry.pipeline.sorties`),
-  shifted by the vehicle's offset. The same seeded messages are then replayed on the
-  planned and on the flown fleet timeline with hand-overs
-  (:func:`mavferry.dtn.fleet.replay_fleet`), over the window where every vehicle is on
+  shifted by the vehicle's offset. The planned and flown AD are the fleet referee's closed
+  form over each timeline with hand-overs, the CIs the same seeded (bounded) messages
+  replayed on both (:func:`mavferry.dtn.fleet.fleet_figures`), over the window where every vehicle is on
   its schedule less one period for the last deliveries; PASS when the flown AD is within
   ``tolerance`` of the planned one and every sortie of every vehicle flew all its visits.
 """
@@ -39,7 +39,7 @@ from mavferry.core.io import check_new_file, dumps_json, read_user_json
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import VehicleProfile
-from mavferry.dtn.fleet import FleetSimResult, replay_fleet
+from mavferry.dtn.fleet import FleetSimResult, fleet_figures
 from mavferry.dtn.plan import Plan, SortieSlot, VehiclePlan, plan_ad
 from mavferry.mission.fence import scenario_fence
 from mavferry.mission.formats import read_mission, write_fence, write_mission
@@ -297,6 +297,7 @@ class PlanFlight:
             "window_s": list(self.window_s),
             "periods_flown": self.periods,
             "messages": self.planned.messages,
+            "sim_share": self.planned.share,
             "delivered_planned": self.planned.delivered,
             "delivered_flown": self.flown.delivered,
             "vehicles": [v.to_json() for v in self.vehicles],
@@ -384,7 +385,7 @@ def fly_plan(
                 fly_t.append(v.offset_s + vis.time_s)
 
     def rep(fs: list[int], ns: list[int], ts: list[float]) -> FleetSimResult:
-        return replay_fleet(
+        return fleet_figures(
             np.array(fs, dtype=np.intp), np.array(ns, dtype=np.intp), np.array(ts),
             scenario.rate_matrix, start_s=start, end_s=end, rng=np.random.default_rng(seed),
             k=plan.k,
