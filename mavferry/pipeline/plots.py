@@ -28,24 +28,152 @@ DENSE_NODES = 30
 DENSE_LABELS = 8
 
 
-def _label_nodes(ax: Any, scenario: Scenario, x: Any, y: Any, out_rate: Any) -> None:
+#: Directions a label may sit in around its node (every 22.5°, up-right first).
+_LABEL_DIRECTIONS = [
+    (math.cos(a), math.sin(a)) for a in np.deg2rad([45, 90, 0, 135, 315, 180, 270, 225]).tolist()
+] + [(math.cos(a), math.sin(a)) for a in np.deg2rad(np.arange(22.5, 360, 45)).tolist()]
+
+
+def _shown_nodes(scenario: Scenario, out_rate: Any) -> list[int]:
+    """Every node, or above :data:`DENSE_NODES` the busiest :data:`DENSE_LABELS` that send
+    more than the median."""
+    if scenario.n <= DENSE_NODES:
+        return list(range(scenario.n))
+    rate = np.asarray(out_rate)
+    busiest = np.argsort(-rate, kind="stable")[:DENSE_LABELS]
+    return sorted(i for i in busiest.tolist() if rate[i] > np.median(rate))
+
+
+def _box_distance(box: Any, segs: np.ndarray) -> float:
+    """Smallest distance (display px) from the rectangle ``box`` (x0, y0, x1, y1) to the
+    segments ``segs`` ((S, 4): x0, y0, x1, y1); when some cross it, minus the length of
+    them inside it (≤ 0)."""
+    if not len(segs):
+        return math.inf
+    x0, y0, x1, y1 = box
+    px, py, qx, qy = segs.T
+    # a segment crosses the box when it clips to a non-empty piece (Liang-Barsky)
+    dx, dy = qx - px, qy - py
+    lo, hi = np.zeros(len(segs)), np.ones(len(segs))
+    inside = np.ones(len(segs), dtype=bool)
+    for p_, q_ in ((-dx, px - x0), (dx, x1 - px), (-dy, py - y0), (dy, y1 - py)):
+        par = np.abs(p_) < 1e-12
+        inside &= ~(par & (q_ < 0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.where(par, 0.0, q_ / np.where(par, 1.0, p_))
+        lo = np.where(~par & (p_ < 0), np.maximum(lo, r), lo)
+        hi = np.where(~par & (p_ > 0), np.minimum(hi, r), hi)
+    cross = inside & (lo <= hi)
+    if cross.any():  # minus the length of leg inside the box: the less crossed the better
+        return -float(((hi - lo) * np.hypot(dx, dy))[cross].sum())
+    # otherwise the nearest of: segment ends to the box, box corners to the segments
+    ex = np.maximum(np.maximum(x0 - np.r_[px, qx], 0.0), np.r_[px, qx] - x1)
+    ey = np.maximum(np.maximum(y0 - np.r_[py, qy], 0.0), np.r_[py, qy] - y1)
+    best = float(np.hypot(ex, ey).min())
+    seg2 = np.maximum(dx * dx + dy * dy, 1e-12)
+    for cx, cy in ((x0, y0), (x0, y1), (x1, y0), (x1, y1)):
+        t = np.clip(((cx - px) * dx + (cy - py) * dy) / seg2, 0.0, 1.0)
+        best = min(best, float(np.hypot(px + t * dx - cx, py + t * dy - cy).min()))
+    return best
+
+
+def _put(note: Any, ux: float, uy: float, reach: float) -> None:
+    """Put a label ``reach`` points from its node in the direction (ux, uy), aligned so that
+    it grows away from the node."""
+    note.set_position((ux * reach, uy * reach))
+    note.set_ha("left" if ux > 0.35 else "right" if ux < -0.35 else "center")
+    note.set_va("bottom" if uy > 0.35 else "top" if uy < -0.35 else "center")
+
+
+def _label_nodes(
+    ax: Any,
+    scenario: Scenario,
+    x: Any,
+    y: Any,
+    out_rate: Any,
+    *,
+    segments: Sequence[tuple[float, float, float, float]] = (),
+    sizes: Any = None,
+) -> list[Any]:
     """Each node's name and outgoing rate beside it (above :data:`DENSE_NODES` nodes: the
-    busiest :data:`DENSE_LABELS`, those above the median rate, only), and home (the last
-    point) as a red ▲."""
-    shown: list[int] = list(range(scenario.n))
-    if scenario.n > DENSE_NODES:
-        rate = np.asarray(out_rate)
-        busiest = np.argsort(-rate, kind="stable")[:DENSE_LABELS]
-        shown = sorted(i for i in busiest.tolist() if rate[i] > np.median(rate))
-    for i in shown:
+    busiest :data:`DENSE_LABELS`, those above the median rate, only; the last point is home,
+    drawn by :func:`_home`). Call with the axes' limits final (placed in display units).
+
+    A label sits just outside its marker (``sizes``: scatter areas in pt²), on a pale box,
+    in whichever of 16 directions keeps it farthest from the drawn legs (``segments`` in data
+    units: x0, y0, x1, y1), the other nodes and the labels placed before it: arrows do not
+    run through the text, and inside the axes. Returns the labels (matplotlib annotations)."""
+    fig = ax.figure
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    frame = ax.get_window_extent(renderer)
+    to_px = ax.transData.transform
+    segs = (
+        np.hstack([to_px(np.asarray(segments)[:, :2]), to_px(np.asarray(segments)[:, 2:])])
+        if len(segments)
+        else np.zeros((0, 4))
+    )
+    pts = to_px(np.column_stack([x, y]))
+    pt_px = fig.dpi / 72.0
+    radii = 0.5 * np.sqrt(np.asarray(sizes, dtype=float) if sizes is not None else
+                          np.full(len(x) - 1, 120.0)) * pt_px  # fmt: skip
+    placed: list[tuple[float, float, float, float]] = []
+    notes = []
+    for i in _shown_nodes(scenario, out_rate):
         node = scenario.nodes[i]
-        ax.annotate(
-            f"{node.id}\n{out_rate[i]:.2f} msg/s",
-            (x[i], y[i]),
-            xytext=(8, 8),
-            textcoords="offset points",
-            fontsize=9,
-        )
+        gap = float(radii[i]) / pt_px + 4.0
+        note = ax.annotate(
+            f"{node.id}\n{out_rate[i]:.2f} msg/s", (x[i], y[i]), xytext=(0.0, gap),
+            textcoords="offset points", fontsize=9, zorder=5,
+            bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8},
+        )  # fmt: skip
+        others = np.delete(np.arange(len(x) - 1), i)
+        best, best_score = (0.0, 1.0, gap), -math.inf
+        for reach in (
+            gap,
+            gap + 14.0,
+            gap + 30.0,
+            gap + 50.0,
+            gap + 75.0,
+        ):  # nearest clear ring first
+            for ux, uy in _LABEL_DIRECTIONS:
+                _put(note, ux, uy, reach)
+                ext = note.get_window_extent(renderer)
+                box = (ext.x0, ext.y0, ext.x1, ext.y1)
+                score = _box_distance(box, segs)
+                near = np.hypot(  # the other nodes' markers
+                    np.maximum(np.maximum(box[0] - pts[others, 0], 0), pts[others, 0] - box[2]),
+                    np.maximum(np.maximum(box[1] - pts[others, 1], 0), pts[others, 1] - box[3]),
+                )
+                if len(near):
+                    score = min(score, float((near - radii[others]).min()))
+                spill = max(frame.x0 - box[0], box[2] - frame.x1, frame.y0 - box[1],
+                            box[3] - frame.y1)  # fmt: skip
+                if spill > 0:  # outside the axes: worse than crossing a leg, the less the better
+                    score = min(score, -1000.0 - spill)
+                for q in placed:  # overlapping an earlier label counts as crossing a leg
+                    if box[0] < q[2] and q[0] < box[2] and box[1] < q[3] and q[1] < box[3]:
+                        score = min(score, -500.0)
+                if score > best_score + 1e-9:
+                    best, best_score = (ux, uy, reach), score
+            if best_score >= 2.0:
+                break
+        ux, uy, reach = best
+        _put(note, ux, uy, reach)
+        if reach > gap:  # a label moved off its node: a thin leader to it
+            leader = ax.annotate("", (x[i], y[i]), xytext=(ux * reach, uy * reach),
+                        textcoords="offset points", zorder=4,
+                        arrowprops={"arrowstyle": "-", "color": "0.4", "lw": 0.6,
+                                    "shrinkA": 0, "shrinkB": float(radii[i]) / pt_px})  # fmt: skip
+            leader.set_gid("leader")
+        ext = note.get_window_extent(renderer)
+        placed.append((ext.x0, ext.y0, ext.x1, ext.y1))
+        notes.append(note)
+    return notes
+
+
+def _home(ax: Any, x: Any, y: Any) -> None:
+    """Home (the last point) as a red ▲, in the legend."""
     ax.scatter([x[-1]], [y[-1]], marker="^", s=140, c="tab:red", zorder=4, label="home")
 
 
@@ -91,10 +219,29 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
     frame = geo.LocalFrame.around(lats, lons)
     x, y = frame.to_xy(lats, lons)
     idx = route.validate(scenario)
-    fig, ax = plt.subplots(figsize=(7, 7))
+    bx, by = _extent(scenario, frame, x, y)
+    span = max(float(np.ptp(bx)), float(np.ptp(by)), 10.0)
+    cx, cy = (bx.max() + bx.min()) / 2, (by.max() + by.min()) / 2
+    if scenario.n <= DENSE_NODES:
+        side_in, height_in = 7.0, 7.0
+        half_y = max(0.45 * span, 0.5 * float(np.ptp(by)) + 0.07 * span)  # no node cut off
+    else:  # room between 200 nodes' legs; a long valley gets a wide, low picture
+        half_y = max(0.12 * span, 0.5 * float(np.ptp(by)) + 0.07 * span)
+        side_in = 9.5
+        height_in = side_in * min(1.0, 2 * half_y / (1.24 * span)) + 1.8
+    fig, ax = plt.subplots(figsize=(side_in, height_in))
     out_rate = scenario.rate_matrix.sum(axis=1)
     m = len(idx)
     _draw_airspace(ax, scenario, frame)
+    big = 900 if scenario.n <= DENSE_NODES else 120
+    top = max(float(out_rate.max()), 1e-12)
+
+    def size_of(rate: float) -> float:
+        return big / 11 + big * rate / top
+
+    sizes = big / 11 + big * out_rate / top
+    radius_pt = 0.5 * np.sqrt(np.r_[sizes, 140.0])  # an arrow stops at its node's edge
+    segments: list[tuple[float, float, float, float]] = []
     for k in range(m):
         a, b = idx[k], idx[(k + 1) % m]
         # offset repeated legs sideways a little so back-and-forth legs stay readable
@@ -107,8 +254,11 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
         turns = scenario.leg_turns(a, b)
         if turns:  # a leg bent around a no-fly zone: through its turn points, arrow on the last
             tx, ty = frame.to_xy([p[0] for p in turns], [p[1] for p in turns])
-            ax.plot(np.r_[x[a], tx] + ox, np.r_[y[a], ty] + oy, color=colour, lw=1.8, zorder=2)
+            px, py = np.r_[x[a], tx] + ox, np.r_[y[a], ty] + oy
+            ax.plot(px, py, color=colour, lw=1.8, zorder=2)
+            segments += [(px[q], py[q], px[q + 1], py[q + 1]) for q in range(len(px) - 1)]
             start = (tx[-1], ty[-1])
+        segments.append((start[0] + ox, start[1] + oy, x[b] + ox, y[b] + oy))
         ax.annotate(
             "",
             xy=(x[b] + ox, y[b] + oy),
@@ -117,8 +267,8 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
                 "arrowstyle": "->",
                 "color": colour,
                 "lw": 1.8 if m <= DENSE_NODES else 0.8,
-                "shrinkA": 0 if turns else (9 if m <= DENSE_NODES else 2),
-                "shrinkB": 9 if m <= DENSE_NODES else 2,
+                "shrinkA": 0 if turns else float(radius_pt[a]) + 1,
+                "shrinkB": float(radius_pt[b]) + 1,
             },
         )
         if m > DENSE_NODES:
@@ -132,35 +282,29 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
             ha="center",
             va="center",
         )
-    big = 900 if scenario.n <= DENSE_NODES else 120
-    top = max(float(out_rate.max()), 1e-12)
-
-    def size_of(rate: float) -> float:
-        return big / 11 + big * rate / top
-
-    sizes = big / 11 + big * out_rate / top
     ax.scatter(x[:-1], y[:-1], s=sizes, c="tab:orange", edgecolors="k", zorder=3)
-    _label_nodes(ax, scenario, x, y, out_rate)
+    _home(ax, x, y)
     _size_legend(ax, out_rate, size_of)
-    bx, by = _extent(scenario, frame, x, y)
-    span = max(float(np.ptp(bx)), float(np.ptp(by)), 10.0)
-    cx, cy = (bx.max() + bx.min()) / 2, (by.max() + by.min()) / 2
-    tall = 0.45 if scenario.n <= DENSE_NODES else 0.56  # a wide square keeps its edges
-    half_y = max(tall * span, 0.5 * float(np.ptp(by)) + 0.07 * span)  # no node cut off
     ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
     ax.set_ylim(cy - half_y, cy + half_y)
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), fontsize=8, ncol=2,
+    below = -0.12 if scenario.n <= DENSE_NODES else -0.75 / (height_in - 1.8)  # under the label
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, below), fontsize=8, ncol=2,
               labelspacing=1.6, borderpad=1.0, handletextpad=1.6, columnspacing=2.5)  # fmt: skip
+    shown = _shown_nodes(scenario, out_rate)
     words = (
-        f"route {route}" if m <= DENSE_NODES else f"a route of {m} visits, labels: busiest sources"
+        f"route {route}"
+        if m <= DENSE_NODES
+        else f"a route of {m} visits; labelled: the {len(shown)} busiest of {scenario.n} "
+        "nodes (sources above the median), legs unnumbered"
     )
     ax.set_title("\n".join(textwrap.wrap(title or f"{scenario.name}: {words}", 70)), fontsize=10)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    _label_nodes(ax, scenario, x, y, out_rate, segments=segments, sizes=sizes)
+    fig.savefig(path, dpi=110, bbox_inches="tight")  # the legend below the axes kept whole
     plt.close(fig)
     return path
 
@@ -250,6 +394,7 @@ def fleet_map(
     colours = plt.cm.tab10(np.arange(k) % 10)
     fig, ax = plt.subplots(figsize=(7.5, 7.0 + 0.25 * k))
     when = vehicle_times(offsets_s, starts_s)
+    segments: list[tuple[float, float, float, float]] = []
     for f, (route, _) in enumerate(zip(routes, offsets_s, strict=True)):
         idx = route.indices(scenario)
         m = len(idx)
@@ -260,6 +405,7 @@ def fleet_map(
             norm = float(np.hypot(dx, dy)) or 1.0
             # a leg and its reverse sit on opposite sides; vehicles side by side
             ox, oy = -dy / norm * (0.008 * span + shift), dx / norm * (0.008 * span + shift)
+            segments.append((x[a] + ox, y[a] + oy, x[b] + ox, y[b] + oy))
             ax.annotate(
                 "",
                 xy=(x[b] + ox, y[b] + oy),
@@ -287,7 +433,7 @@ def fleet_map(
             x[ex], y[ex], s=420, facecolors="none", edgecolors="tab:purple", linewidths=2.2,
             zorder=4, label="exchange node (hand-over)",
         )  # fmt: skip
-    _label_nodes(ax, scenario, x, y, out_rate)
+    _home(ax, x, y)
     cx, cy = (x.max() + x.min()) / 2, (y.max() + y.min()) / 2
     ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
     ax.set_ylim(cy - 0.45 * span, cy + 0.55 * span)  # room for the top node's label
@@ -298,6 +444,8 @@ def fleet_map(
     ax.set_title(title or f"{scenario.name}: {k} ferries, {strategy}", fontsize=10)
     ax.grid(alpha=0.3)
     fig.tight_layout()
+    _label_nodes(ax, scenario, x, y, out_rate, segments=segments,
+                 sizes=np.full(scenario.n, 120.0))  # fmt: skip
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
