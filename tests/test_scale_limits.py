@@ -133,3 +133,19 @@ def test_a_row_asked_for_too_many_laps_simulates_fewer_and_says_so(network1, mon
     assert (row["sim_laps"] + 3) * 6 <= limits.MAX_SIM_VISITS < (row["sim_laps"] + 4) * 6
     note = sim_laps_note([row], 10**9)
     assert note is not None and f"r {row['sim_laps']} laps" in note
+
+
+def test_greedy_that_never_settles_is_cut_at_a_covering_window():
+    """Above 60 nodes a greedy rollout that never settles is cut at the best of the shortest
+    windows covering every node (issue 28: the all-windows search ran past 10 min at 200)."""
+    from mavferry.learners.scale_layouts import scale_scenario
+    from mavferry.planners.baselines import _best_covering_window, greedy
+
+    seq = [0, 1, 2, 1, 3, 0, 2, 3, 1, 0, 3, 2]
+    win = _best_covering_window(seq, 4, lambda w: float(len(w)))
+    assert win is not None and sorted(set(win)) == [0, 1, 2, 3] and win[0] != win[-1]
+    assert len(win) == 4  # the shortest of them
+    assert _best_covering_window([0, 1, 0, 1], 3, lambda w: 0.0) is None
+    sc = scale_scenario(80, "square")
+    route = greedy(sc)
+    assert set(route.nodes) == set(sc.ids)
