@@ -11,7 +11,7 @@ import pytest
 from mavferry.core.errors import MavferryError
 from mavferry.core.scenario import load_scenario
 from mavferry.learners.scale_layouts import FAMILIES, scale_scenario, scenario_toml
-from mavferry.pipeline.scale_bench import CommandRun, growth_exponents, parse_layouts
+from mavferry.pipeline.scale_bench import CommandRun, growth_exponents, parse_layouts, parse_sweep
 
 
 @pytest.mark.parametrize("family", FAMILIES)
@@ -34,6 +34,21 @@ def test_growth_exponents_fit_a_power_law():
     got = growth_exponents(rows, "square")
     assert got["evaluate"] == pytest.approx(1.5)
     assert "train" not in got
+    # CPU less the start-up: a command of 0.5 N^1.5 s of work on top of 2 s of imports
+    cpu = [CommandRun(f"square{n}-s0", n, "train", 0, 1.0, 100.0 * n, "", (), 2.0 + 0.5 * n**1.5)
+           for n in (50, 100, 200)]  # fmt: skip
+    start = CommandRun("startup", 0, "startup", 0, 1.0, 50.0, "", (), 2.0)
+    assert growth_exponents(cpu, "square", "cpu_s", startup=start)["train"] == pytest.approx(1.5)
+    assert growth_exponents(cpu, "square", "cpu_s")["train"] < 1.5  # flattened without it
+    assert growth_exponents(cpu, "square", "peak_rss_mb")["train"] == pytest.approx(1.0)
+
+
+def test_sweep_is_one_familys_sizes():
+    assert parse_sweep("valley:50, 100,200") == [("valley", 50), ("valley", 100), ("valley", 200)]
+    for bad in ("cube:50", "square:50,x", "square:3", "50,100"):
+        with pytest.raises(MavferryError, match="--sweep") as exc:
+            parse_sweep(bad)
+        assert "\n" not in str(exc.value)
 
 
 def test_bad_layouts_are_one_line():
@@ -59,4 +74,6 @@ def test_bench_scale_runs_commands_as_a_user_does(tmp_path, capsys):
     )
     assert "multicopter" in rows["evaluate"]["detail"] and "sorties" in rows["compile"]["detail"]
     assert math.isfinite(doc["load_avg"][0])
+    assert doc["startup"]["exit_code"] == 0 and doc["startup"]["cpu_s"] > 0.1
+    assert set(doc["growth_exponents"]["square"]) == {"wall_s", "cpu_s", "peak_rss_mb"}
     assert (tmp_path / "square6-s0" / "mission-s01.waypoints").exists()

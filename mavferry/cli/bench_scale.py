@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-from dataclasses import asdict
 from pathlib import Path
 from typing import Annotated
 
@@ -36,40 +34,37 @@ def bench_scale(
     run_laps: Annotated[int, typer.Option("--run-laps", min=3, help="run's --laps.")] = 3,
     sim_laps: Annotated[int, typer.Option("--sim-laps", min=10, help="Simulation laps.")] = 400,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Layout and training seed.")] = 0,
+    sweep: Annotated[
+        str,
+        typer.Option(
+            "--sweep",
+            help="One family's sizes, FAMILY:N,N,... (e.g. square:50,100,200); replaces --layouts.",
+        ),
+    ] = "",
     as_json: JsonOpt = False,
 ) -> None:
     """Wall time and peak memory of baselines, train --algo td0, evaluate (multicopter),
     compile --sorties and run on generated layouts (mavferry.learners.scale_layouts), each
-    command a child process as a user runs it, with the growth exponents per command."""
-    from mavferry.pipeline.scale_bench import (
-        COMMANDS,
-        bench_layout,
-        growth_exponents,
-        parse_layouts,
-    )
+    command a child process as a user runs it, with the growth exponents per command
+    (wall, CPU less the interpreter's start-up, peak RSS; --sweep for one family's sizes)."""
+    from mavferry.pipeline.scale_bench import COMMANDS, bench_scale, parse_layouts, parse_sweep
 
     chosen = [c.strip() for c in commands.split(",") if c.strip()]
     bad = [c for c in chosen if c not in COMMANDS]
     if bad or not chosen:
         raise MavferryError(f"--commands {commands!r}: choose from {', '.join(COMMANDS)}")
-    items = parse_layouts(layouts)
-    out.mkdir(parents=True, exist_ok=True)
-    rows = []
-    for fam, n in items:
-        rows += bench_layout(
-            fam, n, out, seed=seed, commands=chosen, timeout_s=timeout_s, run_laps=run_laps,
-            sim_laps=sim_laps, progress=lambda s: err_console.print(s, markup=False),
-        )  # fmt: skip
-    growth = {fam: growth_exponents(rows, fam) for fam in sorted({f for f, _ in items})}
-    load = os.getloadavg()
+    items = parse_sweep(sweep) if sweep else parse_layouts(layouts)
+    res = bench_scale(
+        items, out, seed=seed, commands=chosen, timeout_s=timeout_s, run_laps=run_laps,
+        sim_laps=sim_laps, progress=lambda s: err_console.print(s, markup=False),
+    )  # fmt: skip
     if as_json:
-        emit_json({"bench": "scale", "load_avg": list(load), "cpus": os.cpu_count(),
-                   "results": [asdict(r) for r in rows], "growth_exponents": growth})  # fmt: skip
+        emit_json(res.to_json())
         return
     con = out_console(as_json)
     con.print(
         table(
-            f"bench scale (load average {load[0]:.1f} on {os.cpu_count()} CPUs at the end)",
+            f"bench scale (load average {res.load_avg[0]:.1f} on {res.cpus} CPUs at the end)",
             ["layout", "command", "exit", "wall s", "CPU s", "peak MB", "result"],
             [
                 [
@@ -81,11 +76,16 @@ def bench_scale(
                     r.peak_rss_mb,
                     r.detail,
                 ]
-                for r in rows
+                for r in res.rows
             ],
         )
     )
-    for fam, exps in growth.items():
-        if exps:
-            words = ", ".join(f"{c} N^{k:.2f}" for c, k in exps.items())
-            con.print(f"growth ({fam}): {words}", markup=False, highlight=False)
+    if res.startup is not None:
+        st = res.startup
+        con.print(f"start-up (python -m mavferry --help): {st.wall_s:.1f} s wall, {st.cpu_s:.1f} s "
+                  f"CPU, {st.peak_rss_mb:.0f} MB", markup=False, highlight=False)  # fmt: skip
+    for fam, metrics in res.growth.items():
+        for metric, exps in metrics.items():
+            if exps:
+                words = ", ".join(f"{c} N^{k:.2f}" for c, k in exps.items())
+                con.print(f"growth ({fam}, {metric}): {words}", markup=False, highlight=False)

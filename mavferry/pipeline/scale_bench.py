@@ -245,17 +245,106 @@ def _run_words(report: Path, refs: dict[str, float]) -> str:
     return f"{verdict}: flown AD {flown:,.0f} s" if isinstance(flown, float) else str(verdict)
 
 
-def growth_exponents(rows: Sequence[CommandRun], family: str) -> dict[str, float]:
-    """Per command, k of wall ∝ N^k (least squares in log-log) over the ``family``'s sizes
-    where the command succeeded (at least two sizes)."""
+#: What :func:`growth_exponents` can fit: wall seconds, CPU seconds (less the interpreter's
+#: start-up when given: the command's own work), peak RSS.
+GROWTH_METRICS: tuple[str, ...] = ("wall_s", "cpu_s", "peak_rss_mb")
+
+
+def growth_exponents(
+    rows: Sequence[CommandRun],
+    family: str,
+    metric: str = "wall_s",
+    *,
+    startup: CommandRun | None = None,
+) -> dict[str, float]:
+    """Per command, k of ``metric`` ∝ N^k (least squares in log-log) over the ``family``'s
+    sizes where the command succeeded (at least two sizes). With ``startup`` (the child's
+    start-up alone, :func:`measure_startup`), its CPU seconds are taken off ``cpu_s`` first
+    (a start-up of seconds would flatten the slope of a command that does little)."""
+    if metric not in GROWTH_METRICS:
+        raise ValueError(f"metric {metric!r} is not one of {', '.join(GROWTH_METRICS)}")
+    base = startup.cpu_s if startup is not None and metric == "cpu_s" else 0.0
     out: dict[str, float] = {}
     for cmd in COMMANDS:
-        pts = [(r.nodes, r.wall_s) for r in rows
+        pts = [(r.nodes, float(getattr(r, metric)) - base) for r in rows
                if r.command == cmd and r.exit_code == 0 and r.layout.startswith(family)]  # fmt: skip
+        pts = [(n, v) for n, v in pts if v > 0 and math.isfinite(v)]
         if len({n for n, _ in pts}) >= 2:
             x = np.log([n for n, _ in pts])
-            y = np.log([w for _, w in pts])
+            y = np.log([v for _, v in pts])
             out[cmd] = float(np.polyfit(x, y, 1)[0])
+    return out
+
+
+def measure_startup(out_dir: Path, *, timeout_s: float = 120.0) -> CommandRun:
+    """``python -m mavferry --help`` as a child: the wall, CPU and memory every command pays
+    before its work (imports), the floor under the growth fits."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    code, wall, rss, cpu = run_command(["--help"], cwd=out_dir, timeout_s=timeout_s,
+                                       log=out_dir / "startup.out")  # fmt: skip
+    return CommandRun("startup", 0, "startup", code, wall, rss, "python -m mavferry --help",
+                      ("--help",), cpu)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ScaleBench:
+    """``mavferry bench scale``'s rows, the start-up floor and the growth fits."""
+
+    rows: tuple[CommandRun, ...]
+    startup: CommandRun | None
+    growth: dict[str, dict[str, dict[str, float]]]
+    """family → metric (:data:`GROWTH_METRICS`) → command → k."""
+    load_avg: tuple[float, float, float]
+    """The machine's load average (1, 5, 15 min) at the end: the conditions."""
+    cpus: int
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``--json`` document."""
+        return {
+            "bench": "scale", "load_avg": list(self.load_avg), "cpus": self.cpus,
+            "startup": asdict(self.startup) if self.startup else None,
+            "results": [asdict(r) for r in self.rows], "growth_exponents": self.growth,
+        }  # fmt: skip
+
+
+def bench_scale(
+    items: Sequence[tuple[str, int]],
+    out_dir: Path,
+    *,
+    progress: Callable[[str], None] | None = None,
+    **kwargs: Any,
+) -> ScaleBench:
+    """Every layout of ``items`` through :func:`bench_layout` (``kwargs``), the start-up
+    measured first, and per family the growth exponents of wall, CPU (less start-up) and
+    peak RSS."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    startup = measure_startup(out_dir)
+    rows: list[CommandRun] = []
+    for fam, n in items:
+        rows += bench_layout(fam, n, out_dir, progress=progress, **kwargs)
+    growth = {
+        fam: {m: growth_exponents(rows, fam, m, startup=startup) for m in GROWTH_METRICS}
+        for fam in sorted({f for f, _ in items})
+    }
+    load = os.getloadavg()
+    return ScaleBench(tuple(rows), startup, growth, (load[0], load[1], load[2]),
+                      os.cpu_count() or 0)  # fmt: skip
+
+
+def parse_sweep(spec: str) -> list[tuple[str, int]]:
+    """``--sweep square:50,100,200`` → [("square", 50), ...]; MavferryError on a bad one."""
+    fam, _, sizes = spec.partition(":")
+    fam = fam.strip()
+    if fam not in FAMILIES:
+        raise MavferryError(
+            f"--sweep {spec!r}: give FAMILY:N,N,... with FAMILY one of {', '.join(FAMILIES)}"
+        )
+    out = []
+    for item in sizes.split(","):
+        size = item.strip()
+        if not size.isdigit() or int(size) < 4:
+            raise MavferryError(f"--sweep {spec!r}: {item!r} is not a node count N >= 4")
+        out.append((fam, int(size)))
     return out
 
 
@@ -275,10 +364,15 @@ def parse_layouts(spec: str) -> list[tuple[str, int]]:
 
 __all__ = [
     "COMMANDS",
+    "GROWTH_METRICS",
     "SORTIE_PACK_MAH",
     "CommandRun",
+    "ScaleBench",
     "bench_layout",
+    "bench_scale",
     "growth_exponents",
+    "measure_startup",
     "parse_layouts",
+    "parse_sweep",
     "run_command",
 ]
