@@ -11,7 +11,14 @@ import pytest
 from mavferry.core.errors import MavferryError
 from mavferry.core.scenario import load_scenario
 from mavferry.learners.scale_layouts import FAMILIES, scale_scenario, scenario_toml
-from mavferry.pipeline.scale_bench import CommandRun, growth_exponents, parse_layouts, parse_sweep
+from mavferry.pipeline.scale_bench import (
+    CommandRun,
+    _record,
+    growth_exponents,
+    parse_layouts,
+    parse_sweep,
+    recorded_rows,
+)
 
 
 @pytest.mark.parametrize("family", FAMILIES)
@@ -41,6 +48,15 @@ def test_growth_exponents_fit_a_power_law():
     assert growth_exponents(cpu, "square", "cpu_s", startup=start)["train"] == pytest.approx(1.5)
     assert growth_exponents(cpu, "square", "cpu_s")["train"] < 1.5  # flattened without it
     assert growth_exponents(cpu, "square", "peak_rss_mb")["train"] == pytest.approx(1.0)
+
+
+def test_rows_recorded_in_earlier_runs_join_the_fit(tmp_path):
+    for n, cpu in ((50, 1.0), (100, 9.0), (100, 4.0), (200, math.nan)):  # 100 measured twice
+        _record(tmp_path, CommandRun(f"square{n}-s0", n, "train", 0, cpu, 10.0, "", ("x",), cpu))
+    rows = recorded_rows(tmp_path)
+    assert sorted((r.nodes, r.wall_s) for r in rows if r.nodes < 200) == [(50, 1.0), (100, 4.0)]
+    assert math.isnan(next(r.cpu_s for r in rows if r.nodes == 200))
+    assert growth_exponents(rows, "square")["train"] == pytest.approx(2.0)  # nan left out
 
 
 def test_sweep_is_one_familys_sizes():

@@ -189,6 +189,21 @@ def _record(out_dir: Path, row: CommandRun) -> None:
         fh.write(dumps_json(asdict(row)) + "\n")
 
 
+def recorded_rows(out_dir: Path) -> list[CommandRun]:
+    """The rows of ``out_dir/results.jsonl``, the last line of each (layout, command)."""
+    path = out_dir / "results.jsonl"
+    last: dict[tuple[str, str], CommandRun] = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            if line.strip():
+                doc = json.loads(line)
+                nums = {k: math.nan if doc.get(k) is None else float(doc[k])
+                        for k in ("wall_s", "peak_rss_mb", "cpu_s")}  # fmt: skip
+                row = CommandRun(**{**doc, **nums, "argv": tuple(doc["argv"])})
+                last[(row.layout, row.command)] = row
+    return list(last.values())
+
+
 def _with_detail(row: CommandRun, text: str) -> CommandRun:
     return CommandRun(**{**asdict(row), "detail": text})
 
@@ -316,14 +331,16 @@ def bench_scale(
 ) -> ScaleBench:
     """Every layout of ``items`` through :func:`bench_layout` (``kwargs``), the start-up
     measured first, and per family the growth exponents of wall, CPU (less start-up) and
-    peak RSS."""
+    peak RSS, fitted on every row of ``OUT/results.jsonl`` (:func:`recorded_rows`: a sweep
+    may be measured in several runs into one folder, one size at a time)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     startup = measure_startup(out_dir)
     rows: list[CommandRun] = []
     for fam, n in items:
         rows += bench_layout(fam, n, out_dir, progress=progress, **kwargs)
+    fitted = recorded_rows(out_dir)  # this run's rows and those measured before into OUT
     growth = {
-        fam: {m: growth_exponents(rows, fam, m, startup=startup) for m in GROWTH_METRICS}
+        fam: {m: growth_exponents(fitted, fam, m, startup=startup) for m in GROWTH_METRICS}
         for fam in sorted({f for f, _ in items})
     }
     load = os.getloadavg()
@@ -374,5 +391,6 @@ __all__ = [
     "measure_startup",
     "parse_layouts",
     "parse_sweep",
+    "recorded_rows",
     "run_command",
 ]
