@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from mavferry.core import limits
@@ -135,17 +136,28 @@ def test_a_row_asked_for_too_many_laps_simulates_fewer_and_says_so(network1, mon
     assert note is not None and f"r {row['sim_laps']} laps" in note
 
 
-def test_greedy_that_never_settles_is_cut_at_a_covering_window():
-    """Above 60 nodes a greedy rollout that never settles is cut at the best of the shortest
-    windows covering every node (issue 28: the all-windows search ran past 10 min at 200)."""
+def test_a_rollout_that_never_settles_is_cut_at_a_sampled_window():
+    """Above 60 nodes best_window scores the windows from 64 evenly spaced starts: the
+    shortest covering one and those closing on their start (issue 28: every window of a
+    200-node rollout ran past 4 min in td0's extraction, past 10 min in greedy)."""
+    from mavferry.core import route as route_mod
     from mavferry.learners.scale_layouts import scale_scenario
-    from mavferry.planners.baselines import _best_covering_window, greedy
+    from mavferry.planners.baselines import greedy
 
-    seq = [0, 1, 2, 1, 3, 0, 2, 3, 1, 0, 3, 2]
-    win = _best_covering_window(seq, 4, lambda w: float(len(w)))
-    assert win is not None and sorted(set(win)) == [0, 1, 2, 3] and win[0] != win[-1]
-    assert len(win) == 4  # the shortest of them
-    assert _best_covering_window([0, 1, 0, 1], 3, lambda w: 0.0) is None
+    rng = np.random.default_rng(0)
+    seq = [0]
+    while len(seq) < 3000:  # a wandering walk over 70 nodes, no repeat in a row
+        k = int(rng.integers(70))
+        if k != seq[-1]:
+            seq.append(k)
+    calls = []
+
+    def score(w):
+        calls.append(len(w))
+        return float(len(w))
+
+    win = route_mod.best_window(seq, 70, score)
+    assert win is not None and set(win) == set(range(70)) and win[0] != win[-1]
+    assert len(calls) <= route_mod.BEST_WINDOW_STARTS * 20  # not every window (~10^6)
     sc = scale_scenario(80, "square")
-    route = greedy(sc)
-    assert set(route.nodes) == set(sc.ids)
+    assert set(greedy(sc).nodes) == set(sc.ids)

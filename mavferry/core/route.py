@@ -7,7 +7,7 @@ lap) but never twice in a row, and every node must appear at least once.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
 from mavferry.core.errors import MavferryError
@@ -118,6 +118,13 @@ def find_period(seq: Sequence[int], *, min_repeats: int = 3) -> list[int] | None
     return None
 
 
+#: Up to this many nodes :func:`best_window` scores every window of ``seq``; above, only the
+#: windows from :data:`BEST_WINDOW_STARTS` evenly spaced starts (issue 28: every window of a
+#: 200-node rollout is O(len · 4N) AD evaluations, past 4 min in a 200-node extraction).
+BEST_WINDOW_ALL_MAX_NODES = 60
+BEST_WINDOW_STARTS = 64
+
+
 def best_window(
     seq: Sequence[int],
     n_nodes: int,
@@ -129,22 +136,53 @@ def best_window(
 
     A window ``seq[a:b]`` is a candidate when it covers all ``n_nodes`` and its
     wrap-around (last → first) is not a repeat. Used when a policy never settles.
+    Above :data:`BEST_WINDOW_ALL_MAX_NODES` nodes the starts ``a`` are
+    :data:`BEST_WINDOW_STARTS` evenly spaced ones, and from each only the shortest covering
+    window and those that end where the sequence comes back to ``seq[a]`` (a lap the
+    policy flew, closed as it flies it) are scored.
     """
     best: tuple[float, list[int]] | None = None
     max_len = max_len or 4 * n_nodes
     seen: set[tuple[int, ...]] = set()
-    for a in range(len(seq)):
-        for b in range(a + n_nodes, min(len(seq), a + max_len) + 1):
-            win = list(seq[a:b])
-            if win[0] == win[-1] or len(set(win)) < n_nodes:
-                continue
-            if any(win[k] == win[k + 1] for k in range(len(win) - 1)):
-                continue
-            key = tuple(win)
-            if key in seen:
-                continue
-            seen.add(key)
-            s = score(win)
-            if best is None or s < best[0]:
-                best = (s, win)
+    for a, b in _windows(seq, n_nodes, max_len):
+        win = list(seq[a:b])
+        if win[0] == win[-1] or len(set(win)) < n_nodes:
+            continue
+        if any(win[k] == win[k + 1] for k in range(len(win) - 1)):
+            continue
+        key = tuple(win)
+        if key in seen:
+            continue
+        seen.add(key)
+        s = score(win)
+        if best is None or s < best[0]:
+            best = (s, win)
     return None if best is None else best[1]
+
+
+def _windows(seq: Sequence[int], n_nodes: int, max_len: int) -> Iterator[tuple[int, int]]:
+    """The (a, b) windows :func:`best_window` considers, in its order."""
+    if n_nodes <= BEST_WINDOW_ALL_MAX_NODES:
+        for a in range(len(seq)):
+            for b in range(a + n_nodes, min(len(seq), a + max_len) + 1):
+                yield a, b
+        return
+    if not seq:
+        return
+    starts = sorted({round(k * (len(seq) - 1) / max(BEST_WINDOW_STARTS - 1, 1))
+                     for k in range(BEST_WINDOW_STARTS)})  # fmt: skip
+    for a in starts:
+        covered: set[int] = set()
+        shortest = None
+        for b in range(a, min(len(seq), a + max_len)):
+            covered.add(seq[b])
+            if shortest is None and len(covered) >= n_nodes:
+                shortest = b + 1
+                yield a, shortest
+            if (
+                shortest is not None
+                and b + 1 < len(seq)
+                and seq[b + 1] == seq[a]
+                and b + 1 > shortest
+            ):
+                yield a, b + 1

@@ -15,7 +15,7 @@
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 
 import numpy as np
 
@@ -116,7 +116,13 @@ def tsp(scenario: Scenario) -> Route:
     """Shortest tour (exact up to 12 nodes, else the shorter of
     :func:`mavferry.timing.adsearch.short_tour` (nearest neighbour + 2-opt + Or-opt) and,
     up to 60 nodes, nearest neighbour from every node + 2-opt), in the direction with the
-    lower analytic AD."""
+    lower analytic AD. Deterministic, so cached per scenario: ``best_cycle`` starts from it
+    and the comparison table lists it (at 200 nodes the tour is ~10 s of CPU, once)."""
+    return _tsp_cached(scenario)
+
+
+@functools.lru_cache(maxsize=8)
+def _tsp_cached(scenario: Scenario) -> Route:
     legs = np.asarray(scenario.leg_time_s)
     if scenario.n <= HELD_KARP_MAX_NODES:
         tour = _held_karp(legs)
@@ -139,8 +145,7 @@ def greedy(scenario: Scenario, *, start: int = 0, steps: int | None = None) -> R
     Pending traffic at k on arrival = expected messages k holds then (for any
     destination) + messages aboard for k. Rolled out on expected counts; the
     repeating cycle at the end of the rollout is the route (or, if it never
-    settles, the best cycle cut from it: every window up to
-    :data:`GREEDY_ALL_WINDOWS_MAX_NODES` nodes, the shortest covering ones beyond).
+    settles, the best cycle cut from it, :func:`mavferry.core.route.best_window`).
     """
     n = scenario.n
     legs, rates = scenario.leg_time_s, scenario.rate_matrix
@@ -167,44 +172,8 @@ def greedy(scenario: Scenario, *, start: int = 0, steps: int | None = None) -> R
         seq.append(pos)
     cycle = find_period(seq)
     if cycle is None or len(set(cycle)) < n:
-        tail = seq[len(seq) // 2 :]
-        cycle = (
-            best_window(tail, n, _ad(scenario))
-            if n <= GREEDY_ALL_WINDOWS_MAX_NODES
-            else _best_covering_window(tail, n, _ad(scenario))
-        ) or list(range(n))
+        cycle = best_window(seq[len(seq) // 2 :], n, _ad(scenario)) or list(range(n))
     return Route.from_indices(scenario, cycle).canonical()
-
-
-#: Up to this many nodes a greedy rollout that never settles is cut at its best window of
-#: all (``best_window``: O(len · 4N) windows, each an O(m N) AD: 200 nodes, past 10 min).
-#: Above, at the shortest covering window from each of :data:`GREEDY_WINDOW_STARTS` evenly
-#: spaced starts (issue 28: ``baselines`` at 200 nodes in under a second for greedy).
-GREEDY_ALL_WINDOWS_MAX_NODES = 60
-GREEDY_WINDOW_STARTS = 64
-
-
-def _best_covering_window(
-    seq: Sequence[int], n: int, score: Callable[[list[int]], float]
-) -> list[int] | None:
-    """The lowest-``score`` of the shortest windows of ``seq`` that visit all ``n`` nodes, no
-    repeat when wrapped, from :data:`GREEDY_WINDOW_STARTS` evenly spaced starts."""
-    best: tuple[float, list[int]] | None = None
-    for a in sorted(set(np.linspace(0, len(seq) - 1, GREEDY_WINDOW_STARTS).astype(int).tolist())):
-        seen: set[int] = set()
-        for b in range(a, len(seq)):
-            seen.add(seq[b])
-            if len(seen) == n and seq[b] != seq[a]:
-                win = list(seq[a : b + 1])
-                break
-        else:
-            continue
-        if any(win[k] == win[k + 1] for k in range(len(win) - 1)):
-            continue
-        s = score(win)
-        if best is None or s < best[0]:
-            best = (s, win)
-    return None if best is None else best[1]
 
 
 def local_search(scenario: Scenario, idx: list[int], *, max_len: int) -> tuple[float, list[int]]:
