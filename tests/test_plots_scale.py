@@ -80,12 +80,14 @@ def test_small_map_labels_clear_of_the_legs(tmp_path, monkeypatch):
 def test_200_node_map_labels_only_the_busiest_clear_of_the_legs(tmp_path, monkeypatch):
     figs = _keep_figure(monkeypatch)
     sc = scale_scenario(200, "square")
-    plots.route_map(sc, _nearest_neighbour(sc), tmp_path / "m.png")
+    route = _nearest_neighbour(sc)
+    plots.route_map(sc, route, tmp_path / "m.png", title=f"{sc.name}: td0 route {route} (AD 1 s)")
     ax = figs[0].axes[0]
     notes = _check_labels(figs[0], ax)
     rates = sc.rate_matrix.sum(axis=1)
     hot = {sc.ids[i] for i in np.flatnonzero(rates > np.median(rates))}
     assert {n.get_text().split("\n")[0] for n in notes} == hot and len(hot) == 3
-    assert "the 3 busiest of 200" in ax.get_title().replace("\n", " ")
+    title = ax.get_title().replace("\n", " ")
+    assert "the 3 busiest of 200" in title and "N001" not in title and "(AD 1 s)" in title
     legend = [t.get_text() for t in ax.get_legend().get_texts()]
     assert sum("(area ∝ traffic)" in t for t in legend) == 2 and "home" in legend

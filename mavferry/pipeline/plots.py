@@ -300,6 +300,8 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
         else f"a route of {m} visits; labelled: the {len(shown)} busiest of {scenario.n} "
         "nodes (sources above the median), legs unnumbered"
     )
+    if title is not None and m > DENSE_NODES:  # a caller's title naming every visit: shortened
+        title = title.replace(f"route {route}", words).replace(str(route), words)
     ax.set_title("\n".join(textwrap.wrap(title or f"{scenario.name}: {words}", 70)), fontsize=10)
     ax.grid(alpha=0.3)
     fig.tight_layout()
