@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -177,7 +178,16 @@ def test_compile_sorties_writes_chained_missions(scenario, quad5, tmp_path, caps
     assert run(argv) == 0
     s = json.loads(capsys.readouterr().out)
     files = [r["file"] for r in s["sorties"]]
-    assert files == [str(tmp_path / f"m-s0{k}.waypoints") for k in range(1, len(files) + 1)]
+    # one file per distinct sortie, named in order of first flight; identical sorties fly
+    # the same file again (issue 27), and ``order`` says how many times, in order
+    distinct = list(dict.fromkeys(files))
+    assert distinct == [str(tmp_path / f"m-s0{k}.waypoints") for k in range(1, len(distinct) + 1)]
+    assert s["files"] == distinct and len(files) == 3 and len(distinct) < len(files)
+    assert sorted(p.name for p in tmp_path.glob("m-s*")) == [Path(f).name for f in distinct]
+    texts = [Path(f).read_text() for f in distinct]
+    assert len(set(texts)) == len(texts)  # no two files the same
+    order = [o["file"] for o in s["order"] for _ in range(o["times"])]
+    assert order == files and s["order"][0]["sorties"][0] == 1
     assert not out.exists() and sum(r["visits"] for r in s["sorties"]) == 18
     assert s["energy_wh"] == pytest.approx(sum(r["energy_wh"] for r in s["sorties"]))
     assert all(r["energy_wh"] <= 50.4 and r["reserve_pct_left"] >= 20 for r in s["sorties"])

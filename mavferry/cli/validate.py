@@ -268,7 +268,14 @@ def print_sorties(
     out_console(as_json).print(
         table(
             "sorties (energy planned vs BATTERY_STATUS)",
-            ["sortie", "file", "visits", "planned Wh", "used Wh", "reserve left % (plan)"],
+            [
+                "sortie",
+                "file",
+                "visits",
+                "planned Wh",
+                "used Wh",
+                "energy left at landing % (plan)",
+            ],
             [
                 [
                     f.number,

@@ -24,13 +24,15 @@ import contextlib
 import dataclasses
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
 from mavferry.core.errors import MavferryError
+from mavferry.core.io import check_new_file
 from mavferry.core.route import find_period
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import SITL_BATTERY_V, VehicleProfile
@@ -46,6 +48,7 @@ from mavferry.mission.checks import (
     check_waypoints_near_nodes,
 )
 from mavferry.mission.fence import scenario_fence
+from mavferry.mission.formats import write_mission
 from mavferry.mission.interpret import timeline
 from mavferry.mission.items import Mission, mavlink
 from mavferry.mission.sorties import (
@@ -227,6 +230,65 @@ def prepare_battery(
             "pack), or a [sorties] base nearer, or pass --battery none",
         )  # fmt: skip
     return bat, power, energy_summary(bat, power, scenario)
+
+
+def sortie_path(out: Path, number: int, count: int) -> Path:
+    """``OUT-s01.EXT``: the file of distinct sortie ``number`` of ``count`` (two digits at
+    least; the one naming rule of ``compile --sorties`` and ``run``)."""
+    width = max(2, len(str(count)))
+    return out.with_name(f"{out.stem}-s{number:0{width}d}{out.suffix}")
+
+
+@dataclass(frozen=True)
+class SortieFiles:
+    """The files of a sortie plan: one per distinct sortie, flown in the plan's order.
+
+    Sorties whose missions are the same item for item are one file flown again (issue 27:
+    twenty identical files were "fly s01 twenty times")."""
+
+    flown: tuple[Path, ...]
+    """The file each sortie of the plan flies, in flying order (a file may repeat)."""
+    written: tuple[Path, ...]
+    """Every file written: each distinct sortie in every format asked for."""
+
+    @property
+    def order(self) -> list[tuple[Path, int, int, int]]:
+        """Consecutive sorties flying the same file, as (file, times, first, last sortie)."""
+        out: list[tuple[Path, int, int, int]] = []
+        for k, f in enumerate(self.flown, start=1):
+            if out and out[-1][0] == f:
+                out[-1] = (f, out[-1][1] + 1, out[-1][2], k)
+            else:
+                out.append((f, 1, k, k))
+        return out
+
+
+def write_sortie_files(
+    plan: SortiePlan, out: Path, exts: Sequence[str], *, force: bool, kind: str | None = None
+) -> SortieFiles:
+    """One file per distinct sortie of ``plan``, ``OUT-s01.EXT`` … (:func:`sortie_path`), in
+    each of ``exts`` (the first names :attr:`SortieFiles.flown`); ``kind`` forces the format
+    of a one-extension call. Nothing is overwritten without ``force``; every path is
+    checked before any is written."""
+    distinct: list[Mission] = []
+    index: list[int] = []
+    for s in plan.sorties:
+        m = s.compiled.mission
+        if m not in distinct:
+            distinct.append(m)
+        index.append(distinct.index(m))
+    count = len(distinct)
+    paths = [
+        [sortie_path(out.with_suffix(ext), d + 1, count) for ext in exts] for d in range(count)
+    ]
+    for row in paths:
+        for path in row:
+            check_new_file(path, force)
+    for d, row in enumerate(paths):
+        s = plan.sorties[index.index(d)]
+        for path in row:
+            write_mission(s.compiled, path, kind, force=True)
+    return SortieFiles(tuple(paths[d][0] for d in index), tuple(p for row in paths for p in row))
 
 
 @dataclass(frozen=True)
@@ -621,6 +683,7 @@ __all__ = [
     "BatterySource",
     "PowerModelUse",
     "RunBattery",
+    "SortieFiles",
     "SortieFlight",
     "SortieSpec",
     "energy_summary",
@@ -629,7 +692,9 @@ __all__ = [
     "power_model_use",
     "prepare_battery",
     "run_battery",
+    "sortie_path",
     "specs_of_files",
     "specs_of_plan",
     "validate_sorties",
+    "write_sortie_files",
 ]

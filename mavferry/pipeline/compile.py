@@ -1,0 +1,238 @@
+"""The ``compile`` job: a route into one mission file, or into sorties the pack can fly.
+
+:func:`compile_one` and :func:`compile_sorties` check, compile and write, and return a
+frozen result whose :meth:`to_json` is ``compile --json``; the CLI parses the flags,
+calls one of them and prints the result. Notes and warnings reach the caller through
+``note`` as they arise (a refusal that follows still comes after them).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from mavferry.core.errors import MavferryError
+from mavferry.core.io import check_new_file
+from mavferry.core.route import Route
+from mavferry.core.scenario import Scenario
+from mavferry.mission.compiler import (
+    DEFAULT_ACCEPTANCE_RADIUS_M,
+    DEFAULT_LAPS,
+    CompiledMission,
+    compile_mission,
+)
+from mavferry.mission.fence import scenario_fence
+from mavferry.mission.formats import write_fence, write_mission
+from mavferry.mission.sorties import (
+    EnergyError,
+    SortiePlan,
+    check_energy,
+    mission_energy_wh,
+    plan_sorties,
+)
+from mavferry.pipeline.report import cap_note, cap_warning
+from mavferry.pipeline.sorties import SortieFiles, run_battery, write_sortie_files
+from mavferry.timing.flight import FlightModel
+from mavferry.timing.wind import check_legs, wind_note
+
+Note = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class CompileOptions:
+    """What ``compile`` was asked for, besides the scenario, the route and the model."""
+
+    output: Path
+    kind: str
+    """The file format (:func:`mavferry.mission.formats.format_for` of the output)."""
+    laps: int | None = None
+    duration_s: float | None = None
+    end: Literal["rtl", "land"] = "rtl"
+    acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M
+    fence: Path | None = None
+    """Also write the scenario's zones as a fence file here."""
+    force: bool = False
+
+
+def energy_left_pct(capacity_wh: float | None, energy_wh: float) -> float | None:
+    """Share of the whole pack left at landing (%), the reserve included; None without a pack.
+    (Not "the reserve left": the reserve is the part of the pack the plan never uses.)"""
+    return None if capacity_wh is None else 100.0 * (1.0 - energy_wh / capacity_wh)
+
+
+def _start_notes(sc: Scenario, flight: FlightModel, note: Note) -> None:
+    """The wind's note, and a refusal of a leg the wind makes unflyable."""
+    check_legs(sc, flight.profile, flight.wind)
+    if (line := wind_note(flight.wind, flight.kinematics)) is not None:
+        note(line)
+
+
+def _cap_note(sc: Scenario, flight: FlightModel, note: Note) -> None:
+    """The speed cap's warning (or the ideal ferry's note), before anything is written."""
+    p, kin = flight.profile, flight.kinematics
+    if (line := cap_warning(sc, p, kin) or cap_note(sc, p, kin)) is not None:
+        note(line)
+
+
+@dataclass(frozen=True)
+class CompileResult:
+    """One mission compiled and written (``compile`` without ``--sorties``)."""
+
+    scenario: Scenario
+    output: Path
+    kind: str
+    compiled: CompiledMission
+    flight: FlightModel
+    energy_wh: float
+
+    @property
+    def usable_wh(self) -> float | None:
+        """The pack's usable energy (None: no pack declared)."""
+        return self.flight.profile.usable_wh
+
+    @property
+    def energy_left_pct(self) -> float | None:
+        """The pack left at landing (%, reserve included)."""
+        return energy_left_pct(self.flight.profile.capacity_wh, self.energy_wh)
+
+    def to_json(self) -> dict[str, Any]:
+        """``compile --json``."""
+        cm, p = self.compiled, self.flight.profile
+        return {
+            "output": str(self.output),
+            "format": self.kind,
+            **cm.summary(),
+            "kinematics": self.flight.kinematics,
+            "wind": self.flight.wind.to_json(),
+            "cruise_m_s": cm.cruise_m_s,
+            "speed_cap_m_s": p.cap_m_s,
+            "wpnav_radius_m": p.radius_m,
+            "energy_wh": self.energy_wh,
+            "usable_wh": self.usable_wh,
+            "reserve_pct_left": self.energy_left_pct,
+        }
+
+
+def compile_one(
+    sc: Scenario, route: Route, flight: FlightModel, opts: CompileOptions, note: Note
+) -> CompileResult:
+    """Compile ``route`` into ``opts.output`` (and the fence); refused (exit 2) when the pack
+    declared cannot fly it with its reserve (``--sorties`` splits it)."""
+    check_new_file(opts.output, opts.force)
+    _check_fence(sc, opts)
+    _start_notes(sc, flight, note)
+    cm = compile_mission(
+        sc, route, laps=opts.laps, duration_s=opts.duration_s, end=opts.end,
+        acceptance_radius_m=opts.acceptance_radius_m, flight=flight,
+    )  # fmt: skip
+    energy_wh = mission_energy_wh(cm)
+    check_energy(energy_wh, flight.profile, where=str(opts.output))
+    _cap_note(sc, flight, note)
+    write_mission(cm, opts.output, opts.kind, force=True)
+    if opts.fence is not None:
+        write_fence(scenario_fence(sc), opts.fence, force=True)
+    hover = sc.uav.hover_s
+    if hover != int(hover):
+        note(
+            f"note: ArduCopter keeps a waypoint hold in whole seconds: hover_s = {hover:g} "
+            f"is flown as {int(hover)} s there (the plan and the stub use {hover:g} s)"
+        )
+    return CompileResult(sc, opts.output, opts.kind, cm, flight, energy_wh)
+
+
+def _check_fence(sc: Scenario, opts: CompileOptions) -> None:
+    if opts.fence is not None:
+        if not scenario_fence(sc):
+            raise MavferryError(f"--fence: scenario {sc.name!r} declares no zone nor area")
+        check_new_file(opts.fence, opts.force)
+
+
+@dataclass(frozen=True)
+class SortiesResult:
+    """``compile --sorties``: the plan and its files (one per distinct sortie)."""
+
+    scenario: Scenario
+    plan: SortiePlan
+    files: SortieFiles
+    kind: str
+    laps: int
+    flight: FlightModel
+
+    def to_json(self) -> dict[str, Any]:
+        """``compile --sorties --json``: ``sorties`` in flying order (a ``file`` repeats when
+        a sortie flies the same file again), ``files`` the distinct files, ``order`` how
+        many times to fly each, in order."""
+        plan, p = self.plan, self.flight.profile
+        return {
+            "scenario": self.scenario.name,
+            "format": self.kind,
+            "route": list(plan.cycle.nodes),
+            "laps": self.laps,
+            "kinematics": self.flight.kinematics,
+            "wind": self.flight.wind.to_json(),
+            "energy_wh": plan.energy_wh,
+            "capacity_wh": p.capacity_wh,
+            "usable_wh": plan.usable_wh,
+            "swap_s": None if plan.charge_w is not None else plan.swap_s,
+            "charge_w": plan.charge_w,
+            "base": plan.base,
+            "sorties": [
+                {
+                    "file": str(path),
+                    "laps": s.laps,
+                    "visits": s.visits,
+                    "first": s.compiled.mission.items[s.compiled.first_wp_seq].node_id,
+                    "last": s.compiled.mission.items[s.compiled.last_wp_seq].node_id,
+                    "energy_wh": s.energy_wh,
+                    "reserve_pct_left": s.reserve_pct_left,
+                    "flight_s": s.touchdown_s,
+                }
+                for s, path in zip(plan.sorties, self.files.flown, strict=True)
+            ],
+            "files": [str(f) for f in self.files.written],
+            "order": [
+                {"file": str(f), "times": n, "sorties": [a, b]} for f, n, a, b in self.files.order
+            ],
+            "ad_with_swaps_s": plan.ad_s,
+            "ad_without_swaps_s": plan.ad_without_swaps_s,
+            "split": [
+                {"label": c.label, "pattern": plan.describe(c), "ad_s": c.ad_s}
+                for c in plan.choices
+            ],
+        }
+
+
+def compile_sorties(
+    sc: Scenario, route: Route, flight: FlightModel, opts: CompileOptions, note: Note
+) -> SortiesResult:
+    """``compile --sorties``: plan the sorties on the declared pack, refuse what exists,
+    write one file per distinct sortie (``OUT-s01.EXT`` …)."""
+    if opts.duration_s is not None or opts.end != "rtl":
+        raise MavferryError("--sorties: give --laps (every sortie returns home: --end rtl)")
+    _check_fence(sc, opts)
+    _start_notes(sc, flight, note)
+    if run_battery(flight.profile, "auto").source == "none":  # the one rule for the pack
+        raise EnergyError(f"--sorties: {sc.source}: [vehicle] declares no battery_mah")
+    laps = opts.laps or DEFAULT_LAPS
+    plan = plan_sorties(
+        sc, route, laps=laps, flight=flight, acceptance_radius_m=opts.acceptance_radius_m
+    )
+    _cap_note(sc, flight, note)
+    files = write_sortie_files(
+        plan, opts.output, (opts.output.suffix,), force=opts.force, kind=opts.kind
+    )
+    if opts.fence is not None:
+        write_fence(scenario_fence(sc), opts.fence, force=True)
+    return SortiesResult(sc, plan, files, opts.kind, laps, flight)
+
+
+__all__ = [
+    "CompileOptions",
+    "CompileResult",
+    "SortiesResult",
+    "compile_one",
+    "compile_sorties",
+    "energy_left_pct",
+]
