@@ -132,11 +132,11 @@ def test_anchored_td0_keeps_the_best_policy_of_its_betas() -> None:
 def test_run_says_when_it_flies_the_reference_route(tmp_path) -> None:
     """The whole run on the 5-node network above: the row, the log, report.md and
     report.json name the reference route it flies, not the learner's."""
-    from mavferry.pipeline.run import run
+    from mavferry.pipeline.run import RunOptions, run
 
     sc = issue_scenario(5, seed=4, kind="uniform")
     lines: list[str] = []
-    rep = run(sc, tmp_path / "run", laps=5, battery="none", log=lines.append)
+    rep = run(sc, tmp_path / "run", RunOptions(laps=5, battery="none"), log=lines.append)
     row = rep.train.rows[0]
     assert row["learned"] and row["route_from"] == "reference: tsp"
     assert row["route"] == list(tsp(sc).canonical().nodes)

@@ -43,7 +43,7 @@ def test_run_default_folder_stays_in_runs(tmp_path, monkeypatch, capsys, name):
 
     seen: list[Path] = []
 
-    def fake_run(sc, out, **kw):
+    def fake_run(sc, out, *args, **kw):
         seen.append(out)
         raise MavferryError("stop here")
 

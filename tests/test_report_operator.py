@@ -21,10 +21,10 @@ from mavferry.pipeline.report import (
 @pytest.fixture(scope="module")
 def sortie_run(tmp_path_factory):
     """network1 on the SITL quad's pack (--battery default): 3 laps as 3 one-lap sorties."""
-    from mavferry.pipeline.run import run
+    from mavferry.pipeline.run import RunOptions, run
 
     out = tmp_path_factory.mktemp("op") / "run"
-    rep = run(resolve_scenario("network1"), out, episodes=20, laps=3, battery="default")
+    rep = run(resolve_scenario("network1"), out, RunOptions(episodes=20, laps=3, battery="default"))
     return out, rep
 
 
@@ -37,9 +37,10 @@ def test_operator_section_says_what_to_fly(sortie_run):
     op, so, val = doc["operator"], doc["sorties"], doc["validation"]
     assert op["ad_planned_s"] == pytest.approx(so["ad_with_swaps_s"])  # the headline has the swaps
     assert op["ad_flown_s"] == val["flown_ad_s"] and op["sorties"] == so["count"] == 3
-    # the three sorties are byte-identical files: one entry, flown three times
+    # the three sorties are the same mission: one file, flown three times
     files = sorted(out.glob("mission-s*.waypoints"))
-    assert len({f.read_bytes() for f in files}) == 1 and len(files) == 3
+    assert [f.name for f in files] == ["mission-s01.waypoints"]
+    assert [f["file"] for f in so["flights"]] == [str(out / "mission-s01.waypoints")] * 3
     assert op["load"] == [{"file": "mission-s01.waypoints", "times": 3, "sorties": [1, 3]}]
     md = (out / "report.md").read_text()
     top = md.split("## Learned route")[0]
@@ -52,7 +53,8 @@ def test_operator_section_says_what_to_fly(sortie_run):
     assert doc["warnings"] and doc["warnings"][0].startswith("warning: the commanded speed 20")
     # no list of three names for one file, and no "reserve left" beside the "reserve"
     assert "`mission-s02.waypoints`" not in md.split("## Energy and sorties")[0]
-    assert "(3 identical files, each with its `.plan`)" in md and "reserve left" not in md
+    assert "`mission-s01.waypoints` (flown 3 times, with its `.plan`)" in md
+    assert "reserve left" not in md
     words = md.split("## Words used in this report")[1]
     for term in ("**AD** (average delay)", "**analytic**", "**lower bound (direct flight)**",
                  "**route from cycle**", "**peak RSS**", "**pack left at landing**"):  # fmt: skip

@@ -49,10 +49,17 @@ def test_run_end_to_end(tmp_path, capsys):
     assert flown.canonical() == learned.canonical(), (learned, flown)
     assert tuple(doc["mission"]["route_flown"]) == flown.nodes
     for name in ("td0.npz", "route.json", "metrics.json", "learning_curve.png",
-                 "mission-s01.waypoints", "mission-s20.plan", "route.geojson", "route.kml",
+                 "mission-s01.waypoints", "mission-s01.plan", "route.geojson", "route.kml",
                  "route_map.png", "ad_vs_baselines.png", "report.md", "report.json"):  # fmt: skip
         assert (out / name).is_file(), name
     assert not (out / "mission.waypoints").exists()  # no single mission the pack cannot fly
+    # 20 sorties of one lap each: the same mission, one file flown 20 times (issue 27)
+    assert sorted(p.name for p in out.glob("mission-s*")) == [
+        "mission-s01.plan", "mission-s01.waypoints"
+    ]  # fmt: skip
+    assert doc["operator"]["load"] == [
+        {"file": "mission-s01.waypoints", "times": 20, "sorties": [1, 20]}
+    ]  # fmt: skip
     loader = mavwp.MAVWPLoader()
     assert loader.load(str(out / "mission-s01.waypoints")) >= 9  # home, take-off, speed, 6, RTL
     plan = json.loads((out / "mission-s01.plan").read_text())

@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import typer
 
-from mavferry.cli.common import app, emit_json, err_console, out_console, table
+from mavferry.cli.common import app, console, emit_json, err_console, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, warn_cap
 from mavferry.cli.options import (
     DEFAULT_ALGO,
@@ -29,10 +30,14 @@ from mavferry.cli.run_fleet import run_fleet_cmd
 from mavferry.cli.simulate import ControllerChoice, KnowledgeChoice
 from mavferry.cli.validate import AutoKinematicsOpt, auto_kinematics
 from mavferry.core.runfolder import claim_run_folder
+from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics
 from mavferry.planners.compare import planner_label
-from mavferry.timing.flight import flight_model
+from mavferry.timing.flight import FlightModel, flight_model
 from mavferry.timing.wind import wind_note
+
+if TYPE_CHECKING:
+    from mavferry.pipeline.run import RunOptions, RunReport
 
 
 class BatteryChoice(StrEnum):
@@ -165,12 +170,9 @@ def run_cmd(
 ) -> None:
     """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures;
     on traffic that changes (or when asked), compare the online controllers too."""
-    from mavferry.cli.validate import flight_progress, print_validation
     from mavferry.pipeline import adaptive_report
-    from mavferry.pipeline.run import default_out_dir, run, run_files
+    from mavferry.pipeline.run import RunOptions, default_out_dir
     from mavferry.pipeline.run_fleet import fleet_run_size
-    from mavferry.pipeline.sorties import run_battery
-    from mavferry.pipeline.validate import choose_kinematics, probe_url
 
     t0 = time.monotonic()
     algo = algo_opt.value
@@ -192,66 +194,96 @@ def run_cmd(
             fallback=None if fallback is None else fallback.value, scenario_arg=scenario,
             force=force, as_json=as_json, battery=_battery(battery),
         )  # fmt: skip
-    out = out or default_out_dir(sc, algo, seed)
+    opts = RunOptions(
+        algo=algo, seed=seed, episodes=episodes, laps=laps,
+        end="land" if end is EndChoice.land else "rtl", connect=connect, speedup=speedup,
+        tolerance=tolerance, scenario_arg=scenario, force=force,
+        fallback=None if fallback is None else "best-cycle", battery=_battery(battery),
+        adaptive=compare,
+    )  # fmt: skip
+    rep = _run_single(sc, out or default_out_dir(sc, algo, seed), opts, flight, kinematics,
+                      as_json=as_json)  # fmt: skip
+    if as_json:
+        emit_json(rep.to_json())
+    else:
+        print_run(rep, seed, time.monotonic() - t0)
+    if not rep.passed:
+        raise typer.Exit(1)
+
+
+def _run_single(
+    sc: Scenario,
+    out: Path,
+    opts: RunOptions,
+    flight: FlightModel,
+    kinematics: AutoKinematicsOpt,
+    *,
+    as_json: bool,
+) -> RunReport:
+    """One ferry: the vehicle's parameters with ``--connect``, the notes, the folder taken
+    first (one run at a time; an interrupted run's files are replaced), the job."""
+    from mavferry.cli.validate import flight_progress
+    from mavferry.pipeline.run import run, run_files
+    from mavferry.pipeline.sorties import run_battery
+    from mavferry.pipeline.validate import choose_kinematics, probe_url
+
     con = out_console(as_json)
-    if connect is not None:  # plan (and train) with the vehicle's own parameters (issue 13)
-        facts = probe_url(connect, flight.profile, speed_m_s=sc.uav.speed_m_s)
+    if opts.connect is not None:  # plan (and train) with the vehicle's own parameters (issue 13)
+        facts = probe_url(opts.connect, flight.profile, speed_m_s=sc.uav.speed_m_s)
         flight = flight_model(
-            choose_kinematics(auto_kinematics(kinematics), facts), facts.profile, sc.wind
+            choose_kinematics(auto_kinematics(kinematics), facts), facts.profile, flight.wind
         )
         for note in facts.notes:
             (err_console if as_json else con).print(f"note: {note}", markup=False)
     # the pack the run will fly (a chosen pack makes it a vehicle, no longer the ideal ferry)
-    warn_cap(sc, run_battery(flight.profile, _battery(battery)).profile, flight.kinematics)
+    warn_cap(sc, run_battery(flight.profile, opts.battery).profile, flight.kinematics)
     if (wnote := wind_note(flight.wind, flight.kinematics)) is not None:
         (err_console if as_json else con).print(wnote, markup=False, highlight=False)
-    # the folder is taken first (one run at a time; an interrupted run's files are replaced)
     with (
-        claim_run_folder(out, run_files(algo), force=force) as claim,
+        claim_run_folder(out, run_files(opts.algo), force=opts.force) as claim,
         flight_progress(enabled=True) as on_visit,
     ):
-        rep = run(
-            sc, out, algo=algo, seed=seed, episodes=episodes, laps=laps,
-            end="land" if end is EndChoice.land else "rtl", connect=connect, speedup=speedup,
-            tolerance=tolerance, flight=flight, scenario_arg=scenario,
+        return run(
+            sc, out, dataclasses.replace(opts, force=opts.force or claim.incomplete),
+            flight=flight, on_visit=on_visit, progress=True,
             log=(lambda msg: print(msg, file=sys.stderr)) if as_json else _plain(con),
-            on_visit=on_visit, progress=True, force=force or claim.incomplete,
-            fallback=None if fallback is None else "best-cycle",
-            battery=_battery(battery), adaptive=compare,
         )  # fmt: skip
-    if as_json:
-        emit_json(rep.to_json())
-    else:
-        tr = rep.train
-        if tr.fallback is not None:
-            con.print(f"not flown: {algo}'s route; flown instead: {tr.fallback}")
-        con.print(
-            table(
-                f"{sc.name}: {algo} route vs baselines (direct-flight lower bound LB "
-                f"{tr.lower_bound_s:.2f} s)",
-                ["planner", "route", "AD s", "AD/LB"],
+
+
+def print_run(rep: RunReport, seed: int, wall_s: float) -> None:
+    """``run``'s tables: the routes against the baselines, the energy, the validation, the
+    online controllers, the report's path."""
+    from mavferry.cli.validate import print_validation
+    from mavferry.pipeline import adaptive_report
+
+    con, sc, tr = console, rep.scenario, rep.train
+    if tr.fallback is not None:
+        con.print(f"not flown: {tr.algo}'s route; flown instead: {tr.fallback}")
+    con.print(
+        table(
+            f"{sc.name}: {tr.algo} route vs baselines (direct-flight lower bound LB "
+            f"{tr.lower_bound_s:.2f} s)",
+            ["planner", "route", "AD s", "AD/LB"],
+            [
                 [
-                    [
-                        planner_label(r) + (" (flown)" if r.get("flown") else ""),
-                        ",".join(r["route"]),
-                        r["ad_s"],
-                        r["vs_lower_bound"],
-                    ]
-                    for r in tr.rows
-                ],
-            )
+                    planner_label(r) + (" (flown)" if r.get("flown") else ""),
+                    ",".join(r["route"]),
+                    r["ad_s"],
+                    r["vs_lower_bound"],
+                ]
+                for r in tr.rows
+            ],
         )
-        if rep.energy is not None:  # the battery planned with (issue 16)
-            con.print(table("energy", ["figure", "value"], _energy_rows(rep.energy, rep.sorties)))
-        print_validation(rep.validation, as_json=False)
-        if rep.adaptive is not None:
-            ad = rep.adaptive
-            con.print(table(f"{sc.name}: online controllers, {ad['hours']:g} h each, seed {seed} "
-                            f"({ad['traffic']['model']} traffic; {ad['flights_note']}; compared {ad['why']})",
-                            *adaptive_report.table_rows(ad)))  # fmt: skip
-        con.print(f"report: {rep.report_md}  ({time.monotonic() - t0:.1f} s)")
-    if not rep.passed:
-        raise typer.Exit(1)
+    )
+    if rep.energy is not None:  # the battery planned with (issue 16)
+        con.print(table("energy", ["figure", "value"], _energy_rows(rep.energy, rep.sorties)))
+    print_validation(rep.validation, as_json=False)
+    if rep.adaptive is not None:
+        ad = rep.adaptive
+        con.print(table(f"{sc.name}: online controllers, {ad['hours']:g} h each, seed {seed} "
+                        f"({ad['traffic']['model']} traffic; {ad['flights_note']}; compared {ad['why']})",
+                        *adaptive_report.table_rows(ad)))  # fmt: skip
+    con.print(f"report: {rep.report_md}  ({wall_s:.1f} s)")
 
 
 def _energy_rows(energy: dict[str, Any], sorties: dict[str, Any] | None) -> list[list[Any]]:

@@ -80,9 +80,9 @@ def _digest(path: Path) -> str | None:
 
 
 def sortie_groups(out: Path, flights: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Consecutive sorties whose mission files are byte for byte the same, as one group
-    (``first``, ``last``, ``count``, ``file``): twenty identical files are "fly s01 twenty
-    times", not twenty names. A file that is not there (a document rendered elsewhere) is a
+    """Consecutive sorties whose mission files are byte for byte the same (one file flown
+    again, :func:`mavferry.pipeline.sorties.write_sortie_files`), as one group (``first``,
+    ``last``, ``count``, ``file``): "fly s01 twenty times", not twenty names. A file that is not there (a document rendered elsewhere) is a
     group of its own."""
     groups: list[dict[str, Any]] = []
     prev: str | None = None
@@ -212,7 +212,7 @@ def operator_section(op: dict[str, Any]) -> list[str]:
             what = (
                 f"fly it once (sortie {g['first']})"
                 if g["count"] == 1
-                else f"sorties {span} are identical files: fly `{g['file']}` {g['count']} "
+                else f"sorties {span} are the same mission: fly `{g['file']}` {g['count']} "
                 f"times, {op['between']} after each landing"
             )
             lines.append(
@@ -373,23 +373,22 @@ def render_markdown(doc: dict[str, Any]) -> str:
 
 
 def _files_words(doc: dict[str, Any]) -> str:
-    """The run's mission files in words: a run of identical sortie files is one entry
-    ("`mission-s01.waypoints` … `mission-s20.waypoints` (20 identical files)")."""
+    """The run's mission files in words: one entry per sortie file, with the times it is
+    flown ("`mission-s01.waypoints` (flown 20 times, with its `.plan`)")."""
     files = doc["mission"]["files"]
     groups = (doc.get("operator") or {}).get("groups")
     if not groups:
         return ", ".join(f"`{f}`" for f in files)
     sortie_files = {f for f in files if f.endswith((".waypoints", ".plan")) and "-s" in f}
+    times: dict[str, int] = {}
+    for g in groups:
+        times[g["file"]] = times.get(g["file"], 0) + g["count"]
     words = [
-        f"`{g['file']}` (one file"
-        if g["count"] == 1
-        else f"`{g['file']}` … `{g['last_file']}` ({g['count']} identical files"
-        for g in groups
+        f"`{f}` (flown {'once' if n == 1 else f'{n} times'}, with its `.plan`)"
+        for f, n in times.items()
     ]
     rest = [f"`{f}`" for f in files if f not in sortie_files]
-    return ", ".join(f"{w}, each with its `.plan`)" for w in words) + "".join(
-        f", {r}" for r in rest
-    )
+    return ", ".join(words) + "".join(f", {r}" for r in rest)
 
 
 def _wh(x: float | None) -> str:

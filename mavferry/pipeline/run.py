@@ -15,7 +15,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 from mavferry.core.errors import MavferryError
-from mavferry.core.io import check_new_file, path_inside, safe_folder_name
+from mavferry.core.io import path_inside, safe_folder_name
+from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.mission.compiler import CompiledMission, compile_mission
 from mavferry.mission.formats import write_mission
@@ -171,38 +172,66 @@ def run_document(
     }  # fmt: skip
 
 
+@dataclass(frozen=True)
+class RunOptions:
+    """What ``mavferry run`` was asked for (one ferry), besides the scenario and the model."""
+
+    algo: str = "td0"
+    seed: int = 0
+    episodes: int | None = None
+    """Training episodes (None: the learner's default)."""
+    laps: int = 20
+    end: Literal["rtl", "land"] = "rtl"
+    connect: str | None = None
+    """Fly on this autopilot instead of a stub started here."""
+    speedup: float = 0.0
+    tolerance: float = 0.02
+    scenario_arg: str = ""
+    """The SCENARIO argument as given (recorded with the training outputs)."""
+    force: bool = False
+    fallback: Literal["best-cycle"] | None = None
+    battery: BatteryChoice = "auto"
+    adaptive: adaptive_report.AdaptiveRequest | None = None
+
+
+@dataclass(frozen=True)
+class _Job:
+    """One run under way: what every step reads."""
+
+    sc: Scenario
+    out: Path
+    opts: RunOptions
+    flight: FlightModel
+    """The model of the pack flown (the battery's profile)."""
+    log: Callable[[str], None]
+    on_visit: Callable[[str, int, float], None] | None
+    t0: float
+    energy: dict[str, Any] | None
+    warnings: tuple[str, ...]
+
+
 def run(
     scenario: Scenario,
     out: Path,
+    opts: RunOptions | None = None,
     *,
-    algo: str = "td0",
-    seed: int = 0,
-    episodes: int | None = None,
-    laps: int = 20,
-    end: Literal["rtl", "land"] = "rtl",
-    connect: str | None = None,
-    speedup: float = 0.0,
-    tolerance: float = 0.02,
     flight: FlightModel | None = None,
-    scenario_arg: str = "",
     log: Callable[[str], None] = lambda msg: None,
     on_visit: Callable[[str, int, float], None] | None = None,
     progress: bool = False,
-    force: bool = False,
-    fallback: Literal["best-cycle"] | None = None,
-    battery: BatteryChoice = "auto",
-    adaptive: adaptive_report.AdaptiveRequest | None = None,
 ) -> RunReport:
     """Learn, compile, fly, replay, report: the whole pipeline into ``out``.
 
     The caller has checked that ``out``'s files may be written (:func:`run_files`).
     ``flight`` is the run's flight model (default: constant, the scenario's ``[vehicle]``);
     training and every score use it. The mission is planned, written and flown as
-    sorties (``mission-s01.waypoints``, ...; ``force`` lets them replace earlier files) on
-    the profile's pack, or the SITL quad's default pack when it declares none (said so in
-    the log and the report: :func:`mavferry.pipeline.sorties.run_battery`), and the
-    validated AD includes the swaps (:mod:`mavferry.pipeline.sorties`);
-    ``battery="none"`` flies one mission and ignores energy.
+    sorties (``mission-s01.waypoints``, ..., one file per distinct sortie:
+    :func:`mavferry.pipeline.sorties.write_sortie_files`; ``force`` lets them replace
+    earlier files) on the profile's pack, or the SITL quad's default pack with
+    ``battery="default"`` (said so in the log and the report:
+    :func:`mavferry.pipeline.sorties.run_battery`), and the validated AD includes the
+    swaps (:mod:`mavferry.pipeline.sorties`); without a pack (``battery="none"``, or
+    ``auto`` and none declared) it flies one mission and ignores energy.
 
     A learned route that misses nodes or never settled into a cycle is not flown:
     without ``fallback`` the run stops with a :class:`RouteRefused` (exit 1) after
@@ -214,20 +243,47 @@ def run(
     the comparison of online controllers and add it to the report (``adaptive``,
     ``ad_over_time.png``).
     """
+    opts = opts or RunOptions()
     t0 = time.monotonic()
     flight = flight_or_constant(scenario, flight)
-    kinematics = flight.kinematics
-    prof = flight.profile
     sc = scenario
     # the battery (issue 16): sorties on the scenario's pack or the default one, said so;
     # --battery none: one mission, energy ignored. A node out of the pack's reach: exit 2 now
-    bat, _, energy = prepare_battery(sc, flight, battery, log)
-    warns = tuple(w for w in [cap_warning(sc, bat.profile, kinematics)] if w)  # printed by the CLI
+    bat, _, energy = prepare_battery(sc, flight, opts.battery, log)
+    warns = tuple(w for w in [cap_warning(sc, bat.profile, flight.kinematics)] if w)
+    train, route, label = _learn(sc, out, opts, flight, log, progress)
+    both = _both_models(sc, flight, train, route)
+    # 2. compile
+    laps = opts.laps
+    what = f"a {laps}-lap mission" if bat.source == "none" else f"sorties ({laps} laps)"
+    log(f"[2/4] compiling {route} into {what}")
+    bat_flight = flight.with_profile(bat.profile)
+    cm = compile_mission(sc, route, laps=laps, end=opts.end, flight=bat_flight)
+    job = _Job(sc, out, opts, bat_flight, log, on_visit, t0, energy, warns)
+    if bat.source != "none":
+        rep = _run_sorties(job, train, both, label, cm)
+    else:
+        rep = _run_one(dataclasses.replace(job, flight=flight), train, both, label, cm)
+    return _with_adaptive(rep, opts.adaptive, log)
 
-    # 1. learn on the chosen model's leg durations (multicopter: corner-aware steps), score under it
+
+def _learn(
+    sc: Scenario,
+    out: Path,
+    opts: RunOptions,
+    flight: FlightModel,
+    log: Callable[[str], None],
+    progress: bool,
+) -> tuple[TrainReport, Route, str]:
+    """Step 1: learn on the model's leg durations (multicopter: corner-aware steps), score
+    every planner under it, save the outputs; the route to fly and its label (the
+    fallback's when the learned route is refused and ``fallback`` asks for one)."""
+    algo, seed, kinematics = opts.algo, opts.seed, flight.kinematics
     model_txt = "" if kinematics == "constant" else f", {kinematics} kinematics"
     log(f"[1/4] training {algo} on {sc.name} (seed {seed}{model_txt})")
-    res = run_training(sc, algo, episodes=episodes, seed=seed, progress=progress, flight=flight)
+    res = run_training(
+        sc, algo, episodes=opts.episodes, seed=seed, progress=progress, flight=flight
+    )
     rss = peak_rss_mb()
     route = res.route
     plans = baseline_plans(sc, flight, learned=route, with_greedy=True)
@@ -236,27 +292,15 @@ def run(
     rows += [route_row(sc, k, r, **row_kw) for k, r in plans.items()]
     lb = flight.lower_bound_s(sc)
     train = TrainReport(sc, algo, seed, kinematics, res.extraction, rows, lb, res.train_s, rss, res)
-    constant, multicopter = ConstantFlight(prof, sc.wind), MulticopterFlight(prof, sc.wind)
-    both = [
-        {
-            "name": name,
-            "route": list(r.nodes),
-            "constant_lap_s": constant.lap_s(sc, r),
-            "constant_ad_s": constant.ad(sc, r),
-            "multicopter_lap_s": multicopter.lap_s(sc, r),
-            "multicopter_ad_s": multicopter.ad(sc, r),
-        }
-        for name, r in [(algo, route), *plans.items()]
-        if set(r.nodes) == set(sc.ids)  # a route that misses nodes has no lap to time
-    ]
     warning = train.warning()
     label = planner_label(rows[0])
     if "route_from" in rows[0]:  # the acceptance test kept the reference route (issue 12)
         log(f"note: route from {train.how()}")
+    scenario_arg = opts.scenario_arg or sc.source
     if warning is not None:
         log(warning)
-        if fallback is None:
-            save_outputs(out, train, scenario_arg=scenario_arg or sc.source)
+        if opts.fallback is None:
+            save_outputs(out, train, scenario_arg=scenario_arg)
             raise RouteRefused(
                 f"{warning}; not compiled or flown (training outputs in {out}/). Retrain "
                 "(more --episodes, another --seed) or pass --fallback best-cycle to fly the "
@@ -269,47 +313,77 @@ def run(
         train = dataclasses.replace(train, rows=rows, fallback=fell)
         log(f"        flying the {name} route {route} instead (--fallback best-cycle)")
         label = f"{name} (fallback)"
-    save_outputs(out, train, scenario_arg=scenario_arg or sc.source)  # with the fallback, if any
+    save_outputs(out, train, scenario_arg=scenario_arg)  # with the fallback, if any
+    return train, route, label
 
-    # 2. compile
-    what = f"a {laps}-lap mission" if bat.source == "none" else f"sorties ({laps} laps)"
-    log(f"[2/4] compiling {route} into {what}")
-    bat_flight = flight.with_profile(bat.profile)
-    cm = compile_mission(sc, route, laps=laps, end=end, flight=bat_flight)
-    if bat.source != "none":
-        return _with_adaptive(_run_sorties(
-            sc, out, cm, train, both, rows, lb, t0, laps=laps, connect=connect,
-            speedup=speedup, seed=seed, tolerance=tolerance, flight=bat_flight, algo=label, log=log, on_visit=on_visit, force=force,
-            energy=energy, warnings=warns,
-        ), adaptive, log)  # fmt: skip
+
+def _both_models(
+    sc: Scenario, flight: FlightModel, train: TrainReport, learned: Route
+) -> list[dict[str, Any]]:
+    """Lap and AD of every planner's route under both timing models (the run's vehicle and
+    wind: ``flight``'s)."""
+    prof, wind = flight.profile, flight.wind
+    constant, multicopter = ConstantFlight(prof, wind), MulticopterFlight(prof, wind)
+    routes = [(r["name"], Route(tuple(r["route"]))) for r in train.rows]
+    return [
+        {
+            "name": name,
+            "route": list(r.nodes),
+            "constant_lap_s": constant.lap_s(sc, r),
+            "constant_ad_s": constant.ad(sc, r),
+            "multicopter_lap_s": multicopter.lap_s(sc, r),
+            "multicopter_ad_s": multicopter.ad(sc, r),
+        }
+        for name, r in routes
+        if set(r.nodes) == set(sc.ids)  # a route that misses nodes has no lap to time
+    ]
+
+
+def _run_one(
+    job: _Job, train: TrainReport, both: list[dict[str, Any]], label: str, cm: CompiledMission
+) -> RunReport:
+    """Steps 2–4 of :func:`run` without a pack: one mission, energy ignored."""
+    out, o = job.out, job.opts
     files = [write_mission(cm, out / name, force=True).name for name in MISSION_FILES]
-
-    # 3. fly and validate
-    log(
-        f"[3/4] flying it in {'sitl-stub' if connect is None else connect} and replaying the traffic"
+    job.log(
+        f"[3/4] flying it in {'sitl-stub' if o.connect is None else o.connect} and replaying "
+        "the traffic"
     )
     val = validate_mission(
-        sc, cm.mission, where=str(out / "mission.waypoints"), connect=connect, speedup=speedup,
-        seed=seed, tolerance=tolerance, on_visit=on_visit, flight=flight,
+        job.sc, cm.mission, where=str(out / "mission.waypoints"), connect=o.connect,
+        speedup=o.speedup, seed=o.seed, tolerance=o.tolerance, on_visit=job.on_visit,
+        flight=job.flight,
     )  # fmt: skip
+    title = f"{label} route {cm.route} (average delay {flown_ad(train):.1f} s)"
+    return _finish(job, train, both, cm, files, val, None, title)
 
-    # 4. report
-    log("[4/4] writing the report")
-    plots.route_map(sc, cm.route, out / "route_map.png",
-                    title=f"{sc.name}: {label} route {cm.route} (average delay "
-                          f"{flown_ad(train):.1f} s)")  # fmt: skip
-    plots.ad_bars(rows, lb, out / "ad_vs_baselines.png",
+
+def _finish(
+    job: _Job,
+    train: TrainReport,
+    both: list[dict[str, Any]],
+    cm: CompiledMission,
+    files: list[str],
+    val: ValidationResult,
+    sorties: dict[str, Any] | None,
+    map_title: str,
+) -> RunReport:
+    """Step 4 of :func:`run`: the pictures, ``report.md``/``report.json``, the report."""
+    sc, out = job.sc, job.out
+    job.log("[4/4] writing the report")
+    plots.route_map(sc, cm.route, out / "route_map.png", title=f"{sc.name}: {map_title}")
+    plots.ad_bars(train.rows, train.lower_bound_s, out / "ad_vs_baselines.png",
                   title=f"{sc.name}: average delay by planner")  # fmt: skip
     doc = run_document(
-        sc, train, cm, files, val, both, out, time.monotonic() - t0, None, energy, warns
-    )
+        sc, train, cm, files, val, both, out, time.monotonic() - job.t0, sorties, job.energy,
+        job.warnings,
+    )  # fmt: skip
     md, _ = write_report(out, doc)
-    wall = time.monotonic() - t0
-    return _with_adaptive(
-        RunReport(sc, train, cm, files, val, both, out, md, wall, None, energy, warnings=warns),
-        adaptive,
-        log,
-    )
+    wall = time.monotonic() - job.t0
+    return RunReport(
+        sc, train, cm, files, val, both, out, md, wall, sorties, job.energy,
+        warnings=job.warnings,
+    )  # fmt: skip
 
 
 def _with_adaptive(
@@ -325,50 +399,21 @@ def _with_adaptive(
 
 
 def _run_sorties(
-    sc: Scenario,
-    out: Path,
-    cm: CompiledMission,
-    train: TrainReport,
-    both: list[dict[str, Any]],
-    rows: list[dict[str, Any]],
-    lb: float,
-    t0: float,
-    *,
-    laps: int,
-    connect: str | None,
-    speedup: float,
-    seed: int,
-    tolerance: float,
-    flight: FlightModel,
-    algo: str,
-    log: Callable[[str], None],
-    on_visit: Callable[[str, int, float], None] | None,
-    force: bool,
-    energy: dict[str, Any],
-    warnings: tuple[str, ...] = (),
+    job: _Job, train: TrainReport, both: list[dict[str, Any]], label: str, cm: CompiledMission
 ) -> RunReport:
-    """Steps 2–4 of :func:`run` for a vehicle with a battery: sorties, swaps in the AD."""
+    """Steps 2–4 of :func:`run` for a vehicle with a battery: sorties, swaps in the AD; one
+    file per distinct sortie (``mission-s01.waypoints`` and ``.plan``), flown in order."""
     from mavferry.mission.sorties import plan_sorties
-    from mavferry.pipeline.sorties import validate_sorties
+    from mavferry.pipeline.sorties import validate_sorties, write_sortie_files
 
-    plan = plan_sorties(sc, cm.route, laps=laps, flight=flight)
-    profile = flight.profile
+    out, o, log, flight = job.out, job.opts, job.log, job.flight
+    plan = plan_sorties(job.sc, cm.route, laps=o.laps, flight=flight)
     count = len(plan.sorties)
-    width = max(2, len(str(count)))
-    names = [
-        f"mission-s{s.number:0{width}d}.{ext}"
-        for s in plan.sorties
-        for ext in ("waypoints", "plan")
-    ]
-    for name in names:
-        check_new_file(out / name, force)
-    for s in plan.sorties:
-        for ext in ("waypoints", "plan"):
-            write_mission(s.compiled, out / f"mission-s{s.number:0{width}d}.{ext}", force=True)
+    sf = write_sortie_files(plan, out / "mission.waypoints", (".waypoints", ".plan"), force=o.force)
     maps = [
         write_mission(plan.sorties[0].compiled, out / n, force=True).name for n in MISSION_FILES[2:]
     ]
-    files = [*names, *maps]
+    files = [*(p.name for p in sf.written), *maps]
     base = "" if plan.base is None else f", based at {plan.base}"
     log(
         f"        {count} sorties of {plan.cycle} ({plan.usable_wh:.1f} Wh usable each, "
@@ -376,13 +421,15 @@ def _run_sorties(
         f"ground, {plan.ad_without_swaps_s:.2f} s without"
     )
     log(
-        f"[3/4] flying the sorties in {'sitl-stub' if connect is None else connect} and "
+        f"[3/4] flying the sorties in {'sitl-stub' if o.connect is None else o.connect} and "
         "replaying the traffic across the time on the ground"
     )
     val, flights = validate_sorties(
-        plan, files=[str(out / n) for n in names[::2]], connect=connect, speedup=speedup,
-        seed=seed, tolerance=tolerance, flight=flight, on_visit=on_visit,
+        plan, files=[str(p) for p in sf.flown], connect=o.connect, speedup=o.speedup,
+        seed=o.seed, tolerance=o.tolerance, flight=flight, on_visit=job.on_visit,
     )  # fmt: skip
+    profile = flight.profile
+    assert job.energy is not None
     sorties = {
         "count": count,
         "capacity_wh": profile.capacity_wh,
@@ -391,7 +438,7 @@ def _run_sorties(
         "swap_s": None if plan.charge_w is not None else plan.swap_s,
         "charge_w": plan.charge_w,
         "base": plan.base,
-        "battery_source": energy["battery_source"],
+        "battery_source": job.energy["battery_source"],
         "energy_wh": plan.energy_wh,
         "ad_with_swaps_s": plan.ad_s,
         "ad_without_swaps_s": plan.ad_without_swaps_s,
@@ -400,20 +447,11 @@ def _run_sorties(
         ],
         "flights": [f.to_json() for f in flights],
     }
-    log("[4/4] writing the report")
-    plots.route_map(sc, cm.route, out / "route_map.png",
-                    title=f"{sc.name}: {algo} route {cm.route}, {count} sorties "
-                          f"(average delay {plan.ad_s:.1f} s with the swaps)")  # fmt: skip
-    plots.ad_bars(rows, lb, out / "ad_vs_baselines.png",
-                  title=f"{sc.name}: average delay by planner")  # fmt: skip
-    doc = run_document(
-        sc, train, cm, files, val, both, out, time.monotonic() - t0, sorties, energy, warnings
+    title = (
+        f"{label} route {cm.route}, {count} sorties (average delay {plan.ad_s:.1f} s with "
+        "the swaps)"
     )
-    md, _ = write_report(out, doc)
-    wall = time.monotonic() - t0
-    return RunReport(
-        sc, train, cm, files, val, both, out, md, wall, sorties, energy, warnings=warnings
-    )
+    return _finish(job, train, both, cm, files, val, sorties, title)
 
 
-__all__ = ["MISSION_FILES", "OUT_FILES", "RUN_FILES", "RunReport", "run", "run_files"]
+__all__ = ["MISSION_FILES", "OUT_FILES", "RUN_FILES", "RunOptions", "RunReport", "run", "run_files"]
