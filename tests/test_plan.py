@@ -133,6 +133,32 @@ def test_a_written_plan_is_read_back_from_its_files(quad, two, tmp_path):
         write_plan(tmp_path, two, fl.profile)
 
 
+def test_a_plan_records_its_wind_and_is_flown_in_it(quad, two, tmp_path):
+    """plan.json records the wind it was planned in; load_plan uses it, saying so when the
+    scenario's differs, and an older manifest without one flies the scenario's, said so."""
+    from mavferry.core.wind import make_wind
+
+    fl = scenario_flight(quad, "multicopter")
+    wind = make_wind(1.0, 270.0, source="option", where="--wind")
+    write_plan(tmp_path, two, fl.profile, wind=wind)
+    path = tmp_path / PLAN_MANIFEST
+    doc = json.loads(path.read_text())
+    assert doc["wind"]["speed_m_s"] == 1.0 and doc["wind"]["from_deg"] == 270.0
+    back = load_plan(path, quad)  # the scenario is calm
+    assert back.flight.wind == wind
+    assert len(back.notes) == 1 and "1 m/s from 270°" in back.notes[0] and "calm" in back.notes[0]
+    same = load_plan(path, dataclasses.replace(quad, wind=wind))
+    assert same.notes == () and same.flight.wind == wind
+    del doc["wind"]
+    path.write_text(json.dumps(doc))
+    old = load_plan(path, quad)
+    assert old.flight.wind == quad.wind and "records no wind" in old.notes[0]
+    doc["wind"] = {"speed_m_s": "fast"}
+    path.write_text(json.dumps(doc))
+    with pytest.raises(MavferryError, match=r"plan.json: wind: speed_m_s must be a number"):
+        load_plan(path, quad)
+
+
 def test_bad_manifests_are_refused_in_one_line(quad, tmp_path):
     path = tmp_path / PLAN_MANIFEST
     path.write_text(json.dumps({"pack": {"battery_mah": 5000, "volts": 3}, "vehicles": []}))

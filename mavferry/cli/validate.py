@@ -9,7 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, emit_json, out_console, table
+from mavferry.cli.common import app, emit_json, err_console, out_console, table
 from mavferry.cli.fleet import fleet_size, validate_fleet_cmd
 from mavferry.cli.mission import WpnavRadiusOpt
 from mavferry.cli.options import (
@@ -221,6 +221,8 @@ def validate_plan_cmd(
     from mavferry.pipeline.plan import fly_plan, load_plan
 
     loaded = load_plan(path, scenario, kinematics=kinematics, radius_m=radius_m)
+    for line in loaded.notes:  # the plan's wind, when it is not the scenario's
+        err_console.print(f"note: {line}", markup=False, highlight=False, soft_wrap=True)
     urls = None if connect is None else split_connect(connect, loaded.plan.k)
     with flight_progress(enabled=not as_json) as on_visit:
         res = fly_plan(
@@ -229,9 +231,12 @@ def validate_plan_cmd(
             on_visit=on_visit,
         )  # fmt: skip
     if as_json:
+        doc = res.to_json()
         emit_json(
-            res.to_json() | {"plan": loaded.plan.to_json(), "manifest_ad_s": loaded.manifest_ad_s}
-        )
+            doc
+            | {"plan": loaded.plan.to_json(), "manifest_ad_s": loaded.manifest_ad_s,
+               "wind": loaded.flight.wind.to_json(), "notes": [*loaded.notes, *doc["notes"]]}
+        )  # fmt: skip
         return res.passed
     out_console(as_json).print(
         table(

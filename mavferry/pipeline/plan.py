@@ -30,7 +30,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 
@@ -39,6 +39,7 @@ from mavferry.core.io import check_new_file, dumps_json, read_user_json
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import VehicleProfile
+from mavferry.core.wind import CALM, Wind, WindSource, make_wind
 from mavferry.dtn.fleet import FleetSimResult, replay_fleet
 from mavferry.dtn.plan import Plan, SortieSlot, VehiclePlan, plan_ad
 from mavferry.mission.fence import scenario_fence
@@ -77,10 +78,16 @@ def plan_files(plan: Plan) -> list[str]:
 
 
 def write_plan(
-    out: Path, fleet: BatteryFleet, profile: VehicleProfile, *, force: bool = False
+    out: Path,
+    fleet: BatteryFleet,
+    profile: VehicleProfile,
+    *,
+    wind: Wind = CALM,
+    force: bool = False,
 ) -> Plan:
     """The sortie files and ``plan.json`` into ``out`` (module docstring); the plan returned
-    names its files. Nothing is overwritten without ``force``."""
+    names its files, the manifest records the ``wind`` it was planned in (``load_plan``
+    flies it in that wind). Nothing is overwritten without ``force``."""
     plan = fleet.plan
     fence = scenario_fence(fleet.sortie_plans[0].scenario) if fleet.sortie_plans else ()
     for name in [*plan_files(plan), *([FENCE_FILE] if fence else [])]:
@@ -102,6 +109,7 @@ def write_plan(
         "ad_s": fleet.ad.ad_s,
         "periodic": fleet.ad.periodic,
         "pack": {f: getattr(profile, f) for f in PACK_FIELDS},
+        "wind": wind.to_json(),
         **({"fence": FENCE_FILE} if fence else {}),
     }
     (out / PLAN_MANIFEST).write_text(dumps_json(doc, indent=2) + "\n")
@@ -126,6 +134,9 @@ class LoadedPlan:
     """Per vehicle, its sorties' missions in flying order."""
     manifest_ad_s: float
     flight: FlightModel
+    """The plan's model: its kinematics and pack, in the wind the manifest records."""
+    notes: tuple[str, ...] = ()
+    """What differs from the scenario (the wind), in words."""
 
 
 def load_plan(
@@ -146,8 +157,9 @@ def load_plan(
     except TypeError as exc:
         raise MavferryError(f"{where}: pack: {exc}") from None
     kin = kinematics or _field(doc, "kinematics", str, where)
+    wind, wind_notes = _plan_wind(doc, scenario.wind, where)
     try:
-        flight = flight_model(kin, profile, scenario.wind)
+        flight = flight_model(kin, profile, wind)
     except ValueError as exc:
         raise MavferryError(f"{where}: {exc}") from None
     vehicles, missions = [], []
@@ -186,7 +198,48 @@ def load_plan(
     notes = () if len(periods) == 1 else ("the vehicles' periods differ: not a locked plan",)
     plan = Plan(scenario.name, tuple(vehicles), str(doc.get("strategy", "given")), kin, notes)
     return LoadedPlan(
-        plan, tuple(missions), float(_field(doc, "ad_s", (int, float), where)), flight
+        plan, tuple(missions), float(_field(doc, "ad_s", (int, float), where)), flight,
+        wind_notes,
+    )  # fmt: skip
+
+
+def _plan_wind(
+    doc: dict[str, Any], scenario_wind: Wind, where: str
+) -> tuple[Wind, tuple[str, ...]]:
+    """The wind a manifest was planned in (``wind``), and a note when it is not the
+    scenario's; a manifest without one (written before it was recorded) flies the
+    scenario's, said so."""
+    wd = doc.get("wind")
+    if wd is None:
+        return scenario_wind, (
+            f"{where} records no wind (an older manifest): flown in the scenario's, "
+            f"{scenario_wind.words}",
+        )
+    if not isinstance(wd, dict):
+        raise MavferryError(f"{where}: wind must be an object")
+    speed = _field(wd, "speed_m_s", (int, float), f"{where}: wind")
+    frm = wd.get("from_deg")
+    if frm is not None and (not isinstance(frm, (int, float)) or isinstance(frm, bool)):
+        raise MavferryError(f"{where}: wind.from_deg must be a number or null")
+    gust = wd.get("gust_m_s")
+    if gust is not None and (not isinstance(gust, (int, float)) or isinstance(gust, bool)):
+        raise MavferryError(f"{where}: wind.gust_m_s must be a number or null")
+    source = wd.get("source")
+    wind = make_wind(
+        float(speed), None if frm is None else float(frm),
+        gust_m_s=None if gust is None else float(gust),
+        source=source if source in get_args(WindSource) else "scenario",  # type: ignore[arg-type]
+        where=f"{where}: wind",
+    )  # fmt: skip
+    same = (wind.speed_m_s, wind.from_deg, wind.any_direction, wind.gust_m_s) == (
+        scenario_wind.speed_m_s, scenario_wind.from_deg, scenario_wind.any_direction,
+        scenario_wind.gust_m_s,
+    )  # fmt: skip
+    if same or (wind.calm and scenario_wind.calm and wind.gust_m_s == scenario_wind.gust_m_s):
+        return wind, ()
+    return wind, (
+        f"the plan was made in {wind.words} ({where}), the scenario says "
+        f"{scenario_wind.words}: flown and scored in the plan's",
     )
 
 

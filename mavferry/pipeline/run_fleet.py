@@ -583,7 +583,7 @@ def _fly_battery(
         f"({', '.join(f'vehicle {v.vehicle} from {v.offset_s:.1f} s' for v in plan.vehicles)}) "
         f"and {PLAN_MANIFEST}"
     )
-    named = write_plan(out, fleet, profile, force=force)
+    named = write_plan(out, fleet, profile, wind=model.wind, force=force)
     periods = periods_for(named, laps)
     log(f"[4/5] flying {periods} periods of every vehicle's sorties and replaying the traffic")
     val = fly_plan(
