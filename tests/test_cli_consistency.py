@@ -98,6 +98,7 @@ def test_one_name_one_unit_one_default(capsys):
     # durations carry their unit
     assert with_flag("--duration-s") == {"compile", "fly"}
     assert with_flag("--duration-h") == {"simulate", "bench adaptive", "bench sitl"}
+    assert with_flag("--adaptive-duration-h") == {"run"}  # run's comparison, in hours too
     # --uavs is a number of ferries everywhere; bench fleet's list has its own name
     uavs_types = {
         param(COMMANDS[n], "--uavs").type_descriptor.validation_annotation
@@ -113,7 +114,8 @@ def test_one_name_one_unit_one_default(capsys):
         assert COMMANDS[name].params[0].name == "scenarios", name
         assert COMMANDS[name].params[0].param_type_name == "argument", name
     # the old spellings are hidden, not gone
-    old = {"--timeout", "--hours", "--load", "--model", "--only", "--networks", "--arm-timeout"}
+    old = {"--timeout", "--hours", "--load", "--model", "--only", "--networks", "--arm-timeout",
+           "--adaptive-hours"}  # fmt: skip
     assert not old & set().union(*(flags(c) for c in COMMANDS.values()))
     assert old <= set().union(*(flags(c, hidden=True) for c in COMMANDS.values()))
     # --laps: the same default in run and compile

@@ -106,12 +106,12 @@ def test_plan_defaults():
     ("kw", "says"),
     [
         ({"adaptive": False, "controller": "td0"}, "--controller: only with the comparison"),
-        ({"adaptive": False, "adaptive_hours": 2.0}, "--adaptive-hours: only with"),
-        ({"adaptive_hours": 2.0}, "--adaptive-hours: only when the comparison runs"),
+        ({"adaptive": False, "adaptive_hours": 2.0}, "--adaptive-duration-h: only with"),
+        ({"adaptive_hours": 2.0}, "--adaptive-duration-h: only when the comparison runs"),
         ({"adaptive_episodes": 3}, "--adaptive-episodes: only when the comparison runs"),
         ({"controller": "bogus"}, "--controller 'bogus': choose one of"),
         ({"knowledge": "psychic"}, "--knowledge 'psychic': choose one of"),
-        ({"controller": "td0", "adaptive_hours": 1e9}, "--adaptive-hours 1e+09"),
+        ({"controller": "td0", "adaptive_hours": 1e9}, "--adaptive-duration-h 1e+09"),
     ],
 )
 def test_plan_refuses(kw, says):
@@ -135,7 +135,10 @@ def test_plan_refuses_a_fleet(tmp_path, missions_dir):
     ("argv", "says"),
     [
         (["network1-onoff", "--no-adaptive", "--knowledge", "full"], "--knowledge: only with"),
-        (["network1", "--adaptive-hours", "2"], "--adaptive-hours: only when the comparison"),
+        (
+            ["network1", "--adaptive-duration-h", "2"],
+            "--adaptive-duration-h: only when the comparison",
+        ),
         (["network1", "--adaptive-episodes", "0"], "Invalid value for '--adaptive-episodes'"),
     ],
 )
@@ -144,6 +147,16 @@ def test_bad_combinations_are_one_line_exit_2(argv, says, tmp_path, capsys):
     code, out, err = cli(["run", *argv, "--out", str(tmp_path / "r")], capsys)
     assert code == 2 and out == "" and says in err and err.count("\n") == 1, err
     assert not (tmp_path / "r").exists()
+
+
+def test_the_old_adaptive_hours_spelling_still_works_with_a_note(tmp_path, capsys):
+    code, out, err = cli(["run", "network1", "--adaptive-hours", "2", "--out", str(tmp_path)],
+                         capsys)  # fmt: skip
+    assert code == 2 and out == ""
+    assert err.splitlines()[0] == (
+        "note: --adaptive-hours is now --adaptive-duration-h (the old spelling still works)"
+    )
+    assert "--adaptive-duration-h: only when the comparison" in err.splitlines()[1]
 
 
 # ---- the whole run ------------------------------------------------------------------------
@@ -158,7 +171,7 @@ def test_run_compares_the_online_controllers(tmp_path, capsys):
     out = tmp_path / "run"
     code, stdout, err = cli(
         ["run", "network1-onoff", "--episodes", "5", "--laps", "3", "--out", str(out),
-         "--controller", "td0", "--knowledge", "beacons", "--adaptive-hours", "0.5",
+         "--controller", "td0", "--knowledge", "beacons", "--adaptive-duration-h", "0.5",
          "--adaptive-episodes", "2", "--json"], capsys,
     )  # fmt: skip
     assert code == 0, err

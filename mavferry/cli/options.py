@@ -14,11 +14,12 @@
   (15 s in ``validate``, ``fly``, ``upload``, ``download``, ``clear``) or a training run
   (``bench learners``/``sb3``).
 - Durations carry their unit: ``--duration-s`` (``compile``, ``fly``), ``--duration-h``
-  (``simulate``, ``bench adaptive``, ``bench sitl``).
+  (``simulate``, ``bench adaptive``, ``bench sitl``; ``run``'s comparison of online
+  controllers: ``--adaptive-duration-h``).
 - ``--uavs K`` is a number of ferries; ``bench fleet --fleet-sizes 1,2,3`` is a list.
 - ``--from DIR`` is a ``train --out`` folder (``compile``, ``train``, ``simulate``, ``fly``).
 - ``bench`` commands take their scenarios as positional arguments (``SCENARIOS...``).
-- Old spellings (``--timeout``, ``--hours``, ``--load``, ``--model``, ``--only``,
+- Old spellings (``--timeout``, ``--hours``, ``--adaptive-hours``, ``--load``, ``--model``, ``--only``,
   ``--networks``, ``bench fleet --uavs``) still work, hidden from ``--help``, with a note
   (:func:`deprecated`, :func:`either`).
 """

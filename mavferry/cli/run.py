@@ -22,6 +22,8 @@ from mavferry.cli.options import (
     JsonOpt,
     VehicleOpt,
     WindOpt,
+    deprecated,
+    either,
     flight_of,
     scenario_of,
 )
@@ -147,14 +149,17 @@ def run_cmd(
             show_default=False,
         ),
     ] = None,
-    adaptive_hours: Annotated[
+    adaptive_duration_h: Annotated[
         float | None,
         typer.Option(
-            "--adaptive-hours",
+            "--adaptive-duration-h",
             help="Simulated hours of each flight of the comparison (default 10).",
             min=0.01,
             show_default=False,
         ),
+    ] = None,
+    old_adaptive_hours: Annotated[
+        float | None, deprecated("--adaptive-hours", "--adaptive-duration-h", min=0.01)
     ] = None,
     adaptive_episodes: Annotated[
         int | None,
@@ -181,7 +186,9 @@ def run_cmd(
     compare = adaptive_report.plan(
         sc, controller=None if controller is None else str(controller.value),
         knowledge=None if knowledge is None else knowledge.value, adaptive=adaptive,
-        hours=adaptive_hours, episodes=adaptive_episodes, seed=seed,
+        hours=either(adaptive_duration_h, old_adaptive_hours, "--adaptive-duration-h",
+                     "--adaptive-hours", None),
+        episodes=adaptive_episodes, seed=seed,
         uavs=None if uavs is None else (k or 1),
     )  # fmt: skip
     kin: Kinematics = auto_kinematics(kinematics) or "constant"

@@ -100,13 +100,13 @@ def plan(
             f"--knowledge {knowledge!r}: choose one of {', '.join(KNOWLEDGE_MODES)}"
         )
     if hours is not None and not (hours > 0 and math.isfinite(hours)):
-        raise MavferryError(f"--adaptive-hours {hours}: must be a finite number > 0")
+        raise MavferryError(f"--adaptive-duration-h {hours}: must be a finite number > 0")
     if episodes is not None and episodes < 1:
         raise MavferryError(f"--adaptive-episodes {episodes}: must be >= 1")
     given = [
         flag
         for flag, value in (("--controller", controller), ("--knowledge", knowledge),
-                            ("--adaptive-hours", hours), ("--adaptive-episodes", episodes))
+                            ("--adaptive-duration-h", hours), ("--adaptive-episodes", episodes))
         if value is not None
     ]  # fmt: skip
     tr = scenario.traffic
@@ -143,7 +143,7 @@ def plan(
         check_volume(scenario, 3600.0 * grid_hours(scenario, h), DRAIN_S)
     except MavferryError as exc:
         raise MavferryError(
-            f"{str(exc).replace('--duration-h', '--adaptive-hours')} or --no-adaptive"
+            f"{str(exc).replace('--duration-h', '--adaptive-duration-h')} or --no-adaptive"
         ) from None
     return AdaptiveRequest(
         controller=controller,
