@@ -7,26 +7,25 @@ without it a scenario's ``[fleet] uavs`` sets K (default 1: the single-ferry out
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from mavferry.cli.common import check_new_file, emit_json, err_console, out_console, table
-from mavferry.core.errors import MavferryError
-from mavferry.core.io import dumps_json
+from mavferry.cli.common import console, emit_json, err_console, out_console, table
 from mavferry.core.scenario import Scenario
-from mavferry.dtn.fleet import fleet_ad, fleet_lower_bound_s
+from mavferry.dtn.fleet import fleet_lower_bound_s
 from mavferry.dtn.metrics import analytic_ad
-from mavferry.mission.formats import format_for
 from mavferry.planners.baselines import best_cycle
 from mavferry.planners.compare import sim_laps_note
 from mavferry.planners.fleet import (
     FLEET_STRATEGIES,
-    best_or_given_plan,
     compare_fleet,
     fleet_count,
     fleet_row,
     plan_from_text,
 )
-from mavferry.timing.flight import FlightModel, flight_or_constant
+from mavferry.timing.flight import FlightModel
+
+if TYPE_CHECKING:
+    from mavferry.pipeline.compile import FleetCompileResult
 
 
 def fleet_size(scenario: Scenario, uavs: int | None) -> int | None:
@@ -122,113 +121,26 @@ def print_fleet(
     )
 
 
-def compile_fleet_cmd(
-    scenario: Scenario,
-    k: int,
-    out: Path,
-    route_text: str | None,
-    *,
-    fmt: str | None,
-    laps: int | None,
-    duration_s: float | None,
-    end: str,
-    separation_m: float,
-    force: bool,
-    as_json: bool,
-    acceptance_radius_m: float,
-    flight: FlightModel | None = None,
-) -> None:
-    """``compile --uavs K -o NAME.<ext>``: NAME-1.<ext> … NAME-K.<ext> and NAME.fleet.json
-    beside them."""
-    from mavferry.mission.fleet import compile_fleet
-    from mavferry.mission.formats import write_mission
-    from mavferry.pipeline.fleet import manifest_path
-
-    if end not in ("rtl", "land"):
-        raise MavferryError(f"--end {end!r} must be rtl or land")
-    kind = format_for(out, fmt)
-    stem = out.name[: -len(out.suffix)] if out.suffix else out.name
-    names = [f"{stem}-{f + 1}{out.suffix or '.' + kind}" for f in range(k)]
-    manifest_file = manifest_path(out)
-    for name in names:
-        check_new_file(out.parent / name, force)
-    check_new_file(manifest_file, force)
-    kinematics = flight_or_constant(scenario, flight).kinematics
-    plan = best_or_given_plan(scenario, k, route_text, flight=flight)
-    vehicles = compile_fleet(
-        scenario, plan, laps=laps, duration_s=duration_s, separation_m=separation_m,
-        end="rtl" if end == "rtl" else "land", acceptance_radius_m=acceptance_radius_m,
-        flight=flight,
-    )  # fmt: skip
-    for v, name in zip(vehicles, names, strict=True):
-        write_mission(v.compiled, out.parent / name, kind, force=True)
-    ref = fleet_ad(scenario, plan, flight=flight)
-    vehicles_doc: list[dict[str, Any]] = [
-        {
-            "vehicle": v.vehicle,
-            "sysid": v.sysid,
-            "mission": name,
-            "altitude_m": v.altitude_m,
-            "speed_m_s": v.speed_m_s,
-            "start_s": v.start_s,
-            "route": list(v.compiled.route.nodes),
-            "laps": v.compiled.laps,
-            "lap_time_s": v.compiled.lap_time_s,
-            "total_time_s": v.compiled.total_time_s,
-        }
-        for v, name in zip(vehicles, names, strict=True)
-    ]
-    manifest = {
-        "scenario": scenario.name,
-        **plan.to_json(),
-        "ad_s": ref.ad_s,
-        "kinematics": kinematics,
-        "separation_m": separation_m,
-        "vehicles": vehicles_doc,
-    }
-    manifest_file.write_text(dumps_json(manifest, indent=2) + "\n")
-    if kinematics == "constant" and len(set(plan.routes)) > 1:
-        err_console.print(
-            "note: a hand-over plan under constant timing: its node-to-node laps ignore the "
-            "waypoint radius, so in flight each route's lap is off by its own amount and the "
-            "phase at the exchange nodes drifts (docs/fleet.md); --kinematics multicopter "
-            "plans on the law the vehicle flies",
-            markup=False, highlight=False, soft_wrap=True,
-        )  # fmt: skip
+def print_fleet_compiled(res: FleetCompileResult, *, as_json: bool) -> None:
+    """``compile --uavs K``'s table: every vehicle's mission, altitude, speed and start (or
+    the JSON)."""
     if as_json:
-        emit_json({"output": str(manifest_file), **manifest})
+        emit_json(res.to_json())
         return
-    out_console(as_json).print(
+    console.print(
         table(
-            f"{scenario.name}: {k} missions, {manifest_file} ({plan.strategy}, fleet AD "
-            f"{ref.ad_s:.2f} s under {kinematics} timing)",
+            f"{res.scenario.name}: {res.plan.k} missions, {res.manifest} ({res.plan.strategy}, "
+            f"fleet AD {res.ad_s:.2f} s under {res.kinematics} timing)",
+            ["vehicle", "sysid", "mission", "route flown", "altitude m", "speed m/s", "start s",
+             "laps", "lap s"],
             [
-                "vehicle",
-                "sysid",
-                "mission",
-                "route flown",
-                "altitude m",
-                "speed m/s",
-                "start s",
-                "laps",
-                "lap s",
-            ],
-            [
-                [
-                    v["vehicle"],
-                    v["sysid"],
-                    v["mission"],
-                    ",".join(v["route"]),
-                    v["altitude_m"],
-                    f"{v['speed_m_s']:.3f}",
-                    f"{v['start_s']:.1f}",
-                    v["laps"],
-                    f"{v['lap_time_s']:.1f}",
-                ]
-                for v in vehicles_doc
+                [v.vehicle, v.sysid, name, ",".join(v.compiled.route.nodes), v.altitude_m,
+                 f"{v.speed_m_s:.3f}", f"{v.start_s:.1f}", v.compiled.laps,
+                 f"{v.compiled.lap_time_s:.1f}"]
+                for v, name in zip(res.vehicles, res.missions, strict=True)
             ],
         )
-    )
+    )  # fmt: skip
 
 
 def validate_fleet_cmd(

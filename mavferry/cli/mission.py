@@ -8,7 +8,7 @@ from typing import Annotated, Any
 import typer
 
 from mavferry.cli.common import app, console, emit_json, err_console, table
-from mavferry.cli.fleet import compile_fleet_cmd, fleet_size
+from mavferry.cli.fleet import fleet_size, print_fleet_compiled
 from mavferry.cli.options import (
     DEFAULT_KINEMATICS,
     EndChoice,
@@ -37,6 +37,7 @@ from mavferry.pipeline.compile import (
     CompileOptions,
     CompileResult,
     SortiesResult,
+    compile_fleet_files,
     compile_one,
     compile_sorties,
 )
@@ -155,23 +156,21 @@ def compile_cmd(
         raise MavferryError("give either --sorties or --uavs, not both")
     sc = scenario_of(scenario, vehicle, wind)
     flight = flight_of(sc, kinematics_of(kinematics), wpnav_radius_m)
-    if from_dir is not None and uavs is not None:
-        raise MavferryError("--uavs takes --route (or none), not --from TRAIN_DIR")
-    if from_dir is None and (k := fleet_size(sc, uavs)) is not None:
-        return compile_fleet_cmd(
-            sc, k, output, route, fmt=fmt.value if fmt else None, laps=laps,
-            duration_s=duration_s, end=end.value, separation_m=separation_m, force=force,
-            as_json=as_json, acceptance_radius_m=acceptance_radius_m, flight=flight,
-        )  # fmt: skip
-    if (route is None) == (from_dir is None):
-        raise MavferryError("give exactly one of --route A,B,... or --from TRAIN_DIR")
-    if laps is not None and duration_s is not None:
-        raise MavferryError("give either --laps or --duration-s, not both")
     opts = CompileOptions(
         output, format_for(output, fmt.value if fmt else None), laps=laps, duration_s=duration_s,
         end="land" if end is EndChoice.land else "rtl", acceptance_radius_m=acceptance_radius_m,
         fence=fence, force=force,
     )  # fmt: skip
+    if from_dir is not None and uavs is not None:
+        raise MavferryError("--uavs takes --route (or none), not --from TRAIN_DIR")
+    if from_dir is None and (k := fleet_size(sc, uavs)) is not None:
+        res = compile_fleet_files(sc, k, route, flight, opts, note, separation_m=separation_m)
+        print_fleet_compiled(res, as_json=as_json)
+        return
+    if (route is None) == (from_dir is None):
+        raise MavferryError("give exactly one of --route A,B,... or --from TRAIN_DIR")
+    if laps is not None and duration_s is not None:
+        raise MavferryError("give either --laps or --duration-s, not both")
     r = Route.parse(route) if route is not None else route_from_dir(from_dir)  # type: ignore[arg-type]
     if sorties:
         print_sorties(compile_sorties(sc, r, flight, opts, note), as_json=as_json)

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from mavferry.core.errors import MavferryError
-from mavferry.core.io import check_new_file
+from mavferry.core.io import check_new_file, dumps_json
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.mission.compiler import (
@@ -24,6 +24,7 @@ from mavferry.mission.compiler import (
     compile_mission,
 )
 from mavferry.mission.fence import scenario_fence
+from mavferry.mission.fleet import DEFAULT_SEPARATION_M, FleetVehicle, compile_fleet
 from mavferry.mission.formats import write_fence, write_mission
 from mavferry.mission.sorties import (
     EnergyError,
@@ -34,6 +35,7 @@ from mavferry.mission.sorties import (
 )
 from mavferry.pipeline.report import cap_note, cap_warning
 from mavferry.pipeline.sorties import SortieFiles, run_battery, write_sortie_files
+from mavferry.planners.fleet import FleetPlan
 from mavferry.timing.flight import FlightModel
 from mavferry.timing.wind import check_legs, wind_note
 
@@ -228,10 +230,105 @@ def compile_sorties(
     return SortiesResult(sc, plan, files, opts.kind, laps, flight)
 
 
+@dataclass(frozen=True)
+class FleetCompileResult:
+    """``compile --uavs K``: one mission per vehicle and the manifest beside them."""
+
+    scenario: Scenario
+    manifest: Path
+    plan: FleetPlan
+    vehicles: tuple[FleetVehicle, ...]
+    missions: tuple[str, ...]
+    """Each vehicle's mission file name (beside the manifest)."""
+    ad_s: float
+    """The fleet referee's AD of the plan."""
+    kinematics: str
+    separation_m: float
+
+    def manifest_json(self) -> dict[str, Any]:
+        """The manifest (:func:`mavferry.pipeline.fleet.load_fleet` reads it back)."""
+        return {
+            "scenario": self.scenario.name,
+            **self.plan.to_json(),
+            "ad_s": self.ad_s,
+            "kinematics": self.kinematics,
+            "separation_m": self.separation_m,
+            "vehicles": [
+                {
+                    "vehicle": v.vehicle,
+                    "sysid": v.sysid,
+                    "mission": name,
+                    "altitude_m": v.altitude_m,
+                    "speed_m_s": v.speed_m_s,
+                    "start_s": v.start_s,
+                    "route": list(v.compiled.route.nodes),
+                    "laps": v.compiled.laps,
+                    "lap_time_s": v.compiled.lap_time_s,
+                    "total_time_s": v.compiled.total_time_s,
+                }
+                for v, name in zip(self.vehicles, self.missions, strict=True)
+            ],
+        }
+
+    def to_json(self) -> dict[str, Any]:
+        """``compile --uavs K --json``: the manifest's path and the manifest."""
+        return {"output": str(self.manifest), **self.manifest_json()}
+
+
+def compile_fleet_files(
+    sc: Scenario,
+    k: int,
+    route_text: str | None,
+    flight: FlightModel,
+    opts: CompileOptions,
+    note: Note,
+    *,
+    separation_m: float = DEFAULT_SEPARATION_M,
+) -> FleetCompileResult:
+    """``compile --uavs K -o NAME.<ext>``: NAME-1.<ext> … NAME-K.<ext> and the manifest
+    NAME.fleet.json beside them (:func:`mavferry.pipeline.fleet.manifest_path`); the plan
+    is ``route_text``'s (one route shared at even offsets, or K routes separated by ';') or,
+    without it, the fleet strategy with the lowest AD. Nothing is overwritten without
+    ``force``."""
+    from mavferry.dtn.fleet import fleet_ad
+    from mavferry.pipeline.fleet import manifest_path
+    from mavferry.planners.fleet import best_or_given_plan
+
+    out = opts.output
+    stem = out.name[: -len(out.suffix)] if out.suffix else out.name
+    names = tuple(f"{stem}-{f + 1}{out.suffix or '.' + opts.kind}" for f in range(k))
+    manifest = manifest_path(out)
+    for name in names:
+        check_new_file(out.parent / name, opts.force)
+    check_new_file(manifest, opts.force)
+    plan = best_or_given_plan(sc, k, route_text, flight=flight)
+    vehicles = compile_fleet(
+        sc, plan, laps=opts.laps, duration_s=opts.duration_s, separation_m=separation_m,
+        end=opts.end, acceptance_radius_m=opts.acceptance_radius_m, flight=flight,
+    )  # fmt: skip
+    for v, name in zip(vehicles, names, strict=True):
+        write_mission(v.compiled, out.parent / name, opts.kind, force=True)
+    res = FleetCompileResult(
+        sc, manifest, plan, vehicles, names, fleet_ad(sc, plan, flight=flight).ad_s,
+        flight.kinematics, separation_m,
+    )  # fmt: skip
+    manifest.write_text(dumps_json(res.manifest_json(), indent=2) + "\n")
+    if flight.kinematics == "constant" and len(set(plan.routes)) > 1:
+        note(
+            "note: a hand-over plan under constant timing: its node-to-node laps ignore the "
+            "waypoint radius, so in flight each route's lap is off by its own amount and the "
+            "phase at the exchange nodes drifts (docs/fleet.md); --kinematics multicopter "
+            "plans on the law the vehicle flies"
+        )
+    return res
+
+
 __all__ = [
     "CompileOptions",
     "CompileResult",
+    "FleetCompileResult",
     "SortiesResult",
+    "compile_fleet_files",
     "compile_one",
     "compile_sorties",
     "energy_left_pct",
