@@ -211,3 +211,23 @@ def test_fractional_hover_is_planned_as_the_vehicle_flies_it(network1):
     assert res.passed, res.gap
     d_ab = sc.distance_m[0, 1] / 20.0
     assert res.legs[0].planned_s == pytest.approx(d_ab + 2.0, rel=1e-6)
+
+
+def test_the_library_refuses_what_the_pack_cannot_fly_before_connecting(network1):
+    """validate_mission itself (not only the CLI) refuses a mission the declared pack cannot
+    fly with its reserve, before it connects to anything; ``check_pack=False`` (``run
+    --battery none``) lets it through to the connection."""
+    import dataclasses
+
+    from mavferry.core.errors import MavferryError
+    from mavferry.core.vehicle import VehicleProfile
+    from mavferry.mission.sorties import EnergyError
+
+    sc = dataclasses.replace(network1, vehicle=VehicleProfile(battery_mah=5000))
+    cm = compile_mission(network1, Route.parse("A,B,C,D,C,B"), laps=3)
+    with pytest.raises(EnergyError, match=r"m.waypoints: the mission needs .* before take-off"):
+        validate_mission(sc, cm.mission, where="m.waypoints", connect="udpout:127.0.0.1:9")
+    with pytest.raises(MavferryError) as exc:
+        validate_mission(sc, cm.mission, connect="udpout:127.0.0.1:9", connect_timeout_s=0.3,
+                         check_pack=False)  # fmt: skip
+    assert not isinstance(exc.value, EnergyError)

@@ -36,7 +36,6 @@ from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics
 from mavferry.mission.checks import check_flyable
 from mavferry.mission.formats import read_mission
-from mavferry.mission.sorties import check_energy, items_energy_wh
 from mavferry.pipeline.fleet import manifest_uavs
 from mavferry.pipeline.sorties import SortieFlight, fly_sorties, specs_of_files
 from mavferry.pipeline.validate import NODE_RADIUS_M, ValidationResult, validate_mission
@@ -157,14 +156,9 @@ def run_validation(
     """Load both files, fly with a progress bar on stderr, return the result."""
     sc = scenario_of(scenario_arg, vehicle_path, wind, connect=connect)
     flight = flight_of(sc, kinematics or "constant", wpnav_radius_m)
-    profile = flight.profile
     mission = read_mission(mission_path)
     expect = Route.parse(expect_route) if expect_route is not None else None
     check_flyable(mission, where=str(mission_path), laps=laps)  # before anything interprets it
-    if laps is None:  # a pack that cannot fly the whole mission: refused, nothing uploaded
-        hint = "refused before take-off (compile --sorties splits it)"
-        check_energy(items_energy_wh(mission, sc, profile), profile, where=str(mission_path),
-                     hint=hint)  # fmt: skip
     with flight_progress(enabled=progress) as on_visit:
         return validate_mission(
             sc, mission, where=str(mission_path), connect=connect, speedup=speedup, laps=laps,

@@ -352,7 +352,7 @@ def _run_one(
     val = validate_mission(
         job.sc, cm.mission, where=str(out / "mission.waypoints"), connect=o.connect,
         speedup=o.speedup, seed=o.seed, tolerance=o.tolerance, on_visit=job.on_visit,
-        flight=job.flight,
+        flight=job.flight, check_pack=False,
     )  # fmt: skip
     title = f"{label} route {cm.route} (average delay {flown_ad(train):.1f} s)"
     return _finish(job, train, both, cm, files, val, None, title)

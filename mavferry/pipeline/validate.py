@@ -59,6 +59,7 @@ from mavferry.mission.checks import (
 )
 from mavferry.mission.fence import scenario_fence
 from mavferry.mission.items import Mission, MissionItem, mavlink
+from mavferry.mission.sorties import check_energy, items_energy_wh
 from mavferry.mission.visits import PlannedVisit, as_timeline, label_nodes, planned_visits_for
 from mavferry.timing.flight import FlightModel, flight_model, flight_or_constant
 from mavferry.timing.wind import check_legs
@@ -445,12 +446,16 @@ def validate_mission(
     auto_kinematics: bool = False,
     vehicle_params: bool = True,
     expect_route: Route | None = None,
+    check_pack: bool = True,
 ) -> ValidationResult:
     """Fly ``mission`` and compare the flown AD with the planned one (module docstring).
 
     Before anything flies, the mission's lap must visit every node (and be ``expect_route``
     up to rotation, when given) and the flight must be one validate finishes
-    (:mod:`mavferry.mission.checks`).
+    (:mod:`mavferry.mission.checks`); with ``check_pack`` and the whole mission flown
+    (``laps`` None), a mission the profile's declared pack cannot fly with its reserve is
+    refused (EnergyError, exit 2: ``compile --sorties`` splits it). ``run --battery none``
+    passes ``check_pack=False``: energy ignored, as asked.
 
     ``flight`` is the flight model of the plan (default: constant, the scenario's
     ``[vehicle]``); with ``connect`` and ``vehicle_params`` the vehicle's own parameters
@@ -464,6 +469,9 @@ def validate_mission(
     check_legs(scenario, base, model.wind)  # a wind the vehicle cannot fly: refused first
     labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
     check_flyable(labelled, where=where, laps=laps)
+    if check_pack and laps is None:  # a pack that cannot fly the whole mission: nothing sent
+        check_energy(items_energy_wh(labelled, scenario, base), base, where=where,
+                     hint="refused before take-off (compile --sorties splits it)")  # fmt: skip
     check_airspace(labelled, scenario, where=where)  # issue 24: one line per crossing
     # the lap, its route and the flight's size are checked before anything is sent to a vehicle
     _plan(labelled, scenario, where=where, radius_m=radius_m, flight=model, laps=laps,
