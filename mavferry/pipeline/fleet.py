@@ -303,6 +303,36 @@ class FleetValidation:
         }
 
 
+class FleetTimeline:
+    """Visits of K vehicles on one clock, gathered for the fleet replay
+    (:func:`mavferry.dtn.fleet.replay_fleet`): vehicle index, node index, time. The planned
+    and the flown timelines of ``validate --uavs`` and ``validate --plan`` are two of these."""
+
+    def __init__(self) -> None:
+        self.vehicle: list[int] = []
+        self.node: list[int] = []
+        self.time_s: list[float] = []
+
+    def add(self, vehicle: int, node: int, time_s: float) -> None:
+        """One visit of vehicle ``vehicle`` (0-based) at node index ``node``."""
+        self.vehicle.append(vehicle)
+        self.node.append(node)
+        self.time_s.append(time_s)
+
+    def replay(
+        self, scenario: Scenario, k: int, *, start_s: float, end_s: float, seed: int
+    ) -> FleetSimResult:
+        """The seeded messages of ``[start_s, end_s)`` replayed with hand-overs; an empty
+        timeline (nothing flown) delivers nothing (NaN ADs)."""
+        if not self.time_s:
+            return FleetSimResult(math.nan, math.nan, 0, 0, (math.nan,) * k, (0,) * k)
+        return replay_fleet(
+            np.array(self.vehicle, dtype=np.intp), np.array(self.node, dtype=np.intp),
+            np.array(self.time_s), scenario.rate_matrix, start_s=start_s, end_s=end_s,
+            rng=np.random.default_rng(seed), k=k,
+        )  # fmt: skip
+
+
 def _lap_s(times: list[float], lap_visits: int) -> float:
     if len(times) <= lap_visits:
         return math.nan
@@ -588,12 +618,7 @@ def _compare(
 ) -> FleetValidation:
     """Both fleet timelines, the replay and the per-vehicle figures."""
     k = len(flights)
-    plan_f: list[int] = []
-    plan_n: list[int] = []
-    plan_t: list[float] = []
-    fly_f: list[int] = []
-    fly_n: list[int] = []
-    fly_t: list[float] = []
+    planned_tl, flown_tl = FleetTimeline(), FleetTimeline()
     laps_s: list[float] = []
     bounds: list[tuple[float, float]] = []
     rows: list[dict[str, Any]] = []
@@ -607,9 +632,7 @@ def _compare(
         laps_s.append(_lap_s(p_times, len(route)))
         bounds.append((p_times[0], p_times[-1]))
         for v, t in zip(planned, p_times, strict=True):
-            plan_f.append(f)
-            plan_n.append(scenario.index(v.node_id))
-            plan_t.append(t)
+            planned_tl.add(f, scenario.index(v.node_id), t)
         node_of = {v.seq: scenario.index(v.node_id) for v in planned}
         if not fl.error and len(fl.reached) < len(planned):
             fl.error = f"reached {len(fl.reached)} of {len(planned)} cycle waypoints"
@@ -617,9 +640,7 @@ def _compare(
         if fl.reached:
             shift = p_times[0] - fl.reached[0][1]
             for seq, t in fl.reached:
-                fly_f.append(f)
-                fly_n.append(node_of[seq])
-                fly_t.append(t + shift)
+                flown_tl.add(f, node_of[seq], t + shift)
                 f_times.append(t + shift)
         rows.append(
             {
@@ -644,18 +665,8 @@ def _compare(
             f"two longest laps are {2 * max(laps_s):.0f} s)"
         )
 
-    def rep(f: list[int], n: list[int], t: list[float]) -> FleetSimResult:
-        return replay_fleet(
-            np.array(f, dtype=np.intp), np.array(n, dtype=np.intp), np.array(t),
-            scenario.rate_matrix, start_s=start, end_s=end, rng=np.random.default_rng(seed), k=k,
-        )  # fmt: skip
-
-    planned_res = rep(plan_f, plan_n, plan_t)
-    flown_res = (
-        rep(fly_f, fly_n, fly_t)
-        if fly_t
-        else FleetSimResult(math.nan, math.nan, 0, 0, (math.nan,) * k, (0,) * k)
-    )
+    planned_res = planned_tl.replay(scenario, k, start_s=start, end_s=end, seed=seed)
+    flown_res = flown_tl.replay(scenario, k, start_s=start, end_s=end, seed=seed)
     vehicles = tuple(
         VehicleResult(
             **row,
@@ -687,6 +698,7 @@ def _compare(
 __all__ = [
     "MANIFEST_SUFFIX",
     "FleetMissionSpec",
+    "FleetTimeline",
     "FleetValidation",
     "VehicleResult",
     "load_fleet",

@@ -32,20 +32,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, get_args
 
-import numpy as np
-
 from mavferry.core.errors import MavferryError
 from mavferry.core.io import check_new_file, dumps_json, read_user_json
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import VehicleProfile
 from mavferry.core.wind import CALM, Wind, WindSource, make_wind
-from mavferry.dtn.fleet import FleetSimResult, replay_fleet
+from mavferry.dtn.fleet import FleetSimResult
 from mavferry.dtn.plan import Plan, SortieSlot, VehiclePlan, plan_ad
 from mavferry.mission.fence import scenario_fence
 from mavferry.mission.formats import read_mission, write_fence, write_mission
 from mavferry.mission.items import Mission
 from mavferry.mission.plan import BatteryFleet
+from mavferry.pipeline.fleet import FleetTimeline
 from mavferry.pipeline.sorties import (
     SortieFlight,
     SortieSpec,
@@ -381,12 +380,7 @@ def fly_plan(
     if connect is not None and len(connect) != plan.k:
         raise MavferryError(f"--connect names {len(connect)} autopilots for {plan.k} vehicles")
     p = plan.period_s
-    plan_f: list[int] = []
-    plan_n: list[int] = []
-    plan_t: list[float] = []
-    fly_f: list[int] = []
-    fly_n: list[int] = []
-    fly_t: list[float] = []
+    planned_tl, flown_tl = FleetTimeline(), FleetTimeline()
     bounds = []
     todo = []
     for f, (v, ms) in enumerate(zip(plan.vehicles, missions, strict=True)):
@@ -403,9 +397,7 @@ def fly_plan(
         ]  # fmt: skip
         planned, _ = planned_timeline(sc_v, specs)
         for vis in planned:
-            plan_f.append(f)
-            plan_n.append(vis.node)
-            plan_t.append(v.offset_s + vis.time_s)
+            planned_tl.add(f, vis.node, v.offset_s + vis.time_s)
         bounds.append((v.offset_s + planned[0].time_s, v.offset_s + planned[-1].time_s))
         todo.append((v, sc_v, specs))
     start = max(b[0] for b in bounds)
@@ -432,16 +424,7 @@ def fly_plan(
         log(f"        vehicle {v.vehicle}: {val.verdict} alone, {time.monotonic() - t_v:.1f} s")
         for fl in flights:
             for vis in fl.flown:
-                fly_f.append(f)
-                fly_n.append(vis.node)
-                fly_t.append(v.offset_s + vis.time_s)
-
-    def rep(fs: list[int], ns: list[int], ts: list[float]) -> FleetSimResult:
-        return replay_fleet(
-            np.array(fs, dtype=np.intp), np.array(ns, dtype=np.intp), np.array(ts),
-            scenario.rate_matrix, start_s=start, end_s=end, rng=np.random.default_rng(seed),
-            k=plan.k,
-        )  # fmt: skip
+                flown_tl.add(f, vis.node, v.offset_s + vis.time_s)
 
     notes = [
         f"{plan.k} vehicles, each flown on its own autopilot one after the other; their "
@@ -449,8 +432,9 @@ def fly_plan(
         "joined timeline; the time on the ground is the plan's"
     ]
     return PlanFlight(
-        plan, plan_ad(scenario, plan).ad_s, rep(plan_f, plan_n, plan_t),
-        rep(fly_f, fly_n, fly_t), (start, end), periods, tolerance, tuple(results),
+        plan, plan_ad(scenario, plan).ad_s,
+        planned_tl.replay(scenario, plan.k, start_s=start, end_s=end, seed=seed),
+        flown_tl.replay(scenario, plan.k, start_s=start, end_s=end, seed=seed), (start, end), periods, tolerance, tuple(results),
         time.monotonic() - t_wall, tuple(notes),
     )  # fmt: skip
 
