@@ -41,14 +41,13 @@ def energy_fields(scenario: Scenario, route: Route, flight: FlightModel) -> dict
     the sorties and swaps (mavferry.mission.sorties)."""
     from mavferry.mission.sorties import EnergyError, laps_per_battery, long_run_plan
 
-    p = flight.profile
     ce = flight.cycle_energy(scenario, route)
     energy: dict[str, Any] = {
         "lap_wh": ce.lap_wh,
         "mean_power_w": ce.mean_power_w,
         "capacity_wh": ce.capacity_wh,
         "usable_wh": ce.usable_wh,
-        "laps_per_battery": laps_per_battery(scenario, route, p),
+        "laps_per_battery": laps_per_battery(scenario, route, flight),
         "endurance_s": ce.endurance_s,
         "ad_with_swaps_s": None,
         "sortie_split": None,

@@ -56,7 +56,7 @@ def pattern_sorties(scenario: Scenario, route: Route, flight: FlightModel) -> So
     """The one-vehicle sortie plan of ``route`` whose first sorties are exactly one period of
     its recurring pattern (planned over enough laps; EnergyError without a pack or when a
     sortie cannot fly one visit)."""
-    per_pack = laps_per_battery(scenario, route, flight.profile)
+    per_pack = laps_per_battery(scenario, route, flight)
     if per_pack is None:
         raise MavferryError(f"{scenario.source}: the vehicle declares no battery_mah")
     laps = max(2, per_pack + 2)

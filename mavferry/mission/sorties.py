@@ -558,20 +558,22 @@ def _visits(table: _Table, policy: dict[int, int]) -> tuple[tuple[int, int], ...
     return tuple(table.pattern(policy))
 
 
-def check_reach(scenario: Scenario, profile: VehicleProfile, *, hint: str) -> None:
+def check_reach(scenario: Scenario, flight: FlightModel, *, hint: str) -> None:
     """EnergyError (one line, ending in ``hint``) when some node is beyond the pack: take-off
     from home (or the base), fly to it, RTL and land needs more than the usable energy, so no
-    route over every node can be flown in sorties. Nothing to check without a pack."""
+    route over every node can be flown in sorties. Nothing to check without a pack. The
+    energy is the multicopter law's for ``flight``'s vehicle, in ``flight``'s wind."""
+    profile = flight.profile
     usable = profile.usable_wh
     if usable is None:
         return
     sc = sortie_scenario(scenario)
     ring = Route(sc.ids)
+    mc = _multicopter(flight)
     need = [
-        (mission_energy_wh(compile_sortie(sc, ring.rotated(k), 1,
-                                          flight=MulticopterFlight(profile, sc.wind))), sc.ids[k])
+        (mission_energy_wh(compile_sortie(sc, ring.rotated(k), 1, flight=mc)), sc.ids[k])
         for k in range(sc.n)
-    ]  # fmt: skip
+    ]
     wh, node = max(need)
     if wh > usable:
         far = ", ".join(n for e, n in need if e > usable)
@@ -583,15 +585,22 @@ def check_reach(scenario: Scenario, profile: VehicleProfile, *, hint: str) -> No
         )
 
 
-def laps_per_battery(scenario: Scenario, route: Route, profile: VehicleProfile) -> int | None:
+def _multicopter(flight: FlightModel) -> FlightModel:
+    """``flight`` under the multicopter law (the energy model's), its vehicle and wind kept."""
+    if flight.kinematics == "multicopter":
+        return flight
+    return MulticopterFlight(flight.profile, flight.wind)
+
+
+def laps_per_battery(scenario: Scenario, route: Route, flight: FlightModel) -> int | None:
     """Whole laps of ``route`` (best rotation) one sortie can fly: take-off, the laps, RTL,
-    landing within the usable energy; None when the profile declares no battery."""
-    if profile.usable_wh is None:
+    landing within the usable energy (the multicopter law of ``flight``'s vehicle, in its
+    wind); None when the profile declares no battery."""
+    if flight.profile.usable_wh is None:
         return None
     scenario = sortie_scenario(scenario)
     cycle = best_rotation(scenario, route)
-    flight = MulticopterFlight(profile, scenario.wind)
-    table = _Table(scenario, cycle, flight, 2.0, (MAX_JUMPS + 1) * len(cycle))
+    table = _Table(scenario, cycle, _multicopter(flight), 2.0, (MAX_JUMPS + 1) * len(cycle))
     whole = [n for n in table.feasible[0] if n % table.m == 0]
     return max(whole, default=0) // table.m
 
@@ -603,7 +612,7 @@ def long_run_plan(
 ) -> SortiePlan | None:
     """The sortie plan of ``route`` operated for ever (sorties as long as the pack allows,
     split for the least long-run AD); None without a declared battery."""
-    per_pack = laps_per_battery(scenario, route, flight.profile)
+    per_pack = laps_per_battery(scenario, route, flight)
     if per_pack is None:
         return None
     return plan_sorties(scenario, route, laps=per_pack + 2, flight=flight)

@@ -482,12 +482,13 @@ def validate_fleet(
         raise MavferryError(f"--connect names {len(connect)} autopilots for --uavs {k}")
     base = flight.profile if flight is not None else scenario.vehicle
     kinematics = None if flight is None else flight.kinematics
+    wind = scenario.wind if flight is None else flight.wind  # the caller's model: its wind
     flights: list[_Flight] = []
     for spec in specs:  # bad input before anything starts
         sub = vehicle_scenario(scenario, _sub_ids(spec.mission, scenario, radius_m))
         labelled = check_mission(spec.mission, sub, where=spec.where, radius_m=radius_m)
         check_airspace(labelled, scenario, where=spec.where)  # one line per crossing
-        model = flight_model(kinematics or spec.kinematics, base, scenario.wind)
+        model = flight if flight is not None else flight_model(spec.kinematics, base, wind)
         flights.append(_Flight(spec, labelled, sub, flight=model))
     notes: list[str] = []
     fence = scenario_fence(scenario)
@@ -547,7 +548,7 @@ def validate_fleet(
                     facts: VehicleFacts = probe(fl.link, base, speed_m_s=scenario.uav.speed_m_s,
                                                 read_params=vehicle_params)  # fmt: skip
                     fl.flight = flight_model(choose_kinematics(kinematics, facts), facts.profile,
-                                             scenario.wind)  # fmt: skip
+                                             wind)  # fmt: skip
                     fl.autopilot = f"{facts.description} at {fl.url}"
                     notes += [f"vehicle {fl.spec.vehicle}: {n}" for n in facts.notes]
                 fl.planned = planned_visits_for(

@@ -225,7 +225,7 @@ def prepare_battery(
             log(power.line)
         which = "the default pack" if bat.source == "default" else "the pack"
         check_reach(
-            scenario, bat.profile,
+            scenario, flight.with_profile(bat.profile),
             hint=f"{which} cannot serve this network: declare [vehicle] battery_mah (a larger "
             "pack), or a [sorties] base nearer, or pass --battery none",
         )  # fmt: skip
