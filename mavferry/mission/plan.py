@@ -31,7 +31,7 @@ from mavferry.core.scenario import Scenario
 from mavferry.dtn.fleet import FleetAD
 from mavferry.dtn.plan import Plan, SortieSlot, VehiclePlan, plan_ad
 from mavferry.mission.fleet import DEFAULT_SEPARATION_M
-from mavferry.mission.sorties import Sortie, SortiePlan, laps_per_battery, plan_sorties
+from mavferry.mission.sorties import Sortie, SortiePlan, long_run_plan
 from mavferry.timing.flight import FlightModel
 
 #: Offsets tried per vehicle (points of the period) and the margin each is scored within.
@@ -56,17 +56,10 @@ def pattern_sorties(scenario: Scenario, route: Route, flight: FlightModel) -> So
     """The one-vehicle sortie plan of ``route`` whose first sorties are exactly one period of
     its recurring pattern (planned over enough laps; EnergyError without a pack or when a
     sortie cannot fly one visit)."""
-    per_pack = laps_per_battery(scenario, route, flight)
-    if per_pack is None:
+    sp = long_run_plan(scenario, route, flight, whole_period=True)
+    if sp is None:
         raise MavferryError(f"{scenario.source}: the vehicle declares no battery_mah")
-    laps = max(2, per_pack + 2)
-    for _ in range(6):
-        sp = plan_sorties(scenario, route, laps=laps, flight=flight)
-        got = tuple((s.start, s.visits) for s in sp.sorties[: len(sp.pattern)])
-        if got == sp.pattern:
-            return sp
-        laps *= 2
-    raise AssertionError(f"no whole period of sorties for {route}: {sp.pattern} vs {got}")
+    return sp
 
 
 def _vehicle(

@@ -609,13 +609,24 @@ def long_run_plan(
     scenario: Scenario,
     route: Route,
     flight: FlightModel,
+    *,
+    whole_period: bool = False,
 ) -> SortiePlan | None:
     """The sortie plan of ``route`` operated for ever (sorties as long as the pack allows,
-    split for the least long-run AD); None without a declared battery."""
+    split for the least long-run AD); None without a declared battery. ``whole_period``:
+    planned over enough laps that its first sorties are exactly one period of its
+    recurring pattern (a fleet's vehicles fly that period again and again)."""
     per_pack = laps_per_battery(scenario, route, flight)
     if per_pack is None:
         return None
-    return plan_sorties(scenario, route, laps=per_pack + 2, flight=flight)
+    laps = per_pack + 2
+    for _ in range(6 if whole_period else 1):
+        sp = plan_sorties(scenario, route, laps=laps, flight=flight)
+        got = tuple((s.start, s.visits) for s in sp.sorties[: len(sp.pattern)])
+        if not whole_period or got == sp.pattern:
+            return sp
+        laps *= 2
+    raise AssertionError(f"no whole period of sorties for {route}: {sp.pattern} vs {got}")
 
 
 #: Laps a sortie plan may cover: each sortie is a mission file, and a plain mission
