@@ -696,16 +696,9 @@ def plan_section(plan: dict[str, Any], fli: dict[str, Any], ad_s: float) -> list
             for v in fli["vehicles"]
         ],
         "",
-        "| figure | value |",
-        "|---|---|",
-        f"| fleet AD flown | {fli['flown_ad_s']:.2f} ± {fli['flown_ci95_s']:.2f} s |",
-        f"| fleet AD planned (same messages, planned timelines) | {fli['planned_ad_s']:.2f} s |",
-        f"| fleet AD of the plan (referee, time on the ground included) | {ad_s:.2f} s |",
-        f"| flown vs planned | {100 * fli['gap']:+.2f} % (tolerance ±{100 * fli['tolerance']:g} %) |",
-        f"| **verdict** | **{fli['verdict']}** |",
-    ]
-    for note in fli.get("notes", []):
-        lines += ["", f"Note: {note}."]
+        *_fleet_figures(fli, f"| fleet AD of the plan (referee, time on the ground included) | "
+                        f"{ad_s:.2f} s |"),
+    ]  # fmt: skip
     return lines
 
 
@@ -790,13 +783,25 @@ def fleet_section(fl: dict[str, Any], plan: dict[str, Any] | None = None) -> lis
         )
     lines += [
         "",
+        *_fleet_figures(
+            fli, f"| fleet AD of the plan (referee) | {fl['ad_s']:.2f} s |",
+            f"| delivery ratio flown | {100 * fli['flown_delivery_ratio']:.1f} % |",
+        ),
+    ]  # fmt: skip
+    return lines
+
+
+def _fleet_figures(fli: dict[str, Any], referee_row: str, *extra: str) -> list[str]:
+    """The figures table of a fleet's flights (flown and planned replay, the referee's AD,
+    the gap, ``extra`` rows, the verdict) and its notes."""
+    lines = [
         "| figure | value |",
         "|---|---|",
         f"| fleet AD flown | {fli['flown_ad_s']:.2f} ± {fli['flown_ci95_s']:.2f} s |",
         f"| fleet AD planned (same messages, planned timelines) | {fli['planned_ad_s']:.2f} s |",
-        f"| fleet AD of the plan (referee) | {fl['ad_s']:.2f} s |",
+        referee_row,
         f"| flown vs planned | {100 * fli['gap']:+.2f} % (tolerance ±{100 * fli['tolerance']:g} %) |",
-        f"| delivery ratio flown | {100 * fli['flown_delivery_ratio']:.1f} % |",
+        *extra,
         f"| **verdict** | **{fli['verdict']}** |",
     ]
     for note in fli.get("notes", []):
