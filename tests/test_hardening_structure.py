@@ -16,10 +16,10 @@ from pathlib import Path
 import pytest
 
 from mavferry.cli import main
-from mavferry.cli import validate as cli_validate
 from mavferry.mission.checks import check_flyable
 from mavferry.mission.formats import MissionFileError, read_mission
 from mavferry.mission.items import mavlink
+from mavferry.pipeline import validate as pipeline_validate
 
 
 def run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
@@ -77,7 +77,7 @@ def no_energy_estimate(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("the energy estimate interpreted the mission before its checks")
 
-    monkeypatch.setattr(cli_validate, "items_energy_wh", refuse)
+    monkeypatch.setattr(pipeline_validate, "items_energy_wh", refuse)  # the pack check's
 
 
 @pytest.mark.parametrize("ext", ["waypoints", "plan"])

@@ -26,6 +26,7 @@ from mavferry.timing.flight import FlightModel
 
 if TYPE_CHECKING:
     from mavferry.pipeline.compile import FleetCompileResult
+    from mavferry.pipeline.validate import FlyOptions
 
 
 def fleet_size(scenario: Scenario, uavs: int | None) -> int | None:
@@ -144,73 +145,48 @@ def print_fleet_compiled(res: FleetCompileResult, *, as_json: bool) -> None:
 
 
 def validate_fleet_cmd(
-    scenario: Scenario,
-    k: int,
-    manifest: Path,
-    *,
-    connect: str | None,
-    speedup: float,
-    seed: int,
-    tolerance: float,
-    radius_m: float,
-    timeout_s: float,
-    as_json: bool,
+    scenario: Scenario, k: int, manifest: Path, fly: FlyOptions, *, as_json: bool,
     flight: FlightModel | None = None,
-) -> bool:
+) -> bool:  # fmt: skip
     """``validate --uavs K NAME.fleet.json [--connect URL1;…;URLK]``: fly every vehicle
     together (a stub each, or the K autopilots given); True on PASS."""
     from mavferry.pipeline.fleet import load_fleet, split_connect, validate_fleet
 
-    urls = None if connect is None else split_connect(connect, k)
-    specs = load_fleet(manifest, scenario, k, radius_m=radius_m)
+    urls = None if fly.connect is None else split_connect(fly.connect, k)
+    specs = load_fleet(manifest, scenario, k, radius_m=fly.radius_m)
     res = validate_fleet(
-        scenario, specs, connect=urls, speedup=speedup, seed=seed, tolerance=tolerance,
-        radius_m=radius_m, connect_timeout_s=timeout_s, flight=flight,
+        scenario, specs, connect=urls, speedup=fly.speedup, seed=fly.seed,
+        tolerance=fly.tolerance, radius_m=fly.radius_m, connect_timeout_s=fly.timeout_s,
+        flight=flight,
     )  # fmt: skip
-    doc = res.to_json()
     if as_json:
-        emit_json(doc)
+        emit_json(res.to_json())
         return res.passed
     con = out_console(as_json)
     con.print(
         table(
             f"{scenario.name}: {k} vehicles flown together ({res.kinematics} timing)",
+            ["vehicle", "sysid", "route", "start s", "visits flown", "lap s planned / flown",
+             "AD s planned / flown (delivered by it)", "gap", "error"],
             [
-                "vehicle",
-                "sysid",
-                "route",
-                "start s",
-                "visits flown",
-                "lap s planned / flown",
-                "AD s planned / flown (delivered by it)",
-                "gap",
-                "error",
-            ],
-            [
-                [
-                    v["vehicle"],
-                    v["sysid"],
-                    ",".join(v["route"]),
-                    f"{v['start_s']:.1f}",
-                    f"{v['flown_visits']}/{v['planned_visits']}",
-                    f"{v['planned_lap_s']:.2f} / {v['flown_lap_s']:.2f}",
-                    f"{v['planned_ad_s']:.2f} / {v['flown_ad_s']:.2f}",
-                    f"{100 * v['gap']:+.2f} %",
-                    v["error"] or "-",
-                ]
-                for v in doc["vehicles"]
+                [v.vehicle, v.sysid, ",".join(v.route), f"{v.start_s:.1f}",
+                 f"{v.flown_visits}/{v.planned_visits}",
+                 f"{v.planned_lap_s:.2f} / {v.flown_lap_s:.2f}",
+                 f"{v.planned_ad_s:.2f} / {v.flown_ad_s:.2f}", f"{100 * v.gap:+.2f} %",
+                 v.error or "-"]
+                for v in res.vehicles
             ],
         )
-    )
-    for v in doc["vehicles"]:
-        if v["autopilot"]:
-            con.print(f"vehicle {v['vehicle']}: {v['autopilot']}", markup=False, highlight=False)
+    )  # fmt: skip
+    for v in res.vehicles:
+        if v.autopilot:
+            con.print(f"vehicle {v.vehicle}: {v.autopilot}", markup=False, highlight=False)
     for note in res.notes:
         con.print(f"note: {note}", markup=False, highlight=False)
     con.print(
         f"fleet AD: flown {res.flown.ad_s:.2f} ± {res.flown.ci95_s:.2f} s, planned "
         f"{res.planned.ad_s:.2f} s, gap {100 * res.gap:+.2f} % (tolerance "
-        f"±{100 * tolerance:g} %)\nverdict: {res.verdict}",
+        f"±{100 * fly.tolerance:g} %)\nverdict: {res.verdict}",
         markup=False,
         highlight=False,
     )

@@ -38,7 +38,12 @@ from mavferry.mission.checks import check_flyable
 from mavferry.mission.formats import read_mission
 from mavferry.pipeline.fleet import manifest_uavs
 from mavferry.pipeline.sorties import SortieFlight, fly_sorties, specs_of_files
-from mavferry.pipeline.validate import NODE_RADIUS_M, ValidationResult, validate_mission
+from mavferry.pipeline.validate import (
+    NODE_RADIUS_M,
+    FlyOptions,
+    ValidationResult,
+    validate_mission,
+)
 
 #: ``--kinematics`` of validate and run: unset means "from the vehicle" with --connect.
 AutoKinematicsOpt = Annotated[
@@ -138,15 +143,9 @@ def flight_progress(*, enabled: bool) -> Iterator[Callable[[str, int, float], No
 def run_validation(
     scenario_arg: str,
     mission_path: Path,
+    fly: FlyOptions,
     *,
-    connect: str | None,
-    speedup: float,
     laps: int | None,
-    seed: int,
-    tolerance: float,
-    radius_m: float,
-    timeout_s: float,
-    progress: bool,
     kinematics: Kinematics | None = "constant",
     wpnav_radius_m: float | None = None,
     vehicle_path: Path | None = None,
@@ -154,57 +153,48 @@ def run_validation(
     wind: str | None = None,
 ) -> ValidationResult:
     """Load both files, fly with a progress bar on stderr, return the result."""
-    sc = scenario_of(scenario_arg, vehicle_path, wind, connect=connect)
+    sc = scenario_of(scenario_arg, vehicle_path, wind, connect=fly.connect)
     flight = flight_of(sc, kinematics or "constant", wpnav_radius_m)
     mission = read_mission(mission_path)
     expect = Route.parse(expect_route) if expect_route is not None else None
     check_flyable(mission, where=str(mission_path), laps=laps)  # before anything interprets it
-    with flight_progress(enabled=progress) as on_visit:
+    with flight_progress(enabled=True) as on_visit:
         return validate_mission(
-            sc, mission, where=str(mission_path), connect=connect, speedup=speedup, laps=laps,
-            seed=seed, tolerance=tolerance, radius_m=radius_m, connect_timeout_s=timeout_s,
-            on_visit=on_visit,
-            flight=flight, auto_kinematics=kinematics is None, expect_route=expect,
+            sc, mission, where=str(mission_path), connect=fly.connect, speedup=fly.speedup,
+            laps=laps, seed=fly.seed, tolerance=fly.tolerance, radius_m=fly.radius_m,
+            connect_timeout_s=fly.timeout_s, on_visit=on_visit, flight=flight,
+            auto_kinematics=kinematics is None, expect_route=expect,
         )  # fmt: skip
 
 
 def validate_sortie_files(
     scenario_arg: str,
     paths: list[Path],
+    fly: FlyOptions,
     *,
-    connect: str | None,
-    speedup: float,
-    seed: int,
-    tolerance: float,
-    radius_m: float,
-    timeout_s: float,
     kinematics: Kinematics,
     wpnav_radius_m: float | None,
     vehicle_path: Path | None,
     wind: str | None = None,
 ) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
     """``validate SCEN FILE FILE...``: the sortie files flown in order (mavferry.pipeline.sorties)."""
-    sc = scenario_of(scenario_arg, vehicle_path, wind, connect=connect)
+    sc = scenario_of(scenario_arg, vehicle_path, wind, connect=fly.connect)
     flight = flight_of(sc, kinematics, wpnav_radius_m)
     missions = [(read_mission(p), str(p)) for p in paths]
-    specs = specs_of_files(sc, missions, flight=flight, radius_m=radius_m)
+    specs = specs_of_files(sc, missions, flight=flight, radius_m=fly.radius_m)
     with flight_progress(enabled=True) as on_visit:
         return fly_sorties(
-            sc, specs, connect=connect, speedup=speedup, seed=seed,
-            tolerance=tolerance, flight=flight, connect_timeout_s=timeout_s, on_visit=on_visit,
+            sc, specs, connect=fly.connect, speedup=fly.speedup, seed=fly.seed,
+            tolerance=fly.tolerance, flight=flight, connect_timeout_s=fly.timeout_s,
+            on_visit=on_visit,
         )  # fmt: skip
 
 
 def validate_plan_cmd(
     scenario: Scenario,
     path: Path,
+    fly: FlyOptions,
     *,
-    connect: str | None,
-    speedup: float,
-    seed: int,
-    tolerance: float,
-    radius_m: float,
-    timeout_s: float,
     kinematics: Kinematics | None,
     as_json: bool,
     periods: int = 3,
@@ -214,15 +204,15 @@ def validate_plan_cmd(
     from mavferry.pipeline.fleet import split_connect
     from mavferry.pipeline.plan import fly_plan, load_plan
 
-    loaded = load_plan(path, scenario, kinematics=kinematics, radius_m=radius_m)
+    loaded = load_plan(path, scenario, kinematics=kinematics, radius_m=fly.radius_m)
     for line in loaded.notes:  # the plan's wind, when it is not the scenario's
         err_console.print(f"note: {line}", markup=False, highlight=False, soft_wrap=True)
-    urls = None if connect is None else split_connect(connect, loaded.plan.k)
+    urls = None if fly.connect is None else split_connect(fly.connect, loaded.plan.k)
     with flight_progress(enabled=not as_json) as on_visit:
         res = fly_plan(
             scenario, loaded.plan, loaded.missions, loaded.flight, periods=periods, connect=urls,
-            speedup=speedup, seed=seed, tolerance=tolerance, connect_timeout_s=timeout_s,
-            on_visit=on_visit,
+            speedup=fly.speedup, seed=fly.seed, tolerance=fly.tolerance,
+            connect_timeout_s=fly.timeout_s, on_visit=on_visit,
         )  # fmt: skip
     if as_json:
         doc = res.to_json()
@@ -248,7 +238,7 @@ def validate_plan_cmd(
         f"fleet AD: flown {res.flown.ad_s:.2f} ± {res.flown.ci95_s:.2f} s, planned "
         f"{res.planned.ad_s:.2f} s (referee {res.referee_ad_s:.2f} s, manifest "
         f"{loaded.manifest_ad_s:.2f} s), gap {100 * res.gap:+.2f} % (tolerance "
-        f"±{100 * tolerance:g} %)\nverdict: {res.verdict}",
+        f"±{100 * fly.tolerance:g} %)\nverdict: {res.verdict}",
         markup=False, highlight=False,
     )  # fmt: skip
     return res.passed
@@ -355,7 +345,8 @@ def validate(
     NAME.fleet.json that compile --uavs K wrote, flown on K stubs or on the K autopilots of
     --connect URL1;URL2;… (one per vehicle, in order; docs/fleet.md). With --plan PLAN.json,
     the whole operation: every vehicle's sorties and swaps (docs/fleet.md)."""
-    timeout = heartbeat_timeout_s(timeout_s, old_timeout)
+    fly = FlyOptions(connect, speedup, seed, tolerance, node_radius_m,
+                     heartbeat_timeout_s(timeout_s, old_timeout))  # fmt: skip
     wind_vehicle = wind is not None and wind.strip().lower() == "vehicle"
     sc0 = scenario_of(scenario, vehicle, None if wind_vehicle else wind)
     if wind_vehicle and (plan is not None or fleet_size(sc0, uavs) is not None):
@@ -372,10 +363,8 @@ def validate(
         if missions or uavs is not None or expect_route is not None:
             raise MavferryError("--plan flies the plan's own files: give no MISSION, --uavs "
                                 "or --expect-route")  # fmt: skip
-        if not validate_plan_cmd(sc0, plan, connect=connect, speedup=speedup, seed=seed,
-                                 tolerance=tolerance, radius_m=node_radius_m, timeout_s=timeout,
-                                 kinematics=auto_kinematics(kinematics), as_json=as_json,
-                                 periods=3 if fly_laps is None else fly_laps):  # fmt: skip
+        if not validate_plan_cmd(sc0, plan, fly, kinematics=auto_kinematics(kinematics),
+                                 as_json=as_json, periods=3 if fly_laps is None else fly_laps):  # fmt: skip
             raise typer.Exit(1)
         return
     if not missions:
@@ -392,8 +381,7 @@ def validate(
         sc0 = with_wpnav(sc0, wpnav_radius_m)
         kin = auto_kinematics(kinematics)
         ok = validate_fleet_cmd(
-            sc0, k, missions[0], connect=connect, speedup=speedup, seed=seed, tolerance=tolerance,
-            radius_m=node_radius_m, timeout_s=timeout, as_json=as_json,
+            sc0, k, missions[0], fly, as_json=as_json,
             flight=None if kin is None else flight_of(sc0, kin),
         )  # fmt: skip
         if not ok:
@@ -403,32 +391,18 @@ def validate(
         if fly_laps is not None:
             raise MavferryError("--fly-laps: sortie files are flown whole")
         res, flights = validate_sortie_files(
-            scenario, missions, connect=connect, speedup=speedup, seed=seed,
-            tolerance=tolerance, radius_m=node_radius_m, timeout_s=timeout,
-            kinematics=auto_kinematics(kinematics) or "constant", wpnav_radius_m=wpnav_radius_m,
-            vehicle_path=vehicle, wind=wind,
+            scenario, missions, fly, kinematics=auto_kinematics(kinematics) or "constant",
+            wpnav_radius_m=wpnav_radius_m, vehicle_path=vehicle, wind=wind,
         )  # fmt: skip
         print_sorties(res, flights, as_json=as_json)
         if not res.passed:
             raise typer.Exit(1)
         return
     res = run_validation(
-        scenario,
-        missions[0],
-        connect=connect,
-        speedup=speedup,
-        laps=fly_laps,
-        seed=seed,
-        tolerance=tolerance,
-        radius_m=node_radius_m,
-        timeout_s=timeout,
-        progress=True,
-        kinematics=auto_kinematics(kinematics),
-        wpnav_radius_m=wpnav_radius_m,
-        vehicle_path=vehicle,
-        expect_route=expect_route,
+        scenario, missions[0], fly, laps=fly_laps, kinematics=auto_kinematics(kinematics),
+        wpnav_radius_m=wpnav_radius_m, vehicle_path=vehicle, expect_route=expect_route,
         wind=wind,
-    )
+    )  # fmt: skip
     print_validation(res, as_json=as_json)
     if not res.passed:
         raise typer.Exit(1)

@@ -179,6 +179,22 @@ class Leg:
 
 
 @dataclass(frozen=True)
+class FlyOptions:
+    """How ``validate`` flies, whatever it flies (one mission, sortie files, a fleet, a
+    plan): where, how fast, the replay's seed and the verdict's tolerance."""
+
+    connect: str | None = None
+    """An autopilot's URL (a fleet: ``URL1;URL2;…``); None: stubs started here."""
+    speedup: float = 0.0
+    seed: int = 0
+    tolerance: float = 0.02
+    radius_m: float = NODE_RADIUS_M
+    """A waypoint this close to a node visits it."""
+    timeout_s: float = 15.0
+    """The autopilot's heartbeat wait."""
+
+
+@dataclass(frozen=True)
 class ValidationResult:
     """Everything ``mavferry validate`` reports (``to_json`` for ``--json``)."""
 
