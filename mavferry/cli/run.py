@@ -193,14 +193,6 @@ def run_cmd(
     )  # fmt: skip
     kin: Kinematics = auto_kinematics(kinematics) or "constant"
     flight = flight_of(sc, kin, wpnav_radius_m)
-    if k is not None:  # K ferries (issue 17, docs/fleet.md)
-        return run_fleet_cmd(
-            sc, k, algo=algo, out=out, seed=seed, episodes=episodes, laps=laps,
-            end="land" if end is EndChoice.land else "rtl", connect=connect, speedup=speedup,
-            tolerance=tolerance, flight=flight,
-            fallback=None if fallback is None else fallback.value, scenario_arg=scenario,
-            force=force, as_json=as_json, battery=_battery(battery),
-        )  # fmt: skip
     opts = RunOptions(
         algo=algo, seed=seed, episodes=episodes, laps=laps,
         end="land" if end is EndChoice.land else "rtl", connect=connect, speedup=speedup,
@@ -208,6 +200,8 @@ def run_cmd(
         fallback=None if fallback is None else "best-cycle", battery=_battery(battery),
         adaptive=compare,
     )  # fmt: skip
+    if k is not None:  # K ferries (issue 17, docs/fleet.md)
+        return run_fleet_cmd(sc, k, opts, flight, out, as_json=as_json)
     rep = _run_single(sc, out or default_out_dir(sc, algo, seed), opts, flight, kinematics,
                       as_json=as_json)  # fmt: skip
     if as_json:

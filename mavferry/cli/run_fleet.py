@@ -3,10 +3,11 @@ called, its tables printed (docs/fleet.md)."""
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any
 
 import typer
 
@@ -15,29 +16,15 @@ from mavferry.core.runfolder import claim_run_folder
 from mavferry.core.scenario import Scenario
 from mavferry.timing.flight import FlightModel
 
+if TYPE_CHECKING:
+    from mavferry.pipeline.run import RunOptions
+
 
 def run_fleet_cmd(
-    sc: Scenario,
-    k: int,
-    *,
-    algo: str,
-    out: Path | None,
-    seed: int,
-    episodes: int | None,
-    laps: int,
-    end: Literal["rtl", "land"],
-    connect: str | None,
-    speedup: float,
-    tolerance: float,
-    flight: FlightModel,
-    fallback: str | None,
-    scenario_arg: str,
-    force: bool,
+    sc: Scenario, k: int, opts: RunOptions, flight: FlightModel, out: Path | None, *,
     as_json: bool,
-    battery: Literal["auto", "default", "none"] = "auto",
-) -> None:
+) -> None:  # fmt: skip
     """The fleet run; exit 1 on FAIL."""
-    from mavferry.pipeline.fleet import split_connect
     from mavferry.pipeline.run_fleet import (
         check_fleet_run,
         fleet_out_dir,
@@ -46,17 +33,14 @@ def run_fleet_cmd(
     )
 
     t0 = time.monotonic()
-    check_fleet_run(sc, k, fallback=fallback)
-    urls = None if connect is None else split_connect(connect, k)
-    out = out or fleet_out_dir(sc, algo, seed, k)
+    check_fleet_run(sc, k, fallback=opts.fallback)
+    out = out or fleet_out_dir(sc, opts.algo, opts.seed, k)
     con = out_console(as_json)
-    with claim_run_folder(out, fleet_run_files(algo, k), force=force) as claim:
+    with claim_run_folder(out, fleet_run_files(opts.algo, k), force=opts.force) as claim:
         rep = run_fleet(
-            sc, out, k, algo=algo, seed=seed, episodes=episodes, laps=laps, end=end,
-            speedup=speedup, tolerance=tolerance, flight=flight, connect=urls,
-            battery=battery, scenario_arg=scenario_arg,
+            sc, out, k, dataclasses.replace(opts, force=opts.force or claim.incomplete),
+            flight=flight, progress=True,
             log=(lambda msg: print(msg, file=sys.stderr)) if as_json else (lambda msg: con.print(msg, markup=False)),
-            progress=True, force=force or claim.incomplete,
         )  # fmt: skip
     if as_json:
         emit_json(rep.to_json())
@@ -103,7 +87,7 @@ def run_fleet_cmd(
         con.print(
             f"fleet AD: flown {fli['flown_ad_s']:.2f} ± {fli['flown_ci95_s']:.2f} s, planned "
             f"{fli['planned_ad_s']:.2f} s, gap {100 * fli['gap']:+.2f} % (tolerance "
-            f"±{100 * tolerance:g} %)\nverdict: {rep.verdict}",
+            f"±{100 * opts.tolerance:g} %)\nverdict: {rep.verdict}",
             markup=False,
             highlight=False,
         )

@@ -52,7 +52,8 @@ from mavferry.pipeline.plan import (
     write_plan,
 )
 from mavferry.pipeline.report import write_report
-from mavferry.pipeline.sorties import BatteryChoice, prepare_battery
+from mavferry.pipeline.run import RunOptions
+from mavferry.pipeline.sorties import prepare_battery
 from mavferry.pipeline.train import (
     TrainReport,
     compare,
@@ -359,32 +360,28 @@ def run_fleet(
     scenario: Scenario,
     out: Path,
     k: int,
+    opts: RunOptions | None = None,
     *,
-    algo: str = "td0",
-    seed: int = 0,
-    episodes: int | None = None,
-    laps: int = 20,
-    end: Literal["rtl", "land"] = "rtl",
-    speedup: float = 0.0,
-    tolerance: float = 0.02,
     flight: FlightModel | None = None,
-    connect: Sequence[str] | None = None,
-    battery: BatteryChoice = "auto",
-    scenario_arg: str = "",
     log: Callable[[str], None] = lambda msg: None,
     progress: bool = False,
-    force: bool = False,
 ) -> FleetRunReport:
     """Train, plan every fleet strategy, compile, fly, report (module docstring), under
     ``flight`` (default: constant, the scenario's ``[vehicle]``), on stubs or on the K
-    autopilots of ``connect``. With a pack (:func:`mavferry.pipeline.sorties.run_battery`)
-    every vehicle flies its sorties and swaps (:mod:`mavferry.pipeline.plan`)."""
+    autopilots of ``opts.connect`` (``URL1;URL2;…``). With a pack
+    (:func:`mavferry.pipeline.sorties.run_battery`) every vehicle flies its sorties and
+    swaps (:mod:`mavferry.pipeline.plan`). ``opts.adaptive`` is not for a fleet."""
+    from mavferry.pipeline.fleet import split_connect
+
+    o = opts or RunOptions()
+    algo, seed, laps, end, speedup, tolerance, force = (
+        o.algo, o.seed, o.laps, o.end, o.speedup, o.tolerance, o.force
+    )  # fmt: skip
     t0 = time.monotonic()
     sc = scenario
-    check_fleet_run(sc, k, fallback=None)
-    if connect is not None and len(connect) != k:
-        raise MavferryError(f"--connect names {len(connect)} autopilots for --uavs {k}")
-    bat, _, energy = prepare_battery(sc, flight_or_constant(sc, flight), battery, log)
+    check_fleet_run(sc, k, fallback=o.fallback)
+    connect = None if o.connect is None else split_connect(o.connect, k)
+    bat, _, energy = prepare_battery(sc, flight_or_constant(sc, flight), o.battery, log)
     model = flight_or_constant(sc, flight).with_profile(bat.profile)
     sorties = bat.source != "none"
     for name in output_files(algo) if sorties else fleet_run_files(algo, k):
@@ -392,14 +389,14 @@ def run_fleet(
 
     # 1. learn and score exactly as the single-ferry run does
     log(f"[1/5] training {algo} on {sc.name} (seed {seed}, {model.kinematics} kinematics)")
-    res = run_training(sc, algo, episodes=episodes, seed=seed, progress=progress, flight=model)
+    res = run_training(sc, algo, episodes=o.episodes, seed=seed, progress=progress, flight=model)
     rss = peak_rss_mb()
     rows, _ = compare(sc, algo, res.extraction, seed=seed, laps=400, flight=model, with_greedy=True)
     lb1 = model.lower_bound_s(sc)
     train = TrainReport(
         sc, algo, seed, model.kinematics, res.extraction, rows, lb1, res.train_s, rss, res
     )
-    save_outputs(out, train, scenario_arg=scenario_arg or sc.source)
+    save_outputs(out, train, scenario_arg=o.scenario_arg or sc.source)
     single = _single_best(sc, rows, model, sorties)
     best = Route(tuple(next(r for r in rows if r["name"] == "best-cycle")["route"]))
     notes: list[str] = []
