@@ -201,27 +201,18 @@ def validate_plan_cmd(
 ) -> bool:
     """``validate --plan plan.json``: fly ``periods`` periods of the plan
     (mavferry.pipeline.plan); True on PASS."""
-    from mavferry.pipeline.fleet import split_connect
-    from mavferry.pipeline.plan import fly_plan, load_plan
+    from mavferry.pipeline.plan import validate_plan
 
-    loaded = load_plan(path, scenario, kinematics=kinematics, radius_m=fly.radius_m)
-    for line in loaded.notes:  # the plan's wind, when it is not the scenario's
-        err_console.print(f"note: {line}", markup=False, highlight=False, soft_wrap=True)
-    urls = None if fly.connect is None else split_connect(fly.connect, loaded.plan.k)
+    def note(line: str) -> None:
+        err_console.print(line, markup=False, highlight=False, soft_wrap=True)
+
     with flight_progress(enabled=not as_json) as on_visit:
-        res = fly_plan(
-            scenario, loaded.plan, loaded.missions, loaded.flight, periods=periods, connect=urls,
-            speedup=fly.speedup, seed=fly.seed, tolerance=fly.tolerance,
-            connect_timeout_s=fly.timeout_s, on_visit=on_visit,
-        )  # fmt: skip
+        val = validate_plan(scenario, path, fly, kinematics=kinematics, periods=periods,
+                            note=note, on_visit=on_visit)  # fmt: skip
     if as_json:
-        doc = res.to_json()
-        emit_json(
-            doc
-            | {"plan": loaded.plan.to_json(), "manifest_ad_s": loaded.manifest_ad_s,
-               "wind": loaded.flight.wind.to_json(), "notes": [*loaded.notes, *doc["notes"]]}
-        )  # fmt: skip
-        return res.passed
+        emit_json(val.to_json())
+        return val.passed
+    res, loaded = val.flown, val.loaded
     out_console(as_json).print(
         table(
             f"{scenario.name}: {path} flown ({loaded.plan.k} vehicles, {res.periods} periods each)",
@@ -241,7 +232,7 @@ def validate_plan_cmd(
         f"±{100 * fly.tolerance:g} %)\nverdict: {res.verdict}",
         markup=False, highlight=False,
     )  # fmt: skip
-    return res.passed
+    return val.passed
 
 
 def print_sorties(

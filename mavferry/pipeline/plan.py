@@ -52,7 +52,7 @@ from mavferry.pipeline.sorties import (
     planned_timeline,
     specs_of_files,
 )
-from mavferry.pipeline.validate import ValidationResult
+from mavferry.pipeline.validate import FlyOptions, ValidationResult
 from mavferry.timing.flight import FlightModel, flight_model
 
 #: The manifest of a plan (``validate --plan``).
@@ -439,6 +439,57 @@ def fly_plan(
     )  # fmt: skip
 
 
+@dataclass(frozen=True)
+class PlanValidation:
+    """``validate --plan``: the manifest read back and the plan flown."""
+
+    loaded: LoadedPlan
+    flown: PlanFlight
+
+    @property
+    def passed(self) -> bool:
+        """The plan flew as planned (:attr:`PlanFlight.passed`)."""
+        return self.flown.passed
+
+    def to_json(self) -> dict[str, Any]:
+        """``validate --plan --json``: the flights, the plan as read, its manifest AD and
+        wind, every note (the manifest's first)."""
+        doc = self.flown.to_json()
+        return doc | {
+            "plan": self.loaded.plan.to_json(),
+            "manifest_ad_s": self.loaded.manifest_ad_s,
+            "wind": self.loaded.flight.wind.to_json(),
+            "notes": [*self.loaded.notes, *doc["notes"]],
+        }
+
+
+def validate_plan(
+    scenario: Scenario,
+    path: Path,
+    fly: FlyOptions,
+    *,
+    kinematics: str | None = None,
+    periods: int = 3,
+    note: Callable[[str], None] = lambda line: None,
+    on_visit: Callable[[str, int, float], None] | None = None,
+) -> PlanValidation:
+    """Read ``path`` (:func:`load_plan`; its notes reach ``note`` before anything flies) and
+    fly ``periods`` periods of it (:func:`fly_plan`), on stubs or on the autopilots of
+    ``fly.connect`` (``URL1;URL2;…``, one per vehicle)."""
+    from mavferry.pipeline.fleet import split_connect
+
+    loaded = load_plan(path, scenario, kinematics=kinematics, radius_m=fly.radius_m)
+    for line in loaded.notes:  # the plan's wind, when it is not the scenario's
+        note(f"note: {line}")
+    urls = None if fly.connect is None else split_connect(fly.connect, loaded.plan.k)
+    flown = fly_plan(
+        scenario, loaded.plan, loaded.missions, loaded.flight, periods=periods, connect=urls,
+        speedup=fly.speedup, seed=fly.seed, tolerance=fly.tolerance,
+        connect_timeout_s=fly.timeout_s, on_visit=on_visit,
+    )  # fmt: skip
+    return PlanValidation(loaded, flown)
+
+
 def _reserve(profile: VehicleProfile, energy_wh: float) -> float | None:
     cap = profile.capacity_wh
     return None if cap is None else 100.0 * (1.0 - energy_wh / cap)
@@ -457,12 +508,14 @@ __all__ = [
     "PLAN_MANIFEST",
     "LoadedPlan",
     "PlanFlight",
+    "PlanValidation",
     "VehicleFlight",
     "fly_plan",
     "load_plan",
     "periods_for",
     "plan_files",
     "sortie_file",
+    "validate_plan",
     "vehicle_of_specs",
     "write_plan",
 ]
