@@ -7,25 +7,16 @@ without it a scenario's ``[fleet] uavs`` sets K (default 1: the single-ferry out
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from mavferry.cli.common import console, emit_json, err_console, out_console, table
 from mavferry.core.scenario import Scenario
-from mavferry.dtn.fleet import fleet_lower_bound_s
-from mavferry.dtn.metrics import analytic_ad
-from mavferry.planners.baselines import best_cycle
-from mavferry.planners.compare import sim_laps_note
-from mavferry.planners.fleet import (
-    FLEET_STRATEGIES,
-    compare_fleet,
-    fleet_count,
-    fleet_row,
-    plan_from_text,
-)
+from mavferry.planners.fleet import fleet_count
 from mavferry.timing.flight import FlightModel
 
 if TYPE_CHECKING:
     from mavferry.pipeline.compile import FleetCompileResult
+    from mavferry.pipeline.fleet import FleetComparison
     from mavferry.pipeline.validate import FlyOptions
 
 
@@ -36,75 +27,19 @@ def fleet_size(scenario: Scenario, uavs: int | None) -> int | None:
     return None if uavs is None and k == 1 else k
 
 
-def fleet_baselines(
-    scenario: Scenario,
-    k: int,
-    *,
-    seed: int,
-    laps: int,
-    as_json: bool,
-    flight: FlightModel | None = None,
-) -> None:
-    """Every fleet strategy for K ferries, side by side (scored under ``flight``)."""
-    rows = compare_fleet(scenario, k, strategies=tuple(FLEET_STRATEGIES), seed=seed, laps=laps,
-                         flight=flight)  # fmt: skip
-    print_fleet(scenario, k, rows, as_json=as_json, sim_laps=laps)
-
-
-def fleet_evaluate(
-    scenario: Scenario,
-    k: int,
-    route_text: str,
-    *,
-    seed: int,
-    laps: int,
-    as_json: bool,
-    flight: FlightModel | None = None,
-) -> None:
-    """One route shared by K ferries at even offsets, or K routes separated by ';'
-    (offsets 0, hand-overs at shared nodes), under ``flight``."""
-    plan = plan_from_text(scenario, k, route_text, flight=flight)
-    best = best_cycle(scenario, seed=seed)
-    if flight is None or flight.kinematics == "constant":
-        single = analytic_ad(scenario, best)
-    else:
-        from mavferry.timing.search import best_cycle_under
-
-        best = best_cycle_under(scenario, flight, starts=[best], seed=seed)
-        single = flight.ad(scenario, best)
-    row = fleet_row(scenario, plan, single_best_s=single, seed=seed, laps=laps,
-                    flight=flight)  # fmt: skip
-    print_fleet(scenario, k, [row], as_json=as_json, sim_laps=laps)
-
-
-def print_fleet(
-    scenario: Scenario,
-    k: int,
-    rows: list[dict[str, Any]],
-    *,
-    as_json: bool,
-    sim_laps: int | None = None,
-) -> None:
+def print_fleet(res: FleetComparison, *, as_json: bool) -> None:
     """A table, or one JSON object with ``plans`` (each: ``strategy``, ``routes``,
     ``offsets_s``, ``ad_s``, ``sim_laps``, ...); a note on stderr when a row was simulated
     over fewer than ``sim_laps`` laps (the message budget)."""
-    lb = fleet_lower_bound_s(scenario, k)
-    note = (
-        None
-        if sim_laps is None
-        else sim_laps_note([r | {"name": r["strategy"]} for r in rows], sim_laps)
-    )
-    if note is not None:
+    if (note := res.note) is not None:
         err_console.print(note, markup=False, highlight=False, soft_wrap=True)
-    kin = rows[0].get("kinematics", "constant") if rows else "constant"
     if as_json:
-        emit_json({"scenario": scenario.name, "uavs": k, "kinematics": kin, "lower_bound_s": lb,
-                   "plans": rows})  # fmt: skip
+        emit_json(res.to_json())
         return
     out_console(as_json).print(
         table(
-            f"{scenario.name}: {k} ferries, average delay under {kin} timing (K-ferry lower "
-            f"bound {lb:.2f} s)",
+            f"{res.scenario}: {res.uavs} ferries, average delay under {res.kinematics} timing "
+            f"(K-ferry lower bound {res.lower_bound_s:.2f} s)",
             ["strategy", "routes", "phase s", "AD s", "sim AD s (±95%)", "AD/LB_K", "AD/best_1"],
             [
                 [
@@ -116,7 +51,7 @@ def print_fleet(
                     f"{r['vs_lower_bound']:.2f}",
                     f"{r['vs_single_best']:.3f}",
                 ]
-                for r in rows
+                for r in res.plans
             ],
         )
     )

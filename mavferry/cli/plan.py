@@ -7,7 +7,7 @@ from typing import Annotated, Any
 import typer
 
 from mavferry.cli.common import app, emit_json, err_console, out_console, status, table
-from mavferry.cli.fleet import fleet_baselines, fleet_evaluate, fleet_size
+from mavferry.cli.fleet import fleet_size, print_fleet
 from mavferry.cli.options import (  # noqa: F401  (KinematicsChoice/Opt, with_vehicle: re-exported)
     DEFAULT_KINEMATICS,
     JsonOpt,
@@ -172,8 +172,11 @@ def evaluate(
     if uavs is None and ";" in route:
         uavs = route.count(";") + 1
     if (k := fleet_size(sc, uavs)) is not None:
-        return fleet_evaluate(sc, k, route, seed=seed, laps=sim_laps, as_json=as_json,
+        from mavferry.pipeline.fleet import fleet_of_routes
+
+        res = fleet_of_routes(sc, k, route, seed=seed, laps=sim_laps,
                               flight=flight_of(sc, kinematics_of(kinematics)))  # fmt: skip
+        return print_fleet(res, as_json=as_json)
     r = Route.parse(route)
     r.validate(sc)
     kin = kinematics_of(kinematics)
@@ -205,8 +208,11 @@ def baselines(
 
     sc = scenario_of(scenario, vehicle, wind)
     if (fleet_k := fleet_size(sc, uavs)) is not None:
-        return fleet_baselines(sc, fleet_k, seed=seed, laps=sim_laps, as_json=as_json,
+        from mavferry.pipeline.fleet import fleet_strategies
+
+        res = fleet_strategies(sc, fleet_k, seed=seed, laps=sim_laps,
                                flight=flight_of(sc, kinematics_of(kinematics)))  # fmt: skip
+        return print_fleet(res, as_json=as_json)
     kin = kinematics_of(kinematics)
     model = flight_of(sc, kin)
     routes = {}

@@ -60,7 +60,8 @@ import numpy as np
 from mavferry.core.errors import MavferryError, read_user_text
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics
-from mavferry.dtn.fleet import FleetSimResult, replay_fleet
+from mavferry.dtn.fleet import FleetSimResult, fleet_lower_bound_s, replay_fleet
+from mavferry.dtn.metrics import analytic_ad
 from mavferry.link.driver import ItemReached, Position, VehicleLink, VehicleStatus
 from mavferry.link.stub import LocalStub
 from mavferry.mission.checks import check_airspace, check_flyable, check_track
@@ -78,7 +79,11 @@ from mavferry.pipeline.validate import (
     probe,
     still_holds,
 )
+from mavferry.planners.baselines import best_cycle
+from mavferry.planners.compare import sim_laps_note
+from mavferry.planners.fleet import FLEET_STRATEGIES, compare_fleet, fleet_row, plan_from_text
 from mavferry.timing.flight import CONSTANT, FlightModel, flight_model
+from mavferry.timing.search import best_cycle_under
 
 #: The manifest's suffix: ``NAME.fleet.json`` for missions ``NAME-<vehicle>.<ext>``.
 MANIFEST_SUFFIX = ".fleet.json"
@@ -696,12 +701,79 @@ def _compare(
     )  # fmt: skip
 
 
+@dataclass(frozen=True)
+class FleetComparison:
+    """``baselines --uavs K`` / ``evaluate --uavs K``: fleet plans scored by the fleet
+    referee, against the K-ferry lower bound and the best single ferry."""
+
+    scenario: str
+    uavs: int
+    kinematics: str
+    lower_bound_s: float
+    plans: tuple[dict[str, Any], ...]
+    """One row per plan (``strategy``, ``routes``, ``offsets_s``, ``ad_s``, ``sim_laps``, …)."""
+    sim_laps: int
+
+    @property
+    def note(self) -> str | None:
+        """Said when a row was simulated over fewer than ``sim_laps`` laps (the budget)."""
+        return sim_laps_note([r | {"name": r["strategy"]} for r in self.plans], self.sim_laps)
+
+    def to_json(self) -> dict[str, Any]:
+        """``--json``."""
+        return {"scenario": self.scenario, "uavs": self.uavs, "kinematics": self.kinematics,
+                "lower_bound_s": self.lower_bound_s, "plans": list(self.plans)}  # fmt: skip
+
+
+def _comparison(
+    scenario: Scenario, k: int, rows: list[dict[str, Any]], laps: int
+) -> FleetComparison:
+    kin = rows[0].get("kinematics", "constant") if rows else "constant"
+    return FleetComparison(scenario.name, k, kin, fleet_lower_bound_s(scenario, k), tuple(rows),
+                           laps)  # fmt: skip
+
+
+def fleet_strategies(
+    scenario: Scenario, k: int, *, seed: int, laps: int, flight: FlightModel | None = None
+) -> FleetComparison:
+    """Every fleet strategy for K ferries, side by side (scored under ``flight``)."""
+    rows = compare_fleet(scenario, k, strategies=tuple(FLEET_STRATEGIES), seed=seed, laps=laps,
+                         flight=flight)  # fmt: skip
+    return _comparison(scenario, k, rows, laps)
+
+
+def fleet_of_routes(
+    scenario: Scenario,
+    k: int,
+    route_text: str,
+    *,
+    seed: int,
+    laps: int,
+    flight: FlightModel | None = None,
+) -> FleetComparison:
+    """One route shared by K ferries at even offsets, or K routes separated by ';'
+    (offsets 0, hand-overs at shared nodes), under ``flight``; against the best single
+    ferry under the same model (the best cycle, searched again under multicopter)."""
+    plan = plan_from_text(scenario, k, route_text, flight=flight)
+    best = best_cycle(scenario, seed=seed)
+    if flight is None or flight.kinematics == "constant":
+        single = analytic_ad(scenario, best)
+    else:
+        best = best_cycle_under(scenario, flight, starts=[best], seed=seed)
+        single = flight.ad(scenario, best)
+    row = fleet_row(scenario, plan, single_best_s=single, seed=seed, laps=laps, flight=flight)
+    return _comparison(scenario, k, [row], laps)
+
+
 __all__ = [
     "MANIFEST_SUFFIX",
+    "FleetComparison",
     "FleetMissionSpec",
     "FleetTimeline",
     "FleetValidation",
     "VehicleResult",
+    "fleet_of_routes",
+    "fleet_strategies",
     "load_fleet",
     "manifest_path",
     "split_connect",
