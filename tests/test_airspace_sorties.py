@@ -136,7 +136,7 @@ def _fleet(scen: Path, tmp_path: Path, capsys) -> Path:
         main(["compile", str(scen), "--uavs", "2", "--route", "A,B,C,D,E,F", "--laps", "4",
               "-o", str(tmp_path / "m.waypoints")])  # fmt: skip
     assert exc.value.code in (0, None), capsys.readouterr().err
-    return tmp_path / "m.fleet.json"
+    return tmp_path / "plan.json"
 
 
 def test_a_fleet_vehicle_crossing_a_zone_is_refused(scen_dir, zones, tmp_path, capsys):

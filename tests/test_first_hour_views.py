@@ -1,5 +1,5 @@
 """Issue 27 item 6: one figure per thing on a screen, the same start times in every view,
-and ``validate SCEN NAME.fleet.json`` without ``--uavs``."""
+and ``validate SCEN plan.json`` without ``--uavs``."""
 
 from __future__ import annotations
 
@@ -24,13 +24,13 @@ def test_fleet_manifest_is_recognised_and_starts_agree(tmp_path, capsys):
     code, stdout, err = run(["compile", "network1", "--uavs", "2", "--laps", "3", "-o", str(out),
                              "--json"], capsys)  # fmt: skip
     assert code == 0, err
-    manifest = json.loads((tmp_path / "n1.fleet.json").read_text())
+    manifest = json.loads((tmp_path / "plan.json").read_text())
     starts = [v["start_s"] for v in manifest["vehicles"]]
     # the map's legend says the start the compile table and the manifest say, per vehicle
     labels = vehicle_times(manifest["offsets_s"], starts)
     assert labels == [f"start +{s:.1f} s" for s in starts] and min(starts) == 0.0
     assert vehicle_times([0.0, 61.8], None) == ["phase 0.0 s", "phase 61.8 s"]
-    code, stdout, err = run(["validate", "network1", str(tmp_path / "n1.fleet.json"), "--json"],
+    code, stdout, err = run(["validate", "network1", str(tmp_path / "plan.json"), "--json"],
                             capsys)  # fmt: skip
     assert code == 0, err
     assert "cannot tell the format" not in err

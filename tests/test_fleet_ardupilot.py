@@ -52,7 +52,7 @@ def test_validate_two_arducopters_passes_within_2_percent(two_copters, tmp_path)
                  "--kinematics", "multicopter", "-o", str(out))  # fmt: skip
     assert c.returncode == 0, c.stderr
     t0 = time.monotonic()
-    p = mavferry("validate", str(sc), str(tmp_path / "fleet.fleet.json"), "--uavs", "2",
+    p = mavferry("validate", str(sc), str(tmp_path / "plan.json"), "--uavs", "2",
                  "--connect", f"{a.url};{b.url}", "--timeout-s", "20", "--json",
                  timeout=300)  # fmt: skip
     wall = time.monotonic() - t0
@@ -82,9 +82,9 @@ def test_locked_hand_over_plan_on_two_arducopters_passes(two_copters, tmp_path):
     c = mavferry("compile", str(sc), "--uavs", "2", "--route", "A,B;B,C,D,C", "--duration-s",
                  "1200", "--kinematics", "multicopter", "-o", str(out))  # fmt: skip
     assert c.returncode == 0, c.stderr
-    manifest = json.loads((tmp_path / "ho.fleet.json").read_text())
+    manifest = json.loads((tmp_path / "plan.json").read_text())
     assert manifest["strategy"] == "given locked" and manifest["speeds_m_s"][1] < 10.0
-    p = mavferry("validate", str(sc), str(tmp_path / "ho.fleet.json"), "--uavs", "2",
+    p = mavferry("validate", str(sc), str(tmp_path / "plan.json"), "--uavs", "2",
                  "--connect", f"{a.url};{b.url}", "--timeout-s", "20", "--json",
                  timeout=300)  # fmt: skip
     assert p.returncode in (0, 1), p.stderr[-3000:]
@@ -109,7 +109,7 @@ def test_a_copter_that_dies_mid_flight_is_named_and_the_other_reported(two_copte
                  "--kinematics", "multicopter", "-o", str(out))  # fmt: skip
     assert c.returncode == 0, c.stderr
     cmd = [sys.executable, "-m", "mavferry", "validate", str(sc),
-           str(tmp_path / "fleet.fleet.json"), "--uavs", "2", "--connect", f"{a.url};{b.url}",
+           str(tmp_path / "plan.json"), "--uavs", "2", "--connect", f"{a.url};{b.url}",
            "--timeout-s", "20", "--json"]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(ROOT), "COLUMNS": "200"}
     with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

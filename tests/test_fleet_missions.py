@@ -12,6 +12,7 @@ import pytest
 
 from mavferry.cli import main
 from mavferry.core.route import Route
+from mavferry.core.scenario import load_scenario
 from mavferry.dtn.fleet import (
     FleetError,
     FleetPlan,
@@ -74,15 +75,15 @@ def test_compile_and_validate_fleet_on_stubs(missions_dir, tmp_path, capsys):
         capsys,
     )
     assert code in (0, None), err
-    manifest = json.loads((tmp_path / "fleet.fleet.json").read_text())
+    manifest = json.loads((tmp_path / "plan.json").read_text())
     assert [v["mission"] for v in manifest["vehicles"]] == ["fleet-1.waypoints",
                                                             "fleet-2.waypoints"]  # fmt: skip
     assert manifest["routes"] == [list("ABCDCB")] * 2 and len(manifest["offsets_s"]) == 2
     # paced (1000x) rather than as fast as possible: two free-running stubs on a loaded
     # 2-core machine are read in turn, and this test is about the plan, not the pace
+    # plan.json is the one manifest: validate --plan flies a mission set as it flies sorties
     code, out_json, err = run(
-        ["validate", net, str(tmp_path / "fleet.fleet.json"), "--uavs", "2", "--speedup",
-         "1000", "--json"],
+        ["validate", net, "--plan", str(tmp_path / "plan.json"), "--speedup", "1000", "--json"],
         capsys,
     )  # fmt: skip
     assert code in (0, None), err + out_json
@@ -90,6 +91,11 @@ def test_compile_and_validate_fleet_on_stubs(missions_dir, tmp_path, capsys):
     assert doc["verdict"] == "PASS" and abs(doc["gap"]) < 0.02
     assert [v["flown_visits"] for v in doc["vehicles"]] == [120, 120]
     assert doc["planned_ad_s"] == pytest.approx(65.28, rel=0.03)
+    # a manifest of an older mavferry (NAME.fleet.json) is still read
+    (tmp_path / "fleet.fleet.json").write_text((tmp_path / "plan.json").read_text())
+    sc = load_scenario(net)
+    old = load_fleet(tmp_path / "fleet.fleet.json", sc, 2)
+    assert [s.where for s in old] == [str(tmp_path / f"fleet-{k}.waypoints") for k in (1, 2)]
 
 
 @pytest.mark.sitl
@@ -101,7 +107,7 @@ def test_a_failed_vehicle_is_named_and_the_other_reported(network1, tmp_path, ca
     )  # fmt: skip
     assert code in (0, None), err
     assert (tmp_path / "m-2.plan").is_file()
-    specs = load_fleet(tmp_path / "m.fleet.json", network1, 2)
+    specs = load_fleet(tmp_path / "plan.json", network1, 2)
     # vehicle 2's autopilot answers with another system id: its flight is refused
     res = validate_fleet(network1, specs, stub_args={2: ("--sysid", "9")})
     assert res.failed == [2] and not res.passed
@@ -118,7 +124,7 @@ def bad_set(missions_dir, tmp_path, capsys, edit, uavs="2"):
         capsys,
     )
     assert code in (0, None), err
-    manifest = tmp_path / "set.fleet.json"
+    manifest = tmp_path / "plan.json"
     data = json.loads(manifest.read_text())
     edit(data)
     manifest.write_text(json.dumps(data))
@@ -168,9 +174,9 @@ def test_fleet_output_names(missions_dir, tmp_path, capsys):
         capsys,
     )  # fmt: skip
     assert code in (0, None), err
-    assert json.loads(out)["output"] == str(tmp_path / "f.fleet.json")
+    assert json.loads(out)["output"] == str(tmp_path / "plan.json")
     assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "f-1.waypoints", "f-2.waypoints", "f.fleet.json"
+        "f-1.waypoints", "f-2.waypoints", "plan.json"
     ]  # fmt: skip
     code, _, err = run(
         ["compile", net, "--uavs", "2", "--route", "A,B,C,D", "-o", str(tmp_path / "f.waypoints")],
@@ -178,7 +184,7 @@ def test_fleet_output_names(missions_dir, tmp_path, capsys):
     )
     assert code == 2 and "already exists" in err
     code, _, err = run(["validate", net, str(tmp_path / "f-1.waypoints"), "--uavs", "2"], capsys)
-    assert code == 2 and "takes the .fleet.json manifest" in err
+    assert code == 2 and "takes the plan.json manifest" in err
 
 
 @pytest.mark.sitl
@@ -194,7 +200,7 @@ def test_multicopter_fleet_compiles_and_flies_on_its_own_timing(missions_dir, tm
         capsys,
     )  # fmt: skip
     assert code in (0, None), err
-    manifest = json.loads((tmp_path / "mc.fleet.json").read_text())
+    manifest = json.loads((tmp_path / "plan.json").read_text())
     assert manifest["kinematics"] == "multicopter"
     laps = [v["lap_time_s"] for v in manifest["vehicles"]]
     assert laps[0] == pytest.approx(laps[1]) and laps[0] > 250  # constant: 123.7 s
@@ -202,7 +208,7 @@ def test_multicopter_fleet_compiles_and_flies_on_its_own_timing(missions_dir, tm
     starts = [v["start_s"] for v in manifest["vehicles"]]
     assert starts[0] - starts[1] == pytest.approx(laps[0] / 2 + 10 / 2.5, abs=0.05)
     code, out_json, err = run(
-        ["validate", net, str(tmp_path / "mc.fleet.json"), "--uavs", "2", "--json"], capsys
+        ["validate", net, str(tmp_path / "plan.json"), "--uavs", "2", "--json"], capsys
     )
     assert code in (0, None), err
     doc = json.loads(out_json)
@@ -223,7 +229,7 @@ def test_a_vehicle_that_fails_mid_flight_is_named(network1, tmp_path, capsys):
         capsys,
     )  # fmt: skip
     assert code in (0, None), err
-    specs = load_fleet(tmp_path / "m.fleet.json", network1, 2)
+    specs = load_fleet(tmp_path / "plan.json", network1, 2)
     res = validate_fleet(network1, specs, stub_args={2: ("--battery-mah", "1500")})
     assert res.failed == [2] and res.verdict == "FAIL (vehicle 2 failed)"
     v1, v2 = res.vehicles
@@ -242,7 +248,7 @@ def test_two_autopilots_with_one_system_id_are_refused(network1, tmp_path, capsy
     )  # fmt: skip
     assert code in (0, None), err
     a, b = start_stub(), start_stub()  # both answer as system 1
-    manifest = str(tmp_path / "m.fleet.json")
+    manifest = str(tmp_path / "plan.json")
     code, out, err = run(
         ["validate", network1.source, manifest, "--uavs", "2", "--connect", f"{a.url};{b.url}"],
         capsys,
@@ -308,7 +314,8 @@ def test_hand_over_plan_on_stubs_multicopter_passes_constant_drifts(missions_dir
     locked under multicopter, whose law includes the waypoint radius."""
     sc = _10ms_file(missions_dir, tmp_path)
     for kin, passes in (("multicopter", True), ("constant", False)):
-        out = tmp_path / f"{kin}.waypoints"
+        (tmp_path / kin).mkdir()
+        out = tmp_path / kin / f"{kin}.waypoints"
         code, _, err = run(
             ["compile", sc, "--uavs", "2", "--route", "A,B;B,C,D,C", "--duration-s", "4000",
              "--kinematics", kin, "-o", str(out)],
@@ -316,7 +323,7 @@ def test_hand_over_plan_on_stubs_multicopter_passes_constant_drifts(missions_dir
         )  # fmt: skip
         assert code in (0, None), err
         code, out_json, err = run(
-            ["validate", sc, str(tmp_path / f"{kin}.fleet.json"), "--uavs", "2", "--json"],
+            ["validate", sc, str(tmp_path / kin / "plan.json"), "--uavs", "2", "--json"],
             capsys,
         )
         doc = json.loads(out_json)

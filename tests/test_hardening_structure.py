@@ -187,6 +187,6 @@ def test_a_fleet_mission_that_repeats_forever_is_refused_before_planning(tmp_pat
     one = tmp_path / "n-1.waypoints"
     one.write_text(waypoints_with(one.read_text(), forever_waypoints))
     capsys.readouterr()
-    code, err = run(["validate", "network1", str(tmp_path / "n.fleet.json"), "--uavs", "2"], capsys)
+    code, err = run(["validate", "network1", str(tmp_path / "plan.json"), "--uavs", "2"], capsys)
     assert code == 2, err
     assert f"{one}: item" in err and "repeats forever (repeat -1)" in err

@@ -83,7 +83,7 @@ def validate_fleet_cmd(
     scenario: Scenario, k: int, manifest: Path, fly: FlyOptions, *, as_json: bool,
     flight: FlightModel | None = None,
 ) -> bool:  # fmt: skip
-    """``validate --uavs K NAME.fleet.json [--connect URL1;…;URLK]``: fly every vehicle
+    """``validate --uavs K plan.json [--connect URL1;…;URLK]``: fly every vehicle
     together (a stub each, or the K autopilots given); True on PASS."""
     from mavferry.pipeline.fleet import load_fleet, split_connect, validate_fleet
 

@@ -147,7 +147,7 @@ def compile_cmd(
     """Compile a route into a MAVLink waypoint mission file (ArduPilot DO_JUMP laps).
 
     The lap time, mission time, AD and ``--duration-s`` lap count follow ``--kinematics``.
-    With --uavs K, OUTPUT NAME.<ext> gives NAME-1.<ext> … NAME-K.<ext> and NAME.fleet.json
+    With --uavs K, OUTPUT NAME.<ext> gives NAME-1.<ext> … NAME-K.<ext> and plan.json
     (--route: one route shared at even offsets, or K routes separated by ';'; without
     it the fleet strategy with the lowest AD); see docs/fleet.md. With a [vehicle]
     battery_mah, a mission the pack cannot fly with its reserve is refused unless

@@ -36,7 +36,7 @@ from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics
 from mavferry.mission.checks import check_flyable
 from mavferry.mission.formats import read_mission
-from mavferry.pipeline.fleet import manifest_uavs
+from mavferry.pipeline.fleet import is_sortie_plan, manifest_uavs
 from mavferry.pipeline.sorties import SortieFlight, fly_sorties, specs_of_files
 from mavferry.pipeline.validate import (
     NODE_RADIUS_M,
@@ -321,9 +321,10 @@ def validate(
         Path | None,
         typer.Option(
             "--plan",
-            help="A plan.json that run --uavs K wrote (every vehicle's sorties and swaps): fly "
-            "every sortie of every vehicle, on stubs or on the autopilots of --connect "
-            "URL1;URL2;… (one per vehicle, in order), 3 periods each (--fly-laps N: N).",
+            help="A plan.json that run --uavs K or compile --uavs K wrote: fly the whole "
+            "operation, every vehicle's sorties and swaps (3 periods each, --fly-laps N: N) or "
+            "its K missions together, on stubs or on the autopilots of --connect URL1;URL2;… "
+            "(one per vehicle, in order).",
             show_default=False,
         ),
     ] = None,
@@ -333,7 +334,7 @@ def validate(
     The plan follows ``--kinematics``; a stub started here flies the same model. With
     --connect the vehicle's ANGLE_MAX and WPNAV_* parameters are read and planned with
     (one note per difference from the [vehicle] profile). With --uavs K, MISSION is the
-    NAME.fleet.json that compile --uavs K wrote, flown on K stubs or on the K autopilots of
+    plan.json that compile --uavs K wrote (or an older NAME.fleet.json), flown on K stubs or on the K autopilots of
     --connect URL1;URL2;… (one per vehicle, in order; docs/fleet.md). With --plan PLAN.json,
     the whole operation: every vehicle's sorties and swaps (docs/fleet.md)."""
     fly = FlyOptions(connect, speedup, seed, tolerance, node_radius_m,
@@ -345,24 +346,26 @@ def validate(
             "--wind vehicle reads one autopilot's WIND estimate, and a fleet (--plan, --uavs) "
             "is planned for one wind: give --wind SPEED@FROM (or calm)"
         )
-    if plan is not None and wpnav_radius_m is not None:
-        raise MavferryError(
-            "--wpnav-radius-m: --plan flies the plan.json's own timing, planned with the "
-            "scenario's WPNAV radius; give the radius in the scenario's [vehicle] radius_m"
-        )
     if plan is not None:
         if missions or uavs is not None or expect_route is not None:
             raise MavferryError("--plan flies the plan's own files: give no MISSION, --uavs "
                                 "or --expect-route")  # fmt: skip
-        if not validate_plan_cmd(sc0, plan, fly, kinematics=auto_kinematics(kinematics),
-                                 as_json=as_json, periods=3 if fly_laps is None else fly_laps):  # fmt: skip
-            raise typer.Exit(1)
-        return
+        missions = [plan]  # the one manifest: a plan with sorties, or K missions of laps
     if not missions:
         raise MavferryError(
             "Missing argument MISSION (a mission file, sortie files, or --plan PLAN.json)"
         )
-    if uavs is None and len(missions) == 1:  # NAME.fleet.json: its vehicles are K
+    if len(missions) == 1 and is_sortie_plan(missions[0]):  # every vehicle's sorties
+        if wpnav_radius_m is not None:
+            raise MavferryError(
+                "--wpnav-radius-m: --plan flies the plan.json's own timing, planned with the "
+                "scenario's WPNAV radius; give the radius in the scenario's [vehicle] radius_m"
+            )
+        if not validate_plan_cmd(sc0, missions[0], fly, kinematics=auto_kinematics(kinematics),
+                                 as_json=as_json, periods=3 if fly_laps is None else fly_laps):  # fmt: skip
+            raise typer.Exit(1)
+        return
+    if uavs is None and len(missions) == 1:  # a mission set's plan.json: its vehicles are K
         uavs = manifest_uavs(missions[0])
     if (k := fleet_size(sc0, uavs)) is not None:
         if fly_laps is not None or expect_route is not None or len(missions) > 1:

@@ -274,6 +274,12 @@ class FleetCompileResult:
         """``compile --uavs K --json``: the manifest's path and the manifest."""
         return {"output": str(self.manifest), **self.manifest_json()}
 
+    def write_manifest(self) -> dict[str, Any]:
+        """Write :attr:`manifest` (the caller has checked it may be written); the document."""
+        doc = self.manifest_json()
+        self.manifest.write_text(dumps_json(doc, indent=2) + "\n")
+        return doc
+
 
 def compile_fleet_files(
     sc: Scenario,
@@ -285,8 +291,8 @@ def compile_fleet_files(
     *,
     separation_m: float = DEFAULT_SEPARATION_M,
 ) -> FleetCompileResult:
-    """``compile --uavs K -o NAME.<ext>``: NAME-1.<ext> … NAME-K.<ext> and the manifest
-    NAME.fleet.json beside them (:func:`mavferry.pipeline.fleet.manifest_path`); the plan
+    """``compile --uavs K -o NAME.<ext>``: NAME-1.<ext> … NAME-K.<ext> and the one manifest
+    ``plan.json`` beside them (:func:`mavferry.pipeline.fleet.manifest_path`); the plan
     is ``route_text``'s (one route shared at even offsets, or K routes separated by ';') or,
     without it, the fleet strategy with the lowest AD. Nothing is overwritten without
     ``force``."""
@@ -312,7 +318,7 @@ def compile_fleet_files(
         sc, manifest, plan, vehicles, names, fleet_ad(sc, plan, flight=flight).ad_s,
         flight.kinematics, separation_m,
     )  # fmt: skip
-    manifest.write_text(dumps_json(res.manifest_json(), indent=2) + "\n")
+    res.write_manifest()
     if flight.kinematics == "constant" and len(set(plan.routes)) > 1:
         note(
             "note: a hand-over plan under constant timing: its node-to-node laps ignore the "

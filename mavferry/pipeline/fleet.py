@@ -1,9 +1,10 @@
 """Fly a fleet's missions together and prove the delay the fleet delivers (``validate --uavs K``).
 
 A fleet mission set is what ``compile --uavs K -o NAME.<ext>`` writes: ``NAME-1.<ext>``
-… ``NAME-K.<ext>`` and the manifest ``NAME.fleet.json`` beside them (per vehicle:
+… ``NAME-K.<ext>`` and the one manifest ``plan.json`` beside them (per vehicle:
 mission file, system id, cruise altitude, start time on the fleet clock;
-:mod:`mavferry.mission.fleet`).
+:mod:`mavferry.mission.fleet`); a manifest of an older mavferry, ``NAME.fleet.json``, is
+still read.
 
 Each vehicle flies its mission on its own autopilot: a ``sitl-stub`` started here with
 the vehicle's system id, or the K autopilots given by ``connect`` (vehicle f on
@@ -85,19 +86,38 @@ from mavferry.planners.fleet import FLEET_STRATEGIES, compare_fleet, fleet_row, 
 from mavferry.timing.flight import CONSTANT, FlightModel, flight_model
 from mavferry.timing.search import best_cycle_under
 
-#: The manifest's suffix: ``NAME.fleet.json`` for missions ``NAME-<vehicle>.<ext>``.
+#: The one manifest of a plan, whatever it flies: K missions of laps (``compile --uavs``,
+#: ``run --uavs`` without a pack) or every vehicle's sorties (:mod:`mavferry.pipeline.plan`).
+MANIFEST = "plan.json"
+#: The manifest of a mission set written by an older mavferry (``NAME.fleet.json``): read.
 MANIFEST_SUFFIX = ".fleet.json"
 
 
 def manifest_path(output: Path) -> Path:
-    """``dir/NAME.fleet.json`` for the ``-o dir/NAME.<ext>`` of ``compile --uavs``."""
-    stem = output.name[: -len(output.suffix)] if output.suffix else output.name
-    return output.with_name(stem + MANIFEST_SUFFIX)
+    """``dir/plan.json`` for the ``-o dir/NAME.<ext>`` of ``compile --uavs``."""
+    return output.with_name(MANIFEST)
+
+
+def _manifest_doc(path: Path) -> Any:
+    """A manifest's JSON (None when the file is no manifest by name or cannot be read)."""
+    if path.name != MANIFEST and not path.name.endswith(MANIFEST_SUFFIX):
+        return None
+    try:
+        return json.loads(read_user_text(path, "fleet manifest", MavferryError))
+    except (json.JSONDecodeError, MavferryError):
+        return None
+
+
+def is_sortie_plan(path: Path) -> bool:
+    """``path`` is a ``plan.json`` of vehicles with sorties (it records a ``pack``):
+    :func:`mavferry.pipeline.plan.load_plan` reads it."""
+    doc = _manifest_doc(path)
+    return isinstance(doc, dict) and "pack" in doc
 
 
 @dataclass(frozen=True)
 class FleetMissionSpec:
-    """One vehicle of a mission set, as read from its ``NAME.fleet.json`` manifest."""
+    """One vehicle of a mission set, as read from its ``plan.json`` manifest (or an older ``NAME.fleet.json``)."""
 
     vehicle: int
     sysid: int
@@ -115,29 +135,31 @@ def _sub_ids(mission: Mission, scenario: Scenario, radius_m: float) -> list[str]
 
 
 def manifest_uavs(path: Path) -> int | None:
-    """The vehicles a ``NAME.fleet.json`` manifest lists (``validate SCEN NAME.fleet.json``
-    needs no ``--uavs``); None for a file of another name. A malformed manifest is left to
-    :func:`load_fleet`, which names the field."""
-    if not path.name.endswith(MANIFEST_SUFFIX):
+    """The vehicles a mission-set manifest lists (``plan.json``, or an older
+    ``NAME.fleet.json``: ``validate SCEN plan.json`` needs no ``--uavs``); None for a file of
+    another name or a plan with sorties. A malformed manifest is left to :func:`load_fleet`,
+    which names the field."""
+    doc = _manifest_doc(path)
+    if not isinstance(doc, dict) or "pack" in doc:
         return None
-    try:
-        vehicles = json.loads(read_user_text(path, "fleet manifest", MavferryError))["vehicles"]
-    except (json.JSONDecodeError, KeyError, TypeError):
-        return None
+    vehicles = doc.get("vehicles")
     return len(vehicles) if isinstance(vehicles, list) and vehicles else None
 
 
 def load_fleet(
     path: Path, scenario: Scenario, k: int, *, radius_m: float = NODE_RADIUS_M
 ) -> tuple[FleetMissionSpec, ...]:
-    """Read a ``NAME.fleet.json`` manifest and its missions (file names beside it);
+    """Read a mission set's ``plan.json`` (or an older ``NAME.fleet.json``) and its missions (file names beside it);
     MavferryError (exit 2) naming file and field for a missing or malformed manifest,
     K ≠ the vehicles listed, shared system ids, or missions that do not visit every node
     between them."""
-    if not path.name.endswith(MANIFEST_SUFFIX):
+    if path.name != MANIFEST and not path.name.endswith(MANIFEST_SUFFIX):
         raise MavferryError(
-            f"{path}: --uavs {k} takes the {MANIFEST_SUFFIX} manifest that compile --uavs wrote"
+            f"{path}: --uavs {k} takes the {MANIFEST} manifest that compile --uavs wrote (or "
+            f"an older NAME{MANIFEST_SUFFIX})"
         )
+    if is_sortie_plan(path):
+        raise MavferryError(f"{path}: a plan with sorties (it records a pack): validate --plan")
     folder = path.parent
     text = read_user_text(path, "fleet manifest", MavferryError)
     try:
@@ -766,6 +788,7 @@ def fleet_of_routes(
 
 
 __all__ = [
+    "MANIFEST",
     "MANIFEST_SUFFIX",
     "FleetComparison",
     "FleetMissionSpec",
@@ -774,6 +797,7 @@ __all__ = [
     "VehicleResult",
     "fleet_of_routes",
     "fleet_strategies",
+    "is_sortie_plan",
     "load_fleet",
     "manifest_path",
     "split_connect",

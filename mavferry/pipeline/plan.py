@@ -44,7 +44,7 @@ from mavferry.mission.fence import scenario_fence
 from mavferry.mission.formats import read_mission, write_fence, write_mission
 from mavferry.mission.items import Mission
 from mavferry.mission.plan import BatteryFleet
-from mavferry.pipeline.fleet import FleetTimeline
+from mavferry.pipeline.fleet import MANIFEST, FleetTimeline
 from mavferry.pipeline.sorties import (
     SortieFlight,
     SortieSpec,
@@ -55,8 +55,8 @@ from mavferry.pipeline.sorties import (
 from mavferry.pipeline.validate import FlyOptions, ValidationResult
 from mavferry.timing.flight import FlightModel, flight_model
 
-#: The manifest of a plan (``validate --plan``).
-PLAN_MANIFEST = "plan.json"
+#: The manifest of a plan (``validate --plan``): the one manifest name (:data:`MANIFEST`).
+PLAN_MANIFEST = MANIFEST
 #: The fence of a plan's scenario, next to its manifest (written only when it has one).
 FENCE_FILE = "fence.waypoints"
 #: Pack fields a manifest records (the plan's own pack, replayed by ``validate --plan``).

@@ -9,7 +9,7 @@
    bound) and choose the lowest AD (ties: the first listed, the learned route first);
    plan the same for K = 1, 2, 3 (no flights) for the table of AD against K;
 3. **compile** the chosen plan into ``mission-1.waypoints`` … ``mission-K.waypoints`` and
-   the manifest ``mission.fleet.json`` (:func:`mavferry.mission.fleet.compile_fleet`:
+   the manifest ``plan.json`` (:func:`mavferry.mission.fleet.compile_fleet`:
    altitudes 10 m apart, system ids, timed starts);
 4. **fly** the mission set on one ``sitl-stub`` per vehicle, read back from the files
    (:func:`mavferry.pipeline.fleet.load_fleet`, :func:`~mavferry.pipeline.fleet.validate_fleet`),
@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from mavferry.core.errors import MavferryError
-from mavferry.core.io import check_new_file, dumps_json, path_inside, safe_folder_name
+from mavferry.core.io import check_new_file, path_inside, safe_folder_name
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import VehicleProfile
@@ -42,6 +42,8 @@ from mavferry.mission.fleet import DEFAULT_SEPARATION_M, FleetVehicle, compile_f
 from mavferry.mission.formats import write_mission
 from mavferry.mission.plan import BatteryFleet, battery_fleet
 from mavferry.pipeline import plots
+from mavferry.pipeline.compile import FleetCompileResult
+from mavferry.pipeline.fleet import MANIFEST as FLEET_MANIFEST
 from mavferry.pipeline.fleet import FleetValidation, load_fleet, manifest_path, validate_fleet
 from mavferry.pipeline.plan import (
     PLAN_MANIFEST,
@@ -73,8 +75,8 @@ from mavferry.timing.flight import FlightModel, flight_or_constant
 
 #: The fleet sizes of the report's AD-against-K table (those ≤ N).
 PER_K = (1, 2, 3)
-#: The manifest of the mission set (``compile --uavs`` names it after ``-o``).
-MANIFEST = "mission.fleet.json"
+#: The manifest of the mission set, as ``compile --uavs`` writes it (``plan.json``).
+MANIFEST = FLEET_MANIFEST
 #: The map of every vehicle's route.
 FLEET_MAP = "fleet_map.png"
 #: Laps of the event simulation in each strategy's row.
@@ -523,25 +525,10 @@ def _fly_missions(
     names = mission_names(k)
     for v, name in zip(vehicles, names, strict=True):
         write_mission(v.compiled, out / name, force=True)
-    manifest = {
-        "scenario": sc.name,
-        **plan.to_json(),
-        "ad_s": chosen["ad_s"],
-        "kinematics": model.kinematics,
-        "separation_m": DEFAULT_SEPARATION_M,
-        "vehicles": [
-            {
-                "vehicle": v.vehicle, "sysid": v.sysid, "mission": name, "altitude_m": v.altitude_m,
-                "start_s": v.start_s, "route": list(v.compiled.route.nodes),
-                "laps": v.compiled.laps, "lap_time_s": v.compiled.lap_time_s,
-                "total_time_s": v.compiled.total_time_s,
-            }
-            for v, name in zip(vehicles, names, strict=True)
-        ],
-    }  # fmt: skip
     man_file = manifest_path(out / "mission.waypoints")
-    assert man_file.name == MANIFEST
-    man_file.write_text(dumps_json(manifest, indent=2) + "\n")
+    written = FleetCompileResult(sc, man_file, plan, vehicles, tuple(names), chosen["ad_s"],
+                                 model.kinematics, DEFAULT_SEPARATION_M)  # fmt: skip
+    manifest = written.write_manifest()
     where = "sitl-stub (one per vehicle)" if connect is None else "the K autopilots given"
     log(f"[4/5] flying the {k} missions on {where} and replaying the traffic")
     specs = load_fleet(man_file, sc, k)
