@@ -98,7 +98,7 @@ def test_load_rejects_other_scenario_of_same_size(network1, tmp_path):
 
 
 def test_curve_records_the_loss(network1):
-    """_learn's loss reaches the learning curve (and metrics.json) instead of being dropped."""
+    """td_step's loss reaches the learning curve (and metrics.json) instead of being dropped."""
     import math
 
     res = train(DQNConfig(episodes=2, learning_starts=100, device="cpu"), network1)

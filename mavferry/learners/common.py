@@ -13,6 +13,7 @@ import numpy as np
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario, network_fingerprint
 from mavferry.core.vehicle import VehicleProfile, check_kinematics
+from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.metrics import analytic_ad_idx
 from mavferry.dtn.model import FerryModel
 from mavferry.planners.extract import Extraction, extract_route
@@ -203,6 +204,14 @@ def learned_extraction(scenario: Scenario, agent: Any) -> Extraction:
     ex = own(scenario) if own is not None else extract_route(scenario, agent.model, agent.policy)
     ref = getattr(agent, "reference", None)
     return ex if ref is None else accept(scenario, agent.model, ex, ref)
+
+
+def ferry_env(env_or_scenario: FerryEnv | Scenario, *, beta: float, max_steps: int) -> FerryEnv:
+    """The environment a learner trains on: the given one (its timing kept; the learner sets
+    its ``max_steps``), or the constant-velocity env of a scenario at ``beta``."""
+    if isinstance(env_or_scenario, FerryEnv):
+        return env_or_scenario
+    return FerryEnv(env_or_scenario, beta=beta, max_steps=max_steps)
 
 
 def recent_mean(values: list[float], k: int = 20) -> float:

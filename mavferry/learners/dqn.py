@@ -22,6 +22,12 @@ from the scenario (the masked action is never chosen), observations are O(1)
 and rewards are divided by F · mean_leg² so the targets are O(1) too.
 ``tests/test_dqn.py`` checks that the trained policy visits every node.
 
+The module reads top to bottom as CleanRL's ``dqn.py`` does: the config, the networks and
+agents, then :class:`ReplayBuffer` (the memory D), :class:`NStepReturns`, the two feature
+views (:class:`ObservationView`: the observation in, one Q per node; :class:`AnchoredView`:
+six features per candidate in, one Q each), :func:`td_step` (one gradient step on eq. 14)
+and :func:`train`, the one loop of Algorithm 2 for both views.
+
 Under the multicopter step durations (``FerryEnv(..., kinematics="multicopter")``,
 issue 7) the observation carries a one-hot of the previous node (the corner
 cost of the next step depends on it) and the saved model records the
@@ -34,6 +40,7 @@ import json
 import math
 import time
 from collections import deque
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -52,6 +59,7 @@ from mavferry.learners.common import (
     Reference,
     TrainResult,
     check_scenario_meta,
+    ferry_env,
     learned_extraction,
     model_from_meta,
     reference_of,
@@ -97,11 +105,12 @@ class DQNConfig:
     grad_clip: float = 10.0
     """Max gradient norm."""
     double: bool = False
-    """Double DQN: pick a' with Q, evaluate it with Q'."""
+    """Double DQN: pick a' with Q, evaluate it with Q' (both feature views)."""
     dueling: bool = False
     """Dueling head: Q = V + A − mean A."""
     n_step: int = 5
-    """n-step returns (1: the one-step target of Algorithm 2; 5 by default, docs/learners.md)."""
+    """n-step returns (1: the one-step target of Algorithm 2; 5 by default, docs/learners.md);
+    observation features only: the anchored network takes one-step targets."""
     reward_scale: float | None = None
     """Rewards are multiplied by this; None: 1 / (F · mean_leg²)."""
     device: str = "auto"
@@ -259,170 +268,6 @@ class DQNAgent:
         )
 
 
-def train(
-    cfg: DQNConfig, env_or_scenario: FerryEnv | Scenario, *, progress: Progress | None = None
-) -> TrainResult:
-    """Algorithm 2 on the message-level environment; returns the agent and its route: the
-    policy's where its analytic AD is no worse than the reference's (the TSP tour; anchored
-    features: ρ, the better of the search's route and the TSP tour), else the reference,
-    labelled ``how == "reference"`` (:func:`mavferry.learners.common.accept`)."""
-    env = (
-        env_or_scenario
-        if isinstance(env_or_scenario, FerryEnv)
-        else FerryEnv(env_or_scenario, beta=cfg.beta, max_steps=cfg.max_steps)
-    )
-    cfg = cfg.resolved(env.model.n, multicopter=env.model.multicopter)
-    assert cfg.episodes is not None
-    if cfg.features == "anchored":
-        return _train_anchored(cfg, env, progress)
-    env.max_steps = cfg.max_steps
-    model = env.model
-    n, obs_size = model.n, model.obs_size
-    dev = _device(cfg.device)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # small nets: one thread is fastest, and deterministic
-    torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
-    q = q_network(obs_size, n, cfg.hidden, dueling=cfg.dueling).to(dev)
-    q_target = q_network(obs_size, n, cfg.hidden, dueling=cfg.dueling).to(dev)
-    q_target.load_state_dict(q.state_dict())
-    opt = torch.optim.Adam(q.parameters(), lr=cfg.lr)
-    scale = cfg.reward_scale or 1.0 / (model.scenario.total_rate * model.mean_leg_s**2)
-    t_ref = time.perf_counter()
-    ref = reference_of(model.scenario, model, search=False)
-    ref_s = time.perf_counter() - t_ref
-    agent = DQNAgent(model, q, hidden=cfg.hidden, device=dev, dueling=cfg.dueling, reference=ref)
-
-    cap = cfg.buffer_size
-    b_obs = np.zeros((cap, obs_size), np.float32)
-    b_next = np.zeros((cap, obs_size), np.float32)
-    b_act = np.zeros(cap, np.int64)
-    b_rew = np.zeros(cap, np.float32)
-    b_disc = np.zeros(cap, np.float32)
-    b_npos = np.zeros(cap, np.int64)
-    size = ptr = 0
-
-    total = cfg.episodes * cfg.max_steps
-    decay_steps = max(1, int(cfg.exploration_fraction * total))
-    curve = LearningCurve()
-    step = 0
-    t0 = time.perf_counter()
-    obs, _ = env.reset(seed=cfg.seed)
-    for ep in range(cfg.episodes):
-        obs, _ = env.reset()
-        ret, delays = 0.0, []
-        pending: deque[tuple[np.ndarray, int, float, float]] = deque()
-        losses: list[float] = []
-        eps = cfg.epsilon_start
-        for _ in range(cfg.max_steps):
-            frac = min(1.0, step / decay_steps)
-            eps = cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
-            pos = env.pos
-            if rng.random() < eps:
-                a = (pos + int(rng.integers(1, n))) % n
-            else:
-                with torch.no_grad():
-                    qa = q(torch.as_tensor(obs, device=dev)[None])[0]
-                qa[pos] = -torch.inf
-                a = int(torch.argmax(qa))
-            nxt, r, _, truncated, info = env.step(a)
-            pending.append((obs, a, r * scale, info["discount"]))
-            # n-step semi-MDP return: G = r0 + g0 r1 + g0 g1 r2 ..., bootstrapped with Π g
-            while len(pending) >= cfg.n_step or (truncated and pending):
-                g_ret, g_disc = 0.0, 1.0
-                for _, _, rr, dd in pending:
-                    g_ret += g_disc * rr
-                    g_disc *= dd
-                o0, a0, _, _ = pending.popleft()
-                b_obs[ptr], b_next[ptr], b_act[ptr] = o0, nxt, a0
-                b_rew[ptr], b_disc[ptr], b_npos[ptr] = g_ret, g_disc, env.pos
-                ptr, size = (ptr + 1) % cap, min(size + 1, cap)
-            obs = nxt
-            step += 1
-            ret += r
-            delays.append(info["delays_s"])
-            if step >= cfg.learning_starts and step % cfg.train_every == 0:
-                loss = _learn(
-                    cfg,
-                    q,
-                    q_target,
-                    opt,
-                    rng,
-                    size,
-                    dev,
-                    b_obs,
-                    b_next,
-                    b_act,
-                    b_rew,
-                    b_disc,
-                    b_npos,
-                )
-                losses.append(loss)
-            if step % cfg.target_sync == 0:
-                q_target.load_state_dict(q.state_dict())
-            if truncated:
-                break
-        curve.add(ret, delays, eps, loss=float(np.mean(losses)) if losses else math.nan)
-        if progress is not None:
-            progress(ep + 1, cfg.episodes, eps, ret)
-    train_s = time.perf_counter() - t0 + ref_s
-    q.eval()
-    extraction = learned_extraction(model.scenario, agent)
-    torch.set_num_threads(threads)
-    return TrainResult(
-        algo="dqn",
-        scenario=model.scenario,
-        agent=agent,
-        config=asdict(cfg),
-        curve=curve,
-        train_s=train_s,
-        extraction=extraction,
-        steps=step,
-    )
-
-
-def _learn(
-    cfg: DQNConfig,
-    q: nn.Module,
-    q_target: nn.Module,
-    opt: torch.optim.Optimizer,
-    rng: np.random.Generator,
-    size: int,
-    dev: torch.device,
-    b_obs: np.ndarray,
-    b_next: np.ndarray,
-    b_act: np.ndarray,
-    b_rew: np.ndarray,
-    b_disc: np.ndarray,
-    b_npos: np.ndarray,
-) -> float:
-    """One minibatch step on the Huber loss to the masked semi-MDP target; returns the loss."""
-    idx = rng.integers(0, size, size=cfg.batch_size)
-
-    def t(x: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(x[idx]).to(dev)
-
-    obs, nxt, act, rew, disc, npos = t(b_obs), t(b_next), t(b_act), t(b_rew), t(b_disc), t(b_npos)
-    rows = torch.arange(len(idx), device=dev)
-    with torch.no_grad():
-        q_next = q_target(nxt)
-        q_next[rows, npos] = -torch.inf  # mask the current node in the max (eq. 9)
-        if cfg.double:
-            q_online = q(nxt)
-            q_online[rows, npos] = -torch.inf
-            best = q_next[rows, q_online.argmax(dim=1)]
-        else:
-            best = q_next.max(dim=1).values
-        y = rew + disc * best
-    pred = q(obs)[rows, act]
-    loss = nn.functional.smooth_l1_loss(pred, y)
-    opt.zero_grad(set_to_none=True)
-    loss.backward()
-    nn.utils.clip_grad_norm_(q.parameters(), cfg.grad_clip)
-    opt.step()
-    return float(loss.detach())
-
-
 # ---- anchored features: one network scores every candidate (issue 12) -----------------------
 class CandidateQ(nn.Module):
     """Q(s, k) = r_k + γ_k (w₀·ψ(s'_k) + f(φ(s, k))) with φ = (ψ(s'_k), r_k, γ_k): eq. 7's
@@ -539,103 +384,304 @@ class AnchoredDQNAgent:
         )  # fmt: skip
 
 
-def _train_anchored(cfg: DQNConfig, env: FerryEnv, progress: Progress | None) -> TrainResult:
-    """DQN with experience replay on anchored candidate features: ε-greedy over the
-    candidates, one-step semi-MDP target ``y = r c + γ max_k' Q'(s', k')`` (eq. 14) with the
-    rewards and discounts at ``cfg.anchor_beta`` from the env's N₀ and t_a. The policy's
-    route is accepted only where it is no worse than ρ's (as in anchored td0)."""
-    from mavferry.learners.anchored import AnchoredAgent
+# ---- the replay memory, the n-step return, the two feature views -------------------------------
+@dataclass(frozen=True)
+class Batch:
+    """A minibatch of transitions as tensors: inputs ``x``, actions ``act``, n-step returns
+    ``ret`` and discounts ``disc`` (Π e^{-β t_a}), the next inputs ``nxt`` and which of the next
+    actions are allowed (``mask``, the max of eq. 14 runs over those)."""
 
-    t_ref = time.perf_counter()
-    sc = env.scenario
-    ref = reference_of(sc, env.model, search=cfg.anchor == "best-cycle", seed=cfg.seed)
-    anchor_s = time.perf_counter() - t_ref
-    model = FerryModel.of(sc, beta=cfg.anchor_beta, wait_s=env.model.wait_s)
-    helper = AnchoredAgent(model, list(ref.indices), candidates=cfg.candidates)
+    x: torch.Tensor
+    act: torch.Tensor
+    ret: torch.Tensor
+    disc: torch.Tensor
+    nxt: torch.Tensor
+    mask: torch.Tensor
+
+
+class ReplayBuffer:
+    """The replay memory D of Algorithm 2: a ring of the last ``capacity`` transitions
+    (x, a, G, Γ, x', mask'), in preallocated float32 arrays, sampled uniformly."""
+
+    def __init__(
+        self, capacity: int, x_shape: tuple[int, ...], next_shape: tuple[int, ...], n_next: int
+    ) -> None:
+        self.x = np.zeros((capacity, *x_shape), np.float32)
+        self.act = np.zeros(capacity, np.int64)
+        self.ret = np.zeros(capacity, np.float32)
+        self.disc = np.zeros(capacity, np.float32)
+        self.nxt = np.zeros((capacity, *next_shape), np.float32)
+        self.mask = np.zeros((capacity, n_next), bool)
+        self.capacity = capacity
+        self.size = 0
+        """Transitions held (at most ``capacity``)."""
+        self.ptr = 0
+        """Where the next transition goes (the oldest is overwritten once full)."""
+
+    def add(
+        self, x: np.ndarray, act: int, ret: float, disc: float, nxt: np.ndarray, mask: np.ndarray
+    ) -> None:
+        """Store one transition (``nxt`` may be shorter than the slot: the rest is zero,
+        masked out)."""
+        i = self.ptr
+        self.x[i], self.act[i], self.ret[i], self.disc[i] = x, act, ret, disc
+        self.nxt[i] = 0.0
+        self.nxt[i, : len(nxt)] = nxt
+        self.mask[i] = False
+        self.mask[i, : len(mask)] = mask
+        self.ptr, self.size = (i + 1) % self.capacity, min(self.size + 1, self.capacity)
+
+    def sample(self, rng: np.random.Generator, batch_size: int, device: torch.device) -> Batch:
+        """``batch_size`` transitions drawn uniformly with replacement."""
+        idx = rng.integers(0, self.size, size=batch_size)
+
+        def t(a: np.ndarray) -> torch.Tensor:
+            return torch.from_numpy(a[idx]).to(device)
+
+        return Batch(t(self.x), t(self.act), t(self.ret), t(self.disc), t(self.nxt), t(self.mask))
+
+
+class NStepReturns:
+    """The n-step semi-MDP return ``G = r₀ + γ₀ r₁ + γ₀γ₁ r₂ + …`` and its bootstrap
+    discount ``Γ = Π γ`` over the last ``n`` actions (n = 1: Algorithm 2's one-step target)."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.pending: deque[tuple[np.ndarray, int, float, float]] = deque()
+
+    def push(self, x: np.ndarray, act: int, reward: float, disc: float) -> None:
+        """One action taken from input ``x``: its scaled reward and e^{-β t_a}."""
+        self.pending.append((x, act, reward, disc))
+
+    def ready(self, flush: bool) -> Iterator[tuple[np.ndarray, int, float, float]]:
+        """(x, a, G, Γ) of each action whose n steps are done (``flush``: of all pending,
+        at the end of an episode), bootstrapped from the state reached now."""
+        while len(self.pending) >= self.n or (flush and self.pending):
+            g_ret, g_disc = 0.0, 1.0
+            for _, _, rr, dd in self.pending:
+                g_ret += g_disc * rr
+                g_disc *= dd
+            x, act, _, _ = self.pending.popleft()
+            yield x, act, g_ret, g_disc
+
+
+#: A view's state at a decision: observation features (observation, position); anchored
+#: features (candidates, φ, N₀).
+State = tuple[Any, ...]
+
+
+class ObservationView:
+    """``features="observation"``: the Q-network reads the scaled observation of
+    :meth:`FerryModel.observe` and outputs one Q-value per node; the current node is masked
+    in the ε-greedy choice and in the max; rewards are the env's eq. 6 times
+    ``reward_scale``, over ``n_step`` actions. A state is (observation, position)."""
+
+    def __init__(self, cfg: DQNConfig, env: FerryEnv, dev: torch.device) -> None:
+        model = env.model
+        self.n, self.dev, self.n_step = model.n, dev, cfg.n_step
+        self.epsilon_start = cfg.epsilon_start
+        self.scale = cfg.reward_scale or 1.0 / (model.scenario.total_rate * model.mean_leg_s**2)
+        self.q = q_network(model.obs_size, self.n, cfg.hidden, dueling=cfg.dueling).to(dev)
+        self.target = q_network(model.obs_size, self.n, cfg.hidden, dueling=cfg.dueling).to(dev)
+        ref = reference_of(model.scenario, model, search=False)
+        self.agent = DQNAgent(
+            model, self.q, hidden=cfg.hidden, device=dev, dueling=cfg.dueling, reference=ref
+        )
+        self.buffer = ReplayBuffer(cfg.buffer_size, (model.obs_size,), (model.obs_size,), self.n)
+
+    def state(self, env: FerryEnv, obs: np.ndarray) -> State:
+        """(observation, position)."""
+        return obs, env.pos
+
+    def explore(self, rng: np.random.Generator, s: State) -> int:
+        """A uniformly random node other than the current one."""
+        return (s[1] + int(rng.integers(1, self.n))) % self.n
+
+    def greedy(self, s: State) -> int:
+        """argmax_a Q(s, a) over the nodes other than the current one."""
+        with torch.no_grad():
+            qa = self.q(torch.as_tensor(s[0], device=self.dev)[None])[0]
+        qa[s[1]] = -torch.inf
+        return int(torch.argmax(qa))
+
+    def node(self, s: State, a: int) -> int:
+        """The node action ``a`` flies to (the action is the node)."""
+        return a
+
+    def transition(
+        self, s: State, a: int, r: float, info: dict[str, Any]
+    ) -> tuple[np.ndarray, int, float, float]:
+        """(x, a, scaled reward, discount) of the action just taken."""
+        return s[0], a, r * self.scale, float(info["discount"])
+
+    def bootstrap(self, s: State) -> tuple[np.ndarray, np.ndarray]:
+        """(x', allowed next actions): every node but the current one (eq. 9's mask)."""
+        mask = np.ones(self.n, bool)
+        mask[s[1]] = False
+        return s[0], mask
+
+    @staticmethod
+    def taken(q: nn.Module, x: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """Q(x, a) of the actions taken."""
+        return q(x)[torch.arange(len(act), device=act.device), act]
+
+
+class AnchoredView:
+    """``features="anchored"`` (issue 12): one :class:`CandidateQ` scores each candidate next
+    node of :class:`~mavferry.learners.anchored.AnchoredAgent` from its six features; the
+    rewards and discounts are eq. 6 at ``cfg.anchor_beta`` from the env's N₀ and t_a, one-step
+    targets (``n_step`` is not used). Its reference cycle ρ is searched here (timed by the
+    caller). A state is (candidates, φ (K, 6), N₀)."""
+
+    def __init__(self, cfg: DQNConfig, env: FerryEnv, dev: torch.device) -> None:
+        from mavferry.learners.anchored import AnchoredAgent
+
+        sc = env.scenario
+        ref = reference_of(sc, env.model, search=cfg.anchor == "best-cycle", seed=cfg.seed)
+        self.model = FerryModel.of(sc, beta=cfg.anchor_beta, wait_s=env.model.wait_s)
+        self.helper = AnchoredAgent(self.model, list(ref.indices), candidates=cfg.candidates)
+        self.dev, self.n_step = dev, 1
+        self.epsilon_start = min(cfg.epsilon_start, 0.3) if cfg.warm else cfg.epsilon_start
+        w0 = np.array([-1.0, -1.0, 1.0, 0.0]) if cfg.warm else np.zeros(4)
+        self.q = CandidateQ(cfg.hidden, w0).to(dev)
+        self.target = CandidateQ(cfg.hidden, w0).to(dev)
+        self.agent = AnchoredDQNAgent(
+            self.helper, self.q, hidden=cfg.hidden, device=dev, reference=ref.name
+        )
+        kmax = max(len(c) for c in self.helper.cand)
+        self.buffer = ReplayBuffer(cfg.buffer_size, (6,), (kmax, 6), kmax)
+
+    def state(self, env: FerryEnv, obs: np.ndarray) -> State:
+        """(candidates, φ, N₀) of the env's state."""
+        cand, phi = self.agent.features(env.waiting, env.aboard, env.pos)
+        return cand, phi, float(env.waiting.sum() + env.aboard.sum())
+
+    def explore(self, rng: np.random.Generator, s: State) -> int:
+        """A uniformly random candidate (its index)."""
+        return int(rng.integers(len(s[0])))
+
+    def greedy(self, s: State) -> int:
+        """The candidate of highest Q (its index)."""
+        with torch.no_grad():
+            return int(torch.argmax(self.q(torch.as_tensor(s[1], device=self.dev))))
+
+    def node(self, s: State, a: int) -> int:
+        """The node of candidate ``a``."""
+        return int(s[0][a])
+
+    def transition(
+        self, s: State, a: int, r: float, info: dict[str, Any]
+    ) -> tuple[np.ndarray, int, float, float]:
+        """(φ of the candidate taken, a, its eq. 6 reward at ``anchor_beta``, discount)."""
+        t_a = info["t_a"]
+        rew = self.model.reward(s[2], t_a) * self.helper.reward_scale
+        return s[1][a], a, rew, self.model.discount(t_a)
+
+    def bootstrap(self, s: State) -> tuple[np.ndarray, np.ndarray]:
+        """(φ of the next candidates, all allowed)."""
+        return s[1], np.ones(len(s[0]), bool)
+
+    @staticmethod
+    def taken(q: nn.Module, x: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """Q of the candidates taken (``x`` is their φ)."""
+        return q(x)
+
+
+def td_step(
+    q: nn.Module,
+    q_target: nn.Module,
+    opt: torch.optim.Optimizer,
+    b: Batch,
+    view: ObservationView | AnchoredView,
+    cfg: DQNConfig,
+) -> float:
+    """One gradient step on the Huber loss to the masked semi-MDP target (eq. 14):
+    ``y = G + Γ max_{a' allowed} Q'(x', a')`` (``double``: a' chosen by Q); returns the loss."""
+    with torch.no_grad():
+        q_next = q_target(b.nxt).masked_fill(~b.mask, -torch.inf)
+        if cfg.double:
+            choice = q(b.nxt).masked_fill(~b.mask, -torch.inf).argmax(dim=1, keepdim=True)
+            best = q_next.gather(1, choice)[:, 0]
+        else:
+            best = q_next.max(dim=1).values
+        y = b.ret + b.disc * best
+    loss = nn.functional.smooth_l1_loss(view.taken(q, b.x, b.act), y)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    nn.utils.clip_grad_norm_(q.parameters(), cfg.grad_clip)
+    opt.step()
+    return float(loss.detach())
+
+
+# ---- training: Algorithm 2, one loop ------------------------------------------------------------
+def train(
+    cfg: DQNConfig, env_or_scenario: FerryEnv | Scenario, *, progress: Progress | None = None
+) -> TrainResult:
+    """Algorithm 2 on the message-level environment, for either feature view; returns the
+    agent and its route: the policy's where its analytic AD is no worse than the reference's
+    (observation features: the TSP tour; anchored: ρ, the better of the search's route and the
+    TSP tour), else the reference, labelled ``how == "reference"``
+    (:func:`mavferry.learners.common.accept`)."""
+    env = ferry_env(env_or_scenario, beta=cfg.beta, max_steps=cfg.max_steps)
+    cfg = cfg.resolved(env.model.n, multicopter=env.model.multicopter)
+    assert cfg.episodes is not None
+    env.max_steps = cfg.max_steps
     dev = _device(cfg.device)
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)
+    torch.set_num_threads(1)  # small nets: one thread is fastest, and deterministic
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    w0 = np.array([-1.0, -1.0, 1.0, 0.0]) if cfg.warm else np.zeros(4)
-    q = CandidateQ(cfg.hidden, w0).to(dev)
-    q_target = CandidateQ(cfg.hidden, w0).to(dev)
+    t_ref = time.perf_counter()
+    view = (
+        AnchoredView(cfg, env, dev)
+        if cfg.features == "anchored"
+        else ObservationView(cfg, env, dev)
+    )
+    ref_s = time.perf_counter() - t_ref  # the reference's search counts in train_s
+    q, q_target = view.q, view.target
     q_target.load_state_dict(q.state_dict())
     opt = torch.optim.Adam(q.parameters(), lr=cfg.lr)
-    agent = AnchoredDQNAgent(helper, q, hidden=cfg.hidden, device=dev, reference=ref.name)
-    kmax = max(len(c) for c in helper.cand)
-    cap = cfg.buffer_size
-    b_phi = np.zeros((cap, 6), np.float32)
-    b_rew = np.zeros(cap, np.float32)
-    b_disc = np.zeros(cap, np.float32)
-    b_next = np.zeros((cap, kmax, 6), np.float32)
-    b_mask = np.zeros((cap, kmax), bool)
-    size = ptr = step = 0
-    assert cfg.episodes is not None
-    total = cfg.episodes * cfg.max_steps
-    decay_steps = max(1, int(cfg.exploration_fraction * total))
-    start_eps = min(cfg.epsilon_start, 0.3) if cfg.warm else cfg.epsilon_start
+    returns = NStepReturns(view.n_step)
+    eps_start = view.epsilon_start
+    decay_steps = max(1, int(cfg.exploration_fraction * cfg.episodes * cfg.max_steps))
     curve = LearningCurve()
-    env.max_steps = cfg.max_steps
+    step = 0
     t0 = time.perf_counter()
     env.reset(seed=cfg.seed)
     for ep in range(cfg.episodes):
-        env.reset()
-        ret, delays = 0.0, []
-        cand, phi = agent.features(env.waiting, env.aboard, env.pos)
-        eps = start_eps
+        obs, _ = env.reset()
+        s = view.state(env, obs)
+        ret, delays, losses = 0.0, [], []
+        eps = eps_start
         for _ in range(cfg.max_steps):
-            eps = start_eps + min(1.0, step / decay_steps) * (cfg.epsilon_end - start_eps)
-            if rng.random() < eps:
-                i = int(rng.integers(len(cand)))
-            else:
-                with torch.no_grad():
-                    i = int(torch.argmax(q(torch.as_tensor(phi, device=dev))))
-            n0 = float(env.waiting.sum() + env.aboard.sum())
-            _, r_env, _, truncated, info = env.step(int(cand[i]))
-            cand2, phi2 = agent.features(env.waiting, env.aboard, env.pos)
-            b_phi[ptr] = phi[i]
-            b_rew[ptr] = model.reward(n0, info["t_a"]) * helper.reward_scale
-            b_disc[ptr] = model.discount(info["t_a"])
-            b_next[ptr] = 0.0
-            b_next[ptr, : len(cand2)] = phi2
-            b_mask[ptr] = False
-            b_mask[ptr, : len(cand2)] = True
-            ptr, size = (ptr + 1) % cap, min(size + 1, cap)
-            cand, phi = cand2, phi2
+            eps = eps_start + min(1.0, step / decay_steps) * (cfg.epsilon_end - eps_start)
+            a = view.explore(rng, s) if rng.random() < eps else view.greedy(s)
+            obs, r, _, truncated, info = env.step(view.node(s, a))
+            returns.push(*view.transition(s, a, r, info))
+            s = view.state(env, obs)
+            for x, act, g_ret, g_disc in returns.ready(flush=truncated):
+                view.buffer.add(x, act, g_ret, g_disc, *view.bootstrap(s))
             step += 1
-            ret += r_env
+            ret += r
             delays.append(info["delays_s"])
             if step >= cfg.learning_starts and step % cfg.train_every == 0:
-                idx = rng.integers(0, size, size=cfg.batch_size)
-                with torch.no_grad():
-                    qn = q_target(torch.from_numpy(b_next[idx]).to(dev))
-                    qn[~torch.from_numpy(b_mask[idx]).to(dev)] = -torch.inf
-                    y = (
-                        torch.from_numpy(b_rew[idx]).to(dev)
-                        + torch.from_numpy(b_disc[idx]).to(dev) * qn.max(dim=1).values
-                    )
-                pred = q(torch.from_numpy(b_phi[idx]).to(dev))
-                loss = nn.functional.smooth_l1_loss(pred, y)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                nn.utils.clip_grad_norm_(q.parameters(), cfg.grad_clip)
-                opt.step()
+                batch = view.buffer.sample(rng, cfg.batch_size, dev)
+                losses.append(td_step(q, q_target, opt, batch, view, cfg))
             if step % cfg.target_sync == 0:
                 q_target.load_state_dict(q.state_dict())
             if truncated:
                 break
-        curve.add(ret, delays, eps)
+        curve.add(ret, delays, eps, loss=float(np.mean(losses)) if losses else math.nan)
         if progress is not None:
             progress(ep + 1, cfg.episodes, eps, ret)
-    train_s = time.perf_counter() - t0 + anchor_s
+    train_s = time.perf_counter() - t0 + ref_s
     q.eval()
-    extraction = learned_extraction(sc, agent)
+    extraction = learned_extraction(env.scenario, view.agent)
     torch.set_num_threads(threads)
     return TrainResult(
         algo="dqn",
-        scenario=sc,
-        agent=agent,
+        scenario=env.scenario,
+        agent=view.agent,
         config=asdict(cfg),
         curve=curve,
         train_s=train_s,

@@ -57,6 +57,7 @@ from mavferry.learners.common import (
     Reference,
     TrainResult,
     check_scenario_meta,
+    ferry_env,
     learned_extraction,
     model_from_meta,
     reference_of,
@@ -282,11 +283,7 @@ def train(
     no worse than the reference's — the TSP tour for the seed's features, ρ for anchored
     ones — and the reference, labelled ``how == "reference"``, where it is worse
     (:func:`mavferry.learners.common.accept`); the reference's time counts in ``train_s``."""
-    env = (
-        env_or_scenario
-        if isinstance(env_or_scenario, FerryEnv)
-        else FerryEnv(env_or_scenario, beta=cfg.beta, max_steps=cfg.max_steps)
-    )
+    env = ferry_env(env_or_scenario, beta=cfg.beta, max_steps=cfg.max_steps)
     cfg = cfg.resolved(env.model.n, multicopter=env.model.multicopter)
     assert cfg.episodes is not None
     if cfg.features == "anchored":
