@@ -13,15 +13,14 @@ from mavferry.core.io import bundled_scenario
 from mavferry.core.route import Route
 from mavferry.core.scenario import load_scenario
 from mavferry.dtn.fleet import fleet_ad
+from mavferry.dtn.fleetsim import FleetSim, warm_up
 from mavferry.dtn.model import reward_integral
 from mavferry.learners.fleet_td0 import (
-    FleetSim,
     FleetTD0Agent,
     FleetTD0Config,
     extract_fleet,
     plan_from_rollout,
     train,
-    warm_up,
 )
 from mavferry.planners.baselines import best_cycle
 from mavferry.planners.fleet import FLEET_STRATEGIES, shared_route

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from mavferry.core.errors import MavferryError
 from mavferry.learners import registry
 
 TESTS = Path(__file__).resolve().parent
@@ -66,3 +67,12 @@ def test_a_new_learner_is_one_module_plus_one_line(mavferry_with_toy, tmp_path):
     assert {r["algo"] for r in bench["results"]} == {"toy"} and len(bench["results"]) == 4
     rep = run("run", "network1", "--algo", "toy", "--out", str(tmp_path / "run"), "--json")
     assert rep["verdict"] == "PASS" and rep["train"]["algo"] == "toy"
+
+
+def test_the_fleet_learner_registers_like_the_single_ferry_ones():
+    fleet = registry.get_fleet("td0")
+    assert fleet.config_cls().episodes >= 0 and callable(fleet.train)
+    assert fleet.model_files == ()  # a fleet learner saves no model: never a load_agent match
+    assert fleet not in registry.LEARNERS.values()
+    with pytest.raises(MavferryError, match="a learner for K ferries is one of td0"):
+        registry.get_fleet("dqn")

@@ -76,7 +76,8 @@ def bench_fleet(
                 rows.append({"scenario": sc.name, "nodes": sc.n, **row})
             total_s = time.perf_counter() - t0
             if learner:  # not in the (all) time: that is the planners' comparison
-                from mavferry.learners.fleet_td0 import FleetTD0Config, learn_beside
+                from mavferry.learners.fleet_td0 import FleetTD0Config
+                from mavferry.pipeline.fleet_learn import learn_beside
 
                 _, row = learn_beside(sc, k, planned, FleetTD0Config(), laps=sim_laps)
                 rows.append({"scenario": sc.name, "nodes": sc.n, **row})

@@ -44,7 +44,7 @@ from mavferry.planners.compare import planner_label, sim_laps_note
 from mavferry.timing.wind import wind_note
 
 if TYPE_CHECKING:
-    from mavferry.learners.fleet_td0 import FleetComparison
+    from mavferry.pipeline.fleet_learn import FleetComparison
 
 TrainKinematicsOpt = Annotated[
     KinematicsChoice | None,

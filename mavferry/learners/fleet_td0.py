@@ -2,7 +2,7 @@
 on shared buffers.
 
 K ferries fly over one network and share its buffers. The environment is
-event-driven (:class:`FleetSim`): the next event is the next arrival of *any*
+event-driven (:class:`mavferry.dtn.fleetsim.FleetSim`): the next event is the next arrival of *any*
 ferry; that ferry delivers what it carries for its node and **decides its next node
 alone, on the shared state**
 (waiting counts per pair, what every ferry carries, where every other ferry is
@@ -84,7 +84,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -92,11 +92,19 @@ import numpy as np
 
 from mavferry.core.route import Route, find_period
 from mavferry.core.scenario import Scenario
-from mavferry.dtn.fleet import FleetError, FleetPlan, fleet_ad, fleet_lower_bound_s
+from mavferry.dtn.fleet import FleetError, FleetPlan, fleet_ad
+from mavferry.dtn.fleetsim import (
+    FleetPolicy,
+    FleetSim,
+    FleetState,
+    RefCycle,
+    fleet_rollout,
+    warm_up,
+)
 from mavferry.dtn.model import reward_integral
 from mavferry.learners.common import LearningCurve, Progress
 from mavferry.planners.baselines import best_cycle
-from mavferry.planners.fleet import FLEET_STRATEGIES, check_fleet_size, compare_fleet, fleet_row
+from mavferry.planners.fleet import FLEET_STRATEGIES, check_fleet_size
 
 #: Fleet strategies whose plans can warm-start the learner (one cycle shared by K ferries).
 SHARED_STRATEGIES = ("shared", "shared-K", "shared-tsp")
@@ -151,54 +159,6 @@ class FleetTD0Config:
 # --------------------------------------------------------------------------- reference
 
 
-@dataclass(frozen=True)
-class RefCycle:
-    """Tables of one ferry's reference cycle ρ (node indices, m visits, lap L)."""
-
-    nodes: np.ndarray
-    """ρ as node indices (m,)."""
-    lap_s: float
-    within_s: np.ndarray
-    """Completion time of visit p within a lap, from visit 0 (m,)."""
-    ride_s: np.ndarray
-    """ride_s[p, j]: time from visit p to the next visit of j after it (inf: ρ never visits j)."""
-    next_phase: np.ndarray
-    """next_phase[p, k]: the phase of the next visit of k after visit p (−1: never)."""
-    unrolled_nodes: np.ndarray
-    """ρ repeated to cover the horizon from any phase."""
-    unrolled_s: np.ndarray
-    """Completion times of ``unrolled_nodes`` from visit 0."""
-
-    @classmethod
-    def of(cls, scenario: Scenario, route: Sequence[int], horizon_s: float) -> RefCycle:
-        """The tables of ``route`` (node indices) for features up to ``horizon_s``."""
-        legs = np.asarray(scenario.leg_time_s, dtype=float)
-        rho = np.asarray(route, dtype=np.intp)
-        m, n = len(rho), scenario.n
-        leg = legs[rho, np.roll(rho, -1)]
-        lap = float(leg.sum())
-        within = np.concatenate(([0.0], np.cumsum(leg)[:-1]))
-        # two laps of completion times: the next visit of j after p is in (p, p + m]
-        t2 = np.concatenate((within, within + lap))
-        n2 = np.concatenate((rho, rho))
-        ride = np.full((m, n), np.inf)
-        nxt = np.full((m, n), -1, dtype=np.intp)
-        for p in range(m):
-            for q in range(p + m, p, -1):  # backwards: the earliest visit after p wins
-                j = int(n2[q])
-                ride[p, j] = t2[q] - within[p]
-                nxt[p, j] = q % m
-        laps = math.ceil(horizon_s / lap) + 2
-        unrolled = np.tile(rho, laps)
-        times = (within[None, :] + lap * np.arange(laps)[:, None]).ravel()
-        return cls(rho, lap, within, ride, nxt, unrolled, times)
-
-    @property
-    def m(self) -> int:
-        """Visits per lap."""
-        return len(self.nodes)
-
-
 def reference_plan(scenario: Scenario, k: int, *, seed: int = 0) -> FleetPlan:
     """The warm start: the shared fleet strategy (:data:`SHARED_STRATEGIES`) with the lowest
     fleet AD for K ferries."""
@@ -206,102 +166,6 @@ def reference_plan(scenario: Scenario, k: int, *, seed: int = 0) -> FleetPlan:
     best = best_cycle(scenario, seed=seed)
     plans = [FLEET_STRATEGIES[s](scenario, k, seed=seed, best=best) for s in SHARED_STRATEGIES]
     return min(plans, key=lambda p: fleet_ad(scenario, p).ad_s)
-
-
-# --------------------------------------------------------------------------- environment
-
-
-@dataclass
-class FleetState:
-    """The shared state at a decision: buffers, and each ferry's next node, time to get
-    there and phase on its reference (mutable: the environment advances it)."""
-
-    waiting: np.ndarray
-    """(N, N) messages waiting at node i for j."""
-    aboard: np.ndarray
-    """(K, N) messages ferry f carries for j."""
-    target: np.ndarray
-    """(K,) the node each ferry is bound for (or, for the deciding ferry, has just reached)."""
-    eta_s: np.ndarray
-    """(K,) time until each ferry reaches ``target`` (0 for the deciding one)."""
-    phase: np.ndarray
-    """(K,) each ferry's phase on its reference cycle at ``target``."""
-    clock_s: float = 0.0
-
-
-class FleetSim:
-    """K ferries on shared buffers, event-driven (module docstring).
-
-    ``rng`` given: Poisson message counts (training); None: expected counts (extraction,
-    deterministic). :meth:`advance` moves the clock to the next arrival, exchanges there
-    and returns the ferry that must decide."""
-
-    def __init__(
-        self,
-        scenario: Scenario,
-        refs: Sequence[RefCycle],
-        rng: np.random.Generator | None,
-        *,
-        handover: bool = False,
-    ) -> None:
-        self.handover = handover
-        self.scenario = scenario
-        self.refs = list(refs)
-        self.rates = scenario.rate_matrix
-        self.total_rate = float(self.rates.sum())
-        self.legs = np.asarray(scenario.leg_time_s, dtype=float)
-        self.rng = rng
-
-    def reset(self, plan_offsets_s: Sequence[float], t0_s: float) -> FleetState:
-        """Empty buffers; each ferry where the reference plan has it at time ``t0_s`` (bound
-        for its next visit)."""
-        k, n = len(self.refs), self.scenario.n
-        target = np.empty(k, dtype=np.intp)
-        eta = np.empty(k)
-        phase = np.empty(k, dtype=np.intp)
-        for f, ref in enumerate(self.refs):
-            # visit p completes at offset + within[p] + m L; the first completion after t0
-            rel = (t0_s - plan_offsets_s[f] - ref.within_s) % ref.lap_s
-            left = np.where(rel > 0, ref.lap_s - rel, 0.0)
-            p = int(np.argmin(left))
-            target[f], eta[f], phase[f] = ref.nodes[p], left[p], p
-        return FleetState(np.zeros((n, n)), np.zeros((k, n)), target, eta, phase)
-
-    def advance(self, s: FleetState) -> tuple[int, float, float]:
-        """Fly every ferry until the next arrival; that ferry delivers what it carries for its
-        node and (without hand-overs) picks up everything the node holds; with hand-overs the
-        node's store and the ferry's load are split by :meth:`commit`.
-        Returns (ferry, Δt, N₀ at the start of Δt)."""
-        f = int(np.argmin(s.eta_s))
-        dt = float(s.eta_s[f])
-        n0 = float(s.waiting.sum() + s.aboard.sum())
-        if dt > 0:
-            lam = self.rates * dt
-            s.waiting += lam if self.rng is None else self.rng.poisson(lam)
-            s.eta_s -= dt
-            s.clock_s += dt
-        s.eta_s[f] = 0.0
-        v = int(s.target[f])
-        s.aboard[f, v] = 0.0
-        if not self.handover:
-            s.aboard[f] += s.waiting[v]
-            s.waiting[v] = 0.0
-        return f, dt, n0
-
-    def commit(self, s: FleetState, f: int, k: int, board: np.ndarray | None = None) -> None:
-        """Ferry ``f`` (at its target) flies to ``k``; with hand-overs it takes the messages
-        (of its node's store and its own load) whose destinations ``board`` marks and leaves
-        the others at the node."""
-        v = int(s.target[f])
-        if self.handover:
-            if board is None:
-                raise ValueError("hand-overs need the messages to board (board=...)")
-            pool = s.waiting[v] + s.aboard[f]
-            s.aboard[f] = np.where(board, pool, 0.0)
-            s.waiting[v] = np.where(board, 0.0, pool)
-        s.phase[f] = self.refs[f].next_phase[int(s.phase[f]), k]
-        s.target[f] = k
-        s.eta_s[f] = self.legs[v, k]
 
 
 # --------------------------------------------------------------------------- the agent
@@ -587,9 +451,6 @@ class FleetTD0Agent:
 
 # --------------------------------------------------------------------------- extraction
 
-#: A fleet policy: (state, deciding ferry) → its next node.
-FleetPolicy = Callable[[FleetState, int], int]
-
 
 @dataclass(frozen=True)
 class FleetExtraction:
@@ -615,52 +476,6 @@ class FleetExtraction:
     def shared(self) -> bool:
         """True when every ferry flies the same cycle."""
         return len({r.nodes for r in self.plan.routes}) == 1
-
-
-#: Which destinations a ferry takes along when it flies on: (state, ferry, next node) →
-#: a boolean (N,) or None (no hand-overs: it carries everything).
-Router = Callable[[FleetState, int, int], "np.ndarray | None"]
-
-
-def warm_up(
-    sim: FleetSim, s: FleetState, policy: FleetPolicy, until_s: float, router: Router
-) -> None:
-    """Fly ``policy`` (the reference's) from ``s`` until the clock passes ``until_s``, so the
-    buffers hold what the reference plan leaves at its nodes (not the empty start)."""
-    while s.clock_s + float(s.eta_s.min()) < until_s:
-        f, _, _ = sim.advance(s)
-        k = int(policy(s, f))
-        sim.commit(s, f, k, router(s, f, k))
-
-
-def fleet_rollout(
-    sim: FleetSim,
-    policy: FleetPolicy,
-    offsets_s: Sequence[float],
-    t0_s: float,
-    steps: int,
-    *,
-    router: Router,
-    warmup: FleetPolicy | None = None,
-    warmup_s: float = 0.0,
-) -> list[list[tuple[int, float]]]:
-    """Each ferry's visits (node, completion time) under ``policy`` until every ferry has
-    decided ``steps`` times, after ``warmup_s`` of the ``warmup`` policy (not recorded)."""
-    s = sim.reset(offsets_s, t0_s)
-    if warmup is not None:
-        warm_up(sim, s, warmup, warmup_s, router)
-    k = len(sim.refs)
-    visits: list[list[tuple[int, float]]] = [[] for _ in range(k)]
-    decided = [0] * k
-    while min(decided) < steps:
-        f, _, _ = sim.advance(s)
-        visits[f].append((int(s.target[f]), s.clock_s))
-        nxt = int(policy(s, f))
-        if nxt == int(s.target[f]):
-            raise ValueError(f"policy chose node {nxt} for ferry {f + 1}: it is there already")
-        sim.commit(s, f, nxt, router(s, f, nxt))
-        decided[f] += 1
-    return visits
 
 
 def _cycle_of(visits: list[tuple[int, float]], ids: Sequence[str]) -> tuple[list[int], float, bool]:
@@ -762,6 +577,8 @@ class FleetTrainResult:
     """Wall time: the reference's planning, the training and the extraction."""
     curve: LearningCurve = field(default_factory=LearningCurve)
     steps: int = 0
+    algo: str = "td0"
+    """The fleet learner's name in :data:`mavferry.learners.registry.FLEET_LEARNERS`."""
 
     @property
     def plan(self) -> FleetPlan:
@@ -858,149 +675,14 @@ def train(
     )
 
 
-def learned_row(
-    res: FleetTrainResult, *, best_planner: dict[str, Any], single_best_s: float, seed: int,
-    laps: int,
-) -> dict[str, Any]:  # fmt: skip
-    """The learned plan as a row with the keys of ``baselines --uavs K --json``'s plans
-    (:func:`mavferry.planners.fleet.fleet_row`: ``strategy``, ``routes``, ``offsets_s``,
-    ``ad_s``, the simulated AD, ``lower_bound_s``, ``vs_lower_bound``, ``vs_single_best``,
-    ``plan_s``) plus ``vs_best_planner``, ``extraction``, ``warning``, ``train_s`` and the
-    warm start (``reference``, ``reference_ad_s``, ``vs_reference``). A plan that misses
-    nodes is not simulated (AD inf, ``sim_ad_s`` None)."""
-    ex = res.extraction
-    lb = fleet_lower_bound_s(res.scenario, res.uavs)
-    if ex.how == "misses-nodes":
-        row: dict[str, Any] = {
-            **res.plan.to_json(), "uavs": res.uavs, "ad_s": math.inf, "sim_ad_s": None,
-            "sim_ci95_s": None, "lower_bound_s": lb, "vs_lower_bound": math.inf,
-            "vs_single_best": math.inf, "plan_s": res.train_s,
-        }  # fmt: skip
-    else:
-        row = fleet_row(
-            res.scenario, res.plan, single_best_s=single_best_s, seed=seed, laps=laps,
-            plan_s=res.train_s,
-        )  # fmt: skip
-    return {
-        **row,
-        "vs_best_planner": row["ad_s"] / best_planner["ad_s"],
-        "best_planner": best_planner["strategy"],
-        "extraction": ex.how,
-        "settled": list(ex.settled),
-        "missing": list(ex.missing),
-        "warning": res.warning(),
-        "reference": res.reference.to_json(),
-        "reference_ad_s": res.reference_ad_s,
-        "vs_reference": row["ad_s"] / res.reference_ad_s,
-        "weights": list(res.weights),
-        "train_s": res.train_s,
-    }
-
-
-def reference_from_rows(rows: Sequence[dict[str, Any]]) -> tuple[FleetPlan, float]:
-    """The warm start out of scored planner rows (:func:`mavferry.planners.fleet.compare_fleet`):
-    the shared strategy with the lowest AD, and its planning time."""
-    shared = [r for r in rows if r["strategy"] in SHARED_STRATEGIES]
-    if not shared:
-        raise FleetError("no shared strategy among the planner rows to warm-start from")
-    row = min(shared, key=lambda r: r["ad_s"])
-    plan = FleetPlan(
-        tuple(Route(tuple(x)) for x in row["routes"]),
-        tuple(float(x) for x in row["offsets_s"]),
-        str(row["strategy"]),
-    )
-    return plan, float(row["plan_s"])
-
-
-@dataclass(frozen=True)
-class FleetComparison:
-    """The learned fleet plan next to every planner strategy for the same K."""
-
-    scenario: Scenario
-    uavs: int
-    seed: int
-    result: FleetTrainResult
-    learned: dict[str, Any]
-    """:func:`learned_row`."""
-    planners: list[dict[str, Any]]
-    """:func:`mavferry.planners.fleet.compare_fleet`'s rows."""
-
-    @property
-    def lower_bound_s(self) -> float:
-        """The K-ferry lower bound."""
-        return float(self.learned["lower_bound_s"])
-
-    def to_json(self) -> dict[str, Any]:
-        """``train --uavs K --json``: the learned plan's keys at the top (``strategy``,
-        ``routes``, ``offsets_s``, ``ad_s``, ...) and ``plans`` (learned first, then every
-        planner strategy) as ``baselines --uavs K --json`` gives them."""
-        res = self.result
-        return {
-            "scenario": self.scenario.name,
-            "algo": "td0",
-            "seed": self.seed,
-            "uavs": self.uavs,
-            **self.learned,
-            "episodes": res.config["episodes"],
-            "steps": res.steps,
-            "curve": res.curve.as_dict(),
-            "plans": [self.learned, *self.planners],
-        }
-
-
-def compare_learned(
-    scenario: Scenario,
-    k: int,
-    cfg: FleetTD0Config,
-    *,
-    laps: int = 200,
-    progress: Progress | None = None,
-) -> FleetComparison:
-    """Every planner strategy for K ferries (:func:`~mavferry.planners.fleet.compare_fleet`),
-    then the learner warm-started from the best shared one (its planning time counted in
-    ``train_s``), scored side by side."""
-    check_fleet_size(scenario, k)
-    rows = compare_fleet(scenario, k, seed=cfg.seed, laps=laps)
-    res, row = learn_beside(scenario, k, rows, cfg, laps=laps, progress=progress)
-    return FleetComparison(scenario, k, cfg.seed, res, row, rows)
-
-
-def learn_beside(
-    scenario: Scenario,
-    k: int,
-    rows: Sequence[dict[str, Any]],
-    cfg: FleetTD0Config,
-    *,
-    laps: int = 200,
-    progress: Progress | None = None,
-) -> tuple[FleetTrainResult, dict[str, Any]]:
-    """The learner next to the planner rows of :func:`~mavferry.planners.fleet.compare_fleet`
-    for K ferries (``mavferry bench fleet``, ``train --uavs K``): warm-started from the best
-    shared row (its planning time counted), scored as :func:`learned_row`."""
-    ref, ref_s = reference_from_rows(rows)
-    res = train(cfg, scenario, uavs=k, reference=ref, reference_s=ref_s, progress=progress)
-    best = min(rows, key=lambda r: r["ad_s"])
-    single = rows[0]["ad_s"] / rows[0]["vs_single_best"]
-    return res, learned_row(res, best_planner=best, single_best_s=single, seed=cfg.seed, laps=laps)
-
-
 __all__ = [
     "SHARED_STRATEGIES",
-    "FleetComparison",
     "FleetExtraction",
-    "FleetSim",
-    "FleetState",
     "FleetTD0Agent",
     "FleetTD0Config",
     "FleetTrainResult",
-    "RefCycle",
-    "compare_learned",
     "extract_fleet",
-    "fleet_rollout",
-    "learn_beside",
-    "learned_row",
     "plan_from_rollout",
-    "reference_from_rows",
     "reference_plan",
     "train",
 ]

@@ -33,7 +33,8 @@ class Learner:
     agent: str
     """Name of its agent class (``load(path, scenario)``) in ``module``."""
     model_files: tuple[str, ...]
-    """Files a saved model consists of; the first one marks a saved model (``--force`` guards all)."""
+    """Files a saved model consists of; the first one marks a saved model (``--force`` guards
+    all); empty for a learner that saves none (the fleet learners)."""
     summary: str
     """One line for ``--help`` and the docs."""
     time_target_s: float = 120.0
@@ -79,6 +80,16 @@ LEARNERS: dict[str, Learner] = {
 }  # fmt: skip
 
 
+#: Learners for K ferries (``train --uavs K``, ``bench fleet``), by ``--algo`` name: entries of
+#: the same kind, whose ``train(cfg, scenario, *, uavs, reference=None, reference_s=0.0,
+#: progress=None)`` returns a :class:`~mavferry.learners.fleet_td0.FleetTrainResult`; they
+#: save no model (``model_files`` empty). :mod:`mavferry.pipeline.fleet_learn` reads this table.
+FLEET_LEARNERS: dict[str, Learner] = {
+    "td0": Learner("td0", "mavferry.learners.fleet_td0", "FleetTD0Config", "FleetTD0Agent", (),
+                   "Decentralised TD(0) for K ferries on shared buffers (issue 17 item 3c)"),
+}  # fmt: skip
+
+
 def names() -> tuple[str, ...]:
     """The registered ``--algo`` names."""
     return tuple(LEARNERS)
@@ -90,6 +101,16 @@ def get(name: str) -> Learner:
         return LEARNERS[name]
     except KeyError:
         raise MavferryError(f"--algo {name!r}: choose one of {', '.join(LEARNERS)}") from None
+
+
+def get_fleet(name: str) -> Learner:
+    """The fleet learner called ``name`` (a :class:`MavferryError` naming the choices otherwise)."""
+    try:
+        return FLEET_LEARNERS[name]
+    except KeyError:
+        raise MavferryError(
+            f"--algo {name!r}: a learner for K ferries is one of {', '.join(FLEET_LEARNERS)}"
+        ) from None
 
 
 def load_agent(model_dir: Path, scenario: Scenario) -> Any:
@@ -108,4 +129,4 @@ def load_agent(model_dir: Path, scenario: Scenario) -> Any:
     raise FileNotFoundError(f"{model_dir}: no saved model ({marks}) in it")
 
 
-__all__ = ["LEARNERS", "Learner", "get", "load_agent", "names"]
+__all__ = ["FLEET_LEARNERS", "LEARNERS", "Learner", "get", "get_fleet", "load_agent", "names"]

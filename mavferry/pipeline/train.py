@@ -31,7 +31,7 @@ from mavferry.planners.extract import Extraction
 from mavferry.timing.flight import FlightModel, flight_model, flight_or_constant
 
 if TYPE_CHECKING:
-    from mavferry.learners.fleet_td0 import FleetComparison
+    from mavferry.pipeline.fleet_learn import FleetComparison
 
 #: Files ``train --out`` writes next to the learner's model files.
 OUT_FILES = ("route.json", "metrics.json", "learning_curve.png")
@@ -398,30 +398,31 @@ def train_fleet(
     scenario: Scenario,
     k: int,
     *,
+    algo: str = "td0",
     episodes: int | None = None,
     seed: int = 0,
     laps: int = 400,
     progress: bool = False,
 ) -> FleetComparison:
-    """``train --uavs K``: the decentralised td0 for K ferries next to every fleet planner
-    (:func:`mavferry.learners.fleet_td0.compare_learned`); a progress bar when ``progress``."""
-    from mavferry.learners.fleet_td0 import FleetTD0Config, compare_learned
+    """``train --uavs K``: the fleet learner ``algo`` (:data:`registry.FLEET_LEARNERS`, its
+    default config; ``episodes`` overrides) next to every fleet planner
+    (:func:`mavferry.pipeline.fleet_learn.compare_learned`); a progress bar when ``progress``."""
+    from mavferry.pipeline.fleet_learn import compare_learned
 
-    cfg = (
-        FleetTD0Config(seed=seed)
-        if episodes is None
-        else FleetTD0Config(episodes=episodes, seed=seed)
-    )
+    kw: dict[str, Any] = {"seed": seed}
+    if episodes is not None:
+        kw["episodes"] = episodes
+    cfg = registry.get_fleet(algo).config_cls(**kw)
     bar: Any = None
     if progress:
-        bar = progress_bar(total=cfg.episodes, unit="ep", desc=f"td0 x{k} {scenario.name}")
+        bar = progress_bar(total=cfg.episodes, unit="ep", desc=f"{algo} x{k} {scenario.name}")
 
     def tick(done: int, total: int, eps: float, ret: float) -> None:
         if bar is not None:
             bar.update(done - bar.n)
 
     try:
-        return compare_learned(scenario, k, cfg, laps=laps, progress=tick)
+        return compare_learned(scenario, k, cfg, algo=algo, laps=laps, progress=tick)
     finally:
         if bar is not None:
             bar.close()
