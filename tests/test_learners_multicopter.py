@@ -16,7 +16,7 @@ from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel, matched_beta
 from mavferry.learners.td0 import TD0Agent, TD0Config, train
 from mavferry.planners.extract import extract_route, rollout
-from mavferry.timing.flight import MulticopterFlight
+from mavferry.timing.flight import MulticopterFlight, scenario_flight
 from mavferry.timing.search import best_cycle_under
 
 
@@ -71,7 +71,7 @@ def test_steps_over_a_cycle_sum_to_the_lap(missions_dir, name, route):
 def test_steps_sum_to_the_lap_with_a_hover(network1):
     sc = dataclasses.replace(network1, uav=dataclasses.replace(network1.uav, hover_s=5.0))
     idx = Route.parse("A,B,C,D,C,B").validate(sc)
-    model = FerryModel.of(sc, kinematics="multicopter")
+    model = FerryModel.of(sc, flight=scenario_flight(sc, "multicopter"))
     prev, pos, total = idx[-1], idx[0], 0.0
     for k in range(len(idx)):
         nxt = idx[(k + 1) % len(idx)]
@@ -98,7 +98,7 @@ def test_check_env_and_observation(network1):
 
 def test_constant_is_unchanged(network1):
     const = FerryModel.of(network1)
-    assert const == FerryModel.of(network1, kinematics="constant")
+    assert const == FerryModel.of(network1, flight=scenario_flight(network1, "constant"))
     assert const.obs_size == network1.n**2 + 2 * network1.n
     w, a = np.ones((4, 4)), np.ones(4)
     plain = const.expected_next(w, a, 1)
@@ -107,11 +107,11 @@ def test_constant_is_unchanged(network1):
     assert const.duration_s(1, 2, 0) == network1.leg_time_s[1, 2]
     assert np.array_equal(const.observe(w, a, 1, 3), const.observe(w, a, 1))
     with pytest.raises(ValueError, match="kinematics"):
-        FerryModel.of(network1, kinematics="warp")  # type: ignore[arg-type]
+        FerryEnv(network1, kinematics="warp")  # type: ignore[arg-type]
 
 
 def test_expected_next_takes_the_previous_node(network1):
-    model = FerryModel.of(network1, kinematics="multicopter")
+    model = FerryModel.of(network1, flight=scenario_flight(network1, "multicopter"))
     times = MulticopterFlight(network1.vehicle).cycles(network1)
     w, a = np.zeros((4, 4)), np.zeros(4)
     _, _, _, dur = model.expected_next(w, a, 1, 0)
@@ -124,7 +124,7 @@ def test_expected_next_takes_the_previous_node(network1):
 
 
 def test_rollout_passes_the_previous_node(network1):
-    model = FerryModel.of(network1, kinematics="multicopter")
+    model = FerryModel.of(network1, flight=scenario_flight(network1, "multicopter"))
     seen: list[int | None] = []
 
     def policy(waiting, aboard, pos, prev):
@@ -180,7 +180,9 @@ def test_train_cli_multicopter_and_load(missions_dir, network1, tmp_path, capsys
     assert doc["ad_s"] == pytest.approx(times.ad(Route(tuple(doc["route"])).validate(network1)))
     assert json.loads((out_dir / "route.json").read_text())["kinematics"] == "multicopter"
     beta = json.loads((out_dir / "metrics.json").read_text())["config"]["beta"]
-    assert beta == pytest.approx(matched_beta(network1, 0.01, "multicopter", profile))
+    assert beta == pytest.approx(
+        matched_beta(network1, 0.01, MulticopterFlight(profile, network1.wind))
+    )
     # --from re-extracts under the recorded model (kinematics and profile)
     with pytest.raises(SystemExit):
         main(["train", "--from", str(out_dir), "--json", "--sim-laps", "20"])
@@ -191,9 +193,10 @@ def test_train_cli_multicopter_and_load(missions_dir, network1, tmp_path, capsys
 
 def test_matched_beta_keeps_the_discount_per_action(network1):
     assert matched_beta(network1, 0.01) == 0.01
-    beta = matched_beta(network1, 0.01, "multicopter")
+    flight = scenario_flight(network1, "multicopter")
+    beta = matched_beta(network1, 0.01, flight)
     const = FerryModel.of(network1)
-    mc = FerryModel.of(network1, beta=beta, kinematics="multicopter")
+    mc = FerryModel.of(network1, beta=beta, flight=flight)
     assert beta * mc.mean_leg_s == pytest.approx(0.01 * const.mean_leg_s)
     assert 0.004 < beta < 0.006  # the cap roughly doubles every step
 

@@ -16,6 +16,7 @@ from gymnasium import spaces
 from mavferry.core.scenario import Scenario, load_scenario
 from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.model import FerryModel
+from mavferry.timing.flight import scenario_flight
 
 #: Default episode length, the seed's Table I (RL column).
 DEFAULT_MAX_STEPS = 200
@@ -162,9 +163,8 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
             )
         if max_steps < 1:
             raise ValueError(f"max_steps = {max_steps} must be >= 1")
-        self.model = FerryModel.of(
-            self.scenario, beta=beta, wait_s=wait_s, kinematics=kinematics, profile=profile
-        )
+        flight = scenario_flight(self.scenario, kinematics, profile)
+        self.model = FerryModel.of(self.scenario, beta=beta, wait_s=wait_s, flight=flight)
         self.max_steps = max_steps
         self.render_mode = render_mode
         n = self.scenario.n

@@ -5,8 +5,11 @@ This is what a model-based learner (the seed's TD(0), Algorithm 3) uses to look
 one action ahead, and what :class:`mavferry.dtn.env.FerryEnv` uses to score and
 observe its message-level simulation, so both see the same numbers.
 
-Under ``kinematics="multicopter"`` (issue 7) a step's duration depends on the
-node the ferry came from: the step "at k, came from j, fly to l" takes
+The step durations come from one :class:`~mavferry.timing.flight.FlightModel` (issue 22:
+built once per run, passed down; the default the constant model of the scenario's
+``[vehicle]``). Under :class:`~mavferry.timing.flight.ConstantFlight` a step is the
+scenario's leg time d/v + hover_s. Under :class:`~mavferry.timing.flight.MulticopterFlight`
+(issue 7) a step's duration depends on the node the ferry came from: the step "at k, came from j, fly to l" takes
 ``tail[j, k, l] + straight[k, l] + head[j, k, l]``
 (:meth:`mavferry.timing.legs.CycleTimes.leg_tensors`): the whole corner at k (its pre
 part, 45 %, and its post part, 55 %, both known once l is chosen) plus d/v_eff.
@@ -25,8 +28,8 @@ from functools import cached_property
 import numpy as np
 
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile, check_kinematics
-from mavferry.timing.flight import FlightModel, scenario_flight
+from mavferry.core.vehicle import Kinematics
+from mavferry.timing.flight import FlightModel, flight_or_constant
 
 
 def reward_integral(n0: float, total_rate: float, duration_s: float, beta: float) -> float:
@@ -78,21 +81,18 @@ class FerryModel:
     ``pair_scale`` is the expected backlog of one pair over a round-robin lap,
     ``F · mean_leg / (N-1)``; ``aboard_scale = F · mean_leg`` the backlog aboard.
 
-    ``kinematics`` (``"constant"`` default, or ``"multicopter"``) and ``profile``
-    (None: the scenario's ``[vehicle]``) choose the step durations (module
-    docstring). Under multicopter the previous node ``prev`` is part of the state
-    (the corner cost of the next step depends on it): :meth:`duration_s`,
-    :meth:`observe` and :meth:`expected_next` take it; under constant they ignore it.
+    ``flight`` chooses the step durations (module docstring). Under multicopter the
+    previous node ``prev`` is part of the state (the corner cost of the next step depends
+    on it): :meth:`duration_s`, :meth:`observe` and :meth:`expected_next` take it; under
+    constant they ignore it.
     """
 
     scenario: Scenario
+    flight: FlightModel
+    """The flight model of the steps (module docstring)."""
     beta: float = 0.01
     wait_s: float = 0.0
     """Duration of the masked action (staying at the current node)."""
-    kinematics: Kinematics = "constant"
-    """Timing model of the steps (mavferry.core.vehicle)."""
-    profile: VehicleProfile | None = None
-    """Multicopter profile; None: the scenario's ``[vehicle]``."""
 
     @classmethod
     def of(
@@ -101,23 +101,21 @@ class FerryModel:
         *,
         beta: float = 0.01,
         wait_s: float | None = None,
-        kinematics: Kinematics = "constant",
-        profile: VehicleProfile | None = None,
+        flight: FlightModel | None = None,
     ) -> FerryModel:
-        """Model with ``wait_s`` defaulting to the shortest leg (shortest step) of the scenario."""
-        kin = check_kinematics(kinematics)
+        """Model under ``flight`` (None: the constant model of the scenario's ``[vehicle]``),
+        ``wait_s`` defaulting to the shortest leg (shortest step) of the scenario."""
+        flight = flight_or_constant(scenario, flight)
         if wait_s is None:
-            if kin == "constant":
+            if flight.kinematics == "constant":
                 legs = scenario.leg_time_s[~np.eye(scenario.n, dtype=bool)]
                 wait_s = float(legs.min())
             else:
-                model = cls(
-                    scenario=scenario, beta=beta, wait_s=1.0, kinematics=kin, profile=profile
-                )
+                model = cls(scenario=scenario, flight=flight, beta=beta, wait_s=1.0)
                 wait_s = float(model._valid_steps.min())
         if not (wait_s > 0 and math.isfinite(wait_s)):
             raise ValueError(f"wait_s = {wait_s} must be a positive finite number of seconds")
-        return cls(scenario=scenario, beta=beta, wait_s=wait_s, kinematics=kin, profile=profile)
+        return cls(scenario=scenario, flight=flight, beta=beta, wait_s=wait_s)
 
     # ---- multicopter step tensors ----------------------------------------------------
     @cached_property
@@ -156,14 +154,14 @@ class FerryModel:
         return self.scenario.n
 
     @property
+    def kinematics(self) -> Kinematics:
+        """The flight model's name: ``"constant"`` or ``"multicopter"``."""
+        return self.flight.kinematics
+
+    @property
     def multicopter(self) -> bool:
         """True under the multicopter step durations (the previous node is in the state)."""
         return self.kinematics == "multicopter"
-
-    @property
-    def flight(self) -> FlightModel:
-        """The flight model of the steps (``kinematics`` for ``profile``, default the scenario's)."""
-        return scenario_flight(self.scenario, self.kinematics, self.profile)
 
     @cached_property
     def mean_leg_s(self) -> float:
@@ -248,21 +246,16 @@ class FerryModel:
         return w_next, a_next, rew, dur
 
 
-def matched_beta(
-    scenario: Scenario,
-    beta: float,
-    kinematics: Kinematics = "constant",
-    profile: VehicleProfile | None = None,
-) -> float:
-    """β giving the same discount per average action under ``kinematics`` as ``beta`` under
-    the constant model: β · mean_leg(constant) / mean_leg(kinematics).
+def matched_beta(scenario: Scenario, beta: float, flight: FlightModel | None = None) -> float:
+    """β giving the same discount per average action under ``flight`` as ``beta`` under
+    the constant model: β · mean_leg(constant) / mean_leg(flight) (None: constant).
 
     The multicopter's steps are about twice as long (the speed cap), so the seed's
     β = 0.01 1/s would halve the learners' horizon in actions; ``mavferry train`` /
     ``run --kinematics multicopter`` train with this β instead (docs/learners.md).
     """
-    if kinematics == "constant":
+    if flight is None or flight.kinematics == "constant":
         return beta
     const = FerryModel.of(scenario, beta=beta)
-    model = FerryModel.of(scenario, beta=beta, kinematics=kinematics, profile=profile)
+    model = FerryModel.of(scenario, beta=beta, flight=flight)
     return beta * const.mean_leg_s / model.mean_leg_s

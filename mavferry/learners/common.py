@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -12,11 +12,12 @@ import numpy as np
 
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario, network_fingerprint
-from mavferry.core.vehicle import VehicleProfile, check_kinematics
+from mavferry.core.vehicle import VehicleProfile
 from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.metrics import analytic_ad_idx
 from mavferry.dtn.model import FerryModel
 from mavferry.planners.extract import Extraction, extract_route
+from mavferry.timing.flight import scenario_flight
 
 #: Called once per episode: (episode done, total episodes, ε, return of that episode).
 Progress = Callable[[int, int, float, float], None]
@@ -220,17 +221,26 @@ def recent_mean(values: list[float], k: int = 20) -> float:
     return float(np.mean(tail)) if tail else float("nan")
 
 
+def flight_meta(model: FerryModel) -> dict[str, object]:
+    """What a saved agent records of its flight model (read back by :func:`model_from_meta`):
+    ``kinematics`` and, under multicopter, the vehicle's ``profile`` (None under constant:
+    the scenario's leg times)."""
+    prof = asdict(model.flight.profile) if model.multicopter else None
+    return {"kinematics": model.kinematics, "profile": prof}
+
+
 def model_from_meta(meta: dict[str, object], scenario: Scenario) -> FerryModel:
-    """The :class:`FerryModel` a saved agent was trained on (``kinematics`` and ``profile``
-    recorded since issue 7; older files are constant-velocity)."""
-    kin = check_kinematics(str(meta.get("kinematics", "constant")))
+    """The :class:`FerryModel` a saved agent was trained on: its flight model from
+    ``kinematics`` and ``profile`` (recorded since issue 7; older files are constant-velocity;
+    no profile: the scenario's ``[vehicle]``), in the scenario's wind."""
     prof = meta.get("profile")
     profile = VehicleProfile(**prof) if isinstance(prof, dict) else None
+    flight = scenario_flight(scenario, str(meta.get("kinematics", "constant")), profile)
     wait = meta.get("wait_s")
     wait_s = float(wait) if isinstance(wait, int | float) and math.isfinite(wait) else None
     beta = meta["beta"]
     assert isinstance(beta, int | float)
-    return FerryModel.of(scenario, beta=float(beta), wait_s=wait_s, kinematics=kin, profile=profile)
+    return FerryModel.of(scenario, beta=float(beta), wait_s=wait_s, flight=flight)
 
 
 def scenario_meta(scenario: Scenario) -> dict[str, object]:

@@ -60,6 +60,7 @@ from mavferry.learners.common import (
     TrainResult,
     check_scenario_meta,
     ferry_env,
+    flight_meta,
     learned_extraction,
     model_from_meta,
     reference_of,
@@ -240,8 +241,7 @@ class DQNAgent:
             "beta": self.model.beta,
             "hidden": self.hidden,
             "dueling": self.dueling,
-            "kinematics": self.model.kinematics,
-            "profile": None if self.model.profile is None else asdict(self.model.profile),
+            **flight_meta(self.model),
             "wait_s": self.model.wait_s,
             "reference": None if self.reference is None else self.reference.as_dict(),
         }

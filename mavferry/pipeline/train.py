@@ -57,13 +57,10 @@ def run_training(
     flight: FlightModel,
 ) -> TrainResult:
     """Train ``algo`` with its default config (``episodes`` overrides), with a progress bar on
-    stderr when ``progress`` (:mod:`mavferry.core.progress`), on the step durations of ``flight`` (the learners' environment
-    takes its kinematics and, under multicopter, its profile). Under multicopter β is
-    :func:`matched_beta` of the config's (the same discount per average action as under
-    constant velocity)."""
+    stderr when ``progress`` (:mod:`mavferry.core.progress`), on the step durations of
+    ``flight``. Under multicopter β is :func:`matched_beta` of the config's (the same discount
+    per average action as under constant velocity)."""
     learner = registry.get(algo)
-    kinematics = flight.kinematics
-    profile = None if kinematics == "constant" else flight.profile
     bar: Any = None
     if progress:
         bar = progress_bar(total=0, unit="ep", desc=f"{algo} {scenario.name}")
@@ -82,11 +79,12 @@ def run_training(
     kw: dict[str, Any] = {"seed": seed}
     if episodes is not None:
         kw["episodes"] = episodes
-    kw["beta"] = matched_beta(scenario, cfg_cls().beta, kinematics, profile)
+    kw["beta"] = matched_beta(scenario, cfg_cls().beta, flight)
     cfg = cfg_cls(**kw)
-    env = FerryEnv(
-        scenario, beta=cfg.beta, max_steps=cfg.max_steps, kinematics=kinematics, profile=profile
-    )
+    env = FerryEnv(  # FerryEnv (dtn/env.py) still takes the pair: its timing is this model
+        scenario, beta=cfg.beta, max_steps=cfg.max_steps, kinematics=flight.kinematics,
+        profile=flight.profile,
+    )  # fmt: skip
     try:
         result: TrainResult = learner.train(cfg, env, progress=tick)
         return result
