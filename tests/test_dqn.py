@@ -104,3 +104,51 @@ def test_curve_records_the_loss(network1):
     res = train(DQNConfig(episodes=2, learning_starts=100, device="cpu"), network1)
     assert len(res.curve.loss) == 2 and all(math.isfinite(x) and x >= 0 for x in res.curve.loss)
     assert res.curve.as_dict()["loss"] == res.curve.loss
+
+
+def test_n_step_returns_are_the_discounted_sums_bootstrapped_with_the_product():
+    import numpy as np
+
+    from mavferry.learners.dqn import NStepReturns
+
+    ns = NStepReturns(3)
+    x = [np.full(2, float(i)) for i in range(4)]
+    rewards, discs = [1.0, 2.0, 4.0, 8.0], [0.5, 0.25, 0.5, 0.75]
+    out = []
+    for i in range(4):
+        ns.push(x[i], i, rewards[i], discs[i])
+        out += list(ns.ready(flush=i == 3))
+    assert [a for _, a, _, _ in out] == [0, 1, 2, 3]
+    # G = r0 + g0 r1 + g0 g1 r2, Γ = g0 g1 g2 (n = 3); at the end of the episode the
+    # pending actions are flushed with shorter sums
+    assert out[0][2:] == (1.0 + 0.5 * 2.0 + 0.5 * 0.25 * 4.0, 0.5 * 0.25 * 0.5)
+    assert out[1][2:] == (2.0 + 0.25 * 4.0 + 0.25 * 0.5 * 8.0, 0.25 * 0.5 * 0.75)
+    assert out[2][2:] == (4.0 + 0.5 * 8.0, 0.5 * 0.75)
+    assert out[3][2:] == (8.0, 0.75)
+    assert np.array_equal(out[2][0], x[2])
+
+
+def test_replay_buffer_overwrites_the_oldest_and_pads_the_next_inputs():
+    import numpy as np
+
+    from mavferry.learners.dqn import ReplayBuffer
+
+    buf = ReplayBuffer(3, (2,), (4, 2), 4)
+    for i in range(5):  # 5 into 3 slots: 3 and 4 overwrite 0 and 1
+        k = 1 + i % 4
+        buf.add(np.full(2, i), i, float(i), 0.5, np.ones((k, 2)), np.ones(k, bool))
+    assert buf.size == 3 and buf.ptr == 2
+    assert buf.act.tolist() == [3, 4, 2]
+    assert buf.mask[0].tolist() == [True, True, True, True] and buf.mask[1].tolist() == [
+        True,
+        False,
+        False,
+        False,
+    ]
+    assert buf.nxt[1, 1:].sum() == 0.0  # the padding of a shorter next input is zero
+    b = buf.sample(np.random.default_rng(0), 64, torch.device("cpu"))
+    assert (
+        set(b.act.tolist()) <= {2, 3, 4}
+        and b.nxt.shape == (64, 4, 2)
+        and b.mask.dtype == torch.bool
+    )

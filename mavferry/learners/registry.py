@@ -97,20 +97,19 @@ def names() -> tuple[str, ...]:
 
 def get(name: str) -> Learner:
     """The learner called ``name`` (a :class:`MavferryError` naming the choices otherwise)."""
-    try:
-        return LEARNERS[name]
-    except KeyError:
-        raise MavferryError(f"--algo {name!r}: choose one of {', '.join(LEARNERS)}") from None
+    return _entry(LEARNERS, name, "choose one of")
 
 
 def get_fleet(name: str) -> Learner:
     """The fleet learner called ``name`` (a :class:`MavferryError` naming the choices otherwise)."""
+    return _entry(FLEET_LEARNERS, name, "a learner for K ferries is one of")
+
+
+def _entry(table: dict[str, Learner], name: str, choose: str) -> Learner:
     try:
-        return FLEET_LEARNERS[name]
+        return table[name]
     except KeyError:
-        raise MavferryError(
-            f"--algo {name!r}: a learner for K ferries is one of {', '.join(FLEET_LEARNERS)}"
-        ) from None
+        raise MavferryError(f"--algo {name!r}: {choose} {', '.join(table)}") from None
 
 
 def load_agent(model_dir: Path, scenario: Scenario) -> Any:
