@@ -25,6 +25,7 @@ def test_anchored_dqn_trains_covers_and_round_trips(tmp_path) -> None:
     res = dqn.train(cfg, sc)
     assert res.config["features"] == "anchored" and res.steps == 80
     assert res.extraction.covers and math.isfinite(res.extraction.ad_s)
+    assert all(math.isfinite(x) and x >= 0 for x in res.curve.loss)  # the one loop's loss
     res.agent.save(tmp_path)
     back = load_agent(tmp_path, sc)
     assert isinstance(back, dqn.AnchoredDQNAgent)

@@ -641,7 +641,6 @@ def train(
     q, q_target = view.q, view.target
     q_target.load_state_dict(q.state_dict())
     opt = torch.optim.Adam(q.parameters(), lr=cfg.lr)
-    returns = NStepReturns(view.n_step)
     eps_start = view.epsilon_start
     decay_steps = max(1, int(cfg.exploration_fraction * cfg.episodes * cfg.max_steps))
     curve = LearningCurve()
@@ -651,6 +650,7 @@ def train(
     for ep in range(cfg.episodes):
         obs, _ = env.reset()
         s = view.state(env, obs)
+        returns = NStepReturns(view.n_step)  # an episode's actions bootstrap within it
         ret, delays, losses = 0.0, [], []
         eps = eps_start
         for _ in range(cfg.max_steps):
