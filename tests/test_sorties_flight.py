@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+from pathlib import Path
 
 import psutil
 import pytest
@@ -90,8 +91,9 @@ def test_run_plans_and_flies_sorties_for_a_vehicle_with_a_pack(tmp_path, capsys)
     assert doc["validation"]["analytic_ad_s"] == pytest.approx(so["ad_with_swaps_s"])
     assert all(f["energy_planned_wh"] <= so["usable_wh"] for f in so["flights"])
     assert not (out / "mission.waypoints").exists()  # no unsplit mission the pack cannot fly
-    for k in range(1, so["count"] + 1):
-        assert (out / f"mission-s{k:02d}.waypoints").is_file()
+    files = [f["file"] for f in so["flights"]]  # one file per distinct sortie, in flying order
+    assert all(Path(f).is_file() for f in files) and Path(files[0]).name == "mission-s01.waypoints"
+    assert len({Path(f).read_text() for f in set(files)}) == len(set(files))
     assert "## Energy and sorties" in (out / "report.md").read_text()
     assert _no_stub_left()
 

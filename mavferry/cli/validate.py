@@ -346,6 +346,12 @@ def validate(
             "--wind vehicle reads one autopilot's WIND estimate, and a fleet (--plan, --uavs) "
             "is planned for one wind: give --wind SPEED@FROM (or calm)"
         )
+    wpnav_refused = MavferryError(
+        "--wpnav-radius-m: --plan flies the plan.json's own timing, planned with the "
+        "scenario's WPNAV radius; give the radius in the scenario's [vehicle] radius_m"
+    )
+    if plan is not None and wpnav_radius_m is not None:
+        raise wpnav_refused
     if plan is not None:
         if missions or uavs is not None or expect_route is not None:
             raise MavferryError("--plan flies the plan's own files: give no MISSION, --uavs "
@@ -357,10 +363,7 @@ def validate(
         )
     if len(missions) == 1 and is_sortie_plan(missions[0]):  # every vehicle's sorties
         if wpnav_radius_m is not None:
-            raise MavferryError(
-                "--wpnav-radius-m: --plan flies the plan.json's own timing, planned with the "
-                "scenario's WPNAV radius; give the radius in the scenario's [vehicle] radius_m"
-            )
+            raise wpnav_refused
         if not validate_plan_cmd(sc0, missions[0], fly, kinematics=auto_kinematics(kinematics),
                                  as_json=as_json, periods=3 if fly_laps is None else fly_laps):  # fmt: skip
             raise typer.Exit(1)

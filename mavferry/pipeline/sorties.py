@@ -498,86 +498,17 @@ def fly_sorties(
     vehicle = model.profile
     check_legs(sc, vehicle, model.wind)  # a wind the vehicle cannot fly: refused before take-off
     plan_tl, starts = planned_timeline(sc, specs)
-    flown: list[Visit] = []
-    flights: list[SortieFlight] = []
-    fence = scenario_fence(sc)
-    track: list[tuple[float, float, float]] = []
+    loop = _Loop(scenario_fence(sc), [], idle_timeout_s, wall_timeout_s, on_visit, vehicle)
     notes: list[str] = []
     with contextlib.ExitStack() as stack:
-        if connect is None:
-            stub = stack.enter_context(
-                LocalStub(
-                    speedup=speedup,
-                    home=(sc.home_lat_deg, sc.home_lon_deg, 0.0),
-                    speed_m_s=sc.uav.speed_m_s,
-                    flight=model,
-                    extra_args=("--battery-mah", f"{vehicle.battery_mah:g}")
-                    if vehicle.battery_mah is not None
-                    else (),
-                )
-            )
-            url, autopilot = stub.url, "sitl-stub (started here)"
-        else:
-            url, autopilot = connect, connect
-        link = stack.enter_context(VehicleLink.connect(url, timeout=connect_timeout_s))
-        if connect is not None:  # who flies it (the plan is the files', not re-planned)
-            facts = probe(link, vehicle, speed_m_s=sc.uav.speed_m_s, read_params=False)
-            autopilot = f"{facts.description} at {connect}"
-        for s, start in zip(specs, starts, strict=True):
-            mission = s.mission
-            seqs = {q for q, it in enumerate(mission.items) if q > 0 and it.node_id}
-
-            def visit_cb(seq: int, t: float, mission_: Any = mission) -> None:
-                if on_visit is not None:
-                    on_visit(mission_.items[seq].node_id or "?", seq, t)
-
-            _swap(link)
-            reached = fly(
-                link,
-                mission,
-                cycle_seqs=seqs,
-                max_visits=None,
-                idle_timeout_s=idle_timeout_s,
-                wall_timeout_s=wall_timeout_s,
-                on_visit=visit_cb,
-                fence=fence if s is specs[0] else (),  # uploaded and verified once
-                track=track,
-            )
-            said = link.last_text  # commands clear it
-            used_wh = _energy_used(link, vehicle)
-            if len(reached) != len(s.nodes):
-                done = s.nodes[: len(reached) + 1]
-                leg = f"{done[-2]}→{done[-1]}" if len(done) > 1 else f"home→{done[-1]}"
-                left = "" if link.battery is None else f", battery {link.battery[2]} % left"
-                raise MavferryError(
-                    f"{s.where}: FAIL: sortie {s.number} ended on leg {leg} after "
-                    f"{len(reached)} of its {len(s.nodes)} visits (last vehicle text "
-                    f"{said!r}{left})",
-                    exit_code=1,
-                )
-            t0 = reached[0][1]
-            first = start + s.visit_done_s[0]
-            mine = [
-                Visit(sc.index(mission.items[seq].node_id or ""), first + (t - t0))
-                for seq, t in reached
-            ]
-            flown += mine
-            flights.append(
-                SortieFlight(
-                    s.number,
-                    s.where,
-                    len(s.nodes),
-                    len(reached),
-                    s.energy_wh,
-                    used_wh,
-                    s.reserve_pct_left,
-                    first,
-                    start + s.touchdown_s,
-                    tuple(mine),
-                )
-            )
-        if fence or sc.geometry is not None:  # as validate does for one mission (issue 24)
-            notes.append(check_track(sc, track, fence, link.fence_breach_count))
+        link, autopilot = _sortie_link(stack, sc, model, connect, speedup, connect_timeout_s)
+        flights = [
+            _fly_sortie(link, sc, s, start, loop, first=k == 0)
+            for k, (s, start) in enumerate(zip(specs, starts, strict=True))
+        ]
+        if loop.fence or sc.geometry is not None:  # as validate does for one mission (issue 24)
+            notes.append(check_track(sc, loop.track, loop.fence, link.fence_breach_count))
+    flown = [v for f in flights for v in f.flown]
     nodes = [v.node for v in plan_tl]
     cycle = find_period(nodes, min_repeats=2) or nodes
     m = len(cycle)
@@ -587,21 +518,7 @@ def fly_sorties(
         legs = np.diff([*times, close])
         analytic_ad_s = analytic_ad_cycle(legs, sc.rate_matrix, nodes)
     cmp = compare_timelines(sc, plan_tl, flown, lap_visits=m, seed=seed)
-    charging = vehicle.charge_w is not None
-    down = (
-        vehicle.downtime_words
-        if not charging
-        else (
-            f"{vehicle.downtime_words} ({min(s.downtime_s for s in specs):.0f}–"
-            f"{max(s.downtime_s for s in specs):.0f} s on the ground)"
-        )
-    )
-    where = f" at {sc.base}" if sc.base is not None else ""
-    notes.insert(
-        0,
-        f"{len(specs)} sorties with {down}{where}: the AD includes the time on the ground; "
-        f"the vehicle flies the legs, the {'charges' if charging else 'swaps'} are the plan's",
-    )
+    notes.insert(0, _downtime_note(sc, specs, vehicle))
     if [v.node for v in flown] != nodes:
         notes.append("the vehicle visited the nodes in another order than planned")
     result = ValidationResult(
@@ -628,6 +545,106 @@ def fly_sorties(
         sim_share=cmp.sim_share,
     )
     return result, tuple(flights)
+
+
+def _downtime_note(sc: Scenario, specs: list[SortieSpec], vehicle: VehicleProfile) -> str:
+    """The note that the AD includes the time on the ground, and what that time is."""
+    charging = vehicle.charge_w is not None
+    down = vehicle.downtime_words
+    if charging:
+        lo, hi = min(s.downtime_s for s in specs), max(s.downtime_s for s in specs)
+        down += f" ({lo:.0f}–{hi:.0f} s on the ground)"
+    where = f" at {sc.base}" if sc.base is not None else ""
+    return (
+        f"{len(specs)} sorties with {down}{where}: the AD includes the time on the ground; "
+        f"the vehicle flies the legs, the {'charges' if charging else 'swaps'} are the plan's"
+    )
+
+
+def _sortie_link(
+    stack: contextlib.ExitStack[Any],
+    sc: Scenario,
+    model: FlightModel,
+    connect: str | None,
+    speedup: float,
+    timeout_s: float,
+) -> tuple[VehicleLink, str]:
+    """The link to the one vehicle that flies the sorties (a stub started here at the base,
+    with the pack, or ``connect``) and the autopilot's description."""
+    vehicle = model.profile
+    if connect is None:
+        stub = stack.enter_context(
+            LocalStub(
+                speedup=speedup, home=(sc.home_lat_deg, sc.home_lon_deg, 0.0),
+                speed_m_s=sc.uav.speed_m_s, flight=model,
+                extra_args=("--battery-mah", f"{vehicle.battery_mah:g}")
+                if vehicle.battery_mah is not None else (),
+            )
+        )  # fmt: skip
+        url, autopilot = stub.url, "sitl-stub (started here)"
+    else:
+        url, autopilot = connect, connect
+    link = stack.enter_context(VehicleLink.connect(url, timeout=timeout_s))
+    if connect is not None:  # who flies it (the plan is the files', not re-planned)
+        facts = probe(link, vehicle, speed_m_s=sc.uav.speed_m_s, read_params=False)
+        autopilot = f"{facts.description} at {connect}"
+    return link, autopilot
+
+
+@dataclass(frozen=True)
+class _Loop:
+    """What every sortie of one flight shares."""
+
+    fence: tuple[Any, ...]
+    """The fence, uploaded and verified with the first sortie."""
+    track: list[tuple[float, float, float]]
+    """The flown track, every sortie's (checked against the zones at the end)."""
+    idle_timeout_s: float
+    wall_timeout_s: float
+    on_visit: Callable[[str, int, float], None] | None
+    vehicle: VehicleProfile
+    """Its profile (the nominal voltage of an energy read back in mAh)."""
+
+
+def _fly_sortie(
+    link: VehicleLink, sc: Scenario, s: SortieSpec, start: float, loop: _Loop, *, first: bool
+) -> SortieFlight:
+    """Swap the pack, fly sortie ``s`` (planned to take off at ``start``), read the energy
+    used; its flown visits on the plan's clock. A sortie cut short fails (exit 1) naming
+    the sortie and the leg."""
+    mission = s.mission
+    seqs = {q for q, it in enumerate(mission.items) if q > 0 and it.node_id}
+
+    def visit_cb(seq: int, t: float) -> None:
+        if loop.on_visit is not None:
+            loop.on_visit(mission.items[seq].node_id or "?", seq, t)
+
+    _swap(link)
+    reached = fly(
+        link, mission, cycle_seqs=seqs, max_visits=None, idle_timeout_s=loop.idle_timeout_s,
+        wall_timeout_s=loop.wall_timeout_s, on_visit=visit_cb,
+        fence=loop.fence if first else (), track=loop.track,
+    )  # fmt: skip
+    said = link.last_text  # commands clear it
+    used_wh = _energy_used(link, loop.vehicle)
+    if len(reached) != len(s.nodes):
+        done = s.nodes[: len(reached) + 1]
+        leg = f"{done[-2]}→{done[-1]}" if len(done) > 1 else f"home→{done[-1]}"
+        left = "" if link.battery is None else f", battery {link.battery[2]} % left"
+        raise MavferryError(
+            f"{s.where}: FAIL: sortie {s.number} ended on leg {leg} after "
+            f"{len(reached)} of its {len(s.nodes)} visits (last vehicle text {said!r}{left})",
+            exit_code=1,
+        )
+    t0 = reached[0][1]
+    first_s = start + s.visit_done_s[0]
+    mine = tuple(
+        Visit(sc.index(mission.items[seq].node_id or ""), first_s + (t - t0)) for seq, t in reached
+    )
+    return SortieFlight(
+        s.number, s.where, len(s.nodes), len(reached), s.energy_wh, used_wh,
+        s.reserve_pct_left, first_s, start + s.touchdown_s, mine,
+    )  # fmt: skip
 
 
 def _swap(link: VehicleLink) -> None:
