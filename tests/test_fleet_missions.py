@@ -260,6 +260,19 @@ def test_two_autopilots_with_one_system_id_are_refused(network1, tmp_path, capsy
         ["validate", network1.source, manifest, "--uavs", "2", "--connect", a.url], capsys
     )
     assert code == 2 and "needs 2 autopilots separated by ';'" in err
+    # two autopilots given, each with its own system id: their parameters are read (the
+    # path of K ArduCopters) and both fly the plan
+    home = (network1.home_lat_deg, network1.home_lon_deg, 0.0)
+    one, two = (start_stub(home=home, extra_args=("--sysid", str(k))) for k in (1, 2))
+    code, out, err = run(
+        ["validate", network1.source, manifest, "--connect", f"{one.url};{two.url}",
+         "--kinematics", "constant", "--json"],  # the stubs fly constant velocity
+        capsys,
+    )  # fmt: skip
+    doc = json.loads(out)
+    assert code in (0, None) and doc["verdict"] == "PASS", out
+    urls = [v["autopilot"].rsplit(" at ", 1)[-1] for v in doc["vehicles"]]
+    assert urls == [one.url, two.url] and doc["kinematics"] == "constant"
 
 
 # ---- hand-over plans: laps locked to one period, phases chosen (issue 17, item 4) ----

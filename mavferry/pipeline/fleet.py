@@ -520,75 +520,14 @@ def validate_fleet(
     notes: list[str] = []
     fence = scenario_fence(scenario)
     with contextlib.ExitStack() as stack:
-        # 1. every autopilot up and connected
-        for f, fl in enumerate(flights):
-            try:
-                if connect is None:
-                    stub = LocalStub(
-                        speedup=speedup,
-                        home=(scenario.home_lat_deg, scenario.home_lon_deg, 0.0),
-                        speed_m_s=scenario.uav.speed_m_s,
-                        flight=fl.flight,
-                        extra_args=(
-                            "--sysid", str(fl.spec.sysid),
-                            *(stub_args or {}).get(fl.spec.vehicle, ()),
-                        ),
-                    )  # fmt: skip
-                    stack.callback(stub.log_path.unlink, missing_ok=True)
-                    stack.callback(stub.stop)
-                    fl.stub = stub.start()
-                    fl.url, fl.autopilot = stub.url, "sitl-stub (started by validate)"
-                else:
-                    fl.url = connect[f]
-                fl.link = stack.enter_context(
-                    VehicleLink.connect(fl.url, timeout=connect_timeout_s)
-                )
-            except MavferryError as exc:
-                if exc.exit_code == 2:
-                    raise
-                fl.fail(str(exc))
-        # 2. one system id per vehicle
-        seen: dict[int, _Flight] = {}
+        _connect_all(stack, scenario, flights, connect, speedup, connect_timeout_s, stub_args)
+        _one_sysid_each(flights)
+        # 3. identity, timing model (the vehicle's own parameters with connect), plan; upload
         for fl in flights:
-            if fl.link is None:
-                continue
-            sysid = fl.link.target[0]
-            if sysid in seen:
-                other = seen[sysid]
-                raise MavferryError(
-                    f"vehicles {other.spec.vehicle} ({other.url}) and {fl.spec.vehicle} "
-                    f"({fl.url}) answer as the same system {sysid}: each vehicle needs its own "
-                    "system id (SYSID_THISMAV, MAV_SYSID since ArduPilot 4.7)"
-                )
-            seen[sysid] = fl
-        # 3. identity, timing model, plan; upload and verify
-        for fl in flights:
-            if fl.done:
-                continue
-            assert fl.link is not None
-            try:
-                if fl.link.target[0] != fl.spec.sysid:
-                    raise MavferryError(
-                        f"the autopilot answers as system {fl.link.target[0]}, not {fl.spec.sysid}"
-                    )
-                if connect is not None:
-                    facts: VehicleFacts = probe(fl.link, base, speed_m_s=scenario.uav.speed_m_s,
-                                                read_params=vehicle_params)  # fmt: skip
-                    fl.flight = flight_model(choose_kinematics(kinematics, facts), facts.profile,
-                                             wind)  # fmt: skip
-                    fl.autopilot = f"{facts.description} at {fl.url}"
-                    notes += [f"vehicle {fl.spec.vehicle}: {n}" for n in facts.notes]
-                fl.planned = planned_visits_for(
-                    fl.labelled, fl.sub, tol_m=radius_m, flight=fl.flight
-                )
-                if fence:  # before the mission, as validate's fly (issue 24)
-                    fl.link.upload_fence(fence)
-                    fl.link.verify_fence(fence)
-                fl.link.upload(fl.labelled)
-                fl.link.verify(fl.labelled)
-                fl.link.request_telemetry(4.0, time_rate_hz=TIME_RATE_HZ)
-            except MavferryError as exc:
-                fl.fail(str(exc))
+            if not fl.done:
+                notes += _prepare(fl, scenario, fence, read=None if connect is None else (
+                    flight_model(kinematics or "constant", base, wind), kinematics is None),
+                    vehicle_params=vehicle_params, radius_m=radius_m)  # fmt: skip
         # 4. arm and start every vehicle, back to back, then follow them together
         for fl in flights:
             if fl.done:
@@ -605,21 +544,119 @@ def validate_fleet(
         _follow(flights, idle_timeout_s=idle_timeout_s, wall_timeout_s=wall_timeout_s,
                 on_visit=on_visit)  # fmt: skip
         _still_hold(flights, "at the end of the flight")
-        for fl in flights:
-            if fl.link is None or fl.error or not (fence or scenario.geometry is not None):
-                continue
-            try:
-                note = check_track(scenario, fl.track, fence, fl.link.fence_breach_count)
-            except MavferryError as exc:
-                fl.fail(str(exc))
-            else:
-                notes.append(f"vehicle {fl.spec.vehicle}: {note}")
-        for fl in flights:
-            crash = fl.stub.crash_report() if fl.stub is not None else None
-            if crash is not None:
-                fl.error = f"the flight is void: {crash}"
+        notes += _after_flight(scenario, flights, fence)
     return _compare(scenario, flights, seed=seed, tolerance=tolerance, radius_m=radius_m,
                     notes=notes, wall_s=time.monotonic() - t_wall)  # fmt: skip
+
+
+def _connect_all(
+    stack: contextlib.ExitStack[Any],
+    scenario: Scenario,
+    flights: list[_Flight],
+    connect: Sequence[str] | None,
+    speedup: float,
+    timeout_s: float,
+    stub_args: Mapping[int, tuple[str, ...]] | None,
+) -> None:
+    """Step 1 of :func:`validate_fleet`: every autopilot up (a stub each, with its system id,
+    or ``connect[f]``) and connected; a vehicle that cannot be reached fails, the others fly."""
+    for f, fl in enumerate(flights):
+        try:
+            if connect is None:
+                stub = LocalStub(
+                    speedup=speedup, home=(scenario.home_lat_deg, scenario.home_lon_deg, 0.0),
+                    speed_m_s=scenario.uav.speed_m_s, flight=fl.flight,
+                    extra_args=("--sysid", str(fl.spec.sysid),
+                                *(stub_args or {}).get(fl.spec.vehicle, ())),
+                )  # fmt: skip
+                stack.callback(stub.log_path.unlink, missing_ok=True)
+                stack.callback(stub.stop)
+                fl.stub = stub.start()
+                fl.url, fl.autopilot = stub.url, "sitl-stub (started by validate)"
+            else:
+                fl.url = connect[f]
+            fl.link = stack.enter_context(VehicleLink.connect(fl.url, timeout=timeout_s))
+        except MavferryError as exc:
+            if exc.exit_code == 2:
+                raise
+            fl.fail(str(exc))
+
+
+def _prepare(
+    fl: _Flight,
+    scenario: Scenario,
+    fence: Any,
+    *,
+    read: tuple[FlightModel, bool] | None,
+    vehicle_params: bool,
+    radius_m: float,
+) -> list[str]:
+    """Step 3 for one vehicle: its identity; with ``read`` (the model to start from, and
+    whether its timing law is the vehicle's choice) its own parameters and model; its plan;
+    the fence and mission uploaded and verified. A failure fails this vehicle only."""
+    assert fl.link is not None
+    notes: list[str] = []
+    try:
+        if fl.link.target[0] != fl.spec.sysid:
+            raise MavferryError(
+                f"the autopilot answers as system {fl.link.target[0]}, not {fl.spec.sysid}"
+            )
+        if read is not None:
+            start, auto = read
+            facts: VehicleFacts = probe(fl.link, start.profile, speed_m_s=scenario.uav.speed_m_s,
+                                        read_params=vehicle_params)  # fmt: skip
+            kin = choose_kinematics(None if auto else start.kinematics, facts)
+            fl.flight = flight_model(kin, facts.profile, start.wind)
+            fl.autopilot = f"{facts.description} at {fl.url}"
+            notes += [f"vehicle {fl.spec.vehicle}: {n}" for n in facts.notes]
+        fl.planned = planned_visits_for(fl.labelled, fl.sub, tol_m=radius_m, flight=fl.flight)
+        if fence:  # before the mission, as validate's fly (issue 24)
+            fl.link.upload_fence(fence)
+            fl.link.verify_fence(fence)
+        fl.link.upload(fl.labelled)
+        fl.link.verify(fl.labelled)
+        fl.link.request_telemetry(4.0, time_rate_hz=TIME_RATE_HZ)
+    except MavferryError as exc:
+        fl.fail(str(exc))
+    return notes
+
+
+def _one_sysid_each(flights: list[_Flight]) -> None:
+    """Step 2: two autopilots answering as one system are bad input (exit 2), before
+    anything is uploaded."""
+    seen: dict[int, _Flight] = {}
+    for fl in flights:
+        if fl.link is None:
+            continue
+        sysid = fl.link.target[0]
+        if sysid in seen:
+            other = seen[sysid]
+            raise MavferryError(
+                f"vehicles {other.spec.vehicle} ({other.url}) and {fl.spec.vehicle} "
+                f"({fl.url}) answer as the same system {sysid}: each vehicle needs its own "
+                "system id (SYSID_THISMAV, MAV_SYSID since ArduPilot 4.7)"
+            )
+        seen[sysid] = fl
+
+
+def _after_flight(scenario: Scenario, flights: list[_Flight], fence: Any) -> list[str]:
+    """After the flight: each track against the zones (a crossing fails its vehicle), and a
+    stub that crashed voids its flight; the notes."""
+    notes = []
+    for fl in flights:
+        if fl.link is None or fl.error or not (fence or scenario.geometry is not None):
+            continue
+        try:
+            note = check_track(scenario, fl.track, fence, fl.link.fence_breach_count)
+        except MavferryError as exc:
+            fl.fail(str(exc))
+        else:
+            notes.append(f"vehicle {fl.spec.vehicle}: {note}")
+    for fl in flights:
+        crash = fl.stub.crash_report() if fl.stub is not None else None
+        if crash is not None:
+            fl.error = f"the flight is void: {crash}"
+    return notes
 
 
 def _still_hold(flights: list[_Flight], when: str) -> None:
