@@ -23,9 +23,7 @@ from mavferry.cli.options import (  # noqa: F401  (KinematicsChoice/Opt, with_ve
     with_vehicle,
 )
 from mavferry.core.route import Route
-from mavferry.core.scenario import Scenario
-from mavferry.planners.compare import route_row, sim_laps_note
-from mavferry.timing.flight import FlightModel
+from mavferry.pipeline.routes import RouteTable, baseline_routes, evaluate_route
 from mavferry.timing.wind import wind_note
 
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the event simulation.", min=0)]
@@ -35,62 +33,17 @@ UavsOpt = Annotated[
 ]
 
 
-def energy_fields(scenario: Scenario, route: Route, flight: FlightModel) -> dict[str, Any]:
-    """The battery figures of a route (mavferry.timing.energy, multicopter timing): energy
-    per lap, and with a declared pack laps per battery, endurance and the long-run AD with
-    the sorties and swaps (mavferry.mission.sorties)."""
-    from mavferry.mission.sorties import EnergyError, laps_per_battery, long_run_plan
-
-    ce = flight.cycle_energy(scenario, route)
-    energy: dict[str, Any] = {
-        "lap_wh": ce.lap_wh,
-        "mean_power_w": ce.mean_power_w,
-        "capacity_wh": ce.capacity_wh,
-        "usable_wh": ce.usable_wh,
-        "laps_per_battery": laps_per_battery(scenario, route, flight),
-        "endurance_s": ce.endurance_s,
-        "ad_with_swaps_s": None,
-        "sortie_split": None,
-    }
-    if ce.usable_wh is not None:
-        try:
-            plan = long_run_plan(scenario, route, flight=flight)
-        except EnergyError:
-            plan = None  # the pack cannot fly this route at all: AD with swaps stays None
-        if plan is not None:
-            energy["ad_with_swaps_s"] = plan.ad_s
-            energy["sortie_split"] = plan.describe(plan.choices[0])
-    return {"energy": energy}
-
-
-def print_routes(
-    scenario: Scenario,
-    rows: list[dict[str, Any]],
-    *,
-    as_json: bool,
-    flight: FlightModel,
-    sim_laps: int | None = None,
-) -> None:
+def print_routes(res: RouteTable, *, as_json: bool) -> None:
     """Print route rows as a table (stdout) or one JSON object; a note when a row was
     simulated over fewer than ``sim_laps`` laps (the message budget)."""
-    note = None if sim_laps is None else sim_laps_note(rows, sim_laps)
-    if note is not None:
-        err_console.print(note, markup=False, highlight=False, soft_wrap=True)
-    if (wnote := wind_note(flight.wind, flight.kinematics)) is not None:
-        err_console.print(wnote, markup=False, highlight=False, soft_wrap=True)
-    lb = flight.lower_bound_s(scenario)
-    kinematics = flight.kinematics
+    scenario, rows, flight = res.scenario, list(res.rows), res.flight
+    for note in (res.note, wind_note(flight.wind, flight.kinematics)):
+        if note is not None:
+            err_console.print(note, markup=False, highlight=False, soft_wrap=True)
     if as_json:
-        emit_json(
-            {
-                "scenario": scenario.name,
-                "kinematics": kinematics,
-                "wind": flight.wind.to_json(),
-                "lower_bound_s": lb,
-                "routes": rows,
-            }
-        )
+        emit_json(res.to_json())
         return
+    lb, kinematics = res.lower_bound_s, flight.kinematics
     con = out_console(as_json)
     model = "" if kinematics == "constant" else f", {kinematics} kinematics"
     model += "" if flight.wind.calm else f", wind {flight.wind.words}"
@@ -177,13 +130,9 @@ def evaluate(
         res = fleet_of_routes(sc, k, route, seed=seed, laps=sim_laps,
                               flight=flight_of(sc, kinematics_of(kinematics)))  # fmt: skip
         return print_fleet(res, as_json=as_json)
-    r = Route.parse(route)
-    r.validate(sc)
-    kin = kinematics_of(kinematics)
-    model = flight_of(sc, kin)
-    row = route_row(sc, "route", r, seed=seed, laps=sim_laps, flight=model)
-    row |= energy_fields(sc, r, model)
-    print_routes(sc, [row], as_json=as_json, flight=model, sim_laps=sim_laps)
+    model = flight_of(sc, kinematics_of(kinematics))
+    print_routes(evaluate_route(sc, Route.parse(route), model, seed=seed, laps=sim_laps),
+                 as_json=as_json)  # fmt: skip
 
 
 @app.command()
@@ -204,8 +153,6 @@ def baselines(
     their routes are evaluated on it, and a ``best-cycle-mc`` row adds the
     local-search optimum of the multicopter AD (mavferry.timing.search).
     """
-    from mavferry.planners.baselines import BASELINES
-
     sc = scenario_of(scenario, vehicle, wind)
     if (fleet_k := fleet_size(sc, uavs)) is not None:
         from mavferry.pipeline.fleet import fleet_strategies
@@ -213,18 +160,6 @@ def baselines(
         res = fleet_strategies(sc, fleet_k, seed=seed, laps=sim_laps,
                                flight=flight_of(sc, kinematics_of(kinematics)))  # fmt: skip
         return print_fleet(res, as_json=as_json)
-    kin = kinematics_of(kinematics)
-    model = flight_of(sc, kin)
-    routes = {}
-    for k, (name, plan) in enumerate(BASELINES.items(), start=1):
-        with status(f"baselines: {name} ({k}/{len(BASELINES)}) on {sc.n} nodes"):
-            routes[name] = plan(sc)
-    if kin == "multicopter":
-        from mavferry.timing.search import best_cycle_under
-
-        routes["best-cycle-mc"] = best_cycle_under(sc, model, starts=list(routes.values()))
-    rows = [
-        route_row(sc, name, r, seed=seed, laps=sim_laps, flight=model) | energy_fields(sc, r, model)
-        for name, r in routes.items()
-    ]
-    print_routes(sc, rows, as_json=as_json, flight=model, sim_laps=sim_laps)
+    model = flight_of(sc, kinematics_of(kinematics))
+    print_routes(baseline_routes(sc, model, seed=seed, laps=sim_laps, spinner=status),
+                 as_json=as_json)  # fmt: skip
