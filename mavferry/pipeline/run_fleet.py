@@ -35,7 +35,6 @@ from mavferry.core.errors import MavferryError
 from mavferry.core.io import check_new_file, path_inside, safe_folder_name
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import VehicleProfile
 from mavferry.dtn.fleet import FleetPlan, fleet_ad, fleet_lower_bound_s, plan_legs_s
 from mavferry.dtn.plan import Plan, plan_of_fleet, simulate_plan
 from mavferry.mission.fleet import DEFAULT_SEPARATION_M, FleetVehicle, compile_fleet
@@ -376,9 +375,7 @@ def run_fleet(
     from mavferry.pipeline.fleet import split_connect
 
     o = opts or RunOptions()
-    algo, seed, laps, end, speedup, tolerance, force = (
-        o.algo, o.seed, o.laps, o.end, o.speedup, o.tolerance, o.force
-    )  # fmt: skip
+    algo, seed = o.algo, o.seed
     t0 = time.monotonic()
     sc = scenario
     check_fleet_run(sc, k, fallback=o.fallback)
@@ -387,7 +384,7 @@ def run_fleet(
     model = flight_or_constant(sc, flight).with_profile(bat.profile)
     sorties = bat.source != "none"
     for name in output_files(algo) if sorties else fleet_run_files(algo, k):
-        check_new_file(out / name, force)
+        check_new_file(out / name, o.force)
 
     # 1. learn and score exactly as the single-ferry run does
     log(f"[1/5] training {algo} on {sc.name} (seed {seed}, {model.kinematics} kinematics)")
@@ -442,14 +439,12 @@ def run_fleet(
     val: FleetValidation | PlanFlight
     if sorties:
         flown_doc, the_plan, val, vehicles = _fly_battery(
-            sc, out, fleets[pick], model, bat.profile, laps=laps, connect=connect,
-            speedup=speedup, seed=seed, tolerance=tolerance, force=force, log=log,
-        )  # fmt: skip
+            sc, out, fleets[pick], model, o, connect, log
+        )
     else:
         flown_doc, the_plan, val, vehicles = _fly_missions(
-            sc, out, plan, chosen, model, laps=laps, end=end, connect=connect,
-            speedup=speedup, seed=seed, tolerance=tolerance, log=log,
-        )  # fmt: skip
+            sc, out, (plan, chosen), model, o, connect, log
+        )
 
     # 5. report
     log("[5/5] writing the report")
@@ -506,19 +501,16 @@ def _single_best(
 def _fly_missions(
     sc: Scenario,
     out: Path,
-    plan: FleetPlan,
-    chosen: dict[str, Any],
+    chosen_plan: tuple[FleetPlan, dict[str, Any]],
     model: FlightModel,
-    *,
-    laps: int,
-    end: Literal["rtl", "land"],
+    o: RunOptions,
     connect: Sequence[str] | None,
-    speedup: float,
-    seed: int,
-    tolerance: float,
     log: Callable[[str], None],
 ) -> tuple[dict[str, Any], Plan, FleetValidation, tuple[FleetVehicle, ...]]:
-    """Steps 3-4 without a pack: K missions and their manifest, flown together."""
+    """Steps 3-4 without a pack: K missions of the chosen plan (and its row) and their
+    manifest, flown together on stubs or on the K autopilots of ``connect``."""
+    plan, chosen = chosen_plan
+    laps, end, speedup, seed, tolerance = o.laps, o.end, o.speedup, o.seed, o.tolerance
     k = plan.k
     log(f"[3/5] compiling {k} missions ({plan.strategy})")
     vehicles, span = _mission_laps(sc, plan, laps, end, model)
@@ -549,18 +541,14 @@ def _fly_battery(
     out: Path,
     fleet: BatteryFleet,
     model: FlightModel,
-    profile: VehicleProfile,
-    *,
-    laps: int,
+    o: RunOptions,
     connect: Sequence[str] | None,
-    speedup: float,
-    seed: int,
-    tolerance: float,
-    force: bool,
     log: Callable[[str], None],
 ) -> tuple[dict[str, Any], Plan, PlanFlight, tuple[FleetVehicle, ...]]:
     """Steps 3-4 with a pack: every vehicle's sorties of one period and ``plan.json``; each
     vehicle's sorties flown ``periods`` periods (:func:`mavferry.pipeline.plan.fly_plan`)."""
+    laps, speedup, seed, tolerance, force = o.laps, o.speedup, o.seed, o.tolerance, o.force
+    profile = model.profile
     plan = fleet.plan
     log(
         f"[3/5] writing {plan.sorties} sorties of one {plan.period_s:.1f} s period "
