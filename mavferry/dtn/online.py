@@ -60,6 +60,8 @@ from mavferry.timing.legs import FlightState
 
 KnowledgeMode = Literal["full", "observed", "beacons"]
 KNOWLEDGE_MODES: tuple[str, ...] = ("full", "observed", "beacons")
+Estimator = Literal["gamma", "onoff"]
+ESTIMATORS: tuple[str, ...] = ("gamma", "onoff")
 
 
 @dataclass(frozen=True)
@@ -79,15 +81,44 @@ class Knowledge:
     """M: forgetting time constant of the rate estimates (s); ``inf``: never forget."""
     probe_s: float = 600.0
     """``observed``: a node found down is believed down this long, then visited again."""
+    estimator: Estimator = "gamma"
+    """How ``observed`` and ``beacons`` turn observations into rates and counts: ``gamma``
+    (λ̂ with forgetting, module docstring) or ``onoff`` (on/off traffic only: the posterior
+    probability that each source is on, :func:`onoff_quiet_posterior`; the ferry knows the
+    traffic *model* — each pair's on rate, the mean on/off periods and the off factor, as
+    the oracle fixed cycle does — not its state)."""
 
     def __post_init__(self) -> None:
         if self.mode not in KNOWLEDGE_MODES:
             raise ValueError(f"knowledge {self.mode!r} is not one of {', '.join(KNOWLEDGE_MODES)}")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"estimator {self.estimator!r} is not one of {', '.join(ESTIMATORS)}")
         for name in ("beacon_period_s", "prior_s", "memory_s", "probe_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} = {getattr(self, name)} must be > 0")
         if not (self.beacon_delay_s >= 0 and self.prior_rate >= 0):
             raise ValueError("beacon_delay_s and prior_rate must be >= 0")
+
+
+def onoff_quiet_posterior(
+    p_on: float, gap_s: float, to_off_hz: float, to_on_hz: float, lam_off: float, lam_on: float
+) -> float:
+    """P(on at the end of a gap of ``gap_s`` with no arrival | P(on) = ``p_on`` at its start)
+    for a two-state Markov-modulated Poisson source (the forward filter of its hidden state):
+    the unnormalised law is (1 − p, p) · exp(A g), A = Q − diag(λ_off, λ_on), Q the generator
+    (off → on at ``to_on_hz``, on → off at ``to_off_hz``). A is 2 × 2 with real distinct
+    eigenvalues μ₊ > μ₋ (its discriminant is at least the product of the switching rates), so
+    exp(A g) ∝ (A − μ₋ I) − e^{(μ₋ − μ₊) g} (A − μ₊ I) up to the factor e^{μ₊ g}/(μ₊ − μ₋),
+    which the normalisation drops (no overflow for long gaps)."""
+    a = np.array([[-to_on_hz - lam_off, to_on_hz], [to_off_hz, -to_off_hz - lam_on]])
+    half_tr = 0.5 * (a[0, 0] + a[1, 1])
+    disc = math.sqrt(0.25 * (a[0, 0] - a[1, 1]) ** 2 + to_on_hz * to_off_hz)
+    mu_p, mu_m = half_tr + disc, half_tr - disc
+    eye = np.eye(2)
+    m = (a - mu_m * eye) - math.exp((mu_m - mu_p) * gap_s) * (a - mu_p * eye)
+    w = np.array([1.0 - p_on, p_on]) @ m
+    tot = float(w.sum())
+    return float(w[1] / tot) if tot > 0 else p_on
 
 
 @dataclass(frozen=True)
@@ -283,6 +314,20 @@ class OnlineSim:
         self._keys: list[np.ndarray] | None = None
         self._offs: list[np.ndarray] = []
         self._span = 0.0
+        self._onoff = self.knowledge.estimator == "onoff" and self.knowledge.mode != "full"
+        if self.knowledge.estimator == "onoff":
+            tr = scenario.traffic
+            if tr.model != "onoff" or not tr.mean_off_s > 0:
+                raise ValueError(
+                    f"{scenario.name}: the onoff estimator needs on/off traffic (model = "
+                    f"{tr.model!r}, mean_off_s = {tr.mean_off_s})"
+                )
+            self._on_rates = np.asarray(scenario.rate_matrix, dtype=float)
+            self._on_p = tr.p_on
+            self._on_tau = 1.0 / (1.0 / tr.mean_on_s + 1.0 / tr.mean_off_s)
+            self._off_f = tr.off_factor
+            self.on_post = np.full(n, tr.p_on)
+            """P(source i on at ``obs_until[i]``) (the first state is drawn from p_on)."""
 
     # ---- true quantities ------------------------------------------------------------
     def _counts(self, i: int, t: float) -> np.ndarray:
@@ -318,20 +363,76 @@ class OnlineSim:
         return self.t >= self.horizon_s and self._delivered_h == self.generated_h
 
     # ---- the rate estimator -----------------------------------------------------------
-    def _observe(self, i: int, until: float) -> None:
-        """Source i's generation over (obs_until[i], until] becomes known (module docstring)."""
+    def _observe(self, i: int, until: float, *, times_known: bool = True) -> None:
+        """Source i's generation over (obs_until[i], until] becomes known (module docstring):
+        the messages with their generation times at a pick-up, the counts only in a report."""
         lo = self.obs_until[i]
         if until <= lo:
             return
         c = (self._counts(i, until) - self._counts(i, lo)).astype(float)
+        if self._onoff:
+            self.on_post[i] = self._on_update(i, lo, until, float(c.sum()), times_known)
         decay = math.exp(-(until - self.est_t[i]) / self.knowledge.memory_s)
         self.est_a[i] = self.est_a[i] * decay + c
         self.est_b[i] = self.est_b[i] * decay + (until - lo)
         self.est_t[i] = until
         self.obs_until[i] = until
 
+    def _on_update(self, i: int, lo: float, until: float, count: float, times_known: bool) -> float:
+        """P(source i on at ``until``) after observing its messages over (lo, until].
+
+        With the generation times (a pick-up): the prediction from ``lo`` to the last arrival
+        t_a (the relaxation to p_on), Bayes' rule for an arrival there (λ_on against λ_off),
+        then :func:`onoff_quiet_posterior` over the quiet (t_a, until]; no arrival: the quiet
+        gap from ``lo``. With the count only (a report): the prediction to ``until`` and the
+        Poisson likelihood of the count at the on and the off rate over the window (the
+        state taken as constant over a window, an approximation for windows short against
+        the on/off periods: 60 s reports)."""
+        tr = self.scenario.traffic
+        lam_on = float(self._on_rates[i].sum())
+        lam_off = self._off_f * lam_on
+        p, tau, pi0 = self._on_p, self._on_tau, float(self.on_post[i])
+        to_off, to_on = 1.0 / tr.mean_on_s, 1.0 / tr.mean_off_s
+        if times_known:
+            t_a = -math.inf
+            for j in range(self.n):
+                g = self.real.pair(i, j)
+                k = int(np.searchsorted(g, until, side="right"))
+                if k > 0 and g[k - 1] > lo:
+                    t_a = max(t_a, float(g[k - 1]))
+            if t_a == -math.inf:
+                return onoff_quiet_posterior(pi0, until - lo, to_off, to_on, lam_off, lam_on)
+            pred = p + (pi0 - p) * math.exp(-(t_a - lo) / tau)
+            at = pred * lam_on / (pred * lam_on + (1.0 - pred) * lam_off)
+            return onoff_quiet_posterior(at, until - t_a, to_off, to_on, lam_off, lam_on)
+        d = until - lo
+        pred = p + (pi0 - p) * math.exp(-d / tau)
+        if lam_on <= 0:
+            return pred
+        log_on = count * math.log(lam_on * d) - lam_on * d
+        if lam_off <= 0:
+            if count > 0:
+                return 1.0
+            log_off = 0.0
+        else:
+            log_off = count * math.log(lam_off * d) - lam_off * d
+        odds = (
+            math.exp(max(min(log_off - log_on, 700.0), -700.0)) * (1.0 - pred) / max(pred, 1e-300)
+        )
+        return 1.0 / (1.0 + odds)
+
+    def _on_now(self) -> np.ndarray:
+        """(N,) P(source i on now), predicted from its posterior at ``obs_until``."""
+        p = self._on_p
+        return p + (self.on_post - p) * np.exp(-(self.t - self.obs_until) / self._on_tau)
+
     def rate_estimates(self) -> np.ndarray:
-        """(N, N) λ̂_ij (module docstring); zero diagonal."""
+        """(N, N) λ̂_ij (module docstring; with the ``onoff`` estimator the expected rate now,
+        λ_ij (off + (1 − off) P(on now))); zero diagonal."""
+        if self._onoff:
+            lam = self._on_rates * (self._off_f + (1.0 - self._off_f) * self._on_now())[:, None]
+            np.fill_diagonal(lam, 0.0)
+            return lam
         k = self.knowledge
         lam = (self.est_a + k.prior_rate * k.prior_s) / (self.est_b[:, None] + k.prior_s)
         np.fill_diagonal(lam, 0.0)
@@ -350,7 +451,7 @@ class OnlineSim:
                 if not self.real.up(i, b):
                     continue
                 if b > self.last_pick[i]:  # a report newer than the ferry's own last pick-up
-                    self._observe(i, b)
+                    self._observe(i, b, times_known=False)
                     self.beacon_t[i] = b
                     self.beacon_count[i] = self._counts(i, b) - self.ptr[i]
             if last >= 0:
@@ -376,7 +477,15 @@ class OnlineSim:
             down = self.t < self.seen_down_at + self.knowledge.probe_s
             ref, base = self.last_pick, np.zeros((self.n, self.n))
         lam = self.rate_estimates()
-        waiting = base + lam * (self.t - ref)[:, None]
+        if self._onoff:  # the expected count since the last observation: ∫ E λ(s) ds
+            p, tau = self._on_p, self._on_tau
+            d = self.t - self.obs_until
+            on_int = p * d + (self.on_post - p) * tau * -np.expm1(-d / tau)
+            gen = self._on_rates * (self._off_f * d + (1.0 - self._off_f) * on_int)[:, None]
+            np.fill_diagonal(gen, 0.0)
+            waiting = base + gen
+        else:
+            waiting = base + lam * (self.t - ref)[:, None]
         waiting[self.pos] = 0.0 if not down[self.pos] else waiting[self.pos]
         return Belief(self.t, self.pos, self.prev, waiting, aboard, lam, down)
 
@@ -572,6 +681,7 @@ class CycleController:
 
 
 __all__ = [
+    "ESTIMATORS",
     "KNOWLEDGE_MODES",
     "Belief",
     "Controller",
@@ -581,6 +691,7 @@ __all__ = [
     "OnlineResult",
     "OnlineSim",
     "StepInfo",
+    "onoff_quiet_posterior",
     "run",
     "stop_to_stop_legs",
 ]

@@ -179,6 +179,7 @@ def rollout_costs(
     down: np.ndarray | None = None,
     mean_rates: np.ndarray | None = None,
     relax_s: float | None = None,
+    drain_s: float = 0.0,
 ) -> np.ndarray:
     """Expected cost ∫₀^T N(t) dt of each of K visit plans under the fluid-Poisson model.
 
@@ -203,9 +204,18 @@ def rollout_costs(
     horizon, λ(s) = λ̄ + (λ₀ − λ̄) e^{-s/τ} — the expected rate of an on/off source given its
     rate now, τ = 1 / (1/mean_on + 1/mean_off) — and each gap's term is the exact integral
     ∫_a^v λ(s)(d − s) ds; the exponential part, with E(s) = e^{-s/τ}, is
-    (λ₀ − λ̄)[d τ (E_a − E_v) + τ (v E_v − a E_a) + τ² (E_v − E_a)]. ``legs`` is unused."""
+    (λ₀ − λ̄)[d τ (E_a − E_v) + τ (v E_v − a E_a) + τ² (E_v − E_a)]. ``legs`` is unused.
+
+    With ``drain_s`` D > 0 the cost is that of the messages waiting or aboard now and of
+    those generated in [0, T), each *to its delivery* (plan visits up to T + D; a message
+    not delivered by T + D counts to T + D): the same sums with the generation windows
+    clipped at T (v, a → min(v, T), min(a, T)) and the delivery times at T + D, and the
+    tail ∫_{v_last}^{T} λ(s) (T + D − s) ds. D = 0 is the cost above. It removes the
+    truncated horizon's bias for plans that leave a large backlog at T (their messages'
+    delays past T are counted), at the price of ignoring what is generated after T."""
     del legs
-    t_cap = float(horizon_s)
+    gen_end = float(horizon_s)
+    t_cap = gen_end + float(drain_s)
     inside = times < t_cap
     s_need = max(int(inside.sum(axis=1).max()), 1)  # visits past T change nothing
     seqs, times, inside = seqs[:, :s_need], times[:, :s_need], inside[:, :s_need]
@@ -227,8 +237,8 @@ def rollout_costs(
     node = seqs
     own = visit[rows, idx, node]  # (K, S): visit m makes an exchange at a live node
     prev_node = np.concatenate([np.zeros((k_plans, 1, n)), last_t[:, :-1, :]], axis=1)
-    v = np.where(own, times, 0.0)
-    a = np.where(own, prev_node[rows, idx, node], 0.0)  # (K, S) previous visit of that node
+    v = np.minimum(np.where(own, times, 0.0), gen_end)
+    a = np.minimum(np.where(own, prev_node[rows, idx, node], 0.0), gen_end)  # (K, S) previous
     d_next = nxt[:, 1:, :]  # (K, S, N): first visit of j after index m
     relax = mean_rates is not None and relax_s is not None
     base_rates = np.asarray(mean_rates, dtype=float) if relax else rates
@@ -250,12 +260,12 @@ def rollout_costs(
     never = ~visit.any(axis=1)  # (K, N): a source not visited before T
     wait_cost += (never * waiting.sum(axis=1)[None, :]).sum(axis=1) * t_cap
     aboard_cost = nxt[:, 0, :] @ aboard
-    last = last_t[:, -1, :]  # (K, N) last visit before T (0: none)
-    tail = ((t_cap - last) ** 2 / 2.0) @ base_rates.sum(axis=1)
+    last = np.minimum(last_t[:, -1, :], gen_end)  # (K, N) last visit before T (0: none)
+    tail = ((gen_end - last) * t_cap - (gen_end**2 - last**2) / 2.0) @ base_rates.sum(axis=1)
     if relax:
         tau = float(relax_s)  # type: ignore[arg-type]
-        ea, et = np.exp(-last / tau), math.exp(-t_cap / tau)
-        expo = t_cap * tau * (ea - et) + tau * (t_cap * et - last * ea) + tau * tau * (et - ea)
+        ea, et = np.exp(-last / tau), math.exp(-gen_end / tau)
+        expo = t_cap * tau * (ea - et) + tau * (gen_end * et - last * ea) + tau * tau * (et - ea)
         tail += expo @ (rates - base_rates).sum(axis=1)
     return np.asarray(aboard_cost + wait_cost + seg + tail, dtype=float)
 
@@ -319,6 +329,10 @@ class RolloutController:
         name: str = "rollout",
         mean_rates: np.ndarray | None = None,
         relax_s: float | None = None,
+        lookahead: int = 1,
+        expand: int = 4,
+        complete_laps: float = 0.0,
+        value_weights: tuple[float, float] = (1.0, 1.0),
     ) -> None:
         if len(cycle) < 2:
             raise ValueError("a cycle needs at least 2 visits")
@@ -328,6 +342,16 @@ class RolloutController:
             raise ValueError(f"margin = {margin} must be >= 0")
         if guard_laps is not None and not guard_laps >= 1.0:
             raise ValueError(f"guard_laps = {guard_laps} must be >= 1")
+        if lookahead not in (1, 2) or expand < 1:
+            raise ValueError(f"lookahead = {lookahead} must be 1 or 2 and expand >= 1")
+        if not complete_laps >= 0.0:
+            raise ValueError(f"complete_laps = {complete_laps} must be >= 0")
+        self.lookahead = lookahead
+        self.expand = expand
+        self.complete_laps = complete_laps
+        self.value_weights = (float(value_weights[0]), float(value_weights[1]))
+        self.last_parts: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
+        """The last decision's (truncated cost, backlog's cost past T) per candidate."""
         self.cycle = list(cycle)
         self.name = name
         self.margin_asked = margin
@@ -350,10 +374,12 @@ class RolloutController:
         step = legs[c, np.roll(c, -1)]  # leg from visit q to visit q+1
         self.lap_s = float(step.sum())
         self.horizon_s = self.horizon_laps * self.lap_s
+        self.drain_s = self.complete_laps * self.lap_s
+        reach = self.horizon_s + self.drain_s
         lc = len(c)
         min_step = max(float(step.min()), 1e-9)
-        m = min(int(np.ceil(self.horizon_s / min_step)) + 1,
-                (int(np.ceil(self.horizon_s / self.lap_s)) + 1) * lc)  # fmt: skip
+        m = min(int(np.ceil(reach / min_step)) + 1,
+                (int(np.ceil(reach / self.lap_s)) + 1) * lc)  # fmt: skip
         # for a start at occurrence q: the nodes of visits q+1, ..., q+m and their offsets
         q = np.arange(lc)[:, None]
         ahead = (q + 1 + np.arange(m)[None, :]) % lc
@@ -385,6 +411,45 @@ class RolloutController:
         seqs = np.concatenate([candidates[:, None], self._tail_nodes[occ]], axis=1)
         times = np.concatenate([first_t[:, None], first_t[:, None] + self._tail_offs[occ]], axis=1)
         return occ, seqs, times
+
+    def plans2(
+        self, pos: int, firsts: np.ndarray, live: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(first indices into ``firsts``, nodes, times) of the two-step plans "k₁, then k₂,
+        then the cycle from k₂'s next occurrence after k₁'s" for every k₁ in ``firsts`` and
+        every node k₂ in ``live`` other than k₁ (the plan "k₁, then the cycle" is among them:
+        k₂ the cycle's visit after k₁'s occurrence)."""
+        q1 = self._occ[self._p, firsts]
+        t1 = self.legs[pos, firsts]
+        f_idx, second = np.nonzero(
+            live[None, :] & (np.arange(live.size)[None, :] != firsts[:, None])
+        )
+        k1, k2 = firsts[f_idx], second
+        q2 = self._occ[q1[f_idx], k2]
+        t2 = t1[f_idx] + self.legs[k1, k2]
+        seqs = np.concatenate([k1[:, None], k2[:, None], self._tail_nodes[q2]], axis=1)
+        times = np.concatenate(
+            [t1[f_idx][:, None], t2[:, None], t2[:, None] + self._tail_offs[q2]], axis=1
+        )
+        return f_idx, seqs, times
+
+    def score(self, belief: Belief, seqs: np.ndarray, times: np.ndarray) -> np.ndarray:
+        """The value of each plan: w₀ J_T + w₁ J_past, J_T the truncated cost ∫₀^T N dt and
+        J_past the cost past T of the messages present or generated before T, to their
+        delivery (:func:`rollout_costs` with and without ``drain_s``; J_past = 0 without
+        ``complete_laps``); (w₀, w₁) = ``value_weights``, (1, 1) the expected cost to
+        delivery, a learned pair in :class:`mavferry.learners.online.TerminalValue`."""
+        args = (belief.waiting, belief.aboard, belief.rates, self.horizon_s, belief.down,
+                self.mean_rates, self.relax_s)  # fmt: skip
+        trunc = rollout_costs(self.legs, seqs, times, *args)
+        past = (
+            rollout_costs(self.legs, seqs, times, *args, self.drain_s) - trunc
+            if self.drain_s > 0
+            else np.zeros_like(trunc)
+        )
+        self._parts = (trunc, past)
+        w0, w1 = self.value_weights
+        return np.asarray(w0 * trunc + w1 * past, dtype=float)
 
     def adjust(
         self,
@@ -420,11 +485,12 @@ class RolloutController:
         live[base] = True
         cand = np.flatnonzero(live)
         occ, seqs, times = self.plans(pos, cand)
-        costs = rollout_costs(self.legs, seqs, times, belief.waiting, belief.aboard,
-                              belief.rates, self.horizon_s, belief.down,
-                              self.mean_rates, self.relax_s)  # fmt: skip
-        scores = self.adjust(belief, cand, costs, times, base)
+        costs = self.score(belief, seqs, times)
+        self.last_parts = self._parts
         bi = int(np.flatnonzero(cand == base)[0])
+        if self.lookahead == 2:
+            costs = self._second_step(belief, cand, costs, bi)
+        scores = self.adjust(belief, cand, costs, times, base)
         best = int(np.argmin(scores))
         if explore is not None:
             best = int(explore) % len(cand)
@@ -437,6 +503,26 @@ class RolloutController:
         self.deviations += 1
         self._p = int(occ[best])
         return int(cand[best])
+
+    def _second_step(
+        self, belief: Belief, cand: np.ndarray, costs: np.ndarray, bi: int
+    ) -> np.ndarray:
+        """Two-step lookahead: the score of each of the ``expand`` cheapest first moves (and
+        the base's) becomes the best of its two-step plans (:meth:`plans2`); the others keep
+        their one-step score, which is an upper bound of their two-step one."""
+        order = np.argsort(costs)[: self.expand]
+        if bi not in order:
+            order = np.append(order, bi)
+        second_live = ~belief.down
+        f_idx, seqs, times = self.plans2(belief.pos, cand[order], second_live)
+        if f_idx.size == 0:
+            return costs
+        c2 = self.score(belief, seqs, times)
+        best2 = np.full(len(order), np.inf)
+        np.minimum.at(best2, f_idx, c2)
+        out = costs.copy()
+        out[order] = np.minimum(costs[order], best2)
+        return out
 
 
 def rollout_controller(

@@ -1,0 +1,147 @@
+"""Issue 26, second round: the rollout's cost to delivery (``drain_s``), the two-step
+lookahead, the on/off posterior of the ``onoff`` estimator, and the flown costs the learned
+terminal value is fitted on."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mavferry.core.scenario import resolve_scenario
+from mavferry.dtn.family import member, two_villages
+from mavferry.dtn.online import Knowledge, OnlineSim, onoff_quiet_posterior, run
+from mavferry.learners.online import flown_costs
+from mavferry.planners.online import rollout_controller, rollout_costs
+
+
+def _drained_cost_by_steps(seq, times, waiting, aboard, rates, gen_end, until, dt=0.05):
+    """Independent reference: explicit Euler on the expected buffers, generation stopping at
+    ``gen_end``, ∫ N dt up to ``until`` (every message present or generated before
+    ``gen_end``, to its delivery or to ``until``)."""
+    n = rates.shape[0]
+    buf = waiting.astype(float).copy()
+    ride = np.zeros((n, n))
+    cargo = aboard.astype(float).copy()
+    total, t, k = 0.0, 0.0, 0
+    while t < until - 1e-12:
+        nxt = min(times[k] if k < len(times) else until, until)
+        while t < nxt - 1e-12:
+            h = min(dt, nxt - t)
+            on = 1.0 if t + h / 2 < gen_end else 0.0
+            n_now = buf.sum() + ride.sum() + cargo.sum()
+            total += h * (n_now + on * rates.sum() * h / 2)
+            buf += on * rates * h
+            t += h
+        if k < len(times) and times[k] < until:
+            i = seq[k]
+            cargo[i] = 0.0
+            ride[:, i] = 0.0
+            ride[i] += buf[i]
+            buf[i] = 0.0
+        k += 1
+    return total
+
+
+def test_rollout_costs_to_delivery_match_an_independent_integration():
+    rng = np.random.default_rng(4)
+    n = 4
+    rates = rng.uniform(0.0, 0.2, size=(n, n))
+    np.fill_diagonal(rates, 0.0)
+    waiting = rng.integers(0, 5, size=(n, n)).astype(float)
+    np.fill_diagonal(waiting, 0.0)
+    waiting[0] = 0.0
+    aboard = rng.integers(0, 4, size=n).astype(float)
+    seqs = np.array([[1, 2, 3, 0] * 4, [2, 1, 3, 0] * 4])
+    times = np.cumsum(rng.uniform(20.0, 50.0, size=seqs.shape), axis=1)
+    horizon, drain = 200.0, 150.0
+    got = rollout_costs(np.zeros((n, n)), seqs, times, waiting, aboard, rates, horizon,
+                        drain_s=drain)  # fmt: skip
+    for r in range(2):
+        ref = _drained_cost_by_steps(seqs[r], times[r], waiting, aboard, rates, horizon,
+                                     horizon + drain)  # fmt: skip
+        assert got[r] == pytest.approx(ref, rel=1e-3)  # Euler at 0.05 s: generation cut at T
+    plain = rollout_costs(np.zeros((n, n)), seqs, times, waiting, aboard, rates, horizon)
+    assert (got > plain).all()
+    assert rollout_costs(np.zeros((n, n)), seqs, times, waiting, aboard, rates, horizon,
+                         drain_s=0.0) == pytest.approx(plain, rel=1e-12)  # fmt: skip
+
+
+def test_two_step_lookahead_scores_no_more_than_one_step():
+    sc = two_villages().scenario
+    one = rollout_controller(sc, complete_laps=1.5)
+    two = rollout_controller(sc, complete_laps=1.5, lookahead=2)
+    sim1 = OnlineSim(sc, horizon_s=1200.0, seed=2)
+    sim2 = OnlineSim(sc, horizon_s=1200.0, seed=2)
+    one.reset(sim1)
+    two.reset(sim2)
+    for _ in range(6):  # the same states: both fly the one-step choice
+        b = sim1.belief()
+        a1 = one.decide(b)
+        two.decide(sim2.belief())
+        assert one.last is not None and two.last is not None
+        assert np.all(two.last[1] <= one.last[1] * (1 + 1e-12))
+        two._p = one._p
+        sim1.step(a1)
+        sim2.step(a1)
+    res = run(OnlineSim(sc, horizon_s=900.0, seed=0), rollout_controller(sc, lookahead=2))
+    assert res.lost == 0 and res.counted > 0
+    with pytest.raises(ValueError, match="lookahead"):
+        rollout_controller(sc, lookahead=3)
+
+
+def test_onoff_quiet_posterior_matches_a_stepped_filter():
+    """The closed form against the forward filter stepped in small time steps."""
+    to_off, to_on, lam_off, lam_on = 1 / 400.0, 1 / 2000.0, 0.1, 2.0
+    for p0, gap in ((0.9, 3.0), (0.5, 40.0), (1.0, 400.0)):
+        v = np.array([1.0 - p0, p0])
+        q = np.array([[-to_on, to_on], [to_off, -to_off]])
+        a = q - np.diag([lam_off, lam_on])
+        steps = 20000
+        step = np.eye(2) + a * (gap / steps)
+        for _ in range(steps):
+            v = v @ step
+            v /= v.sum()
+        got = onoff_quiet_posterior(p0, gap, to_off, to_on, lam_off, lam_on)
+        assert got == pytest.approx(v[1], abs=2e-3)
+    assert onoff_quiet_posterior(0.3, 0.0, to_off, to_on, lam_off, lam_on) == pytest.approx(0.3)
+    # a long silence from a source silent when off: it is off
+    assert onoff_quiet_posterior(0.9, 60.0, to_off, to_on, 0.0, lam_on) < 1e-3  # to_on / λ_on
+
+
+def test_onoff_estimator_tracks_the_sources_state():
+    """Observed pick-ups only: the posterior P(on) at the ferry's visits is closer to the
+    true on/off state than the stationary share p_on, and the onoff estimator needs on/off
+    traffic."""
+    sc = member(0, 2).scenario
+    sim = OnlineSim(sc, horizon_s=5400.0, seed=3,
+                    knowledge=Knowledge(mode="observed", estimator="onoff"))  # fmt: skip
+    ctl = rollout_controller(sc)
+    ctl.reset(sim)
+    err, err0 = [], []
+    p_on = sc.traffic.p_on
+    while sim.t < 5400.0:
+        sim.step(ctl.decide(sim.belief()))
+        i = sim.pos
+        on = sim.real.segments[i].at(sim.t) == 1.0
+        err.append(abs(sim.on_post[i] - on))
+        err0.append(abs(p_on - on))
+    assert float(np.mean(err)) < 0.75 * float(np.mean(err0)), (np.mean(err), np.mean(err0))
+    with pytest.raises(ValueError, match="onoff estimator needs on/off traffic"):
+        OnlineSim(resolve_scenario("network1"), horizon_s=60.0,
+                  knowledge=Knowledge(mode="observed", estimator="onoff"))  # fmt: skip
+
+
+def test_flown_costs_against_a_loop():
+    rng = np.random.default_rng(0)
+    gen = np.sort(rng.uniform(0, 1000, 300))
+    deliv = gen + rng.uniform(0, 300, 300)
+    deliv[::17] = math.inf
+    t0 = np.sort(rng.uniform(0, 800, 40))
+    g_end, until = t0 + 100.0, t0 + 250.0
+    got = flown_costs(gen, deliv, t0, g_end, until)
+    for d in range(len(t0)):
+        ref = sum(max(min(dl, until[d]) - max(g, t0[d]), 0.0)
+                  for g, dl in zip(gen, deliv, strict=True) if g < g_end[d] and dl > t0[d])  # fmt: skip
+        assert got[d] == pytest.approx(ref, rel=1e-12)
