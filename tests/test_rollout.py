@@ -152,16 +152,21 @@ def test_family_members_are_seeded_and_in_range():
 
 def test_bench_family_table_and_json(capsys):
     with pytest.raises(SystemExit) as exc:
-        main(["bench", "adaptive", "--family", "3", "--duration-h", "0.3", "--train", "1",
-              "--train-hours", "0.25", "--json"])  # fmt: skip
+        # family 41: its members 0, 1, 1000 and 1001 have 7, 7, 7 and 6 nodes (quick oracles)
+        main(["bench", "adaptive", "--family", "2", "--duration-h", "0.15", "--train", "1",
+              "--seed", "41", "--train-hours", "0.05", "--json"])  # fmt: skip
     assert exc.value.code in (0, None)
     data = json.loads(capsys.readouterr().out)
-    assert data["count"] == 3 and len(data["members"]) == 3
-    assert data["train_members"] == [1000, 1000]
+    assert data["count"] == 2 and len(data["members"]) == 2
+    assert data["train_members"] == [1000, 1000] and data["validation_members"] == [1001, 1001]
     rows = {(s["controller"], s["knowledge"]): s for s in data["summary"]}
     assert set(rows) == {("fixed", "any")} | {
-        (c, k) for c in ("rollout", "rollout-ls") for k in ("full", "observed", "beacons")
+        (c, k) for c in ("rollout", "rollout-ps") for k in ("full", "observed", "beacons")
     }
+    for mode, found in data["searches"].items():  # the guard: accepted only if it validated
+        assert found["accepted"] == (found["validation"]["best"] < found["validation"]["plain"])
+        assert found["params"] == (found["best"] if found["accepted"] else "c0-L1-gamma")
+        assert len(found["train_median"]) == (4 if mode == "full" else 8)
     assert rows["fixed", "any"]["median"] == 1.0 and rows["fixed", "any"]["worst_ci95"] == 0.0
     for r in data["rows"]:
         assert r["ratio"] == pytest.approx(r["ad_s"] / r["fixed_ad_s"])

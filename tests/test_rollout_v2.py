@@ -4,15 +4,13 @@ terminal value is fitted on."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
 from mavferry.core.scenario import resolve_scenario
 from mavferry.dtn.family import member, two_villages
 from mavferry.dtn.online import Knowledge, OnlineSim, onoff_quiet_posterior, run
-from mavferry.learners.online import flown_costs
+from mavferry.learners.online import ROLLOUT_GRID, search_rollout_policy
 from mavferry.planners.online import rollout_controller, rollout_costs
 
 
@@ -133,15 +131,15 @@ def test_onoff_estimator_tracks_the_sources_state():
                   knowledge=Knowledge(mode="observed", estimator="onoff"))  # fmt: skip
 
 
-def test_flown_costs_against_a_loop():
-    rng = np.random.default_rng(0)
-    gen = np.sort(rng.uniform(0, 1000, 300))
-    deliv = gen + rng.uniform(0, 300, 300)
-    deliv[::17] = math.inf
-    t0 = np.sort(rng.uniform(0, 800, 40))
-    g_end, until = t0 + 100.0, t0 + 250.0
-    got = flown_costs(gen, deliv, t0, g_end, until)
-    for d in range(len(t0)):
-        ref = sum(max(min(dl, until[d]) - max(g, t0[d]), 0.0)
-                  for g, dl in zip(gen, deliv, strict=True) if g < g_end[d] and dl > t0[d])  # fmt: skip
-        assert got[d] == pytest.approx(ref, rel=1e-12)
+def test_policy_search_keeps_a_choice_only_if_it_validates():
+    """The search picks the training's best point; the guard keeps it only if its median
+    on the validation networks beats the plain rollout's (the grid's first point)."""
+    grid = ROLLOUT_GRID[:3]
+    train = {grid[0].label: [1.0, 0.98], grid[1].label: [0.9, 0.95], grid[2].label: [0.99]}
+    good = search_rollout_policy(
+        grid, lambda p: train[p.label], lambda p: [0.97] if p == grid[1] else [0.99]
+    )
+    assert good.accepted and good.params == grid[1] and good.train_median[grid[1].label] == 0.925
+    bad = search_rollout_policy(grid, lambda p: train[p.label], lambda p: [0.99])
+    assert not bad.accepted and bad.params == grid[0] and bad.best == grid[1]
+    assert bad.to_json()["params"] == "c0-L1-gamma"

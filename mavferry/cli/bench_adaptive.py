@@ -51,7 +51,12 @@ def bench_adaptive_cmd(
         ),
     ] = 0,
     train: Annotated[
-        int, typer.Option("--train", help="--family: training members of rollout-ls.", min=1)
+        int,
+        typer.Option(
+            "--train",
+            help="--family: training members (and as many validation members) of the learners.",
+            min=1,
+        ),
     ] = FAMILY_TRAIN,
     train_hours: Annotated[
         float, typer.Option("--train-hours", help="--family: hours per training flight.", min=0.01)
@@ -95,11 +100,25 @@ def bench_adaptive_cmd(
               f"{r['decide_ms_mean']:.2f} / {r['decide_ms_max']:.1f}"] for r in res["summary"]],
         ))  # fmt: skip
         trained = (
-            f"; rollout-ls trained on members {res['train_members'][0]}-"
-            f"{res['train_members'][1]} ({res['train_s']:.0f} s)"
-            if res["corrections"]
+            f"; learners trained on members {res['train_members'][0]}-"
+            f"{res['train_members'][1]}, validated on {res['validation_members'][0]}-"
+            f"{res['validation_members'][1]} ({res['train_s']:.0f} s)"
+            if res["corrections"] or res["searches"]
             else ""
         )
+        for mode, s in res["searches"].items():
+            why = (
+                "accepted"
+                if s["accepted"]
+                else "the plain rollout was the training's best"
+                if s["best"] == s["params"]
+                else f"{s['best']} rejected by the guard"
+            )
+            con.print(
+                f"rollout-ps under {mode}: {s['params']} ({why}; validation median "
+                f"{s['validation']['best']:.3f} against the plain rollout's "
+                f"{s['validation']['plain']:.3f})"
+            )
         con.print(f"{res['wall_s']:.0f} s in all{trained}")
         return
     if train != FAMILY_TRAIN or train_hours != FAMILY_TRAIN_HOURS:

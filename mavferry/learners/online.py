@@ -316,162 +316,101 @@ def train_correction(
     return fit_correction(np.stack(feats), np.asarray(ys), cfg.ridge)
 
 
+#: The parameters :func:`search_rollout_policy` chooses among (issue 26).
+ESTIMATOR_CHOICES: tuple[str, ...] = ("gamma", "onoff")
+
+
 @dataclass(frozen=True)
-class TerminalValue:
-    """A learned value of the rollout's plans (issue 26): score = w₀ J_T + w₁ J_past.
+class RolloutParams:
+    """A point of the rollout's policy class (:class:`mavferry.planners.online.RolloutController`):
+    the cost to delivery past the horizon (``complete_laps`` laps of drain; 0: the truncated
+    ∫₀^T N dt), the lookahead (1 or 2 steps) and the belief's estimator (``gamma`` or
+    ``onoff``, :class:`mavferry.dtn.online.Knowledge`; ignored under ``full``)."""
 
-    The rollout (:meth:`mavferry.planners.online.RolloutController.score`) predicts, for
-    each plan, J_T = E ∫₀^T N dt and J_past, the cost past T of the messages present or
-    generated before T (to their delivery, within T + D). (1, 1) is the model's expected
-    cost to delivery of those messages; the flown cost differs (the ferry re-plans at every
-    node, so it flies the *rollout* policy, not the plan; the belief is not the truth).
-    :func:`fit_terminal_value` fits (w₀, w₁) by least squares of the flown cost of the same
-    messages on (J_T, J_past) over the decisions of flights on training networks: one step
-    of fitted (Monte Carlo) policy evaluation of the rollout policy, the terminal cost
-    being where the truncated horizon's error sits. ``accepted`` says whether the guard
-    (:func:`train_terminal_value`) kept the learned weights; when not, ``weights`` are the
-    model's (1, 1) and ``fitted`` the rejected ones."""
+    complete_laps: float = 0.0
+    lookahead: int = 1
+    estimator: str = "gamma"
 
-    weights: tuple[float, float]
-    fitted: tuple[float, float]
-    samples: int
-    r2: float
-    accepted: bool
+    def __post_init__(self) -> None:
+        if self.estimator not in ESTIMATOR_CHOICES or self.lookahead not in (1, 2):
+            raise ValueError(f"bad rollout parameters {self}")
+        if not self.complete_laps >= 0:
+            raise ValueError(f"complete_laps = {self.complete_laps} must be >= 0")
+
+    @property
+    def label(self) -> str:
+        """Short name, e.g. ``c1.5-L2-onoff``."""
+        return f"c{self.complete_laps:g}-L{self.lookahead}-{self.estimator}"
+
+    def controller_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`mavferry.planners.online.rollout_controller`."""
+        return {"complete_laps": self.complete_laps, "lookahead": self.lookahead}
+
+
+#: The grid searched by default: the plain rollout first (the guard's reference).
+ROLLOUT_GRID: tuple[RolloutParams, ...] = tuple(
+    RolloutParams(c, la, e) for e in ESTIMATOR_CHOICES for c in (0.0, 1.5) for la in (1, 2)
+)
+
+
+@dataclass(frozen=True)
+class PolicySearch:
+    """What :func:`search_rollout_policy` learned for one knowledge mode."""
+
+    params: RolloutParams
+    """The parameters flown: the training's best if the guard accepted it, else the plain rollout."""
+    best: RolloutParams
+    train_median: dict[str, float]
+    """Median ratio to the fixed cycle on the training networks, per grid point (label)."""
     validation: dict[str, float]
-    """Median ratio to the fixed cycle on the validation networks: ``model`` (1, 1) and
-    ``learned`` (the fitted weights)."""
+    """Median ratio on the validation networks: ``plain`` and ``best``."""
+    accepted: bool
 
     def to_json(self) -> dict[str, object]:
-        """Every field."""
-        return {"weights": list(self.weights), "fitted": list(self.fitted),
-                "samples": self.samples, "r2": self.r2, "accepted": self.accepted,
-                "validation": self.validation}  # fmt: skip
+        """Every field (parameters by label)."""
+        return {"params": self.params.label, "best": self.best.label,
+                "train_median": self.train_median, "validation": self.validation,
+                "accepted": self.accepted}  # fmt: skip
 
 
-def flown_costs(
-    gen_s: np.ndarray, delivered_s: np.ndarray, t0: np.ndarray, gen_end: np.ndarray,
-    until: np.ndarray,
-) -> np.ndarray:  # fmt: skip
-    """Per decision d: Σ over the messages with generation g < ``gen_end[d]`` and delivery
-    D > ``t0[d]`` of min(D, ``until[d]``) − max(g, ``t0[d]``) (``delivered_s`` = inf for a
-    message not delivered): the flown counterpart of J_T + J_past. Vectorised over the
-    messages with cumulative sums on the generation times sorted (chunks of decisions)."""
-    out = np.zeros(len(t0))
-    for lo in range(0, len(t0), 16):
-        sl = slice(lo, lo + 16)
-        near = (gen_s < gen_end[sl].max()) & (delivered_s > t0[sl].min())
-        g, dl = gen_s[near][None, :], delivered_s[near][None, :]
-        a, g_end, e = t0[sl, None], gen_end[sl, None], until[sl, None]
-        span = np.minimum(dl, e) - np.maximum(g, a)
-        out[sl] = np.where((g < g_end) & (dl > a), np.maximum(span, 0.0), 0.0).sum(axis=1)
-    return out
-
-
-def fit_terminal_value(
-    trunc: np.ndarray, past: np.ndarray, flown: np.ndarray
-) -> tuple[float, float, float]:
-    """Least squares flown ≈ w₀ trunc + w₁ past (no intercept) in relative errors (each row
-    divided by its flown cost, so that busy networks do not dominate): (w₀, w₁, R²), R² of
-    the relative errors against those of the model's (1, 1) (1: all of the model's error
-    explained, 0: none, negative: worse)."""
-    x = np.stack([trunc, past], axis=1) / flown[:, None]
-    y = np.ones(len(flown))
-    w, *_ = np.linalg.lstsq(x, y, rcond=None)
-    resid = y - x @ w
-    base = y - x.sum(axis=1)
-    r2 = 1.0 - float(resid @ resid) / max(float(base @ base), 1e-300)
-    return float(w[0]), float(w[1]), r2
-
-
-@dataclass(frozen=True)
-class TerminalConfig:
-    """Training of a :class:`TerminalValue` (:func:`train_terminal_value`)."""
-
-    hours: float = 2.0
-    """Flight per training network (h)."""
-    epsilon: float = 0.1
-    """Share of decisions flown to a random candidate (the data sees deviations)."""
-    seed: int = 0
-
-
-def _terminal_samples(
-    sc: Scenario, knowledge: Knowledge, cfg: TerminalConfig, make: Any, k: int,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    ctl: RolloutController = make(sc)
-    sim = OnlineSim(sc, horizon_s=3600.0 * cfg.hours, knowledge=knowledge, drain_s=0.0,
-                    seed=cfg.seed + 6000 + k, warmup_s=0.0)  # fmt: skip
-    ctl.reset(sim)
-    rec: list[tuple[float, float, float]] = []
-    while not sim.done:
-        b = sim.belief()
-        explore = None
-        if rng.random() < cfg.epsilon:
-            explore = int(rng.integers(0, max(1, int((~b.down).sum()))))
-        a = ctl.decide(b, explore=explore)
-        if ctl.last is not None and ctl.last_parts[0].size:
-            best = ctl.last[4]
-            rec.append((b.time_s, float(ctl.last_parts[0][best]), float(ctl.last_parts[1][best])))
-        sim.step(a)
-    gen_all = np.concatenate([g[g < sim.t] for g in sim.real.gen_s])
-    dg = np.concatenate(sim._del_gen) if sim._del_gen else np.empty(0)
-    dd = np.concatenate(sim._del_delay) if sim._del_delay else np.empty(0)
-    gen = np.concatenate([dg, np.setdiff1d(gen_all, dg)])
-    deliv = np.concatenate([dg + dd, np.full(len(gen) - len(dg), np.inf)])
-    t0 = np.array([r[0] for r in rec])
-    ok = t0 + ctl.horizon_s + ctl.drain_s <= sim.t
-    t0 = t0[ok]
-    flown = flown_costs(gen, deliv, t0, t0 + ctl.horizon_s, t0 + ctl.horizon_s + ctl.drain_s)
-    trunc = np.array([r[1] for r in rec])[ok]
-    past = np.array([r[2] for r in rec])[ok]
-    pos = (flown > 0) & (trunc > 0)
-    return trunc[pos], past[pos], flown[pos]
-
-
-def train_terminal_value(
-    train: list[Scenario],
-    validate: list[Scenario],
-    knowledge: Knowledge,
-    cfg: TerminalConfig,
-    make: Any,
-    score: Any,
-) -> TerminalValue:
-    """Fit (w₀, w₁) on flights of ``train`` (:func:`fit_terminal_value`; ``make(scenario,
-    weights)`` → the controller) and keep them only if, on the held-out ``validate``
-    networks, the median of ``score(scenario, controller)`` (the ratio to the fixed cycle)
-    is below that of the model's (1, 1) — the guard: a learned value that does not beat
-    the rollout on networks it was not fitted on is not used."""
-    rng = np.random.default_rng([cfg.seed, 2727])
-    parts = [_terminal_samples(sc, knowledge, cfg, lambda s: make(s, (1.0, 1.0)), k, rng)
-             for k, sc in enumerate(train)]  # fmt: skip
-    trunc, past, flown = (np.concatenate([p[i] for p in parts]) for i in range(3))
-    if flown.size < 10:
-        raise ValueError("fewer than 10 decisions with a full horizon (more training hours)")
-    w0, w1, r2 = fit_terminal_value(trunc, past, flown)
-    fitted = (w0, w1)
-    model = float(np.median([score(sc, make(sc, (1.0, 1.0))) for sc in validate]))
-    learned = float(np.median([score(sc, make(sc, fitted)) for sc in validate]))
-    accepted = learned < model
-    return TerminalValue(
-        weights=fitted if accepted else (1.0, 1.0), fitted=fitted, samples=int(flown.size),
-        r2=r2, accepted=accepted, validation={"model": model, "learned": learned},
+def search_rollout_policy(
+    grid: tuple[RolloutParams, ...],
+    train_ratios: Any,
+    validate_ratios: Any,
+) -> PolicySearch:
+    """Direct policy search over ``grid`` (its first point is the plain rollout): the point
+    with the lowest median of ``train_ratios(params)`` (ratios to the fixed cycle on the
+    training networks), kept only if its median on the validation networks
+    (``validate_ratios``, networks the search never saw) is below the plain rollout's — the
+    guard: a learned choice that does not beat the rollout where it was not fitted is not
+    used. Ties go to the earlier grid point (the simpler one)."""
+    if not grid:
+        raise ValueError("an empty grid")
+    med = {p.label: float(np.median(train_ratios(p))) for p in grid}
+    best = min(grid, key=lambda p: med[p.label])
+    plain = float(np.median(validate_ratios(grid[0])))
+    val = plain if best == grid[0] else float(np.median(validate_ratios(best)))
+    accepted = best != grid[0] and val < plain
+    return PolicySearch(
+        params=best if accepted else grid[0], best=best, train_median=med,
+        validation={"plain": plain, "best": val}, accepted=accepted,
     )  # fmt: skip
 
 
 __all__ = [
+    "ESTIMATOR_CHOICES",
     "ROLLOUT_FEATURES",
+    "ROLLOUT_GRID",
     "CorrectedRollout",
     "CorrectionConfig",
     "OnlineTD0Config",
     "PolicyController",
+    "PolicySearch",
     "RolloutCorrection",
-    "TerminalConfig",
-    "TerminalValue",
+    "RolloutParams",
     "fit_correction",
-    "fit_terminal_value",
-    "flown_costs",
     "rollout_features",
+    "search_rollout_policy",
     "train_correction",
     "train_online",
-    "train_terminal_value",
 ]

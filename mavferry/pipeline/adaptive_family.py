@@ -2,9 +2,12 @@
 scenarios (issue 26), each as its ratio to the oracle fixed cycle on the same messages.
 
 For family ``seed`` (:func:`mavferry.dtn.family.family`), members 0 … count−1 are the
-evaluation set (member 0: the issue's two villages and a relay); the learned correction of
-``rollout-ls`` is trained on members 1000 … 1000 + train−1 of the same family, which the
-evaluation never sees (generalisation to unseen networks). Every controller × knowledge
+evaluation set (member 0: the issue's two villages and a relay); the learned controllers
+are trained on members 1000 … 1000 + train−1 of the same family, which the evaluation never
+sees (generalisation to unseen networks): ``rollout-ps`` chooses its parameters by direct
+policy search there (:func:`mavferry.learners.online.search_rollout_policy`) and checks the
+choice on the validation members 1000 + train … 1000 + 2·train−1 (the guard); the older
+``rollout-ls`` (ridge correction of the scores, on request) is fitted on the training members. Every controller × knowledge
 flies every evaluation member for ``hours`` on the same seeded traffic as the fixed cycle.
 
 The ratio R = AD_c / AD_fixed and its 95 % CI come from the paired batch means of the two
@@ -28,22 +31,28 @@ from mavferry.dtn.family import Member, family
 from mavferry.dtn.metrics import t975
 from mavferry.dtn.online import KNOWLEDGE_MODES, Controller, Knowledge, OnlineResult, OnlineSim, run
 from mavferry.learners.online import (
+    ROLLOUT_GRID,
     CorrectedRollout,
     CorrectionConfig,
+    PolicySearch,
     RolloutCorrection,
+    RolloutParams,
+    search_rollout_policy,
     train_correction,
 )
 from mavferry.pipeline.simulate import check_volume, make_controller
 from mavferry.planners.online import fixed_controller, oracle_cycle, rollout_controller
 
 #: Controllers of the family bench by default (td0, dqn, replan on request: --controllers).
-FAMILY_CONTROLLERS: tuple[str, ...] = ("fixed", "rollout", "rollout-ls")
+FAMILY_CONTROLLERS: tuple[str, ...] = ("fixed", "rollout", "rollout-ps")
 #: Every controller the family bench can fly.
-FAMILY_CHOICES: tuple[str, ...] = ("fixed", "replan", "rollout", "rollout-ls", "td0", "dqn")
-#: Default budget (docs/adaptive.md: a few minutes on 2 loaded cores).
+FAMILY_CHOICES: tuple[str, ...] = (
+    "fixed", "replan", "rollout", "rollout-ps", "rollout-ls", "td0", "dqn",
+)  # fmt: skip
+#: Default budget (docs/adaptive.md: about ten minutes on 2 loaded cores).
 FAMILY_COUNT = 30
 FAMILY_HOURS = 3.0
-FAMILY_TRAIN = 4
+FAMILY_TRAIN = 12
 FAMILY_TRAIN_HOURS = 2.0
 #: First member index of the training set.
 TRAIN_START = 1000
@@ -78,6 +87,42 @@ def _train(
     return out
 
 
+def _knowledge(mode: str, params: RolloutParams | None = None) -> Knowledge:
+    est = "gamma" if params is None or mode == "full" else params.estimator
+    return Knowledge(mode=mode, estimator=est)  # type: ignore[arg-type]
+
+
+def _search(
+    modes: tuple[str, ...], count: int, hours: float, seed: int, progress: Callable[[str], None]
+) -> dict[str, PolicySearch]:
+    """:func:`search_rollout_policy` per knowledge mode on the training members, the guard
+    on the validation members (module docstring); under ``full`` the estimator is moot."""
+    train = [m.scenario for m in family(seed, count, start=TRAIN_START)]
+    val = [m.scenario for m in family(seed, count, start=TRAIN_START + count)]
+    horizon = 3600.0 * hours
+    fixed: dict[str, OnlineResult] = {}
+
+    def ratios(scs: list[Any], mode: str, p: RolloutParams) -> list[float]:
+        out = []
+        for sc in scs:
+            if sc.name not in fixed:
+                fixed[sc.name] = run(OnlineSim(sc, horizon_s=horizon, seed=seed),
+                                     fixed_controller(sc, oracle_cycle(sc)))  # fmt: skip
+            res = run(OnlineSim(sc, horizon_s=horizon, knowledge=_knowledge(mode, p), seed=seed),
+                      rollout_controller(sc, oracle_cycle(sc), **p.controller_kwargs()))  # fmt: skip
+            out.append(res.ad_s / fixed[sc.name].ad_s)
+        return out
+
+    found = {}
+    for mode in modes:
+        grid = tuple(p for p in ROLLOUT_GRID if mode != "full" or p.estimator == "gamma")
+        progress(f"policy search of rollout-ps under {mode}: {len(grid)} points x {count} members")
+        found[mode] = search_rollout_policy(
+            grid, lambda p, m=mode: ratios(train, m, p), lambda p, m=mode: ratios(val, m, p)
+        )
+    return found
+
+
 def bench_family(
     *,
     seed: int = 0,
@@ -101,10 +146,13 @@ def bench_family(
     corrections: dict[str, RolloutCorrection] = {}
     if "rollout-ls" in controllers:
         corrections = _train(modes, train, train_hours, seed, progress)
+    searches: dict[str, PolicySearch] = {}
+    if "rollout-ps" in controllers:
+        searches = _search(modes, train, train_hours, seed, progress)
     train_s = time.monotonic() - t0
     rows: list[dict[str, Any]] = []
     for m in members:
-        rows += _fly_member(m, controllers, modes, hours, seed, corrections, progress)
+        rows += _fly_member(m, controllers, modes, hours, seed, corrections, searches, progress)
     summary = summarise(rows)
     return {
         "bench": "adaptive-family",
@@ -112,9 +160,11 @@ def bench_family(
         "count": count,
         "hours": hours,
         "train_members": [TRAIN_START, TRAIN_START + train - 1],
+        "validation_members": [TRAIN_START + train, TRAIN_START + 2 * train - 1],
         "train_hours": train_hours,
         "train_s": train_s,
         "corrections": {k: v.to_json() for k, v in corrections.items()},
+        "searches": {k: v.to_json() for k, v in searches.items()},
         "members": [m.to_json() for m in members],
         "rows": rows,
         "summary": summary,
@@ -124,7 +174,8 @@ def bench_family(
 
 def _fly_member(
     m: Member, controllers: tuple[str, ...], modes: tuple[str, ...], hours: float, seed: int,
-    corrections: dict[str, RolloutCorrection], progress: Callable[[str], None],
+    corrections: dict[str, RolloutCorrection], searches: dict[str, PolicySearch],
+    progress: Callable[[str], None],
 ) -> list[dict[str, Any]]:  # fmt: skip
     sc = m.scenario
     horizon = 3600.0 * hours
@@ -139,13 +190,18 @@ def _fly_member(
             if name == "fixed":
                 continue
             ctl: Controller
+            fly_know = know
             if name == "rollout":
                 ctl = rollout_controller(sc, oracle)
+            elif name == "rollout-ps":
+                p = searches[mode].params
+                ctl = rollout_controller(sc, oracle, name="rollout-ps", **p.controller_kwargs())
+                fly_know = _knowledge(mode, p)
             elif name == "rollout-ls":
                 ctl = CorrectedRollout(rollout_controller(sc, oracle), corrections[mode])
             else:
                 ctl, _ = make_controller(sc, name, know, seed=seed, oracle=oracle)
-            res = run(OnlineSim(sc, horizon_s=horizon, knowledge=know, seed=seed), ctl)
+            res = run(OnlineSim(sc, horizon_s=horizon, knowledge=fly_know, seed=seed), ctl)
             rows.append(_row(m, name, mode, res, fixed))
     return rows
 
