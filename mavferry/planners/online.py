@@ -311,6 +311,15 @@ class RolloutController:
     lap) until it is — repeated deviations could otherwise skip a node for long (one batch
     of network4-onoff under beacons did, before the guard).
 
+    Two extensions (issue 26, second round; ``rollout-ps`` in the family bench chooses
+    among them by policy search, :func:`mavferry.learners.online.search_rollout_policy`):
+    ``complete_laps`` > 0 scores every plan by the cost *to delivery* of the messages
+    present or generated before T (:func:`rollout_costs` with a drain of that many laps):
+    the truncated ∫₀^T N dt favours plans that leave a large backlog at T, which the
+    drain counts; ``lookahead = 2`` scores each of the ``expand`` cheapest first moves (and
+    the base's) by its best two-step plan "k₁, k₂, then the cycle" (:meth:`plans2`), still
+    keeping the base's first move unless another wins by the margin.
+
     :meth:`adjust` is where a learned correction of the scores goes
     (:class:`mavferry.learners.online.CorrectedRollout`): it never replaces the rollout's
     value, and the base action stays the default.
@@ -332,7 +341,6 @@ class RolloutController:
         lookahead: int = 1,
         expand: int = 4,
         complete_laps: float = 0.0,
-        value_weights: tuple[float, float] = (1.0, 1.0),
     ) -> None:
         if len(cycle) < 2:
             raise ValueError("a cycle needs at least 2 visits")
@@ -349,9 +357,6 @@ class RolloutController:
         self.lookahead = lookahead
         self.expand = expand
         self.complete_laps = complete_laps
-        self.value_weights = (float(value_weights[0]), float(value_weights[1]))
-        self.last_parts: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
-        """The last decision's (truncated cost, backlog's cost past T) per candidate."""
         self.cycle = list(cycle)
         self.name = name
         self.margin_asked = margin
@@ -434,22 +439,12 @@ class RolloutController:
         return f_idx, seqs, times
 
     def score(self, belief: Belief, seqs: np.ndarray, times: np.ndarray) -> np.ndarray:
-        """The value of each plan: w₀ J_T + w₁ J_past, J_T the truncated cost ∫₀^T N dt and
-        J_past the cost past T of the messages present or generated before T, to their
-        delivery (:func:`rollout_costs` with and without ``drain_s``; J_past = 0 without
-        ``complete_laps``); (w₀, w₁) = ``value_weights``, (1, 1) the expected cost to
-        delivery, a learned pair in :class:`mavferry.learners.online.TerminalValue`."""
-        args = (belief.waiting, belief.aboard, belief.rates, self.horizon_s, belief.down,
-                self.mean_rates, self.relax_s)  # fmt: skip
-        trunc = rollout_costs(self.legs, seqs, times, *args)
-        past = (
-            rollout_costs(self.legs, seqs, times, *args, self.drain_s) - trunc
-            if self.drain_s > 0
-            else np.zeros_like(trunc)
-        )
-        self._parts = (trunc, past)
-        w0, w1 = self.value_weights
-        return np.asarray(w0 * trunc + w1 * past, dtype=float)
+        """The value of each plan: :func:`rollout_costs` on the belief, with the drain of
+        ``complete_laps`` laps (the cost to delivery of the messages present or generated
+        before T) or without (the truncated ∫₀^T N dt)."""
+        return rollout_costs(self.legs, seqs, times, belief.waiting, belief.aboard,
+                             belief.rates, self.horizon_s, belief.down,
+                             self.mean_rates, self.relax_s, self.drain_s)  # fmt: skip
 
     def adjust(
         self,
@@ -486,7 +481,6 @@ class RolloutController:
         cand = np.flatnonzero(live)
         occ, seqs, times = self.plans(pos, cand)
         costs = self.score(belief, seqs, times)
-        self.last_parts = self._parts
         bi = int(np.flatnonzero(cand == base)[0])
         if self.lookahead == 2:
             costs = self._second_step(belief, cand, costs, bi)
