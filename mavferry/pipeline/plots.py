@@ -363,7 +363,8 @@ def ad_over_time(section: dict[str, Any], path: Path, *, title: str) -> Path:
     ax.set_ylabel(f"mean delay of the messages\ngenerated in each {ser['window_s']:g} s (s)")
     ax.set_title(title, pad=30)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), fontsize=8, ncol=2, frameon=False)
+    ncol = 2 if len(ser["controllers"]) <= 4 else 3  # two rows at most: under the title's pad
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), fontsize=8, ncol=ncol, frameon=False)
     times = np.linspace(0.0, section["hours"] * 3600.0, 2001)[:-1]
     strip = np.ones((len(sources), len(times)))
     for row, s in enumerate(sources):
