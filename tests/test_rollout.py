@@ -12,6 +12,7 @@ import pytest
 from mavferry.cli import main
 from mavferry.dtn.family import family, member, two_villages
 from mavferry.dtn.online import Knowledge, OnlineSim, run
+from mavferry.learners.online import RolloutParams
 from mavferry.pipeline.adaptive_family import bench_family
 from mavferry.planners.online import (
     RolloutController,
@@ -153,20 +154,15 @@ def test_family_members_are_seeded_and_in_range():
 def test_bench_family_table_and_json(capsys):
     with pytest.raises(SystemExit) as exc:
         # family 41: its members 0, 1, 1000 and 1001 have 7, 7, 7 and 6 nodes (quick oracles)
-        main(["bench", "adaptive", "--family", "2", "--duration-h", "0.15", "--train", "1",
-              "--seed", "41", "--train-hours", "0.05", "--json"])  # fmt: skip
+        main(["bench", "adaptive", "--family", "2", "--duration-h", "0.15", "--seed", "41",
+              "--controllers", "fixed,rollout", "--json"])  # fmt: skip
     assert exc.value.code in (0, None)
     data = json.loads(capsys.readouterr().out)
     assert data["count"] == 2 and len(data["members"]) == 2
-    assert data["train_members"] == [1000, 1000] and data["validation_members"] == [1001, 1001]
     rows = {(s["controller"], s["knowledge"]): s for s in data["summary"]}
     assert set(rows) == {("fixed", "any")} | {
-        (c, k) for c in ("rollout", "rollout-ps") for k in ("full", "observed", "beacons")
+        ("rollout", k) for k in ("full", "observed", "beacons")
     }
-    for mode, found in data["searches"].items():  # the guard: accepted only if it validated
-        assert found["accepted"] == (found["validation"]["best"] < found["validation"]["plain"])
-        assert found["params"] == (found["best"] if found["accepted"] else "c0-L1-gamma")
-        assert len(found["train_median"]) == (4 if mode == "full" else 8)
     assert rows["fixed", "any"]["median"] == 1.0 and rows["fixed", "any"]["worst_ci95"] == 0.0
     for r in data["rows"]:
         assert r["ratio"] == pytest.approx(r["ad_s"] / r["fixed_ad_s"])
@@ -184,6 +180,22 @@ def test_bench_family_table_and_json(capsys):
         main(["bench", "adaptive", "--family", "3", "--controllers", "fixed,bogus"])
     assert exc.value.code == 2
     assert "--controllers 'bogus'" in capsys.readouterr().err
+
+
+def test_bench_family_learns_rollout_ps_with_its_guard():
+    """rollout-ps: searched on the training member, guarded on the validation member (a
+    two-point grid here: the plain rollout and the cost to delivery with two steps)."""
+    grid = (RolloutParams(), RolloutParams(1.5, 2, "onoff"))
+    data = bench_family(seed=41, count=1, hours=0.15, train=1, train_hours=0.05,
+                        controllers=("fixed", "rollout-ps"), grid=grid)  # fmt: skip
+    assert data["train_members"] == [1000, 1000] and data["validation_members"] == [1001, 1001]
+    assert {(s["controller"], s["knowledge"]) for s in data["summary"]} == {("fixed", "any")} | {
+        ("rollout-ps", k) for k in ("full", "observed", "beacons")
+    }
+    for mode, found in data["searches"].items():  # the guard: accepted only if it validated
+        assert found["accepted"] == (found["validation"]["best"] < found["validation"]["plain"])
+        assert found["params"] == (found["best"] if found["accepted"] else "c0-L1-gamma")
+        assert len(found["train_median"]) == (1 if mode == "full" else 2)
 
 
 def test_bench_family_same_seed_same_rows():

@@ -330,26 +330,36 @@ class RolloutParams:
     complete_laps: float = 0.0
     lookahead: int = 1
     estimator: str = "gamma"
+    margin: float | None = None
+    """The deviation margin; None: the mode's default
+    (:data:`mavferry.planners.online.ROLLOUT_MARGINS`)."""
 
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATOR_CHOICES or self.lookahead not in (1, 2):
             raise ValueError(f"bad rollout parameters {self}")
-        if not self.complete_laps >= 0:
-            raise ValueError(f"complete_laps = {self.complete_laps} must be >= 0")
+        if not self.complete_laps >= 0 or (self.margin is not None and not self.margin >= 0):
+            raise ValueError(f"bad rollout parameters {self}")
 
     @property
     def label(self) -> str:
-        """Short name, e.g. ``c1.5-L2-onoff``."""
-        return f"c{self.complete_laps:g}-L{self.lookahead}-{self.estimator}"
+        """Short name, e.g. ``c1.5-L2-onoff`` (``-m0.005`` when the margin is set)."""
+        m = "" if self.margin is None else f"-m{self.margin:g}"
+        return f"c{self.complete_laps:g}-L{self.lookahead}-{self.estimator}{m}"
 
     def controller_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`mavferry.planners.online.rollout_controller`."""
-        return {"complete_laps": self.complete_laps, "lookahead": self.lookahead}
+        return {"complete_laps": self.complete_laps, "lookahead": self.lookahead,
+                "margin": self.margin}  # fmt: skip
 
 
-#: The grid searched by default: the plain rollout first (the guard's reference).
+#: The grid searched by default: the plain rollout first (the guard's reference); the
+#: margin either the mode's default or 0.005 (between the defaults 0.002 and 0.01).
 ROLLOUT_GRID: tuple[RolloutParams, ...] = tuple(
-    RolloutParams(c, la, e) for e in ESTIMATOR_CHOICES for c in (0.0, 1.5) for la in (1, 2)
+    RolloutParams(c, la, e, m)
+    for m in (None, 0.005)
+    for e in ESTIMATOR_CHOICES
+    for c in (0.0, 1.5)
+    for la in (1, 2)
 )
 
 

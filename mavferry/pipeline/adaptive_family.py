@@ -93,8 +93,9 @@ def _knowledge(mode: str, params: RolloutParams | None = None) -> Knowledge:
 
 
 def _search(
-    modes: tuple[str, ...], count: int, hours: float, seed: int, progress: Callable[[str], None]
-) -> dict[str, PolicySearch]:
+    modes: tuple[str, ...], count: int, hours: float, seed: int, progress: Callable[[str], None],
+    grid_all: tuple[RolloutParams, ...] = ROLLOUT_GRID,
+) -> dict[str, PolicySearch]:  # fmt: skip
     """:func:`search_rollout_policy` per knowledge mode on the training members, the guard
     on the validation members (module docstring); under ``full`` the estimator is moot."""
     train = [m.scenario for m in family(seed, count, start=TRAIN_START)]
@@ -115,7 +116,7 @@ def _search(
 
     found = {}
     for mode in modes:
-        grid = tuple(p for p in ROLLOUT_GRID if mode != "full" or p.estimator == "gamma")
+        grid = tuple(p for p in grid_all if mode != "full" or p.estimator == "gamma")
         progress(f"policy search of rollout-ps under {mode}: {len(grid)} points x {count} members")
         found[mode] = search_rollout_policy(
             grid, lambda p, m=mode: ratios(train, m, p), lambda p, m=mode: ratios(val, m, p)
@@ -133,9 +134,11 @@ def bench_family(
     controllers: tuple[str, ...] = FAMILY_CONTROLLERS,
     modes: tuple[str, ...] = KNOWLEDGE_MODES,
     progress: Callable[[str], None] = lambda what: None,
+    grid: tuple[RolloutParams, ...] = ROLLOUT_GRID,
 ) -> dict[str, Any]:
     """The family bench (module docstring): ``rows`` per member × controller × knowledge,
-    ``summary`` per controller × knowledge, the members and the training."""
+    ``summary`` per controller × knowledge, the members and the training (``grid``: the
+    points of ``rollout-ps``'s search, the plain rollout first)."""
     bad = [c for c in controllers if c not in FAMILY_CHOICES]
     if bad:
         raise MavferryError(f"--controllers {bad[0]!r}: choose from {', '.join(FAMILY_CHOICES)}")
@@ -148,7 +151,7 @@ def bench_family(
         corrections = _train(modes, train, train_hours, seed, progress)
     searches: dict[str, PolicySearch] = {}
     if "rollout-ps" in controllers:
-        searches = _search(modes, train, train_hours, seed, progress)
+        searches = _search(modes, train, train_hours, seed, progress, grid)
     train_s = time.monotonic() - t0
     rows: list[dict[str, Any]] = []
     for m in members:
