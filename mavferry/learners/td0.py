@@ -57,6 +57,8 @@ from mavferry.learners.common import (
     Reference,
     TrainResult,
     check_scenario_meta,
+    ferry_env,
+    flight_meta,
     learned_extraction,
     model_from_meta,
     reference_of,
@@ -235,8 +237,7 @@ class TD0Agent:
             "beta": self.model.beta,
             "features": self.features,
             "reward_scale": self.reward_scale,
-            "kinematics": self.model.kinematics,
-            "profile": None if self.model.profile is None else asdict(self.model.profile),
+            **flight_meta(self.model),
             "wait_s": self.model.wait_s,
             "reference": None if self.reference is None else self.reference.as_dict(),
             "config": config or {},
@@ -282,11 +283,7 @@ def train(
     no worse than the reference's — the TSP tour for the seed's features, ρ for anchored
     ones — and the reference, labelled ``how == "reference"``, where it is worse
     (:func:`mavferry.learners.common.accept`); the reference's time counts in ``train_s``."""
-    env = (
-        env_or_scenario
-        if isinstance(env_or_scenario, FerryEnv)
-        else FerryEnv(env_or_scenario, beta=cfg.beta, max_steps=cfg.max_steps)
-    )
+    env = ferry_env(env_or_scenario, beta=cfg.beta, max_steps=cfg.max_steps)
     cfg = cfg.resolved(env.model.n, multicopter=env.model.multicopter)
     assert cfg.episodes is not None
     if cfg.features == "anchored":

@@ -31,7 +31,7 @@ from mavferry.planners.extract import Extraction
 from mavferry.timing.flight import FlightModel, flight_model, flight_or_constant
 
 if TYPE_CHECKING:
-    from mavferry.learners.fleet_td0 import FleetComparison
+    from mavferry.pipeline.fleet_learn import FleetComparison
 
 #: Files ``train --out`` writes next to the learner's model files.
 OUT_FILES = ("route.json", "metrics.json", "learning_curve.png")
@@ -57,13 +57,10 @@ def run_training(
     flight: FlightModel,
 ) -> TrainResult:
     """Train ``algo`` with its default config (``episodes`` overrides), with a progress bar on
-    stderr when ``progress`` (:mod:`mavferry.core.progress`), on the step durations of ``flight`` (the learners' environment
-    takes its kinematics and, under multicopter, its profile). Under multicopter β is
-    :func:`matched_beta` of the config's (the same discount per average action as under
-    constant velocity)."""
+    stderr when ``progress`` (:mod:`mavferry.core.progress`), on the step durations of
+    ``flight``. Under multicopter β is :func:`matched_beta` of the config's (the same discount
+    per average action as under constant velocity)."""
     learner = registry.get(algo)
-    kinematics = flight.kinematics
-    profile = None if kinematics == "constant" else flight.profile
     bar: Any = None
     if progress:
         bar = progress_bar(total=0, unit="ep", desc=f"{algo} {scenario.name}")
@@ -82,11 +79,12 @@ def run_training(
     kw: dict[str, Any] = {"seed": seed}
     if episodes is not None:
         kw["episodes"] = episodes
-    kw["beta"] = matched_beta(scenario, cfg_cls().beta, kinematics, profile)
+    kw["beta"] = matched_beta(scenario, cfg_cls().beta, flight)
     cfg = cfg_cls(**kw)
-    env = FerryEnv(
-        scenario, beta=cfg.beta, max_steps=cfg.max_steps, kinematics=kinematics, profile=profile
-    )
+    env = FerryEnv(  # FerryEnv (dtn/env.py) still takes the pair: its timing is this model
+        scenario, beta=cfg.beta, max_steps=cfg.max_steps, kinematics=flight.kinematics,
+        profile=flight.profile,
+    )  # fmt: skip
     try:
         result: TrainResult = learner.train(cfg, env, progress=tick)
         return result
@@ -398,30 +396,31 @@ def train_fleet(
     scenario: Scenario,
     k: int,
     *,
+    algo: str = "td0",
     episodes: int | None = None,
     seed: int = 0,
     laps: int = 400,
     progress: bool = False,
 ) -> FleetComparison:
-    """``train --uavs K``: the decentralised td0 for K ferries next to every fleet planner
-    (:func:`mavferry.learners.fleet_td0.compare_learned`); a progress bar when ``progress``."""
-    from mavferry.learners.fleet_td0 import FleetTD0Config, compare_learned
+    """``train --uavs K``: the fleet learner ``algo`` (:data:`registry.FLEET_LEARNERS`, its
+    default config; ``episodes`` overrides) next to every fleet planner
+    (:func:`mavferry.pipeline.fleet_learn.compare_learned`); a progress bar when ``progress``."""
+    from mavferry.pipeline.fleet_learn import compare_learned
 
-    cfg = (
-        FleetTD0Config(seed=seed)
-        if episodes is None
-        else FleetTD0Config(episodes=episodes, seed=seed)
-    )
+    kw: dict[str, Any] = {"seed": seed}
+    if episodes is not None:
+        kw["episodes"] = episodes
+    cfg = registry.get_fleet(algo).config_cls(**kw)
     bar: Any = None
     if progress:
-        bar = progress_bar(total=cfg.episodes, unit="ep", desc=f"td0 x{k} {scenario.name}")
+        bar = progress_bar(total=cfg.episodes, unit="ep", desc=f"{algo} x{k} {scenario.name}")
 
     def tick(done: int, total: int, eps: float, ret: float) -> None:
         if bar is not None:
             bar.update(done - bar.n)
 
     try:
-        return compare_learned(scenario, k, cfg, laps=laps, progress=tick)
+        return compare_learned(scenario, k, cfg, algo=algo, laps=laps, progress=tick)
     finally:
         if bar is not None:
             bar.close()
