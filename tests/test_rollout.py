@@ -240,6 +240,7 @@ def test_simulate_flies_the_rollout(capsys):
     assert exc.value.code in (0, None)
     data = json.loads(capsys.readouterr().out)
     assert data["controller"] == "rollout" and data["train_s"] is None and data["lost"] == 0
+    assert data["estimator"] == "gamma"  # beacons: the drain and two steps, the sim's estimator
     with pytest.raises(SystemExit) as exc:
         main(["simulate", "network1-onoff", "--controller", "rollout", "--from", "x"])
     assert (

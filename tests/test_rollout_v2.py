@@ -143,3 +143,38 @@ def test_policy_search_keeps_a_choice_only_if_it_validates():
     bad = search_rollout_policy(grid, lambda p: train[p.label], lambda p: [0.99])
     assert not bad.accepted and bad.params == grid[0] and bad.best == grid[1]
     assert bad.to_json()["params"] == "c0-L1-gamma"
+
+
+def test_rollout_flies_the_family_choice_by_mode():
+    """``rollout`` flies the variant the family search chose per knowledge mode (the flight
+    is the explicitly parametrised one's, estimator included); ``rollout-plain`` the plain
+    one; the ``onoff`` estimator only where it applies, and the result says which flew."""
+    from mavferry.planners.online import ROLLOUT_DEFAULTS
+
+    sc = member(0, 3).scenario
+    want = {"full": "c0-L1-sim", "observed": "c0-L1-onoff", "beacons": "c1.5-L2-gamma"}
+    for mode, label in want.items():
+        know = Knowledge(mode=mode)  # type: ignore[arg-type]
+        ctl = rollout_controller(sc)
+        res = run(OnlineSim(sc, horizon_s=1800.0, knowledge=know, seed=0), ctl)
+        assert ctl.variant.label == label and ctl.name == "rollout"
+        assert res.estimator == ("onoff" if mode == "observed" else "gamma")
+        v = ROLLOUT_DEFAULTS[mode]
+        est = "onoff" if mode == "observed" else "gamma"
+        by_hand = run(OnlineSim(sc, horizon_s=1800.0, seed=0,
+                                knowledge=Knowledge(mode=mode, estimator=est)),  # type: ignore[arg-type]
+                      rollout_controller(sc, complete_laps=v.complete_laps, lookahead=v.lookahead))  # fmt: skip
+        assert res == by_hand
+    plain = rollout_controller(sc, plain=True)
+    res = run(OnlineSim(sc, horizon_s=1800.0, knowledge=Knowledge(mode="observed"), seed=0), plain)
+    assert plain.name == "rollout-plain" and plain.variant.label == "c0-L1-gamma"
+    assert res.estimator == "gamma" and res.to_json()["estimator"] == "gamma"
+    # stationary traffic: no on/off model, the sim's estimator is kept (and said)
+    poisson = resolve_scenario("network1")
+    ctl = rollout_controller(poisson)
+    res = run(OnlineSim(poisson, horizon_s=600.0, knowledge=Knowledge(mode="observed")), ctl)
+    assert ctl.variant.label == "c0-L1-gamma" and res.estimator == "gamma"
+    sim = OnlineSim(sc, horizon_s=600.0, knowledge=Knowledge(mode="beacons"), seed=0)
+    sim.step(1)
+    with pytest.raises(ValueError, match="before the first step"):
+        sim.use_estimator("onoff")

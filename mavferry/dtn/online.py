@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal, Protocol
 
 import numpy as np
@@ -177,6 +177,8 @@ class OnlineResult:
     visit_nodes: tuple[int, ...]
     visit_times_s: tuple[float, ...]
     visit_up: tuple[bool, ...]
+    estimator: str = "gamma"
+    """The rate estimator of the belief flown (:attr:`Knowledge.estimator`; moot under ``full``)."""
     decide_ms_mean: float = field(default=math.nan, compare=False)
     """Mean wall time of a decision (ms); not part of equality (not deterministic)."""
     decide_ms_max: float = field(default=math.nan, compare=False)
@@ -186,6 +188,7 @@ class OnlineResult:
         return {
             "controller": self.controller,
             "knowledge": self.knowledge,
+            "estimator": self.estimator,
             "ad_s": self.ad_s,
             "ad_ci95_s": self.ad_ci95_s,
             "delivery_ratio": self.delivery_ratio,
@@ -314,6 +317,12 @@ class OnlineSim:
         self._keys: list[np.ndarray] | None = None
         self._offs: list[np.ndarray] = []
         self._span = 0.0
+        self._set_estimator()
+
+    def _set_estimator(self) -> None:
+        """The state of the knowledge's rate estimator (``onoff``: the model's parameters and
+        each source's posterior, the prior p_on at t = 0)."""
+        scenario, n = self.scenario, self.n
         self._onoff = self.knowledge.estimator == "onoff" and self.knowledge.mode != "full"
         if self.knowledge.estimator == "onoff":
             tr = scenario.traffic
@@ -328,6 +337,16 @@ class OnlineSim:
             self._off_f = tr.off_factor
             self.on_post = np.full(n, tr.p_on)
             """P(source i on at ``obs_until[i]``) (the first state is drawn from p_on)."""
+
+    def use_estimator(self, estimator: str) -> None:
+        """Fly with the knowledge's ``estimator`` replaced (a controller's choice, made in its
+        ``reset``, :class:`mavferry.planners.online.RolloutController`): only before the first
+        step, so that every observation goes through the one estimator; the flight's
+        :class:`OnlineResult` records the estimator flown."""
+        if self.decisions or len(self.visits) > 1 or self.t > 0:
+            raise ValueError("the estimator can only change before the first step")
+        self.knowledge = replace(self.knowledge, estimator=estimator)  # type: ignore[arg-type]
+        self._set_estimator()
 
     # ---- true quantities ------------------------------------------------------------
     def _counts(self, i: int, t: float) -> np.ndarray:
@@ -604,6 +623,7 @@ class OnlineSim:
         return OnlineResult(
             controller=controller,
             knowledge=self.knowledge.mode,
+            estimator=self.knowledge.estimator,
             ad_s=float(d.mean()) if d.size else math.nan,
             ad_ci95_s=ci,
             delivery_ratio=self._delivered_by_h / self.generated_h

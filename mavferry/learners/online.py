@@ -18,7 +18,7 @@ import numpy as np
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.online import Belief, Knowledge, OnlineSim
 from mavferry.learners.td0 import TD0Agent
-from mavferry.planners.online import RolloutController
+from mavferry.planners.online import PLAIN_ROLLOUT, RolloutController
 
 
 class PolicyController:
@@ -221,13 +221,15 @@ def fit_correction(
 
 class CorrectedRollout(RolloutController):
     """The rollout controller with a learned correction of its scores (:class:`RolloutCorrection`):
-    score = Ĵ (1 + φ · w) (module docstring of :mod:`mavferry.planners.online` for Ĵ)."""
+    score = Ĵ (1 + φ · w) (module docstring of :mod:`mavferry.planners.online` for Ĵ), on
+    the plain rollout (:data:`mavferry.planners.online.PLAIN_ROLLOUT`, as it was fitted)."""
 
     def __init__(self, rollout: RolloutController, correction: RolloutCorrection | None,
                  name: str = "rollout-ls") -> None:  # fmt: skip
         super().__init__(rollout.cycle, rollout.legs, horizon_laps=rollout.horizon_laps,
                          margin=rollout.margin_asked, guard_laps=rollout.guard_laps, name=name,
-                         mean_rates=rollout.mean_rates, relax_s=rollout.relax_s)  # fmt: skip
+                         mean_rates=rollout.mean_rates, relax_s=rollout.relax_s,
+                         variant=PLAIN_ROLLOUT)  # fmt: skip
         self.correction = correction
         self._visit = np.zeros(0)
         self.last_features = np.zeros((0, len(ROLLOUT_FEATURES)))
@@ -349,7 +351,7 @@ class RolloutParams:
     def controller_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`mavferry.planners.online.rollout_controller`."""
         return {"complete_laps": self.complete_laps, "lookahead": self.lookahead,
-                "margin": self.margin}  # fmt: skip
+                "estimator": self.estimator, "margin": self.margin}  # fmt: skip
 
 
 #: The grid searched by default: the plain rollout first (the guard's reference); the

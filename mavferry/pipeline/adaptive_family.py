@@ -44,10 +44,10 @@ from mavferry.pipeline.simulate import check_volume, make_controller
 from mavferry.planners.online import fixed_controller, oracle_cycle, rollout_controller
 
 #: Controllers of the family bench by default (td0, dqn, replan on request: --controllers).
-FAMILY_CONTROLLERS: tuple[str, ...] = ("fixed", "rollout", "rollout-ps")
+FAMILY_CONTROLLERS: tuple[str, ...] = ("fixed", "rollout-plain", "rollout", "rollout-ps")
 #: Every controller the family bench can fly.
 FAMILY_CHOICES: tuple[str, ...] = (
-    "fixed", "replan", "rollout", "rollout-ps", "rollout-ls", "td0", "dqn",
+    "fixed", "replan", "rollout-plain", "rollout", "rollout-ps", "rollout-ls", "td0", "dqn",
 )  # fmt: skip
 #: Default budget (docs/adaptive.md: about ten minutes on 2 loaded cores).
 FAMILY_COUNT = 30
@@ -194,14 +194,16 @@ def _fly_member(
                 continue
             ctl: Controller
             fly_know = know
-            if name == "rollout":
-                ctl = rollout_controller(sc, oracle)
+            if name in ("rollout", "rollout-plain"):
+                ctl = rollout_controller(sc, oracle, plain=name == "rollout-plain")
             elif name == "rollout-ps":
                 p = searches[mode].params
                 ctl = rollout_controller(sc, oracle, name="rollout-ps", **p.controller_kwargs())
                 fly_know = _knowledge(mode, p)
             elif name == "rollout-ls":
-                ctl = CorrectedRollout(rollout_controller(sc, oracle), corrections[mode])
+                ctl = CorrectedRollout(
+                    rollout_controller(sc, oracle, plain=True), corrections[mode]
+                )
             else:
                 ctl, _ = make_controller(sc, name, know, seed=seed, oracle=oracle)
             res = run(OnlineSim(sc, horizon_s=horizon, knowledge=fly_know, seed=seed), ctl)

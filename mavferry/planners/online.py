@@ -20,6 +20,7 @@ import dataclasses
 import functools
 import itertools
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -279,6 +280,40 @@ def rollout_costs(
 ROLLOUT_MARGINS: dict[str, float] = {"full": 0.002, "beacons": 0.002, "observed": 0.01}
 
 
+@dataclass(frozen=True)
+class RolloutVariant:
+    """A rollout variant: the drain past the horizon (laps; 0: the truncated ∫₀^T N dt), the
+    lookahead (1 or 2 steps) and the belief's estimator (``gamma``, ``onoff``, or None: the
+    sim's own, :attr:`mavferry.dtn.online.Knowledge.estimator`)."""
+
+    complete_laps: float = 0.0
+    lookahead: int = 1
+    estimator: str | None = None
+
+    @property
+    def label(self) -> str:
+        """E.g. ``c1.5-L2-gamma`` (the labels of docs/adaptive.md)."""
+        return f"c{self.complete_laps:g}-L{self.lookahead}-{self.estimator or 'sim'}"
+
+
+#: The plain rollout: one step, the truncated horizon, the sim's estimator (``rollout-plain``).
+PLAIN_ROLLOUT = RolloutVariant()
+
+#: What ``rollout`` flies by knowledge mode (a design decision, issue 26): the variants the
+#: policy search of ``rollout-ps`` chose on family 0's training members 1000-1011 and its
+#: guard kept on the validation members 1012-1023 (docs/adaptive.md, "second round"):
+#: ``full`` the plain rollout (the guard refused the drain and two steps), ``observed`` the
+#: ``onoff`` estimator (on/off traffic only; the sim's elsewhere), ``beacons`` the drain of
+#: 1.5 laps with two steps (the sim's estimator: ``gamma`` unless asked, as searched).
+#: Held out (family 0's 30 members, 3 h, seed 0), median ratio to the fixed cycle: full
+#: 0.970, observed 0.984 (plain 0.998), beacons 0.964 (plain 0.974).
+ROLLOUT_DEFAULTS: dict[str, RolloutVariant] = {
+    "full": PLAIN_ROLLOUT,
+    "observed": RolloutVariant(0.0, 1, "onoff"),
+    "beacons": RolloutVariant(1.5, 2),
+}
+
+
 class RolloutController:
     """One-step rollout of a base cycle (policy improvement, Bertsekas' rollout algorithm).
 
@@ -311,7 +346,10 @@ class RolloutController:
     lap) until it is — repeated deviations could otherwise skip a node for long (one batch
     of network4-onoff under beacons did, before the guard).
 
-    Two extensions (issue 26, second round; ``rollout-ps`` in the family bench chooses
+    The variant flown (``variant``; default :data:`ROLLOUT_DEFAULTS` by the sim's knowledge
+    mode, resolved in :meth:`reset`; ``complete_laps``, ``lookahead`` and ``estimator``
+    given here replace its fields; :data:`PLAIN_ROLLOUT` is ``rollout-plain``) combines two
+    extensions (issue 26, second round; ``rollout-ps`` in the family bench chooses
     among them by policy search, :func:`mavferry.learners.online.search_rollout_policy`):
     ``complete_laps`` > 0 scores every plan by the cost *to delivery* of the messages
     present or generated before T (:func:`rollout_costs` with a drain of that many laps):
@@ -338,9 +376,11 @@ class RolloutController:
         name: str = "rollout",
         mean_rates: np.ndarray | None = None,
         relax_s: float | None = None,
-        lookahead: int = 1,
+        lookahead: int | None = None,
         expand: int = 4,
-        complete_laps: float = 0.0,
+        complete_laps: float | None = None,
+        variant: RolloutVariant | None = None,
+        estimator: str | None = None,
     ) -> None:
         if len(cycle) < 2:
             raise ValueError("a cycle needs at least 2 visits")
@@ -350,13 +390,20 @@ class RolloutController:
             raise ValueError(f"margin = {margin} must be >= 0")
         if guard_laps is not None and not guard_laps >= 1.0:
             raise ValueError(f"guard_laps = {guard_laps} must be >= 1")
-        if lookahead not in (1, 2) or expand < 1:
+        if lookahead not in (None, 1, 2) or expand < 1:
             raise ValueError(f"lookahead = {lookahead} must be 1 or 2 and expand >= 1")
-        if not complete_laps >= 0.0:
+        if complete_laps is not None and not complete_laps >= 0.0:
             raise ValueError(f"complete_laps = {complete_laps} must be >= 0")
-        self.lookahead = lookahead
+        if estimator not in (None, "gamma", "onoff"):
+            raise ValueError(f"estimator = {estimator!r} must be gamma or onoff")
+        self.variant_asked = variant
+        asked: dict[str, Any] = {"complete_laps": complete_laps, "lookahead": lookahead,
+                                 "estimator": estimator}  # fmt: skip
+        self._override = {k: v for k, v in asked.items() if v is not None}
+        self.variant = self._resolve("full")
+        self.lookahead = self.variant.lookahead
         self.expand = expand
-        self.complete_laps = complete_laps
+        self.complete_laps = self.variant.complete_laps
         self.cycle = list(cycle)
         self.name = name
         self.margin_asked = margin
@@ -397,14 +444,34 @@ class RolloutController:
                 qq = (p + s) % lc
                 self._occ[p, c[qq]] = qq
 
+    def _resolve(self, mode: str) -> RolloutVariant:
+        """The variant flown under ``mode``: the one asked (default :data:`ROLLOUT_DEFAULTS`
+        by mode), with the fields given to the constructor in its place."""
+        base = self.variant_asked or ROLLOUT_DEFAULTS[mode]
+        return dataclasses.replace(base, **self._override)
+
     def reset(self, sim: OnlineSim) -> None:
-        """Start at the first visit of the ferry's node in the cycle; the sim's leg times."""
-        if sim.legs.shape != self.legs.shape or not np.array_equal(sim.legs, self.legs):
-            self._set_legs(np.asarray(sim.legs, dtype=float))
+        """Start at the first visit of the ferry's node in the cycle; the sim's leg times; the
+        variant of the sim's knowledge mode (:meth:`_resolve`). The variant's ``onoff``
+        estimator replaces the sim's (:meth:`mavferry.dtn.online.OnlineSim.use_estimator`)
+        where it applies (``observed`` or ``beacons``, on/off traffic; an explicit ``gamma``
+        everywhere); elsewhere the sim's estimator is kept. :attr:`variant` is what is flown
+        (its ``estimator`` the sim's after the change; None under ``full``, where it is moot)."""
+        mode = sim.knowledge.mode
+        v = self._resolve(mode)
+        tr = sim.scenario.traffic
+        applies = mode != "full" and tr.model == "onoff" and tr.mean_off_s > 0
+        if v.estimator not in (None, sim.knowledge.estimator) and (
+            applies or v.estimator == "gamma"
+        ):
+            sim.use_estimator(v.estimator)
+        flown = sim.knowledge.estimator if mode != "full" else None
+        self.variant = v = dataclasses.replace(v, estimator=flown)
+        self.lookahead, self.complete_laps = v.lookahead, v.complete_laps
+        self._set_legs(np.asarray(sim.legs, dtype=float))
         self._p = self.cycle.index(sim.pos) if sim.pos in self.cycle else len(self.cycle) - 1
         self.deviations = 0
         self.guarded = 0
-        mode = sim.knowledge.mode
         self.margin = ROLLOUT_MARGINS[mode] if self.margin_asked is None else self.margin_asked
         self._visit = np.zeros(sim.n)
 
@@ -520,11 +587,21 @@ class RolloutController:
 
 
 def rollout_controller(
-    scenario: Scenario, route: Route | None = None, *, relax: bool = True, **kw: Any
+    scenario: Scenario,
+    route: Route | None = None,
+    *,
+    relax: bool = True,
+    plain: bool = False,
+    **kw: Any,
 ) -> RolloutController:
     """:class:`RolloutController` on ``route`` (default: :func:`oracle_cycle`). With ``relax``
     on on/off traffic, the believed rates relax to the long-run means (the oracle's own
-    knowledge, :func:`mavferry.dtn.traffic.mean_rates`) with the on/off correlation time."""
+    knowledge, :func:`mavferry.dtn.traffic.mean_rates`) with the on/off correlation time.
+    ``plain``: the plain rollout (:data:`PLAIN_ROLLOUT`, named ``rollout-plain``) instead of
+    the variant of the knowledge mode (:data:`ROLLOUT_DEFAULTS`)."""
+    if plain:
+        kw.setdefault("variant", PLAIN_ROLLOUT)
+        kw.setdefault("name", "rollout-plain")
     r = route or oracle_cycle(scenario)
     tr = scenario.traffic
     if relax and tr.model == "onoff" and tr.mean_off_s > 0:
@@ -534,9 +611,12 @@ def rollout_controller(
 
 
 __all__ = [
+    "PLAIN_ROLLOUT",
+    "ROLLOUT_DEFAULTS",
     "ROLLOUT_MARGINS",
     "ReplanController",
     "RolloutController",
+    "RolloutVariant",
     "fixed_controller",
     "oracle_cycle",
     "regime_cycle_ad",
