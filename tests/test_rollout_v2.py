@@ -10,7 +10,7 @@ import pytest
 from mavferry.core.scenario import resolve_scenario
 from mavferry.dtn.family import member, two_villages
 from mavferry.dtn.online import Knowledge, OnlineSim, onoff_quiet_posterior, run
-from mavferry.learners.online import ROLLOUT_GRID, search_rollout_policy
+from mavferry.learners.online import ROLLOUT_GRID, RolloutParams, search_rollout_policy
 from mavferry.planners.online import rollout_controller, rollout_costs
 
 
@@ -143,6 +143,11 @@ def test_policy_search_keeps_a_choice_only_if_it_validates():
     bad = search_rollout_policy(grid, lambda p: train[p.label], lambda p: [0.99])
     assert not bad.accepted and bad.params == grid[0] and bad.best == grid[1]
     assert bad.to_json()["params"] == "c0-L1-gamma"
+    wide = RolloutParams(1.5, 2, expand=8)  # the number of first moves two steps expand
+    assert wide.label == "c1.5-L2-gamma-e8" and RolloutParams(1.5, 2).label == "c1.5-L2-gamma"
+    assert wide.controller_kwargs()["expand"] == 8
+    with pytest.raises(ValueError):
+        RolloutParams(expand=0)
 
 
 def test_rollout_flies_the_family_choice_by_mode():

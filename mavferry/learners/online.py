@@ -335,8 +335,12 @@ class RolloutParams:
     margin: float | None = None
     """The deviation margin; None: the mode's default
     (:data:`mavferry.planners.online.ROLLOUT_MARGINS`)."""
+    expand: int = 4
+    """Two steps: how many of the cheapest first moves get a second step."""
 
     def __post_init__(self) -> None:
+        if self.expand < 1:
+            raise ValueError(f"bad rollout parameters {self}")
         if self.estimator not in ESTIMATOR_CHOICES or self.lookahead not in (1, 2):
             raise ValueError(f"bad rollout parameters {self}")
         if not self.complete_laps >= 0 or (self.margin is not None and not self.margin >= 0):
@@ -344,14 +348,17 @@ class RolloutParams:
 
     @property
     def label(self) -> str:
-        """Short name, e.g. ``c1.5-L2-onoff`` (``-m0.005`` when the margin is set)."""
+        """Short name, e.g. ``c1.5-L2-onoff`` (``-m0.005`` when the margin is set, ``-e8``
+        when two steps expand other than 4 first moves)."""
         m = "" if self.margin is None else f"-m{self.margin:g}"
-        return f"c{self.complete_laps:g}-L{self.lookahead}-{self.estimator}{m}"
+        e = f"-e{self.expand}" if self.lookahead == 2 and self.expand != 4 else ""
+        return f"c{self.complete_laps:g}-L{self.lookahead}-{self.estimator}{m}{e}"
 
     def controller_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`mavferry.planners.online.rollout_controller`."""
         return {"complete_laps": self.complete_laps, "lookahead": self.lookahead,
-                "estimator": self.estimator, "margin": self.margin}  # fmt: skip
+                "estimator": self.estimator, "margin": self.margin,
+                "expand": self.expand}  # fmt: skip
 
 
 #: The grid searched by default: the plain rollout first (the guard's reference); the
