@@ -7,7 +7,9 @@ are trained on members 1000 … 1000 + train−1 of the same family, which the e
 sees (generalisation to unseen networks): ``rollout-ps`` chooses its parameters by direct
 policy search there (:func:`mavferry.learners.online.search_rollout_policy`) and checks the
 choice on the validation members 1000 + train … 1000 + 2·train−1 (the guard); the older
-``rollout-ls`` (ridge correction of the scores, on request) is fitted on the training members. Every controller × knowledge
+``rollout-ls`` (ridge correction of the scores, on request) is fitted on the training members;
+``rollout`` flies :data:`mavferry.planners.online.ROLLOUT_DEFAULTS` (family 0's choice),
+``rollout-plain`` the plain rollout. Every controller × knowledge
 flies every evaluation member for ``hours`` on the same seeded traffic as the fixed cycle.
 
 The ratio R = AD_c / AD_fixed and its 95 % CI come from the paired batch means of the two
