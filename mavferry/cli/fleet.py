@@ -7,26 +7,17 @@ without it a scenario's ``[fleet] uavs`` sets K (default 1: the single-ferry out
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
-from mavferry.cli.common import check_new_file, emit_json, err_console, out_console, table
-from mavferry.core.errors import MavferryError
-from mavferry.core.io import dumps_json
+from mavferry.cli.common import console, emit_json, err_console, out_console, table
 from mavferry.core.scenario import Scenario
-from mavferry.dtn.fleet import fleet_ad, fleet_lower_bound_s
-from mavferry.dtn.metrics import analytic_ad
-from mavferry.mission.formats import format_for
-from mavferry.planners.baselines import best_cycle
-from mavferry.planners.compare import sim_laps_note
-from mavferry.planners.fleet import (
-    FLEET_STRATEGIES,
-    best_or_given_plan,
-    compare_fleet,
-    fleet_count,
-    fleet_row,
-    plan_from_text,
-)
-from mavferry.timing.flight import FlightModel, flight_or_constant
+from mavferry.planners.fleet import fleet_count
+from mavferry.timing.flight import FlightModel
+
+if TYPE_CHECKING:
+    from mavferry.pipeline.compile import FleetCompileResult
+    from mavferry.pipeline.fleet import FleetComparison
+    from mavferry.pipeline.validate import FlyOptions
 
 
 def fleet_size(scenario: Scenario, uavs: int | None) -> int | None:
@@ -36,75 +27,19 @@ def fleet_size(scenario: Scenario, uavs: int | None) -> int | None:
     return None if uavs is None and k == 1 else k
 
 
-def fleet_baselines(
-    scenario: Scenario,
-    k: int,
-    *,
-    seed: int,
-    laps: int,
-    as_json: bool,
-    flight: FlightModel | None = None,
-) -> None:
-    """Every fleet strategy for K ferries, side by side (scored under ``flight``)."""
-    rows = compare_fleet(scenario, k, strategies=tuple(FLEET_STRATEGIES), seed=seed, laps=laps,
-                         flight=flight)  # fmt: skip
-    print_fleet(scenario, k, rows, as_json=as_json, sim_laps=laps)
-
-
-def fleet_evaluate(
-    scenario: Scenario,
-    k: int,
-    route_text: str,
-    *,
-    seed: int,
-    laps: int,
-    as_json: bool,
-    flight: FlightModel | None = None,
-) -> None:
-    """One route shared by K ferries at even offsets, or K routes separated by ';'
-    (offsets 0, hand-overs at shared nodes), under ``flight``."""
-    plan = plan_from_text(scenario, k, route_text, flight=flight)
-    best = best_cycle(scenario, seed=seed)
-    if flight is None or flight.kinematics == "constant":
-        single = analytic_ad(scenario, best)
-    else:
-        from mavferry.timing.search import best_cycle_under
-
-        best = best_cycle_under(scenario, flight, starts=[best], seed=seed)
-        single = flight.ad(scenario, best)
-    row = fleet_row(scenario, plan, single_best_s=single, seed=seed, laps=laps,
-                    flight=flight)  # fmt: skip
-    print_fleet(scenario, k, [row], as_json=as_json, sim_laps=laps)
-
-
-def print_fleet(
-    scenario: Scenario,
-    k: int,
-    rows: list[dict[str, Any]],
-    *,
-    as_json: bool,
-    sim_laps: int | None = None,
-) -> None:
+def print_fleet(res: FleetComparison, *, as_json: bool) -> None:
     """A table, or one JSON object with ``plans`` (each: ``strategy``, ``routes``,
     ``offsets_s``, ``ad_s``, ``sim_laps``, ...); a note on stderr when a row was simulated
     over fewer than ``sim_laps`` laps (the message budget)."""
-    lb = fleet_lower_bound_s(scenario, k)
-    note = (
-        None
-        if sim_laps is None
-        else sim_laps_note([r | {"name": r["strategy"]} for r in rows], sim_laps)
-    )
-    if note is not None:
+    if (note := res.note) is not None:
         err_console.print(note, markup=False, highlight=False, soft_wrap=True)
-    kin = rows[0].get("kinematics", "constant") if rows else "constant"
     if as_json:
-        emit_json({"scenario": scenario.name, "uavs": k, "kinematics": kin, "lower_bound_s": lb,
-                   "plans": rows})  # fmt: skip
+        emit_json(res.to_json())
         return
     out_console(as_json).print(
         table(
-            f"{scenario.name}: {k} ferries, average delay under {kin} timing (K-ferry lower "
-            f"bound {lb:.2f} s)",
+            f"{res.scenario}: {res.uavs} ferries, average delay under {res.kinematics} timing "
+            f"(K-ferry lower bound {res.lower_bound_s:.2f} s)",
             ["strategy", "routes", "phase s", "AD s", "sim AD s (±95%)", "AD/LB_K", "AD/best_1"],
             [
                 [
@@ -116,189 +51,77 @@ def print_fleet(
                     f"{r['vs_lower_bound']:.2f}",
                     f"{r['vs_single_best']:.3f}",
                 ]
-                for r in rows
+                for r in res.plans
             ],
         )
     )
 
 
-def compile_fleet_cmd(
-    scenario: Scenario,
-    k: int,
-    out: Path,
-    route_text: str | None,
-    *,
-    fmt: str | None,
-    laps: int | None,
-    duration_s: float | None,
-    end: str,
-    separation_m: float,
-    force: bool,
-    as_json: bool,
-    acceptance_radius_m: float,
-    flight: FlightModel | None = None,
-) -> None:
-    """``compile --uavs K -o NAME.<ext>``: NAME-1.<ext> … NAME-K.<ext> and NAME.fleet.json
-    beside them."""
-    from mavferry.mission.fleet import compile_fleet
-    from mavferry.mission.formats import write_mission
-    from mavferry.pipeline.fleet import manifest_path
-
-    if end not in ("rtl", "land"):
-        raise MavferryError(f"--end {end!r} must be rtl or land")
-    kind = format_for(out, fmt)
-    stem = out.name[: -len(out.suffix)] if out.suffix else out.name
-    names = [f"{stem}-{f + 1}{out.suffix or '.' + kind}" for f in range(k)]
-    manifest_file = manifest_path(out)
-    for name in names:
-        check_new_file(out.parent / name, force)
-    check_new_file(manifest_file, force)
-    kinematics = flight_or_constant(scenario, flight).kinematics
-    plan = best_or_given_plan(scenario, k, route_text, flight=flight)
-    vehicles = compile_fleet(
-        scenario, plan, laps=laps, duration_s=duration_s, separation_m=separation_m,
-        end="rtl" if end == "rtl" else "land", acceptance_radius_m=acceptance_radius_m,
-        flight=flight,
-    )  # fmt: skip
-    for v, name in zip(vehicles, names, strict=True):
-        write_mission(v.compiled, out.parent / name, kind, force=True)
-    ref = fleet_ad(scenario, plan, flight=flight)
-    vehicles_doc: list[dict[str, Any]] = [
-        {
-            "vehicle": v.vehicle,
-            "sysid": v.sysid,
-            "mission": name,
-            "altitude_m": v.altitude_m,
-            "speed_m_s": v.speed_m_s,
-            "start_s": v.start_s,
-            "route": list(v.compiled.route.nodes),
-            "laps": v.compiled.laps,
-            "lap_time_s": v.compiled.lap_time_s,
-            "total_time_s": v.compiled.total_time_s,
-        }
-        for v, name in zip(vehicles, names, strict=True)
-    ]
-    manifest = {
-        "scenario": scenario.name,
-        **plan.to_json(),
-        "ad_s": ref.ad_s,
-        "kinematics": kinematics,
-        "separation_m": separation_m,
-        "vehicles": vehicles_doc,
-    }
-    manifest_file.write_text(dumps_json(manifest, indent=2) + "\n")
-    if kinematics == "constant" and len(set(plan.routes)) > 1:
-        err_console.print(
-            "note: a hand-over plan under constant timing: its node-to-node laps ignore the "
-            "waypoint radius, so in flight each route's lap is off by its own amount and the "
-            "phase at the exchange nodes drifts (docs/fleet.md); --kinematics multicopter "
-            "plans on the law the vehicle flies",
-            markup=False, highlight=False, soft_wrap=True,
-        )  # fmt: skip
+def print_fleet_compiled(res: FleetCompileResult, *, as_json: bool) -> None:
+    """``compile --uavs K``'s table: every vehicle's mission, altitude, speed and start (or
+    the JSON)."""
     if as_json:
-        emit_json({"output": str(manifest_file), **manifest})
+        emit_json(res.to_json())
         return
-    out_console(as_json).print(
+    console.print(
         table(
-            f"{scenario.name}: {k} missions, {manifest_file} ({plan.strategy}, fleet AD "
-            f"{ref.ad_s:.2f} s under {kinematics} timing)",
+            f"{res.scenario.name}: {res.plan.k} missions, {res.manifest} ({res.plan.strategy}, "
+            f"fleet AD {res.ad_s:.2f} s under {res.kinematics} timing)",
+            ["vehicle", "sysid", "mission", "route flown", "altitude m", "speed m/s", "start s",
+             "laps", "lap s"],
             [
-                "vehicle",
-                "sysid",
-                "mission",
-                "route flown",
-                "altitude m",
-                "speed m/s",
-                "start s",
-                "laps",
-                "lap s",
-            ],
-            [
-                [
-                    v["vehicle"],
-                    v["sysid"],
-                    v["mission"],
-                    ",".join(v["route"]),
-                    v["altitude_m"],
-                    f"{v['speed_m_s']:.3f}",
-                    f"{v['start_s']:.1f}",
-                    v["laps"],
-                    f"{v['lap_time_s']:.1f}",
-                ]
-                for v in vehicles_doc
+                [v.vehicle, v.sysid, name, ",".join(v.compiled.route.nodes), v.altitude_m,
+                 f"{v.speed_m_s:.3f}", f"{v.start_s:.1f}", v.compiled.laps,
+                 f"{v.compiled.lap_time_s:.1f}"]
+                for v, name in zip(res.vehicles, res.missions, strict=True)
             ],
         )
-    )
+    )  # fmt: skip
 
 
 def validate_fleet_cmd(
-    scenario: Scenario,
-    k: int,
-    manifest: Path,
-    *,
-    connect: str | None,
-    speedup: float,
-    seed: int,
-    tolerance: float,
-    radius_m: float,
-    timeout_s: float,
-    as_json: bool,
+    scenario: Scenario, k: int, manifest: Path, fly: FlyOptions, *, as_json: bool,
     flight: FlightModel | None = None,
-) -> bool:
-    """``validate --uavs K NAME.fleet.json [--connect URL1;…;URLK]``: fly every vehicle
+) -> bool:  # fmt: skip
+    """``validate --uavs K plan.json [--connect URL1;…;URLK]``: fly every vehicle
     together (a stub each, or the K autopilots given); True on PASS."""
     from mavferry.pipeline.fleet import load_fleet, split_connect, validate_fleet
 
-    urls = None if connect is None else split_connect(connect, k)
-    specs = load_fleet(manifest, scenario, k, radius_m=radius_m)
+    urls = None if fly.connect is None else split_connect(fly.connect, k)
+    specs = load_fleet(manifest, scenario, k, radius_m=fly.radius_m)
     res = validate_fleet(
-        scenario, specs, connect=urls, speedup=speedup, seed=seed, tolerance=tolerance,
-        radius_m=radius_m, connect_timeout_s=timeout_s, flight=flight,
+        scenario, specs, connect=urls, speedup=fly.speedup, seed=fly.seed,
+        tolerance=fly.tolerance, radius_m=fly.radius_m, connect_timeout_s=fly.timeout_s,
+        flight=flight,
     )  # fmt: skip
-    doc = res.to_json()
     if as_json:
-        emit_json(doc)
+        emit_json(res.to_json())
         return res.passed
     con = out_console(as_json)
     con.print(
         table(
             f"{scenario.name}: {k} vehicles flown together ({res.kinematics} timing)",
+            ["vehicle", "sysid", "route", "start s", "visits flown", "lap s planned / flown",
+             "AD s planned / flown (delivered by it)", "gap", "error"],
             [
-                "vehicle",
-                "sysid",
-                "route",
-                "start s",
-                "visits flown",
-                "lap s planned / flown",
-                "AD s planned / flown (delivered by it)",
-                "gap",
-                "error",
-            ],
-            [
-                [
-                    v["vehicle"],
-                    v["sysid"],
-                    ",".join(v["route"]),
-                    f"{v['start_s']:.1f}",
-                    f"{v['flown_visits']}/{v['planned_visits']}",
-                    f"{v['planned_lap_s']:.2f} / {v['flown_lap_s']:.2f}",
-                    f"{v['planned_ad_s']:.2f} / {v['flown_ad_s']:.2f}",
-                    f"{100 * v['gap']:+.2f} %",
-                    v["error"] or "-",
-                ]
-                for v in doc["vehicles"]
+                [v.vehicle, v.sysid, ",".join(v.route), f"{v.start_s:.1f}",
+                 f"{v.flown_visits}/{v.planned_visits}",
+                 f"{v.planned_lap_s:.2f} / {v.flown_lap_s:.2f}",
+                 f"{v.planned_ad_s:.2f} / {v.flown_ad_s:.2f}", f"{100 * v.gap:+.2f} %",
+                 v.error or "-"]
+                for v in res.vehicles
             ],
         )
-    )
-    for v in doc["vehicles"]:
-        if v["autopilot"]:
-            con.print(f"vehicle {v['vehicle']}: {v['autopilot']}", markup=False, highlight=False)
+    )  # fmt: skip
+    for v in res.vehicles:
+        if v.autopilot:
+            con.print(f"vehicle {v.vehicle}: {v.autopilot}", markup=False, highlight=False)
     for note in res.notes:
         con.print(f"note: {note}", markup=False, highlight=False)
     con.print(
         f"fleet AD: flown {res.flown.ad_s:.2f} ± {res.flown.ci95_s:.2f} s, planned "
         f"{res.planned.ad_s:.2f} s, gap {100 * res.gap:+.2f} % (tolerance "
-        f"±{100 * tolerance:g} %)\nverdict: {res.verdict}",
+        f"±{100 * fly.tolerance:g} %)\nverdict: {res.verdict}",
         markup=False,
         highlight=False,
     )

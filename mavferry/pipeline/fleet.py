@@ -1,9 +1,10 @@
 """Fly a fleet's missions together and prove the delay the fleet delivers (``validate --uavs K``).
 
 A fleet mission set is what ``compile --uavs K -o NAME.<ext>`` writes: ``NAME-1.<ext>``
-… ``NAME-K.<ext>`` and the manifest ``NAME.fleet.json`` beside them (per vehicle:
+… ``NAME-K.<ext>`` and the one manifest ``plan.json`` beside them (per vehicle:
 mission file, system id, cruise altitude, start time on the fleet clock;
-:mod:`mavferry.mission.fleet`).
+:mod:`mavferry.mission.fleet`); a manifest of an older mavferry, ``NAME.fleet.json``, is
+still read.
 
 Each vehicle flies its mission on its own autopilot: a ``sitl-stub`` started here with
 the vehicle's system id, or the K autopilots given by ``connect`` (vehicle f on
@@ -60,7 +61,8 @@ import numpy as np
 from mavferry.core.errors import MavferryError, read_user_text
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics
-from mavferry.dtn.fleet import FleetSimResult, replay_fleet
+from mavferry.dtn.fleet import FleetSimResult, fleet_lower_bound_s, replay_fleet
+from mavferry.dtn.metrics import analytic_ad
 from mavferry.link.driver import ItemReached, Position, VehicleLink, VehicleStatus
 from mavferry.link.stub import LocalStub
 from mavferry.mission.checks import check_airspace, check_flyable, check_track
@@ -78,21 +80,44 @@ from mavferry.pipeline.validate import (
     probe,
     still_holds,
 )
+from mavferry.planners.baselines import best_cycle
+from mavferry.planners.compare import sim_laps_note
+from mavferry.planners.fleet import FLEET_STRATEGIES, compare_fleet, fleet_row, plan_from_text
 from mavferry.timing.flight import CONSTANT, FlightModel, flight_model
+from mavferry.timing.search import best_cycle_under
 
-#: The manifest's suffix: ``NAME.fleet.json`` for missions ``NAME-<vehicle>.<ext>``.
+#: The one manifest of a plan, whatever it flies: K missions of laps (``compile --uavs``,
+#: ``run --uavs`` without a pack) or every vehicle's sorties (:mod:`mavferry.pipeline.plan`).
+MANIFEST = "plan.json"
+#: The manifest of a mission set written by an older mavferry (``NAME.fleet.json``): read.
 MANIFEST_SUFFIX = ".fleet.json"
 
 
 def manifest_path(output: Path) -> Path:
-    """``dir/NAME.fleet.json`` for the ``-o dir/NAME.<ext>`` of ``compile --uavs``."""
-    stem = output.name[: -len(output.suffix)] if output.suffix else output.name
-    return output.with_name(stem + MANIFEST_SUFFIX)
+    """``dir/plan.json`` for the ``-o dir/NAME.<ext>`` of ``compile --uavs``."""
+    return output.with_name(MANIFEST)
+
+
+def _manifest_doc(path: Path) -> Any:
+    """A manifest's JSON (None when the file is no manifest by name or cannot be read)."""
+    if path.name != MANIFEST and not path.name.endswith(MANIFEST_SUFFIX):
+        return None
+    try:
+        return json.loads(read_user_text(path, "fleet manifest", MavferryError))
+    except (json.JSONDecodeError, MavferryError):
+        return None
+
+
+def is_sortie_plan(path: Path) -> bool:
+    """``path`` is a ``plan.json`` of vehicles with sorties (it records a ``pack``):
+    :func:`mavferry.pipeline.plan.load_plan` reads it."""
+    doc = _manifest_doc(path)
+    return isinstance(doc, dict) and "pack" in doc
 
 
 @dataclass(frozen=True)
 class FleetMissionSpec:
-    """One vehicle of a mission set, as read from its ``NAME.fleet.json`` manifest."""
+    """One vehicle of a mission set, as read from its ``plan.json`` manifest (or an older ``NAME.fleet.json``)."""
 
     vehicle: int
     sysid: int
@@ -110,29 +135,31 @@ def _sub_ids(mission: Mission, scenario: Scenario, radius_m: float) -> list[str]
 
 
 def manifest_uavs(path: Path) -> int | None:
-    """The vehicles a ``NAME.fleet.json`` manifest lists (``validate SCEN NAME.fleet.json``
-    needs no ``--uavs``); None for a file of another name. A malformed manifest is left to
-    :func:`load_fleet`, which names the field."""
-    if not path.name.endswith(MANIFEST_SUFFIX):
+    """The vehicles a mission-set manifest lists (``plan.json``, or an older
+    ``NAME.fleet.json``: ``validate SCEN plan.json`` needs no ``--uavs``); None for a file of
+    another name or a plan with sorties. A malformed manifest is left to :func:`load_fleet`,
+    which names the field."""
+    doc = _manifest_doc(path)
+    if not isinstance(doc, dict) or "pack" in doc:
         return None
-    try:
-        vehicles = json.loads(read_user_text(path, "fleet manifest", MavferryError))["vehicles"]
-    except (json.JSONDecodeError, KeyError, TypeError):
-        return None
+    vehicles = doc.get("vehicles")
     return len(vehicles) if isinstance(vehicles, list) and vehicles else None
 
 
 def load_fleet(
     path: Path, scenario: Scenario, k: int, *, radius_m: float = NODE_RADIUS_M
 ) -> tuple[FleetMissionSpec, ...]:
-    """Read a ``NAME.fleet.json`` manifest and its missions (file names beside it);
+    """Read a mission set's ``plan.json`` (or an older ``NAME.fleet.json``) and its missions (file names beside it);
     MavferryError (exit 2) naming file and field for a missing or malformed manifest,
     K ≠ the vehicles listed, shared system ids, or missions that do not visit every node
     between them."""
-    if not path.name.endswith(MANIFEST_SUFFIX):
+    if path.name != MANIFEST and not path.name.endswith(MANIFEST_SUFFIX):
         raise MavferryError(
-            f"{path}: --uavs {k} takes the {MANIFEST_SUFFIX} manifest that compile --uavs wrote"
+            f"{path}: --uavs {k} takes the {MANIFEST} manifest that compile --uavs wrote (or "
+            f"an older NAME{MANIFEST_SUFFIX})"
         )
+    if is_sortie_plan(path):
+        raise MavferryError(f"{path}: a plan with sorties (it records a pack): validate --plan")
     folder = path.parent
     text = read_user_text(path, "fleet manifest", MavferryError)
     try:
@@ -303,6 +330,36 @@ class FleetValidation:
         }
 
 
+class FleetTimeline:
+    """Visits of K vehicles on one clock, gathered for the fleet replay
+    (:func:`mavferry.dtn.fleet.replay_fleet`): vehicle index, node index, time. The planned
+    and the flown timelines of ``validate --uavs`` and ``validate --plan`` are two of these."""
+
+    def __init__(self) -> None:
+        self.vehicle: list[int] = []
+        self.node: list[int] = []
+        self.time_s: list[float] = []
+
+    def add(self, vehicle: int, node: int, time_s: float) -> None:
+        """One visit of vehicle ``vehicle`` (0-based) at node index ``node``."""
+        self.vehicle.append(vehicle)
+        self.node.append(node)
+        self.time_s.append(time_s)
+
+    def replay(
+        self, scenario: Scenario, k: int, *, start_s: float, end_s: float, seed: int
+    ) -> FleetSimResult:
+        """The seeded messages of ``[start_s, end_s)`` replayed with hand-overs; an empty
+        timeline (nothing flown) delivers nothing (NaN ADs)."""
+        if not self.time_s:
+            return FleetSimResult(math.nan, math.nan, 0, 0, (math.nan,) * k, (0,) * k)
+        return replay_fleet(
+            np.array(self.vehicle, dtype=np.intp), np.array(self.node, dtype=np.intp),
+            np.array(self.time_s), scenario.rate_matrix, start_s=start_s, end_s=end_s,
+            rng=np.random.default_rng(seed), k=k,
+        )  # fmt: skip
+
+
 def _lap_s(times: list[float], lap_visits: int) -> float:
     if len(times) <= lap_visits:
         return math.nan
@@ -452,85 +509,25 @@ def validate_fleet(
         raise MavferryError(f"--connect names {len(connect)} autopilots for --uavs {k}")
     base = flight.profile if flight is not None else scenario.vehicle
     kinematics = None if flight is None else flight.kinematics
+    wind = scenario.wind if flight is None else flight.wind  # the caller's model: its wind
     flights: list[_Flight] = []
     for spec in specs:  # bad input before anything starts
         sub = vehicle_scenario(scenario, _sub_ids(spec.mission, scenario, radius_m))
         labelled = check_mission(spec.mission, sub, where=spec.where, radius_m=radius_m)
         check_airspace(labelled, scenario, where=spec.where)  # one line per crossing
-        model = flight_model(kinematics or spec.kinematics, base, scenario.wind)
+        model = flight if flight is not None else flight_model(spec.kinematics, base, wind)
         flights.append(_Flight(spec, labelled, sub, flight=model))
     notes: list[str] = []
     fence = scenario_fence(scenario)
     with contextlib.ExitStack() as stack:
-        # 1. every autopilot up and connected
-        for f, fl in enumerate(flights):
-            try:
-                if connect is None:
-                    stub = LocalStub(
-                        speedup=speedup,
-                        home=(scenario.home_lat_deg, scenario.home_lon_deg, 0.0),
-                        speed_m_s=scenario.uav.speed_m_s,
-                        flight=fl.flight,
-                        extra_args=(
-                            "--sysid", str(fl.spec.sysid),
-                            *(stub_args or {}).get(fl.spec.vehicle, ()),
-                        ),
-                    )  # fmt: skip
-                    stack.callback(stub.log_path.unlink, missing_ok=True)
-                    stack.callback(stub.stop)
-                    fl.stub = stub.start()
-                    fl.url, fl.autopilot = stub.url, "sitl-stub (started by validate)"
-                else:
-                    fl.url = connect[f]
-                fl.link = stack.enter_context(
-                    VehicleLink.connect(fl.url, timeout=connect_timeout_s)
-                )
-            except MavferryError as exc:
-                if exc.exit_code == 2:
-                    raise
-                fl.fail(str(exc))
-        # 2. one system id per vehicle
-        seen: dict[int, _Flight] = {}
+        _connect_all(stack, scenario, flights, connect, speedup, connect_timeout_s, stub_args)
+        _one_sysid_each(flights)
+        # 3. identity, timing model (the vehicle's own parameters with connect), plan; upload
         for fl in flights:
-            if fl.link is None:
-                continue
-            sysid = fl.link.target[0]
-            if sysid in seen:
-                other = seen[sysid]
-                raise MavferryError(
-                    f"vehicles {other.spec.vehicle} ({other.url}) and {fl.spec.vehicle} "
-                    f"({fl.url}) answer as the same system {sysid}: each vehicle needs its own "
-                    "system id (SYSID_THISMAV, MAV_SYSID since ArduPilot 4.7)"
-                )
-            seen[sysid] = fl
-        # 3. identity, timing model, plan; upload and verify
-        for fl in flights:
-            if fl.done:
-                continue
-            assert fl.link is not None
-            try:
-                if fl.link.target[0] != fl.spec.sysid:
-                    raise MavferryError(
-                        f"the autopilot answers as system {fl.link.target[0]}, not {fl.spec.sysid}"
-                    )
-                if connect is not None:
-                    facts: VehicleFacts = probe(fl.link, base, speed_m_s=scenario.uav.speed_m_s,
-                                                read_params=vehicle_params)  # fmt: skip
-                    fl.flight = flight_model(choose_kinematics(kinematics, facts), facts.profile,
-                                             scenario.wind)  # fmt: skip
-                    fl.autopilot = f"{facts.description} at {fl.url}"
-                    notes += [f"vehicle {fl.spec.vehicle}: {n}" for n in facts.notes]
-                fl.planned = planned_visits_for(
-                    fl.labelled, fl.sub, tol_m=radius_m, flight=fl.flight
-                )
-                if fence:  # before the mission, as validate's fly (issue 24)
-                    fl.link.upload_fence(fence)
-                    fl.link.verify_fence(fence)
-                fl.link.upload(fl.labelled)
-                fl.link.verify(fl.labelled)
-                fl.link.request_telemetry(4.0, time_rate_hz=TIME_RATE_HZ)
-            except MavferryError as exc:
-                fl.fail(str(exc))
+            if not fl.done:
+                notes += _prepare(fl, scenario, fence, read=None if connect is None else (
+                    flight_model(kinematics or "constant", base, wind), kinematics is None),
+                    vehicle_params=vehicle_params, radius_m=radius_m)  # fmt: skip
         # 4. arm and start every vehicle, back to back, then follow them together
         for fl in flights:
             if fl.done:
@@ -547,21 +544,119 @@ def validate_fleet(
         _follow(flights, idle_timeout_s=idle_timeout_s, wall_timeout_s=wall_timeout_s,
                 on_visit=on_visit)  # fmt: skip
         _still_hold(flights, "at the end of the flight")
-        for fl in flights:
-            if fl.link is None or fl.error or not (fence or scenario.geometry is not None):
-                continue
-            try:
-                note = check_track(scenario, fl.track, fence, fl.link.fence_breach_count)
-            except MavferryError as exc:
-                fl.fail(str(exc))
-            else:
-                notes.append(f"vehicle {fl.spec.vehicle}: {note}")
-        for fl in flights:
-            crash = fl.stub.crash_report() if fl.stub is not None else None
-            if crash is not None:
-                fl.error = f"the flight is void: {crash}"
+        notes += _after_flight(scenario, flights, fence)
     return _compare(scenario, flights, seed=seed, tolerance=tolerance, radius_m=radius_m,
                     notes=notes, wall_s=time.monotonic() - t_wall)  # fmt: skip
+
+
+def _connect_all(
+    stack: contextlib.ExitStack[Any],
+    scenario: Scenario,
+    flights: list[_Flight],
+    connect: Sequence[str] | None,
+    speedup: float,
+    timeout_s: float,
+    stub_args: Mapping[int, tuple[str, ...]] | None,
+) -> None:
+    """Step 1 of :func:`validate_fleet`: every autopilot up (a stub each, with its system id,
+    or ``connect[f]``) and connected; a vehicle that cannot be reached fails, the others fly."""
+    for f, fl in enumerate(flights):
+        try:
+            if connect is None:
+                stub = LocalStub(
+                    speedup=speedup, home=(scenario.home_lat_deg, scenario.home_lon_deg, 0.0),
+                    speed_m_s=scenario.uav.speed_m_s, flight=fl.flight,
+                    extra_args=("--sysid", str(fl.spec.sysid),
+                                *(stub_args or {}).get(fl.spec.vehicle, ())),
+                )  # fmt: skip
+                stack.callback(stub.log_path.unlink, missing_ok=True)
+                stack.callback(stub.stop)
+                fl.stub = stub.start()
+                fl.url, fl.autopilot = stub.url, "sitl-stub (started by validate)"
+            else:
+                fl.url = connect[f]
+            fl.link = stack.enter_context(VehicleLink.connect(fl.url, timeout=timeout_s))
+        except MavferryError as exc:
+            if exc.exit_code == 2:
+                raise
+            fl.fail(str(exc))
+
+
+def _prepare(
+    fl: _Flight,
+    scenario: Scenario,
+    fence: Any,
+    *,
+    read: tuple[FlightModel, bool] | None,
+    vehicle_params: bool,
+    radius_m: float,
+) -> list[str]:
+    """Step 3 for one vehicle: its identity; with ``read`` (the model to start from, and
+    whether its timing law is the vehicle's choice) its own parameters and model; its plan;
+    the fence and mission uploaded and verified. A failure fails this vehicle only."""
+    assert fl.link is not None
+    notes: list[str] = []
+    try:
+        if fl.link.target[0] != fl.spec.sysid:
+            raise MavferryError(
+                f"the autopilot answers as system {fl.link.target[0]}, not {fl.spec.sysid}"
+            )
+        if read is not None:
+            start, auto = read
+            facts: VehicleFacts = probe(fl.link, start.profile, speed_m_s=scenario.uav.speed_m_s,
+                                        read_params=vehicle_params)  # fmt: skip
+            kin = choose_kinematics(None if auto else start.kinematics, facts)
+            fl.flight = flight_model(kin, facts.profile, start.wind)
+            fl.autopilot = f"{facts.description} at {fl.url}"
+            notes += [f"vehicle {fl.spec.vehicle}: {n}" for n in facts.notes]
+        fl.planned = planned_visits_for(fl.labelled, fl.sub, tol_m=radius_m, flight=fl.flight)
+        if fence:  # before the mission, as validate's fly (issue 24)
+            fl.link.upload_fence(fence)
+            fl.link.verify_fence(fence)
+        fl.link.upload(fl.labelled)
+        fl.link.verify(fl.labelled)
+        fl.link.request_telemetry(4.0, time_rate_hz=TIME_RATE_HZ)
+    except MavferryError as exc:
+        fl.fail(str(exc))
+    return notes
+
+
+def _one_sysid_each(flights: list[_Flight]) -> None:
+    """Step 2: two autopilots answering as one system are bad input (exit 2), before
+    anything is uploaded."""
+    seen: dict[int, _Flight] = {}
+    for fl in flights:
+        if fl.link is None:
+            continue
+        sysid = fl.link.target[0]
+        if sysid in seen:
+            other = seen[sysid]
+            raise MavferryError(
+                f"vehicles {other.spec.vehicle} ({other.url}) and {fl.spec.vehicle} "
+                f"({fl.url}) answer as the same system {sysid}: each vehicle needs its own "
+                "system id (SYSID_THISMAV, MAV_SYSID since ArduPilot 4.7)"
+            )
+        seen[sysid] = fl
+
+
+def _after_flight(scenario: Scenario, flights: list[_Flight], fence: Any) -> list[str]:
+    """After the flight: each track against the zones (a crossing fails its vehicle), and a
+    stub that crashed voids its flight; the notes."""
+    notes = []
+    for fl in flights:
+        if fl.link is None or fl.error or not (fence or scenario.geometry is not None):
+            continue
+        try:
+            note = check_track(scenario, fl.track, fence, fl.link.fence_breach_count)
+        except MavferryError as exc:
+            fl.fail(str(exc))
+        else:
+            notes.append(f"vehicle {fl.spec.vehicle}: {note}")
+    for fl in flights:
+        crash = fl.stub.crash_report() if fl.stub is not None else None
+        if crash is not None:
+            fl.error = f"the flight is void: {crash}"
+    return notes
 
 
 def _still_hold(flights: list[_Flight], when: str) -> None:
@@ -588,12 +683,7 @@ def _compare(
 ) -> FleetValidation:
     """Both fleet timelines, the replay and the per-vehicle figures."""
     k = len(flights)
-    plan_f: list[int] = []
-    plan_n: list[int] = []
-    plan_t: list[float] = []
-    fly_f: list[int] = []
-    fly_n: list[int] = []
-    fly_t: list[float] = []
+    planned_tl, flown_tl = FleetTimeline(), FleetTimeline()
     laps_s: list[float] = []
     bounds: list[tuple[float, float]] = []
     rows: list[dict[str, Any]] = []
@@ -607,9 +697,7 @@ def _compare(
         laps_s.append(_lap_s(p_times, len(route)))
         bounds.append((p_times[0], p_times[-1]))
         for v, t in zip(planned, p_times, strict=True):
-            plan_f.append(f)
-            plan_n.append(scenario.index(v.node_id))
-            plan_t.append(t)
+            planned_tl.add(f, scenario.index(v.node_id), t)
         node_of = {v.seq: scenario.index(v.node_id) for v in planned}
         if not fl.error and len(fl.reached) < len(planned):
             fl.error = f"reached {len(fl.reached)} of {len(planned)} cycle waypoints"
@@ -617,9 +705,7 @@ def _compare(
         if fl.reached:
             shift = p_times[0] - fl.reached[0][1]
             for seq, t in fl.reached:
-                fly_f.append(f)
-                fly_n.append(node_of[seq])
-                fly_t.append(t + shift)
+                flown_tl.add(f, node_of[seq], t + shift)
                 f_times.append(t + shift)
         rows.append(
             {
@@ -644,18 +730,8 @@ def _compare(
             f"two longest laps are {2 * max(laps_s):.0f} s)"
         )
 
-    def rep(f: list[int], n: list[int], t: list[float]) -> FleetSimResult:
-        return replay_fleet(
-            np.array(f, dtype=np.intp), np.array(n, dtype=np.intp), np.array(t),
-            scenario.rate_matrix, start_s=start, end_s=end, rng=np.random.default_rng(seed), k=k,
-        )  # fmt: skip
-
-    planned_res = rep(plan_f, plan_n, plan_t)
-    flown_res = (
-        rep(fly_f, fly_n, fly_t)
-        if fly_t
-        else FleetSimResult(math.nan, math.nan, 0, 0, (math.nan,) * k, (0,) * k)
-    )
+    planned_res = planned_tl.replay(scenario, k, start_s=start, end_s=end, seed=seed)
+    flown_res = flown_tl.replay(scenario, k, start_s=start, end_s=end, seed=seed)
     vehicles = tuple(
         VehicleResult(
             **row,
@@ -684,11 +760,81 @@ def _compare(
     )  # fmt: skip
 
 
+@dataclass(frozen=True)
+class FleetComparison:
+    """``baselines --uavs K`` / ``evaluate --uavs K``: fleet plans scored by the fleet
+    referee, against the K-ferry lower bound and the best single ferry."""
+
+    scenario: str
+    uavs: int
+    kinematics: str
+    lower_bound_s: float
+    plans: tuple[dict[str, Any], ...]
+    """One row per plan (``strategy``, ``routes``, ``offsets_s``, ``ad_s``, ``sim_laps``, …)."""
+    sim_laps: int
+
+    @property
+    def note(self) -> str | None:
+        """Said when a row was simulated over fewer than ``sim_laps`` laps (the budget)."""
+        return sim_laps_note([r | {"name": r["strategy"]} for r in self.plans], self.sim_laps)
+
+    def to_json(self) -> dict[str, Any]:
+        """``--json``."""
+        return {"scenario": self.scenario, "uavs": self.uavs, "kinematics": self.kinematics,
+                "lower_bound_s": self.lower_bound_s, "plans": list(self.plans)}  # fmt: skip
+
+
+def _comparison(
+    scenario: Scenario, k: int, rows: list[dict[str, Any]], laps: int
+) -> FleetComparison:
+    kin = rows[0].get("kinematics", "constant") if rows else "constant"
+    return FleetComparison(scenario.name, k, kin, fleet_lower_bound_s(scenario, k), tuple(rows),
+                           laps)  # fmt: skip
+
+
+def fleet_strategies(
+    scenario: Scenario, k: int, *, seed: int, laps: int, flight: FlightModel | None = None
+) -> FleetComparison:
+    """Every fleet strategy for K ferries, side by side (scored under ``flight``)."""
+    rows = compare_fleet(scenario, k, strategies=tuple(FLEET_STRATEGIES), seed=seed, laps=laps,
+                         flight=flight)  # fmt: skip
+    return _comparison(scenario, k, rows, laps)
+
+
+def fleet_of_routes(
+    scenario: Scenario,
+    k: int,
+    route_text: str,
+    *,
+    seed: int,
+    laps: int,
+    flight: FlightModel | None = None,
+) -> FleetComparison:
+    """One route shared by K ferries at even offsets, or K routes separated by ';'
+    (offsets 0, hand-overs at shared nodes), under ``flight``; against the best single
+    ferry under the same model (the best cycle, searched again under multicopter)."""
+    plan = plan_from_text(scenario, k, route_text, flight=flight)
+    best = best_cycle(scenario, seed=seed)
+    if flight is None or flight.kinematics == "constant":
+        single = analytic_ad(scenario, best)
+    else:
+        best = best_cycle_under(scenario, flight, starts=[best], seed=seed)
+        single = flight.ad(scenario, best)
+    row = fleet_row(scenario, plan, single_best_s=single, seed=seed, laps=laps, flight=flight)
+    return _comparison(scenario, k, [row], laps)
+
+
 __all__ = [
+    "MANIFEST",
     "MANIFEST_SUFFIX",
+    "FleetComparison",
     "FleetMissionSpec",
+    "FleetTimeline",
     "FleetValidation",
     "VehicleResult",
+    "fleet_of_routes",
+    "fleet_strategies",
+    "is_sortie_plan",
     "load_fleet",
     "manifest_path",
     "split_connect",

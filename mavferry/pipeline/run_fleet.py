@@ -9,7 +9,7 @@
    bound) and choose the lowest AD (ties: the first listed, the learned route first);
    plan the same for K = 1, 2, 3 (no flights) for the table of AD against K;
 3. **compile** the chosen plan into ``mission-1.waypoints`` … ``mission-K.waypoints`` and
-   the manifest ``mission.fleet.json`` (:func:`mavferry.mission.fleet.compile_fleet`:
+   the manifest ``plan.json`` (:func:`mavferry.mission.fleet.compile_fleet`:
    altitudes 10 m apart, system ids, timed starts);
 4. **fly** the mission set on one ``sitl-stub`` per vehicle, read back from the files
    (:func:`mavferry.pipeline.fleet.load_fleet`, :func:`~mavferry.pipeline.fleet.validate_fleet`),
@@ -32,16 +32,17 @@ from pathlib import Path
 from typing import Any, Literal
 
 from mavferry.core.errors import MavferryError
-from mavferry.core.io import check_new_file, dumps_json, path_inside, safe_folder_name
+from mavferry.core.io import check_new_file, path_inside, safe_folder_name
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
-from mavferry.core.vehicle import VehicleProfile
 from mavferry.dtn.fleet import FleetPlan, fleet_ad, fleet_lower_bound_s, plan_legs_s
 from mavferry.dtn.plan import Plan, plan_of_fleet, simulate_plan
 from mavferry.mission.fleet import DEFAULT_SEPARATION_M, FleetVehicle, compile_fleet
 from mavferry.mission.formats import write_mission
 from mavferry.mission.plan import BatteryFleet, battery_fleet
 from mavferry.pipeline import plots
+from mavferry.pipeline.compile import FleetCompileResult
+from mavferry.pipeline.fleet import MANIFEST as FLEET_MANIFEST
 from mavferry.pipeline.fleet import FleetValidation, load_fleet, manifest_path, validate_fleet
 from mavferry.pipeline.plan import (
     PLAN_MANIFEST,
@@ -52,7 +53,8 @@ from mavferry.pipeline.plan import (
     write_plan,
 )
 from mavferry.pipeline.report import write_report
-from mavferry.pipeline.sorties import BatteryChoice, prepare_battery
+from mavferry.pipeline.run import RunOptions
+from mavferry.pipeline.sorties import prepare_battery
 from mavferry.pipeline.train import (
     TrainReport,
     compare,
@@ -72,8 +74,8 @@ from mavferry.timing.flight import FlightModel, flight_or_constant
 
 #: The fleet sizes of the report's AD-against-K table (those ≤ N).
 PER_K = (1, 2, 3)
-#: The manifest of the mission set (``compile --uavs`` names it after ``-o``).
-MANIFEST = "mission.fleet.json"
+#: The manifest of the mission set, as ``compile --uavs`` writes it (``plan.json``).
+MANIFEST = FLEET_MANIFEST
 #: The map of every vehicle's route.
 FLEET_MAP = "fleet_map.png"
 #: Laps of the event simulation in each strategy's row.
@@ -359,47 +361,41 @@ def run_fleet(
     scenario: Scenario,
     out: Path,
     k: int,
+    opts: RunOptions | None = None,
     *,
-    algo: str = "td0",
-    seed: int = 0,
-    episodes: int | None = None,
-    laps: int = 20,
-    end: Literal["rtl", "land"] = "rtl",
-    speedup: float = 0.0,
-    tolerance: float = 0.02,
     flight: FlightModel | None = None,
-    connect: Sequence[str] | None = None,
-    battery: BatteryChoice = "auto",
-    scenario_arg: str = "",
     log: Callable[[str], None] = lambda msg: None,
     progress: bool = False,
-    force: bool = False,
 ) -> FleetRunReport:
     """Train, plan every fleet strategy, compile, fly, report (module docstring), under
     ``flight`` (default: constant, the scenario's ``[vehicle]``), on stubs or on the K
-    autopilots of ``connect``. With a pack (:func:`mavferry.pipeline.sorties.run_battery`)
-    every vehicle flies its sorties and swaps (:mod:`mavferry.pipeline.plan`)."""
+    autopilots of ``opts.connect`` (``URL1;URL2;…``). With a pack
+    (:func:`mavferry.pipeline.sorties.run_battery`) every vehicle flies its sorties and
+    swaps (:mod:`mavferry.pipeline.plan`). ``opts.adaptive`` is not for a fleet."""
+    from mavferry.pipeline.fleet import split_connect
+
+    o = opts or RunOptions()
+    algo, seed = o.algo, o.seed
     t0 = time.monotonic()
     sc = scenario
-    check_fleet_run(sc, k, fallback=None)
-    if connect is not None and len(connect) != k:
-        raise MavferryError(f"--connect names {len(connect)} autopilots for --uavs {k}")
-    bat, _, energy = prepare_battery(sc, flight_or_constant(sc, flight), battery, log)
+    check_fleet_run(sc, k, fallback=o.fallback)
+    connect = None if o.connect is None else split_connect(o.connect, k)
+    bat, _, energy = prepare_battery(sc, flight_or_constant(sc, flight), o.battery, log)
     model = flight_or_constant(sc, flight).with_profile(bat.profile)
     sorties = bat.source != "none"
     for name in output_files(algo) if sorties else fleet_run_files(algo, k):
-        check_new_file(out / name, force)
+        check_new_file(out / name, o.force)
 
     # 1. learn and score exactly as the single-ferry run does
     log(f"[1/5] training {algo} on {sc.name} (seed {seed}, {model.kinematics} kinematics)")
-    res = run_training(sc, algo, episodes=episodes, seed=seed, progress=progress, flight=model)
+    res = run_training(sc, algo, episodes=o.episodes, seed=seed, progress=progress, flight=model)
     rss = peak_rss_mb()
     rows, _ = compare(sc, algo, res.extraction, seed=seed, laps=400, flight=model, with_greedy=True)
     lb1 = model.lower_bound_s(sc)
     train = TrainReport(
         sc, algo, seed, model.kinematics, res.extraction, rows, lb1, res.train_s, rss, res
     )
-    save_outputs(out, train, scenario_arg=scenario_arg or sc.source)
+    save_outputs(out, train, scenario_arg=o.scenario_arg or sc.source)
     single = _single_best(sc, rows, model, sorties)
     best = Route(tuple(next(r for r in rows if r["name"] == "best-cycle")["route"]))
     notes: list[str] = []
@@ -443,14 +439,12 @@ def run_fleet(
     val: FleetValidation | PlanFlight
     if sorties:
         flown_doc, the_plan, val, vehicles = _fly_battery(
-            sc, out, fleets[pick], model, bat.profile, laps=laps, connect=connect,
-            speedup=speedup, seed=seed, tolerance=tolerance, force=force, log=log,
-        )  # fmt: skip
+            sc, out, fleets[pick], model, o, connect, log
+        )
     else:
         flown_doc, the_plan, val, vehicles = _fly_missions(
-            sc, out, plan, chosen, model, laps=laps, end=end, connect=connect,
-            speedup=speedup, seed=seed, tolerance=tolerance, log=log,
-        )  # fmt: skip
+            sc, out, (plan, chosen), model, o, connect, log
+        )
 
     # 5. report
     log("[5/5] writing the report")
@@ -507,44 +501,26 @@ def _single_best(
 def _fly_missions(
     sc: Scenario,
     out: Path,
-    plan: FleetPlan,
-    chosen: dict[str, Any],
+    chosen_plan: tuple[FleetPlan, dict[str, Any]],
     model: FlightModel,
-    *,
-    laps: int,
-    end: Literal["rtl", "land"],
+    o: RunOptions,
     connect: Sequence[str] | None,
-    speedup: float,
-    seed: int,
-    tolerance: float,
     log: Callable[[str], None],
 ) -> tuple[dict[str, Any], Plan, FleetValidation, tuple[FleetVehicle, ...]]:
-    """Steps 3-4 without a pack: K missions and their manifest, flown together."""
+    """Steps 3-4 without a pack: K missions of the chosen plan (and its row) and their
+    manifest, flown together on stubs or on the K autopilots of ``connect``."""
+    plan, chosen = chosen_plan
+    laps, end, speedup, seed, tolerance = o.laps, o.end, o.speedup, o.seed, o.tolerance
     k = plan.k
     log(f"[3/5] compiling {k} missions ({plan.strategy})")
     vehicles, span = _mission_laps(sc, plan, laps, end, model)
     names = mission_names(k)
     for v, name in zip(vehicles, names, strict=True):
         write_mission(v.compiled, out / name, force=True)
-    manifest = {
-        "scenario": sc.name,
-        **plan.to_json(),
-        "ad_s": chosen["ad_s"],
-        "kinematics": model.kinematics,
-        "separation_m": DEFAULT_SEPARATION_M,
-        "vehicles": [
-            {
-                "vehicle": v.vehicle, "sysid": v.sysid, "mission": name, "altitude_m": v.altitude_m,
-                "start_s": v.start_s, "route": list(v.compiled.route.nodes),
-                "laps": v.compiled.laps, "lap_time_s": v.compiled.lap_time_s,
-                "total_time_s": v.compiled.total_time_s,
-            }
-            for v, name in zip(vehicles, names, strict=True)
-        ],
-    }  # fmt: skip
     man_file = manifest_path(out / "mission.waypoints")
-    assert man_file.name == MANIFEST
-    man_file.write_text(dumps_json(manifest, indent=2) + "\n")
+    written = FleetCompileResult(sc, man_file, plan, vehicles, tuple(names), chosen["ad_s"],
+                                 model.kinematics, DEFAULT_SEPARATION_M)  # fmt: skip
+    manifest = written.write_manifest()
     where = "sitl-stub (one per vehicle)" if connect is None else "the K autopilots given"
     log(f"[4/5] flying the {k} missions on {where} and replaying the traffic")
     specs = load_fleet(man_file, sc, k)
@@ -565,25 +541,21 @@ def _fly_battery(
     out: Path,
     fleet: BatteryFleet,
     model: FlightModel,
-    profile: VehicleProfile,
-    *,
-    laps: int,
+    o: RunOptions,
     connect: Sequence[str] | None,
-    speedup: float,
-    seed: int,
-    tolerance: float,
-    force: bool,
     log: Callable[[str], None],
 ) -> tuple[dict[str, Any], Plan, PlanFlight, tuple[FleetVehicle, ...]]:
     """Steps 3-4 with a pack: every vehicle's sorties of one period and ``plan.json``; each
     vehicle's sorties flown ``periods`` periods (:func:`mavferry.pipeline.plan.fly_plan`)."""
+    laps, speedup, seed, tolerance, force = o.laps, o.speedup, o.seed, o.tolerance, o.force
+    profile = model.profile
     plan = fleet.plan
     log(
         f"[3/5] writing {plan.sorties} sorties of one {plan.period_s:.1f} s period "
         f"({', '.join(f'vehicle {v.vehicle} from {v.offset_s:.1f} s' for v in plan.vehicles)}) "
         f"and {PLAN_MANIFEST}"
     )
-    named = write_plan(out, fleet, profile, force=force)
+    named = write_plan(out, fleet, profile, wind=model.wind, force=force)
     periods = periods_for(named, laps)
     log(f"[4/5] flying {periods} periods of every vehicle's sorties and replaying the traffic")
     val = fly_plan(
