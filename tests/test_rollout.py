@@ -246,3 +246,18 @@ def test_simulate_flies_the_rollout(capsys):
     assert (
         exc.value.code == 2 and "--from: only for a learning controller" in capsys.readouterr().err
     )
+
+
+def test_simulate_records_the_estimator_flown_and_flies_rollout_plain(capsys):
+    """Under observed on/off traffic the rollout flies the onoff estimator: the JSON's
+    knowledge_params say so too; rollout-plain keeps the knowledge's own estimator."""
+    got = {}
+    for name in ("rollout", "rollout-plain"):
+        with pytest.raises(SystemExit) as exc:
+            main(["simulate", "network1-onoff", "--controller", name, "--knowledge", "observed",
+                  "--duration-h", "0.2", "--json"])  # fmt: skip
+        assert exc.value.code in (0, None)
+        data = json.loads(capsys.readouterr().out)
+        assert data["knowledge_params"]["estimator"] == data["estimator"]
+        got[name] = data["estimator"]
+    assert got == {"rollout": "onoff", "rollout-plain": "gamma"}

@@ -52,7 +52,7 @@ from mavferry.planners.online import (
     rollout_controller,
 )
 
-CONTROLLERS: tuple[str, ...] = ("fixed", "replan", "rollout", *registry.names())
+CONTROLLERS: tuple[str, ...] = ("fixed", "replan", "rollout", "rollout-plain", *registry.names())
 #: Default online TD(0) flights after the mean-rate training (docs/adaptive.md).
 ONLINE_EPISODES = 0
 #: A learning controller's starvation guard, in laps of the oracle cycle (PolicyController).
@@ -80,7 +80,9 @@ class SimulateReport:
             "scenario": self.scenario,
             "controller": self.controller,
             "knowledge": self.knowledge.mode,
-            "knowledge_params": asdict(self.knowledge),
+            # the knowledge flown: a rollout may have replaced the estimator asked for
+            # (result.estimator, issue 26), so that knowledge_params and estimator agree
+            "knowledge_params": {**asdict(self.knowledge), "estimator": self.result.estimator},
             "seed": self.seed,
             "hours": self.hours,
             "oracle_route": list(self.oracle_route),
@@ -181,7 +183,7 @@ def make_controller(
     """The controller called ``name`` and its training time (None when nothing was trained)."""
     if name not in CONTROLLERS:
         raise MavferryError(f"--controller {name!r}: choose one of {', '.join(CONTROLLERS)}")
-    if model_dir is not None and name in ("fixed", "replan", "rollout"):
+    if model_dir is not None and name in ("fixed", "replan", "rollout", "rollout-plain"):
         raise MavferryError(
             f"--from: only for a learning controller ({', '.join(registry.names())})"
         )
@@ -191,8 +193,10 @@ def make_controller(
         return fixed_controller(scenario, oracle), None
     if name == "replan":
         return ReplanController(oracle.validate(scenario)), None
-    if name == "rollout":  # issue 26: the oracle cycle improved by rollout
-        return rollout_controller(scenario, oracle), None
+    if name in ("rollout", "rollout-plain"):  # issue 26: the oracle cycle improved by rollout
+        # rollout: the variant the family search chose for the knowledge mode; rollout-plain:
+        # one step, the truncated horizon, the knowledge's own estimator (for comparison)
+        return rollout_controller(scenario, oracle, plain=name == "rollout-plain"), None
     if model_dir is not None:
         try:
             agent = registry.load_agent(model_dir, scenario)
