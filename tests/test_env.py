@@ -41,7 +41,7 @@ def rollout(env: FerryEnv, seed: int, actions: list[int]):
     out = [obs]
     for a in actions:
         obs, r, _, _, info = env.step(a)
-        out.extend([obs, np.array([r]), info["delays_s"]])
+        out.extend([obs, np.array([r, info["delivered"], info["delay_sum_s"]])])
     return out
 
 
@@ -82,22 +82,65 @@ def test_step_info_and_conservation(network1):
     env = FerryEnv(network1, max_steps=10_000)
     env.reset(seed=3, options={"start": "A"})
     delivered = 0
-    generated_rate = 0.0
     for k in range(300):
         _, r, _, _, info = env.step([1, 2, 3, 0][k % 4])
         assert info["discount"] == pytest.approx(math.exp(-0.01 * info["t_a"]))
-        assert info["delivered"] == len(info["delays_s"])
-        assert np.all(info["delays_s"] > 0) and r < 0
+        assert (info["delay_sum_s"] > 0) == (info["delivered"] > 0) and r < 0
         delivered += info["delivered"]
-        generated_rate += info["t_a"]
     held = int(env.waiting.sum() + env.aboard.sum())
-    stored = sum(len(c) for chunks in env._wait_t for c in chunks) + sum(
-        len(c) for chunks in env._aboard_t for c in chunks
-    )
-    assert held == stored
+    # the mean generation time of what is held lies in (0, now]
+    gen = float(env.waiting_gen_s.sum() + env.aboard_gen_s.sum())
+    assert 0 < gen / held <= env.time_s
     total = delivered + held
     expect = network1.total_rate * env.time_s
     assert abs(total - expect) < 5 * math.sqrt(expect)
+
+
+class PerMessageEnv(FerryEnv):
+    """The env as it was before issue 28: every message's generation time stored (a
+    reference for the aggregated bookkeeping; same draws from the same generator)."""
+
+    def _reset_state(self, start):
+        super()._reset_state(start)
+        n = self.scenario.n
+        self.msgs = {(i, j): [] for i in range(n) for j in range(n)}
+        self.ride = {j: [] for j in range(n)}
+
+    def _generate(self, duration_s):
+        state = self.np_random.bit_generator.state
+        super()._generate(duration_s)
+        after = self.np_random.bit_generator.state
+        self.np_random.bit_generator.state = state
+        rng, n = self.np_random, self.scenario.n
+        counts = rng.poisson(self._rates_flat * duration_s)
+        if counts.sum():
+            times = self.time_s + rng.uniform(0.0, duration_s, size=int(counts.sum()))
+            for p, t in zip(np.repeat(np.arange(n * n), counts), times, strict=True):
+                self.msgs[divmod(int(p), n)].append(t)
+        assert self.np_random.bit_generator.state == after  # the same draws
+
+    def _exchange(self, k):
+        out = super()._exchange(k)
+        delays = [self.time_s - t for t in self.ride[k]]
+        self.ride[k] = []
+        for j in range(self.scenario.n):
+            self.ride[j].extend(self.msgs[(k, j)])
+            self.msgs[(k, j)] = []
+        self.per_message = delays
+        return out
+
+
+def test_aggregated_delays_equal_per_message(network1):
+    """Σ delays from the per-pair sums equals the per-message bookkeeping's; nothing held
+    grows with the backlog (a route that skips D lets it grow for 400 steps)."""
+    env = PerMessageEnv(network1, max_steps=10_000)
+    env.reset(seed=5, options={"start": "A"})
+    for k in range(400):
+        _, _, _, _, info = env.step([1, 2, 1, 0][k % 4] if k < 300 else [1, 2, 3, 0][k % 4])
+        assert info["delivered"] == len(env.per_message)
+        assert info["delay_sum_s"] == pytest.approx(sum(env.per_message), rel=1e-9, abs=1e-6)
+    assert env.waiting_gen_s.shape == (4, 4) and env.aboard_gen_s.shape == (4,)
+    assert int(env.waiting.sum()) == sum(len(v) for v in env.msgs.values())
 
 
 def test_expected_next_matches_simulated_mean(network1):
@@ -133,9 +176,8 @@ def test_fixed_route_delay_agrees_with_analytic(network1):
             _, _, _, _, info = env.step(idx[k % len(idx)])
             k += 1
             if env.time_s > 1000:
-                delays.append(info["delays_s"])
-        d = np.concatenate(delays)
-        batch_means.append(d.mean())
+                delays.append((info["delivered"], info["delay_sum_s"]))
+        batch_means.append(sum(s for _, s in delays) / sum(c for c, _ in delays))
     m = np.array(batch_means)
     ci = t975(len(m) - 1) * m.std(ddof=1) / math.sqrt(len(m))
     ad = analytic_ad(network1, route)

@@ -16,7 +16,7 @@ from mavferry.dtn.env import FerryEnv
 from mavferry.dtn.model import FerryModel, matched_beta
 from mavferry.learners.td0 import TD0Agent, TD0Config, train
 from mavferry.planners.extract import extract_route, rollout
-from mavferry.timing.flight import MulticopterFlight
+from mavferry.timing.flight import MulticopterFlight, scenario_flight
 from mavferry.timing.search import best_cycle_under
 
 
@@ -29,7 +29,7 @@ def corner_aware(times, prev: int | None, pos: int, nxt: int) -> float:
 
 
 def test_step_t_a_is_the_corner_aware_duration(network1):
-    env = FerryEnv(network1, kinematics="multicopter", max_steps=100)
+    env = FerryEnv(network1, flight=scenario_flight(network1, "multicopter"), max_steps=100)
     times = MulticopterFlight(network1.vehicle).cycles(network1)
     env.reset(seed=0, options={"start": 0})
     assert env.prev is None
@@ -59,7 +59,7 @@ def test_steps_over_a_cycle_sum_to_the_lap(missions_dir, name, route):
     sc = load_scenario(missions_dir / f"{name}.toml")
     idx = Route.parse(route).validate(sc)
     times = MulticopterFlight(sc.vehicle).cycles(sc)
-    env = FerryEnv(sc, kinematics="multicopter", max_steps=1000)
+    env = FerryEnv(sc, flight=scenario_flight(sc, "multicopter"), max_steps=1000)
     env.reset(seed=0, options={"start": idx[0]})
     seq = idx[1:] + idx * 3
     t = [env.step(a)[4]["t_a"] for a in seq]
@@ -83,9 +83,11 @@ def test_steps_sum_to_the_lap_with_a_hover(network1):
 def test_check_env_and_observation(network1):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # "Box high is infinity"
-        check_env(FerryEnv(network1, kinematics="multicopter", render_mode="ansi"))
+        check_env(
+            FerryEnv(network1, flight=scenario_flight(network1, "multicopter"), render_mode="ansi")
+        )
     n = network1.n
-    env = FerryEnv(network1, kinematics="multicopter")
+    env = FerryEnv(network1, flight=scenario_flight(network1, "multicopter"))
     obs, _ = env.reset(seed=0, options={"start": 0})
     assert obs.shape == (n * n + 3 * n,) == env.observation_space.shape
     assert obs[-n:].sum() == 0  # no previous node after a reset
@@ -137,7 +139,10 @@ def test_rollout_passes_the_previous_node(network1):
 
 @pytest.fixture(scope="module")
 def mc_trained(network1):
-    return train(TD0Config(episodes=10, seed=0), FerryEnv(network1, kinematics="multicopter"))
+    return train(
+        TD0Config(episodes=10, seed=0),
+        FerryEnv(network1, flight=scenario_flight(network1, "multicopter")),
+    )
 
 
 def test_td0_under_multicopter_near_best_cycle(mc_trained, network1):
@@ -153,7 +158,10 @@ def test_td0_under_multicopter_near_best_cycle(mc_trained, network1):
 
 
 def test_td0_multicopter_same_seed_same_route_and_reload(mc_trained, network1, tmp_path):
-    again = train(TD0Config(episodes=10, seed=0), FerryEnv(network1, kinematics="multicopter"))
+    again = train(
+        TD0Config(episodes=10, seed=0),
+        FerryEnv(network1, flight=scenario_flight(network1, "multicopter")),
+    )
     assert again.route == mc_trained.route
     assert np.array_equal(again.agent.w_base, mc_trained.agent.w_base)
     path = mc_trained.agent.save(tmp_path)
@@ -203,7 +211,9 @@ def test_make_by_id_multicopter(network1):
 
     import mavferry  # noqa: F401  (registers mavferry/Ferry-v0)
 
-    env = gymnasium.make("mavferry/Ferry-v0", scenario=network1, kinematics="multicopter")
+    env = gymnasium.make(
+        "mavferry/Ferry-v0", scenario=network1, flight=scenario_flight(network1, "multicopter")
+    )
     obs, _ = env.reset(seed=0)
     assert obs.shape == (network1.n**2 + 3 * network1.n,)
     assert env.unwrapped.model.kinematics == "multicopter"

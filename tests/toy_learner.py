@@ -85,7 +85,7 @@ def train(
         for _ in range(cfg.max_steps):
             _, r, _, truncated, info = env.step(agent.policy(env.waiting, env.aboard, env.pos))
             ret += r
-            delays.append(info["delays_s"])
+            delays.append((info["delivered"], info["delay_sum_s"]))
             if truncated:
                 break
         curve.add(ret, delays, 0.0)

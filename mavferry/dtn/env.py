@@ -6,6 +6,7 @@ scenario="missions/network1.toml")`` or with a loaded :class:`Scenario`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -14,59 +15,84 @@ import numpy as np
 from gymnasium import spaces
 
 from mavferry.core.scenario import Scenario, load_scenario
-from mavferry.core.vehicle import Kinematics, VehicleProfile
 from mavferry.dtn.model import FerryModel
+from mavferry.dtn.reference import DEFAULT_BETA, DEFAULT_SLOTS, ReferenceFrame
+from mavferry.timing import adsearch
+from mavferry.timing.flight import FlightModel
 
 #: Default episode length, the seed's Table I (RL column).
 DEFAULT_MAX_STEPS = 200
+#: ``reference="search"``: perturbations of the env's own best-cycle search (timing.adsearch).
+SEARCH_KICKS = 32
 
 
 class FerryEnv(gym.Env[np.ndarray, np.int64]):
     """One UAV ferries messages between N static nodes of a partitioned network.
 
     Every ordered pair (i, j) generates messages as a Poisson process of rate
-    λ_ij (the scenario's traffic); each message keeps its generation time, so
-    every delivery delay is exact. An action flies the UAV to a node: it takes
+    λ_ij (the scenario's traffic). An action flies the UAV to a node: it takes
     t_a = geodesic distance / speed + hover_s, and when the visit completes (end
     of the hover) the UAV delivers every message aboard for that node and picks
     up everything the node holds.
 
-    With ``kinematics="multicopter"`` (issue 7) t_a comes from the multicopter
-    timing model of the scenario's ``[vehicle]`` (or ``profile``): the step "at
-    k, came from j, fly to l" takes ``tail[j,k,l] + d_kl/v_eff + head[j,k,l]``,
-    the whole corner at k (pre and post part) plus the straight flight
-    (:class:`mavferry.dtn.model.FerryModel`); the first step after a reset starts
-    from hover (S0 + d/v_eff). Over a cycle the steps sum to the lap time of
-    :meth:`mavferry.timing.legs.CycleTimes.lap_s`; each visit completes earlier than the
-    vehicle reports it by the pre part (45 %) of its corner. The env then
+    With a multicopter ``flight`` model (issue 7,
+    :class:`mavferry.timing.flight.MulticopterFlight`) t_a comes from its timing: the
+    step "at k, came from j, fly to l" takes ``tail[j,k,l] + d_kl/v_eff +
+    head[j,k,l]``, the whole corner at k (pre and post part) plus the straight
+    flight (:class:`mavferry.dtn.model.FerryModel`); the first step after a reset
+    starts from hover (S0 + d/v_eff). Over a cycle the steps sum to the lap time of
+    :meth:`mavferry.timing.legs.CycleTimes.lap_s`; each visit completes earlier than
+    the vehicle reports it by the pre part (45 %) of its corner. The env then
     tracks the previous node (:attr:`prev`, None after a reset; a masked action
     leaves it as it was).
 
-    ## Action space
-    ``Discrete(N)``: the next node, in scenario order. The current node is
-    masked (``info["action_mask"]``, :meth:`action_masks`, the convention of
-    sb3-contrib's MaskablePPO). Taking it anyway is not an error: the UAV waits
-    at its node for ``wait_s`` seconds (default: the shortest leg of the
-    scenario) and exchanges messages there again.
+    **Messages in bounded memory.** The env holds, per pair, the count of messages
+    waiting and the sum of their generation times, and per destination the same for
+    the messages aboard: O(N²) numbers whatever the rates and the horizon. A step
+    draws the arrivals' times as before (so a seed gives the same counts, rewards and
+    observations as when every message was stored), adds them into those sums and
+    drops them; a delivery's total delay is then exact, ``count · t − Σ generation
+    times`` (``info["delay_sum_s"]``). Per-message delays are not kept.
 
-    With ``wait_action=False`` (for learners without action masks, such as
-    SB3's DQN) the wait is not an action at all: ``Discrete(N − 1)`` relative
-    actions, action a flies to node ``(pos + 1 + a) mod N`` (the (a+1)-th node
-    after the current one in scenario order; :meth:`node_of`), and
-    :meth:`action_masks` is all True. (The wrapper
-    :class:`mavferry.dtn.wrappers.NoWait` does the same on an env built
-    without the option.)
+    ## Action Space
+    Node-indexed (default, ``reference=None``): ``Discrete(N)``, the next node, in
+    scenario order. The current node is masked (``info["action_mask"]``,
+    :meth:`action_masks`, the convention of sb3-contrib's MaskablePPO). Taking it
+    anyway is not an error: the UAV waits at its node for ``wait_s`` seconds
+    (default: the shortest leg of the scenario) and exchanges messages there again.
+    With ``wait_action=False`` (for learners without action masks, such as SB3's
+    DQN) the wait is not an action at all: ``Discrete(N − 1)`` relative actions,
+    action a flies to node ``(pos + 1 + a) mod N`` (:meth:`node_of`), and
+    :meth:`action_masks` is all True (the wrapper :class:`mavferry.dtn.wrappers.NoWait`
+    does the same on an env built without the option).
 
-    ## Observation space
-    ``Box(0, inf, (N·N + 2N,), float32)``: messages waiting at each node per
-    destination (N×N, row = source), messages aboard per destination (N), and a
-    one-hot UAV position (N); counts are divided by
-    :attr:`FerryModel.pair_scale` / :attr:`FerryModel.aboard_scale` so that they
-    are O(1) under a policy that visits every node (a node left unvisited makes
-    them grow without bound). Under ``kinematics="multicopter"`` a one-hot of the previous
-    node (N, all zeros before the first leg) is appended, so the state stays
-    Markov: ``Box(0, inf, (N·N + 3N,), float32)``. With ``obs_clip=c`` the
-    scaled counts are clipped to ``[0, c]`` and the space is ``Box(0, c, ...)``.
+    Relative to a reference cycle ρ (``reference=...``, issue 28): ``Discrete(K)``
+    (``slots`` = K, default 8) whatever N. Action 0 flies to **the next visit of ρ**;
+    action k ≥ 1 **skips to the k-th nearest other node** of the current one (by leg
+    time, ρ's next left out); slots without a node (N − 1 < K) are masked (taken
+    anyway, such a slot flies to ρ's next, as action 0). There is no wait.
+    :meth:`slot_nodes` gives the node of each action. The env tracks the phase of ρ,
+    :attr:`phase` (after a reset: the start node's first visit in ρ; after flying to
+    u: u's next visit in ρ), which sets ρ's next.
+    (:mod:`mavferry.dtn.reference`.)
+
+    ## Observation Space
+    Node-indexed: ``Box(0, inf, (N·N + 2N,), float32)``: messages waiting at each
+    node per destination (N×N, row = source), messages aboard per destination (N),
+    and a one-hot UAV position (N); counts are divided by
+    :attr:`FerryModel.pair_scale` / :attr:`FerryModel.aboard_scale` so that they are
+    O(1) under a policy that visits every node (a node left unvisited makes them grow
+    without bound). Under a multicopter ``flight`` a one-hot of the previous node (N,
+    all zeros before the first leg) is appended, so the state stays Markov:
+    ``Box(0, inf, (N·N + 3N,), float32)``. With ``obs_clip=c`` the scaled counts are
+    clipped to ``[0, c]`` and the space is ``Box(0, c, ...)``.
+
+    Relative to ρ: ``Box(-inf, inf, (4K + 1,), float32)`` whatever N: per action
+    slot, [valid, the advantage of the slot over ρ's next on the expected-count
+    model (the value of flying ρ afterwards, discounted at ``reference_beta``, in
+    units of a mean leg's cost), the leg's time ÷ the mean leg, its immediate
+    cost ÷ the same unit], then the backlog ÷ ρ's steady-state backlog: a function
+    of (waiting, aboard, position, phase).
 
     ## Rewards
     The seed's eq. 6 in closed form, ``r = -∫₀^{t_a} (F t + N₀) e^{-βt} dt``,
@@ -85,22 +111,24 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
     immediate reward of an action is ∝ t_a whatever the backlog, so a short hop
     always looks cheaper to a policy whose value estimate is still poor, and
     early MaskablePPO settles on a loop over the shortest leg (network1's B–C);
-    as a rate it is set by the backlog N₀, the thing to reduce.
+    as a rate it is set by the backlog N₀, the thing to reduce. The reward does
+    not depend on the action space (node-indexed or relative to ρ).
     docs/learners.md, "Off-the-shelf RL: SB3", has the measurements.
 
-    ## Starting state
+    ## Starting State
     Empty buffers at t = 0 and the UAV at a random node drawn from
     ``self.np_random`` (the seed, IV), or at ``options={"start": "A"}`` (an id
     or an index).
 
-    ## Episode end
-    Never terminated; truncated after ``max_steps`` actions.
+    ## Episode End
+    Never terminated (the network never stops generating messages); truncated
+    after ``max_steps`` actions.
 
     ## Info
     ``t_a`` (s), ``discount``, ``time_s`` (simulated clock), ``node`` (id of the
-    UAV's node), ``delivered`` (count), ``delays_s`` (array of the delays of the
-    messages delivered by this action), ``waited`` (a masked action was taken),
-    ``action_mask``.
+    UAV's node), ``delivered`` (count), ``delay_sum_s`` (exact sum of the delays of
+    the messages delivered by this action), ``waited`` (a masked action was taken),
+    ``action_mask``, ``raw_reward``.
 
     ## Arguments
     - ``scenario``: a :class:`Scenario` or the path of a scenario TOML file.
@@ -108,22 +136,33 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
     - ``max_steps``: truncation horizon, default 200 (seed Table I).
     - ``wait_s``: duration of the masked action; default the shortest leg
       (multicopter: the shortest step).
-    - ``kinematics``: ``"constant"`` (default; t_a = d/v + hover_s) or
-      ``"multicopter"`` (see above).
-    - ``profile``: a :class:`mavferry.core.vehicle.VehicleProfile` for
-      ``"multicopter"``; default the scenario's ``[vehicle]``.
+    - ``flight``: the :class:`~mavferry.timing.flight.FlightModel` that times the
+      steps; default None: the constant model of the scenario's ``[vehicle]``
+      (t_a = d/v + hover_s; a constant model always times the scenario's legs).
+      Its wind must be the scenario's.
     - ``reward_scale``: multiplier of eq. 6 (float > 0), or ``"auto"`` for
       c = 1 / (F · mean_leg²); default 1.0 (raw eq. 6, what mavferry's td0 and
       dqn expect: they scale it themselves).
     - ``reward_rate``: divide the (scaled) reward by t_a / mean_leg (above);
       default False.
     - ``obs_clip``: clip the scaled counts of the observation to ``[0, obs_clip]``
-      (float > 0); default None (unbounded).
+      (float > 0); default None (unbounded). Node-indexed spaces only.
     - ``wait_action``: True (default): ``Discrete(N)``, the current node masked;
       False: ``Discrete(N − 1)`` relative actions without the wait (above).
+      Node-indexed spaces only.
+    - ``reference``: None (default: node-indexed spaces); ``"search"``: ρ = the
+      env's own best-cycle search (:func:`mavferry.timing.adsearch.search` from
+      :func:`~mavferry.timing.adsearch.short_tour` both ways, ``SEARCH_KICKS``
+      perturbations, seed 0; what :func:`mavferry.planners.baselines.best_cycle`
+      does beyond 12 nodes with fewer perturbations); ``"tour"``: ρ = that short
+      tour; or a route (node ids or indices, visiting every node): spaces relative
+      to ρ (above). Constant-velocity timing only.
+    - ``slots``: K, the size of the action space relative to ρ (default 8).
+    - ``reference_beta``: the features' discount (1/s), default 0.001 (the anchored
+      learner's ``anchor_beta``).
     - ``render_mode``: ``None`` or ``"ansi"``.
 
-    ## Off-the-shelf RL (issue 12)
+    ## Off-the-shelf RL (issues 12 and 28)
     What an SB3 user writes (measured in docs/learners.md, "Off-the-shelf RL: SB3")::
 
         env = gym.make("mavferry/Ferry-v0", scenario="missions/network1.toml",
@@ -132,6 +171,10 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         env = gym.make("mavferry/Ferry-v0", scenario="missions/network1.toml",
                        reward_scale="auto", wait_action=False)
         DQN("MlpPolicy", env).learn(200_000)                 # stable-baselines3
+        # 20 nodes and more: spaces relative to a reference cycle
+        env = gym.make("mavferry/Ferry-v0", scenario=big, reference="search",
+                       reward_scale="auto", reward_rate=True)
+        MaskablePPO("MlpPolicy", env).learn(200_000)
 
     The defaults stay the raw eq. 6 that mavferry's own learners read (they scale
     it themselves and discount by e^{-β t_a}).
@@ -146,12 +189,14 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         beta: float = 0.01,
         max_steps: int = DEFAULT_MAX_STEPS,
         wait_s: float | None = None,
-        kinematics: Kinematics = "constant",
-        profile: VehicleProfile | None = None,
+        flight: FlightModel | None = None,
         reward_scale: float | Literal["auto"] = 1.0,
         obs_clip: float | None = None,
         wait_action: bool = True,
         reward_rate: bool = False,
+        reference: str | Sequence[int | str] | None = None,
+        slots: int = DEFAULT_SLOTS,
+        reference_beta: float = DEFAULT_BETA,
         render_mode: str | None = None,
     ) -> None:
         super().__init__()
@@ -162,8 +207,14 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
             )
         if max_steps < 1:
             raise ValueError(f"max_steps = {max_steps} must be >= 1")
+        if flight is not None and flight.wind != self.scenario.wind:
+            raise ValueError("FerryEnv times legs in the scenario's wind: flight.wind differs")
         self.model = FerryModel.of(
-            self.scenario, beta=beta, wait_s=wait_s, kinematics=kinematics, profile=profile
+            self.scenario,
+            beta=beta,
+            wait_s=wait_s,
+            kinematics="constant" if flight is None else flight.kinematics,
+            profile=None if flight is None or flight.kinematics == "constant" else flight.profile,
         )
         self.max_steps = max_steps
         self.render_mode = render_mode
@@ -187,19 +238,58 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         """True: the reward is eq. 6 × reward_scale × mean_leg / t_a (a cost rate per step)."""
         self.wait_action = bool(wait_action)
         """False: ``Discrete(N − 1)`` relative actions, no wait (see the class docstring)."""
-        self.n_actions = n if self.wait_action else n - 1
-        """Size of the action space: N, or N − 1 without the wait."""
+        self.frame = self._frame(reference, slots, reference_beta, obs_clip)
+        """The spaces relative to ρ (:mod:`mavferry.dtn.reference`); None: node-indexed."""
+        if self.frame is not None:
+            self.n_actions = self.frame.slots
+            """Size of the action space: N, N − 1 without the wait, K relative to ρ."""
+            self.observation_space = spaces.Box(
+                -np.inf, np.inf, shape=(self.frame.obs_size,), dtype=np.float32
+            )
+        else:
+            self.n_actions = n if self.wait_action else n - 1
+            self.observation_space = spaces.Box(
+                0.0,
+                np.inf if self.obs_clip is None else self.obs_clip,
+                shape=(self.model.obs_size,),
+                dtype=np.float32,
+            )
         self.action_space = spaces.Discrete(self.n_actions)
-        self.observation_space = spaces.Box(
-            0.0,
-            np.inf if self.obs_clip is None else self.obs_clip,
-            shape=(self.model.obs_size,),
-            dtype=np.float32,
-        )
-        self._rates = np.asarray(self.scenario.rate_matrix)
-        self._rates_flat = self._rates.reshape(-1)
-        self._pairs_dst = np.tile(np.arange(n), n)
+        self._rates_flat = np.asarray(self.scenario.rate_matrix).reshape(-1)
         self._reset_state(0)
+
+    def _frame(
+        self,
+        reference: str | Sequence[int | str] | None,
+        slots: int,
+        beta: float,
+        obs_clip: float | None,
+    ) -> ReferenceFrame | None:
+        """The reference frame of ``reference`` (see the class docstring), or None."""
+        if reference is None:
+            return None
+        if obs_clip is not None or not self.wait_action:
+            raise ValueError(
+                "obs_clip and wait_action=False are options of the node-indexed spaces"
+            )
+        sc = self.scenario
+        legs = np.asarray(sc.leg_time_s, dtype=float)
+        if isinstance(reference, str) and reference in ("search", "tour"):
+            tour = adsearch.short_tour(legs)
+            ref = [int(x) for x in tour]
+            if reference == "search" and sc.n > 2:
+                _, found, _ = adsearch.search(
+                    legs, sc.rate_matrix, [tour, tour[::-1]], max_len=2 * sc.n + 2,
+                    kicks=SEARCH_KICKS, seed=0,
+                )  # fmt: skip
+                ref = [int(x) for x in found]
+        elif isinstance(reference, str):
+            raise ValueError(
+                f"reference = {reference!r} must be 'search', 'tour', None or a list of nodes"
+            )
+        else:
+            ref = [sc.index(x) if isinstance(x, str) else int(x) for x in reference]
+        return ReferenceFrame(self.model, ref, slots=slots, beta=beta)
 
     # ---- state ------------------------------------------------------------------
     def _reset_state(self, start: int) -> None:
@@ -209,37 +299,69 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         self.prev: int | None = None
         """The node the UAV flew to ``pos`` from (None after a reset); multicopter timing."""
         self.steps = 0
+        self.phase: int | None = None if self.frame is None else self.frame.start_phase(start)
+        """Relative to ρ: the visit of ρ the ferry is at (class docstring); else None."""
         self.waiting = np.zeros((n, n), dtype=np.int64)
         self.aboard = np.zeros(n, dtype=np.int64)
-        # generation times: per source node, chunks of (times, destinations) not yet picked up
-        self._wait_t: list[list[np.ndarray]] = [[] for _ in range(n)]
-        self._wait_d: list[list[np.ndarray]] = [[] for _ in range(n)]
-        # per destination node, chunks of generation times aboard
-        self._aboard_t: list[list[np.ndarray]] = [[] for _ in range(n)]
+        self.waiting_gen_s = np.zeros((n, n))
+        """Σ generation times of the messages waiting, per pair (s)."""
+        self.aboard_gen_s = np.zeros(n)
+        """Σ generation times of the messages aboard, per destination (s)."""
 
     def action_masks(self) -> np.ndarray:
         """Boolean mask of the valid actions: every node but the current one
-        (``wait_action=False``: all True, no action stays)."""
+        (``wait_action=False``: all True, no action stays; relative to ρ: the slots
+        that have a node)."""
+        if self.frame is not None:
+            return self.slot_nodes() >= 0
         if not self.wait_action:
             return np.ones(self.scenario.n - 1, dtype=bool)
         mask = np.ones(self.scenario.n, dtype=bool)
         mask[self.pos] = False
         return mask
 
-    def node_of(self, action: int, pos: int | None = None) -> int:
-        """The node index ``action`` flies to from ``pos`` (default: the UAV's node)."""
+    def slot_nodes(self, pos: int | None = None, phase: int | None = None) -> np.ndarray:
+        """The node of each action from ``pos`` (default the UAV's node) at ``phase`` of ρ
+        (default the env's), −1 for a masked one: relative to ρ a slot without a node,
+        node-indexed the wait."""
+        here = self.pos if pos is None else pos
+        if self.frame is not None:
+            q = self.phase if phase is None else phase
+            assert q is not None
+            return self.frame.slot_nodes(q, here)
+        nodes = np.array([self.node_of(a, here) for a in range(self.n_actions)], dtype=np.intp)
+        nodes[nodes == here] = -1
+        return nodes
+
+    def node_of(self, action: int, pos: int | None = None, phase: int | None = None) -> int:
+        """The node index ``action`` flies to from ``pos`` (default: the UAV's node; relative
+        to ρ at ``phase``, default the env's). A masked slot relative to ρ (N − 1 < K)
+        flies to ρ's next, as slot 0 does."""
         a, n = int(action), self.scenario.n
         here = self.pos if pos is None else pos
         if not 0 <= a < self.n_actions:
             raise ValueError(f"action {a} is outside Discrete({self.n_actions})")
+        if self.frame is not None:
+            nodes = self.slot_nodes(here, phase)
+            return int(nodes[a] if nodes[a] >= 0 else nodes[0])
         return a if self.wait_action else (here + 1 + a) % n
 
     def observe(
-        self, waiting: np.ndarray, aboard: np.ndarray, pos: int, prev: int | None = None
+        self,
+        waiting: np.ndarray,
+        aboard: np.ndarray,
+        pos: int,
+        prev: int | None = None,
+        phase: int | None = None,
     ) -> np.ndarray:
         """The observation of a state (counts may be expected, non-integer counts): the
-        model's scaled vector, clipped to ``obs_clip``; what a policy trained on this env
-        reads (route extraction calls it)."""
+        model's scaled vector, clipped to ``obs_clip``, or the features relative to ρ at
+        ``phase`` (default the env's); what a policy trained on this env reads (route
+        extraction calls it)."""
+        if self.frame is not None:
+            q = self.phase if phase is None else phase
+            assert q is not None
+            return self.frame.observe(waiting, aboard, pos, q)
         obs = self.model.observe(waiting, aboard, pos, prev)
         if self.obs_clip is not None:
             np.minimum(obs, np.float32(self.obs_clip), out=obs)
@@ -281,16 +403,18 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         self.time_s += t_a
         if not waited:
             self.prev = self.pos
+        if self.frame is not None and self.phase is not None:
+            self.phase = self.frame.next_phase(self.phase, a)
         self.pos = a
-        delays = self._exchange(a)
+        delivered, delay_sum_s = self._exchange(a)
         self.steps += 1
         info = {
             "t_a": t_a,
             "discount": self.model.discount(t_a),
             "time_s": self.time_s,
             "node": self.scenario.nodes[a].id,
-            "delivered": len(delays),
-            "delays_s": delays,
+            "delivered": delivered,
+            "delay_sum_s": delay_sum_s,
             "waited": waited,
             "action_mask": self.action_masks(),
             "raw_reward": raw_reward,
@@ -314,7 +438,8 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
 
     # ---- message-level dynamics -----------------------------------------------------
     def _generate(self, duration_s: float) -> None:
-        """Poisson arrivals for every pair over (time, time + duration]."""
+        """Poisson arrivals for every pair over (time, time + duration]: the counts, and the
+        sums of their (uniform) generation times."""
         rng = self.np_random
         counts = rng.poisson(self._rates_flat * duration_s)
         total = int(counts.sum())
@@ -323,39 +448,18 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         n = self.scenario.n
         self.waiting += counts.reshape(n, n)
         times = self.time_s + rng.uniform(0.0, duration_s, size=total)
-        dsts = np.repeat(self._pairs_dst, counts)
-        per_src = counts.reshape(n, n).sum(axis=1)
-        bounds = np.cumsum(per_src)
-        start = 0
-        for i in np.flatnonzero(per_src):
-            stop = int(bounds[i])
-            self._wait_t[i].append(times[start:stop])
-            self._wait_d[i].append(dsts[start:stop])
-            start = stop
+        pair = np.repeat(np.arange(n * n), counts)
+        self.waiting_gen_s += np.bincount(pair, weights=times, minlength=n * n).reshape(n, n)
 
-    def _exchange(self, k: int) -> np.ndarray:
-        """Deliver aboard messages for ``k``, pick up what ``k`` holds; return the delays."""
-        if self._aboard_t[k]:
-            gen = np.concatenate(self._aboard_t[k])
-            delays = self.time_s - gen
-            self._aboard_t[k] = []
-        else:
-            delays = np.empty(0)
+    def _exchange(self, k: int) -> tuple[int, float]:
+        """Deliver what is aboard for ``k``, pick up what ``k`` holds; return (messages
+        delivered, the sum of their delays in s)."""
+        delivered = int(self.aboard[k])
+        delay_sum_s = delivered * self.time_s - float(self.aboard_gen_s[k]) if delivered else 0.0
         self.aboard[k] = 0
-        if self._wait_t[k]:
-            t = np.concatenate(self._wait_t[k])
-            d = np.concatenate(self._wait_d[k])
-            order = np.argsort(d, kind="stable")
-            t, d = t[order], d[order]
-            cuts = np.cumsum(np.bincount(d, minlength=self.scenario.n))
-            lo = 0
-            for j in range(self.scenario.n):
-                hi = int(cuts[j])
-                if hi > lo:
-                    self._aboard_t[j].append(t[lo:hi])
-                lo = hi
-            self._wait_t[k] = []
-            self._wait_d[k] = []
+        self.aboard_gen_s[k] = 0.0
         self.aboard += self.waiting[k]
+        self.aboard_gen_s += self.waiting_gen_s[k]
         self.waiting[k] = 0
-        return delays
+        self.waiting_gen_s[k] = 0.0
+        return delivered, delay_sum_s

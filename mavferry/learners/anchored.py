@@ -365,7 +365,7 @@ def _episodes(
             )
             agent.update(f, target, alpha)
             ret += r_env
-            delays.append(info["delays_s"])
+            delays.append((info["delivered"], info["delay_sum_s"]))
             if truncated:
                 break
         curve.add(ret, delays, eps)

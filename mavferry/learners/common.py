@@ -36,12 +36,13 @@ class LearningCurve:
     learner has no loss: TD(0))."""
 
     def add(
-        self, ret: float, delays: list[np.ndarray], eps: float, *, loss: float = math.nan
+        self, ret: float, delays: list[tuple[int, float]], eps: float, *, loss: float = math.nan
     ) -> None:
-        """Record an episode from its return, the delays it delivered, its ε and its loss."""
+        """Record an episode from its return, what it delivered (per step: the env's
+        ``(info["delivered"], info["delay_sum_s"])``), its ε and its loss."""
         self.returns.append(ret)
-        d = np.concatenate(delays) if delays else np.empty(0)
-        self.ad_s.append(float(d.mean()) if d.size else float("nan"))
+        count = sum(c for c, _ in delays)
+        self.ad_s.append(sum(d for _, d in delays) / count if count else float("nan"))
         self.epsilon.append(eps)
         self.loss.append(loss)
 

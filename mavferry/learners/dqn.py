@@ -340,7 +340,7 @@ def train(
             obs = nxt
             step += 1
             ret += r
-            delays.append(info["delays_s"])
+            delays.append((info["delivered"], info["delay_sum_s"]))
             if step >= cfg.learning_starts and step % cfg.train_every == 0:
                 loss = _learn(
                     cfg,
@@ -605,7 +605,7 @@ def _train_anchored(cfg: DQNConfig, env: FerryEnv, progress: Progress | None) ->
             cand, phi = cand2, phi2
             step += 1
             ret += r_env
-            delays.append(info["delays_s"])
+            delays.append((info["delivered"], info["delay_sum_s"]))
             if step >= cfg.learning_starts and step % cfg.train_every == 0:
                 idx = rng.integers(0, size, size=cfg.batch_size)
                 with torch.no_grad():

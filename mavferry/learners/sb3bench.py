@@ -100,40 +100,54 @@ def train(
     seed: int = 0,
     hyperparams: dict[str, Any] | None = None,
     env_options: dict[str, Any] | None = None,
-) -> tuple[Any, FerryEnv, float]:
+) -> tuple[Any, FerryEnv, float, float]:
     """Train ``algo`` for ``steps`` env steps (CPU) with SB3's default hyperparameters, or
     those of ``hyperparams`` (SB3 keywords, e.g. ``{"n_steps": 512}``) on the env options
     of :data:`ENV_OPTIONS` updated by ``env_options``.
 
-    Returns the SB3 model, the env it was trained on (unwrapped) and the wall time (s)
-    of the construction and ``learn``."""
+    Returns the SB3 model, the env it was trained on (unwrapped), the wall time (s) of the
+    model's construction and ``learn``, and that of ``gym.make`` (s)."""
     cls = require_sb3(algo)
+    t_env = time.perf_counter()
     env = make_env(scenario, algo, **(env_options or {}))
+    env_s = time.perf_counter() - t_env
     t0 = time.perf_counter()
     model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **(hyperparams or {}))
     model.learn(total_timesteps=steps)
     wall_s = time.perf_counter() - t0
     ferry = env.unwrapped
     assert isinstance(ferry, FerryEnv)
-    return model, ferry, wall_s
+    return model, ferry, wall_s, env_s
 
 
 def policy_of(model: Any, ferry: FerryEnv, *, masked: bool) -> Policy:
     """The deterministic SB3 policy as an extractor policy (waiting, aboard, pos[, prev]) → node.
 
     The observation is the env's own (:meth:`FerryEnv.observe`, on expected counts);
-    ``masked``: the action mask of ``pos`` is passed to ``predict`` (MaskablePPO)."""
+    ``masked``: the action mask of the state (:meth:`FerryEnv.slot_nodes`) is passed to
+    ``predict`` (MaskablePPO). Relative to a reference cycle the phase of ρ is part of the
+    state: the policy keeps it along a rollout as the env does (a rollout starts from empty
+    buffers, where the phase is the start node's first visit in ρ)."""
+    frame = ferry.frame
+    track: dict[str, int] = {}
 
     def policy(waiting: np.ndarray, aboard: np.ndarray, pos: int, prev: int | None = None) -> int:
-        obs = ferry.observe(waiting, aboard, pos, prev)
+        phase = None
+        if frame is not None:
+            fresh = not waiting.any() and not aboard.any()
+            if fresh or track.get("pos") != pos:
+                track["phase"] = frame.start_phase(pos)
+            phase = track["phase"]
+        obs = ferry.observe(waiting, aboard, pos, prev, phase)
         if masked:
-            mask = np.ones(ferry.n_actions, dtype=np.bool_)
-            if ferry.wait_action:
-                mask[pos] = False
+            mask = ferry.slot_nodes(pos, phase) >= 0
             action, _ = model.predict(obs, deterministic=True, action_masks=mask)
         else:
             action, _ = model.predict(obs, deterministic=True)
-        return ferry.node_of(int(action), pos)
+        node = ferry.node_of(int(action), pos, phase)
+        if frame is not None and phase is not None:
+            track["phase"], track["pos"] = frame.next_phase(phase, node), node
+        return node
 
     return policy
 
@@ -165,6 +179,12 @@ class SB3Run:
     tsp_ad_s: float
     """Analytic AD of the TSP tour."""
     peak_rss_mb: float
+    env_s: float = 0.0
+    """Wall time of ``gym.make`` (s): with ``reference="search"`` the env's own search."""
+    reference: str = ""
+    """The env's reference cycle ρ (node ids), empty on the node-indexed spaces."""
+    reference_ad_s: float | None = None
+    """Analytic AD of ρ (None on the node-indexed spaces)."""
 
     @property
     def vs_best(self) -> float:
@@ -208,10 +228,11 @@ def run(
     env_options: dict[str, Any] | None = None,
 ) -> SB3Run:
     """Train, extract, score: one :class:`SB3Run` (arguments as :func:`train`)."""
-    model, ferry, wall_s = train(
+    model, ferry, wall_s, env_s = train(
         scenario, algo, steps=steps, seed=seed, hyperparams=hyperparams, env_options=env_options
     )
     ex = extract(model, ferry, algo)
+    frame = ferry.frame
     return SB3Run(
         scenario=scenario.name,
         nodes=scenario.n,
@@ -228,15 +249,25 @@ def run(
         best_ad_s=analytic_ad(scenario, best_cycle(scenario)),
         tsp_ad_s=analytic_ad(scenario, tsp(scenario)),
         peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        env_s=env_s,
+        reference="" if frame is None else ",".join(scenario.ids[i] for i in frame.ref),
+        reference_ad_s=None if frame is None else frame.ad_s,
     )
 
 
 def run_isolated(
-    algo: str, spec: str, *, steps: int, seed: int, timeout_s: float
+    algo: str,
+    spec: str,
+    *,
+    steps: int,
+    seed: int,
+    timeout_s: float,
+    env_options: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """:func:`run` in a fresh interpreter with one torch/OpenMP thread; its JSON row, or
     ``{"error": ...}`` (timed out, failed, or the optional dependency missing)."""
-    cmd = [sys.executable, "-m", "mavferry.learners.sb3bench", algo, spec, str(seed), str(steps)]
+    cmd = [sys.executable, "-m", "mavferry.learners.sb3bench", algo, spec, str(seed), str(steps),
+           json.dumps(env_options or {})]  # fmt: skip
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     try:
         proc = subprocess.run(
@@ -252,10 +283,11 @@ def run_isolated(
 
 
 def main(argv: list[str]) -> None:
-    """Worker: ``ALGO SCENARIO SEED STEPS`` → one JSON line on stdout."""
+    """Worker: ``ALGO SCENARIO SEED STEPS [ENV_OPTIONS_JSON]`` → one JSON line on stdout."""
     algo, spec, seed, steps = argv[0], argv[1], int(argv[2]), int(argv[3])
+    opts = json.loads(argv[4]) if len(argv) > 4 else {}
     try:
-        res = run(scenario_of(spec), algo, steps=steps, seed=seed)
+        res = run(scenario_of(spec), algo, steps=steps, seed=seed, env_options=opts)
     except MavferryError as exc:
         sys.stderr.write(f"{exc}\n")
         sys.exit(exc.exit_code)

@@ -329,7 +329,7 @@ def train(
             agent.update(c, pos, target, alpha, prev)
             c = c_next
             ret += r
-            delays.append(info["delays_s"])
+            delays.append((info["delivered"], info["delay_sum_s"]))
             if truncated:
                 break
         curve.add(ret, delays, eps)

@@ -84,9 +84,7 @@ def run_training(
         kw["episodes"] = episodes
     kw["beta"] = matched_beta(scenario, cfg_cls().beta, kinematics, profile)
     cfg = cfg_cls(**kw)
-    env = FerryEnv(
-        scenario, beta=cfg.beta, max_steps=cfg.max_steps, kinematics=kinematics, profile=profile
-    )
+    env = FerryEnv(scenario, beta=cfg.beta, max_steps=cfg.max_steps, flight=flight)
     try:
         result: TrainResult = learner.train(cfg, env, progress=tick)
         return result
