@@ -114,3 +114,27 @@ def test_reference_and_flight_arguments_are_checked(network1):
         FerryEnv(network1, flight=ConstantFlight(network1.vehicle, Wind(5.0, 90.0)))
     same = FerryEnv(network1, flight=scenario_flight(network1, "constant"))
     assert same.model == FerryEnv(network1).model
+
+
+class _AlwaysSlot:
+    """A stand-in for a trained SB3 model: ``predict`` always returns one action."""
+
+    def __init__(self, action: int) -> None:
+        self.action = action
+
+    def predict(self, obs, deterministic=True, action_masks=None):
+        assert obs.shape == (33,) and (action_masks is None or action_masks[self.action])
+        return np.int64(self.action), None
+
+
+def test_extraction_keeps_the_phase_so_slot_zero_is_the_reference(network1):
+    """sb3bench's extractor tracks ρ's phase along each rollout: a policy that always takes
+    action 0 extracts ρ itself (B and C are visited twice in ρ), from every start."""
+    from mavferry.learners import sb3bench
+
+    env = FerryEnv(network1, reference=BEST1.split(","))
+    ex = sb3bench.extract(_AlwaysSlot(0), env, "maskable-ppo")
+    assert ex.covers and ex.how == "cycle"
+    assert ex.ad_s == pytest.approx(env.frame.ad_s)
+    near = sb3bench.extract(_AlwaysSlot(1), env, "maskable-ppo")  # always the nearest node
+    assert near.ad_s > ex.ad_s

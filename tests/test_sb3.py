@@ -161,7 +161,7 @@ def test_missing_sb3_names_the_extra(monkeypatch, capsys):
 
 
 def test_bench_refuses_unknown_algos_and_networks(capsys):
-    for argv in (["--algos", "ppo"], ["network9"], ["random:x:0"]):
+    for argv in (["--algos", "ppo"], ["network9"], ["random:x:0"], ["--reference", "best"]):
         with pytest.raises(SystemExit) as exc:
             main(["bench", "sb3", "--steps", "10", *argv])
         assert exc.value.code == 2
@@ -212,3 +212,21 @@ def test_bench_sb3_json_row(capsys):
     assert row["env_options"] == "reward_scale='auto', wait_action=False"
     assert row["best_ad_s"] == pytest.approx(96.203, abs=1e-3)
     assert row["covers"] == (row["ad_s"] is not None) and row["train_s"] > 0
+
+
+@needs_sb3
+@pytest.mark.slow
+def test_maskable_ppo_runs_on_the_reference_spaces(network1):
+    """The bench's path on ``reference="search"`` (issue 28) in a tiny budget: it trains,
+    extracts (the phase of ρ kept) and records ρ; whether it learns is measured in
+    docs/learners.md (``mavferry bench sb3 --reference search``), not here. Slow: 6 s at
+    load 1, 20 s at load 8 (torch, the searches)."""
+    res = sb3bench.run(
+        network1, "maskable-ppo", steps=256, seed=0,
+        hyperparams={"n_steps": 128, "batch_size": 64, "n_epochs": 1},
+        env_options={"reference": "search"},
+    )  # fmt: skip
+    assert res.reference and res.reference_ad_s == pytest.approx(res.best_ad_s)
+    assert "reference='search'" in res.env_options
+    if res.covers:
+        assert res.ad_s >= res.best_ad_s * (1 - 1e-9)

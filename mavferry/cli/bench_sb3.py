@@ -34,6 +34,14 @@ def bench_sb3(
     networks: Annotated[str | None, deprecated("--networks", "SCENARIOS (positional)")] = None,
     seed: Annotated[int, typer.Option(help="Training seed.", min=0)] = 0,
     timeout_s: Annotated[float, typer.Option(help="Limit per training run (s).")] = 1800.0,
+    reference: Annotated[
+        str | None,
+        typer.Option(
+            "--reference",
+            help="Train on spaces relative to a reference cycle: search or tour "
+            "(the env's reference= option, issue 28). Default: node-indexed spaces.",
+        ),
+    ] = None,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print one JSON object on stdout.")
     ] = False,
@@ -47,6 +55,9 @@ def bench_sb3(
         raise MavferryError(f"--algos {algos!r}: comma-separated of {', '.join(SB3_ALGOS)}")
     for algo in algo_list:
         check_sb3(algo)
+    if reference not in (None, "search", "tour"):
+        raise MavferryError(f"--reference {reference!r}: search or tour")
+    extra: dict[str, Any] = {} if reference is None else {"reference": reference}
     listed = either(scenarios or None, None if networks is None else networks.split(","),
                     "SCENARIOS", "--networks", [f"network{k}" for k in range(1, 5)])  # fmt: skip
     specs = [s.strip() for s in listed if s.strip()]
@@ -62,13 +73,16 @@ def bench_sb3(
     for spec in specs:
         for algo in algo_list:
             con.print(f"bench sb3: {algo} on {spec}, {steps} steps ...", highlight=False)
-            res = run_isolated(algo, spec, steps=steps, seed=seed, timeout_s=timeout_s)
+            res = run_isolated(
+                algo, spec, steps=steps, seed=seed, timeout_s=timeout_s, env_options=extra
+            )
             if "error" in res:
                 res = {"scenario": spec, "algo": algo, "steps": steps, "seed": seed, **res}
             rows.append(res)
     failed = [r for r in rows if "error" in r]
     if as_json:
-        emit_json({"bench": "sb3", "seed": seed, "env_options": ENV_OPTIONS, "results": rows})
+        opts = {a: {**ENV_OPTIONS[a], **extra} for a in algo_list}
+        emit_json({"bench": "sb3", "seed": seed, "env_options": opts, "results": rows})
     else:
         out_console(False).print(
             table(
