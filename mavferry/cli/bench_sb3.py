@@ -87,7 +87,8 @@ def bench_sb3(
         out_console(False).print(
             table(
                 f"SB3 at default hyperparameters on mavferry/Ferry-v0 (seed {seed}; /best = ÷ "
-                "best_cycle's AD, /TSP = ÷ the TSP tour's; AD of the extracted cycle, exact)",
+                "best_cycle's AD, /TSP = ÷ the TSP tour's, /ref = ÷ the env's reference cycle's; "
+                "AD of the extracted cycle, exact)",
                 [
                     "network",
                     "algo",
@@ -98,6 +99,7 @@ def bench_sb3(
                     "AD s",
                     "/best",
                     "/TSP",
+                    "/ref",
                     "route from",
                 ],
                 [_cells(r) for r in rows],
@@ -114,7 +116,7 @@ def bench_sb3(
 def _cells(r: dict[str, Any]) -> list[Any]:
     if "error" in r:
         return [r["scenario"], r["algo"], r["steps"], None, f"ERROR {r['error']}", "-", None,
-                None, None, "-"]  # fmt: skip
+                None, None, "-", "-"]  # fmt: skip
     ad = math.inf if r["ad_s"] is None else r["ad_s"]
     return [
         r["scenario"],
@@ -126,5 +128,13 @@ def _cells(r: dict[str, Any]) -> list[Any]:
         ad,
         "inf" if r["vs_best"] is None else f"{r['vs_best']:.3f}",
         "inf" if r["vs_tsp"] is None else f"{r['vs_tsp']:.3f}",
+        _vs_ref(r),
         r["how"],
     ]
+
+
+def _vs_ref(r: dict[str, Any]) -> str:
+    """AD ÷ the env's reference cycle's ("-" on the node-indexed spaces)."""
+    if r.get("reference_ad_s") is None:
+        return "-"
+    return "inf" if r.get("vs_reference") is None else f"{r['vs_reference']:.3f}"

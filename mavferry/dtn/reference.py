@@ -43,7 +43,8 @@ in another slot is a skip that the model says beats ρ.
 over the leg, ``h_p = Σ_ij λ_ij [(1 − e^{−β ℓ_p}) / β − ℓ_p e^{−β Del_p[i,j]}] / β`` (Del_p =
 D − T_p), and over the laps from phase q, ``Φ_q = −c Σ_p e^{−β τ_qp} h_p / (1 − e^{−β L})``
 with τ_qp = (T_p − T_q) mod L. It equals the discounted sum of eq. 6 rewards of flying ρ
-from empty buffers (tests/test_sb3.py checks it against a long expected-count rollout).
+from empty buffers (tests/test_env_reference.py checks V^ρ against a long expected-count
+rollout).
 """
 
 from __future__ import annotations

@@ -196,13 +196,19 @@ class SB3Run:
         """AD ÷ the TSP tour's AD."""
         return self.ad_s / self.tsp_ad_s
 
+    @property
+    def vs_reference(self) -> float | None:
+        """AD ÷ the env's reference cycle's AD (None on the node-indexed spaces)."""
+        return None if self.reference_ad_s is None else self.ad_s / self.reference_ad_s
+
     def as_json(self) -> dict[str, Any]:
         """JSON-ready (an infinite AD is ``null``)."""
         out = asdict(self)
         out["vs_best"] = self.vs_best
         out["vs_tsp"] = self.vs_tsp
-        for k in ("ad_s", "vs_best", "vs_tsp"):
-            if not math.isfinite(out[k]):
+        out["vs_reference"] = self.vs_reference
+        for k in ("ad_s", "vs_best", "vs_tsp", "vs_reference"):
+            if out[k] is not None and not math.isfinite(out[k]):
                 out[k] = None
         return out
 
