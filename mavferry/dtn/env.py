@@ -6,6 +6,7 @@ scenario="missions/network1.toml")`` or with a loaded :class:`Scenario`.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -24,6 +25,22 @@ from mavferry.timing.flight import FlightModel
 DEFAULT_MAX_STEPS = 200
 #: ``reference="search"``: perturbations of the env's own best-cycle search (timing.adsearch).
 SEARCH_KICKS = 32
+
+
+@functools.lru_cache(maxsize=8)
+def reference_cycle(scenario: Scenario, kind: str) -> tuple[int, ...]:
+    """``reference="tour"``: :func:`mavferry.timing.adsearch.short_tour`; ``"search"``:
+    :func:`~mavferry.timing.adsearch.search` from it both ways (``SEARCH_KICKS``, seed 0).
+    Deterministic, cached per scenario (vectorised envs build it once)."""
+    legs = np.asarray(scenario.leg_time_s, dtype=float)
+    tour = adsearch.short_tour(legs)
+    if kind == "tour" or scenario.n <= 2:
+        return tuple(int(x) for x in tour)
+    _, found, _ = adsearch.search(
+        legs, scenario.rate_matrix, [tour, tour[::-1]], max_len=2 * scenario.n + 2,
+        kicks=SEARCH_KICKS, seed=0,
+    )  # fmt: skip
+    return tuple(int(x) for x in found)
 
 
 class FerryEnv(gym.Env[np.ndarray, np.int64]):
@@ -273,16 +290,8 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
                 "obs_clip and wait_action=False are options of the node-indexed spaces"
             )
         sc = self.scenario
-        legs = np.asarray(sc.leg_time_s, dtype=float)
         if isinstance(reference, str) and reference in ("search", "tour"):
-            tour = adsearch.short_tour(legs)
-            ref = [int(x) for x in tour]
-            if reference == "search" and sc.n > 2:
-                _, found, _ = adsearch.search(
-                    legs, sc.rate_matrix, [tour, tour[::-1]], max_len=2 * sc.n + 2,
-                    kicks=SEARCH_KICKS, seed=0,
-                )  # fmt: skip
-                ref = [int(x) for x in found]
+            ref = list(reference_cycle(sc, reference))
         elif isinstance(reference, str):
             raise ValueError(
                 f"reference = {reference!r} must be 'search', 'tour', None or a list of nodes"
