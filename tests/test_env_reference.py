@@ -138,3 +138,27 @@ def test_extraction_keeps_the_phase_so_slot_zero_is_the_reference(network1):
     assert ex.ad_s == pytest.approx(env.frame.ad_s)
     near = sb3bench.extract(_AlwaysSlot(1), env, "maskable-ppo")  # always the nearest node
     assert near.ad_s > ex.ad_s
+
+
+def test_shaping_is_potential_based(network1):
+    """With ``shaping_gamma`` the discounted sum of shaped rewards is the unshaped one plus
+    γ^T Ψ(s_T) − Ψ(s_0) (telescoping), whatever the actions: the optimal policies of the
+    γ-discounted problem are unchanged."""
+    g = 0.97
+    env = FerryEnv(
+        network1, reference="search", reward_scale="auto", reward_rate=True, shaping_gamma=g
+    )
+    _check(env)
+    env.reset(seed=4)
+    psi0 = env.potential()
+    shaped = unshaped = 0.0
+    rng = np.random.default_rng(1)
+    for k in range(60):
+        _, r, _, _, info = env.step(int(rng.integers(3)))
+        shaped += g**k * r
+        unshaped += g**k * info["unshaped_reward"]
+    assert psi0 < 0 and shaped == pytest.approx(unshaped + g**60 * env.potential() - psi0)
+    with pytest.raises(ValueError, match="reference"):
+        FerryEnv(network1, shaping_gamma=0.99)
+    with pytest.raises(ValueError, match="shaping_gamma"):
+        FerryEnv(network1, reference="tour", shaping_gamma=1.0)

@@ -7,6 +7,7 @@ scenario="missions/network1.toml")`` or with a loaded :class:`Scenario`.
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -130,6 +131,16 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
     early MaskablePPO settles on a loop over the shortest leg (network1's B–C);
     as a rate it is set by the backlog N₀, the thing to reduce. The reward does
     not depend on the action space (node-indexed or relative to ρ).
+
+    With ``reference`` and ``shaping_gamma=γ`` (opt-in, issue 28) the reward is
+    shaped by a potential (Ng, Harada & Russell 1999): r + γ Ψ(s') − Ψ(s), which
+    leaves the optimal policies of the γ-discounted per-step problem unchanged
+    (use the learner's γ: SB3's default 0.99). Ψ is the value of flying ρ for ever
+    from s (:meth:`mavferry.dtn.reference.ReferenceFrame.value`) at β = −ln γ / ℓ_ρ
+    (ℓ_ρ = ρ's mean leg, so that ρ's per-second discount matches γ per leg), in
+    this reward's units (× reward_scale / c, and × mean_leg / ℓ_ρ as a rate): along
+    ρ the shaped reward is ≈ 0, and a deviation shows in its own step.
+    ``info["unshaped_reward"]`` keeps the reward before shaping.
     docs/learners.md, "Off-the-shelf RL: SB3", has the measurements.
 
     ## Starting State
@@ -177,6 +188,8 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
     - ``slots``: K, the size of the action space relative to ρ (default 8).
     - ``reference_beta``: the features' discount (1/s), default 0.001 (the anchored
       learner's ``anchor_beta``).
+    - ``shaping_gamma``: with ``reference``, shape the reward by ρ's value (above);
+      default None (no shaping).
     - ``render_mode``: ``None`` or ``"ansi"``.
 
     ## Off-the-shelf RL (issues 12 and 28)
@@ -214,6 +227,7 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         reference: str | Sequence[int | str] | None = None,
         slots: int = DEFAULT_SLOTS,
         reference_beta: float = DEFAULT_BETA,
+        shaping_gamma: float | None = None,
         render_mode: str | None = None,
     ) -> None:
         super().__init__()
@@ -272,6 +286,8 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
                 dtype=np.float32,
             )
         self.action_space = spaces.Discrete(self.n_actions)
+        self.shaping = self._shaping(shaping_gamma)
+        """Relative to ρ with ``shaping_gamma``: (γ, the frame of Ψ, Ψ's scale); else None."""
         self._rates_flat = np.asarray(self.scenario.rate_matrix).reshape(-1)
         self._reset_state(0)
 
@@ -299,6 +315,30 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         else:
             ref = [sc.index(x) if isinstance(x, str) else int(x) for x in reference]
         return ReferenceFrame(self.model, ref, slots=slots, beta=beta)
+
+    def _shaping(self, gamma: float | None) -> tuple[float, ReferenceFrame, float] | None:
+        """Potential-based shaping's γ, the frame whose value is Ψ (β = −ln γ / ℓ_ρ) and the
+        factor that puts Ψ in the units of this env's reward (class docstring)."""
+        if gamma is None:
+            return None
+        if self.frame is None:
+            raise ValueError("shaping_gamma needs reference= (Ψ is the reference's value)")
+        if not 0 < gamma < 1:
+            raise ValueError(f"shaping_gamma = {gamma!r} must be in (0, 1)")
+        fr = self.frame
+        leg = fr.tab.lap / fr.m
+        psi = ReferenceFrame(
+            self.model, fr.ref.tolist(), slots=fr.slots, beta=-math.log(gamma) / leg
+        )
+        unit = self.reward_scale / fr.c * (self.model.mean_leg_s / leg if self.reward_rate else 1)
+        return float(gamma), psi, unit
+
+    def potential(self) -> float:
+        """Ψ(s), the shaping potential of the env's state (0 without ``shaping_gamma``)."""
+        if self.shaping is None or self.phase is None:
+            return 0.0
+        _, psi, unit = self.shaping
+        return unit * psi.value(self.waiting, self.aboard, self.phase)
 
     # ---- state ------------------------------------------------------------------
     def _reset_state(self, start: int) -> None:
@@ -408,6 +448,7 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         t_a = self.model.duration_s(self.pos, a, self.prev)
         n0 = int(self.waiting.sum() + self.aboard.sum())
         raw_reward = self.model.reward(n0, t_a)
+        psi0 = self.potential()
         self._generate(t_a)
         self.time_s += t_a
         if not waited:
@@ -432,6 +473,9 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
         reward = raw_reward * self.reward_scale
         if self.reward_rate:
             reward *= self.model.mean_leg_s / t_a
+        if self.shaping is not None:
+            info["unshaped_reward"] = reward
+            reward += self.shaping[0] * self.potential() - psi0
         return self._obs(), reward, False, truncated, info
 
     def render(self) -> str | None:
