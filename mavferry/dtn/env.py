@@ -240,13 +240,7 @@ class FerryEnv(gym.Env[np.ndarray, np.int64]):
             raise ValueError(f"max_steps = {max_steps} must be >= 1")
         if flight is not None and flight.wind != self.scenario.wind:
             raise ValueError("FerryEnv times legs in the scenario's wind: flight.wind differs")
-        self.model = FerryModel.of(
-            self.scenario,
-            beta=beta,
-            wait_s=wait_s,
-            kinematics="constant" if flight is None else flight.kinematics,
-            profile=None if flight is None or flight.kinematics == "constant" else flight.profile,
-        )
+        self.model = FerryModel.of(self.scenario, beta=beta, wait_s=wait_s, flight=flight)
         self.max_steps = max_steps
         self.render_mode = render_mode
         n = self.scenario.n

@@ -316,15 +316,111 @@ def train_correction(
     return fit_correction(np.stack(feats), np.asarray(ys), cfg.ridge)
 
 
+#: The parameters :func:`search_rollout_policy` chooses among (issue 26).
+ESTIMATOR_CHOICES: tuple[str, ...] = ("gamma", "onoff")
+
+
+@dataclass(frozen=True)
+class RolloutParams:
+    """A point of the rollout's policy class (:class:`mavferry.planners.online.RolloutController`):
+    the cost to delivery past the horizon (``complete_laps`` laps of drain; 0: the truncated
+    ∫₀^T N dt), the lookahead (1 or 2 steps) and the belief's estimator (``gamma`` or
+    ``onoff``, :class:`mavferry.dtn.online.Knowledge`; ignored under ``full``)."""
+
+    complete_laps: float = 0.0
+    lookahead: int = 1
+    estimator: str = "gamma"
+    margin: float | None = None
+    """The deviation margin; None: the mode's default
+    (:data:`mavferry.planners.online.ROLLOUT_MARGINS`)."""
+
+    def __post_init__(self) -> None:
+        if self.estimator not in ESTIMATOR_CHOICES or self.lookahead not in (1, 2):
+            raise ValueError(f"bad rollout parameters {self}")
+        if not self.complete_laps >= 0 or (self.margin is not None and not self.margin >= 0):
+            raise ValueError(f"bad rollout parameters {self}")
+
+    @property
+    def label(self) -> str:
+        """Short name, e.g. ``c1.5-L2-onoff`` (``-m0.005`` when the margin is set)."""
+        m = "" if self.margin is None else f"-m{self.margin:g}"
+        return f"c{self.complete_laps:g}-L{self.lookahead}-{self.estimator}{m}"
+
+    def controller_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`mavferry.planners.online.rollout_controller`."""
+        return {"complete_laps": self.complete_laps, "lookahead": self.lookahead,
+                "margin": self.margin}  # fmt: skip
+
+
+#: The grid searched by default: the plain rollout first (the guard's reference); the
+#: margin either the mode's default or 0.005 (between the defaults 0.002 and 0.01).
+ROLLOUT_GRID: tuple[RolloutParams, ...] = tuple(
+    RolloutParams(c, la, e, m)
+    for m in (None, 0.005)
+    for e in ESTIMATOR_CHOICES
+    for c in (0.0, 1.5)
+    for la in (1, 2)
+)
+
+
+@dataclass(frozen=True)
+class PolicySearch:
+    """What :func:`search_rollout_policy` learned for one knowledge mode."""
+
+    params: RolloutParams
+    """The parameters flown: the training's best if the guard accepted it, else the plain rollout."""
+    best: RolloutParams
+    train_median: dict[str, float]
+    """Median ratio to the fixed cycle on the training networks, per grid point (label)."""
+    validation: dict[str, float]
+    """Median ratio on the validation networks: ``plain`` and ``best``."""
+    accepted: bool
+
+    def to_json(self) -> dict[str, object]:
+        """Every field (parameters by label)."""
+        return {"params": self.params.label, "best": self.best.label,
+                "train_median": self.train_median, "validation": self.validation,
+                "accepted": self.accepted}  # fmt: skip
+
+
+def search_rollout_policy(
+    grid: tuple[RolloutParams, ...],
+    train_ratios: Any,
+    validate_ratios: Any,
+) -> PolicySearch:
+    """Direct policy search over ``grid`` (its first point is the plain rollout): the point
+    with the lowest median of ``train_ratios(params)`` (ratios to the fixed cycle on the
+    training networks), kept only if its median on the validation networks
+    (``validate_ratios``, networks the search never saw) is below the plain rollout's — the
+    guard: a learned choice that does not beat the rollout where it was not fitted is not
+    used. Ties go to the earlier grid point (the simpler one)."""
+    if not grid:
+        raise ValueError("an empty grid")
+    med = {p.label: float(np.median(train_ratios(p))) for p in grid}
+    best = min(grid, key=lambda p: med[p.label])
+    plain = float(np.median(validate_ratios(grid[0])))
+    val = plain if best == grid[0] else float(np.median(validate_ratios(best)))
+    accepted = best != grid[0] and val < plain
+    return PolicySearch(
+        params=best if accepted else grid[0], best=best, train_median=med,
+        validation={"plain": plain, "best": val}, accepted=accepted,
+    )  # fmt: skip
+
+
 __all__ = [
+    "ESTIMATOR_CHOICES",
     "ROLLOUT_FEATURES",
+    "ROLLOUT_GRID",
     "CorrectedRollout",
     "CorrectionConfig",
     "OnlineTD0Config",
     "PolicyController",
+    "PolicySearch",
     "RolloutCorrection",
+    "RolloutParams",
     "fit_correction",
     "rollout_features",
+    "search_rollout_policy",
     "train_correction",
     "train_online",
 ]

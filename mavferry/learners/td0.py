@@ -30,7 +30,7 @@ Changes from the seed, all for stability or speed (docs/learners.md):
 - default features ``"position"``: the seed's features leave network4 3-4 %
   above the best cycle, position-dependent ones 1.3 %.
 
-Under the multicopter step durations (``FerryEnv(..., kinematics="multicopter")``,
+Under the multicopter step durations (``FerryEnv(..., flight=MulticopterFlight(...))``,
 issue 7) the state also holds the previous node: φ gets its one-hot (the
 observation's last N entries), the look-ahead charges each action the step
 duration of :meth:`FerryModel.expected_next` given that node (the corner at the
@@ -57,6 +57,8 @@ from mavferry.learners.common import (
     Reference,
     TrainResult,
     check_scenario_meta,
+    ferry_env,
+    flight_meta,
     learned_extraction,
     model_from_meta,
     reference_of,
@@ -235,8 +237,7 @@ class TD0Agent:
             "beta": self.model.beta,
             "features": self.features,
             "reward_scale": self.reward_scale,
-            "kinematics": self.model.kinematics,
-            "profile": None if self.model.profile is None else asdict(self.model.profile),
+            **flight_meta(self.model),
             "wait_s": self.model.wait_s,
             "reference": None if self.reference is None else self.reference.as_dict(),
             "config": config or {},
@@ -282,11 +283,7 @@ def train(
     no worse than the reference's — the TSP tour for the seed's features, ρ for anchored
     ones — and the reference, labelled ``how == "reference"``, where it is worse
     (:func:`mavferry.learners.common.accept`); the reference's time counts in ``train_s``."""
-    env = (
-        env_or_scenario
-        if isinstance(env_or_scenario, FerryEnv)
-        else FerryEnv(env_or_scenario, beta=cfg.beta, max_steps=cfg.max_steps)
-    )
+    env = ferry_env(env_or_scenario, beta=cfg.beta, max_steps=cfg.max_steps)
     cfg = cfg.resolved(env.model.n, multicopter=env.model.multicopter)
     assert cfg.episodes is not None
     if cfg.features == "anchored":
