@@ -161,7 +161,8 @@ def test_missing_sb3_names_the_extra(monkeypatch, capsys):
 
 
 def test_bench_refuses_unknown_algos_and_networks(capsys):
-    for argv in (["--algos", "ppo"], ["network9"], ["random:x:0"], ["--reference", "best"]):
+    bad = (["--reference", "best"], ["--shaping-gamma", "0.99"])
+    for argv in (["--algos", "ppo"], ["network9"], ["random:x:0"], *bad):
         with pytest.raises(SystemExit) as exc:
             main(["bench", "sb3", "--steps", "10", *argv])
         assert exc.value.code == 2
