@@ -2,7 +2,9 @@
 
 Issue 12, item 4: does off-the-shelf RL (sb3-contrib's MaskablePPO, SB3's DQN, default
 hyperparameters, the env options of :data:`mavferry.learners.sb3bench.ENV_OPTIONS`)
-learn a route that visits every node? Each run is a fresh process
+learn a route that visits every node? Issue 28: ``--reference search`` (and
+``--shaping-gamma 0.99``) train on the env's spaces relative to a reference cycle, the
+N-independent ones measured at 20 and 50 nodes. Each run is a fresh process
 (:func:`mavferry.learners.sb3bench.run_isolated`); the logic lives there.
 """
 

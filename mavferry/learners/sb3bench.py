@@ -12,8 +12,10 @@ dqn) and scores the cycle with the exact analytic AD, against
 stable-baselines3 and sb3-contrib are an optional dependency (``pip install -e
 '.[rl]'``), imported only when a run starts; :func:`require_sb3` names the extra
 when they are missing. ``python -m mavferry.learners.sb3bench ALGO SCENARIO SEED
-STEPS`` is one run in a fresh process (one torch thread, its own peak RSS), as
-``mavferry bench sb3`` runs it.
+STEPS [ENV_OPTIONS_JSON]`` is one run in a fresh process (one torch thread, its own peak
+RSS), as ``mavferry bench sb3`` runs it; the JSON adds ``gym.make`` options to
+:data:`ENV_OPTIONS`, e.g. ``{"reference": "search"}`` (issue 28: the spaces relative to
+a reference cycle, :mod:`mavferry.dtn.reference`).
 """
 
 from __future__ import annotations
