@@ -16,10 +16,10 @@ from pathlib import Path
 import pytest
 
 from mavferry.cli import main
-from mavferry.cli import validate as cli_validate
 from mavferry.mission.checks import check_flyable
 from mavferry.mission.formats import MissionFileError, read_mission
 from mavferry.mission.items import mavlink
+from mavferry.pipeline import validate as pipeline_validate
 
 
 def run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
@@ -77,7 +77,7 @@ def no_energy_estimate(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("the energy estimate interpreted the mission before its checks")
 
-    monkeypatch.setattr(cli_validate, "items_energy_wh", refuse)
+    monkeypatch.setattr(pipeline_validate, "items_energy_wh", refuse)  # the pack check's
 
 
 @pytest.mark.parametrize("ext", ["waypoints", "plan"])
@@ -187,6 +187,6 @@ def test_a_fleet_mission_that_repeats_forever_is_refused_before_planning(tmp_pat
     one = tmp_path / "n-1.waypoints"
     one.write_text(waypoints_with(one.read_text(), forever_waypoints))
     capsys.readouterr()
-    code, err = run(["validate", "network1", str(tmp_path / "n.fleet.json"), "--uavs", "2"], capsys)
+    code, err = run(["validate", "network1", str(tmp_path / "plan.json"), "--uavs", "2"], capsys)
     assert code == 2, err
     assert f"{one}: item" in err and "repeats forever (repeat -1)" in err

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from mavferry.core import limits
@@ -133,3 +134,30 @@ def test_a_row_asked_for_too_many_laps_simulates_fewer_and_says_so(network1, mon
     assert (row["sim_laps"] + 3) * 6 <= limits.MAX_SIM_VISITS < (row["sim_laps"] + 4) * 6
     note = sim_laps_note([row], 10**9)
     assert note is not None and f"r {row['sim_laps']} laps" in note
+
+
+def test_a_rollout_that_never_settles_is_cut_at_a_sampled_window():
+    """Above 60 nodes best_window scores the windows from 64 evenly spaced starts: the
+    shortest covering one and those closing on their start (issue 28: every window of a
+    200-node rollout ran past 4 min in td0's extraction, past 10 min in greedy)."""
+    from mavferry.core import route as route_mod
+    from mavferry.learners.scale_layouts import scale_scenario
+    from mavferry.planners.baselines import greedy
+
+    rng = np.random.default_rng(0)
+    seq = [0]
+    while len(seq) < 3000:  # a wandering walk over 70 nodes, no repeat in a row
+        k = int(rng.integers(70))
+        if k != seq[-1]:
+            seq.append(k)
+    calls = []
+
+    def score(w):
+        calls.append(len(w))
+        return float(len(w))
+
+    win = route_mod.best_window(seq, 70, score)
+    assert win is not None and set(win) == set(range(70)) and win[0] != win[-1]
+    assert len(calls) <= route_mod.BEST_WINDOW_STARTS * 20  # not every window (~10^6)
+    sc = scale_scenario(80, "square")
+    assert set(greedy(sc).nodes) == set(sc.ids)

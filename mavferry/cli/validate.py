@@ -9,7 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, emit_json, out_console, table
+from mavferry.cli.common import app, emit_json, err_console, out_console, table
 from mavferry.cli.fleet import fleet_size, validate_fleet_cmd
 from mavferry.cli.mission import WpnavRadiusOpt
 from mavferry.cli.options import (
@@ -36,10 +36,14 @@ from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics
 from mavferry.mission.checks import check_flyable
 from mavferry.mission.formats import read_mission
-from mavferry.mission.sorties import check_energy, items_energy_wh
-from mavferry.pipeline.fleet import manifest_uavs
+from mavferry.pipeline.fleet import is_sortie_plan, manifest_uavs
 from mavferry.pipeline.sorties import SortieFlight, fly_sorties, specs_of_files
-from mavferry.pipeline.validate import NODE_RADIUS_M, ValidationResult, validate_mission
+from mavferry.pipeline.validate import (
+    NODE_RADIUS_M,
+    FlyOptions,
+    ValidationResult,
+    validate_mission,
+)
 
 #: ``--kinematics`` of validate and run: unset means "from the vehicle" with --connect.
 AutoKinematicsOpt = Annotated[
@@ -139,15 +143,9 @@ def flight_progress(*, enabled: bool) -> Iterator[Callable[[str, int, float], No
 def run_validation(
     scenario_arg: str,
     mission_path: Path,
+    fly: FlyOptions,
     *,
-    connect: str | None,
-    speedup: float,
     laps: int | None,
-    seed: int,
-    tolerance: float,
-    radius_m: float,
-    timeout_s: float,
-    progress: bool,
     kinematics: Kinematics | None = "constant",
     wpnav_radius_m: float | None = None,
     vehicle_path: Path | None = None,
@@ -155,84 +153,66 @@ def run_validation(
     wind: str | None = None,
 ) -> ValidationResult:
     """Load both files, fly with a progress bar on stderr, return the result."""
-    sc = scenario_of(scenario_arg, vehicle_path, wind, connect=connect)
+    sc = scenario_of(scenario_arg, vehicle_path, wind, connect=fly.connect)
     flight = flight_of(sc, kinematics or "constant", wpnav_radius_m)
-    profile = flight.profile
     mission = read_mission(mission_path)
     expect = Route.parse(expect_route) if expect_route is not None else None
     check_flyable(mission, where=str(mission_path), laps=laps)  # before anything interprets it
-    if laps is None:  # a pack that cannot fly the whole mission: refused, nothing uploaded
-        hint = "refused before take-off (compile --sorties splits it)"
-        check_energy(items_energy_wh(mission, sc, profile), profile, where=str(mission_path),
-                     hint=hint)  # fmt: skip
-    with flight_progress(enabled=progress) as on_visit:
+    with flight_progress(enabled=True) as on_visit:
         return validate_mission(
-            sc, mission, where=str(mission_path), connect=connect, speedup=speedup, laps=laps,
-            seed=seed, tolerance=tolerance, radius_m=radius_m, connect_timeout_s=timeout_s,
-            on_visit=on_visit,
-            flight=flight, auto_kinematics=kinematics is None, expect_route=expect,
+            sc, mission, where=str(mission_path), connect=fly.connect, speedup=fly.speedup,
+            laps=laps, seed=fly.seed, tolerance=fly.tolerance, radius_m=fly.radius_m,
+            connect_timeout_s=fly.timeout_s, on_visit=on_visit, flight=flight,
+            auto_kinematics=kinematics is None, expect_route=expect,
         )  # fmt: skip
 
 
 def validate_sortie_files(
     scenario_arg: str,
     paths: list[Path],
+    fly: FlyOptions,
     *,
-    connect: str | None,
-    speedup: float,
-    seed: int,
-    tolerance: float,
-    radius_m: float,
-    timeout_s: float,
     kinematics: Kinematics,
     wpnav_radius_m: float | None,
     vehicle_path: Path | None,
     wind: str | None = None,
 ) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
     """``validate SCEN FILE FILE...``: the sortie files flown in order (mavferry.pipeline.sorties)."""
-    sc = scenario_of(scenario_arg, vehicle_path, wind, connect=connect)
+    sc = scenario_of(scenario_arg, vehicle_path, wind, connect=fly.connect)
     flight = flight_of(sc, kinematics, wpnav_radius_m)
     missions = [(read_mission(p), str(p)) for p in paths]
-    specs = specs_of_files(sc, missions, flight=flight, radius_m=radius_m)
+    specs = specs_of_files(sc, missions, flight=flight, radius_m=fly.radius_m)
     with flight_progress(enabled=True) as on_visit:
         return fly_sorties(
-            sc, specs, connect=connect, speedup=speedup, seed=seed,
-            tolerance=tolerance, flight=flight, connect_timeout_s=timeout_s, on_visit=on_visit,
+            sc, specs, connect=fly.connect, speedup=fly.speedup, seed=fly.seed,
+            tolerance=fly.tolerance, flight=flight, connect_timeout_s=fly.timeout_s,
+            on_visit=on_visit,
         )  # fmt: skip
 
 
 def validate_plan_cmd(
     scenario: Scenario,
     path: Path,
+    fly: FlyOptions,
     *,
-    connect: str | None,
-    speedup: float,
-    seed: int,
-    tolerance: float,
-    radius_m: float,
-    timeout_s: float,
     kinematics: Kinematics | None,
     as_json: bool,
     periods: int = 3,
 ) -> bool:
     """``validate --plan plan.json``: fly ``periods`` periods of the plan
     (mavferry.pipeline.plan); True on PASS."""
-    from mavferry.pipeline.fleet import split_connect
-    from mavferry.pipeline.plan import fly_plan, load_plan
+    from mavferry.pipeline.plan import validate_plan
 
-    loaded = load_plan(path, scenario, kinematics=kinematics, radius_m=radius_m)
-    urls = None if connect is None else split_connect(connect, loaded.plan.k)
+    def note(line: str) -> None:
+        err_console.print(line, markup=False, highlight=False, soft_wrap=True)
+
     with flight_progress(enabled=not as_json) as on_visit:
-        res = fly_plan(
-            scenario, loaded.plan, loaded.missions, loaded.flight, periods=periods, connect=urls,
-            speedup=speedup, seed=seed, tolerance=tolerance, connect_timeout_s=timeout_s,
-            on_visit=on_visit,
-        )  # fmt: skip
+        val = validate_plan(scenario, path, fly, kinematics=kinematics, periods=periods,
+                            note=note, on_visit=on_visit)  # fmt: skip
     if as_json:
-        emit_json(
-            res.to_json() | {"plan": loaded.plan.to_json(), "manifest_ad_s": loaded.manifest_ad_s}
-        )
-        return res.passed
+        emit_json(val.to_json())
+        return val.passed
+    res, loaded = val.flown, val.loaded
     out_console(as_json).print(
         table(
             f"{scenario.name}: {path} flown ({loaded.plan.k} vehicles, {res.periods} periods each)",
@@ -249,10 +229,10 @@ def validate_plan_cmd(
         f"fleet AD: flown {res.flown.ad_s:.2f} ± {res.flown.ci95_s:.2f} s, planned "
         f"{res.planned.ad_s:.2f} s (referee {res.referee_ad_s:.2f} s, manifest "
         f"{loaded.manifest_ad_s:.2f} s), gap {100 * res.gap:+.2f} % (tolerance "
-        f"±{100 * tolerance:g} %)\nverdict: {res.verdict}",
+        f"±{100 * fly.tolerance:g} %)\nverdict: {res.verdict}",
         markup=False, highlight=False,
     )  # fmt: skip
-    return res.passed
+    return val.passed
 
 
 def print_sorties(
@@ -268,7 +248,14 @@ def print_sorties(
     out_console(as_json).print(
         table(
             "sorties (energy planned vs BATTERY_STATUS)",
-            ["sortie", "file", "visits", "planned Wh", "used Wh", "reserve left % (plan)"],
+            [
+                "sortie",
+                "file",
+                "visits",
+                "planned Wh",
+                "used Wh",
+                "energy left at landing % (plan)",
+            ],
             [
                 [
                     f.number,
@@ -334,9 +321,10 @@ def validate(
         Path | None,
         typer.Option(
             "--plan",
-            help="A plan.json that run --uavs K wrote (every vehicle's sorties and swaps): fly "
-            "every sortie of every vehicle, on stubs or on the autopilots of --connect "
-            "URL1;URL2;… (one per vehicle, in order), 3 periods each (--fly-laps N: N).",
+            help="A plan.json that run --uavs K or compile --uavs K wrote: fly the whole "
+            "operation, every vehicle's sorties and swaps (3 periods each, --fly-laps N: N) or "
+            "its K missions together, on stubs or on the autopilots of --connect URL1;URL2;… "
+            "(one per vehicle, in order).",
             show_default=False,
         ),
     ] = None,
@@ -346,10 +334,11 @@ def validate(
     The plan follows ``--kinematics``; a stub started here flies the same model. With
     --connect the vehicle's ANGLE_MAX and WPNAV_* parameters are read and planned with
     (one note per difference from the [vehicle] profile). With --uavs K, MISSION is the
-    NAME.fleet.json that compile --uavs K wrote, flown on K stubs or on the K autopilots of
+    plan.json that compile --uavs K wrote (or an older NAME.fleet.json), flown on K stubs or on the K autopilots of
     --connect URL1;URL2;… (one per vehicle, in order; docs/fleet.md). With --plan PLAN.json,
     the whole operation: every vehicle's sorties and swaps (docs/fleet.md)."""
-    timeout = heartbeat_timeout_s(timeout_s, old_timeout)
+    fly = FlyOptions(connect, speedup, seed, tolerance, node_radius_m,
+                     heartbeat_timeout_s(timeout_s, old_timeout))  # fmt: skip
     wind_vehicle = wind is not None and wind.strip().lower() == "vehicle"
     sc0 = scenario_of(scenario, vehicle, None if wind_vehicle else wind)
     if wind_vehicle and (plan is not None or fleet_size(sc0, uavs) is not None):
@@ -357,26 +346,29 @@ def validate(
             "--wind vehicle reads one autopilot's WIND estimate, and a fleet (--plan, --uavs) "
             "is planned for one wind: give --wind SPEED@FROM (or calm)"
         )
+    wpnav_refused = MavferryError(
+        "--wpnav-radius-m: --plan flies the plan.json's own timing, planned with the "
+        "scenario's WPNAV radius; give the radius in the scenario's [vehicle] radius_m"
+    )
     if plan is not None and wpnav_radius_m is not None:
-        raise MavferryError(
-            "--wpnav-radius-m: --plan flies the plan.json's own timing, planned with the "
-            "scenario's WPNAV radius; give the radius in the scenario's [vehicle] radius_m"
-        )
+        raise wpnav_refused
     if plan is not None:
         if missions or uavs is not None or expect_route is not None:
             raise MavferryError("--plan flies the plan's own files: give no MISSION, --uavs "
                                 "or --expect-route")  # fmt: skip
-        if not validate_plan_cmd(sc0, plan, connect=connect, speedup=speedup, seed=seed,
-                                 tolerance=tolerance, radius_m=node_radius_m, timeout_s=timeout,
-                                 kinematics=auto_kinematics(kinematics), as_json=as_json,
-                                 periods=3 if fly_laps is None else fly_laps):  # fmt: skip
-            raise typer.Exit(1)
-        return
+        missions = [plan]  # the one manifest: a plan with sorties, or K missions of laps
     if not missions:
         raise MavferryError(
             "Missing argument MISSION (a mission file, sortie files, or --plan PLAN.json)"
         )
-    if uavs is None and len(missions) == 1:  # NAME.fleet.json: its vehicles are K
+    if len(missions) == 1 and is_sortie_plan(missions[0]):  # every vehicle's sorties
+        if wpnav_radius_m is not None:
+            raise wpnav_refused
+        if not validate_plan_cmd(sc0, missions[0], fly, kinematics=auto_kinematics(kinematics),
+                                 as_json=as_json, periods=3 if fly_laps is None else fly_laps):  # fmt: skip
+            raise typer.Exit(1)
+        return
+    if uavs is None and len(missions) == 1:  # a mission set's plan.json: its vehicles are K
         uavs = manifest_uavs(missions[0])
     if (k := fleet_size(sc0, uavs)) is not None:
         if fly_laps is not None or expect_route is not None or len(missions) > 1:
@@ -386,8 +378,7 @@ def validate(
         sc0 = with_wpnav(sc0, wpnav_radius_m)
         kin = auto_kinematics(kinematics)
         ok = validate_fleet_cmd(
-            sc0, k, missions[0], connect=connect, speedup=speedup, seed=seed, tolerance=tolerance,
-            radius_m=node_radius_m, timeout_s=timeout, as_json=as_json,
+            sc0, k, missions[0], fly, as_json=as_json,
             flight=None if kin is None else flight_of(sc0, kin),
         )  # fmt: skip
         if not ok:
@@ -397,32 +388,18 @@ def validate(
         if fly_laps is not None:
             raise MavferryError("--fly-laps: sortie files are flown whole")
         res, flights = validate_sortie_files(
-            scenario, missions, connect=connect, speedup=speedup, seed=seed,
-            tolerance=tolerance, radius_m=node_radius_m, timeout_s=timeout,
-            kinematics=auto_kinematics(kinematics) or "constant", wpnav_radius_m=wpnav_radius_m,
-            vehicle_path=vehicle, wind=wind,
+            scenario, missions, fly, kinematics=auto_kinematics(kinematics) or "constant",
+            wpnav_radius_m=wpnav_radius_m, vehicle_path=vehicle, wind=wind,
         )  # fmt: skip
         print_sorties(res, flights, as_json=as_json)
         if not res.passed:
             raise typer.Exit(1)
         return
     res = run_validation(
-        scenario,
-        missions[0],
-        connect=connect,
-        speedup=speedup,
-        laps=fly_laps,
-        seed=seed,
-        tolerance=tolerance,
-        radius_m=node_radius_m,
-        timeout_s=timeout,
-        progress=True,
-        kinematics=auto_kinematics(kinematics),
-        wpnav_radius_m=wpnav_radius_m,
-        vehicle_path=vehicle,
-        expect_route=expect_route,
+        scenario, missions[0], fly, laps=fly_laps, kinematics=auto_kinematics(kinematics),
+        wpnav_radius_m=wpnav_radius_m, vehicle_path=vehicle, expect_route=expect_route,
         wind=wind,
-    )
+    )  # fmt: skip
     print_validation(res, as_json=as_json)
     if not res.passed:
         raise typer.Exit(1)

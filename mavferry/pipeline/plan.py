@@ -15,9 +15,9 @@
   same flown alone or together. Each sortie's flown visits are placed on the plan's
   clock at its planned first visit (the vehicle flies the legs; the time on the ground,
   swaps included, is the plan's, as for one ferry: :mod:`mavferry.pipeline.sorties`),
-  shifted by the vehicle's offset. The same seeded messages are then replayed on the
-  planned and on the flown fleet timeline with hand-overs
-  (:func:`mavferry.dtn.fleet.replay_fleet`), over the window where every vehicle is on
+  shifted by the vehicle's offset. The planned and flown AD are the fleet referee's closed
+  form over each timeline with hand-overs, the CIs the same seeded (bounded) messages
+  replayed on both (:func:`mavferry.dtn.fleet.fleet_figures`), over the window where every vehicle is on
   its schedule less one period for the last deliveries; PASS when the flown AD is within
   ``tolerance`` of the planned one and every sortie of every vehicle flew all its visits.
 """
@@ -30,21 +30,21 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import Any, get_args
 
 from mavferry.core.errors import MavferryError
 from mavferry.core.io import check_new_file, dumps_json, read_user_json
 from mavferry.core.route import Route
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import VehicleProfile
-from mavferry.dtn.fleet import FleetSimResult, replay_fleet
+from mavferry.core.wind import CALM, Wind, WindSource, make_wind
+from mavferry.dtn.fleet import FleetSimResult
 from mavferry.dtn.plan import Plan, SortieSlot, VehiclePlan, plan_ad
 from mavferry.mission.fence import scenario_fence
 from mavferry.mission.formats import read_mission, write_fence, write_mission
 from mavferry.mission.items import Mission
 from mavferry.mission.plan import BatteryFleet
+from mavferry.pipeline.fleet import MANIFEST, FleetTimeline
 from mavferry.pipeline.sorties import (
     SortieFlight,
     SortieSpec,
@@ -52,11 +52,11 @@ from mavferry.pipeline.sorties import (
     planned_timeline,
     specs_of_files,
 )
-from mavferry.pipeline.validate import ValidationResult
+from mavferry.pipeline.validate import FlyOptions, ValidationResult
 from mavferry.timing.flight import FlightModel, flight_model
 
-#: The manifest of a plan (``validate --plan``).
-PLAN_MANIFEST = "plan.json"
+#: The manifest of a plan (``validate --plan``): the one manifest name (:data:`MANIFEST`).
+PLAN_MANIFEST = MANIFEST
 #: The fence of a plan's scenario, next to its manifest (written only when it has one).
 FENCE_FILE = "fence.waypoints"
 #: Pack fields a manifest records (the plan's own pack, replayed by ``validate --plan``).
@@ -77,10 +77,16 @@ def plan_files(plan: Plan) -> list[str]:
 
 
 def write_plan(
-    out: Path, fleet: BatteryFleet, profile: VehicleProfile, *, force: bool = False
+    out: Path,
+    fleet: BatteryFleet,
+    profile: VehicleProfile,
+    *,
+    wind: Wind = CALM,
+    force: bool = False,
 ) -> Plan:
     """The sortie files and ``plan.json`` into ``out`` (module docstring); the plan returned
-    names its files. Nothing is overwritten without ``force``."""
+    names its files, the manifest records the ``wind`` it was planned in (``load_plan``
+    flies it in that wind). Nothing is overwritten without ``force``."""
     plan = fleet.plan
     fence = scenario_fence(fleet.sortie_plans[0].scenario) if fleet.sortie_plans else ()
     for name in [*plan_files(plan), *([FENCE_FILE] if fence else [])]:
@@ -102,6 +108,7 @@ def write_plan(
         "ad_s": fleet.ad.ad_s,
         "periodic": fleet.ad.periodic,
         "pack": {f: getattr(profile, f) for f in PACK_FIELDS},
+        "wind": wind.to_json(),
         **({"fence": FENCE_FILE} if fence else {}),
     }
     (out / PLAN_MANIFEST).write_text(dumps_json(doc, indent=2) + "\n")
@@ -126,6 +133,9 @@ class LoadedPlan:
     """Per vehicle, its sorties' missions in flying order."""
     manifest_ad_s: float
     flight: FlightModel
+    """The plan's model: its kinematics and pack, in the wind the manifest records."""
+    notes: tuple[str, ...] = ()
+    """What differs from the scenario (the wind), in words."""
 
 
 def load_plan(
@@ -146,8 +156,9 @@ def load_plan(
     except TypeError as exc:
         raise MavferryError(f"{where}: pack: {exc}") from None
     kin = kinematics or _field(doc, "kinematics", str, where)
+    wind, wind_notes = _plan_wind(doc, scenario.wind, where)
     try:
-        flight = flight_model(kin, profile, scenario.wind)
+        flight = flight_model(kin, profile, wind)
     except ValueError as exc:
         raise MavferryError(f"{where}: {exc}") from None
     vehicles, missions = [], []
@@ -186,7 +197,48 @@ def load_plan(
     notes = () if len(periods) == 1 else ("the vehicles' periods differ: not a locked plan",)
     plan = Plan(scenario.name, tuple(vehicles), str(doc.get("strategy", "given")), kin, notes)
     return LoadedPlan(
-        plan, tuple(missions), float(_field(doc, "ad_s", (int, float), where)), flight
+        plan, tuple(missions), float(_field(doc, "ad_s", (int, float), where)), flight,
+        wind_notes,
+    )  # fmt: skip
+
+
+def _plan_wind(
+    doc: dict[str, Any], scenario_wind: Wind, where: str
+) -> tuple[Wind, tuple[str, ...]]:
+    """The wind a manifest was planned in (``wind``), and a note when it is not the
+    scenario's; a manifest without one (written before it was recorded) flies the
+    scenario's, said so."""
+    wd = doc.get("wind")
+    if wd is None:
+        return scenario_wind, (
+            f"{where} records no wind (an older manifest): flown in the scenario's, "
+            f"{scenario_wind.words}",
+        )
+    if not isinstance(wd, dict):
+        raise MavferryError(f"{where}: wind must be an object")
+    speed = _field(wd, "speed_m_s", (int, float), f"{where}: wind")
+    frm = wd.get("from_deg")
+    if frm is not None and (not isinstance(frm, (int, float)) or isinstance(frm, bool)):
+        raise MavferryError(f"{where}: wind.from_deg must be a number or null")
+    gust = wd.get("gust_m_s")
+    if gust is not None and (not isinstance(gust, (int, float)) or isinstance(gust, bool)):
+        raise MavferryError(f"{where}: wind.gust_m_s must be a number or null")
+    source = wd.get("source")
+    wind = make_wind(
+        float(speed), None if frm is None else float(frm),
+        gust_m_s=None if gust is None else float(gust),
+        source=source if source in get_args(WindSource) else "scenario",  # type: ignore[arg-type]
+        where=f"{where}: wind",
+    )  # fmt: skip
+    same = (wind.speed_m_s, wind.from_deg, wind.any_direction, wind.gust_m_s) == (
+        scenario_wind.speed_m_s, scenario_wind.from_deg, scenario_wind.any_direction,
+        scenario_wind.gust_m_s,
+    )  # fmt: skip
+    if same or (wind.calm and scenario_wind.calm and wind.gust_m_s == scenario_wind.gust_m_s):
+        return wind, ()
+    return wind, (
+        f"the plan was made in {wind.words} ({where}), the scenario says "
+        f"{scenario_wind.words}: flown and scored in the plan's",
     )
 
 
@@ -297,6 +349,7 @@ class PlanFlight:
             "window_s": list(self.window_s),
             "periods_flown": self.periods,
             "messages": self.planned.messages,
+            "sim_share": self.planned.share,
             "delivered_planned": self.planned.delivered,
             "delivered_flown": self.flown.delivered,
             "vehicles": [v.to_json() for v in self.vehicles],
@@ -328,12 +381,7 @@ def fly_plan(
     if connect is not None and len(connect) != plan.k:
         raise MavferryError(f"--connect names {len(connect)} autopilots for {plan.k} vehicles")
     p = plan.period_s
-    plan_f: list[int] = []
-    plan_n: list[int] = []
-    plan_t: list[float] = []
-    fly_f: list[int] = []
-    fly_n: list[int] = []
-    fly_t: list[float] = []
+    planned_tl, flown_tl = FleetTimeline(), FleetTimeline()
     bounds = []
     todo = []
     for f, (v, ms) in enumerate(zip(plan.vehicles, missions, strict=True)):
@@ -350,9 +398,7 @@ def fly_plan(
         ]  # fmt: skip
         planned, _ = planned_timeline(sc_v, specs)
         for vis in planned:
-            plan_f.append(f)
-            plan_n.append(vis.node)
-            plan_t.append(v.offset_s + vis.time_s)
+            planned_tl.add(f, vis.node, v.offset_s + vis.time_s)
         bounds.append((v.offset_s + planned[0].time_s, v.offset_s + planned[-1].time_s))
         todo.append((v, sc_v, specs))
     start = max(b[0] for b in bounds)
@@ -379,16 +425,7 @@ def fly_plan(
         log(f"        vehicle {v.vehicle}: {val.verdict} alone, {time.monotonic() - t_v:.1f} s")
         for fl in flights:
             for vis in fl.flown:
-                fly_f.append(f)
-                fly_n.append(vis.node)
-                fly_t.append(v.offset_s + vis.time_s)
-
-    def rep(fs: list[int], ns: list[int], ts: list[float]) -> FleetSimResult:
-        return replay_fleet(
-            np.array(fs, dtype=np.intp), np.array(ns, dtype=np.intp), np.array(ts),
-            scenario.rate_matrix, start_s=start, end_s=end, rng=np.random.default_rng(seed),
-            k=plan.k,
-        )  # fmt: skip
+                flown_tl.add(f, vis.node, v.offset_s + vis.time_s)
 
     notes = [
         f"{plan.k} vehicles, each flown on its own autopilot one after the other; their "
@@ -396,10 +433,62 @@ def fly_plan(
         "joined timeline; the time on the ground is the plan's"
     ]
     return PlanFlight(
-        plan, plan_ad(scenario, plan).ad_s, rep(plan_f, plan_n, plan_t),
-        rep(fly_f, fly_n, fly_t), (start, end), periods, tolerance, tuple(results),
+        plan, plan_ad(scenario, plan).ad_s,
+        planned_tl.replay(scenario, plan.k, start_s=start, end_s=end, seed=seed),
+        flown_tl.replay(scenario, plan.k, start_s=start, end_s=end, seed=seed), (start, end), periods, tolerance, tuple(results),
         time.monotonic() - t_wall, tuple(notes),
     )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class PlanValidation:
+    """``validate --plan``: the manifest read back and the plan flown."""
+
+    loaded: LoadedPlan
+    flown: PlanFlight
+
+    @property
+    def passed(self) -> bool:
+        """The plan flew as planned (:attr:`PlanFlight.passed`)."""
+        return self.flown.passed
+
+    def to_json(self) -> dict[str, Any]:
+        """``validate --plan --json``: the flights, the plan as read, its manifest AD and
+        wind, every note (the manifest's first)."""
+        doc = self.flown.to_json()
+        return doc | {
+            "plan": self.loaded.plan.to_json(),
+            "manifest_ad_s": self.loaded.manifest_ad_s,
+            "wind": self.loaded.flight.wind.to_json(),
+            "notes": [*self.loaded.notes, *doc["notes"]],
+        }
+
+
+def validate_plan(
+    scenario: Scenario,
+    path: Path,
+    fly: FlyOptions,
+    *,
+    kinematics: str | None = None,
+    periods: int = 3,
+    note: Callable[[str], None] = lambda line: None,
+    on_visit: Callable[[str, int, float], None] | None = None,
+) -> PlanValidation:
+    """Read ``path`` (:func:`load_plan`; its notes reach ``note`` before anything flies) and
+    fly ``periods`` periods of it (:func:`fly_plan`), on stubs or on the autopilots of
+    ``fly.connect`` (``URL1;URL2;…``, one per vehicle)."""
+    from mavferry.pipeline.fleet import split_connect
+
+    loaded = load_plan(path, scenario, kinematics=kinematics, radius_m=fly.radius_m)
+    for line in loaded.notes:  # the plan's wind, when it is not the scenario's
+        note(f"note: {line}")
+    urls = None if fly.connect is None else split_connect(fly.connect, loaded.plan.k)
+    flown = fly_plan(
+        scenario, loaded.plan, loaded.missions, loaded.flight, periods=periods, connect=urls,
+        speedup=fly.speedup, seed=fly.seed, tolerance=fly.tolerance,
+        connect_timeout_s=fly.timeout_s, on_visit=on_visit,
+    )  # fmt: skip
+    return PlanValidation(loaded, flown)
 
 
 def _reserve(profile: VehicleProfile, energy_wh: float) -> float | None:
@@ -420,12 +509,14 @@ __all__ = [
     "PLAN_MANIFEST",
     "LoadedPlan",
     "PlanFlight",
+    "PlanValidation",
     "VehicleFlight",
     "fly_plan",
     "load_plan",
     "periods_for",
     "plan_files",
     "sortie_file",
+    "validate_plan",
     "vehicle_of_specs",
     "write_plan",
 ]

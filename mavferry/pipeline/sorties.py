@@ -24,13 +24,15 @@ import contextlib
 import dataclasses
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
 from mavferry.core.errors import MavferryError
+from mavferry.core.io import check_new_file
 from mavferry.core.route import find_period
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import SITL_BATTERY_V, VehicleProfile
@@ -46,6 +48,7 @@ from mavferry.mission.checks import (
     check_waypoints_near_nodes,
 )
 from mavferry.mission.fence import scenario_fence
+from mavferry.mission.formats import write_mission
 from mavferry.mission.interpret import timeline
 from mavferry.mission.items import Mission, mavlink
 from mavferry.mission.sorties import (
@@ -222,11 +225,70 @@ def prepare_battery(
             log(power.line)
         which = "the default pack" if bat.source == "default" else "the pack"
         check_reach(
-            scenario, bat.profile,
+            scenario, flight.with_profile(bat.profile),
             hint=f"{which} cannot serve this network: declare [vehicle] battery_mah (a larger "
             "pack), or a [sorties] base nearer, or pass --battery none",
         )  # fmt: skip
     return bat, power, energy_summary(bat, power, scenario)
+
+
+def sortie_path(out: Path, number: int, count: int) -> Path:
+    """``OUT-s01.EXT``: the file of distinct sortie ``number`` of ``count`` (two digits at
+    least; the one naming rule of ``compile --sorties`` and ``run``)."""
+    width = max(2, len(str(count)))
+    return out.with_name(f"{out.stem}-s{number:0{width}d}{out.suffix}")
+
+
+@dataclass(frozen=True)
+class SortieFiles:
+    """The files of a sortie plan: one per distinct sortie, flown in the plan's order.
+
+    Sorties whose missions are the same item for item are one file flown again (issue 27:
+    twenty identical files were "fly s01 twenty times")."""
+
+    flown: tuple[Path, ...]
+    """The file each sortie of the plan flies, in flying order (a file may repeat)."""
+    written: tuple[Path, ...]
+    """Every file written: each distinct sortie in every format asked for."""
+
+    @property
+    def order(self) -> list[tuple[Path, int, int, int]]:
+        """Consecutive sorties flying the same file, as (file, times, first, last sortie)."""
+        out: list[tuple[Path, int, int, int]] = []
+        for k, f in enumerate(self.flown, start=1):
+            if out and out[-1][0] == f:
+                out[-1] = (f, out[-1][1] + 1, out[-1][2], k)
+            else:
+                out.append((f, 1, k, k))
+        return out
+
+
+def write_sortie_files(
+    plan: SortiePlan, out: Path, exts: Sequence[str], *, force: bool, kind: str | None = None
+) -> SortieFiles:
+    """One file per distinct sortie of ``plan``, ``OUT-s01.EXT`` … (:func:`sortie_path`), in
+    each of ``exts`` (the first names :attr:`SortieFiles.flown`); ``kind`` forces the format
+    of a one-extension call. Nothing is overwritten without ``force``; every path is
+    checked before any is written."""
+    distinct: list[Mission] = []
+    index: list[int] = []
+    for s in plan.sorties:
+        m = s.compiled.mission
+        if m not in distinct:
+            distinct.append(m)
+        index.append(distinct.index(m))
+    count = len(distinct)
+    paths = [
+        [sortie_path(out.with_suffix(ext), d + 1, count) for ext in exts] for d in range(count)
+    ]
+    for row in paths:
+        for path in row:
+            check_new_file(path, force)
+    for d, row in enumerate(paths):
+        s = plan.sorties[index.index(d)]
+        for path in row:
+            write_mission(s.compiled, path, kind, force=True)
+    return SortieFiles(tuple(paths[d][0] for d in index), tuple(p for row in paths for p in row))
 
 
 @dataclass(frozen=True)
@@ -436,86 +498,17 @@ def fly_sorties(
     vehicle = model.profile
     check_legs(sc, vehicle, model.wind)  # a wind the vehicle cannot fly: refused before take-off
     plan_tl, starts = planned_timeline(sc, specs)
-    flown: list[Visit] = []
-    flights: list[SortieFlight] = []
-    fence = scenario_fence(sc)
-    track: list[tuple[float, float, float]] = []
+    loop = _Loop(scenario_fence(sc), [], idle_timeout_s, wall_timeout_s, on_visit, vehicle)
     notes: list[str] = []
     with contextlib.ExitStack() as stack:
-        if connect is None:
-            stub = stack.enter_context(
-                LocalStub(
-                    speedup=speedup,
-                    home=(sc.home_lat_deg, sc.home_lon_deg, 0.0),
-                    speed_m_s=sc.uav.speed_m_s,
-                    flight=model,
-                    extra_args=("--battery-mah", f"{vehicle.battery_mah:g}")
-                    if vehicle.battery_mah is not None
-                    else (),
-                )
-            )
-            url, autopilot = stub.url, "sitl-stub (started here)"
-        else:
-            url, autopilot = connect, connect
-        link = stack.enter_context(VehicleLink.connect(url, timeout=connect_timeout_s))
-        if connect is not None:  # who flies it (the plan is the files', not re-planned)
-            facts = probe(link, vehicle, speed_m_s=sc.uav.speed_m_s, read_params=False)
-            autopilot = f"{facts.description} at {connect}"
-        for s, start in zip(specs, starts, strict=True):
-            mission = s.mission
-            seqs = {q for q, it in enumerate(mission.items) if q > 0 and it.node_id}
-
-            def visit_cb(seq: int, t: float, mission_: Any = mission) -> None:
-                if on_visit is not None:
-                    on_visit(mission_.items[seq].node_id or "?", seq, t)
-
-            _swap(link)
-            reached = fly(
-                link,
-                mission,
-                cycle_seqs=seqs,
-                max_visits=None,
-                idle_timeout_s=idle_timeout_s,
-                wall_timeout_s=wall_timeout_s,
-                on_visit=visit_cb,
-                fence=fence if s is specs[0] else (),  # uploaded and verified once
-                track=track,
-            )
-            said = link.last_text  # commands clear it
-            used_wh = _energy_used(link, vehicle)
-            if len(reached) != len(s.nodes):
-                done = s.nodes[: len(reached) + 1]
-                leg = f"{done[-2]}→{done[-1]}" if len(done) > 1 else f"home→{done[-1]}"
-                left = "" if link.battery is None else f", battery {link.battery[2]} % left"
-                raise MavferryError(
-                    f"{s.where}: FAIL: sortie {s.number} ended on leg {leg} after "
-                    f"{len(reached)} of its {len(s.nodes)} visits (last vehicle text "
-                    f"{said!r}{left})",
-                    exit_code=1,
-                )
-            t0 = reached[0][1]
-            first = start + s.visit_done_s[0]
-            mine = [
-                Visit(sc.index(mission.items[seq].node_id or ""), first + (t - t0))
-                for seq, t in reached
-            ]
-            flown += mine
-            flights.append(
-                SortieFlight(
-                    s.number,
-                    s.where,
-                    len(s.nodes),
-                    len(reached),
-                    s.energy_wh,
-                    used_wh,
-                    s.reserve_pct_left,
-                    first,
-                    start + s.touchdown_s,
-                    tuple(mine),
-                )
-            )
-        if fence or sc.geometry is not None:  # as validate does for one mission (issue 24)
-            notes.append(check_track(sc, track, fence, link.fence_breach_count))
+        link, autopilot = _sortie_link(stack, sc, model, connect, speedup, connect_timeout_s)
+        flights = [
+            _fly_sortie(link, sc, s, start, loop, first=k == 0)
+            for k, (s, start) in enumerate(zip(specs, starts, strict=True))
+        ]
+        if loop.fence or sc.geometry is not None:  # as validate does for one mission (issue 24)
+            notes.append(check_track(sc, loop.track, loop.fence, link.fence_breach_count))
+    flown = [v for f in flights for v in f.flown]
     nodes = [v.node for v in plan_tl]
     cycle = find_period(nodes, min_repeats=2) or nodes
     m = len(cycle)
@@ -525,21 +518,7 @@ def fly_sorties(
         legs = np.diff([*times, close])
         analytic_ad_s = analytic_ad_cycle(legs, sc.rate_matrix, nodes)
     cmp = compare_timelines(sc, plan_tl, flown, lap_visits=m, seed=seed)
-    charging = vehicle.charge_w is not None
-    down = (
-        vehicle.downtime_words
-        if not charging
-        else (
-            f"{vehicle.downtime_words} ({min(s.downtime_s for s in specs):.0f}–"
-            f"{max(s.downtime_s for s in specs):.0f} s on the ground)"
-        )
-    )
-    where = f" at {sc.base}" if sc.base is not None else ""
-    notes.insert(
-        0,
-        f"{len(specs)} sorties with {down}{where}: the AD includes the time on the ground; "
-        f"the vehicle flies the legs, the {'charges' if charging else 'swaps'} are the plan's",
-    )
+    notes.insert(0, _downtime_note(sc, specs, vehicle))
     if [v.node for v in flown] != nodes:
         notes.append("the vehicle visited the nodes in another order than planned")
     result = ValidationResult(
@@ -566,6 +545,106 @@ def fly_sorties(
         sim_share=cmp.sim_share,
     )
     return result, tuple(flights)
+
+
+def _downtime_note(sc: Scenario, specs: list[SortieSpec], vehicle: VehicleProfile) -> str:
+    """The note that the AD includes the time on the ground, and what that time is."""
+    charging = vehicle.charge_w is not None
+    down = vehicle.downtime_words
+    if charging:
+        lo, hi = min(s.downtime_s for s in specs), max(s.downtime_s for s in specs)
+        down += f" ({lo:.0f}–{hi:.0f} s on the ground)"
+    where = f" at {sc.base}" if sc.base is not None else ""
+    return (
+        f"{len(specs)} sorties with {down}{where}: the AD includes the time on the ground; "
+        f"the vehicle flies the legs, the {'charges' if charging else 'swaps'} are the plan's"
+    )
+
+
+def _sortie_link(
+    stack: contextlib.ExitStack[Any],
+    sc: Scenario,
+    model: FlightModel,
+    connect: str | None,
+    speedup: float,
+    timeout_s: float,
+) -> tuple[VehicleLink, str]:
+    """The link to the one vehicle that flies the sorties (a stub started here at the base,
+    with the pack, or ``connect``) and the autopilot's description."""
+    vehicle = model.profile
+    if connect is None:
+        stub = stack.enter_context(
+            LocalStub(
+                speedup=speedup, home=(sc.home_lat_deg, sc.home_lon_deg, 0.0),
+                speed_m_s=sc.uav.speed_m_s, flight=model,
+                extra_args=("--battery-mah", f"{vehicle.battery_mah:g}")
+                if vehicle.battery_mah is not None else (),
+            )
+        )  # fmt: skip
+        url, autopilot = stub.url, "sitl-stub (started here)"
+    else:
+        url, autopilot = connect, connect
+    link = stack.enter_context(VehicleLink.connect(url, timeout=timeout_s))
+    if connect is not None:  # who flies it (the plan is the files', not re-planned)
+        facts = probe(link, vehicle, speed_m_s=sc.uav.speed_m_s, read_params=False)
+        autopilot = f"{facts.description} at {connect}"
+    return link, autopilot
+
+
+@dataclass(frozen=True)
+class _Loop:
+    """What every sortie of one flight shares."""
+
+    fence: tuple[Any, ...]
+    """The fence, uploaded and verified with the first sortie."""
+    track: list[tuple[float, float, float]]
+    """The flown track, every sortie's (checked against the zones at the end)."""
+    idle_timeout_s: float
+    wall_timeout_s: float
+    on_visit: Callable[[str, int, float], None] | None
+    vehicle: VehicleProfile
+    """Its profile (the nominal voltage of an energy read back in mAh)."""
+
+
+def _fly_sortie(
+    link: VehicleLink, sc: Scenario, s: SortieSpec, start: float, loop: _Loop, *, first: bool
+) -> SortieFlight:
+    """Swap the pack, fly sortie ``s`` (planned to take off at ``start``), read the energy
+    used; its flown visits on the plan's clock. A sortie cut short fails (exit 1) naming
+    the sortie and the leg."""
+    mission = s.mission
+    seqs = {q for q, it in enumerate(mission.items) if q > 0 and it.node_id}
+
+    def visit_cb(seq: int, t: float) -> None:
+        if loop.on_visit is not None:
+            loop.on_visit(mission.items[seq].node_id or "?", seq, t)
+
+    _swap(link)
+    reached = fly(
+        link, mission, cycle_seqs=seqs, max_visits=None, idle_timeout_s=loop.idle_timeout_s,
+        wall_timeout_s=loop.wall_timeout_s, on_visit=visit_cb,
+        fence=loop.fence if first else (), track=loop.track,
+    )  # fmt: skip
+    said = link.last_text  # commands clear it
+    used_wh = _energy_used(link, loop.vehicle)
+    if len(reached) != len(s.nodes):
+        done = s.nodes[: len(reached) + 1]
+        leg = f"{done[-2]}→{done[-1]}" if len(done) > 1 else f"home→{done[-1]}"
+        left = "" if link.battery is None else f", battery {link.battery[2]} % left"
+        raise MavferryError(
+            f"{s.where}: FAIL: sortie {s.number} ended on leg {leg} after "
+            f"{len(reached)} of its {len(s.nodes)} visits (last vehicle text {said!r}{left})",
+            exit_code=1,
+        )
+    t0 = reached[0][1]
+    first_s = start + s.visit_done_s[0]
+    mine = tuple(
+        Visit(sc.index(mission.items[seq].node_id or ""), first_s + (t - t0)) for seq, t in reached
+    )
+    return SortieFlight(
+        s.number, s.where, len(s.nodes), len(reached), s.energy_wh, used_wh,
+        s.reserve_pct_left, first_s, start + s.touchdown_s, mine,
+    )  # fmt: skip
 
 
 def _swap(link: VehicleLink) -> None:
@@ -621,6 +700,7 @@ __all__ = [
     "BatterySource",
     "PowerModelUse",
     "RunBattery",
+    "SortieFiles",
     "SortieFlight",
     "SortieSpec",
     "energy_summary",
@@ -629,7 +709,9 @@ __all__ = [
     "power_model_use",
     "prepare_battery",
     "run_battery",
+    "sortie_path",
     "specs_of_files",
     "specs_of_plan",
     "validate_sorties",
+    "write_sortie_files",
 ]

@@ -116,7 +116,13 @@ def tsp(scenario: Scenario) -> Route:
     """Shortest tour (exact up to 12 nodes, else the shorter of
     :func:`mavferry.timing.adsearch.short_tour` (nearest neighbour + 2-opt + Or-opt) and,
     up to 60 nodes, nearest neighbour from every node + 2-opt), in the direction with the
-    lower analytic AD."""
+    lower analytic AD. Deterministic, so cached per scenario: ``best_cycle`` starts from it
+    and the comparison table lists it (at 200 nodes the tour is ~10 s of CPU, once)."""
+    return _tsp_cached(scenario)
+
+
+@functools.lru_cache(maxsize=8)
+def _tsp_cached(scenario: Scenario) -> Route:
     legs = np.asarray(scenario.leg_time_s)
     if scenario.n <= HELD_KARP_MAX_NODES:
         tour = _held_karp(legs)
@@ -139,7 +145,7 @@ def greedy(scenario: Scenario, *, start: int = 0, steps: int | None = None) -> R
     Pending traffic at k on arrival = expected messages k holds then (for any
     destination) + messages aboard for k. Rolled out on expected counts; the
     repeating cycle at the end of the rollout is the route (or, if it never
-    settles, the best cycle cut from it).
+    settles, the best cycle cut from it, :func:`mavferry.core.route.best_window`).
     """
     n = scenario.n
     legs, rates = scenario.leg_time_s, scenario.rate_matrix
