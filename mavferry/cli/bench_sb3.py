@@ -2,7 +2,9 @@
 
 Issue 12, item 4: does off-the-shelf RL (sb3-contrib's MaskablePPO, SB3's DQN, default
 hyperparameters, the env options of :data:`mavferry.learners.sb3bench.ENV_OPTIONS`)
-learn a route that visits every node? Each run is a fresh process
+learn a route that visits every node? Issue 28: ``--reference search`` (and
+``--shaping-gamma 0.99``) train on the env's spaces relative to a reference cycle, the
+N-independent ones measured at 20 and 50 nodes. Each run is a fresh process
 (:func:`mavferry.learners.sb3bench.run_isolated`); the logic lives there.
 """
 
@@ -34,6 +36,14 @@ def bench_sb3(
     networks: Annotated[str | None, deprecated("--networks", "SCENARIOS (positional)")] = None,
     seed: Annotated[int, typer.Option(help="Training seed.", min=0)] = 0,
     timeout_s: Annotated[float, typer.Option(help="Limit per training run (s).")] = 1800.0,
+    reference: Annotated[
+        str | None,
+        typer.Option(
+            "--reference",
+            help="Train on spaces relative to a reference cycle: search or tour "
+            "(the env's reference= option, issue 28). Default: node-indexed spaces.",
+        ),
+    ] = None,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print one JSON object on stdout.")
     ] = False,
@@ -47,6 +57,9 @@ def bench_sb3(
         raise MavferryError(f"--algos {algos!r}: comma-separated of {', '.join(SB3_ALGOS)}")
     for algo in algo_list:
         check_sb3(algo)
+    if reference not in (None, "search", "tour"):
+        raise MavferryError(f"--reference {reference!r}: search or tour")
+    extra: dict[str, Any] = {} if reference is None else {"reference": reference}
     listed = either(scenarios or None, None if networks is None else networks.split(","),
                     "SCENARIOS", "--networks", [f"network{k}" for k in range(1, 5)])  # fmt: skip
     specs = [s.strip() for s in listed if s.strip()]
@@ -62,18 +75,22 @@ def bench_sb3(
     for spec in specs:
         for algo in algo_list:
             con.print(f"bench sb3: {algo} on {spec}, {steps} steps ...", highlight=False)
-            res = run_isolated(algo, spec, steps=steps, seed=seed, timeout_s=timeout_s)
+            res = run_isolated(
+                algo, spec, steps=steps, seed=seed, timeout_s=timeout_s, env_options=extra
+            )
             if "error" in res:
                 res = {"scenario": spec, "algo": algo, "steps": steps, "seed": seed, **res}
             rows.append(res)
     failed = [r for r in rows if "error" in r]
     if as_json:
-        emit_json({"bench": "sb3", "seed": seed, "env_options": ENV_OPTIONS, "results": rows})
+        opts = {a: {**ENV_OPTIONS[a], **extra} for a in algo_list}
+        emit_json({"bench": "sb3", "seed": seed, "env_options": opts, "results": rows})
     else:
         out_console(False).print(
             table(
                 f"SB3 at default hyperparameters on mavferry/Ferry-v0 (seed {seed}; /best = ÷ "
-                "best_cycle's AD, /TSP = ÷ the TSP tour's; AD of the extracted cycle, exact)",
+                "best_cycle's AD, /TSP = ÷ the TSP tour's, /ref = ÷ the env's reference cycle's; "
+                "AD of the extracted cycle, exact)",
                 [
                     "network",
                     "algo",
@@ -84,6 +101,7 @@ def bench_sb3(
                     "AD s",
                     "/best",
                     "/TSP",
+                    "/ref",
                     "route from",
                 ],
                 [_cells(r) for r in rows],
@@ -100,7 +118,7 @@ def bench_sb3(
 def _cells(r: dict[str, Any]) -> list[Any]:
     if "error" in r:
         return [r["scenario"], r["algo"], r["steps"], None, f"ERROR {r['error']}", "-", None,
-                None, None, "-"]  # fmt: skip
+                None, None, "-", "-"]  # fmt: skip
     ad = math.inf if r["ad_s"] is None else r["ad_s"]
     return [
         r["scenario"],
@@ -112,5 +130,13 @@ def _cells(r: dict[str, Any]) -> list[Any]:
         ad,
         "inf" if r["vs_best"] is None else f"{r['vs_best']:.3f}",
         "inf" if r["vs_tsp"] is None else f"{r['vs_tsp']:.3f}",
+        _vs_ref(r),
         r["how"],
     ]
+
+
+def _vs_ref(r: dict[str, Any]) -> str:
+    """AD ÷ the env's reference cycle's ("-" on the node-indexed spaces)."""
+    if r.get("reference_ad_s") is None:
+        return "-"
+    return "inf" if r.get("vs_reference") is None else f"{r['vs_reference']:.3f}"

@@ -28,7 +28,7 @@ views (:class:`ObservationView`: the observation in, one Q per node; :class:`Anc
 six features per candidate in, one Q each), :func:`td_step` (one gradient step on eq. 14)
 and :func:`train`, the one loop of Algorithm 2 for both views.
 
-Under the multicopter step durations (``FerryEnv(..., kinematics="multicopter")``,
+Under the multicopter step durations (``FerryEnv(..., flight=MulticopterFlight(...))``,
 issue 7) the observation carries a one-hot of the previous node (the corner
 cost of the next step depends on it) and the saved model records the
 kinematics and profile, so ``load`` rebuilds the same model.
@@ -663,7 +663,7 @@ def train(
                 view.buffer.add(x, act, g_ret, g_disc, *view.bootstrap(s))
             step += 1
             ret += r
-            delays.append(info["delays_s"])
+            delays.append((info["delivered"], info["delay_sum_s"]))
             if step >= cfg.learning_starts and step % cfg.train_every == 0:
                 batch = view.buffer.sample(rng, cfg.batch_size, dev)
                 losses.append(td_step(q, q_target, opt, batch, view, cfg))

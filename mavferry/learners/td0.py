@@ -30,7 +30,7 @@ Changes from the seed, all for stability or speed (docs/learners.md):
 - default features ``"position"``: the seed's features leave network4 3-4 %
   above the best cycle, position-dependent ones 1.3 %.
 
-Under the multicopter step durations (``FerryEnv(..., kinematics="multicopter")``,
+Under the multicopter step durations (``FerryEnv(..., flight=MulticopterFlight(...))``,
 issue 7) the state also holds the previous node: φ gets its one-hot (the
 observation's last N entries), the look-ahead charges each action the step
 duration of :meth:`FerryModel.expected_next` given that node (the corner at the
@@ -326,7 +326,7 @@ def train(
             agent.update(c, pos, target, alpha, prev)
             c = c_next
             ret += r
-            delays.append(info["delays_s"])
+            delays.append((info["delivered"], info["delay_sum_s"]))
             if truncated:
                 break
         curve.add(ret, delays, eps)

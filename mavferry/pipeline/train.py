@@ -81,10 +81,7 @@ def run_training(
         kw["episodes"] = episodes
     kw["beta"] = matched_beta(scenario, cfg_cls().beta, flight)
     cfg = cfg_cls(**kw)
-    env = FerryEnv(  # FerryEnv (dtn/env.py) still takes the pair: its timing is this model
-        scenario, beta=cfg.beta, max_steps=cfg.max_steps, kinematics=flight.kinematics,
-        profile=flight.profile,
-    )  # fmt: skip
+    env = FerryEnv(scenario, beta=cfg.beta, max_steps=cfg.max_steps, flight=flight)
     try:
         result: TrainResult = learner.train(cfg, env, progress=tick)
         return result
