@@ -57,6 +57,9 @@ def test_rows_recorded_in_earlier_runs_join_the_fit(tmp_path):
     assert sorted((r.nodes, r.wall_s) for r in rows if r.nodes < 200) == [(50, 1.0), (100, 4.0)]
     assert math.isnan(next(r.cpu_s for r in rows if r.nodes == 200))
     assert growth_exponents(rows, "square")["train"] == pytest.approx(2.0)  # nan left out
+    with (tmp_path / "results.jsonl").open("a") as fh:
+        fh.write('{"layout": "square400-s0", "nodes": 4')  # a bench killed mid-line
+    assert len(recorded_rows(tmp_path)) == len(rows)
 
 
 def test_sweep_is_one_familys_sizes():

@@ -205,6 +205,20 @@ def test_compile_sorties_writes_chained_missions(scenario, quad5, tmp_path, caps
     assert run(argv) == 2
     assert "already exists" in capsys.readouterr().err
     assert run([*argv, "--force"]) == 0
+    # a sortie file of an earlier, longer plan under the same name would read as part of
+    # this one: refused without --force, removed with it (and said so)
+    capsys.readouterr()
+    for f in distinct:
+        Path(f).unlink()
+    stale = tmp_path / "m-s09.waypoints"
+    stale.write_text("QGC WPL 110\n")
+    assert run(argv) == 2
+    assert "m-s09.waypoints: a sortie file of an earlier plan" in capsys.readouterr().err
+    assert stale.exists()
+    assert run([*argv, "--force"]) == 0
+    cap = capsys.readouterr()
+    assert not stale.exists() and json.loads(cap.out)["removed"] == [str(stale)]
+    assert "note: removed" in cap.err
 
 
 def _dist(scenario_path, node_id, item):
@@ -229,3 +243,14 @@ def test_compile_sorties_bad_requests(scenario, tmp_path, capsys, extra, needle)
     assert run(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0]
+
+
+def test_laps_with_duration_is_refused_in_the_flags_words(scenario, tmp_path, capsys):
+    """Also with --uavs (the check ran after the fleet branch and spoke of ``duration_s``)."""
+    out = tmp_path / "m.waypoints"
+    for extra in ([], ["--uavs", "2"]):
+        argv = ["compile", scenario, "--route", "A,B,C,D", "-o", str(out), *extra]
+        assert run([*argv, "--laps", "3", "--duration-s", "100"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err == ["mavferry: error: give either --laps or --duration-s, not both"]
+    assert not list(tmp_path.iterdir())

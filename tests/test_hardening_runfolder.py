@@ -48,7 +48,9 @@ def test_an_interrupted_folder_is_replaced_without_force_a_complete_one_is_not(t
         (out / "report.json").write_text("{}")
     assert not (out / LOCK_NAME).exists()
     with (  # complete now
-        pytest.raises(MavferryError, match=r"already exists \(use --force"),
+        pytest.raises(
+            MavferryError, match=r"already exists \(an earlier complete run .* use --force"
+        ),
         claim_run_folder(out, FILES, force=False),
     ):
         pass  # pragma: no cover
@@ -138,4 +140,6 @@ def test_ctrl_c_says_interrupted_and_a_plain_rerun_replaces_the_folder(tmp_path,
     assert (out / "report.md").exists() and not (out / LOCK_NAME).exists()
     with pytest.raises(SystemExit) as exc:  # complete: --force again
         main(["run", "network1", "--out", str(out), "--episodes", "5"])
-    assert exc.value.code == 2 and "already exists (use --force" in capsys.readouterr().err
+    assert (
+        exc.value.code == 2 and "already exists (an earlier complete run" in capsys.readouterr().err
+    )

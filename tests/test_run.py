@@ -80,7 +80,7 @@ def test_run_end_to_end(tmp_path, capsys):
 
     # a second run into the same folder refuses to overwrite ...
     code, _, err = run(["run", "network1", "--episodes", "5", "--out", str(out)], capsys)
-    assert code == 2 and "already exists" in err and "--force" in err
+    assert code == 2 and "already exists (an earlier complete run" in err and "--force" in err
 
 
 def test_run_battery_none_flies_one_mission_energy_ignored(tmp_path, capsys):

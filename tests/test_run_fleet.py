@@ -99,7 +99,7 @@ def test_run_uavs_2_end_to_end(missions_dir, tmp_path, capsys):
     assert no_stub_left()
     # a second run into the same folder refuses to overwrite
     code, _, err = run(argv, capsys)
-    assert code == 2 and "already exists" in err and "--force" in err
+    assert code == 2 and "already exists (an earlier complete run" in err and "--force" in err
 
 
 @pytest.mark.sitl

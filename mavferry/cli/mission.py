@@ -154,6 +154,8 @@ def compile_cmd(
     ``--sorties`` splits it (energy: mavferry.timing.energy)."""
     if sorties and uavs is not None:
         raise MavferryError("give either --sorties or --uavs, not both")
+    if laps is not None and duration_s is not None:
+        raise MavferryError("give either --laps or --duration-s, not both")
     sc = scenario_of(scenario, vehicle, wind)
     flight = flight_of(sc, kinematics_of(kinematics), wpnav_radius_m)
     opts = CompileOptions(
@@ -169,8 +171,6 @@ def compile_cmd(
         return
     if (route is None) == (from_dir is None):
         raise MavferryError("give exactly one of --route A,B,... or --from TRAIN_DIR")
-    if laps is not None and duration_s is not None:
-        raise MavferryError("give either --laps or --duration-s, not both")
     r = Route.parse(route) if route is not None else route_from_dir(from_dir)  # type: ignore[arg-type]
     if sorties:
         print_sorties(compile_sorties(sc, r, flight, opts, note), as_json=as_json)
@@ -209,6 +209,8 @@ def print_compiled(res: CompileResult, *, as_json: bool) -> None:
 def print_sorties(res: SortiesResult, *, as_json: bool) -> None:
     """``compile --sorties``'s tables: each file in flying order with the times to fly it,
     then the splits compared (or the JSON)."""
+    for f in res.files.removed:
+        note(f"note: removed {f}, a sortie file of an earlier plan under this name (--force)")
     if as_json:
         emit_json(res.to_json())
         return

@@ -74,6 +74,11 @@ def claim_run_folder(path: Path, files: Iterable[str], *, force: bool) -> Iterat
             target = path / name
             if leftover and not force and target.is_symlink():
                 check_new_file(target, False)  # the symlink refusal, whatever the folder
+            elif not leftover and not force and target.exists() and not target.is_symlink():
+                raise MavferryError(
+                    f"{target}: already exists (an earlier complete run in this folder, or a "
+                    "file of yours): use --force to overwrite, or --out DIR for a new folder"
+                )
             elif not leftover:
                 check_new_file(target, force)
         yield RunFolder(path, leftover)

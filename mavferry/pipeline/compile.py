@@ -194,6 +194,7 @@ class SortiesResult:
                 for s, path in zip(plan.sorties, self.files.flown, strict=True)
             ],
             "files": [str(f) for f in self.files.written],
+            "removed": [str(f) for f in self.files.removed],
             "order": [
                 {"file": str(f), "times": n, "sorties": [a, b]} for f, n, a, b in self.files.order
             ],

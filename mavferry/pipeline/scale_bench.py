@@ -190,13 +190,18 @@ def _record(out_dir: Path, row: CommandRun) -> None:
 
 
 def recorded_rows(out_dir: Path) -> list[CommandRun]:
-    """The rows of ``out_dir/results.jsonl``, the last line of each (layout, command)."""
+    """The rows of ``out_dir/results.jsonl``, the last line of each (layout, command). A line
+    that does not parse (the half-written last line of a bench that was killed) is skipped:
+    its command was not measured to the end."""
     path = out_dir / "results.jsonl"
     last: dict[tuple[str, str], CommandRun] = {}
     if path.exists():
         for line in path.read_text().splitlines():
             if line.strip():
-                doc = json.loads(line)
+                try:
+                    doc = json.loads(line)
+                except json.JSONDecodeError:
+                    continue
                 nums = {k: math.nan if doc.get(k) is None else float(doc[k])
                         for k in ("wall_s", "peak_rss_mb", "cpu_s")}  # fmt: skip
                 row = CommandRun(**{**doc, **nums, "argv": tuple(doc["argv"])})

@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
+import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -250,6 +251,9 @@ class SortieFiles:
     """The file each sortie of the plan flies, in flying order (a file may repeat)."""
     written: tuple[Path, ...]
     """Every file written: each distinct sortie in every format asked for."""
+    removed: tuple[Path, ...] = ()
+    """Sortie files of an earlier plan under the same name (``OUT-sNN.EXT`` beyond this
+    plan's), removed with ``force`` so that no stale sortie reads as part of this plan."""
 
     @property
     def order(self) -> list[tuple[Path, int, int, int]]:
@@ -269,7 +273,8 @@ def write_sortie_files(
     """One file per distinct sortie of ``plan``, ``OUT-s01.EXT`` … (:func:`sortie_path`), in
     each of ``exts`` (the first names :attr:`SortieFiles.flown`); ``kind`` forces the format
     of a one-extension call. Nothing is overwritten without ``force``; every path is
-    checked before any is written."""
+    checked before any is written. Sortie files of an earlier, longer plan under the same
+    name are refused without ``force`` and removed with it (:attr:`SortieFiles.removed`)."""
     distinct: list[Mission] = []
     index: list[int] = []
     for s in plan.sorties:
@@ -284,11 +289,38 @@ def write_sortie_files(
     for row in paths:
         for path in row:
             check_new_file(path, force)
+    stale = _stale_sortie_files(out, exts, {p for row in paths for p in row})
+    if stale and not force:
+        raise MavferryError(
+            f"{stale[0]}: a sortie file of an earlier plan (this plan has {count}); "
+            "it would read as part of this one: remove it or use --force"
+        )
+    for path in stale:
+        path.unlink()
     for d, row in enumerate(paths):
         s = plan.sorties[index.index(d)]
         for path in row:
             write_mission(s.compiled, path, kind, force=True)
-    return SortieFiles(tuple(paths[d][0] for d in index), tuple(p for row in paths for p in row))
+    return SortieFiles(
+        tuple(paths[d][0] for d in index), tuple(p for row in paths for p in row), tuple(stale)
+    )
+
+
+def _stale_sortie_files(out: Path, exts: Sequence[str], keep: set[Path]) -> list[Path]:
+    """Regular files named like :func:`sortie_path` of ``out`` in one of ``exts`` (any number,
+    any width) that are not in ``keep``: the sorties of an earlier plan."""
+    found: list[Path] = []
+    for ext in exts:
+        pattern = re.compile(rf"{re.escape(out.stem)}-s\d+{re.escape(ext)}")
+        parent = out.parent if str(out.parent) else Path(".")
+        if not parent.is_dir():
+            continue
+        for path in sorted(parent.iterdir()):
+            if pattern.fullmatch(path.name) and path not in keep:
+                if path.is_symlink() or not path.is_file():
+                    raise MavferryError(f"{path}: not a regular file; remove it by hand")
+                found.append(path)
+    return found
 
 
 @dataclass(frozen=True)
