@@ -44,6 +44,9 @@ def scen_dir(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("airspace-sorties")
     (d / "zones.toml").write_text(SOURCE + PACK)
     (d / "straight.toml").write_text(_zone_free(SOURCE) + PACK)
+    # a fleet of laps flies one mission per vehicle, longer than the pack: no pack declared
+    (d / "zones-bare.toml").write_text(SOURCE)
+    (d / "straight-bare.toml").write_text(_zone_free(SOURCE))
     return d
 
 
@@ -139,15 +142,17 @@ def _fleet(scen: Path, tmp_path: Path, capsys) -> Path:
     return tmp_path / "plan.json"
 
 
-def test_a_fleet_vehicle_crossing_a_zone_is_refused(scen_dir, zones, tmp_path, capsys):
-    specs = load_fleet(_fleet(scen_dir / "straight.toml", tmp_path, capsys), zones, 2)
+def test_a_fleet_vehicle_crossing_a_zone_is_refused(scen_dir, tmp_path, capsys):
+    zones = load_scenario(scen_dir / "zones-bare.toml")
+    specs = load_fleet(_fleet(scen_dir / "straight-bare.toml", tmp_path, capsys), zones, 2)
     with pytest.raises(MavferryError, match=r"m-1.waypoints: the leg item .* no_fly"):
         validate_fleet(zones, specs)
 
 
 @pytest.mark.sitl
-def test_a_fleet_flies_with_the_fence_and_the_track_checked(scen_dir, zones, tmp_path, capsys):
-    specs = load_fleet(_fleet(scen_dir / "zones.toml", tmp_path, capsys), zones, 2)
+def test_a_fleet_flies_with_the_fence_and_the_track_checked(scen_dir, tmp_path, capsys):
+    zones = load_scenario(scen_dir / "zones-bare.toml")
+    specs = load_fleet(_fleet(scen_dir / "zones-bare.toml", tmp_path, capsys), zones, 2)
     res = validate_fleet(zones, specs, speedup=1000)
     n = len(scenario_fence(zones))
     for v in (1, 2):

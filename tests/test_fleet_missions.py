@@ -397,3 +397,59 @@ def test_lock_slows_from_the_speed_flown_not_the_one_commanded(network1):
     assert plan.speeds_m_s[0] == 20.0 and 0.85 * cap < plan.speeds_m_s[1] < cap
     laps = [float(x.sum()) for x in plan_legs_s(network1, plan, scenario_flight(network1, kin))]
     assert laps[1] == pytest.approx(2 * laps[0], rel=1e-9)
+
+
+def test_a_fleet_the_pack_cannot_fly_is_refused(missions_dir, tmp_path, capsys):
+    """Review finding: compile --uavs checks each vehicle's mission on the declared pack
+    (nothing written), honours --fence, and validate refuses a set before take-off."""
+    quad, net = str(missions_dir / "network1-quad.toml"), str(missions_dir / "network1.toml")
+    big = ["--uavs", "2", "--kinematics", "multicopter", "--laps", "3"]
+    code, out, err = run(["compile", quad, *big, "-o", str(tmp_path / "f.waypoints")], capsys)
+    assert code == 2 and not out and len(err.strip().splitlines()) == 1, err
+    assert "f-1.waypoints: the mission needs" in err and "run --uavs 2" in err
+    assert not list(tmp_path.iterdir())
+    code, _, err = run(["compile", net, *big, "-o", str(tmp_path / "f.waypoints")], capsys)
+    assert code in (0, None), err
+    code, out, err = run(["validate", quad, "--plan", str(tmp_path / "plan.json")], capsys)
+    assert code == 2 and not out and len(err.strip().splitlines()) == 1, err
+    assert "f-1.waypoints: the mission needs" in err and "refused before take-off" in err
+    code, _, err = run(
+        ["compile", net, "--uavs", "2", "-o", str(tmp_path / "g.waypoints"), "--fence",
+         str(tmp_path / "z.waypoints"), "--force"], capsys,
+    )  # fmt: skip
+    assert code == 2 and "--fence: scenario 'network1' declares no zone" in err
+    air = str(missions_dir / "airspace1.toml")
+    fence = tmp_path / "a" / "z.waypoints"
+    fence.parent.mkdir()
+    code, _, err = run(
+        ["compile", air, "--uavs", "2", "--laps", "2", "-o", str(fence.parent / "a.waypoints"),
+         "--fence", str(fence)], capsys,
+    )  # fmt: skip
+    assert code in (0, None), err
+    assert fence.read_text().startswith("QGC WPL 110")
+
+
+def test_validate_plan_reads_the_manifest_itself(missions_dir, tmp_path, capsys):
+    """Review finding: --plan's read and parse errors name the file; a file that is no
+    plan manifest is refused, not flown as one mission."""
+    net = str(missions_dir / "network1.toml")
+    code, _, err = run(
+        ["compile", net, "--uavs", "2", "--laps", "2", "-o", str(tmp_path / "f.waypoints")],
+        capsys,
+    )
+    assert code in (0, None), err
+    bad = tmp_path / "bad" / "plan.json"
+    bad.parent.mkdir()
+    bad.write_text((tmp_path / "plan.json").read_text()[:40])
+    empty = tmp_path / "e" / "plan.json"
+    empty.parent.mkdir()
+    empty.write_text("{}")
+    for path, message in [
+        (tmp_path / "nope" / "plan.json", "nope/plan.json: no such plan manifest file"),
+        (bad, "bad/plan.json:3: invalid JSON"),
+        (tmp_path / "f-1.waypoints", "f-1.waypoints: not a plan manifest"),
+        (empty, "e/plan.json: vehicles is missing or empty, not a plan manifest"),
+    ]:
+        code, out, err = run(["validate", net, "--plan", str(path)], capsys)
+        assert code == 2 and not out and len(err.strip().splitlines()) == 1, err
+        assert message in err, err

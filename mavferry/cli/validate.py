@@ -36,7 +36,7 @@ from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics
 from mavferry.mission.checks import check_flyable
 from mavferry.mission.formats import read_mission
-from mavferry.pipeline.fleet import is_sortie_plan, manifest_uavs
+from mavferry.pipeline.fleet import is_sortie_plan, manifest_uavs, plan_manifest_uavs
 from mavferry.pipeline.sorties import SortieFlight, fly_sorties, specs_of_files
 from mavferry.pipeline.validate import (
     NODE_RADIUS_M,
@@ -357,11 +357,13 @@ def validate(
             raise MavferryError("--plan flies the plan's own files: give no MISSION, --uavs "
                                 "or --expect-route")  # fmt: skip
         missions = [plan]  # the one manifest: a plan with sorties, or K missions of laps
+        uavs = plan_manifest_uavs(plan)  # read here: its errors name the file
     if not missions:
         raise MavferryError(
             "Missing argument MISSION (a mission file, sortie files, or --plan PLAN.json)"
         )
-    if len(missions) == 1 and is_sortie_plan(missions[0]):  # every vehicle's sorties
+    if (plan is not None and uavs is None) or (plan is None and len(missions) == 1
+                                               and is_sortie_plan(missions[0])):  # fmt: skip
         if wpnav_radius_m is not None:
             raise wpnav_refused
         if not validate_plan_cmd(sc0, missions[0], fly, kinematics=auto_kinematics(kinematics),

@@ -292,7 +292,9 @@ def compile_fleet_files(
     separation_m: float = DEFAULT_SEPARATION_M,
 ) -> FleetCompileResult:
     """``compile --uavs K -o NAME.<ext>``: NAME-1.<ext> … NAME-K.<ext> and the one manifest
-    ``plan.json`` beside them (:func:`mavferry.pipeline.fleet.manifest_path`); the plan
+    ``plan.json`` beside them (:func:`mavferry.pipeline.fleet.manifest_path`), and the
+    scenario's fence with ``opts.fence``; a vehicle's mission the declared pack cannot fly
+    with its reserve is refused (EnergyError, exit 2) before anything is written. The plan
     is ``route_text``'s (one route shared at even offsets, or K routes separated by ';') or,
     without it, the fleet strategy with the lowest AD. Nothing is overwritten without
     ``force``."""
@@ -307,13 +309,20 @@ def compile_fleet_files(
     for name in names:
         check_new_file(out.parent / name, opts.force)
     check_new_file(manifest, opts.force)
+    _check_fence(sc, opts)
     plan = best_or_given_plan(sc, k, route_text, flight=flight)
     vehicles = compile_fleet(
         sc, plan, laps=opts.laps, duration_s=opts.duration_s, separation_m=separation_m,
         end=opts.end, acceptance_radius_m=opts.acceptance_radius_m, flight=flight,
     )  # fmt: skip
+    for v, name in zip(vehicles, names, strict=True):  # a pack too small: nothing written
+        check_energy(mission_energy_wh(v.compiled), flight.profile, where=str(out.parent / name),
+                     hint=f"give fewer --laps, or run --uavs {k} to fly every vehicle's "
+                     "sorties on the pack")  # fmt: skip
     for v, name in zip(vehicles, names, strict=True):
         write_mission(v.compiled, out.parent / name, opts.kind, force=True)
+    if opts.fence is not None:
+        write_fence(scenario_fence(sc), opts.fence, force=True)
     res = FleetCompileResult(
         sc, manifest, plan, vehicles, names, fleet_ad(sc, plan, flight=flight).ad_s,
         flight.kinematics, separation_m,

@@ -60,6 +60,7 @@ from typing import Any, cast
 import numpy as np
 
 from mavferry.core.errors import MavferryError, read_user_text
+from mavferry.core.io import read_user_json
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics
 from mavferry.dtn.fleet import FleetSimResult, fleet_figures, fleet_lower_bound_s
@@ -71,6 +72,7 @@ from mavferry.mission.fence import scenario_fence
 from mavferry.mission.fleet import vehicle_scenario
 from mavferry.mission.formats import read_mission
 from mavferry.mission.items import Mission, mavlink
+from mavferry.mission.sorties import check_energy, items_energy_wh
 from mavferry.mission.visits import PlannedVisit, label_nodes, planned_visits_for
 from mavferry.pipeline.validate import (
     NODE_RADIUS_M,
@@ -107,6 +109,23 @@ def _manifest_doc(path: Path) -> Any:
         return json.loads(read_user_text(path, "fleet manifest", MavferryError))
     except (json.JSONDecodeError, MavferryError):
         return None
+
+
+def plan_manifest_uavs(path: Path) -> int | None:
+    """``validate --plan PATH``: None for a plan with sorties (it records a ``pack``:
+    :func:`mavferry.pipeline.plan.load_plan` reads it), else the vehicles of a mission
+    set's manifest. Read here, not guessed: MavferryError (exit 2), one line naming the
+    file, for a missing or unreadable file, invalid JSON, or a file that is no plan manifest."""
+    takes = f"--plan takes the {MANIFEST} that compile --uavs or run --uavs wrote"
+    if path.name != MANIFEST and not path.name.endswith(MANIFEST_SUFFIX):
+        raise MavferryError(f"{path}: not a plan manifest by name: {takes}")
+    doc = read_user_json(path, "plan manifest")
+    if isinstance(doc, dict) and "pack" in doc:
+        return None
+    vehicles = doc.get("vehicles") if isinstance(doc, dict) else None
+    if not isinstance(vehicles, list) or not vehicles:
+        raise MavferryError(f"{path}: vehicles is missing or empty, not a plan manifest: {takes}")
+    return len(vehicles)
 
 
 def is_sortie_plan(path: Path) -> bool:
@@ -496,6 +515,7 @@ def validate_fleet(
     flight: FlightModel | None = None,
     vehicle_params: bool = True,
     on_visit: Callable[[int, str, int, float], None] | None = None,
+    check_pack: bool = True,
 ) -> FleetValidation:
     """Fly every vehicle's mission together and compare the fleet AD (module docstring).
 
@@ -506,7 +526,12 @@ def validate_fleet(
     ``connect``: one autopilot per vehicle, in manifest order (default: a stub each,
     started here with its system id and ``stub_args[vehicle]`` added last). Two
     autopilots answering with one system id: MavferryError (exit 2) before anything is
-    uploaded. ``on_visit(vehicle, node, seq, vehicle time)`` for a progress display."""
+    uploaded. ``on_visit(vehicle, node, seq, vehicle time)`` for a progress display.
+
+    ``check_pack``: as the single vehicle's
+    :func:`mavferry.pipeline.validate.validate_mission`, a vehicle's mission
+    its flight model's declared pack cannot fly with its reserve is refused (EnergyError,
+    exit 2) before anything starts."""
     t_wall = time.monotonic()
     k = len(specs)
     if connect is not None and len(connect) != k:
@@ -520,6 +545,10 @@ def validate_fleet(
         labelled = check_mission(spec.mission, sub, where=spec.where, radius_m=radius_m)
         check_airspace(labelled, scenario, where=spec.where)  # one line per crossing
         model = flight if flight is not None else flight_model(spec.kinematics, base, wind)
+        if check_pack:  # a pack that cannot fly the whole mission: nothing starts
+            check_energy(items_energy_wh(labelled, sub, model.profile), model.profile,
+                         where=spec.where, hint="refused before take-off (run --uavs "
+                         f"{k} flies every vehicle's sorties on the pack)")  # fmt: skip
         flights.append(_Flight(spec, labelled, sub, flight=model))
     notes: list[str] = []
     fence = scenario_fence(scenario)
@@ -841,6 +870,7 @@ __all__ = [
     "is_sortie_plan",
     "load_fleet",
     "manifest_path",
+    "plan_manifest_uavs",
     "split_connect",
     "validate_fleet",
 ]
