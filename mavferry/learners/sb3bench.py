@@ -275,7 +275,7 @@ def run_isolated(
     """:func:`run` in a fresh interpreter with one torch/OpenMP thread; its JSON row, or
     ``{"error": ...}`` (timed out, failed, or the optional dependency missing)."""
     cmd = [sys.executable, "-m", "mavferry.learners.sb3bench", algo, spec, str(seed), str(steps),
-           json.dumps(env_options or {})]  # fmt: skip
+           dumps_json(env_options or {})]  # fmt: skip
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     try:
         proc = subprocess.run(
