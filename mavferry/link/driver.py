@@ -31,6 +31,7 @@ from __future__ import annotations
 import contextlib
 import math
 import random
+import socket
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -90,6 +91,7 @@ def open_connection(url: str, source_system: int, source_component: int, timeout
         raise MavferryError(f"cannot open {url}: {exc}", exit_code=1) from None
     conn.mav = mavlink.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)
     conn.mav.robust_parsing = True
+    _widen_udp_receive_buffer(conn)
     if hasattr(conn, "handle_eof"):
         # pymavlink's TCP client prints "EOF on TCP socket" to stdout on every read after the
         # peer closed (a SITL that died) and carries on: a dead link would spam stdout (and a
@@ -100,6 +102,22 @@ def open_connection(url: str, source_system: int, source_component: int, timeout
         conn.handle_eof = closed
         conn.handle_disconnect = closed
     return conn
+
+
+#: Receive buffer asked for on a UDP link (bytes; the kernel caps it at net.core.rmem_max).
+UDP_RECEIVE_BUFFER_B = 4 * 1024 * 1024
+
+
+def _widen_udp_receive_buffer(conn: Any) -> None:
+    """A larger receive buffer on a UDP link's socket (best effort). The default (~208 KiB on
+    Linux) overflows when a ground station reads K fast stubs in turn and one read waits (a
+    garbage collection, a busy machine): the datagrams past the buffer are lost, and with
+    them MISSION_ITEM_REACHED, so a fleet flight ended 'reached 68 of 96 cycle waypoints'
+    although the vehicles flew every one."""
+    sock = getattr(conn, "port", None)
+    if isinstance(sock, socket.socket) and sock.type == socket.SOCK_DGRAM:
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER_B)
 
 
 class LinkSilent(MavferryError):
