@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_rollout import _expected_cost_by_steps
 
 from mavferry.core.scenario import resolve_scenario
 from mavferry.dtn.family import member, two_villages
@@ -15,31 +16,14 @@ from mavferry.planners.online import rollout_controller, rollout_costs
 
 
 def _drained_cost_by_steps(seq, times, waiting, aboard, rates, gen_end, until, dt=0.05):
-    """Independent reference: explicit Euler on the expected buffers, generation stopping at
-    ``gen_end``, ∫ N dt up to ``until`` (every message present or generated before
-    ``gen_end``, to its delivery or to ``until``)."""
-    n = rates.shape[0]
-    buf = waiting.astype(float).copy()
-    ride = np.zeros((n, n))
-    cargo = aboard.astype(float).copy()
-    total, t, k = 0.0, 0.0, 0
-    while t < until - 1e-12:
-        nxt = min(times[k] if k < len(times) else until, until)
-        while t < nxt - 1e-12:
-            h = min(dt, nxt - t)
-            on = 1.0 if t + h / 2 < gen_end else 0.0
-            n_now = buf.sum() + ride.sum() + cargo.sum()
-            total += h * (n_now + on * rates.sum() * h / 2)
-            buf += on * rates * h
-            t += h
-        if k < len(times) and times[k] < until:
-            i = seq[k]
-            cargo[i] = 0.0
-            ride[:, i] = 0.0
-            ride[i] += buf[i]
-            buf[i] = 0.0
-        k += 1
-    return total
+    """Independent reference: test_rollout's explicit Euler on the expected buffers, with
+    generation stopping at ``gen_end``, ∫ N dt up to ``until`` (every message present or
+    generated before ``gen_end``, to its delivery or to ``until``)."""
+    zero = np.zeros_like(rates)
+    return _expected_cost_by_steps(
+        seq, times, waiting, aboard, rates, until, dt=dt,
+        rate_at=lambda t: rates if t < gen_end else zero,
+    )  # fmt: skip
 
 
 def test_rollout_costs_to_delivery_match_an_independent_integration():
