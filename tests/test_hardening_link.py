@@ -188,3 +188,25 @@ def test_a_mission_replaced_by_another_ground_station_voids_the_flight(start_stu
                     wall_timeout_s=60)  # fmt: skip
         finally:
             timer.join()
+
+
+def test_a_udp_link_asks_for_a_wide_receive_buffer():
+    """A ground station reading K fast stubs in turn lost MISSION_ITEM_REACHED when the
+    default receive buffer (~208 KiB) overflowed during one slow read: UDP links ask for
+    UDP_RECEIVE_BUFFER_B (the kernel may cap it at net.core.rmem_max)."""
+    from mavferry.link.driver import UDP_RECEIVE_BUFFER_B, open_connection
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        default = probe.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER_B)
+        granted = probe.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    if granted <= default:
+        pytest.skip(f"the kernel grants no receive buffer above its default {default} B")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    conn = open_connection(f"udpout:127.0.0.1:{port}", 255, 190, timeout=1.0)
+    try:
+        assert conn.port.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) == granted
+    finally:
+        conn.close()
