@@ -310,12 +310,11 @@ def _stale_sortie_files(out: Path, exts: Sequence[str], keep: set[Path]) -> list
     """Regular files named like :func:`sortie_path` of ``out`` in one of ``exts`` (any number,
     any width) that are not in ``keep``: the sorties of an earlier plan."""
     found: list[Path] = []
+    if not out.parent.is_dir():
+        return found
     for ext in exts:
         pattern = re.compile(rf"{re.escape(out.stem)}-s\d+{re.escape(ext)}")
-        parent = out.parent if str(out.parent) else Path(".")
-        if not parent.is_dir():
-            continue
-        for path in sorted(parent.iterdir()):
+        for path in sorted(out.parent.iterdir()):
             if pattern.fullmatch(path.name) and path not in keep:
                 if path.is_symlink() or not path.is_file():
                     raise MavferryError(f"{path}: not a regular file; remove it by hand")
