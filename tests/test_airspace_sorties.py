@@ -27,6 +27,7 @@ from mavferry.mission.visits import label_nodes
 from mavferry.pipeline.fleet import load_fleet, validate_fleet
 from mavferry.pipeline.plan import FENCE_FILE, PLAN_MANIFEST, write_plan
 from mavferry.pipeline.sorties import fly_sorties, specs_of_files, specs_of_plan
+from mavferry.pipeline.validate import FlyOptions
 from mavferry.timing.flight import scenario_flight
 
 ROUTE = Route.parse("A,B,C,D,E,F")
@@ -153,7 +154,7 @@ def test_a_fleet_vehicle_crossing_a_zone_is_refused(scen_dir, tmp_path, capsys):
 def test_a_fleet_flies_with_the_fence_and_the_track_checked(scen_dir, tmp_path, capsys):
     zones = load_scenario(scen_dir / "zones-bare.toml")
     specs = load_fleet(_fleet(scen_dir / "zones-bare.toml", tmp_path, capsys), zones, 2)
-    res = validate_fleet(zones, specs, speedup=1000)
+    res = validate_fleet(zones, specs, FlyOptions(speedup=1000))
     n = len(scenario_fence(zones))
     for v in (1, 2):
         assert any(

@@ -165,7 +165,7 @@ def _ring(k: int) -> Mission:
 
 
 def test_a_mission_replaced_by_another_ground_station_voids_the_flight(start_stub):
-    from mavferry.pipeline.validate import fly, still_holds
+    from mavferry.pipeline.validate import FlyOptions, fly_mission, still_holds
 
     stub = start_stub(speedup=100, home=HOME)
     ours, theirs = _ring(0), _ring(1)
@@ -184,8 +184,8 @@ def test_a_mission_replaced_by_another_ground_station_voids_the_flight(start_stu
         timer.start()
         try:
             with pytest.raises(MavferryError, match="the vehicle no longer holds the mission"):
-                fly(link, ours, cycle_seqs={2, 3, 4, 5}, max_visits=None, idle_timeout_s=10,
-                    wall_timeout_s=60)  # fmt: skip
+                fly_mission(link, ours, FlyOptions(idle_timeout_s=10, wall_timeout_s=60),
+                            cycle_seqs={2, 3, 4, 5}, max_visits=None)  # fmt: skip
         finally:
             timer.join()
 

@@ -27,7 +27,7 @@ from mavferry.mission.items import (
     same_value,
     to_wire,
 )
-from mavferry.pipeline.validate import validate_mission
+from mavferry.pipeline.validate import FlyOptions, validate_mission
 
 DATA = Path(__file__).resolve().parent / "data"
 WAYPOINTS = (DATA / "network1.waypoints").read_text()
@@ -184,19 +184,19 @@ def n1_compiled(network1):
     return compile_mission(network1, Route.parse("A,B,C,D,C,B"), laps=5)
 
 
-def _refused_before_connecting(network1, mission, match, **kw):
+def _refused_before_connecting(network1, mission, match, laps=None, **kw):
     t0 = time.monotonic()
     with pytest.raises(MavferryError, match=match) as exc:
-        validate_mission(network1, mission, where="m.waypoints", connect=NOWHERE,
-                         connect_timeout_s=0.5, **kw)  # fmt: skip
+        validate_mission(network1, mission, FlyOptions(connect=NOWHERE, timeout_s=0.5, laps=laps),
+                         where="m.waypoints", **kw)  # fmt: skip
     assert exc.value.exit_code == 2
     assert time.monotonic() - t0 < 10
 
 
-def _passes_checks(network1, mission, **kw):
+def _passes_checks(network1, mission, laps=None, **kw):
     with pytest.raises(MavferryError, match=r"heartbeat|cannot open|no reply|timed out") as exc:
-        validate_mission(network1, mission, where="m.waypoints", connect=NOWHERE,
-                         connect_timeout_s=0.5, **kw)  # fmt: skip
+        validate_mission(network1, mission, FlyOptions(connect=NOWHERE, timeout_s=0.5, laps=laps),
+                         where="m.waypoints", **kw)  # fmt: skip
     assert exc.value.exit_code == 1
 
 

@@ -229,8 +229,9 @@ def test_run_two_quadcopters_with_their_packs(quad, tmp_path, capsys):
 
 def test_too_few_periods_are_refused_before_anything_flies(quad, two):
     from mavferry.pipeline.plan import fly_plan
+    from mavferry.pipeline.validate import FlyOptions
 
     missions = [tuple(s.compiled.mission for s in v) for v in two.sorties]
     with pytest.raises(MavferryError, match=r"overlap too little.*fly more periods"):
-        fly_plan(quad, two.plan, missions, scenario_flight(quad, "multicopter"), periods=2,
-                 connect=["udpout:127.0.0.1:9", "udpout:127.0.0.1:9"])  # fmt: skip
+        fly_plan(quad, two.plan, missions, scenario_flight(quad, "multicopter"),
+                 FlyOptions(connect="udpout:127.0.0.1:9;udpout:127.0.0.1:9"), periods=2)  # fmt: skip

@@ -10,7 +10,7 @@ from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
 from mavferry.mission.compiler import compile_mission
 from mavferry.mission.formats import write_mission
-from mavferry.pipeline.validate import validate_mission
+from mavferry.pipeline.validate import FlyOptions, validate_mission
 
 # Loaded by every Python started with this folder on PYTHONPATH (LocalStub passes it on):
 # the third waypoint the stub completes raises inside its flight model.
@@ -43,7 +43,7 @@ def planted_bug(tmp_path, monkeypatch):
 def test_validate_reports_the_stub_traceback(network1, planted_bug):
     cm = compile_mission(network1, Route.parse("A,B,C,D"), laps=4)
     with pytest.raises(MavferryError) as exc:
-        validate_mission(network1, cm.mission, idle_timeout_s=2.0, wall_timeout_s=20.0)
+        validate_mission(network1, cm.mission, FlyOptions(idle_timeout_s=2.0, wall_timeout_s=20.0))
     msg = str(exc.value)
     assert exc.value.exit_code == 1
     assert "went silent" not in msg

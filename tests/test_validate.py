@@ -14,7 +14,7 @@ from mavferry.dtn.metrics import analytic_ad
 from mavferry.mission.compiler import compile_mission
 from mavferry.mission.formats import write_mission
 from mavferry.mission.items import MissionItem, mavlink
-from mavferry.pipeline.validate import validate_mission
+from mavferry.pipeline.validate import FlyOptions, validate_mission
 from mavferry.timing.flight import scenario_flight
 
 pytestmark = pytest.mark.sitl
@@ -85,7 +85,7 @@ def test_slower_vehicle_fails(network1):
             it = MissionItem(it.command, it.frame, it.param1 - 1, it.param2)
         items.append(it)
     res = validate_mission(
-        network1, type(cm.mission)(tuple(items)), stub_args=("--speed-m-s", "15")
+        network1, type(cm.mission)(tuple(items)), FlyOptions(stub_args=("--speed-m-s", "15"))
     )
     assert not res.passed and res.verdict == "FAIL"
     assert not stub_children()  # the stub is stopped after a failed validation too
@@ -120,7 +120,7 @@ def test_stub_stopped_when_the_flight_errors(network1, monkeypatch):
         seen.append(stub_children())  # the stub is up while we fly
         raise MavferryError("link lost", exit_code=1)
 
-    monkeypatch.setattr(v, "fly", broken_fly)
+    monkeypatch.setattr(v, "fly_mission", broken_fly)
     cm = compile_mission(network1, Route.parse("A,B,C,D"), laps=4)
     with pytest.raises(MavferryError, match="link lost"):
         validate_mission(network1, cm.mission)
@@ -173,7 +173,9 @@ def test_constant_plan_against_a_multicopter_flight_shows_the_gap(network1):
 
     route = Route.parse("A,B,C,D,C,B")
     cm = compile_mission(network1, route, laps=5)
-    res = validate_mission(network1, cm.mission, stub_args=("--kinematics", "multicopter"))
+    res = validate_mission(
+        network1, cm.mission, FlyOptions(stub_args=("--kinematics", "multicopter"))
+    )
     assert not res.passed and res.kinematics == "constant"
     mc = scenario_flight(network1, "multicopter").durations_s(network1, cm.route)
     const = scenario_flight(network1).durations_s(network1, cm.route)
@@ -226,8 +228,10 @@ def test_the_library_refuses_what_the_pack_cannot_fly_before_connecting(network1
     sc = dataclasses.replace(network1, vehicle=VehicleProfile(battery_mah=5000))
     cm = compile_mission(network1, Route.parse("A,B,C,D,C,B"), laps=3)
     with pytest.raises(EnergyError, match=r"m.waypoints: the mission needs .* before take-off"):
-        validate_mission(sc, cm.mission, where="m.waypoints", connect="udpout:127.0.0.1:9")
+        validate_mission(
+            sc, cm.mission, FlyOptions(connect="udpout:127.0.0.1:9"), where="m.waypoints"
+        )
     with pytest.raises(MavferryError) as exc:
-        validate_mission(sc, cm.mission, connect="udpout:127.0.0.1:9", connect_timeout_s=0.3,
+        validate_mission(sc, cm.mission, FlyOptions(connect="udpout:127.0.0.1:9", timeout_s=0.3),
                          check_pack=False)  # fmt: skip
     assert not isinstance(exc.value, EnergyError)

@@ -10,6 +10,7 @@ from mavferry.core.route import Route
 from mavferry.core.vehicle import VehicleProfile
 from mavferry.mission.compiler import compile_mission
 from mavferry.pipeline.validate import (
+    FlyOptions,
     VehicleFacts,
     choose_kinematics,
     profile_from_params,
@@ -75,7 +76,7 @@ def test_validate_connect_plans_with_the_stubs_parameters(start_stub, network1):
     extra = ("--kinematics", "multicopter", "--angle-max-deg", "35", "--radius-m", "3",
              "--speed-m-s", "20")  # fmt: skip
     stub = start_stub(speedup=0, home=home, extra_args=extra)
-    res = validate_mission(network1, mission, connect=stub.url, auto_kinematics=True)
+    res = validate_mission(network1, mission, FlyOptions(connect=stub.url, auto_kinematics=True))
     assert res.kinematics == "multicopter"
     assert res.autopilot.startswith("ArduPilot 4.5.0 quadrotor")
     assert any(n.startswith("vehicle ANGLE_MAX 3500 → angle_max_deg 35") for n in res.notes)
@@ -85,8 +86,7 @@ def test_validate_connect_plans_with_the_stubs_parameters(start_stub, network1):
     res0 = validate_mission(
         network1,
         mission,
-        connect=stub.url,
+        FlyOptions(connect=stub.url, vehicle_params=False),
         flight=scenario_flight(network1, "multicopter"),
-        vehicle_params=False,
     )
     assert abs(res0.gap) > abs(res.gap)

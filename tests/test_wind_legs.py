@@ -123,9 +123,11 @@ def test_connect_probe_lower_cap_is_refused_before_anything_flies(
         flown.append(True)
         raise AssertionError("flew a plan the probed vehicle cannot fly")
 
-    monkeypatch.setattr(v, "fly", fly)
+    monkeypatch.setattr(v, "fly_mission", fly)
     with pytest.raises(WindRefusal) as exc:
-        v.validate_mission(sc, cm.mission, connect=stub.url, flight=model, connect_timeout_s=10)
+        v.validate_mission(
+            sc, cm.mission, v.FlyOptions(connect=stub.url, timeout_s=10), flight=model
+        )
     assert not flown
     assert "ANGLE_MAX 25°" in str(exc.value) and "\n" not in str(exc.value)
 

@@ -87,13 +87,10 @@ def validate_fleet_cmd(
     together (a stub each, or the K autopilots given); True on PASS."""
     from mavferry.pipeline.fleet import load_fleet, split_connect, validate_fleet
 
-    urls = None if fly.connect is None else split_connect(fly.connect, k)
+    if fly.connect is not None:  # a wrong count of autopilots: refused before the manifest
+        split_connect(fly.connect, k)
     specs = load_fleet(manifest, scenario, k, radius_m=fly.radius_m)
-    res = validate_fleet(
-        scenario, specs, connect=urls, speedup=fly.speedup, seed=fly.seed,
-        tolerance=fly.tolerance, radius_m=fly.radius_m, connect_timeout_s=fly.timeout_s,
-        flight=flight,
-    )  # fmt: skip
+    res = validate_fleet(scenario, specs, fly, flight=flight)
     if as_json:
         emit_json(res.to_json())
         return res.passed

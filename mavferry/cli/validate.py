@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any
@@ -160,10 +161,8 @@ def run_validation(
     check_flyable(mission, where=str(mission_path), laps=laps)  # before anything interprets it
     with flight_progress(enabled=True) as on_visit:
         return validate_mission(
-            sc, mission, where=str(mission_path), connect=fly.connect, speedup=fly.speedup,
-            laps=laps, seed=fly.seed, tolerance=fly.tolerance, radius_m=fly.radius_m,
-            connect_timeout_s=fly.timeout_s, on_visit=on_visit, flight=flight,
-            auto_kinematics=kinematics is None, expect_route=expect,
+            sc, mission, dataclasses.replace(fly, laps=laps, auto_kinematics=kinematics is None),
+            where=str(mission_path), on_visit=on_visit, flight=flight, expect_route=expect,
         )  # fmt: skip
 
 
@@ -183,11 +182,7 @@ def validate_sortie_files(
     missions = [(read_mission(p), str(p)) for p in paths]
     specs = specs_of_files(sc, missions, flight=flight, radius_m=fly.radius_m)
     with flight_progress(enabled=True) as on_visit:
-        return fly_sorties(
-            sc, specs, connect=fly.connect, speedup=fly.speedup, seed=fly.seed,
-            tolerance=fly.tolerance, flight=flight, connect_timeout_s=fly.timeout_s,
-            on_visit=on_visit,
-        )  # fmt: skip
+        return fly_sorties(sc, specs, fly, flight=flight, on_visit=on_visit)
 
 
 def validate_plan_cmd(

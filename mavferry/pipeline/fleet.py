@@ -77,6 +77,7 @@ from mavferry.mission.visits import PlannedVisit, label_nodes, planned_visits_fo
 from mavferry.pipeline.validate import (
     NODE_RADIUS_M,
     TIME_RATE_HZ,
+    FlyOptions,
     VehicleFacts,
     check_mission,
     choose_kinematics,
@@ -431,12 +432,13 @@ class _Flight:
 
 def _follow(
     flights: list[_Flight],
+    fly: FlyOptions,
     *,
-    idle_timeout_s: float,
-    wall_timeout_s: float,
     on_visit: Callable[[int, str, int, float], None] | None,
 ) -> None:
-    """Read every flying vehicle's link in turn until each has finished or failed."""
+    """Read every flying vehicle's link in turn until each has finished or failed (within
+    ``fly``'s idle and wall timeouts)."""
+    idle_timeout_s, wall_timeout_s = fly.idle_timeout_s, fly.wall_timeout_s
     started = time.monotonic()
     for fl in flights:
         fl.last_heard = started
@@ -502,18 +504,10 @@ def _take(
 def validate_fleet(
     scenario: Scenario,
     specs: tuple[FleetMissionSpec, ...],
+    fly: FlyOptions = FlyOptions(),
     *,
-    connect: Sequence[str] | None = None,
-    speedup: float = 0.0,
-    seed: int = 0,
-    tolerance: float = 0.02,
-    radius_m: float = NODE_RADIUS_M,
-    connect_timeout_s: float = 15.0,
-    idle_timeout_s: float = 15.0,
-    wall_timeout_s: float = 900.0,
     stub_args: Mapping[int, tuple[str, ...]] | None = None,
     flight: FlightModel | None = None,
-    vehicle_params: bool = True,
     on_visit: Callable[[int, str, int, float], None] | None = None,
     check_pack: bool = True,
 ) -> FleetValidation:
@@ -523,8 +517,8 @@ def validate_fleet(
     each manifest entry's kinematics (on stubs), or the timing law chosen from each vehicle
     (with ``connect``, :func:`choose_kinematics`).
 
-    ``connect``: one autopilot per vehicle, in manifest order (default: a stub each,
-    started here with its system id and ``stub_args[vehicle]`` added last). Two
+    ``fly.connect``: one autopilot per vehicle (``URL1;URL2;…``), in manifest order (default: a
+    stub each, started here with its system id and ``stub_args[vehicle]`` added last). Two
     autopilots answering with one system id: MavferryError (exit 2) before anything is
     uploaded. ``on_visit(vehicle, node, seq, vehicle time)`` for a progress display.
 
@@ -533,9 +527,8 @@ def validate_fleet(
     its flight model's declared pack cannot fly with its reserve is refused (EnergyError,
     exit 2) before anything starts."""
     t_wall = time.monotonic()
-    k = len(specs)
-    if connect is not None and len(connect) != k:
-        raise MavferryError(f"--connect names {len(connect)} autopilots for --uavs {k}")
+    k, radius_m = len(specs), fly.radius_m
+    connect = None if fly.connect is None else split_connect(fly.connect, k)
     base = flight.profile if flight is not None else scenario.vehicle
     kinematics = None if flight is None else flight.kinematics
     wind = scenario.wind if flight is None else flight.wind  # the caller's model: its wind
@@ -553,14 +546,14 @@ def validate_fleet(
     notes: list[str] = []
     fence = scenario_fence(scenario)
     with contextlib.ExitStack() as stack:
-        _connect_all(stack, scenario, flights, connect, speedup, connect_timeout_s, stub_args)
+        _connect_all(stack, scenario, flights, fly, connect, stub_args)
         _one_sysid_each(flights)
         # 3. identity, timing model (the vehicle's own parameters with connect), plan; upload
         for fl in flights:
             if not fl.done:
                 notes += _prepare(fl, scenario, fence, read=None if connect is None else (
                     flight_model(kinematics or "constant", base, wind), kinematics is None),
-                    vehicle_params=vehicle_params, radius_m=radius_m)  # fmt: skip
+                    fly=fly)  # fmt: skip
         # 4. arm and start every vehicle, back to back, then follow them together
         for fl in flights:
             if fl.done:
@@ -574,21 +567,18 @@ def validate_fleet(
         # others fly at full speed-up leaves their links unread, their UDP buffers overflow
         # and MISSION_ITEM_REACHED messages are lost (a vehicle then fails for visits it
         # flew). A mission replaced by another ground station is still there at the end.
-        _follow(flights, idle_timeout_s=idle_timeout_s, wall_timeout_s=wall_timeout_s,
-                on_visit=on_visit)  # fmt: skip
+        _follow(flights, fly, on_visit=on_visit)
         _still_hold(flights, "at the end of the flight")
         notes += _after_flight(scenario, flights, fence)
-    return _compare(scenario, flights, seed=seed, tolerance=tolerance, radius_m=radius_m,
-                    notes=notes, wall_s=time.monotonic() - t_wall)  # fmt: skip
+    return _compare(scenario, flights, fly, notes=notes, wall_s=time.monotonic() - t_wall)
 
 
 def _connect_all(
     stack: contextlib.ExitStack[Any],
     scenario: Scenario,
     flights: list[_Flight],
+    fly: FlyOptions,
     connect: Sequence[str] | None,
-    speedup: float,
-    timeout_s: float,
     stub_args: Mapping[int, tuple[str, ...]] | None,
 ) -> None:
     """Step 1 of :func:`validate_fleet`: every autopilot up (a stub each, with its system id,
@@ -597,7 +587,7 @@ def _connect_all(
         try:
             if connect is None:
                 stub = LocalStub(
-                    speedup=speedup, home=(scenario.home_lat_deg, scenario.home_lon_deg, 0.0),
+                    speedup=fly.speedup, home=(scenario.home_lat_deg, scenario.home_lon_deg, 0.0),
                     speed_m_s=scenario.uav.speed_m_s, flight=fl.flight,
                     extra_args=("--sysid", str(fl.spec.sysid),
                                 *(stub_args or {}).get(fl.spec.vehicle, ())),
@@ -608,7 +598,7 @@ def _connect_all(
                 fl.url, fl.autopilot = stub.url, "sitl-stub (started by validate)"
             else:
                 fl.url = connect[f]
-            fl.link = stack.enter_context(VehicleLink.connect(fl.url, timeout=timeout_s))
+            fl.link = stack.enter_context(VehicleLink.connect(fl.url, timeout=fly.timeout_s))
         except MavferryError as exc:
             if exc.exit_code == 2:
                 raise
@@ -621,8 +611,7 @@ def _prepare(
     fence: Any,
     *,
     read: tuple[FlightModel, bool] | None,
-    vehicle_params: bool,
-    radius_m: float,
+    fly: FlyOptions,
 ) -> list[str]:
     """Step 3 for one vehicle: its identity; with ``read`` (the model to start from, and
     whether its timing law is the vehicle's choice) its own parameters and model; its plan;
@@ -637,12 +626,12 @@ def _prepare(
         if read is not None:
             start, auto = read
             facts: VehicleFacts = probe(fl.link, start.profile, speed_m_s=scenario.uav.speed_m_s,
-                                        read_params=vehicle_params)  # fmt: skip
+                                        read_params=fly.vehicle_params)  # fmt: skip
             kin = choose_kinematics(None if auto else start.kinematics, facts)
             fl.flight = flight_model(kin, facts.profile, start.wind)
             fl.autopilot = f"{facts.description} at {fl.url}"
             notes += [f"vehicle {fl.spec.vehicle}: {n}" for n in facts.notes]
-        fl.planned = planned_visits_for(fl.labelled, fl.sub, tol_m=radius_m, flight=fl.flight)
+        fl.planned = planned_visits_for(fl.labelled, fl.sub, tol_m=fly.radius_m, flight=fl.flight)
         if fence:  # before the mission, as validate's fly (issue 24)
             fl.link.upload_fence(fence)
             fl.link.verify_fence(fence)
@@ -705,55 +694,15 @@ def _still_hold(flights: list[_Flight], when: str) -> None:
 
 
 def _compare(
-    scenario: Scenario,
-    flights: list[_Flight],
-    *,
-    seed: int,
-    tolerance: float,
-    radius_m: float,
-    notes: list[str],
-    wall_s: float,
+    scenario: Scenario, flights: list[_Flight], fly: FlyOptions, *, notes: list[str], wall_s: float
 ) -> FleetValidation:
     """Both fleet timelines, the replay and the per-vehicle figures."""
-    k = len(flights)
+    k, seed = len(flights), fly.seed
     planned_tl, flown_tl = FleetTimeline(), FleetTimeline()
-    laps_s: list[float] = []
-    bounds: list[tuple[float, float]] = []
-    rows: list[dict[str, Any]] = []
-    for f, fl in enumerate(flights):
-        spec = fl.spec
-        planned = fl.planned or planned_visits_for(  # a vehicle that failed before planning
-            fl.labelled, fl.sub, tol_m=radius_m, flight=fl.flight
-        )
-        route = tuple(v.node_id for v in planned if v.lap == 1)
-        p_times = [spec.start_s + v.done_s for v in planned]
-        laps_s.append(_lap_s(p_times, len(route)))
-        bounds.append((p_times[0], p_times[-1]))
-        for v, t in zip(planned, p_times, strict=True):
-            planned_tl.add(f, scenario.index(v.node_id), t)
-        node_of = {v.seq: scenario.index(v.node_id) for v in planned}
-        if not fl.error and len(fl.reached) < len(planned):
-            fl.error = f"reached {len(fl.reached)} of {len(planned)} cycle waypoints"
-        f_times: list[float] = []
-        if fl.reached:
-            shift = p_times[0] - fl.reached[0][1]
-            for seq, t in fl.reached:
-                flown_tl.add(f, node_of[seq], t + shift)
-                f_times.append(t + shift)
-        rows.append(
-            {
-                "vehicle": spec.vehicle, "sysid": spec.sysid, "route": route,
-                "start_s": spec.start_s, "planned_visits": len(planned),
-                "flown_visits": len(fl.reached), "planned_lap_s": laps_s[-1],
-                "flown_lap_s": _lap_s(f_times, len(route)), "error": fl.error,
-                "autopilot": fl.autopilot, "kinematics": fl.flight.kinematics,
-            }
-        )  # fmt: skip
-        if fl.flight.kinematics != spec.kinematics:
-            notes.append(
-                f"vehicle {spec.vehicle}: flown and planned under {fl.flight.kinematics} timing, the "
-                f"manifest's start times were compiled under {spec.kinematics}"
-            )
+    rows = [_vehicle_row(scenario, f, fl, fly, (planned_tl, flown_tl), notes)
+            for f, fl in enumerate(flights)]  # fmt: skip
+    laps_s = [row["planned_lap_s"] for row, _ in rows]
+    bounds = [bound for _, bound in rows]
     start = max(b[0] for b in bounds)
     end = min(b[1] for b in bounds) - 2 * max(laps_s)
     if not end > start:
@@ -773,7 +722,7 @@ def _compare(
             planned_delivered=planned_res.ferry_delivered[f],
             flown_delivered=flown_res.ferry_delivered[f],
         )
-        for f, row in enumerate(rows)
+        for f, (row, _) in enumerate(rows)
     )
     if any(v.error for v in vehicles):
         notes.append("the flown AD counts only what the vehicles that flew delivered")
@@ -788,9 +737,52 @@ def _compare(
     kins = ",".join(sorted({fl.flight.kinematics for fl in flights}))
     return FleetValidation(
         scenario=scenario.name, uavs=k, planned=planned_res, flown=flown_res,
-        window_s=(start, end), tolerance=tolerance, vehicles=vehicles, wall_s=wall_s,
+        window_s=(start, end), tolerance=fly.tolerance, vehicles=vehicles, wall_s=wall_s,
         notes=tuple(notes), kinematics=kins,
     )  # fmt: skip
+
+
+def _vehicle_row(
+    scenario: Scenario,
+    f: int,
+    fl: _Flight,
+    fly: FlyOptions,
+    timelines: tuple[FleetTimeline, FleetTimeline],
+    notes: list[str],
+) -> tuple[dict[str, Any], tuple[float, float]]:
+    """Vehicle ``f``'s planned and flown visits added to the fleet's (planned, flown)
+    timelines, its flown visits put on the fleet clock (module docstring); its figures
+    and the span of its planned visits."""
+    spec, (planned_tl, flown_tl) = fl.spec, timelines
+    planned = fl.planned or planned_visits_for(  # a vehicle that failed before planning
+        fl.labelled, fl.sub, tol_m=fly.radius_m, flight=fl.flight
+    )
+    route = tuple(v.node_id for v in planned if v.lap == 1)
+    p_times = [spec.start_s + v.done_s for v in planned]
+    for v, t in zip(planned, p_times, strict=True):
+        planned_tl.add(f, scenario.index(v.node_id), t)
+    node_of = {v.seq: scenario.index(v.node_id) for v in planned}
+    if not fl.error and len(fl.reached) < len(planned):
+        fl.error = f"reached {len(fl.reached)} of {len(planned)} cycle waypoints"
+    f_times: list[float] = []
+    if fl.reached:
+        shift = p_times[0] - fl.reached[0][1]
+        for seq, t in fl.reached:
+            flown_tl.add(f, node_of[seq], t + shift)
+            f_times.append(t + shift)
+    if fl.flight.kinematics != spec.kinematics:
+        notes.append(
+            f"vehicle {spec.vehicle}: flown and planned under {fl.flight.kinematics} timing, the "
+            f"manifest's start times were compiled under {spec.kinematics}"
+        )
+    row = {
+        "vehicle": spec.vehicle, "sysid": spec.sysid, "route": route,
+        "start_s": spec.start_s, "planned_visits": len(planned),
+        "flown_visits": len(fl.reached), "planned_lap_s": _lap_s(p_times, len(route)),
+        "flown_lap_s": _lap_s(f_times, len(route)), "error": fl.error,
+        "autopilot": fl.autopilot, "kinematics": fl.flight.kinematics,
+    }  # fmt: skip
+    return row, (p_times[0], p_times[-1])
 
 
 @dataclass(frozen=True)

@@ -44,7 +44,7 @@ from mavferry.mission.fence import scenario_fence
 from mavferry.mission.formats import read_mission, write_fence, write_mission
 from mavferry.mission.items import Mission
 from mavferry.mission.plan import BatteryFleet
-from mavferry.pipeline.fleet import MANIFEST, FleetTimeline
+from mavferry.pipeline.fleet import MANIFEST, FleetTimeline, split_connect
 from mavferry.pipeline.sorties import (
     SortieFlight,
     SortieSpec,
@@ -363,23 +363,20 @@ def fly_plan(
     plan: Plan,
     missions: Sequence[Sequence[Mission]],
     flight: FlightModel,
+    fly: FlyOptions = FlyOptions(),
     *,
     periods: int = 3,
-    connect: Sequence[str] | None = None,
-    speedup: float = 0.0,
-    seed: int = 0,
-    tolerance: float = 0.02,
-    connect_timeout_s: float = 15.0,
     on_visit: Callable[[str, int, float], None] | None = None,
     log: Callable[[str], None] = lambda msg: None,
 ) -> PlanFlight:
-    """Fly ``periods`` periods of every vehicle's sorties and compare (module docstring). The
+    """Fly ``periods`` periods of every vehicle's sorties and compare (module docstring), on
+    stubs or on the autopilots of ``fly.connect`` (``URL1;URL2;…``, one per vehicle). The
     window where every vehicle is on its schedule, less a period for the last deliveries,
     is checked before anything flies (MavferryError, exit 2, when it is empty: fly more
     periods)."""
     t_wall = time.monotonic()
-    if connect is not None and len(connect) != plan.k:
-        raise MavferryError(f"--connect names {len(connect)} autopilots for {plan.k} vehicles")
+    connect = None if fly.connect is None else split_connect(fly.connect, plan.k)
+    seed = fly.seed
     p = plan.period_s
     planned_tl, flown_tl = FleetTimeline(), FleetTimeline()
     bounds = []
@@ -417,10 +414,8 @@ def fly_plan(
             f"{'sitl-stub' if url is None else url}"
         )
         t_v = time.monotonic()
-        val, flights = fly_sorties(
-            sc_v, specs, connect=url, speedup=speedup, seed=seed, tolerance=tolerance,
-            flight=flight, connect_timeout_s=connect_timeout_s, on_visit=on_visit,
-        )  # fmt: skip
+        val, flights = fly_sorties(sc_v, specs, dataclasses.replace(fly, connect=url),
+                                   flight=flight, on_visit=on_visit)  # fmt: skip
         results.append(VehicleFlight(v.vehicle, val, flights))
         log(f"        vehicle {v.vehicle}: {val.verdict} alone, {time.monotonic() - t_v:.1f} s")
         for fl in flights:
@@ -435,7 +430,7 @@ def fly_plan(
     return PlanFlight(
         plan, plan_ad(scenario, plan).ad_s,
         planned_tl.replay(scenario, plan.k, start_s=start, end_s=end, seed=seed),
-        flown_tl.replay(scenario, plan.k, start_s=start, end_s=end, seed=seed), (start, end), periods, tolerance, tuple(results),
+        flown_tl.replay(scenario, plan.k, start_s=start, end_s=end, seed=seed), (start, end), periods, fly.tolerance, tuple(results),
         time.monotonic() - t_wall, tuple(notes),
     )  # fmt: skip
 
@@ -477,17 +472,11 @@ def validate_plan(
     """Read ``path`` (:func:`load_plan`; its notes reach ``note`` before anything flies) and
     fly ``periods`` periods of it (:func:`fly_plan`), on stubs or on the autopilots of
     ``fly.connect`` (``URL1;URL2;…``, one per vehicle)."""
-    from mavferry.pipeline.fleet import split_connect
-
     loaded = load_plan(path, scenario, kinematics=kinematics, radius_m=fly.radius_m)
     for line in loaded.notes:  # the plan's wind, when it is not the scenario's
         note(f"note: {line}")
-    urls = None if fly.connect is None else split_connect(fly.connect, loaded.plan.k)
-    flown = fly_plan(
-        scenario, loaded.plan, loaded.missions, loaded.flight, periods=periods, connect=urls,
-        speedup=fly.speedup, seed=fly.seed, tolerance=fly.tolerance,
-        connect_timeout_s=fly.timeout_s, on_visit=on_visit,
-    )  # fmt: skip
+    flown = fly_plan(scenario, loaded.plan, loaded.missions, loaded.flight, fly,
+                     periods=periods, on_visit=on_visit)  # fmt: skip
     return PlanValidation(loaded, flown)
 
 

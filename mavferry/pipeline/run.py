@@ -33,7 +33,7 @@ from mavferry.pipeline.train import (
     run_training,
     save_outputs,
 )
-from mavferry.pipeline.validate import ValidationResult, validate_mission
+from mavferry.pipeline.validate import FlyOptions, ValidationResult, validate_mission
 from mavferry.planners.compare import planner_label, route_row
 from mavferry.timing.flight import (
     ConstantFlight,
@@ -193,6 +193,11 @@ class RunOptions:
     battery: BatteryChoice = "auto"
     adaptive: adaptive_report.AdaptiveRequest | None = None
 
+    @property
+    def fly(self) -> FlyOptions:
+        """How the run's missions are flown (``validate``'s options)."""
+        return FlyOptions(self.connect, self.speedup, self.seed, self.tolerance)
+
 
 @dataclass(frozen=True)
 class _Job:
@@ -349,11 +354,8 @@ def _run_one(
         f"[3/4] flying it in {'sitl-stub' if o.connect is None else o.connect} and replaying "
         "the traffic"
     )
-    val = validate_mission(
-        job.sc, cm.mission, where=str(out / "mission.waypoints"), connect=o.connect,
-        speedup=o.speedup, seed=o.seed, tolerance=o.tolerance, on_visit=job.on_visit,
-        flight=job.flight, check_pack=False,
-    )  # fmt: skip
+    val = validate_mission(job.sc, cm.mission, o.fly, where=str(out / "mission.waypoints"),
+                           on_visit=job.on_visit, flight=job.flight, check_pack=False)  # fmt: skip
     title = f"{label} route {cm.route} (average delay {flown_ad(train):.1f} s)"
     return _finish(job, train, both, cm, files, val, None, title)
 
@@ -424,10 +426,8 @@ def _run_sorties(
         f"[3/4] flying the sorties in {'sitl-stub' if o.connect is None else o.connect} and "
         "replaying the traffic across the time on the ground"
     )
-    val, flights = validate_sorties(
-        plan, files=[str(p) for p in sf.flown], connect=o.connect, speedup=o.speedup,
-        seed=o.seed, tolerance=o.tolerance, flight=flight, on_visit=job.on_visit,
-    )  # fmt: skip
+    val, flights = validate_sorties(plan, files=[str(p) for p in sf.flown], fly=o.fly,
+                                    flight=flight, on_visit=job.on_visit)  # fmt: skip
     profile = flight.profile
     assert job.energy is not None
     sorties = {

@@ -26,7 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -379,7 +379,8 @@ def run_fleet(
     t0 = time.monotonic()
     sc = scenario
     check_fleet_run(sc, k, fallback=o.fallback)
-    connect = None if o.connect is None else split_connect(o.connect, k)
+    if o.connect is not None:  # a wrong count of autopilots: refused before training
+        split_connect(o.connect, k)
     bat, _, energy = prepare_battery(sc, flight_or_constant(sc, flight), o.battery, log)
     model = flight_or_constant(sc, flight).with_profile(bat.profile)
     sorties = bat.source != "none"
@@ -438,13 +439,9 @@ def run_fleet(
     )  # fmt: skip
     val: FleetValidation | PlanFlight
     if sorties:
-        flown_doc, the_plan, val, vehicles = _fly_battery(
-            sc, out, fleets[pick], model, o, connect, log
-        )
+        flown_doc, the_plan, val, vehicles = _fly_battery(sc, out, fleets[pick], model, o, log)
     else:
-        flown_doc, the_plan, val, vehicles = _fly_missions(
-            sc, out, (plan, chosen), model, o, connect, log
-        )
+        flown_doc, the_plan, val, vehicles = _fly_missions(sc, out, (plan, chosen), model, o, log)
 
     # 5. report
     log("[5/5] writing the report")
@@ -504,13 +501,12 @@ def _fly_missions(
     chosen_plan: tuple[FleetPlan, dict[str, Any]],
     model: FlightModel,
     o: RunOptions,
-    connect: Sequence[str] | None,
     log: Callable[[str], None],
 ) -> tuple[dict[str, Any], Plan, FleetValidation, tuple[FleetVehicle, ...]]:
     """Steps 3-4 without a pack: K missions of the chosen plan (and its row) and their
-    manifest, flown together on stubs or on the K autopilots of ``connect``."""
+    manifest, flown together on stubs or on the K autopilots of ``o.connect``."""
     plan, chosen = chosen_plan
-    laps, end, speedup, seed, tolerance = o.laps, o.end, o.speedup, o.seed, o.tolerance
+    laps, end = o.laps, o.end
     k = plan.k
     log(f"[3/5] compiling {k} missions ({plan.strategy})")
     vehicles, span = _mission_laps(sc, plan, laps, end, model)
@@ -521,11 +517,10 @@ def _fly_missions(
     written = FleetCompileResult(sc, man_file, plan, vehicles, tuple(names), chosen["ad_s"],
                                  model.kinematics, DEFAULT_SEPARATION_M)  # fmt: skip
     manifest = written.write_manifest()
-    where = "sitl-stub (one per vehicle)" if connect is None else "the K autopilots given"
+    where = "sitl-stub (one per vehicle)" if o.connect is None else "the K autopilots given"
     log(f"[4/5] flying the {k} missions on {where} and replaying the traffic")
     specs = load_fleet(man_file, sc, k)
-    val = validate_fleet(sc, specs, connect=connect, speedup=speedup, seed=seed,
-                         tolerance=tolerance, flight=model)  # fmt: skip
+    val = validate_fleet(sc, specs, o.fly, flight=model)
     log(f"        {val.verdict}: flown {val.flown.ad_s:.2f} s vs planned {val.planned.ad_s:.2f} s")
     the_plan = plan_of_fleet(sc, plan, plan_legs_s(sc, plan, model), model.kinematics)
     doc = {
@@ -542,12 +537,11 @@ def _fly_battery(
     fleet: BatteryFleet,
     model: FlightModel,
     o: RunOptions,
-    connect: Sequence[str] | None,
     log: Callable[[str], None],
 ) -> tuple[dict[str, Any], Plan, PlanFlight, tuple[FleetVehicle, ...]]:
     """Steps 3-4 with a pack: every vehicle's sorties of one period and ``plan.json``; each
     vehicle's sorties flown ``periods`` periods (:func:`mavferry.pipeline.plan.fly_plan`)."""
-    laps, speedup, seed, tolerance, force = o.laps, o.speedup, o.seed, o.tolerance, o.force
+    laps, force = o.laps, o.force
     profile = model.profile
     plan = fleet.plan
     log(
@@ -558,11 +552,8 @@ def _fly_battery(
     named = write_plan(out, fleet, profile, wind=model.wind, force=force)
     periods = periods_for(named, laps)
     log(f"[4/5] flying {periods} periods of every vehicle's sorties and replaying the traffic")
-    val = fly_plan(
-        sc, named, [tuple(s.compiled.mission for s in v) for v in fleet.sorties], model,
-        periods=periods, connect=connect, speedup=speedup, seed=seed, tolerance=tolerance,
-        log=log,
-    )  # fmt: skip
+    missions = [tuple(s.compiled.mission for s in v) for v in fleet.sorties]
+    val = fly_plan(sc, named, missions, model, o.fly, periods=periods, log=log)
     log(f"        {val.verdict}: flown {val.flown.ad_s:.2f} s vs planned {val.planned.ad_s:.2f} s")
     doc = {
         "missions": {"manifest": PLAN_MANIFEST, "files": plan_files(named)[:-1],

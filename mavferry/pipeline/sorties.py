@@ -5,7 +5,7 @@ said so; :func:`power_model_use`: the power model's speeds against its fit).
 Every sortie of a :class:`~mavferry.mission.sorties.SortiePlan` is uploaded,
 flown and landed in turn on one autopilot (a ``sitl-stub`` started here, at the
 ``[sorties] base`` when the scenario names one, or ``connect``), with
-:func:`mavferry.pipeline.validate.fly`. The planned timeline is the plan's: sortie k
+:func:`mavferry.pipeline.validate.fly_mission`. The planned timeline is the plan's: sortie k
 takes off ``touchdown + downtime`` after sortie k−1 took off (the downtime: ``swap_s``,
 or the energy it used / ``charge_w``). The flown timeline keeps each sortie's flown visits (vehicle clock,
 MISSION_ITEM_REACHED) aligned on its planned first visit, so the swaps and
@@ -64,9 +64,10 @@ from mavferry.mission.sorties import (
 from mavferry.mission.visits import label_nodes, planned_visits_for
 from mavferry.pipeline.validate import (
     NODE_RADIUS_M,
+    FlyOptions,
     Leg,
     ValidationResult,
-    fly,
+    fly_mission,
     probe,
 )
 from mavferry.timing.cycles import analytic_ad_cycle
@@ -486,53 +487,38 @@ def validate_sorties(
     plan: SortiePlan,
     *,
     files: list[str],
-    connect: str | None = None,
-    speedup: float = 0.0,
-    seed: int = 0,
-    tolerance: float = 0.02,
+    fly: FlyOptions = FlyOptions(),
     flight: FlightModel | None = None,
-    connect_timeout_s: float = 15.0,
-    idle_timeout_s: float = 15.0,
-    wall_timeout_s: float = 900.0,
     on_visit: Callable[[str, int, float], None] | None = None,
 ) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
     """Fly every sortie of ``plan`` in order (module docstring); ``files`` name them."""
-    return fly_sorties(
-        plan.scenario, specs_of_plan(plan, files), analytic_ad_s=plan.ad_s,
-        connect=connect, speedup=speedup, seed=seed, tolerance=tolerance,
-        flight=flight, connect_timeout_s=connect_timeout_s,
-        idle_timeout_s=idle_timeout_s, wall_timeout_s=wall_timeout_s, on_visit=on_visit,
-    )  # fmt: skip
+    return fly_sorties(plan.scenario, specs_of_plan(plan, files), fly, analytic_ad_s=plan.ad_s,
+                       flight=flight, on_visit=on_visit)  # fmt: skip
 
 
 def fly_sorties(
     sc: Scenario,
     specs: list[SortieSpec],
+    fly: FlyOptions = FlyOptions(),
     *,
     analytic_ad_s: float | None = None,
-    connect: str | None = None,
-    speedup: float = 0.0,
-    seed: int = 0,
-    tolerance: float = 0.02,
     flight: FlightModel | None = None,
-    connect_timeout_s: float = 15.0,
-    idle_timeout_s: float = 15.0,
-    wall_timeout_s: float = 900.0,
     on_visit: Callable[[str, int, float], None] | None = None,
 ) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
-    """Fly ``specs`` in order on one autopilot (module docstring), from ``[sorties] base`` when
-    the scenario names one. ``analytic_ad_s`` (the plan's long-run AD with the downtime)
-    defaults to the analytic AD of these sorties repeated."""
+    """Fly ``specs`` in order on one autopilot (module docstring; ``fly.connect``, ``.speedup``,
+    ``.seed``, ``.tolerance``, the timeouts), from ``[sorties] base`` when the scenario names
+    one. ``analytic_ad_s`` (the plan's long-run AD with the downtime) defaults to the
+    analytic AD of these sorties repeated."""
     t_wall = time.monotonic()
     sc = sortie_scenario(sc)
     model = flight_or_constant(sc, flight)
     vehicle = model.profile
     check_legs(sc, vehicle, model.wind)  # a wind the vehicle cannot fly: refused before take-off
     plan_tl, starts = planned_timeline(sc, specs)
-    loop = _Loop(scenario_fence(sc), [], idle_timeout_s, wall_timeout_s, on_visit, vehicle)
+    loop = _Loop(scenario_fence(sc), [], fly, on_visit, vehicle)
     notes: list[str] = []
     with contextlib.ExitStack() as stack:
-        link, autopilot = _sortie_link(stack, sc, model, connect, speedup, connect_timeout_s)
+        link, autopilot = _sortie_link(stack, sc, model, fly)
         flights = [
             _fly_sortie(link, sc, s, start, loop, first=k == 0)
             for k, (s, start) in enumerate(zip(specs, starts, strict=True))
@@ -548,7 +534,7 @@ def fly_sorties(
         close = starts[-1] + specs[-1].touchdown_s + specs[-1].downtime_s + specs[0].visit_done_s[0]
         legs = np.diff([*times, close])
         analytic_ad_s = analytic_ad_cycle(legs, sc.rate_matrix, nodes)
-    cmp = compare_timelines(sc, plan_tl, flown, lap_visits=m, seed=seed)
+    cmp = compare_timelines(sc, plan_tl, flown, lap_visits=m, seed=fly.seed)
     notes.insert(0, _downtime_note(sc, specs, vehicle))
     if [v.node for v in flown] != nodes:
         notes.append("the vehicle visited the nodes in another order than planned")
@@ -565,7 +551,7 @@ def fly_sorties(
         delivery_ratio=cmp.flown_flight.delivery_ratio,
         compared_delivery_planned=cmp.planned.delivery_ratio,
         compared_delivery_flown=cmp.flown.delivery_ratio,
-        tolerance=tolerance,
+        tolerance=fly.tolerance,
         legs=_legs(sc, plan_tl, flown, _ground_legs(specs)),
         kinematics=model.kinematics,
         wind=model.wind,
@@ -596,17 +582,15 @@ def _sortie_link(
     stack: contextlib.ExitStack[Any],
     sc: Scenario,
     model: FlightModel,
-    connect: str | None,
-    speedup: float,
-    timeout_s: float,
+    fly: FlyOptions,
 ) -> tuple[VehicleLink, str]:
     """The link to the one vehicle that flies the sorties (a stub started here at the base,
-    with the pack, or ``connect``) and the autopilot's description."""
-    vehicle = model.profile
+    with the pack, or ``fly.connect``) and the autopilot's description."""
+    vehicle, connect = model.profile, fly.connect
     if connect is None:
         stub = stack.enter_context(
             LocalStub(
-                speedup=speedup, home=(sc.home_lat_deg, sc.home_lon_deg, 0.0),
+                speedup=fly.speedup, home=(sc.home_lat_deg, sc.home_lon_deg, 0.0),
                 speed_m_s=sc.uav.speed_m_s, flight=model,
                 extra_args=("--battery-mah", f"{vehicle.battery_mah:g}")
                 if vehicle.battery_mah is not None else (),
@@ -615,7 +599,7 @@ def _sortie_link(
         url, autopilot = stub.url, "sitl-stub (started here)"
     else:
         url, autopilot = connect, connect
-    link = stack.enter_context(VehicleLink.connect(url, timeout=timeout_s))
+    link = stack.enter_context(VehicleLink.connect(url, timeout=fly.timeout_s))
     if connect is not None:  # who flies it (the plan is the files', not re-planned)
         facts = probe(link, vehicle, speed_m_s=sc.uav.speed_m_s, read_params=False)
         autopilot = f"{facts.description} at {connect}"
@@ -630,8 +614,8 @@ class _Loop:
     """The fence, uploaded and verified with the first sortie."""
     track: list[tuple[float, float, float]]
     """The flown track, every sortie's (checked against the zones at the end)."""
-    idle_timeout_s: float
-    wall_timeout_s: float
+    fly: FlyOptions
+    """Its idle and wall timeouts."""
     on_visit: Callable[[str, int, float], None] | None
     vehicle: VehicleProfile
     """Its profile (the nominal voltage of an energy read back in mAh)."""
@@ -651,9 +635,8 @@ def _fly_sortie(
             loop.on_visit(mission.items[seq].node_id or "?", seq, t)
 
     _swap(link)
-    reached = fly(
-        link, mission, cycle_seqs=seqs, max_visits=None, idle_timeout_s=loop.idle_timeout_s,
-        wall_timeout_s=loop.wall_timeout_s, on_visit=visit_cb,
+    reached = fly_mission(
+        link, mission, loop.fly, cycle_seqs=seqs, max_visits=None, on_visit=visit_cb,
         fence=loop.fence if first else (), track=loop.track,
     )  # fmt: skip
     said = link.last_text  # commands clear it

@@ -192,6 +192,17 @@ class FlyOptions:
     """A waypoint this close to a node visits it."""
     timeout_s: float = 15.0
     """The autopilot's heartbeat wait."""
+    idle_timeout_s: float = 15.0
+    """The longest silence of a vehicle in flight."""
+    wall_timeout_s: float = 900.0
+    stub_args: tuple[str, ...] = ()
+    """Extra flags of a stub started here (they come last and win)."""
+    laps: int | None = None
+    """Fly the first ``laps`` laps only (``--fly-laps``); None: the whole mission."""
+    auto_kinematics: bool = False
+    """With ``connect``: the timing law chosen from the vehicle (:func:`choose_kinematics`)."""
+    vehicle_params: bool = True
+    """With ``connect``: the vehicle's own parameters replace its profile's (:func:`probe`)."""
 
 
 @dataclass(frozen=True)
@@ -309,21 +320,20 @@ def _legs(
     return tuple(out)
 
 
-def fly(
+def fly_mission(
     link: VehicleLink,
     mission: Mission,
+    opts: FlyOptions,
     *,
     cycle_seqs: set[int],
     max_visits: int | None,
-    idle_timeout_s: float,
-    wall_timeout_s: float,
     on_visit: Callable[[int, float], None] | None = None,
     fence: tuple[MissionItem, ...] = (),
     track: list[tuple[float, float, float]] | None = None,
 ) -> list[tuple[int, float]]:
     """Upload, verify, arm, start AUTO and record (seq, vehicle time) of each cycle waypoint
-    reached, until the last item is reached, the vehicle disarms, or ``max_visits``.
-    ``fence`` items are uploaded and verified first (mission_type FENCE, issue 24);
+    reached, until the last item is reached, the vehicle disarms, or ``max_visits`` (within
+    ``opts``' idle and wall timeouts). ``fence`` items are uploaded and verified first (mission_type FENCE, issue 24);
     ``track`` collects (time, lat, lon) of every GLOBAL_POSITION_INT."""
     if fence:
         link.upload_fence(fence)
@@ -337,8 +347,8 @@ def fly(
     reached: list[tuple[int, float]] = []
     started = time.monotonic()
     armed_seen = False
-    for ev in link.events(idle_timeout_s=idle_timeout_s):
-        _check_ground(ev, armed_seen, time.monotonic() - started, idle_timeout_s, reached)
+    for ev in link.events(idle_timeout_s=opts.idle_timeout_s):
+        _check_ground(ev, armed_seen, time.monotonic() - started, opts.idle_timeout_s, reached)
         if isinstance(ev, ItemReached):
             if ev.seq in cycle_seqs:
                 reached.append((ev.seq, ev.time_s))
@@ -357,9 +367,9 @@ def fly(
                 armed_seen = True
             elif armed_seen:
                 break  # landed and disarmed
-        if time.monotonic() - started > wall_timeout_s:
+        if time.monotonic() - started > opts.wall_timeout_s:
             raise MavferryError(
-                f"the flight did not finish within {wall_timeout_s:g} s of wall time "
+                f"the flight did not finish within {opts.wall_timeout_s:g} s of wall time "
                 f"({len(reached)} cycle waypoints reached)",
                 exit_code=1,
             )
@@ -442,25 +452,68 @@ def _plan(
     return planned, route, laps_planned
 
 
+def _preflight(
+    scenario: Scenario,
+    mission: Mission,
+    fly: FlyOptions,
+    model: FlightModel,
+    where: str,
+    expect_route: Route | None,
+    check_pack: bool,
+) -> Mission:
+    """The checks of :func:`validate_mission` before anything is sent to a vehicle; the
+    mission with its nodes labelled."""
+    base = model.profile
+    check_legs(scenario, base, model.wind)  # a wind the vehicle cannot fly: refused first
+    labelled = check_mission(mission, scenario, where=where, radius_m=fly.radius_m)
+    check_flyable(labelled, where=where, laps=fly.laps)
+    if check_pack and fly.laps is None:  # a pack that cannot fly the whole mission: nothing sent
+        check_energy(items_energy_wh(labelled, scenario, base), base, where=where,
+                     hint="refused before take-off (compile --sorties splits it)")  # fmt: skip
+    check_airspace(labelled, scenario, where=where)  # issue 24: one line per crossing
+    # the lap, its route and the flight's size are checked before anything is sent to a vehicle
+    _plan(labelled, scenario, where=where, radius_m=fly.radius_m, flight=model, laps=fly.laps,
+          expect_route=expect_route)  # fmt: skip
+    return labelled
+
+
+def _link(
+    stack: contextlib.ExitStack[Any],
+    scenario: Scenario,
+    fly: FlyOptions,
+    model: FlightModel,
+    notes: list[str],
+) -> tuple[VehicleLink, FlightModel, str]:
+    """The link to the vehicle (a stub started here flying ``model``, or ``fly.connect``),
+    the model to plan with (the vehicle's own, with ``connect``) and the autopilot's
+    description; the vehicle's notes go to ``notes``."""
+    if fly.connect is None:
+        home = (scenario.home_lat_deg, scenario.home_lon_deg, 0.0)
+        stub = stack.enter_context(
+            LocalStub(speedup=fly.speedup, home=home, speed_m_s=scenario.uav.speed_m_s,
+                      extra_args=fly.stub_args, flight=model)
+        )  # fmt: skip
+        link = stack.enter_context(VehicleLink.connect(stub.url, timeout=fly.timeout_s))
+        return link, model, "sitl-stub (started by validate)"
+    link = stack.enter_context(VehicleLink.connect(fly.connect, timeout=fly.timeout_s))
+    facts = probe(link, model.profile, speed_m_s=scenario.uav.speed_m_s,
+                  read_params=fly.vehicle_params)  # fmt: skip
+    kin = choose_kinematics(None if fly.auto_kinematics else model.kinematics, facts)
+    model = flight_model(kin, facts.profile, model.wind)
+    # the vehicle's own ANGLE_MAX may lower its cap: refused again before anything flies
+    check_legs(scenario, model.profile, model.wind)
+    notes += facts.notes
+    return link, model, f"{facts.description} at {fly.connect}"
+
+
 def validate_mission(
     scenario: Scenario,
     mission: Mission,
+    fly: FlyOptions = FlyOptions(),
     *,
     where: str = "<mission>",
-    connect: str | None = None,
-    speedup: float = 0.0,
-    laps: int | None = None,
-    seed: int = 0,
-    tolerance: float = 0.02,
-    radius_m: float = NODE_RADIUS_M,
-    connect_timeout_s: float = 15.0,
-    idle_timeout_s: float = 15.0,
-    wall_timeout_s: float = 900.0,
-    stub_args: tuple[str, ...] = (),
     on_visit: Callable[[str, int, float], None] | None = None,
     flight: FlightModel | None = None,
-    auto_kinematics: bool = False,
-    vehicle_params: bool = True,
     expect_route: Route | None = None,
     check_pack: bool = True,
 ) -> ValidationResult:
@@ -469,29 +522,18 @@ def validate_mission(
     Before anything flies, the mission's lap must visit every node (and be ``expect_route``
     up to rotation, when given) and the flight must be one validate finishes
     (:mod:`mavferry.mission.checks`); with ``check_pack`` and the whole mission flown
-    (``laps`` None), a mission the profile's declared pack cannot fly with its reserve is
-    refused (EnergyError, exit 2: ``compile --sorties`` splits it). ``run --battery none``
+    (``fly.laps`` None), a mission the profile's declared pack cannot fly with its reserve
+    is refused (EnergyError, exit 2: ``compile --sorties`` splits it). ``run --battery none``
     passes ``check_pack=False``: energy ignored, as asked.
 
     ``flight`` is the flight model of the plan (default: constant, the scenario's
-    ``[vehicle]``); with ``connect`` and ``vehicle_params`` the vehicle's own parameters
-    replace its profile's fields (:func:`probe`), and with ``auto_kinematics`` its timing law
-    is chosen from the vehicle (:func:`choose_kinematics`). A stub started here flies the
-    same model (``--kinematics``, WPNAV_* flags; ``stub_args`` come last and win).
+    ``[vehicle]``); with ``fly.connect`` the vehicle's own parameters may replace its
+    profile's fields and its timing law (``fly.vehicle_params``, ``fly.auto_kinematics``).
+    A stub started here flies the same model (``--kinematics``, WPNAV_* flags).
     """
     t_wall = time.monotonic()
     model = flight_or_constant(scenario, flight)
-    base = model.profile
-    check_legs(scenario, base, model.wind)  # a wind the vehicle cannot fly: refused first
-    labelled = check_mission(mission, scenario, where=where, radius_m=radius_m)
-    check_flyable(labelled, where=where, laps=laps)
-    if check_pack and laps is None:  # a pack that cannot fly the whole mission: nothing sent
-        check_energy(items_energy_wh(labelled, scenario, base), base, where=where,
-                     hint="refused before take-off (compile --sorties splits it)")  # fmt: skip
-    check_airspace(labelled, scenario, where=where)  # issue 24: one line per crossing
-    # the lap, its route and the flight's size are checked before anything is sent to a vehicle
-    _plan(labelled, scenario, where=where, radius_m=radius_m, flight=model, laps=laps,
-          expect_route=expect_route)  # fmt: skip
+    labelled = _preflight(scenario, mission, fly, model, where, expect_route, check_pack)
 
     def visit_cb(seq: int, t: float) -> None:
         if on_visit is not None:
@@ -499,49 +541,20 @@ def validate_mission(
 
     notes: list[str] = []
     with contextlib.ExitStack() as stack:
-        if connect is None:
-            home = (scenario.home_lat_deg, scenario.home_lon_deg, 0.0)
-            stub = stack.enter_context(
-                LocalStub(
-                    speedup=speedup,
-                    home=home,
-                    speed_m_s=scenario.uav.speed_m_s,
-                    extra_args=stub_args,
-                    flight=model,
-                )
-            )
-            url, autopilot = stub.url, "sitl-stub (started by validate)"
-        else:
-            url = connect
-        link = stack.enter_context(VehicleLink.connect(url, timeout=connect_timeout_s))
-        if connect is not None:
-            facts = probe(link, base, speed_m_s=scenario.uav.speed_m_s, read_params=vehicle_params)
-            kin = choose_kinematics(None if auto_kinematics else model.kinematics, facts)
-            model = flight_model(kin, facts.profile, model.wind)
-            # the vehicle's own ANGLE_MAX may lower its cap: refused again before anything flies
-            check_legs(scenario, model.profile, model.wind)
-            autopilot = f"{facts.description} at {connect}"
-            notes += facts.notes
+        link, model, autopilot = _link(stack, scenario, fly, model, notes)
         planned, route, laps_planned = _plan(
-            labelled, scenario, where=where, radius_m=radius_m,
-            flight=model, laps=laps, expect_route=expect_route,
+            labelled, scenario, where=where, radius_m=fly.radius_m,
+            flight=model, laps=fly.laps, expect_route=expect_route,
         )  # fmt: skip
         lap_visits = len(route)
         cycle_seqs = {v.seq for v in planned}
         node_of = {seq: scenario.index(labelled.items[seq].node_id or "") for seq in cycle_seqs}
         fence = scenario_fence(scenario)
         track: list[tuple[float, float, float]] = []
-        reached = fly(
-            link,
-            labelled,
-            cycle_seqs=cycle_seqs,
-            max_visits=len(planned),
-            idle_timeout_s=idle_timeout_s,
-            wall_timeout_s=wall_timeout_s,
-            on_visit=visit_cb,
-            fence=fence,
-            track=track,
-        )
+        reached = fly_mission(
+            link, labelled, fly, cycle_seqs=cycle_seqs, max_visits=len(planned),
+            on_visit=visit_cb, fence=fence, track=track,
+        )  # fmt: skip
         if fence or scenario.geometry is not None:
             notes.append(check_track(scenario, track, fence, link.fence_breach_count))
     if len(reached) < 2 * lap_visits:
@@ -551,7 +564,7 @@ def validate_mission(
         )
     flown = [Visit(node_of[seq], t) for seq, t in reached]
     plan_tl = as_timeline(planned, scenario)
-    cmp = compare_timelines(scenario, plan_tl, flown, lap_visits=lap_visits, seed=seed)
+    cmp = compare_timelines(scenario, plan_tl, flown, lap_visits=lap_visits, seed=fly.seed)
     if [v.node for v in flown] != [v.node for v in plan_tl[: len(flown)]]:
         notes.append("the vehicle visited the nodes in another order than planned")
     return ValidationResult(
@@ -567,7 +580,7 @@ def validate_mission(
         delivery_ratio=cmp.flown_flight.delivery_ratio,
         compared_delivery_planned=cmp.planned.delivery_ratio,
         compared_delivery_flown=cmp.flown.delivery_ratio,
-        tolerance=tolerance,
+        tolerance=fly.tolerance,
         legs=_legs(scenario, plan_tl, flown, lap_visits),
         kinematics=model.kinematics,
         wind=model.wind,
