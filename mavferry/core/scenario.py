@@ -492,7 +492,44 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
     name = v.string(data, "name", "name", max_chars=limits.MAX_NAME_CHARS)
     if "description" in data:
         v.string(data, "description", "description", max_chars=limits.MAX_TEXT_CHARS, text=True)
+    uav = _uav(v, data)
+    nodes = _nodes(v, data)
+    home_lat, home_lon = _home(v, data, nodes)
+    ids = [n.id for n in nodes]
+    rates = _traffic(v, data, ids)  # the checks in this order: the first error is reported
+    vehicle = _vehicle(v, data) if "vehicle" in data else VehicleProfile()
+    uavs = _fleet_uavs(v, data, len(nodes))
+    traffic = _traffic_model(v, data, ids)
+    sc = Scenario(
+        name=name,
+        uav=uav,
+        nodes=tuple(nodes),
+        rates=tuple(tuple(row) for row in rates),
+        home_lat_deg=home_lat,
+        home_lon_deg=home_lon,
+        source=source,
+        vehicle=vehicle,
+        uavs=uavs,
+        traffic=traffic,
+        base=_sorties_base(v, data, ids),
+        wind=_wind(v, data) if "wind" in data else CALM,
+        airspace=_airspace(v, data, (home_lat, home_lon), uav.altitude_m),
+    )
+    try:
+        sc.geometry  # noqa: B018 (builds the legs: a place in a zone, an unreachable pair)
+    except AirspaceError as exc:
+        v.fail("", str(exc))
+    long_run = traffic.mean_factors(sc.n) @ np.asarray(sc.rate_matrix).sum(axis=1)
+    if not long_run > 0.0:  # every AD is a ratio over the long-run traffic
+        v.fail(
+            "traffic",
+            f"under model = {traffic.model!r} carries no messages in the long run (every "
+            "source's long-run factor times its rates is 0): there is nothing to ferry",
+        )
+    return sc
 
+
+def _uav(v: _Validator, data: dict[str, Any]) -> Uav:
     uav_tbl = v.table(data, "uav", "uav")
     v.keys(uav_tbl, _UAV_KEYS, "uav")
     speed = v.number(
@@ -503,7 +540,12 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
     hover = v.number(
         uav_tbl, "hover_s", "uav.hover_s", default=0.0, nonneg=True, hi=limits.MAX_HOLD_S
     )
+    return Uav(speed_m_s=speed, altitude_m=alt, hover_s=hover)
 
+
+def _nodes(v: _Validator, data: dict[str, Any]) -> list[Node]:
+    """``[[nodes]]``: 2 to MAX_NODES distinct ids, each pair one place apart at most
+    MAX_DISTANCE_M."""
     nodes_raw = data.get("nodes")
     if not isinstance(nodes_raw, list) or not all(isinstance(x, dict) for x in nodes_raw):
         v.fail("nodes", "is missing or not an array of tables ([[nodes]])")
@@ -549,65 +591,40 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
                     f"({node.id!r}) is {d / 1000:,.1f} km from nodes[{j}] ({other.id!r}): "
                     f"nodes may be at most {limits.MAX_DISTANCE_M / 1000:g} km apart",
                 )
+    return nodes
 
-    if "home" in data:
-        home_tbl = v.table(data, "home", "home")
-        v.keys(home_tbl, _HOME_KEYS, "home")
-        home_lat = v.number(home_tbl, "lat", "home.lat", lo=-90.0, hi=90.0)
-        home_lon = v.number(home_tbl, "lon", "home.lon", lo=-180.0, hi=180.0)
-        for k, node in enumerate(nodes):
-            d = geo.distance_m(home_lat, home_lon, node.lat_deg, node.lon_deg)
-            if d > limits.MAX_DISTANCE_M:
-                v.fail(
-                    "home",
-                    f"is {d / 1000:,.1f} km from nodes[{k}] ({node.id!r}): every node must be "
-                    f"within {limits.MAX_DISTANCE_M / 1000:g} km of home",
-                )
-    else:
-        home_lat, home_lon = nodes[0].lat_deg, nodes[0].lon_deg
 
-    rates = _traffic(v, data, [n.id for n in nodes])
-    vehicle = _vehicle(v, data) if "vehicle" in data else VehicleProfile()
-    uavs = 1
-    if "fleet" in data:  # [fleet] uavs = K (issue 17)
-        fleet = v.table(data, "fleet", "fleet")
-        v.keys(fleet, {"uavs"}, "fleet")
-        raw = fleet.get("uavs", 1)
-        if isinstance(raw, bool) or not isinstance(raw, int):
-            v.fail("fleet.uavs", f"= {raw!r} is not an integer")
-        if not 1 <= raw <= len(nodes):
-            v.fail("fleet.uavs", f"= {raw} must be between 1 and the {len(nodes)} nodes")
-        uavs = raw
-    traffic = _traffic_model(v, data, [n.id for n in nodes])
-    base = _sorties_base(v, data, [n.id for n in nodes])
-    wind = _wind(v, data) if "wind" in data else CALM
-    sc = Scenario(
-        name=name,
-        uav=Uav(speed_m_s=speed, altitude_m=alt, hover_s=hover),
-        nodes=tuple(nodes),
-        rates=tuple(tuple(row) for row in rates),
-        home_lat_deg=home_lat,
-        home_lon_deg=home_lon,
-        source=source,
-        vehicle=vehicle,
-        uavs=uavs,
-        traffic=traffic,
-        base=base,
-        wind=wind,
-        airspace=_airspace(v, data, (home_lat, home_lon), alt),
-    )
-    try:
-        sc.geometry  # noqa: B018 (builds the legs: a place in a zone, an unreachable pair)
-    except AirspaceError as exc:
-        v.fail("", str(exc))
-    long_run = traffic.mean_factors(sc.n) @ np.asarray(sc.rate_matrix).sum(axis=1)
-    if not long_run > 0.0:  # every AD is a ratio over the long-run traffic
-        v.fail(
-            "traffic",
-            f"under model = {traffic.model!r} carries no messages in the long run (every "
-            "source's long-run factor times its rates is 0): there is nothing to ferry",
-        )
-    return sc
+def _home(v: _Validator, data: dict[str, Any], nodes: list[Node]) -> tuple[float, float]:
+    """``[home]`` within MAX_DISTANCE_M of every node; default: the first node."""
+    if "home" not in data:
+        return nodes[0].lat_deg, nodes[0].lon_deg
+    home_tbl = v.table(data, "home", "home")
+    v.keys(home_tbl, _HOME_KEYS, "home")
+    home_lat = v.number(home_tbl, "lat", "home.lat", lo=-90.0, hi=90.0)
+    home_lon = v.number(home_tbl, "lon", "home.lon", lo=-180.0, hi=180.0)
+    for k, node in enumerate(nodes):
+        d = geo.distance_m(home_lat, home_lon, node.lat_deg, node.lon_deg)
+        if d > limits.MAX_DISTANCE_M:
+            v.fail(
+                "home",
+                f"is {d / 1000:,.1f} km from nodes[{k}] ({node.id!r}): every node must be "
+                f"within {limits.MAX_DISTANCE_M / 1000:g} km of home",
+            )
+    return home_lat, home_lon
+
+
+def _fleet_uavs(v: _Validator, data: dict[str, Any], n: int) -> int:
+    """``[fleet] uavs = K`` (issue 17), 1 to the ``n`` nodes; default 1."""
+    if "fleet" not in data:
+        return 1
+    fleet = v.table(data, "fleet", "fleet")
+    v.keys(fleet, {"uavs"}, "fleet")
+    raw = fleet.get("uavs", 1)
+    if isinstance(raw, bool) or not isinstance(raw, int):
+        v.fail("fleet.uavs", f"= {raw!r} is not an integer")
+    if not 1 <= raw <= n:
+        v.fail("fleet.uavs", f"= {raw} must be between 1 and the {n} nodes")
+    return int(raw)
 
 
 #: The largest value of each [vehicle] key (the positive keys are also at least

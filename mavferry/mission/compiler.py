@@ -367,109 +367,50 @@ def _assemble(
     flight: FlightModel | None,
 ) -> CompiledMission:
     """Items: home, take-off, speed, ``laps`` × the cycle (DO_JUMP), ``tail``, RTL or LAND."""
-    uav = scenario.uav
-    rel = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
-    no_pos = mavlink.MAV_FRAME_MISSION
-    home = MissionItem(
-        mavlink.MAV_CMD_NAV_WAYPOINT,
-        frame=mavlink.MAV_FRAME_GLOBAL,
-        lat_deg=scenario.home_lat_deg,
-        lon_deg=scenario.home_lon_deg,
-        alt_m=0.0,
-    )
-    items = [
-        home,
-        MissionItem(
-            mavlink.MAV_CMD_NAV_TAKEOFF,
-            frame=rel,
-            lat_deg=scenario.home_lat_deg,
-            lon_deg=scenario.home_lon_deg,
-            alt_m=uav.altitude_m,
-        ),
-        MissionItem(
-            mavlink.MAV_CMD_DO_CHANGE_SPEED,
-            frame=no_pos,
-            param1=1.0,  # ground speed
-            param2=uav.speed_m_s,
-            param3=-1.0,  # throttle: no change
-        ),
-    ]
-
-    def waypoint(node_id: str) -> MissionItem:
-        node = scenario.nodes[scenario.index(node_id)]
-        return MissionItem(
-            mavlink.MAV_CMD_NAV_WAYPOINT,
-            frame=rel,
-            param1=uav.hover_s,
-            param2=acceptance_radius_m,
-            lat_deg=node.lat_deg,
-            lon_deg=node.lon_deg,
-            alt_m=uav.altitude_m,
-            node_id=node_id,
-        )
-
-    def turn_points(points: tuple[tuple[float, float], ...]) -> list[MissionItem]:
-        """Turn points of a leg bent around a no-fly zone: flown through, no hold."""
-        return [
-            MissionItem(
-                mavlink.MAV_CMD_NAV_WAYPOINT,
-                frame=rel,
-                param1=0.0,
-                param2=acceptance_radius_m,
-                lat_deg=lat,
-                lon_deg=lon,
-                alt_m=uav.altitude_m,
-            )
-            for lat, lon in points
-        ]
-
-    home_place = scenario.n  # place index of home in scenario.leg_turns
-
-    def leg(a: str | None, b: str) -> list[MissionItem]:
-        """Turn points from node ``a`` (None: home) to node ``b``."""
-        ia = home_place if a is None else scenario.index(a)
-        return turn_points(scenario.leg_turns(ia, scenario.index(b)))
-
+    b = _Items(scenario, acceptance_radius_m)
+    items = _prelude(scenario)
     block = cycle.nodes if laps >= 1 else ()
     flown = block or tail
-    items.extend(leg(None, flown[0]))  # the approach
+    items.extend(b.leg(None, flown[0]))  # the approach
     first = len(items)
     prev: str | None = None
     for node_id in block:
         if prev is not None:
-            items.extend(leg(prev, node_id))
-        items.append(waypoint(node_id))
+            items.extend(b.leg(prev, node_id))
+        items.append(b.waypoint(node_id))
         prev = node_id
     last = len(items) - 1
     closing: list[MissionItem] = []
     if block and (laps > 1 or tail) and len(block) > 1:
-        closing = leg(block[-1], block[0])  # flown before each jump back (and the tail)
+        closing = b.leg(block[-1], block[0])  # flown before each jump back (and the tail)
         items.extend(closing)
     jump_seq: int | None = None
     if laps > 1:
         jump_seq = len(items)
         items.append(
             MissionItem(
-                mavlink.MAV_CMD_DO_JUMP, frame=no_pos, param1=float(first), param2=float(laps - 1)
+                mavlink.MAV_CMD_DO_JUMP, frame=_NO_POS, param1=float(first), param2=float(laps - 1)
             )
         )
     for k, node_id in enumerate(tail):
         if k > 0 and prev is not None:  # the first is reached by the approach or the closing leg
-            items.extend(leg(prev, node_id))
-        items.append(waypoint(node_id))
+            items.extend(b.leg(prev, node_id))
+        items.append(b.waypoint(node_id))
         prev = node_id
     # where the vehicle is when the mission ends: the last node, or a closing turn point
     end_node = tail[-1] if tail else (block[0] if closing else block[-1])
     if end == "rtl":
         if closing and not tail:
-            items.extend(turn_points(_around(scenario, closing[-1], None)))
+            items.extend(b.turn_points(_around(scenario, closing[-1], None)))
         else:
-            items.extend(turn_points(scenario.leg_turns(scenario.index(end_node), home_place)))
-        items.append(MissionItem(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=no_pos))
+            items.extend(b.leg(end_node, None))
+        items.append(MissionItem(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=_NO_POS))
     else:
-        lw = waypoint(end_node)
+        lw = b.waypoint(end_node)
         items.append(
-            MissionItem(mavlink.MAV_CMD_NAV_LAND, frame=rel, lat_deg=lw.lat_deg, lon_deg=lw.lon_deg)
+            MissionItem(
+                mavlink.MAV_CMD_NAV_LAND, frame=_REL, lat_deg=lw.lat_deg, lon_deg=lw.lon_deg
+            )
         )
     return CompiledMission(
         mission=Mission(tuple(items)),
@@ -484,6 +425,53 @@ def _assemble(
         flight=flight,
         tail_nodes=tail,
     )
+
+
+_REL = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
+_NO_POS = mavlink.MAV_FRAME_MISSION
+
+
+def _prelude(scenario: Scenario) -> list[MissionItem]:
+    """Home, the take-off to the cruise altitude and the cruise speed (ground speed, the
+    throttle unchanged)."""
+    uav, lat, lon = scenario.uav, scenario.home_lat_deg, scenario.home_lon_deg
+    return [
+        MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, frame=mavlink.MAV_FRAME_GLOBAL,
+                    lat_deg=lat, lon_deg=lon, alt_m=0.0),
+        MissionItem(mavlink.MAV_CMD_NAV_TAKEOFF, frame=_REL, lat_deg=lat, lon_deg=lon,
+                    alt_m=uav.altitude_m),
+        MissionItem(mavlink.MAV_CMD_DO_CHANGE_SPEED, frame=_NO_POS, param1=1.0,
+                    param2=uav.speed_m_s, param3=-1.0),
+    ]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _Items:
+    """The waypoints of one scenario's missions, at its cruise altitude."""
+
+    scenario: Scenario
+    radius_m: float
+
+    def _at(self, lat: float, lon: float, hold_s: float, node_id: str | None) -> MissionItem:
+        return MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, frame=_REL, param1=hold_s,
+                           param2=self.radius_m, lat_deg=lat, lon_deg=lon,
+                           alt_m=self.scenario.uav.altitude_m, node_id=node_id)  # fmt: skip
+
+    def waypoint(self, node_id: str) -> MissionItem:
+        """A node's waypoint, held ``[uav] hover_s``."""
+        node = self.scenario.nodes[self.scenario.index(node_id)]
+        return self._at(node.lat_deg, node.lon_deg, self.scenario.uav.hover_s, node_id)
+
+    def turn_points(self, points: tuple[tuple[float, float], ...]) -> list[MissionItem]:
+        """Turn points of a leg bent around a no-fly zone: flown through, no hold."""
+        return [self._at(lat, lon, 0.0, None) for lat, lon in points]
+
+    def leg(self, a: str | None, b: str | None) -> list[MissionItem]:
+        """Turn points from node ``a`` to node ``b`` (None: home, place n of ``leg_turns``)."""
+        sc = self.scenario
+        ia = sc.n if a is None else sc.index(a)
+        ib = sc.n if b is None else sc.index(b)
+        return self.turn_points(sc.leg_turns(ia, ib))
 
 
 def _around(
