@@ -121,54 +121,43 @@ class RunReport:
 
     def to_json(self) -> dict[str, Any]:
         """The run document (``report.json``; keys in :func:`mavferry.pipeline.report.write_report`)."""
-        doc = run_document(
-            self.scenario, self.train, self.compiled, self.files, self.validation,
-            self.both_models, self.out_dir, self.wall_s, self.sorties, self.energy,
-            self.warnings,
-        )  # fmt: skip
-        doc = with_operator(self.out_dir, doc)
+        doc = with_operator(self.out_dir, self.document())
         return doc if self.adaptive is None else doc | {"adaptive": self.adaptive}
 
+    def document(self) -> dict[str, Any]:
+        """The JSON document of the run, as written before the operator's section."""
+        sc, cm, val, energy = self.scenario, self.compiled, self.validation, self.energy
+        return {
+            "warnings": list(self.warnings),
+            "battery_source": None if energy is None else energy["battery_source"],
+            "power_model_extrapolated": None if energy is None
+            else energy["power_model_extrapolated"],
+            "energy": energy,
+            "sorties": self.sorties,
+            "scenario": scenario_json(sc),
+            "train": self.train.to_json(),
+            "kinematics": self.train.kinematics,
+            "routes": self.train.rows,
+            "lower_bound_s": self.train.lower_bound_s,
+            "both_models": self.both_models,
+            "mission": {
+                "route_flown": list(cm.route.nodes), "laps": cm.laps, "items": len(cm.mission),
+                "lap_length_m": cm.lap_length_m, "lap_time_s": cm.lap_time_s,
+                "total_time_s": cm.total_time_s, "files": self.files, "summary": cm.summary(),
+                "cruise_m_s": cm.cruise_m_s,
+            },
+            "validation": val.to_json(),
+            "verdict": val.verdict,
+            "out_dir": str(self.out_dir),
+            "wall_s": self.wall_s,
+        }  # fmt: skip
 
-def run_document(
-    sc: Scenario,
-    train: TrainReport,
-    cm: CompiledMission,
-    files: list[str],
-    val: ValidationResult,
-    both: list[dict[str, Any]],
-    out: Path,
-    wall_s: float,
-    sorties: dict[str, Any] | None = None,
-    energy: dict[str, Any] | None = None,
-    warnings: tuple[str, ...] = (),
-) -> dict[str, Any]:
-    """The JSON document of a run."""
+
+def scenario_json(sc: Scenario) -> dict[str, Any]:
+    """The ``scenario`` section of a run document."""
     return {
-        "warnings": list(warnings),
-        "battery_source": None if energy is None else energy["battery_source"],
-        "power_model_extrapolated": None if energy is None else energy["power_model_extrapolated"],
-        "energy": energy,
-        "sorties": sorties,
-        "scenario": {
-            "name": sc.name, "file": sc.source, "nodes": sc.n, "speed_m_s": sc.uav.speed_m_s,
-            "altitude_m": sc.uav.altitude_m, "hover_s": sc.uav.hover_s, "total_rate": sc.total_rate,
-        },
-        "train": train.to_json(),
-        "kinematics": train.kinematics,
-        "routes": train.rows,
-        "lower_bound_s": train.lower_bound_s,
-        "both_models": both,
-        "mission": {
-            "route_flown": list(cm.route.nodes), "laps": cm.laps, "items": len(cm.mission),
-            "lap_length_m": cm.lap_length_m, "lap_time_s": cm.lap_time_s,
-            "total_time_s": cm.total_time_s, "files": files, "summary": cm.summary(),
-            "cruise_m_s": cm.cruise_m_s,
-        },
-        "validation": val.to_json(),
-        "verdict": val.verdict,
-        "out_dir": str(out),
-        "wall_s": wall_s,
+        "name": sc.name, "file": sc.source, "nodes": sc.n, "speed_m_s": sc.uav.speed_m_s,
+        "altitude_m": sc.uav.altitude_m, "hover_s": sc.uav.hover_s, "total_rate": sc.total_rate,
     }  # fmt: skip
 
 
@@ -376,16 +365,10 @@ def _finish(
     plots.route_map(sc, cm.route, out / "route_map.png", title=f"{sc.name}: {map_title}")
     plots.ad_bars(train.rows, train.lower_bound_s, out / "ad_vs_baselines.png",
                   title=f"{sc.name}: average delay by planner")  # fmt: skip
-    doc = run_document(
-        sc, train, cm, files, val, both, out, time.monotonic() - job.t0, sorties, job.energy,
-        job.warnings,
-    )  # fmt: skip
-    md, _ = write_report(out, doc)
-    wall = time.monotonic() - job.t0
-    return RunReport(
-        sc, train, cm, files, val, both, out, md, wall, sorties, job.energy,
-        warnings=job.warnings,
-    )  # fmt: skip
+    rep = RunReport(sc, train, cm, files, val, both, out, out / "report.md",
+                    time.monotonic() - job.t0, sorties, job.energy, warnings=job.warnings)  # fmt: skip
+    md, _ = write_report(out, rep.document())
+    return dataclasses.replace(rep, report_md=md, wall_s=time.monotonic() - job.t0)
 
 
 def _with_adaptive(

@@ -53,7 +53,7 @@ from mavferry.pipeline.plan import (
     write_plan,
 )
 from mavferry.pipeline.report import write_report
-from mavferry.pipeline.run import RunOptions
+from mavferry.pipeline.run import RunOptions, scenario_json
 from mavferry.pipeline.sorties import prepare_battery
 from mavferry.pipeline.train import (
     TrainReport,
@@ -375,7 +375,7 @@ def run_fleet(
     from mavferry.pipeline.fleet import split_connect
 
     o = opts or RunOptions()
-    algo, seed = o.algo, o.seed
+    algo = o.algo
     t0 = time.monotonic()
     sc = scenario
     check_fleet_run(sc, k, fallback=o.fallback)
@@ -387,59 +387,13 @@ def run_fleet(
     for name in output_files(algo) if sorties else fleet_run_files(algo, k):
         check_new_file(out / name, o.force)
 
-    # 1. learn and score exactly as the single-ferry run does
-    log(f"[1/5] training {algo} on {sc.name} (seed {seed}, {model.kinematics} kinematics)")
-    res = run_training(sc, algo, episodes=o.episodes, seed=seed, progress=progress, flight=model)
-    rss = peak_rss_mb()
-    rows, _ = compare(sc, algo, res.extraction, seed=seed, laps=400, flight=model, with_greedy=True)
-    lb1 = model.lower_bound_s(sc)
-    train = TrainReport(
-        sc, algo, seed, model.kinematics, res.extraction, rows, lb1, res.train_s, rss, res
-    )
-    save_outputs(out, train, scenario_arg=o.scenario_arg or sc.source)
-    single = _single_best(sc, rows, model, sorties)
-    best = Route(tuple(next(r for r in rows if r["name"] == "best-cycle")["route"]))
-    notes: list[str] = []
-    warning = train.warning()
-    learned: Route | None = train.route
-    if warning is not None:
-        log(warning)
-        notes.append(
-            f"{learned_label(algo)} is not a candidate: {warning.removeprefix('warning: ')}"
-        )
-        learned = None
-
-    # 2. plan every strategy for K, choose by the fleet referee
-    what = "with sorties and swaps" if sorties else "every fleet strategy"
-    log(f"[2/5] planning {k} ferries ({what}), scored by the fleet referee")
-    cands = _candidates(sc, k, best, learned, algo, seed, model)
-    fleets: list[BatteryFleet] = []
-    if sorties:
-        strategy_rows, fleets, skipped = _battery_rows(
-            sc, k, cands, model, single_best_s=single["ad_s"], seed=seed
-        )
-        notes += skipped
-        plans = [c for c, _ in cands if len({r.canonical() for r in c.routes}) == 1]
-    else:
-        strategy_rows = [
-            fleet_row(sc, c, single_best_s=single["ad_s"], seed=seed, laps=SIM_LAPS,
-                      plan_s=plan_s, flight=model)
-            for c, plan_s in cands
-        ]  # fmt: skip
-        plans = [c for c, _ in cands]
-    strategy_rows = [r | {"learned": r["strategy"] == learned_label(algo)} for r in strategy_rows]
-    pick, why = choose(strategy_rows)
-    strategy_rows = [r | {"chosen": p == pick} for p, r in enumerate(strategy_rows)]
-    plan, chosen = plans[pick], strategy_rows[pick]
-    log(f"        chosen: {plan.strategy}, {why}")
-    per_k = per_k_rows(
-        sc, best, learned, algo=algo, seed=seed, single_best_s=single["ad_s"],
-        flown=(k, chosen, sum(t for _, t in cands)), flight=model,
-        battery_route=plan.routes[0] if sorties else None,
-    )  # fmt: skip
+    train, single, learned, notes = _learn(sc, out, o, model, sorties, log, progress)
+    c = _choose(sc, k, o, model, train, single, learned, sorties, log)
+    notes += c.notes
+    plan, chosen = c.plan, c.chosen
     val: FleetValidation | PlanFlight
-    if sorties:
-        flown_doc, the_plan, val, vehicles = _fly_battery(sc, out, fleets[pick], model, o, log)
+    if c.fleet is not None:
+        flown_doc, the_plan, val, vehicles = _fly_battery(sc, out, c.fleet, model, o, log)
     else:
         flown_doc, the_plan, val, vehicles = _fly_missions(sc, out, (plan, chosen), model, o, log)
 
@@ -451,27 +405,24 @@ def run_fleet(
         title=f"{sc.name}: {k} ferries, {plan.strategy} (fleet AD {chosen['ad_s']:.1f} s)",
         starts_s=[v.start_s for v in vehicles] or None,  # a battery plan: phases (plan.json)
     )  # fmt: skip
-    plots.ad_bars(rows, lb1, out / "ad_vs_baselines.png",
+    plots.ad_bars(train.rows, train.lower_bound_s, out / "ad_vs_baselines.png",
                   title=f"{sc.name}: average delay by planner (one ferry)")  # fmt: skip
     fleet_doc = {
         "uavs": k, **plan.to_json(), "offsets_s": chosen["offsets_s"], "ad_s": chosen["ad_s"],
-        "lower_bound_s": fleet_lower_bound_s(sc, k), "chosen_because": why,
+        "lower_bound_s": fleet_lower_bound_s(sc, k), "chosen_because": c.why,
         "single_best": {"planner": single["name"], "ad_s": single["ad_s"],
                         "route": single["route"], "with_swaps": sorties},
-        "exchange_nodes": exch, "strategies": strategy_rows, "per_k": per_k,
+        "exchange_nodes": exch, "strategies": c.rows, "per_k": c.per_k,
         **flown_doc, "map": FLEET_MAP, "notes": notes + list(the_plan.notes),
     }  # fmt: skip
     doc = {
-        "scenario": {
-            "name": sc.name, "file": sc.source, "nodes": sc.n, "speed_m_s": sc.uav.speed_m_s,
-            "altitude_m": sc.uav.altitude_m, "hover_s": sc.uav.hover_s, "total_rate": sc.total_rate,
-        },
+        "scenario": scenario_json(sc),
         "train": train.to_json(),
         "kinematics": model.kinematics,
         "battery_source": bat.source,
         "energy": energy,
-        "routes": rows,
-        "lower_bound_s": lb1,
+        "routes": train.rows,
+        "lower_bound_s": train.lower_bound_s,
         "plan": the_plan.to_json(),
         "fleet": fleet_doc,
         "verdict": val.verdict,
@@ -480,6 +431,97 @@ def run_fleet(
     }  # fmt: skip
     md, _ = write_report(out, doc)
     return FleetRunReport(sc, train, k, plan, doc, vehicles, val, out, md, time.monotonic() - t0)
+
+
+def _learn(
+    sc: Scenario,
+    out: Path,
+    o: RunOptions,
+    model: FlightModel,
+    sorties: bool,
+    log: Callable[[str], None],
+    progress: bool,
+) -> tuple[TrainReport, dict[str, Any], Route | None, list[str]]:
+    """Step 1: learn and score exactly as the single-ferry run does; the training, the best
+    single-ferry row (:func:`_single_best`), the learned route when it is a candidate and
+    the notes."""
+    algo, seed = o.algo, o.seed
+    log(f"[1/5] training {algo} on {sc.name} (seed {seed}, {model.kinematics} kinematics)")
+    res = run_training(sc, algo, episodes=o.episodes, seed=seed, progress=progress, flight=model)
+    rss = peak_rss_mb()
+    rows, _ = compare(sc, algo, res.extraction, seed=seed, laps=400, flight=model, with_greedy=True)
+    lb1 = model.lower_bound_s(sc)
+    train = TrainReport(
+        sc, algo, seed, model.kinematics, res.extraction, rows, lb1, res.train_s, rss, res
+    )
+    save_outputs(out, train, scenario_arg=o.scenario_arg or sc.source)
+    single = _single_best(sc, rows, model, sorties)
+    notes: list[str] = []
+    warning = train.warning()
+    if warning is None:
+        return train, single, train.route, notes
+    log(warning)
+    notes.append(f"{learned_label(algo)} is not a candidate: {warning.removeprefix('warning: ')}")
+    return train, single, None, notes
+
+
+@dataclass(frozen=True)
+class _Choice:
+    """Step 2's outcome: the chosen plan, its row and why, every strategy's row, the
+    AD-against-K rows, the chosen fleet with sorties (with a pack) and the notes."""
+
+    plan: FleetPlan
+    chosen: dict[str, Any]
+    why: str
+    rows: list[dict[str, Any]]
+    per_k: list[dict[str, Any]]
+    fleet: BatteryFleet | None
+    notes: list[str]
+
+
+def _choose(
+    sc: Scenario,
+    k: int,
+    o: RunOptions,
+    model: FlightModel,
+    train: TrainReport,
+    single: dict[str, Any],
+    learned: Route | None,
+    sorties: bool,
+    log: Callable[[str], None],
+) -> _Choice:
+    """Step 2: plan every strategy for K (with a pack: K vehicles with sorties on each
+    shared route), choose by the fleet referee; the rows of AD against K."""
+    algo, seed = o.algo, o.seed
+    best = Route(tuple(next(r for r in train.rows if r["name"] == "best-cycle")["route"]))
+    what = "with sorties and swaps" if sorties else "every fleet strategy"
+    log(f"[2/5] planning {k} ferries ({what}), scored by the fleet referee")
+    cands = _candidates(sc, k, best, learned, algo, seed, model)
+    fleets: list[BatteryFleet] = []
+    notes: list[str] = []
+    if sorties:
+        rows, fleets, notes = _battery_rows(
+            sc, k, cands, model, single_best_s=single["ad_s"], seed=seed
+        )
+        plans = [c for c, _ in cands if len({r.canonical() for r in c.routes}) == 1]
+    else:
+        rows = [
+            fleet_row(sc, c, single_best_s=single["ad_s"], seed=seed, laps=SIM_LAPS,
+                      plan_s=plan_s, flight=model)
+            for c, plan_s in cands
+        ]  # fmt: skip
+        plans = [c for c, _ in cands]
+    rows = [r | {"learned": r["strategy"] == learned_label(algo)} for r in rows]
+    pick, why = choose(rows)
+    rows = [r | {"chosen": p == pick} for p, r in enumerate(rows)]
+    plan, chosen = plans[pick], rows[pick]
+    log(f"        chosen: {plan.strategy}, {why}")
+    per_k = per_k_rows(
+        sc, best, learned, algo=algo, seed=seed, single_best_s=single["ad_s"],
+        flown=(k, chosen, sum(t for _, t in cands)), flight=model,
+        battery_route=plan.routes[0] if sorties else None,
+    )  # fmt: skip
+    return _Choice(plan, chosen, why, rows, per_k, fleets[pick] if sorties else None, notes)
 
 
 def _single_best(
