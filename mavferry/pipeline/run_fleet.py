@@ -236,11 +236,9 @@ def exchange_nodes(plan: FleetPlan) -> list[str]:
 def per_k_rows(
     scenario: Scenario,
     best: Route,
-    learned: Route | None,
+    lrn: _Learned,
+    o: RunOptions,
     *,
-    algo: str,
-    seed: int,
-    single_best_s: float,
     flown: tuple[int, dict[str, Any], float],
     flight: FlightModel,
     battery_route: Route | None = None,
@@ -250,6 +248,7 @@ def per_k_rows(
     reused for its K. ``plan_s``: planning every candidate (the best-cycle search they start
     from is the baselines', not counted; nor is the scoring). With a pack
     (``battery_route``: the flown plan's route), K vehicles with sorties on that route."""
+    learned, single_best_s = lrn.learned, lrn.single["ad_s"]
     rows = []
     for k in PER_K:
         if k > scenario.n:
@@ -267,7 +266,7 @@ def per_k_rows(
                 "offsets_s": [v.offset_s for v in bf.plan.vehicles],
             }  # fmt: skip
         else:
-            cands = _candidates(scenario, k, best, learned, algo, seed, flight)
+            cands = _candidates(scenario, k, best, learned, o.algo, o.seed, flight)
             plan_s = sum(t for _, t in cands)
             scored = [
                 (fleet_ad(scenario, p, flight=flight).ad_s, q, p) for q, (p, _) in enumerate(cands)
@@ -387,9 +386,10 @@ def run_fleet(
     for name in output_files(algo) if sorties else fleet_run_files(algo, k):
         check_new_file(out / name, o.force)
 
-    train, single, learned, notes = _learn(sc, out, o, model, sorties, log, progress)
-    c = _choose(sc, k, o, model, train, single, learned, sorties, log)
-    notes += c.notes
+    lrn = _learn(sc, out, o, model, sorties, log, progress)
+    train, single = lrn.train, lrn.single
+    c = _choose(sc, k, o, model, lrn, sorties, log)
+    notes = lrn.notes + c.notes
     plan, chosen = c.plan, c.chosen
     val: FleetValidation | PlanFlight
     if c.fleet is not None:
@@ -441,10 +441,8 @@ def _learn(
     sorties: bool,
     log: Callable[[str], None],
     progress: bool,
-) -> tuple[TrainReport, dict[str, Any], Route | None, list[str]]:
-    """Step 1: learn and score exactly as the single-ferry run does; the training, the best
-    single-ferry row (:func:`_single_best`), the learned route when it is a candidate and
-    the notes."""
+) -> _Learned:
+    """Step 1: learn and score exactly as the single-ferry run does."""
     algo, seed = o.algo, o.seed
     log(f"[1/5] training {algo} on {sc.name} (seed {seed}, {model.kinematics} kinematics)")
     res = run_training(sc, algo, episodes=o.episodes, seed=seed, progress=progress, flight=model)
@@ -456,13 +454,24 @@ def _learn(
     )
     save_outputs(out, train, scenario_arg=o.scenario_arg or sc.source)
     single = _single_best(sc, rows, model, sorties)
-    notes: list[str] = []
     warning = train.warning()
     if warning is None:
-        return train, single, train.route, notes
+        return _Learned(train, single, train.route, [])
     log(warning)
-    notes.append(f"{learned_label(algo)} is not a candidate: {warning.removeprefix('warning: ')}")
-    return train, single, None, notes
+    why = f"{learned_label(algo)} is not a candidate: {warning.removeprefix('warning: ')}"
+    return _Learned(train, single, None, [why])
+
+
+@dataclass(frozen=True)
+class _Learned:
+    """Step 1's outcome."""
+
+    train: TrainReport
+    single: dict[str, Any]
+    """The best single-ferry row (:func:`_single_best`)."""
+    learned: Route | None
+    """The learned route, None when it is no candidate (``notes`` say why)."""
+    notes: list[str]
 
 
 @dataclass(frozen=True)
@@ -484,16 +493,14 @@ def _choose(
     k: int,
     o: RunOptions,
     model: FlightModel,
-    train: TrainReport,
-    single: dict[str, Any],
-    learned: Route | None,
+    lrn: _Learned,
     sorties: bool,
     log: Callable[[str], None],
 ) -> _Choice:
     """Step 2: plan every strategy for K (with a pack: K vehicles with sorties on each
     shared route), choose by the fleet referee; the rows of AD against K."""
-    algo, seed = o.algo, o.seed
-    best = Route(tuple(next(r for r in train.rows if r["name"] == "best-cycle")["route"]))
+    algo, seed, single, learned = o.algo, o.seed, lrn.single, lrn.learned
+    best = Route(tuple(next(r for r in lrn.train.rows if r["name"] == "best-cycle")["route"]))
     what = "with sorties and swaps" if sorties else "every fleet strategy"
     log(f"[2/5] planning {k} ferries ({what}), scored by the fleet referee")
     cands = _candidates(sc, k, best, learned, algo, seed, model)
@@ -517,8 +524,7 @@ def _choose(
     plan, chosen = plans[pick], rows[pick]
     log(f"        chosen: {plan.strategy}, {why}")
     per_k = per_k_rows(
-        sc, best, learned, algo=algo, seed=seed, single_best_s=single["ad_s"],
-        flown=(k, chosen, sum(t for _, t in cands)), flight=model,
+        sc, best, lrn, o, flown=(k, chosen, sum(t for _, t in cands)), flight=model,
         battery_route=plan.routes[0] if sorties else None,
     )  # fmt: skip
     return _Choice(plan, chosen, why, rows, per_k, fleets[pick] if sorties else None, notes)

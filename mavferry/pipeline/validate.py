@@ -520,17 +520,12 @@ def validate_mission(
     """Fly ``mission`` and compare the flown AD with the planned one (module docstring).
 
     Before anything flies, the mission's lap must visit every node (and be ``expect_route``
-    up to rotation, when given) and the flight must be one validate finishes
-    (:mod:`mavferry.mission.checks`); with ``check_pack`` and the whole mission flown
-    (``fly.laps`` None), a mission the profile's declared pack cannot fly with its reserve
-    is refused (EnergyError, exit 2: ``compile --sorties`` splits it). ``run --battery none``
-    passes ``check_pack=False``: energy ignored, as asked.
-
-    ``flight`` is the flight model of the plan (default: constant, the scenario's
-    ``[vehicle]``); with ``fly.connect`` the vehicle's own parameters may replace its
-    profile's fields and its timing law (``fly.vehicle_params``, ``fly.auto_kinematics``).
-    A stub started here flies the same model (``--kinematics``, WPNAV_* flags).
-    """
+    up to rotation, when given), the flight must be one validate finishes and, with
+    ``check_pack`` and the whole mission flown, the profile's declared pack must fly it
+    with its reserve (EnergyError, exit 2; ``run --battery none``: ``check_pack=False``).
+    ``flight``: the plan's model (default: constant, the scenario's ``[vehicle]``), flown
+    by a stub started here; with ``fly.connect`` the vehicle's own parameters may replace
+    it (``fly.vehicle_params``, ``fly.auto_kinematics``)."""
     t_wall = time.monotonic()
     model = flight_or_constant(scenario, flight)
     labelled = _preflight(scenario, mission, fly, model, where, expect_route, check_pack)
