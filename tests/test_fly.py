@@ -11,6 +11,7 @@ from mavferry.cli import main
 from mavferry.core.scenario import load_scenario
 from mavferry.dtn.online import Knowledge
 from mavferry.pipeline.fly import fly_online
+from mavferry.pipeline.validate import FlyOptions
 
 pytestmark = pytest.mark.sitl
 
@@ -20,7 +21,7 @@ def test_fixed_flight_delivers_what_the_simulator_predicts(missions_dir):
     legs (60-130 s) dwarf the hover of each upload (~0.25 s here); see docs/adaptive.md for
     network1's 20 s legs."""
     sc = load_scenario(missions_dir / "network4.toml")
-    rep = fly_online(sc, "fixed", Knowledge("full"), duration_s=3600.0, seed=0)
+    rep = fly_online(sc, "fixed", Knowledge("full"), duration_s=3600.0)
     assert abs(rep.error) <= 0.02, (rep.flown.ad_s, rep.predicted.ad_s)
     assert rep.legs == rep.flown.decisions and 0 <= rep.overhead_s < 1.0
     assert (
@@ -77,8 +78,8 @@ def test_a_lost_link_ends_the_flight_with_one_clear_error(start_stub, missions_d
 
     try:
         with pytest.raises(MavferryError) as exc:
-            fly_online(sc, "fixed", Knowledge("full"), duration_s=3600.0, connect=stub.url,
-                       idle_timeout_s=2.0, on_visit=on_visit)  # fmt: skip
+            fly_online(sc, "fixed", Knowledge("full"), FlyOptions(connect=stub.url, idle_timeout_s=2.0),
+                       duration_s=3600.0, on_visit=on_visit)  # fmt: skip
     finally:
         os.kill(stub.proc.pid, signal.SIGCONT)
     text = str(exc.value)
@@ -118,7 +119,7 @@ def test_a_wait_is_held_by_the_vehicle(missions_dir, monkeypatch):
 
     monkeypatch.setattr(fly_mod, "make_controller", controller)
     sc = load_scenario(missions_dir / "network4.toml")
-    rep = fly_online(sc, "fixed", Knowledge("full"), duration_s=1200.0, seed=0)
+    rep = fly_online(sc, "fixed", Knowledge("full"), duration_s=1200.0)
     assert rep.flown.decisions == rep.legs + 1  # the wait is a decision, not a leg
     # the flown run spent at least the wait (rounded up) at the first node before its first
     # leg, so its clock is not behind the prediction's, which waited exactly wait_s

@@ -31,6 +31,7 @@ from mavferry.core.scenario import resolve_scenario
 from mavferry.core.vehicle import check_kinematics
 from mavferry.dtn.online import Knowledge
 from mavferry.pipeline.fly import fly_online
+from mavferry.pipeline.validate import FlyOptions
 
 
 @app.command("fly")
@@ -75,8 +76,8 @@ def fly_cmd(
         mode=knowledge.value, beacon_period_s=beacon_period_s, beacon_delay_s=beacon_delay_s
     )
     rep = fly_online(
-        sc, str(controller.value), know, duration_s=duration_s, seed=seed, model_dir=model,
-        connect=connect, speedup=speedup, connect_timeout_s=timeout, kinematics=kin,
+        sc, str(controller.value), know, FlyOptions(connect, speedup, seed, timeout_s=timeout),
+        duration_s=duration_s, model_dir=model, kinematics=kin,
     )  # fmt: skip
     if as_json:
         emit_json(rep.to_json())

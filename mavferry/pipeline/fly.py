@@ -41,12 +41,20 @@ from typing import Any
 from mavferry.core.errors import MavferryError
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics
-from mavferry.dtn.online import Knowledge, OnlineResult, OnlineSim, run, stop_to_stop_legs
+from mavferry.dtn.online import (
+    Controller,
+    Knowledge,
+    OnlineResult,
+    OnlineSim,
+    run,
+    stop_to_stop_legs,
+)
 from mavferry.link.driver import VehicleLink
 from mavferry.link.stub import LocalStub
 from mavferry.link.telemetry import ItemReached, VehicleStatus
 from mavferry.mission.items import Mission, MissionItem, mavlink
 from mavferry.pipeline.simulate import check_volume, make_controller
+from mavferry.pipeline.validate import FlyOptions
 from mavferry.planners.online import oracle_cycle
 from mavferry.timing.flight import scenario_flight
 
@@ -148,43 +156,34 @@ class _Watch:
         self.armed_seen = False
 
     def arrival(self, seq: int) -> float:
-        """Vehicle time of MISSION_ITEM_REACHED ``seq``."""
-        return _arrival(self, seq)
-
-
-def _arrival(w: _Watch, seq: int) -> float:
-    """Vehicle time of MISSION_ITEM_REACHED ``seq`` (MavferryError if it disarms or is silent)."""
-    link, idle_timeout_s, deadline = w.link, w.idle_timeout_s, w.deadline
-    for ev in link.events(idle_timeout_s=idle_timeout_s):
-        if isinstance(ev, ItemReached) and ev.seq == seq:
-            return ev.time_s
-        if isinstance(ev, VehicleStatus):
-            if ev.armed:
-                w.armed_seen = True
-            elif w.armed_seen:
-                raise MavferryError("the vehicle disarmed in flight", exit_code=1)
-        if time.monotonic() > deadline:
-            raise MavferryError("the flight ran past its wall-clock limit", exit_code=1)
-    raise MavferryError("telemetry ended", exit_code=1)  # pragma: no cover (events() raises)
+        """Vehicle time of MISSION_ITEM_REACHED ``seq`` (MavferryError if it disarms or is
+        silent)."""
+        for ev in self.link.events(idle_timeout_s=self.idle_timeout_s):
+            if isinstance(ev, ItemReached) and ev.seq == seq:
+                return ev.time_s
+            if isinstance(ev, VehicleStatus):
+                if ev.armed:
+                    self.armed_seen = True
+                elif self.armed_seen:
+                    raise MavferryError("the vehicle disarmed in flight", exit_code=1)
+            if time.monotonic() > self.deadline:
+                raise MavferryError("the flight ran past its wall-clock limit", exit_code=1)
+        raise MavferryError("telemetry ended", exit_code=1)  # pragma: no cover (events() raises)
 
 
 def fly_online(
     scenario: Scenario,
     controller: str,
     knowledge: Knowledge,
+    fly: FlyOptions = FlyOptions(),
     *,
     duration_s: float,
-    seed: int = 0,
     model_dir: Path | None = None,
-    connect: str | None = None,
-    speedup: float = 0.0,
-    connect_timeout_s: float = 15.0,
-    idle_timeout_s: float = 15.0,
-    wall_timeout_s: float = 900.0,
     on_visit: Callable[[str, float], None] | None = None,
     kinematics: Kinematics = "constant",
 ) -> FlyReport:
-    """Fly ``controller`` online on a vehicle (module docstring); a stub when ``connect`` is None.
+    """Fly ``controller`` online on a vehicle (module docstring); a stub when ``fly.connect``
+    is None (``fly``: also the seed, the speed-up and the timeouts).
 
     ``kinematics``: the timing model of the prediction (and of a stub started here): every
     leg flown from a stop to a stop (:func:`mavferry.dtn.online.stop_to_stop_legs`)."""
@@ -197,7 +196,7 @@ def fly_online(
             "validate do: docs/airspace.md)"
         )
     check_volume(scenario, duration_s, 0.0)
-    t_wall = time.monotonic()
+    t_wall, seed = time.monotonic(), fly.seed
     oracle = oracle_cycle(scenario)
     ctl, _ = make_controller(
         scenario, controller, knowledge, seed=seed, oracle=oracle, model_dir=model_dir
@@ -212,52 +211,21 @@ def fly_online(
     )  # fmt: skip
     sim = OnlineSim(scenario, horizon_s=duration_s, knowledge=knowledge, seed=seed, drain_s=0.0,
                     leg_time_s=legs_s)  # fmt: skip
-    deadline = t_wall + wall_timeout_s
     decide_s: list[float] = []
     with contextlib.ExitStack() as stack:
-        if connect is None:
+        if fly.connect is None:
             home = (scenario.home_lat_deg, scenario.home_lon_deg, 0.0)
             stub = stack.enter_context(
-                LocalStub(speedup=speedup, home=home, speed_m_s=scenario.uav.speed_m_s,
+                LocalStub(speedup=fly.speedup, home=home, speed_m_s=scenario.uav.speed_m_s,
                           flight=flight)
             )  # fmt: skip
             url, autopilot = stub.url, "sitl-stub (started by fly)"
         else:
-            url, autopilot = connect, connect
-        link = stack.enter_context(VehicleLink.connect(url, timeout=connect_timeout_s))
+            url, autopilot = fly.connect, fly.connect
+        link = stack.enter_context(VehicleLink.connect(url, timeout=fly.timeout_s))
         try:
-            first = _leg_mission(scenario, sim.pos, takeoff=True)
-            link.upload(first)
-            link.request_telemetry(4.0)
-            link.arm_and_start()
-            watch = _Watch(link, idle_timeout_s, deadline)
-            t_prev = watch.arrival(len(first) - 1)
-            if on_visit is not None:
-                on_visit(scenario.ids[sim.pos], 0.0)
-            ctl.reset(sim)
-            legs = 0
-            while not sim.done:
-                b = sim.belief()
-                t0 = time.perf_counter()
-                k = ctl.decide(b)
-                decide_s.append(time.perf_counter() - t0)
-                wait = k == sim.pos
-                # a wait is flown too: a waypoint at the node the vehicle is over, held for
-                # the wait in whole seconds (ArduCopter's hold), so the traffic is replayed on
-                # the time the vehicle really spent there
-                mission = _leg_mission(
-                    scenario, k, takeoff=False, hold_s=math.ceil(sim.wait_s) if wait else None
-                )
-                link.upload(mission)
-                link.command(mavlink.MAV_CMD_MISSION_START, 0, 0)
-                t_arr = watch.arrival(len(mission) - 1)
-                sim.step(k, duration_s=max(0.0, t_arr - t_prev))
-                t_prev = max(t_arr, t_prev)
-                if wait:
-                    continue
-                legs += 1
-                if on_visit is not None:
-                    on_visit(scenario.ids[k], sim.t)
+            watch = _Watch(link, fly.idle_timeout_s, t_wall + fly.wall_timeout_s)
+            legs = _fly_legs(watch, scenario, sim, ctl, decide_s, on_visit)
             link.set_mode("RTL")
         except (MavferryError, OSError) as exc:
             with contextlib.suppress(MavferryError, OSError):
@@ -275,6 +243,51 @@ def fly_online(
         wall_s=time.monotonic() - t_wall,
         leg_s=tuple(tuple(float(x) for x in row) for row in legs_s),
     )  # fmt: skip
+
+
+def _fly_legs(
+    watch: _Watch,
+    scenario: Scenario,
+    sim: OnlineSim,
+    ctl: Controller,
+    decide_s: list[float],
+    on_visit: Callable[[str, float], None] | None,
+) -> int:
+    """Take off to the first node, then one leg mission per decision until the traffic's
+    horizon; the legs flown (the decision times go to ``decide_s``)."""
+    link = watch.link
+    first = _leg_mission(scenario, sim.pos, takeoff=True)
+    link.upload(first)
+    link.request_telemetry(4.0)
+    link.arm_and_start()
+    t_prev = watch.arrival(len(first) - 1)
+    if on_visit is not None:
+        on_visit(scenario.ids[sim.pos], 0.0)
+    ctl.reset(sim)
+    legs = 0
+    while not sim.done:
+        b = sim.belief()
+        t0 = time.perf_counter()
+        k = ctl.decide(b)
+        decide_s.append(time.perf_counter() - t0)
+        wait = k == sim.pos
+        # a wait is flown too: a waypoint at the node the vehicle is over, held for the wait
+        # in whole seconds (ArduCopter's hold), so the traffic is replayed on the time the
+        # vehicle really spent there
+        mission = _leg_mission(
+            scenario, k, takeoff=False, hold_s=math.ceil(sim.wait_s) if wait else None
+        )
+        link.upload(mission)
+        link.command(mavlink.MAV_CMD_MISSION_START, 0, 0)
+        t_arr = watch.arrival(len(mission) - 1)
+        sim.step(k, duration_s=max(0.0, t_arr - t_prev))
+        t_prev = max(t_arr, t_prev)
+        if wait:
+            continue
+        legs += 1
+        if on_visit is not None:
+            on_visit(scenario.ids[k], sim.t)
+    return legs
 
 
 __all__ = ["FlyReport", "fly_online"]
