@@ -268,13 +268,12 @@ def _wind_words(doc: dict[str, Any]) -> str:
 def render_markdown(doc: dict[str, Any]) -> str:
     """Markdown of the run document (see :func:`write_report` for its keys); the operator
     section from ``doc["operator"]`` (:func:`operator_plan`) when it is there."""
-    sc, train, mission, val = doc["scenario"], doc["train"], doc["mission"], doc["validation"]
+    sc, train = doc["scenario"], doc["train"]
     lines = [
         f"# mavferry run: {sc['name']} with {train['algo']} (seed {train['seed']})",
         "",
         *(operator_section(doc["operator"]) if doc.get("operator") else []),
-        f"Scenario `{sc['file']}`: {sc['nodes']} nodes, {sc['speed_m_s']:g} m/s at {sc['altitude_m']:g} m, "
-        f"hover {sc['hover_s']:g} s, total traffic {sc['total_rate']:.3f} msg/s.",
+        _scenario_line(sc),
         "",
         "## Learned route"
         + (" (scored as a ferry that never lands)" if doc.get("sorties") else ""),
@@ -289,16 +288,7 @@ def render_markdown(doc: dict[str, Any]) -> str:
             if train.get("fallback")
             else []
         ),
-        "| planner | route | AD s | simulated AD s (±95 %) | AD / lower bound (direct flight) | lap s |",
-        "|---|---|---|---|---|---|",
-    ]
-    for r in doc["routes"]:
-        lines.append(
-            f"| {planner_label(r)}{' (flown)' if r.get('flown') else ''} | {','.join(r['route'])} | {r['ad_s']:.2f} | {r['sim_ad_s']:.2f} ± "
-            f"{r['sim_ci95_s']:.2f} | {r['vs_lower_bound']:.2f} | {r['lap_s']:.1f} |"
-        )
-    lines += [
-        f"| lower bound (direct flight) | | {doc['lower_bound_s']:.2f} | | 1.00 | |",
+        *_planner_table(doc),
         "",
         f"(AD and lap times under the {doc.get('kinematics', 'constant')} timing model"
         f"{_wind_words(doc)}.)",
@@ -307,6 +297,42 @@ def render_markdown(doc: dict[str, Any]) -> str:
         "",
         "![learning curve](learning_curve.png)",
         "",
+        *_both_models_section(doc.get("both_models", [])),
+        *_mission_section(doc),
+        *_validation_section(doc["validation"]),
+    ]
+    if doc.get("sorties"):
+        lines += _sorties_section(doc["sorties"])
+    lines += _energy_source(doc.get("energy"))
+    if doc.get("adaptive"):
+        lines += _adaptive_section(doc["adaptive"])
+    lines += ["", f"Whole run: {doc['wall_s']:.1f} s of wall time."]
+    return "\n".join([*lines, *glossary_section(), ""])
+
+
+def _scenario_line(sc: dict[str, Any]) -> str:
+    return (
+        f"Scenario `{sc['file']}`: {sc['nodes']} nodes, {sc['speed_m_s']:g} m/s at {sc['altitude_m']:g} m, "
+        f"hover {sc['hover_s']:g} s, total traffic {sc['total_rate']:.3f} msg/s."
+    )
+
+
+def _planner_table(doc: dict[str, Any]) -> list[str]:
+    """Every planner's route against the direct-flight lower bound (the one-ferry table)."""
+    return [
+        "| planner | route | AD s | simulated AD s (±95 %) | AD / lower bound (direct flight) | lap s |",
+        "|---|---|---|---|---|---|",
+        *[
+            f"| {planner_label(r)}{' (flown)' if r.get('flown') else ''} | {','.join(r['route'])} | {r['ad_s']:.2f} | {r['sim_ad_s']:.2f} ± "
+            f"{r['sim_ci95_s']:.2f} | {r['vs_lower_bound']:.2f} | {r['lap_s']:.1f} |"
+            for r in doc["routes"]
+        ],
+        f"| lower bound (direct flight) | | {doc['lower_bound_s']:.2f} | | 1.00 | |",
+    ]
+
+
+def _both_models_section(both: list[dict[str, Any]]) -> list[str]:
+    return [
         "### Under both timing models",
         "",
         "Constant velocity (distance / speed) against the multicopter model of the scenario's "
@@ -317,11 +343,17 @@ def render_markdown(doc: dict[str, Any]) -> str:
         *[
             f"| {b['name']} | {','.join(b['route'])} | {b['constant_lap_s']:.1f} | {b['constant_ad_s']:.2f} "
             f"| {b['multicopter_lap_s']:.1f} | {b['multicopter_ad_s']:.2f} |"
-            for b in doc.get("both_models", [])
+            for b in both
         ],
         "",
-        _best_change(doc.get("both_models", [])),
+        _best_change(both),
         "",
+    ]
+
+
+def _mission_section(doc: dict[str, Any]) -> list[str]:
+    mission = doc["mission"]
+    return [
         "## Mission",
         "",
         (
@@ -340,6 +372,11 @@ def render_markdown(doc: dict[str, Any]) -> str:
         "",
         "![route on a map](route_map.png)",
         "",
+    ]
+
+
+def _validation_section(val: dict[str, Any]) -> list[str]:
+    lines = [
         "## Validation in SITL",
         "",
         f"Flown on {val['autopilot']}: {val['laps_flown']} of {val['laps_planned']} laps in "
@@ -356,20 +393,12 @@ def render_markdown(doc: dict[str, Any]) -> str:
         "",
         "| leg | planned s | flown s |",
         "|---|---|---|",
-    ]
-    for leg in val["legs"]:
-        lines.append(
-            f"| {leg['from']}→{leg['to']} | {leg['planned_s']:.2f} | {leg['flown_s']:.2f} |"
-        )
+        *[f"| {leg['from']}→{leg['to']} | {leg['planned_s']:.2f} | {leg['flown_s']:.2f} |"
+          for leg in val["legs"]],
+    ]  # fmt: skip
     for note in val.get("notes", []):
         lines += ["", f"Note: {note}"]
-    if doc.get("sorties"):
-        lines += _sorties_section(doc["sorties"])
-    lines += _energy_source(doc.get("energy"))
-    if doc.get("adaptive"):
-        lines += _adaptive_section(doc["adaptive"])
-    lines += ["", f"Whole run: {doc['wall_s']:.1f} s of wall time."]
-    return "\n".join([*lines, *glossary_section(), ""])
+    return lines
 
 
 def _files_words(doc: dict[str, Any]) -> str:
@@ -548,22 +577,14 @@ def render_fleet_markdown(doc: dict[str, Any]) -> str:
         f"# mavferry run: {sc['name']}, {fl['uavs']} ferries, {train['algo']} (seed {train['seed']})",
         "",
         *fleet_operator_section(doc),
-        f"Scenario `{sc['file']}`: {sc['nodes']} nodes, {sc['speed_m_s']:g} m/s at {sc['altitude_m']:g} m, "
-        f"hover {sc['hover_s']:g} s, total traffic {sc['total_rate']:.3f} msg/s.",
+        _scenario_line(sc),
         "",
         "## Learned route (one ferry)",
         "",
         f"**{','.join(train['route'])}** — analytic AD {train['ad_s']:.2f} s; route from "
         f"{train['extraction']}; trained in {train['train_s']:.1f} s ({train['episodes']} episodes).",
         "",
-        "| planner | route | AD s | simulated AD s (±95 %) | AD / lower bound (direct flight) | lap s |",
-        "|---|---|---|---|---|---|",
-        *[
-            f"| {planner_label(r)} | {','.join(r['route'])} | {r['ad_s']:.2f} | {r['sim_ad_s']:.2f} ± "
-            f"{r['sim_ci95_s']:.2f} | {r['vs_lower_bound']:.2f} | {r['lap_s']:.1f} |"
-            for r in doc["routes"]
-        ],
-        f"| lower bound (direct flight) | | {doc['lower_bound_s']:.2f} | | 1.00 | |",
+        *_planner_table(doc),
         "",
         "![AD against the baselines](ad_vs_baselines.png)",
         "",
@@ -752,15 +773,20 @@ def fleet_section(fl: dict[str, Any], plan: dict[str, Any] | None = None) -> lis
             f"{_routes_txt(r['routes'])} | {r['ad_s']:.2f} | {r['lower_bound_s']:.2f} | "
             f"{r['vs_lower_bound']:.2f} | {r['vs_single_best']:.3f} | {r['plan_s']:.1f} |"
         )
+    if fl["flights"].get("kind") == "sorties" and plan is not None:
+        return lines + plan_section(plan, fl["flights"], fl["ad_s"])
+    return lines + _missions_section(fl)
+
+
+def _missions_section(fl: dict[str, Any]) -> list[str]:
+    """The K missions of a fleet without a pack and their flights."""
     mis, fli = fl["missions"], fl["flights"]
-    if fli.get("kind") == "sorties" and plan is not None:
-        return lines + plan_section(plan, fli, fl["ad_s"])
     span = (
         f"{mis['laps']} laps each"
         if mis.get("laps") is not None
         else f"{mis['duration_s']:.0f} s each (the vehicles' laps differ)"
     )
-    lines += [
+    lines = [
         "",
         "### Missions and flights",
         "",
