@@ -54,7 +54,7 @@ def test_start_times_realise_the_phases(network1, route, k):
     # independent check: the seeded replay of the planned missions is the fleet referee's AD
     start = max(times[ferries == f].min() for f in range(k))
     end = min(times[ferries == f].max() for f in range(k)) - 2 * lap
-    rep = replay_fleet(ferries, nodes, times, network1.rate_matrix, start_s=start, end_s=end,
+    rep = replay_fleet((ferries, nodes, times), network1.rate_matrix, start_s=start, end_s=end,
                        rng=np.random.default_rng(4))  # fmt: skip
     assert abs(rep.ad_s - fleet_ad(network1, plan).ad_s) < 2.5 * rep.ci95_s
 
@@ -159,7 +159,7 @@ def test_start_times_realise_hand_over_phases(network1, offset):
     lap = max(v.compiled.lap_time_s for v in vehicles)
     start = max(times[ferries == f].min() for f in range(2)) + lap
     end = min(times[ferries == f].max() for f in range(2)) - 2 * lap
-    rep = replay_fleet(ferries, nodes, times, network1.rate_matrix, start_s=start, end_s=end,
+    rep = replay_fleet((ferries, nodes, times), network1.rate_matrix, start_s=start, end_s=end,
                        rng=np.random.default_rng(1))  # fmt: skip
     want = fleet_ad(network1, plan).ad_s
     assert abs(rep.ad_s - want) < 2.5 * rep.ci95_s, (rep, want)
@@ -307,7 +307,7 @@ def test_locked_hand_over_plan_is_periodic_and_its_missions_fly_its_phase(networ
     ferries, nodes, times = planned_fleet_timeline(sc, vehicles)
     start = max(times[ferries == f].min() for f in range(2)) + laps[1]
     end = min(times[ferries == f].max() for f in range(2)) - 2 * laps[1]
-    rep = replay_fleet(ferries, nodes, times, sc.rate_matrix, start_s=start, end_s=end,
+    rep = replay_fleet((ferries, nodes, times), sc.rate_matrix, start_s=start, end_s=end,
                        rng=np.random.default_rng(2))  # fmt: skip
     assert abs(rep.ad_s - ref.ad_s) < 2.5 * rep.ci95_s, (rep, ref.ad_s)
 

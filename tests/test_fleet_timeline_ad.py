@@ -81,12 +81,12 @@ def test_flown_timeline_matches_the_replay_within_its_ci(network1):
     f, v, t, top = _timeline(network1, _hand_over(network1), 200, 0.3, seed=4)
     end = t.max() - 4 * top
     exact = fleet_timeline_ad(f, v, t, network1.rate_matrix, start_s=top, end_s=end)
-    sim = replay_fleet(f, v, t, network1.rate_matrix, start_s=top, end_s=end,
+    sim = replay_fleet((f, v, t), network1.rate_matrix, start_s=top, end_s=end,
                        rng=np.random.default_rng(1))  # fmt: skip
     assert abs(sim.ad_s - exact.ad_s) <= 2.5 * sim.ci95_s
     share = np.array(sim.ferry_delivered) / sim.delivered
     assert np.abs(share - np.array(exact.ferry_share)).max() < 0.02
-    both = fleet_figures(f, v, t, network1.rate_matrix, start_s=top, end_s=end,
+    both = fleet_figures((f, v, t), network1.rate_matrix, start_s=top, end_s=end,
                          rng=np.random.default_rng(1))  # fmt: skip
     assert both.exact and both.ad_s == exact.ad_s and both.sim_ad_s == sim.ad_s
     assert both.ci95_s == sim.ci95_s and both.delivery_ratio == exact.delivery_ratio
@@ -128,9 +128,9 @@ def test_replay_budget_thins_every_flow(network1):
     f, v, t, top = _timeline(network1, _hand_over(network1), 100, 0.3, seed=8)
     end = t.max() - 4 * top
     expected = float(network1.rate_matrix.sum()) * (end - top)
-    full = replay_fleet(f, v, t, network1.rate_matrix, start_s=top, end_s=end,
+    full = replay_fleet((f, v, t), network1.rate_matrix, start_s=top, end_s=end,
                         rng=np.random.default_rng(3))  # fmt: skip
-    thin = replay_fleet(f, v, t, network1.rate_matrix, start_s=top, end_s=end,
+    thin = replay_fleet((f, v, t), network1.rate_matrix, start_s=top, end_s=end,
                         rng=np.random.default_rng(3), max_messages=int(expected / 4))  # fmt: skip
     assert full.share == 1.0 and thin.share == pytest.approx(0.25, rel=1e-3)
     assert thin.messages == pytest.approx(full.messages / 4, rel=0.05)

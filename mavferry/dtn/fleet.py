@@ -185,13 +185,17 @@ class FleetAD:
     """(N, N) mean delay of i→j messages (nan where λ_ij = 0)."""
 
 
+#: A fleet's visits: (ferry, node, time) arrays of equal length.
+FleetVisits = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
 def fleet_timeline(
     idx: Sequence[Sequence[int]],
     legs: Sequence[np.ndarray],
     offsets_s: Sequence[float],
     start_s: float,
     end_s: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> FleetVisits:
     """Every visit completion in [start_s, end_s] of ferries flying since -∞:
     (ferry, node, time) arrays sorted by time, then node."""
     ferries, nodes, times = [], [], []
@@ -453,18 +457,15 @@ def simulate_fleet_ad(
     l_max = max(float(leg.sum()) for leg in legs)
     w1 = laps * l_max
     tail = (plan.k + 2) * l_max
-    ferries, nodes, times = fleet_timeline(idx, legs, plan.offsets_s, -2 * l_max, w1 + tail)
+    visits = fleet_timeline(idx, legs, plan.offsets_s, -2 * l_max, w1 + tail)
     rng = np.random.default_rng(seed)
     return replay_fleet(
-        ferries, nodes, times, scenario.rate_matrix, start_s=0.0, end_s=w1, rng=rng,
-        batches=batches,
-    )  # fmt: skip
+        visits, scenario.rate_matrix, start_s=0.0, end_s=w1, rng=rng, batches=batches
+    )
 
 
 def replay_fleet(
-    ferries: np.ndarray,
-    nodes: np.ndarray,
-    times: np.ndarray,
+    visits: FleetVisits,
     rates: np.ndarray,
     *,
     start_s: float,
@@ -486,6 +487,7 @@ def replay_fleet(
     messages are drawn pair by pair (the draw order of every seeded figure) and looked up
     in one forward scan per exchange that picks some up (no loop per message). The exact
     figures need no messages: :func:`fleet_timeline_ad`."""
+    ferries, nodes, times = visits
     order = np.lexsort((nodes, times))
     ferries, nodes, times = ferries[order], nodes[order], times[order]
     n = rates.shape[0]
@@ -529,6 +531,23 @@ def replay_fleet(
     gen_t = np.concatenate(gen_all) if gen_all else np.zeros(0)
     delays = np.concatenate(delay_all) if delay_all else np.zeros(0)
     by_t = np.concatenate(by_all) if by_all else np.zeros(0, dtype=np.intp)
+    return _replay_result(gen_t, delays, by_t, (start_s, span, batches), n_ferries, generated,
+                          share)  # fmt: skip
+
+
+def _replay_result(
+    gen_t: np.ndarray,
+    delays: np.ndarray,
+    by_t: np.ndarray,
+    window: tuple[float, float, int],
+    n_ferries: int,
+    generated: int,
+    share: float,
+) -> FleetSimResult:
+    """The replay's figures from its delivered messages (generation time, delay, the ferry
+    that delivered): the CI over ``batches`` batches of the window (start, span, batches)
+    by generation time."""
+    start_s, span, batches = window
     per_n = tuple(int((by_t == f).sum()) for f in range(n_ferries))
     per_ad = tuple(
         float(delays[by_t == f].mean()) if per_n[f] else math.nan for f in range(n_ferries)
@@ -660,9 +679,7 @@ def fleet_timeline_ad(
 
 
 def fleet_figures(
-    ferries: np.ndarray,
-    nodes: np.ndarray,
-    times: np.ndarray,
+    visits: FleetVisits,
     rates: np.ndarray,
     *,
     start_s: float,
@@ -675,11 +692,17 @@ def fleet_figures(
     """A fleet timeline's figures, planned or flown: the AD, per-ferry AD and delivery ratio
     exact (:func:`fleet_timeline_ad`), the CI and the message counts from the bounded,
     seeded replay (:func:`replay_fleet`, whose sample mean is kept in ``sim_ad_s``)."""
-    exact = fleet_timeline_ad(ferries, nodes, times, rates, start_s=start_s, end_s=end_s, k=k)
+    exact = fleet_timeline_ad(*visits, rates, start_s=start_s, end_s=end_s, k=k)
     sim = replay_fleet(
-        ferries, nodes, times, rates, start_s=start_s, end_s=end_s, rng=rng, batches=batches,
-        k=k, max_messages=max_messages,
-    )  # fmt: skip
+        visits,
+        rates,
+        start_s=start_s,
+        end_s=end_s,
+        rng=rng,
+        batches=batches,
+        k=k,
+        max_messages=max_messages,
+    )
     return replace(
         sim, ad_s=exact.ad_s, ferry_ad_s=exact.ferry_ad_s, exact=True, sim_ad_s=sim.ad_s,
         exact_delivery_ratio=exact.delivery_ratio,

@@ -264,9 +264,9 @@ def simulate_plan(
     legs = [v.legs_s() for v in plan.vehicles]
     offsets = [v.offset_s + v.visits[0][0] for v in plan.vehicles]
     p = plan.period_s
-    ferries, nodes, times = fleet_timeline(idx, legs, offsets, -2 * p, (periods + plan.k + 2) * p)
+    visits = fleet_timeline(idx, legs, offsets, -2 * p, (periods + plan.k + 2) * p)
     return replay_fleet(
-        ferries, nodes, times, scenario.rate_matrix, start_s=0.0, end_s=periods * p,
+        visits, scenario.rate_matrix, start_s=0.0, end_s=periods * p,
         rng=np.random.default_rng(seed), k=plan.k,
     )  # fmt: skip
 

@@ -378,8 +378,8 @@ class FleetTimeline:
         if not self.time_s:
             return FleetSimResult(math.nan, math.nan, 0, 0, (math.nan,) * k, (0,) * k)
         return fleet_figures(
-            np.array(self.vehicle, dtype=np.intp), np.array(self.node, dtype=np.intp),
-            np.array(self.time_s), scenario.rate_matrix, start_s=start_s, end_s=end_s,
+            (np.array(self.vehicle, dtype=np.intp), np.array(self.node, dtype=np.intp),
+             np.array(self.time_s)), scenario.rate_matrix, start_s=start_s, end_s=end_s,
             rng=np.random.default_rng(seed), k=k,
         )  # fmt: skip
 
