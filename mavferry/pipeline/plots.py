@@ -129,31 +129,12 @@ def _label_nodes(
         )  # fmt: skip
         others = np.delete(np.arange(len(x) - 1), i)
         best, best_score = (0.0, 1.0, gap), -math.inf
-        for reach in (
-            gap,
-            gap + 14.0,
-            gap + 30.0,
-            gap + 50.0,
-            gap + 75.0,
-        ):  # nearest clear ring first
+        for reach in (gap, gap + 14.0, gap + 30.0, gap + 50.0, gap + 75.0):  # nearest ring first
             for ux, uy in _LABEL_DIRECTIONS:
                 _put(note, ux, uy, reach)
                 ext = note.get_window_extent(renderer)
                 box = (ext.x0, ext.y0, ext.x1, ext.y1)
-                score = _box_distance(box, segs)
-                near = np.hypot(  # the other nodes' markers
-                    np.maximum(np.maximum(box[0] - pts[others, 0], 0), pts[others, 0] - box[2]),
-                    np.maximum(np.maximum(box[1] - pts[others, 1], 0), pts[others, 1] - box[3]),
-                )
-                if len(near):
-                    score = min(score, float((near - radii[others]).min()))
-                spill = max(frame.x0 - box[0], box[2] - frame.x1, frame.y0 - box[1],
-                            box[3] - frame.y1)  # fmt: skip
-                if spill > 0:  # outside the axes: worse than crossing a leg, the less the better
-                    score = min(score, -1000.0 - spill)
-                for q in placed:  # overlapping an earlier label counts as crossing a leg
-                    if box[0] < q[2] and q[0] < box[2] and box[1] < q[3] and q[1] < box[3]:
-                        score = min(score, -500.0)
+                score = _label_score(box, segs, (pts[others], radii[others]), frame, placed)
                 if score > best_score + 1e-9:
                     best, best_score = (ux, uy, reach), score
             if best_score >= 2.0:
@@ -170,6 +151,42 @@ def _label_nodes(
         placed.append((ext.x0, ext.y0, ext.x1, ext.y1))
         notes.append(note)
     return notes
+
+
+def _label_score(
+    box: tuple[float, float, float, float],
+    segs: Any,
+    markers: tuple[Any, Any],
+    frame: Any,
+    placed: list[tuple[float, float, float, float]],
+) -> float:
+    """How clear a label's box is (display units): its distance to the legs and to the other
+    nodes' ``markers`` (centres, radii); outside the axes ``frame`` is worse than crossing a
+    leg (the less the better), overlapping an earlier label counts as crossing one."""
+    centres, radii = markers
+    score = _box_distance(box, segs)
+    near = np.hypot(
+        np.maximum(np.maximum(box[0] - centres[:, 0], 0), centres[:, 0] - box[2]),
+        np.maximum(np.maximum(box[1] - centres[:, 1], 0), centres[:, 1] - box[3]),
+    )
+    if len(near):
+        score = min(score, float((near - radii).min()))
+    spill = max(frame.x0 - box[0], box[2] - frame.x1, frame.y0 - box[1], box[3] - frame.y1)
+    if spill > 0:
+        score = min(score, -1000.0 - spill)
+    for q in placed:
+        if box[0] < q[2] and q[0] < box[2] and box[1] < q[3] and q[1] < box[3]:
+            score = min(score, -500.0)
+    return score
+
+
+def _map_xy(scenario: Scenario) -> tuple[geo.LocalFrame, Any, Any]:
+    """The local frame and the x, y (m) of the nodes and home (the last point)."""
+    lats = [n.lat_deg for n in scenario.nodes] + [scenario.home_lat_deg]
+    lons = [n.lon_deg for n in scenario.nodes] + [scenario.home_lon_deg]
+    frame = geo.LocalFrame.around(lats, lons)
+    x, y = frame.to_xy(lats, lons)
+    return frame, x, y
 
 
 def _home(ax: Any, x: Any, y: Any) -> None:
@@ -214,10 +231,7 @@ def _extent(scenario: Scenario, frame: geo.LocalFrame, x: Any, y: Any) -> tuple[
 
 def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None = None) -> Path:
     """Nodes (labelled with their outgoing traffic), home, and the route with arrows in flight order."""
-    lats = [n.lat_deg for n in scenario.nodes] + [scenario.home_lat_deg]
-    lons = [n.lon_deg for n in scenario.nodes] + [scenario.home_lon_deg]
-    frame = geo.LocalFrame.around(lats, lons)
-    x, y = frame.to_xy(lats, lons)
+    frame, x, y = _map_xy(scenario)
     idx = route.validate(scenario)
     bx, by = _extent(scenario, frame, x, y)
     span = max(float(np.ptp(bx)), float(np.ptp(by)), 10.0)
@@ -241,47 +255,7 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
 
     sizes = big / 11 + big * out_rate / top
     radius_pt = 0.5 * np.sqrt(np.r_[sizes, 140.0])  # an arrow stops at its node's edge
-    segments: list[tuple[float, float, float, float]] = []
-    for k in range(m):
-        a, b = idx[k], idx[(k + 1) % m]
-        # offset repeated legs sideways a little so back-and-forth legs stay readable
-        dx, dy = x[b] - x[a], y[b] - y[a]
-        norm = float(np.hypot(dx, dy)) or 1.0
-        off = 0.012 * max(float(np.ptp(x)), float(np.ptp(y)), 1.0)
-        ox, oy = -dy / norm * off, dx / norm * off
-        colour = plt.cm.viridis(k / max(m - 1, 1))
-        start = (x[a], y[a])
-        turns = scenario.leg_turns(a, b)
-        if turns:  # a leg bent around a no-fly zone: through its turn points, arrow on the last
-            tx, ty = frame.to_xy([p[0] for p in turns], [p[1] for p in turns])
-            px, py = np.r_[x[a], tx] + ox, np.r_[y[a], ty] + oy
-            ax.plot(px, py, color=colour, lw=1.8, zorder=2)
-            segments += [(px[q], py[q], px[q + 1], py[q + 1]) for q in range(len(px) - 1)]
-            start = (tx[-1], ty[-1])
-        segments.append((start[0] + ox, start[1] + oy, x[b] + ox, y[b] + oy))
-        ax.annotate(
-            "",
-            xy=(x[b] + ox, y[b] + oy),
-            xytext=(start[0] + ox, start[1] + oy),
-            arrowprops={
-                "arrowstyle": "->",
-                "color": colour,
-                "lw": 1.8 if m <= DENSE_NODES else 0.8,
-                "shrinkA": 0 if turns else float(radius_pt[a]) + 1,
-                "shrinkB": float(radius_pt[b]) + 1,
-            },
-        )
-        if m > DENSE_NODES:
-            continue
-        ax.text(
-            (x[a] + x[b]) / 2 + 2 * ox,
-            (y[a] + y[b]) / 2 + 2 * oy,
-            str(k + 1),
-            fontsize=7,
-            color="0.35",
-            ha="center",
-            va="center",
-        )
+    segments = _draw_route(ax, scenario, frame, (x, y), idx, radius_pt)
     ax.scatter(x[:-1], y[:-1], s=sizes, c="tab:orange", edgecolors="k", zorder=3)
     _home(ax, x, y)
     _size_legend(ax, out_rate, size_of)
@@ -309,6 +283,42 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
     fig.savefig(path, dpi=110, bbox_inches="tight")  # the legend below the axes kept whole
     plt.close(fig)
     return path
+
+
+def _draw_route(
+    ax: Any, scenario: Scenario, frame: Any, xy: tuple[Any, Any], idx: Any, radius_pt: Any
+) -> list[tuple[float, float, float, float]]:
+    """The route's legs as arrows in flight order (numbered up to :data:`DENSE_NODES`), each
+    through its turn points around the no-fly zones; the drawn segments (data units)."""
+    x, y = xy
+    m = len(idx)
+    segments: list[tuple[float, float, float, float]] = []
+    for k in range(m):
+        a, b = idx[k], idx[(k + 1) % m]
+        # offset repeated legs sideways a little so back-and-forth legs stay readable
+        dx, dy = x[b] - x[a], y[b] - y[a]
+        norm = float(np.hypot(dx, dy)) or 1.0
+        off = 0.012 * max(float(np.ptp(x)), float(np.ptp(y)), 1.0)
+        ox, oy = -dy / norm * off, dx / norm * off
+        colour = plt.cm.viridis(k / max(m - 1, 1))
+        start = (x[a], y[a])
+        turns = scenario.leg_turns(a, b)
+        if turns:  # a leg bent around a no-fly zone: through its turn points, arrow on the last
+            tx, ty = frame.to_xy([p[0] for p in turns], [p[1] for p in turns])
+            px, py = np.r_[x[a], tx] + ox, np.r_[y[a], ty] + oy
+            ax.plot(px, py, color=colour, lw=1.8, zorder=2)
+            segments += [(px[q], py[q], px[q + 1], py[q + 1]) for q in range(len(px) - 1)]
+            start = (tx[-1], ty[-1])
+        segments.append((start[0] + ox, start[1] + oy, x[b] + ox, y[b] + oy))
+        ax.annotate("", xy=(x[b] + ox, y[b] + oy), xytext=(start[0] + ox, start[1] + oy),
+                    arrowprops={"arrowstyle": "->", "color": colour,
+                                "lw": 1.8 if m <= DENSE_NODES else 0.8,
+                                "shrinkA": 0 if turns else float(radius_pt[a]) + 1,
+                                "shrinkB": float(radius_pt[b]) + 1})  # fmt: skip
+        if m <= DENSE_NODES:
+            ax.text((x[a] + x[b]) / 2 + 2 * ox, (y[a] + y[b]) / 2 + 2 * oy, str(k + 1),
+                    fontsize=7, color="0.35", ha="center", va="center")  # fmt: skip
+    return segments
 
 
 def ad_bars(
@@ -387,10 +397,7 @@ def fleet_map(
     when each vehicle starts, as ``compile --uavs`` and the report's flight table do; without
     them it gives the plan's phases (``offsets_s``: when each ferry's first visit of its
     route's first node completes, modulo its lap), named so."""
-    lats = [n.lat_deg for n in scenario.nodes] + [scenario.home_lat_deg]
-    lons = [n.lon_deg for n in scenario.nodes] + [scenario.home_lon_deg]
-    frame = geo.LocalFrame.around(lats, lons)
-    x, y = frame.to_xy(lats, lons)
+    _, x, y = _map_xy(scenario)
     span = max(float(np.ptp(x)), float(np.ptp(y)), 10.0)
     k = len(routes)
     colours = plt.cm.tab10(np.arange(k) % 10)
@@ -408,25 +415,11 @@ def fleet_map(
             # a leg and its reverse sit on opposite sides; vehicles side by side
             ox, oy = -dy / norm * (0.008 * span + shift), dx / norm * (0.008 * span + shift)
             segments.append((x[a] + ox, y[a] + oy, x[b] + ox, y[b] + oy))
-            ax.annotate(
-                "",
-                xy=(x[b] + ox, y[b] + oy),
-                xytext=(x[a] + ox, y[a] + oy),
-                arrowprops={
-                    "arrowstyle": "->",
-                    "color": colours[f],
-                    "lw": 1.8,
-                    "shrinkA": 9,
-                    "shrinkB": 9,
-                },
-            )
-        ax.plot(
-            [],
-            [],
-            color=colours[f],
-            lw=2,
-            label=f"vehicle {f + 1}: {strategy}, {when[f]} ({','.join(route.nodes)})",
-        )
+            ax.annotate("", xy=(x[b] + ox, y[b] + oy), xytext=(x[a] + ox, y[a] + oy),
+                        arrowprops={"arrowstyle": "->", "color": colours[f], "lw": 1.8,
+                                    "shrinkA": 9, "shrinkB": 9})  # fmt: skip
+        ax.plot([], [], color=colours[f], lw=2,
+                label=f"vehicle {f + 1}: {strategy}, {when[f]} ({','.join(route.nodes)})")  # fmt: skip
     out_rate = scenario.rate_matrix.sum(axis=1)
     ax.scatter(x[:-1], y[:-1], s=120, c="0.85", edgecolors="k", zorder=3)
     ex = [scenario.index(v) for v in exchange]
