@@ -629,6 +629,33 @@ def long_run_plan(
     raise AssertionError(f"no whole period of sorties for {route}: {sp.pattern} vs {got}")
 
 
+def _cut(table: _Table, policy: dict[int, int], total: int, p: VehicleProfile) -> list[Sortie]:
+    """The ``total`` visits cut into sorties by ``policy`` (visits of a sortie starting at each
+    offset); the last sorties: the rest, or the longest that leaves a startable offset."""
+    sorties: list[Sortie] = []
+    o, flown = 0, 0
+    capacity = p.capacity_wh
+    assert capacity is not None
+    while flown < total:
+        rest = total - flown
+        if policy[o] <= rest:
+            n = policy[o]
+        else:
+            n = rest if table.fits(o, rest) else max(x for x in table.chainable[o] if x < rest)
+        cm = table.compile(o, n)
+        energy = mission_energy_wh(cm)
+        if energy > table.usable_wh + 1e-9:  # the splice and the direct timeline disagree
+            raise AssertionError(f"sortie {o},{n} needs {energy} Wh > {table.usable_wh}")
+        _, done, touchdown = table.figures(o, n)
+        sorties.append(
+            Sortie(len(sorties) + 1, o, cm, energy, capacity, done, touchdown,
+                   p.downtime_s(energy))
+        )  # fmt: skip
+        flown += n
+        o = (o + n) % table.m
+    return sorties
+
+
 #: Laps a sortie plan may cover: each sortie is a mission file, and a plain mission
 #: flies at most ``MAX_JUMPS + 1`` laps (ArduPilot's DO_JUMP counter).
 MAX_SORTIE_LAPS = 1000
@@ -676,28 +703,7 @@ def plan_sorties(
             SplitChoice(c.label, tuple(((o - o0) % m, n) for o, n in c.pattern), c.ad_s)
             for c in choices
         ]
-    total = laps * m
-    sorties: list[Sortie] = []
-    o, flown = 0, 0
-    capacity = p.capacity_wh
-    assert capacity is not None
-    while flown < total:
-        rest = total - flown
-        if policy[o] <= rest:
-            n = policy[o]
-        else:  # the last sorties: the rest, or the longest that leaves a startable offset
-            n = rest if table.fits(o, rest) else max(x for x in table.chainable[o] if x < rest)
-        cm = table.compile(o, n)
-        energy = mission_energy_wh(cm)
-        if energy > table.usable_wh + 1e-9:  # the splice and the direct timeline disagree
-            raise AssertionError(f"sortie {o},{n} needs {energy} Wh > {table.usable_wh}")
-        _, done, touchdown = table.figures(o, n)
-        sorties.append(
-            Sortie(len(sorties) + 1, o, cm, energy, capacity, done, touchdown,
-                   p.downtime_s(energy))
-        )  # fmt: skip
-        flown += n
-        o = (o + n) % table.m
+    sorties = _cut(table, policy, laps * m, p)
     pattern = table.pattern(policy)
     legs, nodes = table.legs(pattern)
     return SortiePlan(
