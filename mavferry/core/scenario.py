@@ -1,56 +1,12 @@
 """Scenario files: TOML in, validated frozen dataclasses out.
 
-A scenario names the ground nodes (WGS84), the UAV (speed, cruise altitude,
-hover time at a node), the launch point and the traffic matrix. Every problem
-with a file becomes a :class:`ScenarioError` whose message names the file and
-the field, e.g. ``missions/x.toml: nodes[2].lat = 123.0 is outside [-90, 90]``.
-
-Format (see README "Scenario format")::
-
-    name = "network1"
-    [uav]
-    speed_m_s = 20.0
-    altitude_m = 40.0
-    hover_s = 0.0            # optional
-    [vehicle]                # optional: the multicopter timing profile (issue 7),
-    angle_max_deg = 30.0     # every key optional, defaults = ArduCopter's copter.parm
-    # speed_cap_m_s, accel_m_s2, jerk_m_s3, radius_m, climb_m_s, accel_z_m_s2,
-    # takeoff_delay_s, airframe_overhead (see mavferry.core.vehicle.VehicleProfile);
-    # battery (issue 16): battery_mah, battery_v, reserve_pct, swap_s or charge_w and
-    # the power model hover_power_w, cruise_k2_s2_m2, cruise_k4_s4_m4, climb_power_factor,
-    # descent_m_s, land_speed_m_s, land_alt_low_m, land_settle_s, land_power_factor,
-    # rtl_loiter_s
-    [wind]                   # optional (issue 23): the wind at the mission's altitude
-    speed_m_s = 8.0          # m/s
-    from_deg = 270.0         # degrees true it blows FROM (as in a METAR); gust_m_s optional
-    [sorties]                # optional (issue 16): the node sorties take off from and land on
-    base = "C"
-    [home]                   # optional, default: the first node
-    lat = 41.3
-    lon = -7.75
-    [[nodes]]
-    id = "A"
-    lat = 41.3
-    lon = -7.75
-    [traffic]                # either a full matrix ...
-    rates = [[0, 0.05], [0.05, 0]]
-    # ... or a default plus flows (later flows override earlier ones; "*" = any node)
-    default_rate = 0.05
-    [[traffic.flows]]
-    from = "C"
-    to = "*"
-    rate = 0.15
-    # optional (issue 18): model = "poisson" (default) | "onoff" (mean_on_s, mean_off_s,
-    # off_factor) | "schedule" (day_s, [[traffic.periods]] start_s, factor, sources), and
-    # top-level [[outages]] node, start_s, end_s -- see :class:`Traffic`, docs/scenarios.md
-    [[no_fly]]               # optional (issue 24): a polygon ...
-    name = "airfield"
-    points = [[41.30, -7.75], [41.31, -7.75], [41.31, -7.74]]
-    [[no_fly]]               # ... or a circle
-    center = [41.32, -7.76]
-    radius_m = 300.0
-    [airspace]               # optional: margin_m (default 0), area = [[lat, lon], ...] or
-    margin_m = 50.0          # area_radius_m (around home), ceiling_m; see docs/airspace.md
+A scenario names the ground nodes (WGS84), the UAV (speed, cruise altitude, hover time
+at a node), the launch point, the traffic (rates and their model, outages), and
+optionally the ``[vehicle]`` profile and pack, the ``[wind]``, the ``[sorties]`` base,
+the fleet size and the airspace; docs/scenarios.md ("Fields", "Supported range") is the
+format, key by key. Every problem with a file becomes a :class:`ScenarioError` whose
+message names the file and the field, e.g. ``missions/x.toml: nodes[2].lat = 123.0 is
+outside [-90, 90]``.
 """
 
 from __future__ import annotations

@@ -1,49 +1,20 @@
 """Fly a fleet's missions together and prove the delay the fleet delivers (``validate --uavs K``).
 
-A fleet mission set is what ``compile --uavs K -o NAME.<ext>`` writes: ``NAME-1.<ext>``
-… ``NAME-K.<ext>`` and the one manifest ``plan.json`` beside them (per vehicle:
-mission file, system id, cruise altitude, start time on the fleet clock;
-:mod:`mavferry.mission.fleet`); a manifest of an older mavferry, ``NAME.fleet.json``, is
-still read.
+docs/fleet.md ("Flying a fleet") is the contract: the mission set and its manifest
+``plan.json`` (:mod:`mavferry.mission.fleet`; an older mavferry's ``NAME.fleet.json`` is
+still read); each vehicle on its own autopilot (a ``sitl-stub`` started here with its
+system id, or ``connect[f-1]``), all connected before anything is uploaded (two with one
+system id are bad input), then uploaded, verified, started and followed together until
+each has finished or failed (a failure is kept, the others fly on).
 
-Each vehicle flies its mission on its own autopilot: a ``sitl-stub`` started here with
-the vehicle's system id, or the K autopilots given by ``connect`` (vehicle f on
-``connect[f-1]``; e.g. K ArduCopter SITL instances, each with its own ``-I`` and
-SYSID_THISMAV). All K are connected first (two that answer with one system id are bad
-input), then every mission is uploaded and verified, then every vehicle is armed and
-started, and their MISSION_ITEM_REACHED are followed together, link by link, until
-every vehicle has finished (or failed: its error is kept, the others fly on).
-
-**One clock.** Every reached time is the vehicle's own clock (``time_boot_ms`` of the
-SYSTEM_TIME before it, :class:`mavferry.link.driver.VehicleLink`). K autopilots have K
-independent clocks: two SITL processes at the same ``--speedup`` do not advance at the
-same rate on a loaded machine (each runs as fast as its CPU share allows: about 32× of
-a nominal 40× measured; nothing keeps two processes in step), so wall time × speedup
-would put their events seconds apart. Each
-vehicle's clock is therefore put on the fleet clock by one shift: its first reached
-cycle waypoint is placed at its planned time (start time + planned completion of its
-first visit; the single-ferry validate aligns on the first visit the same way). After
-that, every flown visit keeps the vehicle's own timing, so a lap that is longer or
-shorter than planned drifts against the other vehicles exactly as it would in the
-air. The start times are applied on the fleet clock by that shift, not by waiting
-(vehicles do not interact in the air; messages change hands through the nodes'
-stores).
-
-The planned and the flown AD (per vehicle: of the messages it delivers) are exact, the
-fleet referee's closed form over each timeline's visits with hand-overs (earliest arrival,
-:func:`mavferry.dtn.fleet.fleet_figures`), over the window where every vehicle is on its
-cycle and the plan still delivers every message; the CIs and message counts come from the
-same seeded messages replayed on both timelines, at most
-:data:`mavferry.core.limits.SIM_MESSAGE_BUDGET` of them (``sim_messages``, ``sim_share``).
-
-Timing model: ``kinematics`` (``constant`` or ``multicopter``; None: with ``connect``,
-multicopter for a multirotor, else constant; without, the manifest's). With ``connect``
-each vehicle's own ANGLE_MAX and WPNAV_* parameters are read and planned with, as in
-the single-ferry validate.
-
-Verdict: PASS when every vehicle flew its mission and the fleet's flown AD is within
-``tolerance`` of the planned AD; a vehicle that fails is reported by number, and
-the others' flights are still flown and reported.
+**One clock.** K autopilots have K clocks that do not keep together (two SITL processes
+at one ``--speedup`` each run as fast as their CPU share allows), so each vehicle's
+reached times (its own ``time_boot_ms``) are put on the fleet clock by one shift: its
+first reached cycle waypoint at its planned time. The planned and flown ADs are exact,
+the fleet referee's closed form with hand-overs (:func:`mavferry.dtn.fleet.fleet_figures`)
+over the window where every vehicle is on its cycle; the CIs and message counts come
+from the same seeded messages replayed on both timelines. PASS when every vehicle flew
+and the fleet's flown AD is within ``tolerance`` of the planned one.
 """
 
 from __future__ import annotations
