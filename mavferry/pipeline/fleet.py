@@ -24,7 +24,7 @@ import json
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, cast
 
@@ -296,25 +296,7 @@ class FleetValidation:
             "tolerance": self.tolerance,
             "window_s": list(self.window_s),
             "vehicles": [
-                {
-                    "vehicle": v.vehicle,
-                    "sysid": v.sysid,
-                    "autopilot": v.autopilot,
-                    "kinematics": v.kinematics,
-                    "route": list(v.route),
-                    "start_s": v.start_s,
-                    "planned_visits": v.planned_visits,
-                    "flown_visits": v.flown_visits,
-                    "planned_lap_s": v.planned_lap_s,
-                    "flown_lap_s": v.flown_lap_s,
-                    "lap_gap": v.lap_gap,
-                    "planned_ad_s": v.planned_ad_s,
-                    "flown_ad_s": v.flown_ad_s,
-                    "planned_delivered": v.planned_delivered,
-                    "flown_delivered": v.flown_delivered,
-                    "gap": v.gap,
-                    "error": v.error,
-                }
+                asdict(v) | {"route": list(v.route), "lap_gap": v.lap_gap, "gap": v.gap}
                 for v in self.vehicles
             ],
             "failed": self.failed,
