@@ -26,15 +26,14 @@ from mavferry.pipeline.sorties import BatteryChoice, prepare_battery
 from mavferry.pipeline.train import (
     OUT_FILES,
     TrainReport,
-    baseline_plans,
-    learned_mark,
+    compare,
     output_files,
     peak_rss_mb,
     run_training,
     save_outputs,
 )
 from mavferry.pipeline.validate import FlyOptions, ValidationResult, validate_mission
-from mavferry.planners.compare import planner_label, route_row
+from mavferry.planners.compare import planner_label
 from mavferry.timing.flight import (
     ConstantFlight,
     FlightModel,
@@ -272,20 +271,11 @@ def _learn(
     """Step 1: learn on the model's leg durations (multicopter: corner-aware steps), score
     every planner under it, save the outputs; the route to fly and its label (the
     fallback's when the learned route is refused and ``fallback`` asks for one)."""
-    algo, seed, kinematics = opts.algo, opts.seed, flight.kinematics
+    kinematics = flight.kinematics
     model_txt = "" if kinematics == "constant" else f", {kinematics} kinematics"
-    log(f"[1/4] training {algo} on {sc.name} (seed {seed}{model_txt})")
-    res = run_training(
-        sc, algo, episodes=opts.episodes, seed=seed, progress=progress, flight=flight
-    )
-    rss = peak_rss_mb()
-    route = res.route
-    plans = baseline_plans(sc, flight, learned=route, with_greedy=True)
-    row_kw: dict[str, Any] = {"seed": seed, "laps": 400, "flight": flight}
-    rows = [route_row(sc, algo, route, **row_kw) | learned_mark(res.extraction)]
-    rows += [route_row(sc, k, r, **row_kw) for k, r in plans.items()]
-    lb = flight.lower_bound_s(sc)
-    train = TrainReport(sc, algo, seed, kinematics, res.extraction, rows, lb, res.train_s, rss, res)
+    log(f"[1/4] training {opts.algo} on {sc.name} (seed {opts.seed}{model_txt})")
+    train = learn_and_score(sc, opts, flight, progress)
+    route, rows = train.route, train.rows
     warning = train.warning()
     label = planner_label(rows[0])
     if "route_from" in rows[0]:  # the acceptance test kept the reference route (issue 12)
@@ -300,8 +290,9 @@ def _learn(
                 "(more --episodes, another --seed) or pass --fallback best-cycle to fly the "
                 "search's route instead"
             )
-        name = "best-cycle-mc" if "best-cycle-mc" in plans else "best-cycle"
-        route = plans[name]
+        names = {r["name"] for r in rows}
+        name = "best-cycle-mc" if "best-cycle-mc" in names else "best-cycle"
+        route = Route(tuple(next(r for r in rows if r["name"] == name)["route"]))
         fell = f"{name} (fallback: {warning.removeprefix('warning: ')})"
         rows = [r | {"flown": r["name"] == name} for r in rows]
         train = dataclasses.replace(train, rows=rows, fallback=fell)
@@ -309,6 +300,22 @@ def _learn(
         label = f"{name} (fallback)"
     save_outputs(out, train, scenario_arg=scenario_arg)  # with the fallback, if any
     return train, route, label
+
+
+def learn_and_score(
+    sc: Scenario, opts: RunOptions, flight: FlightModel, progress: bool
+) -> TrainReport:
+    """Learn on the model's leg durations (multicopter: corner-aware steps) and score the
+    learned route and every planner under it (400 laps), as ``run`` and ``run --uavs``
+    both do."""
+    res = run_training(sc, opts.algo, episodes=opts.episodes, seed=opts.seed,
+                       progress=progress, flight=flight)  # fmt: skip
+    rss = peak_rss_mb()
+    rows, _ = compare(sc, opts.algo, res.extraction, seed=opts.seed, laps=400, flight=flight,
+                      with_greedy=True)  # fmt: skip
+    lb = flight.lower_bound_s(sc)
+    return TrainReport(sc, opts.algo, opts.seed, flight.kinematics, res.extraction, rows, lb,
+                       res.train_s, rss, res)  # fmt: skip
 
 
 def _both_models(

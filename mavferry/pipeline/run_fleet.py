@@ -53,14 +53,11 @@ from mavferry.pipeline.plan import (
     write_plan,
 )
 from mavferry.pipeline.report import write_report
-from mavferry.pipeline.run import RunOptions, scenario_json
+from mavferry.pipeline.run import RunOptions, learn_and_score, scenario_json
 from mavferry.pipeline.sorties import prepare_battery
 from mavferry.pipeline.train import (
     TrainReport,
-    compare,
     output_files,
-    peak_rss_mb,
-    run_training,
     save_outputs,
 )
 from mavferry.planners.fleet import (
@@ -445,15 +442,9 @@ def _learn(
     """Step 1: learn and score exactly as the single-ferry run does."""
     algo, seed = o.algo, o.seed
     log(f"[1/5] training {algo} on {sc.name} (seed {seed}, {model.kinematics} kinematics)")
-    res = run_training(sc, algo, episodes=o.episodes, seed=seed, progress=progress, flight=model)
-    rss = peak_rss_mb()
-    rows, _ = compare(sc, algo, res.extraction, seed=seed, laps=400, flight=model, with_greedy=True)
-    lb1 = model.lower_bound_s(sc)
-    train = TrainReport(
-        sc, algo, seed, model.kinematics, res.extraction, rows, lb1, res.train_s, rss, res
-    )
+    train = learn_and_score(sc, o, model, progress)
     save_outputs(out, train, scenario_arg=o.scenario_arg or sc.source)
-    single = _single_best(sc, rows, model, sorties)
+    single = _single_best(sc, train.rows, model, sorties)
     warning = train.warning()
     if warning is None:
         return _Learned(train, single, train.route, [])
