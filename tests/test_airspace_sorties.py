@@ -117,7 +117,8 @@ def test_a_sortie_crossing_a_zone_is_refused_one_line_per_crossing(zones, straig
 def test_sorties_fly_with_the_fence_and_the_track_checked(zones):
     plan = plan_sorties(zones, ROUTE, laps=3, flight=scenario_flight(zones, "constant"))
     specs = specs_of_plan(plan, [f"s{s.number:02d}.waypoints" for s in plan.sorties])
-    val, flights = fly_sorties(plan.scenario, specs, analytic_ad_s=plan.ad_s)
+    flown = fly_sorties(plan.scenario, specs, analytic_ad_s=plan.ad_s)
+    val, flights = flown.validation, flown.flights
     assert all(f.visits_flown == f.visits_planned for f in flights)
     n = len(scenario_fence(zones))
     assert any(f"airspace: fence of {n} items uploaded and verified" in t for t in val.notes)

@@ -122,6 +122,17 @@ def test_cli_upload_start_download_clear(start_stub, tmp_path, capsys):
     mission = ring()
     write_mission(mission, src)
     with pytest.raises(SystemExit) as code:
+        cli_main(["upload", str(src), "--connect", stub.url, "--json"])
+    assert code.value.code in (0, None)
+    doc = json.loads(capsys.readouterr().out)
+    assert set(doc) == {"file", "items", "sysid", "compid", "verified", "comparison", "started"}
+    assert (doc["file"], doc["items"], doc["verified"], doc["started"]) == (
+        str(src),
+        len(mission),
+        True,
+        False,
+    )
+    with pytest.raises(SystemExit) as code:
         cli_main(["upload", str(src), "--connect", stub.url, "--start", "--timeout-s", "5"])
     assert code.value.code in (0, None)
     assert "verified" in capsys.readouterr().out

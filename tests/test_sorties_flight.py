@@ -33,9 +33,8 @@ def test_sorties_fly_in_order_and_the_ad_includes_the_swaps(network1, kinematics
         sc, Route.parse("A,B,C,D,C,B"), laps=6, flight=scenario_flight(sc, kinematics)
     )
     files = [f"s{s.number:02d}.waypoints" for s in plan.sorties]
-    val, flights = validate_sorties(
-        plan, files=files, flight=scenario_flight(plan.scenario, kinematics)
-    )
+    flown = validate_sorties(plan, files=files, flight=scenario_flight(plan.scenario, kinematics))
+    val, flights = flown.validation, flown.flights
     assert val.passed and abs(val.gap) < 0.01
     assert [f.visits_flown for f in flights] == [s.visits for s in plan.sorties]
     if kinematics == "multicopter":  # the stub's own battery against the plan, per sortie
@@ -183,8 +182,9 @@ def test_part_lap_sorties_fly_each_visiting_some_nodes():
     )
     assert len(plan.sorties) >= 2 and all(s.visits < 7 for s in plan.sorties)
     files = [f"s{s.number:02d}.waypoints" for s in plan.sorties]
-    val, flights = validate_sorties(
+    flown = validate_sorties(
         plan, files=files, flight=scenario_flight(plan.scenario, "multicopter")
     )
+    val, flights = flown.validation, flown.flights
     assert val.passed and [f.visits_flown for f in flights] == [s.visits for s in plan.sorties]
     assert _no_stub_left()

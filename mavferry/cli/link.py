@@ -7,15 +7,15 @@ from typing import Annotated
 
 import typer
 
-from mavferry.cli.common import app, check_new_file, emit_json, out_console
+from mavferry.cli.common import app, emit_json, out_console
 from mavferry.cli.options import (
     HeartbeatTimeoutOpt,
+    JsonOpt,
     OldTimeoutOpt,
     deprecated,
     either,
     heartbeat_timeout_s,
 )
-from mavferry.link.driver import VehicleLink
 
 ConnectOpt = Annotated[
     str,
@@ -26,7 +26,6 @@ ConnectOpt = Annotated[
         "(a vehicle or MAVProxy sending to us).",
     ),
 ]
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 
 
 @app.command("upload")
@@ -52,38 +51,17 @@ def upload_cmd(
     as_json: JsonOpt = False,
 ) -> None:
     """Upload a mission, download it again to verify, optionally start it."""
-    from mavferry.mission.formats import read_mission
-    from mavferry.pipeline.validate import still_holds
+    from mavferry.pipeline import mission_link
 
-    mission = read_mission(mission_file)
-    with VehicleLink.connect(connect, heartbeat_timeout_s(timeout_s, old_timeout)) as link:
-        link.upload(mission)
-        link.verify(mission)
-        if start:
-            link.arm_and_start(
-                either(arm_timeout_s, old_arm_timeout, "--arm-timeout-s", "--arm-timeout", 60.0)
-            )
-            still_holds(link, mission, "after the start")  # no second station in between
-        target, kind = link.target, link.kind
-    result = {
-        "file": str(mission_file),
-        "items": len(mission),
-        "sysid": target[0],
-        "compid": target[1],
-        "verified": True,
-        "comparison": kind,
-        "started": start,
-    }
+    arm_s = either(arm_timeout_s, old_arm_timeout, "--arm-timeout-s", "--arm-timeout", 60.0)
+    res = mission_link.upload(mission_file, connect, heartbeat_timeout_s(timeout_s, old_timeout),
+                              start_timeout_s=arm_s if start else None)  # fmt: skip
     if as_json:
-        emit_json(result)
-    else:
-        started = "; armed, AUTO, mission started" if start else ""
-        out_console(False).print(
-            f"uploaded {len(mission)} items to {target[0]}/{target[1]} at {connect}, "
-            f"verified by download ({kind} comparison){started}",
-            markup=False,
-            highlight=False,
-        )
+        emit_json(res.to_json())
+        return
+    started = "; armed, AUTO, mission started" if start else ""
+    _say(f"uploaded {res.items} items to {res.target[0]}/{res.target[1]} at {connect}, "
+         f"verified by download ({res.comparison} comparison){started}")  # fmt: skip
 
 
 @app.command("download")
@@ -101,23 +79,14 @@ def download_cmd(
     as_json: JsonOpt = False,
 ) -> None:
     """Download the vehicle's mission into a file (seq 0 is the vehicle's home)."""
-    from mavferry.mission.formats import format_for, write_mission
+    from mavferry.pipeline import mission_link
 
-    kind = format_for(output)  # bad extension: fail before touching the vehicle
-    check_new_file(output, force)
-    with VehicleLink.connect(connect, heartbeat_timeout_s(timeout_s, old_timeout)) as link:
-        mission = link.download()
-        target = link.target
-    write_mission(mission, output, force=True)
+    res = mission_link.download(output, connect, heartbeat_timeout_s(timeout_s, old_timeout),
+                                force=force)  # fmt: skip
     if as_json:
-        emit_json(
-            {"output": str(output), "format": kind, "items": len(mission),
-             "sysid": target[0], "compid": target[1]}
-        )  # fmt: skip
+        emit_json(res.to_json())
         return
-    out_console(False).print(
-        f"downloaded {len(mission)} items to {output}", markup=False, highlight=False
-    )
+    _say(f"downloaded {res.items} items to {output}")
 
 
 @app.command("clear")
@@ -128,10 +97,15 @@ def clear_cmd(
     as_json: JsonOpt = False,
 ) -> None:
     """Clear the vehicle's mission (MISSION_CLEAR_ALL)."""
-    with VehicleLink.connect(connect, heartbeat_timeout_s(timeout_s, old_timeout)) as link:
-        link.clear()
-        target = link.target
+    from mavferry.pipeline import mission_link
+
+    res = mission_link.clear(connect, heartbeat_timeout_s(timeout_s, old_timeout))
     if as_json:
-        emit_json({"cleared": True, "connect": connect, "sysid": target[0], "compid": target[1]})
+        emit_json(res.to_json())
         return
-    out_console(False).print(f"cleared the mission at {connect}", markup=False, highlight=False)
+    _say(f"cleared the mission at {connect}")
+
+
+def _say(line: str) -> None:
+    """One line on stdout, literally."""
+    out_console(False).print(line, markup=False, highlight=False)

@@ -37,7 +37,7 @@ from mavferry.core.vehicle import Kinematics
 from mavferry.mission.checks import check_flyable
 from mavferry.mission.formats import read_mission
 from mavferry.pipeline.fleet import is_sortie_plan, manifest_uavs, plan_manifest_uavs
-from mavferry.pipeline.sorties import SortieFlight, fly_sorties, specs_of_files
+from mavferry.pipeline.sorties import SortiesFlown, fly_sorties, specs_of_files
 from mavferry.pipeline.validate import (
     NODE_RADIUS_M,
     FlyOptions,
@@ -176,7 +176,7 @@ def validate_sortie_files(
     wpnav_radius_m: float | None,
     vehicle_path: Path | None,
     wind: str | None = None,
-) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
+) -> SortiesFlown:
     """``validate SCEN FILE FILE...``: the sortie files flown in order (mavferry.pipeline.sorties)."""
     sc = scenario_of(scenario_arg, vehicle_path, wind, connect=fly.connect)
     flight = flight_of(sc, kinematics, wpnav_radius_m)
@@ -235,40 +235,20 @@ def validate_plan_cmd(
     return val.passed
 
 
-def print_sorties(
-    res: ValidationResult, flights: tuple[SortieFlight, ...], *, as_json: bool
-) -> None:
+def print_sorties(flown: SortiesFlown, *, as_json: bool) -> None:
     """The validation of sortie files: the usual figures, then energy per sortie."""
     if as_json:
-        emit_json(
-            res.to_json() | {"ad_s": res.flown_ad_s, "sorties": [f.to_json() for f in flights]}
-        )
+        emit_json(flown.to_json())
         return
-    print_validation(res, as_json=False)
+    print_validation(flown.validation, as_json=False)
     out_console(as_json).print(
         table(
             "sorties (energy planned vs BATTERY_STATUS)",
-            [
-                "sortie",
-                "file",
-                "visits",
-                "planned Wh",
-                "used Wh",
-                "energy left at landing % (plan)",
-            ],
-            [
-                [
-                    f.number,
-                    f.file,
-                    f"{f.visits_flown}/{f.visits_planned}",
-                    f.energy_planned_wh,
-                    f.energy_used_wh,
-                    f.reserve_pct_left_planned,
-                ]
-                for f in flights
-            ],
+            ["sortie", "file", "visits", "planned Wh", "used Wh", "energy left at landing % (plan)"],
+            [[f.number, f.file, f"{f.visits_flown}/{f.visits_planned}", f.energy_planned_wh,
+              f.energy_used_wh, f.reserve_pct_left_planned] for f in flown.flights],
         )
-    )
+    )  # fmt: skip
 
 
 @app.command()
@@ -389,12 +369,12 @@ def validate(
     if len(missions) > 1:
         if fly_laps is not None:
             raise MavferryError("--fly-laps: sortie files are flown whole")
-        res, flights = validate_sortie_files(
+        flown = validate_sortie_files(
             scenario, missions, fly, kinematics=auto_kinematics(kinematics) or "constant",
             wpnav_radius_m=wpnav_radius_m, vehicle_path=vehicle, wind=wind,
         )  # fmt: skip
-        print_sorties(res, flights, as_json=as_json)
-        if not res.passed:
+        print_sorties(flown, as_json=as_json)
+        if not flown.passed:
             raise typer.Exit(1)
         return
     res = run_validation(

@@ -417,10 +417,11 @@ def fly_plan(
             f"{'sitl-stub' if url is None else url}"
         )
         t_v = time.monotonic()
-        val, flights = fly_sorties(
+        flown = fly_sorties(
             sc_v, specs, connect=url, speedup=speedup, seed=seed, tolerance=tolerance,
             flight=flight, connect_timeout_s=connect_timeout_s, on_visit=on_visit,
         )  # fmt: skip
+        val, flights = flown.validation, flown.flights
         results.append(VehicleFlight(v.vehicle, val, flights))
         log(f"        vehicle {v.vehicle}: {val.verdict} alone, {time.monotonic() - t_v:.1f} s")
         for fl in flights:

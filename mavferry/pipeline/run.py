@@ -424,10 +424,11 @@ def _run_sorties(
         f"[3/4] flying the sorties in {'sitl-stub' if o.connect is None else o.connect} and "
         "replaying the traffic across the time on the ground"
     )
-    val, flights = validate_sorties(
+    flown = validate_sorties(
         plan, files=[str(p) for p in sf.flown], connect=o.connect, speedup=o.speedup,
         seed=o.seed, tolerance=o.tolerance, flight=flight, on_visit=job.on_visit,
     )  # fmt: skip
+    val, flights = flown.validation, flown.flights
     profile = flight.profile
     assert job.energy is not None
     sorties = {

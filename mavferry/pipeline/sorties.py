@@ -359,6 +359,25 @@ class SortieFlight:
 
 
 @dataclass(frozen=True)
+class SortiesFlown:
+    """What :func:`fly_sorties` returns: the validation of the sorties flown in order (the AD
+    with the time on the ground) and each sortie's own figures."""
+
+    validation: ValidationResult
+    flights: tuple[SortieFlight, ...]
+
+    @property
+    def passed(self) -> bool:
+        """The validation's verdict."""
+        return self.validation.passed
+
+    def to_json(self) -> dict[str, Any]:
+        """``validate SCEN FILE FILE...``'s JSON: the validation, its AD, every sortie."""
+        v = self.validation
+        return v.to_json() | {"ad_s": v.flown_ad_s, "sorties": [f.to_json() for f in self.flights]}
+
+
+@dataclass(frozen=True)
 class SortieSpec:
     """One sortie to fly: its mission (nodes labelled) and what the plan says of it."""
 
@@ -495,7 +514,7 @@ def validate_sorties(
     idle_timeout_s: float = 15.0,
     wall_timeout_s: float = 900.0,
     on_visit: Callable[[str, int, float], None] | None = None,
-) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
+) -> SortiesFlown:
     """Fly every sortie of ``plan`` in order (module docstring); ``files`` name them."""
     return fly_sorties(
         plan.scenario, specs_of_plan(plan, files), analytic_ad_s=plan.ad_s,
@@ -519,7 +538,7 @@ def fly_sorties(
     idle_timeout_s: float = 15.0,
     wall_timeout_s: float = 900.0,
     on_visit: Callable[[str, int, float], None] | None = None,
-) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
+) -> SortiesFlown:
     """Fly ``specs`` in order on one autopilot (module docstring), from ``[sorties] base`` when
     the scenario names one. ``analytic_ad_s`` (the plan's long-run AD with the downtime)
     defaults to the analytic AD of these sorties repeated."""
@@ -575,7 +594,7 @@ def fly_sorties(
         sim_messages=cmp.sim_messages,
         sim_share=cmp.sim_share,
     )
-    return result, tuple(flights)
+    return SortiesFlown(result, tuple(flights))
 
 
 def _downtime_note(sc: Scenario, specs: list[SortieSpec], vehicle: VehicleProfile) -> str:
@@ -734,6 +753,7 @@ __all__ = [
     "SortieFiles",
     "SortieFlight",
     "SortieSpec",
+    "SortiesFlown",
     "energy_summary",
     "fly_sorties",
     "planned_timeline",
