@@ -112,3 +112,21 @@ def test_evaluate_reports_energy_and_the_pack(missions_dir, tmp_path, capsys):
     assert e["ad_with_swaps_s"] > json.loads(out)["routes"][0]["ad_s"]
     code, out, _ = run([*argv, "--vehicle", str(quad)], capsys)
     assert code == 0 and "laps/pack" in out and "AD+swaps s" in out and "lap Wh" in out
+
+
+def test_bench_sorties_json(capsys):
+    """Every network's row has the plan's figures, or (a pack too small) only its error."""
+    code, out, _ = run(["bench", "sorties", "--laps", "2", "--json"], capsys)
+    data = json.loads(out)
+    assert code == 0 and (data["bench"], data["battery_mah"], data["laps"]) == ("sorties", 1e4, 2)
+    rows = data["results"]
+    assert [r["scenario"] for r in rows] == [f"network{k}" for k in range(1, 5)]
+    keys = ["scenario", "route", "plan_s", "sorties", "ad_with_swaps_s", "ad_without_swaps_s",
+            "split", "error"]  # fmt: skip
+    for r in rows:
+        if r["error"] is None:
+            assert list(r) == keys and r["sorties"] >= 1 and r["plan_s"] > 0
+            assert r["ad_with_swaps_s"] > r["ad_without_swaps_s"] > 0
+        else:
+            assert list(r) == ["scenario", "route", "error"]
+    assert any(r["error"] is None for r in rows)

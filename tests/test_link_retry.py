@@ -195,7 +195,7 @@ def test_loss_is_seeded_and_near_its_rate():
 
 @pytest.mark.sitl
 def test_stub_loss_pct_each_way_upload_and_verify_complete():
-    from mavferry.cli.bench_link import HOME, ring_mission
+    from mavferry.link.bench import HOME, ring_mission
 
     m = ring_mission(n_wp=40, radius_m=300.0, laps=2, hold_s=1.0, speed_m_s=10.0)
     args = ("--loss-pct", "30", "--loss-seed", "3")

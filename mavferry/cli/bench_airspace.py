@@ -36,11 +36,11 @@ def bench_airspace_cmd(
     and with random no-fly zones; the issue's target is a ratio of at most 2."""
     from mavferry.pipeline.airspace_bench import bench_airspace
 
-    rows = bench_airspace(
+    res = bench_airspace(
         nodes=nodes, zones=zones, seeds=seeds, span_m=span_m, margin_m=margin_m, kicks=kicks
     )
     if as_json:
-        emit_json({"bench": "airspace", "results": [r.to_json() for r in rows]})
+        emit_json(res.to_json())
         return
     out_console(as_json).print(
         table(
@@ -67,7 +67,7 @@ def bench_airspace_cmd(
                     r.ad_plain_s,
                     r.ad_zones_s,
                 ]
-                for r in rows
+                for r in res.results
             ],
         )
     )

@@ -36,11 +36,11 @@ def root(
 @app.command("scenarios")
 def scenarios_cmd(as_json: JsonOpt = False) -> None:
     """List the bundled scenarios (every SCENARIO argument takes these names), one line each."""
-    from mavferry.core.catalogue import bundled_scenarios
+    from mavferry.core.catalogue import Catalogue, bundled_scenarios
 
     rows = bundled_scenarios()
     if as_json:
-        emit_json({"scenarios": [r.to_json() for r in rows]})
+        emit_json(Catalogue(tuple(rows)).to_json())
         return
     console.print(
         table(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -12,6 +12,9 @@ from mavferry.cli.common import app, emit_json, err_console, out_console, table
 from mavferry.cli.options import EngineChoice, JsonOpt
 from mavferry.core.scenario import resolve_scenario
 from mavferry.learners import registry
+
+if TYPE_CHECKING:
+    from mavferry.sweep.job import SweepResult
 
 
 @app.command()
@@ -74,90 +77,28 @@ def sweep(
 ) -> None:
     """Train every scenario × algorithm × --set combination × seed, score each route with the
     AD referee against TSP and the best-cycle search, and summarise over seeds."""
-    from mavferry.sweep.engines import make_engine
-    from mavferry.sweep.grid import build_tasks, parse_seeds
-    from mavferry.sweep.runner import run_sweep
-    from mavferry.sweep.store import ResultStore
-    from mavferry.sweep.summary import (
-        TABLE_COLUMNS,
-        best_lines,
-        markdown,
-        plot_ad_by_setting,
-        summarize,
-        table_rows,
-    )
+    from mavferry.sweep.job import SweepOptions
+    from mavferry.sweep.job import sweep as sweep_job
 
-    algo_list = [a.strip() for a in algos.split(",") if a.strip()]
-    seed_list = parse_seeds(seeds)
-    loaded = [resolve_scenario(s) for s in scenarios]
-    specs = build_tasks(loaded, algo_list, seed_list, set_ or [])
-    eng = make_engine(engine.value, workers=workers, address=address, fresh=not reuse_workers)
-    store = ResultStore(out)
-    store.write_json(
-        "sweep.json",
-        {
-            "argv": sys.argv[1:],
-            "engine": engine.value,
-            "address": address,
-            "workers": workers,
-            "reuse_workers": reuse_workers,
-            "tasks": [s.describe() for s in specs],
-        },
-    )
+    opts = SweepOptions(
+        tuple(a.strip() for a in algos.split(",") if a.strip()), seeds, tuple(set_ or []),
+        engine.value, address, workers, reuse_workers, plot, tuple(sys.argv[1:]),
+    )  # fmt: skip
     try:
-        report = run_sweep(specs, eng, store, progress=True)
+        res = sweep_job([resolve_scenario(s) for s in scenarios], out, opts)
     except KeyboardInterrupt:
         err_console.print(
             f"interrupted: finished tasks are saved in {out}; run the same command to resume",
             markup=False,
         )
         raise
-    summary = summarize(report.rows, report.baselines)
-    store.write_json("summary.json", summary)
-    (out / "summary.md").write_text(markdown(summary), encoding="utf-8")
-    png = (
-        plot_ad_by_setting(summary, out / "ad_by_setting.png")
-        if plot and summary["groups"]
-        else None
-    )
-    failures = [
-        {k: f.get(k) for k in ("id", "scenario", "algo", "setting", "params", "seed", "error")}
-        for f in report.failures
-    ]
     if as_json:
-        emit_json(
-            {
-                "out": str(out),
-                "engine": engine.value,
-                "tasks": report.total,
-                "ran": report.ran,
-                "skipped": report.skipped,
-                "failed": len(failures),
-                "failures": failures,
-                "wall_s": report.wall_s,
-                "results": str(store.results_path),
-                "plot": str(png) if png else None,
-                **summary,
-            }
-        )
+        emit_json(res.to_json())
     else:
-        con = out_console(as_json)
-        con.print(
-            table(
-                f"sweep: {report.total} tasks ({report.ran} run, {report.skipped} resumed, "
-                f"{len(failures)} failed) in {report.wall_s:.1f} s; mean ± std over seeds",
-                TABLE_COLUMNS,
-                table_rows(summary),
-            )
-        )
-        for line in best_lines(summary):
-            con.print(line, markup=False, highlight=False)
-        con.print(
-            f"results: {store.results_path}" + (f"; plot: {png}" if png else ""), markup=False
-        )
-    if failures:
-        err_console.print(f"{len(failures)} task(s) failed:", markup=False)
-        for f in failures:
+        _print_sweep(res)
+    if res.failures:
+        err_console.print(f"{len(res.failures)} task(s) failed:", markup=False)
+        for f in res.failures:
             err_console.print(
                 f"  {f['scenario']} {f['algo']} {f['setting']} seed {f['seed']}: {f['error']}",
                 markup=False,
@@ -165,3 +106,22 @@ def sweep(
                 soft_wrap=True,
             )
         raise typer.Exit(1)
+
+
+def _print_sweep(res: SweepResult) -> None:
+    """The summary table over seeds, the best settings, where the results are."""
+    from mavferry.sweep.summary import TABLE_COLUMNS, best_lines, table_rows
+
+    r, con = res.report, out_console(False)
+    con.print(
+        table(
+            f"sweep: {r.total} tasks ({r.ran} run, {r.skipped} resumed, "
+            f"{len(r.failures)} failed) in {r.wall_s:.1f} s; mean ± std over seeds",
+            TABLE_COLUMNS,
+            table_rows(res.summary),
+        )
+    )
+    for line in best_lines(res.summary):
+        con.print(line, markup=False, highlight=False)
+    png = res.plot
+    con.print(f"results: {res.results}" + (f"; plot: {png}" if png else ""), markup=False)

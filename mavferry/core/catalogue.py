@@ -60,3 +60,14 @@ def bundled_scenarios() -> list[BundledScenario]:
             )
         )
     return out
+
+
+@dataclass(frozen=True)
+class Catalogue:
+    """``mavferry scenarios``: every bundled scenario."""
+
+    scenarios: tuple[BundledScenario, ...]
+
+    def to_json(self) -> dict[str, object]:
+        """``scenarios --json``."""
+        return {"scenarios": [r.to_json() for r in self.scenarios]}

@@ -87,9 +87,20 @@ def _plan(sc: Scenario, kicks: int | None) -> tuple[float, float, float]:
     return t_geo, time.perf_counter() - t0, analytic_ad(sc, route)
 
 
+@dataclass(frozen=True)
+class AirspaceBench:
+    """``bench airspace``: one row per seed."""
+
+    results: tuple[AirspaceBenchRow, ...]
+
+    def to_json(self) -> dict[str, Any]:
+        """``bench airspace --json``."""
+        return {"bench": "airspace", "results": [r.to_json() for r in self.results]}
+
+
 def bench_airspace(
     *, nodes: int, zones: int, seeds: int, span_m: float, margin_m: float, kicks: int | None
-) -> list[AirspaceBenchRow]:
+) -> AirspaceBench:
     """One row per seed (module docstring)."""
     rows = []
     for seed in range(seeds):
@@ -126,7 +137,7 @@ def bench_airspace(
                 ad_zones_s=ad_zones,
             )
         )
-    return rows
+    return AirspaceBench(tuple(rows))
 
 
 __all__ = ["AirspaceBenchRow", "bench_airspace", "random_airspace"]
