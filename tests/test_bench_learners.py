@@ -7,9 +7,9 @@ import json
 import pytest
 
 from mavferry.cli import main
-from mavferry.cli.bench_learners import SEED_RL_S, verdict
 from mavferry.core.route import Route
 from mavferry.dtn.metrics import analytic_ad
+from mavferry.learners.bench import SEED_RL_S, verdict
 from mavferry.learners.benchrun import run, scenario_of
 from mavferry.planners.baselines import tsp
 

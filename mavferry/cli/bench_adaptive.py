@@ -3,7 +3,7 @@ mode, on the issue-18 scenarios (the table in docs/adaptive.md)."""
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -19,7 +19,8 @@ from mavferry.pipeline.adaptive_family import (
     FAMILY_TRAIN_HOURS,
     bench_family,
 )
-from mavferry.pipeline.simulate import BENCH_SCENARIOS, ONLINE_EPISODES, bench_adaptive, regime_rows
+from mavferry.pipeline.benches import AdaptiveBench, FamilyBench, bench_adaptive
+from mavferry.pipeline.simulate import BENCH_SCENARIOS, ONLINE_EPISODES
 
 
 @bench_app.command("adaptive")
@@ -78,48 +79,16 @@ def bench_adaptive_cmd(
             raise MavferryError("--family: generated networks, not scenario files (drop one)")
         if online_episodes != ONLINE_EPISODES:
             raise MavferryError("--online-episodes: not with --family")
-        res = bench_family(
+        fam = FamilyBench(bench_family(
             seed=seed, count=family_count, hours=FAMILY_HOURS if hours is None else hours,
             train=train, train_hours=train_hours,
             controllers=tuple(c.strip() for c in controllers.split(",") if c.strip()),
             progress=lambda what: err_console.print(f"  {what}", style="dim"),
-        )  # fmt: skip
-        if as_json:
-            emit_json(res)
-            return
-        con = out_console(as_json)
-        con.print(table(
-            f"Online controllers on {family_count} generated on/off networks (family {seed}, "
-            f"{res['hours']:g} h each; AD / oracle fixed cycle, 95 % CI of the paired batches)",
-            ["controller", "knowledge", "median", "worst (±95%)", "worst on", "above 1 beyond CI",
-             "delivery drop max", "decide ms mean/max"],
-            [[r["controller"], r["knowledge"], f"{r['median']:.3f}",
-              f"{r['worst']:.3f} ± {r['worst_ci95']:.3f}", r["worst_scenario"],
-              f"{r['above_1_beyond_ci']}/{r['members']}",
-              f"{100 * r['delivery_drop_max']:+.1f}%",
-              f"{r['decide_ms_mean']:.2f} / {r['decide_ms_max']:.1f}"] for r in res["summary"]],
         ))  # fmt: skip
-        trained = (
-            f"; learners trained on members {res['train_members'][0]}-"
-            f"{res['train_members'][1]}, validated on {res['validation_members'][0]}-"
-            f"{res['validation_members'][1]} ({res['train_s']:.0f} s)"
-            if res["corrections"] or res["searches"]
-            else ""
-        )
-        for mode, s in res["searches"].items():
-            why = (
-                "accepted"
-                if s["accepted"]
-                else "the plain rollout was the training's best"
-                if s["best"] == s["params"]
-                else f"{s['best']} rejected by the guard"
-            )
-            con.print(
-                f"rollout-ps under {mode}: {s['params']} ({why}; validation median "
-                f"{s['validation']['best']:.3f} against the plain rollout's "
-                f"{s['validation']['plain']:.3f})"
-            )
-        con.print(f"{res['wall_s']:.0f} s in all{trained}")
+        if as_json:
+            emit_json(fam.to_json())
+        else:
+            _print_family(fam.figures, family_count, seed)
         return
     if train != FAMILY_TRAIN or train_hours != FAMILY_TRAIN_HOURS:
         raise MavferryError("--train / --train-hours: only with --family")
@@ -127,23 +96,63 @@ def bench_adaptive_cmd(
         raise MavferryError("--controllers: only with --family")
     hours = 10.0 if hours is None else hours
     scs = [resolve_scenario(s) for s in (scenarios or list(BENCH_SCENARIOS))]
-    rows = bench_adaptive(
+    res = bench_adaptive(
         scs, hours=hours, seed=seed, online_episodes=online_episodes,
         progress=lambda what: err_console.print(f"  {what}", style="dim"),
     )  # fmt: skip
-    regimes = regime_rows(scs)
     if as_json:
-        emit_json(
-            {"bench": "adaptive", "hours": hours, "seed": seed, "results": rows, "regimes": regimes}
+        emit_json(res.to_json())
+    else:
+        _print_scenarios(res)
+
+
+def _print_family(res: dict[str, Any], family_count: int, seed: int) -> None:
+    """The family's table: every controller's ratio to the oracle fixed cycle, the searches."""
+    con = out_console(False)
+    con.print(table(
+        f"Online controllers on {family_count} generated on/off networks (family {seed}, "
+        f"{res['hours']:g} h each; AD / oracle fixed cycle, 95 % CI of the paired batches)",
+        ["controller", "knowledge", "median", "worst (±95%)", "worst on", "above 1 beyond CI",
+         "delivery drop max", "decide ms mean/max"],
+        [[r["controller"], r["knowledge"], f"{r['median']:.3f}",
+          f"{r['worst']:.3f} ± {r['worst_ci95']:.3f}", r["worst_scenario"],
+          f"{r['above_1_beyond_ci']}/{r['members']}",
+          f"{100 * r['delivery_drop_max']:+.1f}%",
+          f"{r['decide_ms_mean']:.2f} / {r['decide_ms_max']:.1f}"] for r in res["summary"]],
+    ))  # fmt: skip
+    trained = (
+        f"; learners trained on members {res['train_members'][0]}-"
+        f"{res['train_members'][1]}, validated on {res['validation_members'][0]}-"
+        f"{res['validation_members'][1]} ({res['train_s']:.0f} s)"
+        if res["corrections"] or res["searches"]
+        else ""
+    )
+    for mode, s in res["searches"].items():
+        why = (
+            "accepted"
+            if s["accepted"]
+            else "the plain rollout was the training's best"
+            if s["best"] == s["params"]
+            else f"{s['best']} rejected by the guard"
         )
-        return
+        con.print(
+            f"rollout-ps under {mode}: {s['params']} ({why}; validation median "
+            f"{s['validation']['best']:.3f} against the plain rollout's "
+            f"{s['validation']['plain']:.3f})"
+        )
+    con.print(f"{res['wall_s']:.0f} s in all{trained}")
+
+
+def _print_scenarios(res: AdaptiveBench) -> None:
+    """The scenarios' table (AD per controller and knowledge) and the regimes' table."""
+    hours, seed, rows, regimes = res.hours, res.seed, res.results, res.regimes
     cells = [[r["scenario"], r["knowledge"], r["controller"], f"{r['ad_s']:.2f} ± {r['ad_ci95_s']:.2f}",
               f"{100 * r['vs_fixed']:+.1f}%", f"{100 * r['delivery_ratio']:.1f}%", r["lost"],
               f"{r['decide_ms_mean']:.2f} / {r['decide_ms_max']:.1f}",
               "-" if r["train_s"] is None else f"{r['train_s']:.1f}"] for r in rows]  # fmt: skip
     columns = ["scenario", "knowledge", "controller", "AD s (±95%)", "vs fixed", "delivered",
                "lost", "decide ms mean/max", "train s"]  # fmt: skip
-    out_console(as_json).print(
+    out_console(False).print(
         table(
             f"Online controllers ({hours:g} h per run, a schedule scenario at least one of its "
             f"days; seed {seed})",
@@ -152,7 +161,7 @@ def bench_adaptive_cmd(
         )
     )
     if regimes:
-        out_console(as_json).print(
+        out_console(False).print(
             table(
                 "What knowing the on/off state can buy a cyclic ferry (fluid limit, no switching cost)",
                 ["scenario", "oracle cycle AD s", "per-regime best cycles AD s", "gain"],

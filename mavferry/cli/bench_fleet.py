@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from typing import Annotated, Any
 
 import typer
@@ -10,9 +9,6 @@ import typer
 from mavferry.cli.common import bench_app, emit_json, err_console, out_console, table
 from mavferry.cli.options import SimLapsOpt, deprecated, either, scenarios_arg
 from mavferry.core.errors import MavferryError
-from mavferry.core.io import bundled_scenario
-from mavferry.core.scenario import load_scenario, random_scenario, villages_scenario
-from mavferry.planners.compare import sim_laps_note
 
 
 @bench_app.command("fleet")
@@ -43,7 +39,8 @@ def bench_fleet(
     local-traffic scenario (3 villages of 4 nodes): AD, simulated AD, ratio to the
     K-ferry lower bound and to the single-ferry best, planning time; and td0 for K ferries
     warm-started from the best shared plan (plan s = its train time, warm start included)."""
-    from mavferry.planners.fleet import compare_fleet
+    from mavferry.pipeline.benches import FLEET_SCENARIOS
+    from mavferry.pipeline.benches import bench_fleet as fleet_job
 
     uavs = either(fleet_sizes, old_uavs, "--fleet-sizes", "--uavs", "1,2,3")
     try:
@@ -54,58 +51,22 @@ def bench_fleet(
         ) from None
     listed = either(scenarios or None, None if only is None else only.split(","),
                     "SCENARIOS", "--only", None)  # fmt: skip
-    makers = {
-        "network3": lambda: load_scenario(bundled_scenario("network3")),
-        "network4": lambda: load_scenario(bundled_scenario("network4")),
-        "random20": lambda: random_scenario(20, seed=0),
-        "villages": villages_scenario,
-    }
-    names = list(makers) if listed is None else [x.strip() for x in listed]
-    unknown = [x for x in names if x not in makers]
-    if unknown:
-        raise MavferryError(
-            f"bench fleet: unknown scenario {', '.join(unknown)} (one of {', '.join(makers)})"
-        )
-    built = [makers[x]() for x in names]
-    rows: list[dict[str, Any]] = []
-    for sc in built:
-        for k in ks:
-            t0 = time.perf_counter()
-            planned = compare_fleet(sc, k, laps=sim_laps)
-            for row in planned:
-                rows.append({"scenario": sc.name, "nodes": sc.n, **row})
-            total_s = time.perf_counter() - t0
-            if learner:  # not in the (all) time: that is the planners' comparison
-                from mavferry.learners.fleet_td0 import FleetTD0Config
-                from mavferry.pipeline.fleet_learn import learn_beside
-
-                _, row = learn_beside(sc, k, planned, FleetTD0Config(), laps=sim_laps)
-                rows.append({"scenario": sc.name, "nodes": sc.n, **row})
-            rows.append(
-                {"scenario": sc.name, "nodes": sc.n, "uavs": k, "strategy": "(all)",
-                 "plan_s": total_s}
-            )  # fmt: skip
-    note = sim_laps_note([r | {"name": f"{r['scenario']} K={r['uavs']} {r['strategy']}"}
-                          for r in rows if "sim_laps" in r], sim_laps)  # fmt: skip
-    if note is not None:
+    names = list(FLEET_SCENARIOS) if listed is None else [x.strip() for x in listed]
+    res = fleet_job(names, ks, sim_laps, learner=learner)
+    if (note := res.note()) is not None:
         err_console.print(note, markup=False, highlight=False, soft_wrap=True)
     if as_json:
-        emit_json({"bench": "fleet", "results": rows})
+        emit_json(res.to_json())
         return
     columns = ["scenario", "K", "strategy", "AD s", "sim AD s (±95%)", "AD/LB_K", "AD/best_1",
                "AD/best_K", "plan s", "routes"]  # fmt: skip
-    # best_K: the best planner strategy for the scenario and K (the learner's row excluded)
-    best_k: dict[tuple[str, int], float] = {}
-    for r in rows:
-        if r["strategy"] != "(all)" and "extraction" not in r:
-            key = (r["scenario"], r["uavs"])
-            best_k[key] = min(best_k.get(key, float("inf")), r["ad_s"])
+    best_k = res.best_k()
     out_console(as_json).print(
         table(
             "Fleet strategies (AD s; ratios to the K-ferry lower bound, the 1-ferry best and "
             "the best planner for K)",
             columns,
-            [_table_row(r, best_k) for r in rows],
+            [_table_row(r, best_k) for r in res.results],
         )
     )
 

@@ -16,7 +16,7 @@ from typing import Annotated, Any
 import typer
 
 from mavferry.cli.common import bench_app, emit_json, out_console, table
-from mavferry.cli.options import deprecated, either, scenarios_arg
+from mavferry.cli.options import JsonOpt, deprecated, either, scenarios_arg
 from mavferry.core.errors import MavferryError
 
 
@@ -44,70 +44,35 @@ def bench_sb3(
             "(the env's reference= option, issue 28). Default: node-indexed spaces.",
         ),
     ] = None,
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object on stdout.")
-    ] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Train, roll out the deterministic policy, extract its cycle, score it (exact AD)."""
-    from mavferry.learners.benchrun import scenario_of
-    from mavferry.learners.sb3bench import ENV_OPTIONS, SB3_ALGOS, check_sb3, run_isolated
+    from mavferry.learners import bench
+    from mavferry.learners.sb3bench import SB3_ALGOS
 
-    algo_list = [a.strip() for a in algos.split(",") if a.strip()]
-    if not algo_list or any(a not in SB3_ALGOS for a in algo_list):
-        raise MavferryError(f"--algos {algos!r}: comma-separated of {', '.join(SB3_ALGOS)}")
-    for algo in algo_list:
-        check_sb3(algo)
-    if reference not in (None, "search", "tour"):
-        raise MavferryError(f"--reference {reference!r}: search or tour")
-    extra: dict[str, Any] = {} if reference is None else {"reference": reference}
+    algo_list = bench.algo_list(algos, SB3_ALGOS)
     listed = either(scenarios or None, None if networks is None else networks.split(","),
                     "SCENARIOS", "--networks", [f"network{k}" for k in range(1, 5)])  # fmt: skip
     specs = [s.strip() for s in listed if s.strip()]
     if not specs:
         raise MavferryError(f"bench sb3: {networks!r}: no scenario named")
-    for spec in specs:
-        try:
-            scenario_of(spec)
-        except (ValueError, OSError) as exc:
-            raise MavferryError(f"bench sb3: {spec!r} is not a scenario ({exc})") from None
     con = out_console(True)
-    rows: list[dict[str, Any]] = []
-    for spec in specs:
-        for algo in algo_list:
-            con.print(f"bench sb3: {algo} on {spec}, {steps} steps ...", highlight=False)
-            res = run_isolated(
-                algo, spec, steps=steps, seed=seed, timeout_s=timeout_s, env_options=extra
-            )
-            if "error" in res:
-                res = {"scenario": spec, "algo": algo, "steps": steps, "seed": seed, **res}
-            rows.append(res)
-    failed = [r for r in rows if "error" in r]
+    res = bench.bench_sb3(specs, algo_list, steps=steps, seed=seed, timeout_s=timeout_s,
+                          reference=reference, say=lambda line: con.print(line, highlight=False))  # fmt: skip
     if as_json:
-        opts = {a: {**ENV_OPTIONS[a], **extra} for a in algo_list}
-        emit_json({"bench": "sb3", "seed": seed, "env_options": opts, "results": rows})
+        emit_json(res.to_json())
     else:
         out_console(False).print(
             table(
                 f"SB3 at default hyperparameters on mavferry/Ferry-v0 (seed {seed}; /best = ÷ "
                 "best_cycle's AD, /TSP = ÷ the TSP tour's, /ref = ÷ the env's reference cycle's; "
                 "AD of the extracted cycle, exact)",
-                [
-                    "network",
-                    "algo",
-                    "steps",
-                    "wall s",
-                    "route",
-                    "visits all",
-                    "AD s",
-                    "/best",
-                    "/TSP",
-                    "/ref",
-                    "route from",
-                ],
-                [_cells(r) for r in rows],
+                ["network", "algo", "steps", "wall s", "route", "visits all", "AD s", "/best",
+                 "/TSP", "/ref", "route from"],
+                [_cells(r) for r in res.results],
             )
-        )
-    if failed:
+        )  # fmt: skip
+    if failed := res.failed:
         raise MavferryError(
             f"{len(failed)} run(s) failed: "
             + "; ".join(f"{r['algo']} on {r['scenario']}: {r['error']}" for r in failed),

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -115,3 +116,115 @@ def bench_sorties(battery_mah: float, laps: int) -> SortiesBench:
                                   len(plan.sorties), plan.ad_s, plan.ad_without_swaps_s,
                                   plan.describe(plan.choices[0])))  # fmt: skip
     return SortiesBench(battery_mah, laps, tuple(rows))
+
+
+#: ``bench fleet``'s scenarios by name.
+FLEET_SCENARIOS = ("network3", "network4", "random20", "villages")
+
+
+def _fleet_scenarios(names: list[str]) -> list[Scenario]:
+    """The named :data:`FLEET_SCENARIOS` (MavferryError naming every other name)."""
+    from mavferry.core.errors import MavferryError
+    from mavferry.core.scenario import villages_scenario
+
+    if unknown := [x for x in names if x not in FLEET_SCENARIOS]:
+        raise MavferryError(
+            f"bench fleet: unknown scenario {', '.join(unknown)} (one of {', '.join(FLEET_SCENARIOS)})"
+        )
+    return [load_scenario(bundled_scenario(x)) if x.startswith("network")
+            else random_scenario(20, seed=0) if x == "random20" else villages_scenario()
+            for x in names]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class FleetBench:
+    """``bench fleet``: every strategy's row per scenario and K, the learner's, and an
+    ``(all)`` row with the planners' total time."""
+
+    results: tuple[dict[str, Any], ...]
+    sim_laps: int
+
+    def note(self) -> str | None:
+        """The note on rows simulated with fewer laps than asked (:func:`sim_laps_note`)."""
+        from mavferry.planners.compare import sim_laps_note
+
+        named = [r | {"name": f"{r['scenario']} K={r['uavs']} {r['strategy']}"}
+                 for r in self.results if "sim_laps" in r]  # fmt: skip
+        return sim_laps_note(named, self.sim_laps)
+
+    def best_k(self) -> dict[tuple[str, int], float]:
+        """The best planner's AD per (scenario, K), the learner's row left out."""
+        best: dict[tuple[str, int], float] = {}
+        for r in self.results:
+            if r["strategy"] != "(all)" and "extraction" not in r:
+                key = (r["scenario"], r["uavs"])
+                best[key] = min(best.get(key, float("inf")), r["ad_s"])
+        return best
+
+    def to_json(self) -> dict[str, Any]:
+        """``bench fleet --json``."""
+        return {"bench": "fleet", "results": list(self.results)}
+
+
+def bench_fleet(names: list[str], ks: list[int], sim_laps: int, *, learner: bool) -> FleetBench:
+    """Every fleet strategy (:func:`mavferry.planners.fleet.compare_fleet`) for each K on the
+    named scenarios, and with ``learner`` td0 for K ferries warm-started from the best shared
+    plan (not in the ``(all)`` time: that is the planners' comparison)."""
+    from mavferry.learners.fleet_td0 import FleetTD0Config
+    from mavferry.pipeline.fleet_learn import learn_beside
+    from mavferry.planners.fleet import compare_fleet
+
+    rows: list[dict[str, Any]] = []
+    for sc in _fleet_scenarios(names):
+        for k in ks:
+            t0 = time.perf_counter()
+            planned = compare_fleet(sc, k, laps=sim_laps)
+            rows += [{"scenario": sc.name, "nodes": sc.n, **row} for row in planned]
+            total_s = time.perf_counter() - t0
+            if learner:
+                _, row = learn_beside(sc, k, planned, FleetTD0Config(), laps=sim_laps)
+                rows.append({"scenario": sc.name, "nodes": sc.n, **row})
+            rows.append({"scenario": sc.name, "nodes": sc.n, "uavs": k, "strategy": "(all)",
+                         "plan_s": total_s})  # fmt: skip
+    return FleetBench(tuple(rows), sim_laps)
+
+
+@dataclass(frozen=True)
+class FamilyBench:
+    """``bench adaptive --family N``: what :func:`mavferry.pipeline.adaptive_family.bench_family`
+    measured (its rows, summary per controller × knowledge, members and training)."""
+
+    figures: dict[str, Any]
+
+    def to_json(self) -> dict[str, Any]:
+        """``bench adaptive --family N --json``: the figures as measured."""
+        return dict(self.figures)
+
+
+@dataclass(frozen=True)
+class AdaptiveBench:
+    """``bench adaptive`` on scenarios: one row per scenario × knowledge × controller, and
+    what knowing the on/off state can buy a cyclic ferry (:func:`regime_rows`)."""
+
+    hours: float
+    seed: int
+    results: tuple[dict[str, Any], ...]
+    regimes: tuple[dict[str, Any], ...]
+
+    def to_json(self) -> dict[str, Any]:
+        """``bench adaptive --json``."""
+        return {"bench": "adaptive", "hours": self.hours, "seed": self.seed,
+                "results": list(self.results), "regimes": list(self.regimes)}  # fmt: skip
+
+
+def bench_adaptive(
+    scenarios: list[Scenario], *, hours: float, seed: int, online_episodes: int,
+    progress: Callable[[str], None] | None = None,
+) -> AdaptiveBench:  # fmt: skip
+    """:func:`mavferry.pipeline.simulate.bench_adaptive` and its regime rows, typed."""
+    from mavferry.pipeline.simulate import bench_adaptive as grid
+    from mavferry.pipeline.simulate import regime_rows
+
+    rows = grid(scenarios, hours=hours, seed=seed, online_episodes=online_episodes,
+                progress=progress)  # fmt: skip
+    return AdaptiveBench(hours, seed, tuple(rows), tuple(regime_rows(scenarios)))
