@@ -8,7 +8,7 @@ from typing import Annotated, Any
 import typer
 
 from mavferry.cli.common import bench_app, emit_json, err_console, out_console, table
-from mavferry.cli.options import deprecated, either
+from mavferry.cli.options import JsonOpt, deprecated, either
 from mavferry.core.errors import MavferryError
 from mavferry.core.scenario import resolve_scenario
 from mavferry.pipeline.adaptive_family import (
@@ -69,7 +69,7 @@ def bench_adaptive_cmd(
             help=f"--family: comma-separated, from {','.join(FAMILY_CHOICES)}.",
         ),
     ] = ",".join(FAMILY_CONTROLLERS),
-    as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """AD of fixed / replan / td0 under full, observed and beacons knowledge; with --family,
     every controller's ratio to the oracle fixed cycle on N generated networks."""

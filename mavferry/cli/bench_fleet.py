@@ -7,7 +7,7 @@ from typing import Annotated, Any
 import typer
 
 from mavferry.cli.common import bench_app, emit_json, err_console, out_console, table
-from mavferry.cli.options import SimLapsOpt, deprecated, either, scenarios_arg
+from mavferry.cli.options import JsonOpt, SimLapsOpt, deprecated, either, scenarios_arg
 from mavferry.core.errors import MavferryError
 
 
@@ -26,7 +26,7 @@ def bench_fleet(
     old_uavs: Annotated[str | None, deprecated("--uavs", "--fleet-sizes")] = None,
     sim_laps: SimLapsOpt = 100,
     only: Annotated[str | None, deprecated("--only", "SCENARIOS (positional)")] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
+    as_json: JsonOpt = False,
     learner: Annotated[
         bool,
         typer.Option(

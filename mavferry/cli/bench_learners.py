@@ -3,13 +3,15 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from mavferry.cli.common import bench_app, emit_json, out_console, table
-from mavferry.cli.options import JsonOpt, scenarios_arg
-from mavferry.learners import registry
+from mavferry.cli.options import ALL_ALGOS, AlgosOpt, JsonOpt, scenarios_arg
+
+if TYPE_CHECKING:
+    from mavferry.learners.bench import LearnersBench
 
 
 @bench_app.command("learners")
@@ -21,12 +23,7 @@ def bench_learners(
             "(default network1 ... network4; --no-networks: none)."
         ),
     ] = None,
-    algos: Annotated[
-        str,
-        typer.Option(
-            "--algos", help=f"Comma-separated learners (of {', '.join(registry.names())})."
-        ),
-    ] = ",".join(registry.names()),
+    algos: AlgosOpt = ALL_ALGOS,
     seed: Annotated[int, typer.Option(help="Training seed.", min=0)] = 0,
     episodes: Annotated[
         int | None, typer.Option(help="Override the algos' default episodes.")
@@ -62,44 +59,23 @@ def bench_learners(
     if as_json:
         emit_json(res.to_json())
         return
-    rows = res.results
+    _print_learners(res)
+
+
+def _print_learners(res: LearnersBench) -> None:
+    """The table: AD against TSP and the best known, the training's cost, the verdict."""
     out_console(False).print(
         table(
-            f"Learners (seed {seed}): route AD vs TSP and best-cycle, training cost "
+            f"Learners (seed {res.seed}): route AD vs TSP and best-cycle, training cost "
             "(seed time ratio = seed's Table II time / ours; ref.[2] = Table IV / ours; "
             "/best = ÷ the best known, min of best-cycle and TSP)",
-            [
-                "scenario",
-                "algo",
-                "AD s",
-                "/TSP",
-                "/best",
-                "route from",
-                "visits",
-                "train s",
-                "RSS MB",
-                "seed MB",
-                "seed t/ours",
-                "ref2 t/ours",
-                "targets",
-            ],
-            [
-                [
-                    r["scenario"],
-                    r["algo"],
-                    r["ad_s"],
-                    f"{r['vs_tsp']:.3f}",
-                    f"{r['vs_best']:.3f}",
-                    r["extraction"],
-                    f"{len(r['route'])}",
-                    r["train_s"],
-                    f"{r['peak_rss_mb']:.0f}",
-                    r["seed_mb"],
-                    None if r["seed_time_ratio"] is None else f"{r['seed_time_ratio']:,.0f}x",
-                    None if r["ref2_time_ratio"] is None else f"{r['ref2_time_ratio']:,.0f}x",
-                    r["verdict"],
-                ]
-                for r in rows
-            ],
+            ["scenario", "algo", "AD s", "/TSP", "/best", "route from", "visits", "train s",
+             "RSS MB", "seed MB", "seed t/ours", "ref2 t/ours", "targets"],
+            [[r["scenario"], r["algo"], r["ad_s"], f"{r['vs_tsp']:.3f}", f"{r['vs_best']:.3f}",
+              r["extraction"], f"{len(r['route'])}", r["train_s"], f"{r['peak_rss_mb']:.0f}",
+              r["seed_mb"],
+              None if r["seed_time_ratio"] is None else f"{r['seed_time_ratio']:,.0f}x",
+              None if r["ref2_time_ratio"] is None else f"{r['ref2_time_ratio']:,.0f}x",
+              r["verdict"]] for r in res.results],
         )
-    )
+    )  # fmt: skip

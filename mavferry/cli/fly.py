@@ -10,6 +10,7 @@ from mavferry.cli.common import app, emit_json, err_console, out_console, table
 from mavferry.cli.options import (
     FlightConnectOpt,
     HeartbeatTimeoutOpt,
+    JsonOpt,
     OldTimeoutOpt,
     StubSpeedupOpt,
     either,
@@ -62,7 +63,7 @@ def fly_cmd(
     ] = None,
     timeout_s: HeartbeatTimeoutOpt = None,
     old_timeout: OldTimeoutOpt = None,
-    as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Arm, take off, choose and fly each next node online, RTL after --duration-s; report the
     flown AD next to the simulator's prediction for the same seed (exit 1 if the flight fails)."""

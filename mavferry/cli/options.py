@@ -186,6 +186,16 @@ AlgoOpt = Annotated[
     ),
 ]
 DEFAULT_ALGO = AlgoChoice(registry.names()[0])
+#: ``--algos`` of ``sweep`` and ``bench learners``: every learner by default.
+AlgosOpt = Annotated[
+    str,
+    typer.Option("--algos", help=f"Comma-separated learners (of {', '.join(registry.names())})."),
+]
+ALL_ALGOS = ",".join(registry.names())
+EpisodesOpt = Annotated[
+    int | None,
+    typer.Option("--episodes", help="Training episodes (default: the learner's).", min=1),
+]
 SimLapsOpt = Annotated[
     int,
     typer.Option(
@@ -278,14 +288,17 @@ def scenario_of(
 
 
 __all__ = [
+    "ALL_ALGOS",
     "DEFAULT_ALGO",
     "DEFAULT_HEARTBEAT_TIMEOUT_S",
     "DEFAULT_KINEMATICS",
     "AlgoChoice",
     "AlgoOpt",
+    "AlgosOpt",
     "EndChoice",
     "EndOpt",
     "EngineChoice",
+    "EpisodesOpt",
     "FormatChoice",
     "HeartbeatTimeoutOpt",
     "JsonOpt",

@@ -18,6 +18,7 @@ from mavferry.cli.options import (
     AlgoOpt,
     EndChoice,
     EndOpt,
+    EpisodesOpt,
     FallbackOpt,
     JsonOpt,
     VehicleOpt,
@@ -87,10 +88,7 @@ def run_cmd(
     seed: Annotated[
         int, typer.Option("--seed", help="Seed of training, simulation and replay.", min=0)
     ] = 0,
-    episodes: Annotated[
-        int | None,
-        typer.Option("--episodes", help="Training episodes (default: the learner's).", min=1),
-    ] = None,
+    episodes: EpisodesOpt = None,
     laps: Annotated[
         int,
         typer.Option(

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import app, emit_json, out_console, table
-from mavferry.cli.options import deprecated, either
+from mavferry.cli.options import EpisodesOpt, JsonOpt, deprecated, either
 from mavferry.core.errors import MavferryError
 from mavferry.core.scenario import resolve_scenario
 from mavferry.dtn.online import Knowledge
@@ -92,10 +92,7 @@ def simulate_cmd(
             help="Messages generated before this are not counted (default 10 % of the flight).",
         ),
     ] = None,
-    episodes: Annotated[
-        int | None,
-        typer.Option("--episodes", help="Training episodes (default: the learner's).", min=1),
-    ] = None,
+    episodes: EpisodesOpt = None,
     online_episodes: Annotated[
         int,
         typer.Option(
@@ -104,7 +101,7 @@ def simulate_cmd(
             min=0,
         ),
     ] = ONLINE_EPISODES,
-    as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """AD (95 % CI), delivery ratio and loss of a controller flown online for --duration-h."""
     model = either(model, old_model, "--from", "--model", None)
@@ -133,28 +130,13 @@ def simulate_cmd(
         table(
             f"{sc.name}: {rep.controller} with {know.mode} knowledge, {hours:g} h, seed {seed} "
             f"({sc.traffic.model} traffic)",
-            [
-                "AD s (±95%)",
-                "delivered",
-                "lost",
-                "messages",
-                "decisions",
-                "decide ms (mean/max)",
-                "train s",
-            ],
-            [
-                [
-                    f"{r.ad_s:.2f} ± {r.ad_ci95_s:.2f}",
-                    f"{100 * r.delivery_ratio:.2f}%",
-                    r.lost,
-                    r.generated,
-                    r.decisions,
-                    f"{r.decide_ms_mean:.3f} / {r.decide_ms_max:.1f}",
-                    "-" if rep.train_s is None else f"{rep.train_s:.1f}",
-                ]
-            ],
+            ["AD s (±95%)", "delivered", "lost", "messages", "decisions", "decide ms (mean/max)",
+             "train s"],
+            [[f"{r.ad_s:.2f} ± {r.ad_ci95_s:.2f}", f"{100 * r.delivery_ratio:.2f}%", r.lost,
+              r.generated, r.decisions, f"{r.decide_ms_mean:.3f} / {r.decide_ms_max:.1f}",
+              "-" if rep.train_s is None else f"{rep.train_s:.1f}"]],
         )
-    )
+    )  # fmt: skip
     con.print(
         f"oracle fixed cycle {','.join(rep.oracle_route)}; AD counts messages generated after {r.warmup_s:g} s"
     )

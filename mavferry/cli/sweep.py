@@ -9,9 +9,8 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from mavferry.cli.common import app, emit_json, err_console, out_console, table
-from mavferry.cli.options import EngineChoice, JsonOpt
+from mavferry.cli.options import ALL_ALGOS, AlgosOpt, EngineChoice, JsonOpt
 from mavferry.core.scenario import resolve_scenario
-from mavferry.learners import registry
 
 if TYPE_CHECKING:
     from mavferry.sweep.job import SweepResult
@@ -25,12 +24,7 @@ def sweep(
             help="Scenario TOML files (or bundled names such as network1).", show_default=False
         ),
     ],
-    algos: Annotated[
-        str,
-        typer.Option(
-            "--algos", help=f"Comma-separated learners (of {', '.join(registry.names())})."
-        ),
-    ] = ",".join(registry.names()),
+    algos: AlgosOpt = ALL_ALGOS,
     seeds: Annotated[str, typer.Option("--seeds", help="Seeds: 0-9, or 0,2,5-7.")] = "0-4",
     set_: Annotated[
         list[str] | None,
@@ -97,15 +91,20 @@ def sweep(
     else:
         _print_sweep(res)
     if res.failures:
-        err_console.print(f"{len(res.failures)} task(s) failed:", markup=False)
-        for f in res.failures:
-            err_console.print(
-                f"  {f['scenario']} {f['algo']} {f['setting']} seed {f['seed']}: {f['error']}",
-                markup=False,
-                highlight=False,
-                soft_wrap=True,
-            )
+        _print_failures(res)
         raise typer.Exit(1)
+
+
+def _print_failures(res: SweepResult) -> None:
+    """One line per failed task on stderr."""
+    err_console.print(f"{len(res.failures)} task(s) failed:", markup=False)
+    for f in res.failures:
+        err_console.print(
+            f"  {f['scenario']} {f['algo']} {f['setting']} seed {f['seed']}: {f['error']}",
+            markup=False,
+            highlight=False,
+            soft_wrap=True,
+        )
 
 
 def _print_sweep(res: SweepResult) -> None:

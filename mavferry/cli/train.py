@@ -18,6 +18,7 @@ from mavferry.cli.mission import WpnavRadiusOpt, warn_cap
 from mavferry.cli.options import (
     DEFAULT_ALGO,
     AlgoOpt,
+    EpisodesOpt,
     JsonOpt,
     KinematicsChoice,
     SimLapsOpt,
@@ -68,10 +69,7 @@ def train_cmd(
         ),
     ] = None,
     algo_opt: AlgoOpt = DEFAULT_ALGO,
-    episodes: Annotated[
-        int | None,
-        typer.Option("--episodes", help="Training episodes (default: the learner's).", min=1),
-    ] = None,
+    episodes: EpisodesOpt = None,
     seed: Annotated[
         int, typer.Option("--seed", help="Seed of training and evaluation.", min=0)
     ] = 0,
