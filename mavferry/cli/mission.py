@@ -16,6 +16,7 @@ from mavferry.cli.options import (
     FormatChoice,
     JsonOpt,
     KinematicsOpt,
+    RouteOpt,
     ScenarioArg,
     VehicleOpt,
     WindOpt,
@@ -78,40 +79,52 @@ def warn_cap(scenario: Scenario, profile: VehicleProfile, kinematics: str) -> No
         err_console.print(line, markup=False, highlight=False, soft_wrap=True)
 
 
+OutputOpt = Annotated[
+    Path,
+    typer.Option("-o", "--output", show_default=False,
+                 help="Mission file to write (.waypoints, .plan, .geojson or .kml)."),
+]  # fmt: skip
+CompileLapsOpt = Annotated[
+    int | None,
+    typer.Option("--laps", min=1,
+                 help="Laps of the mission: times the cycle is flown (default 20, as run)."),
+]  # fmt: skip
+DurationSOpt = Annotated[
+    float | None,
+    typer.Option("--duration-s", min=0.0, help="Fly as many laps as fit, return included."),
+]
+SortiesOpt = Annotated[
+    bool,
+    typer.Option(
+        "--sorties",
+        help="Split the mission into sorties the [vehicle] battery can fly: OUTPUT-s01.EXT, "
+        "OUTPUT-s02.EXT, ... (each takes off, flies on from where the last stopped, RTL).",
+    ),
+]
+FenceOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--fence",
+        help="Also write the scenario's no-fly zones and operating area as a fence file "
+        "(QGC WPL 110 fence items: MAVProxy's `fence load`; docs/airspace.md).",
+        show_default=False,
+    ),
+]
+
+
 @app.command("compile")
 def compile_cmd(
     scenario: ScenarioArg,
-    output: Annotated[
-        Path,
-        typer.Option(
-            "-o",
-            "--output",
-            help="Mission file to write (.waypoints, .plan, .geojson or .kml).",
-            show_default=False,
-        ),
-    ],
-    route: Annotated[
-        str | None, typer.Option("--route", help="Comma-separated node ids, e.g. A,B,C,D,C,B.")
-    ] = None,
+    output: OutputOpt,
+    route: RouteOpt = None,
     from_dir: Annotated[
         Path | None, typer.Option("--from", help="A train --out folder holding route.json.")
     ] = None,
     fmt: Annotated[
-        FormatChoice | None,
-        typer.Option("--format", help="File format (default: by extension)."),
+        FormatChoice | None, typer.Option("--format", help="File format (default: by extension).")
     ] = None,
-    laps: Annotated[
-        int | None,
-        typer.Option(
-            "--laps",
-            min=1,
-            help="Laps of the mission: times the cycle is flown (default 20, as run).",
-        ),
-    ] = None,
-    duration_s: Annotated[
-        float | None,
-        typer.Option("--duration-s", min=0.0, help="Fly as many laps as fit, return included."),
-    ] = None,
+    laps: CompileLapsOpt = None,
+    duration_s: DurationSOpt = None,
     end: EndOpt = EndChoice.rtl,
     acceptance_radius_m: Annotated[
         float, typer.Option("--acceptance-radius-m", min=0.01, help="Waypoint acceptance radius.")
@@ -119,24 +132,9 @@ def compile_cmd(
     kinematics: KinematicsOpt = DEFAULT_KINEMATICS,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
-    sorties: Annotated[
-        bool,
-        typer.Option(
-            "--sorties",
-            help="Split the mission into sorties the [vehicle] battery can fly: OUTPUT-s01.EXT, "
-            "OUTPUT-s02.EXT, ... (each takes off, flies on from where the last stopped, RTL).",
-        ),
-    ] = False,
+    sorties: SortiesOpt = False,
     force: Annotated[bool, typer.Option("--force", help="Overwrite OUTPUT if it exists.")] = False,
-    fence: Annotated[
-        Path | None,
-        typer.Option(
-            "--fence",
-            help="Also write the scenario's no-fly zones and operating area as a fence file "
-            "(QGC WPL 110 fence items: MAVProxy's `fence load`; docs/airspace.md).",
-            show_default=False,
-        ),
-    ] = None,
+    fence: FenceOpt = None,
     as_json: JsonOpt = False,
     uavs: UavsOpt = None,
     separation_m: Annotated[

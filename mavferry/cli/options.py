@@ -78,6 +78,11 @@ StubSpeedupOpt = Annotated[
     ),
 ]
 
+#: The validation's tolerance (``validate``, ``run``).
+ToleranceOpt = Annotated[
+    float, typer.Option("--tolerance", help="PASS when |flown/planned - 1| <= this.", min=0)
+]
+
 
 class FallbackChoice(StrEnum):
     """``--fallback`` of ``run``: what to fly when the learned route is not a settled
@@ -174,6 +179,10 @@ ScenarioArg = Annotated[
         "`mavferry scenarios` lists them).",
         show_default=False,
     ),
+]
+#: ``--route`` of ``compile`` (optional there) and ``evaluate``.
+RouteOpt = Annotated[
+    str | None, typer.Option("--route", help="Comma-separated node ids, e.g. A,B,C,D,C,B.")
 ]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 AlgoOpt = Annotated[
@@ -305,8 +314,10 @@ __all__ = [
     "KinematicsChoice",
     "KinematicsOpt",
     "OldTimeoutOpt",
+    "RouteOpt",
     "ScenarioArg",
     "SimLapsOpt",
+    "ToleranceOpt",
     "TrainDirOpt",
     "VehicleOpt",
     "WindOpt",

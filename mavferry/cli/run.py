@@ -20,7 +20,10 @@ from mavferry.cli.options import (
     EndOpt,
     EpisodesOpt,
     FallbackOpt,
+    FlightConnectOpt,
     JsonOpt,
+    StubSpeedupOpt,
+    ToleranceOpt,
     VehicleOpt,
     WindOpt,
     deprecated,
@@ -70,16 +73,74 @@ def _battery(choice: BatteryChoice) -> Literal["auto", "default", "none"]:
     return "default" if choice is BatteryChoice.default else "auto"
 
 
+RunScenarioArg = Annotated[
+    str,
+    typer.Argument(
+        help="Scenario TOML file, or the name of a bundled one (network1, network1-quad, ...: "
+        "`mavferry scenarios` lists them).",
+        show_default=True,
+    ),
+]
+RunLapsOpt = Annotated[
+    int,
+    typer.Option(
+        "--laps",
+        help="Laps of the mission: times the cycle is flown (default 20, as compile; at "
+        "least 3 here).",
+        min=3,
+    ),
+]
+#: The comparison of online controllers (issue 18, :mod:`mavferry.pipeline.adaptive_report`).
+CompareControllerOpt = Annotated[
+    ControllerChoice | None,
+    typer.Option(
+        "--controller",
+        help="Compare the online controllers and highlight this one: fixed (oracle cycle), "
+        "replan, or a learner's state-feedback policy.",
+        show_default=False,
+    ),
+]
+CompareKnowledgeOpt = Annotated[
+    KnowledgeChoice | None,
+    typer.Option(
+        "--knowledge",
+        help="Compare the online controllers; this knowledge is highlighted and plotted "
+        "over time (default beacons).",
+        show_default=False,
+    ),
+]
+AdaptiveOpt = Annotated[
+    bool | None,
+    typer.Option(
+        "--adaptive/--no-adaptive",
+        help="Compare the online controllers under every knowledge (default: when the "
+        "traffic is not stationary Poisson).",
+        show_default=False,
+    ),
+]
+AdaptiveHoursOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--adaptive-duration-h",
+        help="Simulated hours of each flight of the comparison (default 10).",
+        min=0.01,
+        show_default=False,
+    ),
+]
+AdaptiveEpisodesOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--adaptive-episodes",
+        help="Training episodes of every learner of the comparison (default td0 its own, dqn 40).",
+        min=1,
+        show_default=False,
+    ),
+]
+
+
 @app.command("run")
 def run_cmd(
-    scenario: Annotated[
-        str,
-        typer.Argument(
-            help="Scenario TOML file, or the name of a bundled one (network1, network1-quad, ...: "
-            "`mavferry scenarios` lists them).",
-            show_default=True,
-        ),
-    ] = "network1",
+    scenario: RunScenarioArg = "network1",
     algo_opt: AlgoOpt = DEFAULT_ALGO,
     out: Annotated[
         Path | None,
@@ -89,26 +150,11 @@ def run_cmd(
         int, typer.Option("--seed", help="Seed of training, simulation and replay.", min=0)
     ] = 0,
     episodes: EpisodesOpt = None,
-    laps: Annotated[
-        int,
-        typer.Option(
-            "--laps",
-            help="Laps of the mission: times the cycle is flown (default 20, as compile; at "
-            "least 3 here).",
-            min=3,
-        ),
-    ] = 20,
+    laps: RunLapsOpt = 20,
     end: EndOpt = EndChoice.rtl,
-    connect: Annotated[
-        str | None,
-        typer.Option(help="Validate on this autopilot instead of a sitl-stub started here."),
-    ] = None,
-    speedup: Annotated[
-        float, typer.Option(help="Stub speed-up (0 = as fast as possible).", min=0, max=1e6)
-    ] = 0.0,
-    tolerance: Annotated[
-        float, typer.Option(help="Validation tolerance (relative).", min=0)
-    ] = 0.02,
+    connect: FlightConnectOpt = None,
+    speedup: StubSpeedupOpt = 0.0,
+    tolerance: ToleranceOpt = 0.02,
     kinematics: AutoKinematicsOpt = None,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
@@ -120,55 +166,14 @@ def run_cmd(
     battery: BatteryOpt = BatteryChoice.auto,
     as_json: JsonOpt = False,
     # ---- issue 18: the comparison of online controllers (mavferry.pipeline.adaptive_report)
-    controller: Annotated[
-        ControllerChoice | None,
-        typer.Option(
-            "--controller",
-            help="Compare the online controllers and highlight this one: fixed (oracle cycle), "
-            "replan, or a learner's state-feedback policy.",
-            show_default=False,
-        ),
-    ] = None,
-    knowledge: Annotated[
-        KnowledgeChoice | None,
-        typer.Option(
-            "--knowledge",
-            help="Compare the online controllers; this knowledge is highlighted and plotted "
-            "over time (default beacons).",
-            show_default=False,
-        ),
-    ] = None,
-    adaptive: Annotated[
-        bool | None,
-        typer.Option(
-            "--adaptive/--no-adaptive",
-            help="Compare the online controllers under every knowledge (default: when the "
-            "traffic is not stationary Poisson).",
-            show_default=False,
-        ),
-    ] = None,
-    adaptive_duration_h: Annotated[
-        float | None,
-        typer.Option(
-            "--adaptive-duration-h",
-            help="Simulated hours of each flight of the comparison (default 10).",
-            min=0.01,
-            show_default=False,
-        ),
-    ] = None,
+    controller: CompareControllerOpt = None,
+    knowledge: CompareKnowledgeOpt = None,
+    adaptive: AdaptiveOpt = None,
+    adaptive_duration_h: AdaptiveHoursOpt = None,
     old_adaptive_hours: Annotated[
         float | None, deprecated("--adaptive-hours", "--adaptive-duration-h", min=0.01)
     ] = None,
-    adaptive_episodes: Annotated[
-        int | None,
-        typer.Option(
-            "--adaptive-episodes",
-            help="Training episodes of every learner of the comparison "
-            "(default td0 its own, dqn 40).",
-            min=1,
-            show_default=False,
-        ),
-    ] = None,
+    adaptive_episodes: AdaptiveEpisodesOpt = None,
     wind: WindOpt = None,
 ) -> None:
     """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures;

@@ -46,6 +46,7 @@ from mavferry.timing.wind import wind_note
 
 if TYPE_CHECKING:
     from mavferry.pipeline.fleet_learn import FleetComparison
+    from mavferry.pipeline.train import TrainReport
 
 TrainKinematicsOpt = Annotated[
     KinematicsChoice | None,
@@ -54,6 +55,16 @@ TrainKinematicsOpt = Annotated[
         help="Timing model the learners train on and the routes are scored under: constant "
         "velocity, or the multicopter of the scenario's [vehicle] (default constant; with "
         "--from, the model's own).",
+        show_default=False,
+    ),
+]
+
+
+LoadOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--from",
+        help="A train --out folder: re-extract the route of its model.",
         show_default=False,
     ),
 ]
@@ -79,14 +90,7 @@ def train_cmd(
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite files in --out.")] = False,
     as_json: JsonOpt = False,
-    load: Annotated[
-        Path | None,
-        typer.Option(
-            "--from",
-            help="A train --out folder: re-extract the route of its model.",
-            show_default=False,
-        ),
-    ] = None,
+    load: LoadOpt = None,
     old_load: Annotated[Path | None, deprecated("--load", "--from")] = None,
     polish_opt: Annotated[
         bool,
@@ -143,6 +147,15 @@ def train_cmd(
         )  # fmt: skip
         if out is not None:
             save_outputs(out, rep, scenario_arg=scenario)
+    _print_train(rep, sc.name, algo, seed, sim_laps, out if load is None else None, as_json)
+
+
+def _print_train(
+    rep: TrainReport, name: str, algo: str, seed: int, sim_laps: int, wrote: Path | None,
+    as_json: bool,
+) -> None:  # fmt: skip
+    """``train``'s table: the learned route against the baselines, then its cost (or the
+    JSON); ``wrote``: the --out folder written."""
     warning = rep.warning()
     note = sim_laps_note(rep.rows, sim_laps)
     if as_json:
@@ -155,7 +168,7 @@ def train_cmd(
     lb = rep.lower_bound_s
     con.print(
         table(
-            f"{sc.name}: {algo} (seed {seed}) vs baselines, direct-flight lower bound LB {lb:.2f} s{model_txt}",
+            f"{name}: {algo} (seed {seed}) vs baselines, direct-flight lower bound LB {lb:.2f} s{model_txt}",
             ["planner", "route", "AD s", "sim AD s (±95%)", "AD/LB", "lap s"],
             [
                 [
@@ -175,8 +188,8 @@ def train_cmd(
     con.print(
         f"route from {rep.how()}; train wall time {train_txt}; peak RSS {rep.peak_rss_mb:.0f} MB"
     )
-    if out is not None and load is None:
-        con.print(f"wrote {out}/ ({', '.join(output_files(algo))})")
+    if wrote is not None:
+        con.print(f"wrote {wrote}/ ({', '.join(output_files(algo))})")
 
 
 def _fleet_k(

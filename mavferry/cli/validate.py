@@ -20,6 +20,7 @@ from mavferry.cli.options import (
     OldTimeoutOpt,
     ScenarioArg,
     StubSpeedupOpt,
+    ToleranceOpt,
     VehicleOpt,
     WindOpt,
     flight_of,
@@ -251,33 +252,80 @@ def print_sorties(flown: SortiesFlown, *, as_json: bool) -> None:
     )  # fmt: skip
 
 
+MissionsArg = Annotated[
+    list[Path] | None,
+    typer.Argument(
+        help="Mission file (.waypoints, .plan, .geojson, .kml); several: sortie files "
+        "(compile --sorties), flown in order with a battery swap between them.",
+        show_default=False,
+    ),
+]
+FlyLapsOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--fly-laps",
+        help="Fly and compare only the first K laps of the mission (default all); with "
+        "--plan, the periods of every vehicle's sorties flown (default 3).",
+        min=1,
+        show_default=False,
+    ),
+]
+ExpectRouteOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--expect-route",
+        help="Refuse (before flying) a mission whose lap is not this cycle, e.g. A,B,C,D,C,B "
+        "(up to rotation).",
+    ),
+]
+PlanOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--plan",
+        help="A plan.json that run --uavs K or compile --uavs K wrote: fly the whole "
+        "operation, every vehicle's sorties and swaps (3 periods each, --fly-laps N: N) or "
+        "its K missions together, on stubs or on the autopilots of --connect URL1;URL2;… "
+        "(one per vehicle, in order).",
+        show_default=False,
+    ),
+]
+
+
+WPNAV_REFUSED = (
+    "--wpnav-radius-m: --plan flies the plan.json's own timing, planned with the "
+    "scenario's WPNAV radius; give the radius in the scenario's [vehicle] radius_m"
+)
+
+
+def _what_to_fly(
+    plan: Path | None, missions: list[Path] | None, uavs: int | None, expect_route: str | None,
+    wpnav_radius_m: float | None,
+) -> tuple[list[Path], int | None]:  # fmt: skip
+    """The files ``validate`` flies and the fleet size: with ``--plan``, the one manifest
+    (and its vehicles, read here: its errors name the file), else MISSION...."""
+    if plan is not None:
+        if wpnav_radius_m is not None:
+            raise MavferryError(WPNAV_REFUSED)
+        if missions or uavs is not None or expect_route is not None:
+            raise MavferryError("--plan flies the plan's own files: give no MISSION, --uavs "
+                                "or --expect-route")  # fmt: skip
+        return [plan], plan_manifest_uavs(plan)
+    if not missions:
+        raise MavferryError(
+            "Missing argument MISSION (a mission file, sortie files, or --plan PLAN.json)"
+        )
+    return missions, uavs
+
+
 @app.command()
 def validate(
     scenario: ScenarioArg,
-    missions: Annotated[
-        list[Path] | None,
-        typer.Argument(
-            help="Mission file (.waypoints, .plan, .geojson, .kml); several: sortie files "
-            "(compile --sorties), flown in order with a battery swap between them.",
-            show_default=False,
-        ),
-    ] = None,
+    missions: MissionsArg = None,
     connect: FlightConnectOpt = None,
     speedup: StubSpeedupOpt = 0.0,
-    fly_laps: Annotated[
-        int | None,
-        typer.Option(
-            "--fly-laps",
-            help="Fly and compare only the first K laps of the mission (default all); with "
-            "--plan, the periods of every vehicle's sorties flown (default 3).",
-            min=1,
-            show_default=False,
-        ),
-    ] = None,
+    fly_laps: FlyLapsOpt = None,
     seed: Annotated[int, typer.Option(help="Seed of the replayed traffic.", min=0)] = 0,
-    tolerance: Annotated[
-        float, typer.Option(help="PASS when |flown/planned - 1| <= this.", min=0)
-    ] = 0.02,
+    tolerance: ToleranceOpt = 0.02,
     node_radius_m: Annotated[
         float, typer.Option(help="A waypoint this close to a node visits it.", min=0)
     ] = NODE_RADIUS_M,
@@ -286,28 +334,11 @@ def validate(
     kinematics: AutoKinematicsOpt = None,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
-    expect_route: Annotated[
-        str | None,
-        typer.Option(
-            "--expect-route",
-            help="Refuse (before flying) a mission whose lap is not this cycle, e.g. A,B,C,D,C,B "
-            "(up to rotation).",
-        ),
-    ] = None,
+    expect_route: ExpectRouteOpt = None,
     as_json: JsonOpt = False,
     uavs: UavsOpt = None,
     wind: WindOpt = None,
-    plan: Annotated[
-        Path | None,
-        typer.Option(
-            "--plan",
-            help="A plan.json that run --uavs K or compile --uavs K wrote: fly the whole "
-            "operation, every vehicle's sorties and swaps (3 periods each, --fly-laps N: N) or "
-            "its K missions together, on stubs or on the autopilots of --connect URL1;URL2;… "
-            "(one per vehicle, in order).",
-            show_default=False,
-        ),
-    ] = None,
+    plan: PlanOpt = None,
 ) -> None:
     """Upload, fly and follow a mission; compare the flown AD with the planned one (exit 1 on FAIL).
 
@@ -326,28 +357,14 @@ def validate(
             "--wind vehicle reads one autopilot's WIND estimate, and a fleet (--plan, --uavs) "
             "is planned for one wind: give --wind SPEED@FROM (or calm)"
         )
-    wpnav_refused = MavferryError(
-        "--wpnav-radius-m: --plan flies the plan.json's own timing, planned with the "
-        "scenario's WPNAV radius; give the radius in the scenario's [vehicle] radius_m"
-    )
-    if plan is not None and wpnav_radius_m is not None:
-        raise wpnav_refused
-    if plan is not None:
-        if missions or uavs is not None or expect_route is not None:
-            raise MavferryError("--plan flies the plan's own files: give no MISSION, --uavs "
-                                "or --expect-route")  # fmt: skip
-        missions = [plan]  # the one manifest: a plan with sorties, or K missions of laps
-        uavs = plan_manifest_uavs(plan)  # read here: its errors name the file
-    if not missions:
-        raise MavferryError(
-            "Missing argument MISSION (a mission file, sortie files, or --plan PLAN.json)"
-        )
+    missions, uavs = _what_to_fly(plan, missions, uavs, expect_route, wpnav_radius_m)
+    kin = auto_kinematics(kinematics)
     if (plan is not None and uavs is None) or (plan is None and len(missions) == 1
                                                and is_sortie_plan(missions[0])):  # fmt: skip
         if wpnav_radius_m is not None:
-            raise wpnav_refused
-        if not validate_plan_cmd(sc0, missions[0], fly, kinematics=auto_kinematics(kinematics),
-                                 as_json=as_json, periods=3 if fly_laps is None else fly_laps):  # fmt: skip
+            raise MavferryError(WPNAV_REFUSED)
+        if not validate_plan_cmd(sc0, missions[0], fly, kinematics=kin, as_json=as_json,
+                                 periods=3 if fly_laps is None else fly_laps):  # fmt: skip
             raise typer.Exit(1)
         return
     if uavs is None and len(missions) == 1:  # a mission set's plan.json: its vehicles are K
@@ -358,19 +375,15 @@ def validate(
                 f"--uavs {k}: one fleet manifest; --fly-laps and --expect-route are for one vehicle"
             )
         sc0 = with_wpnav(sc0, wpnav_radius_m)
-        kin = auto_kinematics(kinematics)
-        ok = validate_fleet_cmd(
-            sc0, k, missions[0], fly, as_json=as_json,
-            flight=None if kin is None else flight_of(sc0, kin),
-        )  # fmt: skip
-        if not ok:
+        if not validate_fleet_cmd(sc0, k, missions[0], fly, as_json=as_json,
+                                  flight=None if kin is None else flight_of(sc0, kin)):  # fmt: skip
             raise typer.Exit(1)
         return
     if len(missions) > 1:
         if fly_laps is not None:
             raise MavferryError("--fly-laps: sortie files are flown whole")
         flown = validate_sortie_files(
-            scenario, missions, fly, kinematics=auto_kinematics(kinematics) or "constant",
+            scenario, missions, fly, kinematics=kin or "constant",
             wpnav_radius_m=wpnav_radius_m, vehicle_path=vehicle, wind=wind,
         )  # fmt: skip
         print_sorties(flown, as_json=as_json)
@@ -378,7 +391,7 @@ def validate(
             raise typer.Exit(1)
         return
     res = run_validation(
-        scenario, missions[0], fly, laps=fly_laps, kinematics=auto_kinematics(kinematics),
+        scenario, missions[0], fly, laps=fly_laps, kinematics=kin,
         wpnav_radius_m=wpnav_radius_m, vehicle_path=vehicle, expect_route=expect_route,
         wind=wind,
     )  # fmt: skip
