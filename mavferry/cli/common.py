@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import typer
@@ -20,7 +19,6 @@ from rich.status import Status
 from rich.table import Table
 from rich.text import Text
 
-from mavferry.core import io
 from mavferry.core.io import dumps_json
 
 app = typer.Typer(
@@ -86,9 +84,3 @@ def fmt(value: Any) -> str:
     if isinstance(value, float):
         return "inf" if math.isinf(value) else f"{value:.2f}"
     return str(value)
-
-
-def check_new_file(path: Path, force: bool) -> None:
-    """Refuse to overwrite what the user has, or to write through a symbolic link, unless
-    ``--force`` (:func:`mavferry.core.io.check_new_file`)."""
-    io.check_new_file(path, force)

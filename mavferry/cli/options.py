@@ -156,17 +156,6 @@ def heartbeat_timeout_s(value: float | None, old: float | None) -> float:
     return either(value, old, "--timeout-s", "--timeout", DEFAULT_HEARTBEAT_TIMEOUT_S)
 
 
-#: ``--from DIR``: a ``train --out`` folder, in every command that reads one.
-TrainDirOpt = Annotated[
-    Path | None,
-    typer.Option(
-        "--from",
-        help="A `mavferry train --out` folder (its model and route.json).",
-        show_default=False,
-    ),
-]
-
-
 def kinematics_of(choice: StrEnum) -> Kinematics:
     """The :data:`Kinematics` literal of a ``--kinematics`` value."""
     return check_kinematics(choice.value)
@@ -294,40 +283,3 @@ def scenario_of(
 ) -> Scenario:
     """``SCENARIO`` (file or bundled name), with ``--vehicle FILE`` and ``--wind`` if given."""
     return with_wind(with_vehicle(resolve_scenario(arg), vehicle_file), wind, connect=connect)
-
-
-__all__ = [
-    "ALL_ALGOS",
-    "DEFAULT_ALGO",
-    "DEFAULT_HEARTBEAT_TIMEOUT_S",
-    "DEFAULT_KINEMATICS",
-    "AlgoChoice",
-    "AlgoOpt",
-    "AlgosOpt",
-    "EndChoice",
-    "EndOpt",
-    "EngineChoice",
-    "EpisodesOpt",
-    "FormatChoice",
-    "HeartbeatTimeoutOpt",
-    "JsonOpt",
-    "KinematicsChoice",
-    "KinematicsOpt",
-    "OldTimeoutOpt",
-    "RouteOpt",
-    "ScenarioArg",
-    "SimLapsOpt",
-    "ToleranceOpt",
-    "TrainDirOpt",
-    "VehicleOpt",
-    "WindOpt",
-    "deprecated",
-    "either",
-    "flight_of",
-    "heartbeat_timeout_s",
-    "kinematics_of",
-    "scenario_of",
-    "with_vehicle",
-    "with_wind",
-    "with_wpnav",
-]

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, check_new_file, emit_json, err_console, out_console, table
+from mavferry.cli.common import app, emit_json, err_console, out_console, table
 from mavferry.cli.mission import WpnavRadiusOpt, warn_cap
 from mavferry.cli.options import (
     DEFAULT_ALGO,
@@ -32,6 +32,7 @@ from mavferry.cli.options import (
 )
 from mavferry.cli.plan import UavsOpt
 from mavferry.core.errors import MavferryError
+from mavferry.core.io import check_new_file
 from mavferry.core.vehicle import Kinematics
 from mavferry.pipeline.train import (
     load_saved,

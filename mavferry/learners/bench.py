@@ -12,10 +12,7 @@ per scenario × algorithm.
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -40,20 +37,11 @@ RSS_TARGET_MB = {name: lr.rss_target_mb for name, lr in registry.LEARNERS.items(
 
 
 def run_worker(algo: str, spec: str, seed: int, episodes: int | None, timeout_s: float) -> Any:
-    """One training run in a fresh interpreter; its JSON summary."""
+    """One training run in a fresh interpreter; its JSON summary (or its error)."""
+    from mavferry.learners.sb3bench import json_worker
+
     cmd = [sys.executable, "-m", "mavferry.learners.benchrun", algo, spec, str(seed)]
-    cmd.append("-" if episodes is None else str(episodes))
-    env = dict(os.environ)
-    try:
-        proc = subprocess.run(
-            cmd, capture_output=True, text=True, timeout=timeout_s, env=env, check=False
-        )
-    except subprocess.TimeoutExpired:
-        return {"error": f"timed out after {timeout_s:.0f} s"}
-    if proc.returncode != 0:
-        tail = (proc.stderr.strip().splitlines() or ["?"])[-1]
-        return {"error": f"exit {proc.returncode}: {tail}"}
-    row = json.loads(proc.stdout.strip().splitlines()[-1])
+    row = json_worker([*cmd, "-" if episodes is None else str(episodes)], {}, timeout_s)
     if row.get("ad_s", 0.0) is None:  # a route that misses a node: infinite AD (JSON null)
         row["ad_s"] = math.inf
     return row

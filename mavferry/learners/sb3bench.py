@@ -276,11 +276,15 @@ def run_isolated(
     ``{"error": ...}`` (timed out, failed, or the optional dependency missing)."""
     cmd = [sys.executable, "-m", "mavferry.learners.sb3bench", algo, spec, str(seed), str(steps),
            dumps_json(env_options or {})]  # fmt: skip
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    return json_worker(cmd, {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}, timeout_s)
+
+
+def json_worker(cmd: list[str], env: dict[str, str], timeout_s: float) -> dict[str, Any]:
+    """Run ``cmd`` (with ``env`` added to ours); the JSON object of its last stdout line, or
+    ``{"error": ...}`` when it timed out or failed (the last line of its stderr)."""
     try:
-        proc = subprocess.run(
-            cmd, capture_output=True, text=True, timeout=timeout_s, env=env, check=False
-        )
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s,
+                              env={**os.environ, **env}, check=False)  # fmt: skip
     except subprocess.TimeoutExpired:
         return {"error": f"timed out after {timeout_s:.0f} s"}
     if proc.returncode != 0:
