@@ -85,19 +85,10 @@ def _cells(r: dict[str, Any]) -> list[Any]:
         return [r["scenario"], r["algo"], r["steps"], None, f"ERROR {r['error']}", "-", None,
                 None, None, "-", "-"]  # fmt: skip
     ad = math.inf if r["ad_s"] is None else r["ad_s"]
-    return [
-        r["scenario"],
-        r["algo"],
-        r["steps"],
-        r["train_s"],
-        r["route"],
-        "yes" if r["covers"] else "NO",
-        ad,
-        "inf" if r["vs_best"] is None else f"{r['vs_best']:.3f}",
-        "inf" if r["vs_tsp"] is None else f"{r['vs_tsp']:.3f}",
-        _vs_ref(r),
-        r["how"],
-    ]
+    return [r["scenario"], r["algo"], r["steps"], r["train_s"], r["route"],
+            "yes" if r["covers"] else "NO", ad,
+            "inf" if r["vs_best"] is None else f"{r['vs_best']:.3f}",
+            "inf" if r["vs_tsp"] is None else f"{r['vs_tsp']:.3f}", _vs_ref(r), r["how"]]  # fmt: skip
 
 
 def _vs_ref(r: dict[str, Any]) -> str:

@@ -227,20 +227,11 @@ def print_sorties(res: SortiesResult, *, as_json: bool) -> None:
         table(
             f"{res.scenario.name}: {res.laps} laps of {plan.cycle} in {len(plan.sorties)} "
             f"sorties ({plan.usable_wh:.1f} Wh usable each, {pack_words(res.flight.profile)})",
-            [
-                "file (in order)",
-                "times to fly",
-                "laps",
-                "visits",
-                "from",
-                "to",
-                "energy Wh",
-                "energy left at landing %",
-                "flight s",
-            ],
+            ["file (in order)", "times to fly", "laps", "visits", "from", "to", "energy Wh",
+             "energy left at landing %", "flight s"],
             rows,
         )
-    )
+    )  # fmt: skip
     console.print(
         table(
             f"sortie split (long-run AD with {plan.downtime_words}; without landing "

@@ -167,23 +167,13 @@ def _print_train(
     _say(con, warning)
     model_txt = "" if rep.kinematics == "constant" else f", {rep.kinematics} kinematics"
     lb = rep.lower_bound_s
-    con.print(
-        table(
-            f"{name}: {algo} (seed {seed}) vs baselines, direct-flight lower bound LB {lb:.2f} s{model_txt}",
-            ["planner", "route", "AD s", "sim AD s (±95%)", "AD/LB", "lap s"],
-            [
-                [
-                    planner_label(r),
-                    ",".join(r["route"]),
-                    r["ad_s"],
-                    f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}",
-                    r["vs_lower_bound"],
-                    r["lap_s"],
-                ]
-                for r in rep.rows
-            ],
-        )
-    )
+    con.print(table(
+        f"{name}: {algo} (seed {seed}) vs baselines, direct-flight lower bound LB {lb:.2f} s{model_txt}",
+        ["planner", "route", "AD s", "sim AD s (±95%)", "AD/LB", "lap s"],
+        [[planner_label(r), ",".join(r["route"]), r["ad_s"],
+          f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}", r["vs_lower_bound"], r["lap_s"]]
+         for r in rep.rows],
+    ))  # fmt: skip
     _say(con, note)
     train_txt = "-" if rep.train_s is None else f"{rep.train_s:.1f} s"
     con.print(

@@ -77,38 +77,24 @@ def print_validation(res: ValidationResult, *, as_json: bool) -> None:
         emit_json(res.to_json())
         return
     con = out_console(as_json)
-    con.print(
-        table(
-            f"{res.scenario}: route {','.join(res.route)} flown on {res.autopilot}",
-            ["figure", "value"],
-            [
-                ["plan kinematics", res.kinematics],
-                ["planned wind", res.wind.words],
-                ["laps flown / planned", f"{res.laps_flown} / {res.laps_planned}"],
-                ["flown AD s (±95%)", f"{res.flown_ad_s:.2f} ± {res.flown_ci95_s:.2f}"],
-                ["CI from", _sample_words(res.sim_messages, res.sim_share)],
-                ["planned AD s", res.planned_ad_s],
-                ["analytic AD s", res.analytic_ad_s],
-                [
-                    "flown vs planned",
-                    f"{100 * res.gap:+.2f} % (tolerance ±{100 * res.tolerance:g} %)",
-                ],
-                ["delivery ratio", f"{100 * res.delivery_ratio:.1f} %"],
-                ["flight (vehicle time) s", res.flight_s],
-                ["wall time s", res.wall_s],
-            ],
-        )
-    )
-    con.print(
-        table(
-            "legs (mean over laps)",
-            ["leg", "planned s", "flown s", "error"],
-            [
-                [f"{g.node_from}→{g.node_to}", g.planned_s, g.flown_s, f"{100 * g.error:+.2f} %"]
-                for g in res.legs
-            ],
-        )
-    )
+    gap = f"{100 * res.gap:+.2f} % (tolerance ±{100 * res.tolerance:g} %)"
+    con.print(table(
+        f"{res.scenario}: route {','.join(res.route)} flown on {res.autopilot}",
+        ["figure", "value"],
+        [["plan kinematics", res.kinematics], ["planned wind", res.wind.words],
+         ["laps flown / planned", f"{res.laps_flown} / {res.laps_planned}"],
+         ["flown AD s (±95%)", f"{res.flown_ad_s:.2f} ± {res.flown_ci95_s:.2f}"],
+         ["CI from", _sample_words(res.sim_messages, res.sim_share)],
+         ["planned AD s", res.planned_ad_s], ["analytic AD s", res.analytic_ad_s],
+         ["flown vs planned", gap], ["delivery ratio", f"{100 * res.delivery_ratio:.1f} %"],
+         ["flight (vehicle time) s", res.flight_s], ["wall time s", res.wall_s]],
+    ))  # fmt: skip
+    con.print(table(
+        "legs (mean over laps)",
+        ["leg", "planned s", "flown s", "error"],
+        [[f"{g.node_from}→{g.node_to}", g.planned_s, g.flown_s, f"{100 * g.error:+.2f} %"]
+         for g in res.legs],
+    ))  # fmt: skip
     for note in res.notes:
         con.print(f"note: {note}")
     con.print(f"verdict: {res.verdict}", style="bold green" if res.passed else "bold red")
