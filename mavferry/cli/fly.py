@@ -11,12 +11,12 @@ from mavferry.cli.options import (
     FlightConnectOpt,
     HeartbeatTimeoutOpt,
     JsonOpt,
+    KinematicsChoice,
     OldTimeoutOpt,
     StubSpeedupOpt,
     either,
     heartbeat_timeout_s,
 )
-from mavferry.cli.plan import KinematicsChoice
 from mavferry.cli.simulate import (
     BeaconDelayOpt,
     BeaconPeriodOpt,

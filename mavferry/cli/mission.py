@@ -18,13 +18,14 @@ from mavferry.cli.options import (
     KinematicsOpt,
     RouteOpt,
     ScenarioArg,
+    UavsOpt,
     VehicleOpt,
     WindOpt,
+    WpnavRadiusOpt,
     flight_of,
     kinematics_of,
     scenario_of,
 )
-from mavferry.cli.plan import UavsOpt
 from mavferry.core.errors import MavferryError
 from mavferry.core.io import read_user_json
 from mavferry.core.route import Route, RouteError
@@ -58,17 +59,6 @@ def route_from_dir(train_dir: Path) -> Route:
         return Route(tuple(nodes))
     except RouteError as exc:
         raise RouteError(f"{path}: {exc}") from None
-
-
-WpnavRadiusOpt = Annotated[
-    float | None,
-    typer.Option(
-        "--wpnav-radius-m",
-        min=0.01,
-        help="WPNAV_RADIUS the vehicle flies with (the corner cut of the multicopter plan; "
-        "default the scenario's [vehicle] radius_m). Set the same parameter on the vehicle.",
-    ),
-]
 
 
 def warn_cap(scenario: Scenario, profile: VehicleProfile, kinematics: str) -> None:

@@ -231,6 +231,37 @@ WindOpt = Annotated[
     ),
 ]
 
+UavsOpt = Annotated[
+    int | None,
+    typer.Option("--uavs", help="Ferries in the fleet (default: the scenario's [fleet] uavs, 1)."),
+]
+WpnavRadiusOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--wpnav-radius-m",
+        min=0.01,
+        help="WPNAV_RADIUS the vehicle flies with (the corner cut of the multicopter plan; "
+        "default the scenario's [vehicle] radius_m). Set the same parameter on the vehicle.",
+    ),
+]
+#: ``--kinematics`` of validate and run: unset means "from the vehicle" with --connect.
+AutoKinematicsOpt = Annotated[
+    KinematicsChoice | None,
+    typer.Option(
+        "--kinematics",
+        help="Timing model of the plan: constant velocity, or the multicopter of the "
+        "[vehicle] profile. Default: with --connect, multicopter with the vehicle's own "
+        "parameters when its HEARTBEAT says multirotor, else constant; without --connect "
+        "(the stub started here), constant.",
+        show_default=False,
+    ),
+]
+
+
+def auto_kinematics(choice: KinematicsChoice | None) -> Kinematics | None:
+    """The option's value as the pipeline's ``kinematics`` (None: from the vehicle)."""
+    return None if choice is None else kinematics_of(choice)
+
 
 def with_vehicle(scenario: Scenario, vehicle_file: Path | None) -> Scenario:
     """The scenario with the profile of ``--vehicle FILE`` if given."""

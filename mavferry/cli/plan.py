@@ -8,29 +8,24 @@ import typer
 
 from mavferry.cli.common import app, emit_json, err_console, out_console, status, table
 from mavferry.cli.fleet import fleet_size, print_fleet
-from mavferry.cli.options import (  # noqa: F401  (KinematicsChoice/Opt, with_vehicle: re-exported)
+from mavferry.cli.options import (
     DEFAULT_KINEMATICS,
     JsonOpt,
-    KinematicsChoice,
     KinematicsOpt,
     ScenarioArg,
     SimLapsOpt,
+    UavsOpt,
     VehicleOpt,
     WindOpt,
     flight_of,
     kinematics_of,
     scenario_of,
-    with_vehicle,
 )
 from mavferry.core.route import Route
 from mavferry.pipeline.routes import RouteTable, baseline_routes, evaluate_route
 from mavferry.timing.wind import wind_note
 
 SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of the event simulation.", min=0)]
-UavsOpt = Annotated[
-    int | None,
-    typer.Option("--uavs", help="Ferries in the fleet (default: the scenario's [fleet] uavs, 1)."),
-]
 
 
 def print_routes(res: RouteTable, *, as_json: bool) -> None:

@@ -12,10 +12,11 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 import typer
 
 from mavferry.cli.common import app, console, emit_json, err_console, out_console, table
-from mavferry.cli.mission import WpnavRadiusOpt, warn_cap
+from mavferry.cli.mission import warn_cap
 from mavferry.cli.options import (
     DEFAULT_ALGO,
     AlgoOpt,
+    AutoKinematicsOpt,
     EndChoice,
     EndOpt,
     EpisodesOpt,
@@ -24,17 +25,18 @@ from mavferry.cli.options import (
     JsonOpt,
     StubSpeedupOpt,
     ToleranceOpt,
+    UavsOpt,
     VehicleOpt,
     WindOpt,
+    WpnavRadiusOpt,
+    auto_kinematics,
     deprecated,
     either,
     flight_of,
     scenario_of,
 )
-from mavferry.cli.plan import UavsOpt
 from mavferry.cli.run_fleet import run_fleet_cmd
 from mavferry.cli.simulate import ControllerChoice, KnowledgeChoice
-from mavferry.cli.validate import AutoKinematicsOpt, auto_kinematics
 from mavferry.core.runfolder import claim_run_folder
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from mavferry.cli.common import app, emit_json, err_console, out_console, table
-from mavferry.cli.mission import WpnavRadiusOpt, warn_cap
+from mavferry.cli.mission import warn_cap
 from mavferry.cli.options import (
     DEFAULT_ALGO,
     AlgoOpt,
@@ -22,15 +22,16 @@ from mavferry.cli.options import (
     JsonOpt,
     KinematicsChoice,
     SimLapsOpt,
+    UavsOpt,
     VehicleOpt,
     WindOpt,
+    WpnavRadiusOpt,
     deprecated,
     either,
     flight_of,
     kinematics_of,
     scenario_of,
 )
-from mavferry.cli.plan import UavsOpt
 from mavferry.core.errors import MavferryError
 from mavferry.core.io import check_new_file
 from mavferry.core.vehicle import Kinematics

@@ -11,25 +11,25 @@ import typer
 
 from mavferry.cli.common import app, emit_json, err_console, out_console, table
 from mavferry.cli.fleet import fleet_size, validate_fleet_cmd
-from mavferry.cli.mission import WpnavRadiusOpt
 from mavferry.cli.options import (
+    AutoKinematicsOpt,
     FlightConnectOpt,
     HeartbeatTimeoutOpt,
     JsonOpt,
-    KinematicsChoice,
     OldTimeoutOpt,
     ScenarioArg,
     StubSpeedupOpt,
     ToleranceOpt,
+    UavsOpt,
     VehicleOpt,
     WindOpt,
+    WpnavRadiusOpt,
+    auto_kinematics,
     flight_of,
     heartbeat_timeout_s,
-    kinematics_of,
     scenario_of,
     with_wpnav,
 )
-from mavferry.cli.plan import UavsOpt
 from mavferry.core.errors import MavferryError
 from mavferry.core.progress import progress_bar
 from mavferry.core.route import Route
@@ -45,24 +45,6 @@ from mavferry.pipeline.validate import (
     ValidationResult,
     validate_mission,
 )
-
-#: ``--kinematics`` of validate and run: unset means "from the vehicle" with --connect.
-AutoKinematicsOpt = Annotated[
-    KinematicsChoice | None,
-    typer.Option(
-        "--kinematics",
-        help="Timing model of the plan: constant velocity, or the multicopter of the "
-        "[vehicle] profile. Default: with --connect, multicopter with the vehicle's own "
-        "parameters when its HEARTBEAT says multirotor, else constant; without --connect "
-        "(the stub started here), constant.",
-        show_default=False,
-    ),
-]
-
-
-def auto_kinematics(choice: KinematicsChoice | None) -> Kinematics | None:
-    """The option's value as the pipeline's ``kinematics`` (None: from the vehicle)."""
-    return None if choice is None else kinematics_of(choice)
 
 
 def _sample_words(messages: int, share: float) -> str:
