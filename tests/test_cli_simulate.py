@@ -140,3 +140,20 @@ def test_options_without_effect_are_refused(extra, says, capsys):
     run that silently differs from what was asked."""
     code, _, err = run(["simulate", "network1", "--duration-h", "1", *extra], capsys)
     assert code == 2 and says in err and err.count("\n") == 1, err
+
+
+def test_bench_adaptive_json(capsys):
+    """``bench adaptive SCENARIO --json``: one row per knowledge × controller on the same
+    traffic, and the on/off regimes' table (pipeline.benches.AdaptiveBench)."""
+    argv = ["bench", "adaptive", "network2-onoff", "--duration-h", "0.05", "--online-episodes", "0"]
+    code, out, _ = run([*argv, "--json"], capsys)
+    doc = json.loads(out)
+    assert code in (0, None) and (doc["bench"], doc["hours"], doc["seed"]) == ("adaptive", 0.05, 0)
+    cells = [(r["knowledge"], r["controller"]) for r in doc["results"]]
+    assert cells == [
+        (k, c) for k in ("full", "observed", "beacons") for c in ("fixed", "replan", "td0")
+    ]
+    fixed = [r["ad_s"] for r in doc["results"] if r["controller"] == "fixed"]
+    assert len(set(fixed)) == 1 and all(r["scenario"] == "network2-onoff" for r in doc["results"])
+    (regime,) = doc["regimes"]
+    assert regime["gain"] == pytest.approx(1 - regime["regime_ad_s"] / regime["fixed_ad_s"])
