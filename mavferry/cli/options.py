@@ -78,6 +78,11 @@ StubSpeedupOpt = Annotated[
     ),
 ]
 
+#: The validation's tolerance (``validate``, ``run``).
+ToleranceOpt = Annotated[
+    float, typer.Option("--tolerance", help="PASS when |flown/planned - 1| <= this.", min=0)
+]
+
 
 class FallbackChoice(StrEnum):
     """``--fallback`` of ``run``: what to fly when the learned route is not a settled
@@ -151,17 +156,6 @@ def heartbeat_timeout_s(value: float | None, old: float | None) -> float:
     return either(value, old, "--timeout-s", "--timeout", DEFAULT_HEARTBEAT_TIMEOUT_S)
 
 
-#: ``--from DIR``: a ``train --out`` folder, in every command that reads one.
-TrainDirOpt = Annotated[
-    Path | None,
-    typer.Option(
-        "--from",
-        help="A `mavferry train --out` folder (its model and route.json).",
-        show_default=False,
-    ),
-]
-
-
 def kinematics_of(choice: StrEnum) -> Kinematics:
     """The :data:`Kinematics` literal of a ``--kinematics`` value."""
     return check_kinematics(choice.value)
@@ -175,6 +169,10 @@ ScenarioArg = Annotated[
         show_default=False,
     ),
 ]
+#: ``--route`` of ``compile`` (optional there) and ``evaluate``.
+RouteOpt = Annotated[
+    str | None, typer.Option("--route", help="Comma-separated node ids, e.g. A,B,C,D,C,B.")
+]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 AlgoOpt = Annotated[
     AlgoChoice,
@@ -186,6 +184,16 @@ AlgoOpt = Annotated[
     ),
 ]
 DEFAULT_ALGO = AlgoChoice(registry.names()[0])
+#: ``--algos`` of ``sweep`` and ``bench learners``: every learner by default.
+AlgosOpt = Annotated[
+    str,
+    typer.Option("--algos", help=f"Comma-separated learners (of {', '.join(registry.names())})."),
+]
+ALL_ALGOS = ",".join(registry.names())
+EpisodesOpt = Annotated[
+    int | None,
+    typer.Option("--episodes", help="Training episodes (default: the learner's).", min=1),
+]
 SimLapsOpt = Annotated[
     int,
     typer.Option(
@@ -222,6 +230,37 @@ WindOpt = Annotated[
         show_default=False,
     ),
 ]
+
+UavsOpt = Annotated[
+    int | None,
+    typer.Option("--uavs", help="Ferries in the fleet (default: the scenario's [fleet] uavs, 1)."),
+]
+WpnavRadiusOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--wpnav-radius-m",
+        min=0.01,
+        help="WPNAV_RADIUS the vehicle flies with (the corner cut of the multicopter plan; "
+        "default the scenario's [vehicle] radius_m). Set the same parameter on the vehicle.",
+    ),
+]
+#: ``--kinematics`` of validate and run: unset means "from the vehicle" with --connect.
+AutoKinematicsOpt = Annotated[
+    KinematicsChoice | None,
+    typer.Option(
+        "--kinematics",
+        help="Timing model of the plan: constant velocity, or the multicopter of the "
+        "[vehicle] profile. Default: with --connect, multicopter with the vehicle's own "
+        "parameters when its HEARTBEAT says multirotor, else constant; without --connect "
+        "(the stub started here), constant.",
+        show_default=False,
+    ),
+]
+
+
+def auto_kinematics(choice: KinematicsChoice | None) -> Kinematics | None:
+    """The option's value as the pipeline's ``kinematics`` (None: from the vehicle)."""
+    return None if choice is None else kinematics_of(choice)
 
 
 def with_vehicle(scenario: Scenario, vehicle_file: Path | None) -> Scenario:
@@ -275,35 +314,3 @@ def scenario_of(
 ) -> Scenario:
     """``SCENARIO`` (file or bundled name), with ``--vehicle FILE`` and ``--wind`` if given."""
     return with_wind(with_vehicle(resolve_scenario(arg), vehicle_file), wind, connect=connect)
-
-
-__all__ = [
-    "DEFAULT_ALGO",
-    "DEFAULT_HEARTBEAT_TIMEOUT_S",
-    "DEFAULT_KINEMATICS",
-    "AlgoChoice",
-    "AlgoOpt",
-    "EndChoice",
-    "EndOpt",
-    "EngineChoice",
-    "FormatChoice",
-    "HeartbeatTimeoutOpt",
-    "JsonOpt",
-    "KinematicsChoice",
-    "KinematicsOpt",
-    "OldTimeoutOpt",
-    "ScenarioArg",
-    "SimLapsOpt",
-    "TrainDirOpt",
-    "VehicleOpt",
-    "WindOpt",
-    "deprecated",
-    "either",
-    "flight_of",
-    "heartbeat_timeout_s",
-    "kinematics_of",
-    "scenario_of",
-    "with_vehicle",
-    "with_wind",
-    "with_wpnav",
-]

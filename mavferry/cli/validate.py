@@ -12,24 +12,25 @@ import typer
 
 from mavferry.cli.common import app, emit_json, err_console, out_console, table
 from mavferry.cli.fleet import fleet_size, validate_fleet_cmd
-from mavferry.cli.mission import WpnavRadiusOpt
 from mavferry.cli.options import (
+    AutoKinematicsOpt,
     FlightConnectOpt,
     HeartbeatTimeoutOpt,
     JsonOpt,
-    KinematicsChoice,
     OldTimeoutOpt,
     ScenarioArg,
     StubSpeedupOpt,
+    ToleranceOpt,
+    UavsOpt,
     VehicleOpt,
     WindOpt,
+    WpnavRadiusOpt,
+    auto_kinematics,
     flight_of,
     heartbeat_timeout_s,
-    kinematics_of,
     scenario_of,
     with_wpnav,
 )
-from mavferry.cli.plan import UavsOpt
 from mavferry.core.errors import MavferryError
 from mavferry.core.progress import progress_bar
 from mavferry.core.route import Route
@@ -38,31 +39,13 @@ from mavferry.core.vehicle import Kinematics
 from mavferry.mission.checks import check_flyable
 from mavferry.mission.formats import read_mission
 from mavferry.pipeline.fleet import is_sortie_plan, manifest_uavs, plan_manifest_uavs
-from mavferry.pipeline.sorties import SortieFlight, fly_sorties, specs_of_files
+from mavferry.pipeline.sorties import SortiesFlown, fly_sorties, specs_of_files
 from mavferry.pipeline.validate import (
     NODE_RADIUS_M,
     FlyOptions,
     ValidationResult,
     validate_mission,
 )
-
-#: ``--kinematics`` of validate and run: unset means "from the vehicle" with --connect.
-AutoKinematicsOpt = Annotated[
-    KinematicsChoice | None,
-    typer.Option(
-        "--kinematics",
-        help="Timing model of the plan: constant velocity, or the multicopter of the "
-        "[vehicle] profile. Default: with --connect, multicopter with the vehicle's own "
-        "parameters when its HEARTBEAT says multirotor, else constant; without --connect "
-        "(the stub started here), constant.",
-        show_default=False,
-    ),
-]
-
-
-def auto_kinematics(choice: KinematicsChoice | None) -> Kinematics | None:
-    """The option's value as the pipeline's ``kinematics`` (None: from the vehicle)."""
-    return None if choice is None else kinematics_of(choice)
 
 
 def _sample_words(messages: int, share: float) -> str:
@@ -77,38 +60,24 @@ def print_validation(res: ValidationResult, *, as_json: bool) -> None:
         emit_json(res.to_json())
         return
     con = out_console(as_json)
-    con.print(
-        table(
-            f"{res.scenario}: route {','.join(res.route)} flown on {res.autopilot}",
-            ["figure", "value"],
-            [
-                ["plan kinematics", res.kinematics],
-                ["planned wind", res.wind.words],
-                ["laps flown / planned", f"{res.laps_flown} / {res.laps_planned}"],
-                ["flown AD s (±95%)", f"{res.flown_ad_s:.2f} ± {res.flown_ci95_s:.2f}"],
-                ["CI from", _sample_words(res.sim_messages, res.sim_share)],
-                ["planned AD s", res.planned_ad_s],
-                ["analytic AD s", res.analytic_ad_s],
-                [
-                    "flown vs planned",
-                    f"{100 * res.gap:+.2f} % (tolerance ±{100 * res.tolerance:g} %)",
-                ],
-                ["delivery ratio", f"{100 * res.delivery_ratio:.1f} %"],
-                ["flight (vehicle time) s", res.flight_s],
-                ["wall time s", res.wall_s],
-            ],
-        )
-    )
-    con.print(
-        table(
-            "legs (mean over laps)",
-            ["leg", "planned s", "flown s", "error"],
-            [
-                [f"{g.node_from}→{g.node_to}", g.planned_s, g.flown_s, f"{100 * g.error:+.2f} %"]
-                for g in res.legs
-            ],
-        )
-    )
+    gap = f"{100 * res.gap:+.2f} % (tolerance ±{100 * res.tolerance:g} %)"
+    con.print(table(
+        f"{res.scenario}: route {','.join(res.route)} flown on {res.autopilot}",
+        ["figure", "value"],
+        [["plan kinematics", res.kinematics], ["planned wind", res.wind.words],
+         ["laps flown / planned", f"{res.laps_flown} / {res.laps_planned}"],
+         ["flown AD s (±95%)", f"{res.flown_ad_s:.2f} ± {res.flown_ci95_s:.2f}"],
+         ["CI from", _sample_words(res.sim_messages, res.sim_share)],
+         ["planned AD s", res.planned_ad_s], ["analytic AD s", res.analytic_ad_s],
+         ["flown vs planned", gap], ["delivery ratio", f"{100 * res.delivery_ratio:.1f} %"],
+         ["flight (vehicle time) s", res.flight_s], ["wall time s", res.wall_s]],
+    ))  # fmt: skip
+    con.print(table(
+        "legs (mean over laps)",
+        ["leg", "planned s", "flown s", "error"],
+        [[f"{g.node_from}→{g.node_to}", g.planned_s, g.flown_s, f"{100 * g.error:+.2f} %"]
+         for g in res.legs],
+    ))  # fmt: skip
     for note in res.notes:
         con.print(f"note: {note}")
     con.print(f"verdict: {res.verdict}", style="bold green" if res.passed else "bold red")
@@ -175,7 +144,7 @@ def validate_sortie_files(
     wpnav_radius_m: float | None,
     vehicle_path: Path | None,
     wind: str | None = None,
-) -> tuple[ValidationResult, tuple[SortieFlight, ...]]:
+) -> SortiesFlown:
     """``validate SCEN FILE FILE...``: the sortie files flown in order (mavferry.pipeline.sorties)."""
     sc = scenario_of(scenario_arg, vehicle_path, wind, connect=fly.connect)
     flight = flight_of(sc, kinematics, wpnav_radius_m)
@@ -230,69 +199,96 @@ def validate_plan_cmd(
     return val.passed
 
 
-def print_sorties(
-    res: ValidationResult, flights: tuple[SortieFlight, ...], *, as_json: bool
-) -> None:
+def print_sorties(flown: SortiesFlown, *, as_json: bool) -> None:
     """The validation of sortie files: the usual figures, then energy per sortie."""
     if as_json:
-        emit_json(
-            res.to_json() | {"ad_s": res.flown_ad_s, "sorties": [f.to_json() for f in flights]}
-        )
+        emit_json(flown.to_json())
         return
-    print_validation(res, as_json=False)
+    print_validation(flown.validation, as_json=False)
     out_console(as_json).print(
         table(
             "sorties (energy planned vs BATTERY_STATUS)",
-            [
-                "sortie",
-                "file",
-                "visits",
-                "planned Wh",
-                "used Wh",
-                "energy left at landing % (plan)",
-            ],
-            [
-                [
-                    f.number,
-                    f.file,
-                    f"{f.visits_flown}/{f.visits_planned}",
-                    f.energy_planned_wh,
-                    f.energy_used_wh,
-                    f.reserve_pct_left_planned,
-                ]
-                for f in flights
-            ],
+            ["sortie", "file", "visits", "planned Wh", "used Wh", "energy left at landing % (plan)"],
+            [[f.number, f.file, f"{f.visits_flown}/{f.visits_planned}", f.energy_planned_wh,
+              f.energy_used_wh, f.reserve_pct_left_planned] for f in flown.flights],
         )
-    )
+    )  # fmt: skip
+
+
+MissionsArg = Annotated[
+    list[Path] | None,
+    typer.Argument(
+        help="Mission file (.waypoints, .plan, .geojson, .kml); several: sortie files "
+        "(compile --sorties), flown in order with a battery swap between them.",
+        show_default=False,
+    ),
+]
+FlyLapsOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--fly-laps",
+        help="Fly and compare only the first K laps of the mission (default all); with "
+        "--plan, the periods of every vehicle's sorties flown (default 3).",
+        min=1,
+        show_default=False,
+    ),
+]
+ExpectRouteOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--expect-route",
+        help="Refuse (before flying) a mission whose lap is not this cycle, e.g. A,B,C,D,C,B "
+        "(up to rotation).",
+    ),
+]
+PlanOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--plan",
+        help="A plan.json that run --uavs K or compile --uavs K wrote: fly the whole "
+        "operation, every vehicle's sorties and swaps (3 periods each, --fly-laps N: N) or "
+        "its K missions together, on stubs or on the autopilots of --connect URL1;URL2;… "
+        "(one per vehicle, in order).",
+        show_default=False,
+    ),
+]
+
+
+WPNAV_REFUSED = (
+    "--wpnav-radius-m: --plan flies the plan.json's own timing, planned with the "
+    "scenario's WPNAV radius; give the radius in the scenario's [vehicle] radius_m"
+)
+
+
+def _what_to_fly(
+    plan: Path | None, missions: list[Path] | None, uavs: int | None, expect_route: str | None,
+    wpnav_radius_m: float | None,
+) -> tuple[list[Path], int | None]:  # fmt: skip
+    """The files ``validate`` flies and the fleet size: with ``--plan``, the one manifest
+    (and its vehicles, read here: its errors name the file), else MISSION...."""
+    if plan is not None:
+        if wpnav_radius_m is not None:
+            raise MavferryError(WPNAV_REFUSED)
+        if missions or uavs is not None or expect_route is not None:
+            raise MavferryError("--plan flies the plan's own files: give no MISSION, --uavs "
+                                "or --expect-route")  # fmt: skip
+        return [plan], plan_manifest_uavs(plan)
+    if not missions:
+        raise MavferryError(
+            "Missing argument MISSION (a mission file, sortie files, or --plan PLAN.json)"
+        )
+    return missions, uavs
 
 
 @app.command()
 def validate(
     scenario: ScenarioArg,
-    missions: Annotated[
-        list[Path] | None,
-        typer.Argument(
-            help="Mission file (.waypoints, .plan, .geojson, .kml); several: sortie files "
-            "(compile --sorties), flown in order with a battery swap between them.",
-            show_default=False,
-        ),
-    ] = None,
+    missions: MissionsArg = None,
     connect: FlightConnectOpt = None,
     speedup: StubSpeedupOpt = 0.0,
-    fly_laps: Annotated[
-        int | None,
-        typer.Option(
-            "--fly-laps",
-            help="Fly and compare only the first K laps of the mission (default all); with "
-            "--plan, the periods of every vehicle's sorties flown (default 3).",
-            min=1,
-            show_default=False,
-        ),
-    ] = None,
+    fly_laps: FlyLapsOpt = None,
     seed: Annotated[int, typer.Option(help="Seed of the replayed traffic.", min=0)] = 0,
-    tolerance: Annotated[
-        float, typer.Option(help="PASS when |flown/planned - 1| <= this.", min=0)
-    ] = 0.02,
+    tolerance: ToleranceOpt = 0.02,
     node_radius_m: Annotated[
         float, typer.Option(help="A waypoint this close to a node visits it.", min=0)
     ] = NODE_RADIUS_M,
@@ -301,28 +297,11 @@ def validate(
     kinematics: AutoKinematicsOpt = None,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
-    expect_route: Annotated[
-        str | None,
-        typer.Option(
-            "--expect-route",
-            help="Refuse (before flying) a mission whose lap is not this cycle, e.g. A,B,C,D,C,B "
-            "(up to rotation).",
-        ),
-    ] = None,
+    expect_route: ExpectRouteOpt = None,
     as_json: JsonOpt = False,
     uavs: UavsOpt = None,
     wind: WindOpt = None,
-    plan: Annotated[
-        Path | None,
-        typer.Option(
-            "--plan",
-            help="A plan.json that run --uavs K or compile --uavs K wrote: fly the whole "
-            "operation, every vehicle's sorties and swaps (3 periods each, --fly-laps N: N) or "
-            "its K missions together, on stubs or on the autopilots of --connect URL1;URL2;… "
-            "(one per vehicle, in order).",
-            show_default=False,
-        ),
-    ] = None,
+    plan: PlanOpt = None,
 ) -> None:
     """Upload, fly and follow a mission; compare the flown AD with the planned one (exit 1 on FAIL).
 
@@ -341,28 +320,14 @@ def validate(
             "--wind vehicle reads one autopilot's WIND estimate, and a fleet (--plan, --uavs) "
             "is planned for one wind: give --wind SPEED@FROM (or calm)"
         )
-    wpnav_refused = MavferryError(
-        "--wpnav-radius-m: --plan flies the plan.json's own timing, planned with the "
-        "scenario's WPNAV radius; give the radius in the scenario's [vehicle] radius_m"
-    )
-    if plan is not None and wpnav_radius_m is not None:
-        raise wpnav_refused
-    if plan is not None:
-        if missions or uavs is not None or expect_route is not None:
-            raise MavferryError("--plan flies the plan's own files: give no MISSION, --uavs "
-                                "or --expect-route")  # fmt: skip
-        missions = [plan]  # the one manifest: a plan with sorties, or K missions of laps
-        uavs = plan_manifest_uavs(plan)  # read here: its errors name the file
-    if not missions:
-        raise MavferryError(
-            "Missing argument MISSION (a mission file, sortie files, or --plan PLAN.json)"
-        )
+    missions, uavs = _what_to_fly(plan, missions, uavs, expect_route, wpnav_radius_m)
+    kin = auto_kinematics(kinematics)
     if (plan is not None and uavs is None) or (plan is None and len(missions) == 1
                                                and is_sortie_plan(missions[0])):  # fmt: skip
         if wpnav_radius_m is not None:
-            raise wpnav_refused
-        if not validate_plan_cmd(sc0, missions[0], fly, kinematics=auto_kinematics(kinematics),
-                                 as_json=as_json, periods=3 if fly_laps is None else fly_laps):  # fmt: skip
+            raise MavferryError(WPNAV_REFUSED)
+        if not validate_plan_cmd(sc0, missions[0], fly, kinematics=kin, as_json=as_json,
+                                 periods=3 if fly_laps is None else fly_laps):  # fmt: skip
             raise typer.Exit(1)
         return
     if uavs is None and len(missions) == 1:  # a mission set's plan.json: its vehicles are K
@@ -373,27 +338,23 @@ def validate(
                 f"--uavs {k}: one fleet manifest; --fly-laps and --expect-route are for one vehicle"
             )
         sc0 = with_wpnav(sc0, wpnav_radius_m)
-        kin = auto_kinematics(kinematics)
-        ok = validate_fleet_cmd(
-            sc0, k, missions[0], fly, as_json=as_json,
-            flight=None if kin is None else flight_of(sc0, kin),
-        )  # fmt: skip
-        if not ok:
+        if not validate_fleet_cmd(sc0, k, missions[0], fly, as_json=as_json,
+                                  flight=None if kin is None else flight_of(sc0, kin)):  # fmt: skip
             raise typer.Exit(1)
         return
     if len(missions) > 1:
         if fly_laps is not None:
             raise MavferryError("--fly-laps: sortie files are flown whole")
-        res, flights = validate_sortie_files(
-            scenario, missions, fly, kinematics=auto_kinematics(kinematics) or "constant",
+        flown = validate_sortie_files(
+            scenario, missions, fly, kinematics=kin or "constant",
             wpnav_radius_m=wpnav_radius_m, vehicle_path=vehicle, wind=wind,
         )  # fmt: skip
-        print_sorties(res, flights, as_json=as_json)
-        if not res.passed:
+        print_sorties(flown, as_json=as_json)
+        if not flown.passed:
             raise typer.Exit(1)
         return
     res = run_validation(
-        scenario, missions[0], fly, laps=fly_laps, kinematics=auto_kinematics(kinematics),
+        scenario, missions[0], fly, laps=fly_laps, kinematics=kin,
         wpnav_radius_m=wpnav_radius_m, vehicle_path=vehicle, expect_route=expect_route,
         wind=wind,
     )  # fmt: skip

@@ -414,8 +414,9 @@ def fly_plan(
             f"{'sitl-stub' if url is None else url}"
         )
         t_v = time.monotonic()
-        val, flights = fly_sorties(sc_v, specs, dataclasses.replace(fly, connect=url),
-                                   flight=flight, on_visit=on_visit)  # fmt: skip
+        flown = fly_sorties(sc_v, specs, dataclasses.replace(fly, connect=url),
+                            flight=flight, on_visit=on_visit)  # fmt: skip
+        val, flights = flown.validation, flown.flights
         results.append(VehicleFlight(v.vehicle, val, flights))
         log(f"        vehicle {v.vehicle}: {val.verdict} alone, {time.monotonic() - t_v:.1f} s")
         for fl in flights:
