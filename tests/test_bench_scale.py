@@ -18,6 +18,7 @@ from mavferry.pipeline.scale_bench import (
     parse_layouts,
     parse_sweep,
     recorded_rows,
+    same_settings,
 )
 
 
@@ -62,6 +63,18 @@ def test_rows_recorded_in_earlier_runs_join_the_fit(tmp_path):
     assert len(recorded_rows(tmp_path)) == len(rows)
 
 
+def test_rows_of_other_seeds_or_laps_stay_out_of_the_fit():
+    def row(n: int, seed: int, laps: int, wall: float) -> CommandRun:
+        argv = ("train", f"square{n}-s{seed}.toml", "--seed", str(seed), "--sim-laps", str(laps))
+        return CommandRun(f"square{n}-s{seed}", n, "train", 0, wall, 1.0, "", argv)
+
+    now = [row(200, 0, 400, 4.0)]
+    recorded = [row(50, 0, 400, 0.25), row(100, 0, 20, 99.0), row(100, 1, 400, 99.0), *now]
+    fitted = same_settings(recorded, now)
+    assert [r.nodes for r in fitted] == [50, 200]
+    assert growth_exponents(fitted, "square")["train"] == pytest.approx(2.0)
+
+
 def test_sweep_is_one_familys_sizes():
     assert parse_sweep("valley:50, 100,200") == [("valley", 50), ("valley", 100), ("valley", 200)]
     for bad in ("cube:50", "square:50,x", "square:3", "50,100"):
@@ -95,4 +108,5 @@ def test_bench_scale_runs_commands_as_a_user_does(tmp_path, capsys):
     assert math.isfinite(doc["load_avg"][0])
     assert doc["startup"]["exit_code"] == 0 and doc["startup"]["cpu_s"] > 0.1
     assert set(doc["growth_exponents"]["square"]) == {"wall_s", "cpu_s", "peak_rss_mb"}
+    assert doc["growth_left_out"] == 0
     assert (tmp_path / "square6-s0" / "mission-s01.waypoints").exists()

@@ -84,6 +84,9 @@ def bench_scale(
         st = res.startup
         con.print(f"start-up (python -m mavferry --help): {st.wall_s:.1f} s wall, {st.cpu_s:.1f} s "
                   f"CPU, {st.peak_rss_mb:.0f} MB", markup=False, highlight=False)  # fmt: skip
+    if res.left_out:
+        con.print(f"growth: {res.left_out} rows of {out / 'results.jsonl'} measured with other "
+                  "settings (seed, laps) left out of the fits", markup=False, highlight=False)  # fmt: skip
     for fam, metrics in res.growth.items():
         for metric, exps in metrics.items():
             if exps:

@@ -296,6 +296,19 @@ def growth_exponents(
     return out
 
 
+def _settings(row: CommandRun) -> tuple[str, ...]:
+    """What a row's figures depend on besides N: its command's flags less the scenario file
+    (``--seed``, ``--sim-laps``, ``--laps``) and the layout's seed (the ``-sSEED`` of its name)."""
+    return (row.layout.rpartition("-s")[2], row.command, *row.argv[:1], *row.argv[2:])
+
+
+def same_settings(recorded: Sequence[CommandRun], rows: Sequence[CommandRun]) -> list[CommandRun]:
+    """The ``recorded`` rows measured with the settings of one of ``rows`` (this run's): rows
+    of an earlier run with another seed or other laps would bend the growth fits."""
+    wanted = {_settings(r) for r in rows}
+    return [r for r in recorded if _settings(r) in wanted]
+
+
 def measure_startup(out_dir: Path, *, timeout_s: float = 120.0) -> CommandRun:
     """``python -m mavferry --help`` as a child: the wall, CPU and memory every command pays
     before its work (imports), the floor under the growth fits."""
@@ -314,6 +327,8 @@ class ScaleBench:
     startup: CommandRun | None
     growth: dict[str, dict[str, dict[str, float]]]
     """family → metric (:data:`GROWTH_METRICS`) → command → k."""
+    left_out: int
+    """Rows of ``OUT/results.jsonl`` measured with other settings, left out of the fits."""
     load_avg: tuple[float, float, float]
     """The machine's load average (1, 5, 15 min) at the end: the conditions."""
     cpus: int
@@ -324,6 +339,7 @@ class ScaleBench:
             "bench": "scale", "load_avg": list(self.load_avg), "cpus": self.cpus,
             "startup": asdict(self.startup) if self.startup else None,
             "results": [asdict(r) for r in self.rows], "growth_exponents": self.growth,
+            "growth_left_out": self.left_out,
         }  # fmt: skip
 
 
@@ -336,21 +352,23 @@ def bench_scale(
 ) -> ScaleBench:
     """Every layout of ``items`` through :func:`bench_layout` (``kwargs``), the start-up
     measured first, and per family the growth exponents of wall, CPU (less start-up) and
-    peak RSS, fitted on every row of ``OUT/results.jsonl`` (:func:`recorded_rows`: a sweep
-    may be measured in several runs into one folder, one size at a time)."""
+    peak RSS, fitted on the rows of ``OUT/results.jsonl`` (:func:`recorded_rows`: a sweep
+    may be measured in several runs into one folder, one size at a time) that have this
+    run's settings (:func:`same_settings`)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     startup = measure_startup(out_dir)
     rows: list[CommandRun] = []
     for fam, n in items:
         rows += bench_layout(fam, n, out_dir, progress=progress, **kwargs)
-    fitted = recorded_rows(out_dir)  # this run's rows and those measured before into OUT
+    recorded = recorded_rows(out_dir)  # this run's rows and those measured before into OUT
+    fitted = same_settings(recorded, rows)
     growth = {
         fam: {m: growth_exponents(fitted, fam, m, startup=startup) for m in GROWTH_METRICS}
         for fam in sorted({f for f, _ in items})
     }
     load = os.getloadavg()
-    return ScaleBench(tuple(rows), startup, growth, (load[0], load[1], load[2]),
-                      os.cpu_count() or 0)  # fmt: skip
+    return ScaleBench(tuple(rows), startup, growth, len(recorded) - len(fitted),
+                      (load[0], load[1], load[2]), os.cpu_count() or 0)  # fmt: skip
 
 
 def parse_sweep(spec: str) -> list[tuple[str, int]]:
@@ -398,4 +416,5 @@ __all__ = [
     "parse_sweep",
     "recorded_rows",
     "run_command",
+    "same_settings",
 ]
