@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from mavferry.cli.common import bench_app, emit_json, out_console, table
+from mavferry.cli.common import bench_app, emitted, out_console, table
 from mavferry.cli.options import JsonOpt
 
 
@@ -23,8 +23,7 @@ def bench_env(
     from mavferry.pipeline.benches import bench_env as env_job
 
     res = env_job(steps)
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     out_console(as_json).print(
         table(

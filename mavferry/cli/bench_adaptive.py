@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import bench_app, emit_json, err_console, out_console, table
+from mavferry.cli.common import bench_app, emitted, err_console, out_console, table
 from mavferry.cli.options import JsonOpt, deprecated, either
 from mavferry.core.errors import MavferryError
 from mavferry.core.scenario import resolve_scenario
@@ -85,9 +85,7 @@ def bench_adaptive_cmd(
             controllers=tuple(c.strip() for c in controllers.split(",") if c.strip()),
             progress=lambda what: err_console.print(f"  {what}", style="dim"),
         ))  # fmt: skip
-        if as_json:
-            emit_json(fam.to_json())
-        else:
+        if not emitted(fam, as_json):
             _print_family(fam.figures, family_count, seed)
         return
     if train != FAMILY_TRAIN or train_hours != FAMILY_TRAIN_HOURS:
@@ -100,9 +98,7 @@ def bench_adaptive_cmd(
         scs, hours=hours, seed=seed, online_episodes=online_episodes,
         progress=lambda what: err_console.print(f"  {what}", style="dim"),
     )  # fmt: skip
-    if as_json:
-        emit_json(res.to_json())
-    else:
+    if not emitted(res, as_json):
         _print_scenarios(res)
 
 

@@ -6,7 +6,7 @@ from typing import Annotated
 
 import typer
 
-from mavferry.cli.common import bench_app, emit_json, out_console, table
+from mavferry.cli.common import bench_app, emitted, out_console, table
 from mavferry.cli.options import JsonOpt
 
 
@@ -39,8 +39,7 @@ def bench_airspace_cmd(
     res = bench_airspace(
         nodes=nodes, zones=zones, seeds=seeds, span_m=span_m, margin_m=margin_m, kicks=kicks
     )
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     out_console(as_json).print(table(
         f"planning with {zones} zones at {nodes} nodes ({span_m:g} m square, margin {margin_m:g} m)",

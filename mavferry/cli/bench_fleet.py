@@ -6,7 +6,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import bench_app, emit_json, err_console, out_console, table
+from mavferry.cli.common import bench_app, emitted, err_console, out_console, table
 from mavferry.cli.options import JsonOpt, SimLapsOpt, deprecated, either, scenarios_arg
 from mavferry.core.errors import MavferryError
 
@@ -55,8 +55,7 @@ def bench_fleet(
     res = fleet_job(names, ks, sim_laps, learner=learner)
     if (note := res.note()) is not None:
         err_console.print(note, markup=False, highlight=False, soft_wrap=True)
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     columns = ["scenario", "K", "strategy", "AD s", "sim AD s (±95%)", "AD/LB_K", "AD/best_1",
                "AD/best_K", "plan s", "routes"]  # fmt: skip

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from mavferry.cli.common import bench_app, emit_json, out_console, table
+from mavferry.cli.common import bench_app, emitted, out_console, table
 from mavferry.cli.options import ALL_ALGOS, AlgosOpt, JsonOpt, scenarios_arg
 
 if TYPE_CHECKING:
@@ -56,8 +56,7 @@ def bench_learners(
         specs, bench.algo_list(algos, bench.TIME_TARGET_S), seed=seed, episodes=episodes,
         timeout_s=timeout_s, say=lambda line: con.print(line, highlight=False),
     )  # fmt: skip
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     _print_learners(res)
 

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from mavferry.cli.common import bench_app, emit_json, out_console, table
+from mavferry.cli.common import bench_app, emitted, out_console, table
 from mavferry.cli.options import JsonOpt, deprecated, either
 from mavferry.link.bench import bench_link as link_job
 from mavferry.link.bench import bench_sitl as sitl_job
@@ -28,8 +28,7 @@ def bench_sitl(
 ) -> None:
     """Fly a ring mission of about --duration-h at --speedup 0: wall time and leg timing errors."""
     res = sitl_job(either(duration_h, old_hours, "--duration-h", "--hours", 1.0), speed_m_s)
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     con = out_console(False)
     rows = [[f"{e.a}->{e.b}", e.distance_m, e.expected_s, e.flown_s, e.error_pct]
@@ -59,8 +58,7 @@ def bench_link(
 ) -> None:
     """Upload + verify an --items mission to a stub over loopback, clean and lossy."""
     res = link_job(items, trials, parse_lossy(lossy_trials))
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     con = out_console(False)
     rows = []

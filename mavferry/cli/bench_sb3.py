@@ -15,7 +15,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import bench_app, emit_json, out_console, table
+from mavferry.cli.common import bench_app, emitted, out_console, table
 from mavferry.cli.options import JsonOpt, deprecated, either, scenarios_arg
 from mavferry.core.errors import MavferryError
 
@@ -59,9 +59,7 @@ def bench_sb3(
     con = out_console(True)
     res = bench.bench_sb3(specs, algo_list, steps=steps, seed=seed, timeout_s=timeout_s,
                           reference=reference, say=lambda line: con.print(line, highlight=False))  # fmt: skip
-    if as_json:
-        emit_json(res.to_json())
-    else:
+    if not emitted(res, as_json):
         out_console(False).print(
             table(
                 f"SB3 at default hyperparameters on mavferry/Ferry-v0 (seed {seed}; /best = ÷ "

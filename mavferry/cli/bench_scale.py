@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from mavferry.cli.common import bench_app, emit_json, err_console, out_console, table
+from mavferry.cli.common import bench_app, emitted, err_console, out_console, table
 from mavferry.cli.options import JsonOpt
 from mavferry.core.errors import MavferryError
 
@@ -58,8 +58,7 @@ def bench_scale(
         items, out, seed=seed, commands=chosen, timeout_s=timeout_s, run_laps=run_laps,
         sim_laps=sim_laps, progress=lambda s: err_console.print(s, markup=False),
     )  # fmt: skip
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     con = out_console(as_json)
     con.print(

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from mavferry.cli.common import app, emit_json, out_console, table
+from mavferry.cli.common import app, emitted, out_console, table
 from mavferry.cli.options import JsonOpt, ScenarioArg, scenario_of
 from mavferry.mission.formats import read_mission
 from mavferry.pipeline.check import check_file
@@ -33,8 +33,7 @@ def check(
     across a no-fly zone or out of the operating area (one line per crossing, exit 2)."""
     sc = scenario_of(scenario)
     res = check_file(sc, read_mission(mission), where=str(mission), radius_m=node_radius_m)
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     out_console(as_json).print(
         table(

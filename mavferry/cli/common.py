@@ -67,6 +67,13 @@ def emit_json(obj: dict[str, Any]) -> None:
     sys.stdout.flush()
 
 
+def emitted(res: Any, as_json: bool) -> bool:
+    """Under ``--json``, print ``res.to_json()`` as the command's one JSON object; whether it did."""
+    if as_json:
+        emit_json(res.to_json())
+    return as_json
+
+
 def table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> Table:
     """A rich table with right-aligned numeric columns."""
     t = Table(title=title, title_justify="left", min_width=min(len(title), 160))

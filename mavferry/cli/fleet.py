@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from mavferry.cli.common import console, emit_json, err_console, out_console, table
+from mavferry.cli.common import console, emitted, err_console, out_console, table
 from mavferry.core.scenario import Scenario
 from mavferry.planners.fleet import fleet_count
 from mavferry.timing.flight import FlightModel
@@ -33,8 +33,7 @@ def print_fleet(res: FleetComparison, *, as_json: bool) -> None:
     over fewer than ``sim_laps`` laps (the message budget)."""
     if (note := res.note) is not None:
         err_console.print(note, markup=False, highlight=False, soft_wrap=True)
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     out_console(as_json).print(
         table(
@@ -60,8 +59,7 @@ def print_fleet(res: FleetComparison, *, as_json: bool) -> None:
 def print_fleet_compiled(res: FleetCompileResult, *, as_json: bool) -> None:
     """``compile --uavs K``'s table: every vehicle's mission, altitude, speed and start (or
     the JSON)."""
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     console.print(
         table(
@@ -94,8 +92,7 @@ def validate_fleet_cmd(
         tolerance=fly.tolerance, radius_m=fly.radius_m, connect_timeout_s=fly.timeout_s,
         flight=flight,
     )  # fmt: skip
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return res.passed
     con = out_console(as_json)
     con.print(

@@ -6,7 +6,7 @@ from typing import Annotated
 
 import typer
 
-from mavferry.cli.common import app, emit_json, err_console, out_console, table
+from mavferry.cli.common import app, emitted, err_console, out_console, table
 from mavferry.cli.options import (
     FlightConnectOpt,
     HeartbeatTimeoutOpt,
@@ -79,8 +79,7 @@ def fly_cmd(
         sc, str(controller.value), know, duration_s=duration_s, seed=seed, model_dir=model,
         connect=connect, speedup=speedup, connect_timeout_s=timeout, kinematics=kin,
     )  # fmt: skip
-    if as_json:
-        emit_json(rep.to_json())
+    if emitted(rep, as_json):
         return
     f, p = rep.flown, rep.predicted
     cells = [["flown", f"{f.ad_s:.2f} ± {f.ad_ci95_s:.2f}", f"{100 * f.delivery_ratio:.2f}%", f.lost],

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from mavferry.cli.common import app, emit_json, out_console
+from mavferry.cli.common import app, emitted, out_console
 from mavferry.cli.options import (
     HeartbeatTimeoutOpt,
     JsonOpt,
@@ -56,8 +56,7 @@ def upload_cmd(
     arm_s = either(arm_timeout_s, old_arm_timeout, "--arm-timeout-s", "--arm-timeout", 60.0)
     res = mission_link.upload(mission_file, connect, heartbeat_timeout_s(timeout_s, old_timeout),
                               start_timeout_s=arm_s if start else None)  # fmt: skip
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     started = "; armed, AUTO, mission started" if start else ""
     _say(f"uploaded {res.items} items to {res.target[0]}/{res.target[1]} at {connect}, "
@@ -83,8 +82,7 @@ def download_cmd(
 
     res = mission_link.download(output, connect, heartbeat_timeout_s(timeout_s, old_timeout),
                                 force=force)  # fmt: skip
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     _say(f"downloaded {res.items} items to {output}")
 
@@ -100,8 +98,7 @@ def clear_cmd(
     from mavferry.pipeline import mission_link
 
     res = mission_link.clear(connect, heartbeat_timeout_s(timeout_s, old_timeout))
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     _say(f"cleared the mission at {connect}")
 

@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, console, emit_json, err_console, table
+from mavferry.cli.common import app, console, emitted, err_console, table
 from mavferry.cli.fleet import fleet_size, print_fleet_compiled
 from mavferry.cli.options import (
     DEFAULT_KINEMATICS,
@@ -173,8 +173,7 @@ def note(line: str) -> None:
 
 def print_compiled(res: CompileResult, *, as_json: bool) -> None:
     """``compile``'s table of one mission (or its JSON)."""
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     cm, flight = res.compiled, res.flight
     jump = "-" if cm.jump_seq is None else (
@@ -199,8 +198,7 @@ def print_sorties(res: SortiesResult, *, as_json: bool) -> None:
     then the splits compared (or the JSON)."""
     for f in res.files.removed:
         note(f"note: removed {f}, a sortie file of an earlier plan under this name (--force)")
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     plan = res.plan
     by_file: dict[Path, Sortie] = {}

@@ -6,7 +6,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, emit_json, err_console, out_console, status, table
+from mavferry.cli.common import app, emitted, err_console, out_console, status, table
 from mavferry.cli.fleet import fleet_size, print_fleet
 from mavferry.cli.options import (
     DEFAULT_KINEMATICS,
@@ -35,8 +35,7 @@ def print_routes(res: RouteTable, *, as_json: bool) -> None:
     for note in (res.note, wind_note(flight.wind, flight.kinematics)):
         if note is not None:
             err_console.print(note, markup=False, highlight=False, soft_wrap=True)
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     lb, kinematics = res.lower_bound_s, flight.kinematics
     con = out_console(as_json)

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import typer
 
-from mavferry.cli.common import app, console, emit_json, err_console, out_console, table
+from mavferry.cli.common import app, console, emitted, err_console, out_console, table
 from mavferry.cli.mission import warn_cap
 from mavferry.cli.options import (
     DEFAULT_ALGO,
@@ -209,9 +209,7 @@ def run_cmd(
         return run_fleet_cmd(sc, k, opts, flight, out, as_json=as_json)
     rep = _run_single(sc, out or default_out_dir(sc, algo, seed), opts, flight, kinematics,
                       as_json=as_json)  # fmt: skip
-    if as_json:
-        emit_json(rep.to_json())
-    else:
+    if not emitted(rep, as_json):
         print_run(rep, seed, time.monotonic() - t0)
     if not rep.passed:
         raise typer.Exit(1)

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
-from mavferry.cli.common import emit_json, out_console, table
+from mavferry.cli.common import emitted, out_console, table
 from mavferry.core.runfolder import claim_run_folder
 from mavferry.core.scenario import Scenario
 from mavferry.timing.flight import FlightModel
@@ -42,9 +42,7 @@ def run_fleet_cmd(
             flight=flight, progress=True,
             log=(lambda msg: print(msg, file=sys.stderr)) if as_json else (lambda msg: con.print(msg, markup=False)),
         )  # fmt: skip
-    if as_json:
-        emit_json(rep.to_json())
-    else:
+    if not emitted(rep, as_json):
         fl = rep.fleet
         con.print(
             table(

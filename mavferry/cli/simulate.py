@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from mavferry.cli.common import app, emit_json, out_console, table
+from mavferry.cli.common import app, emitted, out_console, table
 from mavferry.cli.options import EpisodesOpt, JsonOpt, deprecated, either
 from mavferry.core.errors import MavferryError
 from mavferry.core.scenario import resolve_scenario
@@ -121,8 +121,7 @@ def simulate_cmd(
         sc, str(controller.value), know, hours=hours, seed=seed, model_dir=model,
         warmup_s=warmup_s, online_episodes=online_episodes, episodes=episodes,
     )  # fmt: skip
-    if as_json:
-        emit_json(rep.to_json())
+    if emitted(rep, as_json):
         return
     r = rep.result
     con = out_console(as_json)

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from mavferry.cli.common import app, emit_json, err_console, out_console, table
+from mavferry.cli.common import app, emitted, err_console, out_console, table
 from mavferry.cli.options import ALL_ALGOS, AlgosOpt, EngineChoice, JsonOpt
 from mavferry.core.scenario import resolve_scenario
 
@@ -86,9 +86,7 @@ def sweep(
             markup=False,
         )
         raise
-    if as_json:
-        emit_json(res.to_json())
-    else:
+    if not emitted(res, as_json):
         _print_sweep(res)
     if res.failures:
         _print_failures(res)

@@ -9,7 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, emit_json, err_console, out_console, table
+from mavferry.cli.common import app, emitted, err_console, out_console, table
 from mavferry.cli.fleet import fleet_size, validate_fleet_cmd
 from mavferry.cli.options import (
     AutoKinematicsOpt,
@@ -55,8 +55,7 @@ def _sample_words(messages: int, share: float) -> str:
 
 def print_validation(res: ValidationResult, *, as_json: bool) -> None:
     """The validation table (or one JSON object)."""
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     con = out_console(as_json)
     gap = f"{100 * res.gap:+.2f} % (tolerance ±{100 * res.tolerance:g} %)"
@@ -178,8 +177,7 @@ def validate_plan_cmd(
     with flight_progress(enabled=not as_json) as on_visit:
         val = validate_plan(scenario, path, fly, kinematics=kinematics, periods=periods,
                             note=note, on_visit=on_visit)  # fmt: skip
-    if as_json:
-        emit_json(val.to_json())
+    if emitted(val, as_json):
         return val.passed
     res, loaded = val.flown, val.loaded
     out_console(as_json).print(
@@ -206,8 +204,7 @@ def validate_plan_cmd(
 
 def print_sorties(flown: SortiesFlown, *, as_json: bool) -> None:
     """The validation of sortie files: the usual figures, then energy per sortie."""
-    if as_json:
-        emit_json(flown.to_json())
+    if emitted(flown, as_json):
         return
     print_validation(flown.validation, as_json=False)
     out_console(as_json).print(

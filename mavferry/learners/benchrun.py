@@ -17,11 +17,11 @@ import sys
 
 import numpy as np
 
-from mavferry.core import geo
 from mavferry.core.io import dumps_json
-from mavferry.core.scenario import Node, Scenario, Uav, load_scenario, random_scenario
+from mavferry.core.scenario import Scenario, load_scenario, random_scenario
 from mavferry.learners import registry
 from mavferry.learners.common import CheckedExtraction
+from mavferry.learners.scale_layouts import layout_scenario
 
 #: Scenario kinds of :func:`issue_scenario`.
 KINDS = ("hot", "uniform", "cluster")
@@ -47,22 +47,12 @@ def issue_scenario(n: int, *, seed: int = 0, kind: str = "hot") -> Scenario:
         )
     else:
         xy = rng.uniform(-span / 2, span / 2, size=(n, 2))
-    lats, lons = geo.LocalFrame(41.3, -7.75).to_lat_lon(xy[:, 0], xy[:, 1])
     rates = np.full((n, n), 0.01)
     if kind != "uniform":
         rates[rng.choice(n, size=min(3, n), replace=False), :] = 0.05
-    np.fill_diagonal(rates, 0.0)
     ids = [f"N{k:02d}" if n <= 100 else f"N{k:03d}" for k in range(n)]
-    nodes = tuple(Node(ids[k], float(lats[k]), float(lons[k])) for k in range(n))
-    return Scenario(
-        name=f"{kind}{n}-s{seed}",
-        uav=Uav(speed_m_s=20.0, altitude_m=40.0),
-        nodes=nodes,
-        rates=tuple(tuple(float(x) for x in row) for row in rates),
-        home_lat_deg=nodes[0].lat_deg,
-        home_lon_deg=nodes[0].lon_deg,
-        source=f"<issue12 {kind} n={n} seed={seed}>",
-    )
+    return layout_scenario(f"{kind}{n}-s{seed}", xy, rates, ids,
+                           source=f"<issue12 {kind} n={n} seed={seed}>")  # fmt: skip
 
 
 def scenario_of(spec: str) -> Scenario:

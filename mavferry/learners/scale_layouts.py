@@ -59,22 +59,25 @@ def scale_scenario(n: int, family: str = "square", *, seed: int = 0) -> Scenario
         raise ValueError(f"n = {n}: a scale layout needs at least 4 nodes")
     rng = np.random.default_rng([seed, n, FAMILIES.index(family), 28])
     xy = _xy(n, family, rng)
-    lats, lons = geo.LocalFrame(41.3, -7.75).to_lat_lon(xy[:, 0], xy[:, 1])
     rates = np.full((n, n), PAIR_RATE_MSG_S)
-    hot = rng.choice(n, size=HOT_SOURCES, replace=False)
-    rates[hot, :] = HOT_RATE_MSG_S
+    rates[rng.choice(n, size=HOT_SOURCES, replace=False), :] = HOT_RATE_MSG_S
+    return layout_scenario(f"{family}{n}-s{seed}", xy, rates, [f"N{k:03d}" for k in range(n)],
+                           source=f"<scale {family} n={n} seed={seed}>")  # fmt: skip
+
+
+def layout_scenario(
+    name: str, xy: np.ndarray, rates: np.ndarray, ids: list[str], *, source: str
+) -> Scenario:
+    """Nodes at ``xy`` (m east, north of 41.3° N 7.75° W), home at the first, 20 m/s at 40 m,
+    ``rates`` (msg/s; the diagonal is zeroed)."""
+    lats, lons = geo.LocalFrame(41.3, -7.75).to_lat_lon(xy[:, 0], xy[:, 1])
     np.fill_diagonal(rates, 0.0)
-    ids = [f"N{k:03d}" for k in range(n)]
-    nodes = tuple(Node(ids[k], float(lats[k]), float(lons[k])) for k in range(n))
+    nodes = tuple(Node(ids[k], float(lats[k]), float(lons[k])) for k in range(len(ids)))
     return Scenario(
-        name=f"{family}{n}-s{seed}",
-        uav=Uav(speed_m_s=20.0, altitude_m=40.0),
-        nodes=nodes,
+        name=name, uav=Uav(speed_m_s=20.0, altitude_m=40.0), nodes=nodes,
         rates=tuple(tuple(float(x) for x in row) for row in rates),
-        home_lat_deg=nodes[0].lat_deg,
-        home_lon_deg=nodes[0].lon_deg,
-        source=f"<scale {family} n={n} seed={seed}>",
-    )
+        home_lat_deg=nodes[0].lat_deg, home_lon_deg=nodes[0].lon_deg, source=source,
+    )  # fmt: skip
 
 
 def hot_sources(scenario: Scenario) -> list[str]:
@@ -98,6 +101,3 @@ def scenario_toml(scenario: Scenario) -> str:
     for src in hot_sources(scenario):
         lines += ["[[traffic.flows]]", f"from = '{src}'", "to = '*'", f"rate = {HOT_RATE_MSG_S!r}"]
     return "\n".join(lines) + "\n"
-
-
-__all__ = ["FAMILIES", "hot_sources", "scale_scenario", "scenario_toml"]

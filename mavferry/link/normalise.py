@@ -190,17 +190,3 @@ def compare_missions(expected: Mission, got: Mission, kind: str = "exact") -> li
         if seq > 0:
             out += item_differences(seq, a, b, kind)
     return out
-
-
-__all__ = [
-    "COPTER_TOLERANCE",
-    "MULTIROTOR_TYPES",
-    "PARAM_NAMES",
-    "Tolerance",
-    "autopilot_kind",
-    "compare_missions",
-    "is_multirotor",
-    "item_differences",
-    "normalise_item",
-    "version_text",
-]

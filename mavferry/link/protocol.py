@@ -531,20 +531,3 @@ def transient_reason(machine: Transaction, since_link_up_s: float, backoff: Back
     if machine.refusal == mavlink.MAV_MISSION_NO_SPACE and since_link_up_s < backoff.boot_window_s:
         return "storage not ready (MAV_MISSION_NO_SPACE at boot)"
     return None
-
-
-__all__ = [
-    "Backoff",
-    "ClearClient",
-    "CommandClient",
-    "DownloadClient",
-    "ParamReadClient",
-    "Timing",
-    "Transaction",
-    "UploadClient",
-    "result_name",
-    "result_text",
-    "retry_budget",
-    "transient_reason",
-    "wire_from_msg",
-]

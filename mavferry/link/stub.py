@@ -174,6 +174,3 @@ class LocalStub:
         self.log_path.unlink(missing_ok=True)
         if crash is not None:  # the real cause, not the silence the ground side saw after it
             raise MavferryError(f"the flight is void: {crash}", exit_code=1) from exc
-
-
-__all__ = ["LocalStub", "free_udp_port", "profile_args"]

@@ -76,15 +76,3 @@ def mode_name(custom_mode: int) -> str:
             return name
     entry = mavlink.enums["COPTER_MODE"].get(custom_mode)
     return entry.name.removeprefix("COPTER_MODE_") if entry else str(custom_mode)
-
-
-__all__ = [
-    "COPTER_MODES",
-    "ItemReached",
-    "MissionCurrent",
-    "Position",
-    "StatusText",
-    "TelemetryEvent",
-    "VehicleStatus",
-    "mode_name",
-]

@@ -84,6 +84,3 @@ def check_listen_port_free(url: str) -> None:
                 exit_code=1,
             ) from None
         # another failure (an address not of this machine) is the connection's to report
-
-
-__all__ = ["NETWORK_SCHEMES", "check_connect_url", "check_listen_port_free"]

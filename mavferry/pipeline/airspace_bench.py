@@ -138,6 +138,3 @@ def bench_airspace(
             )
         )
     return AirspaceBench(tuple(rows))
-
-
-__all__ = ["AirspaceBenchRow", "bench_airspace", "random_airspace"]

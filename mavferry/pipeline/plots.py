@@ -129,13 +129,7 @@ def _label_nodes(
         )  # fmt: skip
         others = np.delete(np.arange(len(x) - 1), i)
         best, best_score = (0.0, 1.0, gap), -math.inf
-        for reach in (
-            gap,
-            gap + 14.0,
-            gap + 30.0,
-            gap + 50.0,
-            gap + 75.0,
-        ):  # nearest clear ring first
+        for reach in (gap, gap + 14.0, gap + 30.0, gap + 50.0, gap + 75.0):  # nearest first
             for ux, uy in _LABEL_DIRECTIONS:
                 _put(note, ux, uy, reach)
                 ext = note.get_window_extent(renderer)
@@ -212,12 +206,32 @@ def _extent(scenario: Scenario, frame: geo.LocalFrame, x: Any, y: Any) -> tuple[
     return np.r_[x, zx], np.r_[y, zy]
 
 
-def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None = None) -> Path:
-    """Nodes (labelled with their outgoing traffic), home, and the route with arrows in flight order."""
+def _map_xy(scenario: Scenario) -> tuple[geo.LocalFrame, Any, Any]:
+    """A local frame around the nodes and home, and their x, y (m; home last)."""
     lats = [n.lat_deg for n in scenario.nodes] + [scenario.home_lat_deg]
     lons = [n.lon_deg for n in scenario.nodes] + [scenario.home_lon_deg]
     frame = geo.LocalFrame.around(lats, lons)
-    x, y = frame.to_xy(lats, lons)
+    return (frame, *frame.to_xy(lats, lons))
+
+
+def _finish_map(ax: Any, cx: float, cy: float, span: float, y_lim: tuple[float, float]) -> None:
+    """Limits around (cx, cy), equal aspect, axes in metres east and north."""
+    ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
+    ax.set_ylim(cy + y_lim[0], cy + y_lim[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+
+
+def _save(fig: Any, path: Path, dpi: int, **kwargs: Any) -> Path:
+    fig.savefig(path, dpi=dpi, **kwargs)
+    plt.close(fig)
+    return path
+
+
+def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None = None) -> Path:
+    """Nodes (labelled with their outgoing traffic), home, and the route with arrows in flight order."""
+    frame, x, y = _map_xy(scenario)
     idx = route.validate(scenario)
     bx, by = _extent(scenario, frame, x, y)
     span = max(float(np.ptp(bx)), float(np.ptp(by)), 10.0)
@@ -259,37 +273,18 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
             segments += [(px[q], py[q], px[q + 1], py[q + 1]) for q in range(len(px) - 1)]
             start = (tx[-1], ty[-1])
         segments.append((start[0] + ox, start[1] + oy, x[b] + ox, y[b] + oy))
-        ax.annotate(
-            "",
-            xy=(x[b] + ox, y[b] + oy),
-            xytext=(start[0] + ox, start[1] + oy),
-            arrowprops={
-                "arrowstyle": "->",
-                "color": colour,
-                "lw": 1.8 if m <= DENSE_NODES else 0.8,
-                "shrinkA": 0 if turns else float(radius_pt[a]) + 1,
-                "shrinkB": float(radius_pt[b]) + 1,
-            },
-        )
-        if m > DENSE_NODES:
-            continue
-        ax.text(
-            (x[a] + x[b]) / 2 + 2 * ox,
-            (y[a] + y[b]) / 2 + 2 * oy,
-            str(k + 1),
-            fontsize=7,
-            color="0.35",
-            ha="center",
-            va="center",
-        )
+        ax.annotate("", xy=(x[b] + ox, y[b] + oy), xytext=(start[0] + ox, start[1] + oy),
+                    arrowprops={"arrowstyle": "->", "color": colour,
+                                "lw": 1.8 if m <= DENSE_NODES else 0.8,
+                                "shrinkA": 0 if turns else float(radius_pt[a]) + 1,
+                                "shrinkB": float(radius_pt[b]) + 1})  # fmt: skip
+        if m <= DENSE_NODES:
+            ax.text((x[a] + x[b]) / 2 + 2 * ox, (y[a] + y[b]) / 2 + 2 * oy, str(k + 1),
+                    fontsize=7, color="0.35", ha="center", va="center")  # fmt: skip
     ax.scatter(x[:-1], y[:-1], s=sizes, c="tab:orange", edgecolors="k", zorder=3)
     _home(ax, x, y)
     _size_legend(ax, out_rate, size_of)
-    ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
-    ax.set_ylim(cy - half_y, cy + half_y)
-    ax.set_aspect("equal")
-    ax.set_xlabel("east (m)")
-    ax.set_ylabel("north (m)")
+    _finish_map(ax, cx, cy, span, (-half_y, half_y))
     below = -0.12 if scenario.n <= DENSE_NODES else -0.75 / (height_in - 1.8)  # under the label
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, below), fontsize=8, ncol=2,
               labelspacing=1.6, borderpad=1.0, handletextpad=1.6, columnspacing=2.5)  # fmt: skip
@@ -306,9 +301,7 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
     ax.grid(alpha=0.3)
     fig.tight_layout()
     _label_nodes(ax, scenario, x, y, out_rate, segments=segments, sizes=sizes)
-    fig.savefig(path, dpi=110, bbox_inches="tight")  # the legend below the axes kept whole
-    plt.close(fig)
-    return path
+    return _save(fig, path, 110, bbox_inches="tight")  # the legend below the axes kept whole
 
 
 def ad_bars(
@@ -325,13 +318,9 @@ def ad_bars(
         color=["tab:blue" if not r.get("learned") else "tab:green" for r in rows],
     )  # fmt: skip
     for bar, ad in zip(bars, ads, strict=True):
-        ax.text(
-            bar.get_width(),
-            bar.get_y() + bar.get_height() / 2,
-            f" {ad:.1f} s" if math.isfinite(ad) else " misses nodes (AD infinite)",
-            va="center",
-            fontsize=9,
-        )
+        ax.text(bar.get_width(), bar.get_y() + bar.get_height() / 2,
+                f" {ad:.1f} s" if math.isfinite(ad) else " misses nodes (AD infinite)",
+                va="center", fontsize=9)  # fmt: skip
     ax.axvline(lower_bound_s, color="tab:red", ls="--", label=f"lower bound {lower_bound_s:.1f} s")
     ax.invert_yaxis()
     ax.set_xlabel("average delay (s)")
@@ -339,9 +328,7 @@ def ad_bars(
     ax.legend(loc="lower right")
     ax.set_xlim(0, max(*finite, lower_bound_s) * 1.18)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path, 110)
 
 
 def learning_curve(res: TrainResult, path: Path) -> Path:
@@ -356,9 +343,7 @@ def learning_curve(res: TrainResult, path: Path) -> Path:
         f"{res.algo} on {res.scenario.name}: route {res.route} ({res.extraction.ad_s:.1f} s)"
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, path, 100)
 
 
 def vehicle_times(offsets_s: Sequence[float], starts_s: Sequence[float] | None) -> list[str]:
@@ -387,10 +372,7 @@ def fleet_map(
     when each vehicle starts, as ``compile --uavs`` and the report's flight table do; without
     them it gives the plan's phases (``offsets_s``: when each ferry's first visit of its
     route's first node completes, modulo its lap), named so."""
-    lats = [n.lat_deg for n in scenario.nodes] + [scenario.home_lat_deg]
-    lons = [n.lon_deg for n in scenario.nodes] + [scenario.home_lon_deg]
-    frame = geo.LocalFrame.around(lats, lons)
-    x, y = frame.to_xy(lats, lons)
+    _, x, y = _map_xy(scenario)
     span = max(float(np.ptp(x)), float(np.ptp(y)), 10.0)
     k = len(routes)
     colours = plt.cm.tab10(np.arange(k) % 10)
@@ -408,25 +390,11 @@ def fleet_map(
             # a leg and its reverse sit on opposite sides; vehicles side by side
             ox, oy = -dy / norm * (0.008 * span + shift), dx / norm * (0.008 * span + shift)
             segments.append((x[a] + ox, y[a] + oy, x[b] + ox, y[b] + oy))
-            ax.annotate(
-                "",
-                xy=(x[b] + ox, y[b] + oy),
-                xytext=(x[a] + ox, y[a] + oy),
-                arrowprops={
-                    "arrowstyle": "->",
-                    "color": colours[f],
-                    "lw": 1.8,
-                    "shrinkA": 9,
-                    "shrinkB": 9,
-                },
-            )
-        ax.plot(
-            [],
-            [],
-            color=colours[f],
-            lw=2,
-            label=f"vehicle {f + 1}: {strategy}, {when[f]} ({','.join(route.nodes)})",
-        )
+            ax.annotate("", xy=(x[b] + ox, y[b] + oy), xytext=(x[a] + ox, y[a] + oy),
+                        arrowprops={"arrowstyle": "->", "color": colours[f], "lw": 1.8,
+                                    "shrinkA": 9, "shrinkB": 9})  # fmt: skip
+        ax.plot([], [], color=colours[f], lw=2,
+                label=f"vehicle {f + 1}: {strategy}, {when[f]} ({','.join(route.nodes)})")  # fmt: skip
     out_rate = scenario.rate_matrix.sum(axis=1)
     ax.scatter(x[:-1], y[:-1], s=120, c="0.85", edgecolors="k", zorder=3)
     ex = [scenario.index(v) for v in exchange]
@@ -437,20 +405,14 @@ def fleet_map(
         )  # fmt: skip
     _home(ax, x, y)
     cx, cy = (x.max() + x.min()) / 2, (y.max() + y.min()) / 2
-    ax.set_xlim(cx - 0.62 * span, cx + 0.62 * span)
-    ax.set_ylim(cy - 0.45 * span, cy + 0.55 * span)  # room for the top node's label
-    ax.set_aspect("equal")
-    ax.set_xlabel("east (m)")
-    ax.set_ylabel("north (m)")
+    _finish_map(ax, cx, cy, span, (-0.45 * span, 0.55 * span))  # room for the top label
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=8, markerscale=0.5)
     ax.set_title(title or f"{scenario.name}: {k} ferries, {strategy}", fontsize=10)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     _label_nodes(ax, scenario, x, y, out_rate, segments=segments,
                  sizes=np.full(scenario.n, 120.0))  # fmt: skip
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path, 110)
 
 
 #: Line styles of the online controllers: each its colour, dash and marker, so that one
@@ -537,6 +499,4 @@ def ad_over_time(section: dict[str, Any], path: Path, *, title: str) -> Path:
         f"{'on' if traffic['model'] == 'onoff' else 'highest'})", fontsize=8,
     )  # fmt: skip
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, path, 100)

@@ -400,21 +400,3 @@ def parse_layouts(spec: str) -> list[tuple[str, int]]:
             )
         out.append((fam, int(size)))
     return out
-
-
-__all__ = [
-    "COMMANDS",
-    "GROWTH_METRICS",
-    "SORTIE_PACK_MAH",
-    "CommandRun",
-    "ScaleBench",
-    "bench_layout",
-    "bench_scale",
-    "growth_exponents",
-    "measure_startup",
-    "parse_layouts",
-    "parse_sweep",
-    "recorded_rows",
-    "run_command",
-    "same_settings",
-]

@@ -30,6 +30,3 @@ def resolve(ref: str) -> Any:
     """Import ``"package.module:attr"`` and return the attribute."""
     module, _, attr = ref.partition(":")
     return getattr(importlib.import_module(module), attr)
-
-
-__all__ = ["ALGORITHMS", "AlgoRef", "resolve"]
