@@ -90,3 +90,22 @@ def test_validate_connect_plans_with_the_stubs_parameters(start_stub, network1):
         vehicle_params=False,
     )
     assert abs(res0.gap) > abs(res.gap)
+
+
+@pytest.mark.sitl
+def test_run_connect_chooses_its_model_in_the_pipeline_and_says_which():
+    from mavferry.core.io import bundled_scenario
+    from mavferry.core.scenario import load_scenario
+    from mavferry.link.stub import LocalStub
+    from mavferry.pipeline.mission_link import connected_flight
+
+    sc = load_scenario(bundled_scenario("network1"))
+    base = scenario_flight(sc, "constant")
+    with LocalStub() as stub:
+        auto, auto_notes = connected_flight(stub.url, base, None, speed_m_s=sc.uav.speed_m_s)
+        given, given_notes = connected_flight(stub.url, base, "constant", speed_m_s=10.0)
+    assert auto.kinematics == "multicopter"  # the stub's HEARTBEAT says quadrotor
+    assert auto_notes[-1].startswith("planned with multicopter timing: ")
+    assert "multirotor" in auto_notes[-1] and "--kinematics constant" in auto_notes[-1]
+    assert given.kinematics == "constant"
+    assert given_notes[-1] == "planned with constant timing: as --kinematics asks"

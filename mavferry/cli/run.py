@@ -41,7 +41,7 @@ from mavferry.core.runfolder import claim_run_folder
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics
 from mavferry.planners.compare import planner_label
-from mavferry.timing.flight import FlightModel, flight_model
+from mavferry.timing.flight import FlightModel
 from mavferry.timing.wind import wind_note
 
 if TYPE_CHECKING:
@@ -215,29 +215,20 @@ def run_cmd(
         raise typer.Exit(1)
 
 
-def _run_single(
-    sc: Scenario,
-    out: Path,
-    opts: RunOptions,
-    flight: FlightModel,
-    kinematics: AutoKinematicsOpt,
-    *,
-    as_json: bool,
-) -> RunReport:
+def _run_single(sc: Scenario, out: Path, opts: RunOptions, flight: FlightModel,
+                kinematics: AutoKinematicsOpt, *, as_json: bool) -> RunReport:  # fmt: skip
     """One ferry: the vehicle's parameters with ``--connect``, the notes, the folder taken
     first (one run at a time; an interrupted run's files are replaced), the job."""
     from mavferry.cli.validate import flight_progress
+    from mavferry.pipeline.mission_link import connected_flight
     from mavferry.pipeline.run import run, run_files
     from mavferry.pipeline.sorties import run_battery
-    from mavferry.pipeline.validate import choose_kinematics, probe_url
 
     con = out_console(as_json)
     if opts.connect is not None:  # plan (and train) with the vehicle's own parameters (issue 13)
-        facts = probe_url(opts.connect, flight.profile, speed_m_s=sc.uav.speed_m_s)
-        flight = flight_model(
-            choose_kinematics(auto_kinematics(kinematics), facts), facts.profile, flight.wind
-        )
-        for note in facts.notes:
+        flight, notes = connected_flight(opts.connect, flight, auto_kinematics(kinematics),
+                                         speed_m_s=sc.uav.speed_m_s)  # fmt: skip
+        for note in notes:
             (err_console if as_json else con).print(f"note: {note}", markup=False)
     # the pack the run will fly (a chosen pack makes it a vehicle, no longer the ideal ferry)
     warn_cap(sc, run_battery(flight.profile, opts.battery).profile, flight.kinematics)

@@ -8,9 +8,28 @@ from pathlib import Path
 from typing import Any
 
 from mavferry.core.io import check_new_file
+from mavferry.core.vehicle import Kinematics
 from mavferry.link.driver import VehicleLink
 from mavferry.mission.formats import format_for, read_mission, write_mission
-from mavferry.pipeline.validate import still_holds
+from mavferry.pipeline.validate import choose_kinematics, probe_url, still_holds
+from mavferry.timing.flight import FlightModel, flight_model
+
+
+def connected_flight(
+    url: str, flight: FlightModel, kinematics: Kinematics | None, *, speed_m_s: float
+) -> tuple[FlightModel, tuple[str, ...]]:
+    """The model ``run --connect`` plans (and trains) with: ``flight`` with the vehicle's
+    parameters (:func:`probe_url`), under ``kinematics`` if given, else the vehicle's
+    (:func:`choose_kinematics`: multicopter for a multirotor HEARTBEAT, which a stub that flies
+    constant velocity sends too); its notes, the last saying which model was chosen and why."""
+    facts = probe_url(url, flight.profile, speed_m_s=speed_m_s)
+    kin = choose_kinematics(kinematics, facts)
+    why = ("as --kinematics asks" if kinematics is not None else
+           f"{facts.description} is a multirotor (--kinematics constant for a vehicle that "
+           "flies constant velocity)" if kin == "multicopter" else
+           f"{facts.description} is no multirotor")  # fmt: skip
+    return flight_model(kin, facts.profile, flight.wind), (*facts.notes, f"planned with {kin} "
+                                                           f"timing: {why}")  # fmt: skip
 
 
 @dataclass(frozen=True)
