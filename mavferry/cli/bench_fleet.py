@@ -75,13 +75,6 @@ def _table_row(r: dict[str, Any], best_k: dict[tuple[str, int], float]) -> list[
     if r["strategy"] == "(all)":
         return [*head, "", "", "", "", "", f"{r['plan_s']:.1f}", "total"]
     sim = "-" if r["sim_ad_s"] is None else f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}"
-    return [
-        *head,
-        f"{r['ad_s']:.2f}",
-        sim,
-        f"{r['vs_lower_bound']:.2f}",
-        f"{r['vs_single_best']:.3f}",
-        f"{r['ad_s'] / best_k[r['scenario'], r['uavs']]:.3f}",
-        f"{r['plan_s']:.1f}",
-        " | ".join(",".join(x) for x in r["routes"]),
-    ]
+    return [*head, f"{r['ad_s']:.2f}", sim, f"{r['vs_lower_bound']:.2f}",
+            f"{r['vs_single_best']:.3f}", f"{r['ad_s'] / best_k[r['scenario'], r['uavs']]:.3f}",
+            f"{r['plan_s']:.1f}", " | ".join(",".join(x) for x in r["routes"])]  # fmt: skip

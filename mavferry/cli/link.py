@@ -88,12 +88,8 @@ def download_cmd(
 
 
 @app.command("clear")
-def clear_cmd(
-    connect: ConnectOpt = "udpout:127.0.0.1:14550",
-    timeout_s: HeartbeatTimeoutOpt = None,
-    old_timeout: OldTimeoutOpt = None,
-    as_json: JsonOpt = False,
-) -> None:
+def clear_cmd(connect: ConnectOpt = "udpout:127.0.0.1:14550", timeout_s: HeartbeatTimeoutOpt = None,
+              old_timeout: OldTimeoutOpt = None, as_json: JsonOpt = False) -> None:  # fmt: skip
     """Clear the vehicle's mission (MISSION_CLEAR_ALL)."""
     from mavferry.pipeline import mission_link
 

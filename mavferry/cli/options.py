@@ -305,12 +305,7 @@ def with_wind(scenario: Scenario, wind: str | None, *, connect: str | None = Non
     return dataclasses.replace(scenario, wind=parsed)
 
 
-def scenario_of(
-    arg: str,
-    vehicle_file: Path | None = None,
-    wind: str | None = None,
-    *,
-    connect: str | None = None,
-) -> Scenario:
+def scenario_of(arg: str, vehicle_file: Path | None = None, wind: str | None = None, *,
+                connect: str | None = None) -> Scenario:  # fmt: skip
     """``SCENARIO`` (file or bundled name), with ``--vehicle FILE`` and ``--wind`` if given."""
     return with_wind(with_vehicle(resolve_scenario(arg), vehicle_file), wind, connect=connect)

@@ -91,11 +91,8 @@ def _energy_cells(energy: dict[str, Any], pack: bool) -> list[Any]:
     cells: list[Any] = [energy["lap_wh"]]
     if pack:
         endurance = energy["endurance_s"]
-        cells += [
-            energy["laps_per_battery"],
-            None if endurance is None else endurance / 60.0,
-            energy["ad_with_swaps_s"],
-        ]
+        cells += [energy["laps_per_battery"], None if endurance is None else endurance / 60.0,
+                  energy["ad_with_swaps_s"]]  # fmt: skip
     return cells
 
 
@@ -130,16 +127,10 @@ def evaluate(
 
 
 @app.command()
-def baselines(
-    scenario: ScenarioArg,
-    seed: SeedOpt = 0,
-    sim_laps: SimLapsOpt = 400,
-    kinematics: KinematicsOpt = DEFAULT_KINEMATICS,
-    vehicle: VehicleOpt = None,
-    uavs: UavsOpt = None,
-    as_json: JsonOpt = False,
-    wind: WindOpt = None,
-) -> None:
+def baselines(scenario: ScenarioArg, seed: SeedOpt = 0, sim_laps: SimLapsOpt = 400,
+              kinematics: KinematicsOpt = DEFAULT_KINEMATICS, vehicle: VehicleOpt = None,
+              uavs: UavsOpt = None, as_json: JsonOpt = False,
+              wind: WindOpt = None) -> None:  # fmt: skip
     """Every non-learning planner's route with its analytic and simulated AD
     (with --uavs K: every fleet strategy for K ferries, mavferry.planners.fleet).
 

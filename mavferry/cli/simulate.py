@@ -111,12 +111,8 @@ def simulate_cmd(
     given = (beacon_period_s, beacon_delay_s) != (default.beacon_period_s, default.beacon_delay_s)
     if knowledge != KnowledgeChoice.beacons and given:
         raise MavferryError("--beacon-period-s / --beacon-delay-s: only with --knowledge beacons")
-    know = Knowledge(
-        mode=knowledge.value,
-        beacon_period_s=beacon_period_s,
-        beacon_delay_s=beacon_delay_s,
-        memory_s=memory_s,
-    )
+    know = Knowledge(mode=knowledge.value, beacon_period_s=beacon_period_s,
+                     beacon_delay_s=beacon_delay_s, memory_s=memory_s)  # fmt: skip
     rep = simulate(
         sc, str(controller.value), know, hours=hours, seed=seed, model_dir=model,
         warmup_s=warmup_s, online_episodes=online_episodes, episodes=episodes,

@@ -198,14 +198,8 @@ def _fleet_k(
     return fleet_run_size(scenario_of(scenario, vehicle), uavs)
 
 
-def refuse_fleet_options(
-    k: int,
-    *,
-    algo: str,
-    out: Path | None,
-    polish: bool,
-    kinematics: Kinematics | None,
-) -> None:
+def refuse_fleet_options(k: int, *, algo: str, out: Path | None, polish: bool,
+                         kinematics: Kinematics | None) -> None:  # fmt: skip
     """One line (exit 2) for what ``train --uavs K`` does not do."""
     who = f"{k} ferries (--uavs or the scenario's [fleet] uavs; --uavs 1 trains one)"
     if algo != "td0":

@@ -108,18 +108,10 @@ def flight_progress(*, enabled: bool) -> Iterator[Callable[[str, int, float], No
             bar.close()
 
 
-def run_validation(
-    scenario_arg: str,
-    mission_path: Path,
-    fly: FlyOptions,
-    *,
-    laps: int | None,
-    kinematics: Kinematics | None = "constant",
-    wpnav_radius_m: float | None = None,
-    vehicle_path: Path | None = None,
-    expect_route: str | None = None,
-    wind: str | None = None,
-) -> ValidationResult:
+def run_validation(scenario_arg: str, mission_path: Path, fly: FlyOptions, *, laps: int | None,
+                   kinematics: Kinematics | None = "constant", wpnav_radius_m: float | None = None,
+                   vehicle_path: Path | None = None, expect_route: str | None = None,
+                   wind: str | None = None) -> ValidationResult:  # fmt: skip
     """Load both files, fly with a progress bar on stderr, return the result."""
     sc = scenario_of(scenario_arg, vehicle_path, wind, connect=fly.connect)
     flight = flight_of(sc, kinematics or "constant", wpnav_radius_m)
@@ -135,16 +127,10 @@ def run_validation(
         )  # fmt: skip
 
 
-def validate_sortie_files(
-    scenario_arg: str,
-    paths: list[Path],
-    fly: FlyOptions,
-    *,
-    kinematics: Kinematics,
-    wpnav_radius_m: float | None,
-    vehicle_path: Path | None,
-    wind: str | None = None,
-) -> SortiesFlown:
+def validate_sortie_files(scenario_arg: str, paths: list[Path], fly: FlyOptions, *,
+                          kinematics: Kinematics, wpnav_radius_m: float | None,
+                          vehicle_path: Path | None,
+                          wind: str | None = None) -> SortiesFlown:  # fmt: skip
     """``validate SCEN FILE FILE...``: the sortie files flown in order (mavferry.pipeline.sorties)."""
     sc = scenario_of(scenario_arg, vehicle_path, wind, connect=fly.connect)
     flight = flight_of(sc, kinematics, wpnav_radius_m)
@@ -158,15 +144,9 @@ def validate_sortie_files(
         )  # fmt: skip
 
 
-def validate_plan_cmd(
-    scenario: Scenario,
-    path: Path,
-    fly: FlyOptions,
-    *,
-    kinematics: Kinematics | None,
-    as_json: bool,
-    periods: int = 3,
-) -> bool:
+def validate_plan_cmd(scenario: Scenario, path: Path, fly: FlyOptions, *,
+                      kinematics: Kinematics | None, as_json: bool,
+                      periods: int = 3) -> bool:  # fmt: skip
     """``validate --plan plan.json``: fly ``periods`` periods of the plan
     (mavferry.pipeline.plan); True on PASS."""
     from mavferry.pipeline.plan import validate_plan

@@ -88,13 +88,9 @@ def hot_sources(scenario: Scenario) -> list[str]:
 
 def scenario_toml(scenario: Scenario) -> str:
     """A scenario file of a :func:`scale_scenario` layout (``default_rate`` + hot flows)."""
-    lines = [
-        f"name = '{scenario.name}'",
-        "[uav]",
-        f"speed_m_s = {scenario.uav.speed_m_s!r}",
-        f"altitude_m = {scenario.uav.altitude_m!r}",
-        f"hover_s = {scenario.uav.hover_s!r}",
-    ]
+    lines = [f"name = '{scenario.name}'", "[uav]", f"speed_m_s = {scenario.uav.speed_m_s!r}",
+             f"altitude_m = {scenario.uav.altitude_m!r}",
+             f"hover_s = {scenario.uav.hover_s!r}"]  # fmt: skip
     for nd in scenario.nodes:
         lines += ["[[nodes]]", f"id = '{nd.id}'", f"lat = {nd.lat_deg!r}", f"lon = {nd.lon_deg!r}"]
     lines += ["[traffic]", f"default_rate = {PAIR_RATE_MSG_S!r}"]

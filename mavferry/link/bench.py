@@ -80,15 +80,12 @@ class SitlBench:
 
     def to_json(self) -> dict[str, Any]:
         """The figures (also ``bench sitl``'s table)."""
-        return {
-            "laps": self.laps,
-            "legs": len(self.legs),
-            "mission_sim_s": self.mission_sim_s,
-            "wall_s": self.wall_s,
-            "sim_per_wall": self.mission_sim_s / self.wall_s if self.wall_s > 0 else None,
-            "max_leg_error_pct": max(abs(e.error_pct) for e in self.legs),
-            "mean_abs_leg_error_pct": statistics.fmean(abs(e.error_pct) for e in self.legs),
-        }
+        errors = [abs(e.error_pct) for e in self.legs]
+        return {"laps": self.laps, "legs": len(self.legs), "mission_sim_s": self.mission_sim_s,
+                "wall_s": self.wall_s,
+                "sim_per_wall": self.mission_sim_s / self.wall_s if self.wall_s > 0 else None,
+                "max_leg_error_pct": max(errors),
+                "mean_abs_leg_error_pct": statistics.fmean(errors)}  # fmt: skip
 
 
 def bench_sitl(hours: float, speed_m_s: float) -> SitlBench:
@@ -138,15 +135,10 @@ class LinkRuns:
     def to_json(self) -> dict[str, Any]:
         """One link's figures."""
         t = self.times_s
-        return {
-            "loss_pct": self.loss_pct,
-            "runs": self.runs,
-            "ok": len(t),
-            "median_s": statistics.median(t) if t else None,
-            "max_s": max(t) if t else None,
-            "mean_retries": statistics.fmean(self.retries) if t else None,
-            "failures": list(self.failures),
-        }
+        return {"loss_pct": self.loss_pct, "runs": self.runs, "ok": len(t),
+                "median_s": statistics.median(t) if t else None, "max_s": max(t) if t else None,
+                "mean_retries": statistics.fmean(self.retries) if t else None,
+                "failures": list(self.failures)}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -194,8 +186,9 @@ def bench_link(items: int, trials: int, lossy: list[tuple[float, int]]) -> LinkB
     lossy one of ``lossy`` (:func:`parse_lossy`)."""
     mission = ring_mission(n_wp=items - 5, radius_m=500.0, laps=2, hold_s=1.0, speed_m_s=10.0)
     links = []
-    for label, p, n in [("clean", 0.0, trials)] + [
-        (f"{p:g} % loss each way", p, n) for p, n in lossy
+    for label, p, n in [
+        ("clean", 0.0, trials),
+        *((f"{p:g} % loss each way", p, n) for p, n in lossy),
     ]:
         runs = [_time_upload(mission, p, seed) for seed in range(n)]
         ok = [r for r in runs if r[0]]

@@ -35,7 +35,6 @@ import socket
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
-from types import TracebackType
 from typing import Any
 
 from mavferry.core.errors import MavferryError
@@ -79,12 +78,9 @@ def open_connection(url: str, source_system: int, source_component: int, timeout
     check_listen_port_free(url)
     try:
         # no ``dialect=`` argument: it would call mavutil.set_dialect() for the whole process
-        conn = mavutil.mavlink_connection(
-            url,
-            source_system=source_system,
-            source_component=source_component,
-            retries=max(0, int(timeout) - 1),
-        )
+        conn = mavutil.mavlink_connection(url, source_system=source_system,
+                                          source_component=source_component,
+                                          retries=max(0, int(timeout) - 1))  # fmt: skip
     except ValueError as exc:  # a malformed address ("udpout:host:notaport") is bad input
         raise MavferryError(f"--connect {url!r} is not a usable connection string: {exc}") from None
     except Exception as exc:
@@ -127,16 +123,9 @@ class LinkSilent(MavferryError):
 class VehicleLink:
     """One ground-station link to one autopilot (see the module docstring)."""
 
-    def __init__(
-        self,
-        conn: Any,
-        target: tuple[int, int],
-        *,
-        url: str = "",
-        timing: Timing | None = None,
-        drop_rate: float = 0.0,
-        seed: int = 0,
-    ) -> None:
+    def __init__(self, conn: Any, target: tuple[int, int], *, url: str = "",
+                 timing: Timing | None = None, drop_rate: float = 0.0,
+                 seed: int = 0) -> None:  # fmt: skip
         self.conn = conn
         self.target = target
         self.url = url
@@ -170,17 +159,10 @@ class VehicleLink:
 
     # ---- connecting -------------------------------------------------------------------------
     @classmethod
-    def connect(
-        cls,
-        url: str,
-        timeout: float = 10.0,
-        *,
-        source_system: int = 255,
-        source_component: int = mavlink.MAV_COMP_ID_MISSIONPLANNER,
-        timing: Timing | None = None,
-        drop_rate: float = 0.0,
-        seed: int = 0,
-    ) -> VehicleLink:
+    def connect(cls, url: str, timeout: float = 10.0, *, source_system: int = 255,
+                source_component: int = mavlink.MAV_COMP_ID_MISSIONPLANNER,
+                timing: Timing | None = None, drop_rate: float = 0.0,
+                seed: int = 0) -> VehicleLink:  # fmt: skip
         """Open ``url`` (pymavlink syntax) and wait for an autopilot heartbeat from compid 1."""
         conn = open_connection(url, source_system, source_component, timeout)
         link = cls(conn, (0, 0), url=url, timing=timing, drop_rate=drop_rate, seed=seed)
@@ -220,12 +202,7 @@ class VehicleLink:
     def __enter__(self) -> VehicleLink:
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *_: object) -> None:
         self.close()
 
     # ---- transport ----------------------------------------------------------------------------
@@ -476,11 +453,8 @@ class VehicleLink:
 
     def set_mode(self, mode: str) -> None:
         """Switch to an ArduCopter mode by name (DO_SET_MODE)."""
-        self.command(
-            mavlink.MAV_CMD_DO_SET_MODE,
-            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-            COPTER_MODES[mode],
-        )
+        self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                     COPTER_MODES[mode])  # fmt: skip
 
     def arm(self, timeout: float = 60.0) -> None:
         """Arm, retrying once a second while the vehicle refuses (pre-arm checks settling)."""
@@ -566,16 +540,6 @@ class VehicleLink:
                 )
 
 
-__all__ = [
-    "COPTER_MODES",
-    "ItemReached",
-    "LinkSilent",
-    "MissionCurrent",
-    "Position",
-    "StatusText",
-    "TelemetryEvent",
-    "VehicleLink",
-    "VehicleStatus",
-    "mode_name",
-    "result_name",
-]
+__all__ = ["COPTER_MODES", "ItemReached", "LinkSilent", "MissionCurrent", "Position", "StatusText",
+           "TelemetryEvent", "VehicleLink", "VehicleStatus", "mode_name",
+           "result_name"]  # fmt: skip

@@ -88,14 +88,10 @@ _COPTER_NO_POSITION = frozenset(
     }
 )
 _COPTER_IGNORED_PARAMS: dict[int, tuple[int, ...]] = {
-    mavlink.MAV_CMD_NAV_WAYPOINT: (2, 3, 4),
-    mavlink.MAV_CMD_NAV_LOITER_TIME: (2, 3, 4),
-    mavlink.MAV_CMD_NAV_TAKEOFF: (4,),
-    mavlink.MAV_CMD_NAV_LAND: (4,),
-    mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: (1, 2, 3, 4),
-    mavlink.MAV_CMD_DO_CHANGE_SPEED: (4,),
-    mavlink.MAV_CMD_DO_JUMP: (3, 4),
-}
+    mavlink.MAV_CMD_NAV_WAYPOINT: (2, 3, 4), mavlink.MAV_CMD_NAV_LOITER_TIME: (2, 3, 4),
+    mavlink.MAV_CMD_NAV_TAKEOFF: (4,), mavlink.MAV_CMD_NAV_LAND: (4,),
+    mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: (1, 2, 3, 4), mavlink.MAV_CMD_DO_CHANGE_SPEED: (4,),
+    mavlink.MAV_CMD_DO_JUMP: (3, 4)}  # fmt: skip
 #: Commands whose param1 is a hold ArduCopter stores as a uint16 of whole seconds.
 _COPTER_WHOLE_SECONDS = frozenset({mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME})
 

@@ -24,7 +24,6 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from types import TracebackType
 
 from mavferry.core.errors import MavferryError
 from mavferry.core.vehicle import VehicleProfile
@@ -56,17 +55,10 @@ def free_udp_port() -> int:
 class LocalStub:
     """A ``sitl-stub`` subprocess; use as a context manager or call start()/stop()."""
 
-    def __init__(
-        self,
-        *,
-        speedup: float = 0.0,
-        home: tuple[float, float, float] | None = None,
-        speed_m_s: float | None = None,
-        extra_args: tuple[str, ...] = (),
-        idle_exit_s: float = 30.0,
-        port: int | None = None,
-        flight: FlightModel | None = None,
-    ) -> None:
+    def __init__(self, *, speedup: float = 0.0, home: tuple[float, float, float] | None = None,
+                 speed_m_s: float | None = None, extra_args: tuple[str, ...] = (),
+                 idle_exit_s: float = 30.0, port: int | None = None,
+                 flight: FlightModel | None = None) -> None:  # fmt: skip
         """``flight``: the stub flies this model's timing law and vehicle profile (None: the
         stub's defaults, constant velocity)."""
         self.port = port or free_udp_port()
@@ -108,13 +100,9 @@ class LocalStub:
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "sitl_stub", *self.args],
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL,
-            stderr=self._log,
-            env=env,
-        )
+        self.proc = subprocess.Popen([sys.executable, "-m", "sitl_stub", *self.args],
+                                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                     stderr=self._log, env=env)  # fmt: skip
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
@@ -163,12 +151,7 @@ class LocalStub:
             return f"{log[at:].rstrip()} ({how})"
         return f"the stub exited ({how})"  # not its start-up banner, which says nothing here
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, exc_type: object, exc: BaseException | None, *_: object) -> None:
         crash = self.crash_report()
         self.stop()
         self.log_path.unlink(missing_ok=True)

@@ -85,16 +85,9 @@ def _put(note: Any, ux: float, uy: float, reach: float) -> None:
     note.set_va("bottom" if uy > 0.35 else "top" if uy < -0.35 else "center")
 
 
-def _label_nodes(
-    ax: Any,
-    scenario: Scenario,
-    x: Any,
-    y: Any,
-    out_rate: Any,
-    *,
-    segments: Sequence[tuple[float, float, float, float]] = (),
-    sizes: Any = None,
-) -> list[Any]:
+def _label_nodes(ax: Any, scenario: Scenario, x: Any, y: Any, out_rate: Any, *,
+                 segments: Sequence[tuple[float, float, float, float]] = (),
+                 sizes: Any = None) -> list[Any]:  # fmt: skip
     """Each node's name and outgoing rate beside it (above :data:`DENSE_NODES` nodes: the
     busiest :data:`DENSE_LABELS`, those above the median rate, only; the last point is home,
     drawn by :func:`_home`). Call with the axes' limits final (placed in display units).
@@ -354,17 +347,9 @@ def vehicle_times(offsets_s: Sequence[float], starts_s: Sequence[float] | None) 
     return [f"phase {off:.1f} s" for off in offsets_s]
 
 
-def fleet_map(
-    scenario: Scenario,
-    routes: Sequence[Route],
-    offsets_s: Sequence[float],
-    strategy: str,
-    path: Path,
-    *,
-    exchange: Sequence[str] = (),
-    title: str | None = None,
-    starts_s: Sequence[float] | None = None,
-) -> Path:
+def fleet_map(scenario: Scenario, routes: Sequence[Route], offsets_s: Sequence[float],
+              strategy: str, path: Path, *, exchange: Sequence[str] = (), title: str | None = None,
+              starts_s: Sequence[float] | None = None) -> Path:  # fmt: skip
     """Nodes, home, and every vehicle's route in its own colour (vehicles on one route drawn
     side by side), a legend of vehicle, strategy and start; ``exchange`` nodes ringed.
 

@@ -106,18 +106,10 @@ def _json(path: Path) -> dict[str, Any] | None:
     return out if isinstance(out, dict) else None
 
 
-def bench_layout(
-    family: str,
-    n: int,
-    out_dir: Path,
-    *,
-    seed: int = 0,
-    commands: Sequence[str] = COMMANDS,
-    timeout_s: float = 1800.0,
-    run_laps: int = 3,
-    sim_laps: int = 400,
-    progress: Callable[[str], None] | None = None,
-) -> list[CommandRun]:
+def bench_layout(family: str, n: int, out_dir: Path, *, seed: int = 0,
+                 commands: Sequence[str] = COMMANDS, timeout_s: float = 1800.0, run_laps: int = 3,
+                 sim_laps: int = 400,
+                 progress: Callable[[str], None] | None = None) -> list[CommandRun]:  # fmt: skip
     """Every command of ``commands`` on the ``family`` layout of ``n`` nodes (module doc)."""
     sc = scale_scenario(n, family, seed=seed)
     work = out_dir / sc.name
@@ -270,13 +262,8 @@ def _run_words(report: Path, refs: dict[str, float]) -> str:
 GROWTH_METRICS: tuple[str, ...] = ("wall_s", "cpu_s", "peak_rss_mb")
 
 
-def growth_exponents(
-    rows: Sequence[CommandRun],
-    family: str,
-    metric: str = "wall_s",
-    *,
-    startup: CommandRun | None = None,
-) -> dict[str, float]:
+def growth_exponents(rows: Sequence[CommandRun], family: str, metric: str = "wall_s", *,
+                     startup: CommandRun | None = None) -> dict[str, float]:  # fmt: skip
     """Per command, k of ``metric`` ∝ N^k (least squares in log-log) over the ``family``'s
     sizes where the command succeeded (at least two sizes). With ``startup`` (the child's
     start-up alone, :func:`measure_startup`), its CPU seconds are taken off ``cpu_s`` first
@@ -343,13 +330,9 @@ class ScaleBench:
         }  # fmt: skip
 
 
-def bench_scale(
-    items: Sequence[tuple[str, int]],
-    out_dir: Path,
-    *,
-    progress: Callable[[str], None] | None = None,
-    **kwargs: Any,
-) -> ScaleBench:
+def bench_scale(items: Sequence[tuple[str, int]], out_dir: Path, *,
+                progress: Callable[[str], None] | None = None,
+                **kwargs: Any) -> ScaleBench:  # fmt: skip
     """Every layout of ``items`` through :func:`bench_layout` (``kwargs``), the start-up
     measured first, and per family the growth exponents of wall, CPU (less start-up) and
     peak RSS, fitted on the rows of ``OUT/results.jsonl`` (:func:`recorded_rows`: a sweep

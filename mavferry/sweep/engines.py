@@ -303,11 +303,8 @@ class RayEngine(Engine):
         if ray.is_initialized():
             options["runtime_env"] = self.runtime_env(job=False)
         else:
-            kwargs: dict[str, Any] = {
-                "include_dashboard": False,
-                "log_to_driver": False,
-                "runtime_env": self.runtime_env(job=True),
-            }
+            kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                                      "runtime_env": self.runtime_env(job=True)}  # fmt: skip
             if self.address is None:
                 # A new instance for this sweep, even if a cluster runs on this machine.
                 kwargs["address"] = "local"
