@@ -6,7 +6,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import bench_app, emitted, err_console, out_console, table
+from mavferry.cli.common import bench_app, emitted, err_console, out_console, say, table
 from mavferry.cli.options import JsonOpt, SimLapsOpt, deprecated, either, scenarios_arg
 from mavferry.core.errors import MavferryError
 
@@ -53,21 +53,16 @@ def bench_fleet(
                     "SCENARIOS", "--only", None)  # fmt: skip
     names = list(FLEET_SCENARIOS) if listed is None else [x.strip() for x in listed]
     res = fleet_job(names, ks, sim_laps, learner=learner)
-    if (note := res.note()) is not None:
-        err_console.print(note, markup=False, highlight=False, soft_wrap=True)
+    say(err_console, res.note())
     if emitted(res, as_json):
         return
     columns = ["scenario", "K", "strategy", "AD s", "sim AD s (±95%)", "AD/LB_K", "AD/best_1",
                "AD/best_K", "plan s", "routes"]  # fmt: skip
     best_k = res.best_k()
-    out_console(as_json).print(
-        table(
-            "Fleet strategies (AD s; ratios to the K-ferry lower bound, the 1-ferry best and "
-            "the best planner for K)",
-            columns,
-            [_table_row(r, best_k) for r in res.results],
-        )
-    )
+    out_console(as_json).print(table(
+        "Fleet strategies (AD s; ratios to the K-ferry lower bound, the 1-ferry best and "
+        "the best planner for K)", columns,
+        [_table_row(r, best_k) for r in res.results]))  # fmt: skip
 
 
 def _table_row(r: dict[str, Any], best_k: dict[tuple[str, int], float]) -> list[Any]:

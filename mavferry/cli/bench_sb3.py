@@ -71,11 +71,9 @@ def bench_sb3(
             )
         )  # fmt: skip
     if failed := res.failed:
-        raise MavferryError(
-            f"{len(failed)} run(s) failed: "
+        raise MavferryError(f"{len(failed)} run(s) failed: "
             + "; ".join(f"{r['algo']} on {r['scenario']}: {r['error']}" for r in failed),
-            exit_code=1,
-        )
+            exit_code=1)  # fmt: skip
 
 
 def _cells(r: dict[str, Any]) -> list[Any]:

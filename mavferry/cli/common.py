@@ -32,9 +32,7 @@ app = typer.Typer(
 )
 bench_app = typer.Typer(
     help="Benchmarks that print what they measure (figures in docs/ come from these).",
-    no_args_is_help=True,
-    rich_markup_mode=None,
-)
+    no_args_is_help=True, rich_markup_mode=None)  # fmt: skip
 app.add_typer(bench_app, name="bench")
 
 #: Human output goes to stderr when --json owns stdout.
@@ -72,6 +70,14 @@ def emitted(res: Any, as_json: bool) -> bool:
     if as_json:
         emit_json(res.to_json())
     return as_json
+
+
+def say(con: Console, *lines: str | None) -> None:
+    """Print each line that is not None as it is (no highlighting, never cut: notes name
+    ``[vehicle]`` keys and file names)."""
+    for line in lines:
+        if line is not None:
+            con.print(line, highlight=False, soft_wrap=True)
 
 
 def table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> Table:

@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from mavferry.cli.common import console, emitted, err_console, out_console, table
+from mavferry.cli.common import console, emitted, err_console, out_console, say, table
 from mavferry.core.scenario import Scenario
 from mavferry.planners.fleet import fleet_count
 from mavferry.timing.flight import FlightModel
@@ -31,29 +31,17 @@ def print_fleet(res: FleetComparison, *, as_json: bool) -> None:
     """A table, or one JSON object with ``plans`` (each: ``strategy``, ``routes``,
     ``offsets_s``, ``ad_s``, ``sim_laps``, ...); a note on stderr when a row was simulated
     over fewer than ``sim_laps`` laps (the message budget)."""
-    if (note := res.note) is not None:
-        err_console.print(note, markup=False, highlight=False, soft_wrap=True)
+    say(err_console, res.note)
     if emitted(res, as_json):
         return
-    out_console(as_json).print(
-        table(
-            f"{res.scenario}: {res.uavs} ferries, average delay under {res.kinematics} timing "
-            f"(K-ferry lower bound {res.lower_bound_s:.2f} s)",
-            ["strategy", "routes", "phase s", "AD s", "sim AD s (±95%)", "AD/LB_K", "AD/best_1"],
-            [
-                [
-                    r["strategy"],
-                    " | ".join(",".join(x) for x in r["routes"]),
-                    ",".join(f"{x:.1f}" for x in r["offsets_s"]),
-                    f"{r['ad_s']:.2f}",
-                    f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}",
-                    f"{r['vs_lower_bound']:.2f}",
-                    f"{r['vs_single_best']:.3f}",
-                ]
-                for r in res.plans
-            ],
-        )
-    )
+    out_console(as_json).print(table(
+        f"{res.scenario}: {res.uavs} ferries, average delay under {res.kinematics} timing "
+        f"(K-ferry lower bound {res.lower_bound_s:.2f} s)",
+        ["strategy", "routes", "phase s", "AD s", "sim AD s (±95%)", "AD/LB_K", "AD/best_1"], [[
+        r["strategy"], " | ".join(",".join(x) for x in r["routes"]),
+        ",".join(f"{x:.1f}" for x in r["offsets_s"]), f"{r['ad_s']:.2f}",
+        f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}", f"{r['vs_lower_bound']:.2f}",
+        f"{r['vs_single_best']:.3f}"] for r in res.plans]))  # fmt: skip
 
 
 def print_fleet_compiled(res: FleetCompileResult, *, as_json: bool) -> None:
@@ -115,11 +103,8 @@ def validate_fleet_cmd(
             con.print(f"vehicle {v.vehicle}: {v.autopilot}", markup=False, highlight=False)
     for note in res.notes:
         con.print(f"note: {note}", markup=False, highlight=False)
-    con.print(
-        f"fleet AD: flown {res.flown.ad_s:.2f} ± {res.flown.ci95_s:.2f} s, planned "
+    con.print(f"fleet AD: flown {res.flown.ad_s:.2f} ± {res.flown.ci95_s:.2f} s, planned "
         f"{res.planned.ad_s:.2f} s, gap {100 * res.gap:+.2f} % (tolerance "
-        f"±{100 * fly.tolerance:g} %)\nverdict: {res.verdict}",
-        markup=False,
-        highlight=False,
-    )
+        f"±{100 * fly.tolerance:g} %)\nverdict: {res.verdict}", markup=False,
+        highlight=False)  # fmt: skip
     return res.passed

@@ -17,15 +17,10 @@ from mavferry.cli.options import (
     heartbeat_timeout_s,
 )
 
-ConnectOpt = Annotated[
-    str,
-    typer.Option(
-        "--connect",
-        help="pymavlink connection string of the autopilot, e.g. udpout:127.0.0.1:14550 "
-        "(a sitl-stub), tcp:127.0.0.1:5760 (ArduPilot SITL), udpin:0.0.0.0:14550 "
-        "(a vehicle or MAVProxy sending to us).",
-    ),
-]
+ConnectOpt = Annotated[str, typer.Option("--connect",
+    help="pymavlink connection string of the autopilot, e.g. udpout:127.0.0.1:14550 "
+    "(a sitl-stub), tcp:127.0.0.1:5760 (ArduPilot SITL), udpin:0.0.0.0:14550 "
+    "(a vehicle or MAVProxy sending to us).")]  # fmt: skip
 
 
 @app.command("upload")

@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, console, emitted, err_console, table
+from mavferry.cli.common import app, console, emitted, err_console, say, table
 from mavferry.cli.fleet import fleet_size, print_fleet_compiled
 from mavferry.cli.options import (
     DEFAULT_KINEMATICS,
@@ -65,8 +65,7 @@ def warn_cap(scenario: Scenario, profile: VehicleProfile, kinematics: str) -> No
     """Say so on stderr when the commanded speed is above what the vehicle can fly
     (:func:`mavferry.pipeline.report.cap_warning`; ``run`` carries it into its report)."""
     line = cap_warning(scenario, profile, kinematics) or cap_note(scenario, profile, kinematics)
-    if line is not None:
-        err_console.print(line, markup=False, highlight=False, soft_wrap=True)
+    say(err_console, line)
 
 
 OutputOpt = Annotated[
@@ -91,15 +90,10 @@ SortiesOpt = Annotated[
         "OUTPUT-s02.EXT, ... (each takes off, flies on from where the last stopped, RTL).",
     ),
 ]
-FenceOpt = Annotated[
-    Path | None,
-    typer.Option(
-        "--fence",
-        help="Also write the scenario's no-fly zones and operating area as a fence file "
-        "(QGC WPL 110 fence items: MAVProxy's `fence load`; docs/airspace.md).",
-        show_default=False,
-    ),
-]
+FenceOpt = Annotated[Path | None, typer.Option("--fence",
+    help="Also write the scenario's no-fly zones and operating area as a fence file "
+    "(QGC WPL 110 fence items: MAVProxy's `fence load`; docs/airspace.md).",
+    show_default=False)]  # fmt: skip
 
 
 @app.command("compile")
@@ -168,7 +162,7 @@ def compile_cmd(
 
 def note(line: str) -> None:
     """A note or warning of a job, on stderr, literally."""
-    err_console.print(line, markup=False, highlight=False, soft_wrap=True)
+    say(err_console, line)
 
 
 def print_compiled(res: CompileResult, *, as_json: bool) -> None:
@@ -220,14 +214,7 @@ def print_sorties(res: SortiesResult, *, as_json: bool) -> None:
             rows,
         )
     )  # fmt: skip
-    console.print(
-        table(
-            f"sortie split (long-run AD with {plan.downtime_words}; without landing "
-            f"{plan.ad_without_swaps_s:.2f} s)",
-            ["split", "recurring sorties", "AD s"],
-            [
-                [("chosen: " if k == 0 else "") + c.label, plan.describe(c), c.ad_s]
-                for k, c in enumerate(plan.choices)
-            ],
-        )
-    )
+    console.print(table(f"sortie split (long-run AD with {plan.downtime_words}; without landing "
+        f"{plan.ad_without_swaps_s:.2f} s)", ["split", "recurring sorties", "AD s"], [
+        [("chosen: " if k == 0 else "") + c.label, plan.describe(c), c.ad_s]
+        for k, c in enumerate(plan.choices)]))  # fmt: skip

@@ -6,7 +6,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, emitted, err_console, out_console, status, table
+from mavferry.cli.common import app, emitted, err_console, out_console, say, status, table
 from mavferry.cli.fleet import fleet_size, print_fleet
 from mavferry.cli.options import (
     DEFAULT_KINEMATICS,
@@ -32,9 +32,7 @@ def print_routes(res: RouteTable, *, as_json: bool) -> None:
     """Print route rows as a table (stdout) or one JSON object; a note when a row was
     simulated over fewer than ``sim_laps`` laps (the message budget)."""
     scenario, rows, flight = res.scenario, list(res.rows), res.flight
-    for note in (res.note, wind_note(flight.wind, flight.kinematics)):
-        if note is not None:
-            err_console.print(note, markup=False, highlight=False, soft_wrap=True)
+    say(err_console, res.note, wind_note(flight.wind, flight.kinematics))
     if emitted(res, as_json):
         return
     lb, kinematics = res.lower_bound_s, flight.kinematics
@@ -43,37 +41,19 @@ def print_routes(res: RouteTable, *, as_json: bool) -> None:
     model += "" if flight.wind.calm else f", wind {flight.wind.words}"
     pack = any(r["energy"]["usable_wh"] is not None for r in rows)
     battery = ["laps/pack", "endurance min", "AD+swaps s"] if pack else []
-    con.print(
-        table(
-            f"{scenario.name}: average delay (direct-flight lower bound LB {lb:.2f} s{model})",
-            [
-                *["planner", "route", "AD s", "sim AD s (±95%)", "delivered", "AD/LB", "lap s"],
-                *["lap Wh", *battery],
-            ],
-            [
-                [
-                    r["name"],
-                    ",".join(r["route"]),
-                    r["ad_s"],
-                    f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}",
-                    f"{100 * r['delivery_ratio']:.1f}%",
-                    r["vs_lower_bound"],
-                    r["lap_s"],
-                    *_energy_cells(r["energy"], pack),
-                ]
-                for r in rows
-            ],
-        )
-    )
+    con.print(table(
+        f"{scenario.name}: average delay (direct-flight lower bound LB {lb:.2f} s{model})",
+        [*["planner", "route", "AD s", "sim AD s (±95%)", "delivered", "AD/LB", "lap s"],
+        *["lap Wh", *battery]], [[r["name"], ",".join(r["route"]), r["ad_s"],
+        f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}",
+        f"{100 * r['delivery_ratio']:.1f}%", r["vs_lower_bound"], r["lap_s"],
+        *_energy_cells(r["energy"], pack)] for r in rows]))  # fmt: skip
     if pack:
         e = rows[0]["energy"]
-        con.print(
-            f"energy: multicopter timing of the [vehicle] power model; pack "
+        con.print(f"energy: multicopter timing of the [vehicle] power model; pack "
             f"{e['capacity_wh']:.1f} Wh, {e['usable_wh']:.1f} Wh usable; AD+swaps = long-run "
-            f"AD flown in sorties, swap_s (or the charge at charge_w) on the ground",
-            markup=False,
-            highlight=False,
-        )
+            f"AD flown in sorties, swap_s (or the charge at charge_w) on the ground", markup=False,
+            highlight=False)  # fmt: skip
         flyable = [r for r in rows if r["energy"]["ad_with_swaps_s"] is not None]
         if len(rows) > 1 and flyable:
             best = min(flyable, key=lambda r: r["energy"]["ad_with_swaps_s"])

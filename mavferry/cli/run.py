@@ -57,15 +57,10 @@ class BatteryChoice(StrEnum):
 
 
 #: ``run --battery`` (issue 16).
-BatteryOpt = Annotated[
-    BatteryChoice,
-    typer.Option(
-        "--battery",
-        help="auto: sorties on the scenario's [vehicle] pack when it declares one, else no "
-        "energy (said so); default: the SITL quad's 5000 mAh 12.6 V pack; none: one mission, "
-        "energy ignored.",
-    ),
-]
+BatteryOpt = Annotated[BatteryChoice, typer.Option("--battery",
+    help="auto: sorties on the scenario's [vehicle] pack when it declares one, else no "
+    "energy (said so); default: the SITL quad's 5000 mAh 12.6 V pack; none: one mission, "
+    "energy ignored.")]  # fmt: skip
 
 
 def _battery(choice: BatteryChoice) -> Literal["auto", "default", "none"]:
@@ -75,69 +70,28 @@ def _battery(choice: BatteryChoice) -> Literal["auto", "default", "none"]:
     return "default" if choice is BatteryChoice.default else "auto"
 
 
-RunScenarioArg = Annotated[
-    str,
-    typer.Argument(
-        help="Scenario TOML file, or the name of a bundled one (network1, network1-quad, ...: "
-        "`mavferry scenarios` lists them).",
-        show_default=True,
-    ),
-]
-RunLapsOpt = Annotated[
-    int,
-    typer.Option(
-        "--laps",
-        help="Laps of the mission: times the cycle is flown (default 20, as compile; at "
-        "least 3 here).",
-        min=3,
-    ),
-]
+RunScenarioArg = Annotated[str, typer.Argument(
+    help="Scenario TOML file, or the name of a bundled one (network1, network1-quad, ...: "
+    "`mavferry scenarios` lists them).", show_default=True)]  # fmt: skip
+RunLapsOpt = Annotated[int, typer.Option("--laps",
+    help="Laps of the mission: times the cycle is flown (default 20, as compile; at "
+    "least 3 here).", min=3)]  # fmt: skip
 #: The comparison of online controllers (issue 18, :mod:`mavferry.pipeline.adaptive_report`).
-CompareControllerOpt = Annotated[
-    ControllerChoice | None,
-    typer.Option(
-        "--controller",
-        help="Compare the online controllers and highlight this one: fixed (oracle cycle), "
-        "replan, or a learner's state-feedback policy.",
-        show_default=False,
-    ),
-]
-CompareKnowledgeOpt = Annotated[
-    KnowledgeChoice | None,
-    typer.Option(
-        "--knowledge",
-        help="Compare the online controllers; this knowledge is highlighted and plotted "
-        "over time (default beacons).",
-        show_default=False,
-    ),
-]
-AdaptiveOpt = Annotated[
-    bool | None,
-    typer.Option(
-        "--adaptive/--no-adaptive",
-        help="Compare the online controllers under every knowledge (default: when the "
-        "traffic is not stationary Poisson).",
-        show_default=False,
-    ),
-]
-AdaptiveHoursOpt = Annotated[
-    float | None,
-    typer.Option(
-        "--adaptive-duration-h",
-        help="Simulated hours of each flight of the comparison (default 10).",
-        min=0.01,
-        show_default=False,
-    ),
-]
-AdaptiveEpisodesOpt = Annotated[
-    int | None,
-    typer.Option(
-        "--adaptive-episodes",
-        help="Training episodes of every learner of the comparison (default td0 its own, dqn 40).",
-        min=1,
-        show_default=False,
-    ),
-]
+CompareControllerOpt = Annotated[ControllerChoice | None, typer.Option("--controller",
+    help="Compare the online controllers and highlight this one: fixed (oracle cycle), "
+    "replan, or a learner's state-feedback policy.", show_default=False)]  # fmt: skip
+CompareKnowledgeOpt = Annotated[KnowledgeChoice | None, typer.Option("--knowledge",
+    help="Compare the online controllers; this knowledge is highlighted and plotted "
+    "over time (default beacons).", show_default=False)]  # fmt: skip
+AdaptiveOpt = Annotated[bool | None, typer.Option("--adaptive/--no-adaptive",
+    help="Compare the online controllers under every knowledge (default: when the "
+    "traffic is not stationary Poisson).", show_default=False)]  # fmt: skip
+AdaptiveHoursOpt = Annotated[float | None, typer.Option("--adaptive-duration-h",
+    help="Simulated hours of each flight of the comparison (default 10).", min=0.01,
+    show_default=False)]  # fmt: skip
+AdaptiveEpisodesOpt = Annotated[int | None, typer.Option("--adaptive-episodes",
+    help="Training episodes of every learner of the comparison (default td0 its own, dqn 40).",
+    min=1, show_default=False)]  # fmt: skip
 
 
 @app.command("run")
@@ -234,10 +188,8 @@ def _run_single(sc: Scenario, out: Path, opts: RunOptions, flight: FlightModel,
     warn_cap(sc, run_battery(flight.profile, opts.battery).profile, flight.kinematics)
     if (wnote := wind_note(flight.wind, flight.kinematics)) is not None:
         (err_console if as_json else con).print(wnote, markup=False, highlight=False)
-    with (
-        claim_run_folder(out, run_files(opts.algo), force=opts.force) as claim,
-        flight_progress(enabled=True) as on_visit,
-    ):
+    with (claim_run_folder(out, run_files(opts.algo), force=opts.force) as claim,
+        flight_progress(enabled=True) as on_visit):  # fmt: skip
         return run(
             sc, out, dataclasses.replace(opts, force=opts.force or claim.incomplete),
             flight=flight, on_visit=on_visit, progress=True,

@@ -29,14 +29,9 @@ class KnowledgeChoice(StrEnum):
 ScenarioNameArg = Annotated[
     str, typer.Argument(help="Scenario TOML file or bundled name.", show_default=False)
 ]
-ControllerOpt = Annotated[
-    ControllerChoice,
-    typer.Option(
-        "--controller",
-        help="fixed (oracle cycle), replan (re-searched every lap), rollout (the cycle improved "
-        "by rollout, issue 26), or a learner's policy.",
-    ),
-]
+ControllerOpt = Annotated[ControllerChoice, typer.Option("--controller",
+    help="fixed (oracle cycle), replan (re-searched every lap), rollout (the cycle improved "
+    "by rollout, issue 26), or a learner's policy.")]  # fmt: skip
 KnowledgeOpt = Annotated[
     KnowledgeChoice,
     typer.Option(

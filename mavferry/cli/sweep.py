@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from mavferry.cli.common import app, emitted, err_console, out_console, table
+from mavferry.cli.common import app, emitted, err_console, out_console, say, table
 from mavferry.cli.options import ALL_ALGOS, AlgosOpt, EngineChoice, JsonOpt
 from mavferry.core.scenario import resolve_scenario
 
@@ -96,13 +96,8 @@ def sweep(
 def _print_failures(res: SweepResult) -> None:
     """One line per failed task on stderr."""
     err_console.print(f"{len(res.failures)} task(s) failed:", markup=False)
-    for f in res.failures:
-        err_console.print(
-            f"  {f['scenario']} {f['algo']} {f['setting']} seed {f['seed']}: {f['error']}",
-            markup=False,
-            highlight=False,
-            soft_wrap=True,
-        )
+    say(err_console, *(f"  {f['scenario']} {f['algo']} {f['setting']} seed {f['seed']}: "
+                       f"{f['error']}" for f in res.failures))  # fmt: skip
 
 
 def _print_sweep(res: SweepResult) -> None:
@@ -110,14 +105,9 @@ def _print_sweep(res: SweepResult) -> None:
     from mavferry.sweep.summary import TABLE_COLUMNS, best_lines, table_rows
 
     r, con = res.report, out_console(False)
-    con.print(
-        table(
-            f"sweep: {r.total} tasks ({r.ran} run, {r.skipped} resumed, "
-            f"{len(r.failures)} failed) in {r.wall_s:.1f} s; mean ± std over seeds",
-            TABLE_COLUMNS,
-            table_rows(res.summary),
-        )
-    )
+    con.print(table(f"sweep: {r.total} tasks ({r.ran} run, {r.skipped} resumed, "
+        f"{len(r.failures)} failed) in {r.wall_s:.1f} s; mean ± std over seeds", TABLE_COLUMNS,
+        table_rows(res.summary)))  # fmt: skip
     for line in best_lines(res.summary):
         con.print(line, markup=False, highlight=False)
     png = res.plot

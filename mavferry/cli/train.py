@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, emit_json, err_console, out_console, table
+from mavferry.cli.common import app, emit_json, err_console, out_console, say, table
 from mavferry.cli.mission import warn_cap
 from mavferry.cli.options import (
     DEFAULT_ALGO,
@@ -50,26 +50,15 @@ if TYPE_CHECKING:
     from mavferry.pipeline.fleet_learn import FleetComparison
     from mavferry.pipeline.train import TrainReport
 
-TrainKinematicsOpt = Annotated[
-    KinematicsChoice | None,
-    typer.Option(
-        "--kinematics",
-        help="Timing model the learners train on and the routes are scored under: constant "
-        "velocity, or the multicopter of the scenario's [vehicle] (default constant; with "
-        "--from, the model's own).",
-        show_default=False,
-    ),
-]
+TrainKinematicsOpt = Annotated[KinematicsChoice | None, typer.Option("--kinematics",
+    help="Timing model the learners train on and the routes are scored under: constant "
+    "velocity, or the multicopter of the scenario's [vehicle] (default constant; with "
+    "--from, the model's own).", show_default=False)]  # fmt: skip
 
 
-LoadOpt = Annotated[
-    Path | None,
-    typer.Option(
-        "--from",
-        help="A train --out folder: re-extract the route of its model.",
-        show_default=False,
-    ),
-]
+LoadOpt = Annotated[Path | None, typer.Option("--from",
+    help="A train --out folder: re-extract the route of its model.",
+    show_default=False)]  # fmt: skip
 
 
 @app.command("train")
@@ -136,8 +125,7 @@ def train_cmd(
         sc = scenario_of(scenario, vehicle, wind)
         kin: Kinematics = kin_opt or "constant"
         model = flight_of(sc, kin, wpnav_radius_m)
-        if (wnote := wind_note(model.wind, kin)) is not None:
-            err_console.print(wnote, markup=False, highlight=False, soft_wrap=True)
+        say(err_console, wind_note(model.wind, kin))
         if out is not None:
             for name in output_files(algo):
                 check_new_file(out / name, force)
@@ -161,11 +149,11 @@ def _print_train(
     warning = rep.warning()
     note = sim_laps_note(rep.rows, sim_laps)
     if as_json:
-        _say(err_console, warning, note)
+        say(err_console, warning, note)
         emit_json(rep.to_json())
         return
     con = out_console(as_json)
-    _say(con, warning)
+    say(con, warning)
     model_txt = "" if rep.kinematics == "constant" else f", {rep.kinematics} kinematics"
     lb = rep.lower_bound_s
     con.print(table(
@@ -175,7 +163,7 @@ def _print_train(
           f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}", r["vs_lower_bound"], r["lap_s"]]
          for r in rep.rows],
     ))  # fmt: skip
-    _say(con, note)
+    say(con, note)
     train_txt = "-" if rep.train_s is None else f"{rep.train_s:.1f} s"
     con.print(
         f"route from {rep.how()}; train wall time {train_txt}; peak RSS {rep.peak_rss_mb:.0f} MB"
@@ -208,17 +196,8 @@ def refuse_fleet_options(k: int, *, algo: str, out: Path | None, polish: bool,
         if given:
             raise MavferryError(f"{who}: {flag} is not supported for a fleet yet")
     if kinematics not in (None, "constant"):
-        raise MavferryError(
-            f"{who}: fleet plans are scored on the constant model only "
-            "(--kinematics multicopter is not supported for fleets yet)"
-        )
-
-
-def _say(con: Any, *lines: str | None) -> None:
-    """Print each given line as it is (no rich markup: lines name ``[vehicle]`` keys)."""
-    for line in lines:
-        if line is not None:
-            con.print(line, markup=False, highlight=False, soft_wrap=True)
+        raise MavferryError(f"{who}: fleet plans are scored on the constant model only "
+            "(--kinematics multicopter is not supported for fleets yet)")  # fmt: skip
 
 
 def _print_fleet(rep: FleetComparison, as_json: bool, sim_laps: int) -> None:
@@ -227,11 +206,11 @@ def _print_fleet(rep: FleetComparison, as_json: bool, sim_laps: int) -> None:
     rows = [learned, *rep.planners]
     note = sim_laps_note([r | {"name": r["strategy"]} for r in rows if "sim_laps" in r], sim_laps)
     if as_json:
-        _say(err_console, warning, note)
+        say(err_console, warning, note)
         emit_json(rep.to_json())
         return
     con = out_console(as_json)
-    _say(con, warning, note)
+    say(con, warning, note)
     best = min(r["ad_s"] for r in rep.planners)
 
     def sim(r: dict[str, Any]) -> str:

@@ -9,7 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, emitted, err_console, out_console, table
+from mavferry.cli.common import app, emitted, err_console, out_console, say, table
 from mavferry.cli.fleet import fleet_size, validate_fleet_cmd
 from mavferry.cli.options import (
     AutoKinematicsOpt,
@@ -152,7 +152,7 @@ def validate_plan_cmd(scenario: Scenario, path: Path, fly: FlyOptions, *,
     from mavferry.pipeline.plan import validate_plan
 
     def note(line: str) -> None:
-        err_console.print(line, markup=False, highlight=False, soft_wrap=True)
+        say(err_console, line)
 
     with flight_progress(enabled=not as_json) as on_visit:
         val = validate_plan(scenario, path, fly, kinematics=kinematics, periods=periods,
@@ -197,49 +197,26 @@ def print_sorties(flown: SortiesFlown, *, as_json: bool) -> None:
     )  # fmt: skip
 
 
-MissionsArg = Annotated[
-    list[Path] | None,
-    typer.Argument(
-        help="Mission file (.waypoints, .plan, .geojson, .kml); several: sortie files "
-        "(compile --sorties), flown in order with a battery swap between them.",
-        show_default=False,
-    ),
-]
-FlyLapsOpt = Annotated[
-    int | None,
-    typer.Option(
-        "--fly-laps",
-        help="Fly and compare only the first K laps of the mission (default all); with "
-        "--plan, the periods of every vehicle's sorties flown (default 3).",
-        min=1,
-        show_default=False,
-    ),
-]
-ExpectRouteOpt = Annotated[
-    str | None,
-    typer.Option(
-        "--expect-route",
-        help="Refuse (before flying) a mission whose lap is not this cycle, e.g. A,B,C,D,C,B "
-        "(up to rotation).",
-    ),
-]
-PlanOpt = Annotated[
-    Path | None,
-    typer.Option(
-        "--plan",
-        help="A plan.json that run --uavs K or compile --uavs K wrote: fly the whole "
-        "operation, every vehicle's sorties and swaps (3 periods each, --fly-laps N: N) or "
-        "its K missions together, on stubs or on the autopilots of --connect URL1;URL2;… "
-        "(one per vehicle, in order).",
-        show_default=False,
-    ),
-]
+MissionsArg = Annotated[list[Path] | None, typer.Argument(
+    help="Mission file (.waypoints, .plan, .geojson, .kml); several: sortie files "
+    "(compile --sorties), flown in order with a battery swap between them.",
+    show_default=False)]  # fmt: skip
+FlyLapsOpt = Annotated[int | None, typer.Option("--fly-laps",
+    help="Fly and compare only the first K laps of the mission (default all); with "
+    "--plan, the periods of every vehicle's sorties flown (default 3).", min=1,
+    show_default=False)]  # fmt: skip
+ExpectRouteOpt = Annotated[str | None, typer.Option("--expect-route",
+    help="Refuse (before flying) a mission whose lap is not this cycle, e.g. A,B,C,D,C,B "
+    "(up to rotation).")]  # fmt: skip
+PlanOpt = Annotated[Path | None, typer.Option("--plan",
+    help="A plan.json that run --uavs K or compile --uavs K wrote: fly the whole "
+    "operation, every vehicle's sorties and swaps (3 periods each, --fly-laps N: N) or "
+    "its K missions together, on stubs or on the autopilots of --connect URL1;URL2;… "
+    "(one per vehicle, in order).", show_default=False)]  # fmt: skip
 
 
-WPNAV_REFUSED = (
-    "--wpnav-radius-m: --plan flies the plan.json's own timing, planned with the "
-    "scenario's WPNAV radius; give the radius in the scenario's [vehicle] radius_m"
-)
+WPNAV_REFUSED = ("--wpnav-radius-m: --plan flies the plan.json's own timing, planned with the "
+    "scenario's WPNAV radius; give the radius in the scenario's [vehicle] radius_m")  # fmt: skip
 
 
 def _what_to_fly(

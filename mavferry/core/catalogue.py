@@ -34,7 +34,6 @@ class BundledScenario:
         return first if len(first) <= 72 else first[:71] + "…"
 
     def to_json(self) -> dict[str, object]:
-        """The ``--json`` row."""
         return dict(self.__dict__)
 
 
@@ -46,19 +45,10 @@ def bundled_scenarios() -> list[BundledScenario]:
         sc = load_scenario(path)
         with path.open("rb") as fh:
             description = str(tomllib.load(fh).get("description", ""))
-        out.append(
-            BundledScenario(
-                name=name,
-                file=str(path),
-                nodes=sc.n,
-                speed_m_s=sc.uav.speed_m_s,
-                traffic_model=sc.traffic.model,
-                outages=len(sc.traffic.outages),
-                battery_mah=sc.vehicle.battery_mah,
-                uavs=sc.uavs,
-                description=description,
-            )
-        )
+        out.append(BundledScenario(name=name, file=str(path), nodes=sc.n,
+            speed_m_s=sc.uav.speed_m_s, traffic_model=sc.traffic.model,
+            outages=len(sc.traffic.outages), battery_mah=sc.vehicle.battery_mah, uavs=sc.uavs,
+            description=description))  # fmt: skip
     return out
 
 
@@ -69,5 +59,4 @@ class Catalogue:
     scenarios: tuple[BundledScenario, ...]
 
     def to_json(self) -> dict[str, object]:
-        """``scenarios --json``."""
         return {"scenarios": [r.to_json() for r in self.scenarios]}

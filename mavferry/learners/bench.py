@@ -16,7 +16,7 @@ import math
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 from mavferry.core.errors import MavferryError
@@ -115,8 +115,7 @@ class LearnersBench:
     results: tuple[dict[str, Any], ...]
 
     def to_json(self) -> dict[str, Any]:
-        """``bench learners --json``."""
-        return {"bench": "learners", "seed": self.seed, "results": list(self.results)}
+        return {"bench": "learners", **asdict(self)}
 
 
 def bench_learners(
@@ -162,13 +161,11 @@ class Sb3Bench:
 
     @property
     def failed(self) -> list[dict[str, Any]]:
-        """The runs that failed."""
         return [r for r in self.results if "error" in r]
 
     def to_json(self) -> dict[str, Any]:
         """``bench sb3 --json``."""
-        return {"bench": "sb3", "seed": self.seed, "env_options": self.env_options,
-                "results": list(self.results)}  # fmt: skip
+        return {"bench": "sb3", **asdict(self)}
 
 
 def bench_sb3(

@@ -39,12 +39,8 @@ def issue_scenario(n: int, *, seed: int = 0, kind: str = "hot") -> Scenario:
     if kind == "cluster":
         half = n // 2
         centre = np.array([span / 3, span / 3])
-        xy = np.vstack(
-            [
-                rng.normal(0.0, span / 12, size=(half, 2)) - centre,
-                rng.normal(0.0, span / 12, size=(n - half, 2)) + centre,
-            ]
-        )
+        xy = np.vstack([rng.normal(0.0, span / 12, size=(half, 2)) - centre,
+            rng.normal(0.0, span / 12, size=(n - half, 2)) + centre])  # fmt: skip
     else:
         xy = rng.uniform(-span / 2, span / 2, size=(n, 2))
     rates = np.full((n, n), 0.01)
@@ -106,7 +102,6 @@ def run(algo: str, spec: str, seed: int, episodes: int | None) -> dict[str, obje
 
 
 def main(argv: list[str]) -> None:
-    """Entry point of the worker process."""
     algo, spec, seed = argv[0], argv[1], int(argv[2])
     episodes = int(argv[3]) if len(argv) > 3 and argv[3] != "-" else None
     out = run(algo, spec, seed, episodes)

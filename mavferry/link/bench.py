@@ -133,7 +133,6 @@ class LinkRuns:
     failures: tuple[str, ...]
 
     def to_json(self) -> dict[str, Any]:
-        """One link's figures."""
         t = self.times_s
         return {"loss_pct": self.loss_pct, "runs": self.runs, "ok": len(t),
                 "median_s": statistics.median(t) if t else None, "max_s": max(t) if t else None,
@@ -169,10 +168,8 @@ def _time_upload(mission: Mission, loss_pct: float, seed: int) -> tuple[bool, fl
     loss = ("--loss-pct", f"{loss_pct:g}", "--loss-seed", str(seed)) if loss_pct else ()
     t0 = time.monotonic()
     try:
-        with (
-            LocalStub(speedup=1, home=HOME, extra_args=loss) as stub,
-            VehicleLink.connect(stub.url, timeout=20) as link,
-        ):
+        with (LocalStub(speedup=1, home=HOME, extra_args=loss) as stub,
+            VehicleLink.connect(stub.url, timeout=20) as link):  # fmt: skip
             t0 = time.monotonic()
             link.upload(mission)
             link.verify(mission)
@@ -186,10 +183,8 @@ def bench_link(items: int, trials: int, lossy: list[tuple[float, int]]) -> LinkB
     lossy one of ``lossy`` (:func:`parse_lossy`)."""
     mission = ring_mission(n_wp=items - 5, radius_m=500.0, laps=2, hold_s=1.0, speed_m_s=10.0)
     links = []
-    for label, p, n in [
-        ("clean", 0.0, trials),
-        *((f"{p:g} % loss each way", p, n) for p, n in lossy),
-    ]:
+    for label, p, n in [("clean", 0.0, trials),
+        *((f"{p:g} % loss each way", p, n) for p, n in lossy)]:  # fmt: skip
         runs = [_time_upload(mission, p, seed) for seed in range(n)]
         ok = [r for r in runs if r[0]]
         links.append(LinkRuns(label, p, n, tuple(r[1] for r in ok), tuple(r[2] for r in ok),

@@ -178,13 +178,10 @@ class VehicleLink:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             m = self._recv(min(0.1, max(0.0, deadline - time.monotonic())))
-            if (
-                m is not None
-                and m.get_type() == "HEARTBEAT"
+            if (m is not None and m.get_type() == "HEARTBEAT"
                 and m.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1
                 and m.autopilot != mavlink.MAV_AUTOPILOT_INVALID
-                and m.type != mavlink.MAV_TYPE_GCS
-            ):
+                and m.type != mavlink.MAV_TYPE_GCS):  # fmt: skip
                 self.target = (m.get_srcSystem(), m.get_srcComponent())
                 self.autopilot, self.vehicle_type = m.autopilot, m.type
                 self.link_up_at = time.monotonic()
@@ -195,7 +192,6 @@ class VehicleLink:
         )
 
     def close(self) -> None:
-        """Close the connection."""
         with contextlib.suppress(Exception):
             self.conn.close()
 
@@ -219,11 +215,8 @@ class VehicleLink:
         now = time.monotonic()
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + 1.0
-            self._send(
-                mavlink.MAVLink_heartbeat_message(
-                    mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3
-                )
-            )
+            self._send(mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))  # fmt: skip
         try:
             m = self.conn.recv_match(blocking=True, timeout=timeout)
         except OSError as exc:
@@ -241,11 +234,9 @@ class VehicleLink:
         vehicle that stopped (killed, rebooting, out of range) is not retried for minutes."""
         quiet = time.monotonic() - self.last_heard
         if quiet > self.silence_s:
-            raise LinkSilent(
-                f"the vehicle at {self.url} went silent during {doing}: nothing heard "
+            raise LinkSilent(f"the vehicle at {self.url} went silent during {doing}: nothing heard "
                 f"(heartbeats included) for {quiet:.1f} s (--timeout-s {self.silence_s:g})",
-                exit_code=1,
-            )
+                exit_code=1)  # fmt: skip
 
     def _from_target(self, m: Msg) -> bool:
         return (m.get_srcSystem(), m.get_srcComponent()) == self.target
@@ -391,9 +382,7 @@ class VehicleLink:
         if not items:
             raise MavferryError(
                 "the vehicle holds no mission (MISSION_COUNT 0, not even home: ArduPilot "
-                "after MISSION_CLEAR_ALL)",
-                exit_code=1,
-            )
+                "after MISSION_CLEAR_ALL)", exit_code=1)  # fmt: skip
         return from_wire(items)
 
     def verify(self, mission: Mission) -> Mission:
@@ -499,11 +488,9 @@ class VehicleLink:
         """Ask for GLOBAL_POSITION_INT and MISSION_CURRENT at ``rate_hz`` and SYSTEM_TIME at
         ``time_rate_hz`` (default the same): SYSTEM_TIME's rate is the resolution of
         :class:`ItemReached` times on an autopilot that does not stamp its events."""
-        for msgid, hz in (
-            (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, rate_hz),
+        for msgid, hz in ((mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, rate_hz),
             (mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, time_rate_hz or rate_hz),
-            (mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, rate_hz),
-        ):
+            (mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, rate_hz)):  # fmt: skip
             self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, 1e6 / hz)
 
     # ---- telemetry --------------------------------------------------------------------------

@@ -253,10 +253,8 @@ class UploadClient(Transaction):
             if self._highest == len(self.items) - 1:
                 self._succeed()
             elif self._highest >= 0:
-                return self._fail(
-                    f"vehicle accepted the mission after only {self._highest + 1} "
-                    f"of {len(self.items)} items"
-                )
+                return self._fail(f"vehicle accepted the mission after only {self._highest + 1} "
+                    f"of {len(self.items)} items")  # fmt: skip
             # an ACCEPTED before any request is stale (an earlier operation): ignore it
         return []
 
@@ -446,10 +444,8 @@ class CommandClient(Transaction):
         if m.result == mavlink.MAV_RESULT_ACCEPTED:
             self._succeed()
             return []
-        return self._fail(
-            f"vehicle refused {result_name('MAV_CMD', self.command)}: "
-            + result_name("MAV_RESULT", m.result)
-        )
+        return self._fail(f"vehicle refused {result_name('MAV_CMD', self.command)}: "
+            + result_name("MAV_RESULT", m.result))  # fmt: skip
 
     def _retransmit(self, now: float) -> list[Msg]:
         self._wait(now, self.timing.protocol_timeout_s, progress=False)
@@ -475,11 +471,8 @@ class ParamReadClient(Transaction):
         return self._ask()
 
     def _ask(self) -> list[Msg]:
-        out = [
-            mavlink.MAVLink_param_request_read_message(*self.target, n.encode(), -1)
-            for n in self.names
-            if n not in self.values
-        ]
+        out = [mavlink.MAVLink_param_request_read_message(*self.target, n.encode(), -1)
+            for n in self.names if n not in self.values]  # fmt: skip
         self.sent += len(out)
         return out
 

@@ -123,7 +123,6 @@ class LocalStub:
             return ""
 
     def alive(self) -> bool:
-        """True while the process runs."""
         return self.proc is not None and self.proc.poll() is None
 
     def stop(self) -> None:

@@ -94,7 +94,6 @@ class AirspaceBench:
     results: tuple[AirspaceBenchRow, ...]
 
     def to_json(self) -> dict[str, Any]:
-        """``bench airspace --json``."""
         return {"bench": "airspace", "results": [r.to_json() for r in self.results]}
 
 
@@ -107,10 +106,8 @@ def bench_airspace(
         plain = random_scenario(nodes, seed=seed, span_m=span_m)
         draw = seed
         while True:
-            zoned = dataclasses.replace(
-                random_scenario(nodes, seed=seed, span_m=span_m),
-                airspace=random_airspace(plain, zones, seed=draw, margin_m=margin_m),
-            )
+            zoned = dataclasses.replace(random_scenario(nodes, seed=seed, span_m=span_m),
+                airspace=random_airspace(plain, zones, seed=draw, margin_m=margin_m))  # fmt: skip
             try:
                 _ = zoned.geometry
                 break
@@ -124,17 +121,7 @@ def bench_airspace(
         assert g is not None
         n = zoned.n
         bent = sum(1 for i in range(n) for j in range(i + 1, n) if g.turns(i, j))
-        rows.append(
-            AirspaceBenchRow(
-                seed=seed,
-                nodes=nodes,
-                zones=zones,
-                bent_legs=bent / (n * (n - 1) / 2),
-                geometry_s=t_geo,
-                plan_plain_s=t_plain,
-                plan_zones_s=t_zones,
-                ad_plain_s=ad_plain,
-                ad_zones_s=ad_zones,
-            )
-        )
+        rows.append(AirspaceBenchRow(seed=seed, nodes=nodes, zones=zones,
+            bent_legs=bent / (n * (n - 1) / 2), geometry_s=t_geo, plan_plain_s=t_plain,
+            plan_zones_s=t_zones, ad_plain_s=ad_plain, ad_zones_s=ad_zones))  # fmt: skip
     return AirspaceBench(tuple(rows))

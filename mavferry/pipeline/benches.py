@@ -39,8 +39,7 @@ class EnvBench:
     results: tuple[EnvRate, ...]
 
     def to_json(self) -> dict[str, Any]:
-        """``bench env --json``."""
-        return {"bench": "env", "results": [dataclasses.asdict(r) for r in self.results]}
+        return {"bench": "env", **dataclasses.asdict(self)}
 
 
 def bench_env(steps: int) -> EnvBench:
@@ -89,7 +88,6 @@ class SortiesBench:
     results: tuple[SortiesTiming, ...]
 
     def to_json(self) -> dict[str, Any]:
-        """``bench sorties --json``."""
         return {"bench": "sorties", "battery_mah": self.battery_mah, "laps": self.laps,
                 "results": [r.to_json() for r in self.results]}  # fmt: skip
 
@@ -162,7 +160,6 @@ class FleetBench:
         return best
 
     def to_json(self) -> dict[str, Any]:
-        """``bench fleet --json``."""
         return {"bench": "fleet", "results": list(self.results)}
 
 
@@ -212,9 +209,7 @@ class AdaptiveBench:
     regimes: tuple[dict[str, Any], ...]
 
     def to_json(self) -> dict[str, Any]:
-        """``bench adaptive --json``."""
-        return {"bench": "adaptive", "hours": self.hours, "seed": self.seed,
-                "results": list(self.results), "regimes": list(self.regimes)}  # fmt: skip
+        return {"bench": "adaptive", **dataclasses.asdict(self)}
 
 
 def bench_adaptive(

@@ -45,7 +45,6 @@ class Uploaded:
     started: bool
 
     def to_json(self) -> dict[str, Any]:
-        """``upload --json``."""
         return {"file": str(self.file), "items": self.items, "sysid": self.target[0],
                 "compid": self.target[1], "verified": True, "comparison": self.comparison,
                 "started": self.started}  # fmt: skip
@@ -61,7 +60,6 @@ class Downloaded:
     target: tuple[int, int]
 
     def to_json(self) -> dict[str, Any]:
-        """``download --json``."""
         return {"output": str(self.output), "format": self.format, "items": self.items,
                 "sysid": self.target[0], "compid": self.target[1]}  # fmt: skip
 
@@ -74,7 +72,6 @@ class Cleared:
     target: tuple[int, int]
 
     def to_json(self) -> dict[str, Any]:
-        """``clear --json``."""
         return {"cleared": True, "connect": self.connect, "sysid": self.target[0],
                 "compid": self.target[1]}  # fmt: skip
 
@@ -107,7 +104,6 @@ def download(output: Path, connect: str, timeout_s: float, *, force: bool = Fals
 
 
 def clear(connect: str, timeout_s: float) -> Cleared:
-    """Clear the vehicle's mission."""
     with VehicleLink.connect(connect, timeout_s) as link:
         link.clear()
         return Cleared(connect, link.target)

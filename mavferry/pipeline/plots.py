@@ -101,11 +101,8 @@ def _label_nodes(ax: Any, scenario: Scenario, x: Any, y: Any, out_rate: Any, *,
     renderer = fig.canvas.get_renderer()
     frame = ax.get_window_extent(renderer)
     to_px = ax.transData.transform
-    segs = (
-        np.hstack([to_px(np.asarray(segments)[:, :2]), to_px(np.asarray(segments)[:, 2:])])
-        if len(segments)
-        else np.zeros((0, 4))
-    )
+    segs = (np.hstack([to_px(np.asarray(segments)[:, :2]), to_px(np.asarray(segments)[:, 2:])])
+        if len(segments) else np.zeros((0, 4)))  # fmt: skip
     pts = to_px(np.column_stack([x, y]))
     pt_px = fig.dpi / 72.0
     radii = 0.5 * np.sqrt(np.asarray(sizes, dtype=float) if sizes is not None else
@@ -282,12 +279,9 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, below), fontsize=8, ncol=2,
               labelspacing=1.6, borderpad=1.0, handletextpad=1.6, columnspacing=2.5)  # fmt: skip
     shown = _shown_nodes(scenario, out_rate)
-    words = (
-        f"route {route}"
-        if m <= DENSE_NODES
+    words = (f"route {route}" if m <= DENSE_NODES
         else f"a route of {m} visits; labelled: the {len(shown)} busiest of {scenario.n} "
-        "nodes (sources above the median), legs unnumbered"
-    )
+        "nodes (sources above the median), legs unnumbered")  # fmt: skip
     if title is not None and m > DENSE_NODES:  # a caller's title naming every visit: shortened
         title = title.replace(f"route {route}", words).replace(str(route), words)
     ax.set_title("\n".join(textwrap.wrap(title or f"{scenario.name}: {words}", 70)), fontsize=10)

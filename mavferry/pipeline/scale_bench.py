@@ -226,14 +226,9 @@ def _learned_words(doc: dict[str, Any], refs: dict[str, float]) -> str:
     if not learned:
         return "no td0 row in the JSON"
     ad = float(learned[0]["ad_s"])
-    best = (
-        _best_ref(refs)
-        if refs
-        else min(
-            (float(r["ad_s"]) for r in rows if r.get("name") in ("tsp", "best-cycle")),
-            default=math.nan,
-        )
-    )
+    best = (_best_ref(refs) if refs else min(
+        (float(r["ad_s"]) for r in rows if r.get("name") in ("tsp", "best-cycle")),
+        default=math.nan))  # fmt: skip
     src = learned[0].get("route_from")
     tag = f" (flies the {src} route)" if src else ""
     return f"td0 AD {ad:,.0f} s = {ad / best:.3f} x best of tsp/best-cycle{tag}"
@@ -321,7 +316,6 @@ class ScaleBench:
     cpus: int
 
     def to_json(self) -> dict[str, Any]:
-        """The ``--json`` document."""
         return {
             "bench": "scale", "load_avg": list(self.load_avg), "cpus": self.cpus,
             "startup": asdict(self.startup) if self.startup else None,
@@ -345,10 +339,8 @@ def bench_scale(items: Sequence[tuple[str, int]], out_dir: Path, *,
         rows += bench_layout(fam, n, out_dir, progress=progress, **kwargs)
     recorded = recorded_rows(out_dir)  # this run's rows and those measured before into OUT
     fitted = same_settings(recorded, rows)
-    growth = {
-        fam: {m: growth_exponents(fitted, fam, m, startup=startup) for m in GROWTH_METRICS}
-        for fam in sorted({f for f, _ in items})
-    }
+    growth = {fam: {m: growth_exponents(fitted, fam, m, startup=startup) for m in GROWTH_METRICS}
+        for fam in sorted({f for f, _ in items})}  # fmt: skip
     load = os.getloadavg()
     return ScaleBench(tuple(rows), startup, growth, len(recorded) - len(fitted),
                       (load[0], load[1], load[2]), os.cpu_count() or 0)  # fmt: skip

@@ -176,11 +176,9 @@ class LocalEngine(Engine):
         for k, v in _spawn_env().items():
             os.environ.setdefault(k, v)
         try:
-            pool = cf.ProcessPoolExecutor(
-                max_workers=self._n,
+            pool = cf.ProcessPoolExecutor(max_workers=self._n,
                 mp_context=multiprocessing.get_context("spawn"),
-                max_tasks_per_child=1 if self.fresh else None,
-            )
+                max_tasks_per_child=1 if self.fresh else None)  # fmt: skip
         finally:
             for k, old in saved.items():
                 if old is None:
@@ -239,10 +237,8 @@ class LocalEngine(Engine):
         self._pool = self._new_pool()
 
 
-RAY_MISSING = (
-    "--engine ray needs Ray, which is not installed: pip install 'mavferry[ray]' "
-    "(or pip install 'ray>=2.9')"
-)
+RAY_MISSING = ("--engine ray needs Ray, which is not installed: pip install 'mavferry[ray]' "
+    "(or pip install 'ray>=2.9')")  # fmt: skip
 
 
 def _import_ray() -> Any:

@@ -75,7 +75,6 @@ class ResultStore:
         self._rows: dict[str, dict[str, Any]] = {}
 
     def task_path(self, spec: TaskSpec) -> Path:
-        """Where one task's row lives."""
         return self.tasks_dir / f"{spec.task_id}.json"
 
     def load(self, spec: TaskSpec) -> dict[str, Any] | None:
@@ -122,12 +121,10 @@ class ResultStore:
             return None
 
     def write_json(self, name: str, obj: Any) -> Path:
-        """Write a top-level JSON file atomically."""
         path = self.out / name
         atomic_write_json(path, obj)
         return path
 
 
 def read_results(path: Path) -> list[dict[str, Any]]:
-    """Rows of a ``results.jsonl``."""
     return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
