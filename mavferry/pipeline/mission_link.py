@@ -16,15 +16,15 @@ from mavferry.timing.flight import FlightModel, flight_model
 
 
 def connected_flight(
-    url: str, flight: FlightModel, kinematics: Kinematics | None, *, speed_m_s: float
+    url: str, flight: FlightModel, asked: Kinematics | None, *, speed_m_s: float
 ) -> tuple[FlightModel, tuple[str, ...]]:
     """The model ``run --connect`` plans (and trains) with: ``flight`` with the vehicle's
-    parameters (:func:`probe_url`), under ``kinematics`` if given, else the vehicle's
-    (:func:`choose_kinematics`: multicopter for a multirotor HEARTBEAT, which a stub that flies
-    constant velocity sends too); its notes, the last saying which model was chosen and why."""
+    parameters (:func:`probe_url`), under ``asked`` (``--kinematics``) if given, else the
+    vehicle's (:func:`choose_kinematics`: multicopter for a multirotor HEARTBEAT, which a stub
+    that flies constant velocity sends too); its notes, the last saying which and why."""
     facts = probe_url(url, flight.profile, speed_m_s=speed_m_s)
-    kin = choose_kinematics(kinematics, facts)
-    why = ("as --kinematics asks" if kinematics is not None else
+    kin = choose_kinematics(asked, facts)
+    why = ("as --kinematics asks" if asked is not None else
            f"{facts.description} is a multirotor (--kinematics constant for a vehicle that "
            "flies constant velocity)" if kin == "multicopter" else
            f"{facts.description} is no multirotor")  # fmt: skip
