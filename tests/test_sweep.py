@@ -6,6 +6,7 @@ import dataclasses
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -13,7 +14,11 @@ from mavferry.cli import main
 from mavferry.sweep import algos
 from mavferry.sweep.algos import AlgoRef
 from mavferry.sweep.grid import SweepError, build_tasks, parse_seeds, settings_for
-from mavferry.sweep.store import read_results
+
+
+def read_results(path: Path) -> list[dict[str, Any]]:
+    """The rows of a ``results.jsonl``."""
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
 def run(argv, capsys):

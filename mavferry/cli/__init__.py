@@ -33,7 +33,7 @@ from mavferry.cli import (  # noqa: F401  (register commands)
     train,
     validate,
 )
-from mavferry.cli.common import app, err_console
+from mavferry.cli.common import app, err_console, say
 from mavferry.core.errors import MavferryError
 
 
@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> None:
     try:
         code = app(args=argv, prog_name="mavferry", standalone_mode=False)
     except MavferryError as exc:
-        _error(str(exc))
+        say(err_console, f"mavferry: error: {exc}")
         sys.exit(exc.exit_code)
     except ClickException as exc:
         ctx = getattr(exc, "ctx", None)
@@ -57,7 +57,8 @@ def main(argv: list[str] | None = None) -> None:
         path = ctx.command_path if ctx is not None else "mavferry"
         sub = path.removeprefix("mavferry").strip()
         where = f"{sub}: " if sub else ""
-        _error(f"{where}{exc.format_message().rstrip('.')} (see `{path} --help`)")
+        hint = f"{exc.format_message().rstrip('.')} (see `{path} --help`)"
+        say(err_console, f"mavferry: error: {where}{hint}")
         sys.exit(exc.exit_code)
     except (KeyboardInterrupt, Abort):
         _interrupted()
@@ -69,7 +70,3 @@ def main(argv: list[str] | None = None) -> None:
 def _interrupted() -> None:
     err_console.print("mavferry: interrupted", markup=False)
     sys.exit(130)
-
-
-def _error(message: str) -> None:
-    err_console.print(f"mavferry: error: {message}", markup=False, highlight=False, soft_wrap=True)

@@ -214,13 +214,6 @@ def auto_kinematics(choice: KinematicsChoice | None) -> Kinematics | None:
     return None if choice is None else kinematics_of(choice)
 
 
-def with_vehicle(scenario: Scenario, vehicle_file: Path | None) -> Scenario:
-    """The scenario with the profile of ``--vehicle FILE`` if given."""
-    if vehicle_file is None:
-        return scenario
-    return dataclasses.replace(scenario, vehicle=load_vehicle(vehicle_file))
-
-
 def with_wpnav(scenario: Scenario, wpnav_radius_m: float | None) -> Scenario:
     """The scenario with ``--wpnav-radius-m`` in its vehicle, if given."""
     if wpnav_radius_m is None:
@@ -238,10 +231,15 @@ def flight_of(
     return scenario_flight(scenario, kinematics, with_wpnav(scenario, wpnav_radius_m).vehicle)
 
 
-def with_wind(scenario: Scenario, wind: str | None, *, connect: str | None = None) -> Scenario:
-    """The scenario with ``--wind`` if given (``vehicle`` needs ``--connect``: the vehicle's
-    estimate, :func:`mavferry.pipeline.wind.vehicle_wind`); the run's model takes it from
-    there (:func:`flight_of`)."""
+def scenario_of(arg: str, vehicle_file: Path | None = None, wind: str | None = None, *,
+                connect: str | None = None) -> Scenario:  # fmt: skip
+    """``SCENARIO`` (file or bundled name), with the profile of ``--vehicle FILE`` and
+    ``--wind`` if given (``vehicle`` needs ``--connect``: the vehicle's estimate,
+    :func:`mavferry.pipeline.wind.vehicle_wind`); the run's model takes both from there
+    (:func:`flight_of`)."""
+    scenario = resolve_scenario(arg)
+    if vehicle_file is not None:
+        scenario = dataclasses.replace(scenario, vehicle=load_vehicle(vehicle_file))
     if wind is None:
         return scenario
     parsed = parse_wind_option(wind)
@@ -254,9 +252,3 @@ def with_wind(scenario: Scenario, wind: str | None, *, connect: str | None = Non
 
         parsed = vehicle_wind(connect)
     return dataclasses.replace(scenario, wind=parsed)
-
-
-def scenario_of(arg: str, vehicle_file: Path | None = None, wind: str | None = None, *,
-                connect: str | None = None) -> Scenario:  # fmt: skip
-    """``SCENARIO`` (file or bundled name), with ``--vehicle FILE`` and ``--wind`` if given."""
-    return with_wind(with_vehicle(resolve_scenario(arg), vehicle_file), wind, connect=connect)

@@ -4,7 +4,7 @@ lists, so that a newcomer finds network1-quad or network2-onoff without reading 
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 from mavferry.core.io import MISSIONS_DIR, bundled_names
 from mavferry.core.scenario import load_scenario
@@ -33,9 +33,6 @@ class BundledScenario:
         first = self.description.split(". ")[0].split(" (issue")[0].rstrip(".")
         return first if len(first) <= 72 else first[:71] + "…"
 
-    def to_json(self) -> dict[str, object]:
-        return dict(self.__dict__)
-
 
 def bundled_scenarios() -> list[BundledScenario]:
     """Every bundled scenario, by name (each one loaded, so a broken file says so)."""
@@ -59,4 +56,4 @@ class Catalogue:
     scenarios: tuple[BundledScenario, ...]
 
     def to_json(self) -> dict[str, object]:
-        return {"scenarios": [r.to_json() for r in self.scenarios]}
+        return asdict(self)

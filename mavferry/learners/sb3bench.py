@@ -88,12 +88,6 @@ def check_sb3(algo: str) -> None:
             raise MavferryError(f"{algo} needs {pkg}, which is not installed: {INSTALL_HINT}")
 
 
-def make_env(scenario: Scenario, algo: str, **overrides: Any) -> gym.Env[Any, Any]:
-    """``gym.make("mavferry/Ferry-v0", scenario=scenario, **ENV_OPTIONS[algo], **overrides)``."""
-    opts = {**ENV_OPTIONS[algo], **overrides}
-    return gym.make("mavferry/Ferry-v0", scenario=scenario, **opts)
-
-
 def train(
     scenario: Scenario,
     algo: str,
@@ -111,7 +105,8 @@ def train(
     model's construction and ``learn``, and that of ``gym.make`` (s)."""
     cls = require_sb3(algo)
     t_env = time.perf_counter()
-    env = make_env(scenario, algo, **(env_options or {}))
+    opts = {**ENV_OPTIONS[algo], **(env_options or {})}  # env_options win
+    env = gym.make("mavferry/Ferry-v0", scenario=scenario, **opts)
     env_s = time.perf_counter() - t_env
     t0 = time.perf_counter()
     model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **(hyperparams or {}))

@@ -382,17 +382,31 @@ class DownloadClient(Transaction):
 
 
 @dataclass
-class ClearClient(Transaction):
+class _OneMessage(Transaction):
+    """A machine that sends one message (:meth:`_msg`) and repeats it until it is answered."""
+
+    def start(self, now: float) -> list[Msg]:
+        return self._send(now, progress=True)
+
+    def _retransmit(self, now: float) -> list[Msg]:
+        return self._send(now, progress=False)
+
+    def _send(self, now: float, *, progress: bool) -> list[Msg]:
+        self._wait(now, self.timing.protocol_timeout_s, progress=progress)
+        self.sent += 1
+        return [self._msg()]
+
+    def _msg(self) -> Msg:
+        raise NotImplementedError
+
+
+@dataclass
+class ClearClient(_OneMessage):
     """MISSION_CLEAR_ALL → MISSION_ACK."""
 
     mission_type: int = MISSION
 
-    def start(self, now: float) -> list[Msg]:
-        self._wait(now, self.timing.protocol_timeout_s)
-        self.sent += 1
-        return [self._clear()]
-
-    def _clear(self) -> Msg:
+    def _msg(self) -> Msg:
         return mavlink.MAVLink_mission_clear_all_message(*self.target, self.mission_type)
 
     def on_message(self, m: Msg, now: float) -> list[Msg]:
@@ -405,17 +419,12 @@ class ClearClient(Transaction):
         self._succeed()
         return []
 
-    def _retransmit(self, now: float) -> list[Msg]:
-        self._wait(now, self.timing.protocol_timeout_s, progress=False)
-        self.sent += 1
-        return [self._clear()]
-
     def _waiting_for(self) -> str:
         return "to MISSION_CLEAR_ALL"
 
 
 @dataclass
-class CommandClient(Transaction):
+class CommandClient(_OneMessage):
     """COMMAND_LONG → COMMAND_ACK; retransmits with ``confirmation`` counting up.
 
     ``result`` is the MAV_RESULT of the final ACK (-1 if none came).
@@ -424,11 +433,6 @@ class CommandClient(Transaction):
     command: int = 0
     params: tuple[float, ...] = (0.0,) * 7
     result: int = -1
-
-    def start(self, now: float) -> list[Msg]:
-        self._wait(now, self.timing.protocol_timeout_s)
-        self.sent += 1
-        return [self._msg()]
 
     def _msg(self) -> Msg:
         p = (tuple(self.params) + (0.0,) * 7)[:7]
@@ -446,11 +450,6 @@ class CommandClient(Transaction):
             return []
         return self._fail(f"vehicle refused {result_name('MAV_CMD', self.command)}: "
             + result_name("MAV_RESULT", m.result))  # fmt: skip
-
-    def _retransmit(self, now: float) -> list[Msg]:
-        self._wait(now, self.timing.protocol_timeout_s, progress=False)
-        self.sent += 1
-        return [self._msg()]
 
     def _waiting_for(self) -> str:
         return f"to {result_name('MAV_CMD', self.command)}"

@@ -28,7 +28,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -145,7 +145,7 @@ def bench_layout(family: str, n: int, out_dir: Path, *, seed: int = 0,
                 refs[r["name"]] = float(r["ad_s"])
                 if r["name"] == "tsp":
                     tsp_route = ",".join(r["route"])
-            rows[-1] = _with_detail(rows[-1], _baseline_words(doc))
+            rows[-1] = replace(rows[-1], detail=_baseline_words(doc))
             _record(out_dir, rows[-1])
     if "train" in commands:
 
@@ -201,23 +201,9 @@ def recorded_rows(out_dir: Path) -> list[CommandRun]:
     return list(last.values())
 
 
-def _with_detail(row: CommandRun, text: str) -> CommandRun:
-    return CommandRun(**{**asdict(row), "detail": text})
-
-
 def _baseline_words(doc: dict[str, Any]) -> str:
-    parts = []
-    for r in doc["routes"]:
-        share = r.get("sim_share", 1.0)
-        parts.append(f"{r['name']} {r['ad_s']:,.0f} s")
-        if share < 1:
-            parts[-1] += f" (sim {100 * share:.2g} %)"
-    return "; ".join(parts)
-
-
-def _best_ref(refs: dict[str, float]) -> float:
-    known = [refs[k] for k in ("tsp", "best-cycle") if k in refs]
-    return min(known) if known else math.nan
+    return "; ".join(f"{r['name']} {r['ad_s']:,.0f} s" + (f" (sim {100 * r['sim_share']:.2g} %)"
+                     if r.get("sim_share", 1.0) < 1 else "") for r in doc["routes"])  # fmt: skip
 
 
 def _learned_words(doc: dict[str, Any], refs: dict[str, float]) -> str:
@@ -226,9 +212,9 @@ def _learned_words(doc: dict[str, Any], refs: dict[str, float]) -> str:
     if not learned:
         return "no td0 row in the JSON"
     ad = float(learned[0]["ad_s"])
-    best = (_best_ref(refs) if refs else min(
-        (float(r["ad_s"]) for r in rows if r.get("name") in ("tsp", "best-cycle")),
-        default=math.nan))  # fmt: skip
+    refs_known = [v for k, v in refs.items() if k in ("tsp", "best-cycle")] if refs else [
+        float(r["ad_s"]) for r in rows if r.get("name") in ("tsp", "best-cycle")]  # fmt: skip
+    best = min(refs_known, default=math.nan)
     src = learned[0].get("route_from")
     tag = f" (flies the {src} route)" if src else ""
     return f"td0 AD {ad:,.0f} s = {ad / best:.3f} x best of tsp/best-cycle{tag}"

@@ -124,7 +124,3 @@ class ResultStore:
         path = self.out / name
         atomic_write_json(path, obj)
         return path
-
-
-def read_results(path: Path) -> list[dict[str, Any]]:
-    return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
