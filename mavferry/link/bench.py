@@ -16,8 +16,9 @@ from typing import Any
 
 from mavferry.core.errors import MavferryError
 from mavferry.core.geo import destination, distance_m
-from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
+from mavferry.link.driver import VehicleLink
 from mavferry.link.stub import LocalStub
+from mavferry.link.telemetry import ItemReached, VehicleStatus
 from mavferry.mission.items import Mission, MissionItem, mavlink
 
 HOME = (47.397742, 8.545594, 488.0)

@@ -49,7 +49,6 @@ from mavferry.link.protocol import (
     Timing,
     Transaction,
     UploadClient,
-    result_name,
     transient_reason,
 )
 from mavferry.link.telemetry import (
@@ -525,8 +524,3 @@ class VehicleLink:
                     f"the vehicle at {self.url} went silent for {idle_timeout_s:g} s",
                     exit_code=1,
                 )
-
-
-__all__ = ["COPTER_MODES", "ItemReached", "LinkSilent", "MissionCurrent", "Position", "StatusText",
-           "TelemetryEvent", "VehicleLink", "VehicleStatus", "mode_name",
-           "result_name"]  # fmt: skip
