@@ -20,7 +20,7 @@ import dataclasses
 import functools
 import itertools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -169,6 +169,210 @@ class ReplanController:
         return self.plan[nxt]
 
 
+#: A visit index past every plan: "no such visit".
+_NEVER = 1 << 40
+
+
+@dataclass(frozen=True)
+class CostModel:
+    """What :func:`rollout_costs` integrates: the horizon T, the drain D past it, and the
+    rates relaxing to ``mean_rates`` with time constant ``relax_s`` (None: held constant)."""
+
+    horizon_s: float
+    drain_s: float = 0.0
+    mean_rates: np.ndarray | None = field(default=None, compare=False)
+    relax_s: float | None = None
+
+
+@dataclass(frozen=True)
+class CycleTables:
+    """Where every node's next visit is from each position p of the base cycle, computed
+    once per leg-time matrix: a plan's continuation "the cycle from position q" then needs
+    no search over its visits."""
+
+    nodes: np.ndarray
+    """(L,) the node of each position."""
+    ahead: np.ndarray
+    """(L, M) the nodes of the visits after position p (M reaches past T + D)."""
+    ahead_s: np.ndarray
+    """(L, M) their completion times after visit p's."""
+    occ: np.ndarray
+    """(L, N) the position of node j's next visit after position p (-1: none)."""
+    steps: np.ndarray
+    """(L, N) visits from position p to the next visit of node j (``_NEVER``: none)."""
+    gap_s: np.ndarray
+    """(L, N) time from visit p to the next visit of node j (inf: none)."""
+    ring: np.ndarray
+    """(L + M, 3) over positions p mod L: p, the visits to its node's next visit and back
+    to its previous one (a window of it is a continuation's, :class:`PlanCosts`)."""
+
+    @classmethod
+    def build(cls, cycle: list[int], legs: np.ndarray, reach_s: float) -> CycleTables:
+        """The tables of ``cycle`` on ``legs``; plans reach ``reach_s`` past their first visit."""
+        c = np.asarray(cycle)
+        lc = len(c)
+        step = legs[c, np.roll(c, -1)]  # leg from visit q to visit q+1
+        m = min(int(np.ceil(reach_s / max(float(step.min()), 1e-9))) + 1,
+                (int(np.ceil(reach_s / float(step.sum()))) + 1) * lc)  # fmt: skip
+        q = np.arange(lc)[:, None]
+        ahead = (q + 1 + np.arange(m)[None, :]) % lc
+        hit = c[(q + 1 + np.arange(lc)) % lc][:, :, None] == np.arange(legs.shape[0])
+        steps = np.where(hit.any(axis=1), hit.argmax(axis=1) + 1, _NEVER)
+        back = (c[(q - 1 - np.arange(lc)) % lc] == c[:, None]).argmax(axis=1) + 1
+        clock = np.concatenate([[0.0], np.cumsum(np.tile(step, 2))])
+        gap = np.where(steps < _NEVER, clock[np.minimum(q + steps, 2 * lc)] - clock[q], np.inf)
+        p = np.arange(lc + m) % lc
+        return cls(c, c[ahead], np.cumsum(step[(ahead - 1) % lc], axis=1),
+                   np.where(steps < _NEVER, (q + steps) % lc, -1), steps, gap,
+                   np.stack([p, steps[p, c[p]], back[p]], axis=1))  # fmt: skip
+
+    def first_steps(self, start: np.ndarray) -> np.ndarray:
+        """(K, N) visits from position start[k] to the first visit of node j at or after it."""
+        here = self.nodes[start][:, None] == np.arange(self.steps.shape[1])
+        return np.where(here, 0, self.steps[start])
+
+
+def _window(table: np.ndarray, start: np.ndarray, width: int) -> np.ndarray:
+    """(F, K, width): rows start[k] … start[k] + width − 1 of ``table`` (rows, F), each
+    feature's (K, width) contiguous along the plan."""
+    return np.lib.stride_tricks.sliding_window_view(table, width, axis=0)[start].transpose(1, 0, 2)
+
+
+class PlanCosts:
+    """:func:`rollout_costs` on one belief, what every plan of a decision shares computed once.
+
+    Each term of the cost is a visit's source row dotted with its delivery times d_j:
+    (λ̄ · d), (w · d) and, relaxing, ((λ₀ − λ̄) · d). On a plan's continuation along the base
+    cycle (:class:`CycleTables`) a visit at position p completed at t delivers to j at
+    min(t + g_pj, T + D), so where t + max_j g_pj ≤ T + D the dot is t Σ_seen X_ij +
+    (Σ_seen X_ij g_pj + (T + D) Σ_unseen X_ij) (seen: the live nodes of the cycle): two
+    numbers per position, once per decision, instead of N delivery times per visit. The
+    plans' first ``prefix`` visits, and the continuation's visits within a lap of T + D,
+    are dotted with their delivery times found in the plan: the same sums in another order
+    (equal to ~1e-15 relative)."""
+
+    def __init__(
+        self,
+        model: CostModel,
+        waiting: np.ndarray,
+        aboard: np.ndarray,
+        rates: np.ndarray,
+        down: np.ndarray | None,
+        cycle: CycleTables | None = None,
+    ) -> None:
+        self.t_gen = float(model.horizon_s)
+        self.t_cap = self.t_gen + float(model.drain_s)
+        self.live = np.ones(rates.shape[0], dtype=bool) if down is None else ~np.asarray(down)
+        self.relax = model.mean_rates is not None and model.relax_s is not None
+        base = np.asarray(model.mean_rates if self.relax else rates, dtype=float)
+        self.tau = float(model.relax_s or 0.0)
+        # the rows dotted with the delivery times: base rates, waiting, relaxing part
+        self.x = np.stack([base, waiting] + ([rates - base] if self.relax else []))
+        self.x_sum = self.x.sum(axis=2)
+        self.aboard = aboard
+        self.cycle = cycle
+        if cycle is not None:  # per position: slope and intercept of the dots, row sums, max gap
+            seen = self.live & (cycle.steps[0] < _NEVER)
+            c = cycle.nodes
+            gap = np.einsum("xpn,pn->xp", self.x[:, c], np.where(seen, cycle.gap_s, 0.0))
+            self.by_pos = np.vstack([
+                (self.x * seen).sum(axis=2)[:, c],
+                gap + self.t_cap * (self.x * ~seen).sum(axis=2)[:, c],
+                self.x_sum[:, c], np.where(seen, cycle.gap_s, -np.inf).max(axis=1)[None],
+            ])[:, cycle.ring[:, 0]].T.copy()  # fmt: skip
+
+    def costs(
+        self, nodes: np.ndarray, times: np.ndarray, prefix: int, start: np.ndarray | None = None
+    ) -> np.ndarray:
+        """(K,) costs of the plans ``nodes``, ``times`` (K, S): the first ``prefix`` visits
+        any, the rest (given ``start``) the cycle from position start[k] on."""
+        tc = self.t_cap
+        s = max(int((times < tc).sum(axis=1).max()), 1)  # visits past T + D change nothing
+        nodes, times = nodes[:, :s], np.ascontiguousarray(times[:, :s])
+        p, rows = min(prefix, s), np.arange(nodes.shape[0])[:, None]
+        # the given visits: each node's next visit at or after index r, its last at or before
+        hit = nodes[:, :p, None] == np.arange(self.live.size)
+        idx = np.arange(p)[:, None]
+        cyc = self.cycle if start is not None and p < s else None
+        start = np.zeros(len(rows), dtype=int) if start is None else start
+        after = np.full(hit[:, 0].shape, _NEVER) if cyc is None else p + cyc.first_steps(start)
+        later = np.minimum.accumulate(np.where(hit, idx, _NEVER)[:, ::-1], axis=1)[:, ::-1]
+        nxt = np.concatenate([np.minimum(later, after[:, None]), after[:, None]], axis=1)
+        prev = np.maximum.accumulate(np.where(hit, idx, -1), axis=1)
+        same = np.take_along_axis(nxt[:, 1:], nodes[:, :p, None], axis=2)[..., 0]
+        before = np.take_along_axis(prev[:, :-1], nodes[:, 1:p, None], axis=2)[..., 0]
+        before = np.hstack([np.full((len(rows), 1), -1), before])
+        if cyc is not None:  # the continuation: the ring's window from each plan's start
+            pos, nsame, back = _window(cyc.ring, start, s - p)
+            m = np.arange(p, s)
+            new = m - back < p  # a node's first visit on the cycle: after its last given one
+            b = np.where(new, -1, m - back)
+            for r in range(p):
+                b = np.where(new & (nodes[:, p:] == nodes[:, r : r + 1]), r, b)
+            same, before = np.hstack([same, m + nsame]), np.hstack([before, b])
+        own = self.live[nodes] & (times < tc)
+        v = np.where(own, np.minimum(times, self.t_gen), 0.0)
+        a = np.where(own & (before >= 0), np.minimum(_at(times, before), self.t_gen), 0.0)
+        first = own & (before < 0)
+        end = np.zeros(hit[:, 0].shape)  # each node's last visit before T + D (0: none)
+        last = own & ~(_at(times, same) < tc)
+        end[np.nonzero(last)[0], nodes[last]] = v[last]
+        given = np.einsum("xkpn,kpn->xkp", self.x[:, nodes[:, :p]],
+                          self._deliver(times, rows[:, :, None], nxt[:, 1:]))  # fmt: skip
+        out = self._after(end) + self._deliver(times, rows, nxt[:, 0]) @ self.aboard
+        out += self._gaps(v[:, :p], a[:, :p], first[:, :p], given, self.x_sum[:, nodes[:, :p]])
+        if cyc is not None:
+            win = _window(self.by_pos, start, s - p)
+            x = len(self.x)
+            dots = times[:, p:] * win[:x] + win[x : 2 * x]
+            # the visits whose deliveries are capped at T + D: found in the plan
+            need = own[:, p:] & ((a[:, p:] < self.t_gen) | first[:, p:])
+            kk, jj = np.nonzero(need & (times[:, p:] + win[-1] > tc))
+            if kk.size:
+                d = self._deliver(times, kk[:, None], (jj + p)[:, None] + cyc.steps[pos[kk, jj]])
+                dots[:, kk, jj] = np.einsum("xen,en->xe", self.x[:, nodes[kk, jj + p]], d)
+            out += self._gaps(v[:, p:], a[:, p:], first[:, p:], dots, win[2 * x : 3 * x])
+        return np.asarray(out, dtype=float)
+
+    def _deliver(self, times: np.ndarray, rows: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """Delivery times to every node j (last axis) at visit ``idx`` of plan ``rows``:
+        capped at T + D, and T + D for a node down."""
+        s = times.shape[1]
+        t = np.where(idx < s, times[rows, np.minimum(idx, s - 1)], self.t_cap)
+        return np.where(self.live, np.minimum(t, self.t_cap), self.t_cap)
+
+    def _gaps(
+        self, v: np.ndarray, a: np.ndarray, first: np.ndarray, dots: np.ndarray, src: np.ndarray
+    ) -> np.ndarray:
+        """(K,) the messages generated in each visit's gap (a, v] and, at a node's first
+        visit, those waiting; ``dots`` (X, K, S) the visits' dots, ``src`` their row sums."""
+        tc, tau = self.t_cap, self.tau
+        seg = (v - a) * dots[0] - (v * v - a * a) / 2.0 * src[0]
+        seg += np.where(first, dots[1] - tc * src[1], 0.0)
+        if self.relax:
+            ea, ev = np.exp(-a / tau), np.exp(-v / tau)
+            seg += tau * (ea - ev) * dots[2] + (tau * (v * ev - a * ea) + tau * tau * (ev - ea)) * src[2]  # fmt: skip
+        return np.asarray(seg.sum(axis=1))
+
+    def _after(self, end: np.ndarray) -> np.ndarray:
+        """(K,) the waiting messages counted to T + D where their node is never visited, and
+        those generated after each node's last visit ``end`` (K, N) (before T: min(end, T))."""
+        tg, tc, tau = self.t_gen, self.t_cap, self.tau
+        out = tc * self.x_sum[1].sum() + ((tg - end) * tc - (tg**2 - end**2) / 2.0) @ self.x_sum[0]
+        if self.relax:
+            ea, et = np.exp(-end / tau), math.exp(-tg / tau)
+            expo = tc * tau * (ea - et) + tau * (tg * et - end * ea) + tau * tau * (et - ea)
+            out += expo @ self.x_sum[2]
+        return np.asarray(out)
+
+
+def _at(times: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """times[k, idx[k, m]] (inf where idx is past the plan; any value where it is < 0)."""
+    s = times.shape[1]
+    flat = np.take(times, np.minimum(idx, s - 1) + s * np.arange(len(times))[:, None])
+    return np.where(idx < s, flat, np.inf)
+
+
 def rollout_costs(
     legs: np.ndarray,
     seqs: np.ndarray,
@@ -199,7 +403,7 @@ def rollout_costs(
                + Σ_m Σ_j λ_ij [(v_m − v_{m-1}) d_mj − (v_m² − v_{m-1}²)/2] + Σ_i Σ_j λ_ij (T − v_last)²/2
 
     (the last term: messages generated after i's last visit before T). Vectorised over the
-    K plans and the N destinations (no Python loop over visits).
+    K plans and the N destinations (no Python loop over visits; :class:`PlanCosts`).
 
     With ``mean_rates`` λ̄ and ``relax_s`` τ, the rates relax from ``rates`` to λ̄ over the
     horizon, λ(s) = λ̄ + (λ₀ − λ̄) e^{-s/τ} — the expected rate of an on/off source given its
@@ -215,60 +419,8 @@ def rollout_costs(
     truncated horizon's bias for plans that leave a large backlog at T (their messages'
     delays past T are counted), at the price of ignoring what is generated after T."""
     del legs
-    gen_end = float(horizon_s)
-    t_cap = gen_end + float(drain_s)
-    inside = times < t_cap
-    s_need = max(int(inside.sum(axis=1).max()), 1)  # visits past T change nothing
-    seqs, times, inside = seqs[:, :s_need], times[:, :s_need], inside[:, :s_need]
-    k_plans, s_len = seqs.shape
-    n = rates.shape[0]
-    onehot = seqs[:, :, None] == np.arange(n)[None, None, :]  # (K, S, N)
-    if down is not None and down.any():
-        onehot &= ~down[None, None, :]
-    visit = onehot & inside[:, :, None]
-    vis_t = np.where(visit, times[:, :, None], np.inf)
-    # next visit of j at index >= m (m = S: none): reverse running minimum
-    nxt = np.minimum.accumulate(vis_t[:, ::-1, :], axis=1)[:, ::-1, :]
-    nxt = np.concatenate([nxt, np.full((k_plans, 1, n), np.inf)], axis=1)
-    nxt = np.minimum(nxt, t_cap)  # (K, S+1, N)
-    # previous visit of each node strictly before index m (0: now / never)
-    last_t = np.maximum.accumulate(np.where(visit, times[:, :, None], 0.0), axis=1)
-    rows = np.arange(k_plans)[:, None]
-    idx = np.arange(s_len)[None, :]
-    node = seqs
-    own = visit[rows, idx, node]  # (K, S): visit m makes an exchange at a live node
-    prev_node = np.concatenate([np.zeros((k_plans, 1, n)), last_t[:, :-1, :]], axis=1)
-    v = np.minimum(np.where(own, times, 0.0), gen_end)
-    a = np.minimum(np.where(own, prev_node[rows, idx, node], 0.0), gen_end)  # (K, S) previous
-    d_next = nxt[:, 1:, :]  # (K, S, N): first visit of j after index m
-    relax = mean_rates is not None and relax_s is not None
-    base_rates = np.asarray(mean_rates, dtype=float) if relax else rates
-    # where a visit makes no exchange v = a = 0 and its terms vanish
-    lam_d = np.einsum("ksn,ksn->ks", base_rates[node], d_next)
-    seg = ((v - a) * lam_d - (v * v - a * a) / 2.0 * base_rates.sum(axis=1)[node]).sum(axis=1)
-    if relax:
-        tau = float(relax_s)  # type: ignore[arg-type]
-        dlt = rates - base_rates
-        dlt_d = np.einsum("ksn,ksn->ks", dlt[node], d_next)
-        ea, ev = np.exp(-a / tau), np.exp(-v / tau)
-        seg += (tau * (ea - ev) * dlt_d
-                + (tau * (v * ev - a * ea) + tau * tau * (ev - ea)) * dlt.sum(axis=1)[node]
-                ).sum(axis=1)  # fmt: skip
-    # waiting messages: picked up at the first visit of their source
-    first_idx = visit.argmax(axis=1)  # (K, N) first visit index (0 if none: masked by own)
-    first = own & (idx == first_idx[rows, node])
-    wait_cost = np.einsum("ks,ksn,ksn->k", first.astype(float), waiting[node], d_next)
-    never = ~visit.any(axis=1)  # (K, N): a source not visited before T
-    wait_cost += (never * waiting.sum(axis=1)[None, :]).sum(axis=1) * t_cap
-    aboard_cost = nxt[:, 0, :] @ aboard
-    last = np.minimum(last_t[:, -1, :], gen_end)  # (K, N) last visit before T (0: none)
-    tail = ((gen_end - last) * t_cap - (gen_end**2 - last**2) / 2.0) @ base_rates.sum(axis=1)
-    if relax:
-        tau = float(relax_s)  # type: ignore[arg-type]
-        ea, et = np.exp(-last / tau), math.exp(-gen_end / tau)
-        expo = t_cap * tau * (ea - et) + tau * (gen_end * et - last * ea) + tau * tau * (et - ea)
-        tail += expo @ (rates - base_rates).sum(axis=1)
-    return np.asarray(aboard_cost + wait_cost + seg + tail, dtype=float)
+    model = CostModel(float(horizon_s), float(drain_s), mean_rates, relax_s)
+    return PlanCosts(model, waiting, aboard, rates, down).costs(seqs, times, seqs.shape[1])
 
 
 #: The rollout's margin by knowledge mode (a share of the base plan's cost): deviate only
@@ -312,6 +464,47 @@ ROLLOUT_DEFAULTS: dict[str, RolloutVariant] = {
     "observed": RolloutVariant(0.0, 1, "onoff"),
     "beacons": RolloutVariant(1.5, 2),
 }
+
+
+@dataclass(frozen=True)
+class RolloutSettings:
+    """How a :class:`RolloutController` is built (its keyword arguments; the class docstring
+    says what each does). ``complete_laps``, ``lookahead`` and ``estimator``, where given,
+    replace those of the variant flown (``variant``; default :data:`ROLLOUT_DEFAULTS` by
+    the sim's knowledge mode)."""
+
+    horizon_laps: float = 2.0
+    margin: float | None = None
+    guard_laps: float | None = 1.5
+    mean_rates: np.ndarray | None = field(default=None, compare=False)
+    relax_s: float | None = None
+    expand: int = 4
+    variant: RolloutVariant | None = None
+    complete_laps: float | None = None
+    lookahead: int | None = None
+    estimator: str | None = None
+
+    def __post_init__(self) -> None:
+        if not self.horizon_laps >= 1.0:
+            raise ValueError(f"horizon_laps = {self.horizon_laps} must be >= 1 (one lap at least)")
+        if self.margin is not None and not self.margin >= 0.0:
+            raise ValueError(f"margin = {self.margin} must be >= 0")
+        if self.guard_laps is not None and not self.guard_laps >= 1.0:
+            raise ValueError(f"guard_laps = {self.guard_laps} must be >= 1")
+        if self.lookahead not in (None, 1, 2) or self.expand < 1:
+            raise ValueError(f"lookahead = {self.lookahead} must be 1 or 2 and expand >= 1")
+        if self.complete_laps is not None and not self.complete_laps >= 0.0:
+            raise ValueError(f"complete_laps = {self.complete_laps} must be >= 0")
+        if self.estimator not in (None, "gamma", "onoff"):
+            raise ValueError(f"estimator = {self.estimator!r} must be gamma or onoff")
+
+    def resolve(self, mode: str) -> RolloutVariant:
+        """The variant flown under ``mode``: the one asked (default :data:`ROLLOUT_DEFAULTS`
+        by mode), with the fields given here in its place."""
+        asked: dict[str, Any] = {"complete_laps": self.complete_laps,
+                                 "lookahead": self.lookahead, "estimator": self.estimator}  # fmt: skip
+        return dataclasses.replace(self.variant or ROLLOUT_DEFAULTS[mode],
+                                   **{k: v for k, v in asked.items() if v is not None})  # fmt: skip
 
 
 class RolloutController:
@@ -369,96 +562,55 @@ class RolloutController:
         self,
         cycle: list[int],
         legs: np.ndarray,
+        settings: RolloutSettings | None = None,
         *,
-        horizon_laps: float = 2.0,
-        margin: float | None = None,
-        guard_laps: float | None = 1.5,
         name: str = "rollout",
-        mean_rates: np.ndarray | None = None,
-        relax_s: float | None = None,
-        lookahead: int | None = None,
-        expand: int = 4,
-        complete_laps: float | None = None,
-        variant: RolloutVariant | None = None,
-        estimator: str | None = None,
+        **kw: Any,
     ) -> None:
+        """``kw``: fields of :class:`RolloutSettings` in place of those of ``settings``."""
         if len(cycle) < 2:
             raise ValueError("a cycle needs at least 2 visits")
-        if not horizon_laps >= 1.0:
-            raise ValueError(f"horizon_laps = {horizon_laps} must be >= 1 (one lap at least)")
-        if margin is not None and not margin >= 0.0:
-            raise ValueError(f"margin = {margin} must be >= 0")
-        if guard_laps is not None and not guard_laps >= 1.0:
-            raise ValueError(f"guard_laps = {guard_laps} must be >= 1")
-        if lookahead not in (None, 1, 2) or expand < 1:
-            raise ValueError(f"lookahead = {lookahead} must be 1 or 2 and expand >= 1")
-        if complete_laps is not None and not complete_laps >= 0.0:
-            raise ValueError(f"complete_laps = {complete_laps} must be >= 0")
-        if estimator not in (None, "gamma", "onoff"):
-            raise ValueError(f"estimator = {estimator!r} must be gamma or onoff")
-        self.variant_asked = variant
-        asked: dict[str, Any] = {"complete_laps": complete_laps, "lookahead": lookahead,
-                                 "estimator": estimator}  # fmt: skip
-        self._override = {k: v for k, v in asked.items() if v is not None}
-        self.variant = self._resolve("full")
-        self.lookahead = self.variant.lookahead
-        self.expand = expand
-        self.complete_laps = self.variant.complete_laps
-        self.cycle = list(cycle)
-        self.name = name
-        self.margin_asked = margin
-        self.margin = ROLLOUT_MARGINS["full"] if margin is None else margin
-        self.guard_laps = guard_laps
-        self._visit = np.zeros(len(legs))
-        self.horizon_laps = horizon_laps
-        self.mean_rates = None if mean_rates is None else np.asarray(mean_rates, dtype=float)
-        self.relax_s = relax_s
+        s = self.settings = dataclasses.replace(settings or RolloutSettings(), **kw)
+        self.cycle, self.name, self.expand = list(cycle), name, s.expand
+        self.horizon_laps, self.guard_laps, self.margin_asked = (
+            s.horizon_laps,
+            s.guard_laps,
+            s.margin,
+        )
+        self.mean_rates = None if s.mean_rates is None else np.asarray(s.mean_rates, dtype=float)
+        self.relax_s = s.relax_s
+        self._start("full", s.resolve("full"), len(legs))
         self._set_legs(np.asarray(legs, dtype=float))
         self._p = 0
-        self.deviations = 0
-        self.guarded = 0
         self.last: tuple[np.ndarray, np.ndarray, np.ndarray, int, int] | None = None
         """The last decision: (candidates, rollout costs, plan times, base node, chosen index)."""
+
+    def _start(self, mode: str, variant: RolloutVariant, n: int) -> None:
+        """Fly ``variant`` with the margin of ``mode``, counters and visit times cleared."""
+        self.variant, self.lookahead, self.complete_laps = variant, variant.lookahead, variant.complete_laps  # fmt: skip
+        self.margin = ROLLOUT_MARGINS[mode] if self.margin_asked is None else self.margin_asked
+        self.deviations = self.guarded = 0
+        self._visit = np.zeros(n)
+        self._built: tuple[np.ndarray, np.ndarray, int, np.ndarray] | None = None
+        self._costs: tuple[Belief, PlanCosts] | None = None
 
     def _set_legs(self, legs: np.ndarray) -> None:
         self.legs = legs
         c = np.asarray(self.cycle)
-        step = legs[c, np.roll(c, -1)]  # leg from visit q to visit q+1
-        self.lap_s = float(step.sum())
+        self.lap_s = float(legs[c, np.roll(c, -1)].sum())
         self.horizon_s = self.horizon_laps * self.lap_s
         self.drain_s = self.complete_laps * self.lap_s
-        reach = self.horizon_s + self.drain_s
-        lc = len(c)
-        min_step = max(float(step.min()), 1e-9)
-        m = min(int(np.ceil(reach / min_step)) + 1,
-                (int(np.ceil(reach / self.lap_s)) + 1) * lc)  # fmt: skip
-        # for a start at occurrence q: the nodes of visits q+1, ..., q+m and their offsets
-        q = np.arange(lc)[:, None]
-        ahead = (q + 1 + np.arange(m)[None, :]) % lc
-        self._tail_nodes = c[ahead]  # (Lc, m)
-        self._tail_offs = np.cumsum(step[(ahead - 1) % lc], axis=1)  # time after visit q
-        # from node k at phase p: the first occurrence of k at or after p + 1
-        self._occ = np.full((lc, legs.shape[0]), -1, dtype=np.intp)
-        for p in range(lc):
-            for s in range(lc, 0, -1):
-                qq = (p + s) % lc
-                self._occ[p, c[qq]] = qq
-
-    def _resolve(self, mode: str) -> RolloutVariant:
-        """The variant flown under ``mode``: the one asked (default :data:`ROLLOUT_DEFAULTS`
-        by mode), with the fields given to the constructor in its place."""
-        base = self.variant_asked or ROLLOUT_DEFAULTS[mode]
-        return dataclasses.replace(base, **self._override)
+        self.tables = CycleTables.build(self.cycle, legs, self.horizon_s + self.drain_s)
 
     def reset(self, sim: OnlineSim) -> None:
         """Start at the first visit of the ferry's node in the cycle; the sim's leg times; the
-        variant of the sim's knowledge mode (:meth:`_resolve`). The variant's ``onoff``
-        estimator replaces the sim's (:meth:`mavferry.dtn.online.OnlineSim.use_estimator`)
+        variant of the sim's knowledge mode (:meth:`RolloutSettings.resolve`). The variant's
+        ``onoff`` estimator replaces the sim's (:meth:`mavferry.dtn.online.OnlineSim.use_estimator`)
         where it applies (``observed`` or ``beacons``, on/off traffic; an explicit ``gamma``
         everywhere); elsewhere the sim's estimator is kept. :attr:`variant` is what is flown
         (its ``estimator`` the sim's after the change; None under ``full``, where it is moot)."""
         mode = sim.knowledge.mode
-        v = self._resolve(mode)
+        v = self.settings.resolve(mode)
         tr = sim.scenario.traffic
         applies = mode != "full" and tr.model == "onoff" and tr.mean_off_s > 0
         if v.estimator not in (None, sim.knowledge.estimator) and (
@@ -466,22 +618,19 @@ class RolloutController:
         ):
             sim.use_estimator(v.estimator)
         flown = sim.knowledge.estimator if mode != "full" else None
-        self.variant = v = dataclasses.replace(v, estimator=flown)
-        self.lookahead, self.complete_laps = v.lookahead, v.complete_laps
+        self._start(mode, dataclasses.replace(v, estimator=flown), sim.n)
         self._set_legs(np.asarray(sim.legs, dtype=float))
         self._p = self.cycle.index(sim.pos) if sim.pos in self.cycle else len(self.cycle) - 1
-        self.deviations = 0
-        self.guarded = 0
-        self.margin = ROLLOUT_MARGINS[mode] if self.margin_asked is None else self.margin_asked
-        self._visit = np.zeros(sim.n)
 
     def plans(self, pos: int, candidates: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(occurrences, nodes (K, S), completion times (K, S)) of the plans "k, then the
         cycle" for each candidate k from the current phase."""
-        occ = self._occ[self._p, candidates]
+        tb = self.tables
+        occ = tb.occ[self._p, candidates]
         first_t = self.legs[pos, candidates]
-        seqs = np.concatenate([candidates[:, None], self._tail_nodes[occ]], axis=1)
-        times = np.concatenate([first_t[:, None], first_t[:, None] + self._tail_offs[occ]], axis=1)
+        seqs = np.concatenate([candidates[:, None], tb.ahead[occ]], axis=1)
+        times = np.concatenate([first_t[:, None], first_t[:, None] + tb.ahead_s[occ]], axis=1)
+        self._built = (seqs, times, 1, (occ + 1) % len(self.cycle))
         return occ, seqs, times
 
     def plans2(
@@ -491,27 +640,36 @@ class RolloutController:
         then the cycle from k₂'s next occurrence after k₁'s" for every k₁ in ``firsts`` and
         every node k₂ in ``live`` other than k₁ (the plan "k₁, then the cycle" is among them:
         k₂ the cycle's visit after k₁'s occurrence)."""
-        q1 = self._occ[self._p, firsts]
+        tb = self.tables
+        q1 = tb.occ[self._p, firsts]
         t1 = self.legs[pos, firsts]
         f_idx, second = np.nonzero(
             live[None, :] & (np.arange(live.size)[None, :] != firsts[:, None])
         )
         k1, k2 = firsts[f_idx], second
-        q2 = self._occ[q1[f_idx], k2]
+        q2 = tb.occ[q1[f_idx], k2]
         t2 = t1[f_idx] + self.legs[k1, k2]
-        seqs = np.concatenate([k1[:, None], k2[:, None], self._tail_nodes[q2]], axis=1)
+        seqs = np.concatenate([k1[:, None], k2[:, None], tb.ahead[q2]], axis=1)
         times = np.concatenate(
-            [t1[f_idx][:, None], t2[:, None], t2[:, None] + self._tail_offs[q2]], axis=1
+            [t1[f_idx][:, None], t2[:, None], t2[:, None] + tb.ahead_s[q2]], axis=1
         )
+        self._built = (seqs, times, 2, (q2 + 1) % len(self.cycle))
         return f_idx, seqs, times
 
     def score(self, belief: Belief, seqs: np.ndarray, times: np.ndarray) -> np.ndarray:
         """The value of each plan: :func:`rollout_costs` on the belief, with the drain of
         ``complete_laps`` laps (the cost to delivery of the messages present or generated
-        before T) or without (the truncated ∫₀^T N dt)."""
-        return rollout_costs(self.legs, seqs, times, belief.waiting, belief.aboard,
-                             belief.rates, self.horizon_s, belief.down,
-                             self.mean_rates, self.relax_s, self.drain_s)  # fmt: skip
+        before T) or without (the truncated ∫₀^T N dt). The plans :meth:`plans` and
+        :meth:`plans2` have just built go through the cycle's tables (:class:`PlanCosts`;
+        the same cost), what the decision's plans share computed once."""
+        if self._costs is None or self._costs[0] is not belief:
+            model = CostModel(self.horizon_s, self.drain_s, self.mean_rates, self.relax_s)
+            self._costs = (belief, PlanCosts(model, belief.waiting, belief.aboard, belief.rates,
+                                             belief.down, self.tables))  # fmt: skip
+        built = self._built
+        if built is not None and built[0] is seqs and built[1] is times:
+            return self._costs[1].costs(seqs, times, built[2], built[3])
+        return self._costs[1].costs(seqs, times, seqs.shape[1])
 
     def adjust(
         self,
@@ -529,7 +687,7 @@ class RolloutController:
     def decide(self, belief: Belief, *, explore: int | None = None) -> int:
         """The cycle's next visit unless a candidate's score is lower by the margin.
         ``explore``: fly candidate number ``explore`` instead (training's exploration)."""
-        pos = belief.pos
+        pos, self._costs = belief.pos, None  # a new belief: what its plans share, anew
         base_q = (self._p + 1) % len(self.cycle)
         base = int(self.cycle[base_q])
         if self._visit.size != len(belief.down):
