@@ -186,25 +186,22 @@ class CostModel:
 
 @dataclass(frozen=True)
 class CycleTables:
-    """Where every node's next visit is from each position p of the base cycle, computed
-    once per leg-time matrix: a plan's continuation "the cycle from position q" then needs
-    no search over its visits."""
+    """Where every node's next visit is from each position p of the base cycle (L visits,
+    N nodes), once per leg-time matrix, so that a plan's continuation "the cycle from
+    position q" needs no search over its visits: ``nodes`` (L,) the node of each position;
+    ``ahead`` (L, M) the nodes of the M visits after p (M reaches past T + D) and
+    ``ahead_s`` their completion times after p's; ``occ`` (L, N) the position of node j's
+    next visit after p (-1: none), ``steps`` how many visits on (``_NEVER``: none) and
+    ``gap_s`` how long after (inf: none); ``ring`` (L + M, 3) over positions p mod L: p,
+    the visits to its node's next visit and back to its previous one."""
 
     nodes: np.ndarray
-    """(L,) the node of each position."""
     ahead: np.ndarray
-    """(L, M) the nodes of the visits after position p (M reaches past T + D)."""
     ahead_s: np.ndarray
-    """(L, M) their completion times after visit p's."""
     occ: np.ndarray
-    """(L, N) the position of node j's next visit after position p (-1: none)."""
     steps: np.ndarray
-    """(L, N) visits from position p to the next visit of node j (``_NEVER``: none)."""
     gap_s: np.ndarray
-    """(L, N) time from visit p to the next visit of node j (inf: none)."""
     ring: np.ndarray
-    """(L + M, 3) over positions p mod L: p, the visits to its node's next visit and back
-    to its previous one (a window of it is a continuation's, :class:`PlanCosts`)."""
 
     @classmethod
     def build(cls, cycle: list[int], legs: np.ndarray, reach_s: float) -> CycleTables:
@@ -251,26 +248,18 @@ class PlanCosts:
     are dotted with their delivery times found in the plan: the same sums in another order
     (equal to ~1e-15 relative)."""
 
-    def __init__(
-        self,
-        model: CostModel,
-        waiting: np.ndarray,
-        aboard: np.ndarray,
-        rates: np.ndarray,
-        down: np.ndarray | None,
-        cycle: CycleTables | None = None,
-    ) -> None:
+    def __init__(self, model: CostModel, belief: Belief, cycle: CycleTables | None = None) -> None:
+        waiting, rates = belief.waiting, belief.rates
         self.t_gen = float(model.horizon_s)
         self.t_cap = self.t_gen + float(model.drain_s)
-        self.live = np.ones(rates.shape[0], dtype=bool) if down is None else ~np.asarray(down)
+        self.live = ~np.asarray(belief.down, dtype=bool)
         self.relax = model.mean_rates is not None and model.relax_s is not None
         base = np.asarray(model.mean_rates if self.relax else rates, dtype=float)
         self.tau = float(model.relax_s or 0.0)
         # the rows dotted with the delivery times: base rates, waiting, relaxing part
         self.x = np.stack([base, waiting] + ([rates - base] if self.relax else []))
         self.x_sum = self.x.sum(axis=2)
-        self.aboard = aboard
-        self.cycle = cycle
+        self.aboard, self.cycle = belief.aboard, cycle
         if cycle is not None:  # per position: slope and intercept of the dots, row sums, max gap
             seen = self.live & (cycle.steps[0] < _NEVER)
             c = cycle.nodes
@@ -285,54 +274,78 @@ class PlanCosts:
         self, nodes: np.ndarray, times: np.ndarray, prefix: int, start: np.ndarray | None = None
     ) -> np.ndarray:
         """(K,) costs of the plans ``nodes``, ``times`` (K, S): the first ``prefix`` visits
-        any, the rest (given ``start``) the cycle from position start[k] on."""
-        tc = self.t_cap
+        any, the rest the cycle from position start[k] on (without ``start``: all any)."""
+        tc, tg = self.t_cap, self.t_gen
         s = max(int((times < tc).sum(axis=1).max()), 1)  # visits past T + D change nothing
         nodes, times = nodes[:, :s], np.ascontiguousarray(times[:, :s])
-        p, rows = min(prefix, s), np.arange(nodes.shape[0])[:, None]
-        # the given visits: each node's next visit at or after index r, its last at or before
-        hit = nodes[:, :p, None] == np.arange(self.live.size)
-        idx = np.arange(p)[:, None]
-        cyc = self.cycle if start is not None and p < s else None
-        start = np.zeros(len(rows), dtype=int) if start is None else start
-        after = np.full(hit[:, 0].shape, _NEVER) if cyc is None else p + cyc.first_steps(start)
-        later = np.minimum.accumulate(np.where(hit, idx, _NEVER)[:, ::-1], axis=1)[:, ::-1]
-        nxt = np.concatenate([np.minimum(later, after[:, None]), after[:, None]], axis=1)
-        prev = np.maximum.accumulate(np.where(hit, idx, -1), axis=1)
-        same = np.take_along_axis(nxt[:, 1:], nodes[:, :p, None], axis=2)[..., 0]
-        before = np.take_along_axis(prev[:, :-1], nodes[:, 1:p, None], axis=2)[..., 0]
-        before = np.hstack([np.full((len(rows), 1), -1), before])
-        if cyc is not None:  # the continuation: the ring's window from each plan's start
-            pos, nsame, back = _window(cyc.ring, start, s - p)
-            m = np.arange(p, s)
-            new = m - back < p  # a node's first visit on the cycle: after its last given one
-            b = np.where(new, -1, m - back)
-            for r in range(p):
-                b = np.where(new & (nodes[:, p:] == nodes[:, r : r + 1]), r, b)
-            same, before = np.hstack([same, m + nsame]), np.hstack([before, b])
+        p, rows = (s if start is None else min(prefix, s)), np.arange(nodes.shape[0])[:, None]
+        start = None if p == s else start
+        nxt, same, before = self._links(nodes, p, start)
         own = self.live[nodes] & (times < tc)
-        v = np.where(own, np.minimum(times, self.t_gen), 0.0)
-        a = np.where(own & (before >= 0), np.minimum(_at(times, before), self.t_gen), 0.0)
+        v = np.where(own, np.minimum(times, tg), 0.0)
+        a = np.where(own & (before >= 0), np.minimum(_at(times, before), tg), 0.0)
         first = own & (before < 0)
-        end = np.zeros(hit[:, 0].shape)  # each node's last visit before T + D (0: none)
+        end = np.zeros(nxt[:, 0].shape)  # each node's last visit before T + D (0: none)
         last = own & ~(_at(times, same) < tc)
         end[np.nonzero(last)[0], nodes[last]] = v[last]
         given = np.einsum("xkpn,kpn->xkp", self.x[:, nodes[:, :p]],
                           self._deliver(times, rows[:, :, None], nxt[:, 1:]))  # fmt: skip
         out = self._after(end) + self._deliver(times, rows, nxt[:, 0]) @ self.aboard
         out += self._gaps(v[:, :p], a[:, :p], first[:, :p], given, self.x_sum[:, nodes[:, :p]])
-        if cyc is not None:
-            win = _window(self.by_pos, start, s - p)
-            x = len(self.x)
-            dots = times[:, p:] * win[:x] + win[x : 2 * x]
-            # the visits whose deliveries are capped at T + D: found in the plan
-            need = own[:, p:] & ((a[:, p:] < self.t_gen) | first[:, p:])
-            kk, jj = np.nonzero(need & (times[:, p:] + win[-1] > tc))
-            if kk.size:
-                d = self._deliver(times, kk[:, None], (jj + p)[:, None] + cyc.steps[pos[kk, jj]])
-                dots[:, kk, jj] = np.einsum("xen,en->xe", self.x[:, nodes[kk, jj + p]], d)
-            out += self._gaps(v[:, p:], a[:, p:], first[:, p:], dots, win[2 * x : 3 * x])
+        if start is not None:
+            need = own[:, p:] & ((a[:, p:] < tg) | first[:, p:])  # visits whose dot counts
+            dots, src = self._cycle_dots(nodes, times, start, need)
+            out += self._gaps(v[:, p:], a[:, p:], first[:, p:], dots, src)
         return np.asarray(out, dtype=float)
+
+    def _links(
+        self, nodes: np.ndarray, p: int, start: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Where the plans' nodes are visited: ``nxt`` (K, p + 1, N) the index of node j's
+        first visit at or after index r ≤ p, and for every visit the index of its node's
+        next visit (``_NEVER``: none) and previous one (-1: none); the visits from p on are
+        the cycle's from position start[k] (p = S without ``start``)."""
+        k, s = nodes.shape
+        hit = nodes[:, :p, None] == np.arange(self.live.size)
+        idx = np.arange(p)[:, None]
+        cyc = self.cycle
+        after = np.full((k, self.live.size), _NEVER)
+        if cyc is not None and start is not None:
+            after = p + cyc.first_steps(start)
+        later = np.minimum.accumulate(np.where(hit, idx, _NEVER)[:, ::-1], axis=1)[:, ::-1]
+        nxt = np.concatenate([np.minimum(later, after[:, None]), after[:, None]], axis=1)
+        prev = np.maximum.accumulate(np.where(hit, idx, -1), axis=1)
+        same = np.take_along_axis(nxt[:, 1:], nodes[:, :p, None], axis=2)[..., 0]
+        before = np.take_along_axis(prev[:, :-1], nodes[:, 1:p, None], axis=2)[..., 0]
+        before = np.hstack([np.full((k, 1), -1), before])
+        if cyc is None or start is None:
+            return nxt, same, before
+        _, nsame, back = _window(cyc.ring, start, s - p)
+        m = np.arange(p, s)
+        new = m - back < p  # a node's first visit on the cycle: after its last given one
+        b = np.where(new, -1, m - back)
+        for r in range(p):
+            b = np.where(new & (nodes[:, p:] == nodes[:, r : r + 1]), r, b)
+        return nxt, np.hstack([same, m + nsame]), np.hstack([before, b])
+
+    def _cycle_dots(
+        self, nodes: np.ndarray, times: np.ndarray, start: np.ndarray, need: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(X, K, W) the dots of the plans' last W visits, the cycle's from position
+        start[k] (class docstring), and their row sums; where a delivery is capped at T + D
+        and the dot is ``need``-ed (K, W), the delivery times are found in the plan."""
+        cyc, p = self.cycle, nodes.shape[1] - need.shape[1]
+        assert cyc is not None
+        win = _window(self.by_pos, start, need.shape[1])
+        x = len(self.x)
+        dots = times[:, p:] * win[:x] + win[x : 2 * x]
+        kk, jj = np.nonzero(need & (times[:, p:] + win[-1] > self.t_cap))
+        if kk.size:
+            pos = _window(cyc.ring, start, need.shape[1])[0]
+            nxt = (jj + p)[:, None] + cyc.steps[pos[kk, jj]]
+            d = self._deliver(times, kk[:, None], nxt)
+            dots[:, kk, jj] = np.einsum("xen,en->xe", self.x[:, nodes[kk, jj + p]], d)
+        return dots, win[2 * x : 3 * x]
 
     def _deliver(self, times: np.ndarray, rows: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """Delivery times to every node j (last axis) at visit ``idx`` of plan ``rows``:
@@ -419,8 +432,10 @@ def rollout_costs(
     truncated horizon's bias for plans that leave a large backlog at T (their messages'
     delays past T are counted), at the price of ignoring what is generated after T."""
     del legs
+    down = np.zeros(rates.shape[0], dtype=bool) if down is None else down
+    now = Belief(0.0, 0, None, waiting, aboard, rates, down)
     model = CostModel(float(horizon_s), float(drain_s), mean_rates, relax_s)
-    return PlanCosts(model, waiting, aboard, rates, down).costs(seqs, times, seqs.shape[1])
+    return PlanCosts(model, now).costs(seqs, times, seqs.shape[1])
 
 
 #: The rollout's margin by knowledge mode (a share of the base plan's cost): deviate only
@@ -572,13 +587,9 @@ class RolloutController:
             raise ValueError("a cycle needs at least 2 visits")
         s = self.settings = dataclasses.replace(settings or RolloutSettings(), **kw)
         self.cycle, self.name, self.expand = list(cycle), name, s.expand
-        self.horizon_laps, self.guard_laps, self.margin_asked = (
-            s.horizon_laps,
-            s.guard_laps,
-            s.margin,
-        )
+        self.horizon_laps, self.guard_laps, self.relax_s = s.horizon_laps, s.guard_laps, s.relax_s
+        self.margin_asked = s.margin
         self.mean_rates = None if s.mean_rates is None else np.asarray(s.mean_rates, dtype=float)
-        self.relax_s = s.relax_s
         self._start("full", s.resolve("full"), len(legs))
         self._set_legs(np.asarray(legs, dtype=float))
         self._p = 0
@@ -659,13 +670,12 @@ class RolloutController:
     def score(self, belief: Belief, seqs: np.ndarray, times: np.ndarray) -> np.ndarray:
         """The value of each plan: :func:`rollout_costs` on the belief, with the drain of
         ``complete_laps`` laps (the cost to delivery of the messages present or generated
-        before T) or without (the truncated ∫₀^T N dt). The plans :meth:`plans` and
-        :meth:`plans2` have just built go through the cycle's tables (:class:`PlanCosts`;
-        the same cost), what the decision's plans share computed once."""
+        before T) or without (the truncated ∫₀^T N dt). The plans :meth:`plans` or
+        :meth:`plans2` has just built (as built) go through the cycle's tables
+        (:class:`PlanCosts`: the same cost), what a decision's plans share computed once."""
         if self._costs is None or self._costs[0] is not belief:
             model = CostModel(self.horizon_s, self.drain_s, self.mean_rates, self.relax_s)
-            self._costs = (belief, PlanCosts(model, belief.waiting, belief.aboard, belief.rates,
-                                             belief.down, self.tables))  # fmt: skip
+            self._costs = (belief, PlanCosts(model, belief, self.tables))
         built = self._built
         if built is not None and built[0] is seqs and built[1] is times:
             return self._costs[1].costs(seqs, times, built[2], built[3])
