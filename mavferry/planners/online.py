@@ -192,7 +192,7 @@ class CycleTables:
     ``ahead`` (L, M) the nodes of the M visits after p (M reaches past T + D) and
     ``ahead_s`` their completion times after p's; ``occ`` (L, N) the position of node j's
     next visit after p (-1: none), ``steps`` how many visits on (``_NEVER``: none) and
-    ``gap_s`` how long after (inf: none); ``ring`` (L + M, 3) over positions p mod L: p,
+    ``gap_s`` how long after (inf: none); ``ring`` (3, L + M) over positions p mod L: p,
     the visits to its node's next visit and back to its previous one."""
 
     nodes: np.ndarray
@@ -221,7 +221,7 @@ class CycleTables:
         p = np.arange(lc + m) % lc
         return cls(c, c[ahead], np.cumsum(step[(ahead - 1) % lc], axis=1),
                    np.where(steps < _NEVER, (q + steps) % lc, -1), steps, gap,
-                   np.stack([p, steps[p, c[p]], back[p]], axis=1))  # fmt: skip
+                   np.stack([p, steps[p, c[p]], back[p]]))  # fmt: skip
 
     def first_steps(self, start: np.ndarray) -> np.ndarray:
         """(K, N) visits from position start[k] to the first visit of node j at or after it."""
@@ -230,9 +230,8 @@ class CycleTables:
 
 
 def _window(table: np.ndarray, start: np.ndarray, width: int) -> np.ndarray:
-    """(F, K, width): rows start[k] … start[k] + width − 1 of ``table`` (rows, F), each
-    feature's (K, width) contiguous along the plan."""
-    return np.lib.stride_tricks.sliding_window_view(table, width, axis=0)[start].transpose(1, 0, 2)
+    """(F, K, width), C-ordered: columns start[k] … start[k] + width − 1 of ``table`` (F, ·)."""
+    return np.take(np.lib.stride_tricks.sliding_window_view(table, width, axis=1), start, axis=1)
 
 
 class PlanCosts:
@@ -268,7 +267,7 @@ class PlanCosts:
                 (self.x * seen).sum(axis=2)[:, c],
                 gap + self.t_cap * (self.x * ~seen).sum(axis=2)[:, c],
                 self.x_sum[:, c], np.where(seen, cycle.gap_s, -np.inf).max(axis=1)[None],
-            ])[:, cycle.ring[:, 0]].T.copy()  # fmt: skip
+            ])[:, cycle.ring[0]]  # fmt: skip
 
     def costs(
         self, nodes: np.ndarray, times: np.ndarray, prefix: int, start: np.ndarray | None = None
@@ -292,10 +291,11 @@ class PlanCosts:
                           self._deliver(times, rows[:, :, None], nxt[:, 1:]))  # fmt: skip
         out = self._after(end) + self._deliver(times, rows, nxt[:, 0]) @ self.aboard
         out += self._gaps(v[:, :p], a[:, :p], first[:, :p], given, self.x_sum[:, nodes[:, :p]])
-        if start is not None:
-            need = own[:, p:] & ((a[:, p:] < tg) | first[:, p:])  # visits whose dot counts
-            dots, src = self._cycle_dots(nodes, times, start, need)
-            out += self._gaps(v[:, p:], a[:, p:], first[:, p:], dots, src)
+        need = own & ((a < tg) | first)  # the visits whose dots count (up to column e)
+        e = int(np.flatnonzero(need.any(axis=0)).max(initial=p - 1)) + 1
+        if start is not None and e > p:
+            dots, src = self._cycle_dots(nodes, times, start, need[:, p:e], p)
+            out += self._gaps(v[:, p:e], a[:, p:e], first[:, p:e], dots, src)
         return np.asarray(out, dtype=float)
 
     def _links(
@@ -329,19 +329,20 @@ class PlanCosts:
         return nxt, np.hstack([same, m + nsame]), np.hstack([before, b])
 
     def _cycle_dots(
-        self, nodes: np.ndarray, times: np.ndarray, start: np.ndarray, need: np.ndarray
+        self, nodes: np.ndarray, times: np.ndarray, start: np.ndarray, need: np.ndarray, p: int
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(X, K, W) the dots of the plans' last W visits, the cycle's from position
-        start[k] (class docstring), and their row sums; where a delivery is capped at T + D
-        and the dot is ``need``-ed (K, W), the delivery times are found in the plan."""
-        cyc, p = self.cycle, nodes.shape[1] - need.shape[1]
+        """(X, K, W) the dots of W = ``need``'s columns of visits from index p on, the
+        cycle's from position start[k] (class docstring), and their row sums; where a
+        delivery is capped at T + D and the dot is needed, its delivery times are found in
+        the plan."""
+        cyc, w = self.cycle, need.shape[1]
         assert cyc is not None
-        win = _window(self.by_pos, start, need.shape[1])
+        win = _window(self.by_pos, start, w)
         x = len(self.x)
-        dots = times[:, p:] * win[:x] + win[x : 2 * x]
-        kk, jj = np.nonzero(need & (times[:, p:] + win[-1] > self.t_cap))
+        dots = times[:, p : p + w] * win[:x] + win[x : 2 * x]
+        kk, jj = np.nonzero(need & (times[:, p : p + w] + win[-1] > self.t_cap))
         if kk.size:
-            pos = _window(cyc.ring, start, need.shape[1])[0]
+            pos = _window(cyc.ring, start, w)[0]
             nxt = (jj + p)[:, None] + cyc.steps[pos[kk, jj]]
             d = self._deliver(times, kk[:, None], nxt)
             dots[:, kk, jj] = np.einsum("xen,en->xe", self.x[:, nodes[kk, jj + p]], d)
