@@ -44,6 +44,7 @@ def test_table_scores_equal_explicit_ones_on_random_plans():
     legs = rng.uniform(20.0, 90.0, size=(n, n))
     np.fill_diagonal(legs, 0.0)
     cycle = [0, 1, 2, 1, 3, 4]  # node 5 is not on it
+    on_cycle = np.arange(n) != 5
     for trial in range(24):
         rates = rng.uniform(0.0, 0.2, size=(n, n))
         np.fill_diagonal(rates, 0.0)
@@ -56,8 +57,16 @@ def test_table_scores_equal_explicit_ones_on_random_plans():
         b = Belief(0.0, int(cycle[ctl._p]), None, waiting, rng.integers(0, 5, n).astype(float),
                    rates, down)  # fmt: skip
         cand = np.flatnonzero(np.arange(n) != b.pos)
-        for s, t in (ctl.plans(b.pos, cand)[1:], ctl.plans2(b.pos, cand[:3], ~down)[1:]):
-            fast = ctl.score(b, s, t)  # the plans just built: through the tables
+        on = cand[cand != 5]  # the candidates on the cycle (node 5 is read one visit later)
+        for firsts, live in (
+            (cand, None),
+            (on, None),
+            (cand[:3], ~down),
+            (on[:3], ~down & on_cycle),
+        ):
+            _, s, t = ctl.plans(b.pos, firsts) if live is None else ctl.plans2(b.pos, firsts, live)
+            assert ctl._built is not None and ctl._built[0] is s  # scored through the tables
+            fast = ctl.score(b, s, t)
             np.testing.assert_allclose(fast, ctl.score(b, s.copy(), t.copy()), rtol=1e-12)
 
 

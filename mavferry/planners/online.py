@@ -287,10 +287,11 @@ class PlanCosts:
         end = np.zeros(nxt[:, 0].shape)  # each node's last visit before T + D (0: none)
         last = own & ~(_at(times, same) < tc)
         end[np.nonzero(last)[0], nodes[last]] = v[last]
-        given = np.einsum("xkpn,kpn->xkp", self.x[:, nodes[:, :p]],
-                          self._deliver(times, rows[:, :, None], nxt[:, 1:]))  # fmt: skip
         out = self._after(end) + self._deliver(times, rows, nxt[:, 0]) @ self.aboard
-        out += self._gaps(v[:, :p], a[:, :p], first[:, :p], given, self.x_sum[:, nodes[:, :p]])
+        if p:
+            given = np.einsum("xkpn,kpn->xkp", self.x[:, nodes[:, :p]],
+                              self._deliver(times, rows[:, :, None], nxt[:, 1:]))  # fmt: skip
+            out += self._gaps(v[:, :p], a[:, :p], first[:, :p], given, self.x_sum[:, nodes[:, :p]])
         need = own & ((a < tg) | first)  # the visits whose dots count (up to column e)
         e = int(np.flatnonzero(need.any(axis=0)).max(initial=p - 1)) + 1
         if start is not None and e > p:
@@ -317,7 +318,7 @@ class PlanCosts:
         prev = np.maximum.accumulate(np.where(hit, idx, -1), axis=1)
         same = np.take_along_axis(nxt[:, 1:], nodes[:, :p, None], axis=2)[..., 0]
         before = np.take_along_axis(prev[:, :-1], nodes[:, 1:p, None], axis=2)[..., 0]
-        before = np.hstack([np.full((k, 1), -1), before])
+        before = np.hstack([np.full((k, min(p, 1)), -1), before])
         if cyc is None or start is None:
             return nxt, same, before
         _, nsame, back = _window(cyc.ring, start, s - p)
@@ -642,7 +643,7 @@ class RolloutController:
         first_t = self.legs[pos, candidates]
         seqs = np.concatenate([candidates[:, None], tb.ahead[occ]], axis=1)
         times = np.concatenate([first_t[:, None], first_t[:, None] + tb.ahead_s[occ]], axis=1)
-        self._built = (seqs, times, 1, (occ + 1) % len(self.cycle))
+        self._built = self._continuation(seqs, times, occ, 0)
         return occ, seqs, times
 
     def plans2(
@@ -665,8 +666,18 @@ class RolloutController:
         times = np.concatenate(
             [t1[f_idx][:, None], t2[:, None], t2[:, None] + tb.ahead_s[q2]], axis=1
         )
-        self._built = (seqs, times, 2, (q2 + 1) % len(self.cycle))
+        self._built = self._continuation(seqs, times, q2, 1)
         return f_idx, seqs, times
+
+    def _continuation(
+        self, seqs: np.ndarray, times: np.ndarray, occ: np.ndarray, given: int
+    ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+        """How :class:`PlanCosts` reads plans whose visit ``given`` is at position occ[k] of
+        the cycle and the rest its continuation: from that visit on, the cycle's (one
+        visit later where a node is not on the cycle, occ = -1)."""
+        if (occ >= 0).all():
+            return seqs, times, given, occ
+        return seqs, times, given + 1, (occ + 1) % len(self.cycle)
 
     def score(self, belief: Belief, seqs: np.ndarray, times: np.ndarray) -> np.ndarray:
         """The value of each plan: :func:`rollout_costs` on the belief, with the drain of
