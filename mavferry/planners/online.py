@@ -223,11 +223,6 @@ class CycleTables:
                    np.where(steps < _NEVER, (q + steps) % lc, -1), steps, gap,
                    np.stack([p, steps[p, c[p]], back[p]]))  # fmt: skip
 
-    def first_steps(self, start: np.ndarray) -> np.ndarray:
-        """(K, N) visits from position start[k] to the first visit of node j at or after it."""
-        here = self.nodes[start][:, None] == np.arange(self.steps.shape[1])
-        return np.where(here, 0, self.steps[start])
-
 
 def _window(table: np.ndarray, start: np.ndarray, width: int) -> np.ndarray:
     """(F, K, width), C-ordered: columns start[k] … start[k] + width − 1 of ``table`` (F, ·)."""
@@ -311,8 +306,10 @@ class PlanCosts:
         idx = np.arange(p)[:, None]
         cyc = self.cycle
         after = np.full((k, self.live.size), _NEVER)
-        if cyc is not None and start is not None:
-            after = p + cyc.first_steps(start)
+        if cyc is not None and start is not None:  # the first visit at or after start[k]
+            after = np.where(
+                cyc.nodes[start][:, None] == np.arange(after.shape[1]), p, p + cyc.steps[start]
+            )
         later = np.minimum.accumulate(np.where(hit, idx, _NEVER)[:, ::-1], axis=1)[:, ::-1]
         nxt = np.concatenate([np.minimum(later, after[:, None]), after[:, None]], axis=1)
         prev = np.maximum.accumulate(np.where(hit, idx, -1), axis=1)
@@ -556,11 +553,11 @@ class RolloutController:
     lap) until it is — repeated deviations could otherwise skip a node for long (one batch
     of network4-onoff under beacons did, before the guard).
 
-    The variant flown (``variant``; default :data:`ROLLOUT_DEFAULTS` by the sim's knowledge
-    mode, resolved in :meth:`reset`; ``complete_laps``, ``lookahead`` and ``estimator``
-    given here replace its fields; :data:`PLAIN_ROLLOUT` is ``rollout-plain``) combines two
-    extensions (issue 26, second round; ``rollout-ps`` in the family bench chooses
-    among them by policy search, :func:`mavferry.learners.online.search_rollout_policy`):
+    Built from :class:`RolloutSettings` (``settings``, its fields as keywords in their
+    place). The variant flown (:meth:`RolloutSettings.resolve` in :meth:`reset`;
+    :data:`PLAIN_ROLLOUT` is ``rollout-plain``) combines two extensions (issue 26, second
+    round; ``rollout-ps`` in the family bench chooses among them by policy search,
+    :func:`mavferry.learners.online.search_rollout_policy`):
     ``complete_laps`` > 0 scores every plan by the cost *to delivery* of the messages
     present or generated before T (:func:`rollout_costs` with a drain of that many laps):
     the truncated ∫₀^T N dt favours plans that leave a large backlog at T, which the
