@@ -12,25 +12,31 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 import typer
 
 from mavferry.cli.common import app, console, emit_json, err_console, out_console, table
-from mavferry.cli.mission import WpnavRadiusOpt, warn_cap
+from mavferry.cli.mission import warn_cap
 from mavferry.cli.options import (
     DEFAULT_ALGO,
     AlgoOpt,
+    AutoKinematicsOpt,
     EndChoice,
     EndOpt,
+    EpisodesOpt,
     FallbackOpt,
+    FlightConnectOpt,
     JsonOpt,
+    StubSpeedupOpt,
+    ToleranceOpt,
+    UavsOpt,
     VehicleOpt,
     WindOpt,
+    WpnavRadiusOpt,
+    auto_kinematics,
     deprecated,
     either,
     flight_of,
     scenario_of,
 )
-from mavferry.cli.plan import UavsOpt
 from mavferry.cli.run_fleet import run_fleet_cmd
 from mavferry.cli.simulate import ControllerChoice, KnowledgeChoice
-from mavferry.cli.validate import AutoKinematicsOpt, auto_kinematics
 from mavferry.core.runfolder import claim_run_folder
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics
@@ -69,16 +75,74 @@ def _battery(choice: BatteryChoice) -> Literal["auto", "default", "none"]:
     return "default" if choice is BatteryChoice.default else "auto"
 
 
+RunScenarioArg = Annotated[
+    str,
+    typer.Argument(
+        help="Scenario TOML file, or the name of a bundled one (network1, network1-quad, ...: "
+        "`mavferry scenarios` lists them).",
+        show_default=True,
+    ),
+]
+RunLapsOpt = Annotated[
+    int,
+    typer.Option(
+        "--laps",
+        help="Laps of the mission: times the cycle is flown (default 20, as compile; at "
+        "least 3 here).",
+        min=3,
+    ),
+]
+#: The comparison of online controllers (issue 18, :mod:`mavferry.pipeline.adaptive_report`).
+CompareControllerOpt = Annotated[
+    ControllerChoice | None,
+    typer.Option(
+        "--controller",
+        help="Compare the online controllers and highlight this one: fixed (oracle cycle), "
+        "replan, or a learner's state-feedback policy.",
+        show_default=False,
+    ),
+]
+CompareKnowledgeOpt = Annotated[
+    KnowledgeChoice | None,
+    typer.Option(
+        "--knowledge",
+        help="Compare the online controllers; this knowledge is highlighted and plotted "
+        "over time (default beacons).",
+        show_default=False,
+    ),
+]
+AdaptiveOpt = Annotated[
+    bool | None,
+    typer.Option(
+        "--adaptive/--no-adaptive",
+        help="Compare the online controllers under every knowledge (default: when the "
+        "traffic is not stationary Poisson).",
+        show_default=False,
+    ),
+]
+AdaptiveHoursOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--adaptive-duration-h",
+        help="Simulated hours of each flight of the comparison (default 10).",
+        min=0.01,
+        show_default=False,
+    ),
+]
+AdaptiveEpisodesOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--adaptive-episodes",
+        help="Training episodes of every learner of the comparison (default td0 its own, dqn 40).",
+        min=1,
+        show_default=False,
+    ),
+]
+
+
 @app.command("run")
 def run_cmd(
-    scenario: Annotated[
-        str,
-        typer.Argument(
-            help="Scenario TOML file, or the name of a bundled one (network1, network1-quad, ...: "
-            "`mavferry scenarios` lists them).",
-            show_default=True,
-        ),
-    ] = "network1",
+    scenario: RunScenarioArg = "network1",
     algo_opt: AlgoOpt = DEFAULT_ALGO,
     out: Annotated[
         Path | None,
@@ -87,30 +151,12 @@ def run_cmd(
     seed: Annotated[
         int, typer.Option("--seed", help="Seed of training, simulation and replay.", min=0)
     ] = 0,
-    episodes: Annotated[
-        int | None,
-        typer.Option("--episodes", help="Training episodes (default: the learner's).", min=1),
-    ] = None,
-    laps: Annotated[
-        int,
-        typer.Option(
-            "--laps",
-            help="Laps of the mission: times the cycle is flown (default 20, as compile; at "
-            "least 3 here).",
-            min=3,
-        ),
-    ] = 20,
+    episodes: EpisodesOpt = None,
+    laps: RunLapsOpt = 20,
     end: EndOpt = EndChoice.rtl,
-    connect: Annotated[
-        str | None,
-        typer.Option(help="Validate on this autopilot instead of a sitl-stub started here."),
-    ] = None,
-    speedup: Annotated[
-        float, typer.Option(help="Stub speed-up (0 = as fast as possible).", min=0, max=1e6)
-    ] = 0.0,
-    tolerance: Annotated[
-        float, typer.Option(help="Validation tolerance (relative).", min=0)
-    ] = 0.02,
+    connect: FlightConnectOpt = None,
+    speedup: StubSpeedupOpt = 0.0,
+    tolerance: ToleranceOpt = 0.02,
     kinematics: AutoKinematicsOpt = None,
     wpnav_radius_m: WpnavRadiusOpt = None,
     vehicle: VehicleOpt = None,
@@ -122,55 +168,14 @@ def run_cmd(
     battery: BatteryOpt = BatteryChoice.auto,
     as_json: JsonOpt = False,
     # ---- issue 18: the comparison of online controllers (mavferry.pipeline.adaptive_report)
-    controller: Annotated[
-        ControllerChoice | None,
-        typer.Option(
-            "--controller",
-            help="Compare the online controllers and highlight this one: fixed (oracle cycle), "
-            "replan, or a learner's state-feedback policy.",
-            show_default=False,
-        ),
-    ] = None,
-    knowledge: Annotated[
-        KnowledgeChoice | None,
-        typer.Option(
-            "--knowledge",
-            help="Compare the online controllers; this knowledge is highlighted and plotted "
-            "over time (default beacons).",
-            show_default=False,
-        ),
-    ] = None,
-    adaptive: Annotated[
-        bool | None,
-        typer.Option(
-            "--adaptive/--no-adaptive",
-            help="Compare the online controllers under every knowledge (default: when the "
-            "traffic is not stationary Poisson).",
-            show_default=False,
-        ),
-    ] = None,
-    adaptive_duration_h: Annotated[
-        float | None,
-        typer.Option(
-            "--adaptive-duration-h",
-            help="Simulated hours of each flight of the comparison (default 10).",
-            min=0.01,
-            show_default=False,
-        ),
-    ] = None,
+    controller: CompareControllerOpt = None,
+    knowledge: CompareKnowledgeOpt = None,
+    adaptive: AdaptiveOpt = None,
+    adaptive_duration_h: AdaptiveHoursOpt = None,
     old_adaptive_hours: Annotated[
         float | None, deprecated("--adaptive-hours", "--adaptive-duration-h", min=0.01)
     ] = None,
-    adaptive_episodes: Annotated[
-        int | None,
-        typer.Option(
-            "--adaptive-episodes",
-            help="Training episodes of every learner of the comparison "
-            "(default td0 its own, dqn 40).",
-            min=1,
-            show_default=False,
-        ),
-    ] = None,
+    adaptive_episodes: AdaptiveEpisodesOpt = None,
     wind: WindOpt = None,
 ) -> None:
     """Learn a route, compile it, fly it in SITL and write report.md/report.json + pictures;
@@ -260,22 +265,13 @@ def print_run(rep: RunReport, seed: int, wall_s: float) -> None:
     con, sc, tr = console, rep.scenario, rep.train
     if tr.fallback is not None:
         con.print(f"not flown: {tr.algo}'s route; flown instead: {tr.fallback}")
-    con.print(
-        table(
-            f"{sc.name}: {tr.algo} route vs baselines (direct-flight lower bound LB "
-            f"{tr.lower_bound_s:.2f} s)",
-            ["planner", "route", "AD s", "AD/LB"],
-            [
-                [
-                    planner_label(r) + (" (flown)" if r.get("flown") else ""),
-                    ",".join(r["route"]),
-                    r["ad_s"],
-                    r["vs_lower_bound"],
-                ]
-                for r in tr.rows
-            ],
-        )
-    )
+    con.print(table(
+        f"{sc.name}: {tr.algo} route vs baselines (direct-flight lower bound LB "
+        f"{tr.lower_bound_s:.2f} s)",
+        ["planner", "route", "AD s", "AD/LB"],
+        [[planner_label(r) + (" (flown)" if r.get("flown") else ""), ",".join(r["route"]),
+          r["ad_s"], r["vs_lower_bound"]] for r in tr.rows],
+    ))  # fmt: skip
     if rep.energy is not None:  # the battery planned with (issue 16)
         con.print(table("energy", ["figure", "value"], _energy_rows(rep.energy, rep.sorties)))
     print_validation(rep.validation, as_json=False)
