@@ -193,7 +193,8 @@ class CycleTables:
     ``ahead_s`` their completion times after p's; ``occ`` (L, N) the position of node j's
     next visit after p (-1: none), ``steps`` how many visits on (``_NEVER``: none) and
     ``gap_s`` how long after (inf: none); ``ring`` (3, L + M) over positions p mod L: p,
-    the visits to its node's next visit and back to its previous one."""
+    the visits to its node's next visit and back to its previous one; ``order`` (L, N) the
+    nodes by ``gap_s`` and ``keys`` (L N,) the sorted gaps, row p offset by p ``band``."""
 
     nodes: np.ndarray
     ahead: np.ndarray
@@ -202,6 +203,9 @@ class CycleTables:
     steps: np.ndarray
     gap_s: np.ndarray
     ring: np.ndarray
+    order: np.ndarray
+    keys: np.ndarray
+    band: float
 
     @classmethod
     def build(cls, cycle: list[int], legs: np.ndarray, reach_s: float) -> CycleTables:
@@ -218,10 +222,11 @@ class CycleTables:
         back = (c[(q - 1 - np.arange(lc)) % lc] == c[:, None]).argmax(axis=1) + 1
         clock = np.concatenate([[0.0], np.cumsum(np.tile(step, 2))])
         gap = np.where(steps < _NEVER, clock[np.minimum(q + steps, 2 * lc)] - clock[q], np.inf)
-        p = np.arange(lc + m) % lc
+        p, order, band = np.arange(lc + m) % lc, np.argsort(gap, axis=1), 4.0 * float(step.sum())
+        keys = q * band + np.minimum(np.take_along_axis(gap, order, axis=1), band / 2.0)
         return cls(c, c[ahead], np.cumsum(step[(ahead - 1) % lc], axis=1),
                    np.where(steps < _NEVER, (q + steps) % lc, -1), steps, gap,
-                   np.stack([p, steps[p, c[p]], back[p]]))  # fmt: skip
+                   np.stack([p, steps[p, c[p]], back[p]]), order, keys.ravel(), band)  # fmt: skip
 
 
 def _window(table: np.ndarray, start: np.ndarray, width: int) -> np.ndarray:
@@ -263,6 +268,11 @@ class PlanCosts:
                 gap + self.t_cap * (self.x * ~seen).sum(axis=2)[:, c],
                 self.x_sum[:, c], np.where(seen, cycle.gap_s, -np.inf).max(axis=1)[None],
             ])[:, cycle.ring[0]]  # fmt: skip
+            # by position, over the nodes by gap: cumulative X_ij and X_ij g_pj (seen j)
+            xs = np.take_along_axis(np.where(seen, self.x[:, c], 0.0), cycle.order[None], axis=2)
+            gs = np.take_along_axis(np.where(seen, cycle.gap_s, 0.0), cycle.order, axis=1)
+            cum = np.cumsum(np.stack([xs, xs * gs]), axis=3)
+            self.by_gap = np.concatenate([np.zeros((*cum.shape[:3], 1)), cum], axis=3)
 
     def costs(
         self, nodes: np.ndarray, times: np.ndarray, prefix: int, start: np.ndarray | None = None
@@ -301,21 +311,19 @@ class PlanCosts:
         first visit at or after index r ≤ p, and for every visit the index of its node's
         next visit (``_NEVER``: none) and previous one (-1: none); the visits from p on are
         the cycle's from position start[k] (p = S without ``start``)."""
-        k, s = nodes.shape
-        hit = nodes[:, :p, None] == np.arange(self.live.size)
-        idx = np.arange(p)[:, None]
-        cyc = self.cycle
-        after = np.full((k, self.live.size), _NEVER)
+        (k, s), n, cyc = nodes.shape, self.live.size, self.cycle
+        after = np.full((k, n), _NEVER)
         if cyc is not None and start is not None:  # the first visit at or after start[k]
-            after = np.where(
-                cyc.nodes[start][:, None] == np.arange(after.shape[1]), p, p + cyc.steps[start]
-            )
-        later = np.minimum.accumulate(np.where(hit, idx, _NEVER)[:, ::-1], axis=1)[:, ::-1]
-        nxt = np.concatenate([np.minimum(later, after[:, None]), after[:, None]], axis=1)
-        prev = np.maximum.accumulate(np.where(hit, idx, -1), axis=1)
-        same = np.take_along_axis(nxt[:, 1:], nodes[:, :p, None], axis=2)[..., 0]
-        before = np.take_along_axis(prev[:, :-1], nodes[:, 1:p, None], axis=2)[..., 0]
-        before = np.hstack([np.full((k, min(p, 1)), -1), before])
+            after = np.where(cyc.nodes[start][:, None] == np.arange(n), p, p + cyc.steps[start])
+        nxt, same, before = after[:, None], np.zeros((k, 0), int), np.zeros((k, 0), int)
+        if p:
+            hit, idx = nodes[:, :p, None] == np.arange(n), np.arange(p)[:, None]
+            later = np.minimum.accumulate(np.where(hit, idx, _NEVER)[:, ::-1], axis=1)[:, ::-1]
+            nxt = np.concatenate([np.minimum(later, after[:, None]), after[:, None]], axis=1)
+            prev = np.maximum.accumulate(np.where(hit, idx, -1), axis=1)
+            same = np.take_along_axis(nxt[:, 1:], nodes[:, :p, None], axis=2)[..., 0]
+            before = np.take_along_axis(prev[:, :-1], nodes[:, 1:p, None], axis=2)[..., 0]
+            before = np.hstack([np.full((k, 1), -1), before])
         if cyc is None or start is None:
             return nxt, same, before
         _, nsame, back = _window(cyc.ring, start, s - p)
@@ -339,11 +347,12 @@ class PlanCosts:
         x = len(self.x)
         dots = times[:, p : p + w] * win[:x] + win[x : 2 * x]
         kk, jj = np.nonzero(need & (times[:, p : p + w] + win[-1] > self.t_cap))
-        if kk.size:
-            pos = _window(cyc.ring, start, w)[0]
-            nxt = (jj + p)[:, None] + cyc.steps[pos[kk, jj]]
-            d = self._deliver(times, kk[:, None], nxt)
-            dots[:, kk, jj] = np.einsum("xen,en->xe", self.x[:, nodes[kk, jj + p]], d)
+        if kk.size:  # Σ_j X_ij min(t + g_pj, T + D): the nodes reached by T + D by their gaps
+            pos, left = (start[kk] + jj) % len(cyc.nodes), self.t_cap - times[kk, jj + p]
+            cnt = np.searchsorted(cyc.keys, pos * cyc.band + left, side="right")
+            cnt -= pos * self.live.size
+            dots[:, kk, jj] = (self.t_cap * self.x_sum[:, nodes[kk, jj + p]]
+                               - left * self.by_gap[0][:, pos, cnt] + self.by_gap[1][:, pos, cnt])  # fmt: skip
         return dots, win[2 * x : 3 * x]
 
     def _deliver(self, times: np.ndarray, rows: np.ndarray, idx: np.ndarray) -> np.ndarray:
