@@ -242,10 +242,11 @@ class PlanCosts:
     cycle (:class:`CycleTables`) a visit at position p completed at t delivers to j at
     min(t + g_pj, T + D), so where t + max_j g_pj ≤ T + D the dot is t Σ_seen X_ij +
     (Σ_seen X_ij g_pj + (T + D) Σ_unseen X_ij) (seen: the live nodes of the cycle): two
-    numbers per position, once per decision, instead of N delivery times per visit. The
-    plans' first ``prefix`` visits, and the continuation's visits within a lap of T + D,
-    are dotted with their delivery times found in the plan: the same sums in another order
-    (equal to ~1e-15 relative)."""
+    numbers per position, once per decision, instead of N delivery times per visit. Nearer
+    T + D it is (T + D) Σ_j X_ij − (T + D − t) Σ_{j: g_pj ≤ T + D − t} X_ij
+    + Σ_{same j} X_ij g_pj, from prefix sums over the nodes sorted by g_pj. The plans' first
+    ``prefix`` visits are dotted with their delivery times found in the plan. The same sums
+    in another order: equal to ~1e-15 relative."""
 
     def __init__(self, model: CostModel, belief: Belief, cycle: CycleTables | None = None) -> None:
         waiting, rates = belief.waiting, belief.rates
