@@ -18,7 +18,8 @@ import numpy as np
 from mavferry.core.scenario import Scenario
 from mavferry.dtn.online import Belief, Knowledge, OnlineSim
 from mavferry.learners.td0 import TD0Agent
-from mavferry.planners.online import PLAIN_ROLLOUT, RolloutController
+from mavferry.planners.multibase import multibase_controller
+from mavferry.planners.online import PLAIN_ROLLOUT, RolloutController, rollout_controller
 
 
 class PolicyController:
@@ -337,28 +338,42 @@ class RolloutParams:
     (:data:`mavferry.planners.online.ROLLOUT_MARGINS`)."""
     expand: int = 4
     """Two steps: how many of the cheapest first moves get a second step."""
+    skip: bool = False
+    """A second base, the cycle skipping the nodes believed idle
+    (:class:`mavferry.planners.multibase.MultiBaseRollout`)."""
+    guard_laps: float = 1.5
+    """The starvation guard (:class:`mavferry.planners.online.RolloutController`)."""
 
     def __post_init__(self) -> None:
         if self.expand < 1:
             raise ValueError(f"bad rollout parameters {self}")
         if self.estimator not in ESTIMATOR_CHOICES or self.lookahead not in (1, 2):
             raise ValueError(f"bad rollout parameters {self}")
-        if not self.complete_laps >= 0 or (self.margin is not None and not self.margin >= 0):
+        if not (self.complete_laps >= 0 and self.guard_laps >= 1) or (
+            self.margin is not None and not self.margin >= 0
+        ):
             raise ValueError(f"bad rollout parameters {self}")
 
     @property
     def label(self) -> str:
         """Short name, e.g. ``c1.5-L2-onoff`` (``-m0.005`` when the margin is set, ``-e8``
-        when two steps expand other than 4 first moves)."""
+        when two steps expand other than 4 first moves, ``-skip`` with the skipping base,
+        ``-g4`` with a guard other than 1.5 laps)."""
         m = "" if self.margin is None else f"-m{self.margin:g}"
         e = f"-e{self.expand}" if self.lookahead == 2 and self.expand != 4 else ""
-        return f"c{self.complete_laps:g}-L{self.lookahead}-{self.estimator}{m}{e}"
+        g = "" if self.guard_laps == 1.5 else f"-g{self.guard_laps:g}"
+        return f"c{self.complete_laps:g}-L{self.lookahead}-{self.estimator}{m}{e}{'-skip' * self.skip}{g}"
 
     def controller_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`mavferry.planners.online.rollout_controller`."""
         return {"complete_laps": self.complete_laps, "lookahead": self.lookahead,
                 "estimator": self.estimator, "margin": self.margin,
-                "expand": self.expand}  # fmt: skip
+                "expand": self.expand, "guard_laps": self.guard_laps}  # fmt: skip
+
+    def controller(self, scenario: Scenario, route: Any = None, **kw: Any) -> RolloutController:
+        """The rollout of these parameters on ``scenario`` (``kw``: more constructor fields)."""
+        build = multibase_controller if self.skip else rollout_controller
+        return build(scenario, route, **self.controller_kwargs(), **kw)
 
 
 #: The grid searched by default: the plain rollout first (the guard's reference); the

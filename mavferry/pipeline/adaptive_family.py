@@ -112,7 +112,7 @@ def _search(
                 fixed[sc.name] = run(OnlineSim(sc, horizon_s=horizon, seed=seed),
                                      fixed_controller(sc, oracle_cycle(sc)))  # fmt: skip
             res = run(OnlineSim(sc, horizon_s=horizon, knowledge=_knowledge(mode, p), seed=seed),
-                      rollout_controller(sc, oracle_cycle(sc), **p.controller_kwargs()))  # fmt: skip
+                      p.controller(sc, oracle_cycle(sc)))  # fmt: skip
             out.append(res.ad_s / fixed[sc.name].ad_s)
         return out
 
@@ -200,7 +200,7 @@ def _fly_member(
                 ctl = rollout_controller(sc, oracle, plain=name == "rollout-plain")
             elif name == "rollout-ps":
                 p = searches[mode].params
-                ctl = rollout_controller(sc, oracle, name="rollout-ps", **p.controller_kwargs())
+                ctl = p.controller(sc, oracle, name="rollout-ps")
                 fly_know = _knowledge(mode, p)
             elif name == "rollout-ls":
                 ctl = CorrectedRollout(
