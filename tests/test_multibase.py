@@ -8,6 +8,7 @@ import numpy as np
 from mavferry.dtn.family import two_villages
 from mavferry.dtn.online import OnlineSim, run
 from mavferry.learners.online import RolloutParams
+from mavferry.pipeline.adaptive_family import bench_family
 from mavferry.planners.baselines import tsp
 from mavferry.planners.multibase import MultiBaseRollout, multibase_controller
 from mavferry.planners.online import RolloutController
@@ -65,3 +66,9 @@ def test_rollout_params_build_the_skipping_rollout():
     ctl = p.controller(two_villages().scenario)
     assert isinstance(ctl, MultiBaseRollout) and ctl.guard_laps == 4.0
     assert not isinstance(RolloutParams().controller(two_villages().scenario), MultiBaseRollout)
+
+
+def test_family_bench_flies_rollout_mb():
+    out = bench_family(count=1, hours=0.4, controllers=("fixed", "rollout-mb"), modes=("full",))
+    (row,) = [r for r in out["rows"] if r["controller"] == "rollout-mb"]
+    assert row["knowledge"] == "full" and row["lost"] == 0 and 0.5 < row["ratio"] < 1.5

@@ -9,7 +9,8 @@ policy search there (:func:`mavferry.learners.online.search_rollout_policy`) and
 choice on the validation members 1000 + train … 1000 + 2·train−1 (the guard); the older
 ``rollout-ls`` (ridge correction of the scores, on request) is fitted on the training members;
 ``rollout`` flies :data:`mavferry.planners.online.ROLLOUT_DEFAULTS` (family 0's choice),
-``rollout-plain`` the plain rollout. Every controller × knowledge
+``rollout-plain`` the plain rollout, ``rollout-mb`` ``rollout``'s variants with a second base
+(the cycle skipping idle nodes, :mod:`mavferry.planners.multibase`). Every controller × knowledge
 flies every evaluation member for ``hours`` on the same seeded traffic as the fixed cycle.
 
 The ratio R = AD_c / AD_fixed and its 95 % CI come from the paired batch means of the two
@@ -43,13 +44,15 @@ from mavferry.learners.online import (
     train_correction,
 )
 from mavferry.pipeline.simulate import check_volume, make_controller
+from mavferry.planners.multibase import multibase_controller
 from mavferry.planners.online import fixed_controller, oracle_cycle, rollout_controller
 
 #: Controllers of the family bench by default (td0, dqn, replan on request: --controllers).
 FAMILY_CONTROLLERS: tuple[str, ...] = ("fixed", "rollout-plain", "rollout", "rollout-ps")
 #: Every controller the family bench can fly.
 FAMILY_CHOICES: tuple[str, ...] = (
-    "fixed", "replan", "rollout-plain", "rollout", "rollout-ps", "rollout-ls", "td0", "dqn",
+    "fixed", "replan", "rollout-plain", "rollout", "rollout-mb", "rollout-ps", "rollout-ls",
+    "td0", "dqn",
 )  # fmt: skip
 #: Default budget (docs/adaptive.md: about ten minutes on 2 loaded cores).
 FAMILY_COUNT = 30
@@ -198,6 +201,8 @@ def _fly_member(
             fly_know = know
             if name in ("rollout", "rollout-plain"):
                 ctl = rollout_controller(sc, oracle, plain=name == "rollout-plain")
+            elif name == "rollout-mb":
+                ctl = multibase_controller(sc, oracle)
             elif name == "rollout-ps":
                 p = searches[mode].params
                 ctl = p.controller(sc, oracle, name="rollout-ps")
