@@ -13,24 +13,27 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, check_new_file, emit_json, err_console, out_console, table
-from mavferry.cli.mission import WpnavRadiusOpt, warn_cap
+from mavferry.cli.common import app, emit_json, err_console, out_console, table
+from mavferry.cli.mission import warn_cap
 from mavferry.cli.options import (
     DEFAULT_ALGO,
     AlgoOpt,
+    EpisodesOpt,
     JsonOpt,
     KinematicsChoice,
     SimLapsOpt,
+    UavsOpt,
     VehicleOpt,
     WindOpt,
+    WpnavRadiusOpt,
     deprecated,
     either,
     flight_of,
     kinematics_of,
     scenario_of,
 )
-from mavferry.cli.plan import UavsOpt
 from mavferry.core.errors import MavferryError
+from mavferry.core.io import check_new_file
 from mavferry.core.vehicle import Kinematics
 from mavferry.pipeline.train import (
     load_saved,
@@ -45,6 +48,7 @@ from mavferry.timing.wind import wind_note
 
 if TYPE_CHECKING:
     from mavferry.pipeline.fleet_learn import FleetComparison
+    from mavferry.pipeline.train import TrainReport
 
 TrainKinematicsOpt = Annotated[
     KinematicsChoice | None,
@@ -53,6 +57,16 @@ TrainKinematicsOpt = Annotated[
         help="Timing model the learners train on and the routes are scored under: constant "
         "velocity, or the multicopter of the scenario's [vehicle] (default constant; with "
         "--from, the model's own).",
+        show_default=False,
+    ),
+]
+
+
+LoadOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--from",
+        help="A train --out folder: re-extract the route of its model.",
         show_default=False,
     ),
 ]
@@ -68,10 +82,7 @@ def train_cmd(
         ),
     ] = None,
     algo_opt: AlgoOpt = DEFAULT_ALGO,
-    episodes: Annotated[
-        int | None,
-        typer.Option("--episodes", help="Training episodes (default: the learner's).", min=1),
-    ] = None,
+    episodes: EpisodesOpt = None,
     seed: Annotated[
         int, typer.Option("--seed", help="Seed of training and evaluation.", min=0)
     ] = 0,
@@ -81,14 +92,7 @@ def train_cmd(
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite files in --out.")] = False,
     as_json: JsonOpt = False,
-    load: Annotated[
-        Path | None,
-        typer.Option(
-            "--from",
-            help="A train --out folder: re-extract the route of its model.",
-            show_default=False,
-        ),
-    ] = None,
+    load: LoadOpt = None,
     old_load: Annotated[Path | None, deprecated("--load", "--from")] = None,
     polish_opt: Annotated[
         bool,
@@ -145,6 +149,15 @@ def train_cmd(
         )  # fmt: skip
         if out is not None:
             save_outputs(out, rep, scenario_arg=scenario)
+    _print_train(rep, sc.name, algo, seed, sim_laps, out if load is None else None, as_json)
+
+
+def _print_train(
+    rep: TrainReport, name: str, algo: str, seed: int, sim_laps: int, wrote: Path | None,
+    as_json: bool,
+) -> None:  # fmt: skip
+    """``train``'s table: the learned route against the baselines, then its cost (or the
+    JSON); ``wrote``: the --out folder written."""
     warning = rep.warning()
     note = sim_laps_note(rep.rows, sim_laps)
     if as_json:
@@ -155,30 +168,20 @@ def train_cmd(
     _say(con, warning)
     model_txt = "" if rep.kinematics == "constant" else f", {rep.kinematics} kinematics"
     lb = rep.lower_bound_s
-    con.print(
-        table(
-            f"{sc.name}: {algo} (seed {seed}) vs baselines, direct-flight lower bound LB {lb:.2f} s{model_txt}",
-            ["planner", "route", "AD s", "sim AD s (±95%)", "AD/LB", "lap s"],
-            [
-                [
-                    planner_label(r),
-                    ",".join(r["route"]),
-                    r["ad_s"],
-                    f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}",
-                    r["vs_lower_bound"],
-                    r["lap_s"],
-                ]
-                for r in rep.rows
-            ],
-        )
-    )
+    con.print(table(
+        f"{name}: {algo} (seed {seed}) vs baselines, direct-flight lower bound LB {lb:.2f} s{model_txt}",
+        ["planner", "route", "AD s", "sim AD s (±95%)", "AD/LB", "lap s"],
+        [[planner_label(r), ",".join(r["route"]), r["ad_s"],
+          f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}", r["vs_lower_bound"], r["lap_s"]]
+         for r in rep.rows],
+    ))  # fmt: skip
     _say(con, note)
     train_txt = "-" if rep.train_s is None else f"{rep.train_s:.1f} s"
     con.print(
         f"route from {rep.how()}; train wall time {train_txt}; peak RSS {rep.peak_rss_mb:.0f} MB"
     )
-    if out is not None and load is None:
-        con.print(f"wrote {out}/ ({', '.join(output_files(algo))})")
+    if wrote is not None:
+        con.print(f"wrote {wrote}/ ({', '.join(output_files(algo))})")
 
 
 def _fleet_k(
