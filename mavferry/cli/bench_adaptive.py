@@ -116,16 +116,26 @@ def _print_family(res: dict[str, Any], family_count: int, seed: int) -> None:
           f"{100 * r['delivery_drop_max']:+.1f}%",
           f"{r['decide_ms_mean']:.2f} / {r['decide_ms_max']:.1f}"] for r in res["summary"]],
     ))  # fmt: skip
-    trained = (f"; learners trained on members {res['train_members'][0]}-"
+    trained = (
+        f"; learners trained on members {res['train_members'][0]}-"
         f"{res['train_members'][1]}, validated on {res['validation_members'][0]}-"
         f"{res['validation_members'][1]} ({res['train_s']:.0f} s)"
-        if res["corrections"] or res["searches"] else "")  # fmt: skip
+        if res["corrections"] or res["searches"]
+        else ""
+    )
     for mode, s in res["searches"].items():
-        why = ("accepted" if s["accepted"] else "the plain rollout was the training's best"
-            if s["best"] == s["params"] else f"{s['best']} rejected by the guard")  # fmt: skip
-        con.print(f"rollout-ps under {mode}: {s['params']} ({why}; validation median "
+        why = (
+            "accepted"
+            if s["accepted"]
+            else "the plain rollout was the training's best"
+            if s["best"] == s["params"]
+            else f"{s['best']} rejected by the guard"
+        )
+        con.print(
+            f"rollout-ps under {mode}: {s['params']} ({why}; validation median "
             f"{s['validation']['best']:.3f} against the plain rollout's "
-            f"{s['validation']['plain']:.3f})")  # fmt: skip
+            f"{s['validation']['plain']:.3f})"
+        )
     con.print(f"{res['wall_s']:.0f} s in all{trained}")
 
 
@@ -138,12 +148,22 @@ def _print_scenarios(res: AdaptiveBench) -> None:
               "-" if r["train_s"] is None else f"{r['train_s']:.1f}"] for r in rows]  # fmt: skip
     columns = ["scenario", "knowledge", "controller", "AD s (±95%)", "vs fixed", "delivered",
                "lost", "decide ms mean/max", "train s"]  # fmt: skip
-    out_console(False).print(table(
-        f"Online controllers ({hours:g} h per run, a schedule scenario at least one of its "
-        f"days; seed {seed})", columns, cells))  # fmt: skip
+    out_console(False).print(
+        table(
+            f"Online controllers ({hours:g} h per run, a schedule scenario at least one of its "
+            f"days; seed {seed})",
+            columns,
+            cells,
+        )
+    )
     if regimes:
-        out_console(False).print(table(
-            "What knowing the on/off state can buy a cyclic ferry (fluid limit, no switching cost)",
-            ["scenario", "oracle cycle AD s", "per-regime best cycles AD s", "gain"], [
-            [r["scenario"], r["fixed_ad_s"], r["regime_ad_s"], f"{100 * r['gain']:.1f}%"]
-            for r in regimes]))  # fmt: skip
+        out_console(False).print(
+            table(
+                "What knowing the on/off state can buy a cyclic ferry (fluid limit, no switching cost)",
+                ["scenario", "oracle cycle AD s", "per-regime best cycles AD s", "gain"],
+                [
+                    [r["scenario"], r["fixed_ad_s"], r["regime_ad_s"], f"{100 * r['gain']:.1f}%"]
+                    for r in regimes
+                ],
+            )
+        )

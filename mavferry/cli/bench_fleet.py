@@ -59,10 +59,14 @@ def bench_fleet(
     columns = ["scenario", "K", "strategy", "AD s", "sim AD s (±95%)", "AD/LB_K", "AD/best_1",
                "AD/best_K", "plan s", "routes"]  # fmt: skip
     best_k = res.best_k()
-    out_console(as_json).print(table(
-        "Fleet strategies (AD s; ratios to the K-ferry lower bound, the 1-ferry best and "
-        "the best planner for K)", columns,
-        [_table_row(r, best_k) for r in res.results]))  # fmt: skip
+    out_console(as_json).print(
+        table(
+            "Fleet strategies (AD s; ratios to the K-ferry lower bound, the 1-ferry best and "
+            "the best planner for K)",
+            columns,
+            [_table_row(r, best_k) for r in res.results],
+        )
+    )
 
 
 def _table_row(r: dict[str, Any], best_k: dict[tuple[str, int], float]) -> list[Any]:
@@ -70,6 +74,13 @@ def _table_row(r: dict[str, Any], best_k: dict[tuple[str, int], float]) -> list[
     if r["strategy"] == "(all)":
         return [*head, "", "", "", "", "", f"{r['plan_s']:.1f}", "total"]
     sim = "-" if r["sim_ad_s"] is None else f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}"
-    return [*head, f"{r['ad_s']:.2f}", sim, f"{r['vs_lower_bound']:.2f}",
-            f"{r['vs_single_best']:.3f}", f"{r['ad_s'] / best_k[r['scenario'], r['uavs']]:.3f}",
-            f"{r['plan_s']:.1f}", " | ".join(",".join(x) for x in r["routes"])]  # fmt: skip
+    return [
+        *head,
+        f"{r['ad_s']:.2f}",
+        sim,
+        f"{r['vs_lower_bound']:.2f}",
+        f"{r['vs_single_best']:.3f}",
+        f"{r['ad_s'] / best_k[r['scenario'], r['uavs']]:.3f}",
+        f"{r['plan_s']:.1f}",
+        " | ".join(",".join(x) for x in r["routes"]),
+    ]

@@ -65,10 +65,13 @@ def bench_link(
     for link in res.links:
         j = link.to_json()
         rows.append([link.label, link.runs, j["ok"], j["median_s"], j["max_s"], j["mean_retries"]])
-    con.print(table(
-        f"bench link: upload + verify of {res.items} items (sitl-stub --speedup 1)",
-        ["link", "runs", "completed", "median s", "max s", "client retransmissions"],
-        rows))  # fmt: skip
+    con.print(
+        table(
+            f"bench link: upload + verify of {res.items} items (sitl-stub --speedup 1)",
+            ["link", "runs", "completed", "median s", "max s", "client retransmissions"],
+            rows,
+        )
+    )
     for link in res.links:
         for why in link.failures:
             con.print(f"{link.label}: failed: {why}", markup=False)

@@ -71,9 +71,11 @@ def bench_sb3(
             )
         )  # fmt: skip
     if failed := res.failed:
-        raise MavferryError(f"{len(failed)} run(s) failed: "
+        raise MavferryError(
+            f"{len(failed)} run(s) failed: "
             + "; ".join(f"{r['algo']} on {r['scenario']}: {r['error']}" for r in failed),
-            exit_code=1)  # fmt: skip
+            exit_code=1,
+        )
 
 
 def _cells(r: dict[str, Any]) -> list[Any]:

@@ -61,18 +61,35 @@ def bench_scale(
     if emitted(res, as_json):
         return
     con = out_console(as_json)
-    con.print(table(
-        f"bench scale (load average {res.load_avg[0]:.1f} on {res.cpus} CPUs at the end)",
-        ["layout", "command", "exit", "wall s", "CPU s", "peak MB", "result"], [[r.layout,
-        r.command, "timeout" if r.exit_code is None else r.exit_code, r.wall_s, r.cpu_s,
-        r.peak_rss_mb, r.detail] for r in res.rows]))  # fmt: skip
+    con.print(
+        table(
+            f"bench scale (load average {res.load_avg[0]:.1f} on {res.cpus} CPUs at the end)",
+            ["layout", "command", "exit", "wall s", "CPU s", "peak MB", "result"],
+            [
+                [
+                    r.layout,
+                    r.command,
+                    "timeout" if r.exit_code is None else r.exit_code,
+                    r.wall_s,
+                    r.cpu_s,
+                    r.peak_rss_mb,
+                    r.detail,
+                ]
+                for r in res.rows
+            ],
+        )
+    )
     if res.startup is not None:
         st = res.startup
         con.print(f"start-up (python -m mavferry --help): {st.wall_s:.1f} s wall, {st.cpu_s:.1f} s "
                   f"CPU, {st.peak_rss_mb:.0f} MB", markup=False, highlight=False)  # fmt: skip
     if res.left_out:
-        con.print(f"growth: {res.left_out} rows of {out / 'results.jsonl'} measured with other "
-                  "settings (seed, laps) left out of the fits", markup=False, highlight=False)  # fmt: skip
+        con.print(
+            f"growth: {res.left_out} rows of {out / 'results.jsonl'} measured with other "
+            "settings (seed, laps) left out of the fits",
+            markup=False,
+            highlight=False,
+        )
     for fam, metrics in res.growth.items():
         for metric, exps in metrics.items():
             if exps:

@@ -35,8 +35,18 @@ def check(
     res = check_file(sc, read_mission(mission), where=str(mission), radius_m=node_radius_m)
     if emitted(res, as_json):
         return
-    out_console(as_json).print(table(f"{res.mission} against {res.scenario}", ["figure", "value"], [
-        ["items", res.items], ["lap", ",".join(res.route)], ["laps", res.laps],
-        ["turn points", res.turn_points], ["no-fly zones (all clear)", res.zones],
-        ["fence items", res.fence_items]]))  # fmt: skip
+    out_console(as_json).print(
+        table(
+            f"{res.mission} against {res.scenario}",
+            ["figure", "value"],
+            [
+                ["items", res.items],
+                ["lap", ",".join(res.route)],
+                ["laps", res.laps],
+                ["turn points", res.turn_points],
+                ["no-fly zones (all clear)", res.zones],
+                ["fence items", res.fence_items],
+            ],
+        )
+    )
     out_console(as_json).print("check: OK", style="bold green")

@@ -32,7 +32,9 @@ app = typer.Typer(
 )
 bench_app = typer.Typer(
     help="Benchmarks that print what they measure (figures in docs/ come from these).",
-    no_args_is_help=True, rich_markup_mode=None)  # fmt: skip
+    no_args_is_help=True,
+    rich_markup_mode=None,
+)
 app.add_typer(bench_app, name="bench")
 
 #: Human output goes to stderr when --json owns stdout.

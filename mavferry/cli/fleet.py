@@ -34,14 +34,25 @@ def print_fleet(res: FleetComparison, *, as_json: bool) -> None:
     say(err_console, res.note)
     if emitted(res, as_json):
         return
-    out_console(as_json).print(table(
-        f"{res.scenario}: {res.uavs} ferries, average delay under {res.kinematics} timing "
-        f"(K-ferry lower bound {res.lower_bound_s:.2f} s)",
-        ["strategy", "routes", "phase s", "AD s", "sim AD s (±95%)", "AD/LB_K", "AD/best_1"], [[
-        r["strategy"], " | ".join(",".join(x) for x in r["routes"]),
-        ",".join(f"{x:.1f}" for x in r["offsets_s"]), f"{r['ad_s']:.2f}",
-        f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}", f"{r['vs_lower_bound']:.2f}",
-        f"{r['vs_single_best']:.3f}"] for r in res.plans]))  # fmt: skip
+    out_console(as_json).print(
+        table(
+            f"{res.scenario}: {res.uavs} ferries, average delay under {res.kinematics} timing "
+            f"(K-ferry lower bound {res.lower_bound_s:.2f} s)",
+            ["strategy", "routes", "phase s", "AD s", "sim AD s (±95%)", "AD/LB_K", "AD/best_1"],
+            [
+                [
+                    r["strategy"],
+                    " | ".join(",".join(x) for x in r["routes"]),
+                    ",".join(f"{x:.1f}" for x in r["offsets_s"]),
+                    f"{r['ad_s']:.2f}",
+                    f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}",
+                    f"{r['vs_lower_bound']:.2f}",
+                    f"{r['vs_single_best']:.3f}",
+                ]
+                for r in res.plans
+            ],
+        )
+    )
 
 
 def print_fleet_compiled(res: FleetCompileResult, *, as_json: bool) -> None:
@@ -103,8 +114,11 @@ def validate_fleet_cmd(
             con.print(f"vehicle {v.vehicle}: {v.autopilot}", markup=False, highlight=False)
     for note in res.notes:
         con.print(f"note: {note}", markup=False, highlight=False)
-    con.print(f"fleet AD: flown {res.flown.ad_s:.2f} ± {res.flown.ci95_s:.2f} s, planned "
+    con.print(
+        f"fleet AD: flown {res.flown.ad_s:.2f} ± {res.flown.ci95_s:.2f} s, planned "
         f"{res.planned.ad_s:.2f} s, gap {100 * res.gap:+.2f} % (tolerance "
-        f"±{100 * fly.tolerance:g} %)\nverdict: {res.verdict}", markup=False,
-        highlight=False)  # fmt: skip
+        f"±{100 * fly.tolerance:g} %)\nverdict: {res.verdict}",
+        markup=False,
+        highlight=False,
+    )
     return res.passed

@@ -84,10 +84,14 @@ def fly_cmd(
     f, p = rep.flown, rep.predicted
     cells = [["flown", f"{f.ad_s:.2f} ± {f.ad_ci95_s:.2f}", f"{100 * f.delivery_ratio:.2f}%", f.lost],
              ["predicted", f"{p.ad_s:.2f} ± {p.ad_ci95_s:.2f}", f"{100 * p.delivery_ratio:.2f}%", p.lost]]  # fmt: skip
-    out_console(as_json).print(table(
-        f"{sc.name}: {rep.controller} with {know.mode} knowledge flown online on {rep.autopilot}, "
-        f"{rep.legs} legs, {duration_s:g} s", ["", "AD s (±95%)", "delivered", "undelivered"],
-        cells))  # fmt: skip
+    out_console(as_json).print(
+        table(
+            f"{sc.name}: {rep.controller} with {know.mode} knowledge flown online on {rep.autopilot}, "
+            f"{rep.legs} legs, {duration_s:g} s",
+            ["", "AD s (±95%)", "delivered", "undelivered"],
+            cells,
+        )
+    )
     err_console.print(
         f"flown vs predicted {100 * rep.error:+.2f} %; wall time {rep.wall_s:.1f} s; RTL sent"
     )

@@ -17,10 +17,15 @@ from mavferry.cli.options import (
     heartbeat_timeout_s,
 )
 
-ConnectOpt = Annotated[str, typer.Option("--connect",
-    help="pymavlink connection string of the autopilot, e.g. udpout:127.0.0.1:14550 "
-    "(a sitl-stub), tcp:127.0.0.1:5760 (ArduPilot SITL), udpin:0.0.0.0:14550 "
-    "(a vehicle or MAVProxy sending to us).")]  # fmt: skip
+ConnectOpt = Annotated[
+    str,
+    typer.Option(
+        "--connect",
+        help="pymavlink connection string of the autopilot, e.g. udpout:127.0.0.1:14550 "
+        "(a sitl-stub), tcp:127.0.0.1:5760 (ArduPilot SITL), udpin:0.0.0.0:14550 "
+        "(a vehicle or MAVProxy sending to us).",
+    ),
+]
 
 
 @app.command("upload")
@@ -83,8 +88,12 @@ def download_cmd(
 
 
 @app.command("clear")
-def clear_cmd(connect: ConnectOpt = "udpout:127.0.0.1:14550", timeout_s: HeartbeatTimeoutOpt = None,
-              old_timeout: OldTimeoutOpt = None, as_json: JsonOpt = False) -> None:  # fmt: skip
+def clear_cmd(
+    connect: ConnectOpt = "udpout:127.0.0.1:14550",
+    timeout_s: HeartbeatTimeoutOpt = None,
+    old_timeout: OldTimeoutOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
     """Clear the vehicle's mission (MISSION_CLEAR_ALL)."""
     from mavferry.pipeline import mission_link
 

@@ -90,10 +90,15 @@ SortiesOpt = Annotated[
         "OUTPUT-s02.EXT, ... (each takes off, flies on from where the last stopped, RTL).",
     ),
 ]
-FenceOpt = Annotated[Path | None, typer.Option("--fence",
-    help="Also write the scenario's no-fly zones and operating area as a fence file "
-    "(QGC WPL 110 fence items: MAVProxy's `fence load`; docs/airspace.md).",
-    show_default=False)]  # fmt: skip
+FenceOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--fence",
+        help="Also write the scenario's no-fly zones and operating area as a fence file "
+        "(QGC WPL 110 fence items: MAVProxy's `fence load`; docs/airspace.md).",
+        show_default=False,
+    ),
+]
 
 
 @app.command("compile")
@@ -214,7 +219,14 @@ def print_sorties(res: SortiesResult, *, as_json: bool) -> None:
             rows,
         )
     )  # fmt: skip
-    console.print(table(f"sortie split (long-run AD with {plan.downtime_words}; without landing "
-        f"{plan.ad_without_swaps_s:.2f} s)", ["split", "recurring sorties", "AD s"], [
-        [("chosen: " if k == 0 else "") + c.label, plan.describe(c), c.ad_s]
-        for k, c in enumerate(plan.choices)]))  # fmt: skip
+    console.print(
+        table(
+            f"sortie split (long-run AD with {plan.downtime_words}; without landing "
+            f"{plan.ad_without_swaps_s:.2f} s)",
+            ["split", "recurring sorties", "AD s"],
+            [
+                [("chosen: " if k == 0 else "") + c.label, plan.describe(c), c.ad_s]
+                for k, c in enumerate(plan.choices)
+            ],
+        )
+    )

@@ -58,14 +58,25 @@ class EndChoice(StrEnum):
 
 
 #: ``--connect`` of the commands that fly (validate, fly).
-FlightConnectOpt = Annotated[str | None, typer.Option("--connect",
-    help="Autopilot connection string (pymavlink syntax, e.g. tcp:127.0.0.1:5760); "
-    "default: start a sitl-stub.")]  # fmt: skip
+FlightConnectOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--connect",
+        help="Autopilot connection string (pymavlink syntax, e.g. tcp:127.0.0.1:5760); "
+        "default: start a sitl-stub.",
+    ),
+]
 
 #: ``--speedup`` of a sitl-stub started here.
-StubSpeedupOpt = Annotated[float, typer.Option("--speedup",
-    help="Stub speed-up (simulated s per wall s; 0 = as fast as possible).", min=0,
-    max=1e6)]  # fmt: skip
+StubSpeedupOpt = Annotated[
+    float,
+    typer.Option(
+        "--speedup",
+        help="Stub speed-up (simulated s per wall s; 0 = as fast as possible).",
+        min=0,
+        max=1e6,
+    ),
+]
 
 #: The validation's tolerance (``validate``, ``run``).
 ToleranceOpt = Annotated[
@@ -80,10 +91,15 @@ class FallbackChoice(StrEnum):
     best_cycle = "best-cycle"
 
 
-FallbackOpt = Annotated[FallbackChoice | None, typer.Option("--fallback",
-    help="When the learned route misses nodes or never settled into a cycle, fly this "
-    "planner's route instead, labelled as such (default: stop with exit 1).",
-    show_default=False)]  # fmt: skip
+FallbackOpt = Annotated[
+    FallbackChoice | None,
+    typer.Option(
+        "--fallback",
+        help="When the learned route misses nodes or never settled into a cycle, fly this "
+        "planner's route instead, labelled as such (default: stop with exit 1).",
+        show_default=False,
+    ),
+]
 
 
 class EngineChoice(StrEnum):
@@ -145,17 +161,28 @@ def kinematics_of(choice: StrEnum) -> Kinematics:
     return check_kinematics(choice.value)
 
 
-ScenarioArg = Annotated[str, typer.Argument(
-    help="Scenario TOML file, or the name of a bundled one (network1, network1-quad, ...: "
-    "`mavferry scenarios` lists them).", show_default=False)]  # fmt: skip
+ScenarioArg = Annotated[
+    str,
+    typer.Argument(
+        help="Scenario TOML file, or the name of a bundled one (network1, network1-quad, ...: "
+        "`mavferry scenarios` lists them).",
+        show_default=False,
+    ),
+]
 #: ``--route`` of ``compile`` (optional there) and ``evaluate``.
 RouteOpt = Annotated[
     str | None, typer.Option("--route", help="Comma-separated node ids, e.g. A,B,C,D,C,B.")
 ]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
-AlgoOpt = Annotated[AlgoChoice, typer.Option("--algo", help="Learner: "
-    + "; ".join(f"{lr.name} = {lr.summary}" for lr in registry.LEARNERS.values())
-    + ".")]  # fmt: skip
+AlgoOpt = Annotated[
+    AlgoChoice,
+    typer.Option(
+        "--algo",
+        help="Learner: "
+        + "; ".join(f"{lr.name} = {lr.summary}" for lr in registry.LEARNERS.values())
+        + ".",
+    ),
+]
 DEFAULT_ALGO = AlgoChoice(registry.names()[0])
 #: ``--algos`` of ``sweep`` and ``bench learners``: every learner by default.
 AlgosOpt = Annotated[
@@ -167,12 +194,22 @@ EpisodesOpt = Annotated[
     int | None,
     typer.Option("--episodes", help="Training episodes (default: the learner's).", min=1),
 ]
-SimLapsOpt = Annotated[int, typer.Option("--sim-laps",
-    help="Laps of the event simulation behind the simulated AD and its 95 % CI.",
-    min=10)]  # fmt: skip
-KinematicsOpt = Annotated[KinematicsChoice, typer.Option("--kinematics",
-    help="Timing model: constant velocity, or the multicopter of the scenario's [vehicle] "
-    "(acceleration, corners, speed cap).")]  # fmt: skip
+SimLapsOpt = Annotated[
+    int,
+    typer.Option(
+        "--sim-laps",
+        help="Laps of the event simulation behind the simulated AD and its 95 % CI.",
+        min=10,
+    ),
+]
+KinematicsOpt = Annotated[
+    KinematicsChoice,
+    typer.Option(
+        "--kinematics",
+        help="Timing model: constant velocity, or the multicopter of the scenario's [vehicle] "
+        "(acceleration, corners, speed cap).",
+    ),
+]
 DEFAULT_KINEMATICS = KinematicsChoice("constant")
 VehicleOpt = Annotated[
     Path | None,
@@ -182,11 +219,17 @@ VehicleOpt = Annotated[
     ),
 ]
 EndOpt = Annotated[EndChoice, typer.Option("--end", help="After the last lap: rtl or land.")]
-WindOpt = Annotated[str | None, typer.Option("--wind",
-    help="Plan for this wind, replacing the scenario's [wind]: SPEED@FROM (m/s at the "
-    "mission's altitude @ degrees true it blows from, e.g. 8@270), SPEED@any (each leg at "
-    "its worst direction), calm; with --connect also 'vehicle' (the autopilot's WIND "
-    "estimate). Multicopter timing and energy (docs/wind.md).", show_default=False)]  # fmt: skip
+WindOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--wind",
+        help="Plan for this wind, replacing the scenario's [wind]: SPEED@FROM (m/s at the "
+        "mission's altitude @ degrees true it blows from, e.g. 8@270), SPEED@any (each leg at "
+        "its worst direction), calm; with --connect also 'vehicle' (the autopilot's WIND "
+        "estimate). Multicopter timing and energy (docs/wind.md).",
+        show_default=False,
+    ),
+]
 
 UavsOpt = Annotated[
     int | None,
@@ -202,11 +245,17 @@ WpnavRadiusOpt = Annotated[
     ),
 ]
 #: ``--kinematics`` of validate and run: unset means "from the vehicle" with --connect.
-AutoKinematicsOpt = Annotated[KinematicsChoice | None, typer.Option("--kinematics",
-    help="Timing model of the plan: constant velocity, or the multicopter of the "
-    "[vehicle] profile. Default: with --connect, multicopter with the vehicle's own "
-    "parameters when its HEARTBEAT says multirotor, else constant; without --connect "
-    "(the stub started here), constant.", show_default=False)]  # fmt: skip
+AutoKinematicsOpt = Annotated[
+    KinematicsChoice | None,
+    typer.Option(
+        "--kinematics",
+        help="Timing model of the plan: constant velocity, or the multicopter of the "
+        "[vehicle] profile. Default: with --connect, multicopter with the vehicle's own "
+        "parameters when its HEARTBEAT says multirotor, else constant; without --connect "
+        "(the stub started here), constant.",
+        show_default=False,
+    ),
+]
 
 
 def auto_kinematics(choice: KinematicsChoice | None) -> Kinematics | None:
@@ -231,8 +280,13 @@ def flight_of(
     return scenario_flight(scenario, kinematics, with_wpnav(scenario, wpnav_radius_m).vehicle)
 
 
-def scenario_of(arg: str, vehicle_file: Path | None = None, wind: str | None = None, *,
-                connect: str | None = None) -> Scenario:  # fmt: skip
+def scenario_of(
+    arg: str,
+    vehicle_file: Path | None = None,
+    wind: str | None = None,
+    *,
+    connect: str | None = None,
+) -> Scenario:
     """``SCENARIO`` (file or bundled name), with the profile of ``--vehicle FILE`` and
     ``--wind`` if given (``vehicle`` needs ``--connect``: the vehicle's estimate,
     :func:`mavferry.pipeline.wind.vehicle_wind`); the run's model takes both from there

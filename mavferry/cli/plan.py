@@ -41,19 +41,37 @@ def print_routes(res: RouteTable, *, as_json: bool) -> None:
     model += "" if flight.wind.calm else f", wind {flight.wind.words}"
     pack = any(r["energy"]["usable_wh"] is not None for r in rows)
     battery = ["laps/pack", "endurance min", "AD+swaps s"] if pack else []
-    con.print(table(
-        f"{scenario.name}: average delay (direct-flight lower bound LB {lb:.2f} s{model})",
-        [*["planner", "route", "AD s", "sim AD s (±95%)", "delivered", "AD/LB", "lap s"],
-        *["lap Wh", *battery]], [[r["name"], ",".join(r["route"]), r["ad_s"],
-        f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}",
-        f"{100 * r['delivery_ratio']:.1f}%", r["vs_lower_bound"], r["lap_s"],
-        *_energy_cells(r["energy"], pack)] for r in rows]))  # fmt: skip
+    con.print(
+        table(
+            f"{scenario.name}: average delay (direct-flight lower bound LB {lb:.2f} s{model})",
+            [
+                *["planner", "route", "AD s", "sim AD s (±95%)", "delivered", "AD/LB", "lap s"],
+                *["lap Wh", *battery],
+            ],
+            [
+                [
+                    r["name"],
+                    ",".join(r["route"]),
+                    r["ad_s"],
+                    f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}",
+                    f"{100 * r['delivery_ratio']:.1f}%",
+                    r["vs_lower_bound"],
+                    r["lap_s"],
+                    *_energy_cells(r["energy"], pack),
+                ]
+                for r in rows
+            ],
+        )
+    )
     if pack:
         e = rows[0]["energy"]
-        con.print(f"energy: multicopter timing of the [vehicle] power model; pack "
+        con.print(
+            f"energy: multicopter timing of the [vehicle] power model; pack "
             f"{e['capacity_wh']:.1f} Wh, {e['usable_wh']:.1f} Wh usable; AD+swaps = long-run "
-            f"AD flown in sorties, swap_s (or the charge at charge_w) on the ground", markup=False,
-            highlight=False)  # fmt: skip
+            f"AD flown in sorties, swap_s (or the charge at charge_w) on the ground",
+            markup=False,
+            highlight=False,
+        )
         flyable = [r for r in rows if r["energy"]["ad_with_swaps_s"] is not None]
         if len(rows) > 1 and flyable:
             best = min(flyable, key=lambda r: r["energy"]["ad_with_swaps_s"])
@@ -71,8 +89,11 @@ def _energy_cells(energy: dict[str, Any], pack: bool) -> list[Any]:
     cells: list[Any] = [energy["lap_wh"]]
     if pack:
         endurance = energy["endurance_s"]
-        cells += [energy["laps_per_battery"], None if endurance is None else endurance / 60.0,
-                  energy["ad_with_swaps_s"]]  # fmt: skip
+        cells += [
+            energy["laps_per_battery"],
+            None if endurance is None else endurance / 60.0,
+            energy["ad_with_swaps_s"],
+        ]
     return cells
 
 
@@ -107,10 +128,16 @@ def evaluate(
 
 
 @app.command()
-def baselines(scenario: ScenarioArg, seed: SeedOpt = 0, sim_laps: SimLapsOpt = 400,
-              kinematics: KinematicsOpt = DEFAULT_KINEMATICS, vehicle: VehicleOpt = None,
-              uavs: UavsOpt = None, as_json: JsonOpt = False,
-              wind: WindOpt = None) -> None:  # fmt: skip
+def baselines(
+    scenario: ScenarioArg,
+    seed: SeedOpt = 0,
+    sim_laps: SimLapsOpt = 400,
+    kinematics: KinematicsOpt = DEFAULT_KINEMATICS,
+    vehicle: VehicleOpt = None,
+    uavs: UavsOpt = None,
+    as_json: JsonOpt = False,
+    wind: WindOpt = None,
+) -> None:
     """Every non-learning planner's route with its analytic and simulated AD
     (with --uavs K: every fleet strategy for K ferries, mavferry.planners.fleet).
 

@@ -57,10 +57,15 @@ class BatteryChoice(StrEnum):
 
 
 #: ``run --battery`` (issue 16).
-BatteryOpt = Annotated[BatteryChoice, typer.Option("--battery",
-    help="auto: sorties on the scenario's [vehicle] pack when it declares one, else no "
-    "energy (said so); default: the SITL quad's 5000 mAh 12.6 V pack; none: one mission, "
-    "energy ignored.")]  # fmt: skip
+BatteryOpt = Annotated[
+    BatteryChoice,
+    typer.Option(
+        "--battery",
+        help="auto: sorties on the scenario's [vehicle] pack when it declares one, else no "
+        "energy (said so); default: the SITL quad's 5000 mAh 12.6 V pack; none: one mission, "
+        "energy ignored.",
+    ),
+]
 
 
 def _battery(choice: BatteryChoice) -> Literal["auto", "default", "none"]:
@@ -70,28 +75,69 @@ def _battery(choice: BatteryChoice) -> Literal["auto", "default", "none"]:
     return "default" if choice is BatteryChoice.default else "auto"
 
 
-RunScenarioArg = Annotated[str, typer.Argument(
-    help="Scenario TOML file, or the name of a bundled one (network1, network1-quad, ...: "
-    "`mavferry scenarios` lists them).", show_default=True)]  # fmt: skip
-RunLapsOpt = Annotated[int, typer.Option("--laps",
-    help="Laps of the mission: times the cycle is flown (default 20, as compile; at "
-    "least 3 here).", min=3)]  # fmt: skip
+RunScenarioArg = Annotated[
+    str,
+    typer.Argument(
+        help="Scenario TOML file, or the name of a bundled one (network1, network1-quad, ...: "
+        "`mavferry scenarios` lists them).",
+        show_default=True,
+    ),
+]
+RunLapsOpt = Annotated[
+    int,
+    typer.Option(
+        "--laps",
+        help="Laps of the mission: times the cycle is flown (default 20, as compile; at "
+        "least 3 here).",
+        min=3,
+    ),
+]
 #: The comparison of online controllers (issue 18, :mod:`mavferry.pipeline.adaptive_report`).
-CompareControllerOpt = Annotated[ControllerChoice | None, typer.Option("--controller",
-    help="Compare the online controllers and highlight this one: fixed (oracle cycle), "
-    "replan, or a learner's state-feedback policy.", show_default=False)]  # fmt: skip
-CompareKnowledgeOpt = Annotated[KnowledgeChoice | None, typer.Option("--knowledge",
-    help="Compare the online controllers; this knowledge is highlighted and plotted "
-    "over time (default beacons).", show_default=False)]  # fmt: skip
-AdaptiveOpt = Annotated[bool | None, typer.Option("--adaptive/--no-adaptive",
-    help="Compare the online controllers under every knowledge (default: when the "
-    "traffic is not stationary Poisson).", show_default=False)]  # fmt: skip
-AdaptiveHoursOpt = Annotated[float | None, typer.Option("--adaptive-duration-h",
-    help="Simulated hours of each flight of the comparison (default 10).", min=0.01,
-    show_default=False)]  # fmt: skip
-AdaptiveEpisodesOpt = Annotated[int | None, typer.Option("--adaptive-episodes",
-    help="Training episodes of every learner of the comparison (default td0 its own, dqn 40).",
-    min=1, show_default=False)]  # fmt: skip
+CompareControllerOpt = Annotated[
+    ControllerChoice | None,
+    typer.Option(
+        "--controller",
+        help="Compare the online controllers and highlight this one: fixed (oracle cycle), "
+        "replan, or a learner's state-feedback policy.",
+        show_default=False,
+    ),
+]
+CompareKnowledgeOpt = Annotated[
+    KnowledgeChoice | None,
+    typer.Option(
+        "--knowledge",
+        help="Compare the online controllers; this knowledge is highlighted and plotted "
+        "over time (default beacons).",
+        show_default=False,
+    ),
+]
+AdaptiveOpt = Annotated[
+    bool | None,
+    typer.Option(
+        "--adaptive/--no-adaptive",
+        help="Compare the online controllers under every knowledge (default: when the "
+        "traffic is not stationary Poisson).",
+        show_default=False,
+    ),
+]
+AdaptiveHoursOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--adaptive-duration-h",
+        help="Simulated hours of each flight of the comparison (default 10).",
+        min=0.01,
+        show_default=False,
+    ),
+]
+AdaptiveEpisodesOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--adaptive-episodes",
+        help="Training episodes of every learner of the comparison (default td0 its own, dqn 40).",
+        min=1,
+        show_default=False,
+    ),
+]
 
 
 @app.command("run")
@@ -169,8 +215,15 @@ def run_cmd(
         raise typer.Exit(1)
 
 
-def _run_single(sc: Scenario, out: Path, opts: RunOptions, flight: FlightModel,
-                kinematics: AutoKinematicsOpt, *, as_json: bool) -> RunReport:  # fmt: skip
+def _run_single(
+    sc: Scenario,
+    out: Path,
+    opts: RunOptions,
+    flight: FlightModel,
+    kinematics: AutoKinematicsOpt,
+    *,
+    as_json: bool,
+) -> RunReport:
     """One ferry: the vehicle's parameters with ``--connect``, the notes, the folder taken
     first (one run at a time; an interrupted run's files are replaced), the job."""
     from mavferry.cli.validate import flight_progress
@@ -180,16 +233,19 @@ def _run_single(sc: Scenario, out: Path, opts: RunOptions, flight: FlightModel,
 
     con = out_console(as_json)
     if opts.connect is not None:  # plan (and train) with the vehicle's own parameters (issue 13)
-        flight, notes = connected_flight(opts.connect, flight, auto_kinematics(kinematics),
-                                         speed_m_s=sc.uav.speed_m_s)  # fmt: skip
+        flight, notes = connected_flight(
+            opts.connect, flight, auto_kinematics(kinematics), speed_m_s=sc.uav.speed_m_s
+        )
         for note in notes:
             (err_console if as_json else con).print(f"note: {note}", markup=False)
     # the pack the run will fly (a chosen pack makes it a vehicle, no longer the ideal ferry)
     warn_cap(sc, run_battery(flight.profile, opts.battery).profile, flight.kinematics)
     if (wnote := wind_note(flight.wind, flight.kinematics)) is not None:
         (err_console if as_json else con).print(wnote, markup=False, highlight=False)
-    with (claim_run_folder(out, run_files(opts.algo), force=opts.force) as claim,
-        flight_progress(enabled=True) as on_visit):  # fmt: skip
+    with (
+        claim_run_folder(out, run_files(opts.algo), force=opts.force) as claim,
+        flight_progress(enabled=True) as on_visit,
+    ):
         return run(
             sc, out, dataclasses.replace(opts, force=opts.force or claim.incomplete),
             flight=flight, on_visit=on_visit, progress=True,

@@ -85,8 +85,10 @@ def run_fleet_cmd(
         con.print(
             f"fleet AD: flown {fli['flown_ad_s']:.2f} ± {fli['flown_ci95_s']:.2f} s, planned "
             f"{fli['planned_ad_s']:.2f} s, gap {100 * fli['gap']:+.2f} % (tolerance "
-            f"±{100 * opts.tolerance:g} %)\nverdict: {rep.verdict}", markup=False,
-            highlight=False)  # fmt: skip
+            f"±{100 * opts.tolerance:g} %)\nverdict: {rep.verdict}",
+            markup=False,
+            highlight=False,
+        )
         con.print(f"report: {rep.report_md}  ({time.monotonic() - t0:.1f} s)")
     if not rep.passed:
         raise typer.Exit(1)

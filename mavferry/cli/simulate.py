@@ -29,9 +29,14 @@ class KnowledgeChoice(StrEnum):
 ScenarioNameArg = Annotated[
     str, typer.Argument(help="Scenario TOML file or bundled name.", show_default=False)
 ]
-ControllerOpt = Annotated[ControllerChoice, typer.Option("--controller",
-    help="fixed (oracle cycle), replan (re-searched every lap), rollout (the cycle improved "
-    "by rollout, issue 26), or a learner's policy.")]  # fmt: skip
+ControllerOpt = Annotated[
+    ControllerChoice,
+    typer.Option(
+        "--controller",
+        help="fixed (oracle cycle), replan (re-searched every lap), rollout (the cycle improved "
+        "by rollout, issue 26), or a learner's policy.",
+    ),
+]
 KnowledgeOpt = Annotated[
     KnowledgeChoice,
     typer.Option(
@@ -106,8 +111,12 @@ def simulate_cmd(
     given = (beacon_period_s, beacon_delay_s) != (default.beacon_period_s, default.beacon_delay_s)
     if knowledge != KnowledgeChoice.beacons and given:
         raise MavferryError("--beacon-period-s / --beacon-delay-s: only with --knowledge beacons")
-    know = Knowledge(mode=knowledge.value, beacon_period_s=beacon_period_s,
-                     beacon_delay_s=beacon_delay_s, memory_s=memory_s)  # fmt: skip
+    know = Knowledge(
+        mode=knowledge.value,
+        beacon_period_s=beacon_period_s,
+        beacon_delay_s=beacon_delay_s,
+        memory_s=memory_s,
+    )
     rep = simulate(
         sc, str(controller.value), know, hours=hours, seed=seed, model_dir=model,
         warmup_s=warmup_s, online_episodes=online_episodes, episodes=episodes,

@@ -96,8 +96,13 @@ def sweep(
 def _print_failures(res: SweepResult) -> None:
     """One line per failed task on stderr."""
     err_console.print(f"{len(res.failures)} task(s) failed:", markup=False)
-    say(err_console, *(f"  {f['scenario']} {f['algo']} {f['setting']} seed {f['seed']}: "
-                       f"{f['error']}" for f in res.failures))  # fmt: skip
+    say(
+        err_console,
+        *(
+            f"  {f['scenario']} {f['algo']} {f['setting']} seed {f['seed']}: {f['error']}"
+            for f in res.failures
+        ),
+    )
 
 
 def _print_sweep(res: SweepResult) -> None:
@@ -105,9 +110,14 @@ def _print_sweep(res: SweepResult) -> None:
     from mavferry.sweep.summary import TABLE_COLUMNS, best_lines, table_rows
 
     r, con = res.report, out_console(False)
-    con.print(table(f"sweep: {r.total} tasks ({r.ran} run, {r.skipped} resumed, "
-        f"{len(r.failures)} failed) in {r.wall_s:.1f} s; mean ± std over seeds", TABLE_COLUMNS,
-        table_rows(res.summary)))  # fmt: skip
+    con.print(
+        table(
+            f"sweep: {r.total} tasks ({r.ran} run, {r.skipped} resumed, "
+            f"{len(r.failures)} failed) in {r.wall_s:.1f} s; mean ± std over seeds",
+            TABLE_COLUMNS,
+            table_rows(res.summary),
+        )
+    )
     for line in best_lines(res.summary):
         con.print(line, markup=False, highlight=False)
     png = res.plot

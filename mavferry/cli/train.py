@@ -50,15 +50,26 @@ if TYPE_CHECKING:
     from mavferry.pipeline.fleet_learn import FleetComparison
     from mavferry.pipeline.train import TrainReport
 
-TrainKinematicsOpt = Annotated[KinematicsChoice | None, typer.Option("--kinematics",
-    help="Timing model the learners train on and the routes are scored under: constant "
-    "velocity, or the multicopter of the scenario's [vehicle] (default constant; with "
-    "--from, the model's own).", show_default=False)]  # fmt: skip
+TrainKinematicsOpt = Annotated[
+    KinematicsChoice | None,
+    typer.Option(
+        "--kinematics",
+        help="Timing model the learners train on and the routes are scored under: constant "
+        "velocity, or the multicopter of the scenario's [vehicle] (default constant; with "
+        "--from, the model's own).",
+        show_default=False,
+    ),
+]
 
 
-LoadOpt = Annotated[Path | None, typer.Option("--from",
-    help="A train --out folder: re-extract the route of its model.",
-    show_default=False)]  # fmt: skip
+LoadOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--from",
+        help="A train --out folder: re-extract the route of its model.",
+        show_default=False,
+    ),
+]
 
 
 @app.command("train")
@@ -186,8 +197,9 @@ def _fleet_k(
     return fleet_run_size(scenario_of(scenario, vehicle), uavs)
 
 
-def refuse_fleet_options(k: int, *, algo: str, out: Path | None, polish: bool,
-                         kinematics: Kinematics | None) -> None:  # fmt: skip
+def refuse_fleet_options(
+    k: int, *, algo: str, out: Path | None, polish: bool, kinematics: Kinematics | None
+) -> None:
     """One line (exit 2) for what ``train --uavs K`` does not do."""
     who = f"{k} ferries (--uavs or the scenario's [fleet] uavs; --uavs 1 trains one)"
     if algo != "td0":
@@ -196,8 +208,10 @@ def refuse_fleet_options(k: int, *, algo: str, out: Path | None, polish: bool,
         if given:
             raise MavferryError(f"{who}: {flag} is not supported for a fleet yet")
     if kinematics not in (None, "constant"):
-        raise MavferryError(f"{who}: fleet plans are scored on the constant model only "
-            "(--kinematics multicopter is not supported for fleets yet)")  # fmt: skip
+        raise MavferryError(
+            f"{who}: fleet plans are scored on the constant model only "
+            "(--kinematics multicopter is not supported for fleets yet)"
+        )
 
 
 def _print_fleet(rep: FleetComparison, as_json: bool, sim_laps: int) -> None:

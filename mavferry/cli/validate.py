@@ -108,10 +108,18 @@ def flight_progress(*, enabled: bool) -> Iterator[Callable[[str, int, float], No
             bar.close()
 
 
-def run_validation(scenario_arg: str, mission_path: Path, fly: FlyOptions, *, laps: int | None,
-                   kinematics: Kinematics | None = "constant", wpnav_radius_m: float | None = None,
-                   vehicle_path: Path | None = None, expect_route: str | None = None,
-                   wind: str | None = None) -> ValidationResult:  # fmt: skip
+def run_validation(
+    scenario_arg: str,
+    mission_path: Path,
+    fly: FlyOptions,
+    *,
+    laps: int | None,
+    kinematics: Kinematics | None = "constant",
+    wpnav_radius_m: float | None = None,
+    vehicle_path: Path | None = None,
+    expect_route: str | None = None,
+    wind: str | None = None,
+) -> ValidationResult:
     """Load both files, fly with a progress bar on stderr, return the result."""
     sc = scenario_of(scenario_arg, vehicle_path, wind, connect=fly.connect)
     flight = flight_of(sc, kinematics or "constant", wpnav_radius_m)
@@ -127,10 +135,16 @@ def run_validation(scenario_arg: str, mission_path: Path, fly: FlyOptions, *, la
         )  # fmt: skip
 
 
-def validate_sortie_files(scenario_arg: str, paths: list[Path], fly: FlyOptions, *,
-                          kinematics: Kinematics, wpnav_radius_m: float | None,
-                          vehicle_path: Path | None,
-                          wind: str | None = None) -> SortiesFlown:  # fmt: skip
+def validate_sortie_files(
+    scenario_arg: str,
+    paths: list[Path],
+    fly: FlyOptions,
+    *,
+    kinematics: Kinematics,
+    wpnav_radius_m: float | None,
+    vehicle_path: Path | None,
+    wind: str | None = None,
+) -> SortiesFlown:
     """``validate SCEN FILE FILE...``: the sortie files flown in order (mavferry.pipeline.sorties)."""
     sc = scenario_of(scenario_arg, vehicle_path, wind, connect=fly.connect)
     flight = flight_of(sc, kinematics, wpnav_radius_m)
@@ -144,9 +158,15 @@ def validate_sortie_files(scenario_arg: str, paths: list[Path], fly: FlyOptions,
         )  # fmt: skip
 
 
-def validate_plan_cmd(scenario: Scenario, path: Path, fly: FlyOptions, *,
-                      kinematics: Kinematics | None, as_json: bool,
-                      periods: int = 3) -> bool:  # fmt: skip
+def validate_plan_cmd(
+    scenario: Scenario,
+    path: Path,
+    fly: FlyOptions,
+    *,
+    kinematics: Kinematics | None,
+    as_json: bool,
+    periods: int = 3,
+) -> bool:
     """``validate --plan plan.json``: fly ``periods`` periods of the plan
     (mavferry.pipeline.plan); True on PASS."""
     from mavferry.pipeline.plan import validate_plan
@@ -197,26 +217,49 @@ def print_sorties(flown: SortiesFlown, *, as_json: bool) -> None:
     )  # fmt: skip
 
 
-MissionsArg = Annotated[list[Path] | None, typer.Argument(
-    help="Mission file (.waypoints, .plan, .geojson, .kml); several: sortie files "
-    "(compile --sorties), flown in order with a battery swap between them.",
-    show_default=False)]  # fmt: skip
-FlyLapsOpt = Annotated[int | None, typer.Option("--fly-laps",
-    help="Fly and compare only the first K laps of the mission (default all); with "
-    "--plan, the periods of every vehicle's sorties flown (default 3).", min=1,
-    show_default=False)]  # fmt: skip
-ExpectRouteOpt = Annotated[str | None, typer.Option("--expect-route",
-    help="Refuse (before flying) a mission whose lap is not this cycle, e.g. A,B,C,D,C,B "
-    "(up to rotation).")]  # fmt: skip
-PlanOpt = Annotated[Path | None, typer.Option("--plan",
-    help="A plan.json that run --uavs K or compile --uavs K wrote: fly the whole "
-    "operation, every vehicle's sorties and swaps (3 periods each, --fly-laps N: N) or "
-    "its K missions together, on stubs or on the autopilots of --connect URL1;URL2;… "
-    "(one per vehicle, in order).", show_default=False)]  # fmt: skip
+MissionsArg = Annotated[
+    list[Path] | None,
+    typer.Argument(
+        help="Mission file (.waypoints, .plan, .geojson, .kml); several: sortie files "
+        "(compile --sorties), flown in order with a battery swap between them.",
+        show_default=False,
+    ),
+]
+FlyLapsOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--fly-laps",
+        help="Fly and compare only the first K laps of the mission (default all); with "
+        "--plan, the periods of every vehicle's sorties flown (default 3).",
+        min=1,
+        show_default=False,
+    ),
+]
+ExpectRouteOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--expect-route",
+        help="Refuse (before flying) a mission whose lap is not this cycle, e.g. A,B,C,D,C,B "
+        "(up to rotation).",
+    ),
+]
+PlanOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--plan",
+        help="A plan.json that run --uavs K or compile --uavs K wrote: fly the whole "
+        "operation, every vehicle's sorties and swaps (3 periods each, --fly-laps N: N) or "
+        "its K missions together, on stubs or on the autopilots of --connect URL1;URL2;… "
+        "(one per vehicle, in order).",
+        show_default=False,
+    ),
+]
 
 
-WPNAV_REFUSED = ("--wpnav-radius-m: --plan flies the plan.json's own timing, planned with the "
-    "scenario's WPNAV radius; give the radius in the scenario's [vehicle] radius_m")  # fmt: skip
+WPNAV_REFUSED = (
+    "--wpnav-radius-m: --plan flies the plan.json's own timing, planned with the "
+    "scenario's WPNAV radius; give the radius in the scenario's [vehicle] radius_m"
+)
 
 
 def _what_to_fly(

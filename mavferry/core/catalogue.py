@@ -42,10 +42,19 @@ def bundled_scenarios() -> list[BundledScenario]:
         sc = load_scenario(path)
         with path.open("rb") as fh:
             description = str(tomllib.load(fh).get("description", ""))
-        out.append(BundledScenario(name=name, file=str(path), nodes=sc.n,
-            speed_m_s=sc.uav.speed_m_s, traffic_model=sc.traffic.model,
-            outages=len(sc.traffic.outages), battery_mah=sc.vehicle.battery_mah, uavs=sc.uavs,
-            description=description))  # fmt: skip
+        out.append(
+            BundledScenario(
+                name=name,
+                file=str(path),
+                nodes=sc.n,
+                speed_m_s=sc.uav.speed_m_s,
+                traffic_model=sc.traffic.model,
+                outages=len(sc.traffic.outages),
+                battery_mah=sc.vehicle.battery_mah,
+                uavs=sc.uavs,
+                description=description,
+            )
+        )
     return out
 
 

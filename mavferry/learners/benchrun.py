@@ -39,16 +39,21 @@ def issue_scenario(n: int, *, seed: int = 0, kind: str = "hot") -> Scenario:
     if kind == "cluster":
         half = n // 2
         centre = np.array([span / 3, span / 3])
-        xy = np.vstack([rng.normal(0.0, span / 12, size=(half, 2)) - centre,
-            rng.normal(0.0, span / 12, size=(n - half, 2)) + centre])  # fmt: skip
+        xy = np.vstack(
+            [
+                rng.normal(0.0, span / 12, size=(half, 2)) - centre,
+                rng.normal(0.0, span / 12, size=(n - half, 2)) + centre,
+            ]
+        )
     else:
         xy = rng.uniform(-span / 2, span / 2, size=(n, 2))
     rates = np.full((n, n), 0.01)
     if kind != "uniform":
         rates[rng.choice(n, size=min(3, n), replace=False), :] = 0.05
     ids = [f"N{k:02d}" if n <= 100 else f"N{k:03d}" for k in range(n)]
-    return layout_scenario(f"{kind}{n}-s{seed}", xy, rates, ids,
-                           source=f"<issue12 {kind} n={n} seed={seed}>")  # fmt: skip
+    return layout_scenario(
+        f"{kind}{n}-s{seed}", xy, rates, ids, source=f"<issue12 {kind} n={n} seed={seed}>"
+    )
 
 
 def scenario_of(spec: str) -> Scenario:

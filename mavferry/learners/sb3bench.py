@@ -221,29 +221,52 @@ def extract(model: Any, ferry: FerryEnv, algo: str) -> Extraction:
     return extract_route(ferry.scenario, ferry.model, pol)
 
 
-def run(scenario: Scenario, algo: str, *, steps: int, seed: int = 0,
-        hyperparams: dict[str, Any] | None = None,
-        env_options: dict[str, Any] | None = None) -> SB3Run:  # fmt: skip
+def run(
+    scenario: Scenario,
+    algo: str,
+    *,
+    steps: int,
+    seed: int = 0,
+    hyperparams: dict[str, Any] | None = None,
+    env_options: dict[str, Any] | None = None,
+) -> SB3Run:
     """Train, extract, score: one :class:`SB3Run` (arguments as :func:`train`)."""
     model, ferry, wall_s, env_s = train(
         scenario, algo, steps=steps, seed=seed, hyperparams=hyperparams, env_options=env_options
     )
     ex = extract(model, ferry, algo)
     frame = ferry.frame
-    return SB3Run(scenario=scenario.name, nodes=scenario.n, algo=algo, steps=steps, seed=seed,
-                  env_options=options_text({**ENV_OPTIONS[algo], **(env_options or {})}),
-                  hyperparams=options_text(hyperparams or {}), train_s=wall_s,
-                  route=",".join(ex.route.nodes), how=ex.how, covers=ex.covers, ad_s=ex.ad_s,
-                  best_ad_s=analytic_ad(scenario, best_cycle(scenario)),
-                  tsp_ad_s=analytic_ad(scenario, tsp(scenario)),
-                  peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-                  env_s=env_s,
-                  reference="" if frame is None else ",".join(scenario.ids[i] for i in frame.ref),
-                  reference_ad_s=None if frame is None else frame.ad_s)  # fmt: skip
+    return SB3Run(
+        scenario=scenario.name,
+        nodes=scenario.n,
+        algo=algo,
+        steps=steps,
+        seed=seed,
+        env_options=options_text({**ENV_OPTIONS[algo], **(env_options or {})}),
+        hyperparams=options_text(hyperparams or {}),
+        train_s=wall_s,
+        route=",".join(ex.route.nodes),
+        how=ex.how,
+        covers=ex.covers,
+        ad_s=ex.ad_s,
+        best_ad_s=analytic_ad(scenario, best_cycle(scenario)),
+        tsp_ad_s=analytic_ad(scenario, tsp(scenario)),
+        peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        env_s=env_s,
+        reference="" if frame is None else ",".join(scenario.ids[i] for i in frame.ref),
+        reference_ad_s=None if frame is None else frame.ad_s,
+    )
 
 
-def run_isolated(algo: str, spec: str, *, steps: int, seed: int, timeout_s: float,
-                 env_options: dict[str, Any] | None = None) -> dict[str, Any]:  # fmt: skip
+def run_isolated(
+    algo: str,
+    spec: str,
+    *,
+    steps: int,
+    seed: int,
+    timeout_s: float,
+    env_options: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """:func:`run` in a fresh interpreter with one torch/OpenMP thread; its JSON row, or
     ``{"error": ...}`` (timed out, failed, or the optional dependency missing)."""
     cmd = [sys.executable, "-m", "mavferry.learners.sb3bench", algo, spec, str(seed), str(steps),

@@ -61,8 +61,13 @@ def scale_scenario(n: int, family: str = "square", *, seed: int = 0) -> Scenario
     xy = _xy(n, family, rng)
     rates = np.full((n, n), PAIR_RATE_MSG_S)
     rates[rng.choice(n, size=HOT_SOURCES, replace=False), :] = HOT_RATE_MSG_S
-    return layout_scenario(f"{family}{n}-s{seed}", xy, rates, [f"N{k:03d}" for k in range(n)],
-                           source=f"<scale {family} n={n} seed={seed}>")  # fmt: skip
+    return layout_scenario(
+        f"{family}{n}-s{seed}",
+        xy,
+        rates,
+        [f"N{k:03d}" for k in range(n)],
+        source=f"<scale {family} n={n} seed={seed}>",
+    )
 
 
 def layout_scenario(
@@ -74,10 +79,14 @@ def layout_scenario(
     np.fill_diagonal(rates, 0.0)
     nodes = tuple(Node(ids[k], float(lats[k]), float(lons[k])) for k in range(len(ids)))
     return Scenario(
-        name=name, uav=Uav(speed_m_s=20.0, altitude_m=40.0), nodes=nodes,
+        name=name,
+        uav=Uav(speed_m_s=20.0, altitude_m=40.0),
+        nodes=nodes,
         rates=tuple(tuple(float(x) for x in row) for row in rates),
-        home_lat_deg=nodes[0].lat_deg, home_lon_deg=nodes[0].lon_deg, source=source,
-    )  # fmt: skip
+        home_lat_deg=nodes[0].lat_deg,
+        home_lon_deg=nodes[0].lon_deg,
+        source=source,
+    )
 
 
 def hot_sources(scenario: Scenario) -> list[str]:
@@ -88,9 +97,13 @@ def hot_sources(scenario: Scenario) -> list[str]:
 
 def scenario_toml(scenario: Scenario) -> str:
     """A scenario file of a :func:`scale_scenario` layout (``default_rate`` + hot flows)."""
-    lines = [f"name = '{scenario.name}'", "[uav]", f"speed_m_s = {scenario.uav.speed_m_s!r}",
-             f"altitude_m = {scenario.uav.altitude_m!r}",
-             f"hover_s = {scenario.uav.hover_s!r}"]  # fmt: skip
+    lines = [
+        f"name = '{scenario.name}'",
+        "[uav]",
+        f"speed_m_s = {scenario.uav.speed_m_s!r}",
+        f"altitude_m = {scenario.uav.altitude_m!r}",
+        f"hover_s = {scenario.uav.hover_s!r}",
+    ]
     for nd in scenario.nodes:
         lines += ["[[nodes]]", f"id = '{nd.id}'", f"lat = {nd.lat_deg!r}", f"lon = {nd.lon_deg!r}"]
     lines += ["[traffic]", f"default_rate = {PAIR_RATE_MSG_S!r}"]

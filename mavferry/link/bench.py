@@ -82,11 +82,15 @@ class SitlBench:
     def to_json(self) -> dict[str, Any]:
         """The figures (also ``bench sitl``'s table)."""
         errors = [abs(e.error_pct) for e in self.legs]
-        return {"laps": self.laps, "legs": len(self.legs), "mission_sim_s": self.mission_sim_s,
-                "wall_s": self.wall_s,
-                "sim_per_wall": self.mission_sim_s / self.wall_s if self.wall_s > 0 else None,
-                "max_leg_error_pct": max(errors),
-                "mean_abs_leg_error_pct": statistics.fmean(errors)}  # fmt: skip
+        return {
+            "laps": self.laps,
+            "legs": len(self.legs),
+            "mission_sim_s": self.mission_sim_s,
+            "wall_s": self.wall_s,
+            "sim_per_wall": self.mission_sim_s / self.wall_s if self.wall_s > 0 else None,
+            "max_leg_error_pct": max(errors),
+            "mean_abs_leg_error_pct": statistics.fmean(errors),
+        }
 
 
 def bench_sitl(hours: float, speed_m_s: float) -> SitlBench:
@@ -135,10 +139,15 @@ class LinkRuns:
 
     def to_json(self) -> dict[str, Any]:
         t = self.times_s
-        return {"loss_pct": self.loss_pct, "runs": self.runs, "ok": len(t),
-                "median_s": statistics.median(t) if t else None, "max_s": max(t) if t else None,
-                "mean_retries": statistics.fmean(self.retries) if t else None,
-                "failures": list(self.failures)}  # fmt: skip
+        return {
+            "loss_pct": self.loss_pct,
+            "runs": self.runs,
+            "ok": len(t),
+            "median_s": statistics.median(t) if t else None,
+            "max_s": max(t) if t else None,
+            "mean_retries": statistics.fmean(self.retries) if t else None,
+            "failures": list(self.failures),
+        }
 
 
 @dataclass(frozen=True)
@@ -169,8 +178,10 @@ def _time_upload(mission: Mission, loss_pct: float, seed: int) -> tuple[bool, fl
     loss = ("--loss-pct", f"{loss_pct:g}", "--loss-seed", str(seed)) if loss_pct else ()
     t0 = time.monotonic()
     try:
-        with (LocalStub(speedup=1, home=HOME, extra_args=loss) as stub,
-            VehicleLink.connect(stub.url, timeout=20) as link):  # fmt: skip
+        with (
+            LocalStub(speedup=1, home=HOME, extra_args=loss) as stub,
+            VehicleLink.connect(stub.url, timeout=20) as link,
+        ):
             t0 = time.monotonic()
             link.upload(mission)
             link.verify(mission)
@@ -184,8 +195,10 @@ def bench_link(items: int, trials: int, lossy: list[tuple[float, int]]) -> LinkB
     lossy one of ``lossy`` (:func:`parse_lossy`)."""
     mission = ring_mission(n_wp=items - 5, radius_m=500.0, laps=2, hold_s=1.0, speed_m_s=10.0)
     links = []
-    for label, p, n in [("clean", 0.0, trials),
-        *((f"{p:g} % loss each way", p, n) for p, n in lossy)]:  # fmt: skip
+    for label, p, n in [
+        ("clean", 0.0, trials),
+        *((f"{p:g} % loss each way", p, n) for p, n in lossy),
+    ]:
         runs = [_time_upload(mission, p, seed) for seed in range(n)]
         ok = [r for r in runs if r[0]]
         links.append(LinkRuns(label, p, n, tuple(r[1] for r in ok), tuple(r[2] for r in ok),

@@ -77,9 +77,12 @@ def open_connection(url: str, source_system: int, source_component: int, timeout
     check_listen_port_free(url)
     try:
         # no ``dialect=`` argument: it would call mavutil.set_dialect() for the whole process
-        conn = mavutil.mavlink_connection(url, source_system=source_system,
-                                          source_component=source_component,
-                                          retries=max(0, int(timeout) - 1))  # fmt: skip
+        conn = mavutil.mavlink_connection(
+            url,
+            source_system=source_system,
+            source_component=source_component,
+            retries=max(0, int(timeout) - 1),
+        )
     except ValueError as exc:  # a malformed address ("udpout:host:notaport") is bad input
         raise MavferryError(f"--connect {url!r} is not a usable connection string: {exc}") from None
     except Exception as exc:
@@ -122,9 +125,16 @@ class LinkSilent(MavferryError):
 class VehicleLink:
     """One ground-station link to one autopilot (see the module docstring)."""
 
-    def __init__(self, conn: Any, target: tuple[int, int], *, url: str = "",
-                 timing: Timing | None = None, drop_rate: float = 0.0,
-                 seed: int = 0) -> None:  # fmt: skip
+    def __init__(
+        self,
+        conn: Any,
+        target: tuple[int, int],
+        *,
+        url: str = "",
+        timing: Timing | None = None,
+        drop_rate: float = 0.0,
+        seed: int = 0,
+    ) -> None:
         self.conn = conn
         self.target = target
         self.url = url
@@ -158,10 +168,17 @@ class VehicleLink:
 
     # ---- connecting -------------------------------------------------------------------------
     @classmethod
-    def connect(cls, url: str, timeout: float = 10.0, *, source_system: int = 255,
-                source_component: int = mavlink.MAV_COMP_ID_MISSIONPLANNER,
-                timing: Timing | None = None, drop_rate: float = 0.0,
-                seed: int = 0) -> VehicleLink:  # fmt: skip
+    def connect(
+        cls,
+        url: str,
+        timeout: float = 10.0,
+        *,
+        source_system: int = 255,
+        source_component: int = mavlink.MAV_COMP_ID_MISSIONPLANNER,
+        timing: Timing | None = None,
+        drop_rate: float = 0.0,
+        seed: int = 0,
+    ) -> VehicleLink:
         """Open ``url`` (pymavlink syntax) and wait for an autopilot heartbeat from compid 1."""
         conn = open_connection(url, source_system, source_component, timeout)
         link = cls(conn, (0, 0), url=url, timing=timing, drop_rate=drop_rate, seed=seed)
@@ -177,10 +194,13 @@ class VehicleLink:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             m = self._recv(min(0.1, max(0.0, deadline - time.monotonic())))
-            if (m is not None and m.get_type() == "HEARTBEAT"
+            if (
+                m is not None
+                and m.get_type() == "HEARTBEAT"
                 and m.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1
                 and m.autopilot != mavlink.MAV_AUTOPILOT_INVALID
-                and m.type != mavlink.MAV_TYPE_GCS):  # fmt: skip
+                and m.type != mavlink.MAV_TYPE_GCS
+            ):
                 self.target = (m.get_srcSystem(), m.get_srcComponent())
                 self.autopilot, self.vehicle_type = m.autopilot, m.type
                 self.link_up_at = time.monotonic()
@@ -214,8 +234,11 @@ class VehicleLink:
         now = time.monotonic()
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + 1.0
-            self._send(mavlink.MAVLink_heartbeat_message(
-                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))  # fmt: skip
+            self._send(
+                mavlink.MAVLink_heartbeat_message(
+                    mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3
+                )
+            )
         try:
             m = self.conn.recv_match(blocking=True, timeout=timeout)
         except OSError as exc:
@@ -233,9 +256,11 @@ class VehicleLink:
         vehicle that stopped (killed, rebooting, out of range) is not retried for minutes."""
         quiet = time.monotonic() - self.last_heard
         if quiet > self.silence_s:
-            raise LinkSilent(f"the vehicle at {self.url} went silent during {doing}: nothing heard "
+            raise LinkSilent(
+                f"the vehicle at {self.url} went silent during {doing}: nothing heard "
                 f"(heartbeats included) for {quiet:.1f} s (--timeout-s {self.silence_s:g})",
-                exit_code=1)  # fmt: skip
+                exit_code=1,
+            )
 
     def _from_target(self, m: Msg) -> bool:
         return (m.get_srcSystem(), m.get_srcComponent()) == self.target
@@ -381,7 +406,9 @@ class VehicleLink:
         if not items:
             raise MavferryError(
                 "the vehicle holds no mission (MISSION_COUNT 0, not even home: ArduPilot "
-                "after MISSION_CLEAR_ALL)", exit_code=1)  # fmt: skip
+                "after MISSION_CLEAR_ALL)",
+                exit_code=1,
+            )
         return from_wire(items)
 
     def verify(self, mission: Mission) -> Mission:
@@ -441,8 +468,11 @@ class VehicleLink:
 
     def set_mode(self, mode: str) -> None:
         """Switch to an ArduCopter mode by name (DO_SET_MODE)."""
-        self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                     COPTER_MODES[mode])  # fmt: skip
+        self.command(
+            mavlink.MAV_CMD_DO_SET_MODE,
+            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            COPTER_MODES[mode],
+        )
 
     def arm(self, timeout: float = 60.0) -> None:
         """Arm, retrying once a second while the vehicle refuses (pre-arm checks settling)."""
@@ -487,9 +517,11 @@ class VehicleLink:
         """Ask for GLOBAL_POSITION_INT and MISSION_CURRENT at ``rate_hz`` and SYSTEM_TIME at
         ``time_rate_hz`` (default the same): SYSTEM_TIME's rate is the resolution of
         :class:`ItemReached` times on an autopilot that does not stamp its events."""
-        for msgid, hz in ((mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, rate_hz),
+        for msgid, hz in (
+            (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, rate_hz),
             (mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, time_rate_hz or rate_hz),
-            (mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, rate_hz)):  # fmt: skip
+            (mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, rate_hz),
+        ):
             self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, 1e6 / hz)
 
     # ---- telemetry --------------------------------------------------------------------------

@@ -34,10 +34,18 @@ from mavferry.mission.items import (
 )
 
 #: HEARTBEAT ``type`` values of multirotors (ArduCopter's frames; the stub is a quadrotor).
-MULTIROTOR_TYPES = frozenset({mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_TYPE_HEXAROTOR,
-    mavlink.MAV_TYPE_OCTOROTOR, mavlink.MAV_TYPE_TRICOPTER, mavlink.MAV_TYPE_COAXIAL,
-    mavlink.MAV_TYPE_DODECAROTOR, mavlink.MAV_TYPE_DECAROTOR,
-    mavlink.MAV_TYPE_HELICOPTER})  # fmt: skip
+MULTIROTOR_TYPES = frozenset(
+    {
+        mavlink.MAV_TYPE_QUADROTOR,
+        mavlink.MAV_TYPE_HEXAROTOR,
+        mavlink.MAV_TYPE_OCTOROTOR,
+        mavlink.MAV_TYPE_TRICOPTER,
+        mavlink.MAV_TYPE_COAXIAL,
+        mavlink.MAV_TYPE_DODECAROTOR,
+        mavlink.MAV_TYPE_DECAROTOR,
+        mavlink.MAV_TYPE_HELICOPTER,
+    }
+)
 
 
 def autopilot_kind(autopilot: int, vehicle_type: int) -> str:
@@ -72,13 +80,18 @@ PARAM_NAMES: dict[int, tuple[str, str, str, str]] = {
 #: ArduCopter: commands stored without a frame or a position (they come back frame 0,
 #: lat/lon/alt 0), and the params it does not store (they come back 0 or, for
 #: NAV_LAND's yaw, 1), as recorded from ArduCopter SITL.
-_COPTER_NO_POSITION = frozenset({mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
-    mavlink.MAV_CMD_DO_CHANGE_SPEED, mavlink.MAV_CMD_DO_JUMP})  # fmt: skip
+_COPTER_NO_POSITION = frozenset(
+    {mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, mavlink.MAV_CMD_DO_CHANGE_SPEED, mavlink.MAV_CMD_DO_JUMP}
+)
 _COPTER_IGNORED_PARAMS: dict[int, tuple[int, ...]] = {
-    mavlink.MAV_CMD_NAV_WAYPOINT: (2, 3, 4), mavlink.MAV_CMD_NAV_LOITER_TIME: (2, 3, 4),
-    mavlink.MAV_CMD_NAV_TAKEOFF: (4,), mavlink.MAV_CMD_NAV_LAND: (4,),
-    mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: (1, 2, 3, 4), mavlink.MAV_CMD_DO_CHANGE_SPEED: (4,),
-    mavlink.MAV_CMD_DO_JUMP: (3, 4)}  # fmt: skip
+    mavlink.MAV_CMD_NAV_WAYPOINT: (2, 3, 4),
+    mavlink.MAV_CMD_NAV_LOITER_TIME: (2, 3, 4),
+    mavlink.MAV_CMD_NAV_TAKEOFF: (4,),
+    mavlink.MAV_CMD_NAV_LAND: (4,),
+    mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: (1, 2, 3, 4),
+    mavlink.MAV_CMD_DO_CHANGE_SPEED: (4,),
+    mavlink.MAV_CMD_DO_JUMP: (3, 4),
+}
 #: Commands whose param1 is a hold ArduCopter stores as a uint16 of whole seconds.
 _COPTER_WHOLE_SECONDS = frozenset({mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME})
 

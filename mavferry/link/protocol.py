@@ -253,8 +253,10 @@ class UploadClient(Transaction):
             if self._highest == len(self.items) - 1:
                 self._succeed()
             elif self._highest >= 0:
-                return self._fail(f"vehicle accepted the mission after only {self._highest + 1} "
-                    f"of {len(self.items)} items")  # fmt: skip
+                return self._fail(
+                    f"vehicle accepted the mission after only {self._highest + 1} "
+                    f"of {len(self.items)} items"
+                )
             # an ACCEPTED before any request is stale (an earlier operation): ignore it
         return []
 
@@ -448,8 +450,10 @@ class CommandClient(_OneMessage):
         if m.result == mavlink.MAV_RESULT_ACCEPTED:
             self._succeed()
             return []
-        return self._fail(f"vehicle refused {result_name('MAV_CMD', self.command)}: "
-            + result_name("MAV_RESULT", m.result))  # fmt: skip
+        return self._fail(
+            f"vehicle refused {result_name('MAV_CMD', self.command)}: "
+            + result_name("MAV_RESULT", m.result)
+        )
 
     def _waiting_for(self) -> str:
         return f"to {result_name('MAV_CMD', self.command)}"
@@ -470,8 +474,11 @@ class ParamReadClient(Transaction):
         return self._ask()
 
     def _ask(self) -> list[Msg]:
-        out = [mavlink.MAVLink_param_request_read_message(*self.target, n.encode(), -1)
-            for n in self.names if n not in self.values]  # fmt: skip
+        out = [
+            mavlink.MAVLink_param_request_read_message(*self.target, n.encode(), -1)
+            for n in self.names
+            if n not in self.values
+        ]
         self.sent += len(out)
         return out
 

@@ -55,10 +55,17 @@ def free_udp_port() -> int:
 class LocalStub:
     """A ``sitl-stub`` subprocess; use as a context manager or call start()/stop()."""
 
-    def __init__(self, *, speedup: float = 0.0, home: tuple[float, float, float] | None = None,
-                 speed_m_s: float | None = None, extra_args: tuple[str, ...] = (),
-                 idle_exit_s: float = 30.0, port: int | None = None,
-                 flight: FlightModel | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        *,
+        speedup: float = 0.0,
+        home: tuple[float, float, float] | None = None,
+        speed_m_s: float | None = None,
+        extra_args: tuple[str, ...] = (),
+        idle_exit_s: float = 30.0,
+        port: int | None = None,
+        flight: FlightModel | None = None,
+    ) -> None:
         """``flight``: the stub flies this model's timing law and vehicle profile (None: the
         stub's defaults, constant velocity)."""
         self.port = port or free_udp_port()
@@ -100,9 +107,13 @@ class LocalStub:
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
-        self.proc = subprocess.Popen([sys.executable, "-m", "sitl_stub", *self.args],
-                                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                     stderr=self._log, env=env)  # fmt: skip
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "sitl_stub", *self.args],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=self._log,
+            env=env,
+        )
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:

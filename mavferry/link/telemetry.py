@@ -10,9 +10,14 @@ from dataclasses import dataclass
 from mavferry.mission.items import mavlink
 
 #: ArduCopter's custom mode numbers (the modes the link switches to).
-COPTER_MODES = {"STABILIZE": mavlink.COPTER_MODE_STABILIZE, "GUIDED": mavlink.COPTER_MODE_GUIDED,
-                "AUTO": mavlink.COPTER_MODE_AUTO, "LOITER": mavlink.COPTER_MODE_LOITER,
-                "RTL": mavlink.COPTER_MODE_RTL, "LAND": mavlink.COPTER_MODE_LAND}  # fmt: skip
+COPTER_MODES = {
+    "STABILIZE": mavlink.COPTER_MODE_STABILIZE,
+    "GUIDED": mavlink.COPTER_MODE_GUIDED,
+    "AUTO": mavlink.COPTER_MODE_AUTO,
+    "LOITER": mavlink.COPTER_MODE_LOITER,
+    "RTL": mavlink.COPTER_MODE_RTL,
+    "LAND": mavlink.COPTER_MODE_LAND,
+}
 
 
 @dataclass(frozen=True)

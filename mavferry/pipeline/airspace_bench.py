@@ -106,8 +106,10 @@ def bench_airspace(
         plain = random_scenario(nodes, seed=seed, span_m=span_m)
         draw = seed
         while True:
-            zoned = dataclasses.replace(random_scenario(nodes, seed=seed, span_m=span_m),
-                airspace=random_airspace(plain, zones, seed=draw, margin_m=margin_m))  # fmt: skip
+            zoned = dataclasses.replace(
+                random_scenario(nodes, seed=seed, span_m=span_m),
+                airspace=random_airspace(plain, zones, seed=draw, margin_m=margin_m),
+            )
             try:
                 _ = zoned.geometry
                 break
@@ -121,7 +123,17 @@ def bench_airspace(
         assert g is not None
         n = zoned.n
         bent = sum(1 for i in range(n) for j in range(i + 1, n) if g.turns(i, j))
-        rows.append(AirspaceBenchRow(seed=seed, nodes=nodes, zones=zones,
-            bent_legs=bent / (n * (n - 1) / 2), geometry_s=t_geo, plan_plain_s=t_plain,
-            plan_zones_s=t_zones, ad_plain_s=ad_plain, ad_zones_s=ad_zones))  # fmt: skip
+        rows.append(
+            AirspaceBenchRow(
+                seed=seed,
+                nodes=nodes,
+                zones=zones,
+                bent_legs=bent / (n * (n - 1) / 2),
+                geometry_s=t_geo,
+                plan_plain_s=t_plain,
+                plan_zones_s=t_zones,
+                ad_plain_s=ad_plain,
+                ad_zones_s=ad_zones,
+            )
+        )
     return AirspaceBench(tuple(rows))

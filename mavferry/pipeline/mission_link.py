@@ -24,12 +24,18 @@ def connected_flight(
     that flies constant velocity sends too); its notes, the last saying which and why."""
     facts = probe_url(url, flight.profile, speed_m_s=speed_m_s)
     kin = choose_kinematics(asked, facts)
-    why = ("as --kinematics asks" if asked is not None else
-           f"{facts.description} is a multirotor (--kinematics constant for a vehicle that "
-           "flies constant velocity)" if kin == "multicopter" else
-           f"{facts.description} is no multirotor")  # fmt: skip
-    return flight_model(kin, facts.profile, flight.wind), (*facts.notes, f"planned with {kin} "
-                                                           f"timing: {why}")  # fmt: skip
+    why = (
+        "as --kinematics asks"
+        if asked is not None
+        else f"{facts.description} is a multirotor (--kinematics constant for a vehicle that "
+        "flies constant velocity)"
+        if kin == "multicopter"
+        else f"{facts.description} is no multirotor"
+    )
+    return flight_model(kin, facts.profile, flight.wind), (
+        *facts.notes,
+        f"planned with {kin} timing: {why}",
+    )
 
 
 @dataclass(frozen=True)

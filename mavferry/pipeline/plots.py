@@ -85,9 +85,16 @@ def _put(note: Any, ux: float, uy: float, reach: float) -> None:
     note.set_va("bottom" if uy > 0.35 else "top" if uy < -0.35 else "center")
 
 
-def _label_nodes(ax: Any, scenario: Scenario, x: Any, y: Any, out_rate: Any, *,
-                 segments: Sequence[tuple[float, float, float, float]] = (),
-                 sizes: Any = None) -> list[Any]:  # fmt: skip
+def _label_nodes(
+    ax: Any,
+    scenario: Scenario,
+    x: Any,
+    y: Any,
+    out_rate: Any,
+    *,
+    segments: Sequence[tuple[float, float, float, float]] = (),
+    sizes: Any = None,
+) -> list[Any]:
     """Each node's name and outgoing rate beside it (above :data:`DENSE_NODES` nodes: the
     busiest :data:`DENSE_LABELS`, those above the median rate, only; the last point is home,
     drawn by :func:`_home`). Call with the axes' limits final (placed in display units).
@@ -101,8 +108,11 @@ def _label_nodes(ax: Any, scenario: Scenario, x: Any, y: Any, out_rate: Any, *,
     renderer = fig.canvas.get_renderer()
     frame = ax.get_window_extent(renderer)
     to_px = ax.transData.transform
-    segs = (np.hstack([to_px(np.asarray(segments)[:, :2]), to_px(np.asarray(segments)[:, 2:])])
-        if len(segments) else np.zeros((0, 4)))  # fmt: skip
+    segs = (
+        np.hstack([to_px(np.asarray(segments)[:, :2]), to_px(np.asarray(segments)[:, 2:])])
+        if len(segments)
+        else np.zeros((0, 4))
+    )
     pts = to_px(np.column_stack([x, y]))
     pt_px = fig.dpi / 72.0
     radii = 0.5 * np.sqrt(np.asarray(sizes, dtype=float) if sizes is not None else
@@ -263,14 +273,28 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
             segments += [(px[q], py[q], px[q + 1], py[q + 1]) for q in range(len(px) - 1)]
             start = (tx[-1], ty[-1])
         segments.append((start[0] + ox, start[1] + oy, x[b] + ox, y[b] + oy))
-        ax.annotate("", xy=(x[b] + ox, y[b] + oy), xytext=(start[0] + ox, start[1] + oy),
-                    arrowprops={"arrowstyle": "->", "color": colour,
-                                "lw": 1.8 if m <= DENSE_NODES else 0.8,
-                                "shrinkA": 0 if turns else float(radius_pt[a]) + 1,
-                                "shrinkB": float(radius_pt[b]) + 1})  # fmt: skip
+        ax.annotate(
+            "",
+            xy=(x[b] + ox, y[b] + oy),
+            xytext=(start[0] + ox, start[1] + oy),
+            arrowprops={
+                "arrowstyle": "->",
+                "color": colour,
+                "lw": 1.8 if m <= DENSE_NODES else 0.8,
+                "shrinkA": 0 if turns else float(radius_pt[a]) + 1,
+                "shrinkB": float(radius_pt[b]) + 1,
+            },
+        )
         if m <= DENSE_NODES:
-            ax.text((x[a] + x[b]) / 2 + 2 * ox, (y[a] + y[b]) / 2 + 2 * oy, str(k + 1),
-                    fontsize=7, color="0.35", ha="center", va="center")  # fmt: skip
+            ax.text(
+                (x[a] + x[b]) / 2 + 2 * ox,
+                (y[a] + y[b]) / 2 + 2 * oy,
+                str(k + 1),
+                fontsize=7,
+                color="0.35",
+                ha="center",
+                va="center",
+            )
     ax.scatter(x[:-1], y[:-1], s=sizes, c="tab:orange", edgecolors="k", zorder=3)
     _home(ax, x, y)
     _size_legend(ax, out_rate, size_of)
@@ -279,9 +303,12 @@ def route_map(scenario: Scenario, route: Route, path: Path, *, title: str | None
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, below), fontsize=8, ncol=2,
               labelspacing=1.6, borderpad=1.0, handletextpad=1.6, columnspacing=2.5)  # fmt: skip
     shown = _shown_nodes(scenario, out_rate)
-    words = (f"route {route}" if m <= DENSE_NODES
+    words = (
+        f"route {route}"
+        if m <= DENSE_NODES
         else f"a route of {m} visits; labelled: the {len(shown)} busiest of {scenario.n} "
-        "nodes (sources above the median), legs unnumbered")  # fmt: skip
+        "nodes (sources above the median), legs unnumbered"
+    )
     if title is not None and m > DENSE_NODES:  # a caller's title naming every visit: shortened
         title = title.replace(f"route {route}", words).replace(str(route), words)
     ax.set_title("\n".join(textwrap.wrap(title or f"{scenario.name}: {words}", 70)), fontsize=10)
@@ -305,9 +332,13 @@ def ad_bars(
         color=["tab:blue" if not r.get("learned") else "tab:green" for r in rows],
     )  # fmt: skip
     for bar, ad in zip(bars, ads, strict=True):
-        ax.text(bar.get_width(), bar.get_y() + bar.get_height() / 2,
-                f" {ad:.1f} s" if math.isfinite(ad) else " misses nodes (AD infinite)",
-                va="center", fontsize=9)  # fmt: skip
+        ax.text(
+            bar.get_width(),
+            bar.get_y() + bar.get_height() / 2,
+            f" {ad:.1f} s" if math.isfinite(ad) else " misses nodes (AD infinite)",
+            va="center",
+            fontsize=9,
+        )
     ax.axvline(lower_bound_s, color="tab:red", ls="--", label=f"lower bound {lower_bound_s:.1f} s")
     ax.invert_yaxis()
     ax.set_xlabel("average delay (s)")
@@ -341,9 +372,17 @@ def vehicle_times(offsets_s: Sequence[float], starts_s: Sequence[float] | None) 
     return [f"phase {off:.1f} s" for off in offsets_s]
 
 
-def fleet_map(scenario: Scenario, routes: Sequence[Route], offsets_s: Sequence[float],
-              strategy: str, path: Path, *, exchange: Sequence[str] = (), title: str | None = None,
-              starts_s: Sequence[float] | None = None) -> Path:  # fmt: skip
+def fleet_map(
+    scenario: Scenario,
+    routes: Sequence[Route],
+    offsets_s: Sequence[float],
+    strategy: str,
+    path: Path,
+    *,
+    exchange: Sequence[str] = (),
+    title: str | None = None,
+    starts_s: Sequence[float] | None = None,
+) -> Path:
     """Nodes, home, and every vehicle's route in its own colour (vehicles on one route drawn
     side by side), a legend of vehicle, strategy and start; ``exchange`` nodes ringed.
 
@@ -369,11 +408,25 @@ def fleet_map(scenario: Scenario, routes: Sequence[Route], offsets_s: Sequence[f
             # a leg and its reverse sit on opposite sides; vehicles side by side
             ox, oy = -dy / norm * (0.008 * span + shift), dx / norm * (0.008 * span + shift)
             segments.append((x[a] + ox, y[a] + oy, x[b] + ox, y[b] + oy))
-            ax.annotate("", xy=(x[b] + ox, y[b] + oy), xytext=(x[a] + ox, y[a] + oy),
-                        arrowprops={"arrowstyle": "->", "color": colours[f], "lw": 1.8,
-                                    "shrinkA": 9, "shrinkB": 9})  # fmt: skip
-        ax.plot([], [], color=colours[f], lw=2,
-                label=f"vehicle {f + 1}: {strategy}, {when[f]} ({','.join(route.nodes)})")  # fmt: skip
+            ax.annotate(
+                "",
+                xy=(x[b] + ox, y[b] + oy),
+                xytext=(x[a] + ox, y[a] + oy),
+                arrowprops={
+                    "arrowstyle": "->",
+                    "color": colours[f],
+                    "lw": 1.8,
+                    "shrinkA": 9,
+                    "shrinkB": 9,
+                },
+            )
+        ax.plot(
+            [],
+            [],
+            color=colours[f],
+            lw=2,
+            label=f"vehicle {f + 1}: {strategy}, {when[f]} ({','.join(route.nodes)})",
+        )
     out_rate = scenario.rate_matrix.sum(axis=1)
     ax.scatter(x[:-1], y[:-1], s=120, c="0.85", edgecolors="k", zorder=3)
     ex = [scenario.index(v) for v in exchange]

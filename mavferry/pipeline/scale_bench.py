@@ -106,10 +106,18 @@ def _json(path: Path) -> dict[str, Any] | None:
     return out if isinstance(out, dict) else None
 
 
-def bench_layout(family: str, n: int, out_dir: Path, *, seed: int = 0,
-                 commands: Sequence[str] = COMMANDS, timeout_s: float = 1800.0, run_laps: int = 3,
-                 sim_laps: int = 400,
-                 progress: Callable[[str], None] | None = None) -> list[CommandRun]:  # fmt: skip
+def bench_layout(
+    family: str,
+    n: int,
+    out_dir: Path,
+    *,
+    seed: int = 0,
+    commands: Sequence[str] = COMMANDS,
+    timeout_s: float = 1800.0,
+    run_laps: int = 3,
+    sim_laps: int = 400,
+    progress: Callable[[str], None] | None = None,
+) -> list[CommandRun]:
     """Every command of ``commands`` on the ``family`` layout of ``n`` nodes (module doc)."""
     sc = scale_scenario(n, family, seed=seed)
     work = out_dir / sc.name
@@ -202,8 +210,11 @@ def recorded_rows(out_dir: Path) -> list[CommandRun]:
 
 
 def _baseline_words(doc: dict[str, Any]) -> str:
-    return "; ".join(f"{r['name']} {r['ad_s']:,.0f} s" + (f" (sim {100 * r['sim_share']:.2g} %)"
-                     if r.get("sim_share", 1.0) < 1 else "") for r in doc["routes"])  # fmt: skip
+    return "; ".join(
+        f"{r['name']} {r['ad_s']:,.0f} s"
+        + (f" (sim {100 * r['sim_share']:.2g} %)" if r.get("sim_share", 1.0) < 1 else "")
+        for r in doc["routes"]
+    )
 
 
 def _learned_words(doc: dict[str, Any], refs: dict[str, float]) -> str:
@@ -212,8 +223,11 @@ def _learned_words(doc: dict[str, Any], refs: dict[str, float]) -> str:
     if not learned:
         return "no td0 row in the JSON"
     ad = float(learned[0]["ad_s"])
-    refs_known = [v for k, v in refs.items() if k in ("tsp", "best-cycle")] if refs else [
-        float(r["ad_s"]) for r in rows if r.get("name") in ("tsp", "best-cycle")]  # fmt: skip
+    refs_known = (
+        [v for k, v in refs.items() if k in ("tsp", "best-cycle")]
+        if refs
+        else [float(r["ad_s"]) for r in rows if r.get("name") in ("tsp", "best-cycle")]
+    )
     best = min(refs_known, default=math.nan)
     src = learned[0].get("route_from")
     tag = f" (flies the {src} route)" if src else ""
@@ -243,8 +257,13 @@ def _run_words(report: Path, refs: dict[str, float]) -> str:
 GROWTH_METRICS: tuple[str, ...] = ("wall_s", "cpu_s", "peak_rss_mb")
 
 
-def growth_exponents(rows: Sequence[CommandRun], family: str, metric: str = "wall_s", *,
-                     startup: CommandRun | None = None) -> dict[str, float]:  # fmt: skip
+def growth_exponents(
+    rows: Sequence[CommandRun],
+    family: str,
+    metric: str = "wall_s",
+    *,
+    startup: CommandRun | None = None,
+) -> dict[str, float]:
     """Per command, k of ``metric`` ∝ N^k (least squares in log-log) over the ``family``'s
     sizes where the command succeeded (at least two sizes). With ``startup`` (the child's
     start-up alone, :func:`measure_startup`), its CPU seconds are taken off ``cpu_s`` first
@@ -310,9 +329,13 @@ class ScaleBench:
         }  # fmt: skip
 
 
-def bench_scale(items: Sequence[tuple[str, int]], out_dir: Path, *,
-                progress: Callable[[str], None] | None = None,
-                **kwargs: Any) -> ScaleBench:  # fmt: skip
+def bench_scale(
+    items: Sequence[tuple[str, int]],
+    out_dir: Path,
+    *,
+    progress: Callable[[str], None] | None = None,
+    **kwargs: Any,
+) -> ScaleBench:
     """Every layout of ``items`` through :func:`bench_layout` (``kwargs``), the start-up
     measured first, and per family the growth exponents of wall, CPU (less start-up) and
     peak RSS, fitted on the rows of ``OUT/results.jsonl`` (:func:`recorded_rows`: a sweep
@@ -325,11 +348,19 @@ def bench_scale(items: Sequence[tuple[str, int]], out_dir: Path, *,
         rows += bench_layout(fam, n, out_dir, progress=progress, **kwargs)
     recorded = recorded_rows(out_dir)  # this run's rows and those measured before into OUT
     fitted = same_settings(recorded, rows)
-    growth = {fam: {m: growth_exponents(fitted, fam, m, startup=startup) for m in GROWTH_METRICS}
-        for fam in sorted({f for f, _ in items})}  # fmt: skip
+    growth = {
+        fam: {m: growth_exponents(fitted, fam, m, startup=startup) for m in GROWTH_METRICS}
+        for fam in sorted({f for f, _ in items})
+    }
     load = os.getloadavg()
-    return ScaleBench(tuple(rows), startup, growth, len(recorded) - len(fitted),
-                      (load[0], load[1], load[2]), os.cpu_count() or 0)  # fmt: skip
+    return ScaleBench(
+        tuple(rows),
+        startup,
+        growth,
+        len(recorded) - len(fitted),
+        (load[0], load[1], load[2]),
+        os.cpu_count() or 0,
+    )
 
 
 def parse_sweep(spec: str) -> list[tuple[str, int]]:

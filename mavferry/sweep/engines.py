@@ -176,9 +176,11 @@ class LocalEngine(Engine):
         for k, v in _spawn_env().items():
             os.environ.setdefault(k, v)
         try:
-            pool = cf.ProcessPoolExecutor(max_workers=self._n,
+            pool = cf.ProcessPoolExecutor(
+                max_workers=self._n,
                 mp_context=multiprocessing.get_context("spawn"),
-                max_tasks_per_child=1 if self.fresh else None)  # fmt: skip
+                max_tasks_per_child=1 if self.fresh else None,
+            )
         finally:
             for k, old in saved.items():
                 if old is None:
@@ -237,8 +239,10 @@ class LocalEngine(Engine):
         self._pool = self._new_pool()
 
 
-RAY_MISSING = ("--engine ray needs Ray, which is not installed: pip install 'mavferry[ray]' "
-    "(or pip install 'ray>=2.9')")  # fmt: skip
+RAY_MISSING = (
+    "--engine ray needs Ray, which is not installed: pip install 'mavferry[ray]' "
+    "(or pip install 'ray>=2.9')"
+)
 
 
 def _import_ray() -> Any:
@@ -299,8 +303,11 @@ class RayEngine(Engine):
         if ray.is_initialized():
             options["runtime_env"] = self.runtime_env(job=False)
         else:
-            kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
-                                      "runtime_env": self.runtime_env(job=True)}  # fmt: skip
+            kwargs: dict[str, Any] = {
+                "include_dashboard": False,
+                "log_to_driver": False,
+                "runtime_env": self.runtime_env(job=True),
+            }
             if self.address is None:
                 # A new instance for this sweep, even if a cluster runs on this machine.
                 kwargs["address"] = "local"

@@ -205,9 +205,13 @@ def check_keys(algos: Sequence[str], options: Sequence[SetOption]) -> None:
 # ---- tasks -------------------------------------------------------------------------
 def scenario_sha(scenario: Scenario) -> str:
     """A short hash of what a scenario *is* (name, UAV, nodes, rates, home; not its path)."""
-    data = {"name": scenario.name, "uav": dataclasses.asdict(scenario.uav),
-            "nodes": [dataclasses.asdict(n) for n in scenario.nodes], "rates": scenario.rates,
-            "home": [scenario.home_lat_deg, scenario.home_lon_deg]}  # fmt: skip
+    data = {
+        "name": scenario.name,
+        "uav": dataclasses.asdict(scenario.uav),
+        "nodes": [dataclasses.asdict(n) for n in scenario.nodes],
+        "rates": scenario.rates,
+        "home": [scenario.home_lat_deg, scenario.home_lon_deg],
+    }
     return hashlib.sha1(dumps_json(data, sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -252,18 +256,31 @@ class TaskSpec:
 
     def key(self) -> dict[str, Any]:
         """What makes a stored result this task's (compared on resume)."""
-        return {"scenario": self.scenario.name, "scenario_sha": self.sha, "algo": self.algo,
-                "params": {k: v for k, v in self.params}, "seed": self.seed,
-                "config": json.loads(self.config_json)}  # fmt: skip
+        return {
+            "scenario": self.scenario.name,
+            "scenario_sha": self.sha,
+            "algo": self.algo,
+            "params": {k: v for k, v in self.params},
+            "seed": self.seed,
+            "config": json.loads(self.config_json),
+        }
 
     def describe(self) -> dict[str, Any]:
         """JSON-safe description (results rows, failure reports)."""
-        return {"id": self.task_id, **self.key(), "setting": self.setting,
-                "scenario_source": self.scenario.source}  # fmt: skip
+        return {
+            "id": self.task_id,
+            **self.key(),
+            "setting": self.setting,
+            "scenario_source": self.scenario.source,
+        }
 
 
-def build_tasks(scenarios: Sequence[Scenario], algos: Sequence[str], seeds: Sequence[int],
-                set_options: Sequence[str]) -> list[TaskSpec]:  # fmt: skip
+def build_tasks(
+    scenarios: Sequence[Scenario],
+    algos: Sequence[str],
+    seeds: Sequence[int],
+    set_options: Sequence[str],
+) -> list[TaskSpec]:
     """Every scenario × algorithm × setting × seed, in that nesting order."""
     if not scenarios:
         raise SweepError("no scenario given")

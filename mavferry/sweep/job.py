@@ -77,6 +77,9 @@ def sweep(scenarios: list[Scenario], out: Path, opts: SweepOptions) -> SweepResu
     summary = summarize(report.rows, report.baselines)
     store.write_json("summary.json", summary)
     (out / "summary.md").write_text(markdown(summary), encoding="utf-8")
-    png = (plot_ad_by_setting(summary, out / "ad_by_setting.png") if opts.plot and summary["groups"]
-        else None)  # fmt: skip
+    png = (
+        plot_ad_by_setting(summary, out / "ad_by_setting.png")
+        if opts.plot and summary["groups"]
+        else None
+    )
     return SweepResult(out, opts.engine, report, summary, store.results_path, png)

@@ -22,10 +22,14 @@ def compute_baselines(scenario: Scenario) -> dict[str, Any]:
     from mavferry.planners.baselines import best_cycle, tsp
 
     t_route, b_route = tsp(scenario), best_cycle(scenario)
-    return {"scenario": scenario.name, "tsp_route": list(t_route.nodes),
-            "tsp_ad_s": analytic_ad(scenario, t_route), "best_cycle_route": list(b_route.nodes),
-            "best_cycle_ad_s": analytic_ad(scenario, b_route),
-            "lower_bound_s": lower_bound_s(scenario)}  # fmt: skip
+    return {
+        "scenario": scenario.name,
+        "tsp_route": list(t_route.nodes),
+        "tsp_ad_s": analytic_ad(scenario, t_route),
+        "best_cycle_route": list(b_route.nodes),
+        "best_cycle_ad_s": analytic_ad(scenario, b_route),
+        "lower_bound_s": lower_bound_s(scenario),
+    }
 
 
 def scenario_baselines(scenarios: Sequence[Scenario], store: ResultStore) -> dict[str, Any]:
@@ -86,9 +90,14 @@ class SweepReport:
     baselines: dict[str, Any] = field(default_factory=dict)
 
 
-def run_sweep(specs: Sequence[TaskSpec], engine: Engine, store: ResultStore, *,
-              progress: bool = True,
-              note: Callable[[str], None] | None = None) -> SweepReport:  # fmt: skip
+def run_sweep(
+    specs: Sequence[TaskSpec],
+    engine: Engine,
+    store: ResultStore,
+    *,
+    progress: bool = True,
+    note: Callable[[str], None] | None = None,
+) -> SweepReport:
     """Run the grid on ``engine``, skipping tasks ``store`` already has.
 
     A task that raises or whose worker dies becomes a ``failed`` row (reported through
@@ -108,8 +117,14 @@ def run_sweep(specs: Sequence[TaskSpec], engine: Engine, store: ResultStore, *,
     say = note or progress_write
     if report.skipped:
         say(f"resuming: {report.skipped} of {len(specs)} tasks already done in {store.out}")
-    bar = progress_bar(total=len(specs), initial=report.skipped, desc="sweep", unit="task",
-                       enabled=bool(progress and todo), dynamic_ncols=True)  # fmt: skip
+    bar = progress_bar(
+        total=len(specs),
+        initial=report.skipped,
+        desc="sweep",
+        unit="task",
+        enabled=bool(progress and todo),
+        dynamic_ncols=True,
+    )
     failed = 0
 
     def status(running: int) -> None:

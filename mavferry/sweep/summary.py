@@ -24,8 +24,12 @@ def mean_std(values: Sequence[float]) -> tuple[float, float]:
     return float(arr.mean()), float(arr.std(ddof=1)) if arr.size > 1 else 0.0
 
 
-METRICS = {"ad_s": "AD s", "ad_vs_best": "AD ÷ best cycle", "train_s": "train s",
-           "peak_rss_mb": "peak MB"}  # fmt: skip
+METRICS = {
+    "ad_s": "AD s",
+    "ad_vs_best": "AD ÷ best cycle",
+    "train_s": "train s",
+    "peak_rss_mb": "peak MB",
+}
 
 
 #: Metrics that are infinite for a route that misses a node (``null`` in JSON).
@@ -50,9 +54,13 @@ def summarize(rows: Sequence[dict[str, Any]], baselines: dict[str, Any]) -> dict
     for (scenario, algo, setting), members in groups.items():
         ok = [r for r in members if r.get("status") == "ok"]
         g: dict[str, Any] = {
-            "scenario": scenario, "algo": algo, "setting": setting, "seeds": len(ok),
-            "failed": len(members) - len(ok), "incomplete": sum(r.get("complete") is False for r in ok),
-        }  # fmt: skip
+            "scenario": scenario,
+            "algo": algo,
+            "setting": setting,
+            "seeds": len(ok),
+            "failed": len(members) - len(ok),
+            "incomplete": sum(r.get("complete") is False for r in ok),
+        }
         for key in METRICS:
             m, s = mean_std([metric(r, key) for r in ok])
             g[f"{key}_mean"], g[f"{key}_std"] = m, s
@@ -68,12 +76,25 @@ def summarize(rows: Sequence[dict[str, Any]], baselines: dict[str, Any]) -> dict
             continue
         cur = best.get(g["scenario"])
         # Lowest mean AD; a tie (within 1 ms) goes to the cheaper training.
-        if cur is None or g["ad_s_mean"] < cur["ad_s_mean"] - 1e-3 or (
-            abs(g["ad_s_mean"] - cur["ad_s_mean"]) <= 1e-3
-            and g["train_s_mean"] < cur["train_s_mean"]
-        ):  # fmt: skip
-            best[g["scenario"]] = {k: g[k] for k in ("algo", "setting", "ad_s_mean", "ad_s_std",
-                                                     "ad_vs_best_mean", "train_s_mean")}  # fmt: skip
+        if (
+            cur is None
+            or g["ad_s_mean"] < cur["ad_s_mean"] - 1e-3
+            or (
+                abs(g["ad_s_mean"] - cur["ad_s_mean"]) <= 1e-3
+                and g["train_s_mean"] < cur["train_s_mean"]
+            )
+        ):
+            best[g["scenario"]] = {
+                k: g[k]
+                for k in (
+                    "algo",
+                    "setting",
+                    "ad_s_mean",
+                    "ad_s_std",
+                    "ad_vs_best_mean",
+                    "train_s_mean",
+                )
+            }
     by_name = {b["scenario"]: b for b in baselines.values()}
     return {"groups": out_groups, "best": best, "baselines": by_name}
 
@@ -105,10 +126,19 @@ def table_rows(summary: dict[str, Any]) -> list[list[str]]:
         b = summary["best"].get(g["scenario"], {})
         star = " *" if (b.get("algo"), b.get("setting")) == (g["algo"], g["setting"]) else ""
         seeds = f"{g['seeds']}" + (f" ({g['failed']} failed)" if g["failed"] else "")
-        rows.append([g["scenario"], g["algo"], g["setting"] + star, seeds,
-                     pm(g["ad_s_mean"], g["ad_s_std"]), pm(g["ad_vs_best_mean"], g["ad_vs_best_std"], 3),
-                     pm(g["train_s_mean"], g["train_s_std"]),
-                     pm(g["peak_rss_mb_mean"], g["peak_rss_mb_std"], 0), format_routes(g["routes"])])  # fmt: skip
+        rows.append(
+            [
+                g["scenario"],
+                g["algo"],
+                g["setting"] + star,
+                seeds,
+                pm(g["ad_s_mean"], g["ad_s_std"]),
+                pm(g["ad_vs_best_mean"], g["ad_vs_best_std"], 3),
+                pm(g["train_s_mean"], g["train_s_std"]),
+                pm(g["peak_rss_mb_mean"], g["peak_rss_mb_std"], 0),
+                format_routes(g["routes"]),
+            ]
+        )
     return rows
 
 
@@ -166,8 +196,11 @@ def plot_ad_by_setting(summary: dict[str, Any], path: Path) -> Path:
         if "best_cycle_ad_s" in base:
             ax.axhline(base["best_cycle_ad_s"], color="k", ls=":", lw=1, label="best cycle")
         ax.set_xticks(x)
-        ax.set_xticklabels([f"{g['algo']}\n{g['setting']}" for g in gs], fontsize=7,
-                           rotation=0 if len(gs) < 5 else 30)  # fmt: skip
+        ax.set_xticklabels(
+            [f"{g['algo']}\n{g['setting']}" for g in gs],
+            fontsize=7,
+            rotation=0 if len(gs) < 5 else 30,
+        )
         ax.set_ylabel("AD (s), mean ± std over seeds")
         ax.set_title(sc)
         finite = [m for m in means if m == m]

@@ -82,11 +82,20 @@ def run_training_task(spec: TaskSpec) -> dict[str, Any]:
     except RouteError:
         # An undertrained policy may fly a cycle that skips nodes: their messages wait forever.
         ad_s, complete = math.inf, False
-    return {"route": list(route.nodes), "ad_s": ad_s, "complete": complete,
-            "settled": getattr(extraction, "settled", None), "train_s": float(result.train_s),
-            "steps": getattr(result, "steps", None), "task_s": time.perf_counter() - t0,
-            "peak_rss_mb": peak_rss_mb(), "config": config, "host": socket.gethostname(),
-            "pid": os.getpid(), "code": _code_root()}  # fmt: skip
+    return {
+        "route": list(route.nodes),
+        "ad_s": ad_s,
+        "complete": complete,
+        "settled": getattr(extraction, "settled", None),
+        "train_s": float(result.train_s),
+        "steps": getattr(result, "steps", None),
+        "task_s": time.perf_counter() - t0,
+        "peak_rss_mb": peak_rss_mb(),
+        "config": config,
+        "host": socket.gethostname(),
+        "pid": os.getpid(),
+        "code": _code_root(),
+    }
 
 
 def _code_root() -> str:
@@ -105,6 +114,10 @@ def guarded(spec: TaskSpec) -> dict[str, Any]:
     try:
         return {"ok": True, **run_training_task(spec)}
     except Exception as exc:
-        return {"ok": False, "error": f"{type(exc).__name__}: {exc}",
-                "traceback": traceback.format_exc(), "host": socket.gethostname(),
-                "pid": os.getpid()}  # fmt: skip
+        return {
+            "ok": False,
+            "error": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(),
+            "host": socket.gethostname(),
+            "pid": os.getpid(),
+        }
