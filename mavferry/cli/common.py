@@ -67,6 +67,21 @@ def emit_json(obj: dict[str, Any]) -> None:
     sys.stdout.flush()
 
 
+def emitted(res: Any, as_json: bool) -> bool:
+    """Under ``--json``, print ``res.to_json()`` as the command's one JSON object; whether it did."""
+    if as_json:
+        emit_json(res.to_json())
+    return as_json
+
+
+def say(con: Console, *lines: str | None) -> None:
+    """Print each line that is not None as it is (no highlighting, never cut: notes name
+    ``[vehicle]`` keys and file names)."""
+    for line in lines:
+        if line is not None:
+            con.print(line, highlight=False, soft_wrap=True)
+
+
 def table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> Table:
     """A rich table with right-aligned numeric columns."""
     t = Table(title=title, title_justify="left", min_width=min(len(title), 160))

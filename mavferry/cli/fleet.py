@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from mavferry.cli.common import console, emit_json, err_console, out_console, table
+from mavferry.cli.common import console, emitted, err_console, out_console, say, table
 from mavferry.core.scenario import Scenario
 from mavferry.planners.fleet import fleet_count
 from mavferry.timing.flight import FlightModel
@@ -31,10 +31,8 @@ def print_fleet(res: FleetComparison, *, as_json: bool) -> None:
     """A table, or one JSON object with ``plans`` (each: ``strategy``, ``routes``,
     ``offsets_s``, ``ad_s``, ``sim_laps``, ...); a note on stderr when a row was simulated
     over fewer than ``sim_laps`` laps (the message budget)."""
-    if (note := res.note) is not None:
-        err_console.print(note, markup=False, highlight=False, soft_wrap=True)
-    if as_json:
-        emit_json(res.to_json())
+    say(err_console, res.note)
+    if emitted(res, as_json):
         return
     out_console(as_json).print(
         table(
@@ -60,8 +58,7 @@ def print_fleet(res: FleetComparison, *, as_json: bool) -> None:
 def print_fleet_compiled(res: FleetCompileResult, *, as_json: bool) -> None:
     """``compile --uavs K``'s table: every vehicle's mission, altitude, speed and start (or
     the JSON)."""
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     console.print(
         table(
@@ -91,8 +88,7 @@ def validate_fleet_cmd(
         split_connect(fly.connect, k)
     specs = load_fleet(manifest, scenario, k, radius_m=fly.radius_m)
     res = validate_fleet(scenario, specs, fly, flight=flight)
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return res.passed
     con = out_console(as_json)
     con.print(

@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, console, emit_json, err_console, table
+from mavferry.cli.common import app, console, emitted, err_console, say, table
 from mavferry.cli.fleet import fleet_size, print_fleet_compiled
 from mavferry.cli.options import (
     DEFAULT_KINEMATICS,
@@ -65,8 +65,7 @@ def warn_cap(scenario: Scenario, profile: VehicleProfile, kinematics: str) -> No
     """Say so on stderr when the commanded speed is above what the vehicle can fly
     (:func:`mavferry.pipeline.report.cap_warning`; ``run`` carries it into its report)."""
     line = cap_warning(scenario, profile, kinematics) or cap_note(scenario, profile, kinematics)
-    if line is not None:
-        err_console.print(line, markup=False, highlight=False, soft_wrap=True)
+    say(err_console, line)
 
 
 OutputOpt = Annotated[
@@ -168,13 +167,12 @@ def compile_cmd(
 
 def note(line: str) -> None:
     """A note or warning of a job, on stderr, literally."""
-    err_console.print(line, markup=False, highlight=False, soft_wrap=True)
+    say(err_console, line)
 
 
 def print_compiled(res: CompileResult, *, as_json: bool) -> None:
     """``compile``'s table of one mission (or its JSON)."""
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     cm, flight = res.compiled, res.flight
     jump = "-" if cm.jump_seq is None else (
@@ -199,8 +197,7 @@ def print_sorties(res: SortiesResult, *, as_json: bool) -> None:
     then the splits compared (or the JSON)."""
     for f in res.files.removed:
         note(f"note: removed {f}, a sortie file of an earlier plan under this name (--force)")
-    if as_json:
-        emit_json(res.to_json())
+    if emitted(res, as_json):
         return
     plan = res.plan
     by_file: dict[Path, Sortie] = {}

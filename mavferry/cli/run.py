@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import typer
 
-from mavferry.cli.common import app, console, emit_json, err_console, out_console, table
+from mavferry.cli.common import app, console, emitted, err_console, out_console, table
 from mavferry.cli.mission import warn_cap
 from mavferry.cli.options import (
     DEFAULT_ALGO,
@@ -41,7 +41,7 @@ from mavferry.core.runfolder import claim_run_folder
 from mavferry.core.scenario import Scenario
 from mavferry.core.vehicle import Kinematics
 from mavferry.planners.compare import planner_label
-from mavferry.timing.flight import FlightModel, flight_model
+from mavferry.timing.flight import FlightModel
 from mavferry.timing.wind import wind_note
 
 if TYPE_CHECKING:
@@ -209,9 +209,7 @@ def run_cmd(
         return run_fleet_cmd(sc, k, opts, flight, out, as_json=as_json)
     rep = _run_single(sc, out or default_out_dir(sc, algo, seed), opts, flight, kinematics,
                       as_json=as_json)  # fmt: skip
-    if as_json:
-        emit_json(rep.to_json())
-    else:
+    if not emitted(rep, as_json):
         print_run(rep, seed, time.monotonic() - t0)
     if not rep.passed:
         raise typer.Exit(1)
@@ -229,17 +227,16 @@ def _run_single(
     """One ferry: the vehicle's parameters with ``--connect``, the notes, the folder taken
     first (one run at a time; an interrupted run's files are replaced), the job."""
     from mavferry.cli.validate import flight_progress
+    from mavferry.pipeline.mission_link import connected_flight
     from mavferry.pipeline.run import run, run_files
     from mavferry.pipeline.sorties import run_battery
-    from mavferry.pipeline.validate import choose_kinematics, probe_url
 
     con = out_console(as_json)
     if opts.connect is not None:  # plan (and train) with the vehicle's own parameters (issue 13)
-        facts = probe_url(opts.connect, flight.profile, speed_m_s=sc.uav.speed_m_s)
-        flight = flight_model(
-            choose_kinematics(auto_kinematics(kinematics), facts), facts.profile, flight.wind
+        flight, notes = connected_flight(
+            opts.connect, flight, auto_kinematics(kinematics), speed_m_s=sc.uav.speed_m_s
         )
-        for note in facts.notes:
+        for note in notes:
             (err_console if as_json else con).print(f"note: {note}", markup=False)
     # the pack the run will fly (a chosen pack makes it a vehicle, no longer the ideal ferry)
     warn_cap(sc, run_battery(flight.profile, opts.battery).profile, flight.kinematics)

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from mavferry.cli.common import app, emit_json, err_console, out_console, table
+from mavferry.cli.common import app, emitted, err_console, out_console, say, table
 from mavferry.cli.options import ALL_ALGOS, AlgosOpt, EngineChoice, JsonOpt
 from mavferry.core.scenario import resolve_scenario
 
@@ -86,9 +86,7 @@ def sweep(
             markup=False,
         )
         raise
-    if as_json:
-        emit_json(res.to_json())
-    else:
+    if not emitted(res, as_json):
         _print_sweep(res)
     if res.failures:
         _print_failures(res)
@@ -98,13 +96,13 @@ def sweep(
 def _print_failures(res: SweepResult) -> None:
     """One line per failed task on stderr."""
     err_console.print(f"{len(res.failures)} task(s) failed:", markup=False)
-    for f in res.failures:
-        err_console.print(
-            f"  {f['scenario']} {f['algo']} {f['setting']} seed {f['seed']}: {f['error']}",
-            markup=False,
-            highlight=False,
-            soft_wrap=True,
-        )
+    say(
+        err_console,
+        *(
+            f"  {f['scenario']} {f['algo']} {f['setting']} seed {f['seed']}: {f['error']}"
+            for f in res.failures
+        ),
+    )
 
 
 def _print_sweep(res: SweepResult) -> None:

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, emit_json, err_console, out_console, table
+from mavferry.cli.common import app, emit_json, err_console, out_console, say, table
 from mavferry.cli.mission import warn_cap
 from mavferry.cli.options import (
     DEFAULT_ALGO,
@@ -136,8 +136,7 @@ def train_cmd(
         sc = scenario_of(scenario, vehicle, wind)
         kin: Kinematics = kin_opt or "constant"
         model = flight_of(sc, kin, wpnav_radius_m)
-        if (wnote := wind_note(model.wind, kin)) is not None:
-            err_console.print(wnote, markup=False, highlight=False, soft_wrap=True)
+        say(err_console, wind_note(model.wind, kin))
         if out is not None:
             for name in output_files(algo):
                 check_new_file(out / name, force)
@@ -161,11 +160,11 @@ def _print_train(
     warning = rep.warning()
     note = sim_laps_note(rep.rows, sim_laps)
     if as_json:
-        _say(err_console, warning, note)
+        say(err_console, warning, note)
         emit_json(rep.to_json())
         return
     con = out_console(as_json)
-    _say(con, warning)
+    say(con, warning)
     model_txt = "" if rep.kinematics == "constant" else f", {rep.kinematics} kinematics"
     lb = rep.lower_bound_s
     con.print(table(
@@ -175,7 +174,7 @@ def _print_train(
           f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}", r["vs_lower_bound"], r["lap_s"]]
          for r in rep.rows],
     ))  # fmt: skip
-    _say(con, note)
+    say(con, note)
     train_txt = "-" if rep.train_s is None else f"{rep.train_s:.1f} s"
     con.print(
         f"route from {rep.how()}; train wall time {train_txt}; peak RSS {rep.peak_rss_mb:.0f} MB"
@@ -199,12 +198,7 @@ def _fleet_k(
 
 
 def refuse_fleet_options(
-    k: int,
-    *,
-    algo: str,
-    out: Path | None,
-    polish: bool,
-    kinematics: Kinematics | None,
+    k: int, *, algo: str, out: Path | None, polish: bool, kinematics: Kinematics | None
 ) -> None:
     """One line (exit 2) for what ``train --uavs K`` does not do."""
     who = f"{k} ferries (--uavs or the scenario's [fleet] uavs; --uavs 1 trains one)"
@@ -220,24 +214,17 @@ def refuse_fleet_options(
         )
 
 
-def _say(con: Any, *lines: str | None) -> None:
-    """Print each given line as it is (no rich markup: lines name ``[vehicle]`` keys)."""
-    for line in lines:
-        if line is not None:
-            con.print(line, markup=False, highlight=False, soft_wrap=True)
-
-
 def _print_fleet(rep: FleetComparison, as_json: bool, sim_laps: int) -> None:
     learned = rep.learned
     warning = learned["warning"]
     rows = [learned, *rep.planners]
     note = sim_laps_note([r | {"name": r["strategy"]} for r in rows if "sim_laps" in r], sim_laps)
     if as_json:
-        _say(err_console, warning, note)
+        say(err_console, warning, note)
         emit_json(rep.to_json())
         return
     con = out_console(as_json)
-    _say(con, warning, note)
+    say(con, warning, note)
     best = min(r["ad_s"] for r in rep.planners)
 
     def sim(r: dict[str, Any]) -> str:

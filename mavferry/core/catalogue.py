@@ -4,7 +4,7 @@ lists, so that a newcomer finds network1-quad or network2-onoff without reading 
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 from mavferry.core.io import MISSIONS_DIR, bundled_names
 from mavferry.core.scenario import load_scenario
@@ -32,10 +32,6 @@ class BundledScenario:
         """The description's first sentence, at most 72 characters: one line in a table."""
         first = self.description.split(". ")[0].split(" (issue")[0].rstrip(".")
         return first if len(first) <= 72 else first[:71] + "…"
-
-    def to_json(self) -> dict[str, object]:
-        """The ``--json`` row."""
-        return dict(self.__dict__)
 
 
 def bundled_scenarios() -> list[BundledScenario]:
@@ -69,5 +65,4 @@ class Catalogue:
     scenarios: tuple[BundledScenario, ...]
 
     def to_json(self) -> dict[str, object]:
-        """``scenarios --json``."""
-        return {"scenarios": [r.to_json() for r in self.scenarios]}
+        return asdict(self)

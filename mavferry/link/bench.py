@@ -16,8 +16,9 @@ from typing import Any
 
 from mavferry.core.errors import MavferryError
 from mavferry.core.geo import destination, distance_m
-from mavferry.link.driver import ItemReached, VehicleLink, VehicleStatus
+from mavferry.link.driver import VehicleLink
 from mavferry.link.stub import LocalStub
+from mavferry.link.telemetry import ItemReached, VehicleStatus
 from mavferry.mission.items import Mission, MissionItem, mavlink
 
 HOME = (47.397742, 8.545594, 488.0)
@@ -80,14 +81,15 @@ class SitlBench:
 
     def to_json(self) -> dict[str, Any]:
         """The figures (also ``bench sitl``'s table)."""
+        errors = [abs(e.error_pct) for e in self.legs]
         return {
             "laps": self.laps,
             "legs": len(self.legs),
             "mission_sim_s": self.mission_sim_s,
             "wall_s": self.wall_s,
             "sim_per_wall": self.mission_sim_s / self.wall_s if self.wall_s > 0 else None,
-            "max_leg_error_pct": max(abs(e.error_pct) for e in self.legs),
-            "mean_abs_leg_error_pct": statistics.fmean(abs(e.error_pct) for e in self.legs),
+            "max_leg_error_pct": max(errors),
+            "mean_abs_leg_error_pct": statistics.fmean(errors),
         }
 
 
@@ -136,7 +138,6 @@ class LinkRuns:
     failures: tuple[str, ...]
 
     def to_json(self) -> dict[str, Any]:
-        """One link's figures."""
         t = self.times_s
         return {
             "loss_pct": self.loss_pct,
@@ -194,8 +195,9 @@ def bench_link(items: int, trials: int, lossy: list[tuple[float, int]]) -> LinkB
     lossy one of ``lossy`` (:func:`parse_lossy`)."""
     mission = ring_mission(n_wp=items - 5, radius_m=500.0, laps=2, hold_s=1.0, speed_m_s=10.0)
     links = []
-    for label, p, n in [("clean", 0.0, trials)] + [
-        (f"{p:g} % loss each way", p, n) for p, n in lossy
+    for label, p, n in [
+        ("clean", 0.0, trials),
+        *((f"{p:g} % loss each way", p, n) for p, n in lossy),
     ]:
         runs = [_time_upload(mission, p, seed) for seed in range(n)]
         ok = [r for r in runs if r[0]]

@@ -35,7 +35,6 @@ import socket
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
-from types import TracebackType
 from typing import Any
 
 from mavferry.core.errors import MavferryError
@@ -50,7 +49,6 @@ from mavferry.link.protocol import (
     Timing,
     Transaction,
     UploadClient,
-    result_name,
     transient_reason,
 )
 from mavferry.link.telemetry import (
@@ -213,19 +211,13 @@ class VehicleLink:
         )
 
     def close(self) -> None:
-        """Close the connection."""
         with contextlib.suppress(Exception):
             self.conn.close()
 
     def __enter__(self) -> VehicleLink:
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *_: object) -> None:
         self.close()
 
     # ---- transport ----------------------------------------------------------------------------
@@ -564,18 +556,3 @@ class VehicleLink:
                     f"the vehicle at {self.url} went silent for {idle_timeout_s:g} s",
                     exit_code=1,
                 )
-
-
-__all__ = [
-    "COPTER_MODES",
-    "ItemReached",
-    "LinkSilent",
-    "MissionCurrent",
-    "Position",
-    "StatusText",
-    "TelemetryEvent",
-    "VehicleLink",
-    "VehicleStatus",
-    "mode_name",
-    "result_name",
-]

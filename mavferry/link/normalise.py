@@ -81,11 +81,7 @@ PARAM_NAMES: dict[int, tuple[str, str, str, str]] = {
 #: lat/lon/alt 0), and the params it does not store (they come back 0 or, for
 #: NAV_LAND's yaw, 1), as recorded from ArduCopter SITL.
 _COPTER_NO_POSITION = frozenset(
-    {
-        mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
-        mavlink.MAV_CMD_DO_CHANGE_SPEED,
-        mavlink.MAV_CMD_DO_JUMP,
-    }
+    {mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, mavlink.MAV_CMD_DO_CHANGE_SPEED, mavlink.MAV_CMD_DO_JUMP}
 )
 _COPTER_IGNORED_PARAMS: dict[int, tuple[int, ...]] = {
     mavlink.MAV_CMD_NAV_WAYPOINT: (2, 3, 4),
@@ -190,17 +186,3 @@ def compare_missions(expected: Mission, got: Mission, kind: str = "exact") -> li
         if seq > 0:
             out += item_differences(seq, a, b, kind)
     return out
-
-
-__all__ = [
-    "COPTER_TOLERANCE",
-    "MULTIROTOR_TYPES",
-    "PARAM_NAMES",
-    "Tolerance",
-    "autopilot_kind",
-    "compare_missions",
-    "is_multirotor",
-    "item_differences",
-    "normalise_item",
-    "version_text",
-]

@@ -384,17 +384,31 @@ class DownloadClient(Transaction):
 
 
 @dataclass
-class ClearClient(Transaction):
+class _OneMessage(Transaction):
+    """A machine that sends one message (:meth:`_msg`) and repeats it until it is answered."""
+
+    def start(self, now: float) -> list[Msg]:
+        return self._send(now, progress=True)
+
+    def _retransmit(self, now: float) -> list[Msg]:
+        return self._send(now, progress=False)
+
+    def _send(self, now: float, *, progress: bool) -> list[Msg]:
+        self._wait(now, self.timing.protocol_timeout_s, progress=progress)
+        self.sent += 1
+        return [self._msg()]
+
+    def _msg(self) -> Msg:
+        raise NotImplementedError
+
+
+@dataclass
+class ClearClient(_OneMessage):
     """MISSION_CLEAR_ALL → MISSION_ACK."""
 
     mission_type: int = MISSION
 
-    def start(self, now: float) -> list[Msg]:
-        self._wait(now, self.timing.protocol_timeout_s)
-        self.sent += 1
-        return [self._clear()]
-
-    def _clear(self) -> Msg:
+    def _msg(self) -> Msg:
         return mavlink.MAVLink_mission_clear_all_message(*self.target, self.mission_type)
 
     def on_message(self, m: Msg, now: float) -> list[Msg]:
@@ -407,17 +421,12 @@ class ClearClient(Transaction):
         self._succeed()
         return []
 
-    def _retransmit(self, now: float) -> list[Msg]:
-        self._wait(now, self.timing.protocol_timeout_s, progress=False)
-        self.sent += 1
-        return [self._clear()]
-
     def _waiting_for(self) -> str:
         return "to MISSION_CLEAR_ALL"
 
 
 @dataclass
-class CommandClient(Transaction):
+class CommandClient(_OneMessage):
     """COMMAND_LONG → COMMAND_ACK; retransmits with ``confirmation`` counting up.
 
     ``result`` is the MAV_RESULT of the final ACK (-1 if none came).
@@ -426,11 +435,6 @@ class CommandClient(Transaction):
     command: int = 0
     params: tuple[float, ...] = (0.0,) * 7
     result: int = -1
-
-    def start(self, now: float) -> list[Msg]:
-        self._wait(now, self.timing.protocol_timeout_s)
-        self.sent += 1
-        return [self._msg()]
 
     def _msg(self) -> Msg:
         p = (tuple(self.params) + (0.0,) * 7)[:7]
@@ -450,11 +454,6 @@ class CommandClient(Transaction):
             f"vehicle refused {result_name('MAV_CMD', self.command)}: "
             + result_name("MAV_RESULT", m.result)
         )
-
-    def _retransmit(self, now: float) -> list[Msg]:
-        self._wait(now, self.timing.protocol_timeout_s, progress=False)
-        self.sent += 1
-        return [self._msg()]
 
     def _waiting_for(self) -> str:
         return f"to {result_name('MAV_CMD', self.command)}"
@@ -531,20 +530,3 @@ def transient_reason(machine: Transaction, since_link_up_s: float, backoff: Back
     if machine.refusal == mavlink.MAV_MISSION_NO_SPACE and since_link_up_s < backoff.boot_window_s:
         return "storage not ready (MAV_MISSION_NO_SPACE at boot)"
     return None
-
-
-__all__ = [
-    "Backoff",
-    "ClearClient",
-    "CommandClient",
-    "DownloadClient",
-    "ParamReadClient",
-    "Timing",
-    "Transaction",
-    "UploadClient",
-    "result_name",
-    "result_text",
-    "retry_budget",
-    "transient_reason",
-    "wire_from_msg",
-]

@@ -24,7 +24,6 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from types import TracebackType
 
 from mavferry.core.errors import MavferryError
 from mavferry.core.vehicle import VehicleProfile
@@ -135,7 +134,6 @@ class LocalStub:
             return ""
 
     def alive(self) -> bool:
-        """True while the process runs."""
         return self.proc is not None and self.proc.poll() is None
 
     def stop(self) -> None:
@@ -163,17 +161,9 @@ class LocalStub:
             return f"{log[at:].rstrip()} ({how})"
         return f"the stub exited ({how})"  # not its start-up banner, which says nothing here
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, exc_type: object, exc: BaseException | None, *_: object) -> None:
         crash = self.crash_report()
         self.stop()
         self.log_path.unlink(missing_ok=True)
         if crash is not None:  # the real cause, not the silence the ground side saw after it
             raise MavferryError(f"the flight is void: {crash}", exit_code=1) from exc
-
-
-__all__ = ["LocalStub", "free_udp_port", "profile_args"]

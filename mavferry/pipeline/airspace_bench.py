@@ -94,7 +94,6 @@ class AirspaceBench:
     results: tuple[AirspaceBenchRow, ...]
 
     def to_json(self) -> dict[str, Any]:
-        """``bench airspace --json``."""
         return {"bench": "airspace", "results": [r.to_json() for r in self.results]}
 
 
@@ -138,6 +137,3 @@ def bench_airspace(
             )
         )
     return AirspaceBench(tuple(rows))
-
-
-__all__ = ["AirspaceBenchRow", "bench_airspace", "random_airspace"]

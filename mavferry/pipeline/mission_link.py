@@ -8,9 +8,34 @@ from pathlib import Path
 from typing import Any
 
 from mavferry.core.io import check_new_file
+from mavferry.core.vehicle import Kinematics
 from mavferry.link.driver import VehicleLink
 from mavferry.mission.formats import format_for, read_mission, write_mission
-from mavferry.pipeline.validate import still_holds
+from mavferry.pipeline.validate import choose_kinematics, probe_url, still_holds
+from mavferry.timing.flight import FlightModel, flight_model
+
+
+def connected_flight(
+    url: str, flight: FlightModel, asked: Kinematics | None, *, speed_m_s: float
+) -> tuple[FlightModel, tuple[str, ...]]:
+    """The model ``run --connect`` plans (and trains) with: ``flight`` with the vehicle's
+    parameters (:func:`probe_url`), under ``asked`` (``--kinematics``) if given, else the
+    vehicle's (:func:`choose_kinematics`: multicopter for a multirotor HEARTBEAT, which a stub
+    that flies constant velocity sends too); its notes, the last saying which and why."""
+    facts = probe_url(url, flight.profile, speed_m_s=speed_m_s)
+    kin = choose_kinematics(asked, facts)
+    why = (
+        "as --kinematics asks"
+        if asked is not None
+        else f"{facts.description} is a multirotor (--kinematics constant for a vehicle that "
+        "flies constant velocity)"
+        if kin == "multicopter"
+        else f"{facts.description} is no multirotor"
+    )
+    return flight_model(kin, facts.profile, flight.wind), (
+        *facts.notes,
+        f"planned with {kin} timing: {why}",
+    )
 
 
 @dataclass(frozen=True)
@@ -26,7 +51,6 @@ class Uploaded:
     started: bool
 
     def to_json(self) -> dict[str, Any]:
-        """``upload --json``."""
         return {"file": str(self.file), "items": self.items, "sysid": self.target[0],
                 "compid": self.target[1], "verified": True, "comparison": self.comparison,
                 "started": self.started}  # fmt: skip
@@ -42,7 +66,6 @@ class Downloaded:
     target: tuple[int, int]
 
     def to_json(self) -> dict[str, Any]:
-        """``download --json``."""
         return {"output": str(self.output), "format": self.format, "items": self.items,
                 "sysid": self.target[0], "compid": self.target[1]}  # fmt: skip
 
@@ -55,7 +78,6 @@ class Cleared:
     target: tuple[int, int]
 
     def to_json(self) -> dict[str, Any]:
-        """``clear --json``."""
         return {"cleared": True, "connect": self.connect, "sysid": self.target[0],
                 "compid": self.target[1]}  # fmt: skip
 
@@ -88,7 +110,6 @@ def download(output: Path, connect: str, timeout_s: float, *, force: bool = Fals
 
 
 def clear(connect: str, timeout_s: float) -> Cleared:
-    """Clear the vehicle's mission."""
     with VehicleLink.connect(connect, timeout_s) as link:
         link.clear()
         return Cleared(connect, link.target)

@@ -28,7 +28,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -153,7 +153,7 @@ def bench_layout(
                 refs[r["name"]] = float(r["ad_s"])
                 if r["name"] == "tsp":
                     tsp_route = ",".join(r["route"])
-            rows[-1] = _with_detail(rows[-1], _baseline_words(doc))
+            rows[-1] = replace(rows[-1], detail=_baseline_words(doc))
             _record(out_dir, rows[-1])
     if "train" in commands:
 
@@ -209,23 +209,12 @@ def recorded_rows(out_dir: Path) -> list[CommandRun]:
     return list(last.values())
 
 
-def _with_detail(row: CommandRun, text: str) -> CommandRun:
-    return CommandRun(**{**asdict(row), "detail": text})
-
-
 def _baseline_words(doc: dict[str, Any]) -> str:
-    parts = []
-    for r in doc["routes"]:
-        share = r.get("sim_share", 1.0)
-        parts.append(f"{r['name']} {r['ad_s']:,.0f} s")
-        if share < 1:
-            parts[-1] += f" (sim {100 * share:.2g} %)"
-    return "; ".join(parts)
-
-
-def _best_ref(refs: dict[str, float]) -> float:
-    known = [refs[k] for k in ("tsp", "best-cycle") if k in refs]
-    return min(known) if known else math.nan
+    return "; ".join(
+        f"{r['name']} {r['ad_s']:,.0f} s"
+        + (f" (sim {100 * r['sim_share']:.2g} %)" if r.get("sim_share", 1.0) < 1 else "")
+        for r in doc["routes"]
+    )
 
 
 def _learned_words(doc: dict[str, Any], refs: dict[str, float]) -> str:
@@ -234,14 +223,12 @@ def _learned_words(doc: dict[str, Any], refs: dict[str, float]) -> str:
     if not learned:
         return "no td0 row in the JSON"
     ad = float(learned[0]["ad_s"])
-    best = (
-        _best_ref(refs)
+    refs_known = (
+        [v for k, v in refs.items() if k in ("tsp", "best-cycle")]
         if refs
-        else min(
-            (float(r["ad_s"]) for r in rows if r.get("name") in ("tsp", "best-cycle")),
-            default=math.nan,
-        )
+        else [float(r["ad_s"]) for r in rows if r.get("name") in ("tsp", "best-cycle")]
     )
+    best = min(refs_known, default=math.nan)
     src = learned[0].get("route_from")
     tag = f" (flies the {src} route)" if src else ""
     return f"td0 AD {ad:,.0f} s = {ad / best:.3f} x best of tsp/best-cycle{tag}"
@@ -296,6 +283,19 @@ def growth_exponents(
     return out
 
 
+def _settings(row: CommandRun) -> tuple[str, ...]:
+    """What a row's figures depend on besides N: its command's flags less the scenario file
+    (``--seed``, ``--sim-laps``, ``--laps``) and the layout's seed (the ``-sSEED`` of its name)."""
+    return (row.layout.rpartition("-s")[2], row.command, *row.argv[:1], *row.argv[2:])
+
+
+def same_settings(recorded: Sequence[CommandRun], rows: Sequence[CommandRun]) -> list[CommandRun]:
+    """The ``recorded`` rows measured with the settings of one of ``rows`` (this run's): rows
+    of an earlier run with another seed or other laps would bend the growth fits."""
+    wanted = {_settings(r) for r in rows}
+    return [r for r in recorded if _settings(r) in wanted]
+
+
 def measure_startup(out_dir: Path, *, timeout_s: float = 120.0) -> CommandRun:
     """``python -m mavferry --help`` as a child: the wall, CPU and memory every command pays
     before its work (imports), the floor under the growth fits."""
@@ -314,16 +314,18 @@ class ScaleBench:
     startup: CommandRun | None
     growth: dict[str, dict[str, dict[str, float]]]
     """family → metric (:data:`GROWTH_METRICS`) → command → k."""
+    left_out: int
+    """Rows of ``OUT/results.jsonl`` measured with other settings, left out of the fits."""
     load_avg: tuple[float, float, float]
     """The machine's load average (1, 5, 15 min) at the end: the conditions."""
     cpus: int
 
     def to_json(self) -> dict[str, Any]:
-        """The ``--json`` document."""
         return {
             "bench": "scale", "load_avg": list(self.load_avg), "cpus": self.cpus,
             "startup": asdict(self.startup) if self.startup else None,
             "results": [asdict(r) for r in self.rows], "growth_exponents": self.growth,
+            "growth_left_out": self.left_out,
         }  # fmt: skip
 
 
@@ -336,21 +338,29 @@ def bench_scale(
 ) -> ScaleBench:
     """Every layout of ``items`` through :func:`bench_layout` (``kwargs``), the start-up
     measured first, and per family the growth exponents of wall, CPU (less start-up) and
-    peak RSS, fitted on every row of ``OUT/results.jsonl`` (:func:`recorded_rows`: a sweep
-    may be measured in several runs into one folder, one size at a time)."""
+    peak RSS, fitted on the rows of ``OUT/results.jsonl`` (:func:`recorded_rows`: a sweep
+    may be measured in several runs into one folder, one size at a time) that have this
+    run's settings (:func:`same_settings`)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     startup = measure_startup(out_dir)
     rows: list[CommandRun] = []
     for fam, n in items:
         rows += bench_layout(fam, n, out_dir, progress=progress, **kwargs)
-    fitted = recorded_rows(out_dir)  # this run's rows and those measured before into OUT
+    recorded = recorded_rows(out_dir)  # this run's rows and those measured before into OUT
+    fitted = same_settings(recorded, rows)
     growth = {
         fam: {m: growth_exponents(fitted, fam, m, startup=startup) for m in GROWTH_METRICS}
         for fam in sorted({f for f, _ in items})
     }
     load = os.getloadavg()
-    return ScaleBench(tuple(rows), startup, growth, (load[0], load[1], load[2]),
-                      os.cpu_count() or 0)  # fmt: skip
+    return ScaleBench(
+        tuple(rows),
+        startup,
+        growth,
+        len(recorded) - len(fitted),
+        (load[0], load[1], load[2]),
+        os.cpu_count() or 0,
+    )
 
 
 def parse_sweep(spec: str) -> list[tuple[str, int]]:
@@ -382,20 +392,3 @@ def parse_layouts(spec: str) -> list[tuple[str, int]]:
             )
         out.append((fam, int(size)))
     return out
-
-
-__all__ = [
-    "COMMANDS",
-    "GROWTH_METRICS",
-    "SORTIE_PACK_MAH",
-    "CommandRun",
-    "ScaleBench",
-    "bench_layout",
-    "bench_scale",
-    "growth_exponents",
-    "measure_startup",
-    "parse_layouts",
-    "parse_sweep",
-    "recorded_rows",
-    "run_command",
-]

@@ -116,17 +116,7 @@ def format_routes(routes: Sequence[dict[str, Any]], limit: int = 3) -> str:
     return "; ".join(parts) or "-"
 
 
-TABLE_COLUMNS = [
-    "scenario",
-    "algo",
-    "setting",
-    "seeds",
-    "AD s",
-    "AD ÷ best cycle",
-    "train s",
-    "peak MB",
-    "routes (how often)",
-]
+TABLE_COLUMNS = ["scenario", "algo", "setting", "seeds", *METRICS.values(), "routes (how often)"]
 
 
 def table_rows(summary: dict[str, Any]) -> list[list[str]]:
