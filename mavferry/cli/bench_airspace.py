@@ -41,10 +41,31 @@ def bench_airspace_cmd(
     )
     if emitted(res, as_json):
         return
-    out_console(as_json).print(table(
-        f"planning with {zones} zones at {nodes} nodes ({span_m:g} m square, margin {margin_m:g} m)",
-        ["seed", "bent legs", "geometry s", "plan s plain", "plan s zones", "ratio", "AD s plain",
-         "AD s zones"],
-        [[r.seed, f"{100 * r.bent_legs:.0f} %", r.geometry_s, r.plan_plain_s, r.plan_zones_s,
-          f"{r.ratio:.2f}", r.ad_plain_s, r.ad_zones_s] for r in res.results],
-    ))  # fmt: skip
+    out_console(as_json).print(
+        table(
+            f"planning with {zones} zones at {nodes} nodes ({span_m:g} m square, margin {margin_m:g} m)",
+            [
+                "seed",
+                "bent legs",
+                "geometry s",
+                "plan s plain",
+                "plan s zones",
+                "ratio",
+                "AD s plain",
+                "AD s zones",
+            ],
+            [
+                [
+                    r.seed,
+                    f"{100 * r.bent_legs:.0f} %",
+                    r.geometry_s,
+                    r.plan_plain_s,
+                    r.plan_zones_s,
+                    f"{r.ratio:.2f}",
+                    r.ad_plain_s,
+                    r.ad_zones_s,
+                ]
+                for r in res.results
+            ],
+        )
+    )

@@ -49,13 +49,18 @@ def bench_learners(
     """Route AD vs TSP and best-cycle, train time and peak RSS of each learner (fresh processes)."""
     from mavferry.learners import bench
 
-    specs = bench.learner_specs(scenarios, no_networks=networks, sizes=random_sizes,
-                                kinds=kinds, seeds=scenario_seeds)  # fmt: skip
+    specs = bench.learner_specs(
+        scenarios, no_networks=networks, sizes=random_sizes, kinds=kinds, seeds=scenario_seeds
+    )
     con = out_console(True)
     res = bench.bench_learners(
-        specs, bench.algo_list(algos, bench.TIME_TARGET_S), seed=seed, episodes=episodes,
-        timeout_s=timeout_s, say=lambda line: con.print(line, highlight=False),
-    )  # fmt: skip
+        specs,
+        bench.algo_list(algos, bench.TIME_TARGET_S),
+        seed=seed,
+        episodes=episodes,
+        timeout_s=timeout_s,
+        say=lambda line: con.print(line, highlight=False),
+    )
     if emitted(res, as_json):
         return
     _print_learners(res)
@@ -68,13 +73,38 @@ def _print_learners(res: LearnersBench) -> None:
             f"Learners (seed {res.seed}): route AD vs TSP and best-cycle, training cost "
             "(seed time ratio = seed's Table II time / ours; ref.[2] = Table IV / ours; "
             "/best = ÷ the best known, min of best-cycle and TSP)",
-            ["scenario", "algo", "AD s", "/TSP", "/best", "route from", "visits", "train s",
-             "RSS MB", "seed MB", "seed t/ours", "ref2 t/ours", "targets"],
-            [[r["scenario"], r["algo"], r["ad_s"], f"{r['vs_tsp']:.3f}", f"{r['vs_best']:.3f}",
-              r["extraction"], f"{len(r['route'])}", r["train_s"], f"{r['peak_rss_mb']:.0f}",
-              r["seed_mb"],
-              None if r["seed_time_ratio"] is None else f"{r['seed_time_ratio']:,.0f}x",
-              None if r["ref2_time_ratio"] is None else f"{r['ref2_time_ratio']:,.0f}x",
-              r["verdict"]] for r in res.results],
+            [
+                "scenario",
+                "algo",
+                "AD s",
+                "/TSP",
+                "/best",
+                "route from",
+                "visits",
+                "train s",
+                "RSS MB",
+                "seed MB",
+                "seed t/ours",
+                "ref2 t/ours",
+                "targets",
+            ],
+            [
+                [
+                    r["scenario"],
+                    r["algo"],
+                    r["ad_s"],
+                    f"{r['vs_tsp']:.3f}",
+                    f"{r['vs_best']:.3f}",
+                    r["extraction"],
+                    f"{len(r['route'])}",
+                    r["train_s"],
+                    f"{r['peak_rss_mb']:.0f}",
+                    r["seed_mb"],
+                    None if r["seed_time_ratio"] is None else f"{r['seed_time_ratio']:,.0f}x",
+                    None if r["ref2_time_ratio"] is None else f"{r['ref2_time_ratio']:,.0f}x",
+                    r["verdict"],
+                ]
+                for r in res.results
+            ],
         )
-    )  # fmt: skip
+    )

@@ -31,8 +31,10 @@ def bench_sitl(
     if emitted(res, as_json):
         return
     con = out_console(False)
-    rows = [[f"{e.a}->{e.b}", e.distance_m, e.expected_s, e.flown_s, e.error_pct]
-            for e in res.legs[: res.n_wp]]  # fmt: skip
+    rows = [
+        [f"{e.a}->{e.b}", e.distance_m, e.expected_s, e.flown_s, e.error_pct]
+        for e in res.legs[: res.n_wp]
+    ]
     con.print(
         table("first lap: leg timing", ["leg", "dist m", "d/v+hold s", "flown s", "err %"], rows)
     )

@@ -57,19 +57,37 @@ def bench_sb3(
     if not specs:
         raise MavferryError(f"bench sb3: {networks!r}: no scenario named")
     con = out_console(True)
-    res = bench.bench_sb3(specs, algo_list, steps=steps, seed=seed, timeout_s=timeout_s,
-                          reference=reference, say=lambda line: con.print(line, highlight=False))  # fmt: skip
+    res = bench.bench_sb3(
+        specs,
+        algo_list,
+        steps=steps,
+        seed=seed,
+        timeout_s=timeout_s,
+        reference=reference,
+        say=lambda line: con.print(line, highlight=False),
+    )
     if not emitted(res, as_json):
         out_console(False).print(
             table(
                 f"SB3 at default hyperparameters on mavferry/Ferry-v0 (seed {seed}; /best = ÷ "
                 "best_cycle's AD, /TSP = ÷ the TSP tour's, /ref = ÷ the env's reference cycle's; "
                 "AD of the extracted cycle, exact)",
-                ["network", "algo", "steps", "wall s", "route", "visits all", "AD s", "/best",
-                 "/TSP", "/ref", "route from"],
+                [
+                    "network",
+                    "algo",
+                    "steps",
+                    "wall s",
+                    "route",
+                    "visits all",
+                    "AD s",
+                    "/best",
+                    "/TSP",
+                    "/ref",
+                    "route from",
+                ],
                 [_cells(r) for r in res.results],
             )
-        )  # fmt: skip
+        )
     if failed := res.failed:
         raise MavferryError(
             f"{len(failed)} run(s) failed: "
@@ -83,10 +101,19 @@ def _cells(r: dict[str, Any]) -> list[Any]:
         return [r["scenario"], r["algo"], r["steps"], None, f"ERROR {r['error']}", "-", None,
                 None, None, "-", "-"]  # fmt: skip
     ad = math.inf if r["ad_s"] is None else r["ad_s"]
-    return [r["scenario"], r["algo"], r["steps"], r["train_s"], r["route"],
-            "yes" if r["covers"] else "NO", ad,
-            "inf" if r["vs_best"] is None else f"{r['vs_best']:.3f}",
-            "inf" if r["vs_tsp"] is None else f"{r['vs_tsp']:.3f}", _vs_ref(r), r["how"]]  # fmt: skip
+    return [
+        r["scenario"],
+        r["algo"],
+        r["steps"],
+        r["train_s"],
+        r["route"],
+        "yes" if r["covers"] else "NO",
+        ad,
+        "inf" if r["vs_best"] is None else f"{r['vs_best']:.3f}",
+        "inf" if r["vs_tsp"] is None else f"{r['vs_tsp']:.3f}",
+        _vs_ref(r),
+        r["how"],
+    ]
 
 
 def _vs_ref(r: dict[str, Any]) -> str:

@@ -54,13 +54,19 @@ def upload_cmd(
     from mavferry.pipeline import mission_link
 
     arm_s = either(arm_timeout_s, old_arm_timeout, "--arm-timeout-s", "--arm-timeout", 60.0)
-    res = mission_link.upload(mission_file, connect, heartbeat_timeout_s(timeout_s, old_timeout),
-                              start_timeout_s=arm_s if start else None)  # fmt: skip
+    res = mission_link.upload(
+        mission_file,
+        connect,
+        heartbeat_timeout_s(timeout_s, old_timeout),
+        start_timeout_s=arm_s if start else None,
+    )
     if emitted(res, as_json):
         return
     started = "; armed, AUTO, mission started" if start else ""
-    _say(f"uploaded {res.items} items to {res.target[0]}/{res.target[1]} at {connect}, "
-         f"verified by download ({res.comparison} comparison){started}")  # fmt: skip
+    _say(
+        f"uploaded {res.items} items to {res.target[0]}/{res.target[1]} at {connect}, "
+        f"verified by download ({res.comparison} comparison){started}"
+    )
 
 
 @app.command("download")
@@ -80,8 +86,9 @@ def download_cmd(
     """Download the vehicle's mission into a file (seq 0 is the vehicle's home)."""
     from mavferry.pipeline import mission_link
 
-    res = mission_link.download(output, connect, heartbeat_timeout_s(timeout_s, old_timeout),
-                                force=force)  # fmt: skip
+    res = mission_link.download(
+        output, connect, heartbeat_timeout_s(timeout_s, old_timeout), force=force
+    )
     if emitted(res, as_json):
         return
     _say(f"downloaded {res.items} items to {output}")

@@ -262,13 +262,22 @@ def print_run(rep: RunReport, seed: int, wall_s: float) -> None:
     con, sc, tr = console, rep.scenario, rep.train
     if tr.fallback is not None:
         con.print(f"not flown: {tr.algo}'s route; flown instead: {tr.fallback}")
-    con.print(table(
-        f"{sc.name}: {tr.algo} route vs baselines (direct-flight lower bound LB "
-        f"{tr.lower_bound_s:.2f} s)",
-        ["planner", "route", "AD s", "AD/LB"],
-        [[planner_label(r) + (" (flown)" if r.get("flown") else ""), ",".join(r["route"]),
-          r["ad_s"], r["vs_lower_bound"]] for r in tr.rows],
-    ))  # fmt: skip
+    con.print(
+        table(
+            f"{sc.name}: {tr.algo} route vs baselines (direct-flight lower bound LB "
+            f"{tr.lower_bound_s:.2f} s)",
+            ["planner", "route", "AD s", "AD/LB"],
+            [
+                [
+                    planner_label(r) + (" (flown)" if r.get("flown") else ""),
+                    ",".join(r["route"]),
+                    r["ad_s"],
+                    r["vs_lower_bound"],
+                ]
+                for r in tr.rows
+            ],
+        )
+    )
     if rep.energy is not None:  # the battery planned with (issue 16)
         con.print(table("energy", ["figure", "value"], _energy_rows(rep.energy, rep.sorties)))
     print_validation(rep.validation, as_json=False)

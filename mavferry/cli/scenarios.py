@@ -42,11 +42,21 @@ def scenarios_cmd(as_json: JsonOpt = False) -> None:
     if as_json:
         emit_json(Catalogue(tuple(rows)).to_json())
         return
-    console.print(table(
-        "bundled scenarios (missions/*.toml)",
-        ["name", "nodes", "m/s", "traffic", "pack mAh", "uavs", "description"],
-        [[r.name, r.nodes, f"{r.speed_m_s:g}",
-          r.traffic_model + (f" + {r.outages} outage(s)" if r.outages else ""),
-          "-" if r.battery_mah is None else f"{r.battery_mah:g}", r.uavs, r.summary]
-         for r in rows],
-    ))  # fmt: skip
+    console.print(
+        table(
+            "bundled scenarios (missions/*.toml)",
+            ["name", "nodes", "m/s", "traffic", "pack mAh", "uavs", "description"],
+            [
+                [
+                    r.name,
+                    r.nodes,
+                    f"{r.speed_m_s:g}",
+                    r.traffic_model + (f" + {r.outages} outage(s)" if r.outages else ""),
+                    "-" if r.battery_mah is None else f"{r.battery_mah:g}",
+                    r.uavs,
+                    r.summary,
+                ]
+                for r in rows
+            ],
+        )
+    )

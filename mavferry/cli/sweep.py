@@ -75,9 +75,16 @@ def sweep(
     from mavferry.sweep.job import sweep as sweep_job
 
     opts = SweepOptions(
-        tuple(a.strip() for a in algos.split(",") if a.strip()), seeds, tuple(set_ or []),
-        engine.value, address, workers, reuse_workers, plot, tuple(sys.argv[1:]),
-    )  # fmt: skip
+        tuple(a.strip() for a in algos.split(",") if a.strip()),
+        seeds,
+        tuple(set_ or []),
+        engine.value,
+        address,
+        workers,
+        reuse_workers,
+        plot,
+        tuple(sys.argv[1:]),
+    )
     try:
         res = sweep_job([resolve_scenario(s) for s in scenarios], out, opts)
     except KeyboardInterrupt:

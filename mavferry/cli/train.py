@@ -152,9 +152,14 @@ def train_cmd(
 
 
 def _print_train(
-    rep: TrainReport, name: str, algo: str, seed: int, sim_laps: int, wrote: Path | None,
+    rep: TrainReport,
+    name: str,
+    algo: str,
+    seed: int,
+    sim_laps: int,
+    wrote: Path | None,
     as_json: bool,
-) -> None:  # fmt: skip
+) -> None:
     """``train``'s table: the learned route against the baselines, then its cost (or the
     JSON); ``wrote``: the --out folder written."""
     warning = rep.warning()
@@ -167,13 +172,23 @@ def _print_train(
     say(con, warning)
     model_txt = "" if rep.kinematics == "constant" else f", {rep.kinematics} kinematics"
     lb = rep.lower_bound_s
-    con.print(table(
-        f"{name}: {algo} (seed {seed}) vs baselines, direct-flight lower bound LB {lb:.2f} s{model_txt}",
-        ["planner", "route", "AD s", "sim AD s (±95%)", "AD/LB", "lap s"],
-        [[planner_label(r), ",".join(r["route"]), r["ad_s"],
-          f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}", r["vs_lower_bound"], r["lap_s"]]
-         for r in rep.rows],
-    ))  # fmt: skip
+    con.print(
+        table(
+            f"{name}: {algo} (seed {seed}) vs baselines, direct-flight lower bound LB {lb:.2f} s{model_txt}",
+            ["planner", "route", "AD s", "sim AD s (±95%)", "AD/LB", "lap s"],
+            [
+                [
+                    planner_label(r),
+                    ",".join(r["route"]),
+                    r["ad_s"],
+                    f"{r['sim_ad_s']:.2f} ± {r['sim_ci95_s']:.2f}",
+                    r["vs_lower_bound"],
+                    r["lap_s"],
+                ]
+                for r in rep.rows
+            ],
+        )
+    )
     say(con, note)
     train_txt = "-" if rep.train_s is None else f"{rep.train_s:.1f} s"
     con.print(

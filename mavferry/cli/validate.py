@@ -60,23 +60,35 @@ def print_validation(res: ValidationResult, *, as_json: bool) -> None:
         return
     con = out_console(as_json)
     gap = f"{100 * res.gap:+.2f} % (tolerance ±{100 * res.tolerance:g} %)"
-    con.print(table(
-        f"{res.scenario}: route {','.join(res.route)} flown on {res.autopilot}",
-        ["figure", "value"],
-        [["plan kinematics", res.kinematics], ["planned wind", res.wind.words],
-         ["laps flown / planned", f"{res.laps_flown} / {res.laps_planned}"],
-         ["flown AD s (±95%)", f"{res.flown_ad_s:.2f} ± {res.flown_ci95_s:.2f}"],
-         ["CI from", _sample_words(res.sim_messages, res.sim_share)],
-         ["planned AD s", res.planned_ad_s], ["analytic AD s", res.analytic_ad_s],
-         ["flown vs planned", gap], ["delivery ratio", f"{100 * res.delivery_ratio:.1f} %"],
-         ["flight (vehicle time) s", res.flight_s], ["wall time s", res.wall_s]],
-    ))  # fmt: skip
-    con.print(table(
-        "legs (mean over laps)",
-        ["leg", "planned s", "flown s", "error"],
-        [[f"{g.node_from}→{g.node_to}", g.planned_s, g.flown_s, f"{100 * g.error:+.2f} %"]
-         for g in res.legs],
-    ))  # fmt: skip
+    con.print(
+        table(
+            f"{res.scenario}: route {','.join(res.route)} flown on {res.autopilot}",
+            ["figure", "value"],
+            [
+                ["plan kinematics", res.kinematics],
+                ["planned wind", res.wind.words],
+                ["laps flown / planned", f"{res.laps_flown} / {res.laps_planned}"],
+                ["flown AD s (±95%)", f"{res.flown_ad_s:.2f} ± {res.flown_ci95_s:.2f}"],
+                ["CI from", _sample_words(res.sim_messages, res.sim_share)],
+                ["planned AD s", res.planned_ad_s],
+                ["analytic AD s", res.analytic_ad_s],
+                ["flown vs planned", gap],
+                ["delivery ratio", f"{100 * res.delivery_ratio:.1f} %"],
+                ["flight (vehicle time) s", res.flight_s],
+                ["wall time s", res.wall_s],
+            ],
+        )
+    )
+    con.print(
+        table(
+            "legs (mean over laps)",
+            ["leg", "planned s", "flown s", "error"],
+            [
+                [f"{g.node_from}→{g.node_to}", g.planned_s, g.flown_s, f"{100 * g.error:+.2f} %"]
+                for g in res.legs
+            ],
+        )
+    )
     for note in res.notes:
         con.print(f"note: {note}")
     con.print(f"verdict: {res.verdict}", style="bold green" if res.passed else "bold red")
@@ -258,9 +270,12 @@ WPNAV_REFUSED = (
 
 
 def _what_to_fly(
-    plan: Path | None, missions: list[Path] | None, uavs: int | None, expect_route: str | None,
+    plan: Path | None,
+    missions: list[Path] | None,
+    uavs: int | None,
+    expect_route: str | None,
     wpnav_radius_m: float | None,
-) -> tuple[list[Path], int | None]:  # fmt: skip
+) -> tuple[list[Path], int | None]:
     """The files ``validate`` flies and the fleet size: with ``--plan``, the one manifest
     (and its vehicles, read here: its errors name the file), else MISSION...."""
     if plan is not None:
@@ -323,8 +338,14 @@ def validate(
                                                and is_sortie_plan(missions[0])):  # fmt: skip
         if wpnav_radius_m is not None:
             raise MavferryError(WPNAV_REFUSED)
-        if not validate_plan_cmd(sc0, missions[0], fly, kinematics=kin, as_json=as_json,
-                                 periods=3 if fly_laps is None else fly_laps):  # fmt: skip
+        if not validate_plan_cmd(
+            sc0,
+            missions[0],
+            fly,
+            kinematics=kin,
+            as_json=as_json,
+            periods=3 if fly_laps is None else fly_laps,
+        ):
             raise typer.Exit(1)
         return
     if uavs is None and len(missions) == 1:  # a mission set's plan.json: its vehicles are K
@@ -335,8 +356,14 @@ def validate(
                 f"--uavs {k}: one fleet manifest; --fly-laps and --expect-route are for one vehicle"
             )
         sc0 = with_wpnav(sc0, wpnav_radius_m)
-        if not validate_fleet_cmd(sc0, k, missions[0], fly, as_json=as_json,
-                                  flight=None if kin is None else flight_of(sc0, kin)):  # fmt: skip
+        if not validate_fleet_cmd(
+            sc0,
+            k,
+            missions[0],
+            fly,
+            as_json=as_json,
+            flight=None if kin is None else flight_of(sc0, kin),
+        ):
             raise typer.Exit(1)
         return
     if len(missions) > 1:

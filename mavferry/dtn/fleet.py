@@ -531,8 +531,9 @@ def replay_fleet(
     gen_t = np.concatenate(gen_all) if gen_all else np.zeros(0)
     delays = np.concatenate(delay_all) if delay_all else np.zeros(0)
     by_t = np.concatenate(by_all) if by_all else np.zeros(0, dtype=np.intp)
-    return _replay_result(gen_t, delays, by_t, (start_s, span, batches), n_ferries, generated,
-                          share)  # fmt: skip
+    return _replay_result(
+        gen_t, delays, by_t, (start_s, span, batches), n_ferries, generated, share
+    )
 
 
 def _replay_result(

@@ -119,9 +119,14 @@ class LearnersBench:
 
 
 def bench_learners(
-    specs: list[str], algos: list[str], *, seed: int, episodes: int | None, timeout_s: float,
+    specs: list[str],
+    algos: list[str],
+    *,
+    seed: int,
+    episodes: int | None,
+    timeout_s: float,
     say: Callable[[str], None] = lambda line: None,
-) -> LearnersBench:  # fmt: skip
+) -> LearnersBench:
     """Train each learner on each scenario in a fresh process, score its route against TSP
     and best-cycle; MavferryError (exit 1) when a run fails."""
     from mavferry.dtn.metrics import analytic_ad
@@ -140,11 +145,21 @@ def bench_learners(
             res = run_worker(algo, spec, seed, episodes, timeout_s)
             if "error" in res:
                 raise MavferryError(f"{algo} on {sc.name}: {res['error']}", exit_code=1)
-            row = {**res, "tsp_ad_s": ad_tsp, "best_cycle_ad_s": ad_best, "search_s": search_s,
-                   "vs_tsp": res["ad_s"] / ad_tsp, "vs_best": res["ad_s"] / ad_best,
-                   "seed_time_ratio": SEED_RL_S[sc.name] / res["train_s"] if sc.name in SEED_RL_S else None,
-                   "ref2_time_ratio": SEED_REF2_S[sc.name] / res["train_s"] if sc.name in SEED_REF2_S else None,
-                   "seed_mb": SEED_MB_OF.get(algo, {}).get(sc.name)}  # fmt: skip
+            row = {
+                **res,
+                "tsp_ad_s": ad_tsp,
+                "best_cycle_ad_s": ad_best,
+                "search_s": search_s,
+                "vs_tsp": res["ad_s"] / ad_tsp,
+                "vs_best": res["ad_s"] / ad_best,
+                "seed_time_ratio": SEED_RL_S[sc.name] / res["train_s"]
+                if sc.name in SEED_RL_S
+                else None,
+                "ref2_time_ratio": SEED_REF2_S[sc.name] / res["train_s"]
+                if sc.name in SEED_REF2_S
+                else None,
+                "seed_mb": SEED_MB_OF.get(algo, {}).get(sc.name),
+            }
             rows.append(row | {"verdict": verdict(row)})
     return LearnersBench(seed, tuple(rows))
 
@@ -169,9 +184,15 @@ class Sb3Bench:
 
 
 def bench_sb3(
-    specs: list[str], algos: list[str], *, steps: int, seed: int, timeout_s: float,
-    reference: str | None, say: Callable[[str], None] = lambda line: None,
-) -> Sb3Bench:  # fmt: skip
+    specs: list[str],
+    algos: list[str],
+    *,
+    steps: int,
+    seed: int,
+    timeout_s: float,
+    reference: str | None,
+    say: Callable[[str], None] = lambda line: None,
+) -> Sb3Bench:
     """Train SB3 at default settings on every scenario (each a fresh process), roll out the
     deterministic policy, extract its cycle and score it; the specs and ``reference`` are
     checked before the first run."""

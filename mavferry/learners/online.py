@@ -366,9 +366,14 @@ class RolloutParams:
 
     def controller_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`mavferry.planners.online.rollout_controller`."""
-        return {"complete_laps": self.complete_laps, "lookahead": self.lookahead,
-                "estimator": self.estimator, "margin": self.margin,
-                "expand": self.expand, "guard_laps": self.guard_laps}  # fmt: skip
+        return {
+            "complete_laps": self.complete_laps,
+            "lookahead": self.lookahead,
+            "estimator": self.estimator,
+            "margin": self.margin,
+            "expand": self.expand,
+            "guard_laps": self.guard_laps,
+        }
 
     def controller(self, scenario: Scenario, route: Any = None, **kw: Any) -> RolloutController:
         """The rollout of these parameters on ``scenario`` (``kw``: more constructor fields)."""

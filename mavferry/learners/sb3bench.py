@@ -278,8 +278,14 @@ def json_worker(cmd: list[str], env: dict[str, str], timeout_s: float) -> dict[s
     """Run ``cmd`` (with ``env`` added to ours); the JSON object of its last stdout line, or
     ``{"error": ...}`` when it timed out or failed (the last line of its stderr)."""
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s,
-                              env={**os.environ, **env}, check=False)  # fmt: skip
+        proc = subprocess.run(
+            cmd,
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+            env={**os.environ, **env},
+            check=False,
+        )
     except subprocess.TimeoutExpired:
         return {"error": f"timed out after {timeout_s:.0f} s"}
     if proc.returncode != 0:

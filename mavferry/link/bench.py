@@ -30,18 +30,29 @@ def ring_mission(
     """Home, takeoff, speed, ``n_wp`` waypoints on a ring, DO_JUMP for ``laps`` laps, RTL."""
     lat0, lon0, alt0 = HOME
     items = [
-        MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_FRAME_GLOBAL, lat_deg=lat0,
-                    lon_deg=lon0, alt_m=alt0),
+        MissionItem(
+            mavlink.MAV_CMD_NAV_WAYPOINT,
+            mavlink.MAV_FRAME_GLOBAL,
+            lat_deg=lat0,
+            lon_deg=lon0,
+            alt_m=alt0,
+        ),
         MissionItem(mavlink.MAV_CMD_NAV_TAKEOFF, alt_m=alt_m),
-        MissionItem(mavlink.MAV_CMD_DO_CHANGE_SPEED, mavlink.MAV_FRAME_MISSION, param1=1,
-                    param2=speed_m_s, param3=-1),
-    ]  # fmt: skip
+        MissionItem(
+            mavlink.MAV_CMD_DO_CHANGE_SPEED,
+            mavlink.MAV_FRAME_MISSION,
+            param1=1,
+            param2=speed_m_s,
+            param3=-1,
+        ),
+    ]
     for k in range(n_wp):
         lat, lon = destination(lat0, lon0, 360.0 * k / n_wp + 7.0 * (k % 3), radius_m * (1 + k % 2))
         items.append(
-            MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, param1=hold_s, lat_deg=lat, lon_deg=lon,
-                        alt_m=alt_m)
-        )  # fmt: skip
+            MissionItem(
+                mavlink.MAV_CMD_NAV_WAYPOINT, param1=hold_s, lat_deg=lat, lon_deg=lon, alt_m=alt_m
+            )
+        )
     if laps > 1:
         items.append(
             MissionItem(
@@ -201,6 +212,14 @@ def bench_link(items: int, trials: int, lossy: list[tuple[float, int]]) -> LinkB
     ]:
         runs = [_time_upload(mission, p, seed) for seed in range(n)]
         ok = [r for r in runs if r[0]]
-        links.append(LinkRuns(label, p, n, tuple(r[1] for r in ok), tuple(r[2] for r in ok),
-                              tuple(r[3] for r in runs if not r[0])))  # fmt: skip
+        links.append(
+            LinkRuns(
+                label,
+                p,
+                n,
+                tuple(r[1] for r in ok),
+                tuple(r[2] for r in ok),
+                tuple(r[3] for r in runs if not r[0]),
+            )
+        )
     return LinkBench(len(mission), tuple(links))

@@ -436,13 +436,24 @@ def _prelude(scenario: Scenario) -> list[MissionItem]:
     throttle unchanged)."""
     uav, lat, lon = scenario.uav, scenario.home_lat_deg, scenario.home_lon_deg
     return [
-        MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, frame=mavlink.MAV_FRAME_GLOBAL,
-                    lat_deg=lat, lon_deg=lon, alt_m=0.0),
-        MissionItem(mavlink.MAV_CMD_NAV_TAKEOFF, frame=_REL, lat_deg=lat, lon_deg=lon,
-                    alt_m=uav.altitude_m),
-        MissionItem(mavlink.MAV_CMD_DO_CHANGE_SPEED, frame=_NO_POS, param1=1.0,
-                    param2=uav.speed_m_s, param3=-1.0),
-    ]  # fmt: skip
+        MissionItem(
+            mavlink.MAV_CMD_NAV_WAYPOINT,
+            frame=mavlink.MAV_FRAME_GLOBAL,
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_m=0.0,
+        ),
+        MissionItem(
+            mavlink.MAV_CMD_NAV_TAKEOFF, frame=_REL, lat_deg=lat, lon_deg=lon, alt_m=uav.altitude_m
+        ),
+        MissionItem(
+            mavlink.MAV_CMD_DO_CHANGE_SPEED,
+            frame=_NO_POS,
+            param1=1.0,
+            param2=uav.speed_m_s,
+            param3=-1.0,
+        ),
+    ]
 
 
 @dataclass(frozen=True)
@@ -453,9 +464,16 @@ class _Items:
     radius_m: float
 
     def _at(self, lat: float, lon: float, hold_s: float, node_id: str | None) -> MissionItem:
-        return MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, frame=_REL, param1=hold_s,
-                           param2=self.radius_m, lat_deg=lat, lon_deg=lon,
-                           alt_m=self.scenario.uav.altitude_m, node_id=node_id)  # fmt: skip
+        return MissionItem(
+            mavlink.MAV_CMD_NAV_WAYPOINT,
+            frame=_REL,
+            param1=hold_s,
+            param2=self.radius_m,
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_m=self.scenario.uav.altitude_m,
+            node_id=node_id,
+        )
 
     def waypoint(self, node_id: str) -> MissionItem:
         """A node's waypoint, held ``[uav] hover_s``."""

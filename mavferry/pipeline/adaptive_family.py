@@ -114,8 +114,10 @@ def _search(
             if sc.name not in fixed:
                 fixed[sc.name] = run(OnlineSim(sc, horizon_s=horizon, seed=seed),
                                      fixed_controller(sc, oracle_cycle(sc)))  # fmt: skip
-            res = run(OnlineSim(sc, horizon_s=horizon, knowledge=_knowledge(mode, p), seed=seed),
-                      p.controller(sc, oracle_cycle(sc)))  # fmt: skip
+            res = run(
+                OnlineSim(sc, horizon_s=horizon, knowledge=_knowledge(mode, p), seed=seed),
+                p.controller(sc, oracle_cycle(sc)),
+            )
             out.append(res.ad_s / fixed[sc.name].ad_s)
         return out
 

@@ -88,8 +88,12 @@ class SortiesBench:
     results: tuple[SortiesTiming, ...]
 
     def to_json(self) -> dict[str, Any]:
-        return {"bench": "sorties", "battery_mah": self.battery_mah, "laps": self.laps,
-                "results": [r.to_json() for r in self.results]}  # fmt: skip
+        return {
+            "bench": "sorties",
+            "battery_mah": self.battery_mah,
+            "laps": self.laps,
+            "results": [r.to_json() for r in self.results],
+        }
 
 
 def bench_sorties(battery_mah: float, laps: int) -> SortiesBench:
@@ -110,9 +114,17 @@ def bench_sorties(battery_mah: float, laps: int) -> SortiesBench:
         except EnergyError as exc:
             rows.append(SortiesTiming(sc.name, str(route), error=str(exc)))
             continue
-        rows.append(SortiesTiming(sc.name, str(route), time.perf_counter() - t0,
-                                  len(plan.sorties), plan.ad_s, plan.ad_without_swaps_s,
-                                  plan.describe(plan.choices[0])))  # fmt: skip
+        rows.append(
+            SortiesTiming(
+                sc.name,
+                str(route),
+                time.perf_counter() - t0,
+                len(plan.sorties),
+                plan.ad_s,
+                plan.ad_without_swaps_s,
+                plan.describe(plan.choices[0]),
+            )
+        )
     return SortiesBench(battery_mah, laps, tuple(rows))
 
 
@@ -129,9 +141,14 @@ def _fleet_scenarios(names: list[str]) -> list[Scenario]:
         raise MavferryError(
             f"bench fleet: unknown scenario {', '.join(unknown)} (one of {', '.join(FLEET_SCENARIOS)})"
         )
-    return [load_scenario(bundled_scenario(x)) if x.startswith("network")
-            else random_scenario(20, seed=0) if x == "random20" else villages_scenario()
-            for x in names]  # fmt: skip
+    return [
+        load_scenario(bundled_scenario(x))
+        if x.startswith("network")
+        else random_scenario(20, seed=0)
+        if x == "random20"
+        else villages_scenario()
+        for x in names
+    ]
 
 
 @dataclass(frozen=True)
@@ -146,8 +163,11 @@ class FleetBench:
         """The note on rows simulated with fewer laps than asked (:func:`sim_laps_note`)."""
         from mavferry.planners.compare import sim_laps_note
 
-        named = [r | {"name": f"{r['scenario']} K={r['uavs']} {r['strategy']}"}
-                 for r in self.results if "sim_laps" in r]  # fmt: skip
+        named = [
+            r | {"name": f"{r['scenario']} K={r['uavs']} {r['strategy']}"}
+            for r in self.results
+            if "sim_laps" in r
+        ]
         return sim_laps_note(named, self.sim_laps)
 
     def best_k(self) -> dict[tuple[str, int], float]:
@@ -181,8 +201,15 @@ def bench_fleet(names: list[str], ks: list[int], sim_laps: int, *, learner: bool
             if learner:
                 _, row = learn_beside(sc, k, planned, FleetTD0Config(), laps=sim_laps)
                 rows.append({"scenario": sc.name, "nodes": sc.n, **row})
-            rows.append({"scenario": sc.name, "nodes": sc.n, "uavs": k, "strategy": "(all)",
-                         "plan_s": total_s})  # fmt: skip
+            rows.append(
+                {
+                    "scenario": sc.name,
+                    "nodes": sc.n,
+                    "uavs": k,
+                    "strategy": "(all)",
+                    "plan_s": total_s,
+                }
+            )
     return FleetBench(tuple(rows), sim_laps)
 
 
@@ -213,13 +240,18 @@ class AdaptiveBench:
 
 
 def bench_adaptive(
-    scenarios: list[Scenario], *, hours: float, seed: int, online_episodes: int,
+    scenarios: list[Scenario],
+    *,
+    hours: float,
+    seed: int,
+    online_episodes: int,
     progress: Callable[[str], None] | None = None,
-) -> AdaptiveBench:  # fmt: skip
+) -> AdaptiveBench:
     """:func:`mavferry.pipeline.simulate.bench_adaptive` and its regime rows, typed."""
     from mavferry.pipeline.simulate import bench_adaptive as grid
     from mavferry.pipeline.simulate import regime_rows
 
-    rows = grid(scenarios, hours=hours, seed=seed, online_episodes=online_episodes,
-                progress=progress)  # fmt: skip
+    rows = grid(
+        scenarios, hours=hours, seed=seed, online_episodes=online_episodes, progress=progress
+    )
     return AdaptiveBench(hours, seed, tuple(rows), tuple(regime_rows(scenarios)))

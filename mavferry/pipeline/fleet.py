@@ -504,9 +504,15 @@ def validate_fleet(
         # 3. identity, timing model (the vehicle's own parameters with connect), plan; upload
         for fl in flights:
             if not fl.done:
-                notes += _prepare(fl, scenario, fence, read=None if connect is None else (
-                    flight_model(kinematics or "constant", base, wind), kinematics is None),
-                    fly=fly)  # fmt: skip
+                notes += _prepare(
+                    fl,
+                    scenario,
+                    fence,
+                    read=None
+                    if connect is None
+                    else (flight_model(kinematics or "constant", base, wind), kinematics is None),
+                    fly=fly,
+                )
         # 4. arm and start every vehicle, back to back, then follow them together
         for fl in flights:
             if fl.done:
@@ -578,8 +584,12 @@ def _prepare(
             )
         if read is not None:
             start, auto = read
-            facts: VehicleFacts = probe(fl.link, start.profile, speed_m_s=scenario.uav.speed_m_s,
-                                        read_params=fly.vehicle_params)  # fmt: skip
+            facts: VehicleFacts = probe(
+                fl.link,
+                start.profile,
+                speed_m_s=scenario.uav.speed_m_s,
+                read_params=fly.vehicle_params,
+            )
             kin = choose_kinematics(None if auto else start.kinematics, facts)
             fl.flight = flight_model(kin, facts.profile, start.wind)
             fl.autopilot = f"{facts.description} at {fl.url}"
@@ -652,8 +662,10 @@ def _compare(
     """Both fleet timelines, the replay and the per-vehicle figures."""
     k, seed = len(flights), fly.seed
     planned_tl, flown_tl = FleetTimeline(), FleetTimeline()
-    rows = [_vehicle_row(scenario, f, fl, fly, (planned_tl, flown_tl), notes)
-            for f, fl in enumerate(flights)]  # fmt: skip
+    rows = [
+        _vehicle_row(scenario, f, fl, fly, (planned_tl, flown_tl), notes)
+        for f, fl in enumerate(flights)
+    ]
     laps_s = [row["planned_lap_s"] for row, _ in rows]
     bounds = [bound for _, bound in rows]
     start = max(b[0] for b in bounds)
@@ -729,12 +741,18 @@ def _vehicle_row(
             f"manifest's start times were compiled under {spec.kinematics}"
         )
     row = {
-        "vehicle": spec.vehicle, "sysid": spec.sysid, "route": route,
-        "start_s": spec.start_s, "planned_visits": len(planned),
-        "flown_visits": len(fl.reached), "planned_lap_s": _lap_s(p_times, len(route)),
-        "flown_lap_s": _lap_s(f_times, len(route)), "error": fl.error,
-        "autopilot": fl.autopilot, "kinematics": fl.flight.kinematics,
-    }  # fmt: skip
+        "vehicle": spec.vehicle,
+        "sysid": spec.sysid,
+        "route": route,
+        "start_s": spec.start_s,
+        "planned_visits": len(planned),
+        "flown_visits": len(fl.reached),
+        "planned_lap_s": _lap_s(p_times, len(route)),
+        "flown_lap_s": _lap_s(f_times, len(route)),
+        "error": fl.error,
+        "autopilot": fl.autopilot,
+        "kinematics": fl.flight.kinematics,
+    }
     return row, (p_times[0], p_times[-1])
 
 

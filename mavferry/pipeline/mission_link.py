@@ -51,9 +51,15 @@ class Uploaded:
     started: bool
 
     def to_json(self) -> dict[str, Any]:
-        return {"file": str(self.file), "items": self.items, "sysid": self.target[0],
-                "compid": self.target[1], "verified": True, "comparison": self.comparison,
-                "started": self.started}  # fmt: skip
+        return {
+            "file": str(self.file),
+            "items": self.items,
+            "sysid": self.target[0],
+            "compid": self.target[1],
+            "verified": True,
+            "comparison": self.comparison,
+            "started": self.started,
+        }
 
 
 @dataclass(frozen=True)
@@ -66,8 +72,13 @@ class Downloaded:
     target: tuple[int, int]
 
     def to_json(self) -> dict[str, Any]:
-        return {"output": str(self.output), "format": self.format, "items": self.items,
-                "sysid": self.target[0], "compid": self.target[1]}  # fmt: skip
+        return {
+            "output": str(self.output),
+            "format": self.format,
+            "items": self.items,
+            "sysid": self.target[0],
+            "compid": self.target[1],
+        }
 
 
 @dataclass(frozen=True)
@@ -78,8 +89,12 @@ class Cleared:
     target: tuple[int, int]
 
     def to_json(self) -> dict[str, Any]:
-        return {"cleared": True, "connect": self.connect, "sysid": self.target[0],
-                "compid": self.target[1]}  # fmt: skip
+        return {
+            "cleared": True,
+            "connect": self.connect,
+            "sysid": self.target[0],
+            "compid": self.target[1],
+        }
 
 
 def upload(

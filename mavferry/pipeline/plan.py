@@ -414,8 +414,9 @@ def fly_plan(
             f"{'sitl-stub' if url is None else url}"
         )
         t_v = time.monotonic()
-        flown = fly_sorties(sc_v, specs, dataclasses.replace(fly, connect=url),
-                            flight=flight, on_visit=on_visit)  # fmt: skip
+        flown = fly_sorties(
+            sc_v, specs, dataclasses.replace(fly, connect=url), flight=flight, on_visit=on_visit
+        )
         val, flights = flown.validation, flown.flights
         results.append(VehicleFlight(v.vehicle, val, flights))
         log(f"        vehicle {v.vehicle}: {val.verdict} alone, {time.monotonic() - t_v:.1f} s")
@@ -476,8 +477,15 @@ def validate_plan(
     loaded = load_plan(path, scenario, kinematics=kinematics, radius_m=fly.radius_m)
     for line in loaded.notes:  # the plan's wind, when it is not the scenario's
         note(f"note: {line}")
-    flown = fly_plan(scenario, loaded.plan, loaded.missions, loaded.flight, fly,
-                     periods=periods, on_visit=on_visit)  # fmt: skip
+    flown = fly_plan(
+        scenario,
+        loaded.plan,
+        loaded.missions,
+        loaded.flight,
+        fly,
+        periods=periods,
+        on_visit=on_visit,
+    )
     return PlanValidation(loaded, flown)
 
 

@@ -308,14 +308,17 @@ def learn_and_score(
     """Learn on the model's leg durations (multicopter: corner-aware steps) and score the
     learned route and every planner under it (400 laps), as ``run`` and ``run --uavs``
     both do."""
-    res = run_training(sc, opts.algo, episodes=opts.episodes, seed=opts.seed,
-                       progress=progress, flight=flight)  # fmt: skip
+    res = run_training(
+        sc, opts.algo, episodes=opts.episodes, seed=opts.seed, progress=progress, flight=flight
+    )
     rss = peak_rss_mb()
-    rows, _ = compare(sc, opts.algo, res.extraction, seed=opts.seed, laps=400, flight=flight,
-                      with_greedy=True)  # fmt: skip
+    rows, _ = compare(
+        sc, opts.algo, res.extraction, seed=opts.seed, laps=400, flight=flight, with_greedy=True
+    )
     lb = flight.lower_bound_s(sc)
-    return TrainReport(sc, opts.algo, opts.seed, flight.kinematics, res.extraction, rows, lb,
-                       res.train_s, rss, res)  # fmt: skip
+    return TrainReport(
+        sc, opts.algo, opts.seed, flight.kinematics, res.extraction, rows, lb, res.train_s, rss, res
+    )
 
 
 def _both_models(
@@ -350,8 +353,15 @@ def _run_one(
         f"[3/4] flying it in {'sitl-stub' if o.connect is None else o.connect} and replaying "
         "the traffic"
     )
-    val = validate_mission(job.sc, cm.mission, o.fly, where=str(out / "mission.waypoints"),
-                           on_visit=job.on_visit, flight=job.flight, check_pack=False)  # fmt: skip
+    val = validate_mission(
+        job.sc,
+        cm.mission,
+        o.fly,
+        where=str(out / "mission.waypoints"),
+        on_visit=job.on_visit,
+        flight=job.flight,
+        check_pack=False,
+    )
     title = f"{label} route {cm.route} (average delay {flown_ad(train):.1f} s)"
     return _finish(job, train, both, cm, files, val, None, title)
 
@@ -372,8 +382,20 @@ def _finish(
     plots.route_map(sc, cm.route, out / "route_map.png", title=f"{sc.name}: {map_title}")
     plots.ad_bars(train.rows, train.lower_bound_s, out / "ad_vs_baselines.png",
                   title=f"{sc.name}: average delay by planner")  # fmt: skip
-    rep = RunReport(sc, train, cm, files, val, both, out, out / "report.md",
-                    time.monotonic() - job.t0, sorties, job.energy, warnings=job.warnings)  # fmt: skip
+    rep = RunReport(
+        sc,
+        train,
+        cm,
+        files,
+        val,
+        both,
+        out,
+        out / "report.md",
+        time.monotonic() - job.t0,
+        sorties,
+        job.energy,
+        warnings=job.warnings,
+    )
     md, _ = write_report(out, rep.document())
     return dataclasses.replace(rep, report_md=md, wall_s=time.monotonic() - job.t0)
 
@@ -416,8 +438,9 @@ def _run_sorties(
         f"[3/4] flying the sorties in {'sitl-stub' if o.connect is None else o.connect} and "
         "replaying the traffic across the time on the ground"
     )
-    flown = validate_sorties(plan, files=[str(p) for p in sf.flown], fly=o.fly,
-                             flight=flight, on_visit=job.on_visit)  # fmt: skip
+    flown = validate_sorties(
+        plan, files=[str(p) for p in sf.flown], fly=o.fly, flight=flight, on_visit=job.on_visit
+    )
     val, flights = flown.validation, flown.flights
     profile = flight.profile
     assert job.energy is not None

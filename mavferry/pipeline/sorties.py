@@ -511,8 +511,14 @@ def validate_sorties(
     on_visit: Callable[[str, int, float], None] | None = None,
 ) -> SortiesFlown:
     """Fly every sortie of ``plan`` in order (module docstring); ``files`` name them."""
-    return fly_sorties(plan.scenario, specs_of_plan(plan, files), fly, analytic_ad_s=plan.ad_s,
-                       flight=flight, on_visit=on_visit)  # fmt: skip
+    return fly_sorties(
+        plan.scenario,
+        specs_of_plan(plan, files),
+        fly,
+        analytic_ad_s=plan.ad_s,
+        flight=flight,
+        on_visit=on_visit,
+    )
 
 
 def fly_sorties(

@@ -496,8 +496,9 @@ def _link(
         link = stack.enter_context(VehicleLink.connect(stub.url, timeout=fly.timeout_s))
         return link, model, "sitl-stub (started by validate)"
     link = stack.enter_context(VehicleLink.connect(fly.connect, timeout=fly.timeout_s))
-    facts = probe(link, model.profile, speed_m_s=scenario.uav.speed_m_s,
-                  read_params=fly.vehicle_params)  # fmt: skip
+    facts = probe(
+        link, model.profile, speed_m_s=scenario.uav.speed_m_s, read_params=fly.vehicle_params
+    )
     kin = choose_kinematics(None if fly.auto_kinematics else model.kinematics, facts)
     model = flight_model(kin, facts.profile, model.wind)
     # the vehicle's own ANGLE_MAX may lower its cap: refused again before anything flies

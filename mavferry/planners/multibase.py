@@ -88,9 +88,12 @@ class MultiBaseRollout(RolloutController):
         """(N,) bool: the nodes the skipping base leaves out (class docstring)."""
         rate = belief.rates.sum(axis=1)
         ref = rate if self.mean_rates is None else self.mean_rates.sum(axis=1)
-        return (~belief.down & (belief.aboard <= 0)
-                & (belief.waiting.sum(axis=1) < self.idle_waiting)
-                & (rate < self.idle_rate * ref))  # fmt: skip
+        return (
+            ~belief.down
+            & (belief.aboard <= 0)
+            & (belief.waiting.sum(axis=1) < self.idle_waiting)
+            & (rate < self.idle_rate * ref)
+        )
 
     def skipping(
         self, belief: Belief, seqs: np.ndarray, times: np.ndarray

@@ -213,8 +213,10 @@ class CycleTables:
         c = np.asarray(cycle)
         lc = len(c)
         step = legs[c, np.roll(c, -1)]  # leg from visit q to visit q+1
-        m = min(int(np.ceil(reach_s / max(float(step.min()), 1e-9))) + 1,
-                (int(np.ceil(reach_s / float(step.sum()))) + 1) * lc)  # fmt: skip
+        m = min(
+            int(np.ceil(reach_s / max(float(step.min()), 1e-9))) + 1,
+            (int(np.ceil(reach_s / float(step.sum()))) + 1) * lc,
+        )
         q = np.arange(lc)[:, None]
         ahead = (q + 1 + np.arange(m)[None, :]) % lc
         hit = c[(q + 1 + np.arange(lc)) % lc][:, :, None] == np.arange(legs.shape[0])
@@ -224,9 +226,18 @@ class CycleTables:
         gap = np.where(steps < _NEVER, clock[np.minimum(q + steps, 2 * lc)] - clock[q], np.inf)
         p, order, band = np.arange(lc + m) % lc, np.argsort(gap, axis=1), 4.0 * float(step.sum())
         keys = q * band + np.minimum(np.take_along_axis(gap, order, axis=1), band / 2.0)
-        return cls(c, c[ahead], np.cumsum(step[(ahead - 1) % lc], axis=1),
-                   np.where(steps < _NEVER, (q + steps) % lc, -1), steps, gap,
-                   np.stack([p, steps[p, c[p]], back[p]]), order, keys.ravel(), band)  # fmt: skip
+        return cls(
+            c,
+            c[ahead],
+            np.cumsum(step[(ahead - 1) % lc], axis=1),
+            np.where(steps < _NEVER, (q + steps) % lc, -1),
+            steps,
+            gap,
+            np.stack([p, steps[p, c[p]], back[p]]),
+            order,
+            keys.ravel(),
+            band,
+        )
 
 
 def _window(table: np.ndarray, start: np.ndarray, width: int) -> np.ndarray:
@@ -264,11 +275,14 @@ class PlanCosts:
             seen = self.live & (cycle.steps[0] < _NEVER)
             c = cycle.nodes
             gap = np.einsum("xpn,pn->xp", self.x[:, c], np.where(seen, cycle.gap_s, 0.0))
-            self.by_pos = np.vstack([
-                (self.x * seen).sum(axis=2)[:, c],
-                gap + self.t_cap * (self.x * ~seen).sum(axis=2)[:, c],
-                self.x_sum[:, c], np.where(seen, cycle.gap_s, -np.inf).max(axis=1)[None],
-            ])[:, cycle.ring[0]]  # fmt: skip
+            self.by_pos = np.vstack(
+                [
+                    (self.x * seen).sum(axis=2)[:, c],
+                    gap + self.t_cap * (self.x * ~seen).sum(axis=2)[:, c],
+                    self.x_sum[:, c],
+                    np.where(seen, cycle.gap_s, -np.inf).max(axis=1)[None],
+                ]
+            )[:, cycle.ring[0]]
             # by position, over the nodes by gap: cumulative X_ij and X_ij g_pj (seen j)
             xs = np.take_along_axis(np.where(seen, self.x[:, c], 0.0), cycle.order[None], axis=2)
             gs = np.take_along_axis(np.where(seen, cycle.gap_s, 0.0), cycle.order, axis=1)
@@ -295,8 +309,11 @@ class PlanCosts:
         end[np.nonzero(last)[0], nodes[last]] = v[last]
         out = self._after(end) + self._deliver(times, rows, nxt[:, 0]) @ self.aboard
         if p:
-            given = np.einsum("xkpn,kpn->xkp", self.x[:, nodes[:, :p]],
-                              self._deliver(times, rows[:, :, None], nxt[:, 1:]))  # fmt: skip
+            given = np.einsum(
+                "xkpn,kpn->xkp",
+                self.x[:, nodes[:, :p]],
+                self._deliver(times, rows[:, :, None], nxt[:, 1:]),
+            )
             out += self._gaps(v[:, :p], a[:, :p], first[:, :p], given, self.x_sum[:, nodes[:, :p]])
         need = own & ((a < tg) | first)  # the visits whose dots count (up to column e)
         e = int(np.flatnonzero(need.any(axis=0)).max(initial=p - 1)) + 1
@@ -352,8 +369,11 @@ class PlanCosts:
             pos, left = (start[kk] + jj) % len(cyc.nodes), self.t_cap - times[kk, jj + p]
             cnt = np.searchsorted(cyc.keys, pos * cyc.band + left, side="right")
             cnt -= pos * self.live.size
-            dots[:, kk, jj] = (self.t_cap * self.x_sum[:, nodes[kk, jj + p]]
-                               - left * self.by_gap[0][:, pos, cnt] + self.by_gap[1][:, pos, cnt])  # fmt: skip
+            dots[:, kk, jj] = (
+                self.t_cap * self.x_sum[:, nodes[kk, jj + p]]
+                - left * self.by_gap[0][:, pos, cnt]
+                + self.by_gap[1][:, pos, cnt]
+            )
         return dots, win[2 * x : 3 * x]
 
     def _deliver(self, times: np.ndarray, rows: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -373,7 +393,10 @@ class PlanCosts:
         seg += np.where(first, dots[1] - tc * src[1], 0.0)
         if self.relax:
             ea, ev = np.exp(-a / tau), np.exp(-v / tau)
-            seg += tau * (ea - ev) * dots[2] + (tau * (v * ev - a * ea) + tau * tau * (ev - ea)) * src[2]  # fmt: skip
+            seg += (
+                tau * (ea - ev) * dots[2]
+                + (tau * (v * ev - a * ea) + tau * tau * (ev - ea)) * src[2]
+            )
         return np.asarray(seg.sum(axis=1))
 
     def _after(self, end: np.ndarray) -> np.ndarray:
@@ -525,10 +548,15 @@ class RolloutSettings:
     def resolve(self, mode: str) -> RolloutVariant:
         """The variant flown under ``mode``: the one asked (default :data:`ROLLOUT_DEFAULTS`
         by mode), with the fields given here in its place."""
-        asked: dict[str, Any] = {"complete_laps": self.complete_laps,
-                                 "lookahead": self.lookahead, "estimator": self.estimator}  # fmt: skip
-        return dataclasses.replace(self.variant or ROLLOUT_DEFAULTS[mode],
-                                   **{k: v for k, v in asked.items() if v is not None})  # fmt: skip
+        asked: dict[str, Any] = {
+            "complete_laps": self.complete_laps,
+            "lookahead": self.lookahead,
+            "estimator": self.estimator,
+        }
+        return dataclasses.replace(
+            self.variant or ROLLOUT_DEFAULTS[mode],
+            **{k: v for k, v in asked.items() if v is not None},
+        )
 
 
 class RolloutController:
@@ -607,7 +635,11 @@ class RolloutController:
 
     def _start(self, mode: str, variant: RolloutVariant, n: int) -> None:
         """Fly ``variant`` with the margin of ``mode``, counters and visit times cleared."""
-        self.variant, self.lookahead, self.complete_laps = variant, variant.lookahead, variant.complete_laps  # fmt: skip
+        self.variant, self.lookahead, self.complete_laps = (
+            variant,
+            variant.lookahead,
+            variant.complete_laps,
+        )
         self.margin = ROLLOUT_MARGINS[mode] if self.margin_asked is None else self.margin_asked
         self.deviations = self.guarded = 0
         self._visit = np.zeros(n)

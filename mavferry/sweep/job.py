@@ -55,24 +55,40 @@ class SweepResult:
     def to_json(self) -> dict[str, Any]:
         """``sweep --json``: the counts, the failures, the paths and the summary."""
         r = self.report
-        return {"out": str(self.out), "engine": self.engine, "tasks": r.total, "ran": r.ran,
-                "skipped": r.skipped, "failed": len(r.failures), "failures": self.failures,
-                "wall_s": r.wall_s, "results": str(self.results),
-                "plot": str(self.plot) if self.plot else None, **self.summary}  # fmt: skip
+        return {
+            "out": str(self.out),
+            "engine": self.engine,
+            "tasks": r.total,
+            "ran": r.ran,
+            "skipped": r.skipped,
+            "failed": len(r.failures),
+            "failures": self.failures,
+            "wall_s": r.wall_s,
+            "results": str(self.results),
+            "plot": str(self.plot) if self.plot else None,
+            **self.summary,
+        }
 
 
 def sweep(scenarios: list[Scenario], out: Path, opts: SweepOptions) -> SweepResult:
     """Train every scenario × algorithm × setting × seed into ``out`` (resuming what it holds),
     write ``sweep.json``, ``summary.json``, ``summary.md`` and, with ``opts.plot``, the plot."""
     specs = build_tasks(scenarios, list(opts.algos), parse_seeds(opts.seeds), list(opts.sets))
-    eng = make_engine(opts.engine, workers=opts.workers, address=opts.address,
-                      fresh=not opts.reuse_workers)  # fmt: skip
+    eng = make_engine(
+        opts.engine, workers=opts.workers, address=opts.address, fresh=not opts.reuse_workers
+    )
     store = ResultStore(out)
-    store.write_json("sweep.json", {
-        "argv": list(opts.argv), "engine": opts.engine, "address": opts.address,
-        "workers": opts.workers, "reuse_workers": opts.reuse_workers,
-        "tasks": [s.describe() for s in specs],
-    })  # fmt: skip
+    store.write_json(
+        "sweep.json",
+        {
+            "argv": list(opts.argv),
+            "engine": opts.engine,
+            "address": opts.address,
+            "workers": opts.workers,
+            "reuse_workers": opts.reuse_workers,
+            "tasks": [s.describe() for s in specs],
+        },
+    )
     report = run_sweep(specs, eng, store, progress=True)
     summary = summarize(report.rows, report.baselines)
     store.write_json("summary.json", summary)
