@@ -85,9 +85,13 @@ def test_run_end_to_end(tmp_path, capsys):
 
 def test_run_battery_none_flies_one_mission_energy_ignored(tmp_path, capsys):
     out = tmp_path / "run"
+    out.mkdir()
+    stale = out / "mission-s03.waypoints"  # an earlier plan's sortie file (not a run file)
+    stale.write_text("QGC WPL 110\n")
     argv = ["run", "network1", "--episodes", "40", "--out", str(out), "--battery", "none"]
     code, stdout, err = run([*argv, "--json"], capsys)
     assert code == 0, err
+    assert stale.exists() and "mission-s03.waypoints" in err and "--force removes it" in err
     doc = json.loads(stdout)
     assert doc["verdict"] == "PASS" and doc["sorties"] is None
     assert doc["battery_source"] == "none" and doc["energy"]["energy"] == "ignored"
@@ -97,8 +101,24 @@ def test_run_battery_none_flies_one_mission_energy_ignored(tmp_path, capsys):
     assert loader.load(str(out / "mission.waypoints")) == doc["mission"]["items"]
     assert not (out / "mission-s01.waypoints").exists()
     assert "**Energy ignored**" in (out / "report.md").read_text()
-    code, stdout, _ = run([*argv, "--force"], capsys)  # the table says so too
+    code, stdout, err = run([*argv, "--force"], capsys)  # the table says so too
     assert code == 0 and "energy ignored" in stdout and "battery_source" in stdout
+    assert not stale.exists() and "removed mission-s03.waypoints" in stdout + err
+
+
+def test_a_sortie_run_removes_an_earlier_single_mission(tmp_path):
+    from types import SimpleNamespace
+
+    from mavferry.pipeline.run import _drop_other_naming
+
+    for name in ("mission.waypoints", "mission.plan", "route.kml"):
+        (tmp_path / name).write_text("x")
+    said: list[str] = []
+    job = SimpleNamespace(out=tmp_path, opts=SimpleNamespace(force=False), log=said.append)
+    _drop_other_naming(job, sorties=True)  # type: ignore[arg-type]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["route.kml"]
+    assert said == ["note: removed mission.waypoints, mission.plan of an earlier run "
+                    "(this run's mission is in other files)"]  # fmt: skip
 
 
 def test_run_bad_inputs(tmp_path, capsys):

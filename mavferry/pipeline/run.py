@@ -349,6 +349,7 @@ def _run_one(
     """Steps 2–4 of :func:`run` without a pack: one mission, energy ignored."""
     out, o = job.out, job.opts
     files = [write_mission(cm, out / name, force=True).name for name in MISSION_FILES]
+    _drop_other_naming(job, sorties=False)
     job.log(
         f"[3/4] flying it in {'sitl-stub' if o.connect is None else o.connect} and replaying "
         "the traffic"
@@ -364,6 +365,31 @@ def _run_one(
     )
     title = f"{label} route {cm.route} (average delay {flown_ad(train):.1f} s)"
     return _finish(job, train, both, cm, files, val, None, title)
+
+
+def _drop_other_naming(job: _Job, *, sorties: bool) -> None:
+    """Remove an earlier run's missions of the other naming from the run folder, so that no
+    stale mission lies beside this run's: a sortie run's ``mission.waypoints``/``.plan`` (run
+    files, which the claim of the folder let this run replace), or a one-mission run's
+    ``mission-sNN`` files (not run files: removed with ``--force`` only, else named in a note)."""
+    from mavferry.pipeline.sorties import stale_sortie_files
+
+    exts = (".waypoints", ".plan")
+    if sorties:
+        stale = [job.out / f"mission{e}" for e in exts if (job.out / f"mission{e}").is_file()]
+    else:
+        stale = stale_sortie_files(job.out / "mission.waypoints", exts, set())
+        if stale and not job.opts.force:
+            job.log(
+                f"note: {stale[0].name} in {job.out} is an earlier plan's sortie file, not "
+                "this run's mission (--force removes it)"
+            )
+            return
+    for path in stale:
+        path.unlink()
+    if stale:
+        names = ", ".join(p.name for p in stale)
+        job.log(f"note: removed {names} of an earlier run (this run's mission is in other files)")
 
 
 def _finish(
@@ -428,6 +454,7 @@ def _run_sorties(
         write_mission(plan.sorties[0].compiled, out / n, force=True).name for n in MISSION_FILES[2:]
     ]
     files = [*(p.name for p in sf.written), *maps]
+    _drop_other_naming(job, sorties=True)
     base = "" if plan.base is None else f", based at {plan.base}"
     log(
         f"        {count} sorties of {plan.cycle} ({plan.usable_wh:.1f} Wh usable each, "

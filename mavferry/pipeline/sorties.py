@@ -290,7 +290,7 @@ def write_sortie_files(
     for row in paths:
         for path in row:
             check_new_file(path, force)
-    stale = _stale_sortie_files(out, exts, {p for row in paths for p in row})
+    stale = stale_sortie_files(out, exts, {p for row in paths for p in row})
     if stale and not force:
         raise MavferryError(
             f"{stale[0]}: a sortie file of an earlier plan (this plan has {count}); "
@@ -307,7 +307,7 @@ def write_sortie_files(
     )
 
 
-def _stale_sortie_files(out: Path, exts: Sequence[str], keep: set[Path]) -> list[Path]:
+def stale_sortie_files(out: Path, exts: Sequence[str], keep: set[Path]) -> list[Path]:
     """Regular files named like :func:`sortie_path` of ``out`` in one of ``exts`` (any number,
     any width) that are not in ``keep``: the sorties of an earlier plan."""
     found: list[Path] = []
