@@ -16,57 +16,68 @@ if TYPE_CHECKING:
     from mavferry.sweep.job import SweepResult
 
 
+ScenariosArg = Annotated[
+    list[str],
+    typer.Argument(
+        help="Scenario TOML files (or bundled names such as network1).", show_default=False
+    ),
+]
+SeedsOpt = Annotated[str, typer.Option("--seeds", help="Seeds: 0-9, or 0,2,5-7.")]
+SetOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        help="Sweep a config field: KEY=V1,V2 (repeatable; keys are the algorithm's config fields).",
+        show_default=False,
+    ),
+]
+EngineOpt = Annotated[
+    EngineChoice,
+    typer.Option("--engine", help="local (a process pool on this machine) or ray."),
+]
+AddressOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--address",
+        help="Ray cluster to join (auto, or ray://HOST:PORT); default: a local Ray instance.",
+        show_default=False,
+    ),
+]
+WorkersOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--workers",
+        help="Tasks in flight (default: CPU count; for Ray: the cluster's CPUs).",
+        min=1,
+        show_default=False,
+    ),
+]
+SweepOutOpt = Annotated[
+    Path, typer.Option("--out", help="Results folder; re-running with it resumes.")
+]
+ReuseWorkersOpt = Annotated[
+    bool,
+    typer.Option(
+        "--reuse-workers",
+        help="Run several tasks per worker process: faster for tiny tasks, but a task's "
+        "peak memory then includes what earlier tasks of its worker loaded.",
+    ),
+]
+PlotOpt = Annotated[bool, typer.Option(help="Write ad_by_setting.png.")]
+
+
 @app.command()
 def sweep(
-    scenarios: Annotated[
-        list[str],
-        typer.Argument(
-            help="Scenario TOML files (or bundled names such as network1).", show_default=False
-        ),
-    ],
+    scenarios: ScenariosArg,
     algos: AlgosOpt = ALL_ALGOS,
-    seeds: Annotated[str, typer.Option("--seeds", help="Seeds: 0-9, or 0,2,5-7.")] = "0-4",
-    set_: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--set",
-            help="Sweep a config field: KEY=V1,V2 (repeatable; keys are the algorithm's config fields).",
-            show_default=False,
-        ),
-    ] = None,
-    engine: Annotated[
-        EngineChoice,
-        typer.Option("--engine", help="local (a process pool on this machine) or ray."),
-    ] = EngineChoice.local,
-    address: Annotated[
-        str | None,
-        typer.Option(
-            "--address",
-            help="Ray cluster to join (auto, or ray://HOST:PORT); default: a local Ray instance.",
-            show_default=False,
-        ),
-    ] = None,
-    workers: Annotated[
-        int | None,
-        typer.Option(
-            "--workers",
-            help="Tasks in flight (default: CPU count; for Ray: the cluster's CPUs).",
-            min=1,
-            show_default=False,
-        ),
-    ] = None,
-    out: Annotated[
-        Path, typer.Option("--out", help="Results folder; re-running with it resumes.")
-    ] = Path("runs/sweep"),
-    reuse_workers: Annotated[
-        bool,
-        typer.Option(
-            "--reuse-workers",
-            help="Run several tasks per worker process: faster for tiny tasks, but a task's "
-            "peak memory then includes what earlier tasks of its worker loaded.",
-        ),
-    ] = False,
-    plot: Annotated[bool, typer.Option(help="Write ad_by_setting.png.")] = True,
+    seeds: SeedsOpt = "0-4",
+    set_: SetOpt = None,
+    engine: EngineOpt = EngineChoice.local,
+    address: AddressOpt = None,
+    workers: WorkersOpt = None,
+    out: SweepOutOpt = Path("runs/sweep"),
+    reuse_workers: ReuseWorkersOpt = False,
+    plot: PlotOpt = True,
     as_json: JsonOpt = False,
 ) -> None:
     """Train every scenario × algorithm × --set combination × seed, score each route with the

@@ -292,6 +292,26 @@ def _what_to_fly(
     return missions, uavs
 
 
+TrafficSeedOpt = Annotated[int, typer.Option(help="Seed of the replayed traffic.", min=0)]
+NodeRadiusOpt = Annotated[
+    float, typer.Option(help="A waypoint this close to a node visits it.", min=0)
+]
+
+
+def _scenario(
+    scenario: str, vehicle: Path | None, wind: str | None, plan: Path | None, uavs: int | None
+) -> Scenario:
+    """The scenario flown; ``--wind vehicle`` is refused for a fleet (``--plan``, ``--uavs``)."""
+    wind_vehicle = wind is not None and wind.strip().lower() == "vehicle"
+    sc0 = scenario_of(scenario, vehicle, None if wind_vehicle else wind)
+    if wind_vehicle and (plan is not None or fleet_size(sc0, uavs) is not None):
+        raise MavferryError(
+            "--wind vehicle reads one autopilot's WIND estimate, and a fleet (--plan, --uavs) "
+            "is planned for one wind: give --wind SPEED@FROM (or calm)"
+        )
+    return sc0
+
+
 @app.command()
 def validate(
     scenario: ScenarioArg,
@@ -299,11 +319,9 @@ def validate(
     connect: FlightConnectOpt = None,
     speedup: StubSpeedupOpt = 0.0,
     fly_laps: FlyLapsOpt = None,
-    seed: Annotated[int, typer.Option(help="Seed of the replayed traffic.", min=0)] = 0,
+    seed: TrafficSeedOpt = 0,
     tolerance: ToleranceOpt = 0.02,
-    node_radius_m: Annotated[
-        float, typer.Option(help="A waypoint this close to a node visits it.", min=0)
-    ] = NODE_RADIUS_M,
+    node_radius_m: NodeRadiusOpt = NODE_RADIUS_M,
     timeout_s: HeartbeatTimeoutOpt = None,
     old_timeout: OldTimeoutOpt = None,
     kinematics: AutoKinematicsOpt = None,
@@ -325,48 +343,28 @@ def validate(
     the whole operation: every vehicle's sorties and swaps (docs/fleet.md)."""
     fly = FlyOptions(connect, speedup, seed, tolerance, node_radius_m,
                      heartbeat_timeout_s(timeout_s, old_timeout))  # fmt: skip
-    wind_vehicle = wind is not None and wind.strip().lower() == "vehicle"
-    sc0 = scenario_of(scenario, vehicle, None if wind_vehicle else wind)
-    if wind_vehicle and (plan is not None or fleet_size(sc0, uavs) is not None):
-        raise MavferryError(
-            "--wind vehicle reads one autopilot's WIND estimate, and a fleet (--plan, --uavs) "
-            "is planned for one wind: give --wind SPEED@FROM (or calm)"
-        )
+    sc0 = _scenario(scenario, vehicle, wind, plan, uavs)
     missions, uavs = _what_to_fly(plan, missions, uavs, expect_route, wpnav_radius_m)
     kin = auto_kinematics(kinematics)
+    if uavs is None and plan is None and len(missions) == 1 and not is_sortie_plan(missions[0]):
+        uavs = manifest_uavs(missions[0])  # a mission set's plan.json: its vehicles are K
     if (plan is not None and uavs is None) or (plan is None and len(missions) == 1
                                                and is_sortie_plan(missions[0])):  # fmt: skip
         if wpnav_radius_m is not None:
             raise MavferryError(WPNAV_REFUSED)
-        if not validate_plan_cmd(
-            sc0,
-            missions[0],
-            fly,
-            kinematics=kin,
-            as_json=as_json,
-            periods=3 if fly_laps is None else fly_laps,
-        ):
-            raise typer.Exit(1)
-        return
-    if uavs is None and len(missions) == 1:  # a mission set's plan.json: its vehicles are K
-        uavs = manifest_uavs(missions[0])
-    if (k := fleet_size(sc0, uavs)) is not None:
+        periods = 3 if fly_laps is None else fly_laps
+        passed = validate_plan_cmd(
+            sc0, missions[0], fly, kinematics=kin, as_json=as_json, periods=periods
+        )
+    elif (k := fleet_size(sc0, uavs)) is not None:
         if fly_laps is not None or expect_route is not None or len(missions) > 1:
             raise MavferryError(
                 f"--uavs {k}: one fleet manifest; --fly-laps and --expect-route are for one vehicle"
             )
         sc0 = with_wpnav(sc0, wpnav_radius_m)
-        if not validate_fleet_cmd(
-            sc0,
-            k,
-            missions[0],
-            fly,
-            as_json=as_json,
-            flight=None if kin is None else flight_of(sc0, kin),
-        ):
-            raise typer.Exit(1)
-        return
-    if len(missions) > 1:
+        flight = None if kin is None else flight_of(sc0, kin)
+        passed = validate_fleet_cmd(sc0, k, missions[0], fly, as_json=as_json, flight=flight)
+    elif len(missions) > 1:
         if fly_laps is not None:
             raise MavferryError("--fly-laps: sortie files are flown whole")
         flown = validate_sortie_files(
@@ -374,14 +372,14 @@ def validate(
             wpnav_radius_m=wpnav_radius_m, vehicle_path=vehicle, wind=wind,
         )  # fmt: skip
         print_sorties(flown, as_json=as_json)
-        if not flown.passed:
-            raise typer.Exit(1)
-        return
-    res = run_validation(
-        scenario, missions[0], fly, laps=fly_laps, kinematics=kin,
-        wpnav_radius_m=wpnav_radius_m, vehicle_path=vehicle, expect_route=expect_route,
-        wind=wind,
-    )  # fmt: skip
-    print_validation(res, as_json=as_json)
-    if not res.passed:
+        passed = flown.passed
+    else:
+        res = run_validation(
+            scenario, missions[0], fly, laps=fly_laps, kinematics=kin,
+            wpnav_radius_m=wpnav_radius_m, vehicle_path=vehicle, expect_route=expect_route,
+            wind=wind,
+        )  # fmt: skip
+        print_validation(res, as_json=as_json)
+        passed = res.passed
+    if not passed:
         raise typer.Exit(1)
