@@ -34,7 +34,7 @@ from mavferry.core.scenario import Scenario
 from mavferry.dtn.online import KNOWLEDGE_MODES, OnlineSim
 from mavferry.learners import registry
 from mavferry.pipeline import plots
-from mavferry.pipeline.simulate import CONTROLLERS, check_volume, fly_grid, grid_hours
+from mavferry.pipeline.simulate import CONTROLLERS, GridCell, check_volume, fly_grid, grid_hours
 from mavferry.planners.online import oracle_cycle
 
 #: Simulated hours of each flight of the grid (a schedule scenario flies at least a day).
@@ -209,6 +209,21 @@ def traffic_changes(scenario: Scenario, horizon_s: float, seed: int) -> dict[str
             "outages": outages, "summary": summary}  # fmt: skip
 
 
+def _row(c: GridCell, fixed_ad: float, req: AdaptiveRequest) -> dict[str, Any]:
+    """One row of the comparison: a flown cell, its ratio to the fixed cycle, whether asked."""
+    r = c.result
+    know = "any" if c.controller == "fixed" else c.knowledge
+    return {
+        "controller": c.controller, "knowledge": know, "ad_s": r.ad_s,
+        "ad_ci95_s": r.ad_ci95_s, "delivery_ratio": r.delivery_ratio, "lost": r.lost,
+        "train_s": c.train_s, "episodes": c.episodes,
+        "ratio_to_fixed": r.ad_s / fixed_ad if fixed_ad > 0 else math.nan,
+        "counted": r.counted, "generated": r.generated, "decide_ms_mean": r.decide_ms_mean,
+        "asked": req.controller == c.controller
+        and (c.controller == "fixed" or c.knowledge == req.knowledge),
+    }  # fmt: skip
+
+
 def compare(
     scenario: Scenario,
     req: AdaptiveRequest,
@@ -236,21 +251,7 @@ def compare(
     )  # fmt: skip
     fixed = next(c for c in cells if c.controller == "fixed")
     fixed_ad = fixed.result.ad_s
-    rows: list[dict[str, Any]] = []
-    for c in cells:
-        if c.controller == "fixed" and c is not fixed:
-            continue
-        r = c.result
-        know = "any" if c.controller == "fixed" else c.knowledge
-        rows.append({
-            "controller": c.controller, "knowledge": know, "ad_s": r.ad_s,
-            "ad_ci95_s": r.ad_ci95_s, "delivery_ratio": r.delivery_ratio, "lost": r.lost,
-            "train_s": c.train_s, "episodes": c.episodes,
-            "ratio_to_fixed": r.ad_s / fixed_ad if fixed_ad > 0 else math.nan,
-            "counted": r.counted, "generated": r.generated, "decide_ms_mean": r.decide_ms_mean,
-            "asked": req.controller == c.controller
-            and (c.controller == "fixed" or c.knowledge == req.knowledge),
-        })  # fmt: skip
+    rows = [_row(c, fixed_ad, req) for c in cells if c.controller != "fixed" or c is fixed]
     pick = pick_row(rows, req.knowledge, req.controller)
     for row in rows:
         row["picked"] = row is pick["row"]
