@@ -208,3 +208,16 @@ def test_run_refuses_a_network_the_default_pack_cannot_reach_before_training(tmp
     assert "the default pack cannot serve this network" in lines[0] and "--battery none" in lines[0]
     assert "--battery default: the SITL quad's 5000 mAh" in stdout
     assert not out.exists()  # nothing trained, nothing written
+
+
+def test_a_one_mission_run_leaves_a_sortie_name_that_is_no_file(tmp_path):
+    from types import SimpleNamespace
+
+    from mavferry.pipeline.run import _drop_other_naming
+
+    (tmp_path / "mission-s02.waypoints").mkdir()  # not a regular file: not the run's to remove
+    said: list[str] = []
+    job = SimpleNamespace(out=tmp_path, opts=SimpleNamespace(force=True), log=said.append)
+    _drop_other_naming(job, sorties=False)  # type: ignore[arg-type]
+    assert (tmp_path / "mission-s02.waypoints").is_dir()
+    assert len(said) == 1 and "not a regular file" in said[0]

@@ -53,12 +53,13 @@ def upload_cmd(
     """Upload a mission, download it again to verify, optionally start it."""
     from mavferry.pipeline import mission_link
 
-    arm_s = either(arm_timeout_s, old_arm_timeout, "--arm-timeout-s", "--arm-timeout", 60.0)
+    arm_s = (
+        either(arm_timeout_s, old_arm_timeout, "--arm-timeout-s", "--arm-timeout", 60.0)
+        if start
+        else None  # without --start the arming wait is not read (as before the typed result)
+    )
     res = mission_link.upload(
-        mission_file,
-        connect,
-        heartbeat_timeout_s(timeout_s, old_timeout),
-        start_timeout_s=arm_s if start else None,
+        mission_file, connect, heartbeat_timeout_s(timeout_s, old_timeout), start_timeout_s=arm_s
     )
     if emitted(res, as_json):
         return

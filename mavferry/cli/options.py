@@ -169,7 +169,7 @@ ScenarioArg = Annotated[
         show_default=False,
     ),
 ]
-#: ``--route`` of ``compile`` (optional there) and ``evaluate``.
+#: ``--route`` of ``compile`` (optional there; ``evaluate`` declares its own, required).
 RouteOpt = Annotated[
     str | None, typer.Option("--route", help="Comma-separated node ids, e.g. A,B,C,D,C,B.")
 ]

@@ -1,5 +1,6 @@
-"""The small benches' jobs and typed results: ``bench env`` (FerryEnv's steps per second) and
-``bench sorties`` (how long planning sorties takes, issue 16: under 10 s)."""
+"""The small benches' jobs and typed results: ``bench env`` (FerryEnv's steps per second),
+``bench sorties`` (how long planning sorties takes, issue 16: under 10 s), ``bench fleet``
+and ``bench adaptive``."""
 
 from __future__ import annotations
 

@@ -378,7 +378,11 @@ def _drop_other_naming(job: _Job, *, sorties: bool) -> None:
     if sorties:
         stale = [job.out / f"mission{e}" for e in exts if (job.out / f"mission{e}").is_file()]
     else:
-        stale = stale_sortie_files(job.out / "mission.waypoints", exts, set())
+        try:
+            stale = stale_sortie_files(job.out / "mission.waypoints", exts, set())
+        except MavferryError as exc:  # not a regular file: not this run's to remove
+            job.log(f"note: {exc}")
+            return
         if stale and not job.opts.force:
             job.log(
                 f"note: {stale[0].name} in {job.out} is an earlier plan's sortie file, not "

@@ -195,6 +195,7 @@ class FlyOptions:
     idle_timeout_s: float = 15.0
     """The longest silence of a vehicle in flight."""
     wall_timeout_s: float = 900.0
+    """The longest wall time of one flight (a stuck stub or autopilot ends it, named)."""
     stub_args: tuple[str, ...] = ()
     """Extra flags of a stub started here (they come last and win)."""
     laps: int | None = None
