@@ -346,10 +346,10 @@ def validate(
     sc0 = _scenario(scenario, vehicle, wind, plan, uavs)
     missions, uavs = _what_to_fly(plan, missions, uavs, expect_route, wpnav_radius_m)
     kin = auto_kinematics(kinematics)
-    if uavs is None and plan is None and len(missions) == 1 and not is_sortie_plan(missions[0]):
+    sortie_plan = plan is None and len(missions) == 1 and is_sortie_plan(missions[0])
+    if uavs is None and plan is None and len(missions) == 1 and not sortie_plan:
         uavs = manifest_uavs(missions[0])  # a mission set's plan.json: its vehicles are K
-    if (plan is not None and uavs is None) or (plan is None and len(missions) == 1
-                                               and is_sortie_plan(missions[0])):  # fmt: skip
+    if (plan is not None and uavs is None) or sortie_plan:
         if wpnav_radius_m is not None:
             raise MavferryError(WPNAV_REFUSED)
         periods = 3 if fly_laps is None else fly_laps
