@@ -196,11 +196,13 @@ def test_serial_connect_needs_no_extra_install():
 def test_a_stub_refusing_its_flags_is_one_line():
     from mavferry.link.stub import LocalStub
 
+    stub = LocalStub(extra_args=("--sysid", "300"))
     with pytest.raises(MavferryError) as exc:
-        LocalStub(extra_args=("--sysid", "300")).start()
+        stub.start()
     assert "\n" not in str(exc.value) and "--sysid: 300: must be an integer in 1..255" in str(
         exc.value
     )
+    assert not stub.log_path.exists()  # its log is gone with it: nothing left in the temp folder
 
 
 @pytest.mark.sitl

@@ -170,11 +170,14 @@ def test_bench_family_table_and_json(capsys):
         sel = [r["ratio"] for r in data["rows"]
                if (r["controller"], r["knowledge"]) == (s["controller"], s["knowledge"])]  # fmt: skip
         assert s["median"] == pytest.approx(float(np.median(sel))) and s["worst"] == max(sel)
+        # two members: no 95 % interval exists, so the range, holding the median half the time
+        assert s["median_ci95"] == [min(sel), max(sel)] and s["median_ci_coverage"] == 0.5
     with pytest.raises(SystemExit) as exc:
         main(["bench", "adaptive", "--family", "1", "--duration-h", "0.3", "--controllers",
               "fixed,rollout"])  # fmt: skip
     out = capsys.readouterr().out
     assert "median" in out and "worst" in out and "two-villages-relay" in out
+    assert "(0%)" in out  # one member: the median's "interval" is the value, covering nothing
     assert out.count("rollout") == 3  # one row per knowledge
     with pytest.raises(SystemExit) as exc:
         main(["bench", "adaptive", "--family", "3", "--controllers", "fixed,bogus"])
@@ -261,3 +264,23 @@ def test_simulate_records_the_estimator_flown_and_flies_rollout_plain(capsys):
         assert data["knowledge_params"]["estimator"] == data["estimator"]
         got[name] = data["estimator"]
     assert got == {"rollout": "onoff", "rollout-plain": "gamma"}
+
+
+@pytest.mark.parametrize(
+    ("n", "ranks", "coverage"),
+    # the order statistics of the 95 % interval of a median and their exact coverage, as
+    # tabulated (Conover 1999, table A3; Hollander & Wolfe): n = 12 → x(3), x(10), 0.961;
+    # n = 30 → x(10), x(21), 0.957; n = 6 → x(1), x(6), 0.969
+    [(12, (3, 10), 0.9614), (30, (10, 21), 0.9572), (6, (1, 6), 0.9688), (5, (1, 5), 0.9375)],
+)
+def test_median_ci_is_the_tabulated_order_statistics(n, ranks, coverage):
+    from mavferry.dtn.metrics import median_ci
+
+    values = np.random.default_rng(n).permutation(np.arange(1.0, n + 1))  # x(k) = k
+    lo, hi, cover = median_ci(values)
+    assert (lo, hi) == ranks and cover == pytest.approx(coverage, abs=1e-4)
+    # and it covers the true median as often as it says, on a skewed distribution
+    rng = np.random.default_rng(7)
+    draws = rng.exponential(size=(4000, n))
+    hits = [median_ci(d)[0] <= np.log(2.0) <= median_ci(d)[1] for d in draws]
+    assert abs(np.mean(hits) - coverage) < 0.02

@@ -150,10 +150,10 @@ def _ping_pong(monkeypatch):
     import dataclasses
     import math
 
-    from mavferry.pipeline import run as run_mod
+    from mavferry.pipeline import train as train_mod  # run learns through train_and_compare
     from mavferry.planners.extract import Extraction
 
-    real = run_mod.run_training
+    real = train_mod.run_training
 
     def broken(*args, **kwargs):
         res = real(*args, **kwargs)
@@ -161,7 +161,7 @@ def _ping_pong(monkeypatch):
                         covers=False)  # fmt: skip
         return dataclasses.replace(res, extraction=ex)
 
-    monkeypatch.setattr(run_mod, "run_training", broken)
+    monkeypatch.setattr(train_mod, "run_training", broken)
 
 
 def test_run_refuses_a_route_that_misses_nodes(tmp_path, capsys, monkeypatch):

@@ -220,3 +220,49 @@ def test_run_compares_the_online_controllers(tmp_path, capsys):
     assert "## Traffic nobody knows in advance" in md and "![AD over time](ad_over_time.png)" in md
     assert "| **td0 ◀ asked** | **beacons** |" in md and "## Validation in SITL" in md
     assert "**Recommended:** picked by measured AD" in md and "◀ picked (lowest AD)" in md
+
+
+@pytest.mark.slow
+@pytest.mark.sitl
+def test_the_comparison_flies_the_runs_multicopter_legs(tmp_path, capsys):
+    """Under ``--kinematics multicopter`` every online flight of the comparison takes the
+    run's model's legs from a stop to a stop (the ferry decides at every node), and says so:
+    the fixed cycle's AD is that of a flight on those legs, and above the constant model's
+    (a quad accelerates, turns and caps its speed)."""
+    from mavferry.dtn.online import stop_to_stop_legs
+    from mavferry.pipeline.simulate import grid_hours
+    from mavferry.planners.online import fixed_controller, oracle_cycle
+    from mavferry.timing.flight import scenario_flight
+
+    out = tmp_path / "run"
+    code, stdout, err = cli(
+        ["run", "network1-onoff", "--kinematics", "multicopter", "--episodes", "5", "--laps",
+         "3", "--out", str(out), "--adaptive-duration-h", "0.5", "--adaptive-episodes", "2",
+         "--json"], capsys,
+    )  # fmt: skip
+    assert code == 0, err
+    doc = json.loads(stdout)
+    ad = doc["adaptive"]
+    assert (
+        ad["kinematics"] == "multicopter"
+        and "multicopter legs from a stop to a stop" in (ad["flights_note"])
+    )
+    sc = resolve_scenario("network1-onoff")
+    legs = stop_to_stop_legs(sc, scenario_flight(sc, "multicopter"))
+    assert (legs > np.asarray(sc.leg_time_s))[~np.eye(sc.n, dtype=bool)].all()
+    horizon = 3600.0 * grid_hours(sc, 0.5)
+    oracle = oracle_cycle(sc)
+    fixed = run(OnlineSim(sc, horizon_s=horizon, seed=0, leg_time_s=legs),
+                fixed_controller(sc, oracle))  # fmt: skip
+    const = run(OnlineSim(sc, horizon_s=horizon, seed=0), fixed_controller(sc, oracle))
+    assert ad["fixed_ad_s"] == pytest.approx(fixed.ad_s, rel=1e-12)
+    assert ad["fixed_ad_s"] > const.ad_s
+    assert "multicopter legs from a stop to a stop" in (out / "report.md").read_text()
+
+
+def test_the_flights_note_says_what_the_comparison_flies():
+    from mavferry.pipeline.adaptive_report import FLIGHTS_NOTE, flights_note
+
+    assert flights_note("constant") == FLIGHTS_NOTE
+    assert "still air" in flights_note("constant", windy=True)
+    assert "multicopter legs from a stop to a stop" in flights_note("multicopter", windy=True)

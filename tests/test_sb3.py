@@ -231,3 +231,20 @@ def test_maskable_ppo_runs_on_the_reference_spaces(network1):
     assert "reference='search'" in res.env_options
     if res.covers:
         assert res.ad_s >= res.best_ad_s * (1 - 1e-9)
+
+
+@needs_sb3
+@pytest.mark.parametrize("algo", ["dqn", "maskable-ppo"])
+def test_training_writes_nothing_to_the_temp_folder(network1, algo, tmp_path, monkeypatch):
+    """SB3's default logger creates an empty ``tempdir/SB3-<date>`` folder on every ``learn``;
+    ours has no outputs, so training leaves the temporary folder as it was."""
+    import tempfile
+
+    if algo == "maskable-ppo" and importlib.util.find_spec("sb3_contrib") is None:
+        pytest.skip("sb3-contrib is not installed")
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
+    hyper = None if algo == "dqn" else {"n_steps": 32}
+    sb3bench.train(network1, algo, steps=64, seed=0, hyperparams=hyper)
+    # (torch may keep its own compile cache there, torchinductor_<user>: not ours to move)
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith("SB3-")] == []

@@ -321,8 +321,9 @@ def test_watchdogs_end_an_orphaned_stub(tmp_path):
         assert not idle.alive() and "no ground station" in idle.log()
         assert not orphan.alive() and "parent process" in orphan.log()
     finally:
-        idle.stop()
-        orphan.stop()
+        for stub in (idle, orphan):
+            stub.stop()
+            stub.log_path.unlink(missing_ok=True)
 
 
 def test_nack_names_the_vehicles_reason_and_keeps_the_mission(start_stub):

@@ -102,15 +102,23 @@ def bench_adaptive_cmd(
         _print_scenarios(res)
 
 
+def _median(row: dict[str, Any]) -> str:
+    """``0.964 [0.952, 0.979]``; the interval's coverage where it is below 95 % (few members)."""
+    lo, hi = row["median_ci95"]
+    cover = row["median_ci_coverage"]
+    note = f" ({100 * cover:.0f}%)" if cover < 0.95 else ""
+    return f"{row['median']:.3f} [{lo:.3f}, {hi:.3f}]{note}"
+
+
 def _print_family(res: dict[str, Any], family_count: int, seed: int) -> None:
     """The family's table: every controller's ratio to the oracle fixed cycle, the searches."""
     con = out_console(False)
     con.print(table(
         f"Online controllers on {family_count} generated on/off networks (family {seed}, "
         f"{res['hours']:g} h each; AD / oracle fixed cycle, 95 % CI of the paired batches)",
-        ["controller", "knowledge", "median", "worst (±95%)", "worst on", "above 1 beyond CI",
+        ["controller", "knowledge", "median [95% CI]", "worst (±95%)", "worst on", "above 1 beyond CI",
          "delivery drop max", "decide ms mean/max"],
-        [[r["controller"], r["knowledge"], f"{r['median']:.3f}",
+        [[r["controller"], r["knowledge"], _median(r),
           f"{r['worst']:.3f} ± {r['worst_ci95']:.3f}", r["worst_scenario"],
           f"{r['above_1_beyond_ci']}/{r['members']}",
           f"{100 * r['delivery_drop_max']:+.1f}%",

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from mavferry.cli.common import app, emitted, out_console, table
-from mavferry.cli.options import JsonOpt, ScenarioArg, scenario_of
+from mavferry.cli.options import JsonOpt, NodeRadiusOpt, ScenarioArg, scenario_of
 from mavferry.mission.formats import read_mission
 from mavferry.pipeline.check import check_file
 from mavferry.pipeline.validate import NODE_RADIUS_M
@@ -23,9 +23,7 @@ def check(
         ),
     ],
     scenario: ScenarioArg,
-    node_radius_m: Annotated[
-        float, typer.Option(help="A waypoint this close to a node visits it.", min=0)
-    ] = NODE_RADIUS_M,
+    node_radius_m: NodeRadiusOpt = NODE_RADIUS_M,
     as_json: JsonOpt = False,
 ) -> None:
     """Check a mission file against a scenario as validate does before it flies: waypoints

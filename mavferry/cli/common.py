@@ -82,6 +82,11 @@ def say(con: Console, *lines: str | None) -> None:
             con.print(line, highlight=False, soft_wrap=True)
 
 
+def note(line: str) -> None:
+    """A note or warning of a job, on stderr, literally (the ``note`` callback of jobs)."""
+    say(err_console, line)
+
+
 def table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> Table:
     """A rich table with right-aligned numeric columns."""
     t = Table(title=title, title_justify="left", min_width=min(len(title), 160))

@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, console, emitted, err_console, say, table
+from mavferry.cli.common import app, console, emitted, err_console, note, say, table
 from mavferry.cli.fleet import fleet_size, print_fleet_compiled
 from mavferry.cli.options import (
     DEFAULT_KINEMATICS,
@@ -163,11 +163,6 @@ def compile_cmd(
         print_sorties(compile_sorties(sc, r, flight, opts, note), as_json=as_json)
     else:
         print_compiled(compile_one(sc, r, flight, opts, note), as_json=as_json)
-
-
-def note(line: str) -> None:
-    """A note or warning of a job, on stderr, literally."""
-    say(err_console, line)
 
 
 def print_compiled(res: CompileResult, *, as_json: bool) -> None:

@@ -306,3 +306,9 @@ def scenario_of(
 
         parsed = vehicle_wind(connect)
     return dataclasses.replace(scenario, wind=parsed)
+
+
+#: ``check`` and ``validate``: how close a waypoint must come to a node to visit it.
+NodeRadiusOpt = Annotated[
+    float, typer.Option(help="A waypoint this close to a node visits it.", min=0)
+]

@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from mavferry import __version__
-from mavferry.cli.common import app, console, emit_json, table
+from mavferry.cli.common import app, console, emitted, table
 from mavferry.cli.options import JsonOpt
 
 
@@ -39,8 +39,7 @@ def scenarios_cmd(as_json: JsonOpt = False) -> None:
     from mavferry.core.catalogue import Catalogue, bundled_scenarios
 
     rows = bundled_scenarios()
-    if as_json:
-        emit_json(Catalogue(tuple(rows)).to_json())
+    if emitted(Catalogue(tuple(rows)), as_json):
         return
     console.print(
         table(

@@ -259,9 +259,8 @@ def _print_fleet(rep: FleetComparison, as_json: bool, sim_laps: int) -> None:
             ],
         )
     )  # fmt: skip
-    con.print(
+    say(con,
         f"learned plan: {learned['extraction']}; warm start {learned['reference']['strategy']} "
         f"{learned['reference_ad_s']:.2f} s (learned/warm start {learned['vs_reference']:.3f}); "
         f"train wall time {learned['train_s']:.1f} s (warm-start planning included)",
-        markup=False, highlight=False, soft_wrap=True,
     )  # fmt: skip

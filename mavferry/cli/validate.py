@@ -10,13 +10,14 @@ from typing import Annotated, Any
 
 import typer
 
-from mavferry.cli.common import app, emitted, err_console, out_console, say, table
+from mavferry.cli.common import app, emitted, note, out_console, table
 from mavferry.cli.fleet import fleet_size, validate_fleet_cmd
 from mavferry.cli.options import (
     AutoKinematicsOpt,
     FlightConnectOpt,
     HeartbeatTimeoutOpt,
     JsonOpt,
+    NodeRadiusOpt,
     OldTimeoutOpt,
     ScenarioArg,
     StubSpeedupOpt,
@@ -89,8 +90,8 @@ def print_validation(res: ValidationResult, *, as_json: bool) -> None:
             ],
         )
     )
-    for note in res.notes:
-        con.print(f"note: {note}")
+    for line in res.notes:
+        con.print(f"note: {line}")
     con.print(f"verdict: {res.verdict}", style="bold green" if res.passed else "bold red")
 
 
@@ -177,9 +178,6 @@ def validate_plan_cmd(
     """``validate --plan plan.json``: fly ``periods`` periods of the plan
     (mavferry.pipeline.plan); True on PASS."""
     from mavferry.pipeline.plan import validate_plan
-
-    def note(line: str) -> None:
-        say(err_console, line)
 
     with flight_progress(enabled=not as_json) as on_visit:
         val = validate_plan(scenario, path, fly, kinematics=kinematics, periods=periods,
@@ -293,9 +291,6 @@ def _what_to_fly(
 
 
 TrafficSeedOpt = Annotated[int, typer.Option(help="Seed of the replayed traffic.", min=0)]
-NodeRadiusOpt = Annotated[
-    float, typer.Option(help="A waypoint this close to a node visits it.", min=0)
-]
 
 
 def _scenario(

@@ -55,6 +55,29 @@ def t975(df: int) -> float:
     return _T975[max(k for k in _T975 if k <= df)]
 
 
+def median_ci(
+    values: Sequence[float] | np.ndarray, level: float = 0.95
+) -> tuple[float, float, float]:
+    """Distribution-free confidence interval of a median: (lo, hi, coverage).
+
+    With the n values sorted, x₍ₗ₎ ≤ median ≤ x₍ₙ₋ₗ₊₁₎ holds with probability
+    P(l ≤ B ≤ n − l) for B ~ Binomial(n, ½), whatever the distribution (order statistics;
+    W. J. Conover, *Practical Nonparametric Statistics*, 3rd ed., 1999, §3.2): l is the
+    largest rank whose coverage is still at least ``level``. With too few values for
+    ``level`` (n ≤ 5 at 95 %) the interval is the range and ``coverage`` says what it holds."""
+    x = np.sort(np.asarray(values, dtype=float))
+    n = int(x.size)
+    if n == 0:
+        raise ValueError("median_ci needs at least one value")
+    pmf = [math.comb(n, k) / 2.0**n for k in range(n + 1)]
+    best = 1
+    for rank in range(1, n // 2 + 1):
+        if sum(pmf[rank : n - rank + 1]) >= level:
+            best = rank
+    coverage = sum(pmf[best : n - best + 1])
+    return float(x[best - 1]), float(x[n - best]), float(coverage)
+
+
 def lower_bound_s(scenario: Scenario) -> float:
     """Σ λ_ij t_ij / F: no message can travel faster than a direct flight (plus a hover)."""
     lam = scenario.rate_matrix

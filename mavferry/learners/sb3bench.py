@@ -110,6 +110,12 @@ def train(
     env_s = time.perf_counter() - t_env
     t0 = time.perf_counter()
     model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **(hyperparams or {}))
+    # SB3's default logger makes an empty folder tempdir/SB3-<date> on every ``learn``
+    # (``configure`` creates its folder even with no output format): a logger with no
+    # outputs and no folder writes nothing outside the caller's output folder.
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))
     model.learn(total_timesteps=steps)
     wall_s = time.perf_counter() - t0
     ferry = env.unwrapped

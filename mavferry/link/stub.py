@@ -24,6 +24,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import NoReturn
 
 from mavferry.core.errors import MavferryError
 from mavferry.core.vehicle import VehicleProfile
@@ -117,14 +118,18 @@ class LocalStub:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
-                self.stop()
                 last = (self.log().strip().splitlines() or ["no output"])[-1]
-                raise MavferryError(f"sitl-stub exited at start: {last}", exit_code=1)
+                self._failed(f"sitl-stub exited at start: {last}")
             if "sitl-stub: sysid" in self.log():
                 return self
             time.sleep(0.02)
+        self._failed(f"sitl-stub did not start within {timeout:g} s")
+
+    def _failed(self, why: str) -> NoReturn:
+        """Stop the stub and remove its log (no ``with`` will: start is what failed)."""
         self.stop()
-        raise MavferryError(f"sitl-stub did not start within {timeout:g} s", exit_code=1)
+        self.log_path.unlink(missing_ok=True)
+        raise MavferryError(why, exit_code=1)
 
     def log(self) -> str:
         """The stub's stderr so far."""

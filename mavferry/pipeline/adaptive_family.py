@@ -10,8 +10,10 @@ choice on the validation members 1000 + train … 1000 + 2·train−1 (the guard
 ``rollout-ls`` (ridge correction of the scores, on request) is fitted on the training members;
 ``rollout`` flies :data:`mavferry.planners.online.ROLLOUT_DEFAULTS` (family 0's choice),
 ``rollout-plain`` the plain rollout, ``rollout-mb`` ``rollout``'s variants with a second base
-(the cycle skipping idle nodes, :mod:`mavferry.planners.multibase`). Every controller × knowledge
-flies every evaluation member for ``hours`` on the same seeded traffic as the fixed cycle.
+(the cycle skipping idle nodes, :mod:`mavferry.planners.multibase`), ``rollout-inf``
+``rollout``'s variants scored over an infinite horizon (:mod:`mavferry.planners.infinite`).
+Every controller × knowledge flies every evaluation member for ``hours`` on the same seeded
+traffic as the fixed cycle.
 
 The ratio R = AD_c / AD_fixed and its 95 % CI come from the paired batch means of the two
 flights (same messages, same 20 batches of generation time): with a_b, f_b the batch ADs,
@@ -31,7 +33,7 @@ import numpy as np
 
 from mavferry.core.errors import MavferryError
 from mavferry.dtn.family import Member, family
-from mavferry.dtn.metrics import t975
+from mavferry.dtn.metrics import median_ci, t975
 from mavferry.dtn.online import KNOWLEDGE_MODES, Controller, Knowledge, OnlineResult, OnlineSim, run
 from mavferry.learners.online import (
     ROLLOUT_GRID,
@@ -44,6 +46,7 @@ from mavferry.learners.online import (
     train_correction,
 )
 from mavferry.pipeline.simulate import check_volume, make_controller
+from mavferry.planners.infinite import infinite_controller
 from mavferry.planners.multibase import multibase_controller
 from mavferry.planners.online import fixed_controller, oracle_cycle, rollout_controller
 
@@ -51,8 +54,8 @@ from mavferry.planners.online import fixed_controller, oracle_cycle, rollout_con
 FAMILY_CONTROLLERS: tuple[str, ...] = ("fixed", "rollout-plain", "rollout", "rollout-ps")
 #: Every controller the family bench can fly.
 FAMILY_CHOICES: tuple[str, ...] = (
-    "fixed", "replan", "rollout-plain", "rollout", "rollout-mb", "rollout-ps", "rollout-ls",
-    "td0", "dqn",
+    "fixed", "replan", "rollout-plain", "rollout", "rollout-mb", "rollout-inf", "rollout-ps",
+    "rollout-ls", "td0", "dqn",
 )  # fmt: skip
 #: Default budget (docs/adaptive.md: about ten minutes on 2 loaded cores).
 FAMILY_COUNT = 30
@@ -205,6 +208,8 @@ def _fly_member(
                 ctl = rollout_controller(sc, oracle, plain=name == "rollout-plain")
             elif name == "rollout-mb":
                 ctl = multibase_controller(sc, oracle)
+            elif name == "rollout-inf":
+                ctl = infinite_controller(sc, oracle)
             elif name == "rollout-ps":
                 p = searches[mode].params
                 ctl = p.controller(sc, oracle, name="rollout-ps")
@@ -230,8 +235,10 @@ def _row(m: Member, name: str, mode: str, res: OnlineResult, fixed: OnlineResult
 
 
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per controller × knowledge: median and worst ratio, the worst's CI, members above 1
-    beyond their CI, the worst delivery ratio against the fixed cycle's, the mean decision."""
+    """Per controller × knowledge: median ratio with its distribution-free 95 % CI over the
+    members (:func:`mavferry.dtn.metrics.median_ci`: how far another family of the same
+    distribution could put it), the worst ratio and its CI, members above 1 beyond their CI,
+    the worst delivery ratio against the fixed cycle's, the mean decision."""
     keys: list[tuple[str, str]] = []
     for r in rows:
         if (r["controller"], r["knowledge"]) not in keys:
@@ -241,9 +248,11 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         sel = [r for r in rows if r["controller"] == c and r["knowledge"] == k]
         ratios = np.array([r["ratio"] for r in sel])
         worst = sel[int(np.argmax(ratios))]
+        lo, hi, cover = median_ci(ratios)
         out.append({
             "controller": c, "knowledge": k, "members": len(sel),
-            "median": float(np.median(ratios)), "worst": worst["ratio"],
+            "median": float(np.median(ratios)), "median_ci95": [lo, hi],
+            "median_ci_coverage": cover, "worst": worst["ratio"],
             "worst_ci95": worst["ratio_ci95"], "worst_scenario": worst["scenario"],
             "above_1_beyond_ci": sum(1 for r in sel if r["ratio"] - r["ratio_ci95"] > 1.0),
             "delivery_drop_max": max(r["fixed_delivery_ratio"] - r["delivery_ratio"] for r in sel),

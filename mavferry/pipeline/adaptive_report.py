@@ -31,11 +31,12 @@ from typing import Any
 
 from mavferry.core.errors import MavferryError
 from mavferry.core.scenario import Scenario
-from mavferry.dtn.online import KNOWLEDGE_MODES, OnlineSim
+from mavferry.dtn.online import KNOWLEDGE_MODES, OnlineSim, stop_to_stop_legs
 from mavferry.learners import registry
 from mavferry.pipeline import plots
 from mavferry.pipeline.simulate import CONTROLLERS, GridCell, check_volume, fly_grid, grid_hours
 from mavferry.planners.online import oracle_cycle
+from mavferry.timing.flight import FlightModel
 
 #: Simulated hours of each flight of the grid (a schedule scenario flies at least a day).
 DEFAULT_HOURS = 10.0
@@ -72,6 +73,22 @@ class AdaptiveRequest:
 
 #: What every flight of the comparison is (the section, the table title and the report say so).
 FLIGHTS_NOTE = "one UAV, constant timing model (d/v + hover), no battery swaps"
+
+
+def flights_note(kinematics: str, windy: bool = False) -> str:
+    """:data:`FLIGHTS_NOTE` for the comparison's leg times: under ``multicopter`` each leg is
+    flown from a stop to a stop by the run's flight model (the online ferry decides at every
+    node), while the oracle cycle and the learners are planned on the constant model. Under
+    the constant model the legs are d/v + hover in still air, also when the run has wind
+    (``windy``: said)."""
+    if kinematics == "constant":
+        return FLIGHTS_NOTE + (
+            " (still air: the run's wind is not in these flights)" if windy else ""
+        )
+    return (
+        f"one UAV, {kinematics} legs from a stop to a stop (the run's flight model; the oracle "
+        "cycle and the learners planned on d/v + hover), no battery swaps"
+    )
 
 
 def plan(
@@ -230,9 +247,14 @@ def compare(
     *,
     out: Path,
     log: Callable[[str], None] = lambda msg: None,
+    flight: FlightModel | None = None,
 ) -> dict[str, Any]:
-    """Fly the grid, draw ``out/ad_over_time.png``, return the ``adaptive`` section."""
+    """Fly the grid, draw ``out/ad_over_time.png``, return the ``adaptive`` section. With a
+    ``flight`` model other than constant (the run's), every flight's legs are that model's,
+    from a stop to a stop (:func:`mavferry.dtn.online.stop_to_stop_legs`)."""
     t0 = time.monotonic()
+    kinematics = "constant" if flight is None else flight.kinematics
+    legs = None if flight is None else stop_to_stop_legs(scenario, flight)  # constant: d/v + hover
     learners = registry.names()
     controllers = ("fixed", "replan", "rollout", *learners)
     h = grid_hours(scenario, req.hours)
@@ -248,6 +270,7 @@ def compare(
         scenario, hours=req.hours, seed=req.seed, modes=KNOWLEDGE_MODES, controllers=controllers,
         episodes=episodes, window_s=window,
         progress=lambda what: log(f"        {what} ({time.monotonic() - t0:.0f} s)"),
+        leg_time_s=legs,
     )  # fmt: skip
     fixed = next(c for c in cells if c.controller == "fixed")
     fixed_ad = fixed.result.ad_s
@@ -279,10 +302,10 @@ def compare(
         "traffic": traffic_changes(scenario, horizon, req.seed),
         "plot": PLOT_FILE,
         # what the comparison's flights are, whatever the run's own mission was
-        "kinematics": "constant",
+        "kinematics": kinematics,
         "uavs": 1,
         "energy": "ignored",
-        "flights_note": FLIGHTS_NOTE,
+        "flights_note": flights_note(kinematics, flight is not None and not flight.wind.calm),
     }
     log(f"        drawing {PLOT_FILE}")
     plots.ad_over_time(

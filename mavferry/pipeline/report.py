@@ -505,8 +505,7 @@ def _adaptive_section(ad: dict[str, Any]) -> list[str]:
         f"{','.join(ad['oracle_route'])} (the best cycle on the true long-run mean rates): it "
         "flies the same cycle whatever it knows, so it has one row (knowledge *any*). The "
         f"learners ({eps} training episodes on the mean rates) are trained once and flown under "
-        "each knowledge. One UAV, the constant timing model (d/v + hover), no battery swaps "
-        "(docs/adaptive.md).",
+        f"each knowledge. Every flight: {ad['flights_note']} (docs/adaptive.md).",
         "",
         "| controller | knowledge | AD s (±95 %) | AD / fixed | delivered | lost | train s | episodes |",
         "|---|---|---|---|---|---|---|---|",

@@ -26,11 +26,9 @@ from mavferry.pipeline.sorties import BatteryChoice, prepare_battery
 from mavferry.pipeline.train import (
     OUT_FILES,
     TrainReport,
-    compare,
     output_files,
-    peak_rss_mb,
-    run_training,
     save_outputs,
+    train_and_compare,
 )
 from mavferry.pipeline.validate import FlyOptions, ValidationResult, validate_mission
 from mavferry.planners.compare import planner_label
@@ -257,7 +255,7 @@ def run(
         rep = _run_sorties(job, train, both, label, cm)
     else:
         rep = _run_one(dataclasses.replace(job, flight=flight), train, both, label, cm)
-    return _with_adaptive(rep, opts.adaptive, log)
+    return _with_adaptive(rep, opts.adaptive, log, flight)
 
 
 def _learn(
@@ -308,17 +306,10 @@ def learn_and_score(
     """Learn on the model's leg durations (multicopter: corner-aware steps) and score the
     learned route and every planner under it (400 laps), as ``run`` and ``run --uavs``
     both do."""
-    res = run_training(
-        sc, opts.algo, episodes=opts.episodes, seed=opts.seed, progress=progress, flight=flight
-    )
-    rss = peak_rss_mb()
-    rows, _ = compare(
-        sc, opts.algo, res.extraction, seed=opts.seed, laps=400, flight=flight, with_greedy=True
-    )
-    lb = flight.lower_bound_s(sc)
-    return TrainReport(
-        sc, opts.algo, opts.seed, flight.kinematics, res.extraction, rows, lb, res.train_s, rss, res
-    )
+    return train_and_compare(
+        sc, opts.algo, episodes=opts.episodes, seed=opts.seed, laps=400, flight=flight,
+        progress=progress, with_greedy=True,
+    )  # fmt: skip
 
 
 def _both_models(
@@ -431,12 +422,16 @@ def _finish(
 
 
 def _with_adaptive(
-    rep: RunReport, req: adaptive_report.AdaptiveRequest | None, log: Callable[[str], None]
+    rep: RunReport,
+    req: adaptive_report.AdaptiveRequest | None,
+    log: Callable[[str], None],
+    flight: FlightModel,
 ) -> RunReport:
-    """``rep`` with the comparison of online controllers added (its report rewritten)."""
+    """``rep`` with the comparison of online controllers added (its report rewritten), its
+    legs timed by the run's ``flight`` model (:func:`adaptive_report.compare`)."""
     if req is None:
         return rep
-    section = adaptive_report.compare(rep.scenario, req, out=rep.out_dir, log=log)
+    section = adaptive_report.compare(rep.scenario, req, out=rep.out_dir, log=log, flight=flight)
     rep = dataclasses.replace(rep, adaptive=section, wall_s=rep.wall_s + section["wall_s"])
     write_report(rep.out_dir, rep.to_json())
     return rep

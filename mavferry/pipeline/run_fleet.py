@@ -43,7 +43,13 @@ from mavferry.mission.plan import BatteryFleet, battery_fleet
 from mavferry.pipeline import plots
 from mavferry.pipeline.compile import FleetCompileResult
 from mavferry.pipeline.fleet import MANIFEST as FLEET_MANIFEST
-from mavferry.pipeline.fleet import FleetValidation, load_fleet, manifest_path, validate_fleet
+from mavferry.pipeline.fleet import (
+    FleetValidation,
+    load_fleet,
+    manifest_path,
+    split_connect,
+    validate_fleet,
+)
 from mavferry.pipeline.plan import (
     PLAN_MANIFEST,
     PlanFlight,
@@ -230,7 +236,7 @@ def exchange_nodes(plan: FleetPlan) -> list[str]:
     return sorted(node for node, count in seen.items() if count > 1)
 
 
-def per_k_rows(
+def _per_k_rows(
     scenario: Scenario,
     best: Route,
     lrn: _Learned,
@@ -368,8 +374,6 @@ def run_fleet(
     autopilots of ``opts.connect`` (``URL1;URL2;…``). With a pack
     (:func:`mavferry.pipeline.sorties.run_battery`) every vehicle flies its sorties and
     swaps (:mod:`mavferry.pipeline.plan`). ``opts.adaptive`` is not for a fleet."""
-    from mavferry.pipeline.fleet import split_connect
-
     o = opts or RunOptions()
     algo = o.algo
     t0 = time.monotonic()
@@ -514,7 +518,7 @@ def _choose(
     rows = [r | {"chosen": p == pick} for p, r in enumerate(rows)]
     plan, chosen = plans[pick], rows[pick]
     log(f"        chosen: {plan.strategy}, {why}")
-    per_k = per_k_rows(
+    per_k = _per_k_rows(
         sc, best, lrn, o, flown=(k, chosen, sum(t for _, t in cands)), flight=model,
         battery_route=plan.routes[0] if sorties else None,
     )  # fmt: skip
@@ -611,6 +615,5 @@ __all__ = [
     "fleet_run_files",
     "fleet_run_size",
     "mission_names",
-    "per_k_rows",
     "run_fleet",
 ]

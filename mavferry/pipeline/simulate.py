@@ -27,6 +27,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from mavferry.core import limits
 from mavferry.core.errors import MavferryError
 from mavferry.core.route import Route
@@ -313,9 +315,12 @@ def fly_grid(
     episodes: Mapping[str, int | None] | None = None,
     window_s: float | None = None,
     progress: Callable[[str], None] | None = None,
+    leg_time_s: np.ndarray | None = None,
 ) -> list[GridCell]:
     """Every controller under every knowledge mode, mode by mode, on the same seeded traffic
-    (:func:`grid_hours` of flight; the caller has checked the volume).
+    (:func:`grid_hours` of flight; the caller has checked the volume). ``leg_time_s``: the
+    flights' leg times (default the scenario's, d/v + hover; e.g.
+    :func:`mavferry.dtn.online.stop_to_stop_legs` of a multicopter).
 
     ``fixed`` does not depend on the knowledge: it is flown once and its cell repeated in
     every mode. A learner is trained once (``episodes[name]``, default its own) and shared
@@ -352,7 +357,8 @@ def fly_grid(
                 ctl: Controller = PolicyController(tr.agent, name, max_gap_s=guard)
             else:
                 ctl, _ = make_controller(scenario, name, know, seed=seed, oracle=oracle)
-            sim = OnlineSim(scenario, horizon_s=3600.0 * h, knowledge=know, seed=seed)
+            sim = OnlineSim(scenario, horizon_s=3600.0 * h, knowledge=know, seed=seed,
+                            leg_time_s=leg_time_s)  # fmt: skip
             res = run(sim, ctl)
             cell = GridCell(
                 controller=name,

@@ -276,9 +276,11 @@ def train_and_compare(
     flight: FlightModel | None = None,
     polish_route: bool = False,
     progress: bool = False,
+    with_greedy: bool = False,
 ) -> TrainReport:
     """Train ``algo`` on ``scenario`` and score its route against the baselines, under
-    ``flight`` (default: constant, the scenario's ``[vehicle]``)."""
+    ``flight`` (default: constant, the scenario's ``[vehicle]``); ``with_greedy`` adds the
+    greedy planner to the baselines (``run``'s table)."""
     flight = flight_or_constant(scenario, flight)
     res = run_training(
         scenario, algo, episodes=episodes, seed=seed, progress=progress, flight=flight
@@ -286,7 +288,7 @@ def train_and_compare(
     rss = peak_rss_mb()
     rows, polished = compare(
         scenario, algo, res.extraction, seed=seed, laps=laps, flight=flight,
-        polish_route=polish_route,
+        polish_route=polish_route, with_greedy=with_greedy,
     )  # fmt: skip
     return TrainReport(
         scenario, algo, seed, flight.kinematics, res.extraction, rows,

@@ -55,12 +55,13 @@ class MultiBaseRollout(RolloutController):
         self._prefix = 1
         super().__init__(cycle, legs, **kw)
 
-    def _set_legs(self, legs: np.ndarray) -> None:
+    def tables_reach_s(self) -> float:
         """The parent's plan tails, ``skip_laps`` laps longer (the skipping twins need them)."""
-        c = self.complete_laps
-        self.complete_laps = c + self.skip_laps
+        return super().tables_reach_s() + self.skip_laps * self.lap_s
+
+    def _set_legs(self, legs: np.ndarray) -> None:
+        """The parent's, and the tails of the other base cycles over the scoring window."""
         super()._set_legs(legs)
-        self.complete_laps, self.drain_s = c, c * self.lap_s
         reach = self.horizon_s + self.drain_s
         self._other_tails = []
         for cyc in self.others:  # from node k: the visits after k's first occurrence

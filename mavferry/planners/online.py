@@ -274,7 +274,8 @@ class PlanCosts:
         if cycle is not None:  # per position: slope and intercept of the dots, row sums, max gap
             seen = self.live & (cycle.steps[0] < _NEVER)
             c = cycle.nodes
-            gap = np.einsum("xpn,pn->xp", self.x[:, c], np.where(seen, cycle.gap_s, 0.0))
+            xc, g_seen = self.x[:, c], np.where(seen, cycle.gap_s, 0.0)  # built once, used twice
+            gap = np.einsum("xpn,pn->xp", xc, g_seen)
             self.by_pos = np.vstack(
                 [
                     (self.x * seen).sum(axis=2)[:, c],
@@ -284,8 +285,8 @@ class PlanCosts:
                 ]
             )[:, cycle.ring[0]]
             # by position, over the nodes by gap: cumulative X_ij and X_ij g_pj (seen j)
-            xs = np.take_along_axis(np.where(seen, self.x[:, c], 0.0), cycle.order[None], axis=2)
-            gs = np.take_along_axis(np.where(seen, cycle.gap_s, 0.0), cycle.order, axis=1)
+            xs = np.take_along_axis(np.where(seen, xc, 0.0), cycle.order[None], axis=2)
+            gs = np.take_along_axis(g_seen, cycle.order, axis=1)
             cum = np.cumsum(np.stack([xs, xs * gs]), axis=3)
             self.by_gap = np.concatenate([np.zeros((*cum.shape[:3], 1)), cum], axis=3)
 
@@ -652,7 +653,12 @@ class RolloutController:
         self.lap_s = float(legs[c, np.roll(c, -1)].sum())
         self.horizon_s = self.horizon_laps * self.lap_s
         self.drain_s = self.complete_laps * self.lap_s
-        self.tables = CycleTables.build(self.cycle, legs, self.horizon_s + self.drain_s)
+        self.tables = CycleTables.build(self.cycle, legs, self.tables_reach_s())
+
+    def tables_reach_s(self) -> float:
+        """How far past now the base cycle's tables (the plans' tails) reach: the scoring
+        window and its drain. Subclasses whose plans run further say so here."""
+        return self.horizon_s + self.drain_s
 
     def reset(self, sim: OnlineSim) -> None:
         """Start at the first visit of the ferry's node in the cycle; the sim's leg times; the

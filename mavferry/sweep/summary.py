@@ -117,6 +117,8 @@ def format_routes(routes: Sequence[dict[str, Any]], limit: int = 3) -> str:
 
 
 TABLE_COLUMNS = ["scenario", "algo", "setting", "seeds", *METRICS.values(), "routes (how often)"]
+#: Decimals of each metric's cell in the table (default 2).
+TABLE_DIGITS = {"ad_vs_best": 3, "peak_rss_mb": 0}
 
 
 def table_rows(summary: dict[str, Any]) -> list[list[str]]:
@@ -132,10 +134,7 @@ def table_rows(summary: dict[str, Any]) -> list[list[str]]:
                 g["algo"],
                 g["setting"] + star,
                 seeds,
-                pm(g["ad_s_mean"], g["ad_s_std"]),
-                pm(g["ad_vs_best_mean"], g["ad_vs_best_std"], 3),
-                pm(g["train_s_mean"], g["train_s_std"]),
-                pm(g["peak_rss_mb_mean"], g["peak_rss_mb_std"], 0),
+                *(pm(g[f"{k}_mean"], g[f"{k}_std"], TABLE_DIGITS.get(k, 2)) for k in METRICS),
                 format_routes(g["routes"]),
             ]
         )
