@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 import sys
 from pathlib import Path
 from typing import Any
@@ -233,6 +234,31 @@ def test_local_and_ray_engines_agree(missions_dir, tmp_path, capsys, ray_local):
         assert ray_row["ad_s"] == loc["ad_s"]  # inf where 3 dqn episodes skip a node
         assert ray_row["ad_vs_best"] == loc["ad_vs_best"]
         assert loc["code"] == ray_row["code"] == root  # the workers ran this tree
+
+
+@pytest.mark.slow
+def test_a_ray_instance_of_its_own_leaves_no_folder_behind(missions_dir, tmp_path, capsys,
+                                                         monkeypatch):  # fmt: skip
+    """Without a running Ray, ``--engine ray`` starts one for the sweep; its sessions, logs
+    and sockets (Ray's default: $TMPDIR/ray, left behind) go to a folder of its own, removed
+    when the sweep ends: the temporary folder is as it was."""
+    import tempfile
+
+    ray = pytest.importorskip("ray")
+    assert not ray.is_initialized()
+    temp = Path(tempfile.mkdtemp(prefix="mvf-"))  # short: Ray's socket paths live under it
+    try:
+        monkeypatch.setattr(tempfile, "tempdir", str(temp))
+        monkeypatch.setenv("TMPDIR", str(temp))
+        args = ["sweep", str(missions_dir / "network1.toml"), "--algos", "td0", "--seeds", "0",
+                "--set", "episodes=3", "--json", "--no-plot", "--engine", "ray", "--workers",
+                "1", "--out", str(tmp_path / "out")]  # fmt: skip
+        code, stdout, _ = run(args, capsys)
+        assert code == 0, stdout
+        assert json.loads(stdout)["failed"] == 0 and not ray.is_initialized()
+        assert sorted(p.name for p in temp.iterdir()) == []
+    finally:
+        shutil.rmtree(temp, ignore_errors=True)
 
 
 def test_duplicate_scenarios_named_for_what_they_are(network1):

@@ -19,6 +19,8 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing
 import os
+import shutil
+import tempfile
 from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable, Hashable, Iterator, Sequence
@@ -281,6 +283,7 @@ class RayEngine(Engine):
         self._remote: Any = None
         self._cpus = 1
         self._options: dict[str, Any] = {}
+        self._temp_dir: str | None = None
 
     def runtime_env(self, *, job: bool) -> dict[str, Any]:
         """What the workers need: our code on their path, one thread per task.
@@ -312,11 +315,16 @@ class RayEngine(Engine):
                 # A new instance for this sweep, even if a cluster runs on this machine.
                 kwargs["address"] = "local"
                 kwargs["num_cpus"] = self.workers or os.cpu_count() or 1
+                # Its sessions, logs and sockets in a folder of its own, removed on close
+                # (Ray's default, $TMPDIR/ray, outlives the sweep). A short path: Ray's
+                # sockets live there and a Unix socket's path has at most 107 bytes.
+                self._temp_dir = kwargs["_temp_dir"] = tempfile.mkdtemp(prefix="mavferry-ray-")
             else:
                 kwargs["address"] = self.address
             try:
                 ray.init(**kwargs)
             except (ConnectionError, RuntimeError, ValueError) as exc:
+                self._remove_temp_dir()
                 where = self.address or "a local instance"
                 raise MavferryError(
                     f"--engine ray: cannot start or reach Ray at {where}: {exc}", exit_code=1
@@ -337,6 +345,13 @@ class RayEngine(Engine):
             self._ray.shutdown()
         self._ray = None
         self._owned = False
+        self._remove_temp_dir()
+
+    def _remove_temp_dir(self) -> None:
+        """The local instance's folder, gone with it."""
+        if self._temp_dir is not None:
+            shutil.rmtree(self._temp_dir, ignore_errors=True)
+            self._temp_dir = None
 
     def slots(self) -> int:
         return self.workers or self._cpus
