@@ -172,13 +172,26 @@ def test_bench_family_table_and_json(capsys):
         assert s["median"] == pytest.approx(float(np.median(sel))) and s["worst"] == max(sel)
         # two members: no 95 % interval exists, so the range, holding the median half the time
         assert s["median_ci95"] == [min(sel), max(sel)] and s["median_ci_coverage"] == 0.5
+    # the medians by kind: each over the rows of its members' traffic or burst length only
+    kinds = {(m["traffic"], m["burst"]) for m in data["members"]}
+    assert {r["kind"] for r in data["by_kind"]} == {
+        *(f"traffic={t}" for t, _ in kinds),
+        *(f"burst={b}" for _, b in kinds),
+    }
+    for s in data["by_kind"]:
+        key, value = s["kind"].split("=")
+        sel = [r["ratio"] for r in data["rows"] if r[key] == value
+               and (r["controller"], r["knowledge"]) == (s["controller"], s["knowledge"])]  # fmt: skip
+        assert s["members"] == len(sel) == sum(m[key] == value for m in data["members"])
+        assert s["median"] == pytest.approx(float(np.median(sel)))
     with pytest.raises(SystemExit) as exc:
         main(["bench", "adaptive", "--family", "1", "--duration-h", "0.3", "--controllers",
               "fixed,rollout"])  # fmt: skip
     out = capsys.readouterr().out
     assert "median" in out and "worst" in out and "two-villages-relay" in out
     assert "(0%)" in out  # one member: the median's "interval" is the value, covering nothing
-    assert out.count("rollout") == 3  # one row per knowledge
+    assert out.count("rollout") == 6  # one row per knowledge, in the table and by kind
+    assert "traffic=all (1)" in out and "burst=short (1)" in out  # member 0: the issue's case
     with pytest.raises(SystemExit) as exc:
         main(["bench", "adaptive", "--family", "3", "--controllers", "fixed,bogus"])
     assert exc.value.code == 2

@@ -124,6 +124,7 @@ def _print_family(res: dict[str, Any], family_count: int, seed: int) -> None:
           f"{100 * r['delivery_drop_max']:+.1f}%",
           f"{r['decide_ms_mean']:.2f} / {r['decide_ms_max']:.1f}"] for r in res["summary"]],
     ))  # fmt: skip
+    _print_kinds(con, res)
     trained = (
         f"; learners trained on members {res['train_members'][0]}-"
         f"{res['train_members'][1]}, validated on {res['validation_members'][0]}-"
@@ -145,6 +146,23 @@ def _print_family(res: dict[str, Any], family_count: int, seed: int) -> None:
             f"{s['validation']['plain']:.3f})"
         )
     con.print(f"{res['wall_s']:.0f} s in all{trained}")
+
+
+def _print_kinds(con: Any, res: dict[str, Any]) -> None:
+    """The medians split by the members' kinds (traffic, burst length), one column a kind."""
+    kinds = list(dict.fromkeys(r["kind"] for r in res["by_kind"]))
+    if not kinds:
+        return
+    cells: dict[tuple[str, str], dict[str, str]] = {}
+    count: dict[str, int] = {}
+    for r in res["by_kind"]:
+        cells.setdefault((r["controller"], r["knowledge"]), {})[r["kind"]] = _median(r)
+        count[r["kind"]] = r["members"]
+    con.print(table(
+        "Medians by the members' kind (AD / oracle fixed cycle, median [95% CI])",
+        ["controller", "knowledge", *(f"{k} ({count[k]})" for k in kinds)],
+        [[c, k, *(row.get(kind, "-") for kind in kinds)] for (c, k), row in cells.items()],
+    ))  # fmt: skip
 
 
 def _print_scenarios(res: AdaptiveBench) -> None:

@@ -181,6 +181,7 @@ def bench_family(
         "members": [m.to_json() for m in members],
         "rows": rows,
         "summary": summary,
+        "by_kind": summarise_by_kind(rows),
         "wall_s": time.monotonic() - t0,
     }
 
@@ -227,7 +228,8 @@ def _fly_member(
 
 def _row(m: Member, name: str, mode: str, res: OnlineResult, fixed: OnlineResult) -> dict[str, Any]:
     r, half = ratio_ci(res, fixed)
-    return {"member": m.index, "scenario": m.scenario.name, "controller": name, "knowledge": mode,
+    return {"member": m.index, "scenario": m.scenario.name, "traffic": m.traffic,
+            "burst": m.burst, "controller": name, "knowledge": mode,
             "ad_s": res.ad_s, "ad_ci95_s": res.ad_ci95_s, "fixed_ad_s": fixed.ad_s,
             "ratio": r, "ratio_ci95": half, "delivery_ratio": res.delivery_ratio,
             "fixed_delivery_ratio": fixed.delivery_ratio, "lost": res.lost,
@@ -263,6 +265,29 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+#: The members' kinds the family's medians are split by (:func:`summarise_by_kind`).
+KINDS: tuple[tuple[str, str], ...] = (
+    ("traffic", "all"), ("traffic", "local"), ("burst", "short"), ("burst", "long"),
+)  # fmt: skip
+
+
+def summarise_by_kind(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per controller × knowledge × member kind (:data:`KINDS`: all-to-all or local traffic,
+    bursts shorter or longer than a lap): the members of that kind, their median ratio and
+    its distribution-free 95 % CI. A family's median is a mix of its kinds; this says which
+    kind it comes from (docs/adaptive.md: the all-to-all half is where reordering buys
+    least)."""
+    out = []
+    for key, value in KINDS:
+        part = [r for r in rows if r[key] == value]
+        for s in summarise(part) if part else []:
+            out.append({"kind": f"{key}={value}", "controller": s["controller"],
+                        "knowledge": s["knowledge"], "members": s["members"],
+                        "median": s["median"], "median_ci95": s["median_ci95"],
+                        "median_ci_coverage": s["median_ci_coverage"]})  # fmt: skip
+    return out
+
+
 __all__ = [
     "FAMILY_CHOICES",
     "FAMILY_CONTROLLERS",
@@ -270,7 +295,9 @@ __all__ = [
     "FAMILY_HOURS",
     "FAMILY_TRAIN",
     "FAMILY_TRAIN_HOURS",
+    "KINDS",
     "bench_family",
     "ratio_ci",
     "summarise",
+    "summarise_by_kind",
 ]
