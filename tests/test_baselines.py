@@ -35,16 +35,18 @@ def test_tsp_heuristic_beyond_held_karp():
     assert tour_len(sc, route.validate(sc)) < tour_len(sc, round_robin(sc).validate(sc))
 
 
-def brute_force_best_ad(sc, max_len):
-    """The lowest analytic AD over every cycle of at most ``max_len`` visits that starts at
-    the first node, visits every node and never repeats one twice in a row."""
+def brute_force_best_ad(sc, max_len, ad=None):
+    """The lowest analytic AD (or ``ad(indices)``) over every cycle of at most ``max_len``
+    visits that starts at the first node, visits every node and never repeats one twice in
+    a row."""
     best = float("inf")
     for m in range(sc.n, max_len + 1):
         for tail in itertools.product(range(sc.n), repeat=m - 1):
             idx = [0, *tail]
             if len(set(idx)) < sc.n or any(idx[k] == idx[(k + 1) % m] for k in range(m)):
                 continue
-            best = min(best, analytic_ad(sc, Route.from_indices(sc, idx)))
+            cost = analytic_ad(sc, Route.from_indices(sc, idx)) if ad is None else ad(idx)
+            best = min(best, cost)
     return best
 
 
@@ -79,6 +81,27 @@ def test_best_cycle_exhaustive_is_optimal_for_short_cycles(network1):
                 continue
             best = min(best, analytic_ad(network1, type(tsp(network1)).from_indices(network1, idx)))
     assert analytic_ad(network1, best_cycle(network1, max_len=7)) == pytest.approx(best)
+
+
+def test_best_cycle_on_other_legs_is_their_brute_force_optimum(network1):
+    """``leg_time_s`` (the legs a multicopter flies from a stop to a stop, in ``run``'s online
+    comparison): the search optimises on those legs, not the scenario's d/v + hover, and its
+    cache does not mix the two. Here the d/v optimum's busiest leg is made five times longer."""
+    import numpy as np
+
+    from mavferry.timing.cycles import analytic_ad_idx
+
+    plain = best_cycle(network1, max_len=7)
+    idx = plain.validate(network1)
+    legs = np.array(network1.leg_time_s)
+    i, j = max(zip(idx, idx[1:] + idx[:1], strict=True), key=lambda e: legs[e])
+    legs[i, j] = legs[j, i] = 5 * legs[i, j]
+    rates = network1.rate_matrix
+    best = brute_force_best_ad(network1, 7, lambda cyc: analytic_ad_idx(legs, rates, cyc))
+    found = best_cycle(network1, max_len=7, leg_time_s=legs)
+    assert analytic_ad_idx(legs, rates, found.validate(network1)) == pytest.approx(best)
+    assert analytic_ad_idx(legs, rates, idx) > best * 1.01  # the d/v optimum is not it
+    assert best_cycle(network1, max_len=7) == plain  # the cache keeps the two apart
 
 
 def test_greedy_and_determinism(network1):

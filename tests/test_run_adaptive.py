@@ -251,10 +251,11 @@ def test_the_comparison_flies_the_runs_multicopter_legs(tmp_path, capsys):
     legs = stop_to_stop_legs(sc, scenario_flight(sc, "multicopter"))
     assert (legs > np.asarray(sc.leg_time_s))[~np.eye(sc.n, dtype=bool)].all()
     horizon = 3600.0 * grid_hours(sc, 0.5)
-    oracle = oracle_cycle(sc)
+    oracle = oracle_cycle(sc, legs)  # planned on the legs flown
+    assert ad["oracle_route"] == list(oracle.nodes)
     fixed = run(OnlineSim(sc, horizon_s=horizon, seed=0, leg_time_s=legs),
                 fixed_controller(sc, oracle))  # fmt: skip
-    const = run(OnlineSim(sc, horizon_s=horizon, seed=0), fixed_controller(sc, oracle))
+    const = run(OnlineSim(sc, horizon_s=horizon, seed=0), fixed_controller(sc, oracle_cycle(sc)))
     assert ad["fixed_ad_s"] == pytest.approx(fixed.ad_s, rel=1e-12)
     assert ad["fixed_ad_s"] > const.ad_s
     assert "multicopter legs from a stop to a stop" in (out / "report.md").read_text()

@@ -78,16 +78,16 @@ FLIGHTS_NOTE = "one UAV, constant timing model (d/v + hover), no battery swaps"
 def flights_note(kinematics: str, windy: bool = False) -> str:
     """:data:`FLIGHTS_NOTE` for the comparison's leg times: under ``multicopter`` each leg is
     flown from a stop to a stop by the run's flight model (the online ferry decides at every
-    node), while the oracle cycle and the learners are planned on the constant model. Under
-    the constant model the legs are d/v + hover in still air, also when the run has wind
-    (``windy``: said)."""
+    node), on which the oracle cycle (the fixed row and the rollout's base) is planned too,
+    while the learners are trained on the constant model. Under the constant model the legs
+    are d/v + hover in still air, also when the run has wind (``windy``: said)."""
     if kinematics == "constant":
         return FLIGHTS_NOTE + (
             " (still air: the run's wind is not in these flights)" if windy else ""
         )
     return (
-        f"one UAV, {kinematics} legs from a stop to a stop (the run's flight model; the oracle "
-        "cycle and the learners planned on d/v + hover), no battery swaps"
+        f"one UAV, {kinematics} legs from a stop to a stop (the run's flight model, on which "
+        "the oracle cycle is planned; the learners trained on d/v + hover), no battery swaps"
     )
 
 
@@ -294,7 +294,7 @@ def compare(
         "drain_s": DRAIN_S,
         "episodes": {a: next(c.episodes for c in cells if c.controller == a) for a in learners},
         "episodes_asked": episodes,
-        "oracle_route": list(oracle_cycle(scenario).nodes),
+        "oracle_route": list(oracle_cycle(scenario, legs).nodes),
         "fixed_ad_s": fixed_ad,
         "rows": rows,
         "pick": pick,

@@ -320,7 +320,9 @@ def fly_grid(
     """Every controller under every knowledge mode, mode by mode, on the same seeded traffic
     (:func:`grid_hours` of flight; the caller has checked the volume). ``leg_time_s``: the
     flights' leg times (default the scenario's, d/v + hover; e.g.
-    :func:`mavferry.dtn.online.stop_to_stop_legs` of a multicopter).
+    :func:`mavferry.dtn.online.stop_to_stop_legs` of a multicopter), on which the oracle
+    cycle (``fixed`` and the rollout's base) is planned too; the learners train on the
+    scenario's.
 
     ``fixed`` does not depend on the knowledge: it is flown once and its cell repeated in
     every mode. A learner is trained once (``episodes[name]``, default its own) and shared
@@ -328,8 +330,10 @@ def fly_grid(
     ``online_episodes`` > 0, trained again in each mode.
     """
     h = grid_hours(scenario, hours)
-    oracle = oracle_cycle(scenario)
-    guard = GUARD_LAPS * oracle.lap_time_s(scenario)
+    oracle = oracle_cycle(scenario, leg_time_s)  # planned on the legs flown
+    idx = np.asarray(oracle.validate(scenario))
+    legs = np.asarray(scenario.leg_time_s if leg_time_s is None else leg_time_s)
+    guard = GUARD_LAPS * float(legs[idx, np.roll(idx, -1)].sum())
     fixed_cell: GridCell | None = None
     trained: dict[str, OnlineTraining] = {}
     cells: list[GridCell] = []

@@ -190,8 +190,10 @@ def best_cycle(
     seed: int = 0,
     time_budget_s: float | None = None,
     kicks: int | None = None,
+    leg_time_s: np.ndarray | None = None,
 ) -> Route:
-    """The lowest-AD cycle found.
+    """The lowest-AD cycle found (``leg_time_s``: on these (N, N) leg times, e.g. a
+    multicopter's from a stop to a stop; default the scenario's, d/v + hover).
 
     Cycles may revisit nodes (never twice in a row) and are at most ``max_len``
     visits long (default 2N + 2). Up to 12 nodes (network1-4): every cycle of
@@ -208,9 +210,11 @@ def best_cycle(
     and the comparison table that follows it pay for it once.
     """
     if time_budget_s is None:
-        return _best_cycle_cached(scenario, max_len, exhaustive_limit, restarts, seed, kicks)
+        key = None if leg_time_s is None else np.asarray(leg_time_s, dtype=float).tobytes()
+        return _best_cycle_cached(scenario, max_len, exhaustive_limit, restarts, seed, kicks, key)
     return _best_cycle(scenario, max_len=max_len, exhaustive_limit=exhaustive_limit,
-                       restarts=restarts, seed=seed, time_budget_s=time_budget_s, kicks=kicks)  # fmt: skip
+                       restarts=restarts, seed=seed, time_budget_s=time_budget_s, kicks=kicks,
+                       leg_time_s=leg_time_s)  # fmt: skip
 
 
 @functools.lru_cache(maxsize=8)
@@ -221,9 +225,13 @@ def _best_cycle_cached(
     restarts: int,
     seed: int,
     kicks: int | None,
+    legs_key: bytes | None,
 ) -> Route:
+    n = scenario.n
+    legs = None if legs_key is None else np.frombuffer(legs_key, dtype=float).reshape(n, n)
     return _best_cycle(scenario, max_len=max_len, exhaustive_limit=exhaustive_limit,
-                       restarts=restarts, seed=seed, time_budget_s=None, kicks=kicks)  # fmt: skip
+                       restarts=restarts, seed=seed, time_budget_s=None, kicks=kicks,
+                       leg_time_s=legs)  # fmt: skip
 
 
 def _best_cycle(
@@ -235,19 +243,24 @@ def _best_cycle(
     seed: int,
     time_budget_s: float | None,
     kicks: int | None,
+    leg_time_s: np.ndarray | None = None,
 ) -> Route:
-    legs, rates = np.asarray(scenario.leg_time_s), scenario.rate_matrix
+    legs = np.asarray(scenario.leg_time_s if leg_time_s is None else leg_time_s, dtype=float)
+    rates = scenario.rate_matrix
     n = scenario.n
+    if legs.shape != (n, n):
+        raise ValueError(f"leg_time_s: shape {legs.shape}, expected ({n}, {n})")
+    ad = _ad(scenario) if leg_time_s is None else lambda idx: analytic_ad_idx(legs, rates, idx)
     max_len = max_len or 2 * n + 2
     t = tsp(scenario).validate(scenario)
     if n <= HELD_KARP_MAX_NODES:
         starts = [t] + [r.validate(scenario) for r in (round_robin(scenario), greedy(scenario))]
         _, best = search_cycles(
-            _ad(scenario), n, starts, max_len=max_len, exhaustive_limit=exhaustive_limit,
+            ad, n, starts, max_len=max_len, exhaustive_limit=exhaustive_limit,
             restarts=restarts, seed=seed, time_budget_s=time_budget_s,
         )  # fmt: skip
         _, polished = adsearch.descend(legs, rates, best, max_len=max_len)
-        if adsearch.cycle_ad(legs, rates, polished) < _ad(scenario)(best) - 1e-9:
+        if adsearch.cycle_ad(legs, rates, polished) < ad(best) - 1e-9:
             best = [int(x) for x in polished]
     else:
         if kicks is None:

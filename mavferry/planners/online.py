@@ -34,11 +34,20 @@ from mavferry.timing.cycles import analytic_ad_idx
 from mavferry.timing.search import search_cycles
 
 
-@functools.lru_cache(maxsize=32)
-def oracle_cycle(scenario: Scenario) -> Route:
+def oracle_cycle(scenario: Scenario, leg_time_s: np.ndarray | None = None) -> Route:
     """The best cycle on the true long-run mean rates (outages left out); cached per scenario
-    (the search is deterministic and takes about a second)."""
-    return best_cycle(mean_scenario(scenario))
+    and legs (the search is deterministic and takes about a second). ``leg_time_s``: the legs
+    the ferry flies (default the scenario's, d/v + hover; e.g. a multicopter's from a stop to
+    a stop, :func:`mavferry.dtn.online.stop_to_stop_legs`)."""
+    key = None if leg_time_s is None else np.asarray(leg_time_s, dtype=float).tobytes()
+    return _oracle_cycle(scenario, key)
+
+
+@functools.lru_cache(maxsize=32)
+def _oracle_cycle(scenario: Scenario, legs_key: bytes | None) -> Route:
+    n = scenario.n
+    legs = None if legs_key is None else np.frombuffer(legs_key, dtype=float).reshape(n, n)
+    return best_cycle(mean_scenario(scenario), leg_time_s=legs)
 
 
 def regime_cycle_ad(scenario: Scenario) -> tuple[float, float]:
