@@ -245,3 +245,26 @@ def test_regime_cycle_ad_bounds_what_the_on_off_state_can_buy():
     assert math.isclose(regime, fixed, rel_tol=1e-9)
     with pytest.raises(ValueError, match="only under onoff"):
         regime_cycle_ad(base)
+
+
+def test_regime_cycle_ad_sampled_converges_to_the_enumeration():
+    """With ``samples``, regimes drawn from P(S): the Monte Carlo estimate of both sums, within
+    a few standard errors of the exact enumeration on six nodes (64 regimes), closer with
+    more samples; seeded."""
+    from mavferry.core.scenario import random_scenario
+    from mavferry.planners.online import regime_cycle_ad
+
+    sc = dataclasses.replace(
+        random_scenario(6, seed=5), traffic=Traffic(model="onoff", mean_on_s=300.0,
+                                                    mean_off_s=900.0)
+    )  # fmt: skip
+    regime, fixed = regime_cycle_ad(sc)
+    assert regime < fixed * 0.999  # bursts that some regime's cycle serves better
+    errors = []
+    for n in (50, 800):
+        r, f = regime_cycle_ad(sc, samples=n, seed=1)
+        assert (r, f) == regime_cycle_ad(sc, samples=n, seed=1)  # seeded
+        errors.append(abs(r / f - regime / fixed))
+    assert errors[1] < 0.01 * (regime / fixed) and errors[1] <= errors[0] + 1e-3
+    with pytest.raises(ValueError, match="samples"):
+        regime_cycle_ad(sc, samples=0)

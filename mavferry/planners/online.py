@@ -20,6 +20,7 @@ import dataclasses
 import functools
 import itertools
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -50,7 +51,9 @@ def _oracle_cycle(scenario: Scenario, legs_key: bytes | None) -> Route:
     return best_cycle(mean_scenario(scenario), leg_time_s=legs)
 
 
-def regime_cycle_ad(scenario: Scenario) -> tuple[float, float]:
+def regime_cycle_ad(
+    scenario: Scenario, *, samples: int | None = None, seed: int = 0
+) -> tuple[float, float]:
     """What knowing the on/off state can buy a cyclic ferry, in the fluid limit (``onoff`` only).
 
     Sources switch independently, so the regime S (the set of sources on) has the stationary
@@ -62,7 +65,10 @@ def regime_cycle_ad(scenario: Scenario) -> tuple[float, float]:
 
     AD*(S) the analytic AD of the best cycle for S (the search of
     :func:`mavferry.planners.baselines.best_cycle`, no random restarts). Returns
-    (AD_regime, the oracle cycle's AD under the same weighting) in seconds.
+    (AD_regime, the oracle cycle's AD under the same weighting) in seconds. The sum runs
+    over all 2^N regimes, or, with ``samples``, over that many regimes drawn from P(S)
+    (seeded; each weighs 1/samples: the Monte Carlo estimate of both sums, for networks
+    whose 2^N regimes are too many to search).
     """
     tr = scenario.traffic
     if tr.model != "onoff":
@@ -70,18 +76,37 @@ def regime_cycle_ad(scenario: Scenario) -> tuple[float, float]:
     base = np.asarray(scenario.rate_matrix)
     oracle = oracle_cycle(scenario).validate(scenario)
     legs = np.asarray(scenario.leg_time_s)
+    if samples is None:
+        regimes: Iterable[tuple[tuple[bool, ...], float]] = (
+            (on, float(np.prod(np.where(on, tr.p_on, 1.0 - tr.p_on))))
+            for on in itertools.product((False, True), repeat=scenario.n)
+        )
+    else:
+        if samples < 1:
+            raise ValueError(f"samples: {samples}, expected at least 1")
+        rng = np.random.default_rng([seed, 2627])
+        regimes = (
+            (tuple(bool(x) for x in rng.random(scenario.n) < tr.p_on), 1.0 / samples)
+            for _ in range(samples)
+        )
+    searched: dict[tuple[bool, ...], tuple[float, float]] = {}  # regime → (AD*, AD oracle)
     num = num_fixed = den = 0.0
-    for on in itertools.product((False, True), repeat=scenario.n):
-        mask = np.array(on)
-        p = float(np.prod(np.where(mask, tr.p_on, 1.0 - tr.p_on)))
-        rates = base * np.where(mask, 1.0, tr.off_factor)[:, None]
+    for on, p in regimes:
+        rates = base * np.where(on, 1.0, tr.off_factor)[:, None]
         volume = float(rates.sum())
         if p == 0.0 or volume == 0.0:
             continue
-        sc = dataclasses.replace(scenario, rates=tuple(tuple(float(x) for x in r) for r in rates))
-        best = best_cycle(sc, restarts=0, exhaustive_limit=5000).validate(sc)
-        num += p * volume * analytic_ad_idx(legs, rates, best)
-        num_fixed += p * volume * analytic_ad_idx(legs, rates, oracle)
+        if on not in searched:
+            sc = dataclasses.replace(
+                scenario, rates=tuple(tuple(float(x) for x in r) for r in rates)
+            )
+            best = best_cycle(sc, restarts=0, exhaustive_limit=5000).validate(sc)
+            searched[on] = (
+                analytic_ad_idx(legs, rates, best),
+                analytic_ad_idx(legs, rates, oracle),
+            )
+        num += p * volume * searched[on][0]
+        num_fixed += p * volume * searched[on][1]
         den += p * volume
     return num / den, num_fixed / den
 
