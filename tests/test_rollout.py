@@ -172,11 +172,12 @@ def test_bench_family_table_and_json(capsys):
         assert s["median"] == pytest.approx(float(np.median(sel))) and s["worst"] == max(sel)
         # two members: no 95 % interval exists, so the range, holding the median half the time
         assert s["median_ci95"] == [min(sel), max(sel)] and s["median_ci_coverage"] == 0.5
-    # the medians by kind: each over the rows of its members' traffic or burst length only
-    kinds = {(m["traffic"], m["burst"]) for m in data["members"]}
+    # the medians by kind: each over the rows of its members' traffic, burst length or
+    # sources when off only
+    for m in data["members"]:
+        m["off"] = "silent" if m["off_factor"] == 0 else f"{m['off_factor']:g}x"
     assert {r["kind"] for r in data["by_kind"]} == {
-        *(f"traffic={t}" for t, _ in kinds),
-        *(f"burst={b}" for _, b in kinds),
+        f"{key}={m[key]}" for m in data["members"] for key in ("traffic", "burst", "off")
     }
     for s in data["by_kind"]:
         key, value = s["kind"].split("=")
@@ -191,7 +192,8 @@ def test_bench_family_table_and_json(capsys):
     assert "median" in out and "worst" in out and "two-villages-relay" in out
     assert "(0%)" in out  # one member: the median's "interval" is the value, covering nothing
     assert out.count("rollout") == 6  # one row per knowledge, in the table and by kind
-    assert "traffic=all (1)" in out and "burst=short (1)" in out  # member 0: the issue's case
+    # member 0, the issue's case: all-to-all, short bursts, silent when off
+    assert "traffic=all (1)" in out and "burst=short (1)" in out and "off=silent (1)" in out
     with pytest.raises(SystemExit) as exc:
         main(["bench", "adaptive", "--family", "3", "--controllers", "fixed,bogus"])
     assert exc.value.code == 2

@@ -229,7 +229,7 @@ def _fly_member(
 def _row(m: Member, name: str, mode: str, res: OnlineResult, fixed: OnlineResult) -> dict[str, Any]:
     r, half = ratio_ci(res, fixed)
     return {"member": m.index, "scenario": m.scenario.name, "traffic": m.traffic,
-            "burst": m.burst, "controller": name, "knowledge": mode,
+            "burst": m.burst, "off": off_kind(m), "controller": name, "knowledge": mode,
             "ad_s": res.ad_s, "ad_ci95_s": res.ad_ci95_s, "fixed_ad_s": fixed.ad_s,
             "ratio": r, "ratio_ci95": half, "delivery_ratio": res.delivery_ratio,
             "fixed_delivery_ratio": fixed.delivery_ratio, "lost": res.lost,
@@ -265,26 +265,34 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-#: The members' kinds the family's medians are split by (:func:`summarise_by_kind`).
-KINDS: tuple[tuple[str, str], ...] = (
-    ("traffic", "all"), ("traffic", "local"), ("burst", "short"), ("burst", "long"),
-)  # fmt: skip
+#: What the family's medians are split by (:func:`summarise_by_kind`): the traffic pattern
+#: (``all``-to-all or ``local``), the bursts (``short`` or ``long`` against a lap) and the
+#: sources when off (:func:`off_kind`).
+KIND_KEYS: tuple[str, ...] = ("traffic", "burst", "off")
+
+
+def off_kind(m: Member) -> str:
+    """``silent`` when the member's sources send nothing when off, else the share they still
+    send (``0.1x``): such sources are bursty only in part."""
+    f = m.scenario.traffic.off_factor
+    return "silent" if f == 0.0 else f"{f:g}x"
 
 
 def summarise_by_kind(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per controller × knowledge × member kind (:data:`KINDS`: all-to-all or local traffic,
-    bursts shorter or longer than a lap): the members of that kind, their median ratio and
-    its distribution-free 95 % CI. A family's median is a mix of its kinds; this says which
-    kind it comes from (docs/adaptive.md: the all-to-all half is where reordering buys
-    least)."""
+    """Per controller × knowledge × member kind (every value of :data:`KIND_KEYS` among the
+    rows): the members of that kind, their median ratio and its distribution-free 95 % CI.
+    A family's median is a mix of its kinds; this says which kind it comes from
+    (docs/adaptive.md: all-to-all traffic and sources that still send when off are where
+    reordering buys least)."""
     out = []
-    for key, value in KINDS:
-        part = [r for r in rows if r[key] == value]
-        for s in summarise(part) if part else []:
-            out.append({"kind": f"{key}={value}", "controller": s["controller"],
-                        "knowledge": s["knowledge"], "members": s["members"],
-                        "median": s["median"], "median_ci95": s["median_ci95"],
-                        "median_ci_coverage": s["median_ci_coverage"]})  # fmt: skip
+    for key in KIND_KEYS:
+        for value in sorted({r[key] for r in rows}):
+            part = [r for r in rows if r[key] == value]
+            for s in summarise(part):
+                out.append({"kind": f"{key}={value}", "controller": s["controller"],
+                            "knowledge": s["knowledge"], "members": s["members"],
+                            "median": s["median"], "median_ci95": s["median_ci95"],
+                            "median_ci_coverage": s["median_ci_coverage"]})  # fmt: skip
     return out
 
 
@@ -295,8 +303,9 @@ __all__ = [
     "FAMILY_HOURS",
     "FAMILY_TRAIN",
     "FAMILY_TRAIN_HOURS",
-    "KINDS",
+    "KIND_KEYS",
     "bench_family",
+    "off_kind",
     "ratio_ci",
     "summarise",
     "summarise_by_kind",
