@@ -131,3 +131,30 @@ def test_a_wait_is_held_by_the_vehicle(missions_dir, monkeypatch):
         flown = f.visit_times_s[k] - f.visit_times_s[k - 1]
         planned = p.visit_times_s[k] - p.visit_times_s[k - 1]
         assert flown == pytest.approx(planned, rel=0.01), (k, flown, planned)
+
+
+def test_the_oracle_is_planned_on_the_legs_flown(missions_dir, monkeypatch):
+    """Under ``multicopter`` the online ferry flies stop-to-stop legs: the oracle cycle (the
+    fixed controller, the rollout's base) is searched on those, not on d/v + hover; under
+    ``constant`` on the scenario's own legs. Stopped before any stub starts."""
+    from mavferry.dtn.online import stop_to_stop_legs
+    from mavferry.pipeline import fly as fly_mod
+    from mavferry.timing.flight import scenario_flight
+
+    asked = []
+
+    class Planned(Exception):
+        pass
+
+    def planned(scenario, legs=None):
+        asked.append(legs)
+        raise Planned
+
+    monkeypatch.setattr(fly_mod, "oracle_cycle", planned)
+    sc = load_scenario(missions_dir / "network1-onoff.toml")
+    for kinematics in ("multicopter", "constant"):
+        with pytest.raises(Planned):
+            fly_online(sc, "fixed", Knowledge("full"), duration_s=600.0, kinematics=kinematics)
+    want = stop_to_stop_legs(sc, scenario_flight(sc, "multicopter"))
+    assert np.array_equal(asked[0], want) and not np.array_equal(want, sc.leg_time_s)
+    assert asked[1] is None

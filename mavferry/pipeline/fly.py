@@ -197,13 +197,14 @@ def fly_online(
         )
     check_volume(scenario, duration_s, 0.0)
     t_wall, seed = time.monotonic(), fly.seed
-    oracle = oracle_cycle(scenario)
+    flight = scenario_flight(scenario, kinematics)
+    legs_s = stop_to_stop_legs(scenario, flight)
+    # the oracle cycle planned on the legs flown (constant: the scenario's own)
+    oracle = oracle_cycle(scenario, None if flight.kinematics == "constant" else legs_s)
     ctl, _ = make_controller(
         scenario, controller, knowledge, seed=seed, oracle=oracle, model_dir=model_dir
     )
     twin = copy.deepcopy(ctl)  # the same (trained) controller for the prediction
-    flight = scenario_flight(scenario, kinematics)
-    legs_s = stop_to_stop_legs(scenario, flight)
     predicted = run(
         OnlineSim(scenario, horizon_s=duration_s, knowledge=knowledge, seed=seed, drain_s=0.0,
                   leg_time_s=legs_s),
