@@ -149,7 +149,8 @@ def _print_family(res: dict[str, Any], family_count: int, seed: int) -> None:
 
 
 def _print_kinds(con: Any, res: dict[str, Any]) -> None:
-    """The medians split by the members' kinds (traffic, burst length), one column a kind."""
+    """The medians split by the members' kinds (traffic, bursts, sources when off), one
+    column a kind."""
     kinds = list(dict.fromkeys(r["kind"] for r in res["by_kind"]))
     if not kinds:
         return
