@@ -185,6 +185,21 @@ def test_bench_family_table_and_json(capsys):
                and (r["controller"], r["knowledge"]) == (s["controller"], s["knowledge"])]  # fmt: skip
         assert s["members"] == len(sel) == sum(m[key] == value for m in data["members"])
         assert s["median"] == pytest.approx(float(np.median(sel)))
+    # --first: the same member flown alone gives the same rows (a member does not depend on
+    # the others); members that would reach the learners' training members are refused
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "adaptive", "--family", "1", "--first", "1", "--duration-h", "0.15",
+              "--seed", "41", "--controllers", "fixed,rollout", "--json"])  # fmt: skip
+    alone = json.loads(capsys.readouterr().out)
+    assert alone["first"] == 1 and [m["index"] for m in alone["members"]] == [1]
+
+    def flown(rows):  # the rows but their wall-clock decision times
+        return [{k: v for k, v in r.items() if not k.startswith("decide_ms")} for r in rows]
+
+    assert flown(alone["rows"]) == flown([r for r in data["rows"] if r["member"] == 1])
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "adaptive", "--family", "2", "--first", "999"])
+    assert exc.value.code == 2 and "--first 999: members 999-1000" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
         main(["bench", "adaptive", "--family", "1", "--duration-h", "0.3", "--controllers",
               "fixed,rollout"])  # fmt: skip

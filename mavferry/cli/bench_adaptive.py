@@ -51,6 +51,15 @@ def bench_adaptive_cmd(
             min=0,
         ),
     ] = 0,
+    first: Annotated[
+        int,
+        typer.Option(
+            "--first",
+            help="--family: the first member (members FIRST … FIRST+N-1; fresh ones for an "
+            "out-of-sample check).",
+            min=0,
+        ),
+    ] = 0,
     train: Annotated[
         int,
         typer.Option(
@@ -81,15 +90,15 @@ def bench_adaptive_cmd(
             raise MavferryError("--online-episodes: not with --family")
         fam = FamilyBench(bench_family(
             seed=seed, count=family_count, hours=FAMILY_HOURS if hours is None else hours,
-            train=train, train_hours=train_hours,
+            train=train, train_hours=train_hours, first=first,
             controllers=tuple(c.strip() for c in controllers.split(",") if c.strip()),
             progress=lambda what: err_console.print(f"  {what}", style="dim"),
         ))  # fmt: skip
         if not emitted(fam, as_json):
             _print_family(fam.figures, family_count, seed)
         return
-    if train != FAMILY_TRAIN or train_hours != FAMILY_TRAIN_HOURS:
-        raise MavferryError("--train / --train-hours: only with --family")
+    if train != FAMILY_TRAIN or train_hours != FAMILY_TRAIN_HOURS or first:
+        raise MavferryError("--train / --train-hours / --first: only with --family")
     if controllers != ",".join(FAMILY_CONTROLLERS):
         raise MavferryError("--controllers: only with --family")
     hours = 10.0 if hours is None else hours
@@ -113,8 +122,10 @@ def _median(row: dict[str, Any]) -> str:
 def _print_family(res: dict[str, Any], family_count: int, seed: int) -> None:
     """The family's table: every controller's ratio to the oracle fixed cycle, the searches."""
     con = out_console(False)
+    first = res["first"]
+    which = f", members {first}-{first + family_count - 1}" if first else ""
     con.print(table(
-        f"Online controllers on {family_count} generated on/off networks (family {seed}, "
+        f"Online controllers on {family_count} generated on/off networks (family {seed}{which}, "
         f"{res['hours']:g} h each; AD / oracle fixed cycle, 95 % CI of the paired batches)",
         ["controller", "knowledge", "median [95% CI]", "worst (±95%)", "worst on", "above 1 beyond CI",
          "delivery drop max", "decide ms mean/max"],

@@ -145,17 +145,25 @@ def bench_family(
     modes: tuple[str, ...] = KNOWLEDGE_MODES,
     progress: Callable[[str], None] = lambda what: None,
     grid: tuple[RolloutParams, ...] = ROLLOUT_GRID,
+    first: int = 0,
 ) -> dict[str, Any]:
     """The family bench (module docstring): ``rows`` per member × controller × knowledge,
     ``summary`` per controller × knowledge, the members and the training (``grid``: the
-    points of ``rollout-ps``'s search, the plain rollout first)."""
+    points of ``rollout-ps``'s search, the plain rollout first). ``first``: the members are
+    ``first`` … ``first + count − 1`` (fresh members for an out-of-sample check; they must
+    stay below the training members, from 1000)."""
     bad = [c for c in controllers if c not in FAMILY_CHOICES]
     if bad:
         raise MavferryError(f"--controllers {bad[0]!r}: choose from {', '.join(FAMILY_CHOICES)}")
     if count < 1 or not hours > 0 or train < 1 or not train_hours > 0:
         raise MavferryError("--family-count, --hours, --train and --train-hours must be > 0")
+    if first < 0 or first + count > TRAIN_START:
+        raise MavferryError(
+            f"--first {first}: members {first}-{first + count - 1} must lie in 0-{TRAIN_START - 1} "
+            f"(the learners train on members from {TRAIN_START})"
+        )
     t0 = time.monotonic()
-    members = family(seed, count)
+    members = family(seed, count, start=first)
     corrections: dict[str, RolloutCorrection] = {}
     if "rollout-ls" in controllers:
         corrections = _train(modes, train, train_hours, seed, progress)
@@ -171,6 +179,7 @@ def bench_family(
         "bench": "adaptive-family",
         "seed": seed,
         "count": count,
+        "first": first,
         "hours": hours,
         "train_members": [TRAIN_START, TRAIN_START + train - 1],
         "validation_members": [TRAIN_START + train, TRAIN_START + 2 * train - 1],
