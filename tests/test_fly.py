@@ -136,7 +136,8 @@ def test_a_wait_is_held_by_the_vehicle(missions_dir, monkeypatch):
 def test_the_oracle_is_planned_on_the_legs_flown(missions_dir, monkeypatch):
     """Under ``multicopter`` the online ferry flies stop-to-stop legs: the oracle cycle (the
     fixed controller, the rollout's base) is searched on those, not on d/v + hover; under
-    ``constant`` on the scenario's own legs. Stopped before any stub starts."""
+    ``constant`` on the scenario's own legs (the oracle it has already, as
+    tests/test_online.py checks). Stopped before any stub starts."""
     from mavferry.dtn.online import stop_to_stop_legs
     from mavferry.pipeline import fly as fly_mod
     from mavferry.timing.flight import scenario_flight
@@ -157,4 +158,4 @@ def test_the_oracle_is_planned_on_the_legs_flown(missions_dir, monkeypatch):
             fly_online(sc, "fixed", Knowledge("full"), duration_s=600.0, kinematics=kinematics)
     want = stop_to_stop_legs(sc, scenario_flight(sc, "multicopter"))
     assert np.array_equal(asked[0], want) and not np.array_equal(want, sc.leg_time_s)
-    assert asked[1] is None
+    assert np.array_equal(asked[1], sc.leg_time_s)

@@ -268,3 +268,17 @@ def test_regime_cycle_ad_sampled_converges_to_the_enumeration():
     assert errors[1] < 0.01 * (regime / fixed) and errors[1] <= errors[0] + 1e-3
     with pytest.raises(ValueError, match="samples"):
         regime_cycle_ad(sc, samples=0)
+
+
+def test_the_oracle_on_the_scenarios_own_legs_is_its_oracle(network1):
+    """``oracle_cycle(scenario, legs)`` with the scenario's own legs (a constant-timing run's
+    stop-to-stop legs) is the cached oracle, not a second search; other legs are searched."""
+    import numpy as np
+
+    sc = dataclasses.replace(
+        network1, traffic=Traffic(model="onoff", mean_on_s=300.0, mean_off_s=900.0)
+    )
+    assert oracle_cycle(sc, np.array(sc.leg_time_s)) is oracle_cycle(sc)
+    longer = np.array(sc.leg_time_s) * 1.5
+    assert oracle_cycle(sc, longer) is not oracle_cycle(sc)
+    assert oracle_cycle(sc, longer) is oracle_cycle(sc, longer.copy())  # cached by value

@@ -254,10 +254,7 @@ def compare(
     from a stop to a stop (:func:`mavferry.dtn.online.stop_to_stop_legs`)."""
     t0 = time.monotonic()
     kinematics = "constant" if flight is None else flight.kinematics
-    # constant: the scenario's own legs, d/v + hover (and its oracle cycle, searched once)
-    legs = (
-        None if flight is None or kinematics == "constant" else stop_to_stop_legs(scenario, flight)
-    )
+    legs = None if flight is None else stop_to_stop_legs(scenario, flight)  # constant: d/v + hover
     learners = registry.names()
     controllers = ("fixed", "replan", "rollout", *learners)
     h = grid_hours(scenario, req.hours)

@@ -199,8 +199,7 @@ def fly_online(
     t_wall, seed = time.monotonic(), fly.seed
     flight = scenario_flight(scenario, kinematics)
     legs_s = stop_to_stop_legs(scenario, flight)
-    # the oracle cycle planned on the legs flown (constant: the scenario's own)
-    oracle = oracle_cycle(scenario, None if flight.kinematics == "constant" else legs_s)
+    oracle = oracle_cycle(scenario, legs_s)  # planned on the legs flown
     ctl, _ = make_controller(
         scenario, controller, knowledge, seed=seed, oracle=oracle, model_dir=model_dir
     )

@@ -206,10 +206,9 @@ class InfiniteRollout(RolloutController):
 def infinite_controller(scenario: Scenario, route: Any = None, **kw: Any) -> InfiniteRollout:
     """:class:`InfiniteRollout` built as :func:`mavferry.planners.online.rollout_controller`
     builds the windowed rollout (its rates relaxing to the long-run means on on/off traffic)."""
-    base = rollout_controller(scenario, route)
-    kw.setdefault("mean_rates", base.mean_rates)
-    kw.setdefault("relax_s", base.relax_s)
-    return InfiniteRollout(base.cycle, np.asarray(scenario.leg_time_s), **kw)
+    ctl = rollout_controller(scenario, route, cls=InfiniteRollout, **kw)
+    assert isinstance(ctl, InfiniteRollout)
+    return ctl
 
 
 __all__ = ["CycleValue", "InfiniteRollout", "delivery_costs", "infinite_controller"]

@@ -133,10 +133,9 @@ class MultiBaseRollout(RolloutController):
 def multibase_controller(scenario: Scenario, route: Any = None, **kw: Any) -> MultiBaseRollout:
     """:class:`MultiBaseRollout` built as :func:`mavferry.planners.online.rollout_controller`
     builds the one-base rollout (its rates relaxing to the long-run means on on/off traffic)."""
-    base = rollout_controller(scenario, route)
-    kw.setdefault("mean_rates", base.mean_rates)
-    kw.setdefault("relax_s", base.relax_s)
-    return MultiBaseRollout(base.cycle, np.asarray(scenario.leg_time_s), **kw)
+    ctl = rollout_controller(scenario, route, cls=MultiBaseRollout, **kw)
+    assert isinstance(ctl, MultiBaseRollout)
+    return ctl
 
 
 __all__ = ["MultiBaseRollout", "multibase_controller"]

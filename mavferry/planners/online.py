@@ -40,6 +40,8 @@ def oracle_cycle(scenario: Scenario, leg_time_s: np.ndarray | None = None) -> Ro
     and legs (the search is deterministic and takes about a second). ``leg_time_s``: the legs
     the ferry flies (default the scenario's, d/v + hover; e.g. a multicopter's from a stop to
     a stop, :func:`mavferry.dtn.online.stop_to_stop_legs`)."""
+    if leg_time_s is not None and np.array_equal(leg_time_s, scenario.leg_time_s):
+        leg_time_s = None  # the scenario's own legs: its cached oracle, searched once
     key = None if leg_time_s is None else np.asarray(leg_time_s, dtype=float).tobytes()
     return _oracle_cycle(scenario, key)
 
@@ -851,13 +853,15 @@ def rollout_controller(
     *,
     relax: bool = True,
     plain: bool = False,
+    cls: type[RolloutController] | None = None,
     **kw: Any,
 ) -> RolloutController:
     """:class:`RolloutController` on ``route`` (default: :func:`oracle_cycle`). With ``relax``
     on on/off traffic, the believed rates relax to the long-run means (the oracle's own
     knowledge, :func:`mavferry.dtn.traffic.mean_rates`) with the on/off correlation time.
     ``plain``: the plain rollout (:data:`PLAIN_ROLLOUT`, named ``rollout-plain``) instead of
-    the variant of the knowledge mode (:data:`ROLLOUT_DEFAULTS`)."""
+    the variant of the knowledge mode (:data:`ROLLOUT_DEFAULTS`). ``cls``: a subclass built
+    the same way (:mod:`mavferry.planners.multibase`, :mod:`mavferry.planners.infinite`)."""
     if plain:
         kw.setdefault("variant", PLAIN_ROLLOUT)
         kw.setdefault("name", "rollout-plain")
@@ -866,7 +870,7 @@ def rollout_controller(
     if relax and tr.model == "onoff" and tr.mean_off_s > 0:
         kw.setdefault("mean_rates", mean_rates(scenario))
         kw.setdefault("relax_s", 1.0 / (1.0 / tr.mean_on_s + 1.0 / tr.mean_off_s))
-    return RolloutController(r.validate(scenario), np.asarray(scenario.leg_time_s), **kw)
+    return (cls or RolloutController)(r.validate(scenario), np.asarray(scenario.leg_time_s), **kw)
 
 
 __all__ = [
